@@ -1,0 +1,552 @@
+//! Baum-Welch (EM) over many sequences.
+
+use faer::{Mat, Par};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::engine;
+use crate::exec::{Executor, plan};
+use crate::{BernoulliHmm, HmmError, Sequence, reference};
+
+/// How EM starts.
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum Init {
+    /// Random parameters from ChaCha8 seeded with `seed`, stream = restart
+    /// index: start and transition rows uniform on the simplex
+    /// (Dirichlet(1)), emissions uniform on (0, 1) then clamped to the floor.
+    Random {
+        /// The seed; restart `r` uses stream `r`, so each restart can be recomputed alone.
+        seed: u64,
+    },
+    /// Start from this model (one restart only).
+    Model(BernoulliHmm),
+}
+
+/// Which parameters the M-step updates; the others stay at their initial value.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Learn {
+    /// Start distribution.
+    pub start: bool,
+    /// Transition matrix.
+    pub transitions: bool,
+    /// Emission probabilities.
+    pub emission: bool,
+}
+
+impl Default for Learn {
+    fn default() -> Self {
+        Self { start: true, transitions: true, emission: true }
+    }
+}
+
+/// Settings of [`fit`]. Build with [`FitConfig::new`] and the `with_*` methods.
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub struct FitConfig {
+    /// Number of hidden states `K`.
+    pub n_states: usize,
+    /// Most M-steps per restart (default 200).
+    pub max_iterations: usize,
+    /// Stop when `|objective_i - objective_i-1| / |objective_i-1|` is below this (default 1e-6).
+    pub tolerance: f64,
+    /// Initialisation (default `Random { seed: 0 }`).
+    pub init: Init,
+    /// Number of random restarts; the best final objective wins, ties to the
+    /// lowest restart index (default 1).
+    pub restarts: usize,
+    /// Emission probabilities are kept in `[floor, 1 - floor]` (default 1e-6;
+    /// 0 allows exact 0 and 1).
+    pub emission_floor: f64,
+    /// Beta(1 + a, 1 + a) prior pseudocount on each emission probability (default 0).
+    pub emission_pseudocount: f64,
+    /// Dirichlet(1 + a) prior pseudocount on each transition row (default 0).
+    pub transition_pseudocount: f64,
+    /// Dirichlet(1 + a) prior pseudocount on the start vector (default 0).
+    pub start_pseudocount: f64,
+    /// Parameters to learn (default all).
+    pub learn: Learn,
+    /// Parallelism of the E-step (default all threads of the global rayon pool).
+    pub parallelism: Par,
+}
+
+impl FitConfig {
+    /// Defaults for `n_states` hidden states.
+    #[must_use]
+    pub fn new(n_states: usize) -> Self {
+        Self {
+            n_states,
+            max_iterations: 200,
+            tolerance: 1e-6,
+            init: Init::Random { seed: 0 },
+            restarts: 1,
+            emission_floor: 1e-6,
+            emission_pseudocount: 0.0,
+            transition_pseudocount: 0.0,
+            start_pseudocount: 0.0,
+            learn: Learn::default(),
+            parallelism: Par::rayon(0),
+        }
+    }
+    /// Sets [`FitConfig::max_iterations`].
+    #[must_use]
+    pub fn with_max_iterations(mut self, v: usize) -> Self {
+        self.max_iterations = v;
+        self
+    }
+    /// Sets [`FitConfig::tolerance`].
+    #[must_use]
+    pub fn with_tolerance(mut self, v: f64) -> Self {
+        self.tolerance = v;
+        self
+    }
+    /// Random initialisation from `seed`.
+    #[must_use]
+    pub fn with_seed(mut self, seed: u64) -> Self {
+        self.init = Init::Random { seed };
+        self
+    }
+    /// Starts from `model`.
+    #[must_use]
+    pub fn with_initial_model(mut self, model: BernoulliHmm) -> Self {
+        self.init = Init::Model(model);
+        self
+    }
+    /// Sets [`FitConfig::restarts`].
+    #[must_use]
+    pub fn with_restarts(mut self, v: usize) -> Self {
+        self.restarts = v;
+        self
+    }
+    /// Sets [`FitConfig::emission_floor`].
+    #[must_use]
+    pub fn with_emission_floor(mut self, v: f64) -> Self {
+        self.emission_floor = v;
+        self
+    }
+    /// Sets the three pseudocounts (emission, transition, start).
+    #[must_use]
+    pub fn with_pseudocounts(mut self, emission: f64, transition: f64, start: f64) -> Self {
+        self.emission_pseudocount = emission;
+        self.transition_pseudocount = transition;
+        self.start_pseudocount = start;
+        self
+    }
+    /// Sets [`FitConfig::learn`].
+    #[must_use]
+    pub fn with_learn(mut self, v: Learn) -> Self {
+        self.learn = v;
+        self
+    }
+    /// Sets [`FitConfig::parallelism`].
+    #[must_use]
+    pub fn with_parallelism(mut self, v: Par) -> Self {
+        self.parallelism = v;
+        self
+    }
+
+    fn validate(&self, n_features: usize) -> Result<(), HmmError> {
+        let bad = |option, reason: &str| Err(HmmError::InvalidOption { option, reason: reason.to_owned() });
+        if self.n_states == 0 {
+            return bad("n_states", "must be at least 1");
+        }
+        if !(self.tolerance.is_finite() && self.tolerance >= 0.0) {
+            return bad("tolerance", "must be a finite number >= 0");
+        }
+        if self.restarts == 0 {
+            return bad("restarts", "must be at least 1");
+        }
+        if !(0.0..0.5).contains(&self.emission_floor) {
+            return bad("emission_floor", "must be in [0, 0.5)");
+        }
+        for (name, v) in [
+            ("emission_pseudocount", self.emission_pseudocount),
+            ("transition_pseudocount", self.transition_pseudocount),
+            ("start_pseudocount", self.start_pseudocount),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(name, "must be a finite number >= 0");
+            }
+        }
+        if let Init::Model(m) = &self.init {
+            if m.n_states() != self.n_states {
+                return bad("init", &format!("model has {} states, n_states is {}", m.n_states(), self.n_states));
+            }
+            if m.n_features() != n_features {
+                return bad("init", &format!("model has {} features, the data {}", m.n_features(), n_features));
+            }
+            if self.restarts != 1 {
+                return bad("restarts", "must be 1 when starting from a given model");
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Why EM stopped.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+pub enum StopReason {
+    /// The relative change of the objective fell below the tolerance.
+    Converged {
+        /// The last relative change.
+        relative_change: f64,
+    },
+    /// `max_iterations` M-steps were done.
+    MaxIterations,
+}
+
+/// What [`fit`] returns.
+#[derive(Debug, Clone)]
+#[non_exhaustive]
+pub struct FitResult {
+    /// The fitted model (of the best restart).
+    pub model: BernoulliHmm,
+    /// `ln P(data | model)` of the fitted model.
+    pub log_likelihood: f64,
+    /// `trace[i]` is the objective of the parameters after `i` M-steps
+    /// (`trace[0]`: the initial model; the last entry: `model`). The objective
+    /// is the log-likelihood plus the log-prior of the pseudocounts (the
+    /// log-likelihood itself when all pseudocounts are 0). Never decreases
+    /// beyond rounding.
+    pub trace: Vec<f64>,
+    /// M-steps done in the best restart (`trace.len() - 1`).
+    pub iterations: usize,
+    /// Why the best restart stopped.
+    pub stop: StopReason,
+    /// States that received no posterior mass in the last E-step; their
+    /// parameters were left as they were.
+    pub empty_states: Vec<usize>,
+    /// Final objective of every restart, in order.
+    pub restart_objectives: Vec<f64>,
+    /// Sequences that the last E-step computed in exact log space because
+    /// scaled arithmetic could have lost precision on them.
+    pub log_space_sequences: usize,
+}
+
+/// Sufficient statistics of an E-step.
+#[derive(Debug, Clone)]
+pub(crate) struct Stats {
+    pub(crate) loglik: f64,
+    pub(crate) start: Vec<f64>,
+    pub(crate) trans: Mat<f64>,
+    pub(crate) occupancy: Vec<f64>,
+    pub(crate) emit: Mat<f64>,
+    pub(crate) log_space: usize,
+}
+
+impl Stats {
+    fn zeros(k: usize, f: usize) -> Self {
+        Self {
+            loglik: 0.0,
+            start: vec![0.0; k],
+            trans: Mat::zeros(k, k),
+            occupancy: vec![0.0; k],
+            emit: Mat::zeros(k, f),
+            log_space: 0,
+        }
+    }
+
+    fn add(&mut self, o: &Stats) {
+        self.loglik += o.loglik;
+        self.log_space += o.log_space;
+        for (a, b) in self.start.iter_mut().zip(&o.start) {
+            *a += b;
+        }
+        for (a, b) in self.occupancy.iter_mut().zip(&o.occupancy) {
+            *a += b;
+        }
+        self.trans += &o.trans;
+        self.emit += &o.emit;
+    }
+}
+
+/// The E-step over one batch of equal-length sequences.
+fn batch_stats(model: &BernoulliHmm, seqs: &[Sequence], idx: &[usize]) -> Result<Stats, HmmError> {
+    let (k, f) = (model.n_states(), model.n_features());
+    let mut st = Stats::zeros(k, f);
+    let mut members: Vec<usize> = idx.to_vec();
+    let mut slow: Vec<usize> = Vec::new();
+    while !members.is_empty() {
+        let refs: Vec<&Sequence> = members.iter().map(|&i| &seqs[i]).collect();
+        let em = engine::emissions(model, &refs);
+        let fw = engine::forward(model, &em);
+        let bw = if fw.bad.iter().any(|&b| b) { None } else { Some(engine::backward(model, &em, &fw)) };
+        let bad = bw.as_ref().map_or(&fw.bad, |b| &b.bad);
+        if bad.iter().any(|&b| b) {
+            let (keep, drop): (Vec<_>, Vec<_>) = members.iter().zip(bad).partition(|(_, b)| !**b);
+            slow.extend(drop.into_iter().map(|(&i, _)| i));
+            members = keep.into_iter().map(|(&i, _)| i).collect();
+            continue;
+        }
+        let bw = bw.expect("backward ran");
+        let (n, t_len) = (em.n, em.t_len);
+        let nk = n * k;
+        st.loglik += fw.loglik.iter().sum::<f64>();
+        st.trans += &bw.xi;
+        for t in 0..t_len {
+            let gt = &bw.gamma[t * nk..(t + 1) * nk];
+            for (j, col) in gt.chunks_exact(n).enumerate() {
+                let s: f64 = col.iter().sum();
+                st.occupancy[j] += s;
+                if t == 0 {
+                    st.start[j] += s;
+                }
+            }
+            let yt = &em.y[t * n * f..(t + 1) * n * f];
+            faer::linalg::matmul::matmul(
+                st.emit.as_mut(),
+                faer::Accum::Add,
+                faer::MatRef::from_column_major_slice(gt, n, k).transpose(),
+                faer::MatRef::from_column_major_slice(yt, n, f),
+                1.0,
+                Par::Seq,
+            );
+        }
+        break;
+    }
+    for &i in &slow {
+        let s = &seqs[i];
+        let (gamma, xi, ll) = reference::posterior(model, s);
+        if ll == f64::NEG_INFINITY {
+            return Err(HmmError::ImpossibleSequence { sequence: i });
+        }
+        st.log_space += 1;
+        st.loglik += ll;
+        st.trans += &xi;
+        for t in 0..s.len() {
+            for j in 0..k {
+                let g = gamma[(t, j)];
+                st.occupancy[j] += g;
+                if t == 0 {
+                    st.start[j] += g;
+                }
+                for (ff, &y) in s.frame(t).iter().enumerate() {
+                    if y == 1 {
+                        st.emit[(j, ff)] += g;
+                    }
+                }
+            }
+        }
+    }
+    Ok(st)
+}
+
+/// The E-step over all sequences, batch results summed in a fixed order.
+pub(crate) fn e_step(
+    model: &BernoulliHmm,
+    seqs: &[Sequence],
+    batches: &[Vec<usize>],
+    exec: &Executor,
+) -> Result<Stats, HmmError> {
+    let parts = exec.map(batches, |idx| batch_stats(model, seqs, idx));
+    let mut total = Stats::zeros(model.n_states(), model.n_features());
+    for p in parts {
+        total.add(&p?);
+    }
+    Ok(total)
+}
+
+/// Occupancy below this counts as "no posterior mass".
+const EMPTY: f64 = 1e-300;
+
+fn log_prior(model: &BernoulliHmm, cfg: &FitConfig) -> f64 {
+    let mut lp = 0.0;
+    let xlogy = |a: f64, p: f64| if a == 0.0 { 0.0 } else { a * p.ln() };
+    if cfg.start_pseudocount > 0.0 {
+        lp += model.start().iter().map(|&p| xlogy(cfg.start_pseudocount, p)).sum::<f64>();
+    }
+    let (k, f) = (model.n_states(), model.n_features());
+    if cfg.transition_pseudocount > 0.0 {
+        let a = model.transitions();
+        for i in 0..k {
+            for j in 0..k {
+                lp += xlogy(cfg.transition_pseudocount, a[(i, j)]);
+            }
+        }
+    }
+    if cfg.emission_pseudocount > 0.0 {
+        let e = model.emission();
+        for i in 0..k {
+            for j in 0..f {
+                lp += xlogy(cfg.emission_pseudocount, e[(i, j)]) + xlogy(cfg.emission_pseudocount, 1.0 - e[(i, j)]);
+            }
+        }
+    }
+    lp
+}
+
+fn m_step(model: &BernoulliHmm, st: &Stats, cfg: &FitConfig, n_seqs: usize) -> Result<BernoulliHmm, HmmError> {
+    let (k, f) = (model.n_states(), model.n_features());
+    let mut start = model.start().to_vec();
+    if cfg.learn.start {
+        let a = cfg.start_pseudocount;
+        let den = n_seqs as f64 + k as f64 * a;
+        start = st.start.iter().map(|&s| (s + a) / den).collect();
+    }
+    let mut trans = model.transitions().to_owned();
+    if cfg.learn.transitions {
+        let a = cfg.transition_pseudocount;
+        for i in 0..k {
+            let row: f64 = (0..k).map(|j| st.trans[(i, j)]).sum::<f64>() + k as f64 * a;
+            if row > EMPTY {
+                for j in 0..k {
+                    trans[(i, j)] = (st.trans[(i, j)] + a) / row;
+                }
+            }
+        }
+    }
+    let mut emission = model.emission().to_owned();
+    if cfg.learn.emission {
+        let (a, lo) = (cfg.emission_pseudocount, cfg.emission_floor);
+        for i in 0..k {
+            let den = st.occupancy[i] + 2.0 * a;
+            if den > EMPTY {
+                for j in 0..f {
+                    emission[(i, j)] = ((st.emit[(i, j)] + a) / den).clamp(lo, 1.0 - lo);
+                }
+            }
+        }
+    }
+    renormalise(&mut start);
+    for i in 0..k {
+        let s: f64 = (0..k).map(|j| trans[(i, j)]).sum();
+        for j in 0..k {
+            trans[(i, j)] /= s;
+        }
+    }
+    BernoulliHmm::new(start, trans, emission)
+}
+
+fn renormalise(v: &mut [f64]) {
+    let s: f64 = v.iter().sum();
+    v.iter_mut().for_each(|x| *x /= s);
+}
+
+/// A uniform draw in the open interval (0, 1) from 53 random bits, portable
+/// across platforms and versions of `rand`.
+pub(crate) fn unit_open<R: Rng + ?Sized>(rng: &mut R) -> f64 {
+    ((rng.next_u64() >> 11) as f64 + 0.5) * (1.0 / (1u64 << 53) as f64)
+}
+
+fn dirichlet_one<R: Rng + ?Sized>(rng: &mut R, k: usize) -> Vec<f64> {
+    let mut v: Vec<f64> = (0..k).map(|_| -unit_open(rng).ln()).collect();
+    renormalise(&mut v);
+    v
+}
+
+/// The random initial model of restart `restart` (see [`Init::Random`]).
+///
+/// # Errors
+/// [`HmmError::NoStates`] or [`HmmError::NoFeatures`] for zero sizes.
+pub fn random_model(
+    n_states: usize,
+    n_features: usize,
+    seed: u64,
+    restart: u64,
+    floor: f64,
+) -> Result<BernoulliHmm, HmmError> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(restart);
+    let k = n_states;
+    let start = dirichlet_one(&mut rng, k);
+    let mut trans = Mat::zeros(k, k);
+    for i in 0..k {
+        for (j, v) in dirichlet_one(&mut rng, k).into_iter().enumerate() {
+            trans[(i, j)] = v;
+        }
+    }
+    let mut emission = Mat::zeros(k, n_features);
+    for i in 0..k {
+        for j in 0..n_features {
+            emission[(i, j)] = unit_open(&mut rng).clamp(floor, 1.0 - floor);
+        }
+    }
+    BernoulliHmm::new(start, trans, emission)
+}
+
+struct Run {
+    model: BernoulliHmm,
+    stats: Stats,
+    trace: Vec<f64>,
+    stop: StopReason,
+}
+
+fn run_em(
+    init: BernoulliHmm,
+    seqs: &[Sequence],
+    batches: &[Vec<usize>],
+    exec: &Executor,
+    cfg: &FitConfig,
+) -> Result<Run, HmmError> {
+    let mut model = init;
+    let mut trace = Vec::new();
+    loop {
+        let stats = e_step(&model, seqs, batches, exec)?;
+        let objective = stats.loglik + log_prior(&model, cfg);
+        if let Some(&prev) = trace.last() {
+            let prev: f64 = prev;
+            let relative_change = (objective - prev) / prev.abs().max(f64::MIN_POSITIVE);
+            trace.push(objective);
+            if relative_change.abs() < cfg.tolerance {
+                return Ok(Run { model, stats, trace, stop: StopReason::Converged { relative_change } });
+            }
+        } else {
+            trace.push(objective);
+        }
+        if trace.len() > cfg.max_iterations {
+            return Ok(Run { model, stats, trace, stop: StopReason::MaxIterations });
+        }
+        model = m_step(&model, &stats, cfg, seqs.len())?;
+    }
+}
+
+/// Fits a Bernoulli HMM to `sequences` by Baum-Welch.
+///
+/// Sequences may have different lengths; equal-length sequences share one
+/// matrix product per step. The E-step runs on `config.parallelism`
+/// threads and gives bit-identical results for any thread count.
+///
+/// # Errors
+/// [`HmmError::NoSequences`], [`HmmError::FeatureMismatch`] (sequences must
+/// share the first one's feature count), [`HmmError::InvalidOption`], or
+/// [`HmmError::ImpossibleSequence`] when the initial model cannot produce a
+/// sequence (possible only with exact 0/1 parameters).
+pub fn fit(sequences: &[Sequence], config: &FitConfig) -> Result<FitResult, HmmError> {
+    let first = sequences.first().ok_or(HmmError::NoSequences)?;
+    let f = first.n_features();
+    for (i, s) in sequences.iter().enumerate() {
+        if s.n_features() != f {
+            return Err(HmmError::FeatureMismatch { sequence: i, expected: f, found: s.n_features() });
+        }
+    }
+    config.validate(f)?;
+    let batches = plan(sequences);
+    let exec = Executor::new(config.parallelism);
+    let mut best: Option<Run> = None;
+    let mut restart_objectives = Vec::with_capacity(config.restarts);
+    for r in 0..config.restarts {
+        let init = match &config.init {
+            Init::Random { seed } => random_model(config.n_states, f, *seed, r as u64, config.emission_floor)?,
+            Init::Model(m) => m.clone(),
+        };
+        let run = run_em(init, sequences, &batches, &exec, config)?;
+        let obj = *run.trace.last().expect("trace has the initial objective");
+        restart_objectives.push(obj);
+        if best.as_ref().is_none_or(|b| obj > *b.trace.last().expect("non-empty")) {
+            best = Some(run);
+        }
+    }
+    let run = best.expect("at least one restart");
+    let empty_states = (0..config.n_states).filter(|&k| run.stats.occupancy[k] <= EMPTY).collect();
+    Ok(FitResult {
+        log_likelihood: run.stats.loglik,
+        iterations: run.trace.len() - 1,
+        stop: run.stop,
+        empty_states,
+        restart_objectives,
+        log_space_sequences: run.stats.log_space,
+        trace: run.trace,
+        model: run.model,
+    })
+}

@@ -1,0 +1,117 @@
+//! The crate's error type.
+
+/// Everything that can go wrong in `hmm-core`.
+///
+/// Each variant names what was wrong and where, so a caller can report it
+/// without parsing the message.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum HmmError {
+    /// A model needs at least one hidden state.
+    #[error("a model needs at least one hidden state")]
+    NoStates,
+    /// A model or a sequence needs at least one feature.
+    #[error("a model needs at least one feature")]
+    NoFeatures,
+    /// A parameter array has the wrong shape.
+    #[error("{what} has shape {found_rows}x{found_cols}, expected {expected_rows}x{expected_cols}")]
+    Shape {
+        /// Which parameter (`start`, `transitions`, `emission`).
+        what: &'static str,
+        /// Expected number of rows.
+        expected_rows: usize,
+        /// Expected number of columns.
+        expected_cols: usize,
+        /// Rows found.
+        found_rows: usize,
+        /// Columns found.
+        found_cols: usize,
+    },
+    /// A parameter entry is not a probability.
+    #[error("{what}[{row}][{col}] = {value} is not a probability in [0, 1]")]
+    NotAProbability {
+        /// Which parameter.
+        what: &'static str,
+        /// Row of the entry (0 for the start vector).
+        row: usize,
+        /// Column of the entry.
+        col: usize,
+        /// The offending value.
+        value: f64,
+    },
+    /// A distribution does not sum to one.
+    #[error("{what} row {row} sums to {sum}, not 1 (tolerance 1e-6)")]
+    NotStochastic {
+        /// Which parameter (`start` or `transitions`).
+        what: &'static str,
+        /// Which row (0 for the start vector).
+        row: usize,
+        /// Its sum.
+        sum: f64,
+    },
+    /// An observation is not 0 or 1.
+    #[error("frame {frame}, feature {feature} has value {value}; observations must be 0 or 1")]
+    NotBinary {
+        /// Frame (time step) index.
+        frame: usize,
+        /// Feature index.
+        feature: usize,
+        /// The value found.
+        value: u8,
+    },
+    /// The flat frame buffer does not split into whole frames.
+    #[error("{len} values do not split into frames of {n_features} features")]
+    RaggedFrames {
+        /// Length of the buffer.
+        len: usize,
+        /// Features per frame.
+        n_features: usize,
+    },
+    /// A sequence has no frames.
+    #[error("sequence {sequence} has no frames")]
+    EmptySequence {
+        /// Index of the sequence in the input slice (0 for a single sequence).
+        sequence: usize,
+    },
+    /// No sequences were given where some are needed.
+    #[error("no sequences were given")]
+    NoSequences,
+    /// A sequence has a different number of features than the model.
+    #[error("sequence {sequence} has {found} features per frame, the model has {expected}")]
+    FeatureMismatch {
+        /// Index of the sequence in the input slice.
+        sequence: usize,
+        /// Features of the model.
+        expected: usize,
+        /// Features of the sequence.
+        found: usize,
+    },
+    /// A frame has a different number of features than expected.
+    #[error("frame has {found} features, the model has {expected}")]
+    FrameLength {
+        /// Features of the model.
+        expected: usize,
+        /// Features of the frame.
+        found: usize,
+    },
+    /// The model gives the sequence probability zero, so its posterior is undefined.
+    #[error("sequence {sequence} has probability zero under the model")]
+    ImpossibleSequence {
+        /// Index of the sequence in the input slice.
+        sequence: usize,
+    },
+    /// A fitting option is out of range.
+    #[error("fit option `{option}` {reason}")]
+    InvalidOption {
+        /// Name of the option.
+        option: &'static str,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// A saved model could not be read.
+    #[error("model file: {message}")]
+    Format {
+        /// What is wrong, with line and column where the parser knows them.
+        message: String,
+    },
+}

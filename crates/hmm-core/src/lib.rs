@@ -1,0 +1,87 @@
+//! Hidden Markov models with multivariate Bernoulli emissions: exact,
+//! batched, parallel inference and Baum-Welch learning on [`faer`].
+//!
+//! A model has `K` hidden states and `F` binary features per frame; given
+//! the state, features are independent Bernoulli variables. The crate offers
+//!
+//! * [`BernoulliHmm`], built by a validating constructor;
+//! * inference on one or many sequences: [`BernoulliHmm::log_likelihood`],
+//!   [`BernoulliHmm::filter`], [`BernoulliHmm::posterior`] (smoothed
+//!   marginals and expected transitions), [`BernoulliHmm::viterbi`],
+//!   [`BernoulliHmm::posterior_decode`], [`BernoulliHmm::sample`];
+//! * [`OnlineFilter`], fed one frame at a time, with `d`-step-ahead prediction;
+//! * [`fit`], Baum-Welch over many sequences of any lengths, with restarts,
+//!   an emission floor, pseudocounts, a trace and a stop reason;
+//! * with the `serde` feature, a versioned JSON model file (module `io`).
+//!
+//! # Numerics
+//! Results equal the log-space recursions (module [`reference`]) up to
+//! rounding. The fast engine scales each step (per-frame max shift of the
+//! log-emissions, then normalisation) and detects every case where that
+//! could lose precision; such a sequence is recomputed in log space. Nothing
+//! underflows, whatever the sequence length or the number of features.
+//!
+//! # Parallelism and determinism
+//! Sequences of equal length are processed in batches of 64 with one matrix
+//! product per step. Batches run in parallel (parameter [`Par`]); batches are
+//! formed and summed in a fixed order, so results are bit-identical for any
+//! number of threads.
+//!
+//! # Example
+//! ```
+//! use hmm_core::{fit, BernoulliHmm, FitConfig, Par};
+//! use rand::SeedableRng;
+//!
+//! // A two-state model: state 0 mostly emits [1, 0], state 1 mostly [0, 1].
+//! let truth = BernoulliHmm::from_rows(
+//!     &[0.5, 0.5],
+//!     &[vec![0.9, 0.1], vec![0.2, 0.8]],
+//!     &[vec![0.9, 0.1], vec![0.1, 0.9]],
+//! )?;
+//! let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+//! let data: Vec<_> = (0..200).map(|_| truth.sample(20, &mut rng).observations).collect();
+//!
+//! // Fit many sequences.
+//! let result = fit(&data, &FitConfig::new(2).with_seed(1).with_restarts(3))?;
+//! assert!(result.trace.windows(2).all(|w| w[1] >= w[0] - 1e-9 * w[0].abs()));
+//! let model = result.model;
+//!
+//! // Score and decode.
+//! let ll = model.log_likelihoods(&data, Par::Seq)?;
+//! assert!(ll.iter().all(|l| l.is_finite()));
+//! let path = model.viterbi(&data[0])?;
+//! assert_eq!(path.states.len(), 20);
+//!
+//! // Filter online, frame by frame, and look one step ahead.
+//! let mut online = model.online();
+//! for frame in data[0].frames() {
+//!     online.update(frame)?;
+//! }
+//! let offline = model.filter(&data[0])?;
+//! assert_eq!(online.belief()[0], offline.filtered[(19, 0)]);
+//! let next = online.predict(1);
+//! assert!((next.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+//! # Ok::<(), hmm_core::HmmError>(())
+//! ```
+
+mod em;
+mod engine;
+mod error;
+mod exec;
+mod inference;
+#[cfg(feature = "serde")]
+pub mod io;
+mod model;
+mod online;
+pub mod reference;
+mod sample;
+mod sequence;
+
+pub use em::{FitConfig, FitResult, Init, Learn, StopReason, fit, random_model};
+pub use error::HmmError;
+pub use faer::{Mat, MatRef, Par};
+pub use inference::{Filtered, Posterior, ViterbiPath};
+pub use model::BernoulliHmm;
+pub use online::OnlineFilter;
+pub use sample::Sample;
+pub use sequence::Sequence;

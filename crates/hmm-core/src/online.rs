@@ -1,0 +1,150 @@
+//! Online filtering: one frame at a time.
+
+use crate::engine::{emission_block, forward_block};
+use crate::reference::log_sum_exp;
+use crate::sequence::check_frame;
+use crate::{BernoulliHmm, HmmError};
+
+/// A forward filter fed one frame at a time.
+///
+/// After `t + 1` calls to [`OnlineFilter::update`], [`OnlineFilter::belief`]
+/// is `P(H_t | y_0..t)`, computed by the same arithmetic as
+/// [`BernoulliHmm::filter`], so the two agree to the last bit on sequences
+/// that need no log-space fallback.
+#[derive(Debug, Clone)]
+pub struct OnlineFilter<'m> {
+    model: &'m BernoulliHmm,
+    belief: Vec<f64>,
+    frame: Vec<f64>,
+    b: Vec<f64>,
+    log_likelihood: f64,
+    steps: usize,
+}
+
+impl<'m> OnlineFilter<'m> {
+    /// A filter that has seen nothing yet.
+    #[must_use]
+    pub fn new(model: &'m BernoulliHmm) -> Self {
+        let k = model.n_states();
+        Self {
+            model,
+            belief: vec![0.0; k],
+            frame: vec![0.0; model.n_features()],
+            b: vec![0.0; k],
+            log_likelihood: 0.0,
+            steps: 0,
+        }
+    }
+
+    /// Forgets everything: the next frame is frame 0 of a new sequence.
+    pub fn reset(&mut self) {
+        self.steps = 0;
+        self.log_likelihood = 0.0;
+        self.belief.fill(0.0);
+    }
+
+    /// Frames seen since the last reset.
+    #[must_use]
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+
+    /// `ln P(y_0..t)` of the frames seen so far.
+    #[must_use]
+    pub fn log_likelihood(&self) -> f64 {
+        self.log_likelihood
+    }
+
+    /// `P(H_t | y_0..t)`; before any frame, the start distribution.
+    #[must_use]
+    pub fn belief(&self) -> &[f64] {
+        if self.steps == 0 { self.model.start() } else { &self.belief }
+    }
+
+    /// Consumes one frame and returns the new belief.
+    ///
+    /// # Errors
+    /// [`HmmError::FrameLength`] or [`HmmError::NotBinary`] for a bad frame;
+    /// [`HmmError::ImpossibleSequence`] when the model gives the frames seen
+    /// so far probability zero (the filter is then left as it was).
+    pub fn update(&mut self, frame: &[u8]) -> Result<&[f64], HmmError> {
+        let model = self.model;
+        check_frame(frame, model.n_features())?;
+        for (d, &v) in self.frame.iter_mut().zip(frame) {
+            *d = f64::from(v);
+        }
+        let (mut shift, mut c, mut bad) = ([0.0], [0.0], [false]);
+        emission_block(model, &self.frame, 1, &mut self.b, &mut shift, &mut bad);
+        let prev = self.belief.clone();
+        let prev_ref = (self.steps > 0).then_some(prev.as_slice());
+        forward_block(model, prev_ref, &self.b, &mut self.belief, 1, &mut c, &mut bad);
+        if bad[0] {
+            // Exact log-space step from the previous belief.
+            let k = model.n_states();
+            let mut lb = vec![0.0; k];
+            model.log_emission_frame(frame, &mut lb);
+            let la: Vec<f64> = (0..k)
+                .map(|j| {
+                    let pred = match prev_ref {
+                        None => model.cache.log_start[j],
+                        Some(p) => {
+                            let terms: Vec<f64> =
+                                (0..k).map(|i| p[i].ln() + model.cache.log_transitions[(i, j)]).collect();
+                            log_sum_exp(&terms)
+                        }
+                    };
+                    pred + lb[j]
+                })
+                .collect();
+            let z = log_sum_exp(&la);
+            if z == f64::NEG_INFINITY {
+                self.belief = prev;
+                return Err(HmmError::ImpossibleSequence { sequence: 0 });
+            }
+            for (bj, lj) in self.belief.iter_mut().zip(&la) {
+                *bj = (lj - z).exp();
+            }
+            self.log_likelihood += z;
+        } else {
+            self.log_likelihood += c[0].ln() + shift[0];
+        }
+        self.steps += 1;
+        Ok(&self.belief)
+    }
+
+    /// The state distribution `d` steps ahead, `P(H_t+d | y_0..t)`
+    /// (`d = 0` is the current belief).
+    #[must_use]
+    pub fn predict(&self, d: usize) -> Vec<f64> {
+        self.model.propagate(self.belief(), d)
+    }
+}
+
+impl BernoulliHmm {
+    /// An [`OnlineFilter`] for this model.
+    #[must_use]
+    pub fn online(&self) -> OnlineFilter<'_> {
+        OnlineFilter::new(self)
+    }
+
+    /// Pushes a state distribution `d` steps through the transitions: `p A^d`.
+    #[must_use]
+    pub fn propagate(&self, p: &[f64], d: usize) -> Vec<f64> {
+        let k = self.n_states();
+        let a = self.transitions();
+        let mut cur = p.to_vec();
+        let mut next = vec![0.0; k];
+        for _ in 0..d {
+            next.fill(0.0);
+            for (i, &pi) in cur.iter().enumerate() {
+                if pi != 0.0 {
+                    for (j, nj) in next.iter_mut().enumerate() {
+                        *nj += pi * a[(i, j)];
+                    }
+                }
+            }
+            std::mem::swap(&mut cur, &mut next);
+        }
+        cur
+    }
+}
