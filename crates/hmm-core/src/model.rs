@@ -15,7 +15,8 @@ pub(crate) const STOCHASTIC_TOL: f64 = 1e-6;
 /// * `emission[(k, f)]` = P(y_t,f = 1 | H_t = k)
 ///
 /// The constructor checks every invariant once (shapes, probabilities in
-/// [0, 1], rows summing to 1 within 1e-6, then renormalised exactly) and
+/// [0, 1], rows summing to 1 within 1e-6; rows off by more than 1e-12 are
+/// rescaled, the others kept bit for bit) and
 /// precomputes the logarithms that inference needs, so no inference routine
 /// re-validates.
 #[derive(Debug, Clone)]
@@ -211,7 +212,11 @@ pub(crate) fn normalise_row(what: &'static str, row: usize, v: &mut [f64]) -> Re
     if (sum - 1.0).abs() > STOCHASTIC_TOL {
         return Err(HmmError::NotStochastic { what, row, sum });
     }
-    v.iter_mut().for_each(|x| *x /= sum);
+    // Rows that already sum to 1 up to rounding are kept bit for bit, so a
+    // saved model loads back identical; others are rescaled.
+    if (sum - 1.0).abs() > 1e-12 {
+        v.iter_mut().for_each(|x| *x /= sum);
+    }
     Ok(())
 }
 
@@ -244,5 +249,6 @@ mod tests {
         let m = BernoulliHmm::from_rows(&[0.5, 0.5000001], &[vec![1.0, 0.0], vec![0.0, 1.0]], &[vec![0.1], vec![0.2]])
             .unwrap();
         assert!((m.start().iter().sum::<f64>() - 1.0).abs() < 1e-15);
+        assert_ne!(m.start()[1], 0.5000001);
     }
 }

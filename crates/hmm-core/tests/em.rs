@@ -1,0 +1,173 @@
+//! Baum-Welch properties.
+
+mod common;
+
+use common::*;
+use hmm_core::{BernoulliHmm, FitConfig, HmmError, Learn, Par, Sequence, StopReason, fit};
+use proptest::prelude::*;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+fn data(m: &BernoulliHmm, n: usize, len: usize, seed: u64) -> Vec<Sequence> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..n).map(|i| m.sample(1 + (len + i) % (len + 1), &mut rng).observations).collect()
+}
+
+fn non_decreasing(trace: &[f64]) -> bool {
+    trace.windows(2).all(|w| w[1] >= w[0] - 1e-10 * w[0].abs().max(1.0))
+}
+
+proptest! {
+    #![proptest_config(config(40))]
+
+    #[test]
+    fn trace_never_decreases(truth in (1usize..=3, 1usize..=4).prop_flat_map(|(k, f)| model(k, f)),
+                             k in 1usize..=6, seed in 0u64..1000, floor in prop::sample::select(vec![0.0, 1e-6, 0.05])) {
+        let seqs = data(&truth, 40, 8, seed);
+        let cfg = FitConfig::new(k).with_seed(seed).with_max_iterations(30).with_tolerance(0.0)
+            .with_emission_floor(floor).with_parallelism(Par::Seq);
+        let r = fit(&seqs, &cfg).unwrap();
+        prop_assert!(non_decreasing(&r.trace), "{:?}", r.trace);
+        prop_assert!(r.trace.iter().all(|v| v.is_finite()));
+        prop_assert_eq!(r.trace.len(), r.iterations + 1);
+        let ll: f64 = r.model.log_likelihoods(&seqs, Par::Seq).unwrap().iter().sum();
+        prop_assert!((ll - r.log_likelihood).abs() < 1e-9 * ll.abs());
+        prop_assert!((ll - r.trace[r.iterations]).abs() < 1e-9 * ll.abs());
+        let e = r.model.emission();
+        for i in 0..k { for j in 0..truth.n_features() {
+            prop_assert!(e[(i, j)].is_finite() && e[(i, j)] >= floor && e[(i, j)] <= 1.0 - floor);
+        }}
+    }
+
+    #[test]
+    fn map_objective_never_decreases(seed in 0u64..1000) {
+        let truth = hmm_core::random_model(3, 4, seed, 0, 0.0).unwrap();
+        let seqs = data(&truth, 30, 6, seed);
+        let cfg = FitConfig::new(4).with_seed(seed).with_max_iterations(25).with_tolerance(0.0)
+            .with_pseudocounts(0.5, 0.3, 0.2).with_parallelism(Par::Seq);
+        let r = fit(&seqs, &cfg).unwrap();
+        prop_assert!(non_decreasing(&r.trace), "{:?}", r.trace);
+    }
+
+    #[test]
+    fn thread_count_does_not_change_results(seed in 0u64..1000) {
+        let truth = hmm_core::random_model(3, 5, seed, 1, 0.0).unwrap();
+        let seqs = data(&truth, 300, 12, seed);
+        let base = FitConfig::new(5).with_seed(seed).with_max_iterations(8).with_restarts(2);
+        let a = fit(&seqs, &base.clone().with_parallelism(Par::Seq)).unwrap();
+        let b = fit(&seqs, &base.clone().with_parallelism(Par::rayon(2))).unwrap();
+        let c = fit(&seqs, &base.with_parallelism(Par::rayon(3))).unwrap();
+        prop_assert_eq!(&a.trace, &b.trace);
+        prop_assert_eq!(&a.trace, &c.trace);
+        prop_assert!(a.model == b.model && a.model == c.model);
+    }
+}
+
+#[test]
+fn recovers_a_well_separated_model() {
+    let truth = BernoulliHmm::from_rows(
+        &[0.7, 0.3],
+        &[vec![0.9, 0.1], vec![0.2, 0.8]],
+        &[vec![0.95, 0.05, 0.9], vec![0.05, 0.9, 0.1]],
+    )
+    .unwrap();
+    let seqs = data(&truth, 400, 30, 1);
+    let r = fit(&seqs, &FitConfig::new(2).with_seed(3).with_restarts(3)).unwrap();
+    assert!(matches!(r.stop, StopReason::Converged { .. }), "{:?}", r.stop);
+    // Match states by their first emission.
+    let e = r.model.emission();
+    let (s0, s1) = if e[(0, 0)] > e[(1, 0)] { (0, 1) } else { (1, 0) };
+    assert!((e[(s0, 0)] - 0.95).abs() < 0.03 && (e[(s1, 1)] - 0.9).abs() < 0.03);
+    assert!((r.model.transitions()[(s0, s0)] - 0.9).abs() < 0.03);
+    assert!((r.model.transitions()[(s1, s1)] - 0.8).abs() < 0.03);
+    let truth_ll: f64 = truth.log_likelihoods(&seqs, Par::Seq).unwrap().iter().sum();
+    assert!(r.log_likelihood >= truth_ll - 1.0);
+}
+
+#[test]
+fn more_states_than_frames_and_empty_states_stay_finite() {
+    let truth = BernoulliHmm::from_rows(&[1.0], &[vec![1.0]], &[vec![0.5, 0.5]]).unwrap();
+    let seqs = data(&truth, 3, 1, 0);
+    let r = fit(&seqs, &FitConfig::new(64).with_seed(0).with_max_iterations(50)).unwrap();
+    assert!(r.trace.iter().all(|v| v.is_finite()));
+    assert!(non_decreasing(&r.trace));
+    let e = r.model.emission();
+    assert!((0..64).all(|i| (0..2).all(|j| e[(i, j)].is_finite())));
+    // Sequences of length 1: nothing constrains the transitions, every row stays stochastic.
+    for i in 0..64 {
+        let s: f64 = (0..64).map(|j| r.model.transitions()[(i, j)]).sum();
+        assert!((s - 1.0).abs() < 1e-12);
+    }
+    // A model that puts no start mass on some states leaves them empty, and says so.
+    let mut start = vec![0.0; 4];
+    start[0] = 1.0;
+    let init = BernoulliHmm::from_rows(
+        &start,
+        &[vec![1.0, 0.0, 0.0, 0.0], vec![0.25; 4], vec![0.25; 4], vec![0.25; 4]],
+        &vec![vec![0.5, 0.5]; 4],
+    )
+    .unwrap();
+    let r = fit(&seqs, &FitConfig::new(4).with_initial_model(init.clone()).with_max_iterations(5)).unwrap();
+    assert_eq!(r.empty_states, vec![1, 2, 3]);
+    for i in 1..4 {
+        for j in 0..2 {
+            assert_eq!(r.model.emission()[(i, j)], init.emission()[(i, j)]);
+        }
+    }
+}
+
+#[test]
+fn learn_flags_freeze_parameters() {
+    let truth = hmm_core::random_model(3, 4, 1, 0, 0.0).unwrap();
+    let seqs = data(&truth, 50, 10, 2);
+    let init = hmm_core::random_model(3, 4, 7, 0, 1e-6).unwrap();
+    let cfg = FitConfig::new(3)
+        .with_initial_model(init.clone())
+        .with_learn(Learn { start: false, transitions: true, emission: false })
+        .with_max_iterations(10);
+    let r = fit(&seqs, &cfg).unwrap();
+    assert_eq!(r.model.start(), init.start());
+    assert_eq!(r.model.emission(), init.emission());
+    assert_ne!(r.model.transitions(), init.transitions());
+}
+
+#[test]
+fn restarts_keep_the_best() {
+    let truth = hmm_core::random_model(4, 5, 3, 0, 0.0).unwrap();
+    let seqs = data(&truth, 100, 10, 4);
+    let r = fit(&seqs, &FitConfig::new(4).with_seed(1).with_restarts(4).with_max_iterations(20)).unwrap();
+    assert_eq!(r.restart_objectives.len(), 4);
+    let best = r.restart_objectives.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    assert_eq!(*r.trace.last().unwrap(), best);
+    // Each restart can be recomputed alone: restart r of seed s is random_model(.., s, r, ..).
+    let alone = fit(
+        &seqs,
+        &FitConfig::new(4)
+            .with_initial_model(hmm_core::random_model(4, 5, 1, 2, 1e-6).unwrap())
+            .with_max_iterations(20),
+    )
+    .unwrap();
+    assert_eq!(*alone.trace.last().unwrap(), r.restart_objectives[2]);
+}
+
+#[test]
+fn bad_options_are_errors() {
+    let truth = hmm_core::random_model(2, 2, 1, 0, 0.0).unwrap();
+    let seqs = data(&truth, 5, 4, 0);
+    let e = |c: FitConfig| match fit(&seqs, &c) {
+        Err(HmmError::InvalidOption { option, .. }) => option,
+        other => panic!("{other:?}"),
+    };
+    assert_eq!(e(FitConfig::new(0)), "n_states");
+    assert_eq!(e(FitConfig::new(2).with_tolerance(f64::NAN)), "tolerance");
+    assert_eq!(e(FitConfig::new(2).with_restarts(0)), "restarts");
+    assert_eq!(e(FitConfig::new(2).with_emission_floor(0.5)), "emission_floor");
+    assert_eq!(e(FitConfig::new(2).with_pseudocounts(-1.0, 0.0, 0.0)), "emission_pseudocount");
+    assert_eq!(e(FitConfig::new(3).with_initial_model(truth.clone())), "init");
+    assert_eq!(fit(&[], &FitConfig::new(2)).unwrap_err(), HmmError::NoSequences);
+    let mixed = vec![seqs[0].clone(), Sequence::from_rows(&[[0u8, 1, 1]]).unwrap()];
+    assert_eq!(
+        fit(&mixed, &FitConfig::new(2)).unwrap_err(),
+        HmmError::FeatureMismatch { sequence: 1, expected: 2, found: 3 }
+    );
+}

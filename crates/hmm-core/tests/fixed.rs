@@ -1,0 +1,162 @@
+//! Fixed-value tests and numerical edge cases.
+
+mod common;
+
+use hmm_core::{BernoulliHmm, HmmError, Mat, Par, Sequence, reference};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+fn umbrella() -> BernoulliHmm {
+    // Wikipedia, "Forward-backward algorithm": rain / no rain, umbrella seen.
+    BernoulliHmm::from_rows(&[0.5, 0.5], &[vec![0.7, 0.3], vec![0.3, 0.7]], &[vec![0.9], vec![0.2]]).unwrap()
+}
+
+#[test]
+fn umbrella_world_matches_wikipedia() {
+    let m = umbrella();
+    let s = Sequence::from_rows(&[[1u8], [1], [0], [1], [1]]).unwrap();
+    let f = m.filter(&s).unwrap();
+    let forward = [0.8182, 0.8834, 0.1907, 0.7308, 0.8673];
+    for (t, &want) in forward.iter().enumerate() {
+        assert!((f.filtered[(t, 0)] - want).abs() < 1e-4, "forward day {}: {}", t + 1, f.filtered[(t, 0)]);
+    }
+    let p = m.posterior(&s).unwrap();
+    let smoothed = [0.8673, 0.8204, 0.3075, 0.8204, 0.8673];
+    for (t, &want) in smoothed.iter().enumerate() {
+        assert!((p.smoothed[(t, 0)] - want).abs() < 1e-4, "smoothed day {}: {}", t + 1, p.smoothed[(t, 0)]);
+    }
+    // Viterbi: rain, rain, no rain, rain, rain.
+    assert_eq!(m.viterbi(&s).unwrap().states, vec![0, 0, 1, 0, 0]);
+}
+
+#[test]
+fn one_state_and_one_frame() {
+    let m = BernoulliHmm::from_rows(&[1.0], &[vec![1.0]], &[vec![0.25, 0.5]]).unwrap();
+    let s = Sequence::from_rows(&[[1u8, 0]]).unwrap();
+    let want = (0.25f64 * 0.5).ln();
+    assert!((m.log_likelihood(&s).unwrap() - want).abs() < 1e-14);
+    let p = m.posterior(&s).unwrap();
+    assert_eq!(p.smoothed[(0, 0)], 1.0);
+    assert_eq!(p.expected_transitions[(0, 0)], 0.0);
+    assert_eq!(m.viterbi(&s).unwrap().states, vec![0]);
+}
+
+#[test]
+fn feature_mismatch_is_an_error() {
+    let m = umbrella();
+    let s = Sequence::from_rows(&[[1u8, 0]]).unwrap();
+    assert_eq!(m.log_likelihood(&s), Err(HmmError::FeatureMismatch { sequence: 0, expected: 1, found: 2 }));
+    let ok = Sequence::from_rows(&[[1u8]]).unwrap();
+    assert_eq!(
+        m.log_likelihoods(&[ok, s], Par::Seq),
+        Err(HmmError::FeatureMismatch { sequence: 1, expected: 1, found: 2 })
+    );
+    let mut on = m.online();
+    assert_eq!(on.update(&[1, 1]).unwrap_err(), HmmError::FrameLength { expected: 1, found: 2 });
+    assert_eq!(on.update(&[3]).unwrap_err(), HmmError::NotBinary { frame: 0, feature: 0, value: 3 });
+}
+
+#[test]
+fn impossible_sequences_are_reported() {
+    // State 0 always emits 1; start is certain in state 0; no way out.
+    let m = BernoulliHmm::from_rows(&[1.0, 0.0], &[vec![1.0, 0.0], vec![0.0, 1.0]], &[vec![1.0], vec![0.0]]).unwrap();
+    let s = Sequence::from_rows(&[[1u8], [0]]).unwrap();
+    assert_eq!(m.log_likelihood(&s).unwrap(), f64::NEG_INFINITY);
+    assert_eq!(m.posterior(&s), Err(HmmError::ImpossibleSequence { sequence: 0 }));
+    assert_eq!(m.viterbi(&s), Err(HmmError::ImpossibleSequence { sequence: 0 }));
+    let mut on = m.online();
+    on.update(&[1]).unwrap();
+    assert_eq!(on.update(&[0]).unwrap_err(), HmmError::ImpossibleSequence { sequence: 0 });
+    assert_eq!(on.belief(), &[1.0, 0.0]);
+    // Exact zeros that leave the sequence possible are fine.
+    let ok = Sequence::from_rows(&[[1u8], [1]]).unwrap();
+    assert_eq!(m.log_likelihood(&ok).unwrap(), 0.0);
+}
+
+#[test]
+fn million_frames_do_not_underflow() {
+    let m = BernoulliHmm::from_rows(
+        &[0.6, 0.3, 0.1],
+        &[vec![0.8, 0.1, 0.1], vec![0.2, 0.7, 0.1], vec![0.3, 0.3, 0.4]],
+        &[vec![0.9, 0.1, 0.5, 0.2, 0.7], vec![0.2, 0.8, 0.4, 0.6, 0.1], vec![0.5, 0.5, 0.9, 0.1, 0.3]],
+    )
+    .unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let s = m.sample(1_000_000, &mut rng).observations;
+    let ll = m.log_likelihood(&s).unwrap();
+    let (_, exact) = reference::log_forward(&m, &s);
+    assert!(ll.is_finite() && ll < -1e6, "{ll}");
+    assert!((ll - exact).abs() < 1e-9 * exact.abs(), "{ll} vs {exact}");
+    let p = m.posterior(&s).unwrap();
+    assert!((p.log_likelihood - exact).abs() < 1e-9 * exact.abs());
+    for t in [0, 1, 500_000, 999_999] {
+        let sum: f64 = (0..3).map(|j| p.smoothed[(t, j)]).sum();
+        assert!((sum - 1.0).abs() < 1e-9);
+    }
+    let v = m.viterbi(&s).unwrap();
+    assert!(v.log_probability.is_finite() && v.log_probability <= ll);
+}
+
+#[test]
+fn two_thousand_features_match_log_space() {
+    let (k, f) = (4, 2000);
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let mut u = || ((rand::Rng::next_u64(&mut rng) >> 11) as f64 + 0.5) / (1u64 << 53) as f64;
+    let emission = Mat::from_fn(k, f, |_, _| 0.01 + 0.98 * u());
+    let trans = Mat::from_fn(k, k, |i, j| if i == j { 0.85 } else { 0.05 });
+    let m = BernoulliHmm::new(vec![0.25; 4], trans, emission).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(12);
+    let s = m.sample(50, &mut rng).observations;
+    let ll = m.log_likelihood(&s).unwrap();
+    let (_, exact) = reference::log_forward(&m, &s);
+    assert!(ll.is_finite() && ll < -1e4);
+    assert!((ll - exact).abs() < 1e-9 * exact.abs());
+    let p = m.posterior(&s).unwrap();
+    let (g, _, _) = reference::posterior(&m, &s);
+    for t in 0..s.len() {
+        for j in 0..k {
+            assert!((p.smoothed[(t, j)] - g[(t, j)]).abs() < 1e-9);
+        }
+    }
+}
+
+#[test]
+fn scaled_engine_falls_back_where_it_would_lose_mass() {
+    // State 1 is unreachable except from itself; a long run of frames that
+    // state 0 explains slightly better makes its mass decay below 1e-308,
+    // then frames that only state 1 explains revive it. Log space keeps it.
+    let m = BernoulliHmm::from_rows(&[0.5, 0.5], &[vec![1.0, 0.0], vec![0.0, 1.0]], &[vec![0.6, 0.5], vec![0.4, 0.5]])
+        .unwrap();
+    let mut rows = vec![[1u8, 0]; 2000];
+    rows.extend(std::iter::repeat_n([0u8, 0], 4000));
+    let s = Sequence::from_rows(&rows).unwrap();
+    let ll = m.log_likelihood(&s).unwrap();
+    let (_, exact) = reference::log_forward(&m, &s);
+    assert!((ll - exact).abs() < 1e-9 * exact.abs(), "{ll} vs {exact}");
+    let f = m.filter(&s).unwrap();
+    assert!(f.filtered[(5999, 1)] > 0.99, "{}", f.filtered[(5999, 1)]);
+}
+
+#[cfg(feature = "serde")]
+#[test]
+fn json_round_trip_and_errors() {
+    let m = hmm_core::random_model(5, 3, 9, 0, 1e-6).unwrap();
+    let text = m.to_json();
+    let back = BernoulliHmm::from_json(&text).unwrap();
+    assert_eq!(back, m);
+    assert!(text.contains("\"format\": \"hmm-core/bernoulli-hmm\""));
+    let err = |t: &str| match BernoulliHmm::from_json(t) {
+        Err(HmmError::Format { message }) => message,
+        other => panic!("expected a format error, got {other:?}"),
+    };
+    assert!(err("{").contains("line 1"));
+    assert!(err(&text.replace("\"version\": 1", "\"version\": 9")).contains("version"));
+    assert!(err(&text.replace("\"n_states\": 5", "\"n_states\": 4")).contains("`start` has 5 entries"));
+    assert!(err(&text.replace("\"format\": \"hmm-core/bernoulli-hmm\"", "\"format\": \"x\"")).contains("format"));
+    assert!(err(&text.replacen("\"start\"", "\"extra\": 1, \"start\"", 1)).contains("unknown field"));
+    let bad = BernoulliHmm::from_json(
+        r#"{"format":"hmm-core/bernoulli-hmm","version":1,"n_states":1,"n_features":1,
+            "start":[1.0],"transitions":[[1.0]],"emission":[[1.5]]}"#,
+    );
+    assert!(matches!(bad, Err(HmmError::NotAProbability { what: "emission", .. })));
+}
