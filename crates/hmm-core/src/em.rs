@@ -280,29 +280,21 @@ fn batch_stats(model: &BernoulliHmm, seqs: &[Sequence], idx: &[usize]) -> Result
             continue;
         }
         let bw = bw.expect("backward ran");
-        let (n, t_len) = (em.n, em.t_len);
-        let nk = n * k;
+        let (n, rows) = (em.n, em.n * em.t_len);
         st.loglik += fw.loglik.iter().sum::<f64>();
         st.trans += &bw.xi;
-        for t in 0..t_len {
-            let gt = &bw.gamma[t * nk..(t + 1) * nk];
-            for (j, col) in gt.chunks_exact(n).enumerate() {
-                let s: f64 = col.iter().sum();
-                st.occupancy[j] += s;
-                if t == 0 {
-                    st.start[j] += s;
-                }
-            }
-            let yt = &em.y[t * n * f..(t + 1) * n * f];
-            faer::linalg::matmul::matmul(
-                st.emit.as_mut(),
-                faer::Accum::Add,
-                faer::MatRef::from_column_major_slice(gt, n, k).transpose(),
-                faer::MatRef::from_column_major_slice(yt, n, f),
-                1.0,
-                Par::Seq,
-            );
+        for (j, col) in bw.gamma.chunks_exact(rows).enumerate() {
+            st.occupancy[j] += col.iter().sum::<f64>();
+            st.start[j] += col[..n].iter().sum::<f64>();
         }
+        faer::linalg::matmul::matmul(
+            st.emit.as_mut(),
+            faer::Accum::Add,
+            faer::MatRef::from_column_major_slice(&bw.gamma, rows, k).transpose(),
+            faer::MatRef::from_column_major_slice(&em.y, rows, f),
+            1.0,
+            Par::Seq,
+        );
         break;
     }
     for &i in &slow {
@@ -499,6 +491,39 @@ fn run_em(
         }
         model = m_step(&model, &stats, cfg, seqs.len())?;
     }
+}
+
+/// One EM iteration from `model`: what the E-step measured, and the model
+/// after the M-step.
+#[derive(Debug, Clone)]
+#[non_exhaustive]
+pub struct EmStep {
+    /// `ln P(data | model)` of the model given to [`em_step`].
+    pub log_likelihood: f64,
+    /// The same plus the log-prior of the pseudocounts.
+    pub objective: f64,
+    /// The model after the M-step.
+    pub model: BernoulliHmm,
+}
+
+/// One E-step and one M-step, with the settings of `config` (its `init`,
+/// `restarts`, `max_iterations` and `tolerance` are not used). For callers
+/// who drive EM themselves.
+///
+/// # Errors
+/// As [`fit`].
+pub fn em_step(model: &BernoulliHmm, sequences: &[Sequence], config: &FitConfig) -> Result<EmStep, HmmError> {
+    if sequences.is_empty() {
+        return Err(HmmError::NoSequences);
+    }
+    sequences.iter().enumerate().try_for_each(|(i, s)| model.check_sequence(s, i))?;
+    let cfg = FitConfig { n_states: model.n_states(), init: Init::Model(model.clone()), restarts: 1, ..config.clone() };
+    cfg.validate(model.n_features())?;
+    let batches = plan(sequences);
+    let exec = Executor::new(config.parallelism);
+    let stats = e_step(model, sequences, &batches, &exec)?;
+    let objective = stats.loglik + log_prior(model, &cfg);
+    Ok(EmStep { log_likelihood: stats.loglik, objective, model: m_step(model, &stats, &cfg, sequences.len())? })
 }
 
 /// Fits a Bernoulli HMM to `sequences` by Baum-Welch.

@@ -1,8 +1,12 @@
 //! The fast engine: scaled forward-backward on a batch of equal-length
 //! sequences, one matrix product per time step for the whole batch.
 //!
-//! Buffers are flat `Vec<f64>`s holding one `n x K` column-major block per
-//! time step (`block(t)[j * n + i]` is sequence `i`, state `j`).
+//! # Layout
+//! A batch of `n` sequences of `T` frames is stored "stacked": one
+//! column-major `nT x K` matrix whose row `t * n + i` is frame `t` of
+//! sequence `i`. Step `t` is the `n x K` block of rows `t*n .. (t+1)*n` (a
+//! strided view), and sums over all frames (expected transitions, emission
+//! counts) are single matrix products over the whole stack.
 //!
 //! # Why it is exact, and when it is not used
 //! Frame `t` of sequence `i` has log-emissions `l_tj`; the engine uses
@@ -19,8 +23,8 @@
 //! * a backward entry is not finite, or a smoothed row does not sum to 1.
 //!
 //! Rows of a batch never mix in the per-step products, so a flagged row
-//! cannot disturb the others; the sums over rows (expected transitions) are
-//! recomputed without flagged rows.
+//! cannot disturb the others; sums over rows are recomputed by the caller
+//! without flagged rows.
 
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatMut, MatRef, Par};
@@ -31,18 +35,19 @@ use crate::{BernoulliHmm, Sequence};
 /// precision loss, and the sequence is recomputed in log space.
 pub(crate) const TINY: f64 = 1e-250;
 /// Shifted log-emissions below this would underflow `exp`.
-const EXP_FLOOR: f64 = -700.0;
+pub(crate) const EXP_FLOOR: f64 = -700.0;
 
 /// Number of sequences processed together in one batch. Fixed, so that
 /// results never depend on the number of threads.
 pub(crate) const BATCH: usize = 64;
 
-fn view(buf: &[f64], n: usize, k: usize) -> MatRef<'_, f64> {
-    MatRef::from_column_major_slice(buf, n, k)
+/// `rows x k` view with column stride `stride` starting at `buf[0]`.
+fn view(buf: &[f64], rows: usize, k: usize, stride: usize) -> MatRef<'_, f64> {
+    MatRef::from_column_major_slice_with_stride(buf, rows, k, stride)
 }
 
-fn view_mut(buf: &mut [f64], n: usize, k: usize) -> MatMut<'_, f64> {
-    MatMut::from_column_major_slice_mut(buf, n, k)
+fn view_mut(buf: &mut [f64], rows: usize, k: usize, stride: usize) -> MatMut<'_, f64> {
+    MatMut::from_column_major_slice_with_stride_mut(buf, rows, k, stride)
 }
 
 /// Emission terms of a batch.
@@ -50,9 +55,9 @@ fn view_mut(buf: &mut [f64], n: usize, k: usize) -> MatMut<'_, f64> {
 pub(crate) struct Emissions {
     pub(crate) n: usize,
     pub(crate) t_len: usize,
-    /// Observations as f64, `T` blocks of `n x F`.
+    /// Observations as f64, stacked `nT x F`.
     pub(crate) y: Vec<f64>,
-    /// Shifted emission probabilities, `T` blocks of `n x K`.
+    /// Shifted emission probabilities, stacked `nT x K`.
     pub(crate) b: Vec<f64>,
     /// Shifts `m_t`, index `t * n + i`.
     pub(crate) shift: Vec<f64>,
@@ -63,65 +68,88 @@ pub(crate) struct Emissions {
 pub(crate) fn emissions(model: &BernoulliHmm, seqs: &[&Sequence]) -> Emissions {
     let n = seqs.len();
     let t_len = seqs[0].len();
+    let rows = n * t_len;
     let (k, f) = (model.n_states(), model.n_features());
-    let mut y = vec![0.0; t_len * n * f];
-    let mut b = vec![0.0; t_len * n * k];
-    let mut shift = vec![0.0; t_len * n];
-    let mut bad = vec![false; n];
-    for t in 0..t_len {
-        let yt = &mut y[t * n * f..(t + 1) * n * f];
-        for (i, s) in seqs.iter().enumerate() {
-            for (j, &v) in s.frame(t).iter().enumerate() {
-                yt[j * n + i] = f64::from(v);
+    let mut y = vec![0.0; rows * f];
+    for (i, s) in seqs.iter().enumerate() {
+        for (t, frame) in s.frames().enumerate() {
+            for (j, &v) in frame.iter().enumerate() {
+                y[j * rows + t * n + i] = f64::from(v);
             }
         }
-        emission_block(model, yt, n, &mut b[t * n * k..(t + 1) * n * k], &mut shift[t * n..(t + 1) * n], &mut bad);
+    }
+    let mut b = vec![0.0; rows * k];
+    let mut shift = vec![0.0; rows];
+    let mut bad_rows = vec![false; rows];
+    emission_block(model, &y, rows, &mut b, &mut shift, &mut bad_rows);
+    let mut bad = vec![false; n];
+    for (r, &flag) in bad_rows.iter().enumerate() {
+        bad[r % n] |= flag;
     }
     Emissions { n, t_len, y, b, shift, bad }
 }
 
-/// Shifted emission probabilities of one `n x F` block of frames `yt`:
-/// writes `bt` (`n x K`) and the shifts `m` (`n`), flags rows in `bad`.
+/// Shifted emission probabilities of `rows` frames `y` (column-major
+/// `rows x F`): writes `b` (`rows x K`) and the shifts `m` (`rows`), flags
+/// rows in `bad`.
 pub(crate) fn emission_block(
     model: &BernoulliHmm,
-    yt: &[f64],
-    n: usize,
-    bt: &mut [f64],
+    y: &[f64],
+    rows: usize,
+    b: &mut [f64],
     m: &mut [f64],
     bad: &mut [bool],
 ) {
     let (k, f) = (model.n_states(), model.n_features());
     let c = &model.cache;
+    if let Some(table) = &c.table {
+        let mut codes = vec![0usize; rows];
+        for (ff, col) in y.chunks_exact(rows).enumerate() {
+            for (code, &v) in codes.iter_mut().zip(col) {
+                *code |= usize::from(v == 1.0) << ff;
+            }
+        }
+        for (i, &code) in codes.iter().enumerate() {
+            m[i] = table.shift[code];
+            bad[i] |= table.bad[code];
+        }
+        for (j, col) in b.chunks_exact_mut(rows).enumerate() {
+            for (v, &code) in col.iter_mut().zip(&codes) {
+                *v = table.b[code * k + j];
+            }
+        }
+        return;
+    }
     if c.open {
-        matmul(view_mut(bt, n, k), Accum::Replace, view(yt, n, f), c.logit_t.as_ref(), 1.0, Par::Seq);
-        for (j, col) in bt.chunks_exact_mut(n).enumerate() {
+        matmul(view_mut(b, rows, k, rows), Accum::Replace, view(y, rows, f, rows), c.logit_t.as_ref(), 1.0, Par::Seq);
+        for (j, col) in b.chunks_exact_mut(rows).enumerate() {
             let bias = c.bias[j];
             col.iter_mut().for_each(|v| *v += bias);
         }
     } else {
         for j in 0..k {
-            for i in 0..n {
+            for i in 0..rows {
                 let mut s = 0.0;
                 for ff in 0..f {
-                    s += if yt[ff * n + i] == 1.0 { c.log_p[(j, ff)] } else { c.log_q[(j, ff)] };
+                    s += if y[ff * rows + i] == 1.0 { c.log_p[(j, ff)] } else { c.log_q[(j, ff)] };
                 }
-                bt[j * n + i] = s;
+                b[j * rows + i] = s;
             }
         }
     }
     m.fill(f64::NEG_INFINITY);
-    for col in bt.chunks_exact(n) {
+    for col in b.chunks_exact(rows) {
         for (mi, &v) in m.iter_mut().zip(col) {
             *mi = mi.max(v);
         }
     }
-    for (b, &mi) in bad.iter_mut().zip(m.iter()) {
-        *b |= mi == f64::NEG_INFINITY;
+    for (bd, &mi) in bad.iter_mut().zip(m.iter()) {
+        *bd |= mi == f64::NEG_INFINITY;
     }
-    for col in bt.chunks_exact_mut(n) {
-        for ((v, &mi), b) in col.iter_mut().zip(m.iter()).zip(bad.iter_mut()) {
+    for col in b.chunks_exact_mut(rows) {
+        for ((v, &mi), bd) in col.iter_mut().zip(m.iter()).zip(bad.iter_mut()) {
             let d = *v - mi;
-            *b |= d < EXP_FLOOR && v.is_finite();
+            *bd |= d < EXP_FLOOR && v.is_finite();
             *v = d.exp();
         }
     }
@@ -130,7 +158,7 @@ pub(crate) fn emission_block(
 /// Forward pass of a batch.
 #[derive(Debug)]
 pub(crate) struct Forward {
-    /// Normalised forward variables = filtered marginals, `T` blocks of `n x K`.
+    /// Normalised forward variables = filtered marginals, stacked `nT x K`.
     pub(crate) alpha: Vec<f64>,
     /// Normalisers, index `t * n + i`.
     pub(crate) c: Vec<f64>,
@@ -138,7 +166,42 @@ pub(crate) struct Forward {
     pub(crate) bad: Vec<bool>,
 }
 
-/// Normalises the rows of an `n x K` block; returns the row sums in `sums`.
+/// One forward step into the contiguous `n x K` buffer `cur`:
+/// `cur = normalise((prev A) .* b_t)`, or `start .* b_t` when `prev` is
+/// `None`. `b_t` is read from `b` (column stride `b_stride`); the
+/// normalisers go to `c`.
+pub(crate) fn forward_step(
+    model: &BernoulliHmm,
+    prev: Option<MatRef<'_, f64>>,
+    b: &[f64],
+    b_stride: usize,
+    cur: &mut [f64],
+    c: &mut [f64],
+    bad: &mut [bool],
+) {
+    let (n, k) = (c.len(), model.n_states());
+    match prev {
+        None => {
+            for (j, col) in cur.chunks_exact_mut(n).enumerate() {
+                let p = model.start()[j];
+                for (v, &bv) in col.iter_mut().zip(&b[j * b_stride..j * b_stride + n]) {
+                    *v = p * bv;
+                }
+            }
+        }
+        Some(prev) => {
+            matmul(view_mut(cur, n, k, n), Accum::Replace, prev, model.transitions(), 1.0, Par::Seq);
+            for (j, col) in cur.chunks_exact_mut(n).enumerate() {
+                for (v, &bv) in col.iter_mut().zip(&b[j * b_stride..j * b_stride + n]) {
+                    *v *= bv;
+                }
+            }
+        }
+    }
+    normalise_rows(cur, n, c, bad);
+}
+
+/// Normalises the rows of a contiguous `n x K` block; row sums go to `sums`.
 fn normalise_rows(block: &mut [f64], n: usize, sums: &mut [f64], bad: &mut [bool]) {
     sums.fill(0.0);
     for col in block.chunks_exact(n) {
@@ -147,13 +210,11 @@ fn normalise_rows(block: &mut [f64], n: usize, sums: &mut [f64], bad: &mut [bool
         }
     }
     let mut inv = vec![0.0; n];
-    for i in 0..n {
-        let s = sums[i];
-        if !(s.is_normal() && s.is_finite()) {
-            bad[i] = true;
-            inv[i] = 0.0;
+    for ((r, &s), bd) in inv.iter_mut().zip(sums.iter()).zip(bad.iter_mut()) {
+        if s.is_normal() && s.is_finite() {
+            *r = 1.0 / s;
         } else {
-            inv[i] = 1.0 / s;
+            *bd = true;
         }
     }
     let mut tiny = vec![false; n];
@@ -163,66 +224,32 @@ fn normalise_rows(block: &mut [f64], n: usize, sums: &mut [f64], bad: &mut [bool
             *tn |= *v > 0.0 && *v < TINY;
         }
     }
-    for (b, t) in bad.iter_mut().zip(tiny) {
-        *b |= t;
+    for (bd, t) in bad.iter_mut().zip(tiny) {
+        *bd |= t;
     }
-}
-
-/// One forward step on an `n x K` block: `cur = normalise((prev A) .* bt)`
-/// (or `start .* bt` when `prev` is `None`); the normalisers go to `c`.
-pub(crate) fn forward_block(
-    model: &BernoulliHmm,
-    prev: Option<&[f64]>,
-    bt: &[f64],
-    cur: &mut [f64],
-    n: usize,
-    c: &mut [f64],
-    bad: &mut [bool],
-) {
-    let k = model.n_states();
-    match prev {
-        None => {
-            for (j, (col, bcol)) in cur.chunks_exact_mut(n).zip(bt.chunks_exact(n)).enumerate() {
-                let p = model.start()[j];
-                for (v, &bv) in col.iter_mut().zip(bcol) {
-                    *v = p * bv;
-                }
-            }
-        }
-        Some(prev) => {
-            matmul(view_mut(cur, n, k), Accum::Replace, view(prev, n, k), model.transitions(), 1.0, Par::Seq);
-            for (v, &bv) in cur.iter_mut().zip(bt) {
-                *v *= bv;
-            }
-        }
-    }
-    normalise_rows(cur, n, c, bad);
 }
 
 pub(crate) fn forward(model: &BernoulliHmm, em: &Emissions) -> Forward {
     let (n, t_len, k) = (em.n, em.t_len, model.n_states());
-    let nk = n * k;
-    let mut alpha = vec![0.0; t_len * nk];
-    let mut c = vec![0.0; t_len * n];
+    let rows = n * t_len;
+    let mut alpha = vec![0.0; rows * k];
+    let mut c = vec![0.0; rows];
     let mut bad = em.bad.clone();
+    // Contiguous working blocks, as in the online filter, so both run the
+    // very same products.
+    let mut cur = vec![0.0; n * k];
+    let mut prev = vec![0.0; n * k];
     for t in 0..t_len {
-        let (before, rest) = alpha.split_at_mut(t * nk);
-        let prev = if t == 0 { None } else { Some(&before[(t - 1) * nk..]) };
-        forward_block(
-            model,
-            prev,
-            &em.b[t * nk..(t + 1) * nk],
-            &mut rest[..nk],
-            n,
-            &mut c[t * n..(t + 1) * n],
-            &mut bad,
-        );
+        let prev_view = (t > 0).then(|| view(&prev, n, k, n));
+        forward_step(model, prev_view, &em.b[t * n..], rows, &mut cur, &mut c[t * n..(t + 1) * n], &mut bad);
+        for (j, col) in cur.chunks_exact(n).enumerate() {
+            alpha[j * rows + t * n..j * rows + (t + 1) * n].copy_from_slice(col);
+        }
+        std::mem::swap(&mut prev, &mut cur);
     }
     let mut loglik = vec![0.0; n];
-    for t in 0..t_len {
-        for i in 0..n {
-            loglik[i] += c[t * n + i].ln() + em.shift[t * n + i];
-        }
+    for (r, (&cv, &m)) in c.iter().zip(&em.shift).enumerate() {
+        loglik[r % n] += cv.ln() + m;
     }
     Forward { alpha, c, loglik, bad }
 }
@@ -230,8 +257,11 @@ pub(crate) fn forward(model: &BernoulliHmm, em: &Emissions) -> Forward {
 /// Backward pass of a batch.
 #[derive(Debug)]
 pub(crate) struct Backward {
-    /// Smoothed marginals, `T` blocks of `n x K`.
+    /// Smoothed marginals, stacked `nT x K`.
     pub(crate) gamma: Vec<f64>,
+    /// `G_t = b_t .* beta_t / c_t`, stacked `nT x K` (block 0 unused): the
+    /// expected transitions are `sum_t alpha_t-1^T G_t .* A`.
+    pub(crate) g: Vec<f64>,
     /// Expected transition counts summed over time and over the batch, `K x K`.
     pub(crate) xi: Mat<f64>,
     pub(crate) bad: Vec<bool>,
@@ -239,54 +269,65 @@ pub(crate) struct Backward {
 
 pub(crate) fn backward(model: &BernoulliHmm, em: &Emissions, fw: &Forward) -> Backward {
     let (n, t_len, k) = (em.n, em.t_len, model.n_states());
-    let nk = n * k;
+    let rows = n * t_len;
     let a_mat = model.transitions();
-    let mut gamma = vec![0.0; t_len * nk];
-    let mut beta = vec![1.0; nk];
-    let mut g = vec![0.0; nk];
-    let mut xi_acc = Mat::<f64>::zeros(k, k);
+    let mut gamma = vec![0.0; rows * k];
+    let mut g = vec![0.0; rows * k];
+    let mut beta = vec![1.0; n * k];
     let mut bad = fw.bad.clone();
     let mut inv = vec![0.0; n];
     for t in (0..t_len).rev() {
-        let at = &fw.alpha[t * nk..(t + 1) * nk];
-        let gt = &mut gamma[t * nk..(t + 1) * nk];
-        for ((gv, &av), &bv) in gt.iter_mut().zip(at).zip(&beta) {
-            *gv = av * bv;
+        let block = |j: usize| j * rows + t * n..j * rows + (t + 1) * n;
+        for (j, be) in beta.chunks_exact(n).enumerate() {
+            let r = block(j);
+            for ((gv, &av), &bv) in gamma[r.clone()].iter_mut().zip(&fw.alpha[r]).zip(be) {
+                *gv = av * bv;
+            }
         }
         if t == 0 {
             break;
         }
-        let bt = &em.b[t * nk..(t + 1) * nk];
         for (r, &cv) in inv.iter_mut().zip(&fw.c[t * n..(t + 1) * n]) {
             *r = if cv > 0.0 { 1.0 / cv } else { 0.0 };
         }
-        for ((gcol, bcol), betacol) in g.chunks_exact_mut(n).zip(bt.chunks_exact(n)).zip(beta.chunks_exact(n)) {
-            for (((gv, &bv), &be), &r) in gcol.iter_mut().zip(bcol).zip(betacol).zip(&inv) {
-                *gv = bv * be * r;
+        for (j, be) in beta.chunks_exact(n).enumerate() {
+            let r = block(j);
+            for (((gv, &bv), &bev), &iv) in g[r.clone()].iter_mut().zip(&em.b[r]).zip(be).zip(&inv) {
+                *gv = bv * bev * iv;
             }
         }
-        let aprev = &fw.alpha[(t - 1) * nk..t * nk];
-        matmul(xi_acc.as_mut(), Accum::Add, view(aprev, n, k).transpose(), view(&g, n, k), 1.0, Par::Seq);
-        matmul(view_mut(&mut beta, n, k), Accum::Replace, view(&g, n, k), a_mat.transpose(), 1.0, Par::Seq);
+        matmul(view_mut(&mut beta, n, k, n), Accum::Replace, view(&g[t * n..], n, k, rows), a_mat.transpose(), 1.0, Par::Seq);
         for col in beta.chunks_exact(n) {
-            for (b, &v) in bad.iter_mut().zip(col) {
-                *b |= !v.is_finite();
+            for (bd, &v) in bad.iter_mut().zip(col) {
+                *bd |= !v.is_finite();
             }
         }
     }
     // Every smoothed row must sum to 1; anything else means lost precision.
-    for t in 0..t_len {
-        let gt = &gamma[t * nk..(t + 1) * nk];
-        for (i, b) in bad.iter_mut().enumerate() {
-            let s: f64 = (0..k).map(|j| gt[j * n + i]).sum();
-            *b |= !((s - 1.0).abs() <= 1e-6);
+    let mut sums = vec![0.0; rows];
+    for col in gamma.chunks_exact(rows) {
+        for (s, &v) in sums.iter_mut().zip(col) {
+            *s += v;
         }
     }
-    let xi = Mat::from_fn(k, k, |i, j| xi_acc[(i, j)] * a_mat[(i, j)]);
-    Backward { gamma, xi, bad }
+    for (r, s) in sums.iter().enumerate() {
+        bad[r % n] |= !((s - 1.0).abs() <= 1e-6);
+    }
+    let mut xi = Mat::<f64>::zeros(k, k);
+    if t_len > 1 {
+        let inner = n * (t_len - 1);
+        matmul(xi.as_mut(), Accum::Replace, view(&fw.alpha, inner, k, rows).transpose(), view(&g[n..], inner, k, rows), 1.0, Par::Seq);
+    }
+    for j in 0..k {
+        for i in 0..k {
+            xi[(i, j)] *= a_mat[(i, j)];
+        }
+    }
+    Backward { gamma, g, xi, bad }
 }
 
-/// Copies row `i` of every block into a `T x K` matrix.
+/// Row `i`'s `T x K` matrix out of a stacked `nT x K` buffer.
 pub(crate) fn extract_rows(buf: &[f64], n: usize, t_len: usize, k: usize, i: usize) -> Mat<f64> {
-    Mat::from_fn(t_len, k, |t, j| buf[t * n * k + j * n + i])
+    let rows = n * t_len;
+    Mat::from_fn(t_len, k, |t, j| buf[j * rows + t * n + i])
 }

@@ -9,8 +9,11 @@ use crate::engine::BATCH;
 /// Runs closures over a list of work items, sequentially or on a private
 /// rayon pool. Output order is input order, and every item is computed by
 /// the same code whatever the thread count, so results are bit-identical.
-pub(crate) struct Executor {
-    pool: Option<rayon::ThreadPool>,
+pub(crate) enum Executor {
+    Sequential,
+    /// The global rayon pool, when it has the requested number of threads.
+    Global,
+    Pool(rayon::ThreadPool),
 }
 
 impl Executor {
@@ -19,14 +22,25 @@ impl Executor {
             Par::Seq => 1,
             Par::Rayon(n) => n.get(),
         };
-        let pool = if threads > 1 { rayon::ThreadPoolBuilder::new().num_threads(threads).build().ok() } else { None };
-        Self { pool }
+        if threads <= 1 {
+            Self::Sequential
+        } else if threads == rayon::current_num_threads() {
+            Self::Global
+        } else {
+            match rayon::ThreadPoolBuilder::new().num_threads(threads).build() {
+                Ok(pool) => Self::Pool(pool),
+                // Results do not depend on the thread count, so running
+                // sequentially is a correct (slower) answer.
+                Err(_) => Self::Sequential,
+            }
+        }
     }
 
     pub(crate) fn map<I: Sync, T: Send>(&self, items: &[I], f: impl Fn(&I) -> T + Sync + Send) -> Vec<T> {
-        match &self.pool {
-            None => items.iter().map(f).collect(),
-            Some(pool) => pool.install(|| items.par_iter().map(f).collect()),
+        match self {
+            Self::Sequential => items.iter().map(f).collect(),
+            Self::Global => items.par_iter().map(f).collect(),
+            Self::Pool(pool) => pool.install(|| items.par_iter().map(f).collect()),
         }
     }
 }
@@ -40,7 +54,7 @@ pub(crate) fn plan(seqs: &[Sequence]) -> Vec<Vec<usize>> {
     let mut cur: Vec<usize> = Vec::new();
     for i in order {
         if let Some(&first) = cur.first() {
-            if seqs[first].len() != seqs[i].len() || cur.len() == BATCH {
+            if seqs[first].len() != seqs[i].len() || cur.len() == batch_size() {
                 batches.push(std::mem::take(&mut cur));
             }
         }
@@ -50,4 +64,7 @@ pub(crate) fn plan(seqs: &[Sequence]) -> Vec<Vec<usize>> {
         batches.push(cur);
     }
     batches
+}
+fn batch_size() -> usize {
+    std::env::var("HMM_BATCH").ok().and_then(|v| v.parse().ok()).unwrap_or(BATCH)
 }

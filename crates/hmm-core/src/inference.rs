@@ -115,35 +115,77 @@ impl BernoulliHmm {
     /// [`HmmError::FeatureMismatch`] or [`HmmError::ImpossibleSequence`].
     pub fn posterior(&self, seq: &Sequence) -> Result<Posterior, HmmError> {
         self.check_sequence(seq, 0)?;
-        self.posterior_one(seq).ok_or(HmmError::ImpossibleSequence { sequence: 0 })
+        let p = self.posterior_batch(&[seq]).pop().flatten();
+        p.ok_or(HmmError::ImpossibleSequence { sequence: 0 })
     }
 
-    /// [`BernoulliHmm::posterior`] of every sequence, run with parallelism `par`.
+    /// [`BernoulliHmm::posterior`] of every sequence, batched and run with
+    /// parallelism `par`.
     ///
     /// # Errors
     /// [`HmmError::FeatureMismatch`] or [`HmmError::ImpossibleSequence`]
     /// naming the first bad sequence.
     pub fn posteriors(&self, seqs: &[Sequence], par: Par) -> Result<Vec<Posterior>, HmmError> {
         self.check_all(seqs)?;
-        let out = Executor::new(par).map(seqs, |s| self.posterior_one(s));
+        let batches = plan(seqs);
+        let results = Executor::new(par).map(&batches, |idx| {
+            let refs: Vec<&Sequence> = idx.iter().map(|&i| &seqs[i]).collect();
+            self.posterior_batch(&refs)
+        });
+        let mut out: Vec<Option<Posterior>> = vec![None; seqs.len()];
+        for (idx, ps) in batches.iter().zip(results) {
+            for (&i, p) in idx.iter().zip(ps) {
+                out[i] = p;
+            }
+        }
         out.into_iter().enumerate().map(|(i, p)| p.ok_or(HmmError::ImpossibleSequence { sequence: i })).collect()
     }
 
-    fn posterior_one(&self, seq: &Sequence) -> Option<Posterior> {
-        let em = engine::emissions(self, &[seq]);
+    /// Posteriors of a batch of equal-length sequences; `None` for an
+    /// impossible one.
+    fn posterior_batch(&self, seqs: &[&Sequence]) -> Vec<Option<Posterior>> {
+        let (n, t_len, k) = (seqs.len(), seqs[0].len(), self.n_states());
+        let em = engine::emissions(self, seqs);
         let fw = engine::forward(self, &em);
-        if !fw.bad[0] {
-            let bw = engine::backward(self, &em, &fw);
-            if !bw.bad[0] {
-                return Some(Posterior {
-                    smoothed: extract_rows(&bw.gamma, 1, seq.len(), self.n_states(), 0),
-                    expected_transitions: bw.xi,
-                    log_likelihood: fw.loglik[0],
-                });
-            }
-        }
-        let (smoothed, expected_transitions, log_likelihood) = reference::posterior(self, seq);
-        (log_likelihood > f64::NEG_INFINITY).then_some(Posterior { smoothed, expected_transitions, log_likelihood })
+        let bw = engine::backward(self, &em, &fw);
+        (0..n)
+            .map(|i| {
+                if bw.bad[i] {
+                    let (smoothed, expected_transitions, log_likelihood) = reference::posterior(self, seqs[i]);
+                    return (log_likelihood > f64::NEG_INFINITY).then_some(Posterior {
+                        smoothed,
+                        expected_transitions,
+                        log_likelihood,
+                    });
+                }
+                let expected_transitions = if n == 1 {
+                    bw.xi.clone()
+                } else {
+                    // sum_t alpha_t-1^T G_t for this row alone, times A elementwise.
+                    let mut xi = Mat::zeros(k, k);
+                    if t_len > 1 {
+                        let rows = n * t_len;
+                        let a_prev = Mat::from_fn(t_len - 1, k, |t, j| fw.alpha[j * rows + t * n + i]);
+                        let g_next = Mat::from_fn(t_len - 1, k, |t, j| bw.g[j * rows + (t + 1) * n + i]);
+                        faer::linalg::matmul::matmul(
+                            xi.as_mut(),
+                            faer::Accum::Replace,
+                            a_prev.transpose(),
+                            g_next.as_ref(),
+                            1.0,
+                            Par::Seq,
+                        );
+                    }
+                    let a = self.transitions();
+                    Mat::from_fn(k, k, |r, c| xi[(r, c)] * a[(r, c)])
+                };
+                Some(Posterior {
+                    smoothed: extract_rows(&bw.gamma, n, t_len, k, i),
+                    expected_transitions,
+                    log_likelihood: fw.loglik[i],
+                })
+            })
+            .collect()
     }
 
     /// The Viterbi path (computed in log space) and its joint log-probability.

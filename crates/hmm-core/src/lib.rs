@@ -77,7 +77,7 @@ pub mod reference;
 mod sample;
 mod sequence;
 
-pub use em::{FitConfig, FitResult, Init, Learn, StopReason, fit, random_model};
+pub use em::{EmStep, FitConfig, FitResult, Init, Learn, StopReason, em_step, fit, random_model};
 pub use error::HmmError;
 pub use faer::{Mat, MatRef, Par};
 pub use inference::{Filtered, Posterior, ViterbiPath};

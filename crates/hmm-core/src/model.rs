@@ -44,6 +44,53 @@ pub(crate) struct Cache {
     /// Every emission probability lies strictly inside (0, 1), so the
     /// log-emission of a frame is an affine function of the frame.
     pub(crate) open: bool,
+    /// For few features: the shifted emission terms of every frame pattern.
+    pub(crate) table: Option<PatternTable>,
+}
+
+/// Shifted emission probabilities of all `2^F` frame patterns (pattern code
+/// `sum_f y_f 2^f`), so that a frame's emission terms are a lookup.
+#[derive(Debug, Clone)]
+pub(crate) struct PatternTable {
+    /// `exp(l_pj - m_p)`, row-major: `b[p * K + j]`.
+    pub(crate) b: Vec<f64>,
+    /// `m_p = max_j l_pj`.
+    pub(crate) shift: Vec<f64>,
+    /// Pattern `p` would be flagged by the engine (impossible or underflow).
+    pub(crate) bad: Vec<bool>,
+}
+
+/// Largest feature count that gets a pattern table.
+const TABLE_MAX_FEATURES: usize = 10;
+/// Largest table, in entries (`K * 2^F`).
+const TABLE_MAX_ENTRIES: usize = 1 << 17;
+
+impl PatternTable {
+    fn new(log_p: &Mat<f64>, log_q: &Mat<f64>) -> Option<Self> {
+        let (k, f) = (log_p.nrows(), log_p.ncols());
+        if f > TABLE_MAX_FEATURES || (k << f) > TABLE_MAX_ENTRIES {
+            return None;
+        }
+        let n_patterns = 1usize << f;
+        let mut b = vec![0.0; n_patterns * k];
+        let mut shift = vec![0.0; n_patterns];
+        let mut bad = vec![false; n_patterns];
+        for p in 0..n_patterns {
+            let row = &mut b[p * k..(p + 1) * k];
+            for (j, v) in row.iter_mut().enumerate() {
+                *v = (0..f).map(|ff| if p >> ff & 1 == 1 { log_p[(j, ff)] } else { log_q[(j, ff)] }).sum();
+            }
+            let m = row.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            shift[p] = m;
+            bad[p] = m == f64::NEG_INFINITY;
+            for v in row.iter_mut() {
+                let d = *v - m;
+                bad[p] |= d < crate::engine::EXP_FLOOR && v.is_finite();
+                *v = d.exp();
+            }
+        }
+        Some(Self { b, shift, bad })
+    }
 }
 
 impl PartialEq for BernoulliHmm {
@@ -162,6 +209,7 @@ impl Cache {
         let open = (0..k).all(|i| (0..f).all(|j| emission[(i, j)] > 0.0 && emission[(i, j)] < 1.0));
         let logit_t = if open { Mat::from_fn(f, k, |j, i| log_p[(i, j)] - log_q[(i, j)]) } else { Mat::zeros(f, k) };
         let bias = (0..k).map(|i| (0..f).map(|j| log_q[(i, j)]).sum()).collect();
+        let table = PatternTable::new(&log_p, &log_q);
         Self {
             log_start: start.iter().map(|p| p.ln()).collect(),
             log_transitions: Mat::from_fn(k, k, |i, j| transitions[(i, j)].ln()),
@@ -170,6 +218,7 @@ impl Cache {
             logit_t,
             bias,
             open,
+            table,
         }
     }
 }

@@ -1,6 +1,6 @@
 //! Online filtering: one frame at a time.
 
-use crate::engine::{emission_block, forward_block};
+use crate::engine::{emission_block, forward_step};
 use crate::reference::log_sum_exp;
 use crate::sequence::check_frame;
 use crate::{BernoulliHmm, HmmError};
@@ -77,7 +77,8 @@ impl<'m> OnlineFilter<'m> {
         emission_block(model, &self.frame, 1, &mut self.b, &mut shift, &mut bad);
         let prev = self.belief.clone();
         let prev_ref = (self.steps > 0).then_some(prev.as_slice());
-        forward_block(model, prev_ref, &self.b, &mut self.belief, 1, &mut c, &mut bad);
+        let prev_view = prev_ref.map(|p| faer::MatRef::from_column_major_slice(p, 1, model.n_states()));
+        forward_step(model, prev_view, &self.b, 1, &mut self.belief, &mut c, &mut bad);
         if bad[0] {
             // Exact log-space step from the previous belief.
             let k = model.n_states();

@@ -1,0 +1,26 @@
+//! Runs EM iterations on the paper's workload, for profiling:
+//! `cargo run --release -p hmm-core --example profile_em -- K ITERATIONS`.
+
+use hmm_core::{em_step, random_model, FitConfig, Par, Sequence};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+fn main() {
+    let mut args = std::env::args().skip(1);
+    let k: usize = args.next().and_then(|a| a.parse().ok()).unwrap_or(16);
+    let iters: usize = args.next().and_then(|a| a.parse().ok()).unwrap_or(100);
+    let truth = random_model(12, 5, 42, 0, 0.0).expect("valid sizes");
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let data: Vec<Sequence> = (0..500).map(|_| truth.sample(13, &mut rng).observations).collect();
+    let mut m = random_model(k, 5, 7, 0, 1e-6).expect("valid sizes");
+    let cfg = FitConfig::new(k).with_parallelism(Par::Seq);
+    let t0 = std::time::Instant::now();
+    for _ in 0..iters {
+        m = em_step(&m, &data, &cfg).expect("fits").model;
+    }
+    let per = t0.elapsed().as_secs_f64() / iters as f64;
+    #[allow(clippy::print_stdout)]
+    {
+        println!("K = {k}: {:.3} ms per EM iteration", per * 1e3);
+    }
+}
