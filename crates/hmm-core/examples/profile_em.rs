@@ -1,7 +1,7 @@
 //! Runs EM iterations on the paper's workload, for profiling:
 //! `cargo run --release -p hmm-core --example profile_em -- K ITERATIONS`.
 
-use hmm_core::{em_step, random_model, FitConfig, Par, Sequence};
+use hmm_core::{FitConfig, Par, Sequence, em_step, random_model};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 

@@ -20,7 +20,7 @@ pub enum Init {
         seed: u64,
     },
     /// Start from this model (one restart only).
-    Model(BernoulliHmm),
+    Model(Box<BernoulliHmm>),
 }
 
 /// Which parameters the M-step updates; the others stay at their initial value.
@@ -109,7 +109,7 @@ impl FitConfig {
     /// Starts from `model`.
     #[must_use]
     pub fn with_initial_model(mut self, model: BernoulliHmm) -> Self {
-        self.init = Init::Model(model);
+        self.init = Init::Model(Box::new(model));
         self
     }
     /// Sets [`FitConfig::restarts`].
@@ -517,7 +517,12 @@ pub fn em_step(model: &BernoulliHmm, sequences: &[Sequence], config: &FitConfig)
         return Err(HmmError::NoSequences);
     }
     sequences.iter().enumerate().try_for_each(|(i, s)| model.check_sequence(s, i))?;
-    let cfg = FitConfig { n_states: model.n_states(), init: Init::Model(model.clone()), restarts: 1, ..config.clone() };
+    let cfg = FitConfig {
+        n_states: model.n_states(),
+        init: Init::Model(Box::new(model.clone())),
+        restarts: 1,
+        ..config.clone()
+    };
     cfg.validate(model.n_features())?;
     let batches = plan(sequences);
     let exec = Executor::new(config.parallelism);
@@ -553,7 +558,7 @@ pub fn fit(sequences: &[Sequence], config: &FitConfig) -> Result<FitResult, HmmE
     for r in 0..config.restarts {
         let init = match &config.init {
             Init::Random { seed } => random_model(config.n_states, f, *seed, r as u64, config.emission_floor)?,
-            Init::Model(m) => m.clone(),
+            Init::Model(m) => (**m).clone(),
         };
         let run = run_em(init, sequences, &batches, &exec, config)?;
         let obj = *run.trace.last().expect("trace has the initial objective");

@@ -29,6 +29,7 @@
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatMut, MatRef, Par};
 
+use crate::scratch::Buf;
 use crate::{BernoulliHmm, Sequence};
 
 /// Normalised forward entries below this are treated as a sign of possible
@@ -56,11 +57,11 @@ pub(crate) struct Emissions {
     pub(crate) n: usize,
     pub(crate) t_len: usize,
     /// Observations as f64, stacked `nT x F`.
-    pub(crate) y: Vec<f64>,
+    pub(crate) y: Buf,
     /// Shifted emission probabilities, stacked `nT x K`.
-    pub(crate) b: Vec<f64>,
+    pub(crate) b: Buf,
     /// Shifts `m_t`, index `t * n + i`.
-    pub(crate) shift: Vec<f64>,
+    pub(crate) shift: Buf,
     pub(crate) bad: Vec<bool>,
 }
 
@@ -70,7 +71,7 @@ pub(crate) fn emissions(model: &BernoulliHmm, seqs: &[&Sequence]) -> Emissions {
     let t_len = seqs[0].len();
     let rows = n * t_len;
     let (k, f) = (model.n_states(), model.n_features());
-    let mut y = vec![0.0; rows * f];
+    let mut y = Buf::overwritten(rows * f);
     for (i, s) in seqs.iter().enumerate() {
         for (t, frame) in s.frames().enumerate() {
             for (j, &v) in frame.iter().enumerate() {
@@ -78,8 +79,8 @@ pub(crate) fn emissions(model: &BernoulliHmm, seqs: &[&Sequence]) -> Emissions {
             }
         }
     }
-    let mut b = vec![0.0; rows * k];
-    let mut shift = vec![0.0; rows];
+    let mut b = Buf::overwritten(rows * k);
+    let mut shift = Buf::overwritten(rows);
     let mut bad_rows = vec![false; rows];
     emission_block(model, &y, rows, &mut b, &mut shift, &mut bad_rows);
     let mut bad = vec![false; n];
@@ -159,9 +160,9 @@ pub(crate) fn emission_block(
 #[derive(Debug)]
 pub(crate) struct Forward {
     /// Normalised forward variables = filtered marginals, stacked `nT x K`.
-    pub(crate) alpha: Vec<f64>,
+    pub(crate) alpha: Buf,
     /// Normalisers, index `t * n + i`.
-    pub(crate) c: Vec<f64>,
+    pub(crate) c: Buf,
     pub(crate) loglik: Vec<f64>,
     pub(crate) bad: Vec<bool>,
 }
@@ -209,36 +210,40 @@ fn normalise_rows(block: &mut [f64], n: usize, sums: &mut [f64], bad: &mut [bool
             *s += v;
         }
     }
-    let mut inv = vec![0.0; n];
+    let mut inv = Buf::overwritten(n);
     for ((r, &s), bd) in inv.iter_mut().zip(sums.iter()).zip(bad.iter_mut()) {
         if s.is_normal() && s.is_finite() {
             *r = 1.0 / s;
         } else {
+            *r = 0.0;
             *bd = true;
         }
     }
-    let mut tiny = vec![false; n];
+    // The smallest positive entry of each row, to detect creeping underflow.
+    let mut smallest = Buf::filled(n, 1.0);
     for col in block.chunks_exact_mut(n) {
-        for ((v, &r), tn) in col.iter_mut().zip(&inv).zip(tiny.iter_mut()) {
+        for ((v, &r), sm) in col.iter_mut().zip(inv.iter()).zip(smallest.iter_mut()) {
             *v *= r;
-            *tn |= *v > 0.0 && *v < TINY;
+            if *v > 0.0 && *v < *sm {
+                *sm = *v;
+            }
         }
     }
-    for (bd, t) in bad.iter_mut().zip(tiny) {
-        *bd |= t;
+    for (bd, &sm) in bad.iter_mut().zip(smallest.iter()) {
+        *bd |= sm < TINY;
     }
 }
 
 pub(crate) fn forward(model: &BernoulliHmm, em: &Emissions) -> Forward {
     let (n, t_len, k) = (em.n, em.t_len, model.n_states());
     let rows = n * t_len;
-    let mut alpha = vec![0.0; rows * k];
-    let mut c = vec![0.0; rows];
+    let mut alpha = Buf::overwritten(rows * k);
+    let mut c = Buf::overwritten(rows);
     let mut bad = em.bad.clone();
     // Contiguous working blocks, as in the online filter, so both run the
     // very same products.
-    let mut cur = vec![0.0; n * k];
-    let mut prev = vec![0.0; n * k];
+    let mut cur = Buf::zeros(n * k);
+    let mut prev = Buf::zeros(n * k);
     for t in 0..t_len {
         let prev_view = (t > 0).then(|| view(&prev, n, k, n));
         forward_step(model, prev_view, &em.b[t * n..], rows, &mut cur, &mut c[t * n..(t + 1) * n], &mut bad);
@@ -248,7 +253,7 @@ pub(crate) fn forward(model: &BernoulliHmm, em: &Emissions) -> Forward {
         std::mem::swap(&mut prev, &mut cur);
     }
     let mut loglik = vec![0.0; n];
-    for (r, (&cv, &m)) in c.iter().zip(&em.shift).enumerate() {
+    for (r, (&cv, &m)) in c.iter().zip(em.shift.iter()).enumerate() {
         loglik[r % n] += cv.ln() + m;
     }
     Forward { alpha, c, loglik, bad }
@@ -258,10 +263,10 @@ pub(crate) fn forward(model: &BernoulliHmm, em: &Emissions) -> Forward {
 #[derive(Debug)]
 pub(crate) struct Backward {
     /// Smoothed marginals, stacked `nT x K`.
-    pub(crate) gamma: Vec<f64>,
+    pub(crate) gamma: Buf,
     /// `G_t = b_t .* beta_t / c_t`, stacked `nT x K` (block 0 unused): the
     /// expected transitions are `sum_t alpha_t-1^T G_t .* A`.
-    pub(crate) g: Vec<f64>,
+    pub(crate) g: Buf,
     /// Expected transition counts summed over time and over the batch, `K x K`.
     pub(crate) xi: Mat<f64>,
     pub(crate) bad: Vec<bool>,
@@ -271,11 +276,11 @@ pub(crate) fn backward(model: &BernoulliHmm, em: &Emissions, fw: &Forward) -> Ba
     let (n, t_len, k) = (em.n, em.t_len, model.n_states());
     let rows = n * t_len;
     let a_mat = model.transitions();
-    let mut gamma = vec![0.0; rows * k];
-    let mut g = vec![0.0; rows * k];
-    let mut beta = vec![1.0; n * k];
+    let mut gamma = Buf::overwritten(rows * k);
+    let mut g = Buf::overwritten(rows * k);
+    let mut beta = Buf::filled(n * k, 1.0);
     let mut bad = fw.bad.clone();
-    let mut inv = vec![0.0; n];
+    let mut inv = Buf::overwritten(n);
     for t in (0..t_len).rev() {
         let block = |j: usize| j * rows + t * n..j * rows + (t + 1) * n;
         for (j, be) in beta.chunks_exact(n).enumerate() {
@@ -292,11 +297,18 @@ pub(crate) fn backward(model: &BernoulliHmm, em: &Emissions, fw: &Forward) -> Ba
         }
         for (j, be) in beta.chunks_exact(n).enumerate() {
             let r = block(j);
-            for (((gv, &bv), &bev), &iv) in g[r.clone()].iter_mut().zip(&em.b[r]).zip(be).zip(&inv) {
+            for (((gv, &bv), &bev), &iv) in g[r.clone()].iter_mut().zip(&em.b[r]).zip(be).zip(inv.iter()) {
                 *gv = bv * bev * iv;
             }
         }
-        matmul(view_mut(&mut beta, n, k, n), Accum::Replace, view(&g[t * n..], n, k, rows), a_mat.transpose(), 1.0, Par::Seq);
+        matmul(
+            view_mut(&mut beta, n, k, n),
+            Accum::Replace,
+            view(&g[t * n..], n, k, rows),
+            a_mat.transpose(),
+            1.0,
+            Par::Seq,
+        );
         for col in beta.chunks_exact(n) {
             for (bd, &v) in bad.iter_mut().zip(col) {
                 *bd |= !v.is_finite();
@@ -304,19 +316,26 @@ pub(crate) fn backward(model: &BernoulliHmm, em: &Emissions, fw: &Forward) -> Ba
         }
     }
     // Every smoothed row must sum to 1; anything else means lost precision.
-    let mut sums = vec![0.0; rows];
+    let mut sums = Buf::zeros(rows);
     for col in gamma.chunks_exact(rows) {
         for (s, &v) in sums.iter_mut().zip(col) {
             *s += v;
         }
     }
     for (r, s) in sums.iter().enumerate() {
-        bad[r % n] |= !((s - 1.0).abs() <= 1e-6);
+        bad[r % n] |= (s - 1.0).abs().partial_cmp(&1e-6) != Some(std::cmp::Ordering::Less);
     }
     let mut xi = Mat::<f64>::zeros(k, k);
     if t_len > 1 {
         let inner = n * (t_len - 1);
-        matmul(xi.as_mut(), Accum::Replace, view(&fw.alpha, inner, k, rows).transpose(), view(&g[n..], inner, k, rows), 1.0, Par::Seq);
+        matmul(
+            xi.as_mut(),
+            Accum::Replace,
+            view(&fw.alpha, inner, k, rows).transpose(),
+            view(&g[n..], inner, k, rows),
+            1.0,
+            Par::Seq,
+        );
     }
     for j in 0..k {
         for i in 0..k {

@@ -54,7 +54,7 @@ pub(crate) fn plan(seqs: &[Sequence]) -> Vec<Vec<usize>> {
     let mut cur: Vec<usize> = Vec::new();
     for i in order {
         if let Some(&first) = cur.first() {
-            if seqs[first].len() != seqs[i].len() || cur.len() == batch_size() {
+            if seqs[first].len() != seqs[i].len() || cur.len() == BATCH {
                 batches.push(std::mem::take(&mut cur));
             }
         }
@@ -64,7 +64,4 @@ pub(crate) fn plan(seqs: &[Sequence]) -> Vec<Vec<usize>> {
         batches.push(cur);
     }
     batches
-}
-fn batch_size() -> usize {
-    std::env::var("HMM_BATCH").ok().and_then(|v| v.parse().ok()).unwrap_or(BATCH)
 }

@@ -75,6 +75,7 @@ mod model;
 mod online;
 pub mod reference;
 mod sample;
+mod scratch;
 mod sequence;
 
 pub use em::{EmStep, FitConfig, FitResult, Init, Learn, StopReason, em_step, fit, random_model};

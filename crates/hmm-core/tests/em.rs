@@ -1,4 +1,5 @@
 //! Baum-Welch properties.
+#![allow(clippy::needless_range_loop)]
 
 mod common;
 

@@ -1,4 +1,5 @@
 //! Fixed-value tests and numerical edge cases.
+#![allow(clippy::needless_range_loop)]
 
 mod common;
 

@@ -1,4 +1,5 @@
 //! Properties against exact enumeration and between the engines.
+#![allow(clippy::needless_range_loop)]
 
 mod common;
 

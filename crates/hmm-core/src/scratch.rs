@@ -1,0 +1,71 @@
+//! Reused scratch buffers.
+//!
+//! The engine needs several `nT x K` buffers per batch. Allocating them anew
+//! for every batch of every EM iteration made the allocator hand large
+//! blocks back to the kernel and page-fault them in again (seen in `perf`).
+//! Buffers are instead taken from, and given back to, a small per-thread
+//! free list.
+
+use std::cell::RefCell;
+use std::ops::{Deref, DerefMut};
+
+thread_local! {
+    static POOL: RefCell<Vec<Vec<f64>>> = const { RefCell::new(Vec::new()) };
+}
+
+/// Most buffers kept per thread.
+const KEEP: usize = 16;
+
+/// A `Vec<f64>` that returns to the thread's free list when dropped.
+#[derive(Debug)]
+pub(crate) struct Buf(Vec<f64>);
+
+impl Buf {
+    /// A buffer of `len` copies of `value`.
+    pub(crate) fn filled(len: usize, value: f64) -> Self {
+        let mut v = POOL.with(|p| p.borrow_mut().pop()).unwrap_or_default();
+        v.clear();
+        v.resize(len, value);
+        Self(v)
+    }
+
+    /// A buffer of `len` values that the caller will overwrite entirely:
+    /// its contents are whatever an earlier user left (always finite
+    /// numbers or zeros), which saves a memset in the hot path.
+    pub(crate) fn overwritten(len: usize) -> Self {
+        let mut v = POOL.with(|p| p.borrow_mut().pop()).unwrap_or_default();
+        v.resize(len, 0.0);
+        Self(v)
+    }
+
+    /// A buffer of `len` zeros.
+    pub(crate) fn zeros(len: usize) -> Self {
+        Self::filled(len, 0.0)
+    }
+}
+
+impl Deref for Buf {
+    type Target = [f64];
+    fn deref(&self) -> &[f64] {
+        &self.0
+    }
+}
+
+impl DerefMut for Buf {
+    fn deref_mut(&mut self) -> &mut [f64] {
+        &mut self.0
+    }
+}
+
+impl Drop for Buf {
+    fn drop(&mut self) {
+        let v = std::mem::take(&mut self.0);
+        // During thread teardown the pool may be gone; then just free.
+        let _ = POOL.try_with(|p| {
+            let mut p = p.borrow_mut();
+            if p.len() < KEEP {
+                p.push(v);
+            }
+        });
+    }
+}
