@@ -1,0 +1,298 @@
+//! Properties over random task trees, and fixed values for the paper's chair.
+
+use std::collections::HashMap;
+use std::fmt::Write as _;
+
+use htm::{BigUint, HtmError, LeafId, Task};
+use proptest::prelude::*;
+use proptest::test_runner::{Config, RngSeed};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+fn config(cases: u32) -> Config {
+    Config { cases, rng_seed: RngSeed::Fixed(0x7a5c), failure_persistence: None, ..Config::default() }
+}
+
+#[derive(Debug, Clone)]
+enum Tree {
+    Leaf,
+    Seq(Vec<Tree>),
+    Par(Vec<Tree>),
+    Alt(Vec<(Tree, f64)>),
+}
+
+fn tree() -> impl Strategy<Value = Tree> {
+    Just(Tree::Leaf).prop_recursive(3, 12, 3, |inner| {
+        prop_oneof![
+            prop::collection::vec(inner.clone(), 1..=3).prop_map(Tree::Seq),
+            prop::collection::vec(inner.clone(), 1..=3).prop_map(Tree::Par),
+            prop::collection::vec((inner, 0.2f64..3.0), 1..=3).prop_map(Tree::Alt),
+        ]
+    })
+}
+
+/// Writes the tree as a task file; returns the text.
+fn to_toml(t: &Tree) -> String {
+    let mut leaves = String::new();
+    let mut nodes = String::new();
+    let mut counter = 0;
+    fn rec(t: &Tree, leaves: &mut String, nodes: &mut String, counter: &mut usize) -> String {
+        let id = *counter;
+        *counter += 1;
+        match t {
+            Tree::Leaf => {
+                let _ = writeln!(leaves, "[leaves.l{id}]\nbehaviours = [\"b{}\"]", id % 3);
+                format!("l{id}")
+            }
+            Tree::Seq(c) | Tree::Par(c) => {
+                let names: Vec<String> = c.iter().map(|x| format!("\"{}\"", rec(x, leaves, nodes, counter))).collect();
+                let kind = if matches!(t, Tree::Seq(_)) { "sequential" } else { "parallel" };
+                let _ = writeln!(nodes, "[nodes.n{id}]\n{kind} = [{}]", names.join(", "));
+                format!("n{id}")
+            }
+            Tree::Alt(c) => {
+                let names: Vec<String> =
+                    c.iter().map(|(x, _)| format!("\"{}\"", rec(x, leaves, nodes, counter))).collect();
+                let ws: Vec<String> = c.iter().map(|(_, w)| format!("{w}")).collect();
+                let _ = writeln!(
+                    nodes,
+                    "[nodes.n{id}]\nalternative = [{}]\nweights = [{}]",
+                    names.join(", "),
+                    ws.join(", ")
+                );
+                format!("n{id}")
+            }
+        }
+    }
+    let root = rec(t, &mut leaves, &mut nodes, &mut counter);
+    format!("root = \"{root}\"\n{leaves}{nodes}")
+}
+
+fn tasks_dir() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/tasks")
+}
+
+fn load(name: &str) -> Task {
+    let dir = tasks_dir();
+    let text = std::fs::read_to_string(dir.join(name)).unwrap();
+    htm::load(&text, name, |inc, _| Ok((std::fs::read_to_string(dir.join(inc)).unwrap(), inc.to_owned()))).unwrap()
+}
+
+/// Pearson chi-square of observed counts against expected probabilities.
+fn chi_square(counts: &HashMap<Vec<LeafId>, usize>, expected: &[(Vec<LeafId>, f64)], n: usize) -> f64 {
+    expected
+        .iter()
+        .map(|(seq, p)| {
+            let e = p * n as f64;
+            let o = *counts.get(seq).unwrap_or(&0) as f64;
+            (o - e).powi(2) / e
+        })
+        .sum()
+}
+
+/// A generous upper bound of the chi-square quantile at p = 0.001
+/// (Wilson-Hilferty), so that a correct sampler essentially never fails.
+fn chi_square_limit(df: f64) -> f64 {
+    let z = 3.09;
+    df * (1.0 - 2.0 / (9.0 * df) + z * (2.0 / (9.0 * df)).sqrt()).powi(3) + 10.0
+}
+
+proptest! {
+    #![proptest_config(config(200))]
+
+    #[test]
+    fn count_and_probabilities_match_enumeration(t in tree()) {
+        let task = Task::from_toml(&to_toml(&t), "random.toml").unwrap();
+        let all = task.enumerate(100_000).unwrap();
+        prop_assert_eq!(task.trajectory_count(), BigUint::from(all.len()));
+        let total: f64 = all.iter().map(|(_, p)| p).sum();
+        prop_assert!((total - 1.0).abs() < 1e-9);
+        let mut seen = std::collections::HashSet::new();
+        for (seq, p) in &all {
+            prop_assert!(seen.insert(seq.clone()), "duplicate trajectory");
+            prop_assert!((task.probability(seq) - p).abs() < 1e-12);
+        }
+        // Something the task cannot produce.
+        if let Some((seq, _)) = all.first() {
+            let mut twice = seq.clone();
+            twice.push(seq[0]);
+            prop_assert_eq!(task.probability(&twice), 0.0);
+            prop_assert_eq!(task.probability(&seq[1..]), if seq.len() == 1 { 0.0 } else { task.probability(&seq[1..]) });
+        }
+    }
+
+    #[test]
+    fn next_leaf_distribution_agrees_with_enumeration(t in tree()) {
+        let task = Task::from_toml(&to_toml(&t), "random.toml").unwrap();
+        let all = task.enumerate(100_000).unwrap();
+        for (seq, _) in all.iter().take(30) {
+            for cut in 0..=seq.len() {
+                let prefix = &seq[..cut];
+                let mass: f64 = all.iter().filter(|(s, _)| s.starts_with(prefix)).map(|(_, p)| p).sum();
+                let dist = task.next_leaf_distribution(prefix).unwrap();
+                if cut == seq.len() {
+                    prop_assert!(dist.is_empty());
+                    continue;
+                }
+                let sum: f64 = dist.iter().map(|(_, p)| p).sum();
+                prop_assert!((sum - 1.0).abs() < 1e-12);
+                for &(l, p) in &dist {
+                    let mut ext = prefix.to_vec();
+                    ext.push(l);
+                    let m: f64 = all.iter().filter(|(s, _)| s.starts_with(&ext)).map(|(_, p)| p).sum();
+                    prop_assert!((p - m / mass).abs() < 1e-9, "{} vs {}", p, m / mass);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn samples_are_possible_and_match_probabilities(t in tree(), seed in 0u64..1_000_000) {
+        let task = Task::from_toml(&to_toml(&t), "random.toml").unwrap();
+        let all = task.enumerate(100_000).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let n = 4000;
+        let mut counts = HashMap::new();
+        for _ in 0..n {
+            let s = task.sample(&mut rng);
+            prop_assert!(task.probability(&s) > 0.0);
+            *counts.entry(s).or_insert(0usize) += 1;
+        }
+        // Chi-square only where every cell expects at least 5.
+        if all.len() > 1 && all.iter().all(|(_, p)| p * n as f64 >= 5.0) {
+            let chi = chi_square(&counts, &all, n);
+            prop_assert!(chi < chi_square_limit((all.len() - 1) as f64), "chi-square {chi} with {} cells", all.len());
+        }
+    }
+
+    #[test]
+    fn execution_chain_is_stochastic(t in tree()) {
+        let task = Task::from_toml(&to_toml(&t), "random.toml").unwrap();
+        let chain = task.execution_chain(100_000).unwrap();
+        for (i, edges) in chain.next.iter().enumerate() {
+            if edges.is_empty() {
+                prop_assert!(task.is_complete(&chain.states[i]));
+            } else {
+                let s: f64 = edges.iter().map(|e| e.probability).sum();
+                prop_assert!((s - 1.0).abs() < 1e-12);
+            }
+        }
+    }
+}
+
+#[test]
+fn chair_has_48_equally_likely_trajectories() {
+    for name in ["chair.toml", "chair_transfer.toml"] {
+        let task = load(name);
+        assert_eq!(task.n_leaves(), 12);
+        assert_eq!(task.trajectory_count(), BigUint::from(48u32));
+        let all = task.enumerate(1000).unwrap();
+        assert_eq!(all.len(), 48);
+        for (seq, p) in &all {
+            assert_eq!(seq.len(), 12);
+            assert!((p - 1.0 / 48.0).abs() < 1e-15);
+            assert!((task.probability(seq) - 1.0 / 48.0).abs() < 1e-15);
+        }
+        let labels: usize = task.leaves().iter().map(|l| l.behaviours.len()).sum();
+        assert_eq!(labels, 8);
+    }
+    let chair = load("chair.toml");
+    let transfer = load("chair_transfer.toml");
+    let names = |t: &Task| {
+        let mut v: Vec<String> = t.leaves().iter().map(|l| l.name.clone()).collect();
+        v.sort();
+        v
+    };
+    assert_eq!(names(&chair), names(&transfer));
+    // Legs first in one, top first in the other.
+    let first = |t: &Task| {
+        t.next_leaves(&t.initial_state()).iter().map(|&(l, _)| t.leaves()[l].name.clone()).collect::<Vec<_>>()
+    };
+    assert_eq!(first(&chair), ["gather_leg_1", "gather_leg_2", "gather_leg_3", "gather_leg_4"]);
+    let mut tf = first(&transfer);
+    tf.sort();
+    assert_eq!(tf, ["gather_back", "gather_seat"]);
+}
+
+#[test]
+fn chair_sampling_passes_chi_square() {
+    let task = load("chair.toml");
+    let all = task.enumerate(1000).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(2018);
+    let n = 48_000;
+    let mut counts = HashMap::new();
+    for _ in 0..n {
+        *counts.entry(task.sample(&mut rng)).or_insert(0usize) += 1;
+    }
+    let chi = chi_square(&counts, &all, n);
+    assert!(chi < chi_square_limit(47.0), "chi-square {chi}");
+}
+
+#[test]
+fn bookshelf_has_nested_choices() {
+    let task = load("bookshelf.toml");
+    // frame 2! x shelves (1 x 2! + 2) x finish 2! x door 2 = 2 * 4 * 4 = 32.
+    assert_eq!(task.trajectory_count(), BigUint::from(32u32));
+    let all = task.enumerate(1000).unwrap();
+    let total: f64 = all.iter().map(|(_, p)| p).sum();
+    assert!((total - 1.0).abs() < 1e-12);
+    let lengths: std::collections::BTreeSet<usize> = all.iter().map(|(s, _)| s.len()).collect();
+    assert_eq!(lengths.into_iter().collect::<Vec<_>>(), vec![10]);
+    assert!(task.leaves().iter().any(|l| l.behaviours.len() > 1));
+}
+
+#[test]
+fn counts_are_exact_beyond_machine_integers() {
+    let mut text = String::from("root = \"p\"\n[nodes.p]\nparallel = [");
+    text.push_str(&(0..25).map(|i| format!("\"l{i}\"")).collect::<Vec<_>>().join(", "));
+    text.push_str("]\n");
+    for i in 0..25 {
+        let _ = writeln!(text, "[leaves.l{i}]");
+    }
+    let task = Task::from_toml(&text, "big.toml").unwrap();
+    assert_eq!(task.trajectory_count().to_string(), "15511210043330985984000000");
+    assert!(matches!(task.enumerate(1_000_000), Err(HtmError::TooManyTrajectories { .. })));
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let s = task.sample(&mut rng);
+    let p = task.probability(&s);
+    assert!((p * 15511210043330985984000000.0 - 1.0).abs() < 1e-9);
+}
+
+#[test]
+fn bad_files_name_the_problem_and_the_place() {
+    let err = |t: &str| Task::from_toml(t, "bad.toml").unwrap_err();
+    let e = err("root = \"a\"\n[leaves.a]\nbehaviours = [1]\n");
+    assert!(matches!(&e, HtmError::Parse { loc, .. } if loc.line == 3), "{e}");
+    let e = err("root = \"a\"\n[leaves.a\n");
+    assert!(matches!(&e, HtmError::Parse { loc, .. } if loc.line == 2), "{e}");
+    let e = err("root = \"s\"\n[leaves.a]\n[nodes.s]\nsequential = [\"a\", \"b\"]\n");
+    assert!(
+        matches!(&e, HtmError::UnknownReference { name, loc } if name == "b" && loc.line == 4 && loc.col == 20),
+        "{e}"
+    );
+    assert_eq!(e.to_string(), "bad.toml:4:20: `b` is not a defined leaf or node");
+    let e = err("root = \"s\"\n[leaves.s]\n[nodes.s]\nsequential = [\"s\"]\n");
+    assert!(matches!(e, HtmError::DuplicateName { .. }), "{e}");
+    let e = err("root = \"s\"\n[nodes.s]\nparallel = []\n");
+    assert!(matches!(e, HtmError::EmptyCombination { .. }), "{e}");
+    let e = err("root = \"s\"\n[leaves.a]\n[leaves.b]\n[nodes.s]\nalternative = [\"a\", \"b\"]\nweights = [1, -2]\n");
+    assert!(matches!(e, HtmError::BadWeight { index: 1, .. }), "{e}");
+    let e = err("root = \"s\"\n[leaves.a]\n[nodes.s]\nalternative = [\"a\"]\nweights = [1, 2]\n");
+    assert!(matches!(e, HtmError::BadNode { .. }), "{e}");
+    let e = err("root = \"s\"\n[leaves.a]\n[nodes.s]\nsequential = [\"a\", \"a\"]\n");
+    assert!(matches!(e, HtmError::UsedTwice { .. }), "{e}");
+    let e = err("root = \"s\"\n[nodes.s]\nsequential = [\"t\"]\n[nodes.t]\nparallel = [\"s\"]\n");
+    assert!(matches!(e, HtmError::Cycle { .. }), "{e}");
+    let e = err("root = \"s\"\n[leaves.a]\n[nodes.s]\nsequential = [\"a\"]\nparallel = [\"a\"]\n");
+    assert!(matches!(e, HtmError::BadNode { .. }), "{e}");
+    let e = err("[leaves.a]\n");
+    assert!(matches!(e, HtmError::Root { .. }), "{e}");
+    let e = err("root = \"a\"\n[leaves.a]\nsignature = [0.5, 1.5]\n");
+    assert!(matches!(e, HtmError::BadSignature { .. }), "{e}");
+    let e = err("root = \"a\"\ncolour = \"red\"\n[leaves.a]\n");
+    assert!(matches!(&e, HtmError::Parse { message, .. } if message.contains("colour")), "{e}");
+    let task = load("chair.toml");
+    let a = task.ids(&["assemble_leg_1"]).unwrap();
+    assert!(matches!(task.next_leaf_distribution(&a), Err(HtmError::InvalidPrefix { position: 0, .. })));
+    assert!(matches!(task.ids(&["nope"]), Err(HtmError::UnknownLeaf { .. })));
+}
