@@ -438,7 +438,7 @@ pub fn random_model(
     restart: u64,
     floor: f64,
 ) -> Result<BernoulliHmm, HmmError> {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut rng = ChaCha8Rng::from_seed(chacha_key(seed));
     rng.set_stream(restart);
     let k = n_states;
     let start = dirichlet_one(&mut rng, k);
@@ -455,6 +455,19 @@ pub fn random_model(
         }
     }
     BernoulliHmm::new(start, trans, emission)
+}
+
+/// A ChaCha key from a `u64` by SplitMix64, fixed here so that random
+/// initialisations do not depend on how a `rand_core` version expands seeds.
+fn chacha_key(seed: u64) -> [u8; 32] {
+    let mut key = [0u8; 32];
+    for (i, chunk) in key.chunks_exact_mut(8).enumerate() {
+        let mut z = seed.wrapping_add(i as u64).wrapping_add(0x9e37_79b9_7f4a_7c15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        chunk.copy_from_slice(&(z ^ (z >> 31)).to_le_bytes());
+    }
+    key
 }
 
 struct Run {

@@ -1,4 +1,5 @@
 //! Properties over random task trees, and fixed values for the paper's chair.
+#![allow(clippy::needless_range_loop)]
 
 use std::collections::HashMap;
 use std::fmt::Write as _;

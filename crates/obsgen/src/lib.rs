@@ -1,1 +1,444 @@
-//! obsgen
+//! The observation simulator of the paper: each leaf of a task has a
+//! *signature* of `F` probabilities, and every time the leaf is executed it
+//! emits binary frames whose feature `j` is Bernoulli(`p_j`), independently.
+//!
+//! * [`Signatures`]: per-leaf probabilities keyed by leaf **name**, so two
+//!   tasks built from the same leaves (the transfer task) share them.
+//! * [`ObsConfig`], [`simulate`]: one noisy [`Trajectory`] from a task, with
+//!   the paper's all-zero start row and optional multi-frame leaf durations.
+//! * [`Dataset`]: an unlabeled training set, a fresh test set, and labeled
+//!   demonstrations drawn with replacement from the training set.
+//! * [`seed`]: named, portable seeds. Every random draw comes from a
+//!   ChaCha8 generator seeded by a value derived from a master seed and a
+//!   path (`derive(master, &[run, purpose, index])`), never from a shared
+//!   stream, so any trajectory of any run can be recomputed alone, and the
+//!   same seed gives the same data on every platform and version.
+//!
+//! ```
+//! use obsgen::{seed, simulate, ObsConfig, Signatures};
+//! let task = htm::Task::from_toml(
+//!     "root = \"s\"\n[leaves.a]\n[leaves.b]\n[nodes.s]\nparallel = [\"a\", \"b\"]\n",
+//!     "two.toml",
+//! )?;
+//! let sigs = Signatures::for_task(&task, 5, &mut seed::rng(seed::derive(7, &[0])))?;
+//! let cfg = ObsConfig::new(5);
+//! let t = simulate(&task, &sigs, &cfg, &mut seed::rng(seed::derive(7, &[1])))?;
+//! assert_eq!(t.n_frames(), 3); // the all-zero start row, then one frame per leaf
+//! assert_eq!(t.frame(0), &[0, 0, 0, 0, 0]);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+
+use std::collections::BTreeMap;
+
+use htm::{LeafId, Task};
+use rand::Rng;
+
+pub mod seed;
+
+/// Everything that can go wrong in `obsgen`.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ObsError {
+    /// Zero features were asked for.
+    #[error("the number of features must be at least 1")]
+    NoFeatures,
+    /// A leaf has no signature.
+    #[error("leaf `{leaf}` has no signature")]
+    MissingSignature {
+        /// The leaf.
+        leaf: String,
+    },
+    /// A signature has the wrong length.
+    #[error("leaf `{leaf}` has a signature of {found} features, expected {expected}")]
+    SignatureLength {
+        /// The leaf.
+        leaf: String,
+        /// Features expected.
+        expected: usize,
+        /// Features found.
+        found: usize,
+    },
+    /// A signature entry is not a probability.
+    #[error("leaf `{leaf}`: signature entry {index} = {value} is not in [0, 1]")]
+    SignatureValue {
+        /// The leaf.
+        leaf: String,
+        /// Index.
+        index: usize,
+        /// Value.
+        value: f64,
+    },
+    /// A duration setting is out of range.
+    #[error("duration: {0}")]
+    BadDuration(String),
+}
+
+/// Per-leaf feature probabilities, keyed by leaf name.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Signatures {
+    n_features: usize,
+    by_leaf: BTreeMap<String, Vec<f64>>,
+}
+
+impl Signatures {
+    /// Uniform [0, 1) signatures for `names`, drawn in sorted name order so
+    /// that the same seed gives every leaf the same signature whatever task
+    /// (or order) the names come from.
+    ///
+    /// # Errors
+    /// [`ObsError::NoFeatures`].
+    pub fn random<'a, R: Rng + ?Sized>(
+        names: impl IntoIterator<Item = &'a str>,
+        n_features: usize,
+        rng: &mut R,
+    ) -> Result<Self, ObsError> {
+        if n_features == 0 {
+            return Err(ObsError::NoFeatures);
+        }
+        let mut names: Vec<&str> = names.into_iter().collect();
+        names.sort_unstable();
+        names.dedup();
+        let by_leaf = names.into_iter().map(|n| (n.to_owned(), (0..n_features).map(|_| unit(rng)).collect())).collect();
+        Ok(Self { n_features, by_leaf })
+    }
+
+    /// Signatures for every leaf of `task`: the file's signature where one is
+    /// given, a uniform draw otherwise (all leaves are drawn, in name order,
+    /// so given signatures do not shift the others).
+    ///
+    /// # Errors
+    /// [`ObsError::NoFeatures`], [`ObsError::SignatureLength`].
+    pub fn for_task<R: Rng + ?Sized>(task: &Task, n_features: usize, rng: &mut R) -> Result<Self, ObsError> {
+        let mut s = Self::random(task.leaves().iter().map(|l| l.name.as_str()), n_features, rng)?;
+        for l in task.leaves() {
+            if let Some(sig) = &l.signature {
+                s.insert(&l.name, sig.clone())?;
+            }
+        }
+        Ok(s)
+    }
+
+    /// Sets (or replaces) one leaf's signature.
+    ///
+    /// # Errors
+    /// [`ObsError::SignatureLength`] or [`ObsError::SignatureValue`].
+    pub fn insert(&mut self, leaf: &str, signature: Vec<f64>) -> Result<(), ObsError> {
+        if signature.len() != self.n_features {
+            return Err(ObsError::SignatureLength {
+                leaf: leaf.to_owned(),
+                expected: self.n_features,
+                found: signature.len(),
+            });
+        }
+        if let Some((index, &value)) = signature.iter().enumerate().find(|(_, v)| !(0.0..=1.0).contains(*v)) {
+            return Err(ObsError::SignatureValue { leaf: leaf.to_owned(), index, value });
+        }
+        self.by_leaf.insert(leaf.to_owned(), signature);
+        Ok(())
+    }
+
+    /// Features per frame.
+    #[must_use]
+    pub fn n_features(&self) -> usize {
+        self.n_features
+    }
+
+    /// The signature of a leaf.
+    #[must_use]
+    pub fn get(&self, leaf: &str) -> Option<&[f64]> {
+        self.by_leaf.get(leaf).map(Vec::as_slice)
+    }
+
+    /// All signatures, in name order.
+    pub fn iter(&self) -> impl Iterator<Item = (&str, &[f64])> {
+        self.by_leaf.iter().map(|(k, v)| (k.as_str(), v.as_slice()))
+    }
+
+    /// The signature of every leaf of `task`, indexed by [`LeafId`].
+    ///
+    /// # Errors
+    /// [`ObsError::MissingSignature`] for a leaf without one.
+    pub fn for_leaves(&self, task: &Task) -> Result<Vec<&[f64]>, ObsError> {
+        task.leaves()
+            .iter()
+            .map(|l| self.get(&l.name).ok_or_else(|| ObsError::MissingSignature { leaf: l.name.clone() }))
+            .collect()
+    }
+}
+
+/// Uniform in [0, 1) from 53 random bits (portable).
+fn unit<R: Rng + ?Sized>(rng: &mut R) -> f64 {
+    (rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+}
+
+/// How many frames one execution of a leaf emits.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+pub enum Duration {
+    /// Always this many frames (the paper: 1).
+    Fixed(usize),
+    /// Uniform on `min..=max`.
+    Uniform {
+        /// Fewest frames (at least 1).
+        min: usize,
+        /// Most frames.
+        max: usize,
+    },
+    /// Geometric on 1, 2, ... with this mean (at least 1): a constant
+    /// per-frame probability `1 / mean` that the leaf ends.
+    Geometric {
+        /// Mean number of frames.
+        mean: f64,
+    },
+}
+
+impl Duration {
+    fn validate(&self) -> Result<(), ObsError> {
+        match *self {
+            Duration::Fixed(0) => Err(ObsError::BadDuration("a fixed duration must be at least 1 frame".into())),
+            Duration::Uniform { min, max } if min == 0 || max < min => {
+                Err(ObsError::BadDuration(format!("uniform {min}..={max} must have 1 <= min <= max")))
+            }
+            Duration::Geometric { mean } if !(mean.is_finite() && mean >= 1.0) => {
+                Err(ObsError::BadDuration(format!("geometric mean {mean} must be finite and at least 1")))
+            }
+            _ => Ok(()),
+        }
+    }
+
+    fn draw<R: Rng + ?Sized>(&self, rng: &mut R) -> usize {
+        match *self {
+            Duration::Fixed(d) => d,
+            Duration::Uniform { min, max } => {
+                min + ((u128::from(rng.next_u64()) * (max - min + 1) as u128) >> 64) as usize
+            }
+            Duration::Geometric { mean } => {
+                let p = 1.0 / mean;
+                let mut d = 1;
+                while unit(rng) >= p {
+                    d += 1;
+                }
+                d
+            }
+        }
+    }
+}
+
+/// How trajectories are observed.
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub struct ObsConfig {
+    /// Features per frame.
+    pub n_features: usize,
+    /// Start every trajectory with one all-zero frame, "nothing has happened
+    /// yet" (default true, as in the paper).
+    pub start_row: bool,
+    /// Frames per leaf execution (default `Fixed(1)`, as in the paper).
+    pub duration: Duration,
+}
+
+impl ObsConfig {
+    /// The paper's settings for `n_features` features.
+    #[must_use]
+    pub fn new(n_features: usize) -> Self {
+        Self { n_features, start_row: true, duration: Duration::Fixed(1) }
+    }
+
+    /// Sets [`ObsConfig::start_row`].
+    #[must_use]
+    pub fn with_start_row(mut self, on: bool) -> Self {
+        self.start_row = on;
+        self
+    }
+
+    /// Sets [`ObsConfig::duration`].
+    #[must_use]
+    pub fn with_duration(mut self, d: Duration) -> Self {
+        self.duration = d;
+        self
+    }
+}
+
+/// One observed execution of a task.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Trajectory {
+    /// The leaves executed, in order (ids of the task that produced it).
+    pub leaves: Vec<LeafId>,
+    /// Which leaf emitted each frame (`None` for the start row).
+    pub frame_leaf: Vec<Option<LeafId>>,
+    /// Frames, row-major, `n_frames x n_features`, values 0 or 1.
+    pub frames: Vec<u8>,
+    /// Features per frame.
+    pub n_features: usize,
+}
+
+impl Trajectory {
+    /// Number of frames.
+    #[must_use]
+    pub fn n_frames(&self) -> usize {
+        self.frame_leaf.len()
+    }
+
+    /// Frame `t`.
+    #[must_use]
+    pub fn frame(&self, t: usize) -> &[u8] {
+        &self.frames[t * self.n_features..(t + 1) * self.n_features]
+    }
+
+    /// The behaviour labels of every frame: `labels[t][u]` is whether
+    /// behaviour `behaviours[u]` belongs to the leaf of frame `t` (the start
+    /// row has none).
+    #[must_use]
+    pub fn labels(&self, task: &Task, behaviours: &[String]) -> Vec<Vec<bool>> {
+        self.frame_leaf
+            .iter()
+            .map(|l| {
+                behaviours
+                    .iter()
+                    .map(|b| l.is_some_and(|l| task.leaves()[l].behaviours.iter().any(|x| x == b)))
+                    .collect()
+            })
+            .collect()
+    }
+}
+
+/// Samples a trajectory of `task` and its observations.
+///
+/// # Errors
+/// [`ObsError::MissingSignature`], [`ObsError::SignatureLength`] (signatures
+/// of another feature count than `cfg`), [`ObsError::BadDuration`],
+/// [`ObsError::NoFeatures`].
+pub fn simulate<R: Rng + ?Sized>(
+    task: &Task,
+    sigs: &Signatures,
+    cfg: &ObsConfig,
+    rng: &mut R,
+) -> Result<Trajectory, ObsError> {
+    let per_leaf = check(task, sigs, cfg)?;
+    Ok(simulate_checked(task, &per_leaf, cfg, rng))
+}
+
+fn check<'s>(task: &Task, sigs: &'s Signatures, cfg: &ObsConfig) -> Result<Vec<&'s [f64]>, ObsError> {
+    if cfg.n_features == 0 {
+        return Err(ObsError::NoFeatures);
+    }
+    cfg.duration.validate()?;
+    let per_leaf = sigs.for_leaves(task)?;
+    if sigs.n_features() != cfg.n_features {
+        return Err(ObsError::SignatureLength {
+            leaf: task.leaves().first().map(|l| l.name.clone()).unwrap_or_default(),
+            expected: cfg.n_features,
+            found: sigs.n_features(),
+        });
+    }
+    Ok(per_leaf)
+}
+
+fn simulate_checked<R: Rng + ?Sized>(task: &Task, per_leaf: &[&[f64]], cfg: &ObsConfig, rng: &mut R) -> Trajectory {
+    let leaves = task.sample(rng);
+    let f = cfg.n_features;
+    let mut frames = Vec::new();
+    let mut frame_leaf = Vec::new();
+    if cfg.start_row {
+        frames.extend(std::iter::repeat_n(0u8, f));
+        frame_leaf.push(None);
+    }
+    for &l in &leaves {
+        for _ in 0..cfg.duration.draw(rng) {
+            frames.extend(per_leaf[l].iter().map(|&p| u8::from(unit(rng) < p)));
+            frame_leaf.push(Some(l));
+        }
+    }
+    Trajectory { leaves, frame_leaf, frames, n_features: f }
+}
+
+/// `n` trajectories, trajectory `i` drawn from its own generator seeded with
+/// `seed::derive(seed, &[i])`, so each can be recomputed alone.
+///
+/// # Errors
+/// As [`simulate`].
+pub fn simulate_many(
+    task: &Task,
+    sigs: &Signatures,
+    cfg: &ObsConfig,
+    n: usize,
+    seed: u64,
+) -> Result<Vec<Trajectory>, ObsError> {
+    let per_leaf = check(task, sigs, cfg)?;
+    Ok((0..n)
+        .map(|i| simulate_checked(task, &per_leaf, cfg, &mut seed::rng(seed::derive(seed, &[i as u64]))))
+        .collect())
+}
+
+/// `count` indices drawn uniformly with replacement from `0..n` (`n > 0`).
+pub fn draw_with_replacement<R: Rng + ?Sized>(n: usize, count: usize, rng: &mut R) -> Vec<usize> {
+    (0..count).map(|_| ((u128::from(rng.next_u64()) * n as u128) >> 64) as usize).collect()
+}
+
+/// Seeds of the parts of a [`Dataset`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DatasetSeeds {
+    /// Signatures.
+    pub signatures: u64,
+    /// Training trajectories.
+    pub train: u64,
+    /// Test trajectories.
+    pub test: u64,
+}
+
+impl DatasetSeeds {
+    /// Seeds derived from one run seed: paths `[0]`, `[1]`, `[2]`.
+    #[must_use]
+    pub fn from_run(run_seed: u64) -> Self {
+        Self {
+            signatures: seed::derive(run_seed, &[0]),
+            train: seed::derive(run_seed, &[1]),
+            test: seed::derive(run_seed, &[2]),
+        }
+    }
+
+    /// The seed for the labeled demonstrations of size `count`: path `[3, count]`.
+    #[must_use]
+    pub fn demos(run_seed: u64, count: usize) -> u64 {
+        seed::derive(run_seed, &[3, count as u64])
+    }
+}
+
+/// The data of one run: signatures, unlabeled training set, test set.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Dataset {
+    /// Signatures of every leaf of the training task (and of the test task).
+    pub signatures: Signatures,
+    /// Unlabeled training trajectories (from the training task).
+    pub train: Vec<Trajectory>,
+    /// Test trajectories (from the test task, same signatures).
+    pub test: Vec<Trajectory>,
+}
+
+impl Dataset {
+    /// Generates the data of one run. Signatures are drawn for the leaves of
+    /// both tasks together (file signatures win), so a test task built from
+    /// the same leaves sees the same signatures.
+    ///
+    /// # Errors
+    /// As [`simulate`].
+    pub fn generate(
+        train_task: &Task,
+        test_task: &Task,
+        cfg: &ObsConfig,
+        n_train: usize,
+        n_test: usize,
+        seeds: DatasetSeeds,
+    ) -> Result<Self, ObsError> {
+        let names = train_task.leaves().iter().chain(test_task.leaves()).map(|l| l.name.as_str());
+        let mut signatures = Signatures::random(names, cfg.n_features, &mut seed::rng(seeds.signatures))?;
+        for l in train_task.leaves().iter().chain(test_task.leaves()) {
+            if let Some(sig) = &l.signature {
+                signatures.insert(&l.name, sig.clone())?;
+            }
+        }
+        let train = simulate_many(train_task, &signatures, cfg, n_train, seeds.train)?;
+        let test = simulate_many(test_task, &signatures, cfg, n_test, seeds.test)?;
+        Ok(Self { signatures, train, test })
+    }
+}
