@@ -1,0 +1,192 @@
+//! Supervision, prediction and the Bayes floor against direct computations.
+#![allow(clippy::needless_range_loop)]
+
+use hmm_core::{BernoulliHmm, FitConfig, Par, Sequence, fit, reference};
+use htm::Task;
+use labels::{BayesFloor, BehaviourModel, Decision, Fallback, LabelError, count_errors};
+use obsgen::{ObsConfig, Signatures, Trajectory, seed, simulate_many};
+
+fn load(name: &str) -> Task {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/tasks");
+    let text = std::fs::read_to_string(dir.join(name)).unwrap();
+    htm::load(&text, name, |inc, _| Ok((std::fs::read_to_string(dir.join(inc)).unwrap(), inc.to_owned()))).unwrap()
+}
+
+fn seq(t: &Trajectory) -> Sequence {
+    Sequence::new(t.n_features, t.frames.clone()).unwrap()
+}
+
+struct Setup {
+    task: Task,
+    sigs: Signatures,
+    train: Vec<Trajectory>,
+    behaviours: Vec<String>,
+}
+
+fn chair(n: usize, s: u64) -> Setup {
+    let task = load("chair.toml");
+    let sigs = Signatures::for_task(&task, 5, &mut seed::rng(s)).unwrap();
+    let train = simulate_many(&task, &sigs, &ObsConfig::new(5), n, s + 1).unwrap();
+    let behaviours = task.behaviours();
+    Setup { task, sigs, train, behaviours }
+}
+
+#[test]
+fn estimate_is_the_papers_equation() {
+    let st = chair(30, 1);
+    let seqs: Vec<Sequence> = st.train.iter().map(seq).collect();
+    let model =
+        fit(&seqs, &FitConfig::new(6).with_seed(2).with_max_iterations(20).with_parallelism(Par::Seq)).unwrap().model;
+    let labels: Vec<Vec<Vec<bool>>> = st.train.iter().map(|t| t.labels(&st.task, &st.behaviours)).collect();
+    let demos: Vec<(&Sequence, &[Vec<bool>])> =
+        seqs.iter().zip(&labels).take(5).map(|(s, l)| (s, l.as_slice())).collect();
+    let bm = BehaviourModel::estimate(&model, st.behaviours.clone(), &demos, Fallback::Marginal).unwrap();
+    for k in 0..6 {
+        for u in 0..st.behaviours.len() {
+            let (mut num, mut den) = (0.0, 0.0);
+            for (s, l) in &demos {
+                let (g, _, _) = reference::posterior(&model, s);
+                for t in 0..s.len() {
+                    den += g[(t, k)];
+                    if l[t][u] {
+                        num += g[(t, k)];
+                    }
+                }
+            }
+            assert!((bm.probability(k, u) - num / den).abs() < 1e-10);
+        }
+    }
+}
+
+#[test]
+fn one_state_offers_nothing_and_counts_every_label() {
+    let st = chair(40, 3);
+    let seqs: Vec<Sequence> = st.train.iter().map(seq).collect();
+    let model = fit(&seqs, &FitConfig::new(1).with_seed(0)).unwrap().model;
+    let labels: Vec<Vec<Vec<bool>>> = st.train.iter().map(|t| t.labels(&st.task, &st.behaviours)).collect();
+    let demos: Vec<(&Sequence, &[Vec<bool>])> =
+        seqs.iter().zip(&labels).take(3).map(|(s, l)| (s, l.as_slice())).collect();
+    let bm = BehaviourModel::estimate(&model, st.behaviours.clone(), &demos, Fallback::Marginal).unwrap();
+    // With one state, P(u | k) is the frequency of u over the demo steps.
+    let hold = st.behaviours.iter().position(|b| b == "hold").unwrap();
+    assert!((bm.probability(0, hold) - 4.0 / 13.0).abs() < 1e-12);
+    for (s, l) in seqs.iter().zip(&labels).skip(3).take(10) {
+        let p = bm.predict(&model, s, 1).unwrap();
+        assert_eq!(p.len(), 12);
+        let offers: Vec<Vec<bool>> = p.iter().map(|r| Decision::Threshold(0.5).decide(r)).collect();
+        assert!(offers.iter().flatten().all(|&o| !o));
+        assert_eq!(count_errors(&offers, &l[1..]), 8);
+    }
+}
+
+#[test]
+fn unvisited_states_take_the_fallback() {
+    // State 2 has no start mass and no way in: no labeled step visits it.
+    let m = BernoulliHmm::from_rows(
+        &[0.5, 0.5, 0.0],
+        &[vec![0.5, 0.5, 0.0], vec![0.5, 0.5, 0.0], vec![0.0, 0.0, 1.0]],
+        &[vec![0.9], vec![0.1], vec![0.5]],
+    )
+    .unwrap();
+    let s = Sequence::from_rows(&[[1u8], [0], [1], [1]]).unwrap();
+    let l = vec![vec![true], vec![false], vec![true], vec![false]];
+    let demos = [(&s, l.as_slice())];
+    let bm = BehaviourModel::estimate(&m, vec!["x".into()], &demos, Fallback::Marginal).unwrap();
+    assert_eq!(bm.unvisited_states(), &[2]);
+    assert_eq!(bm.probability(2, 0), 0.5);
+    let bm = BehaviourModel::estimate(&m, vec!["x".into()], &demos, Fallback::Value(0.0)).unwrap();
+    assert_eq!(bm.probability(2, 0), 0.0);
+    assert!(bm.probability(0, 0) > bm.probability(1, 0));
+    assert!(matches!(
+        BehaviourModel::estimate(&m, vec!["x".into()], &demos, Fallback::Value(2.0)),
+        Err(LabelError::NotAProbability { .. })
+    ));
+    assert_eq!(BehaviourModel::estimate(&m, vec!["x".into()], &[], Fallback::Marginal), Err(LabelError::NoDemos));
+    let short = vec![vec![true]];
+    assert!(matches!(
+        BehaviourModel::estimate(&m, vec!["x".into()], &[(&s, short.as_slice())], Fallback::Marginal),
+        Err(LabelError::LabelRows { .. })
+    ));
+}
+
+#[test]
+fn online_prediction_equals_offline() {
+    let st = chair(30, 5);
+    let seqs: Vec<Sequence> = st.train.iter().map(seq).collect();
+    let model = fit(&seqs, &FitConfig::new(8).with_seed(1).with_max_iterations(15)).unwrap().model;
+    let labels: Vec<Vec<Vec<bool>>> = st.train.iter().map(|t| t.labels(&st.task, &st.behaviours)).collect();
+    let demos: Vec<(&Sequence, &[Vec<bool>])> =
+        seqs.iter().zip(&labels).take(5).map(|(s, l)| (s, l.as_slice())).collect();
+    let bm = BehaviourModel::estimate(&model, st.behaviours.clone(), &demos, Fallback::Marginal).unwrap();
+    for delay in [0, 1, 3] {
+        let off = bm.predict(&model, &seqs[7], delay).unwrap();
+        let mut on = bm.online(&model, delay).unwrap();
+        for (t, frame) in seqs[7].frames().enumerate() {
+            let p = on.update(frame).unwrap();
+            if t < off.len() {
+                assert_eq!(p, off[t]);
+            }
+        }
+    }
+    let back = BehaviourModel::from_json(&bm.to_json()).unwrap();
+    assert_eq!(back.table(), bm.table());
+}
+
+/// The floor against brute force over the 48 enumerated trajectories.
+#[test]
+fn bayes_floor_is_exact() {
+    let st = chair(5, 9);
+    let per_leaf = st.sigs.for_leaves(&st.task).unwrap();
+    let floor = BayesFloor::new(&st.task, &per_leaf, &st.behaviours, true).unwrap();
+    let all = st.task.enumerate(100).unwrap();
+    let lik = |leaf: usize, frame: &[u8]| -> f64 {
+        frame
+            .iter()
+            .enumerate()
+            .map(|(j, &y)| if y == 1 { per_leaf[leaf][j] } else { 1.0 - per_leaf[leaf][j] })
+            .product()
+    };
+    for delay in [0, 1, 2] {
+        for traj in &st.train {
+            let s = seq(traj);
+            let pred = floor.predict(&s, delay).unwrap();
+            assert_eq!(pred.len(), 13 - delay);
+            for (r, row) in pred.iter().enumerate() {
+                // Frames 1..=r were emitted by leaves 0..r of the trajectory.
+                let step = r + delay; // frame index predicted; leaf index step - 1
+                let mut want = vec![0.0; st.behaviours.len()];
+                let mut z = 0.0;
+                for (leaves, p) in &all {
+                    let w: f64 = p * (1..=r).map(|f| lik(leaves[f - 1], s.frame(f))).product::<f64>();
+                    z += w;
+                    if step >= 1 {
+                        let leaf = &st.task.leaves()[leaves[step - 1]];
+                        for (u, b) in st.behaviours.iter().enumerate() {
+                            if leaf.behaviours.contains(b) {
+                                want[u] += w;
+                            }
+                        }
+                    }
+                }
+                for u in 0..want.len() {
+                    assert!(
+                        (row[u] - want[u] / z).abs() < 1e-10,
+                        "delay {delay} row {r}: {} vs {}",
+                        row[u],
+                        want[u] / z
+                    );
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn decisions_and_errors() {
+    assert_eq!(Decision::Threshold(0.5).decide(&[0.2, 0.51, 0.5]), vec![false, true, false]);
+    assert_eq!(Decision::Argmax(0.3).decide(&[0.4, 0.6, 0.6]), vec![false, true, false]);
+    assert_eq!(Decision::Argmax(0.7).decide(&[0.4, 0.6]), vec![false, false]);
+    let p = vec![vec![true, false], vec![false, false]];
+    let t = vec![vec![false, false], vec![true, true]];
+    assert_eq!(count_errors(&p, &t), 3);
+}
