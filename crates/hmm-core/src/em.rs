@@ -339,6 +339,9 @@ pub(crate) fn e_step(
     Ok(total)
 }
 
+/// M-step probabilities below this are set to exactly 0.
+const FLUSH: f64 = 1e-300;
+
 /// Occupancy below this counts as "no posterior mass".
 const EMPTY: f64 = 1e-300;
 
@@ -400,11 +403,30 @@ fn m_step(model: &BernoulliHmm, st: &Stats, cfg: &FitConfig, n_seqs: usize) -> R
             }
         }
     }
+    // Probabilities below FLUSH become exactly 0: EM drives unused ones
+    // towards 0 geometrically, and subnormal numbers would slow every
+    // later matrix product ~100x while weighing nothing.
+    start.iter_mut().filter(|v| **v < FLUSH).for_each(|v| *v = 0.0);
     renormalise(&mut start);
     for i in 0..k {
+        for j in 0..k {
+            if trans[(i, j)] < FLUSH {
+                trans[(i, j)] = 0.0;
+            }
+        }
         let s: f64 = (0..k).map(|j| trans[(i, j)]).sum();
         for j in 0..k {
             trans[(i, j)] /= s;
+        }
+    }
+    for i in 0..k {
+        for j in 0..f {
+            let e = &mut emission[(i, j)];
+            if *e < FLUSH {
+                *e = 0.0;
+            } else if 1.0 - *e < FLUSH {
+                *e = 1.0;
+            }
         }
     }
     BernoulliHmm::new(start, trans, emission)

@@ -12,15 +12,31 @@
 //! Frame `t` of sequence `i` has log-emissions `l_tj`; the engine uses
 //! `b_tj = exp(l_tj - m_t)` with `m_t = max_j l_tj`, so the largest is 1.
 //! Forward variables are renormalised every step (`c_t` is the normaliser),
-//! so `ln P(y) = sum_t (ln c_t + m_t)` and the smoothed marginals are
-//! `alpha_t * beta_t` (Rabiner's scaling), algebraically identical to the
+//! so `ln P(y) = sum_t (ln c_t + m_t)`; backward variables are rescaled to
+//! a row maximum of 1 at every step and the smoothed marginals are
+//! `alpha_t * beta_t` renormalised, algebraically identical to the
 //! log-space recursions of [`crate::reference`]. The only way it can differ
 //! from them by more than rounding is an underflow or overflow, so a
 //! sequence is flagged, and recomputed in log space by the caller, when:
 //! * an emission ratio `b_tj` underflows (`l_tj - m_t < -700` with `l_tj` finite),
 //! * a normaliser `c_t` is zero, subnormal or not finite,
-//! * a normalised forward entry is positive but below [`TINY`],
-//! * a backward entry is not finite, or a smoothed row does not sum to 1.
+//! * in a *strict* row (below), a positive forward or backward mass falls
+//!   below the normal range ([`TINY`]) and would be rounded to zero,
+//! * a backward row has no normal positive maximum, or `alpha_t . beta_t`
+//!   is not a normal positive number.
+//!
+//! Masses below [`TINY`] (2.2e-308 relative to their row) are rounded to
+//! zero, since subnormal arithmetic is about 100 times slower. A mass lost
+//! at step `t` can grow, relative to the rest of its row, only through the
+//! emissions: by at most `exp(m_s - min_j l_sj)` per later frame
+//! (transitions preserve total mass). So when a sequence's total spread
+//! `sum_t (max_j l_tj - min_j l_tj)` is at most [`SAFE_SPREAD`] = 600
+//! nats, every rounded-away mass stays below 2.2e-308 * e^600 < 1e-47 in
+//! every result, and nothing is checked. Longer or more contrasted
+//! sequences are *strict*: any positive mass rounded away sends the
+//! sequence to log space. (The paper's sequences, 13 frames of 5 features
+//! at an emission floor of 1e-3, have a spread of at most 415.) Masses lost
+//! inside one product of two numbers both below 1e-154 are not seen.
 //!
 //! Rows of a batch never mix in the per-step products, so a flagged row
 //! cannot disturb the others; sums over rows are recomputed by the caller
@@ -32,9 +48,9 @@ use faer::{Accum, Mat, MatMut, MatRef, Par};
 use crate::scratch::Buf;
 use crate::{BernoulliHmm, Sequence};
 
-/// Normalised forward entries below this are treated as a sign of possible
-/// precision loss, and the sequence is recomputed in log space.
-pub(crate) const TINY: f64 = 1e-250;
+/// Normalised forward entries below this (subnormal numbers) have begun to
+/// lose precision, and the sequence is recomputed in log space.
+pub(crate) const TINY: f64 = f64::MIN_POSITIVE;
 /// Shifted log-emissions below this would underflow `exp`.
 pub(crate) const EXP_FLOOR: f64 = -700.0;
 
@@ -63,7 +79,15 @@ pub(crate) struct Emissions {
     /// Shifts `m_t`, index `t * n + i`.
     pub(crate) shift: Buf,
     pub(crate) bad: Vec<bool>,
+    /// Rows whose total likelihood-ratio spread exceeds [`SAFE_SPREAD`]:
+    /// for them, every rounded-away mass is treated as a loss.
+    pub(crate) strict: Vec<bool>,
 }
+
+/// Above this total spread `sum_t (max_j l_tj - min_j l_tj)` (in nats), a
+/// mass rounded away at 2.2e-308 could grow to matter; below it, it can
+/// grow at most by `e^600`, to under 1e-47.
+pub(crate) const SAFE_SPREAD: f64 = 600.0;
 
 /// Computes the emission terms for a batch of sequences of equal length.
 pub(crate) fn emissions(model: &BernoulliHmm, seqs: &[&Sequence]) -> Emissions {
@@ -82,23 +106,28 @@ pub(crate) fn emissions(model: &BernoulliHmm, seqs: &[&Sequence]) -> Emissions {
     let mut b = Buf::overwritten(rows * k);
     let mut shift = Buf::overwritten(rows);
     let mut bad_rows = vec![false; rows];
-    emission_block(model, &y, rows, &mut b, &mut shift, &mut bad_rows);
+    let mut spread = Buf::overwritten(rows);
+    emission_block(model, &y, rows, &mut b, &mut shift, &mut spread, &mut bad_rows);
     let mut bad = vec![false; n];
-    for (r, &flag) in bad_rows.iter().enumerate() {
+    let mut total = vec![0.0; n];
+    for (r, (&flag, &sp)) in bad_rows.iter().zip(spread.iter()).enumerate() {
         bad[r % n] |= flag;
+        total[r % n] += sp;
     }
-    Emissions { n, t_len, y, b, shift, bad }
+    let strict = total.iter().map(|&s| !(s <= SAFE_SPREAD)).collect();
+    Emissions { n, t_len, y, b, shift, bad, strict }
 }
 
 /// Shifted emission probabilities of `rows` frames `y` (column-major
-/// `rows x F`): writes `b` (`rows x K`) and the shifts `m` (`rows`), flags
-/// rows in `bad`.
+/// `rows x F`): writes `b` (`rows x K`), the shifts `m` (`rows`) and the
+/// spreads `max_j l - min_j l` (`rows`), flags rows in `bad`.
 pub(crate) fn emission_block(
     model: &BernoulliHmm,
     y: &[f64],
     rows: usize,
     b: &mut [f64],
     m: &mut [f64],
+    spread: &mut [f64],
     bad: &mut [bool],
 ) {
     let (k, f) = (model.n_states(), model.n_features());
@@ -112,6 +141,7 @@ pub(crate) fn emission_block(
         }
         for (i, &code) in codes.iter().enumerate() {
             m[i] = table.shift[code];
+            spread[i] = table.spread[code];
             bad[i] |= table.bad[code];
         }
         for (j, col) in b.chunks_exact_mut(rows).enumerate() {
@@ -139,10 +169,15 @@ pub(crate) fn emission_block(
         }
     }
     m.fill(f64::NEG_INFINITY);
+    spread.fill(f64::INFINITY);
     for col in b.chunks_exact(rows) {
-        for (mi, &v) in m.iter_mut().zip(col) {
+        for ((mi, lo), &v) in m.iter_mut().zip(spread.iter_mut()).zip(col) {
             *mi = mi.max(v);
+            *lo = lo.min(v);
         }
+    }
+    for (lo, &mi) in spread.iter_mut().zip(m.iter()) {
+        *lo = mi - *lo;
     }
     for (bd, &mi) in bad.iter_mut().zip(m.iter()) {
         *bd |= mi == f64::NEG_INFINITY;
@@ -178,28 +213,44 @@ pub(crate) fn forward_step(
     b_stride: usize,
     cur: &mut [f64],
     c: &mut [f64],
+    strict: &[bool],
     bad: &mut [bool],
 ) {
     let (n, k) = (c.len(), model.n_states());
+    // The predicted masses, kept to tell evidence-driven underflow (which
+    // later evidence could reverse) from states the transitions make
+    // negligible.
+    let mut pred = Buf::overwritten(n * k);
     match prev {
         None => {
-            for (j, col) in cur.chunks_exact_mut(n).enumerate() {
-                let p = model.start()[j];
-                for (v, &bv) in col.iter_mut().zip(&b[j * b_stride..j * b_stride + n]) {
-                    *v = p * bv;
-                }
+            for (j, col) in pred.chunks_exact_mut(n).enumerate() {
+                col.fill(model.start()[j]);
             }
         }
         Some(prev) => {
-            matmul(view_mut(cur, n, k, n), Accum::Replace, prev, model.transitions(), 1.0, Par::Seq);
-            for (j, col) in cur.chunks_exact_mut(n).enumerate() {
-                for (v, &bv) in col.iter_mut().zip(&b[j * b_stride..j * b_stride + n]) {
-                    *v *= bv;
-                }
-            }
+            matmul(view_mut(&mut pred, n, k, n), Accum::Replace, prev, model.transitions(), 1.0, Par::Seq);
+        }
+    }
+    for (j, (col, pcol)) in cur.chunks_exact_mut(n).zip(pred.chunks_exact(n)).enumerate() {
+        for ((v, &pv), &bv) in col.iter_mut().zip(pcol).zip(&b[j * b_stride..j * b_stride + n]) {
+            *v = pv * bv;
         }
     }
     normalise_rows(cur, n, c, bad);
+    // Masses below the normal range are rounded to zero (subnormal
+    // arithmetic is ~100x slower). That is harmless unless the row is
+    // strict (see the module docs); there, rounding away a positive mass
+    // sends the row to log space.
+    for (j, (col, pcol)) in cur.chunks_exact_mut(n).zip(pred.chunks_exact(n)).enumerate() {
+        for ((((v, &pv), &bv), bd), &st) in
+            col.iter_mut().zip(pcol).zip(&b[j * b_stride..j * b_stride + n]).zip(bad.iter_mut()).zip(strict)
+        {
+            if *v < TINY {
+                *bd |= st && pv > 0.0 && bv > 0.0;
+                *v = 0.0;
+            }
+        }
+    }
 }
 
 /// Normalises the rows of a contiguous `n x K` block; row sums go to `sums`.
@@ -219,18 +270,10 @@ fn normalise_rows(block: &mut [f64], n: usize, sums: &mut [f64], bad: &mut [bool
             *bd = true;
         }
     }
-    // The smallest positive entry of each row, to detect creeping underflow.
-    let mut smallest = Buf::filled(n, 1.0);
     for col in block.chunks_exact_mut(n) {
-        for ((v, &r), sm) in col.iter_mut().zip(inv.iter()).zip(smallest.iter_mut()) {
+        for (v, &r) in col.iter_mut().zip(inv.iter()) {
             *v *= r;
-            if *v > 0.0 && *v < *sm {
-                *sm = *v;
-            }
         }
-    }
-    for (bd, &sm) in bad.iter_mut().zip(smallest.iter()) {
-        *bd |= sm < TINY;
     }
 }
 
@@ -246,7 +289,16 @@ pub(crate) fn forward(model: &BernoulliHmm, em: &Emissions) -> Forward {
     let mut prev = Buf::zeros(n * k);
     for t in 0..t_len {
         let prev_view = (t > 0).then(|| view(&prev, n, k, n));
-        forward_step(model, prev_view, &em.b[t * n..], rows, &mut cur, &mut c[t * n..(t + 1) * n], &mut bad);
+        forward_step(
+            model,
+            prev_view,
+            &em.b[t * n..],
+            rows,
+            &mut cur,
+            &mut c[t * n..(t + 1) * n],
+            &em.strict,
+            &mut bad,
+        );
         for (j, col) in cur.chunks_exact(n).enumerate() {
             alpha[j * rows + t * n..j * rows + (t + 1) * n].copy_from_slice(col);
         }
@@ -273,6 +325,11 @@ pub(crate) struct Backward {
 }
 
 pub(crate) fn backward(model: &BernoulliHmm, em: &Emissions, fw: &Forward) -> Backward {
+    // Backward variables are kept up to a positive factor per row and step:
+    // each step rescales them so their row maximum is 1 (no overflow, ever).
+    // The factor cancels: gamma_t = alpha_t .* beta_t / z_t with
+    // z_t = sum_j alpha_tj beta_tj, and G_t = b_t .* beta_t / (c_t z_t) makes
+    // every step's expected transitions sum to exactly one.
     let (n, t_len, k) = (em.n, em.t_len, model.n_states());
     let rows = n * t_len;
     let a_mat = model.transitions();
@@ -280,25 +337,46 @@ pub(crate) fn backward(model: &BernoulliHmm, em: &Emissions, fw: &Forward) -> Ba
     let mut g = Buf::overwritten(rows * k);
     let mut beta = Buf::filled(n * k, 1.0);
     let mut bad = fw.bad.clone();
-    let mut inv = Buf::overwritten(n);
+    let mut z = Buf::overwritten(n);
+    let mut scale = Buf::overwritten(n);
     for t in (0..t_len).rev() {
         let block = |j: usize| j * rows + t * n..j * rows + (t + 1) * n;
+        z.fill(0.0);
         for (j, be) in beta.chunks_exact(n).enumerate() {
             let r = block(j);
-            for ((gv, &av), &bv) in gamma[r.clone()].iter_mut().zip(&fw.alpha[r]).zip(be) {
+            for (((gv, &av), &bv), zi) in gamma[r.clone()].iter_mut().zip(&fw.alpha[r]).zip(be).zip(z.iter_mut()) {
                 *gv = av * bv;
+                *zi += *gv;
+            }
+        }
+        for (zi, bd) in z.iter_mut().zip(bad.iter_mut()) {
+            if zi.is_normal() && zi.is_finite() {
+                *zi = 1.0 / *zi;
+            } else {
+                *bd = true;
+                *zi = 0.0;
+            }
+        }
+        for j in 0..k {
+            for (gv, &zi) in gamma[block(j)].iter_mut().zip(z.iter()) {
+                *gv *= zi;
+                if *gv < TINY {
+                    *gv = 0.0;
+                }
             }
         }
         if t == 0 {
             break;
         }
-        for (r, &cv) in inv.iter_mut().zip(&fw.c[t * n..(t + 1) * n]) {
-            *r = if cv > 0.0 { 1.0 / cv } else { 0.0 };
+        // 1 / (c_t z_t), per row.
+        for (zi, &cv) in z.iter_mut().zip(&fw.c[t * n..(t + 1) * n]) {
+            *zi = if cv > 0.0 { *zi / cv } else { 0.0 };
         }
         for (j, be) in beta.chunks_exact(n).enumerate() {
             let r = block(j);
-            for (((gv, &bv), &bev), &iv) in g[r.clone()].iter_mut().zip(&em.b[r]).zip(be).zip(inv.iter()) {
-                *gv = bv * bev * iv;
+            for (((gv, &bv), &bev), &iv) in g[r.clone()].iter_mut().zip(&em.b[r]).zip(be).zip(z.iter()) {
+                let v = bv * bev * iv;
+                *gv = if v < TINY { 0.0 } else { v };
             }
         }
         matmul(
@@ -309,21 +387,29 @@ pub(crate) fn backward(model: &BernoulliHmm, em: &Emissions, fw: &Forward) -> Ba
             1.0,
             Par::Seq,
         );
+        scale.fill(0.0);
         for col in beta.chunks_exact(n) {
-            for (bd, &v) in bad.iter_mut().zip(col) {
-                *bd |= !v.is_finite();
+            for (m, &v) in scale.iter_mut().zip(col) {
+                *m = m.max(v);
             }
         }
-    }
-    // Every smoothed row must sum to 1; anything else means lost precision.
-    let mut sums = Buf::zeros(rows);
-    for col in gamma.chunks_exact(rows) {
-        for (s, &v) in sums.iter_mut().zip(col) {
-            *s += v;
+        for (m, bd) in scale.iter_mut().zip(bad.iter_mut()) {
+            if m.is_normal() && m.is_finite() {
+                *m = 1.0 / *m;
+            } else {
+                *bd = true;
+                *m = 0.0;
+            }
         }
-    }
-    for (r, s) in sums.iter().enumerate() {
-        bad[r % n] |= (s - 1.0).abs().partial_cmp(&1e-6) != Some(std::cmp::Ordering::Less);
+        for col in beta.chunks_exact_mut(n) {
+            for (((v, &m), bd), &st) in col.iter_mut().zip(scale.iter()).zip(bad.iter_mut()).zip(&em.strict) {
+                *v *= m;
+                if *v < TINY {
+                    *bd |= st && *v > 0.0;
+                    *v = 0.0;
+                }
+            }
+        }
     }
     let mut xi = Mat::<f64>::zeros(k, k);
     if t_len > 1 {

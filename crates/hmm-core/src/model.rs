@@ -58,6 +58,8 @@ pub(crate) struct PatternTable {
     pub(crate) shift: Vec<f64>,
     /// Pattern `p` would be flagged by the engine (impossible or underflow).
     pub(crate) bad: Vec<bool>,
+    /// `max_j l_pj - min_j l_pj`, the largest likelihood ratio of the frame.
+    pub(crate) spread: Vec<f64>,
 }
 
 /// Largest feature count that gets a pattern table.
@@ -75,12 +77,14 @@ impl PatternTable {
         let mut b = vec![0.0; n_patterns * k];
         let mut shift = vec![0.0; n_patterns];
         let mut bad = vec![false; n_patterns];
+        let mut spread = vec![0.0; n_patterns];
         for p in 0..n_patterns {
             let row = &mut b[p * k..(p + 1) * k];
             for (j, v) in row.iter_mut().enumerate() {
                 *v = (0..f).map(|ff| if p >> ff & 1 == 1 { log_p[(j, ff)] } else { log_q[(j, ff)] }).sum();
             }
             let m = row.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            spread[p] = m - row.iter().copied().fold(f64::INFINITY, f64::min);
             shift[p] = m;
             bad[p] = m == f64::NEG_INFINITY;
             for v in row.iter_mut() {
@@ -89,7 +93,7 @@ impl PatternTable {
                 *v = d.exp();
             }
         }
-        Some(Self { b, shift, bad })
+        Some(Self { b, shift, bad, spread })
     }
 }
 

@@ -73,12 +73,13 @@ impl<'m> OnlineFilter<'m> {
         for (d, &v) in self.frame.iter_mut().zip(frame) {
             *d = f64::from(v);
         }
-        let (mut shift, mut c, mut bad) = ([0.0], [0.0], [false]);
-        emission_block(model, &self.frame, 1, &mut self.b, &mut shift, &mut bad);
+        let (mut shift, mut spread, mut c, mut bad) = ([0.0], [0.0], [0.0], [false]);
+        emission_block(model, &self.frame, 1, &mut self.b, &mut shift, &mut spread, &mut bad);
         let prev = self.belief.clone();
         let prev_ref = (self.steps > 0).then_some(prev.as_slice());
         let prev_view = prev_ref.map(|p| faer::MatRef::from_column_major_slice(p, 1, model.n_states()));
-        forward_step(model, prev_view, &self.b, 1, &mut self.belief, &mut c, &mut bad);
+        // A stream may go on for ever: every frame is checked strictly.
+        forward_step(model, prev_view, &self.b, 1, &mut self.belief, &mut c, &[true], &mut bad);
         if bad[0] {
             // Exact log-space step from the previous belief.
             let k = model.n_states();

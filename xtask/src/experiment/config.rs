@@ -1,0 +1,218 @@
+//! The experiment configuration file (schema in docs/FORMATS.md).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::bail;
+use htm::Loc;
+use serde::{Deserialize, Serialize};
+use toml::Spanned;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Raw {
+    name: Option<String>,
+    train_task: Spanned<String>,
+    test_tasks: Spanned<Vec<String>>,
+    features: Option<Spanned<usize>>,
+    train_size: Option<Spanned<usize>>,
+    demos: Spanned<Vec<usize>>,
+    states: Spanned<Vec<usize>>,
+    runs: Option<Spanned<usize>>,
+    test_trajectories: Option<Spanned<usize>>,
+    delay: Option<usize>,
+    threshold: Option<Spanned<f64>>,
+    decision: Option<Spanned<String>>,
+    seed: Option<u64>,
+    results: Option<String>,
+    compare_demos: Option<Spanned<usize>>,
+    #[serde(default)]
+    em: RawEm,
+    #[serde(default)]
+    labels: RawLabels,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawEm {
+    max_iterations: Option<usize>,
+    tolerance: Option<Spanned<f64>>,
+    restarts: Option<Spanned<usize>>,
+    emission_floor: Option<Spanned<f64>>,
+    emission_pseudocount: Option<Spanned<f64>>,
+    transition_pseudocount: Option<Spanned<f64>>,
+    start_pseudocount: Option<Spanned<f64>>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawLabels {
+    fallback: Option<Spanned<toml::Value>>,
+}
+
+/// EM settings.
+#[derive(Debug, Clone, Serialize)]
+pub(crate) struct EmSettings {
+    pub max_iterations: usize,
+    pub tolerance: f64,
+    pub restarts: usize,
+    pub emission_floor: f64,
+    pub emission_pseudocount: f64,
+    pub transition_pseudocount: f64,
+    pub start_pseudocount: f64,
+}
+
+/// A validated experiment configuration, with paths resolved.
+#[derive(Debug, Clone, Serialize)]
+pub(crate) struct Config {
+    pub name: String,
+    pub config_file: PathBuf,
+    pub train_task: PathBuf,
+    pub test_tasks: Vec<PathBuf>,
+    pub features: usize,
+    pub train_size: usize,
+    pub demos: Vec<usize>,
+    pub states: Vec<usize>,
+    pub runs: usize,
+    pub test_trajectories: usize,
+    pub delay: usize,
+    pub threshold: f64,
+    /// `threshold` or `argmax`.
+    pub decision: String,
+    pub seed: u64,
+    pub results: PathBuf,
+    pub compare_demos: usize,
+    pub em: EmSettings,
+    /// `marginal` or a probability.
+    pub fallback: String,
+}
+
+impl Config {
+    pub(crate) fn load(path: &Path) -> anyhow::Result<Self> {
+        let text =
+            std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("cannot read config {}: {e}", path.display()))?;
+        let origin = path.display().to_string();
+        let raw: Raw = toml::from_str(&text).map_err(|e| {
+            let loc = Loc::of(&origin, &text, e.span().map_or(0, |s| s.start));
+            anyhow::anyhow!("{loc}: {}", e.message().trim())
+        })?;
+        let at = |span: std::ops::Range<usize>| Loc::of(&origin, &text, span.start);
+        macro_rules! check {
+            ($cond:expr, $spanned:expr, $($msg:tt)*) => {
+                if !$cond {
+                    bail!("{}: {}", at($spanned.span()), format!($($msg)*));
+                }
+            };
+        }
+        let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        let features = raw.features.as_ref().map_or(5, |s| *s.get_ref());
+        if let Some(s) = &raw.features {
+            check!(*s.get_ref() >= 1, s, "`features` must be at least 1");
+        }
+        let train_size = raw.train_size.as_ref().map_or(500, |s| *s.get_ref());
+        if let Some(s) = &raw.train_size {
+            check!(*s.get_ref() >= 1, s, "`train_size` must be at least 1");
+        }
+        check!(!raw.demos.get_ref().is_empty(), raw.demos, "`demos` must list at least one count");
+        check!(raw.demos.get_ref().iter().all(|&d| d >= 1), raw.demos, "every demo count must be at least 1");
+        check!(!raw.states.get_ref().is_empty(), raw.states, "`states` must list at least one count");
+        check!(raw.states.get_ref().iter().all(|&k| k >= 1), raw.states, "every state count must be at least 1");
+        check!(!raw.test_tasks.get_ref().is_empty(), raw.test_tasks, "`test_tasks` must name at least one task file");
+        let runs = raw.runs.as_ref().map_or(10, |s| *s.get_ref());
+        if let Some(s) = &raw.runs {
+            check!(*s.get_ref() >= 1, s, "`runs` must be at least 1");
+        }
+        let test_trajectories = raw.test_trajectories.as_ref().map_or(1, |s| *s.get_ref());
+        if let Some(s) = &raw.test_trajectories {
+            check!(*s.get_ref() >= 1, s, "`test_trajectories` must be at least 1");
+        }
+        let threshold = raw.threshold.as_ref().map_or(0.5, |s| *s.get_ref());
+        if let Some(s) = &raw.threshold {
+            check!((0.0..1.0).contains(s.get_ref()), s, "`threshold` must be in [0, 1)");
+        }
+        let decision = raw.decision.as_ref().map_or_else(|| "threshold".to_owned(), |s| s.get_ref().clone());
+        if let Some(s) = &raw.decision {
+            check!(
+                decision == "threshold" || decision == "argmax",
+                s,
+                "`decision` must be \"threshold\" or \"argmax\""
+            );
+        }
+        let compare_demos = raw.compare_demos.as_ref().map_or(raw.demos.get_ref()[0], |s| *s.get_ref());
+        if let Some(s) = &raw.compare_demos {
+            check!(raw.demos.get_ref().contains(s.get_ref()), s, "`compare_demos` must be one of `demos`");
+        }
+        let em = &raw.em;
+        let tolerance = em.tolerance.as_ref().map_or(1e-4, |s| *s.get_ref());
+        if let Some(s) = &em.tolerance {
+            check!(s.get_ref().is_finite() && *s.get_ref() >= 0.0, s, "`em.tolerance` must be >= 0");
+        }
+        let restarts = em.restarts.as_ref().map_or(1, |s| *s.get_ref());
+        if let Some(s) = &em.restarts {
+            check!(*s.get_ref() >= 1, s, "`em.restarts` must be at least 1");
+        }
+        let emission_floor = em.emission_floor.as_ref().map_or(1e-3, |s| *s.get_ref());
+        if let Some(s) = &em.emission_floor {
+            check!((0.0..0.5).contains(s.get_ref()), s, "`em.emission_floor` must be in [0, 0.5)");
+        }
+        let mut pseudo = [0.0; 3];
+        for (i, p) in [&em.emission_pseudocount, &em.transition_pseudocount, &em.start_pseudocount].iter().enumerate() {
+            if let Some(s) = p {
+                check!(s.get_ref().is_finite() && *s.get_ref() >= 0.0, s, "pseudocounts must be >= 0");
+                pseudo[i] = *s.get_ref();
+            }
+        }
+        let fallback = match &raw.labels.fallback {
+            None => "marginal".to_owned(),
+            Some(s) => match s.get_ref() {
+                toml::Value::String(v) if v == "marginal" => v.clone(),
+                toml::Value::Float(v) if (0.0..=1.0).contains(v) => v.to_string(),
+                toml::Value::Integer(v) if (0..=1).contains(v) => v.to_string(),
+                _ => bail!("{}: `labels.fallback` must be \"marginal\" or a probability", at(s.span())),
+            },
+        };
+        let name = raw.name.clone().unwrap_or_else(|| {
+            path.file_stem().map_or_else(|| "experiment".to_owned(), |s| s.to_string_lossy().into_owned())
+        });
+        let results = raw.results.as_ref().map_or_else(|| PathBuf::from("results").join(&name), PathBuf::from);
+        Ok(Self {
+            name,
+            config_file: path.to_path_buf(),
+            train_task: base.join(raw.train_task.get_ref()),
+            test_tasks: raw.test_tasks.get_ref().iter().map(|t| base.join(t)).collect(),
+            features,
+            train_size,
+            demos: raw.demos.get_ref().clone(),
+            states: raw.states.get_ref().clone(),
+            runs,
+            test_trajectories,
+            delay: raw.delay.unwrap_or(1),
+            threshold,
+            decision,
+            seed: raw.seed.unwrap_or(0),
+            results,
+            compare_demos,
+            em: EmSettings {
+                max_iterations: raw.em.max_iterations.unwrap_or(100),
+                tolerance,
+                restarts,
+                emission_floor,
+                emission_pseudocount: pseudo[0],
+                transition_pseudocount: pseudo[1],
+                start_pseudocount: pseudo[2],
+            },
+            fallback,
+        })
+    }
+
+    /// A fingerprint of everything that changes results (not the results
+    /// folder): cached cells from another configuration are not reused.
+    pub(crate) fn fingerprint(&self) -> u64 {
+        let mut c = self.clone();
+        c.results = PathBuf::new();
+        c.config_file = PathBuf::new();
+        c.name = String::new();
+        let text = serde_json::to_string(&c).expect("serialises");
+        // FNV-1a, 64 bit.
+        text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3))
+    }
+}

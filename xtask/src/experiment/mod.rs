@@ -1,0 +1,127 @@
+//! `cargo xtask experiment CONFIG.toml`: the paper's experiments.
+
+mod config;
+mod output;
+mod plot;
+mod run;
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Context as _;
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+
+use crate::Args;
+use crate::files::{load_task, write_atomic};
+use config::Config;
+use run::{CellResult, Prepared, compute_baselines, compute_cell};
+
+/// One unit of work: the baselines of a run (`states = None`) or one HMM.
+#[derive(Debug, Clone, Copy)]
+struct Cell {
+    run: usize,
+    states: Option<usize>,
+}
+
+impl Cell {
+    fn file(&self, dir: &Path) -> PathBuf {
+        match self.states {
+            None => dir.join(format!("run{:03}_baselines.json", self.run)),
+            Some(k) => dir.join(format!("run{:03}_K{k:04}.json", self.run)),
+        }
+    }
+}
+
+pub(crate) fn main(args: &[String]) -> anyhow::Result<()> {
+    let a = Args::parse(args, &["--threads"], &["--fresh"])?;
+    let [file] = a.positional.as_slice() else {
+        anyhow::bail!("experiment: give exactly one config file");
+    };
+    let threads: Option<usize> = a.value("--threads")?;
+    let started = Instant::now();
+    let cfg = Config::load(Path::new(file))?;
+    let train = load_task(&cfg.train_task)?;
+    let tests = cfg.test_tasks.iter().map(|t| load_task(t)).collect::<anyhow::Result<Vec<_>>>()?;
+    let mut behaviours = train.behaviours();
+    behaviours.extend(tests.iter().flat_map(htm::Task::behaviours));
+    behaviours.sort();
+    behaviours.dedup();
+    anyhow::ensure!(!behaviours.is_empty(), "the tasks name no behaviours: nothing to predict");
+    let mut names: Vec<&str> = tests.iter().map(htm::Task::name).collect();
+    names.sort_unstable();
+    names.dedup();
+    anyhow::ensure!(names.len() == tests.len(), "two test tasks have the same name");
+    let fingerprint = cfg.fingerprint();
+    let prepared = Prepared { cfg, fingerprint, train, tests, behaviours };
+    let cfg = &prepared.cfg;
+    let cells_dir = cfg.results.join("cells");
+    std::fs::create_dir_all(&cells_dir).with_context(|| format!("cannot create {}", cells_dir.display()))?;
+
+    // Longest jobs first, for balance; the output does not depend on the order.
+    let mut states = cfg.states.clone();
+    states.sort_unstable_by(|a, b| b.cmp(a));
+    let mut cells: Vec<Cell> = Vec::new();
+    for &k in &states {
+        cells.extend((0..cfg.runs).map(|run| Cell { run, states: Some(k) }));
+    }
+    cells.extend((0..cfg.runs).map(|run| Cell { run, states: None }));
+
+    let mut done: Vec<Option<CellResult>> = cells
+        .iter()
+        .map(|c| {
+            if a.has("--fresh") {
+                return None;
+            }
+            let text = std::fs::read_to_string(c.file(&cells_dir)).ok()?;
+            let r: CellResult = serde_json::from_str(&text).ok()?;
+            (r.fingerprint == fingerprint && r.run == c.run && r.states == c.states).then_some(r)
+        })
+        .collect();
+    let reused = done.iter().filter(|d| d.is_some()).count();
+    let todo: Vec<usize> = (0..cells.len()).filter(|&i| done[i].is_none()).collect();
+
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads.unwrap_or(0)).build()?;
+    let n_threads = pool.current_num_threads();
+    eprintln!(
+        "experiment `{}`: {} cells ({} reused), {} threads, results in {}",
+        cfg.name,
+        cells.len(),
+        reused,
+        n_threads,
+        cfg.results.display()
+    );
+    let bar = ProgressBar::new(todo.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} cells {msg}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    let compute_started = Instant::now();
+    let results: Vec<(usize, anyhow::Result<CellResult>)> = pool.install(|| {
+        todo.par_iter()
+            .map(|&i| {
+                let c = cells[i];
+                let r = match c.states {
+                    Some(k) => compute_cell(&prepared, c.run, k),
+                    None => compute_baselines(&prepared, c.run),
+                }
+                .and_then(|r| {
+                    let json = serde_json::to_string_pretty(&r)?;
+                    write_atomic(&c.file(&cells_dir), json.as_bytes())?;
+                    Ok(r)
+                });
+                bar.inc(1);
+                (i, r)
+            })
+            .collect()
+    });
+    bar.finish_and_clear();
+    let compute_seconds = compute_started.elapsed().as_secs_f64();
+    for (i, r) in results {
+        done[i] = Some(r?);
+    }
+    let all: Vec<CellResult> = done.into_iter().map(|d| d.expect("every cell is done")).collect();
+    output::write_all(&prepared, &all, n_threads, reused, compute_seconds, started)?;
+    Ok(())
+}

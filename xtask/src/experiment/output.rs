@@ -1,0 +1,213 @@
+//! Tables, plots and the manifest of an experiment.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::time::Instant;
+
+use anyhow::Context as _;
+use serde_json::json;
+
+use super::plot;
+use super::run::{CellResult, Prepared, run_seed};
+use crate::files::write_atomic;
+
+/// One line of `summary.csv`.
+#[derive(Debug, Clone)]
+pub(crate) struct Summary {
+    pub test_task: String,
+    pub predictor: String,
+    pub states: Option<usize>,
+    pub demos: Option<usize>,
+    pub runs: usize,
+    pub mean: f64,
+    pub sd: f64,
+    pub min: f64,
+    pub max: f64,
+}
+
+fn opt(v: Option<usize>) -> String {
+    v.map_or_else(String::new, |x| x.to_string())
+}
+
+/// Groups per-run scores into summaries, in a fixed order.
+pub(crate) fn summarise(cells: &[CellResult]) -> Vec<Summary> {
+    type Key = (String, String, Option<usize>, Option<usize>);
+    let mut groups: BTreeMap<Key, Vec<(usize, f64)>> = BTreeMap::new();
+    for c in cells {
+        for s in &c.scores {
+            let states = if s.predictor == "hmm" { c.states } else { None };
+            groups
+                .entry((s.test_task.clone(), s.predictor.clone(), states, s.demos))
+                .or_default()
+                .push((c.run, s.errors));
+        }
+    }
+    groups
+        .into_iter()
+        .map(|((test_task, predictor, states, demos), mut v)| {
+            v.sort_by_key(|&(r, _)| r);
+            let xs: Vec<f64> = v.into_iter().map(|(_, e)| e).collect();
+            let n = xs.len();
+            let mean = xs.iter().sum::<f64>() / n as f64;
+            let sd =
+                if n > 1 { (xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt() } else { 0.0 };
+            let min = xs.iter().copied().fold(f64::INFINITY, f64::min);
+            let max = xs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            Summary { test_task, predictor, states, demos, runs: n, mean, sd, min, max }
+        })
+        .collect()
+}
+
+fn runs_csv(cells: &[CellResult]) -> String {
+    let mut rows: Vec<(String, String, Option<usize>, Option<usize>, usize, String)> = Vec::new();
+    for c in cells {
+        for s in &c.scores {
+            let states = if s.predictor == "hmm" { c.states } else { None };
+            let extra = match (c.log_likelihood, c.em_iterations, &c.em_stop) {
+                (Some(ll), Some(it), Some(stop)) if s.predictor == "hmm" => format!("{ll},{it},{stop}"),
+                _ => ",,".to_owned(),
+            };
+            rows.push((
+                s.test_task.clone(),
+                s.predictor.clone(),
+                states,
+                s.demos,
+                c.run,
+                format!("{},{extra}", s.errors),
+            ));
+        }
+    }
+    rows.sort();
+    let mut out = String::from("test_task,predictor,states,demos,run,errors,log_likelihood,em_iterations,em_stop\n");
+    for (t, p, k, d, r, rest) in rows {
+        let _ = writeln!(out, "{t},{p},{},{},{r},{rest}", opt(k), opt(d));
+    }
+    out
+}
+
+fn summary_csv(s: &[Summary]) -> String {
+    let mut out = String::from("test_task,predictor,states,demos,runs,mean_errors,sd_errors,min_errors,max_errors\n");
+    for x in s {
+        let _ = writeln!(
+            out,
+            "{},{},{},{},{},{:.4},{:.4},{},{}",
+            x.test_task,
+            x.predictor,
+            opt(x.states),
+            opt(x.demos),
+            x.runs,
+            x.mean,
+            x.sd,
+            x.min,
+            x.max
+        );
+    }
+    out
+}
+
+/// The stdout table: mean errors, a row per K, a column per demo count.
+fn table(p: &Prepared, s: &[Summary]) -> String {
+    let mut out = String::new();
+    let mut states = p.cfg.states.clone();
+    states.sort_unstable();
+    for task in &p.tests {
+        let name = task.name();
+        let _ = writeln!(out, "\ntest task `{name}`: mean errors per test trajectory over {} runs", p.cfg.runs);
+        let _ = write!(out, "{:>8}", "K");
+        for d in &p.cfg.demos {
+            let _ = write!(out, "{:>12}", format!("{d} demos"));
+        }
+        out.push('\n');
+        for &k in &states {
+            let _ = write!(out, "{k:>8}");
+            for &d in &p.cfg.demos {
+                let m = s
+                    .iter()
+                    .find(|x| x.test_task == name && x.predictor == "hmm" && x.states == Some(k) && x.demos == Some(d));
+                let _ = write!(out, "{:>12}", m.map_or_else(|| "-".to_owned(), |m| format!("{:.2}", m.mean)));
+            }
+            out.push('\n');
+        }
+        for pred in ["bayes_floor", "no_information"] {
+            if let Some(m) = s.iter().find(|x| x.test_task == name && x.predictor == pred) {
+                let _ = writeln!(out, "{pred:>16}: {:.2} (sd {:.2})", m.mean, m.sd);
+            }
+        }
+    }
+    out
+}
+
+fn command_output(cmd: &str, args: &[&str]) -> String {
+    std::process::Command::new(cmd)
+        .args(args)
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map_or_else(|| "unknown".to_owned(), |o| String::from_utf8_lossy(&o.stdout).trim().to_owned())
+}
+
+pub(crate) fn write_all(
+    p: &Prepared,
+    cells: &[CellResult],
+    threads: usize,
+    reused: usize,
+    compute_seconds: f64,
+    started: Instant,
+) -> anyhow::Result<()> {
+    let dir = &p.cfg.results;
+    let summary = summarise(cells);
+    write_atomic(&dir.join("runs.csv"), runs_csv(cells).as_bytes())?;
+    write_atomic(&dir.join("summary.csv"), summary_csv(&summary).as_bytes())?;
+    let mut plots = Vec::new();
+    for task in &p.tests {
+        let file = format!("figure_{}.svg", task.name());
+        let svg = plot::per_task(p, task.name(), &summary).context("drawing a plot")?;
+        write_atomic(&dir.join(&file), svg.as_bytes())?;
+        plots.push(file);
+    }
+    if p.tests.len() > 1 {
+        let svg = plot::comparison(p, &summary).context("drawing the comparison plot")?;
+        write_atomic(&dir.join("comparison.svg"), svg.as_bytes())?;
+        plots.push("comparison.svg".to_owned());
+    }
+    let fit_seconds: f64 = cells.iter().map(|c| c.seconds).sum();
+    let outputs: Vec<String> =
+        ["runs.csv", "summary.csv", "manifest.json"].iter().map(|s| (*s).to_owned()).chain(plots).collect();
+    let manifest = json!({
+        "config": p.cfg,
+        "fingerprint": format!("{:016x}", p.fingerprint),
+        "seeds": {
+            "master": p.cfg.seed,
+            "derivation": "run seed = obsgen::seed::derive(master, [run]); under it: [0] signatures, [1] training set, [2, j] test set of test task j, [3, d] demos of size d, [4, K] EM initialisation",
+            "runs": (0..p.cfg.runs).map(|r| run_seed(p, r)).collect::<Vec<_>>(),
+        },
+        "train_task": p.train.name(),
+        "test_tasks": p.tests.iter().map(htm::Task::name).collect::<Vec<_>>(),
+        "behaviours": p.behaviours,
+        "git_revision": command_output("git", &["rev-parse", "HEAD"]),
+        "versions": {
+            "workspace": env!("CARGO_PKG_VERSION"),
+            "rustc": command_output("rustc", &["--version"]),
+        },
+        "threads": threads,
+        "timings": {
+            "wall_seconds": started.elapsed().as_secs_f64(),
+            "compute_wall_seconds": compute_seconds,
+            "cell_seconds_total": fit_seconds,
+            "cells": cells.len(),
+            "cells_reused": reused,
+        },
+        "outputs": outputs,
+    });
+    write_atomic(&dir.join("manifest.json"), serde_json::to_string_pretty(&manifest)?.as_bytes())?;
+    #[allow(clippy::print_stdout)]
+    {
+        print!("{}", table(p, &summary));
+        println!(
+            "\nwrote {} (runs.csv, summary.csv, plots, manifest.json) in {:.1} s",
+            dir.display(),
+            started.elapsed().as_secs_f64()
+        );
+    }
+    Ok(())
+}

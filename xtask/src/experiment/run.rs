@@ -1,0 +1,204 @@
+//! The computation of one experiment cell: a (run, K) HMM fitted once and
+//! scored for every demo count and test task; and the per-run baselines.
+
+use std::time::Instant;
+
+use anyhow::Context as _;
+use hmm_core::{FitConfig, Par, Sequence, StopReason, fit};
+use htm::Task;
+use labels::{BayesFloor, BehaviourModel, Decision, Fallback, count_errors};
+use obsgen::{ObsConfig, Signatures, Trajectory, draw_with_replacement, seed, simulate_many};
+use serde::{Deserialize, Serialize};
+
+use super::config::Config;
+
+/// The tasks and settings shared by every cell.
+pub(crate) struct Prepared {
+    pub cfg: Config,
+    pub fingerprint: u64,
+    pub train: Task,
+    pub tests: Vec<Task>,
+    pub behaviours: Vec<String>,
+}
+
+/// Mean errors of one predictor on one test task.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub(crate) struct Score {
+    pub test_task: String,
+    pub predictor: String,
+    pub demos: Option<usize>,
+    /// Mean over the run's test trajectories of FP + FN summed over steps.
+    pub errors: f64,
+}
+
+/// What one cell produced (saved as JSON so that a later call resumes).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub(crate) struct CellResult {
+    pub fingerprint: u64,
+    pub run: usize,
+    /// `None` for the per-run baselines (Bayes floor, no information).
+    pub states: Option<usize>,
+    pub log_likelihood: Option<f64>,
+    pub em_iterations: Option<usize>,
+    pub em_stop: Option<String>,
+    /// Sequences the last E-step computed in exact log space.
+    #[serde(default)]
+    pub log_space_sequences: Option<usize>,
+    pub seconds: f64,
+    pub scores: Vec<Score>,
+}
+
+/// The data of one run, regenerated identically by every cell of the run.
+struct RunData {
+    signatures: Signatures,
+    train: Vec<Trajectory>,
+    train_seqs: Vec<Sequence>,
+    /// Per test task: sequences and label rows.
+    tests: Vec<(Vec<Sequence>, Vec<Vec<Vec<bool>>>)>,
+}
+
+pub(crate) fn run_seed(p: &Prepared, run: usize) -> u64 {
+    seed::derive(p.cfg.seed, &[run as u64])
+}
+
+fn to_sequence(t: &Trajectory) -> anyhow::Result<Sequence> {
+    Ok(Sequence::new(t.n_features, t.frames.clone())?)
+}
+
+fn run_data(p: &Prepared, run: usize) -> anyhow::Result<RunData> {
+    let rs = run_seed(p, run);
+    let obs = ObsConfig::new(p.cfg.features);
+    let names = p.train.leaves().iter().chain(p.tests.iter().flat_map(|t| t.leaves())).map(|l| l.name.as_str());
+    let mut signatures = Signatures::random(names, p.cfg.features, &mut seed::rng(seed::derive(rs, &[0])))?;
+    for l in p.train.leaves().iter().chain(p.tests.iter().flat_map(|t| t.leaves())) {
+        if let Some(s) = &l.signature {
+            signatures.insert(&l.name, s.clone())?;
+        }
+    }
+    let train = simulate_many(&p.train, &signatures, &obs, p.cfg.train_size, seed::derive(rs, &[1]))?;
+    let train_seqs = train.iter().map(to_sequence).collect::<anyhow::Result<Vec<_>>>()?;
+    let mut tests = Vec::new();
+    for (j, task) in p.tests.iter().enumerate() {
+        let traj = simulate_many(task, &signatures, &obs, p.cfg.test_trajectories, seed::derive(rs, &[2, j as u64]))?;
+        let seqs = traj.iter().map(to_sequence).collect::<anyhow::Result<Vec<_>>>()?;
+        let labels = traj.iter().map(|t| t.labels(task, &p.behaviours)).collect();
+        tests.push((seqs, labels));
+    }
+    Ok(RunData { signatures, train, train_seqs, tests })
+}
+
+fn decision(cfg: &Config) -> Decision {
+    if cfg.decision == "argmax" { Decision::Argmax(cfg.threshold) } else { Decision::Threshold(cfg.threshold) }
+}
+
+fn fallback(cfg: &Config) -> Fallback {
+    match cfg.fallback.parse::<f64>() {
+        Ok(v) => Fallback::Value(v),
+        Err(_) => Fallback::Marginal,
+    }
+}
+
+/// Mean errors of per-sequence probability rows against label rows.
+fn mean_errors(
+    predictions: impl Iterator<Item = anyhow::Result<Vec<Vec<f64>>>>,
+    labels: &[Vec<Vec<bool>>],
+    delay: usize,
+    rule: Decision,
+) -> anyhow::Result<f64> {
+    let mut total = 0usize;
+    for (pred, truth) in predictions.zip(labels) {
+        let offers: Vec<Vec<bool>> = pred?.iter().map(|r| rule.decide(r)).collect();
+        total += count_errors(&offers, truth.get(delay..).unwrap_or(&[]));
+    }
+    Ok(total as f64 / labels.len() as f64)
+}
+
+/// Fits the HMM of `(run, states)` and scores it for every demo count.
+pub(crate) fn compute_cell(p: &Prepared, run: usize, states: usize) -> anyhow::Result<CellResult> {
+    let t0 = Instant::now();
+    let data = run_data(p, run)?;
+    let rs = run_seed(p, run);
+    let em = &p.cfg.em;
+    let fit_cfg = FitConfig::new(states)
+        .with_seed(seed::derive(rs, &[4, states as u64]))
+        .with_max_iterations(em.max_iterations)
+        .with_tolerance(em.tolerance)
+        .with_restarts(em.restarts)
+        .with_emission_floor(em.emission_floor)
+        .with_pseudocounts(em.emission_pseudocount, em.transition_pseudocount, em.start_pseudocount)
+        .with_parallelism(Par::Seq);
+    let fitted = fit(&data.train_seqs, &fit_cfg).with_context(|| format!("run {run}, K = {states}: EM failed"))?;
+    let model = &fitted.model;
+    let train_labels: Vec<Vec<Vec<bool>>> = data.train.iter().map(|t| t.labels(&p.train, &p.behaviours)).collect();
+    let rule = decision(&p.cfg);
+    let mut scores = Vec::new();
+    for &d in &p.cfg.demos {
+        let picks = draw_with_replacement(data.train.len(), d, &mut seed::rng(seed::derive(rs, &[3, d as u64])));
+        let demos: Vec<(&Sequence, &[Vec<bool>])> =
+            picks.iter().map(|&i| (&data.train_seqs[i], train_labels[i].as_slice())).collect();
+        let bm = BehaviourModel::estimate(model, p.behaviours.clone(), &demos, fallback(&p.cfg))?;
+        for (task, (seqs, labels)) in p.tests.iter().zip(&data.tests) {
+            let preds = seqs.iter().map(|s| Ok(bm.predict(model, s, p.cfg.delay)?));
+            scores.push(Score {
+                test_task: task.name().to_owned(),
+                predictor: "hmm".into(),
+                demos: Some(d),
+                errors: mean_errors(preds, labels, p.cfg.delay, rule)?,
+            });
+        }
+    }
+    let stop = match fitted.stop {
+        StopReason::Converged { .. } => "converged",
+        StopReason::MaxIterations => "max_iterations",
+        _ => "other",
+    };
+    Ok(CellResult {
+        fingerprint: p.fingerprint,
+        run,
+        states: Some(states),
+        log_likelihood: Some(fitted.log_likelihood),
+        em_iterations: Some(fitted.iterations),
+        em_stop: Some(stop.into()),
+        log_space_sequences: Some(fitted.log_space_sequences),
+        seconds: t0.elapsed().as_secs_f64(),
+        scores,
+    })
+}
+
+/// The Bayes floor and the no-information count of one run.
+pub(crate) fn compute_baselines(p: &Prepared, run: usize) -> anyhow::Result<CellResult> {
+    let t0 = Instant::now();
+    let data = run_data(p, run)?;
+    let rule = decision(&p.cfg);
+    let mut scores = Vec::new();
+    for (task, (seqs, labels)) in p.tests.iter().zip(&data.tests) {
+        let per_leaf = data.signatures.for_leaves(task)?;
+        let floor = BayesFloor::new(task, &per_leaf, &p.behaviours, true)?;
+        let preds = seqs.iter().map(|s| Ok(floor.predict(s, p.cfg.delay)?));
+        scores.push(Score {
+            test_task: task.name().to_owned(),
+            predictor: "bayes_floor".into(),
+            demos: None,
+            errors: mean_errors(preds, labels, p.cfg.delay, rule)?,
+        });
+        let nothing: usize =
+            labels.iter().map(|l| l.get(p.cfg.delay..).unwrap_or(&[]).iter().flatten().filter(|&&x| x).count()).sum();
+        scores.push(Score {
+            test_task: task.name().to_owned(),
+            predictor: "no_information".into(),
+            demos: None,
+            errors: nothing as f64 / labels.len() as f64,
+        });
+    }
+    Ok(CellResult {
+        fingerprint: p.fingerprint,
+        run,
+        states: None,
+        log_likelihood: None,
+        em_iterations: None,
+        em_stop: None,
+        log_space_sequences: None,
+        seconds: t0.elapsed().as_secs_f64(),
+        scores,
+    })
+}
