@@ -19,6 +19,16 @@ pub enum Init {
         /// The seed; restart `r` uses stream `r`, so each restart can be recomputed alone.
         seed: u64,
     },
+    /// Like `Random`, but each state's emission row is centred on frames of
+    /// the data: the mean of `frames` frames drawn uniformly from all frames,
+    /// shrunk halfway towards 0.5 (`p = 0.25 + 0.5 * mean`). States start
+    /// where the data are, which avoids many poor local optima.
+    FromData {
+        /// The seed; restart `r` uses stream `r`.
+        seed: u64,
+        /// Frames averaged per state (at least 1).
+        frames: usize,
+    },
     /// Start from this model (one restart only).
     Model(Box<BernoulliHmm>),
 }
@@ -98,6 +108,12 @@ impl FitConfig {
     #[must_use]
     pub fn with_tolerance(mut self, v: f64) -> Self {
         self.tolerance = v;
+        self
+    }
+    /// Data-centred initialisation ([`Init::FromData`]).
+    #[must_use]
+    pub fn with_data_init(mut self, seed: u64, frames: usize) -> Self {
+        self.init = Init::FromData { seed, frames };
         self
     }
     /// Random initialisation from `seed`.
@@ -492,6 +508,49 @@ fn chacha_key(seed: u64) -> [u8; 32] {
     key
 }
 
+/// The initial model of [`Init::FromData`] for restart `restart`.
+///
+/// # Errors
+/// [`HmmError::NoSequences`] for no data, [`HmmError::NoStates`].
+pub fn data_model(
+    sequences: &[Sequence],
+    n_states: usize,
+    seed: u64,
+    restart: u64,
+    frames: usize,
+    floor: f64,
+) -> Result<BernoulliHmm, HmmError> {
+    let first = sequences.first().ok_or(HmmError::NoSequences)?;
+    let f = first.n_features();
+    let base = random_model(n_states, f, seed, restart, floor)?;
+    let mut rng = ChaCha8Rng::from_seed(chacha_key(seed ^ 0x6a09_e667_f3bc_c908));
+    rng.set_stream(restart);
+    let total: usize = sequences.iter().map(Sequence::len).sum();
+    let mut emission = Mat::zeros(n_states, f);
+    for k in 0..n_states {
+        let mut mean = vec![0.0; f];
+        for _ in 0..frames {
+            let mut pick = ((u128::from(rng.next_u64()) * total as u128) >> 64) as usize;
+            let s = sequences.iter().find(|s| {
+                if pick < s.len() {
+                    true
+                } else {
+                    pick -= s.len();
+                    false
+                }
+            });
+            let frame = s.expect("pick < total").frame(pick);
+            for (m, &y) in mean.iter_mut().zip(frame) {
+                *m += f64::from(y) / frames as f64;
+            }
+        }
+        for (j, m) in mean.into_iter().enumerate() {
+            emission[(k, j)] = (0.25 + 0.5 * m).clamp(floor, 1.0 - floor);
+        }
+    }
+    BernoulliHmm::new(base.start().to_vec(), base.transitions().to_owned(), emission)
+}
+
 struct Run {
     model: BernoulliHmm,
     stats: Stats,
@@ -593,6 +652,9 @@ pub fn fit(sequences: &[Sequence], config: &FitConfig) -> Result<FitResult, HmmE
     for r in 0..config.restarts {
         let init = match &config.init {
             Init::Random { seed } => random_model(config.n_states, f, *seed, r as u64, config.emission_floor)?,
+            Init::FromData { seed, frames } => {
+                data_model(sequences, config.n_states, *seed, r as u64, (*frames).max(1), config.emission_floor)?
+            }
             Init::Model(m) => (**m).clone(),
         };
         let run = run_em(init, sequences, &batches, &exec, config)?;

@@ -35,6 +35,8 @@ struct Raw {
 #[serde(deny_unknown_fields)]
 struct RawEm {
     max_iterations: Option<usize>,
+    init: Option<Spanned<String>>,
+    init_frames: Option<usize>,
     tolerance: Option<Spanned<f64>>,
     restarts: Option<Spanned<usize>>,
     emission_floor: Option<Spanned<f64>>,
@@ -53,6 +55,9 @@ struct RawLabels {
 #[derive(Debug, Clone, Serialize)]
 pub(crate) struct EmSettings {
     pub max_iterations: usize,
+    /// `random` or `data`.
+    pub init: String,
+    pub init_frames: usize,
     pub tolerance: f64,
     pub restarts: usize,
     pub emission_floor: f64,
@@ -142,6 +147,10 @@ impl Config {
             check!(raw.demos.get_ref().contains(s.get_ref()), s, "`compare_demos` must be one of `demos`");
         }
         let em = &raw.em;
+        let init = em.init.as_ref().map_or_else(|| "random".to_owned(), |s| s.get_ref().clone());
+        if let Some(s) = &em.init {
+            check!(init == "random" || init == "data", s, "`em.init` must be \"random\" or \"data\"");
+        }
         let tolerance = em.tolerance.as_ref().map_or(1e-4, |s| *s.get_ref());
         if let Some(s) = &em.tolerance {
             check!(s.get_ref().is_finite() && *s.get_ref() >= 0.0, s, "`em.tolerance` must be >= 0");
@@ -193,6 +202,8 @@ impl Config {
             compare_demos,
             em: EmSettings {
                 max_iterations: raw.em.max_iterations.unwrap_or(100),
+                init,
+                init_frames: raw.em.init_frames.unwrap_or(1).max(1),
                 tolerance,
                 restarts,
                 emission_floor,

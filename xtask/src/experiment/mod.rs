@@ -100,6 +100,7 @@ pub(crate) fn main(args: &[String]) -> anyhow::Result<()> {
     let compute_started = Instant::now();
     let results: Vec<(usize, anyhow::Result<CellResult>)> = pool.install(|| {
         todo.par_iter()
+            .with_max_len(1)
             .map(|&i| {
                 let c = cells[i];
                 let r = match c.states {

@@ -119,14 +119,19 @@ pub(crate) fn compute_cell(p: &Prepared, run: usize, states: usize) -> anyhow::R
     let data = run_data(p, run)?;
     let rs = run_seed(p, run);
     let em = &p.cfg.em;
+    let init_seed = seed::derive(rs, &[4, states as u64]);
     let fit_cfg = FitConfig::new(states)
-        .with_seed(seed::derive(rs, &[4, states as u64]))
         .with_max_iterations(em.max_iterations)
         .with_tolerance(em.tolerance)
         .with_restarts(em.restarts)
         .with_emission_floor(em.emission_floor)
         .with_pseudocounts(em.emission_pseudocount, em.transition_pseudocount, em.start_pseudocount)
         .with_parallelism(Par::Seq);
+    let fit_cfg = if em.init == "data" {
+        fit_cfg.with_data_init(init_seed, em.init_frames)
+    } else {
+        fit_cfg.with_seed(init_seed)
+    };
     let fitted = fit(&data.train_seqs, &fit_cfg).with_context(|| format!("run {run}, K = {states}: EM failed"))?;
     let model = &fitted.model;
     let train_labels: Vec<Vec<Vec<bool>>> = data.train.iter().map(|t| t.labels(&p.train, &p.behaviours)).collect();
