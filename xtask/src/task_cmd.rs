@@ -5,7 +5,11 @@ use std::path::Path;
 use crate::Args;
 use crate::files::load_task;
 
-pub(crate) fn main(args: &[String]) -> anyhow::Result<()> {
+/// Runs the command with its arguments (after the command name).
+///
+/// # Errors
+/// Bad arguments, files or settings, with a message naming them.
+pub fn main(args: &[String]) -> anyhow::Result<()> {
     let a = Args::parse(args, &["--samples", "--seed"], &[])?;
     let [file] = a.positional.as_slice() else {
         anyhow::bail!("task: give exactly one task file");

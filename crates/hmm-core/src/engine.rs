@@ -114,7 +114,7 @@ pub(crate) fn emissions(model: &BernoulliHmm, seqs: &[&Sequence]) -> Emissions {
         bad[r % n] |= flag;
         total[r % n] += sp;
     }
-    let strict = total.iter().map(|&s| !(s <= SAFE_SPREAD)).collect();
+    let strict = total.iter().map(|&s| s.is_nan() || s > SAFE_SPREAD).collect();
     Emissions { n, t_len, y, b, shift, bad, strict }
 }
 
@@ -206,6 +206,7 @@ pub(crate) struct Forward {
 /// `cur = normalise((prev A) .* b_t)`, or `start .* b_t` when `prev` is
 /// `None`. `b_t` is read from `b` (column stride `b_stride`); the
 /// normalisers go to `c`.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn forward_step(
     model: &BernoulliHmm,
     prev: Option<MatRef<'_, f64>>,

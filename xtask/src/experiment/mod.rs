@@ -33,7 +33,11 @@ impl Cell {
     }
 }
 
-pub(crate) fn main(args: &[String]) -> anyhow::Result<()> {
+/// Runs the command with its arguments (after the command name).
+///
+/// # Errors
+/// Bad arguments, files or settings, with a message naming them.
+pub fn main(args: &[String]) -> anyhow::Result<()> {
     let a = Args::parse(args, &["--threads"], &["--fresh"])?;
     let [file] = a.positional.as_slice() else {
         anyhow::bail!("experiment: give exactly one config file");
@@ -41,8 +45,10 @@ pub(crate) fn main(args: &[String]) -> anyhow::Result<()> {
     let threads: Option<usize> = a.value("--threads")?;
     let started = Instant::now();
     let cfg = Config::load(Path::new(file))?;
-    let train = load_task(&cfg.train_task)?;
-    let tests = cfg.test_tasks.iter().map(|t| load_task(t)).collect::<anyhow::Result<Vec<_>>>()?;
+    let named = |t: &Path| format!("{}: loading the task file {}", cfg.config_file.display(), t.display());
+    let train = load_task(&cfg.train_task).with_context(|| named(&cfg.train_task))?;
+    let tests =
+        cfg.test_tasks.iter().map(|t| load_task(t).with_context(|| named(t))).collect::<anyhow::Result<Vec<_>>>()?;
     let mut behaviours = train.behaviours();
     behaviours.extend(tests.iter().flat_map(htm::Task::behaviours));
     behaviours.sort();

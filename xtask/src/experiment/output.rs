@@ -59,7 +59,9 @@ pub(crate) fn summarise(cells: &[CellResult]) -> Vec<Summary> {
 }
 
 fn runs_csv(cells: &[CellResult]) -> String {
-    let mut rows: Vec<(String, String, Option<usize>, Option<usize>, usize, String)> = Vec::new();
+    /// test task, predictor, states, demos, run, the rest of the line.
+    type Row = (String, String, Option<usize>, Option<usize>, usize, String);
+    let mut rows: Vec<Row> = Vec::new();
     for c in cells {
         for s in &c.scores {
             let states = if s.predictor == "hmm" { c.states } else { None };

@@ -48,13 +48,16 @@ pub(crate) struct CellResult {
     pub scores: Vec<Score>,
 }
 
+/// Test sequences and their label rows (`labels[i][t][u]`).
+type TestSet = (Vec<Sequence>, Vec<Vec<Vec<bool>>>);
+
 /// The data of one run, regenerated identically by every cell of the run.
 struct RunData {
     signatures: Signatures,
     train: Vec<Trajectory>,
     train_seqs: Vec<Sequence>,
     /// Per test task: sequences and label rows.
-    tests: Vec<(Vec<Sequence>, Vec<Vec<Vec<bool>>>)>,
+    tests: Vec<TestSet>,
 }
 
 pub(crate) fn run_seed(p: &Prepared, run: usize) -> u64 {

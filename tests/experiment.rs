@@ -1,0 +1,87 @@
+//! `cargo xtask experiment` end to end on the smoke configuration.
+
+use std::path::{Path, PathBuf};
+
+fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+}
+
+/// The smoke config with its task paths made absolute and results in `dir`.
+fn smoke_config(dir: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(workspace().join("configs/smoke.toml")).unwrap();
+    let tasks = workspace().join("configs/tasks");
+    let text = text.replace("\"tasks/", &format!("\"{}/", tasks.display()));
+    let cfg = dir.join("smoke.toml");
+    std::fs::create_dir_all(dir).unwrap();
+    std::fs::write(&cfg, format!("results = \"{}\"\n{text}", dir.join("out").display())).unwrap();
+    cfg
+}
+
+fn run(cfg: &Path, threads: &str) {
+    let args: Vec<String> =
+        [cfg.to_str().unwrap(), "--threads", threads, "--fresh"].iter().map(|s| s.to_string()).collect();
+    xtask::experiment::main(&args).unwrap();
+}
+
+#[test]
+fn same_seed_same_csvs_for_any_thread_count_and_resume() {
+    let base = std::env::temp_dir().join(format!("supportive-smoke-{}", std::process::id()));
+    let cfg = smoke_config(&base);
+    run(&cfg, "1");
+    let out = base.join("out");
+    let runs1 = std::fs::read_to_string(out.join("runs.csv")).unwrap();
+    let sum1 = std::fs::read_to_string(out.join("summary.csv")).unwrap();
+    run(&cfg, "2");
+    assert_eq!(runs1, std::fs::read_to_string(out.join("runs.csv")).unwrap());
+    assert_eq!(sum1, std::fs::read_to_string(out.join("summary.csv")).unwrap());
+    // Columns and predictors.
+    assert!(sum1.starts_with("test_task,predictor,states,demos,runs,mean_errors,sd_errors,min_errors,max_errors\n"));
+    for p in [",hmm,", ",bayes_floor,", ",no_information,"] {
+        assert!(sum1.contains(p), "{p} missing");
+    }
+    // At K = 1 the HMM makes exactly the no-information count (8 for the chair).
+    for line in sum1.lines().filter(|l| l.contains(",hmm,1,")) {
+        let cols: Vec<&str> = line.split(',').collect();
+        assert_eq!(cols[5], "8.0000", "{line}");
+    }
+    for f in ["manifest.json", "figure_chair.svg", "figure_chair_transfer.svg", "comparison.svg"] {
+        assert!(out.join(f).exists(), "{f} missing");
+    }
+    let svg = std::fs::read_to_string(out.join("figure_chair.svg")).unwrap();
+    assert!(svg.starts_with("<svg") && svg.contains("Bayes floor"));
+    // Resume: delete one cell and the outputs; running again (without
+    // --fresh) recomputes only that cell and gives the same tables.
+    let cells = out.join("cells");
+    let one = std::fs::read_dir(&cells).unwrap().next().unwrap().unwrap().path();
+    std::fs::remove_file(&one).unwrap();
+    std::fs::remove_file(out.join("runs.csv")).unwrap();
+    let args: Vec<String> = [cfg.to_str().unwrap(), "--threads", "2"].iter().map(|s| s.to_string()).collect();
+    xtask::experiment::main(&args).unwrap();
+    assert_eq!(runs1, std::fs::read_to_string(out.join("runs.csv")).unwrap());
+    let manifest = std::fs::read_to_string(out.join("manifest.json")).unwrap();
+    assert!(manifest.contains("\"cells_reused\""));
+    let _ = std::fs::remove_dir_all(&base);
+}
+
+#[test]
+fn bad_configs_name_file_line_and_problem() {
+    let base = std::env::temp_dir().join(format!("supportive-bad-{}", std::process::id()));
+    std::fs::create_dir_all(&base).unwrap();
+    let check = |body: &str, want: &str| {
+        let p = base.join("bad.toml");
+        std::fs::write(&p, body).unwrap();
+        let err = xtask::experiment::main(&[p.to_str().unwrap().to_owned()]).unwrap_err();
+        let err = format!("{err:#}");
+        assert!(err.contains(want), "{err:?} should contain {want:?}");
+        assert!(err.contains("bad.toml"), "{err:?} should name the file");
+    };
+    let ok = "train_task = \"a.toml\"\ntest_tasks = [\"a.toml\"]\ndemos = [3]\n";
+    check(&format!("{ok}states = []\n"), "bad.toml:4:10: `states` must list");
+    check(&format!("{ok}states = [0, 4]\n"), "every state count must be at least 1");
+    check(&format!("{ok}states = [4]\nthreshold = 1.5\n"), "bad.toml:5:13");
+    check(&format!("{ok}states = [4]\nsurprise = 1\n"), "unknown field");
+    check(&format!("{ok}states = [4\n"), "bad.toml:");
+    check(&format!("{ok}states = [4]\n[em]\ninit = \"magic\"\n"), "`em.init`");
+    check(&format!("{ok}states = [4]\n"), "cannot read task file");
+    let _ = std::fs::remove_dir_all(&base);
+}
