@@ -1,0 +1,184 @@
+//! The data CSV: `sequence,step,f0..f{F-1}[,label columns]`, streamed one
+//! sequence at a time.
+
+use std::collections::HashSet;
+use std::fmt;
+use std::io::Read;
+
+use hmm_core::Sequence;
+
+/// A bad-input error: which file, which line, what is wrong (exit code 2).
+#[derive(Debug)]
+pub struct InputError {
+    pub path: String,
+    pub line: Option<u64>,
+    pub message: String,
+}
+
+impl fmt::Display for InputError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.line {
+            Some(l) => write!(f, "{}:{}: {}", self.path, l, self.message),
+            None => write!(f, "{}: {}", self.path, self.message),
+        }
+    }
+}
+
+impl std::error::Error for InputError {}
+
+pub fn input_error(path: &str, line: Option<u64>, message: impl Into<String>) -> anyhow::Error {
+    InputError { path: path.to_owned(), line, message: message.into() }.into()
+}
+
+/// One sequence read from a data file.
+pub struct Record {
+    pub id: String,
+    pub seq: Sequence,
+    /// One row per frame, one flag per label column.
+    pub labels: Vec<Vec<bool>>,
+}
+
+/// Streams the sequences of a data file; rows of a sequence must be
+/// contiguous and their steps 0, 1, 2, ...
+pub struct DataReader<R: Read> {
+    path: String,
+    rows: csv::StringRecordsIntoIter<R>,
+    pub n_features: usize,
+    pub label_names: Vec<String>,
+    seen: HashSet<String>,
+    pending: Option<(u64, csv::StringRecord)>,
+    any: bool,
+}
+
+impl<R: Read> DataReader<R> {
+    pub fn new(reader: R, path: &str) -> anyhow::Result<Self> {
+        let mut rdr = csv::ReaderBuilder::new().has_headers(true).flexible(false).from_reader(reader);
+        let headers = rdr.headers().map_err(|e| csv_error(path, &e))?.clone();
+        if headers.is_empty() || (headers.len() == 1 && headers[0].is_empty()) {
+            return Err(input_error(path, None, "the file is empty (expected a header `sequence,step,f0,...`)"));
+        }
+        if headers.len() < 3 || &headers[0] != "sequence" || &headers[1] != "step" {
+            return Err(input_error(path, Some(1), "the header must start with `sequence,step,f0`"));
+        }
+        let mut n_features = 0;
+        while 2 + n_features < headers.len() && headers[2 + n_features] == *format!("f{n_features}") {
+            n_features += 1;
+        }
+        if n_features == 0 {
+            return Err(input_error(
+                path,
+                Some(1),
+                format!("column 3 is `{}`, expected the first feature column `f0`", &headers[2]),
+            ));
+        }
+        let label_names: Vec<String> = headers.iter().skip(2 + n_features).map(str::to_owned).collect();
+        let mut names = HashSet::new();
+        for n in &label_names {
+            if n.is_empty() || !names.insert(n.as_str()) {
+                return Err(input_error(path, Some(1), format!("label column `{n}` is empty or repeated")));
+            }
+            if n.starts_with('f') && n[1..].parse::<usize>().is_ok() {
+                return Err(input_error(
+                    path,
+                    Some(1),
+                    format!("feature column `{n}` is out of order (expected f{n_features})"),
+                ));
+            }
+        }
+        Ok(Self {
+            path: path.to_owned(),
+            rows: rdr.into_records(),
+            n_features,
+            label_names,
+            seen: HashSet::new(),
+            pending: None,
+            any: false,
+        })
+    }
+
+    fn next_row(&mut self) -> anyhow::Result<Option<(u64, csv::StringRecord)>> {
+        if let Some(p) = self.pending.take() {
+            return Ok(Some(p));
+        }
+        match self.rows.next() {
+            None => Ok(None),
+            Some(Err(e)) => Err(csv_error(&self.path, &e)),
+            Some(Ok(r)) => {
+                let line = r.position().map_or(0, |p| p.line());
+                Ok(Some((line, r)))
+            }
+        }
+    }
+
+    /// The next sequence, or `None` at the end of the file.
+    pub fn next_sequence(&mut self) -> anyhow::Result<Option<Record>> {
+        let Some((line, first)) = self.next_row()? else {
+            if !self.any {
+                return Err(input_error(&self.path, None, "no data rows after the header"));
+            }
+            return Ok(None);
+        };
+        self.any = true;
+        let id = first[0].to_owned();
+        if !self.seen.insert(id.clone()) {
+            return Err(input_error(
+                &self.path,
+                Some(line),
+                format!("sequence `{id}` appears again; rows of a sequence must be contiguous"),
+            ));
+        }
+        let f = self.n_features;
+        let mut frames = Vec::new();
+        let mut labels = Vec::new();
+        let mut row = Some((line, first));
+        let mut expected_step = 0u64;
+        while let Some((line, r)) = row.take() {
+            if r[0] != *id {
+                self.pending = Some((line, r));
+                break;
+            }
+            let step: u64 = r[1]
+                .trim()
+                .parse()
+                .map_err(|_| input_error(&self.path, Some(line), format!("step `{}` is not a whole number", &r[1])))?;
+            if step != expected_step {
+                return Err(input_error(
+                    &self.path,
+                    Some(line),
+                    format!("step {step} of sequence `{id}` is out of order (expected {expected_step})"),
+                ));
+            }
+            expected_step += 1;
+            for j in 0..f {
+                frames.push(bit(&self.path, line, &r[2 + j], &format!("f{j}"))?);
+            }
+            let mut l = Vec::with_capacity(self.label_names.len());
+            for (u, name) in self.label_names.iter().enumerate() {
+                l.push(bit(&self.path, line, &r[2 + f + u], name)? == 1);
+            }
+            labels.push(l);
+            row = self.next_row()?;
+        }
+        let seq = Sequence::new(f, frames).map_err(|e| input_error(&self.path, Some(line), e.to_string()))?;
+        Ok(Some(Record { id, seq, labels }))
+    }
+}
+
+fn bit(path: &str, line: u64, v: &str, column: &str) -> anyhow::Result<u8> {
+    match v.trim() {
+        "0" => Ok(0),
+        "1" => Ok(1),
+        other => Err(input_error(path, Some(line), format!("value `{other}` in column `{column}` is not 0 or 1"))),
+    }
+}
+
+fn csv_error(path: &str, e: &csv::Error) -> anyhow::Error {
+    let line = e.position().map(csv::Position::line);
+    let message = match e.kind() {
+        csv::ErrorKind::UnequalLengths { expected_len, len, .. } => {
+            format!("{len} fields, but the header has {expected_len}")
+        }
+        _ => e.to_string(),
+    };
+    input_error(path, line, message)
+}

@@ -1,0 +1,394 @@
+//! `supportive`: fit, label, score, decode and predict supportive behaviours
+//! on binary feature recordings. Formats: docs/FORMATS.md.
+#![allow(clippy::print_stdout, clippy::print_stderr)]
+
+mod data;
+
+use std::fs::File;
+use std::io::{BufRead, BufReader, BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::Context as _;
+use clap::{Parser, Subcommand};
+use data::{DataReader, InputError, input_error};
+use hmm_core::{BernoulliHmm, FitConfig, Par, Sequence, fit};
+use labels::{BehaviourModel, Decision, Fallback};
+
+#[derive(Parser)]
+#[command(name = "supportive", version, about = "Predict supportive behaviours from binary feature recordings")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Simulate a data set (observations and behaviour labels) from a task file.
+    Simulate {
+        /// Task file (TOML, docs/FORMATS.md).
+        #[arg(long)]
+        task: PathBuf,
+        /// Number of sequences.
+        #[arg(long, default_value_t = 100)]
+        sequences: usize,
+        /// Seed of the signatures and the trajectories.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Binary features per frame.
+        #[arg(long, default_value_t = 5)]
+        features: usize,
+        /// Output CSV.
+        #[arg(short, long)]
+        output: PathBuf,
+    },
+    /// Fit an HMM to a data set by Baum-Welch.
+    Fit {
+        /// Data CSV (label columns are ignored).
+        data: PathBuf,
+        /// Hidden states.
+        #[arg(long)]
+        states: usize,
+        /// Most EM iterations.
+        #[arg(long, default_value_t = 200)]
+        max_iterations: usize,
+        /// Relative change of the log-likelihood at which EM stops.
+        #[arg(long, default_value_t = 1e-6)]
+        tolerance: f64,
+        /// Random restarts (the best is kept).
+        #[arg(long, default_value_t = 1)]
+        restarts: usize,
+        /// Seed of the random initialisation.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Emission probabilities are kept in [floor, 1 - floor].
+        #[arg(long, default_value_t = 1e-3)]
+        emission_floor: f64,
+        /// Threads for the E-step (0: all).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// Output model (JSON).
+        #[arg(short, long)]
+        output: PathBuf,
+    },
+    /// Estimate P(behaviour | state) from labeled demonstrations.
+    Label {
+        /// Model JSON from `fit`.
+        model: PathBuf,
+        /// Demonstrations CSV with label columns.
+        demos: PathBuf,
+        /// Output behaviours JSON.
+        #[arg(short, long)]
+        output: PathBuf,
+    },
+    /// Log-likelihood of each sequence, as CSV `sequence,loglik` on stdout.
+    Score {
+        /// Model JSON.
+        model: PathBuf,
+        /// Data CSV.
+        data: PathBuf,
+    },
+    /// Viterbi path of each sequence, as CSV `sequence,log_probability,states` on stdout.
+    Decode {
+        /// Model JSON.
+        model: PathBuf,
+        /// Data CSV.
+        data: PathBuf,
+    },
+    /// Streaming prediction: one frame per line on stdin, one JSON line per frame on stdout.
+    ///
+    /// A line is a frame as CSV (`f0,...` or `sequence,f0,...` or `sequence,step,f0,...`) or as
+    /// a JSON array (`[0,1,...]`) or object (`{"sequence": "a", "frame": [0,1,...]}`). A blank
+    /// line, or another sequence id than the last, starts a new sequence.
+    Predict {
+        /// Model JSON.
+        model: PathBuf,
+        /// Behaviours JSON from `label`.
+        behaviours: PathBuf,
+        /// Predict the behaviours this many steps ahead.
+        #[arg(long, default_value_t = 1)]
+        delay: usize,
+        /// Offer behaviours whose probability is above this.
+        #[arg(long, default_value_t = 0.5)]
+        threshold: f64,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli.command) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("supportive: {e:#}");
+            let bad_input = e.chain().any(|c| c.downcast_ref::<InputError>().is_some());
+            ExitCode::from(if bad_input { 2 } else { 1 })
+        }
+    }
+}
+
+fn display(p: &Path) -> String {
+    p.display().to_string()
+}
+
+/// Writes a file through a temporary name and a rename: never half-written.
+fn write_atomic(path: &Path, write: impl FnOnce(&mut BufWriter<File>) -> anyhow::Result<()>) -> anyhow::Result<()> {
+    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+    let result = (|| {
+        let mut w = BufWriter::new(File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?);
+        write(&mut w)?;
+        w.flush()?;
+        Ok(())
+    })();
+    match result {
+        Ok(()) => std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display())),
+        Err(e) => {
+            let _ = std::fs::remove_file(&tmp);
+            Err(e)
+        }
+    }
+}
+
+fn open_data(path: &Path) -> anyhow::Result<DataReader<BufReader<File>>> {
+    let f = File::open(path).map_err(|e| input_error(&display(path), None, format!("cannot open: {e}")))?;
+    DataReader::new(BufReader::new(f), &display(path))
+}
+
+fn load_model(path: &Path) -> anyhow::Result<BernoulliHmm> {
+    let text =
+        std::fs::read_to_string(path).map_err(|e| input_error(&display(path), None, format!("cannot read: {e}")))?;
+    BernoulliHmm::from_json(&text).map_err(|e| input_error(&display(path), None, e.to_string()))
+}
+
+fn check_features(
+    model: &BernoulliHmm,
+    data: &DataReader<BufReader<File>>,
+    model_path: &Path,
+    data_path: &Path,
+) -> anyhow::Result<()> {
+    if data.n_features != model.n_features() {
+        return Err(input_error(
+            &display(data_path),
+            Some(1),
+            format!(
+                "{} feature columns, but the model {} has {}",
+                data.n_features,
+                display(model_path),
+                model.n_features()
+            ),
+        ));
+    }
+    Ok(())
+}
+
+fn run(cmd: Command) -> anyhow::Result<()> {
+    match cmd {
+        Command::Simulate { task, sequences, seed, features, output } => {
+            simulate(&task, sequences, seed, features, &output)
+        }
+        Command::Fit { data, states, max_iterations, tolerance, restarts, seed, emission_floor, threads, output } => {
+            let mut rdr = open_data(&data)?;
+            let mut seqs = Vec::new();
+            while let Some(r) = rdr.next_sequence()? {
+                seqs.push(r.seq);
+            }
+            let par = if threads == 1 { Par::Seq } else { Par::rayon(threads) };
+            let cfg = FitConfig::new(states)
+                .with_max_iterations(max_iterations)
+                .with_tolerance(tolerance)
+                .with_restarts(restarts)
+                .with_seed(seed)
+                .with_emission_floor(emission_floor)
+                .with_parallelism(par);
+            eprintln!(
+                "fitting {states} states to {} sequences ({} frames)",
+                seqs.len(),
+                seqs.iter().map(Sequence::len).sum::<usize>()
+            );
+            let r = fit(&seqs, &cfg).map_err(|e| input_error("fit", None, e.to_string()))?;
+            for (i, ll) in r.trace.iter().enumerate() {
+                eprintln!("iteration {i:4}: log-likelihood {ll:.6}");
+            }
+            eprintln!("stopped after {} iterations: {:?}", r.iterations, r.stop);
+            if !r.empty_states.is_empty() {
+                eprintln!("states with no posterior mass: {:?}", r.empty_states);
+            }
+            write_atomic(&output, |w| Ok(w.write_all(r.model.to_json().as_bytes())?))
+        }
+        Command::Label { model, demos, output } => {
+            let m = load_model(&model)?;
+            let mut rdr = open_data(&demos)?;
+            check_features(&m, &rdr, &model, &demos)?;
+            if rdr.label_names.is_empty() {
+                return Err(input_error(&display(&demos), Some(1), "no label columns after the feature columns"));
+            }
+            let mut records = Vec::new();
+            while let Some(r) = rdr.next_sequence()? {
+                records.push(r);
+            }
+            let pairs: Vec<(&Sequence, &[Vec<bool>])> = records.iter().map(|r| (&r.seq, r.labels.as_slice())).collect();
+            let bm = BehaviourModel::estimate(&m, rdr.label_names.clone(), &pairs, Fallback::Marginal)
+                .map_err(|e| input_error(&display(&demos), None, e.to_string()))?;
+            write_atomic(&output, |w| Ok(w.write_all(bm.to_json().as_bytes())?))
+        }
+        Command::Score { model, data } => {
+            let m = load_model(&model)?;
+            let mut rdr = open_data(&data)?;
+            check_features(&m, &rdr, &model, &data)?;
+            let mut out = BufWriter::new(std::io::stdout().lock());
+            writeln!(out, "sequence,loglik")?;
+            while let Some(r) = rdr.next_sequence()? {
+                writeln!(out, "{},{}", r.id, m.log_likelihood(&r.seq)?)?;
+            }
+            Ok(out.flush()?)
+        }
+        Command::Decode { model, data } => {
+            let m = load_model(&model)?;
+            let mut rdr = open_data(&data)?;
+            check_features(&m, &rdr, &model, &data)?;
+            let mut out = BufWriter::new(std::io::stdout().lock());
+            writeln!(out, "sequence,log_probability,states")?;
+            while let Some(r) = rdr.next_sequence()? {
+                match m.viterbi(&r.seq) {
+                    Ok(v) => {
+                        let states: Vec<String> = v.states.iter().map(usize::to_string).collect();
+                        writeln!(out, "{},{},{}", r.id, v.log_probability, states.join(" "))?;
+                    }
+                    Err(_) => writeln!(out, "{},-inf,", r.id)?,
+                }
+            }
+            Ok(out.flush()?)
+        }
+        Command::Predict { model, behaviours, delay, threshold } => predict(&model, &behaviours, delay, threshold),
+    }
+}
+
+fn simulate(task_path: &Path, n: usize, seed: u64, features: usize, output: &Path) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(task_path)
+        .map_err(|e| input_error(&display(task_path), None, format!("cannot read: {e}")))?;
+    let origin = display(task_path);
+    let task = htm::load(&text, &origin, |inc, from| {
+        let p = Path::new(from).parent().unwrap_or(Path::new("")).join(inc);
+        std::fs::read_to_string(&p).map(|t| (t, display(&p))).map_err(|e| htm::HtmError::Parse {
+            loc: htm::Loc { origin: from.to_owned(), line: 1, col: 1 },
+            message: format!("cannot read included file {}: {e}", p.display()),
+        })
+    })
+    .map_err(|e| input_error(&origin, None, e.to_string()))?;
+    let sigs = obsgen::Signatures::for_task(&task, features, &mut obsgen::seed::rng(obsgen::seed::derive(seed, &[0])))
+        .map_err(|e| input_error(&origin, None, e.to_string()))?;
+    let cfg = obsgen::ObsConfig::new(features);
+    let data = obsgen::simulate_many(&task, &sigs, &cfg, n, obsgen::seed::derive(seed, &[1]))
+        .map_err(|e| input_error(&origin, None, e.to_string()))?;
+    let behaviours = task.behaviours();
+    write_atomic(output, |w| {
+        let mut header = vec!["sequence".to_owned(), "step".to_owned()];
+        header.extend((0..features).map(|j| format!("f{j}")));
+        header.extend(behaviours.iter().cloned());
+        writeln!(w, "{}", header.join(","))?;
+        for (i, t) in data.iter().enumerate() {
+            let labels = t.labels(&task, &behaviours);
+            for (step, step_labels) in labels.iter().enumerate() {
+                let mut row = vec![i.to_string(), step.to_string()];
+                row.extend(t.frame(step).iter().map(u8::to_string));
+                row.extend(step_labels.iter().map(|&b| u8::from(b).to_string()));
+                writeln!(w, "{}", row.join(","))?;
+            }
+        }
+        Ok(())
+    })?;
+    eprintln!("wrote {n} sequences of task `{}` to {}", task.name(), output.display());
+    Ok(())
+}
+
+/// Parses one stdin line into (sequence id, frame).
+fn parse_frame(line: &str, f: usize, line_no: u64) -> anyhow::Result<(Option<String>, Vec<u8>)> {
+    let bad = |m: String| input_error("stdin", Some(line_no), m);
+    let to_bits = |vals: Vec<String>| -> anyhow::Result<Vec<u8>> {
+        vals.iter()
+            .enumerate()
+            .map(|(j, v)| match v.trim() {
+                "0" => Ok(0),
+                "1" => Ok(1),
+                o => Err(bad(format!("feature {j} is `{o}`, not 0 or 1"))),
+            })
+            .collect()
+    };
+    let t = line.trim();
+    if t.starts_with('[') || t.starts_with('{') {
+        let v: serde_json::Value = serde_json::from_str(t).map_err(|e| bad(format!("invalid JSON: {e}")))?;
+        let (id, arr) = match &v {
+            serde_json::Value::Array(a) => (None, a.clone()),
+            serde_json::Value::Object(o) => {
+                let id = o.get("sequence").map(|s| s.as_str().map_or_else(|| s.to_string(), str::to_owned));
+                let a = o
+                    .get("frame")
+                    .and_then(|a| a.as_array())
+                    .ok_or_else(|| bad("object without a `frame` array".into()))?;
+                (id, a.clone())
+            }
+            _ => return Err(bad("expected a JSON array or object".into())),
+        };
+        if arr.len() != f {
+            return Err(bad(format!("{} features, the model has {f}", arr.len())));
+        }
+        let vals = arr.iter().map(|x| x.to_string()).collect();
+        return Ok((id, to_bits(vals)?));
+    }
+    let fields: Vec<String> = t.split(',').map(str::to_owned).collect();
+    match fields.len() {
+        n if n == f => Ok((None, to_bits(fields)?)),
+        n if n == f + 1 => Ok((Some(fields[0].clone()), to_bits(fields[1..].to_vec())?)),
+        n if n == f + 2 => Ok((Some(fields[0].clone()), to_bits(fields[2..].to_vec())?)),
+        n => Err(bad(format!("{n} fields; expected {f} features, optionally after `sequence` or `sequence,step`"))),
+    }
+}
+
+fn predict(model_path: &Path, beh_path: &Path, delay: usize, threshold: f64) -> anyhow::Result<()> {
+    let m = load_model(model_path)?;
+    let text = std::fs::read_to_string(beh_path)
+        .map_err(|e| input_error(&display(beh_path), None, format!("cannot read: {e}")))?;
+    let bm = BehaviourModel::from_json(&text).map_err(|e| input_error(&display(beh_path), None, e.to_string()))?;
+    if !(0.0..=1.0).contains(&threshold) {
+        return Err(input_error("--threshold", None, format!("{threshold} is not in [0, 1]")));
+    }
+    let mut online = bm.online(&m, delay).map_err(|e| input_error(&display(beh_path), None, e.to_string()))?;
+    let rule = Decision::Threshold(threshold);
+    let stdin = std::io::stdin();
+    let mut out = std::io::stdout().lock();
+    let mut current: Option<String> = None;
+    for (i, line) in stdin.lock().lines().enumerate() {
+        let line_no = i as u64 + 1;
+        let line = line.context("reading stdin")?;
+        if line.trim().is_empty() {
+            online.reset();
+            current = None;
+            continue;
+        }
+        if line_no == 1 && line.starts_with("sequence") {
+            continue; // a data-file header
+        }
+        let (id, frame) = parse_frame(&line, m.n_features(), line_no)?;
+        if id.is_some() && id != current {
+            online.reset();
+        }
+        if id.is_some() {
+            current.clone_from(&id);
+        }
+        let p = online.update(&frame).map_err(|e| input_error("stdin", Some(line_no), e.to_string()))?;
+        let offer: Vec<&str> =
+            rule.decide(&p).iter().zip(bm.behaviours()).filter(|(o, _)| **o).map(|(_, b)| b.as_str()).collect();
+        let probs: serde_json::Map<String, serde_json::Value> =
+            bm.behaviours().iter().zip(&p).map(|(b, &v)| (b.clone(), serde_json::json!(v))).collect();
+        let msg = serde_json::json!({
+            "sequence": current,
+            "step": online.steps() - 1,
+            "probabilities": probs,
+            "offer": offer,
+        });
+        writeln!(out, "{msg}")?;
+        out.flush()?;
+    }
+    Ok(())
+}

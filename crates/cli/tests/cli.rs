@@ -1,0 +1,185 @@
+//! End-to-end tests of the built `supportive` binary.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_supportive"))
+}
+
+fn tasks() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/tasks")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("supportive-cli-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn ok(o: Output) -> String {
+    assert!(o.status.success(), "failed: {}", String::from_utf8_lossy(&o.stderr));
+    String::from_utf8(o.stdout).unwrap()
+}
+
+/// Runs and expects exit code 2 with a message containing `want`.
+fn bad(cmd: &mut Command, want: &str) {
+    let o = cmd.output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains(want), "{err:?} should contain {want:?}");
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+fn pipeline(dir: &Path) -> (PathBuf, PathBuf, PathBuf) {
+    let data = dir.join("data.csv");
+    let model = dir.join("model.json");
+    let beh = dir.join("behaviours.json");
+    ok(bin()
+        .args(["simulate", "--task"])
+        .arg(tasks().join("chair.toml"))
+        .args(["--sequences", "80", "--seed", "3", "-o"])
+        .arg(&data)
+        .output()
+        .unwrap());
+    ok(bin()
+        .arg("fit")
+        .arg(&data)
+        .args(["--states", "12", "--max-iterations", "30", "--seed", "1", "-o"])
+        .arg(&model)
+        .output()
+        .unwrap());
+    ok(bin().arg("label").arg(&model).arg(&data).arg("-o").arg(&beh).output().unwrap());
+    (data, model, beh)
+}
+
+#[test]
+fn round_trip_matches_the_library_and_streams_frame_by_frame() {
+    let dir = tmp("round");
+    let (data, model, beh) = pipeline(&dir);
+    let text = std::fs::read_to_string(&data).unwrap();
+    assert!(text.starts_with("sequence,step,f0,f1,f2,f3,f4,bring_back,bring_screwdriver,bring_seat,clean_up,hold\n"));
+    let m = hmm_core::BernoulliHmm::from_json(&std::fs::read_to_string(&model).unwrap()).unwrap();
+    let bm = labels::BehaviourModel::from_json(&std::fs::read_to_string(&beh).unwrap()).unwrap();
+    // Score: one line per sequence, equal to the library.
+    let scores = ok(bin().arg("score").arg(&model).arg(&data).output().unwrap());
+    let lines: Vec<&str> = scores.lines().collect();
+    assert_eq!(lines[0], "sequence,loglik");
+    assert_eq!(lines.len(), 81);
+    // Sequence 0's frames, from the data file.
+    let rows: Vec<Vec<u8>> = text
+        .lines()
+        .skip(1)
+        .filter(|l| l.starts_with("0,"))
+        .map(|l| l.split(',').skip(2).take(5).map(|v| v.parse().unwrap()).collect())
+        .collect();
+    let seq = hmm_core::Sequence::from_rows(&rows).unwrap();
+    let ll: f64 = lines[1].split(',').nth(1).unwrap().parse().unwrap();
+    assert_eq!(ll, m.log_likelihood(&seq).unwrap());
+    let decoded = ok(bin().arg("decode").arg(&model).arg(&data).output().unwrap());
+    let v = m.viterbi(&seq).unwrap();
+    let want: Vec<String> = v.states.iter().map(usize::to_string).collect();
+    assert_eq!(decoded.lines().nth(1).unwrap(), format!("0,{},{}", v.log_probability, want.join(" ")));
+    // Predict through a pipe, one frame at a time, waiting for each answer.
+    let mut child =
+        bin().arg("predict").arg(&model).arg(&beh).stdin(Stdio::piped()).stdout(Stdio::piped()).spawn().unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    let mut stdout = std::io::BufReader::new(child.stdout.take().unwrap());
+    let offline = bm.predict(&m, &seq, 1).unwrap();
+    for (t, row) in rows.iter().enumerate() {
+        let line: Vec<String> = row.iter().map(u8::to_string).collect();
+        if t % 2 == 0 {
+            writeln!(stdin, "{}", line.join(",")).unwrap();
+        } else {
+            writeln!(stdin, "[{}]", line.join(", ")).unwrap();
+        }
+        stdin.flush().unwrap();
+        let mut answer = String::new();
+        std::io::BufRead::read_line(&mut stdout, &mut answer).unwrap();
+        let v: serde_json::Value = serde_json::from_str(&answer).unwrap();
+        assert_eq!(v["step"], t);
+        if t < offline.len() {
+            for (u, name) in bm.behaviours().iter().enumerate() {
+                assert_eq!(v["probabilities"][name].as_f64().unwrap(), offline[t][u], "step {t} {name}");
+            }
+        }
+    }
+    drop(stdin);
+    assert!(child.wait().unwrap().success());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_input_gives_a_message_and_exit_code_2() {
+    let dir = tmp("bad");
+    let (data, model, beh) = pipeline(&dir);
+    let write = |name: &str, body: &str| {
+        let p = dir.join(name);
+        std::fs::write(&p, body).unwrap();
+        p
+    };
+    let score = |p: &Path| {
+        let mut c = bin();
+        c.arg("score").arg(&model).arg(p);
+        c
+    };
+    bad(&mut score(&write("empty.csv", "")), "empty");
+    bad(&mut score(&write("ragged.csv", "sequence,step,f0,f1,f2,f3,f4\n0,0,0,0,0,0,0\n0,1,0,0\n")), "ragged.csv:3:");
+    bad(
+        &mut score(&write("value.csv", "sequence,step,f0,f1,f2,f3,f4\n0,0,0,0,2,0,0\n")),
+        "value.csv:2: value `2` in column `f2`",
+    );
+    bad(&mut score(&write("cols.csv", "seq,step,f0\n0,0,1\n")), "cols.csv:1:");
+    bad(&mut score(&write("nofeat.csv", "sequence,step,x\n0,0,1\n")), "`f0`");
+    bad(
+        &mut score(&write("order.csv", "sequence,step,f0,f1,f2,f3,f4\n0,0,0,0,0,0,0\n0,2,0,0,0,0,0\n")),
+        "order.csv:3: step 2",
+    );
+    bad(
+        &mut score(&write("split.csv", "sequence,step,f0,f1,f2,f3,f4\na,0,0,0,0,0,0\nb,0,0,0,0,0,0\na,0,1,0,0,0,0\n")),
+        "split.csv:4: sequence `a` appears again",
+    );
+    bad(&mut score(&write("few.csv", "sequence,step,f0,f1,f2\n0,0,0,0,0\n")), "3 feature columns, but the model");
+    bad(&mut score(&write("header.csv", "sequence,step,f0,f1,f2,f3,f4\n")), "no data rows");
+    let bad_model = write("broken.json", "{\"format\": \"hmm-core/bernoulli-hmm\", \"version\": 1");
+    bad(bin().arg("score").arg(&bad_model).arg(&data), "broken.json");
+    let bad_model = write(
+        "model2.json",
+        &std::fs::read_to_string(&model).unwrap().replacen("\"n_states\": 12", "\"n_states\": 11", 1),
+    );
+    bad(bin().arg("score").arg(&bad_model).arg(&data), "`start` has 12 entries");
+    bad(
+        bin()
+            .arg("label")
+            .arg(&model)
+            .arg(write("nolabels.csv", "sequence,step,f0,f1,f2,f3,f4\n0,0,0,0,0,0,0\n"))
+            .arg("-o")
+            .arg(dir.join("x.json")),
+        "no label columns",
+    );
+    assert!(!dir.join("x.json").exists(), "no partial output");
+    bad(bin().arg("score").arg(&model).arg(dir.join("missing.csv")), "cannot open");
+    let mut child = bin()
+        .arg("predict")
+        .arg(&model)
+        .arg(&beh)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child.stdin.take().unwrap().write_all(b"0,1,0,1,0\n0,1,9,1,0\n").unwrap();
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("stdin:2: feature 2 is `9`"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn every_subcommand_has_help() {
+    for sub in ["simulate", "fit", "label", "score", "decode", "predict"] {
+        let out = ok(bin().args([sub, "--help"]).output().unwrap());
+        assert!(out.contains("Usage"), "{sub}");
+    }
+}
