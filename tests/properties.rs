@@ -125,6 +125,22 @@ fn floor_errors(r: &Run) -> Vec<usize> {
         .collect()
 }
 
+/// The paper-like scheme: "hold" (0) on the four leg assemblies, then
+/// `top` on the four top leaves.
+fn legs_hold_then(top: [Vec<usize>; 4]) -> Task {
+    let mut labels: Vec<Vec<usize>> = (0..8).map(|i| if i % 2 == 1 { vec![0] } else { vec![] }).collect();
+    labels.extend(top);
+    chair_with(&labels)
+}
+
+/// Mean and standard error of the paired differences `a - b`.
+fn paired_mean_se(a: &[usize], b: &[usize]) -> (f64, f64) {
+    let d: Vec<f64> = a.iter().zip(b).map(|(&x, &y)| x as f64 - y as f64).collect();
+    let m = d.iter().sum::<f64>() / d.len() as f64;
+    let sd = (d.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (d.len() - 1) as f64).sqrt();
+    (m, sd / (d.len() as f64).sqrt())
+}
+
 fn mean(v: &[usize]) -> f64 {
     v.iter().sum::<usize>() as f64 / v.len() as f64
 }
@@ -157,28 +173,12 @@ proptest! {
 #[test]
 fn hmm_does_not_beat_the_bayes_floor() {
     for s in 0..3u64 {
-        let task = chair_with(&[
-            vec![],
-            vec![0],
-            vec![],
-            vec![0],
-            vec![],
-            vec![0],
-            vec![],
-            vec![0],
-            vec![1],
-            vec![2],
-            vec![1, 2],
-            vec![],
-        ]);
+        let task = legs_hold_then([vec![1], vec![2], vec![1, 2], vec![]]);
         let r = make_run(task, 200, 150, s);
         let floor = floor_errors(&r);
         for k in [4, 16] {
             let hmm = hmm_errors(&r, k, 10, s);
-            let diff: Vec<f64> = hmm.iter().zip(&floor).map(|(&h, &f)| h as f64 - f as f64).collect();
-            let m = diff.iter().sum::<f64>() / diff.len() as f64;
-            let sd = (diff.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (diff.len() - 1) as f64).sqrt();
-            let se = sd / (diff.len() as f64).sqrt();
+            let (m, se) = paired_mean_se(&hmm, &floor);
             assert!(m >= -3.0 * se, "seed {s}, K {k}: HMM {} vs floor {} (se {se})", mean(&hmm), mean(&floor));
         }
     }
@@ -190,28 +190,11 @@ fn hmm_does_not_beat_the_bayes_floor() {
 fn more_demos_do_not_hurt_on_average() {
     let (mut few, mut many) = (Vec::new(), Vec::new());
     for s in 0..4u64 {
-        let task = chair_with(&[
-            vec![],
-            vec![0],
-            vec![],
-            vec![0],
-            vec![],
-            vec![0],
-            vec![],
-            vec![0],
-            vec![1],
-            vec![2],
-            vec![1],
-            vec![2],
-        ]);
+        let task = legs_hold_then([vec![1], vec![2], vec![1], vec![2]]);
         let r = make_run(task, 200, 60, 100 + s);
         few.extend(hmm_errors(&r, 16, 3, s));
         many.extend(hmm_errors(&r, 16, 20, s));
     }
-    let se = {
-        let d: Vec<f64> = many.iter().zip(&few).map(|(&a, &b)| a as f64 - b as f64).collect();
-        let m = d.iter().sum::<f64>() / d.len() as f64;
-        (d.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (d.len() - 1) as f64).sqrt() / (d.len() as f64).sqrt()
-    };
+    let (_, se) = paired_mean_se(&many, &few);
     assert!(mean(&many) <= mean(&few) + 3.0 * se + 1e-9, "20 demos {} vs 3 demos {}", mean(&many), mean(&few));
 }
