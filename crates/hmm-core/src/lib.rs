@@ -17,9 +17,18 @@
 //! # Numerics
 //! Results equal the log-space recursions (module [`reference`]) up to
 //! rounding. The fast engine scales each step (per-frame max shift of the
-//! log-emissions, then normalisation) and detects every case where that
-//! could lose precision; such a sequence is recomputed in log space. Nothing
-//! underflows, whatever the sequence length or the number of features.
+//! log-emissions, then normalisation; backward variables rescaled to a row
+//! maximum of 1) and flags a sequence for exact log-space recomputation
+//! when a normaliser or backward row leaves the normal range, an emission
+//! ratio underflows, or, in a *strict* sequence, any positive mass is
+//! rounded away. Masses below 2.2e-308 of their row are rounded to zero
+//! (subnormal arithmetic is ~100x slower); a sequence whose total
+//! likelihood-ratio spread `sum_t (max_k l_tk - min_k l_tk)` is at most 600
+//! nats provably cannot let such a mass grow above 1e-47, and every other
+//! sequence is strict. Not detected: a mass lost inside a single product of
+//! two numbers that are both below 1e-154. Nothing underflows, whatever the
+//! sequence length (tested at 1,000,000 frames) or the number of features
+//! (tested at 2,000).
 //!
 //! # Parallelism and determinism
 //! Sequences of equal length are processed in batches of 64 with one matrix
