@@ -15,7 +15,7 @@
 //! * with the `serde` feature, a versioned JSON model file (module `io`).
 //!
 //! # Numerics
-//! Results equal the log-space recursions (module [`reference`]) up to
+//! Results equal the log-space recursions (module [`reference`](mod@reference)) up to
 //! rounding. The fast engine scales each step (per-frame max shift of the
 //! log-emissions, then normalisation; backward variables rescaled to a row
 //! maximum of 1) and flags a sequence for exact log-space recomputation
