@@ -161,12 +161,10 @@ fn load_model(path: &Path) -> anyhow::Result<BernoulliHmm> {
     BernoulliHmm::from_json(&text).map_err(|e| input_error(&display(path), None, e.to_string()))
 }
 
-fn check_features(
-    model: &BernoulliHmm,
-    data: &DataReader<BufReader<File>>,
-    model_path: &Path,
-    data_path: &Path,
-) -> anyhow::Result<()> {
+/// Loads a model and opens a data file whose feature count must match it.
+fn model_and_data(model_path: &Path, data_path: &Path) -> anyhow::Result<(BernoulliHmm, DataReader<BufReader<File>>)> {
+    let model = load_model(model_path)?;
+    let data = open_data(data_path)?;
     if data.n_features != model.n_features() {
         return Err(input_error(
             &display(data_path),
@@ -179,7 +177,7 @@ fn check_features(
             ),
         ));
     }
-    Ok(())
+    Ok((model, data))
 }
 
 fn run(cmd: Command) -> anyhow::Result<()> {
@@ -217,9 +215,7 @@ fn run(cmd: Command) -> anyhow::Result<()> {
             write_atomic(&output, |w| Ok(w.write_all(r.model.to_json().as_bytes())?))
         }
         Command::Label { model, demos, output } => {
-            let m = load_model(&model)?;
-            let mut rdr = open_data(&demos)?;
-            check_features(&m, &rdr, &model, &demos)?;
+            let (m, mut rdr) = model_and_data(&model, &demos)?;
             if rdr.label_names.is_empty() {
                 return Err(input_error(&display(&demos), Some(1), "no label columns after the feature columns"));
             }
@@ -233,9 +229,7 @@ fn run(cmd: Command) -> anyhow::Result<()> {
             write_atomic(&output, |w| Ok(w.write_all(bm.to_json().as_bytes())?))
         }
         Command::Score { model, data } => {
-            let m = load_model(&model)?;
-            let mut rdr = open_data(&data)?;
-            check_features(&m, &rdr, &model, &data)?;
+            let (m, mut rdr) = model_and_data(&model, &data)?;
             let mut out = BufWriter::new(std::io::stdout().lock());
             writeln!(out, "sequence,loglik")?;
             while let Some(r) = rdr.next_sequence()? {
@@ -244,9 +238,7 @@ fn run(cmd: Command) -> anyhow::Result<()> {
             Ok(out.flush()?)
         }
         Command::Decode { model, data } => {
-            let m = load_model(&model)?;
-            let mut rdr = open_data(&data)?;
-            check_features(&m, &rdr, &model, &data)?;
+            let (m, mut rdr) = model_and_data(&model, &data)?;
             let mut out = BufWriter::new(std::io::stdout().lock());
             writeln!(out, "sequence,log_probability,states")?;
             while let Some(r) = rdr.next_sequence()? {

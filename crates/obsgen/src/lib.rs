@@ -109,8 +109,18 @@ impl Signatures {
     /// # Errors
     /// [`ObsError::NoFeatures`], [`ObsError::SignatureLength`].
     pub fn for_task<R: Rng + ?Sized>(task: &Task, n_features: usize, rng: &mut R) -> Result<Self, ObsError> {
-        let mut s = Self::random(task.leaves().iter().map(|l| l.name.as_str()), n_features, rng)?;
-        for l in task.leaves() {
+        Self::for_tasks(&[task], n_features, rng)
+    }
+
+    /// [`Signatures::for_task`] over the leaves of several tasks at once (a
+    /// leaf shared by name gets one signature), as the transfer setting needs.
+    ///
+    /// # Errors
+    /// [`ObsError::NoFeatures`], [`ObsError::SignatureLength`].
+    pub fn for_tasks<R: Rng + ?Sized>(tasks: &[&Task], n_features: usize, rng: &mut R) -> Result<Self, ObsError> {
+        let leaves = || tasks.iter().flat_map(|t| t.leaves());
+        let mut s = Self::random(leaves().map(|l| l.name.as_str()), n_features, rng)?;
+        for l in leaves() {
             if let Some(sig) = &l.signature {
                 s.insert(&l.name, sig.clone())?;
             }
@@ -166,6 +176,11 @@ impl Signatures {
     }
 }
 
+/// Uniform integer in `0..n` from 64 random bits (multiply-shift, portable).
+fn below<R: Rng + ?Sized>(rng: &mut R, n: usize) -> usize {
+    ((u128::from(rng.next_u64()) * n as u128) >> 64) as usize
+}
+
 /// Uniform in [0, 1) from 53 random bits (portable).
 fn unit<R: Rng + ?Sized>(rng: &mut R) -> f64 {
     (rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
@@ -209,9 +224,7 @@ impl Duration {
     fn draw<R: Rng + ?Sized>(&self, rng: &mut R) -> usize {
         match *self {
             Duration::Fixed(d) => d,
-            Duration::Uniform { min, max } => {
-                min + ((u128::from(rng.next_u64()) * (max - min + 1) as u128) >> 64) as usize
-            }
+            Duration::Uniform { min, max } => min + below(rng, max - min + 1),
             Duration::Geometric { mean } => {
                 let p = 1.0 / mean;
                 let mut d = 1;
@@ -372,7 +385,7 @@ pub fn simulate_many(
 
 /// `count` indices drawn uniformly with replacement from `0..n` (`n > 0`).
 pub fn draw_with_replacement<R: Rng + ?Sized>(n: usize, count: usize, rng: &mut R) -> Vec<usize> {
-    (0..count).map(|_| ((u128::from(rng.next_u64()) * n as u128) >> 64) as usize).collect()
+    (0..count).map(|_| below(rng, n)).collect()
 }
 
 /// Seeds of the parts of a [`Dataset`].
@@ -430,13 +443,8 @@ impl Dataset {
         n_test: usize,
         seeds: DatasetSeeds,
     ) -> Result<Self, ObsError> {
-        let names = train_task.leaves().iter().chain(test_task.leaves()).map(|l| l.name.as_str());
-        let mut signatures = Signatures::random(names, cfg.n_features, &mut seed::rng(seeds.signatures))?;
-        for l in train_task.leaves().iter().chain(test_task.leaves()) {
-            if let Some(sig) = &l.signature {
-                signatures.insert(&l.name, sig.clone())?;
-            }
-        }
+        let signatures =
+            Signatures::for_tasks(&[train_task, test_task], cfg.n_features, &mut seed::rng(seeds.signatures))?;
         let train = simulate_many(train_task, &signatures, cfg, n_train, seeds.train)?;
         let test = simulate_many(test_task, &signatures, cfg, n_test, seeds.test)?;
         Ok(Self { signatures, train, test })

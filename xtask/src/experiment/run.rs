@@ -71,13 +71,8 @@ fn to_sequence(t: &Trajectory) -> anyhow::Result<Sequence> {
 fn run_data(p: &Prepared, run: usize) -> anyhow::Result<RunData> {
     let rs = run_seed(p, run);
     let obs = ObsConfig::new(p.cfg.features);
-    let names = p.train.leaves().iter().chain(p.tests.iter().flat_map(|t| t.leaves())).map(|l| l.name.as_str());
-    let mut signatures = Signatures::random(names, p.cfg.features, &mut seed::rng(seed::derive(rs, &[0])))?;
-    for l in p.train.leaves().iter().chain(p.tests.iter().flat_map(|t| t.leaves())) {
-        if let Some(s) = &l.signature {
-            signatures.insert(&l.name, s.clone())?;
-        }
-    }
+    let tasks: Vec<&Task> = std::iter::once(&p.train).chain(&p.tests).collect();
+    let signatures = Signatures::for_tasks(&tasks, p.cfg.features, &mut seed::rng(seed::derive(rs, &[0])))?;
     let train = simulate_many(&p.train, &signatures, &obs, p.cfg.train_size, seed::derive(rs, &[1]))?;
     let train_seqs = train.iter().map(to_sequence).collect::<anyhow::Result<Vec<_>>>()?;
     let mut tests = Vec::new();
