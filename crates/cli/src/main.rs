@@ -22,6 +22,15 @@ struct Cli {
     command: Command,
 }
 
+/// How `fit` initialises EM.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum InitKind {
+    /// Dirichlet(1) start and transition rows, uniform emissions.
+    Random,
+    /// Uniform segmentation (`hmm_core::Init::Segmental`).
+    Segmental,
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Simulate a data set (observations and behaviour labels) from a task file.
@@ -61,6 +70,10 @@ enum Command {
         /// Seed of the random initialisation.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Initialisation: random parameters, or a flat start that cuts every
+        /// sequence into equal segments (for sequences aligned in time).
+        #[arg(long, value_enum, default_value_t = InitKind::Random)]
+        init: InitKind,
         /// Emission probabilities are kept in [floor, 1 - floor].
         #[arg(long, default_value_t = 1e-3)]
         emission_floor: f64,
@@ -185,7 +198,18 @@ fn run(cmd: Command) -> anyhow::Result<()> {
         Command::Simulate { task, sequences, seed, features, output } => {
             simulate(&task, sequences, seed, features, &output)
         }
-        Command::Fit { data, states, max_iterations, tolerance, restarts, seed, emission_floor, threads, output } => {
+        Command::Fit {
+            data,
+            states,
+            max_iterations,
+            tolerance,
+            restarts,
+            seed,
+            init,
+            emission_floor,
+            threads,
+            output,
+        } => {
             let mut rdr = open_data(&data)?;
             let mut seqs = Vec::new();
             while let Some(r) = rdr.next_sequence()? {
@@ -196,9 +220,12 @@ fn run(cmd: Command) -> anyhow::Result<()> {
                 .with_max_iterations(max_iterations)
                 .with_tolerance(tolerance)
                 .with_restarts(restarts)
-                .with_seed(seed)
                 .with_emission_floor(emission_floor)
                 .with_parallelism(par);
+            let cfg = match init {
+                InitKind::Random => cfg.with_seed(seed),
+                InitKind::Segmental => cfg.with_segmental_init(seed),
+            };
             eprintln!(
                 "fitting {states} states to {} sequences ({} frames)",
                 seqs.len(),

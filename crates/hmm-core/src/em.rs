@@ -29,9 +29,32 @@ pub enum Init {
         /// Frames averaged per state (at least 1).
         frames: usize,
     },
+    /// Uniform segmentation ("flat start"): every sequence is cut into
+    /// `B = min(K, longest length)` segments of equal relative length, and the
+    /// states are dealt out to the segments in order (`K / B` each, rounded).
+    /// Each state's emissions are the frame mean of its segment over a random
+    /// part of the sequences (the sequences are split at random among the
+    /// states of a segment), shrunk by half a count towards 0.5; the chain
+    /// starts in segment 0 and moves forward one segment at a time, staying in
+    /// a segment for its expected dwell (frames per segment). Every other
+    /// start and transition entry gets [`SEGMENT_LEAK`] before normalising, so
+    /// EM can leave the banded structure wherever the data say so.
+    ///
+    /// For sequences that are aligned in time (every demonstration begins
+    /// where the others begin), this starts EM from the time structure of the
+    /// data; on the paper's chair data it reaches higher likelihoods than
+    /// random starts from K = 32 on (docs/RESULTS.md).
+    Segmental {
+        /// The seed; restart `r` uses stream `r`.
+        seed: u64,
+    },
     /// Start from this model (one restart only).
     Model(Box<BernoulliHmm>),
 }
+
+/// Weight given by [`Init::Segmental`] to each start and transition entry
+/// outside the banded structure, before the rows are normalised.
+pub const SEGMENT_LEAK: f64 = 1e-3;
 
 /// Which parameters the M-step updates; the others stay at their initial value.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -120,6 +143,12 @@ impl FitConfig {
     #[must_use]
     pub fn with_seed(mut self, seed: u64) -> Self {
         self.init = Init::Random { seed };
+        self
+    }
+    /// Uniform-segmentation initialisation ([`Init::Segmental`]) from `seed`.
+    #[must_use]
+    pub fn with_segmental_init(mut self, seed: u64) -> Self {
+        self.init = Init::Segmental { seed };
         self
     }
     /// Starts from `model`.
@@ -551,6 +580,77 @@ pub fn data_model(
     BernoulliHmm::new(base.start().to_vec(), base.transitions().to_owned(), emission)
 }
 
+/// The initial model of [`Init::Segmental`] for restart `restart`.
+///
+/// # Errors
+/// [`HmmError::NoSequences`] for no data, [`HmmError::NoStates`].
+pub fn segmental_model(
+    sequences: &[Sequence],
+    n_states: usize,
+    seed: u64,
+    restart: u64,
+    floor: f64,
+) -> Result<BernoulliHmm, HmmError> {
+    let first = sequences.first().ok_or(HmmError::NoSequences)?;
+    if n_states == 0 {
+        return Err(HmmError::NoStates);
+    }
+    let (k, f) = (n_states, first.n_features());
+    let longest = sequences.iter().map(Sequence::len).max().unwrap_or(1).max(1);
+    let segments = k.min(longest);
+    // States of segment b: first_state[b] .. first_state[b + 1].
+    let segment_of_state = |j: usize| j * segments / k;
+    let first_state: Vec<usize> = (0..=segments).map(|b| (b * k).div_ceil(segments)).collect();
+    let mut rng = ChaCha8Rng::from_seed(chacha_key(seed ^ 0xbb67_ae85_84ca_a73b));
+    rng.set_stream(restart);
+    let mut sums = Mat::<f64>::zeros(k, f);
+    let mut counts = vec![0.0; k];
+    for s in sequences {
+        let t_len = s.len();
+        // Which state of each segment takes this sequence's frames.
+        let owner: Vec<usize> = (0..segments)
+            .map(|b| {
+                let m = first_state[b + 1] - first_state[b];
+                first_state[b] + ((u128::from(rng.next_u64()) * m as u128) >> 64) as usize
+            })
+            .collect();
+        for t in 0..t_len {
+            let j = owner[t * segments / t_len];
+            counts[j] += 1.0;
+            for (ff, &y) in s.frame(t).iter().enumerate() {
+                sums[(j, ff)] += f64::from(y);
+            }
+        }
+    }
+    let emission = Mat::from_fn(k, f, |j, ff| ((sums[(j, ff)] + 0.5) / (counts[j] + 1.0)).clamp(floor, 1.0 - floor));
+    let mean_len = sequences.iter().map(Sequence::len).sum::<usize>() as f64 / sequences.len() as f64;
+    let p_next = (segments as f64 / mean_len).min(1.0);
+    let mut start: Vec<f64> = (0..k).map(|j| if segment_of_state(j) == 0 { 1.0 } else { SEGMENT_LEAK }).collect();
+    renormalise(&mut start);
+    let mut trans = Mat::zeros(k, k);
+    for i in 0..k {
+        let b = segment_of_state(i);
+        let (stay, next) = if b + 1 == segments { (1.0, 0.0) } else { (1.0 - p_next, p_next) };
+        let mut row = vec![SEGMENT_LEAK; k];
+        for (target, mass) in [(b, stay), (b + 1, next)] {
+            if target >= segments || mass == 0.0 {
+                continue;
+            }
+            let members = first_state[target]..first_state[target + 1];
+            let w: Vec<f64> = members.clone().map(|_| 0.5 + unit_open(&mut rng)).collect();
+            let total: f64 = w.iter().sum();
+            for (j, wj) in members.zip(w) {
+                row[j] = mass * wj / total;
+            }
+        }
+        renormalise(&mut row);
+        for (j, v) in row.into_iter().enumerate() {
+            trans[(i, j)] = v;
+        }
+    }
+    BernoulliHmm::new(start, trans, emission)
+}
+
 struct Run {
     model: BernoulliHmm,
     stats: Stats,
@@ -654,6 +754,9 @@ pub fn fit(sequences: &[Sequence], config: &FitConfig) -> Result<FitResult, HmmE
             Init::Random { seed } => random_model(config.n_states, f, *seed, r as u64, config.emission_floor)?,
             Init::FromData { seed, frames } => {
                 data_model(sequences, config.n_states, *seed, r as u64, (*frames).max(1), config.emission_floor)?
+            }
+            Init::Segmental { seed } => {
+                segmental_model(sequences, config.n_states, *seed, r as u64, config.emission_floor)?
             }
             Init::Model(m) => (**m).clone(),
         };

@@ -87,7 +87,9 @@ mod sample;
 mod scratch;
 mod sequence;
 
-pub use em::{EmStep, FitConfig, FitResult, Init, Learn, StopReason, em_step, fit, random_model};
+pub use em::{
+    EmStep, FitConfig, FitResult, Init, Learn, SEGMENT_LEAK, StopReason, em_step, fit, random_model, segmental_model,
+};
 pub use error::HmmError;
 pub use faer::{Mat, MatRef, Par};
 pub use inference::{Filtered, Posterior, ViterbiPath};

@@ -4,7 +4,10 @@
 mod common;
 
 use common::*;
-use hmm_core::{BernoulliHmm, FitConfig, HmmError, Learn, Par, Sequence, StopReason, fit};
+use hmm_core::{
+    BernoulliHmm, FitConfig, HmmError, Learn, Par, SEGMENT_LEAK, Sequence, StopReason, fit, random_model,
+    segmental_model,
+};
 use proptest::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -171,4 +174,63 @@ fn bad_options_are_errors() {
         fit(&mixed, &FitConfig::new(2)).unwrap_err(),
         HmmError::FeatureMismatch { sequence: 1, expected: 2, found: 3 }
     );
+}
+
+proptest! {
+    #![proptest_config(config(40))]
+
+    /// The flat start is a valid model for any sizes and lengths, every
+    /// state is given to a segment, and fitting from it keeps the trace
+    /// non-decreasing.
+    #[test]
+    fn segmental_init_is_valid_and_fits(k in 1usize..=20, len in 1usize..=9, seed in 0u64..1000) {
+        let truth = random_model(3, 4, seed, 0, 0.05).unwrap();
+        let seqs = data(&truth, 30, len, seed);
+        let m = segmental_model(&seqs, k, seed, 0, 1e-3).unwrap();
+        prop_assert_eq!(m.n_states(), k);
+        prop_assert!((m.start().iter().sum::<f64>() - 1.0).abs() < 1e-12);
+        for i in 0..k {
+            let row: f64 = (0..k).map(|j| m.transitions()[(i, j)]).sum();
+            prop_assert!((row - 1.0).abs() < 1e-12);
+            for j in 0..4 {
+                let e = m.emission()[(i, j)];
+                prop_assert!((1e-3..=1.0 - 1e-3).contains(&e));
+            }
+        }
+        prop_assert_eq!(&segmental_model(&seqs, k, seed, 0, 1e-3).unwrap(), &m);
+        let cfg = FitConfig::new(k).with_segmental_init(seed).with_max_iterations(15).with_tolerance(0.0)
+            .with_parallelism(Par::Seq);
+        let r = fit(&seqs, &cfg).unwrap();
+        prop_assert!(non_decreasing(&r.trace), "{:?}", r.trace);
+        prop_assert!(r.trace.iter().all(|v| v.is_finite()));
+    }
+}
+
+/// On sequences of 4 frames with K = 4, the flat start is the banded
+/// left-to-right chain: state t emits the mean of frame t, starts are in
+/// state 0, and each state moves on to the next one.
+#[test]
+fn segmental_init_follows_time() {
+    let frames = [[1u8, 0], [0, 1], [1, 1], [0, 0]];
+    let seqs: Vec<Sequence> = (0..10).map(|_| Sequence::new(2, frames.concat()).unwrap()).collect();
+    let m = segmental_model(&seqs, 4, 3, 0, 1e-3).unwrap();
+    let leak = SEGMENT_LEAK;
+    assert!((m.start()[0] - 1.0 / (1.0 + 3.0 * leak)).abs() < 1e-12);
+    for t in 0..4 {
+        for j in 0..2 {
+            let want = (10.0 * f64::from(frames[t][j]) + 0.5) / 11.0;
+            assert!((m.emission()[(t, j)] - want).abs() < 1e-12, "state {t} feature {j}");
+        }
+        let next = (t + 1).min(3);
+        let want = 1.0 / (1.0 + 3.0 * leak);
+        assert!((m.transitions()[(t, next)] - want).abs() < 1e-12, "row {t}: {:?}", m.transitions().row(t));
+    }
+    // More states than frames: each frame's states share its segment, and
+    // different restarts split the sequences differently.
+    let a = segmental_model(&seqs, 8, 3, 0, 1e-3).unwrap();
+    let b = segmental_model(&seqs, 8, 3, 1, 1e-3).unwrap();
+    assert!(a.start()[0] + a.start()[1] > 0.99);
+    assert_ne!(a, b);
+    assert!(matches!(segmental_model(&[], 3, 0, 0, 0.0), Err(HmmError::NoSequences)));
+    assert!(matches!(segmental_model(&seqs, 0, 0, 0, 0.0), Err(HmmError::NoStates)));
 }

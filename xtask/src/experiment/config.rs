@@ -55,7 +55,7 @@ struct RawLabels {
 #[derive(Debug, Clone, Serialize)]
 pub(crate) struct EmSettings {
     pub max_iterations: usize,
-    /// `random` or `data`.
+    /// `random`, `data` or `segmental`.
     pub init: String,
     pub init_frames: usize,
     pub tolerance: f64,
@@ -149,7 +149,11 @@ impl Config {
         let em = &raw.em;
         let init = em.init.as_ref().map_or_else(|| "random".to_owned(), |s| s.get_ref().clone());
         if let Some(s) = &em.init {
-            check!(init == "random" || init == "data", s, "`em.init` must be \"random\" or \"data\"");
+            check!(
+                ["random", "data", "segmental"].contains(&init.as_str()),
+                s,
+                "`em.init` must be \"random\", \"data\" or \"segmental\""
+            );
         }
         let tolerance = em.tolerance.as_ref().map_or(1e-4, |s| *s.get_ref());
         if let Some(s) = &em.tolerance {

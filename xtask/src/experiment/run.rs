@@ -125,10 +125,10 @@ pub(crate) fn compute_cell(p: &Prepared, run: usize, states: usize) -> anyhow::R
         .with_emission_floor(em.emission_floor)
         .with_pseudocounts(em.emission_pseudocount, em.transition_pseudocount, em.start_pseudocount)
         .with_parallelism(Par::Seq);
-    let fit_cfg = if em.init == "data" {
-        fit_cfg.with_data_init(init_seed, em.init_frames)
-    } else {
-        fit_cfg.with_seed(init_seed)
+    let fit_cfg = match em.init.as_str() {
+        "data" => fit_cfg.with_data_init(init_seed, em.init_frames),
+        "segmental" => fit_cfg.with_segmental_init(init_seed),
+        _ => fit_cfg.with_seed(init_seed),
     };
     let fitted = fit(&data.train_seqs, &fit_cfg).with_context(|| format!("run {run}, K = {states}: EM failed"))?;
     let model = &fitted.model;
