@@ -36,11 +36,13 @@ fn same_seed_same_csvs_for_any_thread_count_and_resume() {
     assert_eq!(sum1, std::fs::read_to_string(out.join("summary.csv")).unwrap());
     // Columns and predictors.
     assert!(sum1.starts_with("test_task,predictor,states,demos,runs,mean_errors,sd_errors,min_errors,max_errors\n"));
-    for p in [",hmm,", ",bayes_floor,", ",no_information,"] {
+    for p in [",hmm,", ",bayes_floor,", ",no_information,", "chair_transfer,hmm_adapted,"] {
         assert!(sum1.contains(p), "{p} missing");
     }
+    // Adaptation only where the test task is not the training task.
+    assert!(!sum1.contains("\nchair,hmm_adapted,"));
     // At K = 1 the HMM makes exactly the no-information count (8 for the chair).
-    for line in sum1.lines().filter(|l| l.contains(",hmm,1,")) {
+    for line in sum1.lines().filter(|l| l.contains(",hmm,1,") || l.contains(",hmm_adapted,1,")) {
         let cols: Vec<&str> = line.split(',').collect();
         assert_eq!(cols[5], "8.0000", "{line}");
     }
@@ -82,6 +84,7 @@ fn bad_configs_name_file_line_and_problem() {
     check(&format!("{ok}states = [4]\nsurprise = 1\n"), "unknown field");
     check(&format!("{ok}states = [4\n"), "bad.toml:");
     check(&format!("{ok}states = [4]\n[em]\ninit = \"magic\"\n"), "`em.init`");
+    check(&format!("{ok}states = [4]\n[adapt]\nmax_iterations = 0\n"), "bad.toml:6:18: `adapt.max_iterations`");
     check(&format!("{ok}states = [4]\n"), "cannot read task file");
     let _ = std::fs::remove_dir_all(&base);
 }

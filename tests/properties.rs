@@ -85,9 +85,14 @@ fn make_run(task: Task, n_train: usize, n_test: usize, s: u64) -> Run {
     Run { task, behaviours, signatures, train, train_seqs, test, test_seqs }
 }
 
-/// Per-test-trajectory errors of an HMM with `k` states and `d` demos.
+/// Per-test-trajectory errors of an HMM with `k` states and `d` demos,
+/// fitted from a random start.
 fn hmm_errors(r: &Run, k: usize, d: usize, s: u64) -> Vec<usize> {
-    let cfg = FitConfig::new(k).with_seed(s).with_max_iterations(60).with_tolerance(1e-4).with_emission_floor(1e-3);
+    hmm_errors_from(r, k, d, s, FitConfig::new(k).with_seed(s))
+}
+
+fn hmm_errors_from(r: &Run, k: usize, d: usize, s: u64, init: FitConfig) -> Vec<usize> {
+    let cfg = init.with_max_iterations(60).with_tolerance(1e-4).with_emission_floor(1e-3);
     let model = fit(&r.train_seqs, &cfg.with_parallelism(Par::Seq)).unwrap().model;
     let labels: Vec<Vec<Vec<bool>>> = r.train.iter().map(|t| t.labels(&r.task, &r.behaviours)).collect();
     let picks = draw_with_replacement(r.train.len(), d, &mut seed::rng(seed::derive(s, &[3, d as u64])));
@@ -176,10 +181,19 @@ fn hmm_does_not_beat_the_bayes_floor() {
         let task = legs_hold_then([vec![1], vec![2], vec![1, 2], vec![]]);
         let r = make_run(task, 200, 150, s);
         let floor = floor_errors(&r);
-        for k in [4, 16] {
-            let hmm = hmm_errors(&r, k, 10, s);
-            let (m, se) = paired_mean_se(&hmm, &floor);
-            assert!(m >= -3.0 * se, "seed {s}, K {k}: HMM {} vs floor {} (se {se})", mean(&hmm), mean(&floor));
+        for k in [4, 16, 32] {
+            for (how, init) in
+                [("random", FitConfig::new(k).with_seed(s)), ("flat", FitConfig::new(k).with_segmental_init(s))]
+            {
+                let hmm = hmm_errors_from(&r, k, 10, s, init);
+                let (m, se) = paired_mean_se(&hmm, &floor);
+                assert!(
+                    m >= -3.0 * se,
+                    "seed {s}, K {k}, {how} start: HMM {} vs floor {} (se {se})",
+                    mean(&hmm),
+                    mean(&floor)
+                );
+            }
         }
     }
 }

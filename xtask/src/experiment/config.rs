@@ -29,6 +29,15 @@ struct Raw {
     em: RawEm,
     #[serde(default)]
     labels: RawLabels,
+    #[serde(default)]
+    adapt: RawAdapt,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawAdapt {
+    trajectories: Option<usize>,
+    max_iterations: Option<Spanned<usize>>,
 }
 
 #[derive(Deserialize, Default)]
@@ -66,6 +75,16 @@ pub(crate) struct EmSettings {
     pub start_pseudocount: f64,
 }
 
+/// The optional adaptation predictor (`hmm_adapted`): before testing on a
+/// task other than the training task, start and transitions are re-fitted by
+/// EM on unlabeled trajectories of that task, emissions and P(U | H) kept.
+#[derive(Debug, Clone, Serialize)]
+pub(crate) struct AdaptSettings {
+    /// Unlabeled trajectories of each other test task (0: no adaptation).
+    pub trajectories: usize,
+    pub max_iterations: usize,
+}
+
 /// A validated experiment configuration, with paths resolved.
 #[derive(Debug, Clone, Serialize)]
 pub(crate) struct Config {
@@ -89,6 +108,7 @@ pub(crate) struct Config {
     pub em: EmSettings,
     /// `marginal` or a probability.
     pub fallback: String,
+    pub adapt: AdaptSettings,
 }
 
 impl Config {
@@ -183,6 +203,10 @@ impl Config {
                 _ => bail!("{}: `labels.fallback` must be \"marginal\" or a probability", at(s.span())),
             },
         };
+        let adapt_iterations = raw.adapt.max_iterations.as_ref().map_or(100, |s| *s.get_ref());
+        if let Some(s) = &raw.adapt.max_iterations {
+            check!(*s.get_ref() >= 1, s, "`adapt.max_iterations` must be at least 1");
+        }
         let name = raw.name.clone().unwrap_or_else(|| {
             path.file_stem().map_or_else(|| "experiment".to_owned(), |s| s.to_string_lossy().into_owned())
         });
@@ -216,6 +240,10 @@ impl Config {
                 start_pseudocount: pseudo[2],
             },
             fallback,
+            adapt: AdaptSettings {
+                trajectories: raw.adapt.trajectories.unwrap_or(0),
+                max_iterations: adapt_iterations,
+            },
         })
     }
 

@@ -25,6 +25,11 @@ pub(crate) struct Summary {
     pub max: f64,
 }
 
+/// Predictors that belong to a (run, K) cell: the HMM and its adapted form.
+fn is_hmm(predictor: &str) -> bool {
+    predictor == "hmm" || predictor == "hmm_adapted"
+}
+
 fn opt(v: Option<usize>) -> String {
     v.map_or_else(String::new, |x| x.to_string())
 }
@@ -35,7 +40,7 @@ pub(crate) fn summarise(cells: &[CellResult]) -> Vec<Summary> {
     let mut groups: BTreeMap<Key, Vec<(usize, f64)>> = BTreeMap::new();
     for c in cells {
         for s in &c.scores {
-            let states = if s.predictor == "hmm" { c.states } else { None };
+            let states = if is_hmm(&s.predictor) { c.states } else { None };
             groups
                 .entry((s.test_task.clone(), s.predictor.clone(), states, s.demos))
                 .or_default()
@@ -64,7 +69,7 @@ fn runs_csv(cells: &[CellResult]) -> String {
     let mut rows: Vec<Row> = Vec::new();
     for c in cells {
         for s in &c.scores {
-            let states = if s.predictor == "hmm" { c.states } else { None };
+            let states = if is_hmm(&s.predictor) { c.states } else { None };
             let extra = match (c.log_likelihood, c.em_iterations, &c.em_stop) {
                 (Some(ll), Some(it), Some(stop)) if s.predictor == "hmm" => format!("{ll},{it},{stop}"),
                 _ => ",,".to_owned(),
@@ -114,21 +119,27 @@ fn table(p: &Prepared, s: &[Summary]) -> String {
     states.sort_unstable();
     for task in &p.tests {
         let name = task.name();
-        let _ = writeln!(out, "\ntest task `{name}`: mean errors per test trajectory over {} runs", p.cfg.runs);
-        let _ = write!(out, "{:>8}", "K");
-        for d in &p.cfg.demos {
-            let _ = write!(out, "{:>12}", format!("{d} demos"));
-        }
-        out.push('\n');
-        for &k in &states {
-            let _ = write!(out, "{k:>8}");
-            for &d in &p.cfg.demos {
-                let m = s
-                    .iter()
-                    .find(|x| x.test_task == name && x.predictor == "hmm" && x.states == Some(k) && x.demos == Some(d));
-                let _ = write!(out, "{:>12}", m.map_or_else(|| "-".to_owned(), |m| format!("{:.2}", m.mean)));
+        for (pred, what) in [("hmm", ""), ("hmm_adapted", ", HMM adapted to the task")] {
+            if pred != "hmm" && !s.iter().any(|x| x.test_task == name && x.predictor == pred) {
+                continue;
+            }
+            let _ =
+                writeln!(out, "\ntest task `{name}`{what}: mean errors per test trajectory over {} runs", p.cfg.runs);
+            let _ = write!(out, "{:>8}", "K");
+            for d in &p.cfg.demos {
+                let _ = write!(out, "{:>12}", format!("{d} demos"));
             }
             out.push('\n');
+            for &k in &states {
+                let _ = write!(out, "{k:>8}");
+                for &d in &p.cfg.demos {
+                    let m = s.iter().find(|x| {
+                        x.test_task == name && x.predictor == pred && x.states == Some(k) && x.demos == Some(d)
+                    });
+                    let _ = write!(out, "{:>12}", m.map_or_else(|| "-".to_owned(), |m| format!("{:.2}", m.mean)));
+                }
+                out.push('\n');
+            }
         }
         for pred in ["bayes_floor", "no_information"] {
             if let Some(m) = s.iter().find(|x| x.test_task == name && x.predictor == pred) {
@@ -180,7 +191,7 @@ pub(crate) fn write_all(
         "fingerprint": format!("{:016x}", p.fingerprint),
         "seeds": {
             "master": p.cfg.seed,
-            "derivation": "run seed = obsgen::seed::derive(master, [run]); under it: [0] signatures, [1] training set, [2, j] test set of test task j, [3, d] demos of size d, [4, K] EM initialisation",
+            "derivation": "run seed = obsgen::seed::derive(master, [run]); under it: [0] signatures, [1] training set, [2, j] test set of test task j, [3, d] demos of size d, [4, K] EM initialisation, [5, j] adaptation set of test task j",
             "runs": (0..p.cfg.runs).map(|r| run_seed(p, r)).collect::<Vec<_>>(),
         },
         "train_task": p.train.name(),

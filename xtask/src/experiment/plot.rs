@@ -71,10 +71,10 @@ fn draw(title: &str, lines: &[Line], k_max: f64) -> anyhow::Result<String> {
     Ok(svg)
 }
 
-fn hmm_line(s: &[Summary], task: &str, demos: usize) -> Vec<(f64, f64)> {
+fn hmm_line(s: &[Summary], task: &str, predictor: &str, demos: usize) -> Vec<(f64, f64)> {
     let mut pts: Vec<(f64, f64)> = s
         .iter()
-        .filter(|x| x.test_task == task && x.predictor == "hmm" && x.demos == Some(demos))
+        .filter(|x| x.test_task == task && x.predictor == predictor && x.demos == Some(demos))
         .filter_map(|x| x.states.map(|k| (k as f64, x.mean)))
         .collect();
     pts.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -102,11 +102,17 @@ pub(crate) fn per_task(p: &Prepared, task: &str, s: &[Summary]) -> anyhow::Resul
         .enumerate()
         .map(|(i, &d)| Line {
             label: format!("HMM, {d} demos"),
-            points: hmm_line(s, task, d),
+            points: hmm_line(s, task, "hmm", d),
             colour: COLOURS[i % COLOURS.len()],
             dashed: false,
         })
         .collect();
+    let d = p.cfg.compare_demos;
+    let adapted = hmm_line(s, task, "hmm_adapted", d);
+    if !adapted.is_empty() {
+        let colour = COLOURS[p.cfg.demos.len() % COLOURS.len()];
+        lines.push(Line { label: format!("HMM adapted, {d} demos"), points: adapted, colour, dashed: false });
+    }
     if let Some(points) = flat(s, task, "bayes_floor", km) {
         lines.push(Line { label: "Bayes floor".into(), points, colour: RGBColor(0, 0, 0), dashed: true });
     }
@@ -126,10 +132,19 @@ pub(crate) fn comparison(p: &Prepared, s: &[Summary]) -> anyhow::Result<String> 
         let colour = COLOURS[i % COLOURS.len()];
         lines.push(Line {
             label: format!("tested on `{}`", t.name()),
-            points: hmm_line(s, t.name(), p.cfg.compare_demos),
+            points: hmm_line(s, t.name(), "hmm", p.cfg.compare_demos),
             colour,
             dashed: false,
         });
+        let adapted = hmm_line(s, t.name(), "hmm_adapted", p.cfg.compare_demos);
+        if !adapted.is_empty() {
+            lines.push(Line {
+                label: format!("adapted to `{}`", t.name()),
+                points: adapted,
+                colour: COLOURS[(i + 3) % COLOURS.len()],
+                dashed: false,
+            });
+        }
         if let Some(points) = flat(s, t.name(), "bayes_floor", km) {
             lines.push(Line { label: format!("Bayes floor, `{}`", t.name()), points, colour, dashed: true });
         }

@@ -4,7 +4,7 @@
 use std::time::Instant;
 
 use anyhow::Context as _;
-use hmm_core::{FitConfig, Par, Sequence, StopReason, fit};
+use hmm_core::{BernoulliHmm, FitConfig, Learn, Par, Sequence, StopReason, fit};
 use htm::Task;
 use labels::{BayesFloor, BehaviourModel, Decision, Fallback, count_errors};
 use obsgen::{ObsConfig, Signatures, Trajectory, draw_with_replacement, seed, simulate_many};
@@ -58,6 +58,9 @@ struct RunData {
     train_seqs: Vec<Sequence>,
     /// Per test task: sequences and label rows.
     tests: Vec<TestSet>,
+    /// Per test task: unlabeled adaptation sequences, for the test tasks
+    /// other than the training task when adaptation is on.
+    adapt: Vec<Option<Vec<Sequence>>>,
 }
 
 pub(crate) fn run_seed(p: &Prepared, run: usize) -> u64 {
@@ -76,13 +79,21 @@ fn run_data(p: &Prepared, run: usize) -> anyhow::Result<RunData> {
     let train = simulate_many(&p.train, &signatures, &obs, p.cfg.train_size, seed::derive(rs, &[1]))?;
     let train_seqs = train.iter().map(to_sequence).collect::<anyhow::Result<Vec<_>>>()?;
     let mut tests = Vec::new();
+    let mut adapt = Vec::new();
     for (j, task) in p.tests.iter().enumerate() {
+        adapt.push(if p.cfg.adapt.trajectories > 0 && task.name() != p.train.name() {
+            let traj =
+                simulate_many(task, &signatures, &obs, p.cfg.adapt.trajectories, seed::derive(rs, &[5, j as u64]))?;
+            Some(traj.iter().map(to_sequence).collect::<anyhow::Result<Vec<_>>>()?)
+        } else {
+            None
+        });
         let traj = simulate_many(task, &signatures, &obs, p.cfg.test_trajectories, seed::derive(rs, &[2, j as u64]))?;
         let seqs = traj.iter().map(to_sequence).collect::<anyhow::Result<Vec<_>>>()?;
         let labels = traj.iter().map(|t| t.labels(task, &p.behaviours)).collect();
         tests.push((seqs, labels));
     }
-    Ok(RunData { signatures, train, train_seqs, tests })
+    Ok(RunData { signatures, train, train_seqs, tests, adapt })
 }
 
 fn decision(cfg: &Config) -> Decision {
@@ -132,6 +143,28 @@ pub(crate) fn compute_cell(p: &Prepared, run: usize, states: usize) -> anyhow::R
     };
     let fitted = fit(&data.train_seqs, &fit_cfg).with_context(|| format!("run {run}, K = {states}: EM failed"))?;
     let model = &fitted.model;
+    // Start and transitions re-fitted on each adaptation set, emissions kept.
+    let adapted: Vec<Option<BernoulliHmm>> = data
+        .adapt
+        .iter()
+        .map(|set| {
+            set.as_ref()
+                .map(|seqs| {
+                    let cfg = FitConfig::new(states)
+                        .with_initial_model(model.clone())
+                        .with_learn(Learn { start: true, transitions: true, emission: false })
+                        .with_max_iterations(p.cfg.adapt.max_iterations)
+                        .with_tolerance(em.tolerance)
+                        .with_emission_floor(em.emission_floor)
+                        .with_pseudocounts(0.0, em.transition_pseudocount, em.start_pseudocount)
+                        .with_parallelism(Par::Seq);
+                    fit(seqs, &cfg)
+                        .map(|r| r.model)
+                        .with_context(|| format!("run {run}, K = {states}: adaptation EM failed"))
+                })
+                .transpose()
+        })
+        .collect::<anyhow::Result<_>>()?;
     let train_labels: Vec<Vec<Vec<bool>>> = data.train.iter().map(|t| t.labels(&p.train, &p.behaviours)).collect();
     let rule = decision(&p.cfg);
     let mut scores = Vec::new();
@@ -140,7 +173,7 @@ pub(crate) fn compute_cell(p: &Prepared, run: usize, states: usize) -> anyhow::R
         let demos: Vec<(&Sequence, &[Vec<bool>])> =
             picks.iter().map(|&i| (&data.train_seqs[i], train_labels[i].as_slice())).collect();
         let bm = BehaviourModel::estimate(model, p.behaviours.clone(), &demos, fallback(&p.cfg))?;
-        for (task, (seqs, labels)) in p.tests.iter().zip(&data.tests) {
+        for ((task, (seqs, labels)), adapted) in p.tests.iter().zip(&data.tests).zip(&adapted) {
             let preds = seqs.iter().map(|s| Ok(bm.predict(model, s, p.cfg.delay)?));
             scores.push(Score {
                 test_task: task.name().to_owned(),
@@ -148,6 +181,15 @@ pub(crate) fn compute_cell(p: &Prepared, run: usize, states: usize) -> anyhow::R
                 demos: Some(d),
                 errors: mean_errors(preds, labels, p.cfg.delay, rule)?,
             });
+            if let Some(am) = adapted {
+                let preds = seqs.iter().map(|s| Ok(bm.predict(am, s, p.cfg.delay)?));
+                scores.push(Score {
+                    test_task: task.name().to_owned(),
+                    predictor: "hmm_adapted".into(),
+                    demos: Some(d),
+                    errors: mean_errors(preds, labels, p.cfg.delay, rule)?,
+                });
+            }
         }
     }
     let stop = match fitted.stop {
