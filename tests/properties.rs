@@ -88,10 +88,10 @@ fn make_run(task: Task, n_train: usize, n_test: usize, s: u64) -> Run {
 /// Per-test-trajectory errors of an HMM with `k` states and `d` demos,
 /// fitted from a random start.
 fn hmm_errors(r: &Run, k: usize, d: usize, s: u64) -> Vec<usize> {
-    hmm_errors_from(r, k, d, s, FitConfig::new(k).with_seed(s))
+    hmm_errors_from(r, d, s, FitConfig::new(k).with_seed(s))
 }
 
-fn hmm_errors_from(r: &Run, k: usize, d: usize, s: u64, init: FitConfig) -> Vec<usize> {
+fn hmm_errors_from(r: &Run, d: usize, s: u64, init: FitConfig) -> Vec<usize> {
     let cfg = init.with_max_iterations(60).with_tolerance(1e-4).with_emission_floor(1e-3);
     let model = fit(&r.train_seqs, &cfg.with_parallelism(Par::Seq)).unwrap().model;
     let labels: Vec<Vec<Vec<bool>>> = r.train.iter().map(|t| t.labels(&r.task, &r.behaviours)).collect();
@@ -185,7 +185,7 @@ fn hmm_does_not_beat_the_bayes_floor() {
             for (how, init) in
                 [("random", FitConfig::new(k).with_seed(s)), ("flat", FitConfig::new(k).with_segmental_init(s))]
             {
-                let hmm = hmm_errors_from(&r, k, 10, s, init);
+                let hmm = hmm_errors_from(&r, 10, s, init);
                 let (m, se) = paired_mean_se(&hmm, &floor);
                 assert!(
                     m >= -3.0 * se,
