@@ -42,8 +42,11 @@ pub enum Init {
     ///
     /// For sequences that are aligned in time (every demonstration begins
     /// where the others begin), this starts EM from the time structure of the
-    /// data; on the paper's chair data it reaches higher likelihoods than
-    /// random starts from K = 32 on (docs/RESULTS.md).
+    /// data and EM tends to keep it: states that stand for "what happens
+    /// around step t". On the paper's chair data that predicts the next step
+    /// far better than random starts, though its likelihood is higher only at
+    /// some K (docs/RESULTS.md); such states do not carry over to a task whose
+    /// steps come in another order.
     Segmental {
         /// The seed; restart `r` uses stream `r`.
         seed: u64,
