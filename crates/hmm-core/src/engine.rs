@@ -110,9 +110,11 @@ pub(crate) fn emissions(model: &BernoulliHmm, seqs: &[&Sequence]) -> Emissions {
     emission_block(model, &y, rows, &mut b, &mut shift, &mut spread, &mut bad_rows);
     let mut bad = vec![false; n];
     let mut total = vec![0.0; n];
-    for (r, (&flag, &sp)) in bad_rows.iter().zip(spread.iter()).enumerate() {
-        bad[r % n] |= flag;
-        total[r % n] += sp;
+    for (flags, sps) in bad_rows.chunks_exact(n).zip(spread.chunks_exact(n)) {
+        for (((bd, tot), &flag), &sp) in bad.iter_mut().zip(total.iter_mut()).zip(flags).zip(sps) {
+            *bd |= flag;
+            *tot += sp;
+        }
     }
     let strict = total.iter().map(|&s| s.is_nan() || s > SAFE_SPREAD).collect();
     Emissions { n, t_len, y, b, shift, bad, strict }
@@ -237,25 +239,63 @@ pub(crate) fn forward_step(
             *v = pv * bv;
         }
     }
-    normalise_rows(cur, n, c, bad);
+    let inv = row_inverses(cur, n, c, bad);
     // Masses below the normal range are rounded to zero (subnormal
     // arithmetic is ~100x slower). That is harmless unless the row is
     // strict (see the module docs); there, rounding away a positive mass
     // sends the row to log space.
-    for (j, (col, pcol)) in cur.chunks_exact_mut(n).zip(pred.chunks_exact(n)).enumerate() {
-        for ((((v, &pv), &bv), bd), &st) in
-            col.iter_mut().zip(pcol).zip(&b[j * b_stride..j * b_stride + n]).zip(bad.iter_mut()).zip(strict)
-        {
-            if *v < TINY {
-                *bd |= st && pv > 0.0 && bv > 0.0;
-                *v = 0.0;
+    if strict.iter().any(|&st| st) {
+        let mut lost = Buf::filled(n, 0.0);
+        for (j, (col, pcol)) in cur.chunks_exact_mut(n).zip(pred.chunks_exact(n)).enumerate() {
+            let bcol = &b[j * b_stride..j * b_stride + n];
+            for ((((v, &r), &pv), &bv), l) in col.iter_mut().zip(inv.iter()).zip(pcol).zip(bcol).zip(lost.iter_mut()) {
+                let x = *v * r;
+                let small = x < TINY;
+                *l = l.max(if small && pv > 0.0 && bv > 0.0 { 1.0 } else { 0.0 });
+                *v = if small { 0.0 } else { x };
             }
+        }
+        mark_lost(&lost, strict, bad);
+    } else {
+        for col in cur.chunks_exact_mut(n) {
+            scale_flush(col, &inv);
         }
     }
 }
 
-/// Normalises the rows of a contiguous `n x K` block; row sums go to `sums`.
-fn normalise_rows(block: &mut [f64], n: usize, sums: &mut [f64], bad: &mut [bool]) {
+/// `col[i] *= s[i]`, then entries below [`TINY`] become exactly 0
+/// (branch-free, so that it vectorises).
+#[inline]
+fn scale_flush(col: &mut [f64], s: &[f64]) {
+    for (v, &m) in col.iter_mut().zip(s) {
+        let x = *v * m;
+        *v = if x < TINY { 0.0 } else { x };
+    }
+}
+
+/// As [`scale_flush`], and `lost[i]` becomes 1 where a positive entry was
+/// rounded away.
+#[inline]
+fn scale_flush_watch(col: &mut [f64], s: &[f64], lost: &mut [f64]) {
+    for ((v, &m), l) in col.iter_mut().zip(s).zip(lost.iter_mut()) {
+        let x = *v * m;
+        let small = x < TINY;
+        *l = l.max(if small && x > 0.0 { 1.0 } else { 0.0 });
+        *v = if small { 0.0 } else { x };
+    }
+}
+
+/// Strict rows that lost a positive mass are flagged.
+fn mark_lost(lost: &[f64], strict: &[bool], bad: &mut [bool]) {
+    for ((bd, &l), &st) in bad.iter_mut().zip(lost).zip(strict) {
+        *bd |= st && l > 0.0;
+    }
+}
+
+/// Row sums of a contiguous `n x K` block go to `sums`; returns their
+/// inverses (0, and the row flagged, where a sum is not a positive normal
+/// number).
+fn row_inverses(block: &[f64], n: usize, sums: &mut [f64], bad: &mut [bool]) -> Buf {
     sums.fill(0.0);
     for col in block.chunks_exact(n) {
         for (s, &v) in sums.iter_mut().zip(col) {
@@ -271,11 +311,7 @@ fn normalise_rows(block: &mut [f64], n: usize, sums: &mut [f64], bad: &mut [bool
             *bd = true;
         }
     }
-    for col in block.chunks_exact_mut(n) {
-        for (v, &r) in col.iter_mut().zip(inv.iter()) {
-            *v *= r;
-        }
-    }
+    inv
 }
 
 pub(crate) fn forward(model: &BernoulliHmm, em: &Emissions) -> Forward {
@@ -306,8 +342,10 @@ pub(crate) fn forward(model: &BernoulliHmm, em: &Emissions) -> Forward {
         std::mem::swap(&mut prev, &mut cur);
     }
     let mut loglik = vec![0.0; n];
-    for (r, (&cv, &m)) in c.iter().zip(em.shift.iter()).enumerate() {
-        loglik[r % n] += cv.ln() + m;
+    for (cs, ms) in c.chunks_exact(n).zip(em.shift.chunks_exact(n)) {
+        for ((ll, &cv), &m) in loglik.iter_mut().zip(cs).zip(ms) {
+            *ll += cv.ln() + m;
+        }
     }
     Forward { alpha, c, loglik, bad }
 }
@@ -340,6 +378,8 @@ pub(crate) fn backward(model: &BernoulliHmm, em: &Emissions, fw: &Forward) -> Ba
     let mut bad = fw.bad.clone();
     let mut z = Buf::overwritten(n);
     let mut scale = Buf::overwritten(n);
+    let any_strict = em.strict.iter().any(|&st| st);
+    let mut lost = Buf::overwritten(n);
     for t in (0..t_len).rev() {
         let block = |j: usize| j * rows + t * n..j * rows + (t + 1) * n;
         z.fill(0.0);
@@ -359,12 +399,7 @@ pub(crate) fn backward(model: &BernoulliHmm, em: &Emissions, fw: &Forward) -> Ba
             }
         }
         for j in 0..k {
-            for (gv, &zi) in gamma[block(j)].iter_mut().zip(z.iter()) {
-                *gv *= zi;
-                if *gv < TINY {
-                    *gv = 0.0;
-                }
-            }
+            scale_flush(&mut gamma[block(j)], &z);
         }
         if t == 0 {
             break;
@@ -402,13 +437,15 @@ pub(crate) fn backward(model: &BernoulliHmm, em: &Emissions, fw: &Forward) -> Ba
                 *m = 0.0;
             }
         }
-        for col in beta.chunks_exact_mut(n) {
-            for (((v, &m), bd), &st) in col.iter_mut().zip(scale.iter()).zip(bad.iter_mut()).zip(&em.strict) {
-                *v *= m;
-                if *v < TINY {
-                    *bd |= st && *v > 0.0;
-                    *v = 0.0;
-                }
+        if any_strict {
+            lost.fill(0.0);
+            for col in beta.chunks_exact_mut(n) {
+                scale_flush_watch(col, &scale, &mut lost);
+            }
+            mark_lost(&lost, &em.strict, &mut bad);
+        } else {
+            for col in beta.chunks_exact_mut(n) {
+                scale_flush(col, &scale);
             }
         }
     }

@@ -16,26 +16,43 @@ thread_local! {
 /// Most buffers kept per thread.
 const KEEP: usize = 16;
 
-/// A `Vec<f64>` that returns to the thread's free list when dropped.
+/// A `Vec<f64>` that returns to the thread's free list when dropped. Only
+/// its first `len` values are in use; the vector itself may be longer, so a
+/// buffer taken for a smaller request keeps its initialised tail for later.
 #[derive(Debug)]
-pub(crate) struct Buf(Vec<f64>);
+pub(crate) struct Buf {
+    vec: Vec<f64>,
+    len: usize,
+}
+
+/// The pooled vector best suited to `len` values: the shortest that is long
+/// enough, else the longest (grown by the caller).
+fn take(len: usize) -> Vec<f64> {
+    POOL.with(|p| {
+        let mut p = p.borrow_mut();
+        let fit = p.iter().enumerate().filter(|(_, v)| v.len() >= len).min_by_key(|(_, v)| v.len()).map(|(i, _)| i);
+        let pick = fit.or_else(|| p.iter().enumerate().max_by_key(|(_, v)| v.len()).map(|(i, _)| i));
+        pick.map(|i| p.swap_remove(i)).unwrap_or_default()
+    })
+}
 
 impl Buf {
     /// A buffer of `len` copies of `value`.
     pub(crate) fn filled(len: usize, value: f64) -> Self {
-        let mut v = POOL.with(|p| p.borrow_mut().pop()).unwrap_or_default();
-        v.clear();
-        v.resize(len, value);
-        Self(v)
+        let mut b = Self::overwritten(len);
+        b.fill(value);
+        b
     }
 
     /// A buffer of `len` values that the caller will overwrite entirely:
     /// its contents are whatever an earlier user left (always finite
     /// numbers or zeros), which saves a memset in the hot path.
     pub(crate) fn overwritten(len: usize) -> Self {
-        let mut v = POOL.with(|p| p.borrow_mut().pop()).unwrap_or_default();
-        v.resize(len, 0.0);
-        Self(v)
+        let mut vec = take(len);
+        if vec.len() < len {
+            vec.resize(len, 0.0);
+        }
+        Self { vec, len }
     }
 
     /// A buffer of `len` zeros.
@@ -47,19 +64,19 @@ impl Buf {
 impl Deref for Buf {
     type Target = [f64];
     fn deref(&self) -> &[f64] {
-        &self.0
+        &self.vec[..self.len]
     }
 }
 
 impl DerefMut for Buf {
     fn deref_mut(&mut self) -> &mut [f64] {
-        &mut self.0
+        &mut self.vec[..self.len]
     }
 }
 
 impl Drop for Buf {
     fn drop(&mut self) {
-        let v = std::mem::take(&mut self.0);
+        let v = std::mem::take(&mut self.vec);
         // During thread teardown the pool may be gone; then just free.
         let _ = POOL.try_with(|p| {
             let mut p = p.borrow_mut();
