@@ -332,8 +332,8 @@ fn batch_stats(model: &BernoulliHmm, seqs: &[Sequence], idx: &[usize]) -> Result
         st.loglik += fw.loglik.iter().sum::<f64>();
         st.trans += &bw.xi;
         for (j, col) in bw.gamma.chunks_exact(rows).enumerate() {
-            st.occupancy[j] += col.iter().sum::<f64>();
-            st.start[j] += col[..n].iter().sum::<f64>();
+            st.occupancy[j] += engine::sum(col);
+            st.start[j] += engine::sum(&col[..n]);
         }
         faer::linalg::matmul::matmul(
             st.emit.as_mut(),

@@ -20,23 +20,32 @@
 //! sequence is flagged, and recomputed in log space by the caller, when:
 //! * an emission ratio `b_tj` underflows (`l_tj - m_t < -700` with `l_tj` finite),
 //! * a normaliser `c_t` is zero, subnormal or not finite,
-//! * in a *strict* row (below), a positive forward or backward mass falls
-//!   below the normal range ([`TINY`]) and would be rounded to zero,
 //! * a backward row has no normal positive maximum, or `alpha_t . beta_t`
-//!   is not a normal positive number.
+//!   is not a normal positive number,
+//! * in a *strict* row (below), a positive mass rounded away could matter.
 //!
 //! Masses below [`TINY`] (2.2e-308 relative to their row) are rounded to
-//! zero, since subnormal arithmetic is about 100 times slower. A mass lost
-//! at step `t` can grow, relative to the rest of its row, only through the
-//! emissions: by at most `exp(m_s - min_j l_sj)` per later frame
-//! (transitions preserve total mass). So when a sequence's total spread
-//! `sum_t (max_j l_tj - min_j l_tj)` is at most [`SAFE_SPREAD`] = 600
-//! nats, every rounded-away mass stays below 2.2e-308 * e^600 < 1e-47 in
-//! every result, and nothing is checked. Longer or more contrasted
-//! sequences are *strict*: any positive mass rounded away sends the
-//! sequence to log space. (The paper's sequences, 13 frames of 5 features
-//! at an emission floor of 1e-3, have a spread of at most 415.) Masses lost
-//! inside one product of two numbers both below 1e-154 are not seen.
+//! zero, since subnormal arithmetic is about 100 times slower. How much can
+//! such a mass matter? In path terms, the posterior weight of the paths
+//! through a rounded-away forward mass `delta` at step `t0` (below
+//! `TINY / c_t0` before normalising) is at most
+//! `delta * prod_{s >= t0} 1 / c_s`: each later step multiplies those paths
+//! by at most `max_j b_sj = 1` and the kept ones by `c_s` (transitions
+//! preserve mass). For a backward mass `delta` (row maximum 1) rounded away
+//! at step `t` the weight is at most `delta / z_t`, with
+//! `z_t = sum_j alpha_tj beta_tj`. Both are checked, in strict rows only:
+//! the forward pass notes each row's first loss and flags the row if
+//! `-sum_{s >= t0} ln c_s` exceeds [`SAFE_GROWTH`] = 600 nats; the backward
+//! pass flags a loss where `z_t < e^-600`. Either way every rounded-away
+//! mass kept stays below 2.2e-308 * e^600 < 1e-47 of the posterior. Since
+//! `c_s >= e^-(max_j l_sj - min_j l_sj)`, a sequence whose total spread
+//! `sum_t (max_j l_tj - min_j l_tj)` is at most [`SAFE_SPREAD`] = 600 nats
+//! always passes both checks, and is not checked (not strict). (The
+//! paper's sequences, 13 frames of 5 features at an emission floor of 1e-3,
+//! have a spread of at most 415.) Flushing masses of `G_t` and of the
+//! smoothed marginals needs no check: they are absolute posterior
+//! probabilities below 2.2e-308. Masses lost inside one product of two
+//! numbers both below 1e-154 are not seen.
 //!
 //! Rows of a batch never mix in the per-step products, so a flagged row
 //! cannot disturb the others; sums over rows are recomputed by the caller
@@ -88,6 +97,15 @@ pub(crate) struct Emissions {
 /// mass rounded away at 2.2e-308 could grow to matter; below it, it can
 /// grow at most by `e^600`, to under 1e-47.
 pub(crate) const SAFE_SPREAD: f64 = 600.0;
+
+/// A mass below [`TINY`] may be rounded away where it can grow, relative to
+/// what is kept, by at most `e^SAFE_GROWTH` (to under 1e-47).
+pub(crate) const SAFE_GROWTH: f64 = 600.0;
+
+/// `e^-SAFE_GROWTH`: backward masses below `TINY` may be rounded away at a
+/// step whose `z_t = sum_j alpha_tj beta_tj` (row maximum of beta 1) is at
+/// least this.
+const Z_SAFE: f64 = 2.66e-261;
 
 /// Computes the emission terms for a batch of sequences of equal length.
 pub(crate) fn emissions(model: &BernoulliHmm, seqs: &[&Sequence]) -> Emissions {
@@ -207,7 +225,9 @@ pub(crate) struct Forward {
 /// One forward step into the contiguous `n x K` buffer `cur`:
 /// `cur = normalise((prev A) .* b_t)`, or `start .* b_t` when `prev` is
 /// `None`. `b_t` is read from `b` (column stride `b_stride`); the
-/// normalisers go to `c`.
+/// normalisers go to `c`. For strict rows, `lost[i]` is set to 1 when a
+/// positive mass was rounded away (it is left alone otherwise); rows
+/// without a usable normaliser are flagged in `bad`.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn forward_step(
     model: &BernoulliHmm,
@@ -217,6 +237,7 @@ pub(crate) fn forward_step(
     cur: &mut [f64],
     c: &mut [f64],
     strict: &[bool],
+    lost: &mut [f64],
     bad: &mut [bool],
 ) {
     let (n, k) = (c.len(), model.n_states());
@@ -242,20 +263,23 @@ pub(crate) fn forward_step(
     let inv = row_inverses(cur, n, c, bad);
     // Masses below the normal range are rounded to zero (subnormal
     // arithmetic is ~100x slower). That is harmless unless the row is
-    // strict (see the module docs); there, rounding away a positive mass
-    // sends the row to log space.
+    // strict (see the module docs); there, the caller is told.
     if strict.iter().any(|&st| st) {
-        let mut lost = Buf::filled(n, 0.0);
+        let mut seen = Buf::filled(n, 0.0);
         for (j, (col, pcol)) in cur.chunks_exact_mut(n).zip(pred.chunks_exact(n)).enumerate() {
             let bcol = &b[j * b_stride..j * b_stride + n];
-            for ((((v, &r), &pv), &bv), l) in col.iter_mut().zip(inv.iter()).zip(pcol).zip(bcol).zip(lost.iter_mut()) {
+            for ((((v, &r), &pv), &bv), l) in col.iter_mut().zip(inv.iter()).zip(pcol).zip(bcol).zip(seen.iter_mut()) {
                 let x = *v * r;
                 let small = x < TINY;
                 *l = l.max(if small && pv > 0.0 && bv > 0.0 { 1.0 } else { 0.0 });
                 *v = if small { 0.0 } else { x };
             }
         }
-        mark_lost(&lost, strict, bad);
+        for ((l, &sn), &st) in lost.iter_mut().zip(seen.iter()).zip(strict) {
+            if st && sn > 0.0 {
+                *l = 1.0;
+            }
+        }
     } else {
         for col in cur.chunks_exact_mut(n) {
             scale_flush(col, &inv);
@@ -282,13 +306,6 @@ fn scale_flush_watch(col: &mut [f64], s: &[f64], lost: &mut [f64]) {
         let small = x < TINY;
         *l = l.max(if small && x > 0.0 { 1.0 } else { 0.0 });
         *v = if small { 0.0 } else { x };
-    }
-}
-
-/// Strict rows that lost a positive mass are flagged.
-fn mark_lost(lost: &[f64], strict: &[bool], bad: &mut [bool]) {
-    for ((bd, &l), &st) in bad.iter_mut().zip(lost).zip(strict) {
-        *bd |= st && l > 0.0;
     }
 }
 
@@ -324,6 +341,9 @@ pub(crate) fn forward(model: &BernoulliHmm, em: &Emissions) -> Forward {
     // very same products.
     let mut cur = Buf::zeros(n * k);
     let mut prev = Buf::zeros(n * k);
+    let mut lost = Buf::filled(n, 0.0);
+    // First step at which each strict row lost a mass (t_len: never).
+    let mut first_loss = vec![t_len; n];
     for t in 0..t_len {
         let prev_view = (t > 0).then(|| view(&prev, n, k, n));
         forward_step(
@@ -334,8 +354,15 @@ pub(crate) fn forward(model: &BernoulliHmm, em: &Emissions) -> Forward {
             &mut cur,
             &mut c[t * n..(t + 1) * n],
             &em.strict,
+            &mut lost,
             &mut bad,
         );
+        for (fl, l) in first_loss.iter_mut().zip(lost.iter_mut()) {
+            if *l > 0.0 && *fl == t_len {
+                *fl = t;
+            }
+            *l = 0.0;
+        }
         for (j, col) in cur.chunks_exact(n).enumerate() {
             alpha[j * rows + t * n..j * rows + (t + 1) * n].copy_from_slice(col);
         }
@@ -345,6 +372,16 @@ pub(crate) fn forward(model: &BernoulliHmm, em: &Emissions) -> Forward {
     for (cs, ms) in c.chunks_exact(n).zip(em.shift.chunks_exact(n)) {
         for ((ll, &cv), &m) in loglik.iter_mut().zip(cs).zip(ms) {
             *ll += cv.ln() + m;
+        }
+    }
+    // A mass rounded away at step t0 (below TINY / c_t0 before
+    // normalising) can grow, relative to the rest of its row, by at most
+    // 1 / c_s at every later step s (module docs): harmless while
+    // -sum_{s >= t0} ln c_s stays within SAFE_GROWTH.
+    for (i, &t0) in first_loss.iter().enumerate() {
+        if t0 < t_len && !bad[i] {
+            let growth: f64 = (t0..t_len).map(|s| -c[s * n + i].ln()).sum();
+            bad[i] = !(growth <= SAFE_GROWTH);
         }
     }
     Forward { alpha, c, loglik, bad }
@@ -379,7 +416,7 @@ pub(crate) fn backward(model: &BernoulliHmm, em: &Emissions, fw: &Forward) -> Ba
     let mut z = Buf::overwritten(n);
     let mut scale = Buf::overwritten(n);
     let any_strict = em.strict.iter().any(|&st| st);
-    let mut lost = Buf::overwritten(n);
+    let mut lost = Buf::filled(n, 0.0);
     for t in (0..t_len).rev() {
         let block = |j: usize| j * rows + t * n..j * rows + (t + 1) * n;
         z.fill(0.0);
@@ -388,6 +425,13 @@ pub(crate) fn backward(model: &BernoulliHmm, em: &Emissions, fw: &Forward) -> Ba
             for (((gv, &av), &bv), zi) in gamma[r.clone()].iter_mut().zip(&fw.alpha[r]).zip(be).zip(z.iter_mut()) {
                 *gv = av * bv;
                 *zi += *gv;
+            }
+        }
+        if any_strict {
+            // A backward mass below TINY (row maximum 1) rounded away at
+            // this step carries at most TINY / z_t of the posterior.
+            for ((bd, &l), &zi) in bad.iter_mut().zip(lost.iter()).zip(z.iter()) {
+                *bd |= l > 0.0 && !(zi >= Z_SAFE);
             }
         }
         for (zi, bd) in z.iter_mut().zip(bad.iter_mut()) {
@@ -442,7 +486,11 @@ pub(crate) fn backward(model: &BernoulliHmm, em: &Emissions, fw: &Forward) -> Ba
             for col in beta.chunks_exact_mut(n) {
                 scale_flush_watch(col, &scale, &mut lost);
             }
-            mark_lost(&lost, &em.strict, &mut bad);
+            for (l, &st) in lost.iter_mut().zip(&em.strict) {
+                if !st {
+                    *l = 0.0;
+                }
+            }
         } else {
             for col in beta.chunks_exact_mut(n) {
                 scale_flush(col, &scale);
@@ -469,8 +517,66 @@ pub(crate) fn backward(model: &BernoulliHmm, em: &Emissions, fw: &Forward) -> Ba
     Backward { gamma, g, xi, bad }
 }
 
+/// The sum of `x` in eight interleaved partial sums (added pairwise at the
+/// end): a fixed order, so the same input always gives the same bits, and
+/// eight independent chains instead of one, so that it vectorises.
+pub(crate) fn sum(x: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let mut chunks = x.chunks_exact(8);
+    for c in &mut chunks {
+        for (a, &v) in acc.iter_mut().zip(c) {
+            *a += v;
+        }
+    }
+    for (a, &v) in acc.iter_mut().zip(chunks.remainder()) {
+        *a += v;
+    }
+    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]))
+}
+
 /// Row `i`'s `T x K` matrix out of a stacked `nT x K` buffer.
 pub(crate) fn extract_rows(buf: &[f64], n: usize, t_len: usize, k: usize, i: usize) -> Mat<f64> {
     let rows = n * t_len;
     Mat::from_fn(t_len, k, |t, j| buf[j * rows + t * n + i])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use faer::Mat;
+
+    /// Two states, state 1 unreachable from state 0; `f` features at 0.9
+    /// (state 0) and 0.1 (state 1).
+    fn model(f: usize) -> BernoulliHmm {
+        BernoulliHmm::new(
+            vec![0.5, 0.5],
+            Mat::from_fn(2, 2, |i, j| [[1.0, 0.0], [0.01, 0.99]][i][j]),
+            Mat::from_fn(2, f, |i, _| if i == 0 { 0.9 } else { 0.1 }),
+        )
+        .unwrap()
+    }
+
+    fn frame(f: usize, ones: usize) -> Vec<u8> {
+        (0..f).map(|j| u8::from(j < ones)).collect()
+    }
+
+    /// The forward pass alone: state 1's mass is rounded away after two
+    /// frames that favour state 0 by 650 nats. Three later frames favouring
+    /// state 1 by 300 nats each could make it grow by e^900, so the row is
+    /// flagged; with only frames favouring state 0 afterwards it is kept.
+    #[test]
+    fn forward_flags_a_rounded_away_mass_only_if_it_could_grow() {
+        let f = 296;
+        let m = model(f);
+        let strong = frame(f, f);
+        let revive = frame(f, 80);
+        for (tail, want) in [(&strong, false), (&revive, true)] {
+            let frames = [strong.clone(), strong.clone(), tail.clone(), tail.clone(), tail.clone()].concat();
+            let s = Sequence::new(f, frames).unwrap();
+            let em = emissions(&m, &[&s]);
+            assert!(em.strict[0] && !em.bad[0]);
+            let fw = forward(&m, &em);
+            assert_eq!(fw.bad[0], want);
+        }
+    }
 }

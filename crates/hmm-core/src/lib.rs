@@ -20,12 +20,13 @@
 //! log-emissions, then normalisation; backward variables rescaled to a row
 //! maximum of 1) and flags a sequence for exact log-space recomputation
 //! when a normaliser or backward row leaves the normal range, an emission
-//! ratio underflows, or, in a *strict* sequence, any positive mass is
-//! rounded away. Masses below 2.2e-308 of their row are rounded to zero
-//! (subnormal arithmetic is ~100x slower); a sequence whose total
+//! ratio underflows, or a positive mass rounded away could matter. Masses
+//! below 2.2e-308 of their row are rounded to zero (subnormal arithmetic is
+//! ~100x slower); the engine bounds how much each could have weighed in the
+//! posterior from the normalisers it computes, and keeps the sequence only
+//! while every such mass provably stays below 1e-47 (sequences whose total
 //! likelihood-ratio spread `sum_t (max_k l_tk - min_k l_tk)` is at most 600
-//! nats provably cannot let such a mass grow above 1e-47, and every other
-//! sequence is strict. Not detected: a mass lost inside a single product of
+//! nats always do and are not checked). Not detected: a mass lost inside a single product of
 //! two numbers that are both below 1e-154. Nothing underflows, whatever the
 //! sequence length (tested at 1,000,000 frames) or the number of features
 //! (tested at 2,000).

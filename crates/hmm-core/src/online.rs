@@ -79,8 +79,9 @@ impl<'m> OnlineFilter<'m> {
         let prev_ref = (self.steps > 0).then_some(prev.as_slice());
         let prev_view = prev_ref.map(|p| faer::MatRef::from_column_major_slice(p, 1, model.n_states()));
         // A stream may go on for ever: every frame is checked strictly.
-        forward_step(model, prev_view, &self.b, 1, &mut self.belief, &mut c, &[true], &mut bad);
-        if bad[0] {
+        let mut lost = [0.0];
+        forward_step(model, prev_view, &self.b, 1, &mut self.belief, &mut c, &[true], &mut lost, &mut bad);
+        if bad[0] || lost[0] > 0.0 {
             // Exact log-space step from the previous belief.
             let k = model.n_states();
             let mut lb = vec![0.0; k];

@@ -161,3 +161,46 @@ fn json_round_trip_and_errors() {
     );
     assert!(matches!(bad, Err(HmmError::NotAProbability { what: "emission", .. })));
 }
+
+/// A strict sequence (each frame has a likelihood ratio of 650 nats
+/// between the states) in which state 1's forward mass falls below 1e-308
+/// and is rounded away; state 1 cannot be reached from state 0. Whether that may be done depends on what follows:
+/// * frames that state 0 explains keep the lost mass negligible (the
+///   normalisers stay near 1), so the scaled engine keeps the sequence;
+/// * frames that only state 1 explains would revive it, so the sequence is
+///   recomputed in log space.
+///
+/// Both agree with the log-space oracle.
+#[test]
+fn rounded_away_masses_fall_back_only_where_they_could_grow() {
+    let f = 296;
+    let m = BernoulliHmm::new(
+        vec![0.5, 0.5],
+        Mat::from_fn(2, 2, |i, j| match (i, j) {
+            (0, 0) => 1.0,
+            (0, 1) => 0.0,
+            (1, 0) => 0.01,
+            _ => 0.99,
+        }),
+        Mat::from_fn(2, f, |i, _| if i == 0 { 0.9 } else { 0.1 }),
+    )
+    .unwrap();
+    let ones = vec![1u8; f];
+    let zeros = vec![0u8; f];
+    let stays: Vec<u8> = [ones.as_slice(); 6].concat();
+    let revives: Vec<u8> = [&ones[..], &ones, &ones, &zeros, &zeros, &zeros].concat();
+    for (frames, log_space) in [(stays, 0), (revives, 1)] {
+        let s = Sequence::new(f, frames).unwrap();
+        let (g, _, exact) = reference::posterior(&m, &s);
+        let p = m.posterior(&s).unwrap();
+        assert!((p.log_likelihood - exact).abs() < 1e-9 * exact.abs(), "{} vs {exact}", p.log_likelihood);
+        for t in 0..s.len() {
+            for j in 0..2 {
+                assert!((p.smoothed[(t, j)] - g[(t, j)]).abs() < 1e-9, "t {t} state {j}");
+            }
+        }
+        let cfg = hmm_core::FitConfig::new(2).with_initial_model(m.clone()).with_max_iterations(0);
+        let r = hmm_core::fit(std::slice::from_ref(&s), &cfg).unwrap();
+        assert_eq!(r.log_space_sequences, log_space);
+    }
+}
