@@ -381,7 +381,7 @@ pub(crate) fn forward(model: &BernoulliHmm, em: &Emissions) -> Forward {
     for (i, &t0) in first_loss.iter().enumerate() {
         if t0 < t_len && !bad[i] {
             let growth: f64 = (t0..t_len).map(|s| -c[s * n + i].ln()).sum();
-            bad[i] = !(growth <= SAFE_GROWTH);
+            bad[i] = growth.is_nan() || growth > SAFE_GROWTH;
         }
     }
     Forward { alpha, c, loglik, bad }
@@ -431,7 +431,7 @@ pub(crate) fn backward(model: &BernoulliHmm, em: &Emissions, fw: &Forward) -> Ba
             // A backward mass below TINY (row maximum 1) rounded away at
             // this step carries at most TINY / z_t of the posterior.
             for ((bd, &l), &zi) in bad.iter_mut().zip(lost.iter()).zip(z.iter()) {
-                *bd |= l > 0.0 && !(zi >= Z_SAFE);
+                *bd |= l > 0.0 && (zi.is_nan() || zi < Z_SAFE);
             }
         }
         for (zi, bd) in z.iter_mut().zip(bad.iter_mut()) {
