@@ -401,11 +401,15 @@ pub(crate) struct Backward {
 }
 
 pub(crate) fn backward(model: &BernoulliHmm, em: &Emissions, fw: &Forward) -> Backward {
-    // Backward variables are kept up to a positive factor per row and step:
-    // each step rescales them so their row maximum is 1 (no overflow, ever).
-    // The factor cancels: gamma_t = alpha_t .* beta_t / z_t with
+    // Backward variables are kept up to a positive factor per row and step,
+    // which cancels: gamma_t = alpha_t .* beta_t / z_t with
     // z_t = sum_j alpha_tj beta_tj, and G_t = b_t .* beta_t / (c_t z_t) makes
-    // every step's expected transitions sum to exactly one.
+    // every step's expected transitions sum to exactly one. Then
+    // beta_t-1 = A G_t has z_t-1 = 1 up to rounding, and its row maximum
+    // grows by at most 1 / (c_t z_t) per step: by at most e^600 over a row
+    // that is not strict, so such batches need no rescaling. Batches with
+    // strict rows rescale every step to a row maximum of 1 (no overflow,
+    // ever) and watch what is rounded away.
     let (n, t_len, k) = (em.n, em.t_len, model.n_states());
     let rows = n * t_len;
     let a_mat = model.transitions();
@@ -414,17 +418,28 @@ pub(crate) fn backward(model: &BernoulliHmm, em: &Emissions, fw: &Forward) -> Ba
     let mut beta = Buf::filled(n * k, 1.0);
     let mut bad = fw.bad.clone();
     let mut z = Buf::overwritten(n);
+    let mut iv = Buf::overwritten(n);
     let mut scale = Buf::overwritten(n);
     let any_strict = em.strict.iter().any(|&st| st);
     let mut lost = Buf::filled(n, 0.0);
     for t in (0..t_len).rev() {
         let block = |j: usize| j * rows + t * n..j * rows + (t + 1) * n;
         z.fill(0.0);
-        for (j, be) in beta.chunks_exact(n).enumerate() {
-            let r = block(j);
-            for (((gv, &av), &bv), zi) in gamma[r.clone()].iter_mut().zip(&fw.alpha[r]).zip(be).zip(z.iter_mut()) {
-                *gv = av * bv;
-                *zi += *gv;
+        for (j, be) in beta.chunks_exact_mut(n).enumerate() {
+            let al = &fw.alpha[block(j)];
+            if any_strict {
+                for ((zi, &av), &bv) in z.iter_mut().zip(al).zip(be.iter()) {
+                    *zi += av * bv;
+                }
+            } else {
+                // Flushing here is harmless: such a mass carries at most
+                // TINY / z_t (about TINY) of the posterior.
+                for ((zi, &av), bv) in z.iter_mut().zip(al).zip(be.iter_mut()) {
+                    let x = *bv;
+                    let x = if x < TINY { 0.0 } else { x };
+                    *bv = x;
+                    *zi += av * x;
+                }
             }
         }
         if any_strict {
@@ -442,21 +457,41 @@ pub(crate) fn backward(model: &BernoulliHmm, em: &Emissions, fw: &Forward) -> Ba
                 *zi = 0.0;
             }
         }
-        for j in 0..k {
-            scale_flush(&mut gamma[block(j)], &z);
-        }
         if t == 0 {
+            for j in 0..k {
+                let r = block(j);
+                for (((gv, &av), &bv), &zi) in
+                    gamma[r.clone()].iter_mut().zip(&fw.alpha[r]).zip(&beta[j * n..]).zip(z.iter())
+                {
+                    let x = av * bv * zi;
+                    *gv = if x < TINY { 0.0 } else { x };
+                }
+            }
             break;
         }
         // 1 / (c_t z_t), per row.
-        for (zi, &cv) in z.iter_mut().zip(&fw.c[t * n..(t + 1) * n]) {
-            *zi = if cv > 0.0 { *zi / cv } else { 0.0 };
+        for ((ivi, &zi), &cv) in iv.iter_mut().zip(z.iter()).zip(&fw.c[t * n..(t + 1) * n]) {
+            *ivi = if cv > 0.0 { zi / cv } else { 0.0 };
         }
-        for (j, be) in beta.chunks_exact(n).enumerate() {
+        // Smoothed marginals and G_t in one pass; masses below TINY in
+        // either are absolute posterior probabilities and are dropped.
+        for j in 0..k {
             let r = block(j);
-            for (((gv, &bv), &bev), &iv) in g[r.clone()].iter_mut().zip(&em.b[r]).zip(be).zip(z.iter()) {
-                let v = bv * bev * iv;
-                *gv = if v < TINY { 0.0 } else { v };
+            let be = &beta[j * n..(j + 1) * n];
+            let (gam, gg) = (&mut gamma[r.clone()], &mut g[r.clone()]);
+            for ((((((gv, ggv), &av), &bv), &bev), &zi), &ivi) in gam
+                .iter_mut()
+                .zip(gg.iter_mut())
+                .zip(&fw.alpha[r.clone()])
+                .zip(&em.b[r])
+                .zip(be)
+                .zip(z.iter())
+                .zip(iv.iter())
+            {
+                let x = av * bev * zi;
+                *gv = if x < TINY { 0.0 } else { x };
+                let y = bv * bev * ivi;
+                *ggv = if y < TINY { 0.0 } else { y };
             }
         }
         matmul(
@@ -467,21 +502,21 @@ pub(crate) fn backward(model: &BernoulliHmm, em: &Emissions, fw: &Forward) -> Ba
             1.0,
             Par::Seq,
         );
-        scale.fill(0.0);
-        for col in beta.chunks_exact(n) {
-            for (m, &v) in scale.iter_mut().zip(col) {
-                *m = m.max(v);
-            }
-        }
-        for (m, bd) in scale.iter_mut().zip(bad.iter_mut()) {
-            if m.is_normal() && m.is_finite() {
-                *m = 1.0 / *m;
-            } else {
-                *bd = true;
-                *m = 0.0;
-            }
-        }
         if any_strict {
+            scale.fill(0.0);
+            for col in beta.chunks_exact(n) {
+                for (m, &v) in scale.iter_mut().zip(col) {
+                    *m = m.max(v);
+                }
+            }
+            for (m, bd) in scale.iter_mut().zip(bad.iter_mut()) {
+                if m.is_normal() && m.is_finite() {
+                    *m = 1.0 / *m;
+                } else {
+                    *bd = true;
+                    *m = 0.0;
+                }
+            }
             lost.fill(0.0);
             for col in beta.chunks_exact_mut(n) {
                 scale_flush_watch(col, &scale, &mut lost);
@@ -490,10 +525,6 @@ pub(crate) fn backward(model: &BernoulliHmm, em: &Emissions, fw: &Forward) -> Ba
                 if !st {
                     *l = 0.0;
                 }
-            }
-        } else {
-            for col in beta.chunks_exact_mut(n) {
-                scale_flush(col, &scale);
             }
         }
     }
