@@ -174,18 +174,13 @@ pub(crate) fn compute_cell(p: &Prepared, run: usize, states: usize) -> anyhow::R
             picks.iter().map(|&i| (&data.train_seqs[i], train_labels[i].as_slice())).collect();
         let bm = BehaviourModel::estimate(model, p.behaviours.clone(), &demos, fallback(&p.cfg))?;
         for ((task, (seqs, labels)), adapted) in p.tests.iter().zip(&data.tests).zip(&adapted) {
-            let preds = seqs.iter().map(|s| Ok(bm.predict(model, s, p.cfg.delay)?));
-            scores.push(Score {
-                test_task: task.name().to_owned(),
-                predictor: "hmm".into(),
-                demos: Some(d),
-                errors: mean_errors(preds, labels, p.cfg.delay, rule)?,
-            });
-            if let Some(am) = adapted {
-                let preds = seqs.iter().map(|s| Ok(bm.predict(am, s, p.cfg.delay)?));
+            // The trained HMM, and its adapted form where there is one.
+            let predictors = std::iter::once(("hmm", model)).chain(adapted.as_ref().map(|m| ("hmm_adapted", m)));
+            for (predictor, m) in predictors {
+                let preds = seqs.iter().map(|s| Ok(bm.predict(m, s, p.cfg.delay)?));
                 scores.push(Score {
                     test_task: task.name().to_owned(),
-                    predictor: "hmm_adapted".into(),
+                    predictor: predictor.into(),
                     demos: Some(d),
                     errors: mean_errors(preds, labels, p.cfg.delay, rule)?,
                 });
