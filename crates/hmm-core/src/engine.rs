@@ -591,6 +591,41 @@ mod tests {
         (0..f).map(|j| u8::from(j < ones)).collect()
     }
 
+    /// The backward pass alone: state 1 cannot leave itself. Two frames that
+    /// favour state 1 by 351 nats each leave state 0 a forward mass of
+    /// e^-703 (still normal); two frames that favour state 0 by 356 nats
+    /// each leave state 1 a backward mass of e^-712, which is rounded away.
+    /// That mass is e^-9 of the posterior at step 1, so the row must go to
+    /// log space, and only the `z_t` check can see it.
+    #[test]
+    fn backward_flags_a_rounded_away_mass_that_weighs() {
+        let f = 162;
+        let m = BernoulliHmm::new(
+            vec![0.5, 0.5],
+            Mat::from_fn(2, 2, |i, j| [[0.99, 0.01], [0.0, 1.0]][i][j]),
+            Mat::from_fn(2, f, |i, _| if i == 0 { 0.9 } else { 0.1 }),
+        )
+        .unwrap();
+        let past = frame(f, 1);
+        let future = frame(f, f);
+        let frames = [past.clone(), past, future.clone(), future].concat();
+        let s = Sequence::new(f, frames).unwrap();
+        let em = emissions(&m, &[&s]);
+        assert!(em.strict[0] && !em.bad[0]);
+        let fw = forward(&m, &em);
+        assert!(!fw.bad[0]);
+        let bw = backward(&m, &em, &fw);
+        assert!(bw.bad[0]);
+        // And the public result is the exact one.
+        let (g, _, _) = crate::reference::posterior(&m, &s);
+        let p = m.posterior(&s).unwrap();
+        for t in 0..4 {
+            for j in 0..2 {
+                assert!((p.smoothed[(t, j)] - g[(t, j)]).abs() < 1e-12, "t {t} state {j}");
+            }
+        }
+    }
+
     /// The forward pass alone: state 1's mass is rounded away after two
     /// frames that favour state 0 by 650 nats. Three later frames favouring
     /// state 1 by 300 nats each could make it grow by e^900, so the row is
