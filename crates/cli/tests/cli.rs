@@ -183,3 +183,39 @@ fn every_subcommand_has_help() {
         assert!(out.contains("Usage"), "{sub}");
     }
 }
+
+/// `fit --init segmental` is the library's flat start: the same model as
+/// `hmm_core::fit` with `with_segmental_init`; a bad `--init` is a usage error.
+#[test]
+fn fit_with_the_flat_start_matches_the_library() {
+    let dir = tmp("flat");
+    let (data, _, _) = pipeline(&dir);
+    let model = dir.join("flat.json");
+    ok(bin()
+        .arg("fit")
+        .arg(&data)
+        .args(["--states", "14", "--max-iterations", "20", "--seed", "5", "--init", "segmental", "-o"])
+        .arg(&model)
+        .output()
+        .unwrap());
+    let got = hmm_core::BernoulliHmm::from_json(&std::fs::read_to_string(&model).unwrap()).unwrap();
+    let text = std::fs::read_to_string(&data).unwrap();
+    let mut seqs: Vec<Vec<u8>> = Vec::new();
+    for line in text.lines().skip(1) {
+        let cols: Vec<&str> = line.split(',').collect();
+        let i: usize = cols[0].parse().unwrap();
+        if seqs.len() <= i {
+            seqs.resize(i + 1, Vec::new());
+        }
+        seqs[i].extend(cols[2..7].iter().map(|v| v.parse::<u8>().unwrap()));
+    }
+    let seqs: Vec<hmm_core::Sequence> = seqs.into_iter().map(|f| hmm_core::Sequence::new(5, f).unwrap()).collect();
+    let cfg = hmm_core::FitConfig::new(14)
+        .with_max_iterations(20)
+        .with_tolerance(1e-6)
+        .with_emission_floor(1e-3)
+        .with_segmental_init(5);
+    let want = hmm_core::fit(&seqs, &cfg).unwrap().model;
+    assert_eq!(got, want);
+    bad(bin().arg("fit").arg(&data).args(["--states", "3", "--init", "magic", "-o"]).arg(dir.join("x.json")), "magic");
+}
