@@ -161,23 +161,30 @@ impl BernoulliHmm {
                 let expected_transitions = if n == 1 {
                     bw.xi.clone()
                 } else {
-                    // sum_t alpha_t-1^T G_t for this row alone, times A elementwise.
+                    // sum_t alpha_t-1^T G_t for this row alone, times A elementwise
+                    // (alpha laid out K x (T-1), so the product reads both operands
+                    // column by column).
                     let mut xi = Mat::zeros(k, k);
                     if t_len > 1 {
                         let rows = n * t_len;
-                        let a_prev = Mat::from_fn(t_len - 1, k, |t, j| fw.alpha[j * rows + t * n + i]);
+                        let a_prev = Mat::from_fn(k, t_len - 1, |j, t| fw.alpha[j * rows + t * n + i]);
                         let g_next = Mat::from_fn(t_len - 1, k, |t, j| bw.g[j * rows + (t + 1) * n + i]);
                         faer::linalg::matmul::matmul(
                             xi.as_mut(),
                             faer::Accum::Replace,
-                            a_prev.transpose(),
+                            a_prev.as_ref(),
                             g_next.as_ref(),
                             1.0,
                             Par::Seq,
                         );
                     }
                     let a = self.transitions();
-                    Mat::from_fn(k, k, |r, c| xi[(r, c)] * a[(r, c)])
+                    for c in 0..k {
+                        for r in 0..k {
+                            xi[(r, c)] *= a[(r, c)];
+                        }
+                    }
+                    xi
                 };
                 Some(Posterior {
                     smoothed: extract_rows(&bw.gamma, n, t_len, k, i),
