@@ -491,6 +491,11 @@ pub(crate) fn unit_open<R: Rng + ?Sized>(rng: &mut R) -> f64 {
     ((rng.next_u64() >> 11) as f64 + 0.5) * (1.0 / (1u64 << 53) as f64)
 }
 
+/// A uniform integer in `0..n` (`n > 0`) from 64 random bits (multiply-shift).
+fn below<R: Rng + ?Sized>(rng: &mut R, n: usize) -> usize {
+    ((u128::from(rng.next_u64()) * n as u128) >> 64) as usize
+}
+
 fn dirichlet_one<R: Rng + ?Sized>(rng: &mut R, k: usize) -> Vec<f64> {
     let mut v: Vec<f64> = (0..k).map(|_| -unit_open(rng).ln()).collect();
     renormalise(&mut v);
@@ -562,7 +567,7 @@ pub fn data_model(
     for k in 0..n_states {
         let mut mean = vec![0.0; f];
         for _ in 0..frames {
-            let mut pick = ((u128::from(rng.next_u64()) * total as u128) >> 64) as usize;
+            let mut pick = below(&mut rng, total);
             let s = sequences.iter().find(|s| {
                 if pick < s.len() {
                     true
@@ -614,7 +619,7 @@ pub fn segmental_model(
         let owner: Vec<usize> = (0..segments)
             .map(|b| {
                 let m = first_state[b + 1] - first_state[b];
-                first_state[b] + ((u128::from(rng.next_u64()) * m as u128) >> 64) as usize
+                first_state[b] + below(&mut rng, m)
             })
             .collect();
         for t in 0..t_len {

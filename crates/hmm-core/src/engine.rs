@@ -320,15 +320,22 @@ fn row_inverses(block: &[f64], n: usize, sums: &mut [f64], bad: &mut [bool]) -> 
         }
     }
     let mut inv = Buf::overwritten(n);
-    for ((r, &s), bd) in inv.iter_mut().zip(sums.iter()).zip(bad.iter_mut()) {
-        if s.is_normal() && s.is_finite() {
-            *r = 1.0 / s;
+    inv.copy_from_slice(sums);
+    invert_or_flag(&mut inv, bad);
+    inv
+}
+
+/// Replaces every value by its inverse; a value that is not a positive
+/// normal number becomes 0 and flags its row.
+fn invert_or_flag(values: &mut [f64], bad: &mut [bool]) {
+    for (v, bd) in values.iter_mut().zip(bad.iter_mut()) {
+        if v.is_normal() && v.is_finite() {
+            *v = 1.0 / *v;
         } else {
-            *r = 0.0;
             *bd = true;
+            *v = 0.0;
         }
     }
-    inv
 }
 
 pub(crate) fn forward(model: &BernoulliHmm, em: &Emissions) -> Forward {
@@ -449,14 +456,7 @@ pub(crate) fn backward(model: &BernoulliHmm, em: &Emissions, fw: &Forward) -> Ba
                 *bd |= l > 0.0 && (zi.is_nan() || zi < Z_SAFE);
             }
         }
-        for (zi, bd) in z.iter_mut().zip(bad.iter_mut()) {
-            if zi.is_normal() && zi.is_finite() {
-                *zi = 1.0 / *zi;
-            } else {
-                *bd = true;
-                *zi = 0.0;
-            }
-        }
+        invert_or_flag(&mut z, &mut bad);
         if t == 0 {
             for j in 0..k {
                 let r = block(j);
@@ -509,14 +509,7 @@ pub(crate) fn backward(model: &BernoulliHmm, em: &Emissions, fw: &Forward) -> Ba
                     *m = m.max(v);
                 }
             }
-            for (m, bd) in scale.iter_mut().zip(bad.iter_mut()) {
-                if m.is_normal() && m.is_finite() {
-                    *m = 1.0 / *m;
-                } else {
-                    *bd = true;
-                    *m = 0.0;
-                }
-            }
+            invert_or_flag(&mut scale, &mut bad);
             lost.fill(0.0);
             for col in beta.chunks_exact_mut(n) {
                 scale_flush_watch(col, &scale, &mut lost);

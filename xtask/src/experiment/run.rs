@@ -71,7 +71,9 @@ fn to_sequence(t: &Trajectory) -> anyhow::Result<Sequence> {
     Ok(Sequence::new(t.n_features, t.frames.clone())?)
 }
 
-fn run_data(p: &Prepared, run: usize) -> anyhow::Result<RunData> {
+/// The data of run `run`; the adaptation sets only `with_adapt` (the
+/// baselines do not use them).
+fn run_data(p: &Prepared, run: usize, with_adapt: bool) -> anyhow::Result<RunData> {
     let rs = run_seed(p, run);
     let obs = ObsConfig::new(p.cfg.features);
     let tasks: Vec<&Task> = std::iter::once(&p.train).chain(&p.tests).collect();
@@ -81,7 +83,7 @@ fn run_data(p: &Prepared, run: usize) -> anyhow::Result<RunData> {
     let mut tests = Vec::new();
     let mut adapt = Vec::new();
     for (j, task) in p.tests.iter().enumerate() {
-        adapt.push(if p.cfg.adapt.trajectories > 0 && task.name() != p.train.name() {
+        adapt.push(if with_adapt && p.cfg.adapt.trajectories > 0 && task.name() != p.train.name() {
             let traj =
                 simulate_many(task, &signatures, &obs, p.cfg.adapt.trajectories, seed::derive(rs, &[5, j as u64]))?;
             Some(traj.iter().map(to_sequence).collect::<anyhow::Result<Vec<_>>>()?)
@@ -125,7 +127,7 @@ fn mean_errors(
 /// Fits the HMM of `(run, states)` and scores it for every demo count.
 pub(crate) fn compute_cell(p: &Prepared, run: usize, states: usize) -> anyhow::Result<CellResult> {
     let t0 = Instant::now();
-    let data = run_data(p, run)?;
+    let data = run_data(p, run, true)?;
     let rs = run_seed(p, run);
     let em = &p.cfg.em;
     let init_seed = seed::derive(rs, &[4, states as u64]);
@@ -208,7 +210,7 @@ pub(crate) fn compute_cell(p: &Prepared, run: usize, states: usize) -> anyhow::R
 /// The Bayes floor and the no-information count of one run.
 pub(crate) fn compute_baselines(p: &Prepared, run: usize) -> anyhow::Result<CellResult> {
     let t0 = Instant::now();
-    let data = run_data(p, run)?;
+    let data = run_data(p, run, false)?;
     let rule = decision(&p.cfg);
     let mut scores = Vec::new();
     for (task, (seqs, labels)) in p.tests.iter().zip(&data.tests) {
