@@ -311,6 +311,14 @@ impl Stats {
 
 /// The E-step over one batch of equal-length sequences.
 fn batch_stats(model: &BernoulliHmm, seqs: &[Sequence], idx: &[usize]) -> Result<Stats, HmmError> {
+    crate::simd::vectorised(
+        #[inline(always)]
+        || batch_stats_inner(model, seqs, idx),
+    )
+}
+
+#[inline(always)]
+fn batch_stats_inner(model: &BernoulliHmm, seqs: &[Sequence], idx: &[usize]) -> Result<Stats, HmmError> {
     let (k, f) = (model.n_states(), model.n_features());
     let mut st = Stats::zeros(k, f);
     let mut members: Vec<usize> = idx.to_vec();

@@ -108,6 +108,7 @@ pub(crate) const SAFE_GROWTH: f64 = 600.0;
 const Z_SAFE: f64 = 2.66e-261;
 
 /// Computes the emission terms for a batch of sequences of equal length.
+#[inline(always)]
 pub(crate) fn emissions(model: &BernoulliHmm, seqs: &[&Sequence]) -> Emissions {
     let n = seqs.len();
     let t_len = seqs[0].len();
@@ -141,6 +142,7 @@ pub(crate) fn emissions(model: &BernoulliHmm, seqs: &[&Sequence]) -> Emissions {
 /// Shifted emission probabilities of `rows` frames `y` (column-major
 /// `rows x F`): writes `b` (`rows x K`), the shifts `m` (`rows`) and the
 /// spreads `max_j l - min_j l` (`rows`), flags rows in `bad`.
+#[inline(always)]
 pub(crate) fn emission_block(
     model: &BernoulliHmm,
     y: &[f64],
@@ -229,6 +231,7 @@ pub(crate) struct Forward {
 /// positive mass was rounded away (it is left alone otherwise); rows
 /// without a usable normaliser are flagged in `bad`.
 #[allow(clippy::too_many_arguments)]
+#[inline(always)]
 pub(crate) fn forward_step(
     model: &BernoulliHmm,
     prev: Option<MatRef<'_, f64>>,
@@ -289,7 +292,7 @@ pub(crate) fn forward_step(
 
 /// `col[i] *= s[i]`, then entries below [`TINY`] become exactly 0
 /// (branch-free, so that it vectorises).
-#[inline]
+#[inline(always)]
 fn scale_flush(col: &mut [f64], s: &[f64]) {
     for (v, &m) in col.iter_mut().zip(s) {
         let x = *v * m;
@@ -299,7 +302,7 @@ fn scale_flush(col: &mut [f64], s: &[f64]) {
 
 /// As [`scale_flush`], and `lost[i]` becomes 1 where a positive entry was
 /// rounded away.
-#[inline]
+#[inline(always)]
 fn scale_flush_watch(col: &mut [f64], s: &[f64], lost: &mut [f64]) {
     for ((v, &m), l) in col.iter_mut().zip(s).zip(lost.iter_mut()) {
         let x = *v * m;
@@ -312,6 +315,7 @@ fn scale_flush_watch(col: &mut [f64], s: &[f64], lost: &mut [f64]) {
 /// Row sums of a contiguous `n x K` block go to `sums`; returns their
 /// inverses (0, and the row flagged, where a sum is not a positive normal
 /// number).
+#[inline(always)]
 fn row_inverses(block: &[f64], n: usize, sums: &mut [f64], bad: &mut [bool]) -> Buf {
     sums.fill(0.0);
     for col in block.chunks_exact(n) {
@@ -327,6 +331,7 @@ fn row_inverses(block: &[f64], n: usize, sums: &mut [f64], bad: &mut [bool]) -> 
 
 /// Replaces every value by its inverse; a value that is not a positive
 /// normal number becomes 0 and flags its row.
+#[inline(always)]
 fn invert_or_flag(values: &mut [f64], bad: &mut [bool]) {
     for (v, bd) in values.iter_mut().zip(bad.iter_mut()) {
         if v.is_normal() && v.is_finite() {
@@ -338,6 +343,7 @@ fn invert_or_flag(values: &mut [f64], bad: &mut [bool]) {
     }
 }
 
+#[inline(always)]
 pub(crate) fn forward(model: &BernoulliHmm, em: &Emissions) -> Forward {
     let (n, t_len, k) = (em.n, em.t_len, model.n_states());
     let rows = n * t_len;
@@ -396,6 +402,7 @@ pub(crate) fn forward(model: &BernoulliHmm, em: &Emissions) -> Forward {
 /// `[1, 2)` and a binary exponent. Exact to rounding wherever every `c_t`
 /// is a positive normal number at most 1, as in every row not flagged bad
 /// (for flagged rows the value is meaningless and never used).
+#[inline(always)]
 fn log_likelihoods(c: &[f64], shift: &[f64], n: usize) -> Vec<f64> {
     const MANTISSA: u64 = (1 << 52) - 1;
     const ONE: u64 = 1023 << 52;
@@ -431,6 +438,7 @@ pub(crate) struct Backward {
     pub(crate) bad: Vec<bool>,
 }
 
+#[inline(always)]
 pub(crate) fn backward(model: &BernoulliHmm, em: &Emissions, fw: &Forward) -> Backward {
     // Backward variables are kept up to a positive factor per row and step,
     // which cancels: gamma_t = alpha_t .* beta_t / z_t with
@@ -568,6 +576,7 @@ pub(crate) fn backward(model: &BernoulliHmm, em: &Emissions, fw: &Forward) -> Ba
 /// The sum of `x` in eight interleaved partial sums (added pairwise at the
 /// end): a fixed order, so the same input always gives the same bits, and
 /// eight independent chains instead of one, so that it vectorises.
+#[inline(always)]
 pub(crate) fn sum(x: &[f64]) -> f64 {
     let mut acc = [0.0f64; 8];
     let mut chunks = x.chunks_exact(8);

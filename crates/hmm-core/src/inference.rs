@@ -4,6 +4,7 @@ use faer::{Mat, Par};
 
 use crate::engine::{self, extract_rows};
 use crate::exec::{Executor, plan};
+use crate::simd::vectorised;
 use crate::{BernoulliHmm, HmmError, Sequence, reference};
 
 /// Filtered marginals of one sequence.
@@ -81,8 +82,10 @@ impl BernoulliHmm {
     }
 
     fn log_likelihood_batch(&self, seqs: &[&Sequence]) -> Vec<f64> {
-        let em = engine::emissions(self, seqs);
-        let fw = engine::forward(self, &em);
+        let fw = vectorised(
+            #[inline(always)]
+            || engine::forward(self, &engine::emissions(self, seqs)),
+        );
         (0..seqs.len())
             .map(|i| if fw.bad[i] { reference::log_forward(self, seqs[i]).1 } else { fw.loglik[i] })
             .collect()
@@ -95,8 +98,10 @@ impl BernoulliHmm {
     /// when the model gives the sequence probability zero.
     pub fn filter(&self, seq: &Sequence) -> Result<Filtered, HmmError> {
         self.check_sequence(seq, 0)?;
-        let em = engine::emissions(self, &[seq]);
-        let fw = engine::forward(self, &em);
+        let fw = vectorised(
+            #[inline(always)]
+            || engine::forward(self, &engine::emissions(self, &[seq])),
+        );
         let (filtered, log_likelihood) = if fw.bad[0] {
             reference::filtered(self, seq)
         } else {
@@ -145,9 +150,15 @@ impl BernoulliHmm {
     /// impossible one.
     fn posterior_batch(&self, seqs: &[&Sequence]) -> Vec<Option<Posterior>> {
         let (n, t_len, k) = (seqs.len(), seqs[0].len(), self.n_states());
-        let em = engine::emissions(self, seqs);
-        let fw = engine::forward(self, &em);
-        let bw = engine::backward(self, &em, &fw);
+        let (fw, bw) = vectorised(
+            #[inline(always)]
+            || {
+                let em = engine::emissions(self, seqs);
+                let fw = engine::forward(self, &em);
+                let bw = engine::backward(self, &em, &fw);
+                (fw, bw)
+            },
+        );
         (0..n)
             .map(|i| {
                 if bw.bad[i] {

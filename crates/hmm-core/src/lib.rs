@@ -87,6 +87,7 @@ pub mod reference;
 mod sample;
 mod scratch;
 mod sequence;
+mod simd;
 
 pub use em::{
     EmStep, FitConfig, FitResult, Init, Learn, SEGMENT_LEAK, StopReason, em_step, fit, random_model, segmental_model,
