@@ -67,18 +67,7 @@ impl BernoulliHmm {
     /// [`HmmError::FeatureMismatch`] naming the first bad sequence.
     pub fn log_likelihoods(&self, seqs: &[Sequence], par: Par) -> Result<Vec<f64>, HmmError> {
         self.check_all(seqs)?;
-        let batches = plan(seqs);
-        let results = Executor::new(par).map(&batches, |idx| {
-            let refs: Vec<&Sequence> = idx.iter().map(|&i| &seqs[i]).collect();
-            self.log_likelihood_batch(&refs)
-        });
-        let mut out = vec![0.0; seqs.len()];
-        for (idx, lls) in batches.iter().zip(results) {
-            for (&i, ll) in idx.iter().zip(lls) {
-                out[i] = ll;
-            }
-        }
-        Ok(out)
+        Ok(batched(seqs, par, |b| self.log_likelihood_batch(b)))
     }
 
     fn log_likelihood_batch(&self, seqs: &[&Sequence]) -> Vec<f64> {
@@ -98,19 +87,38 @@ impl BernoulliHmm {
     /// when the model gives the sequence probability zero.
     pub fn filter(&self, seq: &Sequence) -> Result<Filtered, HmmError> {
         self.check_sequence(seq, 0)?;
+        self.filter_batch(&[seq]).pop().flatten().ok_or(HmmError::ImpossibleSequence { sequence: 0 })
+    }
+
+    /// [`BernoulliHmm::filter`] of every sequence, batched and run with
+    /// parallelism `par`.
+    ///
+    /// # Errors
+    /// [`HmmError::FeatureMismatch`] or [`HmmError::ImpossibleSequence`]
+    /// naming the first bad sequence.
+    pub fn filters(&self, seqs: &[Sequence], par: Par) -> Result<Vec<Filtered>, HmmError> {
+        self.check_all(seqs)?;
+        possible(batched(seqs, par, |b| self.filter_batch(b)))
+    }
+
+    /// Filtered marginals of a batch of equal-length sequences; `None` for
+    /// an impossible one.
+    fn filter_batch(&self, seqs: &[&Sequence]) -> Vec<Option<Filtered>> {
+        let (n, t_len, k) = (seqs.len(), seqs[0].len(), self.n_states());
         let fw = vectorised(
             #[inline(always)]
-            || engine::forward(self, &engine::emissions(self, &[seq])),
+            || engine::forward(self, &engine::emissions(self, seqs)),
         );
-        let (filtered, log_likelihood) = if fw.bad[0] {
-            reference::filtered(self, seq)
-        } else {
-            (extract_rows(&fw.alpha, 1, seq.len(), self.n_states(), 0), fw.loglik[0])
-        };
-        if log_likelihood == f64::NEG_INFINITY {
-            return Err(HmmError::ImpossibleSequence { sequence: 0 });
-        }
-        Ok(Filtered { filtered, log_likelihood })
+        (0..n)
+            .map(|i| {
+                let (filtered, log_likelihood) = if fw.bad[i] {
+                    reference::filtered(self, seqs[i])
+                } else {
+                    (extract_rows(&fw.alpha, n, t_len, k, i), fw.loglik[i])
+                };
+                (log_likelihood > f64::NEG_INFINITY).then_some(Filtered { filtered, log_likelihood })
+            })
+            .collect()
     }
 
     /// Smoothed marginals, expected transition counts and log-likelihood
@@ -120,7 +128,7 @@ impl BernoulliHmm {
     /// [`HmmError::FeatureMismatch`] or [`HmmError::ImpossibleSequence`].
     pub fn posterior(&self, seq: &Sequence) -> Result<Posterior, HmmError> {
         self.check_sequence(seq, 0)?;
-        let p = self.posterior_batch(&[seq]).pop().flatten();
+        let p = self.posterior_batch(&[seq], true).pop().flatten();
         p.ok_or(HmmError::ImpossibleSequence { sequence: 0 })
     }
 
@@ -132,23 +140,13 @@ impl BernoulliHmm {
     /// naming the first bad sequence.
     pub fn posteriors(&self, seqs: &[Sequence], par: Par) -> Result<Vec<Posterior>, HmmError> {
         self.check_all(seqs)?;
-        let batches = plan(seqs);
-        let results = Executor::new(par).map(&batches, |idx| {
-            let refs: Vec<&Sequence> = idx.iter().map(|&i| &seqs[i]).collect();
-            self.posterior_batch(&refs)
-        });
-        let mut out: Vec<Option<Posterior>> = vec![None; seqs.len()];
-        for (idx, ps) in batches.iter().zip(results) {
-            for (&i, p) in idx.iter().zip(ps) {
-                out[i] = p;
-            }
-        }
-        out.into_iter().enumerate().map(|(i, p)| p.ok_or(HmmError::ImpossibleSequence { sequence: i })).collect()
+        possible(batched(seqs, par, |b| self.posterior_batch(b, true)))
     }
 
     /// Posteriors of a batch of equal-length sequences; `None` for an
-    /// impossible one.
-    fn posterior_batch(&self, seqs: &[&Sequence]) -> Vec<Option<Posterior>> {
+    /// impossible one. Without `transitions`, the expected transitions of
+    /// the fast path are left empty (`0 x 0`).
+    fn posterior_batch(&self, seqs: &[&Sequence], transitions: bool) -> Vec<Option<Posterior>> {
         let (n, t_len, k) = (seqs.len(), seqs[0].len(), self.n_states());
         let (fw, bw) = vectorised(
             #[inline(always)]
@@ -169,7 +167,9 @@ impl BernoulliHmm {
                         log_likelihood,
                     });
                 }
-                let expected_transitions = if n == 1 {
+                let expected_transitions = if !transitions {
+                    Mat::zeros(0, 0)
+                } else if n == 1 {
                     bw.xi.clone()
                 } else {
                     // sum_t alpha_t-1^T G_t for this row alone, times A elementwise
@@ -212,11 +212,23 @@ impl BernoulliHmm {
     /// [`HmmError::FeatureMismatch`] or [`HmmError::ImpossibleSequence`].
     pub fn viterbi(&self, seq: &Sequence) -> Result<ViterbiPath, HmmError> {
         self.check_sequence(seq, 0)?;
+        self.viterbi_one(seq).ok_or(HmmError::ImpossibleSequence { sequence: 0 })
+    }
+
+    /// [`BernoulliHmm::viterbi`] of every sequence, run with parallelism
+    /// `par`.
+    ///
+    /// # Errors
+    /// [`HmmError::FeatureMismatch`] or [`HmmError::ImpossibleSequence`]
+    /// naming the first bad sequence.
+    pub fn viterbi_paths(&self, seqs: &[Sequence], par: Par) -> Result<Vec<ViterbiPath>, HmmError> {
+        self.check_all(seqs)?;
+        possible(batched(seqs, par, |b| b.iter().map(|s| self.viterbi_one(s)).collect()))
+    }
+
+    fn viterbi_one(&self, seq: &Sequence) -> Option<ViterbiPath> {
         let (states, log_probability) = reference::viterbi(self, seq);
-        if log_probability == f64::NEG_INFINITY {
-            return Err(HmmError::ImpossibleSequence { sequence: 0 });
-        }
-        Ok(ViterbiPath { states, log_probability })
+        (log_probability > f64::NEG_INFINITY).then_some(ViterbiPath { states, log_probability })
     }
 
     /// The posterior-decoded path: at each frame the state of largest
@@ -225,17 +237,64 @@ impl BernoulliHmm {
     /// # Errors
     /// As [`BernoulliHmm::posterior`].
     pub fn posterior_decode(&self, seq: &Sequence) -> Result<Vec<usize>, HmmError> {
-        let p = self.posterior(seq)?;
-        Ok((0..seq.len())
-            .map(|t| {
-                let mut best = 0;
-                for j in 1..self.n_states() {
-                    if p.smoothed[(t, j)] > p.smoothed[(t, best)] {
-                        best = j;
-                    }
-                }
-                best
-            })
-            .collect())
+        self.check_sequence(seq, 0)?;
+        let p = self.posterior_batch(&[seq], false).pop().flatten();
+        p.map(|p| decode(&p.smoothed)).ok_or(HmmError::ImpossibleSequence { sequence: 0 })
     }
+
+    /// [`BernoulliHmm::posterior_decode`] of every sequence, batched and
+    /// run with parallelism `par` (the expected transitions are not built).
+    ///
+    /// # Errors
+    /// [`HmmError::FeatureMismatch`] or [`HmmError::ImpossibleSequence`]
+    /// naming the first bad sequence.
+    pub fn posterior_decodes(&self, seqs: &[Sequence], par: Par) -> Result<Vec<Vec<usize>>, HmmError> {
+        self.check_all(seqs)?;
+        let ps = batched(seqs, par, |b| {
+            self.posterior_batch(b, false).into_iter().map(|p| p.map(|p| decode(&p.smoothed))).collect()
+        });
+        possible(ps)
+    }
+}
+
+/// At each frame, the state of largest probability (ties to the lowest
+/// index).
+fn decode(smoothed: &Mat<f64>) -> Vec<usize> {
+    (0..smoothed.nrows())
+        .map(|t| {
+            let mut best = 0;
+            for j in 1..smoothed.ncols() {
+                if smoothed[(t, j)] > smoothed[(t, best)] {
+                    best = j;
+                }
+            }
+            best
+        })
+        .collect()
+}
+
+/// Runs `f` on the batches of equal-length sequences of `seqs` (in the
+/// fixed plan of [`plan`]) with parallelism `par`. `f` returns one result
+/// per sequence of its batch, in batch order; they come back in the order
+/// of `seqs`.
+fn batched<T: Send>(seqs: &[Sequence], par: Par, f: impl Fn(&[&Sequence]) -> Vec<T> + Sync + Send) -> Vec<T> {
+    let batches = plan(seqs);
+    let results = Executor::new(par).map(&batches, |idx| {
+        let refs: Vec<&Sequence> = idx.iter().map(|&i| &seqs[i]).collect();
+        f(&refs)
+    });
+    let mut out: Vec<Option<T>> = (0..seqs.len()).map(|_| None).collect();
+    for (idx, rs) in batches.iter().zip(results) {
+        for (&i, r) in idx.iter().zip(rs) {
+            out[i] = Some(r);
+        }
+    }
+    // The plan holds every index once, so every slot is filled.
+    out.into_iter().flatten().collect()
+}
+
+/// Every result, or [`HmmError::ImpossibleSequence`] naming the first
+/// sequence without one.
+fn possible<T>(results: Vec<Option<T>>) -> Result<Vec<T>, HmmError> {
+    results.into_iter().enumerate().map(|(i, r)| r.ok_or(HmmError::ImpossibleSequence { sequence: i })).collect()
 }

@@ -5,10 +5,14 @@
 //! the state, features are independent Bernoulli variables. The crate offers
 //!
 //! * [`BernoulliHmm`], built by a validating constructor;
-//! * inference on one or many sequences: [`BernoulliHmm::log_likelihood`],
+//! * inference on one sequence: [`BernoulliHmm::log_likelihood`],
 //!   [`BernoulliHmm::filter`], [`BernoulliHmm::posterior`] (smoothed
 //!   marginals and expected transitions), [`BernoulliHmm::viterbi`],
 //!   [`BernoulliHmm::posterior_decode`], [`BernoulliHmm::sample`];
+//! * the same on many sequences of any lengths, batched and in parallel:
+//!   [`BernoulliHmm::log_likelihoods`], [`BernoulliHmm::filters`],
+//!   [`BernoulliHmm::posteriors`], [`BernoulliHmm::viterbi_paths`],
+//!   [`BernoulliHmm::posterior_decodes`];
 //! * [`OnlineFilter`], fed one frame at a time, with `d`-step-ahead prediction;
 //! * [`fit`], Baum-Welch over many sequences of any lengths, with restarts,
 //!   an emission floor, pseudocounts, a trace and a stop reason;

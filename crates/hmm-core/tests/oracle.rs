@@ -4,7 +4,7 @@
 mod common;
 
 use common::*;
-use hmm_core::{Par, reference};
+use hmm_core::{BernoulliHmm, HmmError, Mat, Par, Sequence, reference};
 use proptest::prelude::*;
 
 proptest! {
@@ -102,5 +102,56 @@ proptest! {
         }
         let two = m.log_likelihoods(&seqs, Par::rayon(2)).unwrap();
         prop_assert_eq!(batched, two);
+    }
+
+    #[test]
+    fn every_batch_api_equals_its_single_form((m, seqs) in (1usize..=4, 1usize..=3).prop_flat_map(|(k, f)| {
+        (model(k, f), prop::collection::vec((1usize..=5).prop_flat_map(move |t| sequence(t, f)), 1..=100))
+    })) {
+        let close = |a: &Mat<f64>, b: &Mat<f64>| {
+            a.nrows() == b.nrows() && a.ncols() == b.ncols()
+                && (0..a.nrows()).all(|i| (0..a.ncols()).all(|j| (a[(i, j)] - b[(i, j)]).abs() < 1e-12))
+        };
+        let filters = m.filters(&seqs, Par::Seq).unwrap();
+        let posts = m.posteriors(&seqs, Par::Seq).unwrap();
+        let paths = m.viterbi_paths(&seqs, Par::Seq).unwrap();
+        let decodes = m.posterior_decodes(&seqs, Par::Seq).unwrap();
+        prop_assert_eq!(filters.len(), seqs.len());
+        for (i, s) in seqs.iter().enumerate() {
+            let f = m.filter(s).unwrap();
+            prop_assert!(close(&filters[i].filtered, &f.filtered), "filtered marginals of sequence {}", i);
+            prop_assert!((filters[i].log_likelihood - f.log_likelihood).abs() < 1e-10 * f.log_likelihood.abs().max(1.0));
+            let p = m.posterior(s).unwrap();
+            prop_assert!(close(&posts[i].smoothed, &p.smoothed), "smoothed marginals of sequence {}", i);
+            prop_assert!(close(&posts[i].expected_transitions, &p.expected_transitions));
+            prop_assert_eq!(&paths[i], &m.viterbi(s).unwrap());
+            // The same batch arithmetic as `posteriors`, so the same argmax.
+            let want: Vec<usize> = (0..s.len())
+                .map(|t| (0..m.n_states()).fold(0, |b, j| if posts[i].smoothed[(t, j)] > posts[i].smoothed[(t, b)] { j } else { b }))
+                .collect();
+            prop_assert_eq!(&decodes[i], &want);
+        }
+        prop_assert_eq!(filters, m.filters(&seqs, Par::rayon(2)).unwrap());
+        prop_assert_eq!(posts, m.posteriors(&seqs, Par::rayon(2)).unwrap());
+        prop_assert_eq!(paths, m.viterbi_paths(&seqs, Par::rayon(2)).unwrap());
+        prop_assert_eq!(decodes, m.posterior_decodes(&seqs, Par::rayon(2)).unwrap());
+    }
+}
+
+/// The batch APIs name the first impossible sequence.
+#[test]
+fn batch_apis_name_the_impossible_sequence() {
+    // State 0 for ever, always emitting 1: any frame with a 0 is impossible.
+    let m = BernoulliHmm::from_rows(&[1.0, 0.0], &[vec![1.0, 0.0], vec![0.0, 1.0]], &[vec![1.0], vec![0.0]]).unwrap();
+    let ok = Sequence::from_rows(&[[1u8], [1]]).unwrap();
+    let bad = Sequence::from_rows(&[[1u8], [0], [1]]).unwrap();
+    let seqs = vec![ok.clone(), ok.clone(), bad, ok];
+    let want = HmmError::ImpossibleSequence { sequence: 2 };
+    for par in [Par::Seq, Par::rayon(2)] {
+        assert_eq!(m.filters(&seqs, par).unwrap_err(), want);
+        assert_eq!(m.posteriors(&seqs, par).unwrap_err(), want);
+        assert_eq!(m.viterbi_paths(&seqs, par).unwrap_err(), want);
+        assert_eq!(m.posterior_decodes(&seqs, par).unwrap_err(), want);
+        assert_eq!(m.log_likelihoods(&seqs, par).unwrap()[2], f64::NEG_INFINITY);
     }
 }
