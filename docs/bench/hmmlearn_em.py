@@ -5,7 +5,7 @@ user would write (modelled on hmmlearn's own PoissonHMM). Workload as in
 crates/hmm-core/benches/em.rs: 500 sequences x 13 frames x 5 binary
 features. Prints milliseconds per EM iteration for each K and each of
 hmmlearn's two forward-backward implementations ("log", its default, and
-"scaling").
+"scaling"), and the time of the Viterbi paths of all sequences.
 
     pip install hmmlearn==0.3.3
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python3 docs/bench/hmmlearn_em.py
@@ -137,6 +137,15 @@ def main():
             dt = time.perf_counter() - t0
             n = len(m.monitor_.history)
             print(f"K = {k:3d} {impl:8s}: {1e3 * dt / n:9.1f} ms per EM iteration ({n} iterations)", flush=True)
+        # Viterbi paths of all 500 sequences (hmmlearn's C++ recursion), best of three.
+        best = min(timed(lambda: m.decode(X, lengths, algorithm="viterbi")) for _ in range(3))
+        print(f"K = {k:3d} viterbi : {1e3 * best:9.1f} ms for all sequences", flush=True)
+
+
+def timed(f):
+    t0 = time.perf_counter()
+    f()
+    return time.perf_counter() - t0
 
 
 if __name__ == "__main__":

@@ -1,4 +1,5 @@
-//! Forward-backward and one EM iteration on the paper's workload:
+//! Forward-backward, one EM iteration, forward only and decoding (Viterbi,
+//! posterior) on the paper's workload:
 //! 500 sequences x 13 frames x 5 features, K = 4, 16, 64, 128,
 //! on one thread and on all threads.
 
@@ -40,6 +41,16 @@ fn bench(c: &mut Criterion) {
     for (k, m) in &models {
         g.bench_with_input(BenchmarkId::new("1-thread", k), m, |b, m| {
             b.iter(|| m.log_likelihoods(&data, Par::Seq).expect("ok"))
+        });
+    }
+    g.finish();
+    let mut g = c.benchmark_group("decode");
+    for (k, m) in &models {
+        g.bench_with_input(BenchmarkId::new("viterbi/1-thread", k), m, |b, m| {
+            b.iter(|| m.viterbi_paths(&data, Par::Seq).expect("ok"))
+        });
+        g.bench_with_input(BenchmarkId::new("posterior/1-thread", k), m, |b, m| {
+            b.iter(|| m.posterior_decodes(&data, Par::Seq).expect("ok"))
         });
     }
     g.finish();

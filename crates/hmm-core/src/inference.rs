@@ -5,7 +5,7 @@ use faer::{Mat, Par};
 use crate::engine::{self, extract_rows};
 use crate::exec::{Executor, plan};
 use crate::simd::vectorised;
-use crate::{BernoulliHmm, HmmError, Sequence, reference};
+use crate::{BernoulliHmm, HmmError, Sequence, reference, viterbi};
 
 /// Filtered marginals of one sequence.
 #[derive(Debug, Clone, PartialEq)]
@@ -206,13 +206,19 @@ impl BernoulliHmm {
             .collect()
     }
 
-    /// The Viterbi path (computed in log space) and its joint log-probability.
+    /// The Viterbi path (computed in log space, ties to the lowest state
+    /// index) and its joint log-probability.
     ///
     /// # Errors
     /// [`HmmError::FeatureMismatch`] or [`HmmError::ImpossibleSequence`].
     pub fn viterbi(&self, seq: &Sequence) -> Result<ViterbiPath, HmmError> {
         self.check_sequence(seq, 0)?;
-        self.viterbi_one(seq).ok_or(HmmError::ImpossibleSequence { sequence: 0 })
+        let rows = viterbi::log_transition_rows(self);
+        let path = vectorised(
+            #[inline(always)]
+            || viterbi_path(self, &rows, seq),
+        );
+        path.ok_or(HmmError::ImpossibleSequence { sequence: 0 })
     }
 
     /// [`BernoulliHmm::viterbi`] of every sequence, run with parallelism
@@ -223,12 +229,21 @@ impl BernoulliHmm {
     /// naming the first bad sequence.
     pub fn viterbi_paths(&self, seqs: &[Sequence], par: Par) -> Result<Vec<ViterbiPath>, HmmError> {
         self.check_all(seqs)?;
-        possible(batched(seqs, par, |b| b.iter().map(|s| self.viterbi_one(s)).collect()))
-    }
-
-    fn viterbi_one(&self, seq: &Sequence) -> Option<ViterbiPath> {
-        let (states, log_probability) = reference::viterbi(self, seq);
-        (log_probability > f64::NEG_INFINITY).then_some(ViterbiPath { states, log_probability })
+        let rows = viterbi::log_transition_rows(self);
+        possible(batched(seqs, par, |b| {
+            // A plain loop: an iterator's `fold` would be compiled outside
+            // the vectorised context.
+            vectorised(
+                #[inline(always)]
+                || {
+                    let mut out = Vec::with_capacity(b.len());
+                    for s in b {
+                        out.push(viterbi_path(self, &rows, s));
+                    }
+                    out
+                },
+            )
+        }))
     }
 
     /// The posterior-decoded path: at each frame the state of largest
@@ -255,6 +270,13 @@ impl BernoulliHmm {
         });
         possible(ps)
     }
+}
+
+/// The Viterbi path of one sequence; `None` when it is impossible.
+#[inline(always)]
+fn viterbi_path(model: &BernoulliHmm, rows: &[f64], seq: &Sequence) -> Option<ViterbiPath> {
+    let (states, log_probability) = viterbi::viterbi(model, rows, seq);
+    (log_probability > f64::NEG_INFINITY).then_some(ViterbiPath { states, log_probability })
 }
 
 /// At each frame, the state of largest probability (ties to the lowest

@@ -92,6 +92,7 @@ mod sample;
 mod scratch;
 mod sequence;
 mod simd;
+mod viterbi;
 
 pub use em::{
     EmStep, FitConfig, FitResult, Init, Learn, SEGMENT_LEAK, StopReason, em_step, fit, random_model, segmental_model,

@@ -193,14 +193,19 @@ impl BernoulliHmm {
     }
 
     /// Log-probability of one frame in every state, written into `out` (length K).
+    ///
+    /// Each state's terms are added in feature order starting from 0, one
+    /// feature at a time for all states (a column of `log_p` or `log_q`), so
+    /// that the states' sums vectorise.
+    #[inline(always)]
     pub(crate) fn log_emission_frame(&self, frame: &[u8], out: &mut [f64]) {
         let c = &self.cache;
-        for (k, o) in out.iter_mut().enumerate() {
-            let mut s = 0.0;
-            for (f, &y) in frame.iter().enumerate() {
-                s += if y == 1 { c.log_p[(k, f)] } else { c.log_q[(k, f)] };
+        out.fill(0.0);
+        for (f, &y) in frame.iter().enumerate() {
+            let col = if y == 1 { c.log_p.col_as_slice(f) } else { c.log_q.col_as_slice(f) };
+            for (o, &v) in out.iter_mut().zip(col) {
+                *o += v;
             }
-            *o = s;
         }
     }
 }

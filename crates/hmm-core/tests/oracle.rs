@@ -59,6 +59,43 @@ proptest! {
         prop_assert!((path_logp(&m, &s, &v.states) - b.best_logp).abs() < 1e-10);
     }
 
+    /// The vectorised Viterbi gives the reference's path and score to the
+    /// bit, on models full of exact ties (probabilities from a few
+    /// fractions, zeros included) and of up to 20 states.
+    #[test]
+    fn viterbi_equals_the_reference_with_ties((m, seqs) in (1usize..=20, 1usize..=3).prop_flat_map(|(k, f)| {
+        let row = move || prop::collection::vec(0u8..=2, k).prop_map(|c| {
+            let total: u32 = c.iter().map(|&v| u32::from(v)).sum();
+            if total == 0 { (0..c.len()).map(|j| if j == 0 { 1.0 } else { 0.0 }).collect::<Vec<f64>>() } else { c.iter().map(|&v| f64::from(v) / f64::from(total)).collect() }
+        });
+        let em = prop::collection::vec(prop::collection::vec(prop::sample::select(vec![0.0, 0.5, 1.0, 0.25]), f), k);
+        let model = (row(), prop::collection::vec(row(), k), em)
+            .prop_map(|(s, t, e)| BernoulliHmm::from_rows(&s, &t, &e).unwrap());
+        (model, prop::collection::vec((1usize..=8).prop_flat_map(move |t| sequence(t, f)), 1..=20))
+    })) {
+        let all = m.viterbi_paths(&seqs, Par::Seq);
+        let mut first_impossible = None;
+        for (i, s) in seqs.iter().enumerate() {
+            let (path, score) = reference::viterbi(&m, s);
+            match m.viterbi(s) {
+                Ok(v) => {
+                    prop_assert_eq!(v.log_probability.to_bits(), score.to_bits());
+                    prop_assert_eq!(&v.states, &path);
+                }
+                Err(e) => {
+                    prop_assert_eq!(score, f64::NEG_INFINITY);
+                    prop_assert_eq!(e, HmmError::ImpossibleSequence { sequence: 0 });
+                    first_impossible.get_or_insert(i);
+                }
+            }
+        }
+        match (all, first_impossible) {
+            (Ok(v), None) => prop_assert_eq!(v.len(), seqs.len()),
+            (Err(e), Some(i)) => prop_assert_eq!(e, HmmError::ImpossibleSequence { sequence: i }),
+            (r, i) => prop_assert!(false, "viterbi_paths gave {:?}, first impossible {:?}", r.map(|v| v.len()), i),
+        }
+    }
+
     #[test]
     fn posterior_decode_takes_the_argmax((m, s) in tiny_case()) {
         let b = brute(&m, &s);
