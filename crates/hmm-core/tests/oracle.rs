@@ -175,7 +175,8 @@ proptest! {
     }
 }
 
-/// The batch APIs name the first impossible sequence.
+/// The batch APIs name the first impossible sequence and the first of the
+/// wrong width, and take an empty list.
 #[test]
 fn batch_apis_name_the_impossible_sequence() {
     // State 0 for ever, always emitting 1: any frame with a 0 is impossible.
@@ -190,5 +191,20 @@ fn batch_apis_name_the_impossible_sequence() {
         assert_eq!(m.viterbi_paths(&seqs, par).unwrap_err(), want);
         assert_eq!(m.posterior_decodes(&seqs, par).unwrap_err(), want);
         assert_eq!(m.log_likelihoods(&seqs, par).unwrap()[2], f64::NEG_INFINITY);
+        // A sequence of the wrong width is named before any work.
+        let mut wide = seqs.clone();
+        wide.insert(1, Sequence::from_rows(&[[1u8, 0]]).unwrap());
+        let want = HmmError::FeatureMismatch { sequence: 1, expected: 1, found: 2 };
+        assert_eq!(m.filters(&wide, par).unwrap_err(), want);
+        assert_eq!(m.posteriors(&wide, par).unwrap_err(), want);
+        assert_eq!(m.viterbi_paths(&wide, par).unwrap_err(), want);
+        assert_eq!(m.posterior_decodes(&wide, par).unwrap_err(), want);
+        assert_eq!(m.log_likelihoods(&wide, par).unwrap_err(), want);
+        // No sequences: empty answers, no error.
+        assert!(m.filters(&[], par).unwrap().is_empty());
+        assert!(m.posteriors(&[], par).unwrap().is_empty());
+        assert!(m.viterbi_paths(&[], par).unwrap().is_empty());
+        assert!(m.posterior_decodes(&[], par).unwrap().is_empty());
+        assert!(m.log_likelihoods(&[], par).unwrap().is_empty());
     }
 }
