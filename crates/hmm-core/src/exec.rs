@@ -53,10 +53,10 @@ pub(crate) fn plan(seqs: &[Sequence]) -> Vec<Vec<usize>> {
     let mut batches = Vec::new();
     let mut cur: Vec<usize> = Vec::new();
     for i in order {
-        if let Some(&first) = cur.first() {
-            if seqs[first].len() != seqs[i].len() || cur.len() == BATCH {
-                batches.push(std::mem::take(&mut cur));
-            }
+        if let Some(&first) = cur.first()
+            && (seqs[first].len() != seqs[i].len() || cur.len() == BATCH)
+        {
+            batches.push(std::mem::take(&mut cur));
         }
         cur.push(i);
     }

@@ -22,7 +22,7 @@ impl Sequence {
         if n_features == 0 {
             return Err(HmmError::NoFeatures);
         }
-        if frames.len() % n_features != 0 {
+        if !frames.len().is_multiple_of(n_features) {
             return Err(HmmError::RaggedFrames { len: frames.len(), n_features });
         }
         if frames.is_empty() {

@@ -110,15 +110,15 @@ impl Task {
         let mut b = Builder { file, leaves: Vec::new(), nodes: Vec::new(), used: HashMap::new(), stack: Vec::new() };
         let root = b.visit(root_name, root_loc)?;
         let sig_len = b.leaves.iter().filter_map(|l| l.signature.as_ref().map(Vec::len)).next();
-        if let Some(len) = sig_len {
-            if let Some(l) = b.leaves.iter().find(|l| l.signature.as_ref().is_some_and(|s| s.len() != len)) {
-                let loc = file.leaves.iter().find(|d| d.name == l.name).map(|d| d.loc.clone()).expect("defined");
-                return Err(HtmError::BadSignature {
-                    leaf: l.name.clone(),
-                    loc,
-                    message: format!("signatures must all have the same length ({len})"),
-                });
-            }
+        if let Some(len) = sig_len
+            && let Some(l) = b.leaves.iter().find(|l| l.signature.as_ref().is_some_and(|s| s.len() != len))
+        {
+            let loc = file.leaves.iter().find(|d| d.name == l.name).map(|d| d.loc.clone()).expect("defined");
+            return Err(HtmError::BadSignature {
+                leaf: l.name.clone(),
+                loc,
+                message: format!("signatures must all have the same length ({len})"),
+            });
         }
         let n_leaves = b.leaves.len();
         let mut nodes = b.nodes;

@@ -52,10 +52,10 @@ impl BehaviourModel {
         if u_n == 0 {
             return Err(LabelError::NoBehaviours);
         }
-        if let Fallback::Value(v) = fallback {
-            if !(0.0..=1.0).contains(&v) {
-                return Err(LabelError::NotAProbability { what: "fallback", value: v });
-            }
+        if let Fallback::Value(v) = fallback
+            && !(0.0..=1.0).contains(&v)
+        {
+            return Err(LabelError::NotAProbability { what: "fallback", value: v });
         }
         for (i, (s, l)) in demos.iter().enumerate() {
             if s.len() != l.len() {
