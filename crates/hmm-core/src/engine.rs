@@ -565,12 +565,19 @@ pub(crate) fn backward(model: &BernoulliHmm, em: &Emissions, fw: &Forward) -> Ba
             Par::Seq,
         );
     }
-    for j in 0..k {
-        for i in 0..k {
-            xi[(i, j)] *= a_mat[(i, j)];
+    times_transitions(&mut xi, model);
+    Backward { gamma, g, xi, bad }
+}
+
+/// `xi[(i, j)] *= a_ij`: sums of `alpha_t-1^T G_t` become expected
+/// transition counts. Column by column, so that it vectorises.
+#[inline(always)]
+pub(crate) fn times_transitions(xi: &mut Mat<f64>, model: &BernoulliHmm) {
+    for j in 0..model.n_states() {
+        for (x, &a) in xi.col_as_slice_mut(j).iter_mut().zip(model.transition_col(j)) {
+            *x *= a;
         }
     }
-    Backward { gamma, g, xi, bad }
 }
 
 /// The sum of `x` in eight interleaved partial sums (added pairwise at the

@@ -147,63 +147,78 @@ impl BernoulliHmm {
     /// impossible one. Without `transitions`, the expected transitions of
     /// the fast path are left empty (`0 x 0`).
     fn posterior_batch(&self, seqs: &[&Sequence], transitions: bool) -> Vec<Option<Posterior>> {
-        let (n, t_len, k) = (seqs.len(), seqs[0].len(), self.n_states());
-        let (fw, bw) = vectorised(
+        vectorised(
             #[inline(always)]
-            || {
-                let em = engine::emissions(self, seqs);
-                let fw = engine::forward(self, &em);
-                let bw = engine::backward(self, &em, &fw);
-                (fw, bw)
-            },
-        );
-        (0..n)
-            .map(|i| {
-                if bw.bad[i] {
-                    let (smoothed, expected_transitions, log_likelihood) = reference::posterior(self, seqs[i]);
-                    return (log_likelihood > f64::NEG_INFINITY).then_some(Posterior {
-                        smoothed,
-                        expected_transitions,
-                        log_likelihood,
-                    });
-                }
-                let expected_transitions = if !transitions {
-                    Mat::zeros(0, 0)
-                } else if n == 1 {
-                    bw.xi.clone()
-                } else {
-                    // sum_t alpha_t-1^T G_t for this row alone, times A elementwise
-                    // (alpha laid out K x (T-1), so the product reads both operands
-                    // column by column).
-                    let mut xi = Mat::zeros(k, k);
-                    if t_len > 1 {
-                        let rows = n * t_len;
-                        let a_prev = Mat::from_fn(k, t_len - 1, |j, t| fw.alpha[j * rows + t * n + i]);
-                        let g_next = Mat::from_fn(t_len - 1, k, |t, j| bw.g[j * rows + (t + 1) * n + i]);
-                        faer::linalg::matmul::matmul(
-                            xi.as_mut(),
-                            faer::Accum::Replace,
-                            a_prev.as_ref(),
-                            g_next.as_ref(),
-                            1.0,
-                            Par::Seq,
-                        );
-                    }
-                    let a = self.transitions();
-                    for c in 0..k {
-                        for r in 0..k {
-                            xi[(r, c)] *= a[(r, c)];
+            || self.posterior_batch_inner(seqs, transitions),
+        )
+    }
+
+    #[inline(always)]
+    fn posterior_batch_inner(&self, seqs: &[&Sequence], transitions: bool) -> Vec<Option<Posterior>> {
+        let (n, t_len, k) = (seqs.len(), seqs[0].len(), self.n_states());
+        let rows = n * t_len;
+        let em = engine::emissions(self, seqs);
+        let fw = engine::forward(self, &em);
+        let bw = engine::backward(self, &em, &fw);
+        // One sequence's alpha_0..T-2 laid out K x (T-1) and G_1..T-1 laid
+        // out (T-1) x K, so that its product reads both operands column by
+        // column; refilled for every sequence.
+        let per_row = transitions && n > 1 && t_len > 1;
+        let (mut a_prev, mut g_next) = if per_row {
+            (Mat::zeros(k, t_len - 1), Mat::zeros(t_len - 1, k))
+        } else {
+            (Mat::zeros(0, 0), Mat::zeros(0, 0))
+        };
+        // Plain loops: an iterator's `fold` would be compiled outside the
+        // vectorised context.
+        let mut out = Vec::with_capacity(n);
+        for i in 0..n {
+            if bw.bad[i] {
+                let (smoothed, expected_transitions, log_likelihood) = reference::posterior(self, seqs[i]);
+                out.push((log_likelihood > f64::NEG_INFINITY).then_some(Posterior {
+                    smoothed,
+                    expected_transitions,
+                    log_likelihood,
+                }));
+                continue;
+            }
+            let expected_transitions = if !transitions {
+                Mat::zeros(0, 0)
+            } else if n == 1 {
+                bw.xi.clone()
+            } else {
+                // sum_t alpha_t-1^T G_t for this row alone, times A elementwise.
+                let mut xi = Mat::zeros(k, k);
+                if per_row {
+                    for t in 0..t_len - 1 {
+                        for j in 0..k {
+                            a_prev[(j, t)] = fw.alpha[j * rows + t * n + i];
                         }
                     }
-                    xi
-                };
-                Some(Posterior {
-                    smoothed: extract_rows(&bw.gamma, n, t_len, k, i),
-                    expected_transitions,
-                    log_likelihood: fw.loglik[i],
-                })
-            })
-            .collect()
+                    for j in 0..k {
+                        for (t, v) in g_next.col_as_slice_mut(j).iter_mut().enumerate() {
+                            *v = bw.g[j * rows + (t + 1) * n + i];
+                        }
+                    }
+                    faer::linalg::matmul::matmul(
+                        xi.as_mut(),
+                        faer::Accum::Replace,
+                        a_prev.as_ref(),
+                        g_next.as_ref(),
+                        1.0,
+                        Par::Seq,
+                    );
+                }
+                engine::times_transitions(&mut xi, self);
+                xi
+            };
+            out.push(Some(Posterior {
+                smoothed: extract_rows(&bw.gamma, n, t_len, k, i),
+                expected_transitions,
+                log_likelihood: fw.loglik[i],
+            }));
+        }
+        out
     }
 
     /// The Viterbi path (computed in log space, ties to the lowest state

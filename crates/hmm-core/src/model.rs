@@ -179,6 +179,12 @@ impl BernoulliHmm {
         self.transitions.as_ref()
     }
 
+    /// Column `j` of the transition matrix, `P(H_t+1 = j | H_t = i)` for
+    /// every `i`.
+    pub(crate) fn transition_col(&self, j: usize) -> &[f64] {
+        self.transitions.col_as_slice(j)
+    }
+
     /// Emission probabilities P(feature = 1 | state), `K x F`.
     #[must_use]
     pub fn emission(&self) -> faer::MatRef<'_, f64> {
