@@ -172,9 +172,9 @@ impl BernoulliHmm {
         // Plain loops: an iterator's `fold` would be compiled outside the
         // vectorised context.
         let mut out = Vec::with_capacity(n);
-        for i in 0..n {
+        for (i, seq) in seqs.iter().enumerate() {
             if bw.bad[i] {
-                let (smoothed, expected_transitions, log_likelihood) = reference::posterior(self, seqs[i]);
+                let (smoothed, expected_transitions, log_likelihood) = reference::posterior(self, seq);
                 out.push((log_likelihood > f64::NEG_INFINITY).then_some(Posterior {
                     smoothed,
                     expected_transitions,
