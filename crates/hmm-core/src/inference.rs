@@ -228,10 +228,9 @@ impl BernoulliHmm {
     /// [`HmmError::FeatureMismatch`] or [`HmmError::ImpossibleSequence`].
     pub fn viterbi(&self, seq: &Sequence) -> Result<ViterbiPath, HmmError> {
         self.check_sequence(seq, 0)?;
-        let rows = viterbi::log_transition_rows(self);
         let path = vectorised(
             #[inline(always)]
-            || viterbi_path(self, &rows, seq),
+            || viterbi_path(self, seq),
         );
         path.ok_or(HmmError::ImpossibleSequence { sequence: 0 })
     }
@@ -244,7 +243,6 @@ impl BernoulliHmm {
     /// naming the first bad sequence.
     pub fn viterbi_paths(&self, seqs: &[Sequence], par: Par) -> Result<Vec<ViterbiPath>, HmmError> {
         self.check_all(seqs)?;
-        let rows = viterbi::log_transition_rows(self);
         possible(batched(seqs, par, |b| {
             // A plain loop: an iterator's `fold` would be compiled outside
             // the vectorised context.
@@ -253,7 +251,7 @@ impl BernoulliHmm {
                 || {
                     let mut out = Vec::with_capacity(b.len());
                     for s in b {
-                        out.push(viterbi_path(self, &rows, s));
+                        out.push(viterbi_path(self, s));
                     }
                     out
                 },
@@ -289,8 +287,8 @@ impl BernoulliHmm {
 
 /// The Viterbi path of one sequence; `None` when it is impossible.
 #[inline(always)]
-fn viterbi_path(model: &BernoulliHmm, rows: &[f64], seq: &Sequence) -> Option<ViterbiPath> {
-    let (states, log_probability) = viterbi::viterbi(model, rows, seq);
+fn viterbi_path(model: &BernoulliHmm, seq: &Sequence) -> Option<ViterbiPath> {
+    let (states, log_probability) = viterbi::viterbi(model, seq);
     (log_probability > f64::NEG_INFINITY).then_some(ViterbiPath { states, log_probability })
 }
 

@@ -33,6 +33,9 @@ pub(crate) struct Cache {
     pub(crate) log_start: Vec<f64>,
     /// `ln transitions`, K x K.
     pub(crate) log_transitions: Mat<f64>,
+    /// The same, row-major: `log_transition_rows[i * K + j] = ln a_ij` (for
+    /// the Viterbi recursion, which walks rows).
+    pub(crate) log_transition_rows: Vec<f64>,
     /// `ln p`, K x F.
     pub(crate) log_p: Mat<f64>,
     /// `ln (1 - p)`, K x F.
@@ -225,9 +228,11 @@ impl Cache {
         let logit_t = if open { Mat::from_fn(f, k, |j, i| log_p[(i, j)] - log_q[(i, j)]) } else { Mat::zeros(f, k) };
         let bias = (0..k).map(|i| (0..f).map(|j| log_q[(i, j)]).sum()).collect();
         let table = PatternTable::new(&log_p, &log_q);
+        let log_transitions = Mat::from_fn(k, k, |i, j| transitions[(i, j)].ln());
         Self {
             log_start: start.iter().map(|p| p.ln()).collect(),
-            log_transitions: Mat::from_fn(k, k, |i, j| transitions[(i, j)].ln()),
+            log_transition_rows: (0..k * k).map(|r| log_transitions[(r / k, r % k)]).collect(),
+            log_transitions,
             log_p,
             log_q,
             logit_t,

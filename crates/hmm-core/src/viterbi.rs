@@ -4,7 +4,7 @@
 //! predecessor `i` in a loop over `i` (a dependent chain of compares,
 //! scalar). Here the loops are swapped: for each predecessor `i`, in
 //! ascending order, every state `j` compares `delta_i + ln a_ij` with its
-//! best so far, along a row of the transition logarithms (row-major copy),
+//! best so far, along a row of the transition logarithms (the model's row-major copy),
 //! lane by lane. A candidate replaces the best only when strictly larger,
 //! so each state keeps the first (lowest) best predecessor, as the reference
 //! does; the candidates are the very same sums, so scores and paths are the
@@ -13,18 +13,12 @@
 
 use crate::{BernoulliHmm, Sequence};
 
-/// Transition logarithms, row-major: `rows[i * K + j] = ln a_ij`.
-pub(crate) fn log_transition_rows(model: &BernoulliHmm) -> Vec<f64> {
-    let k = model.n_states();
-    let la = &model.cache.log_transitions;
-    (0..k * k).map(|r| la[(r / k, r % k)]).collect()
-}
-
 /// The most probable path of `seq` and `ln P(path, y)`; ties go to the
-/// lowest state index. `rows` is [`log_transition_rows`] of `model`.
+/// lowest state index.
 #[inline(always)]
-pub(crate) fn viterbi(model: &BernoulliHmm, rows: &[f64], seq: &Sequence) -> (Vec<usize>, f64) {
+pub(crate) fn viterbi(model: &BernoulliHmm, seq: &Sequence) -> (Vec<usize>, f64) {
     let (t_len, k) = (seq.len(), model.n_states());
+    let rows = &model.cache.log_transition_rows;
     let mut lb = vec![0.0; k];
     model.log_emission_frame(seq.frame(0), &mut lb);
     let mut delta: Vec<f64> = model.cache.log_start.iter().zip(&lb).map(|(s, b)| s + b).collect();
