@@ -396,10 +396,10 @@ pub(crate) fn e_step(
 }
 
 /// M-step probabilities below this are set to exactly 0.
-const FLUSH: f64 = 1e-300;
+pub(crate) const FLUSH: f64 = 1e-300;
 
 /// Occupancy below this counts as "no posterior mass".
-const EMPTY: f64 = 1e-300;
+pub(crate) const EMPTY: f64 = 1e-300;
 
 fn log_prior(model: &BernoulliHmm, cfg: &FitConfig) -> f64 {
     let mut lp = 0.0;
@@ -500,7 +500,7 @@ pub(crate) fn unit_open<R: Rng + ?Sized>(rng: &mut R) -> f64 {
 }
 
 /// A uniform integer in `0..n` (`n > 0`) from 64 random bits (multiply-shift).
-fn below<R: Rng + ?Sized>(rng: &mut R, n: usize) -> usize {
+pub(crate) fn below<R: Rng + ?Sized>(rng: &mut R, n: usize) -> usize {
     ((u128::from(rng.next_u64()) * n as u128) >> 64) as usize
 }
 
@@ -542,7 +542,7 @@ pub fn random_model(
 
 /// A ChaCha key from a `u64` by SplitMix64, fixed here so that random
 /// initialisations do not depend on how a `rand_core` version expands seeds.
-fn chacha_key(seed: u64) -> [u8; 32] {
+pub(crate) fn chacha_key(seed: u64) -> [u8; 32] {
     let mut key = [0u8; 32];
     for (i, chunk) in key.chunks_exact_mut(8).enumerate() {
         let mut z = seed.wrapping_add(i as u64).wrapping_add(0x9e37_79b9_7f4a_7c15);
@@ -674,6 +674,37 @@ struct Run {
     stop: StopReason,
 }
 
+/// The EM loop shared by the dense and the sparse models: E-step (which
+/// returns its statistics and the objective of the model it was given),
+/// stop test on the relative change of the objective, M-step. Returns the
+/// last model, its statistics, the trace and why it stopped.
+pub(crate) fn iterate<M, S, E>(
+    init: M,
+    max_iterations: usize,
+    tolerance: f64,
+    mut e_step: impl FnMut(&M) -> Result<(S, f64), E>,
+    mut m_step: impl FnMut(&M, &S) -> Result<M, E>,
+) -> Result<(M, S, Vec<f64>, StopReason), E> {
+    let mut model = init;
+    let mut trace: Vec<f64> = Vec::new();
+    loop {
+        let (stats, objective) = e_step(&model)?;
+        if let Some(&prev) = trace.last() {
+            let relative_change = (objective - prev) / prev.abs().max(f64::MIN_POSITIVE);
+            trace.push(objective);
+            if relative_change.abs() < tolerance {
+                return Ok((model, stats, trace, StopReason::Converged { relative_change }));
+            }
+        } else {
+            trace.push(objective);
+        }
+        if trace.len() > max_iterations {
+            return Ok((model, stats, trace, StopReason::MaxIterations));
+        }
+        model = m_step(&model, &stats)?;
+    }
+}
+
 fn run_em(
     init: BernoulliHmm,
     seqs: &[Sequence],
@@ -681,26 +712,18 @@ fn run_em(
     exec: &Executor,
     cfg: &FitConfig,
 ) -> Result<Run, HmmError> {
-    let mut model = init;
-    let mut trace = Vec::new();
-    loop {
-        let stats = e_step(&model, seqs, batches, exec)?;
-        let objective = stats.loglik + log_prior(&model, cfg);
-        if let Some(&prev) = trace.last() {
-            let prev: f64 = prev;
-            let relative_change = (objective - prev) / prev.abs().max(f64::MIN_POSITIVE);
-            trace.push(objective);
-            if relative_change.abs() < cfg.tolerance {
-                return Ok(Run { model, stats, trace, stop: StopReason::Converged { relative_change } });
-            }
-        } else {
-            trace.push(objective);
-        }
-        if trace.len() > cfg.max_iterations {
-            return Ok(Run { model, stats, trace, stop: StopReason::MaxIterations });
-        }
-        model = m_step(&model, &stats, cfg, seqs.len())?;
-    }
+    let (model, stats, trace, stop) = iterate(
+        init,
+        cfg.max_iterations,
+        cfg.tolerance,
+        |m| {
+            let stats = e_step(m, seqs, batches, exec)?;
+            let objective = stats.loglik + log_prior(m, cfg);
+            Ok((stats, objective))
+        },
+        |m, stats| m_step(m, stats, cfg, seqs.len()),
+    )?;
+    Ok(Run { model, stats, trace, stop })
 }
 
 /// One EM iteration from `model`: what the E-step measured, and the model

@@ -108,6 +108,33 @@ pub enum HmmError {
         /// What is wrong with it.
         reason: String,
     },
+    /// A state of a sparse model has no allowed transition (a final state
+    /// needs an edge to itself).
+    #[error("transitions row {row} has no edges; every state needs at least one (a final state, one to itself)")]
+    EmptyRow {
+        /// The state.
+        row: usize,
+    },
+    /// A sparse transition edge is malformed.
+    #[error("transition {row} -> {col}: {reason}")]
+    BadEdge {
+        /// Source state.
+        row: usize,
+        /// Destination state.
+        col: usize,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A state names an emission group that does not exist.
+    #[error("state {state} is in emission group {group}, but there are {n_groups} groups")]
+    BadGroup {
+        /// The state.
+        state: usize,
+        /// Its group.
+        group: usize,
+        /// Number of groups (emission rows).
+        n_groups: usize,
+    },
     /// A saved model could not be read.
     #[error("model file: {message}")]
     Format {

@@ -48,13 +48,20 @@ impl Executor {
 /// Groups sequence indices into batches of equal length, at most [`BATCH`]
 /// each, in a fixed order (by length, then by index).
 pub(crate) fn plan(seqs: &[Sequence]) -> Vec<Vec<usize>> {
+    plan_sized(seqs, |_| BATCH)
+}
+
+/// As [`plan`], with at most `size(len)` sequences of length `len` per batch
+/// (`size` must depend on nothing but its argument and fixed model sizes,
+/// so that the plan never depends on the thread count).
+pub(crate) fn plan_sized(seqs: &[Sequence], size: impl Fn(usize) -> usize) -> Vec<Vec<usize>> {
     let mut order: Vec<usize> = (0..seqs.len()).collect();
     order.sort_by_key(|&i| seqs[i].len());
     let mut batches = Vec::new();
     let mut cur: Vec<usize> = Vec::new();
     for i in order {
         if let Some(&first) = cur.first()
-            && (seqs[first].len() != seqs[i].len() || cur.len() == BATCH)
+            && (seqs[first].len() != seqs[i].len() || cur.len() >= size(seqs[first].len()).max(1))
         {
             batches.push(std::mem::take(&mut cur));
         }

@@ -294,7 +294,7 @@ fn viterbi_path(model: &BernoulliHmm, seq: &Sequence) -> Option<ViterbiPath> {
 
 /// At each frame, the state of largest probability (ties to the lowest
 /// index).
-fn decode(smoothed: &Mat<f64>) -> Vec<usize> {
+pub(crate) fn decode(smoothed: &Mat<f64>) -> Vec<usize> {
     (0..smoothed.nrows())
         .map(|t| {
             let mut best = 0;
@@ -313,8 +313,18 @@ fn decode(smoothed: &Mat<f64>) -> Vec<usize> {
 /// per sequence of its batch, in batch order; they come back in the order
 /// of `seqs`.
 fn batched<T: Send>(seqs: &[Sequence], par: Par, f: impl Fn(&[&Sequence]) -> Vec<T> + Sync + Send) -> Vec<T> {
-    let batches = plan(seqs);
-    let results = Executor::new(par).map(&batches, |idx| {
+    run_batches(seqs, &plan(seqs), par, f)
+}
+
+/// Runs `f` on the given batches of `seqs` with parallelism `par`; results
+/// come back in the order of `seqs` (every index must be in exactly one batch).
+pub(crate) fn run_batches<T: Send>(
+    seqs: &[Sequence],
+    batches: &[Vec<usize>],
+    par: Par,
+    f: impl Fn(&[&Sequence]) -> Vec<T> + Sync + Send,
+) -> Vec<T> {
+    let results = Executor::new(par).map(batches, |idx| {
         let refs: Vec<&Sequence> = idx.iter().map(|&i| &seqs[i]).collect();
         f(&refs)
     });
@@ -330,6 +340,6 @@ fn batched<T: Send>(seqs: &[Sequence], par: Par, f: impl Fn(&[&Sequence]) -> Vec
 
 /// Every result, or [`HmmError::ImpossibleSequence`] naming the first
 /// sequence without one.
-fn possible<T>(results: Vec<Option<T>>) -> Result<Vec<T>, HmmError> {
+pub(crate) fn possible<T>(results: Vec<Option<T>>) -> Result<Vec<T>, HmmError> {
     results.into_iter().enumerate().map(|(i, r)| r.ok_or(HmmError::ImpossibleSequence { sequence: i })).collect()
 }

@@ -92,6 +92,7 @@ mod sample;
 mod scratch;
 mod sequence;
 mod simd;
+pub mod sparse;
 mod viterbi;
 
 pub use em::{
@@ -104,3 +105,4 @@ pub use model::BernoulliHmm;
 pub use online::OnlineFilter;
 pub use sample::Sample;
 pub use sequence::Sequence;
+pub use sparse::SparseHmm;

@@ -1,0 +1,616 @@
+//! Baum-Welch for the sparse model: tied emissions, fixed or learned
+//! transitions on the allowed edges, tied self-transitions.
+
+use std::sync::Arc;
+
+use faer::{Mat, Par};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::em::{EMPTY, FLUSH, StopReason, below, chacha_key, iterate, unit_open};
+use crate::exec::Executor;
+use crate::sparse::{SparseHmm, engine, reference};
+use crate::{HmmError, Sequence};
+
+/// How the transitions are learned.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+#[non_exhaustive]
+pub enum TransitionLearning {
+    /// Left as they are.
+    Fixed,
+    /// Every allowed edge is learned (each row renormalised over its edges;
+    /// structural zeros stay zero).
+    #[default]
+    Free,
+    /// One self-transition probability `rho_s` per group `s` of states,
+    /// learned by EM; the rest of each row keeps the proportions it has in
+    /// the initial model, scaled to `1 - rho_s`:
+    /// `a_ij = rho_s [i = j] + (1 - rho_s) b_ij`. `groups[k]` is the stay
+    /// group of state `k` (`None`: the row is fixed). A state in a group
+    /// needs an edge to itself and a positive probability of leaving in
+    /// the initial model. The M-step is exact:
+    /// `rho_s = sum_{i in s} E[i -> i] / sum_{i in s} E[i -> any]`.
+    TiedStay {
+        /// The stay group of each state.
+        groups: Vec<Option<usize>>,
+    },
+}
+
+/// Which parameters the M-step updates.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SparseLearn {
+    /// Start distribution (zeros stay zero).
+    pub start: bool,
+    /// Transitions.
+    pub transitions: TransitionLearning,
+    /// Emission rows (one per group, pooling the statistics of its states).
+    pub emission: bool,
+}
+
+impl Default for SparseLearn {
+    fn default() -> Self {
+        Self { start: true, transitions: TransitionLearning::Free, emission: true }
+    }
+}
+
+/// Where the emissions of each restart start (start and transitions always
+/// start from the model [`SparseHmm::fit`] is called on).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum EmissionInit {
+    /// The model's own emissions (one restart only).
+    Model,
+    /// Uniform on (0, 1), clamped to the floor; ChaCha8 keyed by `seed`,
+    /// stream = restart index.
+    Random {
+        /// The seed.
+        seed: u64,
+    },
+    /// Each group's row is the mean of `frames` frames drawn uniformly from
+    /// all frames, shrunk halfway towards 0.5 (`p = 0.25 + 0.5 * mean`).
+    FromData {
+        /// The seed; restart `r` uses stream `r`.
+        seed: u64,
+        /// Frames averaged per group (at least 1).
+        frames: usize,
+    },
+}
+
+/// Settings of [`SparseHmm::fit`]. Build with [`SparseFitConfig::new`] and
+/// the `with_*` methods.
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub struct SparseFitConfig {
+    /// Most M-steps per restart (default 200).
+    pub max_iterations: usize,
+    /// Stop when the relative change of the objective is below this (default 1e-6).
+    pub tolerance: f64,
+    /// Restarts; the best final objective wins, ties to the lowest index (default 1).
+    pub restarts: usize,
+    /// Initial emissions of each restart (default [`EmissionInit::Model`]).
+    pub init: EmissionInit,
+    /// Emission probabilities are kept in `[floor, 1 - floor]` (default 1e-6).
+    pub emission_floor: f64,
+    /// Beta(1 + a, 1 + a) prior pseudocount on each emission probability (default 0).
+    pub emission_pseudocount: f64,
+    /// What is learned (default: start, every edge, emissions).
+    pub learn: SparseLearn,
+    /// Parallelism of the E-step (default all threads of the global pool).
+    pub parallelism: Par,
+}
+
+impl Default for SparseFitConfig {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl SparseFitConfig {
+    /// The defaults.
+    #[must_use]
+    pub fn new() -> Self {
+        Self {
+            max_iterations: 200,
+            tolerance: 1e-6,
+            restarts: 1,
+            init: EmissionInit::Model,
+            emission_floor: 1e-6,
+            emission_pseudocount: 0.0,
+            learn: SparseLearn::default(),
+            parallelism: Par::rayon(0),
+        }
+    }
+    /// Sets [`SparseFitConfig::max_iterations`].
+    #[must_use]
+    pub fn with_max_iterations(mut self, v: usize) -> Self {
+        self.max_iterations = v;
+        self
+    }
+    /// Sets [`SparseFitConfig::tolerance`].
+    #[must_use]
+    pub fn with_tolerance(mut self, v: f64) -> Self {
+        self.tolerance = v;
+        self
+    }
+    /// Sets [`SparseFitConfig::restarts`].
+    #[must_use]
+    pub fn with_restarts(mut self, v: usize) -> Self {
+        self.restarts = v;
+        self
+    }
+    /// Sets [`SparseFitConfig::init`].
+    #[must_use]
+    pub fn with_init(mut self, v: EmissionInit) -> Self {
+        self.init = v;
+        self
+    }
+    /// Sets [`SparseFitConfig::emission_floor`].
+    #[must_use]
+    pub fn with_emission_floor(mut self, v: f64) -> Self {
+        self.emission_floor = v;
+        self
+    }
+    /// Sets [`SparseFitConfig::emission_pseudocount`].
+    #[must_use]
+    pub fn with_emission_pseudocount(mut self, v: f64) -> Self {
+        self.emission_pseudocount = v;
+        self
+    }
+    /// Sets [`SparseFitConfig::learn`].
+    #[must_use]
+    pub fn with_learn(mut self, v: SparseLearn) -> Self {
+        self.learn = v;
+        self
+    }
+    /// Sets [`SparseFitConfig::parallelism`].
+    #[must_use]
+    pub fn with_parallelism(mut self, v: Par) -> Self {
+        self.parallelism = v;
+        self
+    }
+
+    fn validate(&self, model: &SparseHmm) -> Result<(), HmmError> {
+        let bad = |option, reason: String| Err(HmmError::InvalidOption { option, reason });
+        if !(self.tolerance.is_finite() && self.tolerance >= 0.0) {
+            return bad("tolerance", "must be a finite number >= 0".into());
+        }
+        if self.restarts == 0 {
+            return bad("restarts", "must be at least 1".into());
+        }
+        if self.init == EmissionInit::Model && self.restarts != 1 {
+            return bad("restarts", "must be 1 when the emissions start from the model".into());
+        }
+        if !(0.0..0.5).contains(&self.emission_floor) {
+            return bad("emission_floor", "must be in [0, 0.5)".into());
+        }
+        if !(self.emission_pseudocount.is_finite() && self.emission_pseudocount >= 0.0) {
+            return bad("emission_pseudocount", "must be a finite number >= 0".into());
+        }
+        if let TransitionLearning::TiedStay { groups } = &self.learn.transitions {
+            if groups.len() != model.n_states() {
+                return bad("transitions", format!("{} stay groups for {} states", groups.len(), model.n_states()));
+            }
+            for (k, g) in groups.iter().enumerate() {
+                if g.is_none() {
+                    continue;
+                }
+                let Some(e) = model.edge_index(k, k) else {
+                    return bad("transitions", format!("state {k} is in a stay group but has no edge to itself"));
+                };
+                if model.edges(k).len() < 2 || model.prob[e] >= 1.0 {
+                    return bad("transitions", format!("state {k} is in a stay group but cannot leave itself"));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What [`SparseHmm::fit`] returns.
+#[derive(Debug, Clone)]
+#[non_exhaustive]
+pub struct SparseFitResult {
+    /// The fitted model (of the best restart).
+    pub model: SparseHmm,
+    /// `ln P(data | model)`.
+    pub log_likelihood: f64,
+    /// Objective after each M-step (`trace[0]`: the initial model); the
+    /// log-likelihood plus the emission log-prior. Never decreases beyond rounding.
+    pub trace: Vec<f64>,
+    /// M-steps done in the best restart.
+    pub iterations: usize,
+    /// Why the best restart stopped.
+    pub stop: StopReason,
+    /// Emission groups that received no posterior mass in the last E-step
+    /// (their rows were left as they were).
+    pub empty_groups: Vec<usize>,
+    /// Final objective of every restart, in order.
+    pub restart_objectives: Vec<f64>,
+    /// Sequences that the last E-step computed in exact log space.
+    pub log_space_sequences: usize,
+}
+
+/// Sufficient statistics of an E-step.
+#[derive(Debug, Clone)]
+struct Stats {
+    loglik: f64,
+    start: Vec<f64>,
+    /// Expected count of every edge.
+    xi: Vec<f64>,
+    /// Occupancy of every group.
+    occ: Vec<f64>,
+    /// Expected ones, feature-major `F x G`.
+    emit: Vec<f64>,
+    log_space: usize,
+}
+
+impl Stats {
+    fn zeros(m: &SparseHmm) -> Self {
+        Self {
+            loglik: 0.0,
+            start: vec![0.0; m.n_states()],
+            xi: vec![0.0; m.n_edges()],
+            occ: vec![0.0; m.n_groups()],
+            emit: vec![0.0; m.n_groups() * m.n_features()],
+            log_space: 0,
+        }
+    }
+
+    fn add(&mut self, o: &Stats) {
+        self.loglik += o.loglik;
+        self.log_space += o.log_space;
+        for (a, b) in
+            [(&mut self.start, &o.start), (&mut self.xi, &o.xi), (&mut self.occ, &o.occ), (&mut self.emit, &o.emit)]
+        {
+            for (x, y) in a.iter_mut().zip(b) {
+                *x += y;
+            }
+        }
+    }
+
+    /// Adds one state's posterior mass `w` at a frame to its group.
+    #[inline(always)]
+    fn add_frame(&mut self, g: usize, g_n: usize, frame: &[u8], w: f64) {
+        self.occ[g] += w;
+        for (ff, &y) in frame.iter().enumerate() {
+            if y == 1 {
+                self.emit[ff * g_n + g] += w;
+            }
+        }
+    }
+}
+
+fn batch_stats(model: &SparseHmm, seqs: &[Sequence], idx: &[usize]) -> Result<Stats, HmmError> {
+    crate::simd::vectorised(
+        #[inline(always)]
+        || batch_stats_inner(model, seqs, idx),
+    )
+}
+
+#[inline(always)]
+fn batch_stats_inner(model: &SparseHmm, seqs: &[Sequence], idx: &[usize]) -> Result<Stats, HmmError> {
+    let (k, g_n) = (model.n_states(), model.n_groups());
+    let group = &model.structure.group;
+    let mut st = Stats::zeros(model);
+    let mut members: Vec<usize> = idx.to_vec();
+    let mut slow: Vec<usize> = Vec::new();
+    while !members.is_empty() {
+        let refs: Vec<&Sequence> = members.iter().map(|&i| &seqs[i]).collect();
+        let em = engine::emissions(model, &refs);
+        let fw = engine::forward(model, &em);
+        let bw = if fw.bad.iter().any(|&b| b) { None } else { Some(engine::backward(model, &em, &fw)) };
+        let bad = bw.as_ref().map_or(&fw.bad, |b| &b.bad);
+        if bad.iter().any(|&b| b) {
+            let (keep, drop): (Vec<_>, Vec<_>) = members.iter().zip(bad).partition(|(_, b)| !**b);
+            slow.extend(drop.into_iter().map(|(&i, _)| i));
+            members = keep.into_iter().map(|(&i, _)| i).collect();
+            continue;
+        }
+        let bw = bw.expect("backward ran");
+        let (n, t_len) = (em.n, em.t_len);
+        st.loglik += fw.loglik.iter().sum::<f64>();
+        for j in 0..k {
+            st.start[j] += crate::engine::sum(&bw.gamma[j * n..(j + 1) * n]);
+        }
+        // Per-lane group occupancies at each frame, then the emission counts.
+        let mut gg = vec![0.0; n * g_n];
+        for t in 0..t_len {
+            gg.fill(0.0);
+            let block = &bw.gamma[t * k * n..(t + 1) * k * n];
+            for (j, col) in block.chunks_exact(n).enumerate() {
+                let g = group[j] as usize;
+                for (i, &v) in col.iter().enumerate() {
+                    gg[i * g_n + g] += v;
+                }
+            }
+            for (i, s) in refs.iter().enumerate() {
+                let frame = s.frame(t);
+                for (g, &w) in gg[i * g_n..(i + 1) * g_n].iter().enumerate() {
+                    st.add_frame(g, g_n, frame, w);
+                }
+            }
+        }
+        engine::add_edge_counts(model, &fw, &bw, n, t_len, None, &mut st.xi);
+        break;
+    }
+    for &i in &slow {
+        let s = &seqs[i];
+        let (gamma, xi, ll) = reference::posterior(model, s);
+        if ll == f64::NEG_INFINITY {
+            return Err(HmmError::ImpossibleSequence { sequence: i });
+        }
+        st.log_space += 1;
+        st.loglik += ll;
+        for (a, b) in st.xi.iter_mut().zip(&xi) {
+            *a += b;
+        }
+        for t in 0..s.len() {
+            for j in 0..k {
+                let g = gamma[(t, j)];
+                if t == 0 {
+                    st.start[j] += g;
+                }
+                st.add_frame(group[j] as usize, g_n, s.frame(t), g);
+            }
+        }
+    }
+    Ok(st)
+}
+
+fn e_step(model: &SparseHmm, seqs: &[Sequence], batches: &[Vec<usize>], exec: &Executor) -> Result<Stats, HmmError> {
+    let parts = exec.map(batches, |idx| batch_stats(model, seqs, idx));
+    let mut total = Stats::zeros(model);
+    for p in parts {
+        total.add(&p?);
+    }
+    Ok(total)
+}
+
+fn log_prior(model: &SparseHmm, cfg: &SparseFitConfig) -> f64 {
+    let a = cfg.emission_pseudocount;
+    if a <= 0.0 {
+        return 0.0;
+    }
+    let e = model.emission();
+    let xlogy = |p: f64| if p == 0.0 { f64::NEG_INFINITY } else { a * p.ln() };
+    let mut lp = 0.0;
+    for g in 0..e.nrows() {
+        for f in 0..e.ncols() {
+            lp += xlogy(e[(g, f)]) + xlogy(1.0 - e[(g, f)]);
+        }
+    }
+    lp
+}
+
+/// The non-self part of each row of `initial`, normalised to sum to 1
+/// (edge-index order; 0 for self edges and for rows outside a stay group).
+fn stay_bases(initial: &SparseHmm, groups: &[Option<usize>]) -> Vec<f64> {
+    let s = &initial.structure;
+    let mut base = vec![0.0; initial.n_edges()];
+    for (i, g) in groups.iter().enumerate() {
+        if g.is_none() {
+            continue;
+        }
+        let r = s.row_ptr[i]..s.row_ptr[i + 1];
+        let other: f64 = r.clone().filter(|&e| s.dest[e] as usize != i).map(|e| initial.prob[e]).sum();
+        for e in r {
+            if s.dest[e] as usize != i {
+                base[e] = initial.prob[e] / other;
+            }
+        }
+    }
+    base
+}
+
+fn m_step(
+    model: &SparseHmm,
+    st: &Stats,
+    cfg: &SparseFitConfig,
+    n_seqs: usize,
+    base: &[f64],
+) -> Result<SparseHmm, HmmError> {
+    let s = &model.structure;
+    let (k, g_n, f) = (model.n_states(), model.n_groups(), model.n_features());
+    let mut start = model.start().to_vec();
+    if cfg.learn.start {
+        start = st.start.iter().map(|&v| v / n_seqs as f64).collect();
+        start.iter_mut().filter(|v| **v < FLUSH).for_each(|v| *v = 0.0);
+        let total: f64 = start.iter().sum();
+        start.iter_mut().for_each(|v| *v /= total);
+    }
+    let mut prob = model.prob.clone();
+    match &cfg.learn.transitions {
+        TransitionLearning::Fixed => {}
+        TransitionLearning::Free => {
+            for i in 0..k {
+                let r = s.row_ptr[i]..s.row_ptr[i + 1];
+                let row: f64 = st.xi[r.clone()].iter().sum();
+                if row > EMPTY {
+                    for e in r.clone() {
+                        let p = st.xi[e] / row;
+                        prob[e] = if p < FLUSH { 0.0 } else { p };
+                    }
+                    let total: f64 = prob[r.clone()].iter().sum();
+                    prob[r].iter_mut().for_each(|v| *v /= total);
+                }
+            }
+        }
+        TransitionLearning::TiedStay { groups } => {
+            let n_groups = groups.iter().flatten().max().map_or(0, |&g| g + 1);
+            let (mut stay, mut out) = (vec![0.0; n_groups], vec![0.0; n_groups]);
+            for (i, g) in groups.iter().enumerate() {
+                if let Some(g) = *g {
+                    for e in s.row_ptr[i]..s.row_ptr[i + 1] {
+                        out[g] += st.xi[e];
+                        if s.dest[e] as usize == i {
+                            stay[g] += st.xi[e];
+                        }
+                    }
+                }
+            }
+            for (i, g) in groups.iter().enumerate() {
+                let Some(g) = *g else { continue };
+                if out[g] <= EMPTY {
+                    continue;
+                }
+                let rho = stay[g] / out[g];
+                let rho = if rho < FLUSH { 0.0 } else { rho.min(1.0) };
+                for e in s.row_ptr[i]..s.row_ptr[i + 1] {
+                    prob[e] = if s.dest[e] as usize == i { rho } else { (1.0 - rho) * base[e] };
+                }
+            }
+        }
+    }
+    let mut emission = model.emission().to_owned();
+    if cfg.learn.emission {
+        let (a, lo) = (cfg.emission_pseudocount, cfg.emission_floor);
+        for g in 0..g_n {
+            let den = st.occ[g] + 2.0 * a;
+            if den > EMPTY {
+                for ff in 0..f {
+                    let mut p = ((st.emit[ff * g_n + g] + a) / den).clamp(lo, 1.0 - lo);
+                    if p < FLUSH {
+                        p = 0.0;
+                    } else if 1.0 - p < FLUSH {
+                        p = 1.0;
+                    }
+                    emission[(g, ff)] = p;
+                }
+            }
+        }
+    }
+    SparseHmm::with_structure(Arc::clone(&model.structure), start, prob, emission)
+}
+
+/// The initial emissions of restart `restart`.
+fn initial_emission(
+    model: &SparseHmm,
+    seqs: &[Sequence],
+    cfg: &SparseFitConfig,
+    restart: u64,
+) -> Result<SparseHmm, HmmError> {
+    let (g_n, f, floor) = (model.n_groups(), model.n_features(), cfg.emission_floor);
+    let emission = match cfg.init {
+        EmissionInit::Model => return Ok(model.clone()),
+        EmissionInit::Random { seed } => {
+            let mut rng = ChaCha8Rng::from_seed(chacha_key(seed));
+            rng.set_stream(restart);
+            Mat::from_fn(g_n, f, |_, _| unit_open(&mut rng).clamp(floor, 1.0 - floor))
+        }
+        EmissionInit::FromData { seed, frames } => {
+            let frames = frames.max(1);
+            let mut rng = ChaCha8Rng::from_seed(chacha_key(seed ^ 0x3c6e_f372_fe94_f82b));
+            rng.set_stream(restart);
+            let total: usize = seqs.iter().map(Sequence::len).sum();
+            let mut e = Mat::zeros(g_n, f);
+            for g in 0..g_n {
+                let mut mean = vec![0.0; f];
+                for _ in 0..frames {
+                    let mut pick = below(&mut rng, total);
+                    let s = seqs.iter().find(|s| {
+                        if pick < s.len() {
+                            true
+                        } else {
+                            pick -= s.len();
+                            false
+                        }
+                    });
+                    for (m, &y) in mean.iter_mut().zip(s.expect("pick < total").frame(pick)) {
+                        *m += f64::from(y) / frames as f64;
+                    }
+                }
+                for (ff, m) in mean.into_iter().enumerate() {
+                    e[(g, ff)] = (0.25 + 0.5 * m).clamp(floor, 1.0 - floor);
+                }
+            }
+            e
+        }
+    };
+    model.with_emission(emission)
+}
+
+impl SparseHmm {
+    /// Fits the model to `sequences` by Baum-Welch, keeping its structure
+    /// (edges and emission groups): start and transitions start from this
+    /// model's values, emissions as `config.init` says.
+    ///
+    /// Equal-length sequences are batched; the E-step runs on
+    /// `config.parallelism` threads with bit-identical results for any
+    /// thread count.
+    ///
+    /// # Errors
+    /// [`HmmError::NoSequences`], [`HmmError::FeatureMismatch`],
+    /// [`HmmError::InvalidOption`], or [`HmmError::ImpossibleSequence`] when
+    /// a model of the run cannot produce a sequence (with fixed structural
+    /// zeros, a sequence that the structure rules out).
+    pub fn fit(&self, sequences: &[Sequence], config: &SparseFitConfig) -> Result<SparseFitResult, HmmError> {
+        if sequences.is_empty() {
+            return Err(HmmError::NoSequences);
+        }
+        self.check_all(sequences)?;
+        config.validate(self)?;
+        let batches = self.plan(sequences);
+        let exec = Executor::new(config.parallelism);
+        let base = match &config.learn.transitions {
+            TransitionLearning::TiedStay { groups } => stay_bases(self, groups),
+            _ => Vec::new(),
+        };
+        type Run = (SparseHmm, Stats, Vec<f64>, StopReason);
+        let mut best: Option<Run> = None;
+        let mut restart_objectives = Vec::with_capacity(config.restarts);
+        for r in 0..config.restarts {
+            let init = initial_emission(self, sequences, config, r as u64)?;
+            let run = iterate(
+                init,
+                config.max_iterations,
+                config.tolerance,
+                |m| {
+                    let st = e_step(m, sequences, &batches, &exec)?;
+                    let objective = st.loglik + log_prior(m, config);
+                    Ok((st, objective))
+                },
+                |m, st| m_step(m, st, config, sequences.len(), &base),
+            )?;
+            let obj = *run.2.last().expect("the trace has the initial objective");
+            restart_objectives.push(obj);
+            if best.as_ref().is_none_or(|b| obj > *b.2.last().expect("non-empty")) {
+                best = Some(run);
+            }
+        }
+        let (model, stats, trace, stop) = best.expect("at least one restart");
+        let empty_groups = (0..model.n_groups()).filter(|&g| stats.occ[g] <= EMPTY).collect();
+        Ok(SparseFitResult {
+            log_likelihood: stats.loglik,
+            iterations: trace.len() - 1,
+            stop,
+            empty_groups,
+            restart_objectives,
+            log_space_sequences: stats.log_space,
+            trace,
+            model,
+        })
+    }
+
+    /// One E-step and one M-step with the settings of `config` (its `init`,
+    /// `restarts`, `max_iterations` and `tolerance` are not used): the
+    /// objective of this model and the model after the M-step. For callers
+    /// who drive EM themselves, and for tests.
+    ///
+    /// # Errors
+    /// As [`SparseHmm::fit`].
+    pub fn em_step(&self, sequences: &[Sequence], config: &SparseFitConfig) -> Result<(f64, SparseHmm), HmmError> {
+        if sequences.is_empty() {
+            return Err(HmmError::NoSequences);
+        }
+        self.check_all(sequences)?;
+        let cfg = SparseFitConfig { init: EmissionInit::Model, restarts: 1, ..config.clone() };
+        cfg.validate(self)?;
+        let base = match &cfg.learn.transitions {
+            TransitionLearning::TiedStay { groups } => stay_bases(self, groups),
+            _ => Vec::new(),
+        };
+        let st = e_step(self, sequences, &self.plan(sequences), &Executor::new(cfg.parallelism))?;
+        let objective = st.loglik + log_prior(self, &cfg);
+        Ok((objective, m_step(self, &st, &cfg, sequences.len(), &base)?))
+    }
+}

@@ -1,0 +1,458 @@
+//! The scaled engine of the sparse model: forward and backward over a batch
+//! of `n` equal-length sequences ("lanes"), edge by edge.
+//!
+//! # Layout
+//! Per-state arrays of a step are `K x n`, state-major with the lanes
+//! contiguous (`[j * n + i]`), so that the loop over one edge's lanes
+//! vectorises; a whole pass stacks `T` of them (`[(t * K + j) * n + i]`).
+//! Emission terms are kept per group (`[(t * G + g) * n + i]`).
+//!
+//! # Numerics
+//! As in the dense engine (`crate::engine`): emission terms are shifted by
+//! the frame's largest group log-emission, forward variables are
+//! renormalised every step, backward variables are rescaled to a row
+//! maximum of 1 every step, and masses below [`TINY`] are rounded to zero.
+//! In rows whose total likelihood-ratio spread exceeds [`SAFE_SPREAD`]
+//! ("strict" rows), a positive mass rounded away is watched: a forward loss
+//! at `t0` flags the row when `-sum_{s >= t0} ln c_s` exceeds
+//! [`SAFE_GROWTH`], a backward loss when `z_t = sum_j alpha_tj beta_tj`
+//! falls below `e^-600`. The proof that kept masses stay below 1e-47 of the
+//! posterior is the dense engine's: it uses only that transitions preserve
+//! mass and that emission terms are at most 1, never the density of the
+//! transition matrix. Flagged rows are recomputed by the caller in log space.
+
+use crate::engine::{SAFE_GROWTH, SAFE_SPREAD, TINY};
+use crate::scratch::Buf;
+use crate::sparse::{SparseHmm, shift_and_scale};
+use crate::{Sequence, sparse};
+
+/// `e^-SAFE_GROWTH`.
+const Z_SAFE: f64 = 2.66e-261;
+
+/// Most `f64` values of one stacked `T x K x n` array: the batch size is
+/// chosen so that a batch stays within it (at least one sequence).
+const BATCH_VALUES: usize = 1 << 22;
+
+/// Most sequences per batch.
+const BATCH_MAX: usize = 64;
+
+/// Sequences of length `t_len` per batch for `model`: fixed by the model's
+/// size and the length alone, so results never depend on the thread count.
+pub(crate) fn batch_size(model: &SparseHmm, t_len: usize) -> usize {
+    (BATCH_VALUES / (t_len.max(1) * model.n_states().max(model.n_groups()))).clamp(1, BATCH_MAX)
+}
+
+/// Emission terms of a batch.
+#[derive(Debug)]
+pub(crate) struct Emissions {
+    pub(crate) n: usize,
+    pub(crate) t_len: usize,
+    /// `exp(l_tg - m_t)`, `[(t * G + g) * n + i]`.
+    pub(crate) bg: Buf,
+    /// `m_t`, `[t * n + i]`.
+    pub(crate) shift: Buf,
+    pub(crate) bad: Vec<bool>,
+    pub(crate) strict: Vec<bool>,
+}
+
+#[inline(always)]
+pub(crate) fn emissions(model: &SparseHmm, seqs: &[&Sequence]) -> Emissions {
+    let n = seqs.len();
+    let t_len = seqs[0].len();
+    let (g_n, f) = (model.n_groups(), model.n_features());
+    let c = &model.cache;
+    let mut bg = Buf::overwritten(t_len * g_n * n);
+    let mut shift = Buf::overwritten(t_len * n);
+    let mut bad = vec![false; n];
+    let mut total = vec![0.0f64; n];
+    let mut row = vec![0.0; g_n];
+    for (i, s) in seqs.iter().enumerate() {
+        for (t, frame) in s.frames().enumerate() {
+            let (m, spread, b) = match &c.table {
+                Some(table) => {
+                    let code = frame.iter().enumerate().fold(0usize, |a, (ff, &y)| a | usize::from(y) << ff);
+                    row.copy_from_slice(&table.b[code * g_n..(code + 1) * g_n]);
+                    (table.shift[code], table.spread[code], table.bad[code])
+                }
+                None => {
+                    sparse::group_log_emissions(&c.log_p, &c.log_q, f, frame, &mut row);
+                    shift_and_scale(&mut row)
+                }
+            };
+            shift[t * n + i] = m;
+            total[i] += spread;
+            bad[i] |= b;
+            for (g, &v) in row.iter().enumerate() {
+                bg[(t * g_n + g) * n + i] = v;
+            }
+        }
+    }
+    let strict = total.iter().map(|&s| s.is_nan() || s > SAFE_SPREAD).collect();
+    Emissions { n, t_len, bg, shift, bad, strict }
+}
+
+/// Forward pass of a batch.
+#[derive(Debug)]
+pub(crate) struct Forward {
+    /// Filtered marginals, `[(t * K + j) * n + i]`.
+    pub(crate) alpha: Buf,
+    pub(crate) loglik: Vec<f64>,
+    pub(crate) bad: Vec<bool>,
+}
+
+/// Replaces every value by its inverse; a value that is not a positive
+/// normal number becomes 0 and flags its row.
+#[inline(always)]
+fn invert_or_flag(values: &mut [f64], bad: &mut [bool]) {
+    for (v, bd) in values.iter_mut().zip(bad.iter_mut()) {
+        if v.is_normal() && *v > 0.0 && v.is_finite() {
+            *v = 1.0 / *v;
+        } else {
+            *bd = true;
+            *v = 0.0;
+        }
+    }
+}
+
+/// One forward step of `n` lanes into `cur` (`K x n`): the prediction
+/// `prev A` (or the start distribution when `prev` is `None`) goes to
+/// `pred`, then `cur = normalise(pred .* b)`, normalisers to `c`. In strict
+/// lanes, `lost[i]` is set when a positive mass is rounded away; lanes
+/// without a usable normaliser are flagged in `bad`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+pub(crate) fn forward_step(
+    model: &SparseHmm,
+    prev: Option<&[f64]>,
+    bg: &[f64],
+    pred: &mut [f64],
+    cur: &mut [f64],
+    c: &mut [f64],
+    strict: &[bool],
+    lost: &mut [bool],
+    bad: &mut [bool],
+) {
+    let s = &model.structure;
+    let cache = &model.cache;
+    let (k, n) = (s.n_states, c.len());
+    match prev {
+        None => {
+            for (j, col) in pred.chunks_exact_mut(n).enumerate() {
+                col.fill(model.start()[j]);
+            }
+        }
+        Some(prev) if n == 1 => {
+            for (j, pv) in pred.iter_mut().enumerate() {
+                let mut acc = 0.0;
+                for e in s.in_ptr[j]..s.in_ptr[j + 1] {
+                    acc += prev[cache.in_src[e] as usize] * cache.in_prob[e];
+                }
+                *pv = acc;
+            }
+        }
+        Some(prev) => {
+            for (j, acc) in pred.chunks_exact_mut(n).enumerate() {
+                acc.fill(0.0);
+                for e in s.in_ptr[j]..s.in_ptr[j + 1] {
+                    let src = cache.in_src[e] as usize;
+                    let p = cache.in_prob[e];
+                    for (a, &v) in acc.iter_mut().zip(&prev[src * n..(src + 1) * n]) {
+                        *a += v * p;
+                    }
+                }
+            }
+        }
+    }
+    c.fill(0.0);
+    for j in 0..k {
+        let g = s.group[j] as usize;
+        let b = &bg[g * n..(g + 1) * n];
+        let r = j * n..(j + 1) * n;
+        for (((cv, &pv), &bv), cs) in cur[r.clone()].iter_mut().zip(&pred[r]).zip(b).zip(c.iter_mut()) {
+            let x = pv * bv;
+            *cv = x;
+            *cs += x;
+        }
+    }
+    let mut inv = Buf::overwritten(n);
+    inv.copy_from_slice(c);
+    invert_or_flag(&mut inv, bad);
+    let any_strict = strict.iter().any(|&st| st);
+    for j in 0..k {
+        let r = j * n..(j + 1) * n;
+        if any_strict {
+            let g = s.group[j] as usize;
+            let b = &bg[g * n..(g + 1) * n];
+            for (i, ((v, &pv), &bv)) in cur[r.clone()].iter_mut().zip(&pred[r]).zip(b).enumerate() {
+                let x = *v * inv[i];
+                let small = x < TINY;
+                if small && strict[i] && pv > 0.0 && bv > 0.0 {
+                    lost[i] = true;
+                }
+                *v = if small { 0.0 } else { x };
+            }
+        } else {
+            for (v, &m) in cur[r].iter_mut().zip(inv.iter()) {
+                let x = *v * m;
+                *v = if x < TINY { 0.0 } else { x };
+            }
+        }
+    }
+}
+
+#[inline(always)]
+pub(crate) fn forward(model: &SparseHmm, em: &Emissions) -> Forward {
+    let (n, t_len, k, g_n) = (em.n, em.t_len, model.n_states(), model.n_groups());
+    let step = k * n;
+    let mut alpha = Buf::overwritten(t_len * step);
+    let mut c = Buf::overwritten(t_len * n);
+    let mut bad = em.bad.clone();
+    let mut pred = Buf::overwritten(step);
+    let mut lost = vec![false; n];
+    let mut first_loss = vec![t_len; n];
+    for t in 0..t_len {
+        let (done, rest) = alpha.split_at_mut(t * step);
+        let prev = (t > 0).then(|| &done[(t - 1) * step..]);
+        forward_step(
+            model,
+            prev,
+            &em.bg[t * g_n * n..(t + 1) * g_n * n],
+            &mut pred,
+            &mut rest[..step],
+            &mut c[t * n..(t + 1) * n],
+            &em.strict,
+            &mut lost,
+            &mut bad,
+        );
+        for (fl, l) in first_loss.iter_mut().zip(lost.iter_mut()) {
+            if *l && *fl == t_len {
+                *fl = t;
+            }
+            *l = false;
+        }
+    }
+    let mut loglik = vec![0.0; n];
+    for t in 0..t_len {
+        for (i, ll) in loglik.iter_mut().enumerate() {
+            *ll += c[t * n + i].ln() + em.shift[t * n + i];
+        }
+    }
+    for (i, &t0) in first_loss.iter().enumerate() {
+        if t0 < t_len && !bad[i] {
+            let growth: f64 = (t0..t_len).map(|s| -c[s * n + i].ln()).sum();
+            bad[i] = growth.is_nan() || growth > SAFE_GROWTH;
+        }
+    }
+    Forward { alpha, loglik, bad }
+}
+
+/// Backward pass of a batch.
+#[derive(Debug)]
+pub(crate) struct Backward {
+    /// Smoothed marginals, `[(t * K + j) * n + i]`.
+    pub(crate) gamma: Buf,
+    /// `h_t = b_t .* beta_t / z'_t` (block 0 unused), so that the expected
+    /// count of edge `i -> j` between `t - 1` and `t` is
+    /// `alpha_t-1,i p_ij h_tj`; they sum to 1 over the edges.
+    pub(crate) h: Buf,
+    pub(crate) bad: Vec<bool>,
+}
+
+#[inline(always)]
+pub(crate) fn backward(model: &SparseHmm, em: &Emissions, fw: &Forward) -> Backward {
+    let s = &model.structure;
+    let (n, t_len, k, g_n) = (em.n, em.t_len, s.n_states, s.n_groups);
+    let step = k * n;
+    let mut gamma = Buf::overwritten(t_len * step);
+    let mut h = Buf::overwritten(t_len * step);
+    let mut beta = Buf::filled(step, 1.0);
+    let mut u = Buf::overwritten(step);
+    let mut bad = fw.bad.clone();
+    let mut z = Buf::overwritten(n);
+    let mut scale = Buf::overwritten(n);
+    let any_strict = em.strict.iter().any(|&st| st);
+    let mut lost = vec![false; n];
+    for t in (0..t_len).rev() {
+        let alpha_t = &fw.alpha[t * step..(t + 1) * step];
+        z.fill(0.0);
+        for (a, b) in alpha_t.chunks_exact(n).zip(beta.chunks_exact(n)) {
+            for ((zi, &av), &bv) in z.iter_mut().zip(a).zip(b) {
+                *zi += av * bv;
+            }
+        }
+        if any_strict {
+            for ((bd, &l), &zi) in bad.iter_mut().zip(&lost).zip(z.iter()) {
+                *bd |= l && (zi.is_nan() || zi < Z_SAFE);
+            }
+        }
+        invert_or_flag(&mut z, &mut bad);
+        for ((gv, (&av, &bv)), &zi) in
+            gamma[t * step..(t + 1) * step].iter_mut().zip(alpha_t.iter().zip(beta.iter())).zip(z.iter().cycle())
+        {
+            let x = av * bv * zi;
+            *gv = if x < TINY { 0.0 } else { x };
+        }
+        if t == 0 {
+            break;
+        }
+        // G_t = b_t .* beta_t, into h_t for now.
+        let ht = &mut h[t * step..(t + 1) * step];
+        let bg = &em.bg[t * g_n * n..(t + 1) * g_n * n];
+        for j in 0..k {
+            let g = s.group[j] as usize;
+            let r = j * n..(j + 1) * n;
+            for ((hv, &bv), &b) in ht[r.clone()].iter_mut().zip(&beta[r]).zip(&bg[g * n..(g + 1) * n]) {
+                *hv = b * bv;
+            }
+        }
+        // u = A G_t (the unscaled beta_t-1), row by row.
+        for (i, ui) in u.chunks_exact_mut(n).enumerate() {
+            ui.fill(0.0);
+            for e in s.row_ptr[i]..s.row_ptr[i + 1] {
+                let j = s.dest[e] as usize;
+                let p = model.prob[e];
+                for (a, &v) in ui.iter_mut().zip(&ht[j * n..(j + 1) * n]) {
+                    *a += p * v;
+                }
+            }
+        }
+        // z' = alpha_t-1 . u; h_t = G_t / z'.
+        let alpha_prev = &fw.alpha[(t - 1) * step..t * step];
+        let mut zp = Buf::filled(n, 0.0);
+        for (a, b) in alpha_prev.chunks_exact(n).zip(u.chunks_exact(n)) {
+            for ((zi, &av), &bv) in zp.iter_mut().zip(a).zip(b) {
+                *zi += av * bv;
+            }
+        }
+        invert_or_flag(&mut zp, &mut bad);
+        for col in ht.chunks_exact_mut(n) {
+            for (v, &m) in col.iter_mut().zip(zp.iter()) {
+                let x = *v * m;
+                *v = if x < TINY { 0.0 } else { x };
+            }
+        }
+        // beta_t-1 = u rescaled to a row maximum of 1.
+        scale.fill(0.0);
+        for col in u.chunks_exact(n) {
+            for (m, &v) in scale.iter_mut().zip(col) {
+                *m = m.max(v);
+            }
+        }
+        invert_or_flag(&mut scale, &mut bad);
+        lost.fill(false);
+        for (bcol, ucol) in beta.chunks_exact_mut(n).zip(u.chunks_exact(n)) {
+            for (i, ((bv, &uv), &m)) in bcol.iter_mut().zip(ucol).zip(scale.iter()).enumerate() {
+                let x = uv * m;
+                let small = x < TINY;
+                if small && x > 0.0 && em.strict[i] {
+                    lost[i] = true;
+                }
+                *bv = if small { 0.0 } else { x };
+            }
+        }
+    }
+    Backward { gamma, h, bad }
+}
+
+/// `alpha_t-1,src h_t,dst` summed over `t = 1 .. T-1` for one lane (or all
+/// lanes when `lane` is `None`), times the edge's probability: the expected
+/// count of every edge, added into `xi`.
+#[inline(always)]
+pub(crate) fn add_edge_counts(
+    model: &SparseHmm,
+    fw: &Forward,
+    bw: &Backward,
+    n: usize,
+    t_len: usize,
+    lane: Option<usize>,
+    xi: &mut [f64],
+) {
+    let s = &model.structure;
+    let step = s.n_states * n;
+    for t in 1..t_len {
+        let a = &fw.alpha[(t - 1) * step..t * step];
+        let h = &bw.h[t * step..(t + 1) * step];
+        for (e, x) in xi.iter_mut().enumerate() {
+            let (i, j) = (s.src[e] as usize, s.dest[e] as usize);
+            let v = match lane {
+                Some(l) => a[i * n + l] * h[j * n + l],
+                None => {
+                    let mut acc = 0.0;
+                    for (&p, &q) in a[i * n..(i + 1) * n].iter().zip(&h[j * n..(j + 1) * n]) {
+                        acc += p * q;
+                    }
+                    acc
+                }
+            };
+            *x += v * model.prob[e];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use faer::Mat;
+
+    fn frame(f: usize, ones: usize) -> Vec<u8> {
+        (0..f).map(|j| u8::from(j < ones)).collect()
+    }
+
+    fn model(rows: [[f64; 2]; 2], f: usize) -> SparseHmm {
+        let edges = rows
+            .iter()
+            .map(|r| r.iter().enumerate().filter(|&(_, &p)| p > 0.0).map(|(j, &p)| (j, p)).collect())
+            .collect();
+        SparseHmm::untied(vec![0.5, 0.5], edges, Mat::from_fn(2, f, |i, _| if i == 0 { 0.9 } else { 0.1 })).unwrap()
+    }
+
+    /// As the dense engine's test of the same name: a backward mass of
+    /// e^-712 is rounded away, weighs e^-9 of the posterior at step 1, and
+    /// only the `z_t` check can see it; the public result is the exact one.
+    #[test]
+    fn backward_flags_a_rounded_away_mass_that_weighs() {
+        let f = 162;
+        let m = model([[0.99, 0.01], [0.0, 1.0]], f);
+        let (past, future) = (frame(f, 1), frame(f, f));
+        let s = Sequence::new(f, [past.clone(), past, future.clone(), future].concat()).unwrap();
+        let em = emissions(&m, &[&s]);
+        assert!(em.strict[0] && !em.bad[0]);
+        let fw = forward(&m, &em);
+        assert!(!fw.bad[0]);
+        let bw = backward(&m, &em, &fw);
+        assert!(bw.bad[0]);
+        let (g, _, _) = crate::sparse::reference::posterior(&m, &s);
+        let p = m.posterior(&s).unwrap();
+        for t in 0..4 {
+            for j in 0..2 {
+                assert!((p.smoothed[(t, j)] - g[(t, j)]).abs() < 1e-12, "t {t} state {j}");
+            }
+        }
+    }
+
+    /// As the dense engine's test: a forward mass rounded away after two
+    /// frames favouring state 0 by 650 nats flags the row only when later
+    /// frames could make it grow past e^600.
+    #[test]
+    fn forward_flags_a_rounded_away_mass_only_if_it_could_grow() {
+        let f = 296;
+        let m = model([[1.0, 0.0], [0.01, 0.99]], f);
+        let strong = frame(f, f);
+        let revive = frame(f, 80);
+        for (tail, want) in [(&strong, false), (&revive, true)] {
+            let frames = [strong.clone(), strong.clone(), tail.clone(), tail.clone(), tail.clone()].concat();
+            let s = Sequence::new(f, frames).unwrap();
+            let em = emissions(&m, &[&s]);
+            assert!(em.strict[0] && !em.bad[0]);
+            let fw = forward(&m, &em);
+            assert_eq!(fw.bad[0], want);
+            let (g, _, _) = crate::sparse::reference::posterior(&m, &s);
+            let p = m.posterior(&s).unwrap();
+            for t in 0..5 {
+                for j in 0..2 {
+                    assert!((p.smoothed[(t, j)] - g[(t, j)]).abs() < 1e-12, "t {t} state {j}");
+                }
+            }
+        }
+    }
+}

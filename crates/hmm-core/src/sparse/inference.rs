@@ -1,0 +1,201 @@
+//! Inference on one or many sequences with the sparse model.
+
+use faer::{Mat, Par};
+
+use crate::exec::plan_sized;
+use crate::inference::{possible, run_batches};
+use crate::simd::vectorised;
+use crate::sparse::{SparseHmm, engine, reference};
+use crate::{Filtered, HmmError, Sequence, ViterbiPath};
+
+/// Smoothed marginals of one sequence under a [`SparseHmm`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct SparsePosterior {
+    /// `P(H_t = k | y_0..T-1)`, `T x K`; each row sums to 1.
+    pub smoothed: Mat<f64>,
+    /// `sum_t P(H_t = i, H_t+1 = j | y)` of every edge `i -> j`, in
+    /// edge-index order ([`SparseHmm::edge_index`]); sums to `T - 1`.
+    pub expected_transitions: Vec<f64>,
+    /// `ln P(y_0..T-1)`.
+    pub log_likelihood: f64,
+}
+
+impl SparseHmm {
+    pub(crate) fn check_sequence(&self, seq: &Sequence, index: usize) -> Result<(), HmmError> {
+        if seq.n_features() != self.n_features() {
+            return Err(HmmError::FeatureMismatch {
+                sequence: index,
+                expected: self.n_features(),
+                found: seq.n_features(),
+            });
+        }
+        Ok(())
+    }
+
+    pub(crate) fn check_all(&self, seqs: &[Sequence]) -> Result<(), HmmError> {
+        seqs.iter().enumerate().try_for_each(|(i, s)| self.check_sequence(s, i))
+    }
+
+    /// The fixed batching plan of this model for `seqs`.
+    pub(crate) fn plan(&self, seqs: &[Sequence]) -> Vec<Vec<usize>> {
+        plan_sized(seqs, |len| engine::batch_size(self, len))
+    }
+
+    /// `ln P(y)`; `-inf` when the model cannot produce the sequence.
+    ///
+    /// # Errors
+    /// [`HmmError::FeatureMismatch`].
+    pub fn log_likelihood(&self, seq: &Sequence) -> Result<f64, HmmError> {
+        self.check_sequence(seq, 0)?;
+        Ok(self.log_likelihood_batch(&[seq])[0])
+    }
+
+    /// `ln P(y)` of each sequence, batched and run with parallelism `par`.
+    ///
+    /// # Errors
+    /// [`HmmError::FeatureMismatch`] naming the first bad sequence.
+    pub fn log_likelihoods(&self, seqs: &[Sequence], par: Par) -> Result<Vec<f64>, HmmError> {
+        self.check_all(seqs)?;
+        Ok(run_batches(seqs, &self.plan(seqs), par, |b| self.log_likelihood_batch(b)))
+    }
+
+    fn log_likelihood_batch(&self, seqs: &[&Sequence]) -> Vec<f64> {
+        let fw = vectorised(
+            #[inline(always)]
+            || engine::forward(self, &engine::emissions(self, seqs)),
+        );
+        (0..seqs.len())
+            .map(|i| if fw.bad[i] { reference::log_forward(self, seqs[i]).1 } else { fw.loglik[i] })
+            .collect()
+    }
+
+    /// Filtered marginals `P(H_t | y_0..t)` (the forward pass).
+    ///
+    /// # Errors
+    /// [`HmmError::FeatureMismatch`], or [`HmmError::ImpossibleSequence`]
+    /// when the model gives the sequence probability zero.
+    pub fn filter(&self, seq: &Sequence) -> Result<Filtered, HmmError> {
+        self.check_sequence(seq, 0)?;
+        self.filter_batch(&[seq]).pop().flatten().ok_or(HmmError::ImpossibleSequence { sequence: 0 })
+    }
+
+    /// [`SparseHmm::filter`] of every sequence, batched and run with
+    /// parallelism `par`.
+    ///
+    /// # Errors
+    /// [`HmmError::FeatureMismatch`] or [`HmmError::ImpossibleSequence`]
+    /// naming the first bad sequence.
+    pub fn filters(&self, seqs: &[Sequence], par: Par) -> Result<Vec<Filtered>, HmmError> {
+        self.check_all(seqs)?;
+        possible(run_batches(seqs, &self.plan(seqs), par, |b| self.filter_batch(b)))
+    }
+
+    fn filter_batch(&self, seqs: &[&Sequence]) -> Vec<Option<Filtered>> {
+        let (n, t_len, k) = (seqs.len(), seqs[0].len(), self.n_states());
+        let fw = vectorised(
+            #[inline(always)]
+            || engine::forward(self, &engine::emissions(self, seqs)),
+        );
+        (0..n)
+            .map(|i| {
+                let (filtered, log_likelihood) = if fw.bad[i] {
+                    reference::filtered(self, seqs[i])
+                } else {
+                    (Mat::from_fn(t_len, k, |t, j| fw.alpha[(t * k + j) * n + i]), fw.loglik[i])
+                };
+                (log_likelihood > f64::NEG_INFINITY).then_some(Filtered { filtered, log_likelihood })
+            })
+            .collect()
+    }
+
+    /// Smoothed marginals, expected edge counts and log-likelihood
+    /// (forward-backward).
+    ///
+    /// # Errors
+    /// [`HmmError::FeatureMismatch`] or [`HmmError::ImpossibleSequence`].
+    pub fn posterior(&self, seq: &Sequence) -> Result<SparsePosterior, HmmError> {
+        self.check_sequence(seq, 0)?;
+        self.posterior_batch(&[seq]).pop().flatten().ok_or(HmmError::ImpossibleSequence { sequence: 0 })
+    }
+
+    /// [`SparseHmm::posterior`] of every sequence, batched and run with
+    /// parallelism `par`.
+    ///
+    /// # Errors
+    /// [`HmmError::FeatureMismatch`] or [`HmmError::ImpossibleSequence`]
+    /// naming the first bad sequence.
+    pub fn posteriors(&self, seqs: &[Sequence], par: Par) -> Result<Vec<SparsePosterior>, HmmError> {
+        self.check_all(seqs)?;
+        possible(run_batches(seqs, &self.plan(seqs), par, |b| self.posterior_batch(b)))
+    }
+
+    fn posterior_batch(&self, seqs: &[&Sequence]) -> Vec<Option<SparsePosterior>> {
+        vectorised(
+            #[inline(always)]
+            || self.posterior_batch_inner(seqs),
+        )
+    }
+
+    #[inline(always)]
+    fn posterior_batch_inner(&self, seqs: &[&Sequence]) -> Vec<Option<SparsePosterior>> {
+        let (n, t_len, k) = (seqs.len(), seqs[0].len(), self.n_states());
+        let em = engine::emissions(self, seqs);
+        let fw = engine::forward(self, &em);
+        let bw = engine::backward(self, &em, &fw);
+        let mut out = Vec::with_capacity(n);
+        for (i, seq) in seqs.iter().enumerate() {
+            if bw.bad[i] {
+                let (smoothed, expected_transitions, log_likelihood) = reference::posterior(self, seq);
+                out.push((log_likelihood > f64::NEG_INFINITY).then_some(SparsePosterior {
+                    smoothed,
+                    expected_transitions,
+                    log_likelihood,
+                }));
+                continue;
+            }
+            let mut xi = vec![0.0; self.n_edges()];
+            engine::add_edge_counts(self, &fw, &bw, n, t_len, Some(i), &mut xi);
+            out.push(Some(SparsePosterior {
+                smoothed: Mat::from_fn(t_len, k, |t, j| bw.gamma[(t * k + j) * n + i]),
+                expected_transitions: xi,
+                log_likelihood: fw.loglik[i],
+            }));
+        }
+        out
+    }
+
+    /// The Viterbi path (in log space, ties to the lowest state index) and
+    /// its joint log-probability.
+    ///
+    /// # Errors
+    /// [`HmmError::FeatureMismatch`] or [`HmmError::ImpossibleSequence`].
+    pub fn viterbi(&self, seq: &Sequence) -> Result<ViterbiPath, HmmError> {
+        self.check_sequence(seq, 0)?;
+        viterbi_path(self, seq).ok_or(HmmError::ImpossibleSequence { sequence: 0 })
+    }
+
+    /// [`SparseHmm::viterbi`] of every sequence, run with parallelism `par`.
+    ///
+    /// # Errors
+    /// [`HmmError::FeatureMismatch`] or [`HmmError::ImpossibleSequence`]
+    /// naming the first bad sequence.
+    pub fn viterbi_paths(&self, seqs: &[Sequence], par: Par) -> Result<Vec<ViterbiPath>, HmmError> {
+        self.check_all(seqs)?;
+        possible(run_batches(seqs, &self.plan(seqs), par, |b| b.iter().map(|s| viterbi_path(self, s)).collect()))
+    }
+
+    /// At each frame the state of largest smoothed probability (ties to the
+    /// lowest index).
+    ///
+    /// # Errors
+    /// As [`SparseHmm::posterior`].
+    pub fn posterior_decode(&self, seq: &Sequence) -> Result<Vec<usize>, HmmError> {
+        let p = self.posterior(seq)?;
+        Ok(crate::inference::decode(&p.smoothed))
+    }
+}
+
+fn viterbi_path(model: &SparseHmm, seq: &Sequence) -> Option<ViterbiPath> {
+    let (states, log_probability) = reference::viterbi(model, seq);
+    (log_probability > f64::NEG_INFINITY).then_some(ViterbiPath { states, log_probability })
+}

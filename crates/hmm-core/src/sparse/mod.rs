@@ -1,0 +1,589 @@
+//! HMMs with **sparse transitions** and **tied emissions**.
+//!
+//! [`SparseHmm`] has `K` states whose transitions are a list of allowed
+//! edges per state (every other entry is a structural zero), and whose
+//! emissions come from `G <= K` emission *groups*: state `k` emits with the
+//! Bernoulli row of group `group(k)`, and every state of a group shares it.
+//! Forward, backward and expected transitions cost `O(T E)` for `E` edges
+//! instead of `O(T K^2)`, and emissions `O(T G F)`: execution chains of real
+//! tasks have thousands of states and a few edges each.
+//!
+//! * inference as for the dense [`BernoulliHmm`]: [`SparseHmm::log_likelihood`],
+//!   [`SparseHmm::filter`], [`SparseHmm::posterior`] (smoothed marginals and
+//!   expected transitions **per edge**), [`SparseHmm::viterbi`], each also on
+//!   many sequences, batched and in parallel; [`SparseOnlineFilter`];
+//!   [`SparseHmm::propagate`];
+//! * Baum-Welch from a given structure ([`SparseHmm::fit`]): tied emission
+//!   rows pool the statistics of their states; start and transitions may be
+//!   fixed (EM leaves them alone), learned on the allowed edges, or learned
+//!   as one **tied self-transition** per group of states
+//!   ([`TransitionLearning`]);
+//! * [`SparseHmm::to_dense`] and [`SparseHmm::from_dense`], exact conversions.
+//!
+//! Numerics are those of the dense engine: scaled recursions with per-step
+//! normalisation, masses below 2.2e-308 rounded to zero with the same
+//! proof obligations (module docs of the dense engine), and an exact
+//! log-space recomputation ([`reference`]) of any sequence where the
+//! proof fails.
+//!
+//! ```
+//! use hmm_core::{Mat, Sequence, sparse::SparseHmm};
+//! // A left-to-right chain of three states; states 0 and 2 share one
+//! // emission row (group 0), state 1 has its own (group 1).
+//! let model = SparseHmm::new(
+//!     vec![1.0, 0.0, 0.0],
+//!     vec![vec![(0, 0.5), (1, 0.5)], vec![(1, 0.5), (2, 0.5)], vec![(2, 1.0)]],
+//!     vec![0, 1, 0],
+//!     Mat::from_fn(2, 2, |g, f| if g == f { 0.9 } else { 0.1 }),
+//! )?;
+//! assert_eq!((model.n_states(), model.n_edges(), model.n_groups()), (3, 5, 2));
+//! let s = Sequence::from_rows(&[[1u8, 0], [0, 1], [1, 0]])?;
+//! let p = model.posterior(&s)?;
+//! // The only way to emit [1, 0] last is to be in state 0 or 2.
+//! assert!(p.smoothed[(2, 1)] < 0.2);
+//! // Expected transitions, one value per edge, sum to T - 1.
+//! assert!((p.expected_transitions.iter().sum::<f64>() - 2.0).abs() < 1e-12);
+//! // The same model as a dense one gives the same likelihood.
+//! let dense = model.to_dense()?;
+//! assert!((dense.log_likelihood(&s)? - p.log_likelihood).abs() < 1e-12);
+//! # Ok::<(), hmm_core::HmmError>(())
+//! ```
+
+mod em;
+mod engine;
+mod inference;
+mod online;
+pub mod reference;
+
+use std::sync::Arc;
+
+use faer::Mat;
+
+use crate::model::STOCHASTIC_TOL;
+use crate::{BernoulliHmm, HmmError};
+
+pub use em::{EmissionInit, SparseFitConfig, SparseFitResult, SparseLearn, TransitionLearning};
+pub use inference::SparsePosterior;
+pub use online::SparseOnlineFilter;
+
+/// The structure of a model: which edges exist and which group each state
+/// emits with. Shared (behind an `Arc`) by every model of one EM run.
+#[derive(Debug, PartialEq, Eq)]
+pub(crate) struct Structure {
+    pub(crate) n_states: usize,
+    pub(crate) n_groups: usize,
+    /// Edges of row `i`: `row_ptr[i] .. row_ptr[i + 1]` (CSR), sorted by destination.
+    pub(crate) row_ptr: Vec<usize>,
+    /// Destination of each edge.
+    pub(crate) dest: Vec<u32>,
+    /// Source of each edge.
+    pub(crate) src: Vec<u32>,
+    /// Incoming entries of state `j`: `in_ptr[j] .. in_ptr[j + 1]`, sorted by source.
+    pub(crate) in_ptr: Vec<usize>,
+    /// The edge (index into the CSR arrays) of each incoming entry.
+    pub(crate) in_edge: Vec<u32>,
+    /// Emission group of each state.
+    pub(crate) group: Vec<u32>,
+}
+
+impl Structure {
+    pub(crate) fn n_edges(&self) -> usize {
+        self.dest.len()
+    }
+}
+
+/// A hidden Markov model with sparse transitions and tied Bernoulli emissions.
+///
+/// * `start[k]` = P(H_0 = k)
+/// * for each allowed edge `i -> j`, its probability P(H_t+1 = j | H_t = i);
+///   every other transition is a structural zero;
+/// * `emission[(g, f)]` = P(y_t,f = 1 | H_t = k) for every state `k` of group `g`.
+///
+/// Built by a validating constructor (shapes, edge indices, probabilities in
+/// [0, 1], rows and start summing to 1 within 1e-6, rescaled when off by
+/// more than 1e-12); logarithms and emission tables are computed once.
+#[derive(Debug, Clone)]
+pub struct SparseHmm {
+    pub(crate) structure: Arc<Structure>,
+    start: Vec<f64>,
+    /// Probability of each edge, CSR order.
+    pub(crate) prob: Vec<f64>,
+    /// `G x F`.
+    emission: Mat<f64>,
+    pub(crate) cache: SparseCache,
+}
+
+/// Derived quantities, recomputed only when the parameters change.
+#[derive(Debug, Clone)]
+pub(crate) struct SparseCache {
+    pub(crate) log_start: Vec<f64>,
+    /// `ln` of each edge's probability, CSR order.
+    pub(crate) log_prob: Vec<f64>,
+    /// Probability and its logarithm of each incoming entry (CSC order).
+    pub(crate) in_prob: Vec<f64>,
+    pub(crate) in_log_prob: Vec<f64>,
+    /// Source of each incoming entry.
+    pub(crate) in_src: Vec<u32>,
+    /// `ln p` and `ln (1 - p)`, row-major `G x F`.
+    pub(crate) log_p: Vec<f64>,
+    pub(crate) log_q: Vec<f64>,
+    /// For few features: every frame pattern's group log-emissions.
+    pub(crate) table: Option<GroupTable>,
+}
+
+/// The emission terms of every frame pattern (code `sum_f y_f 2^f`) for
+/// every group.
+#[derive(Debug, Clone)]
+pub(crate) struct GroupTable {
+    /// `exp(l_pg - m_p)`, row-major `b[p * G + g]`.
+    pub(crate) b: Vec<f64>,
+    /// `m_p = max_g l_pg`.
+    pub(crate) shift: Vec<f64>,
+    /// The pattern is impossible in every group, or a ratio underflows.
+    pub(crate) bad: Vec<bool>,
+    /// `max_g l_pg - min_g l_pg`.
+    pub(crate) spread: Vec<f64>,
+}
+
+const TABLE_MAX_FEATURES: usize = 10;
+const TABLE_MAX_ENTRIES: usize = 1 << 20;
+
+impl GroupTable {
+    fn new(log_p: &[f64], log_q: &[f64], g_n: usize, f: usize) -> Option<Self> {
+        if f > TABLE_MAX_FEATURES || (g_n << f) > TABLE_MAX_ENTRIES {
+            return None;
+        }
+        let n_patterns = 1usize << f;
+        let mut b = vec![0.0; n_patterns * g_n];
+        let mut shift = vec![0.0; n_patterns];
+        let mut bad = vec![false; n_patterns];
+        let mut spread = vec![0.0; n_patterns];
+        let mut frame = vec![0u8; f];
+        for p in 0..n_patterns {
+            for (ff, y) in frame.iter_mut().enumerate() {
+                *y = u8::from(p >> ff & 1 == 1);
+            }
+            let row = &mut b[p * g_n..(p + 1) * g_n];
+            group_log_emissions(log_p, log_q, f, &frame, row);
+            (shift[p], spread[p], bad[p]) = shift_and_scale(row);
+        }
+        Some(Self { b, shift, bad, spread })
+    }
+}
+
+/// `ln P(frame | group g)` for every group, summed feature by feature from
+/// 0 (the dense model's order, so the two give the same bits).
+#[inline(always)]
+pub(crate) fn group_log_emissions(log_p: &[f64], log_q: &[f64], f: usize, frame: &[u8], out: &mut [f64]) {
+    for (g, o) in out.iter_mut().enumerate() {
+        let (lp, lq) = (&log_p[g * f..(g + 1) * f], &log_q[g * f..(g + 1) * f]);
+        let mut s = 0.0;
+        for ((&y, &a), &b) in frame.iter().zip(lp).zip(lq) {
+            s += if y == 1 { a } else { b };
+        }
+        *o = s;
+    }
+}
+
+/// Replaces log-emissions `l` by `exp(l - m)` with `m = max l`; returns
+/// `(m, max l - min l, bad)` where `bad` says every entry is `-inf` or a
+/// finite ratio underflows.
+#[inline(always)]
+pub(crate) fn shift_and_scale(row: &mut [f64]) -> (f64, f64, bool) {
+    let m = row.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let lo = row.iter().copied().fold(f64::INFINITY, f64::min);
+    let mut bad = m == f64::NEG_INFINITY;
+    for v in row.iter_mut() {
+        let d = *v - m;
+        bad |= d < crate::engine::EXP_FLOOR && v.is_finite();
+        *v = d.exp();
+    }
+    (m, m - lo, bad)
+}
+
+impl PartialEq for SparseHmm {
+    fn eq(&self, other: &Self) -> bool {
+        self.structure == other.structure
+            && self.start == other.start
+            && self.prob == other.prob
+            && self.emission == other.emission
+    }
+}
+
+fn check_probability(what: &'static str, row: usize, col: usize, value: f64) -> Result<(), HmmError> {
+    if (0.0..=1.0).contains(&value) { Ok(()) } else { Err(HmmError::NotAProbability { what, row, col, value }) }
+}
+
+/// Rescales values that sum to 1 within [`STOCHASTIC_TOL`] (kept bit for
+/// bit when within 1e-12).
+fn normalise(what: &'static str, row: usize, values: &mut [f64]) -> Result<(), HmmError> {
+    let sum: f64 = values.iter().sum();
+    if (sum - 1.0).abs() > STOCHASTIC_TOL {
+        return Err(HmmError::NotStochastic { what, row, sum });
+    }
+    if (sum - 1.0).abs() > 1e-12 {
+        values.iter_mut().for_each(|x| *x /= sum);
+    }
+    Ok(())
+}
+
+impl SparseHmm {
+    /// Builds a model.
+    ///
+    /// * `start`: length `K`, a distribution;
+    /// * `transitions[i]`: the allowed edges `(j, P(j | i))` of state `i`, in
+    ///   any order, at least one per state (a final state needs an edge to
+    ///   itself); an edge may have probability 0 (allowed, currently unused);
+    /// * `groups[k] < G`: the emission group of state `k`;
+    /// * `emission`: `G x F`.
+    ///
+    /// # Errors
+    /// [`HmmError::NoStates`], [`HmmError::NoFeatures`], [`HmmError::Shape`]
+    /// (`transitions` or `groups` not of length `K`, no emission rows),
+    /// [`HmmError::EmptyRow`], [`HmmError::BadEdge`] (destination out of
+    /// range, or given twice), [`HmmError::BadGroup`],
+    /// [`HmmError::NotAProbability`], [`HmmError::NotStochastic`].
+    pub fn new(
+        start: Vec<f64>,
+        transitions: Vec<Vec<(usize, f64)>>,
+        groups: Vec<usize>,
+        emission: Mat<f64>,
+    ) -> Result<Self, HmmError> {
+        let k = start.len();
+        if k == 0 {
+            return Err(HmmError::NoStates);
+        }
+        if emission.ncols() == 0 {
+            return Err(HmmError::NoFeatures);
+        }
+        let g_n = emission.nrows();
+        let shape = |what, rows, cols, found_rows, found_cols| HmmError::Shape {
+            what,
+            expected_rows: rows,
+            expected_cols: cols,
+            found_rows,
+            found_cols,
+        };
+        if transitions.len() != k {
+            return Err(shape("transitions", k, k, transitions.len(), k));
+        }
+        if groups.len() != k {
+            return Err(shape("groups", k, 1, groups.len(), 1));
+        }
+        if g_n == 0 {
+            return Err(shape("emission", 1, emission.ncols(), 0, emission.ncols()));
+        }
+        if let Some((state, &group)) = groups.iter().enumerate().find(|&(_, &g)| g >= g_n) {
+            return Err(HmmError::BadGroup { state, group, n_groups: g_n });
+        }
+        if k > u32::MAX as usize || g_n > u32::MAX as usize {
+            return Err(shape("transitions", u32::MAX as usize, 0, k, 0));
+        }
+        let mut row_ptr = Vec::with_capacity(k + 1);
+        row_ptr.push(0);
+        let mut dest = Vec::new();
+        let mut prob = Vec::new();
+        for (i, mut row) in transitions.into_iter().enumerate() {
+            if row.is_empty() {
+                return Err(HmmError::EmptyRow { row: i });
+            }
+            row.sort_by_key(|&(j, _)| j);
+            for (e, &(j, p)) in row.iter().enumerate() {
+                if j >= k {
+                    return Err(HmmError::BadEdge { row: i, col: j, reason: format!("there are {k} states") });
+                }
+                if e > 0 && row[e - 1].0 == j {
+                    return Err(HmmError::BadEdge { row: i, col: j, reason: "given twice".to_owned() });
+                }
+                check_probability("transitions", i, j, p)?;
+            }
+            let mut values: Vec<f64> = row.iter().map(|&(_, p)| p).collect();
+            normalise("transitions", i, &mut values)?;
+            dest.extend(row.iter().map(|&(j, _)| j as u32));
+            prob.extend(values);
+            row_ptr.push(dest.len());
+        }
+        let structure = Structure::new(k, g_n, row_ptr, dest, groups.into_iter().map(|g| g as u32).collect());
+        Self::with_structure(Arc::new(structure), start, prob, emission)
+    }
+
+    /// A model with one emission row per state (no tying).
+    ///
+    /// # Errors
+    /// As [`SparseHmm::new`].
+    pub fn untied(start: Vec<f64>, transitions: Vec<Vec<(usize, f64)>>, emission: Mat<f64>) -> Result<Self, HmmError> {
+        let groups = (0..start.len()).collect();
+        Self::new(start, transitions, groups, emission)
+    }
+
+    /// The same parameters on a shared structure: validates the values
+    /// only. `prob` is in CSR order.
+    pub(crate) fn with_structure(
+        structure: Arc<Structure>,
+        start: Vec<f64>,
+        prob: Vec<f64>,
+        emission: Mat<f64>,
+    ) -> Result<Self, HmmError> {
+        let k = structure.n_states;
+        if start.len() != k {
+            return Err(HmmError::Shape {
+                what: "start",
+                expected_rows: 1,
+                expected_cols: k,
+                found_rows: 1,
+                found_cols: start.len(),
+            });
+        }
+        if emission.nrows() != structure.n_groups || emission.ncols() == 0 {
+            return Err(HmmError::Shape {
+                what: "emission",
+                expected_rows: structure.n_groups,
+                expected_cols: emission.ncols().max(1),
+                found_rows: emission.nrows(),
+                found_cols: emission.ncols(),
+            });
+        }
+        let mut start = start;
+        for (col, &v) in start.iter().enumerate() {
+            check_probability("start", 0, col, v)?;
+        }
+        normalise("start", 0, &mut start)?;
+        let mut prob = prob;
+        for i in 0..k {
+            let r = structure.row_ptr[i]..structure.row_ptr[i + 1];
+            for e in r.clone() {
+                check_probability("transitions", i, structure.dest[e] as usize, prob[e])?;
+            }
+            normalise("transitions", i, &mut prob[r])?;
+        }
+        for g in 0..emission.nrows() {
+            for f in 0..emission.ncols() {
+                check_probability("emission", g, f, emission[(g, f)])?;
+            }
+        }
+        let cache = SparseCache::new(&structure, &start, &prob, &emission);
+        Ok(Self { structure, start, prob, emission, cache })
+    }
+
+    /// The dense model's structure: one edge for every positive transition,
+    /// one group per state.
+    #[must_use]
+    pub fn from_dense(model: &BernoulliHmm) -> Self {
+        let k = model.n_states();
+        let a = model.transitions();
+        let rows = (0..k).map(|i| (0..k).filter(|&j| a[(i, j)] > 0.0).map(|j| (j, a[(i, j)])).collect()).collect();
+        Self::untied(model.start().to_vec(), rows, model.emission().to_owned())
+            .expect("a valid dense model is a valid sparse one")
+    }
+
+    /// The same model with a dense `K x K` transition matrix (structural
+    /// zeros as 0) and a `K x F` emission matrix (each state its group's row).
+    ///
+    /// # Errors
+    /// None for a valid model in practice; the dense constructor's errors are passed on.
+    pub fn to_dense(&self) -> Result<BernoulliHmm, HmmError> {
+        let (k, f) = (self.n_states(), self.n_features());
+        let mut a = Mat::zeros(k, k);
+        for i in 0..k {
+            for (j, p) in self.edges(i) {
+                a[(i, j)] = p;
+            }
+        }
+        let e = Mat::from_fn(k, f, |s, ff| self.emission[(self.group(s), ff)]);
+        BernoulliHmm::new(self.start.clone(), a, e)
+    }
+
+    /// Number of states `K`.
+    #[must_use]
+    pub fn n_states(&self) -> usize {
+        self.structure.n_states
+    }
+
+    /// Number of features `F`.
+    #[must_use]
+    pub fn n_features(&self) -> usize {
+        self.emission.ncols()
+    }
+
+    /// Number of emission groups `G`.
+    #[must_use]
+    pub fn n_groups(&self) -> usize {
+        self.structure.n_groups
+    }
+
+    /// Number of allowed transitions `E`.
+    #[must_use]
+    pub fn n_edges(&self) -> usize {
+        self.structure.n_edges()
+    }
+
+    /// Start distribution, length `K`.
+    #[must_use]
+    pub fn start(&self) -> &[f64] {
+        &self.start
+    }
+
+    /// The allowed edges of state `i` as `(destination, probability)`,
+    /// sorted by destination.
+    ///
+    /// # Panics
+    /// If `i >= K`, like slice indexing.
+    pub fn edges(&self, i: usize) -> impl ExactSizeIterator<Item = (usize, f64)> + '_ {
+        let r = self.structure.row_ptr[i]..self.structure.row_ptr[i + 1];
+        self.structure.dest[r.clone()].iter().zip(&self.prob[r]).map(|(&j, &p)| (j as usize, p))
+    }
+
+    /// Index of edge `i -> j` (the position of its value in
+    /// [`SparseHmm::transition_values`] and in
+    /// [`SparsePosterior::expected_transitions`]), if it is allowed.
+    #[must_use]
+    pub fn edge_index(&self, i: usize, j: usize) -> Option<usize> {
+        if i >= self.n_states() {
+            return None;
+        }
+        let r = self.structure.row_ptr[i]..self.structure.row_ptr[i + 1];
+        self.structure.dest[r.clone()].binary_search(&(j as u32)).ok().map(|p| r.start + p)
+    }
+
+    /// `(source, destination)` of every edge, in edge-index order (by
+    /// source, then destination).
+    pub fn edge_list(&self) -> impl ExactSizeIterator<Item = (usize, usize)> + '_ {
+        self.structure.src.iter().zip(&self.structure.dest).map(|(&i, &j)| (i as usize, j as usize))
+    }
+
+    /// The probability of every edge, in edge-index order.
+    #[must_use]
+    pub fn transition_values(&self) -> &[f64] {
+        &self.prob
+    }
+
+    /// P(H_t+1 = j | H_t = i): the edge's probability, 0 for a structural zero.
+    #[must_use]
+    pub fn transition(&self, i: usize, j: usize) -> f64 {
+        self.edge_index(i, j).map_or(0.0, |e| self.prob[e])
+    }
+
+    /// The emission group of state `k`.
+    ///
+    /// # Panics
+    /// If `k >= K`.
+    #[must_use]
+    pub fn group(&self, k: usize) -> usize {
+        self.structure.group[k] as usize
+    }
+
+    /// Emission probabilities P(feature = 1 | group), `G x F`.
+    #[must_use]
+    pub fn emission(&self) -> faer::MatRef<'_, f64> {
+        self.emission.as_ref()
+    }
+
+    /// The same structure and transitions with other emissions (`G x F`).
+    ///
+    /// # Errors
+    /// [`HmmError::Shape`], [`HmmError::NotAProbability`].
+    pub fn with_emission(&self, emission: Mat<f64>) -> Result<Self, HmmError> {
+        Self::with_structure(Arc::clone(&self.structure), self.start.clone(), self.prob.clone(), emission)
+    }
+
+    /// The same structure with other start and edge probabilities (`values`
+    /// in edge-index order).
+    ///
+    /// # Errors
+    /// [`HmmError::Shape`], [`HmmError::NotAProbability`],
+    /// [`HmmError::NotStochastic`].
+    pub fn with_values(&self, start: Vec<f64>, values: Vec<f64>) -> Result<Self, HmmError> {
+        if values.len() != self.n_edges() {
+            return Err(HmmError::Shape {
+                what: "transitions",
+                expected_rows: 1,
+                expected_cols: self.n_edges(),
+                found_rows: 1,
+                found_cols: values.len(),
+            });
+        }
+        Self::with_structure(Arc::clone(&self.structure), start, values, self.emission.clone())
+    }
+
+    /// Pushes a state distribution `d` steps through the transitions.
+    #[must_use]
+    pub fn propagate(&self, p: &[f64], d: usize) -> Vec<f64> {
+        let k = self.n_states();
+        let mut cur = p.to_vec();
+        let mut next = vec![0.0; k];
+        for _ in 0..d {
+            next.fill(0.0);
+            for (i, &pi) in cur.iter().enumerate() {
+                if pi != 0.0 {
+                    let r = self.structure.row_ptr[i]..self.structure.row_ptr[i + 1];
+                    for (&j, &a) in self.structure.dest[r.clone()].iter().zip(&self.prob[r]) {
+                        next[j as usize] += pi * a;
+                    }
+                }
+            }
+            std::mem::swap(&mut cur, &mut next);
+        }
+        cur
+    }
+
+    /// `ln P(frame | state)` of every state of `frame` (length `F`, values
+    /// 0 or 1; not checked), written into `out` (length `K`).
+    pub(crate) fn log_emission_states(&self, frame: &[u8], out: &mut [f64]) {
+        let mut per_group = vec![0.0; self.n_groups()];
+        group_log_emissions(&self.cache.log_p, &self.cache.log_q, self.n_features(), frame, &mut per_group);
+        for (o, &g) in out.iter_mut().zip(&self.structure.group) {
+            *o = per_group[g as usize];
+        }
+    }
+}
+
+impl Structure {
+    fn new(n_states: usize, n_groups: usize, row_ptr: Vec<usize>, dest: Vec<u32>, group: Vec<u32>) -> Self {
+        let e_n = dest.len();
+        let mut src = vec![0u32; e_n];
+        for i in 0..n_states {
+            src[row_ptr[i]..row_ptr[i + 1]].fill(i as u32);
+        }
+        let mut count = vec![0usize; n_states + 1];
+        for &j in &dest {
+            count[j as usize + 1] += 1;
+        }
+        for j in 0..n_states {
+            count[j + 1] += count[j];
+        }
+        let in_ptr = count.clone();
+        let mut fill = count;
+        let mut in_edge = vec![0u32; e_n];
+        // Edges are visited by source, so each state's incoming entries come
+        // out sorted by source.
+        for (e, &j) in dest.iter().enumerate() {
+            let slot = &mut fill[j as usize];
+            in_edge[*slot] = e as u32;
+            *slot += 1;
+        }
+        Self { n_states, n_groups, row_ptr, dest, src, in_ptr, in_edge, group }
+    }
+}
+
+impl SparseCache {
+    fn new(s: &Structure, start: &[f64], prob: &[f64], emission: &Mat<f64>) -> Self {
+        let (g_n, f) = (emission.nrows(), emission.ncols());
+        let log_p: Vec<f64> = (0..g_n * f).map(|x| emission[(x / f, x % f)].ln()).collect();
+        let log_q: Vec<f64> = (0..g_n * f).map(|x| (-emission[(x / f, x % f)]).ln_1p()).collect();
+        let log_prob: Vec<f64> = prob.iter().map(|p| p.ln()).collect();
+        let in_prob = s.in_edge.iter().map(|&e| prob[e as usize]).collect();
+        let in_log_prob = s.in_edge.iter().map(|&e| log_prob[e as usize]).collect();
+        let in_src = s.in_edge.iter().map(|&e| s.src[e as usize]).collect();
+        let table = GroupTable::new(&log_p, &log_q, g_n, f);
+        Self {
+            log_start: start.iter().map(|p| p.ln()).collect(),
+            log_prob,
+            in_prob,
+            in_log_prob,
+            in_src,
+            log_p,
+            log_q,
+            table,
+        }
+    }
+}

@@ -1,0 +1,146 @@
+//! Online filtering with the sparse model.
+
+use crate::HmmError;
+use crate::reference::log_sum_exp;
+use crate::sequence::check_frame;
+use crate::sparse::engine::forward_step;
+use crate::sparse::{SparseHmm, group_log_emissions, shift_and_scale};
+
+/// A forward filter over a [`SparseHmm`], fed one frame at a time.
+///
+/// After `t + 1` calls to [`SparseOnlineFilter::update`],
+/// [`SparseOnlineFilter::belief`] is `P(H_t | y_0..t)`, computed by the
+/// same step function as [`SparseHmm::filter`] (so the two agree to the
+/// last bit wherever the offline filter needs no log-space fallback). Every
+/// frame is checked strictly; a step that could lose precision is redone
+/// exactly in log space.
+#[derive(Debug, Clone)]
+pub struct SparseOnlineFilter<'m> {
+    model: &'m SparseHmm,
+    belief: Vec<f64>,
+    next: Vec<f64>,
+    pred: Vec<f64>,
+    b: Vec<f64>,
+    log_likelihood: f64,
+    steps: usize,
+}
+
+impl<'m> SparseOnlineFilter<'m> {
+    /// A filter that has seen nothing yet.
+    #[must_use]
+    pub fn new(model: &'m SparseHmm) -> Self {
+        let k = model.n_states();
+        Self {
+            model,
+            belief: vec![0.0; k],
+            next: vec![0.0; k],
+            pred: vec![0.0; k],
+            b: vec![0.0; model.n_groups()],
+            log_likelihood: 0.0,
+            steps: 0,
+        }
+    }
+
+    /// Forgets everything: the next frame is frame 0 of a new sequence.
+    pub fn reset(&mut self) {
+        self.steps = 0;
+        self.log_likelihood = 0.0;
+        self.belief.fill(0.0);
+    }
+
+    /// Frames seen since the last reset.
+    #[must_use]
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+
+    /// `ln P(y_0..t)` of the frames seen so far.
+    #[must_use]
+    pub fn log_likelihood(&self) -> f64 {
+        self.log_likelihood
+    }
+
+    /// `P(H_t | y_0..t)`; before any frame, the start distribution.
+    #[must_use]
+    pub fn belief(&self) -> &[f64] {
+        if self.steps == 0 { self.model.start() } else { &self.belief }
+    }
+
+    /// Consumes one frame and returns the new belief.
+    ///
+    /// # Errors
+    /// [`HmmError::FrameLength`] or [`HmmError::NotBinary`] for a bad frame;
+    /// [`HmmError::ImpossibleSequence`] when the model gives the frames seen
+    /// so far probability zero (the filter is then left as it was).
+    pub fn update(&mut self, frame: &[u8]) -> Result<&[f64], HmmError> {
+        let model = self.model;
+        check_frame(frame, model.n_features())?;
+        let c = &model.cache;
+        let (shift, _, mut frame_bad) = match &c.table {
+            Some(t) => {
+                let code = frame.iter().enumerate().fold(0usize, |a, (ff, &y)| a | usize::from(y) << ff);
+                let g_n = model.n_groups();
+                self.b.copy_from_slice(&t.b[code * g_n..(code + 1) * g_n]);
+                (t.shift[code], t.spread[code], t.bad[code])
+            }
+            None => {
+                group_log_emissions(&c.log_p, &c.log_q, model.n_features(), frame, &mut self.b);
+                shift_and_scale(&mut self.b)
+            }
+        };
+        let prev = (self.steps > 0).then_some(self.belief.as_slice());
+        let (mut norm, mut bad, mut lost) = ([0.0], [frame_bad], [false]);
+        forward_step(model, prev, &self.b, &mut self.pred, &mut self.next, &mut norm, &[true], &mut lost, &mut bad);
+        frame_bad = bad[0];
+        if frame_bad || lost[0] {
+            // Exact log-space step from the previous belief.
+            let k = model.n_states();
+            let s = &model.structure;
+            let mut lb = vec![0.0; k];
+            model.log_emission_states(frame, &mut lb);
+            let mut terms = Vec::new();
+            let la: Vec<f64> = (0..k)
+                .map(|j| {
+                    let pred = match prev {
+                        None => c.log_start[j],
+                        Some(p) => {
+                            terms.clear();
+                            for e in s.in_ptr[j]..s.in_ptr[j + 1] {
+                                terms.push(p[c.in_src[e] as usize].ln() + c.in_log_prob[e]);
+                            }
+                            log_sum_exp(&terms)
+                        }
+                    };
+                    pred + lb[j]
+                })
+                .collect();
+            let z = log_sum_exp(&la);
+            if z == f64::NEG_INFINITY {
+                return Err(HmmError::ImpossibleSequence { sequence: 0 });
+            }
+            for (bj, lj) in self.next.iter_mut().zip(&la) {
+                *bj = (lj - z).exp();
+            }
+            self.log_likelihood += z;
+        } else {
+            self.log_likelihood += norm[0].ln() + shift;
+        }
+        std::mem::swap(&mut self.belief, &mut self.next);
+        self.steps += 1;
+        Ok(&self.belief)
+    }
+
+    /// The state distribution `d` steps ahead, `P(H_t+d | y_0..t)`.
+    #[must_use]
+    pub fn predict(&self, d: usize) -> Vec<f64> {
+        self.model.propagate(self.belief(), d)
+    }
+}
+
+impl SparseHmm {
+    /// A [`SparseOnlineFilter`] for this model.
+    #[must_use]
+    pub fn online(&self) -> SparseOnlineFilter<'_> {
+        SparseOnlineFilter::new(self)
+    }
+}
