@@ -37,6 +37,7 @@
 mod error;
 mod exec;
 mod file;
+mod symmetry;
 mod task;
 
 pub use error::{HtmError, Loc};

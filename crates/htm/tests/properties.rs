@@ -297,3 +297,104 @@ fn bad_files_name_the_problem_and_the_place() {
     assert!(matches!(task.next_leaf_distribution(&a), Err(HtmError::InvalidPrefix { position: 0, .. })));
     assert!(matches!(task.ids(&["nope"]), Err(HtmError::UnknownLeaf { .. })));
 }
+
+proptest! {
+    #![proptest_config(config(200))]
+
+    /// Every generator of the leaf symmetries maps each trajectory to one
+    /// of the same probability, and the task is invariant under it; the
+    /// expected length is the mean of the trajectory lengths.
+    #[test]
+    fn symmetries_preserve_every_trajectory(t in tree()) {
+        let task = Task::from_toml(&to_toml(&t), "random.toml").unwrap();
+        let Ok(all) = task.enumerate(5000) else { return Ok(()) };
+        let mean: f64 = all.iter().map(|(v, p)| v.len() as f64 * p).sum();
+        prop_assert!((task.expected_length() - mean).abs() < 1e-9);
+        for generator in task.symmetries() {
+            prop_assert!(!generator.is_empty());
+            let mut map: HashMap<LeafId, LeafId> = HashMap::new();
+            for &(a, b) in &generator {
+                prop_assert_ne!(a, b);
+                map.insert(a, b);
+                map.insert(b, a);
+            }
+            for (traj, p) in &all {
+                let swapped: Vec<LeafId> = traj.iter().map(|l| *map.get(l).unwrap_or(l)).collect();
+                prop_assert!((task.probability(&swapped) - p).abs() < 1e-12);
+            }
+            let names: Vec<(&str, &str)> = generator
+                .iter()
+                .map(|&(a, b)| (task.leaves()[a].name.as_str(), task.leaves()[b].name.as_str()))
+                .collect();
+            prop_assert!(task.is_invariant_under(&names));
+        }
+    }
+}
+
+#[test]
+fn chair_symmetries_and_transfer() {
+    let chair = load("chair.toml");
+    let gens = chair.symmetries();
+    // Three exchanges generate the 4! orders of the legs, one the seat and back.
+    assert_eq!(gens.len(), 4);
+    let named: Vec<Vec<(String, String)>> = gens
+        .iter()
+        .map(|g| g.iter().map(|&(a, b)| (chair.leaves()[a].name.clone(), chair.leaves()[b].name.clone())).collect())
+        .collect();
+    let pair = |a: &str, b: &str| (a.to_owned(), b.to_owned());
+    assert!(named.contains(&vec![pair("gather_leg_1", "gather_leg_2"), pair("assemble_leg_1", "assemble_leg_2")]));
+    assert!(named.contains(&vec![pair("gather_seat", "gather_back"), pair("assemble_seat", "assemble_back")]));
+    let transfer = load("chair_transfer.toml");
+    assert_ne!(transfer.canonical_form(), chair.canonical_form());
+    for g in &named {
+        let g: Vec<(&str, &str)> = g.iter().map(|(a, b)| (a.as_str(), b.as_str())).collect();
+        assert!(transfer.is_invariant_under(&g));
+    }
+    // A tree that puts leg 1 first breaks the exchange of legs 1 and 2.
+    let text = "root = \"c\"\n".to_owned()
+        + &std::fs::read_to_string(tasks_dir().join("chair_parts.toml")).unwrap()
+        + "[nodes.c]\nsequential = [\"mount_leg_1\", \"rest\"]\n[nodes.rest]\nparallel = [\"mount_leg_2\", \"mount_leg_3\", \"mount_leg_4\", \"assemble_top\"]\n";
+    let broken = Task::from_toml(&text, "broken.toml").unwrap();
+    let legs_1_2 = [("gather_leg_1", "gather_leg_2"), ("assemble_leg_1", "assemble_leg_2")];
+    assert!(!broken.is_invariant_under(&legs_1_2));
+    assert!(broken.is_invariant_under(&[("gather_leg_2", "gather_leg_3"), ("assemble_leg_2", "assemble_leg_3")]));
+    assert_eq!(chair.expected_length(), 12.0);
+}
+
+#[test]
+fn canonical_form_ignores_the_order_of_parallel_children() {
+    let a = Task::from_toml(
+        "root = \"r\"\n[leaves.x]\n[leaves.y]\n[leaves.z]\n[nodes.r]\nsequential = [\"p\", \"z\"]\n[nodes.p]\nparallel = [\"x\", \"y\"]\n",
+        "a.toml",
+    )
+    .unwrap();
+    let b = Task::from_toml(
+        "root = \"top\"\n[leaves.y]\n[leaves.x]\n[leaves.z]\n[nodes.top]\nsequential = [\"q\", \"z\"]\n[nodes.q]\nparallel = [\"y\", \"x\"]\n",
+        "b.toml",
+    )
+    .unwrap();
+    assert_eq!(a.canonical_form(), b.canonical_form());
+    let c = Task::from_toml(
+        "root = \"r\"\n[leaves.x]\n[leaves.y]\n[leaves.z]\n[nodes.r]\nsequential = [\"z\", \"p\"]\n[nodes.p]\nparallel = [\"x\", \"y\"]\n",
+        "c.toml",
+    )
+    .unwrap();
+    assert_ne!(a.canonical_form(), c.canonical_form());
+    // Alternatives: equal weights make their children interchangeable, unequal ones do not.
+    let alt = |w: &str| {
+        Task::from_toml(
+            &format!(
+                "root = \"r\"\n[leaves.x]\n[leaves.y]\n[nodes.r]\nalternative = [\"x\", \"y\"]\nweights = [{w}]\n"
+            ),
+            "alt.toml",
+        )
+        .unwrap()
+    };
+    assert_eq!(alt("1.0, 1.0").symmetries().len(), 1);
+    assert!(alt("1.0, 3.0").symmetries().is_empty());
+    assert_ne!(alt("1.0, 3.0").canonical_form(), alt("3.0, 1.0").canonical_form());
+    let shelf = load("bookshelf.toml");
+    // The two sides, the two fixed shelves, and the knob or magnet.
+    assert_eq!(shelf.symmetries().len(), 3);
+    assert_eq!(shelf.expected_length(), 10.0);
+}
