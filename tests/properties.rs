@@ -118,7 +118,7 @@ fn hmm_errors_from(r: &Run, d: usize, s: u64, init: FitConfig) -> Vec<usize> {
 
 fn floor_errors(r: &Run) -> Vec<usize> {
     let per_leaf = r.signatures.for_leaves(&r.task).unwrap();
-    let floor = BayesFloor::new(&r.task, &per_leaf, &r.behaviours, true).unwrap();
+    let floor = BayesFloor::new(&r.task, &per_leaf, &r.behaviours, &obsgen::ObsConfig::new(per_leaf[0].len())).unwrap();
     r.test
         .iter()
         .zip(&r.test_seqs)

@@ -137,7 +137,7 @@ fn online_prediction_equals_offline() {
 fn bayes_floor_is_exact() {
     let st = chair(5, 9);
     let per_leaf = st.sigs.for_leaves(&st.task).unwrap();
-    let floor = BayesFloor::new(&st.task, &per_leaf, &st.behaviours, true).unwrap();
+    let floor = BayesFloor::new(&st.task, &per_leaf, &st.behaviours, &obsgen::ObsConfig::new(5)).unwrap();
     let all = st.task.enumerate(100).unwrap();
     let lik = |leaf: usize, frame: &[u8]| -> f64 {
         frame
@@ -189,4 +189,100 @@ fn decisions_and_errors() {
     let p = vec![vec![true, false], vec![false, false]];
     let t = vec![vec![false, false], vec![true, true]];
     assert_eq!(count_errors(&p, &t), 3);
+}
+
+/// Every (trajectory, frames per leaf) combination of a tiny task with its
+/// probability, and the leaf of each frame after the start row.
+fn combinations(task: &Task, d: &obsgen::Duration, longest: usize) -> Vec<(f64, Vec<usize>)> {
+    let mut out = Vec::new();
+    for (leaves, p) in task.enumerate(100).unwrap() {
+        let mut stack = vec![(p, Vec::new(), 0usize)];
+        while let Some((w, frames, i)) = stack.pop() {
+            if i == leaves.len() {
+                out.push((w, frames));
+                continue;
+            }
+            for c in 1..=longest {
+                let pc = d.probability(c);
+                if pc > 0.0 {
+                    let mut f = frames.clone();
+                    f.extend(std::iter::repeat_n(leaves[i], c));
+                    stack.push((w * pc, f, i + 1));
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The floor with multi-frame leaves against brute force over every
+/// trajectory and every duration of every leaf: uniform 1 to 3 frames,
+/// fixed 2 frames, geometric with mean 1.25 (truncated at 20 frames per
+/// leaf, which leaves out about 1e-14 of the mass), with and without
+/// the start row, delays 0 to 2; predictions are conditioned on the
+/// predicted frame existing.
+#[test]
+fn bayes_floor_is_exact_with_durations() {
+    use obsgen::Duration;
+    let task = Task::from_toml(
+        "root = \"r\"\n[leaves.a]\nbehaviours = [\"x\"]\n[leaves.b]\nbehaviours = [\"y\"]\n[leaves.c]\nbehaviours = [\"x\", \"y\"]\n\
+         [nodes.r]\nparallel = [\"a\", \"bc\"]\n[nodes.bc]\nsequential = [\"b\", \"c\"]\n",
+        "tiny.toml",
+    )
+    .unwrap();
+    let behaviours = task.behaviours();
+    let sigs = Signatures::for_task(&task, 3, &mut seed::rng(4)).unwrap();
+    let per_leaf = sigs.for_leaves(&task).unwrap();
+    let lik = |leaf: usize, frame: &[u8]| -> f64 {
+        frame
+            .iter()
+            .enumerate()
+            .map(|(j, &y)| if y == 1 { per_leaf[leaf][j] } else { 1.0 - per_leaf[leaf][j] })
+            .product()
+    };
+    for (d, longest) in
+        [(Duration::Uniform { min: 1, max: 3 }, 3), (Duration::Fixed(2), 2), (Duration::Geometric { mean: 1.25 }, 20)]
+    {
+        let combos = combinations(&task, &d, longest);
+        for start_row in [true, false] {
+            let obs = ObsConfig::new(3).with_duration(d).with_start_row(start_row);
+            let floor = BayesFloor::new(&task, &per_leaf, &behaviours, &obs).unwrap();
+            let off = usize::from(start_row);
+            let data = simulate_many(&task, &sigs, &obs, 6, 21).unwrap();
+            for traj in &data {
+                let s = seq(traj);
+                for delay in [0, 1, 2] {
+                    let pred = floor.predict(&s, delay).unwrap();
+                    assert_eq!(pred.len(), s.len().saturating_sub(delay));
+                    for (r, row) in pred.iter().enumerate() {
+                        let target = r + delay;
+                        let (mut want, mut z) = (vec![0.0; behaviours.len()], 0.0);
+                        for (p, frames) in &combos {
+                            if frames.len() + off <= target {
+                                continue;
+                            }
+                            let w: f64 = p * (off..=r).map(|t| lik(frames[t - off], s.frame(t))).product::<f64>();
+                            z += w;
+                            if target >= off {
+                                let leaf = &task.leaves()[frames[target - off]];
+                                for (u, b) in behaviours.iter().enumerate() {
+                                    if leaf.behaviours.contains(b) {
+                                        want[u] += w;
+                                    }
+                                }
+                            }
+                        }
+                        for u in 0..want.len() {
+                            assert!(
+                                (row[u] - want[u] / z).abs() < 1e-9,
+                                "{d:?}, start row {start_row}, delay {delay}, row {r}: {} vs {}",
+                                row[u],
+                                want[u] / z
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
 }

@@ -208,7 +208,56 @@ pub enum Duration {
 }
 
 impl Duration {
-    fn validate(&self) -> Result<(), ObsError> {
+    /// `P(D = d)`: the probability that one execution of a leaf emits
+    /// exactly `d` frames.
+    #[must_use]
+    pub fn probability(&self, d: usize) -> f64 {
+        match *self {
+            Duration::Fixed(f) => f64::from(u8::from(d == f)),
+            Duration::Uniform { min, max } => {
+                if (min..=max).contains(&d) {
+                    1.0 / (max - min + 1) as f64
+                } else {
+                    0.0
+                }
+            }
+            Duration::Geometric { mean } => {
+                if d == 0 {
+                    0.0
+                } else {
+                    let p = 1.0 / mean;
+                    (1.0 - p).powi(i32::try_from(d - 1).unwrap_or(i32::MAX)) * p
+                }
+            }
+        }
+    }
+
+    /// The longest possible duration; `None` when it is unbounded (geometric).
+    #[must_use]
+    pub fn longest(&self) -> Option<usize> {
+        match *self {
+            Duration::Fixed(d) => Some(d),
+            Duration::Uniform { max, .. } => Some(max),
+            Duration::Geometric { .. } => None,
+        }
+    }
+
+    /// The mean number of frames.
+    #[must_use]
+    pub fn mean(&self) -> f64 {
+        match *self {
+            Duration::Fixed(d) => d as f64,
+            Duration::Uniform { min, max } => (min + max) as f64 / 2.0,
+            Duration::Geometric { mean } => mean,
+        }
+    }
+
+    /// Checks the setting.
+    ///
+    /// # Errors
+    /// [`ObsError::BadDuration`] for a fixed duration of 0, a uniform range
+    /// that is empty or starts at 0, a geometric mean below 1 or not finite.
+    pub fn validate(&self) -> Result<(), ObsError> {
         match *self {
             Duration::Fixed(0) => Err(ObsError::BadDuration("a fixed duration must be at least 1 frame".into())),
             Duration::Uniform { min, max } if min == 0 || max < min => {

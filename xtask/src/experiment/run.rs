@@ -215,7 +215,7 @@ pub(crate) fn compute_baselines(p: &Prepared, run: usize) -> anyhow::Result<Cell
     let mut scores = Vec::new();
     for (task, (seqs, labels)) in p.tests.iter().zip(&data.tests) {
         let per_leaf = data.signatures.for_leaves(task)?;
-        let floor = BayesFloor::new(task, &per_leaf, &p.behaviours, true)?;
+        let floor = BayesFloor::new(task, &per_leaf, &p.behaviours, &ObsConfig::new(p.cfg.features))?;
         let preds = seqs.iter().map(|s| Ok(floor.predict(s, p.cfg.delay)?));
         scores.push(Score {
             test_task: task.name().to_owned(),
