@@ -117,8 +117,7 @@ impl BayesFloor {
         }
         row_ptr.push(dest.len());
         for (p, e) in pairs.iter().enumerate() {
-            for c in 0..counters {
-                let hz = h[c];
+            for (c, &hz) in h.iter().enumerate().take(counters) {
                 if hz < 1.0 {
                     dest.push(state(p, if geometric { 0 } else { c + 1 }));
                     prob.push(1.0 - hz);
