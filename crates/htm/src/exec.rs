@@ -33,6 +33,11 @@ impl ExecState {
     pub fn n_done(&self) -> usize {
         self.done.count_ones(..)
     }
+
+    /// The leaves executed, in increasing id order.
+    pub fn done(&self) -> impl Iterator<Item = LeafId> + '_ {
+        self.done.ones()
+    }
 }
 
 impl Task {

@@ -1,0 +1,410 @@
+//! Behaviours per leaf (and per state of the training task), estimated
+//! from labeled demonstrations, and delayed prediction.
+
+use std::collections::BTreeMap;
+
+use hmm_core::sparse::SparseOnlineFilter;
+use hmm_core::{Par, Sequence};
+use labels::{BehaviourModel, Fallback, LabelError};
+
+use crate::{StateKey, TaskHmm, TaskHmmError};
+
+/// Mass below which a leaf (or state) counts as unvisited by the demos.
+const UNVISITED: f64 = 1e-12;
+
+/// Which estimate a prediction uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[non_exhaustive]
+pub enum Pooling {
+    /// Per state on the task the behaviours were estimated on (the same
+    /// [`htm::Task::canonical_form`]), per leaf on any other task.
+    #[default]
+    Auto,
+    /// Per leaf: `P(u | leaf)`, pooled over every state in which the leaf
+    /// runs. Transfers to any arrangement of the leaves.
+    PerLeaf,
+    /// Per state: `P(u | state)`, which keeps behaviours that depend on
+    /// the place of a leaf in the task ("the first leg assembled", "the
+    /// last step"). Only on the task the demos came from.
+    PerState,
+}
+
+/// Behaviour probabilities learned from labeled demonstrations.
+///
+/// * **Per leaf** (the paper's estimator, pooled): for leaf `l`,
+///   `P(u | l) = sum_i sum_t g_t^i(l) 1[u_t^i] / sum_i sum_t g_t^i(l)`, with
+///   `g_t^i(l)` the posterior probability that leaf `l` emitted frame `t`
+///   of demo `i` (the sum of the smoothed marginals of its states). A leaf
+///   no demo visits (total mass at most 1e-12) takes the [`Fallback`], as
+///   in [`BehaviourModel::estimate`].
+/// * **Per state**, for the task the demos came from:
+///   `P(u | k) = (num_k + c P(u | leaf(k))) / (den_k + c)` with `num_k`,
+///   `den_k` the paper's sums over state `k` alone and `c` the *state
+///   prior*: `c` pseudo-steps at the leaf's estimate, so that a state the
+///   demos barely visit falls back on its leaf (with `c = 0`, exactly the
+///   paper's estimator per state, and the leaf's estimate for unvisited
+///   states).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Behaviours {
+    names: Vec<String>,
+    /// The start row's probabilities.
+    start: Vec<f64>,
+    per_leaf: BTreeMap<String, Vec<f64>>,
+    /// Leaves that took the fallback.
+    unvisited: Vec<String>,
+    per_state: Option<PerState>,
+}
+
+/// Per-state probabilities of the task the demos came from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PerState {
+    /// That task's [`htm::Task::canonical_form`].
+    pub canonical: String,
+    /// Its name.
+    pub task: String,
+    /// Probabilities of every state, by key.
+    pub rows: BTreeMap<StateKey, Vec<f64>>,
+}
+
+impl Behaviours {
+    /// Estimates behaviours from labeled demonstrations of the task of
+    /// `model`: each demo is its frames and one label row per frame
+    /// (`labels[t][u]` for behaviour `names[u]`).
+    ///
+    /// # Errors
+    /// [`TaskHmmError::Labels`] ([`LabelError::NoDemos`],
+    /// [`LabelError::NoBehaviours`], [`LabelError::LabelRows`],
+    /// [`LabelError::LabelWidth`], [`LabelError::NotAProbability`] for a bad
+    /// fallback or a negative state prior), [`TaskHmmError::Impossible`]
+    /// for a demo the task cannot produce.
+    pub fn estimate(
+        model: &TaskHmm,
+        names: Vec<String>,
+        demos: &[(&Sequence, &[Vec<bool>])],
+        fallback: Fallback,
+        state_prior: f64,
+    ) -> Result<Self, TaskHmmError> {
+        let u_n = names.len();
+        if demos.is_empty() {
+            return Err(LabelError::NoDemos.into());
+        }
+        if u_n == 0 {
+            return Err(LabelError::NoBehaviours.into());
+        }
+        if let Fallback::Value(v) = fallback
+            && !(0.0..=1.0).contains(&v)
+        {
+            return Err(LabelError::NotAProbability { what: "fallback", value: v }.into());
+        }
+        if !(state_prior.is_finite() && state_prior >= 0.0) {
+            return Err(LabelError::NotAProbability { what: "state prior (must be >= 0)", value: state_prior }.into());
+        }
+        for (i, (s, l)) in demos.iter().enumerate() {
+            if s.len() != l.len() {
+                return Err(LabelError::LabelRows { demo: i, frames: s.len(), labels: l.len() }.into());
+            }
+            if let Some((frame, row)) = l.iter().enumerate().find(|(_, r)| r.len() != u_n) {
+                return Err(LabelError::LabelWidth { demo: i, frame, expected: u_n, found: row.len() }.into());
+            }
+        }
+        let seqs: Vec<Sequence> = demos.iter().map(|(s, _)| (*s).clone()).collect();
+        let posts = model.hmm().posteriors(&seqs, Par::Seq).map_err(|e| model.explain_error(e, &seqs))?;
+        let states = model.states();
+        let k_n = states.len();
+        let mut num = vec![0.0; k_n * u_n];
+        let mut den = vec![0.0; k_n];
+        let mut label_count = vec![0usize; u_n];
+        let mut steps = 0usize;
+        for (post, (_, labels)) in posts.iter().zip(demos) {
+            for (t, row) in labels.iter().enumerate() {
+                steps += 1;
+                for (u, &on) in row.iter().enumerate() {
+                    label_count[u] += usize::from(on);
+                }
+                for k in 0..k_n {
+                    let g = post.smoothed[(t, k)];
+                    den[k] += g;
+                    for (u, &on) in row.iter().enumerate() {
+                        if on {
+                            num[k * u_n + u] += g;
+                        }
+                    }
+                }
+            }
+        }
+        let marginal: Vec<f64> = label_count.iter().map(|&c| c as f64 / steps as f64).collect();
+        let fall = |u: usize| match fallback {
+            Fallback::Value(v) => v,
+            _ => marginal[u],
+        };
+        // Pool by leaf (index n_leaves: the start row).
+        let n_leaves = states.leaf_names().len();
+        let pool = |k: usize| states.leaf(k).unwrap_or(n_leaves);
+        let mut lnum = vec![0.0; (n_leaves + 1) * u_n];
+        let mut lden = vec![0.0; n_leaves + 1];
+        for k in 0..k_n {
+            let l = pool(k);
+            lden[l] += den[k];
+            for u in 0..u_n {
+                lnum[l * u_n + u] += num[k * u_n + u];
+            }
+        }
+        let mut unvisited = Vec::new();
+        let leaf_rows: Vec<Vec<f64>> = (0..=n_leaves)
+            .map(|l| {
+                if lden[l] <= UNVISITED {
+                    if l < n_leaves {
+                        unvisited.push(states.leaf_names()[l].clone());
+                    }
+                    (0..u_n).map(fall).collect()
+                } else {
+                    (0..u_n).map(|u| (lnum[l * u_n + u] / lden[l]).clamp(0.0, 1.0)).collect()
+                }
+            })
+            .collect();
+        let mut rows = BTreeMap::new();
+        for k in 0..k_n {
+            let prior = &leaf_rows[pool(k)];
+            let row: Vec<f64> = if den[k] + state_prior <= UNVISITED {
+                prior.clone()
+            } else {
+                (0..u_n)
+                    .map(|u| ((num[k * u_n + u] + state_prior * prior[u]) / (den[k] + state_prior)).clamp(0.0, 1.0))
+                    .collect()
+            };
+            rows.insert(states.key(k).clone(), row);
+        }
+        let per_leaf = states.leaf_names().iter().cloned().zip(leaf_rows.iter().cloned()).collect();
+        Ok(Self {
+            names,
+            start: leaf_rows[n_leaves].clone(),
+            per_leaf,
+            unvisited,
+            per_state: Some(PerState {
+                canonical: states.canonical().to_owned(),
+                task: states.task().to_owned(),
+                rows,
+            }),
+        })
+    }
+
+    /// Behaviours from their parts (as read from a file).
+    ///
+    /// # Errors
+    /// [`TaskHmmError::BadLeaves`] for rows of another width than `names`
+    /// or values that are not probabilities.
+    pub fn from_parts(
+        names: Vec<String>,
+        start: Vec<f64>,
+        per_leaf: BTreeMap<String, Vec<f64>>,
+        unvisited: Vec<String>,
+        per_state: Option<PerState>,
+    ) -> Result<Self, TaskHmmError> {
+        let u_n = names.len();
+        if u_n == 0 {
+            return Err(LabelError::NoBehaviours.into());
+        }
+        let check = |what: String, row: &[f64]| -> Result<(), TaskHmmError> {
+            if row.len() != u_n {
+                return Err(TaskHmmError::BadLeaves {
+                    message: format!("{what}: {} values for {u_n} behaviours", row.len()),
+                });
+            }
+            if let Some(v) = row.iter().find(|v| !(0.0..=1.0).contains(*v)) {
+                return Err(TaskHmmError::BadLeaves { message: format!("{what}: {v} is not a probability") });
+            }
+            Ok(())
+        };
+        check("start row behaviours".into(), &start)?;
+        for (leaf, row) in &per_leaf {
+            check(format!("behaviours of leaf `{leaf}`"), row)?;
+        }
+        if let Some(ps) = &per_state {
+            for (key, row) in &ps.rows {
+                check(format!("behaviours of state {key:?}"), row)?;
+            }
+        }
+        Ok(Self { names, start, per_leaf, unvisited, per_state })
+    }
+
+    /// Behaviour names, in column order.
+    #[must_use]
+    pub fn names(&self) -> &[String] {
+        &self.names
+    }
+
+    /// `P(u | leaf)` of every leaf.
+    #[must_use]
+    pub fn per_leaf(&self) -> &BTreeMap<String, Vec<f64>> {
+        &self.per_leaf
+    }
+
+    /// The start row's probabilities.
+    #[must_use]
+    pub fn start(&self) -> &[f64] {
+        &self.start
+    }
+
+    /// Per-state probabilities of the task the demos came from.
+    #[must_use]
+    pub fn per_state(&self) -> Option<&PerState> {
+        self.per_state.as_ref()
+    }
+
+    /// Leaves no demo visited (they took the fallback).
+    #[must_use]
+    pub fn unvisited(&self) -> &[String] {
+        &self.unvisited
+    }
+
+    /// The pooling that [`Pooling::Auto`] chooses for `model`.
+    #[must_use]
+    pub fn resolve(&self, model: &TaskHmm, pooling: Pooling) -> Pooling {
+        match pooling {
+            Pooling::Auto => {
+                if self.per_state.as_ref().is_some_and(|p| p.canonical == model.states().canonical()) {
+                    Pooling::PerState
+                } else {
+                    Pooling::PerLeaf
+                }
+            }
+            other => other,
+        }
+    }
+
+    /// The `K x U` table `P(u | state)` of `model`'s states, with the
+    /// pooling used.
+    ///
+    /// # Errors
+    /// [`TaskHmmError::UnknownLeaf`] for a leaf without behaviours,
+    /// [`TaskHmmError::PerStateUnavailable`] when per-state behaviours are
+    /// asked for on a task other than the demos'.
+    pub fn table(&self, model: &TaskHmm, pooling: Pooling) -> Result<(BehaviourModel, Pooling), TaskHmmError> {
+        let pooling = self.resolve(model, pooling);
+        let states = model.states();
+        let per_state = match pooling {
+            Pooling::PerState => match &self.per_state {
+                Some(p) if p.canonical == states.canonical() => Some(p),
+                _ => {
+                    return Err(TaskHmmError::PerStateUnavailable {
+                        task: states.task().to_owned(),
+                        trained_on: self.per_state.as_ref().map_or_else(String::new, |p| p.task.clone()),
+                    });
+                }
+            },
+            _ => None,
+        };
+        let mut table = Vec::with_capacity(states.len());
+        for k in 0..states.len() {
+            let row = match (per_state, states.leaf_name(k)) {
+                (Some(p), _) => p.rows.get(states.key(k)).ok_or_else(|| TaskHmmError::BadLeaves {
+                    message: format!("per-state behaviours lack state {:?}", states.key(k)),
+                })?,
+                (None, None) => &self.start,
+                (None, Some(leaf)) => self.per_leaf.get(leaf).ok_or_else(|| TaskHmmError::UnknownLeaf {
+                    task: states.task().to_owned(),
+                    leaf: leaf.to_owned(),
+                    trained_on: model.leaves().trained_on().task.clone(),
+                })?,
+            };
+            table.push(row.clone());
+        }
+        Ok((BehaviourModel::from_table(self.names.clone(), &table)?, pooling))
+    }
+}
+
+/// A task-structured HMM with its behaviour table: delayed prediction on
+/// whole sequences and online.
+#[derive(Debug, Clone)]
+pub struct Predictor {
+    model: TaskHmm,
+    table: BehaviourModel,
+    pooling: Pooling,
+}
+
+impl Predictor {
+    /// The predictor of `model` (of any task built from the learned leaves)
+    /// with `behaviours`, pooled as `pooling` says.
+    ///
+    /// # Errors
+    /// As [`Behaviours::table`].
+    pub fn new(model: TaskHmm, behaviours: &Behaviours, pooling: Pooling) -> Result<Self, TaskHmmError> {
+        let (table, pooling) = behaviours.table(&model, pooling)?;
+        Ok(Self { model, table, pooling })
+    }
+
+    /// The model.
+    #[must_use]
+    pub fn model(&self) -> &TaskHmm {
+        &self.model
+    }
+
+    /// The pooling in use.
+    #[must_use]
+    pub fn pooling(&self) -> Pooling {
+        self.pooling
+    }
+
+    /// The behaviour table, `P(u | state)`.
+    #[must_use]
+    pub fn table(&self) -> &BehaviourModel {
+        &self.table
+    }
+
+    /// Row `r` is `P(u at step r + delay | y_0..r)`, for `r = 0 .. T - delay`,
+    /// as [`BehaviourModel::predict`] lays out its rows.
+    ///
+    /// # Errors
+    /// [`TaskHmmError::Impossible`] for a sequence the task cannot produce,
+    /// [`TaskHmmError::Hmm`] for a feature mismatch.
+    pub fn predict(&self, seq: &Sequence, delay: usize) -> Result<Vec<Vec<f64>>, TaskHmmError> {
+        let hmm = self.model.hmm();
+        let filtered = hmm.filter(seq).map_err(|e| self.model.explain_error(e, std::slice::from_ref(seq)))?.filtered;
+        let k = hmm.n_states();
+        let steps = seq.len().saturating_sub(delay);
+        Ok((0..steps)
+            .map(|t| {
+                let belief: Vec<f64> = (0..k).map(|j| filtered[(t, j)]).collect();
+                self.table.behaviour_probabilities(&hmm.propagate(&belief, delay))
+            })
+            .collect())
+    }
+
+    /// A streaming predictor, frame by frame.
+    #[must_use]
+    pub fn online(&self, delay: usize) -> OnlinePredictor<'_> {
+        OnlinePredictor { filter: self.model.hmm().online(), table: &self.table, delay }
+    }
+}
+
+/// Frame-by-frame prediction, identical to [`Predictor::predict`] on the
+/// frames seen so far.
+#[derive(Debug, Clone)]
+pub struct OnlinePredictor<'m> {
+    filter: SparseOnlineFilter<'m>,
+    table: &'m BehaviourModel,
+    delay: usize,
+}
+
+impl OnlinePredictor<'_> {
+    /// Consumes a frame; returns `P(u at t + delay | y_0..t)`.
+    ///
+    /// # Errors
+    /// [`TaskHmmError::Hmm`] for a bad frame, or when the frames seen so far
+    /// are impossible under the task (the predictor is then left as it was).
+    pub fn update(&mut self, frame: &[u8]) -> Result<Vec<f64>, TaskHmmError> {
+        self.filter.update(frame)?;
+        Ok(self.table.behaviour_probabilities(&self.filter.predict(self.delay)))
+    }
+
+    /// Starts a new sequence.
+    pub fn reset(&mut self) {
+        self.filter.reset();
+    }
+
+    /// Frames seen in the current sequence.
+    #[must_use]
+    pub fn steps(&self) -> usize {
+        self.filter.steps()
+    }
+}

@@ -1,0 +1,174 @@
+//! The learned-leaves file (feature `serde`): versioned JSON, in
+//! docs/FORMATS.md of the workspace.
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+use crate::{Behaviours, LeafParams, Leaves, PerState, StateKey, TaskHmmError, TrainedOn};
+
+/// The `format` field of a learned-leaves file.
+pub const FORMAT: &str = "task-hmm/leaves";
+/// The current `version` of the file.
+pub const VERSION: u32 = 1;
+
+/// What a learned-leaves file holds: the leaves, and their behaviours once
+/// labeled demos have been seen.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LeafModel {
+    /// Signatures and self-transitions.
+    pub leaves: Leaves,
+    /// Behaviours (after labeling).
+    pub behaviours: Option<Behaviours>,
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct File {
+    format: String,
+    version: u32,
+    n_features: usize,
+    trained_on: FileTrainedOn,
+    /// Signature of the start row; `null` for data without one.
+    start_row: Option<Vec<f64>>,
+    self_transitions: bool,
+    leaves: BTreeMap<String, FileLeaf>,
+    behaviours: Option<FileBehaviours>,
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FileTrainedOn {
+    task: String,
+    canonical: String,
+    symmetries: Vec<Vec<(String, String)>>,
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FileLeaf {
+    signature: Vec<f64>,
+    self_transition: f64,
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FileBehaviours {
+    names: Vec<String>,
+    start_row: Vec<f64>,
+    leaves: BTreeMap<String, Vec<f64>>,
+    unvisited: Vec<String>,
+    states: Option<FileStates>,
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FileStates {
+    task: String,
+    canonical: String,
+    rows: Vec<FileState>,
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FileState {
+    done: Vec<String>,
+    leaf: Option<String>,
+    probabilities: Vec<f64>,
+}
+
+impl LeafModel {
+    /// The file as pretty-printed JSON; numbers in shortest round-trip
+    /// form, so a saved model loads back identical.
+    #[must_use]
+    pub fn to_json(&self) -> String {
+        let l = &self.leaves;
+        let t = l.trained_on();
+        let file = File {
+            format: FORMAT.to_owned(),
+            version: VERSION,
+            n_features: l.n_features(),
+            trained_on: FileTrainedOn {
+                task: t.task.clone(),
+                canonical: t.canonical.clone(),
+                symmetries: t.symmetries.clone(),
+            },
+            start_row: l.start_row().map(<[f64]>::to_vec),
+            self_transitions: l.self_transitions(),
+            leaves: l
+                .leaves()
+                .iter()
+                .map(|(n, p)| {
+                    (n.clone(), FileLeaf { signature: p.signature.clone(), self_transition: p.self_transition })
+                })
+                .collect(),
+            behaviours: self.behaviours.as_ref().map(|b| FileBehaviours {
+                names: b.names().to_vec(),
+                start_row: b.start().to_vec(),
+                leaves: b.per_leaf().clone(),
+                unvisited: b.unvisited().to_vec(),
+                states: b.per_state().map(|p| FileStates {
+                    task: p.task.clone(),
+                    canonical: p.canonical.clone(),
+                    rows: p
+                        .rows
+                        .iter()
+                        .map(|(k, v)| FileState {
+                            done: k.done.clone(),
+                            leaf: k.leaf.clone(),
+                            probabilities: v.clone(),
+                        })
+                        .collect(),
+                }),
+            }),
+        };
+        serde_json::to_string_pretty(&file).expect("a model always serialises")
+    }
+
+    /// Reads [`LeafModel::to_json`] output.
+    ///
+    /// # Errors
+    /// [`TaskHmmError::Format`] for malformed JSON (with line and column),
+    /// another format or version; [`TaskHmmError::BadLeaves`] for values
+    /// that are not valid.
+    pub fn from_json(text: &str) -> Result<Self, TaskHmmError> {
+        let fmt = |message: String| TaskHmmError::Format { message };
+        let f: File = serde_json::from_str(text).map_err(|e| fmt(e.to_string()))?;
+        if f.format != FORMAT {
+            return Err(fmt(format!("`format` is {:?}, expected {FORMAT:?}", f.format)));
+        }
+        if f.version != VERSION {
+            return Err(fmt(format!("`version` {} is not supported (this build reads {VERSION})", f.version)));
+        }
+        let trained_on = TrainedOn {
+            task: f.trained_on.task,
+            canonical: f.trained_on.canonical,
+            symmetries: f.trained_on.symmetries,
+        };
+        let leaves = f
+            .leaves
+            .into_iter()
+            .map(|(n, l)| (n, LeafParams { signature: l.signature, self_transition: l.self_transition }))
+            .collect();
+        let leaves = Leaves::new(f.n_features, f.start_row, f.self_transitions, leaves, trained_on)?;
+        let behaviours = match f.behaviours {
+            None => None,
+            Some(b) => {
+                if let Some(missing) = leaves.leaves().keys().find(|n| !b.leaves.contains_key(*n)) {
+                    return Err(TaskHmmError::BadLeaves { message: format!("leaf `{missing}` has no behaviours") });
+                }
+                let per_state = b.states.map(|s| PerState {
+                    task: s.task,
+                    canonical: s.canonical,
+                    rows: s
+                        .rows
+                        .into_iter()
+                        .map(|r| (StateKey { done: r.done, leaf: r.leaf }, r.probabilities))
+                        .collect(),
+                });
+                Some(Behaviours::from_parts(b.names, b.start_row, b.leaves, b.unvisited, per_state)?)
+            }
+        };
+        Ok(Self { leaves, behaviours })
+    }
+}

@@ -1,0 +1,430 @@
+//! The task-structured HMM against independent computations: the Bayes
+//! floor (an exact filter of its own), brute-force enumeration of a tiny
+//! task's trajectories, and the true signatures of simulated data.
+#![allow(clippy::needless_range_loop)]
+
+use std::collections::BTreeMap;
+
+use hmm_core::{Par, Sequence};
+use htm::Task;
+use labels::{BayesFloor, Fallback};
+use obsgen::{Duration, ObsConfig, Signatures, Trajectory, seed, simulate_many};
+use task_hmm::{
+    Behaviours, LeafModel, LeafParams, Leaves, Pooling, Predictor, TaskFitConfig, TaskHmm, TaskHmmError, TrainedOn, fit,
+};
+
+fn load(name: &str) -> Task {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/tasks");
+    let text = std::fs::read_to_string(dir.join(name)).unwrap();
+    htm::load(&text, name, |inc, _| Ok((std::fs::read_to_string(dir.join(inc)).unwrap(), inc.to_owned()))).unwrap()
+}
+
+fn seqs(ts: &[Trajectory]) -> Vec<Sequence> {
+    ts.iter().map(|t| Sequence::new(t.n_features, t.frames.clone()).unwrap()).collect()
+}
+
+fn trained_on(task: &Task) -> TrainedOn {
+    TrainedOn { task: task.name().to_owned(), canonical: task.canonical_form(), symmetries: Vec::new() }
+}
+
+/// Leaves with the true signatures and a self-transition of `stay`.
+fn true_leaves(task: &Task, sigs: &Signatures, stay: f64, start_row: bool) -> Leaves {
+    let f = sigs.n_features();
+    let leaves = task
+        .leaves()
+        .iter()
+        .map(|l| (l.name.clone(), LeafParams { signature: sigs.get(&l.name).unwrap().to_vec(), self_transition: stay }))
+        .collect();
+    Leaves::new(f, start_row.then(|| vec![0.0; f]), stay > 0.0, leaves, trained_on(task)).unwrap()
+}
+
+/// The task file's own behaviours, 0 or 1 per leaf.
+fn true_behaviours(task: &Task) -> Behaviours {
+    let names = task.behaviours();
+    let per_leaf: BTreeMap<String, Vec<f64>> = task
+        .leaves()
+        .iter()
+        .map(|l| (l.name.clone(), names.iter().map(|b| f64::from(u8::from(l.behaviours.contains(b)))).collect()))
+        .collect();
+    let start = vec![0.0; names.len()];
+    Behaviours::from_parts(names, start, per_leaf, Vec::new(), None).unwrap()
+}
+
+/// With the true signatures, the structured model is the Bayes floor: the
+/// same predictions to rounding, on the chair and the bookshelf (one frame
+/// per leaf), with and without the start row, delays 0 to 2, on both
+/// orders of the chair's blocks. With geometric durations (a
+/// self-transition of 1 - 1 / mean is exactly a geometric duration) they
+/// agree until a final leaf can have begun: after it, the floor knows the
+/// trajectory ends with that leaf's duration, while the model's final
+/// states last for ever (conditioned on the frames going on, the floor
+/// weighs a final leaf's next frame by 1 - 1 / mean, the model by 1).
+#[test]
+fn with_the_true_signatures_it_is_the_bayes_floor() {
+    for (file, duration) in [
+        ("chair.toml", Duration::Fixed(1)),
+        ("chair_transfer.toml", Duration::Fixed(1)),
+        ("bookshelf.toml", Duration::Fixed(1)),
+        ("chair.toml", Duration::Geometric { mean: 2.5 }),
+    ] {
+        let task = load(file);
+        let sigs = Signatures::for_task(&task, 5, &mut seed::rng(3)).unwrap();
+        for start_row in [true, false] {
+            let obs = ObsConfig::new(5).with_duration(duration).with_start_row(start_row);
+            let stay = 1.0 - 1.0 / duration.mean();
+            let model = TaskHmm::new(&task, &true_leaves(&task, &sigs, stay, start_row)).unwrap();
+            let pred = Predictor::new(model, &true_behaviours(&task), Pooling::PerLeaf).unwrap();
+            let floor = BayesFloor::new(&task, &sigs.for_leaves(&task).unwrap(), &task.behaviours(), &obs).unwrap();
+            // Frames before any final leaf can begin.
+            let before_final = task.n_leaves() - 1 + usize::from(start_row);
+            for s in &seqs(&simulate_many(&task, &sigs, &obs, 20, 5).unwrap()) {
+                for delay in [0, 1, 2] {
+                    let (a, b) = (pred.predict(s, delay).unwrap(), floor.predict(s, delay).unwrap());
+                    assert_eq!(a.len(), b.len());
+                    let rows = if stay > 0.0 { before_final.saturating_sub(delay) } else { a.len() };
+                    assert!(rows > 0);
+                    for (ra, rb) in a.iter().zip(&b).take(rows) {
+                        for (x, y) in ra.iter().zip(rb) {
+                            assert!(
+                                (x - y).abs() < 1e-9,
+                                "{file} {duration:?} start row {start_row} delay {delay}: {x} vs {y}"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// EM from unlabeled data recovers fixed signatures of a task without
+/// interchangeable leaves to within sampling error (1,500 executions of
+/// each leaf: a standard error of at most 0.013).
+#[test]
+fn fit_recovers_the_signatures() {
+    let task = Task::from_toml(
+        "root = \"r\"\n[leaves.a]\nsignature = [0.9, 0.1, 0.5, 0.2]\n[leaves.b]\nsignature = [0.2, 0.8, 0.7, 0.1]\n\
+         [leaves.c]\nsignature = [0.6, 0.6, 0.1, 0.9]\n[leaves.d]\nsignature = [0.1, 0.3, 0.9, 0.5]\n\
+         [nodes.r]\nsequential = [\"p\", \"d\"]\n[nodes.p]\nparallel = [\"a\", \"bc\"]\n[nodes.bc]\nsequential = [\"b\", \"c\"]\n",
+        "fixed.toml",
+    )
+    .unwrap();
+    assert!(task.symmetries().is_empty());
+    let sigs = Signatures::for_task(&task, 4, &mut seed::rng(1)).unwrap();
+    let data = seqs(&simulate_many(&task, &sigs, &ObsConfig::new(4), 1500, 2).unwrap());
+    let r = fit(&task, &data, &TaskFitConfig::new().with_seed(7)).unwrap();
+    assert!(r.trace.windows(2).all(|w| w[1] >= w[0] - 1e-9 * w[0].abs()));
+    assert!(r.unseen_leaves.is_empty());
+    assert!(!r.model.leaves().self_transitions());
+    for l in task.leaves() {
+        let got = &r.model.leaves().get(&l.name).unwrap().signature;
+        for (g, w) in got.iter().zip(l.signature.as_ref().unwrap()) {
+            assert!((g - w).abs() < 0.05, "leaf {}: {got:?} vs {:?}", l.name, l.signature);
+        }
+    }
+    // The start row is all zeros: its signature goes to the floor.
+    assert!(r.model.leaves().start_row().unwrap().iter().all(|&p| p <= 1e-3 + 1e-12));
+}
+
+/// On the chair, the four legs (and the seat and the back) are
+/// interchangeable: EM recovers the signatures up to such an exchange.
+#[test]
+fn fit_recovers_the_chair_up_to_its_symmetries() {
+    let task = load("chair.toml");
+    let sigs = Signatures::for_task(&task, 5, &mut seed::rng(11)).unwrap();
+    let data = seqs(&simulate_many(&task, &sigs, &ObsConfig::new(5), 1500, 12).unwrap());
+    let r = fit(&task, &data, &TaskFitConfig::new().with_seed(1)).unwrap();
+    let dist = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+    let learned = r.model.leaves();
+    // Each block (a leg, the seat, the back): its two leaves together match
+    // some block of the same kind.
+    let blocks = |prefix: &[&str]| -> Vec<(String, String)> {
+        prefix.iter().map(|p| (format!("gather_{p}"), format!("assemble_{p}"))).collect()
+    };
+    for kind in [blocks(&["leg_1", "leg_2", "leg_3", "leg_4"]), blocks(&["seat", "back"])] {
+        for (g, a) in &kind {
+            let best = kind
+                .iter()
+                .map(|(tg, ta)| {
+                    dist(&learned.get(g).unwrap().signature, sigs.get(tg).unwrap())
+                        .max(dist(&learned.get(a).unwrap().signature, sigs.get(ta).unwrap()))
+                })
+                .fold(f64::INFINITY, f64::min);
+            assert!(best < 0.05, "{g}/{a}: {best}");
+        }
+    }
+}
+
+/// Per-leaf behaviours equal the paper's sums computed by brute force:
+/// the posterior that leaf `l` emitted frame `t`, by enumerating the
+/// task's trajectories with the model's signatures.
+#[test]
+fn per_leaf_behaviours_equal_brute_force() {
+    let task = Task::from_toml(
+        "root = \"r\"\n[leaves.a]\nbehaviours = [\"x\"]\n[leaves.b]\n[leaves.c]\nbehaviours = [\"x\", \"y\"]\n\
+         [nodes.r]\nparallel = [\"a\", \"b\", \"c\"]\n",
+        "tiny.toml",
+    )
+    .unwrap();
+    let sigs = Signatures::for_task(&task, 2, &mut seed::rng(5)).unwrap();
+    let leaves = true_leaves(&task, &sigs, 0.0, true);
+    let model = TaskHmm::new(&task, &leaves).unwrap();
+    let data = simulate_many(&task, &sigs, &ObsConfig::new(2), 4, 6).unwrap();
+    let ss = seqs(&data);
+    let names = vec!["x".to_owned(), "y".to_owned()];
+    // Labels that do not follow the leaves: x on every odd frame, y on frame 2.
+    let labels: Vec<Vec<Vec<bool>>> =
+        ss.iter().map(|s| (0..s.len()).map(|t| vec![t % 2 == 1, t == 2]).collect()).collect();
+    let demos: Vec<(&Sequence, &[Vec<bool>])> = ss.iter().zip(&labels).map(|(s, l)| (s, l.as_slice())).collect();
+    let b = Behaviours::estimate(&model, names, &demos, Fallback::Marginal, 1.0).unwrap();
+    let lik = |l: usize, frame: &[u8]| -> f64 {
+        let p = sigs.get(&task.leaves()[l].name).unwrap();
+        frame.iter().zip(p).map(|(&y, &q)| if y == 1 { q } else { 1.0 - q }).product()
+    };
+    let all = task.enumerate(10).unwrap();
+    let (mut num, mut den) = (vec![[0.0; 2]; 3], vec![0.0; 3]);
+    for (s, lab) in ss.iter().zip(&labels) {
+        let w: Vec<f64> = all
+            .iter()
+            .map(|(traj, p)| p * (1..s.len()).map(|t| lik(traj[t - 1], s.frame(t))).product::<f64>())
+            .collect();
+        let z: f64 = w.iter().sum();
+        for ((traj, _), wi) in all.iter().zip(&w) {
+            for t in 1..s.len() {
+                let l = traj[t - 1];
+                den[l] += wi / z;
+                for u in 0..2 {
+                    if lab[t][u] {
+                        num[l][u] += wi / z;
+                    }
+                }
+            }
+        }
+    }
+    for (l, leaf) in task.leaves().iter().enumerate() {
+        let got = &b.per_leaf()[&leaf.name];
+        for u in 0..2 {
+            assert!((got[u] - num[l][u] / den[l]).abs() < 1e-10, "leaf {} behaviour {u}", leaf.name);
+        }
+    }
+    assert_eq!(b.start(), &[0.0, 0.0]);
+}
+
+/// A behaviour that depends on the place of a leaf, not on the leaf ("the
+/// first leaf executed, whichever it is"): per-state estimates on the
+/// training task predict it; per-leaf ones cannot, and are what transfer uses.
+#[test]
+fn per_state_keeps_position_labels_per_leaf_transfers() {
+    let parts = "[leaves.a]\nsignature = [0.9, 0.1, 0.1]\n[leaves.b]\nsignature = [0.1, 0.9, 0.1]\n\
+                 [leaves.c]\nsignature = [0.1, 0.1, 0.9]\n[nodes.ab]\nparallel = [\"a\", \"b\"]\n";
+    let task =
+        Task::from_toml(&format!("root = \"r\"\n{parts}[nodes.r]\nsequential = [\"ab\", \"c\"]\n"), "t").unwrap();
+    let other =
+        Task::from_toml(&format!("root = \"r\"\n{parts}[nodes.r]\nsequential = [\"c\", \"ab\"]\n"), "o").unwrap();
+    let sigs = Signatures::for_task(&task, 3, &mut seed::rng(2)).unwrap();
+    let data = simulate_many(&task, &sigs, &ObsConfig::new(3), 300, 3).unwrap();
+    let ss = seqs(&data);
+    let r = fit(&task, &ss, &TaskFitConfig::new()).unwrap();
+    let names = vec!["first".to_owned()];
+    let labels: Vec<Vec<Vec<bool>>> = ss.iter().map(|s| (0..s.len()).map(|t| vec![t == 1]).collect()).collect();
+    let demos: Vec<(&Sequence, &[Vec<bool>])> =
+        ss.iter().zip(&labels).take(10).map(|(s, l)| (s, l.as_slice())).collect();
+    let b = Behaviours::estimate(&r.model, names, &demos, Fallback::Marginal, 1.0).unwrap();
+    let per_state = Predictor::new(r.model.clone(), &b, Pooling::Auto).unwrap();
+    assert_eq!(per_state.pooling(), Pooling::PerState);
+    let per_leaf = Predictor::new(r.model.clone(), &b, Pooling::PerLeaf).unwrap();
+    // After the start row, the next frame is the first leaf: "first" is due.
+    let s = &ss[50];
+    assert!(per_state.predict(s, 1).unwrap()[0][0] > 0.8);
+    assert!(per_leaf.predict(s, 1).unwrap()[0][0] < 0.6);
+    // On the other order the per-state table does not apply.
+    let moved = TaskHmm::new(&other, r.model.leaves()).unwrap();
+    assert_eq!(Predictor::new(moved.clone(), &b, Pooling::Auto).unwrap().pooling(), Pooling::PerLeaf);
+    assert!(matches!(Predictor::new(moved, &b, Pooling::PerState), Err(TaskHmmError::PerStateUnavailable { .. })));
+}
+
+/// Transfer reuses exactly the learned parameters: the new task's model
+/// emits with the learned signatures (bit for bit), moves as its own tree
+/// says, and predicts with the per-leaf behaviours.
+#[test]
+fn transfer_reuses_exactly_the_learned_parameters() {
+    let (train, other) = (load("chair.toml"), load("chair_transfer.toml"));
+    let sigs = Signatures::for_tasks(&[&train, &other], 5, &mut seed::rng(4)).unwrap();
+    let data = simulate_many(&train, &sigs, &ObsConfig::new(5), 200, 5).unwrap();
+    let ss = seqs(&data);
+    let r = fit(&train, &ss, &TaskFitConfig::new().with_restarts(1)).unwrap();
+    let names = train.behaviours();
+    let labels: Vec<Vec<Vec<bool>>> = data.iter().map(|t| t.labels(&train, &names)).collect();
+    let demos: Vec<(&Sequence, &[Vec<bool>])> =
+        ss.iter().zip(&labels).take(3).map(|(s, l)| (s, l.as_slice())).collect();
+    let b = Behaviours::estimate(&r.model, names.clone(), &demos, Fallback::Marginal, 1.0).unwrap();
+    let leaves = r.model.leaves();
+    let moved = TaskHmm::new(&other, leaves).unwrap();
+    assert!(leaves.transfer_warnings(&other).is_empty());
+    let hmm = moved.hmm().clone();
+    let states = moved.states().clone();
+    for k in 0..states.len() {
+        let want: &[f64] = match states.leaf_name(k) {
+            Some(l) => &leaves.get(l).unwrap().signature,
+            None => leaves.start_row().unwrap(),
+        };
+        let row: Vec<f64> = (0..5).map(|f| hmm.emission()[(hmm.group(k), f)]).collect();
+        assert_eq!(row, want);
+        let mut edges: Vec<(usize, f64)> = hmm.edges(k).collect();
+        let mut tree: Vec<(usize, f64)> = if states.is_final(k) { vec![(k, 1.0)] } else { states.next(k).to_vec() };
+        edges.sort_by_key(|e| e.0);
+        tree.sort_by_key(|e| e.0);
+        assert_eq!(edges, tree, "state {k}");
+    }
+    let p = Predictor::new(moved, &b, Pooling::Auto).unwrap();
+    assert_eq!(p.pooling(), Pooling::PerLeaf);
+    for k in 0..states.len() {
+        let want = states.leaf_name(k).map_or(b.start(), |l| b.per_leaf()[l].as_slice());
+        for u in 0..names.len() {
+            assert_eq!(p.table().probability(k, u), want[u]);
+        }
+    }
+    // Online prediction equals the offline one.
+    let test = seqs(&simulate_many(&other, &sigs, &ObsConfig::new(5), 3, 9).unwrap());
+    let mut online = p.online(1);
+    for s in &test {
+        online.reset();
+        let off = p.predict(s, 1).unwrap();
+        for (t, frame) in s.frames().enumerate() {
+            let on = online.update(frame).unwrap();
+            if t < off.len() {
+                assert_eq!(on, off[t]);
+            }
+        }
+        assert_eq!(online.steps(), s.len());
+    }
+}
+
+#[test]
+fn unknown_leaves_and_broken_symmetries_are_reported() {
+    let chair = load("chair.toml");
+    let sigs = Signatures::for_task(&chair, 5, &mut seed::rng(4)).unwrap();
+    let data = seqs(&simulate_many(&chair, &sigs, &ObsConfig::new(5), 50, 5).unwrap());
+    let r = fit(&chair, &data, &TaskFitConfig::new().with_restarts(1).with_max_iterations(5)).unwrap();
+    let leaves = r.model.leaves();
+    let extra = Task::from_toml(
+        "root = \"r\"\n[leaves.gather_seat]\n[leaves.paint]\n[nodes.r]\nsequential = [\"gather_seat\", \"paint\"]\n",
+        "x",
+    )
+    .unwrap();
+    match TaskHmm::new(&extra, leaves) {
+        Err(TaskHmmError::UnknownLeaf { leaf, task, trained_on }) => {
+            assert_eq!((leaf.as_str(), task.as_str(), trained_on.as_str()), ("paint", "r", "chair"));
+        }
+        other => panic!("expected an unknown leaf, got {other:?}"),
+    }
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/tasks");
+    let text = "root = \"c\"\n".to_owned()
+        + &std::fs::read_to_string(dir.join("chair_parts.toml")).unwrap()
+        + "[nodes.c]\nsequential = [\"mount_leg_1\", \"rest\"]\n[nodes.rest]\nparallel = [\"mount_leg_2\", \"mount_leg_3\", \"mount_leg_4\", \"assemble_top\"]\n";
+    let broken = Task::from_toml(&text, "leg_1_first").unwrap();
+    let w = leaves.transfer_warnings(&broken);
+    // Leg 1 can no longer be exchanged with leg 2 (the generators that move it).
+    assert!(!w.is_empty());
+    assert!(w.iter().all(|x| x.swapped.iter().any(|(a, b)| a.contains("leg_1") || b.contains("leg_1"))));
+    assert!(w[0].to_string().contains("interchangeable in the training task `chair` but not in `c`"));
+    // Still usable: the warning is a warning.
+    assert!(TaskHmm::new(&broken, leaves).is_ok());
+}
+
+/// Degenerate tasks: one leaf; sequences the task cannot produce.
+#[test]
+fn degenerate_cases() {
+    let one = Task::from_toml("root = \"a\"\n[leaves.a]\nbehaviours = [\"x\"]\n", "one").unwrap();
+    let sigs = Signatures::for_task(&one, 3, &mut seed::rng(1)).unwrap();
+    let data = simulate_many(&one, &sigs, &ObsConfig::new(3), 20, 2).unwrap();
+    let ss = seqs(&data);
+    let r = fit(&one, &ss, &TaskFitConfig::new()).unwrap();
+    assert_eq!(r.model.states().len(), 2);
+    let names = one.behaviours();
+    let labels: Vec<Vec<Vec<bool>>> = data.iter().map(|t| t.labels(&one, &names)).collect();
+    let demos: Vec<(&Sequence, &[Vec<bool>])> = ss.iter().zip(&labels).map(|(s, l)| (s, l.as_slice())).collect();
+    let b = Behaviours::estimate(&r.model, names, &demos, Fallback::Marginal, 1.0).unwrap();
+    let p = Predictor::new(r.model.clone(), &b, Pooling::Auto).unwrap();
+    let pred = p.predict(&ss[0], 1).unwrap();
+    assert_eq!(pred.len(), 1);
+    assert!(pred[0][0] > 0.99);
+    // A sequence longer than the task makes the default learn self-transitions.
+    let long = Sequence::new(3, vec![0, 0, 0, 1, 1, 1, 1, 0, 1]).unwrap();
+    let r = fit(&one, &[ss[0].clone(), long], &TaskFitConfig::new()).unwrap();
+    assert!(r.model.leaves().self_transitions());
+    // A frame that learned probabilities of exactly 0 and 1 rule out is named.
+    let leaves = Leaves::new(
+        3,
+        Some(vec![0.0; 3]),
+        false,
+        [("a".to_owned(), LeafParams { signature: vec![1.0, 0.0, 0.5], self_transition: 0.0 })].into(),
+        trained_on(&one),
+    )
+    .unwrap();
+    let p = Predictor::new(TaskHmm::new(&one, &leaves).unwrap(), &true_behaviours(&one), Pooling::PerLeaf).unwrap();
+    assert_eq!(p.predict(&Sequence::new(3, vec![0, 0, 0, 1, 0, 1]).unwrap(), 1).unwrap().len(), 1);
+    match p.predict(&Sequence::new(3, vec![0, 0, 0, 0, 0, 1]).unwrap(), 1) {
+        Err(TaskHmmError::Impossible { sequence: 0, frames: 2, .. }) => {}
+        other => panic!("expected an impossible sequence, got {other:?}"),
+    }
+    assert!(matches!(fit(&one, &[], &TaskFitConfig::new()), Err(TaskHmmError::NoSequences)));
+}
+
+/// Several frames per leaf (uniform 1 to 5, mean 3): the tied
+/// self-transitions of the leaves that are not last go to about 2/3 (the
+/// geometric duration of the same mean), and the fit is as good at
+/// predicting as the model with the true signatures and that stay.
+#[test]
+fn learns_self_transitions_on_multi_frame_data() {
+    let task = load("chair.toml");
+    let sigs = Signatures::for_task(&task, 5, &mut seed::rng(8)).unwrap();
+    let obs = ObsConfig::new(5).with_duration(Duration::Uniform { min: 1, max: 5 });
+    let data = simulate_many(&task, &sigs, &obs, 500, 9).unwrap();
+    let ss = seqs(&data);
+    let r = fit(&task, &ss, &TaskFitConfig::new().with_restarts(2)).unwrap();
+    let leaves = r.model.leaves();
+    assert!(leaves.self_transitions());
+    let mut stays: Vec<f64> = leaves.leaves().values().map(|p| p.self_transition).collect();
+    stays.sort_by(f64::total_cmp);
+    // The two leaves that can come last (assemble seat / back) are rarely
+    // observed leaving; the others all are.
+    let median = stays[stays.len() / 2];
+    assert!((median - 2.0 / 3.0).abs() < 0.03, "{stays:?}");
+    let ll_fit: f64 = r.model.log_likelihoods(&ss, Par::Seq).unwrap().iter().sum();
+    let truth = TaskHmm::new(&task, &true_leaves(&task, &sigs, 2.0 / 3.0, true)).unwrap();
+    let ll_true: f64 = truth.log_likelihoods(&ss, Par::Seq).unwrap().iter().sum();
+    assert!(ll_fit >= ll_true - 1.0, "{ll_fit} vs {ll_true}");
+}
+
+#[test]
+fn leaf_model_file_round_trips_and_rejects_bad_files() {
+    let task = load("bookshelf.toml");
+    let sigs = Signatures::for_task(&task, 4, &mut seed::rng(2)).unwrap();
+    let data = simulate_many(&task, &sigs, &ObsConfig::new(4), 100, 3).unwrap();
+    let ss = seqs(&data);
+    let r = fit(&task, &ss, &TaskFitConfig::new().with_restarts(1)).unwrap();
+    let names = task.behaviours();
+    let labels: Vec<Vec<Vec<bool>>> = data.iter().map(|t| t.labels(&task, &names)).collect();
+    let demos: Vec<(&Sequence, &[Vec<bool>])> =
+        ss.iter().zip(&labels).take(5).map(|(s, l)| (s, l.as_slice())).collect();
+    let b = Behaviours::estimate(&r.model, names, &demos, Fallback::Marginal, 1.0).unwrap();
+    for m in [
+        LeafModel { leaves: r.model.leaves().clone(), behaviours: None },
+        LeafModel { leaves: r.model.leaves().clone(), behaviours: Some(b) },
+    ] {
+        let text = m.to_json();
+        assert_eq!(LeafModel::from_json(&text).unwrap(), m);
+        // Damaged copies are errors that say what is wrong.
+        let bad = text.replacen("\"version\": 1", "\"version\": 7", 1);
+        assert!(
+            matches!(LeafModel::from_json(&bad), Err(TaskHmmError::Format { message }) if message.contains("version"))
+        );
+        let bad = text.replacen("\"self_transitions\": false", "\"self_transitions\": false, \"extra\": 1", 1);
+        assert!(matches!(LeafModel::from_json(&bad), Err(TaskHmmError::Format { .. })));
+        let at = text.find("\"signature\": [").unwrap() + "\"signature\": [".len();
+        let bad = format!("{}1.5, {}", &text[..at], &text[at..]);
+        assert!(matches!(LeafModel::from_json(&bad), Err(TaskHmmError::BadLeaves { .. })));
+        assert!(matches!(LeafModel::from_json(&text[..text.len() / 2]), Err(TaskHmmError::Format { .. })));
+    }
+}
