@@ -67,7 +67,7 @@ pub use behaviours::{Behaviours, OnlinePredictor, PerState, Pooling, Predictor};
 pub use io::{FORMAT, LeafModel, VERSION};
 pub use model::{
     LeafParams, Leaves, SelfTransitions, SignatureInit, SymmetryWarning, TaskFit, TaskFitConfig, TaskHmm, TrainedOn,
-    fit,
+    fit, symmetry_warnings,
 };
 pub use states::{MAX_STATES, StateKey, TaskStates};
 

@@ -143,10 +143,7 @@ impl Leaves {
         self.trained_on
             .symmetries
             .iter()
-            .filter(|g| {
-                let swaps: Vec<(&str, &str)> = g.iter().map(|(a, b)| (a.as_str(), b.as_str())).collect();
-                !task.is_invariant_under(&swaps)
-            })
+            .filter(|g| breaks(task, g))
             .map(|g| SymmetryWarning {
                 trained_on: self.trained_on.task.clone(),
                 task: task.name().to_owned(),
@@ -154,6 +151,26 @@ impl Leaves {
             })
             .collect()
     }
+}
+
+/// Whether `task` is not invariant under exchanging the leaves of `swapped`.
+fn breaks(task: &Task, swapped: &[(String, String)]) -> bool {
+    let swaps: Vec<(&str, &str)> = swapped.iter().map(|(a, b)| (a.as_str(), b.as_str())).collect();
+    !task.is_invariant_under(&swaps)
+}
+
+/// [`Leaves::transfer_warnings`] before any fit: the exchanges of
+/// interchangeable leaves of `train` that `task` breaks.
+#[must_use]
+pub fn symmetry_warnings(train: &Task, task: &Task) -> Vec<SymmetryWarning> {
+    let leaves = train.leaves();
+    train
+        .symmetries()
+        .into_iter()
+        .map(|g| g.into_iter().map(|(a, b)| (leaves[a].name.clone(), leaves[b].name.clone())).collect::<Vec<_>>())
+        .filter(|g| breaks(task, g))
+        .map(|swapped| SymmetryWarning { trained_on: train.name().to_owned(), task: task.name().to_owned(), swapped })
+        .collect()
 }
 
 /// Leaves that were interchangeable in the training task but are not in

@@ -31,6 +31,42 @@ struct Raw {
     labels: RawLabels,
     #[serde(default)]
     adapt: RawAdapt,
+    #[serde(default)]
+    observation: RawObservation,
+    #[serde(default)]
+    task_hmm: RawTaskHmm,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawObservation {
+    start_row: Option<bool>,
+    duration: Option<Spanned<RawDuration>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawDuration {
+    kind: String,
+    frames: Option<usize>,
+    min: Option<usize>,
+    max: Option<usize>,
+    mean: Option<f64>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawTaskHmm {
+    enabled: Option<bool>,
+    restarts: Option<Spanned<usize>>,
+    max_iterations: Option<Spanned<usize>>,
+    tolerance: Option<Spanned<f64>>,
+    emission_floor: Option<Spanned<f64>>,
+    self_transitions: Option<Spanned<String>>,
+    init: Option<Spanned<String>>,
+    init_frames: Option<usize>,
+    state_prior: Option<Spanned<f64>>,
+    pooling: Option<Spanned<String>>,
 }
 
 #[derive(Deserialize, Default)]
@@ -85,6 +121,51 @@ pub(crate) struct AdaptSettings {
     pub max_iterations: usize,
 }
 
+/// How trajectories are observed (`[observation]`).
+#[derive(Debug, Clone, Serialize)]
+pub(crate) struct ObservationSettings {
+    pub start_row: bool,
+    /// Frames per leaf execution: `fixed`, `uniform` or `geometric`.
+    pub duration: DurationSetting,
+}
+
+/// `obsgen::Duration` as written in a config.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+#[serde(tag = "kind", rename_all = "lowercase")]
+pub(crate) enum DurationSetting {
+    Fixed { frames: usize },
+    Uniform { min: usize, max: usize },
+    Geometric { mean: f64 },
+}
+
+impl DurationSetting {
+    pub(crate) fn to_obsgen(self) -> obsgen::Duration {
+        match self {
+            Self::Fixed { frames } => obsgen::Duration::Fixed(frames),
+            Self::Uniform { min, max } => obsgen::Duration::Uniform { min, max },
+            Self::Geometric { mean } => obsgen::Duration::Geometric { mean },
+        }
+    }
+}
+
+/// The task-structured predictor (`[task_hmm]`).
+#[derive(Debug, Clone, Serialize)]
+pub(crate) struct TaskHmmSettings {
+    pub enabled: bool,
+    pub restarts: usize,
+    pub max_iterations: usize,
+    pub tolerance: f64,
+    pub emission_floor: f64,
+    /// `auto`, `off` or `learn`.
+    pub self_transitions: String,
+    /// `random` or `data`.
+    pub init: String,
+    pub init_frames: usize,
+    pub state_prior: f64,
+    /// `auto`, `per_leaf` or `per_state`.
+    pub pooling: String,
+}
+
 /// A validated experiment configuration, with paths resolved.
 #[derive(Debug, Clone, Serialize)]
 pub(crate) struct Config {
@@ -109,6 +190,8 @@ pub(crate) struct Config {
     /// `marginal` or a probability.
     pub fallback: String,
     pub adapt: AdaptSettings,
+    pub observation: ObservationSettings,
+    pub task_hmm: TaskHmmSettings,
 }
 
 impl Config {
@@ -207,6 +290,77 @@ impl Config {
         if let Some(s) = &raw.adapt.max_iterations {
             check!(*s.get_ref() >= 1, s, "`adapt.max_iterations` must be at least 1");
         }
+        let duration = match &raw.observation.duration {
+            None => DurationSetting::Fixed { frames: 1 },
+            Some(d) => {
+                let v = d.get_ref();
+                let need = |x: Option<usize>, what: &str| -> anyhow::Result<usize> {
+                    x.ok_or_else(|| anyhow::anyhow!("{}: a {} duration needs `{what}`", at(d.span()), v.kind))
+                };
+                let setting = match v.kind.as_str() {
+                    "fixed" => DurationSetting::Fixed { frames: need(v.frames, "frames")? },
+                    "uniform" => DurationSetting::Uniform { min: need(v.min, "min")?, max: need(v.max, "max")? },
+                    "geometric" => DurationSetting::Geometric {
+                        mean: v
+                            .mean
+                            .ok_or_else(|| anyhow::anyhow!("{}: a geometric duration needs `mean`", at(d.span())))?,
+                    },
+                    other => bail!(
+                        "{}: `observation.duration.kind` is {other:?}; it must be \"fixed\", \"uniform\" or \"geometric\"",
+                        at(d.span())
+                    ),
+                };
+                let extra = match setting {
+                    DurationSetting::Fixed { .. } => v.min.is_some() || v.max.is_some() || v.mean.is_some(),
+                    DurationSetting::Uniform { .. } => v.frames.is_some() || v.mean.is_some(),
+                    DurationSetting::Geometric { .. } => v.frames.is_some() || v.min.is_some() || v.max.is_some(),
+                };
+                check!(!extra, d, "a {} duration takes only its own fields", v.kind);
+                if let Err(e) = setting.to_obsgen().validate() {
+                    bail!("{}: {e}", at(d.span()));
+                }
+                setting
+            }
+        };
+        let th = &raw.task_hmm;
+        let choice = |v: &Option<Spanned<String>>, options: &[&str], what: &str| -> anyhow::Result<String> {
+            match v {
+                None => Ok(options[0].to_owned()),
+                Some(s) if options.contains(&s.get_ref().as_str()) => Ok(s.get_ref().clone()),
+                Some(s) => bail!(
+                    "{}: `task_hmm.{what}` must be one of {}",
+                    at(s.span()),
+                    options.iter().map(|o| format!("{o:?}")).collect::<Vec<_>>().join(", ")
+                ),
+            }
+        };
+        if let Some(s) = &th.restarts {
+            check!(*s.get_ref() >= 1, s, "`task_hmm.restarts` must be at least 1");
+        }
+        if let Some(s) = &th.max_iterations {
+            check!(*s.get_ref() >= 1, s, "`task_hmm.max_iterations` must be at least 1");
+        }
+        if let Some(s) = &th.tolerance {
+            check!(s.get_ref().is_finite() && *s.get_ref() >= 0.0, s, "`task_hmm.tolerance` must be >= 0");
+        }
+        if let Some(s) = &th.emission_floor {
+            check!((0.0..0.5).contains(s.get_ref()), s, "`task_hmm.emission_floor` must be in [0, 0.5)");
+        }
+        if let Some(s) = &th.state_prior {
+            check!(s.get_ref().is_finite() && *s.get_ref() >= 0.0, s, "`task_hmm.state_prior` must be >= 0");
+        }
+        let task_hmm = TaskHmmSettings {
+            enabled: th.enabled.unwrap_or(true),
+            restarts: th.restarts.as_ref().map_or(4, |s| *s.get_ref()),
+            max_iterations: th.max_iterations.as_ref().map_or(200, |s| *s.get_ref()),
+            tolerance: th.tolerance.as_ref().map_or(1e-7, |s| *s.get_ref()),
+            emission_floor: th.emission_floor.as_ref().map_or(emission_floor, |s| *s.get_ref()),
+            self_transitions: choice(&th.self_transitions, &["auto", "off", "learn"], "self_transitions")?,
+            init: choice(&th.init, &["random", "data"], "init")?,
+            init_frames: th.init_frames.unwrap_or(1).max(1),
+            state_prior: th.state_prior.as_ref().map_or(1.0, |s| *s.get_ref()),
+            pooling: choice(&th.pooling, &["auto", "per_leaf", "per_state"], "pooling")?,
+        };
         let name = raw.name.clone().unwrap_or_else(|| {
             path.file_stem().map_or_else(|| "experiment".to_owned(), |s| s.to_string_lossy().into_owned())
         });
@@ -244,7 +398,16 @@ impl Config {
                 trajectories: raw.adapt.trajectories.unwrap_or(0),
                 max_iterations: adapt_iterations,
             },
+            observation: ObservationSettings { start_row: raw.observation.start_row.unwrap_or(true), duration },
+            task_hmm,
         })
+    }
+
+    /// How trajectories are observed, for obsgen and the floor.
+    pub(crate) fn obs(&self) -> obsgen::ObsConfig {
+        obsgen::ObsConfig::new(self.features)
+            .with_start_row(self.observation.start_row)
+            .with_duration(self.observation.duration.to_obsgen())
     }
 
     /// A fingerprint of everything that changes results (not the results

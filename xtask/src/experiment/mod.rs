@@ -15,22 +15,50 @@ use rayon::prelude::*;
 use crate::Args;
 use crate::files::{load_task, write_atomic};
 use config::Config;
-use run::{CellResult, Prepared, compute_baselines, compute_cell};
+use run::{CellResult, Prepared, compute_baselines, compute_cell, compute_task_hmm};
 
-/// One unit of work: the baselines of a run (`states = None`) or one HMM.
+/// What a cell computes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    /// One unstructured HMM of `K` states.
+    Hmm(usize),
+    /// The task-structured HMM.
+    TaskHmm,
+    /// The Bayes floor and the no-information count.
+    Baselines,
+}
+
+/// One unit of work of one run.
 #[derive(Debug, Clone, Copy)]
 struct Cell {
     run: usize,
-    states: Option<usize>,
+    kind: Kind,
 }
 
 impl Cell {
     fn file(&self, dir: &Path) -> PathBuf {
-        match self.states {
-            None => dir.join(format!("run{:03}_baselines.json", self.run)),
-            Some(k) => dir.join(format!("run{:03}_K{k:04}.json", self.run)),
+        match self.kind {
+            Kind::Baselines => dir.join(format!("run{:03}_baselines.json", self.run)),
+            Kind::TaskHmm => dir.join(format!("run{:03}_task_hmm.json", self.run)),
+            Kind::Hmm(k) => dir.join(format!("run{:03}_K{k:04}.json", self.run)),
         }
     }
+
+    /// Whether a saved result is this cell's.
+    fn matches(&self, r: &CellResult) -> bool {
+        let (states, task_hmm) = match self.kind {
+            Kind::Hmm(k) => (Some(k), false),
+            Kind::TaskHmm => (None, true),
+            Kind::Baselines => (None, false),
+        };
+        r.run == self.run && r.states == states && r.task_hmm == task_hmm
+    }
+}
+
+/// Leaves that the training task makes interchangeable but a test task
+/// does not: the task-structured HMM cannot tell which of them is which.
+fn transfer_warnings(train: &htm::Task, tests: &[htm::Task]) -> Vec<String> {
+    tests.iter().flat_map(|t| task_hmm::symmetry_warnings(train, t)).map(|w| w.to_string()).collect()
 }
 
 /// Runs the command with its arguments (after the command name).
@@ -59,7 +87,11 @@ pub fn main(args: &[String]) -> anyhow::Result<()> {
     names.dedup();
     anyhow::ensure!(names.len() == tests.len(), "two test tasks have the same name");
     let fingerprint = cfg.fingerprint();
-    let prepared = Prepared { cfg, fingerprint, train, tests, behaviours };
+    let warnings = transfer_warnings(&train, &tests);
+    for w in &warnings {
+        eprintln!("warning: {w}");
+    }
+    let prepared = Prepared { cfg, fingerprint, train, tests, behaviours, warnings };
     let cfg = &prepared.cfg;
     let cells_dir = cfg.results.join("cells");
     std::fs::create_dir_all(&cells_dir).with_context(|| format!("cannot create {}", cells_dir.display()))?;
@@ -69,9 +101,12 @@ pub fn main(args: &[String]) -> anyhow::Result<()> {
     states.sort_unstable_by(|a, b| b.cmp(a));
     let mut cells: Vec<Cell> = Vec::new();
     for &k in &states {
-        cells.extend((0..cfg.runs).map(|run| Cell { run, states: Some(k) }));
+        cells.extend((0..cfg.runs).map(|run| Cell { run, kind: Kind::Hmm(k) }));
     }
-    cells.extend((0..cfg.runs).map(|run| Cell { run, states: None }));
+    if cfg.task_hmm.enabled {
+        cells.extend((0..cfg.runs).map(|run| Cell { run, kind: Kind::TaskHmm }));
+    }
+    cells.extend((0..cfg.runs).map(|run| Cell { run, kind: Kind::Baselines }));
 
     let mut done: Vec<Option<CellResult>> = cells
         .iter()
@@ -81,7 +116,7 @@ pub fn main(args: &[String]) -> anyhow::Result<()> {
             }
             let text = std::fs::read_to_string(c.file(&cells_dir)).ok()?;
             let r: CellResult = serde_json::from_str(&text).ok()?;
-            (r.fingerprint == fingerprint && r.run == c.run && r.states == c.states).then_some(r)
+            (r.fingerprint == fingerprint && c.matches(&r)).then_some(r)
         })
         .collect();
     let reused = done.iter().filter(|d| d.is_some()).count();
@@ -109,9 +144,10 @@ pub fn main(args: &[String]) -> anyhow::Result<()> {
             .with_max_len(1)
             .map(|&i| {
                 let c = cells[i];
-                let r = match c.states {
-                    Some(k) => compute_cell(&prepared, c.run, k),
-                    None => compute_baselines(&prepared, c.run),
+                let r = match c.kind {
+                    Kind::Hmm(k) => compute_cell(&prepared, c.run, k),
+                    Kind::TaskHmm => compute_task_hmm(&prepared, c.run),
+                    Kind::Baselines => compute_baselines(&prepared, c.run),
                 }
                 .and_then(|r| {
                     let json = serde_json::to_string_pretty(&r)?;

@@ -71,7 +71,9 @@ fn runs_csv(cells: &[CellResult]) -> String {
         for s in &c.scores {
             let states = if is_hmm(&s.predictor) { c.states } else { None };
             let extra = match (c.log_likelihood, c.em_iterations, &c.em_stop) {
-                (Some(ll), Some(it), Some(stop)) if s.predictor == "hmm" => format!("{ll},{it},{stop}"),
+                (Some(ll), Some(it), Some(stop)) if s.predictor == "hmm" || s.predictor == "task_hmm" => {
+                    format!("{ll},{it},{stop}")
+                }
                 _ => ",,".to_owned(),
             };
             rows.push((
@@ -141,6 +143,15 @@ fn table(p: &Prepared, s: &[Summary]) -> String {
                 out.push('\n');
             }
         }
+        let task_rows: Vec<&Summary> = s.iter().filter(|x| x.test_task == name && x.predictor == "task_hmm").collect();
+        if !task_rows.is_empty() {
+            let _ = write!(out, "{:>8}", "task_hmm");
+            for d in &p.cfg.demos {
+                let m = task_rows.iter().find(|x| x.demos == Some(*d));
+                let _ = write!(out, "{:>12}", m.map_or_else(|| "-".to_owned(), |m| format!("{:.2}", m.mean)));
+            }
+            out.push('\n');
+        }
         for pred in ["bayes_floor", "no_information"] {
             if let Some(m) = s.iter().find(|x| x.test_task == name && x.predictor == pred) {
                 let _ = writeln!(out, "{pred:>16}: {:.2} (sd {:.2})", m.mean, m.sd);
@@ -191,10 +202,15 @@ pub(crate) fn write_all(
         "fingerprint": format!("{:016x}", p.fingerprint),
         "seeds": {
             "master": p.cfg.seed,
-            "derivation": "run seed = obsgen::seed::derive(master, [run]); under it: [0] signatures, [1] training set, [2, j] test set of test task j, [3, d] demos of size d, [4, K] EM initialisation, [5, j] adaptation set of test task j",
+            "derivation": "run seed = obsgen::seed::derive(master, [run]); under it: [0] signatures, [1] training set, [2, j] test set of test task j, [3, d] demos of size d, [4, K] EM initialisation, [5, j] adaptation set of test task j, [6] task_hmm initial signatures",
             "runs": (0..p.cfg.runs).map(|r| run_seed(p, r)).collect::<Vec<_>>(),
         },
         "train_task": p.train.name(),
+        "task_hmm_states": p.tests.iter().map(|t| {
+            let n = task_hmm::TaskStates::new(t, p.cfg.observation.start_row).map(|s| s.len()).ok();
+            (t.name().to_owned(), n)
+        }).collect::<BTreeMap<String, Option<usize>>>(),
+        "warnings": p.warnings,
         "test_tasks": p.tests.iter().map(htm::Task::name).collect::<Vec<_>>(),
         "behaviours": p.behaviours,
         "git_revision": command_output("git", &["rev-parse", "HEAD"]),

@@ -7,8 +7,9 @@ use anyhow::Context as _;
 use hmm_core::{BernoulliHmm, FitConfig, Learn, Par, Sequence, StopReason, fit};
 use htm::Task;
 use labels::{BayesFloor, BehaviourModel, Decision, Fallback, count_errors};
-use obsgen::{ObsConfig, Signatures, Trajectory, draw_with_replacement, seed, simulate_many};
+use obsgen::{Signatures, Trajectory, draw_with_replacement, seed, simulate_many};
 use serde::{Deserialize, Serialize};
+use task_hmm::{Behaviours, Pooling, Predictor, SelfTransitions, SignatureInit, TaskFitConfig, TaskHmm};
 
 use super::config::Config;
 
@@ -19,6 +20,9 @@ pub(crate) struct Prepared {
     pub train: Task,
     pub tests: Vec<Task>,
     pub behaviours: Vec<String>,
+    /// Transfer warnings (interchangeable leaves of the training task that a
+    /// test task tells apart).
+    pub warnings: Vec<String>,
 }
 
 /// Mean errors of one predictor on one test task.
@@ -36,8 +40,12 @@ pub(crate) struct Score {
 pub(crate) struct CellResult {
     pub fingerprint: u64,
     pub run: usize,
-    /// `None` for the per-run baselines (Bayes floor, no information).
+    /// `None` for the per-run baselines (Bayes floor, no information) and
+    /// for the task-structured HMM.
     pub states: Option<usize>,
+    /// The cell of the task-structured HMM (`task_hmm`) of its run.
+    #[serde(default)]
+    pub task_hmm: bool,
     pub log_likelihood: Option<f64>,
     pub em_iterations: Option<usize>,
     pub em_stop: Option<String>,
@@ -75,7 +83,7 @@ fn to_sequence(t: &Trajectory) -> anyhow::Result<Sequence> {
 /// baselines do not use them).
 fn run_data(p: &Prepared, run: usize, with_adapt: bool) -> anyhow::Result<RunData> {
     let rs = run_seed(p, run);
-    let obs = ObsConfig::new(p.cfg.features);
+    let obs = p.cfg.obs();
     let tasks: Vec<&Task> = std::iter::once(&p.train).chain(&p.tests).collect();
     let signatures = Signatures::for_tasks(&tasks, p.cfg.features, &mut seed::rng(seed::derive(rs, &[0])))?;
     let train = simulate_many(&p.train, &signatures, &obs, p.cfg.train_size, seed::derive(rs, &[1]))?;
@@ -189,15 +197,12 @@ pub(crate) fn compute_cell(p: &Prepared, run: usize, states: usize) -> anyhow::R
             }
         }
     }
-    let stop = match fitted.stop {
-        StopReason::Converged { .. } => "converged",
-        StopReason::MaxIterations => "max_iterations",
-        _ => "other",
-    };
+    let stop = stop_name(fitted.stop);
     Ok(CellResult {
         fingerprint: p.fingerprint,
         run,
         states: Some(states),
+        task_hmm: false,
         log_likelihood: Some(fitted.log_likelihood),
         em_iterations: Some(fitted.iterations),
         em_stop: Some(stop.into()),
@@ -205,6 +210,84 @@ pub(crate) fn compute_cell(p: &Prepared, run: usize, states: usize) -> anyhow::R
         seconds: t0.elapsed().as_secs_f64(),
         scores,
     })
+}
+
+/// Fits the task-structured HMM of run `run` on the training trajectories
+/// and scores it for every demo count and test task: per state on the
+/// training task itself (with `pooling = "auto"`), per leaf on the others
+/// (transfer, no data of them used).
+pub(crate) fn compute_task_hmm(p: &Prepared, run: usize) -> anyhow::Result<CellResult> {
+    let t0 = Instant::now();
+    let data = run_data(p, run, false)?;
+    let rs = run_seed(p, run);
+    let s = &p.cfg.task_hmm;
+    let cfg = TaskFitConfig::new()
+        .with_start_row(p.cfg.observation.start_row)
+        .with_self_transitions(match s.self_transitions.as_str() {
+            "off" => SelfTransitions::Off,
+            "learn" => SelfTransitions::Learn,
+            _ => SelfTransitions::Auto,
+        })
+        .with_restarts(s.restarts)
+        .with_max_iterations(s.max_iterations)
+        .with_tolerance(s.tolerance)
+        .with_emission_floor(s.emission_floor)
+        .with_seed(seed::derive(rs, &[6]))
+        .with_init(if s.init == "data" { SignatureInit::Data { frames: s.init_frames } } else { SignatureInit::Random })
+        .with_parallelism(Par::Seq);
+    let fitted = task_hmm::fit(&p.train, &data.train_seqs, &cfg)
+        .with_context(|| format!("run {run}: fitting the task-structured HMM"))?;
+    let pooling = match s.pooling.as_str() {
+        "per_leaf" => Pooling::PerLeaf,
+        "per_state" => Pooling::PerState,
+        _ => Pooling::Auto,
+    };
+    // The same leaves on every test task (transfer where it differs).
+    let models: Vec<TaskHmm> = p
+        .tests
+        .iter()
+        .map(|t| TaskHmm::new(t, fitted.model.leaves()).with_context(|| format!("task_hmm on `{}`", t.name())))
+        .collect::<anyhow::Result<_>>()?;
+    let train_labels: Vec<Vec<Vec<bool>>> = data.train.iter().map(|t| t.labels(&p.train, &p.behaviours)).collect();
+    let rule = decision(&p.cfg);
+    let mut scores = Vec::new();
+    for &d in &p.cfg.demos {
+        let picks = draw_with_replacement(data.train.len(), d, &mut seed::rng(seed::derive(rs, &[3, d as u64])));
+        let demos: Vec<(&Sequence, &[Vec<bool>])> =
+            picks.iter().map(|&i| (&data.train_seqs[i], train_labels[i].as_slice())).collect();
+        let b = Behaviours::estimate(&fitted.model, p.behaviours.clone(), &demos, fallback(&p.cfg), s.state_prior)?;
+        for ((task, (seqs, labels)), model) in p.tests.iter().zip(&data.tests).zip(&models) {
+            let predictor = Predictor::new(model.clone(), &b, pooling)
+                .with_context(|| format!("task_hmm behaviours on `{}`", task.name()))?;
+            let preds = seqs.iter().map(|s| Ok(predictor.predict(s, p.cfg.delay)?));
+            scores.push(Score {
+                test_task: task.name().to_owned(),
+                predictor: "task_hmm".into(),
+                demos: Some(d),
+                errors: mean_errors(preds, labels, p.cfg.delay, rule)?,
+            });
+        }
+    }
+    Ok(CellResult {
+        fingerprint: p.fingerprint,
+        run,
+        states: None,
+        task_hmm: true,
+        log_likelihood: Some(fitted.log_likelihood),
+        em_iterations: Some(fitted.iterations),
+        em_stop: Some(stop_name(fitted.stop).into()),
+        log_space_sequences: None,
+        seconds: t0.elapsed().as_secs_f64(),
+        scores,
+    })
+}
+
+fn stop_name(stop: StopReason) -> &'static str {
+    match stop {
+        StopReason::Converged { .. } => "converged",
+        StopReason::MaxIterations => "max_iterations",
+        _ => "other",
+    }
 }
 
 /// The Bayes floor and the no-information count of one run.
@@ -215,7 +298,7 @@ pub(crate) fn compute_baselines(p: &Prepared, run: usize) -> anyhow::Result<Cell
     let mut scores = Vec::new();
     for (task, (seqs, labels)) in p.tests.iter().zip(&data.tests) {
         let per_leaf = data.signatures.for_leaves(task)?;
-        let floor = BayesFloor::new(task, &per_leaf, &p.behaviours, &ObsConfig::new(p.cfg.features))?;
+        let floor = BayesFloor::new(task, &per_leaf, &p.behaviours, &p.cfg.obs())?;
         let preds = seqs.iter().map(|s| Ok(floor.predict(s, p.cfg.delay)?));
         scores.push(Score {
             test_task: task.name().to_owned(),
@@ -236,6 +319,7 @@ pub(crate) fn compute_baselines(p: &Prepared, run: usize) -> anyhow::Result<Cell
         fingerprint: p.fingerprint,
         run,
         states: None,
+        task_hmm: false,
         log_likelihood: None,
         em_iterations: None,
         em_stop: None,
