@@ -36,7 +36,14 @@ fn same_seed_same_csvs_for_any_thread_count_and_resume() {
     assert_eq!(sum1, std::fs::read_to_string(out.join("summary.csv")).unwrap());
     // Columns and predictors.
     assert!(sum1.starts_with("test_task,predictor,states,demos,runs,mean_errors,sd_errors,min_errors,max_errors\n"));
-    for p in [",hmm,", ",bayes_floor,", ",no_information,", "chair_transfer,hmm_adapted,"] {
+    for p in [
+        ",hmm,",
+        ",bayes_floor,",
+        ",no_information,",
+        "chair_transfer,hmm_adapted,",
+        "\nchair_transfer,task_hmm,,3,",
+        "\nchair,task_hmm,,10,",
+    ] {
         assert!(sum1.contains(p), "{p} missing");
     }
     // Adaptation only where the test task is not the training task.
@@ -85,6 +92,21 @@ fn bad_configs_name_file_line_and_problem() {
     check(&format!("{ok}states = [4\n"), "bad.toml:");
     check(&format!("{ok}states = [4]\n[em]\ninit = \"magic\"\n"), "`em.init`");
     check(&format!("{ok}states = [4]\n[adapt]\nmax_iterations = 0\n"), "bad.toml:6:18: `adapt.max_iterations`");
+    check(
+        &format!("{ok}states = [4]\n[observation]\nduration = {{ kind = \"weird\" }}\n"),
+        "`observation.duration.kind`",
+    );
+    check(&format!("{ok}states = [4]\n[observation]\nduration = {{ kind = \"fixed\" }}\n"), "needs `frames`");
+    check(
+        &format!("{ok}states = [4]\n[observation]\nduration = {{ kind = \"uniform\", min = 0, max = 3 }}\n"),
+        "bad.toml:6:12: duration: uniform 0..=3",
+    );
+    check(
+        &format!("{ok}states = [4]\n[observation]\nduration = {{ kind = \"geometric\", mean = 2.0, min = 1 }}\n"),
+        "only its own fields",
+    );
+    check(&format!("{ok}states = [4]\n[task_hmm]\nrestarts = 0\n"), "bad.toml:6:12: `task_hmm.restarts`");
+    check(&format!("{ok}states = [4]\n[task_hmm]\npooling = \"mixed\"\n"), "`task_hmm.pooling` must be one of");
     check(&format!("{ok}states = [4]\n"), "cannot read task file");
     let _ = std::fs::remove_dir_all(&base);
 }

@@ -6,7 +6,7 @@
 mod common;
 
 use common::*;
-use hmm_core::sparse::{EmissionInit, SparseFitConfig, SparseLearn, TransitionLearning};
+use hmm_core::sparse::{EmissionInit, SparseFitConfig, SparseLearn, TiedEdge, TransitionLearning};
 use hmm_core::{HmmError, Mat, Par, Sequence, SparseHmm, reference, sparse};
 use proptest::prelude::*;
 use rand::SeedableRng;
@@ -257,6 +257,7 @@ proptest! {
             .map(|i| stay[i].filter(|_| m.edge_index(i, i).is_some() && m.edges(i).len() > 1 && m.transition(i, i) < 1.0))
             .collect();
         let tied = cfg.with_learn(SparseLearn { start: true, transitions: TransitionLearning::TiedStay { groups: groups.clone() }, emission: true });
+        let tied_cfg = tied.clone();
         let (_, next) = m.em_step(&seqs, &tied).unwrap();
         for g in 0..2 {
             let members: Vec<usize> = (0..k).filter(|&i| groups[i] == Some(g)).collect();
@@ -276,6 +277,28 @@ proptest! {
         for i in (0..k).filter(|&i| groups[i].is_none()) {
             for (j, p) in next.edges(i) {
                 prop_assert_eq!(p, m.transition(i, j));
+            }
+        }
+        // Tied edges to any destination: each state's last edge.
+        let last = |i: usize| m.edges(i).last().map(|(j, _)| j).unwrap();
+        let edges: Vec<Option<TiedEdge>> = (0..k)
+            .map(|i| stay[i].filter(|_| m.edges(i).len() > 1 && m.transition(i, last(i)) < 1.0).map(|group| TiedEdge { group, to: last(i) }))
+            .collect();
+        let tied = tied_cfg.with_learn(SparseLearn { start: true, transitions: TransitionLearning::TiedEdges { edges: edges.clone() }, emission: true });
+        let (_, next) = m.em_step(&seqs, &tied).unwrap();
+        for g in 0..2 {
+            let members: Vec<usize> = (0..k).filter(|&i| edges[i].is_some_and(|t| t.group == g)).collect();
+            let kept: f64 = members.iter().map(|&i| xi[(i, last(i))]).sum();
+            let out: f64 = members.iter().map(|&i| (0..k).map(|j| xi[(i, j)]).sum::<f64>()).sum();
+            for &i in &members {
+                let rho = if out > 1e-300 { kept / out } else { m.transition(i, last(i)) };
+                prop_assert!((next.transition(i, last(i)) - rho).abs() < 1e-9, "tied edge of {} in group {}", i, g);
+                let other = 1.0 - m.transition(i, last(i));
+                for (j, p) in next.edges(i) {
+                    if j != last(i) && out > 1e-300 {
+                        prop_assert!((p - (1.0 - rho) * m.transition(i, j) / other).abs() < 1e-9);
+                    }
+                }
             }
         }
     }

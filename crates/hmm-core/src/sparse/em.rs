@@ -30,10 +30,34 @@ pub enum TransitionLearning {
     /// needs an edge to itself and a positive probability of leaving in
     /// the initial model. The M-step is exact:
     /// `rho_s = sum_{i in s} E[i -> i] / sum_{i in s} E[i -> any]`.
+    /// The same as [`TransitionLearning::TiedEdges`] with every tied edge
+    /// a self-transition.
     TiedStay {
         /// The stay group of each state.
         groups: Vec<Option<usize>>,
     },
+    /// One probability `rho_s` per group `s`, shared by one designated edge
+    /// of every state of the group (a "continue" edge, to any
+    /// destination); the rest of each row keeps its initial proportions,
+    /// scaled to `1 - rho_s`. For instance, a chain of duration states
+    /// `(leaf, 1) -> (leaf, 2) -> ...` whose continuation probabilities are
+    /// tied per leaf and frame count. The M-step is exact:
+    /// `rho_s = sum_{i in s} E[tied edge of i] / sum_{i in s} E[i -> any]`.
+    /// A state with a tied edge needs another edge with positive initial
+    /// probability.
+    TiedEdges {
+        /// For each state, its group and the destination of its tied edge.
+        edges: Vec<Option<TiedEdge>>,
+    },
+}
+
+/// The tied edge of one state (see [`TransitionLearning::TiedEdges`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TiedEdge {
+    /// The group whose probability the edge takes.
+    pub group: usize,
+    /// The destination of the edge.
+    pub to: usize,
 }
 
 /// Which parameters the M-step updates.
@@ -186,22 +210,7 @@ impl SparseFitConfig {
         if !(self.emission_pseudocount.is_finite() && self.emission_pseudocount >= 0.0) {
             return bad("emission_pseudocount", "must be a finite number >= 0".into());
         }
-        if let TransitionLearning::TiedStay { groups } = &self.learn.transitions {
-            if groups.len() != model.n_states() {
-                return bad("transitions", format!("{} stay groups for {} states", groups.len(), model.n_states()));
-            }
-            for (k, g) in groups.iter().enumerate() {
-                if g.is_none() {
-                    continue;
-                }
-                let Some(e) = model.edge_index(k, k) else {
-                    return bad("transitions", format!("state {k} is in a stay group but has no edge to itself"));
-                };
-                if model.edges(k).len() < 2 || model.prob[e] >= 1.0 {
-                    return bad("transitions", format!("state {k} is in a stay group but cannot leave itself"));
-                }
-            }
-        }
+        tied_edges(model, &self.learn.transitions)?;
         Ok(())
     }
 }
@@ -382,19 +391,51 @@ fn log_prior(model: &SparseHmm, cfg: &SparseFitConfig) -> f64 {
     lp
 }
 
-/// The non-self part of each row of `initial`, normalised to sum to 1
-/// (edge-index order; 0 for self edges and for rows outside a stay group).
-fn stay_bases(initial: &SparseHmm, groups: &[Option<usize>]) -> Vec<f64> {
+/// The tied edge (group, edge index) of every state, checked; `None` when
+/// the transitions are not tied.
+fn tied_edges(
+    model: &SparseHmm,
+    learning: &TransitionLearning,
+) -> Result<Option<Vec<Option<(usize, usize)>>>, HmmError> {
+    let bad = |reason: String| Err(HmmError::InvalidOption { option: "transitions", reason });
+    let spec: Vec<Option<TiedEdge>> = match learning {
+        TransitionLearning::TiedStay { groups } => {
+            groups.iter().enumerate().map(|(k, g)| g.map(|group| TiedEdge { group, to: k })).collect()
+        }
+        TransitionLearning::TiedEdges { edges } => edges.clone(),
+        _ => return Ok(None),
+    };
+    if spec.len() != model.n_states() {
+        return bad(format!("{} tied edges for {} states", spec.len(), model.n_states()));
+    }
+    let mut out = Vec::with_capacity(spec.len());
+    for (k, t) in spec.iter().enumerate() {
+        let Some(t) = t else {
+            out.push(None);
+            continue;
+        };
+        let Some(e) = model.edge_index(k, t.to) else {
+            return bad(format!("state {k} ties the edge {k} -> {}, which is not allowed", t.to));
+        };
+        if model.edges(k).len() < 2 || model.prob[e] >= 1.0 {
+            return bad(format!("state {k} has a tied edge but no other way to go in the initial model"));
+        }
+        out.push(Some((t.group, e)));
+    }
+    Ok(Some(out))
+}
+
+/// The part of each tied row of `initial` outside its tied edge,
+/// normalised to sum to 1 (edge-index order; 0 elsewhere).
+fn tied_bases(initial: &SparseHmm, tied: &[Option<(usize, usize)>]) -> Vec<f64> {
     let s = &initial.structure;
     let mut base = vec![0.0; initial.n_edges()];
-    for (i, g) in groups.iter().enumerate() {
-        if g.is_none() {
-            continue;
-        }
+    for (i, t) in tied.iter().enumerate() {
+        let Some((_, tied_e)) = *t else { continue };
         let r = s.row_ptr[i]..s.row_ptr[i + 1];
-        let other: f64 = r.clone().filter(|&e| s.dest[e] as usize != i).map(|e| initial.prob[e]).sum();
+        let other: f64 = r.clone().filter(|&e| e != tied_e).map(|e| initial.prob[e]).sum();
         for e in r {
-            if s.dest[e] as usize != i {
+            if e != tied_e {
                 base[e] = initial.prob[e] / other;
             }
         }
@@ -402,12 +443,32 @@ fn stay_bases(initial: &SparseHmm, groups: &[Option<usize>]) -> Vec<f64> {
     base
 }
 
+/// How the M-step updates the transitions (resolved once per fit).
+enum Plan {
+    Fixed,
+    Free,
+    Tied { tied: Vec<Option<(usize, usize)>>, base: Vec<f64> },
+}
+
+impl Plan {
+    fn new(model: &SparseHmm, learning: &TransitionLearning) -> Result<Self, HmmError> {
+        Ok(match tied_edges(model, learning)? {
+            Some(tied) => {
+                let base = tied_bases(model, &tied);
+                Plan::Tied { tied, base }
+            }
+            None if *learning == TransitionLearning::Fixed => Plan::Fixed,
+            None => Plan::Free,
+        })
+    }
+}
+
 fn m_step(
     model: &SparseHmm,
     st: &Stats,
     cfg: &SparseFitConfig,
     n_seqs: usize,
-    base: &[f64],
+    plan: &Plan,
 ) -> Result<SparseHmm, HmmError> {
     let s = &model.structure;
     let (k, g_n, f) = (model.n_states(), model.n_groups(), model.n_features());
@@ -419,9 +480,9 @@ fn m_step(
         start.iter_mut().for_each(|v| *v /= total);
     }
     let mut prob = model.prob.clone();
-    match &cfg.learn.transitions {
-        TransitionLearning::Fixed => {}
-        TransitionLearning::Free => {
+    match plan {
+        Plan::Fixed => {}
+        Plan::Free => {
             for i in 0..k {
                 let r = s.row_ptr[i]..s.row_ptr[i + 1];
                 let row: f64 = st.xi[r.clone()].iter().sum();
@@ -435,28 +496,24 @@ fn m_step(
                 }
             }
         }
-        TransitionLearning::TiedStay { groups } => {
-            let n_groups = groups.iter().flatten().max().map_or(0, |&g| g + 1);
-            let (mut stay, mut out) = (vec![0.0; n_groups], vec![0.0; n_groups]);
-            for (i, g) in groups.iter().enumerate() {
-                if let Some(g) = *g {
-                    for e in s.row_ptr[i]..s.row_ptr[i + 1] {
-                        out[g] += st.xi[e];
-                        if s.dest[e] as usize == i {
-                            stay[g] += st.xi[e];
-                        }
-                    }
+        Plan::Tied { tied, base } => {
+            let n_groups = tied.iter().flatten().map(|&(g, _)| g + 1).max().unwrap_or(0);
+            let (mut kept, mut out) = (vec![0.0; n_groups], vec![0.0; n_groups]);
+            for (i, t) in tied.iter().enumerate() {
+                if let Some((g, tied_e)) = *t {
+                    out[g] += st.xi[s.row_ptr[i]..s.row_ptr[i + 1]].iter().sum::<f64>();
+                    kept[g] += st.xi[tied_e];
                 }
             }
-            for (i, g) in groups.iter().enumerate() {
-                let Some(g) = *g else { continue };
+            for (i, t) in tied.iter().enumerate() {
+                let Some((g, tied_e)) = *t else { continue };
                 if out[g] <= EMPTY {
                     continue;
                 }
-                let rho = stay[g] / out[g];
+                let rho = kept[g] / out[g];
                 let rho = if rho < FLUSH { 0.0 } else { rho.min(1.0) };
                 for e in s.row_ptr[i]..s.row_ptr[i + 1] {
-                    prob[e] = if s.dest[e] as usize == i { rho } else { (1.0 - rho) * base[e] };
+                    prob[e] = if e == tied_e { rho } else { (1.0 - rho) * base[e] };
                 }
             }
         }
@@ -551,10 +608,7 @@ impl SparseHmm {
         config.validate(self)?;
         let batches = self.plan(sequences);
         let exec = Executor::new(config.parallelism);
-        let base = match &config.learn.transitions {
-            TransitionLearning::TiedStay { groups } => stay_bases(self, groups),
-            _ => Vec::new(),
-        };
+        let plan = Plan::new(self, &config.learn.transitions)?;
         type Run = (SparseHmm, Stats, Vec<f64>, StopReason);
         let mut best: Option<Run> = None;
         let mut restart_objectives = Vec::with_capacity(config.restarts);
@@ -569,7 +623,7 @@ impl SparseHmm {
                     let objective = st.loglik + log_prior(m, config);
                     Ok((st, objective))
                 },
-                |m, st| m_step(m, st, config, sequences.len(), &base),
+                |m, st| m_step(m, st, config, sequences.len(), &plan),
             )?;
             let obj = *run.2.last().expect("the trace has the initial objective");
             restart_objectives.push(obj);
@@ -605,12 +659,9 @@ impl SparseHmm {
         self.check_all(sequences)?;
         let cfg = SparseFitConfig { init: EmissionInit::Model, restarts: 1, ..config.clone() };
         cfg.validate(self)?;
-        let base = match &cfg.learn.transitions {
-            TransitionLearning::TiedStay { groups } => stay_bases(self, groups),
-            _ => Vec::new(),
-        };
+        let plan = Plan::new(self, &cfg.learn.transitions)?;
         let st = e_step(self, sequences, &self.plan(sequences), &Executor::new(cfg.parallelism))?;
         let objective = st.loglik + log_prior(self, &cfg);
-        Ok((objective, m_step(self, &st, &cfg, sequences.len(), &base)?))
+        Ok((objective, m_step(self, &st, &cfg, sequences.len(), &plan)?))
     }
 }
