@@ -29,6 +29,22 @@ pub enum Pooling {
     PerState,
 }
 
+/// How strongly per-state behaviour estimates lean on their leaf's.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[non_exhaustive]
+pub enum StatePrior {
+    /// Estimated from the demos, per leaf and behaviour (empirical Bayes):
+    /// when the leaf's states differ no more than sampling noise explains,
+    /// every state takes the leaf's estimate; the more they differ (a
+    /// behaviour that depends on the leaf's place in the task), the less
+    /// they are shrunk.
+    #[default]
+    Estimated,
+    /// This many pseudo-visits at the leaf's estimate (0: the paper's
+    /// estimator per state, the leaf's estimate only for unvisited states).
+    Visits(f64),
+}
+
 /// Behaviour probabilities learned from labeled demonstrations.
 ///
 /// * **Per leaf** (the paper's estimator, pooled): for leaf `l`,
@@ -37,13 +53,18 @@ pub enum Pooling {
 ///   of demo `i` (the sum of the smoothed marginals of its states). A leaf
 ///   no demo visits (total mass at most 1e-12) takes the [`Fallback`], as
 ///   in [`BehaviourModel::estimate`].
-/// * **Per state**, for the task the demos came from:
-///   `P(u | k) = (num_k + c P(u | leaf(k))) / (den_k + c)` with `num_k`,
-///   `den_k` the paper's sums over state `k` alone and `c` the *state
-///   prior*: `c` pseudo-steps at the leaf's estimate, so that a state the
-///   demos barely visit falls back on its leaf (with `c = 0`, exactly the
-///   paper's estimator per state, and the leaf's estimate for unvisited
-///   states).
+/// * **Per state**, for the task the demos came from: the paper's sums over
+///   one state `k` (its duration states pooled), `num_k / den_k`, shrunk
+///   towards the leaf's estimate `p_l`:
+///   `P(u | k) = (num_k + c f_k p_l) / (den_k + c f_k)`, with `f_k` the
+///   frames per visit of the state (`den_k` over its expected number of
+///   entries) and `c` pseudo-visits ([`StatePrior`]). The estimated `c` is
+///   a method-of-moments beta-binomial fit over the leaf's visited states:
+///   the visit-weighted spread `S` of their estimates, less the spread
+///   `p_l (1 - p_l) n / N` that `N` visits of `n` states would show by
+///   chance, is the between-state variance `tau^2`; then
+///   `c = p_l (1 - p_l) / tau^2 - 1` (at least 0), infinite when
+///   `tau^2 <= 0`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Behaviours {
     names: Vec<String>,
@@ -66,6 +87,20 @@ pub struct PerState {
     pub rows: BTreeMap<StateKey, Vec<f64>>,
 }
 
+/// The pseudo-visits `c` of a leaf for one behaviour (see [`Behaviours`]):
+/// `states` are `(estimate, visits)` of its visited states, `pooled` the
+/// leaf's estimate.
+pub(crate) fn estimated_prior(states: &[(f64, f64)], pooled: f64) -> f64 {
+    let total: f64 = states.iter().map(|&(_, v)| v).sum();
+    let var = pooled * (1.0 - pooled);
+    if states.len() < 2 || total <= UNVISITED || var <= 0.0 {
+        return f64::INFINITY;
+    }
+    let spread: f64 = states.iter().map(|&(p, v)| v * (p - pooled).powi(2)).sum::<f64>() / total;
+    let tau2 = spread - var * states.len() as f64 / total;
+    if tau2 <= 0.0 { f64::INFINITY } else { (var / tau2 - 1.0).max(0.0) }
+}
+
 impl Behaviours {
     /// Estimates behaviours from labeled demonstrations of the task of
     /// `model`: each demo is its frames and one label row per frame
@@ -82,7 +117,7 @@ impl Behaviours {
         names: Vec<String>,
         demos: &[(&Sequence, &[Vec<bool>])],
         fallback: Fallback,
-        state_prior: f64,
+        state_prior: StatePrior,
     ) -> Result<Self, TaskHmmError> {
         let u_n = names.len();
         if demos.is_empty() {
@@ -96,8 +131,10 @@ impl Behaviours {
         {
             return Err(LabelError::NotAProbability { what: "fallback", value: v }.into());
         }
-        if !(state_prior.is_finite() && state_prior >= 0.0) {
-            return Err(LabelError::NotAProbability { what: "state prior (must be >= 0)", value: state_prior }.into());
+        if let StatePrior::Visits(c) = state_prior
+            && !(c.is_finite() && c >= 0.0)
+        {
+            return Err(LabelError::NotAProbability { what: "state prior (must be >= 0)", value: c }.into());
         }
         for (i, (s, l)) in demos.iter().enumerate() {
             if s.len() != l.len() {
@@ -110,19 +147,34 @@ impl Behaviours {
         let seqs: Vec<Sequence> = demos.iter().map(|(s, _)| (*s).clone()).collect();
         let posts = model.hmm().posteriors(&seqs, Par::Seq).map_err(|e| model.explain_error(e, &seqs))?;
         let states = model.states();
+        let hmm = model.hmm();
+        // Sums per task state (the duration states of a leaf pooled), and
+        // its expected number of visits (entries from another state, or at
+        // the first frame).
         let k_n = states.len();
         let mut num = vec![0.0; k_n * u_n];
         let mut den = vec![0.0; k_n];
+        let mut visits = vec![0.0; k_n];
         let mut label_count = vec![0usize; u_n];
         let mut steps = 0usize;
+        let entries: Vec<Option<usize>> =
+            hmm.edge_list().map(|(i, j)| (model.pair(i) != model.pair(j)).then(|| model.pair(j))).collect();
         for (post, (_, labels)) in posts.iter().zip(demos) {
+            for h in 0..post.smoothed.ncols() {
+                visits[model.pair(h)] += post.smoothed[(0, h)];
+            }
+            for (x, e) in post.expected_transitions.iter().zip(&entries) {
+                if let Some(k) = *e {
+                    visits[k] += x;
+                }
+            }
             for (t, row) in labels.iter().enumerate() {
                 steps += 1;
                 for (u, &on) in row.iter().enumerate() {
                     label_count[u] += usize::from(on);
                 }
-                for k in 0..k_n {
-                    let g = post.smoothed[(t, k)];
+                for h in 0..post.smoothed.ncols() {
+                    let (k, g) = (model.pair(h), post.smoothed[(t, h)]);
                     den[k] += g;
                     for (u, &on) in row.iter().enumerate() {
                         if on {
@@ -162,16 +214,38 @@ impl Behaviours {
                 }
             })
             .collect();
+        // Pseudo-visits per leaf and behaviour.
+        let prior: Vec<f64> = (0..=n_leaves)
+            .flat_map(|l| {
+                let members: Vec<usize> =
+                    (0..k_n).filter(|&k| pool(k) == l && den[k] > UNVISITED && visits[k] > UNVISITED).collect();
+                let leaf_rows = &leaf_rows;
+                let (num, den, visits) = (&num, &den, &visits);
+                (0..u_n).map(move |u| match state_prior {
+                    StatePrior::Visits(c) => c,
+                    _ => {
+                        let est: Vec<(f64, f64)> =
+                            members.iter().map(|&k| (num[k * u_n + u] / den[k], visits[k])).collect();
+                        estimated_prior(&est, leaf_rows[l][u])
+                    }
+                })
+            })
+            .collect();
         let mut rows = BTreeMap::new();
         for k in 0..k_n {
-            let prior = &leaf_rows[pool(k)];
-            let row: Vec<f64> = if den[k] + state_prior <= UNVISITED {
-                prior.clone()
-            } else {
-                (0..u_n)
-                    .map(|u| ((num[k * u_n + u] + state_prior * prior[u]) / (den[k] + state_prior)).clamp(0.0, 1.0))
-                    .collect()
-            };
+            let l = pool(k);
+            let base = &leaf_rows[l];
+            let frames_per_visit = if visits[k] > UNVISITED { den[k] / visits[k] } else { 1.0 };
+            let row: Vec<f64> = (0..u_n)
+                .map(|u| {
+                    let c = prior[l * u_n + u] * frames_per_visit;
+                    if c.is_infinite() || den[k] + c <= UNVISITED {
+                        base[u]
+                    } else {
+                        ((num[k * u_n + u] + c * base[u]) / (den[k] + c)).clamp(0.0, 1.0)
+                    }
+                })
+                .collect();
             rows.insert(states.key(k).clone(), row);
         }
         let per_leaf = states.leaf_names().iter().cloned().zip(leaf_rows.iter().cloned()).collect();
@@ -272,8 +346,8 @@ impl Behaviours {
         }
     }
 
-    /// The `K x U` table `P(u | state)` of `model`'s states, with the
-    /// pooling used.
+    /// The `K x U` table `P(u | state)` of the hidden states of `model`'s
+    /// HMM, with the pooling used.
     ///
     /// # Errors
     /// [`TaskHmmError::UnknownLeaf`] for a leaf without behaviours,
@@ -294,8 +368,10 @@ impl Behaviours {
             },
             _ => None,
         };
-        let mut table = Vec::with_capacity(states.len());
-        for k in 0..states.len() {
+        let n_hidden = model.hmm().n_states();
+        let mut table = Vec::with_capacity(n_hidden);
+        for h in 0..n_hidden {
+            let k = model.pair(h);
             let row = match (per_state, states.leaf_name(k)) {
                 (Some(p), _) => p.rows.get(states.key(k)).ok_or_else(|| TaskHmmError::BadLeaves {
                     message: format!("per-state behaviours lack state {:?}", states.key(k)),
@@ -406,5 +482,27 @@ impl OnlinePredictor<'_> {
     #[must_use]
     pub fn steps(&self) -> usize {
         self.filter.steps()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::estimated_prior;
+
+    /// Hand-computed: four states of a leaf whose pooled estimate is 1/4.
+    #[test]
+    fn estimated_prior_by_hand() {
+        // One visit each: the spread 3/16 is what chance gives; no evidence.
+        assert_eq!(estimated_prior(&[(1.0, 1.0), (0.0, 1.0), (0.0, 1.0), (0.0, 1.0)], 0.25), f64::INFINITY);
+        // Two visits each: chance explains 3/32 of the spread 3/16, so
+        // tau^2 = 3/32 and c = (3/16) / (3/32) - 1 = 1.
+        let c = estimated_prior(&[(1.0, 2.0), (0.0, 2.0), (0.0, 2.0), (0.0, 2.0)], 0.25);
+        assert!((c - 1.0).abs() < 1e-12, "{c}");
+        // Many visits: c goes to 0 (trust each state).
+        let c = estimated_prior(&[(1.0, 1e6), (0.0, 1e6), (0.0, 1e6), (0.0, 1e6)], 0.25);
+        assert!(c < 1e-5, "{c}");
+        // One state, or a leaf whose label never varies: the leaf's estimate.
+        assert_eq!(estimated_prior(&[(0.3, 5.0)], 0.3), f64::INFINITY);
+        assert_eq!(estimated_prior(&[(1.0, 5.0), (1.0, 3.0)], 1.0), f64::INFINITY);
     }
 }

@@ -31,7 +31,7 @@ struct File {
     trained_on: FileTrainedOn,
     /// Signature of the start row; `null` for data without one.
     start_row: Option<Vec<f64>>,
-    self_transitions: bool,
+    duration_states: usize,
     leaves: BTreeMap<String, FileLeaf>,
     behaviours: Option<FileBehaviours>,
 }
@@ -48,7 +48,7 @@ struct FileTrainedOn {
 #[serde(deny_unknown_fields)]
 struct FileLeaf {
     signature: Vec<f64>,
-    self_transition: f64,
+    stay: Vec<f64>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -94,13 +94,11 @@ impl LeafModel {
                 symmetries: t.symmetries.clone(),
             },
             start_row: l.start_row().map(<[f64]>::to_vec),
-            self_transitions: l.self_transitions(),
+            duration_states: l.duration_states(),
             leaves: l
                 .leaves()
                 .iter()
-                .map(|(n, p)| {
-                    (n.clone(), FileLeaf { signature: p.signature.clone(), self_transition: p.self_transition })
-                })
+                .map(|(n, p)| (n.clone(), FileLeaf { signature: p.signature.clone(), stay: p.stay.clone() }))
                 .collect(),
             behaviours: self.behaviours.as_ref().map(|b| FileBehaviours {
                 names: b.names().to_vec(),
@@ -145,12 +143,9 @@ impl LeafModel {
             canonical: f.trained_on.canonical,
             symmetries: f.trained_on.symmetries,
         };
-        let leaves = f
-            .leaves
-            .into_iter()
-            .map(|(n, l)| (n, LeafParams { signature: l.signature, self_transition: l.self_transition }))
-            .collect();
-        let leaves = Leaves::new(f.n_features, f.start_row, f.self_transitions, leaves, trained_on)?;
+        let leaves =
+            f.leaves.into_iter().map(|(n, l)| (n, LeafParams { signature: l.signature, stay: l.stay })).collect();
+        let leaves = Leaves::new(f.n_features, f.start_row, f.duration_states, leaves, trained_on)?;
         let behaviours = match f.behaviours {
             None => None,
             Some(b) => {

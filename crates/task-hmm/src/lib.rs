@@ -16,8 +16,9 @@
 //! * [`fit`]: EM on unlabeled trajectories of the training task, on
 //!   `hmm_core`'s sparse engine, with one emission row **tied per leaf**
 //!   (shared by every state in which the leaf runs) and, for recordings
-//!   with several frames per leaf, one self-transition tied per leaf
-//!   ([`SelfTransitions`]); the result is [`Leaves`], keyed by leaf name;
+//!   with several frames per leaf, one duration tied per leaf
+//!   ([`Durations`]: a self-transition, or duration states with learned
+//!   continuation probabilities); the result is [`Leaves`], keyed by leaf name;
 //! * [`Behaviours::estimate`]: the paper's estimator from a few labeled
 //!   demos, per leaf (pooled over the leaf's states) and per state of the
 //!   training task ([`Pooling`]);
@@ -45,7 +46,7 @@
 //! let names = train.behaviours();
 //! let labels: Vec<_> = data.iter().map(|t| t.labels(&train, &names)).collect();
 //! let demos: Vec<_> = (0..3).map(|i| (&seqs[i], labels[i].as_slice())).collect();
-//! let behaviours = Behaviours::estimate(&fitted.model, names, &demos, Default::default(), 1.0)?;
+//! let behaviours = Behaviours::estimate(&fitted.model, names, &demos, Default::default(), Default::default())?;
 //! // Transfer: the other order of the blocks, no data of it.
 //! let moved = TaskHmm::new(&other, fitted.model.leaves())?;
 //! let predictor = Predictor::new(moved, &behaviours, Pooling::Auto)?;
@@ -62,12 +63,12 @@ mod io;
 mod model;
 mod states;
 
-pub use behaviours::{Behaviours, OnlinePredictor, PerState, Pooling, Predictor};
+pub use behaviours::{Behaviours, OnlinePredictor, PerState, Pooling, Predictor, StatePrior};
 #[cfg(feature = "serde")]
 pub use io::{FORMAT, LeafModel, VERSION};
 pub use model::{
-    LeafParams, Leaves, SelfTransitions, SignatureInit, SymmetryWarning, TaskFit, TaskFitConfig, TaskHmm, TrainedOn,
-    fit, symmetry_warnings,
+    Durations, LeafParams, Leaves, SignatureInit, SymmetryWarning, TaskFit, TaskFitConfig, TaskHmm, TrainedOn, fit,
+    symmetry_warnings,
 };
 pub use states::{MAX_STATES, StateKey, TaskStates};
 

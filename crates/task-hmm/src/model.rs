@@ -4,7 +4,7 @@
 use std::collections::BTreeMap;
 use std::fmt;
 
-use hmm_core::sparse::{EmissionInit, SparseFitConfig, SparseLearn, TransitionLearning};
+use hmm_core::sparse::{EmissionInit, SparseFitConfig, SparseLearn, TiedEdge, TransitionLearning};
 use hmm_core::{HmmError, Mat, Par, Sequence, SparseHmm, StopReason};
 use htm::Task;
 
@@ -15,9 +15,13 @@ use crate::{TaskHmmError, TaskStates};
 pub struct LeafParams {
     /// P(feature = 1) while the leaf is executed, one per feature.
     pub signature: Vec<f64>,
-    /// The probability that the leaf emits one more frame after each of its
-    /// frames (0 with one frame per leaf).
-    pub self_transition: f64,
+    /// How long the leaf lasts: `stay[c - 1]` is the probability that it
+    /// emits another frame after its `c`-th, for `c = 1 .. D`, the last
+    /// entry applying to every frame from the `D`-th on (a geometric tail).
+    /// Empty with one frame per leaf; one entry is a geometric duration
+    /// (a self-transition); `D` entries a duration of any shape up to `D`
+    /// frames.
+    pub stay: Vec<f64>,
 }
 
 /// The task a [`Leaves`] was learned on.
@@ -32,13 +36,13 @@ pub struct TrainedOn {
 }
 
 /// The transferable part of a task-structured HMM: per leaf **name**, its
-/// signature and self-transition, learned once on one task and reused on
-/// any task built from the same leaves.
+/// signature and duration, learned once on one task and reused on any task
+/// built from the same leaves.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Leaves {
     n_features: usize,
     start_row: Option<Vec<f64>>,
-    self_transitions: bool,
+    duration_states: usize,
     leaves: BTreeMap<String, LeafParams>,
     trained_on: TrainedOn,
 }
@@ -57,16 +61,17 @@ impl Leaves {
     /// Learned leaves from their parts.
     ///
     /// * `start_row`: the signature of the start row (`None`: the data have no start row);
-    /// * `self_transitions`: whether leaves may last several frames (when
-    ///   `false`, every self-transition must be 0).
+    /// * `duration_states`: the length `D` of every leaf's
+    ///   [`LeafParams::stay`] (0: one frame per leaf).
     ///
     /// # Errors
     /// [`TaskHmmError::BadLeaves`] for no features, no leaves, a signature
-    /// of another length or a value that is not a probability.
+    /// or duration of another length, a value that is not a probability,
+    /// or a duration tail of 1 (the leaf would never end).
     pub fn new(
         n_features: usize,
         start_row: Option<Vec<f64>>,
-        self_transitions: bool,
+        duration_states: usize,
         leaves: BTreeMap<String, LeafParams>,
         trained_on: TrainedOn,
     ) -> Result<Self, TaskHmmError> {
@@ -81,19 +86,16 @@ impl Leaves {
         }
         for (name, p) in &leaves {
             check_probabilities(&format!("leaf `{name}` signature"), &p.signature, n_features)?;
-            check_probabilities(&format!("leaf `{name}` self-transition"), &[p.self_transition], 1)?;
-            if !self_transitions && p.self_transition != 0.0 {
+            check_probabilities(&format!("leaf `{name}` stay"), &p.stay, duration_states)?;
+            if p.stay.last().is_some_and(|&x| x >= 1.0) {
                 return Err(TaskHmmError::BadLeaves {
-                    message: format!("leaf `{name}` has a self-transition but self-transitions are off"),
-                });
-            }
-            if p.self_transition >= 1.0 {
-                return Err(TaskHmmError::BadLeaves {
-                    message: format!("leaf `{name}` has self-transition 1: it would never end"),
+                    message: format!(
+                        "leaf `{name}` stays with probability 1 from frame {duration_states} on: it would never end"
+                    ),
                 });
             }
         }
-        Ok(Self { n_features, start_row, self_transitions, leaves, trained_on })
+        Ok(Self { n_features, start_row, duration_states, leaves, trained_on })
     }
 
     /// Features per frame.
@@ -108,10 +110,10 @@ impl Leaves {
         self.start_row.as_deref()
     }
 
-    /// Whether leaves may last several frames.
+    /// The number `D` of duration states per leaf (0: one frame per leaf).
     #[must_use]
-    pub fn self_transitions(&self) -> bool {
-        self.self_transitions
+    pub fn duration_states(&self) -> usize {
+        self.duration_states
     }
 
     /// The parameters of every leaf, by name.
@@ -202,13 +204,23 @@ impl fmt::Display for SymmetryWarning {
 
 /// The task-structured HMM of one task: its [`TaskStates`], transitions
 /// from the task tree, each state emitting with its leaf's signature.
+///
+/// With `D` duration states per leaf ([`Leaves::duration_states`]), every
+/// state `(s, l)` of a leaf that is not final is expanded into `D` hidden
+/// states `(s, l, c)`, "in the `c`-th frame of the leaf" (the `D`-th: from
+/// the `D`-th frame on): from each, the leaf goes on with probability
+/// `stay[c - 1]` (to `c + 1`, or staying at `D`) and otherwise moves on
+/// as the tree says. A final state is one hidden state that lasts for ever
+/// (its leaf ends with the task: conditioned on frames going on, it goes on).
 #[derive(Debug, Clone)]
 pub struct TaskHmm {
     states: TaskStates,
     leaves: Leaves,
     hmm: SparseHmm,
-    /// The stay group (leaf id) of each state, for EM.
-    stay_groups: Vec<Option<usize>>,
+    /// The [`TaskStates`] index of each hidden state.
+    pair: Vec<usize>,
+    /// The tied duration edge of each hidden state: group `leaf * D + c - 1`.
+    tied: Vec<Option<TiedEdge>>,
 }
 
 impl TaskHmm {
@@ -237,35 +249,53 @@ impl TaskHmm {
     /// The sparse HMM of `states` with the per-leaf `params` (by leaf id).
     fn build(states: TaskStates, leaves: Leaves, params: &[LeafParams]) -> Result<Self, TaskHmmError> {
         let n_leaves = params.len();
-        let f = leaves.n_features;
-        let k = states.len();
+        let (f, d) = (leaves.n_features, leaves.duration_states);
+        // Hidden states of each pair: `first[p] .. first[p + 1]`.
+        let mut first = Vec::with_capacity(states.len() + 1);
+        let mut pair = Vec::new();
+        for p in 0..states.len() {
+            first.push(pair.len());
+            let n = if states.leaf(p).is_some() && !states.is_final(p) { d.max(1) } else { 1 };
+            pair.extend(std::iter::repeat_n(p, n));
+        }
+        first.push(pair.len());
+        let k = pair.len();
+        if k > crate::MAX_STATES {
+            return Err(TaskHmmError::TooManyStates {
+                task: states.task().to_owned(),
+                states: k,
+                limit: crate::MAX_STATES,
+            });
+        }
         let mut start = vec![0.0; k];
-        for &(s, p) in states.first() {
-            start[s] = p;
+        for &(p, prob) in states.first() {
+            start[first[p]] = prob;
         }
         let mut rows = Vec::with_capacity(k);
         let mut groups = Vec::with_capacity(k);
-        let mut stay_groups = Vec::with_capacity(k);
-        for s in 0..k {
-            let leaf = states.leaf(s);
+        let mut tied = Vec::with_capacity(k);
+        for (h, &p) in pair.iter().enumerate() {
+            let leaf = states.leaf(p);
             groups.push(leaf.unwrap_or(n_leaves));
-            if states.is_final(s) {
-                rows.push(vec![(s, 1.0)]);
-                stay_groups.push(None);
+            if states.is_final(p) {
+                rows.push(vec![(h, 1.0)]);
+                tied.push(None);
                 continue;
             }
-            let next = states.next(s);
-            match leaf.filter(|_| leaves.self_transitions) {
+            let moves = states.next(p).iter().map(|&(q, prob)| (first[q], prob));
+            match leaf.filter(|_| d > 0) {
                 Some(l) => {
-                    let rho = params[l].self_transition;
-                    let mut row = vec![(s, rho)];
-                    row.extend(next.iter().map(|&(j, p)| (j, (1.0 - rho) * p)));
+                    let c = h - first[p];
+                    let rho = params[l].stay[c];
+                    let to = if c + 1 < d { h + 1 } else { h };
+                    let mut row = vec![(to, rho)];
+                    row.extend(moves.map(|(j, prob)| (j, (1.0 - rho) * prob)));
                     rows.push(row);
-                    stay_groups.push(Some(l));
+                    tied.push(Some(TiedEdge { group: l * d + c, to }));
                 }
                 None => {
-                    rows.push(next.to_vec());
-                    stay_groups.push(None);
+                    rows.push(moves.collect());
+                    tied.push(None);
                 }
             }
         }
@@ -274,10 +304,18 @@ impl TaskHmm {
             if g < n_leaves { params[g].signature[j] } else { leaves.start_row.as_ref().map_or(0.5, |s| s[j]) }
         });
         let hmm = SparseHmm::new(start, rows, groups, emission)?;
-        Ok(Self { states, leaves, hmm, stay_groups })
+        Ok(Self { states, leaves, hmm, pair, tied })
     }
 
-    /// The hidden states.
+    /// The [`TaskStates`] index of hidden state `k` of [`TaskHmm::hmm`].
+    #[must_use]
+    pub fn pair(&self, k: usize) -> usize {
+        self.pair[k]
+    }
+
+    /// The task's states (execution state and leaf); with duration
+    /// states, several hidden states of [`TaskHmm::hmm`] belong to one of
+    /// them ([`TaskHmm::pair`]).
     #[must_use]
     pub fn states(&self) -> &TaskStates {
         &self.states
@@ -335,20 +373,26 @@ impl TaskHmm {
     }
 }
 
-/// Whether leaves may last several frames.
+/// How long leaves last.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 #[non_exhaustive]
-pub enum SelfTransitions {
-    /// Learned when the data have more frames than one per leaf (the mean
-    /// sequence is longer than the start row plus the task's expected
-    /// number of leaves, or some sequence is longer than the longest
-    /// one-frame trajectory); off otherwise.
+pub enum Durations {
+    /// [`Durations::OneFrame`] when the data have one frame per leaf (the
+    /// mean sequence is no longer than the start row plus the task's
+    /// expected number of leaves, and none is longer than the longest
+    /// trajectory); otherwise [`Durations::Learn`] with `ceil(2 m)` states
+    /// (at least 2, at most 16), `m` the mean frames per leaf.
     #[default]
     Auto,
     /// One frame per leaf (the paper's setting).
-    Off,
-    /// One self-transition per leaf, learned by EM.
-    Learn,
+    OneFrame,
+    /// Learned per leaf by EM, with this many duration states (at least 1):
+    /// 1 is one self-transition per leaf (a geometric duration), `D` a
+    /// duration of any shape up to `D` frames with a geometric tail.
+    Learn {
+        /// Duration states per leaf.
+        states: usize,
+    },
 }
 
 /// How a fit starts the leaf signatures.
@@ -372,8 +416,8 @@ pub enum SignatureInit {
 pub struct TaskFitConfig {
     /// Every sequence starts with one all-zero frame (default true, as in the paper).
     pub start_row: bool,
-    /// Self-transitions (default [`SelfTransitions::Auto`]).
-    pub self_transitions: SelfTransitions,
+    /// Durations (default [`Durations::Auto`]).
+    pub durations: Durations,
     /// Most EM iterations per restart (default 200).
     pub max_iterations: usize,
     /// Stop when the relative change of the log-likelihood is below this (default 1e-7).
@@ -403,7 +447,7 @@ impl TaskFitConfig {
     pub fn new() -> Self {
         Self {
             start_row: true,
-            self_transitions: SelfTransitions::Auto,
+            durations: Durations::Auto,
             max_iterations: 200,
             tolerance: 1e-7,
             restarts: 4,
@@ -419,10 +463,10 @@ impl TaskFitConfig {
         self.start_row = v;
         self
     }
-    /// Sets [`TaskFitConfig::self_transitions`].
+    /// Sets [`TaskFitConfig::durations`].
     #[must_use]
-    pub fn with_self_transitions(mut self, v: SelfTransitions) -> Self {
-        self.self_transitions = v;
+    pub fn with_durations(mut self, v: Durations) -> Self {
+        self.durations = v;
         self
     }
     /// Sets [`TaskFitConfig::max_iterations`].
@@ -492,8 +536,8 @@ pub struct TaskFit {
 
 /// Fits the task-structured HMM of `task` to unlabeled sequences by EM:
 /// transitions from the tree (never learned), one signature per leaf (and,
-/// when on, one self-transition per leaf) learned, tied over every state
-/// in which the leaf runs.
+/// for multi-frame data, one duration per leaf) learned, tied over every
+/// state in which the leaf runs.
 ///
 /// # Errors
 /// [`TaskHmmError::NoSequences`], [`TaskHmmError::Hmm`] (feature
@@ -510,12 +554,14 @@ pub fn fit(task: &Task, sequences: &[Sequence], cfg: &TaskFitConfig) -> Result<T
     let mean_len = sequences.iter().map(Sequence::len).sum::<usize>() as f64 / sequences.len() as f64;
     let per_leaf = (mean_len - offset as f64) / task.expected_length();
     let too_long = sequences.iter().any(|s| s.len() > states.longest_one_frame_sequence());
-    let learn_stay = match cfg.self_transitions {
-        SelfTransitions::Off => false,
-        SelfTransitions::Learn => true,
-        _ => too_long || per_leaf > 1.0 + 1e-9,
+    let d = match cfg.durations {
+        Durations::OneFrame => 0,
+        Durations::Learn { states } => states.max(1),
+        _ if too_long || per_leaf > 1.0 + 1e-9 => ((2.0 * per_leaf).ceil() as usize).clamp(2, 16),
+        _ => 0,
     };
-    let rho0 = if learn_stay { (1.0 - 1.0 / per_leaf.max(1.0)).clamp(0.05, 0.95) } else { 0.0 };
+    // A geometric duration of the data's mean to start from.
+    let rho0 = if d > 0 { (1.0 - 1.0 / per_leaf.max(1.0)).clamp(0.05, 0.95) } else { 0.0 };
     let symmetries = task
         .symmetries()
         .into_iter()
@@ -523,16 +569,13 @@ pub fn fit(task: &Task, sequences: &[Sequence], cfg: &TaskFitConfig) -> Result<T
         .collect();
     let trained_on = TrainedOn { task: task.name().to_owned(), canonical: task.canonical_form(), symmetries };
     let params: Vec<LeafParams> =
-        task.leaves().iter().map(|_| LeafParams { signature: vec![0.5; f], self_transition: rho0 }).collect();
+        task.leaves().iter().map(|_| LeafParams { signature: vec![0.5; f], stay: vec![rho0; d] }).collect();
     let named = task.leaves().iter().map(|l| l.name.clone()).zip(params.iter().cloned()).collect();
     let start_sig = cfg.start_row.then(|| vec![0.5; f]);
-    let leaves = Leaves::new(f, start_sig, learn_stay, named, trained_on)?;
+    let leaves = Leaves::new(f, start_sig, d, named, trained_on)?;
     let init = TaskHmm::build(states, leaves, &params)?;
-    let transitions = if learn_stay {
-        TransitionLearning::TiedStay { groups: init.stay_groups.clone() }
-    } else {
-        TransitionLearning::Fixed
-    };
+    let transitions =
+        if d > 0 { TransitionLearning::TiedEdges { edges: init.tied.clone() } } else { TransitionLearning::Fixed };
     let sparse_cfg = SparseFitConfig::new()
         .with_max_iterations(cfg.max_iterations)
         .with_tolerance(cfg.tolerance)
@@ -549,20 +592,27 @@ pub fn fit(task: &Task, sequences: &[Sequence], cfg: &TaskFitConfig) -> Result<T
     let e = r.model.emission();
     let mut learned = BTreeMap::new();
     for (l, leaf) in task.leaves().iter().enumerate() {
-        let stay =
-            (0..init.states.len()).find(|&s| init.stay_groups[s] == Some(l)).map_or(rho0, |s| r.model.transition(s, s));
-        learned.insert(
-            leaf.name.clone(),
-            LeafParams {
-                signature: (0..f).map(|j| e[(l, j)]).collect(),
-                self_transition: if learn_stay { stay.min(1.0 - 1e-9) } else { 0.0 },
-            },
-        );
+        let stay = (0..d)
+            .map(|c| {
+                // Any hidden state of the leaf at this frame count holds it;
+                // a leaf that is only ever last keeps its start.
+                let g = l * d + c;
+                init.tied
+                    .iter()
+                    .position(|t| t.is_some_and(|t| t.group == g))
+                    .map_or(rho0, |h| r.model.transition(h, init.tied[h].expect("tied").to))
+            })
+            .collect::<Vec<f64>>();
+        let mut stay = stay;
+        if let Some(tail) = stay.last_mut() {
+            *tail = tail.min(1.0 - 1e-9);
+        }
+        learned.insert(leaf.name.clone(), LeafParams { signature: (0..f).map(|j| e[(l, j)]).collect(), stay });
     }
     let start_sig = cfg.start_row.then(|| (0..f).map(|j| e[(n_leaves, j)]).collect());
     let unseen_leaves =
         r.empty_groups.iter().filter(|&&g| g < n_leaves).map(|&g| task.leaves()[g].name.clone()).collect();
-    let leaves = Leaves::new(f, start_sig, learn_stay, learned, init.leaves.trained_on.clone())?;
+    let leaves = Leaves::new(f, start_sig, d, learned, init.leaves.trained_on.clone())?;
     let model = TaskHmm::new(task, &leaves)?;
     Ok(TaskFit {
         model,

@@ -10,7 +10,8 @@ use htm::Task;
 use labels::{BayesFloor, Fallback};
 use obsgen::{Duration, ObsConfig, Signatures, Trajectory, seed, simulate_many};
 use task_hmm::{
-    Behaviours, LeafModel, LeafParams, Leaves, Pooling, Predictor, TaskFitConfig, TaskHmm, TaskHmmError, TrainedOn, fit,
+    Behaviours, Durations, LeafModel, LeafParams, Leaves, Pooling, Predictor, StatePrior, TaskFitConfig, TaskHmm,
+    TaskHmmError, TrainedOn, fit,
 };
 
 fn load(name: &str) -> Task {
@@ -27,15 +28,28 @@ fn trained_on(task: &Task) -> TrainedOn {
     TrainedOn { task: task.name().to_owned(), canonical: task.canonical_form(), symmetries: Vec::new() }
 }
 
-/// Leaves with the true signatures and a self-transition of `stay`.
-fn true_leaves(task: &Task, sigs: &Signatures, stay: f64, start_row: bool) -> Leaves {
+/// Leaves with the true signatures and durations `stay`.
+fn true_leaves(task: &Task, sigs: &Signatures, stay: &[f64], start_row: bool) -> Leaves {
     let f = sigs.n_features();
     let leaves = task
         .leaves()
         .iter()
-        .map(|l| (l.name.clone(), LeafParams { signature: sigs.get(&l.name).unwrap().to_vec(), self_transition: stay }))
+        .map(|l| (l.name.clone(), LeafParams { signature: sigs.get(&l.name).unwrap().to_vec(), stay: stay.to_vec() }))
         .collect();
-    Leaves::new(f, start_row.then(|| vec![0.0; f]), stay > 0.0, leaves, trained_on(task)).unwrap()
+    Leaves::new(f, start_row.then(|| vec![0.0; f]), stay.len(), leaves, trained_on(task)).unwrap()
+}
+
+/// `P(another frame after the c-th)` of a duration, for `c = 1 ..= d`.
+fn stays(d: &Duration, n: usize) -> Vec<f64> {
+    let mut survive = 1.0;
+    (1..=n)
+        .map(|c| {
+            let p = d.probability(c);
+            let stay = if survive > 0.0 { 1.0 - p / survive } else { 0.0 };
+            survive -= p;
+            stay.clamp(0.0, 1.0)
+        })
+        .collect()
 }
 
 /// The task file's own behaviours, 0 or 1 per leaf.
@@ -53,26 +67,30 @@ fn true_behaviours(task: &Task) -> Behaviours {
 /// With the true signatures, the structured model is the Bayes floor: the
 /// same predictions to rounding, on the chair and the bookshelf (one frame
 /// per leaf), with and without the start row, delays 0 to 2, on both
-/// orders of the chair's blocks. With geometric durations (a
-/// self-transition of 1 - 1 / mean is exactly a geometric duration) they
-/// agree until a final leaf can have begun: after it, the floor knows the
-/// trajectory ends with that leaf's duration, while the model's final
-/// states last for ever (conditioned on the frames going on, the floor
-/// weighs a final leaf's next frame by 1 - 1 / mean, the model by 1).
+/// orders of the chair's blocks. With several frames per leaf (geometric:
+/// one duration state staying with 1 - 1 / mean; uniform 1 to 5 and fixed
+/// 2: as many states as the longest duration, staying with the true
+/// continuation probabilities) they agree until a final leaf can have
+/// begun: after it, the floor knows the trajectory ends with that leaf's
+/// duration, while the model's final states last for ever (conditioned on
+/// the frames going on, the floor weighs a final leaf's next frame by its
+/// probability to go on, the model by 1).
 #[test]
 fn with_the_true_signatures_it_is_the_bayes_floor() {
-    for (file, duration) in [
-        ("chair.toml", Duration::Fixed(1)),
-        ("chair_transfer.toml", Duration::Fixed(1)),
-        ("bookshelf.toml", Duration::Fixed(1)),
-        ("chair.toml", Duration::Geometric { mean: 2.5 }),
+    for (file, duration, n) in [
+        ("chair.toml", Duration::Fixed(1), 0),
+        ("chair_transfer.toml", Duration::Fixed(1), 0),
+        ("bookshelf.toml", Duration::Fixed(1), 0),
+        ("chair.toml", Duration::Geometric { mean: 2.5 }, 1),
+        ("chair_transfer.toml", Duration::Uniform { min: 1, max: 5 }, 5),
+        ("bookshelf.toml", Duration::Fixed(2), 2),
     ] {
         let task = load(file);
         let sigs = Signatures::for_task(&task, 5, &mut seed::rng(3)).unwrap();
         for start_row in [true, false] {
             let obs = ObsConfig::new(5).with_duration(duration).with_start_row(start_row);
-            let stay = 1.0 - 1.0 / duration.mean();
-            let model = TaskHmm::new(&task, &true_leaves(&task, &sigs, stay, start_row)).unwrap();
+            let stay = stays(&duration, n);
+            let model = TaskHmm::new(&task, &true_leaves(&task, &sigs, &stay, start_row)).unwrap();
             let pred = Predictor::new(model, &true_behaviours(&task), Pooling::PerLeaf).unwrap();
             let floor = BayesFloor::new(&task, &sigs.for_leaves(&task).unwrap(), &task.behaviours(), &obs).unwrap();
             // Frames before any final leaf can begin.
@@ -81,7 +99,7 @@ fn with_the_true_signatures_it_is_the_bayes_floor() {
                 for delay in [0, 1, 2] {
                     let (a, b) = (pred.predict(s, delay).unwrap(), floor.predict(s, delay).unwrap());
                     assert_eq!(a.len(), b.len());
-                    let rows = if stay > 0.0 { before_final.saturating_sub(delay) } else { a.len() };
+                    let rows = if n > 0 { before_final.saturating_sub(delay).min(a.len()) } else { a.len() };
                     assert!(rows > 0);
                     for (ra, rb) in a.iter().zip(&b).take(rows) {
                         for (x, y) in ra.iter().zip(rb) {
@@ -115,7 +133,7 @@ fn fit_recovers_the_signatures() {
     let r = fit(&task, &data, &TaskFitConfig::new().with_seed(7)).unwrap();
     assert!(r.trace.windows(2).all(|w| w[1] >= w[0] - 1e-9 * w[0].abs()));
     assert!(r.unseen_leaves.is_empty());
-    assert!(!r.model.leaves().self_transitions());
+    assert_eq!(r.model.leaves().duration_states(), 0);
     for l in task.leaves() {
         let got = &r.model.leaves().get(&l.name).unwrap().signature;
         for (g, w) in got.iter().zip(l.signature.as_ref().unwrap()) {
@@ -167,7 +185,7 @@ fn per_leaf_behaviours_equal_brute_force() {
     )
     .unwrap();
     let sigs = Signatures::for_task(&task, 2, &mut seed::rng(5)).unwrap();
-    let leaves = true_leaves(&task, &sigs, 0.0, true);
+    let leaves = true_leaves(&task, &sigs, &[], true);
     let model = TaskHmm::new(&task, &leaves).unwrap();
     let data = simulate_many(&task, &sigs, &ObsConfig::new(2), 4, 6).unwrap();
     let ss = seqs(&data);
@@ -176,7 +194,7 @@ fn per_leaf_behaviours_equal_brute_force() {
     let labels: Vec<Vec<Vec<bool>>> =
         ss.iter().map(|s| (0..s.len()).map(|t| vec![t % 2 == 1, t == 2]).collect()).collect();
     let demos: Vec<(&Sequence, &[Vec<bool>])> = ss.iter().zip(&labels).map(|(s, l)| (s, l.as_slice())).collect();
-    let b = Behaviours::estimate(&model, names, &demos, Fallback::Marginal, 1.0).unwrap();
+    let b = Behaviours::estimate(&model, names, &demos, Fallback::Marginal, StatePrior::default()).unwrap();
     let lik = |l: usize, frame: &[u8]| -> f64 {
         let p = sigs.get(&task.leaves()[l].name).unwrap();
         frame.iter().zip(p).map(|(&y, &q)| if y == 1 { q } else { 1.0 - q }).product()
@@ -229,7 +247,7 @@ fn per_state_keeps_position_labels_per_leaf_transfers() {
     let labels: Vec<Vec<Vec<bool>>> = ss.iter().map(|s| (0..s.len()).map(|t| vec![t == 1]).collect()).collect();
     let demos: Vec<(&Sequence, &[Vec<bool>])> =
         ss.iter().zip(&labels).take(10).map(|(s, l)| (s, l.as_slice())).collect();
-    let b = Behaviours::estimate(&r.model, names, &demos, Fallback::Marginal, 1.0).unwrap();
+    let b = Behaviours::estimate(&r.model, names, &demos, Fallback::Marginal, StatePrior::default()).unwrap();
     let per_state = Predictor::new(r.model.clone(), &b, Pooling::Auto).unwrap();
     assert_eq!(per_state.pooling(), Pooling::PerState);
     let per_leaf = Predictor::new(r.model.clone(), &b, Pooling::PerLeaf).unwrap();
@@ -241,6 +259,39 @@ fn per_state_keeps_position_labels_per_leaf_transfers() {
     let moved = TaskHmm::new(&other, r.model.leaves()).unwrap();
     assert_eq!(Predictor::new(moved.clone(), &b, Pooling::Auto).unwrap().pooling(), Pooling::PerLeaf);
     assert!(matches!(Predictor::new(moved, &b, Pooling::PerState), Err(TaskHmmError::PerStateUnavailable { .. })));
+}
+
+/// With labels that follow the leaves, the estimated state prior finds no
+/// spread between a leaf's states beyond chance: per-state estimates are
+/// (nearly everywhere) the leaf's, where the paper's raw estimator per
+/// state (a fixed prior of 0 pseudo-visits) strays more often.
+#[test]
+fn estimated_state_prior_pools_leaf_labels() {
+    let task = load("chair.toml");
+    let sigs = Signatures::for_task(&task, 5, &mut seed::rng(6)).unwrap();
+    let data = simulate_many(&task, &sigs, &ObsConfig::new(5), 300, 7).unwrap();
+    let ss = seqs(&data);
+    let r = fit(&task, &ss, &TaskFitConfig::new().with_restarts(2)).unwrap();
+    let names = task.behaviours();
+    let labels: Vec<Vec<Vec<bool>>> = data.iter().map(|t| t.labels(&task, &names)).collect();
+    let demos: Vec<(&Sequence, &[Vec<bool>])> =
+        ss.iter().zip(&labels).take(20).map(|(s, l)| (s, l.as_slice())).collect();
+    let b = Behaviours::estimate(&r.model, names.clone(), &demos, Fallback::Marginal, StatePrior::Estimated).unwrap();
+    let raw = Behaviours::estimate(&r.model, names, &demos, Fallback::Marginal, StatePrior::Visits(0.0)).unwrap();
+    let states = r.model.states();
+    let (mut same, mut total, mut raw_differs) = (0, 0, 0);
+    for k in 0..states.len() {
+        let Some(leaf) = states.leaf_name(k) else { continue };
+        let row = &b.per_state().unwrap().rows[states.key(k)];
+        let leaf_row = &b.per_leaf()[leaf];
+        total += 1;
+        same += usize::from(row == leaf_row);
+        raw_differs += usize::from(&raw.per_state().unwrap().rows[states.key(k)] != leaf_row);
+    }
+    assert!(same * 10 >= total * 9, "{same} of {total} states take their leaf's estimate");
+    // The raw estimator strays from the leaf wherever a frame's leaf is
+    // uncertain; the estimated prior pulls those states back.
+    assert!(raw_differs > total - same, "{raw_differs} raw, {} estimated, of {total}", total - same);
 }
 
 /// Transfer reuses exactly the learned parameters: the new task's model
@@ -257,7 +308,7 @@ fn transfer_reuses_exactly_the_learned_parameters() {
     let labels: Vec<Vec<Vec<bool>>> = data.iter().map(|t| t.labels(&train, &names)).collect();
     let demos: Vec<(&Sequence, &[Vec<bool>])> =
         ss.iter().zip(&labels).take(3).map(|(s, l)| (s, l.as_slice())).collect();
-    let b = Behaviours::estimate(&r.model, names.clone(), &demos, Fallback::Marginal, 1.0).unwrap();
+    let b = Behaviours::estimate(&r.model, names.clone(), &demos, Fallback::Marginal, StatePrior::default()).unwrap();
     let leaves = r.model.leaves();
     let moved = TaskHmm::new(&other, leaves).unwrap();
     assert!(leaves.transfer_warnings(&other).is_empty());
@@ -344,21 +395,21 @@ fn degenerate_cases() {
     let names = one.behaviours();
     let labels: Vec<Vec<Vec<bool>>> = data.iter().map(|t| t.labels(&one, &names)).collect();
     let demos: Vec<(&Sequence, &[Vec<bool>])> = ss.iter().zip(&labels).map(|(s, l)| (s, l.as_slice())).collect();
-    let b = Behaviours::estimate(&r.model, names, &demos, Fallback::Marginal, 1.0).unwrap();
+    let b = Behaviours::estimate(&r.model, names, &demos, Fallback::Marginal, StatePrior::default()).unwrap();
     let p = Predictor::new(r.model.clone(), &b, Pooling::Auto).unwrap();
     let pred = p.predict(&ss[0], 1).unwrap();
     assert_eq!(pred.len(), 1);
     assert!(pred[0][0] > 0.99);
-    // A sequence longer than the task makes the default learn self-transitions.
+    // A sequence longer than the task makes the default learn durations.
     let long = Sequence::new(3, vec![0, 0, 0, 1, 1, 1, 1, 0, 1]).unwrap();
     let r = fit(&one, &[ss[0].clone(), long], &TaskFitConfig::new()).unwrap();
-    assert!(r.model.leaves().self_transitions());
+    assert!(r.model.leaves().duration_states() > 0);
     // A frame that learned probabilities of exactly 0 and 1 rule out is named.
     let leaves = Leaves::new(
         3,
         Some(vec![0.0; 3]),
-        false,
-        [("a".to_owned(), LeafParams { signature: vec![1.0, 0.0, 0.5], self_transition: 0.0 })].into(),
+        0,
+        [("a".to_owned(), LeafParams { signature: vec![1.0, 0.0, 0.5], stay: Vec::new() })].into(),
         trained_on(&one),
     )
     .unwrap();
@@ -371,30 +422,42 @@ fn degenerate_cases() {
     assert!(matches!(fit(&one, &[], &TaskFitConfig::new()), Err(TaskHmmError::NoSequences)));
 }
 
-/// Several frames per leaf (uniform 1 to 5, mean 3): the tied
-/// self-transitions of the leaves that are not last go to about 2/3 (the
-/// geometric duration of the same mean), and the fit is as good at
-/// predicting as the model with the true signatures and that stay.
+/// Several frames per leaf (uniform 1 to 5, mean 3). With one duration
+/// state (a self-transition), the tied stays of the leaves go to about 2/3,
+/// the geometric duration of the same mean. With the default
+/// (7 states: twice the mean frames per leaf, 3.02 in these data) they go to
+/// the true continuation probabilities 4/5, 3/4, 2/3, 1/2 and 0, and the fit
+/// explains the data as well as the true model.
 #[test]
-fn learns_self_transitions_on_multi_frame_data() {
+fn learns_durations_on_multi_frame_data() {
     let task = load("chair.toml");
     let sigs = Signatures::for_task(&task, 5, &mut seed::rng(8)).unwrap();
-    let obs = ObsConfig::new(5).with_duration(Duration::Uniform { min: 1, max: 5 });
-    let data = simulate_many(&task, &sigs, &obs, 500, 9).unwrap();
-    let ss = seqs(&data);
+    let duration = Duration::Uniform { min: 1, max: 5 };
+    let obs = ObsConfig::new(5).with_duration(duration);
+    let ss = seqs(&simulate_many(&task, &sigs, &obs, 500, 9).unwrap());
+    let median = |leaves: &Leaves, c: usize| {
+        let mut v: Vec<f64> = leaves.leaves().values().map(|p| p.stay[c]).collect();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let geometric =
+        fit(&task, &ss, &TaskFitConfig::new().with_restarts(2).with_durations(Durations::Learn { states: 1 })).unwrap();
+    assert_eq!(geometric.model.leaves().duration_states(), 1);
+    assert!((median(geometric.model.leaves(), 0) - 2.0 / 3.0).abs() < 0.03);
     let r = fit(&task, &ss, &TaskFitConfig::new().with_restarts(2)).unwrap();
     let leaves = r.model.leaves();
-    assert!(leaves.self_transitions());
-    let mut stays: Vec<f64> = leaves.leaves().values().map(|p| p.self_transition).collect();
-    stays.sort_by(f64::total_cmp);
+    assert_eq!(leaves.duration_states(), 7);
     // The two leaves that can come last (assemble seat / back) are rarely
-    // observed leaving; the others all are.
-    let median = stays[stays.len() / 2];
-    assert!((median - 2.0 / 3.0).abs() < 0.03, "{stays:?}");
-    let ll_fit: f64 = r.model.log_likelihoods(&ss, Par::Seq).unwrap().iter().sum();
-    let truth = TaskHmm::new(&task, &true_leaves(&task, &sigs, 2.0 / 3.0, true)).unwrap();
+    // seen leaving; the median is over all twelve.
+    for (c, want) in [0.8, 0.75, 2.0 / 3.0, 0.5, 0.0].into_iter().enumerate() {
+        assert!((median(leaves, c) - want).abs() < 0.05, "frame {}: {} vs {want}", c + 1, median(leaves, c));
+    }
+    let ll: f64 = r.model.log_likelihoods(&ss, Par::Seq).unwrap().iter().sum();
+    let truth = TaskHmm::new(&task, &true_leaves(&task, &sigs, &stays(&duration, 5), true)).unwrap();
     let ll_true: f64 = truth.log_likelihoods(&ss, Par::Seq).unwrap().iter().sum();
-    assert!(ll_fit >= ll_true - 1.0, "{ll_fit} vs {ll_true}");
+    assert!(ll >= ll_true - 1.0, "{ll} vs {ll_true}");
+    let ll_geometric: f64 = geometric.model.log_likelihoods(&ss, Par::Seq).unwrap().iter().sum();
+    assert!(ll > ll_geometric + 100.0, "{ll} vs {ll_geometric}");
 }
 
 #[test]
@@ -408,7 +471,7 @@ fn leaf_model_file_round_trips_and_rejects_bad_files() {
     let labels: Vec<Vec<Vec<bool>>> = data.iter().map(|t| t.labels(&task, &names)).collect();
     let demos: Vec<(&Sequence, &[Vec<bool>])> =
         ss.iter().zip(&labels).take(5).map(|(s, l)| (s, l.as_slice())).collect();
-    let b = Behaviours::estimate(&r.model, names, &demos, Fallback::Marginal, 1.0).unwrap();
+    let b = Behaviours::estimate(&r.model, names, &demos, Fallback::Marginal, StatePrior::default()).unwrap();
     for m in [
         LeafModel { leaves: r.model.leaves().clone(), behaviours: None },
         LeafModel { leaves: r.model.leaves().clone(), behaviours: Some(b) },
@@ -420,7 +483,7 @@ fn leaf_model_file_round_trips_and_rejects_bad_files() {
         assert!(
             matches!(LeafModel::from_json(&bad), Err(TaskHmmError::Format { message }) if message.contains("version"))
         );
-        let bad = text.replacen("\"self_transitions\": false", "\"self_transitions\": false, \"extra\": 1", 1);
+        let bad = text.replacen("\"duration_states\": 0", "\"duration_states\": 0, \"extra\": 1", 1);
         assert!(matches!(LeafModel::from_json(&bad), Err(TaskHmmError::Format { .. })));
         let at = text.find("\"signature\": [").unwrap() + "\"signature\": [".len();
         let bad = format!("{}1.5, {}", &text[..at], &text[at..]);

@@ -62,10 +62,10 @@ struct RawTaskHmm {
     max_iterations: Option<Spanned<usize>>,
     tolerance: Option<Spanned<f64>>,
     emission_floor: Option<Spanned<f64>>,
-    self_transitions: Option<Spanned<String>>,
+    duration_states: Option<Spanned<toml::Value>>,
     init: Option<Spanned<String>>,
     init_frames: Option<usize>,
-    state_prior: Option<Spanned<f64>>,
+    state_prior: Option<Spanned<toml::Value>>,
     pooling: Option<Spanned<String>>,
 }
 
@@ -156,12 +156,13 @@ pub(crate) struct TaskHmmSettings {
     pub max_iterations: usize,
     pub tolerance: f64,
     pub emission_floor: f64,
-    /// `auto`, `off` or `learn`.
-    pub self_transitions: String,
+    /// `auto`, or the number of duration states per leaf (0: one frame per leaf).
+    pub duration_states: String,
     /// `random` or `data`.
     pub init: String,
     pub init_frames: usize,
-    pub state_prior: f64,
+    /// `auto` (estimated) or a number of pseudo-visits.
+    pub state_prior: String,
     /// `auto`, `per_leaf` or `per_state`.
     pub pooling: String,
 }
@@ -346,19 +347,33 @@ impl Config {
         if let Some(s) = &th.emission_floor {
             check!((0.0..0.5).contains(s.get_ref()), s, "`task_hmm.emission_floor` must be in [0, 0.5)");
         }
-        if let Some(s) = &th.state_prior {
-            check!(s.get_ref().is_finite() && *s.get_ref() >= 0.0, s, "`task_hmm.state_prior` must be >= 0");
-        }
         let task_hmm = TaskHmmSettings {
             enabled: th.enabled.unwrap_or(true),
             restarts: th.restarts.as_ref().map_or(4, |s| *s.get_ref()),
             max_iterations: th.max_iterations.as_ref().map_or(200, |s| *s.get_ref()),
             tolerance: th.tolerance.as_ref().map_or(1e-7, |s| *s.get_ref()),
             emission_floor: th.emission_floor.as_ref().map_or(emission_floor, |s| *s.get_ref()),
-            self_transitions: choice(&th.self_transitions, &["auto", "off", "learn"], "self_transitions")?,
+            duration_states: match &th.duration_states {
+                None => "auto".to_owned(),
+                Some(v) => match v.get_ref() {
+                    toml::Value::String(x) if x == "auto" => x.clone(),
+                    toml::Value::Integer(n) if (0..=64).contains(n) => n.to_string(),
+                    _ => {
+                        bail!("{}: `task_hmm.duration_states` must be \"auto\" or a number from 0 to 64", at(v.span()))
+                    }
+                },
+            },
             init: choice(&th.init, &["random", "data"], "init")?,
             init_frames: th.init_frames.unwrap_or(1).max(1),
-            state_prior: th.state_prior.as_ref().map_or(1.0, |s| *s.get_ref()),
+            state_prior: match &th.state_prior {
+                None => "auto".to_owned(),
+                Some(v) => match v.get_ref() {
+                    toml::Value::String(x) if x == "auto" => x.clone(),
+                    toml::Value::Float(x) if x.is_finite() && *x >= 0.0 => x.to_string(),
+                    toml::Value::Integer(x) if *x >= 0 => x.to_string(),
+                    _ => bail!("{}: `task_hmm.state_prior` must be \"auto\" or a number >= 0", at(v.span())),
+                },
+            },
             pooling: choice(&th.pooling, &["auto", "per_leaf", "per_state"], "pooling")?,
         };
         let name = raw.name.clone().unwrap_or_else(|| {

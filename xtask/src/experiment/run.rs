@@ -9,7 +9,7 @@ use htm::Task;
 use labels::{BayesFloor, BehaviourModel, Decision, Fallback, count_errors};
 use obsgen::{Signatures, Trajectory, draw_with_replacement, seed, simulate_many};
 use serde::{Deserialize, Serialize};
-use task_hmm::{Behaviours, Pooling, Predictor, SelfTransitions, SignatureInit, TaskFitConfig, TaskHmm};
+use task_hmm::{Behaviours, Durations, Pooling, Predictor, SignatureInit, StatePrior, TaskFitConfig, TaskHmm};
 
 use super::config::Config;
 
@@ -223,10 +223,10 @@ pub(crate) fn compute_task_hmm(p: &Prepared, run: usize) -> anyhow::Result<CellR
     let s = &p.cfg.task_hmm;
     let cfg = TaskFitConfig::new()
         .with_start_row(p.cfg.observation.start_row)
-        .with_self_transitions(match s.self_transitions.as_str() {
-            "off" => SelfTransitions::Off,
-            "learn" => SelfTransitions::Learn,
-            _ => SelfTransitions::Auto,
+        .with_durations(match s.duration_states.parse::<usize>() {
+            Ok(0) => Durations::OneFrame,
+            Ok(states) => Durations::Learn { states },
+            Err(_) => Durations::Auto,
         })
         .with_restarts(s.restarts)
         .with_max_iterations(s.max_iterations)
@@ -237,6 +237,7 @@ pub(crate) fn compute_task_hmm(p: &Prepared, run: usize) -> anyhow::Result<CellR
         .with_parallelism(Par::Seq);
     let fitted = task_hmm::fit(&p.train, &data.train_seqs, &cfg)
         .with_context(|| format!("run {run}: fitting the task-structured HMM"))?;
+    let state_prior = s.state_prior.parse::<f64>().map_or(StatePrior::Estimated, StatePrior::Visits);
     let pooling = match s.pooling.as_str() {
         "per_leaf" => Pooling::PerLeaf,
         "per_state" => Pooling::PerState,
@@ -255,7 +256,7 @@ pub(crate) fn compute_task_hmm(p: &Prepared, run: usize) -> anyhow::Result<CellR
         let picks = draw_with_replacement(data.train.len(), d, &mut seed::rng(seed::derive(rs, &[3, d as u64])));
         let demos: Vec<(&Sequence, &[Vec<bool>])> =
             picks.iter().map(|&i| (&data.train_seqs[i], train_labels[i].as_slice())).collect();
-        let b = Behaviours::estimate(&fitted.model, p.behaviours.clone(), &demos, fallback(&p.cfg), s.state_prior)?;
+        let b = Behaviours::estimate(&fitted.model, p.behaviours.clone(), &demos, fallback(&p.cfg), state_prior)?;
         for ((task, (seqs, labels)), model) in p.tests.iter().zip(&data.tests).zip(&models) {
             let predictor = Predictor::new(model.clone(), &b, pooling)
                 .with_context(|| format!("task_hmm behaviours on `{}`", task.name()))?;

@@ -321,25 +321,36 @@ fn batch_stats_inner(model: &SparseHmm, seqs: &[Sequence], idx: &[usize]) -> Res
         for j in 0..k {
             st.start[j] += crate::engine::sum(&bw.gamma[j * n..(j + 1) * n]);
         }
-        // Per-lane group occupancies at each frame, then the emission counts.
-        let mut gg = vec![0.0; n * g_n];
+        // Group occupancies of each lane at each frame (`[g * n + i]`), then
+        // the emission counts as dot products over the lanes.
+        let f = model.n_features();
+        let mut gg = vec![0.0; g_n * n];
+        let mut y = vec![0.0; f * n];
         for t in 0..t_len {
             gg.fill(0.0);
             let block = &bw.gamma[t * k * n..(t + 1) * k * n];
             for (j, col) in block.chunks_exact(n).enumerate() {
                 let g = group[j] as usize;
-                for (i, &v) in col.iter().enumerate() {
-                    gg[i * g_n + g] += v;
+                for (a, &v) in gg[g * n..(g + 1) * n].iter_mut().zip(col) {
+                    *a += v;
                 }
             }
             for (i, s) in refs.iter().enumerate() {
-                let frame = s.frame(t);
-                for (g, &w) in gg[i * g_n..(i + 1) * g_n].iter().enumerate() {
-                    st.add_frame(g, g_n, frame, w);
+                for (ff, &v) in s.frame(t).iter().enumerate() {
+                    y[ff * n + i] = f64::from(v);
+                }
+            }
+            for (g, col) in gg.chunks_exact(n).enumerate() {
+                st.occ[g] += crate::engine::sum(col);
+                for (ff, yc) in y.chunks_exact(n).enumerate() {
+                    st.emit[ff * g_n + g] += engine::dot(col, yc);
                 }
             }
         }
-        engine::add_edge_counts(model, &fw, &bw, n, t_len, None, &mut st.xi);
+        let xi = engine::edge_counts(model, &fw, &bw, n, t_len);
+        for (x, lanes) in st.xi.iter_mut().zip(xi.chunks_exact(n)) {
+            *x += crate::engine::sum(lanes);
+        }
         break;
     }
     for &i in &slow {

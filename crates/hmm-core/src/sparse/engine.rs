@@ -31,7 +31,7 @@ const Z_SAFE: f64 = 2.66e-261;
 
 /// Most `f64` values of one stacked `T x K x n` array: the batch size is
 /// chosen so that a batch stays within it (at least one sequence).
-const BATCH_VALUES: usize = 1 << 22;
+const BATCH_VALUES: usize = 1 << 20;
 
 /// Most sequences per batch.
 const BATCH_MAX: usize = 64;
@@ -272,6 +272,7 @@ pub(crate) fn backward(model: &SparseHmm, em: &Emissions, fw: &Forward) -> Backw
     let mut scale = Buf::overwritten(n);
     let any_strict = em.strict.iter().any(|&st| st);
     let mut lost = vec![false; n];
+    let mut seen = Buf::overwritten(n);
     for t in (0..t_len).rev() {
         let alpha_t = &fw.alpha[t * step..(t + 1) * step];
         z.fill(0.0);
@@ -286,11 +287,13 @@ pub(crate) fn backward(model: &SparseHmm, em: &Emissions, fw: &Forward) -> Backw
             }
         }
         invert_or_flag(&mut z, &mut bad);
-        for ((gv, (&av, &bv)), &zi) in
-            gamma[t * step..(t + 1) * step].iter_mut().zip(alpha_t.iter().zip(beta.iter())).zip(z.iter().cycle())
+        for ((gcol, acol), bcol) in
+            gamma[t * step..(t + 1) * step].chunks_exact_mut(n).zip(alpha_t.chunks_exact(n)).zip(beta.chunks_exact(n))
         {
-            let x = av * bv * zi;
-            *gv = if x < TINY { 0.0 } else { x };
+            for (((gv, &av), &bv), &zi) in gcol.iter_mut().zip(acol).zip(bcol).zip(z.iter()) {
+                let x = av * bv * zi;
+                *gv = if x < TINY { 0.0 } else { x };
+            }
         }
         if t == 0 {
             break;
@@ -339,54 +342,65 @@ pub(crate) fn backward(model: &SparseHmm, em: &Emissions, fw: &Forward) -> Backw
             }
         }
         invert_or_flag(&mut scale, &mut bad);
-        lost.fill(false);
+        // Branch-free, so that it vectorises: `seen[i]` becomes 1 where a
+        // positive mass is rounded away.
+        seen.fill(0.0);
         for (bcol, ucol) in beta.chunks_exact_mut(n).zip(u.chunks_exact(n)) {
-            for (i, ((bv, &uv), &m)) in bcol.iter_mut().zip(ucol).zip(scale.iter()).enumerate() {
+            for (((bv, &uv), &m), l) in bcol.iter_mut().zip(ucol).zip(scale.iter()).zip(seen.iter_mut()) {
                 let x = uv * m;
                 let small = x < TINY;
-                if small && x > 0.0 && em.strict[i] {
-                    lost[i] = true;
-                }
+                *l = l.max(if small && x > 0.0 { 1.0 } else { 0.0 });
                 *bv = if small { 0.0 } else { x };
             }
+        }
+        for ((l, &sn), &st) in lost.iter_mut().zip(seen.iter()).zip(&em.strict) {
+            *l = st && sn > 0.0;
         }
     }
     Backward { gamma, h, bad }
 }
 
-/// `alpha_t-1,src h_t,dst` summed over `t = 1 .. T-1` for one lane (or all
-/// lanes when `lane` is `None`), times the edge's probability: the expected
-/// count of every edge, added into `xi`.
+/// The expected count of every edge in every lane,
+/// `p_ij sum_{t >= 1} alpha_t-1,i h_t,j`, as `[e * n + lane]`. Lane by lane
+/// (no sum across lanes), so that it vectorises and every lane gets the
+/// bits it would get alone.
 #[inline(always)]
-pub(crate) fn add_edge_counts(
-    model: &SparseHmm,
-    fw: &Forward,
-    bw: &Backward,
-    n: usize,
-    t_len: usize,
-    lane: Option<usize>,
-    xi: &mut [f64],
-) {
+pub(crate) fn edge_counts(model: &SparseHmm, fw: &Forward, bw: &Backward, n: usize, t_len: usize) -> Buf {
     let s = &model.structure;
     let step = s.n_states * n;
+    let mut xi = Buf::filled(s.n_edges() * n, 0.0);
     for t in 1..t_len {
         let a = &fw.alpha[(t - 1) * step..t * step];
         let h = &bw.h[t * step..(t + 1) * step];
-        for (e, x) in xi.iter_mut().enumerate() {
+        for (e, x) in xi.chunks_exact_mut(n).enumerate() {
             let (i, j) = (s.src[e] as usize, s.dest[e] as usize);
-            let v = match lane {
-                Some(l) => a[i * n + l] * h[j * n + l],
-                None => {
-                    let mut acc = 0.0;
-                    for (&p, &q) in a[i * n..(i + 1) * n].iter().zip(&h[j * n..(j + 1) * n]) {
-                        acc += p * q;
-                    }
-                    acc
-                }
-            };
-            *x += v * model.prob[e];
+            for ((xv, &p), &q) in x.iter_mut().zip(&a[i * n..(i + 1) * n]).zip(&h[j * n..(j + 1) * n]) {
+                *xv += p * q;
+            }
         }
     }
+    for (x, &p) in xi.chunks_exact_mut(n).zip(&model.prob) {
+        x.iter_mut().for_each(|v| *v *= p);
+    }
+    xi
+}
+
+/// `sum_i a_i b_i` in eight interleaved partial sums (a fixed order, so
+/// the same input gives the same bits; eight chains, so that it vectorises).
+#[inline(always)]
+pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for ((s, &p), &q) in acc.iter_mut().zip(x).zip(y) {
+            *s += p * q;
+        }
+    }
+    for ((s, &p), &q) in acc.iter_mut().zip(ra).zip(rb) {
+        *s += p * q;
+    }
+    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]))
 }
 
 #[cfg(test)]

@@ -142,6 +142,7 @@ impl SparseHmm {
         let em = engine::emissions(self, seqs);
         let fw = engine::forward(self, &em);
         let bw = engine::backward(self, &em, &fw);
+        let xi_lanes = engine::edge_counts(self, &fw, &bw, n, t_len);
         let mut out = Vec::with_capacity(n);
         for (i, seq) in seqs.iter().enumerate() {
             if bw.bad[i] {
@@ -153,8 +154,7 @@ impl SparseHmm {
                 }));
                 continue;
             }
-            let mut xi = vec![0.0; self.n_edges()];
-            engine::add_edge_counts(self, &fw, &bw, n, t_len, Some(i), &mut xi);
+            let xi = xi_lanes.chunks_exact(n).map(|x| x[i]).collect();
             out.push(Some(SparsePosterior {
                 smoothed: Mat::from_fn(t_len, k, |t, j| bw.gamma[(t * k + j) * n + i]),
                 expected_transitions: xi,

@@ -1,0 +1,46 @@
+//! Times `task_hmm::fit` on the paper's chair data: 500 trajectories of the
+//! chair, 5 features, one frame per leaf (or `--frames MIN MAX` frames per
+//! leaf, uniformly), one thread.
+//!
+//! `cargo run --release -p task-hmm --example fit_time [-- --frames 1 5] [--restarts R] [--runs N]`
+#![allow(clippy::print_stdout)]
+
+use std::time::Instant;
+
+use hmm_core::Sequence;
+use obsgen::{Duration, ObsConfig, Signatures, seed, simulate_many};
+use task_hmm::{TaskFitConfig, fit};
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let value = |name: &str, i: usize| {
+        args.iter().position(|a| a == name).and_then(|p| args.get(p + 1 + i)).and_then(|v| v.parse::<usize>().ok())
+    };
+    let (min, max) = (value("--frames", 0).unwrap_or(1), value("--frames", 1).unwrap_or(1));
+    let restarts = value("--restarts", 0).unwrap_or(4);
+    let runs = value("--runs", 0).unwrap_or(5);
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/tasks");
+    let text = std::fs::read_to_string(dir.join("chair.toml")).expect("chair.toml");
+    let task = htm::load(&text, "chair.toml", |inc, _| {
+        Ok((std::fs::read_to_string(dir.join(inc)).expect("included file"), inc.to_owned()))
+    })
+    .expect("a valid task");
+    let obs = ObsConfig::new(5).with_duration(Duration::Uniform { min, max });
+    for run in 0..runs as u64 {
+        let sigs = Signatures::for_task(&task, 5, &mut seed::rng(seed::derive(run, &[0]))).expect("signatures");
+        let data = simulate_many(&task, &sigs, &obs, 500, seed::derive(run, &[1])).expect("data");
+        let seqs: Vec<Sequence> = data.iter().map(|t| Sequence::new(5, t.frames.clone()).expect("binary")).collect();
+        let t0 = Instant::now();
+        let r = fit(&task, &seqs, &TaskFitConfig::new().with_restarts(restarts).with_seed(run)).expect("fits");
+        let s = t0.elapsed().as_secs_f64();
+        println!(
+            "run {run}: {:.3} s, {} hidden states, {} edges, {} iterations (best restart), log-likelihood {:.3}, {:.2} ms per iteration",
+            s,
+            r.model.hmm().n_states(),
+            r.model.hmm().n_edges(),
+            r.iterations,
+            r.log_likelihood,
+            1e3 * s / r.restart_objectives.len() as f64 / (r.iterations.max(1) as f64)
+        );
+    }
+}
