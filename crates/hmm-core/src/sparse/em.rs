@@ -458,7 +458,7 @@ fn tied_bases(initial: &SparseHmm, tied: &[Option<(usize, usize)>]) -> Vec<f64> 
 enum Plan {
     Fixed,
     Free,
-    Tied { tied: Tied, base: Vec<f64> },
+    Tied { tied: TiedList, base: Vec<f64> },
 }
 
 impl Plan {
