@@ -402,12 +402,13 @@ fn log_prior(model: &SparseHmm, cfg: &SparseFitConfig) -> f64 {
     lp
 }
 
-/// The tied edge (group, edge index) of every state, checked; `None` when
-/// the transitions are not tied.
-fn tied_edges(
-    model: &SparseHmm,
-    learning: &TransitionLearning,
-) -> Result<Option<Vec<Option<(usize, usize)>>>, HmmError> {
+/// The tied edge of every state as (group, edge index); `None` for a state
+/// without one.
+type TiedList = Vec<Option<(usize, usize)>>;
+
+/// The tied edges of every state, checked; `None` when the transitions are
+/// not tied.
+fn tied_edges(model: &SparseHmm, learning: &TransitionLearning) -> Result<Option<TiedList>, HmmError> {
     let bad = |reason: String| Err(HmmError::InvalidOption { option: "transitions", reason });
     let spec: Vec<Option<TiedEdge>> = match learning {
         TransitionLearning::TiedStay { groups } => {
