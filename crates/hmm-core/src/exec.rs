@@ -48,22 +48,42 @@ impl Executor {
 /// Groups sequence indices into batches of equal length, at most [`BATCH`]
 /// each, in a fixed order (by length, then by index).
 pub(crate) fn plan(seqs: &[Sequence]) -> Vec<Vec<usize>> {
-    plan_sized(seqs, |_| BATCH)
-}
-
-/// As [`plan`], with at most `size(len)` sequences of length `len` per batch
-/// (`size` must depend on nothing but its argument and fixed model sizes,
-/// so that the plan never depends on the thread count).
-pub(crate) fn plan_sized(seqs: &[Sequence], size: impl Fn(usize) -> usize) -> Vec<Vec<usize>> {
     let mut order: Vec<usize> = (0..seqs.len()).collect();
     order.sort_by_key(|&i| seqs[i].len());
     let mut batches = Vec::new();
     let mut cur: Vec<usize> = Vec::new();
     for i in order {
         if let Some(&first) = cur.first()
-            && (seqs[first].len() != seqs[i].len() || cur.len() >= size(seqs[first].len()).max(1))
+            && (seqs[first].len() != seqs[i].len() || cur.len() == BATCH)
         {
             batches.push(std::mem::take(&mut cur));
+        }
+        cur.push(i);
+    }
+    if !cur.is_empty() {
+        batches.push(cur);
+    }
+    batches
+}
+
+/// Groups sequence indices into batches of similar lengths, in a fixed
+/// order (by length, then by index): a sequence joins the current batch
+/// while the batch has fewer than `size(len)` members (`len` its own,
+/// the longest so far) and `len` is at most a quarter (or 4 frames) longer
+/// than the batch's first. `size` must depend only on its argument and
+/// fixed model sizes, so the plan never depends on the thread count.
+pub(crate) fn plan_padded(seqs: &[Sequence], size: impl Fn(usize) -> usize) -> Vec<Vec<usize>> {
+    let mut order: Vec<usize> = (0..seqs.len()).collect();
+    order.sort_by_key(|&i| seqs[i].len());
+    let mut batches = Vec::new();
+    let mut cur: Vec<usize> = Vec::new();
+    for i in order {
+        let len = seqs[i].len();
+        if let Some(&first) = cur.first() {
+            let low = seqs[first].len();
+            if cur.len() >= size(len).max(1) || len > low + (low / 4).max(4) {
+                batches.push(std::mem::take(&mut cur));
+            }
         }
         cur.push(i);
     }

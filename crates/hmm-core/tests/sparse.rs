@@ -318,15 +318,20 @@ fn chain(k: usize, stay: f64, f: usize) -> SparseHmm {
 
 /// Long sequences with large likelihood ratios: the engine must agree with
 /// the log-space reference (the strict checks and the fallback), and the
-/// dense engine.
+/// dense engine, in batches of sequences of different lengths too.
 #[test]
 fn long_sequences_agree_with_log_space() {
     let m = chain(6, 0.995, 40);
     let dense = m.to_dense().unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(3);
-    let seqs: Vec<Sequence> = (0..6).map(|i| dense.sample(500 + 700 * i, &mut rng).observations).collect();
-    for s in &seqs {
+    // Lengths close enough to share padded batches, and far apart.
+    let seqs: Vec<Sequence> =
+        [500, 560, 620, 700, 2600, 4000].iter().map(|&t| dense.sample(t, &mut rng).observations).collect();
+    let batch = m.posteriors(&seqs, Par::Seq).unwrap();
+    for (s, pb) in seqs.iter().zip(&batch) {
         let p = m.posterior(s).unwrap();
+        // A padded lane gets the bits it gets alone.
+        assert_eq!(&p, pb);
         // The log-space recursions round more over thousands of steps.
         let (g, xi, ll) = sparse::reference::posterior(&m, s);
         assert!((p.log_likelihood - ll).abs() < 1e-12 * ll.abs());

@@ -336,8 +336,11 @@ fn batch_stats_inner(model: &SparseHmm, seqs: &[Sequence], idx: &[usize]) -> Res
                 }
             }
             for (i, s) in refs.iter().enumerate() {
-                for (ff, &v) in s.frame(t).iter().enumerate() {
-                    y[ff * n + i] = f64::from(v);
+                // Past a sequence's end its occupancies are 0 anyway.
+                if t < s.len() {
+                    for (ff, &v) in s.frame(t).iter().enumerate() {
+                        y[ff * n + i] = f64::from(v);
+                    }
                 }
             }
             for (g, col) in gg.chunks_exact(n).enumerate() {

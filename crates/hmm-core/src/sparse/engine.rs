@@ -7,6 +7,15 @@
 //! vectorises; a whole pass stacks `T` of them (`[(t * K + j) * n + i]`).
 //! Emission terms are kept per group (`[(t * G + g) * n + i]`).
 //!
+//! # Sequences of different lengths
+//! A batch may hold sequences of different lengths `T_i`; it runs for the
+//! longest, `T`. Past its end a lane's emission terms are 1 (no evidence)
+//! and nothing it computes there is used: its likelihood sums `t < T_i`
+//! only, its backward variables are set to exactly 1 at `T_i - 1` (as a
+//! sequence of its own would start them), and its smoothed marginals and
+//! edge terms past the end are 0, so every lane gets the bits it would get
+//! alone, and statistics summed over the batch leave the padding out.
+//!
 //! # Numerics
 //! As in the dense engine (`crate::engine`): emission terms are shifted by
 //! the frame's largest group log-emission, forward variables are
@@ -36,8 +45,9 @@ const BATCH_VALUES: usize = 1 << 20;
 /// Most sequences per batch.
 const BATCH_MAX: usize = 64;
 
-/// Sequences of length `t_len` per batch for `model`: fixed by the model's
-/// size and the length alone, so results never depend on the thread count.
+/// Sequences per batch whose longest has `t_len` frames, for `model`: fixed
+/// by the model's size and the length alone, so results never depend on
+/// the thread count.
 pub(crate) fn batch_size(model: &SparseHmm, t_len: usize) -> usize {
     (BATCH_VALUES / (t_len.max(1) * model.n_states().max(model.n_groups()))).clamp(1, BATCH_MAX)
 }
@@ -46,7 +56,10 @@ pub(crate) fn batch_size(model: &SparseHmm, t_len: usize) -> usize {
 #[derive(Debug)]
 pub(crate) struct Emissions {
     pub(crate) n: usize,
+    /// The longest sequence of the batch.
     pub(crate) t_len: usize,
+    /// Each lane's length.
+    pub(crate) lens: Vec<usize>,
     /// `exp(l_tg - m_t)`, `[(t * G + g) * n + i]`.
     pub(crate) bg: Buf,
     /// `m_t`, `[t * n + i]`.
@@ -58,7 +71,8 @@ pub(crate) struct Emissions {
 #[inline(always)]
 pub(crate) fn emissions(model: &SparseHmm, seqs: &[&Sequence]) -> Emissions {
     let n = seqs.len();
-    let t_len = seqs[0].len();
+    let lens: Vec<usize> = seqs.iter().map(|s| s.len()).collect();
+    let t_len = lens.iter().copied().max().unwrap_or(0);
     let (g_n, f) = (model.n_groups(), model.n_features());
     let c = &model.cache;
     let mut bg = Buf::overwritten(t_len * g_n * n);
@@ -86,9 +100,16 @@ pub(crate) fn emissions(model: &SparseHmm, seqs: &[&Sequence]) -> Emissions {
                 bg[(t * g_n + g) * n + i] = v;
             }
         }
+        // Past the end: no evidence.
+        for t in s.len()..t_len {
+            shift[t * n + i] = 0.0;
+            for g in 0..g_n {
+                bg[(t * g_n + g) * n + i] = 1.0;
+            }
+        }
     }
     let strict = total.iter().map(|&s| s.is_nan() || s > SAFE_SPREAD).collect();
-    Emissions { n, t_len, bg, shift, bad, strict }
+    Emissions { n, t_len, lens, bg, shift, bad, strict }
 }
 
 /// Forward pass of a batch.
@@ -178,23 +199,33 @@ pub(crate) fn forward_step(
     inv.copy_from_slice(c);
     invert_or_flag(&mut inv, bad);
     let any_strict = strict.iter().any(|&st| st);
+    // Branch-free, so that it vectorises: `seen[i]` becomes 1 where a
+    // positive mass is rounded away.
+    let mut seen = Buf::filled(if any_strict { n } else { 0 }, 0.0);
     for j in 0..k {
         let r = j * n..(j + 1) * n;
         if any_strict {
             let g = s.group[j] as usize;
             let b = &bg[g * n..(g + 1) * n];
-            for (i, ((v, &pv), &bv)) in cur[r.clone()].iter_mut().zip(&pred[r]).zip(b).enumerate() {
-                let x = *v * inv[i];
+            for ((((v, &pv), &bv), &m), l) in
+                cur[r.clone()].iter_mut().zip(&pred[r]).zip(b).zip(inv.iter()).zip(seen.iter_mut())
+            {
+                let x = *v * m;
                 let small = x < TINY;
-                if small && strict[i] && pv > 0.0 && bv > 0.0 {
-                    lost[i] = true;
-                }
+                *l = l.max(if small && pv > 0.0 && bv > 0.0 { 1.0 } else { 0.0 });
                 *v = if small { 0.0 } else { x };
             }
         } else {
             for (v, &m) in cur[r].iter_mut().zip(inv.iter()) {
                 let x = *v * m;
                 *v = if x < TINY { 0.0 } else { x };
+            }
+        }
+    }
+    if any_strict {
+        for ((l, &sn), &st) in lost.iter_mut().zip(seen.iter()).zip(strict) {
+            if st && sn > 0.0 {
+                *l = true;
             }
         }
     }
@@ -224,22 +255,22 @@ pub(crate) fn forward(model: &SparseHmm, em: &Emissions) -> Forward {
             &mut lost,
             &mut bad,
         );
-        for (fl, l) in first_loss.iter_mut().zip(lost.iter_mut()) {
-            if *l && *fl == t_len {
+        for ((fl, l), &len) in first_loss.iter_mut().zip(lost.iter_mut()).zip(&em.lens) {
+            if *l && *fl == t_len && t < len {
                 *fl = t;
             }
             *l = false;
         }
     }
     let mut loglik = vec![0.0; n];
-    for t in 0..t_len {
-        for (i, ll) in loglik.iter_mut().enumerate() {
+    for (i, (ll, &len)) in loglik.iter_mut().zip(&em.lens).enumerate() {
+        for t in 0..len {
             *ll += c[t * n + i].ln() + em.shift[t * n + i];
         }
     }
-    for (i, &t0) in first_loss.iter().enumerate() {
-        if t0 < t_len && !bad[i] {
-            let growth: f64 = (t0..t_len).map(|s| -c[s * n + i].ln()).sum();
+    for (i, (&t0, &len)) in first_loss.iter().zip(&em.lens).enumerate() {
+        if t0 < len && !bad[i] {
+            let growth: f64 = (t0..len).map(|s| -c[s * n + i].ln()).sum();
             bad[i] = growth.is_nan() || growth > SAFE_GROWTH;
         }
     }
@@ -273,8 +304,20 @@ pub(crate) fn backward(model: &SparseHmm, em: &Emissions, fw: &Forward) -> Backw
     let any_strict = em.strict.iter().any(|&st| st);
     let mut lost = vec![false; n];
     let mut seen = Buf::overwritten(n);
+    let padded = em.lens.iter().any(|&l| l < t_len);
     for t in (0..t_len).rev() {
         let alpha_t = &fw.alpha[t * step..(t + 1) * step];
+        if padded {
+            // A lane that ends at `t` (or has ended) starts from exactly 1.
+            for (i, &len) in em.lens.iter().enumerate() {
+                if t + 1 >= len {
+                    for col in beta.chunks_exact_mut(n) {
+                        col[i] = 1.0;
+                    }
+                    lost[i] = false;
+                }
+            }
+        }
         z.fill(0.0);
         for (a, b) in alpha_t.chunks_exact(n).zip(beta.chunks_exact(n)) {
             for ((zi, &av), &bv) in z.iter_mut().zip(a).zip(b) {
@@ -294,6 +337,9 @@ pub(crate) fn backward(model: &SparseHmm, em: &Emissions, fw: &Forward) -> Backw
                 let x = av * bv * zi;
                 *gv = if x < TINY { 0.0 } else { x };
             }
+        }
+        if padded {
+            zero_past_end(&mut gamma[t * step..(t + 1) * step], n, t, &em.lens);
         }
         if t == 0 {
             break;
@@ -334,6 +380,9 @@ pub(crate) fn backward(model: &SparseHmm, em: &Emissions, fw: &Forward) -> Backw
                 *v = if x < TINY { 0.0 } else { x };
             }
         }
+        if padded {
+            zero_past_end(ht, n, t, &em.lens);
+        }
         // beta_t-1 = u rescaled to a row maximum of 1.
         scale.fill(0.0);
         for col in u.chunks_exact(n) {
@@ -358,6 +407,18 @@ pub(crate) fn backward(model: &SparseHmm, em: &Emissions, fw: &Forward) -> Backw
         }
     }
     Backward { gamma, h, bad }
+}
+
+/// Zeroes the lanes of a `K x n` step block that have ended by step `t`.
+#[inline(always)]
+fn zero_past_end(block: &mut [f64], n: usize, t: usize, lens: &[usize]) {
+    for (i, &len) in lens.iter().enumerate() {
+        if t >= len {
+            for col in block.chunks_exact_mut(n) {
+                col[i] = 0.0;
+            }
+        }
+    }
 }
 
 /// The expected count of every edge in every lane,

@@ -2,7 +2,7 @@
 
 use faer::{Mat, Par};
 
-use crate::exec::plan_sized;
+use crate::exec::plan_padded;
 use crate::inference::{possible, run_batches};
 use crate::simd::vectorised;
 use crate::sparse::{SparseHmm, engine, reference};
@@ -36,9 +36,10 @@ impl SparseHmm {
         seqs.iter().enumerate().try_for_each(|(i, s)| self.check_sequence(s, i))
     }
 
-    /// The fixed batching plan of this model for `seqs`.
+    /// The fixed batching plan of this model for `seqs`: batches of
+    /// similar lengths (the engine pads the shorter ones exactly).
     pub(crate) fn plan(&self, seqs: &[Sequence]) -> Vec<Vec<usize>> {
-        plan_sized(seqs, |len| engine::batch_size(self, len))
+        plan_padded(seqs, |len| engine::batch_size(self, len))
     }
 
     /// `ln P(y)`; `-inf` when the model cannot produce the sequence.
@@ -91,7 +92,7 @@ impl SparseHmm {
     }
 
     fn filter_batch(&self, seqs: &[&Sequence]) -> Vec<Option<Filtered>> {
-        let (n, t_len, k) = (seqs.len(), seqs[0].len(), self.n_states());
+        let (n, k) = (seqs.len(), self.n_states());
         let fw = vectorised(
             #[inline(always)]
             || engine::forward(self, &engine::emissions(self, seqs)),
@@ -101,7 +102,7 @@ impl SparseHmm {
                 let (filtered, log_likelihood) = if fw.bad[i] {
                     reference::filtered(self, seqs[i])
                 } else {
-                    (Mat::from_fn(t_len, k, |t, j| fw.alpha[(t * k + j) * n + i]), fw.loglik[i])
+                    (Mat::from_fn(seqs[i].len(), k, |t, j| fw.alpha[(t * k + j) * n + i]), fw.loglik[i])
                 };
                 (log_likelihood > f64::NEG_INFINITY).then_some(Filtered { filtered, log_likelihood })
             })
@@ -138,8 +139,9 @@ impl SparseHmm {
 
     #[inline(always)]
     fn posterior_batch_inner(&self, seqs: &[&Sequence]) -> Vec<Option<SparsePosterior>> {
-        let (n, t_len, k) = (seqs.len(), seqs[0].len(), self.n_states());
+        let (n, k) = (seqs.len(), self.n_states());
         let em = engine::emissions(self, seqs);
+        let t_len = em.t_len;
         let fw = engine::forward(self, &em);
         let bw = engine::backward(self, &em, &fw);
         let xi_lanes = engine::edge_counts(self, &fw, &bw, n, t_len);
@@ -156,7 +158,7 @@ impl SparseHmm {
             }
             let xi = xi_lanes.chunks_exact(n).map(|x| x[i]).collect();
             out.push(Some(SparsePosterior {
-                smoothed: Mat::from_fn(t_len, k, |t, j| bw.gamma[(t * k + j) * n + i]),
+                smoothed: Mat::from_fn(seq.len(), k, |t, j| bw.gamma[(t * k + j) * n + i]),
                 expected_transitions: xi,
                 log_likelihood: fw.loglik[i],
             }));
