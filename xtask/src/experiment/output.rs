@@ -19,6 +19,8 @@ pub(crate) struct Summary {
     pub states: Option<usize>,
     pub demos: Option<usize>,
     pub runs: usize,
+    /// The value of every run, in run order.
+    pub values: Vec<f64>,
     pub mean: f64,
     pub sd: f64,
     pub min: f64,
@@ -58,7 +60,7 @@ pub(crate) fn summarise(cells: &[CellResult]) -> Vec<Summary> {
                 if n > 1 { (xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt() } else { 0.0 };
             let min = xs.iter().copied().fold(f64::INFINITY, f64::min);
             let max = xs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-            Summary { test_task, predictor, states, demos, runs: n, mean, sd, min, max }
+            Summary { test_task, predictor, states, demos, runs: n, values: xs, mean, sd, min, max }
         })
         .collect()
 }

@@ -1,4 +1,6 @@
-//! SVG figures drawn like the paper's: errors against K on a log axis.
+//! SVG figures drawn like the paper's: errors against K on a log axis,
+//! every run as a marker, the spread (one sd either side of the mean) as a
+//! band.
 
 use plotters::prelude::*;
 
@@ -14,49 +16,95 @@ const COLOURS: [RGBColor; 6] = [
     RGBColor(140, 86, 75),
 ];
 
+/// The task-structured HMM: one colour of its own.
+const TASK_HMM: RGBColor = RGBColor(227, 119, 194);
+
+/// How a line is drawn.
+#[derive(Clone, Copy, PartialEq)]
+enum Style {
+    /// Solid, with a marker at each point.
+    Solid,
+    /// Dashed (reference levels).
+    Dashed,
+}
+
 struct Line {
     label: String,
-    points: Vec<(f64, f64)>,
+    /// `(x, mean, sd)`.
+    points: Vec<(f64, f64, f64)>,
+    /// `(x, value)` of every run.
+    runs: Vec<(f64, f64)>,
     colour: RGBColor,
-    dashed: bool,
+    style: Style,
+    /// Drawn thicker (a K-independent predictor across the whole axis).
+    wide: bool,
+}
+
+fn err(e: impl std::fmt::Display) -> anyhow::Error {
+    anyhow::anyhow!("{e}")
 }
 
 fn draw(title: &str, lines: &[Line], k_max: f64) -> anyhow::Result<String> {
     let mut svg = String::new();
     {
-        let root = SVGBackend::with_string(&mut svg, (820, 520)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
-        let y_max = lines.iter().flat_map(|l| l.points.iter().map(|p| p.1)).fold(1.0f64, f64::max) * 1.5;
+        let root = SVGBackend::with_string(&mut svg, (860, 540)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let top = lines
+            .iter()
+            .flat_map(|l| l.points.iter().map(|p| p.1 + p.2).chain(l.runs.iter().map(|r| r.1)))
+            .fold(1.0f64, f64::max);
         let mut chart = ChartBuilder::on(&root)
             .caption(title, ("sans-serif", 20))
             .margin(12)
             .x_label_area_size(45)
             .y_label_area_size(55)
-            .build_cartesian_2d((0.8f64..k_max * 1.25).log_scale(), 0f64..y_max)
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
+            .build_cartesian_2d((0.8f64..k_max * 1.7).log_scale(), 0f64..top * 1.6)
+            .map_err(err)?;
         chart
             .configure_mesh()
             .x_desc("number of hidden states K (log scale)")
-            .y_desc("errors per test trajectory (mean over runs)")
+            .y_desc("errors per test trajectory (mean over runs; band: 1 sd; dots: runs)")
             .x_label_formatter(&|x| format!("{}", x.round()))
             .draw()
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
+            .map_err(err)?;
+        // Bands first, so that lines and markers are drawn over them.
         for l in lines {
-            let style = ShapeStyle::from(&l.colour).stroke_width(2);
-            let series = if l.dashed {
-                chart.draw_series(DashedLineSeries::new(l.points.iter().copied(), 6, 4, style))
-            } else {
-                chart.draw_series(LineSeries::new(l.points.iter().copied(), style))
-            };
-            let colour = l.colour;
-            series
-                .map_err(|e| anyhow::anyhow!("{e}"))?
-                .label(l.label.clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
-            if !l.dashed {
+            if l.points.len() > 1 && l.points.iter().any(|p| p.2 > 0.0) {
+                let upper = l.points.iter().map(|&(x, m, s)| (x, m + s));
+                let lower = l.points.iter().rev().map(|&(x, m, s)| (x, (m - s).max(0.0)));
                 chart
-                    .draw_series(l.points.iter().map(|&p| Circle::new(p, 3, l.colour.filled())))
-                    .map_err(|e| anyhow::anyhow!("{e}"))?;
+                    .draw_series(std::iter::once(Polygon::new(
+                        upper.chain(lower).collect::<Vec<_>>(),
+                        l.colour.mix(0.12),
+                    )))
+                    .map_err(err)?;
+            }
+        }
+        for l in lines {
+            chart.draw_series(l.runs.iter().map(|&p| Circle::new(p, 2, l.colour.mix(0.45).filled()))).map_err(err)?;
+        }
+        for l in lines {
+            let width = if l.wide { 3 } else { 2 };
+            let style = ShapeStyle::from(&l.colour).stroke_width(width);
+            let line = l.points.iter().map(|p| (p.0, p.1));
+            let series = match l.style {
+                Style::Dashed => chart.draw_series(DashedLineSeries::new(line, 6, 4, style)),
+                Style::Solid => chart.draw_series(LineSeries::new(line, style)),
+            };
+            let (colour, dashed) = (l.colour, l.style == Style::Dashed);
+            series.map_err(err)?.label(l.label.clone()).legend(move |(x, y)| {
+                let s = colour.stroke_width(width);
+                // A dashed line gets a dashed legend entry.
+                let segments: Vec<(i32, i32)> = if dashed { vec![(0, 6), (10, 16), (20, 24)] } else { vec![(0, 24)] };
+                EmptyElement::at((x, y))
+                    + PathElement::new(vec![(segments[0].0, 0), (segments[0].1, 0)], s)
+                    + PathElement::new(segments.get(1).map_or_else(Vec::new, |&(a, b)| vec![(a, 0), (b, 0)]), s)
+                    + PathElement::new(segments.get(2).map_or_else(Vec::new, |&(a, b)| vec![(a, 0), (b, 0)]), s)
+            });
+            if l.style == Style::Solid && !l.wide {
+                chart
+                    .draw_series(l.points.iter().map(|p| Circle::new((p.0, p.1), 3, l.colour.filled())))
+                    .map_err(err)?;
             }
         }
         chart
@@ -65,34 +113,81 @@ fn draw(title: &str, lines: &[Line], k_max: f64) -> anyhow::Result<String> {
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
             .draw()
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
-        root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
+            .map_err(err)?;
+        root.present().map_err(err)?;
     }
     Ok(svg)
 }
 
-fn hmm_line(s: &[Summary], task: &str, predictor: &str, demos: usize) -> Vec<(f64, f64)> {
-    let mut pts: Vec<(f64, f64)> = s
+/// Mean, sd and runs against K of one HMM predictor.
+fn hmm_line(s: &[Summary], task: &str, predictor: &str, demos: usize) -> (Vec<(f64, f64, f64)>, Vec<(f64, f64)>) {
+    let mut rows: Vec<&Summary> = s
         .iter()
-        .filter(|x| x.test_task == task && x.predictor == predictor && x.demos == Some(demos))
-        .filter_map(|x| x.states.map(|k| (k as f64, x.mean)))
+        .filter(|x| x.test_task == task && x.predictor == predictor && x.demos == Some(demos) && x.states.is_some())
         .collect();
-    pts.sort_by(|a, b| a.0.total_cmp(&b.0));
-    pts
+    rows.sort_by_key(|x| x.states);
+    let points = rows.iter().map(|x| (x.states.unwrap_or(1) as f64, x.mean, x.sd)).collect();
+    let runs = rows
+        .iter()
+        .flat_map(|x| {
+            let k = x.states.unwrap_or(1) as f64;
+            let n = x.values.len();
+            // Spread the runs a little along the (log) axis so that they do
+            // not hide each other.
+            x.values.iter().enumerate().map(move |(r, &v)| (k * 1.035f64.powf(r as f64 - (n as f64 - 1.0) / 2.0), v))
+        })
+        .collect();
+    (points, runs)
 }
 
-fn flat(s: &[Summary], task: &str, predictor: &str, k_max: f64) -> Option<Vec<(f64, f64)>> {
-    s.iter()
-        .find(|x| x.test_task == task && x.predictor == predictor)
-        .map(|x| vec![(0.8, x.mean), (k_max * 1.25, x.mean)])
+/// A K-independent predictor as a flat line with its band, its runs at the
+/// right edge.
+fn flat(s: &[Summary], task: &str, predictor: &str, demos: Option<usize>, k_max: f64) -> Option<Line> {
+    let x = s.iter().find(|x| x.test_task == task && x.predictor == predictor && x.demos == demos)?;
+    // Right of the largest K, clear of its runs.
+    let right = k_max * 1.45;
+    let n = x.values.len();
+    Some(Line {
+        label: String::new(),
+        points: vec![(0.8, x.mean, x.sd), (k_max * 1.7, x.mean, x.sd)],
+        runs: x
+            .values
+            .iter()
+            .enumerate()
+            .map(|(r, &v)| (right * 1.012f64.powf(r as f64 - (n as f64 - 1.0) / 2.0), v))
+            .collect(),
+        colour: BLACK,
+        style: Style::Dashed,
+        wide: false,
+    })
 }
 
 fn k_max(p: &Prepared) -> f64 {
     p.cfg.states.iter().copied().max().unwrap_or(1) as f64
 }
 
-/// Errors against K for one test task: a line per demo count, the Bayes
-/// floor and the no-information count.
+/// The task-structured HMM at `demos` demos, if it ran.
+fn task_hmm_line(s: &[Summary], task: &str, demos: usize, k_max: f64, label: String) -> Option<Line> {
+    flat(s, task, "task_hmm", Some(demos), k_max).map(|l| Line {
+        label,
+        colour: TASK_HMM,
+        style: Style::Solid,
+        wide: true,
+        ..l
+    })
+}
+
+/// The Bayes floor and the no-information count of a task, dashed, without
+/// their runs' markers when `runs` is false.
+fn references(s: &[Summary], task: &str, k_max: f64, colour: RGBColor, suffix: &str, out: &mut Vec<Line>) {
+    if let Some(l) = flat(s, task, "bayes_floor", None, k_max) {
+        out.push(Line { label: format!("Bayes floor{suffix}"), colour, ..l });
+    }
+}
+
+/// Errors against K for one test task: a line per demo count, the HMM
+/// adapted to the task, the task-structured HMM, the Bayes floor and the
+/// no-information count.
 pub(crate) fn per_task(p: &Prepared, task: &str, s: &[Summary]) -> anyhow::Result<String> {
     let km = k_max(p);
     let mut lines: Vec<Line> = p
@@ -100,24 +195,35 @@ pub(crate) fn per_task(p: &Prepared, task: &str, s: &[Summary]) -> anyhow::Resul
         .demos
         .iter()
         .enumerate()
-        .map(|(i, &d)| Line {
-            label: format!("HMM, {d} demos"),
-            points: hmm_line(s, task, "hmm", d),
-            colour: COLOURS[i % COLOURS.len()],
-            dashed: false,
+        .map(|(i, &d)| {
+            let (points, runs) = hmm_line(s, task, "hmm", d);
+            Line {
+                label: format!("HMM, {d} demos"),
+                points,
+                runs,
+                colour: COLOURS[i % COLOURS.len()],
+                style: Style::Solid,
+                wide: false,
+            }
         })
         .collect();
     let d = p.cfg.compare_demos;
-    let adapted = hmm_line(s, task, "hmm_adapted", d);
-    if !adapted.is_empty() {
+    let (points, runs) = hmm_line(s, task, "hmm_adapted", d);
+    if !points.is_empty() {
         let colour = COLOURS[p.cfg.demos.len() % COLOURS.len()];
-        lines.push(Line { label: format!("HMM adapted, {d} demos"), points: adapted, colour, dashed: false });
+        lines.push(Line {
+            label: format!("HMM adapted, {d} demos"),
+            points,
+            runs,
+            colour,
+            style: Style::Solid,
+            wide: false,
+        });
     }
-    if let Some(points) = flat(s, task, "bayes_floor", km) {
-        lines.push(Line { label: "Bayes floor".into(), points, colour: RGBColor(0, 0, 0), dashed: true });
-    }
-    if let Some(points) = flat(s, task, "no_information", km) {
-        lines.push(Line { label: "no information".into(), points, colour: RGBColor(128, 128, 128), dashed: true });
+    lines.extend(task_hmm_line(s, task, d, km, format!("task_hmm, {d} demos")));
+    references(s, task, km, BLACK, "", &mut lines);
+    if let Some(l) = flat(s, task, "no_information", None, km) {
+        lines.push(Line { label: "no information".into(), colour: RGBColor(128, 128, 128), runs: Vec::new(), ..l });
     }
     let title =
         format!("trained on `{}`, tested on `{task}`, {} training trajectories", p.train.name(), p.cfg.train_size);
@@ -127,28 +233,37 @@ pub(crate) fn per_task(p: &Prepared, task: &str, s: &[Summary]) -> anyhow::Resul
 /// Every test task at `compare_demos` demos, with their floors.
 pub(crate) fn comparison(p: &Prepared, s: &[Summary]) -> anyhow::Result<String> {
     let km = k_max(p);
+    let d = p.cfg.compare_demos;
     let mut lines = Vec::new();
     for (i, t) in p.tests.iter().enumerate() {
         let colour = COLOURS[i % COLOURS.len()];
+        let (points, runs) = hmm_line(s, t.name(), "hmm", d);
         lines.push(Line {
             label: format!("tested on `{}`", t.name()),
-            points: hmm_line(s, t.name(), "hmm", p.cfg.compare_demos),
+            points,
+            runs,
             colour,
-            dashed: false,
+            style: Style::Solid,
+            wide: false,
         });
-        let adapted = hmm_line(s, t.name(), "hmm_adapted", p.cfg.compare_demos);
-        if !adapted.is_empty() {
+        let (points, runs) = hmm_line(s, t.name(), "hmm_adapted", d);
+        if !points.is_empty() {
+            let colour = COLOURS[(i + 3) % COLOURS.len()];
             lines.push(Line {
                 label: format!("adapted to `{}`", t.name()),
-                points: adapted,
-                colour: COLOURS[(i + 3) % COLOURS.len()],
-                dashed: false,
+                points,
+                runs,
+                colour,
+                style: Style::Solid,
+                wide: false,
             });
         }
-        if let Some(points) = flat(s, t.name(), "bayes_floor", km) {
-            lines.push(Line { label: format!("Bayes floor, `{}`", t.name()), points, colour, dashed: true });
+        if let Some(l) = task_hmm_line(s, t.name(), d, km, format!("task_hmm on `{}`", t.name())) {
+            let shade = if i == 0 { TASK_HMM } else { RGBColor(188, 189, 34) };
+            lines.push(Line { colour: shade, ..l });
         }
+        references(s, t.name(), km, colour, &format!(", `{}`", t.name()), &mut lines);
     }
-    let title = format!("trained on `{}`: transfer against baseline, {} demos", p.train.name(), p.cfg.compare_demos);
+    let title = format!("trained on `{}`: transfer against baseline, {d} demos", p.train.name());
     draw(&title, &lines, km)
 }
