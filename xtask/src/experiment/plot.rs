@@ -119,8 +119,11 @@ fn draw(title: &str, lines: &[Line], k_max: f64) -> anyhow::Result<String> {
     Ok(svg)
 }
 
+/// `(x, mean, sd)` of each point of a line, and `(x, value)` of each run.
+type Points = (Vec<(f64, f64, f64)>, Vec<(f64, f64)>);
+
 /// Mean, sd and runs against K of one HMM predictor.
-fn hmm_line(s: &[Summary], task: &str, predictor: &str, demos: usize) -> (Vec<(f64, f64, f64)>, Vec<(f64, f64)>) {
+fn hmm_line(s: &[Summary], task: &str, predictor: &str, demos: usize) -> Points {
     let mut rows: Vec<&Summary> = s
         .iter()
         .filter(|x| x.test_task == task && x.predictor == predictor && x.demos == Some(demos) && x.states.is_some())
