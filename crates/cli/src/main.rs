@@ -3,6 +3,7 @@
 #![allow(clippy::print_stdout, clippy::print_stderr)]
 
 mod data;
+mod task;
 
 use std::fs::File;
 use std::io::{BufRead, BufReader, BufWriter, Write};
@@ -47,26 +48,43 @@ enum Command {
         /// Binary features per frame.
         #[arg(long, default_value_t = 5)]
         features: usize,
+        /// Frames per leaf: `N`, or `MIN-MAX` (uniformly).
+        #[arg(long, default_value = "1")]
+        frames: String,
+        /// No all-zero start row before the first leaf.
+        #[arg(long)]
+        no_start_row: bool,
         /// Output CSV.
         #[arg(short, long)]
         output: PathBuf,
     },
-    /// Fit an HMM to a data set by Baum-Welch.
+    /// Fit an HMM to a data set by Baum-Welch: an unstructured one of
+    /// `--states` states, or the task-structured one of `--task` (one
+    /// signature and duration learned per leaf, written as a leaves file).
     Fit {
         /// Data CSV (label columns are ignored).
         data: PathBuf,
-        /// Hidden states.
+        /// Hidden states (an unstructured HMM).
+        #[arg(long, required_unless_present = "task", conflicts_with = "task")]
+        states: Option<usize>,
+        /// Task file: fit the task-structured model of this task (docs/FORMATS.md).
         #[arg(long)]
-        states: usize,
+        task: Option<PathBuf>,
+        /// With `--task`: duration states per leaf, `auto` or a number (0: one frame per leaf).
+        #[arg(long, default_value = "auto", requires = "task")]
+        duration_states: String,
+        /// With `--task`: the data have no all-zero start row.
+        #[arg(long, requires = "task")]
+        no_start_row: bool,
         /// Most EM iterations.
         #[arg(long, default_value_t = 200)]
         max_iterations: usize,
         /// Relative change of the log-likelihood at which EM stops.
         #[arg(long, default_value_t = 1e-6)]
         tolerance: f64,
-        /// Random restarts (the best is kept).
-        #[arg(long, default_value_t = 1)]
-        restarts: usize,
+        /// Random restarts, the best kept (default 1; 4 with `--task`).
+        #[arg(long)]
+        restarts: Option<usize>,
         /// Seed of the random initialisation.
         #[arg(long, default_value_t = 0)]
         seed: u64,
@@ -84,29 +102,45 @@ enum Command {
         #[arg(short, long)]
         output: PathBuf,
     },
-    /// Estimate P(behaviour | state) from labeled demonstrations.
+    /// Estimate P(behaviour | state) from labeled demonstrations; for a
+    /// leaves file (with `--task`, the demos' task), P(behaviour | leaf) and
+    /// per state, written into a new leaves file.
     Label {
-        /// Model JSON from `fit`.
+        /// Model JSON from `fit` (an HMM or a leaves file).
         model: PathBuf,
         /// Demonstrations CSV with label columns.
         demos: PathBuf,
-        /// Output behaviours JSON.
+        /// The task the demos come from (needed for a leaves file).
+        #[arg(long)]
+        task: Option<PathBuf>,
+        /// For a leaves file: pseudo-visits of each state at its leaf's
+        /// estimate, `auto` (estimated) or a number.
+        #[arg(long, default_value = "auto")]
+        state_prior: String,
+        /// Output behaviours JSON (for a leaves file: the leaves with their behaviours).
         #[arg(short, long)]
         output: PathBuf,
     },
     /// Log-likelihood of each sequence, as CSV `sequence,loglik` on stdout.
     Score {
-        /// Model JSON.
+        /// Model JSON (an HMM, or a leaves file with `--task`).
         model: PathBuf,
         /// Data CSV.
         data: PathBuf,
+        /// For a leaves file: the task of the data (any arrangement of the leaves).
+        #[arg(long)]
+        task: Option<PathBuf>,
     },
-    /// Viterbi path of each sequence, as CSV `sequence,log_probability,states` on stdout.
+    /// Viterbi path of each sequence, as CSV `sequence,log_probability,states`
+    /// (for a leaves file: `sequence,log_probability,leaves`) on stdout.
     Decode {
-        /// Model JSON.
+        /// Model JSON (an HMM, or a leaves file with `--task`).
         model: PathBuf,
         /// Data CSV.
         data: PathBuf,
+        /// For a leaves file: the task of the data (any arrangement of the leaves).
+        #[arg(long)]
+        task: Option<PathBuf>,
     },
     /// Streaming prediction: one frame per line on stdin, one JSON line per frame on stdout.
     ///
@@ -114,10 +148,17 @@ enum Command {
     /// a JSON array (`[0,1,...]`) or object (`{"sequence": "a", "frame": [0,1,...]}`). A blank
     /// line, or another sequence id than the last, starts a new sequence.
     Predict {
-        /// Model JSON.
+        /// Model JSON (an HMM, or a labeled leaves file with `--task`).
         model: PathBuf,
-        /// Behaviours JSON from `label`.
-        behaviours: PathBuf,
+        /// Behaviours JSON from `label` (not for a leaves file, which holds its own).
+        behaviours: Option<PathBuf>,
+        /// For a leaves file: the task being executed (any arrangement of the leaves).
+        #[arg(long)]
+        task: Option<PathBuf>,
+        /// For a leaves file: `auto` (per state on the demos' task, per leaf
+        /// on another), `per-leaf` or `per-state`.
+        #[arg(long, default_value = "auto")]
+        pooling: String,
         /// Predict the behaviours this many steps ahead.
         #[arg(long, default_value_t = 1)]
         delay: usize,
@@ -139,12 +180,15 @@ fn main() -> ExitCode {
     }
 }
 
-fn display(p: &Path) -> String {
+pub(crate) fn display(p: &Path) -> String {
     p.display().to_string()
 }
 
 /// Writes a file through a temporary name and a rename: never half-written.
-fn write_atomic(path: &Path, write: impl FnOnce(&mut BufWriter<File>) -> anyhow::Result<()>) -> anyhow::Result<()> {
+pub(crate) fn write_atomic(
+    path: &Path,
+    write: impl FnOnce(&mut BufWriter<File>) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
     let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
@@ -163,7 +207,7 @@ fn write_atomic(path: &Path, write: impl FnOnce(&mut BufWriter<File>) -> anyhow:
     }
 }
 
-fn open_data(path: &Path) -> anyhow::Result<DataReader<BufReader<File>>> {
+pub(crate) fn open_data(path: &Path) -> anyhow::Result<DataReader<BufReader<File>>> {
     let f = File::open(path).map_err(|e| input_error(&display(path), None, format!("cannot open: {e}")))?;
     DataReader::new(BufReader::new(f), &display(path))
 }
@@ -171,7 +215,22 @@ fn open_data(path: &Path) -> anyhow::Result<DataReader<BufReader<File>>> {
 fn load_model(path: &Path) -> anyhow::Result<BernoulliHmm> {
     let text =
         std::fs::read_to_string(path).map_err(|e| input_error(&display(path), None, format!("cannot read: {e}")))?;
+    if is_leaves_file(&text) {
+        return Err(input_error(
+            &display(path),
+            None,
+            "this is a leaves file of the task-structured model: give the task with `--task`",
+        ));
+    }
     BernoulliHmm::from_json(&text).map_err(|e| input_error(&display(path), None, e.to_string()))
+}
+
+/// Whether a model file is a learned-leaves file (by its `format` field).
+fn is_leaves_file(text: &str) -> bool {
+    serde_json::from_str::<serde_json::Value>(text)
+        .ok()
+        .and_then(|v| v.get("format").and_then(|f| f.as_str()).map(|f| f == task_hmm::FORMAT))
+        .unwrap_or(false)
 }
 
 /// Loads a model and opens a data file whose feature count must match it.
@@ -195,8 +254,38 @@ fn model_and_data(model_path: &Path, data_path: &Path) -> anyhow::Result<(Bernou
 
 fn run(cmd: Command) -> anyhow::Result<()> {
     match cmd {
-        Command::Simulate { task, sequences, seed, features, output } => {
-            simulate(&task, sequences, seed, features, &output)
+        Command::Simulate { task, sequences, seed, features, frames, no_start_row, output } => {
+            simulate(&task, sequences, seed, features, &frames, !no_start_row, &output)
+        }
+        Command::Fit {
+            data,
+            states,
+            task: Some(task_path),
+            duration_states,
+            no_start_row,
+            max_iterations,
+            tolerance,
+            restarts,
+            seed,
+            emission_floor,
+            threads,
+            output,
+            ..
+        } => {
+            debug_assert!(states.is_none());
+            task::fit(&task::FitTask {
+                data: &data,
+                task: &task_path,
+                output: &output,
+                duration_states: &duration_states,
+                start_row: !no_start_row,
+                restarts: restarts.unwrap_or(4),
+                seed,
+                max_iterations,
+                tolerance,
+                emission_floor,
+                threads,
+            })
         }
         Command::Fit {
             data,
@@ -209,7 +298,10 @@ fn run(cmd: Command) -> anyhow::Result<()> {
             emission_floor,
             threads,
             output,
+            ..
         } => {
+            let states = states.unwrap_or(1);
+            let restarts = restarts.unwrap_or(1);
             let mut rdr = open_data(&data)?;
             let mut seqs = Vec::new();
             while let Some(r) = rdr.next_sequence()? {
@@ -241,7 +333,10 @@ fn run(cmd: Command) -> anyhow::Result<()> {
             }
             write_atomic(&output, |w| Ok(w.write_all(r.model.to_json().as_bytes())?))
         }
-        Command::Label { model, demos, output } => {
+        Command::Label { model, demos, task: Some(task_path), state_prior, output } => {
+            task::label(&model, &demos, &task_path, &state_prior, &output)
+        }
+        Command::Label { model, demos, output, .. } => {
             let (m, mut rdr) = model_and_data(&model, &demos)?;
             if rdr.label_names.is_empty() {
                 return Err(input_error(&display(&demos), Some(1), "no label columns after the feature columns"));
@@ -255,7 +350,9 @@ fn run(cmd: Command) -> anyhow::Result<()> {
                 .map_err(|e| input_error(&display(&demos), None, e.to_string()))?;
             write_atomic(&output, |w| Ok(w.write_all(bm.to_json().as_bytes())?))
         }
-        Command::Score { model, data } => {
+        Command::Score { model, data, task: Some(task_path) } => task::score(&model, &data, &task_path),
+        Command::Decode { model, data, task: Some(task_path) } => task::decode(&model, &data, &task_path),
+        Command::Score { model, data, .. } => {
             let (m, mut rdr) = model_and_data(&model, &data)?;
             let mut out = BufWriter::new(std::io::stdout().lock());
             writeln!(out, "sequence,loglik")?;
@@ -264,7 +361,7 @@ fn run(cmd: Command) -> anyhow::Result<()> {
             }
             Ok(out.flush()?)
         }
-        Command::Decode { model, data } => {
+        Command::Decode { model, data, .. } => {
             let (m, mut rdr) = model_and_data(&model, &data)?;
             let mut out = BufWriter::new(std::io::stdout().lock());
             writeln!(out, "sequence,log_probability,states")?;
@@ -279,25 +376,34 @@ fn run(cmd: Command) -> anyhow::Result<()> {
             }
             Ok(out.flush()?)
         }
-        Command::Predict { model, behaviours, delay, threshold } => predict(&model, &behaviours, delay, threshold),
+        Command::Predict { model, behaviours, task, pooling, delay, threshold } => {
+            predict(&model, behaviours.as_deref(), task.as_deref(), &pooling, delay, threshold)
+        }
     }
 }
 
-fn simulate(task_path: &Path, n: usize, seed: u64, features: usize, output: &Path) -> anyhow::Result<()> {
-    let text = std::fs::read_to_string(task_path)
-        .map_err(|e| input_error(&display(task_path), None, format!("cannot read: {e}")))?;
+fn simulate(
+    task_path: &Path,
+    n: usize,
+    seed: u64,
+    features: usize,
+    frames: &str,
+    start_row: bool,
+    output: &Path,
+) -> anyhow::Result<()> {
+    let task = task::load_task(task_path)?;
     let origin = display(task_path);
-    let task = htm::load(&text, &origin, |inc, from| {
-        let p = Path::new(from).parent().unwrap_or(Path::new("")).join(inc);
-        std::fs::read_to_string(&p).map(|t| (t, display(&p))).map_err(|e| htm::HtmError::Parse {
-            loc: htm::Loc { origin: from.to_owned(), line: 1, col: 1 },
-            message: format!("cannot read included file {}: {e}", p.display()),
-        })
-    })
-    .map_err(|e| input_error(&origin, None, e.to_string()))?;
+    let duration = match frames.split_once('-') {
+        None => frames.trim().parse().map(obsgen::Duration::Fixed).ok(),
+        Some((a, b)) => {
+            a.trim().parse().ok().zip(b.trim().parse().ok()).map(|(min, max)| obsgen::Duration::Uniform { min, max })
+        }
+    }
+    .ok_or_else(|| input_error("--frames", None, format!("`{frames}` is not `N` or `MIN-MAX`")))?;
+    duration.validate().map_err(|e| input_error("--frames", None, e.to_string()))?;
     let sigs = obsgen::Signatures::for_task(&task, features, &mut obsgen::seed::rng(obsgen::seed::derive(seed, &[0])))
         .map_err(|e| input_error(&origin, None, e.to_string()))?;
-    let cfg = obsgen::ObsConfig::new(features);
+    let cfg = obsgen::ObsConfig::new(features).with_duration(duration).with_start_row(start_row);
     let data = obsgen::simulate_many(&task, &sigs, &cfg, n, obsgen::seed::derive(seed, &[1]))
         .map_err(|e| input_error(&origin, None, e.to_string()))?;
     let behaviours = task.behaviours();
@@ -364,15 +470,70 @@ fn parse_frame(line: &str, f: usize, line_no: u64) -> anyhow::Result<(Option<Str
     }
 }
 
-fn predict(model_path: &Path, beh_path: &Path, delay: usize, threshold: f64) -> anyhow::Result<()> {
+/// A frame-by-frame predictor: an HMM with its behaviours, or a task model.
+trait Stream {
+    fn update(&mut self, frame: &[u8]) -> anyhow::Result<Vec<f64>>;
+    fn reset(&mut self);
+    fn steps(&self) -> usize;
+}
+
+impl Stream for labels::OnlinePredictor<'_> {
+    fn update(&mut self, frame: &[u8]) -> anyhow::Result<Vec<f64>> {
+        Ok(labels::OnlinePredictor::update(self, frame)?)
+    }
+    fn reset(&mut self) {
+        labels::OnlinePredictor::reset(self);
+    }
+    fn steps(&self) -> usize {
+        labels::OnlinePredictor::steps(self)
+    }
+}
+
+impl Stream for task_hmm::OnlinePredictor<'_> {
+    fn update(&mut self, frame: &[u8]) -> anyhow::Result<Vec<f64>> {
+        Ok(task_hmm::OnlinePredictor::update(self, frame)?)
+    }
+    fn reset(&mut self) {
+        task_hmm::OnlinePredictor::reset(self);
+    }
+    fn steps(&self) -> usize {
+        task_hmm::OnlinePredictor::steps(self)
+    }
+}
+
+fn predict(
+    model_path: &Path,
+    beh_path: Option<&Path>,
+    task_path: Option<&Path>,
+    pooling: &str,
+    delay: usize,
+    threshold: f64,
+) -> anyhow::Result<()> {
+    if !(0.0..=1.0).contains(&threshold) {
+        return Err(input_error("--threshold", None, format!("{threshold} is not in [0, 1]")));
+    }
+    if let Some(task_path) = task_path {
+        if beh_path.is_some() {
+            return Err(input_error("predict", None, "a leaves file holds its behaviours: give no behaviours file"));
+        }
+        let p = task::predictor(model_path, task_path, pooling)?;
+        let names = p.table().behaviours().to_vec();
+        let n_features = p.model().leaves().n_features();
+        return stream(&mut p.online(delay), &names, n_features, threshold);
+    }
+    let Some(beh_path) = beh_path else {
+        return Err(input_error("predict", None, "give the behaviours file from `supportive label`"));
+    };
     let m = load_model(model_path)?;
     let text = std::fs::read_to_string(beh_path)
         .map_err(|e| input_error(&display(beh_path), None, format!("cannot read: {e}")))?;
     let bm = BehaviourModel::from_json(&text).map_err(|e| input_error(&display(beh_path), None, e.to_string()))?;
-    if !(0.0..=1.0).contains(&threshold) {
-        return Err(input_error("--threshold", None, format!("{threshold} is not in [0, 1]")));
-    }
     let mut online = bm.online(&m, delay).map_err(|e| input_error(&display(beh_path), None, e.to_string()))?;
+    stream(&mut online, bm.behaviours(), m.n_features(), threshold)
+}
+
+/// The streaming loop: one frame per stdin line, one flushed JSON line per frame.
+fn stream(online: &mut dyn Stream, names: &[String], n_features: usize, threshold: f64) -> anyhow::Result<()> {
     let rule = Decision::Threshold(threshold);
     let stdin = std::io::stdin();
     let mut out = std::io::stdout().lock();
@@ -388,7 +549,7 @@ fn predict(model_path: &Path, beh_path: &Path, delay: usize, threshold: f64) -> 
         if line_no == 1 && line.starts_with("sequence") {
             continue; // a data-file header
         }
-        let (id, frame) = parse_frame(&line, m.n_features(), line_no)?;
+        let (id, frame) = parse_frame(&line, n_features, line_no)?;
         if id.is_some() && id != current {
             online.reset();
         }
@@ -397,9 +558,9 @@ fn predict(model_path: &Path, beh_path: &Path, delay: usize, threshold: f64) -> 
         }
         let p = online.update(&frame).map_err(|e| input_error("stdin", Some(line_no), e.to_string()))?;
         let offer: Vec<&str> =
-            rule.decide(&p).iter().zip(bm.behaviours()).filter(|(o, _)| **o).map(|(_, b)| b.as_str()).collect();
+            rule.decide(&p).iter().zip(names).filter(|(o, _)| **o).map(|(_, b)| b.as_str()).collect();
         let probs: serde_json::Map<String, serde_json::Value> =
-            bm.behaviours().iter().zip(&p).map(|(b, &v)| (b.clone(), serde_json::json!(v))).collect();
+            names.iter().zip(&p).map(|(b, &v)| (b.clone(), serde_json::json!(v))).collect();
         let msg = serde_json::json!({
             "sequence": current,
             "step": online.steps() - 1,

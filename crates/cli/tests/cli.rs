@@ -219,3 +219,140 @@ fn fit_with_the_flat_start_matches_the_library() {
     assert_eq!(got, want);
     bad(bin().arg("fit").arg(&data).args(["--states", "3", "--init", "magic", "-o"]).arg(dir.join("x.json")), "magic");
 }
+
+/// The task-structured model end to end: fit on legs-then-top, label three
+/// demos, then score, decode and predict on top-then-legs (transfer); the
+/// streamed predictions equal the library's.
+#[test]
+fn task_model_fits_labels_and_transfers() {
+    let dir = tmp("task");
+    let (train, leaves, labeled, test) =
+        (dir.join("train.csv"), dir.join("leaves.json"), dir.join("labeled.json"), dir.join("test.csv"));
+    let chair = tasks().join("chair.toml");
+    let other = tasks().join("chair_transfer.toml");
+    ok(bin()
+        .args(["simulate", "--task"])
+        .arg(&chair)
+        .args(["--sequences", "120", "--seed", "4", "-o"])
+        .arg(&train)
+        .output()
+        .unwrap());
+    ok(bin()
+        .arg("fit")
+        .arg(&train)
+        .arg("--task")
+        .arg(&chair)
+        .args(["--restarts", "2", "-o"])
+        .arg(&leaves)
+        .output()
+        .unwrap());
+    let text = std::fs::read_to_string(&train).unwrap();
+    let demos = dir.join("demos.csv");
+    let keep: Vec<&str> = text
+        .lines()
+        .filter(|l| l.starts_with("sequence") || ["0,", "1,", "2,"].iter().any(|p| l.starts_with(p)))
+        .collect();
+    std::fs::write(&demos, keep.join("\n") + "\n").unwrap();
+    ok(bin().arg("label").arg(&leaves).arg(&demos).arg("--task").arg(&chair).arg("-o").arg(&labeled).output().unwrap());
+    // Same seed, same leaves: the same signatures on the other order.
+    ok(bin()
+        .args(["simulate", "--task"])
+        .arg(&other)
+        .args(["--sequences", "4", "--seed", "4", "-o"])
+        .arg(&test)
+        .output()
+        .unwrap());
+    let file = task_hmm::LeafModel::from_json(&std::fs::read_to_string(&labeled).unwrap()).unwrap();
+    let other_task = {
+        let t = std::fs::read_to_string(&other).unwrap();
+        htm::load(&t, "chair_transfer.toml", |inc, _| {
+            Ok((std::fs::read_to_string(tasks().join(inc)).unwrap(), inc.to_owned()))
+        })
+        .unwrap()
+    };
+    let model = task_hmm::TaskHmm::new(&other_task, &file.leaves).unwrap();
+    let predictor =
+        task_hmm::Predictor::new(model.clone(), file.behaviours.as_ref().unwrap(), task_hmm::Pooling::Auto).unwrap();
+    assert_eq!(predictor.pooling(), task_hmm::Pooling::PerLeaf);
+    let test_text = std::fs::read_to_string(&test).unwrap();
+    let rows: Vec<Vec<u8>> = test_text
+        .lines()
+        .skip(1)
+        .filter(|l| l.starts_with("0,"))
+        .map(|l| l.split(',').skip(2).take(5).map(|v| v.parse().unwrap()).collect())
+        .collect();
+    let seq = hmm_core::Sequence::from_rows(&rows).unwrap();
+    let scores = ok(bin().arg("score").arg(&labeled).arg(&test).arg("--task").arg(&other).output().unwrap());
+    let ll: f64 = scores.lines().nth(1).unwrap().split(',').nth(1).unwrap().parse().unwrap();
+    assert_eq!(ll, model.hmm().log_likelihood(&seq).unwrap());
+    let decoded = ok(bin().arg("decode").arg(&labeled).arg(&test).arg("--task").arg(&other).output().unwrap());
+    assert!(decoded.starts_with("sequence,log_probability,leaves\n0,"));
+    let path = decoded.lines().nth(1).unwrap().split(',').nth(2).unwrap().to_owned();
+    assert_eq!(path.split(' ').count(), 13);
+    assert!(path.starts_with("- gather_"), "{path}");
+    let mut child = bin()
+        .arg("predict")
+        .arg(&labeled)
+        .arg("--task")
+        .arg(&other)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    for row in &rows {
+        let line: Vec<String> = row.iter().map(u8::to_string).collect();
+        writeln!(stdin, "{}", line.join(",")).unwrap();
+    }
+    drop(stdin);
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success());
+    let offline = predictor.predict(&seq, 1).unwrap();
+    let names = predictor.table().behaviours();
+    for (t, line) in String::from_utf8(out.stdout).unwrap().lines().enumerate().take(offline.len()) {
+        let v: serde_json::Value = serde_json::from_str(line).unwrap();
+        for (u, name) in names.iter().enumerate() {
+            assert_eq!(v["probabilities"][name].as_f64().unwrap(), offline[t][u], "step {t} {name}");
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn task_model_bad_input_is_named() {
+    let dir = tmp("taskbad");
+    let (data, model, beh) = pipeline(&dir);
+    let chair = tasks().join("chair.toml");
+    let leaves = dir.join("leaves.json");
+    bad(bin().arg("fit").arg(&data).arg("--task").arg(dir.join("none.toml")).arg("-o").arg(&leaves), "none.toml");
+    bad(
+        bin().arg("fit").arg(&data).arg("--task").arg(&chair).args(["--states", "3", "-o"]).arg(&leaves),
+        "cannot be used with",
+    );
+    bad(
+        bin().arg("fit").arg(&data).arg("--task").arg(&chair).args(["--duration-states", "many", "-o"]).arg(&leaves),
+        "`many`",
+    );
+    assert!(!leaves.exists(), "no partial output");
+    ok(bin()
+        .arg("fit")
+        .arg(&data)
+        .arg("--task")
+        .arg(&chair)
+        .args(["--restarts", "1", "-o"])
+        .arg(&leaves)
+        .output()
+        .unwrap());
+    bad(bin().arg("score").arg(&leaves).arg(&data), "give the task with `--task`");
+    bad(bin().arg("label").arg(&leaves).arg(&data).arg("-o").arg(dir.join("l.json")), "give the task with `--task`");
+    bad(bin().arg("predict").arg(&leaves).arg("--task").arg(&chair), "run `supportive label`");
+    bad(bin().arg("predict").arg(&leaves).arg(&beh).arg("--task").arg(&chair), "give no behaviours file");
+    bad(bin().arg("score").arg(&leaves).arg(&data).arg("--task").arg(tasks().join("bookshelf.toml")), "has leaf `");
+    let cut = dir.join("cut.json");
+    let text = std::fs::read_to_string(&leaves).unwrap();
+    std::fs::write(&cut, &text[..text.len() / 3]).unwrap();
+    bad(bin().arg("score").arg(&cut).arg(&data).arg("--task").arg(&chair), "cut.json");
+    bad(bin().arg("score").arg(&model).arg(&data).arg("--task").arg(&chair), "model.json");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,0 +1,226 @@
+//! The task-structured model in the `supportive` command: `fit --task`,
+//! `label` of a leaves file, and `score`, `decode`, `predict` with `--task`
+//! on any arrangement of the learned leaves.
+
+use std::fs::File;
+use std::io::{BufReader, BufWriter, Write};
+use std::path::Path;
+
+use hmm_core::{Par, Sequence};
+use labels::Fallback;
+use task_hmm::{Behaviours, Durations, LeafModel, Pooling, Predictor, StatePrior, TaskFitConfig, TaskHmm};
+
+use crate::data::{DataReader, input_error};
+use crate::{display, open_data, write_atomic};
+
+/// Loads a task file and what it includes (paths relative to the including file).
+pub fn load_task(path: &Path) -> anyhow::Result<htm::Task> {
+    let origin = display(path);
+    let text = std::fs::read_to_string(path).map_err(|e| input_error(&origin, None, format!("cannot read: {e}")))?;
+    htm::load(&text, &origin, |inc, from| {
+        let p = Path::new(from).parent().unwrap_or(Path::new("")).join(inc);
+        std::fs::read_to_string(&p).map(|t| (t, display(&p))).map_err(|e| htm::HtmError::Parse {
+            loc: htm::Loc { origin: from.to_owned(), line: 1, col: 1 },
+            message: format!("cannot read included file {}: {e}", p.display()),
+        })
+    })
+    .map_err(|e| input_error(&origin, None, e.to_string()))
+}
+
+/// Reads a learned-leaves file.
+pub fn load_leaves(path: &Path) -> anyhow::Result<LeafModel> {
+    let text =
+        std::fs::read_to_string(path).map_err(|e| input_error(&display(path), None, format!("cannot read: {e}")))?;
+    LeafModel::from_json(&text).map_err(|e| input_error(&display(path), None, e.to_string()))
+}
+
+/// The leaves' model on `task`, with the transfer warnings on stderr.
+fn model_on(leaves: &LeafModel, task: &htm::Task, model_path: &Path, task_path: &Path) -> anyhow::Result<TaskHmm> {
+    for w in leaves.leaves.transfer_warnings(task) {
+        eprintln!("warning: {w}");
+    }
+    let m = TaskHmm::new(task, &leaves.leaves)
+        .map_err(|e| input_error(&display(task_path), None, format!("{e} (leaves from {})", display(model_path))))?;
+    Ok(m)
+}
+
+fn check_features(
+    data: &DataReader<BufReader<File>>,
+    data_path: &Path,
+    n: usize,
+    model_path: &Path,
+) -> anyhow::Result<()> {
+    if data.n_features != n {
+        return Err(input_error(
+            &display(data_path),
+            Some(1),
+            format!("{} feature columns, but the model {} has {n}", data.n_features, display(model_path)),
+        ));
+    }
+    Ok(())
+}
+
+/// Every sequence of a data file, with its labels.
+fn read_all(rdr: &mut DataReader<BufReader<File>>) -> anyhow::Result<Vec<crate::data::Record>> {
+    let mut out = Vec::new();
+    while let Some(r) = rdr.next_sequence()? {
+        out.push(r);
+    }
+    Ok(out)
+}
+
+/// Settings of `fit --task`.
+pub struct FitTask<'a> {
+    pub data: &'a Path,
+    pub task: &'a Path,
+    pub output: &'a Path,
+    pub duration_states: &'a str,
+    pub start_row: bool,
+    pub restarts: usize,
+    pub seed: u64,
+    pub max_iterations: usize,
+    pub tolerance: f64,
+    pub emission_floor: f64,
+    pub threads: usize,
+}
+
+pub fn fit(a: &FitTask<'_>) -> anyhow::Result<()> {
+    let task = load_task(a.task)?;
+    let durations = match a.duration_states {
+        "auto" => Durations::Auto,
+        v => match v.parse::<usize>() {
+            Ok(0) => Durations::OneFrame,
+            Ok(states) => Durations::Learn { states },
+            Err(_) => {
+                return Err(input_error("--duration-states", None, format!("`{v}` is not `auto` or a number")));
+            }
+        },
+    };
+    if !(0.0..0.5).contains(&a.emission_floor) {
+        return Err(input_error("--emission-floor", None, format!("{} is not in [0, 0.5)", a.emission_floor)));
+    }
+    let mut rdr = open_data(a.data)?;
+    let seqs: Vec<Sequence> = read_all(&mut rdr)?.into_iter().map(|r| r.seq).collect();
+    let par = if a.threads == 1 { Par::Seq } else { Par::rayon(a.threads) };
+    let cfg = TaskFitConfig::new()
+        .with_start_row(a.start_row)
+        .with_durations(durations)
+        .with_restarts(a.restarts.max(1))
+        .with_seed(a.seed)
+        .with_max_iterations(a.max_iterations)
+        .with_tolerance(a.tolerance)
+        .with_emission_floor(a.emission_floor)
+        .with_parallelism(par);
+    eprintln!(
+        "fitting the structure of task `{}` to {} sequences ({} frames)",
+        task.name(),
+        seqs.len(),
+        seqs.iter().map(Sequence::len).sum::<usize>()
+    );
+    let r = task_hmm::fit(&task, &seqs, &cfg).map_err(|e| input_error(&display(a.data), None, e.to_string()))?;
+    for (i, ll) in r.trace.iter().enumerate() {
+        eprintln!("iteration {i:4}: log-likelihood {ll:.6}");
+    }
+    eprintln!(
+        "stopped after {} iterations: {:?}; {} hidden states, {} duration states per leaf",
+        r.iterations,
+        r.stop,
+        r.model.hmm().n_states(),
+        r.model.leaves().duration_states()
+    );
+    if !r.unseen_leaves.is_empty() {
+        eprintln!("leaves no frame was attributed to (signatures not learned): {}", r.unseen_leaves.join(", "));
+    }
+    let file = LeafModel { leaves: r.model.leaves().clone(), behaviours: None };
+    write_atomic(a.output, |w| Ok(w.write_all(file.to_json().as_bytes())?))
+}
+
+pub fn label(model: &Path, demos: &Path, task_path: &Path, state_prior: &str, output: &Path) -> anyhow::Result<()> {
+    let leaves = load_leaves(model)?;
+    let task = load_task(task_path)?;
+    let m = model_on(&leaves, &task, model, task_path)?;
+    let mut rdr = open_data(demos)?;
+    check_features(&rdr, demos, leaves.leaves.n_features(), model)?;
+    if rdr.label_names.is_empty() {
+        return Err(input_error(&display(demos), Some(1), "no label columns after the feature columns"));
+    }
+    let prior = match state_prior {
+        "auto" => StatePrior::Estimated,
+        v => match v.parse::<f64>() {
+            Ok(c) if c.is_finite() && c >= 0.0 => StatePrior::Visits(c),
+            _ => return Err(input_error("--state-prior", None, format!("`{v}` is not `auto` or a number >= 0"))),
+        },
+    };
+    let records = read_all(&mut rdr)?;
+    let pairs: Vec<(&Sequence, &[Vec<bool>])> = records.iter().map(|r| (&r.seq, r.labels.as_slice())).collect();
+    let b = Behaviours::estimate(&m, rdr.label_names.clone(), &pairs, Fallback::Marginal, prior)
+        .map_err(|e| input_error(&display(demos), None, e.to_string()))?;
+    if !b.unvisited().is_empty() {
+        eprintln!("leaves no demo visited (they take each behaviour's frequency): {}", b.unvisited().join(", "));
+    }
+    let file = LeafModel { leaves: leaves.leaves, behaviours: Some(b) };
+    write_atomic(output, |w| Ok(w.write_all(file.to_json().as_bytes())?))
+}
+
+pub fn score(model: &Path, data: &Path, task_path: &Path) -> anyhow::Result<()> {
+    let leaves = load_leaves(model)?;
+    let task = load_task(task_path)?;
+    let m = model_on(&leaves, &task, model, task_path)?;
+    let mut rdr = open_data(data)?;
+    check_features(&rdr, data, leaves.leaves.n_features(), model)?;
+    let mut out = BufWriter::new(std::io::stdout().lock());
+    writeln!(out, "sequence,loglik")?;
+    while let Some(r) = rdr.next_sequence()? {
+        writeln!(out, "{},{}", r.id, m.hmm().log_likelihood(&r.seq)?)?;
+    }
+    Ok(out.flush()?)
+}
+
+pub fn decode(model: &Path, data: &Path, task_path: &Path) -> anyhow::Result<()> {
+    let leaves = load_leaves(model)?;
+    let task = load_task(task_path)?;
+    let m = model_on(&leaves, &task, model, task_path)?;
+    let mut rdr = open_data(data)?;
+    check_features(&rdr, data, leaves.leaves.n_features(), model)?;
+    let mut out = BufWriter::new(std::io::stdout().lock());
+    writeln!(out, "sequence,log_probability,leaves")?;
+    while let Some(r) = rdr.next_sequence()? {
+        match m.hmm().viterbi(&r.seq) {
+            Ok(v) => {
+                let names: Vec<&str> =
+                    v.states.iter().map(|&h| m.states().leaf_name(m.pair(h)).unwrap_or("-")).collect();
+                writeln!(out, "{},{},{}", r.id, v.log_probability, names.join(" "))?;
+            }
+            Err(_) => writeln!(out, "{},-inf,", r.id)?,
+        }
+    }
+    Ok(out.flush()?)
+}
+
+/// The predictor of the leaves file on `task`.
+pub fn predictor(model: &Path, task_path: &Path, pooling: &str) -> anyhow::Result<Predictor> {
+    let leaves = load_leaves(model)?;
+    let task = load_task(task_path)?;
+    let m = model_on(&leaves, &task, model, task_path)?;
+    let Some(b) = &leaves.behaviours else {
+        return Err(input_error(
+            &display(model),
+            None,
+            "the leaves have no behaviours yet: run `supportive label` on labeled demos first",
+        ));
+    };
+    let pooling = match pooling {
+        "auto" => Pooling::Auto,
+        "per-leaf" => Pooling::PerLeaf,
+        "per-state" => Pooling::PerState,
+        v => return Err(input_error("--pooling", None, format!("`{v}` is not auto, per-leaf or per-state"))),
+    };
+    let p = Predictor::new(m, b, pooling).map_err(|e| input_error(&display(task_path), None, e.to_string()))?;
+    eprintln!(
+        "task `{}`: {} hidden states, behaviours {}",
+        task.name(),
+        p.model().hmm().n_states(),
+        if p.pooling() == Pooling::PerState { "per state" } else { "per leaf" }
+    );
+    Ok(p)
+}
