@@ -318,7 +318,8 @@ fn batch_stats_inner(model: &SparseHmm, seqs: &[Sequence], idx: &[usize]) -> Res
         let bw = bw.expect("backward ran");
         let (n, t_len) = (em.n, em.t_len);
         st.loglik += fw.loglik.iter().sum::<f64>();
-        for j in 0..k {
+        for &j in &fw.support[0] {
+            let j = j as usize;
             st.start[j] += crate::engine::sum(&bw.gamma[j * n..(j + 1) * n]);
         }
         // Group occupancies of each lane at each frame (`[g * n + i]`), then
@@ -329,9 +330,10 @@ fn batch_stats_inner(model: &SparseHmm, seqs: &[Sequence], idx: &[usize]) -> Res
         for t in 0..t_len {
             gg.fill(0.0);
             let block = &bw.gamma[t * k * n..(t + 1) * k * n];
-            for (j, col) in block.chunks_exact(n).enumerate() {
+            for &j in &fw.support[t] {
+                let j = j as usize;
                 let g = group[j] as usize;
-                for (a, &v) in gg[g * n..(g + 1) * n].iter_mut().zip(col) {
+                for (a, &v) in gg[g * n..(g + 1) * n].iter_mut().zip(&block[j * n..(j + 1) * n]) {
                     *a += v;
                 }
             }

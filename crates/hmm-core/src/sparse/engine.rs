@@ -115,8 +115,11 @@ pub(crate) fn emissions(model: &SparseHmm, seqs: &[&Sequence]) -> Emissions {
 /// Forward pass of a batch.
 #[derive(Debug)]
 pub(crate) struct Forward {
-    /// Filtered marginals, `[(t * K + j) * n + i]`.
+    /// Filtered marginals, `[(t * K + j) * n + i]`; 0 outside the support.
     pub(crate) alpha: Buf,
+    /// The states some lane can be in at each step (sorted): every other
+    /// entry of that step is 0 in every lane.
+    pub(crate) support: Vec<Vec<u32>>,
     pub(crate) loglik: Vec<f64>,
     pub(crate) bad: Vec<bool>,
 }
@@ -135,16 +138,52 @@ fn invert_or_flag(values: &mut [f64], bad: &mut [bool]) {
     }
 }
 
-/// One forward step of `n` lanes into `cur` (`K x n`): the prediction
-/// `prev A` (or the start distribution when `prev` is `None`) goes to
-/// `pred`, then `cur = normalise(pred .* b)`, normalisers to `c`. In strict
-/// lanes, `lost[i]` is set when a positive mass is rounded away; lanes
-/// without a usable normaliser are flagged in `bad`.
+/// A set of states as a bitmap, listed in increasing order.
+#[derive(Debug, Clone)]
+pub(crate) struct Marks(Vec<u64>);
+
+impl Marks {
+    pub(crate) fn new(k: usize) -> Self {
+        Self(vec![0; k.div_ceil(64)])
+    }
+
+    /// The successors of the states of `from` (sorted), the marks cleared.
+    #[inline(always)]
+    fn successors(&mut self, model: &SparseHmm, from: &[u32]) -> Vec<u32> {
+        let s = &model.structure;
+        for &i in from {
+            for &j in &s.dest[s.row_ptr[i as usize]..s.row_ptr[i as usize + 1]] {
+                self.0[j as usize >> 6] |= 1 << (j & 63);
+            }
+        }
+        let mut out = Vec::new();
+        for (w, word) in self.0.iter_mut().enumerate() {
+            let mut x = std::mem::take(word);
+            while x != 0 {
+                out.push((w as u32) << 6 | x.trailing_zeros());
+                x &= x - 1;
+            }
+        }
+        out
+    }
+}
+
+/// One forward step of `n` lanes into `cur` (`K x n`, 0 outside the
+/// returned support on entry and on exit): the prediction `prev A` (from
+/// the states `prev_support`, or the start distribution when `prev` is
+/// `None`) goes to `pred` (on the successors only), then
+/// `cur = normalise(pred .* b)`, normalisers to `c`. Returns the states
+/// some lane can be in. In strict lanes, `lost[i]` is set when a positive
+/// mass is rounded away; lanes without a usable normaliser are flagged in
+/// `bad`.
+///
+/// Every sum runs over states in increasing order and skips only exact
+/// zeros, so a lane gets the same bits whatever the other lanes are.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 pub(crate) fn forward_step(
     model: &SparseHmm,
-    prev: Option<&[f64]>,
+    prev: Option<(&[f64], &[u32])>,
     bg: &[f64],
     pred: &mut [f64],
     cur: &mut [f64],
@@ -152,40 +191,49 @@ pub(crate) fn forward_step(
     strict: &[bool],
     lost: &mut [bool],
     bad: &mut [bool],
-) {
+    marks: &mut Marks,
+) -> Vec<u32> {
     let s = &model.structure;
-    let cache = &model.cache;
-    let (k, n) = (s.n_states, c.len());
-    match prev {
+    let n = c.len();
+    let targets = match prev {
         None => {
-            for (j, col) in pred.chunks_exact_mut(n).enumerate() {
-                col.fill(model.start()[j]);
+            let t = model.cache.start_support.clone();
+            for &j in &t {
+                pred[j as usize * n..(j as usize + 1) * n].fill(model.start()[j as usize]);
             }
+            t
         }
-        Some(prev) if n == 1 => {
-            for (j, pv) in pred.iter_mut().enumerate() {
-                let mut acc = 0.0;
-                for e in s.in_ptr[j]..s.in_ptr[j + 1] {
-                    acc += prev[cache.in_src[e] as usize] * cache.in_prob[e];
-                }
-                *pv = acc;
+        Some((prev, from)) => {
+            let t = marks.successors(model, from);
+            for &j in &t {
+                pred[j as usize * n..(j as usize + 1) * n].fill(0.0);
             }
-        }
-        Some(prev) => {
-            for (j, acc) in pred.chunks_exact_mut(n).enumerate() {
-                acc.fill(0.0);
-                for e in s.in_ptr[j]..s.in_ptr[j + 1] {
-                    let src = cache.in_src[e] as usize;
-                    let p = cache.in_prob[e];
-                    for (a, &v) in acc.iter_mut().zip(&prev[src * n..(src + 1) * n]) {
-                        *a += v * p;
+            // Scattered from the sources in increasing order: each state's
+            // prediction adds its incoming terms by increasing source.
+            for &i in from {
+                let i = i as usize;
+                let r = s.row_ptr[i]..s.row_ptr[i + 1];
+                if n == 1 {
+                    let v = prev[i];
+                    for (&j, &p) in s.dest[r.clone()].iter().zip(&model.prob[r]) {
+                        pred[j as usize] += v * p;
+                    }
+                } else {
+                    let src = &prev[i * n..(i + 1) * n];
+                    for (&j, &p) in s.dest[r.clone()].iter().zip(&model.prob[r]) {
+                        let j = j as usize;
+                        for (a, &v) in pred[j * n..(j + 1) * n].iter_mut().zip(src) {
+                            *a += v * p;
+                        }
                     }
                 }
             }
+            t
         }
-    }
+    };
     c.fill(0.0);
-    for j in 0..k {
+    for &j in &targets {
+        let j = j as usize;
         let g = s.group[j] as usize;
         let b = &bg[g * n..(g + 1) * n];
         let r = j * n..(j + 1) * n;
@@ -202,10 +250,13 @@ pub(crate) fn forward_step(
     // Branch-free, so that it vectorises: `seen[i]` becomes 1 where a
     // positive mass is rounded away.
     let mut seen = Buf::filled(if any_strict { n } else { 0 }, 0.0);
-    for j in 0..k {
-        let r = j * n..(j + 1) * n;
+    let mut support = Vec::with_capacity(targets.len());
+    for &j in &targets {
+        let ju = j as usize;
+        let r = ju * n..(ju + 1) * n;
+        let mut any = 0.0f64;
         if any_strict {
-            let g = s.group[j] as usize;
+            let g = s.group[ju] as usize;
             let b = &bg[g * n..(g + 1) * n];
             for ((((v, &pv), &bv), &m), l) in
                 cur[r.clone()].iter_mut().zip(&pred[r]).zip(b).zip(inv.iter()).zip(seen.iter_mut())
@@ -214,12 +265,17 @@ pub(crate) fn forward_step(
                 let small = x < TINY;
                 *l = l.max(if small && pv > 0.0 && bv > 0.0 { 1.0 } else { 0.0 });
                 *v = if small { 0.0 } else { x };
+                any = any.max(*v);
             }
         } else {
             for (v, &m) in cur[r].iter_mut().zip(inv.iter()) {
                 let x = *v * m;
                 *v = if x < TINY { 0.0 } else { x };
+                any = any.max(*v);
             }
+        }
+        if any > 0.0 {
+            support.push(j);
         }
     }
     if any_strict {
@@ -229,22 +285,25 @@ pub(crate) fn forward_step(
             }
         }
     }
+    support
 }
 
 #[inline(always)]
 pub(crate) fn forward(model: &SparseHmm, em: &Emissions) -> Forward {
     let (n, t_len, k, g_n) = (em.n, em.t_len, model.n_states(), model.n_groups());
     let step = k * n;
-    let mut alpha = Buf::overwritten(t_len * step);
+    let mut alpha = Buf::filled(t_len * step, 0.0);
     let mut c = Buf::overwritten(t_len * n);
     let mut bad = em.bad.clone();
     let mut pred = Buf::overwritten(step);
     let mut lost = vec![false; n];
     let mut first_loss = vec![t_len; n];
+    let mut marks = Marks::new(k);
+    let mut support: Vec<Vec<u32>> = Vec::with_capacity(t_len);
     for t in 0..t_len {
         let (done, rest) = alpha.split_at_mut(t * step);
-        let prev = (t > 0).then(|| &done[(t - 1) * step..]);
-        forward_step(
+        let prev = (t > 0).then(|| (&done[(t - 1) * step..], support[t - 1].as_slice()));
+        let st = forward_step(
             model,
             prev,
             &em.bg[t * g_n * n..(t + 1) * g_n * n],
@@ -254,7 +313,9 @@ pub(crate) fn forward(model: &SparseHmm, em: &Emissions) -> Forward {
             &em.strict,
             &mut lost,
             &mut bad,
+            &mut marks,
         );
+        support.push(st);
         for ((fl, l), &len) in first_loss.iter_mut().zip(lost.iter_mut()).zip(&em.lens) {
             if *l && *fl == t_len && t < len {
                 *fl = t;
@@ -274,32 +335,42 @@ pub(crate) fn forward(model: &SparseHmm, em: &Emissions) -> Forward {
             bad[i] = growth.is_nan() || growth > SAFE_GROWTH;
         }
     }
-    Forward { alpha, loglik, bad }
+    Forward { alpha, support, loglik, bad }
 }
 
 /// Backward pass of a batch.
 #[derive(Debug)]
 pub(crate) struct Backward {
-    /// Smoothed marginals, `[(t * K + j) * n + i]`.
+    /// Smoothed marginals, `[(t * K + j) * n + i]`; 0 outside the support.
     pub(crate) gamma: Buf,
     /// `h_t = b_t .* beta_t / z'_t` (block 0 unused), so that the expected
     /// count of edge `i -> j` between `t - 1` and `t` is
-    /// `alpha_t-1,i p_ij h_tj`; they sum to 1 over the edges.
+    /// `alpha_t-1,i p_ij h_tj`; they sum to 1 over the edges. 0 outside the
+    /// support.
     pub(crate) h: Buf,
     pub(crate) bad: Vec<bool>,
 }
 
+/// Backward variables are needed, and computed, only where the forward
+/// variables are not 0 (the support): elsewhere the smoothed marginals
+/// and every edge term are 0 whatever they are. (A forward mass rounded
+/// away is thereby left out of the backward pass too: the paths through
+/// it carry at most `TINY / z_t` of the posterior, the bound the flush
+/// itself is held to.)
 #[inline(always)]
 pub(crate) fn backward(model: &SparseHmm, em: &Emissions, fw: &Forward) -> Backward {
     let s = &model.structure;
     let (n, t_len, k, g_n) = (em.n, em.t_len, s.n_states, s.n_groups);
     let step = k * n;
-    let mut gamma = Buf::overwritten(t_len * step);
-    let mut h = Buf::overwritten(t_len * step);
+    let mut gamma = Buf::filled(t_len * step, 0.0);
+    let mut h = Buf::filled(t_len * step, 0.0);
     let mut beta = Buf::filled(step, 1.0);
+    // G_t = b_t .* beta_t on the support of step t, 0 elsewhere.
+    let mut big_g = Buf::filled(step, 0.0);
     let mut u = Buf::overwritten(step);
     let mut bad = fw.bad.clone();
     let mut z = Buf::overwritten(n);
+    let mut zp = Buf::overwritten(n);
     let mut scale = Buf::overwritten(n);
     let any_strict = em.strict.iter().any(|&st| st);
     let mut lost = vec![false; n];
@@ -307,20 +378,22 @@ pub(crate) fn backward(model: &SparseHmm, em: &Emissions, fw: &Forward) -> Backw
     let padded = em.lens.iter().any(|&l| l < t_len);
     for t in (0..t_len).rev() {
         let alpha_t = &fw.alpha[t * step..(t + 1) * step];
+        let sup = &fw.support[t];
         if padded {
             // A lane that ends at `t` (or has ended) starts from exactly 1.
             for (i, &len) in em.lens.iter().enumerate() {
                 if t + 1 >= len {
-                    for col in beta.chunks_exact_mut(n) {
-                        col[i] = 1.0;
+                    for &j in sup {
+                        beta[j as usize * n + i] = 1.0;
                     }
                     lost[i] = false;
                 }
             }
         }
         z.fill(0.0);
-        for (a, b) in alpha_t.chunks_exact(n).zip(beta.chunks_exact(n)) {
-            for ((zi, &av), &bv) in z.iter_mut().zip(a).zip(b) {
+        for &j in sup {
+            let r = j as usize * n..(j as usize + 1) * n;
+            for ((zi, &av), &bv) in z.iter_mut().zip(&alpha_t[r.clone()]).zip(&beta[r]) {
                 *zi += av * bv;
             }
         }
@@ -330,63 +403,85 @@ pub(crate) fn backward(model: &SparseHmm, em: &Emissions, fw: &Forward) -> Backw
             }
         }
         invert_or_flag(&mut z, &mut bad);
-        for ((gcol, acol), bcol) in
-            gamma[t * step..(t + 1) * step].chunks_exact_mut(n).zip(alpha_t.chunks_exact(n)).zip(beta.chunks_exact(n))
-        {
-            for (((gv, &av), &bv), &zi) in gcol.iter_mut().zip(acol).zip(bcol).zip(z.iter()) {
+        let gamma_t = &mut gamma[t * step..(t + 1) * step];
+        for &j in sup {
+            let r = j as usize * n..(j as usize + 1) * n;
+            for (((gv, &av), &bv), &zi) in
+                gamma_t[r.clone()].iter_mut().zip(&alpha_t[r.clone()]).zip(&beta[r]).zip(z.iter())
+            {
                 let x = av * bv * zi;
                 *gv = if x < TINY { 0.0 } else { x };
             }
         }
         if padded {
-            zero_past_end(&mut gamma[t * step..(t + 1) * step], n, t, &em.lens);
+            zero_past_end(gamma_t, n, t, &em.lens, sup);
         }
         if t == 0 {
             break;
         }
-        // G_t = b_t .* beta_t, into h_t for now.
-        let ht = &mut h[t * step..(t + 1) * step];
+        // Masked by the lane's own forward variables, so that a lane gets
+        // the bits it gets alone whatever the other lanes' support adds.
         let bg = &em.bg[t * g_n * n..(t + 1) * g_n * n];
-        for j in 0..k {
+        for &j in sup {
+            let j = j as usize;
             let g = s.group[j] as usize;
             let r = j * n..(j + 1) * n;
-            for ((hv, &bv), &b) in ht[r.clone()].iter_mut().zip(&beta[r]).zip(&bg[g * n..(g + 1) * n]) {
-                *hv = b * bv;
+            for (((gv, &bv), &b), &av) in
+                big_g[r.clone()].iter_mut().zip(&beta[r.clone()]).zip(&bg[g * n..(g + 1) * n]).zip(&alpha_t[r])
+            {
+                *gv = if av > 0.0 { b * bv } else { 0.0 };
             }
         }
-        // u = A G_t (the unscaled beta_t-1), row by row.
-        for (i, ui) in u.chunks_exact_mut(n).enumerate() {
-            ui.fill(0.0);
-            for e in s.row_ptr[i]..s.row_ptr[i + 1] {
-                let j = s.dest[e] as usize;
-                let p = model.prob[e];
-                for (a, &v) in ui.iter_mut().zip(&ht[j * n..(j + 1) * n]) {
-                    *a += p * v;
+        // u = A G_t (the unscaled beta_t-1) on the support of t - 1.
+        let prev_sup = &fw.support[t - 1];
+        for &i in prev_sup {
+            let i = i as usize;
+            let r = s.row_ptr[i]..s.row_ptr[i + 1];
+            if n == 1 {
+                let mut acc = 0.0;
+                for (&j, &p) in s.dest[r.clone()].iter().zip(&model.prob[r]) {
+                    acc += p * big_g[j as usize];
+                }
+                u[i] = acc;
+            } else {
+                let ui = &mut u[i * n..(i + 1) * n];
+                ui.fill(0.0);
+                for (&j, &p) in s.dest[r.clone()].iter().zip(&model.prob[r]) {
+                    let j = j as usize;
+                    for (a, &v) in ui.iter_mut().zip(&big_g[j * n..(j + 1) * n]) {
+                        *a += p * v;
+                    }
                 }
             }
         }
-        // z' = alpha_t-1 . u; h_t = G_t / z'.
+        // z' = alpha_t-1 . u; h_t = G_t / z'. (u masked as G is.)
         let alpha_prev = &fw.alpha[(t - 1) * step..t * step];
-        let mut zp = Buf::filled(n, 0.0);
-        for (a, b) in alpha_prev.chunks_exact(n).zip(u.chunks_exact(n)) {
-            for ((zi, &av), &bv) in zp.iter_mut().zip(a).zip(b) {
-                *zi += av * bv;
+        zp.fill(0.0);
+        for &i in prev_sup {
+            let r = i as usize * n..(i as usize + 1) * n;
+            for ((zi, &av), uv) in zp.iter_mut().zip(&alpha_prev[r.clone()]).zip(&mut u[r]) {
+                *uv = if av > 0.0 { *uv } else { 0.0 };
+                *zi += av * *uv;
             }
         }
         invert_or_flag(&mut zp, &mut bad);
-        for col in ht.chunks_exact_mut(n) {
-            for (v, &m) in col.iter_mut().zip(zp.iter()) {
-                let x = *v * m;
-                *v = if x < TINY { 0.0 } else { x };
+        let ht = &mut h[t * step..(t + 1) * step];
+        for &j in sup {
+            let r = j as usize * n..(j as usize + 1) * n;
+            for ((hv, &gv), &m) in ht[r.clone()].iter_mut().zip(&big_g[r.clone()]).zip(zp.iter()) {
+                let x = gv * m;
+                *hv = if x < TINY { 0.0 } else { x };
             }
+            big_g[r].fill(0.0);
         }
         if padded {
-            zero_past_end(ht, n, t, &em.lens);
+            zero_past_end(ht, n, t, &em.lens, sup);
         }
-        // beta_t-1 = u rescaled to a row maximum of 1.
+        // beta_t-1 = u rescaled to a row maximum of 1 (over the support).
         scale.fill(0.0);
-        for col in u.chunks_exact(n) {
-            for (m, &v) in scale.iter_mut().zip(col) {
+        for &i in prev_sup {
+            let r = i as usize * n..(i as usize + 1) * n;
+            for (m, &v) in scale.iter_mut().zip(&u[r]) {
                 *m = m.max(v);
             }
         }
@@ -394,8 +489,9 @@ pub(crate) fn backward(model: &SparseHmm, em: &Emissions, fw: &Forward) -> Backw
         // Branch-free, so that it vectorises: `seen[i]` becomes 1 where a
         // positive mass is rounded away.
         seen.fill(0.0);
-        for (bcol, ucol) in beta.chunks_exact_mut(n).zip(u.chunks_exact(n)) {
-            for (((bv, &uv), &m), l) in bcol.iter_mut().zip(ucol).zip(scale.iter()).zip(seen.iter_mut()) {
+        for &i in prev_sup {
+            let r = i as usize * n..(i as usize + 1) * n;
+            for (((bv, &uv), &m), l) in beta[r.clone()].iter_mut().zip(&u[r]).zip(scale.iter()).zip(seen.iter_mut()) {
                 let x = uv * m;
                 let small = x < TINY;
                 *l = l.max(if small && x > 0.0 { 1.0 } else { 0.0 });
@@ -409,22 +505,23 @@ pub(crate) fn backward(model: &SparseHmm, em: &Emissions, fw: &Forward) -> Backw
     Backward { gamma, h, bad }
 }
 
-/// Zeroes the lanes of a `K x n` step block that have ended by step `t`.
+/// Zeroes the lanes of a `K x n` step block (on the states `sup`) that have
+/// ended by step `t`.
 #[inline(always)]
-fn zero_past_end(block: &mut [f64], n: usize, t: usize, lens: &[usize]) {
+fn zero_past_end(block: &mut [f64], n: usize, t: usize, lens: &[usize], sup: &[u32]) {
     for (i, &len) in lens.iter().enumerate() {
         if t >= len {
-            for col in block.chunks_exact_mut(n) {
-                col[i] = 0.0;
+            for &j in sup {
+                block[j as usize * n + i] = 0.0;
             }
         }
     }
 }
 
 /// The expected count of every edge in every lane,
-/// `p_ij sum_{t >= 1} alpha_t-1,i h_t,j`, as `[e * n + lane]`. Lane by lane
-/// (no sum across lanes), so that it vectorises and every lane gets the
-/// bits it would get alone.
+/// `p_ij sum_{t >= 1} alpha_t-1,i h_t,j`, as `[e * n + lane]`, over the
+/// edges out of each step's support. Lane by lane (no sum across lanes),
+/// so that it vectorises and every lane gets the bits it would get alone.
 #[inline(always)]
 pub(crate) fn edge_counts(model: &SparseHmm, fw: &Forward, bw: &Backward, n: usize, t_len: usize) -> Buf {
     let s = &model.structure;
@@ -433,10 +530,19 @@ pub(crate) fn edge_counts(model: &SparseHmm, fw: &Forward, bw: &Backward, n: usi
     for t in 1..t_len {
         let a = &fw.alpha[(t - 1) * step..t * step];
         let h = &bw.h[t * step..(t + 1) * step];
-        for (e, x) in xi.chunks_exact_mut(n).enumerate() {
-            let (i, j) = (s.src[e] as usize, s.dest[e] as usize);
-            for ((xv, &p), &q) in x.iter_mut().zip(&a[i * n..(i + 1) * n]).zip(&h[j * n..(j + 1) * n]) {
-                *xv += p * q;
+        for &i in &fw.support[t - 1] {
+            let i = i as usize;
+            for e in s.row_ptr[i]..s.row_ptr[i + 1] {
+                let j = s.dest[e] as usize;
+                if n == 1 {
+                    xi[e] += a[i] * h[j];
+                } else {
+                    for ((xv, &p), &q) in
+                        xi[e * n..(e + 1) * n].iter_mut().zip(&a[i * n..(i + 1) * n]).zip(&h[j * n..(j + 1) * n])
+                    {
+                        *xv += p * q;
+                    }
+                }
             }
         }
     }

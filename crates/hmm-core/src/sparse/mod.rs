@@ -117,10 +117,11 @@ pub struct SparseHmm {
 #[derive(Debug, Clone)]
 pub(crate) struct SparseCache {
     pub(crate) log_start: Vec<f64>,
+    /// The states of positive start probability, sorted.
+    pub(crate) start_support: Vec<u32>,
     /// `ln` of each edge's probability, CSR order.
     pub(crate) log_prob: Vec<f64>,
-    /// Probability and its logarithm of each incoming entry (CSC order).
-    pub(crate) in_prob: Vec<f64>,
+    /// The logarithm of each incoming entry's probability (CSC order).
     pub(crate) in_log_prob: Vec<f64>,
     /// Source of each incoming entry.
     pub(crate) in_src: Vec<u32>,
@@ -571,14 +572,13 @@ impl SparseCache {
         let log_p: Vec<f64> = (0..g_n * f).map(|x| emission[(x / f, x % f)].ln()).collect();
         let log_q: Vec<f64> = (0..g_n * f).map(|x| (-emission[(x / f, x % f)]).ln_1p()).collect();
         let log_prob: Vec<f64> = prob.iter().map(|p| p.ln()).collect();
-        let in_prob = s.in_edge.iter().map(|&e| prob[e as usize]).collect();
         let in_log_prob = s.in_edge.iter().map(|&e| log_prob[e as usize]).collect();
         let in_src = s.in_edge.iter().map(|&e| s.src[e as usize]).collect();
         let table = GroupTable::new(&log_p, &log_q, g_n, f);
         Self {
             log_start: start.iter().map(|p| p.ln()).collect(),
+            start_support: (0..start.len() as u32).filter(|&j| start[j as usize] > 0.0).collect(),
             log_prob,
-            in_prob,
             in_log_prob,
             in_src,
             log_p,

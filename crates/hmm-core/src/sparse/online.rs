@@ -3,7 +3,7 @@
 use crate::HmmError;
 use crate::reference::log_sum_exp;
 use crate::sequence::check_frame;
-use crate::sparse::engine::forward_step;
+use crate::sparse::engine::{Marks, forward_step};
 use crate::sparse::{SparseHmm, group_log_emissions, shift_and_scale};
 
 /// A forward filter over a [`SparseHmm`], fed one frame at a time.
@@ -21,6 +21,9 @@ pub struct SparseOnlineFilter<'m> {
     next: Vec<f64>,
     pred: Vec<f64>,
     b: Vec<f64>,
+    /// The states of positive belief, sorted.
+    support: Vec<u32>,
+    marks: Marks,
     log_likelihood: f64,
     steps: usize,
 }
@@ -36,6 +39,8 @@ impl<'m> SparseOnlineFilter<'m> {
             next: vec![0.0; k],
             pred: vec![0.0; k],
             b: vec![0.0; model.n_groups()],
+            support: Vec::new(),
+            marks: Marks::new(k),
             log_likelihood: 0.0,
             steps: 0,
         }
@@ -44,6 +49,7 @@ impl<'m> SparseOnlineFilter<'m> {
     /// Forgets everything: the next frame is frame 0 of a new sequence.
     pub fn reset(&mut self) {
         self.steps = 0;
+        self.support.clear();
         self.log_likelihood = 0.0;
         self.belief.fill(0.0);
     }
@@ -90,7 +96,19 @@ impl<'m> SparseOnlineFilter<'m> {
         };
         let prev = (self.steps > 0).then_some(self.belief.as_slice());
         let (mut norm, mut bad, mut lost) = ([0.0], [frame_bad], [false]);
-        forward_step(model, prev, &self.b, &mut self.pred, &mut self.next, &mut norm, &[true], &mut lost, &mut bad);
+        self.next.fill(0.0);
+        let mut support = forward_step(
+            model,
+            prev.map(|p| (p, self.support.as_slice())),
+            &self.b,
+            &mut self.pred,
+            &mut self.next,
+            &mut norm,
+            &[true],
+            &mut lost,
+            &mut bad,
+            &mut self.marks,
+        );
         frame_bad = bad[0];
         if frame_bad || lost[0] {
             // Exact log-space step from the previous belief.
@@ -121,11 +139,13 @@ impl<'m> SparseOnlineFilter<'m> {
             for (bj, lj) in self.next.iter_mut().zip(&la) {
                 *bj = (lj - z).exp();
             }
+            support = (0..k as u32).filter(|&j| self.next[j as usize] > 0.0).collect();
             self.log_likelihood += z;
         } else {
             self.log_likelihood += norm[0].ln() + shift;
         }
         std::mem::swap(&mut self.belief, &mut self.next);
+        self.support = support;
         self.steps += 1;
         Ok(&self.belief)
     }
