@@ -491,3 +491,91 @@ fn leaf_model_file_round_trips_and_rejects_bad_files() {
         assert!(matches!(LeafModel::from_json(&text[..text.len() / 2]), Err(TaskHmmError::Format { .. })));
     }
 }
+
+mod random_trees {
+    use super::*;
+    use proptest::prelude::*;
+    use proptest::test_runner::{Config, RngSeed};
+    use std::fmt::Write as _;
+
+    #[derive(Debug, Clone)]
+    enum Tree {
+        Leaf,
+        Seq(Vec<Tree>),
+        Par(Vec<Tree>),
+        Alt(Vec<(Tree, u8)>),
+    }
+
+    fn tree() -> impl Strategy<Value = Tree> {
+        Just(Tree::Leaf).prop_recursive(3, 7, 3, |inner| {
+            prop_oneof![
+                prop::collection::vec(inner.clone(), 1..=3).prop_map(Tree::Seq),
+                prop::collection::vec(inner.clone(), 1..=3).prop_map(Tree::Par),
+                prop::collection::vec((inner, 1u8..=3), 1..=3).prop_map(Tree::Alt),
+            ]
+        })
+    }
+
+    /// The tree as a task file; leaf `i` gets behaviour `b{i % 3}`.
+    fn to_toml(t: &Tree) -> String {
+        fn rec(t: &Tree, out: &mut String, counter: &mut usize) -> String {
+            let id = *counter;
+            *counter += 1;
+            let names = |c: Vec<String>| c.iter().map(|x| format!("\"{x}\"")).collect::<Vec<_>>().join(", ");
+            match t {
+                Tree::Leaf => {
+                    let _ = writeln!(out, "[leaves.l{id}]\nbehaviours = [\"b{}\"]", id % 3);
+                    return format!("l{id}");
+                }
+                Tree::Seq(c) | Tree::Par(c) => {
+                    let kids: Vec<String> = c.iter().map(|x| rec(x, out, counter)).collect();
+                    let kind = if matches!(t, Tree::Seq(_)) { "sequential" } else { "parallel" };
+                    let _ = writeln!(out, "[nodes.n{id}]\n{kind} = [{}]", names(kids));
+                }
+                Tree::Alt(c) => {
+                    let kids: Vec<String> = c.iter().map(|(x, _)| rec(x, out, counter)).collect();
+                    let w: Vec<String> = c.iter().map(|(_, w)| w.to_string()).collect();
+                    let _ =
+                        writeln!(out, "[nodes.n{id}]\nalternative = [{}]\nweights = [{}]", names(kids), w.join(", "));
+                }
+            }
+            format!("n{id}")
+        }
+        let mut body = String::new();
+        let root = rec(t, &mut body, &mut 0);
+        format!("root = \"{root}\"\n{body}")
+    }
+
+    proptest! {
+        #![proptest_config(Config { cases: 60, rng_seed: RngSeed::Fixed(0x7a5d), failure_persistence: None, ..Config::default() })]
+
+        /// On any task tree (sequences, parallels, weighted alternatives),
+        /// the structured model with the true signatures predicts exactly
+        /// what the Bayes floor does, with and without the start row, for
+        /// every frame that every trajectory has (after the shortest
+        /// trajectory's end, the floor knows it may have ended, while the
+        /// model's final states go on).
+        #[test]
+        fn equals_the_floor_on_any_tree(t in tree(), s in 0u64..1000, start_row in any::<bool>()) {
+            let task = Task::from_toml(&to_toml(&t), "random.toml").unwrap();
+            let sigs = Signatures::for_task(&task, 3, &mut seed::rng(s)).unwrap();
+            let obs = ObsConfig::new(3).with_start_row(start_row);
+            let model = TaskHmm::new(&task, &true_leaves(&task, &sigs, &[], start_row)).unwrap();
+            let pred = Predictor::new(model, &true_behaviours(&task), Pooling::PerLeaf).unwrap();
+            let floor = BayesFloor::new(&task, &sigs.for_leaves(&task).unwrap(), &task.behaviours(), &obs).unwrap();
+            let shortest = task.enumerate(10_000).unwrap().iter().map(|(v, _)| v.len()).min().unwrap();
+            let frames = shortest + usize::from(start_row);
+            for q in &seqs(&simulate_many(&task, &sigs, &obs, 4, s + 1).unwrap()) {
+                for delay in [0, 1, 2] {
+                    let (a, b) = (pred.predict(q, delay).unwrap(), floor.predict(q, delay).unwrap());
+                    prop_assert_eq!(a.len(), b.len());
+                    for (ra, rb) in a.iter().zip(&b).take(frames.saturating_sub(delay)) {
+                        for (x, y) in ra.iter().zip(rb) {
+                            prop_assert!((x - y).abs() < 1e-9, "delay {}: {} vs {}", delay, x, y);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
