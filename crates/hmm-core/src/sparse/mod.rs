@@ -23,7 +23,7 @@
 //! Numerics are those of the dense engine: scaled recursions with per-step
 //! normalisation, masses below 2.2e-308 rounded to zero with the same
 //! proof obligations (module docs of the dense engine), and an exact
-//! log-space recomputation ([`reference`]) of any sequence where the
+//! log-space recomputation ([`reference`](mod@reference)) of any sequence where the
 //! proof fails.
 //!
 //! ```
