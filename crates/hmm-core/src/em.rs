@@ -461,27 +461,34 @@ fn m_step(model: &BernoulliHmm, st: &Stats, cfg: &FitConfig, n_seqs: usize) -> R
     }
     // Probabilities below FLUSH become exactly 0: EM drives unused ones
     // towards 0 geometrically, and subnormal numbers would slow every
-    // later matrix product ~100x while weighing nothing.
-    start.iter_mut().filter(|v| **v < FLUSH).for_each(|v| *v = 0.0);
-    renormalise(&mut start);
-    for i in 0..k {
-        for j in 0..k {
-            if trans[(i, j)] < FLUSH {
-                trans[(i, j)] = 0.0;
+    // later matrix product ~100x while weighing nothing. Parameters that
+    // are not learned are left as they are, to the bit.
+    if cfg.learn.start {
+        start.iter_mut().filter(|v| **v < FLUSH).for_each(|v| *v = 0.0);
+        renormalise(&mut start);
+    }
+    if cfg.learn.transitions {
+        for i in 0..k {
+            for j in 0..k {
+                if trans[(i, j)] < FLUSH {
+                    trans[(i, j)] = 0.0;
+                }
+            }
+            let s: f64 = (0..k).map(|j| trans[(i, j)]).sum();
+            for j in 0..k {
+                trans[(i, j)] /= s;
             }
         }
-        let s: f64 = (0..k).map(|j| trans[(i, j)]).sum();
-        for j in 0..k {
-            trans[(i, j)] /= s;
-        }
     }
-    for i in 0..k {
-        for j in 0..f {
-            let e = &mut emission[(i, j)];
-            if *e < FLUSH {
-                *e = 0.0;
-            } else if 1.0 - *e < FLUSH {
-                *e = 1.0;
+    if cfg.learn.emission {
+        for i in 0..k {
+            for j in 0..f {
+                let e = &mut emission[(i, j)];
+                if *e < FLUSH {
+                    *e = 0.0;
+                } else if 1.0 - *e < FLUSH {
+                    *e = 1.0;
+                }
             }
         }
     }

@@ -133,6 +133,23 @@ fn learn_flags_freeze_parameters() {
     assert_eq!(r.model.start(), init.start());
     assert_eq!(r.model.emission(), init.emission());
     assert_ne!(r.model.transitions(), init.transitions());
+    // Frozen transitions stay to the bit (no flush or renormalisation of
+    // what is not learned), also from rows that do not sum to exactly 1.
+    let rows: Vec<Vec<f64>> =
+        (0..3).map(|i| (0..3).map(|j| [0.7, 0.2, 0.1][(i + j) % 3] * (1.0 + 1e-15)).collect()).collect();
+    let odd = BernoulliHmm::from_rows(
+        init.start(),
+        &rows,
+        &(0..3).map(|i| (0..4).map(|j| init.emission()[(i, j)]).collect()).collect::<Vec<_>>(),
+    )
+    .unwrap();
+    let cfg = FitConfig::new(3)
+        .with_initial_model(odd.clone())
+        .with_learn(Learn { start: true, transitions: false, emission: true })
+        .with_max_iterations(5);
+    let r = fit(&seqs, &cfg).unwrap();
+    assert_eq!(r.model.transitions(), odd.transitions());
+    assert_ne!(r.model.start(), odd.start());
 }
 
 #[test]

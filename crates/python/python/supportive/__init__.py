@@ -1,0 +1,45 @@
+"""Predicting supportive behaviours in human-robot collaboration.
+
+Fast, exact Bernoulli HMMs with hmmlearn's API (:class:`BernoulliHMM`), the
+paper's behaviour estimate (:class:`BehaviourModel`), hierarchical task models
+and their simulation (:class:`Task`, :func:`simulate`, :class:`BayesFloor`),
+and the task-structured HMM that carries what it learned to another
+arrangement of a task's leaves (:class:`TaskHMM`).
+
+All arrays are numpy arrays: ``X`` holds every frame of every sequence,
+concatenated (``n_frames x n_features``, values 0 or 1), and ``lengths`` the
+sequence lengths, as in hmmlearn. The computations run in Rust, without the
+GIL.
+"""
+
+from ._supportive import (
+    BayesFloor,
+    BehaviourModel,
+    BernoulliHMM,
+    ConvergenceMonitor,
+    OnlinePredictor,
+    Task,
+    TaskHMM,
+    TaskOnlinePredictor,
+    __version__,
+    count_errors,
+    decide,
+    signatures,
+    simulate,
+)
+
+__all__ = [
+    "BayesFloor",
+    "BehaviourModel",
+    "BernoulliHMM",
+    "ConvergenceMonitor",
+    "OnlinePredictor",
+    "Task",
+    "TaskHMM",
+    "TaskOnlinePredictor",
+    "__version__",
+    "count_errors",
+    "decide",
+    "signatures",
+    "simulate",
+]

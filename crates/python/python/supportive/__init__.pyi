@@ -1,0 +1,271 @@
+"""Type stubs of the ``supportive`` package (the bindings are in Rust)."""
+
+from collections.abc import Sequence
+from typing import Optional, Union
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+ArrayLike = npt.ArrayLike
+Frames = Union[int, tuple[int, int], None]
+
+class ConvergenceMonitor:
+    """hmmlearn's monitor: the log-likelihood of each EM iteration (of the
+    model before its M-step), how many ran, whether EM converged."""
+
+    history: list[float]
+    iter: int
+    converged: bool
+    tol: float
+    n_iter: int
+
+class BernoulliHMM:
+    """A hidden Markov model with conditionally independent Bernoulli
+    emissions, with hmmlearn's conventions.
+
+    ``X`` holds every frame of every sequence, concatenated (``n_frames x
+    n_features``, values 0 or 1, any numeric or bool dtype); ``lengths`` the
+    sequence lengths (``None``: one sequence). Bad input raises ``ValueError``
+    naming the problem; parameters read before a fit raise
+    ``AttributeError``.
+
+    :param n_components: hidden states.
+    :param n_iter: most EM iterations.
+    :param tol: EM stops when the log-likelihood gains less than this.
+    :param init: ``"random"`` (Dirichlet rows, uniform emissions) or
+        ``"segmental"`` (a flat start over equal time segments, for sequences
+        aligned in time).
+    :param n_restarts: EM runs from different starts; the best wins.
+    :param emission_floor: emissions are kept in ``[floor, 1 - floor]``.
+    :param random_state: seed of the initialisation (``None``: random).
+    :param n_jobs: threads of the E-step (``-1``: all).
+    :param params: parameters EM updates: ``s`` start, ``t`` transitions,
+        ``e`` emissions.
+    :param init_params: parameters initialised by ``fit``; the others must
+        be set beforehand (``init_params=""`` starts from exactly the values
+        set).
+    """
+
+    n_components: int
+    n_iter: int
+    tol: float
+    init: str
+    n_restarts: int
+    emission_floor: float
+    random_state: Optional[int]
+    n_jobs: int
+    params: str
+    init_params: str
+    startprob_: np.ndarray
+    """Start probabilities, ``(n_components,)``."""
+    transmat_: np.ndarray
+    """Transition probabilities, ``(n_components, n_components)``."""
+    emissionprob_: np.ndarray
+    """P(feature = 1 | state), ``(n_components, n_features)``."""
+    @property
+    def n_features(self) -> int: ...
+    @property
+    def monitor_(self) -> ConvergenceMonitor: ...
+    def __init__(
+        self,
+        n_components: int = 1,
+        n_iter: int = 100,
+        tol: float = 1e-4,
+        init: str = "random",
+        n_restarts: int = 1,
+        emission_floor: float = 1e-3,
+        random_state: Optional[int] = None,
+        n_jobs: int = 1,
+        params: str = "ste",
+        init_params: str = "ste",
+    ) -> None: ...
+    def fit(self, X: ArrayLike, lengths: Optional[ArrayLike] = None) -> "BernoulliHMM":
+        """Baum-Welch on the sequences; returns ``self``. Releases the GIL."""
+    def score(self, X: ArrayLike, lengths: Optional[ArrayLike] = None) -> float:
+        """The total log-likelihood of the sequences."""
+    def score_samples(self, X: ArrayLike, lengths: Optional[ArrayLike] = None) -> tuple[float, np.ndarray]:
+        """``(log-likelihood, posteriors)``; posteriors ``(n_frames, n_components)``."""
+    def predict(self, X: ArrayLike, lengths: Optional[ArrayLike] = None) -> np.ndarray:
+        """The Viterbi state of every frame, ``(n_frames,)``."""
+    def predict_proba(self, X: ArrayLike, lengths: Optional[ArrayLike] = None) -> np.ndarray:
+        """The smoothed state probabilities, ``(n_frames, n_components)``."""
+    def decode(
+        self, X: ArrayLike, lengths: Optional[ArrayLike] = None, algorithm: str = "viterbi"
+    ) -> tuple[float, np.ndarray]:
+        """``(log-probability, states)`` by ``"viterbi"`` (the joint
+        log-probability of the paths) or ``"map"`` (the state of largest
+        posterior at each frame, and the sum of the logarithms of those
+        posteriors; hmmlearn 0.3.3 sums the posteriors themselves)."""
+    def sample(self, n_samples: int = 1, random_state: Optional[int] = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(X, states)``: one sequence of ``n_samples`` frames."""
+    def save(self, path: str) -> None:
+        """Writes the JSON model file of the ``supportive`` command."""
+    @staticmethod
+    def load(path: str) -> "BernoulliHMM":
+        """Reads a model file (from ``save`` or ``supportive fit``)."""
+
+class OnlinePredictor:
+    """Frame-by-frame prediction for a robot's callback."""
+
+    @property
+    def steps(self) -> int: ...
+    def update(self, frame: ArrayLike) -> dict[str, float]:
+        """Consumes one frame (``n_features`` values, 0 or 1); returns
+        ``{behaviour: probability}`` for ``delay`` frames ahead."""
+    def reset(self) -> None:
+        """Starts a new sequence."""
+
+class BehaviourModel:
+    """``P(behaviour | state)`` estimated from a few labeled demos (the
+    paper's estimator), over the HMM it was fitted with."""
+
+    @property
+    def behaviours(self) -> list[str]: ...
+    @property
+    def table(self) -> np.ndarray:
+        """``P(behaviour | state)``, ``(n_components, n_behaviours)``."""
+    @property
+    def unvisited_states(self) -> list[int]: ...
+    @staticmethod
+    def fit(
+        hmm: BernoulliHMM,
+        X: ArrayLike,
+        lengths: Optional[ArrayLike],
+        Y: ArrayLike,
+        behaviours: Sequence[str],
+        fallback: Optional[float] = None,
+    ) -> "BehaviourModel":
+        """``Y``: one label row per frame, ``(n_frames, len(behaviours))``. A
+        state no demo visits takes each behaviour's frequency in the demos
+        (or ``fallback``)."""
+    def predict_proba(self, X: ArrayLike, lengths: Optional[ArrayLike] = None, delay: int = 1) -> np.ndarray:
+        """``P(behaviour at frame t | frames up to t - delay)``, aligned with
+        ``X`` (NaN in the first ``delay`` rows of each sequence)."""
+    def online(self, delay: int = 1) -> OnlinePredictor: ...
+    def save(self, path: str) -> None: ...
+    @staticmethod
+    def load(path: str, hmm: BernoulliHMM) -> "BehaviourModel": ...
+
+def decide(probabilities: ArrayLike, threshold: float = 0.5) -> np.ndarray:
+    """Which behaviours to offer: probability above ``threshold`` (NaN: no)."""
+
+def count_errors(offers: ArrayLike, labels: ArrayLike) -> int:
+    """False positives plus false negatives."""
+
+class Task:
+    """A hierarchical task model (sequential, parallel, alternative nodes over leaves)."""
+
+    @property
+    def name(self) -> str: ...
+    @property
+    def leaves(self) -> list[str]: ...
+    @property
+    def behaviours(self) -> list[str]:
+        """Every behaviour named by a leaf, sorted: the label columns of ``simulate``."""
+    @property
+    def trajectory_count(self) -> int: ...
+    @property
+    def symmetries(self) -> list[list[tuple[str, str]]]:
+        """Exchanges of interchangeable leaves."""
+    @staticmethod
+    def load(path: str) -> "Task":
+        """Loads a task file and its includes; errors name file, line and column."""
+    @staticmethod
+    def from_toml(text: str, origin: str = "<string>") -> "Task": ...
+    def probability(self, leaves: Sequence[str]) -> float: ...
+    def sample(self, random_state: Optional[int] = None) -> list[str]: ...
+
+def signatures(task: Task, features: int = 5, seed: int = 0) -> dict[str, np.ndarray]:
+    """The leaf signatures that ``simulate`` draws from ``seed``."""
+
+def simulate(
+    task: Task,
+    n: int,
+    features: int = 5,
+    seed: int = 0,
+    frames: Frames = None,
+    start_row: bool = True,
+    signatures: Optional[dict[str, ArrayLike]] = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(X, lengths, Y)``: ``n`` trajectories as ``supportive simulate``
+    writes them; ``Y`` has one column per ``task.behaviours``. ``frames``: a
+    number of frames per leaf, or ``(min, max)``. ``signatures``: use these
+    instead of the ones ``seed`` draws (fresh data of the same leaves)."""
+
+class BayesFloor:
+    """The exact predictor that knows the task, the signatures and the durations."""
+
+    def __init__(
+        self,
+        task: Task,
+        signatures: dict[str, ArrayLike],
+        behaviours: Optional[Sequence[str]] = None,
+        frames: Frames = None,
+        start_row: bool = True,
+    ) -> None: ...
+    def predict_proba(self, X: ArrayLike, lengths: Optional[ArrayLike] = None, delay: int = 1) -> np.ndarray: ...
+
+class TaskOnlinePredictor:
+    """Frame-by-frame prediction of a task-structured model."""
+
+    @property
+    def steps(self) -> int: ...
+    def update(self, frame: ArrayLike) -> dict[str, float]: ...
+    def reset(self) -> None: ...
+
+class TaskHMM:
+    """The task-structured HMM: states from a task, one signature and
+    duration learned per leaf, behaviours per leaf (and per state of the
+    demos' task); ``on(other_task)`` lays the same leaves out on any other
+    arrangement of them."""
+
+    @property
+    def task(self) -> str: ...
+    @property
+    def n_states(self) -> int: ...
+    @property
+    def signatures(self) -> dict[str, np.ndarray]: ...
+    @property
+    def durations(self) -> dict[str, np.ndarray]:
+        """``{leaf: stay}``: P(another frame after the c-th), per frame count."""
+    @property
+    def behaviours(self) -> Optional[list[str]]: ...
+    @staticmethod
+    def fit(
+        task: Task,
+        X: ArrayLike,
+        lengths: Optional[ArrayLike] = None,
+        start_row: bool = True,
+        duration_states: Optional[int] = None,
+        n_restarts: int = 4,
+        random_state: int = 0,
+        n_iter: int = 200,
+        tol: float = 1e-7,
+        emission_floor: float = 1e-3,
+        n_jobs: int = 1,
+    ) -> "TaskHMM":
+        """EM on unlabeled frames (``duration_states=None``: chosen from the data)."""
+    def label(
+        self,
+        X: ArrayLike,
+        lengths: Optional[ArrayLike],
+        Y: ArrayLike,
+        behaviours: Sequence[str],
+        state_prior: Optional[float] = None,
+    ) -> "TaskHMM":
+        """A copy with behaviours estimated from labeled demos of this task."""
+    def on(self, task: Task) -> "TaskHMM":
+        """The same leaves on another task (transfer); warns on broken symmetries."""
+    def score(self, X: ArrayLike, lengths: Optional[ArrayLike] = None) -> float: ...
+    def decode(self, X: ArrayLike, lengths: Optional[ArrayLike] = None) -> list[Optional[str]]:
+        """The leaf of every frame (``None``: the start row)."""
+    def predict_proba(
+        self, X: ArrayLike, lengths: Optional[ArrayLike] = None, delay: int = 1, pooling: str = "auto"
+    ) -> np.ndarray: ...
+    def online(self, delay: int = 1, pooling: str = "auto") -> TaskOnlinePredictor: ...
+    def save(self, path: str) -> None:
+        """Writes the learned-leaves file of the ``supportive`` command."""
+    @staticmethod
+    def load(path: str, task: Task) -> "TaskHMM": ...

@@ -1,0 +1,206 @@
+//! `supportive.BehaviourModel` (the paper's estimate), its online
+//! predictor, and the decision and error helpers.
+
+use std::sync::Arc;
+
+use hmm_core::{BernoulliHmm, Sequence};
+use labels::{BehaviourModel as Inner, Fallback};
+use numpy::PyArray2;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::convert::{self, err, value_error};
+use crate::hmm::BernoulliHMM;
+
+/// Rows predicted by a model for a sequence laid out on its frames: row
+/// `t` is `P(u at t | frames 0 .. t - delay)`, NaN for `t < delay`.
+pub fn aligned(rows: &[Vec<f64>], len: usize, delay: usize, u_n: usize, out: &mut Vec<f64>) {
+    for t in 0..len {
+        match t.checked_sub(delay).and_then(|r| rows.get(r)) {
+            Some(row) => out.extend_from_slice(row),
+            None => out.extend(std::iter::repeat_n(f64::NAN, u_n)),
+        }
+    }
+}
+
+/// `P(behaviour | state)` from a few labeled demonstrations (the paper's
+/// estimator), over the HMM it was fitted with.
+#[pyclass(module = "supportive", name = "BehaviourModel", frozen)]
+#[derive(Debug, Clone)]
+pub struct BehaviourModel {
+    pub(crate) hmm: Arc<BernoulliHmm>,
+    pub(crate) inner: Arc<Inner>,
+}
+
+#[pymethods]
+impl BehaviourModel {
+    /// Estimates `P(behaviour | state)` from demos: frames `X` cut by
+    /// `lengths`, one label row per frame in `Y` (`n_frames x
+    /// len(behaviours)`, 0 or 1). A state no demo visits takes each
+    /// behaviour's frequency in the demos (`fallback="marginal"`) or the
+    /// probability given.
+    #[staticmethod]
+    #[pyo3(signature = (hmm, X, lengths, Y, behaviours, fallback=None))]
+    #[allow(non_snake_case)]
+    fn fit(
+        hmm: &BernoulliHMM,
+        X: &Bound<'_, PyAny>,
+        lengths: Option<&Bound<'_, PyAny>>,
+        Y: &Bound<'_, PyAny>,
+        behaviours: Vec<String>,
+        fallback: Option<f64>,
+    ) -> PyResult<Self> {
+        let m = hmm.model()?;
+        let (seqs, _) = convert::sequences(X, lengths)?;
+        let labels = convert::label_rows(Y, &seqs, behaviours.len())?;
+        let demos: Vec<(&Sequence, &[Vec<bool>])> = seqs.iter().zip(&labels).map(|(s, l)| (s, l.as_slice())).collect();
+        let fb = fallback.map_or(Fallback::Marginal, Fallback::Value);
+        let inner = X.py().detach(|| Inner::estimate(&m, behaviours, &demos, fb)).map_err(err)?;
+        Ok(Self { hmm: Arc::new(m), inner: Arc::new(inner) })
+    }
+
+    /// Behaviour names, in column order.
+    #[getter]
+    fn behaviours(&self) -> Vec<String> {
+        self.inner.behaviours().to_vec()
+    }
+
+    /// `P(behaviour u | state k)`, `n_components x len(behaviours)`.
+    #[getter]
+    fn table<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        let t = self.inner.table();
+        let u = self.inner.behaviours().len();
+        convert::matrix(py, t.len(), u, t.concat())
+    }
+
+    /// States no demo visited (they took the fallback).
+    #[getter]
+    fn unvisited_states(&self) -> Vec<usize> {
+        self.inner.unvisited_states().to_vec()
+    }
+
+    /// `P(behaviour at frame t | frames up to t - delay)` for every frame of
+    /// `X` (`n_frames x len(behaviours)`, aligned with `X` and `Y`; NaN in the
+    /// first `delay` rows of each sequence).
+    #[pyo3(signature = (X, lengths=None, delay=1))]
+    #[allow(non_snake_case)]
+    fn predict_proba<'py>(
+        &self,
+        X: &Bound<'py, PyAny>,
+        lengths: Option<&Bound<'py, PyAny>>,
+        delay: usize,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let (seqs, _) = convert::sequences(X, lengths)?;
+        let (m, bm) = (self.hmm.clone(), self.inner.clone());
+        let u = bm.behaviours().len();
+        let out = X.py().detach(|| {
+            let mut out = Vec::new();
+            for s in &seqs {
+                aligned(&bm.predict(&m, s, delay)?, s.len(), delay, u, &mut out);
+            }
+            Ok::<_, labels::LabelError>(out)
+        });
+        let rows: usize = seqs.iter().map(Sequence::len).sum();
+        Ok(convert::matrix(X.py(), rows, u, out.map_err(err)?))
+    }
+
+    /// A streaming predictor for a robot's callback: `update(frame)` returns
+    /// `{behaviour: P(behaviour `delay` frames ahead)}`.
+    #[pyo3(signature = (delay=1))]
+    fn online(&self, delay: usize) -> OnlinePredictor {
+        OnlinePredictor {
+            cell: OnlineCell::new(Arc::new((self.hmm.clone(), self.inner.clone())), |o| {
+                o.1.online(&o.0, delay).expect("the model's own HMM")
+            }),
+        }
+    }
+
+    /// Saves the behaviour file of the `supportive` command.
+    fn save(&self, path: &str) -> PyResult<()> {
+        convert::write_file(path, &self.inner.to_json())
+    }
+
+    /// Loads a behaviour file (written by `save` or `supportive label`) for `hmm`.
+    #[staticmethod]
+    fn load(path: &str, hmm: &BernoulliHMM) -> PyResult<Self> {
+        let text = convert::read_file(path)?;
+        let inner = Inner::from_json(&text).map_err(|e| value_error(format!("{path}: {e}")))?;
+        let m = hmm.model()?;
+        if inner.n_states() != m.n_states() {
+            return Err(value_error(format!("{path} has {} states, the HMM {}", inner.n_states(), m.n_states())));
+        }
+        Ok(Self { hmm: Arc::new(m), inner: Arc::new(inner) })
+    }
+}
+
+type Models = (Arc<BernoulliHmm>, Arc<Inner>);
+type LabelsOnline<'a> = labels::OnlinePredictor<'a>;
+
+self_cell::self_cell!(
+    struct OnlineCell {
+        owner: Arc<Models>,
+        #[covariant]
+        dependent: LabelsOnline,
+    }
+    impl {Debug}
+);
+
+/// Frame-by-frame prediction (`BehaviourModel.online`).
+#[pyclass(module = "supportive", name = "OnlinePredictor")]
+#[derive(Debug)]
+pub struct OnlinePredictor {
+    cell: OnlineCell,
+}
+
+#[pymethods]
+impl OnlinePredictor {
+    /// Consumes one frame; returns `{behaviour: probability}`.
+    fn update<'py>(&mut self, py: Python<'py>, frame: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyDict>> {
+        let n_features = self.cell.borrow_owner().0.n_features();
+        let f = convert::frame(frame, n_features)?;
+        let p = self.cell.with_dependent_mut(|_, d| d.update(&f)).map_err(err)?;
+        let names = self.cell.borrow_owner().1.behaviours().to_vec();
+        let out = PyDict::new(py);
+        for (n, v) in names.iter().zip(p) {
+            out.set_item(n, v)?;
+        }
+        Ok(out)
+    }
+
+    /// Starts a new sequence.
+    fn reset(&mut self) {
+        self.cell.with_dependent_mut(|_, d| d.reset());
+    }
+
+    /// Frames seen in the current sequence.
+    #[getter]
+    fn steps(&self) -> usize {
+        self.cell.borrow_dependent().steps()
+    }
+}
+
+/// Which behaviours to offer: probability above `threshold` (NaN: no).
+#[pyfunction]
+#[pyo3(signature = (probabilities, threshold=0.5))]
+pub fn decide<'py>(probabilities: &Bound<'py, PyAny>, threshold: f64) -> PyResult<Bound<'py, PyAny>> {
+    if !(0.0..=1.0).contains(&threshold) {
+        return Err(value_error(format!("threshold = {threshold} is not in [0, 1]")));
+    }
+    let np = probabilities.py().import("numpy")?;
+    let p = np.call_method1("asarray", (probabilities, "float64"))?;
+    let finite = np.call_method1("nan_to_num", (p,))?;
+    finite.call_method1("__gt__", (threshold,))
+}
+
+/// False positives plus false negatives between offers and labels (rows
+/// with NaN probabilities, the first `delay` of each sequence, should be
+/// left out by the caller).
+#[pyfunction]
+pub fn count_errors(offers: &Bound<'_, PyAny>, labels: &Bound<'_, PyAny>) -> PyResult<usize> {
+    let (a, ra, ca) = convert::binary_matrix(offers, "offers")?;
+    let (b, rb, cb) = convert::binary_matrix(labels, "labels")?;
+    if (ra, ca) != (rb, cb) {
+        return Err(value_error(format!("offers are {ra} x {ca}, labels {rb} x {cb}")));
+    }
+    Ok(a.iter().zip(&b).filter(|(x, y)| x != y).count())
+}

@@ -1,0 +1,531 @@
+//! Task models, simulation, the Bayes floor and the task-structured HMM.
+
+use std::ffi::CString;
+use std::sync::Arc;
+
+use hmm_core::{Par, Sequence};
+use labels::{BayesFloor as Floor, Fallback};
+use numpy::{PyArray1, PyArray2};
+use obsgen::{Duration, ObsConfig, Signatures};
+use pyo3::exceptions::PyUserWarning;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use task_hmm::{Behaviours, Durations, LeafModel, Pooling, Predictor, StatePrior, TaskFitConfig, TaskHmm as Inner};
+
+use crate::convert::{self, err, value_error};
+use crate::labels::aligned;
+
+/// A hierarchical task model (`docs/FORMATS.md`).
+#[pyclass(module = "supportive", name = "Task", frozen)]
+#[derive(Debug, Clone)]
+pub struct Task {
+    pub(crate) inner: Arc<htm::Task>,
+}
+
+fn load_task(path: &str) -> PyResult<htm::Task> {
+    let text = convert::read_file(path)?;
+    htm::load(&text, path, |inc, from| {
+        let p = std::path::Path::new(from).parent().unwrap_or(std::path::Path::new("")).join(inc);
+        std::fs::read_to_string(&p).map(|t| (t, p.display().to_string())).map_err(|e| htm::HtmError::Parse {
+            loc: htm::Loc { origin: from.to_owned(), line: 1, col: 1 },
+            message: format!("cannot read included file {}: {e}", p.display()),
+        })
+    })
+    .map_err(err)
+}
+
+#[pymethods]
+impl Task {
+    /// Loads a task file and its includes; errors name the file, line and column.
+    #[staticmethod]
+    fn load(path: &str) -> PyResult<Self> {
+        Ok(Self { inner: Arc::new(load_task(path)?) })
+    }
+
+    /// A task from the text of one file (without includes).
+    #[staticmethod]
+    #[pyo3(signature = (text, origin="<string>"))]
+    fn from_toml(text: &str, origin: &str) -> PyResult<Self> {
+        Ok(Self { inner: Arc::new(htm::Task::from_toml(text, origin).map_err(err)?) })
+    }
+
+    /// The task's name.
+    #[getter]
+    fn name(&self) -> String {
+        self.inner.name().to_owned()
+    }
+
+    /// Leaf names, in the tree's depth-first order.
+    #[getter]
+    fn leaves(&self) -> Vec<String> {
+        self.inner.leaves().iter().map(|l| l.name.clone()).collect()
+    }
+
+    /// Every behaviour named by a leaf, sorted (the label columns of `simulate`).
+    #[getter]
+    fn behaviours(&self) -> Vec<String> {
+        self.inner.behaviours()
+    }
+
+    /// The exact number of trajectories (a Python int of any size).
+    #[getter]
+    fn trajectory_count<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        py.import("builtins")?.getattr("int")?.call1((self.inner.trajectory_count().to_string(),))
+    }
+
+    /// The probability of a trajectory (leaf names); 0 when the task cannot produce it.
+    fn probability(&self, leaves: Vec<String>) -> PyResult<f64> {
+        self.inner.probability_of_names(&leaves).map_err(err)
+    }
+
+    /// A trajectory drawn from the task (leaf names).
+    #[pyo3(signature = (random_state=None))]
+    fn sample(&self, py: Python<'_>, random_state: Option<u64>) -> PyResult<Vec<String>> {
+        let seed = convert::seed(py, random_state)?;
+        let ids = self.inner.sample(&mut obsgen::seed::rng(seed));
+        Ok(ids.iter().map(|&l| self.inner.leaves()[l].name.clone()).collect())
+    }
+
+    /// Exchanges of interchangeable leaves (pairs of names swapped together).
+    #[getter]
+    fn symmetries(&self) -> Vec<Vec<(String, String)>> {
+        let l = self.inner.leaves();
+        self.inner
+            .symmetries()
+            .into_iter()
+            .map(|g| g.into_iter().map(|(a, b)| (l[a].name.clone(), l[b].name.clone())).collect())
+            .collect()
+    }
+
+    fn __repr__(&self) -> String {
+        format!("Task({:?}, {} leaves)", self.inner.name(), self.inner.n_leaves())
+    }
+
+    fn __str__(&self) -> String {
+        self.inner.to_string()
+    }
+}
+
+fn duration(frames: &Bound<'_, PyAny>) -> PyResult<Duration> {
+    let d = if let Ok(n) = frames.extract::<usize>() {
+        Duration::Fixed(n)
+    } else if let Ok((min, max)) = frames.extract::<(usize, usize)>() {
+        Duration::Uniform { min, max }
+    } else {
+        return Err(value_error("frames must be a number of frames or a (min, max) pair"));
+    };
+    d.validate().map_err(|e| value_error(format!("frames: {e}")))?;
+    Ok(d)
+}
+
+/// The signature of every leaf that `simulate` and `supportive simulate`
+/// draw from `seed` (`{leaf: array of n_features probabilities}`).
+#[pyfunction]
+#[pyo3(signature = (task, features=5, seed=0))]
+pub fn signatures<'py>(py: Python<'py>, task: &Task, features: usize, seed: u64) -> PyResult<Bound<'py, PyDict>> {
+    let sigs = draw_signatures(task, features, seed)?;
+    let out = PyDict::new(py);
+    for (name, s) in sigs.iter() {
+        out.set_item(name, PyArray1::from_vec(py, s.to_vec()))?;
+    }
+    Ok(out)
+}
+
+fn draw_signatures(task: &Task, features: usize, seed: u64) -> PyResult<Signatures> {
+    Signatures::for_task(&task.inner, features, &mut obsgen::seed::rng(obsgen::seed::derive(seed, &[0]))).map_err(err)
+}
+
+/// `(X, lengths, Y)`: `n` trajectories of `task` simulated as `supportive
+/// simulate` does (the same seed gives the same data): frames `X`
+/// (`n_frames x features`, uint8), `lengths`, and one label column per
+/// behaviour of `task.behaviours` in `Y`. `frames` is a number of frames
+/// per leaf or a `(min, max)` pair (uniform). With `signatures` (`{leaf:
+/// probabilities}`), those instead of the ones `seed` draws: fresh data of
+/// the same leaves.
+#[pyfunction]
+#[pyo3(signature = (task, n, features=5, seed=0, frames=None, start_row=true, signatures=None))]
+#[allow(clippy::type_complexity, clippy::too_many_arguments)]
+pub fn simulate<'py>(
+    py: Python<'py>,
+    task: &Task,
+    n: usize,
+    features: usize,
+    seed: u64,
+    frames: Option<&Bound<'py, PyAny>>,
+    start_row: bool,
+    signatures: Option<&Bound<'py, PyDict>>,
+) -> PyResult<(Bound<'py, PyArray2<u8>>, Bound<'py, PyArray1<i64>>, Bound<'py, PyArray2<u8>>)> {
+    let d = frames.map_or(Ok(Duration::Fixed(1)), duration)?;
+    let sigs = match signatures {
+        None => draw_signatures(task, features, seed)?,
+        Some(given) => {
+            let mut s = draw_signatures(task, features, seed)?;
+            for l in task.inner.leaves() {
+                let v = given
+                    .get_item(&l.name)?
+                    .ok_or_else(|| value_error(format!("no signature for leaf `{}`", l.name)))?;
+                s.insert(&l.name, convert::float_values(&v, &format!("signature of `{}`", l.name), 1)?.0)
+                    .map_err(err)?;
+            }
+            s
+        }
+    };
+    let cfg = ObsConfig::new(features).with_duration(d).with_start_row(start_row);
+    let t = task.inner.clone();
+    let data =
+        py.detach(|| obsgen::simulate_many(&t, &sigs, &cfg, n, obsgen::seed::derive(seed, &[1]))).map_err(err)?;
+    let names = task.inner.behaviours();
+    let (mut x, mut y, mut lens) = (Vec::new(), Vec::new(), Vec::with_capacity(n));
+    for tr in &data {
+        x.extend_from_slice(&tr.frames);
+        for row in tr.labels(&task.inner, &names) {
+            y.extend(row.iter().map(|&b| u8::from(b)));
+        }
+        lens.push(tr.n_frames() as i64);
+    }
+    let rows: usize = data.iter().map(obsgen::Trajectory::n_frames).sum();
+    let x = numpy::ndarray::Array2::from_shape_vec((rows, features), x).expect("rows x features");
+    let y = numpy::ndarray::Array2::from_shape_vec((rows, names.len()), y).expect("rows x behaviours");
+    Ok((numpy::IntoPyArray::into_pyarray(x, py), PyArray1::from_vec(py, lens), numpy::IntoPyArray::into_pyarray(y, py)))
+}
+
+/// The Bayes floor: the exact predictor that knows the task and the true
+/// signatures (and durations).
+#[pyclass(module = "supportive", name = "BayesFloor", frozen)]
+#[derive(Debug)]
+pub struct BayesFloor {
+    inner: Arc<Floor>,
+    n_behaviours: usize,
+}
+
+#[pymethods]
+impl BayesFloor {
+    /// The floor of `task` with `signatures` (`{leaf: probabilities}`, as
+    /// `supportive.signatures` gives), predicting `behaviours` (default:
+    /// the task's), for data observed with `frames` per leaf and a start row.
+    #[new]
+    #[pyo3(signature = (task, signatures, behaviours=None, frames=None, start_row=true))]
+    fn new(
+        task: &Task,
+        signatures: &Bound<'_, PyDict>,
+        behaviours: Option<Vec<String>>,
+        frames: Option<&Bound<'_, PyAny>>,
+        start_row: bool,
+    ) -> PyResult<Self> {
+        let mut per_leaf = Vec::new();
+        for l in task.inner.leaves() {
+            let s = signatures
+                .get_item(&l.name)?
+                .ok_or_else(|| value_error(format!("no signature for leaf `{}`", l.name)))?;
+            per_leaf.push(convert::float_values(&s, &format!("signature of `{}`", l.name), 1)?.0);
+        }
+        let f = per_leaf.first().map_or(0, Vec::len);
+        let d = frames.map_or(Ok(Duration::Fixed(1)), duration)?;
+        let names = behaviours.unwrap_or_else(|| task.inner.behaviours());
+        let refs: Vec<&[f64]> = per_leaf.iter().map(Vec::as_slice).collect();
+        let obs = ObsConfig::new(f).with_duration(d).with_start_row(start_row);
+        let inner = Floor::new(&task.inner, &refs, &names, &obs).map_err(err)?;
+        Ok(Self { inner: Arc::new(inner), n_behaviours: names.len() })
+    }
+
+    /// `P(behaviour at frame t | frames up to t - delay)`, aligned with `X`
+    /// (NaN in the first `delay` rows of each sequence).
+    #[pyo3(signature = (X, lengths=None, delay=1))]
+    #[allow(non_snake_case)]
+    fn predict_proba<'py>(
+        &self,
+        X: &Bound<'py, PyAny>,
+        lengths: Option<&Bound<'py, PyAny>>,
+        delay: usize,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let (seqs, _) = convert::sequences(X, lengths)?;
+        let (fl, u) = (self.inner.clone(), self.n_behaviours);
+        let out = X.py().detach(|| {
+            let mut out = Vec::new();
+            for s in &seqs {
+                aligned(&fl.predict(s, delay)?, s.len(), delay, u, &mut out);
+            }
+            Ok::<_, labels::LabelError>(out)
+        });
+        let rows: usize = seqs.iter().map(Sequence::len).sum();
+        Ok(convert::matrix(X.py(), rows, u, out.map_err(err)?))
+    }
+}
+
+/// The task-structured HMM: states from a task, one signature and duration
+/// learned per leaf; behaviours per leaf and per state; the same leaves on
+/// any other arrangement of them (`on`).
+#[pyclass(module = "supportive", name = "TaskHMM", frozen)]
+#[derive(Debug, Clone)]
+pub struct TaskHMM {
+    model: Arc<Inner>,
+    behaviours: Option<Arc<Behaviours>>,
+}
+
+fn warn(py: Python<'_>, msg: &str) -> PyResult<()> {
+    let msg = CString::new(msg).map_err(err)?;
+    PyErr::warn(py, &py.get_type::<PyUserWarning>(), &msg, 1)
+}
+
+#[pymethods]
+impl TaskHMM {
+    /// Fits the model of `task` to unlabeled frames by EM (transitions from
+    /// the tree; signatures, and durations with `duration_states`, learned).
+    #[staticmethod]
+    #[pyo3(signature = (task, X, lengths=None, start_row=true, duration_states=None, n_restarts=4, random_state=0, n_iter=200, tol=1e-7, emission_floor=1e-3, n_jobs=1))]
+    #[allow(non_snake_case, clippy::too_many_arguments)]
+    fn fit(
+        task: &Task,
+        X: &Bound<'_, PyAny>,
+        lengths: Option<&Bound<'_, PyAny>>,
+        start_row: bool,
+        duration_states: Option<usize>,
+        n_restarts: usize,
+        random_state: u64,
+        n_iter: usize,
+        tol: f64,
+        emission_floor: f64,
+        n_jobs: i64,
+    ) -> PyResult<Self> {
+        if !(0.0..0.5).contains(&emission_floor) {
+            return Err(value_error(format!("emission_floor = {emission_floor} must be in [0, 0.5)")));
+        }
+        let (seqs, _) = convert::sequences(X, lengths)?;
+        let cfg = TaskFitConfig::new()
+            .with_start_row(start_row)
+            .with_durations(match duration_states {
+                None => Durations::Auto,
+                Some(0) => Durations::OneFrame,
+                Some(states) => Durations::Learn { states },
+            })
+            .with_restarts(n_restarts.max(1))
+            .with_seed(random_state)
+            .with_max_iterations(n_iter)
+            .with_tolerance(tol)
+            .with_emission_floor(emission_floor)
+            .with_parallelism(if n_jobs == 1 { Par::Seq } else { Par::rayon(n_jobs.max(0) as usize) });
+        let t = task.inner.clone();
+        let r = X.py().detach(|| task_hmm::fit(&t, &seqs, &cfg)).map_err(err)?;
+        Ok(Self { model: Arc::new(r.model), behaviours: None })
+    }
+
+    /// Estimates the behaviours from labeled demos of this model's task;
+    /// returns a new model with them. `state_prior`: pseudo-visits of each
+    /// state at its leaf's estimate (`None`: estimated from the demos).
+    #[pyo3(signature = (X, lengths, Y, behaviours, state_prior=None))]
+    #[allow(non_snake_case)]
+    fn label(
+        &self,
+        X: &Bound<'_, PyAny>,
+        lengths: Option<&Bound<'_, PyAny>>,
+        Y: &Bound<'_, PyAny>,
+        behaviours: Vec<String>,
+        state_prior: Option<f64>,
+    ) -> PyResult<Self> {
+        let (seqs, _) = convert::sequences(X, lengths)?;
+        let labels = convert::label_rows(Y, &seqs, behaviours.len())?;
+        let demos: Vec<(&Sequence, &[Vec<bool>])> = seqs.iter().zip(&labels).map(|(s, l)| (s, l.as_slice())).collect();
+        let prior = state_prior.map_or(StatePrior::Estimated, StatePrior::Visits);
+        let b = Behaviours::estimate(&self.model, behaviours, &demos, Fallback::Marginal, prior).map_err(err)?;
+        Ok(Self { model: self.model.clone(), behaviours: Some(Arc::new(b)) })
+    }
+
+    /// The same learned leaves (and behaviours) on another task built from
+    /// them: transfer, no data used. Warns when the task tells apart leaves
+    /// that the training task made interchangeable.
+    fn on(&self, py: Python<'_>, task: &Task) -> PyResult<Self> {
+        for w in self.model.leaves().transfer_warnings(&task.inner) {
+            warn(py, &w.to_string())?;
+        }
+        let m = Inner::new(&task.inner, self.model.leaves()).map_err(err)?;
+        Ok(Self { model: Arc::new(m), behaviours: self.behaviours.clone() })
+    }
+
+    /// The task the model is laid out on.
+    #[getter]
+    fn task(&self) -> String {
+        self.model.task().to_owned()
+    }
+
+    /// Hidden states of the HMM.
+    #[getter]
+    fn n_states(&self) -> usize {
+        self.model.hmm().n_states()
+    }
+
+    /// `{leaf: signature}`.
+    #[getter]
+    fn signatures<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let out = PyDict::new(py);
+        for (n, p) in self.model.leaves().leaves() {
+            out.set_item(n, PyArray1::from_vec(py, p.signature.clone()))?;
+        }
+        Ok(out)
+    }
+
+    /// `{leaf: stay}`: the probability of another frame after each frame count.
+    #[getter]
+    fn durations<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let out = PyDict::new(py);
+        for (n, p) in self.model.leaves().leaves() {
+            out.set_item(n, PyArray1::from_vec(py, p.stay.clone()))?;
+        }
+        Ok(out)
+    }
+
+    /// Behaviour names, once labeled.
+    #[getter]
+    fn behaviours(&self) -> Option<Vec<String>> {
+        self.behaviours.as_ref().map(|b| b.names().to_vec())
+    }
+
+    /// Total log-likelihood of the sequences.
+    #[pyo3(signature = (X, lengths=None))]
+    #[allow(non_snake_case)]
+    fn score(&self, X: &Bound<'_, PyAny>, lengths: Option<&Bound<'_, PyAny>>) -> PyResult<f64> {
+        let (seqs, _) = convert::sequences(X, lengths)?;
+        let m = self.model.clone();
+        Ok(X.py().detach(|| m.log_likelihoods(&seqs, Par::Seq)).map_err(err)?.iter().sum())
+    }
+
+    /// The most probable leaf of every frame (`None` for the start row), by Viterbi.
+    #[pyo3(signature = (X, lengths=None))]
+    #[allow(non_snake_case)]
+    fn decode(&self, X: &Bound<'_, PyAny>, lengths: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Option<String>>> {
+        let (seqs, _) = convert::sequences(X, lengths)?;
+        let m = self.model.clone();
+        let paths = X.py().detach(|| m.viterbi_paths(&seqs, Par::Seq)).map_err(err)?;
+        let st = self.model.states();
+        Ok(paths
+            .iter()
+            .flat_map(|p| p.states.iter().map(|&h| st.leaf_name(self.model.pair(h)).map(str::to_owned)))
+            .collect())
+    }
+
+    /// `P(behaviour at frame t | frames up to t - delay)`, aligned with `X`
+    /// (NaN in the first `delay` rows of each sequence). `pooling`:
+    /// "auto" (per state on the demos' task, per leaf elsewhere),
+    /// "per_leaf" or "per_state".
+    #[pyo3(signature = (X, lengths=None, delay=1, pooling="auto"))]
+    #[allow(non_snake_case)]
+    fn predict_proba<'py>(
+        &self,
+        X: &Bound<'py, PyAny>,
+        lengths: Option<&Bound<'py, PyAny>>,
+        delay: usize,
+        pooling: &str,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let p = self.predictor(pooling)?;
+        let (seqs, _) = convert::sequences(X, lengths)?;
+        let u = p.table().behaviours().len();
+        let out = X.py().detach(|| {
+            let mut out = Vec::new();
+            for s in &seqs {
+                aligned(&p.predict(s, delay)?, s.len(), delay, u, &mut out);
+            }
+            Ok::<_, task_hmm::TaskHmmError>(out)
+        });
+        let rows: usize = seqs.iter().map(Sequence::len).sum();
+        Ok(convert::matrix(X.py(), rows, u, out.map_err(err)?))
+    }
+
+    /// A streaming predictor: `update(frame)` returns `{behaviour: probability}`.
+    #[pyo3(signature = (delay=1, pooling="auto"))]
+    fn online(&self, delay: usize, pooling: &str) -> PyResult<TaskOnlinePredictor> {
+        let p = Arc::new(self.predictor(pooling)?);
+        Ok(TaskOnlinePredictor { cell: TaskCell::new(p, |p| p.online(delay)) })
+    }
+
+    /// Saves the learned-leaves file of the `supportive` command.
+    fn save(&self, path: &str) -> PyResult<()> {
+        let f = LeafModel { leaves: self.model.leaves().clone(), behaviours: self.behaviours.as_deref().cloned() };
+        convert::write_file(path, &f.to_json())
+    }
+
+    /// Loads a learned-leaves file (from `save` or `supportive fit --task`)
+    /// laid out on `task`.
+    #[staticmethod]
+    fn load(py: Python<'_>, path: &str, task: &Task) -> PyResult<Self> {
+        let text = convert::read_file(path)?;
+        let f = LeafModel::from_json(&text).map_err(|e| value_error(format!("{path}: {e}")))?;
+        for w in f.leaves.transfer_warnings(&task.inner) {
+            warn(py, &w.to_string())?;
+        }
+        let m = Inner::new(&task.inner, &f.leaves).map_err(err)?;
+        Ok(Self { model: Arc::new(m), behaviours: f.behaviours.map(Arc::new) })
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "TaskHMM(task={:?}, {} hidden states, labeled={})",
+            self.model.task(),
+            self.n_states(),
+            self.behaviours.is_some()
+        )
+    }
+}
+
+impl TaskHMM {
+    fn predictor(&self, pooling: &str) -> PyResult<Predictor> {
+        let b = self
+            .behaviours
+            .as_ref()
+            .ok_or_else(|| value_error("the model has no behaviours yet: call label() first"))?;
+        let pooling = match pooling {
+            "auto" => Pooling::Auto,
+            "per_leaf" => Pooling::PerLeaf,
+            "per_state" => Pooling::PerState,
+            other => {
+                return Err(value_error(format!(
+                    "pooling = {other:?}; expected \"auto\", \"per_leaf\" or \"per_state\""
+                )));
+            }
+        };
+        Predictor::new((*self.model).clone(), b, pooling).map_err(err)
+    }
+}
+
+type TaskOnline<'a> = task_hmm::OnlinePredictor<'a>;
+
+self_cell::self_cell!(
+    struct TaskCell {
+        owner: Arc<Predictor>,
+        #[covariant]
+        dependent: TaskOnline,
+    }
+    impl {Debug}
+);
+
+/// Frame-by-frame prediction of a task-structured model (`TaskHMM.online`).
+#[pyclass(module = "supportive", name = "TaskOnlinePredictor")]
+#[derive(Debug)]
+pub struct TaskOnlinePredictor {
+    cell: TaskCell,
+}
+
+#[pymethods]
+impl TaskOnlinePredictor {
+    /// Consumes one frame; returns `{behaviour: probability}`.
+    fn update<'py>(&mut self, py: Python<'py>, frame: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyDict>> {
+        let n_features = self.cell.borrow_owner().model().leaves().n_features();
+        let f = convert::frame(frame, n_features)?;
+        let p = self.cell.with_dependent_mut(|_, d| d.update(&f)).map_err(err)?;
+        let names = self.cell.borrow_owner().table().behaviours().to_vec();
+        let out = PyDict::new(py);
+        for (n, v) in names.iter().zip(p) {
+            out.set_item(n, v)?;
+        }
+        Ok(out)
+    }
+
+    /// Starts a new sequence.
+    fn reset(&mut self) {
+        self.cell.with_dependent_mut(|_, d| d.reset());
+    }
+
+    /// Frames seen in the current sequence.
+    #[getter]
+    fn steps(&self) -> usize {
+        self.cell.borrow_dependent().steps()
+    }
+}

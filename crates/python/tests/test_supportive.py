@@ -1,0 +1,312 @@
+"""The Python package against hmmlearn 0.3.3, the `supportive` command, and
+its own contract (bad input raises ValueError naming the problem)."""
+
+import csv
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import supportive as sp
+
+ROOT = pathlib.Path(__file__).resolve().parents[3]
+TASKS = ROOT / "configs" / "tasks"
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+from hmmlearn_bernoulli import HmmlearnBernoulli  # noqa: E402
+
+
+def supportive_bin():
+    """The `supportive` binary: $SUPPORTIVE_BIN, or the workspace's debug build."""
+    path = pathlib.Path(os.environ.get("SUPPORTIVE_BIN", ROOT / "target" / "debug" / "supportive"))
+    assert path.exists(), f"{path} not found: build it with `cargo build -p supportive-cli` or set SUPPORTIVE_BIN"
+    return str(path)
+
+
+def random_case(seed, k, f):
+    """A random model with emissions inside (0.1, 0.9) and data sampled from another."""
+    rng = np.random.default_rng(seed)
+    start = rng.dirichlet(np.ones(k))
+    trans = rng.dirichlet(np.ones(k), size=k)
+    emission = rng.uniform(0.1, 0.9, (k, f))
+    truth = sp.BernoulliHMM(k + 1, random_state=seed, init_params="")
+    truth.startprob_ = rng.dirichlet(np.ones(k + 1))
+    truth.transmat_ = rng.dirichlet(np.ones(k + 1), size=k + 1)
+    truth.emissionprob_ = rng.uniform(0.1, 0.9, (k + 1, f))
+    parts, lengths = [], []
+    for i in range(25):
+        x, _ = truth.sample(3 + (i * 7) % 11, random_state=seed * 100 + i)
+        parts.append(x)
+        lengths.append(len(x))
+    return start, trans, emission, np.concatenate(parts), np.array(lengths)
+
+
+def both(start, trans, emission, n_iter=1, tol=-np.inf):
+    ours = sp.BernoulliHMM(len(start), n_iter=n_iter, tol=tol, emission_floor=0.0, init_params="")
+    ours.startprob_, ours.transmat_, ours.emissionprob_ = start, trans, emission
+    theirs = HmmlearnBernoulli(len(start), n_iter=n_iter, tol=tol, params="ste", init_params="", implementation="log")
+    theirs.startprob_, theirs.transmat_, theirs.emissionprob_ = start, trans, emission
+    return ours, theirs
+
+
+@pytest.mark.parametrize("seed,k,f", [(1, 2, 3), (2, 4, 5), (3, 7, 4), (4, 5, 8)])
+def test_inference_agrees_with_hmmlearn(seed, k, f):
+    start, trans, emission, X, lengths = random_case(seed, k, f)
+    ours, theirs = both(start, trans, emission)
+    Xf = X.astype(float)
+    assert ours.score(X, lengths) == pytest.approx(theirs.score(Xf, lengths), rel=1e-12, abs=1e-9)
+    ll_o, post_o = ours.score_samples(X, lengths)
+    ll_t, post_t = theirs.score_samples(Xf, lengths)
+    assert ll_o == pytest.approx(ll_t, rel=1e-12, abs=1e-9)
+    np.testing.assert_allclose(post_o, post_t, atol=1e-9)
+    np.testing.assert_allclose(ours.predict_proba(X, lengths), theirs.predict_proba(Xf, lengths), atol=1e-9)
+    lp_o, path_o = ours.decode(X, lengths)
+    lp_t, path_t = theirs.decode(Xf, lengths)
+    assert lp_o == pytest.approx(lp_t, rel=1e-12, abs=1e-9)
+    np.testing.assert_array_equal(path_o, path_t)
+    np.testing.assert_array_equal(ours.predict(X, lengths), theirs.predict(Xf, lengths))
+    lp_o, path_o = ours.decode(X, lengths, algorithm="map")
+    lp_t, path_t = theirs.decode(Xf, lengths, algorithm="map")
+    np.testing.assert_array_equal(path_o, path_t)
+    # hmmlearn 0.3.3 returns the sum of the largest posteriors as its "log
+    # probability" here; ours is the sum of their logarithms.
+    assert lp_t == pytest.approx(post_t.max(axis=1).sum(), rel=1e-12)
+    assert lp_o == pytest.approx(np.log(post_t.max(axis=1)).sum(), rel=1e-9)
+
+
+@pytest.mark.parametrize("seed,k,f", [(5, 3, 5), (6, 6, 4)])
+def test_em_iterations_agree_with_hmmlearn(seed, k, f):
+    start, trans, emission, X, lengths = random_case(seed, k, f)
+    ours, theirs = both(start, trans, emission, n_iter=6)
+    ours.fit(X, lengths)
+    theirs.fit(X.astype(float), lengths)
+    np.testing.assert_allclose(ours.startprob_, theirs.startprob_, atol=1e-9)
+    np.testing.assert_allclose(ours.transmat_, theirs.transmat_, atol=1e-9)
+    np.testing.assert_allclose(ours.emissionprob_, theirs.emissionprob_, atol=1e-9)
+    np.testing.assert_allclose(ours.monitor_.history, theirs.monitor_.history, rtol=1e-12)
+    assert ours.monitor_.iter == theirs.monitor_.iter == 6
+
+
+def test_em_stops_where_hmmlearn_does():
+    """hmmlearn's stopping rule: stop after the M-step whose gain is below
+    tol. (A case where hmmlearn's emissions stay inside (0, 1): with an
+    emission of exactly 0 or 1 its log-likelihood becomes NaN.)"""
+    start, trans, emission, X, lengths = random_case(5, 3, 5)
+    ours, theirs = both(start, trans, emission, n_iter=200, tol=1e-3)
+    ours.fit(X, lengths)
+    theirs.fit(X.astype(float), lengths)
+    assert ours.monitor_.iter == theirs.monitor_.iter
+    assert ours.monitor_.converged and theirs.monitor_.converged
+    np.testing.assert_allclose(ours.emissionprob_, theirs.emissionprob_, atol=1e-9)
+
+
+def test_params_and_init_params():
+    start, trans, emission, X, lengths = random_case(8, 3, 4)
+    m = sp.BernoulliHMM(3, n_iter=5, params="e", init_params="", emission_floor=0.0)
+    m.startprob_, m.transmat_, m.emissionprob_ = start, trans, emission
+    m.fit(X, lengths)
+    np.testing.assert_array_equal(m.startprob_, start)
+    np.testing.assert_array_equal(m.transmat_, trans)
+    assert not np.allclose(m.emissionprob_, emission)
+    # Only emissions initialised: start and transitions as set.
+    m = sp.BernoulliHMM(3, n_iter=1, params="", init_params="e", random_state=1)
+    m.startprob_, m.transmat_ = start, trans
+    m.fit(X, lengths)
+    np.testing.assert_array_equal(m.startprob_, start)
+    with pytest.raises(ValueError, match="transmat_"):
+        sp.BernoulliHMM(3, init_params="se").fit(X, lengths)
+    # Restarts and seeds: the same seed, the same model.
+    a = sp.BernoulliHMM(4, n_iter=20, n_restarts=3, random_state=9).fit(X, lengths)
+    b = sp.BernoulliHMM(4, n_iter=20, n_restarts=3, random_state=9).fit(X, lengths)
+    np.testing.assert_array_equal(a.emissionprob_, b.emissionprob_)
+    assert a.n_features == 4 and a.emissionprob_.shape == (4, 4)
+    two = sp.BernoulliHMM(4, n_iter=20, n_restarts=3, random_state=9, n_jobs=2).fit(X, lengths)
+    np.testing.assert_array_equal(a.emissionprob_, two.emissionprob_)
+    seg = sp.BernoulliHMM(4, n_iter=5, init="segmental", random_state=2).fit(X, lengths)
+    assert np.isfinite(seg.score(X, lengths))
+    x, states = seg.sample(50, random_state=3)
+    assert x.shape == (50, 4) and set(np.unique(x)) <= {0, 1} and states.shape == (50,)
+
+
+def write_csv(path, X, lengths, Y=None, names=()):
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["sequence", "step"] + [f"f{j}" for j in range(X.shape[1])] + list(names))
+        row = 0
+        for i, n in enumerate(lengths):
+            for t in range(n):
+                w.writerow([i, t] + list(X[row]) + ([] if Y is None else list(Y[row])))
+                row += 1
+
+
+def test_model_files_round_trip_with_the_command(tmp_path):
+    task = sp.Task.load(str(TASKS / "chair.toml"))
+    X, lengths, Y = sp.simulate(task, 60, seed=4)
+    # Python -> file -> the command.
+    m = sp.BernoulliHMM(8, n_iter=15, random_state=1).fit(X, lengths)
+    m.save(str(tmp_path / "py.json"))
+    write_csv(tmp_path / "data.csv", X, lengths, Y, task.behaviours)
+    out = subprocess.run([supportive_bin(), "score", str(tmp_path / "py.json"), str(tmp_path / "data.csv")],
+                         capture_output=True, text=True, check=True).stdout.splitlines()
+    cli = np.array([float(line.split(",")[1]) for line in out[1:]])
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+    py = np.array([m.score(X[s:s + n]) for s, n in zip(starts, lengths)])
+    np.testing.assert_allclose(cli, py, rtol=1e-12)
+    # The command -> file -> Python, the same model.
+    subprocess.run([supportive_bin(), "fit", str(tmp_path / "data.csv"), "--states", "6", "--max-iterations", "10",
+                    "-o", str(tmp_path / "cli.json")], capture_output=True, check=True)
+    loaded = sp.BernoulliHMM.load(str(tmp_path / "cli.json"))
+    assert json.loads((tmp_path / "cli.json").read_text())["n_states"] == loaded.n_components == 6
+    loaded.save(str(tmp_path / "again.json"))
+    assert json.loads((tmp_path / "again.json").read_text()) == json.loads((tmp_path / "cli.json").read_text())
+    # A leaves file from the command reads in Python, and the reverse.
+    subprocess.run([supportive_bin(), "fit", str(tmp_path / "data.csv"), "--task", str(TASKS / "chair.toml"),
+                    "--restarts", "1", "-o", str(tmp_path / "leaves.json")], capture_output=True, check=True)
+    th = sp.TaskHMM.load(str(tmp_path / "leaves.json"), task)
+    assert th.n_states == 73 and th.behaviours is None
+    th.label(X[:39], [13, 13, 13], Y[:39], task.behaviours).save(str(tmp_path / "labeled.json"))
+    out = subprocess.run([supportive_bin(), "score", str(tmp_path / "labeled.json"), str(tmp_path / "data.csv"),
+                          "--task", str(TASKS / "chair_transfer.toml")], capture_output=True, text=True, check=True)
+    assert out.stdout.startswith("sequence,loglik\n0,")
+
+
+def test_simulate_is_the_commands(tmp_path):
+    task = sp.Task.load(str(TASKS / "bookshelf.toml"))
+    subprocess.run([supportive_bin(), "simulate", "--task", str(TASKS / "bookshelf.toml"), "--sequences", "7",
+                    "--seed", "3", "--frames", "1-3", "-o", str(tmp_path / "sim.csv")], capture_output=True, check=True)
+    X, lengths, Y = sp.simulate(task, 7, seed=3, frames=(1, 3))
+    rows = list(csv.reader(open(tmp_path / "sim.csv")))
+    assert rows[0][7:] == task.behaviours
+    body = np.array([[int(v) for v in r[2:]] for r in rows[1:]])
+    np.testing.assert_array_equal(body[:, :5], X)
+    np.testing.assert_array_equal(body[:, 5:], Y)
+    assert lengths.sum() == len(X) and X.dtype == np.uint8
+    assert task.trajectory_count == 32 and len(task.symmetries) == 3
+
+
+def test_behaviours_online_equal_offline_and_errors():
+    task = sp.Task.load(str(TASKS / "chair.toml"))
+    X, lengths, Y = sp.simulate(task, 100, seed=2)
+    m = sp.BernoulliHMM(16, n_iter=30, init="segmental", random_state=1).fit(X, lengths)
+    bm = sp.BehaviourModel.fit(m, X[:65], [13] * 5, Y[:65], task.behaviours)
+    assert bm.table.shape == (16, 5) and bm.behaviours == task.behaviours
+    P = bm.predict_proba(X[:26], [13, 13], delay=1)
+    assert np.isnan(P[0]).all() and np.isnan(P[13]).all() and not np.isnan(P[1:13]).any()
+    online = bm.online(delay=1)
+    for t in range(12):
+        p = online.update(X[t])
+        np.testing.assert_array_equal([p[b] for b in task.behaviours], P[t + 1])
+    assert online.steps == 12
+    online.reset()
+    assert online.steps == 0
+    offers = sp.decide(P)
+    assert offers.dtype == bool and not offers[0].any()
+    assert sp.count_errors(offers[1:13], Y[1:13]) >= 0
+    floor = sp.BayesFloor(task, sp.signatures(task, 5, seed=2))
+    F = floor.predict_proba(X[:13], [13])
+    assert F.shape == (13, 5) and np.isnan(F[0]).all()
+    # The floor makes fewer errors than no information.
+    assert sp.count_errors(sp.decide(F)[1:], Y[1:13]) <= Y[1:13].sum()
+
+
+def test_task_hmm_transfers():
+    chair = sp.Task.load(str(TASKS / "chair.toml"))
+    other = sp.Task.load(str(TASKS / "chair_transfer.toml"))
+    X, lengths, Y = sp.simulate(chair, 300, seed=5)
+    th = sp.TaskHMM.fit(chair, X, lengths).label(X[:39], [13, 13, 13], Y[:39], chair.behaviours)
+    assert th.n_states == 73 and set(th.signatures) == set(chair.leaves)
+    moved = th.on(other)
+    Xt, lt, Yt = sp.simulate(other, 40, seed=5)
+    P = moved.predict_proba(Xt, lt)
+    floor = sp.BayesFloor(other, sp.signatures(other, 5, seed=5))
+    F = floor.predict_proba(Xt, lt)
+    keep = ~np.isnan(P[:, 0])
+    errors = sp.count_errors(sp.decide(P)[keep], Yt[keep]) / 40
+    floor_errors = sp.count_errors(sp.decide(F)[keep], Yt[keep]) / 40
+    assert errors <= floor_errors + 0.5, (errors, floor_errors)
+    online = moved.online()
+    for t in range(13):
+        p = online.update(Xt[t])
+        if t < 12:
+            np.testing.assert_array_equal([p[b] for b in chair.behaviours], P[t + 1])
+    assert moved.decode(Xt[:13])[0] is None
+    # A tree that tells leg 1 apart from the other legs: a warning names them.
+    parts = (TASKS / "chair_parts.toml").read_text()
+    broken = sp.Task.from_toml("root = \"c\"\n" + parts + "[nodes.c]\nsequential = [\"mount_leg_1\", \"rest\"]\n"
+                               "[nodes.rest]\nparallel = [\"mount_leg_2\", \"mount_leg_3\", \"mount_leg_4\", \"assemble_top\"]\n")
+    with pytest.warns(UserWarning, match="interchangeable"):
+        th.on(broken)
+    unknown = sp.Task.from_toml("root = \"r\"\n[leaves.paint]\n[nodes.r]\nsequential = [\"paint\"]\n")
+    with pytest.raises(ValueError, match="paint"):
+        th.on(unknown)
+
+
+def test_bad_input_raises_value_error_naming_the_problem(tmp_path):
+    task = sp.Task.load(str(TASKS / "chair.toml"))
+    X, lengths, Y = sp.simulate(task, 10, seed=1)
+    m = sp.BernoulliHMM(4, n_iter=3, random_state=0).fit(X, lengths)
+    bad = X.astype(float)
+    bad[3, 2] = 2.0
+    with pytest.raises(ValueError, match=r"X\[3, 2\] = 2"):
+        m.score(bad, lengths)
+    bad[3, 2] = np.nan
+    with pytest.raises(ValueError, match=r"X\[3, 2\] is NaN"):
+        m.fit(bad, lengths)
+    with pytest.raises(ValueError, match="dtype"):
+        m.score(X.astype(complex), lengths)
+    with pytest.raises(ValueError, match="dtype"):
+        m.score(np.array([["a", "b"]]))
+    with pytest.raises(ValueError, match="2-D"):
+        m.score(X[0])
+    with pytest.raises(ValueError, match="lengths sum to 129, but X has 130 rows"):
+        m.score(X, list(lengths[:-1]) + [12])
+    with pytest.raises(ValueError, match="lengths"):
+        m.score(X, [0] + list(lengths))
+    with pytest.raises(ValueError, match="5 features|features"):
+        m.score(X[:, :3], lengths)
+    with pytest.raises(ValueError, match="algorithm"):
+        m.decode(X, lengths, algorithm="beam")
+    with pytest.raises(ValueError, match="init"):
+        sp.BernoulliHMM(3, init="magic").fit(X, lengths)
+    with pytest.raises(ValueError, match="params"):
+        sp.BernoulliHMM(3, params="sx").fit(X, lengths)
+    with pytest.raises(AttributeError, match="fit"):
+        sp.BernoulliHMM(3).score(X, lengths)
+    hand = sp.BernoulliHMM(2, init_params="")
+    hand.startprob_ = [0.5, 0.6]
+    hand.transmat_ = [[0.5, 0.5], [0.5, 0.5]]
+    hand.emissionprob_ = np.full((2, 5), 0.5)
+    with pytest.raises(ValueError, match="start"):
+        hand.score(X, lengths)
+    with pytest.raises(ValueError, match="square"):
+        hand.transmat_ = [[0.5, 0.5]]
+    with pytest.raises(ValueError, match="Y has 129 rows"):
+        sp.BehaviourModel.fit(m, X, lengths, Y[:-1], task.behaviours)
+    with pytest.raises(ValueError, match="columns"):
+        sp.BehaviourModel.fit(m, X, lengths, Y, task.behaviours[:3])
+    online = sp.BehaviourModel.fit(m, X, lengths, Y, task.behaviours).online()
+    with pytest.raises(ValueError, match="frame has 4 features"):
+        online.update([0, 1, 0, 1])
+    with pytest.raises(ValueError, match=r"frame\[1\] = 3"):
+        online.update([0, 3, 0, 1, 0])
+    with pytest.raises(FileNotFoundError, match="nowhere.toml"):
+        sp.Task.load(str(tmp_path / "nowhere.toml"))
+    (tmp_path / "bad.toml").write_text("root = \"r\"\n[nodes.r]\nsequential = [\"missing\"]\n")
+    with pytest.raises(ValueError, match=r"bad.toml:3:\d+: `missing` is not a defined leaf or node"):
+        sp.Task.load(str(tmp_path / "bad.toml"))
+    (tmp_path / "model.json").write_text('{"format": "hmm-core/bernoulli-hmm", "version": 1')
+    with pytest.raises(ValueError, match="model.json"):
+        sp.BernoulliHMM.load(str(tmp_path / "model.json"))
+    with pytest.raises(ValueError, match="frames"):
+        sp.simulate(task, 3, frames=(3, 1))
+    with pytest.raises(ValueError, match="behaviours"):
+        sp.TaskHMM.fit(task, X, lengths).predict_proba(X, lengths)
+
+
+def test_example_reproduces_a_cell_of_figure_1():
+    example = ROOT / "crates" / "python" / "examples" / "figure1_cell.py"
+    out = subprocess.run([sys.executable, str(example), "--runs", "2"], capture_output=True, text=True, check=True)
+    assert "K = 32, 10 demos" in out.stdout and "Bayes floor" in out.stdout
