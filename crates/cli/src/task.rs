@@ -162,12 +162,23 @@ pub fn label(model: &Path, demos: &Path, task_path: &Path, state_prior: &str, ou
     write_atomic(output, |w| Ok(w.write_all(file.to_json().as_bytes())?))
 }
 
-pub fn score(model: &Path, data: &Path, task_path: &Path) -> anyhow::Result<()> {
+/// The leaves' model on the task of `task_path`, and the data file, whose
+/// feature count must match.
+fn model_and_data(
+    model: &Path,
+    data: &Path,
+    task_path: &Path,
+) -> anyhow::Result<(TaskHmm, DataReader<BufReader<File>>)> {
     let leaves = load_leaves(model)?;
     let task = load_task(task_path)?;
     let m = model_on(&leaves, &task, model, task_path)?;
-    let mut rdr = open_data(data)?;
+    let rdr = open_data(data)?;
     check_features(&rdr, data, leaves.leaves.n_features(), model)?;
+    Ok((m, rdr))
+}
+
+pub fn score(model: &Path, data: &Path, task_path: &Path) -> anyhow::Result<()> {
+    let (m, mut rdr) = model_and_data(model, data, task_path)?;
     let mut out = BufWriter::new(std::io::stdout().lock());
     writeln!(out, "sequence,loglik")?;
     while let Some(r) = rdr.next_sequence()? {
@@ -177,11 +188,7 @@ pub fn score(model: &Path, data: &Path, task_path: &Path) -> anyhow::Result<()> 
 }
 
 pub fn decode(model: &Path, data: &Path, task_path: &Path) -> anyhow::Result<()> {
-    let leaves = load_leaves(model)?;
-    let task = load_task(task_path)?;
-    let m = model_on(&leaves, &task, model, task_path)?;
-    let mut rdr = open_data(data)?;
-    check_features(&rdr, data, leaves.leaves.n_features(), model)?;
+    let (m, mut rdr) = model_and_data(model, data, task_path)?;
     let mut out = BufWriter::new(std::io::stdout().lock());
     writeln!(out, "sequence,log_probability,leaves")?;
     while let Some(r) = rdr.next_sequence()? {

@@ -86,16 +86,25 @@ pub fn log_backward(model: &BernoulliHmm, seq: &Sequence) -> Mat<f64> {
 #[must_use]
 pub fn filtered(model: &BernoulliHmm, seq: &Sequence) -> (Mat<f64>, f64) {
     let (la, ll) = log_forward(model, seq);
-    let k = model.n_states();
-    let mut out = Mat::zeros(seq.len(), k);
-    for t in 0..seq.len() {
-        let row: Vec<f64> = (0..k).map(|j| la[(t, j)]).collect();
+    (normalised_rows(&la), ll)
+}
+
+/// Each row of log-values `la` exponentiated and normalised to sum to 1
+/// (NaN for a row of `-inf`).
+pub(crate) fn normalised_rows(la: &Mat<f64>) -> Mat<f64> {
+    let (t_len, k) = (la.nrows(), la.ncols());
+    let mut out = Mat::zeros(t_len, k);
+    let mut row = vec![0.0; k];
+    for t in 0..t_len {
+        for (j, r) in row.iter_mut().enumerate() {
+            *r = la[(t, j)];
+        }
         let z = log_sum_exp(&row);
-        for j in 0..k {
-            out[(t, j)] = (row[j] - z).exp();
+        for (j, &r) in row.iter().enumerate() {
+            out[(t, j)] = (r - z).exp();
         }
     }
-    (out, ll)
+    out
 }
 
 /// Smoothed marginals `T x K`, expected transition counts `K x K` (summed over

@@ -220,4 +220,19 @@ impl ExecChain {
     pub fn is_empty(&self) -> bool {
         self.states.is_empty()
     }
+
+    /// Every edge, state by state (`edges[first[s] .. first[s + 1]]` leave
+    /// state `s`): the (execution state, leaf) pairs of the task, each the
+    /// leaf executed and the state it leads to.
+    #[must_use]
+    pub fn flat_edges(&self) -> (Vec<usize>, Vec<Edge>) {
+        let mut first = Vec::with_capacity(self.len() + 1);
+        let mut edges = Vec::new();
+        for out in &self.next {
+            first.push(edges.len());
+            edges.extend(out.iter().copied());
+        }
+        first.push(edges.len());
+        (first, edges)
+    }
 }

@@ -93,13 +93,7 @@ impl BayesFloor {
         // Pair states (execution state after the leaf, the leaf) are the
         // chain's edges; pair `p` in its `c`-th frame is floor state
         // `1 + p * counters + (c - 1)`.
-        let mut first_pair = Vec::with_capacity(chain.len() + 1);
-        let mut pairs = Vec::new();
-        for edges in &chain.next {
-            first_pair.push(pairs.len());
-            pairs.extend(edges.iter().copied());
-        }
-        first_pair.push(pairs.len());
+        let (first_pair, pairs) = chain.flat_edges();
         let n = 1 + pairs.len() * counters;
         if n > MAX_STATES {
             return Err(LabelError::Floor(format!("{n} states, more than the limit of {MAX_STATES}")));

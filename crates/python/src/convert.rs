@@ -182,3 +182,16 @@ pub fn write_file(path: &str, text: &str) -> PyResult<()> {
         io(e)
     })
 }
+
+/// `{name: value}` of behaviour probabilities.
+pub fn behaviour_dict<'py>(
+    py: Python<'py>,
+    names: &[String],
+    values: &[f64],
+) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
+    let out = pyo3::types::PyDict::new(py);
+    for (n, v) in names.iter().zip(values) {
+        out.set_item(n, v)?;
+    }
+    Ok(out)
+}

@@ -160,11 +160,7 @@ impl OnlinePredictor {
         let f = convert::frame(frame, n_features)?;
         let p = self.cell.with_dependent_mut(|_, d| d.update(&f)).map_err(err)?;
         let names = self.cell.borrow_owner().1.behaviours().to_vec();
-        let out = PyDict::new(py);
-        for (n, v) in names.iter().zip(p) {
-            out.set_item(n, v)?;
-        }
-        Ok(out)
+        convert::behaviour_dict(py, &names, &p)
     }
 
     /// Starts a new sequence.

@@ -56,13 +56,7 @@ impl TaskStates {
         let names: Vec<String> = task.leaves().iter().map(|l| l.name.clone()).collect();
         let offset = usize::from(start_row);
         // Pair state of each chain edge, in chain order.
-        let mut first_pair = Vec::with_capacity(chain.len() + 1);
-        let mut pairs = Vec::new();
-        for edges in &chain.next {
-            first_pair.push(pairs.len());
-            pairs.extend(edges.iter().copied());
-        }
-        first_pair.push(pairs.len());
+        let (first_pair, pairs) = chain.flat_edges();
         let k = offset + pairs.len();
         if k > MAX_STATES {
             return Err(TaskHmmError::TooManyStates { task: task.name().to_owned(), states: k, limit: MAX_STATES });

@@ -132,6 +132,23 @@ fn mean_errors(
     Ok(total as f64 / labels.len() as f64)
 }
 
+/// The label rows of every training trajectory.
+fn train_labels(p: &Prepared, data: &RunData) -> Vec<Vec<Vec<bool>>> {
+    data.train.iter().map(|t| t.labels(&p.train, &p.behaviours)).collect()
+}
+
+/// The `d` labeled demos of a run (drawn with replacement from the training
+/// set, seed path `[3, d]`): the same for every predictor.
+fn demos<'a>(
+    data: &'a RunData,
+    labels: &'a [Vec<Vec<bool>>],
+    run_seed: u64,
+    d: usize,
+) -> Vec<(&'a Sequence, &'a [Vec<bool>])> {
+    let picks = draw_with_replacement(data.train.len(), d, &mut seed::rng(seed::derive(run_seed, &[3, d as u64])));
+    picks.iter().map(|&i| (&data.train_seqs[i], labels[i].as_slice())).collect()
+}
+
 /// Fits the HMM of `(run, states)` and scores it for every demo count.
 pub(crate) fn compute_cell(p: &Prepared, run: usize, states: usize) -> anyhow::Result<CellResult> {
     let t0 = Instant::now();
@@ -175,13 +192,11 @@ pub(crate) fn compute_cell(p: &Prepared, run: usize, states: usize) -> anyhow::R
                 .transpose()
         })
         .collect::<anyhow::Result<_>>()?;
-    let train_labels: Vec<Vec<Vec<bool>>> = data.train.iter().map(|t| t.labels(&p.train, &p.behaviours)).collect();
+    let train_labels = train_labels(p, &data);
     let rule = decision(&p.cfg);
     let mut scores = Vec::new();
     for &d in &p.cfg.demos {
-        let picks = draw_with_replacement(data.train.len(), d, &mut seed::rng(seed::derive(rs, &[3, d as u64])));
-        let demos: Vec<(&Sequence, &[Vec<bool>])> =
-            picks.iter().map(|&i| (&data.train_seqs[i], train_labels[i].as_slice())).collect();
+        let demos = demos(&data, &train_labels, rs, d);
         let bm = BehaviourModel::estimate(model, p.behaviours.clone(), &demos, fallback(&p.cfg))?;
         for ((task, (seqs, labels)), adapted) in p.tests.iter().zip(&data.tests).zip(&adapted) {
             // The trained HMM, and its adapted form where there is one.
@@ -249,13 +264,11 @@ pub(crate) fn compute_task_hmm(p: &Prepared, run: usize) -> anyhow::Result<CellR
         .iter()
         .map(|t| TaskHmm::new(t, fitted.model.leaves()).with_context(|| format!("task_hmm on `{}`", t.name())))
         .collect::<anyhow::Result<_>>()?;
-    let train_labels: Vec<Vec<Vec<bool>>> = data.train.iter().map(|t| t.labels(&p.train, &p.behaviours)).collect();
+    let train_labels = train_labels(p, &data);
     let rule = decision(&p.cfg);
     let mut scores = Vec::new();
     for &d in &p.cfg.demos {
-        let picks = draw_with_replacement(data.train.len(), d, &mut seed::rng(seed::derive(rs, &[3, d as u64])));
-        let demos: Vec<(&Sequence, &[Vec<bool>])> =
-            picks.iter().map(|&i| (&data.train_seqs[i], train_labels[i].as_slice())).collect();
+        let demos = demos(&data, &train_labels, rs, d);
         let b = Behaviours::estimate(&fitted.model, p.behaviours.clone(), &demos, fallback(&p.cfg), state_prior)?;
         for ((task, (seqs, labels)), model) in p.tests.iter().zip(&data.tests).zip(&models) {
             let predictor = Predictor::new(model.clone(), &b, pooling)

@@ -78,16 +78,7 @@ pub fn log_backward(model: &SparseHmm, seq: &Sequence) -> Mat<f64> {
 #[must_use]
 pub fn filtered(model: &SparseHmm, seq: &Sequence) -> (Mat<f64>, f64) {
     let (la, ll) = log_forward(model, seq);
-    let k = model.n_states();
-    let mut out = Mat::zeros(seq.len(), k);
-    for t in 0..seq.len() {
-        let row: Vec<f64> = (0..k).map(|j| la[(t, j)]).collect();
-        let z = log_sum_exp(&row);
-        for j in 0..k {
-            out[(t, j)] = (row[j] - z).exp();
-        }
-    }
-    (out, ll)
+    (crate::reference::normalised_rows(&la), ll)
 }
 
 /// Smoothed marginals `T x K`, expected count of every edge (edge-index
