@@ -16,6 +16,11 @@
 //! * [`OnlineFilter`], fed one frame at a time, with `d`-step-ahead prediction;
 //! * [`fit`], Baum-Welch over many sequences of any lengths, with restarts,
 //!   an emission floor, pseudocounts, a trace and a stop reason;
+//! * [`SparseHmm`] (module [`sparse`]): transitions as a list of allowed
+//!   edges per state and emission rows tied over groups of states, with the
+//!   same inference API, cost growing with the edges and the states each
+//!   frame can reach, and Baum-Welch that keeps the structure (tied
+//!   emissions, transitions fixed, free on the edges, or tied per group);
 //! * with the `serde` feature, a versioned JSON model file (module `io`).
 //!
 //! # Numerics
