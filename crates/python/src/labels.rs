@@ -104,6 +104,20 @@ impl BehaviourModel {
         Ok(convert::matrix(X.py(), rows, u, out.map_err(err)?))
     }
 
+    /// Which behaviours to offer at every frame: `predict_proba` above
+    /// `threshold` (`False` where nothing is predicted).
+    #[pyo3(signature = (X, lengths=None, delay=1, threshold=0.5))]
+    #[allow(non_snake_case)]
+    fn decide<'py>(
+        &self,
+        X: &Bound<'py, PyAny>,
+        lengths: Option<&Bound<'py, PyAny>>,
+        delay: usize,
+        threshold: f64,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        decide(self.predict_proba(X, lengths, delay)?.as_any(), threshold)
+    }
+
     /// A streaming predictor for a robot's callback: `update(frame)` returns
     /// `{behaviour: P(behaviour `delay` frames ahead)}`.
     #[pyo3(signature = (delay=1))]

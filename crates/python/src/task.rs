@@ -429,6 +429,21 @@ impl TaskHMM {
         Ok(convert::matrix(X.py(), rows, u, out.map_err(err)?))
     }
 
+    /// Which behaviours to offer at every frame: `predict_proba` above
+    /// `threshold` (`False` where nothing is predicted).
+    #[pyo3(signature = (X, lengths=None, delay=1, threshold=0.5, pooling="auto"))]
+    #[allow(non_snake_case)]
+    fn decide<'py>(
+        &self,
+        X: &Bound<'py, PyAny>,
+        lengths: Option<&Bound<'py, PyAny>>,
+        delay: usize,
+        threshold: f64,
+        pooling: &str,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        crate::labels::decide(self.predict_proba(X, lengths, delay, pooling)?.as_any(), threshold)
+    }
+
     /// A streaming predictor: `update(frame)` returns `{behaviour: probability}`.
     #[pyo3(signature = (delay=1, pooling="auto"))]
     fn online(&self, delay: usize, pooling: &str) -> PyResult<TaskOnlinePredictor> {

@@ -204,6 +204,7 @@ def test_behaviours_online_equal_offline_and_errors():
     assert online.steps == 0
     offers = sp.decide(P)
     assert offers.dtype == bool and not offers[0].any()
+    np.testing.assert_array_equal(bm.decide(X[:26], [13, 13]), offers)
     assert sp.count_errors(offers[1:13], Y[1:13]) >= 0
     floor = sp.BayesFloor(task, sp.signatures(task, 5, seed=2))
     F = floor.predict_proba(X[:13], [13])

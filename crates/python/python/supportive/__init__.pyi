@@ -143,6 +143,10 @@ class BehaviourModel:
     def predict_proba(self, X: ArrayLike, lengths: Optional[ArrayLike] = None, delay: int = 1) -> np.ndarray:
         """``P(behaviour at frame t | frames up to t - delay)``, aligned with
         ``X`` (NaN in the first ``delay`` rows of each sequence)."""
+    def decide(
+        self, X: ArrayLike, lengths: Optional[ArrayLike] = None, delay: int = 1, threshold: float = 0.5
+    ) -> np.ndarray:
+        """Which behaviours to offer at every frame (``predict_proba`` above ``threshold``)."""
     def online(self, delay: int = 1) -> OnlinePredictor: ...
     def save(self, path: str) -> None: ...
     @staticmethod
@@ -263,6 +267,14 @@ class TaskHMM:
         """The leaf of every frame (``None``: the start row)."""
     def predict_proba(
         self, X: ArrayLike, lengths: Optional[ArrayLike] = None, delay: int = 1, pooling: str = "auto"
+    ) -> np.ndarray: ...
+    def decide(
+        self,
+        X: ArrayLike,
+        lengths: Optional[ArrayLike] = None,
+        delay: int = 1,
+        threshold: float = 0.5,
+        pooling: str = "auto",
     ) -> np.ndarray: ...
     def online(self, delay: int = 1, pooling: str = "auto") -> TaskOnlinePredictor: ...
     def save(self, path: str) -> None:
