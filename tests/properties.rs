@@ -212,3 +212,22 @@ fn more_demos_do_not_hurt_on_average() {
     let (_, se) = paired_mean_se(&many, &few);
     assert!(mean(&many) <= mean(&few) + 3.0 * se + 1e-9, "20 demos {} vs 3 demos {}", mean(&many), mean(&few));
 }
+
+/// With the authors' rules (18 labels per trajectory) one state offers
+/// nothing too: every error count is 18, for any demo count; and the floor
+/// and the structured model, which know where each leaf runs, do far better.
+#[test]
+fn authors_rules_one_state_and_the_floor() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/tasks");
+    let text = std::fs::read_to_string(dir.join("chair_authors.toml")).unwrap();
+    let task = htm::load(&text, "chair_authors.toml", |inc, _| {
+        Ok((std::fs::read_to_string(dir.join(inc)).unwrap(), inc.to_owned()))
+    })
+    .unwrap();
+    let r = make_run(task, 80, 20, 11);
+    for d in [1, 3, 10] {
+        assert!(hmm_errors(&r, 1, d, 5).iter().all(|&e| e == 18));
+    }
+    let floor = mean(&floor_errors(&r));
+    assert!(floor < 6.0, "{floor}");
+}

@@ -27,13 +27,21 @@ pub fn main(args: &[String]) -> anyhow::Result<()> {
         task.execution_chain(1_000_000).map(|c| c.len().to_string()).unwrap_or_else(|_| "> 1000000".into());
     println!("execution states: {chain_states}");
     if samples > 0 {
-        println!("sampled trajectories (seed {seed}):");
+        println!("sampled trajectories (seed {seed}), each leaf with the behaviours due (rules included):");
     }
     let mut rng = obsgen::seed::rng(seed);
     for i in 0..samples {
         let t = task.sample(&mut rng);
-        let names: Vec<&str> = t.iter().map(|&l| task.leaves()[l].name.as_str()).collect();
-        println!("  {}. p = {:.6e}  {}", i + 1, task.probability(&t), names.join(" > "));
+        let mut before = task.initial_state();
+        let (mut steps, mut labels) = (Vec::with_capacity(t.len()), 0);
+        for &l in &t {
+            let due = task.behaviours_of_step(&before, l);
+            labels += due.len();
+            let name = &task.leaves()[l].name;
+            steps.push(if due.is_empty() { name.clone() } else { format!("{name} [{}]", due.join(", ")) });
+            before = task.advance(&before, l);
+        }
+        println!("  {}. p = {:.6e}, {labels} labels  {}", i + 1, task.probability(&t), steps.join(" > "));
     }
     Ok(())
 }

@@ -130,6 +130,26 @@ pub enum HtmError {
         /// What is wrong.
         message: String,
     },
+    /// A behaviour rule is malformed.
+    #[error("{loc}: behaviour `{behaviour}`: {message}")]
+    BadRule {
+        /// The behaviour.
+        behaviour: String,
+        /// Where the rule is defined.
+        loc: Loc,
+        /// What is wrong.
+        message: String,
+    },
+    /// A kind of part is malformed.
+    #[error("{loc}: kind `{kind}`: {message}")]
+    BadKind {
+        /// The kind.
+        kind: String,
+        /// Where.
+        loc: Loc,
+        /// What is wrong.
+        message: String,
+    },
     /// A leaf name that the task does not have.
     #[error("task `{task}` has no leaf `{name}`")]
     UnknownLeaf {

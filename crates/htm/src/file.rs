@@ -18,6 +18,17 @@ struct RawFile {
     leaves: BTreeMap<String, Spanned<RawLeaf>>,
     #[serde(default)]
     nodes: BTreeMap<String, Spanned<RawNode>>,
+    #[serde(default)]
+    behaviours: BTreeMap<String, Spanned<RawRule>>,
+    #[serde(default)]
+    kinds: BTreeMap<String, Spanned<Vec<Spanned<String>>>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRule {
+    first_of: Option<Vec<Spanned<String>>>,
+    last_leaf: Option<bool>,
 }
 
 #[derive(Deserialize)]
@@ -76,6 +87,31 @@ pub struct NodeDef {
     pub loc: Loc,
 }
 
+/// A behaviour that depends on where a leaf runs, as written in a file
+/// (`[behaviours.NAME]`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RuleDef {
+    /// The behaviour.
+    pub behaviour: String,
+    /// Due on the first of these leaves to be executed (whichever it is).
+    pub first_of: Vec<(String, Loc)>,
+    /// Due on the last leaf of the trajectory (whichever it is).
+    pub last_leaf: bool,
+    /// Where it is defined.
+    pub loc: Loc,
+}
+
+/// Leaves of one kind of part, which share one signature (`[kinds]`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct KindDef {
+    /// The kind's name.
+    pub name: String,
+    /// Its leaves, each with the location of the reference.
+    pub leaves: Vec<(String, Loc)>,
+    /// Where it is defined.
+    pub loc: Loc,
+}
+
 /// A parsed task file: definitions not yet checked against each other.
 /// Combine files with [`TaskFile::merge`], then build a [`crate::Task`].
 #[derive(Debug, Clone, PartialEq)]
@@ -92,6 +128,10 @@ pub struct TaskFile {
     pub leaves: Vec<LeafDef>,
     /// Nodes, in name order.
     pub nodes: Vec<NodeDef>,
+    /// Behaviour rules, in behaviour order.
+    pub rules: Vec<RuleDef>,
+    /// Kinds of parts, in name order.
+    pub kinds: Vec<KindDef>,
 }
 
 impl TaskFile {
@@ -147,6 +187,30 @@ impl TaskFile {
             let children = children.into_iter().map(|c| (c.get_ref().clone(), loc(c.span()))).collect();
             nodes.push(NodeDef { name, kind, children, weights: n.weights, loc: here });
         }
+        let refs = |v: Vec<Spanned<String>>| v.into_iter().map(|c| (c.get_ref().clone(), loc(c.span()))).collect();
+        let mut rules = Vec::new();
+        for (behaviour, r) in raw.behaviours {
+            let here = loc(r.span());
+            let r = r.into_inner();
+            let first_of: Vec<(String, Loc)> = r.first_of.map(refs).unwrap_or_default();
+            let last_leaf = r.last_leaf.unwrap_or(false);
+            if first_of.is_empty() && !last_leaf {
+                return Err(HtmError::BadRule {
+                    behaviour,
+                    loc: here,
+                    message: "needs `first_of = [leaves...]` (non-empty) or `last_leaf = true`".to_owned(),
+                });
+            }
+            rules.push(RuleDef { behaviour, first_of, last_leaf, loc: here });
+        }
+        let kinds = raw
+            .kinds
+            .into_iter()
+            .map(|(name, v)| {
+                let here = loc(v.span());
+                KindDef { name, leaves: refs(v.into_inner()), loc: here }
+            })
+            .collect();
         Ok(Self {
             origin: origin.to_owned(),
             name: raw.name,
@@ -154,6 +218,8 @@ impl TaskFile {
             include: raw.include.into_iter().map(|i| (i.get_ref().clone(), loc(i.span()))).collect(),
             leaves,
             nodes,
+            rules,
+            kinds,
         })
     }
 
@@ -174,6 +240,18 @@ impl TaskFile {
                 return Err(HtmError::DuplicateName { name: n.name, loc: n.loc, first });
             }
             self.nodes.push(n);
+        }
+        for r in other.rules {
+            if let Some(first) = self.rules.iter().find(|x| x.behaviour == r.behaviour) {
+                return Err(HtmError::DuplicateName { name: r.behaviour, loc: r.loc, first: first.loc.clone() });
+            }
+            self.rules.push(r);
+        }
+        for k in other.kinds {
+            if let Some(first) = self.kinds.iter().find(|x| x.name == k.name) {
+                return Err(HtmError::DuplicateName { name: k.name, loc: k.loc, first: first.loc.clone() });
+            }
+            self.kinds.push(k);
         }
         if self.root.is_none() {
             self.root = other.root;

@@ -42,9 +42,9 @@ mod task;
 
 pub use error::{HtmError, Loc};
 pub use exec::{Edge, ExecChain, ExecState};
-pub use file::{Combination, LeafDef, NodeDef, TaskFile};
+pub use file::{Combination, KindDef, LeafDef, NodeDef, RuleDef, TaskFile};
 pub use num_bigint::BigUint;
-pub use task::{Leaf, LeafId, Task};
+pub use task::{Leaf, LeafId, Rule, Task};
 
 /// Most nested `include` levels followed by [`load`].
 pub const MAX_INCLUDE_DEPTH: usize = 16;

@@ -23,6 +23,19 @@ pub struct Leaf {
     pub behaviours: Vec<String>,
     /// Fixed feature signature from the file, if any.
     pub signature: Option<Vec<f64>>,
+    /// The kind of part (`[kinds]`): leaves of one kind share one signature.
+    pub kind: Option<String>,
+}
+
+/// A behaviour due by where a leaf runs rather than which leaf it is.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rule {
+    /// The behaviour.
+    pub behaviour: String,
+    /// Due on the first of these leaves to be executed (empty: none).
+    pub first_of: Vec<LeafId>,
+    /// Due on the last leaf of the trajectory.
+    pub last_leaf: bool,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -53,6 +66,7 @@ pub(crate) struct Node {
 pub struct Task {
     name: String,
     leaves: Vec<Leaf>,
+    rules: Vec<Rule>,
     pub(crate) nodes: Vec<Node>,
     pub(crate) root: usize,
     /// For each node, the child index that contains each leaf below it.
@@ -136,7 +150,49 @@ impl Task {
             })
             .collect();
         let name = file.name.clone().unwrap_or_else(|| root_name.clone());
-        Ok(Self { name, leaves: b.leaves, nodes, root, owner })
+        let mut leaves = b.leaves;
+        let id_of = |n: &str, loc: &Loc, leaves: &[Leaf]| {
+            leaves
+                .iter()
+                .position(|l| l.name == n)
+                .ok_or_else(|| HtmError::UnknownReference { name: n.to_owned(), loc: loc.clone() })
+        };
+        let mut rules = Vec::with_capacity(file.rules.len());
+        for r in &file.rules {
+            let mut first_of = Vec::with_capacity(r.first_of.len());
+            for (n, loc) in &r.first_of {
+                let id = id_of(n, loc, &leaves)?;
+                if first_of.contains(&id) {
+                    return Err(HtmError::BadRule {
+                        behaviour: r.behaviour.clone(),
+                        loc: loc.clone(),
+                        message: format!("`{n}` is listed twice"),
+                    });
+                }
+                first_of.push(id);
+            }
+            first_of.sort_unstable();
+            rules.push(Rule { behaviour: r.behaviour.clone(), first_of, last_leaf: r.last_leaf });
+        }
+        for k in &file.kinds {
+            let mut signature: Option<Vec<f64>> = None;
+            for (n, loc) in &k.leaves {
+                let id = id_of(n, loc, &leaves)?;
+                if let Some(other) = &leaves[id].kind {
+                    let message = format!("leaf `{n}` is already of kind `{other}`");
+                    return Err(HtmError::BadKind { kind: k.name.clone(), loc: loc.clone(), message });
+                }
+                if let Some(sig) = &leaves[id].signature {
+                    if signature.as_ref().is_some_and(|s| s != sig) {
+                        let message = "its leaves have different fixed signatures".to_owned();
+                        return Err(HtmError::BadKind { kind: k.name.clone(), loc: loc.clone(), message });
+                    }
+                    signature = Some(sig.clone());
+                }
+                leaves[id].kind = Some(k.name.clone());
+            }
+        }
+        Ok(Self { name, leaves, rules, nodes, root, owner })
     }
 
     /// Parses and builds a task from one self-contained text (no `include`).
@@ -179,13 +235,40 @@ impl Task {
         self.leaves.iter().position(|l| l.name == name)
     }
 
-    /// Every behaviour named by some leaf, sorted and without repeats.
+    /// Every behaviour named by some leaf or rule, sorted and without repeats.
     #[must_use]
     pub fn behaviours(&self) -> Vec<String> {
         let mut v: Vec<String> = self.leaves.iter().flat_map(|l| l.behaviours.iter().cloned()).collect();
+        v.extend(self.rules.iter().map(|r| r.behaviour.clone()));
         v.sort();
         v.dedup();
         v
+    }
+
+    /// The behaviour rules, in behaviour order.
+    #[must_use]
+    pub fn rules(&self) -> &[Rule] {
+        &self.rules
+    }
+
+    /// The behaviours due while `leaf` runs after the leaves of `before`:
+    /// the leaf's own, and each rule's that fires (`first_of`: `leaf` is
+    /// one of its leaves and none of them is in `before`; `last_leaf`: the
+    /// task is complete once `leaf` ends). Sorted, without repeats.
+    #[must_use]
+    pub fn behaviours_of_step(&self, before: &crate::ExecState, leaf: LeafId) -> Vec<&str> {
+        let mut out: Vec<&str> = self.leaves[leaf].behaviours.iter().map(String::as_str).collect();
+        let mut complete = None;
+        for r in &self.rules {
+            let first = r.first_of.contains(&leaf) && r.first_of.iter().all(|&l| !before.is_done(l));
+            let last = r.last_leaf && *complete.get_or_insert_with(|| self.is_complete(&self.advance(before, leaf)));
+            if first || last {
+                out.push(r.behaviour.as_str());
+            }
+        }
+        out.sort_unstable();
+        out.dedup();
+        out
     }
 
     /// The exact number of distinct trajectories (leaf sequences).
@@ -443,6 +526,7 @@ impl Builder<'_> {
                 name: l.name.clone(),
                 behaviours: l.behaviours.clone(),
                 signature: l.signature.clone(),
+                kind: None,
             });
             self.nodes.push(Node {
                 name: name.to_owned(),
@@ -516,6 +600,30 @@ impl fmt::Display for Task {
             }
             Ok(())
         }
-        rec(self, self.root, 0, f)
+        rec(self, self.root, 0, f)?;
+        for r in &self.rules {
+            let mut on = Vec::new();
+            if !r.first_of.is_empty() {
+                let names: Vec<&str> = r.first_of.iter().map(|&l| self.leaves[l].name.as_str()).collect();
+                on.push(format!("the first of {}", names.join(", ")));
+            }
+            if r.last_leaf {
+                on.push("the last leaf".to_owned());
+            }
+            writeln!(f, "behaviour {}: on {}", r.behaviour, on.join(" and on "))?;
+        }
+        let mut kinds: Vec<(&str, Vec<&str>)> = Vec::new();
+        for l in &self.leaves {
+            if let Some(k) = &l.kind {
+                match kinds.iter_mut().find(|(n, _)| n == k) {
+                    Some((_, v)) => v.push(&l.name),
+                    None => kinds.push((k, vec![&l.name])),
+                }
+            }
+        }
+        for (k, v) in kinds {
+            writeln!(f, "kind {k} (one signature): {}", v.join(", "))?;
+        }
+        Ok(())
     }
 }

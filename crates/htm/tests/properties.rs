@@ -398,3 +398,62 @@ fn canonical_form_ignores_the_order_of_parallel_children() {
     assert_eq!(shelf.symmetries().len(), 3);
     assert_eq!(shelf.expected_length(), 10.0);
 }
+
+/// Rules by hand on the authors' chair: the screwdriver on the first leg
+/// assembled (whichever), clean-up on the last leaf; 18 labels in every
+/// trajectory.
+#[test]
+fn behaviour_rules_by_hand() {
+    let task = load("chair_authors.toml");
+    let id = |n: &str| task.leaf_id(n).unwrap();
+    let names = |v: Vec<&str>| v.into_iter().map(str::to_owned).collect::<Vec<_>>();
+    let mut before = task.initial_state();
+    let order = ["gather_leg_3", "assemble_leg_3", "gather_leg_1", "assemble_leg_1"];
+    let want = [
+        vec!["bring_back_brackets", "bring_dowel"],
+        vec!["bring_screwdriver", "hold"],
+        vec!["bring_dowel", "bring_front_brackets"],
+        vec!["hold"],
+    ];
+    for (leaf, w) in order.iter().zip(want) {
+        assert_eq!(names(task.behaviours_of_step(&before, id(leaf))), names(w), "{leaf}");
+        before = task.advance(&before, id(leaf));
+    }
+    for (traj, _) in task.enumerate(100).unwrap() {
+        let mut before = task.initial_state();
+        let mut total = 0;
+        for (i, &l) in traj.iter().enumerate() {
+            let due = task.behaviours_of_step(&before, l);
+            assert_eq!(due.contains(&"clean_up"), i == traj.len() - 1);
+            total += due.len();
+            before = task.advance(&before, l);
+        }
+        assert_eq!(total, 18);
+    }
+    assert_eq!(task.behaviours().len(), 8);
+    assert!(task.to_string().contains("behaviour clean_up: on the last leaf"));
+}
+
+#[test]
+fn bad_rules_and_kinds_name_the_place() {
+    let base = "root = \"r\"\n[leaves.a]\n[leaves.b]\n[nodes.r]\nparallel = [\"a\", \"b\"]\n";
+    let err = |extra: &str| Task::from_toml(&format!("{base}{extra}"), "t.toml").unwrap_err().to_string();
+    assert_eq!(err("[behaviours.x]\nfirst_of = [\"c\"]\n"), "t.toml:7:13: `c` is not a defined leaf or node");
+    assert!(
+        err("[behaviours.x]\n").starts_with("t.toml:6:1: behaviour `x`: needs `first_of"),
+        "{}",
+        err("[behaviours.x]\n")
+    );
+    assert!(err("[behaviours.x]\nfirst_of = []\nlast_leaf = false\n").contains("needs"));
+    assert!(err("[behaviours.x]\nfirst_of = [\"a\", \"a\"]\n").contains("`a` is listed twice"));
+    assert!(err("[behaviours.x]\nlast = true\n").contains("unknown field"));
+    assert!(err("[kinds]\nk = [\"a\"]\nm = [\"a\", \"b\"]\n").contains("kind `m`: leaf `a` is already of kind `k`"));
+    assert!(err("[kinds]\nk = [\"z\"]\n").contains("`z` is not a defined leaf"));
+    let sigs = "root = \"r\"\n[leaves.a]\nsignature = [0.1]\n[leaves.b]\nsignature = [0.2]\n[nodes.r]\nparallel = [\"a\", \"b\"]\n[kinds]\nk = [\"a\", \"b\"]\n";
+    assert!(Task::from_toml(sigs, "s.toml").unwrap_err().to_string().contains("different fixed signatures"));
+    let ok =
+        Task::from_toml(&format!("{base}[kinds]\nk = [\"a\", \"b\"]\n[behaviours.y]\nlast_leaf = true\n"), "t.toml")
+            .unwrap();
+    assert_eq!(ok.leaves()[0].kind.as_deref(), Some("k"));
+    assert_eq!(ok.behaviours(), vec!["y".to_owned()]);
+}

@@ -11,7 +11,9 @@ const MAX_STATES: usize = 2_000_000;
 
 /// The best any observer can do: an exact forward filter over the task's
 /// own states, with the true per-leaf Bernoulli signatures as emission
-/// model, predicting the behaviours of the frame `d` steps ahead.
+/// model, predicting the behaviours of the frame `d` steps ahead (the
+/// leaves' own and the task's rules: a state knows the leaves done before
+/// its leaf, so "the first of these leaves" and "the last leaf" are exact).
 ///
 /// Its states are the task's execution states ([`htm::ExecChain`]) paired
 /// with the leaf being executed and, for leaves that last several frames,
@@ -41,8 +43,11 @@ pub struct BayesFloor {
     /// `ln p` and `ln (1 - p)` per leaf and feature.
     log_p: Vec<Vec<f64>>,
     log_q: Vec<Vec<f64>>,
-    /// Behaviours of each leaf, one flag per behaviour.
-    leaf_behaviours: Vec<Vec<bool>>,
+    /// The behaviours due in each (execution state, leaf) pair, one flag
+    /// per behaviour (rules included: a pair knows the leaves done before).
+    pair_behaviours: Vec<Vec<bool>>,
+    /// The pair of each state (`None` for state 0).
+    pair: Vec<Option<usize>>,
     n_behaviours: usize,
     start_row: bool,
 }
@@ -105,6 +110,7 @@ impl BayesFloor {
         let mut dest = Vec::new();
         let mut prob = Vec::new();
         let mut leaf = vec![None];
+        let mut pair = vec![None];
         for p in after(0) {
             dest.push(state(p, 0));
             prob.push(pairs[p].probability);
@@ -124,10 +130,17 @@ impl BayesFloor {
                 }
                 row_ptr.push(dest.len());
                 leaf.push(Some(e.leaf));
+                pair.push(Some(p));
             }
         }
-        let leaf_behaviours =
-            task.leaves().iter().map(|l| behaviours.iter().map(|b| l.behaviours.contains(b)).collect()).collect();
+        // The leaves done before pair `p`: those of the chain state it leaves.
+        let mut pair_behaviours = vec![Vec::new(); pairs.len()];
+        for s in 0..chain.len() {
+            for p in after(s) {
+                let due = task.behaviours_of_step(&chain.states[s], pairs[p].leaf);
+                pair_behaviours[p] = behaviours.iter().map(|b| due.contains(&b.as_str())).collect();
+            }
+        }
         Ok(Self {
             n_chain: chain.len(),
             row_ptr,
@@ -136,7 +149,8 @@ impl BayesFloor {
             leaf,
             log_p: signatures.iter().map(|s| s.iter().map(|p| p.ln()).collect()).collect(),
             log_q: signatures.iter().map(|s| s.iter().map(|p| (-p).ln_1p()).collect()).collect(),
-            leaf_behaviours,
+            pair_behaviours,
+            pair,
             n_behaviours: behaviours.len(),
             start_row: obs.start_row,
         })
@@ -227,12 +241,12 @@ impl BayesFloor {
         }
         let mut out = vec![0.0; self.n_behaviours];
         let mut total = 0.0;
-        for (&b, l) in q.iter().zip(&self.leaf) {
+        for (&b, p) in q.iter().zip(&self.pair) {
             if b > 0.0
-                && let Some(l) = l
+                && let Some(p) = p
             {
                 total += b;
-                for (o, &on) in out.iter_mut().zip(&self.leaf_behaviours[*l]) {
+                for (o, &on) in out.iter_mut().zip(&self.pair_behaviours[*p]) {
                     if on {
                         *o += b;
                     }

@@ -286,3 +286,98 @@ fn bayes_floor_is_exact_with_durations() {
         }
     }
 }
+
+/// The floor with behaviour rules against brute force: `x` on the first of
+/// `b` and `c` executed, `y` on the last leaf, computed here from each
+/// enumerated trajectory directly; leaves of 1 to 3 frames.
+#[test]
+fn bayes_floor_is_exact_with_rules() {
+    use obsgen::Duration;
+    let task = Task::from_toml(
+        "root = \"r\"\n[leaves.a]\nbehaviours = [\"z\"]\n[leaves.b]\n[leaves.c]\nbehaviours = [\"z\"]\n\
+         [nodes.r]\nparallel = [\"a\", \"bc\"]\n[nodes.bc]\nalternative = [\"b\", \"c\"]\nweights = [1, 2]\n\
+         [behaviours.x]\nfirst_of = [\"b\", \"c\"]\n[behaviours.y]\nlast_leaf = true\n",
+        "rules.toml",
+    )
+    .unwrap();
+    let names = task.behaviours();
+    assert_eq!(names, vec!["x", "y", "z"]);
+    let sigs = Signatures::for_task(&task, 3, &mut seed::rng(8)).unwrap();
+    let per_leaf = sigs.for_leaves(&task).unwrap();
+    let lik = |leaf: usize, frame: &[u8]| -> f64 {
+        frame
+            .iter()
+            .enumerate()
+            .map(|(j, &y)| if y == 1 { per_leaf[leaf][j] } else { 1.0 - per_leaf[leaf][j] })
+            .product()
+    };
+    let d = Duration::Uniform { min: 1, max: 3 };
+    let obs = ObsConfig::new(3).with_duration(d);
+    let floor = BayesFloor::new(&task, &per_leaf, &names, &obs).unwrap();
+    // Every (trajectory, durations), with the labels of every frame.
+    let mut combos: Vec<(f64, Vec<usize>, Vec<[bool; 3]>)> = Vec::new();
+    for (traj, p) in task.enumerate(100).unwrap() {
+        let step = |i: usize| {
+            let l = traj[i];
+            let first = traj.iter().position(|&x| x != 0) == Some(i);
+            [first, i == traj.len() - 1, task.leaves()[l].behaviours.iter().any(|b| b == "z")]
+        };
+        let mut stack = vec![(p, Vec::new(), Vec::new(), 0usize)];
+        while let Some((w, frames, labels, i)) = stack.pop() {
+            if i == traj.len() {
+                combos.push((w, frames, labels));
+                continue;
+            }
+            for c in 1..=3 {
+                let (mut f, mut lab) = (frames.clone(), labels.clone());
+                f.extend(std::iter::repeat_n(traj[i], c));
+                lab.extend(std::iter::repeat_n(step(i), c));
+                stack.push((w * d.probability(c), f, lab, i + 1));
+            }
+        }
+    }
+    for traj in &simulate_many(&task, &sigs, &obs, 8, 3).unwrap() {
+        let s = seq(traj);
+        // The simulated labels are the brute force's too.
+        let sim = traj.labels(&task, &names);
+        for delay in [0, 1] {
+            let pred = floor.predict(&s, delay).unwrap();
+            for (r, row) in pred.iter().enumerate() {
+                let target = r + delay;
+                let (mut want, mut z) = ([0.0; 3], 0.0);
+                for (p, frames, labels) in &combos {
+                    if frames.len() + 1 <= target {
+                        continue;
+                    }
+                    let w: f64 = p * (1..=r).map(|t| lik(frames[t - 1], s.frame(t))).product::<f64>();
+                    z += w;
+                    if target >= 1 {
+                        for u in 0..3 {
+                            if labels[target - 1][u] {
+                                want[u] += w;
+                            }
+                        }
+                    }
+                }
+                for u in 0..3 {
+                    assert!(
+                        (row[u] - want[u] / z).abs() < 1e-9,
+                        "delay {delay} row {r} behaviour {u}: {} vs {}",
+                        row[u],
+                        want[u] / z
+                    );
+                }
+            }
+        }
+        let mut f = 0;
+        for &l in &traj.leaves {
+            let len = traj.frame_leaf.iter().filter(|&&x| x == Some(l)).count();
+            for _ in 0..len {
+                f += 1;
+                let first = traj.leaves.iter().position(|&x| x != 0) == traj.leaves.iter().position(|&x| x == l);
+                let want = vec![first && l != 0, Some(&l) == traj.leaves.last(), l != 1];
+                assert_eq!(sim[f], want);
+            }
+        }
+    }
+}

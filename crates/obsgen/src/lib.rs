@@ -71,6 +71,14 @@ pub enum ObsError {
     /// A duration setting is out of range.
     #[error("duration: {0}")]
     BadDuration(String),
+    /// Two tasks of a run give a leaf different kinds of part.
+    #[error("leaf `{leaf}` is of kind `{}` in one task and `{}` in another", kinds.0, kinds.1)]
+    KindConflict {
+        /// The leaf.
+        leaf: String,
+        /// Its two kinds.
+        kinds: (String, String),
+    },
 }
 
 /// Per-leaf feature probabilities, keyed by leaf name.
@@ -123,6 +131,29 @@ impl Signatures {
         for l in leaves() {
             if let Some(sig) = &l.signature {
                 s.insert(&l.name, sig.clone())?;
+            }
+        }
+        // Leaves of one kind share one signature: the fixed one of a member
+        // if there is one, else the draw of the member first by name (so
+        // that the other leaves' draws do not move).
+        let mut kinds: BTreeMap<&str, Vec<&htm::Leaf>> = BTreeMap::new();
+        let mut kind_of: BTreeMap<&str, &str> = BTreeMap::new();
+        for l in leaves() {
+            let Some(k) = &l.kind else { continue };
+            match kind_of.insert(&l.name, k) {
+                Some(other) if other != k => {
+                    return Err(ObsError::KindConflict { leaf: l.name.clone(), kinds: (other.to_owned(), k.clone()) });
+                }
+                Some(_) => {}
+                None => kinds.entry(k).or_default().push(l),
+            }
+        }
+        for members in kinds.values_mut() {
+            members.sort_by(|a, b| a.name.cmp(&b.name));
+            let fixed = members.iter().find_map(|l| l.signature.clone());
+            let shared = fixed.unwrap_or_else(|| s.by_leaf[&members[0].name].clone());
+            for l in members.iter() {
+                s.by_leaf.insert(l.name.clone(), shared.clone());
             }
         }
         Ok(s)
@@ -348,19 +379,33 @@ impl Trajectory {
     }
 
     /// The behaviour labels of every frame: `labels[t][u]` is whether
-    /// behaviour `behaviours[u]` belongs to the leaf of frame `t` (the start
-    /// row has none).
+    /// behaviour `behaviours[u]` is due while the leaf of frame `t` runs
+    /// (`htm::Task::behaviours_of_step`: the leaf's own behaviours and the
+    /// task's rules; the start row has none). Every frame of one execution
+    /// of a leaf gets the same labels.
     #[must_use]
     pub fn labels(&self, task: &Task, behaviours: &[String]) -> Vec<Vec<bool>> {
-        self.frame_leaf
-            .iter()
-            .map(|l| {
-                behaviours
-                    .iter()
-                    .map(|b| l.is_some_and(|l| task.leaves()[l].behaviours.iter().any(|x| x == b)))
-                    .collect()
-            })
-            .collect()
+        let mut before = task.initial_state();
+        let mut current: Option<(LeafId, Vec<bool>)> = None;
+        let mut out = Vec::with_capacity(self.frame_leaf.len());
+        for (t, fl) in self.frame_leaf.iter().enumerate() {
+            let Some(l) = *fl else {
+                out.push(vec![false; behaviours.len()]);
+                continue;
+            };
+            // A new execution begins where the leaf changes (leaves run at
+            // most once, so two executions of one leaf never touch).
+            let starts = t == 0 || self.frame_leaf[t - 1] != Some(l);
+            if starts {
+                if let Some((prev, _)) = current {
+                    before = task.advance(&before, prev);
+                }
+                let due = task.behaviours_of_step(&before, l);
+                current = Some((l, behaviours.iter().map(|b| due.contains(&b.as_str())).collect()));
+            }
+            out.push(current.as_ref().map(|c| c.1.clone()).expect("set at the start of an execution"));
+        }
+        out
     }
 }
 

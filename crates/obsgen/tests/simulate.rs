@@ -142,3 +142,58 @@ fn bad_settings_are_errors() {
     let mut s = sigs.clone();
     assert!(matches!(s.insert("x", vec![0.5, 2.0, 0.0, 0.0, 0.0]), Err(ObsError::SignatureValue { index: 1, .. })));
 }
+
+/// Labels with rules, counted by hand on a tiny task with leaves of 1 to 3
+/// frames: `x` on the first of `b` and `c` executed, `y` on the last leaf,
+/// `z` on every frame of `a`.
+#[test]
+fn labels_follow_rules_on_every_frame_of_a_leaf() {
+    let task = Task::from_toml(
+        "root = \"r\"\n[leaves.a]\nbehaviours = [\"z\"]\n[leaves.b]\n[leaves.c]\n[nodes.r]\nparallel = [\"a\", \"b\", \"c\"]\n\
+         [behaviours.x]\nfirst_of = [\"b\", \"c\"]\n[behaviours.y]\nlast_leaf = true\n",
+        "tiny.toml",
+    )
+    .unwrap();
+    let names = task.behaviours();
+    assert_eq!(names, vec!["x", "y", "z"]);
+    let sigs = Signatures::for_task(&task, 2, &mut seed::rng(1)).unwrap();
+    let obs = ObsConfig::new(2).with_duration(Duration::Uniform { min: 1, max: 3 });
+    for t in simulate_many(&task, &sigs, &obs, 30, 2).unwrap() {
+        let labels = t.labels(&task, &names);
+        let first_bc = t.leaves.iter().position(|&l| l != 0).unwrap();
+        let last = *t.leaves.last().unwrap();
+        for (frame, fl) in t.frame_leaf.iter().enumerate() {
+            let Some(l) = *fl else {
+                assert_eq!(labels[frame], vec![false; 3]);
+                continue;
+            };
+            let want = vec![l == t.leaves[first_bc], l == last, l == 0];
+            assert_eq!(labels[frame], want, "frame {frame} of {:?}", t.frame_leaf);
+        }
+    }
+}
+
+/// Leaves of one kind get one signature: the draw of the member first by
+/// name, the other leaves' draws unmoved; a leaf of two kinds in two tasks
+/// is an error.
+#[test]
+fn kinds_share_one_signature() {
+    let plain = load("chair.toml");
+    let kinds = load("chair_kinds.toml");
+    let a = Signatures::for_task(&plain, 5, &mut seed::rng(3)).unwrap();
+    let b = Signatures::for_task(&kinds, 5, &mut seed::rng(3)).unwrap();
+    for i in 1..=4 {
+        assert_eq!(b.get(&format!("gather_leg_{i}")), a.get("gather_leg_1"));
+        assert_eq!(b.get(&format!("assemble_leg_{i}")), a.get("assemble_leg_1"));
+    }
+    for leaf in ["gather_seat", "assemble_seat", "gather_back", "assemble_back"] {
+        assert_eq!(a.get(leaf), b.get(leaf));
+    }
+    let other = Task::from_toml(
+        "root = \"r\"\n[leaves.gather_leg_1]\n[leaves.x]\n[nodes.r]\nsequential = [\"gather_leg_1\", \"x\"]\n[kinds]\nodd = [\"gather_leg_1\", \"x\"]\n",
+        "other.toml",
+    )
+    .unwrap();
+    let e = Signatures::for_tasks(&[&kinds, &other], 5, &mut seed::rng(3)).unwrap_err();
+    assert!(matches!(e, ObsError::KindConflict { ref leaf, .. } if leaf == "gather_leg_1"), "{e}");
+}

@@ -579,3 +579,56 @@ mod random_trees {
         }
     }
 }
+
+/// With the authors' rules (the screwdriver on the first leg assembled,
+/// clean-up on the last leaf), the structured model with the true
+/// signatures and the true per-state behaviours is the Bayes floor; per
+/// leaf it cannot be (a rule is not a property of a leaf).
+#[test]
+fn rules_per_state_equal_the_floor() {
+    let task = load("chair_authors.toml");
+    let sigs = Signatures::for_task(&task, 5, &mut seed::rng(4)).unwrap();
+    let names = task.behaviours();
+    let model = TaskHmm::new(&task, &true_leaves(&task, &sigs, &[], true)).unwrap();
+    let states = model.states();
+    // The true behaviours of every state, from the task's own rules.
+    let chain = task.execution_chain(1000).unwrap();
+    let mut rows = BTreeMap::new();
+    for k in 0..states.len() {
+        let key = states.key(k).clone();
+        let row = match states.leaf(k) {
+            None => vec![0.0; names.len()],
+            Some(l) => {
+                let before = chain
+                    .states
+                    .iter()
+                    .find(|s| {
+                        let mut done: Vec<String> = s.done().map(|x| task.leaves()[x].name.clone()).collect();
+                        done.push(task.leaves()[l].name.clone());
+                        done.sort();
+                        done == key.done && !s.is_done(l)
+                    })
+                    .unwrap();
+                let due = task.behaviours_of_step(before, l);
+                names.iter().map(|b| f64::from(u8::from(due.contains(&b.as_str())))).collect()
+            }
+        };
+        rows.insert(key, row);
+    }
+    let per_state = task_hmm::PerState { canonical: task.canonical_form(), task: task.name().to_owned(), rows };
+    let per_leaf = true_behaviours(&task).per_leaf().clone();
+    let b =
+        Behaviours::from_parts(names.clone(), vec![0.0; names.len()], per_leaf, Vec::new(), Some(per_state)).unwrap();
+    let pred = Predictor::new(model, &b, Pooling::Auto).unwrap();
+    assert_eq!(pred.pooling(), Pooling::PerState);
+    let floor = BayesFloor::new(&task, &sigs.for_leaves(&task).unwrap(), &names, &ObsConfig::new(5)).unwrap();
+    for s in &seqs(&simulate_many(&task, &sigs, &ObsConfig::new(5), 30, 6).unwrap()) {
+        for delay in [0, 1] {
+            for (ra, rb) in pred.predict(s, delay).unwrap().iter().zip(&floor.predict(s, delay).unwrap()) {
+                for (x, y) in ra.iter().zip(rb) {
+                    assert!((x - y).abs() < 1e-9, "delay {delay}: {x} vs {y}");
+                }
+            }
+        }
+    }
+}
