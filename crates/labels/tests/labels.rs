@@ -346,7 +346,7 @@ fn bayes_floor_is_exact_with_rules() {
                 let target = r + delay;
                 let (mut want, mut z) = ([0.0; 3], 0.0);
                 for (p, frames, labels) in &combos {
-                    if frames.len() + 1 <= target {
+                    if frames.len() < target {
                         continue;
                     }
                     let w: f64 = p * (1..=r).map(|t| lik(frames[t - 1], s.frame(t))).product::<f64>();
