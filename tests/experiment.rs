@@ -13,7 +13,8 @@ fn smoke_config(dir: &Path) -> PathBuf {
     let text = text.replace("\"tasks/", &format!("\"{}/", tasks.display()));
     let cfg = dir.join("smoke.toml");
     std::fs::create_dir_all(dir).unwrap();
-    std::fs::write(&cfg, format!("results = \"{}\"\n{text}", dir.join("out").display())).unwrap();
+    let paper = "[paper]\nfigure1 = \"chair\"\nfigure2_transfer = \"chair_transfer\"\nfigure2_baseline = \"chair\"\n";
+    std::fs::write(&cfg, format!("results = \"{}\"\n{text}\n{paper}", dir.join("out").display())).unwrap();
     cfg
 }
 
@@ -69,6 +70,25 @@ fn same_seed_same_csvs_for_any_thread_count_and_resume() {
     assert_eq!(runs1, std::fs::read_to_string(out.join("runs.csv")).unwrap());
     let manifest = std::fs::read_to_string(out.join("manifest.json")).unwrap();
     assert!(manifest.contains("\"cells_reused\""));
+    // Distance to the paper's Figure 1 (K = 1, 4, 8 read as 8, 4, 4 at
+    // every demo count), recomputed here from summary.csv.
+    let m: serde_json::Value = serde_json::from_str(&manifest).unwrap();
+    let paper_k = |k: &str| if k == "1" { 8.0 } else { 4.0 };
+    let sq: Vec<f64> = sum1
+        .lines()
+        .filter(|l| l.starts_with("chair,hmm,"))
+        .map(|l| {
+            let c: Vec<&str> = l.split(',').collect();
+            (c[5].parse::<f64>().unwrap() - paper_k(c[2])).powi(2)
+        })
+        .collect();
+    assert_eq!(sq.len(), 6);
+    let want = (sq.iter().sum::<f64>() / 6.0).sqrt();
+    let got = &m["distance_to_the_paper"]["figure1"];
+    assert_eq!(got["cells"], 6);
+    assert!((got["rms"].as_f64().unwrap() - want).abs() < 1e-3, "{got} vs {want}");
+    // Figure 2 at compare_demos = 10: three K each for transfer and baseline.
+    assert_eq!(m["distance_to_the_paper"]["figure2"]["cells"], 6);
     let _ = std::fs::remove_dir_all(&base);
 }
 
@@ -107,6 +127,18 @@ fn bad_configs_name_file_line_and_problem() {
     );
     check(&format!("{ok}states = [4]\n[task_hmm]\nrestarts = 0\n"), "bad.toml:6:12: `task_hmm.restarts`");
     check(&format!("{ok}states = [4]\n[task_hmm]\npooling = \"mixed\"\n"), "`task_hmm.pooling` must be one of");
+    check(
+        &format!("{ok}states = [4]\n[paper]\nfigure2_transfer = \"a\"\n"),
+        "bad.toml:6:20: Figure 2 is compared as a pair",
+    );
+    check(&format!("{ok}states = [4]\n[paper]\nfigure3 = \"a\"\n"), "unknown field");
     check(&format!("{ok}states = [4]\n"), "cannot read task file");
+    // A `[paper]` test task that the config does not test.
+    let chair = workspace().join("configs/tasks/chair.toml");
+    let real = format!("train_task = {chair:?}\ntest_tasks = [{chair:?}]\ndemos = [3]\nstates = [4]\n");
+    check(
+        &format!("{real}[paper]\nfigure1 = \"chiar\"\n"),
+        "`paper.figure1` is `chiar`, which is not a test task (chair)",
+    );
     let _ = std::fs::remove_dir_all(&base);
 }

@@ -35,6 +35,16 @@ struct Raw {
     observation: RawObservation,
     #[serde(default)]
     task_hmm: RawTaskHmm,
+    #[serde(default)]
+    paper: RawPaper,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawPaper {
+    figure1: Option<Spanned<String>>,
+    figure2_transfer: Option<Spanned<String>>,
+    figure2_baseline: Option<Spanned<String>>,
 }
 
 #[derive(Deserialize, Default)]
@@ -167,6 +177,15 @@ pub(crate) struct TaskHmmSettings {
     pub pooling: String,
 }
 
+/// Which test tasks to compare with the paper's figures (`[paper]`): by
+/// test task name, checked once the tasks are loaded.
+#[derive(Debug, Clone, Serialize, Default)]
+pub(crate) struct PaperSettings {
+    pub figure1: Option<String>,
+    pub figure2_transfer: Option<String>,
+    pub figure2_baseline: Option<String>,
+}
+
 /// A validated experiment configuration, with paths resolved.
 #[derive(Debug, Clone, Serialize)]
 pub(crate) struct Config {
@@ -193,6 +212,7 @@ pub(crate) struct Config {
     pub adapt: AdaptSettings,
     pub observation: ObservationSettings,
     pub task_hmm: TaskHmmSettings,
+    pub paper: PaperSettings,
 }
 
 impl Config {
@@ -376,6 +396,13 @@ impl Config {
             },
             pooling: choice(&th.pooling, &["auto", "per_leaf", "per_state"], "pooling")?,
         };
+        let rp = &raw.paper;
+        if let (Some(one), None) | (None, Some(one)) = (&rp.figure2_transfer, &rp.figure2_baseline) {
+            bail!(
+                "{}: Figure 2 is compared as a pair: give both `paper.figure2_transfer` and `paper.figure2_baseline`",
+                at(one.span())
+            );
+        }
         let name = raw.name.clone().unwrap_or_else(|| {
             path.file_stem().map_or_else(|| "experiment".to_owned(), |s| s.to_string_lossy().into_owned())
         });
@@ -415,6 +442,11 @@ impl Config {
             },
             observation: ObservationSettings { start_row: raw.observation.start_row.unwrap_or(true), duration },
             task_hmm,
+            paper: PaperSettings {
+                figure1: raw.paper.figure1.as_ref().map(|s| s.get_ref().clone()),
+                figure2_transfer: raw.paper.figure2_transfer.as_ref().map(|s| s.get_ref().clone()),
+                figure2_baseline: raw.paper.figure2_baseline.as_ref().map(|s| s.get_ref().clone()),
+            },
         })
     }
 
@@ -432,6 +464,8 @@ impl Config {
         c.results = PathBuf::new();
         c.config_file = PathBuf::new();
         c.name = String::new();
+        // What the outputs are compared with changes no result.
+        c.paper = PaperSettings::default();
         let text = serde_json::to_string(&c).expect("serialises");
         // FNV-1a, 64 bit.
         text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3))

@@ -2,6 +2,7 @@
 
 mod config;
 mod output;
+mod paper;
 mod plot;
 mod run;
 
@@ -86,6 +87,19 @@ pub fn main(args: &[String]) -> anyhow::Result<()> {
     names.sort_unstable();
     names.dedup();
     anyhow::ensure!(names.len() == tests.len(), "two test tasks have the same name");
+    let p = &cfg.paper;
+    for (what, name) in
+        [("figure1", &p.figure1), ("figure2_transfer", &p.figure2_transfer), ("figure2_baseline", &p.figure2_baseline)]
+    {
+        if let Some(n) = name {
+            anyhow::ensure!(
+                names.contains(&n.as_str()),
+                "{}: `paper.{what}` is `{n}`, which is not a test task ({})",
+                cfg.config_file.display(),
+                names.join(", ")
+            );
+        }
+    }
     let fingerprint = cfg.fingerprint();
     let warnings = transfer_warnings(&train, &tests);
     for w in &warnings {

@@ -7,8 +7,8 @@ use std::time::Instant;
 use anyhow::Context as _;
 use serde_json::json;
 
-use super::plot;
 use super::run::{CellResult, Prepared, run_seed};
+use super::{paper, plot};
 use crate::files::write_atomic;
 
 /// One line of `summary.csv`.
@@ -196,6 +196,12 @@ pub(crate) fn write_all(
         write_atomic(&dir.join("comparison.svg"), svg.as_bytes())?;
         plots.push("comparison.svg".to_owned());
     }
+    let pp = &p.cfg.paper;
+    let figure1 = pp.figure1.as_deref().and_then(|t| paper::figure1(&summary, t));
+    let figure2 = match (pp.figure2_transfer.as_deref(), pp.figure2_baseline.as_deref()) {
+        (Some(t), Some(b)) => paper::figure2(&summary, t, b, p.cfg.compare_demos),
+        _ => None,
+    };
     let fit_seconds: f64 = cells.iter().map(|c| c.seconds).sum();
     let outputs: Vec<String> =
         ["runs.csv", "summary.csv", "manifest.json"].iter().map(|s| (*s).to_owned()).chain(plots).collect();
@@ -229,11 +235,25 @@ pub(crate) fn write_all(
             "cells_reused": reused,
         },
         "outputs": outputs,
+        "distance_to_the_paper": {
+            "figure1": figure1,
+            "figure2": figure2,
+            "note": "root-mean-square difference of the HMM's mean errors from the paper's, read off its figures (+-0.1): Figure 1 over every K and demo count, Figure 2 over both curves at compare_demos",
+        },
     });
     write_atomic(&dir.join("manifest.json"), serde_json::to_string_pretty(&manifest)?.as_bytes())?;
     #[allow(clippy::print_stdout)]
     {
         print!("{}", table(p, &summary));
+        if let Some(d) = figure1 {
+            println!("\ndistance to the paper's Figure 1: RMS {:.2} errors over {} cells (K x demos)", d.rms, d.cells);
+        }
+        if let Some(d) = figure2 {
+            println!(
+                "distance to the paper's Figure 2: RMS {:.2} errors over {} points (transfer and baseline, {} demos)",
+                d.rms, d.cells, p.cfg.compare_demos
+            );
+        }
         println!(
             "\nwrote {} (runs.csv, summary.csv, plots, manifest.json) in {:.1} s",
             dir.display(),
