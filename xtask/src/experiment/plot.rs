@@ -5,6 +5,7 @@
 use plotters::prelude::*;
 
 use super::output::Summary;
+use super::paper;
 use super::run::Prepared;
 
 const COLOURS: [RGBColor; 6] = [
@@ -26,7 +27,12 @@ enum Style {
     Solid,
     /// Dashed (reference levels).
     Dashed,
+    /// Dotted, with hollow markers: the paper's published curve.
+    Paper,
 }
+
+/// The paper's curves: dark grey.
+const PAPER: RGBColor = RGBColor(60, 60, 60);
 
 struct Line {
     label: String,
@@ -89,13 +95,18 @@ fn draw(title: &str, lines: &[Line], k_max: f64) -> anyhow::Result<String> {
             let line = l.points.iter().map(|p| (p.0, p.1));
             let series = match l.style {
                 Style::Dashed => chart.draw_series(DashedLineSeries::new(line, 6, 4, style)),
+                Style::Paper => chart.draw_series(DashedLineSeries::new(line, 2, 3, style)),
                 Style::Solid => chart.draw_series(LineSeries::new(line, style)),
             };
-            let (colour, dashed) = (l.colour, l.style == Style::Dashed);
+            let (colour, pattern) = (l.colour, l.style);
             series.map_err(err)?.label(l.label.clone()).legend(move |(x, y)| {
                 let s = colour.stroke_width(width);
-                // A dashed line gets a dashed legend entry.
-                let segments: Vec<(i32, i32)> = if dashed { vec![(0, 6), (10, 16), (20, 24)] } else { vec![(0, 24)] };
+                // A dashed or dotted line gets a legend entry like it.
+                let segments: Vec<(i32, i32)> = match pattern {
+                    Style::Dashed => vec![(0, 6), (10, 16), (20, 24)],
+                    Style::Paper => vec![(0, 2), (11, 13), (22, 24)],
+                    Style::Solid => vec![(0, 24)],
+                };
                 EmptyElement::at((x, y))
                     + PathElement::new(vec![(segments[0].0, 0), (segments[0].1, 0)], s)
                     + PathElement::new(segments.get(1).map_or_else(Vec::new, |&(a, b)| vec![(a, 0), (b, 0)]), s)
@@ -104,6 +115,11 @@ fn draw(title: &str, lines: &[Line], k_max: f64) -> anyhow::Result<String> {
             if l.style == Style::Solid && !l.wide {
                 chart
                     .draw_series(l.points.iter().map(|p| Circle::new((p.0, p.1), 3, l.colour.filled())))
+                    .map_err(err)?;
+            }
+            if l.style == Style::Paper {
+                chart
+                    .draw_series(l.points.iter().map(|p| Circle::new((p.0, p.1), 4, l.colour.stroke_width(1))))
                     .map_err(err)?;
             }
         }
@@ -180,6 +196,18 @@ fn task_hmm_line(s: &[Summary], task: &str, demos: usize, k_max: f64, label: Str
     })
 }
 
+/// A curve of the paper, `(K, errors)`, dotted.
+fn paper_line(label: String, curve: impl Iterator<Item = (usize, f64)>) -> Line {
+    Line {
+        label,
+        points: curve.map(|(k, v)| (k as f64, v, 0.0)).collect(),
+        runs: Vec::new(),
+        colour: PAPER,
+        style: Style::Paper,
+        wide: false,
+    }
+}
+
 /// The Bayes floor and the no-information count of a task, dashed, without
 /// their runs' markers when `runs` is false.
 fn references(s: &[Summary], task: &str, k_max: f64, colour: RGBColor, suffix: &str, out: &mut Vec<Line>) {
@@ -224,6 +252,13 @@ pub(crate) fn per_task(p: &Prepared, task: &str, s: &[Summary]) -> anyhow::Resul
         });
     }
     lines.extend(task_hmm_line(s, task, d, km, format!("task_hmm, {d} demos")));
+    // The paper's Figure 1 at `compare_demos`, where `[paper]` names this task.
+    if p.cfg.paper.figure1.as_deref() == Some(task) {
+        if let Some(j) = paper::FIGURE1_DEMOS.iter().position(|&x| x == d) {
+            let curve = paper::STATES.iter().zip(paper::FIGURE1.iter()).map(|(&k, row)| (k, row[j]));
+            lines.push(paper_line(format!("paper, Figure 1, {d} demos"), curve));
+        }
+    }
     references(s, task, km, BLACK, "", &mut lines);
     if let Some(l) = flat(s, task, "no_information", None, km) {
         lines.push(Line { label: "no information".into(), colour: RGBColor(128, 128, 128), runs: Vec::new(), ..l });
@@ -266,6 +301,15 @@ pub(crate) fn comparison(p: &Prepared, s: &[Summary]) -> anyhow::Result<String> 
             lines.push(Line { colour: shade, ..l });
         }
         references(s, t.name(), km, colour, &format!(", `{}`", t.name()), &mut lines);
+    }
+    let pp = &p.cfg.paper;
+    if let (Some(_), Some(_)) = (&pp.figure2_transfer, &pp.figure2_baseline) {
+        let zip = |c: &'static [f64; 8]| paper::STATES.iter().copied().zip(c.iter().copied());
+        lines.push(paper_line("paper, Figure 2, transfer".into(), zip(&paper::FIGURE2_TRANSFER)));
+        lines.push(Line {
+            colour: RGBColor(150, 150, 150),
+            ..paper_line("paper, Figure 2, baseline".into(), zip(&paper::FIGURE2_BASELINE))
+        });
     }
     let title = format!("trained on `{}`: transfer against baseline, {d} demos", p.train.name());
     draw(&title, &lines, km)
