@@ -253,11 +253,11 @@ pub(crate) fn per_task(p: &Prepared, task: &str, s: &[Summary]) -> anyhow::Resul
     }
     lines.extend(task_hmm_line(s, task, d, km, format!("task_hmm, {d} demos")));
     // The paper's Figure 1 at `compare_demos`, where `[paper]` names this task.
-    if p.cfg.paper.figure1.as_deref() == Some(task) {
-        if let Some(j) = paper::FIGURE1_DEMOS.iter().position(|&x| x == d) {
-            let curve = paper::STATES.iter().zip(paper::FIGURE1.iter()).map(|(&k, row)| (k, row[j]));
-            lines.push(paper_line(format!("paper, Figure 1, {d} demos"), curve));
-        }
+    if p.cfg.paper.figure1.as_deref() == Some(task)
+        && let Some(j) = paper::FIGURE1_DEMOS.iter().position(|&x| x == d)
+    {
+        let curve = paper::STATES.iter().zip(paper::FIGURE1.iter()).map(|(&k, row)| (k, row[j]));
+        lines.push(paper_line(format!("paper, Figure 1, {d} demos"), curve));
     }
     references(s, task, km, BLACK, "", &mut lines);
     if let Some(l) = flat(s, task, "no_information", None, km) {
