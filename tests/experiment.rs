@@ -142,3 +142,30 @@ fn bad_configs_name_file_line_and_problem() {
     );
     let _ = std::fs::remove_dir_all(&base);
 }
+
+/// `labels.behaviours` scores a subset: with the authors' rules (18 labels
+/// per trajectory) restricted to `hold` and `bring_dowel` (4 + 4), one state
+/// and no information make exactly 8 errors, and only those two are labelled.
+#[test]
+fn a_subset_of_behaviours_is_labelled_and_scored() {
+    let base = std::env::temp_dir().join(format!("supportive-subset-{}", std::process::id()));
+    std::fs::create_dir_all(&base).unwrap();
+    let task = workspace().join("configs/tasks/chair_authors.toml");
+    let cfg = base.join("subset.toml");
+    let body = format!(
+        "results = {:?}\ntrain_task = {task:?}\ntest_tasks = [{task:?}]\ntrain_size = 40\ndemos = [3]\n\
+         states = [1]\nruns = 2\ntest_trajectories = 5\n[labels]\nbehaviours = [\"hold\", \"bring_dowel\"]\n\
+         [task_hmm]\nenabled = false\n",
+        base.join("out")
+    );
+    std::fs::write(&cfg, body).unwrap();
+    run(&cfg, "2");
+    let sum = std::fs::read_to_string(base.join("out/summary.csv")).unwrap();
+    for p in ["chair_authors,hmm,1,3,2,8.0000,", "chair_authors,no_information,,,2,8.0000,"] {
+        assert!(sum.contains(p), "{p} missing in {sum}");
+    }
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(base.join("out/manifest.json")).unwrap()).unwrap();
+    assert_eq!(m["behaviours"], serde_json::json!(["bring_dowel", "hold"]));
+    let _ = std::fs::remove_dir_all(&base);
+}

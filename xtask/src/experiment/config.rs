@@ -104,6 +104,7 @@ struct RawEm {
 #[serde(deny_unknown_fields)]
 struct RawLabels {
     fallback: Option<Spanned<toml::Value>>,
+    behaviours: Option<Spanned<Vec<String>>>,
 }
 
 /// EM settings.
@@ -209,6 +210,12 @@ pub(crate) struct Config {
     pub em: EmSettings,
     /// `marginal` or a probability.
     pub fallback: String,
+    /// `labels.behaviours`: label and score only these (default: every
+    /// behaviour the tasks name).
+    pub behaviours: Option<Vec<String>>,
+    /// Where `labels.behaviours` is, for errors found once the tasks are loaded.
+    #[serde(skip)]
+    pub behaviours_at: String,
     pub adapt: AdaptSettings,
     pub observation: ObservationSettings,
     pub task_hmm: TaskHmmSettings,
@@ -307,6 +314,17 @@ impl Config {
                 _ => bail!("{}: `labels.fallback` must be \"marginal\" or a probability", at(s.span())),
             },
         };
+        if let Some(b) = &raw.labels.behaviours {
+            let mut sorted = b.get_ref().clone();
+            sorted.sort();
+            sorted.dedup();
+            check!(
+                !b.get_ref().is_empty() && sorted.len() == b.get_ref().len(),
+                b,
+                "`labels.behaviours` must list at least one behaviour, each once"
+            );
+        }
+        let behaviours_at = raw.labels.behaviours.as_ref().map_or_else(String::new, |b| at(b.span()).to_string());
         let adapt_iterations = raw.adapt.max_iterations.as_ref().map_or(100, |s| *s.get_ref());
         if let Some(s) = &raw.adapt.max_iterations {
             check!(*s.get_ref() >= 1, s, "`adapt.max_iterations` must be at least 1");
@@ -436,6 +454,8 @@ impl Config {
                 start_pseudocount: pseudo[2],
             },
             fallback,
+            behaviours: raw.labels.behaviours.as_ref().map(|b| b.get_ref().clone()),
+            behaviours_at,
             adapt: AdaptSettings {
                 trajectories: raw.adapt.trajectories.unwrap_or(0),
                 max_iterations: adapt_iterations,

@@ -83,6 +83,16 @@ pub fn main(args: &[String]) -> anyhow::Result<()> {
     behaviours.sort();
     behaviours.dedup();
     anyhow::ensure!(!behaviours.is_empty(), "the tasks name no behaviours: nothing to predict");
+    if let Some(only) = &cfg.behaviours {
+        if let Some(b) = only.iter().find(|b| !behaviours.contains(b)) {
+            anyhow::bail!(
+                "{}: `labels.behaviours` names `{b}`, which no task names ({})",
+                cfg.behaviours_at,
+                behaviours.join(", ")
+            );
+        }
+        behaviours.retain(|b| only.contains(b));
+    }
     let mut names: Vec<&str> = tests.iter().map(htm::Task::name).collect();
     names.sort_unstable();
     names.dedup();
