@@ -61,7 +61,7 @@ impl Task {
         self.inner.leaves().iter().map(|l| l.name.clone()).collect()
     }
 
-    /// Every behaviour named by a leaf, sorted (the label columns of `simulate`).
+    /// Every behaviour named by a leaf or a rule, sorted (the label columns of `simulate`).
     #[getter]
     fn behaviours(&self) -> Vec<String> {
         self.inner.behaviours()

@@ -311,3 +311,44 @@ def test_example_reproduces_a_cell_of_figure_1():
     example = ROOT / "crates" / "python" / "examples" / "figure1_cell.py"
     out = subprocess.run([sys.executable, str(example), "--runs", "2"], capture_output=True, text=True, check=True)
     assert "K = 32, 10 demos" in out.stdout and "Bayes floor" in out.stdout
+
+
+def test_behaviour_rules_and_kinds_label_the_data():
+    """`first_of` and `last_leaf` rules and kinds, through a task from text:
+    exact signatures make each frame's leaf readable, and the labels are
+    counted here from the leaf sequence."""
+    task = sp.Task.from_toml(
+        """
+root = "t"
+[leaves.a]
+signature = [1.0, 0.0, 0.0]
+[leaves.b]
+[leaves.c]
+behaviours = ["z"]
+signature = [0.0, 0.0, 1.0]
+[nodes.t]
+parallel = ["a", "b", "c"]
+[behaviours.x]
+first_of = ["a", "b"]
+[behaviours.y]
+last_leaf = true
+[kinds]
+ab = ["a", "b"]
+"""
+    )
+    assert task.behaviours == ["x", "y", "z"]
+    sigs = sp.signatures(task, features=3, seed=5)
+    np.testing.assert_array_equal(sigs["b"], sigs["a"])  # one kind, one signature: a's fixed one
+    X, lengths, Y = sp.simulate(task, 40, features=3, seed=5, start_row=False)
+    assert list(lengths) == [3] * 40
+    for i in range(40):
+        x, y = X[3 * i : 3 * i + 3], Y[3 * i : 3 * i + 3]
+        is_c = x[:, 2] == 1
+        first_ab = int(np.argmax(~is_c))  # the first of a and b executed
+        want = np.zeros((3, 3), dtype=np.uint8)
+        want[first_ab, 0] = 1
+        want[2, 1] = 1
+        want[is_c, 2] = 1
+        np.testing.assert_array_equal(y, want, err_msg=f"trajectory {i}")
+    with pytest.raises(ValueError, match="needs `first_of"):
+        sp.Task.from_toml('root = "a"\n[leaves.a]\n[behaviours.x]\n')

@@ -167,7 +167,7 @@ class Task:
     def leaves(self) -> list[str]: ...
     @property
     def behaviours(self) -> list[str]:
-        """Every behaviour named by a leaf, sorted: the label columns of ``simulate``."""
+        """Every behaviour named by a leaf or a rule, sorted: the label columns of ``simulate``."""
     @property
     def trajectory_count(self) -> int: ...
     @property
