@@ -135,9 +135,32 @@ fn online_prediction_equals_offline() {
 /// The floor against brute force over the 48 enumerated trajectories.
 #[test]
 fn bayes_floor_is_exact() {
-    let st = chair(5, 9);
+    floor_against_enumeration(&chair(5, 9));
+}
+
+/// The same on a task whose alternative has unequal weights (3 : 1), so
+/// that a branch probability used the wrong way round shows.
+#[test]
+fn bayes_floor_is_exact_with_weighted_alternatives() {
+    let task = Task::from_toml(
+        "root = \"r\"\n[leaves.a]\nbehaviours = [\"x\"]\n[leaves.b]\nbehaviours = [\"y\"]\n[leaves.c]\nbehaviours = [\"x\"]\n\
+         [leaves.d]\n[nodes.r]\nsequential = [\"ab\", \"cd\"]\n[nodes.ab]\nalternative = [\"a\", \"b\"]\nweights = [3.0, 1.0]\n\
+         [nodes.cd]\nparallel = [\"c\", \"d\"]\n",
+        "weighted.toml",
+    )
+    .unwrap();
+    let sigs = Signatures::for_task(&task, 2, &mut seed::rng(3)).unwrap();
+    let train = simulate_many(&task, &sigs, &ObsConfig::new(2), 20, 4).unwrap();
+    let behaviours = task.behaviours();
+    floor_against_enumeration(&Setup { task, sigs, train, behaviours });
+}
+
+/// The floor's delayed predictions on every training trajectory of `st`
+/// against enumeration of the task's trajectories (all of one length).
+fn floor_against_enumeration(st: &Setup) {
+    let n_features = st.train[0].n_features;
     let per_leaf = st.sigs.for_leaves(&st.task).unwrap();
-    let floor = BayesFloor::new(&st.task, &per_leaf, &st.behaviours, &obsgen::ObsConfig::new(5)).unwrap();
+    let floor = BayesFloor::new(&st.task, &per_leaf, &st.behaviours, &obsgen::ObsConfig::new(n_features)).unwrap();
     let all = st.task.enumerate(100).unwrap();
     let lik = |leaf: usize, frame: &[u8]| -> f64 {
         frame
@@ -150,7 +173,7 @@ fn bayes_floor_is_exact() {
         for traj in &st.train {
             let s = seq(traj);
             let pred = floor.predict(&s, delay).unwrap();
-            assert_eq!(pred.len(), 13 - delay);
+            assert_eq!(pred.len(), s.len() - delay);
             for (r, row) in pred.iter().enumerate() {
                 // Frames 1..=r were emitted by leaves 0..r of the trajectory.
                 let step = r + delay; // frame index predicted; leaf index step - 1
@@ -380,4 +403,65 @@ fn bayes_floor_is_exact_with_rules() {
             }
         }
     }
+}
+
+/// The delayed prediction of a hand-worked model: two states, one feature,
+/// `pi = [0.6, 0.4]`, `A = [[0.7, 0.3], [0.2, 0.8]]`, `P(x = 1 | k) = [0.9,
+/// 0.2]`, `P(a | k) = [0.8, 0.1]`, `P(b | k) = [0.25, 0.5]`, frames 1, 0, 1.
+/// Filtered at t = 0: [27, 4] / 31; one step on: [19.7, 11.3] / 31; at
+/// t = 1 (x = 0): [1.97, 9.04] / 11.01, one step on: [3.187, 7.823] / 11.01.
+#[test]
+fn prediction_of_a_hand_worked_model() {
+    let hmm = BernoulliHmm::from_rows(&[0.6, 0.4], &[vec![0.7, 0.3], vec![0.2, 0.8]], &[vec![0.9], vec![0.2]]).unwrap();
+    let table = vec![vec![0.8, 0.25], vec![0.1, 0.5]];
+    let bm = BehaviourModel::from_table(vec!["a".into(), "b".into()], &table).unwrap();
+    assert_eq!(bm.table(), table);
+    let s = Sequence::from_rows(&[[1u8], [0], [1]]).unwrap();
+    let close = |got: &[Vec<f64>], want: &[[f64; 2]]| {
+        assert_eq!(got.len(), want.len());
+        for (g, w) in got.iter().zip(want) {
+            assert!((g[0] - w[0]).abs() < 1e-12 && (g[1] - w[1]).abs() < 1e-12, "{got:?} vs {want:?}");
+        }
+    };
+    let delay1 = [
+        [(0.8 * 19.7 + 0.1 * 11.3) / 31.0, (0.25 * 19.7 + 0.5 * 11.3) / 31.0],
+        [(0.8 * 3.187 + 0.1 * 7.823) / 11.01, (0.25 * 3.187 + 0.5 * 7.823) / 11.01],
+    ];
+    close(&bm.predict(&hmm, &s, 1).unwrap(), &delay1);
+    // Delay 0 at t = 0: the filtered state itself.
+    let got0 = bm.predict(&hmm, &s, 0).unwrap();
+    close(&got0[..1], &[[22.0 / 31.0, 8.75 / 31.0]]);
+    // Online: the same rows; after reset, a new sequence starts afresh.
+    let mut online = bm.online(&hmm, 1).unwrap();
+    for _ in 0..2 {
+        let rows: Vec<Vec<f64>> = [[1u8], [0]].iter().map(|f| online.update(f).unwrap()).collect();
+        close(&rows, &delay1);
+        assert_eq!(online.steps(), 2);
+        online.reset();
+        assert_eq!(online.steps(), 0);
+    }
+}
+
+/// A frame that no continuation can emit (exact 0/1 signatures) carries the
+/// prior forward: `a` always shows 1, `b` always 0; after the start row, the
+/// frames 0, 0 are impossible at step 1 (it must be `a`), so the floor
+/// keeps "a is done" and predicts `b`'s behaviour next, and `a`'s now.
+#[test]
+fn bayes_floor_carries_the_prior_over_an_impossible_frame() {
+    let task = Task::from_toml(
+        "root = \"r\"\n[leaves.a]\nbehaviours = [\"x\"]\nsignature = [1.0]\n[leaves.b]\nbehaviours = [\"y\"]\n\
+         signature = [0.0]\n[nodes.r]\nsequential = [\"a\", \"b\"]\n",
+        "exact.toml",
+    )
+    .unwrap();
+    let sigs = Signatures::for_task(&task, 1, &mut seed::rng(1)).unwrap();
+    let per_leaf = sigs.for_leaves(&task).unwrap();
+    let behaviours = task.behaviours();
+    let floor = BayesFloor::new(&task, &per_leaf, &behaviours, &ObsConfig::new(1)).unwrap();
+    let s = Sequence::from_rows(&[[0u8], [0], [0]]).unwrap();
+    // Delay 0, rows 1 and 2: a (x), then b (y); delay 1, row 1: b next.
+    let now = floor.predict(&s, 0).unwrap();
+    assert_eq!(now[1], vec![1.0, 0.0]);
+    assert_eq!(now[2], vec![0.0, 1.0]);
+    assert_eq!(floor.predict(&s, 1).unwrap()[1], vec![0.0, 1.0]);
 }
