@@ -251,3 +251,73 @@ fn segmental_init_follows_time() {
     assert!(matches!(segmental_model(&[], 3, 0, 0, 0.0), Err(HmmError::NoSequences)));
     assert!(matches!(segmental_model(&seqs, 0, 0, 0, 0.0), Err(HmmError::NoStates)));
 }
+
+/// One MAP step of a hand-set model: the objective is the log-likelihood
+/// plus `s ln pi_i + t ln a_ij + e (ln b + ln (1 - b))` summed, computed
+/// here from the numbers; the M-step is `(counts + pseudocount) / (total +
+/// n pseudocounts)` of the log-space reference's posteriors.
+#[test]
+fn map_step_of_a_hand_set_model() {
+    let (pi, a, b) = ([0.6, 0.4], [[0.7, 0.3], [0.2, 0.8]], [0.9, 0.2]);
+    let m = BernoulliHmm::from_rows(&pi, &[a[0].to_vec(), a[1].to_vec()], &[vec![b[0]], vec![b[1]]]).unwrap();
+    let seqs =
+        vec![Sequence::from_rows(&[[1u8], [1], [0], [1]]).unwrap(), Sequence::from_rows(&[[0u8], [0], [1]]).unwrap()];
+    let (pe, pt, ps) = (0.5, 0.3, 0.2);
+    let cfg = FitConfig::new(2).with_pseudocounts(pe, pt, ps).with_emission_floor(0.0).with_parallelism(Par::Seq);
+    let step = hmm_core::em_step(&m, &seqs, &cfg).unwrap();
+    let ln = f64::ln;
+    let prior = ps * (ln(0.6) + ln(0.4))
+        + pt * (ln(0.7) + ln(0.3) + ln(0.2) + ln(0.8))
+        + pe * (ln(0.9) + ln(0.1) + ln(0.2) + ln(0.8));
+    let ll: f64 = seqs.iter().map(|s| hmm_core::reference::log_forward(&m, s).1).sum();
+    assert!((step.log_likelihood - ll).abs() < 1e-12);
+    assert!((step.objective - (ll + prior)).abs() < 1e-12, "{} vs {}", step.objective, ll + prior);
+    // Expected counts from the reference's posteriors.
+    let (mut start, mut trans, mut occ, mut on) = ([0.0; 2], [[0.0; 2]; 2], [0.0; 2], [0.0; 2]);
+    for s in &seqs {
+        let (g, xi, _) = hmm_core::reference::posterior(&m, s);
+        for k in 0..2 {
+            start[k] += g[(0, k)];
+            for t in 0..s.len() {
+                occ[k] += g[(t, k)];
+                on[k] += g[(t, k)] * f64::from(s.frame(t)[0]);
+            }
+            for j in 0..2 {
+                trans[k][j] += xi[(k, j)];
+            }
+        }
+    }
+    let n = &step.model;
+    for k in 0..2 {
+        assert!((n.start()[k] - (start[k] + ps) / (2.0 + 2.0 * ps)).abs() < 1e-12);
+        let row = trans[k][0] + trans[k][1] + 2.0 * pt;
+        for j in 0..2 {
+            assert!((n.transitions()[(k, j)] - (trans[k][j] + pt) / row).abs() < 1e-12);
+        }
+        assert!((n.emission()[(k, 0)] - (on[k] + pe) / (occ[k] + 2.0 * pe)).abs() < 1e-12);
+    }
+}
+
+/// `max_iterations` M-steps are done when the tolerance is never met, and
+/// the fitted model is that many `em_step`s from the initial model.
+#[test]
+fn max_iterations_is_the_number_of_m_steps() {
+    let truth = random_model(3, 4, 7, 0, 0.0).unwrap();
+    let seqs = data(&truth, 20, 6, 7);
+    let init = random_model(3, 4, 8, 0, 0.0).unwrap();
+    for n in [1, 4] {
+        let cfg = FitConfig::new(3)
+            .with_initial_model(init.clone())
+            .with_max_iterations(n)
+            .with_tolerance(0.0)
+            .with_parallelism(Par::Seq);
+        let r = fit(&seqs, &cfg).unwrap();
+        assert_eq!((r.iterations, r.trace.len()), (n, n + 1));
+        assert!(matches!(r.stop, StopReason::MaxIterations));
+        let mut m = init.clone();
+        for _ in 0..n {
+            m = hmm_core::em_step(&m, &seqs, &cfg).unwrap().model;
+        }
+        assert!(m == r.model, "{n} steps");
+    }
+}

@@ -204,3 +204,39 @@ fn rounded_away_masses_fall_back_only_where_they_could_grow() {
         assert_eq!(r.log_space_sequences, log_space);
     }
 }
+
+/// The online filter on the umbrella world: Wikipedia's forward values frame
+/// by frame, the likelihood of brute-force summation over the 32 paths, and
+/// after `reset` a new sequence starts afresh (the same values again).
+#[test]
+fn online_filter_matches_wikipedia_and_resets() {
+    let m = umbrella();
+    let frames = [1u8, 1, 0, 1, 1];
+    let forward = [0.8182, 0.8834, 0.1907, 0.7308, 0.8673];
+    let (start, trans, emit) = ([0.5, 0.5], [[0.7, 0.3], [0.3, 0.7]], [0.9, 0.2]);
+    let e = |k: usize, y: u8| if y == 1 { emit[k] } else { 1.0 - emit[k] };
+    let mut brute = 0.0f64;
+    for path in 0..32usize {
+        let h: Vec<usize> = (0..5).map(|t| (path >> t) & 1).collect();
+        let mut p = start[h[0]] * e(h[0], frames[0]);
+        for t in 1..5 {
+            p *= trans[h[t - 1]][h[t]] * e(h[t], frames[t]);
+        }
+        brute += p;
+    }
+    let mut on = m.online();
+    for _ in 0..2 {
+        for (t, &y) in frames.iter().enumerate() {
+            let b = on.update(&[y]).unwrap();
+            assert!((b[0] - forward[t]).abs() < 1e-4, "day {}: {}", t + 1, b[0]);
+        }
+        assert_eq!(on.steps(), 5);
+        assert!((on.log_likelihood() - brute.ln()).abs() < 1e-12);
+        // One step on from the last belief: the transition applied by hand.
+        let b = on.belief().to_vec();
+        let next = on.predict(1);
+        assert!((next[0] - (b[0] * 0.7 + b[1] * 0.3)).abs() < 1e-15);
+        on.reset();
+        assert_eq!((on.steps(), on.log_likelihood()), (0, 0.0));
+    }
+}

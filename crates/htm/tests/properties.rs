@@ -290,6 +290,15 @@ fn bad_files_name_the_problem_and_the_place() {
     assert!(matches!(e, HtmError::Root { .. }), "{e}");
     let e = err("root = \"a\"\n[leaves.a]\nsignature = [0.5, 1.5]\n");
     assert!(matches!(e, HtmError::BadSignature { .. }), "{e}");
+    let e = err("root = \"s\"\n[leaves.a]\n[leaves.b]\n[nodes.s]\nalternative = [\"a\", \"b\"]\nweights = [1, 0]\n");
+    assert!(matches!(e, HtmError::BadWeight { index: 1, .. }), "a zero weight: {e}");
+    let two = "root = \"s\"\n[leaves.a]\nsignature = [0.5]\n[leaves.b]\nsignature = [0.5, 0.5]\n[nodes.s]\nsequential = [\"a\", \"b\"]\n";
+    let e = err(two);
+    assert!(
+        matches!(&e, HtmError::BadSignature { leaf, message, .. } if leaf == "b" && message.contains("same length (1)")),
+        "{e}"
+    );
+    assert!(Task::from_toml(&two.replace("[0.5, 0.5]", "[0.25]"), "ok.toml").is_ok());
     let e = err("root = \"a\"\ncolour = \"red\"\n[leaves.a]\n");
     assert!(matches!(&e, HtmError::Parse { message, .. } if message.contains("colour")), "{e}");
     let task = load("chair.toml");
@@ -456,4 +465,22 @@ fn bad_rules_and_kinds_name_the_place() {
             .unwrap();
     assert_eq!(ok.leaves()[0].kind.as_deref(), Some("k"));
     assert_eq!(ok.behaviours(), vec!["y".to_owned()]);
+}
+
+/// A chain of `n` nested includes (file `i` includes file `i + 1`; the last
+/// holds the leaf): 16 load, 17 are an error naming the limit.
+#[test]
+fn include_depth_is_limited_at_max() {
+    let chain = |n: usize| {
+        let read = |inc: &str, _: &str| -> Result<(String, String), HtmError> {
+            let i: usize = inc[1..].parse().unwrap();
+            let text = if i < n { format!("include = [\"f{}\"]\n", i + 1) } else { "[leaves.a]\n".to_owned() };
+            Ok((text, inc.to_owned()))
+        };
+        htm::load("root = \"a\"\ninclude = [\"f1\"]\n", "f0", read)
+    };
+    assert_eq!(htm::MAX_INCLUDE_DEPTH, 16);
+    assert!(chain(16).is_ok(), "{:?}", chain(16).err());
+    let e = chain(17).unwrap_err();
+    assert!(e.to_string().contains("includes nested deeper than 16"), "{e}");
 }
