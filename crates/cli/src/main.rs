@@ -3,10 +3,11 @@
 #![allow(clippy::print_stdout, clippy::print_stderr)]
 
 mod data;
+mod stream;
 mod task;
 
 use std::fs::File;
-use std::io::{BufRead, BufReader, BufWriter, Write};
+use std::io::{BufReader, BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -14,7 +15,7 @@ use anyhow::Context as _;
 use clap::{Parser, Subcommand};
 use data::{DataReader, InputError, input_error};
 use hmm_core::{BernoulliHmm, FitConfig, Par, Sequence, fit};
-use labels::{BehaviourModel, Decision, Fallback};
+use labels::{BehaviourModel, Fallback};
 
 #[derive(Parser)]
 #[command(name = "supportive", version, about = "Predict supportive behaviours from binary feature recordings")]
@@ -165,6 +166,11 @@ enum Command {
         /// Offer behaviours whose probability is above this.
         #[arg(long, default_value_t = 0.5)]
         threshold: f64,
+        /// What a bad line does: `stop` the stream with its error (exit code
+        /// 2), or `skip` it with one `{"error": ..., "line": N}` line on
+        /// stdout, keep the sequence as it was, and go on.
+        #[arg(long, value_enum, default_value = "stop")]
+        on_error: stream::OnError,
     },
 }
 
@@ -376,8 +382,8 @@ fn run(cmd: Command) -> anyhow::Result<()> {
             }
             Ok(out.flush()?)
         }
-        Command::Predict { model, behaviours, task, pooling, delay, threshold } => {
-            predict(&model, behaviours.as_deref(), task.as_deref(), &pooling, delay, threshold)
+        Command::Predict { model, behaviours, task, pooling, delay, threshold, on_error } => {
+            predict(&model, behaviours.as_deref(), task.as_deref(), &pooling, delay, threshold, on_error)
         }
     }
 }
@@ -427,80 +433,6 @@ fn simulate(
     Ok(())
 }
 
-/// Parses one stdin line into (sequence id, frame).
-fn parse_frame(line: &str, f: usize, line_no: u64) -> anyhow::Result<(Option<String>, Vec<u8>)> {
-    let bad = |m: String| input_error("stdin", Some(line_no), m);
-    let to_bits = |vals: Vec<String>| -> anyhow::Result<Vec<u8>> {
-        vals.iter()
-            .enumerate()
-            .map(|(j, v)| match v.trim() {
-                "0" => Ok(0),
-                "1" => Ok(1),
-                o => Err(bad(format!("feature {j} is `{o}`, not 0 or 1"))),
-            })
-            .collect()
-    };
-    let t = line.trim();
-    if t.starts_with('[') || t.starts_with('{') {
-        let v: serde_json::Value = serde_json::from_str(t).map_err(|e| bad(format!("invalid JSON: {e}")))?;
-        let (id, arr) = match &v {
-            serde_json::Value::Array(a) => (None, a.clone()),
-            serde_json::Value::Object(o) => {
-                let id = o.get("sequence").map(|s| s.as_str().map_or_else(|| s.to_string(), str::to_owned));
-                let a = o
-                    .get("frame")
-                    .and_then(|a| a.as_array())
-                    .ok_or_else(|| bad("object without a `frame` array".into()))?;
-                (id, a.clone())
-            }
-            _ => return Err(bad("expected a JSON array or object".into())),
-        };
-        if arr.len() != f {
-            return Err(bad(format!("{} features, the model has {f}", arr.len())));
-        }
-        let vals = arr.iter().map(|x| x.to_string()).collect();
-        return Ok((id, to_bits(vals)?));
-    }
-    let fields: Vec<String> = t.split(',').map(str::to_owned).collect();
-    match fields.len() {
-        n if n == f => Ok((None, to_bits(fields)?)),
-        n if n == f + 1 => Ok((Some(fields[0].clone()), to_bits(fields[1..].to_vec())?)),
-        n if n == f + 2 => Ok((Some(fields[0].clone()), to_bits(fields[2..].to_vec())?)),
-        n => Err(bad(format!("{n} fields; expected {f} features, optionally after `sequence` or `sequence,step`"))),
-    }
-}
-
-/// A frame-by-frame predictor: an HMM with its behaviours, or a task model.
-trait Stream {
-    fn update(&mut self, frame: &[u8]) -> anyhow::Result<Vec<f64>>;
-    fn reset(&mut self);
-    fn steps(&self) -> usize;
-}
-
-impl Stream for labels::OnlinePredictor<'_> {
-    fn update(&mut self, frame: &[u8]) -> anyhow::Result<Vec<f64>> {
-        Ok(labels::OnlinePredictor::update(self, frame)?)
-    }
-    fn reset(&mut self) {
-        labels::OnlinePredictor::reset(self);
-    }
-    fn steps(&self) -> usize {
-        labels::OnlinePredictor::steps(self)
-    }
-}
-
-impl Stream for task_hmm::OnlinePredictor<'_> {
-    fn update(&mut self, frame: &[u8]) -> anyhow::Result<Vec<f64>> {
-        Ok(task_hmm::OnlinePredictor::update(self, frame)?)
-    }
-    fn reset(&mut self) {
-        task_hmm::OnlinePredictor::reset(self);
-    }
-    fn steps(&self) -> usize {
-        task_hmm::OnlinePredictor::steps(self)
-    }
-}
-
 fn predict(
     model_path: &Path,
     beh_path: Option<&Path>,
@@ -508,6 +440,7 @@ fn predict(
     pooling: &str,
     delay: usize,
     threshold: f64,
+    on_error: stream::OnError,
 ) -> anyhow::Result<()> {
     if !(0.0..=1.0).contains(&threshold) {
         return Err(input_error("--threshold", None, format!("{threshold} is not in [0, 1]")));
@@ -519,7 +452,8 @@ fn predict(
         let p = task::predictor(model_path, task_path, pooling)?;
         let names = p.table().behaviours().to_vec();
         let n_features = p.model().leaves().n_features();
-        return stream(&mut p.online(delay), &names, n_features, threshold);
+        let settings = stream::Settings { names: &names, n_features, threshold, on_error };
+        return stream::run(std::io::stdin().lock(), std::io::stdout().lock(), &mut p.online(delay), &settings);
     }
     let Some(beh_path) = beh_path else {
         return Err(input_error("predict", None, "give the behaviours file from `supportive label`"));
@@ -529,46 +463,6 @@ fn predict(
         .map_err(|e| input_error(&display(beh_path), None, format!("cannot read: {e}")))?;
     let bm = BehaviourModel::from_json(&text).map_err(|e| input_error(&display(beh_path), None, e.to_string()))?;
     let mut online = bm.online(&m, delay).map_err(|e| input_error(&display(beh_path), None, e.to_string()))?;
-    stream(&mut online, bm.behaviours(), m.n_features(), threshold)
-}
-
-/// The streaming loop: one frame per stdin line, one flushed JSON line per frame.
-fn stream(online: &mut dyn Stream, names: &[String], n_features: usize, threshold: f64) -> anyhow::Result<()> {
-    let rule = Decision::Threshold(threshold);
-    let stdin = std::io::stdin();
-    let mut out = std::io::stdout().lock();
-    let mut current: Option<String> = None;
-    for (i, line) in stdin.lock().lines().enumerate() {
-        let line_no = i as u64 + 1;
-        let line = line.context("reading stdin")?;
-        if line.trim().is_empty() {
-            online.reset();
-            current = None;
-            continue;
-        }
-        if line_no == 1 && line.starts_with("sequence") {
-            continue; // a data-file header
-        }
-        let (id, frame) = parse_frame(&line, n_features, line_no)?;
-        if id.is_some() && id != current {
-            online.reset();
-        }
-        if id.is_some() {
-            current.clone_from(&id);
-        }
-        let p = online.update(&frame).map_err(|e| input_error("stdin", Some(line_no), e.to_string()))?;
-        let offer: Vec<&str> =
-            rule.decide(&p).iter().zip(names).filter(|(o, _)| **o).map(|(_, b)| b.as_str()).collect();
-        let probs: serde_json::Map<String, serde_json::Value> =
-            names.iter().zip(&p).map(|(b, &v)| (b.clone(), serde_json::json!(v))).collect();
-        let msg = serde_json::json!({
-            "sequence": current,
-            "step": online.steps() - 1,
-            "probabilities": probs,
-            "offer": offer,
-        });
-        writeln!(out, "{msg}")?;
-        out.flush()?;
-    }
-    Ok(())
+    let settings = stream::Settings { names: bm.behaviours(), n_features: m.n_features(), threshold, on_error };
+    stream::run(std::io::stdin().lock(), std::io::stdout().lock(), &mut online, &settings)
 }

@@ -356,3 +356,56 @@ fn task_model_bad_input_is_named() {
     bad(bin().arg("score").arg(&model).arg(&data).arg("--task").arg(&chair), "model.json");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `--on-error skip`: bad lines get an error line each, in order, and the
+/// good frames between them get exactly the library's predictions of the
+/// good frames alone (the sequence went on through the bad lines).
+#[test]
+fn predict_skips_bad_lines_and_keeps_the_sequence() {
+    let dir = tmp("skip");
+    let (_, model, beh) = pipeline(&dir);
+    let m = hmm_core::BernoulliHmm::from_json(&std::fs::read_to_string(&model).unwrap()).unwrap();
+    let bm = labels::BehaviourModel::from_json(&std::fs::read_to_string(&beh).unwrap()).unwrap();
+    let good = [[0u8, 1, 0, 1, 0], [1, 1, 0, 0, 1], [0, 0, 1, 1, 0], [1, 0, 1, 0, 1]];
+    let mut input = String::new();
+    for (t, g) in good.iter().enumerate() {
+        let row: Vec<String> = g.iter().map(u8::to_string).collect();
+        input.push_str(&row.join(","));
+        input.push('\n');
+        if t < 3 {
+            input.push_str(["0,1,9,1,0\n", "{\"frame\": [0, 1]}\n", "[0,1,0,1,0\n"][t]);
+        }
+    }
+    let mut child = bin()
+        .arg("predict")
+        .arg(&model)
+        .arg(&beh)
+        .args(["--on-error", "skip"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child.stdin.take().unwrap().write_all(input.as_bytes()).unwrap();
+    let out = ok(child.wait_with_output().unwrap());
+    let v: Vec<serde_json::Value> = out.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(v.len(), 7);
+    for (t, want_line) in [(0usize, None), (1, Some(2)), (2, Some(4)), (3, Some(6))] {
+        let a = &v[2 * t];
+        assert_eq!(a["step"], t, "{a}");
+        let mut online = bm.online(&m, 1).unwrap();
+        let mut last = Vec::new();
+        for g in &good[..=t] {
+            last = online.update(g).unwrap();
+        }
+        for (u, name) in bm.behaviours().iter().enumerate() {
+            assert_eq!(a["probabilities"][name].as_f64().unwrap(), last[u], "frame {t} {name}");
+        }
+        if let Some(n) = want_line {
+            let e = &v[2 * t - 1];
+            assert_eq!(e["line"], n, "{e}");
+            assert!(e["error"].is_string() && e.get("step").is_none(), "{e}");
+        }
+    }
+    assert_eq!(v[1]["error"], "feature 2 is `9`, not 0 or 1");
+    let _ = std::fs::remove_dir_all(&dir);
+}
