@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::Context as _;
+use atomic_write_file::AtomicWriteFile;
 use clap::{Parser, Subcommand};
 use data::{DataReader, InputError, input_error};
 use hmm_core::{BernoulliHmm, FitConfig, Par, Sequence, fit};
@@ -190,27 +191,20 @@ pub(crate) fn display(p: &Path) -> String {
     p.display().to_string()
 }
 
-/// Writes a file through a temporary name and a rename: never half-written.
+/// Writes a file atomically and durably (`atomic-write-file`: a temporary
+/// file synced to disk, renamed, the folder synced): never half-written,
+/// even after a power loss.
 pub(crate) fn write_atomic(
     path: &Path,
-    write: impl FnOnce(&mut BufWriter<File>) -> anyhow::Result<()>,
+    write: impl FnOnce(&mut BufWriter<AtomicWriteFile>) -> anyhow::Result<()>,
 ) -> anyhow::Result<()> {
-    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    let result = (|| {
-        let mut w = BufWriter::new(File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?);
-        write(&mut w)?;
-        w.flush()?;
-        Ok(())
-    })();
-    match result {
-        Ok(()) => std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display())),
-        Err(e) => {
-            let _ = std::fs::remove_file(&tmp);
-            Err(e)
-        }
-    }
+    let file = AtomicWriteFile::open(path).with_context(|| format!("cannot create {}", path.display()))?;
+    let mut w = BufWriter::new(file);
+    // On an error the temporary file is dropped, and so discarded.
+    write(&mut w)?;
+    let file =
+        w.into_inner().map_err(|e| e.into_error()).with_context(|| format!("cannot write {}", path.display()))?;
+    file.commit().with_context(|| format!("cannot write {}", path.display()))
 }
 
 pub(crate) fn open_data(path: &Path) -> anyhow::Result<DataReader<BufReader<File>>> {

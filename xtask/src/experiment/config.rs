@@ -486,8 +486,6 @@ impl Config {
         c.name = String::new();
         // What the outputs are compared with changes no result.
         c.paper = PaperSettings::default();
-        let text = serde_json::to_string(&c).expect("serialises");
-        // FNV-1a, 64 bit.
-        text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3))
+        crate::files::fnv1a(serde_json::to_string(&c).expect("serialises").as_bytes())
     }
 }

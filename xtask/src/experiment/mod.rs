@@ -1,5 +1,6 @@
 //! `cargo xtask experiment CONFIG.toml`: the paper's experiments.
 
+mod cells;
 mod config;
 mod output;
 mod paper;
@@ -14,7 +15,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
 use crate::Args;
-use crate::files::{load_task, write_atomic};
+use crate::files::{load_task, remove_leftover_temporaries};
 use config::Config;
 use run::{CellResult, Prepared, compute_baselines, compute_cell, compute_task_hmm};
 
@@ -119,6 +120,10 @@ pub fn main(args: &[String]) -> anyhow::Result<()> {
     let cfg = &prepared.cfg;
     let cells_dir = cfg.results.join("cells");
     std::fs::create_dir_all(&cells_dir).with_context(|| format!("cannot create {}", cells_dir.display()))?;
+    let leftovers = remove_leftover_temporaries(&cfg.results)? + remove_leftover_temporaries(&cells_dir)?;
+    if leftovers > 0 {
+        eprintln!("removed {leftovers} temporary files left by an interrupted run");
+    }
 
     // Longest jobs first, for balance; the output does not depend on the order.
     let mut states = cfg.states.clone();
@@ -138,9 +143,15 @@ pub fn main(args: &[String]) -> anyhow::Result<()> {
             if a.has("--fresh") {
                 return None;
             }
-            let text = std::fs::read_to_string(c.file(&cells_dir)).ok()?;
-            let r: CellResult = serde_json::from_str(&text).ok()?;
-            (r.fingerprint == fingerprint && c.matches(&r)).then_some(r)
+            let path = c.file(&cells_dir);
+            match cells::load(&path) {
+                cells::Loaded::Cell(r) => (r.fingerprint == fingerprint && c.matches(&r)).then_some(r),
+                cells::Loaded::Missing => None,
+                cells::Loaded::Corrupt(why) => {
+                    eprintln!("warning: {}: {why}; computing the cell again", path.display());
+                    None
+                }
+            }
         })
         .collect();
     let reused = done.iter().filter(|d| d.is_some()).count();
@@ -174,8 +185,7 @@ pub fn main(args: &[String]) -> anyhow::Result<()> {
                     Kind::Baselines => compute_baselines(&prepared, c.run),
                 }
                 .and_then(|r| {
-                    let json = serde_json::to_string_pretty(&r)?;
-                    write_atomic(&c.file(&cells_dir), json.as_bytes())?;
+                    cells::save(&c.file(&cells_dir), &r)?;
                     Ok(r)
                 });
                 bar.inc(1);
