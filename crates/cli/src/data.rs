@@ -182,3 +182,62 @@ fn csv_error(path: &str, e: &csv::Error) -> anyhow::Error {
     };
     input_error(path, line, message)
 }
+
+#[cfg(test)]
+mod tests {
+    use proptest::prelude::*;
+    use proptest::test_runner::{Config, RngSeed};
+
+    use super::DataReader;
+
+    const VALID: &str = "sequence,step,f0,f1,f2,hold,clean_up\na,0,0,1,0,0,0\na,1,1,1,0,1,0\na,2,0,0,1,0,1\n\
+                         b,0,1,0,0,0,0\nb,1,0,1,1,1,0\n";
+
+    /// Reads every sequence of `bytes`: a typed error or whole sequences,
+    /// never a panic; what is read matches the header.
+    fn read(bytes: &[u8]) -> Result<usize, String> {
+        let mut r = DataReader::new(bytes, "fuzz.csv").map_err(|e| e.to_string())?;
+        let mut n = 0;
+        while let Some(rec) = r.next_sequence().map_err(|e| e.to_string())? {
+            assert_eq!(rec.seq.n_features(), r.n_features);
+            assert_eq!(rec.labels.len(), rec.seq.len());
+            assert!(rec.labels.iter().all(|l| l.len() == r.label_names.len()));
+            n += 1;
+        }
+        Ok(n)
+    }
+
+    proptest! {
+        #![proptest_config(Config { cases: 512, rng_seed: RngSeed::Fixed(0xc5f), failure_persistence: None, ..Config::default() })]
+
+        #[test]
+        fn arbitrary_bytes_give_an_error_or_sequences(b in prop::collection::vec(any::<u8>(), 0..400)) {
+            let _ = read(&b);
+        }
+
+        #[test]
+        fn mutated_files_give_an_error_or_sequences(
+            cut in 0usize..200,
+            at in 0usize..200,
+            byte in prop::sample::select(b"01,\n\r\"x9 -\xff".to_vec()),
+            dup in any::<bool>(),
+        ) {
+            let mut b = VALID.as_bytes().to_vec();
+            let at = at % b.len();
+            b[at] = byte;
+            if dup {
+                let line = b"a,0,0,1,0,0,0\n";
+                b.extend_from_slice(line);
+            }
+            b.truncate(b.len() - cut.min(b.len()));
+            if let Err(e) = read(&b) {
+                prop_assert!(e.starts_with("fuzz.csv"), "{e}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_valid_file_reads() {
+        assert_eq!(read(VALID.as_bytes()), Ok(2));
+    }
+}

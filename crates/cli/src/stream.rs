@@ -216,12 +216,12 @@ fn shorten(v: &str) -> String {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
+mod tests_support {
+    use super::Predictor;
 
     /// Counts frames; a frame of all ones is "impossible" (an error that
     /// leaves it as it was); predicts `steps / 10` for one behaviour.
-    struct Counter(usize);
+    pub(super) struct Counter(pub usize);
 
     impl Predictor for Counter {
         fn update(&mut self, frame: &[u8]) -> anyhow::Result<Vec<f64>> {
@@ -236,6 +236,12 @@ mod tests {
             self.0
         }
     }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::tests_support::Counter;
+    use super::*;
 
     fn lines(input: &[u8], on_error: OnError) -> (anyhow::Result<()>, Vec<serde_json::Value>) {
         let names = vec!["x".to_owned()];
@@ -298,5 +304,59 @@ mod tests {
         assert!(buf.capacity() <= 2 * MAX_LINE);
         assert_eq!(read_line(&mut input, &mut buf).unwrap(), Some(true));
         assert_eq!(buf, b"ok");
+    }
+}
+
+#[cfg(test)]
+mod fuzz {
+    use proptest::prelude::*;
+    use proptest::test_runner::{Config, RngSeed};
+
+    use super::tests_support::Counter;
+    use super::*;
+
+    proptest! {
+        #![proptest_config(Config { cases: 512, rng_seed: RngSeed::Fixed(0x57e), failure_persistence: None, ..Config::default() })]
+
+        /// Any input under `skip`: no panic, no error, and one answer per
+        /// line that is not blank or a header, each a prediction or an error
+        /// naming its line.
+        #[test]
+        fn any_input_is_answered_line_by_line(
+            parts in prop::collection::vec(
+                prop_oneof![
+                    Just(b"0,1".to_vec()), Just(b"1,1".to_vec()), Just(b"[0, 1]".to_vec()),
+                    Just(b"{\"sequence\": 3, \"frame\": [1, 0]}".to_vec()), Just(b"x,0,1".to_vec()),
+                    Just(b"[[[[[[[[[[".to_vec()), Just(b"1e999,nan".to_vec()), Just(Vec::new()),
+                    prop::collection::vec(any::<u8>(), 0..40),
+                ],
+                0..30,
+            )
+        ) {
+            let input = parts.join(&b'\n');
+            let names = vec!["x".to_owned()];
+            let s = Settings { names: &names, n_features: 2, threshold: 0.5, on_error: OnError::Skip };
+            let mut out = Vec::new();
+            run(input.as_slice(), &mut out, &mut Counter(0), &s).unwrap();
+            let text = String::from_utf8(out).unwrap();
+            let lines: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+            let mut n = 0u64;
+            let mut expected = Vec::new();
+            for chunk in input.split(|&c| c == b'\n') {
+                n += 1;
+                if input.is_empty() || (chunk.iter().all(u8::is_ascii_whitespace) && std::str::from_utf8(chunk).is_ok()) {
+                    continue;
+                }
+                if n == 1 && chunk.starts_with(b"sequence") {
+                    continue;
+                }
+                expected.push(n);
+            }
+            // A final empty chunk after a trailing newline is no line.
+            prop_assert_eq!(lines.len(), expected.len(), "{:?}", text);
+            for (v, &n) in lines.iter().zip(&expected) {
+                prop_assert!(v.get("step").is_some() || v["line"] == n, "{} for line {}", v, n);
+            }
+        }
     }
 }

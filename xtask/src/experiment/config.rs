@@ -226,12 +226,18 @@ impl Config {
     pub(crate) fn load(path: &Path) -> anyhow::Result<Self> {
         let text =
             std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("cannot read config {}: {e}", path.display()))?;
+        Self::parse(&text, path)
+    }
+
+    /// Validates the text of a config file at `path` (task paths are
+    /// resolved against its folder, not read).
+    pub(crate) fn parse(text: &str, path: &Path) -> anyhow::Result<Self> {
         let origin = path.display().to_string();
-        let raw: Raw = toml::from_str(&text).map_err(|e| {
-            let loc = Loc::of(&origin, &text, e.span().map_or(0, |s| s.start));
+        let raw: Raw = toml::from_str(text).map_err(|e| {
+            let loc = Loc::of(&origin, text, e.span().map_or(0, |s| s.start));
             anyhow::anyhow!("{loc}: {}", e.message().trim())
         })?;
-        let at = |span: std::ops::Range<usize>| Loc::of(&origin, &text, span.start);
+        let at = |span: std::ops::Range<usize>| Loc::of(&origin, text, span.start);
         macro_rules! check {
             ($cond:expr, $spanned:expr, $($msg:tt)*) => {
                 if !$cond {

@@ -63,6 +63,17 @@ fn transfer_warnings(train: &htm::Task, tests: &[htm::Task]) -> Vec<String> {
     tests.iter().flat_map(|t| task_hmm::symmetry_warnings(train, t)).map(|w| w.to_string()).collect()
 }
 
+/// Validates the text of an experiment config as if it were the file at
+/// `path`, without reading its task files or running anything (for tools
+/// and tests).
+///
+/// # Errors
+/// What `cargo xtask experiment` would report for the config itself, with
+/// `file:line:column`.
+pub fn check_config(text: &str, path: &Path) -> anyhow::Result<()> {
+    Config::parse(text, path).map(|_| ())
+}
+
 /// Runs the command with its arguments (after the command name).
 ///
 /// # Errors
