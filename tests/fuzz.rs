@@ -277,3 +277,24 @@ fn some_mutated_inputs_stay_valid() {
     }
     assert!(tasks >= 20 && hmms >= 20 && configs >= 20, "valid after mutation: {tasks}, {hmms}, {configs} of 400");
 }
+
+/// A count the input claims but does not show is an error, not an
+/// allocation of that size.
+#[test]
+fn claimed_sizes_are_checked_against_the_values_shown() {
+    let (m, _, l) = models();
+    let huge = "1000000000000";
+    let v: serde_json::Value = serde_json::from_str(m).unwrap();
+    for key in ["n_states", "n_features"] {
+        let mut bad = v.clone();
+        bad[key] = serde_json::json!(1_000_000_000_000u64);
+        let e = hmm_core::BernoulliHmm::from_json(&bad.to_string()).unwrap_err().to_string();
+        assert!(e.contains(huge), "{key}: {e}");
+    }
+    let mut bad: serde_json::Value = serde_json::from_str(l).unwrap();
+    bad["duration_states"] = serde_json::json!(1_000_000_000_000u64);
+    assert!(task_hmm::LeafModel::from_json(&bad.to_string()).is_err());
+    let mut bad: serde_json::Value = serde_json::from_str(l).unwrap();
+    bad["n_features"] = serde_json::json!(1_000_000_000_000u64);
+    assert!(task_hmm::LeafModel::from_json(&bad.to_string()).is_err());
+}
