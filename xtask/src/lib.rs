@@ -1,15 +1,18 @@
-//! The library behind `cargo xtask`: the experiment runner and the task
-//! viewer, usable from tests.
+//! The library behind `cargo xtask`: the experiment runner, the task
+//! viewer and the mutation-testing driver, usable from tests.
 #![allow(clippy::print_stdout, clippy::print_stderr)]
 
 pub mod experiment;
 mod files;
+pub mod mutants;
 pub mod task_cmd;
 
 /// The usage text.
 pub const USAGE: &str = "usage:
   cargo xtask experiment CONFIG.toml [--threads N] [--fresh]
-  cargo xtask task FILE.toml [--samples N] [--seed S]";
+  cargo xtask task FILE.toml [--samples N] [--seed S]
+  cargo xtask mutants run [--crate C]... [--shard K/N] [-- CARGO-MUTANTS ARGS]
+  cargo xtask mutants summary [--check]";
 
 /// Parses `--flag value` options after the positional argument.
 #[derive(Debug)]

@@ -1,0 +1,338 @@
+//! `cargo xtask mutants`: mutation testing with cargo-mutants, in shards that
+//! fit a session, and the summary that docs/MUTANTS.md records.
+//!
+//! * `cargo xtask mutants run [--crate C]... [--shard K/N] [-- ARGS]` runs
+//!   `cargo mutants` over the crates (by default the five of the target:
+//!   labels, htm, obsgen, hmm-core and supportive-cli) with the settings of
+//!   `.cargo/mutants.toml` (every mutant against the whole workspace's tests),
+//!   writing to `target/mutants/<crates>[-K-of-N]/mutants.out`. ARGS go to
+//!   cargo-mutants as they are (`--iterate`, `--file`, `-j 2`, ...).
+//! * `cargo xtask mutants summary [--check]` merges every run found under
+//!   `target/mutants` (a mutant caught in any run is caught), prints the table
+//!   per crate and the survivors, and names each survivor that
+//!   docs/MUTANTS.md does not explain; `--check` makes that an error.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use anyhow::Context as _;
+
+use crate::Args;
+
+/// The crates of the target, in the order they are run.
+pub const DEFAULT_CRATES: [&str; 5] = ["labels", "htm", "obsgen", "supportive-cli", "hmm-core"];
+
+/// What became of one mutant, worst first: a mutant caught in one run and
+/// missed in another is caught (the better run had the tests).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Outcome {
+    /// No test failed.
+    Missed,
+    /// It does not build: not counted.
+    Unviable,
+    /// The tests did not finish in time: counted as caught.
+    Timeout,
+    /// A test failed.
+    Caught,
+}
+
+impl Outcome {
+    /// The outcome files of cargo-mutants.
+    const FILES: [(&'static str, Self); 5] = [
+        ("missed.txt", Self::Missed),
+        ("unviable.txt", Self::Unviable),
+        ("timeout.txt", Self::Timeout),
+        ("caught.txt", Self::Caught),
+        ("previously_caught.txt", Self::Caught),
+    ];
+}
+
+/// The counts of one crate.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Counts {
+    pub caught: usize,
+    pub timeout: usize,
+    pub missed: usize,
+    pub unviable: usize,
+}
+
+impl Counts {
+    /// Caught and timed-out mutants over the viable ones (`None` without any).
+    #[must_use]
+    pub fn kill_rate(&self) -> Option<f64> {
+        let viable = self.caught + self.timeout + self.missed;
+        (viable > 0).then(|| (self.caught + self.timeout) as f64 / viable as f64)
+    }
+}
+
+/// A mutant named without its line and column (`file: description`), so
+/// that its name survives edits elsewhere in the file.
+///
+/// cargo-mutants names a mutant `path:line:col: description`.
+#[must_use]
+pub fn key(line: &str) -> Option<String> {
+    let (path, rest) = line.split_once(':')?;
+    let rest = rest.trim_start_matches(|c: char| c.is_ascii_digit() || c == ':');
+    let description = rest.trim();
+    (!path.is_empty() && !description.is_empty()).then(|| format!("{path}: {description}"))
+}
+
+/// The crate a mutated file belongs to: the folder under `crates/` (`cli`
+/// is the crate `supportive-cli`).
+#[must_use]
+pub fn crate_of(key: &str) -> String {
+    let dir = key.strip_prefix("crates/").and_then(|r| r.split('/').next()).unwrap_or("(other)");
+    if dir == "cli" { "supportive-cli".to_owned() } else { dir.to_owned() }
+}
+
+/// Merges the outcome files of runs: each mutant gets its best outcome.
+#[must_use]
+pub fn merge<'a>(runs: impl IntoIterator<Item = &'a [(Outcome, String)]>) -> BTreeMap<String, Outcome> {
+    let mut all = BTreeMap::new();
+    for run in runs {
+        for (o, line) in run {
+            if let Some(k) = key(line) {
+                let e = all.entry(k).or_insert(*o);
+                *e = (*e).max(*o);
+            }
+        }
+    }
+    all
+}
+
+/// Counts per crate.
+#[must_use]
+pub fn counts(all: &BTreeMap<String, Outcome>) -> BTreeMap<String, Counts> {
+    let mut by_crate: BTreeMap<String, Counts> = BTreeMap::new();
+    for (k, o) in all {
+        let c = by_crate.entry(crate_of(k)).or_default();
+        match o {
+            Outcome::Caught => c.caught += 1,
+            Outcome::Timeout => c.timeout += 1,
+            Outcome::Missed => c.missed += 1,
+            Outcome::Unviable => c.unviable += 1,
+        }
+    }
+    by_crate
+}
+
+/// The survivors that `explained` (docs/MUTANTS.md) does not name.
+#[must_use]
+pub fn unexplained<'a>(all: &'a BTreeMap<String, Outcome>, explained: &str) -> Vec<&'a str> {
+    all.iter()
+        .filter(|(k, o)| **o == Outcome::Missed && !explained.contains(k.as_str()))
+        .map(|(k, _)| k.as_str())
+        .collect()
+}
+
+/// The Markdown table of [`counts`], with a total row.
+#[must_use]
+pub fn table(by_crate: &BTreeMap<String, Counts>) -> String {
+    let rate = |c: &Counts| c.kill_rate().map_or_else(|| "-".to_owned(), |r| format!("{:.1} %", 100.0 * r));
+    let mut s = String::from("| crate | caught | timeout | missed | unviable | killed |\n|---|---|---|---|---|---|\n");
+    let mut total = Counts::default();
+    for (name, c) in by_crate {
+        let _ = writeln!(s, "| {name} | {} | {} | {} | {} | {} |", c.caught, c.timeout, c.missed, c.unviable, rate(c));
+        total.caught += c.caught;
+        total.timeout += c.timeout;
+        total.missed += c.missed;
+        total.unviable += c.unviable;
+    }
+    let _ = writeln!(
+        s,
+        "| all | {} | {} | {} | {} | {} |",
+        total.caught,
+        total.timeout,
+        total.missed,
+        total.unviable,
+        rate(&total)
+    );
+    s
+}
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// The outcomes of one run, each with the mutant's name as cargo-mutants wrote it.
+type Run = Vec<(Outcome, String)>;
+
+/// Reads the outcome files of every run under `dir` (each run a folder
+/// holding `mutants.out`).
+fn read_runs(dir: &Path) -> anyhow::Result<Vec<(PathBuf, Run)>> {
+    let mut runs = Vec::new();
+    let entries = match std::fs::read_dir(dir) {
+        Ok(e) => e,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(runs),
+        Err(e) => return Err(e).with_context(|| format!("reading {}", dir.display())),
+    };
+    let mut folders: Vec<PathBuf> = entries.filter_map(Result::ok).map(|e| e.path().join("mutants.out")).collect();
+    folders.sort();
+    for out in folders.into_iter().filter(|p| p.is_dir()) {
+        let mut run = Vec::new();
+        for (file, o) in Outcome::FILES {
+            let path = out.join(file);
+            match std::fs::read_to_string(&path) {
+                Ok(text) => run.extend(text.lines().filter(|l| !l.trim().is_empty()).map(|l| (o, l.to_owned()))),
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+            }
+        }
+        runs.push((out, run));
+    }
+    Ok(runs)
+}
+
+/// Runs the command with its arguments (after `mutants`).
+///
+/// # Errors
+/// Bad arguments, cargo-mutants missing or failing to start, unreadable
+/// outcome files, and with `summary --check` an unexplained survivor.
+pub fn main(args: &[String]) -> anyhow::Result<()> {
+    let (ours, passed) = match args.iter().position(|a| a == "--") {
+        Some(i) => (&args[..i], &args[i + 1..]),
+        None => (args, &[][..]),
+    };
+    match ours.first().map(String::as_str) {
+        Some("run") => run(&Args::parse(&ours[1..], &["--crate", "--shard"], &[])?, passed),
+        Some("summary") => summary(&Args::parse(&ours[1..], &[], &["--check"])?),
+        _ => anyhow::bail!("mutants: give `run` or `summary`\n{}", crate::USAGE),
+    }
+}
+
+/// Checks a shard `K/N` (1 <= K <= N) and gives cargo-mutants' `K-1/N`.
+fn shard(s: &str) -> anyhow::Result<(usize, usize)> {
+    let bad = || anyhow::anyhow!("--shard {s:?}: give K/N with 1 <= K <= N, as 2/5");
+    let (k, n) = s.split_once('/').ok_or_else(bad)?;
+    let (k, n): (usize, usize) = (k.trim().parse().map_err(|_| bad())?, n.trim().parse().map_err(|_| bad())?);
+    if k == 0 || k > n {
+        return Err(bad());
+    }
+    Ok((k, n))
+}
+
+fn run(a: &Args, passed: &[String]) -> anyhow::Result<()> {
+    if !a.positional.is_empty() {
+        anyhow::bail!("mutants run: unexpected {:?}\n{}", a.positional, crate::USAGE);
+    }
+    let mut crates: Vec<String> =
+        a.options.iter().filter(|(n, _)| n == "--crate").filter_map(|(_, v)| v.clone()).collect();
+    if crates.is_empty() {
+        crates = DEFAULT_CRATES.iter().map(|&c| c.to_owned()).collect();
+    }
+    let shard = a.value::<String>("--shard")?.map(|s| shard(&s)).transpose()?;
+    let mut name = crates.join("+");
+    if let Some((k, n)) = shard {
+        let _ = write!(name, "-{k}-of-{n}");
+    }
+    let out = root().join("target/mutants").join(&name);
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let mut cmd = Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()));
+    cmd.current_dir(root()).arg("mutants").arg("--output").arg(&out);
+    for c in &crates {
+        cmd.args(["--package", c]);
+    }
+    if let Some((k, n)) = shard {
+        // cargo-mutants counts shards from 0; consecutive slices keep a
+        // file's mutants together, so each shard rebuilds less.
+        cmd.arg("--shard").arg(format!("{}/{n}", k - 1)).args(["--sharding", "slice"]);
+    }
+    cmd.args(passed);
+    eprintln!("running {cmd:?}");
+    let status = cmd.status().context("starting `cargo mutants` (install it: cargo install cargo-mutants --locked)")?;
+    // cargo-mutants exits 2 when mutants were missed, 3 when some timed
+    // out: outcomes, shown by `summary`; other codes are failures.
+    match status.code() {
+        Some(0 | 2 | 3) => {
+            eprintln!("outcomes in {}; `cargo xtask mutants summary` merges them", out.join("mutants.out").display());
+            Ok(())
+        }
+        _ => anyhow::bail!("cargo mutants failed ({status}); its log: {}", out.join("mutants.out/debug.log").display()),
+    }
+}
+
+fn summary(a: &Args) -> anyhow::Result<()> {
+    if !a.positional.is_empty() {
+        anyhow::bail!("mutants summary: unexpected {:?}\n{}", a.positional, crate::USAGE);
+    }
+    let runs = read_runs(&root().join("target/mutants"))?;
+    if runs.is_empty() {
+        anyhow::bail!("no runs under target/mutants: run `cargo xtask mutants run` first");
+    }
+    for (path, run) in &runs {
+        println!("run {} ({} mutants)", path.display(), run.len());
+    }
+    let all = merge(runs.iter().map(|(_, r)| r.as_slice()));
+    println!("\n{}", table(&counts(&all)));
+    let docs = root().join("docs/MUTANTS.md");
+    let explained = std::fs::read_to_string(&docs).with_context(|| format!("reading {}", docs.display()))?;
+    let survivors: Vec<&str> = all.iter().filter(|(_, o)| **o == Outcome::Missed).map(|(k, _)| k.as_str()).collect();
+    let missing = unexplained(&all, &explained);
+    println!("survivors ({}):", survivors.len());
+    for s in &survivors {
+        println!("  {}{s}", if missing.contains(s) { "NOT EXPLAINED " } else { "" });
+    }
+    if a.has("--check") && !missing.is_empty() {
+        anyhow::bail!("{} survivors are not explained in docs/MUTANTS.md", missing.len());
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_drop_line_and_column_only() {
+        assert_eq!(
+            key("crates/labels/src/lib.rs:120:9: replace Decision::decide -> Vec<bool> with vec![]").as_deref(),
+            Some("crates/labels/src/lib.rs: replace Decision::decide -> Vec<bool> with vec![]")
+        );
+        assert_eq!(
+            key("crates/htm/src/a.rs:7:15: replace < with <= in f").as_deref(),
+            Some("crates/htm/src/a.rs: replace < with <= in f")
+        );
+        assert_eq!(key("no colon"), None);
+        assert_eq!(key("crates/x.rs:1:2:"), None);
+        assert_eq!(crate_of("crates/cli/src/main.rs: x"), "supportive-cli");
+        assert_eq!(crate_of("crates/hmm-core/src/em.rs: x"), "hmm-core");
+        assert_eq!(crate_of("xtask/src/main.rs: x"), "(other)");
+    }
+
+    #[test]
+    fn the_best_outcome_of_a_mutant_counts_once() {
+        let a = vec![
+            (Outcome::Missed, "crates/htm/src/a.rs:1:1: m1".to_owned()),
+            (Outcome::Missed, "crates/htm/src/a.rs:2:1: m2".to_owned()),
+            (Outcome::Unviable, "crates/htm/src/a.rs:3:1: m3".to_owned()),
+        ];
+        // A second run, after an edit moved the lines: m1 caught, m2 timed out.
+        let b = vec![
+            (Outcome::Caught, "crates/htm/src/a.rs:11:1: m1".to_owned()),
+            (Outcome::Timeout, "crates/htm/src/a.rs:12:1: m2".to_owned()),
+            (Outcome::Missed, "crates/labels/src/b.rs:1:1: m4".to_owned()),
+        ];
+        let all = merge([a.as_slice(), b.as_slice()]);
+        let c = counts(&all);
+        assert_eq!(c["htm"], Counts { caught: 1, timeout: 1, missed: 0, unviable: 1 });
+        assert_eq!(c["labels"], Counts { caught: 0, timeout: 0, missed: 1, unviable: 0 });
+        assert_eq!(c["htm"].kill_rate(), Some(1.0));
+        assert_eq!(c["labels"].kill_rate(), Some(0.0));
+        assert_eq!(Counts { unviable: 3, ..Counts::default() }.kill_rate(), None);
+        assert_eq!(unexplained(&all, "none here"), ["crates/labels/src/b.rs: m4"]);
+        assert!(unexplained(&all, "- `crates/labels/src/b.rs: m4`: equivalent").is_empty());
+        let t = table(&c);
+        assert!(t.contains("| htm | 1 | 1 | 0 | 1 | 100.0 % |"), "{t}");
+        assert!(t.contains("| all | 1 | 1 | 1 | 1 | 66.7 % |"), "{t}");
+    }
+
+    #[test]
+    fn shards_are_checked() {
+        assert_eq!(shard("2/5").unwrap(), (2, 5));
+        for bad in ["0/5", "6/5", "2", "a/b", "2/0"] {
+            assert!(shard(bad).is_err(), "{bad}");
+        }
+    }
+}
