@@ -83,7 +83,8 @@ pub(crate) fn below<R: Rng + ?Sized>(rng: &mut R, n: usize) -> usize {
     ((u128::from(rng.next_u64()) * n as u128) >> 64) as usize
 }
 
-/// Uniform in (0, 1) from 53 random bits.
+/// Uniform in (0, 1) from 53 random bits, except that the top value rounds
+/// to 1.0 (a chance of 2^-53; `sample_into` then picks the last alternative).
 pub(crate) fn unit_open<R: Rng + ?Sized>(rng: &mut R) -> f64 {
     ((rng.next_u64() >> 11) as f64 + 0.5) * (1.0 / (1u64 << 53) as f64)
 }
@@ -625,5 +626,43 @@ impl fmt::Display for Task {
             writeln!(f, "kind {k} (one signature): {}", v.join(", "))?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{below, unit_open};
+
+    /// A "generator" that always gives the same 64 bits.
+    struct Fixed(u64);
+
+    impl rand::TryRng for Fixed {
+        type Error = std::convert::Infallible;
+        fn try_next_u32(&mut self) -> Result<u32, Self::Error> {
+            Ok(self.0 as u32)
+        }
+        fn try_next_u64(&mut self) -> Result<u64, Self::Error> {
+            Ok(self.0)
+        }
+        fn try_fill_bytes(&mut self, dst: &mut [u8]) -> Result<(), Self::Error> {
+            dst.fill(0);
+            Ok(())
+        }
+    }
+
+    /// By hand: `below` maps the 64 bits to `floor(x n / 2^64)`, `unit_open`
+    /// the top 53 bits `k` to `(k + 1/2) / 2^53`.
+    #[test]
+    fn uniform_numbers_from_bits_by_hand() {
+        assert_eq!(below(&mut Fixed(0), 7), 0);
+        assert_eq!(below(&mut Fixed(u64::MAX), 7), 6);
+        assert_eq!(below(&mut Fixed(1 << 63), 7), 3);
+        assert_eq!(below(&mut Fixed(1 << 62), 4), 1);
+        assert_eq!(unit_open(&mut Fixed(0)), 2f64.powi(-54));
+        assert_eq!(unit_open(&mut Fixed(1 << 63)), 0.5 + 2f64.powi(-54));
+        assert_eq!(unit_open(&mut Fixed(3 << 11)), 3.5 * 2f64.powi(-53));
+        // The top value rounds to 1 (2^53 - 1/2 is a tie, rounded to even):
+        // a chance of 2^-53, which sampling gives to the last alternative.
+        assert_eq!(unit_open(&mut Fixed(u64::MAX)), 1.0);
     }
 }

@@ -47,3 +47,34 @@ fn leaves_done_and_chain_size_by_hand() {
     assert!(!chain.is_empty());
     assert_eq!(chain.len(), chain.states.len());
 }
+
+/// A name defined in a file and in a file it includes: the error is at the
+/// included definition and names the first one (line 2 of the main file).
+#[test]
+fn duplicates_across_includes_name_both_places() {
+    let main = "root = \"s\"\n[leaves.a]\ninclude = [\"more.toml\"]\n[nodes.s]\nsequential = [\"a\"]\n";
+    let main = main.replace("include = [\"more.toml\"]\n", "");
+    let main = format!("include = [\"more.toml\"]\n{main}");
+    for (more, line) in [("[leaves.a]\n", 1), ("[leaves.b]\n[nodes.a]\nsequential = [\"b\"]\n", 2)] {
+        let e = htm::load(&main, "main.toml", |_, _| Ok((more.to_owned(), "more.toml".to_owned()))).unwrap_err();
+        match &e {
+            htm::HtmError::DuplicateName { name, loc, first } => {
+                assert_eq!(name, "a");
+                assert_eq!((loc.origin.as_str(), loc.line), ("more.toml", line), "{e}");
+                assert_eq!((first.origin.as_str(), first.line), ("main.toml", 3), "{e}");
+            }
+            _ => panic!("{e}"),
+        }
+    }
+}
+
+/// Signatures of unequal length: the error is at the leaf that differs.
+#[test]
+fn unequal_signatures_are_located_at_the_leaf() {
+    let text = "root = \"s\"\n[leaves.a]\nsignature = [0.5]\n[leaves.b]\nsignature = [0.5]\n\
+                [leaves.c]\nsignature = [0.5, 0.5]\n[nodes.s]\nsequential = [\"a\", \"b\", \"c\"]\n";
+    match Task::from_toml(text, "t.toml").unwrap_err() {
+        htm::HtmError::BadSignature { leaf, loc, .. } => assert_eq!((leaf.as_str(), loc.line), ("c", 6)),
+        e => panic!("{e}"),
+    }
+}
