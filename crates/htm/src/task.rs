@@ -665,4 +665,23 @@ mod tests {
         // a chance of 2^-53, which sampling gives to the last alternative.
         assert_eq!(unit_open(&mut Fixed(u64::MAX)), 1.0);
     }
+
+    /// An alternative of weights 1 and 3 (0.25 and 0.75): the first for the
+    /// smallest draws, the second from 0.25 on, and for the top draw, 1.0,
+    /// the last alternative.
+    #[test]
+    fn alternatives_by_fixed_draws() {
+        let t = super::Task::from_toml(
+            "root = \"s\"\n[leaves.a]\n[leaves.b]\n[nodes.s]\nalternative = [\"a\", \"b\"]\nweights = [1, 3]\n",
+            "t.toml",
+        )
+        .unwrap();
+        let (a, b) = (t.leaf_id("a").unwrap(), t.leaf_id("b").unwrap());
+        assert_eq!(t.sample(&mut Fixed(0)), [a]);
+        assert_eq!(t.sample(&mut Fixed((1 << 62) - (1 << 11))), [a], "just under 0.25");
+        assert_eq!(t.sample(&mut Fixed(1 << 62)), [b], "0.25 + 2^-54");
+        assert_eq!(t.sample(&mut Fixed(u64::MAX)), [b], "1.0");
+        assert_eq!(t.enumerate(2).unwrap().len(), 2);
+        assert!(t.enumerate(1).is_err(), "two trajectories over a limit of one");
+    }
 }

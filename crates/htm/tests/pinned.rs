@@ -4,10 +4,13 @@
 use htm::{Loc, Task};
 
 fn chair() -> Task {
+    load("chair.toml")
+}
+
+fn load(name: &str) -> Task {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/tasks");
-    let text = std::fs::read_to_string(dir.join("chair.toml")).unwrap();
-    htm::load(&text, "chair.toml", |inc, _| Ok((std::fs::read_to_string(dir.join(inc)).unwrap(), inc.to_owned())))
-        .unwrap()
+    let text = std::fs::read_to_string(dir.join(name)).unwrap();
+    htm::load(&text, name, |inc, _| Ok((std::fs::read_to_string(dir.join(inc)).unwrap(), inc.to_owned()))).unwrap()
 }
 
 /// `Loc::of` counts lines and characters; an offset inside a character
@@ -77,4 +80,28 @@ fn unequal_signatures_are_located_at_the_leaf() {
         htm::HtmError::BadSignature { leaf, loc, .. } => assert_eq!((leaf.as_str(), loc.line), ("c", 6)),
         e => panic!("{e}"),
     }
+}
+
+/// The authors' rules as the file writes them, and the probability of a
+/// trajectory by name: the chair's 48 trajectories are equally likely.
+#[test]
+fn rules_and_probabilities_by_name() {
+    let t = load("chair_authors.toml");
+    let rules: Vec<(String, Vec<String>, bool)> = t
+        .rules()
+        .iter()
+        .map(|r| (r.behaviour.clone(), r.first_of.iter().map(|&l| t.leaves()[l].name.clone()).collect(), r.last_leaf))
+        .collect();
+    let legs = (1..=4).map(|i| format!("assemble_leg_{i}")).collect();
+    assert_eq!(rules, [("bring_screwdriver".to_owned(), legs, false), ("clean_up".to_owned(), vec![], true)]);
+    assert!(chair().rules().is_empty());
+    let c = chair();
+    let first = c.enumerate(100).unwrap()[0].0.clone();
+    let names: Vec<&str> = first.iter().map(|&l| c.leaves()[l].name.as_str()).collect();
+    let p = c.probability_of_names(&names).unwrap();
+    assert!((p - 1.0 / 48.0).abs() < 1e-16, "{p}");
+    let mut wrong = names.clone();
+    wrong.swap(0, 1);
+    assert_eq!(c.probability_of_names(&wrong).unwrap(), 0.0, "{wrong:?}");
+    assert!(matches!(c.probability_of_names(&["no_such_leaf"]), Err(htm::HtmError::UnknownLeaf { .. })));
 }
