@@ -105,3 +105,22 @@ fn rules_and_probabilities_by_name() {
     assert_eq!(c.probability_of_names(&wrong).unwrap(), 0.0, "{wrong:?}");
     assert!(matches!(c.probability_of_names(&["no_such_leaf"]), Err(htm::HtmError::UnknownLeaf { .. })));
 }
+
+/// The text of a task, written out by hand: the tree indented by depth,
+/// weights normalised, each leaf's own behaviours, the rules, the kinds.
+#[test]
+fn display_by_hand() {
+    let t = Task::from_toml(
+        "root = \"r\"\n[kinds]\nk = [\"a\", \"c\"]\nm = [\"b\"]\n[leaves.a]\nbehaviours = [\"x\"]\n[leaves.b]\n[leaves.c]\n\
+         [behaviours.y]\nfirst_of = [\"a\", \"b\"]\nlast_leaf = true\n[behaviours.z]\nlast_leaf = true\n\
+         [nodes.r]\nsequential = [\"p\", \"c\"]\n[nodes.p]\nalternative = [\"a\", \"b\"]\nweights = [1, 3]\n",
+        "t.toml",
+    )
+    .unwrap();
+    assert_eq!(
+        t.to_string(),
+        "r (sequential)\n  p (alternative, weights 0.250 0.750)\n    - a  [x]\n    - b\n  - c\n\
+         behaviour y: on the first of a, b and on the last leaf\nbehaviour z: on the last leaf\n\
+         kind k (one signature): a, c\nkind m (one signature): b\n"
+    );
+}
