@@ -684,4 +684,18 @@ mod tests {
         assert_eq!(t.enumerate(2).unwrap().len(), 2);
         assert!(t.enumerate(1).is_err(), "two trajectories over a limit of one");
     }
+
+    /// A draw equal to a cumulative weight goes to the next alternative: with
+    /// weights 1 and 2^54 (normalised: 2^-54, since 2^54 + 1 rounds to 2^54,
+    /// and 1), the smallest draw, 2^-54, is not below the first.
+    #[test]
+    fn a_draw_at_a_cumulative_weight_goes_on() {
+        let t = super::Task::from_toml(
+            "root = \"s\"\n[leaves.a]\n[leaves.b]\n[nodes.s]\nalternative = [\"a\", \"b\"]\nweights = [1, 18014398509481984]\n",
+            "t.toml",
+        )
+        .unwrap();
+        assert_eq!(t.sample(&mut Fixed(0)), [t.leaf_id("b").unwrap()]);
+        assert_eq!(t.probability(&[t.leaf_id("a").unwrap()]), 2f64.powi(-54));
+    }
 }
