@@ -90,3 +90,29 @@ fn the_floor_weighs_very_unlikely_frames_without_underflow() {
     // 1,200 logarithms summed: a relative error of about 1e-11.
     assert!((now[1][1] - y).abs() < 1e-9 * y, "{:e} against {y:e}", now[1][1]);
 }
+
+/// Two behaviours and a state no step visits: its row is the marginals
+/// counted by hand (x on 2 of 4 steps, y on 1), the names and the state
+/// count are the model's, and a model with another state count is refused.
+#[test]
+fn unvisited_rows_names_and_sizes_by_hand() {
+    use hmm_core::BernoulliHmm;
+    use labels::{BehaviourModel, Fallback, LabelError};
+    let m = BernoulliHmm::from_rows(
+        &[0.5, 0.5, 0.0],
+        &[vec![0.5, 0.5, 0.0], vec![0.5, 0.5, 0.0], vec![0.0, 0.0, 1.0]],
+        &[vec![0.9], vec![0.1], vec![0.5]],
+    )
+    .unwrap();
+    let s = Sequence::from_rows(&[[1u8], [0], [1], [1]]).unwrap();
+    let l = vec![vec![true, false], vec![false, true], vec![true, false], vec![false, false]];
+    let bm =
+        BehaviourModel::estimate(&m, vec!["x".into(), "y".into()], &[(&s, l.as_slice())], Fallback::Marginal).unwrap();
+    assert_eq!(bm.unvisited_states(), [2]);
+    assert_eq!(bm.table()[2], [0.5, 0.25]);
+    assert_eq!(bm.behaviours(), ["x", "y"]);
+    assert_eq!(bm.n_states(), 3);
+    let two = BernoulliHmm::from_rows(&[0.5, 0.5], &[vec![0.5, 0.5], vec![0.5, 0.5]], &[vec![0.9], vec![0.1]]).unwrap();
+    assert_eq!(bm.predict(&two, &s, 1), Err(LabelError::StateMismatch { expected: 2, found: 3 }));
+    assert!(matches!(bm.online(&two, 1), Err(LabelError::StateMismatch { expected: 2, found: 3 })));
+}
