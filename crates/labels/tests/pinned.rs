@@ -116,3 +116,19 @@ fn unvisited_rows_names_and_sizes_by_hand() {
     assert_eq!(bm.predict(&two, &s, 1), Err(LabelError::StateMismatch { expected: 2, found: 3 }));
     assert!(matches!(bm.online(&two, 1), Err(LabelError::StateMismatch { expected: 2, found: 3 })));
 }
+
+/// A behaviour file of another format or another version is refused, each
+/// on its own.
+#[test]
+fn behaviour_files_of_another_format_or_version_are_refused() {
+    use labels::{BehaviourModel, LabelError};
+    let good = BehaviourModel::from_table(vec!["x".into()], &[vec![0.25]]).unwrap().to_json();
+    assert_eq!(BehaviourModel::from_json(&good).unwrap().table(), [[0.25]]);
+    let v: serde_json::Value = serde_json::from_str(&good).unwrap();
+    for (key, value) in [("version", serde_json::json!(2)), ("format", serde_json::json!("other"))] {
+        let mut bad = v.clone();
+        bad[key] = value;
+        let e = BehaviourModel::from_json(&bad.to_string()).unwrap_err();
+        assert!(matches!(&e, LabelError::Format { message } if message.contains("expected format")), "{key}: {e}");
+    }
+}
