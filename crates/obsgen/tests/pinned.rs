@@ -30,3 +30,25 @@ fn kinds_shared_by_two_tasks_and_the_listing() {
         assert_eq!(sig.len(), 5);
     }
 }
+
+/// Means by hand, and the settings refused: a geometric mean below 1, not a
+/// number, or infinite; 1 is the smallest accepted.
+#[test]
+fn duration_means_and_checks_by_hand() {
+    use obsgen::{Duration, ObsError};
+    assert_eq!(Duration::Fixed(3).mean(), 3.0);
+    assert_eq!(Duration::Uniform { min: 2, max: 5 }.mean(), 3.5);
+    assert_eq!(Duration::Uniform { min: 4, max: 4 }.mean(), 4.0);
+    assert_eq!(Duration::Geometric { mean: 2.5 }.mean(), 2.5);
+    for mean in [0.5, f64::NAN, f64::INFINITY, -1.0] {
+        assert!(
+            matches!(Duration::Geometric { mean }.validate(), Err(ObsError::BadDuration(_))),
+            "geometric mean {mean}"
+        );
+    }
+    assert_eq!(Duration::Geometric { mean: 1.0 }.validate(), Ok(()));
+    assert_eq!(Duration::Uniform { min: 1, max: 1 }.validate(), Ok(()));
+    assert!(Duration::Uniform { min: 3, max: 2 }.validate().is_err());
+    assert!(Duration::Uniform { min: 0, max: 2 }.validate().is_err());
+    assert!(Duration::Fixed(0).validate().is_err());
+}
