@@ -240,4 +240,21 @@ mod tests {
     fn the_valid_file_reads() {
         assert_eq!(read(VALID.as_bytes()), Ok(2));
     }
+
+    /// VALID's values, read off the text by hand.
+    #[test]
+    fn the_valid_file_reads_its_values() {
+        let mut r = DataReader::new(VALID.as_bytes(), "v.csv").unwrap();
+        assert_eq!((r.n_features, r.label_names.clone()), (3, vec!["hold".to_owned(), "clean_up".to_owned()]));
+        let a = r.next_sequence().unwrap().unwrap();
+        assert_eq!(a.id, "a");
+        let frames: Vec<Vec<u8>> = (0..a.seq.len()).map(|t| a.seq.frame(t).to_vec()).collect();
+        assert_eq!(frames, [[0, 1, 0], [1, 1, 0], [0, 0, 1]]);
+        assert_eq!(a.labels, [[false, false], [true, false], [false, true]]);
+        let b = r.next_sequence().unwrap().unwrap();
+        assert_eq!((b.id.as_str(), b.seq.len()), ("b", 2));
+        assert_eq!(b.seq.frame(1), [0, 1, 1]);
+        assert_eq!(b.labels, [[false, false], [true, false]]);
+        assert!(r.next_sequence().unwrap().is_none());
+    }
 }

@@ -191,13 +191,15 @@ fn fit_with_the_flat_start_matches_the_library() {
     let dir = tmp("flat");
     let (data, _, _) = pipeline(&dir);
     let model = dir.join("flat.json");
-    ok(bin()
+    let o = bin()
         .arg("fit")
         .arg(&data)
         .args(["--states", "14", "--max-iterations", "20", "--seed", "5", "--init", "segmental", "-o"])
         .arg(&model)
         .output()
-        .unwrap());
+        .unwrap();
+    let log = String::from_utf8_lossy(&o.stderr).into_owned();
+    ok(o);
     let got = hmm_core::BernoulliHmm::from_json(&std::fs::read_to_string(&model).unwrap()).unwrap();
     let text = std::fs::read_to_string(&data).unwrap();
     let mut seqs: Vec<Vec<u8>> = Vec::new();
@@ -215,8 +217,12 @@ fn fit_with_the_flat_start_matches_the_library() {
         .with_tolerance(1e-6)
         .with_emission_floor(1e-3)
         .with_segmental_init(5);
-    let want = hmm_core::fit(&seqs, &cfg).unwrap().model;
-    assert_eq!(got, want);
+    let want = hmm_core::fit(&seqs, &cfg).unwrap();
+    assert_eq!(got, want.model);
+    // The log names the iterations and the stop, and empty states only when
+    // there are some.
+    assert!(log.contains(&format!("stopped after {} iterations", want.iterations)), "{log}");
+    assert_eq!(log.contains("no posterior mass"), !want.empty_states.is_empty(), "{log}");
     bad(bin().arg("fit").arg(&data).args(["--states", "3", "--init", "magic", "-o"]).arg(dir.join("x.json")), "magic");
 }
 

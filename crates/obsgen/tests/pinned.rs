@@ -52,3 +52,48 @@ fn duration_means_and_checks_by_hand() {
     assert!(Duration::Uniform { min: 0, max: 2 }.validate().is_err());
     assert!(Duration::Fixed(0).validate().is_err());
 }
+
+/// A "generator" that always gives the same 64 bits.
+struct Fixed(u64);
+
+impl rand::TryRng for Fixed {
+    type Error = std::convert::Infallible;
+    fn try_next_u32(&mut self) -> Result<u32, Self::Error> {
+        Ok(self.0 as u32)
+    }
+    fn try_next_u64(&mut self) -> Result<u64, Self::Error> {
+        Ok(self.0)
+    }
+    fn try_fill_bytes(&mut self, dst: &mut [u8]) -> Result<(), Self::Error> {
+        dst.fill(0);
+        Ok(())
+    }
+}
+
+/// A feature is on when the draw is below its probability: at the extreme
+/// draws (0 and 1 - 2^-53), one of probability 0 is off and one of
+/// probability 1 on; a draw of 1/2 turns on exactly the
+/// features above 1/2. Draws with replacement by hand: 2^63 / 2^64 of 4 is 2.
+#[test]
+fn frames_and_draws_from_fixed_bits() {
+    use obsgen::{ObsConfig, draw_with_replacement, simulate};
+    let task = htm::Task::from_toml("root = \"a\"\n[leaves.a]\nsignature = [0.0, 1.0, 0.5, 0.75]\n", "t.toml").unwrap();
+    let sigs = Signatures::for_task(&task, 4, &mut seed::rng(0)).unwrap();
+    let cfg = ObsConfig::new(4).with_start_row(false);
+    assert_eq!(simulate(&task, &sigs, &cfg, &mut Fixed(0)).unwrap().frames, [0, 1, 1, 1]);
+    assert_eq!(simulate(&task, &sigs, &cfg, &mut Fixed(u64::MAX)).unwrap().frames, [0, 1, 0, 0]);
+    assert_eq!(simulate(&task, &sigs, &cfg, &mut Fixed(1 << 63)).unwrap().frames, [0, 1, 0, 1]);
+    assert_eq!(draw_with_replacement(4, 3, &mut Fixed(1 << 63)), [2, 2, 2]);
+    assert_eq!(draw_with_replacement(4, 0, &mut Fixed(1 << 63)), Vec::<usize>::new());
+}
+
+/// The demonstrations' seed is path [3, count] of the run seed, as
+/// documented (and as the experiment runner draws them).
+#[test]
+fn demonstration_seeds_follow_their_path() {
+    use obsgen::DatasetSeeds;
+    for (run, count) in [(7u64, 10usize), (0, 1), (u64::MAX, 3)] {
+        assert_eq!(DatasetSeeds::demos(run, count), seed::derive(run, &[3, count as u64]));
+    }
+    assert_ne!(DatasetSeeds::demos(7, 10), DatasetSeeds::demos(7, 11));
+}

@@ -145,7 +145,7 @@ fn demos<'a>(
     run_seed: u64,
     d: usize,
 ) -> Vec<(&'a Sequence, &'a [Vec<bool>])> {
-    let picks = draw_with_replacement(data.train.len(), d, &mut seed::rng(seed::derive(run_seed, &[3, d as u64])));
+    let picks = draw_with_replacement(data.train.len(), d, &mut seed::rng(DatasetSeeds::demos(run_seed, d)));
     picks.iter().map(|&i| (&data.train_seqs[i], labels[i].as_slice())).collect()
 }
 
