@@ -7,7 +7,7 @@ use anyhow::Context as _;
 use hmm_core::{BernoulliHmm, FitConfig, Learn, Par, Sequence, StopReason, fit};
 use htm::Task;
 use labels::{BayesFloor, BehaviourModel, Decision, Fallback, count_errors};
-use obsgen::{Signatures, Trajectory, draw_with_replacement, seed, simulate_many};
+use obsgen::{DatasetSeeds, Signatures, Trajectory, draw_with_replacement, seed, simulate_many};
 use serde::{Deserialize, Serialize};
 use task_hmm::{Behaviours, Durations, Pooling, Predictor, SignatureInit, StatePrior, TaskFitConfig, TaskHmm};
 
