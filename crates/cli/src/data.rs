@@ -241,6 +241,14 @@ mod tests {
         assert_eq!(read(VALID.as_bytes()), Ok(2));
     }
 
+    /// A row with too few fields is named with its line and both counts.
+    #[test]
+    fn a_short_row_names_its_line_and_counts() {
+        let mut r = DataReader::new(&b"sequence,step,f0,f1\na,0,1,0\na,1\n"[..], "s.csv").unwrap();
+        let e = r.next_sequence().unwrap_err().to_string();
+        assert_eq!(e, "s.csv:3: 2 fields, but the header has 4");
+    }
+
     /// VALID's values, read off the text by hand.
     #[test]
     fn the_valid_file_reads_its_values() {

@@ -105,6 +105,20 @@ fn round_trip_matches_the_library_and_streams_frame_by_frame() {
             }
         }
     }
+    // A blank line, then a new sequence id, each start afresh: step 0 and
+    // the first frame's predictions again.
+    let first: Vec<String> = rows[0].iter().map(u8::to_string).collect();
+    for line in [format!("\n{}", first.join(",")), format!("x,{}", first.join(",")), format!("y,{}", first.join(","))] {
+        writeln!(stdin, "{line}").unwrap();
+        stdin.flush().unwrap();
+        let mut answer = String::new();
+        std::io::BufRead::read_line(&mut stdout, &mut answer).unwrap();
+        let v: serde_json::Value = serde_json::from_str(&answer).unwrap();
+        assert_eq!(v["step"], 0, "{line:?}: {v}");
+        for (u, name) in bm.behaviours().iter().enumerate() {
+            assert_eq!(v["probabilities"][name].as_f64().unwrap(), offline[0][u], "{line:?} {name}");
+        }
+    }
     drop(stdin);
     assert!(child.wait().unwrap().success());
     let _ = std::fs::remove_dir_all(&dir);
