@@ -245,8 +245,8 @@ mod tests {
     #[test]
     fn a_short_row_names_its_line_and_counts() {
         let mut r = DataReader::new(&b"sequence,step,f0,f1\na,0,1,0\na,1\n"[..], "s.csv").unwrap();
-        let e = r.next_sequence().unwrap_err().to_string();
-        assert_eq!(e, "s.csv:3: 2 fields, but the header has 4");
+        let Err(e) = r.next_sequence() else { panic!("a short row was read") };
+        assert_eq!(e.to_string(), "s.csv:3: 2 fields, but the header has 4");
     }
 
     /// VALID's values, read off the text by hand.

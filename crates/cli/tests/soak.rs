@@ -11,6 +11,8 @@
 //!
 //! (docs/PERFORMANCE.md records what it printed).
 
+#![allow(clippy::print_stdout)]
+
 use std::io::{BufRead, BufReader, BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -96,7 +98,7 @@ struct Run {
 /// `bad_every`-th bad, and checks each answer: an error naming its line for
 /// a bad line, probabilities for a good one.
 fn stream(model: &Path, beh: &Path, rows: Vec<String>, lines: usize, bad_every: Option<usize>) -> Run {
-    let is_bad = move |i: usize| bad_every.is_some_and(|b| i % b == 0);
+    let is_bad = move |i: usize| bad_every.is_some_and(|b| i.is_multiple_of(b));
     let start = Instant::now();
     let mut child = bin()
         .arg("predict")
