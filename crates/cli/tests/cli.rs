@@ -321,19 +321,33 @@ fn task_model_fits_labels_and_transfers() {
         .spawn()
         .unwrap();
     let mut stdin = child.stdin.take().unwrap();
-    for row in &rows {
-        let line: Vec<String> = row.iter().map(u8::to_string).collect();
-        writeln!(stdin, "{}", line.join(",")).unwrap();
+    // The sequence twice, after a blank line the second time: it starts
+    // afresh (steps from 0, the same predictions).
+    for pass in 0..2 {
+        if pass == 1 {
+            writeln!(stdin).unwrap();
+        }
+        for row in &rows {
+            let line: Vec<String> = row.iter().map(u8::to_string).collect();
+            writeln!(stdin, "{}", line.join(",")).unwrap();
+        }
     }
     drop(stdin);
     let out = child.wait_with_output().unwrap();
     assert!(out.status.success());
     let offline = predictor.predict(&seq, 1).unwrap();
     let names = predictor.table().behaviours();
-    for (t, line) in String::from_utf8(out.stdout).unwrap().lines().enumerate().take(offline.len()) {
+    let answers = String::from_utf8(out.stdout).unwrap();
+    let answers: Vec<&str> = answers.lines().collect();
+    assert_eq!(answers.len(), 2 * rows.len());
+    for (i, line) in answers.iter().enumerate() {
+        let t = i % rows.len();
         let v: serde_json::Value = serde_json::from_str(line).unwrap();
-        for (u, name) in names.iter().enumerate() {
-            assert_eq!(v["probabilities"][name].as_f64().unwrap(), offline[t][u], "step {t} {name}");
+        assert_eq!(v["step"], t, "answer {i}: {v}");
+        if t < offline.len() {
+            for (u, name) in names.iter().enumerate() {
+                assert_eq!(v["probabilities"][name].as_f64().unwrap(), offline[t][u], "answer {i} {name}");
+            }
         }
     }
     let _ = std::fs::remove_dir_all(&dir);
