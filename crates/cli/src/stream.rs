@@ -252,6 +252,51 @@ mod tests {
         (r, v)
     }
 
+    /// Input that fails once with `kind` before its bytes.
+    struct FailsOnce {
+        kind: Option<std::io::ErrorKind>,
+        bytes: &'static [u8],
+    }
+
+    impl std::io::Read for FailsOnce {
+        fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+            let n = self.fill_buf()?.len().min(buf.len());
+            buf[..n].copy_from_slice(&self.bytes[..n]);
+            self.consume(n);
+            Ok(n)
+        }
+    }
+
+    impl BufRead for FailsOnce {
+        fn fill_buf(&mut self) -> std::io::Result<&[u8]> {
+            match self.kind.take() {
+                Some(kind) => Err(kind.into()),
+                None => Ok(self.bytes),
+            }
+        }
+        fn consume(&mut self, n: usize) {
+            self.bytes = &self.bytes[n..];
+        }
+    }
+
+    /// An interrupted read is retried; any other failure ends the stream.
+    #[test]
+    fn interrupted_reads_are_retried_and_failures_end_the_stream() {
+        let names = vec!["x".to_owned()];
+        let s = Settings { names: &names, n_features: 2, threshold: 0.15, on_error: OnError::Skip };
+        let go = |kind| {
+            let mut out = Vec::new();
+            let r = run(FailsOnce { kind: Some(kind), bytes: b"0,1\n1,0\n" }, &mut out, &mut Counter(0), &s);
+            (r, String::from_utf8(out).unwrap().lines().count())
+        };
+        let (r, n) = go(std::io::ErrorKind::Interrupted);
+        r.unwrap();
+        assert_eq!(n, 2);
+        let (r, n) = go(std::io::ErrorKind::BrokenPipe);
+        assert!(format!("{:#}", r.unwrap_err()).contains("reading stdin"));
+        assert_eq!(n, 0);
+    }
+
     #[test]
     fn skip_answers_bad_lines_in_order_and_keeps_the_sequence() {
         let mut input = b"sequence,f0,f1\n0,1\n0,7\n1,1\n".to_vec();
