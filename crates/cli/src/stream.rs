@@ -252,6 +252,23 @@ mod tests {
         (r, v)
     }
 
+    /// Every frame form of the format, parsed by hand: bare CSV, CSV after a
+    /// sequence id, after an id and a step (the step is not a feature), a
+    /// JSON array, a JSON object with and without an id.
+    #[test]
+    fn every_frame_form_parses() {
+        let p = |l: &str| parse_frame(l, 2, 1).map_err(|e| e.to_string());
+        assert_eq!(p("0,1").unwrap(), (None, vec![0, 1]));
+        assert_eq!(p("a,1,0").unwrap(), (Some("a".to_owned()), vec![1, 0]));
+        assert_eq!(p("a,7,1,1").unwrap(), (Some("a".to_owned()), vec![1, 1]));
+        assert_eq!(p(" [1, 0] ").unwrap(), (None, vec![1, 0]));
+        assert_eq!(p(r#"{"sequence": "s", "frame": [0, 0]}"#).unwrap(), (Some("s".to_owned()), vec![0, 0]));
+        assert_eq!(p(r#"{"sequence": 12, "frame": [1, 0]}"#).unwrap(), (Some("12".to_owned()), vec![1, 0]));
+        assert_eq!(p(r#"{"frame": [0, 1]}"#).unwrap(), (None, vec![0, 1]));
+        assert!(p("a,7,8,1,1").unwrap_err().contains("5 fields; expected 2 features"));
+        assert!(p(r#"{"frame": [0]}"#).unwrap_err().contains("1 features, the model has 2"));
+    }
+
     /// Input that fails once with `kind` before its bytes.
     struct FailsOnce {
         kind: Option<std::io::ErrorKind>,
