@@ -273,7 +273,26 @@ fn task_model_fits_labels_and_transfers() {
         .filter(|l| l.starts_with("sequence") || ["0,", "1,", "2,"].iter().any(|p| l.starts_with(p)))
         .collect();
     std::fs::write(&demos, keep.join("\n") + "\n").unwrap();
-    ok(bin().arg("label").arg(&leaves).arg(&demos).arg("--task").arg(&chair).arg("-o").arg(&labeled).output().unwrap());
+    let o =
+        bin().arg("label").arg(&leaves).arg(&demos).arg("--task").arg(&chair).arg("-o").arg(&labeled).output().unwrap();
+    // Every chair trajectory runs every leaf: no leaf is named unvisited.
+    let log = String::from_utf8_lossy(&o.stderr).into_owned();
+    ok(o);
+    assert!(!log.contains("no demo visited"), "{log}");
+    // The state prior: a number of visits >= 0, finite.
+    let label_with = |prior: &str| {
+        let mut c = bin();
+        c.arg("label").arg(&leaves).arg(&demos).arg("--task").arg(&chair);
+        c.arg(format!("--state-prior={prior}")).arg("-o");
+        c.arg(dir.join("prior.json"));
+        c
+    };
+    for prior in ["0", "2.5"] {
+        ok(label_with(prior).output().unwrap());
+    }
+    for prior in ["-1", "NaN", "inf", "many"] {
+        bad(&mut label_with(prior), "--state-prior");
+    }
     // Same seed, same leaves: the same signatures on the other order.
     ok(bin()
         .args(["simulate", "--task"])
