@@ -257,7 +257,7 @@ fn task_model_fits_labels_and_transfers() {
         .arg(&train)
         .output()
         .unwrap());
-    ok(bin()
+    let o = bin()
         .arg("fit")
         .arg(&train)
         .arg("--task")
@@ -265,7 +265,11 @@ fn task_model_fits_labels_and_transfers() {
         .args(["--restarts", "2", "-o"])
         .arg(&leaves)
         .output()
-        .unwrap());
+        .unwrap();
+    // Every trajectory runs every leaf, so each leaf has frames: none unseen.
+    let log = String::from_utf8_lossy(&o.stderr).into_owned();
+    ok(o);
+    assert!(log.contains("stopped after") && !log.contains("no frame was attributed"), "{log}");
     let text = std::fs::read_to_string(&train).unwrap();
     let demos = dir.join("demos.csv");
     let keep: Vec<&str> = text
@@ -400,6 +404,19 @@ fn task_model_bad_input_is_named() {
     bad(bin().arg("score").arg(&leaves).arg(&data), "give the task with `--task`");
     bad(bin().arg("label").arg(&leaves).arg(&data).arg("-o").arg(dir.join("l.json")), "give the task with `--task`");
     bad(bin().arg("predict").arg(&leaves).arg("--task").arg(&chair), "run `supportive label`");
+    // Demos with 4 features for leaves of 5.
+    let four = dir.join("four.csv");
+    ok(bin()
+        .args(["simulate", "--features", "4", "--sequences", "2", "--task"])
+        .arg(&chair)
+        .arg("-o")
+        .arg(&four)
+        .output()
+        .unwrap());
+    bad(
+        bin().arg("label").arg(&leaves).arg(&four).arg("--task").arg(&chair).arg("-o").arg(dir.join("l4.json")),
+        "four.csv:1: 4 feature columns, but the model",
+    );
     bad(bin().arg("predict").arg(&leaves).arg(&beh).arg("--task").arg(&chair), "give no behaviours file");
     bad(bin().arg("score").arg(&leaves).arg(&data).arg("--task").arg(tasks().join("bookshelf.toml")), "has leaf `");
     let cut = dir.join("cut.json");
