@@ -87,13 +87,31 @@ pub fn crate_of(key: &str) -> String {
     if dir == "cli" { "supportive-cli".to_owned() } else { dir.to_owned() }
 }
 
+/// The position of a mutant in its file (`path:line:col: ...`), for order.
+fn position(line: &str) -> (String, usize, usize) {
+    let mut parts = line.splitn(4, ':');
+    let path = parts.next().unwrap_or_default().to_owned();
+    let mut num = || parts.next().and_then(|v| v.trim().parse().ok()).unwrap_or(0);
+    let (l, c) = (num(), num());
+    (path, l, c)
+}
+
 /// Merges the outcome files of runs: each mutant gets its best outcome.
+/// Mutants of one file with one description (the same operator twice in a
+/// function) are told apart by their order in the file: the second is
+/// `file: description (#2)`, and so on.
 #[must_use]
 pub fn merge<'a>(runs: impl IntoIterator<Item = &'a [(Outcome, String)]>) -> BTreeMap<String, Outcome> {
     let mut all = BTreeMap::new();
     for run in runs {
-        for (o, line) in run {
+        let mut sorted: Vec<&(Outcome, String)> = run.iter().collect();
+        sorted.sort_by_key(|(_, line)| position(line));
+        let mut seen: BTreeMap<String, usize> = BTreeMap::new();
+        for (o, line) in sorted {
             if let Some(k) = key(line) {
+                let n = seen.entry(k.clone()).or_insert(0);
+                *n += 1;
+                let k = if *n == 1 { k } else { format!("{k} (#{n})") };
                 let e = all.entry(k).or_insert(*o);
                 *e = (*e).max(*o);
             }
@@ -316,6 +334,17 @@ mod tests {
         ];
         let all = merge([a.as_slice(), b.as_slice()]);
         let c = counts(&all);
+        // One description twice in a file: two mutants, told apart by order,
+        // whatever order the outcome files list them in.
+        let twice = vec![
+            (Outcome::Caught, "crates/obsgen/src/a.rs:9:1: replace + with -".to_owned()),
+            (Outcome::Missed, "crates/obsgen/src/a.rs:3:1: replace + with -".to_owned()),
+        ];
+        let moved = vec![(Outcome::Caught, "crates/obsgen/src/a.rs:4:1: replace + with -".to_owned())];
+        let t = merge([twice.as_slice(), moved.as_slice()]);
+        assert_eq!(t["crates/obsgen/src/a.rs: replace + with -"], Outcome::Caught, "the first, caught later");
+        assert_eq!(t["crates/obsgen/src/a.rs: replace + with - (#2)"], Outcome::Caught);
+        assert_eq!(t.len(), 2);
         assert_eq!(c["htm"], Counts { caught: 1, timeout: 1, missed: 0, unviable: 1 });
         assert_eq!(c["labels"], Counts { caught: 0, timeout: 0, missed: 1, unviable: 0 });
         assert_eq!(c["htm"].kill_rate(), Some(1.0));
