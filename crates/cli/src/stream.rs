@@ -266,6 +266,9 @@ mod tests {
         assert_eq!(p(r#"{"sequence": 12, "frame": [1, 0]}"#).unwrap(), (Some("12".to_owned()), vec![1, 0]));
         assert_eq!(p(r#"{"frame": [0, 1]}"#).unwrap(), (None, vec![0, 1]));
         assert!(p("a,7,8,1,1").unwrap_err().contains("5 fields; expected 2 features"));
+        // With 3 features (2 would make f + 2 = 2 f): the id and step forms.
+        assert_eq!(parse_frame("a,7,1,0,1", 3, 1).unwrap(), (Some("a".to_owned()), vec![1, 0, 1]));
+        assert_eq!(parse_frame("a,1,0,1", 3, 1).unwrap(), (Some("a".to_owned()), vec![1, 0, 1]));
         assert!(p(r#"{"frame": [0]}"#).unwrap_err().contains("1 features, the model has 2"));
     }
 
