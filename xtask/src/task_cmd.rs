@@ -32,15 +32,16 @@ pub fn main(args: &[String]) -> anyhow::Result<()> {
     let mut rng = obsgen::seed::rng(seed);
     for i in 0..samples {
         let t = task.sample(&mut rng);
-        let mut before = task.initial_state();
-        let (mut steps, mut labels) = (Vec::with_capacity(t.len()), 0);
-        for &l in &t {
-            let due = task.behaviours_of_step(&before, l);
-            labels += due.len();
-            let name = &task.leaves()[l].name;
-            steps.push(if due.is_empty() { name.clone() } else { format!("{name} [{}]", due.join(", ")) });
-            before = task.advance(&before, l);
-        }
+        let due = task.behaviours_along(&t);
+        let labels: usize = due.iter().map(Vec::len).sum();
+        let steps: Vec<String> = t
+            .iter()
+            .zip(&due)
+            .map(|(&l, due)| {
+                let name = &task.leaves()[l].name;
+                if due.is_empty() { name.clone() } else { format!("{name} [{}]", due.join(", ")) }
+            })
+            .collect();
         println!("  {}. p = {:.6e}, {labels} labels  {}", i + 1, task.probability(&t), steps.join(" > "));
     }
     Ok(())

@@ -272,6 +272,21 @@ impl Task {
         out
     }
 
+    /// [`Task::behaviours_of_step`] at each step of the trajectory `leaves`
+    /// (each step after the leaves before it).
+    #[must_use]
+    pub fn behaviours_along(&self, leaves: &[LeafId]) -> Vec<Vec<&str>> {
+        let mut before = self.initial_state();
+        leaves
+            .iter()
+            .map(|&l| {
+                let due = self.behaviours_of_step(&before, l);
+                before = self.advance(&before, l);
+                due
+            })
+            .collect()
+    }
+
     /// The exact number of distinct trajectories (leaf sequences).
     #[must_use]
     pub fn trajectory_count(&self) -> BigUint {

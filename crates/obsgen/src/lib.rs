@@ -385,25 +385,28 @@ impl Trajectory {
     /// of a leaf gets the same labels.
     #[must_use]
     pub fn labels(&self, task: &Task, behaviours: &[String]) -> Vec<Vec<bool>> {
-        let mut before = task.initial_state();
-        let mut current: Option<(LeafId, Vec<bool>)> = None;
+        // A new execution begins where the leaf changes (leaves run at most
+        // once, so two executions of one leaf never touch).
+        let starts = |t: usize, l: LeafId| t == 0 || self.frame_leaf[t - 1] != Some(l);
+        let executed: Vec<LeafId> =
+            self.frame_leaf.iter().enumerate().filter_map(|(t, fl)| fl.filter(|&l| starts(t, l))).collect();
+        let rows: Vec<Vec<bool>> = task
+            .behaviours_along(&executed)
+            .iter()
+            .map(|due| behaviours.iter().map(|b| due.contains(&b.as_str())).collect())
+            .collect();
+        let mut step = 0;
         let mut out = Vec::with_capacity(self.frame_leaf.len());
         for (t, fl) in self.frame_leaf.iter().enumerate() {
-            let Some(l) = *fl else {
-                out.push(vec![false; behaviours.len()]);
-                continue;
-            };
-            // A new execution begins where the leaf changes (leaves run at
-            // most once, so two executions of one leaf never touch).
-            let starts = t == 0 || self.frame_leaf[t - 1] != Some(l);
-            if starts {
-                if let Some((prev, _)) = current {
-                    before = task.advance(&before, prev);
+            match *fl {
+                None => out.push(vec![false; behaviours.len()]),
+                Some(l) => {
+                    if starts(t, l) {
+                        step += 1;
+                    }
+                    out.push(rows[step - 1].clone());
                 }
-                let due = task.behaviours_of_step(&before, l);
-                current = Some((l, behaviours.iter().map(|b| due.contains(&b.as_str())).collect()));
             }
-            out.push(current.as_ref().map(|c| c.1.clone()).expect("set at the start of an execution"));
         }
         out
     }
