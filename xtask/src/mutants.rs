@@ -67,15 +67,22 @@ impl Counts {
     }
 }
 
+/// The parts of a mutant's name as cargo-mutants writes it,
+/// `path:line:col: description`: path, line, column (0 where missing) and
+/// description.
+fn parts(line: &str) -> Option<(&str, usize, usize, &str)> {
+    let (path, rest) = line.split_once(':')?;
+    let description = rest.trim_start_matches(|c: char| c.is_ascii_digit() || c == ':');
+    let mut numbers = rest[..rest.len() - description.len()].split(':').filter_map(|n| n.parse().ok());
+    let (l, c) = (numbers.next().unwrap_or(0), numbers.next().unwrap_or(0));
+    Some((path, l, c, description.trim()))
+}
+
 /// A mutant named without its line and column (`file: description`), so
 /// that its name survives edits elsewhere in the file.
-///
-/// cargo-mutants names a mutant `path:line:col: description`.
 #[must_use]
 pub fn key(line: &str) -> Option<String> {
-    let (path, rest) = line.split_once(':')?;
-    let rest = rest.trim_start_matches(|c: char| c.is_ascii_digit() || c == ':');
-    let description = rest.trim();
+    let (path, _, _, description) = parts(line)?;
     (!path.is_empty() && !description.is_empty()).then(|| format!("{path}: {description}"))
 }
 
@@ -87,13 +94,9 @@ pub fn crate_of(key: &str) -> String {
     if dir == "cli" { "supportive-cli".to_owned() } else { dir.to_owned() }
 }
 
-/// The position of a mutant in its file (`path:line:col: ...`), for order.
-fn position(line: &str) -> (String, usize, usize) {
-    let mut parts = line.splitn(4, ':');
-    let path = parts.next().unwrap_or_default().to_owned();
-    let mut num = || parts.next().and_then(|v| v.trim().parse().ok()).unwrap_or(0);
-    let (l, c) = (num(), num());
-    (path, l, c)
+/// The position of a mutant in its file, for order.
+fn position(line: &str) -> (&str, usize, usize) {
+    parts(line).map_or(("", 0, 0), |(path, l, c, _)| (path, l, c))
 }
 
 /// Merges the outcome files of runs: each mutant gets its best outcome.
