@@ -180,11 +180,25 @@ fn bad_options_are_errors() {
         other => panic!("{other:?}"),
     };
     assert_eq!(e(FitConfig::new(0)), "n_states");
-    assert_eq!(e(FitConfig::new(2).with_tolerance(f64::NAN)), "tolerance");
+    for t in [f64::NAN, -1e-9, f64::INFINITY] {
+        assert_eq!(e(FitConfig::new(2).with_tolerance(t)), "tolerance", "{t}");
+    }
     assert_eq!(e(FitConfig::new(2).with_restarts(0)), "restarts");
-    assert_eq!(e(FitConfig::new(2).with_emission_floor(0.5)), "emission_floor");
-    assert_eq!(e(FitConfig::new(2).with_pseudocounts(-1.0, 0.0, 0.0)), "emission_pseudocount");
+    for floor in [0.5, -1e-9, f64::NAN] {
+        assert_eq!(e(FitConfig::new(2).with_emission_floor(floor)), "emission_floor", "{floor}");
+    }
+    for bad in [-1.0, f64::NAN, f64::INFINITY] {
+        assert_eq!(e(FitConfig::new(2).with_pseudocounts(bad, 0.0, 0.0)), "emission_pseudocount");
+        assert_eq!(e(FitConfig::new(2).with_pseudocounts(0.0, bad, 0.0)), "transition_pseudocount");
+        assert_eq!(e(FitConfig::new(2).with_pseudocounts(0.0, 0.0, bad)), "start_pseudocount");
+    }
     assert_eq!(e(FitConfig::new(3).with_initial_model(truth.clone())), "init");
+    let three = hmm_core::random_model(2, 3, 1, 0, 0.0).unwrap();
+    assert_eq!(e(FitConfig::new(2).with_initial_model(three)), "init");
+    assert_eq!(e(FitConfig::new(2).with_initial_model(truth.clone()).with_restarts(2)), "restarts");
+    // The boundaries are accepted.
+    let ok = FitConfig::new(2).with_tolerance(0.0).with_emission_floor(0.0).with_pseudocounts(0.0, 0.0, 0.0);
+    assert!(fit(&seqs, &ok.with_max_iterations(2)).is_ok());
     assert_eq!(fit(&[], &FitConfig::new(2)).unwrap_err(), HmmError::NoSequences);
     let mixed = vec![seqs[0].clone(), Sequence::from_rows(&[[0u8, 1, 1]]).unwrap()];
     assert_eq!(
@@ -272,30 +286,84 @@ fn map_step_of_a_hand_set_model() {
     let ll: f64 = seqs.iter().map(|s| hmm_core::reference::log_forward(&m, s).1).sum();
     assert!((step.log_likelihood - ll).abs() < 1e-12);
     assert!((step.objective - (ll + prior)).abs() < 1e-12, "{} vs {}", step.objective, ll + prior);
-    // Expected counts from the reference's posteriors.
-    let (mut start, mut trans, mut occ, mut on) = ([0.0; 2], [[0.0; 2]; 2], [0.0; 2], [0.0; 2]);
-    for s in &seqs {
-        let (g, xi, _) = hmm_core::reference::posterior(&m, s);
-        for k in 0..2 {
-            start[k] += g[(0, k)];
+    let (start, trans, emission) = reference_m_step(&m, &seqs, (pe, pt, ps));
+    assert_model(&step.model, &start, &trans, &emission);
+}
+
+/// The M-step `(counts + pseudocount) / (total + n pseudocounts)` of the
+/// expected counts from the log-space reference's posteriors of each
+/// sequence: start, transition and emission rows.
+#[allow(clippy::type_complexity)]
+fn reference_m_step(
+    m: &BernoulliHmm,
+    seqs: &[Sequence],
+    (pe, pt, ps): (f64, f64, f64),
+) -> (Vec<f64>, Vec<Vec<f64>>, Vec<Vec<f64>>) {
+    let (k, f) = (m.n_states(), m.n_features());
+    let (mut start, mut trans, mut occ, mut on) =
+        (vec![0.0; k], vec![vec![0.0; k]; k], vec![0.0; k], vec![vec![0.0; f]; k]);
+    for s in seqs {
+        let (g, xi, _) = hmm_core::reference::posterior(m, s);
+        for i in 0..k {
+            start[i] += g[(0, i)];
             for t in 0..s.len() {
-                occ[k] += g[(t, k)];
-                on[k] += g[(t, k)] * f64::from(s.frame(t)[0]);
+                occ[i] += g[(t, i)];
+                for ff in 0..f {
+                    on[i][ff] += g[(t, i)] * f64::from(s.frame(t)[ff]);
+                }
             }
-            for j in 0..2 {
-                trans[k][j] += xi[(k, j)];
+            for j in 0..k {
+                trans[i][j] += xi[(i, j)];
             }
         }
     }
-    let n = &step.model;
-    for k in 0..2 {
-        assert!((n.start()[k] - (start[k] + ps) / (2.0 + 2.0 * ps)).abs() < 1e-12);
-        let row = trans[k][0] + trans[k][1] + 2.0 * pt;
-        for j in 0..2 {
-            assert!((n.transitions()[(k, j)] - (trans[k][j] + pt) / row).abs() < 1e-12);
+    let total: f64 = start.iter().sum();
+    let start = start.iter().map(|v| (v + ps) / (total + k as f64 * ps)).collect();
+    let trans = trans
+        .iter()
+        .map(|row| {
+            let n: f64 = row.iter().sum::<f64>() + k as f64 * pt;
+            row.iter().map(|v| (v + pt) / n).collect()
+        })
+        .collect();
+    let emission = (0..k).map(|i| on[i].iter().map(|v| (v + pe) / (occ[i] + 2.0 * pe)).collect()).collect();
+    (start, trans, emission)
+}
+
+fn assert_model(n: &BernoulliHmm, start: &[f64], trans: &[Vec<f64>], emission: &[Vec<f64>]) {
+    for i in 0..n.n_states() {
+        assert!((n.start()[i] - start[i]).abs() < 1e-12, "start {i}: {} vs {}", n.start()[i], start[i]);
+        for j in 0..n.n_states() {
+            assert!((n.transitions()[(i, j)] - trans[i][j]).abs() < 1e-12, "transition {i} {j}");
         }
-        assert!((n.emission()[(k, 0)] - (on[k] + pe) / (occ[k] + 2.0 * pe)).abs() < 1e-12);
+        for ff in 0..n.n_features() {
+            let (got, want) = (n.emission()[(i, ff)], emission[i][ff]);
+            assert!((got - want).abs() < 1e-12, "emission {i} {ff}: {got} vs {want}");
+        }
     }
+}
+
+/// A sequence on which scaled arithmetic would lose a state's mass (as in
+/// `fixed.rs`) takes the E-step's log-space path; its expected counts are
+/// the reference posteriors' all the same, beside a sequence of the fast path.
+#[test]
+fn m_step_of_the_log_space_path() {
+    let m = BernoulliHmm::from_rows(&[0.5, 0.5], &[vec![1.0, 0.0], vec![0.0, 1.0]], &[vec![0.6, 0.5], vec![0.4, 0.5]])
+        .unwrap();
+    let mut rows = vec![[1u8, 0]; 2000];
+    rows.extend(std::iter::repeat_n([0u8, 0], 4000));
+    let seqs = vec![Sequence::from_rows(&rows).unwrap(), Sequence::from_rows(&[[0u8, 1], [1, 1], [1, 0]]).unwrap()];
+    let (pe, pt, ps) = (0.5, 0.3, 0.2);
+    let cfg = FitConfig::new(2).with_pseudocounts(pe, pt, ps).with_emission_floor(0.0).with_parallelism(Par::Seq);
+    let step = hmm_core::em_step(&m, &seqs, &cfg).unwrap();
+    let ll: f64 = seqs.iter().map(|s| hmm_core::reference::log_forward(&m, s).1).sum();
+    assert!((step.log_likelihood - ll).abs() < 1e-9 * ll.abs(), "{} vs {ll}", step.log_likelihood);
+    let (start, trans, emission) = reference_m_step(&m, &seqs, (pe, pt, ps));
+    assert_model(&step.model, &start, &trans, &emission);
+    // No M-step: the reported E-step is the given model's, which took the
+    // log-space path for the long sequence alone.
+    let cfg = cfg.with_initial_model(m).with_max_iterations(0);
+    assert_eq!(fit(&seqs, &cfg).unwrap().log_space_sequences, 1);
 }
 
 /// `max_iterations` M-steps are done when the tolerance is never met, and
