@@ -27,6 +27,37 @@ proptest! {
         prop_assert!((xi_sum - (s.len() as f64 - 1.0)).abs() < 1e-9);
     }
 
+    /// The exact log-space reference itself (the engines' fallback and the
+    /// other tests' oracle) against enumeration: posterior, filter, Viterbi.
+    #[test]
+    fn the_reference_matches_enumeration((m, s) in tiny_case()) {
+        let b = brute(&m, &s);
+        let (gamma, xi, ll) = reference::posterior(&m, &s);
+        prop_assert!((ll - b.loglik).abs() < 1e-10, "{} vs {}", ll, b.loglik);
+        prop_assert!(max_abs_diff(&gamma, &b.gamma) < 1e-10);
+        prop_assert!(max_abs_diff(&xi, &b.xi) < 1e-10);
+        let (filtered, fl) = reference::filtered(&m, &s);
+        prop_assert!((fl - b.loglik).abs() < 1e-10);
+        for t in 0..s.len() {
+            let prefix = Sequence::new(s.n_features(), s.as_slice()[..(t + 1) * s.n_features()].to_vec()).unwrap();
+            let bp = brute(&m, &prefix);
+            for j in 0..m.n_states() {
+                prop_assert!((filtered[(t, j)] - bp.gamma[t][j]).abs() < 1e-10);
+            }
+        }
+        let (path, score) = reference::viterbi(&m, &s);
+        prop_assert!((score - b.best_logp).abs() < 1e-10);
+        prop_assert!((path_logp(&m, &s, &path) - b.best_logp).abs() < 1e-10);
+        let lb = reference::log_emissions(&m, &s);
+        let e = m.emission();
+        for t in 0..s.len() {
+            for j in 0..m.n_states() {
+                let p: f64 = s.frame(t).iter().enumerate().map(|(f, &y)| if y == 1 { e[(j, f)] } else { 1.0 - e[(j, f)] }).product();
+                prop_assert!((lb[(t, j)] - p.ln()).abs() < 1e-12);
+            }
+        }
+    }
+
     #[test]
     fn forward_and_backward_agree((m, s) in tiny_case()) {
         let (_, ll_fwd) = reference::log_forward(&m, &s);
@@ -177,6 +208,19 @@ proptest! {
 
 /// The batch APIs name the first impossible sequence and the first of the
 /// wrong width, and take an empty list.
+/// `ln sum exp` by hand: empty and all `-inf` give `-inf`, `-inf` terms add
+/// nothing, and large values do not overflow.
+#[test]
+fn log_sum_exp_by_hand() {
+    let inf = f64::NEG_INFINITY;
+    assert_eq!(reference::log_sum_exp(&[]), inf);
+    assert_eq!(reference::log_sum_exp(&[inf, inf]), inf);
+    assert_eq!(reference::log_sum_exp(&[inf, 0.5, inf]), 0.5);
+    assert!((reference::log_sum_exp(&[1f64.ln(), 3f64.ln()]) - 4f64.ln()).abs() < 1e-15);
+    assert!((reference::log_sum_exp(&[1000.0, 1000.0]) - (1000.0 + 2f64.ln())).abs() < 1e-12);
+    assert!((reference::log_sum_exp(&[-1000.0, -1001.0]) - (-1000.0 + (1.0 + (-1f64).exp()).ln())).abs() < 1e-12);
+}
+
 #[test]
 fn batch_apis_name_the_impossible_sequence() {
     // State 0 for ever, always emitting 1: any frame with a 0 is impossible.
