@@ -500,15 +500,26 @@ fn renormalise(v: &mut [f64]) {
     v.iter_mut().for_each(|x| *x /= s);
 }
 
-/// A uniform draw in the open interval (0, 1) from 53 random bits, portable
-/// across platforms and versions of `rand`.
+/// A uniform draw from 53 random bits, portable across platforms and
+/// versions of `rand`: the midpoint of one of 2^53 equal cells of (0, 1).
+/// The top cell's midpoint, `1 - 2^-54`, rounds to 1.0 (a chance of 2^-53).
 pub(crate) fn unit_open<R: Rng + ?Sized>(rng: &mut R) -> f64 {
-    ((rng.next_u64() >> 11) as f64 + 0.5) * (1.0 / (1u64 << 53) as f64)
+    unit_of_bits(rng.next_u64())
+}
+
+/// [`unit_open`] of the bits drawn.
+fn unit_of_bits(bits: u64) -> f64 {
+    ((bits >> 11) as f64 + 0.5) * (1.0 / (1u64 << 53) as f64)
 }
 
 /// A uniform integer in `0..n` (`n > 0`) from 64 random bits (multiply-shift).
 pub(crate) fn below<R: Rng + ?Sized>(rng: &mut R, n: usize) -> usize {
-    ((u128::from(rng.next_u64()) * n as u128) >> 64) as usize
+    below_of_bits(rng.next_u64(), n)
+}
+
+/// [`below`] of the bits drawn: `floor(bits n / 2^64)`.
+fn below_of_bits(bits: u64, n: usize) -> usize {
+    ((u128::from(bits) * n as u128) >> 64) as usize
 }
 
 fn dirichlet_one<R: Rng + ?Sized>(rng: &mut R, k: usize) -> Vec<f64> {
@@ -825,4 +836,54 @@ pub fn fit(sequences: &[Sequence], config: &FitConfig) -> Result<FitResult, HmmE
         trace: run.trace,
         model: run.model,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Each 8-byte chunk `i` of the key is the first output of SplitMix64
+    /// seeded `seed + i` (Vigna's reference: 0xe220a8397b1dcdaf for seed 0;
+    /// the others from an independent implementation in Python).
+    #[test]
+    fn chacha_keys_are_splitmix64() {
+        let words = |seed| {
+            let key = chacha_key(seed);
+            let w: Vec<u64> = key.chunks_exact(8).map(|c| u64::from_le_bytes(c.try_into().unwrap())).collect();
+            w
+        };
+        assert_eq!(
+            words(0),
+            [0xe220_a839_7b1d_cdaf, 0x910a_2dec_8902_5cc1, 0x9758_35de_1c97_56ce, 0x1d0b_14e4_db01_8fed]
+        );
+        assert_eq!(
+            words(12345),
+            [0x2211_8258_a9d1_11a0, 0xcb7e_37b4_889c_6fe7, 0x51b0_5987_a27f_ba4d, 0x8a65_039e_081a_0299]
+        );
+    }
+
+    /// The top 53 bits pick a cell of width 2^-53, the draw is its midpoint.
+    #[test]
+    fn unit_draws_from_bits() {
+        let cell = 1.0 / 9_007_199_254_740_992.0; // 2^-53
+        assert_eq!(unit_of_bits(0), 0.5 * cell);
+        assert_eq!(unit_of_bits((1 << 11) - 1), 0.5 * cell, "the low 11 bits are dropped");
+        assert_eq!(unit_of_bits(1 << 11), 1.5 * cell);
+        assert_eq!(unit_of_bits(1 << 63), 0.5 + 0.5 * cell);
+        assert_eq!(unit_of_bits(3 << 62), 0.75 + 0.5 * cell);
+        assert_eq!(unit_of_bits(u64::MAX - (1 << 11)), 1.0 - 1.5 * cell);
+        assert_eq!(unit_of_bits(u64::MAX), 1.0, "1 - 2^-54 rounds to 1 (documented)");
+    }
+
+    /// `floor(bits n / 2^64)`, by hand.
+    #[test]
+    fn integers_below_n_from_bits() {
+        assert_eq!(below_of_bits(0, 10), 0);
+        assert_eq!(below_of_bits(u64::MAX, 10), 9);
+        assert_eq!(below_of_bits(1 << 63, 10), 5);
+        assert_eq!(below_of_bits((1 << 63) - 1, 10), 4);
+        assert_eq!(below_of_bits(u64::MAX / 3 + 1, 3), 1);
+        assert_eq!(below_of_bits(u64::MAX, 1), 0);
+        assert_eq!(below_of_bits(u64::MAX, usize::MAX), usize::MAX - 1);
+    }
 }
