@@ -12,7 +12,8 @@ pub const USAGE: &str = "usage:
   cargo xtask experiment CONFIG.toml [--threads N] [--fresh]
   cargo xtask task FILE.toml [--samples N] [--seed S]
   cargo xtask mutants run [--crate C]... [--shard K/N] [-- CARGO-MUTANTS ARGS]
-  cargo xtask mutants summary [--check]";
+  cargo xtask mutants summary [--check]
+  cargo xtask mutants record";
 
 /// Parses `--flag value` options after the positional argument.
 #[derive(Debug)]

@@ -10,7 +10,11 @@
 //! * `cargo xtask mutants summary [--check]` merges every run found under
 //!   `target/mutants` (a mutant caught in any run is caught), prints the table
 //!   per crate and the survivors, and names each survivor that
-//!   docs/MUTANTS.md does not explain; `--check` makes that an error.
+//!   docs/MUTANTS.md does not explain; `--check` makes that an error. The
+//!   outcomes recorded in `docs/mutants/outcomes.txt` are merged too.
+//! * `cargo xtask mutants record` writes that merge to
+//!   `docs/mutants/outcomes.txt` (one `outcome<TAB>mutant` line each, by
+//!   file and description), so that a run outlives the machine it ran on.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -173,6 +177,79 @@ pub fn table(by_crate: &BTreeMap<String, Counts>) -> String {
     s
 }
 
+/// The name of an outcome in `docs/mutants/outcomes.txt`.
+fn outcome_name(o: Outcome) -> &'static str {
+    match o {
+        Outcome::Missed => "missed",
+        Outcome::Unviable => "unviable",
+        Outcome::Timeout => "timeout",
+        Outcome::Caught => "caught",
+    }
+}
+
+/// The recorded outcomes, `outcome<TAB>mutant` a line, as written by
+/// [`record_text`].
+///
+/// # Errors
+/// A line without a tab or with an unknown outcome, named by its number.
+pub fn parse_record(text: &str) -> anyhow::Result<Run> {
+    let mut run = Vec::new();
+    for (n, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+        let bad = || anyhow::anyhow!("line {}: expected `outcome<TAB>mutant`, found {line:?}", n + 1);
+        let (o, name) = line.split_once('\t').ok_or_else(bad)?;
+        let o = [Outcome::Missed, Outcome::Unviable, Outcome::Timeout, Outcome::Caught]
+            .into_iter()
+            .find(|&x| outcome_name(x) == o)
+            .ok_or_else(bad)?;
+        run.push((o, name.to_owned()));
+    }
+    Ok(run)
+}
+
+/// The merged outcomes as `docs/mutants/outcomes.txt` holds them.
+#[must_use]
+pub fn record_text(all: &BTreeMap<String, Outcome>) -> String {
+    all.iter().fold(String::new(), |mut s, (k, &o)| {
+        let _ = writeln!(s, "{}\t{k}", outcome_name(o));
+        s
+    })
+}
+
+fn record_path() -> PathBuf {
+    root().join("docs/mutants/outcomes.txt")
+}
+
+/// Every run under `target/mutants`, then the recorded outcomes.
+fn all_runs() -> anyhow::Result<Vec<(PathBuf, Run)>> {
+    let mut runs = read_runs(&root().join("target/mutants"))?;
+    let path = record_path();
+    match std::fs::read_to_string(&path) {
+        Ok(text) => {
+            runs.push((path.clone(), parse_record(&text).with_context(|| format!("reading {}", path.display()))?))
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+    }
+    Ok(runs)
+}
+
+fn record(a: &Args) -> anyhow::Result<()> {
+    if !a.positional.is_empty() {
+        anyhow::bail!("mutants record: unexpected {:?}\n{}", a.positional, crate::USAGE);
+    }
+    let runs = all_runs()?;
+    if runs.is_empty() {
+        anyhow::bail!("no runs under target/mutants: run `cargo xtask mutants run` first");
+    }
+    let all = merge(runs.iter().map(|(_, r)| r.as_slice()));
+    let path = record_path();
+    std::fs::create_dir_all(path.parent().expect("a folder"))
+        .with_context(|| format!("creating {}", path.display()))?;
+    crate::files::write_atomic(&path, record_text(&all).as_bytes())?;
+    println!("{} mutants recorded in {}", all.len(), path.display());
+    Ok(())
+}
+
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
@@ -219,7 +296,8 @@ pub fn main(args: &[String]) -> anyhow::Result<()> {
     match ours.first().map(String::as_str) {
         Some("run") => run(&Args::parse(&ours[1..], &["--crate", "--shard"], &[])?, passed),
         Some("summary") => summary(&Args::parse(&ours[1..], &[], &["--check"])?),
-        _ => anyhow::bail!("mutants: give `run` or `summary`\n{}", crate::USAGE),
+        Some("record") => record(&Args::parse(&ours[1..], &[], &[])?),
+        _ => anyhow::bail!("mutants: give `run`, `summary` or `record`\n{}", crate::USAGE),
     }
 }
 
@@ -278,9 +356,9 @@ fn summary(a: &Args) -> anyhow::Result<()> {
     if !a.positional.is_empty() {
         anyhow::bail!("mutants summary: unexpected {:?}\n{}", a.positional, crate::USAGE);
     }
-    let runs = read_runs(&root().join("target/mutants"))?;
+    let runs = all_runs()?;
     if runs.is_empty() {
-        anyhow::bail!("no runs under target/mutants: run `cargo xtask mutants run` first");
+        anyhow::bail!("no runs under target/mutants and none recorded: run `cargo xtask mutants run` first");
     }
     for (path, run) in &runs {
         println!("run {} ({} mutants)", path.display(), run.len());
@@ -358,6 +436,29 @@ mod tests {
         let t = table(&c);
         assert!(t.contains("| htm | 1 | 1 | 0 | 1 | 100.0 % |"), "{t}");
         assert!(t.contains("| all | 1 | 1 | 1 | 1 | 66.7 % |"), "{t}");
+    }
+
+    /// A record read back merges to itself: its names already carry their
+    /// `(#n)`, and each outcome survives the round trip.
+    #[test]
+    fn records_round_trip() {
+        let run = vec![
+            (Outcome::Caught, "crates/obsgen/src/a.rs:9:1: replace + with -".to_owned()),
+            (Outcome::Missed, "crates/obsgen/src/a.rs:3:1: replace + with -".to_owned()),
+            (Outcome::Timeout, "crates/htm/src/b.rs:1:1: m".to_owned()),
+            (Outcome::Unviable, "crates/htm/src/b.rs:2:1: n".to_owned()),
+        ];
+        let all = merge([run.as_slice()]);
+        let text = record_text(&all);
+        assert_eq!(
+            text,
+            "timeout\tcrates/htm/src/b.rs: m\nunviable\tcrates/htm/src/b.rs: n\n\
+             missed\tcrates/obsgen/src/a.rs: replace + with -\ncaught\tcrates/obsgen/src/a.rs: replace + with - (#2)\n"
+        );
+        let back = parse_record(&text).unwrap();
+        assert_eq!(merge([back.as_slice()]), all);
+        assert!(parse_record("caught crates/x.rs: m").unwrap_err().to_string().contains("line 1"));
+        assert!(parse_record("\nkilled\tcrates/x.rs: m").unwrap_err().to_string().contains("line 2"));
     }
 
     #[test]
