@@ -483,11 +483,11 @@ fn m_step(model: &BernoulliHmm, st: &Stats, cfg: &FitConfig, n_seqs: usize) -> R
     if cfg.learn.emission {
         for i in 0..k {
             for j in 0..f {
+                // (No flush towards 1: a double below 1 is at most
+                // 1 - 2^-53, far from 1 - FLUSH.)
                 let e = &mut emission[(i, j)];
                 if *e < FLUSH {
                     *e = 0.0;
-                } else if 1.0 - *e < FLUSH {
-                    *e = 1.0;
                 }
             }
         }

@@ -389,3 +389,34 @@ fn max_iterations_is_the_number_of_m_steps() {
         assert!(m == r.model, "{n} steps");
     }
 }
+
+/// Probabilities the M-step makes smaller than 1e-300 become exactly 0 (and
+/// their rows sum to 1 again): here state 1 is entered with a chance of
+/// 1e-200 and emits the frames seen with 1e-105, so its start and entry
+/// probabilities come out near 1e-305; and state 0 emits feature 1 with
+/// 1e-305 in the one frame where it is on, which state 1 explains.
+#[test]
+fn the_m_step_flushes_probabilities_below_1e_300_to_zero() {
+    let cfg = FitConfig::new(2).with_pseudocounts(0.0, 0.0, 0.0).with_emission_floor(0.0).with_parallelism(Par::Seq);
+    let m = BernoulliHmm::from_rows(&[1.0, 1e-200], &[vec![1.0, 1e-200], vec![0.5, 0.5]], &[vec![0.5], vec![1e-105]])
+        .unwrap();
+    let seqs = vec![Sequence::from_rows(&[[1u8], [1]]).unwrap()];
+    // Without the flush, by hand (P(y) = 0.5 * 0.5 to 1e-300):
+    // start[1] = gamma_0(1) = 1e-200 1e-105 (0.5 0.5 + 0.5 1e-105) / P(y) = 1e-305,
+    // trans[0][1] = xi_01 / gamma_0(0) = 0.5 1e-200 1e-105 / P(y) = 2e-305.
+    let (start, trans, _) = reference_m_step(&m, &seqs, (0.0, 0.0, 0.0));
+    assert!((start[1] / 1e-305 - 1.0).abs() < 1e-9 && (trans[0][1] / 2e-305 - 1.0).abs() < 1e-9, "{start:?} {trans:?}");
+    let n = hmm_core::em_step(&m, &seqs, &cfg).unwrap().model;
+    assert_eq!((n.start()[0], n.start()[1]), (1.0, 0.0));
+    assert_eq!((n.transitions()[(0, 0)], n.transitions()[(0, 1)]), (1.0, 0.0));
+
+    let m =
+        BernoulliHmm::from_rows(&[0.5, 0.5], &[vec![1.0, 0.0], vec![0.0, 1.0]], &[vec![0.5, 1e-305], vec![0.5, 0.5]])
+            .unwrap();
+    let seqs = vec![Sequence::from_rows(&[[0u8, 1]]).unwrap(), Sequence::from_rows(&[[0u8, 0]]).unwrap()];
+    let (_, _, emission) = reference_m_step(&m, &seqs, (0.0, 0.0, 0.0));
+    assert!(emission[0][1] > 0.0 && emission[0][1] < 1e-300, "{emission:?}");
+    let n = hmm_core::em_step(&m, &seqs, &cfg).unwrap().model;
+    assert_eq!(n.emission()[(0, 1)], 0.0);
+    assert!((n.emission()[(1, 1)] - emission[1][1]).abs() < 1e-12);
+}

@@ -543,10 +543,9 @@ fn m_step(
             if den > EMPTY {
                 for ff in 0..f {
                     let mut p = ((st.emit[ff * g_n + g] + a) / den).clamp(lo, 1.0 - lo);
+                    // (No flush towards 1, as in the dense M-step.)
                     if p < FLUSH {
                         p = 0.0;
-                    } else if 1.0 - p < FLUSH {
-                        p = 1.0;
                     }
                     emission[(g, ff)] = p;
                 }
