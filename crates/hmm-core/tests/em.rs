@@ -420,3 +420,72 @@ fn the_m_step_flushes_probabilities_below_1e_300_to_zero() {
     assert_eq!(n.emission()[(0, 1)], 0.0);
     assert!((n.emission()[(1, 1)] - emission[1][1]).abs() < 1e-12);
 }
+
+/// Random initial emissions lie in `[floor, 1 - floor]`, and with a floor
+/// near 1/2 most are clamped to one of the bounds.
+#[test]
+fn random_initial_emissions_respect_the_floor() {
+    for floor in [0.0, 0.3, 0.45] {
+        let m = random_model(4, 50, 9, 1, floor).unwrap();
+        let e = m.emission();
+        let all: Vec<f64> = (0..4).flat_map(|i| (0..50).map(move |j| e[(i, j)])).collect();
+        assert!(all.iter().all(|&v| v >= floor && v <= 1.0 - floor), "floor {floor}");
+        if floor == 0.45 {
+            assert!(all.iter().filter(|&&v| v == 1.0 - floor).count() > 50, "clamped above");
+            assert!(all.iter().filter(|&&v| v == floor).count() > 50, "clamped below");
+        }
+    }
+}
+
+/// The initial model of `Init::FromData` (no M-step is done).
+fn data_init(seqs: &[Sequence], k: usize, seed: u64, frames: usize, floor: f64) -> BernoulliHmm {
+    let cfg = FitConfig::new(k).with_data_init(seed, frames).with_emission_floor(floor).with_max_iterations(0);
+    fit(seqs, &cfg.with_parallelism(Par::Seq)).unwrap().model
+}
+
+/// `Init::FromData`: each state's emissions are `0.25 + 0.5 m`, `m` the mean
+/// of `frames` frames drawn uniformly from all sequences' frames.
+#[test]
+fn data_initial_emissions_are_means_of_drawn_frames() {
+    // Every frame alike: m is the frame whatever is drawn.
+    let same: Vec<Sequence> = (1..4).map(|t| Sequence::from_rows(&vec![[1u8, 0]; t]).unwrap()).collect();
+    let m = data_init(&same, 3, 5, 4, 0.0);
+    for k in 0..3 {
+        assert_eq!((m.emission()[(k, 0)], m.emission()[(k, 1)]), (0.75, 0.25));
+    }
+    assert_eq!(data_init(&same, 3, 5, 4, 0.3).emission()[(0, 1)], 0.3, "the floor");
+    // Two one-frame sequences, one frame drawn per state: each of 400
+    // states takes either (0.75 from [1]) or (0.25 from [0]), about half each
+    // (binomial: 200 +- 10).
+    let two = vec![Sequence::from_rows(&[[1u8]]).unwrap(), Sequence::from_rows(&[[0u8]]).unwrap()];
+    let m = data_init(&two, 400, 5, 1, 0.0);
+    let ones = (0..400).filter(|&k| m.emission()[(k, 0)] == 0.75).count();
+    let zeros = (0..400).filter(|&k| m.emission()[(k, 0)] == 0.25).count();
+    assert_eq!(ones + zeros, 400);
+    assert!((150..=250).contains(&ones), "{ones}");
+    // Frames from a sequence of 3 frames and one of 1: a quarter of the
+    // draws hit the short one.
+    let uneven = vec![Sequence::from_rows(&[[0u8], [0], [0]]).unwrap(), Sequence::from_rows(&[[1u8]]).unwrap()];
+    let m = data_init(&uneven, 400, 6, 1, 0.0);
+    let ones = (0..400).filter(|&k| m.emission()[(k, 0)] == 0.75).count();
+    assert!((60..=140).contains(&ones), "{ones}");
+}
+
+/// Seeds 0..=8 (differing in each of the low four bits) give nine different
+/// data-drawn emissions and nine different segmental models: the seed
+/// reaches the generator of each initialisation.
+#[test]
+fn each_seed_gives_its_own_initial_model() {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let truth = random_model(3, 8, 1, 0, 0.0).unwrap();
+    let seqs: Vec<Sequence> = (0..10).map(|_| truth.sample(3, &mut rng).observations).collect();
+    let emissions: Vec<_> = (0..=8).map(|s| data_init(&seqs, 4, s, 1, 0.0).emission().to_owned()).collect();
+    // K = 6 states over sequences of 3 frames: two states a segment, picked at random.
+    let segmental: Vec<_> = (0..=8).map(|s| segmental_model(&seqs, 6, s, 0, 0.0).unwrap()).collect();
+    for a in 0..=8 {
+        for b in a + 1..=8 {
+            assert!(emissions[a] != emissions[b], "data_model, seeds {a} and {b}");
+            assert!(segmental[a] != segmental[b], "segmental_model, seeds {a} and {b}");
+        }
+    }
+}
