@@ -489,3 +489,41 @@ fn each_seed_gives_its_own_initial_model() {
         }
     }
 }
+
+/// K = 2 over sequences of 4 frames: two segments of two frames each; the
+/// chance of moving on is segments / mean length = 2 / 4 (by hand: row 0 is
+/// [1/2, 1/2] before the leak, which renormalising leaves as it is; the last
+/// row stays with the leak back). Emissions clamp to `[floor, 1 - floor]`.
+#[test]
+fn segmental_init_moves_on_at_segments_over_mean_length() {
+    let frames = [[1u8], [1], [0], [0]];
+    let seqs: Vec<Sequence> = (0..10).map(|_| Sequence::from_rows(&frames).unwrap()).collect();
+    let m = segmental_model(&seqs, 2, 3, 0, 0.0).unwrap();
+    let leak = SEGMENT_LEAK;
+    assert_eq!(m.transitions()[(0, 0)], 0.5);
+    assert_eq!(m.transitions()[(0, 1)], 0.5);
+    assert!((m.transitions()[(1, 0)] - leak / (1.0 + leak)).abs() < 1e-15);
+    // State 0 saw 20 frames on, state 1 twenty off: (20 + 0.5) / 21 and 0.5 / 21.
+    assert!((m.emission()[(0, 0)] - 20.5 / 21.0).abs() < 1e-15);
+    assert!((m.emission()[(1, 0)] - 0.5 / 21.0).abs() < 1e-15);
+    let clamped = segmental_model(&seqs, 2, 3, 0, 0.2).unwrap();
+    assert_eq!((clamped.emission()[(0, 0)], clamped.emission()[(1, 0)]), (0.8, 0.2));
+    // Sequences of 3 and 5 frames: the mean is 4 all the same.
+    let mixed: Vec<Sequence> =
+        (0..10).map(|i| Sequence::from_rows(&vec![[1u8]; if i % 2 == 0 { 3 } else { 5 }]).unwrap()).collect();
+    assert_eq!(segmental_model(&mixed, 2, 3, 0, 0.0).unwrap().transitions()[(0, 1)], 0.5);
+}
+
+/// With more states than frames, each segment's states share its sequences
+/// at random: every state gets frames (an unvisited state's emissions would
+/// be exactly 1/2).
+#[test]
+fn segmental_states_of_a_segment_share_its_sequences() {
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let truth = random_model(3, 8, 2, 0, 0.0).unwrap();
+    let seqs: Vec<Sequence> = (0..40).map(|_| truth.sample(3, &mut rng).observations).collect();
+    let m = segmental_model(&seqs, 6, 1, 0, 0.0).unwrap();
+    for j in 0..6 {
+        assert!((0..8).any(|f| m.emission()[(j, f)] != 0.5), "state {j} got no frames");
+    }
+}
