@@ -288,6 +288,10 @@ fn map_step_of_a_hand_set_model() {
     assert!((step.objective - (ll + prior)).abs() < 1e-12, "{} vs {}", step.objective, ll + prior);
     let (start, trans, emission) = reference_m_step(&m, &seqs, (pe, pt, ps));
     assert_model(&step.model, &start, &trans, &emission);
+    // fit's objective is the same sum.
+    let r = fit(&seqs, &cfg.clone().with_initial_model(m).with_max_iterations(0)).unwrap();
+    assert_eq!(r.trace.len(), 1);
+    assert!((r.trace[0] - (ll + prior)).abs() < 1e-12, "{} vs {}", r.trace[0], ll + prior);
 }
 
 /// The M-step `(counts + pseudocount) / (total + n pseudocounts)` of the
@@ -525,5 +529,39 @@ fn segmental_states_of_a_segment_share_its_sequences() {
     let m = segmental_model(&seqs, 6, 1, 0, 0.0).unwrap();
     for j in 0..6 {
         assert!((0..8).any(|f| m.emission()[(j, f)] != 0.5), "state {j} got no frames");
+    }
+    // The two states of a segment split its mass in weights drawn from
+    // [0.5, 1.5): ratios within [1/3, 3].
+    for seed in 0..20 {
+        let a = segmental_model(&seqs, 6, seed, 0, 0.0).unwrap().transitions().to_owned();
+        for i in 0..6 {
+            for b in [0, 2, 4] {
+                let r = a[(i, b)] / a[(i, b + 1)];
+                if a[(i, b)] > 1e-3 {
+                    assert!((1.0 / 3.0..=3.0).contains(&r), "seed {seed} row {i} segment {b}: {r}");
+                }
+            }
+        }
+    }
+}
+
+/// EM stops at the first M-step whose relative change of the objective,
+/// `(new - old) / |old|`, is below the tolerance, and reports it.
+#[test]
+fn tolerance_stops_at_the_first_small_relative_change() {
+    let truth = random_model(3, 4, 7, 0, 0.0).unwrap();
+    let seqs = data(&truth, 20, 6, 7);
+    for tol in [1e-2, 1e-4, 1e-6] {
+        let r = fit(&seqs, &FitConfig::new(3).with_tolerance(tol).with_max_iterations(500).with_parallelism(Par::Seq))
+            .unwrap();
+        let rel: Vec<f64> = r.trace.windows(2).map(|w| (w[1] - w[0]) / w[0].abs()).collect();
+        let (last, before) = rel.split_last().unwrap();
+        assert!(last.abs() < tol, "{tol}: {rel:?}");
+        assert!(before.iter().all(|c| c.abs() >= tol), "{tol}: {rel:?}");
+        match r.stop {
+            StopReason::Converged { relative_change } => assert_eq!(relative_change, *last),
+            other => panic!("{other:?}"),
+        }
+        assert_eq!(r.iterations, rel.len());
     }
 }
