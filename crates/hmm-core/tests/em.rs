@@ -156,10 +156,16 @@ fn learn_flags_freeze_parameters() {
 fn restarts_keep_the_best() {
     let truth = hmm_core::random_model(4, 5, 3, 0, 0.0).unwrap();
     let seqs = data(&truth, 100, 10, 4);
+    let mut best_not_first = 0;
+    for seed in 1..=4 {
+        let r = fit(&seqs, &FitConfig::new(4).with_seed(seed).with_restarts(4).with_max_iterations(20)).unwrap();
+        assert_eq!(r.restart_objectives.len(), 4);
+        let best = r.restart_objectives.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        assert_eq!(*r.trace.last().unwrap(), best);
+        best_not_first += usize::from(r.restart_objectives[0] < best);
+    }
+    assert!(best_not_first > 0, "some seed's best restart is a later one");
     let r = fit(&seqs, &FitConfig::new(4).with_seed(1).with_restarts(4).with_max_iterations(20)).unwrap();
-    assert_eq!(r.restart_objectives.len(), 4);
-    let best = r.restart_objectives.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    assert_eq!(*r.trace.last().unwrap(), best);
     // Each restart can be recomputed alone: restart r of seed s is random_model(.., s, r, ..).
     let alone = fit(
         &seqs,
@@ -563,5 +569,19 @@ fn tolerance_stops_at_the_first_small_relative_change() {
             other => panic!("{other:?}"),
         }
         assert_eq!(r.iterations, rel.len());
+    }
+}
+
+/// `em_step` steps the model it is given: the config's state count, initial
+/// model and restarts are not used (its doc), so they cannot make it fail.
+#[test]
+fn em_step_ignores_the_configs_init() {
+    let m = random_model(2, 3, 1, 0, 0.0).unwrap();
+    let other = random_model(3, 3, 2, 0, 0.0).unwrap();
+    let seqs = data(&m, 5, 4, 1);
+    let plain = hmm_core::em_step(&m, &seqs, &FitConfig::new(2)).unwrap();
+    for cfg in [FitConfig::new(3), FitConfig::new(3).with_initial_model(other), FitConfig::new(2).with_restarts(5)] {
+        let step = hmm_core::em_step(&m, &seqs, &cfg).unwrap();
+        assert!(step.model == plain.model && step.objective == plain.objective);
     }
 }
