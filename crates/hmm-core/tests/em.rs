@@ -585,3 +585,17 @@ fn em_step_ignores_the_configs_init() {
         assert!(step.model == plain.model && step.objective == plain.objective);
     }
 }
+
+/// Pseudocounts as large as the counts (one sequence, K = 2, a start
+/// pseudocount of 1 and a transition pseudocount of 2 against 3
+/// transitions): the M-step is still `(counts + a) / (total + K a)`.
+#[test]
+fn m_step_with_pseudocounts_as_large_as_the_counts() {
+    let m = BernoulliHmm::from_rows(&[0.6, 0.4], &[vec![0.7, 0.3], vec![0.2, 0.8]], &[vec![0.9], vec![0.2]]).unwrap();
+    let seqs = vec![Sequence::from_rows(&[[1u8], [0], [0], [1]]).unwrap()];
+    let (pe, pt, ps) = (0.5, 2.0, 1.0);
+    let cfg = FitConfig::new(2).with_pseudocounts(pe, pt, ps).with_emission_floor(0.0).with_parallelism(Par::Seq);
+    let step = hmm_core::em_step(&m, &seqs, &cfg).unwrap();
+    let (start, trans, emission) = reference_m_step(&m, &seqs, (pe, pt, ps));
+    assert_model(&step.model, &start, &trans, &emission);
+}
