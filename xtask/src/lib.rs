@@ -11,7 +11,7 @@ pub mod task_cmd;
 pub const USAGE: &str = "usage:
   cargo xtask experiment CONFIG.toml [--threads N] [--fresh]
   cargo xtask task FILE.toml [--samples N] [--seed S]
-  cargo xtask mutants run [--crate C]... [--shard K/N] [-- CARGO-MUTANTS ARGS]
+  cargo xtask mutants run [--crate C]... [--shard K/N] [--name NAME] [-- CARGO-MUTANTS ARGS]
   cargo xtask mutants summary [--check]
   cargo xtask mutants record";
 

@@ -1,12 +1,14 @@
 //! `cargo xtask mutants`: mutation testing with cargo-mutants, in shards that
 //! fit a session, and the summary that docs/MUTANTS.md records.
 //!
-//! * `cargo xtask mutants run [--crate C]... [--shard K/N] [-- ARGS]` runs
-//!   `cargo mutants` over the crates (by default the five of the target:
+//! * `cargo xtask mutants run [--crate C]... [--shard K/N] [--name NAME] [-- ARGS]`
+//!   runs `cargo mutants` over the crates (by default the five of the target:
 //!   labels, htm, obsgen, hmm-core and supportive-cli) with the settings of
 //!   `.cargo/mutants.toml` (every mutant against the whole workspace's tests),
-//!   writing to `target/mutants/<crates>[-K-of-N]/mutants.out`. ARGS go to
-//!   cargo-mutants as they are (`--iterate`, `--file`, `-j 2`, ...).
+//!   writing to `target/mutants/<crates>[-K-of-N]/mutants.out`, or to
+//!   `target/mutants/NAME/mutants.out` (a run into an existing folder
+//!   replaces its outcomes). ARGS go to
+//!   cargo-mutants as they are (`--file`, `--re`, `-j 2`, ...).
 //! * `cargo xtask mutants summary [--check]` merges every run found under
 //!   `target/mutants` (a mutant caught in any run is caught), prints the table
 //!   per crate and the survivors, and names each survivor that
@@ -44,12 +46,13 @@ pub enum Outcome {
 
 impl Outcome {
     /// The outcome files of cargo-mutants.
-    const FILES: [(&'static str, Self); 5] = [
+    /// (`previously_caught.txt`, written by `--iterate`, is not read: it
+    /// holds the unviable mutants of earlier runs beside the caught ones.)
+    const FILES: [(&'static str, Self); 4] = [
         ("missed.txt", Self::Missed),
         ("unviable.txt", Self::Unviable),
         ("timeout.txt", Self::Timeout),
         ("caught.txt", Self::Caught),
-        ("previously_caught.txt", Self::Caught),
     ];
 }
 
@@ -294,7 +297,7 @@ pub fn main(args: &[String]) -> anyhow::Result<()> {
         None => (args, &[][..]),
     };
     match ours.first().map(String::as_str) {
-        Some("run") => run(&Args::parse(&ours[1..], &["--crate", "--shard"], &[])?, passed),
+        Some("run") => run(&Args::parse(&ours[1..], &["--crate", "--shard", "--name"], &[])?, passed),
         Some("summary") => summary(&Args::parse(&ours[1..], &[], &["--check"])?),
         Some("record") => record(&Args::parse(&ours[1..], &[], &[])?),
         _ => anyhow::bail!("mutants: give `run`, `summary` or `record`\n{}", crate::USAGE),
@@ -325,6 +328,12 @@ fn run(a: &Args, passed: &[String]) -> anyhow::Result<()> {
     let mut name = crates.join("+");
     if let Some((k, n)) = shard {
         let _ = write!(name, "-{k}-of-{n}");
+    }
+    if let Some(given) = a.value::<String>("--name")? {
+        if given.is_empty() || given.contains(['/', '\\']) || given.starts_with('.') {
+            anyhow::bail!("--name {given:?}: give a folder name, as hmm-core-em");
+        }
+        name = given;
     }
     let out = root().join("target/mutants").join(&name);
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
