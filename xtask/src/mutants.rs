@@ -236,15 +236,23 @@ fn all_runs() -> anyhow::Result<Vec<(PathBuf, Run)>> {
     Ok(runs)
 }
 
-fn record(a: &Args) -> anyhow::Result<()> {
+/// For `summary` and `record` (named `cmd`), which take no positional
+/// argument: every run and the record, and their merge.
+#[allow(clippy::type_complexity)]
+fn merged(cmd: &str, a: &Args) -> anyhow::Result<(Vec<(PathBuf, Run)>, BTreeMap<String, Outcome>)> {
     if !a.positional.is_empty() {
-        anyhow::bail!("mutants record: unexpected {:?}\n{}", a.positional, crate::USAGE);
+        anyhow::bail!("mutants {cmd}: unexpected {:?}\n{}", a.positional, crate::USAGE);
     }
     let runs = all_runs()?;
     if runs.is_empty() {
-        anyhow::bail!("no runs under target/mutants: run `cargo xtask mutants run` first");
+        anyhow::bail!("no runs under target/mutants and none recorded: run `cargo xtask mutants run` first");
     }
     let all = merge(runs.iter().map(|(_, r)| r.as_slice()));
+    Ok((runs, all))
+}
+
+fn record(a: &Args) -> anyhow::Result<()> {
+    let (_, all) = merged("record", a)?;
     let path = record_path();
     std::fs::create_dir_all(path.parent().expect("a folder"))
         .with_context(|| format!("creating {}", path.display()))?;
@@ -362,17 +370,10 @@ fn run(a: &Args, passed: &[String]) -> anyhow::Result<()> {
 }
 
 fn summary(a: &Args) -> anyhow::Result<()> {
-    if !a.positional.is_empty() {
-        anyhow::bail!("mutants summary: unexpected {:?}\n{}", a.positional, crate::USAGE);
-    }
-    let runs = all_runs()?;
-    if runs.is_empty() {
-        anyhow::bail!("no runs under target/mutants and none recorded: run `cargo xtask mutants run` first");
-    }
+    let (runs, all) = merged("summary", a)?;
     for (path, run) in &runs {
         println!("run {} ({} mutants)", path.display(), run.len());
     }
-    let all = merge(runs.iter().map(|(_, r)| r.as_slice()));
     println!("\n{}", table(&counts(&all)));
     let docs = root().join("docs/MUTANTS.md");
     let explained = std::fs::read_to_string(&docs).with_context(|| format!("reading {}", docs.display()))?;
