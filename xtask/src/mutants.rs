@@ -45,15 +45,21 @@ pub enum Outcome {
 }
 
 impl Outcome {
-    /// The outcome files of cargo-mutants.
-    /// (`previously_caught.txt`, written by `--iterate`, is not read: it
-    /// holds the unviable mutants of earlier runs beside the caught ones.)
-    const FILES: [(&'static str, Self); 4] = [
-        ("missed.txt", Self::Missed),
-        ("unviable.txt", Self::Unviable),
-        ("timeout.txt", Self::Timeout),
-        ("caught.txt", Self::Caught),
-    ];
+    /// Every outcome.
+    const ALL: [Self; 4] = [Self::Missed, Self::Unviable, Self::Timeout, Self::Caught];
+
+    /// Its name: cargo-mutants' outcome file is `<name>.txt`, and
+    /// `docs/mutants/outcomes.txt` names it so. (`previously_caught.txt`,
+    /// written by `--iterate`, is not read: it holds the unviable mutants of
+    /// earlier runs beside the caught ones.)
+    fn name(self) -> &'static str {
+        match self {
+            Self::Missed => "missed",
+            Self::Unviable => "unviable",
+            Self::Timeout => "timeout",
+            Self::Caught => "caught",
+        }
+    }
 }
 
 /// The counts of one crate.
@@ -180,16 +186,6 @@ pub fn table(by_crate: &BTreeMap<String, Counts>) -> String {
     s
 }
 
-/// The name of an outcome in `docs/mutants/outcomes.txt`.
-fn outcome_name(o: Outcome) -> &'static str {
-    match o {
-        Outcome::Missed => "missed",
-        Outcome::Unviable => "unviable",
-        Outcome::Timeout => "timeout",
-        Outcome::Caught => "caught",
-    }
-}
-
 /// The recorded outcomes, `outcome<TAB>mutant` a line, as written by
 /// [`record_text`].
 ///
@@ -200,10 +196,7 @@ pub fn parse_record(text: &str) -> anyhow::Result<Run> {
     for (n, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
         let bad = || anyhow::anyhow!("line {}: expected `outcome<TAB>mutant`, found {line:?}", n + 1);
         let (o, name) = line.split_once('\t').ok_or_else(bad)?;
-        let o = [Outcome::Missed, Outcome::Unviable, Outcome::Timeout, Outcome::Caught]
-            .into_iter()
-            .find(|&x| outcome_name(x) == o)
-            .ok_or_else(bad)?;
+        let o = Outcome::ALL.into_iter().find(|x| x.name() == o).ok_or_else(bad)?;
         run.push((o, name.to_owned()));
     }
     Ok(run)
@@ -213,7 +206,7 @@ pub fn parse_record(text: &str) -> anyhow::Result<Run> {
 #[must_use]
 pub fn record_text(all: &BTreeMap<String, Outcome>) -> String {
     all.iter().fold(String::new(), |mut s, (k, &o)| {
-        let _ = writeln!(s, "{}\t{k}", outcome_name(o));
+        let _ = writeln!(s, "{}\t{k}", o.name());
         s
     })
 }
@@ -222,16 +215,21 @@ fn record_path() -> PathBuf {
     root().join("docs/mutants/outcomes.txt")
 }
 
+/// The text of a file, or `None` where there is none.
+fn read_if_there(path: &Path) -> anyhow::Result<Option<String>> {
+    match std::fs::read_to_string(path) {
+        Ok(text) => Ok(Some(text)),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(e) => Err(e).with_context(|| format!("reading {}", path.display())),
+    }
+}
+
 /// Every run under `target/mutants`, then the recorded outcomes.
 fn all_runs() -> anyhow::Result<Vec<(PathBuf, Run)>> {
     let mut runs = read_runs(&root().join("target/mutants"))?;
     let path = record_path();
-    match std::fs::read_to_string(&path) {
-        Ok(text) => {
-            runs.push((path.clone(), parse_record(&text).with_context(|| format!("reading {}", path.display()))?))
-        }
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-        Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+    if let Some(text) = read_if_there(&path)? {
+        runs.push((path.clone(), parse_record(&text).with_context(|| format!("reading {}", path.display()))?));
     }
     Ok(runs)
 }
@@ -281,12 +279,9 @@ fn read_runs(dir: &Path) -> anyhow::Result<Vec<(PathBuf, Run)>> {
     folders.sort();
     for out in folders.into_iter().filter(|p| p.is_dir()) {
         let mut run = Vec::new();
-        for (file, o) in Outcome::FILES {
-            let path = out.join(file);
-            match std::fs::read_to_string(&path) {
-                Ok(text) => run.extend(text.lines().filter(|l| !l.trim().is_empty()).map(|l| (o, l.to_owned()))),
-                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-                Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+        for o in Outcome::ALL {
+            if let Some(text) = read_if_there(&out.join(format!("{}.txt", o.name())))? {
+                run.extend(text.lines().filter(|l| !l.trim().is_empty()).map(|l| (o, l.to_owned())));
             }
         }
         runs.push((out, run));
@@ -333,16 +328,19 @@ fn run(a: &Args, passed: &[String]) -> anyhow::Result<()> {
         crates = DEFAULT_CRATES.iter().map(|&c| c.to_owned()).collect();
     }
     let shard = a.value::<String>("--shard")?.map(|s| shard(&s)).transpose()?;
-    let mut name = crates.join("+");
-    if let Some((k, n)) = shard {
-        let _ = write!(name, "-{k}-of-{n}");
-    }
-    if let Some(given) = a.value::<String>("--name")? {
-        if given.is_empty() || given.contains(['/', '\\']) || given.starts_with('.') {
-            anyhow::bail!("--name {given:?}: give a folder name, as hmm-core-em");
+    let name = match a.value::<String>("--name")? {
+        Some(given) if given.is_empty() || given.contains(['/', '\\']) || given.starts_with('.') => {
+            anyhow::bail!("--name {given:?}: give a folder name, as hmm-core-em")
         }
-        name = given;
-    }
+        Some(given) => given,
+        None => {
+            let mut name = crates.join("+");
+            if let Some((k, n)) = shard {
+                let _ = write!(name, "-{k}-of-{n}");
+            }
+            name
+        }
+    };
     let out = root().join("target/mutants").join(&name);
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let mut cmd = Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()));
