@@ -240,3 +240,63 @@ fn online_filter_matches_wikipedia_and_resets() {
         assert_eq!((on.steps(), on.log_likelihood()), (0, 0.0));
     }
 }
+
+/// A state whose emission term at the first frame is below e^-700 of the
+/// best state's (e^-921 here: two features of probability 1e-200 seen as
+/// 1) cannot be kept in scaled arithmetic: its ratio rounds to 0, and no
+/// later step could tell that a positive mass was lost. The frames after
+/// it favour that state by ln 4 each, so it ends up the only one that
+/// matters: the sequence must go to log space. Checked on the three ways
+/// emission terms are computed: the pattern table (2 features), the
+/// product with the logits (12 features, every probability inside (0, 1))
+/// and the per-feature sum (a 13th feature that is certain, probability 1).
+///
+/// By hand (the transitions keep each state where it starts, so the two
+/// paths are the only ones): with `w` further features of probability 1/2
+/// in both states, `ln P_0 = 2 ln 1e-200 + 1000 * 2 ln(1 - 1e-200) + 1001 w ln(1/2)`
+/// (the middle term rounds to 0) and `ln P_1 = 1001 (2 + w) ln(1/2)`, which is
+/// below `ln P_0` by 466 nats: `ln L = ln(1/2) + ln P_0 + ln(1 + e^-466)`.
+#[test]
+fn an_emission_term_that_underflows_sends_the_sequence_to_log_space() {
+    let ln_half = 0.5f64.ln();
+    for (w, certain) in [(0usize, false), (10, false), (10, true)] {
+        let f = 2 + w + usize::from(certain);
+        let row = |first: f64| -> Vec<f64> {
+            let mut r = vec![first, first];
+            r.extend(std::iter::repeat_n(0.5, w));
+            if certain {
+                r.push(1.0);
+            }
+            r
+        };
+        let m =
+            BernoulliHmm::from_rows(&[0.5, 0.5], &[vec![1.0, 0.0], vec![0.0, 1.0]], &[row(1e-200), row(0.5)]).unwrap();
+        let frame = |first: u8| -> Vec<u8> {
+            let mut r = vec![first, first];
+            r.extend(std::iter::repeat_n(0, w));
+            if certain {
+                r.push(1);
+            }
+            r
+        };
+        let mut rows = vec![frame(1)];
+        rows.extend(std::iter::repeat_n(frame(0), 1000));
+        let s = Sequence::from_rows(&rows).unwrap();
+        assert_eq!(s.n_features(), f);
+        let ln_p0 = 2.0 * 1e-200f64.ln() + 1001.0 * w as f64 * ln_half;
+        let ln_p1 = 1001.0 * (2 + w) as f64 * ln_half;
+        assert!(ln_p0 - ln_p1 > 466.0 && ln_p0 - ln_p1 < 467.0);
+        let want = ln_half + ln_p0;
+        let ll = m.log_likelihood(&s).unwrap();
+        assert!((ll - want).abs() < 1e-12 * want.abs(), "w {w}, certain {certain}: {ll} vs {want}");
+        let p = m.posterior(&s).unwrap();
+        assert!((p.log_likelihood - want).abs() < 1e-12 * want.abs());
+        // Log-space rounding over 1,001 steps leaves ~1e-11 of the mass elsewhere.
+        assert!(p.smoothed[(0, 0)] > 1.0 - 1e-9 && p.smoothed[(1000, 0)] > 1.0 - 1e-9);
+        let filtered = m.filter(&s).unwrap().filtered;
+        assert!(filtered[(1000, 0)] > 1.0 - 1e-9, "{}", filtered[(1000, 0)]);
+        let cfg = hmm_core::FitConfig::new(2).with_initial_model(m.clone()).with_max_iterations(0);
+        let r = hmm_core::fit(std::slice::from_ref(&s), &cfg).unwrap();
+        assert_eq!(r.log_space_sequences, 1);
+    }
+}
