@@ -13,7 +13,8 @@ pub const USAGE: &str = "usage:
   cargo xtask task FILE.toml [--samples N] [--seed S]
   cargo xtask mutants run [--crate C]... [--shard K/N] [--name NAME] [-- CARGO-MUTANTS ARGS]
   cargo xtask mutants summary [--check]
-  cargo xtask mutants record";
+  cargo xtask mutants record
+  cargo xtask mutants select (--missed | --untested) [--crate C]... [--file F]...";
 
 /// Parses `--flag value` options after the positional argument.
 #[derive(Debug)]

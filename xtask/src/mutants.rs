@@ -14,6 +14,10 @@
 //!   per crate and the survivors, and names each survivor that
 //!   docs/MUTANTS.md does not explain; `--check` makes that an error. The
 //!   outcomes recorded in `docs/mutants/outcomes.txt` are merged too.
+//! * `cargo xtask mutants select (--missed | --untested) [--crate C]... [--file F]...`
+//!   prints a regular expression for `run -- --re` that matches the mutants
+//!   (of `cargo mutants --list`) that every run so far missed, or that no
+//!   run has tested, each with the rest of its group (see [`keyed`]).
 //! * `cargo xtask mutants record` writes that merge to
 //!   `docs/mutants/outcomes.txt` (one `outcome<TAB>mutant` line each, by
 //!   file and description), so that a run outlives the machine it ran on.
@@ -112,28 +116,98 @@ fn position(line: &str) -> (&str, usize, usize) {
     parts(line).map_or(("", 0, 0), |(path, l, c, _)| (path, l, c))
 }
 
-/// Merges the outcome files of runs: each mutant gets its best outcome.
-/// Mutants of one file with one description (the same operator twice in a
-/// function) are told apart by their order in the file: the second is
-/// `file: description (#2)`, and so on.
+/// Each mutant of a run with its key: mutants of one file with one
+/// description (the same operator twice in a function) are told apart by
+/// their order in the file, the second being `file: description (#2)`, and
+/// so on. The order is counted within the run, so a run that holds some of
+/// a group must hold all of it (as [`select`] makes sure), or its mutants
+/// get their neighbours' keys.
+#[must_use]
+pub fn keyed(run: &[(Outcome, String)]) -> Vec<(String, &(Outcome, String))> {
+    let mut sorted: Vec<&(Outcome, String)> = run.iter().collect();
+    sorted.sort_by_key(|(_, line)| position(line));
+    let mut seen: BTreeMap<String, usize> = BTreeMap::new();
+    let mut out = Vec::with_capacity(sorted.len());
+    for m in sorted {
+        if let Some(k) = key(&m.1) {
+            let n = seen.entry(k.clone()).or_insert(0);
+            *n += 1;
+            out.push((if *n == 1 { k } else { format!("{k} (#{n})") }, m));
+        }
+    }
+    out
+}
+
+/// Merges the outcome files of runs: each mutant (by its [`keyed`] key)
+/// gets its best outcome.
 #[must_use]
 pub fn merge<'a>(runs: impl IntoIterator<Item = &'a [(Outcome, String)]>) -> BTreeMap<String, Outcome> {
     let mut all = BTreeMap::new();
     for run in runs {
-        let mut sorted: Vec<&(Outcome, String)> = run.iter().collect();
-        sorted.sort_by_key(|(_, line)| position(line));
-        let mut seen: BTreeMap<String, usize> = BTreeMap::new();
-        for (o, line) in sorted {
-            if let Some(k) = key(line) {
-                let n = seen.entry(k.clone()).or_insert(0);
-                *n += 1;
-                let k = if *n == 1 { k } else { format!("{k} (#{n})") };
-                let e = all.entry(k).or_insert(*o);
-                *e = (*e).max(*o);
-            }
+        for (k, (o, _)) in keyed(run) {
+            let e = all.entry(k).or_insert(*o);
+            *e = (*e).max(*o);
         }
     }
     all
+}
+
+/// Which mutants [`select`] picks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Pick {
+    /// Those that every run so far missed (for the pass against the workspace).
+    Missed,
+    /// Those that no run has tested yet.
+    Untested,
+}
+
+/// The mutants of `listed` (cargo-mutants' `--list`, one name a line) that
+/// `pick` chooses given the merged outcomes `all`, each with every other
+/// mutant of its group (same file and description, see [`keyed`]), in
+/// their order in `listed`.
+#[must_use]
+pub fn select<'a>(listed: &'a [String], all: &BTreeMap<String, Outcome>, pick: Pick) -> Vec<&'a str> {
+    let run: Run = listed.iter().map(|l| (Outcome::Missed, l.clone())).collect();
+    let chosen: std::collections::BTreeSet<String> = keyed(&run)
+        .into_iter()
+        .filter(|(k, _)| match pick {
+            Pick::Missed => all.get(k) == Some(&Outcome::Missed),
+            Pick::Untested => !all.contains_key(k),
+        })
+        .filter_map(|(_, (_, line))| key(line))
+        .collect();
+    listed.iter().filter(|l| key(l).is_some_and(|k| chosen.contains(&k))).map(String::as_str).collect()
+}
+
+/// A regular expression (for cargo-mutants' `--re`) that matches exactly
+/// the mutants `chosen` of `listed`: a file whose listed mutants are all
+/// chosen is matched by its path (so that the expression stays short enough
+/// for one argument), the others name by name.
+#[must_use]
+pub fn exact_regex(listed: &[String], chosen: &[&str]) -> String {
+    let escape = |s: &str| {
+        s.chars().fold(String::with_capacity(s.len()), |mut out, c| {
+            if "\\.+*?()|[]{}^$#&-~".contains(c) {
+                out.push('\\');
+            }
+            out.push(c);
+            out
+        })
+    };
+    let file = |name: &str| name.split_once(':').map_or(name, |(p, _)| p).to_owned();
+    let mut listed_per_file: BTreeMap<String, usize> = BTreeMap::new();
+    for name in listed {
+        *listed_per_file.entry(file(name)).or_default() += 1;
+    }
+    let mut chosen_per_file: BTreeMap<String, usize> = BTreeMap::new();
+    for name in chosen {
+        *chosen_per_file.entry(file(name)).or_default() += 1;
+    }
+    let whole = |f: &str| chosen_per_file.get(f) == listed_per_file.get(f);
+    let mut alternatives: Vec<String> =
+        chosen_per_file.keys().filter(|f| whole(f)).map(|f| format!("{}:", escape(f))).collect();
+    alternatives.extend(chosen.iter().filter(|n| !whole(&file(n))).map(|n| format!("{}$", escape(n))));
+    format!("^(?:{})", alternatives.join("|"))
 }
 
 /// Counts per crate.
@@ -303,7 +377,8 @@ pub fn main(args: &[String]) -> anyhow::Result<()> {
         Some("run") => run(&Args::parse(&ours[1..], &["--crate", "--shard", "--name"], &[])?, passed),
         Some("summary") => summary(&Args::parse(&ours[1..], &[], &["--check"])?),
         Some("record") => record(&Args::parse(&ours[1..], &[], &[])?),
-        _ => anyhow::bail!("mutants: give `run`, `summary` or `record`\n{}", crate::USAGE),
+        Some("select") => select_cmd(&Args::parse(&ours[1..], &["--crate", "--file"], &["--missed", "--untested"])?),
+        _ => anyhow::bail!("mutants: give `run`, `summary`, `record` or `select`\n{}", crate::USAGE),
     }
 }
 
@@ -322,8 +397,7 @@ fn run(a: &Args, passed: &[String]) -> anyhow::Result<()> {
     if !a.positional.is_empty() {
         anyhow::bail!("mutants run: unexpected {:?}\n{}", a.positional, crate::USAGE);
     }
-    let mut crates: Vec<String> =
-        a.options.iter().filter(|(n, _)| n == "--crate").filter_map(|(_, v)| v.clone()).collect();
+    let mut crates = values(a, "--crate");
     if crates.is_empty() {
         crates = DEFAULT_CRATES.iter().map(|&c| c.to_owned()).collect();
     }
@@ -365,6 +439,61 @@ fn run(a: &Args, passed: &[String]) -> anyhow::Result<()> {
         }
         _ => anyhow::bail!("cargo mutants failed ({status}); its log: {}", out.join("mutants.out/debug.log").display()),
     }
+}
+
+/// The values of a repeatable option.
+fn values(a: &Args, name: &str) -> Vec<String> {
+    a.options.iter().filter(|(n, _)| n == name).filter_map(|(_, v)| v.clone()).collect()
+}
+
+fn select_cmd(a: &Args) -> anyhow::Result<()> {
+    if !a.positional.is_empty() {
+        anyhow::bail!("mutants select: unexpected {:?}\n{}", a.positional, crate::USAGE);
+    }
+    let pick = match (a.has("--missed"), a.has("--untested")) {
+        (true, false) => Pick::Missed,
+        (false, true) => Pick::Untested,
+        _ => anyhow::bail!("mutants select: give one of --missed and --untested\n{}", crate::USAGE),
+    };
+    let mut crates = values(a, "--crate");
+    if crates.is_empty() {
+        crates = DEFAULT_CRATES.iter().map(|&c| c.to_owned()).collect();
+    }
+    let files = values(a, "--file");
+    let mut cmd = Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()));
+    cmd.current_dir(root()).args(["mutants", "--list"]);
+    for c in &crates {
+        cmd.args(["--package", c]);
+    }
+    let out =
+        cmd.output().context("starting `cargo mutants --list` (install it: cargo install cargo-mutants --locked)")?;
+    if !out.status.success() {
+        anyhow::bail!("cargo mutants --list failed ({}): {}", out.status, String::from_utf8_lossy(&out.stderr));
+    }
+    let listed: Vec<String> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter(|l| !l.trim().is_empty())
+        .filter(|l| files.is_empty() || files.iter().any(|f| l.split_once(':').is_some_and(|(p, _)| p == f)))
+        .map(str::to_owned)
+        .collect();
+    let all = match all_runs()? {
+        runs if runs.is_empty() => BTreeMap::new(),
+        runs => merge(runs.iter().map(|(_, r)| r.as_slice())),
+    };
+    let chosen = select(&listed, &all, pick);
+    let mut per_file: BTreeMap<&str, usize> = BTreeMap::new();
+    for name in &chosen {
+        *per_file.entry(name.split_once(':').map_or(*name, |(p, _)| p)).or_default() += 1;
+    }
+    for (file, n) in &per_file {
+        eprintln!("{n:>5}  {file}");
+    }
+    eprintln!("{:>5}  selected of {} listed", chosen.len(), listed.len());
+    if chosen.is_empty() {
+        anyhow::bail!("no mutant selected: nothing to run");
+    }
+    println!("{}", exact_regex(&listed, &chosen));
+    Ok(())
 }
 
 fn summary(a: &Args) -> anyhow::Result<()> {
@@ -448,6 +577,56 @@ mod tests {
 
     /// A record read back merges to itself: its names already carry their
     /// `(#n)`, and each outcome survives the round trip.
+    #[test]
+    fn select_takes_whole_groups_in_list_order() {
+        let listed: Vec<String> = [
+            "a.rs:9:5: replace f -> u8 with 0",
+            "a.rs:3:7: replace + with - in f",
+            "a.rs:5:7: replace + with - in f",
+            "a.rs:6:1: replace * with + in f",
+            "b.rs:1:1: delete ! in g",
+        ]
+        .map(str::to_owned)
+        .to_vec();
+        // The second `+` (by position, not by list order) was missed.
+        let all: BTreeMap<String, Outcome> = [
+            ("a.rs: replace f -> u8 with 0", Outcome::Caught),
+            ("a.rs: replace + with - in f", Outcome::Caught),
+            ("a.rs: replace + with - in f (#2)", Outcome::Missed),
+            ("a.rs: replace * with + in f", Outcome::Unviable),
+        ]
+        .map(|(k, o)| (k.to_owned(), o))
+        .into_iter()
+        .collect();
+        assert_eq!(
+            select(&listed, &all, Pick::Missed),
+            ["a.rs:3:7: replace + with - in f", "a.rs:5:7: replace + with - in f"]
+        );
+        assert_eq!(select(&listed, &all, Pick::Untested), ["b.rs:1:1: delete ! in g"]);
+        let none = BTreeMap::new();
+        assert_eq!(select(&listed, &none, Pick::Untested).len(), 5);
+        assert!(select(&listed, &none, Pick::Missed).is_empty());
+    }
+
+    #[test]
+    fn exact_regexes_escape_every_operator_and_name_whole_files_by_path() {
+        let listed: Vec<String> = [
+            "a.rs:3:7: replace += with -= in f",
+            "a.rs:4:7: replace f -> u8 with 0",
+            "b.rs:1:1: replace a | b with a & b",
+            "c/x.rs:1:2: replace f -> [u8; 2] with [0; 2] (*x)^{y}$#~?",
+        ]
+        .map(str::to_owned)
+        .to_vec();
+        let chosen = [listed[0].as_str(), &listed[2], &listed[3]];
+        assert_eq!(exact_regex(&listed, &chosen), r"^(?:b\.rs:|c/x\.rs:|a\.rs:3:7: replace \+= with \-= in f$)");
+        let one = [listed[0].as_str(), &listed[3]];
+        assert_eq!(
+            exact_regex(&listed[..1], &one),
+            r"^(?:a\.rs:|c/x\.rs:1:2: replace f \-> \[u8; 2\] with \[0; 2\] \(\*x\)\^\{y\}\$\#\~\?$)"
+        );
+    }
+
     #[test]
     fn records_round_trip() {
         let run = vec![
