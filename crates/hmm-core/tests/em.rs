@@ -464,6 +464,8 @@ fn data_initial_emissions_are_means_of_drawn_frames() {
         assert_eq!((m.emission()[(k, 0)], m.emission()[(k, 1)]), (0.75, 0.25));
     }
     assert_eq!(data_init(&same, 3, 5, 4, 0.3).emission()[(0, 1)], 0.3, "the floor");
+    // A floor above 1/4 caps 0.75 at 1 - floor too.
+    assert_eq!(data_init(&same, 3, 5, 4, 0.4).emission()[(0, 0)], 0.6, "the floor from above");
     // Two one-frame sequences, one frame drawn per state: each of 400
     // states takes either (0.75 from [1]) or (0.25 from [0]), about half each
     // (binomial: 200 +- 10).
@@ -570,6 +572,52 @@ fn tolerance_stops_at_the_first_small_relative_change() {
         }
         assert_eq!(r.iterations, rel.len());
     }
+}
+
+/// With one state every E-step is the same (each frame in the state), so
+/// the model after the first M-step is the maximum-likelihood one, bit for
+/// bit whatever it started from: the objective then repeats exactly.
+fn one_state_data() -> Vec<Sequence> {
+    vec![Sequence::from_rows(&[[1u8, 0], [1, 1], [0, 1]]).unwrap(), Sequence::from_rows(&[[1u8, 1]]).unwrap()]
+}
+
+/// A relative change of exactly 0 is not below a tolerance of 0: with
+/// tolerance 0 the fit runs every iteration it is given.
+#[test]
+fn a_tolerance_of_zero_runs_every_iteration() {
+    let cfg = FitConfig::new(1).with_tolerance(0.0).with_max_iterations(5).with_parallelism(Par::Seq);
+    let r = fit(&one_state_data(), &cfg).unwrap();
+    assert_eq!(r.trace.len(), 6);
+    assert!(r.trace[1..].iter().all(|&o| o == r.trace[1]), "{:?}", r.trace);
+    assert_eq!(r.stop, StopReason::MaxIterations);
+    // The emission means by hand: feature 0 is 1 in 3 of 4 frames, feature 1 in 3 of 4.
+    let e = r.model.emission();
+    assert!((e[(0, 0)] - 0.75).abs() < 1e-6 && (e[(0, 1)] - 0.75).abs() < 1e-6, "{e:?}");
+    let r = fit(&one_state_data(), &cfg.with_tolerance(1e-300)).unwrap();
+    assert_eq!(r.trace.len(), 3);
+    assert_eq!(r.stop, StopReason::Converged { relative_change: 0.0 });
+}
+
+/// Restarts that end on the same objective (one state: every start leads
+/// to the same model) keep the first of them: its trace, not a later
+/// restart's (each starts from its own random model, so their first
+/// objectives differ).
+#[test]
+fn tied_restarts_keep_the_first() {
+    let cfg = FitConfig::new(1).with_seed(3).with_max_iterations(4).with_parallelism(Par::Seq);
+    let r = fit(&one_state_data(), &cfg.clone().with_restarts(3)).unwrap();
+    assert!(r.restart_objectives.iter().all(|&o| o == r.restart_objectives[0]), "{:?}", r.restart_objectives);
+    let first = fit(&one_state_data(), &cfg).unwrap();
+    assert_eq!(r.trace, first.trace);
+    let third = fit(
+        &one_state_data(),
+        &FitConfig::new(1)
+            .with_initial_model(random_model(1, 2, 3, 2, 1e-6).unwrap())
+            .with_max_iterations(4)
+            .with_parallelism(Par::Seq),
+    )
+    .unwrap();
+    assert_ne!(third.trace[0], first.trace[0], "the restarts start apart");
 }
 
 /// `em_step` steps the model it is given: the config's state count, initial
