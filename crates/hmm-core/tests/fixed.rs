@@ -300,3 +300,46 @@ fn an_emission_term_that_underflows_sends_the_sequence_to_log_space() {
         assert_eq!(r.log_space_sequences, 1);
     }
 }
+
+/// As [`rounded_away_masses_fall_back_only_where_they_could_grow`], with a
+/// state in front that no frame allows (a feature it never shows is seen in
+/// every frame): its emission term is exactly 0, a true zero and no loss.
+/// The loss of state 2's mass must still be seen, from state 2's own
+/// emission term, not from another state's.
+#[test]
+fn a_rounded_away_mass_is_told_from_an_impossible_state() {
+    let f = 297;
+    let m = BernoulliHmm::new(
+        vec![1.0 / 3.0; 3],
+        Mat::from_fn(3, 3, |i, j| [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.01, 0.99]][i][j]),
+        Mat::from_fn(3, f, |i, j| match (i, j) {
+            (0, 0) => 0.0,
+            (_, 0) => 1.0,
+            (1, _) => 0.9,
+            _ => 0.1,
+        }),
+    )
+    .unwrap();
+    let frame = |v: u8| -> Vec<u8> { std::iter::once(1).chain(std::iter::repeat_n(v, f - 1)).collect() };
+    let (ones, zeros) = (frame(1), frame(0));
+    let stays: Vec<u8> = [ones.as_slice(); 6].concat();
+    let revives: Vec<u8> = [&ones[..], &ones, &ones, &zeros, &zeros, &zeros].concat();
+    for (frames, log_space) in [(stays, 0), (revives, 1)] {
+        let s = Sequence::new(f, frames).unwrap();
+        let (g, _, exact) = reference::posterior(&m, &s);
+        // The forward pass alone (the backward pass has a check of its own).
+        let ll = m.log_likelihood(&s).unwrap();
+        assert!((ll - exact).abs() < 1e-9 * exact.abs(), "{ll} vs {exact}");
+        let p = m.posterior(&s).unwrap();
+        assert!((p.log_likelihood - exact).abs() < 1e-9 * exact.abs(), "{} vs {exact}", p.log_likelihood);
+        for t in 0..s.len() {
+            assert_eq!(p.smoothed[(t, 0)], 0.0);
+            for j in 1..3 {
+                assert!((p.smoothed[(t, j)] - g[(t, j)]).abs() < 1e-9, "t {t} state {j}");
+            }
+        }
+        let cfg = hmm_core::FitConfig::new(3).with_initial_model(m.clone()).with_max_iterations(0);
+        let r = hmm_core::fit(std::slice::from_ref(&s), &cfg).unwrap();
+        assert_eq!(r.log_space_sequences, log_space);
+    }
+}
