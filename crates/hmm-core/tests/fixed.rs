@@ -343,3 +343,35 @@ fn a_rounded_away_mass_is_told_from_an_impossible_state() {
         assert_eq!(r.log_space_sequences, log_space);
     }
 }
+
+/// Masses that are exactly zero are not losses: state 0 has start mass but
+/// no frame allows it (emission term 0), state 2 explains every frame best
+/// (by 650 nats over state 1) but nothing can reach it (prediction 0). Only
+/// state 1 carries mass, and the normalisers are e^-650 a frame, so a loss
+/// would be flagged as able to grow past e^600: none is, and the scaled
+/// engine keeps the sequence. By hand: `ln L = ln(1/2) + 2 * 296 ln(1/10)`.
+#[test]
+fn exact_zeros_are_not_rounded_away_masses() {
+    let f = 297;
+    let m = BernoulliHmm::new(
+        vec![0.5, 0.5, 0.0],
+        Mat::identity(3, 3),
+        Mat::from_fn(3, f, |i, j| match (i, j) {
+            (0, 0) => 0.0,
+            (_, 0) => 1.0,
+            (1, _) => 0.1,
+            _ => 0.9,
+        }),
+    )
+    .unwrap();
+    let s = Sequence::new(f, vec![1; 2 * f]).unwrap();
+    let want = 0.5f64.ln() + 2.0 * 296.0 * 0.1f64.ln();
+    let ll = m.log_likelihood(&s).unwrap();
+    assert!((ll - want).abs() < 1e-12 * want.abs(), "{ll} vs {want}");
+    let p = m.posterior(&s).unwrap();
+    assert!((p.log_likelihood - want).abs() < 1e-12 * want.abs());
+    assert_eq!((p.smoothed[(1, 0)], p.smoothed[(1, 1)], p.smoothed[(1, 2)]), (0.0, 1.0, 0.0));
+    let cfg = hmm_core::FitConfig::new(3).with_initial_model(m.clone()).with_max_iterations(0);
+    let r = hmm_core::fit(std::slice::from_ref(&s), &cfg).unwrap();
+    assert_eq!(r.log_space_sequences, 0);
+}
