@@ -187,9 +187,9 @@ fn rounded_away_masses_fall_back_only_where_they_could_grow() {
     .unwrap();
     let ones = vec![1u8; f];
     let zeros = vec![0u8; f];
-    let stays: Vec<u8> = [ones.as_slice(); 6].concat();
-    let revives: Vec<u8> = [&ones[..], &ones, &ones, &zeros, &zeros, &zeros].concat();
-    for (frames, log_space) in [(stays, 0), (revives, 1)] {
+    let stays_frames: Vec<u8> = [ones.as_slice(); 6].concat();
+    let revives_frames: Vec<u8> = [&ones[..], &ones, &ones, &zeros, &zeros, &zeros].concat();
+    for (frames, log_space) in [(stays_frames.clone(), 0), (revives_frames.clone(), 1)] {
         let s = Sequence::new(f, frames).unwrap();
         let (g, _, exact) = reference::posterior(&m, &s);
         let p = m.posterior(&s).unwrap();
@@ -203,6 +203,17 @@ fn rounded_away_masses_fall_back_only_where_they_could_grow() {
         let r = hmm_core::fit(std::slice::from_ref(&s), &cfg).unwrap();
         assert_eq!(r.log_space_sequences, log_space);
     }
+    // In one batch (equal lengths), each row's growth is its own: the
+    // sequences that revive go to log space, the others stay.
+    let (stays, revives) = (Sequence::new(f, stays_frames).unwrap(), Sequence::new(f, revives_frames).unwrap());
+    let batch = [stays.clone(), revives.clone(), stays.clone(), revives.clone(), revives];
+    let lls = m.log_likelihoods(&batch, Par::Seq).unwrap();
+    for (s, ll) in batch.iter().zip(&lls) {
+        let (_, exact) = reference::log_forward(&m, s);
+        assert!((ll - exact).abs() < 1e-9 * exact.abs(), "{ll} vs {exact}");
+    }
+    let cfg = hmm_core::FitConfig::new(2).with_initial_model(m.clone()).with_max_iterations(0);
+    assert_eq!(hmm_core::fit(&batch, &cfg).unwrap().log_space_sequences, 3);
 }
 
 /// The online filter on the umbrella world: Wikipedia's forward values frame
