@@ -386,3 +386,41 @@ fn exact_zeros_are_not_rounded_away_masses() {
     let r = hmm_core::fit(std::slice::from_ref(&s), &cfg).unwrap();
     assert_eq!(r.log_space_sequences, 0);
 }
+
+/// A row flagged early stays flagged: state 2's emission term underflows at
+/// the first frame (two features of probability 1e-200 seen as 1), then 1,000
+/// frames favour it by ln 4 each until it is the only state that matters;
+/// only after that is state 1's mass rounded away (two frames favouring
+/// state 0 by 650 nats each), with too little growth after it to flag the
+/// row by itself. The sequence must still go to log space.
+#[test]
+fn a_late_harmless_loss_does_not_clear_an_early_flag() {
+    let (x, y) = (2, 296);
+    let f = x + y;
+    let m = BernoulliHmm::new(
+        vec![1.0 / 3.0; 3],
+        Mat::identity(3, 3),
+        Mat::from_fn(3, f, |i, j| match (i, j < x) {
+            (2, true) => 1e-200,
+            (_, true) => 0.5,
+            (1, false) => 0.1,
+            _ => 0.9,
+        }),
+    )
+    .unwrap();
+    let frame =
+        |xs: u8, ys: &dyn Fn(usize) -> u8| -> Vec<u8> { (0..f).map(|j| if j < x { xs } else { ys(j) }).collect() };
+    let mut frames = frame(1, &|_| 1);
+    for _ in 0..1000 {
+        frames.extend(frame(0, &|j| u8::from(j % 2 == 0)));
+    }
+    for _ in 0..2 {
+        frames.extend(frame(0, &|_| 1));
+    }
+    let s = Sequence::new(f, frames).unwrap();
+    let (_, exact) = reference::log_forward(&m, &s);
+    let ll = m.log_likelihood(&s).unwrap();
+    assert!((ll - exact).abs() < 1e-9 * exact.abs(), "{ll} vs {exact}");
+    let cfg = hmm_core::FitConfig::new(3).with_initial_model(m.clone()).with_max_iterations(0);
+    assert_eq!(hmm_core::fit(std::slice::from_ref(&s), &cfg).unwrap().log_space_sequences, 1);
+}
