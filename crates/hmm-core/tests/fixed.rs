@@ -253,8 +253,8 @@ fn online_filter_matches_wikipedia_and_resets() {
 }
 
 /// A state whose emission term at the first frame is below e^-700 of the
-/// best state's (e^-921 here: two features of probability 1e-200 seen as
-/// 1) cannot be kept in scaled arithmetic: its ratio rounds to 0, and no
+/// best state's (e^-921 here: two features of probability 1e-200, both
+/// seen) cannot be kept in scaled arithmetic: its ratio rounds to 0, and no
 /// later step could tell that a positive mass was lost. The frames after
 /// it favour that state by ln 4 each, so it ends up the only one that
 /// matters: the sequence must go to log space. Checked on the three ways
