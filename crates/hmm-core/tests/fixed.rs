@@ -358,9 +358,10 @@ fn a_rounded_away_mass_is_told_from_an_impossible_state() {
 /// Masses that are exactly zero are not losses: state 0 has start mass but
 /// no frame allows it (emission term 0), state 2 explains every frame best
 /// (by 650 nats over state 1) but nothing can reach it (prediction 0). Only
-/// state 1 carries mass, and the normalisers are e^-650 a frame, so a loss
+/// state 1 carries mass, and the normalisers are e^-518 a frame, so a loss
 /// would be flagged as able to grow past e^600: none is, and the scaled
-/// engine keeps the sequence. By hand: `ln L = ln(1/2) + 2 * 296 ln(1/10)`.
+/// engine keeps the sequence. By hand, 267 + 266 features seen and 29 + 30
+/// not: `ln L = ln(1/2) + 533 ln(1/10) + 59 ln(9/10)`.
 #[test]
 fn exact_zeros_are_not_rounded_away_masses() {
     let f = 297;
@@ -375,8 +376,12 @@ fn exact_zeros_are_not_rounded_away_masses() {
         }),
     )
     .unwrap();
-    let s = Sequence::new(f, vec![1; 2 * f]).unwrap();
-    let want = 0.5f64.ln() + 2.0 * 296.0 * 0.1f64.ln();
+    // Feature 0 always seen; of the other 296, those at j % 10 == 5 t are
+    // not (29 at step 0, 30 at step 1, other ones at each step), so that a
+    // frame or feature read in the wrong place shows.
+    let frames: Vec<u8> = (0..2).flat_map(|t| (0..f).map(move |j| u8::from(j == 0 || j % 10 != t * 5))).collect();
+    let s = Sequence::new(f, frames).unwrap();
+    let want = 0.5f64.ln() + (267.0 + 266.0) * 0.1f64.ln() + (29.0 + 30.0) * 0.9f64.ln();
     let ll = m.log_likelihood(&s).unwrap();
     assert!((ll - want).abs() < 1e-12 * want.abs(), "{ll} vs {want}");
     let p = m.posterior(&s).unwrap();
