@@ -429,3 +429,24 @@ fn dense_round_trip() {
     assert_eq!(s.n_edges(), 49);
     assert_eq!(s.to_dense().unwrap(), d);
 }
+
+/// `em_step` steps the model it is given: the config's initial emissions and
+/// restarts are not used (its doc), so they cannot make it fail (the model's
+/// own emissions allow only one restart) or change its result.
+#[test]
+fn em_step_ignores_the_configs_init_and_restarts() {
+    let m = chain(4, 0.7, 3);
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let dense = m.to_dense().unwrap();
+    let seqs: Vec<Sequence> = (0..5).map(|_| dense.sample(6, &mut rng).observations).collect();
+    let base = SparseFitConfig::new().with_parallelism(Par::Seq);
+    let plain = m.em_step(&seqs, &base).unwrap();
+    for cfg in [
+        base.clone().with_restarts(5),
+        base.clone().with_init(EmissionInit::Random { seed: 9 }).with_restarts(3),
+        base.clone().with_init(EmissionInit::FromData { seed: 9, frames: 2 }),
+    ] {
+        let step = m.em_step(&seqs, &cfg).unwrap();
+        assert!(step.0 == plain.0 && step.1 == plain.1);
+    }
+}
