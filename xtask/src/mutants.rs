@@ -111,6 +111,11 @@ pub fn crate_of(key: &str) -> String {
     if dir == "cli" { "supportive-cli".to_owned() } else { dir.to_owned() }
 }
 
+/// The file a mutant is in (its name up to the first `:`).
+fn path_of(name: &str) -> &str {
+    name.split_once(':').map_or(name, |(p, _)| p)
+}
+
 /// The position of a mutant in its file, for order.
 fn position(line: &str) -> (&str, usize, usize) {
     parts(line).map_or(("", 0, 0), |(path, l, c, _)| (path, l, c))
@@ -194,20 +199,22 @@ pub fn exact_regex(listed: &[String], chosen: &[&str]) -> String {
             out
         })
     };
-    let file = |name: &str| name.split_once(':').map_or(name, |(p, _)| p).to_owned();
-    let mut listed_per_file: BTreeMap<String, usize> = BTreeMap::new();
-    for name in listed {
-        *listed_per_file.entry(file(name)).or_default() += 1;
-    }
-    let mut chosen_per_file: BTreeMap<String, usize> = BTreeMap::new();
-    for name in chosen {
-        *chosen_per_file.entry(file(name)).or_default() += 1;
-    }
+    let listed_per_file = per_file(listed.iter().map(String::as_str));
+    let chosen_per_file = per_file(chosen.iter().copied());
     let whole = |f: &str| chosen_per_file.get(f) == listed_per_file.get(f);
     let mut alternatives: Vec<String> =
         chosen_per_file.keys().filter(|f| whole(f)).map(|f| format!("{}:", escape(f))).collect();
-    alternatives.extend(chosen.iter().filter(|n| !whole(&file(n))).map(|n| format!("{}$", escape(n))));
+    alternatives.extend(chosen.iter().filter(|n| !whole(path_of(n))).map(|n| format!("{}$", escape(n))));
     format!("^(?:{})", alternatives.join("|"))
+}
+
+/// How many of `names` each file holds.
+fn per_file<'a>(names: impl Iterator<Item = &'a str>) -> BTreeMap<&'a str, usize> {
+    let mut counts = BTreeMap::new();
+    for name in names {
+        *counts.entry(path_of(name)).or_default() += 1;
+    }
+    counts
 }
 
 /// Counts per crate.
@@ -397,10 +404,7 @@ fn run(a: &Args, passed: &[String]) -> anyhow::Result<()> {
     if !a.positional.is_empty() {
         anyhow::bail!("mutants run: unexpected {:?}\n{}", a.positional, crate::USAGE);
     }
-    let mut crates = values(a, "--crate");
-    if crates.is_empty() {
-        crates = DEFAULT_CRATES.iter().map(|&c| c.to_owned()).collect();
-    }
+    let crates = crates(a);
     let shard = a.value::<String>("--shard")?.map(|s| shard(&s)).transpose()?;
     let name = match a.value::<String>("--name")? {
         Some(given) if given.is_empty() || given.contains(['/', '\\']) || given.starts_with('.') => {
@@ -417,11 +421,8 @@ fn run(a: &Args, passed: &[String]) -> anyhow::Result<()> {
     };
     let out = root().join("target/mutants").join(&name);
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    let mut cmd = Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()));
-    cmd.current_dir(root()).arg("mutants").arg("--output").arg(&out);
-    for c in &crates {
-        cmd.args(["--package", c]);
-    }
+    let mut cmd = cargo_mutants(&crates);
+    cmd.arg("--output").arg(&out);
     if let Some((k, n)) = shard {
         // cargo-mutants counts shards from 0; consecutive slices keep a
         // file's mutants together, so each shard rebuilds less.
@@ -446,6 +447,22 @@ fn values(a: &Args, name: &str) -> Vec<String> {
     a.options.iter().filter(|(n, _)| n == name).filter_map(|(_, v)| v.clone()).collect()
 }
 
+/// The `--crate`s given, or by default [`DEFAULT_CRATES`].
+fn crates(a: &Args) -> Vec<String> {
+    let given = values(a, "--crate");
+    if given.is_empty() { DEFAULT_CRATES.iter().map(|&c| c.to_owned()).collect() } else { given }
+}
+
+/// `cargo mutants` in the workspace's root, over `crates`.
+fn cargo_mutants(crates: &[String]) -> Command {
+    let mut cmd = Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()));
+    cmd.current_dir(root()).arg("mutants");
+    for c in crates {
+        cmd.args(["--package", c]);
+    }
+    cmd
+}
+
 fn select_cmd(a: &Args) -> anyhow::Result<()> {
     if !a.positional.is_empty() {
         anyhow::bail!("mutants select: unexpected {:?}\n{}", a.positional, crate::USAGE);
@@ -455,37 +472,24 @@ fn select_cmd(a: &Args) -> anyhow::Result<()> {
         (false, true) => Pick::Untested,
         _ => anyhow::bail!("mutants select: give one of --missed and --untested\n{}", crate::USAGE),
     };
-    let mut crates = values(a, "--crate");
-    if crates.is_empty() {
-        crates = DEFAULT_CRATES.iter().map(|&c| c.to_owned()).collect();
-    }
     let files = values(a, "--file");
-    let mut cmd = Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()));
-    cmd.current_dir(root()).args(["mutants", "--list"]);
-    for c in &crates {
-        cmd.args(["--package", c]);
-    }
-    let out =
-        cmd.output().context("starting `cargo mutants --list` (install it: cargo install cargo-mutants --locked)")?;
+    let out = cargo_mutants(&crates(a))
+        .arg("--list")
+        .output()
+        .context("starting `cargo mutants --list` (install it: cargo install cargo-mutants --locked)")?;
     if !out.status.success() {
         anyhow::bail!("cargo mutants --list failed ({}): {}", out.status, String::from_utf8_lossy(&out.stderr));
     }
     let listed: Vec<String> = String::from_utf8_lossy(&out.stdout)
         .lines()
         .filter(|l| !l.trim().is_empty())
-        .filter(|l| files.is_empty() || files.iter().any(|f| l.split_once(':').is_some_and(|(p, _)| p == f)))
+        .filter(|l| files.is_empty() || files.iter().any(|f| path_of(l) == f))
         .map(str::to_owned)
         .collect();
-    let all = match all_runs()? {
-        runs if runs.is_empty() => BTreeMap::new(),
-        runs => merge(runs.iter().map(|(_, r)| r.as_slice())),
-    };
+    let runs = all_runs()?;
+    let all = merge(runs.iter().map(|(_, r)| r.as_slice()));
     let chosen = select(&listed, &all, pick);
-    let mut per_file: BTreeMap<&str, usize> = BTreeMap::new();
-    for name in &chosen {
-        *per_file.entry(name.split_once(':').map_or(*name, |(p, _)| p)).or_default() += 1;
-    }
-    for (file, n) in &per_file {
+    for (file, n) in &per_file(chosen.iter().copied()) {
         eprintln!("{n:>5}  {file}");
     }
     eprintln!("{:>5}  selected of {} listed", chosen.len(), listed.len());
