@@ -12,6 +12,13 @@ fn umbrella() -> BernoulliHmm {
     BernoulliHmm::from_rows(&[0.5, 0.5], &[vec![0.7, 0.3], vec![0.3, 0.7]], &[vec![0.9], vec![0.2]]).unwrap()
 }
 
+/// How many of `seqs` the E-step of EM from `m` recomputes in log space
+/// (a fit of no iterations).
+fn log_space_sequences(m: &BernoulliHmm, seqs: &[Sequence]) -> usize {
+    let cfg = hmm_core::FitConfig::new(m.n_states()).with_initial_model(m.clone()).with_max_iterations(0);
+    hmm_core::fit(seqs, &cfg).unwrap().log_space_sequences
+}
+
 #[test]
 fn umbrella_world_matches_wikipedia() {
     let m = umbrella();
@@ -199,9 +206,7 @@ fn rounded_away_masses_fall_back_only_where_they_could_grow() {
                 assert!((p.smoothed[(t, j)] - g[(t, j)]).abs() < 1e-9, "t {t} state {j}");
             }
         }
-        let cfg = hmm_core::FitConfig::new(2).with_initial_model(m.clone()).with_max_iterations(0);
-        let r = hmm_core::fit(std::slice::from_ref(&s), &cfg).unwrap();
-        assert_eq!(r.log_space_sequences, log_space);
+        assert_eq!(log_space_sequences(&m, std::slice::from_ref(&s)), log_space);
     }
     // In one batch (equal lengths), each row's growth is its own: the
     // sequences that revive go to log space, the others stay.
@@ -212,8 +217,7 @@ fn rounded_away_masses_fall_back_only_where_they_could_grow() {
         let (_, exact) = reference::log_forward(&m, s);
         assert!((ll - exact).abs() < 1e-9 * exact.abs(), "{ll} vs {exact}");
     }
-    let cfg = hmm_core::FitConfig::new(2).with_initial_model(m.clone()).with_max_iterations(0);
-    assert_eq!(hmm_core::fit(&batch, &cfg).unwrap().log_space_sequences, 3);
+    assert_eq!(log_space_sequences(&m, &batch), 3);
 }
 
 /// The online filter on the umbrella world: Wikipedia's forward values frame
@@ -306,9 +310,7 @@ fn an_emission_term_that_underflows_sends_the_sequence_to_log_space() {
         assert!(p.smoothed[(0, 0)] > 1.0 - 1e-9 && p.smoothed[(1000, 0)] > 1.0 - 1e-9);
         let filtered = m.filter(&s).unwrap().filtered;
         assert!(filtered[(1000, 0)] > 1.0 - 1e-9, "{}", filtered[(1000, 0)]);
-        let cfg = hmm_core::FitConfig::new(2).with_initial_model(m.clone()).with_max_iterations(0);
-        let r = hmm_core::fit(std::slice::from_ref(&s), &cfg).unwrap();
-        assert_eq!(r.log_space_sequences, 1);
+        assert_eq!(log_space_sequences(&m, std::slice::from_ref(&s)), 1);
     }
 }
 
@@ -349,9 +351,7 @@ fn a_rounded_away_mass_is_told_from_an_impossible_state() {
                 assert!((p.smoothed[(t, j)] - g[(t, j)]).abs() < 1e-9, "t {t} state {j}");
             }
         }
-        let cfg = hmm_core::FitConfig::new(3).with_initial_model(m.clone()).with_max_iterations(0);
-        let r = hmm_core::fit(std::slice::from_ref(&s), &cfg).unwrap();
-        assert_eq!(r.log_space_sequences, log_space);
+        assert_eq!(log_space_sequences(&m, std::slice::from_ref(&s)), log_space);
     }
 }
 
@@ -387,9 +387,7 @@ fn exact_zeros_are_not_rounded_away_masses() {
     let p = m.posterior(&s).unwrap();
     assert!((p.log_likelihood - want).abs() < 1e-12 * want.abs());
     assert_eq!((p.smoothed[(1, 0)], p.smoothed[(1, 1)], p.smoothed[(1, 2)]), (0.0, 1.0, 0.0));
-    let cfg = hmm_core::FitConfig::new(3).with_initial_model(m.clone()).with_max_iterations(0);
-    let r = hmm_core::fit(std::slice::from_ref(&s), &cfg).unwrap();
-    assert_eq!(r.log_space_sequences, 0);
+    assert_eq!(log_space_sequences(&m, std::slice::from_ref(&s)), 0);
 }
 
 /// A row flagged early stays flagged: state 2's emission term underflows at
@@ -426,6 +424,5 @@ fn a_late_harmless_loss_does_not_clear_an_early_flag() {
     let (_, exact) = reference::log_forward(&m, &s);
     let ll = m.log_likelihood(&s).unwrap();
     assert!((ll - exact).abs() < 1e-9 * exact.abs(), "{ll} vs {exact}");
-    let cfg = hmm_core::FitConfig::new(3).with_initial_model(m.clone()).with_max_iterations(0);
-    assert_eq!(hmm_core::fit(std::slice::from_ref(&s), &cfg).unwrap().log_space_sequences, 1);
+    assert_eq!(log_space_sequences(&m, std::slice::from_ref(&s)), 1);
 }
