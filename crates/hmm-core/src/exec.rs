@@ -92,3 +92,42 @@ pub(crate) fn plan_padded(seqs: &[Sequence], size: impl Fn(usize) -> usize) -> V
     }
     batches
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn of_lengths(lens: &[usize]) -> Vec<Sequence> {
+        lens.iter().map(|&l| Sequence::new(1, vec![0; l]).unwrap()).collect()
+    }
+
+    /// Batches worked out by hand: by length, then by index; a new batch at
+    /// every new length and after `BATCH` members.
+    #[test]
+    fn plan_groups_equal_lengths_in_order() {
+        assert_eq!(plan(&of_lengths(&[3, 1, 3, 2, 1, 3])), vec![vec![1, 4], vec![3], vec![0, 2, 5]]);
+        let many = of_lengths(&vec![2; BATCH + 1]);
+        let batches = plan(&many);
+        assert_eq!(batches.len(), 2);
+        assert_eq!(batches[0], (0..BATCH).collect::<Vec<_>>());
+        assert_eq!(batches[1], vec![BATCH]);
+        assert!(plan(&[]).is_empty());
+    }
+
+    /// Batches worked out by hand. With at most 3 a batch: 10, 12 and 14 go
+    /// together (14 = 10 + 4, the smallest allowance, still joins); 15 starts
+    /// a batch because the first is full; 20 is past 15 + 4; 100 past
+    /// 20 + 5; 101 and 110 join 100 (a quarter of 100 is 25, more than 4).
+    #[test]
+    fn plan_padded_groups_similar_lengths() {
+        let seqs = of_lengths(&[10, 12, 14, 15, 20, 100, 101, 110]);
+        assert_eq!(plan_padded(&seqs, |_| 3), vec![vec![0, 1, 2], vec![3], vec![4], vec![5, 6, 7]]);
+        // The size is asked for with the joining sequence's length (the
+        // longest so far), and a size of 0 still makes batches of one.
+        let small_when_long = |len: usize| if len >= 101 { 2 } else { 3 };
+        assert_eq!(plan_padded(&seqs, small_when_long), vec![vec![0, 1, 2], vec![3], vec![4], vec![5, 6], vec![7]]);
+        let one_each: Vec<Vec<usize>> = (0..8).map(|i| vec![i]).collect();
+        assert_eq!(plan_padded(&seqs, |_| 0), one_each);
+        assert!(plan_padded(&[], |_| 3).is_empty());
+    }
+}

@@ -3,7 +3,8 @@
 
 mod common;
 
-use hmm_core::{BernoulliHmm, HmmError, Mat, Par, Sequence, reference};
+use hmm_core::sparse::SparseFitConfig;
+use hmm_core::{BernoulliHmm, HmmError, Mat, Par, Sequence, SparseHmm, reference};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -17,6 +18,12 @@ fn umbrella() -> BernoulliHmm {
 fn log_space_sequences(m: &BernoulliHmm, seqs: &[Sequence]) -> usize {
     let cfg = hmm_core::FitConfig::new(m.n_states()).with_initial_model(m.clone()).with_max_iterations(0);
     hmm_core::fit(seqs, &cfg).unwrap().log_space_sequences
+}
+
+/// The same count for the sparse engine.
+fn sparse_log_space_sequences(m: &SparseHmm, seqs: &[Sequence]) -> usize {
+    let cfg = SparseFitConfig::new().with_max_iterations(0).with_parallelism(Par::Seq);
+    m.fit(seqs, &cfg).unwrap().log_space_sequences
 }
 
 #[test]
@@ -35,6 +42,29 @@ fn umbrella_world_matches_wikipedia() {
     }
     // Viterbi: rain, rain, no rain, rain, rain.
     assert_eq!(m.viterbi(&s).unwrap().states, vec![0, 0, 1, 0, 0]);
+}
+
+/// Posterior decoding: the state of largest smoothed probability at each
+/// frame, one per frame. In the umbrella world (Wikipedia's smoothed values
+/// above) that is rain on all days but the third. In a model whose two
+/// states are alike, both marginals are exactly 1/2 at every frame, and the
+/// tie goes to the lower index. The same for the sparse model.
+#[test]
+fn posterior_decoding_by_hand_with_ties_to_the_lowest_state() {
+    let m = umbrella();
+    let s = Sequence::from_rows(&[[1u8], [1], [0], [1], [1]]).unwrap();
+    let twins =
+        BernoulliHmm::from_rows(&[0.5, 0.5], &[vec![0.5, 0.5], vec![0.5, 0.5]], &[vec![0.3], vec![0.3]]).unwrap();
+    assert_eq!(twins.posterior(&s).unwrap().smoothed[(2, 1)], 0.5);
+    let sp = SparseHmm::from_dense(&m);
+    let sparse_twins = SparseHmm::from_dense(&twins);
+    let two = [s.clone(), s.clone()];
+    assert_eq!(m.posterior_decode(&s).unwrap(), vec![0, 0, 1, 0, 0]);
+    assert_eq!(sp.posterior_decode(&s).unwrap(), vec![0, 0, 1, 0, 0]);
+    assert_eq!(m.posterior_decodes(&two, Par::Seq).unwrap(), vec![vec![0, 0, 1, 0, 0]; 2]);
+    assert_eq!(twins.posterior_decode(&s).unwrap(), vec![0; 5]);
+    assert_eq!(sparse_twins.posterior_decode(&s).unwrap(), vec![0; 5]);
+    assert_eq!(twins.posterior_decodes(&two, Par::Seq).unwrap(), vec![vec![0; 5]; 2]);
 }
 
 #[test]
@@ -207,17 +237,30 @@ fn rounded_away_masses_fall_back_only_where_they_could_grow() {
             }
         }
         assert_eq!(log_space_sequences(&m, std::slice::from_ref(&s)), log_space);
+        // The sparse engine (state 0 has one edge) keeps or falls back alike.
+        let sp = SparseHmm::from_dense(&m);
+        let p = sp.posterior(&s).unwrap();
+        assert!((p.log_likelihood - exact).abs() < 1e-9 * exact.abs(), "sparse: {} vs {exact}", p.log_likelihood);
+        for t in 0..s.len() {
+            for j in 0..2 {
+                assert!((p.smoothed[(t, j)] - g[(t, j)]).abs() < 1e-9, "sparse: t {t} state {j}");
+            }
+        }
+        assert_eq!(sparse_log_space_sequences(&sp, std::slice::from_ref(&s)), log_space);
     }
     // In one batch (equal lengths), each row's growth is its own: the
     // sequences that revive go to log space, the others stay.
     let (stays, revives) = (Sequence::new(f, stays_frames).unwrap(), Sequence::new(f, revives_frames).unwrap());
     let batch = [stays.clone(), revives.clone(), stays.clone(), revives.clone(), revives];
     let lls = m.log_likelihoods(&batch, Par::Seq).unwrap();
-    for (s, ll) in batch.iter().zip(&lls) {
+    let sparse_lls = SparseHmm::from_dense(&m).log_likelihoods(&batch, Par::Seq).unwrap();
+    for ((s, ll), sll) in batch.iter().zip(&lls).zip(&sparse_lls) {
         let (_, exact) = reference::log_forward(&m, s);
         assert!((ll - exact).abs() < 1e-9 * exact.abs(), "{ll} vs {exact}");
+        assert!((sll - exact).abs() < 1e-9 * exact.abs(), "sparse: {sll} vs {exact}");
     }
     assert_eq!(log_space_sequences(&m, &batch), 3);
+    assert_eq!(sparse_log_space_sequences(&SparseHmm::from_dense(&m), &batch), 3);
 }
 
 /// The online filter on the umbrella world: Wikipedia's forward values frame
@@ -311,6 +354,17 @@ fn an_emission_term_that_underflows_sends_the_sequence_to_log_space() {
         let filtered = m.filter(&s).unwrap().filtered;
         assert!(filtered[(1000, 0)] > 1.0 - 1e-9, "{}", filtered[(1000, 0)]);
         assert_eq!(log_space_sequences(&m, std::slice::from_ref(&s)), 1);
+        // The sparse engine: its pattern table (2 features) and its
+        // per-feature sum (12 and 13).
+        let sp = SparseHmm::from_dense(&m);
+        let ll = sp.log_likelihood(&s).unwrap();
+        assert!((ll - want).abs() < 1e-12 * want.abs(), "sparse, w {w}, certain {certain}: {ll} vs {want}");
+        let p = sp.posterior(&s).unwrap();
+        assert!((p.log_likelihood - want).abs() < 1e-12 * want.abs());
+        assert!(p.smoothed[(0, 0)] > 1.0 - 1e-9 && p.smoothed[(1000, 0)] > 1.0 - 1e-9);
+        let filtered = sp.filter(&s).unwrap().filtered;
+        assert!(filtered[(1000, 0)] > 1.0 - 1e-9, "sparse: {}", filtered[(1000, 0)]);
+        assert_eq!(sparse_log_space_sequences(&sp, std::slice::from_ref(&s)), 1);
     }
 }
 
@@ -352,6 +406,18 @@ fn a_rounded_away_mass_is_told_from_an_impossible_state() {
             }
         }
         assert_eq!(log_space_sequences(&m, std::slice::from_ref(&s)), log_space);
+        let sp = SparseHmm::from_dense(&m);
+        let ll = sp.log_likelihood(&s).unwrap();
+        assert!((ll - exact).abs() < 1e-9 * exact.abs(), "sparse: {ll} vs {exact}");
+        let p = sp.posterior(&s).unwrap();
+        assert!((p.log_likelihood - exact).abs() < 1e-9 * exact.abs(), "sparse: {} vs {exact}", p.log_likelihood);
+        for t in 0..s.len() {
+            assert_eq!(p.smoothed[(t, 0)], 0.0);
+            for j in 1..3 {
+                assert!((p.smoothed[(t, j)] - g[(t, j)]).abs() < 1e-9, "sparse: t {t} state {j}");
+            }
+        }
+        assert_eq!(sparse_log_space_sequences(&sp, std::slice::from_ref(&s)), log_space);
     }
 }
 
@@ -388,6 +454,13 @@ fn exact_zeros_are_not_rounded_away_masses() {
     assert!((p.log_likelihood - want).abs() < 1e-12 * want.abs());
     assert_eq!((p.smoothed[(1, 0)], p.smoothed[(1, 1)], p.smoothed[(1, 2)]), (0.0, 1.0, 0.0));
     assert_eq!(log_space_sequences(&m, std::slice::from_ref(&s)), 0);
+    let sp = SparseHmm::from_dense(&m);
+    let ll = sp.log_likelihood(&s).unwrap();
+    assert!((ll - want).abs() < 1e-12 * want.abs(), "sparse: {ll} vs {want}");
+    let p = sp.posterior(&s).unwrap();
+    assert!((p.log_likelihood - want).abs() < 1e-12 * want.abs());
+    assert_eq!((p.smoothed[(1, 0)], p.smoothed[(1, 1)], p.smoothed[(1, 2)]), (0.0, 1.0, 0.0));
+    assert_eq!(sparse_log_space_sequences(&sp, std::slice::from_ref(&s)), 0);
 }
 
 /// A row flagged early stays flagged: state 2's emission term underflows at
@@ -425,4 +498,8 @@ fn a_late_harmless_loss_does_not_clear_an_early_flag() {
     let ll = m.log_likelihood(&s).unwrap();
     assert!((ll - exact).abs() < 1e-9 * exact.abs(), "{ll} vs {exact}");
     assert_eq!(log_space_sequences(&m, std::slice::from_ref(&s)), 1);
+    let sp = SparseHmm::from_dense(&m);
+    let ll = sp.log_likelihood(&s).unwrap();
+    assert!((ll - exact).abs() < 1e-9 * exact.abs(), "sparse: {ll} vs {exact}");
+    assert_eq!(sparse_log_space_sequences(&sp, std::slice::from_ref(&s)), 1);
 }

@@ -131,6 +131,7 @@ proptest! {
     fn posterior_decode_takes_the_argmax((m, s) in tiny_case()) {
         let b = brute(&m, &s);
         let d = m.posterior_decode(&s).unwrap();
+        prop_assert_eq!(d.len(), s.len());
         for (t, &st) in d.iter().enumerate() {
             let best = b.gamma[t].iter().copied().fold(f64::NEG_INFINITY, f64::max);
             prop_assert!((b.gamma[t][st] - best).abs() < 1e-10);
