@@ -67,6 +67,33 @@ fn posterior_decoding_by_hand_with_ties_to_the_lowest_state() {
     assert_eq!(twins.posterior_decodes(&two, Par::Seq).unwrap(), vec![vec![0; 5]; 2]);
 }
 
+/// Two models are equal only when start, transitions and emissions all
+/// are: changing any one of them makes them differ (dense and sparse; the
+/// sparse model also compares its structure).
+#[test]
+fn models_are_equal_only_in_every_parameter() {
+    let m = umbrella();
+    let other_start =
+        BernoulliHmm::from_rows(&[0.4, 0.6], &[vec![0.7, 0.3], vec![0.3, 0.7]], &[vec![0.9], vec![0.2]]).unwrap();
+    let other_transitions =
+        BernoulliHmm::from_rows(&[0.5, 0.5], &[vec![0.6, 0.4], vec![0.3, 0.7]], &[vec![0.9], vec![0.2]]).unwrap();
+    let other_emission =
+        BernoulliHmm::from_rows(&[0.5, 0.5], &[vec![0.7, 0.3], vec![0.3, 0.7]], &[vec![0.9], vec![0.25]]).unwrap();
+    assert_eq!(m, umbrella());
+    assert_eq!(SparseHmm::from_dense(&m), SparseHmm::from_dense(&umbrella()));
+    for other in [&other_start, &other_transitions, &other_emission] {
+        assert_ne!(&m, other);
+        assert_ne!(SparseHmm::from_dense(&m), SparseHmm::from_dense(other));
+    }
+    // The same values (edge probabilities [1, 1]) on another structure:
+    // each state stays, or each state moves to the other.
+    let e = Mat::from_fn(2, 1, |i, _| [0.9, 0.2][i]);
+    let stay = SparseHmm::untied(vec![0.5, 0.5], vec![vec![(0, 1.0)], vec![(1, 1.0)]], e.clone()).unwrap();
+    let swap = SparseHmm::untied(vec![0.5, 0.5], vec![vec![(1, 1.0)], vec![(0, 1.0)]], e).unwrap();
+    assert_eq!(stay.transition_values(), swap.transition_values());
+    assert_ne!(stay, swap);
+}
+
 #[test]
 fn one_state_and_one_frame() {
     let m = BernoulliHmm::from_rows(&[1.0], &[vec![1.0]], &[vec![0.25, 0.5]]).unwrap();
