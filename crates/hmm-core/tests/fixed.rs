@@ -94,6 +94,16 @@ fn models_are_equal_only_in_every_parameter() {
     assert_ne!(stay, swap);
 }
 
+/// Free parameters, by hand: `K - 1` start, `K (K - 1)` transition and
+/// `K F` emission values (2 states, 1 feature: 1 + 2 + 2; 3 states,
+/// 4 features: 2 + 6 + 12; one state: only its emissions).
+#[test]
+fn parameter_counts_by_hand() {
+    assert_eq!(umbrella().n_parameters(), 5);
+    assert_eq!(hmm_core::random_model(3, 4, 1, 0, 1e-3).unwrap().n_parameters(), 20);
+    assert_eq!(hmm_core::random_model(1, 7, 1, 0, 1e-3).unwrap().n_parameters(), 7);
+}
+
 #[test]
 fn one_state_and_one_frame() {
     let m = BernoulliHmm::from_rows(&[1.0], &[vec![1.0]], &[vec![0.25, 0.5]]).unwrap();
