@@ -104,6 +104,34 @@ fn parameter_counts_by_hand() {
     assert_eq!(hmm_core::random_model(1, 7, 1, 0, 1e-3).unwrap().n_parameters(), 7);
 }
 
+/// Arrays of the wrong shape are errors that name the array and both
+/// shapes: too many or too few rows, too many or too few columns, and
+/// ragged rows (the first wrong length is reported).
+#[test]
+fn wrong_shapes_are_named() {
+    let shape = |what, er, ec, fr, fc| {
+        Err(HmmError::Shape { what, expected_rows: er, expected_cols: ec, found_rows: fr, found_cols: fc })
+    };
+    let e1 = Mat::from_fn(2, 1, |i, _| [0.9, 0.2][i]);
+    let a = |r: usize, c: usize| Mat::from_fn(r, c, |_, _| 1.0 / c as f64);
+    assert!(BernoulliHmm::new(vec![0.5, 0.5], a(2, 2), e1.clone()).is_ok());
+    assert_eq!(BernoulliHmm::new(vec![0.5, 0.5], a(3, 2), e1.clone()), shape("transitions", 2, 2, 3, 2));
+    assert_eq!(BernoulliHmm::new(vec![0.5, 0.5], a(2, 3), e1.clone()), shape("transitions", 2, 2, 2, 3));
+    assert_eq!(BernoulliHmm::new(vec![0.5, 0.5], a(1, 1), e1), shape("transitions", 2, 2, 1, 1));
+    let e3 = Mat::from_fn(3, 1, |_, _| 0.5);
+    assert_eq!(BernoulliHmm::new(vec![0.5, 0.5], a(2, 2), e3), shape("emission", 2, 1, 3, 1));
+    let rows = [vec![0.5, 0.5], vec![0.5, 0.5]];
+    assert_eq!(BernoulliHmm::from_rows(&[0.5, 0.5], &rows, &[vec![0.1]]), shape("emission", 2, 1, 1, 1));
+    assert_eq!(
+        BernoulliHmm::from_rows(&[0.5, 0.5], &rows, &[vec![0.1, 0.2], vec![0.3]]),
+        shape("emission", 2, 2, 2, 1)
+    );
+    assert_eq!(
+        BernoulliHmm::from_rows(&[0.5, 0.5], &[vec![0.5, 0.5], vec![1.0]], &[vec![0.1], vec![0.2]]),
+        shape("transitions", 2, 2, 2, 1)
+    );
+}
+
 #[test]
 fn one_state_and_one_frame() {
     let m = BernoulliHmm::from_rows(&[1.0], &[vec![1.0]], &[vec![0.25, 0.5]]).unwrap();
