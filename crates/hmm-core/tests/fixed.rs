@@ -347,21 +347,35 @@ fn online_filter_matches_wikipedia_and_resets() {
         }
         brute += p;
     }
-    let mut on = m.online();
-    for _ in 0..2 {
-        for (t, &y) in frames.iter().enumerate() {
-            let b = on.update(&[y]).unwrap();
-            assert!((b[0] - forward[t]).abs() < 1e-4, "day {}: {}", t + 1, b[0]);
-        }
-        assert_eq!(on.steps(), 5);
-        assert!((on.log_likelihood() - brute.ln()).abs() < 1e-12);
-        // One step on from the last belief: the transition applied by hand.
-        let b = on.belief().to_vec();
-        let next = on.predict(1);
-        assert!((next[0] - (b[0] * 0.7 + b[1] * 0.3)).abs() < 1e-15);
-        on.reset();
-        assert_eq!((on.steps(), on.log_likelihood()), (0, 0.0));
+    // The dense filter, then the sparse one: the same calls on each.
+    macro_rules! check {
+        ($on:expr) => {
+            let mut on = $on;
+            for _ in 0..2 {
+                assert_eq!(on.belief(), &[0.5, 0.5]);
+                for (t, &y) in frames.iter().enumerate() {
+                    let b = on.update(&[y]).unwrap();
+                    assert!((b[0] - forward[t]).abs() < 1e-4, "day {}: {}", t + 1, b[0]);
+                }
+                assert_eq!(on.steps(), 5);
+                assert!((on.log_likelihood() - brute.ln()).abs() < 1e-12);
+                // One and two steps on from the last belief: the transition
+                // applied by hand.
+                let b = on.belief().to_vec();
+                let one = [b[0] * 0.7 + b[1] * 0.3, b[0] * 0.3 + b[1] * 0.7];
+                let two = one[0] * 0.7 + one[1] * 0.3;
+                assert!((on.predict(1)[0] - one[0]).abs() < 1e-15);
+                assert!((on.predict(1)[1] - one[1]).abs() < 1e-15);
+                assert!((on.predict(2)[0] - two).abs() < 1e-15);
+                assert_eq!(on.predict(0), b);
+                on.reset();
+                assert_eq!((on.steps(), on.log_likelihood()), (0, 0.0));
+            }
+        };
     }
+    check!(m.online());
+    let sp = SparseHmm::from_dense(&m);
+    check!(sp.online());
 }
 
 /// A state whose emission term at the first frame is below e^-700 of the
