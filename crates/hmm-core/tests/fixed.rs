@@ -378,6 +378,46 @@ fn online_filter_matches_wikipedia_and_resets() {
     check!(sp.online());
 }
 
+/// The online filters' exact log-space steps. The first frame gives state 0
+/// an emission term of e^-723 (two features of probability 1e-157, both
+/// seen) against state 1's 1/4: past what scaled arithmetic may shift, so
+/// that step is done in log space, and state 0's belief is e^-722 (a
+/// subnormal number). Each later frame favours state 0 by ln 4, and while
+/// its belief is below the smallest normal number, every step is redone in
+/// log space, until state 0 is the only state that matters. By hand (the
+/// states keep where they start), `ln P_0 = ln(1/2) + 2 ln 1e-157` and
+/// `ln P_1 = ln(1/2) + 601 ln(1/4)`, 111 nats lower, so `ln L = ln P_0` to
+/// rounding.
+#[test]
+fn the_online_filters_step_in_log_space_where_they_must() {
+    let m = BernoulliHmm::from_rows(&[0.5, 0.5], &[vec![1.0, 0.0], vec![0.0, 1.0]], &[vec![1e-157; 2], vec![0.5; 2]])
+        .unwrap();
+    let mut rows = vec![[1u8, 1]];
+    rows.extend(std::iter::repeat_n([0u8, 0], 600));
+    let want = 0.5f64.ln() + 2.0 * 1e-157f64.ln();
+    assert!(want - (0.5f64.ln() + 601.0 * 0.25f64.ln()) > 110.0);
+    let s = Sequence::from_rows(&rows).unwrap();
+    let offline = m.filter(&s).unwrap();
+    assert!((offline.log_likelihood - want).abs() < 1e-12 * want.abs());
+    macro_rules! check {
+        ($on:expr) => {
+            let mut on = $on;
+            let b = on.update(&rows[0]).unwrap().to_vec();
+            assert!(b[0] > 0.0 && b[0] < 1e-310, "{b:?}");
+            assert!((b[0].ln() - (2.0 * 1e-157f64.ln() - 0.25f64.ln())).abs() < 1e-6, "{b:?}");
+            for frame in &rows[1..] {
+                on.update(frame).unwrap();
+            }
+            assert!((on.log_likelihood() - want).abs() < 1e-9 * want.abs(), "{} vs {want}", on.log_likelihood());
+            assert!(on.belief()[0] > 1.0 - 1e-12);
+            assert!((on.belief()[0] - offline.filtered[(600, 0)]).abs() < 1e-12);
+        };
+    }
+    check!(m.online());
+    let sp = SparseHmm::from_dense(&m);
+    check!(sp.online());
+}
+
 /// A state whose emission term at the first frame is below e^-700 of the
 /// best state's (e^-921 here: two features of probability 1e-200, both
 /// seen) cannot be kept in scaled arithmetic: its ratio rounds to 0, and no
