@@ -86,3 +86,42 @@ impl Drop for Buf {
         });
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The lengths of the vectors in this thread's pool (each test runs on
+    /// a thread of its own).
+    fn pooled() -> Vec<usize> {
+        POOL.with(|p| p.borrow().iter().map(Vec::len).collect())
+    }
+
+    /// A dropped buffer goes back to the pool; a request takes the shortest
+    /// pooled vector long enough for it (its old values kept), else the
+    /// longest, grown with zeros; at most `KEEP` are kept.
+    #[test]
+    fn buffers_are_pooled_and_the_shortest_fit_reused() {
+        POOL.with(|p| p.borrow_mut().clear());
+        let (a, b) = (Buf::filled(100, 1.0), Buf::filled(10, 2.0));
+        let pb = b.vec.as_ptr();
+        drop(a);
+        drop(b);
+        assert_eq!(pooled(), vec![100, 10]);
+        let c = Buf::overwritten(8);
+        assert_eq!((c.vec.as_ptr(), c.len()), (pb, 8));
+        assert_eq!(&c[..], &[2.0; 8]);
+        let d = Buf::overwritten(200);
+        // None is long enough: the longest (a's: its values) is grown.
+        assert_eq!(d.len(), 200);
+        assert_eq!((d[99], d[100], d[199]), (1.0, 0.0, 0.0));
+        assert!(pooled().is_empty());
+        drop(c);
+        drop(d);
+        assert_eq!(pooled(), vec![10, 200]);
+        let many: Vec<Buf> = (0..KEEP + 4).map(|i| Buf::zeros(i + 1)).collect();
+        drop(many);
+        assert_eq!(pooled().len(), KEEP);
+        POOL.with(|p| p.borrow_mut().clear());
+    }
+}

@@ -132,6 +132,47 @@ fn wrong_shapes_are_named() {
     );
 }
 
+/// A "generator" that always gives the same 64 bits.
+struct Fixed(u64);
+
+impl rand::TryRng for Fixed {
+    type Error = std::convert::Infallible;
+    fn try_next_u32(&mut self) -> Result<u32, Self::Error> {
+        Ok(self.0 as u32)
+    }
+    fn try_next_u64(&mut self) -> Result<u64, Self::Error> {
+        Ok(self.0)
+    }
+    fn try_fill_bytes(&mut self, dst: &mut [u8]) -> Result<(), Self::Error> {
+        dst.fill(0);
+        Ok(())
+    }
+}
+
+/// Sampling by hand from fixed bits. The bits `2^62` give the uniform draw
+/// `(2^51 + 1/2) / 2^53 = 1/4 + 2^-54` every time, and a state or a feature
+/// is drawn when the draw is *below* the running total (or the
+/// probability): the start state is 1 (state 0's `1/4 + 2^-54` is not above
+/// the draw), state 1's feature of that probability is off, the transition
+/// out of state 1 goes to state 0, whose feature of 1/2 is on. The first
+/// state comes from the start vector alone. All-ones bits give the largest
+/// draw, above a total that rounding leaves short of 1: the last state of
+/// positive probability is taken, not the state of probability 0 after it.
+#[test]
+fn sampling_by_hand_from_fixed_bits() {
+    let q = 0.25 + f64::EPSILON / 4.0;
+    let m = BernoulliHmm::from_rows(&[q, 0.75], &[vec![0.5, 0.5], vec![1.0, 0.0]], &[vec![0.5], vec![q]]).unwrap();
+    assert_eq!(m.start()[0], q);
+    let s = m.sample(2, &mut Fixed(1 << 62));
+    assert_eq!(s.states, vec![1, 0]);
+    assert_eq!(s.observations, Sequence::from_rows(&[[0u8], [1]]).unwrap());
+    assert_eq!(m.sample(1, &mut Fixed(1 << 62)).states, vec![1]);
+    let short =
+        BernoulliHmm::from_rows(&[0.5, 0.5 - 1e-13, 0.0], &vec![vec![0.0, 1.0, 0.0]; 3], &vec![vec![0.5]; 3]).unwrap();
+    assert_eq!(short.start()[1], 0.5 - 1e-13);
+    assert_eq!(short.sample(1, &mut Fixed(u64::MAX)).states, vec![1]);
+}
+
 #[test]
 fn one_state_and_one_frame() {
     let m = BernoulliHmm::from_rows(&[1.0], &[vec![1.0]], &[vec![0.25, 0.5]]).unwrap();
