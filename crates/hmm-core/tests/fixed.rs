@@ -177,6 +177,8 @@ fn sampling_by_hand_from_fixed_bits() {
 fn one_state_and_one_frame() {
     let m = BernoulliHmm::from_rows(&[1.0], &[vec![1.0]], &[vec![0.25, 0.5]]).unwrap();
     let s = Sequence::from_rows(&[[1u8, 0]]).unwrap();
+    // A sequence of one frame is not empty (none is).
+    assert_eq!((s.len(), s.is_empty()), (1, false));
     let want = (0.25f64 * 0.5).ln();
     assert!((m.log_likelihood(&s).unwrap() - want).abs() < 1e-14);
     let p = m.posterior(&s).unwrap();
