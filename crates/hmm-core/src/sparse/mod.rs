@@ -587,3 +587,30 @@ impl SparseCache {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The pattern table is built for at most `TABLE_MAX_FEATURES`
+    /// features and `TABLE_MAX_ENTRIES` entries (`G 2^F`), and holds each
+    /// pattern's terms (by hand: one feature of probability 1/4 in group 0
+    /// and 1/2 in group 1).
+    #[test]
+    fn the_pattern_table_stays_within_its_bounds() {
+        let table = |g_n: usize, f: usize| {
+            let (lp, lq) = (vec![0.5f64.ln(); g_n * f], vec![0.5f64.ln(); g_n * f]);
+            GroupTable::new(&lp, &lq, g_n, f)
+        };
+        assert!(table(1024, 10).is_some());
+        assert!(table(1025, 10).is_none());
+        assert!(table(1, 11).is_none());
+        let t = GroupTable::new(&[0.25f64.ln(), 0.5f64.ln()], &[0.75f64.ln(), 0.5f64.ln()], 2, 1).unwrap();
+        // Pattern 0 (unseen): ln 3/4 and ln 1/2; pattern 1 (seen): ln 1/4 and ln 1/2.
+        assert_eq!(t.shift, vec![0.75f64.ln(), 0.5f64.ln()]);
+        assert!((t.b[1] - 2.0 / 3.0).abs() < 1e-15 && t.b[0] == 1.0);
+        assert!((t.b[2] - 0.5).abs() < 1e-15 && t.b[3] == 1.0);
+        assert!((t.spread[0] - 1.5f64.ln()).abs() < 1e-15 && (t.spread[1] - 2f64.ln()).abs() < 1e-15);
+        assert_eq!(t.bad, vec![false, false]);
+    }
+}
