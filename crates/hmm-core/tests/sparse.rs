@@ -450,3 +450,40 @@ fn em_step_ignores_the_configs_init_and_restarts() {
         assert!(step.0 == plain.0 && step.1 == plain.1);
     }
 }
+
+/// The sparse model's accessors and constructors, by hand: an edge for each
+/// positive dense transition only; the edge values in edge-index order;
+/// `with_values` checks its length and replaces start and edge values;
+/// emissions of the wrong number of groups, or of no features, are shape
+/// errors of `with_emission`; a row within the tolerance of 1 (but not within 1e-12) is
+/// rescaled to sum to 1.
+#[test]
+fn accessors_and_constructors_by_hand() {
+    let dense =
+        hmm_core::BernoulliHmm::from_rows(&[0.5, 0.5], &[vec![1.0, 0.0], vec![0.25, 0.75]], &[vec![0.9], vec![0.2]])
+            .unwrap();
+    let m = SparseHmm::from_dense(&dense);
+    assert_eq!(m.n_edges(), 3);
+    assert_eq!(m.edge_list().collect::<Vec<_>>(), vec![(0, 0), (1, 0), (1, 1)]);
+    assert_eq!(m.transition_values(), &[1.0, 0.25, 0.75]);
+    let v = m.with_values(vec![0.25, 0.75], vec![1.0, 0.5, 0.5]).unwrap();
+    assert_eq!((v.start(), v.transition_values()), (&[0.25, 0.75][..], &[1.0, 0.5, 0.5][..]));
+    assert_eq!(v.emission(), m.emission());
+    assert_eq!(
+        m.with_values(vec![0.5, 0.5], vec![1.0, 1.0]).unwrap_err(),
+        HmmError::Shape { what: "transitions", expected_rows: 1, expected_cols: 3, found_rows: 1, found_cols: 2 }
+    );
+    assert!(matches!(
+        m.with_emission(Mat::from_fn(3, 1, |_, _| 0.5)),
+        Err(HmmError::Shape { what: "emission", expected_rows: 2, found_rows: 3, .. })
+    ));
+    assert!(matches!(
+        m.with_emission(Mat::zeros(2, 0)),
+        Err(HmmError::Shape { what: "emission", found_rows: 2, found_cols: 0, .. })
+    ));
+    let rows = || vec![vec![(0, 1.0)], vec![(1, 1.0)]];
+    let e = Mat::from_fn(2, 1, |_, _| 0.5);
+    let near = SparseHmm::untied(vec![0.5, 0.5000001], rows(), e).unwrap();
+    assert!((near.start().iter().sum::<f64>() - 1.0).abs() < 1e-15);
+    assert_ne!(near.start()[1], 0.5000001);
+}
