@@ -587,6 +587,23 @@ mod tests {
         SparseHmm::untied(vec![0.5, 0.5], edges, Mat::from_fn(2, f, |i, _| if i == 0 { 0.9 } else { 0.1 })).unwrap()
     }
 
+    /// Batch sizes by hand: `2^20 / (T max(K, G))` values, between 1 and 64.
+    #[test]
+    fn batch_sizes_by_hand() {
+        let m = model([[0.5, 0.5], [0.5, 0.5]], 1);
+        assert_eq!(batch_size(&m, 10), 64);
+        assert_eq!(batch_size(&m, 0), 64);
+        assert_eq!(batch_size(&m, 1 << 16), 8);
+        assert_eq!(batch_size(&m, (1 << 16) + 1), 7);
+        assert_eq!(batch_size(&m, 1 << 20), 1);
+        // Three emission groups for two states: the groups count.
+        let g3 =
+            SparseHmm::untied(vec![0.5, 0.5], vec![vec![(0, 1.0)], vec![(1, 1.0)]], Mat::from_fn(3, 1, |_, _| 0.5))
+                .unwrap();
+        assert_eq!(g3.n_groups(), 3);
+        assert_eq!(batch_size(&g3, 1 << 16), 5);
+    }
+
     /// As the dense engine's test of the same name: a backward mass of
     /// e^-712 is rounded away, weighs e^-9 of the posterior at step 1, and
     /// only the `z_t` check can see it; the public result is the exact one.
