@@ -42,6 +42,37 @@ fn umbrella_world_matches_wikipedia() {
     }
     // Viterbi: rain, rain, no rain, rain, rain.
     assert_eq!(m.viterbi(&s).unwrap().states, vec![0, 0, 1, 0, 0]);
+    // The sparse engine (every state reaches every state) gives the same
+    // values, and neither engine needs log space for them.
+    let sp = SparseHmm::from_dense(&m);
+    let (sf, sp_post) = (sp.filter(&s).unwrap(), sp.posterior(&s).unwrap());
+    for t in 0..5 {
+        assert!((sf.filtered[(t, 0)] - forward[t]).abs() < 1e-4, "sparse forward day {}", t + 1);
+        assert!((sp_post.smoothed[(t, 0)] - smoothed[t]).abs() < 1e-4, "sparse smoothed day {}", t + 1);
+    }
+    let seqs = std::slice::from_ref(&s);
+    assert_eq!((log_space_sequences(&m, seqs), sparse_log_space_sequences(&sp, seqs)), (0, 0));
+}
+
+/// A normaliser that is a subnormal number (here 1e-310: state 1, the only
+/// one that can emit the second frame, is reached with that probability)
+/// cannot be inverted in scaled arithmetic; the sequence goes to log space,
+/// where by hand `ln L = ln 1e-310` and the second frame's belief is all
+/// state 1's.
+#[test]
+fn a_subnormal_normaliser_sends_the_sequence_to_log_space() {
+    let m =
+        BernoulliHmm::from_rows(&[1.0, 0.0], &[vec![1.0, 1e-310], vec![0.0, 1.0]], &[vec![0.0], vec![1.0]]).unwrap();
+    let s = Sequence::from_rows(&[[0u8], [1]]).unwrap();
+    let want = 1e-310f64.ln();
+    let sp = SparseHmm::from_dense(&m);
+    let (df, sf) = (m.filter(&s).unwrap(), sp.filter(&s).unwrap());
+    for f in [&df, &sf] {
+        assert!((f.log_likelihood - want).abs() < 1e-12 * want.abs(), "{}", f.log_likelihood);
+        assert_eq!((f.filtered[(1, 0)], f.filtered[(1, 1)]), (0.0, 1.0));
+    }
+    let seqs = std::slice::from_ref(&s);
+    assert_eq!((log_space_sequences(&m, seqs), sparse_log_space_sequences(&sp, seqs)), (1, 1));
 }
 
 /// Posterior decoding: the state of largest smoothed probability at each
