@@ -584,6 +584,18 @@ fn a_rounded_away_mass_is_told_from_an_impossible_state() {
     let (ones, zeros) = (frame(1), frame(0));
     let stays: Vec<u8> = [ones.as_slice(); 6].concat();
     let revives: Vec<u8> = [&ones[..], &ones, &ones, &zeros, &zeros, &zeros].concat();
+    // In one batch, each lane's loss is seen from its own terms.
+    let batch: Vec<Sequence> =
+        [&stays, &revives, &revives, &stays].iter().map(|fr| Sequence::new(f, fr.to_vec()).unwrap()).collect();
+    let sp = SparseHmm::from_dense(&m);
+    let (lls, sparse_lls) =
+        (m.log_likelihoods(&batch, Par::Seq).unwrap(), sp.log_likelihoods(&batch, Par::Seq).unwrap());
+    for ((s, ll), sll) in batch.iter().zip(&lls).zip(&sparse_lls) {
+        let (_, exact) = reference::log_forward(&m, s);
+        assert!((ll - exact).abs() < 1e-9 * exact.abs(), "batch: {ll} vs {exact}");
+        assert!((sll - exact).abs() < 1e-9 * exact.abs(), "sparse batch: {sll} vs {exact}");
+    }
+    assert_eq!((log_space_sequences(&m, &batch), sparse_log_space_sequences(&sp, &batch)), (2, 2));
     for (frames, log_space) in [(stays, 0), (revives, 1)] {
         let s = Sequence::new(f, frames).unwrap();
         let (g, _, exact) = reference::posterior(&m, &s);
