@@ -344,7 +344,8 @@ fn json_round_trip_and_errors() {
 /// * frames that state 0 explains keep the lost mass negligible (the
 ///   normalisers stay near 1), so the scaled engine keeps the sequence;
 /// * frames that only state 1 explains would revive it, so the sequence is
-///   recomputed in log space.
+///   recomputed in log space, also when the growth is spread over frames
+///   each of which alone would not flag it.
 ///
 /// Both agree with the log-space oracle.
 #[test]
@@ -365,7 +366,12 @@ fn rounded_away_masses_fall_back_only_where_they_could_grow() {
     let zeros = vec![0u8; f];
     let stays_frames: Vec<u8> = [ones.as_slice(); 6].concat();
     let revives_frames: Vec<u8> = [&ones[..], &ones, &ones, &zeros, &zeros, &zeros].concat();
-    for (frames, log_space) in [(stays_frames.clone(), 0), (revives_frames.clone(), 1)] {
+    // Slowly: frames of 216 zeros and 80 ones favour state 1 by
+    // 136 ln 9 = 299 nats each, so the growth after the loss passes 600
+    // only over several steps (and state 1 ends 190 nats ahead).
+    let mixed: Vec<u8> = (0..f).map(|j| u8::from(j >= 216)).collect();
+    let slowly_frames: Vec<u8> = [&ones[..], &ones, &mixed, &mixed, &mixed, &mixed, &mixed].concat();
+    for (frames, log_space) in [(stays_frames.clone(), 0), (revives_frames.clone(), 1), (slowly_frames, 1)] {
         let s = Sequence::new(f, frames).unwrap();
         let (g, _, exact) = reference::posterior(&m, &s);
         let p = m.posterior(&s).unwrap();
