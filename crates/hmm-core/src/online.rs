@@ -11,6 +11,13 @@ use crate::{BernoulliHmm, HmmError};
 /// is `P(H_t | y_0..t)`, computed by the same arithmetic as
 /// [`BernoulliHmm::filter`], so the two agree to the last bit on sequences
 /// that need no log-space fallback.
+///
+/// The belief itself is kept as probabilities: a state whose belief falls
+/// below the smallest positive `f64` (about e^-745) is 0 from then on, even
+/// where later frames would bring it back. The offline filter, which redoes
+/// such a whole sequence in log space, keeps it. (Known limitation: an
+/// emission ratio of over 745 nats in one frame, or a mass driven that low
+/// over several, then revived by over as many nats.)
 #[derive(Debug, Clone)]
 pub struct OnlineFilter<'m> {
     model: &'m BernoulliHmm,

@@ -14,6 +14,13 @@ use crate::sparse::{SparseHmm, group_log_emissions, shift_and_scale};
 /// last bit wherever the offline filter needs no log-space fallback). Every
 /// frame is checked strictly; a step that could lose precision is redone
 /// exactly in log space.
+///
+/// The belief itself is kept as probabilities: a state whose belief falls
+/// below the smallest positive `f64` (about e^-745) is 0 from then on, even
+/// where later frames would bring it back. The offline filter, which redoes
+/// such a whole sequence in log space, keeps it. (Known limitation: an
+/// emission ratio of over 745 nats in one frame, or a mass driven that low
+/// over several, then revived by over as many nats.)
 #[derive(Debug, Clone)]
 pub struct SparseOnlineFilter<'m> {
     model: &'m SparseHmm,
