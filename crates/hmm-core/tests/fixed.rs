@@ -605,29 +605,30 @@ fn a_rounded_away_mass_is_told_from_an_impossible_state() {
     for (frames, log_space) in [(stays, 0), (revives, 1)] {
         let s = Sequence::new(f, frames).unwrap();
         let (g, _, exact) = reference::posterior(&m, &s);
-        // The forward pass alone (the backward pass has a check of its own).
-        let ll = m.log_likelihood(&s).unwrap();
-        assert!((ll - exact).abs() < 1e-9 * exact.abs(), "{ll} vs {exact}");
-        let p = m.posterior(&s).unwrap();
-        assert!((p.log_likelihood - exact).abs() < 1e-9 * exact.abs(), "{} vs {exact}", p.log_likelihood);
-        for t in 0..s.len() {
-            assert_eq!(p.smoothed[(t, 0)], 0.0);
-            for j in 1..3 {
-                assert!((p.smoothed[(t, j)] - g[(t, j)]).abs() < 1e-9, "t {t} state {j}");
-            }
+        // The dense engine, then the sparse one: the same checks on each.
+        macro_rules! check {
+            ($model:expr, $engine:literal) => {
+                // The forward pass alone (the backward pass has a check of its own).
+                let ll = $model.log_likelihood(&s).unwrap();
+                assert!((ll - exact).abs() < 1e-9 * exact.abs(), "{}: {ll} vs {exact}", $engine);
+                let p = $model.posterior(&s).unwrap();
+                assert!(
+                    (p.log_likelihood - exact).abs() < 1e-9 * exact.abs(),
+                    "{}: {} vs {exact}",
+                    $engine,
+                    p.log_likelihood
+                );
+                for t in 0..s.len() {
+                    assert_eq!(p.smoothed[(t, 0)], 0.0);
+                    for j in 1..3 {
+                        assert!((p.smoothed[(t, j)] - g[(t, j)]).abs() < 1e-9, "{}: t {t} state {j}", $engine);
+                    }
+                }
+            };
         }
+        check!(m, "dense");
+        check!(sp, "sparse");
         assert_eq!(log_space_sequences(&m, std::slice::from_ref(&s)), log_space);
-        let sp = SparseHmm::from_dense(&m);
-        let ll = sp.log_likelihood(&s).unwrap();
-        assert!((ll - exact).abs() < 1e-9 * exact.abs(), "sparse: {ll} vs {exact}");
-        let p = sp.posterior(&s).unwrap();
-        assert!((p.log_likelihood - exact).abs() < 1e-9 * exact.abs(), "sparse: {} vs {exact}", p.log_likelihood);
-        for t in 0..s.len() {
-            assert_eq!(p.smoothed[(t, 0)], 0.0);
-            for j in 1..3 {
-                assert!((p.smoothed[(t, j)] - g[(t, j)]).abs() < 1e-9, "sparse: t {t} state {j}");
-            }
-        }
         assert_eq!(sparse_log_space_sequences(&sp, std::slice::from_ref(&s)), log_space);
     }
 }
