@@ -7,7 +7,7 @@ mod common;
 
 use common::*;
 use hmm_core::sparse::{EmissionInit, SparseFitConfig, SparseLearn, TiedEdge, TransitionLearning};
-use hmm_core::{HmmError, Mat, Par, Sequence, SparseHmm, reference, sparse};
+use hmm_core::{HmmError, Mat, Par, Sequence, SparseHmm, StopReason, reference, sparse};
 use proptest::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -486,4 +486,528 @@ fn accessors_and_constructors_by_hand() {
     let near = SparseHmm::untied(vec![0.5, 0.5000001], rows(), e).unwrap();
     assert!((near.start().iter().sum::<f64>() - 1.0).abs() < 1e-15);
     assert_ne!(near.start()[1], 0.5000001);
+}
+
+/// Two states and one feature; state 0 emits 1 and state 1 emits 0, both
+/// with certainty, so the hidden path is the frames themselves and every
+/// expected count of an E-step is an integer, counted by hand.
+fn certain(rows: Vec<Vec<(usize, f64)>>) -> SparseHmm {
+    SparseHmm::untied(vec![0.5, 0.5], rows, Mat::from_fn(2, 1, |g, _| if g == 0 { 1.0 } else { 0.0 })).unwrap()
+}
+
+fn full_rows() -> Vec<Vec<(usize, f64)>> {
+    vec![vec![(0, 0.6), (1, 0.4)], vec![(0, 0.3), (1, 0.7)]]
+}
+
+fn seqs_of(frames: &[&[u8]]) -> Vec<Sequence> {
+    frames.iter().map(|s| Sequence::from_rows(&s.iter().map(|&y| [y]).collect::<Vec<_>>()).unwrap()).collect()
+}
+
+/// Five sequences of the certain model, by hand: paths (state 0 = frame 1)
+/// 00111, 100, 0, 11, 01. First states: 0, 1, 0, 1, 0 (start 3/5, 2/5).
+/// Transitions 0->0: 2, 0->1: 2, 1->0: 1, 1->1: 3. Occupancies: state 0
+/// six frames, state 1 seven. Log-likelihood (every emission is 1):
+/// 5 ln .5 + 2 ln .6 + 2 ln .4 + 3 ln .7 + ln .3.
+fn certain_data() -> Vec<Sequence> {
+    seqs_of(&[&[1, 1, 0, 0, 0], &[0, 1, 1], &[1], &[0, 0], &[1, 0]])
+}
+
+fn seqs_of2(frames: &[&[[u8; 2]]]) -> Vec<Sequence> {
+    frames.iter().map(|s| Sequence::from_rows(s).unwrap()).collect()
+}
+
+fn certain_ll() -> f64 {
+    5.0 * 0.5f64.ln() + 2.0 * 0.6f64.ln() + 2.0 * 0.4f64.ln() + 3.0 * 0.7f64.ln() + 0.3f64.ln()
+}
+
+fn assert_near(got: &[f64], want: &[f64], what: &str) {
+    assert_eq!(got.len(), want.len(), "{what}");
+    for (g, w) in got.iter().zip(want) {
+        assert!((g - w).abs() < 1e-12, "{what}: {got:?} vs {want:?}");
+    }
+}
+
+fn learn(start: bool, transitions: TransitionLearning, emission: bool) -> SparseFitConfig {
+    SparseFitConfig::new().with_emission_floor(0.0).with_parallelism(Par::Seq).with_learn(SparseLearn {
+        start,
+        transitions,
+        emission,
+    })
+}
+
+/// Every M-step of the certain model, from the counts by hand.
+#[test]
+fn em_step_of_the_certain_model_by_hand() {
+    let m = certain(full_rows());
+    let seqs = certain_data();
+    let rows = |n: &SparseHmm| (0..2).map(|i| n.edges(i).map(|(_, p)| p).collect::<Vec<_>>()).collect::<Vec<_>>();
+    let e_of = |n: &SparseHmm| vec![n.emission()[(0, 0)], n.emission()[(1, 0)]];
+
+    let (objective, n) = m.em_step(&seqs, &learn(true, TransitionLearning::Free, true)).unwrap();
+    assert!((objective - certain_ll()).abs() < 1e-12, "{objective} vs {}", certain_ll());
+    assert_near(n.start(), &[0.6, 0.4], "start");
+    let r = rows(&n);
+    assert_near(&r[0], &[0.5, 0.5], "row 0");
+    assert_near(&r[1], &[0.25, 0.75], "row 1");
+    assert_near(&e_of(&n), &[1.0, 0.0], "emission");
+
+    // The floor, and the Beta prior: (ones + a) / (occupancy + 2 a).
+    let cfg = learn(true, TransitionLearning::Free, true).with_emission_floor(0.01);
+    assert_near(&e_of(&m.em_step(&seqs, &cfg).unwrap().1), &[0.99, 0.01], "floor");
+    let cfg = learn(true, TransitionLearning::Free, true).with_emission_pseudocount(1.0);
+    let (objective, n) = m.em_step(&seqs, &cfg).unwrap();
+    assert_near(&e_of(&n), &[7.0 / 8.0, 1.0 / 9.0], "pseudocount");
+    // The prior of emissions 1 and 0 is ln 0.
+    assert_eq!(objective, f64::NEG_INFINITY);
+    // ... and of 7/8 and 1/9: ln 7/8 + ln 1/8 + ln 1/9 + ln 8/9, once.
+    let (objective, _) = n.em_step(&seqs, &cfg).unwrap();
+    let ll: f64 = seqs.iter().map(|s| n.log_likelihood(s).unwrap()).sum();
+    let prior = (7.0f64 / 8.0).ln() + (1.0f64 / 8.0).ln() + (1.0f64 / 9.0).ln() + (8.0f64 / 9.0).ln();
+    assert!((objective - ll - prior).abs() < 1e-12, "{objective} vs {ll} + {prior}");
+    let (objective, _) = n.em_step(&seqs, &cfg.clone().with_emission_pseudocount(2.5)).unwrap();
+    assert!((objective - ll - 2.5 * prior).abs() < 1e-12, "{objective} vs {ll} + 2.5 x {prior}");
+
+    // Nothing learned: the model, to the bit.
+    let (_, n) = m.em_step(&seqs, &learn(false, TransitionLearning::Fixed, false)).unwrap();
+    assert!(n == m);
+
+    // One stay probability for both states: (2 + 3) / (4 + 4).
+    let both = TransitionLearning::TiedStay { groups: vec![Some(0), Some(0)] };
+    let r = rows(&m.em_step(&seqs, &learn(false, both, false)).unwrap().1);
+    assert_near(&r[0], &[5.0 / 8.0, 3.0 / 8.0], "tied row 0");
+    assert_near(&r[1], &[3.0 / 8.0, 5.0 / 8.0], "tied row 1");
+    // A group per state: 2 / 4 and 3 / 4. State 1 untied: its row stays.
+    let each = TransitionLearning::TiedStay { groups: vec![Some(0), Some(1)] };
+    let r = rows(&m.em_step(&seqs, &learn(false, each, false)).unwrap().1);
+    assert_near(&r[0], &[0.5, 0.5], "own group 0");
+    assert_near(&r[1], &[0.25, 0.75], "own group 1");
+    let one = TransitionLearning::TiedStay { groups: vec![Some(1), None] };
+    let r = rows(&m.em_step(&seqs, &learn(false, one, false)).unwrap().1);
+    assert_near(&r[0], &[0.5, 0.5], "group 1 alone");
+    assert_eq!(r[1], vec![0.3, 0.7]);
+    // The switching edges tied: (2 + 1) / 8.
+    let switch = TransitionLearning::TiedEdges {
+        edges: vec![Some(TiedEdge { group: 0, to: 1 }), Some(TiedEdge { group: 0, to: 0 })],
+    };
+    let r = rows(&m.em_step(&seqs, &learn(false, switch, false)).unwrap().1);
+    assert_near(&r[0], &[5.0 / 8.0, 3.0 / 8.0], "tied switch 0");
+    assert_near(&r[1], &[3.0 / 8.0, 5.0 / 8.0], "tied switch 1");
+}
+
+/// A tied row of three edges keeps the initial proportions of the two it
+/// does not tie: state 0 of `0 -> {0: .2, 1: .3, 2: .5}`.
+#[test]
+fn a_tied_row_keeps_the_proportions_of_its_other_edges() {
+    // States 1 and 2 both emit 0 (one group), state 0 emits 1.
+    let rows = vec![vec![(0, 0.2), (1, 0.3), (2, 0.5)], vec![(1, 1.0)], vec![(2, 1.0)]];
+    let e = Mat::from_fn(2, 1, |g, _| if g == 0 { 1.0 } else { 0.0 });
+    let m = SparseHmm::new(vec![1.0, 0.0, 0.0], rows, vec![0, 1, 1], e).unwrap();
+    // Paths 000x and 0x, x = 1 or 2 (each the last frame, so split .3 : .5):
+    // state 0 stays 2 of the 4 times it moves on.
+    let seqs = seqs_of(&[&[1, 1, 1, 0], &[1, 0]]);
+    let stay = TransitionLearning::TiedStay { groups: vec![Some(0), None, None] };
+    let n = m.em_step(&seqs, &learn(false, stay, false)).unwrap().1;
+    let r: Vec<f64> = n.edges(0).map(|(_, p)| p).collect();
+    assert_near(&r, &[0.5, 0.5 * 0.375, 0.5 * 0.625], "row 0");
+    // Tied on the edge to 2 instead: taken 2 x 5/8 of 4 times, and the
+    // other two share the rest as .2 : .3.
+    let to_2 = TransitionLearning::TiedEdges { edges: vec![Some(TiedEdge { group: 0, to: 2 }), None, None] };
+    let n = m.em_step(&seqs, &learn(false, to_2, false)).unwrap().1;
+    let r: Vec<f64> = n.edges(0).map(|(_, p)| p).collect();
+    let rho = 1.25 / 4.0;
+    assert_near(&r, &[(1.0 - rho) * 0.4, (1.0 - rho) * 0.6, rho], "row 0, tied on 0 -> 2");
+}
+
+/// Rows and groups without posterior mass are left as they were: a state
+/// seen only at a sequence's last frame has no transitions out, and one
+/// never seen has no occupancy (its group is reported empty).
+#[test]
+fn rows_and_groups_without_mass_are_kept() {
+    let m = certain(full_rows());
+    // Path 001: state 1 only at the end.
+    let seqs = seqs_of(&[&[1, 1, 0]]);
+    let (_, n) = m.em_step(&seqs, &learn(true, TransitionLearning::Free, true)).unwrap();
+    assert_eq!(n.start(), &[1.0, 0.0]);
+    assert_near(&n.edges(0).map(|(_, p)| p).collect::<Vec<_>>(), &[0.5, 0.5], "row 0");
+    assert_eq!(n.edges(1).map(|(_, p)| p).collect::<Vec<_>>(), vec![0.3, 0.7]);
+    // State 1 unreachable (start 0, no edge into it): its emission row
+    // stays, its group is empty, and so is its stay group.
+    let rows = vec![vec![(0, 1.0)], vec![(0, 0.3), (1, 0.7)]];
+    let m = SparseHmm::untied(vec![1.0, 0.0], rows, Mat::from_fn(2, 1, |g, _| [0.8, 0.25][g])).unwrap();
+    let seqs = seqs_of(&[&[1, 1], &[1, 0, 1]]);
+    let stay = TransitionLearning::TiedStay { groups: vec![None, Some(0)] };
+    let r = m.fit(&seqs, &learn(true, stay, true).with_max_iterations(1)).unwrap();
+    assert_eq!(r.empty_groups, vec![1]);
+    assert_eq!(r.model.emission()[(1, 0)], 0.25);
+    assert!((r.model.emission()[(0, 0)] - 0.8).abs() < 1e-12, "4 ones in 5 frames");
+    assert_eq!(r.model.edges(1).map(|(_, p)| p).collect::<Vec<_>>(), vec![0.3, 0.7]);
+    assert_eq!(r.model.start(), &[1.0, 0.0]);
+    let every = learn(true, TransitionLearning::Free, true).with_max_iterations(1);
+    assert!(certain(full_rows()).fit(&certain_data(), &every).unwrap().empty_groups.is_empty());
+}
+
+/// The M-step's flush to 0 of probabilities below 1e-300, by hand (the
+/// models of the dense engine's test of it, in tests/em.rs, where the
+/// values before the flush are computed: start 1e-305, transition 2e-305,
+/// emission below 1e-300).
+#[test]
+fn the_sparse_m_step_flushes_probabilities_below_1e_300_to_zero() {
+    let cfg = learn(true, TransitionLearning::Free, true);
+    let d = hmm_core::BernoulliHmm::from_rows(
+        &[1.0, 1e-200],
+        &[vec![1.0, 1e-200], vec![0.5, 0.5]],
+        &[vec![0.5], vec![1e-105]],
+    )
+    .unwrap();
+    let m = SparseHmm::from_dense(&d);
+    let seqs = vec![Sequence::from_rows(&[[1u8], [1]]).unwrap()];
+    let n = m.em_step(&seqs, &cfg).unwrap().1;
+    assert_eq!(n.start(), &[1.0, 0.0]);
+    assert_eq!((n.transition(0, 0), n.transition(0, 1)), (1.0, 0.0));
+    // Tied, the same flush of rho: the edge 0 -> 1 tied alone.
+    let tied = TransitionLearning::TiedEdges { edges: vec![Some(TiedEdge { group: 0, to: 1 }), None] };
+    let n = m.em_step(&seqs, &learn(true, tied, true)).unwrap().1;
+    assert_eq!((n.transition(0, 0), n.transition(0, 1)), (1.0, 0.0));
+
+    let d = hmm_core::BernoulliHmm::from_rows(
+        &[0.5, 0.5],
+        &[vec![1.0, 0.0], vec![0.0, 1.0]],
+        &[vec![0.5, 1e-305], vec![0.5, 0.5]],
+    )
+    .unwrap();
+    let m = SparseHmm::from_dense(&d);
+    let seqs = vec![Sequence::from_rows(&[[0u8, 1]]).unwrap(), Sequence::from_rows(&[[0u8, 0]]).unwrap()];
+    let n = m.em_step(&seqs, &cfg).unwrap().1;
+    assert_eq!(n.emission()[(0, 1)], 0.0);
+    // State 1 explains the first sequence alone, half of the second.
+    let w = 0.25 / (0.25 + 0.5);
+    assert!((n.emission()[(1, 1)] - 1.0 / (1.0 + w)).abs() < 1e-12, "{}", n.emission()[(1, 1)]);
+}
+
+/// A sequence of the E-step that goes to exact log space is pooled like
+/// the rest: in a batch of lengths with it, the step equals statistics
+/// pooled by hand from the log-space posterior of every sequence.
+#[test]
+fn log_space_sequences_are_pooled_like_the_rest() {
+    // The dense underflow test's model (tests/fixed.rs): the first frame
+    // puts ~460 nats between the two states, which 1,000 frames reverse.
+    let d = hmm_core::BernoulliHmm::from_rows(
+        &[0.5, 0.5],
+        &[vec![1.0, 0.0], vec![0.0, 1.0]],
+        &[vec![1e-200, 1e-200], vec![0.5, 0.5]],
+    )
+    .unwrap();
+    let m = SparseHmm::from_dense(&d);
+    let long = |first: [u8; 2]| {
+        let mut rows = vec![first];
+        rows.extend(std::iter::repeat_n([0u8, 0], 1000));
+        Sequence::from_rows(&rows).unwrap()
+    };
+    // In one batch with it, one of its length that needs no log space.
+    let mut seqs = vec![long([0, 0]), long([1, 1])];
+    seqs.extend(seqs_of2(&[&[[0, 1], [1, 0], [0, 0]], &[[0, 0], [0, 1]]]));
+    let count = m.fit(&seqs, &learn(true, TransitionLearning::Free, true).with_max_iterations(0)).unwrap();
+    assert_eq!(count.log_space_sequences, 1);
+    let (k, f) = (2, 2);
+    let (mut start, mut xi, mut occ, mut ones) =
+        (vec![0.0; k], vec![0.0; m.n_edges()], vec![0.0; k], vec![vec![0.0; f]; k]);
+    let mut ll = 0.0;
+    for s in &seqs {
+        let (g, x, l) = sparse::reference::posterior(&m, s);
+        ll += l;
+        for (a, b) in xi.iter_mut().zip(&x) {
+            *a += b;
+        }
+        for t in 0..s.len() {
+            for j in 0..k {
+                if t == 0 {
+                    start[j] += g[(t, j)];
+                }
+                occ[j] += g[(t, j)];
+                for ff in 0..f {
+                    if s.frame(t)[ff] == 1 {
+                        ones[j][ff] += g[(t, j)];
+                    }
+                }
+            }
+        }
+    }
+    let (objective, n) = m.em_step(&seqs, &learn(true, TransitionLearning::Free, true)).unwrap();
+    assert!((objective - ll).abs() < 1e-9 * ll.abs(), "{objective} vs {ll}");
+    let want_start: Vec<f64> = start.iter().map(|v| v / 4.0).collect();
+    assert_near(n.start(), &want_start, "start");
+    for i in 0..k {
+        let r: Vec<usize> = (0..m.n_edges()).filter(|&e| m.edge_list().nth(e).unwrap().0 == i).collect();
+        let row: f64 = r.iter().map(|&e| xi[e]).sum();
+        let want: Vec<f64> = r.iter().map(|&e| xi[e] / row).collect();
+        assert!(n.edges(i).zip(&want).all(|((_, p), w)| (p - w).abs() < 1e-9), "row {i}: {want:?}");
+        for ff in 0..f {
+            let want = ones[i][ff] / occ[i];
+            assert!((n.emission()[(i, ff)] - want).abs() < 1e-9, "emission {i} {ff}: {want}");
+        }
+    }
+}
+
+/// A sequence that the fixed structure rules out is an error naming it,
+/// from the log-space path that finds it.
+#[test]
+fn an_impossible_sequence_of_the_fit_is_named() {
+    // No edge 0 -> 1: a 1 (state 0) can never be followed by a 0.
+    let m = certain(vec![vec![(0, 1.0)], vec![(0, 0.5), (1, 0.5)]]);
+    let seqs = seqs_of(&[&[0, 1], &[1, 1], &[1, 0], &[0]]);
+    let cfg = learn(true, TransitionLearning::Fixed, true);
+    assert_eq!(m.em_step(&seqs, &cfg).unwrap_err(), HmmError::ImpossibleSequence { sequence: 2 });
+    assert_eq!(m.fit(&seqs, &cfg).unwrap_err(), HmmError::ImpossibleSequence { sequence: 2 });
+    let ok = [seqs[0].clone(), seqs[1].clone(), seqs[3].clone()];
+    assert!(m.em_step(&ok, &cfg).is_ok());
+}
+
+/// The options of the sparse fit, each checked, by both `fit` and
+/// `em_step`; and bad data named.
+#[test]
+fn sparse_fit_options_are_checked() {
+    let m = certain(full_rows());
+    let seqs = certain_data();
+    let option = |cfg: SparseFitConfig| match (m.fit(&seqs, &cfg), m.em_step(&seqs, &cfg)) {
+        (Err(HmmError::InvalidOption { option, .. }), Err(HmmError::InvalidOption { option: step, .. })) => {
+            assert_eq!(option, step);
+            option
+        }
+        (Err(HmmError::InvalidOption { option, .. }), Ok(_)) => {
+            // `em_step` ignores the restart options (its doc).
+            assert_eq!(option, "restarts");
+            "restarts (fit only)"
+        }
+        (a, b) => panic!("{:?} {:?}", a.map(|r| r.iterations), b.map(|r| r.0)),
+    };
+    let base = SparseFitConfig::new().with_parallelism(Par::Seq);
+    for t in [-1e-9, f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+        assert_eq!(option(base.clone().with_tolerance(t)), "tolerance", "{t}");
+    }
+    assert_eq!(option(base.clone().with_restarts(0)), "restarts (fit only)");
+    assert_eq!(option(base.clone().with_restarts(2)), "restarts (fit only)");
+    for v in [-1e-9, 0.5, 0.7, f64::NAN] {
+        assert_eq!(option(base.clone().with_emission_floor(v)), "emission_floor", "{v}");
+    }
+    for v in [-1e-9, f64::NAN, f64::INFINITY] {
+        assert_eq!(option(base.clone().with_emission_pseudocount(v)), "emission_pseudocount", "{v}");
+    }
+    let tied = |edges| base.clone().with_learn(SparseLearn { start: true, transitions: edges, emission: true });
+    // One entry per state, an allowed edge, and another way out.
+    assert_eq!(option(tied(TransitionLearning::TiedStay { groups: vec![Some(0)] })), "transitions");
+    assert_eq!(option(tied(TransitionLearning::TiedEdges { edges: vec![None; 3] })), "transitions");
+    let one_way = certain(vec![vec![(0, 1.0)], vec![(0, 0.5), (1, 0.5)]]);
+    let stay0 = tied(TransitionLearning::TiedStay { groups: vec![Some(0), None] });
+    assert!(matches!(
+        one_way.fit(&seqs_of(&[&[1]]), &stay0),
+        Err(HmmError::InvalidOption { option: "transitions", .. })
+    ));
+    let never_leaves = certain(vec![vec![(0, 1.0), (1, 0.0)], vec![(0, 0.5), (1, 0.5)]]);
+    assert!(matches!(
+        never_leaves.fit(&seqs_of(&[&[1]]), &stay0),
+        Err(HmmError::InvalidOption { option: "transitions", .. })
+    ));
+    let to_nowhere = tied(TransitionLearning::TiedEdges { edges: vec![None, Some(TiedEdge { group: 0, to: 1 })] });
+    assert!(one_way.fit(&seqs_of(&[&[1]]), &to_nowhere).is_ok());
+    assert!(matches!(
+        one_way.fit(
+            &seqs_of(&[&[1]]),
+            &tied(TransitionLearning::TiedEdges { edges: vec![Some(TiedEdge { group: 0, to: 1 }), None] })
+        ),
+        Err(HmmError::InvalidOption { option: "transitions", .. })
+    ));
+    // The bounds themselves are allowed.
+    let edge = base.clone().with_tolerance(0.0).with_emission_floor(0.0).with_emission_pseudocount(0.0);
+    assert!(m.fit(&seqs, &edge.clone().with_max_iterations(1)).is_ok());
+    assert!(m.fit(&seqs, &edge.with_emission_floor(0.499).with_max_iterations(1)).is_ok());
+    let random = base.clone().with_init(EmissionInit::Random { seed: 1 }).with_restarts(2).with_max_iterations(1);
+    assert_eq!(m.fit(&seqs, &random).unwrap().restart_objectives.len(), 2);
+    // No data, and data of the wrong width.
+    assert_eq!(m.fit(&[], &base).unwrap_err(), HmmError::NoSequences);
+    assert_eq!(m.em_step(&[], &base).unwrap_err(), HmmError::NoSequences);
+    let wide = vec![seqs[0].clone(), Sequence::from_rows(&[[1u8, 0]]).unwrap()];
+    let mismatch = HmmError::FeatureMismatch { sequence: 1, expected: 1, found: 2 };
+    assert_eq!(m.fit(&wide, &base).unwrap_err(), mismatch);
+    assert_eq!(m.em_step(&wide, &base).unwrap_err(), mismatch);
+}
+
+/// One state: every E-step puts each frame in it, so the first M-step gives
+/// the maximum-likelihood model whatever the start, and the objective then
+/// repeats exactly. Features 0 and 1 are each 1 in 3 of the 4 frames.
+fn one_state() -> SparseHmm {
+    SparseHmm::untied(vec![1.0], vec![vec![(0, 1.0)]], Mat::from_fn(1, 2, |_, _| 0.5)).unwrap()
+}
+
+fn one_state_data() -> Vec<Sequence> {
+    seqs_of2(&[&[[1, 0], [1, 1], [0, 1]], &[[1, 1]]])
+}
+
+/// The fit's loop by hand: `max_iterations` M-steps, the objective of each
+/// model in the trace, a tolerance of 0 never met, an exact repeat met by
+/// any positive tolerance.
+#[test]
+fn the_sparse_fit_counts_its_steps_by_hand() {
+    let cfg = SparseFitConfig::new().with_tolerance(0.0).with_max_iterations(5).with_parallelism(Par::Seq);
+    let r = one_state().fit(&one_state_data(), &cfg).unwrap();
+    assert_eq!((r.trace.len(), r.iterations, r.stop.clone()), (6, 5, StopReason::MaxIterations));
+    let (half, best) = (8.0 * 0.5f64.ln(), 2.0 * (3.0 * 0.75f64.ln() + 0.25f64.ln()));
+    assert!((r.trace[0] - half).abs() < 1e-12, "{:?}", r.trace);
+    assert!(r.trace[1..].iter().all(|&o| o == r.trace[1]) && (r.trace[1] - best).abs() < 1e-12, "{:?}", r.trace);
+    assert_eq!(r.log_likelihood, r.trace[5]);
+    let e = r.model.emission();
+    assert!((e[(0, 0)] - 0.75).abs() < 1e-12 && (e[(0, 1)] - 0.75).abs() < 1e-12);
+    assert_eq!(r.restart_objectives, vec![r.trace[5]]);
+    assert_eq!(r.log_space_sequences, 0);
+
+    let r = one_state().fit(&one_state_data(), &cfg.clone().with_tolerance(1e-300)).unwrap();
+    assert_eq!((r.trace.len(), r.iterations), (3, 2));
+    assert_eq!(r.stop, StopReason::Converged { relative_change: 0.0 });
+
+    let r = one_state().fit(&one_state_data(), &cfg.clone().with_max_iterations(0)).unwrap();
+    assert_eq!((r.trace.len(), r.iterations, r.stop), (1, 0, StopReason::MaxIterations));
+    assert!(r.model == one_state());
+    assert_eq!(r.log_likelihood, r.trace[0]);
+}
+
+/// `fit` is `em_step` iterated: the same models, bit for bit, and each
+/// model's objective in the trace; the result's log-likelihood is the final
+/// model's, without the prior.
+#[test]
+fn the_sparse_fit_is_em_step_iterated() {
+    let m = chain(4, 0.7, 3);
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let dense = m.to_dense().unwrap();
+    let seqs: Vec<Sequence> = (0..6).map(|_| dense.sample(8, &mut rng).observations).collect();
+    let cfg = SparseFitConfig::new()
+        .with_tolerance(0.0)
+        .with_max_iterations(4)
+        .with_emission_pseudocount(0.5)
+        .with_parallelism(Par::Seq);
+    let r = m.fit(&seqs, &cfg).unwrap();
+    let mut cur = m.clone();
+    for i in 0..4 {
+        let (objective, next) = cur.em_step(&seqs, &cfg).unwrap();
+        assert_eq!(objective, r.trace[i], "step {i}");
+        cur = next;
+    }
+    assert!(cur == r.model);
+    assert_eq!(cur.em_step(&seqs, &cfg).unwrap().0, r.trace[4]);
+    let ll: f64 = seqs.iter().map(|s| cur.log_likelihood(s).unwrap()).sum();
+    assert!((r.log_likelihood - ll).abs() < 1e-12 * ll.abs(), "{} vs {ll}", r.log_likelihood);
+    assert!(r.trace[4] < r.log_likelihood, "the prior of emissions in (0, 1) is negative");
+}
+
+/// EM stops at the first M-step whose relative change of the objective,
+/// `(new - old) / |old|`, is below the tolerance, and reports it.
+#[test]
+fn the_sparse_fit_stops_at_the_first_small_relative_change() {
+    let truth = chain(6, 0.6, 4);
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
+    let dense = truth.to_dense().unwrap();
+    let seqs: Vec<Sequence> = (0..20).map(|_| dense.sample(10, &mut rng).observations).collect();
+    let base = SparseFitConfig::new().with_init(EmissionInit::Random { seed: 2 }).with_parallelism(Par::Seq);
+    for tol in [1e-2, 1e-4, 1e-6] {
+        let r = chain(6, 0.5, 4).fit(&seqs, &base.clone().with_tolerance(tol).with_max_iterations(500)).unwrap();
+        let rel: Vec<f64> = r.trace.windows(2).map(|w| (w[1] - w[0]) / w[0].abs()).collect();
+        let (last, before) = rel.split_last().unwrap();
+        assert!(last.abs() < tol, "{tol}: {rel:?}");
+        assert!(!before.is_empty() && before.iter().all(|c| c.abs() >= tol), "{tol}: {rel:?}");
+        assert_eq!(r.stop, StopReason::Converged { relative_change: *last });
+        assert_eq!(r.iterations, rel.len());
+    }
+}
+
+/// Restarts: each starts from its own emissions (restart `r` on stream `r`,
+/// so restart 0 is the one-restart fit), the best final objective wins,
+/// and a tie keeps the first.
+#[test]
+fn sparse_restarts_keep_the_best_and_the_first_of_a_tie() {
+    let base = SparseFitConfig::new().with_init(EmissionInit::Random { seed: 3 }).with_parallelism(Par::Seq);
+    // No M-step: each restart's objective is that of its initial model.
+    let starts = one_state().fit(&one_state_data(), &base.clone().with_restarts(3).with_max_iterations(0)).unwrap();
+    let o = &starts.restart_objectives;
+    assert!(o.len() == 3 && o[0] != o[1] && o[1] != o[2] && o[0] != o[2], "{o:?}");
+    assert_eq!(starts.trace, vec![o.iter().copied().fold(f64::NEG_INFINITY, f64::max)]);
+    let alone = one_state().fit(&one_state_data(), &base.clone().with_max_iterations(0)).unwrap();
+    assert_eq!(alone.trace[0], o[0]);
+    // One M-step later all three are the same model: the first is kept.
+    let cfg = base.clone().with_max_iterations(3).with_tolerance(0.0);
+    let r = one_state().fit(&one_state_data(), &cfg.clone().with_restarts(3)).unwrap();
+    assert!(r.restart_objectives.iter().all(|&v| v == r.restart_objectives[0]), "{:?}", r.restart_objectives);
+    assert_eq!(r.trace, one_state().fit(&one_state_data(), &cfg).unwrap().trace);
+    // Restarts that end apart: the best is returned.
+    let m = chain(6, 0.5, 4);
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let dense = chain(6, 0.8, 4).to_dense().unwrap();
+    let seqs: Vec<Sequence> = (0..10).map(|_| dense.sample(12, &mut rng).observations).collect();
+    let r = m.fit(&seqs, &base.with_restarts(4).with_max_iterations(3)).unwrap();
+    let best = r.restart_objectives.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    assert!(r.restart_objectives.iter().any(|&v| v < best), "{:?}", r.restart_objectives);
+    assert_eq!(*r.trace.last().unwrap(), best);
+}
+
+/// The initial emissions: uniform draws clamped to the floor, their own for
+/// each seed; or `0.25 + 0.5 m`, `m` the mean of `frames` frames drawn
+/// uniformly from all frames.
+#[test]
+fn sparse_initial_emissions_by_hand() {
+    let m = chain(4, 0.7, 50);
+    let seqs: Vec<Sequence> = vec![Sequence::from_rows(&[[0u8; 50], [1; 50]]).unwrap()];
+    let init = |model: &SparseHmm, seqs: &[Sequence], init, floor| {
+        let cfg = SparseFitConfig::new().with_init(init).with_emission_floor(floor).with_max_iterations(0);
+        model.fit(seqs, &cfg.with_parallelism(Par::Seq)).unwrap().model
+    };
+    for floor in [0.0, 0.3, 0.45] {
+        let e = init(&m, &seqs, EmissionInit::Random { seed: 9 }, floor);
+        let all: Vec<f64> =
+            (0..2).flat_map(|g| (0..50).map(move |f| (g, f))).map(|(g, f)| e.emission()[(g, f)]).collect();
+        assert!(all.iter().all(|&v| v >= floor && v <= 1.0 - floor), "floor {floor}");
+        assert!(all.iter().any(|&v| v != all[0]));
+        if floor == 0.45 {
+            assert!(all.iter().filter(|&&v| v == 1.0 - floor).count() > 25, "clamped above");
+            assert!(all.iter().filter(|&&v| v == floor).count() > 25, "clamped below");
+        }
+        // Start and transitions are the model's.
+        assert!(e.start() == m.start() && e.transition_values() == m.transition_values());
+    }
+    let a = init(&m, &seqs, EmissionInit::Random { seed: 9 }, 0.0);
+    assert!(a != init(&m, &seqs, EmissionInit::Random { seed: 10 }, 0.0), "each seed its own");
+
+    // Every frame alike: m is that frame whatever is drawn.
+    let one = SparseHmm::untied(vec![1.0, 0.0], vec![vec![(0, 1.0)], vec![(1, 1.0)]], Mat::from_fn(2, 2, |_, _| 0.5))
+        .unwrap();
+    let same = seqs_of2(&[&[[1, 0]], &[[1, 0], [1, 0], [1, 0]]]);
+    let data = |seed, frames| EmissionInit::FromData { seed, frames };
+    let e = init(&one, &same, data(5, 4), 0.0);
+    assert_eq!(e.emission()[(0, 0)], 0.75);
+    assert_eq!(e.emission()[(1, 1)], 0.25);
+    assert_eq!(init(&one, &same, data(5, 4), 0.3).emission()[(0, 1)], 0.3, "the floor");
+    assert_eq!(init(&one, &same, data(5, 4), 0.4).emission()[(0, 0)], 0.6, "the floor from above");
+    // Frames [1] and [0, 0, 0]: the 1 is drawn a quarter of the time; with
+    // `frames` 2, means 0, 1/2, 1 (p = .25, .5, .75). 0 frames means 1.
+    let k = 400;
+    let many = SparseHmm::untied(
+        vec![1.0 / k as f64; k],
+        (0..k).map(|i| vec![(i, 1.0)]).collect(),
+        Mat::from_fn(k, 1, |_, _| 0.5),
+    )
+    .unwrap();
+    let quarter = seqs_of(&[&[1], &[0, 0, 0]]);
+    let values = |frames| {
+        let e = init(&many, &quarter, data(7, frames), 0.0);
+        (0..k).map(|g| e.emission()[(g, 0)]).collect::<Vec<f64>>()
+    };
+    let v = values(1);
+    let high = v.iter().filter(|&&p| p == 0.75).count();
+    assert_eq!(high + v.iter().filter(|&&p| p == 0.25).count(), k);
+    // 100 expected, sd 8.7.
+    assert!((60..=140).contains(&high), "{high} of {k}");
+    assert_eq!(values(0), v);
+    let v = values(2);
+    let (lo, mid, hi) = (0.25, 0.5, 0.75);
+    let count = |x: f64| v.iter().filter(|&&p| p == x).count();
+    assert_eq!(count(lo) + count(mid) + count(hi), k);
+    // P(two 0s) = 9/16, P(one 1) = 6/16, P(two 1s) = 1/16.
+    assert!((180..=270).contains(&count(lo)) && (110..=190).contains(&count(mid)) && count(hi) <= 50, "{v:?}");
+    assert!(init(&many, &quarter, data(8, 1), 0.0) != init(&many, &quarter, data(7, 1), 0.0), "each seed its own");
 }
