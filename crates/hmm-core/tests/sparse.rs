@@ -849,7 +849,7 @@ fn one_state_data() -> Vec<Sequence> {
 fn the_sparse_fit_counts_its_steps_by_hand() {
     let cfg = SparseFitConfig::new().with_tolerance(0.0).with_max_iterations(5).with_parallelism(Par::Seq);
     let r = one_state().fit(&one_state_data(), &cfg).unwrap();
-    assert_eq!((r.trace.len(), r.iterations, r.stop.clone()), (6, 5, StopReason::MaxIterations));
+    assert_eq!((r.trace.len(), r.iterations, r.stop), (6, 5, StopReason::MaxIterations));
     let (half, best) = (8.0 * 0.5f64.ln(), 2.0 * (3.0 * 0.75f64.ln() + 0.25f64.ln()));
     assert!((r.trace[0] - half).abs() < 1e-12, "{:?}", r.trace);
     assert!(r.trace[1..].iter().all(|&o| o == r.trace[1]) && (r.trace[1] - best).abs() < 1e-12, "{:?}", r.trace);
