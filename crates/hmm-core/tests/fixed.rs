@@ -374,23 +374,28 @@ fn rounded_away_masses_fall_back_only_where_they_could_grow() {
     for (frames, log_space) in [(stays_frames.clone(), 0), (revives_frames.clone(), 1), (slowly_frames, 1)] {
         let s = Sequence::new(f, frames).unwrap();
         let (g, _, exact) = reference::posterior(&m, &s);
-        let p = m.posterior(&s).unwrap();
-        assert!((p.log_likelihood - exact).abs() < 1e-9 * exact.abs(), "{} vs {exact}", p.log_likelihood);
-        for t in 0..s.len() {
-            for j in 0..2 {
-                assert!((p.smoothed[(t, j)] - g[(t, j)]).abs() < 1e-9, "t {t} state {j}");
-            }
+        // The dense engine, then the sparse one (state 0 has one edge): the
+        // same values, and each keeps or falls back alike.
+        macro_rules! check {
+            ($model:expr, $engine:literal) => {
+                let p = $model.posterior(&s).unwrap();
+                assert!(
+                    (p.log_likelihood - exact).abs() < 1e-9 * exact.abs(),
+                    "{}: {} vs {exact}",
+                    $engine,
+                    p.log_likelihood
+                );
+                for t in 0..s.len() {
+                    for j in 0..2 {
+                        assert!((p.smoothed[(t, j)] - g[(t, j)]).abs() < 1e-9, "{}: t {t} state {j}", $engine);
+                    }
+                }
+            };
         }
-        assert_eq!(log_space_sequences(&m, std::slice::from_ref(&s)), log_space);
-        // The sparse engine (state 0 has one edge) keeps or falls back alike.
         let sp = SparseHmm::from_dense(&m);
-        let p = sp.posterior(&s).unwrap();
-        assert!((p.log_likelihood - exact).abs() < 1e-9 * exact.abs(), "sparse: {} vs {exact}", p.log_likelihood);
-        for t in 0..s.len() {
-            for j in 0..2 {
-                assert!((p.smoothed[(t, j)] - g[(t, j)]).abs() < 1e-9, "sparse: t {t} state {j}");
-            }
-        }
+        check!(m, "dense");
+        check!(sp, "sparse");
+        assert_eq!(log_space_sequences(&m, std::slice::from_ref(&s)), log_space);
         assert_eq!(sparse_log_space_sequences(&sp, std::slice::from_ref(&s)), log_space);
     }
     // In one batch (equal lengths), each row's growth is its own: the
@@ -544,25 +549,28 @@ fn an_emission_term_that_underflows_sends_the_sequence_to_log_space() {
         let ln_p1 = 1001.0 * (2 + w) as f64 * ln_half;
         assert!(ln_p0 - ln_p1 > 466.0 && ln_p0 - ln_p1 < 467.0);
         let want = ln_half + ln_p0;
-        let ll = m.log_likelihood(&s).unwrap();
-        assert!((ll - want).abs() < 1e-12 * want.abs(), "w {w}, certain {certain}: {ll} vs {want}");
-        let p = m.posterior(&s).unwrap();
-        assert!((p.log_likelihood - want).abs() < 1e-12 * want.abs());
-        // Log-space rounding over 1,001 steps leaves ~1e-11 of the mass elsewhere.
-        assert!(p.smoothed[(0, 0)] > 1.0 - 1e-9 && p.smoothed[(1000, 0)] > 1.0 - 1e-9);
-        let filtered = m.filter(&s).unwrap().filtered;
-        assert!(filtered[(1000, 0)] > 1.0 - 1e-9, "{}", filtered[(1000, 0)]);
-        assert_eq!(log_space_sequences(&m, std::slice::from_ref(&s)), 1);
-        // The sparse engine: its pattern table (2 features) and its
-        // per-feature sum (12 and 13).
         let sp = SparseHmm::from_dense(&m);
-        let ll = sp.log_likelihood(&s).unwrap();
-        assert!((ll - want).abs() < 1e-12 * want.abs(), "sparse, w {w}, certain {certain}: {ll} vs {want}");
-        let p = sp.posterior(&s).unwrap();
-        assert!((p.log_likelihood - want).abs() < 1e-12 * want.abs());
-        assert!(p.smoothed[(0, 0)] > 1.0 - 1e-9 && p.smoothed[(1000, 0)] > 1.0 - 1e-9);
-        let filtered = sp.filter(&s).unwrap().filtered;
-        assert!(filtered[(1000, 0)] > 1.0 - 1e-9, "sparse: {}", filtered[(1000, 0)]);
+        // The dense engine, then the sparse one (its pattern table for 2
+        // features, its per-feature sum for 12 and 13): the same checks.
+        macro_rules! check {
+            ($model:expr, $engine:literal) => {
+                let ll = $model.log_likelihood(&s).unwrap();
+                assert!(
+                    (ll - want).abs() < 1e-12 * want.abs(),
+                    "{}, w {w}, certain {certain}: {ll} vs {want}",
+                    $engine
+                );
+                let p = $model.posterior(&s).unwrap();
+                assert!((p.log_likelihood - want).abs() < 1e-12 * want.abs(), "{}", $engine);
+                // Log-space rounding over 1,001 steps leaves ~1e-11 of the mass elsewhere.
+                assert!(p.smoothed[(0, 0)] > 1.0 - 1e-9 && p.smoothed[(1000, 0)] > 1.0 - 1e-9, "{}", $engine);
+                let filtered = $model.filter(&s).unwrap().filtered;
+                assert!(filtered[(1000, 0)] > 1.0 - 1e-9, "{}: {}", $engine, filtered[(1000, 0)]);
+            };
+        }
+        check!(m, "dense");
+        check!(sp, "sparse");
+        assert_eq!(log_space_sequences(&m, std::slice::from_ref(&s)), 1);
         assert_eq!(sparse_log_space_sequences(&sp, std::slice::from_ref(&s)), 1);
     }
 }
@@ -660,18 +668,19 @@ fn exact_zeros_are_not_rounded_away_masses() {
     let frames: Vec<u8> = (0..2).flat_map(|t| (0..f).map(move |j| u8::from(j == 0 || j % 10 != t * 5))).collect();
     let s = Sequence::new(f, frames).unwrap();
     let want = 0.5f64.ln() + (267.0 + 266.0) * 0.1f64.ln() + (29.0 + 30.0) * 0.9f64.ln();
-    let ll = m.log_likelihood(&s).unwrap();
-    assert!((ll - want).abs() < 1e-12 * want.abs(), "{ll} vs {want}");
-    let p = m.posterior(&s).unwrap();
-    assert!((p.log_likelihood - want).abs() < 1e-12 * want.abs());
-    assert_eq!((p.smoothed[(1, 0)], p.smoothed[(1, 1)], p.smoothed[(1, 2)]), (0.0, 1.0, 0.0));
-    assert_eq!(log_space_sequences(&m, std::slice::from_ref(&s)), 0);
     let sp = SparseHmm::from_dense(&m);
-    let ll = sp.log_likelihood(&s).unwrap();
-    assert!((ll - want).abs() < 1e-12 * want.abs(), "sparse: {ll} vs {want}");
-    let p = sp.posterior(&s).unwrap();
-    assert!((p.log_likelihood - want).abs() < 1e-12 * want.abs());
-    assert_eq!((p.smoothed[(1, 0)], p.smoothed[(1, 1)], p.smoothed[(1, 2)]), (0.0, 1.0, 0.0));
+    macro_rules! check {
+        ($model:expr, $engine:literal) => {
+            let ll = $model.log_likelihood(&s).unwrap();
+            assert!((ll - want).abs() < 1e-12 * want.abs(), "{}: {ll} vs {want}", $engine);
+            let p = $model.posterior(&s).unwrap();
+            assert!((p.log_likelihood - want).abs() < 1e-12 * want.abs(), "{}", $engine);
+            assert_eq!((p.smoothed[(1, 0)], p.smoothed[(1, 1)], p.smoothed[(1, 2)]), (0.0, 1.0, 0.0), "{}", $engine);
+        };
+    }
+    check!(m, "dense");
+    check!(sp, "sparse");
+    assert_eq!(log_space_sequences(&m, std::slice::from_ref(&s)), 0);
     assert_eq!(sparse_log_space_sequences(&sp, std::slice::from_ref(&s)), 0);
 }
 
