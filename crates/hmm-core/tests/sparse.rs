@@ -664,6 +664,10 @@ fn the_sparse_m_step_flushes_probabilities_below_1e_300_to_zero() {
     let n = m.em_step(&seqs, &cfg).unwrap().1;
     assert_eq!(n.start(), &[1.0, 0.0]);
     assert_eq!((n.transition(0, 0), n.transition(0, 1)), (1.0, 0.0));
+    // The flush is of the mean over sequences, 1e-305 of 400 copies, not
+    // of their sum (4e-303) or of 400 times it.
+    let n = m.em_step(&vec![seqs[0].clone(); 400], &cfg).unwrap().1;
+    assert_eq!(n.start(), &[1.0, 0.0]);
     // Tied, the same flush of rho: the edge 0 -> 1 tied alone.
     let tied = TransitionLearning::TiedEdges { edges: vec![Some(TiedEdge { group: 0, to: 1 }), None] };
     let n = m.em_step(&seqs, &learn(true, tied, true)).unwrap().1;
