@@ -666,8 +666,10 @@ fn the_sparse_m_step_flushes_probabilities_below_1e_300_to_zero() {
     assert_eq!((n.transition(0, 0), n.transition(0, 1)), (1.0, 0.0));
     // The flush is of the mean over sequences, 1e-305 of 400 copies, not
     // of their sum (4e-303) or of 400 times it.
+    // The same of each transition: 2e-305 of the 400 leavings of state 0.
     let n = m.em_step(&vec![seqs[0].clone(); 400], &cfg).unwrap().1;
     assert_eq!(n.start(), &[1.0, 0.0]);
+    assert_eq!((n.transition(0, 0), n.transition(0, 1)), (1.0, 0.0));
     // Tied, the same flush of rho: the edge 0 -> 1 tied alone.
     let tied = TransitionLearning::TiedEdges { edges: vec![Some(TiedEdge { group: 0, to: 1 }), None] };
     let n = m.em_step(&seqs, &learn(true, tied, true)).unwrap().1;
@@ -1013,5 +1015,10 @@ fn sparse_initial_emissions_by_hand() {
     assert_eq!(count(lo) + count(mid) + count(hi), k);
     // P(two 0s) = 9/16, P(one 1) = 6/16, P(two 1s) = 1/16.
     assert!((180..=270).contains(&count(lo)) && (110..=190).contains(&count(mid)) && count(hi) <= 50, "{v:?}");
-    assert!(init(&many, &quarter, data(8, 1), 0.0) != init(&many, &quarter, data(7, 1), 0.0), "each seed its own");
+    // Each seed its own draws (seeds that differ in one low bit).
+    let by_seed: Vec<SparseHmm> =
+        [0, 1, 4, 7, 8].iter().map(|&seed| init(&many, &quarter, data(seed, 1), 0.0)).collect();
+    for (i, a) in by_seed.iter().enumerate() {
+        assert!(by_seed[i + 1..].iter().all(|b| a != b), "seed {i}");
+    }
 }

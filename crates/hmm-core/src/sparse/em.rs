@@ -673,7 +673,9 @@ impl SparseHmm {
             return Err(HmmError::NoSequences);
         }
         self.check_all(sequences)?;
-        let cfg = SparseFitConfig { init: EmissionInit::Model, restarts: 1, ..config.clone() };
+        // One restart, so that the check of `restarts` against `init` passes
+        // (neither is used here).
+        let cfg = SparseFitConfig { restarts: 1, ..config.clone() };
         cfg.validate(self)?;
         let plan = Plan::new(self, &cfg.learn.transitions)?;
         let st = e_step(self, sequences, &self.plan(sequences), &Executor::new(cfg.parallelism))?;
