@@ -724,3 +724,47 @@ fn a_late_harmless_loss_does_not_clear_an_early_flag() {
     assert!((ll - exact).abs() < 1e-9 * exact.abs(), "sparse: {ll} vs {exact}");
     assert_eq!(sparse_log_space_sequences(&sp, std::slice::from_ref(&s)), 1);
 }
+
+/// The backward pass's own check, through the public API of both engines
+/// (the dense engine's unit test `backward_flags_a_rounded_away_mass_that_weighs`
+/// has the same model): state 1 cannot leave itself. Two frames favour
+/// state 1 by 351 nats each (state 0's forward mass e^-703, still normal),
+/// then two favour state 0 by 356 nats each, which leaves state 1 a
+/// backward mass of e^-712, rounded away. That mass is e^-9 of the
+/// posterior at step 1: only the check of `z_t` sees it, and the sequence
+/// must go to log space.
+#[test]
+fn a_backward_mass_rounded_away_that_weighs_sends_the_sequence_to_log_space() {
+    let f = 162;
+    let m = BernoulliHmm::new(
+        vec![0.5, 0.5],
+        Mat::from_fn(2, 2, |i, j| [[0.99, 0.01], [0.0, 1.0]][i][j]),
+        Mat::from_fn(2, f, |i, _| if i == 0 { 0.9 } else { 0.1 }),
+    )
+    .unwrap();
+    let frame = |ones: usize| -> Vec<u8> { (0..f).map(|j| u8::from(j < ones)).collect() };
+    let s = Sequence::new(f, [frame(1), frame(1), frame(f), frame(f)].concat()).unwrap();
+    let (g, xi, exact) = reference::posterior(&m, &s);
+    // The mass that matters: state 1 at step 1 holds about e^-9 of it.
+    assert!(g[(1, 1)] > 1e-5 && g[(1, 1)] < 1e-3, "{}", g[(1, 1)]);
+    let sp = SparseHmm::from_dense(&m);
+    macro_rules! check {
+        ($model:expr, $engine:literal) => {
+            let p = $model.posterior(&s).unwrap();
+            assert!((p.log_likelihood - exact).abs() < 1e-12 * exact.abs(), "{}", $engine);
+            for t in 0..4 {
+                for j in 0..2 {
+                    assert!((p.smoothed[(t, j)] - g[(t, j)]).abs() < 1e-12, "{}: t {t} state {j}", $engine);
+                }
+            }
+        };
+    }
+    check!(m, "dense");
+    check!(sp, "sparse");
+    let sparse_xi = sp.posterior(&s).unwrap().expected_transitions;
+    for ((i, j), v) in sp.edge_list().zip(&sparse_xi) {
+        assert!((v - xi[(i, j)]).abs() < 1e-12, "edge {i} -> {j}: {v} vs {}", xi[(i, j)]);
+    }
+    assert_eq!(log_space_sequences(&m, std::slice::from_ref(&s)), 1);
+    assert_eq!(sparse_log_space_sequences(&sp, std::slice::from_ref(&s)), 1);
+}
