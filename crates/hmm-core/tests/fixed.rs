@@ -768,3 +768,52 @@ fn a_backward_mass_rounded_away_that_weighs_sends_the_sequence_to_log_space() {
     assert_eq!(log_space_sequences(&m, std::slice::from_ref(&s)), 1);
     assert_eq!(sparse_log_space_sequences(&sp, std::slice::from_ref(&s)), 1);
 }
+
+/// A small `z_t` alone is no loss: states 0 and 1 are told apart by 650 nats
+/// at each of two frames, first for state 0 (or 2), then for state 1, so
+/// `z_0 = sum_j alpha_0j beta_0j` is about e^-650, below `Z_SAFE` (e^-600),
+/// while every mass stays a normal number. State 2 cannot emit the second
+/// frame (feature 0 is always 1 for it), so its backward mass at step 0 is
+/// exactly 0: a true zero, not a mass rounded away. Neither engine may send
+/// the sequence to log space, and both give the exact posterior.
+#[test]
+fn a_small_normaliser_without_a_loss_stays_in_scaled_arithmetic() {
+    let f = 297;
+    let m = BernoulliHmm::new(
+        vec![1.0 / 3.0; 3],
+        Mat::identity(3, 3),
+        Mat::from_fn(3, f, |i, j| match (i, j) {
+            (2, 0) => 1.0,
+            (_, 0) => 0.5,
+            (1, _) => 0.1,
+            _ => 0.9,
+        }),
+    )
+    .unwrap();
+    let frames: Vec<u8> = [vec![1u8; f], vec![0u8; f]].concat();
+    let s = Sequence::new(f, frames).unwrap();
+    let (g, _, exact) = reference::posterior(&m, &s);
+    // By hand: the two frames' likelihood ratios cancel, so the posterior
+    // is 1/2 on states 0 and 1 at both steps.
+    for t in 0..2 {
+        assert!((g[(t, 0)] - 0.5).abs() < 1e-12 && (g[(t, 1)] - 0.5).abs() < 1e-12 && g[(t, 2)] == 0.0);
+    }
+    let want = (1.0f64 / 3.0).ln() + 2.0f64.ln() + 0.5f64.ln() * 2.0 + 296.0 * (0.9f64.ln() + 0.1f64.ln());
+    assert!((exact - want).abs() < 1e-12 * want.abs(), "{exact} vs {want}");
+    let sp = SparseHmm::from_dense(&m);
+    macro_rules! check {
+        ($model:expr, $engine:literal) => {
+            let p = $model.posterior(&s).unwrap();
+            assert!((p.log_likelihood - exact).abs() < 1e-12 * exact.abs(), "{}", $engine);
+            for t in 0..2 {
+                for j in 0..3 {
+                    assert!((p.smoothed[(t, j)] - g[(t, j)]).abs() < 1e-12, "{}: t {t} state {j}", $engine);
+                }
+            }
+        };
+    }
+    check!(m, "dense");
+    check!(sp, "sparse");
+    assert_eq!(log_space_sequences(&m, std::slice::from_ref(&s)), 0);
+    assert_eq!(sparse_log_space_sequences(&sp, std::slice::from_ref(&s)), 0);
+}

@@ -174,6 +174,25 @@ proptest! {
         prop_assert_eq!(paths, m.viterbi_paths(&seqs, Par::rayon(2)).unwrap());
     }
 
+    /// With zeros (start, edges, emissions of 0 and 1), a state may be dead
+    /// in one lane of a batch and alive in another: each lane still gets
+    /// the bits it gets alone.
+    #[test]
+    fn lanes_with_dead_states_get_the_bits_they_get_alone((m, seqs) in (2usize..=6, 1usize..=3).prop_flat_map(|(k, f)| {
+        (sparse_model(k, f, true, vec![0.0, 0.25, 0.5, 1.0]),
+         prop::collection::vec((3usize..=4).prop_flat_map(move |t| sequence(t, f)), 1..=40))
+    })) {
+        let alone: Vec<_> = seqs.iter().filter_map(|s| m.posterior(s).ok().map(|p| (s.clone(), p))).collect();
+        let possible: Vec<Sequence> = alone.iter().map(|(s, _)| s.clone()).collect();
+        if possible.is_empty() {
+            return Ok(());
+        }
+        let batch = m.posteriors(&possible, Par::Seq).unwrap();
+        for ((_, p), b) in alone.iter().zip(&batch) {
+            prop_assert_eq!(p, b);
+        }
+    }
+
     #[test]
     fn online_filter_equals_offline((m, s) in tiny_sparse()) {
         let Ok(off) = m.filter(&s) else { return Ok(()) };
