@@ -785,6 +785,20 @@ fn an_impossible_sequence_of_the_fit_is_named() {
     assert_eq!(m.fit(&seqs, &cfg).unwrap_err(), HmmError::ImpossibleSequence { sequence: 2 });
     let ok = [seqs[0].clone(), seqs[1].clone(), seqs[3].clone()];
     assert!(m.em_step(&ok, &cfg).is_ok());
+    // Every inference API names it too (the single forms as sequence 0);
+    // its likelihood is 0.
+    let one = HmmError::ImpossibleSequence { sequence: 0 };
+    let third = HmmError::ImpossibleSequence { sequence: 2 };
+    assert_eq!(m.log_likelihood(&seqs[2]).unwrap(), f64::NEG_INFINITY);
+    assert_eq!(m.log_likelihoods(&seqs, Par::Seq).unwrap()[2], f64::NEG_INFINITY);
+    assert_eq!(m.filter(&seqs[2]).unwrap_err(), one);
+    assert_eq!(m.filters(&seqs, Par::Seq).unwrap_err(), third);
+    assert_eq!(m.posterior(&seqs[2]).unwrap_err(), one);
+    assert_eq!(m.posteriors(&seqs, Par::Seq).unwrap_err(), third);
+    assert_eq!(m.viterbi(&seqs[2]).unwrap_err(), one);
+    assert_eq!(m.viterbi_paths(&seqs, Par::Seq).unwrap_err(), third);
+    assert_eq!(m.posterior_decode(&seqs[2]).unwrap_err(), one);
+    assert_eq!(m.filters(&ok, Par::Seq).unwrap().len(), 3);
 }
 
 /// The options of the sparse fit, each checked, by both `fit` and
