@@ -26,6 +26,7 @@ pub struct OnlineFilter<'m> {
     b: Vec<f64>,
     log_likelihood: f64,
     steps: usize,
+    log_space_steps: usize,
 }
 
 impl<'m> OnlineFilter<'m> {
@@ -40,12 +41,14 @@ impl<'m> OnlineFilter<'m> {
             b: vec![0.0; k],
             log_likelihood: 0.0,
             steps: 0,
+            log_space_steps: 0,
         }
     }
 
     /// Forgets everything: the next frame is frame 0 of a new sequence.
     pub fn reset(&mut self) {
         self.steps = 0;
+        self.log_space_steps = 0;
         self.log_likelihood = 0.0;
         self.belief.fill(0.0);
     }
@@ -54,6 +57,15 @@ impl<'m> OnlineFilter<'m> {
     #[must_use]
     pub fn steps(&self) -> usize {
         self.steps
+    }
+
+    /// Frames since the last reset whose step was done in exact log space
+    /// (a frame whose emission terms span more than scaled arithmetic may
+    /// shift, or a mass rounded away that could grow back). A diagnostic:
+    /// each such step costs `O(K^2)` exponentials and logarithms.
+    #[must_use]
+    pub fn log_space_steps(&self) -> usize {
+        self.log_space_steps
     }
 
     /// `ln P(y_0..t)` of the frames seen so far.
@@ -115,6 +127,7 @@ impl<'m> OnlineFilter<'m> {
                 *bj = (lj - z).exp();
             }
             self.log_likelihood += z;
+            self.log_space_steps += 1;
         } else {
             self.log_likelihood += c[0].ln() + shift[0];
         }

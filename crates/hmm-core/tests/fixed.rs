@@ -496,6 +496,12 @@ fn the_online_filters_step_in_log_space_where_they_must() {
             assert!((on.log_likelihood() - want).abs() < 1e-9 * want.abs(), "{} vs {want}", on.log_likelihood());
             assert!(on.belief()[0] > 1.0 - 1e-12);
             assert!((on.belief()[0] - offline.filtered[(600, 0)]).abs() < 1e-12);
+            // By hand, state 0's belief reaches the smallest normal number
+            // (e^-708.4) from e^-721.6 after about 10 frames of ln 4 each.
+            let n = on.log_space_steps();
+            assert!((8..=12).contains(&n), "{n} steps in log space");
+            on.reset();
+            assert_eq!(on.log_space_steps(), 0);
         };
     }
     check!(m.online());
@@ -816,4 +822,55 @@ fn a_small_normaliser_without_a_loss_stays_in_scaled_arithmetic() {
     check!(sp, "sparse");
     assert_eq!(log_space_sequences(&m, std::slice::from_ref(&s)), 0);
     assert_eq!(sparse_log_space_sequences(&sp, std::slice::from_ref(&s)), 0);
+}
+
+/// An online log-space step from a belief, through the transitions. The
+/// second frame's emission terms are e^-921 apart (state 0 sees two
+/// features of probability 1e-200), past what scaled arithmetic may shift,
+/// so that step alone is done in log space, from the first frame's belief.
+/// State 0's belief then underflows to 0, and the third frame fills it again
+/// through the edge 1 -> 0: after the log-space step only state 1 is in the
+/// support, and the scaled steps go on from there. Every belief equals the
+/// offline filter's (which is exact), and the first two steps are by hand.
+#[test]
+fn an_online_log_space_step_goes_through_the_transitions() {
+    let m = BernoulliHmm::from_rows(
+        &[0.5, 0.5],
+        &[vec![0.6, 0.4], vec![0.3, 0.7]],
+        &[vec![1e-200, 1e-200, 0.8], vec![0.5, 0.5, 0.3]],
+    )
+    .unwrap();
+    let rows = [[0u8, 0, 1], [1, 1, 0], [0, 0, 1], [0, 0, 0], [0, 0, 1]];
+    let s = Sequence::from_rows(&rows).unwrap();
+    let offline = m.filter(&s).unwrap();
+    // Frame 0: 0.5 x 0.8 against 0.5 x 0.25 x 0.3. Frame 1: state 1's
+    // prediction 0.4 a + 0.7 (1 - a), times its emission 0.25 x 0.7.
+    let a: f64 = 0.4 / 0.4375;
+    let two = 0.4375f64.ln() + ((0.4 * a + 0.7 * (1.0 - a)) * 0.175).ln();
+    macro_rules! check {
+        ($on:expr, $engine:literal) => {
+            let mut on = $on;
+            for (t, frame) in rows.iter().enumerate() {
+                let b = on.update(frame).unwrap().to_vec();
+                for j in 0..2 {
+                    assert!((b[j] - offline.filtered[(t, j)]).abs() < 1e-12, "{}: t {t} state {j}: {b:?}", $engine);
+                }
+                if t == 1 {
+                    assert!((on.log_likelihood() - two).abs() < 1e-12, "{}: {} vs {two}", $engine, on.log_likelihood());
+                    assert_eq!(b[0], 0.0, "{}", $engine);
+                }
+            }
+            let ll = on.log_likelihood();
+            assert!(
+                (ll - offline.log_likelihood).abs() < 1e-12 * ll.abs(),
+                "{}: {ll} vs {}",
+                $engine,
+                offline.log_likelihood
+            );
+            assert_eq!(on.log_space_steps(), 1, "{}", $engine);
+        };
+    }
+    check!(m.online(), "dense");
+    let sp = SparseHmm::from_dense(&m);
+    check!(sp.online(), "sparse");
 }

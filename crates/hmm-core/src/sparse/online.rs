@@ -33,6 +33,7 @@ pub struct SparseOnlineFilter<'m> {
     marks: Marks,
     log_likelihood: f64,
     steps: usize,
+    log_space_steps: usize,
 }
 
 impl<'m> SparseOnlineFilter<'m> {
@@ -50,12 +51,14 @@ impl<'m> SparseOnlineFilter<'m> {
             marks: Marks::new(k),
             log_likelihood: 0.0,
             steps: 0,
+            log_space_steps: 0,
         }
     }
 
     /// Forgets everything: the next frame is frame 0 of a new sequence.
     pub fn reset(&mut self) {
         self.steps = 0;
+        self.log_space_steps = 0;
         self.support.clear();
         self.log_likelihood = 0.0;
         self.belief.fill(0.0);
@@ -65,6 +68,15 @@ impl<'m> SparseOnlineFilter<'m> {
     #[must_use]
     pub fn steps(&self) -> usize {
         self.steps
+    }
+
+    /// Frames since the last reset whose step was done in exact log space
+    /// (a frame whose emission terms span more than scaled arithmetic may
+    /// shift, or a mass rounded away that could grow back). A diagnostic:
+    /// each such step costs `O(K^2)` exponentials and logarithms.
+    #[must_use]
+    pub fn log_space_steps(&self) -> usize {
+        self.log_space_steps
     }
 
     /// `ln P(y_0..t)` of the frames seen so far.
@@ -148,6 +160,7 @@ impl<'m> SparseOnlineFilter<'m> {
             }
             support = (0..k as u32).filter(|&j| self.next[j as usize] > 0.0).collect();
             self.log_likelihood += z;
+            self.log_space_steps += 1;
         } else {
             self.log_likelihood += norm[0].ln() + shift;
         }
