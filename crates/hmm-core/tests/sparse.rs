@@ -722,7 +722,6 @@ fn log_space_sequences_are_pooled_like_the_rest() {
         &[vec![1e-200, 1e-200], vec![0.5, 0.5]],
     )
     .unwrap();
-    let m = SparseHmm::from_dense(&d);
     let long = |first: [u8; 2]| {
         let mut rows = vec![first];
         rows.extend(std::iter::repeat_n([0u8, 0], 1000));
@@ -731,14 +730,32 @@ fn log_space_sequences_are_pooled_like_the_rest() {
     // In one batch with it, one of its length that needs no log space.
     let mut seqs = vec![long([0, 0]), long([1, 1])];
     seqs.extend(seqs_of2(&[&[[0, 1], [1, 0], [0, 0]], &[[0, 0], [0, 1]]]));
-    let count = m.fit(&seqs, &learn(true, TransitionLearning::Free, true).with_max_iterations(0)).unwrap();
+    check_pooled(&SparseHmm::from_dense(&d), &seqs);
+    // States that switch (so that the expected transitions of the
+    // log-space sequence count): its second frame's emission terms are
+    // e^-921 apart, past what scaled arithmetic may shift.
+    let d = hmm_core::BernoulliHmm::from_rows(
+        &[0.5, 0.5],
+        &[vec![0.6, 0.4], vec![0.3, 0.7]],
+        &[vec![1e-200, 1e-200], vec![0.5, 0.5]],
+    )
+    .unwrap();
+    let seqs = seqs_of2(&[&[[0, 0], [1, 1], [0, 0], [0, 1]], &[[0, 0], [0, 0], [0, 1], [1, 0]], &[[0, 1], [0, 0]]]);
+    check_pooled(&SparseHmm::from_dense(&d), &seqs);
+}
+
+/// One E- and M-step of `m` (free transitions, no floor) against statistics
+/// pooled from the log-space posteriors; exactly one sequence of `seqs`
+/// must need log space.
+fn check_pooled(m: &SparseHmm, seqs: &[Sequence]) {
+    let count = m.fit(seqs, &learn(true, TransitionLearning::Free, true).with_max_iterations(0)).unwrap();
     assert_eq!(count.log_space_sequences, 1);
-    let (k, f) = (2, 2);
+    let (k, f) = (m.n_states(), m.n_features());
     let (mut start, mut xi, mut occ, mut ones) =
         (vec![0.0; k], vec![0.0; m.n_edges()], vec![0.0; k], vec![vec![0.0; f]; k]);
     let mut ll = 0.0;
-    for s in &seqs {
-        let (g, x, l) = sparse::reference::posterior(&m, s);
+    for s in seqs {
+        let (g, x, l) = sparse::reference::posterior(m, s);
         ll += l;
         for (a, b) in xi.iter_mut().zip(&x) {
             *a += b;
@@ -757,9 +774,9 @@ fn log_space_sequences_are_pooled_like_the_rest() {
             }
         }
     }
-    let (objective, n) = m.em_step(&seqs, &learn(true, TransitionLearning::Free, true)).unwrap();
+    let (objective, n) = m.em_step(seqs, &learn(true, TransitionLearning::Free, true)).unwrap();
     assert!((objective - ll).abs() < 1e-9 * ll.abs(), "{objective} vs {ll}");
-    let want_start: Vec<f64> = start.iter().map(|v| v / 4.0).collect();
+    let want_start: Vec<f64> = start.iter().map(|v| v / seqs.len() as f64).collect();
     assert_near(n.start(), &want_start, "start");
     for i in 0..k {
         let r: Vec<usize> = (0..m.n_edges()).filter(|&e| m.edge_list().nth(e).unwrap().0 == i).collect();
