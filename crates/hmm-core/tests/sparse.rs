@@ -1072,3 +1072,31 @@ fn sparse_initial_emissions_by_hand() {
         assert!(by_seed[i + 1..].iter().all(|b| a != b), "seed {i}");
     }
 }
+
+/// More than 64 states (the successor marks span several words): a chain
+/// of 130 states that moves on at every frame (stay 0), so that the path
+/// is state t at frame t, with posterior 1 by hand and a likelihood that is
+/// the sum of its emissions' logarithms. One state carries all the mass
+/// at each frame, so nothing can be rounded away and no log space is needed.
+#[test]
+fn a_chain_longer_than_one_word_of_marks_by_hand() {
+    let k = 130;
+    let m = chain(k, 0.0, 3);
+    let t_len = 120;
+    let frames: Vec<[u8; 3]> = (0..t_len).map(|t| [(t % 2) as u8, (t % 3 == 0) as u8, 1]).collect();
+    let s = Sequence::from_rows(&frames).unwrap();
+    let mut want = 0.0;
+    for (t, y) in frames.iter().enumerate() {
+        for ff in 0..3 {
+            let p = m.emission()[(m.group(t), ff)];
+            want += if y[ff] == 1 { p.ln() } else { (1.0 - p).ln() };
+        }
+    }
+    let p = m.posterior(&s).unwrap();
+    assert!((p.log_likelihood - want).abs() < 1e-12 * want.abs(), "{} vs {want}", p.log_likelihood);
+    for t in 0..t_len {
+        assert!((p.smoothed[(t, t)] - 1.0).abs() < 1e-12, "t {t}");
+    }
+    let cfg = SparseFitConfig::new().with_max_iterations(0).with_parallelism(Par::Seq);
+    assert_eq!(m.fit(std::slice::from_ref(&s), &cfg).unwrap().log_space_sequences, 0);
+}
