@@ -26,6 +26,28 @@ fn sparse_log_space_sequences(m: &SparseHmm, seqs: &[Sequence]) -> usize {
     m.fit(seqs, &cfg).unwrap().log_space_sequences
 }
 
+/// Both engines (the dense model and its sparse twin) against the log-space
+/// reference on `s`: the log-likelihood within `tol` of it, relatively, and
+/// every smoothed marginal within `tol`; and each engine's E-step sends the
+/// sequence to log space `log_space` times (0 or 1).
+fn both_engines_match_the_reference(m: &BernoulliHmm, s: &Sequence, tol: f64, log_space: usize) {
+    let (g, _, exact) = reference::posterior(m, s);
+    let sp = SparseHmm::from_dense(m);
+    let (dense, sparse) = (m.posterior(s).unwrap(), sp.posterior(s).unwrap());
+    for (engine, ll, smoothed) in
+        [("dense", dense.log_likelihood, &dense.smoothed), ("sparse", sparse.log_likelihood, &sparse.smoothed)]
+    {
+        assert!((ll - exact).abs() < tol * exact.abs(), "{engine}: {ll} vs {exact}");
+        for t in 0..s.len() {
+            for j in 0..m.n_states() {
+                assert!((smoothed[(t, j)] - g[(t, j)]).abs() < tol, "{engine}: t {t} state {j}");
+            }
+        }
+    }
+    assert_eq!(log_space_sequences(m, std::slice::from_ref(s)), log_space, "dense");
+    assert_eq!(sparse_log_space_sequences(&sp, std::slice::from_ref(s)), log_space, "sparse");
+}
+
 #[test]
 fn umbrella_world_matches_wikipedia() {
     let m = umbrella();
@@ -373,30 +395,9 @@ fn rounded_away_masses_fall_back_only_where_they_could_grow() {
     let slowly_frames: Vec<u8> = [&ones[..], &ones, &mixed, &mixed, &mixed, &mixed, &mixed].concat();
     for (frames, log_space) in [(stays_frames.clone(), 0), (revives_frames.clone(), 1), (slowly_frames, 1)] {
         let s = Sequence::new(f, frames).unwrap();
-        let (g, _, exact) = reference::posterior(&m, &s);
-        // The dense engine, then the sparse one (state 0 has one edge): the
+        // The dense engine and the sparse one (state 0 has one edge): the
         // same values, and each keeps or falls back alike.
-        macro_rules! check {
-            ($model:expr, $engine:literal) => {
-                let p = $model.posterior(&s).unwrap();
-                assert!(
-                    (p.log_likelihood - exact).abs() < 1e-9 * exact.abs(),
-                    "{}: {} vs {exact}",
-                    $engine,
-                    p.log_likelihood
-                );
-                for t in 0..s.len() {
-                    for j in 0..2 {
-                        assert!((p.smoothed[(t, j)] - g[(t, j)]).abs() < 1e-9, "{}: t {t} state {j}", $engine);
-                    }
-                }
-            };
-        }
-        let sp = SparseHmm::from_dense(&m);
-        check!(m, "dense");
-        check!(sp, "sparse");
-        assert_eq!(log_space_sequences(&m, std::slice::from_ref(&s)), log_space);
-        assert_eq!(sparse_log_space_sequences(&sp, std::slice::from_ref(&s)), log_space);
+        both_engines_match_the_reference(&m, &s, 1e-9, log_space);
     }
     // In one batch (equal lengths), each row's growth is its own: the
     // sequences that revive go to log space, the others stay.
@@ -750,29 +751,15 @@ fn a_backward_mass_rounded_away_that_weighs_sends_the_sequence_to_log_space() {
     .unwrap();
     let frame = |ones: usize| -> Vec<u8> { (0..f).map(|j| u8::from(j < ones)).collect() };
     let s = Sequence::new(f, [frame(1), frame(1), frame(f), frame(f)].concat()).unwrap();
-    let (g, xi, exact) = reference::posterior(&m, &s);
+    let (g, xi, _) = reference::posterior(&m, &s);
     // The mass that matters: state 1 at step 1 holds about e^-9 of it.
     assert!(g[(1, 1)] > 1e-5 && g[(1, 1)] < 1e-3, "{}", g[(1, 1)]);
+    both_engines_match_the_reference(&m, &s, 1e-12, 1);
     let sp = SparseHmm::from_dense(&m);
-    macro_rules! check {
-        ($model:expr, $engine:literal) => {
-            let p = $model.posterior(&s).unwrap();
-            assert!((p.log_likelihood - exact).abs() < 1e-12 * exact.abs(), "{}", $engine);
-            for t in 0..4 {
-                for j in 0..2 {
-                    assert!((p.smoothed[(t, j)] - g[(t, j)]).abs() < 1e-12, "{}: t {t} state {j}", $engine);
-                }
-            }
-        };
-    }
-    check!(m, "dense");
-    check!(sp, "sparse");
     let sparse_xi = sp.posterior(&s).unwrap().expected_transitions;
     for ((i, j), v) in sp.edge_list().zip(&sparse_xi) {
         assert!((v - xi[(i, j)]).abs() < 1e-12, "edge {i} -> {j}: {v} vs {}", xi[(i, j)]);
     }
-    assert_eq!(log_space_sequences(&m, std::slice::from_ref(&s)), 1);
-    assert_eq!(sparse_log_space_sequences(&sp, std::slice::from_ref(&s)), 1);
 }
 
 /// A small `z_t` alone is no loss: states 0 and 1 are told apart by 650 nats
@@ -806,22 +793,7 @@ fn a_small_normaliser_without_a_loss_stays_in_scaled_arithmetic() {
     }
     let want = (1.0f64 / 3.0).ln() + 2.0f64.ln() + 0.5f64.ln() * 2.0 + 296.0 * (0.9f64.ln() + 0.1f64.ln());
     assert!((exact - want).abs() < 1e-12 * want.abs(), "{exact} vs {want}");
-    let sp = SparseHmm::from_dense(&m);
-    macro_rules! check {
-        ($model:expr, $engine:literal) => {
-            let p = $model.posterior(&s).unwrap();
-            assert!((p.log_likelihood - exact).abs() < 1e-12 * exact.abs(), "{}", $engine);
-            for t in 0..2 {
-                for j in 0..3 {
-                    assert!((p.smoothed[(t, j)] - g[(t, j)]).abs() < 1e-12, "{}: t {t} state {j}", $engine);
-                }
-            }
-        };
-    }
-    check!(m, "dense");
-    check!(sp, "sparse");
-    assert_eq!(log_space_sequences(&m, std::slice::from_ref(&s)), 0);
-    assert_eq!(sparse_log_space_sequences(&sp, std::slice::from_ref(&s)), 0);
+    both_engines_match_the_reference(&m, &s, 1e-12, 0);
 }
 
 /// An online log-space step from a belief, through the transitions. The
