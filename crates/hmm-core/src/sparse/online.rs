@@ -73,7 +73,7 @@ impl<'m> SparseOnlineFilter<'m> {
     /// Frames since the last reset whose step was done in exact log space
     /// (a frame whose emission terms span more than scaled arithmetic may
     /// shift, or a mass rounded away that could grow back). A diagnostic:
-    /// each such step costs `O(K^2)` exponentials and logarithms.
+    /// each such step costs a logarithm and an exponential per edge.
     #[must_use]
     pub fn log_space_steps(&self) -> usize {
         self.log_space_steps
