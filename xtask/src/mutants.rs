@@ -13,14 +13,17 @@
 //!   `target/mutants` (a mutant caught in any run is caught), prints the table
 //!   per crate and the survivors, and names each survivor that
 //!   docs/MUTANTS.md does not explain; `--check` makes that an error. The
-//!   outcomes recorded in `docs/mutants/outcomes.txt` are merged too.
+//!   outcomes recorded in `docs/mutants/outcomes.txt` are merged too. Where
+//!   cargo-mutants is installed, mutants that `cargo mutants --list` no
+//!   longer gives (their code is gone) are dropped (see [`still_listed`]).
 //! * `cargo xtask mutants select (--missed | --untested) [--crate C]... [--file F]...`
 //!   prints a regular expression for `run -- --re` that matches the mutants
 //!   (of `cargo mutants --list`) that every run so far missed, or that no
 //!   run has tested, each with the rest of its group (see [`keyed`]).
 //! * `cargo xtask mutants record` writes that merge to
 //!   `docs/mutants/outcomes.txt` (one `outcome<TAB>mutant` line each, by
-//!   file and description), so that a run outlives the machine it ran on.
+//!   file and description), so that a run outlives the machine it ran on,
+//!   without the mutants that are no longer listed.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -217,6 +220,30 @@ fn per_file<'a>(names: impl Iterator<Item = &'a str>) -> BTreeMap<&'a str, usize
     counts
 }
 
+/// The merged outcomes `all` without the mutants that are no longer in the
+/// code: those of the crates `crates` whose key no mutant of `listed`
+/// (cargo-mutants' `--list` over those crates) has. The others are kept
+/// (a crate that was not listed cannot be judged). Gives the kept outcomes
+/// and the keys dropped.
+#[must_use]
+pub fn still_listed(
+    all: &BTreeMap<String, Outcome>,
+    listed: &[String],
+    crates: &[String],
+) -> (BTreeMap<String, Outcome>, Vec<String>) {
+    let run: Run = listed.iter().map(|l| (Outcome::Missed, l.clone())).collect();
+    let keys: std::collections::BTreeSet<String> = keyed(&run).into_iter().map(|(k, _)| k).collect();
+    let (mut kept, mut dropped) = (BTreeMap::new(), Vec::new());
+    for (k, &o) in all {
+        if crates.contains(&crate_of(k)) && !keys.contains(k) {
+            dropped.push(k.clone());
+        } else {
+            kept.insert(k.clone(), o);
+        }
+    }
+    (kept, dropped)
+}
+
 /// Counts per crate.
 #[must_use]
 pub fn counts(all: &BTreeMap<String, Outcome>) -> BTreeMap<String, Counts> {
@@ -330,8 +357,29 @@ fn merged(cmd: &str, a: &Args) -> anyhow::Result<(Vec<(PathBuf, Run)>, BTreeMap<
     Ok((runs, all))
 }
 
+/// The crates that the outcomes `all` name, by their package names.
+fn crates_in(all: &BTreeMap<String, Outcome>) -> Vec<String> {
+    let mut crates: Vec<String> = all.keys().map(|k| crate_of(k)).filter(|c| c != "(other)").collect();
+    crates.sort();
+    crates.dedup();
+    crates
+}
+
+/// `all` without the mutants that `cargo mutants --list` no longer gives
+/// (their code was changed or removed), each dropped one named on stderr.
+fn drop_unlisted(all: BTreeMap<String, Outcome>) -> anyhow::Result<BTreeMap<String, Outcome>> {
+    let crates = crates_in(&all);
+    let listed = list(&crates)?;
+    let (kept, dropped) = still_listed(&all, &listed, &crates);
+    for k in &dropped {
+        eprintln!("dropped (no longer listed by cargo mutants --list): {k}");
+    }
+    Ok(kept)
+}
+
 fn record(a: &Args) -> anyhow::Result<()> {
     let (_, all) = merged("record", a)?;
+    let all = drop_unlisted(all)?;
     let path = record_path();
     std::fs::create_dir_all(path.parent().expect("a folder"))
         .with_context(|| format!("creating {}", path.display()))?;
@@ -463,6 +511,18 @@ fn cargo_mutants(crates: &[String]) -> Command {
     cmd
 }
 
+/// The mutants of `crates` as `cargo mutants --list` names them, one a line.
+fn list(crates: &[String]) -> anyhow::Result<Vec<String>> {
+    let out = cargo_mutants(crates)
+        .arg("--list")
+        .output()
+        .context("starting `cargo mutants --list` (install it: cargo install cargo-mutants --locked)")?;
+    if !out.status.success() {
+        anyhow::bail!("cargo mutants --list failed ({}): {}", out.status, String::from_utf8_lossy(&out.stderr));
+    }
+    Ok(String::from_utf8_lossy(&out.stdout).lines().filter(|l| !l.trim().is_empty()).map(str::to_owned).collect())
+}
+
 fn select_cmd(a: &Args) -> anyhow::Result<()> {
     if !a.positional.is_empty() {
         anyhow::bail!("mutants select: unexpected {:?}\n{}", a.positional, crate::USAGE);
@@ -473,19 +533,8 @@ fn select_cmd(a: &Args) -> anyhow::Result<()> {
         _ => anyhow::bail!("mutants select: give one of --missed and --untested\n{}", crate::USAGE),
     };
     let files = values(a, "--file");
-    let out = cargo_mutants(&crates(a))
-        .arg("--list")
-        .output()
-        .context("starting `cargo mutants --list` (install it: cargo install cargo-mutants --locked)")?;
-    if !out.status.success() {
-        anyhow::bail!("cargo mutants --list failed ({}): {}", out.status, String::from_utf8_lossy(&out.stderr));
-    }
-    let listed: Vec<String> = String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .filter(|l| !l.trim().is_empty())
-        .filter(|l| files.is_empty() || files.iter().any(|f| path_of(l) == f))
-        .map(str::to_owned)
-        .collect();
+    let listed: Vec<String> =
+        list(&crates(a))?.into_iter().filter(|l| files.is_empty() || files.iter().any(|f| path_of(l) == f)).collect();
     let runs = all_runs()?;
     let all = merge(runs.iter().map(|(_, r)| r.as_slice()));
     let chosen = select(&listed, &all, pick);
@@ -502,6 +551,20 @@ fn select_cmd(a: &Args) -> anyhow::Result<()> {
 
 fn summary(a: &Args) -> anyhow::Result<()> {
     let (runs, all) = merged("summary", a)?;
+    // Without cargo-mutants (a machine that only checks the record), the
+    // record is taken as it is: `record` dropped what was no longer listed.
+    let all = if Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()))
+        .args(["mutants", "--version"])
+        .output()
+        .is_ok_and(|o| o.status.success())
+    {
+        drop_unlisted(all)?
+    } else {
+        eprintln!(
+            "cargo-mutants not found: outcomes taken as recorded, without dropping mutants no longer in the code"
+        );
+        all
+    };
     for (path, run) in &runs {
         println!("run {} ({} mutants)", path.display(), run.len());
     }
@@ -629,6 +692,37 @@ mod tests {
             exact_regex(&listed[..1], &one),
             r"^(?:a\.rs:|c/x\.rs:1:2: replace f \-> \[u8; 2\] with \[0; 2\] \(\*x\)\^\{y\}\$\#\~\?$)"
         );
+    }
+
+    #[test]
+    fn mutants_no_longer_listed_are_dropped_in_the_listed_crates_only() {
+        let listed: Vec<String> =
+            ["crates/a/src/x.rs:1:1: replace + with -", "crates/a/src/x.rs:5:2: replace + with -"]
+                .map(str::to_owned)
+                .to_vec();
+        let all: BTreeMap<String, Outcome> = [
+            ("crates/a/src/x.rs: replace + with -", Outcome::Caught),
+            ("crates/a/src/x.rs: replace + with - (#2)", Outcome::Missed),
+            // The third of the group, and a removed mutant, are gone.
+            ("crates/a/src/x.rs: replace + with - (#3)", Outcome::Caught),
+            ("crates/a/src/y.rs: delete field init", Outcome::Missed),
+            // A crate that was not listed keeps what it had.
+            ("crates/b/src/z.rs: delete !", Outcome::Missed),
+        ]
+        .into_iter()
+        .map(|(k, o)| (k.to_owned(), o))
+        .collect();
+        let (kept, dropped) = still_listed(&all, &listed, &["a".to_owned()]);
+        assert_eq!(dropped, ["crates/a/src/x.rs: replace + with - (#3)", "crates/a/src/y.rs: delete field init"]);
+        assert_eq!(
+            kept.into_iter().collect::<Vec<_>>(),
+            [
+                ("crates/a/src/x.rs: replace + with -".to_owned(), Outcome::Caught),
+                ("crates/a/src/x.rs: replace + with - (#2)".to_owned(), Outcome::Missed),
+                ("crates/b/src/z.rs: delete !".to_owned(), Outcome::Missed),
+            ]
+        );
+        assert_eq!(crates_in(&all), ["a", "b"]);
     }
 
     #[test]
