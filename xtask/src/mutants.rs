@@ -389,7 +389,9 @@ fn record(a: &Args) -> anyhow::Result<()> {
 }
 
 fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+    // The workspace's root: xtask's parent, named without `..` so that the
+    // paths printed are plain (cargo gives an absolute manifest folder).
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("xtask's folder is in the workspace's root").to_path_buf()
 }
 
 /// The outcomes of one run, each with the mutant's name as cargo-mutants wrote it.
