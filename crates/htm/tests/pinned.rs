@@ -124,3 +124,49 @@ fn display_by_hand() {
          kind k (one signature): a, c\nkind m (one signature): b\n"
     );
 }
+
+/// The behaviours due along a trajectory, by hand on a task of three
+/// leaves (`r` = `p` then `c`, `p` = `a` or `b`): `a`'s own `x`; `y` on the
+/// first of `a`, `b` and on the last leaf; `z` on the last leaf.
+#[test]
+fn behaviours_along_by_hand() {
+    let t = Task::from_toml(
+        "name = \"three\"\nroot = \"r\"\n[leaves.a]\nbehaviours = [\"x\"]\n[leaves.b]\n[leaves.c]\n\
+         [behaviours.y]\nfirst_of = [\"a\", \"b\"]\nlast_leaf = true\n[behaviours.z]\nlast_leaf = true\n\
+         [nodes.r]\nsequential = [\"p\", \"c\"]\n[nodes.p]\nalternative = [\"a\", \"b\"]\n",
+        "t.toml",
+    )
+    .unwrap();
+    assert_eq!(t.name(), "three");
+    let ids = |names: &[&str]| t.ids(names).unwrap();
+    assert_eq!(t.behaviours_along(&ids(&["a", "c"])), [vec!["x", "y"], vec!["y", "z"]]);
+    assert_eq!(t.behaviours_along(&ids(&["b", "c"])), [vec!["y"], vec!["y", "z"]]);
+    // A prefix: nothing is complete yet.
+    assert_eq!(t.behaviours_along(&ids(&["b"])), [vec!["y"]]);
+    assert!(t.behaviours_along(&[]).is_empty());
+    // Without a `name`, the task is named by its root.
+    let unnamed = Task::from_toml("root = \"s\"\n[leaves.a]\n[nodes.s]\nsequential = [\"a\"]\n", "u.toml").unwrap();
+    assert_eq!(unnamed.name(), "s");
+}
+
+/// A kind defined in a file and again in a file it includes.
+#[test]
+fn a_kind_defined_twice_across_includes_names_both_places() {
+    let main =
+        "include = [\"more.toml\"]\nroot = \"s\"\n[kinds]\nk = [\"a\"]\n[leaves.a]\n[nodes.s]\nsequential = [\"a\"]\n";
+    let more = "[kinds]\nk = [\"a\"]\n";
+    let e = htm::load(main, "main.toml", |_, _| Ok((more.to_owned(), "more.toml".to_owned()))).unwrap_err();
+    match &e {
+        htm::HtmError::DuplicateName { name, loc, first } => {
+            assert_eq!(name, "k");
+            assert_eq!((loc.origin.as_str(), first.origin.as_str()), ("more.toml", "main.toml"), "{e}");
+        }
+        _ => panic!("{e}"),
+    }
+    // Kinds of other names merge.
+    let main = "include = [\"more.toml\"]\nroot = \"s\"\n[kinds]\nk = [\"a\"]\n[leaves.a]\n[leaves.b]\n\
+                [nodes.s]\nsequential = [\"a\", \"b\"]\n";
+    let other = "[kinds]\nm = [\"b\"]\n";
+    let t = htm::load(main, "main.toml", |_, _| Ok((other.to_owned(), "more.toml".to_owned()))).unwrap();
+    assert!(t.to_string().ends_with("kind k (one signature): a\nkind m (one signature): b\n"), "{t}");
+}
