@@ -97,3 +97,40 @@ fn demonstration_seeds_follow_their_path() {
     }
     assert_ne!(DatasetSeeds::demos(7, 10), DatasetSeeds::demos(7, 11));
 }
+
+/// `P(D = d)` and the longest duration by hand: fixed 3; uniform on 2..=5
+/// (a quarter each); geometric of mean 2.5 (ends with probability 0.4 each
+/// frame: 0.4, 0.6 * 0.4, 0.6^2 * 0.4).
+#[test]
+fn duration_probabilities_by_hand() {
+    use obsgen::Duration;
+    let fixed = Duration::Fixed(3);
+    assert_eq!([0, 2, 3, 4].map(|d| fixed.probability(d)), [0.0, 0.0, 1.0, 0.0]);
+    let uniform = Duration::Uniform { min: 2, max: 5 };
+    assert_eq!([0, 1, 2, 3, 5, 6].map(|d| uniform.probability(d)), [0.0, 0.0, 0.25, 0.25, 0.25, 0.0]);
+    let geometric = Duration::Geometric { mean: 2.5 };
+    assert_eq!(geometric.probability(0), 0.0);
+    for (d, p) in [(1, 0.4), (2, 0.24), (3, 0.144)] {
+        assert!((geometric.probability(d) - p).abs() < 1e-15, "P(D = {d}) = {}", geometric.probability(d));
+    }
+    // A duration past i32::MAX has no probability left to speak of.
+    assert_eq!(geometric.probability(usize::MAX), 0.0);
+    assert_eq!(
+        [fixed.longest(), uniform.longest(), geometric.longest(), Duration::Uniform { min: 1, max: 1 }.longest()],
+        [Some(3), Some(5), None, Some(1)]
+    );
+}
+
+/// Uniform durations take every value of their range, both ends included
+/// (checked over 200 executions of a one-leaf task: each of the three
+/// values is missed by all of them with probability (2/3)^200).
+#[test]
+fn uniform_durations_reach_both_ends() {
+    use obsgen::{Duration, ObsConfig, simulate_many};
+    let task = htm::Task::from_toml("root = \"a\"\n[leaves.a]\n", "one.toml").unwrap();
+    let sigs = Signatures::for_task(&task, 1, &mut seed::rng(0)).unwrap();
+    let cfg = ObsConfig::new(1).with_start_row(false).with_duration(Duration::Uniform { min: 2, max: 4 });
+    let lengths: std::collections::BTreeSet<usize> =
+        simulate_many(&task, &sigs, &cfg, 200, 3).unwrap().iter().map(|t| t.n_frames()).collect();
+    assert_eq!(lengths.into_iter().collect::<Vec<_>>(), [2, 3, 4]);
+}

@@ -17,7 +17,10 @@ fn derive_is_pinned() {
     // These values fix the data of every published experiment: never change them.
     assert_eq!(seed::derive(0, &[]), seed::splitmix64(0));
     assert_eq!(seed::splitmix64(0), 0xe220_a839_7b1d_cdaf);
-    assert_eq!(seed::derive(42, &[1, 2]), seed::derive(42, &[1, 2]));
+    // Worked out apart from this crate (SplitMix64 and the fold of
+    // seed.rs written again in Python's integers).
+    assert_eq!(seed::derive(42, &[1, 2]), 0x627c_fb4c_578f_9504);
+    assert_eq!(seed::derive(0, &[3, 5, 8]), 0xba2b_4ec2_af1d_98a2);
     assert_ne!(seed::derive(42, &[1, 2]), seed::derive(42, &[2, 1]));
     assert_ne!(seed::derive(42, &[1]), seed::derive(43, &[1]));
     let mut r = seed::rng(5);
