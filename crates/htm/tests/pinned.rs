@@ -170,3 +170,22 @@ fn a_kind_defined_twice_across_includes_names_both_places() {
     let t = htm::load(main, "main.toml", |_, _| Ok((other.to_owned(), "more.toml".to_owned()))).unwrap();
     assert!(t.to_string().ends_with("kind k (one signature): a\nkind m (one signature): b\n"), "{t}");
 }
+
+/// The execution chain as flat arrays, by hand: `r` = (`a` or `b`, weights
+/// 1 and 3) then `c`. States breadth-first: the initial one, after `a`,
+/// after `b`, after `a c`, after `b c` (the last two complete).
+#[test]
+fn flat_edges_by_hand() {
+    let t = Task::from_toml(
+        "root = \"r\"\n[leaves.a]\n[leaves.b]\n[leaves.c]\n[nodes.r]\nsequential = [\"p\", \"c\"]\n\
+         [nodes.p]\nalternative = [\"a\", \"b\"]\nweights = [1, 3]\n",
+        "t.toml",
+    )
+    .unwrap();
+    let chain = t.execution_chain(100).unwrap();
+    let (first, edges) = chain.flat_edges();
+    assert_eq!(first, [0, 2, 3, 4, 4, 4]);
+    let id = |n| t.leaf_id(n).unwrap();
+    let got: Vec<(usize, usize, f64)> = edges.iter().map(|e| (e.leaf, e.to, e.probability)).collect();
+    assert_eq!(got, [(id("a"), 1, 0.25), (id("b"), 2, 0.75), (id("c"), 3, 1.0), (id("c"), 4, 1.0)]);
+}
