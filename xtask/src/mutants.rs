@@ -175,7 +175,7 @@ pub enum Pick {
 /// their order in `listed`.
 #[must_use]
 pub fn select<'a>(listed: &'a [String], all: &BTreeMap<String, Outcome>, pick: Pick) -> Vec<&'a str> {
-    let run: Run = listed.iter().map(|l| (Outcome::Missed, l.clone())).collect();
+    let run = as_run(listed);
     let chosen: std::collections::BTreeSet<String> = keyed(&run)
         .into_iter()
         .filter(|(k, _)| match pick {
@@ -185,6 +185,12 @@ pub fn select<'a>(listed: &'a [String], all: &BTreeMap<String, Outcome>, pick: P
         .filter_map(|(_, (_, line))| key(line))
         .collect();
     listed.iter().filter(|l| key(l).is_some_and(|k| chosen.contains(&k))).map(String::as_str).collect()
+}
+
+/// A listing (cargo-mutants' `--list`) as a run whose outcomes are not
+/// read, so that [`keyed`] names its mutants as it names a run's.
+fn as_run(listed: &[String]) -> Run {
+    listed.iter().map(|l| (Outcome::Missed, l.clone())).collect()
 }
 
 /// A regular expression (for cargo-mutants' `--re`) that matches exactly
@@ -231,7 +237,7 @@ pub fn still_listed(
     listed: &[String],
     crates: &[String],
 ) -> (BTreeMap<String, Outcome>, Vec<String>) {
-    let run: Run = listed.iter().map(|l| (Outcome::Missed, l.clone())).collect();
+    let run = as_run(listed);
     let keys: std::collections::BTreeSet<String> = keyed(&run).into_iter().map(|(k, _)| k).collect();
     let (mut kept, mut dropped) = (BTreeMap::new(), Vec::new());
     for (k, &o) in all {
@@ -555,11 +561,7 @@ fn summary(a: &Args) -> anyhow::Result<()> {
     let (runs, all) = merged("summary", a)?;
     // Without cargo-mutants (a machine that only checks the record), the
     // record is taken as it is: `record` dropped what was no longer listed.
-    let all = if Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()))
-        .args(["mutants", "--version"])
-        .output()
-        .is_ok_and(|o| o.status.success())
-    {
+    let all = if cargo_mutants(&[]).arg("--version").output().is_ok_and(|o| o.status.success()) {
         drop_unlisted(all)?
     } else {
         eprintln!(
