@@ -9,7 +9,7 @@ engine through `supportive fit --threads 1` (the release build of the
 command), and of hmmlearn 0.3.3's default ("log") with the Bernoulli
 emission of crates/python/tests/hmmlearn_bernoulli.py.
 
-    bash crates/python/test.sh    # or: pip install ./crates/python hmmlearn==0.3.3
+    cargo xtask test --python    # or: pip install ./crates/python hmmlearn==0.3.3
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 target/python-venv/bin/python docs/bench/python_em.py
 """
 

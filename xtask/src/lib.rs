@@ -1,11 +1,12 @@
 //! The library behind `cargo xtask`: the experiment runner, the task
-//! viewer and the mutation-testing driver, usable from tests.
+//! viewer, the mutation-testing driver and the test command, usable from tests.
 #![allow(clippy::print_stdout, clippy::print_stderr)]
 
 pub mod experiment;
 mod files;
 pub mod mutants;
 pub mod task_cmd;
+pub mod test_cmd;
 
 /// The usage text.
 pub const USAGE: &str = "usage:
@@ -14,7 +15,8 @@ pub const USAGE: &str = "usage:
   cargo xtask mutants run [--crate C]... [--shard K/N] [--name NAME] [-- CARGO-MUTANTS ARGS]
   cargo xtask mutants summary [--check]
   cargo xtask mutants record
-  cargo xtask mutants select (--missed | --untested) [--crate C]... [--file F]...";
+  cargo xtask mutants select (--missed | --untested) [--crate C]... [--file F]...
+  cargo xtask test [--rust | --python]";
 
 /// Parses `--flag value` options after the positional argument.
 #[derive(Debug)]

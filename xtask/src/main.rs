@@ -6,11 +6,13 @@
 //!   model, its size and a few sampled trajectories.
 //! * `cargo xtask mutants run|summary`: mutation testing in shards and its
 //!   summary (docs/MUTANTS.md).
+//! * `cargo xtask test [--rust | --python]`: every test of the project (the
+//!   README's test command).
 #![allow(clippy::print_stdout, clippy::print_stderr)]
 
 use std::process::ExitCode;
 
-use xtask::{USAGE, experiment, mutants, task_cmd};
+use xtask::{USAGE, experiment, mutants, task_cmd, test_cmd};
 
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -18,6 +20,7 @@ fn main() -> ExitCode {
         Some("experiment") => experiment::main(&args[1..]),
         Some("task") => task_cmd::main(&args[1..]),
         Some("mutants") => mutants::main(&args[1..]),
+        Some("test") => test_cmd::main(&args[1..]),
         Some("-h" | "--help" | "help") => {
             println!("{USAGE}");
             return ExitCode::SUCCESS;

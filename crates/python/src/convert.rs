@@ -169,18 +169,15 @@ pub fn read_file(path: &str) -> PyResult<String> {
     })
 }
 
-/// Writes a file through a temporary name and a rename: never half-written.
+/// Writes a file atomically and durably (`atomic-write-file`, as both
+/// binaries do: a temporary file, synced, renamed over the target, the folder
+/// synced): never half-written.
 pub fn write_file(path: &str, text: &str) -> PyResult<()> {
-    let p = std::path::Path::new(path);
-    let dir = p.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(std::path::Path::new("."));
-    let name = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+    use std::io::Write as _;
     let io = |e: std::io::Error| pyo3::exceptions::PyOSError::new_err(format!("{path}: {e}"));
-    std::fs::write(&tmp, text).map_err(io)?;
-    std::fs::rename(&tmp, p).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        io(e)
-    })
+    let mut file = atomic_write_file::AtomicWriteFile::open(path).map_err(io)?;
+    file.write_all(text.as_bytes()).map_err(io)?;
+    file.commit().map_err(io)
 }
 
 /// `{name: value}` of behaviour probabilities.

@@ -6,6 +6,7 @@ mod output;
 mod paper;
 mod plot;
 mod run;
+mod summary;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;

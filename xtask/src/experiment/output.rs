@@ -8,61 +8,12 @@ use anyhow::Context as _;
 use serde_json::json;
 
 use super::run::{CellResult, Prepared, run_seed};
+use super::summary::{Summary, is_hmm, summarise};
 use super::{paper, plot};
 use crate::files::write_atomic;
 
-/// One line of `summary.csv`.
-#[derive(Debug, Clone)]
-pub(crate) struct Summary {
-    pub test_task: String,
-    pub predictor: String,
-    pub states: Option<usize>,
-    pub demos: Option<usize>,
-    pub runs: usize,
-    /// The value of every run, in run order.
-    pub values: Vec<f64>,
-    pub mean: f64,
-    pub sd: f64,
-    pub min: f64,
-    pub max: f64,
-}
-
-/// Predictors that belong to a (run, K) cell: the HMM and its adapted form.
-fn is_hmm(predictor: &str) -> bool {
-    predictor == "hmm" || predictor == "hmm_adapted"
-}
-
 fn opt(v: Option<usize>) -> String {
     v.map_or_else(String::new, |x| x.to_string())
-}
-
-/// Groups per-run scores into summaries, in a fixed order.
-pub(crate) fn summarise(cells: &[CellResult]) -> Vec<Summary> {
-    type Key = (String, String, Option<usize>, Option<usize>);
-    let mut groups: BTreeMap<Key, Vec<(usize, f64)>> = BTreeMap::new();
-    for c in cells {
-        for s in &c.scores {
-            let states = if is_hmm(&s.predictor) { c.states } else { None };
-            groups
-                .entry((s.test_task.clone(), s.predictor.clone(), states, s.demos))
-                .or_default()
-                .push((c.run, s.errors));
-        }
-    }
-    groups
-        .into_iter()
-        .map(|((test_task, predictor, states, demos), mut v)| {
-            v.sort_by_key(|&(r, _)| r);
-            let xs: Vec<f64> = v.into_iter().map(|(_, e)| e).collect();
-            let n = xs.len();
-            let mean = xs.iter().sum::<f64>() / n as f64;
-            let sd =
-                if n > 1 { (xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt() } else { 0.0 };
-            let min = xs.iter().copied().fold(f64::INFINITY, f64::min);
-            let max = xs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-            Summary { test_task, predictor, states, demos, runs: n, values: xs, mean, sd, min, max }
-        })
-        .collect()
 }
 
 fn runs_csv(cells: &[CellResult]) -> String {

@@ -1,7 +1,7 @@
 //! The paper's published curves (read off its figures, +-0.1;
 //! shared/reference/protocol.md) and the distance of an experiment's to them.
 
-use super::output::Summary;
+use super::summary::Summary;
 
 /// K values of both figures.
 pub(crate) const STATES: [usize; 8] = [1, 2, 4, 8, 16, 32, 64, 128];

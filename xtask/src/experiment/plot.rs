@@ -4,9 +4,9 @@
 
 use plotters::prelude::*;
 
-use super::output::Summary;
 use super::paper;
 use super::run::Prepared;
+use super::summary::Summary;
 
 const COLOURS: [RGBColor; 6] = [
     RGBColor(31, 119, 180),
