@@ -1,8 +1,9 @@
-//! The Bayes floor: the exact predictor that knows the task and the signatures.
+//! The Bayes floor: the exact predictor that knows the task, the signatures,
+//! the durations and how the person deviates.
 
 use hmm_core::Sequence;
-use htm::{LeafId, Task};
-use obsgen::{Duration, ObsConfig};
+use htm::Task;
+use obsgen::{Duration, FOREIGN_PROBABILITY, IDLE_PROBABILITY, ObsConfig};
 
 use crate::LabelError;
 
@@ -24,6 +25,20 @@ const MAX_STATES: usize = 2_000_000;
 /// memorylessness (one state per leaf, ending with probability `1 / mean`
 /// each frame). The optional all-zero start row is the paper's.
 ///
+/// With [`obsgen::Deviations`] (module `obsgen::deviation`), the states are
+/// augmented with what kind of step is under way, each with its own frame
+/// counter: a step of the tree; a repeat of the step just done; a pause or a
+/// foreign action after a step (by the execution state they return to); the
+/// first or second step of a swapped pair (by the two tree edges it
+/// exchanges, so each knows the leaves done before it). Between two actions
+/// the filter passes through one silent state per execution state, "the
+/// next step begins here", from which a step is skipped (to the next
+/// execution state's silent state), swapped with the one after it, or done;
+/// so any number of consecutive skips is exact. The end of a step draws its
+/// insertion (pause, repeat, foreign) with its probability given that the
+/// step was done, which is why a swap drawn at the last step, no deviation,
+/// is exact too.
+///
 /// Predictions are conditioned on the frame predicted being part of the
 /// trajectory (mass of trajectories that end before it is left out), as
 /// the errors are only counted on frames that exist. For the paper's
@@ -33,21 +48,27 @@ const MAX_STATES: usize = 2_000_000;
 pub struct BayesFloor {
     /// Execution states of the task (for reporting).
     n_chain: usize,
-    /// Transitions between the floor's states, CSR; state 0 is "before the
-    /// first leaf" (it emits the start row, if any).
+    /// States that emit frames (`0 .. n_emitting`); the silent states after
+    /// them, in an order in which every silent edge goes forward.
+    n_emitting: usize,
+    /// Transitions of every state, CSR; state 0 is "before the first leaf"
+    /// (it emits the start row, if any).
     row_ptr: Vec<usize>,
     dest: Vec<usize>,
     prob: Vec<f64>,
-    /// The leaf each state emits (`None` for state 0).
-    leaf: Vec<Option<LeafId>>,
-    /// `ln p` and `ln (1 - p)` per leaf and feature.
+    /// The emission row of each emitting state (index into `log_p`), `None`
+    /// for state 0.
+    emits: Vec<Option<usize>>,
+    /// `ln p` and `ln (1 - p)` per emission row (the leaves, then the idle
+    /// and the foreign rows) and feature.
     log_p: Vec<Vec<f64>>,
     log_q: Vec<Vec<f64>>,
-    /// The behaviours due in each (execution state, leaf) pair, one flag
-    /// per behaviour (rules included: a pair knows the leaves done before).
-    pair_behaviours: Vec<Vec<bool>>,
-    /// The pair of each state (`None` for state 0).
-    pair: Vec<Option<usize>>,
+    /// The label rows of the states, one flag per behaviour.
+    label_rows: Vec<Vec<bool>>,
+    /// What each emitting state is due: `Some(row)` of `label_rows`, or
+    /// `None` for state 0 (not a frame of the trajectory). Pauses and
+    /// foreign actions point at the empty row.
+    labels: Vec<Option<usize>>,
     n_behaviours: usize,
     start_row: bool,
 }
@@ -72,14 +93,53 @@ fn hazards(d: &Duration) -> Result<Vec<f64>, LabelError> {
     Ok(out)
 }
 
+/// The floor's states and edges while they are laid out.
+struct Layout {
+    rows: Vec<Vec<(usize, f64)>>,
+    emits: Vec<Option<usize>>,
+    labels: Vec<Option<usize>>,
+}
+
+impl Layout {
+    /// Adds an action: `counters` emitting states (one with a geometric
+    /// duration) of emission row `emit` and label row `label`; returns the
+    /// first. Their edges are filled by [`Layout::finish_action`].
+    fn action(&mut self, counters: usize, emit: usize, label: usize) -> usize {
+        let first = self.rows.len();
+        for _ in 0..counters {
+            self.rows.push(Vec::new());
+            self.emits.push(Some(emit));
+            self.labels.push(Some(label));
+        }
+        first
+    }
+
+    /// The edges of the action at `first`: in its `c`-th frame it goes on
+    /// with `1 - h(c)` (to the next counter, or itself when geometric) and
+    /// ends with `h(c)`, then goes where `end` says.
+    fn finish_action(&mut self, first: usize, h: &[f64], geometric: bool, end: &[(usize, f64)]) {
+        let counters = if geometric { 1 } else { h.len() };
+        for (c, &hz) in h.iter().enumerate().take(counters) {
+            let row = &mut self.rows[first + c];
+            if hz < 1.0 {
+                row.push((first + if geometric { 0 } else { c + 1 }, 1.0 - hz));
+            }
+            if hz > 0.0 {
+                row.extend(end.iter().map(|&(d, p)| (d, hz * p)));
+            }
+        }
+    }
+}
+
 impl BayesFloor {
-    /// A floor for `task` observed as `obs` says (start row, durations),
-    /// with `signatures[leaf]` the true signature of each leaf (indexed by
-    /// [`htm::LeafId`]) and the behaviours to predict.
+    /// A floor for `task` observed as `obs` says (start row, durations,
+    /// deviations), with `signatures[leaf]` the true signature of each leaf
+    /// (indexed by [`htm::LeafId`]) and the behaviours to predict.
     ///
     /// # Errors
     /// [`LabelError::Floor`] for missing or unequal signatures, an invalid
-    /// duration or too many states, [`LabelError::NoBehaviours`].
+    /// duration or deviation rate, or too many states,
+    /// [`LabelError::NoBehaviours`].
     pub fn new(task: &Task, signatures: &[&[f64]], behaviours: &[String], obs: &ObsConfig) -> Result<Self, LabelError> {
         if behaviours.is_empty() {
             return Err(LabelError::NoBehaviours);
@@ -91,66 +151,151 @@ impl BayesFloor {
         if f == 0 || signatures.iter().any(|s| s.len() != f) {
             return Err(LabelError::Floor("signatures must be non-empty and of equal length".into()));
         }
+        obs.deviations.validate().map_err(|e| LabelError::Floor(e.to_string()))?;
         let h = hazards(&obs.duration)?;
         let geometric = matches!(obs.duration, Duration::Geometric { .. });
         let counters = if geometric { 1 } else { h.len() };
         let chain = task.execution_chain(MAX_STATES).map_err(|e| LabelError::Floor(e.to_string()))?;
-        // Pair states (execution state after the leaf, the leaf) are the
-        // chain's edges; pair `p` in its `c`-th frame is floor state
-        // `1 + p * counters + (c - 1)`.
         let (first_pair, pairs) = chain.flat_edges();
-        let n = 1 + pairs.len() * counters;
+        let flags = |due: Vec<&str>| -> Vec<bool> { behaviours.iter().map(|b| due.contains(&b.as_str())).collect() };
+        // The label row of pair `p`: the behaviours of its leaf after the
+        // leaves done in the chain state it leaves.
+        let mut label_rows = vec![Vec::new(); pairs.len()];
+        for s in 0..chain.len() {
+            for p in first_pair[s]..first_pair[s + 1] {
+                label_rows[p] = flags(task.behaviours_of_step(&chain.states[s], pairs[p].leaf));
+            }
+        }
+        let n_leaves = task.n_leaves();
+        let mut rows_p: Vec<&[f64]> = signatures.to_vec();
+        let idle = vec![IDLE_PROBABILITY; f];
+        let noise = vec![FOREIGN_PROBABILITY; f];
+        if !obs.deviations.is_none() {
+            // Pauses and foreign actions (so that a strict floor computes
+            // exactly what it always has).
+            rows_p.push(&idle);
+            rows_p.push(&noise);
+        }
+        let log_p = rows_p.iter().map(|s| s.iter().map(|p| p.ln()).collect()).collect();
+        let log_q = rows_p.iter().map(|s| s.iter().map(|p| (-p).ln_1p()).collect()).collect();
+        let mut lay = Layout { rows: vec![Vec::new()], emits: vec![None], labels: vec![None] };
+        let after = |s: usize| first_pair[s]..first_pair[s + 1];
+        let dev = obs.deviations;
+        let n_emitting;
+        if dev.is_none() {
+            // The task's own states, edges straight from one leaf to the next.
+            let step: Vec<usize> = pairs.iter().enumerate().map(|(p, e)| lay.action(counters, e.leaf, p)).collect();
+            lay.rows[0] = after(0).map(|q| (step[q], pairs[q].probability)).collect();
+            for (p, e) in pairs.iter().enumerate() {
+                let end: Vec<(usize, f64)> = after(e.to).map(|q| (step[q], pairs[q].probability)).collect();
+                lay.finish_action(step[p], &h, geometric, &end);
+            }
+            n_emitting = lay.rows.len();
+        } else {
+            let empty = label_rows.len();
+            label_rows.push(vec![false; behaviours.len()]);
+            let final_state = |s: usize| first_pair[s] == first_pair[s + 1];
+            let (idle_row, noise_row) = (n_leaves, n_leaves + 1);
+            let step: Vec<usize> = pairs.iter().enumerate().map(|(p, e)| lay.action(counters, e.leaf, p)).collect();
+            let repeat: Vec<Option<usize>> = pairs
+                .iter()
+                .enumerate()
+                .map(|(p, e)| (dev.repeat > 0.0).then(|| lay.action(counters, e.leaf, p)))
+                .collect();
+            let pause: Vec<Option<usize>> =
+                (0..chain.len()).map(|_| (dev.pause > 0.0).then(|| lay.action(counters, idle_row, empty))).collect();
+            let foreign: Vec<Option<usize>> =
+                (0..chain.len()).map(|_| (dev.foreign > 0.0).then(|| lay.action(counters, noise_row, empty))).collect();
+            // Swapped pairs: the tree's edges p (leaf a) then q (leaf b), done b then a.
+            let mut swaps = Vec::new();
+            if dev.swap > 0.0 {
+                for (p, e) in pairs.iter().enumerate() {
+                    for q in after(e.to) {
+                        let before = &chain.states[chain_state_of(&first_pair, p)];
+                        let b = pairs[q].leaf;
+                        label_rows.push(flags(task.behaviours_of_step(before, b)));
+                        let first = lay.action(counters, b, label_rows.len() - 1);
+                        label_rows.push(flags(task.behaviours_of_step(&task.advance(before, b), e.leaf)));
+                        let second = lay.action(counters, e.leaf, label_rows.len() - 1);
+                        swaps.push((p, q, first, second));
+                    }
+                }
+            }
+            n_emitting = lay.rows.len();
+            // One silent state per execution state, in breadth-first (so
+            // topological) order: "the next step begins here".
+            let begin: Vec<usize> = (0..chain.len()).map(|s| n_emitting + s).collect();
+            lay.rows.extend((0..chain.len()).map(|_| Vec::new()));
+            lay.rows[0] = vec![(begin[0], 1.0)];
+            // The probability that a step of pair p is done in the tree's order.
+            let done = |p: usize| 1.0 - dev.skip - if final_state(pairs[p].to) { 0.0 } else { dev.swap };
+            let mut swap_of = vec![Vec::new(); pairs.len()];
+            for &(p, q, first, second) in &swaps {
+                swap_of[p].push((q, first));
+                lay.finish_action(first, &h, geometric, &[(second, 1.0)]);
+                lay.finish_action(second, &h, geometric, &[(begin[pairs[q].to], 1.0)]);
+            }
+            for (p, e) in pairs.iter().enumerate() {
+                let to = e.to;
+                let d = done(p);
+                let share = |r: f64| if d > 0.0 { r / d } else { 0.0 };
+                let mut end = vec![(begin[to], 1.0 - share(dev.pause) - share(dev.repeat) - share(dev.foreign))];
+                if let Some(r) = repeat[p] {
+                    end.push((r, share(dev.repeat)));
+                    lay.finish_action(r, &h, geometric, &[(begin[to], 1.0)]);
+                }
+                if let Some(x) = pause[to] {
+                    end.push((x, share(dev.pause)));
+                }
+                if let Some(x) = foreign[to] {
+                    end.push((x, share(dev.foreign)));
+                }
+                lay.finish_action(step[p], &h, geometric, &end);
+            }
+            for s in 0..chain.len() {
+                for x in [pause[s], foreign[s]].into_iter().flatten() {
+                    lay.finish_action(x, &h, geometric, &[(begin[s], 1.0)]);
+                }
+                let mut row = Vec::new();
+                for p in after(s) {
+                    let pr = pairs[p].probability;
+                    row.push((step[p], pr * done(p)));
+                    if dev.skip > 0.0 {
+                        row.push((begin[pairs[p].to], pr * dev.skip));
+                    }
+                    for &(q, first) in &swap_of[p] {
+                        row.push((first, pr * dev.swap * pairs[q].probability));
+                    }
+                }
+                lay.rows[begin[s]] = row;
+            }
+        }
+        let n = lay.rows.len();
         if n > MAX_STATES {
             return Err(LabelError::Floor(format!("{n} states, more than the limit of {MAX_STATES}")));
         }
-        let state = |p: usize, c: usize| 1 + p * counters + c;
-        // The pairs that can follow a leaf that ends in execution state `s`.
-        let after = |s: usize| first_pair[s]..first_pair[s + 1];
         let mut row_ptr = vec![0];
-        let mut dest = Vec::new();
-        let mut prob = Vec::new();
-        let mut leaf = vec![None];
-        let mut pair = vec![None];
-        for p in after(0) {
-            dest.push(state(p, 0));
-            prob.push(pairs[p].probability);
-        }
-        row_ptr.push(dest.len());
-        for (p, e) in pairs.iter().enumerate() {
-            for (c, &hz) in h.iter().enumerate().take(counters) {
-                if hz < 1.0 {
-                    dest.push(state(p, if geometric { 0 } else { c + 1 }));
-                    prob.push(1.0 - hz);
-                }
-                if hz > 0.0 {
-                    for q in after(e.to) {
-                        dest.push(state(q, 0));
-                        prob.push(hz * pairs[q].probability);
-                    }
-                }
-                row_ptr.push(dest.len());
-                leaf.push(Some(e.leaf));
-                pair.push(Some(p));
+        let (mut dest, mut prob) = (Vec::new(), Vec::new());
+        for row in lay.rows {
+            for (d, p) in row {
+                dest.push(d);
+                prob.push(p);
             }
+            row_ptr.push(dest.len());
         }
-        // The leaves done before pair `p`: those of the chain state it leaves.
-        let mut pair_behaviours = vec![Vec::new(); pairs.len()];
-        for s in 0..chain.len() {
-            for p in after(s) {
-                let due = task.behaviours_of_step(&chain.states[s], pairs[p].leaf);
-                pair_behaviours[p] = behaviours.iter().map(|b| due.contains(&b.as_str())).collect();
-            }
-        }
+        lay.emits.truncate(n_emitting);
+        lay.labels.truncate(n_emitting);
         Ok(Self {
             n_chain: chain.len(),
+            n_emitting,
             row_ptr,
             dest,
             prob,
-            leaf,
-            log_p: signatures.iter().map(|s| s.iter().map(|p| p.ln()).collect()).collect(),
-            log_q: signatures.iter().map(|s| s.iter().map(|p| (-p).ln_1p()).collect()).collect(),
-            pair_behaviours,
-            pair,
+            emits: lay.emits,
+            log_p,
+            log_q,
+            label_rows,
+            labels: lay.labels,
             n_behaviours: behaviours.len(),
             start_row: obs.start_row,
         })
@@ -162,11 +307,12 @@ impl BayesFloor {
         self.n_chain
     }
 
-    /// Number of states the filter runs over (execution state, leaf and
-    /// frame count, plus the state before the first leaf).
+    /// Number of states the filter runs over (execution state, leaf, kind of
+    /// step and frame count, plus the state before the first leaf; silent
+    /// states not counted).
     #[must_use]
     pub fn n_filter_states(&self) -> usize {
-        self.leaf.len()
+        self.n_emitting
     }
 
     /// Row `r` is `P(u at step r + delay | y_0..r)`, for `r = 0 .. T - delay`,
@@ -180,7 +326,7 @@ impl BayesFloor {
         if seq.n_features() != f {
             return Err(LabelError::Floor(format!("frames have {} features, signatures {f}", seq.n_features())));
         }
-        let mut belief = vec![0.0; self.leaf.len()];
+        let mut belief = vec![0.0; self.n_emitting];
         belief[0] = 1.0;
         let mut out = Vec::new();
         let mut like = vec![0.0; self.log_p.len()];
@@ -204,7 +350,7 @@ impl BayesFloor {
         let m = like.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         like.iter_mut().for_each(|v| *v = (*v - m).exp());
         let prior = self.step(belief);
-        let mut next: Vec<f64> = prior.iter().zip(&self.leaf).map(|(&p, l)| l.map_or(0.0, |l| p * like[l])).collect();
+        let mut next: Vec<f64> = prior.iter().zip(&self.emits).map(|(&p, e)| e.map_or(0.0, |e| p * like[e])).collect();
         let z: f64 = next.iter().sum();
         if z > 0.0 && z.is_finite() {
             next.iter_mut().for_each(|v| *v /= z);
@@ -219,10 +365,11 @@ impl BayesFloor {
         }
     }
 
-    /// The state distribution one step later (mass of trajectories that
-    /// end is lost).
+    /// The distribution over the emitting states one frame later (mass of
+    /// trajectories that end is lost), passing through the silent states.
     fn step(&self, belief: &[f64]) -> Vec<f64> {
-        let mut next = vec![0.0; belief.len()];
+        let n = self.row_ptr.len() - 1;
+        let mut next = vec![0.0; n];
         for (s, &b) in belief.iter().enumerate() {
             if b > 0.0 {
                 for e in self.row_ptr[s]..self.row_ptr[s + 1] {
@@ -230,6 +377,15 @@ impl BayesFloor {
                 }
             }
         }
+        for s in self.n_emitting..n {
+            let b = next[s];
+            if b > 0.0 {
+                for e in self.row_ptr[s]..self.row_ptr[s + 1] {
+                    next[self.dest[e]] += b * self.prob[e];
+                }
+            }
+        }
+        next.truncate(self.n_emitting);
         next
     }
 
@@ -241,12 +397,12 @@ impl BayesFloor {
         }
         let mut out = vec![0.0; self.n_behaviours];
         let mut total = 0.0;
-        for (&b, p) in q.iter().zip(&self.pair) {
+        for (&b, row) in q.iter().zip(&self.labels) {
             if b > 0.0
-                && let Some(p) = p
+                && let Some(row) = row
             {
                 total += b;
-                for (o, &on) in out.iter_mut().zip(&self.pair_behaviours[*p]) {
+                for (o, &on) in out.iter_mut().zip(&self.label_rows[*row]) {
                     if on {
                         *o += b;
                     }
@@ -258,4 +414,10 @@ impl BayesFloor {
         }
         out
     }
+}
+
+/// The chain state that pair `p` leaves (`first_pair` as
+/// [`htm::ExecChain::flat_edges`] gives it).
+fn chain_state_of(first_pair: &[usize], p: usize) -> usize {
+    first_pair.partition_point(|&f| f <= p) - 1
 }

@@ -5,7 +5,9 @@
 //! * [`Signatures`]: per-leaf probabilities keyed by leaf **name**, so two
 //!   tasks built from the same leaves (the transfer task) share them.
 //! * [`ObsConfig`], [`simulate`]: one noisy [`Trajectory`] from a task, with
-//!   the paper's all-zero start row and optional multi-frame leaf durations.
+//!   the paper's all-zero start row, optional multi-frame leaf durations and
+//!   people who deviate from the task ([`Deviations`]: pauses, repeats,
+//!   skipped steps, foreign actions, swapped steps; module [`deviation`]).
 //! * [`Dataset`]: an unlabeled training set, a fresh test set, and labeled
 //!   demonstrations drawn with replacement from the training set.
 //! * [`seed`]: named, portable seeds. Every random draw comes from a
@@ -33,7 +35,10 @@ use std::collections::BTreeMap;
 use htm::{LeafId, Task};
 use rand::Rng;
 
+pub mod deviation;
 pub mod seed;
+
+pub use deviation::{Deviations, FOREIGN_PROBABILITY, FrameKind, IDLE_PROBABILITY, Kind as DeviationKind};
 
 /// Everything that can go wrong in `obsgen`.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -71,6 +76,9 @@ pub enum ObsError {
     /// A duration setting is out of range.
     #[error("duration: {0}")]
     BadDuration(String),
+    /// A deviation rate is out of range.
+    #[error("deviations: {0}")]
+    BadDeviation(String),
     /// Two tasks of a run give a leaf different kinds of part.
     #[error("leaf `{leaf}` is of kind `{}` in one task and `{}` in another", kinds.0, kinds.1)]
     KindConflict {
@@ -328,13 +336,16 @@ pub struct ObsConfig {
     pub start_row: bool,
     /// Frames per leaf execution (default `Fixed(1)`, as in the paper).
     pub duration: Duration,
+    /// How the person deviates from the task, per step (default none, as in
+    /// the paper; module `deviation`, [`Deviations`]).
+    pub deviations: Deviations,
 }
 
 impl ObsConfig {
     /// The paper's settings for `n_features` features.
     #[must_use]
     pub fn new(n_features: usize) -> Self {
-        Self { n_features, start_row: true, duration: Duration::Fixed(1) }
+        Self { n_features, start_row: true, duration: Duration::Fixed(1), deviations: Deviations::NONE }
     }
 
     /// Sets [`ObsConfig::start_row`].
@@ -350,15 +361,34 @@ impl ObsConfig {
         self.duration = d;
         self
     }
+
+    /// Sets [`ObsConfig::deviations`].
+    #[must_use]
+    pub fn with_deviations(mut self, d: Deviations) -> Self {
+        self.deviations = d;
+        self
+    }
 }
 
 /// One observed execution of a task.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Trajectory {
-    /// The leaves executed, in order (ids of the task that produced it).
+    /// The task's trajectory as the tree drew it (ids of the task that produced it).
     pub leaves: Vec<LeafId>,
-    /// Which leaf emitted each frame (`None` for the start row).
+    /// The steps in the order the person did them: `leaves` with swapped pairs
+    /// exchanged, skipped steps included (the labels follow this order).
+    pub executed: Vec<LeafId>,
+    /// Which leaf emitted each frame (`None` for the start row, pauses and foreign actions).
     pub frame_leaf: Vec<Option<LeafId>>,
+    /// What each frame shows.
+    pub frame_kind: Vec<FrameKind>,
+    /// The step of [`Trajectory::executed`] whose labels each frame carries
+    /// (`None`: the start row, pauses and foreign actions carry none).
+    pub frame_step: Vec<Option<usize>>,
+    /// The steps nobody saw: `(frame, step)` with `frame` the index of the
+    /// first frame after the skipped step (the trajectory's length if none
+    /// follows) and `step` its index in [`Trajectory::executed`].
+    pub skipped: Vec<(usize, usize)>,
     /// Frames, row-major, `n_frames x n_features`, values 0 or 1.
     pub frames: Vec<u8>,
     /// Features per frame.
@@ -379,36 +409,25 @@ impl Trajectory {
     }
 
     /// The behaviour labels of every frame: `labels[t][u]` is whether
-    /// behaviour `behaviours[u]` is due while the leaf of frame `t` runs
-    /// (`htm::Task::behaviours_of_step`: the leaf's own behaviours and the
-    /// task's rules; the start row has none). Every frame of one execution
-    /// of a leaf gets the same labels.
+    /// behaviour `behaviours[u]` is due at frame `t`: the behaviours of its
+    /// step (`htm::Task::behaviours_of_step` after the steps done before it,
+    /// in the order done, skipped ones included: the leaf's own behaviours and
+    /// the task's rules) on every frame of the step and of its repeats; none
+    /// on the start row, pauses and foreign actions.
     #[must_use]
     pub fn labels(&self, task: &Task, behaviours: &[String]) -> Vec<Vec<bool>> {
-        // A new execution begins where the leaf changes (leaves run at most
-        // once, so two executions of one leaf never touch).
-        let starts = |t: usize, l: LeafId| t == 0 || self.frame_leaf[t - 1] != Some(l);
-        let executed: Vec<LeafId> =
-            self.frame_leaf.iter().enumerate().filter_map(|(t, fl)| fl.filter(|&l| starts(t, l))).collect();
         let rows: Vec<Vec<bool>> = task
-            .behaviours_along(&executed)
+            .behaviours_along(&self.executed)
             .iter()
             .map(|due| behaviours.iter().map(|b| due.contains(&b.as_str())).collect())
             .collect();
-        let mut step = 0;
-        let mut out = Vec::with_capacity(self.frame_leaf.len());
-        for (t, fl) in self.frame_leaf.iter().enumerate() {
-            match *fl {
-                None => out.push(vec![false; behaviours.len()]),
-                Some(l) => {
-                    if starts(t, l) {
-                        step += 1;
-                    }
-                    out.push(rows[step - 1].clone());
-                }
-            }
-        }
-        out
+        self.frame_step.iter().map(|s| s.map_or_else(|| vec![false; behaviours.len()], |k| rows[k].clone())).collect()
+    }
+
+    /// Whether any step deviated (a frame off the tree, or a step unseen).
+    #[must_use]
+    pub fn deviates(&self) -> bool {
+        !self.skipped.is_empty() || self.frame_kind.iter().any(|k| k.is_deviation())
     }
 }
 
@@ -433,6 +452,7 @@ fn check<'s>(task: &Task, sigs: &'s Signatures, cfg: &ObsConfig) -> Result<Vec<&
         return Err(ObsError::NoFeatures);
     }
     cfg.duration.validate()?;
+    cfg.deviations.validate()?;
     let per_leaf = sigs.for_leaves(task)?;
     if sigs.n_features() != cfg.n_features {
         return Err(ObsError::SignatureLength {
@@ -447,19 +467,69 @@ fn check<'s>(task: &Task, sigs: &'s Signatures, cfg: &ObsConfig) -> Result<Vec<&
 fn simulate_checked<R: Rng + ?Sized>(task: &Task, per_leaf: &[&[f64]], cfg: &ObsConfig, rng: &mut R) -> Trajectory {
     let leaves = task.sample(rng);
     let f = cfg.n_features;
-    let mut frames = Vec::new();
-    let mut frame_leaf = Vec::new();
+    let mut t = Trajectory {
+        executed: Vec::with_capacity(leaves.len()),
+        frame_leaf: Vec::new(),
+        frame_kind: Vec::new(),
+        frame_step: Vec::new(),
+        skipped: Vec::new(),
+        frames: Vec::new(),
+        n_features: f,
+        leaves,
+    };
     if cfg.start_row {
-        frames.extend(std::iter::repeat_n(0u8, f));
-        frame_leaf.push(None);
+        t.frames.extend(std::iter::repeat_n(0u8, f));
+        t.frame_leaf.push(None);
+        t.frame_kind.push(FrameKind::Start);
+        t.frame_step.push(None);
     }
-    for &l in &leaves {
+    let idle = vec![IDLE_PROBABILITY; f];
+    let noise = vec![FOREIGN_PROBABILITY; f];
+    // One action: a duration's frames of `probs`.
+    let emit = |t: &mut Trajectory, probs: &[f64], leaf, kind, step, rng: &mut R| {
         for _ in 0..cfg.duration.draw(rng) {
-            frames.extend(per_leaf[l].iter().map(|&p| u8::from(unit(rng) < p)));
-            frame_leaf.push(Some(l));
+            t.frames.extend(probs.iter().map(|&p| u8::from(unit(rng) < p)));
+            t.frame_leaf.push(leaf);
+            t.frame_kind.push(kind);
+            t.frame_step.push(step);
         }
+    };
+    let deviates = !cfg.deviations.is_none();
+    let mut i = 0;
+    while i < t.leaves.len() {
+        let l = t.leaves[i];
+        // Without deviations no draw is made, so such data are the paper's, bit for bit.
+        let kind = if deviates { cfg.deviations.pick(unit(rng)) } else { None };
+        let step = t.executed.len();
+        match kind {
+            Some(DeviationKind::Skip) => {
+                t.executed.push(l);
+                let at = t.frame_leaf.len();
+                t.skipped.push((at, step));
+            }
+            Some(DeviationKind::Swap) if i + 1 < t.leaves.len() => {
+                let next = t.leaves[i + 1];
+                t.executed.extend([next, l]);
+                emit(&mut t, per_leaf[next], Some(next), FrameKind::Swapped, Some(step), rng);
+                emit(&mut t, per_leaf[l], Some(l), FrameKind::Swapped, Some(step + 1), rng);
+                i += 1;
+            }
+            _ => {
+                t.executed.push(l);
+                emit(&mut t, per_leaf[l], Some(l), FrameKind::Step, Some(step), rng);
+                match kind {
+                    Some(DeviationKind::Pause) => emit(&mut t, &idle, None, FrameKind::Pause, None, rng),
+                    Some(DeviationKind::Repeat) => {
+                        emit(&mut t, per_leaf[l], Some(l), FrameKind::Repeat, Some(step), rng)
+                    }
+                    Some(DeviationKind::Foreign) => emit(&mut t, &noise, None, FrameKind::Foreign, None, rng),
+                    _ => {}
+                }
+            }
+        }
+        i += 1;
     }
-    Trajectory { leaves, frame_leaf, frames, n_features: f }
+    t
 }
 
 /// `n` trajectories, trajectory `i` drawn from its own generator seeded with
@@ -540,10 +610,29 @@ impl Dataset {
         n_test: usize,
         seeds: DatasetSeeds,
     ) -> Result<Self, ObsError> {
+        Self::generate_with(train_task, test_task, cfg, cfg, n_train, n_test, seeds)
+    }
+
+    /// [`Dataset::generate`] with the training and the test trajectories
+    /// observed differently (people who deviate at other rates, say); the
+    /// signatures are drawn for `train_cfg`'s feature count.
+    ///
+    /// # Errors
+    /// As [`simulate`], and [`ObsError::SignatureLength`] when the two
+    /// configs have other feature counts.
+    pub fn generate_with(
+        train_task: &Task,
+        test_task: &Task,
+        train_cfg: &ObsConfig,
+        test_cfg: &ObsConfig,
+        n_train: usize,
+        n_test: usize,
+        seeds: DatasetSeeds,
+    ) -> Result<Self, ObsError> {
         let signatures =
-            Signatures::for_tasks(&[train_task, test_task], cfg.n_features, &mut seed::rng(seeds.signatures))?;
-        let train = simulate_many(train_task, &signatures, cfg, n_train, seeds.train)?;
-        let test = simulate_many(test_task, &signatures, cfg, n_test, seeds.test)?;
+            Signatures::for_tasks(&[train_task, test_task], train_cfg.n_features, &mut seed::rng(seeds.signatures))?;
+        let train = simulate_many(train_task, &signatures, train_cfg, n_train, seeds.train)?;
+        let test = simulate_many(test_task, &signatures, test_cfg, n_test, seeds.test)?;
         Ok(Self { signatures, train, test })
     }
 }
