@@ -453,13 +453,15 @@ impl BernoulliHMM {
     }
 
     /// Saves the model as the JSON file of the `supportive` command.
-    fn save(&self, path: &str) -> PyResult<()> {
+    fn save(&self, path: std::path::PathBuf) -> PyResult<()> {
+        let path = &*path.to_string_lossy();
         convert::write_file(path, &self.model()?.to_json())
     }
 
     /// Loads a model file written by `save` or by `supportive fit`.
     #[staticmethod]
-    fn load(path: &str) -> PyResult<Self> {
+    fn load(path: std::path::PathBuf) -> PyResult<Self> {
+        let path = &*path.to_string_lossy();
         let text = convert::read_file(path)?;
         let m = BernoulliHmm::from_json(&text).map_err(|e| value_error(format!("{path}: {e}")))?;
         let mut out = Self::new(m.n_states(), 100, 1e-4, "random", 1, 1e-3, None, 1, "ste", "ste");

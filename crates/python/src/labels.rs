@@ -130,13 +130,15 @@ impl BehaviourModel {
     }
 
     /// Saves the behaviour file of the `supportive` command.
-    fn save(&self, path: &str) -> PyResult<()> {
+    fn save(&self, path: std::path::PathBuf) -> PyResult<()> {
+        let path = &*path.to_string_lossy();
         convert::write_file(path, &self.inner.to_json())
     }
 
     /// Loads a behaviour file (written by `save` or `supportive label`) for `hmm`.
     #[staticmethod]
-    fn load(path: &str, hmm: &BernoulliHMM) -> PyResult<Self> {
+    fn load(path: std::path::PathBuf, hmm: &BernoulliHMM) -> PyResult<Self> {
+        let path = &*path.to_string_lossy();
         let text = convert::read_file(path)?;
         let inner = Inner::from_json(&text).map_err(|e| value_error(format!("{path}: {e}")))?;
         let m = hmm.model()?;

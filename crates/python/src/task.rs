@@ -38,7 +38,8 @@ fn load_task(path: &str) -> PyResult<htm::Task> {
 impl Task {
     /// Loads a task file and its includes; errors name the file, line and column.
     #[staticmethod]
-    fn load(path: &str) -> PyResult<Self> {
+    fn load(path: std::path::PathBuf) -> PyResult<Self> {
+        let path = &*path.to_string_lossy();
         Ok(Self { inner: Arc::new(load_task(path)?) })
     }
 
@@ -452,7 +453,8 @@ impl TaskHMM {
     }
 
     /// Saves the learned-leaves file of the `supportive` command.
-    fn save(&self, path: &str) -> PyResult<()> {
+    fn save(&self, path: std::path::PathBuf) -> PyResult<()> {
+        let path = &*path.to_string_lossy();
         let f = LeafModel { leaves: self.model.leaves().clone(), behaviours: self.behaviours.as_deref().cloned() };
         convert::write_file(path, &f.to_json())
     }
@@ -460,7 +462,8 @@ impl TaskHMM {
     /// Loads a learned-leaves file (from `save` or `supportive fit --task`)
     /// laid out on `task`.
     #[staticmethod]
-    fn load(py: Python<'_>, path: &str, task: &Task) -> PyResult<Self> {
+    fn load(py: Python<'_>, path: std::path::PathBuf, task: &Task) -> PyResult<Self> {
+        let path = &*path.to_string_lossy();
         let text = convert::read_file(path)?;
         let f = LeafModel::from_json(&text).map_err(|e| value_error(format!("{path}: {e}")))?;
         for w in f.leaves.transfer_warnings(&task.inner) {

@@ -9,9 +9,10 @@ arrangement of a task's leaves (:class:`TaskHMM`).
 All arrays are numpy arrays: ``X`` holds every frame of every sequence,
 concatenated (``n_frames x n_features``, values 0 or 1), and ``lengths`` the
 sequence lengths, as in hmmlearn. The computations run in Rust, without the
-GIL.
+GIL. :mod:`supportive.io` reads recordings from ROS bags (``read_bag``).
 """
 
+from . import io
 from ._supportive import (
     BayesFloor,
     BehaviourModel,
@@ -40,6 +41,7 @@ __all__ = [
     "__version__",
     "count_errors",
     "decide",
+    "io",
     "signatures",
     "simulate",
 ]

@@ -1,5 +1,6 @@
 """Type stubs of the ``supportive`` package (the bindings are in Rust)."""
 
+import os
 from collections.abc import Sequence
 from typing import Optional, Union
 
@@ -10,6 +11,7 @@ __version__: str
 
 ArrayLike = npt.ArrayLike
 Frames = Union[int, tuple[int, int], None]
+Path = Union[str, os.PathLike[str]]
 
 class ConvergenceMonitor:
     """hmmlearn's monitor: the log-likelihood of each EM iteration (of the
@@ -100,10 +102,10 @@ class BernoulliHMM:
         posteriors; hmmlearn 0.3.3 sums the posteriors themselves)."""
     def sample(self, n_samples: int = 1, random_state: Optional[int] = None) -> tuple[np.ndarray, np.ndarray]:
         """``(X, states)``: one sequence of ``n_samples`` frames."""
-    def save(self, path: str) -> None:
+    def save(self, path: Path) -> None:
         """Writes the JSON model file of the ``supportive`` command."""
     @staticmethod
-    def load(path: str) -> "BernoulliHMM":
+    def load(path: Path) -> "BernoulliHMM":
         """Reads a model file (from ``save`` or ``supportive fit``)."""
 
 class OnlinePredictor:
@@ -148,9 +150,9 @@ class BehaviourModel:
     ) -> np.ndarray:
         """Which behaviours to offer at every frame (``predict_proba`` above ``threshold``)."""
     def online(self, delay: int = 1) -> OnlinePredictor: ...
-    def save(self, path: str) -> None: ...
+    def save(self, path: Path) -> None: ...
     @staticmethod
-    def load(path: str, hmm: BernoulliHMM) -> "BehaviourModel": ...
+    def load(path: Path, hmm: BernoulliHMM) -> "BehaviourModel": ...
 
 def decide(probabilities: ArrayLike, threshold: float = 0.5) -> np.ndarray:
     """Which behaviours to offer: probability above ``threshold`` (NaN: no)."""
@@ -174,7 +176,7 @@ class Task:
     def symmetries(self) -> list[list[tuple[str, str]]]:
         """Exchanges of interchangeable leaves."""
     @staticmethod
-    def load(path: str) -> "Task":
+    def load(path: Path) -> "Task":
         """Loads a task file and its includes; errors name file, line and column."""
     @staticmethod
     def from_toml(text: str, origin: str = "<string>") -> "Task": ...
@@ -277,7 +279,7 @@ class TaskHMM:
         pooling: str = "auto",
     ) -> np.ndarray: ...
     def online(self, delay: int = 1, pooling: str = "auto") -> TaskOnlinePredictor: ...
-    def save(self, path: str) -> None:
+    def save(self, path: Path) -> None:
         """Writes the learned-leaves file of the ``supportive`` command."""
     @staticmethod
-    def load(path: str, task: Task) -> "TaskHMM": ...
+    def load(path: Path, task: Task) -> "TaskHMM": ...
