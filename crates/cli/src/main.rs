@@ -56,6 +56,15 @@ enum Command {
         /// No all-zero start row before the first leaf.
         #[arg(long)]
         no_start_row: bool,
+        /// People who deviate from the task, per step: a total rate `R`
+        /// shared by the five kinds, or `pause=R,repeat=R,skip=R,foreign=R,swap=R`
+        /// (kinds left out are 0; docs/FORMATS.md).
+        #[arg(long, default_value = "0")]
+        deviations: String,
+        /// Also write what each frame shows (step, pause, repeat, foreign,
+        /// swap; the leaf; the steps skipped before it) to this CSV.
+        #[arg(long)]
+        truth: Option<PathBuf>,
         /// Output CSV.
         #[arg(short, long)]
         output: PathBuf,
@@ -254,8 +263,9 @@ fn model_and_data(model_path: &Path, data_path: &Path) -> anyhow::Result<(Bernou
 
 fn run(cmd: Command) -> anyhow::Result<()> {
     match cmd {
-        Command::Simulate { task, sequences, seed, features, frames, no_start_row, output } => {
-            simulate(&task, sequences, seed, features, &frames, !no_start_row, &output)
+        Command::Simulate { task, sequences, seed, features, frames, no_start_row, deviations, truth, output } => {
+            let how = Observation { features, frames: &frames, start_row: !no_start_row, deviations: &deviations };
+            simulate(&task, sequences, seed, &how, truth.as_deref(), &output)
         }
         Command::Fit {
             data,
@@ -382,15 +392,23 @@ fn run(cmd: Command) -> anyhow::Result<()> {
     }
 }
 
+/// How `simulate` observes the trajectories, as the options give it.
+struct Observation<'a> {
+    features: usize,
+    frames: &'a str,
+    start_row: bool,
+    deviations: &'a str,
+}
+
 fn simulate(
     task_path: &Path,
     n: usize,
     seed: u64,
-    features: usize,
-    frames: &str,
-    start_row: bool,
+    how: &Observation<'_>,
+    truth: Option<&Path>,
     output: &Path,
 ) -> anyhow::Result<()> {
+    let Observation { features, frames, start_row, deviations } = *how;
     let task = task::load_task(task_path)?;
     let origin = display(task_path);
     let duration = match frames.split_once('-') {
@@ -401,9 +419,12 @@ fn simulate(
     }
     .ok_or_else(|| input_error("--frames", None, format!("`{frames}` is not `N` or `MIN-MAX`")))?;
     duration.validate().map_err(|e| input_error("--frames", None, e.to_string()))?;
+    let deviations: obsgen::Deviations =
+        deviations.parse().map_err(|e: obsgen::ObsError| input_error("--deviations", None, e.to_string()))?;
     let sigs = obsgen::Signatures::for_task(&task, features, &mut obsgen::seed::rng(obsgen::seed::derive(seed, &[0])))
         .map_err(|e| input_error(&origin, None, e.to_string()))?;
-    let cfg = obsgen::ObsConfig::new(features).with_duration(duration).with_start_row(start_row);
+    let cfg =
+        obsgen::ObsConfig::new(features).with_duration(duration).with_start_row(start_row).with_deviations(deviations);
     let data = obsgen::simulate_many(&task, &sigs, &cfg, n, obsgen::seed::derive(seed, &[1]))
         .map_err(|e| input_error(&origin, None, e.to_string()))?;
     let behaviours = task.behaviours();
@@ -423,6 +444,21 @@ fn simulate(
         }
         Ok(())
     })?;
+    if let Some(truth) = truth {
+        let names: Vec<&str> = task.leaves().iter().map(|l| l.name.as_str()).collect();
+        write_atomic(truth, |w| {
+            writeln!(w, "sequence,step,kind,leaf,skipped_before")?;
+            for (i, t) in data.iter().enumerate() {
+                for step in 0..t.n_frames() {
+                    let leaf = t.frame_leaf[step].map_or("", |l| names[l]);
+                    let skipped: Vec<&str> =
+                        t.skipped.iter().filter(|&&(at, _)| at == step).map(|&(_, k)| names[t.executed[k]]).collect();
+                    writeln!(w, "{i},{step},{},{leaf},{}", t.frame_kind[step].name(), skipped.join(";"))?;
+                }
+            }
+            Ok(())
+        })?;
+    }
     eprintln!("wrote {n} sequences of task `{}` to {}", task.name(), output.display());
     Ok(())
 }

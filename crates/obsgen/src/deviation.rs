@@ -164,6 +164,43 @@ impl Deviations {
     }
 }
 
+impl std::str::FromStr for Deviations {
+    type Err = ObsError;
+
+    /// `R`: a total rate per step shared equally by the five kinds
+    /// ([`Deviations::uniform`]); or `kind=rate,...` (kinds not named are 0),
+    /// e.g. `pause=0.02,skip=0.01`. Checked as [`Deviations::validate`] does.
+    fn from_str(text: &str) -> Result<Self, ObsError> {
+        let bad = |m: String| ObsError::BadDeviation(m);
+        let text = text.trim();
+        let d = if !text.contains('=') {
+            let r: f64 = text.parse().map_err(|_| bad(format!("`{text}` is neither a rate nor `kind=rate,...`")))?;
+            Deviations::uniform(r)
+        } else {
+            let mut d = Deviations::NONE;
+            let mut seen = Vec::new();
+            for part in text.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+                let (name, rate) = part.split_once('=').ok_or_else(|| bad(format!("`{part}` is not `kind=rate`")))?;
+                let kind = Kind::from_name(name.trim()).ok_or_else(|| {
+                    bad(format!("`{}` is not a kind of deviation (pause, repeat, skip, foreign, swap)", name.trim()))
+                })?;
+                if seen.contains(&kind) {
+                    return Err(bad(format!("`{}` is given twice", kind.name())));
+                }
+                seen.push(kind);
+                let r: f64 = rate
+                    .trim()
+                    .parse()
+                    .map_err(|_| bad(format!("`{}`: `{}` is not a number", kind.name(), rate.trim())))?;
+                d.set(kind, r);
+            }
+            d
+        };
+        d.validate()?;
+        Ok(d)
+    }
+}
+
 /// What a frame shows.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum FrameKind {
@@ -228,5 +265,23 @@ mod tests {
         assert!(Deviations { skip: f64::NAN, ..Deviations::NONE }.validate().is_err());
         assert_eq!(Kind::from_name("swap"), Some(Kind::Swap));
         assert_eq!(Kind::from_name("wander"), None);
+    }
+
+    #[test]
+    fn rates_are_read_from_text() {
+        assert_eq!("0.1".parse::<Deviations>().unwrap(), Deviations::uniform(0.1));
+        let d: Deviations = " pause=0.02, skip = 0.01 ".parse().unwrap();
+        assert_eq!(d, Deviations { pause: 0.02, skip: 0.01, ..Deviations::NONE });
+        for (text, says) in [
+            ("wander=0.1", "not a kind"),
+            ("pause=0.1,pause=0.2", "twice"),
+            ("pause", "neither"),
+            ("pause=x", "not a number"),
+            ("pause=0.6,skip=0.6", "add up to"),
+            ("-0.1", "not in [0, 1]"),
+        ] {
+            let e = text.parse::<Deviations>().unwrap_err().to_string();
+            assert!(e.contains(says), "{text}: {e}");
+        }
     }
 }

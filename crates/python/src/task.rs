@@ -132,6 +132,30 @@ pub fn signatures<'py>(py: Python<'py>, task: &Task, features: usize, seed: u64)
     Ok(out)
 }
 
+/// `deviations`: `None`, a total rate per step shared by the five kinds, or
+/// `{kind: rate}`.
+fn deviations(obj: Option<&Bound<'_, PyAny>>) -> PyResult<obsgen::Deviations> {
+    let Some(obj) = obj.filter(|o| !o.is_none()) else { return Ok(obsgen::Deviations::NONE) };
+    let d = if let Ok(r) = obj.extract::<f64>() {
+        obsgen::Deviations::uniform(r)
+    } else if let Ok(map) = obj.cast::<PyDict>() {
+        let mut d = obsgen::Deviations::NONE;
+        for (k, v) in map.iter() {
+            let name: String = k.extract().map_err(|_| value_error("deviations: the kinds must be strings"))?;
+            let kind = obsgen::DeviationKind::from_name(&name).ok_or_else(|| {
+                value_error(format!("deviations: `{name}` is not a kind of deviation (pause, repeat, skip, foreign, swap)"))
+            })?;
+            let r: f64 = v.extract().map_err(|_| value_error(format!("deviations: the rate of `{name}` is not a number")))?;
+            d.set(kind, r);
+        }
+        d
+    } else {
+        return Err(value_error("deviations must be None, a rate per step, or {kind: rate}"));
+    };
+    d.validate().map_err(|e| value_error(e.to_string()))?;
+    Ok(d)
+}
+
 fn draw_signatures(task: &Task, features: usize, seed: u64) -> PyResult<Signatures> {
     Signatures::for_task(&task.inner, features, &mut obsgen::seed::rng(obsgen::seed::derive(seed, &[0]))).map_err(err)
 }
@@ -142,9 +166,12 @@ fn draw_signatures(task: &Task, features: usize, seed: u64) -> PyResult<Signatur
 /// behaviour of `task.behaviours` in `Y`. `frames` is a number of frames
 /// per leaf or a `(min, max)` pair (uniform). With `signatures` (`{leaf:
 /// probabilities}`), those instead of the ones `seed` draws: fresh data of
-/// the same leaves.
+/// the same leaves. `deviations`: people who deviate from the task (a rate
+/// per step shared by the five kinds, or `{kind: rate}`). With `truth`, a
+/// fourth array: what each frame shows (`"start"`, `"step"`, `"swap"`,
+/// `"repeat"`, `"pause"`, `"foreign"`).
 #[pyfunction]
-#[pyo3(signature = (task, n, features=5, seed=0, frames=None, start_row=true, signatures=None))]
+#[pyo3(signature = (task, n, features=5, seed=0, frames=None, start_row=true, signatures=None, deviations=None, truth=false))]
 #[allow(clippy::type_complexity, clippy::too_many_arguments)]
 pub fn simulate<'py>(
     py: Python<'py>,
@@ -155,8 +182,11 @@ pub fn simulate<'py>(
     frames: Option<&Bound<'py, PyAny>>,
     start_row: bool,
     signatures: Option<&Bound<'py, PyDict>>,
-) -> PyResult<(Bound<'py, PyArray2<u8>>, Bound<'py, PyArray1<i64>>, Bound<'py, PyArray2<u8>>)> {
+    deviations: Option<&Bound<'py, PyAny>>,
+    truth: bool,
+) -> PyResult<Bound<'py, pyo3::types::PyTuple>> {
     let d = frames.map_or(Ok(Duration::Fixed(1)), duration)?;
+    let dev = self::deviations(deviations)?;
     let sigs = match signatures {
         None => draw_signatures(task, features, seed)?,
         Some(given) => {
@@ -171,7 +201,7 @@ pub fn simulate<'py>(
             s
         }
     };
-    let cfg = ObsConfig::new(features).with_duration(d).with_start_row(start_row);
+    let cfg = ObsConfig::new(features).with_duration(d).with_start_row(start_row).with_deviations(dev);
     let t = task.inner.clone();
     let data =
         py.detach(|| obsgen::simulate_many(&t, &sigs, &cfg, n, obsgen::seed::derive(seed, &[1]))).map_err(err)?;
@@ -187,7 +217,16 @@ pub fn simulate<'py>(
     let rows: usize = data.iter().map(obsgen::Trajectory::n_frames).sum();
     let x = numpy::ndarray::Array2::from_shape_vec((rows, features), x).expect("rows x features");
     let y = numpy::ndarray::Array2::from_shape_vec((rows, names.len()), y).expect("rows x behaviours");
-    Ok((numpy::IntoPyArray::into_pyarray(x, py), PyArray1::from_vec(py, lens), numpy::IntoPyArray::into_pyarray(y, py)))
+    let mut items: Vec<Bound<'py, PyAny>> = vec![
+        numpy::IntoPyArray::into_pyarray(x, py).into_any(),
+        PyArray1::from_vec(py, lens).into_any(),
+        numpy::IntoPyArray::into_pyarray(y, py).into_any(),
+    ];
+    if truth {
+        let kinds: Vec<&str> = data.iter().flat_map(|t| t.frame_kind.iter().map(|k| k.name())).collect();
+        items.push(py.import("numpy")?.call_method1("array", (kinds,))?);
+    }
+    pyo3::types::PyTuple::new(py, items)
 }
 
 /// The Bayes floor: the exact predictor that knows the task and the true
@@ -203,15 +242,17 @@ pub struct BayesFloor {
 impl BayesFloor {
     /// The floor of `task` with `signatures` (`{leaf: probabilities}`, as
     /// `supportive.signatures` gives), predicting `behaviours` (default:
-    /// the task's), for data observed with `frames` per leaf and a start row.
+    /// the task's), for data observed with `frames` per leaf and a start row,
+    /// of people who deviate at the true `deviations` (as `simulate` takes them).
     #[new]
-    #[pyo3(signature = (task, signatures, behaviours=None, frames=None, start_row=true))]
+    #[pyo3(signature = (task, signatures, behaviours=None, frames=None, start_row=true, deviations=None))]
     fn new(
         task: &Task,
         signatures: &Bound<'_, PyDict>,
         behaviours: Option<Vec<String>>,
         frames: Option<&Bound<'_, PyAny>>,
         start_row: bool,
+        deviations: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let mut per_leaf = Vec::new();
         for l in task.inner.leaves() {
@@ -224,7 +265,7 @@ impl BayesFloor {
         let d = frames.map_or(Ok(Duration::Fixed(1)), duration)?;
         let names = behaviours.unwrap_or_else(|| task.inner.behaviours());
         let refs: Vec<&[f64]> = per_leaf.iter().map(Vec::as_slice).collect();
-        let obs = ObsConfig::new(f).with_duration(d).with_start_row(start_row);
+        let obs = ObsConfig::new(f).with_duration(d).with_start_row(start_row).with_deviations(self::deviations(deviations)?);
         let inner = Floor::new(&task.inner, &refs, &names, &obs).map_err(err)?;
         Ok(Self { inner: Arc::new(inner), n_behaviours: names.len() })
     }

@@ -187,6 +187,38 @@ def test_simulate_is_the_commands(tmp_path):
     assert task.trajectory_count == 32 and len(task.symmetries) == 3
 
 
+def test_deviations_simulate_as_the_command_and_the_floor_knows_them(tmp_path):
+    task = sp.Task.load(TASKS / "chair.toml")
+    spec = {"pause": 0.05, "repeat": 0.05, "skip": 0.03, "foreign": 0.04, "swap": 0.05}
+    text = ",".join(f"{k}={v}" for k, v in spec.items())
+    subprocess.run([supportive_bin(), "simulate", "--task", str(TASKS / "chair.toml"), "--sequences", "40", "--seed", "4",
+                    "--deviations", text, "--truth", str(tmp_path / "truth.csv"), "-o", str(tmp_path / "sim.csv")],
+                   capture_output=True, check=True)
+    X, lengths, Y, kinds = sp.simulate(task, 40, seed=4, deviations=spec, truth=True)
+    body = np.array([[int(v) for v in r[2:]] for r in list(csv.reader(open(tmp_path / "sim.csv")))[1:]])
+    np.testing.assert_array_equal(body[:, :5], X)
+    np.testing.assert_array_equal(body[:, 5:], Y)
+    truth = list(csv.DictReader(open(tmp_path / "truth.csv")))
+    assert [r["kind"] for r in truth] == list(kinds)
+    assert {"pause", "repeat", "foreign", "swap"} <= set(kinds) and (lengths != 13).any()
+    # Pauses and foreign actions carry no behaviour.
+    assert not Y[np.isin(kinds, ["pause", "foreign", "start"])].any()
+    # The floor that knows the rates beats the strict one on such data.
+    sigs = sp.signatures(task, 5, seed=4)
+    X, lengths, Y = sp.simulate(task, 200, seed=5, signatures=sigs, deviations=0.2)
+
+    def errors(floor):
+        P = floor.predict_proba(X, lengths)
+        keep = ~np.isnan(P[:, 0])
+        return sp.count_errors(sp.decide(P)[keep], Y[keep]) / len(lengths)
+
+    aware, strict = errors(sp.BayesFloor(task, sigs, deviations=0.2)), errors(sp.BayesFloor(task, sigs))
+    assert aware < strict - 0.5, (aware, strict)
+    for bad, says in [({"wander": 0.1}, "not a kind"), ({"pause": 0.7, "skip": 0.6}, "add up to"), ("x", "deviations")]:
+        with pytest.raises(ValueError, match=says):
+            sp.simulate(task, 1, deviations=bad)
+
+
 def test_behaviours_online_equal_offline_and_errors():
     task = sp.Task.load(str(TASKS / "chair.toml"))
     X, lengths, Y = sp.simulate(task, 100, seed=2)

@@ -12,6 +12,7 @@ __version__: str
 ArrayLike = npt.ArrayLike
 Frames = Union[int, tuple[int, int], None]
 Path = Union[str, os.PathLike[str]]
+Deviations = Union[float, dict[str, float], None]
 
 class ConvergenceMonitor:
     """hmmlearn's monitor: the log-likelihood of each EM iteration (of the
@@ -194,11 +195,18 @@ def simulate(
     frames: Frames = None,
     start_row: bool = True,
     signatures: Optional[dict[str, ArrayLike]] = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    deviations: Deviations = None,
+    truth: bool = False,
+) -> tuple[np.ndarray, ...]:
     """``(X, lengths, Y)``: ``n`` trajectories as ``supportive simulate``
     writes them; ``Y`` has one column per ``task.behaviours``. ``frames``: a
     number of frames per leaf, or ``(min, max)``. ``signatures``: use these
-    instead of the ones ``seed`` draws (fresh data of the same leaves)."""
+    instead of the ones ``seed`` draws (fresh data of the same leaves).
+    ``deviations``: people who deviate, a rate per step shared by the five
+    kinds or ``{"pause": r, "repeat": r, "skip": r, "foreign": r, "swap": r}``
+    (docs/FORMATS.md). ``truth=True`` adds a fourth array, what each frame
+    shows: ``"start"``, ``"step"``, ``"swap"``, ``"repeat"``, ``"pause"``,
+    ``"foreign"``."""
 
 class BayesFloor:
     """The exact predictor that knows the task, the signatures and the durations."""
@@ -210,6 +218,7 @@ class BayesFloor:
         behaviours: Optional[Sequence[str]] = None,
         frames: Frames = None,
         start_row: bool = True,
+        deviations: Deviations = None,
     ) -> None: ...
     def predict_proba(self, X: ArrayLike, lengths: Optional[ArrayLike] = None, delay: int = 1) -> np.ndarray: ...
 
