@@ -370,7 +370,7 @@ fn batch_stats_inner(model: &SparseHmm, seqs: &[Sequence], idx: &[usize]) -> Res
             *a += b;
         }
         for t in 0..s.len() {
-            for j in 0..k {
+            for j in 0..model.n_emitting() {
                 let g = gamma[(t, j)];
                 if t == 0 {
                     st.start[j] += g;

@@ -7,6 +7,17 @@
 //! vectorises; a whole pass stacks `T` of them (`[(t * K + j) * n + i]`).
 //! Emission terms are kept per group (`[(t * G + g) * n + i]`).
 //!
+//! # Silent states
+//! Between the frames `t - 1` and `t`, mass passes through the silent
+//! states (numbered after the emitting ones, edges between them going to
+//! higher indices): the prediction of step `t` is first scattered from the
+//! support of `t - 1`, then from each silent state it reached, in index
+//! order, before the emission terms apply. The mass that passed through a
+//! silent state `s` (in the scale of `alpha_t-1`) is kept as `sigma_t(s)`;
+//! backward, `G_t(s) = sum_j a_sj G_t(j)` is computed from the highest
+//! silent index down before `u = A G_t`, and the edge counts out of a
+//! silent state are `sigma_t(s) a_sj h_t(j)`.
+//!
 //! # Sequences of different lengths
 //! A batch may hold sequences of different lengths `T_i`; it runs for the
 //! longest, `T`. Past its end a lane's emission terms are 1 (no evidence)
@@ -120,6 +131,13 @@ pub(crate) struct Forward {
     /// The states some lane can be in at each step (sorted): every other
     /// entry of that step is 0 in every lane.
     pub(crate) support: Vec<Vec<u32>>,
+    /// The mass that passed through each silent state between `t - 1` and
+    /// `t`, in the scale of `alpha_t-1`: `[(t * S + s - E) * n + i]` for `S`
+    /// silent states after `E` emitting ones; only on `silent_support[t]`.
+    pub(crate) sigma: Buf,
+    /// The silent states some lane passed through between `t - 1` and `t`
+    /// (sorted; empty at `t = 0` and without silent states).
+    pub(crate) silent_support: Vec<Vec<u32>>,
     pub(crate) loglik: Vec<f64>,
     pub(crate) bad: Vec<bool>,
 }
@@ -179,6 +197,10 @@ impl Marks {
 ///
 /// Every sum runs over states in increasing order and skips only exact
 /// zeros, so a lane gets the same bits whatever the other lanes are.
+///
+/// With silent states, `silent` receives the mass that passed through each
+/// of them (`[(s - E) * n + i]`, `E` the emitting states; only on the
+/// listed ones) and the list of those reached, in increasing order.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 pub(crate) fn forward_step(
@@ -192,6 +214,7 @@ pub(crate) fn forward_step(
     lost: &mut [bool],
     bad: &mut [bool],
     marks: &mut Marks,
+    silent: Option<(&mut [f64], &mut Vec<u32>)>,
 ) -> Vec<u32> {
     let s = &model.structure;
     let n = c.len();
@@ -228,7 +251,10 @@ pub(crate) fn forward_step(
                     }
                 }
             }
-            t
+            match silent {
+                Some((sigma, reached)) if s.has_silent() => silent_pass(model, t, pred, n, marks, sigma, reached),
+                _ => t,
+            }
         }
     };
     c.fill(0.0);
@@ -288,6 +314,71 @@ pub(crate) fn forward_step(
     support
 }
 
+/// The silent part of a forward step: `targets` (sorted) are the states
+/// the emitting support scattered `pred` into; each silent one, in index
+/// order, scatters its mass on (zeroing a new target before it receives
+/// anything). Returns the emitting targets, sorted; the silent ones
+/// reached go to `reached` and their masses to `sigma`.
+#[inline(always)]
+fn silent_pass(
+    model: &SparseHmm,
+    targets: Vec<u32>,
+    pred: &mut [f64],
+    n: usize,
+    marks: &mut Marks,
+    sigma: &mut [f64],
+    reached: &mut Vec<u32>,
+) -> Vec<u32> {
+    let s = &model.structure;
+    let e_n = s.n_emitting;
+    let split = targets.partition_point(|&j| (j as usize) < e_n);
+    for &j in &targets {
+        marks.0[j as usize >> 6] |= 1 << (j & 63);
+    }
+    let mut emitting: Vec<u32> = targets[..split].to_vec();
+    reached.clear();
+    let mut w = e_n >> 6;
+    while w < marks.0.len() {
+        // The silent states of this word, in increasing order; a silent
+        // target added in the same word lies above the current bit.
+        let below = if w == e_n >> 6 { (1u64 << (e_n & 63)) - 1 } else { 0 };
+        let mut x = marks.0[w] & !below;
+        while x != 0 {
+            let b = x.trailing_zeros();
+            x &= x - 1;
+            let i = (w << 6) | b as usize;
+            reached.push(i as u32);
+            let rel = (i - e_n) * n..(i - e_n + 1) * n;
+            sigma[rel.clone()].copy_from_slice(&pred[i * n..(i + 1) * n]);
+            let r = s.row_ptr[i]..s.row_ptr[i + 1];
+            for (&j, &p) in s.dest[r.clone()].iter().zip(&model.prob[r]) {
+                let ju = j as usize;
+                let bit = 1u64 << (j & 63);
+                let new = marks.0[ju >> 6] & bit == 0;
+                marks.0[ju >> 6] |= bit;
+                let dst = &mut pred[ju * n..(ju + 1) * n];
+                if new {
+                    dst.fill(0.0);
+                    if ju < e_n {
+                        emitting.push(j);
+                    } else if ju >> 6 == w {
+                        x |= bit;
+                    }
+                }
+                for (a, &v) in dst.iter_mut().zip(&sigma[rel.clone()]) {
+                    *a += v * p;
+                }
+            }
+        }
+        w += 1;
+    }
+    for &j in emitting.iter().chain(reached.iter()) {
+        marks.0[j as usize >> 6] &= !(1 << (j & 63));
+    }
+    emitting.sort_unstable();
+    emitting
+}
+
 #[inline(always)]
 pub(crate) fn forward(model: &SparseHmm, em: &Emissions) -> Forward {
     let (n, t_len, k, g_n) = (em.n, em.t_len, model.n_states(), model.n_groups());
@@ -300,9 +391,13 @@ pub(crate) fn forward(model: &SparseHmm, em: &Emissions) -> Forward {
     let mut first_loss = vec![t_len; n];
     let mut marks = Marks::new(k);
     let mut support: Vec<Vec<u32>> = Vec::with_capacity(t_len);
+    let s_n = k - model.structure.n_emitting;
+    let mut sigma = Buf::overwritten(t_len * s_n * n);
+    let mut silent_support: Vec<Vec<u32>> = Vec::with_capacity(t_len);
     for t in 0..t_len {
         let (done, rest) = alpha.split_at_mut(t * step);
         let prev = (t > 0).then(|| (&done[(t - 1) * step..], support[t - 1].as_slice()));
+        let mut reached = Vec::new();
         let st = forward_step(
             model,
             prev,
@@ -314,8 +409,10 @@ pub(crate) fn forward(model: &SparseHmm, em: &Emissions) -> Forward {
             &mut lost,
             &mut bad,
             &mut marks,
+            Some((&mut sigma[t * s_n * n..(t + 1) * s_n * n], &mut reached)),
         );
         support.push(st);
+        silent_support.push(reached);
         for ((fl, l), &len) in first_loss.iter_mut().zip(lost.iter_mut()).zip(&em.lens) {
             if *l && *fl == t_len && t < len {
                 *fl = t;
@@ -335,7 +432,7 @@ pub(crate) fn forward(model: &SparseHmm, em: &Emissions) -> Forward {
             bad[i] = growth.is_nan() || growth > SAFE_GROWTH;
         }
     }
-    Forward { alpha, support, loglik, bad }
+    Forward { alpha, support, sigma, silent_support, loglik, bad }
 }
 
 /// Backward pass of a batch.
@@ -361,6 +458,7 @@ pub(crate) struct Backward {
 pub(crate) fn backward(model: &SparseHmm, em: &Emissions, fw: &Forward) -> Backward {
     let s = &model.structure;
     let (n, t_len, k, g_n) = (em.n, em.t_len, s.n_states, s.n_groups);
+    let (e_n, s_n) = (s.n_emitting, s.n_states - s.n_emitting);
     let step = k * n;
     let mut gamma = Buf::filled(t_len * step, 0.0);
     let mut h = Buf::filled(t_len * step, 0.0);
@@ -376,6 +474,7 @@ pub(crate) fn backward(model: &SparseHmm, em: &Emissions, fw: &Forward) -> Backw
     let mut lost = vec![false; n];
     let mut seen = Buf::overwritten(n);
     let padded = em.lens.iter().any(|&l| l < t_len);
+    let mut acc = Buf::overwritten(if s_n > 0 { n } else { 0 });
     for t in (0..t_len).rev() {
         let alpha_t = &fw.alpha[t * step..(t + 1) * step];
         let sup = &fw.support[t];
@@ -432,6 +531,25 @@ pub(crate) fn backward(model: &SparseHmm, em: &Emissions, fw: &Forward) -> Backw
                 *gv = if av > 0.0 { b * bv } else { 0.0 };
             }
         }
+        // G_t of the silent states passed through before frame t, from the
+        // highest index down (their successors come first), masked by the
+        // lane's own mass through them.
+        let silent_sup = &fw.silent_support[t];
+        for &j in silent_sup.iter().rev() {
+            let j = j as usize;
+            let sg = &fw.sigma[(t * s_n + j - e_n) * n..(t * s_n + j - e_n + 1) * n];
+            let r = s.row_ptr[j]..s.row_ptr[j + 1];
+            acc.fill(0.0);
+            for (&d, &p) in s.dest[r.clone()].iter().zip(&model.prob[r]) {
+                let d = d as usize;
+                for (a, &v) in acc.iter_mut().zip(&big_g[d * n..(d + 1) * n]) {
+                    *a += p * v;
+                }
+            }
+            for ((gv, &a), &m) in big_g[j * n..(j + 1) * n].iter_mut().zip(acc.iter()).zip(sg) {
+                *gv = if m > 0.0 { a } else { 0.0 };
+            }
+        }
         // u = A G_t (the unscaled beta_t-1) on the support of t - 1.
         let prev_sup = &fw.support[t - 1];
         for &i in prev_sup {
@@ -466,7 +584,7 @@ pub(crate) fn backward(model: &SparseHmm, em: &Emissions, fw: &Forward) -> Backw
         }
         invert_or_flag(&mut zp, &mut bad);
         let ht = &mut h[t * step..(t + 1) * step];
-        for &j in sup {
+        for &j in sup.iter().chain(silent_sup) {
             let r = j as usize * n..(j as usize + 1) * n;
             for ((hv, &gv), &m) in ht[r.clone()].iter_mut().zip(&big_g[r.clone()]).zip(zp.iter()) {
                 let x = gv * m;
@@ -476,6 +594,7 @@ pub(crate) fn backward(model: &SparseHmm, em: &Emissions, fw: &Forward) -> Backw
         }
         if padded {
             zero_past_end(ht, n, t, &em.lens, sup);
+            zero_past_end(ht, n, t, &em.lens, silent_sup);
         }
         // beta_t-1 = u rescaled to a row maximum of 1 (over the support).
         scale.fill(0.0);
@@ -526,10 +645,22 @@ fn zero_past_end(block: &mut [f64], n: usize, t: usize, lens: &[usize], sup: &[u
 pub(crate) fn edge_counts(model: &SparseHmm, fw: &Forward, bw: &Backward, n: usize, t_len: usize) -> Buf {
     let s = &model.structure;
     let step = s.n_states * n;
+    let (e_n, s_n) = (s.n_emitting, s.n_states - s.n_emitting);
     let mut xi = Buf::filled(s.n_edges() * n, 0.0);
     for t in 1..t_len {
         let a = &fw.alpha[(t - 1) * step..t * step];
         let h = &bw.h[t * step..(t + 1) * step];
+        // Out of the silent states passed through before frame t.
+        for &i in &fw.silent_support[t] {
+            let i = i as usize;
+            let sg = &fw.sigma[(t * s_n + i - e_n) * n..(t * s_n + i - e_n + 1) * n];
+            for e in s.row_ptr[i]..s.row_ptr[i + 1] {
+                let j = s.dest[e] as usize;
+                for ((xv, &p), &q) in xi[e * n..(e + 1) * n].iter_mut().zip(sg).zip(&h[j * n..(j + 1) * n]) {
+                    *xv += p * q;
+                }
+            }
+        }
         for &i in &fw.support[t - 1] {
             let i = i as usize;
             for e in s.row_ptr[i]..s.row_ptr[i + 1] {

@@ -71,6 +71,8 @@ pub use online::SparseOnlineFilter;
 #[derive(Debug, PartialEq, Eq)]
 pub(crate) struct Structure {
     pub(crate) n_states: usize,
+    /// States `0 .. n_emitting` emit a frame; the others are silent.
+    pub(crate) n_emitting: usize,
     pub(crate) n_groups: usize,
     /// Edges of row `i`: `row_ptr[i] .. row_ptr[i + 1]` (CSR), sorted by destination.
     pub(crate) row_ptr: Vec<usize>,
@@ -82,13 +84,18 @@ pub(crate) struct Structure {
     pub(crate) in_ptr: Vec<usize>,
     /// The edge (index into the CSR arrays) of each incoming entry.
     pub(crate) in_edge: Vec<u32>,
-    /// Emission group of each state.
+    /// Emission group of each state (`u32::MAX` for a silent state).
     pub(crate) group: Vec<u32>,
 }
 
 impl Structure {
     pub(crate) fn n_edges(&self) -> usize {
         self.dest.len()
+    }
+
+    /// Whether the model has silent states.
+    pub(crate) fn has_silent(&self) -> bool {
+        self.n_emitting < self.n_states
     }
 }
 
@@ -250,6 +257,41 @@ impl SparseHmm {
         groups: Vec<usize>,
         emission: Mat<f64>,
     ) -> Result<Self, HmmError> {
+        Self::with_silent_states(start, transitions, groups.into_iter().map(Some).collect(), emission)
+    }
+
+    /// Builds a model with **silent states**: states that emit no frame and
+    /// are passed through between two frames (`groups[k] = None`). A path
+    /// from one frame's state to the next frame's may go through any number
+    /// of silent states, each edge with its probability: a step that can be
+    /// skipped, a shared "next step begins here" hub, any mixture of many
+    /// destinations that many states share.
+    ///
+    /// The silent states must come after every emitting one, and edges
+    /// between silent states must go to a higher index (so they form no
+    /// cycle, and one pass in index order resolves them). The start
+    /// distribution gives them no mass, and the model must have at least
+    /// one emitting state. Otherwise as [`SparseHmm::new`].
+    ///
+    /// What changes with silent states: filtered and smoothed marginals
+    /// are 0 on them (they are never at a frame); the expected count of an
+    /// edge sums every passage through it between consecutive frames, so
+    /// the counts no longer sum to `T - 1`; [`SparseHmm::propagate`] and
+    /// the online filter step through them; Viterbi paths list the emitting
+    /// states only; [`SparseHmm::to_dense`] eliminates them.
+    ///
+    /// # Errors
+    /// As [`SparseHmm::new`], and [`HmmError::BadEdge`] for an edge from a
+    /// silent state to itself or to a silent state of lower index,
+    /// [`HmmError::InvalidOption`] (`groups`) for a silent state before an
+    /// emitting one or no emitting state, [`HmmError::NotAProbability`] for
+    /// start mass on a silent state.
+    pub fn with_silent_states(
+        start: Vec<f64>,
+        transitions: Vec<Vec<(usize, f64)>>,
+        groups: Vec<Option<usize>>,
+        emission: Mat<f64>,
+    ) -> Result<Self, HmmError> {
         let k = start.len();
         if k == 0 {
             return Err(HmmError::NoStates);
@@ -274,8 +316,28 @@ impl SparseHmm {
         if g_n == 0 {
             return Err(shape("emission", 1, emission.ncols(), 0, emission.ncols()));
         }
-        if let Some((state, &group)) = groups.iter().enumerate().find(|&(_, &g)| g >= g_n) {
+        if let Some((state, group)) =
+            groups.iter().enumerate().find_map(|(k, g)| g.filter(|&g| g >= g_n).map(|g| (k, g)))
+        {
             return Err(HmmError::BadGroup { state, group, n_groups: g_n });
+        }
+        let n_emitting = groups.iter().take_while(|g| g.is_some()).count();
+        if let Some(state) = (n_emitting..k).find(|&j| groups[j].is_some()) {
+            return Err(HmmError::InvalidOption {
+                option: "groups",
+                reason: format!("state {state} emits after silent state {n_emitting}: silent states must come last"),
+            });
+        }
+        if n_emitting == 0 {
+            return Err(HmmError::InvalidOption { option: "groups", reason: "every state is silent".into() });
+        }
+        if let Some(col) = (n_emitting..k).find(|&j| start[j] != 0.0) {
+            return Err(HmmError::NotAProbability {
+                what: "start (of a silent state, which must be 0)",
+                row: 0,
+                col,
+                value: start[col],
+            });
         }
         if k > u32::MAX as usize || g_n > u32::MAX as usize {
             return Err(shape("transitions", u32::MAX as usize, 0, k, 0));
@@ -293,6 +355,13 @@ impl SparseHmm {
                 if j >= k {
                     return Err(HmmError::BadEdge { row: i, col: j, reason: format!("there are {k} states") });
                 }
+                if i >= n_emitting && j >= n_emitting && j <= i {
+                    return Err(HmmError::BadEdge {
+                        row: i,
+                        col: j,
+                        reason: "an edge between silent states must go to a higher index".to_owned(),
+                    });
+                }
                 if e > 0 && row[e - 1].0 == j {
                     return Err(HmmError::BadEdge { row: i, col: j, reason: "given twice".to_owned() });
                 }
@@ -304,7 +373,8 @@ impl SparseHmm {
             prob.extend(values);
             row_ptr.push(dest.len());
         }
-        let structure = Structure::new(k, g_n, row_ptr, dest, groups.into_iter().map(|g| g as u32).collect());
+        let group = groups.into_iter().map(|g| g.map_or(u32::MAX, |g| g as u32)).collect();
+        let structure = Structure::new(k, n_emitting, g_n, row_ptr, dest, group);
         Self::with_structure(Arc::new(structure), start, prob, emission)
     }
 
@@ -379,25 +449,50 @@ impl SparseHmm {
 
     /// The same model with a dense `K x K` transition matrix (structural
     /// zeros as 0) and a `K x F` emission matrix (each state its group's row).
+    /// Silent states are eliminated: the dense model has the emitting states
+    /// only (same indices), and `P(j | i)` sums every path from `i` to `j`
+    /// through silent states.
     ///
     /// # Errors
     /// None for a valid model in practice; the dense constructor's errors are passed on.
     pub fn to_dense(&self) -> Result<BernoulliHmm, HmmError> {
-        let (k, f) = (self.n_states(), self.n_features());
+        let (k, f) = (self.n_emitting(), self.n_features());
         let mut a = Mat::zeros(k, k);
         for i in 0..k {
-            for (j, p) in self.edges(i) {
+            let row = self.propagate_unit(i);
+            for (j, &p) in row.iter().enumerate().take(k) {
                 a[(i, j)] = p;
             }
         }
         let e = Mat::from_fn(k, f, |s, ff| self.emission[(self.group(s), ff)]);
-        BernoulliHmm::new(self.start.clone(), a, e)
+        BernoulliHmm::new(self.start[..k].to_vec(), a, e)
     }
 
-    /// Number of states `K`.
+    /// The distribution one frame after emitting state `i` (silent states
+    /// passed through).
+    fn propagate_unit(&self, i: usize) -> Vec<f64> {
+        let mut p = vec![0.0; self.n_states()];
+        p[i] = 1.0;
+        self.propagate(&p, 1)
+    }
+
+    /// Number of states `K` (silent states included).
     #[must_use]
     pub fn n_states(&self) -> usize {
         self.structure.n_states
+    }
+
+    /// Number of states that emit frames: states `0 .. n_emitting()`; the
+    /// others are silent ([`SparseHmm::with_silent_states`]).
+    #[must_use]
+    pub fn n_emitting(&self) -> usize {
+        self.structure.n_emitting
+    }
+
+    /// Whether state `k` is silent.
+    #[must_use]
+    pub fn is_silent(&self, k: usize) -> bool {
+        k >= self.structure.n_emitting
     }
 
     /// Number of features `F`.
@@ -464,13 +559,24 @@ impl SparseHmm {
         self.edge_index(i, j).map_or(0.0, |e| self.prob[e])
     }
 
-    /// The emission group of state `k`.
+    /// The emission group of state `k` (`usize::MAX` for a silent state:
+    /// see [`SparseHmm::emission_group`]).
     ///
     /// # Panics
     /// If `k >= K`.
     #[must_use]
     pub fn group(&self, k: usize) -> usize {
-        self.structure.group[k] as usize
+        self.emission_group(k).unwrap_or(usize::MAX)
+    }
+
+    /// The emission group of state `k`, `None` for a silent state.
+    ///
+    /// # Panics
+    /// If `k >= K`.
+    #[must_use]
+    pub fn emission_group(&self, k: usize) -> Option<usize> {
+        let g = self.structure.group[k];
+        (g != u32::MAX).then_some(g as usize)
     }
 
     /// Emission probabilities P(feature = 1 | group), `G x F`.
@@ -506,20 +612,31 @@ impl SparseHmm {
         Self::with_structure(Arc::clone(&self.structure), start, values, self.emission.clone())
     }
 
-    /// Pushes a state distribution `d` steps through the transitions.
+    /// Pushes a state distribution `d` frames through the transitions
+    /// (through the silent states between frames, which end with no mass).
     #[must_use]
     pub fn propagate(&self, p: &[f64], d: usize) -> Vec<f64> {
+        let s = &self.structure;
         let k = self.n_states();
         let mut cur = p.to_vec();
         let mut next = vec![0.0; k];
+        let scatter = |next: &mut [f64], i: usize, pi: f64| {
+            let r = s.row_ptr[i]..s.row_ptr[i + 1];
+            for (&j, &a) in s.dest[r.clone()].iter().zip(&self.prob[r]) {
+                next[j as usize] += pi * a;
+            }
+        };
         for _ in 0..d {
             next.fill(0.0);
-            for (i, &pi) in cur.iter().enumerate() {
+            for (i, &pi) in cur.iter().enumerate().take(s.n_emitting) {
                 if pi != 0.0 {
-                    let r = self.structure.row_ptr[i]..self.structure.row_ptr[i + 1];
-                    for (&j, &a) in self.structure.dest[r.clone()].iter().zip(&self.prob[r]) {
-                        next[j as usize] += pi * a;
-                    }
+                    scatter(&mut next, i, pi);
+                }
+            }
+            for i in s.n_emitting..k {
+                let pi = std::mem::take(&mut next[i]);
+                if pi != 0.0 {
+                    scatter(&mut next, i, pi);
                 }
             }
             std::mem::swap(&mut cur, &mut next);
@@ -528,18 +645,26 @@ impl SparseHmm {
     }
 
     /// `ln P(frame | state)` of every state of `frame` (length `F`, values
-    /// 0 or 1; not checked), written into `out` (length `K`).
+    /// 0 or 1; not checked), written into `out` (length `K`; `-inf` for the
+    /// silent states, which emit nothing).
     pub(crate) fn log_emission_states(&self, frame: &[u8], out: &mut [f64]) {
         let mut per_group = vec![0.0; self.n_groups()];
         group_log_emissions(&self.cache.log_p, &self.cache.log_q, self.n_features(), frame, &mut per_group);
         for (o, &g) in out.iter_mut().zip(&self.structure.group) {
-            *o = per_group[g as usize];
+            *o = if g == u32::MAX { f64::NEG_INFINITY } else { per_group[g as usize] };
         }
     }
 }
 
 impl Structure {
-    fn new(n_states: usize, n_groups: usize, row_ptr: Vec<usize>, dest: Vec<u32>, group: Vec<u32>) -> Self {
+    fn new(
+        n_states: usize,
+        n_emitting: usize,
+        n_groups: usize,
+        row_ptr: Vec<usize>,
+        dest: Vec<u32>,
+        group: Vec<u32>,
+    ) -> Self {
         let e_n = dest.len();
         let mut src = vec![0u32; e_n];
         for i in 0..n_states {
@@ -562,7 +687,7 @@ impl Structure {
             in_edge[*slot] = e as u32;
             *slot += 1;
         }
-        Self { n_states, n_groups, row_ptr, dest, src, in_ptr, in_edge, group }
+        Self { n_states, n_emitting, n_groups, row_ptr, dest, src, in_ptr, in_edge, group }
     }
 }
 

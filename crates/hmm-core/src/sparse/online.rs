@@ -31,6 +31,9 @@ pub struct SparseOnlineFilter<'m> {
     /// The states of positive belief, sorted.
     support: Vec<u32>,
     marks: Marks,
+    /// Scratch for the silent states a step passes through.
+    sigma: Vec<f64>,
+    reached: Vec<u32>,
     log_likelihood: f64,
     steps: usize,
     log_space_steps: usize,
@@ -49,6 +52,8 @@ impl<'m> SparseOnlineFilter<'m> {
             b: vec![0.0; model.n_groups()],
             support: Vec::new(),
             marks: Marks::new(k),
+            sigma: vec![0.0; k - model.n_emitting()],
+            reached: Vec::new(),
             log_likelihood: 0.0,
             steps: 0,
             log_space_steps: 0,
@@ -127,30 +132,35 @@ impl<'m> SparseOnlineFilter<'m> {
             &mut lost,
             &mut bad,
             &mut self.marks,
+            Some((&mut self.sigma, &mut self.reached)),
         );
         frame_bad = bad[0];
         if frame_bad || lost[0] {
-            // Exact log-space step from the previous belief.
+            // Exact log-space step from the previous belief (through the
+            // silent states first, in index order).
             let k = model.n_states();
             let s = &model.structure;
+            let e_n = s.n_emitting;
             let mut lb = vec![0.0; k];
             model.log_emission_states(frame, &mut lb);
             let mut terms = Vec::new();
-            let la: Vec<f64> = (0..k)
-                .map(|j| {
-                    let pred = match prev {
-                        None => c.log_start[j],
-                        Some(p) => {
-                            terms.clear();
-                            for e in s.in_ptr[j]..s.in_ptr[j + 1] {
-                                terms.push(p[c.in_src[e] as usize].ln() + c.in_log_prob[e]);
-                            }
-                            log_sum_exp(&terms)
+            let mut la = vec![f64::NEG_INFINITY; k];
+            for j in (e_n..k).chain(0..e_n) {
+                let pred = match prev {
+                    None => c.log_start[j],
+                    Some(p) => {
+                        terms.clear();
+                        for e in s.in_ptr[j]..s.in_ptr[j + 1] {
+                            let i = c.in_src[e] as usize;
+                            let from = if i < e_n { p[i].ln() } else { la[i] };
+                            terms.push(from + c.in_log_prob[e]);
                         }
-                    };
-                    pred + lb[j]
-                })
-                .collect();
+                        log_sum_exp(&terms)
+                    }
+                };
+                la[j] = if j < e_n { pred + lb[j] } else { pred };
+            }
+            la[e_n..].fill(f64::NEG_INFINITY);
             let z = log_sum_exp(&la);
             if z == f64::NEG_INFINITY {
                 return Err(HmmError::ImpossibleSequence { sequence: 0 });

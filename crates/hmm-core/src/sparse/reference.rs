@@ -26,46 +26,69 @@ pub fn log_emissions(model: &SparseHmm, seq: &Sequence) -> Mat<f64> {
     out
 }
 
-/// Log forward variables `ln P(y_0..t, H_t = k)`, `T x K`, and the log-likelihood.
+/// Log forward variables `ln P(y_0..t, H_t = k)`, `T x K`, and the
+/// log-likelihood. For a silent state `s`, entry `(t, s)` is the log of the
+/// mass passing through it between frames `t - 1` and `t` (`-inf` at
+/// `t = 0`): `ln P(y_0..t-1, s visited before frame t)`.
 #[must_use]
 pub fn log_forward(model: &SparseHmm, seq: &Sequence) -> (Mat<f64>, f64) {
     let (t_len, k) = (seq.len(), model.n_states());
     let s = &model.structure;
     let c = &model.cache;
+    let e_n = s.n_emitting;
     let lb = log_emissions(model, seq);
-    let mut la = Mat::zeros(t_len, k);
-    for j in 0..k {
+    let mut la = Mat::from_fn(t_len, k, |_, _| f64::NEG_INFINITY);
+    for j in 0..e_n {
         la[(0, j)] = c.log_start[j] + lb[(0, j)];
     }
     let mut terms = Vec::new();
     for t in 1..t_len {
-        for j in 0..k {
+        // Silent states first, in index order (each one's silent sources
+        // come before it), then the emitting ones.
+        for j in (e_n..k).chain(0..e_n) {
             terms.clear();
             for e in s.in_ptr[j]..s.in_ptr[j + 1] {
-                terms.push(la[(t - 1, c.in_src[e] as usize)] + c.in_log_prob[e]);
+                let i = c.in_src[e] as usize;
+                let from = if i < e_n { la[(t - 1, i)] } else { la[(t, i)] };
+                terms.push(from + c.in_log_prob[e]);
             }
-            la[(t, j)] = log_sum_exp(&terms) + lb[(t, j)];
+            let emit = if j < e_n { lb[(t, j)] } else { 0.0 };
+            la[(t, j)] = log_sum_exp(&terms) + emit;
         }
     }
-    let last: Vec<f64> = (0..k).map(|j| la[(t_len - 1, j)]).collect();
+    let last: Vec<f64> = (0..e_n).map(|j| la[(t_len - 1, j)]).collect();
     let ll = log_sum_exp(&last);
     (la, ll)
 }
 
-/// Log backward variables `ln P(y_t+1..T-1 | H_t = k)`, `T x K`.
+/// Log backward variables `ln P(y_t+1..T-1 | H_t = k)`, `T x K`. For a
+/// silent state `s`, entry `(t, s)` is `ln P(y_t..T-1 | s visited before
+/// frame t)` (`-inf` at `t = 0`).
 #[must_use]
 pub fn log_backward(model: &SparseHmm, seq: &Sequence) -> Mat<f64> {
     let (t_len, k) = (seq.len(), model.n_states());
     let s = &model.structure;
+    let e_n = s.n_emitting;
     let lb = log_emissions(model, seq);
-    let mut lbeta = Mat::zeros(t_len, k);
+    let mut lbeta = Mat::from_fn(t_len, k, |t, j| if j < e_n && t + 1 == t_len { 0.0 } else { f64::NEG_INFINITY });
     let mut terms = Vec::new();
+    // `ln` of what the frame at `t` and after give state `j`, reached before it.
+    let into = |lbeta: &Mat<f64>, t: usize, j: usize| {
+        if j < e_n { lb[(t, j)] + lbeta[(t, j)] } else { lbeta[(t, j)] }
+    };
     for t in (0..t_len.saturating_sub(1)).rev() {
-        for i in 0..k {
+        // The silent states between t and t + 1, from the highest index down.
+        for i in (e_n..k).rev() {
             terms.clear();
             for e in s.row_ptr[i]..s.row_ptr[i + 1] {
-                let j = s.dest[e] as usize;
-                terms.push(model.cache.log_prob[e] + lb[(t + 1, j)] + lbeta[(t + 1, j)]);
+                terms.push(model.cache.log_prob[e] + into(&lbeta, t + 1, s.dest[e] as usize));
+            }
+            lbeta[(t + 1, i)] = log_sum_exp(&terms);
+        }
+        for i in 0..e_n {
+            terms.clear();
+            for e in s.row_ptr[i]..s.row_ptr[i + 1] {
+                terms.push(model.cache.log_prob[e] + into(&lbeta, t + 1, s.dest[e] as usize));
             }
             lbeta[(t, i)] = log_sum_exp(&terms);
         }
@@ -73,68 +96,89 @@ pub fn log_backward(model: &SparseHmm, seq: &Sequence) -> Mat<f64> {
     lbeta
 }
 
-/// Filtered marginals `P(H_t | y_0..t)`, `T x K`, and the log-likelihood.
-/// Rows of an impossible sequence are NaN.
+/// Filtered marginals `P(H_t | y_0..t)`, `T x K` (0 on silent states), and
+/// the log-likelihood. Rows of an impossible sequence are NaN.
 #[must_use]
 pub fn filtered(model: &SparseHmm, seq: &Sequence) -> (Mat<f64>, f64) {
-    let (la, ll) = log_forward(model, seq);
+    let (mut la, ll) = log_forward(model, seq);
+    for t in 0..la.nrows() {
+        for j in model.n_emitting()..la.ncols() {
+            la[(t, j)] = f64::NEG_INFINITY;
+        }
+    }
     (crate::reference::normalised_rows(&la), ll)
 }
 
-/// Smoothed marginals `T x K`, expected count of every edge (edge-index
-/// order, summed over time) and the log-likelihood. NaN for an impossible
-/// sequence.
+/// Smoothed marginals `T x K` (0 on silent states), expected count of every
+/// edge (edge-index order, summed over time and over every passage between
+/// two frames) and the log-likelihood. NaN for an impossible sequence.
 #[must_use]
 pub fn posterior(model: &SparseHmm, seq: &Sequence) -> (Mat<f64>, Vec<f64>, f64) {
     let (t_len, k) = (seq.len(), model.n_states());
     let s = &model.structure;
+    let e_n = s.n_emitting;
     let (la, ll) = log_forward(model, seq);
     let lbeta = log_backward(model, seq);
     let lb = log_emissions(model, seq);
-    let gamma = Mat::from_fn(t_len, k, |t, j| (la[(t, j)] + lbeta[(t, j)] - ll).exp());
+    let gamma = Mat::from_fn(t_len, k, |t, j| if j < e_n { (la[(t, j)] + lbeta[(t, j)] - ll).exp() } else { 0.0 });
     let mut xi = vec![0.0; model.n_edges()];
     for t in 0..t_len.saturating_sub(1) {
         for (e, x) in xi.iter_mut().enumerate() {
             let (i, j) = (s.src[e] as usize, s.dest[e] as usize);
-            *x += (la[(t, i)] + model.cache.log_prob[e] + lb[(t + 1, j)] + lbeta[(t + 1, j)] - ll).exp();
+            // An emitting source is at frame t, a silent one between t and t + 1.
+            let from = if i < e_n { la[(t, i)] } else { la[(t + 1, i)] };
+            let to = if j < e_n { lb[(t + 1, j)] + lbeta[(t + 1, j)] } else { lbeta[(t + 1, j)] };
+            *x += (from + model.cache.log_prob[e] + to - ll).exp();
         }
     }
     (gamma, xi, ll)
 }
 
-/// The most probable state path and its joint log-probability
-/// `ln P(path, y)`. Ties go to the lowest state index (at every step, the
-/// lowest predecessor; at the end, the lowest final state), as in
-/// [`crate::reference::viterbi`] on the same model made dense.
+/// The most probable state path (of the emitting states, one per frame:
+/// the silent states between two frames are maximised over) and its joint
+/// log-probability `ln P(path, y)`. Ties go to the lowest state index (at
+/// every step, the lowest predecessor; at the end, the lowest final
+/// state), as in [`crate::reference::viterbi`] on the same model made dense.
 #[must_use]
 pub fn viterbi(model: &SparseHmm, seq: &Sequence) -> (Vec<usize>, f64) {
     let (t_len, k) = (seq.len(), model.n_states());
     let s = &model.structure;
     let c = &model.cache;
+    let e_n = s.n_emitting;
     let mut lb = vec![0.0; k];
     model.log_emission_states(seq.frame(0), &mut lb);
-    let mut delta: Vec<f64> = (0..k).map(|j| c.log_start[j] + lb[j]).collect();
+    let mut delta: Vec<f64> =
+        (0..k).map(|j| if j < e_n { c.log_start[j] + lb[j] } else { f64::NEG_INFINITY }).collect();
     let mut back = vec![0u32; t_len * k];
     let mut next = vec![0.0; k];
+    // For a silent state between two frames: the best log-probability of
+    // reaching it, and the emitting state of the frame before it on that path.
+    let mut via = vec![0u32; k];
     for t in 1..t_len {
         model.log_emission_states(seq.frame(t), &mut lb);
-        for (j, nx) in next.iter_mut().enumerate() {
+        for j in (e_n..k).chain(0..e_n) {
             let (mut best, mut arg) = (f64::NEG_INFINITY, 0u32);
             for e in s.in_ptr[j]..s.in_ptr[j + 1] {
-                let i = c.in_src[e];
-                let v = delta[i as usize] + c.in_log_prob[e];
-                if v > best {
+                let i = c.in_src[e] as usize;
+                let (v, from) = if i < e_n { (delta[i], i as u32) } else { (next[i], via[i]) };
+                let v = v + c.in_log_prob[e];
+                if v > best || (v == best && best > f64::NEG_INFINITY && from < arg) {
                     best = v;
-                    arg = i;
+                    arg = from;
                 }
             }
-            *nx = best + lb[j];
-            back[t * k + j] = arg;
+            if j < e_n {
+                next[j] = best + lb[j];
+                back[t * k + j] = arg;
+            } else {
+                next[j] = best;
+                via[j] = arg;
+            }
         }
         std::mem::swap(&mut delta, &mut next);
     }
     let (mut best, mut arg) = (f64::NEG_INFINITY, 0);
-    for (j, &d) in delta.iter().enumerate() {
+    for (j, &d) in delta.iter().enumerate().take(e_n) {
         if d > best {
             best = d;
             arg = j;
