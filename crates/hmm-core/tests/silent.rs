@@ -333,3 +333,128 @@ fn a_rounded_away_mass_through_a_silent_state_is_recomputed_exactly() {
         }
     }
 }
+
+use hmm_core::sparse::{EdgeTerm, ParametricEdges};
+
+fn term(coefficient: f64, factors: &[usize]) -> EdgeTerm {
+    EdgeTerm { coefficient, factors: factors.to_vec() }
+}
+
+/// Every row its own categorical, one parameter per edge: parametric
+/// learning is free learning, iteration by iteration.
+#[test]
+fn one_parameter_per_edge_is_free_learning() {
+    use proptest::strategy::{Strategy, ValueTree};
+    let mut runner = proptest::test_runner::TestRunner::new(config(1));
+    for _ in 0..20 {
+        let (m, s) = tiny_silent().new_tree(&mut runner).unwrap().current();
+        let seqs = vec![s.clone(), s];
+        let mut categoricals = Vec::new();
+        let mut values = Vec::new();
+        let mut edges = Vec::new();
+        for i in 0..m.n_states() {
+            let mut members = Vec::new();
+            for (j, p) in m.edges(i) {
+                members.push(values.len());
+                edges.push((i, j, vec![term(1.0, &[values.len()])]));
+                values.push(p);
+            }
+            categoricals.push(members);
+        }
+        let base = SparseFitConfig::new().with_emission_floor(0.0).with_max_iterations(4).with_parallelism(Par::Seq);
+        let learn = |transitions| SparseLearn { start: true, transitions, emission: true };
+        let free = m.fit(&seqs, &base.clone().with_learn(learn(TransitionLearning::Free))).unwrap();
+        let spec = ParametricEdges { categoricals, values, edges };
+        let para = m.fit(&seqs, &base.with_learn(learn(TransitionLearning::Parametric(spec.clone())))).unwrap();
+        for (a, b) in free.trace.iter().zip(&para.trace) {
+            assert!((a - b).abs() < 1e-9 * a.abs().max(1.0), "{:?} vs {:?}", free.trace, para.trace);
+        }
+        for (e, (&a, &b)) in free.model.transition_values().iter().zip(para.model.transition_values()).enumerate() {
+            assert!((a - b).abs() < 1e-9, "edge {e}: {a} vs {b}");
+        }
+        // The parameters are the edges' probabilities.
+        let at = spec.probabilities(&para.parameters);
+        for ((i, j, _), p) in spec.edges.iter().zip(at) {
+            assert!((para.model.transition(*i, *j) - p).abs() < 1e-12);
+        }
+    }
+}
+
+/// A task of three steps a, b, c after a start row `r`, each step skipped
+/// with one shared probability through a silent "next step begins" state:
+/// `begin_k -> step k` with `done`, `-> begin_k+1` with `skip` (and
+/// `begin_3`, after the task, to an end state). Exact emissions make every
+/// decision visible: the frames r a c skip b once in three decisions, r b c
+/// skip a once in three, so `skip = 2 / 6`; r a b c (three kept) brings it
+/// to 2 / 9.
+#[test]
+fn a_shared_skip_rate_by_hand() {
+    // States: r 0, a 1, b 2, c 3, end 4 (emitting); begin_0 5, begin_1 6, begin_2 7 (silent).
+    let (done, skip) = (0, 1);
+    let start = vec![1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    let rows = vec![
+        vec![(5, 1.0)],
+        vec![(6, 1.0)],
+        vec![(7, 1.0)],
+        vec![(4, 1.0)],
+        vec![(4, 1.0)],
+        vec![(1, 0.5), (6, 0.5)],
+        vec![(2, 0.5), (7, 0.5)],
+        vec![(3, 0.5), (4, 0.5)],
+    ];
+    let groups = vec![Some(0), Some(1), Some(2), Some(3), Some(4), None, None, None];
+    let e = Mat::from_fn(5, 5, |g, f| if g == f { 0.999 } else { 0.001 });
+    let m = SparseHmm::with_silent_states(start, rows, groups, e).unwrap();
+    let spec = ParametricEdges {
+        categoricals: vec![vec![done, skip]],
+        values: vec![0.5, 0.5],
+        edges: vec![
+            (5, 1, vec![term(1.0, &[done])]),
+            (5, 6, vec![term(1.0, &[skip])]),
+            (6, 2, vec![term(1.0, &[done])]),
+            (6, 7, vec![term(1.0, &[skip])]),
+            (7, 3, vec![term(1.0, &[done])]),
+            (7, 4, vec![term(1.0, &[skip])]),
+        ],
+    };
+    let onehot = |rows: &[usize]| {
+        Sequence::new(5, rows.iter().flat_map(|&r| (0..5).map(move |f| u8::from(f == r))).collect()).unwrap()
+    };
+    let cfg = |spec: &ParametricEdges| {
+        SparseFitConfig::new()
+            .with_emission_floor(0.0)
+            .with_max_iterations(1)
+            .with_learn(SparseLearn {
+                start: false,
+                transitions: TransitionLearning::Parametric(spec.clone()),
+                emission: false,
+            })
+            .with_parallelism(Par::Seq)
+    };
+    let two = [onehot(&[0, 1, 3]), onehot(&[0, 2, 3])];
+    let r = m.fit(&two, &cfg(&spec)).unwrap();
+    assert!((r.parameters[skip] - 2.0 / 6.0).abs() < 1e-3, "{:?}", r.parameters);
+    let three = [onehot(&[0, 1, 3]), onehot(&[0, 2, 3]), onehot(&[0, 1, 2, 3])];
+    let r = m.fit(&three, &cfg(&spec)).unwrap();
+    assert!((r.parameters[skip] - 2.0 / 9.0).abs() < 1e-3, "{:?}", r.parameters);
+    assert!((r.model.transition(5, 6) - 2.0 / 9.0).abs() < 1e-3 && (r.model.transition(7, 3) - 7.0 / 9.0).abs() < 1e-3);
+    // Fitted to the end, the rate stays put (the decisions are certain).
+    let cfg20 = cfg(&spec).with_max_iterations(20);
+    let r = m.fit(&three, &cfg20).unwrap();
+    assert!((r.parameters[skip] - 2.0 / 9.0).abs() < 1e-3, "{:?}", r.parameters);
+    assert!(r.trace.windows(2).all(|w| w[1] >= w[0] - 1e-12));
+    // Bad specifications are named.
+    let mut partial = spec.clone();
+    partial.edges.pop();
+    let e = m.fit(&three, &cfg(&partial)).unwrap_err().to_string();
+    assert!(e.contains("state 7 has 1 of its 2 edges parametric"), "{e}");
+    let mut off = spec.clone();
+    off.edges[0].2 = vec![term(0.5, &[done])];
+    assert!(m.fit(&three, &cfg(&off)).unwrap_err().to_string().contains("sum to"));
+    let mut missing = spec.clone();
+    missing.edges.push((0, 3, vec![term(1.0, &[done])]));
+    assert!(m.fit(&three, &cfg(&missing)).unwrap_err().to_string().contains("not an edge"));
+    let mut orphan = spec;
+    orphan.values.push(0.0);
+    assert!(m.fit(&three, &cfg(&orphan)).unwrap_err().to_string().contains("belongs to no categorical"));
+}

@@ -13,7 +13,7 @@ use crate::sparse::{SparseHmm, engine, reference};
 use crate::{HmmError, Sequence};
 
 /// How the transitions are learned.
-#[derive(Debug, Clone, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, PartialEq, Default)]
 #[non_exhaustive]
 pub enum TransitionLearning {
     /// Left as they are.
@@ -49,6 +49,63 @@ pub enum TransitionLearning {
         /// For each state, its group and the destination of its tied edge.
         edges: Vec<Option<TiedEdge>>,
     },
+    /// Edges whose probabilities are polynomials in a few shared
+    /// parameters, each parameter one option of a categorical decision:
+    /// `P(i -> j) = sum_terms c prod_m theta_m` ([`ParametricEdges`]). The
+    /// complete data of this EM are the decisions behind each transition
+    /// (which term was taken), so the M-step is exact:
+    /// `theta_m = N_m / sum_{m' in its categorical} N_m'`, with `N_m` the
+    /// expected number of times option `m` was taken (each edge's expected
+    /// count shared among its terms in proportion to their values, each
+    /// term counting its factors). For instance, per-step rates of
+    /// skipping, swapping or inserting a step, shared by every state of a
+    /// task, on edges whose other factors are the task's own
+    /// probabilities. The states whose edges are not listed keep their
+    /// transitions; the initial transitions of a fit are the terms at the
+    /// initial values.
+    Parametric(ParametricEdges),
+}
+
+/// One term of a parametric edge probability: `coefficient x` the product
+/// of the parameters in `factors` (a parameter given twice is squared).
+#[derive(Debug, Clone, PartialEq)]
+pub struct EdgeTerm {
+    /// A constant factor, at least 0.
+    pub coefficient: f64,
+    /// The parameters multiplied in (indices into [`ParametricEdges::values`]).
+    pub factors: Vec<usize>,
+}
+
+/// The parametric edges of [`TransitionLearning::Parametric`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParametricEdges {
+    /// The categorical decisions: each lists the parameters that are its
+    /// options (they sum to 1); every parameter belongs to exactly one.
+    pub categoricals: Vec<Vec<usize>>,
+    /// The initial value of every parameter.
+    pub values: Vec<f64>,
+    /// The parametric edges, `(from, to, terms)`: every edge of a state
+    /// that has one here must be here, and its edges' terms must sum to 1
+    /// for every value of the parameters (checked at the initial values and
+    /// at uniform ones).
+    pub edges: Vec<(usize, usize, Vec<EdgeTerm>)>,
+}
+
+impl ParametricEdges {
+    /// The probability of every parametric edge at `values`, in the order of
+    /// [`ParametricEdges::edges`].
+    #[must_use]
+    pub fn probabilities(&self, values: &[f64]) -> Vec<f64> {
+        self.edges.iter().map(|(_, _, terms)| evaluate(terms, values)).collect()
+    }
+}
+
+fn term_value(t: &EdgeTerm, values: &[f64]) -> f64 {
+    t.factors.iter().fold(t.coefficient, |acc, &m| acc * values[m])
+}
+
+fn evaluate(terms: &[EdgeTerm], values: &[f64]) -> f64 {
+    terms.iter().map(|t| term_value(t, values)).sum()
 }
 
 /// The tied edge of one state (see [`TransitionLearning::TiedEdges`]).
@@ -61,7 +118,7 @@ pub struct TiedEdge {
 }
 
 /// Which parameters the M-step updates.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct SparseLearn {
     /// Start distribution (zeros stay zero).
     pub start: bool,
@@ -211,6 +268,9 @@ impl SparseFitConfig {
             return bad("emission_pseudocount", "must be a finite number >= 0".into());
         }
         tied_edges(model, &self.learn.transitions)?;
+        if let TransitionLearning::Parametric(p) = &self.learn.transitions {
+            parametric_plan(model, p)?;
+        }
         Ok(())
     }
 }
@@ -237,6 +297,9 @@ pub struct SparseFitResult {
     pub restart_objectives: Vec<f64>,
     /// Sequences that the last E-step computed in exact log space.
     pub log_space_sequences: usize,
+    /// The fitted parameters of [`TransitionLearning::Parametric`] (empty
+    /// for the other kinds of learning).
+    pub parameters: Vec<f64>,
 }
 
 /// Sufficient statistics of an E-step.
@@ -460,15 +523,102 @@ fn tied_bases(initial: &SparseHmm, tied: &[Option<(usize, usize)>]) -> Vec<f64> 
     base
 }
 
+/// The parametric edges resolved against a model: the terms of each edge
+/// (by edge index, `None`: kept) and the categorical of each parameter.
+struct Parametric {
+    terms: Vec<Option<Vec<EdgeTerm>>>,
+    categoricals: Vec<Vec<usize>>,
+    initial: Vec<f64>,
+}
+
+impl Parametric {
+    /// `prob` with the parametric edges at `values`.
+    fn probabilities(&self, prob: &[f64], values: &[f64]) -> Vec<f64> {
+        prob.iter().zip(&self.terms).map(|(&p, t)| t.as_ref().map_or(p, |t| evaluate(t, values))).collect()
+    }
+}
+
+/// Checks `spec` against `model` and resolves it.
+fn parametric_plan(model: &SparseHmm, spec: &ParametricEdges) -> Result<Parametric, HmmError> {
+    let bad = |reason: String| Err(HmmError::InvalidOption { option: "transitions", reason });
+    let n_params = spec.values.len();
+    let mut owner = vec![None; n_params];
+    for (c, members) in spec.categoricals.iter().enumerate() {
+        if members.is_empty() {
+            return bad(format!("categorical {c} has no option"));
+        }
+        for &m in members {
+            if m >= n_params {
+                return bad(format!("categorical {c} names parameter {m}; there are {n_params}"));
+            }
+            if owner[m].replace(c).is_some() {
+                return bad(format!("parameter {m} belongs to two categoricals"));
+            }
+        }
+        let total: f64 = members.iter().map(|&m| spec.values[m]).sum();
+        if members.iter().any(|&m| !(0.0..=1.0).contains(&spec.values[m])) || (total - 1.0).abs() > 1e-9 {
+            return bad(format!("the initial values of categorical {c} are not probabilities summing to 1"));
+        }
+    }
+    if let Some(m) = owner.iter().position(Option::is_none) {
+        return bad(format!("parameter {m} belongs to no categorical"));
+    }
+    let mut terms: Vec<Option<Vec<EdgeTerm>>> = vec![None; model.n_edges()];
+    for (i, j, t) in &spec.edges {
+        let Some(e) = model.edge_index(*i, *j) else {
+            return bad(format!("the parametric edge {i} -> {j} is not an edge of the model"));
+        };
+        if terms[e].is_some() {
+            return bad(format!("the parametric edge {i} -> {j} is given twice"));
+        }
+        if let Some(x) = t.iter().find(|x| !(x.coefficient.is_finite() && x.coefficient >= 0.0)) {
+            return bad(format!("the edge {i} -> {j} has a term with coefficient {}", x.coefficient));
+        }
+        if t.iter().flat_map(|x| &x.factors).any(|&m| m >= n_params) {
+            return bad(format!("the edge {i} -> {j} names a parameter beyond the {n_params} given"));
+        }
+        terms[e] = Some(t.clone());
+    }
+    // Whole rows, summing to 1 at the initial values and at uniform ones.
+    let mut uniform = vec![0.0; n_params];
+    for members in &spec.categoricals {
+        for &m in members {
+            uniform[m] = 1.0 / members.len() as f64;
+        }
+    }
+    let s = &model.structure;
+    for i in 0..model.n_states() {
+        let r = s.row_ptr[i]..s.row_ptr[i + 1];
+        let listed = r.clone().filter(|&e| terms[e].is_some()).count();
+        if listed == 0 {
+            continue;
+        }
+        if listed != r.len() {
+            return bad(format!("state {i} has {listed} of its {} edges parametric: all or none", r.len()));
+        }
+        for values in [&spec.values, &uniform] {
+            let total: f64 = r.clone().map(|e| evaluate(terms[e].as_ref().expect("listed"), values)).sum();
+            if (total - 1.0).abs() > 1e-9 {
+                return bad(format!("the parametric edges of state {i} sum to {total}, not 1"));
+            }
+        }
+    }
+    Ok(Parametric { terms, categoricals: spec.categoricals.clone(), initial: spec.values.clone() })
+}
+
 /// How the M-step updates the transitions (resolved once per fit).
 enum Plan {
     Fixed,
     Free,
     Tied { tied: TiedList, base: Vec<f64> },
+    Parametric(Parametric),
 }
 
 impl Plan {
     fn new(model: &SparseHmm, learning: &TransitionLearning) -> Result<Self, HmmError> {
+        if let TransitionLearning::Parametric(p) = learning {
+            return Ok(Plan::Parametric(parametric_plan(model, p)?));
+        }
         Ok(match tied_edges(model, learning)? {
             Some(tied) => {
                 let base = tied_bases(model, &tied);
@@ -478,6 +628,67 @@ impl Plan {
             None => Plan::Free,
         })
     }
+
+    /// The parameters a fit starts from (empty unless parametric).
+    fn initial_parameters(&self) -> Vec<f64> {
+        match self {
+            Plan::Parametric(p) => p.initial.clone(),
+            _ => Vec::new(),
+        }
+    }
+
+    /// `model` with its parametric edges at `values` (itself otherwise).
+    fn at(&self, model: SparseHmm, values: &[f64]) -> Result<SparseHmm, HmmError> {
+        match self {
+            Plan::Parametric(p) => {
+                let prob = p.probabilities(&model.prob, values);
+                SparseHmm::with_structure(
+                    Arc::clone(&model.structure),
+                    model.start().to_vec(),
+                    prob,
+                    model.emission().to_owned(),
+                )
+            }
+            _ => Ok(model),
+        }
+    }
+}
+
+/// The parameters after an M-step: each option's expected count over its
+/// categorical's (kept where the categorical got no mass).
+fn parametric_m_step(p: &Parametric, st: &Stats, values: &[f64]) -> Vec<f64> {
+    let mut counts = vec![0.0; values.len()];
+    for (e, t) in p.terms.iter().enumerate() {
+        let (Some(terms), x) = (t, st.xi[e]) else { continue };
+        if x <= 0.0 {
+            continue;
+        }
+        let total = evaluate(terms, values);
+        if total <= 0.0 {
+            continue;
+        }
+        for term in terms {
+            let w = x * term_value(term, values) / total;
+            for &m in &term.factors {
+                counts[m] += w;
+            }
+        }
+    }
+    let mut out = values.to_vec();
+    for members in &p.categoricals {
+        let total: f64 = members.iter().map(|&m| counts[m]).sum();
+        if total > EMPTY {
+            for &m in members {
+                let v = counts[m] / total;
+                out[m] = if v < FLUSH { 0.0 } else { v };
+            }
+            let kept: f64 = members.iter().map(|&m| out[m]).sum();
+            for &m in members {
+                out[m] /= kept;
+            }
+        }
+    }
+    out
 }
 
 fn m_step(
@@ -486,7 +697,8 @@ fn m_step(
     cfg: &SparseFitConfig,
     n_seqs: usize,
     plan: &Plan,
-) -> Result<SparseHmm, HmmError> {
+    values: &[f64],
+) -> Result<(SparseHmm, Vec<f64>), HmmError> {
     let s = &model.structure;
     let (k, g_n, f) = (model.n_states(), model.n_groups(), model.n_features());
     let mut start = model.start().to_vec();
@@ -497,8 +709,13 @@ fn m_step(
         start.iter_mut().for_each(|v| *v /= total);
     }
     let mut prob = model.prob.clone();
+    let mut new_values = values.to_vec();
     match plan {
         Plan::Fixed => {}
+        Plan::Parametric(p) => {
+            new_values = parametric_m_step(p, st, values);
+            prob = p.probabilities(&prob, &new_values);
+        }
         Plan::Free => {
             for i in 0..k {
                 let r = s.row_ptr[i]..s.row_ptr[i + 1];
@@ -552,7 +769,7 @@ fn m_step(
             }
         }
     }
-    SparseHmm::with_structure(Arc::clone(&model.structure), start, prob, emission)
+    Ok((SparseHmm::with_structure(Arc::clone(&model.structure), start, prob, emission)?, new_values))
 }
 
 /// The initial emissions of restart `restart`.
@@ -625,21 +842,22 @@ impl SparseHmm {
         let batches = self.plan(sequences);
         let exec = Executor::new(config.parallelism);
         let plan = Plan::new(self, &config.learn.transitions)?;
-        type Run = (SparseHmm, Stats, Vec<f64>, StopReason);
+        type Run = ((SparseHmm, Vec<f64>), Stats, Vec<f64>, StopReason);
         let mut best: Option<Run> = None;
         let mut restart_objectives = Vec::with_capacity(config.restarts);
+        let values = plan.initial_parameters();
         for r in 0..config.restarts {
-            let init = initial_emission(self, sequences, config, r as u64)?;
+            let init = plan.at(initial_emission(self, sequences, config, r as u64)?, &values)?;
             let run = iterate(
-                init,
+                (init, values.clone()),
                 config.max_iterations,
                 config.tolerance,
-                |m| {
+                |(m, _)| {
                     let st = e_step(m, sequences, &batches, &exec)?;
                     let objective = st.loglik + log_prior(m, config);
                     Ok((st, objective))
                 },
-                |m, st| m_step(m, st, config, sequences.len(), &plan),
+                |(m, v), st| m_step(m, st, config, sequences.len(), &plan, v),
             )?;
             let obj = *run.2.last().expect("the trace has the initial objective");
             restart_objectives.push(obj);
@@ -647,7 +865,7 @@ impl SparseHmm {
                 best = Some(run);
             }
         }
-        let (model, stats, trace, stop) = best.expect("at least one restart");
+        let ((model, parameters), stats, trace, stop) = best.expect("at least one restart");
         let empty_groups = (0..model.n_groups()).filter(|&g| stats.occ[g] <= EMPTY).collect();
         Ok(SparseFitResult {
             log_likelihood: stats.loglik,
@@ -656,6 +874,7 @@ impl SparseHmm {
             empty_groups,
             restart_objectives,
             log_space_sequences: stats.log_space,
+            parameters,
             trace,
             model,
         })
@@ -664,7 +883,11 @@ impl SparseHmm {
     /// One E-step and one M-step with the settings of `config` (its `init`,
     /// `restarts`, `max_iterations` and `tolerance` are not used): the
     /// objective of this model and the model after the M-step. For callers
-    /// who drive EM themselves, and for tests.
+    /// who drive EM themselves, and for tests. With
+    /// [`TransitionLearning::Parametric`], the model's parametric edges are
+    /// first set to the config's values, and the new values are those the
+    /// returned model's edges have (a fit of one iteration returns them, in
+    /// [`SparseFitResult::parameters`]).
     ///
     /// # Errors
     /// As [`SparseHmm::fit`].
@@ -678,8 +901,10 @@ impl SparseHmm {
         let cfg = SparseFitConfig { restarts: 1, ..config.clone() };
         cfg.validate(self)?;
         let plan = Plan::new(self, &cfg.learn.transitions)?;
-        let st = e_step(self, sequences, &self.plan(sequences), &Executor::new(cfg.parallelism))?;
-        let objective = st.loglik + log_prior(self, &cfg);
-        Ok((objective, m_step(self, &st, &cfg, sequences.len(), &plan)?))
+        let values = plan.initial_parameters();
+        let model = plan.at(self.clone(), &values)?;
+        let st = e_step(&model, sequences, &model.plan(sequences), &Executor::new(cfg.parallelism))?;
+        let objective = st.loglik + log_prior(&model, &cfg);
+        Ok((objective, m_step(&model, &st, &cfg, sequences.len(), &plan, &values)?.0))
     }
 }

@@ -62,7 +62,10 @@ use faer::Mat;
 use crate::model::STOCHASTIC_TOL;
 use crate::{BernoulliHmm, HmmError};
 
-pub use em::{EmissionInit, SparseFitConfig, SparseFitResult, SparseLearn, TiedEdge, TransitionLearning};
+pub use em::{
+    EdgeTerm, EmissionInit, ParametricEdges, SparseFitConfig, SparseFitResult, SparseLearn, TiedEdge,
+    TransitionLearning,
+};
 pub use inference::SparsePosterior;
 pub use online::SparseOnlineFilter;
 
