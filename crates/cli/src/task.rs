@@ -190,15 +190,29 @@ pub fn score(model: &Path, data: &Path, task_path: &Path) -> anyhow::Result<()> 
 pub fn decode(model: &Path, data: &Path, task_path: &Path) -> anyhow::Result<()> {
     let (m, mut rdr) = model_and_data(model, data, task_path)?;
     let mut out = BufWriter::new(std::io::stdout().lock());
-    writeln!(out, "sequence,log_probability,leaves")?;
+    writeln!(out, "sequence,log_probability,leaves,kinds,skipped")?;
     while let Some(r) = rdr.next_sequence()? {
-        match m.hmm().viterbi(&r.seq) {
-            Ok(v) => {
-                let names: Vec<&str> =
-                    v.states.iter().map(|&h| m.states().leaf_name(m.pair(h)).unwrap_or("-")).collect();
-                writeln!(out, "{},{},{}", r.id, v.log_probability, names.join(" "))?;
+        let one = std::slice::from_ref(&r.seq);
+        match (m.viterbi_paths(one, Par::Seq), m.decode(one, Par::Seq)) {
+            (Ok(v), Ok(d)) => {
+                let frames = &d[0];
+                let leaves: Vec<&str> = frames.iter().map(|f| f.leaf.as_deref().unwrap_or("-")).collect();
+                let kinds: Vec<&str> = frames.iter().map(|f| f.kind).collect();
+                let skipped: Vec<String> = frames
+                    .iter()
+                    .map(|f| if f.skipped.is_empty() { "-".to_owned() } else { f.skipped.join(";") })
+                    .collect();
+                writeln!(
+                    out,
+                    "{},{},{},{},{}",
+                    r.id,
+                    v[0].log_probability,
+                    leaves.join(" "),
+                    kinds.join(" "),
+                    skipped.join(" ")
+                )?;
             }
-            Err(_) => writeln!(out, "{},-inf,", r.id)?,
+            _ => writeln!(out, "{},-inf,,,", r.id)?,
         }
     }
     Ok(out.flush()?)

@@ -329,10 +329,14 @@ fn task_model_fits_labels_and_transfers() {
     let ll: f64 = scores.lines().nth(1).unwrap().split(',').nth(1).unwrap().parse().unwrap();
     assert_eq!(ll, model.hmm().log_likelihood(&seq).unwrap());
     let decoded = ok(bin().arg("decode").arg(&labeled).arg(&test).arg("--task").arg(&other).output().unwrap());
-    assert!(decoded.starts_with("sequence,log_probability,leaves\n0,"));
-    let path = decoded.lines().nth(1).unwrap().split(',').nth(2).unwrap().to_owned();
+    assert!(decoded.starts_with("sequence,log_probability,leaves,kinds,skipped\n0,"));
+    let row: Vec<&str> = decoded.lines().nth(1).unwrap().split(',').collect();
+    let path = row[2].to_owned();
     assert_eq!(path.split(' ').count(), 13);
     assert!(path.starts_with("- gather_"), "{path}");
+    // The strict model's frames are the start row, then steps; nothing skipped.
+    assert_eq!(row[3], ["start"].into_iter().chain(std::iter::repeat_n("step", 12)).collect::<Vec<_>>().join(" "));
+    assert_eq!(row[4], vec!["-"; 13].join(" "));
     let mut child = bin()
         .arg("predict")
         .arg(&labeled)

@@ -143,9 +143,12 @@ fn deviations(obj: Option<&Bound<'_, PyAny>>) -> PyResult<obsgen::Deviations> {
         for (k, v) in map.iter() {
             let name: String = k.extract().map_err(|_| value_error("deviations: the kinds must be strings"))?;
             let kind = obsgen::DeviationKind::from_name(&name).ok_or_else(|| {
-                value_error(format!("deviations: `{name}` is not a kind of deviation (pause, repeat, skip, foreign, swap)"))
+                value_error(format!(
+                    "deviations: `{name}` is not a kind of deviation (pause, repeat, skip, foreign, swap)"
+                ))
             })?;
-            let r: f64 = v.extract().map_err(|_| value_error(format!("deviations: the rate of `{name}` is not a number")))?;
+            let r: f64 =
+                v.extract().map_err(|_| value_error(format!("deviations: the rate of `{name}` is not a number")))?;
             d.set(kind, r);
         }
         d
@@ -265,7 +268,8 @@ impl BayesFloor {
         let d = frames.map_or(Ok(Duration::Fixed(1)), duration)?;
         let names = behaviours.unwrap_or_else(|| task.inner.behaviours());
         let refs: Vec<&[f64]> = per_leaf.iter().map(Vec::as_slice).collect();
-        let obs = ObsConfig::new(f).with_duration(d).with_start_row(start_row).with_deviations(self::deviations(deviations)?);
+        let obs =
+            ObsConfig::new(f).with_duration(d).with_start_row(start_row).with_deviations(self::deviations(deviations)?);
         let inner = Floor::new(&task.inner, &refs, &names, &obs).map_err(err)?;
         Ok(Self { inner: Arc::new(inner), n_behaviours: names.len() })
     }
@@ -314,7 +318,7 @@ impl TaskHMM {
     /// Fits the model of `task` to unlabeled frames by EM (transitions from
     /// the tree; signatures, and durations with `duration_states`, learned).
     #[staticmethod]
-    #[pyo3(signature = (task, X, lengths=None, start_row=true, duration_states=None, n_restarts=4, random_state=0, n_iter=200, tol=1e-7, emission_floor=1e-3, n_jobs=1))]
+    #[pyo3(signature = (task, X, lengths=None, start_row=true, duration_states=None, n_restarts=4, random_state=0, n_iter=200, tol=1e-7, emission_floor=1e-3, n_jobs=1, deviations=false))]
     #[allow(non_snake_case, clippy::too_many_arguments)]
     fn fit(
         task: &Task,
@@ -328,6 +332,7 @@ impl TaskHMM {
         tol: f64,
         emission_floor: f64,
         n_jobs: i64,
+        deviations: bool,
     ) -> PyResult<Self> {
         if !(0.0..0.5).contains(&emission_floor) {
             return Err(value_error(format!("emission_floor = {emission_floor} must be in [0, 0.5)")));
@@ -345,6 +350,7 @@ impl TaskHMM {
             .with_max_iterations(n_iter)
             .with_tolerance(tol)
             .with_emission_floor(emission_floor)
+            .with_deviations(deviations)
             .with_parallelism(if n_jobs == 1 { Par::Seq } else { Par::rayon(n_jobs.max(0) as usize) });
         let t = task.inner.clone();
         let r = X.py().detach(|| task_hmm::fit(&t, &seqs, &cfg)).map_err(err)?;
@@ -415,6 +421,19 @@ impl TaskHMM {
         Ok(out)
     }
 
+    /// The learned deviation rates per step, `{"pause": r, "repeat": r,
+    /// "skip": r, "foreign": r, "swap": r}` as `simulate` takes them (`None`
+    /// for the strict model, fitted with `deviations=False`).
+    #[getter]
+    fn deviations<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let Some(d) = self.model.leaves().deviations() else { return Ok(None) };
+        let out = PyDict::new(py);
+        for (name, r) in ["pause", "repeat", "skip", "foreign", "swap"].into_iter().zip(d.per_step()) {
+            out.set_item(name, r)?;
+        }
+        Ok(Some(out))
+    }
+
     /// Behaviour names, once labeled.
     #[getter]
     fn behaviours(&self) -> Option<Vec<String>> {
@@ -430,18 +449,35 @@ impl TaskHMM {
         Ok(X.py().detach(|| m.log_likelihoods(&seqs, Par::Seq)).map_err(err)?.iter().sum())
     }
 
-    /// The most probable leaf of every frame (`None` for the start row), by Viterbi.
-    #[pyo3(signature = (X, lengths=None))]
+    /// The most probable leaf of every frame (`None` for the start row, a
+    /// pause, a foreign action, after the task), by Viterbi. With
+    /// `kinds=True`, `(kind, leaf, skipped)` per frame instead: what the
+    /// frame is (`"start"`, `"step"`, `"repeat"`, `"pause"`, `"foreign"`,
+    /// `"swap"`, `"end"`), its leaf, and the leaves skipped just before it.
+    #[pyo3(signature = (X, lengths=None, kinds=false))]
     #[allow(non_snake_case)]
-    fn decode(&self, X: &Bound<'_, PyAny>, lengths: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Option<String>>> {
+    fn decode<'py>(
+        &self,
+        X: &Bound<'py, PyAny>,
+        lengths: Option<&Bound<'py, PyAny>>,
+        kinds: bool,
+    ) -> PyResult<Bound<'py, pyo3::types::PyList>> {
         let (seqs, _) = convert::sequences(X, lengths)?;
         let m = self.model.clone();
-        let paths = X.py().detach(|| m.viterbi_paths(&seqs, Par::Seq)).map_err(err)?;
-        let st = self.model.states();
-        Ok(paths
-            .iter()
-            .flat_map(|p| p.states.iter().map(|&h| st.leaf_name(self.model.pair(h)).map(str::to_owned)))
-            .collect())
+        let frames = X.py().detach(|| m.decode(&seqs, Par::Seq)).map_err(err)?;
+        let py = X.py();
+        let items: Vec<Bound<'py, PyAny>> = frames
+            .into_iter()
+            .flatten()
+            .map(|f| {
+                if kinds {
+                    (f.kind, f.leaf, f.skipped).into_pyobject(py).map(Bound::into_any)
+                } else {
+                    Ok(f.leaf.into_pyobject(py).map(Bound::into_any).unwrap_or_else(|e| match e {}))
+                }
+            })
+            .collect::<PyResult<_>>()?;
+        pyo3::types::PyList::new(py, items)
     }
 
     /// `P(behaviour at frame t | frames up to t - delay)`, aligned with `X`

@@ -384,3 +384,25 @@ ab = ["a", "b"]
         np.testing.assert_array_equal(y, want, err_msg=f"trajectory {i}")
     with pytest.raises(ValueError, match="needs `first_of"):
         sp.Task.from_toml('root = "a"\n[leaves.a]\n[behaviours.x]\n')
+
+
+def test_the_robust_task_model_learns_rates_and_decodes_deviations():
+    task = sp.Task.load(TASKS / "chair.toml")
+    sigs = sp.signatures(task, 5, seed=6)
+    X, lengths, Y = sp.simulate(task, 200, seed=6, signatures=sigs, deviations=0.15)
+    robust = sp.TaskHMM.fit(task, X, lengths, deviations=True, n_restarts=2, n_iter=40)
+    assert sp.TaskHMM.fit(task, X[:130], [13] * 10).deviations is None
+    rates = robust.deviations
+    assert set(rates) == {"pause", "repeat", "skip", "foreign", "swap"}
+    assert 0.05 < sum(rates.values()) < 0.3, rates
+    n = lengths[:20].sum()
+    labeled = robust.label(X[:n], lengths[:20], Y[:n], task.behaviours)
+    Xt, Lt, Yt, kinds = sp.simulate(task, 30, seed=7, signatures=sigs, deviations=0.15, truth=True)
+    frames = labeled.decode(Xt, Lt, kinds=True)
+    assert len(frames) == len(Xt)
+    said = {k for k, _, _ in frames}
+    assert "start" in said and "step" in said and said <= {"start", "step", "repeat", "pause", "foreign", "swap", "end"}
+    assert [leaf for _, leaf, _ in frames] == labeled.decode(Xt, Lt)
+    P = labeled.predict_proba(Xt, Lt)
+    keep = ~np.isnan(P[:, 0])
+    assert sp.count_errors(sp.decide(P)[keep], Yt[keep]) / len(Lt) < 7.0

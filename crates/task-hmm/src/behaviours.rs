@@ -7,6 +7,7 @@ use hmm_core::sparse::SparseOnlineFilter;
 use hmm_core::{Par, Sequence};
 use labels::{BehaviourModel, Fallback, LabelError};
 
+use crate::deviations::Hidden;
 use crate::{StateKey, TaskHmm, TaskHmmError};
 
 /// Mass below which a leaf (or state) counts as unvisited by the demos.
@@ -158,10 +159,12 @@ impl Behaviours {
         let mut label_count = vec![0usize; u_n];
         let mut steps = 0usize;
         let entries: Vec<Option<usize>> =
-            hmm.edge_list().map(|(i, j)| (model.pair(i) != model.pair(j)).then(|| model.pair(j))).collect();
+            hmm.edge_list().map(|(i, j)| (model.pair(i) != model.pair(j)).then(|| model.pair(j)).flatten()).collect();
         for (post, (_, labels)) in posts.iter().zip(demos) {
             for h in 0..post.smoothed.ncols() {
-                visits[model.pair(h)] += post.smoothed[(0, h)];
+                if let Some(k) = model.pair(h) {
+                    visits[k] += post.smoothed[(0, h)];
+                }
             }
             for (x, e) in post.expected_transitions.iter().zip(&entries) {
                 if let Some(k) = *e {
@@ -174,7 +177,10 @@ impl Behaviours {
                     label_count[u] += usize::from(on);
                 }
                 for h in 0..post.smoothed.ncols() {
-                    let (k, g) = (model.pair(h), post.smoothed[(t, h)]);
+                    // Frames of pauses, foreign actions and swapped steps are
+                    // left out: their labels are not their states'.
+                    let Some(k) = model.pair(h) else { continue };
+                    let g = post.smoothed[(t, h)];
                     den[k] += g;
                     for (u, &on) in row.iter().enumerate() {
                         if on {
@@ -370,18 +376,33 @@ impl Behaviours {
         };
         let n_hidden = model.hmm().n_states();
         let mut table = Vec::with_capacity(n_hidden);
+        let leaf_row = |leaf: &str| {
+            self.per_leaf.get(leaf).ok_or_else(|| TaskHmmError::UnknownLeaf {
+                task: states.task().to_owned(),
+                leaf: leaf.to_owned(),
+                trained_on: model.leaves().trained_on().task.clone(),
+            })
+        };
+        let none = vec![0.0; self.names.len()];
         for h in 0..n_hidden {
-            let k = model.pair(h);
+            let Some(k) = model.pair(h) else {
+                // A swapped step carries its leaf's behaviours; a pause, a
+                // foreign action, the end and the silent states none.
+                let row = match model.hidden(h) {
+                    Hidden::SwapFirst { next: k, .. } | Hidden::SwapSecond { pair: k, .. } => {
+                        leaf_row(states.leaf_name(k).expect("a swapped step has a leaf"))?
+                    }
+                    _ => &none,
+                };
+                table.push(row.clone());
+                continue;
+            };
             let row = match (per_state, states.leaf_name(k)) {
                 (Some(p), _) => p.rows.get(states.key(k)).ok_or_else(|| TaskHmmError::BadLeaves {
                     message: format!("per-state behaviours lack state {:?}", states.key(k)),
                 })?,
                 (None, None) => &self.start,
-                (None, Some(leaf)) => self.per_leaf.get(leaf).ok_or_else(|| TaskHmmError::UnknownLeaf {
-                    task: states.task().to_owned(),
-                    leaf: leaf.to_owned(),
-                    trained_on: model.leaves().trained_on().task.clone(),
-                })?,
+                (None, Some(leaf)) => leaf_row(leaf)?,
             };
             table.push(row.clone());
         }

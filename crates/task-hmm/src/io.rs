@@ -9,8 +9,9 @@ use crate::{Behaviours, LeafParams, Leaves, PerState, StateKey, TaskHmmError, Tr
 
 /// The `format` field of a learned-leaves file.
 pub const FORMAT: &str = "task-hmm/leaves";
-/// The current `version` of the file.
-pub const VERSION: u32 = 1;
+/// The current `version` of the file (version 1, without deviation
+/// rates, is read too).
+pub const VERSION: u32 = 2;
 
 /// What a learned-leaves file holds: the leaves, and their behaviours once
 /// labeled demos have been seen.
@@ -33,7 +34,23 @@ struct File {
     start_row: Option<Vec<f64>>,
     duration_states: usize,
     leaves: BTreeMap<String, FileLeaf>,
+    /// The robust model's deviation rates (version 2; absent: the strict model).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    deviations: Option<FileDeviations>,
     behaviours: Option<FileBehaviours>,
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FileDeviations {
+    skip: f64,
+    swap: f64,
+    pause: f64,
+    repeat: f64,
+    foreign: f64,
+    /// Stay of a pause, a repeat, a foreign action, a swapped step.
+    stay: [f64; 4],
+    pause_signature: Vec<f64>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -100,6 +117,15 @@ impl LeafModel {
                 .iter()
                 .map(|(n, p)| (n.clone(), FileLeaf { signature: p.signature.clone(), stay: p.stay.clone() }))
                 .collect(),
+            deviations: l.deviations().map(|d| FileDeviations {
+                skip: d.skip,
+                swap: d.swap,
+                pause: d.pause,
+                repeat: d.repeat,
+                foreign: d.foreign,
+                stay: d.stay,
+                pause_signature: d.pause_signature.clone(),
+            }),
             behaviours: self.behaviours.as_ref().map(|b| FileBehaviours {
                 names: b.names().to_vec(),
                 start_row: b.start().to_vec(),
@@ -135,8 +161,8 @@ impl LeafModel {
         if f.format != FORMAT {
             return Err(fmt(format!("`format` is {:?}, expected {FORMAT:?}", f.format)));
         }
-        if f.version != VERSION {
-            return Err(fmt(format!("`version` {} is not supported (this build reads {VERSION})", f.version)));
+        if !(1..=VERSION).contains(&f.version) || (f.version == 1 && f.deviations.is_some()) {
+            return Err(fmt(format!("`version` {} is not supported (this build reads 1 to {VERSION})", f.version)));
         }
         let trained_on = TrainedOn {
             task: f.trained_on.task,
@@ -145,7 +171,17 @@ impl LeafModel {
         };
         let leaves =
             f.leaves.into_iter().map(|(n, l)| (n, LeafParams { signature: l.signature, stay: l.stay })).collect();
-        let leaves = Leaves::new(f.n_features, f.start_row, f.duration_states, leaves, trained_on)?;
+        let rates = f.deviations.map(|d| crate::deviations::DeviationRates {
+            skip: d.skip,
+            swap: d.swap,
+            pause: d.pause,
+            repeat: d.repeat,
+            foreign: d.foreign,
+            stay: d.stay,
+            pause_signature: d.pause_signature,
+        });
+        let leaves =
+            Leaves::new(f.n_features, f.start_row, f.duration_states, leaves, trained_on)?.with_deviations(rates)?;
         let behaviours = match f.behaviours {
             None => None,
             Some(b) => {

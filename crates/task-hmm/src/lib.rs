@@ -58,6 +58,7 @@
 //! ```
 
 mod behaviours;
+pub mod deviations;
 #[cfg(feature = "serde")]
 mod io;
 mod model;
@@ -67,8 +68,8 @@ pub use behaviours::{Behaviours, OnlinePredictor, PerState, Pooling, Predictor, 
 #[cfg(feature = "serde")]
 pub use io::{FORMAT, LeafModel, VERSION};
 pub use model::{
-    Durations, LeafParams, Leaves, SignatureInit, SymmetryWarning, TaskFit, TaskFitConfig, TaskHmm, TrainedOn, fit,
-    symmetry_warnings,
+    DecodedFrame, Durations, LeafParams, Leaves, SignatureInit, SymmetryWarning, TaskFit, TaskFitConfig, TaskHmm,
+    TrainedOn, fit, symmetry_warnings,
 };
 pub use states::{MAX_STATES, StateKey, TaskStates};
 

@@ -8,6 +8,7 @@ use hmm_core::sparse::{EmissionInit, SparseFitConfig, SparseLearn, TiedEdge, Tra
 use hmm_core::{HmmError, Mat, Par, Sequence, SparseHmm, StopReason};
 use htm::Task;
 
+use crate::deviations::{self, DeviationRates, Hidden};
 use crate::{TaskHmmError, TaskStates};
 
 /// What was learned about one leaf.
@@ -45,6 +46,8 @@ pub struct Leaves {
     duration_states: usize,
     leaves: BTreeMap<String, LeafParams>,
     trained_on: TrainedOn,
+    /// The person's deviations from the task, when the model has states for them.
+    deviations: Option<DeviationRates>,
 }
 
 fn check_probabilities(what: &str, v: &[f64], n: usize) -> Result<(), TaskHmmError> {
@@ -95,7 +98,27 @@ impl Leaves {
                 });
             }
         }
-        Ok(Self { n_features, start_row, duration_states, leaves, trained_on })
+        Ok(Self { n_features, start_row, duration_states, leaves, trained_on, deviations: None })
+    }
+
+    /// The same leaves with deviation states at `rates` (`None`: the strict
+    /// model, a person who follows the task exactly).
+    ///
+    /// # Errors
+    /// [`TaskHmmError::BadLeaves`] for rates that are not valid
+    /// ([`DeviationRates::validate`]).
+    pub fn with_deviations(mut self, rates: Option<DeviationRates>) -> Result<Self, TaskHmmError> {
+        if let Some(r) = &rates {
+            r.validate(self.n_features)?;
+        }
+        self.deviations = rates;
+        Ok(self)
+    }
+
+    /// The deviation rates, when the model has deviation states.
+    #[must_use]
+    pub fn deviations(&self) -> Option<&DeviationRates> {
+        self.deviations.as_ref()
     }
 
     /// Features per frame.
@@ -217,10 +240,13 @@ pub struct TaskHmm {
     states: TaskStates,
     leaves: Leaves,
     hmm: SparseHmm,
-    /// The [`TaskStates`] index of each hidden state.
-    pair: Vec<usize>,
-    /// The tied duration edge of each hidden state: group `leaf * D + c - 1`.
+    /// What each hidden state stands for.
+    hidden: Vec<Hidden>,
+    /// The tied duration edge of each hidden state: group `leaf * D + c - 1`
+    /// (the strict model).
     tied: Vec<Option<TiedEdge>>,
+    /// The parameters of the robust model, with its pause and foreign groups.
+    robust: Option<(hmm_core::sparse::ParametricEdges, usize, usize)>,
 }
 
 impl TaskHmm {
@@ -246,8 +272,15 @@ impl TaskHmm {
         Self::build(states, leaves.clone(), &params)
     }
 
-    /// The sparse HMM of `states` with the per-leaf `params` (by leaf id).
+    /// The sparse HMM of `states` with the per-leaf `params` (by leaf id):
+    /// the robust layout when `leaves` has deviation rates (module
+    /// `deviations`), the task's own states otherwise.
     fn build(states: TaskStates, leaves: Leaves, params: &[LeafParams]) -> Result<Self, TaskHmmError> {
+        if let Some(dev) = &leaves.deviations {
+            let lay = deviations::layout(&states, params, leaves.duration_states, leaves.start_row.as_deref(), dev)?;
+            let robust = Some((lay.parameters, lay.pause_group, lay.foreign_group));
+            return Ok(Self { states, leaves, hmm: lay.hmm, hidden: lay.hidden, tied: Vec::new(), robust });
+        }
         let n_leaves = params.len();
         let (f, d) = (leaves.n_features, leaves.duration_states);
         // Hidden states of each pair: `first[p] .. first[p + 1]`.
@@ -304,13 +337,38 @@ impl TaskHmm {
             if g < n_leaves { params[g].signature[j] } else { leaves.start_row.as_ref().map_or(0.5, |s| s[j]) }
         });
         let hmm = SparseHmm::new(start, rows, groups, emission)?;
-        Ok(Self { states, leaves, hmm, pair, tied })
+        let hidden = pair
+            .iter()
+            .enumerate()
+            .map(|(h, &p)| {
+                if states.leaf(p).is_none() {
+                    Hidden::Start { pair: p }
+                } else {
+                    Hidden::Step { pair: p, frame: h - first[p] }
+                }
+            })
+            .collect();
+        Ok(Self { states, leaves, hmm, hidden, tied, robust: None })
     }
 
-    /// The [`TaskStates`] index of hidden state `k` of [`TaskHmm::hmm`].
+    /// The [`TaskStates`] index of hidden state `k` of [`TaskHmm::hmm`]
+    /// when its frames are a step of the task or a repeat of one (`None`
+    /// for the other deviation states, the end state and the silent ones).
     #[must_use]
-    pub fn pair(&self, k: usize) -> usize {
-        self.pair[k]
+    pub fn pair(&self, k: usize) -> Option<usize> {
+        self.hidden[k].step_pair()
+    }
+
+    /// What hidden state `k` stands for.
+    #[must_use]
+    pub fn hidden(&self, k: usize) -> Hidden {
+        self.hidden[k]
+    }
+
+    /// Whether the model has states for people who deviate from the task.
+    #[must_use]
+    pub fn is_robust(&self) -> bool {
+        self.robust.is_some()
     }
 
     /// The task's states (execution state and leaf); with duration
@@ -362,6 +420,72 @@ impl TaskHmm {
         Ok(self.hmm.log_likelihoods(seqs, par)?)
     }
 
+    /// The most probable path of each sequence, read frame by frame: what
+    /// each frame is (a step of a leaf, a repeat, a pause, a foreign action,
+    /// a swapped step) and the leaves skipped just before it (Viterbi).
+    ///
+    /// # Errors
+    /// As [`TaskHmm::viterbi_paths`].
+    pub fn decode(&self, seqs: &[Sequence], par: Par) -> Result<Vec<Vec<DecodedFrame>>, TaskHmmError> {
+        let paths = self.viterbi_paths(seqs, par)?;
+        Ok(paths.iter().map(|p| self.read_path(&p.states)).collect())
+    }
+
+    /// [`TaskHmm::decode`] of one path of hidden states.
+    fn read_path(&self, path: &[usize]) -> Vec<DecodedFrame> {
+        let st = &self.states;
+        let name = |k: usize| st.leaf_name(k).map(str::to_owned);
+        // The leaves done once a state's action ends, and before a new step.
+        let after = |h: Hidden| -> Option<&[String]> {
+            match h {
+                Hidden::Start { pair }
+                | Hidden::Step { pair, .. }
+                | Hidden::Repeat { pair }
+                | Hidden::Pause { pair }
+                | Hidden::Foreign { pair }
+                | Hidden::SwapSecond { next: pair, .. } => Some(&st.key(pair).done),
+                _ => None,
+            }
+        };
+        let mut out = Vec::with_capacity(path.len());
+        for (t, &h) in path.iter().enumerate() {
+            let hid = self.hidden[h];
+            let (kind, leaf) = match hid {
+                Hidden::Step { pair, .. } | Hidden::Repeat { pair } | Hidden::SwapSecond { pair, .. } => {
+                    (hid.kind(), name(pair))
+                }
+                Hidden::SwapFirst { next, .. } => (hid.kind(), name(next)),
+                _ => (hid.kind(), None),
+            };
+            let prev = (t > 0).then(|| self.hidden[path[t - 1]]);
+            // A new step begins: its leaves done before, against those done
+            // after the previous frame's action.
+            let begins = match (prev, hid) {
+                (Some(Hidden::Step { pair: a, .. }), Hidden::Step { pair: b, frame: 0 }) => a != b,
+                (Some(p), Hidden::SwapFirst { .. }) => p != hid,
+                (Some(_), Hidden::Step { frame: 0, .. }) => true,
+                _ => false,
+            };
+            let before: Option<Vec<String>> = match hid {
+                Hidden::Step { pair, .. } => {
+                    let k = st.key(pair);
+                    Some(k.done.iter().filter(|&n| Some(n) != k.leaf.as_ref()).cloned().collect())
+                }
+                Hidden::SwapFirst { pair, .. } => {
+                    let k = st.key(pair);
+                    Some(k.done.iter().filter(|&n| Some(n) != k.leaf.as_ref()).cloned().collect())
+                }
+                _ => None,
+            };
+            let skipped = match (begins, before, prev.and_then(after)) {
+                (true, Some(before), Some(done)) => before.into_iter().filter(|n| !done.contains(n)).collect(),
+                _ => Vec::new(),
+            };
+            out.push(DecodedFrame { kind, leaf, skipped });
+        }
+        out
+    }
+
     /// The most probable state path of each sequence, as state indices
     /// (see [`TaskStates`]), with its log-probability.
     ///
@@ -371,6 +495,22 @@ impl TaskHmm {
     pub fn viterbi_paths(&self, seqs: &[Sequence], par: Par) -> Result<Vec<hmm_core::ViterbiPath>, TaskHmmError> {
         self.hmm.viterbi_paths(seqs, par).map_err(|e| self.explain_error(e, seqs))
     }
+}
+
+/// EM iterations of every restart of the robust model before only the best goes on.
+const SCOUT_ITERATIONS: usize = 10;
+
+/// One frame of a decoded sequence ([`TaskHmm::decode`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DecodedFrame {
+    /// What the frame is: `start`, `step`, `repeat`, `pause`, `foreign`,
+    /// `swap` (a step out of the tree's order) or `end` (after the task);
+    /// as `obsgen`'s frame kinds.
+    pub kind: &'static str,
+    /// The leaf whose frame it is (steps, repeats, swapped steps).
+    pub leaf: Option<String>,
+    /// The leaves skipped just before this frame (sorted by name).
+    pub skipped: Vec<String>,
 }
 
 /// How long leaves last.
@@ -433,6 +573,9 @@ pub struct TaskFitConfig {
     pub emission_floor: f64,
     /// Parallelism of the E-step (default one thread).
     pub parallelism: Par,
+    /// States for people who deviate from the task, their rates learned by
+    /// EM (module `deviations`; default false: the strict model).
+    pub deviations: bool,
 }
 
 impl Default for TaskFitConfig {
@@ -455,7 +598,14 @@ impl TaskFitConfig {
             init: SignatureInit::Random,
             emission_floor: 1e-3,
             parallelism: Par::Seq,
+            deviations: false,
         }
+    }
+    /// Sets [`TaskFitConfig::deviations`].
+    #[must_use]
+    pub fn with_deviations(mut self, v: bool) -> Self {
+        self.deviations = v;
+        self
     }
     /// Sets [`TaskFitConfig::start_row`].
     #[must_use]
@@ -557,6 +707,9 @@ pub fn fit(task: &Task, sequences: &[Sequence], cfg: &TaskFitConfig) -> Result<T
     let d = match cfg.durations {
         Durations::OneFrame => 0,
         Durations::Learn { states } => states.max(1),
+        // The robust model explains a few frames too many by insertions.
+        _ if cfg.deviations && per_leaf > 1.5 => ((2.0 * per_leaf).ceil() as usize).clamp(2, 16),
+        _ if cfg.deviations => 0,
         _ if too_long || per_leaf > 1.0 + 1e-9 => ((2.0 * per_leaf).ceil() as usize).clamp(2, 16),
         _ => 0,
     };
@@ -572,10 +725,14 @@ pub fn fit(task: &Task, sequences: &[Sequence], cfg: &TaskFitConfig) -> Result<T
         task.leaves().iter().map(|_| LeafParams { signature: vec![0.5; f], stay: vec![rho0; d] }).collect();
     let named = task.leaves().iter().map(|l| l.name.clone()).zip(params.iter().cloned()).collect();
     let start_sig = cfg.start_row.then(|| vec![0.5; f]);
-    let leaves = Leaves::new(f, start_sig, d, named, trained_on)?;
+    let rates0 = cfg.deviations.then(|| DeviationRates::initial(f, if d > 0 { per_leaf } else { 1.0 }));
+    let leaves = Leaves::new(f, start_sig, d, named, trained_on)?.with_deviations(rates0)?;
     let init = TaskHmm::build(states, leaves, &params)?;
-    let transitions =
-        if d > 0 { TransitionLearning::TiedEdges { edges: init.tied.clone() } } else { TransitionLearning::Fixed };
+    let (transitions, fixed) = match &init.robust {
+        Some((spec, _, foreign)) => (TransitionLearning::Parametric(spec.clone()), vec![*foreign]),
+        None if d > 0 => (TransitionLearning::TiedEdges { edges: init.tied.clone() }, vec![]),
+        None => (TransitionLearning::Fixed, vec![]),
+    };
     let sparse_cfg = SparseFitConfig::new()
         .with_max_iterations(cfg.max_iterations)
         .with_tolerance(cfg.tolerance)
@@ -586,33 +743,60 @@ pub fn fit(task: &Task, sequences: &[Sequence], cfg: &TaskFitConfig) -> Result<T
         })
         .with_emission_floor(cfg.emission_floor)
         .with_learn(SparseLearn { start: false, transitions, emission: true })
+        .with_fixed_groups(fixed)
         .with_parallelism(cfg.parallelism);
-    let r = init.hmm.fit(sequences, &sparse_cfg).map_err(|e| init.explain_error(e, sequences))?;
+    let r = match &init.robust {
+        // The robust model costs about 40 times the strict one per
+        // iteration: every restart runs a few iterations, and only the best
+        // goes on to convergence.
+        Some((spec, _, _)) if cfg.restarts > 1 && cfg.max_iterations > SCOUT_ITERATIONS => {
+            let scout = init
+                .hmm
+                .fit(sequences, &sparse_cfg.clone().with_max_iterations(SCOUT_ITERATIONS))
+                .map_err(|e| init.explain_error(e, sequences))?;
+            let spec = hmm_core::sparse::ParametricEdges { values: scout.parameters.clone(), ..spec.clone() };
+            let rest = sparse_cfg
+                .with_max_iterations(cfg.max_iterations - SCOUT_ITERATIONS)
+                .with_restarts(1)
+                .with_init(EmissionInit::Model)
+                .with_learn(SparseLearn {
+                    start: false,
+                    transitions: TransitionLearning::Parametric(spec),
+                    emission: true,
+                });
+            let mut r = scout.model.fit(sequences, &rest).map_err(|e| init.explain_error(e, sequences))?;
+            // The whole run of the best restart, and every restart's final objective.
+            let mut trace = scout.trace;
+            trace.extend(r.trace.drain(1..));
+            r.iterations = trace.len() - 1;
+            r.trace = trace;
+            let mut objectives = scout.restart_objectives;
+            let best =
+                objectives.iter().copied().enumerate().fold(0, |b, (i, o)| if o > objectives[b] { i } else { b });
+            objectives[best] = *r.trace.last().expect("a trace");
+            r.restart_objectives = objectives;
+            r
+        }
+        _ => init.hmm.fit(sequences, &sparse_cfg).map_err(|e| init.explain_error(e, sequences))?,
+    };
     let n_leaves = task.n_leaves();
     let e = r.model.emission();
-    let mut learned = BTreeMap::new();
-    for (l, leaf) in task.leaves().iter().enumerate() {
-        let stay = (0..d)
-            .map(|c| {
-                // Any hidden state of the leaf at this frame count holds it;
-                // a leaf that is only ever last keeps its start.
-                let g = l * d + c;
-                init.tied
-                    .iter()
-                    .position(|t| t.is_some_and(|t| t.group == g))
-                    .map_or(rho0, |h| r.model.transition(h, init.tied[h].expect("tied").to))
-            })
-            .collect::<Vec<f64>>();
-        let mut stay = stay;
-        if let Some(tail) = stay.last_mut() {
-            *tail = tail.min(1.0 - 1e-9);
+    let row = |g: usize| -> Vec<f64> { (0..f).map(|j| e[(g, j)]).collect() };
+    let (rates, stays) = match &init.robust {
+        Some((_, pause, _)) => {
+            let (rates, stays) = deviations::read_back(&r.parameters, n_leaves, d, row(*pause));
+            (Some(rates), stays)
         }
-        learned.insert(leaf.name.clone(), LeafParams { signature: (0..f).map(|j| e[(l, j)]).collect(), stay });
+        None => (None, strict_stays(&init, &r.model, n_leaves, d, rho0)),
+    };
+    let mut learned = BTreeMap::new();
+    for ((l, leaf), stay) in task.leaves().iter().enumerate().zip(stays) {
+        learned.insert(leaf.name.clone(), LeafParams { signature: row(l), stay });
     }
-    let start_sig = cfg.start_row.then(|| (0..f).map(|j| e[(n_leaves, j)]).collect());
+    let start_sig = cfg.start_row.then(|| row(n_leaves));
     let unseen_leaves =
         r.empty_groups.iter().filter(|&&g| g < n_leaves).map(|&g| task.leaves()[g].name.clone()).collect();
-    let leaves = Leaves::new(f, start_sig, d, learned, init.leaves.trained_on.clone())?;
+    let leaves = Leaves::new(f, start_sig, d, learned, init.leaves.trained_on.clone())?.with_deviations(rates)?;
     let model = TaskHmm::new(task, &leaves)?;
     Ok(TaskFit {
         model,
@@ -623,4 +807,28 @@ pub fn fit(task: &Task, sequences: &[Sequence], cfg: &TaskFitConfig) -> Result<T
         restart_objectives: r.restart_objectives,
         unseen_leaves,
     })
+}
+
+/// Each leaf's continuation probabilities, read off the strict model's tied
+/// duration edges.
+fn strict_stays(init: &TaskHmm, fitted: &SparseHmm, n_leaves: usize, d: usize, rho0: f64) -> Vec<Vec<f64>> {
+    (0..n_leaves)
+        .map(|l| {
+            let mut stay = (0..d)
+                .map(|c| {
+                    // Any hidden state of the leaf at this frame count holds it;
+                    // a leaf that is only ever last keeps its start.
+                    let g = l * d + c;
+                    init.tied
+                        .iter()
+                        .position(|t| t.is_some_and(|t| t.group == g))
+                        .map_or(rho0, |h| fitted.transition(h, init.tied[h].expect("tied").to))
+                })
+                .collect::<Vec<f64>>();
+            if let Some(tail) = stay.last_mut() {
+                *tail = tail.min(1.0 - 1e-9);
+            }
+            stay
+        })
+        .collect()
 }

@@ -43,6 +43,12 @@ pub struct TaskStates {
     /// The states a trajectory can begin with, and their probabilities.
     first: Vec<(usize, f64)>,
     leaf_names: Vec<String>,
+    /// The execution state ([`htm::ExecChain`] index) each state leads to
+    /// (the start row: the initial one).
+    to: Vec<usize>,
+    /// The states that can follow each execution state, with their
+    /// probabilities (empty for the complete task).
+    chain_out: Vec<Vec<(usize, f64)>>,
 }
 
 impl TaskStates {
@@ -71,15 +77,19 @@ impl TaskStates {
         let mut next = Vec::with_capacity(k);
         let after = |s: usize| (first_pair[s]..first_pair[s + 1]).map(|q| (offset + q, pairs[q].probability)).collect();
         let first: Vec<(usize, f64)> = after(0);
+        let chain_out: Vec<Vec<(usize, f64)>> = (0..chain.len()).map(after).collect();
+        let mut to = Vec::with_capacity(k);
         if start_row {
             leaf.push(None);
             keys.push(key_of(0, None));
             next.push(first.clone());
+            to.push(0);
         }
         for e in &pairs {
             leaf.push(Some(e.leaf));
             keys.push(key_of(e.to, Some(e.leaf)));
             next.push(after(e.to));
+            to.push(e.to);
         }
         let first = if start_row { vec![(0, 1.0)] } else { first };
         Ok(Self {
@@ -91,7 +101,29 @@ impl TaskStates {
             next,
             first,
             leaf_names: names,
+            to,
+            chain_out,
         })
+    }
+
+    /// Number of execution states of the task.
+    #[must_use]
+    pub fn n_exec_states(&self) -> usize {
+        self.chain_out.len()
+    }
+
+    /// The execution state that state `k` leads to (the start row: the
+    /// initial one, 0).
+    #[must_use]
+    pub fn exec_after(&self, k: usize) -> usize {
+        self.to[k]
+    }
+
+    /// The states that can run next in execution state `x`, with their
+    /// probabilities (empty when the task is complete).
+    #[must_use]
+    pub fn from_exec(&self, x: usize) -> &[(usize, f64)] {
+        &self.chain_out[x]
     }
 
     /// Number of hidden states.

@@ -479,10 +479,12 @@ fn leaf_model_file_round_trips_and_rejects_bad_files() {
         let text = m.to_json();
         assert_eq!(LeafModel::from_json(&text).unwrap(), m);
         // Damaged copies are errors that say what is wrong.
-        let bad = text.replacen("\"version\": 1", "\"version\": 7", 1);
+        let bad = text.replacen("\"version\": 2", "\"version\": 7", 1);
         assert!(
             matches!(LeafModel::from_json(&bad), Err(TaskHmmError::Format { message }) if message.contains("version"))
         );
+        // A file of version 1 (before deviation rates) reads the same.
+        assert_eq!(LeafModel::from_json(&text.replacen("\"version\": 2", "\"version\": 1", 1)).unwrap(), m);
         let bad = text.replacen("\"duration_states\": 0", "\"duration_states\": 0, \"extra\": 1", 1);
         assert!(matches!(LeafModel::from_json(&bad), Err(TaskHmmError::Format { .. })));
         let at = text.find("\"signature\": [").unwrap() + "\"signature\": [".len();

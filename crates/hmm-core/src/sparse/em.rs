@@ -176,6 +176,10 @@ pub struct SparseFitConfig {
     pub emission_pseudocount: f64,
     /// What is learned (default: start, every edge, emissions).
     pub learn: SparseLearn,
+    /// Emission groups kept as the model has them, by every restart's
+    /// initialisation and every M-step (default none): a fixed background
+    /// row beside learned ones.
+    pub fixed_groups: Vec<usize>,
     /// Parallelism of the E-step (default all threads of the global pool).
     pub parallelism: Par,
 }
@@ -198,8 +202,15 @@ impl SparseFitConfig {
             emission_floor: 1e-6,
             emission_pseudocount: 0.0,
             learn: SparseLearn::default(),
+            fixed_groups: Vec::new(),
             parallelism: Par::rayon(0),
         }
+    }
+    /// Sets [`SparseFitConfig::fixed_groups`].
+    #[must_use]
+    pub fn with_fixed_groups(mut self, v: Vec<usize>) -> Self {
+        self.fixed_groups = v;
+        self
     }
     /// Sets [`SparseFitConfig::max_iterations`].
     #[must_use]
@@ -266,6 +277,9 @@ impl SparseFitConfig {
         }
         if !(self.emission_pseudocount.is_finite() && self.emission_pseudocount >= 0.0) {
             return bad("emission_pseudocount", "must be a finite number >= 0".into());
+        }
+        if let Some(&g) = self.fixed_groups.iter().find(|&&g| g >= model.n_groups()) {
+            return bad("fixed_groups", format!("group {g} does not exist (there are {})", model.n_groups()));
         }
         tied_edges(model, &self.learn.transitions)?;
         if let TransitionLearning::Parametric(p) = &self.learn.transitions {
@@ -757,7 +771,7 @@ fn m_step(
         let (a, lo) = (cfg.emission_pseudocount, cfg.emission_floor);
         for g in 0..g_n {
             let den = st.occ[g] + 2.0 * a;
-            if den > EMPTY {
+            if den > EMPTY && !cfg.fixed_groups.contains(&g) {
                 for ff in 0..f {
                     let mut p = ((st.emit[ff * g_n + g] + a) / den).clamp(lo, 1.0 - lo);
                     // (No flush towards 1, as in the dense M-step.)
@@ -780,7 +794,7 @@ fn initial_emission(
     restart: u64,
 ) -> Result<SparseHmm, HmmError> {
     let (g_n, f, floor) = (model.n_groups(), model.n_features(), cfg.emission_floor);
-    let emission = match cfg.init {
+    let mut emission = match cfg.init {
         EmissionInit::Model => return Ok(model.clone()),
         EmissionInit::Random { seed } => {
             let mut rng = ChaCha8Rng::from_seed(chacha_key(seed));
@@ -816,6 +830,11 @@ fn initial_emission(
             e
         }
     };
+    for &g in &cfg.fixed_groups {
+        for ff in 0..f {
+            emission[(g, ff)] = model.emission()[(g, ff)];
+        }
+    }
     model.with_emission(emission)
 }
 

@@ -260,8 +260,14 @@ class TaskHMM:
         tol: float = 1e-7,
         emission_floor: float = 1e-3,
         n_jobs: int = 1,
+        deviations: bool = False,
     ) -> "TaskHMM":
-        """EM on unlabeled frames (``duration_states=None``: chosen from the data)."""
+        """EM on unlabeled frames (``duration_states=None``: chosen from the data).
+        ``deviations=True``: the robust model, with states for pauses, repeats,
+        foreign actions, skipped and swapped steps, their rates learned by EM."""
+    @property
+    def deviations(self) -> Optional[dict[str, float]]:
+        """The learned rates per step (``None`` for the strict model)."""
     def label(
         self,
         X: ArrayLike,
@@ -274,8 +280,11 @@ class TaskHMM:
     def on(self, task: Task) -> "TaskHMM":
         """The same leaves on another task (transfer); warns on broken symmetries."""
     def score(self, X: ArrayLike, lengths: Optional[ArrayLike] = None) -> float: ...
-    def decode(self, X: ArrayLike, lengths: Optional[ArrayLike] = None) -> list[Optional[str]]:
-        """The leaf of every frame (``None``: the start row)."""
+    def decode(self, X: ArrayLike, lengths: Optional[ArrayLike] = None, kinds: bool = False) -> list:
+        """The leaf of every frame (``None``: the start row, a pause, a foreign
+        action, after the task); with ``kinds=True``, ``(kind, leaf, skipped)``
+        per frame: ``"start"``, ``"step"``, ``"repeat"``, ``"pause"``,
+        ``"foreign"``, ``"swap"`` or ``"end"``, the leaf, the leaves skipped just before."""
     def predict_proba(
         self, X: ArrayLike, lengths: Optional[ArrayLike] = None, delay: int = 1, pooling: str = "auto"
     ) -> np.ndarray: ...

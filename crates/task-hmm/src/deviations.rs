@@ -1,0 +1,470 @@
+//! The robust task-structured HMM: the task's own states, and states for
+//! people who deviate from it (pauses, repeats, foreign actions, skipped and
+//! swapped steps), with the rates of each learned by EM and tied across the
+//! whole task.
+//!
+//! # Layout
+//! Emitting states, in this order: the start row (if any); every pair `p`
+//! of the task (execution state and leaf, [`TaskStates`]) with its `D`
+//! duration states (one with one frame per leaf); after each pair a repeat
+//! of its leaf, a pause and a foreign action, one state each with a
+//! self-transition (a geometric length); for each pair `p` and each pair `q`
+//! that can follow it, the swapped steps "`q`, then `p`"; an end state after
+//! the task. Then one silent state per execution state `x`, "the next step
+//! begins in `x`", from which a step is done (`done`), skipped (`skip`: to
+//! the silent state of the execution state after it), or swapped with the
+//! one after it (`swap`), each times the tree's probability of the step. A
+//! step that ends goes on (`none`) to its execution state's silent state,
+//! or first through a repeat, a pause or a foreign action (`pause`,
+//! `repeat`, `foreign`, given that the step was done).
+//!
+//! # Parameters
+//! Every transition is a product of the tree's probabilities and these
+//! categorical parameters (`hmm_core::sparse::TransitionLearning::Parametric`,
+//! an exact EM), tied across the task so that they describe the person and
+//! the sensors and transfer with the leaves: the step decision (done,
+//! skip, swap), the insertion after a step (none, pause, repeat, foreign),
+//! the stay of each insertion, of swapped steps (with durations), and each
+//! leaf's continuation at each frame count (with durations). A swap drawn
+//! where no step follows is a step done. The pause row (also the end
+//! state's) is learned; the foreign row is fixed at 1/2 per feature, a
+//! background model that explains any frame a little.
+
+use hmm_core::sparse::{EdgeTerm, ParametricEdges};
+use hmm_core::{Mat, SparseHmm};
+
+use crate::{LeafParams, TaskHmmError, TaskStates};
+
+/// The probability of each feature in a foreign frame (the background row).
+pub const FOREIGN_PROBABILITY: f64 = 0.5;
+
+/// What a hidden state of the task-structured HMM stands for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum Hidden {
+    /// The start row (state `pair` of [`TaskStates`]).
+    Start {
+        /// Its [`TaskStates`] index.
+        pair: usize,
+    },
+    /// A step of the task: pair `pair` in its `frame`-th duration state.
+    Step {
+        /// Its [`TaskStates`] index.
+        pair: usize,
+        /// The duration state (0: the first frame).
+        frame: usize,
+    },
+    /// The step of `pair` done again.
+    Repeat {
+        /// The pair repeated.
+        pair: usize,
+    },
+    /// A pause after the step of `pair`.
+    Pause {
+        /// The pair before it.
+        pair: usize,
+    },
+    /// A foreign action after the step of `pair`.
+    Foreign {
+        /// The pair before it.
+        pair: usize,
+    },
+    /// The first of a swapped pair: the leaf of `next`, done before `pair`'s.
+    SwapFirst {
+        /// The step the tree would do first.
+        pair: usize,
+        /// The step done first instead.
+        next: usize,
+    },
+    /// The second of a swapped pair: the leaf of `pair`, done after `next`'s.
+    SwapSecond {
+        /// The step done second.
+        pair: usize,
+        /// The step done before it.
+        next: usize,
+    },
+    /// After the task is complete.
+    End,
+    /// Silent: the next step begins in execution state `exec`.
+    Begin {
+        /// The execution state.
+        exec: usize,
+    },
+}
+
+impl Hidden {
+    /// The pair whose step (and behaviours) the state's frames are: steps
+    /// and their repeats; `None` for the others.
+    #[must_use]
+    pub fn step_pair(self) -> Option<usize> {
+        match self {
+            Hidden::Start { pair } | Hidden::Step { pair, .. } | Hidden::Repeat { pair } => Some(pair),
+            _ => None,
+        }
+    }
+
+    /// Whether a frame of this state is off the task tree (a deviation).
+    #[must_use]
+    pub fn is_deviation(self) -> bool {
+        !matches!(self, Hidden::Start { .. } | Hidden::Step { .. } | Hidden::End | Hidden::Begin { .. })
+    }
+
+    /// The kind of frame, as `obsgen` names it (`start`, `step`, `repeat`,
+    /// `pause`, `foreign`, `swap`; `end` after the task, `silent` for the
+    /// silent states).
+    #[must_use]
+    pub fn kind(self) -> &'static str {
+        match self {
+            Hidden::Start { .. } => "start",
+            Hidden::Step { .. } => "step",
+            Hidden::Repeat { .. } => "repeat",
+            Hidden::Pause { .. } => "pause",
+            Hidden::Foreign { .. } => "foreign",
+            Hidden::SwapFirst { .. } | Hidden::SwapSecond { .. } => "swap",
+            Hidden::End => "end",
+            Hidden::Begin { .. } => "silent",
+        }
+    }
+}
+
+/// The deviation parameters of a robust model, learned by EM.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DeviationRates {
+    /// Per step: the step is skipped (no frame of it).
+    pub skip: f64,
+    /// Per step: the step and the next are swapped.
+    pub swap: f64,
+    /// Given a step done in order: a pause follows it.
+    pub pause: f64,
+    /// Given a step done in order: it is repeated.
+    pub repeat: f64,
+    /// Given a step done in order: a foreign action follows it.
+    pub foreign: f64,
+    /// Per frame of a pause, a repeat, a foreign action, a swapped step:
+    /// the probability that it goes on (a geometric length).
+    pub stay: [f64; 4],
+    /// The pause row: P(feature = 1) while the person pauses (and after the task).
+    pub pause_signature: Vec<f64>,
+}
+
+impl DeviationRates {
+    /// Where EM starts: 2 % for each kind, insertions of `mean` frames.
+    #[must_use]
+    pub fn initial(n_features: usize, mean: f64) -> Self {
+        let stay = (1.0 - 1.0 / mean.max(1.0)).clamp(0.05, 0.95);
+        Self {
+            skip: 0.02,
+            swap: 0.02,
+            pause: 0.02,
+            repeat: 0.02,
+            foreign: 0.02,
+            stay: [stay; 4],
+            pause_signature: vec![0.1; n_features],
+        }
+    }
+
+    /// The rates per step, as `obsgen` draws them (a step draws at most one
+    /// deviation): `(pause, repeat, skip, foreign, swap)`.
+    #[must_use]
+    pub fn per_step(&self) -> [f64; 5] {
+        let done = 1.0 - self.skip - self.swap;
+        [done * self.pause, done * self.repeat, self.skip, done * self.foreign, self.swap]
+    }
+
+    /// Checks the values.
+    ///
+    /// # Errors
+    /// [`TaskHmmError::BadLeaves`] for a value that is not a probability,
+    /// step or insertion rates above 1 together, or a stay of 1.
+    pub fn validate(&self, n_features: usize) -> Result<(), TaskHmmError> {
+        let bad = |m: String| Err(TaskHmmError::BadLeaves { message: format!("deviation rates: {m}") });
+        let all = [self.skip, self.swap, self.pause, self.repeat, self.foreign];
+        if all.iter().chain(&self.stay).any(|x| !(0.0..=1.0).contains(x)) {
+            return bad("every rate must be a probability".into());
+        }
+        if self.skip + self.swap > 1.0 + 1e-9 || self.pause + self.repeat + self.foreign > 1.0 + 1e-9 {
+            return bad(
+                "the step rates (skip, swap) and the insertion rates (pause, repeat, foreign) each add up to at most 1"
+                    .into(),
+            );
+        }
+        if self.stay.iter().any(|&x| x >= 1.0) {
+            return bad("a stay of 1 never ends".into());
+        }
+        if self.pause_signature.len() != n_features || self.pause_signature.iter().any(|x| !(0.0..=1.0).contains(x)) {
+            return bad(format!("the pause signature must be {n_features} probabilities"));
+        }
+        Ok(())
+    }
+}
+
+// Parameter indices.
+const DONE: usize = 0;
+const SKIP: usize = 1;
+const SWAP: usize = 2;
+const NONE: usize = 3;
+const PAUSE: usize = 4;
+const REPEAT: usize = 5;
+const FOREIGN: usize = 6;
+/// Stay and leave of the pause, the repeat, the foreign action, the swapped steps.
+const STAY: usize = 7;
+/// Continue and stop of leaf `l` at duration state `c`: `DURATION + 2 (l D + c)`.
+const DURATION: usize = 15;
+
+/// The robust model of `states`: its HMM, what each hidden state stands
+/// for, and its parameters for EM.
+pub(crate) struct Layout {
+    pub(crate) hmm: SparseHmm,
+    pub(crate) hidden: Vec<Hidden>,
+    pub(crate) parameters: ParametricEdges,
+    /// The emission group of the pause row and of the foreign row.
+    pub(crate) pause_group: usize,
+    pub(crate) foreign_group: usize,
+}
+
+fn t(coefficient: f64, factors: &[usize]) -> EdgeTerm {
+    EdgeTerm { coefficient, factors: factors.to_vec() }
+}
+
+/// Lays out the robust model of `states` with leaf parameters `params` (by
+/// leaf id), `d` duration states per leaf (0: one frame per leaf), the
+/// start row's signature and the deviation rates.
+pub(crate) fn layout(
+    states: &TaskStates,
+    params: &[LeafParams],
+    d: usize,
+    start_sig: Option<&[f64]>,
+    dev: &DeviationRates,
+) -> Result<Layout, TaskHmmError> {
+    let n_leaves = params.len();
+    let f = dev.pause_signature.len();
+    let dd = d.max(1);
+    let n_exec = states.n_exec_states();
+    // Indices.
+    let mut hidden = Vec::new();
+    let start_row = states.start_row();
+    if start_row {
+        hidden.push(Hidden::Start { pair: 0 });
+    }
+    let pairs: Vec<usize> = (0..states.len()).filter(|&p| states.leaf(p).is_some()).collect();
+    let mut step_first = vec![usize::MAX; states.len()];
+    for &p in &pairs {
+        step_first[p] = hidden.len();
+        hidden.extend((0..dd).map(|frame| Hidden::Step { pair: p, frame }));
+    }
+    let mut ins = vec![[usize::MAX; 3]; states.len()];
+    for &p in &pairs {
+        let at = hidden.len();
+        ins[p] = [at, at + 1, at + 2];
+        hidden.extend([Hidden::Repeat { pair: p }, Hidden::Pause { pair: p }, Hidden::Foreign { pair: p }]);
+    }
+    let mut swaps: Vec<Vec<(usize, f64, usize)>> = vec![Vec::new(); states.len()];
+    for &p in &pairs {
+        for &(q, prob) in states.from_exec(states.exec_after(p)) {
+            swaps[p].push((q, prob, hidden.len()));
+            hidden.push(Hidden::SwapFirst { pair: p, next: q });
+            hidden.push(Hidden::SwapSecond { pair: p, next: q });
+        }
+    }
+    let end = hidden.len();
+    hidden.push(Hidden::End);
+    let n_emitting = hidden.len();
+    let begin = |x: usize| n_emitting + x;
+    hidden.extend((0..n_exec).map(|exec| Hidden::Begin { exec }));
+    let k = hidden.len();
+    if k > crate::MAX_STATES {
+        return Err(TaskHmmError::TooManyStates {
+            task: states.task().to_owned(),
+            states: k,
+            limit: crate::MAX_STATES,
+        });
+    }
+    // Parameters and their starting values.
+    let mut values = vec![0.0; DURATION + 2 * n_leaves * d];
+    values[DONE] = 1.0 - dev.skip - dev.swap;
+    values[SKIP] = dev.skip;
+    values[SWAP] = dev.swap;
+    values[NONE] = 1.0 - dev.pause - dev.repeat - dev.foreign;
+    values[PAUSE] = dev.pause;
+    values[REPEAT] = dev.repeat;
+    values[FOREIGN] = dev.foreign;
+    for (i, &s) in dev.stay.iter().enumerate() {
+        values[STAY + 2 * i] = s;
+        values[STAY + 2 * i + 1] = 1.0 - s;
+    }
+    let mut categoricals = vec![vec![DONE, SKIP, SWAP], vec![NONE, PAUSE, REPEAT, FOREIGN]];
+    categoricals.extend((0..4).map(|i| vec![STAY + 2 * i, STAY + 2 * i + 1]));
+    for (l, p) in params.iter().enumerate() {
+        for c in 0..d {
+            let at = DURATION + 2 * (l * d + c);
+            values[at] = p.stay[c];
+            values[at + 1] = 1.0 - p.stay[c];
+            categoricals.push(vec![at, at + 1]);
+        }
+    }
+    // Edges: `rows[i]` of (destination, terms); rows of one fixed edge get
+    // probability 1 and no terms.
+    let mut rows: Vec<Vec<(usize, Vec<EdgeTerm>)>> = vec![Vec::new(); k];
+    if start_row {
+        rows[0] = vec![(begin(0), vec![])];
+    }
+    // The end of a step (or of its last duration state): on, or an insertion.
+    let ends = |p: usize, leave: &[usize]| -> Vec<(usize, Vec<EdgeTerm>)> {
+        let with = |m: usize| [leave, &[m]].concat();
+        let [r, pa, fo] = ins[p];
+        vec![
+            (begin(states.exec_after(p)), vec![t(1.0, &with(NONE))]),
+            (r, vec![t(1.0, &with(REPEAT))]),
+            (pa, vec![t(1.0, &with(PAUSE))]),
+            (fo, vec![t(1.0, &with(FOREIGN))]),
+        ]
+    };
+    for &p in &pairs {
+        let l = states.leaf(p).expect("a pair has a leaf");
+        let first = step_first[p];
+        if d == 0 {
+            rows[first] = ends(p, &[]);
+        } else {
+            for c in 0..d {
+                let at = DURATION + 2 * (l * d + c);
+                let on = if c + 1 < d { first + c + 1 } else { first + c };
+                let mut row = vec![(on, vec![t(1.0, &[at])])];
+                row.extend(ends(p, &[at + 1]));
+                rows[first + c] = row;
+            }
+        }
+        let back = begin(states.exec_after(p));
+        for (i, &h) in ins[p].iter().enumerate() {
+            rows[h] = vec![(h, vec![t(1.0, &[STAY + 2 * i])]), (back, vec![t(1.0, &[STAY + 2 * i + 1])])];
+        }
+        for &(q, _, first) in &swaps[p] {
+            let (second, after) = (first + 1, begin(states.exec_after(q)));
+            if d == 0 {
+                rows[first] = vec![(second, vec![])];
+                rows[second] = vec![(after, vec![])];
+            } else {
+                let (stay, leave) = (STAY + 6, STAY + 7);
+                rows[first] = vec![(first, vec![t(1.0, &[stay])]), (second, vec![t(1.0, &[leave])])];
+                rows[second] = vec![(second, vec![t(1.0, &[stay])]), (after, vec![t(1.0, &[leave])])];
+            }
+        }
+    }
+    rows[end] = vec![(end, vec![])];
+    for x in 0..n_exec {
+        let out = states.from_exec(x);
+        if out.is_empty() {
+            rows[begin(x)] = vec![(end, vec![])];
+            continue;
+        }
+        let mut row = Vec::new();
+        for &(q, prob) in out {
+            let last = states.from_exec(states.exec_after(q)).is_empty();
+            let mut done = vec![t(prob, &[DONE])];
+            if last {
+                done.push(t(prob, &[SWAP]));
+            }
+            row.push((step_first[q], done));
+            row.push((begin(states.exec_after(q)), vec![t(prob, &[SKIP])]));
+            for &(_, prob2, first) in &swaps[q] {
+                row.push((first, vec![t(prob * prob2, &[SWAP])]));
+            }
+        }
+        rows[begin(x)] = row;
+    }
+    // Probabilities at the starting values, and the parametric edges.
+    let value = |terms: &[EdgeTerm]| -> f64 {
+        if terms.is_empty() {
+            1.0
+        } else {
+            terms.iter().map(|x| x.factors.iter().fold(x.coefficient, |a, &m| a * values[m])).sum()
+        }
+    };
+    let mut transitions = Vec::with_capacity(k);
+    let mut edges = Vec::new();
+    for (i, row) in rows.iter().enumerate() {
+        let parametric = row.iter().any(|(_, terms)| !terms.is_empty());
+        transitions.push(row.iter().map(|(j, terms)| (*j, value(terms))).collect::<Vec<_>>());
+        if parametric {
+            edges.extend(row.iter().map(|(j, terms)| (i, *j, terms.clone())));
+        }
+    }
+    // Emission groups: the leaves, the start row, the pause row, the foreign row.
+    let start_group = n_leaves;
+    let pause_group = n_leaves + usize::from(start_row);
+    let foreign_group = pause_group + 1;
+    let groups: Vec<Option<usize>> = hidden
+        .iter()
+        .map(|h| match *h {
+            Hidden::Start { .. } => Some(start_group),
+            Hidden::Step { pair, .. } | Hidden::Repeat { pair } | Hidden::SwapSecond { pair, .. } => states.leaf(pair),
+            Hidden::SwapFirst { next, .. } => states.leaf(next),
+            Hidden::Pause { .. } | Hidden::End => Some(pause_group),
+            Hidden::Foreign { .. } => Some(foreign_group),
+            Hidden::Begin { .. } => None,
+        })
+        .collect();
+    let emission = Mat::from_fn(foreign_group + 1, f, |g, j| {
+        if g < n_leaves {
+            params[g].signature[j]
+        } else if g == foreign_group {
+            FOREIGN_PROBABILITY
+        } else if g == pause_group {
+            dev.pause_signature[j]
+        } else {
+            start_sig.map_or(0.5, |s| s[j])
+        }
+    });
+    let mut start = vec![0.0; k];
+    if start_row {
+        start[0] = 1.0;
+    } else {
+        // The first frame: "the first step begins" pushed through the silent
+        // states, at the starting values (not learned).
+        start[begin(0)] = 1.0;
+        for i in n_emitting..k {
+            let v = std::mem::take(&mut start[i]);
+            if v != 0.0 {
+                for &(j, a) in &transitions[i] {
+                    start[j] += v * a;
+                }
+            }
+        }
+    }
+    let hmm = SparseHmm::with_silent_states(start, transitions, groups, emission).map_err(TaskHmmError::from)?;
+    Ok(Layout { hmm, hidden, parameters: ParametricEdges { categoricals, values, edges }, pause_group, foreign_group })
+}
+
+/// The rates and each leaf's duration (`stay` per frame count) at
+/// parameter values `values` of a layout with `n_leaves` leaves and `d`
+/// duration states; the pause signature is `pause_signature`.
+pub(crate) fn read_back(
+    values: &[f64],
+    n_leaves: usize,
+    d: usize,
+    pause_signature: Vec<f64>,
+) -> (DeviationRates, Vec<Vec<f64>>) {
+    let mut stay = [0.0; 4];
+    for (i, s) in stay.iter_mut().enumerate() {
+        // A stay of 1 would never end; keep it just below.
+        *s = values[STAY + 2 * i].min(1.0 - 1e-9);
+    }
+    let rates = DeviationRates {
+        skip: values[SKIP],
+        swap: values[SWAP],
+        pause: values[PAUSE],
+        repeat: values[REPEAT],
+        foreign: values[FOREIGN],
+        stay,
+        pause_signature,
+    };
+    let durations = (0..n_leaves)
+        .map(|l| {
+            let mut s: Vec<f64> = (0..d).map(|c| values[DURATION + 2 * (l * d + c)]).collect();
+            if let Some(tail) = s.last_mut() {
+                *tail = tail.min(1.0 - 1e-9);
+            }
+            s
+        })
+        .collect();
+    (rates, durations)
+}

@@ -1,0 +1,213 @@
+//! The robust task-structured model (states for people who deviate): with
+//! the true parameters it is the deviation-aware Bayes floor; EM learns the
+//! rates; it never calls a sequence impossible; it decodes deviations;
+//! its rates travel with the leaves.
+
+use hmm_core::{Par, Sequence};
+use htm::Task;
+use labels::BayesFloor;
+use obsgen::{Deviations, ObsConfig, Signatures, seed, simulate_many};
+use task_hmm::deviations::DeviationRates;
+use task_hmm::{
+    Behaviours, LeafModel, LeafParams, Leaves, Pooling, Predictor, TaskFitConfig, TaskHmm, TaskHmmError, TrainedOn, fit,
+};
+
+fn load(name: &str) -> Task {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/tasks");
+    let text = std::fs::read_to_string(dir.join(name)).unwrap();
+    htm::load(&text, name, |inc, _| Ok((std::fs::read_to_string(dir.join(inc)).unwrap(), inc.to_owned()))).unwrap()
+}
+
+fn seq(frames: &[u8], f: usize) -> Sequence {
+    Sequence::new(f, frames.to_vec()).unwrap()
+}
+
+/// The model's parameters of obsgen's rates: insertions given the step
+/// was done (in a step that another can follow), one frame each.
+fn true_rates(d: &Deviations, f: usize) -> DeviationRates {
+    let done = 1.0 - d.skip - d.swap;
+    DeviationRates {
+        skip: d.skip,
+        swap: d.swap,
+        pause: d.pause / done,
+        repeat: d.repeat / done,
+        foreign: d.foreign / done,
+        stay: [0.0; 4],
+        pause_signature: vec![obsgen::IDLE_PROBABILITY; f],
+    }
+}
+
+fn true_leaves(task: &Task, sigs: &Signatures, rates: Option<DeviationRates>) -> Leaves {
+    let f = sigs.n_features();
+    let named = task
+        .leaves()
+        .iter()
+        .map(|l| (l.name.clone(), LeafParams { signature: sigs.get(&l.name).unwrap().to_vec(), stay: vec![] }))
+        .collect();
+    let on = TrainedOn { task: task.name().to_owned(), canonical: task.canonical_form(), symmetries: Vec::new() };
+    Leaves::new(f, Some(vec![0.0; f]), 0, named, on).unwrap().with_deviations(rates).unwrap()
+}
+
+fn file_behaviours(task: &Task) -> Behaviours {
+    let names = task.behaviours();
+    let per_leaf = task
+        .leaves()
+        .iter()
+        .map(|l| (l.name.clone(), names.iter().map(|b| f64::from(u8::from(l.behaviours.contains(b)))).collect()))
+        .collect();
+    Behaviours::from_parts(names.clone(), vec![0.0; names.len()], per_leaf, Vec::new(), None).unwrap()
+}
+
+/// With the true signatures and rates (and no skips, so that the task
+/// cannot be complete before its last leaf's frame), the robust model
+/// predicts as the deviation-aware floor, to rounding, on the chair's two
+/// orders: until the frame after which the task may be complete (the floor
+/// then knows the trajectory ends; the model has an end state).
+#[test]
+fn with_the_true_parameters_it_is_the_deviation_aware_floor() {
+    let dev = Deviations { pause: 0.03, repeat: 0.04, skip: 0.0, foreign: 0.02, swap: 0.05 };
+    for file in ["chair.toml", "chair_transfer.toml"] {
+        let task = load(file);
+        let sigs = Signatures::for_task(&task, 5, &mut seed::rng(3)).unwrap();
+        let model = TaskHmm::new(&task, &true_leaves(&task, &sigs, Some(true_rates(&dev, 5)))).unwrap();
+        assert!(model.is_robust());
+        let pred = Predictor::new(model, &file_behaviours(&task), Pooling::PerLeaf).unwrap();
+        let obs = ObsConfig::new(5).with_deviations(dev);
+        let floor = BayesFloor::new(&task, &sigs.for_leaves(&task).unwrap(), &task.behaviours(), &obs).unwrap();
+        let n = task.n_leaves();
+        for t in &simulate_many(&task, &sigs, &obs, 30, 5).unwrap() {
+            let s = seq(&t.frames, 5);
+            for delay in [0, 1, 2] {
+                let (a, b) = (pred.predict(&s, delay).unwrap(), floor.predict(&s, delay).unwrap());
+                assert_eq!(a.len(), b.len());
+                // Row r predicts frame r + delay; the task can be complete after frame n.
+                for (r, (ra, rb)) in a.iter().zip(&b).enumerate().take((n + 1).saturating_sub(delay)) {
+                    for (x, y) in ra.iter().zip(rb) {
+                        assert!((x - y).abs() < 1e-9, "{file} delay {delay} row {r}: {x} vs {y}");
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// EM on deviating data learns rates near the truth where the frames tell
+/// them apart (skips and swaps), and on clean data learns rates near 0 and
+/// predicts as the strict model does.
+#[test]
+fn em_learns_the_rates() {
+    let task = load("chair.toml");
+    let sigs = Signatures::for_task(&task, 5, &mut seed::rng(11)).unwrap();
+    let dev = Deviations::uniform(0.15);
+    let data: Vec<Sequence> = simulate_many(&task, &sigs, &ObsConfig::new(5).with_deviations(dev), 400, 12)
+        .unwrap()
+        .iter()
+        .map(|t| seq(&t.frames, 5))
+        .collect();
+    let cfg = TaskFitConfig::new().with_deviations(true).with_restarts(2).with_max_iterations(60);
+    let r = fit(&task, &data, &cfg).unwrap();
+    assert!(r.trace.windows(2).all(|w| w[1] >= w[0] - 1e-9 * w[0].abs()), "{:?}", r.trace);
+    let learned = r.model.leaves().deviations().unwrap().per_step();
+    let total: f64 = learned.iter().sum();
+    assert!((total - 0.15).abs() < 0.05, "{learned:?}");
+    assert!((learned[2] - 0.03).abs() < 0.015 && (learned[4] - 0.03).abs() < 0.015, "skip, swap: {learned:?}");
+    let clean: Vec<Sequence> =
+        simulate_many(&task, &sigs, &ObsConfig::new(5), 300, 13).unwrap().iter().map(|t| seq(&t.frames, 5)).collect();
+    let robust = fit(&task, &clean, &cfg).unwrap();
+    let strict = fit(&task, &clean, &TaskFitConfig::new().with_restarts(2).with_max_iterations(60)).unwrap();
+    let rates = robust.model.leaves().deviations().unwrap().per_step();
+    assert!(rates.iter().sum::<f64>() < 0.02, "{rates:?}");
+    assert_eq!(robust.model.leaves().duration_states(), 0);
+    // The strict model is the robust one at rates 0: the robust fit
+    // explains clean data at least as well.
+    let (lr, ls) = (robust.log_likelihood, strict.log_likelihood);
+    assert!(lr > ls - 1e-3 * ls.abs(), "{lr} vs {ls}");
+}
+
+/// Frames no order of the task explains (more than the task has, a leaf
+/// twice) are impossible for the strict model with one frame per leaf and
+/// never for the robust one.
+#[test]
+fn nothing_is_impossible_for_the_robust_model() {
+    let task = Task::from_toml(
+        "root = \"r\"\n[leaves.a]\nsignature = [1.0, 0.0]\nbehaviours = [\"x\"]\n[leaves.b]\nsignature = [0.0, 1.0]\n\
+         [nodes.r]\nsequential = [\"a\", \"b\"]\n",
+        "ab.toml",
+    )
+    .unwrap();
+    let sigs = Signatures::for_task(&task, 2, &mut seed::rng(1)).unwrap();
+    let strict = TaskHmm::new(&task, &true_leaves(&task, &sigs, None)).unwrap();
+    let robust =
+        TaskHmm::new(&task, &true_leaves(&task, &sigs, Some(true_rates(&Deviations::uniform(0.1), 2)))).unwrap();
+    // Start row, a, a, a, b, b, nothing, b.
+    let s = seq(&[0, 0, 1, 0, 1, 0, 1, 0, 0, 1, 0, 1, 0, 0, 0, 1], 2);
+    assert!(matches!(strict.viterbi_paths(std::slice::from_ref(&s), Par::Seq), Err(TaskHmmError::Impossible { .. })));
+    let ll = robust.log_likelihoods(std::slice::from_ref(&s), Par::Seq).unwrap()[0];
+    assert!(ll.is_finite(), "{ll}");
+    let p = Predictor::new(robust, &file_behaviours(&task), Pooling::PerLeaf).unwrap();
+    assert_eq!(p.predict(&s, 1).unwrap().len(), 7);
+}
+
+/// Decoding names each frame: near-exact signatures (each leaf two
+/// features of its own, a pause none; a foreign frame, 1/64 for any
+/// pattern, loses to all of them) make the path certain: a repeat, a skip,
+/// a pause, a swap, the end.
+#[test]
+fn decode_names_pauses_repeats_and_skips() {
+    let task = Task::from_toml(
+        "root = \"r\"\n[leaves.a]\nsignature = [0.99, 0.99, 0.01, 0.01, 0.01, 0.01]\n\
+         [leaves.b]\nsignature = [0.01, 0.01, 0.99, 0.99, 0.01, 0.01]\n\
+         [leaves.c]\nsignature = [0.01, 0.01, 0.01, 0.01, 0.99, 0.99]\n[nodes.r]\nsequential = [\"a\", \"b\", \"c\"]\n",
+        "abc.toml",
+    )
+    .unwrap();
+    let sigs = Signatures::for_task(&task, 6, &mut seed::rng(1)).unwrap();
+    let mut rates = true_rates(&Deviations::uniform(0.1), 6);
+    rates.pause_signature = vec![0.01; 6];
+    let m = TaskHmm::new(&task, &true_leaves(&task, &sigs, Some(rates))).unwrap();
+    let (a, b, c, z) = ([1u8, 1, 0, 0, 0, 0], [0u8, 0, 1, 1, 0, 0], [0u8, 0, 0, 0, 1, 1], [0u8; 6]);
+    let decode = |frames: &[[u8; 6]]| m.decode(&[seq(&frames.concat(), 6)], Par::Seq).unwrap().remove(0);
+    // (Without the last frame, "c before b, swapped" would do as well.)
+    let d = decode(&[z, a, a, c, z]);
+    let kinds: Vec<&str> = d.iter().map(|f| f.kind).collect();
+    assert_eq!(kinds, ["start", "step", "repeat", "step", "end"], "{d:?}");
+    let leaves: Vec<Option<&str>> = d.iter().map(|f| f.leaf.as_deref()).collect();
+    assert_eq!(leaves, [None, Some("a"), Some("a"), Some("c"), None]);
+    assert_eq!(d[3].skipped, ["b"]);
+    assert!(d.iter().enumerate().all(|(t, f)| t == 3 || f.skipped.is_empty()));
+    let d = decode(&[z, a, z, b, c]);
+    let kinds: Vec<&str> = d.iter().map(|f| f.kind).collect();
+    assert_eq!(kinds, ["start", "step", "pause", "step", "step"], "{d:?}");
+    assert!(d.iter().all(|f| f.skipped.is_empty()));
+    // After the task, the end state.
+    assert_eq!(decode(&[z, a, b, c, z]).last().unwrap().kind, "end");
+    // Swapped: start, b, a, c.
+    let d = decode(&[z, b, a, c]);
+    let kinds: Vec<&str> = d.iter().map(|f| f.kind).collect();
+    assert_eq!(kinds, ["start", "swap", "swap", "step"]);
+    assert_eq!(d[1].leaf.as_deref(), Some("b"));
+}
+
+/// The rates are part of the learned leaves: they go to another
+/// arrangement of the same leaves and through the leaves file.
+#[test]
+fn rates_travel_with_the_leaves() {
+    let (train, other) = (load("chair.toml"), load("chair_transfer.toml"));
+    let sigs = Signatures::for_tasks(&[&train, &other], 5, &mut seed::rng(2)).unwrap();
+    let rates = true_rates(&Deviations::uniform(0.1), 5);
+    let leaves = true_leaves(&train, &sigs, Some(rates.clone()));
+    let moved = TaskHmm::new(&other, &leaves).unwrap();
+    assert!(moved.is_robust());
+    assert_eq!(moved.leaves().deviations(), Some(&rates));
+    let file = LeafModel { leaves: leaves.clone(), behaviours: None };
+    let back = LeafModel::from_json(&file.to_json()).unwrap();
+    assert_eq!(back.leaves, leaves);
+    // A file without rates (the strict model) still loads, without them.
+    let strict = LeafModel { leaves: true_leaves(&train, &sigs, None), behaviours: None };
+    assert_eq!(LeafModel::from_json(&strict.to_json()).unwrap().leaves.deviations(), None);
+    // Bad rates are named.
+    let mut bad = rates;
+    bad.skip = 0.7;
+    bad.swap = 0.5;
+    assert!(leaves.with_deviations(Some(bad)).unwrap_err().to_string().contains("at most 1"));
+}
