@@ -87,6 +87,11 @@ enum Command {
         /// With `--task`: the data have no all-zero start row.
         #[arg(long, requires = "task")]
         no_start_row: bool,
+        /// With `--task`: the robust model, with states for people who
+        /// deviate from the task (pauses, repeats, foreign actions, skipped
+        /// and swapped steps), their rates learned by EM.
+        #[arg(long, requires = "task")]
+        deviations: bool,
         /// Most EM iterations.
         #[arg(long, default_value_t = 200)]
         max_iterations: usize,
@@ -273,6 +278,7 @@ fn run(cmd: Command) -> anyhow::Result<()> {
             task: Some(task_path),
             duration_states,
             no_start_row,
+            deviations,
             max_iterations,
             tolerance,
             restarts,
@@ -289,6 +295,7 @@ fn run(cmd: Command) -> anyhow::Result<()> {
                 output: &output,
                 duration_states: &duration_states,
                 start_row: !no_start_row,
+                deviations,
                 restarts: restarts.unwrap_or(4),
                 seed,
                 max_iterations,

@@ -28,6 +28,11 @@ pub trait Predictor {
     fn update(&mut self, frame: &[u8]) -> anyhow::Result<Vec<f64>>;
     fn reset(&mut self);
     fn steps(&self) -> usize;
+    /// The probability that the last frame is off the task tree and its
+    /// most probable kind (robust task models only).
+    fn deviation(&self) -> Option<(f64, &'static str)> {
+        None
+    }
 }
 
 impl Predictor for labels::OnlinePredictor<'_> {
@@ -51,6 +56,9 @@ impl Predictor for task_hmm::OnlinePredictor<'_> {
     }
     fn steps(&self) -> usize {
         task_hmm::OnlinePredictor::steps(self)
+    }
+    fn deviation(&self) -> Option<(f64, &'static str)> {
+        task_hmm::OnlinePredictor::deviation(self)
     }
 }
 
@@ -143,12 +151,17 @@ pub fn run(
                 rule.decide(&p).iter().zip(s.names).filter(|(o, _)| **o).map(|(_, b)| b.as_str()).collect();
             let probs: serde_json::Map<String, serde_json::Value> =
                 s.names.iter().zip(&p).map(|(b, &v)| (b.clone(), serde_json::json!(v))).collect();
-            Ok(Some(serde_json::json!({
+            let mut msg = serde_json::json!({
                 "sequence": current,
                 "step": online.steps() - 1,
                 "probabilities": probs,
                 "offer": offer,
-            })))
+            });
+            if let Some((p, kind)) = online.deviation() {
+                msg["off_tree"] = serde_json::json!(p);
+                msg["kind"] = serde_json::json!(kind);
+            }
+            Ok(Some(msg))
         })();
         let msg = match answer {
             Ok(Some(msg)) => msg,

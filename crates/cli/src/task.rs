@@ -76,6 +76,7 @@ pub struct FitTask<'a> {
     pub output: &'a Path,
     pub duration_states: &'a str,
     pub start_row: bool,
+    pub deviations: bool,
     pub restarts: usize,
     pub seed: u64,
     pub max_iterations: usize,
@@ -110,6 +111,7 @@ pub fn fit(a: &FitTask<'_>) -> anyhow::Result<()> {
         .with_max_iterations(a.max_iterations)
         .with_tolerance(a.tolerance)
         .with_emission_floor(a.emission_floor)
+        .with_deviations(a.deviations)
         .with_parallelism(par);
     eprintln!(
         "fitting the structure of task `{}` to {} sequences ({} frames)",
@@ -130,6 +132,12 @@ pub fn fit(a: &FitTask<'_>) -> anyhow::Result<()> {
     );
     if !r.unseen_leaves.is_empty() {
         eprintln!("leaves no frame was attributed to (signatures not learned): {}", r.unseen_leaves.join(", "));
+    }
+    if let Some(d) = r.model.leaves().deviations() {
+        let [pause, repeat, skip, foreign, swap] = d.per_step();
+        eprintln!(
+            "deviations per step: pause {pause:.4}, repeat {repeat:.4}, skip {skip:.4}, foreign {foreign:.4}, swap {swap:.4}"
+        );
     }
     let file = LeafModel { leaves: r.model.leaves().clone(), behaviours: None };
     write_atomic(a.output, |w| Ok(w.write_all(file.to_json().as_bytes())?))

@@ -483,3 +483,72 @@ fn predict_skips_bad_lines_and_keeps_the_sequence() {
     assert_eq!(v[1]["error"], "feature 2 is `9`, not 0 or 1");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// People who deviate, through the command: simulated with their truth,
+/// fitted by the robust task model (its rates printed), decoded frame by
+/// frame with kinds, and predicted online with the probability that each
+/// frame is off the task tree.
+#[test]
+fn deviations_from_simulate_to_predict() {
+    let dir = tmp("deviations");
+    let (data, truth, leaves, labeled) =
+        (dir.join("d.csv"), dir.join("truth.csv"), dir.join("l.json"), dir.join("lab.json"));
+    let chair = tasks().join("chair.toml");
+    ok(bin()
+        .args(["simulate", "--task"])
+        .arg(&chair)
+        .args(["--sequences", "120", "--seed", "5", "--deviations", "pause=0.05,skip=0.03,swap=0.03", "--truth"])
+        .arg(&truth)
+        .arg("-o")
+        .arg(&data)
+        .output()
+        .unwrap());
+    let kinds: Vec<String> = std::fs::read_to_string(&truth)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(2).unwrap().to_owned())
+        .collect();
+    assert!(kinds.iter().any(|k| k == "pause") && kinds.iter().any(|k| k == "swap"));
+    assert!(!kinds.iter().any(|k| k == "repeat" || k == "foreign"));
+    let fitted = bin()
+        .arg("fit")
+        .arg(&data)
+        .arg("--task")
+        .arg(&chair)
+        .args(["--deviations", "--restarts", "2", "--max-iterations", "30", "-o"])
+        .arg(&leaves)
+        .output()
+        .unwrap();
+    let log = String::from_utf8_lossy(&fitted.stderr).into_owned();
+    assert!(fitted.status.success() && log.contains("deviations per step: pause"), "{log}");
+    ok(bin().arg("label").arg(&leaves).arg(&data).arg("--task").arg(&chair).arg("-o").arg(&labeled).output().unwrap());
+    let decoded = ok(bin().arg("decode").arg(&labeled).arg(&data).arg("--task").arg(&chair).output().unwrap());
+    let frames: usize = decoded.lines().skip(1).map(|l| l.split(',').nth(3).unwrap().split(' ').count()).sum();
+    assert_eq!(frames, kinds.len());
+    assert!(decoded.lines().skip(1).any(|l| l.split(',').nth(3).unwrap().contains("pause")), "{decoded}");
+    let mut child = bin()
+        .arg("predict")
+        .arg(&labeled)
+        .arg("--task")
+        .arg(&chair)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let text = std::fs::read_to_string(&data).unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    for line in text.lines().skip(1).take(40) {
+        writeln!(stdin, "{}", line.split(',').take(7).collect::<Vec<_>>().join(",")).unwrap();
+    }
+    drop(stdin);
+    let out = String::from_utf8(child.wait_with_output().unwrap().stdout).unwrap();
+    for line in out.lines() {
+        let v: serde_json::Value = serde_json::from_str(line).unwrap();
+        let p = v["off_tree"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&p), "{line}");
+        assert!(v["kind"].is_string(), "{line}");
+    }
+    assert_eq!(out.lines().count(), 40);
+}

@@ -619,4 +619,12 @@ impl TaskOnlinePredictor {
     fn steps(&self) -> usize {
         self.cell.borrow_dependent().steps()
     }
+
+    /// After a frame, `(probability, kind)`: the probability that it is off
+    /// the task tree (a repeat, a pause, a foreign action, a step out of
+    /// order) and the most probable of those kinds; `None` before any frame
+    /// and for a model fitted with `deviations=False`.
+    fn deviation(&self) -> Option<(f64, &'static str)> {
+        self.cell.borrow_dependent().deviation()
+    }
 }

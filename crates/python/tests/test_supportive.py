@@ -406,3 +406,12 @@ def test_the_robust_task_model_learns_rates_and_decodes_deviations():
     P = labeled.predict_proba(Xt, Lt)
     keep = ~np.isnan(P[:, 0])
     assert sp.count_errors(sp.decide(P)[keep], Yt[keep]) / len(Lt) < 7.0
+    online = labeled.online()
+    assert online.deviation() is None
+    for frame in Xt[: Lt[0]]:
+        online.update(frame)
+        p, kind = online.deviation()
+        assert 0.0 <= p <= 1.0 and kind in {"step", "repeat", "pause", "foreign", "swap"}
+    strict = sp.TaskHMM.fit(task, X[:130], [13] * 10).label(X[:130], [13] * 10, Y[:130], task.behaviours).online()
+    strict.update(X[0])
+    assert strict.deviation() is None

@@ -470,7 +470,7 @@ impl Predictor {
     /// A streaming predictor, frame by frame.
     #[must_use]
     pub fn online(&self, delay: usize) -> OnlinePredictor<'_> {
-        OnlinePredictor { filter: self.model.hmm().online(), table: &self.table, delay }
+        OnlinePredictor { filter: self.model.hmm().online(), table: &self.table, delay, model: &self.model }
     }
 }
 
@@ -481,6 +481,7 @@ pub struct OnlinePredictor<'m> {
     filter: SparseOnlineFilter<'m>,
     table: &'m BehaviourModel,
     delay: usize,
+    model: &'m TaskHmm,
 }
 
 impl OnlinePredictor<'_> {
@@ -503,6 +504,30 @@ impl OnlinePredictor<'_> {
     #[must_use]
     pub fn steps(&self) -> usize {
         self.filter.steps()
+    }
+
+    /// After a frame: the probability that it is off the task tree (a
+    /// repeat, a pause, a foreign action or a step out of order, given the
+    /// frames so far) and the most probable of those kinds, `None` before
+    /// any frame and for the strict model (no deviation states).
+    #[must_use]
+    pub fn deviation(&self) -> Option<(f64, &'static str)> {
+        if !self.model.is_robust() || self.filter.steps() == 0 {
+            return None;
+        }
+        let mut by_kind: Vec<(&'static str, f64)> = Vec::new();
+        for (h, &b) in self.filter.belief().iter().enumerate() {
+            let hid = self.model.hidden(h);
+            if b > 0.0 && hid.is_deviation() {
+                match by_kind.iter_mut().find(|(k, _)| *k == hid.kind()) {
+                    Some((_, v)) => *v += b,
+                    None => by_kind.push((hid.kind(), b)),
+                }
+            }
+        }
+        let total = by_kind.iter().fold(0.0, |a, &(_, v)| a + v).min(1.0);
+        let kind = by_kind.iter().fold(("step", 0.0), |best, &(k, v)| if v > best.1 { (k, v) } else { best }).0;
+        Some((total, kind))
     }
 }
 

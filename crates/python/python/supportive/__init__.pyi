@@ -229,6 +229,9 @@ class TaskOnlinePredictor:
     def steps(self) -> int: ...
     def update(self, frame: ArrayLike) -> dict[str, float]: ...
     def reset(self) -> None: ...
+    def deviation(self) -> Optional[tuple[float, str]]:
+        """After a frame: the probability that it is off the task tree and
+        the most probable kind (robust models only)."""
 
 class TaskHMM:
     """The task-structured HMM: states from a task, one signature and
