@@ -36,7 +36,9 @@ fn same_seed_same_csvs_for_any_thread_count_and_resume() {
     assert_eq!(runs1, std::fs::read_to_string(out.join("runs.csv")).unwrap());
     assert_eq!(sum1, std::fs::read_to_string(out.join("summary.csv")).unwrap());
     // Columns and predictors.
-    assert!(sum1.starts_with("test_task,predictor,states,demos,runs,mean_errors,sd_errors,min_errors,max_errors\n"));
+    assert!(sum1.starts_with(
+        "test_task,predictor,states,demos,runs,mean_errors,sd_errors,min_errors,max_errors,train_deviation,test_deviation\n"
+    ));
     for p in [
         ",hmm,",
         ",bayes_floor,",

@@ -36,7 +36,17 @@ struct Raw {
     #[serde(default)]
     task_hmm: RawTaskHmm,
     #[serde(default)]
+    deviations: RawDeviations,
+    #[serde(default)]
     paper: RawPaper,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawDeviations {
+    train: Option<Spanned<Vec<f64>>>,
+    test: Option<Spanned<Vec<f64>>>,
+    kinds: Option<Spanned<Vec<String>>>,
 }
 
 #[derive(Deserialize, Default)]
@@ -77,6 +87,7 @@ struct RawTaskHmm {
     init_frames: Option<usize>,
     state_prior: Option<Spanned<toml::Value>>,
     pooling: Option<Spanned<String>>,
+    deviations: Option<Spanned<toml::Value>>,
 }
 
 #[derive(Deserialize, Default)]
@@ -176,6 +187,37 @@ pub(crate) struct TaskHmmSettings {
     pub state_prior: String,
     /// `auto`, `per_leaf` or `per_state`.
     pub pooling: String,
+    /// `false`: the strict model (`task_hmm`); `true`: the robust one, with
+    /// states for people who deviate (`task_hmm`); `compare`: both
+    /// (`task_hmm` and `task_hmm_robust`).
+    pub deviations: String,
+}
+
+/// People who deviate from the task (`[deviations]`): the total rates per
+/// step of the training and of the test trajectories, shared equally by
+/// `kinds`. Every predictor is fitted once per training rate and scored at
+/// every test rate.
+#[derive(Debug, Clone, Serialize)]
+pub(crate) struct DeviationSettings {
+    pub train: Vec<f64>,
+    pub test: Vec<f64>,
+    pub kinds: Vec<String>,
+}
+
+impl DeviationSettings {
+    /// The per-kind rates of a total rate `r`.
+    pub(crate) fn at(&self, r: f64) -> obsgen::Deviations {
+        let mut d = obsgen::Deviations::NONE;
+        for k in &self.kinds {
+            d.set(obsgen::DeviationKind::from_name(k).expect("checked"), r / self.kinds.len() as f64);
+        }
+        d
+    }
+
+    /// Whether the config has a `[deviations]` sweep (anything but rate 0 only).
+    pub(crate) fn any(&self) -> bool {
+        self.train.iter().chain(&self.test).any(|&r| r > 0.0)
+    }
 }
 
 /// Which test tasks to compare with the paper's figures (`[paper]`): by
@@ -219,6 +261,7 @@ pub(crate) struct Config {
     pub adapt: AdaptSettings,
     pub observation: ObservationSettings,
     pub task_hmm: TaskHmmSettings,
+    pub deviations: DeviationSettings,
     pub paper: PaperSettings,
 }
 
@@ -419,7 +462,50 @@ impl Config {
                 },
             },
             pooling: choice(&th.pooling, &["auto", "per_leaf", "per_state"], "pooling")?,
+            deviations: match &th.deviations {
+                None => "false".to_owned(),
+                Some(v) => match v.get_ref() {
+                    toml::Value::Boolean(b) => b.to_string(),
+                    toml::Value::String(x) if x == "compare" => x.clone(),
+                    _ => bail!("{}: `task_hmm.deviations` must be true, false or \"compare\"", at(v.span())),
+                },
+            },
         };
+        let rd = &raw.deviations;
+        let rates = |v: &Option<Spanned<Vec<f64>>>, what: &str| -> anyhow::Result<Vec<f64>> {
+            match v {
+                None => Ok(vec![0.0]),
+                Some(s) => {
+                    check!(!s.get_ref().is_empty(), s, "`deviations.{what}` must list at least one rate");
+                    check!(
+                        s.get_ref().iter().all(|r| (0.0..=1.0).contains(r)),
+                        s,
+                        "every rate of `deviations.{what}` must be in [0, 1]"
+                    );
+                    Ok(s.get_ref().clone())
+                }
+            }
+        };
+        let all_kinds: Vec<String> = obsgen::DeviationKind::ALL.iter().map(|k| k.name().to_owned()).collect();
+        let kinds = match &rd.kinds {
+            None => all_kinds,
+            Some(s) => {
+                let k = s.get_ref();
+                let mut sorted = k.clone();
+                sorted.sort();
+                sorted.dedup();
+                check!(
+                    !k.is_empty()
+                        && sorted.len() == k.len()
+                        && k.iter().all(|x| obsgen::DeviationKind::from_name(x).is_some()),
+                    s,
+                    "`deviations.kinds` must list kinds of deviation, each once: {}",
+                    all_kinds.join(", ")
+                );
+                k.clone()
+            }
+        };
+        let deviations = DeviationSettings { train: rates(&rd.train, "train")?, test: rates(&rd.test, "test")?, kinds };
         let rp = &raw.paper;
         if let (Some(one), None) | (None, Some(one)) = (&rp.figure2_transfer, &rp.figure2_baseline) {
             bail!(
@@ -468,6 +554,7 @@ impl Config {
             },
             observation: ObservationSettings { start_row: raw.observation.start_row.unwrap_or(true), duration },
             task_hmm,
+            deviations,
             paper: PaperSettings {
                 figure1: raw.paper.figure1.as_ref().map(|s| s.get_ref().clone()),
                 figure2_transfer: raw.paper.figure2_transfer.as_ref().map(|s| s.get_ref().clone()),
@@ -476,11 +563,13 @@ impl Config {
         })
     }
 
-    /// How trajectories are observed, for obsgen and the floor.
-    pub(crate) fn obs(&self) -> obsgen::ObsConfig {
+    /// How trajectories of people deviating at total rate `rate` are
+    /// observed, for obsgen and the floor.
+    pub(crate) fn obs(&self, rate: f64) -> obsgen::ObsConfig {
         obsgen::ObsConfig::new(self.features)
             .with_start_row(self.observation.start_row)
             .with_duration(self.observation.duration.to_obsgen())
+            .with_deviations(self.deviations.at(rate))
     }
 
     /// A fingerprint of everything that changes results (not the results

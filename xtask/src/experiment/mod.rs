@@ -25,36 +25,46 @@ use run::{CellResult, Prepared, compute_baselines, compute_cell, compute_task_hm
 enum Kind {
     /// One unstructured HMM of `K` states.
     Hmm(usize),
-    /// The task-structured HMM.
-    TaskHmm,
-    /// The Bayes floor and the no-information count.
+    /// The task-structured HMM, strict or robust (states for people who deviate).
+    TaskHmm { robust: bool },
+    /// The Bayes floors and the no-information count.
     Baselines,
 }
 
-/// One unit of work of one run.
+/// One unit of work of one run, on the training data of training
+/// deviation rate `train` (an index into `[deviations] train`).
 #[derive(Debug, Clone, Copy)]
 struct Cell {
     run: usize,
     kind: Kind,
+    train: usize,
 }
 
 impl Cell {
     fn file(&self, dir: &Path) -> PathBuf {
+        // The first training rate keeps the names of configs without a sweep.
+        let t = if self.train == 0 { String::new() } else { format!("_t{}", self.train) };
         match self.kind {
             Kind::Baselines => dir.join(format!("run{:03}_baselines.json", self.run)),
-            Kind::TaskHmm => dir.join(format!("run{:03}_task_hmm.json", self.run)),
-            Kind::Hmm(k) => dir.join(format!("run{:03}_K{k:04}.json", self.run)),
+            Kind::TaskHmm { robust: false } => dir.join(format!("run{:03}_task_hmm{t}.json", self.run)),
+            Kind::TaskHmm { robust: true } => dir.join(format!("run{:03}_task_hmm_robust{t}.json", self.run)),
+            Kind::Hmm(k) => dir.join(format!("run{:03}_K{k:04}{t}.json", self.run)),
         }
     }
 
     /// Whether a saved result is this cell's.
-    fn matches(&self, r: &CellResult) -> bool {
-        let (states, task_hmm) = match self.kind {
-            Kind::Hmm(k) => (Some(k), false),
-            Kind::TaskHmm => (None, true),
-            Kind::Baselines => (None, false),
+    fn matches(&self, r: &CellResult, cfg: &Config) -> bool {
+        let (states, task_hmm, robust) = match self.kind {
+            Kind::Hmm(k) => (Some(k), false, false),
+            Kind::TaskHmm { robust } => (None, true, robust),
+            Kind::Baselines => (None, false, false),
         };
-        r.run == self.run && r.states == states && r.task_hmm == task_hmm
+        let train = (self.kind != Kind::Baselines).then(|| cfg.deviations.train[self.train]);
+        r.run == self.run
+            && r.states == states
+            && r.task_hmm == task_hmm
+            && r.robust == robust
+            && r.train_deviation == train
     }
 }
 
@@ -141,13 +151,21 @@ pub fn main(args: &[String]) -> anyhow::Result<()> {
     let mut states = cfg.states.clone();
     states.sort_unstable_by(|a, b| b.cmp(a));
     let mut cells: Vec<Cell> = Vec::new();
-    for &k in &states {
-        cells.extend((0..cfg.runs).map(|run| Cell { run, kind: Kind::Hmm(k) }));
+    let task_hmms: &[bool] = match (cfg.task_hmm.enabled, cfg.task_hmm.deviations.as_str()) {
+        (false, _) => &[],
+        (true, "compare") => &[true, false],
+        (true, "true") => &[true],
+        _ => &[false],
+    };
+    for train in 0..cfg.deviations.train.len() {
+        for &robust in task_hmms {
+            cells.extend((0..cfg.runs).map(|run| Cell { run, kind: Kind::TaskHmm { robust }, train }));
+        }
+        for &k in &states {
+            cells.extend((0..cfg.runs).map(|run| Cell { run, kind: Kind::Hmm(k), train }));
+        }
     }
-    if cfg.task_hmm.enabled {
-        cells.extend((0..cfg.runs).map(|run| Cell { run, kind: Kind::TaskHmm }));
-    }
-    cells.extend((0..cfg.runs).map(|run| Cell { run, kind: Kind::Baselines }));
+    cells.extend((0..cfg.runs).map(|run| Cell { run, kind: Kind::Baselines, train: 0 }));
 
     let mut done: Vec<Option<CellResult>> = cells
         .iter()
@@ -157,7 +175,7 @@ pub fn main(args: &[String]) -> anyhow::Result<()> {
             }
             let path = c.file(&cells_dir);
             match cells::load(&path) {
-                cells::Loaded::Cell(r) => (r.fingerprint == fingerprint && c.matches(&r)).then_some(r),
+                cells::Loaded::Cell(r) => (r.fingerprint == fingerprint && c.matches(&r, cfg)).then_some(r),
                 cells::Loaded::Missing => None,
                 cells::Loaded::Corrupt(why) => {
                     eprintln!("warning: {}: {why}; computing the cell again", path.display());
@@ -192,8 +210,8 @@ pub fn main(args: &[String]) -> anyhow::Result<()> {
             .map(|&i| {
                 let c = cells[i];
                 let r = match c.kind {
-                    Kind::Hmm(k) => compute_cell(&prepared, c.run, k),
-                    Kind::TaskHmm => compute_task_hmm(&prepared, c.run),
+                    Kind::Hmm(k) => compute_cell(&prepared, c.run, k, c.train),
+                    Kind::TaskHmm { robust } => compute_task_hmm(&prepared, c.run, c.train, robust),
                     Kind::Baselines => compute_baselines(&prepared, c.run),
                 }
                 .and_then(|r| {

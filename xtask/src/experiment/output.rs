@@ -16,17 +16,21 @@ fn opt(v: Option<usize>) -> String {
     v.map_or_else(String::new, |x| x.to_string())
 }
 
+/// A deviation rate as the CSV files write it (empty: none applies).
+fn rate(r: Option<f64>) -> String {
+    r.map_or_else(String::new, |x| x.to_string())
+}
+
 fn runs_csv(cells: &[CellResult]) -> String {
-    /// test task, predictor, states, demos, run, the rest of the line.
-    type Row = (String, String, Option<usize>, Option<usize>, usize, String);
+    /// test task, predictor, states, demos, training and test rates (bits), run, the rest of the line.
+    type Row = (String, String, Option<usize>, Option<usize>, Option<u64>, u64, usize, String);
     let mut rows: Vec<Row> = Vec::new();
     for c in cells {
         for s in &c.scores {
             let states = if is_hmm(&s.predictor) { c.states } else { None };
+            let fitted = s.predictor == "hmm" || s.predictor.starts_with("task_hmm");
             let extra = match (c.log_likelihood, c.em_iterations, &c.em_stop) {
-                (Some(ll), Some(it), Some(stop)) if s.predictor == "hmm" || s.predictor == "task_hmm" => {
-                    format!("{ll},{it},{stop}")
-                }
+                (Some(ll), Some(it), Some(stop)) if fitted => format!("{ll},{it},{stop}"),
                 _ => ",,".to_owned(),
             };
             rows.push((
@@ -34,25 +38,32 @@ fn runs_csv(cells: &[CellResult]) -> String {
                 s.predictor.clone(),
                 states,
                 s.demos,
+                c.train_deviation.map(f64::to_bits),
+                s.test_deviation.to_bits(),
                 c.run,
                 format!("{},{extra}", s.errors),
             ));
         }
     }
     rows.sort();
-    let mut out = String::from("test_task,predictor,states,demos,run,errors,log_likelihood,em_iterations,em_stop\n");
-    for (t, p, k, d, r, rest) in rows {
-        let _ = writeln!(out, "{t},{p},{},{},{r},{rest}", opt(k), opt(d));
+    let mut out = String::from(
+        "test_task,predictor,states,demos,run,errors,log_likelihood,em_iterations,em_stop,train_deviation,test_deviation\n",
+    );
+    for (t, p, k, d, train, test, r, rest) in rows {
+        let (train, test) = (rate(train.map(f64::from_bits)), rate(Some(f64::from_bits(test))));
+        let _ = writeln!(out, "{t},{p},{},{},{r},{rest},{train},{test}", opt(k), opt(d));
     }
     out
 }
 
 fn summary_csv(s: &[Summary]) -> String {
-    let mut out = String::from("test_task,predictor,states,demos,runs,mean_errors,sd_errors,min_errors,max_errors\n");
+    let mut out = String::from(
+        "test_task,predictor,states,demos,runs,mean_errors,sd_errors,min_errors,max_errors,train_deviation,test_deviation\n",
+    );
     for x in s {
         let _ = writeln!(
             out,
-            "{},{},{},{},{},{:.4},{:.4},{},{}",
+            "{},{},{},{},{},{:.4},{:.4},{},{},{},{}",
             x.test_task,
             x.predictor,
             opt(x.states),
@@ -61,7 +72,9 @@ fn summary_csv(s: &[Summary]) -> String {
             x.mean,
             x.sd,
             x.min,
-            x.max
+            x.max,
+            rate(x.train_deviation),
+            rate(Some(x.test_deviation))
         );
     }
     out
@@ -96,18 +109,78 @@ fn table(p: &Prepared, s: &[Summary]) -> String {
                 out.push('\n');
             }
         }
-        let task_rows: Vec<&Summary> = s.iter().filter(|x| x.test_task == name && x.predictor == "task_hmm").collect();
-        if !task_rows.is_empty() {
-            let _ = write!(out, "{:>8}", "task_hmm");
-            for d in &p.cfg.demos {
-                let m = task_rows.iter().find(|x| x.demos == Some(*d));
-                let _ = write!(out, "{:>12}", m.map_or_else(|| "-".to_owned(), |m| format!("{:.2}", m.mean)));
+        for (pred, label) in [("task_hmm", "task_hmm"), ("task_hmm_robust", "  robust")] {
+            let task_rows: Vec<&Summary> = s.iter().filter(|x| x.test_task == name && x.predictor == pred).collect();
+            if !task_rows.is_empty() {
+                let _ = write!(out, "{label:>8}");
+                for d in &p.cfg.demos {
+                    let m = task_rows.iter().find(|x| x.demos == Some(*d));
+                    let _ = write!(out, "{:>12}", m.map_or_else(|| "-".to_owned(), |m| format!("{:.2}", m.mean)));
+                }
+                out.push('\n');
             }
-            out.push('\n');
         }
         for pred in ["bayes_floor", "no_information"] {
             if let Some(m) = s.iter().find(|x| x.test_task == name && x.predictor == pred) {
                 let _ = writeln!(out, "{pred:>16}: {:.2} (sd {:.2})", m.mean, m.sd);
+            }
+        }
+    }
+    out
+}
+
+/// With a deviation sweep: per test task and training rate, every
+/// predictor's mean errors at each test rate (`compare_demos` demos).
+fn deviation_table(p: &Prepared, s: &[Summary]) -> String {
+    let mut out = String::new();
+    let dev = &p.cfg.deviations;
+    let demos = p.cfg.compare_demos;
+    let mut states = p.cfg.states.clone();
+    states.sort_unstable();
+    let mut rows: Vec<(String, &str, Option<usize>, Option<usize>)> =
+        states.iter().map(|&k| (format!("hmm K={k}"), "hmm", Some(k), Some(demos))).collect();
+    for pred in ["task_hmm", "task_hmm_robust"] {
+        rows.push((pred.to_owned(), pred, None, Some(demos)));
+    }
+    for pred in ["bayes_floor", "bayes_floor_strict", "no_information"] {
+        rows.push((pred.to_owned(), pred, None, None));
+    }
+    for task in &p.tests {
+        for &train in &dev.train {
+            let _ = writeln!(
+                out,
+                "\ntest task `{}`, training deviations {train}, {demos} demos: mean errors per test trajectory at each test rate",
+                task.name()
+            );
+            let _ = write!(out, "{:>20}", "test rate");
+            for r in &dev.test {
+                let _ = write!(out, "{r:>10}");
+            }
+            out.push('\n');
+            for (label, pred, k, d) in &rows {
+                let cells: Vec<Option<f64>> = dev
+                    .test
+                    .iter()
+                    .map(|&r| {
+                        s.iter()
+                            .find(|x| {
+                                x.test_task == task.name()
+                                    && x.predictor == *pred
+                                    && x.states == *k
+                                    && x.demos == *d
+                                    && x.at(train, r)
+                            })
+                            .map(|x| x.mean)
+                    })
+                    .collect();
+                if cells.iter().all(Option::is_none) {
+                    continue;
+                }
+                let _ = write!(out, "{label:>20}");
+                for c in cells {
+                    let _ = write!(out, "{:>10}", c.map_or_else(|| "-".to_owned(), |v| format!("{v:.2}")));
+                }
+                out.push('\n');
             }
         }
     }
@@ -132,9 +205,13 @@ pub(crate) fn write_all(
     started: Instant,
 ) -> anyhow::Result<()> {
     let dir = &p.cfg.results;
-    let summary = summarise(cells);
+    let all = summarise(cells);
     write_atomic(&dir.join("runs.csv"), runs_csv(cells).as_bytes())?;
-    write_atomic(&dir.join("summary.csv"), summary_csv(&summary).as_bytes())?;
+    write_atomic(&dir.join("summary.csv"), summary_csv(&all).as_bytes())?;
+    // The figures against K, the main table and the paper's distance read
+    // the first condition (training and test rates) of a deviation sweep.
+    let dev = &p.cfg.deviations;
+    let summary: Vec<Summary> = all.iter().filter(|x| x.at(dev.train[0], dev.test[0])).cloned().collect();
     let mut plots = Vec::new();
     for task in &p.tests {
         let file = format!("figure_{}.svg", task.name());
@@ -146,6 +223,16 @@ pub(crate) fn write_all(
         let svg = plot::comparison(p, &summary).context("drawing the comparison plot")?;
         write_atomic(&dir.join("comparison.svg"), svg.as_bytes())?;
         plots.push("comparison.svg".to_owned());
+    }
+    if dev.any() {
+        for task in &p.tests {
+            for &train in &dev.train {
+                let file = format!("deviations_{}_train{train}.svg", task.name());
+                let svg = plot::deviations(p, task.name(), train, &all).context("drawing a deviation plot")?;
+                write_atomic(&dir.join(&file), svg.as_bytes())?;
+                plots.push(file);
+            }
+        }
     }
     let pp = &p.cfg.paper;
     let figure1 = pp.figure1.as_deref().and_then(|t| paper::figure1(&summary, t));
@@ -161,7 +248,7 @@ pub(crate) fn write_all(
         "fingerprint": format!("{:016x}", p.fingerprint),
         "seeds": {
             "master": p.cfg.seed,
-            "derivation": "run seed = obsgen::seed::derive(master, [run]); under it: [0] signatures, [1] training set, [2, j] test set of test task j, [3, d] demos of size d, [4, K] EM initialisation, [5, j] adaptation set of test task j, [6] task_hmm initial signatures",
+            "derivation": "run seed = obsgen::seed::derive(master, [run]); under it: [0] signatures, [1] training set, [2, j] test set of test task j (at every test deviation rate), [3, d] demos of size d, [4, K] EM initialisation, [5, j] adaptation set of test task j, [6] task_hmm initial signatures",
             "runs": (0..p.cfg.runs).map(|r| run_seed(p, r)).collect::<Vec<_>>(),
         },
         "train_task": p.train.name(),
@@ -196,6 +283,9 @@ pub(crate) fn write_all(
     #[allow(clippy::print_stdout)]
     {
         print!("{}", table(p, &summary));
+        if dev.any() {
+            print!("{}", deviation_table(p, &all));
+        }
         if let Some(d) = figure1 {
             println!("\ndistance to the paper's Figure 1: RMS {:.2} errors over {} cells (K x demos)", d.rms, d.cells);
         }

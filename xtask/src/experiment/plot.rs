@@ -50,7 +50,16 @@ fn err(e: impl std::fmt::Display) -> anyhow::Error {
     anyhow::anyhow!("{e}")
 }
 
-fn draw(title: &str, lines: &[Line], k_max: f64) -> anyhow::Result<String> {
+/// The horizontal axis of a figure.
+#[derive(Clone, Copy)]
+enum Axis {
+    /// The number of hidden states, on a log scale up to this K.
+    States(f64),
+    /// The test trajectories' deviation rate, up to this one.
+    Rate(f64),
+}
+
+fn draw(title: &str, lines: &[Line], axis: Axis) -> anyhow::Result<String> {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (860, 540)).into_drawing_area();
@@ -59,20 +68,48 @@ fn draw(title: &str, lines: &[Line], k_max: f64) -> anyhow::Result<String> {
             .iter()
             .flat_map(|l| l.points.iter().map(|p| p.1 + p.2).chain(l.runs.iter().map(|r| r.1)))
             .fold(1.0f64, f64::max);
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 20))
-            .margin(12)
-            .x_label_area_size(45)
-            .y_label_area_size(55)
-            .build_cartesian_2d((0.8f64..k_max * 1.7).log_scale(), 0f64..top * 1.6)
-            .map_err(err)?;
-        chart
-            .configure_mesh()
-            .x_desc("number of hidden states K (log scale)")
-            .y_desc("errors per test trajectory (mean over runs; band: 1 sd; dots: runs)")
-            .x_label_formatter(&|x| format!("{}", x.round()))
-            .draw()
-            .map_err(err)?;
+        let mut builder = ChartBuilder::on(&root);
+        builder.caption(title, ("sans-serif", 20)).margin(12).x_label_area_size(45).y_label_area_size(55);
+        let y_desc = "errors per test trajectory (mean over runs; band: 1 sd; dots: runs)";
+        match axis {
+            Axis::States(k_max) => {
+                let mut chart =
+                    builder.build_cartesian_2d((0.8f64..k_max * 1.7).log_scale(), 0f64..top * 1.6).map_err(err)?;
+                chart
+                    .configure_mesh()
+                    .x_desc("number of hidden states K (log scale)")
+                    .y_desc(y_desc)
+                    .x_label_formatter(&|x| format!("{}", x.round()))
+                    .draw()
+                    .map_err(err)?;
+                plot_lines(&mut chart, lines)?;
+            }
+            Axis::Rate(r_max) => {
+                let mut chart =
+                    builder.build_cartesian_2d(-0.01f64..r_max * 1.35 + 0.01, 0f64..top * 1.6).map_err(err)?;
+                chart
+                    .configure_mesh()
+                    .x_desc("deviations per step of the test trajectories (total rate)")
+                    .y_desc(y_desc)
+                    .draw()
+                    .map_err(err)?;
+                plot_lines(&mut chart, lines)?;
+            }
+        }
+        root.present().map_err(err)?;
+    }
+    Ok(svg)
+}
+
+/// The bands, runs, lines and legend of `lines` on `chart`.
+fn plot_lines<'a, X>(
+    chart: &mut ChartContext<'a, SVGBackend<'a>, Cartesian2d<X, plotters::coord::types::RangedCoordf64>>,
+    lines: &[Line],
+) -> anyhow::Result<()>
+where
+    X: Ranged<ValueType = f64> + plotters::coord::ranged1d::ValueFormatter<f64>,
+{
+    {
         // Bands first, so that lines and markers are drawn over them.
         for l in lines {
             if l.points.len() > 1 && l.points.iter().any(|p| p.2 > 0.0) {
@@ -130,9 +167,8 @@ fn draw(title: &str, lines: &[Line], k_max: f64) -> anyhow::Result<String> {
             .border_style(BLACK)
             .draw()
             .map_err(err)?;
-        root.present().map_err(err)?;
     }
-    Ok(svg)
+    Ok(())
 }
 
 /// `(x, mean, sd)` of each point of a line, and `(x, value)` of each run.
@@ -252,6 +288,10 @@ pub(crate) fn per_task(p: &Prepared, task: &str, s: &[Summary]) -> anyhow::Resul
         });
     }
     lines.extend(task_hmm_line(s, task, d, km, format!("task_hmm, {d} demos")));
+    if let Some(l) = flat(s, task, "task_hmm_robust", Some(d), km) {
+        let label = format!("task_hmm, robust, {d} demos");
+        lines.push(Line { label, colour: RGBColor(23, 190, 207), style: Style::Solid, wide: true, ..l });
+    }
     // The paper's Figure 1 at `compare_demos`, where `[paper]` names this task.
     if p.cfg.paper.figure1.as_deref() == Some(task)
         && let Some(j) = paper::FIGURE1_DEMOS.iter().position(|&x| x == d)
@@ -265,7 +305,7 @@ pub(crate) fn per_task(p: &Prepared, task: &str, s: &[Summary]) -> anyhow::Resul
     }
     let title =
         format!("trained on `{}`, tested on `{task}`, {} training trajectories", p.train.name(), p.cfg.train_size);
-    draw(&title, &lines, km)
+    draw(&title, &lines, Axis::States(km))
 }
 
 /// Every test task at `compare_demos` demos, with their floors.
@@ -312,5 +352,72 @@ pub(crate) fn comparison(p: &Prepared, s: &[Summary]) -> anyhow::Result<String> 
         });
     }
     let title = format!("trained on `{}`: transfer against baseline, {d} demos", p.train.name());
-    draw(&title, &lines, km)
+    draw(&title, &lines, Axis::States(km))
+}
+
+/// Errors against the test trajectories' deviation rate on `task`, for the
+/// predictors fitted on training data of rate `train` (`compare_demos`
+/// demos): the HMM at each K, the task-structured models and both floors.
+pub(crate) fn deviations(p: &Prepared, task: &str, train: f64, s: &[Summary]) -> anyhow::Result<String> {
+    let demos = p.cfg.compare_demos;
+    let rates = &p.cfg.deviations.test;
+    let r_max = rates.iter().copied().fold(0.0, f64::max).max(0.05);
+    let line = |pred: &str, states: Option<usize>, d: Option<usize>, label: String, colour, style, wide| {
+        let mut rows: Vec<&Summary> = s
+            .iter()
+            .filter(|x| x.test_task == task && x.predictor == pred && x.states == states && x.demos == d)
+            .filter(|x| x.train_deviation.is_none_or(|t| t == train))
+            .collect();
+        rows.sort_by(|a, b| a.test_deviation.total_cmp(&b.test_deviation));
+        let n = rows.first().map_or(0, |x| x.values.len());
+        let spread = r_max / 150.0;
+        Line {
+            label,
+            points: rows.iter().map(|x| (x.test_deviation, x.mean, x.sd)).collect(),
+            runs: rows
+                .iter()
+                .flat_map(|x| {
+                    x.values
+                        .iter()
+                        .enumerate()
+                        .map(move |(r, &v)| (x.test_deviation + spread * (r as f64 - (n as f64 - 1.0) / 2.0), v))
+                })
+                .collect(),
+            colour,
+            style,
+            wide,
+        }
+    };
+    let mut lines = Vec::new();
+    let mut states = p.cfg.states.clone();
+    states.sort_unstable();
+    for (i, &k) in states.iter().enumerate() {
+        lines.push(line(
+            "hmm",
+            Some(k),
+            Some(demos),
+            format!("HMM, K = {k}"),
+            COLOURS[i % COLOURS.len()],
+            Style::Solid,
+            false,
+        ));
+    }
+    for (pred, label, colour) in
+        [("task_hmm", "task_hmm", TASK_HMM), ("task_hmm_robust", "task_hmm, robust", RGBColor(23, 190, 207))]
+    {
+        let l = line(pred, None, Some(demos), label.to_owned(), colour, Style::Solid, true);
+        if !l.points.is_empty() {
+            lines.push(l);
+        }
+    }
+    for (pred, label, colour) in [
+        ("bayes_floor", "Bayes floor, knows the rates", BLACK),
+        ("bayes_floor_strict", "Bayes floor, strict task", RGBColor(127, 127, 127)),
+        ("no_information", "no information", RGBColor(188, 189, 34)),
+    ] {
+        lines.push(line(pred, None, None, label.to_owned(), colour, Style::Dashed, false));
+    }
+    lines.retain(|l| !l.points.is_empty());
+    let title = format!("{task}: errors against deviations, training rate {train}, {demos} demos");
+    draw(&title, &lines, Axis::Rate(r_max))
 }

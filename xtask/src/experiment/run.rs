@@ -31,6 +31,9 @@ pub(crate) struct Score {
     pub test_task: String,
     pub predictor: String,
     pub demos: Option<usize>,
+    /// The total deviation rate per step of the test trajectories.
+    #[serde(default)]
+    pub test_deviation: f64,
     /// Mean over the run's test trajectories of FP + FN summed over steps.
     pub errors: f64,
 }
@@ -46,6 +49,13 @@ pub(crate) struct CellResult {
     /// The cell of the task-structured HMM (`task_hmm`) of its run.
     #[serde(default)]
     pub task_hmm: bool,
+    /// With `task_hmm`: the robust model (states for people who deviate).
+    #[serde(default)]
+    pub robust: bool,
+    /// The total deviation rate per step of the training trajectories
+    /// (`None`: the baselines, which use none).
+    #[serde(default)]
+    pub train_deviation: Option<f64>,
     pub log_likelihood: Option<f64>,
     pub em_iterations: Option<usize>,
     pub em_stop: Option<String>,
@@ -64,8 +74,8 @@ struct RunData {
     signatures: Signatures,
     train: Vec<Trajectory>,
     train_seqs: Vec<Sequence>,
-    /// Per test task: sequences and label rows.
-    tests: Vec<TestSet>,
+    /// Per test task, per test deviation rate: sequences and label rows.
+    tests: Vec<Vec<TestSet>>,
     /// Per test task: unlabeled adaptation sequences, for the test tasks
     /// other than the training task when adaptation is on.
     adapt: Vec<Option<Vec<Sequence>>>,
@@ -79,11 +89,13 @@ fn to_sequence(t: &Trajectory) -> anyhow::Result<Sequence> {
     Ok(Sequence::new(t.n_features, t.frames.clone())?)
 }
 
-/// The data of run `run`; the adaptation sets only `with_adapt` (the
-/// baselines do not use them).
-fn run_data(p: &Prepared, run: usize, with_adapt: bool) -> anyhow::Result<RunData> {
+/// The data of run `run` with training deviation rate index `train`
+/// (training set, demos and adaptation sets; the test sets at every test
+/// rate, each from the seed path of its task); the adaptation sets only
+/// `with_adapt` (the baselines do not use them).
+fn run_data(p: &Prepared, run: usize, train: usize, with_adapt: bool) -> anyhow::Result<RunData> {
     let rs = run_seed(p, run);
-    let obs = p.cfg.obs();
+    let obs = p.cfg.obs(p.cfg.deviations.train[train]);
     let tasks: Vec<&Task> = std::iter::once(&p.train).chain(&p.tests).collect();
     let signatures = Signatures::for_tasks(&tasks, p.cfg.features, &mut seed::rng(seed::derive(rs, &[0])))?;
     let train = simulate_many(&p.train, &signatures, &obs, p.cfg.train_size, seed::derive(rs, &[1]))?;
@@ -98,10 +110,15 @@ fn run_data(p: &Prepared, run: usize, with_adapt: bool) -> anyhow::Result<RunDat
         } else {
             None
         });
-        let traj = simulate_many(task, &signatures, &obs, p.cfg.test_trajectories, seed::derive(rs, &[2, j as u64]))?;
-        let seqs = traj.iter().map(to_sequence).collect::<anyhow::Result<Vec<_>>>()?;
-        let labels = traj.iter().map(|t| t.labels(task, &p.behaviours)).collect();
-        tests.push((seqs, labels));
+        let mut at_rates = Vec::new();
+        for &rate in &p.cfg.deviations.test {
+            let seed = seed::derive(rs, &[2, j as u64]);
+            let traj = simulate_many(task, &signatures, &p.cfg.obs(rate), p.cfg.test_trajectories, seed)?;
+            let seqs = traj.iter().map(to_sequence).collect::<anyhow::Result<Vec<_>>>()?;
+            let labels = traj.iter().map(|t| t.labels(task, &p.behaviours)).collect();
+            at_rates.push((seqs, labels));
+        }
+        tests.push(at_rates);
     }
     Ok(RunData { signatures, train, train_seqs, tests, adapt })
 }
@@ -149,10 +166,11 @@ fn demos<'a>(
     picks.iter().map(|&i| (&data.train_seqs[i], labels[i].as_slice())).collect()
 }
 
-/// Fits the HMM of `(run, states)` and scores it for every demo count.
-pub(crate) fn compute_cell(p: &Prepared, run: usize, states: usize) -> anyhow::Result<CellResult> {
+/// Fits the HMM of `(run, states)` on the training data of training rate
+/// `train` and scores it for every demo count, test task and test rate.
+pub(crate) fn compute_cell(p: &Prepared, run: usize, states: usize, train: usize) -> anyhow::Result<CellResult> {
     let t0 = Instant::now();
-    let data = run_data(p, run, true)?;
+    let data = run_data(p, run, train, true)?;
     let rs = run_seed(p, run);
     let em = &p.cfg.em;
     let init_seed = seed::derive(rs, &[4, states as u64]);
@@ -198,17 +216,20 @@ pub(crate) fn compute_cell(p: &Prepared, run: usize, states: usize) -> anyhow::R
     for &d in &p.cfg.demos {
         let demos = demos(&data, &train_labels, rs, d);
         let bm = BehaviourModel::estimate(model, p.behaviours.clone(), &demos, fallback(&p.cfg))?;
-        for ((task, (seqs, labels)), adapted) in p.tests.iter().zip(&data.tests).zip(&adapted) {
-            // The trained HMM, and its adapted form where there is one.
-            let predictors = std::iter::once(("hmm", model)).chain(adapted.as_ref().map(|m| ("hmm_adapted", m)));
-            for (predictor, m) in predictors {
-                let preds = seqs.iter().map(|s| Ok(bm.predict(m, s, p.cfg.delay)?));
-                scores.push(Score {
-                    test_task: task.name().to_owned(),
-                    predictor: predictor.into(),
-                    demos: Some(d),
-                    errors: mean_errors(preds, labels, p.cfg.delay, rule)?,
-                });
+        for ((task, sets), adapted) in p.tests.iter().zip(&data.tests).zip(&adapted) {
+            for ((seqs, labels), &rate) in sets.iter().zip(&p.cfg.deviations.test) {
+                // The trained HMM, and its adapted form where there is one.
+                let predictors = std::iter::once(("hmm", model)).chain(adapted.as_ref().map(|m| ("hmm_adapted", m)));
+                for (predictor, m) in predictors {
+                    let preds = seqs.iter().map(|s| Ok(bm.predict(m, s, p.cfg.delay)?));
+                    scores.push(Score {
+                        test_task: task.name().to_owned(),
+                        predictor: predictor.into(),
+                        demos: Some(d),
+                        test_deviation: rate,
+                        errors: mean_errors(preds, labels, p.cfg.delay, rule)?,
+                    });
+                }
             }
         }
     }
@@ -218,6 +239,8 @@ pub(crate) fn compute_cell(p: &Prepared, run: usize, states: usize) -> anyhow::R
         run,
         states: Some(states),
         task_hmm: false,
+        robust: false,
+        train_deviation: Some(p.cfg.deviations.train[train]),
         log_likelihood: Some(fitted.log_likelihood),
         em_iterations: Some(fitted.iterations),
         em_stop: Some(stop.into()),
@@ -231,9 +254,13 @@ pub(crate) fn compute_cell(p: &Prepared, run: usize, states: usize) -> anyhow::R
 /// and scores it for every demo count and test task: per state on the
 /// training task itself (with `pooling = "auto"`), per leaf on the others
 /// (transfer, no data of them used).
-pub(crate) fn compute_task_hmm(p: &Prepared, run: usize) -> anyhow::Result<CellResult> {
+///
+/// `robust`: the model with states for people who deviate, reported as
+/// `task_hmm_robust` beside the strict one (`task_hmm.deviations =
+/// "compare"`) or as `task_hmm` (`true`).
+pub(crate) fn compute_task_hmm(p: &Prepared, run: usize, train: usize, robust: bool) -> anyhow::Result<CellResult> {
     let t0 = Instant::now();
-    let data = run_data(p, run, false)?;
+    let data = run_data(p, run, train, false)?;
     let rs = run_seed(p, run);
     let s = &p.cfg.task_hmm;
     let cfg = TaskFitConfig::new()
@@ -249,7 +276,9 @@ pub(crate) fn compute_task_hmm(p: &Prepared, run: usize) -> anyhow::Result<CellR
         .with_emission_floor(s.emission_floor)
         .with_seed(seed::derive(rs, &[6]))
         .with_init(if s.init == "data" { SignatureInit::Data { frames: s.init_frames } } else { SignatureInit::Random })
+        .with_deviations(robust)
         .with_parallelism(Par::Seq);
+    let name = if robust && s.deviations == "compare" { "task_hmm_robust" } else { "task_hmm" };
     let fitted = task_hmm::fit(&p.train, &data.train_seqs, &cfg)
         .with_context(|| format!("run {run}: fitting the task-structured HMM"))?;
     let state_prior = s.state_prior.parse::<f64>().map_or(StatePrior::Estimated, StatePrior::Visits);
@@ -270,16 +299,19 @@ pub(crate) fn compute_task_hmm(p: &Prepared, run: usize) -> anyhow::Result<CellR
     for &d in &p.cfg.demos {
         let demos = demos(&data, &train_labels, rs, d);
         let b = Behaviours::estimate(&fitted.model, p.behaviours.clone(), &demos, fallback(&p.cfg), state_prior)?;
-        for ((task, (seqs, labels)), model) in p.tests.iter().zip(&data.tests).zip(&models) {
+        for ((task, sets), model) in p.tests.iter().zip(&data.tests).zip(&models) {
             let predictor = Predictor::new(model.clone(), &b, pooling)
                 .with_context(|| format!("task_hmm behaviours on `{}`", task.name()))?;
-            let preds = seqs.iter().map(|s| Ok(predictor.predict(s, p.cfg.delay)?));
-            scores.push(Score {
-                test_task: task.name().to_owned(),
-                predictor: "task_hmm".into(),
-                demos: Some(d),
-                errors: mean_errors(preds, labels, p.cfg.delay, rule)?,
-            });
+            for ((seqs, labels), &rate) in sets.iter().zip(&p.cfg.deviations.test) {
+                let preds = seqs.iter().map(|s| Ok(predictor.predict(s, p.cfg.delay)?));
+                scores.push(Score {
+                    test_task: task.name().to_owned(),
+                    predictor: name.into(),
+                    demos: Some(d),
+                    test_deviation: rate,
+                    errors: mean_errors(preds, labels, p.cfg.delay, rule)?,
+                });
+            }
         }
     }
     Ok(CellResult {
@@ -287,6 +319,8 @@ pub(crate) fn compute_task_hmm(p: &Prepared, run: usize) -> anyhow::Result<CellR
         run,
         states: None,
         task_hmm: true,
+        robust,
+        train_deviation: Some(p.cfg.deviations.train[train]),
         log_likelihood: Some(fitted.log_likelihood),
         em_iterations: Some(fitted.iterations),
         em_stop: Some(stop_name(fitted.stop).into()),
@@ -304,36 +338,52 @@ fn stop_name(stop: StopReason) -> &'static str {
     }
 }
 
-/// The Bayes floor and the no-information count of one run.
+/// The Bayes floors and the no-information count of one run, at every
+/// test rate: `bayes_floor` knows the test trajectories' deviation rates,
+/// `bayes_floor_strict` (with a `[deviations]` sweep) the task alone.
 pub(crate) fn compute_baselines(p: &Prepared, run: usize) -> anyhow::Result<CellResult> {
     let t0 = Instant::now();
-    let data = run_data(p, run, false)?;
+    let data = run_data(p, run, 0, false)?;
     let rule = decision(&p.cfg);
     let mut scores = Vec::new();
-    for (task, (seqs, labels)) in p.tests.iter().zip(&data.tests) {
+    for (task, sets) in p.tests.iter().zip(&data.tests) {
         let per_leaf = data.signatures.for_leaves(task)?;
-        let floor = BayesFloor::new(task, &per_leaf, &p.behaviours, &p.cfg.obs())?;
-        let preds = seqs.iter().map(|s| Ok(floor.predict(s, p.cfg.delay)?));
-        scores.push(Score {
-            test_task: task.name().to_owned(),
-            predictor: "bayes_floor".into(),
-            demos: None,
-            errors: mean_errors(preds, labels, p.cfg.delay, rule)?,
-        });
-        let nothing: usize =
-            labels.iter().map(|l| l.get(p.cfg.delay..).unwrap_or(&[]).iter().flatten().filter(|&&x| x).count()).sum();
-        scores.push(Score {
-            test_task: task.name().to_owned(),
-            predictor: "no_information".into(),
-            demos: None,
-            errors: nothing as f64 / labels.len() as f64,
-        });
+        for ((seqs, labels), &rate) in sets.iter().zip(&p.cfg.deviations.test) {
+            let mut floors = vec![("bayes_floor", p.cfg.obs(rate))];
+            if p.cfg.deviations.any() {
+                floors.push(("bayes_floor_strict", p.cfg.obs(0.0)));
+            }
+            for (name, obs) in floors {
+                let floor = BayesFloor::new(task, &per_leaf, &p.behaviours, &obs)?;
+                let preds = seqs.iter().map(|s| Ok(floor.predict(s, p.cfg.delay)?));
+                scores.push(Score {
+                    test_task: task.name().to_owned(),
+                    predictor: name.into(),
+                    demos: None,
+                    test_deviation: rate,
+                    errors: mean_errors(preds, labels, p.cfg.delay, rule)?,
+                });
+            }
+            let nothing: usize = labels
+                .iter()
+                .map(|l| l.get(p.cfg.delay..).unwrap_or(&[]).iter().flatten().filter(|&&x| x).count())
+                .sum();
+            scores.push(Score {
+                test_task: task.name().to_owned(),
+                predictor: "no_information".into(),
+                demos: None,
+                test_deviation: rate,
+                errors: nothing as f64 / labels.len() as f64,
+            });
+        }
     }
     Ok(CellResult {
         fingerprint: p.fingerprint,
         run,
         states: None,
         task_hmm: false,
+        robust: false,
+        train_deviation: None,
         log_likelihood: None,
         em_iterations: None,
         em_stop: None,
