@@ -76,6 +76,8 @@ mod tests {
             predictor: "hmm".into(),
             states: Some(k),
             demos: Some(d),
+            train_deviation: Some(0.0),
+            test_deviation: 0.0,
             runs: 1,
             values: vec![mean],
             mean,
