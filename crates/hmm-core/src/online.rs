@@ -12,12 +12,13 @@ use crate::{BernoulliHmm, HmmError};
 /// [`BernoulliHmm::filter`], so the two agree to the last bit on sequences
 /// that need no log-space fallback.
 ///
-/// The belief itself is kept as probabilities: a state whose belief falls
-/// below the smallest positive `f64` (about e^-745) is 0 from then on, even
-/// where later frames would bring it back. The offline filter, which redoes
-/// such a whole sequence in log space, keeps it. (Known limitation: an
-/// emission ratio of over 745 nats in one frame, or a mass driven that low
-/// over several, then revived by over as many nats.)
+/// No state is ever lost: while some state of positive probability has a
+/// belief below e^-700 (beyond which probabilities underflow), the filter
+/// keeps the belief in log space and steps there, exactly; once every
+/// state's belief is back above it, it returns to the scaled step. So a
+/// state driven down by any number of nats and revived later is kept, on a
+/// stream of any length (tested on 1,000,000 frames), and the filter equals
+/// the offline one, which recomputes such a sequence in log space.
 #[derive(Debug, Clone)]
 pub struct OnlineFilter<'m> {
     model: &'m BernoulliHmm,
@@ -27,6 +28,20 @@ pub struct OnlineFilter<'m> {
     log_likelihood: f64,
     steps: usize,
     log_space_steps: usize,
+    /// `ln` of the belief, while some state's is below [`LOG_KEEP`].
+    log_belief: Option<Vec<f64>>,
+}
+
+/// A belief below `e^LOG_KEEP` (of a state with positive probability) keeps
+/// an online filter in log space: e^-700 is still a normal number, with room
+/// for a scaled step to see any further loss.
+pub(crate) const LOG_KEEP: f64 = -700.0;
+
+/// `ln P(H_t | y_0..t)` from the log-space forward terms `la`, normalised
+/// by `z`: the log belief to keep, if some state needs it.
+pub(crate) fn keep_log(la: &[f64], z: f64) -> Option<Vec<f64>> {
+    let lb: Vec<f64> = la.iter().map(|&v| v - z).collect();
+    lb.iter().any(|&v| v.is_finite() && v < LOG_KEEP).then_some(lb)
 }
 
 impl<'m> OnlineFilter<'m> {
@@ -42,6 +57,7 @@ impl<'m> OnlineFilter<'m> {
             log_likelihood: 0.0,
             steps: 0,
             log_space_steps: 0,
+            log_belief: None,
         }
     }
 
@@ -51,6 +67,7 @@ impl<'m> OnlineFilter<'m> {
         self.log_space_steps = 0;
         self.log_likelihood = 0.0;
         self.belief.fill(0.0);
+        self.log_belief = None;
     }
 
     /// Frames seen since the last reset.
@@ -99,19 +116,24 @@ impl<'m> OnlineFilter<'m> {
         let prev_view = prev_ref.map(|p| faer::MatRef::from_column_major_slice(p, 1, model.n_states()));
         // A stream may go on for ever: every frame is checked strictly.
         let mut lost = [0.0];
-        forward_step(model, prev_view, &self.b, 1, &mut self.belief, &mut c, &[true], &mut lost, &mut bad);
-        if bad[0] || lost[0] > 0.0 {
-            // Exact log-space step from the previous belief.
+        let in_log = self.log_belief.is_some();
+        if !in_log {
+            forward_step(model, prev_view, &self.b, 1, &mut self.belief, &mut c, &[true], &mut lost, &mut bad);
+        }
+        if in_log || bad[0] || lost[0] > 0.0 {
+            // Exact log-space step from the previous belief (kept in log
+            // space while some state's is too small for probabilities).
             let k = model.n_states();
             let mut lb = vec![0.0; k];
             model.log_emission_frame(frame, &mut lb);
+            let log_prev: Option<Vec<f64>> =
+                self.log_belief.clone().or_else(|| prev_ref.map(|p| p.iter().map(|v| v.ln()).collect()));
             let la: Vec<f64> = (0..k)
                 .map(|j| {
-                    let pred = match prev_ref {
+                    let pred = match &log_prev {
                         None => model.cache.log_start[j],
                         Some(p) => {
-                            let terms: Vec<f64> =
-                                (0..k).map(|i| p[i].ln() + model.cache.log_transitions[(i, j)]).collect();
+                            let terms: Vec<f64> = (0..k).map(|i| p[i] + model.cache.log_transitions[(i, j)]).collect();
                             log_sum_exp(&terms)
                         }
                     };
@@ -126,6 +148,7 @@ impl<'m> OnlineFilter<'m> {
             for (bj, lj) in self.belief.iter_mut().zip(&la) {
                 *bj = (lj - z).exp();
             }
+            self.log_belief = keep_log(&la, z);
             self.log_likelihood += z;
             self.log_space_steps += 1;
         } else {

@@ -846,3 +846,49 @@ fn an_online_log_space_step_goes_through_the_transitions() {
     let sp = SparseHmm::from_dense(&m);
     check!(sp.online(), "sparse");
 }
+
+/// No state is lost on a long stream: two states that never mix; in each
+/// block, frames favouring state 0 drive state 1 down by about 1,100 nats
+/// (to e^-1100, far below the smallest `f64`), then frames favouring state
+/// 1 bring it back by as many; 1,000,000 frames of such blocks, one stream.
+/// The online filters (dense and sparse) keep state 1 through every block:
+/// at every block's end their belief equals the exact one, worked out by
+/// hand from the log-odds, and so does the log-likelihood of the stream.
+#[test]
+fn online_filters_keep_an_underflowed_state_over_a_million_frames() {
+    let (a, b) = (0.9, 0.9 * (-10.0f64).exp());
+    let m = BernoulliHmm::from_rows(&[0.5, 0.5], &[vec![1.0, 0.0], vec![0.0, 1.0]], &[vec![a], vec![b]]).unwrap();
+    let sparse = SparseHmm::from_dense(&m);
+    // A frame [1] favours state 0 by `down` nats, a frame [0] state 1 by `up`.
+    let (down, up) = ((a / b).ln(), ((1.0 - b) / (1.0 - a)).ln());
+    let n_down = 110usize;
+    let n_up = (n_down as f64 * down / up).round() as usize;
+    let block: Vec<u8> = std::iter::repeat_n(1u8, n_down).chain(std::iter::repeat_n(0u8, n_up)).collect();
+    let blocks = 1_000_000 / block.len();
+    let (mut on, mut on_s) = (m.online(), sparse.online());
+    let (e0, e1) = ([(1.0 - a).ln(), a.ln()], [(1.0 - b).ln(), b.ln()]);
+    // The log-odds of state 1 against state 0, and ln P(frames so far), by hand.
+    let (mut log_odds, mut ll) = (0.0f64, 0.0f64);
+    let mut lowest = 0.0f64;
+    for k in 0..blocks {
+        for &y in &block {
+            let frame = [y];
+            on.update(&frame).unwrap();
+            on_s.update(&frame).unwrap();
+            // ln P(y | past) = ln(w0 p0(y) + w1 p1(y)), w1 / w0 = e^log_odds, before this frame.
+            let (p0, p1) = (e0[usize::from(y)], e1[usize::from(y)]);
+            let softplus = |x: f64| x.max(0.0) + (-x.abs()).exp().ln_1p();
+            let (u, v) = (p0 - softplus(log_odds), p1 + log_odds - softplus(log_odds));
+            ll += u.max(v) + (-(u - v).abs()).exp().ln_1p();
+            log_odds += p1 - p0;
+            lowest = lowest.min(log_odds);
+        }
+        let want1 = 1.0 / (1.0 + (-log_odds).exp());
+        assert!((on.belief()[1] - want1).abs() < 1e-9, "block {k}: {} vs {want1}", on.belief()[1]);
+        assert!((on_s.belief()[1] - want1).abs() < 1e-9, "block {k}: sparse {} vs {want1}", on_s.belief()[1]);
+    }
+    assert!(blocks * block.len() > 990_000 && lowest < -1000.0, "{lowest}");
+    for got in [on.log_likelihood(), on_s.log_likelihood()] {
+        assert!((got - ll).abs() < 1e-9 * ll.abs(), "{got} vs {ll}");
+    }
+}

@@ -15,12 +15,10 @@ use crate::sparse::{SparseHmm, group_log_emissions, shift_and_scale};
 /// frame is checked strictly; a step that could lose precision is redone
 /// exactly in log space.
 ///
-/// The belief itself is kept as probabilities: a state whose belief falls
-/// below the smallest positive `f64` (about e^-745) is 0 from then on, even
-/// where later frames would bring it back. The offline filter, which redoes
-/// such a whole sequence in log space, keeps it. (Known limitation: an
-/// emission ratio of over 745 nats in one frame, or a mass driven that low
-/// over several, then revived by over as many nats.)
+/// No state is ever lost: while some state of positive probability has a
+/// belief below e^-700, the filter keeps the belief in log space and steps
+/// there, exactly, returning to the scaled step once every belief is back
+/// above it (as the dense [`crate::OnlineFilter`]).
 #[derive(Debug, Clone)]
 pub struct SparseOnlineFilter<'m> {
     model: &'m SparseHmm,
@@ -37,6 +35,8 @@ pub struct SparseOnlineFilter<'m> {
     log_likelihood: f64,
     steps: usize,
     log_space_steps: usize,
+    /// `ln` of the belief, while some state's is too small for probabilities.
+    log_belief: Option<Vec<f64>>,
 }
 
 impl<'m> SparseOnlineFilter<'m> {
@@ -57,6 +57,7 @@ impl<'m> SparseOnlineFilter<'m> {
             log_likelihood: 0.0,
             steps: 0,
             log_space_steps: 0,
+            log_belief: None,
         }
     }
 
@@ -67,6 +68,7 @@ impl<'m> SparseOnlineFilter<'m> {
         self.support.clear();
         self.log_likelihood = 0.0;
         self.belief.fill(0.0);
+        self.log_belief = None;
     }
 
     /// Frames seen since the last reset.
@@ -121,21 +123,26 @@ impl<'m> SparseOnlineFilter<'m> {
         let prev = (self.steps > 0).then_some(self.belief.as_slice());
         let (mut norm, mut bad, mut lost) = ([0.0], [frame_bad], [false]);
         self.next.fill(0.0);
-        let mut support = forward_step(
-            model,
-            prev.map(|p| (p, self.support.as_slice())),
-            &self.b,
-            &mut self.pred,
-            &mut self.next,
-            &mut norm,
-            &[true],
-            &mut lost,
-            &mut bad,
-            &mut self.marks,
-            Some((&mut self.sigma, &mut self.reached)),
-        );
+        let in_log = self.log_belief.is_some();
+        let mut support = if in_log {
+            Vec::new()
+        } else {
+            forward_step(
+                model,
+                prev.map(|p| (p, self.support.as_slice())),
+                &self.b,
+                &mut self.pred,
+                &mut self.next,
+                &mut norm,
+                &[true],
+                &mut lost,
+                &mut bad,
+                &mut self.marks,
+                Some((&mut self.sigma, &mut self.reached)),
+            )
+        };
         frame_bad = bad[0];
-        if frame_bad || lost[0] {
+        if in_log || frame_bad || lost[0] {
             // Exact log-space step from the previous belief (through the
             // silent states first, in index order).
             let k = model.n_states();
@@ -145,14 +152,16 @@ impl<'m> SparseOnlineFilter<'m> {
             model.log_emission_states(frame, &mut lb);
             let mut terms = Vec::new();
             let mut la = vec![f64::NEG_INFINITY; k];
+            let log_prev: Option<Vec<f64>> =
+                self.log_belief.clone().or_else(|| prev.map(|p| p.iter().map(|v| v.ln()).collect()));
             for j in (e_n..k).chain(0..e_n) {
-                let pred = match prev {
+                let pred = match &log_prev {
                     None => c.log_start[j],
                     Some(p) => {
                         terms.clear();
                         for e in s.in_ptr[j]..s.in_ptr[j + 1] {
                             let i = c.in_src[e] as usize;
-                            let from = if i < e_n { p[i].ln() } else { la[i] };
+                            let from = if i < e_n { p[i] } else { la[i] };
                             terms.push(from + c.in_log_prob[e]);
                         }
                         log_sum_exp(&terms)
@@ -169,6 +178,7 @@ impl<'m> SparseOnlineFilter<'m> {
                 *bj = (lj - z).exp();
             }
             support = (0..k as u32).filter(|&j| self.next[j as usize] > 0.0).collect();
+            self.log_belief = crate::online::keep_log(&la, z);
             self.log_likelihood += z;
             self.log_space_steps += 1;
         } else {
