@@ -497,10 +497,12 @@ fn the_online_filters_step_in_log_space_where_they_must() {
             assert!((on.log_likelihood() - want).abs() < 1e-9 * want.abs(), "{} vs {want}", on.log_likelihood());
             assert!(on.belief()[0] > 1.0 - 1e-12);
             assert!((on.belief()[0] - offline.filtered[(600, 0)]).abs() < 1e-12);
-            // By hand, state 0's belief reaches the smallest normal number
-            // (e^-708.4) from e^-721.6 after about 10 frames of ln 4 each.
+            // By hand: state 0's belief rises from e^-721.58 by ln 4 a frame;
+            // the filter steps in log space until it is above e^-700, after
+            // 16 frames (-721.58 + 16 ln 4 = -699.4), and the first frame's
+            // step was one too.
             let n = on.log_space_steps();
-            assert!((8..=12).contains(&n), "{n} steps in log space");
+            assert_eq!(n, 17, "{n} steps in log space");
             on.reset();
             assert_eq!(on.log_space_steps(), 0);
         };
@@ -799,11 +801,12 @@ fn a_small_normaliser_without_a_loss_stays_in_scaled_arithmetic() {
 /// An online log-space step from a belief, through the transitions. The
 /// second frame's emission terms are e^-921 apart (state 0 sees two
 /// features of probability 1e-200), past what scaled arithmetic may shift,
-/// so that step alone is done in log space, from the first frame's belief.
-/// State 0's belief then underflows to 0, and the third frame fills it again
-/// through the edge 1 -> 0: after the log-space step only state 1 is in the
-/// support, and the scaled steps go on from there. Every belief equals the
-/// offline filter's (which is exact), and the first two steps are by hand.
+/// so that step is done in log space, from the first frame's belief. State
+/// 0's belief is then about e^-920, below what probabilities hold (the
+/// belief shows 0), so the filter keeps it in log space for the third
+/// frame, which fills it again through the edge 1 -> 0; the scaled steps go
+/// on from there: two log-space steps. Every belief equals the offline
+/// filter's (which is exact), and the first two steps are by hand.
 #[test]
 fn an_online_log_space_step_goes_through_the_transitions() {
     let m = BernoulliHmm::from_rows(
@@ -839,7 +842,7 @@ fn an_online_log_space_step_goes_through_the_transitions() {
                 $engine,
                 offline.log_likelihood
             );
-            assert_eq!(on.log_space_steps(), 1, "{}", $engine);
+            assert_eq!(on.log_space_steps(), 2, "{}", $engine);
         };
     }
     check!(m.online(), "dense");
