@@ -178,11 +178,17 @@ fn experiment_config() -> &'static String {
     static C: OnceLock<String> = OnceLock::new();
     C.get_or_init(|| {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
-        let mut text = std::fs::read_to_string(dir.join("transfer.toml")).unwrap();
-        // Every section, so that mutations reach every setting.
+        let text = std::fs::read_to_string(dir.join("transfer.toml")).unwrap();
+        // Every section and setting, so that mutations reach them all.
+        let mut text = text.replacen(
+            "[task_hmm]\n",
+            "[task_hmm]\nrestarts = 2\nduration_states = \"auto\"\nstate_prior = 2.5\npooling = \"per_leaf\"\n",
+            1,
+        );
+        assert!(text.contains("restarts = 2"), "transfer.toml has a [task_hmm] section");
         text.push_str(
             "\n[observation]\nstart_row = true\nduration = { kind = \"uniform\", min = 1, max = 3 }\n\
-             [task_hmm]\nrestarts = 2\nduration_states = \"auto\"\nstate_prior = 2.5\npooling = \"per_leaf\"\n",
+             [deviations]\ntrain = [0.0, 0.1]\ntest = [0.0, 0.2]\nkinds = [\"pause\", \"skip\"]\n",
         );
         text
     })
