@@ -45,7 +45,25 @@ fn main() {
     let test_obs = ObsConfig::new(5).with_deviations(Deviations::uniform(rate));
     let train_obs = ObsConfig::new(5).with_deviations(Deviations::uniform(train_rate));
     let mut totals = [0.0; 8];
-    let (mut tp, mut fp, mut fneg) = (0usize, 0usize, 0usize);
+    // Per kind (repeat, pause, foreign, swap; then the three insertions
+    // together): true positives, false positives, false negatives, for the
+    // learned model and for the one with the true parameters.
+    let kinds = ["repeat", "pause", "foreign", "swap"];
+    let mut learned = [[0usize; 3]; 5];
+    let mut oracle_counts = [[0usize; 3]; 5];
+    let tally = |counts: &mut [[usize; 3]; 5], said: &str, truth: &str| {
+        for (i, k) in kinds.iter().enumerate() {
+            let (s, t) = (said == *k, truth == *k);
+            counts[i][0] += usize::from(s && t);
+            counts[i][1] += usize::from(s && !t);
+            counts[i][2] += usize::from(!s && t);
+        }
+        let ins = |x: &str| matches!(x, "pause" | "repeat" | "foreign");
+        let (s, t) = (ins(said), ins(truth));
+        counts[4][0] += usize::from(s && t);
+        counts[4][1] += usize::from(s && !t);
+        counts[4][2] += usize::from(!s && t);
+    };
     for run in 0..runs {
         let sigs = Signatures::for_tasks(&[&train, &other], 5, &mut seed::rng(seed::derive(run, &[0]))).expect("sigs");
         let data = simulate_many(&train, &sigs, &train_obs, 500, seed::derive(run, &[1])).expect("data");
@@ -87,11 +105,7 @@ fn main() {
                     if robust {
                         let d = &p.model().decode(std::slice::from_ref(&s), Par::Seq).expect("decodes")[0];
                         for (f, truth) in d.iter().zip(&t.frame_kind) {
-                            let said = matches!(f.kind, "pause" | "repeat" | "foreign");
-                            let is = matches!(truth.name(), "pause" | "repeat" | "foreign");
-                            tp += usize::from(said && is);
-                            fp += usize::from(said && !is);
-                            fneg += usize::from(!said && is);
+                            tally(&mut learned, f.kind, truth.name());
                         }
                     }
                 }
@@ -153,23 +167,13 @@ fn main() {
         };
         let oracle = TaskHmm::new(&train, &truth_leaves).expect("model");
         let test = simulate_many(&train, &sigs, &test_obs, n_test, seed::derive(run, &[2, 1])).expect("test");
-        let (mut otp, mut ofp, mut ofn) = (0usize, 0usize, 0usize);
         for t in &test {
             let s = Sequence::new(5, t.frames.clone()).expect("binary");
             let d = &oracle.decode(std::slice::from_ref(&s), Par::Seq).expect("decodes")[0];
             for (f, truth) in d.iter().zip(&t.frame_kind) {
-                let said = matches!(f.kind, "pause" | "repeat" | "foreign");
-                let is = matches!(truth.name(), "pause" | "repeat" | "foreign");
-                otp += usize::from(said && is);
-                ofp += usize::from(said && !is);
-                ofn += usize::from(!said && is);
+                tally(&mut oracle_counts, f.kind, truth.name());
             }
         }
-        let (p, r) = (otp as f64 / (otp + ofp).max(1) as f64, otp as f64 / (otp + ofn).max(1) as f64);
-        line += &format!(
-            " detection with the true parameters: precision {p:.3}, recall {r:.3}, F1 {:.3}",
-            2.0 * p * r / (p + r).max(1e-12)
-        );
         println!("{line}");
     }
     let n = runs as f64;
@@ -181,9 +185,14 @@ fn main() {
     println!("  task_hmm robust: {}", row(2));
     println!("  floor, deviation-aware: {}", row(4));
     println!("  floor, strict: {}", row(6));
-    let (p, r) = (tp as f64 / (tp + fp).max(1) as f64, tp as f64 / (tp + fneg).max(1) as f64);
+    let prf = |c: [usize; 3]| {
+        let (p, r) = (c[0] as f64 / (c[0] + c[1]).max(1) as f64, c[0] as f64 / (c[0] + c[2]).max(1) as f64);
+        format!("P {p:.2} R {r:.2} F1 {:.2}", 2.0 * p * r / (p + r).max(1e-12))
+    };
     println!(
-        "  inserted frames detected offline: precision {p:.3}, recall {r:.3}, F1 {:.3}",
-        2.0 * p * r / (p + r).max(1e-12)
+        "  frames decoded offline (Viterbi) against the truth (learned: both orders; true parameters: legs-then-top):"
     );
+    for (i, name) in kinds.iter().chain(&["inserted (pause, repeat, foreign)"]).enumerate() {
+        println!("    {name:>34}: learned {}; true parameters {}", prf(learned[i]), prf(oracle_counts[i]));
+    }
 }

@@ -159,7 +159,7 @@ impl DeviationRates {
             repeat: 0.02,
             foreign: 0.02,
             stay: [stay; 4],
-            pause_signature: vec![0.1; n_features],
+            pause_signature: vec![0.02; n_features],
         }
     }
 

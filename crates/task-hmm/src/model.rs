@@ -728,10 +728,12 @@ pub fn fit(task: &Task, sequences: &[Sequence], cfg: &TaskFitConfig) -> Result<T
     let rates0 = cfg.deviations.then(|| DeviationRates::initial(f, if d > 0 { per_leaf } else { 1.0 }));
     let leaves = Leaves::new(f, start_sig, d, named, trained_on)?.with_deviations(rates0)?;
     let init = TaskHmm::build(states, leaves, &params)?;
-    let (transitions, fixed) = match &init.robust {
-        Some((spec, _, foreign)) => (TransitionLearning::Parametric(spec.clone()), vec![*foreign]),
-        None if d > 0 => (TransitionLearning::TiedEdges { edges: init.tied.clone() }, vec![]),
-        None => (TransitionLearning::Fixed, vec![]),
+    // The robust model's foreign row stays at its background value; its
+    // pause row starts from "a pause shows little" (then is learned).
+    let (transitions, fixed, from_model) = match &init.robust {
+        Some((spec, pause, foreign)) => (TransitionLearning::Parametric(spec.clone()), vec![*foreign], vec![*pause]),
+        None if d > 0 => (TransitionLearning::TiedEdges { edges: init.tied.clone() }, vec![], vec![]),
+        None => (TransitionLearning::Fixed, vec![], vec![]),
     };
     let sparse_cfg = SparseFitConfig::new()
         .with_max_iterations(cfg.max_iterations)
@@ -744,6 +746,7 @@ pub fn fit(task: &Task, sequences: &[Sequence], cfg: &TaskFitConfig) -> Result<T
         .with_emission_floor(cfg.emission_floor)
         .with_learn(SparseLearn { start: false, transitions, emission: true })
         .with_fixed_groups(fixed)
+        .with_model_start_groups(from_model)
         .with_parallelism(cfg.parallelism);
     let r = match &init.robust {
         // The robust model costs about 40 times the strict one per

@@ -180,6 +180,10 @@ pub struct SparseFitConfig {
     /// initialisation and every M-step (default none): a fixed background
     /// row beside learned ones.
     pub fixed_groups: Vec<usize>,
+    /// Emission groups that every restart starts from the model's row (then
+    /// learned as the others), whatever [`SparseFitConfig::init`] draws for
+    /// the rest (default none): a row with a known starting point.
+    pub model_start_groups: Vec<usize>,
     /// Parallelism of the E-step (default all threads of the global pool).
     pub parallelism: Par,
 }
@@ -203,6 +207,7 @@ impl SparseFitConfig {
             emission_pseudocount: 0.0,
             learn: SparseLearn::default(),
             fixed_groups: Vec::new(),
+            model_start_groups: Vec::new(),
             parallelism: Par::rayon(0),
         }
     }
@@ -210,6 +215,12 @@ impl SparseFitConfig {
     #[must_use]
     pub fn with_fixed_groups(mut self, v: Vec<usize>) -> Self {
         self.fixed_groups = v;
+        self
+    }
+    /// Sets [`SparseFitConfig::model_start_groups`].
+    #[must_use]
+    pub fn with_model_start_groups(mut self, v: Vec<usize>) -> Self {
+        self.model_start_groups = v;
         self
     }
     /// Sets [`SparseFitConfig::max_iterations`].
@@ -280,6 +291,9 @@ impl SparseFitConfig {
         }
         if let Some(&g) = self.fixed_groups.iter().find(|&&g| g >= model.n_groups()) {
             return bad("fixed_groups", format!("group {g} does not exist (there are {})", model.n_groups()));
+        }
+        if let Some(&g) = self.model_start_groups.iter().find(|&&g| g >= model.n_groups()) {
+            return bad("model_start_groups", format!("group {g} does not exist (there are {})", model.n_groups()));
         }
         tied_edges(model, &self.learn.transitions)?;
         if let TransitionLearning::Parametric(p) = &self.learn.transitions {
@@ -830,7 +844,7 @@ fn initial_emission(
             e
         }
     };
-    for &g in &cfg.fixed_groups {
+    for &g in cfg.fixed_groups.iter().chain(&cfg.model_start_groups) {
         for ff in 0..f {
             emission[(g, ff)] = model.emission()[(g, ff)];
         }
