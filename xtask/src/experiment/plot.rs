@@ -86,7 +86,7 @@ fn draw(title: &str, lines: &[Line], axis: Axis) -> anyhow::Result<String> {
             }
             Axis::Rate(r_max) => {
                 let mut chart =
-                    builder.build_cartesian_2d(-0.01f64..r_max * 1.35 + 0.01, 0f64..top * 1.6).map_err(err)?;
+                    builder.build_cartesian_2d(-0.01f64..r_max * 1.08 + 0.01, 0f64..top * 1.4).map_err(err)?;
                 chart
                     .configure_mesh()
                     .x_desc("deviations per step of the test trajectories (total rate)")
