@@ -128,7 +128,11 @@ impl Hidden {
 }
 
 /// The deviation parameters of a robust model, learned by EM.
+///
+/// With the `serde` feature this is also the `deviations` object of a
+/// leaves file (version 2); [`crate::Leaves::with_deviations`] validates it.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(deny_unknown_fields))]
 pub struct DeviationRates {
     /// Per step: the step is skipped (no frame of it).
     pub skip: f64,

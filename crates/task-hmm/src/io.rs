@@ -36,21 +36,8 @@ struct File {
     leaves: BTreeMap<String, FileLeaf>,
     /// The robust model's deviation rates (version 2; absent: the strict model).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    deviations: Option<FileDeviations>,
+    deviations: Option<crate::deviations::DeviationRates>,
     behaviours: Option<FileBehaviours>,
-}
-
-#[derive(Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct FileDeviations {
-    skip: f64,
-    swap: f64,
-    pause: f64,
-    repeat: f64,
-    foreign: f64,
-    /// Stay of a pause, a repeat, a foreign action, a swapped step.
-    stay: [f64; 4],
-    pause_signature: Vec<f64>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -117,15 +104,7 @@ impl LeafModel {
                 .iter()
                 .map(|(n, p)| (n.clone(), FileLeaf { signature: p.signature.clone(), stay: p.stay.clone() }))
                 .collect(),
-            deviations: l.deviations().map(|d| FileDeviations {
-                skip: d.skip,
-                swap: d.swap,
-                pause: d.pause,
-                repeat: d.repeat,
-                foreign: d.foreign,
-                stay: d.stay,
-                pause_signature: d.pause_signature.clone(),
-            }),
+            deviations: l.deviations().cloned(),
             behaviours: self.behaviours.as_ref().map(|b| FileBehaviours {
                 names: b.names().to_vec(),
                 start_row: b.start().to_vec(),
@@ -171,17 +150,8 @@ impl LeafModel {
         };
         let leaves =
             f.leaves.into_iter().map(|(n, l)| (n, LeafParams { signature: l.signature, stay: l.stay })).collect();
-        let rates = f.deviations.map(|d| crate::deviations::DeviationRates {
-            skip: d.skip,
-            swap: d.swap,
-            pause: d.pause,
-            repeat: d.repeat,
-            foreign: d.foreign,
-            stay: d.stay,
-            pause_signature: d.pause_signature,
-        });
-        let leaves =
-            Leaves::new(f.n_features, f.start_row, f.duration_states, leaves, trained_on)?.with_deviations(rates)?;
+        let leaves = Leaves::new(f.n_features, f.start_row, f.duration_states, leaves, trained_on)?
+            .with_deviations(f.deviations)?;
         let behaviours = match f.behaviours {
             None => None,
             Some(b) => {
