@@ -49,9 +49,12 @@ use crate::{Sequence, sparse};
 /// `e^-SAFE_GROWTH`.
 const Z_SAFE: f64 = 2.66e-261;
 
-/// Most `f64` values of one stacked `T x K x n` array: the batch size is
-/// chosen so that a batch stays within it (at least one sequence).
-const BATCH_VALUES: usize = 1 << 20;
+/// Most `f64` values of one stacked `T x K x n` array (128 MiB): the batch
+/// size is chosen so that a batch stays within it (at least one sequence).
+/// A batch holds three such arrays (forward variables, smoothed marginals,
+/// edge terms); the per-step work of a state is shared by the batch's lanes,
+/// so long sequences need as many lanes as the memory allows.
+const BATCH_VALUES: usize = 1 << 24;
 
 /// Most sequences per batch.
 const BATCH_MAX: usize = 64;
@@ -718,21 +721,21 @@ mod tests {
         SparseHmm::untied(vec![0.5, 0.5], edges, Mat::from_fn(2, f, |i, _| if i == 0 { 0.9 } else { 0.1 })).unwrap()
     }
 
-    /// Batch sizes by hand: `2^20 / (T max(K, G))` values, between 1 and 64.
+    /// Batch sizes by hand: `2^24 / (T max(K, G))` values, between 1 and 64.
     #[test]
     fn batch_sizes_by_hand() {
         let m = model([[0.5, 0.5], [0.5, 0.5]], 1);
         assert_eq!(batch_size(&m, 10), 64);
         assert_eq!(batch_size(&m, 0), 64);
-        assert_eq!(batch_size(&m, 1 << 16), 8);
-        assert_eq!(batch_size(&m, (1 << 16) + 1), 7);
-        assert_eq!(batch_size(&m, 1 << 20), 1);
+        assert_eq!(batch_size(&m, 1 << 20), 8);
+        assert_eq!(batch_size(&m, (1 << 20) + 1), 7);
+        assert_eq!(batch_size(&m, 1 << 24), 1);
         // Three emission groups for two states: the groups count.
         let g3 =
             SparseHmm::untied(vec![0.5, 0.5], vec![vec![(0, 1.0)], vec![(1, 1.0)]], Mat::from_fn(3, 1, |_, _| 0.5))
                 .unwrap();
         assert_eq!(g3.n_groups(), 3);
-        assert_eq!(batch_size(&g3, 1 << 16), 5);
+        assert_eq!(batch_size(&g3, 1 << 20), 5);
     }
 
     /// As the dense engine's test of the same name: a backward mass of

@@ -1,0 +1,62 @@
+//! Cost of an EM iteration per frame of the task-structured model against
+//! the frames per leaf (the chair, durations uniform on `MIN..=MAX` frames
+//! per leaf), for profiling and for docs/bench/framerate.py:
+//!
+//! `cargo run --release -p task-hmm --example framerate -- MIN MAX [TRAJECTORIES] [ITERATIONS] [D]`
+//!
+//! Prints the frames per trajectory, the model's states, the milliseconds
+//! per EM iteration, the microseconds per frame and iteration, and how
+//! many sequences the last E-step computed in log space.
+#![allow(clippy::print_stdout)]
+
+use std::time::Instant;
+
+use hmm_core::Sequence;
+use hmm_core::sparse::{SparseFitConfig, SparseLearn, TransitionLearning};
+use obsgen::{Duration, ObsConfig, Signatures, seed, simulate_many};
+use task_hmm::{Durations, TaskFitConfig, fit};
+
+fn main() {
+    let mut args = std::env::args().skip(1).map(|a| a.parse::<usize>().expect("a number"));
+    let min = args.next().unwrap_or(1);
+    let max = args.next().unwrap_or(5);
+    let count = args.next().unwrap_or(20);
+    let iterations = args.next().unwrap_or(3);
+    let d = args.next().unwrap_or(16);
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/tasks");
+    let text = std::fs::read_to_string(dir.join("chair.toml")).expect("chair.toml");
+    let task = htm::load(&text, "chair.toml", |inc, _| {
+        Ok((std::fs::read_to_string(dir.join(inc)).expect("included file"), inc.to_owned()))
+    })
+    .expect("a valid task");
+    let obs = ObsConfig::new(5).with_duration(Duration::Uniform { min, max });
+    let sigs = Signatures::for_task(&task, 5, &mut seed::rng(1)).expect("signatures");
+    let data = simulate_many(&task, &sigs, &obs, count, 2).expect("data");
+    let seqs: Vec<Sequence> = data.iter().map(|t| Sequence::new(5, t.frames.clone()).expect("binary")).collect();
+    let frames: usize = seqs.iter().map(Sequence::len).sum();
+    // One EM iteration builds the model; then time the sparse engine alone.
+    let cfg = TaskFitConfig::new()
+        .with_durations(Durations::Learn { states: d })
+        .with_restarts(1)
+        .with_max_iterations(1)
+        .with_tolerance(0.0);
+    let r = fit(&task, &seqs, &cfg).expect("fits");
+    let hmm = r.model.hmm();
+    let sc = SparseFitConfig::new()
+        .with_max_iterations(iterations)
+        .with_tolerance(0.0)
+        .with_restarts(1)
+        .with_init(hmm_core::sparse::EmissionInit::Model)
+        .with_learn(SparseLearn { start: false, transitions: TransitionLearning::Free, emission: true });
+    let t0 = Instant::now();
+    let f = hmm.fit(&seqs, &sc).expect("fits");
+    let s = t0.elapsed().as_secs_f64() / f.iterations.max(1) as f64;
+    println!(
+        "frames/leaf {min}-{max}: {:.0} frames/trajectory, {} states, {:.1} ms/iteration, {:.2} us/frame, {} in log space",
+        frames as f64 / count as f64,
+        hmm.n_states(),
+        1e3 * s,
+        1e6 * s / frames as f64,
+        f.log_space_sequences
+    );
+}
