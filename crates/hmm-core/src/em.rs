@@ -5,7 +5,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::engine;
-use crate::exec::{Executor, plan};
+use crate::exec::{Executor, plan_padded};
 use crate::{BernoulliHmm, HmmError, Sequence, reference};
 
 /// How EM starts.
@@ -309,7 +309,7 @@ impl Stats {
     }
 }
 
-/// The E-step over one batch of equal-length sequences.
+/// The E-step over one batch of sequences of similar lengths.
 fn batch_stats(model: &BernoulliHmm, seqs: &[Sequence], idx: &[usize]) -> Result<Stats, HmmError> {
     crate::simd::vectorised(
         #[inline(always)]
@@ -775,7 +775,7 @@ pub fn em_step(model: &BernoulliHmm, sequences: &[Sequence], config: &FitConfig)
         ..config.clone()
     };
     cfg.validate(model.n_features())?;
-    let batches = plan(sequences);
+    let batches = model.plan(sequences);
     let exec = Executor::new(config.parallelism);
     let stats = e_step(model, sequences, &batches, &exec)?;
     let objective = stats.loglik + log_prior(model, &cfg);
@@ -784,8 +784,8 @@ pub fn em_step(model: &BernoulliHmm, sequences: &[Sequence], config: &FitConfig)
 
 /// Fits a Bernoulli HMM to `sequences` by Baum-Welch.
 ///
-/// Sequences may have different lengths; equal-length sequences share one
-/// matrix product per step. The E-step runs on `config.parallelism`
+/// Sequences may have different lengths; sequences of similar lengths share
+/// one matrix product per step (the shorter ones padded exactly). The E-step runs on `config.parallelism`
 /// threads and gives bit-identical results for any thread count.
 ///
 /// # Errors
@@ -802,7 +802,7 @@ pub fn fit(sequences: &[Sequence], config: &FitConfig) -> Result<FitResult, HmmE
         }
     }
     config.validate(f)?;
-    let batches = plan(sequences);
+    let batches = plan_padded(sequences, |len| engine::batch_size(config.n_states, len));
     let exec = Executor::new(config.parallelism);
     let mut best: Option<Run> = None;
     let mut restart_objectives = Vec::with_capacity(config.restarts);

@@ -1,5 +1,5 @@
-//! The fast engine: scaled forward-backward on a batch of equal-length
-//! sequences, one matrix product per time step for the whole batch.
+//! The fast engine: scaled forward-backward on a batch of sequences of
+//! similar lengths, one matrix product per time step for the whole batch.
 //!
 //! # Layout
 //! A batch of `n` sequences of `T` frames is stored "stacked": one
@@ -7,6 +7,15 @@
 //! sequence `i`. Step `t` is the `n x K` block of rows `t*n .. (t+1)*n` (a
 //! strided view), and sums over all frames (expected transitions, emission
 //! counts) are single matrix products over the whole stack.
+//!
+//! # Sequences of different lengths
+//! A batch runs for its longest sequence, `T`. Past a row's end `T_i` its
+//! emission terms are exactly 1 (no evidence) and nothing it computes there
+//! is used: its likelihood sums `t < T_i` only, its backward variables are
+//! set to exactly 1 at `T_i - 1` (as the sequence alone would start them),
+//! and its smoothed marginals and transition terms past the end are 0, so
+//! that every row gets the bits it would get alone (rows never mix in the
+//! products) and sums over the batch leave the padding out.
 //!
 //! # Why it is exact, and when it is not used
 //! Frame `t` of sequence `i` has log-emissions `l_tj`; the engine uses
@@ -63,9 +72,20 @@ pub(crate) const TINY: f64 = f64::MIN_POSITIVE;
 /// Shifted log-emissions below this would underflow `exp`.
 pub(crate) const EXP_FLOOR: f64 = -700.0;
 
-/// Number of sequences processed together in one batch. Fixed, so that
-/// results never depend on the number of threads.
+/// Most sequences processed together in one batch.
 pub(crate) const BATCH: usize = 64;
+
+/// Most `f64` values of one stacked `nT x K` array of a batch (128 MiB; a
+/// batch holds four: emission terms, forward variables, smoothed marginals
+/// and transition terms).
+const BATCH_VALUES: usize = 1 << 24;
+
+/// Sequences per batch whose longest has `t_len` frames, for a model of
+/// `k` states: fixed by the sizes alone, so results never depend on the
+/// thread count.
+pub(crate) fn batch_size(k: usize, t_len: usize) -> usize {
+    (BATCH_VALUES / (t_len.max(1) * k.max(1))).clamp(1, BATCH)
+}
 
 /// `rows x k` view with column stride `stride` starting at `buf[0]`.
 fn view(buf: &[f64], rows: usize, k: usize, stride: usize) -> MatRef<'_, f64> {
@@ -80,7 +100,10 @@ fn view_mut(buf: &mut [f64], rows: usize, k: usize, stride: usize) -> MatMut<'_,
 #[derive(Debug)]
 pub(crate) struct Emissions {
     pub(crate) n: usize,
+    /// The longest sequence of the batch.
     pub(crate) t_len: usize,
+    /// Each row's length (past it, the row is padding).
+    pub(crate) lens: Vec<usize>,
     /// Observations as f64, stacked `nT x F`.
     pub(crate) y: Buf,
     /// Shifted emission probabilities, stacked `nT x K`.
@@ -107,11 +130,14 @@ pub(crate) const SAFE_GROWTH: f64 = 600.0;
 /// least this.
 const Z_SAFE: f64 = 2.66e-261;
 
-/// Computes the emission terms for a batch of sequences of equal length.
+/// Computes the emission terms for a batch of sequences. Past a shorter
+/// sequence's end its frames are all zero and its emission terms exactly 1
+/// (no evidence: spread 0, never flagged; the shift is never read there).
 #[inline(always)]
 pub(crate) fn emissions(model: &BernoulliHmm, seqs: &[&Sequence]) -> Emissions {
     let n = seqs.len();
-    let t_len = seqs[0].len();
+    let lens: Vec<usize> = seqs.iter().map(|s| s.len()).collect();
+    let t_len = lens.iter().copied().max().unwrap_or(0);
     let rows = n * t_len;
     let (k, f) = (model.n_states(), model.n_features());
     let mut y = Buf::overwritten(rows * f);
@@ -121,12 +147,26 @@ pub(crate) fn emissions(model: &BernoulliHmm, seqs: &[&Sequence]) -> Emissions {
                 y[j * rows + t * n + i] = f64::from(v);
             }
         }
+        for t in s.len()..t_len {
+            for j in 0..f {
+                y[j * rows + t * n + i] = 0.0;
+            }
+        }
     }
     let mut b = Buf::overwritten(rows * k);
     let mut shift = Buf::overwritten(rows);
     let mut bad_rows = vec![false; rows];
     let mut spread = Buf::overwritten(rows);
     emission_block(model, &y, rows, &mut b, &mut shift, &mut spread, &mut bad_rows);
+    for (i, &len) in lens.iter().enumerate() {
+        for t in len..t_len {
+            let r = t * n + i;
+            (spread[r], bad_rows[r]) = (0.0, false);
+            for j in 0..k {
+                b[j * rows + r] = 1.0;
+            }
+        }
+    }
     let mut bad = vec![false; n];
     let mut total = vec![0.0; n];
     for (flags, sps) in bad_rows.chunks_exact(n).zip(spread.chunks_exact(n)) {
@@ -136,7 +176,7 @@ pub(crate) fn emissions(model: &BernoulliHmm, seqs: &[&Sequence]) -> Emissions {
         }
     }
     let strict = total.iter().map(|&s| s.is_nan() || s > SAFE_SPREAD).collect();
-    Emissions { n, t_len, y, b, shift, bad, strict }
+    Emissions { n, t_len, lens, y, b, shift, bad, strict }
 }
 
 /// Shifted emission probabilities of `rows` frames `y` (column-major
@@ -370,8 +410,8 @@ pub(crate) fn forward(model: &BernoulliHmm, em: &Emissions) -> Forward {
             &mut lost,
             &mut bad,
         );
-        for (fl, l) in first_loss.iter_mut().zip(lost.iter_mut()) {
-            if *l > 0.0 && *fl == t_len {
+        for ((fl, l), &len) in first_loss.iter_mut().zip(lost.iter_mut()).zip(&em.lens) {
+            if *l > 0.0 && *fl == t_len && t < len {
                 *fl = t;
             }
             *l = 0.0;
@@ -381,36 +421,42 @@ pub(crate) fn forward(model: &BernoulliHmm, em: &Emissions) -> Forward {
         }
         std::mem::swap(&mut prev, &mut cur);
     }
-    let loglik = log_likelihoods(&c, &em.shift, n);
+    let loglik = log_likelihoods(&c, &em.shift, &em.lens);
     // A mass rounded away at step t0 (below TINY / c_t0 before
     // normalising) can grow, relative to the rest of its row, by at most
     // 1 / c_s at every later step s (module docs): harmless while
     // -sum_{s >= t0} ln c_s stays within SAFE_GROWTH.
-    for (i, &t0) in first_loss.iter().enumerate() {
-        if t0 < t_len && !bad[i] {
-            let growth: f64 = (t0..t_len).map(|s| -c[s * n + i].ln()).sum();
+    for (i, (&t0, &len)) in first_loss.iter().zip(&em.lens).enumerate() {
+        if t0 < len && !bad[i] {
+            let growth: f64 = (t0..len).map(|s| -c[s * n + i].ln()).sum();
             bad[i] = growth.is_nan() || growth > SAFE_GROWTH;
         }
     }
     Forward { alpha, c, loglik, bad }
 }
 
-/// `ln P(y) = sum_t (ln c_t + m_t)` of each of the `n` rows of a batch,
-/// from the normalisers `c` and shifts `m` (index `t * n + i`), with one
+/// `ln P(y) = sum_{t < T_i} (ln c_t + m_t)` of each row `i` of a batch
+/// (length `T_i` = `lens[i]`), from the normalisers `c` and shifts `m`
+/// (index `t * n + i`), with one
 /// logarithm per row instead of one per frame (`ln` was 3 % of an EM
 /// iteration): the running product of the `c_t` is kept as a mantissa in
 /// `[1, 2)` and a binary exponent. Exact to rounding wherever every `c_t`
 /// is a positive normal number at most 1, as in every row not flagged bad
 /// (for flagged rows the value is meaningless and never used).
 #[inline(always)]
-fn log_likelihoods(c: &[f64], shift: &[f64], n: usize) -> Vec<f64> {
+fn log_likelihoods(c: &[f64], shift: &[f64], lens: &[usize]) -> Vec<f64> {
     const MANTISSA: u64 = (1 << 52) - 1;
     const ONE: u64 = 1023 << 52;
+    let n = lens.len();
     let mut mant = vec![1.0f64; n];
     let mut expo = vec![0i64; n];
     let mut shifts = vec![0.0f64; n];
-    for (cs, ms) in c.chunks_exact(n).zip(shift.chunks_exact(n)) {
-        for ((((mt, ex), sh), &cv), &m) in mant.iter_mut().zip(expo.iter_mut()).zip(shifts.iter_mut()).zip(cs).zip(ms) {
+    for (t, (cs, ms)) in c.chunks_exact(n).zip(shift.chunks_exact(n)).enumerate() {
+        for (((((mt, ex), sh), &cv), &m), &len) in
+            mant.iter_mut().zip(expo.iter_mut()).zip(shifts.iter_mut()).zip(cs).zip(ms).zip(lens)
+        {
+            // Past the row's end: a factor of exactly 1.
+            let (cv, m) = if t < len { (cv, m) } else { (1.0, 0.0) };
             let bits = (*mt * cv).to_bits();
             // Biased exponent minus 1023 (the sign bit is 0 here).
             *ex += (bits >> 52) as i64 - 1023;
@@ -461,8 +507,21 @@ pub(crate) fn backward(model: &BernoulliHmm, em: &Emissions, fw: &Forward) -> Ba
     let mut scale = Buf::overwritten(n);
     let any_strict = em.strict.iter().any(|&st| st);
     let mut lost = Buf::filled(n, 0.0);
+    let padded = em.lens.iter().any(|&l| l < t_len);
     for t in (0..t_len).rev() {
         let block = |j: usize| j * rows + t * n..j * rows + (t + 1) * n;
+        if padded {
+            // A row that ends at `t` (or has ended) starts from exactly 1,
+            // as it would alone.
+            for (i, &len) in em.lens.iter().enumerate() {
+                if t + 1 >= len {
+                    for be in beta.chunks_exact_mut(n) {
+                        be[i] = 1.0;
+                    }
+                    lost[i] = 0.0;
+                }
+            }
+        }
         z.fill(0.0);
         for (j, be) in beta.chunks_exact_mut(n).enumerate() {
             let al = &fw.alpha[block(j)];
@@ -534,6 +593,18 @@ pub(crate) fn backward(model: &BernoulliHmm, em: &Emissions, fw: &Forward) -> Ba
             1.0,
             Par::Seq,
         );
+        if padded {
+            // Past a row's end its marginals and transition terms are 0,
+            // so that sums over the batch leave the padding out.
+            for (i, &len) in em.lens.iter().enumerate() {
+                if t >= len {
+                    for j in 0..k {
+                        gamma[j * rows + t * n + i] = 0.0;
+                        g[j * rows + t * n + i] = 0.0;
+                    }
+                }
+            }
+        }
         if any_strict {
             scale.fill(0.0);
             for col in beta.chunks_exact(n) {
@@ -598,10 +669,11 @@ pub(crate) fn sum(x: &[f64]) -> f64 {
     ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]))
 }
 
-/// Row `i`'s `T x K` matrix out of a stacked `nT x K` buffer.
-pub(crate) fn extract_rows(buf: &[f64], n: usize, t_len: usize, k: usize, i: usize) -> Mat<f64> {
+/// Row `i`'s first `len` steps, `len x K`, out of a stacked `nT x K`
+/// buffer of `t_len` steps.
+pub(crate) fn extract_rows(buf: &[f64], n: usize, t_len: usize, k: usize, i: usize, len: usize) -> Mat<f64> {
     let rows = n * t_len;
-    Mat::from_fn(t_len, k, |t, j| buf[j * rows + t * n + i])
+    Mat::from_fn(len, k, |t, j| buf[j * rows + t * n + i])
 }
 
 #[cfg(test)]
@@ -647,10 +719,14 @@ mod tests {
             });
             m.push(-3.0 * u);
         }
-        let got = log_likelihoods(&c, &m, n);
-        for (i, g) in got.iter().enumerate() {
-            let want: f64 = (0..t_len).map(|t| c[t * n + i].ln() + m[t * n + i]).sum();
-            assert!((g - want).abs() <= 1e-12 * want.abs(), "row {i}: {g} vs {want}");
+        // Full rows, then rows that end early: what lies past a row's end
+        // (here as extreme as the rest) is left out.
+        for lens in [[t_len; 3], [t_len, 1, 777]] {
+            let got = log_likelihoods(&c, &m, &lens);
+            for (i, g) in got.iter().enumerate() {
+                let want: f64 = (0..lens[i]).map(|t| c[t * n + i].ln() + m[t * n + i]).sum();
+                assert!((g - want).abs() <= 1e-12 * want.abs(), "row {i} of {lens:?}: {g} vs {want}");
+            }
         }
     }
 

@@ -4,7 +4,6 @@ use faer::Par;
 use rayon::prelude::*;
 
 use crate::Sequence;
-use crate::engine::BATCH;
 
 /// Runs closures over a list of work items, sequentially or on a private
 /// rayon pool. Output order is input order, and every item is computed by
@@ -45,27 +44,6 @@ impl Executor {
     }
 }
 
-/// Groups sequence indices into batches of equal length, at most [`BATCH`]
-/// each, in a fixed order (by length, then by index).
-pub(crate) fn plan(seqs: &[Sequence]) -> Vec<Vec<usize>> {
-    let mut order: Vec<usize> = (0..seqs.len()).collect();
-    order.sort_by_key(|&i| seqs[i].len());
-    let mut batches = Vec::new();
-    let mut cur: Vec<usize> = Vec::new();
-    for i in order {
-        if let Some(&first) = cur.first()
-            && (seqs[first].len() != seqs[i].len() || cur.len() == BATCH)
-        {
-            batches.push(std::mem::take(&mut cur));
-        }
-        cur.push(i);
-    }
-    if !cur.is_empty() {
-        batches.push(cur);
-    }
-    batches
-}
-
 /// Groups sequence indices into batches of similar lengths, in a fixed
 /// order (by length, then by index): a sequence joins the current batch
 /// while the batch has fewer than `size(len)` members (`len` its own,
@@ -99,19 +77,6 @@ mod tests {
 
     fn of_lengths(lens: &[usize]) -> Vec<Sequence> {
         lens.iter().map(|&l| Sequence::new(1, vec![0; l]).unwrap()).collect()
-    }
-
-    /// Batches worked out by hand: by length, then by index; a new batch at
-    /// every new length and after `BATCH` members.
-    #[test]
-    fn plan_groups_equal_lengths_in_order() {
-        assert_eq!(plan(&of_lengths(&[3, 1, 3, 2, 1, 3])), vec![vec![1, 4], vec![3], vec![0, 2, 5]]);
-        let many = of_lengths(&vec![2; BATCH + 1]);
-        let batches = plan(&many);
-        assert_eq!(batches.len(), 2);
-        assert_eq!(batches[0], (0..BATCH).collect::<Vec<_>>());
-        assert_eq!(batches[1], vec![BATCH]);
-        assert!(plan(&[]).is_empty());
     }
 
     /// Batches worked out by hand. With at most 3 a batch: 10, 12 and 14 go

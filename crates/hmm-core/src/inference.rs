@@ -3,7 +3,7 @@
 use faer::{Mat, Par};
 
 use crate::engine::{self, extract_rows};
-use crate::exec::{Executor, plan};
+use crate::exec::{Executor, plan_padded};
 use crate::simd::vectorised;
 use crate::{BernoulliHmm, HmmError, Sequence, reference, viterbi};
 
@@ -67,7 +67,7 @@ impl BernoulliHmm {
     /// [`HmmError::FeatureMismatch`] naming the first bad sequence.
     pub fn log_likelihoods(&self, seqs: &[Sequence], par: Par) -> Result<Vec<f64>, HmmError> {
         self.check_all(seqs)?;
-        Ok(batched(seqs, par, |b| self.log_likelihood_batch(b)))
+        Ok(batched(self, seqs, par, |b| self.log_likelihood_batch(b)))
     }
 
     fn log_likelihood_batch(&self, seqs: &[&Sequence]) -> Vec<f64> {
@@ -98,13 +98,13 @@ impl BernoulliHmm {
     /// naming the first bad sequence.
     pub fn filters(&self, seqs: &[Sequence], par: Par) -> Result<Vec<Filtered>, HmmError> {
         self.check_all(seqs)?;
-        possible(batched(seqs, par, |b| self.filter_batch(b)))
+        possible(batched(self, seqs, par, |b| self.filter_batch(b)))
     }
 
-    /// Filtered marginals of a batch of equal-length sequences; `None` for
-    /// an impossible one.
+    /// Filtered marginals of a batch of sequences; `None` for an impossible one.
     fn filter_batch(&self, seqs: &[&Sequence]) -> Vec<Option<Filtered>> {
-        let (n, t_len, k) = (seqs.len(), seqs[0].len(), self.n_states());
+        let (n, k) = (seqs.len(), self.n_states());
+        let t_len = seqs.iter().map(|s| s.len()).max().unwrap_or(0);
         let fw = vectorised(
             #[inline(always)]
             || engine::forward(self, &engine::emissions(self, seqs)),
@@ -114,7 +114,7 @@ impl BernoulliHmm {
                 let (filtered, log_likelihood) = if fw.bad[i] {
                     reference::filtered(self, seqs[i])
                 } else {
-                    (extract_rows(&fw.alpha, n, t_len, k, i), fw.loglik[i])
+                    (extract_rows(&fw.alpha, n, t_len, k, i, seqs[i].len()), fw.loglik[i])
                 };
                 (log_likelihood > f64::NEG_INFINITY).then_some(Filtered { filtered, log_likelihood })
             })
@@ -140,11 +140,10 @@ impl BernoulliHmm {
     /// naming the first bad sequence.
     pub fn posteriors(&self, seqs: &[Sequence], par: Par) -> Result<Vec<Posterior>, HmmError> {
         self.check_all(seqs)?;
-        possible(batched(seqs, par, |b| self.posterior_batch(b, true)))
+        possible(batched(self, seqs, par, |b| self.posterior_batch(b, true)))
     }
 
-    /// Posteriors of a batch of equal-length sequences; `None` for an
-    /// impossible one. Without `transitions`, the expected transitions of
+    /// Posteriors of a batch of sequences; `None` for an impossible one. Without `transitions`, the expected transitions of
     /// the fast path are left empty (`0 x 0`).
     fn posterior_batch(&self, seqs: &[&Sequence], transitions: bool) -> Vec<Option<Posterior>> {
         vectorised(
@@ -155,20 +154,12 @@ impl BernoulliHmm {
 
     #[inline(always)]
     fn posterior_batch_inner(&self, seqs: &[&Sequence], transitions: bool) -> Vec<Option<Posterior>> {
-        let (n, t_len, k) = (seqs.len(), seqs[0].len(), self.n_states());
+        let (n, k) = (seqs.len(), self.n_states());
+        let t_len = seqs.iter().map(|s| s.len()).max().unwrap_or(0);
         let rows = n * t_len;
         let em = engine::emissions(self, seqs);
         let fw = engine::forward(self, &em);
         let bw = engine::backward(self, &em, &fw);
-        // One sequence's alpha_0..T-2 laid out K x (T-1) and G_1..T-1 laid
-        // out (T-1) x K, so that its product reads both operands column by
-        // column; refilled for every sequence.
-        let per_row = transitions && n > 1 && t_len > 1;
-        let (mut a_prev, mut g_next) = if per_row {
-            (Mat::zeros(k, t_len - 1), Mat::zeros(t_len - 1, k))
-        } else {
-            (Mat::zeros(0, 0), Mat::zeros(0, 0))
-        };
         // Plain loops: an iterator's `fold` would be compiled outside the
         // vectorised context.
         let mut out = Vec::with_capacity(n);
@@ -187,10 +178,15 @@ impl BernoulliHmm {
             } else if n == 1 {
                 bw.xi.clone()
             } else {
-                // sum_t alpha_t-1^T G_t for this row alone, times A elementwise.
+                // sum_t alpha_t-1^T G_t for this row alone, times A
+                // elementwise: its alpha_0..T-2 laid out K x (T-1) and
+                // G_1..T-1 laid out (T-1) x K, so that the product reads
+                // both operands column by column.
+                let len = seq.len();
                 let mut xi = Mat::zeros(k, k);
-                if per_row {
-                    for t in 0..t_len - 1 {
+                if len > 1 {
+                    let (mut a_prev, mut g_next) = (Mat::zeros(k, len - 1), Mat::zeros(len - 1, k));
+                    for t in 0..len - 1 {
                         for j in 0..k {
                             a_prev[(j, t)] = fw.alpha[j * rows + t * n + i];
                         }
@@ -213,7 +209,7 @@ impl BernoulliHmm {
                 xi
             };
             out.push(Some(Posterior {
-                smoothed: extract_rows(&bw.gamma, n, t_len, k, i),
+                smoothed: extract_rows(&bw.gamma, n, t_len, k, i, seq.len()),
                 expected_transitions,
                 log_likelihood: fw.loglik[i],
             }));
@@ -243,7 +239,7 @@ impl BernoulliHmm {
     /// naming the first bad sequence.
     pub fn viterbi_paths(&self, seqs: &[Sequence], par: Par) -> Result<Vec<ViterbiPath>, HmmError> {
         self.check_all(seqs)?;
-        possible(batched(seqs, par, |b| {
+        possible(batched(self, seqs, par, |b| {
             // A plain loop: an iterator's `fold` would be compiled outside
             // the vectorised context.
             vectorised(
@@ -278,7 +274,7 @@ impl BernoulliHmm {
     /// naming the first bad sequence.
     pub fn posterior_decodes(&self, seqs: &[Sequence], par: Par) -> Result<Vec<Vec<usize>>, HmmError> {
         self.check_all(seqs)?;
-        let ps = batched(seqs, par, |b| {
+        let ps = batched(self, seqs, par, |b| {
             self.posterior_batch(b, false).into_iter().map(|p| p.map(|p| decode(&p.smoothed))).collect()
         });
         possible(ps)
@@ -308,12 +304,25 @@ pub(crate) fn decode(smoothed: &Mat<f64>) -> Vec<usize> {
         .collect()
 }
 
-/// Runs `f` on the batches of equal-length sequences of `seqs` (in the
-/// fixed plan of [`plan`]) with parallelism `par`. `f` returns one result
+impl BernoulliHmm {
+    /// The fixed batches of `seqs` (by length, then by index; similar
+    /// lengths together, as many as [`engine::batch_size`] allows).
+    pub(crate) fn plan(&self, seqs: &[Sequence]) -> Vec<Vec<usize>> {
+        plan_padded(seqs, |len| engine::batch_size(self.n_states(), len))
+    }
+}
+
+/// Runs `f` on the batches of `seqs` (in the fixed plan of
+/// [`BernoulliHmm::plan`]) with parallelism `par`. `f` returns one result
 /// per sequence of its batch, in batch order; they come back in the order
 /// of `seqs`.
-fn batched<T: Send>(seqs: &[Sequence], par: Par, f: impl Fn(&[&Sequence]) -> Vec<T> + Sync + Send) -> Vec<T> {
-    run_batches(seqs, &plan(seqs), par, f)
+fn batched<T: Send>(
+    model: &BernoulliHmm,
+    seqs: &[Sequence],
+    par: Par,
+    f: impl Fn(&[&Sequence]) -> Vec<T> + Sync + Send,
+) -> Vec<T> {
+    run_batches(seqs, &model.plan(seqs), par, f)
 }
 
 /// Runs `f` on the given batches of `seqs` with parallelism `par`; results

@@ -41,10 +41,13 @@
 //! (tested at 2,000).
 //!
 //! # Parallelism and determinism
-//! Sequences of equal length are processed in batches of 64 with one matrix
-//! product per step. Batches run in parallel (parameter [`Par`]); batches are
-//! formed and summed in a fixed order, so results are bit-identical for any
-//! number of threads.
+//! Sequences of similar lengths (within a quarter, or 4 frames) are processed
+//! in batches of up to 64 with one matrix product per step, the shorter ones
+//! padded exactly; long sequences make smaller batches (a batch's stacked
+//! arrays hold at most 2^24 values each). Batches run in parallel (parameter
+//! [`Par`]); batches are formed from the lengths and model sizes alone and
+//! summed in a fixed order, so results are bit-identical for any number of
+//! threads.
 //!
 //! # Example
 //! ```

@@ -207,6 +207,96 @@ proptest! {
     }
 }
 
+proptest! {
+    #![proptest_config(config(200))]
+
+    /// Padding is exact: in a batch of two, a sequence gets the same bits
+    /// whether its partner is as long as it or up to four frames longer
+    /// (the two batches have the same shape, so the same products run).
+    #[test]
+    fn padding_leaves_a_row_its_bits((m, a, b, c) in (1usize..=4, 1usize..=3, 1usize..=6, 0usize..=4).prop_flat_map(|(k, f, t, extra)| {
+        (model(k, f), sequence(t, f), sequence(t + extra, f), sequence(t, f))
+    })) {
+        let padded = m.posteriors(&[a.clone(), b], Par::Seq).unwrap();
+        let equal = m.posteriors(&[a.clone(), c], Par::Seq).unwrap();
+        prop_assert_eq!(&padded[0], &equal[0]);
+        let padded = m.filters(&[a.clone(), padded_partner(&a)], Par::Seq).unwrap();
+        let equal = m.filters(&[a.clone(), a.clone()], Par::Seq).unwrap();
+        prop_assert_eq!(&padded[0], &equal[0]);
+    }
+
+    /// Sequences of different lengths share padded batches; each gets what
+    /// it gets alone (to rounding: faer picks its product kernels by the
+    /// batch's shape), and EM's statistics leave the padding out (one EM
+    /// step on the batch equals the step computed from each sequence's own
+    /// posterior).
+    #[test]
+    fn padded_rows_get_the_bits_they_get_alone((m, seqs) in (1usize..=4, 1usize..=3).prop_flat_map(|(k, f)| {
+        (model(k, f), prop::collection::vec((1usize..=9).prop_flat_map(move |t| sequence(t, f)), 2..=40))
+    })) {
+        let lls = m.log_likelihoods(&seqs, Par::Seq).unwrap();
+        let filters = m.filters(&seqs, Par::Seq).unwrap();
+        let posts = m.posteriors(&seqs, Par::Seq).unwrap();
+        let close = |a: &Mat<f64>, b: &Mat<f64>| {
+            a.nrows() == b.nrows() && a.ncols() == b.ncols()
+                && (0..a.nrows()).all(|i| (0..a.ncols()).all(|j| (a[(i, j)] - b[(i, j)]).abs() < 1e-12))
+        };
+        for (i, s) in seqs.iter().enumerate() {
+            let ll = m.log_likelihood(s).unwrap();
+            prop_assert!((lls[i] - ll).abs() < 1e-12 * ll.abs().max(1.0));
+            let f = m.filter(s).unwrap();
+            prop_assert!(close(&filters[i].filtered, &f.filtered), "filtered marginals of sequence {}", i);
+            prop_assert!((filters[i].log_likelihood - ll).abs() < 1e-12 * ll.abs().max(1.0));
+            let p = m.posterior(s).unwrap();
+            prop_assert!(close(&posts[i].smoothed, &p.smoothed), "smoothed marginals of sequence {}", i);
+            prop_assert!(close(&posts[i].expected_transitions, &p.expected_transitions));
+        }
+        let cfg = hmm_core::FitConfig::new(m.n_states()).with_emission_floor(0.0).with_pseudocounts(0.0, 0.0, 0.0);
+        let step = hmm_core::em_step(&m, &seqs, &cfg).unwrap();
+        let (k, f) = (m.n_states(), m.n_features());
+        let (mut start, mut trans, mut occ, mut ones) = (vec![0.0; k], vec![vec![0.0; k]; k], vec![0.0; k], vec![vec![0.0; f]; k]);
+        let mut ll = 0.0;
+        for (s, p) in seqs.iter().zip(&posts) {
+            ll += p.log_likelihood;
+            for j in 0..k {
+                start[j] += p.smoothed[(0, j)];
+                for t in 0..s.len() {
+                    occ[j] += p.smoothed[(t, j)];
+                    for (ff, &y) in s.frame(t).iter().enumerate() {
+                        ones[j][ff] += p.smoothed[(t, j)] * f64::from(y);
+                    }
+                }
+                for jj in 0..k {
+                    trans[j][jj] += p.expected_transitions[(j, jj)];
+                }
+            }
+        }
+        prop_assert!((step.log_likelihood - ll).abs() < 1e-10 * ll.abs().max(1.0));
+        let n = seqs.len() as f64;
+        for j in 0..k {
+            prop_assert!((step.model.start()[j] - start[j] / n).abs() < 1e-9);
+            for ff in 0..f {
+                if occ[j] > 1e-6 {
+                    prop_assert!((step.model.emission()[(j, ff)] - ones[j][ff] / occ[j]).abs() < 1e-8);
+                }
+            }
+            let out: f64 = trans[j].iter().sum();
+            for jj in 0..k {
+                if out > 1e-6 {
+                    prop_assert!((step.model.transitions()[(j, jj)] - trans[j][jj] / out).abs() < 1e-8);
+                }
+            }
+        }
+    }
+}
+
+/// `s` with four more frames of zeros.
+fn padded_partner(s: &Sequence) -> Sequence {
+    let mut frames: Vec<u8> = s.frames().flatten().copied().collect();
+    frames.extend(std::iter::repeat_n(0, 4 * s.n_features()));
+    Sequence::new(s.n_features(), frames).unwrap()
+}
+
 /// The batch APIs name the first impossible sequence and the first of the
 /// wrong width, and take an empty list.
 /// `ln sum exp` by hand: empty and all `-inf` give `-inf`, `-inf` terms add
