@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# EM cost per frame against the frames per sequence, both engines, one
+# thread, for docs/PERFORMANCE.md ("Long sequences"):
+#   - the task-structured model on the chair (sparse engine, 1,123 states:
+#     16 duration states per leaf), 20 trajectories with durations uniform
+#     on MIN..MAX frames per leaf (crates/task-hmm/examples/framerate.rs);
+#   - BernoulliHMM(32) (dense engine) on 700,000 frames in sequences of
+#     mixed lengths within a quarter of L (crates/hmm-core/examples/lengths.rs).
+#
+#   bash docs/bench/framerate.sh
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+bin="${CARGO_TARGET_DIR:-target}/release/examples"
+cargo build --release -q -p task-hmm --example framerate
+cargo build --release -q -p hmm-core --example lengths
+echo "## sparse: task_hmm on the chair, 20 trajectories, 2 EM iterations"
+for range in "1 5" "5 15" "10 30" "20 60" "50 150"; do
+    # shellcheck disable=SC2086
+    "$bin"/framerate $range 20 2
+done
+echo "## dense: BernoulliHMM(32), 700,000 frames, 2 EM iterations"
+for len in 13 120 1247 10000; do
+    "$bin"/lengths 32 "$len" 700000 2
+done
