@@ -33,9 +33,19 @@
 //! renormalised every step, backward variables are rescaled to a row
 //! maximum of 1 every step, and masses below [`TINY`] are rounded to zero.
 //! In rows whose total likelihood-ratio spread exceeds [`SAFE_SPREAD`]
-//! ("strict" rows), a positive mass rounded away is watched: a forward loss
-//! at `t0` flags the row when `-sum_{s >= t0} ln c_s` exceeds
-//! [`SAFE_GROWTH`], a backward loss when `z_t = sum_j alpha_tj beta_tj`
+//! ("strict" rows), a positive mass rounded away is watched. A forward loss
+//! at `t0` is harmless if `-sum_{s >= t0} ln c_s` stays within
+//! [`SAFE_GROWTH`] (the dense engine's bound, which grows with the length),
+//! or if the row's *shadow* proves it: from the first loss on, every
+//! rounded-away mass enters an upper bound of its own (`Shadow`: each at
+//! 2.2e-308, carried forward by the same recursion with the kept
+//! normalisers, its entries rounded up, never down), and at the row's last
+//! step, where the backward variables are 1, the shadow's total bounds the
+//! posterior weight of every path through a rounded-away mass; the row
+//! passes if that is below `e^-108` (1e-47). Only rows that neither bound
+//! clears are flagged; on long sequences the shadow clears almost all,
+//! for the cost of a second forward recursion over the states it reaches.
+//! A backward loss flags the row when `z_t = sum_j alpha_tj beta_tj`
 //! falls below `e^-600`. The proof that kept masses stay below 1e-47 of the
 //! posterior is the dense engine's: it uses only that transitions preserve
 //! mass and that emission terms are at most 1, never the density of the
@@ -204,6 +214,10 @@ impl Marks {
 /// With silent states, `silent` receives the mass that passed through each
 /// of them (`[(s - E) * n + i]`, `E` the emitting states; only on the
 /// listed ones) and the list of those reached, in increasing order.
+///
+/// With `dropped`, the states at which some strict lane lost a mass are
+/// listed (in increasing order) and, at those states only, the mask
+/// (`K x n`) is 1 in the lanes that lost it and 0 in the others.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 pub(crate) fn forward_step(
@@ -218,6 +232,7 @@ pub(crate) fn forward_step(
     bad: &mut [bool],
     marks: &mut Marks,
     silent: Option<(&mut [f64], &mut Vec<u32>)>,
+    mut dropped: Option<(&mut [f64], &mut Vec<u32>)>,
 ) -> Vec<u32> {
     let s = &model.structure;
     let n = c.len();
@@ -279,6 +294,10 @@ pub(crate) fn forward_step(
     // Branch-free, so that it vectorises: `seen[i]` becomes 1 where a
     // positive mass is rounded away.
     let mut seen = Buf::filled(if any_strict { n } else { 0 }, 0.0);
+    let mut here = Buf::overwritten(if any_strict { n } else { 0 });
+    if let Some((_, list)) = dropped.as_mut() {
+        list.clear();
+    }
     let mut support = Vec::with_capacity(targets.len());
     for &j in &targets {
         let ju = j as usize;
@@ -287,14 +306,30 @@ pub(crate) fn forward_step(
         if any_strict {
             let g = s.group[ju] as usize;
             let b = &bg[g * n..(g + 1) * n];
-            for ((((v, &pv), &bv), &m), l) in
-                cur[r.clone()].iter_mut().zip(&pred[r]).zip(b).zip(inv.iter()).zip(seen.iter_mut())
+            let mut lost_any = 0.0f64;
+            for (((((v, &pv), &bv), &m), l), h) in cur[r.clone()]
+                .iter_mut()
+                .zip(&pred[r.clone()])
+                .zip(b)
+                .zip(inv.iter())
+                .zip(seen.iter_mut())
+                .zip(here.iter_mut())
             {
                 let x = *v * m;
                 let small = x < TINY;
-                *l = l.max(if small && pv > 0.0 && bv > 0.0 { 1.0 } else { 0.0 });
+                *h = if small && pv > 0.0 && bv > 0.0 { 1.0 } else { 0.0 };
+                *l = l.max(*h);
+                lost_any = lost_any.max(*h);
                 *v = if small { 0.0 } else { x };
                 any = any.max(*v);
+            }
+            if let Some((mask, list)) = dropped.as_mut()
+                && lost_any > 0.0
+            {
+                for ((mk, &h), &st) in mask[r].iter_mut().zip(here.iter()).zip(strict) {
+                    *mk = if st { h } else { 0.0 };
+                }
+                list.push(j);
             }
         } else {
             for (v, &m) in cur[r].iter_mut().zip(inv.iter()) {
@@ -382,6 +417,200 @@ fn silent_pass(
     emitting
 }
 
+/// `ln` of the most posterior weight that the paths through rounded-away
+/// forward masses may carry, `e^-108` (below 1e-47, the bound of the
+/// dense engine's check).
+const LN_SHADOW_SAFE: f64 = -108.0;
+
+/// The floor of the shadow's normalised entries: far above the subnormal
+/// range, far below anything that counts (`K` of them add at most `K` x
+/// 1e-200 to its total).
+const SHADOW_FLOOR: f64 = 1e-200;
+
+/// The shadow of a forward pass: an upper bound, state by state, on the
+/// forward mass of the paths that went through a rounded-away mass (in the
+/// scale of the kept, normalised forward variables). Every mass rounded
+/// away at step `t` is below [`TINY`], so each enters at `TINY`; the shadow
+/// then follows the forward recursion `shadow_t = (shadow_t-1 A) .* b_t /
+/// c_t` (through the silent states, with the kept pass's normalisers `c_t`),
+/// kept as normalised entries `norm` and a log scale `ls` per lane, every
+/// entry reached rounded up to at least [`SHADOW_FLOOR`] (so it never
+/// underflows and stays an upper bound). The true forward variables are the
+/// kept ones plus the rounded-away part, and at a lane's last step the
+/// backward variables are 1, so the total shadow there, `e^ls sum norm`,
+/// bounds the posterior weight of every path through a rounded-away mass.
+struct Shadow {
+    norm: Buf,
+    next: Buf,
+    pred: Buf,
+    sigma: Buf,
+    reached: Vec<u32>,
+    support: Vec<u32>,
+    /// Per lane; `-inf`: no shadow yet.
+    ls: Vec<f64>,
+}
+
+impl Shadow {
+    fn new(model: &SparseHmm, n: usize) -> Self {
+        let (k, e_n) = (model.n_states(), model.structure.n_emitting);
+        Self {
+            norm: Buf::filled(k * n, 0.0),
+            next: Buf::filled(k * n, 0.0),
+            pred: Buf::overwritten(k * n),
+            sigma: Buf::overwritten((k - e_n) * n),
+            reached: Vec::new(),
+            support: Vec::new(),
+            ls: vec![f64::NEG_INFINITY; n],
+        }
+    }
+
+    /// One step: the shadow of step `t - 1` goes forward (emission terms
+    /// `bg`, the kept normalisers `c`), then each lane's masses rounded
+    /// away at `t` (`dropped` states, `mask` lanes) join it at [`TINY`].
+    #[inline(always)]
+    fn step(&mut self, model: &SparseHmm, bg: &[f64], c: &[f64], dropped: &[u32], mask: &[f64], marks: &mut Marks) {
+        let st = &model.structure;
+        let n = c.len();
+        if self.support.is_empty() && dropped.is_empty() {
+            return;
+        }
+        let mut targets = if self.support.is_empty() {
+            Vec::new()
+        } else {
+            let t = marks.successors(model, &self.support);
+            for &j in &t {
+                self.pred[j as usize * n..(j as usize + 1) * n].fill(0.0);
+            }
+            for &i in &self.support {
+                let i = i as usize;
+                let src = &self.norm[i * n..(i + 1) * n];
+                for e in st.row_ptr[i]..st.row_ptr[i + 1] {
+                    let (j, p) = (st.dest[e] as usize, model.prob[e]);
+                    for (a, &v) in self.pred[j * n..(j + 1) * n].iter_mut().zip(src) {
+                        *a += v * p;
+                    }
+                }
+            }
+            if st.has_silent() {
+                silent_pass(model, t, &mut self.pred, n, marks, &mut self.sigma, &mut self.reached)
+            } else {
+                t
+            }
+        };
+        // Every lane's scale: the larger of what it carries forward and a
+        // new loss, so that neither factor overflows.
+        let mut lost_lane = vec![0.0f64; n];
+        for &j in dropped {
+            for (l, &m) in lost_lane.iter_mut().zip(&mask[j as usize * n..(j as usize + 1) * n]) {
+                *l = l.max(m);
+            }
+        }
+        let ln_tiny = TINY.ln();
+        let mut f_old = vec![0.0; n];
+        let mut f_new = vec![0.0; n];
+        let mut scale = vec![f64::NEG_INFINITY; n];
+        for i in 0..n {
+            let old = self.ls[i] - c[i].ln();
+            let new = if lost_lane[i] > 0.0 { ln_tiny } else { f64::NEG_INFINITY };
+            let r = old.max(new);
+            scale[i] = r;
+            if r > f64::NEG_INFINITY {
+                f_old[i] = (old - r).exp();
+                f_new[i] = (new - r).exp();
+            }
+        }
+        // The new support: the targets and the states that lost a mass.
+        let mut all = Vec::with_capacity(targets.len() + dropped.len());
+        {
+            let (mut a, mut b) = (targets.iter().peekable(), dropped.iter().peekable());
+            loop {
+                let next = match (a.peek(), b.peek()) {
+                    (Some(&&x), Some(&&y)) if x < y => a.next().copied(),
+                    (Some(&&x), Some(&&y)) if y < x => b.next().copied(),
+                    (Some(_), Some(_)) => {
+                        b.next();
+                        a.next().copied()
+                    }
+                    (Some(_), None) => a.next().copied(),
+                    (None, Some(_)) => b.next().copied(),
+                    (None, None) => None,
+                };
+                match next {
+                    Some(j) => all.push(j),
+                    None => break,
+                }
+            }
+        }
+        let mut sum = vec![0.0f64; n];
+        let (mut ti, mut di) = (0, 0);
+        for &j in &all {
+            let ju = j as usize;
+            let r = ju * n..(ju + 1) * n;
+            let from_targets = ti < targets.len() && targets[ti] == j;
+            let from_drops = di < dropped.len() && dropped[di] == j;
+            if from_targets {
+                ti += 1;
+                let g = st.group[ju] as usize;
+                let b = &bg[g * n..(g + 1) * n];
+                for (((v, &pv), &bv), &fo) in
+                    self.next[r.clone()].iter_mut().zip(&self.pred[r.clone()]).zip(b).zip(&f_old)
+                {
+                    *v = pv * bv * fo;
+                }
+            } else {
+                self.next[r.clone()].fill(0.0);
+            }
+            if from_drops {
+                di += 1;
+                for ((v, &m), &fnw) in self.next[r.clone()].iter_mut().zip(&mask[r.clone()]).zip(&f_new) {
+                    *v += m * fnw;
+                }
+            }
+            for (sm, &v) in sum.iter_mut().zip(&self.next[r]) {
+                *sm += v;
+            }
+        }
+        // Normalise, and round every entry of a lane that has a shadow up
+        // to the floor (an upper bound that never underflows). Rounding in
+        // the sums is covered by a relative margin of 2^-46 per step.
+        for i in 0..n {
+            self.ls[i] = if sum[i] > 0.0 && scale[i] > f64::NEG_INFINITY {
+                scale[i] + sum[i].ln() + 64.0 * f64::EPSILON
+            } else {
+                f64::NEG_INFINITY
+            };
+            sum[i] = if self.ls[i] > f64::NEG_INFINITY { 1.0 / sum[i] } else { 0.0 };
+        }
+        for &j in &all {
+            let r = j as usize * n..(j as usize + 1) * n;
+            for (v, &inv) in self.next[r].iter_mut().zip(&sum) {
+                *v = if inv > 0.0 { (*v * inv).max(SHADOW_FLOOR) } else { 0.0 };
+            }
+        }
+        // Entries left from the old support that are no longer reached.
+        for &j in &self.support {
+            if all.binary_search(&j).is_err() {
+                self.norm[j as usize * n..(j as usize + 1) * n].fill(0.0);
+            }
+        }
+        std::mem::swap(&mut self.norm, &mut self.next);
+        targets.clear();
+        self.support = all;
+    }
+
+    /// `ln` of the bound on the posterior weight of the rounded-away paths
+    /// of each lane, at its current step.
+    fn ln_total(&self, n: usize) -> Vec<f64> {
+        let mut sum = vec![0.0f64; n];
+        for &j in &self.support {
+            for (sm, &v) in sum.iter_mut().zip(&self.norm[j as usize * n..(j as usize + 1) * n]) {
+                *sm += v;
+            }
+        }
+        self.ls.iter().zip(&sum).map(|(&l, &s)| if s > 0.0 { l + s.ln() } else { f64::NEG_INFINITY }).collect()
+    }
+}
+
 #[inline(always)]
 pub(crate) fn forward(model: &SparseHmm, em: &Emissions) -> Forward {
     let (n, t_len, k, g_n) = (em.n, em.t_len, model.n_states(), model.n_groups());
@@ -397,6 +626,11 @@ pub(crate) fn forward(model: &SparseHmm, em: &Emissions) -> Forward {
     let s_n = k - model.structure.n_emitting;
     let mut sigma = Buf::overwritten(t_len * s_n * n);
     let mut silent_support: Vec<Vec<u32>> = Vec::with_capacity(t_len);
+    let any_strict = em.strict.iter().any(|&st| st);
+    let mut shadow = any_strict.then(|| Shadow::new(model, n));
+    let mut mask = Buf::overwritten(if any_strict { step } else { 0 });
+    let mut dropped: Vec<u32> = Vec::new();
+    let mut shadow_end = vec![f64::NEG_INFINITY; n];
     for t in 0..t_len {
         let (done, rest) = alpha.split_at_mut(t * step);
         let prev = (t > 0).then(|| (&done[(t - 1) * step..], support[t - 1].as_slice()));
@@ -413,9 +647,21 @@ pub(crate) fn forward(model: &SparseHmm, em: &Emissions) -> Forward {
             &mut bad,
             &mut marks,
             Some((&mut sigma[t * s_n * n..(t + 1) * s_n * n], &mut reached)),
+            shadow.is_some().then_some((&mut mask[..], &mut dropped)),
         );
         support.push(st);
         silent_support.push(reached);
+        if let Some(sh) = shadow.as_mut() {
+            sh.step(model, &em.bg[t * g_n * n..(t + 1) * g_n * n], &c[t * n..(t + 1) * n], &dropped, &mask, &mut marks);
+            if em.lens.iter().any(|&len| len == t + 1) && !sh.support.is_empty() {
+                let total = sh.ln_total(n);
+                for ((e, &len), &v) in shadow_end.iter_mut().zip(&em.lens).zip(&total) {
+                    if len == t + 1 {
+                        *e = v;
+                    }
+                }
+            }
+        }
         for ((fl, l), &len) in first_loss.iter_mut().zip(lost.iter_mut()).zip(&em.lens) {
             if *l && *fl == t_len && t < len {
                 *fl = t;
@@ -429,10 +675,16 @@ pub(crate) fn forward(model: &SparseHmm, em: &Emissions) -> Forward {
             *ll += c[t * n + i].ln() + em.shift[t * n + i];
         }
     }
+    // A lane with a rounded-away mass passes if either bound proves it
+    // harmless: its growth `-sum_{s >= t0} ln c_s` (module docs), or its
+    // shadow at its last step.
     for (i, (&t0, &len)) in first_loss.iter().zip(&em.lens).enumerate() {
         if t0 < len && !bad[i] {
             let growth: f64 = (t0..len).map(|s| -c[s * n + i].ln()).sum();
-            bad[i] = growth.is_nan() || growth > SAFE_GROWTH;
+            let crude = growth.is_nan() || growth > SAFE_GROWTH;
+            // (A NaN shadow clears nothing.)
+            let cleared = shadow_end[i] <= LN_SHADOW_SAFE;
+            bad[i] = crude && !cleared;
         }
     }
     Forward { alpha, support, sigma, silent_support, loglik, bad }
@@ -782,6 +1034,55 @@ mod tests {
             let p = m.posterior(&s).unwrap();
             for t in 0..5 {
                 for j in 0..2 {
+                    assert!((p.smoothed[(t, j)] - g[(t, j)]).abs() < 1e-12, "t {t} state {j}");
+                }
+            }
+        }
+    }
+
+    /// Three absorbing states, 162 features: state 0 emits 1 with 0.5,
+    /// state 1 with 0.2, state 2 (never started, so never reached) with
+    /// 0.95. On a frame of ones state 2 emits best, so the kept mass pays
+    /// 110.7 nats a frame against it and the growth bound fails after six
+    /// frames past a loss.
+    fn phantom() -> SparseHmm {
+        let e = Mat::from_fn(3, 162, |g, _| [0.5, 0.2, 0.95][g]);
+        SparseHmm::untied(vec![0.5, 0.5, 0.0], vec![vec![(0, 1.0)], vec![(1, 1.0)], vec![(2, 1.0)]], e).unwrap()
+    }
+
+    /// Frames of ones leave state 1 148.4 nats a frame behind state 0:
+    /// below 2.2e-308 at step 4, rounded away. Ten more frames of ones take
+    /// the growth bound `-sum ln c_s` to over 1,100 nats, yet state 1 only
+    /// falls further behind; its shadow proves the loss harmless and the
+    /// row is not recomputed. Ten frames of zeros instead (state 1 gains
+    /// 76.2 nats a frame on state 0) bring it back to dominate: its shadow
+    /// grows with it, the row is flagged, and the public result is the
+    /// exact one.
+    #[test]
+    fn the_shadow_passes_a_loss_that_stays_negligible_and_flags_one_that_returns() {
+        let m = phantom();
+        let (ones, zeros) = (frame(162, 162), frame(162, 0));
+        for (tail, want_bad) in [(&ones, false), (&zeros, true)] {
+            let mut frames = Vec::new();
+            for t in 0..15 {
+                frames.extend_from_slice(if t < 5 { &ones } else { tail });
+            }
+            let s = Sequence::new(162, frames).unwrap();
+            let em = emissions(&m, &[&s]);
+            assert!(em.strict[0] && !em.bad[0]);
+            let fw = forward(&m, &em);
+            // The loss at step 4, and the growth bound that fails after it:
+            // from then on the kept mass is state 0's alone, so `c_t` is its
+            // emission term `bg[t G + 0]`.
+            assert!(fw.support[3].contains(&1) && !fw.support[4].contains(&1));
+            let growth: f64 = (4..15).map(|t| -em.bg[t * 3].ln()).sum();
+            assert!(growth > SAFE_GROWTH, "growth {growth}");
+            assert_eq!(fw.bad[0], want_bad);
+            let (g, _, ll) = crate::sparse::reference::posterior(&m, &s);
+            let p = m.posterior(&s).unwrap();
+            assert!((p.log_likelihood - ll).abs() < 1e-12 * ll.abs());
+            for t in 0..15 {
+                for j in 0..3 {
                     assert!((p.smoothed[(t, j)] - g[(t, j)]).abs() < 1e-12, "t {t} state {j}");
                 }
             }

@@ -139,6 +139,7 @@ impl<'m> SparseOnlineFilter<'m> {
                 &mut bad,
                 &mut self.marks,
                 Some((&mut self.sigma, &mut self.reached)),
+                None,
             )
         };
         frame_bad = bad[0];
