@@ -134,6 +134,10 @@ fn bad_configs_name_file_line_and_problem() {
         "bad.toml:6:20: Figure 2 is compared as a pair",
     );
     check(&format!("{ok}states = [4]\n[paper]\nfigure3 = \"a\"\n"), "unknown field");
+    check(
+        &format!("{ok}states = [4]\n[deviations]\ntest = [0.1]\nadapt = 50\n"),
+        "bad.toml:7:9: `deviations.adapt` adapts the robust task model",
+    );
     check(&format!("{ok}states = [4]\n"), "cannot read task file");
     // A `[paper]` test task that the config does not test.
     let chair = workspace().join("configs/tasks/chair.toml");
@@ -142,6 +146,31 @@ fn bad_configs_name_file_line_and_problem() {
         &format!("{real}[paper]\nfigure1 = \"chiar\"\n"),
         "`paper.figure1` is `chiar`, which is not a test task (chair)",
     );
+    let _ = std::fs::remove_dir_all(&base);
+}
+
+/// `deviations.adapt`: the robust model's rates adapted per test rate above
+/// 0 give `task_hmm_adapted` rows at those rates only, beside the robust
+/// model trained at 0.
+#[test]
+fn adapted_rates_are_scored_at_each_deviating_test_rate() {
+    let base = std::env::temp_dir().join(format!("supportive-adapt-{}", std::process::id()));
+    std::fs::create_dir_all(&base).unwrap();
+    let task = workspace().join("configs/tasks/chair.toml");
+    let cfg = base.join("adapt.toml");
+    let body = format!(
+        "results = {:?}\ntrain_task = {task:?}\ntest_tasks = [{task:?}]\ntrain_size = 60\ndemos = [3]\n\
+         states = [1]\nruns = 1\ntest_trajectories = 5\n[task_hmm]\ndeviations = true\nrestarts = 1\n\
+         max_iterations = 15\n[deviations]\ntest = [0.0, 0.2]\nadapt = 20\n",
+        base.join("out")
+    );
+    std::fs::write(&cfg, body).unwrap();
+    run(&cfg, "2");
+    let sum = std::fs::read_to_string(base.join("out/summary.csv")).unwrap();
+    let adapted: Vec<&str> = sum.lines().filter(|l| l.contains(",task_hmm_adapted,")).collect();
+    assert_eq!(adapted.len(), 1, "{sum}");
+    assert!(adapted[0].starts_with("chair,task_hmm_adapted,,3,1,") && adapted[0].ends_with(",0,0.2"), "{sum}");
+    assert_eq!(sum.lines().filter(|l| l.starts_with("chair,task_hmm,")).count(), 2, "{sum}");
     let _ = std::fs::remove_dir_all(&base);
 }
 

@@ -147,4 +147,11 @@ pub enum TaskHmmError {
         /// What is wrong, with line and column where the parser knows them.
         message: String,
     },
+    /// Deviation rates were to be adapted on a model without deviation
+    /// states.
+    #[error("the model of `{task}` has no deviation states (fit it with deviations) and has no rates to adapt")]
+    NotRobust {
+        /// The model's task.
+        task: String,
+    },
 }

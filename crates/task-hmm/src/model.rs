@@ -812,6 +812,109 @@ pub fn fit(task: &Task, sequences: &[Sequence], cfg: &TaskFitConfig) -> Result<T
     })
 }
 
+impl TaskHmm {
+    /// Re-fits a robust model's deviation rates to unlabeled `sequences` of
+    /// another person doing the same task (`task`, the model's own): the
+    /// rates, the pause signature and each leaf's duration are learned by
+    /// EM from the model's own values; every leaf's signature, the start
+    /// row and the foreign background are kept. `cfg` gives the iterations,
+    /// tolerance, emission floor and parallelism (one run, no restarts).
+    /// A few dozen trajectories suffice: the rates are shared by the whole
+    /// task.
+    ///
+    /// # Errors
+    /// [`TaskHmmError::NotRobust`] for a strict model,
+    /// [`TaskHmmError::NoSequences`], [`TaskHmmError::Impossible`] and
+    /// [`TaskHmmError::Hmm`] as for [`fit`]; [`TaskHmmError::UnknownLeaf`]
+    /// if `task` is not the model's task.
+    ///
+    /// # Example
+    /// ```
+    /// # fn main() -> Result<(), Box<dyn std::error::Error>> {
+    /// use hmm_core::Sequence;
+    /// use obsgen::{Deviations, ObsConfig, Signatures, seed, simulate_many};
+    /// use task_hmm::{TaskFitConfig, fit};
+    ///
+    /// let text = "root = \"top\"\n[leaves.a]\n[leaves.b]\n[leaves.c]\n[nodes.top]\nsequential = [\"a\", \"b\", \"c\"]\n";
+    /// let task = htm::Task::from_toml(text, "abc.toml")?;
+    /// let sigs = Signatures::for_task(&task, 4, &mut seed::rng(1))?;
+    /// let to_seqs = |obs: &ObsConfig, n, s| -> Vec<Sequence> {
+    ///     let data = simulate_many(&task, &sigs, obs, n, s).unwrap();
+    ///     data.iter().map(|t| Sequence::new(4, t.frames.clone()).unwrap()).collect()
+    /// };
+    /// let cfg = TaskFitConfig::new().with_deviations(true).with_restarts(1).with_max_iterations(30);
+    /// let clean = fit(&task, &to_seqs(&ObsConfig::new(4), 200, 2), &cfg)?;
+    /// let pauser = ObsConfig::new(4).with_deviations("pause=0.3".parse()?);
+    /// let adapted = clean.model.adapt_deviations(&task, &to_seqs(&pauser, 50, 3), &cfg)?;
+    /// let pause = adapted.model.leaves().deviations().unwrap().pause;
+    /// assert!(pause > clean.model.leaves().deviations().unwrap().pause);
+    /// # Ok(())
+    /// # }
+    /// ```
+    pub fn adapt_deviations(
+        &self,
+        task: &Task,
+        sequences: &[Sequence],
+        cfg: &TaskFitConfig,
+    ) -> Result<TaskFit, TaskHmmError> {
+        let Some((spec, pause, _)) = &self.robust else {
+            return Err(TaskHmmError::NotRobust { task: self.task().to_owned() });
+        };
+        if sequences.is_empty() {
+            return Err(TaskHmmError::NoSequences);
+        }
+        // The model of `task`, rebuilt from the leaves: it names a task
+        // other than the model's, leaf by leaf.
+        let own = TaskHmm::new(task, &self.leaves)?;
+        if own.hmm.n_states() != self.hmm.n_states() || task.name() != self.task() {
+            return Err(TaskHmmError::BadLeaves {
+                message: format!(
+                    "rates are adapted on the model's own task `{}`, not on `{}`",
+                    self.task(),
+                    task.name()
+                ),
+            });
+        }
+        let fixed: Vec<usize> = (0..self.hmm.n_groups()).filter(|g| g != pause).collect();
+        let sparse_cfg = SparseFitConfig::new()
+            .with_max_iterations(cfg.max_iterations)
+            .with_tolerance(cfg.tolerance)
+            .with_restarts(1)
+            .with_init(EmissionInit::Model)
+            .with_emission_floor(cfg.emission_floor)
+            .with_learn(SparseLearn {
+                start: false,
+                transitions: TransitionLearning::Parametric(spec.clone()),
+                emission: true,
+            })
+            .with_fixed_groups(fixed)
+            .with_parallelism(cfg.parallelism);
+        let r = self.hmm.fit(sequences, &sparse_cfg).map_err(|e| self.explain_error(e, sequences))?;
+        let (n_leaves, f, d) = (task.n_leaves(), self.leaves.n_features, self.leaves.duration_states);
+        let e = r.model.emission();
+        let pause_row: Vec<f64> = (0..f).map(|j| e[(*pause, j)]).collect();
+        let (rates, stays) = deviations::read_back(&r.parameters, n_leaves, d, pause_row);
+        let mut learned = self.leaves.leaves.clone();
+        for (leaf, stay) in task.leaves().iter().zip(stays) {
+            if let Some(p) = learned.get_mut(&leaf.name) {
+                p.stay = stay;
+            }
+        }
+        let leaves = Leaves::new(f, self.leaves.start_row.clone(), d, learned, self.leaves.trained_on.clone())?
+            .with_deviations(Some(rates))?;
+        let model = TaskHmm::new(task, &leaves)?;
+        Ok(TaskFit {
+            model,
+            log_likelihood: r.log_likelihood,
+            trace: r.trace,
+            iterations: r.iterations,
+            stop: r.stop,
+            restart_objectives: r.restart_objectives,
+            unseen_leaves: Vec::new(),
+        })
+    }
+}
+
 /// Each leaf's continuation probabilities, read off the strict model's tied
 /// duration edges.
 fn strict_stays(init: &TaskHmm, fitted: &SparseHmm, n_leaves: usize, d: usize, rho0: f64) -> Vec<Vec<f64>> {

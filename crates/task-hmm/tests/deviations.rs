@@ -211,3 +211,34 @@ fn rates_travel_with_the_leaves() {
     bad.swap = 0.5;
     assert!(leaves.with_deviations(Some(bad)).unwrap_err().to_string().contains("at most 1"));
 }
+
+/// The rates of a robust model fitted on clean data adapt to 50 unlabeled
+/// trajectories of a person who deviates at 0.2 per step: their total comes
+/// near 0.2, every leaf's signature is kept bit for bit; a strict model
+/// and another task are refused.
+#[test]
+fn rates_adapt_to_a_person_who_deviates() {
+    let task = load("chair.toml");
+    let sigs = Signatures::for_task(&task, 5, &mut seed::rng(21)).unwrap();
+    let sim = |obs: &ObsConfig, n, s| -> Vec<Sequence> {
+        simulate_many(&task, &sigs, obs, n, s).unwrap().iter().map(|t| seq(&t.frames, 5)).collect()
+    };
+    let cfg = TaskFitConfig::new().with_deviations(true).with_restarts(1).with_max_iterations(40);
+    let clean = fit(&task, &sim(&ObsConfig::new(5), 300, 22), &cfg).unwrap();
+    let before = clean.model.leaves().deviations().unwrap().per_step().iter().sum::<f64>();
+    assert!(before < 0.03, "{before}");
+    let deviating = sim(&ObsConfig::new(5).with_deviations(Deviations::uniform(0.2)), 50, 23);
+    let adapted = clean.model.adapt_deviations(&task, &deviating, &cfg).unwrap();
+    assert!(adapted.trace.windows(2).all(|w| w[1] >= w[0] - 1e-9 * w[0].abs()), "{:?}", adapted.trace);
+    let after = adapted.model.leaves().deviations().unwrap().per_step();
+    let total: f64 = after.iter().sum();
+    assert!((total - 0.2).abs() < 0.07, "{after:?}");
+    for (name, p) in clean.model.leaves().leaves() {
+        assert_eq!(p.signature, adapted.model.leaves().get(name).unwrap().signature, "leaf {name}");
+    }
+    let strict = fit(&task, &sim(&ObsConfig::new(5), 50, 24), &TaskFitConfig::new().with_restarts(1)).unwrap();
+    let e = strict.model.adapt_deviations(&task, &deviating, &cfg).unwrap_err();
+    assert!(e.to_string().contains("no deviation states"), "{e}");
+    let other = load("chair_transfer.toml");
+    assert!(clean.model.adapt_deviations(&other, &deviating, &cfg).is_err());
+}

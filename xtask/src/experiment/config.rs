@@ -47,6 +47,7 @@ struct RawDeviations {
     train: Option<Spanned<Vec<f64>>>,
     test: Option<Spanned<Vec<f64>>>,
     kinds: Option<Spanned<Vec<String>>>,
+    adapt: Option<Spanned<usize>>,
 }
 
 #[derive(Deserialize, Default)]
@@ -196,12 +197,23 @@ pub(crate) struct TaskHmmSettings {
 /// People who deviate from the task (`[deviations]`): the total rates per
 /// step of the training and of the test trajectories, shared equally by
 /// `kinds`. Every predictor is fitted once per training rate and scored at
-/// every test rate.
+/// every test rate. With `adapt`, the robust task model's rates are also
+/// re-fitted, for each test rate above 0, on that many unlabeled
+/// trajectories of the training task deviating at that rate
+/// (`task_hmm_adapted`: another person, the same task).
 #[derive(Debug, Clone, Serialize)]
 pub(crate) struct DeviationSettings {
     pub train: Vec<f64>,
     pub test: Vec<f64>,
     pub kinds: Vec<String>,
+    /// Left out of the fingerprint when 0, so that configs without it keep
+    /// their cached cells.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub adapt: usize,
+}
+
+fn is_zero(v: &usize) -> bool {
+    *v == 0
 }
 
 impl DeviationSettings {
@@ -505,7 +517,22 @@ impl Config {
                 k.clone()
             }
         };
-        let deviations = DeviationSettings { train: rates(&rd.train, "train")?, test: rates(&rd.test, "test")?, kinds };
+        let adapt = match &rd.adapt {
+            None => 0,
+            Some(s) => {
+                let robust = th.deviations.as_ref().is_some_and(|v| {
+                    matches!(v.get_ref(), toml::Value::Boolean(true)) || v.get_ref().as_str() == Some("compare")
+                });
+                check!(
+                    robust,
+                    s,
+                    "`deviations.adapt` adapts the robust task model: set `task_hmm.deviations` to true or \"compare\""
+                );
+                *s.get_ref()
+            }
+        };
+        let deviations =
+            DeviationSettings { train: rates(&rd.train, "train")?, test: rates(&rd.test, "test")?, kinds, adapt };
         let rp = &raw.paper;
         if let (Some(one), None) | (None, Some(one)) = (&rp.figure2_transfer, &rp.figure2_baseline) {
             bail!(

@@ -139,7 +139,7 @@ fn deviation_table(p: &Prepared, s: &[Summary]) -> String {
     states.sort_unstable();
     let mut rows: Vec<(String, &str, Option<usize>, Option<usize>)> =
         states.iter().map(|&k| (format!("hmm K={k}"), "hmm", Some(k), Some(demos))).collect();
-    for pred in ["task_hmm", "task_hmm_robust"] {
+    for pred in ["task_hmm", "task_hmm_robust", "task_hmm_adapted"] {
         rows.push((pred.to_owned(), pred, None, Some(demos)));
     }
     for pred in ["bayes_floor", "bayes_floor_strict", "no_information"] {

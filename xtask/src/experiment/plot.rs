@@ -402,9 +402,11 @@ pub(crate) fn deviations(p: &Prepared, task: &str, train: f64, s: &[Summary]) ->
             false,
         ));
     }
-    for (pred, label, colour) in
-        [("task_hmm", "task_hmm", TASK_HMM), ("task_hmm_robust", "task_hmm, robust", RGBColor(23, 190, 207))]
-    {
+    for (pred, label, colour) in [
+        ("task_hmm", "task_hmm", TASK_HMM),
+        ("task_hmm_robust", "task_hmm, robust", RGBColor(23, 190, 207)),
+        ("task_hmm_adapted", "task_hmm, robust, rates adapted", RGBColor(148, 103, 189)),
+    ] {
         let l = line(pred, None, Some(demos), label.to_owned(), colour, Style::Solid, true);
         if !l.points.is_empty() {
             lines.push(l);

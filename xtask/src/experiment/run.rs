@@ -89,6 +89,61 @@ fn to_sequence(t: &Trajectory) -> anyhow::Result<Sequence> {
     Ok(Sequence::new(t.n_features, t.frames.clone())?)
 }
 
+/// `task_hmm_adapted`: for each test rate above 0, the robust model's rates
+/// re-fitted on `deviations.adapt` unlabeled trajectories of the training
+/// task deviating at that rate (another person, the same task), its
+/// behaviours estimated from the same demos, scored at that rate only.
+#[allow(clippy::too_many_arguments)]
+fn adapted_scores(
+    p: &Prepared,
+    run: usize,
+    data: &RunData,
+    fitted: &TaskHmm,
+    cfg: &TaskFitConfig,
+    train_labels: &[Vec<Vec<bool>>],
+    state_prior: StatePrior,
+    pooling: Pooling,
+) -> anyhow::Result<Vec<Score>> {
+    let rs = run_seed(p, run);
+    let rule = decision(&p.cfg);
+    let mut scores = Vec::new();
+    for (ri, &rate) in p.cfg.deviations.test.iter().enumerate() {
+        if rate == 0.0 {
+            continue;
+        }
+        let obs = p.cfg.obs(rate);
+        let traj =
+            simulate_many(&p.train, &data.signatures, &obs, p.cfg.deviations.adapt, seed::derive(rs, &[7, ri as u64]))?;
+        let seqs = traj.iter().map(to_sequence).collect::<anyhow::Result<Vec<_>>>()?;
+        let adapted = fitted
+            .adapt_deviations(&p.train, &seqs, cfg)
+            .with_context(|| format!("run {run}: adapting the rates to test rate {rate}"))?;
+        let models: Vec<TaskHmm> = p
+            .tests
+            .iter()
+            .map(|t| TaskHmm::new(t, adapted.model.leaves()).with_context(|| format!("task_hmm on `{}`", t.name())))
+            .collect::<anyhow::Result<_>>()?;
+        for &d in &p.cfg.demos {
+            let demos = demos(data, train_labels, rs, d);
+            let b = Behaviours::estimate(&adapted.model, p.behaviours.clone(), &demos, fallback(&p.cfg), state_prior)?;
+            for ((task, sets), model) in p.tests.iter().zip(&data.tests).zip(&models) {
+                let predictor = Predictor::new(model.clone(), &b, pooling)
+                    .with_context(|| format!("task_hmm behaviours on `{}`", task.name()))?;
+                let (seqs, labels) = &sets[ri];
+                let preds = seqs.iter().map(|s| Ok(predictor.predict(s, p.cfg.delay)?));
+                scores.push(Score {
+                    test_task: task.name().to_owned(),
+                    predictor: "task_hmm_adapted".into(),
+                    demos: Some(d),
+                    test_deviation: rate,
+                    errors: mean_errors(preds, labels, p.cfg.delay, rule)?,
+                });
+            }
+        }
+    }
+    Ok(scores)
+}
+
 /// The data of run `run` with training deviation rate index `train`
 /// (training set, demos and adaptation sets; the test sets at every test
 /// rate, each from the seed path of its task); the adaptation sets only
@@ -313,6 +368,9 @@ pub(crate) fn compute_task_hmm(p: &Prepared, run: usize, train: usize, robust: b
                 });
             }
         }
+    }
+    if robust && p.cfg.deviations.adapt > 0 {
+        scores.extend(adapted_scores(p, run, &data, &fitted.model, &cfg, &train_labels, state_prior, pooling)?);
     }
     Ok(CellResult {
         fingerprint: p.fingerprint,
