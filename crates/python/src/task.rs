@@ -357,6 +357,38 @@ impl TaskHMM {
         Ok(Self { model: Arc::new(r.model), behaviours: None })
     }
 
+    /// Adapts a robust model (fitted with `deviations=True`) to another
+    /// person doing the same task: its deviation rates, pause signature
+    /// and durations re-fitted by EM on their unlabeled frames, from its
+    /// own values; every leaf's signature is kept, and so are the
+    /// behaviours (call `label` again to re-estimate them from demos).
+    /// `task` is the model's own task. A few dozen trajectories suffice.
+    #[pyo3(signature = (task, X, lengths=None, n_iter=100, tol=1e-7, emission_floor=1e-3, n_jobs=1))]
+    #[allow(non_snake_case, clippy::too_many_arguments)]
+    fn adapt(
+        &self,
+        task: &Task,
+        X: &Bound<'_, PyAny>,
+        lengths: Option<&Bound<'_, PyAny>>,
+        n_iter: usize,
+        tol: f64,
+        emission_floor: f64,
+        n_jobs: i64,
+    ) -> PyResult<Self> {
+        if !(0.0..0.5).contains(&emission_floor) {
+            return Err(value_error(format!("emission_floor = {emission_floor} must be in [0, 0.5)")));
+        }
+        let (seqs, _) = convert::sequences(X, lengths)?;
+        let cfg = TaskFitConfig::new()
+            .with_max_iterations(n_iter)
+            .with_tolerance(tol)
+            .with_emission_floor(emission_floor)
+            .with_parallelism(if n_jobs == 1 { Par::Seq } else { Par::rayon(n_jobs.max(0) as usize) });
+        let (t, m) = (task.inner.clone(), self.model.clone());
+        let r = X.py().detach(|| m.adapt_deviations(&t, &seqs, &cfg)).map_err(err)?;
+        Ok(Self { model: Arc::new(r.model), behaviours: self.behaviours.clone() })
+    }
+
     /// Estimates the behaviours from labeled demos of this model's task;
     /// returns a new model with them. `state_prior`: pseudo-visits of each
     /// state at its leaf's estimate (`None`: estimated from the demos).

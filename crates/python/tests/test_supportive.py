@@ -415,3 +415,21 @@ def test_the_robust_task_model_learns_rates_and_decodes_deviations():
     strict = sp.TaskHMM.fit(task, X[:130], [13] * 10).label(X[:130], [13] * 10, Y[:130], task.behaviours).online()
     strict.update(X[0])
     assert strict.deviation() is None
+
+
+def test_a_robust_model_adapts_to_another_person():
+    task = sp.Task.load(TASKS / "chair.toml")
+    sigs = sp.signatures(task, 5, seed=8)
+    X, lengths, Y = sp.simulate(task, 200, seed=8, signatures=sigs)
+    clean = sp.TaskHMM.fit(task, X, lengths, deviations=True, n_restarts=1, n_iter=30)
+    n = lengths[:10].sum()
+    labeled = clean.label(X[:n], lengths[:10], Y[:n], task.behaviours)
+    Xd, Ld, _ = sp.simulate(task, 50, seed=9, signatures=sigs, deviations=0.2)
+    adapted = labeled.adapt(task, Xd, Ld, n_iter=40)
+    assert sum(clean.deviations.values()) < 0.06
+    assert abs(sum(adapted.deviations.values()) - 0.2) < 0.08, adapted.deviations
+    for leaf, sig in clean.signatures.items():
+        np.testing.assert_array_equal(sig, adapted.signatures[leaf])
+    assert adapted.behaviours == labeled.behaviours
+    with pytest.raises(ValueError, match="no deviation states"):
+        sp.TaskHMM.fit(task, X[:130], [13] * 10).adapt(task, Xd, Ld)

@@ -397,8 +397,9 @@ fn batch_stats_inner(model: &SparseHmm, seqs: &[Sequence], idx: &[usize]) -> Res
     while !members.is_empty() {
         let refs: Vec<&Sequence> = members.iter().map(|&i| &seqs[i]).collect();
         let em = engine::emissions(model, &refs);
-        let fw = engine::forward(model, &em);
-        let bw = if fw.bad.iter().any(|&b| b) { None } else { Some(engine::backward(model, &em, &fw)) };
+        // Only the support is read below.
+        let fw = engine::forward_on_support(model, &em);
+        let bw = if fw.bad.iter().any(|&b| b) { None } else { Some(engine::backward_on_support(model, &em, &fw)) };
         let bad = bw.as_ref().map_or(&fw.bad, |b| &b.bad);
         if bad.iter().any(|&b| b) {
             let (keep, drop): (Vec<_>, Vec<_>) = members.iter().zip(bad).partition(|(_, b)| !**b);

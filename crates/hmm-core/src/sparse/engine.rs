@@ -139,7 +139,8 @@ pub(crate) fn emissions(model: &SparseHmm, seqs: &[&Sequence]) -> Emissions {
 /// Forward pass of a batch.
 #[derive(Debug)]
 pub(crate) struct Forward {
-    /// Filtered marginals, `[(t * K + j) * n + i]`; 0 outside the support.
+    /// Filtered marginals, `[(t * K + j) * n + i]`; 0 outside the support
+    /// ([`forward`]) or undefined there ([`forward_on_support`]).
     pub(crate) alpha: Buf,
     /// The states some lane can be in at each step (sorted): every other
     /// entry of that step is 0 in every lane.
@@ -611,11 +612,26 @@ impl Shadow {
     }
 }
 
+/// The forward pass, its variables 0 outside the support (the public
+/// outputs read every state).
 #[inline(always)]
 pub(crate) fn forward(model: &SparseHmm, em: &Emissions) -> Forward {
+    forward_inner(model, em, true)
+}
+
+/// The forward pass whose variables are defined on the support only (the
+/// rest of the stacked array is left as the scratch buffer held it): for
+/// the E-step, which reads nothing else.
+#[inline(always)]
+pub(crate) fn forward_on_support(model: &SparseHmm, em: &Emissions) -> Forward {
+    forward_inner(model, em, false)
+}
+
+#[inline(always)]
+fn forward_inner(model: &SparseHmm, em: &Emissions, dense: bool) -> Forward {
     let (n, t_len, k, g_n) = (em.n, em.t_len, model.n_states(), model.n_groups());
     let step = k * n;
-    let mut alpha = Buf::filled(t_len * step, 0.0);
+    let mut alpha = if dense { Buf::filled(t_len * step, 0.0) } else { Buf::overwritten(t_len * step) };
     let mut c = Buf::overwritten(t_len * n);
     let mut bad = em.bad.clone();
     let mut pred = Buf::overwritten(step);
@@ -693,7 +709,8 @@ pub(crate) fn forward(model: &SparseHmm, em: &Emissions) -> Forward {
 /// Backward pass of a batch.
 #[derive(Debug)]
 pub(crate) struct Backward {
-    /// Smoothed marginals, `[(t * K + j) * n + i]`; 0 outside the support.
+    /// Smoothed marginals, `[(t * K + j) * n + i]`; 0 outside the support
+    /// ([`backward`]) or undefined there ([`backward_on_support`]).
     pub(crate) gamma: Buf,
     /// `h_t = b_t .* beta_t / z'_t` (block 0 unused), so that the expected
     /// count of edge `i -> j` between `t - 1` and `t` is
@@ -711,11 +728,24 @@ pub(crate) struct Backward {
 /// itself is held to.)
 #[inline(always)]
 pub(crate) fn backward(model: &SparseHmm, em: &Emissions, fw: &Forward) -> Backward {
+    backward_inner(model, em, fw, true)
+}
+
+/// The backward pass whose smoothed marginals are defined on the support
+/// only (as [`forward_on_support`]); the edge terms `h` stay 0 off it,
+/// since [`edge_counts`] reads them at every successor of the support.
+#[inline(always)]
+pub(crate) fn backward_on_support(model: &SparseHmm, em: &Emissions, fw: &Forward) -> Backward {
+    backward_inner(model, em, fw, false)
+}
+
+#[inline(always)]
+fn backward_inner(model: &SparseHmm, em: &Emissions, fw: &Forward, dense: bool) -> Backward {
     let s = &model.structure;
     let (n, t_len, k, g_n) = (em.n, em.t_len, s.n_states, s.n_groups);
     let (e_n, s_n) = (s.n_emitting, s.n_states - s.n_emitting);
     let step = k * n;
-    let mut gamma = Buf::filled(t_len * step, 0.0);
+    let mut gamma = if dense { Buf::filled(t_len * step, 0.0) } else { Buf::overwritten(t_len * step) };
     let mut h = Buf::filled(t_len * step, 0.0);
     let mut beta = Buf::filled(step, 1.0);
     // G_t = b_t .* beta_t on the support of step t, 0 elsewhere.

@@ -282,6 +282,19 @@ class TaskHMM:
         """A copy with behaviours estimated from labeled demos of this task."""
     def on(self, task: Task) -> "TaskHMM":
         """The same leaves on another task (transfer); warns on broken symmetries."""
+    def adapt(
+        self,
+        task: Task,
+        X: ArrayLike,
+        lengths: Optional[ArrayLike] = None,
+        n_iter: int = 100,
+        tol: float = 1e-7,
+        emission_floor: float = 1e-3,
+        n_jobs: int = 1,
+    ) -> "TaskHMM":
+        """A robust model adapted to another person doing the same task (its own
+        ``task``): deviation rates, pause signature and durations re-fitted on
+        their unlabeled frames; signatures and behaviours kept."""
     def score(self, X: ArrayLike, lengths: Optional[ArrayLike] = None) -> float: ...
     def decode(self, X: ArrayLike, lengths: Optional[ArrayLike] = None, kinds: bool = False) -> list:
         """The leaf of every frame (``None``: the start row, a pause, a foreign
