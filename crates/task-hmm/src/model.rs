@@ -800,16 +800,22 @@ pub fn fit(task: &Task, sequences: &[Sequence], cfg: &TaskFitConfig) -> Result<T
     let unseen_leaves =
         r.empty_groups.iter().filter(|&&g| g < n_leaves).map(|&g| task.leaves()[g].name.clone()).collect();
     let leaves = Leaves::new(f, start_sig, d, learned, init.leaves.trained_on.clone())?.with_deviations(rates)?;
-    let model = TaskHmm::new(task, &leaves)?;
-    Ok(TaskFit {
-        model,
-        log_likelihood: r.log_likelihood,
-        trace: r.trace,
-        iterations: r.iterations,
-        stop: r.stop,
-        restart_objectives: r.restart_objectives,
-        unseen_leaves,
-    })
+    Ok(TaskFit::of_run(TaskHmm::new(task, &leaves)?, r, unseen_leaves))
+}
+
+impl TaskFit {
+    /// The fit of `model` from the sparse engine's run `r`.
+    fn of_run(model: TaskHmm, r: hmm_core::sparse::SparseFitResult, unseen_leaves: Vec<String>) -> Self {
+        Self {
+            model,
+            log_likelihood: r.log_likelihood,
+            trace: r.trace,
+            iterations: r.iterations,
+            stop: r.stop,
+            restart_objectives: r.restart_objectives,
+            unseen_leaves,
+        }
+    }
 }
 
 impl TaskHmm {
@@ -902,16 +908,7 @@ impl TaskHmm {
         }
         let leaves = Leaves::new(f, self.leaves.start_row.clone(), d, learned, self.leaves.trained_on.clone())?
             .with_deviations(Some(rates))?;
-        let model = TaskHmm::new(task, &leaves)?;
-        Ok(TaskFit {
-            model,
-            log_likelihood: r.log_likelihood,
-            trace: r.trace,
-            iterations: r.iterations,
-            stop: r.stop,
-            restart_objectives: r.restart_objectives,
-            unseen_leaves: Vec::new(),
-        })
+        Ok(TaskFit::of_run(TaskHmm::new(task, &leaves)?, r, Vec::new()))
     }
 }
 
