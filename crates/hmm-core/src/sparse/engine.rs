@@ -1118,4 +1118,57 @@ mod tests {
             }
         }
     }
+
+    /// The shadow's entries are rounded up to its floor: two states are
+    /// rounded away together (four frames favour state 0 by 220 nats
+    /// each), then five frames leave state 2 1,100 nats behind state 1
+    /// inside the shadow (below anything a float holds, relative to it),
+    /// then ten frames favour state 2 by 220 nats each on every other
+    /// state, so that it dominates. Only the floor keeps state 2 in the
+    /// shadow; the row is flagged and the public result is the exact one.
+    #[test]
+    fn the_shadow_keeps_a_state_that_would_underflow_inside_it() {
+        let f = 300;
+        let p = |g: usize, ff: usize| -> f64 {
+            let block = ff / 100;
+            let favoured = match block {
+                0 => g == 0,
+                1 => g != 2,
+                _ => g == 2,
+            };
+            if favoured { 0.9 } else { 0.1 }
+        };
+        let m = SparseHmm::untied(
+            vec![1.0 / 3.0; 3],
+            vec![vec![(0, 1.0)], vec![(1, 1.0)], vec![(2, 1.0)]],
+            Mat::from_fn(3, f, p),
+        )
+        .unwrap();
+        // All ones in one block, alternating elsewhere (neutral between
+        // emission probabilities of 0.9 and 0.1).
+        let frame = |full: usize| -> Vec<u8> {
+            (0..f).map(|ff| if ff / 100 == full { 1 } else { u8::from(ff % 2 == 0) }).collect()
+        };
+        let mut frames = Vec::new();
+        for (block, count) in [(0, 4), (1, 5), (2, 10)] {
+            for _ in 0..count {
+                frames.extend(frame(block));
+            }
+        }
+        let s = Sequence::new(f, frames).unwrap();
+        let em = emissions(&m, &[&s]);
+        assert!(em.strict[0] && !em.bad[0]);
+        let fw = forward(&m, &em);
+        assert!(fw.support[2].contains(&2) && !fw.support[3].contains(&2) && !fw.support[3].contains(&1));
+        assert!(fw.bad[0]);
+        let (g, _, ll) = crate::sparse::reference::posterior(&m, &s);
+        assert!(g[(18, 2)] > 0.99);
+        let post = m.posterior(&s).unwrap();
+        assert!((post.log_likelihood - ll).abs() < 1e-12 * ll.abs());
+        for t in 0..19 {
+            for j in 0..3 {
+                assert!((post.smoothed[(t, j)] - g[(t, j)]).abs() < 1e-12, "t {t} state {j}");
+            }
+        }
+    }
 }
