@@ -35,7 +35,11 @@
 //! posterior from the normalisers it computes, and keeps the sequence only
 //! while every such mass provably stays below 1e-47 (sequences whose total
 //! likelihood-ratio spread `sum_t (max_k l_tk - min_k l_tk)` is at most 600
-//! nats always do and are not checked). Not detected: a mass lost inside a single product of
+//! nats always do and are not checked). That bound grows with the length;
+//! the sparse engine also carries, from the first loss on, an upper bound
+//! on the forward mass of every path through a rounded-away mass (its
+//! "shadow"), which clears long sequences where those paths stay
+//! negligible, so that they are not recomputed in log space. Not detected: a mass lost inside a single product of
 //! two numbers that are both below 1e-154. Nothing underflows, whatever the
 //! sequence length (tested at 1,000,000 frames) or the number of features
 //! (tested at 2,000).
