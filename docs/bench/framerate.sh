@@ -14,7 +14,7 @@ bin="${CARGO_TARGET_DIR:-target}/release/examples"
 cargo build --release -q -p task-hmm --example framerate
 cargo build --release -q -p hmm-core --example lengths
 echo "## sparse: task_hmm on the chair, 20 trajectories, 2 EM iterations"
-for range in "1 5" "5 15" "10 30" "20 60" "50 150"; do
+for range in "1 5" "5 15" "10 30" "20 60" "50 150" "30 300"; do
     # shellcheck disable=SC2086
     "$bin"/framerate $range 20 2
 done
