@@ -93,19 +93,15 @@ fn to_sequence(t: &Trajectory) -> anyhow::Result<Sequence> {
 /// re-fitted on `deviations.adapt` unlabeled trajectories of the training
 /// task deviating at that rate (another person, the same task), its
 /// behaviours estimated from the same demos, scored at that rate only.
-#[allow(clippy::too_many_arguments)]
 fn adapted_scores(
     p: &Prepared,
     run: usize,
     data: &RunData,
     fitted: &TaskHmm,
     cfg: &TaskFitConfig,
-    train_labels: &[Vec<Vec<bool>>],
-    state_prior: StatePrior,
-    pooling: Pooling,
+    how: &TaskHmmScoring<'_>,
 ) -> anyhow::Result<Vec<Score>> {
     let rs = run_seed(p, run);
-    let rule = decision(&p.cfg);
     let mut scores = Vec::new();
     for (ri, &rate) in p.cfg.deviations.test.iter().enumerate() {
         if rate == 0.0 {
@@ -118,22 +114,53 @@ fn adapted_scores(
         let adapted = fitted
             .adapt_deviations(&p.train, &seqs, cfg)
             .with_context(|| format!("run {run}: adapting the rates to test rate {rate}"))?;
-        let models: Vec<TaskHmm> = p
-            .tests
-            .iter()
-            .map(|t| TaskHmm::new(t, adapted.model.leaves()).with_context(|| format!("task_hmm on `{}`", t.name())))
-            .collect::<anyhow::Result<_>>()?;
-        for &d in &p.cfg.demos {
-            let demos = demos(data, train_labels, rs, d);
-            let b = Behaviours::estimate(&adapted.model, p.behaviours.clone(), &demos, fallback(&p.cfg), state_prior)?;
-            for ((task, sets), model) in p.tests.iter().zip(&data.tests).zip(&models) {
-                let predictor = Predictor::new(model.clone(), &b, pooling)
-                    .with_context(|| format!("task_hmm behaviours on `{}`", task.name()))?;
-                let (seqs, labels) = &sets[ri];
+        scores.extend(task_hmm_scores(p, run, data, &adapted.model, "task_hmm_adapted", Some(ri), how)?);
+    }
+    Ok(scores)
+}
+
+/// How the task-structured model's behaviours are estimated and pooled.
+struct TaskHmmScoring<'a> {
+    train_labels: &'a [Vec<Vec<bool>>],
+    state_prior: StatePrior,
+    pooling: Pooling,
+}
+
+/// The scores of `fitted` (the training task's model) as `name`: its
+/// leaves laid out on every test task (transfer where it differs), its
+/// behaviours estimated from each demo count's demos, scored at every test
+/// rate, or at test rate index `only` alone.
+fn task_hmm_scores(
+    p: &Prepared,
+    run: usize,
+    data: &RunData,
+    fitted: &TaskHmm,
+    name: &str,
+    only: Option<usize>,
+    how: &TaskHmmScoring<'_>,
+) -> anyhow::Result<Vec<Score>> {
+    let rs = run_seed(p, run);
+    let models: Vec<TaskHmm> = p
+        .tests
+        .iter()
+        .map(|t| TaskHmm::new(t, fitted.leaves()).with_context(|| format!("task_hmm on `{}`", t.name())))
+        .collect::<anyhow::Result<_>>()?;
+    let rule = decision(&p.cfg);
+    let mut scores = Vec::new();
+    for &d in &p.cfg.demos {
+        let demos = demos(data, how.train_labels, rs, d);
+        let b = Behaviours::estimate(fitted, p.behaviours.clone(), &demos, fallback(&p.cfg), how.state_prior)?;
+        for ((task, sets), model) in p.tests.iter().zip(&data.tests).zip(&models) {
+            let predictor = Predictor::new(model.clone(), &b, how.pooling)
+                .with_context(|| format!("task_hmm behaviours on `{}`", task.name()))?;
+            for (ri, ((seqs, labels), &rate)) in sets.iter().zip(&p.cfg.deviations.test).enumerate() {
+                if only.is_some_and(|o| o != ri) {
+                    continue;
+                }
                 let preds = seqs.iter().map(|s| Ok(predictor.predict(s, p.cfg.delay)?));
                 scores.push(Score {
                     test_task: task.name().to_owned(),
-                    predictor: "task_hmm_adapted".into(),
+                    predictor: name.into(),
                     demos: Some(d),
                     test_deviation: rate,
                     errors: mean_errors(preds, labels, p.cfg.delay, rule)?,
@@ -342,35 +369,11 @@ pub(crate) fn compute_task_hmm(p: &Prepared, run: usize, train: usize, robust: b
         "per_state" => Pooling::PerState,
         _ => Pooling::Auto,
     };
-    // The same leaves on every test task (transfer where it differs).
-    let models: Vec<TaskHmm> = p
-        .tests
-        .iter()
-        .map(|t| TaskHmm::new(t, fitted.model.leaves()).with_context(|| format!("task_hmm on `{}`", t.name())))
-        .collect::<anyhow::Result<_>>()?;
     let train_labels = train_labels(p, &data);
-    let rule = decision(&p.cfg);
-    let mut scores = Vec::new();
-    for &d in &p.cfg.demos {
-        let demos = demos(&data, &train_labels, rs, d);
-        let b = Behaviours::estimate(&fitted.model, p.behaviours.clone(), &demos, fallback(&p.cfg), state_prior)?;
-        for ((task, sets), model) in p.tests.iter().zip(&data.tests).zip(&models) {
-            let predictor = Predictor::new(model.clone(), &b, pooling)
-                .with_context(|| format!("task_hmm behaviours on `{}`", task.name()))?;
-            for ((seqs, labels), &rate) in sets.iter().zip(&p.cfg.deviations.test) {
-                let preds = seqs.iter().map(|s| Ok(predictor.predict(s, p.cfg.delay)?));
-                scores.push(Score {
-                    test_task: task.name().to_owned(),
-                    predictor: name.into(),
-                    demos: Some(d),
-                    test_deviation: rate,
-                    errors: mean_errors(preds, labels, p.cfg.delay, rule)?,
-                });
-            }
-        }
-    }
+    let how = TaskHmmScoring { train_labels: &train_labels, state_prior, pooling };
+    let mut scores = task_hmm_scores(p, run, &data, &fitted.model, name, None, &how)?;
     if robust && p.cfg.deviations.adapt > 0 {
-        scores.extend(adapted_scores(p, run, &data, &fitted.model, &cfg, &train_labels, state_prior, pooling)?);
+        scores.extend(adapted_scores(p, run, &data, &fitted.model, &cfg, &how)?);
     }
     Ok(CellResult {
         fingerprint: p.fingerprint,
