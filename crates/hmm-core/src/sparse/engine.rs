@@ -475,7 +475,7 @@ impl Shadow {
         if self.support.is_empty() && dropped.is_empty() {
             return;
         }
-        let mut targets = if self.support.is_empty() {
+        let targets = if self.support.is_empty() {
             Vec::new()
         } else {
             let t = marks.successors(model, &self.support);
@@ -521,53 +521,30 @@ impl Shadow {
             }
         }
         // The new support: the targets and the states that lost a mass.
-        let mut all = Vec::with_capacity(targets.len() + dropped.len());
-        {
-            let (mut a, mut b) = (targets.iter().peekable(), dropped.iter().peekable());
-            loop {
-                let next = match (a.peek(), b.peek()) {
-                    (Some(&&x), Some(&&y)) if x < y => a.next().copied(),
-                    (Some(&&x), Some(&&y)) if y < x => b.next().copied(),
-                    (Some(_), Some(_)) => {
-                        b.next();
-                        a.next().copied()
-                    }
-                    (Some(_), None) => a.next().copied(),
-                    (None, Some(_)) => b.next().copied(),
-                    (None, None) => None,
-                };
-                match next {
-                    Some(j) => all.push(j),
-                    None => break,
-                }
+        let mut all: Vec<u32> = targets.iter().chain(dropped).copied().collect();
+        all.sort_unstable();
+        all.dedup();
+        for &j in &all {
+            self.next[j as usize * n..(j as usize + 1) * n].fill(0.0);
+        }
+        for &j in &targets {
+            let ju = j as usize;
+            let r = ju * n..(ju + 1) * n;
+            let g = st.group[ju] as usize;
+            let b = &bg[g * n..(g + 1) * n];
+            for (((v, &pv), &bv), &fo) in self.next[r.clone()].iter_mut().zip(&self.pred[r]).zip(b).zip(&f_old) {
+                *v = pv * bv * fo;
+            }
+        }
+        for &j in dropped {
+            let r = j as usize * n..(j as usize + 1) * n;
+            for ((v, &m), &fnw) in self.next[r.clone()].iter_mut().zip(&mask[r]).zip(&f_new) {
+                *v += m * fnw;
             }
         }
         let mut sum = vec![0.0f64; n];
-        let (mut ti, mut di) = (0, 0);
         for &j in &all {
-            let ju = j as usize;
-            let r = ju * n..(ju + 1) * n;
-            let from_targets = ti < targets.len() && targets[ti] == j;
-            let from_drops = di < dropped.len() && dropped[di] == j;
-            if from_targets {
-                ti += 1;
-                let g = st.group[ju] as usize;
-                let b = &bg[g * n..(g + 1) * n];
-                for (((v, &pv), &bv), &fo) in
-                    self.next[r.clone()].iter_mut().zip(&self.pred[r.clone()]).zip(b).zip(&f_old)
-                {
-                    *v = pv * bv * fo;
-                }
-            } else {
-                self.next[r.clone()].fill(0.0);
-            }
-            if from_drops {
-                di += 1;
-                for ((v, &m), &fnw) in self.next[r.clone()].iter_mut().zip(&mask[r.clone()]).zip(&f_new) {
-                    *v += m * fnw;
-                }
-            }
-            for (sm, &v) in sum.iter_mut().zip(&self.next[r]) {
+            for (sm, &v) in sum.iter_mut().zip(&self.next[j as usize * n..(j as usize + 1) * n]) {
                 *sm += v;
             }
         }
@@ -588,14 +565,8 @@ impl Shadow {
                 *v = if inv > 0.0 { (*v * inv).max(SHADOW_FLOOR) } else { 0.0 };
             }
         }
-        // Entries left from the old support that are no longer reached.
-        for &j in &self.support {
-            if all.binary_search(&j).is_err() {
-                self.norm[j as usize * n..(j as usize + 1) * n].fill(0.0);
-            }
-        }
+        // Entries off the support are never read.
         std::mem::swap(&mut self.norm, &mut self.next);
-        targets.clear();
         self.support = all;
     }
 
