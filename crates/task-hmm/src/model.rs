@@ -831,7 +831,7 @@ impl TaskHmm {
     /// # Errors
     /// [`TaskHmmError::NotRobust`] for a strict model,
     /// [`TaskHmmError::NoSequences`], [`TaskHmmError::Impossible`] and
-    /// [`TaskHmmError::Hmm`] as for [`fit`]; [`TaskHmmError::UnknownLeaf`]
+    /// [`TaskHmmError::Hmm`] as for [`fit`]; [`TaskHmmError::BadLeaves`]
     /// if `task` is not the model's task.
     ///
     /// # Example
@@ -869,10 +869,9 @@ impl TaskHmm {
         if sequences.is_empty() {
             return Err(TaskHmmError::NoSequences);
         }
-        // The model of `task`, rebuilt from the leaves: it names a task
-        // other than the model's, leaf by leaf.
-        let own = TaskHmm::new(task, &self.leaves)?;
-        if own.hmm.n_states() != self.hmm.n_states() || task.name() != self.task() {
+        // The model's own task: its name and its canonical form (the same
+        // trajectories with the same probabilities).
+        if task.name() != self.task() || task.canonical_form() != self.states.canonical() {
             return Err(TaskHmmError::BadLeaves {
                 message: format!(
                     "rates are adapted on the model's own task `{}`, not on `{}`",
@@ -896,13 +895,15 @@ impl TaskHmm {
             .with_fixed_groups(fixed)
             .with_parallelism(cfg.parallelism);
         let r = self.hmm.fit(sequences, &sparse_cfg).map_err(|e| self.explain_error(e, sequences))?;
-        let (n_leaves, f, d) = (task.n_leaves(), self.leaves.n_features, self.leaves.duration_states);
+        // Emission group `l` is the model's leaf `l`.
+        let names = self.states.leaf_names();
+        let (f, d) = (self.leaves.n_features, self.leaves.duration_states);
         let e = r.model.emission();
         let pause_row: Vec<f64> = (0..f).map(|j| e[(*pause, j)]).collect();
-        let (rates, stays) = deviations::read_back(&r.parameters, n_leaves, d, pause_row);
+        let (rates, stays) = deviations::read_back(&r.parameters, names.len(), d, pause_row);
         let mut learned = self.leaves.leaves.clone();
-        for (leaf, stay) in task.leaves().iter().zip(stays) {
-            if let Some(p) = learned.get_mut(&leaf.name) {
+        for (name, stay) in names.iter().zip(stays) {
+            if let Some(p) = learned.get_mut(name) {
                 p.stay = stay;
             }
         }
