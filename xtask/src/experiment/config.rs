@@ -520,11 +520,8 @@ impl Config {
         let adapt = match &rd.adapt {
             None => 0,
             Some(s) => {
-                let robust = th.deviations.as_ref().is_some_and(|v| {
-                    matches!(v.get_ref(), toml::Value::Boolean(true)) || v.get_ref().as_str() == Some("compare")
-                });
                 check!(
-                    robust,
+                    task_hmm.deviations != "false",
                     s,
                     "`deviations.adapt` adapts the robust task model: set `task_hmm.deviations` to true or \"compare\""
                 );
