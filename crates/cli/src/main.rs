@@ -118,6 +118,34 @@ enum Command {
         #[arg(short, long)]
         output: PathBuf,
     },
+    /// Adapt a robust leaves file (`fit --task --deviations`) to another
+    /// person doing the same task: its deviation rates, pause signature and
+    /// durations re-fitted by EM on their unlabeled data; every leaf's
+    /// signature and the behaviours kept.
+    Adapt {
+        /// Leaves file from `fit --task --deviations` (labeled or not).
+        model: PathBuf,
+        /// Data CSV of the other person (label columns are ignored).
+        data: PathBuf,
+        /// The model's own task file.
+        #[arg(long)]
+        task: PathBuf,
+        /// Most EM iterations.
+        #[arg(long, default_value_t = 100)]
+        max_iterations: usize,
+        /// Relative change of the log-likelihood at which EM stops.
+        #[arg(long, default_value_t = 1e-7)]
+        tolerance: f64,
+        /// Emission probabilities are kept in [floor, 1 - floor].
+        #[arg(long, default_value_t = 1e-3)]
+        emission_floor: f64,
+        /// Threads for the E-step (0: all).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// Output leaves file (JSON).
+        #[arg(short, long)]
+        output: PathBuf,
+    },
     /// Estimate P(behaviour | state) from labeled demonstrations; for a
     /// leaves file (with `--task`, the demos' task), P(behaviour | leaf) and
     /// per state, written into a new leaves file.
@@ -349,6 +377,18 @@ fn run(cmd: Command) -> anyhow::Result<()> {
                 eprintln!("states with no posterior mass: {:?}", r.empty_states);
             }
             write_atomic(&output, |w| Ok(w.write_all(r.model.to_json().as_bytes())?))
+        }
+        Command::Adapt { model, data, task, max_iterations, tolerance, emission_floor, threads, output } => {
+            task::adapt(&task::AdaptTask {
+                model: &model,
+                data: &data,
+                task: &task,
+                output: &output,
+                max_iterations,
+                tolerance,
+                emission_floor,
+                threads,
+            })
         }
         Command::Label { model, demos, task: Some(task_path), state_prior, output } => {
             task::label(&model, &demos, &task_path, &state_prior, &output)

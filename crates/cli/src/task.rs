@@ -1,6 +1,6 @@
 //! The task-structured model in the `supportive` command: `fit --task`,
-//! `label` of a leaves file, and `score`, `decode`, `predict` with `--task`
-//! on any arrangement of the learned leaves.
+//! `adapt` and `label` of a leaves file, and `score`, `decode`, `predict`
+//! with `--task` on any arrangement of the learned leaves.
 
 use std::fs::File;
 use std::io::{BufReader, BufWriter, Write};
@@ -133,13 +133,55 @@ pub fn fit(a: &FitTask<'_>) -> anyhow::Result<()> {
     if !r.unseen_leaves.is_empty() {
         eprintln!("leaves no frame was attributed to (signatures not learned): {}", r.unseen_leaves.join(", "));
     }
-    if let Some(d) = r.model.leaves().deviations() {
+    print_rates(&r.model);
+    let file = LeafModel { leaves: r.model.leaves().clone(), behaviours: None };
+    write_atomic(a.output, |w| Ok(w.write_all(file.to_json().as_bytes())?))
+}
+
+/// A robust model's deviation rates per step, on stderr.
+fn print_rates(m: &TaskHmm) {
+    if let Some(d) = m.leaves().deviations() {
         let [pause, repeat, skip, foreign, swap] = d.per_step();
         eprintln!(
             "deviations per step: pause {pause:.4}, repeat {repeat:.4}, skip {skip:.4}, foreign {foreign:.4}, swap {swap:.4}"
         );
     }
-    let file = LeafModel { leaves: r.model.leaves().clone(), behaviours: None };
+}
+
+/// Settings of `adapt`.
+pub struct AdaptTask<'a> {
+    pub model: &'a Path,
+    pub data: &'a Path,
+    pub task: &'a Path,
+    pub output: &'a Path,
+    pub max_iterations: usize,
+    pub tolerance: f64,
+    pub emission_floor: f64,
+    pub threads: usize,
+}
+
+/// `adapt`: a robust leaves file's deviation rates, pause signature and
+/// durations re-fitted to another person's unlabeled data of the same
+/// task (`task_hmm::TaskHmm::adapt_deviations`); signatures and behaviours
+/// kept.
+pub fn adapt(a: &AdaptTask<'_>) -> anyhow::Result<()> {
+    if !(0.0..0.5).contains(&a.emission_floor) {
+        return Err(input_error("--emission-floor", None, format!("{} is not in [0, 0.5)", a.emission_floor)));
+    }
+    let (leaves, task, m, mut rdr) = loaded(a.model, a.data, a.task)?;
+    let seqs: Vec<Sequence> = read_all(&mut rdr)?.into_iter().map(|r| r.seq).collect();
+    let cfg = TaskFitConfig::new()
+        .with_max_iterations(a.max_iterations)
+        .with_tolerance(a.tolerance)
+        .with_emission_floor(a.emission_floor)
+        .with_parallelism(if a.threads == 1 { Par::Seq } else { Par::rayon(a.threads) });
+    let r = m.adapt_deviations(&task, &seqs, &cfg).map_err(|e| match e {
+        task_hmm::TaskHmmError::NotRobust { .. } => input_error(&display(a.model), None, e.to_string()),
+        _ => input_error(&display(a.data), None, e.to_string()),
+    })?;
+    eprintln!("adapted in {} iterations: {:?}", r.iterations, r.stop);
+    print_rates(&r.model);
+    let file = LeafModel { leaves: r.model.leaves().clone(), behaviours: leaves.behaviours };
     write_atomic(a.output, |w| Ok(w.write_all(file.to_json().as_bytes())?))
 }
 
@@ -177,12 +219,22 @@ fn model_and_data(
     data: &Path,
     task_path: &Path,
 ) -> anyhow::Result<(TaskHmm, DataReader<BufReader<File>>)> {
+    let (_, _, m, rdr) = loaded(model, data, task_path)?;
+    Ok((m, rdr))
+}
+
+/// [`model_and_data`] with the leaves file and the task it was laid out on.
+fn loaded(
+    model: &Path,
+    data: &Path,
+    task_path: &Path,
+) -> anyhow::Result<(LeafModel, htm::Task, TaskHmm, DataReader<BufReader<File>>)> {
     let leaves = load_leaves(model)?;
     let task = load_task(task_path)?;
     let m = model_on(&leaves, &task, model, task_path)?;
     let rdr = open_data(data)?;
     check_features(&rdr, data, leaves.leaves.n_features(), model)?;
-    Ok((m, rdr))
+    Ok((leaves, task, m, rdr))
 }
 
 pub fn score(model: &Path, data: &Path, task_path: &Path) -> anyhow::Result<()> {

@@ -552,3 +552,82 @@ fn deviations_from_simulate_to_predict() {
     }
     assert_eq!(out.lines().count(), 40);
 }
+
+/// `adapt`: a robust leaves file fitted on clean data, adapted to a person
+/// who pauses, keeps its signatures and behaviours and learns a higher
+/// total deviation rate (as printed); a strict leaves file is refused
+/// naming the file.
+#[test]
+fn adapt_refits_the_rates_to_another_person() {
+    let dir = tmp("adapt");
+    let (clean, pauser, leaves, labeled, adapted, strict) = (
+        dir.join("clean.csv"),
+        dir.join("pauser.csv"),
+        dir.join("l.json"),
+        dir.join("lab.json"),
+        dir.join("a.json"),
+        dir.join("s.json"),
+    );
+    let chair = tasks().join("chair.toml");
+    for (out, seed, dev) in [(&clean, "7", "0"), (&pauser, "8", "pause=0.2")] {
+        ok(bin()
+            .args(["simulate", "--task"])
+            .arg(&chair)
+            .args(["--sequences", "120", "--seed", seed, "--deviations", dev, "-o"])
+            .arg(out)
+            .output()
+            .unwrap());
+    }
+    // The total rate per step that a command printed on stderr.
+    let total = |log: &str| -> f64 {
+        let line = log.lines().find(|l| l.starts_with("deviations per step: ")).expect("rates printed");
+        line.split(", ").map(|kv| kv.rsplit(' ').next().unwrap().parse::<f64>().unwrap()).sum()
+    };
+    let fit = |out: &std::path::Path, robust: bool| -> String {
+        let mut c = bin();
+        c.arg("fit").arg(&clean).arg("--task").arg(&chair).args(["--restarts", "1", "--max-iterations", "30"]);
+        if robust {
+            c.arg("--deviations");
+        }
+        let o = c.arg("-o").arg(out).output().unwrap();
+        assert!(o.status.success());
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    let clean_rate = total(&fit(&leaves, true));
+    fit(&strict, false);
+    ok(bin().arg("label").arg(&leaves).arg(&clean).arg("--task").arg(&chair).arg("-o").arg(&labeled).output().unwrap());
+    let run = bin()
+        .arg("adapt")
+        .arg(&labeled)
+        .arg(&pauser)
+        .arg("--task")
+        .arg(&chair)
+        .arg("-o")
+        .arg(&adapted)
+        .output()
+        .unwrap();
+    let log = String::from_utf8_lossy(&run.stderr).into_owned();
+    assert!(run.status.success() && log.contains("deviations per step: pause"), "{log}");
+    let read = |p: &std::path::Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+    };
+    let (before, after) = (read(&labeled), read(&adapted));
+    assert_eq!(before["behaviours"], after["behaviours"]);
+    for (name, leaf) in before["leaves"].as_object().unwrap() {
+        assert_eq!(leaf["signature"], after["leaves"][name]["signature"], "leaf {name}");
+    }
+    assert!(total(&log) > clean_rate + 0.1, "{clean_rate} -> {log}");
+    let refused = bin()
+        .arg("adapt")
+        .arg(&strict)
+        .arg(&pauser)
+        .arg("--task")
+        .arg(&chair)
+        .arg("-o")
+        .arg(&adapted)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&refused.stderr).into_owned();
+    assert_eq!(refused.status.code(), Some(2), "{err}");
+    assert!(err.contains("s.json") && err.contains("no deviation states"), "{err}");
+}
