@@ -81,7 +81,8 @@ enum Command {
         /// Task file: fit the task-structured model of this task (docs/FORMATS.md).
         #[arg(long)]
         task: Option<PathBuf>,
-        /// With `--task`: duration states per leaf, `auto` or a number (0: one frame per leaf).
+        /// With `--task`: durations per leaf, `auto`, a number of duration states (0: one frame
+        /// per leaf) or `phases:P` (P phases, for long leaves).
         #[arg(long, default_value = "auto", requires = "task")]
         duration_states: String,
         /// With `--task`: the data have no all-zero start row.

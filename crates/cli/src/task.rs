@@ -87,16 +87,8 @@ pub struct FitTask<'a> {
 
 pub fn fit(a: &FitTask<'_>) -> anyhow::Result<()> {
     let task = load_task(a.task)?;
-    let durations = match a.duration_states {
-        "auto" => Durations::Auto,
-        v => match v.parse::<usize>() {
-            Ok(0) => Durations::OneFrame,
-            Ok(states) => Durations::Learn { states },
-            Err(_) => {
-                return Err(input_error("--duration-states", None, format!("`{v}` is not `auto` or a number")));
-            }
-        },
-    };
+    let durations: Durations =
+        a.duration_states.parse().map_err(|e: String| input_error("--duration-states", None, e))?;
     if !(0.0..0.5).contains(&a.emission_floor) {
         return Err(input_error("--emission-floor", None, format!("{} is not in [0, 0.5)", a.emission_floor)));
     }
@@ -124,11 +116,12 @@ pub fn fit(a: &FitTask<'_>) -> anyhow::Result<()> {
         eprintln!("iteration {i:4}: log-likelihood {ll:.6}");
     }
     eprintln!(
-        "stopped after {} iterations: {:?}; {} hidden states, {} duration states per leaf",
+        "stopped after {} iterations: {:?}; {} hidden states, {} duration states per leaf ({})",
         r.iterations,
         r.stop,
         r.model.hmm().n_states(),
-        r.model.leaves().duration_states()
+        r.model.leaves().duration_states(),
+        r.model.leaves().duration_kind().name()
     );
     if !r.unseen_leaves.is_empty() {
         eprintln!("leaves no frame was attributed to (signatures not learned): {}", r.unseen_leaves.join(", "));

@@ -380,6 +380,62 @@ fn task_model_fits_labels_and_transfers() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// Long leaves with phase-type durations: `--duration-states phases:P`
+/// writes a leaves file of that kind, which scores like the library's.
+#[test]
+fn task_model_with_phase_durations() {
+    let dir = tmp("phases");
+    let chair = tasks().join("chair.toml");
+    let data = dir.join("data.csv");
+    ok(bin()
+        .args(["simulate", "--sequences", "6", "--seed", "4", "--frames", "8-12", "--task"])
+        .arg(&chair)
+        .arg("-o")
+        .arg(&data)
+        .output()
+        .unwrap());
+    let leaves = dir.join("leaves.json");
+    ok(bin()
+        .arg("fit")
+        .arg(&data)
+        .arg("--task")
+        .arg(&chair)
+        .args(["--duration-states", "phases:3", "--restarts", "1", "--max-iterations", "5", "-o"])
+        .arg(&leaves)
+        .output()
+        .unwrap());
+    let file = task_hmm::LeafModel::from_json(&std::fs::read_to_string(&leaves).unwrap()).unwrap();
+    assert_eq!(file.leaves.duration_kind(), task_hmm::DurationKind::Phases);
+    assert!(file.leaves.leaves().values().all(|p| p.stay.len() == 3));
+    let out = bin().arg("score").arg(&leaves).arg(&data).arg("--task").arg(&chair).output().unwrap();
+    ok(out.clone());
+    let task = htm::load(&std::fs::read_to_string(&chair).unwrap(), "chair.toml", |inc, _| {
+        Ok((std::fs::read_to_string(tasks().join(inc)).unwrap(), inc.to_owned()))
+    })
+    .unwrap();
+    let model = task_hmm::TaskHmm::new(&task, &file.leaves).unwrap();
+    let text = std::fs::read_to_string(&data).unwrap();
+    let mut frames: Vec<Vec<u8>> = vec![Vec::new(); 6];
+    for line in text.lines().skip(1) {
+        let cells: Vec<&str> = line.split(',').collect();
+        let s: usize = cells[0].parse().unwrap();
+        frames[s].extend(cells[2..7].iter().map(|c| c.parse::<u8>().unwrap()));
+    }
+    let seqs: Vec<hmm_core::Sequence> = frames.into_iter().map(|f| hmm_core::Sequence::new(5, f).unwrap()).collect();
+    let want = model.log_likelihoods(&seqs, hmm_core::Par::Seq).unwrap();
+    let got: Vec<f64> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(got.len(), 6);
+    for (g, w) in got.iter().zip(&want) {
+        assert!((g - w).abs() <= 1e-9 * w.abs(), "{g} vs {w}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn task_model_bad_input_is_named() {
     let dir = tmp("taskbad");

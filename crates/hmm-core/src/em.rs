@@ -723,6 +723,147 @@ pub(crate) fn iterate<M, S, E>(
     }
 }
 
+/// How EM moves between iterations.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[non_exhaustive]
+pub enum Acceleration {
+    /// Plain EM: each iteration is one E-step and one M-step (default).
+    #[default]
+    None,
+    /// SQUAREM (Varadhan and Roland, Scand. J. Statist. 35, 2008; the
+    /// "SqS3" step length): from two EM steps `x1 = F(x0)`, `x2 = F(x1)`,
+    /// the extrapolation `x0 - 2 a r + a^2 v` with `r = x1 - x0`,
+    /// `v = x2 - 2 x1 + x0` and `a = -|r| / |v|` (at most -1, at least
+    /// -`step_max`; `step_max` starts at 4 and quadruples each time the
+    /// step reaches it). Its every parameter is an affine combination of
+    /// three models', so rows still sum to 1 and tied or parametric
+    /// structure is kept; a step that leaves a bound is halved towards
+    /// `x2` (`a = -1`) until it is inside. The extrapolated model is kept
+    /// only if its objective is at least that of `x1`; otherwise EM goes on
+    /// from `x2` (one more E-step). The objective therefore never
+    /// decreases, and the stopping rule is plain EM's, on the change
+    /// between consecutive E-steps; each E-step counts as one iteration.
+    /// On slowly converging fits (long durations, many tied parameters) it
+    /// reaches the same tolerance in several times fewer E-steps; the
+    /// optimum it stops at may differ from plain EM's within the tolerance.
+    Squarem,
+}
+
+/// The SQUAREM loop ([`Acceleration::Squarem`]): as [`iterate`], plus
+/// `flat` (a model's parameters as one vector) and `unflat` (the model
+/// with parameters `x`, given the vectors of the three models combined;
+/// `None` when `x` leaves a bound), and `recoverable` (an E-step error of
+/// an extrapolated model that means "go on with plain EM", such as a
+/// sequence it cannot produce). The trace holds the objective of every
+/// model the run moves through; `max_iterations` bounds the E-steps after
+/// the first, rejected extrapolations included, whose number is returned
+/// last.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn iterate_squarem<M, S, E>(
+    init: M,
+    max_iterations: usize,
+    tolerance: f64,
+    mut e_step: impl FnMut(&M) -> Result<(S, f64), E>,
+    mut m_step: impl FnMut(&M, &S) -> Result<M, E>,
+    flat: impl Fn(&M) -> Vec<f64>,
+    unflat: impl Fn(&M, &[f64], [&[f64]; 3]) -> Option<M>,
+    recoverable: impl Fn(&E) -> bool,
+) -> Result<(M, S, Vec<f64>, StopReason, usize), E> {
+    let converged = |prev: f64, next: f64| {
+        let relative_change = (next - prev) / prev.abs().max(f64::MIN_POSITIVE);
+        (relative_change.abs() < tolerance).then_some(StopReason::Converged { relative_change })
+    };
+    let norm = |x: &[f64]| x.iter().map(|y| y * y).sum::<f64>().sqrt();
+    let (mut stats0, f0) = e_step(&init)?;
+    let mut x0 = init;
+    let mut trace = vec![f0];
+    let mut e_steps = 0;
+    let mut step_max = 4.0f64;
+    loop {
+        if e_steps >= max_iterations {
+            return Ok((x0, stats0, trace, StopReason::MaxIterations, e_steps));
+        }
+        // One EM step: x1.
+        let x1 = m_step(&x0, &stats0)?;
+        let (stats1, f1) = e_step(&x1)?;
+        e_steps += 1;
+        let prev = *trace.last().expect("a trace");
+        trace.push(f1);
+        if let Some(stop) = converged(prev, f1) {
+            return Ok((x1, stats1, trace, stop, e_steps));
+        }
+        if e_steps >= max_iterations {
+            return Ok((x1, stats1, trace, StopReason::MaxIterations, e_steps));
+        }
+        // The second, x2 (not yet evaluated), and the extrapolation.
+        let x2 = m_step(&x1, &stats1)?;
+        let (p0, p1, p2) = (flat(&x0), flat(&x1), flat(&x2));
+        let r: Vec<f64> = p1.iter().zip(&p0).map(|(a, b)| a - b).collect();
+        let v: Vec<f64> = p2.iter().zip(&p1).zip(&p0).map(|((c, b), a)| c - 2.0 * b + a).collect();
+        let (nr, nv) = (norm(&r), norm(&v));
+        let mut alpha = if nv > 0.0 && nr.is_finite() { (-(nr / nv)).clamp(-step_max, -1.0) } else { -1.0 };
+        if alpha <= -step_max {
+            step_max *= 4.0;
+        }
+        let mut candidate = None;
+        // Halved towards x2 (alpha = -1) until inside the bounds.
+        while alpha < -1.0 - 1e-3 {
+            let x: Vec<f64> =
+                p0.iter().zip(&r).zip(&v).map(|((a, ri), vi)| a - 2.0 * alpha * ri + alpha * alpha * vi).collect();
+            if let Some(m) = unflat(&x0, &x, [&p0, &p1, &p2]) {
+                candidate = Some(m);
+                break;
+            }
+            alpha = (alpha - 1.0) / 2.0;
+        }
+        let mut next = None;
+        if let Some(m) = candidate {
+            e_steps += 1;
+            match e_step(&m) {
+                Ok((st, fc)) if fc.is_finite() && fc >= f1 => next = Some((m, st, fc)),
+                Ok(_) => {}
+                Err(e) if recoverable(&e) => {}
+                Err(e) => return Err(e),
+            }
+            if next.is_none() && e_steps >= max_iterations {
+                return Ok((x1, stats1, trace, StopReason::MaxIterations, e_steps));
+            }
+        }
+        let (x, st, fx) = match next {
+            Some(n) => n,
+            None => {
+                e_steps += 1;
+                let (st, f2) = e_step(&x2)?;
+                (x2, st, f2)
+            }
+        };
+        trace.push(fx);
+        if let Some(stop) = converged(f1, fx) {
+            return Ok((x, st, trace, stop, e_steps));
+        }
+        x0 = x;
+        stats0 = st;
+    }
+}
+
+/// The parameters `x` of an extrapolation, with every entry on which the
+/// three combined vectors agree taken exactly from them (so that fixed
+/// parameters and structural zeros stay bit for bit), or `None` when an
+/// entry leaves `[0, 1]`.
+pub(crate) fn snap_extrapolation(x: &[f64], [p0, p1, p2]: [&[f64]; 3]) -> Option<Vec<f64>> {
+    let mut out = Vec::with_capacity(x.len());
+    for (i, &xi) in x.iter().enumerate() {
+        if p0[i] == p1[i] && p1[i] == p2[i] {
+            out.push(p0[i]);
+        } else if (0.0..=1.0).contains(&xi) {
+            out.push(xi);
+        } else {
+            return None;
+        }
+    }
+    Some(out)
+}
+
 fn run_em(
     init: BernoulliHmm,
     seqs: &[Sequence],
@@ -841,6 +982,67 @@ pub fn fit(sequences: &[Sequence], config: &FitConfig) -> Result<FitResult, HmmE
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    const STAR: [f64; 3] = [0.3, 0.6, 0.5];
+
+    /// A slow linear "EM" map `x -> x* + c (x - x*)` per coordinate, whose
+    /// objective `-|x - x*|^2` (less 1) rises at every step, inside `[0, 1]`.
+    fn run(c: [f64; 3], squarem: bool, bound: f64) -> (Vec<f64>, Vec<f64>, StopReason, usize) {
+        let e = |x: &Vec<f64>| Ok::<_, ()>(((), -(0..3).map(|i| (x[i] - STAR[i]).powi(2)).sum::<f64>() - 1.0));
+        let m = |x: &Vec<f64>, _: &()| Ok((0..3).map(|i| STAR[i] + c[i] * (x[i] - STAR[i])).collect::<Vec<f64>>());
+        let x0 = vec![0.9, 0.1, 0.95];
+        if squarem {
+            let unflat = |_: &Vec<f64>, x: &[f64], ps: [&[f64]; 3]| {
+                snap_extrapolation(x, ps).filter(|v| v.iter().all(|&y| y <= bound))
+            };
+            let (x, (), trace, stop, e_steps) =
+                iterate_squarem(x0, 10_000, 1e-12, e, m, |x: &Vec<f64>| x.clone(), unflat, |_| false).unwrap();
+            (x, trace, stop, e_steps)
+        } else {
+            let (x, (), trace, stop) = iterate(x0, 10_000, 1e-12, e, m).unwrap();
+            let n = trace.len() - 1;
+            (x, trace, stop, n)
+        }
+    }
+
+    /// SQUAREM on a slow contraction: the same fixed point in a few
+    /// E-steps where plain EM takes thousands (a scalar linear map is
+    /// solved exactly by one extrapolation of step `-1 / (1 - c)`; the
+    /// step bound grows 4, 16, 64, 256 to reach it); the objective never
+    /// decreases; a bound that cuts the extrapolation still converges.
+    #[test]
+    fn squarem_solves_a_slow_contraction_in_few_steps() {
+        let c = [0.99, 0.99, 0.99];
+        let (xp, _, sp, np) = run(c, false, 1.0);
+        let (xs, trace, ss, ns) = run(c, true, 1.0);
+        assert!(matches!(sp, StopReason::Converged { .. }) && matches!(ss, StopReason::Converged { .. }));
+        assert!(np > 1000, "{np}");
+        assert!(ns < 20, "{ns}");
+        for (a, b) in xp.iter().zip(&xs) {
+            assert!((a - b).abs() < 1e-4, "{xp:?} {xs:?}");
+        }
+        assert!((xs[0] - 0.3).abs() < 1e-9 && (xs[1] - 0.6).abs() < 1e-9, "{xs:?}");
+        assert!(trace.windows(2).all(|w| w[1] >= w[0]), "{trace:?}");
+        // Different rates per coordinate: not exact, still fast.
+        let (_, trace, ss, ns) = run([0.99, 0.9, 0.995], true, 1.0);
+        assert!(matches!(ss, StopReason::Converged { .. }) && ns < 200, "{ns}");
+        assert!(trace.windows(2).all(|w| w[1] >= w[0]));
+        // Extrapolations past 0.92 are out of bounds: halved back until inside.
+        let (x, _, ss, ns) = run(c, true, 0.92);
+        assert!(matches!(ss, StopReason::Converged { .. }) && ns < 1000, "{ns}");
+        assert!(x.iter().all(|&y| y <= 0.92));
+    }
+
+    /// Entries equal in the three vectors are taken from them exactly, the
+    /// rest must be probabilities.
+    #[test]
+    fn extrapolations_snap_fixed_entries_and_respect_bounds() {
+        let (p0, p1, p2) = ([0.5, 0.0, 0.2], [0.5, 0.0, 0.3], [0.5, 0.0, 0.35]);
+        let x = [0.5 + 1e-16, 1e-17, 0.4];
+        assert_eq!(snap_extrapolation(&x, [&p0, &p1, &p2]), Some(vec![0.5, 0.0, 0.4]));
+        assert_eq!(snap_extrapolation(&[0.5, 0.0, 1.2], [&p0, &p1, &p2]), None);
+        assert_eq!(snap_extrapolation(&[0.5, 0.0, -0.1], [&p0, &p1, &p2]), None);
+    }
 
     /// Each 8-byte chunk `i` of the key is the first output of SplitMix64
     /// seeded `seed + i` (Vigna's reference: 0xe220a8397b1dcdaf for seed 0;

@@ -108,7 +108,8 @@ pub mod sparse;
 mod viterbi;
 
 pub use em::{
-    EmStep, FitConfig, FitResult, Init, Learn, SEGMENT_LEAK, StopReason, em_step, fit, random_model, segmental_model,
+    Acceleration, EmStep, FitConfig, FitResult, Init, Learn, SEGMENT_LEAK, StopReason, em_step, fit, random_model,
+    segmental_model,
 };
 pub use error::HmmError;
 pub use faer::{Mat, MatRef, Par};

@@ -1100,3 +1100,43 @@ fn a_chain_longer_than_one_word_of_marks_by_hand() {
     let cfg = SparseFitConfig::new().with_max_iterations(0).with_parallelism(Par::Seq);
     assert_eq!(m.fit(std::slice::from_ref(&s), &cfg).unwrap().log_space_sequences, 0);
 }
+
+/// SQUAREM on a fit whose tied stays converge slowly (a chain of long,
+/// tied phases with weak emissions): the objective never falls, the tying
+/// is kept exactly, and it stops at plain EM's optimum in far fewer
+/// E-steps; a structural zero stays zero.
+#[test]
+fn squarem_reaches_plain_em_in_fewer_e_steps() {
+    let sharp = chain(6, 0.97, 4);
+    let truth = sharp.with_emission(Mat::from_fn(3, 4, |g, f| 0.5 + 0.4 * (sharp.emission()[(g, f)] - 0.5))).unwrap();
+    let dense = truth.to_dense().unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let seqs: Vec<Sequence> = (0..8).map(|_| dense.sample(200, &mut rng).observations).collect();
+    // Start from stays of 0.6, emissions blurred towards 1/2.
+    let e = Mat::from_fn(3, 4, |g, f| 0.5 + 0.5 * (truth.emission()[(g, f)] - 0.5));
+    let rows = (0..6).map(|i| if i + 1 < 6 { vec![(i, 0.6), (i + 1, 0.4)] } else { vec![(i, 1.0)] }).collect();
+    let mut start = vec![0.0; 6];
+    start[0] = 1.0;
+    let init = SparseHmm::new(start, rows, (0..6).map(|i| i / 2).collect(), e).unwrap();
+    let stays = TransitionLearning::TiedStay { groups: (0..6).map(|i| (i + 1 < 6).then_some(i / 2)).collect() };
+    let cfg = learn(false, stays, true).with_tolerance(1e-12).with_max_iterations(5000);
+    let plain = init.fit(&seqs, &cfg).unwrap();
+    let fast = init.fit(&seqs, &cfg.clone().with_acceleration(hmm_core::Acceleration::Squarem)).unwrap();
+    assert!(matches!(plain.stop, StopReason::Converged { .. }) && matches!(fast.stop, StopReason::Converged { .. }));
+    assert_eq!(plain.e_steps, plain.iterations);
+    assert!(fast.e_steps >= fast.iterations);
+    // 34 against 64 E-steps.
+    assert!(3 * fast.e_steps < 2 * plain.e_steps, "{} vs {}", fast.e_steps, plain.e_steps);
+    assert!(fast.trace.windows(2).all(|w| w[1] >= w[0]), "{:?}", fast.trace);
+    let (a, b) = (plain.log_likelihood, fast.log_likelihood);
+    assert!((a - b).abs() < 1e-6 * a.abs(), "{a} vs {b}");
+    for g in 0..3 {
+        let (s0, s1) = (fast.model.transition(2 * g, 2 * g), fast.model.transition(2 * g + 1, 2 * g + 1));
+        if 2 * g + 1 < 5 {
+            assert_eq!(s0, s1, "group {g}");
+        }
+        assert!((s0 - plain.model.transition(2 * g, 2 * g)).abs() < 1e-3);
+    }
+    assert_eq!(fast.model.transition(0, 2), 0.0);
+    assert_eq!(fast.model.start()[1], 0.0);
+}

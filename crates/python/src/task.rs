@@ -308,6 +308,16 @@ pub struct TaskHMM {
     behaviours: Option<Arc<Behaviours>>,
 }
 
+/// `duration_states` of [`TaskHMM::fit`]: a number of duration states, or
+/// a setting in words (`"auto"`, `"phases:P"`).
+#[derive(Debug, FromPyObject)]
+pub enum DurationsArg {
+    /// Duration states per leaf (0: one frame per leaf).
+    States(usize),
+    /// `Durations`' text form.
+    Text(String),
+}
+
 fn warn(py: Python<'_>, msg: &str) -> PyResult<()> {
     let msg = CString::new(msg).map_err(err)?;
     PyErr::warn(py, &py.get_type::<PyUserWarning>(), &msg, 1)
@@ -325,7 +335,7 @@ impl TaskHMM {
         X: &Bound<'_, PyAny>,
         lengths: Option<&Bound<'_, PyAny>>,
         start_row: bool,
-        duration_states: Option<usize>,
+        duration_states: Option<DurationsArg>,
         n_restarts: usize,
         random_state: u64,
         n_iter: usize,
@@ -342,8 +352,11 @@ impl TaskHMM {
             .with_start_row(start_row)
             .with_durations(match duration_states {
                 None => Durations::Auto,
-                Some(0) => Durations::OneFrame,
-                Some(states) => Durations::Learn { states },
+                Some(DurationsArg::States(0)) => Durations::OneFrame,
+                Some(DurationsArg::States(states)) => Durations::Learn { states },
+                Some(DurationsArg::Text(t)) => {
+                    t.parse().map_err(|e: String| value_error(format!("duration_states: {e}")))?
+                }
             })
             .with_restarts(n_restarts.max(1))
             .with_seed(random_state)
@@ -443,12 +456,31 @@ impl TaskHMM {
         Ok(out)
     }
 
-    /// `{leaf: stay}`: the probability of another frame after each frame count.
+    /// `{leaf: stay}`: the probability of another frame after each frame
+    /// count (`duration_kind` "counts"), or of each phase going on
+    /// ("phases").
     #[getter]
     fn durations<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let out = PyDict::new(py);
         for (n, p) in self.model.leaves().leaves() {
             out.set_item(n, PyArray1::from_vec(py, p.stay.clone()))?;
+        }
+        Ok(out)
+    }
+
+    /// What `durations` describes: `"counts"` or `"phases"`.
+    #[getter]
+    fn duration_kind(&self) -> &'static str {
+        self.model.leaves().duration_kind().name()
+    }
+
+    /// `{leaf: mean frames}` of the learned durations.
+    #[getter]
+    fn mean_frames<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let out = PyDict::new(py);
+        let kind = self.model.leaves().duration_kind();
+        for (n, p) in self.model.leaves().leaves() {
+            out.set_item(n, p.mean_frames(kind))?;
         }
         Ok(out)
     }

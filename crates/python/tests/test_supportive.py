@@ -277,6 +277,23 @@ def test_task_hmm_transfers():
         th.on(unknown)
 
 
+def test_task_hmm_phase_durations():
+    chair = sp.Task.load(str(TASKS / "chair.toml"))
+    X, lengths, _ = sp.simulate(chair, 30, seed=6, frames=(20, 40))
+    th = sp.TaskHMM.fit(chair, X, lengths, n_restarts=1, n_iter=40)
+    # Long leaves: the default picks phases (docs: `Durations::Auto`).
+    assert th.duration_kind == "phases"
+    assert all(len(v) == 8 for v in th.durations.values())
+    means = sorted(th.mean_frames.values())
+    assert all(abs(m - 30) < 5 for m in means[:10]), means
+    three = sp.TaskHMM.fit(chair, X, lengths, duration_states="phases:3", n_restarts=1, n_iter=5)
+    assert three.duration_kind == "phases" and all(len(v) == 3 for v in three.durations.values())
+    counts = sp.TaskHMM.fit(chair, X, lengths, duration_states=4, n_restarts=1, n_iter=5)
+    assert counts.duration_kind == "counts"
+    with pytest.raises(ValueError, match="phases:0"):
+        sp.TaskHMM.fit(chair, X, lengths, duration_states="phases:0")
+
+
 def test_bad_input_raises_value_error_naming_the_problem(tmp_path):
     task = sp.Task.load(str(TASKS / "chair.toml"))
     X, lengths, Y = sp.simulate(task, 10, seed=1)

@@ -2,7 +2,10 @@
 //! chair, 5 features, one frame per leaf (or `--frames MIN MAX` frames per
 //! leaf, uniformly), one thread.
 //!
-//! `cargo run --release -p task-hmm --example fit_time [-- --frames 1 5] [--restarts R] [--runs N]`
+//! `cargo run --release -p task-hmm --example fit_time [-- --frames 1 5] [--restarts R] [--runs N] [--robust] [--squarem]`
+//!
+//! `--robust`: the model with deviation states, on data deviating at 0.1
+//! per step; `--squarem`: EM accelerated by SQUAREM.
 #![allow(clippy::print_stdout)]
 
 use std::time::Instant;
@@ -25,20 +28,29 @@ fn main() {
         Ok((std::fs::read_to_string(dir.join(inc)).expect("included file"), inc.to_owned()))
     })
     .expect("a valid task");
-    let obs = ObsConfig::new(5).with_duration(Duration::Uniform { min, max });
+    let robust = args.iter().any(|a| a == "--robust");
+    let mut obs = ObsConfig::new(5).with_duration(Duration::Uniform { min, max });
+    if robust {
+        obs = obs.with_deviations(obsgen::Deviations::uniform(0.1));
+    }
+    let mut cfg = TaskFitConfig::new().with_restarts(restarts).with_deviations(robust);
+    if args.iter().any(|a| a == "--squarem") {
+        cfg = cfg.with_acceleration(hmm_core::Acceleration::Squarem);
+    }
     for run in 0..runs as u64 {
         let sigs = Signatures::for_task(&task, 5, &mut seed::rng(seed::derive(run, &[0]))).expect("signatures");
         let data = simulate_many(&task, &sigs, &obs, 500, seed::derive(run, &[1])).expect("data");
         let seqs: Vec<Sequence> = data.iter().map(|t| Sequence::new(5, t.frames.clone()).expect("binary")).collect();
         let t0 = Instant::now();
-        let r = fit(&task, &seqs, &TaskFitConfig::new().with_restarts(restarts).with_seed(run)).expect("fits");
+        let r = fit(&task, &seqs, &cfg.clone().with_seed(run)).expect("fits");
         let s = t0.elapsed().as_secs_f64();
         println!(
-            "run {run}: {:.3} s, {} hidden states, {} edges, {} iterations (best restart), log-likelihood {:.3}, {:.2} ms per iteration",
+            "run {run}: {:.3} s, {} hidden states, {} edges, {} iterations ({} E-steps, best restart), log-likelihood {:.3}, {:.2} ms per iteration",
             s,
             r.model.hmm().n_states(),
             r.model.hmm().n_edges(),
             r.iterations,
+            r.e_steps,
             r.log_likelihood,
             1e3 * s / r.restart_objectives.len() as f64 / (r.iterations.max(1) as f64)
         );

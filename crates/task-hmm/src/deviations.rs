@@ -33,7 +33,7 @@
 use hmm_core::sparse::{EdgeTerm, ParametricEdges};
 use hmm_core::{Mat, SparseHmm};
 
-use crate::{LeafParams, TaskHmmError, TaskStates};
+use crate::{DurationKind, LeafParams, TaskHmmError, TaskStates};
 
 /// The probability of each feature in a foreign frame (the background row).
 pub const FOREIGN_PROBABILITY: f64 = 0.5;
@@ -231,12 +231,12 @@ fn t(coefficient: f64, factors: &[usize]) -> EdgeTerm {
 }
 
 /// Lays out the robust model of `states` with leaf parameters `params` (by
-/// leaf id), `d` duration states per leaf (0: one frame per leaf), the
-/// start row's signature and the deviation rates.
+/// leaf id), `d` duration states per leaf (0: one frame per leaf) of a
+/// kind, the start row's signature and the deviation rates.
 pub(crate) fn layout(
     states: &TaskStates,
     params: &[LeafParams],
-    d: usize,
+    (d, kind): (usize, DurationKind),
     start_sig: Option<&[f64]>,
     dev: &DeviationRates,
 ) -> Result<Layout, TaskHmmError> {
@@ -331,10 +331,25 @@ pub(crate) fn layout(
         } else {
             for c in 0..d {
                 let at = DURATION + 2 * (l * d + c);
-                let on = if c + 1 < d { first + c + 1 } else { first + c };
-                let mut row = vec![(on, vec![t(1.0, &[at])])];
-                row.extend(ends(p, &[at + 1]));
-                rows[first + c] = row;
+                let last = c + 1 == d;
+                rows[first + c] = match kind {
+                    // On to the next count (the last: itself), or the step ends.
+                    DurationKind::Counts => {
+                        let on = if last { first + c } else { first + c + 1 };
+                        let mut row = vec![(on, vec![t(1.0, &[at])])];
+                        row.extend(ends(p, &[at + 1]));
+                        row
+                    }
+                    // The phase goes on, or the next begins (after the last: the step ends).
+                    DurationKind::Phases if last => {
+                        let mut row = vec![(first + c, vec![t(1.0, &[at])])];
+                        row.extend(ends(p, &[at + 1]));
+                        row
+                    }
+                    DurationKind::Phases => {
+                        vec![(first + c, vec![t(1.0, &[at])]), (first + c + 1, vec![t(1.0, &[at + 1])])]
+                    }
+                };
             }
         }
         let back = begin(states.exec_after(p));
@@ -438,13 +453,13 @@ pub(crate) fn layout(
     Ok(Layout { hmm, hidden, parameters: ParametricEdges { categoricals, values, edges }, pause_group, foreign_group })
 }
 
-/// The rates and each leaf's duration (`stay` per frame count) at
+/// The rates and each leaf's duration (`stay` per frame count or phase) at
 /// parameter values `values` of a layout with `n_leaves` leaves and `d`
-/// duration states; the pause signature is `pause_signature`.
+/// duration states of `kind`; the pause signature is `pause_signature`.
 pub(crate) fn read_back(
     values: &[f64],
     n_leaves: usize,
-    d: usize,
+    (d, kind): (usize, DurationKind),
     pause_signature: Vec<f64>,
 ) -> (DeviationRates, Vec<Vec<f64>>) {
     let mut stay = [0.0; 4];
@@ -464,9 +479,7 @@ pub(crate) fn read_back(
     let durations = (0..n_leaves)
         .map(|l| {
             let mut s: Vec<f64> = (0..d).map(|c| values[DURATION + 2 * (l * d + c)]).collect();
-            if let Some(tail) = s.last_mut() {
-                *tail = tail.min(1.0 - 1e-9);
-            }
+            kind.keep_ending(&mut s);
             s
         })
         .collect();

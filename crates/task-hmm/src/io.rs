@@ -5,13 +5,13 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use crate::{Behaviours, LeafParams, Leaves, PerState, StateKey, TaskHmmError, TrainedOn};
+use crate::{Behaviours, DurationKind, LeafParams, Leaves, PerState, StateKey, TaskHmmError, TrainedOn};
 
 /// The `format` field of a learned-leaves file.
 pub const FORMAT: &str = "task-hmm/leaves";
-/// The current `version` of the file (version 1, without deviation
-/// rates, is read too).
-pub const VERSION: u32 = 2;
+/// The current `version` of the file (versions 1, without deviation rates,
+/// and 2, without `duration_kind`, are read too).
+pub const VERSION: u32 = 3;
 
 /// What a learned-leaves file holds: the leaves, and their behaviours once
 /// labeled demos have been seen.
@@ -33,6 +33,10 @@ struct File {
     /// Signature of the start row; `null` for data without one.
     start_row: Option<Vec<f64>>,
     duration_states: usize,
+    /// What each leaf's `stay` describes: `counts` or `phases` (version 3;
+    /// absent: `counts`).
+    #[serde(default)]
+    duration_kind: Option<String>,
     leaves: BTreeMap<String, FileLeaf>,
     /// The robust model's deviation rates (version 2; absent: the strict model).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -99,6 +103,7 @@ impl LeafModel {
             },
             start_row: l.start_row().map(<[f64]>::to_vec),
             duration_states: l.duration_states(),
+            duration_kind: Some(l.duration_kind().name().to_owned()),
             leaves: l
                 .leaves()
                 .iter()
@@ -140,9 +145,17 @@ impl LeafModel {
         if f.format != FORMAT {
             return Err(fmt(format!("`format` is {:?}, expected {FORMAT:?}", f.format)));
         }
-        if !(1..=VERSION).contains(&f.version) || (f.version == 1 && f.deviations.is_some()) {
+        if !(1..=VERSION).contains(&f.version)
+            || (f.version == 1 && f.deviations.is_some())
+            || (f.version < 3 && f.duration_kind.is_some())
+        {
             return Err(fmt(format!("`version` {} is not supported (this build reads 1 to {VERSION})", f.version)));
         }
+        let kind = match f.duration_kind.as_deref() {
+            None | Some("counts") => DurationKind::Counts,
+            Some("phases") => DurationKind::Phases,
+            Some(other) => return Err(fmt(format!("`duration_kind` is {other:?}, expected \"counts\" or \"phases\""))),
+        };
         let trained_on = TrainedOn {
             task: f.trained_on.task,
             canonical: f.trained_on.canonical,
@@ -151,6 +164,7 @@ impl LeafModel {
         let leaves =
             f.leaves.into_iter().map(|(n, l)| (n, LeafParams { signature: l.signature, stay: l.stay })).collect();
         let leaves = Leaves::new(f.n_features, f.start_row, f.duration_states, leaves, trained_on)?
+            .with_duration_kind(kind)?
             .with_deviations(f.deviations)?;
         let behaviours = match f.behaviours {
             None => None,

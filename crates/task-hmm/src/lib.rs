@@ -68,8 +68,8 @@ pub use behaviours::{Behaviours, OnlinePredictor, PerState, Pooling, Predictor, 
 #[cfg(feature = "serde")]
 pub use io::{FORMAT, LeafModel, VERSION};
 pub use model::{
-    DecodedFrame, Durations, LeafParams, Leaves, SignatureInit, SymmetryWarning, TaskFit, TaskFitConfig, TaskHmm,
-    TrainedOn, fit, symmetry_warnings,
+    AUTO_COUNTS_UP_TO, AUTO_MAX_PHASES, DecodedFrame, DurationKind, Durations, LeafParams, Leaves, SignatureInit,
+    SymmetryWarning, TaskFit, TaskFitConfig, TaskHmm, TrainedOn, fit, symmetry_warnings,
 };
 pub use states::{MAX_STATES, StateKey, TaskStates};
 

@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::fmt;
 
 use hmm_core::sparse::{EmissionInit, SparseFitConfig, SparseLearn, TiedEdge, TransitionLearning};
-use hmm_core::{HmmError, Mat, Par, Sequence, SparseHmm, StopReason};
+use hmm_core::{Acceleration, HmmError, Mat, Par, Sequence, SparseHmm, StopReason};
 use htm::Task;
 
 use crate::deviations::{self, DeviationRates, Hidden};
@@ -16,13 +16,77 @@ use crate::{TaskHmmError, TaskStates};
 pub struct LeafParams {
     /// P(feature = 1) while the leaf is executed, one per feature.
     pub signature: Vec<f64>,
-    /// How long the leaf lasts: `stay[c - 1]` is the probability that it
-    /// emits another frame after its `c`-th, for `c = 1 .. D`, the last
-    /// entry applying to every frame from the `D`-th on (a geometric tail).
-    /// Empty with one frame per leaf; one entry is a geometric duration
-    /// (a self-transition); `D` entries a duration of any shape up to `D`
-    /// frames.
+    /// How long the leaf lasts, `D` entries ([`Leaves::duration_states`]);
+    /// what they mean depends on [`Leaves::duration_kind`]:
+    ///
+    /// * [`DurationKind::Counts`]: `stay[c - 1]` is the probability that
+    ///   the leaf emits another frame after its `c`-th, for `c = 1 .. D`, the
+    ///   last entry applying to every frame from the `D`-th on (a geometric
+    ///   tail). Empty with one frame per leaf; one entry is a geometric
+    ///   duration (a self-transition); `D` entries a duration of any shape
+    ///   up to `D` frames.
+    /// * [`DurationKind::Phases`]: the leaf runs through `D` phases in turn,
+    ///   `stay[i]` the probability that phase `i` emits another frame (it
+    ///   lasts a geometric number of frames, mean `1 / (1 - stay[i])`): a
+    ///   phase-type duration of at least `D` frames whose cost does not
+    ///   depend on its scale.
     pub stay: Vec<f64>,
+}
+
+impl LeafParams {
+    /// The mean number of frames of the leaf (with a duration of
+    /// [`DurationKind::Counts`] ending in a tail of 1, or a phase of 1:
+    /// infinite; 1 without duration states).
+    #[must_use]
+    pub fn mean_frames(&self, kind: DurationKind) -> f64 {
+        match kind {
+            DurationKind::Phases => self.stay.iter().map(|&r| 1.0 / (1.0 - r)).sum(),
+            DurationKind::Counts => {
+                // sum over c >= 1 of P(at least c frames).
+                let Some((&tail, head)) = self.stay.split_last() else { return 1.0 };
+                let mut survive = 1.0;
+                let mut mean = 1.0;
+                for &r in head {
+                    survive *= r;
+                    mean += survive;
+                }
+                // From the `D`-th frame on, each further frame with probability `tail`.
+                mean + survive * tail / (1.0 - tail)
+            }
+        }
+    }
+}
+
+/// What a leaf's [`LeafParams::stay`] describes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[non_exhaustive]
+pub enum DurationKind {
+    /// One continuation probability per frame count (a discrete hazard with
+    /// a geometric tail): any shape up to `D` frames; for short leaves.
+    #[default]
+    Counts,
+    /// A chain of phases, each with a self-transition: for long leaves.
+    Phases,
+}
+
+impl DurationKind {
+    /// Its name in files and settings: `counts` or `phases`.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            DurationKind::Counts => "counts",
+            DurationKind::Phases => "phases",
+        }
+    }
+
+    /// Keeps a learned duration finite: a stay of 1 would never end, so
+    /// the tail (counts) or every phase is kept just below 1.
+    pub(crate) fn keep_ending(self, stay: &mut [f64]) {
+        let n = if self == DurationKind::Phases { stay.len() } else { 1 };
+        for s in stay.iter_mut().rev().take(n) {
+            *s = s.min(1.0 - 1e-9);
+        }
+    }
 }
 
 /// The task a [`Leaves`] was learned on.
@@ -44,6 +108,7 @@ pub struct Leaves {
     n_features: usize,
     start_row: Option<Vec<f64>>,
     duration_states: usize,
+    duration_kind: DurationKind,
     leaves: BTreeMap<String, LeafParams>,
     trained_on: TrainedOn,
     /// The person's deviations from the task, when the model has states for them.
@@ -98,7 +163,44 @@ impl Leaves {
                 });
             }
         }
-        Ok(Self { n_features, start_row, duration_states, leaves, trained_on, deviations: None })
+        Ok(Self {
+            n_features,
+            start_row,
+            duration_states,
+            duration_kind: DurationKind::Counts,
+            leaves,
+            trained_on,
+            deviations: None,
+        })
+    }
+
+    /// The same leaves with their [`LeafParams::stay`] read as `kind`
+    /// (default [`DurationKind::Counts`]).
+    ///
+    /// # Errors
+    /// [`TaskHmmError::BadLeaves`] for phases without duration states, or a
+    /// phase that stays with probability 1 (the leaf would never end).
+    pub fn with_duration_kind(mut self, kind: DurationKind) -> Result<Self, TaskHmmError> {
+        if kind == DurationKind::Phases {
+            if self.duration_states == 0 {
+                return Err(TaskHmmError::BadLeaves { message: "phase-type durations need at least 1 phase".into() });
+            }
+            for (name, p) in &self.leaves {
+                if let Some(i) = p.stay.iter().position(|&x| x >= 1.0) {
+                    return Err(TaskHmmError::BadLeaves {
+                        message: format!("leaf `{name}` stays in phase {i} with probability 1: it would never end"),
+                    });
+                }
+            }
+        }
+        self.duration_kind = kind;
+        Ok(self)
+    }
+
+    /// What [`LeafParams::stay`] describes.
+    #[must_use]
+    pub fn duration_kind(&self) -> DurationKind {
+        self.duration_kind
     }
 
     /// The same leaves with deviation states at `rates` (`None`: the strict
@@ -277,7 +379,13 @@ impl TaskHmm {
     /// `deviations`), the task's own states otherwise.
     fn build(states: TaskStates, leaves: Leaves, params: &[LeafParams]) -> Result<Self, TaskHmmError> {
         if let Some(dev) = &leaves.deviations {
-            let lay = deviations::layout(&states, params, leaves.duration_states, leaves.start_row.as_deref(), dev)?;
+            let lay = deviations::layout(
+                &states,
+                params,
+                (leaves.duration_states, leaves.duration_kind),
+                leaves.start_row.as_deref(),
+                dev,
+            )?;
             let robust = Some((lay.parameters, lay.pause_group, lay.foreign_group));
             return Ok(Self { states, leaves, hmm: lay.hmm, hidden: lay.hidden, tied: Vec::new(), robust });
         }
@@ -320,11 +428,24 @@ impl TaskHmm {
                 Some(l) => {
                     let c = h - first[p];
                     let rho = params[l].stay[c];
-                    let to = if c + 1 < d { h + 1 } else { h };
-                    let mut row = vec![(to, rho)];
-                    row.extend(moves.map(|(j, prob)| (j, (1.0 - rho) * prob)));
+                    let last = c + 1 == d;
+                    let row = match leaves.duration_kind {
+                        // On to the next count (the last: itself), or the leaf ends.
+                        DurationKind::Counts => {
+                            let mut row = vec![(if last { h } else { h + 1 }, rho)];
+                            row.extend(moves.map(|(j, prob)| (j, (1.0 - rho) * prob)));
+                            row
+                        }
+                        // The phase goes on, or the next begins (after the last: the leaf ends).
+                        DurationKind::Phases if last => {
+                            let mut row = vec![(h, rho)];
+                            row.extend(moves.map(|(j, prob)| (j, (1.0 - rho) * prob)));
+                            row
+                        }
+                        DurationKind::Phases => vec![(h, rho), (h + 1, 1.0 - rho)],
+                    };
+                    tied.push(Some(TiedEdge { group: l * d + c, to: row[0].0 }));
                     rows.push(row);
-                    tied.push(Some(TiedEdge { group: l * d + c, to }));
                 }
                 None => {
                     rows.push(moves.collect());
@@ -517,22 +638,111 @@ pub struct DecodedFrame {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 #[non_exhaustive]
 pub enum Durations {
-    /// [`Durations::OneFrame`] when the data have one frame per leaf (the
-    /// mean sequence is no longer than the start row plus the task's
-    /// expected number of leaves, and none is longer than the longest
-    /// trajectory); otherwise [`Durations::Learn`] with `ceil(2 m)` states
-    /// (at least 2, at most 16), `m` the mean frames per leaf.
+    /// Chosen from the data, with `m` the mean frames per leaf (sequence
+    /// lengths, less the start row, over the task's expected number of
+    /// leaves):
+    /// * [`Durations::OneFrame`] when the data have one frame per leaf
+    ///   (`m` is 1 and no sequence is longer than the longest trajectory);
+    /// * [`Durations::Learn`] with `ceil(2 m)` states (at least 2) when
+    ///   `m <= 8`: short leaves, whose every frame count gets its own
+    ///   continuation probability;
+    /// * [`Durations::Phases`] otherwise, with `P = ceil(1 / cv^2)` phases
+    ///   (at least 2, at most 8 and at most `m / 2`), `cv^2 = n var(L) /
+    ///   mean(L)^2` the squared coefficient of variation of one leaf's
+    ///   frames estimated from the sequence lengths `L` of `n` leaves each
+    ///   (`n` the task's expected length): `P` phases reach any duration
+    ///   whose `cv` is at least `1 / sqrt(P)`, whatever its scale.
     #[default]
     Auto,
     /// One frame per leaf (the paper's setting).
     OneFrame,
     /// Learned per leaf by EM, with this many duration states (at least 1):
     /// 1 is one self-transition per leaf (a geometric duration), `D` a
-    /// duration of any shape up to `D` frames with a geometric tail.
+    /// duration of any shape up to `D` frames with a geometric tail
+    /// ([`DurationKind::Counts`]). The cost grows with `D`.
     Learn {
         /// Duration states per leaf.
         states: usize,
     },
+    /// Learned per leaf by EM as this many phases in turn, each with a
+    /// self-transition ([`DurationKind::Phases`]): durations of any scale
+    /// at the cost of `phases` states per leaf (a leaf lasts at least
+    /// `phases` frames).
+    Phases {
+        /// Phases per leaf (at least 1).
+        phases: usize,
+    },
+}
+
+impl std::str::FromStr for Durations {
+    type Err = String;
+
+    /// `auto`, `0` (one frame per leaf), `N` (`N` duration states,
+    /// [`Durations::Learn`]) or `phases:P` ([`Durations::Phases`]).
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let bad = || format!("durations `{s}`: expected `auto`, a number of duration states, or `phases:P` (P >= 1)");
+        match s.trim() {
+            "auto" => Ok(Durations::Auto),
+            t => match t.strip_prefix("phases:") {
+                Some(p) => match p.trim().parse::<usize>() {
+                    Ok(phases) if phases >= 1 => Ok(Durations::Phases { phases }),
+                    _ => Err(bad()),
+                },
+                None => match t.parse::<usize>() {
+                    Ok(0) => Ok(Durations::OneFrame),
+                    Ok(states) => Ok(Durations::Learn { states }),
+                    Err(_) => Err(bad()),
+                },
+            },
+        }
+    }
+}
+
+impl fmt::Display for Durations {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Durations::Auto => write!(f, "auto"),
+            Durations::OneFrame => write!(f, "0"),
+            Durations::Learn { states } => write!(f, "{states}"),
+            Durations::Phases { phases } => write!(f, "phases:{phases}"),
+        }
+    }
+}
+
+/// The longest mean frames per leaf for which [`Durations::Auto`] learns a
+/// continuation probability per frame count; longer leaves get phases.
+pub const AUTO_COUNTS_UP_TO: f64 = 8.0;
+/// The most phases [`Durations::Auto`] chooses.
+pub const AUTO_MAX_PHASES: usize = 8;
+
+impl Durations {
+    /// What [`Durations::Auto`] picks for sequences of lengths `lens` (start
+    /// row included when `start_row`) of a task of `expected_leaves` leaves
+    /// on average, whose longest trajectory has `longest` frames; any other
+    /// setting is returned as it is.
+    #[must_use]
+    pub fn resolve(self, lens: &[usize], start_row: bool, expected_leaves: f64, longest: usize) -> Durations {
+        if self != Durations::Auto || lens.is_empty() {
+            return self;
+        }
+        let offset = usize::from(start_row) as f64;
+        let n = lens.len() as f64;
+        let mean_len = lens.iter().sum::<usize>() as f64 / n;
+        let per_leaf = (mean_len - offset) / expected_leaves;
+        let too_long = lens.iter().any(|&l| l > longest);
+        if !too_long && per_leaf <= 1.0 + 1e-9 {
+            return Durations::OneFrame;
+        }
+        if per_leaf <= AUTO_COUNTS_UP_TO {
+            return Durations::Learn { states: ((2.0 * per_leaf).ceil() as usize).clamp(2, 16) };
+        }
+        let var = lens.iter().map(|&l| (l as f64 - mean_len).powi(2)).sum::<f64>() / n;
+        let body = mean_len - offset;
+        let cv2 = expected_leaves * var / (body * body);
+        let by_cv = if cv2 > 0.0 { (1.0 / cv2).ceil().min(AUTO_MAX_PHASES as f64) as usize } else { AUTO_MAX_PHASES };
+        let by_mean = (per_leaf / 2.0).floor() as usize;
+        Durations::Phases { phases: by_cv.min(by_mean).clamp(2, AUTO_MAX_PHASES) }
+    }
 }
 
 /// How a fit starts the leaf signatures.
@@ -576,6 +786,12 @@ pub struct TaskFitConfig {
     /// States for people who deviate from the task, their rates learned by
     /// EM (module `deviations`; default false: the strict model).
     pub deviations: bool,
+    /// How EM moves between iterations (default `None`: plain EM for the
+    /// strict model with one frame per leaf or per-count durations;
+    /// [`hmm_core::Acceleration::Squarem`] for the robust model and for
+    /// phase-type durations, whose tied rates and stays converge slowly:
+    /// 2 to 3 times fewer E-steps to the same tolerance, docs/PERFORMANCE.md).
+    pub acceleration: Option<Acceleration>,
 }
 
 impl Default for TaskFitConfig {
@@ -599,7 +815,20 @@ impl TaskFitConfig {
             emission_floor: 1e-3,
             parallelism: Par::Seq,
             deviations: false,
+            acceleration: None,
         }
+    }
+    /// Sets [`TaskFitConfig::acceleration`].
+    #[must_use]
+    pub fn with_acceleration(mut self, v: Acceleration) -> Self {
+        self.acceleration = Some(v);
+        self
+    }
+
+    /// The acceleration a fit uses: the one set, or the default for a
+    /// model with (`phases`) or without phase-type durations.
+    fn acceleration_for(&self, phases: bool) -> Acceleration {
+        self.acceleration.unwrap_or(if phases || self.deviations { Acceleration::Squarem } else { Acceleration::None })
     }
     /// Sets [`TaskFitConfig::deviations`].
     #[must_use]
@@ -675,6 +904,9 @@ pub struct TaskFit {
     pub trace: Vec<f64>,
     /// EM iterations of the best restart.
     pub iterations: usize,
+    /// E-steps of the best restart after its first (more than `iterations`
+    /// when an accelerated run rejected extrapolations).
+    pub e_steps: usize,
     /// Why the best restart stopped.
     pub stop: StopReason,
     /// Final log-likelihood of every restart.
@@ -701,20 +933,26 @@ pub fn fit(task: &Task, sequences: &[Sequence], cfg: &TaskFitConfig) -> Result<T
     let f = first.n_features();
     let states = TaskStates::new(task, cfg.start_row)?;
     let offset = usize::from(cfg.start_row);
-    let mean_len = sequences.iter().map(Sequence::len).sum::<usize>() as f64 / sequences.len() as f64;
+    let lens: Vec<usize> = sequences.iter().map(Sequence::len).collect();
+    let mean_len = lens.iter().sum::<usize>() as f64 / lens.len() as f64;
     let per_leaf = (mean_len - offset as f64) / task.expected_length();
-    let too_long = sequences.iter().any(|s| s.len() > states.longest_one_frame_sequence());
-    let d = match cfg.durations {
-        Durations::OneFrame => 0,
-        Durations::Learn { states } => states.max(1),
+    let durations = match cfg.durations {
         // The robust model explains a few frames too many by insertions.
-        _ if cfg.deviations && per_leaf > 1.5 => ((2.0 * per_leaf).ceil() as usize).clamp(2, 16),
-        _ if cfg.deviations => 0,
-        _ if too_long || per_leaf > 1.0 + 1e-9 => ((2.0 * per_leaf).ceil() as usize).clamp(2, 16),
-        _ => 0,
+        Durations::Auto if cfg.deviations && per_leaf <= 1.5 => Durations::OneFrame,
+        other => other.resolve(&lens, cfg.start_row, task.expected_length(), states.longest_one_frame_sequence()),
     };
-    // A geometric duration of the data's mean to start from.
-    let rho0 = if d > 0 { (1.0 - 1.0 / per_leaf.max(1.0)).clamp(0.05, 0.95) } else { 0.0 };
+    let (d, kind) = match durations {
+        Durations::Learn { states } => (states.max(1), DurationKind::Counts),
+        Durations::Phases { phases } => (phases.max(1), DurationKind::Phases),
+        _ => (0, DurationKind::Counts),
+    };
+    // A geometric duration of the data's mean to start from (phases: the
+    // mean shared among them).
+    let rho0 = match kind {
+        _ if d == 0 => 0.0,
+        DurationKind::Counts => (1.0 - 1.0 / per_leaf.max(1.0)).clamp(0.05, 0.95),
+        DurationKind::Phases => (1.0 - d as f64 / per_leaf.max(d as f64 + 1.0)).clamp(0.05, 0.999),
+    };
     let symmetries = task
         .symmetries()
         .into_iter()
@@ -726,7 +964,7 @@ pub fn fit(task: &Task, sequences: &[Sequence], cfg: &TaskFitConfig) -> Result<T
     let named = task.leaves().iter().map(|l| l.name.clone()).zip(params.iter().cloned()).collect();
     let start_sig = cfg.start_row.then(|| vec![0.5; f]);
     let rates0 = cfg.deviations.then(|| DeviationRates::initial(f, if d > 0 { per_leaf } else { 1.0 }));
-    let leaves = Leaves::new(f, start_sig, d, named, trained_on)?.with_deviations(rates0)?;
+    let leaves = Leaves::new(f, start_sig, d, named, trained_on)?.with_duration_kind(kind)?.with_deviations(rates0)?;
     let init = TaskHmm::build(states, leaves, &params)?;
     // The robust model's foreign row stays at its background value; its
     // pause row starts from "a pause shows little" (then is learned).
@@ -747,7 +985,8 @@ pub fn fit(task: &Task, sequences: &[Sequence], cfg: &TaskFitConfig) -> Result<T
         .with_learn(SparseLearn { start: false, transitions, emission: true })
         .with_fixed_groups(fixed)
         .with_model_start_groups(from_model)
-        .with_parallelism(cfg.parallelism);
+        .with_parallelism(cfg.parallelism)
+        .with_acceleration(cfg.acceleration_for(kind == DurationKind::Phases && d > 0));
     let r = match &init.robust {
         // The robust model costs about 40 times the strict one per
         // iteration: every restart runs a few iterations, and only the best
@@ -772,6 +1011,7 @@ pub fn fit(task: &Task, sequences: &[Sequence], cfg: &TaskFitConfig) -> Result<T
             let mut trace = scout.trace;
             trace.extend(r.trace.drain(1..));
             r.iterations = trace.len() - 1;
+            r.e_steps += scout.e_steps;
             r.trace = trace;
             let mut objectives = scout.restart_objectives;
             let best =
@@ -787,10 +1027,10 @@ pub fn fit(task: &Task, sequences: &[Sequence], cfg: &TaskFitConfig) -> Result<T
     let row = |g: usize| -> Vec<f64> { (0..f).map(|j| e[(g, j)]).collect() };
     let (rates, stays) = match &init.robust {
         Some((_, pause, _)) => {
-            let (rates, stays) = deviations::read_back(&r.parameters, n_leaves, d, row(*pause));
+            let (rates, stays) = deviations::read_back(&r.parameters, n_leaves, (d, kind), row(*pause));
             (Some(rates), stays)
         }
-        None => (None, strict_stays(&init, &r.model, n_leaves, d, rho0)),
+        None => (None, strict_stays(&init, &r.model, n_leaves, d, rho0, kind)),
     };
     let mut learned = BTreeMap::new();
     for ((l, leaf), stay) in task.leaves().iter().enumerate().zip(stays) {
@@ -799,7 +1039,9 @@ pub fn fit(task: &Task, sequences: &[Sequence], cfg: &TaskFitConfig) -> Result<T
     let start_sig = cfg.start_row.then(|| row(n_leaves));
     let unseen_leaves =
         r.empty_groups.iter().filter(|&&g| g < n_leaves).map(|&g| task.leaves()[g].name.clone()).collect();
-    let leaves = Leaves::new(f, start_sig, d, learned, init.leaves.trained_on.clone())?.with_deviations(rates)?;
+    let leaves = Leaves::new(f, start_sig, d, learned, init.leaves.trained_on.clone())?
+        .with_duration_kind(kind)?
+        .with_deviations(rates)?;
     Ok(TaskFit::of_run(TaskHmm::new(task, &leaves)?, r, unseen_leaves))
 }
 
@@ -811,6 +1053,7 @@ impl TaskFit {
             log_likelihood: r.log_likelihood,
             trace: r.trace,
             iterations: r.iterations,
+            e_steps: r.e_steps,
             stop: r.stop,
             restart_objectives: r.restart_objectives,
             unseen_leaves,
@@ -824,7 +1067,8 @@ impl TaskHmm {
     /// rates, the pause signature and each leaf's duration are learned by
     /// EM from the model's own values; every leaf's signature, the start
     /// row and the foreign background are kept. `cfg` gives the iterations,
-    /// tolerance, emission floor and parallelism (one run, no restarts).
+    /// tolerance, emission floor, parallelism and acceleration (one run, no
+    /// restarts; by default SQUAREM, as for any robust fit).
     /// A few dozen trajectories suffice: the rates are shared by the whole
     /// task.
     ///
@@ -893,14 +1137,16 @@ impl TaskHmm {
                 emission: true,
             })
             .with_fixed_groups(fixed)
-            .with_parallelism(cfg.parallelism);
+            .with_parallelism(cfg.parallelism)
+            .with_acceleration(cfg.acceleration.unwrap_or(Acceleration::Squarem));
         let r = self.hmm.fit(sequences, &sparse_cfg).map_err(|e| self.explain_error(e, sequences))?;
         // Emission group `l` is the model's leaf `l`.
         let names = self.states.leaf_names();
         let (f, d) = (self.leaves.n_features, self.leaves.duration_states);
         let e = r.model.emission();
         let pause_row: Vec<f64> = (0..f).map(|j| e[(*pause, j)]).collect();
-        let (rates, stays) = deviations::read_back(&r.parameters, names.len(), d, pause_row);
+        let (rates, stays) =
+            deviations::read_back(&r.parameters, names.len(), (d, self.leaves.duration_kind), pause_row);
         let mut learned = self.leaves.leaves.clone();
         for (name, stay) in names.iter().zip(stays) {
             if let Some(p) = learned.get_mut(name) {
@@ -908,6 +1154,7 @@ impl TaskHmm {
             }
         }
         let leaves = Leaves::new(f, self.leaves.start_row.clone(), d, learned, self.leaves.trained_on.clone())?
+            .with_duration_kind(self.leaves.duration_kind)?
             .with_deviations(Some(rates))?;
         Ok(TaskFit::of_run(TaskHmm::new(task, &leaves)?, r, Vec::new()))
     }
@@ -915,7 +1162,14 @@ impl TaskHmm {
 
 /// Each leaf's continuation probabilities, read off the strict model's tied
 /// duration edges.
-fn strict_stays(init: &TaskHmm, fitted: &SparseHmm, n_leaves: usize, d: usize, rho0: f64) -> Vec<Vec<f64>> {
+fn strict_stays(
+    init: &TaskHmm,
+    fitted: &SparseHmm,
+    n_leaves: usize,
+    d: usize,
+    rho0: f64,
+    kind: DurationKind,
+) -> Vec<Vec<f64>> {
     (0..n_leaves)
         .map(|l| {
             let mut stay = (0..d)
@@ -929,9 +1183,7 @@ fn strict_stays(init: &TaskHmm, fitted: &SparseHmm, n_leaves: usize, d: usize, r
                         .map_or(rho0, |h| fitted.transition(h, init.tied[h].expect("tied").to))
                 })
                 .collect::<Vec<f64>>();
-            if let Some(tail) = stay.last_mut() {
-                *tail = tail.min(1.0 - 1e-9);
-            }
+            kind.keep_ending(&mut stay);
             stay
         })
         .collect()

@@ -10,8 +10,8 @@ use htm::Task;
 use labels::{BayesFloor, Fallback};
 use obsgen::{Duration, ObsConfig, Signatures, Trajectory, seed, simulate_many};
 use task_hmm::{
-    Behaviours, Durations, LeafModel, LeafParams, Leaves, Pooling, Predictor, StatePrior, TaskFitConfig, TaskHmm,
-    TaskHmmError, TrainedOn, fit,
+    Behaviours, DurationKind, Durations, LeafModel, LeafParams, Leaves, Pooling, Predictor, StatePrior, TaskFitConfig,
+    TaskHmm, TaskHmmError, TrainedOn, fit,
 };
 
 fn load(name: &str) -> Task {
@@ -111,6 +111,88 @@ fn with_the_true_signatures_it_is_the_bayes_floor() {
                     }
                 }
             }
+        }
+    }
+}
+
+/// Phase-type durations against the floor where they are a duration the
+/// simulator draws: one phase is a geometric duration, `D` phases that
+/// never stay are exactly `D` frames.
+#[test]
+fn phases_with_the_true_signatures_are_the_bayes_floor() {
+    for (file, duration, stay) in [
+        ("chair.toml", Duration::Geometric { mean: 2.5 }, vec![0.6]),
+        ("bookshelf.toml", Duration::Fixed(2), vec![0.0, 0.0]),
+        ("chair_transfer.toml", Duration::Fixed(3), vec![0.0, 0.0, 0.0]),
+    ] {
+        let task = load(file);
+        let sigs = Signatures::for_task(&task, 5, &mut seed::rng(3)).unwrap();
+        let obs = ObsConfig::new(5).with_duration(duration);
+        let leaves = true_leaves(&task, &sigs, &stay, true).with_duration_kind(DurationKind::Phases).unwrap();
+        let pred =
+            Predictor::new(TaskHmm::new(&task, &leaves).unwrap(), &true_behaviours(&task), Pooling::PerLeaf).unwrap();
+        let floor = BayesFloor::new(&task, &sigs.for_leaves(&task).unwrap(), &task.behaviours(), &obs).unwrap();
+        let before_final = task.n_leaves();
+        for s in &seqs(&simulate_many(&task, &sigs, &obs, 20, 5).unwrap()) {
+            for delay in [0, 1] {
+                let (a, b) = (pred.predict(s, delay).unwrap(), floor.predict(s, delay).unwrap());
+                let rows = before_final.saturating_sub(delay).min(a.len());
+                for (ra, rb) in a.iter().zip(&b).take(rows) {
+                    for (x, y) in ra.iter().zip(&rb[..]) {
+                        assert!((x - y).abs() < 1e-9, "{file} {duration:?} delay {delay}: {x} vs {y}");
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// A phase-type duration is, on sequences shorter than `N` frames, the
+/// per-count model whose hazards are those of its probability mass
+/// function, here computed by convolving the phases' geometric laws.
+#[test]
+fn phases_equal_the_per_count_model_of_their_law() {
+    let task = load("chair.toml");
+    let sigs = Signatures::for_task(&task, 5, &mut seed::rng(4)).unwrap();
+    let phases = [0.3, 0.7, 0.6];
+    let n = 48;
+    // pmf[c] = P(duration = c), c = 0 ..= n.
+    let mut pmf = vec![0.0; n + 1];
+    pmf[0] = 1.0;
+    for &r in &phases {
+        let mut next = vec![0.0; n + 1];
+        for (a, &pa) in pmf.iter().enumerate() {
+            for b in 1..=n - a {
+                next[a + b] += pa * (1.0 - r) * f64::powi(r, b as i32 - 1);
+            }
+        }
+        pmf = next;
+    }
+    let mut survive = 1.0;
+    let hazards: Vec<f64> = (1..=n)
+        .map(|c| {
+            let stay = 1.0 - pmf[c] / survive;
+            survive -= pmf[c];
+            stay
+        })
+        .collect();
+    // Three phases last at least three frames.
+    assert!(hazards[0] == 1.0 && hazards[1] == 1.0 && hazards[2] < 1.0);
+    let leaves = true_leaves(&task, &sigs, &phases, true).with_duration_kind(DurationKind::Phases).unwrap();
+    let mean = leaves.leaves().values().next().unwrap().mean_frames(DurationKind::Phases);
+    assert!((mean - (1.0 / 0.7 + 1.0 / 0.3 + 1.0 / 0.4)).abs() < 1e-12);
+    // Sequences of at most 1 + 12 * 3 = 37 frames: the per-count model
+    // never reaches its tail. In the strict layout and in the robust one.
+    let obs = ObsConfig::new(5).with_duration(Duration::Uniform { min: 1, max: 3 });
+    let ss = seqs(&simulate_many(&task, &sigs, &obs, 30, 6).unwrap());
+    for rates in [None, Some(task_hmm::deviations::DeviationRates::initial(5, 3.0))] {
+        let counts = true_leaves(&task, &sigs, &hazards, true).with_deviations(rates.clone()).unwrap();
+        let counts = TaskHmm::new(&task, &counts).unwrap();
+        let model = TaskHmm::new(&task, &leaves.clone().with_deviations(rates).unwrap()).unwrap();
+        assert!(model.hmm().n_states() * 5 < counts.hmm().n_states());
+        let (a, b) = (model.log_likelihoods(&ss, Par::Seq).unwrap(), counts.log_likelihoods(&ss, Par::Seq).unwrap());
+        for (x, y) in a.iter().zip(&b) {
+            assert!(x.is_finite() && (x - y).abs() < 1e-9 * y.abs(), "robust {}: {x} vs {y}", model.is_robust());
         }
     }
 }
@@ -460,6 +542,78 @@ fn learns_durations_on_multi_frame_data() {
     assert!(ll > ll_geometric + 100.0, "{ll} vs {ll_geometric}");
 }
 
+/// The duration settings in words, and what `auto` picks by hand.
+#[test]
+fn durations_parse_and_resolve() {
+    for (text, d) in [
+        ("auto", Durations::Auto),
+        ("0", Durations::OneFrame),
+        ("7", Durations::Learn { states: 7 }),
+        ("phases:5", Durations::Phases { phases: 5 }),
+    ] {
+        assert_eq!(text.parse::<Durations>().unwrap(), d);
+        assert_eq!(d.to_string(), text);
+    }
+    for bad in ["phases:0", "phases:", "x", "-1", "phases:2.5"] {
+        assert!(bad.parse::<Durations>().unwrap_err().contains(bad), "{bad}");
+    }
+    let auto = |lens: &[usize]| Durations::Auto.resolve(lens, true, 12.0, 13);
+    assert_eq!(auto(&[13, 13]), Durations::OneFrame);
+    // One sequence too long for one frame per leaf: 2 states at least.
+    assert_eq!(auto(&[12, 14]), Durations::Learn { states: 2 });
+    // 1 + 12 * 3 frames: m = 3, 6 states.
+    assert_eq!(auto(&[37, 37]), Durations::Learn { states: 6 });
+    // m = 100 (1 + 1200 frames on average); var(L) = 100^2, so
+    // cv^2 = 12 * 100^2 / 1200^2 = 1/12: 12 phases, at most 8.
+    assert_eq!(auto(&[1101, 1301]), Durations::Phases { phases: 8 });
+    // var(L) = 300^2: cv^2 = 0.75, 2 phases.
+    assert_eq!(auto(&[901, 1501]), Durations::Phases { phases: 2 });
+    // var(L) = 200^2: cv^2 = 1/3, 3 phases.
+    assert_eq!(auto(&[1001, 1401]), Durations::Phases { phases: 3 });
+    // m = 10, at most m / 2 = 5 phases.
+    assert_eq!(auto(&[121, 121]), Durations::Phases { phases: 5 });
+    assert_eq!(Durations::Phases { phases: 3 }.resolve(&[13], true, 12.0, 13), Durations::Phases { phases: 3 });
+}
+
+/// Long leaves: `Durations::Auto` picks phases, and EM recovers each
+/// leaf's mean duration (30 frames; 40 trajectories of 12 leaves, the two
+/// leaves that can end the task left out: they are rarely seen leaving).
+#[test]
+fn learns_phase_type_durations_of_long_leaves() {
+    let task = load("chair.toml");
+    let sigs = Signatures::for_task(&task, 5, &mut seed::rng(8)).unwrap();
+    let obs = ObsConfig::new(5).with_duration(Duration::Uniform { min: 20, max: 40 });
+    let ss = seqs(&simulate_many(&task, &sigs, &obs, 40, 9).unwrap());
+    let cfg = TaskFitConfig::new()
+        .with_restarts(1)
+        .with_max_iterations(60)
+        .with_init(task_hmm::SignatureInit::Data { frames: 3 });
+    let r = fit(&task, &ss, &cfg).unwrap();
+    let leaves = r.model.leaves();
+    assert_eq!(leaves.duration_kind(), DurationKind::Phases);
+    // Uniform 20..=40: cv^2 = 0.045, so 8 phases.
+    assert_eq!(leaves.duration_states(), 8);
+    let mut means: Vec<f64> = leaves.leaves().values().map(|p| p.mean_frames(DurationKind::Phases)).collect();
+    means.sort_by(f64::total_cmp);
+    for m in &means[..10] {
+        assert!((m - 30.0).abs() < 3.0, "{means:?}");
+    }
+    // Near the true model (the true signatures, the uniform law exactly),
+    // far above a geometric duration.
+    let duration = Duration::Uniform { min: 20, max: 40 };
+    let truth = TaskHmm::new(&task, &true_leaves(&task, &sigs, &stays(&duration, 40), true)).unwrap();
+    let ll_true: f64 = truth.log_likelihoods(&ss, Par::Seq).unwrap().iter().sum();
+    let geometric = fit(&task, &ss, &cfg.clone().with_durations(Durations::Learn { states: 1 })).unwrap();
+    // 480 leaf executions: within a quarter of a nat each.
+    assert!(r.log_likelihood > ll_true - 120.0, "{} vs {ll_true}", r.log_likelihood);
+    assert!(
+        r.log_likelihood > geometric.log_likelihood + 1000.0,
+        "{} vs {}",
+        r.log_likelihood,
+        geometric.log_likelihood
+    );
+}
+
 #[test]
 fn leaf_model_file_round_trips_and_rejects_bad_files() {
     let task = load("bookshelf.toml");
@@ -479,12 +633,26 @@ fn leaf_model_file_round_trips_and_rejects_bad_files() {
         let text = m.to_json();
         assert_eq!(LeafModel::from_json(&text).unwrap(), m);
         // Damaged copies are errors that say what is wrong.
-        let bad = text.replacen("\"version\": 2", "\"version\": 7", 1);
+        let bad = text.replacen("\"version\": 3", "\"version\": 7", 1);
         assert!(
             matches!(LeafModel::from_json(&bad), Err(TaskHmmError::Format { message }) if message.contains("version"))
         );
-        // A file of version 1 (before deviation rates) reads the same.
-        assert_eq!(LeafModel::from_json(&text.replacen("\"version\": 2", "\"version\": 1", 1)).unwrap(), m);
+        // Files of version 1 (before deviation rates) and 2 (before
+        // `duration_kind`) read the same.
+        let old = text.replacen("\n  \"duration_kind\": \"counts\",", "", 1);
+        assert_ne!(old, text);
+        for v in [1, 2] {
+            assert_eq!(
+                LeafModel::from_json(&old.replacen("\"version\": 3", &format!("\"version\": {v}"), 1)).unwrap(),
+                m
+            );
+        }
+        // ... but not with a field they did not have.
+        assert!(LeafModel::from_json(&text.replacen("\"version\": 3", "\"version\": 2", 1)).is_err());
+        let bad = text.replacen("\"duration_kind\": \"counts\"", "\"duration_kind\": \"weeks\"", 1);
+        assert!(
+            matches!(LeafModel::from_json(&bad), Err(TaskHmmError::Format { message }) if message.contains("duration_kind"))
+        );
         let bad = text.replacen("\"duration_states\": 0", "\"duration_states\": 0, \"extra\": 1", 1);
         assert!(matches!(LeafModel::from_json(&bad), Err(TaskHmmError::Format { .. })));
         let at = text.find("\"signature\": [").unwrap() + "\"signature\": [".len();

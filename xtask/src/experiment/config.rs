@@ -455,11 +455,12 @@ impl Config {
             duration_states: match &th.duration_states {
                 None => "auto".to_owned(),
                 Some(v) => match v.get_ref() {
-                    toml::Value::String(x) if x == "auto" => x.clone(),
+                    toml::Value::String(x) if x.parse::<task_hmm::Durations>().is_ok() => x.clone(),
                     toml::Value::Integer(n) if (0..=64).contains(n) => n.to_string(),
-                    _ => {
-                        bail!("{}: `task_hmm.duration_states` must be \"auto\" or a number from 0 to 64", at(v.span()))
-                    }
+                    _ => bail!(
+                        "{}: `task_hmm.duration_states` must be \"auto\", a number from 0 to 64 or \"phases:P\"",
+                        at(v.span())
+                    ),
                 },
             },
             init: choice(&th.init, &["random", "data"], "init")?,

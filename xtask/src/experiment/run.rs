@@ -347,11 +347,7 @@ pub(crate) fn compute_task_hmm(p: &Prepared, run: usize, train: usize, robust: b
     let s = &p.cfg.task_hmm;
     let cfg = TaskFitConfig::new()
         .with_start_row(p.cfg.observation.start_row)
-        .with_durations(match s.duration_states.parse::<usize>() {
-            Ok(0) => Durations::OneFrame,
-            Ok(states) => Durations::Learn { states },
-            Err(_) => Durations::Auto,
-        })
+        .with_durations(s.duration_states.parse::<Durations>().unwrap_or_default())
         .with_restarts(s.restarts)
         .with_max_iterations(s.max_iterations)
         .with_tolerance(s.tolerance)

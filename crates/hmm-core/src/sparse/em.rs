@@ -7,7 +7,7 @@ use faer::{Mat, Par};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::em::{EMPTY, FLUSH, StopReason, below, chacha_key, iterate, unit_open};
+use crate::em::{Acceleration, EMPTY, FLUSH, StopReason, below, chacha_key, iterate, iterate_squarem, unit_open};
 use crate::exec::Executor;
 use crate::sparse::{SparseHmm, engine, reference};
 use crate::{HmmError, Sequence};
@@ -186,6 +186,8 @@ pub struct SparseFitConfig {
     pub model_start_groups: Vec<usize>,
     /// Parallelism of the E-step (default all threads of the global pool).
     pub parallelism: Par,
+    /// How EM moves between iterations (default plain EM).
+    pub acceleration: Acceleration,
 }
 
 impl Default for SparseFitConfig {
@@ -209,7 +211,14 @@ impl SparseFitConfig {
             fixed_groups: Vec::new(),
             model_start_groups: Vec::new(),
             parallelism: Par::rayon(0),
+            acceleration: Acceleration::None,
         }
+    }
+    /// Sets [`SparseFitConfig::acceleration`].
+    #[must_use]
+    pub fn with_acceleration(mut self, v: Acceleration) -> Self {
+        self.acceleration = v;
+        self
     }
     /// Sets [`SparseFitConfig::fixed_groups`].
     #[must_use]
@@ -314,8 +323,12 @@ pub struct SparseFitResult {
     /// Objective after each M-step (`trace[0]`: the initial model); the
     /// log-likelihood plus the emission log-prior. Never decreases beyond rounding.
     pub trace: Vec<f64>,
-    /// M-steps done in the best restart.
+    /// M-steps done in the best restart (`trace.len() - 1`).
     pub iterations: usize,
+    /// E-steps done in the best restart after its first: `iterations`
+    /// plus, with [`Acceleration::Squarem`], the extrapolations it rejected
+    /// (the cost of the fit in E-steps).
+    pub e_steps: usize,
     /// Why the best restart stopped.
     pub stop: StopReason,
     /// Emission groups that received no posterior mass in the last E-step
@@ -801,6 +814,41 @@ fn m_step(
     Ok((SparseHmm::with_structure(Arc::clone(&model.structure), start, prob, emission)?, new_values))
 }
 
+/// A model's parameters as one vector, for [`Acceleration::Squarem`]:
+/// start, edge probabilities, emission rows, parametric values.
+fn flat((m, values): &(SparseHmm, Vec<f64>)) -> Vec<f64> {
+    let e = m.emission();
+    let mut out = Vec::with_capacity(m.n_states() + m.prob.len() + e.nrows() * e.ncols() + values.len());
+    out.extend_from_slice(m.start());
+    out.extend_from_slice(&m.prob);
+    for g in 0..e.nrows() {
+        out.extend((0..e.ncols()).map(|f| e[(g, f)]));
+    }
+    out.extend_from_slice(values);
+    out
+}
+
+/// The model of [`flat`] parameters `x` (an extrapolation of the vectors
+/// `ps`), or `None` when it leaves a bound: a probability outside `[0, 1]`,
+/// a learned emission outside `[floor, 1 - floor]`. Parametric edges are
+/// recomputed from their values.
+fn unflat(m0: &SparseHmm, x: &[f64], ps: [&[f64]; 3], plan: &Plan, floor: f64) -> Option<(SparseHmm, Vec<f64>)> {
+    let x = crate::em::snap_extrapolation(x, ps)?;
+    let (k, n_e) = (m0.n_states(), m0.prob.len());
+    let (g_n, f) = (m0.n_groups(), m0.n_features());
+    let (start, rest) = x.split_at(k);
+    let (prob, rest) = rest.split_at(n_e);
+    let (em, values) = rest.split_at(g_n * f);
+    let at = k + n_e;
+    let moved = |i: usize| !(ps[0][i] == ps[1][i] && ps[1][i] == ps[2][i]);
+    if (0..g_n * f).any(|i| moved(at + i) && !(floor..=1.0 - floor).contains(&em[i])) {
+        return None;
+    }
+    let emission = Mat::from_fn(g_n, f, |g, j| em[g * f + j]);
+    let model = SparseHmm::with_structure(Arc::clone(&m0.structure), start.to_vec(), prob.to_vec(), emission).ok()?;
+    Some((plan.at(model, values).ok()?, values.to_vec()))
+}
+
 /// The initial emissions of restart `restart`.
 fn initial_emission(
     model: &SparseHmm,
@@ -876,34 +924,49 @@ impl SparseHmm {
         let batches = self.plan(sequences);
         let exec = Executor::new(config.parallelism);
         let plan = Plan::new(self, &config.learn.transitions)?;
-        type Run = ((SparseHmm, Vec<f64>), Stats, Vec<f64>, StopReason);
+        type Run = ((SparseHmm, Vec<f64>), Stats, Vec<f64>, StopReason, usize);
         let mut best: Option<Run> = None;
         let mut restart_objectives = Vec::with_capacity(config.restarts);
         let values = plan.initial_parameters();
         for r in 0..config.restarts {
             let init = plan.at(initial_emission(self, sequences, config, r as u64)?, &values)?;
-            let run = iterate(
-                (init, values.clone()),
-                config.max_iterations,
-                config.tolerance,
-                |(m, _)| {
-                    let st = e_step(m, sequences, &batches, &exec)?;
-                    let objective = st.loglik + log_prior(m, config);
-                    Ok((st, objective))
-                },
-                |(m, v), st| m_step(m, st, config, sequences.len(), &plan, v),
-            )?;
+            let e = |(m, _): &(SparseHmm, Vec<f64>)| {
+                let st = e_step(m, sequences, &batches, &exec)?;
+                let objective = st.loglik + log_prior(m, config);
+                Ok((st, objective))
+            };
+            let m = |(m, v): &(SparseHmm, Vec<f64>), st: &Stats| m_step(m, st, config, sequences.len(), &plan, v);
+            let (init, tol, max) = ((init, values.clone()), config.tolerance, config.max_iterations);
+            let (model, stats, trace, stop, e_steps) = match config.acceleration {
+                Acceleration::Squarem => iterate_squarem(
+                    init,
+                    max,
+                    tol,
+                    e,
+                    m,
+                    flat,
+                    |(m0, _), x, ps| unflat(m0, x, ps, &plan, config.emission_floor),
+                    |e| matches!(e, HmmError::ImpossibleSequence { .. }),
+                )?,
+                _ => {
+                    let (model, stats, trace, stop) = iterate(init, max, tol, e, m)?;
+                    let e_steps = trace.len() - 1;
+                    (model, stats, trace, stop, e_steps)
+                }
+            };
+            let run = (model, stats, trace, stop, e_steps);
             let obj = *run.2.last().expect("the trace has the initial objective");
             restart_objectives.push(obj);
             if best.as_ref().is_none_or(|b| obj > *b.2.last().expect("non-empty")) {
                 best = Some(run);
             }
         }
-        let ((model, parameters), stats, trace, stop) = best.expect("at least one restart");
+        let ((model, parameters), stats, trace, stop, e_steps) = best.expect("at least one restart");
         let empty_groups = (0..model.n_groups()).filter(|&g| stats.occ[g] <= EMPTY).collect();
         Ok(SparseFitResult {
             log_likelihood: stats.loglik,
             iterations: trace.len() - 1,
+            e_steps,
             stop,
             empty_groups,
             restart_objectives,

@@ -247,7 +247,15 @@ class TaskHMM:
     def signatures(self) -> dict[str, np.ndarray]: ...
     @property
     def durations(self) -> dict[str, np.ndarray]:
-        """``{leaf: stay}``: P(another frame after the c-th), per frame count."""
+        """``{leaf: stay}``: P(another frame after the c-th), per frame count
+        (``duration_kind == "counts"``), or P(the phase goes on), per phase
+        (``"phases"``)."""
+    @property
+    def duration_kind(self) -> str:
+        """``"counts"`` or ``"phases"``."""
+    @property
+    def mean_frames(self) -> dict[str, float]:
+        """``{leaf: mean number of frames}`` of the learned durations."""
     @property
     def behaviours(self) -> Optional[list[str]]: ...
     @staticmethod
@@ -256,7 +264,7 @@ class TaskHMM:
         X: ArrayLike,
         lengths: Optional[ArrayLike] = None,
         start_row: bool = True,
-        duration_states: Optional[int] = None,
+        duration_states: Union[int, str, None] = None,
         n_restarts: int = 4,
         random_state: int = 0,
         n_iter: int = 200,
@@ -265,7 +273,9 @@ class TaskHMM:
         n_jobs: int = 1,
         deviations: bool = False,
     ) -> "TaskHMM":
-        """EM on unlabeled frames (``duration_states=None``: chosen from the data).
+        """EM on unlabeled frames (``duration_states=None`` or ``"auto"``: chosen
+        from the data; a number of duration states per leaf, 0 for one frame
+        per leaf; ``"phases:P"``: P phases per leaf, for long leaves).
         ``deviations=True``: the robust model, with states for pauses, repeats,
         foreign actions, skipped and swapped steps, their rates learned by EM."""
     @property
