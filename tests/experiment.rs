@@ -200,3 +200,44 @@ fn a_subset_of_behaviours_is_labelled_and_scored() {
     assert_eq!(m["behaviours"], serde_json::json!(["bring_dowel", "hold"]));
     let _ = std::fs::remove_dir_all(&base);
 }
+
+/// A horizon of one frame is the prediction of delay 1 (to rounding: the
+/// threshold is one no estimate from a few demos sits on), and with one
+/// frame per leaf every frame is its own step: every score equals the delay
+/// config's to the digit. A longer horizon is due more, so offering
+/// nothing costs more; a horizon beside `delay` is refused.
+#[test]
+fn a_one_frame_horizon_scores_as_delay_one() {
+    let base = std::env::temp_dir().join(format!("supportive-horizon-{}", std::process::id()));
+    std::fs::create_dir_all(&base).unwrap();
+    let task = workspace().join("configs/tasks/chair.toml");
+    let body = |out: &str, extra: &str| {
+        format!(
+            "results = {:?}\ntrain_task = {task:?}\ntest_tasks = [{task:?}]\ntrain_size = 60\ndemos = [3]\n\
+             states = [1, 4]\nruns = 1\ntest_trajectories = 8\nthreshold = 0.5123\n{extra}\n[em]\nmax_iterations = 10\n\
+             [task_hmm]\nrestarts = 1\nmax_iterations = 15\n",
+            base.join(out)
+        )
+    };
+    let summary = |name: &str, extra: &str| {
+        let cfg = base.join(format!("{name}.toml"));
+        std::fs::write(&cfg, body(name, extra)).unwrap();
+        run(&cfg, "2");
+        std::fs::read_to_string(base.join(name).join("summary.csv")).unwrap()
+    };
+    let delay = summary("delay", "delay = 1");
+    let one = summary("one", "[horizon]\nseconds = 0.5\nframe_rate = 2.0");
+    assert_eq!(delay, one);
+    let three = summary("three", "[horizon]\nseconds = 1.5\nframe_rate = 2.0");
+    let nothing = |s: &str| -> f64 {
+        let l = s.lines().find(|l| l.starts_with("chair,no_information,")).unwrap();
+        l.split(',').nth(5).unwrap().parse().unwrap()
+    };
+    assert!(nothing(&three) > nothing(&delay) + 1.0, "{three}");
+    let both = base.join("both.toml");
+    std::fs::write(&both, body("both", "delay = 1\n[horizon]\nseconds = 1.0\nframe_rate = 2.0")).unwrap();
+    let args = vec![both.to_str().unwrap().to_owned(), "--fresh".to_owned()];
+    let e = xtask::experiment::main(&args).unwrap_err().to_string();
+    assert!(e.contains("either `delay`"), "{e}");
+    let _ = std::fs::remove_dir_all(&base);
+}

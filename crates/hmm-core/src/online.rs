@@ -173,6 +173,20 @@ impl BernoulliHmm {
         OnlineFilter::new(self)
     }
 
+    /// The expectation one step ahead of a value `v` on the states, `A v`:
+    /// `out[i] = E[v(x_t+1) | x_t = i]`. The adjoint of
+    /// [`BernoulliHmm::propagate`]: `p . (A v) = (p A) . v`.
+    ///
+    /// # Panics
+    /// If `v` has not one entry per state.
+    #[must_use]
+    pub fn expect_next(&self, v: &[f64]) -> Vec<f64> {
+        let k = self.n_states();
+        assert_eq!(v.len(), k, "one value per state");
+        let a = self.transitions();
+        (0..k).map(|i| (0..k).map(|j| a[(i, j)] * v[j]).sum()).collect()
+    }
+
     /// Pushes a state distribution `d` steps through the transitions: `p A^d`.
     #[must_use]
     pub fn propagate(&self, p: &[f64], d: usize) -> Vec<f64> {

@@ -239,6 +239,26 @@ proptest! {
         prop_assert!(fit.trace.windows(2).all(|w| w[1] >= w[0] - 1e-9 * w[0].abs() - 1e-12), "{:?}", fit.trace);
     }
 
+    /// One frame ahead through the silent states: `expect_next` is the
+    /// eliminated dense model's `A v` on the emitting states, and the
+    /// adjoint of `propagate`.
+    #[test]
+    fn expect_next_passes_through_silent_states(m in silent_model(3, 3, 2), v in prop::collection::vec(0.0..1.0f64, 6), p in prop::collection::vec(0.01..1.0f64, 3)) {
+        let e_n = m.n_emitting();
+        let dense = m.to_dense().unwrap();
+        let got = m.expect_next(&v);
+        let want = dense.expect_next(&v[..e_n]);
+        for i in 0..e_n {
+            prop_assert!((got[i] - want[i]).abs() < 1e-12, "{} vs {}", got[i], want[i]);
+        }
+        let mut q = p.clone();
+        q.resize(m.n_states(), 0.0);
+        let ahead = m.propagate(&q, 1);
+        let lhs: f64 = (0..e_n).map(|i| q[i] * got[i]).sum();
+        let rhs: f64 = (0..e_n).map(|i| ahead[i] * v[i]).sum();
+        prop_assert!((lhs - rhs).abs() < 1e-12);
+    }
+
     /// A sequence gets the same bits alone and in a batch with others.
     #[test]
     fn silent_lanes_are_independent(m in silent_model(3, 3, 2), a in sequence(5, 2), b in sequence(3, 2), c in sequence(5, 2)) {

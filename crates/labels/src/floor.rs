@@ -5,7 +5,7 @@ use hmm_core::Sequence;
 use htm::Task;
 use obsgen::{Duration, FOREIGN_PROBABILITY, IDLE_PROBABILITY, ObsConfig};
 
-use crate::LabelError;
+use crate::{Horizon, LabelError};
 
 /// Most states the floor will lay out.
 const MAX_STATES: usize = 2_000_000;
@@ -339,6 +339,59 @@ impl BayesFloor {
             }
         }
         Ok(out)
+    }
+
+    /// The table of a prediction horizon of `frames` frames
+    /// ([`Horizon`]): the behaviours due at any of the next `frames`
+    /// frames (frames past the end of the trajectory are due nothing).
+    #[must_use]
+    pub fn horizon(&self, frames: usize) -> Horizon {
+        let due = |i: usize, u: usize| self.labels[i].map_or(0.0, |r| f64::from(u8::from(self.label_rows[r][u])));
+        Horizon::new(frames, self.n_emitting, self.n_behaviours, due, |v| self.expect_next(v))
+    }
+
+    /// Row `t` is `P(u due at one of frames t + 1 ..= t + h | y_0..t)`, for
+    /// every frame but the last, `h` the horizon's frames.
+    ///
+    /// # Errors
+    /// As [`BayesFloor::predict`].
+    pub fn predict_within(&self, seq: &Sequence, horizon: &Horizon) -> Result<Vec<Vec<f64>>, LabelError> {
+        let f = self.log_p[0].len();
+        if seq.n_features() != f {
+            return Err(LabelError::Floor(format!("frames have {} features, signatures {f}", seq.n_features())));
+        }
+        let mut belief = vec![0.0; self.n_emitting];
+        belief[0] = 1.0;
+        let mut out = Vec::new();
+        let mut like = vec![0.0; self.log_p.len()];
+        for t in 0..seq.len() {
+            if !(self.start_row && t == 0) {
+                self.observe(&mut belief, seq.frame(t), &mut like);
+            }
+            if t + 1 < seq.len() {
+                out.push(horizon.probabilities(&belief));
+            }
+        }
+        Ok(out)
+    }
+
+    /// `E[v(x_t+1) | x_t = i]` for every emitting state (the silent states
+    /// between frames passed through; their edges go to higher indices).
+    fn expect_next(&self, v: &[f64]) -> Vec<f64> {
+        let n = self.row_ptr.len() - 1;
+        let mut val = vec![0.0; n];
+        let pull = |val: &[f64], s: usize| -> f64 {
+            (self.row_ptr[s]..self.row_ptr[s + 1])
+                .map(|e| {
+                    let j = self.dest[e];
+                    self.prob[e] * if j < self.n_emitting { v[j] } else { val[j] }
+                })
+                .sum()
+        };
+        for s in (self.n_emitting..n).rev() {
+            val[s] = pull(&val, s);
+        }
+        (0..self.n_emitting).map(|s| pull(&val, s)).collect()
     }
 
     /// One filter step: transition, then the evidence of `frame`.

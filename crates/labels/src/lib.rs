@@ -23,9 +23,11 @@
 //! model can beat it on average.
 
 mod floor;
+mod horizon;
 mod model;
 
 pub use floor::BayesFloor;
+pub use horizon::{Horizon, count_errors_weighted, due_within, per_step_weights};
 pub use model::{BehaviourModel, Fallback, OnlinePredictor};
 
 use hmm_core::HmmError;

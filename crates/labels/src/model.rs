@@ -2,7 +2,7 @@
 
 use hmm_core::{BernoulliHmm, OnlineFilter, Par, Sequence};
 
-use crate::LabelError;
+use crate::{Horizon, LabelError};
 
 /// What a state gets when no labeled step visits it (its total smoothed
 /// mass over the demos is at most `1e-12`).
@@ -202,6 +202,37 @@ impl BehaviourModel {
                 let belief: Vec<f64> = (0..k).map(|j| filtered[(t, j)]).collect();
                 self.behaviour_probabilities(&model.propagate(&belief, delay))
             })
+            .collect())
+    }
+
+    /// The table of a prediction horizon of `frames` frames over `model`
+    /// ([`Horizon`]).
+    ///
+    /// # Errors
+    /// [`LabelError::StateMismatch`].
+    pub fn horizon(&self, model: &BernoulliHmm, frames: usize) -> Result<Horizon, LabelError> {
+        self.check(model)?;
+        let u_n = self.behaviours.len();
+        Ok(Horizon::new(frames, self.n_states, u_n, |i, u| self.p[i * u_n + u], |v| model.expect_next(v)))
+    }
+
+    /// Row `t` is `P(u due at one of frames t + 1 ..= t + h | y_0..t)`, for
+    /// every frame but the last, `h` the horizon's frames (built by
+    /// [`BehaviourModel::horizon`] for `model`).
+    ///
+    /// # Errors
+    /// HMM errors for bad frames; [`LabelError::StateMismatch`].
+    pub fn predict_within(
+        &self,
+        model: &BernoulliHmm,
+        seq: &Sequence,
+        horizon: &Horizon,
+    ) -> Result<Vec<Vec<f64>>, LabelError> {
+        self.check(model)?;
+        let filtered = model.filter(seq)?.filtered;
+        let k = model.n_states();
+        Ok((0..seq.len().saturating_sub(1))
+            .map(|t| horizon.probabilities(&(0..k).map(|j| filtered[(t, j)]).collect::<Vec<f64>>()))
             .collect())
     }
 

@@ -2,10 +2,11 @@
 //! chair, 5 features, one frame per leaf (or `--frames MIN MAX` frames per
 //! leaf, uniformly), one thread.
 //!
-//! `cargo run --release -p task-hmm --example fit_time [-- --frames 1 5] [--restarts R] [--runs N] [--robust] [--squarem]`
+//! `cargo run --release -p task-hmm --example fit_time [-- --frames 1 5] [--restarts R] [--runs N] [--robust] [--plain]`
 //!
 //! `--robust`: the model with deviation states, on data deviating at 0.1
-//! per step; `--squarem`: EM accelerated by SQUAREM.
+//! per step; `--plain`: EM without acceleration (the robust model's
+//! default is SQUAREM).
 #![allow(clippy::print_stdout)]
 
 use std::time::Instant;
@@ -34,8 +35,8 @@ fn main() {
         obs = obs.with_deviations(obsgen::Deviations::uniform(0.1));
     }
     let mut cfg = TaskFitConfig::new().with_restarts(restarts).with_deviations(robust);
-    if args.iter().any(|a| a == "--squarem") {
-        cfg = cfg.with_acceleration(hmm_core::Acceleration::Squarem);
+    if args.iter().any(|a| a == "--plain") {
+        cfg = cfg.with_acceleration(hmm_core::Acceleration::None);
     }
     for run in 0..runs as u64 {
         let sigs = Signatures::for_task(&task, 5, &mut seed::rng(seed::derive(run, &[0]))).expect("signatures");

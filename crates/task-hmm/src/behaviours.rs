@@ -467,6 +467,37 @@ impl Predictor {
             .collect())
     }
 
+    /// The table of a prediction horizon of `frames` frames
+    /// ([`labels::Horizon`]): the behaviours due at any of the next
+    /// `frames` frames.
+    #[must_use]
+    pub fn horizon(&self, frames: usize) -> labels::Horizon {
+        let hmm = self.model.hmm();
+        let t = &self.table;
+        labels::Horizon::new(
+            frames,
+            hmm.n_states(),
+            t.behaviours().len(),
+            |i, u| t.probability(i, u),
+            |v| hmm.expect_next(v),
+        )
+    }
+
+    /// Row `t` is `P(u due at one of frames t + 1 ..= t + h | y_0..t)`, for
+    /// every frame but the last, `h` the frames of `horizon` (built by
+    /// [`Predictor::horizon`]).
+    ///
+    /// # Errors
+    /// As [`Predictor::predict`].
+    pub fn predict_within(&self, seq: &Sequence, horizon: &labels::Horizon) -> Result<Vec<Vec<f64>>, TaskHmmError> {
+        let hmm = self.model.hmm();
+        let filtered = hmm.filter(seq).map_err(|e| self.model.explain_error(e, std::slice::from_ref(seq)))?.filtered;
+        let k = hmm.n_states();
+        Ok((0..seq.len().saturating_sub(1))
+            .map(|t| horizon.probabilities(&(0..k).map(|j| filtered[(t, j)]).collect::<Vec<f64>>()))
+            .collect())
+    }
+
     /// A streaming predictor, frame by frame.
     #[must_use]
     pub fn online(&self, delay: usize) -> OnlinePredictor<'_> {

@@ -95,7 +95,29 @@ fn with_the_true_signatures_it_is_the_bayes_floor() {
             let floor = BayesFloor::new(&task, &sigs.for_leaves(&task).unwrap(), &task.behaviours(), &obs).unwrap();
             // Frames before any final leaf can begin.
             let before_final = task.n_leaves() - 1 + usize::from(start_row);
+            let horizons: Vec<_> = [1, 3].iter().map(|&h| (h, pred.horizon(h), floor.horizon(h))).collect();
             for s in &seqs(&simulate_many(&task, &sigs, &obs, 20, 5).unwrap()) {
+                // Horizons too, before the trajectory can end within them.
+                for (h, mine, its) in &horizons {
+                    let (a, b) = (pred.predict_within(s, mine).unwrap(), floor.predict_within(s, its).unwrap());
+                    assert_eq!((a.len(), b.len()), (s.len() - 1, s.len() - 1));
+                    // (One frame per leaf: the frames of the horizon all exist.)
+                    let rows = if n > 0 { before_final.saturating_sub(*h).min(a.len()) } else { a.len() + 1 - h };
+                    assert!(rows > 0);
+                    for (ra, rb) in a.iter().zip(&b).take(rows) {
+                        for (x, y) in ra.iter().zip(rb) {
+                            assert!((x - y).abs() < 1e-9, "{file} {duration:?} horizon {h}: {x} vs {y}");
+                        }
+                    }
+                    if *h == 1 {
+                        // A horizon of one frame is the prediction of delay 1.
+                        for (ra, rb) in a.iter().zip(&pred.predict(s, 1).unwrap()) {
+                            for (x, y) in ra.iter().zip(rb) {
+                                assert!((x - y).abs() < 1e-12);
+                            }
+                        }
+                    }
+                }
                 for delay in [0, 1, 2] {
                     let (a, b) = (pred.predict(s, delay).unwrap(), floor.predict(s, delay).unwrap());
                     assert_eq!(a.len(), b.len());

@@ -39,6 +39,14 @@ struct Raw {
     deviations: RawDeviations,
     #[serde(default)]
     paper: RawPaper,
+    horizon: Option<Spanned<RawHorizon>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawHorizon {
+    seconds: f64,
+    frame_rate: f64,
 }
 
 #[derive(Deserialize, Default)]
@@ -275,6 +283,20 @@ pub(crate) struct Config {
     pub task_hmm: TaskHmmSettings,
     pub deviations: DeviationSettings,
     pub paper: PaperSettings,
+    /// `[horizon]`: predict the behaviours due within a time horizon and
+    /// count errors per leaf step, instead of the behaviours of the frame
+    /// `delay` frames ahead (absent from the fingerprint when unset).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub horizon: Option<HorizonSettings>,
+}
+
+/// A prediction horizon in time (`[horizon]`).
+#[derive(Debug, Clone, Copy, Serialize)]
+pub(crate) struct HorizonSettings {
+    pub seconds: f64,
+    pub frame_rate: f64,
+    /// `round(seconds x frame_rate)`, at least 1.
+    pub frames: usize,
 }
 
 impl Config {
@@ -542,6 +564,17 @@ impl Config {
             path.file_stem().map_or_else(|| "experiment".to_owned(), |s| s.to_string_lossy().into_owned())
         });
         let results = raw.results.as_ref().map_or_else(|| PathBuf::from("results").join(&name), PathBuf::from);
+        let horizon = match &raw.horizon {
+            None => None,
+            Some(h) => {
+                let v = h.get_ref();
+                let ok = |x: f64| x.is_finite() && x > 0.0;
+                check!(ok(v.seconds) && ok(v.frame_rate), h, "`horizon.seconds` and `horizon.frame_rate` must be > 0");
+                check!(raw.delay.is_none(), h, "give either `delay` (frames) or `[horizon]` (seconds), not both");
+                let frames = (v.seconds * v.frame_rate).round().max(1.0) as usize;
+                Some(HorizonSettings { seconds: v.seconds, frame_rate: v.frame_rate, frames })
+            }
+        };
         Ok(Self {
             name,
             config_file: path.to_path_buf(),
@@ -585,6 +618,7 @@ impl Config {
                 figure2_transfer: raw.paper.figure2_transfer.as_ref().map(|s| s.get_ref().clone()),
                 figure2_baseline: raw.paper.figure2_baseline.as_ref().map(|s| s.get_ref().clone()),
             },
+            horizon,
         })
     }
 

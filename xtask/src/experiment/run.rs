@@ -6,7 +6,9 @@ use std::time::Instant;
 use anyhow::Context as _;
 use hmm_core::{BernoulliHmm, FitConfig, Learn, Par, Sequence, StopReason, fit};
 use htm::Task;
-use labels::{BayesFloor, BehaviourModel, Decision, Fallback, count_errors};
+use labels::{
+    BayesFloor, BehaviourModel, Decision, Fallback, count_errors, count_errors_weighted, due_within, per_step_weights,
+};
 use obsgen::{DatasetSeeds, Signatures, Trajectory, draw_with_replacement, seed, simulate_many};
 use serde::{Deserialize, Serialize};
 use task_hmm::{Behaviours, Durations, Pooling, Predictor, SignatureInit, StatePrior, TaskFitConfig, TaskHmm};
@@ -67,7 +69,26 @@ pub(crate) struct CellResult {
 }
 
 /// Test sequences and their label rows (`labels[i][t][u]`).
-type TestSet = (Vec<Sequence>, Vec<Vec<Vec<bool>>>);
+/// The test trajectories of one task at one rate: sequences, label rows,
+/// and each frame's step (`None`: the start row, pauses, foreign actions).
+struct TestSet {
+    seqs: Vec<Sequence>,
+    labels: Vec<Vec<Vec<bool>>>,
+    steps: Vec<Vec<Option<usize>>>,
+}
+
+/// What predictions are scored on: the behaviours of the frame `delay`
+/// frames ahead (errors per trajectory), or those due at any of the next
+/// frames of a horizon (errors per leaf step, `labels::per_step_weights`).
+#[derive(Debug, Clone, Copy)]
+enum Target {
+    Delay(usize),
+    Horizon(usize),
+}
+
+fn target(cfg: &Config) -> Target {
+    cfg.horizon.map_or(Target::Delay(cfg.delay), |h| Target::Horizon(h.frames))
+}
 
 /// The data of one run, regenerated identically by every cell of the run.
 struct RunData {
@@ -153,17 +174,24 @@ fn task_hmm_scores(
         for ((task, sets), model) in p.tests.iter().zip(&data.tests).zip(&models) {
             let predictor = Predictor::new(model.clone(), &b, how.pooling)
                 .with_context(|| format!("task_hmm behaviours on `{}`", task.name()))?;
-            for (ri, ((seqs, labels), &rate)) in sets.iter().zip(&p.cfg.deviations.test).enumerate() {
+            let horizon = match target(&p.cfg) {
+                Target::Horizon(h) => Some(predictor.horizon(h)),
+                Target::Delay(_) => None,
+            };
+            for (ri, (set, &rate)) in sets.iter().zip(&p.cfg.deviations.test).enumerate() {
                 if only.is_some_and(|o| o != ri) {
                     continue;
                 }
-                let preds = seqs.iter().map(|s| Ok(predictor.predict(s, p.cfg.delay)?));
+                let preds = set.seqs.iter().map(|s| match &horizon {
+                    Some(h) => Ok(predictor.predict_within(s, h)?),
+                    None => Ok(predictor.predict(s, p.cfg.delay)?),
+                });
                 scores.push(Score {
                     test_task: task.name().to_owned(),
                     predictor: name.into(),
                     demos: Some(d),
                     test_deviation: rate,
-                    errors: mean_errors(preds, labels, p.cfg.delay, rule)?,
+                    errors: mean_errors(preds, set, target(&p.cfg), rule)?,
                 });
             }
         }
@@ -198,7 +226,8 @@ fn run_data(p: &Prepared, run: usize, train: usize, with_adapt: bool) -> anyhow:
             let traj = simulate_many(task, &signatures, &p.cfg.obs(rate), p.cfg.test_trajectories, seed)?;
             let seqs = traj.iter().map(to_sequence).collect::<anyhow::Result<Vec<_>>>()?;
             let labels = traj.iter().map(|t| t.labels(task, &p.behaviours)).collect();
-            at_rates.push((seqs, labels));
+            let steps = traj.iter().map(|t| t.frame_step.clone()).collect();
+            at_rates.push(TestSet { seqs, labels, steps });
         }
         tests.push(at_rates);
     }
@@ -216,19 +245,39 @@ fn fallback(cfg: &Config) -> Fallback {
     }
 }
 
-/// Mean errors of per-sequence probability rows against label rows.
+/// Mean errors of per-sequence probability rows against the test set's
+/// truth for `target`.
 fn mean_errors(
     predictions: impl Iterator<Item = anyhow::Result<Vec<Vec<f64>>>>,
-    labels: &[Vec<Vec<bool>>],
-    delay: usize,
+    set: &TestSet,
+    target: Target,
     rule: Decision,
 ) -> anyhow::Result<f64> {
-    let mut total = 0usize;
-    for (pred, truth) in predictions.zip(labels) {
+    let mut total = 0.0;
+    for ((pred, labels), steps) in predictions.zip(&set.labels).zip(&set.steps) {
         let offers: Vec<Vec<bool>> = pred?.iter().map(|r| rule.decide(r)).collect();
-        total += count_errors(&offers, truth.get(delay..).unwrap_or(&[]));
+        total += match target {
+            Target::Delay(d) => count_errors(&offers, labels.get(d..).unwrap_or(&[])) as f64,
+            Target::Horizon(h) => count_errors_weighted(&offers, &due_within(labels, h), &per_step_weights(steps)),
+        };
     }
-    Ok(total as f64 / labels.len() as f64)
+    Ok(total / set.labels.len() as f64)
+}
+
+/// The errors of offering nothing: the truth's positives for `target`.
+fn no_information(set: &TestSet, target: Target) -> f64 {
+    let mut total = 0.0;
+    for (labels, steps) in set.labels.iter().zip(&set.steps) {
+        total += match target {
+            Target::Delay(d) => labels.get(d..).unwrap_or(&[]).iter().flatten().filter(|&&x| x).count() as f64,
+            Target::Horizon(h) => {
+                let truth = due_within(labels, h);
+                let none = vec![vec![false; labels.first().map_or(0, Vec::len)]; truth.len()];
+                count_errors_weighted(&none, &truth, &per_step_weights(steps))
+            }
+        };
+    }
+    total / set.labels.len() as f64
 }
 
 /// The label rows of every training trajectory.
@@ -299,17 +348,24 @@ pub(crate) fn compute_cell(p: &Prepared, run: usize, states: usize, train: usize
         let demos = demos(&data, &train_labels, rs, d);
         let bm = BehaviourModel::estimate(model, p.behaviours.clone(), &demos, fallback(&p.cfg))?;
         for ((task, sets), adapted) in p.tests.iter().zip(&data.tests).zip(&adapted) {
-            for ((seqs, labels), &rate) in sets.iter().zip(&p.cfg.deviations.test) {
-                // The trained HMM, and its adapted form where there is one.
-                let predictors = std::iter::once(("hmm", model)).chain(adapted.as_ref().map(|m| ("hmm_adapted", m)));
-                for (predictor, m) in predictors {
-                    let preds = seqs.iter().map(|s| Ok(bm.predict(m, s, p.cfg.delay)?));
+            // The trained HMM, and its adapted form where there is one.
+            let predictors = std::iter::once(("hmm", model)).chain(adapted.as_ref().map(|m| ("hmm_adapted", m)));
+            for (predictor, m) in predictors {
+                let horizon = match target(&p.cfg) {
+                    Target::Horizon(h) => Some(bm.horizon(m, h)?),
+                    Target::Delay(_) => None,
+                };
+                for (set, &rate) in sets.iter().zip(&p.cfg.deviations.test) {
+                    let preds = set.seqs.iter().map(|s| match &horizon {
+                        Some(h) => Ok(bm.predict_within(m, s, h)?),
+                        None => Ok(bm.predict(m, s, p.cfg.delay)?),
+                    });
                     scores.push(Score {
                         test_task: task.name().to_owned(),
                         predictor: predictor.into(),
                         demos: Some(d),
                         test_deviation: rate,
-                        errors: mean_errors(preds, labels, p.cfg.delay, rule)?,
+                        errors: mean_errors(preds, set, target(&p.cfg), rule)?,
                     });
                 }
             }
@@ -405,32 +461,35 @@ pub(crate) fn compute_baselines(p: &Prepared, run: usize) -> anyhow::Result<Cell
     let mut scores = Vec::new();
     for (task, sets) in p.tests.iter().zip(&data.tests) {
         let per_leaf = data.signatures.for_leaves(task)?;
-        for ((seqs, labels), &rate) in sets.iter().zip(&p.cfg.deviations.test) {
+        for (set, &rate) in sets.iter().zip(&p.cfg.deviations.test) {
             let mut floors = vec![("bayes_floor", p.cfg.obs(rate))];
             if p.cfg.deviations.any() {
                 floors.push(("bayes_floor_strict", p.cfg.obs(0.0)));
             }
             for (name, obs) in floors {
                 let floor = BayesFloor::new(task, &per_leaf, &p.behaviours, &obs)?;
-                let preds = seqs.iter().map(|s| Ok(floor.predict(s, p.cfg.delay)?));
+                let horizon = match target(&p.cfg) {
+                    Target::Horizon(h) => Some(floor.horizon(h)),
+                    Target::Delay(_) => None,
+                };
+                let preds = set.seqs.iter().map(|s| match &horizon {
+                    Some(h) => Ok(floor.predict_within(s, h)?),
+                    None => Ok(floor.predict(s, p.cfg.delay)?),
+                });
                 scores.push(Score {
                     test_task: task.name().to_owned(),
                     predictor: name.into(),
                     demos: None,
                     test_deviation: rate,
-                    errors: mean_errors(preds, labels, p.cfg.delay, rule)?,
+                    errors: mean_errors(preds, set, target(&p.cfg), rule)?,
                 });
             }
-            let nothing: usize = labels
-                .iter()
-                .map(|l| l.get(p.cfg.delay..).unwrap_or(&[]).iter().flatten().filter(|&&x| x).count())
-                .sum();
             scores.push(Score {
                 test_task: task.name().to_owned(),
                 predictor: "no_information".into(),
                 demos: None,
                 test_deviation: rate,
-                errors: nothing as f64 / labels.len() as f64,
+                errors: no_information(set, target(&p.cfg)),
             });
         }
     }

@@ -647,6 +647,40 @@ impl SparseHmm {
         cur
     }
 
+    /// The expectation one frame ahead of a value `v` on the states:
+    /// `out[i] = E[v(x_t+1) | x_t = i] = sum_j A_ij v_j` for every emitting
+    /// state `i`, the silent states between two frames passed through
+    /// (their entries of `v` are not read; theirs in `out` are the value on
+    /// entering them). The adjoint of [`SparseHmm::propagate`]: `p . (A v)
+    /// = (p A) . v`. For quantities over a horizon, such as the probability
+    /// that something happens in the next frames, by backward recursion.
+    ///
+    /// # Panics
+    /// If `v` has not one entry per state.
+    #[must_use]
+    pub fn expect_next(&self, v: &[f64]) -> Vec<f64> {
+        let s = &self.structure;
+        let k = self.n_states();
+        assert_eq!(v.len(), k, "one value per state");
+        let mut out = vec![0.0; k];
+        let pull = |out: &[f64], i: usize| -> f64 {
+            let r = s.row_ptr[i]..s.row_ptr[i + 1];
+            s.dest[r.clone()]
+                .iter()
+                .zip(&self.prob[r])
+                .map(|(&j, &a)| a * if (j as usize) < s.n_emitting { v[j as usize] } else { out[j as usize] })
+                .sum()
+        };
+        // Silent edges go to higher indices: the last silent state first.
+        for i in (s.n_emitting..k).rev() {
+            out[i] = pull(&out, i);
+        }
+        for i in 0..s.n_emitting {
+            out[i] = pull(&out, i);
+        }
+        out
+    }
+
     /// `ln P(frame | state)` of every state of `frame` (length `F`, values
     /// 0 or 1; not checked), written into `out` (length `K`; `-inf` for the
     /// silent states, which emit nothing).
