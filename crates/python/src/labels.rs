@@ -104,6 +104,32 @@ impl BehaviourModel {
         Ok(convert::matrix(X.py(), rows, u, out.map_err(err)?))
     }
 
+    /// `P(behaviour due at one of frames t + 1 ..= t + horizon | frames up
+    /// to t)` for every frame of `X` (aligned with `X`; NaN in the last row
+    /// of each sequence, after which nothing is due).
+    #[pyo3(signature = (X, lengths=None, horizon=1))]
+    #[allow(non_snake_case)]
+    fn predict_within<'py>(
+        &self,
+        X: &Bound<'py, PyAny>,
+        lengths: Option<&Bound<'py, PyAny>>,
+        horizon: usize,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let (seqs, _) = convert::sequences(X, lengths)?;
+        let (m, bm) = (self.hmm.clone(), self.inner.clone());
+        let u = bm.behaviours().len();
+        let out = X.py().detach(|| {
+            let h = bm.horizon(&m, horizon)?;
+            let mut out = Vec::new();
+            for s in &seqs {
+                aligned(&bm.predict_within(&m, s, &h)?, s.len(), 0, u, &mut out);
+            }
+            Ok::<_, labels::LabelError>(out)
+        });
+        let rows: usize = seqs.iter().map(Sequence::len).sum();
+        Ok(convert::matrix(X.py(), rows, u, out.map_err(err)?))
+    }
+
     /// Which behaviours to offer at every frame: `predict_proba` above
     /// `threshold` (`False` where nothing is predicted).
     #[pyo3(signature = (X, lengths=None, delay=1, threshold=0.5))]
@@ -202,6 +228,33 @@ pub fn decide<'py>(probabilities: &Bound<'py, PyAny>, threshold: f64) -> PyResul
     let p = np.call_method1("asarray", (probabilities, "float64"))?;
     let finite = np.call_method1("nan_to_num", (p,))?;
     finite.call_method1("__gt__", (threshold,))
+}
+
+/// The truth of `predict_within`: row `t` of each sequence says which
+/// behaviours of `Y` are due at one of its frames `t + 1 ..= t + horizon`
+/// (`False` in its last row).
+#[pyfunction]
+#[pyo3(signature = (Y, lengths=None, horizon=1))]
+#[allow(non_snake_case)]
+pub fn due_within<'py>(
+    Y: &Bound<'py, PyAny>,
+    lengths: Option<&Bound<'py, PyAny>>,
+    horizon: usize,
+) -> PyResult<Bound<'py, PyAny>> {
+    let (v, rows, u) = convert::binary_matrix(Y, "Y")?;
+    let lens = convert::lengths(lengths, rows)?;
+    let mut out = Vec::with_capacity(rows * u);
+    let mut at = 0;
+    for l in lens {
+        let seq: Vec<Vec<bool>> =
+            (at..at + l).map(|t| v[t * u..(t + 1) * u].iter().map(|&x| x == 1).collect()).collect();
+        let due = labels::due_within(&seq, horizon);
+        for t in 0..l {
+            out.extend(due.get(t).map_or(vec![0.0; u], |r| r.iter().map(|&x| f64::from(u8::from(x))).collect()));
+        }
+        at += l;
+    }
+    convert::matrix(Y.py(), rows, u, out).call_method1("__gt__", (0.5,))
 }
 
 /// False positives plus false negatives between offers and labels (rows

@@ -274,6 +274,30 @@ impl BayesFloor {
         Ok(Self { inner: Arc::new(inner), n_behaviours: names.len() })
     }
 
+    /// `P(behaviour due at one of frames t + 1 ..= t + horizon | frames up
+    /// to t)`, aligned with `X` (NaN in the last row of each sequence).
+    #[pyo3(signature = (X, lengths=None, horizon=1))]
+    #[allow(non_snake_case)]
+    fn predict_within<'py>(
+        &self,
+        X: &Bound<'py, PyAny>,
+        lengths: Option<&Bound<'py, PyAny>>,
+        horizon: usize,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let (seqs, _) = convert::sequences(X, lengths)?;
+        let (fl, u) = (self.inner.clone(), self.n_behaviours);
+        let out = X.py().detach(|| {
+            let h = fl.horizon(horizon);
+            let mut out = Vec::new();
+            for s in &seqs {
+                aligned(&fl.predict_within(s, &h)?, s.len(), 0, u, &mut out);
+            }
+            Ok::<_, labels::LabelError>(out)
+        });
+        let rows: usize = seqs.iter().map(Sequence::len).sum();
+        Ok(convert::matrix(X.py(), rows, u, out.map_err(err)?))
+    }
+
     /// `P(behaviour at frame t | frames up to t - delay)`, aligned with `X`
     /// (NaN in the first `delay` rows of each sequence).
     #[pyo3(signature = (X, lengths=None, delay=1))]
@@ -564,6 +588,33 @@ impl TaskHMM {
             let mut out = Vec::new();
             for s in &seqs {
                 aligned(&p.predict(s, delay)?, s.len(), delay, u, &mut out);
+            }
+            Ok::<_, task_hmm::TaskHmmError>(out)
+        });
+        let rows: usize = seqs.iter().map(Sequence::len).sum();
+        Ok(convert::matrix(X.py(), rows, u, out.map_err(err)?))
+    }
+
+    /// `P(behaviour due at one of frames t + 1 ..= t + horizon | frames up
+    /// to t)`, aligned with `X` (NaN in the last row of each sequence);
+    /// `pooling` as for `predict_proba`.
+    #[pyo3(signature = (X, lengths=None, horizon=1, pooling="auto"))]
+    #[allow(non_snake_case)]
+    fn predict_within<'py>(
+        &self,
+        X: &Bound<'py, PyAny>,
+        lengths: Option<&Bound<'py, PyAny>>,
+        horizon: usize,
+        pooling: &str,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let p = self.predictor(pooling)?;
+        let (seqs, _) = convert::sequences(X, lengths)?;
+        let u = p.table().behaviours().len();
+        let out = X.py().detach(|| {
+            let h = p.horizon(horizon);
+            let mut out = Vec::new();
+            for s in &seqs {
+                aligned(&p.predict_within(s, &h)?, s.len(), 0, u, &mut out);
             }
             Ok::<_, task_hmm::TaskHmmError>(out)
         });

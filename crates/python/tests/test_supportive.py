@@ -294,6 +294,31 @@ def test_task_hmm_phase_durations():
         sp.TaskHMM.fit(chair, X, lengths, duration_states="phases:0")
 
 
+def test_horizons():
+    chair = sp.Task.load(str(TASKS / "chair.toml"))
+    X, lengths, Y = sp.simulate(chair, 40, seed=7, frames=(3, 6))
+    th = sp.TaskHMM.fit(chair, X, lengths, n_restarts=1, n_iter=20).label(X, lengths, Y, chair.behaviours)
+    floor = sp.BayesFloor(chair, sp.signatures(chair, 5, seed=7), frames=(3, 6))
+    for model in (th, floor):
+        P1 = model.predict_within(X, lengths, horizon=1)
+        D1 = model.predict_proba(X, lengths, delay=1)
+        # A horizon of one frame is the prediction of delay 1, one row earlier.
+        ends = np.cumsum(lengths) - 1
+        assert np.isnan(P1[ends]).all()
+        keep = np.setdiff1d(np.arange(len(X)), ends)
+        if model is th:
+            np.testing.assert_allclose(P1[keep], D1[keep + 1], atol=1e-12)
+        P5 = model.predict_within(X, lengths, horizon=5)
+        # Due within five frames is at least as likely as within one.
+        assert (P5[keep] >= P1[keep] - 1e-12).all()
+    truth = sp.due_within(Y, lengths, horizon=5)
+    assert truth.shape == Y.shape and truth.dtype == bool and not truth[ends].any()
+    np.testing.assert_array_equal(truth[0], Y[1:6].any(axis=0))
+    P = floor.predict_within(X, lengths, horizon=5)
+    errors = sp.count_errors(sp.decide(P[keep]), truth[keep])
+    assert errors < sp.count_errors(np.zeros_like(truth[keep]), truth[keep])
+
+
 def test_bad_input_raises_value_error_naming_the_problem(tmp_path):
     task = sp.Task.load(str(TASKS / "chair.toml"))
     X, lengths, Y = sp.simulate(task, 10, seed=1)

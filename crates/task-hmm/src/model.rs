@@ -758,6 +758,13 @@ pub enum SignatureInit {
         /// Frames averaged per leaf.
         frames: usize,
     },
+    /// A flat start along the task: every sequence (after its start row)
+    /// cut into equal segments, one per leaf of the task's most probable
+    /// trajectory in its order, and each leaf's signature the mean of its
+    /// segments' frames, shrunk a tenth towards 0.5 (one deterministic run:
+    /// no restarts). Where the order varies (Parallel children), the
+    /// leaves start from a blend that EM separates.
+    Segmental,
 }
 
 /// Settings of [`fit`]. Build with [`TaskFitConfig::new`] and the `with_*` methods.
@@ -959,10 +966,45 @@ pub fn fit(task: &Task, sequences: &[Sequence], cfg: &TaskFitConfig) -> Result<T
         .map(|g| g.into_iter().map(|(a, b)| (task.leaves()[a].name.clone(), task.leaves()[b].name.clone())).collect())
         .collect();
     let trained_on = TrainedOn { task: task.name().to_owned(), canonical: task.canonical_form(), symmetries };
-    let params: Vec<LeafParams> =
-        task.leaves().iter().map(|_| LeafParams { signature: vec![0.5; f], stay: vec![rho0; d] }).collect();
+    // Phase-type durations (strict model): from random signatures, EM on
+    // long leaves lands in poor optima (the durations, not the frames, then
+    // place the leaves). A fit with geometric durations (one state per
+    // leaf, a fraction of the cost) from the segmental start (with the
+    // default random init; any other init as given) finds the signatures;
+    // the phases start from its signatures and mean durations.
+    let warm = (kind == DurationKind::Phases && d > 1 && !cfg.deviations)
+        .then(|| {
+            let geometric = cfg
+                .clone()
+                .with_durations(Durations::Learn { states: 1 })
+                .with_init(if cfg.init == SignatureInit::Random { SignatureInit::Segmental } else { cfg.init });
+            fit(task, sequences, &geometric)
+        })
+        .transpose()?;
+    let params: Vec<LeafParams> = task
+        .leaves()
+        .iter()
+        .map(|l| match warm.as_ref().and_then(|w| w.model.leaves().get(&l.name)) {
+            Some(p) => {
+                let mean = p.mean_frames(DurationKind::Counts).max(d as f64 + 1.0);
+                LeafParams { signature: p.signature.clone(), stay: vec![(1.0 - d as f64 / mean).clamp(0.05, 0.999); d] }
+            }
+            None => LeafParams { signature: vec![0.5; f], stay: vec![rho0; d] },
+        })
+        .collect();
+    let start_sig = cfg.start_row.then(|| {
+        warm.as_ref().and_then(|w| w.model.leaves().start_row().map(<[f64]>::to_vec)).unwrap_or_else(|| vec![0.5; f])
+    });
+    let segmental = warm.is_none() && cfg.init == SignatureInit::Segmental;
+    let (params, start_sig) = if segmental {
+        let (sigs, start) = segmental_signatures(&states, sequences, f);
+        let params = params.into_iter().zip(sigs).map(|(p, signature)| LeafParams { signature, ..p }).collect();
+        (params, start_sig.map(|_| start))
+    } else {
+        (params, start_sig)
+    };
     let named = task.leaves().iter().map(|l| l.name.clone()).zip(params.iter().cloned()).collect();
-    let start_sig = cfg.start_row.then(|| vec![0.5; f]);
+    let restarts = if warm.is_some() || segmental { 1 } else { cfg.restarts };
     let rates0 = cfg.deviations.then(|| DeviationRates::initial(f, if d > 0 { per_leaf } else { 1.0 }));
     let leaves = Leaves::new(f, start_sig, d, named, trained_on)?.with_duration_kind(kind)?.with_deviations(rates0)?;
     let init = TaskHmm::build(states, leaves, &params)?;
@@ -976,8 +1018,9 @@ pub fn fit(task: &Task, sequences: &[Sequence], cfg: &TaskFitConfig) -> Result<T
     let sparse_cfg = SparseFitConfig::new()
         .with_max_iterations(cfg.max_iterations)
         .with_tolerance(cfg.tolerance)
-        .with_restarts(cfg.restarts)
+        .with_restarts(restarts)
         .with_init(match cfg.init {
+            _ if warm.is_some() || segmental => EmissionInit::Model,
             SignatureInit::Data { frames } => EmissionInit::FromData { seed: cfg.seed, frames },
             _ => EmissionInit::Random { seed: cfg.seed },
         })
@@ -987,41 +1030,49 @@ pub fn fit(task: &Task, sequences: &[Sequence], cfg: &TaskFitConfig) -> Result<T
         .with_model_start_groups(from_model)
         .with_parallelism(cfg.parallelism)
         .with_acceleration(cfg.acceleration_for(kind == DurationKind::Phases && d > 0));
-    let r = match &init.robust {
-        // The robust model costs about 40 times the strict one per
-        // iteration: every restart runs a few iterations, and only the best
-        // goes on to convergence.
-        Some((spec, _, _)) if cfg.restarts > 1 && cfg.max_iterations > SCOUT_ITERATIONS => {
-            let scout = init
-                .hmm
-                .fit(sequences, &sparse_cfg.clone().with_max_iterations(SCOUT_ITERATIONS))
-                .map_err(|e| init.explain_error(e, sequences))?;
-            let spec = hmm_core::sparse::ParametricEdges { values: scout.parameters.clone(), ..spec.clone() };
-            let rest = sparse_cfg
-                .with_max_iterations(cfg.max_iterations - SCOUT_ITERATIONS)
-                .with_restarts(1)
-                .with_init(EmissionInit::Model)
-                .with_learn(SparseLearn {
-                    start: false,
-                    transitions: TransitionLearning::Parametric(spec),
-                    emission: true,
-                });
-            let mut r = scout.model.fit(sequences, &rest).map_err(|e| init.explain_error(e, sequences))?;
-            // The whole run of the best restart, and every restart's final objective.
-            let mut trace = scout.trace;
-            trace.extend(r.trace.drain(1..));
-            r.iterations = trace.len() - 1;
-            r.e_steps += scout.e_steps;
-            r.trace = trace;
-            let mut objectives = scout.restart_objectives;
-            let best =
-                objectives.iter().copied().enumerate().fold(0, |b, (i, o)| if o > objectives[b] { i } else { b });
-            objectives[best] = *r.trace.last().expect("a trace");
-            r.restart_objectives = objectives;
-            r
-        }
-        _ => init.hmm.fit(sequences, &sparse_cfg).map_err(|e| init.explain_error(e, sequences))?,
+    // The robust model costs about 40 times the strict one per iteration,
+    // and phase-type durations come with long sequences: every restart runs
+    // a few iterations, and only the best goes on to convergence.
+    let scouted = init.robust.is_some() || kind == DurationKind::Phases;
+    let mut r = if scouted && restarts > 1 && cfg.max_iterations > SCOUT_ITERATIONS {
+        let scout = init
+            .hmm
+            .fit(sequences, &sparse_cfg.clone().with_max_iterations(SCOUT_ITERATIONS))
+            .map_err(|e| init.explain_error(e, sequences))?;
+        let transitions = match &init.robust {
+            Some((spec, _, _)) => TransitionLearning::Parametric(hmm_core::sparse::ParametricEdges {
+                values: scout.parameters.clone(),
+                ..spec.clone()
+            }),
+            // Tied edges keep the proportions of the rest of each row, which
+            // the scout's M-steps left as they were.
+            None => sparse_cfg.learn.transitions.clone(),
+        };
+        let rest = sparse_cfg
+            .with_max_iterations(cfg.max_iterations - SCOUT_ITERATIONS)
+            .with_restarts(1)
+            .with_init(EmissionInit::Model)
+            .with_learn(SparseLearn { start: false, transitions, emission: true });
+        let mut r = scout.model.fit(sequences, &rest).map_err(|e| init.explain_error(e, sequences))?;
+        // The whole run of the best restart, and every restart's final objective.
+        let mut trace = scout.trace;
+        trace.extend(r.trace.drain(1..));
+        r.iterations = trace.len() - 1;
+        r.e_steps += scout.e_steps;
+        r.trace = trace;
+        let mut objectives = scout.restart_objectives;
+        let best = objectives.iter().copied().enumerate().fold(0, |b, (i, o)| if o > objectives[b] { i } else { b });
+        objectives[best] = *r.trace.last().expect("a trace");
+        r.restart_objectives = objectives;
+        r
+    } else {
+        init.hmm.fit(sequences, &sparse_cfg).map_err(|e| init.explain_error(e, sequences))?
     };
+    if let Some(w) = &warm {
+        // Its restarts are the warm start's; its cost includes them.
+        r.restart_objectives = w.restart_objectives.clone();
+        r.e_steps += w.e_steps;
+    }
     let n_leaves = task.n_leaves();
     let e = r.model.emission();
     let row = |g: usize| -> Vec<f64> { (0..f).map(|j| e[(g, j)]).collect() };
@@ -1187,4 +1238,39 @@ fn strict_stays(
             stay
         })
         .collect()
+}
+
+/// The signatures of [`SignatureInit::Segmental`] (by leaf id) and of the
+/// start row.
+fn segmental_signatures(states: &TaskStates, sequences: &[Sequence], f: usize) -> (Vec<Vec<f64>>, Vec<f64>) {
+    // The most probable trajectory, greedily.
+    let mut order = Vec::new();
+    let mut next = states.first();
+    while let Some(&(k, _)) = next.iter().max_by(|a, b| a.1.total_cmp(&b.1)) {
+        order.extend(states.leaf(k));
+        next = states.next(k);
+    }
+    let n = states.leaf_names().len();
+    let (mut sum, mut count) = (vec![vec![0.0; f]; n], vec![0.0; n]);
+    let (mut start, mut start_n) = (vec![0.0; f], 0.0);
+    let offset = usize::from(states.start_row());
+    for s in sequences {
+        let body = s.len().saturating_sub(offset);
+        for t in 0..s.len() {
+            let (acc, c) = if t < offset {
+                (&mut start, &mut start_n)
+            } else {
+                let l = order[((t - offset) * order.len() / body.max(1)).min(order.len() - 1)];
+                (&mut sum[l], &mut count[l])
+            };
+            for (a, &y) in acc.iter_mut().zip(s.frame(t)) {
+                *a += f64::from(y);
+            }
+            *c += 1.0;
+        }
+    }
+    let mean = |acc: &[f64], c: f64| -> Vec<f64> {
+        acc.iter().map(|&a| if c > 0.0 { 0.05 + 0.9 * a / c } else { 0.5 }).collect()
+    };
+    ((0..n).map(|l| mean(&sum[l], count[l])).collect(), mean(&start, start_n))
 }

@@ -597,6 +597,40 @@ fn durations_parse_and_resolve() {
     assert_eq!(Durations::Phases { phases: 3 }.resolve(&[13], true, 12.0, 13), Durations::Phases { phases: 3 });
 }
 
+/// The segmental start by hand: on a sequential task with two frames per
+/// leaf, each leaf starts from the mean of its own frames (shrunk a tenth
+/// towards 1/2), the start row from the first frames.
+#[test]
+fn segmental_start_by_hand() {
+    let task = Task::from_toml(
+        "root = \"r\"\n[leaves.a]\n[leaves.b]\n[leaves.c]\n[nodes.r]\nsequential = [\"a\", \"b\", \"c\"]\n",
+        "abc.toml",
+    )
+    .unwrap();
+    // Start row, then a a b b c c; feature j of leaf l.
+    let frames = |x: [[u8; 2]; 7]| Sequence::new(2, x.concat()).unwrap();
+    let seqs = vec![
+        frames([[0, 0], [1, 0], [1, 1], [0, 1], [0, 1], [1, 1], [0, 0]]),
+        frames([[0, 1], [1, 0], [1, 0], [0, 0], [0, 1], [1, 1], [1, 1]]),
+    ];
+    let cfg = TaskFitConfig::new()
+        .with_init(task_hmm::SignatureInit::Segmental)
+        .with_max_iterations(0)
+        .with_durations(Durations::Learn { states: 2 });
+    let r = fit(&task, &seqs, &cfg).unwrap();
+    let shrink = |m: f64| 0.05 + 0.9 * m;
+    let want = [("a", [1.0, 0.25]), ("b", [0.0, 0.75]), ("c", [0.75, 0.75])];
+    for (leaf, w) in want {
+        let got = &r.model.leaves().get(leaf).unwrap().signature;
+        for (g, m) in got.iter().zip(w) {
+            assert!((g - shrink(m)).abs() < 1e-12, "{leaf}: {got:?}");
+        }
+    }
+    let start = r.model.leaves().start_row().unwrap();
+    assert!((start[0] - shrink(0.0)).abs() < 1e-12 && (start[1] - shrink(0.5)).abs() < 1e-12);
+    assert_eq!(r.restart_objectives.len(), 1);
+}
+
 /// Long leaves: `Durations::Auto` picks phases, and EM recovers each
 /// leaf's mean duration (30 frames; 40 trajectories of 12 leaves, the two
 /// leaves that can end the task left out: they are rarely seen leaving).

@@ -25,6 +25,7 @@ from ._supportive import (
     __version__,
     count_errors,
     decide,
+    due_within,
     signatures,
     simulate,
 )
@@ -41,6 +42,7 @@ __all__ = [
     "__version__",
     "count_errors",
     "decide",
+    "due_within",
     "io",
     "signatures",
     "simulate",

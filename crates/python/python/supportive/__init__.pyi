@@ -146,6 +146,9 @@ class BehaviourModel:
     def predict_proba(self, X: ArrayLike, lengths: Optional[ArrayLike] = None, delay: int = 1) -> np.ndarray:
         """``P(behaviour at frame t | frames up to t - delay)``, aligned with
         ``X`` (NaN in the first ``delay`` rows of each sequence)."""
+    def predict_within(self, X: ArrayLike, lengths: Optional[ArrayLike] = None, horizon: int = 1) -> np.ndarray:
+        """``P(behaviour due at one of frames t + 1 ..= t + horizon | frames
+        up to t)``, aligned with ``X`` (NaN in the last row of each sequence)."""
     def decide(
         self, X: ArrayLike, lengths: Optional[ArrayLike] = None, delay: int = 1, threshold: float = 0.5
     ) -> np.ndarray:
@@ -160,6 +163,11 @@ def decide(probabilities: ArrayLike, threshold: float = 0.5) -> np.ndarray:
 
 def count_errors(offers: ArrayLike, labels: ArrayLike) -> int:
     """False positives plus false negatives."""
+
+def due_within(Y: ArrayLike, lengths: Optional[ArrayLike] = None, horizon: int = 1) -> np.ndarray:
+    """The truth of ``predict_within``: row ``t`` of each sequence, the
+    behaviours due at one of its frames ``t + 1 ..= t + horizon`` (``False``
+    in its last row)."""
 
 class Task:
     """A hierarchical task model (sequential, parallel, alternative nodes over leaves)."""
@@ -221,6 +229,9 @@ class BayesFloor:
         deviations: Deviations = None,
     ) -> None: ...
     def predict_proba(self, X: ArrayLike, lengths: Optional[ArrayLike] = None, delay: int = 1) -> np.ndarray: ...
+    def predict_within(self, X: ArrayLike, lengths: Optional[ArrayLike] = None, horizon: int = 1) -> np.ndarray:
+        """``P(behaviour due at one of frames t + 1 ..= t + horizon | frames
+        up to t)``, aligned with ``X`` (NaN in the last row of each sequence)."""
 
 class TaskOnlinePredictor:
     """Frame-by-frame prediction of a task-structured model."""
@@ -314,6 +325,11 @@ class TaskHMM:
     def predict_proba(
         self, X: ArrayLike, lengths: Optional[ArrayLike] = None, delay: int = 1, pooling: str = "auto"
     ) -> np.ndarray: ...
+    def predict_within(
+        self, X: ArrayLike, lengths: Optional[ArrayLike] = None, horizon: int = 1, pooling: str = "auto"
+    ) -> np.ndarray:
+        """``P(behaviour due at one of frames t + 1 ..= t + horizon | frames
+        up to t)``, aligned with ``X`` (NaN in the last row of each sequence)."""
     def decide(
         self,
         X: ArrayLike,
