@@ -207,6 +207,10 @@ enum Command {
         /// Predict the behaviours this many steps ahead.
         #[arg(long, default_value_t = 1)]
         delay: usize,
+        /// Instead of `--delay`: predict the behaviours due at any of the
+        /// next this many frames (a horizon in time: seconds x frame rate).
+        #[arg(long, conflicts_with = "delay")]
+        horizon: Option<usize>,
         /// Offer behaviours whose probability is above this.
         #[arg(long, default_value_t = 0.5)]
         threshold: f64,
@@ -434,8 +438,9 @@ fn run(cmd: Command) -> anyhow::Result<()> {
             }
             Ok(out.flush()?)
         }
-        Command::Predict { model, behaviours, task, pooling, delay, threshold, on_error } => {
-            predict(&model, behaviours.as_deref(), task.as_deref(), &pooling, delay, threshold, on_error)
+        Command::Predict { model, behaviours, task, pooling, delay, horizon, threshold, on_error } => {
+            let ahead = horizon.map_or(Ahead::Delay(delay), Ahead::Within);
+            predict(&model, behaviours.as_deref(), task.as_deref(), &pooling, ahead, threshold, on_error)
         }
     }
 }
@@ -511,12 +516,20 @@ fn simulate(
     Ok(())
 }
 
+/// What `predict` predicts: the frame `delay` frames ahead, or the
+/// behaviours due within a horizon of frames.
+#[derive(Debug, Clone, Copy)]
+enum Ahead {
+    Delay(usize),
+    Within(usize),
+}
+
 fn predict(
     model_path: &Path,
     beh_path: Option<&Path>,
     task_path: Option<&Path>,
     pooling: &str,
-    delay: usize,
+    ahead: Ahead,
     threshold: f64,
     on_error: stream::OnError,
 ) -> anyhow::Result<()> {
@@ -531,7 +544,11 @@ fn predict(
         let names = p.table().behaviours().to_vec();
         let n_features = p.model().leaves().n_features();
         let settings = stream::Settings { names: &names, n_features, threshold, on_error };
-        return stream::run(std::io::stdin().lock(), std::io::stdout().lock(), &mut p.online(delay), &settings);
+        let mut online = match ahead {
+            Ahead::Delay(d) => p.online(d),
+            Ahead::Within(h) => p.online_within(h),
+        };
+        return stream::run(std::io::stdin().lock(), std::io::stdout().lock(), &mut online, &settings);
     }
     let Some(beh_path) = beh_path else {
         return Err(input_error("predict", None, "give the behaviours file from `supportive label`"));
@@ -540,7 +557,11 @@ fn predict(
     let text = std::fs::read_to_string(beh_path)
         .map_err(|e| input_error(&display(beh_path), None, format!("cannot read: {e}")))?;
     let bm = BehaviourModel::from_json(&text).map_err(|e| input_error(&display(beh_path), None, e.to_string()))?;
-    let mut online = bm.online(&m, delay).map_err(|e| input_error(&display(beh_path), None, e.to_string()))?;
+    let online = match ahead {
+        Ahead::Delay(d) => bm.online(&m, d),
+        Ahead::Within(h) => bm.online_within(&m, h),
+    };
+    let mut online = online.map_err(|e| input_error(&display(beh_path), None, e.to_string()))?;
     let settings = stream::Settings { names: bm.behaviours(), n_features: m.n_features(), threshold, on_error };
     stream::run(std::io::stdin().lock(), std::io::stdout().lock(), &mut online, &settings)
 }

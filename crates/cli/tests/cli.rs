@@ -121,6 +121,31 @@ fn round_trip_matches_the_library_and_streams_frame_by_frame() {
     }
     drop(stdin);
     assert!(child.wait().unwrap().success());
+    // A horizon of 3 frames: the library's predict_within, frame by frame;
+    // not beside an explicit --delay.
+    let input: String = rows.iter().map(|r| r.iter().map(u8::to_string).collect::<Vec<_>>().join(",") + "\n").collect();
+    let mut child = bin()
+        .arg("predict")
+        .arg(&model)
+        .arg(&beh)
+        .args(["--horizon", "3"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child.stdin.take().unwrap().write_all(input.as_bytes()).unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success());
+    let within = bm.predict_within(&m, &seq, &bm.horizon(&m, 3).unwrap()).unwrap();
+    let answers: Vec<serde_json::Value> =
+        String::from_utf8(out.stdout).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(answers.len(), rows.len());
+    for (t, row) in within.iter().enumerate() {
+        for (u, name) in bm.behaviours().iter().enumerate() {
+            assert_eq!(answers[t]["probabilities"][name].as_f64().unwrap(), row[u], "step {t} {name}");
+        }
+    }
+    bad(bin().arg("predict").arg(&model).arg(&beh).args(["--horizon", "3", "--delay", "2"]), "--delay");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

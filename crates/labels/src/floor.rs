@@ -322,20 +322,26 @@ impl BayesFloor {
     /// [`LabelError::Floor`] when the frames have another feature count than
     /// the signatures.
     pub fn predict(&self, seq: &Sequence, delay: usize) -> Result<Vec<Vec<f64>>, LabelError> {
+        self.rows(seq, seq.len().saturating_sub(delay), |b| self.behaviours_ahead(b, delay))
+    }
+
+    /// `row(belief after frame t)` for `t = 0 .. n`, the exact filter run
+    /// over every frame of `seq`.
+    fn rows(&self, seq: &Sequence, n: usize, row: impl Fn(&[f64]) -> Vec<f64>) -> Result<Vec<Vec<f64>>, LabelError> {
         let f = self.log_p[0].len();
         if seq.n_features() != f {
             return Err(LabelError::Floor(format!("frames have {} features, signatures {f}", seq.n_features())));
         }
         let mut belief = vec![0.0; self.n_emitting];
         belief[0] = 1.0;
-        let mut out = Vec::new();
+        let mut out = Vec::with_capacity(n);
         let mut like = vec![0.0; self.log_p.len()];
         for t in 0..seq.len() {
             if !(self.start_row && t == 0) {
                 self.observe(&mut belief, seq.frame(t), &mut like);
             }
-            if t + delay < seq.len() {
-                out.push(self.behaviours_ahead(&belief, delay));
+            if t < n {
+                out.push(row(&belief));
             }
         }
         Ok(out)
@@ -356,23 +362,7 @@ impl BayesFloor {
     /// # Errors
     /// As [`BayesFloor::predict`].
     pub fn predict_within(&self, seq: &Sequence, horizon: &Horizon) -> Result<Vec<Vec<f64>>, LabelError> {
-        let f = self.log_p[0].len();
-        if seq.n_features() != f {
-            return Err(LabelError::Floor(format!("frames have {} features, signatures {f}", seq.n_features())));
-        }
-        let mut belief = vec![0.0; self.n_emitting];
-        belief[0] = 1.0;
-        let mut out = Vec::new();
-        let mut like = vec![0.0; self.log_p.len()];
-        for t in 0..seq.len() {
-            if !(self.start_row && t == 0) {
-                self.observe(&mut belief, seq.frame(t), &mut like);
-            }
-            if t + 1 < seq.len() {
-                out.push(horizon.probabilities(&belief));
-            }
-        }
-        Ok(out)
+        self.rows(seq, seq.len().saturating_sub(1), |b| horizon.probabilities(b))
     }
 
     /// `E[v(x_t+1) | x_t = i]` for every emitting state (the silent states

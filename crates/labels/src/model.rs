@@ -242,27 +242,48 @@ impl BehaviourModel {
     /// [`LabelError::StateMismatch`].
     pub fn online<'m>(&'m self, model: &'m BernoulliHmm, delay: usize) -> Result<OnlinePredictor<'m>, LabelError> {
         self.check(model)?;
-        Ok(OnlinePredictor { filter: model.online(), behaviours: self, delay })
+        Ok(OnlinePredictor { filter: model.online(), behaviours: self, delay, horizon: None })
+    }
+
+    /// A streaming predictor over `model` of the behaviours due within
+    /// `frames` frames, identical to [`BehaviourModel::predict_within`] on
+    /// the frames seen so far.
+    ///
+    /// # Errors
+    /// [`LabelError::StateMismatch`].
+    pub fn online_within<'m>(
+        &'m self,
+        model: &'m BernoulliHmm,
+        frames: usize,
+    ) -> Result<OnlinePredictor<'m>, LabelError> {
+        let horizon = Some(self.horizon(model, frames)?);
+        Ok(OnlinePredictor { filter: model.online(), behaviours: self, delay: 0, horizon })
     }
 }
 
 /// Frame-by-frame behaviour prediction, identical to
-/// [`BehaviourModel::predict`] on the frames seen so far.
+/// [`BehaviourModel::predict`] (or, with a horizon,
+/// [`BehaviourModel::predict_within`]) on the frames seen so far.
 #[derive(Debug, Clone)]
 pub struct OnlinePredictor<'m> {
     filter: OnlineFilter<'m>,
     behaviours: &'m BehaviourModel,
     delay: usize,
+    horizon: Option<Horizon>,
 }
 
 impl OnlinePredictor<'_> {
-    /// Consumes a frame; returns `P(u at t + delay | y_0..t)`.
+    /// Consumes a frame; returns `P(u at t + delay | y_0..t)` (with a
+    /// horizon: `P(u due at one of the next frames | y_0..t)`).
     ///
     /// # Errors
     /// HMM errors for a bad or impossible frame.
     pub fn update(&mut self, frame: &[u8]) -> Result<Vec<f64>, LabelError> {
         self.filter.update(frame)?;
-        Ok(self.behaviours.behaviour_probabilities(&self.filter.predict(self.delay)))
+        Ok(match &self.horizon {
+            Some(h) => h.probabilities(self.filter.belief()),
+            None => self.behaviours.behaviour_probabilities(&self.filter.predict(self.delay)),
+        })
     }
 
     /// Starts a new sequence.

@@ -16,6 +16,11 @@ fn horizon_probabilities_equal_enumeration() {
     let filtered = m.filter(&seq).unwrap().filtered;
     for h in [0, 1, 2, 4] {
         let got = bm.predict_within(&m, &seq, &bm.horizon(&m, h).unwrap()).unwrap();
+        // The streaming predictor gives the same rows, frame by frame.
+        let mut online = bm.online_within(&m, h).unwrap();
+        for (t, row) in got.iter().enumerate() {
+            assert_eq!(&online.update(seq.frame(t)).unwrap(), row);
+        }
         assert_eq!(got.len(), seq.len() - 1);
         for (t, row) in got.iter().enumerate() {
             for u in 0..2 {

@@ -23,6 +23,29 @@ pub fn aligned(rows: &[Vec<f64>], len: usize, delay: usize, u_n: usize, out: &mu
     }
 }
 
+/// The probability rows `rows(s)` of every sequence of `X`, computed
+/// without the GIL, as one `n_frames x u_n` matrix aligned with `X`: row
+/// `r` of a sequence at its frame `r + shift`, NaN where there is none.
+#[allow(non_snake_case)]
+pub fn aligned_rows<'py, E: std::fmt::Display + Send>(
+    X: &Bound<'py, PyAny>,
+    lengths: Option<&Bound<'py, PyAny>>,
+    u_n: usize,
+    shift: usize,
+    rows: impl Fn(&Sequence) -> Result<Vec<Vec<f64>>, E> + Sync,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (seqs, _) = convert::sequences(X, lengths)?;
+    let out = X.py().detach(|| {
+        let mut out = Vec::new();
+        for s in &seqs {
+            aligned(&rows(s)?, s.len(), shift, u_n, &mut out);
+        }
+        Ok::<_, E>(out)
+    });
+    let n: usize = seqs.iter().map(Sequence::len).sum();
+    Ok(convert::matrix(X.py(), n, u_n, out.map_err(err)?))
+}
+
 /// `P(behaviour | state)` from a few labeled demonstrations (the paper's
 /// estimator), over the HMM it was fitted with.
 #[pyclass(module = "supportive", name = "BehaviourModel", frozen)]
@@ -90,18 +113,8 @@ impl BehaviourModel {
         lengths: Option<&Bound<'py, PyAny>>,
         delay: usize,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let (seqs, _) = convert::sequences(X, lengths)?;
-        let (m, bm) = (self.hmm.clone(), self.inner.clone());
-        let u = bm.behaviours().len();
-        let out = X.py().detach(|| {
-            let mut out = Vec::new();
-            for s in &seqs {
-                aligned(&bm.predict(&m, s, delay)?, s.len(), delay, u, &mut out);
-            }
-            Ok::<_, labels::LabelError>(out)
-        });
-        let rows: usize = seqs.iter().map(Sequence::len).sum();
-        Ok(convert::matrix(X.py(), rows, u, out.map_err(err)?))
+        let (m, bm) = (&self.hmm, &self.inner);
+        aligned_rows(X, lengths, bm.behaviours().len(), delay, |s| bm.predict(m, s, delay))
     }
 
     /// `P(behaviour due at one of frames t + 1 ..= t + horizon | frames up
@@ -115,19 +128,9 @@ impl BehaviourModel {
         lengths: Option<&Bound<'py, PyAny>>,
         horizon: usize,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let (seqs, _) = convert::sequences(X, lengths)?;
-        let (m, bm) = (self.hmm.clone(), self.inner.clone());
-        let u = bm.behaviours().len();
-        let out = X.py().detach(|| {
-            let h = bm.horizon(&m, horizon)?;
-            let mut out = Vec::new();
-            for s in &seqs {
-                aligned(&bm.predict_within(&m, s, &h)?, s.len(), 0, u, &mut out);
-            }
-            Ok::<_, labels::LabelError>(out)
-        });
-        let rows: usize = seqs.iter().map(Sequence::len).sum();
-        Ok(convert::matrix(X.py(), rows, u, out.map_err(err)?))
+        let (m, bm) = (&self.hmm, &self.inner);
+        let h = bm.horizon(m, horizon).map_err(err)?;
+        aligned_rows(X, lengths, bm.behaviours().len(), 0, |s| bm.predict_within(m, s, &h))
     }
 
     /// Which behaviours to offer at every frame: `predict_proba` above

@@ -13,7 +13,7 @@ use pyo3::types::PyDict;
 use task_hmm::{Behaviours, Durations, LeafModel, Pooling, Predictor, StatePrior, TaskFitConfig, TaskHmm as Inner};
 
 use crate::convert::{self, err, value_error};
-use crate::labels::aligned;
+use crate::labels::aligned_rows;
 
 /// A hierarchical task model (`docs/FORMATS.md`).
 #[pyclass(module = "supportive", name = "Task", frozen)]
@@ -284,18 +284,9 @@ impl BayesFloor {
         lengths: Option<&Bound<'py, PyAny>>,
         horizon: usize,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let (seqs, _) = convert::sequences(X, lengths)?;
-        let (fl, u) = (self.inner.clone(), self.n_behaviours);
-        let out = X.py().detach(|| {
-            let h = fl.horizon(horizon);
-            let mut out = Vec::new();
-            for s in &seqs {
-                aligned(&fl.predict_within(s, &h)?, s.len(), 0, u, &mut out);
-            }
-            Ok::<_, labels::LabelError>(out)
-        });
-        let rows: usize = seqs.iter().map(Sequence::len).sum();
-        Ok(convert::matrix(X.py(), rows, u, out.map_err(err)?))
+        let fl = &self.inner;
+        let h = fl.horizon(horizon);
+        aligned_rows(X, lengths, self.n_behaviours, 0, |s| fl.predict_within(s, &h))
     }
 
     /// `P(behaviour at frame t | frames up to t - delay)`, aligned with `X`
@@ -308,17 +299,8 @@ impl BayesFloor {
         lengths: Option<&Bound<'py, PyAny>>,
         delay: usize,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let (seqs, _) = convert::sequences(X, lengths)?;
-        let (fl, u) = (self.inner.clone(), self.n_behaviours);
-        let out = X.py().detach(|| {
-            let mut out = Vec::new();
-            for s in &seqs {
-                aligned(&fl.predict(s, delay)?, s.len(), delay, u, &mut out);
-            }
-            Ok::<_, labels::LabelError>(out)
-        });
-        let rows: usize = seqs.iter().map(Sequence::len).sum();
-        Ok(convert::matrix(X.py(), rows, u, out.map_err(err)?))
+        let fl = &self.inner;
+        aligned_rows(X, lengths, self.n_behaviours, delay, |s| fl.predict(s, delay))
     }
 }
 
@@ -582,17 +564,7 @@ impl TaskHMM {
         pooling: &str,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let p = self.predictor(pooling)?;
-        let (seqs, _) = convert::sequences(X, lengths)?;
-        let u = p.table().behaviours().len();
-        let out = X.py().detach(|| {
-            let mut out = Vec::new();
-            for s in &seqs {
-                aligned(&p.predict(s, delay)?, s.len(), delay, u, &mut out);
-            }
-            Ok::<_, task_hmm::TaskHmmError>(out)
-        });
-        let rows: usize = seqs.iter().map(Sequence::len).sum();
-        Ok(convert::matrix(X.py(), rows, u, out.map_err(err)?))
+        aligned_rows(X, lengths, p.table().behaviours().len(), delay, |s| p.predict(s, delay))
     }
 
     /// `P(behaviour due at one of frames t + 1 ..= t + horizon | frames up
@@ -608,18 +580,8 @@ impl TaskHMM {
         pooling: &str,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let p = self.predictor(pooling)?;
-        let (seqs, _) = convert::sequences(X, lengths)?;
-        let u = p.table().behaviours().len();
-        let out = X.py().detach(|| {
-            let h = p.horizon(horizon);
-            let mut out = Vec::new();
-            for s in &seqs {
-                aligned(&p.predict_within(s, &h)?, s.len(), 0, u, &mut out);
-            }
-            Ok::<_, task_hmm::TaskHmmError>(out)
-        });
-        let rows: usize = seqs.iter().map(Sequence::len).sum();
-        Ok(convert::matrix(X.py(), rows, u, out.map_err(err)?))
+        let h = p.horizon(horizon);
+        aligned_rows(X, lengths, p.table().behaviours().len(), 0, |s| p.predict_within(s, &h))
     }
 
     /// Which behaviours to offer at every frame: `predict_proba` above

@@ -501,29 +501,49 @@ impl Predictor {
     /// A streaming predictor, frame by frame.
     #[must_use]
     pub fn online(&self, delay: usize) -> OnlinePredictor<'_> {
-        OnlinePredictor { filter: self.model.hmm().online(), table: &self.table, delay, model: &self.model }
+        OnlinePredictor {
+            filter: self.model.hmm().online(),
+            table: &self.table,
+            delay,
+            model: &self.model,
+            horizon: None,
+        }
+    }
+
+    /// A streaming predictor of the behaviours due within `frames`
+    /// frames: [`Predictor::predict_within`] on the frames seen so far (to
+    /// rounding: the online filter scales its belief its own way).
+    #[must_use]
+    pub fn online_within(&self, frames: usize) -> OnlinePredictor<'_> {
+        let horizon = Some(self.horizon(frames));
+        OnlinePredictor { filter: self.model.hmm().online(), table: &self.table, delay: 0, model: &self.model, horizon }
     }
 }
 
-/// Frame-by-frame prediction, identical to [`Predictor::predict`] on the
-/// frames seen so far.
+/// Frame-by-frame prediction, identical to [`Predictor::predict`] (or,
+/// with a horizon, [`Predictor::predict_within`]) on the frames seen so far.
 #[derive(Debug, Clone)]
 pub struct OnlinePredictor<'m> {
     filter: SparseOnlineFilter<'m>,
     table: &'m BehaviourModel,
     delay: usize,
     model: &'m TaskHmm,
+    horizon: Option<labels::Horizon>,
 }
 
 impl OnlinePredictor<'_> {
-    /// Consumes a frame; returns `P(u at t + delay | y_0..t)`.
+    /// Consumes a frame; returns `P(u at t + delay | y_0..t)` (with a
+    /// horizon: `P(u due at one of the next frames | y_0..t)`).
     ///
     /// # Errors
     /// [`TaskHmmError::Hmm`] for a bad frame, or when the frames seen so far
     /// are impossible under the task (the predictor is then left as it was).
     pub fn update(&mut self, frame: &[u8]) -> Result<Vec<f64>, TaskHmmError> {
         self.filter.update(frame)?;
-        Ok(self.table.behaviour_probabilities(&self.filter.predict(self.delay)))
+        Ok(match &self.horizon {
+            Some(h) => h.probabilities(self.filter.belief()),
+            None => self.table.behaviour_probabilities(&self.filter.predict(self.delay)),
+        })
     }
 
     /// Starts a new sequence.

@@ -109,6 +109,14 @@ fn with_the_true_signatures_it_is_the_bayes_floor() {
                             assert!((x - y).abs() < 1e-9, "{file} {duration:?} horizon {h}: {x} vs {y}");
                         }
                     }
+                    // Frame by frame, the same rows (to rounding: the online
+                    // filter scales its belief its own way).
+                    let mut online = pred.online_within(*h);
+                    for (t, row) in a.iter().enumerate() {
+                        for (x, y) in online.update(s.frame(t)).unwrap().iter().zip(row) {
+                            assert!((x - y).abs() < 1e-12);
+                        }
+                    }
                     if *h == 1 {
                         // A horizon of one frame is the prediction of delay 1.
                         for (ra, rb) in a.iter().zip(&pred.predict(s, 1).unwrap()) {
