@@ -631,6 +631,15 @@ impl Config {
             .with_deviations(self.deviations.at(rate))
     }
 
+    /// What a score counts, for tables and figures.
+    pub(crate) fn error_unit(&self) -> &'static str {
+        if self.horizon.is_some() {
+            "errors per leaf step, summed per test trajectory"
+        } else {
+            "errors per test trajectory"
+        }
+    }
+
     /// A fingerprint of everything that changes results (not the results
     /// folder): cached cells from another configuration are not reused.
     pub(crate) fn fingerprint(&self) -> u64 {

@@ -91,8 +91,7 @@ fn table(p: &Prepared, s: &[Summary]) -> String {
             if pred != "hmm" && !s.iter().any(|x| x.test_task == name && x.predictor == pred) {
                 continue;
             }
-            let _ =
-                writeln!(out, "\ntest task `{name}`{what}: mean errors per test trajectory over {} runs", p.cfg.runs);
+            let _ = writeln!(out, "\ntest task `{name}`{what}: mean {} over {} runs", p.cfg.error_unit(), p.cfg.runs);
             let _ = write!(out, "{:>8}", "K");
             for d in &p.cfg.demos {
                 let _ = write!(out, "{:>12}", format!("{d} demos"));
@@ -149,8 +148,9 @@ fn deviation_table(p: &Prepared, s: &[Summary]) -> String {
         for &train in &dev.train {
             let _ = writeln!(
                 out,
-                "\ntest task `{}`, training deviations {train}, {demos} demos: mean errors per test trajectory at each test rate",
-                task.name()
+                "\ntest task `{}`, training deviations {train}, {demos} demos: mean {} at each test rate",
+                task.name(),
+                p.cfg.error_unit()
             );
             let _ = write!(out, "{:>20}", "test rate");
             for r in &dev.test {

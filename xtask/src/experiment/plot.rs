@@ -59,7 +59,7 @@ enum Axis {
     Rate(f64),
 }
 
-fn draw(title: &str, lines: &[Line], axis: Axis) -> anyhow::Result<String> {
+fn draw(title: &str, lines: &[Line], axis: Axis, unit: &str) -> anyhow::Result<String> {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (860, 540)).into_drawing_area();
@@ -70,7 +70,7 @@ fn draw(title: &str, lines: &[Line], axis: Axis) -> anyhow::Result<String> {
             .fold(1.0f64, f64::max);
         let mut builder = ChartBuilder::on(&root);
         builder.caption(title, ("sans-serif", 20)).margin(12).x_label_area_size(45).y_label_area_size(55);
-        let y_desc = "errors per test trajectory (mean over runs; band: 1 sd; dots: runs)";
+        let y_desc = format!("{unit} (mean over runs; band: 1 sd; dots: runs)");
         match axis {
             Axis::States(k_max) => {
                 let mut chart =
@@ -305,7 +305,7 @@ pub(crate) fn per_task(p: &Prepared, task: &str, s: &[Summary]) -> anyhow::Resul
     }
     let title =
         format!("trained on `{}`, tested on `{task}`, {} training trajectories", p.train.name(), p.cfg.train_size);
-    draw(&title, &lines, Axis::States(km))
+    draw(&title, &lines, Axis::States(km), p.cfg.error_unit())
 }
 
 /// Every test task at `compare_demos` demos, with their floors.
@@ -352,7 +352,7 @@ pub(crate) fn comparison(p: &Prepared, s: &[Summary]) -> anyhow::Result<String> 
         });
     }
     let title = format!("trained on `{}`: transfer against baseline, {d} demos", p.train.name());
-    draw(&title, &lines, Axis::States(km))
+    draw(&title, &lines, Axis::States(km), p.cfg.error_unit())
 }
 
 /// Errors against the test trajectories' deviation rate on `task`, for the
@@ -421,5 +421,5 @@ pub(crate) fn deviations(p: &Prepared, task: &str, train: f64, s: &[Summary]) ->
     }
     lines.retain(|l| !l.points.is_empty());
     let title = format!("{task}: errors against deviations, training rate {train}, {demos} demos");
-    draw(&title, &lines, Axis::Rate(r_max))
+    draw(&title, &lines, Axis::Rate(r_max), p.cfg.error_unit())
 }
