@@ -104,6 +104,8 @@ pub struct FitConfig {
     pub learn: Learn,
     /// Parallelism of the E-step (default all threads of the global rayon pool).
     pub parallelism: Par,
+    /// How EM moves between iterations (default plain EM, as hmmlearn).
+    pub acceleration: Acceleration,
 }
 
 impl FitConfig {
@@ -122,7 +124,14 @@ impl FitConfig {
             start_pseudocount: 0.0,
             learn: Learn::default(),
             parallelism: Par::rayon(0),
+            acceleration: Acceleration::None,
         }
+    }
+    /// Sets [`FitConfig::acceleration`].
+    #[must_use]
+    pub fn with_acceleration(mut self, v: Acceleration) -> Self {
+        self.acceleration = v;
+        self
     }
     /// Sets [`FitConfig::max_iterations`].
     #[must_use]
@@ -260,6 +269,9 @@ pub struct FitResult {
     pub trace: Vec<f64>,
     /// M-steps done in the best restart (`trace.len() - 1`).
     pub iterations: usize,
+    /// E-steps done in the best restart after its first: `iterations`
+    /// plus, with [`Acceleration::Squarem`], the extrapolations it rejected.
+    pub e_steps: usize,
     /// Why the best restart stopped.
     pub stop: StopReason,
     /// States that received no posterior mass in the last E-step; their
@@ -690,6 +702,7 @@ struct Run {
     stats: Stats,
     trace: Vec<f64>,
     stop: StopReason,
+    e_steps: usize,
 }
 
 /// The EM loop shared by the dense and the sparse models: E-step (which
@@ -871,18 +884,54 @@ fn run_em(
     exec: &Executor,
     cfg: &FitConfig,
 ) -> Result<Run, HmmError> {
-    let (model, stats, trace, stop) = iterate(
-        init,
-        cfg.max_iterations,
-        cfg.tolerance,
-        |m| {
-            let stats = e_step(m, seqs, batches, exec)?;
-            let objective = stats.loglik + log_prior(m, cfg);
-            Ok((stats, objective))
-        },
-        |m, stats| m_step(m, stats, cfg, seqs.len()),
-    )?;
-    Ok(Run { model, stats, trace, stop })
+    let e = |m: &BernoulliHmm| {
+        let stats = e_step(m, seqs, batches, exec)?;
+        let objective = stats.loglik + log_prior(m, cfg);
+        Ok((stats, objective))
+    };
+    let m = |m: &BernoulliHmm, stats: &Stats| m_step(m, stats, cfg, seqs.len());
+    let (max, tol) = (cfg.max_iterations, cfg.tolerance);
+    if cfg.acceleration == Acceleration::Squarem {
+        let unflat = |_: &BernoulliHmm, x: &[f64], ps: [&[f64]; 3]| dense_unflat(x, ps, init.n_states(), cfg);
+        let recoverable = |e: &HmmError| matches!(e, HmmError::ImpossibleSequence { .. });
+        let (model, stats, trace, stop, e_steps) =
+            iterate_squarem(init.clone(), max, tol, e, m, dense_flat, unflat, recoverable)?;
+        return Ok(Run { model, stats, trace, stop, e_steps });
+    }
+    let (model, stats, trace, stop) = iterate(init, max, tol, e, m)?;
+    let e_steps = trace.len() - 1;
+    Ok(Run { model, stats, trace, stop, e_steps })
+}
+
+/// A dense model's parameters as one vector, for [`Acceleration::Squarem`]:
+/// start, transitions and emissions, row-major.
+fn dense_flat(m: &BernoulliHmm) -> Vec<f64> {
+    let (a, e) = (m.transitions(), m.emission());
+    let mut out = m.start().to_vec();
+    for i in 0..a.nrows() {
+        out.extend((0..a.ncols()).map(|j| a[(i, j)]));
+    }
+    for i in 0..e.nrows() {
+        out.extend((0..e.ncols()).map(|j| e[(i, j)]));
+    }
+    out
+}
+
+/// The model of [`dense_flat`] parameters `x` (an extrapolation of `ps`),
+/// or `None` when it leaves a bound (a probability outside `[0, 1]`, a
+/// moved emission outside `[floor, 1 - floor]`).
+fn dense_unflat(x: &[f64], ps: [&[f64]; 3], k: usize, cfg: &FitConfig) -> Option<BernoulliHmm> {
+    let x = snap_extrapolation(x, ps)?;
+    let f = (x.len() - k - k * k) / k;
+    let lo = cfg.emission_floor;
+    let at = k + k * k;
+    let moved = |i: usize| !(ps[0][i] == ps[1][i] && ps[1][i] == ps[2][i]);
+    if (at..x.len()).any(|i| moved(i) && !(lo..=1.0 - lo).contains(&x[i])) {
+        return None;
+    }
+    let a = Mat::from_fn(k, k, |i, j| x[k + i * k + j]);
+    let e = Mat::from_fn(k, f, |i, j| x[at + i * f + j]);
+    BernoulliHmm::new(x[..k].to_vec(), a, e).ok()
 }
 
 /// One EM iteration from `model`: what the E-step measured, and the model
@@ -970,6 +1019,7 @@ pub fn fit(sequences: &[Sequence], config: &FitConfig) -> Result<FitResult, HmmE
     Ok(FitResult {
         log_likelihood: run.stats.loglik,
         iterations: run.trace.len() - 1,
+        e_steps: run.e_steps,
         stop: run.stop,
         empty_states,
         restart_objectives,
