@@ -4,6 +4,8 @@
 #   - the task-structured model on the chair (sparse engine, 1,123 states:
 #     16 duration states per leaf), 20 trajectories with durations uniform
 #     on MIN..MAX frames per leaf (crates/task-hmm/examples/framerate.rs);
+#   - task_hmm::fit with its defaults on 50 trajectories at 30 to 300
+#     frames per leaf (phase-type durations; crates/task-hmm/examples/sensor_fit.rs);
 #   - BernoulliHMM(32) (dense engine) on 700,000 frames in sequences of
 #     mixed lengths within a quarter of L (crates/hmm-core/examples/lengths.rs).
 #
@@ -11,13 +13,15 @@
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 bin="${CARGO_TARGET_DIR:-target}/release/examples"
-cargo build --release -q -p task-hmm --example framerate
+cargo build --release -q -p task-hmm --example framerate --example sensor_fit
 cargo build --release -q -p hmm-core --example lengths
 echo "## sparse: task_hmm on the chair, 20 trajectories, 2 EM iterations"
 for range in "1 5" "5 15" "10 30" "20 60" "50 150" "30 300"; do
     # shellcheck disable=SC2086
     "$bin"/framerate $range 20 2
 done
+echo "## sparse: task_hmm::fit with its defaults (phase-type durations), 50 trajectories"
+"$bin"/sensor_fit 30 300 50 4
 echo "## dense: BernoulliHMM(32), 700,000 frames, 2 EM iterations"
 for len in 13 120 1247 10000; do
     "$bin"/lengths 32 "$len" 700000 2
