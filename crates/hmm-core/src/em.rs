@@ -862,13 +862,20 @@ pub(crate) fn iterate_squarem<M, S, E>(
 /// The parameters `x` of an extrapolation, with every entry on which the
 /// three combined vectors agree taken exactly from them (so that fixed
 /// parameters and structural zeros stay bit for bit), or `None` when an
-/// entry leaves `[0, 1]`.
-pub(crate) fn snap_extrapolation(x: &[f64], [p0, p1, p2]: [&[f64]; 3]) -> Option<Vec<f64>> {
+/// entry it moved leaves `[0, 1]`, or, in `floored` (the emissions),
+/// `[floor, 1 - floor]`.
+pub(crate) fn snap_extrapolation(
+    x: &[f64],
+    [p0, p1, p2]: [&[f64]; 3],
+    floored: std::ops::Range<usize>,
+    floor: f64,
+) -> Option<Vec<f64>> {
     let mut out = Vec::with_capacity(x.len());
     for (i, &xi) in x.iter().enumerate() {
+        let (lo, hi) = if floored.contains(&i) { (floor, 1.0 - floor) } else { (0.0, 1.0) };
         if p0[i] == p1[i] && p1[i] == p2[i] {
             out.push(p0[i]);
-        } else if (0.0..=1.0).contains(&xi) {
+        } else if (lo..=hi).contains(&xi) {
             out.push(xi);
         } else {
             return None;
@@ -892,10 +899,11 @@ fn run_em(
     let m = |m: &BernoulliHmm, stats: &Stats| m_step(m, stats, cfg, seqs.len());
     let (max, tol) = (cfg.max_iterations, cfg.tolerance);
     if cfg.acceleration == Acceleration::Squarem {
-        let unflat = |_: &BernoulliHmm, x: &[f64], ps: [&[f64]; 3]| dense_unflat(x, ps, init.n_states(), cfg);
+        let k = init.n_states();
+        let unflat = |_: &BernoulliHmm, x: &[f64], ps: [&[f64]; 3]| dense_unflat(x, ps, k, cfg.emission_floor);
         let recoverable = |e: &HmmError| matches!(e, HmmError::ImpossibleSequence { .. });
         let (model, stats, trace, stop, e_steps) =
-            iterate_squarem(init.clone(), max, tol, e, m, dense_flat, unflat, recoverable)?;
+            iterate_squarem(init, max, tol, e, m, dense_flat, unflat, recoverable)?;
         return Ok(Run { model, stats, trace, stop, e_steps });
     }
     let (model, stats, trace, stop) = iterate(init, max, tol, e, m)?;
@@ -920,15 +928,10 @@ fn dense_flat(m: &BernoulliHmm) -> Vec<f64> {
 /// The model of [`dense_flat`] parameters `x` (an extrapolation of `ps`),
 /// or `None` when it leaves a bound (a probability outside `[0, 1]`, a
 /// moved emission outside `[floor, 1 - floor]`).
-fn dense_unflat(x: &[f64], ps: [&[f64]; 3], k: usize, cfg: &FitConfig) -> Option<BernoulliHmm> {
-    let x = snap_extrapolation(x, ps)?;
-    let f = (x.len() - k - k * k) / k;
-    let lo = cfg.emission_floor;
+fn dense_unflat(x: &[f64], ps: [&[f64]; 3], k: usize, floor: f64) -> Option<BernoulliHmm> {
     let at = k + k * k;
-    let moved = |i: usize| !(ps[0][i] == ps[1][i] && ps[1][i] == ps[2][i]);
-    if (at..x.len()).any(|i| moved(i) && !(lo..=1.0 - lo).contains(&x[i])) {
-        return None;
-    }
+    let x = snap_extrapolation(x, ps, at..x.len(), floor)?;
+    let f = (x.len() - at) / k;
     let a = Mat::from_fn(k, k, |i, j| x[k + i * k + j]);
     let e = Mat::from_fn(k, f, |i, j| x[at + i * f + j]);
     BernoulliHmm::new(x[..k].to_vec(), a, e).ok()
@@ -1043,7 +1046,7 @@ mod tests {
         let x0 = vec![0.9, 0.1, 0.95];
         if squarem {
             let unflat = |_: &Vec<f64>, x: &[f64], ps: [&[f64]; 3]| {
-                snap_extrapolation(x, ps).filter(|v| v.iter().all(|&y| y <= bound))
+                snap_extrapolation(x, ps, 0..0, 0.0).filter(|v| v.iter().all(|&y| y <= bound))
             };
             let (x, (), trace, stop, e_steps) =
                 iterate_squarem(x0, 10_000, 1e-12, e, m, |x: &Vec<f64>| x.clone(), unflat, |_| false).unwrap();
@@ -1089,9 +1092,12 @@ mod tests {
     fn extrapolations_snap_fixed_entries_and_respect_bounds() {
         let (p0, p1, p2) = ([0.5, 0.0, 0.2], [0.5, 0.0, 0.3], [0.5, 0.0, 0.35]);
         let x = [0.5 + 1e-16, 1e-17, 0.4];
-        assert_eq!(snap_extrapolation(&x, [&p0, &p1, &p2]), Some(vec![0.5, 0.0, 0.4]));
-        assert_eq!(snap_extrapolation(&[0.5, 0.0, 1.2], [&p0, &p1, &p2]), None);
-        assert_eq!(snap_extrapolation(&[0.5, 0.0, -0.1], [&p0, &p1, &p2]), None);
+        assert_eq!(snap_extrapolation(&x, [&p0, &p1, &p2], 0..0, 0.0), Some(vec![0.5, 0.0, 0.4]));
+        assert_eq!(snap_extrapolation(&[0.5, 0.0, 1.2], [&p0, &p1, &p2], 0..0, 0.0), None);
+        assert_eq!(snap_extrapolation(&[0.5, 0.0, -0.1], [&p0, &p1, &p2], 0..0, 0.0), None);
+        // A floored entry that moved must stay within the floor; a fixed one is kept.
+        assert_eq!(snap_extrapolation(&x, [&p0, &p1, &p2], 0..3, 0.45), None);
+        assert_eq!(snap_extrapolation(&x, [&p0, &p1, &p2], 0..2, 0.45), Some(vec![0.5, 0.0, 0.4]));
     }
 
     /// Each 8-byte chunk `i` of the key is the first output of SplitMix64

@@ -833,17 +833,13 @@ fn flat((m, values): &(SparseHmm, Vec<f64>)) -> Vec<f64> {
 /// a learned emission outside `[floor, 1 - floor]`. Parametric edges are
 /// recomputed from their values.
 fn unflat(m0: &SparseHmm, x: &[f64], ps: [&[f64]; 3], plan: &Plan, floor: f64) -> Option<(SparseHmm, Vec<f64>)> {
-    let x = crate::em::snap_extrapolation(x, ps)?;
     let (k, n_e) = (m0.n_states(), m0.prob.len());
     let (g_n, f) = (m0.n_groups(), m0.n_features());
+    let at = k + n_e;
+    let x = crate::em::snap_extrapolation(x, ps, at..at + g_n * f, floor)?;
     let (start, rest) = x.split_at(k);
     let (prob, rest) = rest.split_at(n_e);
     let (em, values) = rest.split_at(g_n * f);
-    let at = k + n_e;
-    let moved = |i: usize| !(ps[0][i] == ps[1][i] && ps[1][i] == ps[2][i]);
-    if (0..g_n * f).any(|i| moved(at + i) && !(floor..=1.0 - floor).contains(&em[i])) {
-        return None;
-    }
     let emission = Mat::from_fn(g_n, f, |g, j| em[g * f + j]);
     let model = SparseHmm::with_structure(Arc::clone(&m0.structure), start.to_vec(), prob.to_vec(), emission).ok()?;
     Some((plan.at(model, values).ok()?, values.to_vec()))
