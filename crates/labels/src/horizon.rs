@@ -48,10 +48,10 @@ impl Horizon {
     ) -> Self {
         let none = (0..n_behaviours)
             .map(|u| {
+                let not_due: Vec<f64> = (0..n_states).map(|i| 1.0 - due(i, u).clamp(0.0, 1.0)).collect();
                 let mut w = vec![1.0; n_states];
                 for _ in 0..frames {
-                    let v: Vec<f64> =
-                        w.iter().enumerate().map(|(i, &x)| (1.0 - due(i, u).clamp(0.0, 1.0)) * x).collect();
+                    let v: Vec<f64> = w.iter().zip(&not_due).map(|(&x, &q)| q * x).collect();
                     w = expect_next(&v);
                 }
                 w

@@ -358,8 +358,7 @@ impl TaskHMM {
             .with_start_row(start_row)
             .with_durations(match duration_states {
                 None => Durations::Auto,
-                Some(DurationsArg::States(0)) => Durations::OneFrame,
-                Some(DurationsArg::States(states)) => Durations::Learn { states },
+                Some(DurationsArg::States(states)) => Durations::states(states),
                 Some(DurationsArg::Text(t)) => {
                     t.parse().map_err(|e: String| value_error(format!("duration_states: {e}")))?
                 }

@@ -5,7 +5,9 @@
 //!
 //! Prints the durations `Durations::Auto` chose, the model's states, the
 //! EM iterations of every restart, the seconds the fit took, and the
-//! learned mean frames per leaf against the true mean.
+//! learned mean frames per leaf against the true mean. With `TRACE` set in
+//! the environment, the objective after each iteration and its relative
+//! change; with `PLAIN`, EM without acceleration.
 #![allow(clippy::print_stdout)]
 
 use std::time::Instant;

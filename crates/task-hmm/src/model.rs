@@ -688,11 +688,7 @@ impl std::str::FromStr for Durations {
                     Ok(phases) if phases >= 1 => Ok(Durations::Phases { phases }),
                     _ => Err(bad()),
                 },
-                None => match t.parse::<usize>() {
-                    Ok(0) => Ok(Durations::OneFrame),
-                    Ok(states) => Ok(Durations::Learn { states }),
-                    Err(_) => Err(bad()),
-                },
+                None => t.parse::<usize>().map(Durations::states).map_err(|_| bad()),
             },
         }
     }
@@ -716,6 +712,13 @@ pub const AUTO_COUNTS_UP_TO: f64 = 8.0;
 pub const AUTO_MAX_PHASES: usize = 8;
 
 impl Durations {
+    /// `states` duration states per leaf: [`Durations::OneFrame`] for 0,
+    /// [`Durations::Learn`] otherwise.
+    #[must_use]
+    pub fn states(states: usize) -> Durations {
+        if states == 0 { Durations::OneFrame } else { Durations::Learn { states } }
+    }
+
     /// What [`Durations::Auto`] picks for sequences of lengths `lens` (start
     /// row included when `start_row`) of a task of `expected_leaves` leaves
     /// on average, whose longest trajectory has `longest` frames; any other
