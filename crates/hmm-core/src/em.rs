@@ -338,32 +338,41 @@ fn batch_stats_inner(model: &BernoulliHmm, seqs: &[Sequence], idx: &[usize]) -> 
     while !members.is_empty() {
         let refs: Vec<&Sequence> = members.iter().map(|&i| &seqs[i]).collect();
         let em = engine::emissions(model, &refs);
-        let fw = engine::forward(model, &em);
-        let bw = if fw.bad.iter().any(|&b| b) { None } else { Some(engine::backward(model, &em, &fw)) };
-        let bad = bw.as_ref().map_or(&fw.bad, |b| &b.bad);
-        if bad.iter().any(|&b| b) {
-            let (keep, drop): (Vec<_>, Vec<_>) = members.iter().zip(bad).partition(|(_, b)| !**b);
-            slow.extend(drop.into_iter().map(|(&i, _)| i));
-            members = keep.into_iter().map(|(&i, _)| i).collect();
-            continue;
+        let fw = engine::forward(model, &em, false);
+        let mut bad = fw.bad.clone();
+        if bad.iter().all(|&b| !b) {
+            // Statistics are gathered tile by tile as the backward pass
+            // completes them, and kept only if no row is flagged.
+            let (n, stack) = (em.n, em.stack);
+            let mut part = Stats::zeros(k, f);
+            let bw = engine::backward(model, &em, &fw, |tm| {
+                let (y0, _) = stack.tile(tm.tile, f);
+                for (j, col) in tm.gamma.chunks_exact(tm.rows).enumerate() {
+                    part.occupancy[j] += engine::sum(col);
+                    if tm.tile == 0 {
+                        part.start[j] += engine::sum(&col[..n]);
+                    }
+                }
+                faer::linalg::matmul::matmul(
+                    part.emit.as_mut(),
+                    faer::Accum::Add,
+                    faer::MatRef::from_column_major_slice(tm.gamma, tm.rows, k).transpose(),
+                    faer::MatRef::from_column_major_slice(&em.y[y0..y0 + tm.rows * f], tm.rows, f),
+                    1.0,
+                    Par::Seq,
+                );
+            });
+            if bw.bad.iter().all(|&b| !b) {
+                part.loglik = fw.loglik.iter().sum::<f64>();
+                part.trans = bw.xi;
+                st.add(&part);
+                break;
+            }
+            bad = bw.bad;
         }
-        let bw = bw.expect("backward ran");
-        let (n, rows) = (em.n, em.n * em.t_len);
-        st.loglik += fw.loglik.iter().sum::<f64>();
-        st.trans += &bw.xi;
-        for (j, col) in bw.gamma.chunks_exact(rows).enumerate() {
-            st.occupancy[j] += engine::sum(col);
-            st.start[j] += engine::sum(&col[..n]);
-        }
-        faer::linalg::matmul::matmul(
-            st.emit.as_mut(),
-            faer::Accum::Add,
-            faer::MatRef::from_column_major_slice(&bw.gamma, rows, k).transpose(),
-            faer::MatRef::from_column_major_slice(&em.y, rows, f),
-            1.0,
-            Par::Seq,
-        );
-        break;
+        let (keep, drop): (Vec<_>, Vec<_>) = members.iter().zip(&bad).partition(|(_, b)| !**b);
+        slow.extend(drop.into_iter().map(|(&i, _)| i));
+        members = keep.into_iter().map(|(&i, _)| i).collect();
     }
     for &i in &slow {
         let s = &seqs[i];

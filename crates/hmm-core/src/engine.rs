@@ -2,11 +2,20 @@
 //! similar lengths, one matrix product per time step for the whole batch.
 //!
 //! # Layout
-//! A batch of `n` sequences of `T` frames is stored "stacked": one
-//! column-major `nT x K` matrix whose row `t * n + i` is frame `t` of
-//! sequence `i`. Step `t` is the `n x K` block of rows `t*n .. (t+1)*n` (a
-//! strided view), and sums over all frames (expected transitions, emission
-//! counts) are single matrix products over the whole stack.
+//! A batch of `n` sequences of `T` frames is stored "stacked" in tiles of
+//! [`Stack::tile_steps`] consecutive steps (the last tile may be shorter).
+//! A tile of `S` steps is one column-major `nS x K` matrix whose row
+//! `s * n + i` is frame `t0 + s` of sequence `i`, and the tiles follow one
+//! another in memory. Step `t` is the `n x K` block of rows
+//! `s*n .. (s+1)*n` of its tile (a strided view), and sums over all frames
+//! (expected transitions, emission counts) are matrix products tile by
+//! tile. A tile holds at least [`TILE_MIN_STEPS`] steps and otherwise
+//! about [`TILE_VALUES`] values, so that a step's `K` columns lie within a
+//! few hundred kilobytes however long the sequences: with one
+//! `nT x K` matrix, a step of a long batch read `K` blocks a whole array
+//! apart, and the cost per frame grew with the length. Batches of at most
+//! `TILE_MIN_STEPS` steps (the paper's) are a single tile. Arrays with one
+//! value per frame (normalisers, shifts) are indexed `t * n + i` either way.
 //!
 //! # Sequences of different lengths
 //! A batch runs for its longest sequence, `T`. Past a row's end `T_i` its
@@ -87,6 +96,65 @@ pub(crate) fn batch_size(k: usize, t_len: usize) -> usize {
     (BATCH_VALUES / (t_len.max(1) * k.max(1))).clamp(1, BATCH)
 }
 
+/// Fewest steps of a tile (module docs): batches this short are one tile.
+pub(crate) const TILE_MIN_STEPS: usize = 16;
+
+/// Values of a `K`-column tile, beyond [`TILE_MIN_STEPS`] steps (256 KiB).
+pub(crate) const TILE_VALUES: usize = 1 << 15;
+
+/// Where each step of a batch lies in its stacked arrays (module docs).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Stack {
+    /// Sequences (lanes) of the batch.
+    pub(crate) n: usize,
+    /// Steps of the batch (its longest sequence).
+    pub(crate) t_len: usize,
+    /// Steps per tile (all tiles but the last are full).
+    pub(crate) tile_steps: usize,
+}
+
+impl Stack {
+    /// The layout of a batch of `n` sequences of at most `t_len` frames for
+    /// a model of `k` states: fixed by these sizes alone.
+    pub(crate) fn new(n: usize, t_len: usize, k: usize) -> Self {
+        let tile_steps = (TILE_VALUES / (n * k).max(1)).max(TILE_MIN_STEPS).min(t_len.max(1));
+        Self { n, t_len, tile_steps }
+    }
+
+    /// Tiles of the batch.
+    pub(crate) fn n_tiles(&self) -> usize {
+        self.t_len.div_ceil(self.tile_steps)
+    }
+
+    /// Rows (`n` per step) of tile `tile`.
+    pub(crate) fn tile_rows(&self, tile: usize) -> usize {
+        let first = tile * self.tile_steps;
+        self.n * (self.t_len - first).min(self.tile_steps)
+    }
+
+    /// The values of tile `tile` of an array of `width` columns: its offset
+    /// and its rows (the tile is `rows x width`, column-major).
+    pub(crate) fn tile(&self, tile: usize, width: usize) -> (usize, usize) {
+        (tile * self.tile_steps * self.n * width, self.tile_rows(tile))
+    }
+
+    /// The offset of frame `t` of lane 0 in column `j` of an array of
+    /// `width` columns (lane `i` follows at `+ i`), and the column stride
+    /// there.
+    #[inline(always)]
+    pub(crate) fn at(&self, t: usize, j: usize, width: usize) -> (usize, usize) {
+        let (tile, s) = (t / self.tile_steps, t % self.tile_steps);
+        let (start, rows) = self.tile(tile, width);
+        (start + j * rows + s * self.n, rows)
+    }
+
+    /// Lane `i`'s first `len` steps, `len x K`, out of a stacked array of
+    /// `k` columns.
+    pub(crate) fn extract(&self, buf: &[f64], k: usize, i: usize, len: usize) -> Mat<f64> {
+        Mat::from_fn(len, k, |t, j| buf[self.at(t, j, k).0 + i])
+    }
+}
+
 /// `rows x k` view with column stride `stride` starting at `buf[0]`.
 fn view(buf: &[f64], rows: usize, k: usize, stride: usize) -> MatRef<'_, f64> {
     MatRef::from_column_major_slice_with_stride(buf, rows, k, stride)
@@ -104,9 +172,13 @@ pub(crate) struct Emissions {
     pub(crate) t_len: usize,
     /// Each row's length (past it, the row is padding).
     pub(crate) lens: Vec<usize>,
+    /// Where each step lies in the stacked arrays.
+    pub(crate) stack: Stack,
     /// Observations as f64, stacked `nT x F`.
     pub(crate) y: Buf,
-    /// Shifted emission probabilities, stacked `nT x K`.
+    /// Shifted emission probabilities, stacked `nT x K`, of a batch of
+    /// one tile; empty otherwise, where each tile's are computed again as
+    /// needed ([`Emissions::tile_b`]), in cache, instead of being kept.
     pub(crate) b: Buf,
     /// Shifts `m_t`, index `t * n + i`.
     pub(crate) shift: Buf,
@@ -140,32 +212,30 @@ pub(crate) fn emissions(model: &BernoulliHmm, seqs: &[&Sequence]) -> Emissions {
     let t_len = lens.iter().copied().max().unwrap_or(0);
     let rows = n * t_len;
     let (k, f) = (model.n_states(), model.n_features());
+    let stack = Stack::new(n, t_len, k);
     let mut y = Buf::overwritten(rows * f);
     for (i, s) in seqs.iter().enumerate() {
-        for (t, frame) in s.frames().enumerate() {
-            for (j, &v) in frame.iter().enumerate() {
-                y[j * rows + t * n + i] = f64::from(v);
-            }
-        }
-        for t in s.len()..t_len {
+        for t in 0..t_len {
+            let frame = (t < s.len()).then(|| s.frame(t));
             for j in 0..f {
-                y[j * rows + t * n + i] = 0.0;
+                let (at, _) = stack.at(t, j, f);
+                y[at + i] = frame.map_or(0.0, |fr| f64::from(fr[j]));
             }
         }
     }
-    let mut b = Buf::overwritten(rows * k);
+    let one_tile = stack.n_tiles() == 1;
+    let mut b = Buf::overwritten(if one_tile { rows * k } else { stack.tile_steps * n * k });
     let mut shift = Buf::overwritten(rows);
     let mut bad_rows = vec![false; rows];
     let mut spread = Buf::overwritten(rows);
-    emission_block(model, &y, rows, &mut b, &mut shift, &mut spread, &mut bad_rows);
-    for (i, &len) in lens.iter().enumerate() {
-        for t in len..t_len {
-            let r = t * n + i;
-            (spread[r], bad_rows[r]) = (0.0, false);
-            for j in 0..k {
-                b[j * rows + r] = 1.0;
-            }
-        }
+    for tile in 0..stack.n_tiles() {
+        let (r0, tr) = stack.tile(tile, 1);
+        let r = r0..r0 + tr;
+        let out = (&mut b[..tr * k], &mut shift[r.clone()], &mut spread[r.clone()], &mut bad_rows[r]);
+        tile_emissions(model, &y, stack, &lens, tile, out);
+    }
+    if !one_tile {
+        b = Buf::overwritten(0);
     }
     let mut bad = vec![false; n];
     let mut total = vec![0.0; n];
@@ -176,7 +246,52 @@ pub(crate) fn emissions(model: &BernoulliHmm, seqs: &[&Sequence]) -> Emissions {
         }
     }
     let strict = total.iter().map(|&s| s.is_nan() || s > SAFE_SPREAD).collect();
-    Emissions { n, t_len, lens, y, b, shift, bad, strict }
+    Emissions { n, t_len, lens, stack, y, b, shift, bad, strict }
+}
+
+/// The emission terms of tile `tile` of a batch from its frames `y`
+/// (stacked): `out` is the tile's `b` (`rows x K`), shifts, spreads and
+/// flags. Past a row's end the terms are exactly 1 (spread 0, never
+/// flagged).
+#[inline(always)]
+fn tile_emissions(
+    model: &BernoulliHmm,
+    y: &[f64],
+    stack: Stack,
+    lens: &[usize],
+    tile: usize,
+    out: (&mut [f64], &mut [f64], &mut [f64], &mut [bool]),
+) {
+    let (b, shift, spread, bad) = out;
+    let (k, f, n) = (model.n_states(), model.n_features(), stack.n);
+    let (y0, tr) = stack.tile(tile, f);
+    emission_block(model, &y[y0..y0 + tr * f], tr, b, shift, spread, bad);
+    let first = tile * stack.tile_steps;
+    for (i, &len) in lens.iter().enumerate() {
+        for r in (len.max(first) - first..tr / n).map(|s| s * n + i) {
+            (spread[r], bad[r]) = (0.0, false);
+            for j in 0..k {
+                b[j * tr + r] = 1.0;
+            }
+        }
+    }
+}
+
+impl Emissions {
+    /// Tile `tile`'s emission terms, `rows x K`: the stored ones of a
+    /// batch of one tile, else computed into `scratch` (the same bits).
+    #[inline(always)]
+    pub(crate) fn tile_b<'a>(&'a self, model: &BernoulliHmm, tile: usize, scratch: &'a mut Buf) -> &'a [f64] {
+        let (k, tr) = (model.n_states(), self.stack.tile_rows(tile));
+        if !self.b.is_empty() {
+            return &self.b[..tr * k];
+        }
+        let mut m = Buf::overwritten(3 * tr);
+        let (shift, spread) = m.split_at_mut(tr);
+        let mut bad = vec![false; tr];
+        tile_emissions(model, &self.y, self.stack, &self.lens, tile, (&mut scratch[..tr * k], shift, &mut spread[..tr], &mut bad));
+        &scratch[..tr * k]
+    }
 }
 
 /// Shifted emission probabilities of `rows` frames `y` (column-major
@@ -256,12 +371,19 @@ pub(crate) fn emission_block(
 /// Forward pass of a batch.
 #[derive(Debug)]
 pub(crate) struct Forward {
-    /// Normalised forward variables = filtered marginals, stacked `nT x K`.
+    /// Normalised forward variables = filtered marginals, stacked `nT x K`:
+    /// kept when asked or when the batch is one tile; otherwise empty, and
+    /// each tile's are computed again from the checkpoint before it.
     pub(crate) alpha: Buf,
+    /// The forward variables of each tile's last step, `n x K` (contiguous)
+    /// each, in tile order.
+    pub(crate) checkpoints: Buf,
     /// Normalisers, index `t * n + i`.
     pub(crate) c: Buf,
     pub(crate) loglik: Vec<f64>,
     pub(crate) bad: Vec<bool>,
+    /// Where each step lies in `alpha`.
+    pub(crate) stack: Stack,
 }
 
 /// One forward step into the contiguous `n x K` buffer `cur`:
@@ -383,44 +505,85 @@ fn invert_or_flag(values: &mut [f64], bad: &mut [bool]) {
     }
 }
 
-#[inline(always)]
-pub(crate) fn forward(model: &BernoulliHmm, em: &Emissions) -> Forward {
-    let (n, t_len, k) = (em.n, em.t_len, model.n_states());
-    let rows = n * t_len;
-    let mut alpha = Buf::overwritten(rows * k);
-    let mut c = Buf::overwritten(rows);
-    let mut bad = em.bad.clone();
-    // Contiguous working blocks, as in the online filter, so both run the
-    // very same products.
-    let mut cur = Buf::zeros(n * k);
-    let mut prev = Buf::zeros(n * k);
-    let mut lost = Buf::filled(n, 0.0);
-    // First step at which each strict row lost a mass (t_len: never).
-    let mut first_loss = vec![t_len; n];
-    for t in 0..t_len {
-        let prev_view = (t > 0).then(|| view(&prev, n, k, n));
-        forward_step(
-            model,
-            prev_view,
-            &em.b[t * n..],
-            rows,
-            &mut cur,
-            &mut c[t * n..(t + 1) * n],
-            &em.strict,
-            &mut lost,
-            &mut bad,
-        );
-        for ((fl, l), &len) in first_loss.iter_mut().zip(lost.iter_mut()).zip(&em.lens) {
-            if *l > 0.0 && *fl == t_len && t < len {
-                *fl = t;
-            }
-            *l = 0.0;
+/// The working buffers of the forward recursion over a tile.
+struct Recursion {
+    /// The previous step's forward variables (`n x K`, contiguous), then
+    /// the tile's last.
+    prev: Buf,
+    cur: Buf,
+    lost: Buf,
+    /// First step at which each strict row lost a mass (`t_len`: never).
+    first_loss: Vec<usize>,
+    bad: Vec<bool>,
+    /// The rows whose rounded-away masses are watched: the strict ones in
+    /// the forward pass, none when a tile is computed again (which gives
+    /// the same forward variables either way).
+    watched: Vec<bool>,
+}
+
+impl Recursion {
+    fn new(em: &Emissions, k: usize, watch: bool) -> Self {
+        let n = em.n;
+        Self {
+            watched: if watch { em.strict.clone() } else { vec![false; n] },
+            prev: Buf::zeros(n * k),
+            cur: Buf::zeros(n * k),
+            lost: Buf::filled(n, 0.0),
+            first_loss: vec![em.t_len; n],
+            bad: em.bad.clone(),
         }
-        for (j, col) in cur.chunks_exact(n).enumerate() {
-            alpha[j * rows + t * n..j * rows + (t + 1) * n].copy_from_slice(col);
-        }
-        std::mem::swap(&mut prev, &mut cur);
     }
+
+    /// The forward recursion over tile `tile` (emission terms `b`), from
+    /// `self.prev` (the step before the tile; unused for tile 0): the
+    /// tile's forward variables go to `alpha` (`rows x K`), its
+    /// normalisers to `c` (`rows`).
+    #[inline(always)]
+    fn tile(&mut self, model: &BernoulliHmm, em: &Emissions, tile: usize, b: &[f64], alpha: &mut [f64], c: &mut [f64]) {
+        let (n, k, stack) = (em.n, model.n_states(), em.stack);
+        let tr = stack.tile_rows(tile);
+        let first = tile * stack.tile_steps;
+        for s in 0..tr / n {
+            let t = first + s;
+            let prev_view = (t > 0).then(|| view(&self.prev, n, k, n));
+            let c_step = &mut c[s * n..(s + 1) * n];
+            forward_step(model, prev_view, &b[s * n..], tr, &mut self.cur, c_step, &self.watched, &mut self.lost, &mut self.bad);
+            for ((fl, l), &len) in self.first_loss.iter_mut().zip(self.lost.iter_mut()).zip(&em.lens) {
+                if *l > 0.0 && *fl == em.t_len && t < len {
+                    *fl = t;
+                }
+                *l = 0.0;
+            }
+            for (j, col) in self.cur.chunks_exact(n).enumerate() {
+                alpha[j * tr + s * n..j * tr + (s + 1) * n].copy_from_slice(col);
+            }
+            std::mem::swap(&mut self.prev, &mut self.cur);
+        }
+    }
+}
+
+/// The forward pass of a batch; `keep_all` keeps every step's forward
+/// variables (else only a batch of one tile does).
+#[inline(always)]
+pub(crate) fn forward(model: &BernoulliHmm, em: &Emissions, keep_all: bool) -> Forward {
+    let (n, t_len, k, stack) = (em.n, em.t_len, model.n_states(), em.stack);
+    let rows = n * t_len;
+    let keep = keep_all || stack.n_tiles() == 1;
+    let mut alpha = Buf::overwritten(if keep { rows * k } else { 0 });
+    let mut scratch = Buf::overwritten(if keep { 0 } else { stack.tile_steps * n * k });
+    let mut b_scratch = Buf::overwritten(if em.b.is_empty() { stack.tile_steps * n * k } else { 0 });
+    let mut checkpoints = Buf::overwritten(stack.n_tiles() * n * k);
+    let mut c = Buf::overwritten(rows);
+    let mut rec = Recursion::new(em, k, true);
+    for (tile, checkpoint) in checkpoints.chunks_exact_mut(n * k).enumerate() {
+        let (a0, tr) = stack.tile(tile, k);
+        let (r0, _) = stack.tile(tile, 1);
+        let b = em.tile_b(model, tile, &mut b_scratch);
+        let dst = if keep { &mut alpha[a0..a0 + tr * k] } else { &mut scratch[..tr * k] };
+        rec.tile(model, em, tile, b, dst, &mut c[r0..r0 + tr]);
+        checkpoint.copy_from_slice(&rec.prev);
+    }
+    let (first_loss, mut bad) = (rec.first_loss, rec.bad);
     let loglik = log_likelihoods(&c, &em.shift, &em.lens);
     // A mass rounded away at step t0 (below TINY / c_t0 before
     // normalising) can grow, relative to the rest of its row, by at most
@@ -432,7 +595,7 @@ pub(crate) fn forward(model: &BernoulliHmm, em: &Emissions) -> Forward {
             bad[i] = growth.is_nan() || growth > SAFE_GROWTH;
         }
     }
-    Forward { alpha, c, loglik, bad }
+    Forward { alpha, checkpoints, c, loglik, bad, stack }
 }
 
 /// `ln P(y) = sum_{t < T_i} (ln c_t + m_t)` of each row `i` of a batch
@@ -471,21 +634,44 @@ fn log_likelihoods(c: &[f64], shift: &[f64], lens: &[usize]) -> Vec<f64> {
         .collect()
 }
 
+/// The smoothed marginals of one tile of a batch, handed to the caller of
+/// [`backward`] while they are in cache, the last tile first.
+pub(crate) struct TileMarginals<'a> {
+    /// The tile's index.
+    pub(crate) tile: usize,
+    /// Its first step.
+    pub(crate) first: usize,
+    /// Its rows (`n` per step).
+    pub(crate) rows: usize,
+    /// Forward variables (filtered marginals), `rows x K` (column-major).
+    pub(crate) alpha: &'a [f64],
+    /// Smoothed marginals, `rows x K` (column-major).
+    pub(crate) gamma: &'a [f64],
+    /// `G_t = b_t .* beta_t / c_t` of each step `t >= 1`, `rows x K` (the
+    /// rows of step 0 unused): the expected transitions are
+    /// `sum_t alpha_t-1^T G_t .* A`.
+    pub(crate) g: &'a [f64],
+}
+
 /// Backward pass of a batch.
 #[derive(Debug)]
 pub(crate) struct Backward {
-    /// Smoothed marginals, stacked `nT x K`.
-    pub(crate) gamma: Buf,
-    /// `G_t = b_t .* beta_t / c_t`, stacked `nT x K` (block 0 unused): the
-    /// expected transitions are `sum_t alpha_t-1^T G_t .* A`.
-    pub(crate) g: Buf,
     /// Expected transition counts summed over time and over the batch, `K x K`.
     pub(crate) xi: Mat<f64>,
     pub(crate) bad: Vec<bool>,
 }
 
+/// The backward pass; each tile's smoothed marginals go to `sink` as soon
+/// as they are complete (the last tile first), so that they are used while
+/// in cache and never stored for the whole batch. Rows flagged in the
+/// result's `bad` may have handed meaningless values to `sink`.
 #[inline(always)]
-pub(crate) fn backward(model: &BernoulliHmm, em: &Emissions, fw: &Forward) -> Backward {
+pub(crate) fn backward(
+    model: &BernoulliHmm,
+    em: &Emissions,
+    fw: &Forward,
+    mut sink: impl FnMut(&TileMarginals<'_>),
+) -> Backward {
     // Backward variables are kept up to a positive factor per row and step,
     // which cancels: gamma_t = alpha_t .* beta_t / z_t with
     // z_t = sum_j alpha_tj beta_tj, and G_t = b_t .* beta_t / (c_t z_t) makes
@@ -496,10 +682,18 @@ pub(crate) fn backward(model: &BernoulliHmm, em: &Emissions, fw: &Forward) -> Ba
     // strict rows rescale every step to a row maximum of 1 (no overflow,
     // ever) and watch what is rounded away.
     let (n, t_len, k) = (em.n, em.t_len, model.n_states());
-    let rows = n * t_len;
+    let stack = em.stack;
     let a_mat = model.transitions();
-    let mut gamma = Buf::overwritten(rows * k);
-    let mut g = Buf::overwritten(rows * k);
+    let tile_values = stack.tile_steps * n * k;
+    let mut gamma = Buf::overwritten(tile_values);
+    let mut g = Buf::overwritten(tile_values);
+    // A batch of several tiles computes each tile's emission terms and
+    // forward variables again, from the checkpoint before it.
+    let again = fw.alpha.is_empty();
+    let mut b_scratch = Buf::overwritten(if em.b.is_empty() { tile_values } else { 0 });
+    let mut a_scratch = Buf::overwritten(if again { tile_values } else { 0 });
+    let mut c_scratch = Buf::overwritten(if again { n * stack.tile_steps } else { 0 });
+    let mut rec = again.then(|| Recursion::new(em, k, false));
     let mut beta = Buf::filled(n * k, 1.0);
     let mut bad = fw.bad.clone();
     let mut z = Buf::overwritten(n);
@@ -508,136 +702,156 @@ pub(crate) fn backward(model: &BernoulliHmm, em: &Emissions, fw: &Forward) -> Ba
     let any_strict = em.strict.iter().any(|&st| st);
     let mut lost = Buf::filled(n, 0.0);
     let padded = em.lens.iter().any(|&l| l < t_len);
-    for t in (0..t_len).rev() {
-        let block = |j: usize| j * rows + t * n..j * rows + (t + 1) * n;
-        if padded {
-            // A row that ends at `t` (or has ended) starts from exactly 1,
-            // as it would alone.
-            for (i, &len) in em.lens.iter().enumerate() {
-                if t + 1 >= len {
-                    for be in beta.chunks_exact_mut(n) {
-                        be[i] = 1.0;
+    let mut xi = Mat::<f64>::zeros(k, k);
+    let mut first_product = true;
+    for tile in (0..stack.n_tiles()).rev() {
+        let (a0, rows) = stack.tile(tile, k);
+        let first = tile * stack.tile_steps;
+        let b_tile = em.tile_b(model, tile, &mut b_scratch);
+        let alpha: &[f64] = match rec.as_mut() {
+            None => &fw.alpha[a0..a0 + rows * k],
+            Some(rec) => {
+                if tile > 0 {
+                    rec.prev.copy_from_slice(&fw.checkpoints[(tile - 1) * n * k..tile * n * k]);
+                }
+                rec.tile(model, em, tile, b_tile, &mut a_scratch[..rows * k], &mut c_scratch[..rows]);
+                &a_scratch[..rows * k]
+            }
+        };
+        for s in (0..rows / n).rev() {
+            let t = first + s;
+            // Step `t`'s rows of column `j` in the tile's arrays.
+            let block = |j: usize| j * rows + s * n..j * rows + (s + 1) * n;
+            if padded {
+                // A row that ends at `t` (or has ended) starts from exactly
+                // 1, as it would alone.
+                for (i, &len) in em.lens.iter().enumerate() {
+                    if t + 1 >= len {
+                        for be in beta.chunks_exact_mut(n) {
+                            be[i] = 1.0;
+                        }
+                        lost[i] = 0.0;
                     }
-                    lost[i] = 0.0;
                 }
             }
-        }
-        z.fill(0.0);
-        for (j, be) in beta.chunks_exact_mut(n).enumerate() {
-            let al = &fw.alpha[block(j)];
+            z.fill(0.0);
+            for (j, be) in beta.chunks_exact_mut(n).enumerate() {
+                let al = &alpha[block(j)];
+                if any_strict {
+                    for ((zi, &av), &bv) in z.iter_mut().zip(al).zip(be.iter()) {
+                        *zi += av * bv;
+                    }
+                } else {
+                    // Flushing here is harmless: such a mass carries at most
+                    // TINY / z_t (about TINY) of the posterior.
+                    for ((zi, &av), bv) in z.iter_mut().zip(al).zip(be.iter_mut()) {
+                        let x = *bv;
+                        let x = if x < TINY { 0.0 } else { x };
+                        *bv = x;
+                        *zi += av * x;
+                    }
+                }
+            }
             if any_strict {
-                for ((zi, &av), &bv) in z.iter_mut().zip(al).zip(be.iter()) {
-                    *zi += av * bv;
-                }
-            } else {
-                // Flushing here is harmless: such a mass carries at most
-                // TINY / z_t (about TINY) of the posterior.
-                for ((zi, &av), bv) in z.iter_mut().zip(al).zip(be.iter_mut()) {
-                    let x = *bv;
-                    let x = if x < TINY { 0.0 } else { x };
-                    *bv = x;
-                    *zi += av * x;
+                // A backward mass below TINY (row maximum 1) rounded away at
+                // this step carries at most TINY / z_t of the posterior.
+                for ((bd, &l), &zi) in bad.iter_mut().zip(lost.iter()).zip(z.iter()) {
+                    *bd |= l > 0.0 && (zi.is_nan() || zi < Z_SAFE);
                 }
             }
-        }
-        if any_strict {
-            // A backward mass below TINY (row maximum 1) rounded away at
-            // this step carries at most TINY / z_t of the posterior.
-            for ((bd, &l), &zi) in bad.iter_mut().zip(lost.iter()).zip(z.iter()) {
-                *bd |= l > 0.0 && (zi.is_nan() || zi < Z_SAFE);
+            invert_or_flag(&mut z, &mut bad);
+            if t == 0 {
+                for j in 0..k {
+                    for (((gv, &av), &bv), &zi) in
+                        gamma[block(j)].iter_mut().zip(&alpha[block(j)]).zip(&beta[j * n..]).zip(z.iter())
+                    {
+                        let x = av * bv * zi;
+                        *gv = if x < TINY { 0.0 } else { x };
+                    }
+                }
+                continue;
             }
-        }
-        invert_or_flag(&mut z, &mut bad);
-        if t == 0 {
+            // 1 / (c_t z_t), per row.
+            for ((ivi, &zi), &cv) in iv.iter_mut().zip(z.iter()).zip(&fw.c[t * n..(t + 1) * n]) {
+                *ivi = if cv > 0.0 { zi / cv } else { 0.0 };
+            }
+            // Smoothed marginals and G_t in one pass; masses below TINY in
+            // either are absolute posterior probabilities and are dropped.
             for j in 0..k {
                 let r = block(j);
-                for (((gv, &av), &bv), &zi) in
-                    gamma[r.clone()].iter_mut().zip(&fw.alpha[r]).zip(&beta[j * n..]).zip(z.iter())
+                let be = &beta[j * n..(j + 1) * n];
+                let (gam, gg) = (&mut gamma[r.clone()], &mut g[r.clone()]);
+                for ((((((gv, ggv), &av), &bv), &bev), &zi), &ivi) in gam
+                    .iter_mut()
+                    .zip(gg.iter_mut())
+                    .zip(&alpha[r.clone()])
+                    .zip(&b_tile[r])
+                    .zip(be)
+                    .zip(z.iter())
+                    .zip(iv.iter())
                 {
-                    let x = av * bv * zi;
+                    let x = av * bev * zi;
                     *gv = if x < TINY { 0.0 } else { x };
+                    let y = bv * bev * ivi;
+                    *ggv = if y < TINY { 0.0 } else { y };
                 }
             }
-            break;
-        }
-        // 1 / (c_t z_t), per row.
-        for ((ivi, &zi), &cv) in iv.iter_mut().zip(z.iter()).zip(&fw.c[t * n..(t + 1) * n]) {
-            *ivi = if cv > 0.0 { zi / cv } else { 0.0 };
-        }
-        // Smoothed marginals and G_t in one pass; masses below TINY in
-        // either are absolute posterior probabilities and are dropped.
-        for j in 0..k {
-            let r = block(j);
-            let be = &beta[j * n..(j + 1) * n];
-            let (gam, gg) = (&mut gamma[r.clone()], &mut g[r.clone()]);
-            for ((((((gv, ggv), &av), &bv), &bev), &zi), &ivi) in gam
-                .iter_mut()
-                .zip(gg.iter_mut())
-                .zip(&fw.alpha[r.clone()])
-                .zip(&em.b[r])
-                .zip(be)
-                .zip(z.iter())
-                .zip(iv.iter())
-            {
-                let x = av * bev * zi;
-                *gv = if x < TINY { 0.0 } else { x };
-                let y = bv * bev * ivi;
-                *ggv = if y < TINY { 0.0 } else { y };
+            matmul(
+                view_mut(&mut beta, n, k, n),
+                Accum::Replace,
+                view(&g[s * n..], n, k, rows),
+                a_mat.transpose(),
+                1.0,
+                Par::Seq,
+            );
+            if padded {
+                // Past a row's end its marginals and transition terms are
+                // 0, so that sums over the batch leave the padding out.
+                for (i, &len) in em.lens.iter().enumerate() {
+                    if t >= len {
+                        for j in 0..k {
+                            gamma[block(j).start + i] = 0.0;
+                            g[block(j).start + i] = 0.0;
+                        }
+                    }
+                }
             }
-        }
-        matmul(
-            view_mut(&mut beta, n, k, n),
-            Accum::Replace,
-            view(&g[t * n..], n, k, rows),
-            a_mat.transpose(),
-            1.0,
-            Par::Seq,
-        );
-        if padded {
-            // Past a row's end its marginals and transition terms are 0,
-            // so that sums over the batch leave the padding out.
-            for (i, &len) in em.lens.iter().enumerate() {
-                if t >= len {
-                    for j in 0..k {
-                        gamma[j * rows + t * n + i] = 0.0;
-                        g[j * rows + t * n + i] = 0.0;
+            if any_strict {
+                scale.fill(0.0);
+                for col in beta.chunks_exact(n) {
+                    for (m, &v) in scale.iter_mut().zip(col) {
+                        *m = m.max(v);
+                    }
+                }
+                invert_or_flag(&mut scale, &mut bad);
+                lost.fill(0.0);
+                for col in beta.chunks_exact_mut(n) {
+                    scale_flush_watch(col, &scale, &mut lost);
+                }
+                for (l, &st) in lost.iter_mut().zip(&em.strict) {
+                    if !st {
+                        *l = 0.0;
                     }
                 }
             }
         }
-        if any_strict {
-            scale.fill(0.0);
-            for col in beta.chunks_exact(n) {
-                for (m, &v) in scale.iter_mut().zip(col) {
-                    *m = m.max(v);
-                }
-            }
-            invert_or_flag(&mut scale, &mut bad);
-            lost.fill(0.0);
-            for col in beta.chunks_exact_mut(n) {
-                scale_flush_watch(col, &scale, &mut lost);
-            }
-            for (l, &st) in lost.iter_mut().zip(&em.strict) {
-                if !st {
-                    *l = 0.0;
-                }
-            }
+        // The tile is complete: its transition terms alpha_t-1^T G_t within
+        // the tile, then across its first step; then the caller.
+        let mut product = |alpha: MatRef<'_, f64>, g: MatRef<'_, f64>| {
+            let accum = if first_product { Accum::Replace } else { Accum::Add };
+            matmul(xi.as_mut(), accum, alpha.transpose(), g, 1.0, Par::Seq);
+            first_product = false;
+        };
+        if rows > n {
+            product(view(alpha, rows - n, k, rows), view(&g[n..], rows - n, k, rows));
         }
-    }
-    let mut xi = Mat::<f64>::zeros(k, k);
-    if t_len > 1 {
-        let inner = n * (t_len - 1);
-        matmul(
-            xi.as_mut(),
-            Accum::Replace,
-            view(&fw.alpha, inner, k, rows).transpose(),
-            view(&g[n..], inner, k, rows),
-            1.0,
-            Par::Seq,
-        );
+        if tile > 0 {
+            product(view(&fw.checkpoints[(tile - 1) * n * k..], n, k, n), view(&g, n, k, rows));
+        }
+        sink(&TileMarginals { tile, first, rows, alpha, gamma: &gamma[..rows * k], g: &g[..rows * k] });
     }
     times_transitions(&mut xi, model);
-    Backward { gamma, g, xi, bad }
+    Backward { xi, bad }
 }
 
 /// `xi[(i, j)] *= a_ij`: sums of `alpha_t-1^T G_t` become expected
@@ -669,13 +883,6 @@ pub(crate) fn sum(x: &[f64]) -> f64 {
     ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]))
 }
 
-/// Row `i`'s first `len` steps, `len x K`, out of a stacked `nT x K`
-/// buffer of `t_len` steps.
-pub(crate) fn extract_rows(buf: &[f64], n: usize, t_len: usize, k: usize, i: usize, len: usize) -> Mat<f64> {
-    let rows = n * t_len;
-    Mat::from_fn(len, k, |t, j| buf[j * rows + t * n + i])
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -694,6 +901,69 @@ mod tests {
 
     fn frame(f: usize, ones: usize) -> Vec<u8> {
         (0..f).map(|j| u8::from(j < ones)).collect()
+    }
+
+    /// Batches spanning several tiles, with a last tile of one step (which
+    /// pairs with no later step) and of a full tile, padded rows included:
+    /// every posterior equals the log-space one, and EM's statistics equal
+    /// the sums of the sequences' own posteriors.
+    #[test]
+    fn tiled_batches_agree_with_log_space() {
+        use crate::{FitConfig, Par, em_step, random_model, reference};
+        use rand::SeedableRng;
+        let (k, f) = (32, 5);
+        assert_eq!((Stack::new(64, 33, k).tile_steps, Stack::new(64, 33, k).n_tiles()), (16, 3));
+        assert_eq!(Stack::new(64, 33, k).tile_rows(2), 64);
+        assert_eq!(Stack::new(64, 48, k).n_tiles(), 3);
+        assert_eq!(Stack::new(64, 13, k).n_tiles(), 1);
+        let truth = random_model(k, f, 4, 0, 1e-3).unwrap();
+        let m = random_model(k, f, 9, 0, 1e-3).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+        let seqs: Vec<Sequence> =
+            (0..128).map(|i| truth.sample(if i < 64 { 29 + i % 5 } else { 44 + i % 5 }, &mut rng).observations).collect();
+        assert_eq!(batch_size(k, 48), BATCH);
+        let posts = m.posteriors(&seqs, Par::Seq).unwrap();
+        let filters = m.filters(&seqs, Par::Seq).unwrap();
+        let cfg = FitConfig::new(k).with_emission_floor(0.0).with_pseudocounts(0.0, 0.0, 0.0);
+        let step = em_step(&m, &seqs, &cfg).unwrap();
+        let (mut start, mut trans, mut occ, mut ones) = (vec![0.0; k], Mat::<f64>::zeros(k, k), vec![0.0; k], Mat::<f64>::zeros(k, f));
+        let mut total = 0.0;
+        for ((s, p), fl) in seqs.iter().zip(&posts).zip(&filters) {
+            let (g, xi, ll) = reference::posterior(&m, s);
+            let (alpha, _) = reference::filtered(&m, s);
+            assert!((p.log_likelihood - ll).abs() < 1e-12 * ll.abs());
+            for t in 0..s.len() {
+                for j in 0..k {
+                    assert!((p.smoothed[(t, j)] - g[(t, j)]).abs() < 1e-12, "smoothed, t {t}, state {j}");
+                    assert!((fl.filtered[(t, j)] - alpha[(t, j)]).abs() < 1e-12, "filtered, t {t}, state {j}");
+                    occ[j] += g[(t, j)];
+                    for (ff, &y) in s.frame(t).iter().enumerate() {
+                        ones[(j, ff)] += g[(t, j)] * f64::from(y);
+                    }
+                }
+            }
+            for i in 0..k {
+                for j in 0..k {
+                    assert!((p.expected_transitions[(i, j)] - xi[(i, j)]).abs() < 1e-12, "transitions {i} to {j}");
+                }
+            }
+            for j in 0..k {
+                start[j] += g[(0, j)];
+            }
+            trans += &xi;
+            total += ll;
+        }
+        assert!((step.log_likelihood - total).abs() < 1e-12 * total.abs());
+        for j in 0..k {
+            assert!((step.model.start()[j] - start[j] / 128.0).abs() < 1e-12);
+            let out: f64 = (0..k).map(|jj| trans[(j, jj)]).sum();
+            for jj in 0..k {
+                assert!((step.model.transitions()[(j, jj)] - trans[(j, jj)] / out).abs() < 1e-10);
+            }
+            for ff in 0..f {
+                assert!((step.model.emission()[(j, ff)] - ones[(j, ff)] / occ[j]).abs() < 1e-10);
+            }
+        }
     }
 
     /// The mantissa-and-exponent product equals the sum of logarithms, over
@@ -751,9 +1021,9 @@ mod tests {
         let s = Sequence::new(f, frames).unwrap();
         let em = emissions(&m, &[&s]);
         assert!(em.strict[0] && !em.bad[0]);
-        let fw = forward(&m, &em);
+        let fw = forward(&m, &em, false);
         assert!(!fw.bad[0]);
-        let bw = backward(&m, &em, &fw);
+        let bw = backward(&m, &em, &fw, |_| ());
         assert!(bw.bad[0]);
         // And the public result is the exact one.
         let (g, _, _) = crate::reference::posterior(&m, &s);
@@ -780,7 +1050,7 @@ mod tests {
             let s = Sequence::new(f, frames).unwrap();
             let em = emissions(&m, &[&s]);
             assert!(em.strict[0] && !em.bad[0]);
-            let fw = forward(&m, &em);
+            let fw = forward(&m, &em, false);
             assert_eq!(fw.bad[0], want);
         }
     }

@@ -2,7 +2,7 @@
 
 use faer::{Mat, Par};
 
-use crate::engine::{self, extract_rows};
+use crate::engine;
 use crate::exec::{Executor, plan_padded};
 use crate::simd::vectorised;
 use crate::{BernoulliHmm, HmmError, Sequence, reference, viterbi};
@@ -73,7 +73,7 @@ impl BernoulliHmm {
     fn log_likelihood_batch(&self, seqs: &[&Sequence]) -> Vec<f64> {
         let fw = vectorised(
             #[inline(always)]
-            || engine::forward(self, &engine::emissions(self, seqs)),
+            || engine::forward(self, &engine::emissions(self, seqs), false),
         );
         (0..seqs.len())
             .map(|i| if fw.bad[i] { reference::log_forward(self, seqs[i]).1 } else { fw.loglik[i] })
@@ -104,17 +104,16 @@ impl BernoulliHmm {
     /// Filtered marginals of a batch of sequences; `None` for an impossible one.
     fn filter_batch(&self, seqs: &[&Sequence]) -> Vec<Option<Filtered>> {
         let (n, k) = (seqs.len(), self.n_states());
-        let t_len = seqs.iter().map(|s| s.len()).max().unwrap_or(0);
         let fw = vectorised(
             #[inline(always)]
-            || engine::forward(self, &engine::emissions(self, seqs)),
+            || engine::forward(self, &engine::emissions(self, seqs), true),
         );
         (0..n)
             .map(|i| {
                 let (filtered, log_likelihood) = if fw.bad[i] {
                     reference::filtered(self, seqs[i])
                 } else {
-                    (extract_rows(&fw.alpha, n, t_len, k, i, seqs[i].len()), fw.loglik[i])
+                    (fw.stack.extract(&fw.alpha, k, i, seqs[i].len()), fw.loglik[i])
                 };
                 (log_likelihood > f64::NEG_INFINITY).then_some(Filtered { filtered, log_likelihood })
             })
@@ -155,15 +154,41 @@ impl BernoulliHmm {
     #[inline(always)]
     fn posterior_batch_inner(&self, seqs: &[&Sequence], transitions: bool) -> Vec<Option<Posterior>> {
         let (n, k) = (seqs.len(), self.n_states());
-        let t_len = seqs.iter().map(|s| s.len()).max().unwrap_or(0);
-        let rows = n * t_len;
         let em = engine::emissions(self, seqs);
-        let fw = engine::forward(self, &em);
-        let bw = engine::backward(self, &em, &fw);
+        let fw = engine::forward(self, &em, false);
+        // Each row's smoothed marginals and, for its own expected
+        // transitions, its alpha_0..T-2 laid out K x (T-1) and G_1..T-1
+        // laid out (T-1) x K (so that their product reads both column by
+        // column), filled tile by tile.
+        let per_row = transitions && n > 1;
+        let mut smoothed: Vec<Mat<f64>> = seqs.iter().map(|s| Mat::zeros(s.len(), k)).collect();
+        let inner = |s: &&Sequence| if per_row { s.len().saturating_sub(1) } else { 0 };
+        let mut a_prev: Vec<Mat<f64>> = seqs.iter().map(|s| Mat::zeros(k, inner(s))).collect();
+        let mut g_next: Vec<Mat<f64>> = seqs.iter().map(|s| Mat::zeros(inner(s), k)).collect();
+        let bw = engine::backward(self, &em, &fw, |tm| {
+            let steps = tm.rows / n;
+            for (i, seq) in seqs.iter().enumerate() {
+                let last = seq.len().min(tm.first + steps);
+                for j in 0..k {
+                    let col = j * tm.rows..(j + 1) * tm.rows;
+                    let (gam, gg, al) = (&tm.gamma[col.clone()], &tm.g[col.clone()], &tm.alpha[col]);
+                    for t in tm.first..last {
+                        let r = (t - tm.first) * n + i;
+                        smoothed[i][(t, j)] = gam[r];
+                        if per_row && t > 0 {
+                            g_next[i][(t - 1, j)] = gg[r];
+                        }
+                        if per_row && t + 1 < seq.len() {
+                            a_prev[i][(j, t)] = al[r];
+                        }
+                    }
+                }
+            }
+        });
         // Plain loops: an iterator's `fold` would be compiled outside the
         // vectorised context.
         let mut out = Vec::with_capacity(n);
-        for (i, seq) in seqs.iter().enumerate() {
+        for (i, (seq, smoothed)) in seqs.iter().zip(smoothed).enumerate() {
             if bw.bad[i] {
                 let (smoothed, expected_transitions, log_likelihood) = reference::posterior(self, seq);
                 out.push((log_likelihood > f64::NEG_INFINITY).then_some(Posterior {
@@ -179,28 +204,14 @@ impl BernoulliHmm {
                 bw.xi.clone()
             } else {
                 // sum_t alpha_t-1^T G_t for this row alone, times A
-                // elementwise: its alpha_0..T-2 laid out K x (T-1) and
-                // G_1..T-1 laid out (T-1) x K, so that the product reads
-                // both operands column by column.
-                let len = seq.len();
+                // elementwise.
                 let mut xi = Mat::zeros(k, k);
-                if len > 1 {
-                    let (mut a_prev, mut g_next) = (Mat::zeros(k, len - 1), Mat::zeros(len - 1, k));
-                    for t in 0..len - 1 {
-                        for j in 0..k {
-                            a_prev[(j, t)] = fw.alpha[j * rows + t * n + i];
-                        }
-                    }
-                    for j in 0..k {
-                        for (t, v) in g_next.col_as_slice_mut(j).iter_mut().enumerate() {
-                            *v = bw.g[j * rows + (t + 1) * n + i];
-                        }
-                    }
+                if seq.len() > 1 {
                     faer::linalg::matmul::matmul(
                         xi.as_mut(),
                         faer::Accum::Replace,
-                        a_prev.as_ref(),
-                        g_next.as_ref(),
+                        a_prev[i].as_ref(),
+                        g_next[i].as_ref(),
                         1.0,
                         Par::Seq,
                     );
@@ -209,7 +220,7 @@ impl BernoulliHmm {
                 xi
             };
             out.push(Some(Posterior {
-                smoothed: extract_rows(&bw.gamma, n, t_len, k, i, seq.len()),
+                smoothed,
                 expected_transitions,
                 log_likelihood: fw.loglik[i],
             }));
