@@ -6,7 +6,7 @@
 #     on MIN..MAX frames per leaf (crates/task-hmm/examples/framerate.rs);
 #   - task_hmm::fit with its defaults on 50 trajectories at 30 to 300
 #     frames per leaf (phase-type durations; crates/task-hmm/examples/sensor_fit.rs);
-#   - BernoulliHMM(32) (dense engine) on 700,000 frames in sequences of
+#   - BernoulliHMM(32) (dense engine) on 2,800,000 frames in sequences of
 #     mixed lengths within a quarter of L (crates/hmm-core/examples/lengths.rs).
 #
 #   bash docs/bench/framerate.sh
@@ -22,7 +22,7 @@ for range in "1 5" "5 15" "10 30" "20 60" "50 150" "30 300"; do
 done
 echo "## sparse: task_hmm::fit with its defaults (phase-type durations), 50 trajectories"
 "$bin"/sensor_fit 30 300 50 4
-echo "## dense: BernoulliHMM(32), 700,000 frames, 2 EM iterations"
+echo "## dense: BernoulliHMM(32), 2,800,000 frames, 4 EM iterations (the first fills the buffer pool)"
 for len in 13 120 1247 10000; do
-    "$bin"/lengths 32 "$len" 700000 2
+    "$bin"/lengths 32 "$len" 2800000 4
 done

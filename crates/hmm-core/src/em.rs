@@ -1004,7 +1004,7 @@ pub fn fit(sequences: &[Sequence], config: &FitConfig) -> Result<FitResult, HmmE
         }
     }
     config.validate(f)?;
-    let batches = plan_padded(sequences, |len| engine::batch_size(config.n_states, len));
+    let batches = plan_padded(sequences, |len| engine::em_batch_size(config.n_states, f, len));
     let exec = Executor::new(config.parallelism);
     let mut best: Option<Run> = None;
     let mut restart_objectives = Vec::with_capacity(config.restarts);

@@ -13,9 +13,23 @@
 //! about [`TILE_VALUES`] values, so that a step's `K` columns lie within a
 //! few hundred kilobytes however long the sequences: with one
 //! `nT x K` matrix, a step of a long batch read `K` blocks a whole array
-//! apart, and the cost per frame grew with the length. Batches of at most
-//! `TILE_MIN_STEPS` steps (the paper's) are a single tile. Arrays with one
-//! value per frame (normalisers, shifts) are indexed `t * n + i` either way.
+//! apart, and the cost per frame grew with the length. A batch whose arrays
+//! hold at most [`ONE_TILE_VALUES`] values each (the paper's) is a single
+//! tile. Arrays with one value per frame (normalisers, shifts) are indexed
+//! `t * n + i` either way.
+//!
+//! # Batches of several tiles
+//! Their `K`-column arrays are never stored whole. The forward pass keeps
+//! the normalisers and, per tile, the forward variables of its last step
+//! (a checkpoint); the backward pass takes the tiles last to first, and
+//! for each computes its emission terms and forward variables again from
+//! the checkpoint before it (the same operations on the same inputs, so
+//! the same bits), runs the backward recursion over it, and hands the
+//! tile's smoothed marginals to its caller ([`TileMarginals`]), which sums
+//! EM's statistics or copies a sequence's posterior out while they are in
+//! cache. This costs a second forward recursion; storing the arrays
+//! instead sent them through main memory, read backwards, at about twice
+//! the cost per frame of a batch held in cache.
 //!
 //! # Sequences of different lengths
 //! A batch runs for its longest sequence, `T`. Past a row's end `T_i` its
@@ -84,16 +98,27 @@ pub(crate) const EXP_FLOOR: f64 = -700.0;
 /// Most sequences processed together in one batch.
 pub(crate) const BATCH: usize = 64;
 
-/// Most `f64` values of one stacked `nT x K` array of a batch (128 MiB; a
-/// batch holds four: emission terms, forward variables, smoothed marginals
-/// and transition terms).
+/// Most `f64` values of one stacked array of a batch (128 MiB).
 const BATCH_VALUES: usize = 1 << 24;
 
 /// Sequences per batch whose longest has `t_len` frames, for a model of
-/// `k` states: fixed by the sizes alone, so results never depend on the
-/// thread count.
+/// `k` states, where every step's forward variables are kept (filtered
+/// marginals; smoothed ones are the output's size anyway): fixed by the
+/// sizes alone, so results never depend on the thread count.
 pub(crate) fn batch_size(k: usize, t_len: usize) -> usize {
     (BATCH_VALUES / (t_len.max(1) * k.max(1))).clamp(1, BATCH)
+}
+
+/// Sequences per batch of EM's E-step for a model of `k` states and `f`
+/// features. It keeps no `K`-column array of a batch of several tiles
+/// whole, only its frames and three values per frame, and tiles of at
+/// least [`TILE_MIN_STEPS`] steps: at most [`BATCH_VALUES`] of each.
+/// Batches of up to `TILE_MIN_STEPS` frames get [`batch_size`]'s lanes.
+pub(crate) fn em_batch_size(k: usize, f: usize, t_len: usize) -> usize {
+    let t = t_len.max(1);
+    let frames = BATCH_VALUES / (t * (f + 3));
+    let tiles = BATCH_VALUES / (t.min(TILE_MIN_STEPS) * k.max(1));
+    frames.min(tiles).clamp(1, BATCH)
 }
 
 /// Fewest steps of a tile (module docs): batches this short are one tile.
@@ -101,6 +126,10 @@ pub(crate) const TILE_MIN_STEPS: usize = 16;
 
 /// Values of a `K`-column tile, beyond [`TILE_MIN_STEPS`] steps (256 KiB).
 pub(crate) const TILE_VALUES: usize = 1 << 15;
+
+/// Most values of a `K`-column array of a batch stored whole, as one tile
+/// (2 MiB: the four such arrays of a batch stay within the caches).
+pub(crate) const ONE_TILE_VALUES: usize = 1 << 18;
 
 /// Where each step of a batch lies in its stacked arrays (module docs).
 #[derive(Clone, Copy, Debug)]
@@ -117,7 +146,12 @@ impl Stack {
     /// The layout of a batch of `n` sequences of at most `t_len` frames for
     /// a model of `k` states: fixed by these sizes alone.
     pub(crate) fn new(n: usize, t_len: usize, k: usize) -> Self {
-        let tile_steps = (TILE_VALUES / (n * k).max(1)).max(TILE_MIN_STEPS).min(t_len.max(1));
+        let step_values = (n * k).max(1);
+        let tile_steps = if t_len * step_values <= ONE_TILE_VALUES {
+            t_len.max(1)
+        } else {
+            (TILE_VALUES / step_values).max(TILE_MIN_STEPS).min(t_len.max(1))
+        };
         Self { n, t_len, tile_steps }
     }
 
@@ -214,12 +248,16 @@ pub(crate) fn emissions(model: &BernoulliHmm, seqs: &[&Sequence]) -> Emissions {
     let (k, f) = (model.n_states(), model.n_features());
     let stack = Stack::new(n, t_len, k);
     let mut y = Buf::overwritten(rows * f);
-    for (i, s) in seqs.iter().enumerate() {
-        for t in 0..t_len {
-            let frame = (t < s.len()).then(|| s.frame(t));
-            for j in 0..f {
-                let (at, _) = stack.at(t, j, f);
-                y[at + i] = frame.map_or(0.0, |fr| f64::from(fr[j]));
+    for tile in 0..stack.n_tiles() {
+        let (y0, tr) = stack.tile(tile, f);
+        let first = tile * stack.tile_steps;
+        for (i, s) in seqs.iter().enumerate() {
+            for step in 0..tr / n {
+                let t = first + step;
+                let frame = (t < s.len()).then(|| s.frame(t));
+                for j in 0..f {
+                    y[y0 + j * tr + step * n + i] = frame.map_or(0.0, |fr| f64::from(fr[j]));
+                }
             }
         }
     }
@@ -536,10 +574,10 @@ impl Recursion {
 
     /// The forward recursion over tile `tile` (emission terms `b`), from
     /// `self.prev` (the step before the tile; unused for tile 0): the
-    /// tile's forward variables go to `alpha` (`rows x K`), its
+    /// tile's forward variables go to `alpha` (`rows x K`) if given, its
     /// normalisers to `c` (`rows`).
     #[inline(always)]
-    fn tile(&mut self, model: &BernoulliHmm, em: &Emissions, tile: usize, b: &[f64], alpha: &mut [f64], c: &mut [f64]) {
+    fn tile(&mut self, model: &BernoulliHmm, em: &Emissions, tile: usize, b: &[f64], mut alpha: Option<&mut [f64]>, c: &mut [f64]) {
         let (n, k, stack) = (em.n, model.n_states(), em.stack);
         let tr = stack.tile_rows(tile);
         let first = tile * stack.tile_steps;
@@ -554,8 +592,10 @@ impl Recursion {
                 }
                 *l = 0.0;
             }
-            for (j, col) in self.cur.chunks_exact(n).enumerate() {
-                alpha[j * tr + s * n..j * tr + (s + 1) * n].copy_from_slice(col);
+            if let Some(alpha) = alpha.as_deref_mut() {
+                for (j, col) in self.cur.chunks_exact(n).enumerate() {
+                    alpha[j * tr + s * n..j * tr + (s + 1) * n].copy_from_slice(col);
+                }
             }
             std::mem::swap(&mut self.prev, &mut self.cur);
         }
@@ -570,7 +610,6 @@ pub(crate) fn forward(model: &BernoulliHmm, em: &Emissions, keep_all: bool) -> F
     let rows = n * t_len;
     let keep = keep_all || stack.n_tiles() == 1;
     let mut alpha = Buf::overwritten(if keep { rows * k } else { 0 });
-    let mut scratch = Buf::overwritten(if keep { 0 } else { stack.tile_steps * n * k });
     let mut b_scratch = Buf::overwritten(if em.b.is_empty() { stack.tile_steps * n * k } else { 0 });
     let mut checkpoints = Buf::overwritten(stack.n_tiles() * n * k);
     let mut c = Buf::overwritten(rows);
@@ -579,7 +618,7 @@ pub(crate) fn forward(model: &BernoulliHmm, em: &Emissions, keep_all: bool) -> F
         let (a0, tr) = stack.tile(tile, k);
         let (r0, _) = stack.tile(tile, 1);
         let b = em.tile_b(model, tile, &mut b_scratch);
-        let dst = if keep { &mut alpha[a0..a0 + tr * k] } else { &mut scratch[..tr * k] };
+        let dst = keep.then(|| &mut alpha[a0..a0 + tr * k]);
         rec.tile(model, em, tile, b, dst, &mut c[r0..r0 + tr]);
         checkpoint.copy_from_slice(&rec.prev);
     }
@@ -714,7 +753,7 @@ pub(crate) fn backward(
                 if tile > 0 {
                     rec.prev.copy_from_slice(&fw.checkpoints[(tile - 1) * n * k..tile * n * k]);
                 }
-                rec.tile(model, em, tile, b_tile, &mut a_scratch[..rows * k], &mut c_scratch[..rows]);
+                rec.tile(model, em, tile, b_tile, Some(&mut a_scratch[..rows * k]), &mut c_scratch[..rows]);
                 &a_scratch[..rows * k]
             }
         };
@@ -911,17 +950,19 @@ mod tests {
     fn tiled_batches_agree_with_log_space() {
         use crate::{FitConfig, Par, em_step, random_model, reference};
         use rand::SeedableRng;
-        let (k, f) = (32, 5);
-        assert_eq!((Stack::new(64, 33, k).tile_steps, Stack::new(64, 33, k).n_tiles()), (16, 3));
-        assert_eq!(Stack::new(64, 33, k).tile_rows(2), 64);
-        assert_eq!(Stack::new(64, 48, k).n_tiles(), 3);
-        assert_eq!(Stack::new(64, 13, k).n_tiles(), 1);
+        let (k, f) = (64, 5);
+        assert_eq!((Stack::new(64, 65, k).tile_steps, Stack::new(64, 65, k).n_tiles()), (16, 5));
+        assert_eq!(Stack::new(64, 65, k).tile_rows(4), 64);
+        assert_eq!(Stack::new(64, 80, k).n_tiles(), 5);
+        // Up to ONE_TILE_VALUES per array, a batch is one tile.
+        assert_eq!(Stack::new(64, 64, k).n_tiles(), 1);
+        assert_eq!(Stack::new(64, 13, 32).n_tiles(), 1);
         let truth = random_model(k, f, 4, 0, 1e-3).unwrap();
         let m = random_model(k, f, 9, 0, 1e-3).unwrap();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
         let seqs: Vec<Sequence> =
-            (0..128).map(|i| truth.sample(if i < 64 { 29 + i % 5 } else { 44 + i % 5 }, &mut rng).observations).collect();
-        assert_eq!(batch_size(k, 48), BATCH);
+            (0..128).map(|i| truth.sample(if i < 64 { 61 + i % 5 } else { 76 + i % 5 }, &mut rng).observations).collect();
+        assert_eq!(batch_size(k, 80), BATCH);
         let posts = m.posteriors(&seqs, Par::Seq).unwrap();
         let filters = m.filters(&seqs, Par::Seq).unwrap();
         let cfg = FitConfig::new(k).with_emission_floor(0.0).with_pseudocounts(0.0, 0.0, 0.0);
