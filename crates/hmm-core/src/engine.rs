@@ -128,8 +128,8 @@ pub(crate) const TILE_MIN_STEPS: usize = 16;
 pub(crate) const TILE_VALUES: usize = 1 << 15;
 
 /// Most values of a `K`-column array of a batch stored whole, as one tile
-/// (2 MiB: the four such arrays of a batch stay within the caches).
-pub(crate) const ONE_TILE_VALUES: usize = 1 << 18;
+/// (4 MiB: the four such arrays of a batch stay within the caches).
+pub(crate) const ONE_TILE_VALUES: usize = 1 << 19;
 
 /// Where each step of a batch lies in its stacked arrays (module docs).
 #[derive(Clone, Copy, Debug)]
@@ -950,12 +950,13 @@ mod tests {
     fn tiled_batches_agree_with_log_space() {
         use crate::{FitConfig, Par, em_step, random_model, reference};
         use rand::SeedableRng;
-        let (k, f) = (64, 5);
+        let (k, f) = (128, 5);
         assert_eq!((Stack::new(64, 65, k).tile_steps, Stack::new(64, 65, k).n_tiles()), (16, 5));
         assert_eq!(Stack::new(64, 65, k).tile_rows(4), 64);
         assert_eq!(Stack::new(64, 80, k).n_tiles(), 5);
         // Up to ONE_TILE_VALUES per array, a batch is one tile.
         assert_eq!(Stack::new(64, 64, k).n_tiles(), 1);
+        assert_eq!(Stack::new(64, 128, 64).n_tiles(), 1);
         assert_eq!(Stack::new(64, 13, 32).n_tiles(), 1);
         let truth = random_model(k, f, 4, 0, 1e-3).unwrap();
         let m = random_model(k, f, 9, 0, 1e-3).unwrap();
