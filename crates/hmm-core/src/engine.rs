@@ -327,7 +327,14 @@ impl Emissions {
         let mut m = Buf::overwritten(3 * tr);
         let (shift, spread) = m.split_at_mut(tr);
         let mut bad = vec![false; tr];
-        tile_emissions(model, &self.y, self.stack, &self.lens, tile, (&mut scratch[..tr * k], shift, &mut spread[..tr], &mut bad));
+        tile_emissions(
+            model,
+            &self.y,
+            self.stack,
+            &self.lens,
+            tile,
+            (&mut scratch[..tr * k], shift, &mut spread[..tr], &mut bad),
+        );
         &scratch[..tr * k]
     }
 }
@@ -577,7 +584,15 @@ impl Recursion {
     /// tile's forward variables go to `alpha` (`rows x K`) if given, its
     /// normalisers to `c` (`rows`).
     #[inline(always)]
-    fn tile(&mut self, model: &BernoulliHmm, em: &Emissions, tile: usize, b: &[f64], mut alpha: Option<&mut [f64]>, c: &mut [f64]) {
+    fn tile(
+        &mut self,
+        model: &BernoulliHmm,
+        em: &Emissions,
+        tile: usize,
+        b: &[f64],
+        mut alpha: Option<&mut [f64]>,
+        c: &mut [f64],
+    ) {
         let (n, k, stack) = (em.n, model.n_states(), em.stack);
         let tr = stack.tile_rows(tile);
         let first = tile * stack.tile_steps;
@@ -585,7 +600,17 @@ impl Recursion {
             let t = first + s;
             let prev_view = (t > 0).then(|| view(&self.prev, n, k, n));
             let c_step = &mut c[s * n..(s + 1) * n];
-            forward_step(model, prev_view, &b[s * n..], tr, &mut self.cur, c_step, &self.watched, &mut self.lost, &mut self.bad);
+            forward_step(
+                model,
+                prev_view,
+                &b[s * n..],
+                tr,
+                &mut self.cur,
+                c_step,
+                &self.watched,
+                &mut self.lost,
+                &mut self.bad,
+            );
             for ((fl, l), &len) in self.first_loss.iter_mut().zip(self.lost.iter_mut()).zip(&em.lens) {
                 if *l > 0.0 && *fl == em.t_len && t < len {
                     *fl = t;
@@ -961,14 +986,16 @@ mod tests {
         let truth = random_model(k, f, 4, 0, 1e-3).unwrap();
         let m = random_model(k, f, 9, 0, 1e-3).unwrap();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
-        let seqs: Vec<Sequence> =
-            (0..128).map(|i| truth.sample(if i < 64 { 61 + i % 5 } else { 76 + i % 5 }, &mut rng).observations).collect();
+        let seqs: Vec<Sequence> = (0..128)
+            .map(|i| truth.sample(if i < 64 { 61 + i % 5 } else { 76 + i % 5 }, &mut rng).observations)
+            .collect();
         assert_eq!(batch_size(k, 80), BATCH);
         let posts = m.posteriors(&seqs, Par::Seq).unwrap();
         let filters = m.filters(&seqs, Par::Seq).unwrap();
         let cfg = FitConfig::new(k).with_emission_floor(0.0).with_pseudocounts(0.0, 0.0, 0.0);
         let step = em_step(&m, &seqs, &cfg).unwrap();
-        let (mut start, mut trans, mut occ, mut ones) = (vec![0.0; k], Mat::<f64>::zeros(k, k), vec![0.0; k], Mat::<f64>::zeros(k, f));
+        let (mut start, mut trans, mut occ, mut ones) =
+            (vec![0.0; k], Mat::<f64>::zeros(k, k), vec![0.0; k], Mat::<f64>::zeros(k, f));
         let mut total = 0.0;
         for ((s, p), fl) in seqs.iter().zip(&posts).zip(&filters) {
             let (g, xi, ll) = reference::posterior(&m, s);

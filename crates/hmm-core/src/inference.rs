@@ -219,11 +219,7 @@ impl BernoulliHmm {
                 engine::times_transitions(&mut xi, self);
                 xi
             };
-            out.push(Some(Posterior {
-                smoothed,
-                expected_transitions,
-                log_likelihood: fw.loglik[i],
-            }));
+            out.push(Some(Posterior { smoothed, expected_transitions, log_likelihood: fw.loglik[i] }));
         }
         out
     }

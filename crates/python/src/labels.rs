@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use hmm_core::{BernoulliHmm, Sequence};
 use labels::{BehaviourModel as Inner, Fallback};
-use numpy::PyArray2;
+use numpy::{PyArray1, PyArray2};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -262,13 +262,54 @@ pub fn due_within<'py>(
 
 /// False positives plus false negatives between offers and labels (rows
 /// with NaN probabilities, the first `delay` of each sequence, should be
-/// left out by the caller).
+/// left out by the caller). With `weights` (one per row, as
+/// `per_step_weights` gives), each row's errors count with its weight and
+/// the result is a float.
 #[pyfunction]
-pub fn count_errors(offers: &Bound<'_, PyAny>, labels: &Bound<'_, PyAny>) -> PyResult<usize> {
+#[pyo3(signature = (offers, labels, weights=None))]
+pub fn count_errors<'py>(
+    offers: &Bound<'py, PyAny>,
+    labels: &Bound<'py, PyAny>,
+    weights: Option<&Bound<'py, PyAny>>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let py = offers.py();
     let (a, ra, ca) = convert::binary_matrix(offers, "offers")?;
     let (b, rb, cb) = convert::binary_matrix(labels, "labels")?;
     if (ra, ca) != (rb, cb) {
         return Err(value_error(format!("offers are {ra} x {ca}, labels {rb} x {cb}")));
     }
-    Ok(a.iter().zip(&b).filter(|(x, y)| x != y).count())
+    let Some(weights) = weights.filter(|w| !w.is_none()) else {
+        let n = a.iter().zip(&b).filter(|(x, y)| x != y).count();
+        return Ok(n.into_pyobject(py)?.into_any());
+    };
+    let (w, _) = convert::float_values(weights, "weights", 1)?;
+    if w.len() != ra {
+        return Err(value_error(format!("{} weights for {ra} rows", w.len())));
+    }
+    let rows =
+        |v: &[u8]| -> Vec<Vec<bool>> { v.chunks(ca.max(1)).map(|r| r.iter().map(|&x| x == 1).collect()).collect() };
+    let total = if ca == 0 { 0.0 } else { labels::count_errors_weighted(&rows(&a), &rows(&b), &w) };
+    Ok(total.into_pyobject(py)?.into_any())
+}
+
+/// Each frame's weight in an error count per leaf step: one over the
+/// frames of its step, so that every step weighs 1 (`steps`: each frame's
+/// step, as `simulate(..., steps=True)` gives; a run of equal values
+/// within a sequence is one step, -1 included).
+#[pyfunction]
+#[pyo3(signature = (steps, lengths=None))]
+pub fn per_step_weights<'py>(
+    steps: &Bound<'py, PyAny>,
+    lengths: Option<&Bound<'py, PyAny>>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let (v, _) = convert::float_values(steps, "steps", 1)?;
+    let lens = convert::lengths(lengths, v.len())?;
+    let mut out = Vec::with_capacity(v.len());
+    let mut at = 0;
+    for l in lens {
+        let keys: Vec<u64> = v[at..at + l].iter().map(|x| x.to_bits()).collect();
+        out.extend(labels::per_step_weights(&keys));
+        at += l;
+    }
+    Ok(PyArray1::from_vec(steps.py(), out))
 }

@@ -27,6 +27,7 @@ fn _supportive(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(labels::decide, m)?)?;
     m.add_function(wrap_pyfunction!(labels::count_errors, m)?)?;
     m.add_function(wrap_pyfunction!(labels::due_within, m)?)?;
+    m.add_function(wrap_pyfunction!(labels::per_step_weights, m)?)?;
     m.add_class::<task::Task>()?;
     m.add_function(wrap_pyfunction!(task::simulate, m)?)?;
     m.add_function(wrap_pyfunction!(task::signatures, m)?)?;

@@ -172,9 +172,12 @@ fn draw_signatures(task: &Task, features: usize, seed: u64) -> PyResult<Signatur
 /// the same leaves. `deviations`: people who deviate from the task (a rate
 /// per step shared by the five kinds, or `{kind: rate}`). With `truth`, a
 /// fourth array: what each frame shows (`"start"`, `"step"`, `"swap"`,
-/// `"repeat"`, `"pause"`, `"foreign"`).
+/// `"repeat"`, `"pause"`, `"foreign"`). With `steps`, one more: the leaf
+/// step whose labels each frame carries (its index in the trajectory's
+/// executed steps; -1 for the start row, pauses and foreign actions), for
+/// errors counted per leaf step (`per_step_weights`).
 #[pyfunction]
-#[pyo3(signature = (task, n, features=5, seed=0, frames=None, start_row=true, signatures=None, deviations=None, truth=false))]
+#[pyo3(signature = (task, n, features=5, seed=0, frames=None, start_row=true, signatures=None, deviations=None, truth=false, steps=false))]
 #[allow(clippy::type_complexity, clippy::too_many_arguments)]
 pub fn simulate<'py>(
     py: Python<'py>,
@@ -187,6 +190,7 @@ pub fn simulate<'py>(
     signatures: Option<&Bound<'py, PyDict>>,
     deviations: Option<&Bound<'py, PyAny>>,
     truth: bool,
+    steps: bool,
 ) -> PyResult<Bound<'py, pyo3::types::PyTuple>> {
     let d = frames.map_or(Ok(Duration::Fixed(1)), duration)?;
     let dev = self::deviations(deviations)?;
@@ -228,6 +232,10 @@ pub fn simulate<'py>(
     if truth {
         let kinds: Vec<&str> = data.iter().flat_map(|t| t.frame_kind.iter().map(|k| k.name())).collect();
         items.push(py.import("numpy")?.call_method1("array", (kinds,))?);
+    }
+    if steps {
+        let at: Vec<i64> = data.iter().flat_map(|t| t.frame_step.iter().map(|s| s.map_or(-1, |k| k as i64))).collect();
+        items.push(PyArray1::from_vec(py, at).into_any());
     }
     pyo3::types::PyTuple::new(py, items)
 }

@@ -319,6 +319,31 @@ def test_horizons():
     assert errors < sp.count_errors(np.zeros_like(truth[keep]), truth[keep])
 
 
+def test_errors_per_leaf_step():
+    chair = sp.Task.load(str(TASKS / "chair.toml"))
+    X, lengths, Y, kinds, steps = sp.simulate(chair, 6, seed=3, frames=(2, 5), deviations={"pause": 0.3}, truth=True, steps=True)
+    assert steps.dtype == np.int64 and len(steps) == len(X)
+    # The start row and the pauses carry no step; every step frame does.
+    np.testing.assert_array_equal(steps == -1, np.isin(kinds, ["start", "pause"]))
+    w = sp.per_step_weights(steps, lengths)
+    # By hand: each run of equal steps within a sequence weighs 1 in all.
+    at, want = 0, []
+    for n in lengths:
+        seq = steps[at : at + n]
+        runs = np.flatnonzero(np.diff(seq)) + 1
+        for run in np.split(seq, runs):
+            want += [1.0 / len(run)] * len(run)
+        at += n
+    np.testing.assert_allclose(w, want)
+    assert sp.per_step_weights([4, 4, 4, 7, 7, 4], [4, 2]).tolist() == [1 / 3, 1 / 3, 1 / 3, 1.0, 1.0, 1.0]
+    offers = np.zeros_like(Y, dtype=bool)
+    assert sp.count_errors(offers, Y) == Y.sum()
+    got = sp.count_errors(offers, Y, weights=w)
+    assert isinstance(got, float) and abs(got - float((Y.sum(axis=1) * w).sum())) < 1e-9
+    with pytest.raises(ValueError, match="weights"):
+        sp.count_errors(offers, Y, weights=w[:-1])
+
+
 def test_bad_input_raises_value_error_naming_the_problem(tmp_path):
     task = sp.Task.load(str(TASKS / "chair.toml"))
     X, lengths, Y = sp.simulate(task, 10, seed=1)

@@ -26,6 +26,7 @@ from ._supportive import (
     count_errors,
     decide,
     due_within,
+    per_step_weights,
     signatures,
     simulate,
 )
@@ -44,6 +45,7 @@ __all__ = [
     "decide",
     "due_within",
     "io",
+    "per_step_weights",
     "signatures",
     "simulate",
 ]

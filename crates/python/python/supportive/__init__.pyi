@@ -161,8 +161,14 @@ class BehaviourModel:
 def decide(probabilities: ArrayLike, threshold: float = 0.5) -> np.ndarray:
     """Which behaviours to offer: probability above ``threshold`` (NaN: no)."""
 
-def count_errors(offers: ArrayLike, labels: ArrayLike) -> int:
-    """False positives plus false negatives."""
+def count_errors(offers: ArrayLike, labels: ArrayLike, weights: Optional[ArrayLike] = None) -> Union[int, float]:
+    """False positives plus false negatives; with ``weights`` (one per row,
+    as ``per_step_weights`` gives), each row's errors weighted (a float)."""
+
+def per_step_weights(steps: ArrayLike, lengths: Optional[ArrayLike] = None) -> np.ndarray:
+    """Each frame's weight in an error count per leaf step: one over the
+    frames of its step (``steps`` as ``simulate(..., steps=True)`` gives; a
+    run of equal values within a sequence is one step)."""
 
 def due_within(Y: ArrayLike, lengths: Optional[ArrayLike] = None, horizon: int = 1) -> np.ndarray:
     """The truth of ``predict_within``: row ``t`` of each sequence, the
@@ -205,6 +211,7 @@ def simulate(
     signatures: Optional[dict[str, ArrayLike]] = None,
     deviations: Deviations = None,
     truth: bool = False,
+    steps: bool = False,
 ) -> tuple[np.ndarray, ...]:
     """``(X, lengths, Y)``: ``n`` trajectories as ``supportive simulate``
     writes them; ``Y`` has one column per ``task.behaviours``. ``frames``: a
@@ -214,7 +221,9 @@ def simulate(
     kinds or ``{"pause": r, "repeat": r, "skip": r, "foreign": r, "swap": r}``
     (docs/FORMATS.md). ``truth=True`` adds a fourth array, what each frame
     shows: ``"start"``, ``"step"``, ``"swap"``, ``"repeat"``, ``"pause"``,
-    ``"foreign"``."""
+    ``"foreign"``. ``steps=True`` adds one more: the leaf step whose labels
+    each frame carries (-1 for the start row, pauses and foreign actions),
+    for errors per leaf step (``per_step_weights``)."""
 
 class BayesFloor:
     """The exact predictor that knows the task, the signatures and the durations."""
