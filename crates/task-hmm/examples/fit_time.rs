@@ -2,11 +2,13 @@
 //! chair, 5 features, one frame per leaf (or `--frames MIN MAX` frames per
 //! leaf, uniformly), one thread.
 //!
-//! `cargo run --release -p task-hmm --example fit_time [-- --frames 1 5] [--restarts R] [--runs N] [--robust] [--plain]`
+//! `cargo run --release -p task-hmm --example fit_time [-- --frames 1 5] [--restarts R] [--runs N] [--robust] [--plain] [--segmental]`
 //!
 //! `--robust`: the model with deviation states, on data deviating at 0.1
 //! per step; `--plain`: EM without acceleration (the robust model's
-//! default is SQUAREM).
+//! default is SQUAREM); `--segmental`: signatures from equal segments of
+//! the task's most probable trajectory (`SignatureInit::Segmental`, one
+//! restart) instead of random restarts.
 #![allow(clippy::print_stdout)]
 
 use std::time::Instant;
@@ -37,6 +39,9 @@ fn main() {
     let mut cfg = TaskFitConfig::new().with_restarts(restarts).with_deviations(robust);
     if args.iter().any(|a| a == "--plain") {
         cfg = cfg.with_acceleration(hmm_core::Acceleration::None);
+    }
+    if args.iter().any(|a| a == "--segmental") {
+        cfg = cfg.with_init(task_hmm::SignatureInit::Segmental);
     }
     for run in 0..runs as u64 {
         let sigs = Signatures::for_task(&task, 5, &mut seed::rng(seed::derive(run, &[0]))).expect("signatures");
