@@ -27,6 +27,31 @@ pub enum HmmError {
         /// Columns found.
         found_cols: usize,
     },
+    /// A parameter of an emission family is out of its range (a variance
+    /// that is not positive, a covariance that is not symmetric positive
+    /// definite, a rate that is negative).
+    #[error("{what} of state {state}: {reason}")]
+    BadParameter {
+        /// Which parameter (`covars`, `lambdas`, ...).
+        what: &'static str,
+        /// The state it belongs to.
+        state: usize,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// A frame's value is not one its feature's family can take (NaN, a
+    /// missing value, is always allowed).
+    #[error("frame {frame}, feature {feature} = {value}: {expected}")]
+    BadValue {
+        /// The frame (row).
+        frame: usize,
+        /// The feature (column).
+        feature: usize,
+        /// The value found.
+        value: f64,
+        /// What the feature's family takes.
+        expected: &'static str,
+    },
     /// A parameter entry is not a probability.
     #[error("{what}[{row}][{col}] = {value} is not a probability in [0, 1]")]
     NotAProbability {

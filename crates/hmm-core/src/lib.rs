@@ -22,6 +22,10 @@
 //!   frame can reach, and Baum-Welch that keeps the structure (tied
 //!   emissions, transitions fixed, free on the edges, or tied per group);
 //! * with the `serde` feature, a versioned JSON model file (module `io`).
+//! * module [`emission`]: Bernoulli, categorical, Gaussian (four covariance
+//!   types), Poisson and mixed emission families for frames of real values
+//!   with missing values (`NaN`): likelihoods, EM statistics and M-steps,
+//!   sampling (not yet run by the engines above).
 //!
 //! # Numerics
 //! Results equal the log-space recursions (module [`reference`](mod@reference)) up to
@@ -91,11 +95,12 @@
 //! ```
 
 mod em;
+#[cfg(feature = "serde")]
+pub mod emission;
 mod engine;
 mod error;
 mod exec;
 mod inference;
-#[cfg(feature = "serde")]
 pub mod io;
 mod model;
 mod online;

@@ -14,7 +14,7 @@ pub struct Sample {
     pub observations: Sequence,
 }
 
-fn categorical<R: Rng + ?Sized>(rng: &mut R, p: impl Iterator<Item = f64>) -> usize {
+pub(crate) fn categorical<R: Rng + ?Sized>(rng: &mut R, p: impl Iterator<Item = f64>) -> usize {
     let u = unit_open(rng);
     let mut acc = 0.0;
     let mut last = 0;
