@@ -34,6 +34,42 @@ pub(super) fn moments(
     }
 }
 
+/// Adds `term(j, f, x)` over the observed values `x` of every frame to
+/// `out[(t, j)]`, for `k` states.
+fn add_per_feature(frames: MatRef<'_, f64>, k: usize, out: &mut Mat<f64>, term: impl Fn(usize, usize, f64) -> f64) {
+    for t in 0..frames.nrows() {
+        for j in 0..k {
+            let mut s = 0.0;
+            for f in 0..frames.ncols() {
+                let x = frames[(t, f)];
+                if !x.is_nan() {
+                    s += term(j, f, x);
+                }
+            }
+            out[(t, j)] += s;
+        }
+    }
+}
+
+/// A `K x F` parameter matrix with at least one state and one feature,
+/// every entry passing `check` (which says what is wrong otherwise).
+fn checked(what: &'static str, m: Mat<f64>, check: impl Fn(f64) -> Option<String>) -> Result<Mat<f64>, HmmError> {
+    if m.nrows() == 0 {
+        return Err(HmmError::NoStates);
+    }
+    if m.ncols() == 0 {
+        return Err(HmmError::NoFeatures);
+    }
+    for j in 0..m.nrows() {
+        for f in 0..m.ncols() {
+            if let Some(reason) = check(m[(j, f)]) {
+                return Err(HmmError::BadParameter { what, state: j, reason });
+            }
+        }
+    }
+    Ok(m)
+}
+
 fn check_probability(what: &'static str, state: usize, p: f64) -> Result<(), HmmError> {
     if (0.0..=1.0).contains(&p) {
         Ok(())
@@ -53,17 +89,9 @@ impl Bernoulli {
     /// [`HmmError::NoStates`], [`HmmError::NoFeatures`],
     /// [`HmmError::BadParameter`] for a value outside `[0, 1]`.
     pub fn new(p: Mat<f64>) -> Result<Self, HmmError> {
-        if p.nrows() == 0 {
-            return Err(HmmError::NoStates);
-        }
-        if p.ncols() == 0 {
-            return Err(HmmError::NoFeatures);
-        }
-        for j in 0..p.nrows() {
-            for f in 0..p.ncols() {
-                check_probability("Bernoulli probabilities", j, p[(j, f)])?;
-            }
-        }
+        let p = checked("Bernoulli probabilities", p, |v| {
+            (!(0.0..=1.0).contains(&v)).then(|| format!("{v} is not a probability in [0, 1]"))
+        })?;
         Ok(Self { p })
     }
 
@@ -82,19 +110,10 @@ impl Bernoulli {
     }
 
     pub(super) fn add_log_probs(&self, frames: MatRef<'_, f64>, out: &mut Mat<f64>) {
-        for t in 0..frames.nrows() {
-            for j in 0..self.n_states() {
-                let mut s = 0.0;
-                for f in 0..frames.ncols() {
-                    let x = frames[(t, f)];
-                    if !x.is_nan() {
-                        let p = self.p[(j, f)];
-                        s += if x == 1.0 { p.ln() } else { (1.0 - p).ln() };
-                    }
-                }
-                out[(t, j)] += s;
-            }
-        }
+        add_per_feature(frames, self.n_states(), out, |j, f, x| {
+            let p = self.p[(j, f)];
+            if x == 1.0 { p.ln() } else { (1.0 - p).ln() }
+        });
     }
 
     pub(super) fn m_step(&self, occupancy: &[f64], first: &Mat<f64>, floor: f64) -> Result<Self, HmmError> {
@@ -179,18 +198,7 @@ impl Categorical {
     }
 
     pub(super) fn add_log_probs(&self, frames: MatRef<'_, f64>, out: &mut Mat<f64>) {
-        for t in 0..frames.nrows() {
-            for j in 0..self.n_states() {
-                let mut s = 0.0;
-                for (f, p) in self.probs.iter().enumerate() {
-                    let x = frames[(t, f)];
-                    if !x.is_nan() {
-                        s += p[(j, x as usize)].ln();
-                    }
-                }
-                out[(t, j)] += s;
-            }
-        }
+        add_per_feature(frames, self.n_states(), out, |j, f, x| self.probs[f][(j, x as usize)].ln());
     }
 
     pub(super) fn accumulate(&self, counts: &mut [Mat<f64>], frames: MatRef<'_, f64>, gamma: MatRef<'_, f64>) {
@@ -243,24 +251,9 @@ impl Poisson {
     /// [`HmmError::NoStates`], [`HmmError::NoFeatures`],
     /// [`HmmError::BadParameter`] for a rate that is negative or not finite.
     pub fn new(rates: Mat<f64>) -> Result<Self, HmmError> {
-        if rates.nrows() == 0 {
-            return Err(HmmError::NoStates);
-        }
-        if rates.ncols() == 0 {
-            return Err(HmmError::NoFeatures);
-        }
-        for j in 0..rates.nrows() {
-            for f in 0..rates.ncols() {
-                let r = rates[(j, f)];
-                if !(r >= 0.0 && r.is_finite()) {
-                    return Err(HmmError::BadParameter {
-                        what: "Poisson rates",
-                        state: j,
-                        reason: format!("{r} is not a finite rate >= 0"),
-                    });
-                }
-            }
-        }
+        let rates = checked("Poisson rates", rates, |r| {
+            (!(r >= 0.0 && r.is_finite())).then(|| format!("{r} is not a finite rate >= 0"))
+        })?;
         Ok(Self { rates })
     }
 
@@ -279,21 +272,12 @@ impl Poisson {
     }
 
     pub(super) fn add_log_probs(&self, frames: MatRef<'_, f64>, out: &mut Mat<f64>) {
-        for t in 0..frames.nrows() {
-            for j in 0..self.n_states() {
-                let mut s = 0.0;
-                for f in 0..frames.ncols() {
-                    let x = frames[(t, f)];
-                    if !x.is_nan() {
-                        let lam = self.rates[(j, f)];
-                        // x ln(lambda) with 0 ln 0 = 0.
-                        let xl = if x == 0.0 { 0.0 } else { x * lam.ln() };
-                        s += xl - lam - libm::lgamma(x + 1.0);
-                    }
-                }
-                out[(t, j)] += s;
-            }
-        }
+        add_per_feature(frames, self.n_states(), out, |j, f, x| {
+            let lam = self.rates[(j, f)];
+            // x ln(lambda) with 0 ln 0 = 0.
+            let xl = if x == 0.0 { 0.0 } else { x * lam.ln() };
+            xl - lam - libm::lgamma(x + 1.0)
+        });
     }
 
     pub(super) fn m_step(&self, occupancy: &[f64], first: &Mat<f64>, prior: (f64, f64)) -> Result<Self, HmmError> {

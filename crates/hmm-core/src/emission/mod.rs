@@ -256,26 +256,21 @@ impl Emission {
         let block = frames.subcols(offset, self.n_features());
         match (self, stats) {
             (Self::Bernoulli(e), Stats::Moments { occupancy, first, second }) => {
-                discrete::moments(
-                    block,
-                    gamma,
-                    occupancy,
-                    first,
-                    second,
-                    |j, f| e.probabilities()[(j, f)],
-                    |j, f| e.probabilities()[(j, f)],
-                );
+                // x^2 = x for 0/1 values.
+                let p = e.probabilities();
+                discrete::moments(block, gamma, occupancy, first, second, |j, f| p[(j, f)], |j, f| p[(j, f)]);
             }
             (Self::Poisson(e), Stats::Moments { occupancy, first, second }) => {
-                let lam = e.rates();
+                // E[x^2] = lambda + lambda^2.
+                let l = e.rates();
                 discrete::moments(
                     block,
                     gamma,
                     occupancy,
                     first,
                     second,
-                    |j, f| lam[(j, f)],
-                    |j, f| lam[(j, f)] + lam[(j, f)] * lam[(j, f)],
+                    |j, f| l[(j, f)],
+                    |j, f| l[(j, f)] * (1.0 + l[(j, f)]),
                 );
             }
             (Self::Gaussian(e), stats) => e.accumulate(stats, block, gamma),
