@@ -89,6 +89,75 @@ use faer::{Accum, Mat, MatMut, MatRef, Par};
 use crate::scratch::Buf;
 use crate::{BernoulliHmm, Sequence};
 
+/// What the engine needs of a model with dense transitions: its sizes, its
+/// start and transition probabilities, and each frame's shifted emission
+/// terms. [`BernoulliHmm`] and [`crate::Hmm`] (any emission family) have it.
+pub(crate) trait Dense: Sync {
+    fn n_states(&self) -> usize;
+    fn n_features(&self) -> usize;
+    fn start(&self) -> &[f64];
+    fn transitions(&self) -> MatRef<'_, f64>;
+    /// Column `j` of the transition matrix.
+    fn transition_col(&self, j: usize) -> &[f64];
+    /// The shifted emission terms of `rows` frames `y` (column-major
+    /// `rows x F`) as [`emission_block`] writes them.
+    fn emission_block(
+        &self,
+        y: &[f64],
+        rows: usize,
+        b: &mut [f64],
+        m: &mut [f64],
+        spread: &mut [f64],
+        bad: &mut [bool],
+    );
+}
+
+impl Dense for BernoulliHmm {
+    fn n_states(&self) -> usize {
+        BernoulliHmm::n_states(self)
+    }
+    fn n_features(&self) -> usize {
+        BernoulliHmm::n_features(self)
+    }
+    fn start(&self) -> &[f64] {
+        BernoulliHmm::start(self)
+    }
+    fn transitions(&self) -> MatRef<'_, f64> {
+        BernoulliHmm::transitions(self)
+    }
+    fn transition_col(&self, j: usize) -> &[f64] {
+        BernoulliHmm::transition_col(self, j)
+    }
+    #[inline(always)]
+    fn emission_block(
+        &self,
+        y: &[f64],
+        rows: usize,
+        b: &mut [f64],
+        m: &mut [f64],
+        spread: &mut [f64],
+        bad: &mut [bool],
+    ) {
+        emission_block(self, y, rows, b, m, spread, bad);
+    }
+}
+
+/// Sequences of frames the engine reads: one value per frame and feature.
+pub(crate) trait Frames {
+    fn len(&self) -> usize;
+    fn value(&self, t: usize, f: usize) -> f64;
+}
+
+impl Frames for Sequence {
+    fn len(&self) -> usize {
+        Sequence::len(self)
+    }
+    #[inline(always)]
+    fn value(&self, t: usize, f: usize) -> f64 {
+        f64::from(self.frame(t)[f])
+    }
+}
+
 /// Normalised forward entries below this (subnormal numbers) have begun to
 /// lose precision, and the sequence is recomputed in log space.
 pub(crate) const TINY: f64 = f64::MIN_POSITIVE;
@@ -240,7 +309,7 @@ const Z_SAFE: f64 = 2.66e-261;
 /// sequence's end its frames are all zero and its emission terms exactly 1
 /// (no evidence: spread 0, never flagged; the shift is never read there).
 #[inline(always)]
-pub(crate) fn emissions(model: &BernoulliHmm, seqs: &[&Sequence]) -> Emissions {
+pub(crate) fn emissions<M: Dense, S: Frames>(model: &M, seqs: &[&S]) -> Emissions {
     let n = seqs.len();
     let lens: Vec<usize> = seqs.iter().map(|s| s.len()).collect();
     let t_len = lens.iter().copied().max().unwrap_or(0);
@@ -254,9 +323,9 @@ pub(crate) fn emissions(model: &BernoulliHmm, seqs: &[&Sequence]) -> Emissions {
         for (i, s) in seqs.iter().enumerate() {
             for step in 0..tr / n {
                 let t = first + step;
-                let frame = (t < s.len()).then(|| s.frame(t));
+                let inside = t < s.len();
                 for j in 0..f {
-                    y[y0 + j * tr + step * n + i] = frame.map_or(0.0, |fr| f64::from(fr[j]));
+                    y[y0 + j * tr + step * n + i] = if inside { s.value(t, j) } else { 0.0 };
                 }
             }
         }
@@ -292,8 +361,8 @@ pub(crate) fn emissions(model: &BernoulliHmm, seqs: &[&Sequence]) -> Emissions {
 /// flags. Past a row's end the terms are exactly 1 (spread 0, never
 /// flagged).
 #[inline(always)]
-fn tile_emissions(
-    model: &BernoulliHmm,
+fn tile_emissions<M: Dense>(
+    model: &M,
     y: &[f64],
     stack: Stack,
     lens: &[usize],
@@ -303,7 +372,7 @@ fn tile_emissions(
     let (b, shift, spread, bad) = out;
     let (k, f, n) = (model.n_states(), model.n_features(), stack.n);
     let (y0, tr) = stack.tile(tile, f);
-    emission_block(model, &y[y0..y0 + tr * f], tr, b, shift, spread, bad);
+    model.emission_block(&y[y0..y0 + tr * f], tr, b, shift, spread, bad);
     let first = tile * stack.tile_steps;
     for (i, &len) in lens.iter().enumerate() {
         for r in (len.max(first) - first..tr / n).map(|s| s * n + i) {
@@ -319,7 +388,7 @@ impl Emissions {
     /// Tile `tile`'s emission terms, `rows x K`: the stored ones of a
     /// batch of one tile, else computed into `scratch` (the same bits).
     #[inline(always)]
-    pub(crate) fn tile_b<'a>(&'a self, model: &BernoulliHmm, tile: usize, scratch: &'a mut Buf) -> &'a [f64] {
+    pub(crate) fn tile_b<'a, M: Dense>(&'a self, model: &M, tile: usize, scratch: &'a mut Buf) -> &'a [f64] {
         let (k, tr) = (model.n_states(), self.stack.tile_rows(tile));
         if !self.b.is_empty() {
             return &self.b[..tr * k];
@@ -390,6 +459,15 @@ pub(crate) fn emission_block(
             }
         }
     }
+    shift_and_exp(b, rows, m, spread, bad);
+}
+
+/// Turns the log-emission terms `b` (`rows x K`, column-major) into
+/// shifted emission probabilities: writes each row's shift `m` (its
+/// maximum) and spread (maximum minus minimum), `b = exp(l - m)`, and flags
+/// rows whose maximum is `-inf` or whose terms underflow.
+#[inline(always)]
+pub(crate) fn shift_and_exp(b: &mut [f64], rows: usize, m: &mut [f64], spread: &mut [f64], bad: &mut [bool]) {
     m.fill(f64::NEG_INFINITY);
     spread.fill(f64::INFINITY);
     for col in b.chunks_exact(rows) {
@@ -439,8 +517,8 @@ pub(crate) struct Forward {
 /// without a usable normaliser are flagged in `bad`.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-pub(crate) fn forward_step(
-    model: &BernoulliHmm,
+pub(crate) fn forward_step<M: Dense>(
+    model: &M,
     prev: Option<MatRef<'_, f64>>,
     b: &[f64],
     b_stride: usize,
@@ -584,9 +662,9 @@ impl Recursion {
     /// tile's forward variables go to `alpha` (`rows x K`) if given, its
     /// normalisers to `c` (`rows`).
     #[inline(always)]
-    fn tile(
+    fn tile<M: Dense>(
         &mut self,
-        model: &BernoulliHmm,
+        model: &M,
         em: &Emissions,
         tile: usize,
         b: &[f64],
@@ -630,7 +708,7 @@ impl Recursion {
 /// The forward pass of a batch; `keep_all` keeps every step's forward
 /// variables (else only a batch of one tile does).
 #[inline(always)]
-pub(crate) fn forward(model: &BernoulliHmm, em: &Emissions, keep_all: bool) -> Forward {
+pub(crate) fn forward<M: Dense>(model: &M, em: &Emissions, keep_all: bool) -> Forward {
     let (n, t_len, k, stack) = (em.n, em.t_len, model.n_states(), em.stack);
     let rows = n * t_len;
     let keep = keep_all || stack.n_tiles() == 1;
@@ -730,8 +808,8 @@ pub(crate) struct Backward {
 /// in cache and never stored for the whole batch. Rows flagged in the
 /// result's `bad` may have handed meaningless values to `sink`.
 #[inline(always)]
-pub(crate) fn backward(
-    model: &BernoulliHmm,
+pub(crate) fn backward<M: Dense>(
+    model: &M,
     em: &Emissions,
     fw: &Forward,
     mut sink: impl FnMut(&TileMarginals<'_>),
@@ -921,7 +999,7 @@ pub(crate) fn backward(
 /// `xi[(i, j)] *= a_ij`: sums of `alpha_t-1^T G_t` become expected
 /// transition counts. Column by column, so that it vectorises.
 #[inline(always)]
-pub(crate) fn times_transitions(xi: &mut Mat<f64>, model: &BernoulliHmm) {
+pub(crate) fn times_transitions<M: Dense>(xi: &mut Mat<f64>, model: &M) {
     for j in 0..model.n_states() {
         for (x, &a) in xi.col_as_slice_mut(j).iter_mut().zip(model.transition_col(j)) {
             *x *= a;

@@ -41,8 +41,10 @@ pub enum HmmError {
     },
     /// A frame's value is not one its feature's family can take (NaN, a
     /// missing value, is always allowed).
-    #[error("frame {frame}, feature {feature} = {value}: {expected}")]
+    #[error("sequence {sequence}, frame {frame}, feature {feature} = {value}: {expected}")]
     BadValue {
+        /// The sequence (0 for a single block of frames).
+        sequence: usize,
         /// The frame (row).
         frame: usize,
         /// The feature (column).

@@ -51,14 +51,19 @@ impl Executor {
 /// than the batch's first. `size` must depend only on its argument and
 /// fixed model sizes, so the plan never depends on the thread count.
 pub(crate) fn plan_padded(seqs: &[Sequence], size: impl Fn(usize) -> usize) -> Vec<Vec<usize>> {
-    let mut order: Vec<usize> = (0..seqs.len()).collect();
-    order.sort_by_key(|&i| seqs[i].len());
+    plan_lengths(&seqs.iter().map(Sequence::len).collect::<Vec<_>>(), size)
+}
+
+/// [`plan_padded`] from the sequences' lengths.
+pub(crate) fn plan_lengths(lens: &[usize], size: impl Fn(usize) -> usize) -> Vec<Vec<usize>> {
+    let mut order: Vec<usize> = (0..lens.len()).collect();
+    order.sort_by_key(|&i| lens[i]);
     let mut batches = Vec::new();
     let mut cur: Vec<usize> = Vec::new();
     for i in order {
-        let len = seqs[i].len();
+        let len = lens[i];
         if let Some(&first) = cur.first() {
-            let low = seqs[first].len();
+            let low = lens[first];
             if cur.len() >= size(len).max(1) || len > low + (low / 4).max(4) {
                 batches.push(std::mem::take(&mut cur));
             }

@@ -2,7 +2,7 @@
 
 use faer::{Mat, Par};
 
-use crate::engine;
+use crate::engine::{self, Dense, Frames};
 use crate::exec::{Executor, plan_padded};
 use crate::simd::vectorised;
 use crate::{BernoulliHmm, HmmError, Sequence, reference, viterbi};
@@ -153,75 +153,7 @@ impl BernoulliHmm {
 
     #[inline(always)]
     fn posterior_batch_inner(&self, seqs: &[&Sequence], transitions: bool) -> Vec<Option<Posterior>> {
-        let (n, k) = (seqs.len(), self.n_states());
-        let em = engine::emissions(self, seqs);
-        let fw = engine::forward(self, &em, false);
-        // Each row's smoothed marginals and, for its own expected
-        // transitions, its alpha_0..T-2 laid out K x (T-1) and G_1..T-1
-        // laid out (T-1) x K (so that their product reads both column by
-        // column), filled tile by tile.
-        let per_row = transitions && n > 1;
-        let mut smoothed: Vec<Mat<f64>> = seqs.iter().map(|s| Mat::zeros(s.len(), k)).collect();
-        let inner = |s: &&Sequence| if per_row { s.len().saturating_sub(1) } else { 0 };
-        let mut a_prev: Vec<Mat<f64>> = seqs.iter().map(|s| Mat::zeros(k, inner(s))).collect();
-        let mut g_next: Vec<Mat<f64>> = seqs.iter().map(|s| Mat::zeros(inner(s), k)).collect();
-        let bw = engine::backward(self, &em, &fw, |tm| {
-            let steps = tm.rows / n;
-            for (i, seq) in seqs.iter().enumerate() {
-                let last = seq.len().min(tm.first + steps);
-                for j in 0..k {
-                    let col = j * tm.rows..(j + 1) * tm.rows;
-                    let (gam, gg, al) = (&tm.gamma[col.clone()], &tm.g[col.clone()], &tm.alpha[col]);
-                    for t in tm.first..last {
-                        let r = (t - tm.first) * n + i;
-                        smoothed[i][(t, j)] = gam[r];
-                        if per_row && t > 0 {
-                            g_next[i][(t - 1, j)] = gg[r];
-                        }
-                        if per_row && t + 1 < seq.len() {
-                            a_prev[i][(j, t)] = al[r];
-                        }
-                    }
-                }
-            }
-        });
-        // Plain loops: an iterator's `fold` would be compiled outside the
-        // vectorised context.
-        let mut out = Vec::with_capacity(n);
-        for (i, (seq, smoothed)) in seqs.iter().zip(smoothed).enumerate() {
-            if bw.bad[i] {
-                let (smoothed, expected_transitions, log_likelihood) = reference::posterior(self, seq);
-                out.push((log_likelihood > f64::NEG_INFINITY).then_some(Posterior {
-                    smoothed,
-                    expected_transitions,
-                    log_likelihood,
-                }));
-                continue;
-            }
-            let expected_transitions = if !transitions {
-                Mat::zeros(0, 0)
-            } else if n == 1 {
-                bw.xi.clone()
-            } else {
-                // sum_t alpha_t-1^T G_t for this row alone, times A
-                // elementwise.
-                let mut xi = Mat::zeros(k, k);
-                if seq.len() > 1 {
-                    faer::linalg::matmul::matmul(
-                        xi.as_mut(),
-                        faer::Accum::Replace,
-                        a_prev[i].as_ref(),
-                        g_next[i].as_ref(),
-                        1.0,
-                        Par::Seq,
-                    );
-                }
-                engine::times_transitions(&mut xi, self);
-                xi
-            };
-            out.push(Some(Posterior { smoothed, expected_transitions, log_likelihood: fw.loglik[i] }));
-        }
-        out
+        posterior_batch(self, seqs, transitions, |s| reference::posterior(self, s))
     }
 
     /// The Viterbi path (computed in log space, ties to the lowest state
@@ -319,6 +251,89 @@ impl BernoulliHmm {
     }
 }
 
+/// Posteriors of a batch of sequences of a dense model; `None` for an
+/// impossible one; `log_space` gives a flagged sequence's exact smoothed
+/// marginals, expected transitions and log-likelihood. Without
+/// `transitions`, the expected transitions of the fast path are left empty
+/// (`0 x 0`).
+#[inline(always)]
+pub(crate) fn posterior_batch<M: Dense, S: Frames>(
+    model: &M,
+    seqs: &[&S],
+    transitions: bool,
+    log_space: impl Fn(&S) -> (Mat<f64>, Mat<f64>, f64),
+) -> Vec<Option<Posterior>> {
+    let (n, k) = (seqs.len(), model.n_states());
+    let em = engine::emissions(model, seqs);
+    let fw = engine::forward(model, &em, false);
+    // Each row's smoothed marginals and, for its own expected
+    // transitions, its alpha_0..T-2 laid out K x (T-1) and G_1..T-1
+    // laid out (T-1) x K (so that their product reads both column by
+    // column), filled tile by tile.
+    let per_row = transitions && n > 1;
+    let mut smoothed: Vec<Mat<f64>> = seqs.iter().map(|s| Mat::zeros(s.len(), k)).collect();
+    let inner = |s: &&S| if per_row { s.len().saturating_sub(1) } else { 0 };
+    let mut a_prev: Vec<Mat<f64>> = seqs.iter().map(|s| Mat::zeros(k, inner(s))).collect();
+    let mut g_next: Vec<Mat<f64>> = seqs.iter().map(|s| Mat::zeros(inner(s), k)).collect();
+    let bw = engine::backward(model, &em, &fw, |tm| {
+        let steps = tm.rows / n;
+        for (i, seq) in seqs.iter().enumerate() {
+            let last = seq.len().min(tm.first + steps);
+            for j in 0..k {
+                let col = j * tm.rows..(j + 1) * tm.rows;
+                let (gam, gg, al) = (&tm.gamma[col.clone()], &tm.g[col.clone()], &tm.alpha[col]);
+                for t in tm.first..last {
+                    let r = (t - tm.first) * n + i;
+                    smoothed[i][(t, j)] = gam[r];
+                    if per_row && t > 0 {
+                        g_next[i][(t - 1, j)] = gg[r];
+                    }
+                    if per_row && t + 1 < seq.len() {
+                        a_prev[i][(j, t)] = al[r];
+                    }
+                }
+            }
+        }
+    });
+    // Plain loops: an iterator's `fold` would be compiled outside the
+    // vectorised context.
+    let mut out = Vec::with_capacity(n);
+    for (i, (seq, smoothed)) in seqs.iter().zip(smoothed).enumerate() {
+        if bw.bad[i] {
+            let (smoothed, expected_transitions, log_likelihood) = log_space(seq);
+            out.push((log_likelihood > f64::NEG_INFINITY).then_some(Posterior {
+                smoothed,
+                expected_transitions,
+                log_likelihood,
+            }));
+            continue;
+        }
+        let expected_transitions = if !transitions {
+            Mat::zeros(0, 0)
+        } else if n == 1 {
+            bw.xi.clone()
+        } else {
+            // sum_t alpha_t-1^T G_t for this row alone, times A
+            // elementwise.
+            let mut xi = Mat::zeros(k, k);
+            if seq.len() > 1 {
+                faer::linalg::matmul::matmul(
+                    xi.as_mut(),
+                    faer::Accum::Replace,
+                    a_prev[i].as_ref(),
+                    g_next[i].as_ref(),
+                    1.0,
+                    Par::Seq,
+                );
+            }
+            engine::times_transitions(&mut xi, model);
+            xi
+        };
+        out.push(Some(Posterior { smoothed, expected_transitions, log_likelihood: fw.loglik[i] }));
+    }
+    out
+}
+
 /// Runs `f` on the batches of `seqs` (in the fixed plan of
 /// [`BernoulliHmm::plan`]) with parallelism `par`. `f` returns one result
 /// per sequence of its batch, in batch order; they come back in the order
@@ -334,14 +349,14 @@ fn batched<T: Send>(
 
 /// Runs `f` on the given batches of `seqs` with parallelism `par`; results
 /// come back in the order of `seqs` (every index must be in exactly one batch).
-pub(crate) fn run_batches<T: Send>(
-    seqs: &[Sequence],
+pub(crate) fn run_batches<S: Sync, T: Send>(
+    seqs: &[S],
     batches: &[Vec<usize>],
     par: Par,
-    f: impl Fn(&[&Sequence]) -> Vec<T> + Sync + Send,
+    f: impl Fn(&[&S]) -> Vec<T> + Sync + Send,
 ) -> Vec<T> {
     let results = Executor::new(par).map(batches, |idx| {
-        let refs: Vec<&Sequence> = idx.iter().map(|&i| &seqs[i]).collect();
+        let refs: Vec<&S> = idx.iter().map(|&i| &seqs[i]).collect();
         f(&refs)
     });
     let mut out: Vec<Option<T>> = (0..seqs.len()).map(|_| None).collect();

@@ -25,7 +25,8 @@
 //! * module [`emission`]: Bernoulli, categorical, Gaussian (four covariance
 //!   types), Poisson and mixed emission families for frames of real values
 //!   with missing values (`NaN`): likelihoods, EM statistics and M-steps,
-//!   sampling (not yet run by the engines above).
+//!   sampling; [`Hmm`] runs them on [`Recording`]s with the dense engine
+//!   (log-likelihoods, posteriors, sampling, Baum-Welch).
 //!
 //! # Numerics
 //! Results equal the log-space recursions (module [`reference`](mod@reference)) up to
@@ -100,6 +101,7 @@ pub mod emission;
 mod engine;
 mod error;
 mod exec;
+mod hmm;
 mod inference;
 pub mod io;
 mod model;
@@ -118,6 +120,7 @@ pub use em::{
 };
 pub use error::HmmError;
 pub use faer::{Mat, MatRef, Par};
+pub use hmm::{Hmm, HmmFit, HmmFitConfig, Recording};
 pub use inference::{Filtered, Posterior, ViterbiPath};
 pub use model::BernoulliHmm;
 pub use online::OnlineFilter;

@@ -122,18 +122,8 @@ impl BernoulliHmm {
             return Err(HmmError::NoFeatures);
         }
         let f = emission.ncols();
-        check_shape("transitions", &transitions, k, k)?;
+        let (start, transitions) = chain(start, transitions)?;
         check_shape("emission", &emission, k, f)?;
-        let mut start = start;
-        normalise_row("start", 0, &mut start)?;
-        let mut transitions = transitions;
-        for i in 0..k {
-            let mut row: Vec<f64> = (0..k).map(|j| transitions[(i, j)]).collect();
-            normalise_row("transitions", i, &mut row)?;
-            for (j, v) in row.into_iter().enumerate() {
-                transitions[(i, j)] = v;
-            }
-        }
         for i in 0..k {
             for j in 0..f {
                 let v = emission[(i, j)];
@@ -241,6 +231,27 @@ impl Cache {
             table,
         }
     }
+}
+
+/// Checks a start distribution and a `K x K` transition matrix (at least
+/// one state; probabilities; rows summing to 1 within 1e-6, renormalised).
+pub(crate) fn chain(start: Vec<f64>, transitions: Mat<f64>) -> Result<(Vec<f64>, Mat<f64>), HmmError> {
+    let k = start.len();
+    if k == 0 {
+        return Err(HmmError::NoStates);
+    }
+    check_shape("transitions", &transitions, k, k)?;
+    let mut start = start;
+    normalise_row("start", 0, &mut start)?;
+    let mut transitions = transitions;
+    for i in 0..k {
+        let mut row: Vec<f64> = (0..k).map(|j| transitions[(i, j)]).collect();
+        normalise_row("transitions", i, &mut row)?;
+        for (j, v) in row.into_iter().enumerate() {
+            transitions[(i, j)] = v;
+        }
+    }
+    Ok((start, transitions))
 }
 
 fn check_shape(what: &'static str, m: &Mat<f64>, rows: usize, cols: usize) -> Result<(), HmmError> {

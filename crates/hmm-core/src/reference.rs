@@ -9,7 +9,7 @@
 //! These functions assume the sequence's feature count matches the model
 //! (the public [`BernoulliHmm`] methods check it first).
 
-use faer::Mat;
+use faer::{Mat, MatRef};
 
 use crate::{BernoulliHmm, Sequence};
 
@@ -41,18 +41,24 @@ pub fn log_emissions(model: &BernoulliHmm, seq: &Sequence) -> Mat<f64> {
 /// Log forward variables `ln P(y_0..t, H_t = k)`, `T x K`, and the log-likelihood.
 #[must_use]
 pub fn log_forward(model: &BernoulliHmm, seq: &Sequence) -> (Mat<f64>, f64) {
-    let (t_len, k) = (seq.len(), model.n_states());
     let lb = log_emissions(model, seq);
-    let la_tr = &model.cache.log_transitions;
+    log_forward_from(&model.cache.log_start, model.cache.log_transitions.as_ref(), lb.as_ref())
+}
+
+/// [`log_forward`] of any model: from log start probabilities `ls`, log
+/// transitions `lt` and log-emissions `lb` (`T x K`).
+#[must_use]
+pub fn log_forward_from(ls: &[f64], lt: MatRef<'_, f64>, lb: MatRef<'_, f64>) -> (Mat<f64>, f64) {
+    let (t_len, k) = (lb.nrows(), lb.ncols());
     let mut la = Mat::zeros(t_len, k);
     for j in 0..k {
-        la[(0, j)] = model.cache.log_start[j] + lb[(0, j)];
+        la[(0, j)] = ls[j] + lb[(0, j)];
     }
     let mut terms = vec![0.0; k];
     for t in 1..t_len {
         for j in 0..k {
             for (i, term) in terms.iter_mut().enumerate() {
-                *term = la[(t - 1, i)] + la_tr[(i, j)];
+                *term = la[(t - 1, i)] + lt[(i, j)];
             }
             la[(t, j)] = log_sum_exp(&terms) + lb[(t, j)];
         }
@@ -65,20 +71,62 @@ pub fn log_forward(model: &BernoulliHmm, seq: &Sequence) -> (Mat<f64>, f64) {
 /// Log backward variables `ln P(y_t+1..T-1 | H_t = k)`, `T x K`.
 #[must_use]
 pub fn log_backward(model: &BernoulliHmm, seq: &Sequence) -> Mat<f64> {
-    let (t_len, k) = (seq.len(), model.n_states());
     let lb = log_emissions(model, seq);
-    let la_tr = &model.cache.log_transitions;
+    log_backward_from(model.cache.log_transitions.as_ref(), lb.as_ref())
+}
+
+/// [`log_backward`] of any model (arguments as [`log_forward_from`]).
+#[must_use]
+pub fn log_backward_from(lt: MatRef<'_, f64>, lb: MatRef<'_, f64>) -> Mat<f64> {
+    let (t_len, k) = (lb.nrows(), lb.ncols());
     let mut lbeta = Mat::zeros(t_len, k);
     let mut terms = vec![0.0; k];
     for t in (0..t_len - 1).rev() {
         for i in 0..k {
             for (j, term) in terms.iter_mut().enumerate() {
-                *term = la_tr[(i, j)] + lb[(t + 1, j)] + lbeta[(t + 1, j)];
+                *term = lt[(i, j)] + lb[(t + 1, j)] + lbeta[(t + 1, j)];
             }
             lbeta[(t, i)] = log_sum_exp(&terms);
         }
     }
     lbeta
+}
+
+/// [`posterior`] of any model from its start probabilities, transitions
+/// and log-emissions `lb` (`T x K`).
+#[must_use]
+pub fn posterior_from_log_emissions(
+    start: &[f64],
+    a: MatRef<'_, f64>,
+    lb: MatRef<'_, f64>,
+) -> (Mat<f64>, Mat<f64>, f64) {
+    let ls: Vec<f64> = start.iter().map(|p| p.ln()).collect();
+    let lt = Mat::from_fn(a.nrows(), a.ncols(), |i, j| a[(i, j)].ln());
+    let (la, ll) = log_forward_from(&ls, lt.as_ref(), lb);
+    let lbeta = log_backward_from(lt.as_ref(), lb);
+    smoothed_and_transitions(la.as_ref(), lbeta.as_ref(), lt.as_ref(), lb, ll)
+}
+
+/// Smoothed marginals and summed expected transitions from log forward and
+/// backward variables.
+fn smoothed_and_transitions(
+    la: MatRef<'_, f64>,
+    lbeta: MatRef<'_, f64>,
+    lt: MatRef<'_, f64>,
+    lb: MatRef<'_, f64>,
+    ll: f64,
+) -> (Mat<f64>, Mat<f64>, f64) {
+    let (t_len, k) = (la.nrows(), la.ncols());
+    let gamma = Mat::from_fn(t_len, k, |t, j| (la[(t, j)] + lbeta[(t, j)] - ll).exp());
+    let mut xi = Mat::zeros(k, k);
+    for t in 0..t_len - 1 {
+        for i in 0..k {
+            for j in 0..k {
+                xi[(i, j)] += (la[(t, i)] + lt[(i, j)] + lb[(t + 1, j)] + lbeta[(t + 1, j)] - ll).exp();
+            }
+        }
+    }
+    (gamma, xi, ll)
 }
 
 /// Filtered marginals `P(H_t | y_0..t)`, `T x K`, and the log-likelihood.
@@ -111,21 +159,10 @@ pub(crate) fn normalised_rows(la: &Mat<f64>) -> Mat<f64> {
 /// time) and the log-likelihood. NaN for an impossible sequence.
 #[must_use]
 pub fn posterior(model: &BernoulliHmm, seq: &Sequence) -> (Mat<f64>, Mat<f64>, f64) {
-    let (t_len, k) = (seq.len(), model.n_states());
     let (la, ll) = log_forward(model, seq);
     let lbeta = log_backward(model, seq);
     let lb = log_emissions(model, seq);
-    let gamma = Mat::from_fn(t_len, k, |t, j| (la[(t, j)] + lbeta[(t, j)] - ll).exp());
-    let la_tr = &model.cache.log_transitions;
-    let mut xi = Mat::zeros(k, k);
-    for t in 0..t_len - 1 {
-        for i in 0..k {
-            for j in 0..k {
-                xi[(i, j)] += (la[(t, i)] + la_tr[(i, j)] + lb[(t + 1, j)] + lbeta[(t + 1, j)] - ll).exp();
-            }
-        }
-    }
-    (gamma, xi, ll)
+    smoothed_and_transitions(la.as_ref(), lbeta.as_ref(), model.cache.log_transitions.as_ref(), lb.as_ref(), ll)
 }
 
 /// The most probable state path and its joint log-probability

@@ -23,9 +23,9 @@
 //! decreases.
 //!
 //! # Status
-//! This module is the families' arithmetic, tested against brute force;
-//! the dense and sparse engines do not yet run on it (they know
-//! [`crate::BernoulliHmm`]'s emissions only).
+//! [`crate::Hmm`] runs these families on the dense engine (inference and
+//! Baum-Welch); the sparse engine and the task-structured model know
+//! [`crate::BernoulliHmm`]'s emissions only.
 
 mod discrete;
 mod gaussian;
@@ -109,6 +109,41 @@ pub enum Stats {
     Blocks(Vec<Stats>),
 }
 
+impl Stats {
+    /// Adds `other` (statistics of the same family) to these.
+    ///
+    /// # Panics
+    /// If `other` is of another family or shape.
+    pub fn add(&mut self, other: &Stats) {
+        let add_vec = |a: &mut Vec<f64>, b: &Vec<f64>| a.iter_mut().zip(b).for_each(|(x, y)| *x += y);
+        match (self, other) {
+            (Stats::Moments { occupancy, first, second }, Stats::Moments { occupancy: o, first: f, second: s }) => {
+                add_vec(occupancy, o);
+                *first += f;
+                *second += s;
+            }
+            (Stats::Outer { occupancy, first, second }, Stats::Outer { occupancy: o, first: f, second: s }) => {
+                add_vec(occupancy, o);
+                *first += f;
+                for (a, b) in second.iter_mut().zip(s) {
+                    *a += b;
+                }
+            }
+            (Stats::Counts(a), Stats::Counts(b)) => {
+                for (x, y) in a.iter_mut().zip(b) {
+                    *x += y;
+                }
+            }
+            (Stats::Blocks(a), Stats::Blocks(b)) => {
+                for (x, y) in a.iter_mut().zip(b) {
+                    x.add(y);
+                }
+            }
+            _ => panic!("statistics of another family"),
+        }
+    }
+}
+
 impl Emission {
     /// Hidden states.
     #[must_use]
@@ -169,7 +204,13 @@ impl Emission {
                 for f in 0..width {
                     let v = frames[(t, offset + f)];
                     if !v.is_nan() && !ok(f, v) {
-                        return Err(HmmError::BadValue { frame: t, feature: offset + f, value: v, expected });
+                        return Err(HmmError::BadValue {
+                            sequence: 0,
+                            frame: t,
+                            feature: offset + f,
+                            value: v,
+                            expected,
+                        });
                     }
                 }
             }

@@ -1,0 +1,462 @@
+//! [`Hmm`]: dense transitions and an emission of any family
+//! ([`Emission`]), on recordings of real values with missing ones
+//! ([`Recording`]), run by the same batched engine as [`crate::BernoulliHmm`].
+
+use faer::{Mat, MatRef, Par};
+use rand::Rng;
+
+use crate::em::{StopReason, iterate};
+use crate::emission::{Emission, Priors, Stats};
+use crate::engine::{self, Dense, Frames};
+use crate::exec::{Executor, plan_lengths};
+use crate::inference::{posterior_batch, run_batches};
+use crate::simd::vectorised;
+use crate::{HmmError, Posterior, reference};
+
+/// A sequence of frames of `f64` values, `NaN` where a feature is missing.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Recording {
+    n_features: usize,
+    values: Vec<f64>,
+}
+
+impl Recording {
+    /// Frames of `n_features` values each, one after another.
+    ///
+    /// # Errors
+    /// [`HmmError::NoFeatures`], [`HmmError::RaggedFrames`],
+    /// [`HmmError::EmptySequence`].
+    pub fn new(n_features: usize, values: Vec<f64>) -> Result<Self, HmmError> {
+        if n_features == 0 {
+            return Err(HmmError::NoFeatures);
+        }
+        if !values.len().is_multiple_of(n_features) {
+            return Err(HmmError::RaggedFrames { len: values.len(), n_features });
+        }
+        if values.is_empty() {
+            return Err(HmmError::EmptySequence { sequence: 0 });
+        }
+        Ok(Self { n_features, values })
+    }
+
+    /// Frames.
+    #[must_use]
+    pub fn len(&self) -> usize {
+        self.values.len() / self.n_features
+    }
+
+    /// Never true (a recording has at least one frame).
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.values.is_empty()
+    }
+
+    /// Features per frame.
+    #[must_use]
+    pub fn n_features(&self) -> usize {
+        self.n_features
+    }
+
+    /// Frame `t`.
+    #[must_use]
+    pub fn frame(&self, t: usize) -> &[f64] {
+        &self.values[t * self.n_features..(t + 1) * self.n_features]
+    }
+
+    /// All frames, `len x F`.
+    #[must_use]
+    pub fn frames(&self) -> MatRef<'_, f64> {
+        MatRef::from_row_major_slice(&self.values, self.len(), self.n_features)
+    }
+}
+
+impl Frames for Recording {
+    fn len(&self) -> usize {
+        Recording::len(self)
+    }
+    #[inline(always)]
+    fn value(&self, t: usize, f: usize) -> f64 {
+        self.values[t * self.n_features + f]
+    }
+}
+
+/// A hidden Markov model with dense transitions and emissions of any
+/// family.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Hmm {
+    start: Vec<f64>,
+    transitions: Mat<f64>,
+    emission: Emission,
+}
+
+/// How [`Hmm::fit`] runs: Baum-Welch from the given model.
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub struct HmmFitConfig {
+    /// Most EM iterations (100).
+    pub max_iterations: usize,
+    /// Stop when the log-likelihood's relative gain is below this (1e-6).
+    pub tolerance: f64,
+    /// The emission M-step's priors (hmmlearn's defaults).
+    pub priors: Priors,
+    /// Learn the start and transition probabilities (`true`).
+    pub learn_transitions: bool,
+    /// Parallelism over batches (`Par::Seq`).
+    pub parallelism: Par,
+}
+
+impl Default for HmmFitConfig {
+    fn default() -> Self {
+        Self {
+            max_iterations: 100,
+            tolerance: 1e-6,
+            priors: Priors::default(),
+            learn_transitions: true,
+            parallelism: Par::Seq,
+        }
+    }
+}
+
+impl HmmFitConfig {
+    /// The defaults.
+    #[must_use]
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Sets [`HmmFitConfig::max_iterations`].
+    #[must_use]
+    pub fn with_max_iterations(mut self, v: usize) -> Self {
+        self.max_iterations = v;
+        self
+    }
+
+    /// Sets [`HmmFitConfig::tolerance`].
+    #[must_use]
+    pub fn with_tolerance(mut self, v: f64) -> Self {
+        self.tolerance = v;
+        self
+    }
+
+    /// Sets [`HmmFitConfig::priors`].
+    #[must_use]
+    pub fn with_priors(mut self, v: Priors) -> Self {
+        self.priors = v;
+        self
+    }
+
+    /// Sets [`HmmFitConfig::learn_transitions`].
+    #[must_use]
+    pub fn with_learn_transitions(mut self, v: bool) -> Self {
+        self.learn_transitions = v;
+        self
+    }
+
+    /// Sets [`HmmFitConfig::parallelism`].
+    #[must_use]
+    pub fn with_parallelism(mut self, v: Par) -> Self {
+        self.parallelism = v;
+        self
+    }
+}
+
+/// What [`Hmm::fit`] returns.
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub struct HmmFit {
+    /// The fitted model.
+    pub model: Hmm,
+    /// The observed-data log-likelihood before each M-step, and of the
+    /// final model last.
+    pub trace: Vec<f64>,
+    /// Why EM stopped.
+    pub stop: StopReason,
+}
+
+/// EM's statistics over many recordings.
+struct Totals {
+    loglik: f64,
+    start: Vec<f64>,
+    trans: Mat<f64>,
+    emission: Stats,
+}
+
+impl Hmm {
+    /// # Errors
+    /// [`HmmError::NoStates`], [`HmmError::Shape`],
+    /// [`HmmError::NotAProbability`], [`HmmError::NotStochastic`] for the
+    /// start and transitions; [`HmmError::InvalidOption`] if the emission
+    /// has another number of states.
+    pub fn new(start: Vec<f64>, transitions: Mat<f64>, emission: Emission) -> Result<Self, HmmError> {
+        let (start, transitions) = crate::model::chain(start, transitions)?;
+        if emission.n_states() != start.len() {
+            return Err(HmmError::InvalidOption {
+                option: "emission",
+                reason: format!("has {} states, the transitions {}", emission.n_states(), start.len()),
+            });
+        }
+        Ok(Self { start, transitions, emission })
+    }
+
+    /// Start probabilities.
+    #[must_use]
+    pub fn start(&self) -> &[f64] {
+        &self.start
+    }
+
+    /// Transition matrix, `K x K`.
+    #[must_use]
+    pub fn transitions(&self) -> MatRef<'_, f64> {
+        self.transitions.as_ref()
+    }
+
+    /// The emission family and its parameters.
+    #[must_use]
+    pub fn emission(&self) -> &Emission {
+        &self.emission
+    }
+
+    /// Hidden states.
+    #[must_use]
+    pub fn n_states(&self) -> usize {
+        self.start.len()
+    }
+
+    /// Features per frame.
+    #[must_use]
+    pub fn n_features(&self) -> usize {
+        self.emission.n_features()
+    }
+
+    fn check_all(&self, recs: &[Recording]) -> Result<(), HmmError> {
+        for (i, r) in recs.iter().enumerate() {
+            if r.n_features() != self.n_features() {
+                return Err(HmmError::FeatureMismatch {
+                    sequence: i,
+                    expected: self.n_features(),
+                    found: r.n_features(),
+                });
+            }
+            self.emission.check_frames(r.frames()).map_err(|e| match e {
+                HmmError::BadValue { frame, feature, value, expected, .. } => {
+                    HmmError::BadValue { sequence: i, frame, feature, value, expected }
+                }
+                other => other,
+            })?;
+        }
+        Ok(())
+    }
+
+    fn plan(&self, recs: &[Recording]) -> Vec<Vec<usize>> {
+        let lens: Vec<usize> = recs.iter().map(Recording::len).collect();
+        plan_lengths(&lens, |len| engine::batch_size(self.n_states(), len))
+    }
+
+    /// The exact log-space recursions on one recording: smoothed
+    /// marginals, expected transitions and the log-likelihood (`-inf`, and
+    /// empty marginals, if it is impossible).
+    #[must_use]
+    pub fn log_space_posterior(&self, rec: &Recording) -> (Mat<f64>, Mat<f64>, f64) {
+        let mut lb = Mat::zeros(0, 0);
+        self.emission.log_probs(rec.frames(), &mut lb);
+        reference::posterior_from_log_emissions(&self.start, self.transitions.as_ref(), lb.as_ref())
+    }
+
+    /// Log-likelihood of every recording, batched and run with parallelism
+    /// `par`.
+    ///
+    /// # Errors
+    /// [`HmmError::FeatureMismatch`], [`HmmError::BadValue`] naming the
+    /// first bad recording.
+    pub fn log_likelihoods(&self, recs: &[Recording], par: Par) -> Result<Vec<f64>, HmmError> {
+        self.check_all(recs)?;
+        Ok(run_batches(recs, &self.plan(recs), par, |b| {
+            let fw = vectorised(
+                #[inline(always)]
+                || engine::forward(self, &engine::emissions(self, b), false),
+            );
+            b.iter()
+                .enumerate()
+                .map(|(i, r)| if fw.bad[i] { self.log_space_posterior(r).2 } else { fw.loglik[i] })
+                .collect()
+        }))
+    }
+
+    /// Smoothed marginals, expected transitions and log-likelihood of every
+    /// recording.
+    ///
+    /// # Errors
+    /// As [`Hmm::log_likelihoods`]; [`HmmError::ImpossibleSequence`].
+    pub fn posteriors(&self, recs: &[Recording], par: Par) -> Result<Vec<Posterior>, HmmError> {
+        self.check_all(recs)?;
+        let out = run_batches(recs, &self.plan(recs), par, |b| {
+            vectorised(
+                #[inline(always)]
+                || posterior_batch(self, b, true, |r| self.log_space_posterior(r)),
+            )
+        });
+        out.into_iter().enumerate().map(|(i, p)| p.ok_or(HmmError::ImpossibleSequence { sequence: i })).collect()
+    }
+
+    /// A state path of `len` frames (at least one) and its frames.
+    pub fn sample<R: Rng + ?Sized>(&self, len: usize, rng: &mut R) -> (Vec<usize>, Recording) {
+        let len = len.max(1);
+        let k = self.n_states();
+        let mut states = Vec::with_capacity(len);
+        let mut values = Vec::with_capacity(len * self.n_features());
+        let mut s = crate::sample::categorical(rng, self.start.iter().copied());
+        for t in 0..len {
+            if t > 0 {
+                s = crate::sample::categorical(rng, (0..k).map(|j| self.transitions[(s, j)]));
+            }
+            states.push(s);
+            values.extend(self.emission.sample(s, rng));
+        }
+        (states, Recording::new(self.n_features(), values).expect("whole frames"))
+    }
+
+    /// Baum-Welch from this model: the E-step by the batched engine, the
+    /// emission M-step of its family (missing values filled in by their
+    /// conditional expectations), start and transitions re-estimated.
+    ///
+    /// # Errors
+    /// As [`Hmm::posteriors`]; [`HmmError::NoSequences`];
+    /// [`HmmError::BadParameter`] from an M-step.
+    pub fn fit(&self, recs: &[Recording], cfg: &HmmFitConfig) -> Result<HmmFit, HmmError> {
+        if recs.is_empty() {
+            return Err(HmmError::NoSequences);
+        }
+        self.check_all(recs)?;
+        let batches = self.plan(recs);
+        let exec = Executor::new(cfg.parallelism);
+        let e_step = |m: &Hmm| -> Result<(Totals, f64), HmmError> {
+            let parts = exec.map(&batches, |idx| m.batch_totals(recs, idx));
+            let mut parts = parts.into_iter();
+            let mut total = parts.next().expect("at least one batch")?;
+            for p in parts {
+                total.add(&p?);
+            }
+            let ll = total.loglik;
+            Ok((total, ll))
+        };
+        let m_step = |m: &Hmm, st: &Totals| -> Result<Hmm, HmmError> {
+            let emission = m.emission.m_step(&st.emission, &cfg.priors)?;
+            if !cfg.learn_transitions {
+                return Ok(Hmm { emission, ..m.clone() });
+            }
+            let k = m.n_states();
+            let total: f64 = st.start.iter().sum();
+            let start = if total > 0.0 { st.start.iter().map(|v| v / total).collect() } else { m.start.clone() };
+            let transitions = Mat::from_fn(k, k, |i, j| {
+                let out: f64 = (0..k).map(|jj| st.trans[(i, jj)]).sum();
+                if out > 0.0 { st.trans[(i, j)] / out } else { m.transitions[(i, j)] }
+            });
+            Hmm::new(start, transitions, emission)
+        };
+        let (model, _, trace, stop) = iterate(self.clone(), cfg.max_iterations, cfg.tolerance, e_step, m_step)?;
+        Ok(HmmFit { model, trace, stop })
+    }
+
+    /// EM's statistics of one batch: by the engine, tile by tile; a
+    /// recording it flags, in log space.
+    fn batch_totals(&self, recs: &[Recording], idx: &[usize]) -> Result<Totals, HmmError> {
+        let (k, f) = (self.n_states(), self.n_features());
+        let mut tot = Totals::zeros(self);
+        let refs: Vec<&Recording> = idx.iter().map(|&i| &recs[i]).collect();
+        let slow: Vec<usize> = vectorised(
+            #[inline(always)]
+            || {
+                let em = engine::emissions(self, &refs);
+                let fw = engine::forward(self, &em, false);
+                if fw.bad.iter().all(|&b| !b) {
+                    let mut part = Totals::zeros(self);
+                    let bw = engine::backward(self, &em, &fw, |tm| {
+                        let (y0, _) = em.stack.tile(tm.tile, f);
+                        let y = MatRef::from_column_major_slice(&em.y[y0..y0 + tm.rows * f], tm.rows, f);
+                        let gamma = MatRef::from_column_major_slice(tm.gamma, tm.rows, k);
+                        self.emission.accumulate(&mut part.emission, y, gamma);
+                        if tm.tile == 0 {
+                            for j in 0..k {
+                                part.start[j] += engine::sum(&tm.gamma[j * tm.rows..j * tm.rows + em.n]);
+                            }
+                        }
+                    });
+                    if bw.bad.iter().all(|&b| !b) {
+                        part.loglik = fw.loglik.iter().sum();
+                        part.trans = bw.xi;
+                        tot.add(&part);
+                        return Vec::new();
+                    }
+                    return (0..refs.len()).collect();
+                }
+                (0..refs.len()).collect()
+            },
+        );
+        // A flagged batch is done in log space, recording by recording.
+        for &i in &slow {
+            let r = refs[i];
+            let (gamma, xi, ll) = self.log_space_posterior(r);
+            if ll == f64::NEG_INFINITY {
+                return Err(HmmError::ImpossibleSequence { sequence: idx[i] });
+            }
+            tot.loglik += ll;
+            tot.trans += &xi;
+            for j in 0..k {
+                tot.start[j] += gamma[(0, j)];
+            }
+            self.emission.accumulate(&mut tot.emission, r.frames(), gamma.as_ref());
+        }
+        Ok(tot)
+    }
+}
+
+impl Totals {
+    fn zeros(m: &Hmm) -> Self {
+        let k = m.n_states();
+        Self { loglik: 0.0, start: vec![0.0; k], trans: Mat::zeros(k, k), emission: m.emission.new_stats() }
+    }
+
+    fn add(&mut self, o: &Totals) {
+        self.loglik += o.loglik;
+        for (a, b) in self.start.iter_mut().zip(&o.start) {
+            *a += b;
+        }
+        self.trans += &o.trans;
+        self.emission.add(&o.emission);
+    }
+}
+
+impl Dense for Hmm {
+    fn n_states(&self) -> usize {
+        self.start.len()
+    }
+    fn n_features(&self) -> usize {
+        self.emission.n_features()
+    }
+    fn start(&self) -> &[f64] {
+        &self.start
+    }
+    fn transitions(&self) -> MatRef<'_, f64> {
+        self.transitions.as_ref()
+    }
+    fn transition_col(&self, j: usize) -> &[f64] {
+        self.transitions.col_as_slice(j)
+    }
+    fn emission_block(
+        &self,
+        y: &[f64],
+        rows: usize,
+        b: &mut [f64],
+        m: &mut [f64],
+        spread: &mut [f64],
+        bad: &mut [bool],
+    ) {
+        let k = self.start.len();
+        let mut lb = Mat::zeros(0, 0);
+        self.emission.log_probs(MatRef::from_column_major_slice(y, rows, self.emission.n_features()), &mut lb);
+        for (j, col) in b.chunks_exact_mut(rows).enumerate().take(k) {
+            col.copy_from_slice(lb.col_as_slice(j));
+        }
+        engine::shift_and_exp(b, rows, m, spread, bad);
+    }
+}

@@ -1,0 +1,197 @@
+//! `Hmm` (any emission family, missing values) against path enumeration,
+//! against `BernoulliHmm`, and EM's guarantee.
+
+use hmm_core::emission::{Bernoulli, Categorical, Covariance, Emission, Gaussian, Poisson, Priors};
+use hmm_core::{BernoulliHmm, Hmm, HmmError, HmmFitConfig, Mat, Par, Recording, Sequence};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+const NAN: f64 = f64::NAN;
+
+fn chain(k: usize) -> (Vec<f64>, Mat<f64>) {
+    let start: Vec<f64> = (0..k).map(|j| (j + 1) as f64).collect();
+    let total: f64 = start.iter().sum();
+    let a = Mat::from_fn(k, k, |i, j| if i == j { 0.6 } else { 0.4 / (k - 1) as f64 });
+    (start.iter().map(|v| v / total).collect(), a)
+}
+
+fn gaussian(cov: Covariance) -> Emission {
+    let means = Mat::from_fn(2, 2, |j, f| [[0.0, 1.0], [1.5, -0.5]][j][f]);
+    let full = |j: usize| Mat::from_fn(2, 2, |a, b| [[[1.0, 0.3], [0.3, 0.5]], [[0.7, -0.2], [-0.2, 1.2]]][j][a][b]);
+    Emission::Gaussian(match cov {
+        Covariance::Diag => Gaussian::diag(means, &Mat::from_fn(2, 2, |j, f| 0.4 + 0.3 * (j + f) as f64)).unwrap(),
+        Covariance::Spherical => Gaussian::spherical(means, &[0.8, 0.5]).unwrap(),
+        Covariance::Full => Gaussian::full(means, vec![full(0), full(1)]).unwrap(),
+        _ => Gaussian::tied(means, full(1)).unwrap(),
+    })
+}
+
+fn mixed() -> Emission {
+    let cat = Categorical::new(vec![Mat::from_fn(2, 3, |j, s| [[0.2, 0.5, 0.3], [0.6, 0.3, 0.1]][j][s])]).unwrap();
+    let poi = Poisson::new(Mat::from_fn(2, 1, |j, _| [1.5, 4.0][j])).unwrap();
+    Emission::independent(vec![Emission::Categorical(cat), Emission::Poisson(poi), gaussian(Covariance::Full)]).unwrap()
+}
+
+/// `ln P(y)`, `P(H_t = j | y)` and the expected transitions by summing
+/// over every state path.
+fn enumerate(m: &Hmm, r: &Recording) -> (f64, Mat<f64>, Mat<f64>) {
+    let (k, t_len) = (m.n_states(), r.len());
+    let mut lb = Mat::zeros(0, 0);
+    m.emission().log_probs(r.frames(), &mut lb);
+    let (mut total, mut gamma, mut xi) = (0.0, Mat::<f64>::zeros(t_len, k), Mat::<f64>::zeros(k, k));
+    for code in 0..k.pow(t_len as u32) {
+        let path: Vec<usize> = (0..t_len).map(|t| code / k.pow(t as u32) % k).collect();
+        let mut p = m.start()[path[0]] * lb[(0, path[0])].exp();
+        for t in 1..t_len {
+            p *= m.transitions()[(path[t - 1], path[t])] * lb[(t, path[t])].exp();
+        }
+        total += p;
+        for t in 0..t_len {
+            gamma[(t, path[t])] += p;
+            if t > 0 {
+                xi[(path[t - 1], path[t])] += p;
+            }
+        }
+    }
+    (total.ln(), Mat::from_fn(t_len, k, |t, j| gamma[(t, j)] / total), Mat::from_fn(k, k, |i, j| xi[(i, j)] / total))
+}
+
+/// Every family, with missing values (a whole frame missing included), in
+/// batches of recordings of different lengths: log-likelihoods, smoothed
+/// marginals and expected transitions equal path enumeration.
+#[test]
+fn inference_equals_path_enumeration() {
+    let (start, a) = chain(2);
+    let cases = [
+        gaussian(Covariance::Diag),
+        gaussian(Covariance::Spherical),
+        gaussian(Covariance::Full),
+        gaussian(Covariance::Tied),
+        mixed(),
+    ];
+    for (c, e) in cases.into_iter().enumerate() {
+        let m = Hmm::new(start.clone(), a.clone(), e).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(c as u64);
+        let mut recs: Vec<Recording> = (1..=6).map(|len| m.sample(len, &mut rng).1).collect();
+        for (i, r) in recs.iter_mut().enumerate() {
+            let f = r.n_features();
+            let mut v: Vec<f64> = (0..r.len()).flat_map(|t| r.frame(t).to_vec()).collect();
+            for (x, val) in v.iter_mut().enumerate() {
+                if (x + i) % 3 == 0 || (i == 5 && x / f == 2) {
+                    *val = NAN;
+                }
+            }
+            *r = Recording::new(f, v).unwrap();
+        }
+        let lls = m.log_likelihoods(&recs, Par::Seq).unwrap();
+        let posts = m.posteriors(&recs, Par::Seq).unwrap();
+        for (i, r) in recs.iter().enumerate() {
+            let (ll, gamma, xi) = enumerate(&m, r);
+            assert!((lls[i] - ll).abs() < 1e-10 * ll.abs().max(1.0), "case {c}, recording {i}: {} vs {ll}", lls[i]);
+            assert!((posts[i].log_likelihood - ll).abs() < 1e-10 * ll.abs().max(1.0));
+            for t in 0..r.len() {
+                for j in 0..2 {
+                    assert!(
+                        (posts[i].smoothed[(t, j)] - gamma[(t, j)]).abs() < 1e-12,
+                        "case {c}, recording {i}, t {t}"
+                    );
+                }
+            }
+            for x in 0..2 {
+                for y in 0..2 {
+                    assert!((posts[i].expected_transitions[(x, y)] - xi[(x, y)]).abs() < 1e-12);
+                }
+            }
+        }
+        assert_eq!(lls, m.log_likelihoods(&recs, Par::rayon(2)).unwrap());
+    }
+}
+
+/// The Bernoulli family on `Hmm` gives `BernoulliHmm`'s results (another
+/// emission path through the same engine), on long recordings too (several
+/// tiles).
+#[test]
+fn the_bernoulli_family_is_bernoulli_hmm() {
+    let (start, a) = chain(3);
+    let p = Mat::from_fn(3, 4, |j, f| 0.1 + 0.8 * ((j * 5 + f * 3) % 7) as f64 / 6.0);
+    let b = BernoulliHmm::new(start.clone(), a.clone(), p.clone()).unwrap();
+    let m = Hmm::new(start, a, Emission::Bernoulli(Bernoulli::new(p).unwrap())).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let seqs: Vec<Sequence> = [5, 40, 3000, 3100].iter().map(|&t| b.sample(t, &mut rng).observations).collect();
+    let recs: Vec<Recording> = seqs
+        .iter()
+        .map(|s| Recording::new(4, s.frames().flatten().map(|&v| f64::from(v)).collect()).unwrap())
+        .collect();
+    let want = b.posteriors(&seqs, Par::Seq).unwrap();
+    let got = m.posteriors(&recs, Par::Seq).unwrap();
+    for (w, g) in want.iter().zip(&got) {
+        assert!((w.log_likelihood - g.log_likelihood).abs() < 1e-9 * w.log_likelihood.abs());
+        for t in 0..w.smoothed.nrows() {
+            for j in 0..3 {
+                assert!((w.smoothed[(t, j)] - g.smoothed[(t, j)]).abs() < 1e-9);
+            }
+        }
+    }
+}
+
+/// Baum-Welch with a fifth of the values missing: the observed-data
+/// log-likelihood never decreases, for every family, and a diagonal
+/// Gaussian's means come back from 400 recordings.
+#[test]
+fn em_with_missing_values_climbs_and_recovers_means() {
+    let (start, a) = chain(2);
+    for (c, e) in [gaussian(Covariance::Diag), gaussian(Covariance::Full), gaussian(Covariance::Tied), mixed()]
+        .into_iter()
+        .enumerate()
+    {
+        let truth = Hmm::new(start.clone(), a.clone(), e.clone()).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(10 + c as u64);
+        let recs: Vec<Recording> = (0..400)
+            .map(|i| {
+                let r = truth.sample(20 + i % 7, &mut rng).1;
+                let f = r.n_features();
+                let v =
+                    (0..r.len() * f).map(|x| if (x * 7 + i) % 5 == 0 { NAN } else { r.frame(x / f)[x % f] }).collect();
+                Recording::new(f, v).unwrap()
+            })
+            .collect();
+        // Start from the truth with the states' emissions moved: one
+        // M-step on the statistics of skewed weights.
+        let skewed = Hmm::new(vec![0.5, 0.5], Mat::from_fn(2, 2, |_, _| 0.5), e).unwrap();
+        let start_model =
+            skewed.fit(&recs, &HmmFitConfig::new().with_max_iterations(1).with_learn_transitions(false)).unwrap().model;
+        let fit = start_model.fit(&recs, &HmmFitConfig::new().with_max_iterations(30)).unwrap();
+        for w in fit.trace.windows(2) {
+            assert!(w[1] >= w[0] - 1e-9 * w[0].abs(), "case {c}: {} after {}", w[1], w[0]);
+        }
+        if c == 0 {
+            let (Emission::Gaussian(got), Emission::Gaussian(want)) = (fit.model.emission(), truth.emission()) else {
+                panic!("Gaussians")
+            };
+            // Label switching: compare with the closer assignment.
+            let d = |p: usize| {
+                (0..2)
+                    .map(|j| (0..2).map(|f| (got.means()[(j ^ p, f)] - want.means()[(j, f)]).abs()).sum::<f64>())
+                    .sum::<f64>()
+            };
+            assert!(d(0).min(d(1)) < 0.2, "means {:?}", got.means());
+        }
+    }
+}
+
+/// Bad input names the recording, the frame and the feature.
+#[test]
+fn bad_recordings_are_named() {
+    let (start, a) = chain(2);
+    let m = Hmm::new(start, a, mixed()).unwrap();
+    let good = Recording::new(4, vec![0.0, 2.0, 0.5, NAN]).unwrap();
+    let bad = Recording::new(4, vec![0.0, 2.0, 0.5, 0.1, 3.0, 2.5, 0.0, 0.0]).unwrap();
+    let e = m.log_likelihoods(&[good.clone(), bad], Par::Seq).unwrap_err();
+    assert!(matches!(e, HmmError::BadValue { sequence: 1, frame: 1, feature: 0, .. }), "{e}");
+    let e = m.log_likelihoods(&[good, Recording::new(3, vec![0.0; 3]).unwrap()], Par::Seq).unwrap_err();
+    assert!(matches!(e, HmmError::FeatureMismatch { sequence: 1, expected: 4, found: 3 }));
+    assert!(matches!(Recording::new(3, vec![0.0; 4]), Err(HmmError::RaggedFrames { .. })));
+    let (start, a) = chain(3);
+    assert!(matches!(Hmm::new(start, a, mixed()), Err(HmmError::InvalidOption { .. })));
+    let _ = Priors::default();
+}
