@@ -11,7 +11,7 @@ use crate::engine::{self, Dense, Frames};
 use crate::exec::{Executor, plan_lengths};
 use crate::inference::{posterior_batch, run_batches};
 use crate::simd::vectorised;
-use crate::{HmmError, Posterior, reference};
+use crate::{HmmError, Posterior, ViterbiPath, reference};
 
 /// A sequence of frames of `f64` values, `NaN` where a feature is missing.
 #[derive(Debug, Clone, PartialEq)]
@@ -296,6 +296,39 @@ impl Hmm {
             )
         });
         out.into_iter().enumerate().map(|(i, p)| p.ok_or(HmmError::ImpossibleSequence { sequence: i })).collect()
+    }
+
+    /// The most probable state path of every recording (ties to the
+    /// lowest state index) and its joint log-probability, in log space.
+    ///
+    /// # Errors
+    /// As [`Hmm::posteriors`].
+    pub fn viterbi_paths(&self, recs: &[Recording], par: Par) -> Result<Vec<ViterbiPath>, HmmError> {
+        self.check_all(recs)?;
+        let k = self.n_states();
+        let log_start: Vec<f64> = self.start.iter().map(|p| p.ln()).collect();
+        let rows: Vec<f64> = (0..k * k).map(|r| self.transitions[(r / k, r % k)].ln()).collect();
+        let paths = Executor::new(par).map(recs, |r| {
+            let mut lb = Mat::zeros(0, 0);
+            self.emission.log_probs(r.frames(), &mut lb);
+            let (states, log_probability) = crate::viterbi::viterbi_from(&log_start, &rows, r.len(), |t, out| {
+                for (j, o) in out.iter_mut().enumerate() {
+                    *o = lb[(t, j)];
+                }
+            });
+            ViterbiPath { states, log_probability }
+        });
+        paths
+            .into_iter()
+            .enumerate()
+            .map(|(i, p)| {
+                if p.log_probability > f64::NEG_INFINITY {
+                    Ok(p)
+                } else {
+                    Err(HmmError::ImpossibleSequence { sequence: i })
+                }
+            })
+            .collect()
     }
 
     /// A state path of `len` frames (at least one) and its frames.

@@ -17,11 +17,24 @@ use crate::{BernoulliHmm, Sequence};
 /// lowest state index.
 #[inline(always)]
 pub(crate) fn viterbi(model: &BernoulliHmm, seq: &Sequence) -> (Vec<usize>, f64) {
-    let (t_len, k) = (seq.len(), model.n_states());
-    let rows = &model.cache.log_transition_rows;
+    let c = &model.cache;
+    viterbi_from(&c.log_start, &c.log_transition_rows, seq.len(), |t, lb| model.log_emission_frame(seq.frame(t), lb))
+}
+
+/// The recursion of any model: log start probabilities `log_start`, log
+/// transitions row-major in `rows` (`ln a_ij` at `i * K + j`), `t_len`
+/// frames whose log-emissions `emit(t, out)` writes.
+#[inline(always)]
+pub(crate) fn viterbi_from(
+    log_start: &[f64],
+    rows: &[f64],
+    t_len: usize,
+    mut emit: impl FnMut(usize, &mut [f64]),
+) -> (Vec<usize>, f64) {
+    let k = log_start.len();
     let mut lb = vec![0.0; k];
-    model.log_emission_frame(seq.frame(0), &mut lb);
-    let mut delta: Vec<f64> = model.cache.log_start.iter().zip(&lb).map(|(s, b)| s + b).collect();
+    emit(0, &mut lb);
+    let mut delta: Vec<f64> = log_start.iter().zip(&lb).map(|(s, b)| s + b).collect();
     let mut back = vec![0usize; t_len * k];
     let mut best = vec![0.0; k];
     for t in 1..t_len {
@@ -38,7 +51,7 @@ pub(crate) fn viterbi(model: &BernoulliHmm, seq: &Sequence) -> (Vec<usize>, f64)
                 *aj = if take { i } else { *aj };
             }
         }
-        model.log_emission_frame(seq.frame(t), &mut lb);
+        emit(t, &mut lb);
         for ((dj, &bj), &l) in delta.iter_mut().zip(&best).zip(&lb) {
             *dj = bj + l;
         }

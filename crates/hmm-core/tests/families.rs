@@ -56,6 +56,31 @@ fn enumerate(m: &Hmm, r: &Recording) -> (f64, Mat<f64>, Mat<f64>) {
     (total.ln(), Mat::from_fn(t_len, k, |t, j| gamma[(t, j)] / total), Mat::from_fn(k, k, |i, j| xi[(i, j)] / total))
 }
 
+/// `ln P(path, y)`.
+fn path_score(m: &Hmm, r: &Recording, path: &[usize]) -> f64 {
+    let mut lb = Mat::zeros(0, 0);
+    m.emission().log_probs(r.frames(), &mut lb);
+    let mut s = m.start()[path[0]].ln() + lb[(0, path[0])];
+    for t in 1..path.len() {
+        s += m.transitions()[(path[t - 1], path[t])].ln() + lb[(t, path[t])];
+    }
+    s
+}
+
+/// The most probable path by enumeration, and `ln P(path, y)`.
+fn best_path(m: &Hmm, r: &Recording) -> (Vec<usize>, f64) {
+    let (k, t_len) = (m.n_states(), r.len());
+    let mut best = (Vec::new(), f64::NEG_INFINITY);
+    for code in 0..k.pow(t_len as u32) {
+        let path: Vec<usize> = (0..t_len).map(|t| code / k.pow(t as u32) % k).collect();
+        let s = path_score(m, r, &path);
+        if s > best.1 {
+            best = (path, s);
+        }
+    }
+    best
+}
+
 /// Every family, with missing values (a whole frame missing included), in
 /// batches of recordings of different lengths: log-likelihoods, smoothed
 /// marginals and expected transitions equal path enumeration.
@@ -104,6 +129,14 @@ fn inference_equals_path_enumeration() {
             }
         }
         assert_eq!(lls, m.log_likelihoods(&recs, Par::rayon(2)).unwrap());
+        // A most probable path, by enumeration (a frame with every value
+        // missing makes ties): the path found scores the best score.
+        let paths = m.viterbi_paths(&recs, Par::Seq).unwrap();
+        for (r, got) in recs.iter().zip(&paths) {
+            let (_, score) = best_path(&m, r);
+            assert!((got.log_probability - score).abs() < 1e-10 * score.abs().max(1.0), "case {c}");
+            assert!((path_score(&m, r, &got.states) - score).abs() < 1e-10 * score.abs().max(1.0), "case {c}");
+        }
     }
 }
 
