@@ -76,6 +76,12 @@ pub struct Gaussian {
     chol: Vec<Mat<f64>>,
     /// `ln det` of each covariance.
     log_det: Vec<f64>,
+    /// Diagonal types: the log-density of a frame as a product
+    /// `[observed, x, x^2] W` (`3F x K`, the frame's missing values and
+    /// their `observed` entries 0): rows `f` hold
+    /// `-(ln 2 pi v + mu^2 / v) / 2`, rows `F + f` hold `mu / v`, rows
+    /// `2F + f` hold `-1 / (2 v)`.
+    quadratic: Mat<f64>,
 }
 
 impl Gaussian {
@@ -161,7 +167,20 @@ impl Gaussian {
             log_det.push(2.0 * (0..f).map(|a| l[(a, a)].ln()).sum::<f64>());
             chol.push(l);
         }
-        Ok(Self { covariance, means, covars, chol, log_det })
+        let quadratic = if covariance.is_full() {
+            Mat::zeros(0, 0)
+        } else {
+            Mat::from_fn(3 * f, k, |r, j| {
+                let (a, part) = (r % f, r / f);
+                let (v, mu) = (covars[j][(a, a)], means[(j, a)]);
+                match part {
+                    0 => -0.5 * (LN_2PI + v.ln() + mu * mu / v),
+                    1 => mu / v,
+                    _ => -0.5 / v,
+                }
+            })
+        };
+        Ok(Self { covariance, means, covars, chol, log_det, quadratic })
     }
 
     /// The covariance type.
@@ -193,6 +212,28 @@ impl Gaussian {
 
     pub(super) fn add_log_probs(&self, frames: MatRef<'_, f64>, out: &mut Mat<f64>) {
         let f = self.n_features();
+        if !self.covariance.is_full() {
+            // One product for the whole block (module docs of the field).
+            let rows = frames.nrows();
+            let design = Mat::from_fn(rows, 3 * f, |t, c| {
+                let x = frames[(t, c % f)];
+                match (x.is_nan(), c / f) {
+                    (true, _) => 0.0,
+                    (false, 0) => 1.0,
+                    (false, 1) => x,
+                    (false, _) => x * x,
+                }
+            });
+            faer::linalg::matmul::matmul(
+                out.as_mut(),
+                faer::Accum::Add,
+                design.as_ref(),
+                self.quadratic.as_ref(),
+                1.0,
+                faer::Par::Seq,
+            );
+            return;
+        }
         let mut observed = Vec::with_capacity(f);
         for t in 0..frames.nrows() {
             observed.clear();

@@ -130,6 +130,11 @@ fn densities_by_hand() {
     let fams = families();
     let c = log_probs(&fams[1], &[vec![1.0, 2.0, 0.0]]);
     assert!(close(c[(0, 1)], (0.4f64 * 0.8 * 0.7).ln(), 1e-14));
+    // Diagonal: a sum of 1-d normal log-densities (state 1: means 2, -0.5,
+    // 0.25; variances 1.5, 2.5, 3.5), one feature missing.
+    let d = log_probs(&fams[3], &[vec![0.4, NAN, 0.9]]);
+    let n1 = |x: f64, m: f64, v: f64| -0.5 * ((2.0 * std::f64::consts::PI * v).ln() + (x - m) * (x - m) / v);
+    assert!(close(d[(0, 1)], n1(0.4, 2.0, 1.5) + n1(0.9, 0.25, 3.5), 1e-14));
     let b = log_probs(&fams[0], &[vec![1.0, 0.0, 1.0]]);
     assert!(close(b[(0, 0)], (0.2f64 * 0.3 * 0.5).ln(), 1e-14));
 }
