@@ -6,7 +6,7 @@ use faer::{Mat, MatRef, Par};
 use rand::Rng;
 
 use crate::em::{StopReason, iterate};
-use crate::emission::{Emission, Priors, Stats};
+use crate::emission::{Emission, Kind, Priors, Stats};
 use crate::engine::{self, Dense, Frames};
 use crate::exec::{Executor, plan_lengths};
 use crate::inference::{posterior_batch, run_batches};
@@ -196,6 +196,29 @@ impl Hmm {
             });
         }
         Ok(Self { start, transitions, emission })
+    }
+
+    /// A starting model for [`Hmm::fit`] with `k` states: start and
+    /// transition probabilities uniform (as hmmlearn's), emissions drawn
+    /// from every frame of `recs` by [`Kind::initial`], seeded by `seed`.
+    ///
+    /// # Errors
+    /// [`HmmError::NoSequences`], [`HmmError::NoStates`], a recording's
+    /// [`HmmError::FeatureMismatch`], or [`Kind::initial`]'s.
+    pub fn initial(kind: &Kind, k: usize, recs: &[Recording], seed: u64) -> Result<Self, HmmError> {
+        if recs.is_empty() {
+            return Err(HmmError::NoSequences);
+        }
+        let f = kind.n_features();
+        if let Some(i) = recs.iter().position(|r| r.n_features() != f) {
+            return Err(HmmError::FeatureMismatch { sequence: i, expected: f, found: recs[i].n_features() });
+        }
+        let all: Vec<f64> = recs.iter().flat_map(|r| r.values.iter().copied()).collect();
+        let frames = MatRef::from_row_major_slice(&all, all.len() / f, f);
+        let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::from_seed(crate::em::chacha_key(seed));
+        let emission = kind.initial(k, frames, &mut rng)?;
+        let u = 1.0 / k as f64;
+        Hmm::new(vec![u; k], Mat::from_fn(k, k, |_, _| u), emission)
     }
 
     /// Start probabilities.

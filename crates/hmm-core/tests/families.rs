@@ -212,6 +212,36 @@ fn em_with_missing_values_climbs_and_recovers_means() {
     }
 }
 
+/// From `Hmm::initial` (k-means means, the data's covariance), Baum-Welch
+/// finds two well separated Gaussian states of 200 recordings.
+#[test]
+fn a_fit_from_the_data_driven_start_finds_the_states() {
+    let means = Mat::from_fn(2, 2, |j, f| [[0.0, 0.0], [6.0, -6.0]][j][f]);
+    let truth = Hmm::new(
+        vec![0.5, 0.5],
+        Mat::from_fn(2, 2, |i, j| if i == j { 0.9 } else { 0.1 }),
+        Emission::Gaussian(Gaussian::diag(means, &Mat::from_fn(2, 2, |_, _| 1.0)).unwrap()),
+    )
+    .unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let recs: Vec<Recording> = (0..200).map(|_| truth.sample(15, &mut rng).1).collect();
+    let kind = hmm_core::emission::Kind::Gaussian { covariance: Covariance::Diag, features: 2, min_covar: 1e-3 };
+    let init = Hmm::initial(&kind, 2, &recs, 3).unwrap();
+    let fit = init.fit(&recs, &HmmFitConfig::new()).unwrap();
+    let Emission::Gaussian(g) = fit.model.emission() else { panic!("a Gaussian") };
+    let first = usize::from(g.means()[(0, 0)] > 3.0);
+    for j in 0..2 {
+        for f in 0..2 {
+            assert!((g.means()[(j ^ first, f)] - truth_means(j, f)).abs() < 0.1, "{:?}", g.means());
+        }
+    }
+    assert!((fit.model.transitions()[(first, first)] - 0.9).abs() < 0.03);
+}
+
+fn truth_means(j: usize, f: usize) -> f64 {
+    [[0.0, 0.0], [6.0, -6.0]][j][f]
+}
+
 /// Bad input names the recording, the frame and the feature.
 #[test]
 fn bad_recordings_are_named() {

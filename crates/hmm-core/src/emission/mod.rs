@@ -29,9 +29,11 @@
 
 mod discrete;
 mod gaussian;
+mod init;
 
 pub use discrete::{Bernoulli, Categorical, Poisson};
 pub use gaussian::{Covariance, Gaussian, GaussianPriors};
+pub use init::Kind;
 
 use faer::{Mat, MatRef};
 use rand::Rng;

@@ -333,3 +333,64 @@ fn samples_have_the_right_moments() {
         assert!((freq - p).abs() < 4.0 * (p * (1.0 - p) / n as f64).sqrt());
     }
 }
+
+/// Initial parameters from the data: valid for every kind, the same for the
+/// same seed; a Gaussian's covariance is the data's plus `min_covar` on the
+/// diagonal (by hand), and k-means finds two well separated clusters.
+#[test]
+fn initial_parameters_come_from_the_data() {
+    let kinds = [
+        Kind::Bernoulli { features: 2 },
+        Kind::Categorical { symbols: vec![3, 2] },
+        Kind::Poisson { features: 2 },
+        Kind::Gaussian { covariance: Covariance::Diag, features: 2, min_covar: 1e-3 },
+        Kind::Gaussian { covariance: Covariance::Spherical, features: 2, min_covar: 1e-3 },
+        Kind::Gaussian { covariance: Covariance::Full, features: 2, min_covar: 1e-3 },
+        Kind::Gaussian { covariance: Covariance::Tied, features: 2, min_covar: 1e-3 },
+    ];
+    // Two clusters, around (0, 0) and (10, 10), one value missing.
+    let rows: Vec<Vec<f64>> = (0..40)
+        .map(|t| {
+            let c = if t % 2 == 0 { 0.0 } else { 10.0 };
+            let e = ((t * 7) % 5) as f64 / 10.0 - 0.2;
+            vec![c + e, if t == 3 { NAN } else { c - e }]
+        })
+        .collect();
+    let x = frames(&rows);
+    let counts = frames(&(0..40).map(|t| vec![(t % 3) as f64, (t % 2) as f64]).collect::<Vec<_>>());
+    let binary = frames(&(0..40).map(|t| vec![(t % 2) as f64, ((t / 3) % 2) as f64]).collect::<Vec<_>>());
+    for kind in &kinds {
+        let data = match kind {
+            Kind::Gaussian { .. } => x.as_ref(),
+            Kind::Bernoulli { .. } => binary.as_ref(),
+            _ => counts.as_ref(),
+        };
+        let a = kind.initial(2, data, &mut ChaCha8Rng::seed_from_u64(1)).unwrap();
+        let b = kind.initial(2, data, &mut ChaCha8Rng::seed_from_u64(1)).unwrap();
+        assert_eq!(a, b);
+        a.check_frames(data).unwrap();
+        assert_eq!((a.n_states(), a.n_features()), (2, 2));
+    }
+    let Emission::Gaussian(g) = kinds[5].initial(2, x.as_ref(), &mut ChaCha8Rng::seed_from_u64(4)).unwrap() else {
+        panic!("a Gaussian")
+    };
+    let centres: Vec<f64> = (0..2).map(|j| g.means()[(j, 0)]).collect();
+    assert!(centres.iter().any(|&c| c.abs() < 0.5) && centres.iter().any(|&c| (c - 10.0).abs() < 0.5), "{centres:?}");
+    // The covariance by hand, the missing value at its feature's mean.
+    let mean: Vec<f64> = (0..2)
+        .map(|a| {
+            let xs: Vec<f64> = rows.iter().map(|r| r[a]).filter(|v| !v.is_nan()).collect();
+            xs.iter().sum::<f64>() / xs.len() as f64
+        })
+        .collect();
+    let filled: Vec<Vec<f64>> =
+        rows.iter().map(|r| (0..2).map(|a| if r[a].is_nan() { mean[a] } else { r[a] }).collect()).collect();
+    for a in 0..2 {
+        for b in 0..2 {
+            let s: f64 = filled.iter().map(|r| (r[a] - mean[a]) * (r[b] - mean[b])).sum::<f64>() / 39.0;
+            let want = s + if a == b { 1e-3 } else { 0.0 };
+            assert!(close(g.covars()[0][(a, b)], want, 1e-12));
+        }
+    }
+    assert!(kinds[0].initial(2, x.subcols(0, 1), &mut ChaCha8Rng::seed_from_u64(1)).is_err());
+}
