@@ -9,9 +9,9 @@ use crate::em::{StopReason, iterate};
 use crate::emission::{Emission, Kind, Priors, Stats};
 use crate::engine::{self, Dense, Frames};
 use crate::exec::{Executor, plan_lengths};
-use crate::inference::{posterior_batch, run_batches};
+use crate::inference::{filter_batch, posterior_batch, run_batches};
 use crate::simd::vectorised;
-use crate::{HmmError, Posterior, ViterbiPath, reference};
+use crate::{Filtered, HmmError, Posterior, ViterbiPath, reference};
 
 /// A sequence of frames of `f64` values, `NaN` where a feature is missing.
 #[derive(Debug, Clone, PartialEq)]
@@ -303,6 +303,23 @@ impl Hmm {
                 .map(|(i, r)| if fw.bad[i] { self.log_space_posterior(r).2 } else { fw.loglik[i] })
                 .collect()
         }))
+    }
+
+    /// Filtered marginals `P(H_t | frames 0..=t)` and the log-likelihood of
+    /// every recording.
+    ///
+    /// # Errors
+    /// As [`Hmm::posteriors`].
+    pub fn filters(&self, recs: &[Recording], par: Par) -> Result<Vec<Filtered>, HmmError> {
+        self.check_all(recs)?;
+        let out = run_batches(recs, &self.plan(recs), par, |b| {
+            filter_batch(self, b, |r| {
+                let mut lb = Mat::zeros(0, 0);
+                self.emission.log_probs(r.frames(), &mut lb);
+                reference::filtered_from_log_emissions(&self.start, self.transitions.as_ref(), lb.as_ref())
+            })
+        });
+        out.into_iter().enumerate().map(|(i, p)| p.ok_or(HmmError::ImpossibleSequence { sequence: i })).collect()
     }
 
     /// Smoothed marginals, expected transitions and log-likelihood of every

@@ -103,21 +103,7 @@ impl BernoulliHmm {
 
     /// Filtered marginals of a batch of sequences; `None` for an impossible one.
     fn filter_batch(&self, seqs: &[&Sequence]) -> Vec<Option<Filtered>> {
-        let (n, k) = (seqs.len(), self.n_states());
-        let fw = vectorised(
-            #[inline(always)]
-            || engine::forward(self, &engine::emissions(self, seqs), true),
-        );
-        (0..n)
-            .map(|i| {
-                let (filtered, log_likelihood) = if fw.bad[i] {
-                    reference::filtered(self, seqs[i])
-                } else {
-                    (fw.stack.extract(&fw.alpha, k, i, seqs[i].len()), fw.loglik[i])
-                };
-                (log_likelihood > f64::NEG_INFINITY).then_some(Filtered { filtered, log_likelihood })
-            })
-            .collect()
+        filter_batch(self, seqs, |s| reference::filtered(self, s))
     }
 
     /// Smoothed marginals, expected transition counts and log-likelihood
@@ -249,6 +235,30 @@ impl BernoulliHmm {
     pub(crate) fn plan(&self, seqs: &[Sequence]) -> Vec<Vec<usize>> {
         plan_padded(seqs, |len| engine::batch_size(self.n_states(), len))
     }
+}
+
+/// Filtered marginals of a batch of sequences of a dense model; `None` for
+/// an impossible one; `log_space` gives a flagged sequence's exact ones.
+pub(crate) fn filter_batch<M: Dense, S: Frames>(
+    model: &M,
+    seqs: &[&S],
+    log_space: impl Fn(&S) -> (Mat<f64>, f64),
+) -> Vec<Option<Filtered>> {
+    let (n, k) = (seqs.len(), model.n_states());
+    let fw = vectorised(
+        #[inline(always)]
+        || engine::forward(model, &engine::emissions(model, seqs), true),
+    );
+    (0..n)
+        .map(|i| {
+            let (filtered, log_likelihood) = if fw.bad[i] {
+                log_space(seqs[i])
+            } else {
+                (fw.stack.extract(&fw.alpha, k, i, seqs[i].len()), fw.loglik[i])
+            };
+            (log_likelihood > f64::NEG_INFINITY).then_some(Filtered { filtered, log_likelihood })
+        })
+        .collect()
 }
 
 /// Posteriors of a batch of sequences of a dense model; `None` for an

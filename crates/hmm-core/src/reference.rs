@@ -137,6 +137,15 @@ pub fn filtered(model: &BernoulliHmm, seq: &Sequence) -> (Mat<f64>, f64) {
     (normalised_rows(&la), ll)
 }
 
+/// [`filtered`] of any model (arguments as [`posterior_from_log_emissions`]).
+#[must_use]
+pub fn filtered_from_log_emissions(start: &[f64], a: MatRef<'_, f64>, lb: MatRef<'_, f64>) -> (Mat<f64>, f64) {
+    let ls: Vec<f64> = start.iter().map(|p| p.ln()).collect();
+    let lt = Mat::from_fn(a.nrows(), a.ncols(), |i, j| a[(i, j)].ln());
+    let (la, ll) = log_forward_from(&ls, lt.as_ref(), lb);
+    (normalised_rows(&la), ll)
+}
+
 /// Each row of log-values `la` exponentiated and normalised to sum to 1
 /// (NaN for a row of `-inf`).
 pub(crate) fn normalised_rows(la: &Mat<f64>) -> Mat<f64> {

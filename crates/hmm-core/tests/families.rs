@@ -129,6 +129,19 @@ fn inference_equals_path_enumeration() {
             }
         }
         assert_eq!(lls, m.log_likelihoods(&recs, Par::rayon(2)).unwrap());
+        // Filtered marginals: the enumeration over each prefix's paths.
+        let filters = m.filters(&recs, Par::Seq).unwrap();
+        for (r, fl) in recs.iter().zip(&filters) {
+            for t in 0..r.len() {
+                let prefix =
+                    Recording::new(r.n_features(), (0..=t).flat_map(|u| r.frame(u).to_vec()).collect()).unwrap();
+                let (_, gamma, _) = enumerate(&m, &prefix);
+                for j in 0..2 {
+                    assert!((fl.filtered[(t, j)] - gamma[(t, j)]).abs() < 1e-12, "case {c}, filtered t {t}");
+                }
+            }
+            assert!((fl.log_likelihood - enumerate(&m, r).0).abs() < 1e-10 * fl.log_likelihood.abs().max(1.0));
+        }
         // A most probable path, by enumeration (a frame with every value
         // missing makes ties): the path found scores the best score.
         let paths = m.viterbi_paths(&recs, Par::Seq).unwrap();
