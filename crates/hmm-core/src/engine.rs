@@ -99,6 +99,9 @@ pub(crate) trait Dense: Sync {
     fn transitions(&self) -> MatRef<'_, f64>;
     /// Column `j` of the transition matrix.
     fn transition_col(&self, j: usize) -> &[f64];
+    /// `ln p(frame | state)` for every state, exactly (the log-space
+    /// steps of an online filter).
+    fn log_emission_row(&self, frame: &[f64], out: &mut [f64]);
     /// The shifted emission terms of `rows` frames `y` (column-major
     /// `rows x F`) as [`emission_block`] writes them.
     fn emission_block(
@@ -113,6 +116,10 @@ pub(crate) trait Dense: Sync {
 }
 
 impl Dense for BernoulliHmm {
+    fn log_emission_row(&self, frame: &[f64], out: &mut [f64]) {
+        let bits: Vec<u8> = frame.iter().map(|&v| u8::from(v == 1.0)).collect();
+        self.log_emission_frame(&bits, out);
+    }
     fn n_states(&self) -> usize {
         BernoulliHmm::n_states(self)
     }

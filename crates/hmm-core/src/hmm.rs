@@ -500,6 +500,13 @@ impl Totals {
 }
 
 impl Dense for Hmm {
+    fn log_emission_row(&self, frame: &[f64], out: &mut [f64]) {
+        let mut lb = Mat::zeros(0, 0);
+        self.emission.log_probs(MatRef::from_row_major_slice(frame, 1, frame.len()), &mut lb);
+        for (j, o) in out.iter_mut().enumerate() {
+            *o = lb[(0, j)];
+        }
+    }
     fn n_states(&self) -> usize {
         self.start.len()
     }

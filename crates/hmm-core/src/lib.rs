@@ -26,7 +26,8 @@
 //!   types), Poisson and mixed emission families for frames of real values
 //!   with missing values (`NaN`): likelihoods, EM statistics and M-steps,
 //!   sampling; [`Hmm`] runs them on [`Recording`]s with the dense engine
-//!   (log-likelihoods, posteriors, sampling, Baum-Welch).
+//!   (log-likelihoods, filtered and smoothed marginals, Viterbi, sampling,
+//!   Baum-Welch from a data-driven start, [`HmmOnlineFilter`]).
 //!
 //! # Numerics
 //! Results equal the log-space recursions (module [`reference`](mod@reference)) up to
@@ -123,7 +124,7 @@ pub use faer::{Mat, MatRef, Par};
 pub use hmm::{Hmm, HmmFit, HmmFitConfig, Recording};
 pub use inference::{Filtered, Posterior, ViterbiPath};
 pub use model::BernoulliHmm;
-pub use online::OnlineFilter;
+pub use online::{HmmOnlineFilter, OnlineFilter};
 pub use sample::Sample;
 pub use sequence::Sequence;
 pub use sparse::SparseHmm;

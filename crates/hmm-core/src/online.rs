@@ -1,9 +1,9 @@
 //! Online filtering: one frame at a time.
 
-use crate::engine::{emission_block, forward_step};
+use crate::engine::{Dense, forward_step};
 use crate::reference::log_sum_exp;
 use crate::sequence::check_frame;
-use crate::{BernoulliHmm, HmmError};
+use crate::{BernoulliHmm, Hmm, HmmError};
 
 /// A forward filter fed one frame at a time.
 ///
@@ -21,7 +21,23 @@ use crate::{BernoulliHmm, HmmError};
 /// the offline one, which recomputes such a sequence in log space.
 #[derive(Debug, Clone)]
 pub struct OnlineFilter<'m> {
-    model: &'m BernoulliHmm,
+    core: Core<'m, BernoulliHmm>,
+}
+
+/// A forward filter of an [`Hmm`] (any emission family) fed one frame of
+/// `f64` values at a time, `NaN` where a value is missing: the same step as
+/// [`OnlineFilter`]'s, so it equals [`Hmm::filters`] as that one equals
+/// [`BernoulliHmm::filter`].
+#[derive(Debug, Clone)]
+pub struct HmmOnlineFilter<'m> {
+    core: Core<'m, Hmm>,
+}
+
+/// The state and the step of an online filter of any dense model; the
+/// frame to consume is in `frame`.
+#[derive(Debug, Clone)]
+struct Core<'m, M> {
+    model: &'m M,
     belief: Vec<f64>,
     frame: Vec<f64>,
     b: Vec<f64>,
@@ -44,10 +60,8 @@ pub(crate) fn keep_log(la: &[f64], z: f64) -> Option<Vec<f64>> {
     lb.iter().any(|&v| v.is_finite() && v < LOG_KEEP).then_some(lb)
 }
 
-impl<'m> OnlineFilter<'m> {
-    /// A filter that has seen nothing yet.
-    #[must_use]
-    pub fn new(model: &'m BernoulliHmm) -> Self {
+impl<'m, M: Dense> Core<'m, M> {
+    fn new(model: &'m M) -> Self {
         let k = model.n_states();
         Self {
             model,
@@ -61,8 +75,7 @@ impl<'m> OnlineFilter<'m> {
         }
     }
 
-    /// Forgets everything: the next frame is frame 0 of a new sequence.
-    pub fn reset(&mut self) {
+    fn reset(&mut self) {
         self.steps = 0;
         self.log_space_steps = 0;
         self.log_likelihood = 0.0;
@@ -70,47 +83,15 @@ impl<'m> OnlineFilter<'m> {
         self.log_belief = None;
     }
 
-    /// Frames seen since the last reset.
-    #[must_use]
-    pub fn steps(&self) -> usize {
-        self.steps
-    }
-
-    /// Frames since the last reset whose step was done in exact log space
-    /// (a frame whose emission terms span more than scaled arithmetic may
-    /// shift, or a mass rounded away that could grow back). A diagnostic:
-    /// each such step costs `O(K^2)` exponentials and logarithms.
-    #[must_use]
-    pub fn log_space_steps(&self) -> usize {
-        self.log_space_steps
-    }
-
-    /// `ln P(y_0..t)` of the frames seen so far.
-    #[must_use]
-    pub fn log_likelihood(&self) -> f64 {
-        self.log_likelihood
-    }
-
-    /// `P(H_t | y_0..t)`; before any frame, the start distribution.
-    #[must_use]
-    pub fn belief(&self) -> &[f64] {
+    fn belief(&self) -> &[f64] {
         if self.steps == 0 { self.model.start() } else { &self.belief }
     }
 
-    /// Consumes one frame and returns the new belief.
-    ///
-    /// # Errors
-    /// [`HmmError::FrameLength`] or [`HmmError::NotBinary`] for a bad frame;
-    /// [`HmmError::ImpossibleSequence`] when the model gives the frames seen
-    /// so far probability zero (the filter is then left as it was).
-    pub fn update(&mut self, frame: &[u8]) -> Result<&[f64], HmmError> {
+    /// Consumes `self.frame`.
+    fn step(&mut self) -> Result<&[f64], HmmError> {
         let model = self.model;
-        check_frame(frame, model.n_features())?;
-        for (d, &v) in self.frame.iter_mut().zip(frame) {
-            *d = f64::from(v);
-        }
         let (mut shift, mut spread, mut c, mut bad) = ([0.0], [0.0], [0.0], [false]);
-        emission_block(model, &self.frame, 1, &mut self.b, &mut shift, &mut spread, &mut bad);
+        model.emission_block(&self.frame, 1, &mut self.b, &mut shift, &mut spread, &mut bad);
         let prev = self.belief.clone();
         let prev_ref = (self.steps > 0).then_some(prev.as_slice());
         let prev_view = prev_ref.map(|p| faer::MatRef::from_column_major_slice(p, 1, model.n_states()));
@@ -125,15 +106,16 @@ impl<'m> OnlineFilter<'m> {
             // space while some state's is too small for probabilities).
             let k = model.n_states();
             let mut lb = vec![0.0; k];
-            model.log_emission_frame(frame, &mut lb);
+            model.log_emission_row(&self.frame, &mut lb);
             let log_prev: Option<Vec<f64>> =
                 self.log_belief.clone().or_else(|| prev_ref.map(|p| p.iter().map(|v| v.ln()).collect()));
+            let a = model.transitions();
             let la: Vec<f64> = (0..k)
                 .map(|j| {
                     let pred = match &log_prev {
-                        None => model.cache.log_start[j],
+                        None => model.start()[j].ln(),
                         Some(p) => {
-                            let terms: Vec<f64> = (0..k).map(|i| p[i] + model.cache.log_transitions[(i, j)]).collect();
+                            let terms: Vec<f64> = (0..k).map(|i| p[i] + a[(i, j)].ln()).collect();
                             log_sum_exp(&terms)
                         }
                     };
@@ -158,11 +140,131 @@ impl<'m> OnlineFilter<'m> {
         Ok(&self.belief)
     }
 
-    /// The state distribution `d` steps ahead, `P(H_t+d | y_0..t)`
-    /// (`d = 0` is the current belief).
+    fn predict(&self, d: usize) -> Vec<f64> {
+        propagate(self.model.transitions(), self.belief(), d)
+    }
+}
+
+/// Pushes a state distribution `d` steps through transitions `a`: `p A^d`.
+fn propagate(a: faer::MatRef<'_, f64>, p: &[f64], d: usize) -> Vec<f64> {
+    let k = p.len();
+    let mut cur = p.to_vec();
+    let mut next = vec![0.0; k];
+    for _ in 0..d {
+        next.fill(0.0);
+        for (i, &pi) in cur.iter().enumerate() {
+            if pi != 0.0 {
+                for (j, nj) in next.iter_mut().enumerate() {
+                    *nj += pi * a[(i, j)];
+                }
+            }
+        }
+        std::mem::swap(&mut cur, &mut next);
+    }
+    cur
+}
+
+/// The methods both online filters share, on their cores.
+macro_rules! shared_methods {
+    () => {
+        /// Forgets everything: the next frame is frame 0 of a new sequence.
+        pub fn reset(&mut self) {
+            self.core.reset();
+        }
+
+        /// Frames seen since the last reset.
+        #[must_use]
+        pub fn steps(&self) -> usize {
+            self.core.steps
+        }
+
+        /// Frames since the last reset whose step was done in exact log
+        /// space (a frame whose emission terms span more than scaled
+        /// arithmetic may shift, or a mass rounded away that could grow
+        /// back). A diagnostic: each such step costs `O(K^2)` exponentials
+        /// and logarithms.
+        #[must_use]
+        pub fn log_space_steps(&self) -> usize {
+            self.core.log_space_steps
+        }
+
+        /// `ln P(y_0..t)` of the frames seen so far.
+        #[must_use]
+        pub fn log_likelihood(&self) -> f64 {
+            self.core.log_likelihood
+        }
+
+        /// `P(H_t | y_0..t)`; before any frame, the start distribution.
+        #[must_use]
+        pub fn belief(&self) -> &[f64] {
+            self.core.belief()
+        }
+
+        /// The state distribution `d` steps ahead, `P(H_t+d | y_0..t)`
+        /// (`d = 0` is the current belief).
+        #[must_use]
+        pub fn predict(&self, d: usize) -> Vec<f64> {
+            self.core.predict(d)
+        }
+    };
+}
+
+impl<'m> OnlineFilter<'m> {
+    /// A filter that has seen nothing yet.
     #[must_use]
-    pub fn predict(&self, d: usize) -> Vec<f64> {
-        self.model.propagate(self.belief(), d)
+    pub fn new(model: &'m BernoulliHmm) -> Self {
+        Self { core: Core::new(model) }
+    }
+
+    shared_methods!();
+
+    /// Consumes one frame and returns the new belief.
+    ///
+    /// # Errors
+    /// [`HmmError::FrameLength`] or [`HmmError::NotBinary`] for a bad frame;
+    /// [`HmmError::ImpossibleSequence`] when the model gives the frames seen
+    /// so far probability zero (the filter is then left as it was).
+    pub fn update(&mut self, frame: &[u8]) -> Result<&[f64], HmmError> {
+        check_frame(frame, self.core.model.n_features())?;
+        for (d, &v) in self.core.frame.iter_mut().zip(frame) {
+            *d = f64::from(v);
+        }
+        self.core.step()
+    }
+}
+
+impl<'m> HmmOnlineFilter<'m> {
+    /// A filter that has seen nothing yet.
+    #[must_use]
+    pub fn new(model: &'m Hmm) -> Self {
+        Self { core: Core::new(model) }
+    }
+
+    shared_methods!();
+
+    /// Consumes one frame (`NaN` where a value is missing) and returns the
+    /// new belief.
+    ///
+    /// # Errors
+    /// [`HmmError::FrameLength`] or [`HmmError::BadValue`] for a bad frame;
+    /// [`HmmError::ImpossibleSequence`] when the model gives the frames seen
+    /// so far probability zero (the filter is then left as it was).
+    pub fn update(&mut self, frame: &[f64]) -> Result<&[f64], HmmError> {
+        let m = self.core.model;
+        if frame.len() != m.n_features() {
+            return Err(HmmError::FrameLength { expected: m.n_features(), found: frame.len() });
+        }
+        m.emission().check_frames(faer::MatRef::from_row_major_slice(frame, 1, frame.len()))?;
+        self.core.frame.copy_from_slice(frame);
+        self.core.step()
+    }
+}
+
+impl Hmm {
+    /// An [`HmmOnlineFilter`] for this model.
+    #[must_use]
+    pub fn online(&self) -> HmmOnlineFilter<'_> {
+        HmmOnlineFilter::new(self)
     }
 }
 
@@ -190,21 +292,6 @@ impl BernoulliHmm {
     /// Pushes a state distribution `d` steps through the transitions: `p A^d`.
     #[must_use]
     pub fn propagate(&self, p: &[f64], d: usize) -> Vec<f64> {
-        let k = self.n_states();
-        let a = self.transitions();
-        let mut cur = p.to_vec();
-        let mut next = vec![0.0; k];
-        for _ in 0..d {
-            next.fill(0.0);
-            for (i, &pi) in cur.iter().enumerate() {
-                if pi != 0.0 {
-                    for (j, nj) in next.iter_mut().enumerate() {
-                        *nj += pi * a[(i, j)];
-                    }
-                }
-            }
-            std::mem::swap(&mut cur, &mut next);
-        }
-        cur
+        propagate(self.transitions(), p, d)
     }
 }

@@ -129,6 +129,20 @@ fn inference_equals_path_enumeration() {
             }
         }
         assert_eq!(lls, m.log_likelihoods(&recs, Par::rayon(2)).unwrap());
+        // The online filter, frame by frame, equals the offline one.
+        let offline = m.filters(&recs, Par::Seq).unwrap();
+        for (r, off) in recs.iter().zip(&offline) {
+            let mut on = m.online();
+            for t in 0..r.len() {
+                let b = on.update(r.frame(t)).unwrap().to_vec();
+                for (j, bj) in b.iter().enumerate() {
+                    assert!((bj - off.filtered[(t, j)]).abs() < 1e-12, "case {c}, online t {t}");
+                }
+            }
+            assert!((on.log_likelihood() - off.log_likelihood).abs() < 1e-10 * off.log_likelihood.abs().max(1.0));
+            let ahead = on.predict(2);
+            assert!((ahead.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+        }
         // Filtered marginals: the enumeration over each prefix's paths.
         let filters = m.filters(&recs, Par::Seq).unwrap();
         for (r, fl) in recs.iter().zip(&filters) {
@@ -267,6 +281,10 @@ fn bad_recordings_are_named() {
     let e = m.log_likelihoods(&[good, Recording::new(3, vec![0.0; 3]).unwrap()], Par::Seq).unwrap_err();
     assert!(matches!(e, HmmError::FeatureMismatch { sequence: 1, expected: 4, found: 3 }));
     assert!(matches!(Recording::new(3, vec![0.0; 4]), Err(HmmError::RaggedFrames { .. })));
+    let mut on = m.online();
+    assert!(matches!(on.update(&[3.0, 5.0, 0.5, 0.5]), Err(HmmError::BadValue { feature: 0, .. })));
+    assert!(matches!(on.update(&[0.0]), Err(HmmError::FrameLength { expected: 4, found: 1 })));
+    assert_eq!(on.steps(), 0);
     let (start, a) = chain(3);
     assert!(matches!(Hmm::new(start, a, mixed()), Err(HmmError::InvalidOption { .. })));
     let _ = Priors::default();
