@@ -104,15 +104,24 @@ pub(crate) trait Dense: Sync {
     fn log_emission_row(&self, frame: &[f64], out: &mut [f64]);
     /// The shifted emission terms of `rows` frames `y` (column-major
     /// `rows x F`) as [`emission_block`] writes them.
-    fn emission_block(
-        &self,
-        y: &[f64],
-        rows: usize,
-        b: &mut [f64],
-        m: &mut [f64],
-        spread: &mut [f64],
-        bad: &mut [bool],
-    );
+    fn emission_block(&self, y: &[f64], rows: usize, out: Terms<'_>);
+}
+
+/// Where a block's shifted emission terms go: `b` (`rows x K`), and per
+/// row its shift (the largest log-emission), its spread (largest minus
+/// smallest) and its flag (set where scaling cannot be trusted).
+pub(crate) struct Terms<'a> {
+    pub(crate) b: &'a mut [f64],
+    pub(crate) shift: &'a mut [f64],
+    pub(crate) spread: &'a mut [f64],
+    pub(crate) bad: &'a mut [bool],
+}
+
+impl Terms<'_> {
+    /// The same places, for one more writer.
+    pub(crate) fn reborrow(&mut self) -> Terms<'_> {
+        Terms { b: self.b, shift: self.shift, spread: self.spread, bad: self.bad }
+    }
 }
 
 impl Dense for BernoulliHmm {
@@ -136,16 +145,8 @@ impl Dense for BernoulliHmm {
         BernoulliHmm::transition_col(self, j)
     }
     #[inline(always)]
-    fn emission_block(
-        &self,
-        y: &[f64],
-        rows: usize,
-        b: &mut [f64],
-        m: &mut [f64],
-        spread: &mut [f64],
-        bad: &mut [bool],
-    ) {
-        emission_block(self, y, rows, b, m, spread, bad);
+    fn emission_block(&self, y: &[f64], rows: usize, out: Terms<'_>) {
+        emission_block(self, y, rows, out);
     }
 }
 
@@ -345,7 +346,12 @@ pub(crate) fn emissions<M: Dense, S: Frames>(model: &M, seqs: &[&S]) -> Emission
     for tile in 0..stack.n_tiles() {
         let (r0, tr) = stack.tile(tile, 1);
         let r = r0..r0 + tr;
-        let out = (&mut b[..tr * k], &mut shift[r.clone()], &mut spread[r.clone()], &mut bad_rows[r]);
+        let out = Terms {
+            b: &mut b[..tr * k],
+            shift: &mut shift[r.clone()],
+            spread: &mut spread[r.clone()],
+            bad: &mut bad_rows[r],
+        };
         tile_emissions(model, &y, stack, &lens, tile, out);
     }
     if !one_tile {
@@ -368,18 +374,11 @@ pub(crate) fn emissions<M: Dense, S: Frames>(model: &M, seqs: &[&S]) -> Emission
 /// flags. Past a row's end the terms are exactly 1 (spread 0, never
 /// flagged).
 #[inline(always)]
-fn tile_emissions<M: Dense>(
-    model: &M,
-    y: &[f64],
-    stack: Stack,
-    lens: &[usize],
-    tile: usize,
-    out: (&mut [f64], &mut [f64], &mut [f64], &mut [bool]),
-) {
-    let (b, shift, spread, bad) = out;
+fn tile_emissions<M: Dense>(model: &M, y: &[f64], stack: Stack, lens: &[usize], tile: usize, mut out: Terms<'_>) {
     let (k, f, n) = (model.n_states(), model.n_features(), stack.n);
     let (y0, tr) = stack.tile(tile, f);
-    model.emission_block(&y[y0..y0 + tr * f], tr, b, shift, spread, bad);
+    model.emission_block(&y[y0..y0 + tr * f], tr, out.reborrow());
+    let Terms { b, spread, bad, .. } = out;
     let first = tile * stack.tile_steps;
     for (i, &len) in lens.iter().enumerate() {
         for r in (len.max(first) - first..tr / n).map(|s| s * n + i) {
@@ -409,7 +408,7 @@ impl Emissions {
             self.stack,
             &self.lens,
             tile,
-            (&mut scratch[..tr * k], shift, &mut spread[..tr], &mut bad),
+            Terms { b: &mut scratch[..tr * k], shift, spread: &mut spread[..tr], bad: &mut bad },
         );
         &scratch[..tr * k]
     }
@@ -419,15 +418,8 @@ impl Emissions {
 /// `rows x F`): writes `b` (`rows x K`), the shifts `m` (`rows`) and the
 /// spreads `max_j l - min_j l` (`rows`), flags rows in `bad`.
 #[inline(always)]
-pub(crate) fn emission_block(
-    model: &BernoulliHmm,
-    y: &[f64],
-    rows: usize,
-    b: &mut [f64],
-    m: &mut [f64],
-    spread: &mut [f64],
-    bad: &mut [bool],
-) {
+pub(crate) fn emission_block(model: &BernoulliHmm, y: &[f64], rows: usize, out: Terms<'_>) {
+    let Terms { b, shift: m, spread, bad } = out;
     let (k, f) = (model.n_states(), model.n_features());
     let c = &model.cache;
     if let Some(table) = &c.table {
@@ -466,7 +458,7 @@ pub(crate) fn emission_block(
             }
         }
     }
-    shift_and_exp(b, rows, m, spread, bad);
+    shift_and_exp(Terms { b, shift: m, spread, bad }, rows);
 }
 
 /// Turns the log-emission terms `b` (`rows x K`, column-major) into
@@ -474,7 +466,8 @@ pub(crate) fn emission_block(
 /// maximum) and spread (maximum minus minimum), `b = exp(l - m)`, and flags
 /// rows whose maximum is `-inf` or whose terms underflow.
 #[inline(always)]
-pub(crate) fn shift_and_exp(b: &mut [f64], rows: usize, m: &mut [f64], spread: &mut [f64], bad: &mut [bool]) {
+pub(crate) fn shift_and_exp(out: Terms<'_>, rows: usize) {
+    let Terms { b, shift: m, spread, bad } = out;
     m.fill(f64::NEG_INFINITY);
     spread.fill(f64::INFINITY);
     for col in b.chunks_exact(rows) {

@@ -7,7 +7,7 @@ use rand::Rng;
 
 use crate::em::{StopReason, iterate};
 use crate::emission::{Emission, Kind, Priors, Stats};
-use crate::engine::{self, Dense, Frames};
+use crate::engine::{self, Dense, Frames, Terms};
 use crate::exec::{Executor, plan_lengths};
 use crate::inference::{filter_batch, posterior_batch, run_batches};
 use crate::simd::vectorised;
@@ -522,21 +522,13 @@ impl Dense for Hmm {
     fn transition_col(&self, j: usize) -> &[f64] {
         self.transitions.col_as_slice(j)
     }
-    fn emission_block(
-        &self,
-        y: &[f64],
-        rows: usize,
-        b: &mut [f64],
-        m: &mut [f64],
-        spread: &mut [f64],
-        bad: &mut [bool],
-    ) {
+    fn emission_block(&self, y: &[f64], rows: usize, out: Terms<'_>) {
         let k = self.start.len();
         let mut lb = Mat::zeros(0, 0);
         self.emission.log_probs(MatRef::from_column_major_slice(y, rows, self.emission.n_features()), &mut lb);
-        for (j, col) in b.chunks_exact_mut(rows).enumerate().take(k) {
+        for (j, col) in out.b.chunks_exact_mut(rows).enumerate().take(k) {
             col.copy_from_slice(lb.col_as_slice(j));
         }
-        engine::shift_and_exp(b, rows, m, spread, bad);
+        engine::shift_and_exp(out, rows);
     }
 }

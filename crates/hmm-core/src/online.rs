@@ -1,6 +1,6 @@
 //! Online filtering: one frame at a time.
 
-use crate::engine::{Dense, forward_step};
+use crate::engine::{Dense, Terms, forward_step};
 use crate::reference::log_sum_exp;
 use crate::sequence::check_frame;
 use crate::{BernoulliHmm, Hmm, HmmError};
@@ -91,7 +91,11 @@ impl<'m, M: Dense> Core<'m, M> {
     fn step(&mut self) -> Result<&[f64], HmmError> {
         let model = self.model;
         let (mut shift, mut spread, mut c, mut bad) = ([0.0], [0.0], [0.0], [false]);
-        model.emission_block(&self.frame, 1, &mut self.b, &mut shift, &mut spread, &mut bad);
+        model.emission_block(
+            &self.frame,
+            1,
+            Terms { b: &mut self.b, shift: &mut shift, spread: &mut spread, bad: &mut bad },
+        );
         let prev = self.belief.clone();
         let prev_ref = (self.steps > 0).then_some(prev.as_slice());
         let prev_view = prev_ref.map(|p| faer::MatRef::from_column_major_slice(p, 1, model.n_states()));
