@@ -1,8 +1,11 @@
-//! Hidden Markov models with multivariate Bernoulli emissions: exact,
-//! batched, parallel inference and Baum-Welch learning on [`faer`].
+//! Hidden Markov models: exact, batched, parallel inference and Baum-Welch
+//! learning on [`faer`], for independent Bernoulli features
+//! ([`BernoulliHmm`], [`SparseHmm`]) and for any emission family of module
+//! [`emission`] with missing values ([`Hmm`]).
 //!
-//! A model has `K` hidden states and `F` binary features per frame; given
-//! the state, features are independent Bernoulli variables. The crate offers
+//! A [`BernoulliHmm`] has `K` hidden states and `F` binary features per
+//! frame; given the state, features are independent Bernoulli variables.
+//! The crate offers
 //!
 //! * [`BernoulliHmm`], built by a validating constructor;
 //! * inference on one sequence: [`BernoulliHmm::log_likelihood`],
