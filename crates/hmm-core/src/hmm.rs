@@ -82,6 +82,35 @@ impl Frames for Recording {
 
 /// A hidden Markov model with dense transitions and emissions of any
 /// family.
+///
+/// ```
+/// use hmm_core::emission::{Covariance, Emission, Gaussian, Kind};
+/// use hmm_core::{Hmm, HmmFitConfig, Mat, Par, Recording};
+/// use rand::SeedableRng;
+///
+/// // Two states, two continuous features, one of them often lost.
+/// let means = Mat::from_fn(2, 2, |j, f| [[0.0, 1.0], [4.0, -2.0]][j][f]);
+/// let truth = Hmm::new(
+///     vec![0.5, 0.5],
+///     Mat::from_fn(2, 2, |i, j| if i == j { 0.9 } else { 0.1 }),
+///     Emission::Gaussian(Gaussian::diag(means, &Mat::from_fn(2, 2, |_, _| 1.0))?),
+/// )?;
+/// let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+/// let recs: Vec<Recording> = (0..100)
+///     .map(|_| {
+///         let r = truth.sample(20, &mut rng).1;
+///         let v = (0..40).map(|x| if x % 6 == 1 { f64::NAN } else { r.frame(x / 2)[x % 2] }).collect();
+///         Recording::new(2, v)
+///     })
+///     .collect::<Result<_, _>>()?;
+/// let kind = Kind::Gaussian { covariance: Covariance::Diag, features: 2, min_covar: 1e-3 };
+/// let fit = Hmm::initial(&kind, 2, &recs, 7)?.fit(&recs, &HmmFitConfig::new())?;
+/// // EM never lowers the observed-data likelihood.
+/// assert!(fit.trace.windows(2).all(|w| w[1] >= w[0] - 1e-9 * w[0].abs()));
+/// let paths = fit.model.viterbi_paths(&recs[..1], Par::Seq)?;
+/// assert_eq!(paths[0].states.len(), 20);
+/// # Ok::<(), hmm_core::HmmError>(())
+/// ```
 #[derive(Debug, Clone, PartialEq)]
 pub struct Hmm {
     start: Vec<f64>,
