@@ -309,9 +309,18 @@ impl Hmm {
     /// empty marginals, if it is impossible).
     #[must_use]
     pub fn log_space_posterior(&self, rec: &Recording) -> (Mat<f64>, Mat<f64>, f64) {
+        reference::posterior_from_log_emissions(
+            &self.start,
+            self.transitions.as_ref(),
+            self.log_emissions(rec).as_ref(),
+        )
+    }
+
+    /// `ln p(frame t | state j)`, `T x K`.
+    fn log_emissions(&self, rec: &Recording) -> Mat<f64> {
         let mut lb = Mat::zeros(0, 0);
         self.emission.log_probs(rec.frames(), &mut lb);
-        reference::posterior_from_log_emissions(&self.start, self.transitions.as_ref(), lb.as_ref())
+        lb
     }
 
     /// Log-likelihood of every recording, batched and run with parallelism
@@ -343,9 +352,11 @@ impl Hmm {
         self.check_all(recs)?;
         let out = run_batches(recs, &self.plan(recs), par, |b| {
             filter_batch(self, b, |r| {
-                let mut lb = Mat::zeros(0, 0);
-                self.emission.log_probs(r.frames(), &mut lb);
-                reference::filtered_from_log_emissions(&self.start, self.transitions.as_ref(), lb.as_ref())
+                reference::filtered_from_log_emissions(
+                    &self.start,
+                    self.transitions.as_ref(),
+                    self.log_emissions(r).as_ref(),
+                )
             })
         });
         out.into_iter().enumerate().map(|(i, p)| p.ok_or(HmmError::ImpossibleSequence { sequence: i })).collect()
@@ -378,8 +389,7 @@ impl Hmm {
         let log_start: Vec<f64> = self.start.iter().map(|p| p.ln()).collect();
         let rows: Vec<f64> = (0..k * k).map(|r| self.transitions[(r / k, r % k)].ln()).collect();
         let paths = Executor::new(par).map(recs, |r| {
-            let mut lb = Mat::zeros(0, 0);
-            self.emission.log_probs(r.frames(), &mut lb);
+            let lb = self.log_emissions(r);
             let (states, log_probability) = crate::viterbi::viterbi_from(&log_start, &rows, r.len(), |t, out| {
                 for (j, o) in out.iter_mut().enumerate() {
                     *o = lb[(t, j)];

@@ -92,6 +92,11 @@ pub fn log_backward_from(lt: MatRef<'_, f64>, lb: MatRef<'_, f64>) -> Mat<f64> {
     lbeta
 }
 
+/// Logarithms of start probabilities and transitions.
+fn logs(start: &[f64], a: MatRef<'_, f64>) -> (Vec<f64>, Mat<f64>) {
+    (start.iter().map(|p| p.ln()).collect(), Mat::from_fn(a.nrows(), a.ncols(), |i, j| a[(i, j)].ln()))
+}
+
 /// [`posterior`] of any model from its start probabilities, transitions
 /// and log-emissions `lb` (`T x K`).
 #[must_use]
@@ -100,8 +105,7 @@ pub fn posterior_from_log_emissions(
     a: MatRef<'_, f64>,
     lb: MatRef<'_, f64>,
 ) -> (Mat<f64>, Mat<f64>, f64) {
-    let ls: Vec<f64> = start.iter().map(|p| p.ln()).collect();
-    let lt = Mat::from_fn(a.nrows(), a.ncols(), |i, j| a[(i, j)].ln());
+    let (ls, lt) = logs(start, a);
     let (la, ll) = log_forward_from(&ls, lt.as_ref(), lb);
     let lbeta = log_backward_from(lt.as_ref(), lb);
     smoothed_and_transitions(la.as_ref(), lbeta.as_ref(), lt.as_ref(), lb, ll)
@@ -140,8 +144,7 @@ pub fn filtered(model: &BernoulliHmm, seq: &Sequence) -> (Mat<f64>, f64) {
 /// [`filtered`] of any model (arguments as [`posterior_from_log_emissions`]).
 #[must_use]
 pub fn filtered_from_log_emissions(start: &[f64], a: MatRef<'_, f64>, lb: MatRef<'_, f64>) -> (Mat<f64>, f64) {
-    let ls: Vec<f64> = start.iter().map(|p| p.ln()).collect();
-    let lt = Mat::from_fn(a.nrows(), a.ncols(), |i, j| a[(i, j)].ln());
+    let (ls, lt) = logs(start, a);
     let (la, ll) = log_forward_from(&ls, lt.as_ref(), lb);
     (normalised_rows(&la), ll)
 }

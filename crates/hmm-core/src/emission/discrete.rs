@@ -70,12 +70,13 @@ fn checked(what: &'static str, m: Mat<f64>, check: impl Fn(f64) -> Option<String
     Ok(m)
 }
 
+/// What is wrong with `p` as a probability, if anything.
+fn not_a_probability(p: f64) -> Option<String> {
+    (!(0.0..=1.0).contains(&p)).then(|| format!("{p} is not a probability in [0, 1]"))
+}
+
 fn check_probability(what: &'static str, state: usize, p: f64) -> Result<(), HmmError> {
-    if (0.0..=1.0).contains(&p) {
-        Ok(())
-    } else {
-        Err(HmmError::BadParameter { what, state, reason: format!("{p} is not a probability in [0, 1]") })
-    }
+    not_a_probability(p).map_or(Ok(()), |reason| Err(HmmError::BadParameter { what, state, reason }))
 }
 
 /// Independent 0/1 features: `p[(j, f)] = P(x_f = 1 | state j)`.
@@ -89,9 +90,7 @@ impl Bernoulli {
     /// [`HmmError::NoStates`], [`HmmError::NoFeatures`],
     /// [`HmmError::BadParameter`] for a value outside `[0, 1]`.
     pub fn new(p: Mat<f64>) -> Result<Self, HmmError> {
-        let p = checked("Bernoulli probabilities", p, |v| {
-            (!(0.0..=1.0).contains(&v)).then(|| format!("{v} is not a probability in [0, 1]"))
-        })?;
+        let p = checked("Bernoulli probabilities", p, not_a_probability)?;
         Ok(Self { p })
     }
 
