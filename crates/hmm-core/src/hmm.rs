@@ -6,7 +6,7 @@ use faer::{Mat, MatRef, Par};
 use rand::Rng;
 
 use crate::em::{StopReason, iterate};
-use crate::emission::{Emission, Kind, Priors, Stats};
+use crate::emission::{Emission, EmissionLearn, Kind, Priors, Stats};
 use crate::engine::{self, Dense, Frames, Terms};
 use crate::exec::{Executor, plan_lengths};
 use crate::inference::{filter_batch, posterior_batch, run_batches};
@@ -128,10 +128,45 @@ pub struct HmmFitConfig {
     pub tolerance: f64,
     /// The emission M-step's priors (hmmlearn's defaults).
     pub priors: Priors,
-    /// Learn the start and transition probabilities (`true`).
-    pub learn_transitions: bool,
+    /// Dirichlet parameter of the start distribution (hmmlearn's
+    /// `startprob_prior`, 1: none): `max(prior - 1 + expected count, 0)`,
+    /// normalised; a probability that is 0 stays 0.
+    pub start_prior: f64,
+    /// Dirichlet parameter of every transition row (`transmat_prior`, 1),
+    /// as `start_prior`.
+    pub transition_prior: f64,
+    /// Which parameters EM updates (all).
+    pub learn: HmmLearn,
     /// Parallelism over batches (`Par::Seq`).
     pub parallelism: Par,
+}
+
+/// Which parameters of an [`Hmm`] EM updates; the others keep their
+/// values (hmmlearn's `params` letters `s`, `t`, and the emission's).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct HmmLearn {
+    /// Start probabilities (`s`).
+    pub start: bool,
+    /// Transition probabilities (`t`).
+    pub transitions: bool,
+    /// Emission parameters (`m` and `c` of a Gaussian, `e`, `l`).
+    pub emission: EmissionLearn,
+}
+
+impl Default for HmmLearn {
+    fn default() -> Self {
+        Self { start: true, transitions: true, emission: EmissionLearn::ALL }
+    }
+}
+
+/// One iteration of Baum-Welch ([`Hmm::em_step`]).
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub struct HmmStep {
+    /// The model after the M-step.
+    pub model: Hmm,
+    /// The observed-data log-likelihood of the model before it.
+    pub log_likelihood: f64,
 }
 
 impl Default for HmmFitConfig {
@@ -140,7 +175,9 @@ impl Default for HmmFitConfig {
             max_iterations: 100,
             tolerance: 1e-6,
             priors: Priors::default(),
-            learn_transitions: true,
+            start_prior: 1.0,
+            transition_prior: 1.0,
+            learn: HmmLearn::default(),
             parallelism: Par::Seq,
         }
     }
@@ -174,10 +211,19 @@ impl HmmFitConfig {
         self
     }
 
-    /// Sets [`HmmFitConfig::learn_transitions`].
+    /// Sets [`HmmFitConfig::learn`].
     #[must_use]
-    pub fn with_learn_transitions(mut self, v: bool) -> Self {
-        self.learn_transitions = v;
+    pub fn with_learn(mut self, v: HmmLearn) -> Self {
+        self.learn = v;
+        self
+    }
+
+    /// Sets [`HmmFitConfig::start_prior`] and
+    /// [`HmmFitConfig::transition_prior`].
+    #[must_use]
+    pub fn with_dirichlet_priors(mut self, start: f64, transitions: f64) -> Self {
+        self.start_prior = start;
+        self.transition_prior = transitions;
         self
     }
 
@@ -441,32 +487,67 @@ impl Hmm {
         self.check_all(recs)?;
         let batches = self.plan(recs);
         let exec = Executor::new(cfg.parallelism);
-        let e_step = |m: &Hmm| -> Result<(Totals, f64), HmmError> {
-            let parts = exec.map(&batches, |idx| m.batch_totals(recs, idx));
-            let mut parts = parts.into_iter();
-            let mut total = parts.next().expect("at least one batch")?;
-            for p in parts {
-                total.add(&p?);
-            }
-            let ll = total.loglik;
-            Ok((total, ll))
+        let e_step = |m: &Hmm| {
+            let t = m.totals(recs, &batches, &exec)?;
+            let ll = t.loglik;
+            Ok((t, ll))
         };
-        let m_step = |m: &Hmm, st: &Totals| -> Result<Hmm, HmmError> {
-            let emission = m.emission.m_step(&st.emission, &cfg.priors)?;
-            if !cfg.learn_transitions {
-                return Ok(Hmm { emission, ..m.clone() });
-            }
-            let k = m.n_states();
-            let total: f64 = st.start.iter().sum();
-            let start = if total > 0.0 { st.start.iter().map(|v| v / total).collect() } else { m.start.clone() };
-            let transitions = Mat::from_fn(k, k, |i, j| {
-                let out: f64 = (0..k).map(|jj| st.trans[(i, jj)]).sum();
-                if out > 0.0 { st.trans[(i, j)] / out } else { m.transitions[(i, j)] }
-            });
-            Hmm::new(start, transitions, emission)
-        };
+        let m_step = |m: &Hmm, st: &Totals| m.m_step(st, cfg);
         let (model, _, trace, stop) = iterate(self.clone(), cfg.max_iterations, cfg.tolerance, e_step, m_step)?;
         Ok(HmmFit { model, trace, stop })
+    }
+
+    /// One iteration of Baum-Welch: the E-step on `recs`, then the M-step
+    /// of `cfg` (its iteration limit and tolerance play no part). A loop of
+    /// these with its own stopping rule is hmmlearn's `fit`.
+    ///
+    /// # Errors
+    /// As [`Hmm::fit`].
+    pub fn em_step(&self, recs: &[Recording], cfg: &HmmFitConfig) -> Result<HmmStep, HmmError> {
+        if recs.is_empty() {
+            return Err(HmmError::NoSequences);
+        }
+        self.check_all(recs)?;
+        let st = self.totals(recs, &self.plan(recs), &Executor::new(cfg.parallelism))?;
+        Ok(HmmStep { model: self.m_step(&st, cfg)?, log_likelihood: st.loglik })
+    }
+
+    /// EM's statistics summed over every batch.
+    fn totals(&self, recs: &[Recording], batches: &[Vec<usize>], exec: &Executor) -> Result<Totals, HmmError> {
+        let mut parts = exec.map(batches, |idx| self.batch_totals(recs, idx)).into_iter();
+        let mut total = parts.next().expect("at least one batch")?;
+        for p in parts {
+            total.add(&p?);
+        }
+        Ok(total)
+    }
+
+    /// The M-step: the emission's, and the start and transitions' with
+    /// their Dirichlet priors (hmmlearn's rule: a row whose counts are all
+    /// 0 keeps its values).
+    fn m_step(&self, st: &Totals, cfg: &HmmFitConfig) -> Result<Hmm, HmmError> {
+        let emission = self.emission.m_step_with(&st.emission, &cfg.priors, cfg.learn.emission)?;
+        let k = self.n_states();
+        let row = |old: &[f64], counts: &[f64], prior: f64| -> Vec<f64> {
+            let v: Vec<f64> =
+                old.iter().zip(counts).map(|(&o, &c)| if o == 0.0 { 0.0 } else { (prior - 1.0 + c).max(0.0) }).collect();
+            let total: f64 = v.iter().sum();
+            if total > 0.0 { v.iter().map(|x| x / total).collect() } else { old.to_vec() }
+        };
+        let start = if cfg.learn.start { row(&self.start, &st.start, cfg.start_prior) } else { self.start.clone() };
+        let transitions = if cfg.learn.transitions {
+            let rows: Vec<Vec<f64>> = (0..k)
+                .map(|i| {
+                    let old: Vec<f64> = (0..k).map(|j| self.transitions[(i, j)]).collect();
+                    let counts: Vec<f64> = (0..k).map(|j| st.trans[(i, j)]).collect();
+                    row(&old, &counts, cfg.transition_prior)
+                })
+                .collect();
+            Mat::from_fn(k, k, |i, j| rows[i][j])
+        } else {
+            self.transitions.clone()
+        };
+        Hmm::new(start, transitions, emission)
     }
 
     /// EM's statistics of one batch: by the engine, tile by tile; a

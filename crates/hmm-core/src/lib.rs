@@ -124,7 +124,7 @@ pub use em::{
 };
 pub use error::HmmError;
 pub use faer::{Mat, MatRef, Par};
-pub use hmm::{Hmm, HmmFit, HmmFitConfig, Recording};
+pub use hmm::{Hmm, HmmFit, HmmFitConfig, HmmLearn, HmmStep, Recording};
 pub use inference::{Filtered, Posterior, ViterbiPath};
 pub use model::BernoulliHmm;
 pub use online::{HmmOnlineFilter, OnlineFilter};

@@ -219,7 +219,7 @@ fn em_with_missing_values_climbs_and_recovers_means() {
         // M-step on the statistics of skewed weights.
         let skewed = Hmm::new(vec![0.5, 0.5], Mat::from_fn(2, 2, |_, _| 0.5), e).unwrap();
         let start_model =
-            skewed.fit(&recs, &HmmFitConfig::new().with_max_iterations(1).with_learn_transitions(false)).unwrap().model;
+            skewed.fit(&recs, &HmmFitConfig::new().with_max_iterations(1).with_learn(hmm_core::HmmLearn { start: false, transitions: false, ..Default::default() })).unwrap().model;
         let fit = start_model.fit(&recs, &HmmFitConfig::new().with_max_iterations(30)).unwrap();
         for w in fit.trace.windows(2) {
             assert!(w[1] >= w[0] - 1e-9 * w[0].abs(), "case {c}: {} after {}", w[1], w[0]);
@@ -288,4 +288,74 @@ fn bad_recordings_are_named() {
     let (start, a) = chain(3);
     assert!(matches!(Hmm::new(start, a, mixed()), Err(HmmError::InvalidOption { .. })));
     let _ = Priors::default();
+}
+
+/// `em_step`'s Dirichlet priors and partial updates, against counts by path
+/// enumeration: start and transitions `max(prior - 1 + count, 0)`
+/// normalised, a zero transition kept at zero, the diagonal covariances
+/// learned about the kept means (hmmlearn's `params="stc"`), computed here
+/// as `sum_t gamma_tj (x_tf - mu_jf)^2 / sum_t gamma_tj`.
+#[test]
+fn em_step_priors_and_partial_updates_follow_the_counts() {
+    let (start, mut a) = chain(2);
+    a[(1, 0)] = 0.0;
+    a[(1, 1)] = 1.0;
+    let m = Hmm::new(start, a, gaussian(Covariance::Diag)).unwrap();
+    let recs = vec![
+        Recording::new(2, vec![0.1, 0.9, 1.2, NAN, 1.7, -0.3]).unwrap(),
+        Recording::new(2, vec![-0.4, 1.4, 0.3, 0.8]).unwrap(),
+    ];
+    let (k, f) = (2, 2);
+    let (mut s0, mut xi, mut occ, mut sq) = (vec![0.0; k], Mat::<f64>::zeros(k, k), vec![0.0; k], Mat::<f64>::zeros(k, f));
+    let Emission::Gaussian(g) = m.emission() else { unreachable!() };
+    let mut ll = 0.0;
+    for r in &recs {
+        let (l, gamma, x) = enumerate(&m, r);
+        ll += l;
+        xi += &x;
+        for j in 0..k {
+            s0[j] += gamma[(0, j)];
+            for t in 0..r.len() {
+                occ[j] += gamma[(t, j)];
+                for ff in 0..f {
+                    let (v, mu, var) = (r.frame(t)[ff], g.means()[(j, ff)], g.covars()[j][(ff, ff)]);
+                    // A missing value: E[(x - mu)^2] = var given the state.
+                    sq[(j, ff)] += gamma[(t, j)] * if v.is_nan() { var } else { (v - mu) * (v - mu) };
+                }
+            }
+        }
+    }
+    let learn = hmm_core::HmmLearn {
+        start: true,
+        transitions: true,
+        emission: hmm_core::emission::EmissionLearn { means: false, covariances: true },
+    };
+    let mut priors = Priors::default();
+    priors.gaussian = hmm_core::emission::GaussianPriors::none();
+    let cfg = HmmFitConfig::new().with_learn(learn).with_priors(priors).with_dirichlet_priors(3.0, 0.5);
+    let step = m.em_step(&recs, &cfg).unwrap();
+    assert!((step.log_likelihood - ll).abs() < 1e-10);
+    let s: Vec<f64> = s0.iter().map(|c| c + 2.0).collect();
+    for j in 0..k {
+        assert!((step.model.start()[j] - s[j] / (s[0] + s[1])).abs() < 1e-12);
+    }
+    let r0: Vec<f64> = (0..k).map(|j| (xi[(0, j)] - 0.5).max(0.0)).collect();
+    for j in 0..k {
+        assert!((step.model.transitions()[(0, j)] - r0[j] / (r0[0] + r0[1])).abs() < 1e-12);
+    }
+    assert_eq!(step.model.transitions()[(1, 0)], 0.0);
+    let Emission::Gaussian(new) = step.model.emission() else { unreachable!() };
+    for j in 0..k {
+        for ff in 0..f {
+            assert_eq!(new.means()[(j, ff)], g.means()[(j, ff)]);
+            assert!((new.covars()[j][(ff, ff)] - sq[(j, ff)] / occ[j]).abs() < 1e-12, "state {j} feature {ff}");
+        }
+    }
+    // Nothing to learn: the same model.
+    let none = hmm_core::HmmLearn {
+        start: false,
+        transitions: false,
+        emission: hmm_core::emission::EmissionLearn::NONE,
+    };
+    assert_eq!(m.em_step(&recs, &HmmFitConfig::new().with_learn(none)).unwrap().model, m);
 }

@@ -4,7 +4,7 @@ use faer::linalg::solvers::Solve;
 use faer::{Mat, MatRef, Side};
 use rand::Rng;
 
-use super::Stats;
+use super::{EmissionLearn, Stats};
 use crate::HmmError;
 
 const LN_2PI: f64 = 1.837_877_066_409_345_5;
@@ -343,7 +343,7 @@ impl Gaussian {
         (xhat, cond)
     }
 
-    pub(super) fn m_step(&self, stats: &Stats, pr: &GaussianPriors) -> Result<Self, HmmError> {
+    pub(super) fn m_step(&self, stats: &Stats, pr: &GaussianPriors, learn: EmissionLearn) -> Result<Self, HmmError> {
         let (k, f) = (self.n_states(), self.n_features());
         let (occupancy, first) = match stats {
             Stats::Moments { occupancy, first, .. } | Stats::Outer { occupancy, first, .. } => (occupancy, first),
@@ -353,12 +353,15 @@ impl Gaussian {
         // them NaN means without a means prior).
         let keep = |j: usize| occupancy[j] + pr.means_weight <= 0.0;
         let means = Mat::from_fn(k, f, |j, a| {
-            if keep(j) {
+            if keep(j) || !learn.means {
                 self.means[(j, a)]
             } else {
                 (pr.means_weight * pr.means_prior + first[(j, a)]) / (pr.means_weight + occupancy[j])
             }
         });
+        if !learn.covariances {
+            return Self::build(self.covariance, means, self.covars.clone());
+        }
         match (stats, self.covariance) {
             (Stats::Moments { second, .. }, Covariance::Diag | Covariance::Spherical) => {
                 let vars = Mat::from_fn(k, f, |j, a| {

@@ -80,6 +80,31 @@ impl Default for Priors {
     }
 }
 
+/// Which emission parameters an M-step updates (hmmlearn's `params`
+/// letters: `m` and `c` of a Gaussian; `e` and `l`, the probabilities and
+/// rates of the other families, are their means).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EmissionLearn {
+    /// A Gaussian's means; the probabilities of a Bernoulli or categorical
+    /// family; Poisson rates.
+    pub means: bool,
+    /// A Gaussian's covariances (no other family has any).
+    pub covariances: bool,
+}
+
+impl EmissionLearn {
+    /// Every parameter.
+    pub const ALL: Self = Self { means: true, covariances: true };
+    /// None.
+    pub const NONE: Self = Self { means: false, covariances: false };
+}
+
+impl Default for EmissionLearn {
+    fn default() -> Self {
+        Self::ALL
+    }
+}
+
 /// Expected sufficient statistics of an [`Emission`], summed over frames.
 #[derive(Debug, Clone, PartialEq)]
 #[non_exhaustive]
@@ -340,6 +365,25 @@ impl Emission {
     /// # Panics
     /// If `stats` is not this family's ([`Emission::new_stats`]).
     pub fn m_step(&self, stats: &Stats, priors: &Priors) -> Result<Self, HmmError> {
+        self.m_step_with(stats, priors, EmissionLearn::ALL)
+    }
+
+    /// The M-step of the parameters `learn` names, the others kept (a
+    /// Gaussian's covariances learned with its means kept are those about
+    /// the kept means, as hmmlearn's `params="c"`).
+    ///
+    /// # Errors
+    /// As [`Emission::m_step`].
+    ///
+    /// # Panics
+    /// As [`Emission::m_step`].
+    pub fn m_step_with(&self, stats: &Stats, priors: &Priors, learn: EmissionLearn) -> Result<Self, HmmError> {
+        if !learn.means && !learn.covariances {
+            return Ok(self.clone());
+        }
+        if !learn.means && !matches!(self, Self::Gaussian(_) | Self::Independent(_)) {
+            return Ok(self.clone());
+        }
         Ok(match (self, stats) {
             (Self::Bernoulli(e), Stats::Moments { occupancy, first, .. }) => {
                 Self::Bernoulli(e.m_step(occupancy, first, priors.bernoulli_floor)?)
@@ -347,10 +391,10 @@ impl Emission {
             (Self::Poisson(e), Stats::Moments { occupancy, first, .. }) => {
                 Self::Poisson(e.m_step(occupancy, first, priors.poisson)?)
             }
-            (Self::Gaussian(e), stats) => Self::Gaussian(e.m_step(stats, &priors.gaussian)?),
+            (Self::Gaussian(e), stats) => Self::Gaussian(e.m_step(stats, &priors.gaussian, learn)?),
             (Self::Categorical(e), Stats::Counts(counts)) => Self::Categorical(e.m_step(counts, priors.categorical)?),
             (Self::Independent(blocks), Stats::Blocks(parts)) => Self::Independent(
-                blocks.iter().zip(parts).map(|(b, st)| b.m_step(st, priors)).collect::<Result<_, _>>()?,
+                blocks.iter().zip(parts).map(|(b, st)| b.m_step_with(st, priors, learn)).collect::<Result<_, _>>()?,
             ),
             _ => panic!("statistics of another family"),
         })
