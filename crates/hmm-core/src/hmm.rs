@@ -529,8 +529,11 @@ impl Hmm {
         let emission = self.emission.m_step_with(&st.emission, &cfg.priors, cfg.learn.emission)?;
         let k = self.n_states();
         let row = |old: &[f64], counts: &[f64], prior: f64| -> Vec<f64> {
-            let v: Vec<f64> =
-                old.iter().zip(counts).map(|(&o, &c)| if o == 0.0 { 0.0 } else { (prior - 1.0 + c).max(0.0) }).collect();
+            let v: Vec<f64> = old
+                .iter()
+                .zip(counts)
+                .map(|(&o, &c)| if o == 0.0 { 0.0 } else { (prior - 1.0 + c).max(0.0) })
+                .collect();
             let total: f64 = v.iter().sum();
             if total > 0.0 { v.iter().map(|x| x / total).collect() } else { old.to_vec() }
         };

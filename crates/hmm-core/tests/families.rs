@@ -218,8 +218,17 @@ fn em_with_missing_values_climbs_and_recovers_means() {
         // Start from the truth with the states' emissions moved: one
         // M-step on the statistics of skewed weights.
         let skewed = Hmm::new(vec![0.5, 0.5], Mat::from_fn(2, 2, |_, _| 0.5), e).unwrap();
-        let start_model =
-            skewed.fit(&recs, &HmmFitConfig::new().with_max_iterations(1).with_learn(hmm_core::HmmLearn { start: false, transitions: false, ..Default::default() })).unwrap().model;
+        let start_model = skewed
+            .fit(
+                &recs,
+                &HmmFitConfig::new().with_max_iterations(1).with_learn(hmm_core::HmmLearn {
+                    start: false,
+                    transitions: false,
+                    ..Default::default()
+                }),
+            )
+            .unwrap()
+            .model;
         let fit = start_model.fit(&recs, &HmmFitConfig::new().with_max_iterations(30)).unwrap();
         for w in fit.trace.windows(2) {
             assert!(w[1] >= w[0] - 1e-9 * w[0].abs(), "case {c}: {} after {}", w[1], w[0]);
@@ -306,7 +315,8 @@ fn em_step_priors_and_partial_updates_follow_the_counts() {
         Recording::new(2, vec![-0.4, 1.4, 0.3, 0.8]).unwrap(),
     ];
     let (k, f) = (2, 2);
-    let (mut s0, mut xi, mut occ, mut sq) = (vec![0.0; k], Mat::<f64>::zeros(k, k), vec![0.0; k], Mat::<f64>::zeros(k, f));
+    let (mut s0, mut xi, mut occ, mut sq) =
+        (vec![0.0; k], Mat::<f64>::zeros(k, k), vec![0.0; k], Mat::<f64>::zeros(k, f));
     let Emission::Gaussian(g) = m.emission() else { unreachable!() };
     let mut ll = 0.0;
     for r in &recs {
@@ -352,10 +362,7 @@ fn em_step_priors_and_partial_updates_follow_the_counts() {
         }
     }
     // Nothing to learn: the same model.
-    let none = hmm_core::HmmLearn {
-        start: false,
-        transitions: false,
-        emission: hmm_core::emission::EmissionLearn::NONE,
-    };
+    let none =
+        hmm_core::HmmLearn { start: false, transitions: false, emission: hmm_core::emission::EmissionLearn::NONE };
     assert_eq!(m.em_step(&recs, &HmmFitConfig::new().with_learn(none)).unwrap().model, m);
 }

@@ -71,6 +71,26 @@ pub fn float_values(obj: &Bound<'_, PyAny>, what: &str, ndim: usize) -> PyResult
     Ok((v, shape))
 }
 
+/// A 2-D array of floats with `NaN` for missing values (no infinities):
+/// `(values row-major, rows, columns)`.
+pub fn float_matrix_with_nan(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<(Vec<f64>, usize, usize)> {
+    let arr = float_array(obj, what, 2)?.cast_into::<PyArray2<f64>>()?;
+    let ro = arr.readonly();
+    let view = ro.as_array();
+    let (rows, cols) = view.dim();
+    if cols == 0 {
+        return Err(value_error(format!("{what} has no columns (features)")));
+    }
+    let mut out = Vec::with_capacity(rows * cols);
+    for ((r, c), &v) in view.indexed_iter() {
+        if v.is_infinite() {
+            return Err(value_error(format!("{what}[{r}, {c}] = {v}; values must be finite or NaN (missing)")));
+        }
+        out.push(v);
+    }
+    Ok((out, rows, cols))
+}
+
 /// Sequence lengths: `None` is one sequence of every row.
 pub fn lengths(obj: Option<&Bound<'_, PyAny>>, rows: usize) -> PyResult<Vec<usize>> {
     let Some(obj) = obj.filter(|o| !o.is_none()) else {

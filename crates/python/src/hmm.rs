@@ -28,6 +28,12 @@ pub struct Monitor {
 
 #[pymethods]
 impl Monitor {
+    /// The monitor of a fit whose iterations logged `history`.
+    #[new]
+    fn new(history: Vec<f64>, converged: bool, tol: f64, n_iter: usize) -> Self {
+        Self { iter: history.len(), history, converged, tol, n_iter }
+    }
+
     fn __repr__(&self) -> String {
         let c = if self.converged { "True" } else { "False" };
         format!("ConvergenceMonitor(iter={}, converged={c}, history=[... {} values])", self.iter, self.history.len())

@@ -2,6 +2,9 @@
 //! crates (the Rust crates are the single source of behaviour).
 //!
 //! * `BernoulliHMM`: `hmm-core`'s dense model with hmmlearn's API.
+//! * `_FamilyModel`: `hmm-core`'s `Hmm` (any emission family, missing
+//!   values) behind the Python classes `GaussianHMM`, `CategoricalHMM`,
+//!   `PoissonHMM` (`supportive/_families.py`).
 //! * `BehaviourModel`, `OnlinePredictor`, `decide`, `count_errors`: `labels`.
 //! * `Task`, `simulate`, `signatures`, `BayesFloor`: `htm`, `obsgen`, `labels`.
 //! * `TaskHMM`, `TaskOnlinePredictor`: `task-hmm`.
@@ -11,6 +14,7 @@
 //! for files, `AttributeError` for parameters not yet fitted) naming the problem.
 
 mod convert;
+mod families;
 mod hmm;
 mod labels;
 mod task;
@@ -22,6 +26,7 @@ fn _supportive(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<hmm::BernoulliHMM>()?;
     m.add_class::<hmm::Monitor>()?;
+    m.add_class::<families::FamilyModel>()?;
     m.add_class::<labels::BehaviourModel>()?;
     m.add_class::<labels::OnlinePredictor>()?;
     m.add_function(wrap_pyfunction!(labels::decide, m)?)?;

@@ -109,6 +109,108 @@ class BernoulliHMM:
     def load(path: Path) -> "BernoulliHMM":
         """Reads a model file (from ``save`` or ``supportive fit``)."""
 
+class _FamilyHMM:
+    """What GaussianHMM, CategoricalHMM and PoissonHMM share (hmmlearn's
+    methods; scikit-learn's ``get_params`` / ``set_params``). ``X`` may hold
+    NaN where a value is missing: it is marginalised exactly."""
+
+    startprob_: np.ndarray
+    transmat_: np.ndarray
+    monitor_: ConvergenceMonitor
+    def get_params(self, deep: bool = True) -> dict[str, object]: ...
+    def set_params(self, **params: object) -> "_FamilyHMM": ...
+    def fit(self, X: ArrayLike, lengths: Optional[ArrayLike] = None) -> "_FamilyHMM":
+        """Baum-Welch with hmmlearn's stopping rule; returns ``self``."""
+    def score(self, X: ArrayLike, lengths: Optional[ArrayLike] = None) -> float: ...
+    def score_samples(self, X: ArrayLike, lengths: Optional[ArrayLike] = None) -> tuple[float, np.ndarray]: ...
+    def predict(self, X: ArrayLike, lengths: Optional[ArrayLike] = None) -> np.ndarray: ...
+    def predict_proba(self, X: ArrayLike, lengths: Optional[ArrayLike] = None) -> np.ndarray: ...
+    def decode(
+        self, X: ArrayLike, lengths: Optional[ArrayLike] = None, algorithm: Optional[str] = None
+    ) -> tuple[float, np.ndarray]: ...
+    def sample(self, n_samples: int = 1, random_state: Optional[int] = None) -> tuple[np.ndarray, np.ndarray]: ...
+
+class GaussianHMM(_FamilyHMM):
+    """hmmlearn's GaussianHMM on hmm-core's engine, with missing values.
+    ``covars_`` returns ``(n_components, n_features, n_features)`` for every
+    type and accepts the type's shape."""
+
+    means_: np.ndarray
+    covars_: np.ndarray
+    @property
+    def n_features(self) -> int: ...
+    def __init__(
+        self,
+        n_components: int = 1,
+        covariance_type: str = "diag",
+        min_covar: float = 1e-3,
+        startprob_prior: float = 1.0,
+        transmat_prior: float = 1.0,
+        means_prior: float = 0,
+        means_weight: float = 0,
+        covars_prior: float = 1e-2,
+        covars_weight: float = 1,
+        algorithm: str = "viterbi",
+        random_state: Optional[int] = None,
+        n_iter: int = 10,
+        tol: float = 1e-2,
+        verbose: bool = False,
+        params: str = "stmc",
+        init_params: str = "stmc",
+        implementation: str = "log",
+        n_jobs: int = 1,
+    ) -> None: ...
+
+class CategoricalHMM(_FamilyHMM):
+    """hmmlearn's CategoricalHMM for any number of features; with several,
+    ``emissionprob_`` is a list of ``(n_components, n_symbols)`` arrays and
+    ``n_features`` the list of symbol counts."""
+
+    emissionprob_: Union[np.ndarray, list[np.ndarray]]
+    n_features: Union[int, list[int], None]
+    def __init__(
+        self,
+        n_components: int = 1,
+        startprob_prior: float = 1.0,
+        transmat_prior: float = 1.0,
+        *,
+        emissionprob_prior: float = 1.0,
+        n_features: Union[int, Sequence[int], None] = None,
+        algorithm: str = "viterbi",
+        random_state: Optional[int] = None,
+        n_iter: int = 10,
+        tol: float = 1e-2,
+        verbose: bool = False,
+        params: str = "ste",
+        init_params: str = "ste",
+        implementation: str = "log",
+        n_jobs: int = 1,
+    ) -> None: ...
+
+class PoissonHMM(_FamilyHMM):
+    """hmmlearn's PoissonHMM (``lambdas_``), with missing values."""
+
+    lambdas_: np.ndarray
+    @property
+    def n_features(self) -> int: ...
+    def __init__(
+        self,
+        n_components: int = 1,
+        startprob_prior: float = 1.0,
+        transmat_prior: float = 1.0,
+        lambdas_prior: float = 0.0,
+        lambdas_weight: float = 0.0,
+        algorithm: str = "viterbi",
+        random_state: Optional[int] = None,
+        n_iter: int = 10,
+        tol: float = 1e-2,
+        verbose: bool = False,
+        params: str = "stl",
+        init_params: str = "stl",
+        implementation: str = "log",
+        n_jobs: int = 1,
+    ) -> None: ...
+
 class OnlinePredictor:
     """Frame-by-frame prediction for a robot's callback."""
 

@@ -1,0 +1,315 @@
+"""GaussianHMM, CategoricalHMM and PoissonHMM against hmmlearn 0.3.3 from the
+same start, against a forward recursion written here in numpy for missing
+values, and scikit-learn's estimator conventions."""
+
+import numpy as np
+import pytest
+from hmmlearn import hmm as hl
+from scipy.special import logsumexp
+from scipy.stats import multivariate_normal, poisson
+from sklearn.base import clone
+
+import supportive as sp
+
+COVARIANCE_TYPES = ["diag", "spherical", "full", "tied"]
+
+
+def random_chain(rng, k):
+    start = rng.dirichlet(np.ones(k))
+    trans = rng.dirichlet(np.ones(k), size=k)
+    return start, trans
+
+
+def random_covars(rng, ct, k, f):
+    if ct == "spherical":
+        return rng.uniform(0.5, 2.0, k)
+    if ct == "diag":
+        return rng.uniform(0.5, 2.0, (k, f))
+    def spd():
+        a = rng.normal(size=(f, f))
+        return a @ a.T + f * np.eye(f) * 0.5
+    if ct == "tied":
+        return spd()
+    return np.stack([spd() for _ in range(k)])
+
+
+def data(rng, n_seq, f, lo=8, hi=20):
+    lengths = rng.integers(lo, hi, n_seq)
+    return rng.normal(size=(lengths.sum(), f)) * 1.5, lengths
+
+
+def same_gaussian(ct, start, trans, means, covars, **kw):
+    ours = sp.GaussianHMM(len(start), covariance_type=ct, init_params="", **kw)
+    theirs = hl.GaussianHMM(len(start), covariance_type=ct, init_params="", **kw)
+    for m in (ours, theirs):
+        m.startprob_ = start.copy()
+        m.transmat_ = trans.copy()
+        m.means_ = means.copy()
+        m.covars_ = covars.copy()
+    return ours, theirs
+
+
+def stored_covars(m, ct):
+    """hmmlearn's stored covariances; spherical ones as one value per state."""
+    c = np.asarray(m._covars_)
+    return c[:, 0] if ct == "spherical" and c.ndim == 2 else c
+
+
+@pytest.mark.parametrize("ct", COVARIANCE_TYPES)
+@pytest.mark.parametrize("seed", [0, 1])
+def test_gaussian_inference_agrees_with_hmmlearn(ct, seed):
+    rng = np.random.default_rng(seed)
+    k, f = 4, 3
+    start, trans = random_chain(rng, k)
+    means = rng.normal(size=(k, f)) * 2
+    ours, theirs = same_gaussian(ct, start, trans, means, random_covars(rng, ct, k, f))
+    X, lengths = data(rng, 5, f)
+    assert ours.score(X, lengths) == pytest.approx(theirs.score(X, lengths), rel=1e-9)
+    ll_o, post_o = ours.score_samples(X, lengths)
+    ll_t, post_t = theirs.score_samples(X, lengths)
+    assert ll_o == pytest.approx(ll_t, rel=1e-9)
+    np.testing.assert_allclose(post_o, post_t, atol=1e-9)
+    lp_o, path_o = ours.decode(X, lengths)
+    lp_t, path_t = theirs.decode(X, lengths)
+    np.testing.assert_array_equal(path_o, path_t)
+    assert lp_o == pytest.approx(lp_t, rel=1e-9)
+    np.testing.assert_array_equal(ours.predict(X, lengths), theirs.predict(X, lengths))
+    # Every type's covariances as full matrices (hmmlearn's getter, except
+    # its spherical one, which 0.3.3 gets wrong after a fit).
+    if ct != "spherical":
+        np.testing.assert_allclose(ours.covars_, theirs.covars_, rtol=1e-12)
+
+
+@pytest.mark.parametrize("ct", COVARIANCE_TYPES)
+@pytest.mark.parametrize("priors", [{}, {"means_prior": 0.5, "means_weight": 2.0, "covars_prior": 0.3,
+                                          "covars_weight": 4.0, "startprob_prior": 2.0, "transmat_prior": 1.5}])
+def test_gaussian_em_iterations_agree_with_hmmlearn(ct, priors):
+    rng = np.random.default_rng(3)
+    k, f = 3, 2
+    start, trans = random_chain(rng, k)
+    means = rng.normal(size=(k, f)) * 2
+    X, lengths = data(rng, 6, f)
+    ours, theirs = same_gaussian(ct, start, trans, means, random_covars(rng, ct, k, f),
+                                 n_iter=8, tol=-np.inf, **priors)
+    ours.fit(X, lengths)
+    theirs.fit(X, lengths)
+    np.testing.assert_allclose(ours.monitor_.history, list(theirs.monitor_.history), rtol=1e-9)
+    assert ours.monitor_.iter == theirs.monitor_.iter == 8
+    np.testing.assert_allclose(ours.startprob_, theirs.startprob_, atol=1e-9)
+    np.testing.assert_allclose(ours.transmat_, theirs.transmat_, atol=1e-9)
+    np.testing.assert_allclose(ours.means_, theirs.means_, atol=1e-9)
+    np.testing.assert_allclose(stored_covars(ours, ct), stored_covars(theirs, ct), atol=1e-9)
+
+
+@pytest.mark.parametrize("params", ["stm", "sm", "t"])
+def test_gaussian_partial_updates_agree_with_hmmlearn(params):
+    """(hmmlearn 0.3.3 cannot learn covariances without means: it gathers
+    the occupancies only for the means and divides by zero; ours learns them
+    about the kept means, checked against path enumeration in hmm-core's
+    tests/families.rs.)"""
+    rng = np.random.default_rng(4)
+    k, f = 3, 2
+    start, trans = random_chain(rng, k)
+    X, lengths = data(rng, 4, f)
+    ours, theirs = same_gaussian("full", start, trans, rng.normal(size=(k, f)), random_covars(rng, "full", k, f),
+                                 n_iter=4, tol=-np.inf, params=params)
+    ours.fit(X, lengths)
+    theirs.fit(X, lengths)
+    np.testing.assert_allclose(ours.monitor_.history, list(theirs.monitor_.history), rtol=1e-9)
+    np.testing.assert_allclose(ours.means_, theirs.means_, atol=1e-9)
+    np.testing.assert_allclose(ours.covars_, theirs.covars_, atol=1e-9)
+    np.testing.assert_allclose(ours.transmat_, theirs.transmat_, atol=1e-9)
+
+
+def test_em_stops_where_hmmlearn_does():
+    rng = np.random.default_rng(5)
+    k, f = 2, 2
+    start, trans = random_chain(rng, k)
+    X, lengths = data(rng, 10, f)
+    ours, theirs = same_gaussian("diag", start, trans, rng.normal(size=(k, f)), random_covars(rng, "diag", k, f),
+                                 n_iter=100, tol=1e-3)
+    ours.fit(X, lengths)
+    theirs.fit(X, lengths)
+    assert ours.monitor_.iter == theirs.monitor_.iter < 100
+    assert ours.monitor_.converged and theirs.monitor_.converged
+
+
+def test_categorical_agrees_with_hmmlearn():
+    rng = np.random.default_rng(6)
+    k, s = 3, 4
+    start, trans = random_chain(rng, k)
+    emission = rng.dirichlet(np.ones(s), size=k)
+    lengths = rng.integers(5, 15, 6)
+    X = rng.integers(0, s, (lengths.sum(), 1))
+    ours = sp.CategoricalHMM(k, init_params="", n_iter=6, tol=-np.inf, emissionprob_prior=1.3)
+    theirs = hl.CategoricalHMM(k, init_params="", n_iter=6, tol=-np.inf, emissionprob_prior=1.3)
+    for m in (ours, theirs):
+        m.startprob_, m.transmat_, m.emissionprob_ = start.copy(), trans.copy(), emission.copy()
+    assert ours.score(X, lengths) == pytest.approx(theirs.score(X, lengths), rel=1e-9)
+    np.testing.assert_allclose(ours.predict_proba(X, lengths), theirs.predict_proba(X, lengths), atol=1e-9)
+    np.testing.assert_array_equal(ours.predict(X, lengths), theirs.predict(X, lengths))
+    ours.fit(X, lengths)
+    theirs.fit(X, lengths)
+    np.testing.assert_allclose(ours.monitor_.history, list(theirs.monitor_.history), rtol=1e-9)
+    np.testing.assert_allclose(ours.emissionprob_, theirs.emissionprob_, atol=1e-9)
+    assert ours.n_features == s
+
+
+def test_several_categorical_features_are_their_joint_symbol():
+    """Two independent categorical features scored as hmmlearn's one feature
+    whose symbol is the pair, with the product of the probabilities."""
+    rng = np.random.default_rng(7)
+    k, s0, s1 = 3, 2, 3
+    start, trans = random_chain(rng, k)
+    p0, p1 = rng.dirichlet(np.ones(s0), size=k), rng.dirichlet(np.ones(s1), size=k)
+    lengths = [7, 9, 4]
+    X = np.stack([rng.integers(0, s0, sum(lengths)), rng.integers(0, s1, sum(lengths))], axis=1)
+    ours = sp.CategoricalHMM(k, init_params="")
+    ours.startprob_, ours.transmat_, ours.emissionprob_ = start, trans, [p0, p1]
+    joint = hl.CategoricalHMM(k, init_params="")
+    joint.startprob_, joint.transmat_ = start, trans
+    joint.emissionprob_ = (p0[:, :, None] * p1[:, None, :]).reshape(k, s0 * s1)
+    Xj = (X[:, 0] * s1 + X[:, 1])[:, None]
+    assert ours.score(X, lengths) == pytest.approx(joint.score(Xj, lengths), rel=1e-12)
+    np.testing.assert_allclose(ours.predict_proba(X, lengths), joint.predict_proba(Xj, lengths), atol=1e-12)
+    assert ours.n_features is None  # not fitted: what was set
+    fitted = sp.CategoricalHMM(k, random_state=0, n_iter=3).fit(X, lengths)
+    assert fitted.n_features == [s0, s1]
+    assert [p.shape for p in fitted.emissionprob_] == [(k, s0), (k, s1)]
+
+
+def test_poisson_agrees_with_hmmlearn():
+    rng = np.random.default_rng(8)
+    k, f = 3, 2
+    start, trans = random_chain(rng, k)
+    lambdas = rng.uniform(0.5, 8.0, (k, f))
+    lengths = rng.integers(5, 15, 6)
+    X = rng.poisson(3.0, (lengths.sum(), f))
+    kw = dict(init_params="", n_iter=6, tol=-np.inf, lambdas_prior=0.7, lambdas_weight=2.0)
+    ours, theirs = sp.PoissonHMM(k, **kw), hl.PoissonHMM(k, **kw)
+    for m in (ours, theirs):
+        m.startprob_, m.transmat_, m.lambdas_ = start.copy(), trans.copy(), lambdas.copy()
+    assert ours.score(X, lengths) == pytest.approx(theirs.score(X, lengths), rel=1e-9)
+    np.testing.assert_allclose(ours.predict_proba(X, lengths), theirs.predict_proba(X, lengths), atol=1e-9)
+    np.testing.assert_array_equal(ours.predict(X, lengths), theirs.predict(X, lengths))
+    ours.fit(X, lengths)
+    theirs.fit(X, lengths)
+    np.testing.assert_allclose(ours.monitor_.history, list(theirs.monitor_.history), rtol=1e-9)
+    np.testing.assert_allclose(ours.lambdas_, theirs.lambdas_, atol=1e-9)
+
+
+def forward_score(start, trans, log_b, lengths):
+    """ln P(X) by the log-space forward recursion, sequence by sequence."""
+    total, at = 0.0, 0
+    for n in lengths:
+        a = np.log(start) + log_b[at]
+        for t in range(1, n):
+            a = logsumexp(a[:, None] + np.log(trans), axis=0) + log_b[at + t]
+        total += logsumexp(a)
+        at += n
+    return total
+
+
+def with_missing(rng, X, rate):
+    X = X.astype(float).copy()
+    X[rng.random(X.shape) < rate] = np.nan
+    X[3] = np.nan  # a frame with nothing observed
+    return X
+
+
+@pytest.mark.parametrize("ct", COVARIANCE_TYPES)
+def test_missing_gaussian_values_are_marginalised(ct):
+    rng = np.random.default_rng(9)
+    k, f = 3, 3
+    start, trans = random_chain(rng, k)
+    means = rng.normal(size=(k, f))
+    covars = random_covars(rng, ct, k, f)
+    ours, _ = same_gaussian(ct, start, trans, means, covars)
+    X, lengths = data(rng, 4, f)
+    X = with_missing(rng, X, 0.3)
+    full = ours.covars_
+    log_b = np.zeros((len(X), k))
+    for t, x in enumerate(X):
+        seen = ~np.isnan(x)
+        for j in range(k):
+            if seen.any():
+                log_b[t, j] = multivariate_normal(means[j, seen], full[j][np.ix_(seen, seen)]).logpdf(x[seen])
+    assert ours.score(X, lengths) == pytest.approx(forward_score(start, trans, log_b, lengths), rel=1e-10)
+
+
+def test_missing_discrete_values_are_marginalised():
+    rng = np.random.default_rng(10)
+    k = 3
+    start, trans = random_chain(rng, k)
+    lengths = [10, 12]
+    n = sum(lengths)
+    lambdas = rng.uniform(0.5, 6, (k, 2))
+    Xp = with_missing(rng, rng.poisson(2.0, (n, 2)), 0.3)
+    ours = sp.PoissonHMM(k, init_params="")
+    ours.startprob_, ours.transmat_, ours.lambdas_ = start, trans, lambdas
+    log_b = np.zeros((n, k))
+    for t, x in enumerate(Xp):
+        for ff in np.flatnonzero(~np.isnan(x)):
+            log_b[t] += poisson(lambdas[:, ff]).logpmf(x[ff])
+    assert ours.score(Xp, lengths) == pytest.approx(forward_score(start, trans, log_b, lengths), rel=1e-10)
+    probs = [rng.dirichlet(np.ones(3), size=k), rng.dirichlet(np.ones(2), size=k)]
+    Xc = with_missing(rng, np.stack([rng.integers(0, 3, n), rng.integers(0, 2, n)], axis=1), 0.3)
+    cat = sp.CategoricalHMM(k, init_params="")
+    cat.startprob_, cat.transmat_, cat.emissionprob_ = start, trans, probs
+    log_b = np.zeros((n, k))
+    for t, x in enumerate(Xc):
+        for ff in np.flatnonzero(~np.isnan(x)):
+            log_b[t] += np.log(probs[ff][:, int(x[ff])])
+    assert cat.score(Xc, lengths) == pytest.approx(forward_score(start, trans, log_b, lengths), rel=1e-10)
+
+
+@pytest.mark.parametrize("ct", ["diag", "full"])
+def test_em_with_missing_values_never_lowers_the_likelihood(ct):
+    rng = np.random.default_rng(11)
+    truth = sp.GaussianHMM(3, covariance_type=ct, init_params="")
+    truth.startprob_, truth.transmat_ = np.full(3, 1 / 3), np.full((3, 3), 0.1) + 0.7 * np.eye(3)
+    truth.means_ = np.array([[0.0, 3.0], [3.0, 0.0], [-3.0, -3.0]])
+    truth.covars_ = random_covars(rng, ct, 3, 2)
+    X = np.concatenate([truth.sample(30, random_state=s)[0] for s in range(20)])
+    X = with_missing(rng, X, 0.2)
+    m = sp.GaussianHMM(3, covariance_type=ct, random_state=0, n_iter=30, tol=-np.inf).fit(X, [30] * 20)
+    h = np.asarray(m.monitor_.history)
+    assert np.all(np.diff(h) >= -1e-9 * np.abs(h[1:]))
+    assert h[-1] > h[0] + 10
+
+
+def test_sklearn_conventions():
+    m = sp.GaussianHMM(4, covariance_type="full", tol=0.5, random_state=3)
+    c = clone(m)
+    assert type(c) is sp.GaussianHMM and c.get_params() == m.get_params()
+    assert m.set_params(n_iter=7, covariance_type="tied") is m
+    assert m.n_iter == 7 and m.covariance_type == "tied"
+    with pytest.raises(ValueError, match="invalid parameter"):
+        m.set_params(n_itre=3)
+    for cls in (sp.CategoricalHMM, sp.PoissonHMM):
+        assert clone(cls(2, random_state=1)).get_params() == cls(2, random_state=1).get_params()
+    # A fitted clone carries no fitted parameters.
+    X = np.random.default_rng(0).normal(size=(40, 2))
+    fitted = sp.GaussianHMM(2, random_state=0).fit(X)
+    assert not hasattr(clone(fitted), "means_")
+
+
+def test_same_seed_same_fit_and_bad_input_named():
+    X = np.random.default_rng(1).normal(size=(60, 2))
+    a = sp.GaussianHMM(3, covariance_type="full", random_state=5, n_iter=5).fit(X, [30, 30])
+    b = sp.GaussianHMM(3, covariance_type="full", random_state=5, n_iter=5, n_jobs=2).fit(X, [30, 30])
+    np.testing.assert_array_equal(a.means_, b.means_)
+    with pytest.raises(ValueError, match="covariance_type"):
+        sp.GaussianHMM(2, covariance_type="round").fit(X)
+    with pytest.raises(ValueError, match="lengths"):
+        a.score(X, [10, 10])
+    with pytest.raises(ValueError, match="inf"):
+        a.score(np.full((3, 2), np.inf))
+    with pytest.raises(ValueError, match="params"):
+        sp.PoissonHMM(2, params="stx").fit(np.ones((5, 1)))
+    with pytest.raises(ValueError):
+        sp.CategoricalHMM(2, n_features=2, random_state=0).fit(np.array([[0], [1], [2]]))
+    with pytest.raises(AttributeError, match="not set: fit the model first"):
+        sp.GaussianHMM(2).score(X)
+    with pytest.raises(ValueError, match="one number"):
+        sp.GaussianHMM(2, means_prior=np.zeros(2), random_state=0).fit(X)
