@@ -270,6 +270,28 @@ impl Hmm {
     pub fn online(&self) -> HmmOnlineFilter<'_> {
         HmmOnlineFilter::new(self)
     }
+
+    /// `A v`, as [`BernoulliHmm::expect_next`].
+    ///
+    /// # Panics
+    /// If `v` has not one entry per state.
+    #[must_use]
+    pub fn expect_next(&self, v: &[f64]) -> Vec<f64> {
+        expect_next(self.transitions(), v)
+    }
+
+    /// `p A^d`, as [`BernoulliHmm::propagate`].
+    #[must_use]
+    pub fn propagate(&self, p: &[f64], d: usize) -> Vec<f64> {
+        propagate(self.transitions(), p, d)
+    }
+}
+
+/// `A v`: `out[i] = sum_j a_ij v_j`.
+fn expect_next(a: faer::MatRef<'_, f64>, v: &[f64]) -> Vec<f64> {
+    let k = a.nrows();
+    assert_eq!(v.len(), k, "one value per state");
+    (0..k).map(|i| (0..k).map(|j| a[(i, j)] * v[j]).sum()).collect()
 }
 
 impl BernoulliHmm {
@@ -287,10 +309,7 @@ impl BernoulliHmm {
     /// If `v` has not one entry per state.
     #[must_use]
     pub fn expect_next(&self, v: &[f64]) -> Vec<f64> {
-        let k = self.n_states();
-        assert_eq!(v.len(), k, "one value per state");
-        let a = self.transitions();
-        (0..k).map(|i| (0..k).map(|j| a[(i, j)] * v[j]).sum()).collect()
+        expect_next(self.transitions(), v)
     }
 
     /// Pushes a state distribution `d` steps through the transitions: `p A^d`.

@@ -25,10 +25,12 @@
 mod floor;
 mod horizon;
 mod model;
+mod state_model;
 
 pub use floor::BayesFloor;
 pub use horizon::{Horizon, count_errors_weighted, due_within, per_step_weights};
 pub use model::{BehaviourModel, Fallback, OnlinePredictor};
+pub use state_model::{OnlineBelief, StateModel};
 
 use hmm_core::HmmError;
 

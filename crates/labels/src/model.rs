@@ -1,7 +1,8 @@
 //! P(behaviour | state), its estimation and delayed prediction.
 
-use hmm_core::{BernoulliHmm, OnlineFilter, Par, Sequence};
+use hmm_core::BernoulliHmm;
 
+use crate::state_model::{OnlineBelief, StateModel};
 use crate::{Horizon, LabelError};
 
 /// What a state gets when no labeled step visits it (its total smoothed
@@ -39,10 +40,10 @@ impl BehaviourModel {
     /// [`LabelError::LabelRows`], [`LabelError::LabelWidth`],
     /// [`LabelError::NotAProbability`] for a bad fallback value, and HMM
     /// errors (feature mismatch, impossible demo).
-    pub fn estimate(
-        model: &BernoulliHmm,
+    pub fn estimate<M: StateModel>(
+        model: &M,
         behaviours: Vec<String>,
-        demos: &[(&Sequence, &[Vec<bool>])],
+        demos: &[(&M::Data, &[Vec<bool>])],
         fallback: Fallback,
     ) -> Result<Self, LabelError> {
         if demos.is_empty() {
@@ -58,15 +59,15 @@ impl BehaviourModel {
             return Err(LabelError::NotAProbability { what: "fallback", value: v });
         }
         for (i, (s, l)) in demos.iter().enumerate() {
-            if s.len() != l.len() {
-                return Err(LabelError::LabelRows { demo: i, frames: s.len(), labels: l.len() });
+            if M::frames(s) != l.len() {
+                return Err(LabelError::LabelRows { demo: i, frames: M::frames(s), labels: l.len() });
             }
             if let Some((frame, row)) = l.iter().enumerate().find(|(_, r)| r.len() != u_n) {
                 return Err(LabelError::LabelWidth { demo: i, frame, expected: u_n, found: row.len() });
             }
         }
-        let seqs: Vec<Sequence> = demos.iter().map(|(s, _)| (*s).clone()).collect();
-        let posts = model.posteriors(&seqs, Par::Seq)?;
+        let data: Vec<&M::Data> = demos.iter().map(|(s, _)| *s).collect();
+        let posts = model.smoothed(&data)?;
         let k_n = model.n_states();
         let mut num = vec![0.0; k_n * u_n];
         let mut den = vec![0.0; k_n];
@@ -79,7 +80,7 @@ impl BehaviourModel {
                     label_count[u] += usize::from(on);
                 }
                 for k in 0..k_n {
-                    let g = post.smoothed[(t, k)];
+                    let g = post[(t, k)];
                     den[k] += g;
                     for (u, &on) in row.iter().enumerate() {
                         if on {
@@ -179,7 +180,7 @@ impl BehaviourModel {
         out
     }
 
-    fn check(&self, model: &BernoulliHmm) -> Result<(), LabelError> {
+    fn check<M: StateModel>(&self, model: &M) -> Result<(), LabelError> {
         if model.n_states() != self.n_states {
             return Err(LabelError::StateMismatch { expected: model.n_states(), found: self.n_states });
         }
@@ -192,11 +193,11 @@ impl BehaviourModel {
     ///
     /// # Errors
     /// [`LabelError::StateMismatch`] and HMM errors.
-    pub fn predict(&self, model: &BernoulliHmm, seq: &Sequence, delay: usize) -> Result<Vec<Vec<f64>>, LabelError> {
+    pub fn predict<M: StateModel>(&self, model: &M, seq: &M::Data, delay: usize) -> Result<Vec<Vec<f64>>, LabelError> {
         self.check(model)?;
-        let filtered = model.filter(seq)?.filtered;
+        let filtered = model.filtered(seq)?;
         let k = model.n_states();
-        let steps = seq.len().saturating_sub(delay);
+        let steps = M::frames(seq).saturating_sub(delay);
         Ok((0..steps)
             .map(|t| {
                 let belief: Vec<f64> = (0..k).map(|j| filtered[(t, j)]).collect();
@@ -210,7 +211,7 @@ impl BehaviourModel {
     ///
     /// # Errors
     /// [`LabelError::StateMismatch`].
-    pub fn horizon(&self, model: &BernoulliHmm, frames: usize) -> Result<Horizon, LabelError> {
+    pub fn horizon<M: StateModel>(&self, model: &M, frames: usize) -> Result<Horizon, LabelError> {
         self.check(model)?;
         let u_n = self.behaviours.len();
         Ok(Horizon::new(frames, self.n_states, u_n, |i, u| self.p[i * u_n + u], |v| model.expect_next(v)))
@@ -222,16 +223,16 @@ impl BehaviourModel {
     ///
     /// # Errors
     /// HMM errors for bad frames; [`LabelError::StateMismatch`].
-    pub fn predict_within(
+    pub fn predict_within<M: StateModel>(
         &self,
-        model: &BernoulliHmm,
-        seq: &Sequence,
+        model: &M,
+        seq: &M::Data,
         horizon: &Horizon,
     ) -> Result<Vec<Vec<f64>>, LabelError> {
         self.check(model)?;
-        let filtered = model.filter(seq)?.filtered;
+        let filtered = model.filtered(seq)?;
         let k = model.n_states();
-        Ok((0..seq.len().saturating_sub(1))
+        Ok((0..M::frames(seq).saturating_sub(1))
             .map(|t| horizon.probabilities(&(0..k).map(|j| filtered[(t, j)]).collect::<Vec<f64>>()))
             .collect())
     }
@@ -240,7 +241,11 @@ impl BehaviourModel {
     ///
     /// # Errors
     /// [`LabelError::StateMismatch`].
-    pub fn online<'m>(&'m self, model: &'m BernoulliHmm, delay: usize) -> Result<OnlinePredictor<'m>, LabelError> {
+    pub fn online<'m, M: StateModel>(
+        &'m self,
+        model: &'m M,
+        delay: usize,
+    ) -> Result<OnlinePredictor<'m, M>, LabelError> {
         self.check(model)?;
         Ok(OnlinePredictor { filter: model.online(), behaviours: self, delay, horizon: None })
     }
@@ -251,11 +256,11 @@ impl BehaviourModel {
     ///
     /// # Errors
     /// [`LabelError::StateMismatch`].
-    pub fn online_within<'m>(
+    pub fn online_within<'m, M: StateModel>(
         &'m self,
-        model: &'m BernoulliHmm,
+        model: &'m M,
         frames: usize,
-    ) -> Result<OnlinePredictor<'m>, LabelError> {
+    ) -> Result<OnlinePredictor<'m, M>, LabelError> {
         let horizon = Some(self.horizon(model, frames)?);
         Ok(OnlinePredictor { filter: model.online(), behaviours: self, delay: 0, horizon })
     }
@@ -265,20 +270,20 @@ impl BehaviourModel {
 /// [`BehaviourModel::predict`] (or, with a horizon,
 /// [`BehaviourModel::predict_within`]) on the frames seen so far.
 #[derive(Debug, Clone)]
-pub struct OnlinePredictor<'m> {
-    filter: OnlineFilter<'m>,
+pub struct OnlinePredictor<'m, M: StateModel + 'm = BernoulliHmm> {
+    filter: M::Online<'m>,
     behaviours: &'m BehaviourModel,
     delay: usize,
     horizon: Option<Horizon>,
 }
 
-impl OnlinePredictor<'_> {
+impl<'m, M: StateModel + 'm> OnlinePredictor<'m, M> {
     /// Consumes a frame; returns `P(u at t + delay | y_0..t)` (with a
     /// horizon: `P(u due at one of the next frames | y_0..t)`).
     ///
     /// # Errors
     /// HMM errors for a bad or impossible frame.
-    pub fn update(&mut self, frame: &[u8]) -> Result<Vec<f64>, LabelError> {
+    pub fn update(&mut self, frame: &M::Frame) -> Result<Vec<f64>, LabelError> {
         self.filter.update(frame)?;
         Ok(match &self.horizon {
             Some(h) => h.probabilities(self.filter.belief()),

@@ -129,19 +129,29 @@ pub fn sequences(x: &Bound<'_, PyAny>, lens: Option<&Bound<'_, PyAny>>) -> PyRes
 
 /// Label rows of every sequence, cut from `Y` like `X`.
 pub fn label_rows(y: &Bound<'_, PyAny>, seqs: &[Sequence], n_behaviours: usize) -> PyResult<Vec<Vec<Vec<bool>>>> {
+    let lens: Vec<usize> = seqs.iter().map(Sequence::len).collect();
+    label_rows_by_length(y, &lens, n_behaviours)
+}
+
+/// Label rows of sequences of lengths `lens`, cut from `Y`.
+pub fn label_rows_by_length(
+    y: &Bound<'_, PyAny>,
+    lens: &[usize],
+    n_behaviours: usize,
+) -> PyResult<Vec<Vec<Vec<bool>>>> {
     let (values, rows, u) = binary_matrix(y, "Y")?;
-    let total: usize = seqs.iter().map(Sequence::len).sum();
+    let total: usize = lens.iter().sum();
     if rows != total {
         return Err(value_error(format!("Y has {rows} rows, X has {total}")));
     }
     if u != n_behaviours {
         return Err(value_error(format!("Y has {u} columns for {n_behaviours} behaviours")));
     }
-    let mut out = Vec::with_capacity(seqs.len());
+    let mut out = Vec::with_capacity(lens.len());
     let mut at = 0;
-    for s in seqs {
-        out.push((at..at + s.len()).map(|t| values[t * u..(t + 1) * u].iter().map(|&v| v == 1).collect()).collect());
-        at += s.len();
+    for &l in lens {
+        out.push((at..at + l).map(|t| values[t * u..(t + 1) * u].iter().map(|&v| v == 1).collect()).collect());
+        at += l;
     }
     Ok(out)
 }
@@ -165,6 +175,16 @@ pub fn frame(obj: &Bound<'_, PyAny>, n_features: usize) -> PyResult<Vec<u8>> {
             x => Err(value_error(format!("frame[{i}] = {x}; values must be 0 or 1"))),
         })
         .collect()
+}
+
+/// One frame for an online predictor of real values: a 1-D array, NaN
+/// where a value is missing.
+pub fn float_frame(obj: &Bound<'_, PyAny>, n_features: usize) -> PyResult<Vec<f64>> {
+    let (v, _, f) = float_matrix_with_nan(&obj.py().import("numpy")?.call_method1("atleast_2d", (obj,))?, "frame")?;
+    if f != n_features || v.len() != n_features {
+        return Err(value_error(format!("frame has {} values, the model has {n_features} features", v.len())));
+    }
+    Ok(v)
 }
 
 /// A seed from `random_state` (an int), or from the operating system when `None`.

@@ -66,7 +66,7 @@ fn chain(startprob: &Bound<'_, PyAny>, transmat: &Bound<'_, PyAny>) -> PyResult<
 
 /// `X` (floats, `NaN` missing) and `lengths` as recordings.
 #[allow(non_snake_case)]
-fn recordings(X: &Bound<'_, PyAny>, lengths: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Recording>> {
+pub(crate) fn recordings(X: &Bound<'_, PyAny>, lengths: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Recording>> {
     let (values, rows, f) = convert::float_matrix_with_nan(X, "X")?;
     let lens = convert::lengths(lengths, rows)?;
     let mut out = Vec::with_capacity(lens.len());
@@ -79,6 +79,11 @@ fn recordings(X: &Bound<'_, PyAny>, lengths: Option<&Bound<'_, PyAny>>) -> PyRes
 }
 
 impl FamilyModel {
+    /// The model.
+    pub(crate) fn hmm(&self) -> &Hmm {
+        &self.hmm
+    }
+
     fn gaussian_part(&self) -> PyResult<&Gaussian> {
         match self.hmm.emission() {
             Emission::Gaussian(g) => Ok(g),

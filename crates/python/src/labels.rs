@@ -3,13 +3,14 @@
 
 use std::sync::Arc;
 
-use hmm_core::{BernoulliHmm, Sequence};
+use hmm_core::{BernoulliHmm, Hmm, Recording, Sequence};
 use labels::{BehaviourModel as Inner, Fallback};
 use numpy::{PyArray1, PyArray2};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::convert::{self, err, value_error};
+use crate::families::{FamilyModel, recordings};
 use crate::hmm::BernoulliHMM;
 
 /// Rows predicted by a model for a sequence laid out on its frames: row
@@ -35,15 +36,58 @@ pub fn aligned_rows<'py, E: std::fmt::Display + Send>(
     rows: impl Fn(&Sequence) -> Result<Vec<Vec<f64>>, E> + Sync,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let (seqs, _) = convert::sequences(X, lengths)?;
-    let out = X.py().detach(|| {
+    rows_of(X.py(), &seqs, Sequence::len, u_n, shift, rows)
+}
+
+/// [`aligned_rows`] over recordings already converted.
+fn rows_of<'py, D: Sync, E: std::fmt::Display + Send>(
+    py: Python<'py>,
+    data: &[D],
+    len: impl Fn(&D) -> usize + Sync,
+    u_n: usize,
+    shift: usize,
+    rows: impl Fn(&D) -> Result<Vec<Vec<f64>>, E> + Sync,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let out = py.detach(|| {
         let mut out = Vec::new();
-        for s in &seqs {
-            aligned(&rows(s)?, s.len(), shift, u_n, &mut out);
+        for s in data {
+            aligned(&rows(s)?, len(s), shift, u_n, &mut out);
         }
         Ok::<_, E>(out)
     });
-    let n: usize = seqs.iter().map(Sequence::len).sum();
-    Ok(convert::matrix(X.py(), n, u_n, out.map_err(err)?))
+    let n: usize = data.iter().map(&len).sum();
+    Ok(convert::matrix(py, n, u_n, out.map_err(err)?))
+}
+
+/// The HMM a behaviour model was estimated over: a `BernoulliHMM`'s, or a
+/// `GaussianHMM`'s, `CategoricalHMM`'s or `PoissonHMM`'s (hmm-core's `Hmm`).
+#[derive(Debug, Clone)]
+pub(crate) enum AnyHmm {
+    Bernoulli(Arc<BernoulliHmm>),
+    Family(Arc<Hmm>),
+}
+
+impl AnyHmm {
+    /// The model of a Python HMM object.
+    fn of(hmm: &Bound<'_, PyAny>) -> PyResult<Self> {
+        if let Ok(b) = hmm.cast::<BernoulliHMM>() {
+            return Ok(Self::Bernoulli(Arc::new(b.borrow().model()?)));
+        }
+        if hmm.hasattr("_model")? {
+            let m = hmm.call_method0("_model")?;
+            let m = m.cast::<FamilyModel>().map_err(|_| value_error("hmm._model() is not a supportive model"))?;
+            return Ok(Self::Family(Arc::new(m.get().hmm().clone())));
+        }
+        let t = hmm.get_type().name()?.to_string();
+        Err(value_error(format!("hmm is a {t}; expected a BernoulliHMM, GaussianHMM, CategoricalHMM or PoissonHMM")))
+    }
+
+    fn n_states(&self) -> usize {
+        match self {
+            Self::Bernoulli(m) => m.n_states(),
+            Self::Family(m) => m.n_states(),
+        }
+    }
 }
 
 /// `P(behaviour | state)` from a few labeled demonstrations (the paper's
@@ -51,35 +95,89 @@ pub fn aligned_rows<'py, E: std::fmt::Display + Send>(
 #[pyclass(module = "supportive", name = "BehaviourModel", frozen)]
 #[derive(Debug, Clone)]
 pub struct BehaviourModel {
-    pub(crate) hmm: Arc<BernoulliHmm>,
+    pub(crate) hmm: AnyHmm,
     pub(crate) inner: Arc<Inner>,
+}
+
+/// Rows of a delayed prediction (`delay`) or of a horizon, over either
+/// kind of HMM, aligned with `X`.
+#[allow(non_snake_case)]
+fn predicted<'py>(
+    bm: &BehaviourModel,
+    X: &Bound<'py, PyAny>,
+    lengths: Option<&Bound<'py, PyAny>>,
+    delay: usize,
+    horizon: Option<usize>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (inner, u_n, py) = (&bm.inner, bm.inner.behaviours().len(), X.py());
+    match &bm.hmm {
+        AnyHmm::Bernoulli(m) => {
+            let m: &BernoulliHmm = m;
+            match horizon {
+                Some(h) => {
+                    let h = inner.horizon(m, h).map_err(err)?;
+                    aligned_rows(X, lengths, u_n, 0, |s| inner.predict_within(m, s, &h))
+                }
+                None => aligned_rows(X, lengths, u_n, delay, |s| inner.predict(m, s, delay)),
+            }
+        }
+        AnyHmm::Family(m) => {
+            let m: &Hmm = m;
+            let recs = recordings(X, lengths)?;
+            match horizon {
+                Some(h) => {
+                    let h = inner.horizon(m, h).map_err(err)?;
+                    rows_of(py, &recs, Recording::len, u_n, 0, |s| inner.predict_within(m, s, &h))
+                }
+                None => rows_of(py, &recs, Recording::len, u_n, delay, |s| inner.predict(m, s, delay)),
+            }
+        }
+    }
 }
 
 #[pymethods]
 impl BehaviourModel {
     /// Estimates `P(behaviour | state)` from demos: frames `X` cut by
     /// `lengths`, one label row per frame in `Y` (`n_frames x
-    /// len(behaviours)`, 0 or 1). A state no demo visits takes each
-    /// behaviour's frequency in the demos (`fallback="marginal"`) or the
-    /// probability given.
+    /// len(behaviours)`, 0 or 1), over `hmm` (a `BernoulliHMM`, or a
+    /// `GaussianHMM`, `CategoricalHMM` or `PoissonHMM`, whose `X` may hold
+    /// NaN). A state no demo visits takes each behaviour's frequency in the
+    /// demos (`fallback="marginal"`) or the probability given.
     #[staticmethod]
     #[pyo3(signature = (hmm, X, lengths, Y, behaviours, fallback=None))]
     #[allow(non_snake_case)]
     fn fit(
-        hmm: &BernoulliHMM,
+        hmm: &Bound<'_, PyAny>,
         X: &Bound<'_, PyAny>,
         lengths: Option<&Bound<'_, PyAny>>,
         Y: &Bound<'_, PyAny>,
         behaviours: Vec<String>,
         fallback: Option<f64>,
     ) -> PyResult<Self> {
-        let m = hmm.model()?;
-        let (seqs, _) = convert::sequences(X, lengths)?;
-        let labels = convert::label_rows(Y, &seqs, behaviours.len())?;
-        let demos: Vec<(&Sequence, &[Vec<bool>])> = seqs.iter().zip(&labels).map(|(s, l)| (s, l.as_slice())).collect();
+        let model = AnyHmm::of(hmm)?;
         let fb = fallback.map_or(Fallback::Marginal, Fallback::Value);
-        let inner = X.py().detach(|| Inner::estimate(&m, behaviours, &demos, fb)).map_err(err)?;
-        Ok(Self { hmm: Arc::new(m), inner: Arc::new(inner) })
+        let py = X.py();
+        let inner = match &model {
+            AnyHmm::Bernoulli(m) => {
+                let (seqs, _) = convert::sequences(X, lengths)?;
+                let labels = convert::label_rows(Y, &seqs, behaviours.len())?;
+                let demos: Vec<(&Sequence, &[Vec<bool>])> =
+                    seqs.iter().zip(&labels).map(|(s, l)| (s, l.as_slice())).collect();
+                let m: &BernoulliHmm = m;
+                py.detach(|| Inner::estimate(m, behaviours, &demos, fb))
+            }
+            AnyHmm::Family(m) => {
+                let recs = recordings(X, lengths)?;
+                let lens: Vec<usize> = recs.iter().map(Recording::len).collect();
+                let labels = convert::label_rows_by_length(Y, &lens, behaviours.len())?;
+                let demos: Vec<(&Recording, &[Vec<bool>])> =
+                    recs.iter().zip(&labels).map(|(s, l)| (s, l.as_slice())).collect();
+                let m: &Hmm = m;
+                py.detach(|| Inner::estimate(m, behaviours, &demos, fb))
+            }
+        }
+        .map_err(err)?;
+        Ok(Self { hmm: model, inner: Arc::new(inner) })
     }
 
     /// Behaviour names, in column order.
@@ -113,8 +211,7 @@ impl BehaviourModel {
         lengths: Option<&Bound<'py, PyAny>>,
         delay: usize,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let (m, bm) = (&self.hmm, &self.inner);
-        aligned_rows(X, lengths, bm.behaviours().len(), delay, |s| bm.predict(m, s, delay))
+        predicted(self, X, lengths, delay, None)
     }
 
     /// `P(behaviour due at one of frames t + 1 ..= t + horizon | frames up
@@ -128,9 +225,7 @@ impl BehaviourModel {
         lengths: Option<&Bound<'py, PyAny>>,
         horizon: usize,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let (m, bm) = (&self.hmm, &self.inner);
-        let h = bm.horizon(m, horizon).map_err(err)?;
-        aligned_rows(X, lengths, bm.behaviours().len(), 0, |s| bm.predict_within(m, s, &h))
+        predicted(self, X, lengths, 0, Some(horizon))
     }
 
     /// Which behaviours to offer at every frame: `predict_proba` above
@@ -151,10 +246,16 @@ impl BehaviourModel {
     /// `{behaviour: P(behaviour `delay` frames ahead)}`.
     #[pyo3(signature = (delay=1))]
     fn online(&self, delay: usize) -> OnlinePredictor {
+        let inner = self.inner.clone();
         OnlinePredictor {
-            cell: OnlineCell::new(Arc::new((self.hmm.clone(), self.inner.clone())), |o| {
-                o.1.online(&o.0, delay).expect("the model's own HMM")
-            }),
+            cell: match &self.hmm {
+                AnyHmm::Bernoulli(m) => Online::Bernoulli(OnlineCell::new(Arc::new((m.clone(), inner)), |o| {
+                    o.1.online(&*o.0, delay).expect("the model's own HMM")
+                })),
+                AnyHmm::Family(m) => Online::Family(FamilyOnlineCell::new(Arc::new((m.clone(), inner)), |o| {
+                    o.1.online(&*o.0, delay).expect("the model's own HMM")
+                })),
+            },
         }
     }
 
@@ -164,59 +265,91 @@ impl BehaviourModel {
         convert::write_file(path, &self.inner.to_json())
     }
 
-    /// Loads a behaviour file (written by `save` or `supportive label`) for `hmm`.
+    /// Loads a behaviour file (written by `save` or `supportive label`) for
+    /// `hmm` (any of the package's HMMs).
     #[staticmethod]
-    fn load(path: std::path::PathBuf, hmm: &BernoulliHMM) -> PyResult<Self> {
+    fn load(path: std::path::PathBuf, hmm: &Bound<'_, PyAny>) -> PyResult<Self> {
         let path = &*path.to_string_lossy();
         let text = convert::read_file(path)?;
         let inner = Inner::from_json(&text).map_err(|e| value_error(format!("{path}: {e}")))?;
-        let m = hmm.model()?;
+        let m = AnyHmm::of(hmm)?;
         if inner.n_states() != m.n_states() {
             return Err(value_error(format!("{path} has {} states, the HMM {}", inner.n_states(), m.n_states())));
         }
-        Ok(Self { hmm: Arc::new(m), inner: Arc::new(inner) })
+        Ok(Self { hmm: m, inner: Arc::new(inner) })
     }
 }
 
 type Models = (Arc<BernoulliHmm>, Arc<Inner>);
+type FamilyModels = (Arc<Hmm>, Arc<Inner>);
 type LabelsOnline<'a> = labels::OnlinePredictor<'a>;
+type FamilyOnline<'a> = labels::OnlinePredictor<'a, Hmm>;
 
 self_cell::self_cell!(
     struct OnlineCell {
         owner: Arc<Models>,
-        #[covariant]
+        #[not_covariant]
         dependent: LabelsOnline,
     }
     impl {Debug}
 );
 
+self_cell::self_cell!(
+    struct FamilyOnlineCell {
+        owner: Arc<FamilyModels>,
+        #[not_covariant]
+        dependent: FamilyOnline,
+    }
+    impl {Debug}
+);
+
+#[derive(Debug)]
+enum Online {
+    Bernoulli(OnlineCell),
+    Family(FamilyOnlineCell),
+}
+
 /// Frame-by-frame prediction (`BehaviourModel.online`).
 #[pyclass(module = "supportive", name = "OnlinePredictor")]
 #[derive(Debug)]
 pub struct OnlinePredictor {
-    cell: OnlineCell,
+    cell: Online,
 }
 
 #[pymethods]
 impl OnlinePredictor {
-    /// Consumes one frame; returns `{behaviour: probability}`.
+    /// Consumes one frame (0s and 1s for a `BernoulliHMM`; values with NaN
+    /// for missing ones for the other HMMs); returns `{behaviour:
+    /// probability}`.
     fn update<'py>(&mut self, py: Python<'py>, frame: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyDict>> {
-        let n_features = self.cell.borrow_owner().0.n_features();
-        let f = convert::frame(frame, n_features)?;
-        let p = self.cell.with_dependent_mut(|_, d| d.update(&f)).map_err(err)?;
-        let names = self.cell.borrow_owner().1.behaviours().to_vec();
+        let (p, names) = match &mut self.cell {
+            Online::Bernoulli(c) => {
+                let f = convert::frame(frame, c.borrow_owner().0.n_features())?;
+                (c.with_dependent_mut(|_, d| d.update(&f)).map_err(err)?, c.borrow_owner().1.behaviours().to_vec())
+            }
+            Online::Family(c) => {
+                let f = convert::float_frame(frame, c.borrow_owner().0.n_features())?;
+                (c.with_dependent_mut(|_, d| d.update(&f)).map_err(err)?, c.borrow_owner().1.behaviours().to_vec())
+            }
+        };
         convert::behaviour_dict(py, &names, &p)
     }
 
     /// Starts a new sequence.
     fn reset(&mut self) {
-        self.cell.with_dependent_mut(|_, d| d.reset());
+        match &mut self.cell {
+            Online::Bernoulli(c) => c.with_dependent_mut(|_, d| d.reset()),
+            Online::Family(c) => c.with_dependent_mut(|_, d| d.reset()),
+        }
     }
 
     /// Frames seen in the current sequence.
     #[getter]
     fn steps(&self) -> usize {
-        self.cell.borrow_dependent().steps()
+        match &self.cell {
+            Online::Bernoulli(c) => c.with_dependent(|_, d| d.steps()),
+            Online::Family(c) => c.with_dependent(|_, d| d.steps()),
+        }
     }
 }
 

@@ -1,0 +1,93 @@
+//! `BehaviourModel` over hmm-core's `Hmm` (any emission family, missing
+//! values): the paper's estimate from the reference recursions' marginals
+//! (a Gaussian model with lost values), and the same numbers as over
+//! `BernoulliHmm` for Bernoulli emissions.
+
+use hmm_core::emission::{Bernoulli, Emission, Gaussian};
+use hmm_core::{BernoulliHmm, Hmm, Mat, Recording, Sequence};
+use labels::{BehaviourModel, Fallback};
+
+const NAN: f64 = f64::NAN;
+
+fn chain() -> (Vec<f64>, Mat<f64>) {
+    (vec![0.6, 0.3, 0.1], Mat::from_fn(3, 3, |i, j| [[0.7, 0.2, 0.1], [0.1, 0.6, 0.3], [0.25, 0.25, 0.5]][i][j]))
+}
+
+#[test]
+fn the_estimate_over_a_gaussian_model_with_lost_values_is_the_papers_equation() {
+    let (start, a) = chain();
+    let means = Mat::from_fn(3, 2, |j, f| [[0.0, 1.0], [2.0, -1.0], [-2.0, 0.5]][j][f]);
+    let g = Gaussian::diag(means, &Mat::from_fn(3, 2, |j, f| 0.5 + 0.25 * (j + f) as f64)).unwrap();
+    let m = Hmm::new(start, a, Emission::Gaussian(g)).unwrap();
+    let demos = [
+        Recording::new(2, vec![0.1, 0.8, NAN, -1.2, 1.9, NAN, -2.1, 0.4]).unwrap(),
+        Recording::new(2, vec![NAN, NAN, 2.2, -0.7, -1.5, 0.9]).unwrap(),
+    ];
+    let labels: [Vec<Vec<bool>>; 2] = [
+        vec![vec![true, false], vec![false, true], vec![false, true], vec![true, true]],
+        vec![vec![false, false], vec![false, true], vec![true, false]],
+    ];
+    let pairs: Vec<(&Recording, &[Vec<bool>])> = demos.iter().zip(&labels).map(|(d, l)| (d, l.as_slice())).collect();
+    let bm = BehaviourModel::estimate(&m, vec!["a".into(), "b".into()], &pairs, Fallback::Marginal).unwrap();
+    // sum_t gamma_t(k) [u_t] / sum_t gamma_t(k), gamma from the exact log-space recursions.
+    let (mut num, mut den) = (vec![[0.0; 2]; 3], [0.0; 3]);
+    for (d, l) in demos.iter().zip(&labels) {
+        let (gamma, _, _) = m.log_space_posterior(d);
+        for (t, row) in l.iter().enumerate() {
+            for k in 0..3 {
+                den[k] += gamma[(t, k)];
+                for u in 0..2 {
+                    if row[u] {
+                        num[k][u] += gamma[(t, k)];
+                    }
+                }
+            }
+        }
+    }
+    for k in 0..3 {
+        for u in 0..2 {
+            assert!((bm.probability(k, u) - num[k][u] / den[k]).abs() < 1e-12, "state {k}, behaviour {u}");
+        }
+    }
+    // Delayed prediction: the filtered belief pushed through A, online as offline.
+    let rows = bm.predict(&m, &demos[0], 1).unwrap();
+    let mut online = bm.online(&m, 1).unwrap();
+    for (t, row) in rows.iter().enumerate() {
+        let p = online.update(demos[0].frame(t)).unwrap();
+        for u in 0..2 {
+            assert!((p[u] - row[u]).abs() < 1e-12);
+        }
+    }
+    assert_eq!(rows.len(), 3);
+}
+
+#[test]
+fn bernoulli_emissions_give_the_bernoulli_model_s_numbers() {
+    let (start, a) = chain();
+    let p = Mat::from_fn(3, 2, |j, f| [[0.9, 0.2], [0.3, 0.7], [0.5, 0.1]][j][f]);
+    let dense = BernoulliHmm::new(start.clone(), a.clone(), p.clone()).unwrap();
+    let family = Hmm::new(start, a, Emission::Bernoulli(Bernoulli::new(p).unwrap())).unwrap();
+    let frames: [&[u8]; 2] = [&[1, 0, 0, 1, 1, 1, 0, 0, 1, 0], &[0, 1, 1, 1, 0, 0]];
+    let seqs: Vec<Sequence> = frames.iter().map(|f| Sequence::new(2, f.to_vec()).unwrap()).collect();
+    let recs: Vec<Recording> =
+        frames.iter().map(|f| Recording::new(2, f.iter().map(|&v| f64::from(v)).collect()).unwrap()).collect();
+    let labels: [Vec<Vec<bool>>; 2] =
+        [(0..5).map(|t| vec![t % 2 == 0]).collect(), (0..3).map(|t| vec![t == 1]).collect()];
+    let names = vec!["hold".to_owned()];
+    let on_seqs: Vec<(&Sequence, &[Vec<bool>])> = seqs.iter().zip(&labels).map(|(s, l)| (s, l.as_slice())).collect();
+    let on_recs: Vec<(&Recording, &[Vec<bool>])> = recs.iter().zip(&labels).map(|(s, l)| (s, l.as_slice())).collect();
+    let a = BehaviourModel::estimate(&dense, names.clone(), &on_seqs, Fallback::Marginal).unwrap();
+    let b = BehaviourModel::estimate(&family, names, &on_recs, Fallback::Marginal).unwrap();
+    for k in 0..3 {
+        assert!((a.probability(k, 0) - b.probability(k, 0)).abs() < 1e-12);
+    }
+    let h = a.horizon(&dense, 3).unwrap();
+    let hb = b.horizon(&family, 3).unwrap();
+    let (ra, rb) = (a.predict_within(&dense, &seqs[0], &h).unwrap(), b.predict_within(&family, &recs[0], &hb).unwrap());
+    for (x, y) in ra.iter().zip(&rb) {
+        assert!((x[0] - y[0]).abs() < 1e-12);
+    }
+    // Labels of the wrong length are named.
+    let short: Vec<(&Recording, &[Vec<bool>])> = vec![(&recs[0], &labels[1][..])];
+    assert!(BehaviourModel::estimate(&family, vec!["hold".into()], &short, Fallback::Marginal).is_err());
+}
