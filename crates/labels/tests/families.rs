@@ -44,9 +44,9 @@ fn the_estimate_over_a_gaussian_model_with_lost_values_is_the_papers_equation() 
             }
         }
     }
-    for k in 0..3 {
-        for u in 0..2 {
-            assert!((bm.probability(k, u) - num[k][u] / den[k]).abs() < 1e-12, "state {k}, behaviour {u}");
+    for (k, (row, d)) in num.iter().zip(den).enumerate() {
+        for (u, n) in row.iter().enumerate() {
+            assert!((bm.probability(k, u) - n / d).abs() < 1e-12, "state {k}, behaviour {u}");
         }
     }
     // Delayed prediction: the filtered belief pushed through A, online as offline.

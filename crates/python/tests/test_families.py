@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from hmmlearn import hmm as hl
 from scipy.special import logsumexp
-from scipy.stats import multivariate_normal, poisson
+from scipy.stats import multivariate_normal, norm, poisson
 from sklearn.base import clone
 
 import supportive as sp
@@ -313,3 +313,35 @@ def test_same_seed_same_fit_and_bad_input_named():
         sp.GaussianHMM(2).score(X)
     with pytest.raises(ValueError, match="one number"):
         sp.GaussianHMM(2, means_prior=np.zeros(2), random_state=0).fit(X)
+
+
+def test_behaviour_model_over_a_gaussian_hmm_with_missing_values():
+    """The paper's estimate over a GaussianHMM: the table is
+    sum_t gamma_t(k) y_t / sum_t gamma_t(k) with the model's own posteriors,
+    prediction with delay 1 is the filtered belief pushed through A, and the
+    online predictor gives the same numbers frame by frame."""
+    rng = np.random.default_rng(12)
+    k, f = 3, 2
+    start, trans = random_chain(rng, k)
+    means = np.array([[0.0, 2.0], [2.0, 0.0], [-2.0, -2.0]])
+    hmm, _ = same_gaussian("diag", start, trans, means, random_covars(rng, "diag", k, f))
+    X, lengths = data(rng, 4, f)
+    X = with_missing(rng, X, 0.2)
+    Y = (rng.random((len(X), 2)) < 0.4).astype(int)
+    bm = sp.BehaviourModel.fit(hmm, X, lengths, Y, ["hold", "fetch"])
+    post = hmm.predict_proba(X, lengths)
+    np.testing.assert_allclose(bm.table, (post.T @ Y) / post.sum(axis=0)[:, None], atol=1e-12)
+    p = bm.predict_proba(X, lengths, delay=1)
+    assert np.isnan(p[0]).all()
+    first = X[: lengths[0]]
+    online = bm.online(delay=1)
+    for t in range(lengths[0] - 1):
+        got = online.update(first[t])
+        np.testing.assert_allclose([got["hold"], got["fetch"]], p[t + 1], atol=1e-12)
+    # Filtered belief of the first two frames, by hand, pushed one step.
+    seen = ~np.isnan(first[0])
+    a = start * np.exp([norm(means[j, seen], np.sqrt(hmm._covars_[j, seen])).logpdf(first[0, seen]).sum()
+                        for j in range(k)])
+    np.testing.assert_allclose(p[1], (a / a.sum()) @ trans @ bm.table, atol=1e-12)
+    with pytest.raises(ValueError, match="expected a BernoulliHMM"):
+        sp.BehaviourModel.fit(object(), X, lengths, Y, ["hold", "fetch"])

@@ -235,7 +235,7 @@ class BehaviourModel:
     def unvisited_states(self) -> list[int]: ...
     @staticmethod
     def fit(
-        hmm: BernoulliHMM,
+        hmm: Union[BernoulliHMM, _FamilyHMM],
         X: ArrayLike,
         lengths: Optional[ArrayLike],
         Y: ArrayLike,
@@ -258,7 +258,7 @@ class BehaviourModel:
     def online(self, delay: int = 1) -> OnlinePredictor: ...
     def save(self, path: Path) -> None: ...
     @staticmethod
-    def load(path: Path, hmm: BernoulliHMM) -> "BehaviourModel": ...
+    def load(path: Path, hmm: Union[BernoulliHMM, _FamilyHMM]) -> "BehaviourModel": ...
 
 def decide(probabilities: ArrayLike, threshold: float = 0.5) -> np.ndarray:
     """Which behaviours to offer: probability above ``threshold`` (NaN: no)."""
