@@ -366,3 +366,64 @@ fn em_step_priors_and_partial_updates_follow_the_counts() {
         hmm_core::HmmLearn { start: false, transitions: false, emission: hmm_core::emission::EmissionLearn::NONE };
     assert_eq!(m.em_step(&recs, &HmmFitConfig::new().with_learn(none)).unwrap().model, m);
 }
+
+/// Every family round-trips through its model file to the bit; a
+/// `BernoulliHmm` file loads as a Bernoulli emission; bad files are
+/// refused with errors that say what is wrong, never a panic, whatever
+/// bytes are changed (a fixed-seed fuzz of one byte, a truncation or a
+/// deleted character at a time).
+#[test]
+fn model_files_round_trip_and_bad_ones_are_refused() {
+    use proptest::prelude::*;
+    use proptest::test_runner::{Config, TestRunner};
+    let (start, a) = chain(2);
+    let mut models: Vec<Hmm> = [Covariance::Diag, Covariance::Spherical, Covariance::Full, Covariance::Tied]
+        .into_iter()
+        .map(|c| Hmm::new(start.clone(), a.clone(), gaussian(c)).unwrap())
+        .collect();
+    models.push(Hmm::new(start.clone(), a.clone(), mixed()).unwrap());
+    let p = Mat::from_fn(2, 3, |j, f| 0.1 + 0.2 * (j + f) as f64);
+    models.push(Hmm::new(start.clone(), a.clone(), Emission::Bernoulli(Bernoulli::new(p.clone()).unwrap())).unwrap());
+    for m in &models {
+        assert_eq!(&Hmm::from_json(&m.to_json()).unwrap(), m);
+    }
+    let b = BernoulliHmm::new(start.clone(), a.clone(), p).unwrap();
+    assert_eq!(&Hmm::from_json(&b.to_json()).unwrap(), models.last().unwrap());
+    let text = models[2].to_json();
+    let refuse = |t: &str, what: &str| match Hmm::from_json(t) {
+        Err(HmmError::Format { message }) => assert!(message.contains(what), "{message:?} lacks {what:?}"),
+        other => panic!("{other:?}"),
+    };
+    refuse(&text.replace("\"hmm-core/hmm\"", "\"other\""), "`format`");
+    refuse(&text.replace("\"version\": 1", "\"version\": 9"), "`version` 9");
+    refuse(&text.replace("\"full\"", "\"round\""), "`covariance`");
+    refuse(&text.replace("\"n_states\": 2", "\"n_states\": 3"), "`n_states` is 3");
+    refuse(&text.replace("\"gaussian\"", "\"gamma\""), "gamma");
+    refuse(&text.replace("\"means\"", "\"mean\""), "mean");
+    assert!(matches!(
+        Hmm::from_json(&models[0].to_json().replace("\"diag\"", "\"full\"")),
+        Err(HmmError::Format { .. })
+    ));
+    let mut runner = TestRunner::new_with_rng(
+        Config { cases: 2000, ..Config::default() },
+        proptest::test_runner::TestRng::deterministic_rng(proptest::test_runner::RngAlgorithm::ChaCha),
+    );
+    let all: Vec<String> = models.iter().map(Hmm::to_json).collect();
+    runner
+        .run(&(0..all.len(), any::<prop::sample::Index>(), any::<u8>(), 0..3u8), |(m, at, byte, how)| {
+            let mut bytes = all[m].clone().into_bytes();
+            let i = at.index(bytes.len());
+            match how {
+                0 => bytes[i] = byte,
+                1 => bytes.truncate(i),
+                _ => {
+                    bytes.remove(i);
+                }
+            }
+            let text = String::from_utf8_lossy(&bytes);
+            // Ok (a change that keeps a valid model) or an error; never a panic.
+            let _ = Hmm::from_json(&text);
+            Ok(())
+        })
+        .unwrap();
+}
