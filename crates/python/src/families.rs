@@ -332,6 +332,39 @@ impl FamilyModel {
         run.map_err(err)
     }
 
+    /// The model file (hmm-core's versioned JSON).
+    fn to_json(&self) -> String {
+        self.hmm.to_json()
+    }
+
+    /// Writes the model file atomically.
+    fn save(&self, path: std::path::PathBuf) -> PyResult<()> {
+        convert::write_file(&path.to_string_lossy(), &self.hmm.to_json())
+    }
+
+    /// Reads a model file; returns `(family, covariance_type or None,
+    /// model)`.
+    #[staticmethod]
+    fn load(path: std::path::PathBuf) -> PyResult<(String, Option<String>, Self)> {
+        let path = &*path.to_string_lossy();
+        let hmm = Hmm::from_json(&convert::read_file(path)?).map_err(|e| value_error(format!("{path}: {e}")))?;
+        let (family, cov) = match hmm.emission() {
+            Emission::Gaussian(g) => (
+                "gaussian",
+                Some(match g.covariance() {
+                    Covariance::Spherical => "spherical",
+                    Covariance::Diag => "diag",
+                    Covariance::Tied => "tied",
+                    _ => "full",
+                }),
+            ),
+            Emission::Categorical(_) => ("categorical", None),
+            Emission::Poisson(_) => ("poisson", None),
+            _ => return Err(value_error(format!("{path}: a model of another family (load it with BernoulliHMM)"))),
+        };
+        Ok((family.to_owned(), cov.map(str::to_owned), Self { hmm }))
+    }
+
     /// Start probabilities.
     fn startprob<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
         PyArray1::from_vec(py, self.hmm.start().to_vec())

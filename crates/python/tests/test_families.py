@@ -345,3 +345,26 @@ def test_behaviour_model_over_a_gaussian_hmm_with_missing_values():
     np.testing.assert_allclose(p[1], (a / a.sum()) @ trans @ bm.table, atol=1e-12)
     with pytest.raises(ValueError, match="expected a BernoulliHMM"):
         sp.BehaviourModel.fit(object(), X, lengths, Y, ["hold", "fetch"])
+
+
+def test_model_files_round_trip(tmp_path):
+    rng = np.random.default_rng(13)
+    X, lengths = data(rng, 4, 2)
+    for ct in COVARIANCE_TYPES:
+        m = sp.GaussianHMM(2, covariance_type=ct, random_state=0, n_iter=3).fit(X, lengths)
+        m.save(tmp_path / f"{ct}.json")
+        back = sp.GaussianHMM.load(tmp_path / f"{ct}.json")
+        assert type(back) is sp.GaussianHMM and back.covariance_type == ct
+        assert back.score(X, lengths) == m.score(X, lengths)
+    c = sp.CategoricalHMM(2, random_state=0, n_iter=2).fit(rng.integers(0, 3, (30, 2)))
+    c.save(tmp_path / "c.json")
+    back = sp.CategoricalHMM.load(tmp_path / "c.json")
+    assert type(back) is sp.CategoricalHMM and back.n_features == c.n_features
+    p = sp.PoissonHMM(2, random_state=0, n_iter=2).fit(rng.poisson(2, (30, 2)))
+    p.save(tmp_path / "p.json")
+    np.testing.assert_array_equal(sp.PoissonHMM.load(tmp_path / "p.json").lambdas_, p.lambdas_)
+    (tmp_path / "bad.json").write_text("{}")
+    with pytest.raises(ValueError, match="bad.json"):
+        sp.GaussianHMM.load(tmp_path / "bad.json")
+    with pytest.raises(FileNotFoundError):
+        sp.GaussianHMM.load(tmp_path / "missing.json")

@@ -129,6 +129,11 @@ class _FamilyHMM:
         self, X: ArrayLike, lengths: Optional[ArrayLike] = None, algorithm: Optional[str] = None
     ) -> tuple[float, np.ndarray]: ...
     def sample(self, n_samples: int = 1, random_state: Optional[int] = None) -> tuple[np.ndarray, np.ndarray]: ...
+    def save(self, path: Path) -> None:
+        """Writes hmm-core's versioned model file (JSON, atomically)."""
+    @staticmethod
+    def load(path: Path) -> "_FamilyHMM":
+        """Reads a model file: a GaussianHMM, CategoricalHMM or PoissonHMM."""
 
 class GaussianHMM(_FamilyHMM):
     """hmmlearn's GaussianHMM on hmm-core's engine, with missing values.

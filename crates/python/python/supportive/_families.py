@@ -171,6 +171,29 @@ class _FamilyHMM:
     def n_features(self):
         return self._n_features()
 
+    def save(self, path):
+        """Writes the fitted parameters as hmm-core's versioned model file
+        (JSON; written atomically)."""
+        self._model().save(os.fspath(path))
+
+    @staticmethod
+    def load(path):
+        """Reads a model file written by ``save`` (or by hmm-core's
+        ``Hmm::to_json``): a GaussianHMM, CategoricalHMM or PoissonHMM with
+        its parameters set and ``init_params=""``."""
+        family, covariance_type, m = _FamilyModel.load(os.fspath(path))
+        if family == "gaussian":
+            out = GaussianHMM(len(m.startprob()), covariance_type=covariance_type, init_params="")
+        elif family == "categorical":
+            out = CategoricalHMM(len(m.startprob()), init_params="")
+        else:
+            out = PoissonHMM(len(m.startprob()), init_params="")
+        out._set_model(m)
+        if family == "categorical":
+            counts = [p.shape[1] for p in out._probs()]
+            out.n_features = counts[0] if len(counts) == 1 else counts
+        return out
+
 
 class GaussianHMM(_FamilyHMM):
     """A hidden Markov model with Gaussian emissions: hmmlearn's
