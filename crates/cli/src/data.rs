@@ -1,11 +1,12 @@
 //! The data CSV: `sequence,step,f0..f{F-1}[,label columns]`, streamed one
-//! sequence at a time.
+//! sequence at a time: 0/1 features for the Bernoulli and task models, or
+//! real values with empty cells for missing ones.
 
 use std::collections::HashSet;
 use std::fmt;
 use std::io::Read;
 
-use hmm_core::Sequence;
+use hmm_core::{Recording, Sequence};
 
 /// A bad-input error: which file, which line, what is wrong (exit code 2).
 #[derive(Debug)]
@@ -34,6 +35,14 @@ pub fn input_error(path: &str, line: Option<u64>, message: impl Into<String>) ->
 pub struct Record {
     pub id: String,
     pub seq: Sequence,
+    /// One row per frame, one flag per label column.
+    pub labels: Vec<Vec<bool>>,
+}
+
+/// One sequence of real values read from a data file.
+pub struct RealRecord {
+    pub id: String,
+    pub rec: Recording,
     /// One row per frame, one flag per label column.
     pub labels: Vec<Vec<bool>>,
 }
@@ -112,6 +121,34 @@ impl<R: Read> DataReader<R> {
 
     /// The next sequence, or `None` at the end of the file.
     pub fn next_sequence(&mut self) -> anyhow::Result<Option<Record>> {
+        let path = self.path.clone();
+        let Some((id, frames, labels, line)) = self.next_rows(|line, v, column| bit(&path, line, v, column))? else {
+            return Ok(None);
+        };
+        let seq =
+            Sequence::new(self.n_features, frames).map_err(|e| input_error(&self.path, Some(line), e.to_string()))?;
+        Ok(Some(Record { id, seq, labels }))
+    }
+
+    /// The next sequence of real values (an empty cell is a missing value,
+    /// `NaN`), or `None` at the end of the file.
+    pub fn next_recording(&mut self) -> anyhow::Result<Option<RealRecord>> {
+        let path = self.path.clone();
+        let Some((id, values, labels, line)) = self.next_rows(|line, v, column| real(&path, line, v, column))? else {
+            return Ok(None);
+        };
+        let rec =
+            Recording::new(self.n_features, values).map_err(|e| input_error(&self.path, Some(line), e.to_string()))?;
+        Ok(Some(RealRecord { id, rec, labels }))
+    }
+
+    /// The rows of the next sequence: its id, every feature cell parsed by
+    /// `cell(line, text, column)`, its label rows, and its first line.
+    #[allow(clippy::type_complexity)]
+    fn next_rows<T>(
+        &mut self,
+        cell: impl Fn(u64, &str, &str) -> anyhow::Result<T>,
+    ) -> anyhow::Result<Option<(String, Vec<T>, Vec<Vec<bool>>, u64)>> {
         let Some((line, first)) = self.next_row()? else {
             if !self.any {
                 return Err(input_error(&self.path, None, "no data rows after the header"));
@@ -128,6 +165,7 @@ impl<R: Read> DataReader<R> {
             ));
         }
         let f = self.n_features;
+        let first_line = line;
         let mut frames = Vec::new();
         let mut labels = Vec::new();
         let mut row = Some((line, first));
@@ -150,7 +188,7 @@ impl<R: Read> DataReader<R> {
             }
             expected_step += 1;
             for j in 0..f {
-                frames.push(bit(&self.path, line, &r[2 + j], &format!("f{j}"))?);
+                frames.push(cell(line, &r[2 + j], &format!("f{j}"))?);
             }
             let mut l = Vec::with_capacity(self.label_names.len());
             for (u, name) in self.label_names.iter().enumerate() {
@@ -159,8 +197,25 @@ impl<R: Read> DataReader<R> {
             labels.push(l);
             row = self.next_row()?;
         }
-        let seq = Sequence::new(f, frames).map_err(|e| input_error(&self.path, Some(line), e.to_string()))?;
-        Ok(Some(Record { id, seq, labels }))
+        Ok(Some((id, frames, labels, first_line)))
+    }
+}
+
+/// A real value: a finite number, or an empty cell for a missing one.
+fn real(path: &str, line: u64, v: &str, column: &str) -> anyhow::Result<f64> {
+    let t = v.trim();
+    if t.is_empty() {
+        return Ok(f64::NAN);
+    }
+    match t.parse::<f64>() {
+        Ok(x) if x.is_finite() => Ok(x),
+        _ => Err(input_error(
+            path,
+            Some(line),
+            format!(
+                "value `{t}` in column `{column}` is not a finite number (leave the cell empty for a missing value)"
+            ),
+        )),
     }
 }
 

@@ -1,8 +1,10 @@
 //! `supportive`: fit, label, score, decode and predict supportive behaviours
-//! on binary feature recordings. Formats: docs/FORMATS.md.
+//! on feature recordings (0/1 features, or real values with missing ones
+//! for `fit --emission`). Formats: docs/FORMATS.md.
 #![allow(clippy::print_stdout, clippy::print_stderr)]
 
 mod data;
+mod family;
 mod stream;
 mod task;
 
@@ -112,6 +114,15 @@ enum Command {
         /// Emission probabilities are kept in [floor, 1 - floor].
         #[arg(long, default_value_t = 1e-3)]
         emission_floor: f64,
+        /// The features' family (an unstructured HMM): `bernoulli` (0/1),
+        /// `gaussian[:diag|:spherical|:full|:tied]` (real values),
+        /// `poisson` (counts) or `categorical` (symbols 0, 1, ...); an empty
+        /// cell is a missing value for all but `bernoulli`.
+        #[arg(long, default_value = "bernoulli", conflicts_with = "task")]
+        emission: String,
+        /// Gaussian emissions: added to the data's variance of the start.
+        #[arg(long, default_value_t = 1e-3)]
+        min_covar: f64,
         /// Threads for the E-step (0: all).
         #[arg(long, default_value_t = 0)]
         threads: usize,
@@ -259,7 +270,15 @@ pub(crate) fn open_data(path: &Path) -> anyhow::Result<DataReader<BufReader<File
     DataReader::new(BufReader::new(f), &display(path))
 }
 
-fn load_model(path: &Path) -> anyhow::Result<BernoulliHmm> {
+/// A model file of an unstructured HMM: the paper's Bernoulli model, or a
+/// model of any emission family (`fit --emission`).
+#[allow(clippy::large_enum_variant)] // one value per command
+enum AnyModel {
+    Bernoulli(BernoulliHmm),
+    Family(hmm_core::Hmm),
+}
+
+fn load_any_model(path: &Path) -> anyhow::Result<AnyModel> {
     let text =
         std::fs::read_to_string(path).map_err(|e| input_error(&display(path), None, format!("cannot read: {e}")))?;
     if is_leaves_file(&text) {
@@ -269,7 +288,23 @@ fn load_model(path: &Path) -> anyhow::Result<BernoulliHmm> {
             "this is a leaves file of the task-structured model: give the task with `--task`",
         ));
     }
-    BernoulliHmm::from_json(&text).map_err(|e| input_error(&display(path), None, e.to_string()))
+    let format = serde_json::from_str::<serde_json::Value>(&text)
+        .ok()
+        .and_then(|v| v.get("format").and_then(|f| f.as_str()).map(str::to_owned));
+    if format.as_deref() == Some(hmm_core::io::HMM_FORMAT) {
+        let m = hmm_core::Hmm::from_json(&text).map_err(|e| input_error(&display(path), None, e.to_string()))?;
+        return Ok(AnyModel::Family(m));
+    }
+    BernoulliHmm::from_json(&text)
+        .map(AnyModel::Bernoulli)
+        .map_err(|e| input_error(&display(path), None, e.to_string()))
+}
+
+fn load_model(path: &Path) -> anyhow::Result<BernoulliHmm> {
+    match load_any_model(path)? {
+        AnyModel::Bernoulli(m) => Ok(m),
+        AnyModel::Family(_) => Err(input_error(&display(path), None, "expected a Bernoulli model file")),
+    }
 }
 
 /// Whether a model file is a learned-leaves file (by its `format` field).
@@ -346,12 +381,32 @@ fn run(cmd: Command) -> anyhow::Result<()> {
             seed,
             init,
             emission_floor,
+            emission,
+            min_covar,
             threads,
             output,
             ..
         } => {
             let states = states.unwrap_or(1);
             let restarts = restarts.unwrap_or(1);
+            let family: family::Family = emission.parse().map_err(|e: String| input_error("--emission", None, e))?;
+            if family != family::Family::Bernoulli {
+                if init == InitKind::Segmental {
+                    return Err(input_error("--init", None, "segmental starts are for --emission bernoulli"));
+                }
+                return family::fit(&family::FitFamily {
+                    data: &data,
+                    family,
+                    states,
+                    max_iterations,
+                    tolerance,
+                    restarts,
+                    seed,
+                    min_covar,
+                    threads,
+                    output: &output,
+                });
+            }
             let mut rdr = open_data(&data)?;
             let mut seqs = Vec::new();
             while let Some(r) = rdr.next_sequence()? {
@@ -399,6 +454,9 @@ fn run(cmd: Command) -> anyhow::Result<()> {
             task::label(&model, &demos, &task_path, &state_prior, &output)
         }
         Command::Label { model, demos, output, .. } => {
+            if let AnyModel::Family(m) = load_any_model(&model)? {
+                return family::label(&m, &model, &demos, &output);
+            }
             let (m, mut rdr) = model_and_data(&model, &demos)?;
             if rdr.label_names.is_empty() {
                 return Err(input_error(&display(&demos), Some(1), "no label columns after the feature columns"));
@@ -415,6 +473,9 @@ fn run(cmd: Command) -> anyhow::Result<()> {
         Command::Score { model, data, task: Some(task_path) } => task::score(&model, &data, &task_path),
         Command::Decode { model, data, task: Some(task_path) } => task::decode(&model, &data, &task_path),
         Command::Score { model, data, .. } => {
+            if let AnyModel::Family(m) = load_any_model(&model)? {
+                return family::score(&m, &model, &data);
+            }
             let (m, mut rdr) = model_and_data(&model, &data)?;
             let mut out = BufWriter::new(std::io::stdout().lock());
             writeln!(out, "sequence,loglik")?;
@@ -424,6 +485,9 @@ fn run(cmd: Command) -> anyhow::Result<()> {
             Ok(out.flush()?)
         }
         Command::Decode { model, data, .. } => {
+            if let AnyModel::Family(m) = load_any_model(&model)? {
+                return family::decode(&m, &model, &data);
+            }
             let (m, mut rdr) = model_and_data(&model, &data)?;
             let mut out = BufWriter::new(std::io::stdout().lock());
             writeln!(out, "sequence,log_probability,states")?;
@@ -553,10 +617,22 @@ fn predict(
     let Some(beh_path) = beh_path else {
         return Err(input_error("predict", None, "give the behaviours file from `supportive label`"));
     };
-    let m = load_model(model_path)?;
+    let any = load_any_model(model_path)?;
     let text = std::fs::read_to_string(beh_path)
         .map_err(|e| input_error(&display(beh_path), None, format!("cannot read: {e}")))?;
     let bm = BehaviourModel::from_json(&text).map_err(|e| input_error(&display(beh_path), None, e.to_string()))?;
+    let m = match any {
+        AnyModel::Bernoulli(m) => m,
+        AnyModel::Family(m) => {
+            let online = match ahead {
+                Ahead::Delay(d) => bm.online(&m, d),
+                Ahead::Within(h) => bm.online_within(&m, h),
+            };
+            let mut online = online.map_err(|e| input_error(&display(beh_path), None, e.to_string()))?;
+            let settings = stream::Settings { names: bm.behaviours(), n_features: m.n_features(), threshold, on_error };
+            return stream::run(std::io::stdin().lock(), std::io::stdout().lock(), &mut online, &settings);
+        }
+    };
     let online = match ahead {
         Ahead::Delay(d) => bm.online(&m, d),
         Ahead::Within(h) => bm.online_within(&m, h),

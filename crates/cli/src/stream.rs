@@ -26,6 +26,15 @@ pub enum OnError {
 /// `update` leaves the predictor as it was when it fails.
 pub trait Predictor {
     fn update(&mut self, frame: &[u8]) -> anyhow::Result<Vec<f64>>;
+    /// Whether frames are real values (NaN missing), for
+    /// [`Predictor::update_values`], rather than 0/1 ones.
+    fn real_values(&self) -> bool {
+        false
+    }
+    /// Consumes a frame of real values (models of [`Predictor::real_values`]).
+    fn update_values(&mut self, _frame: &[f64]) -> anyhow::Result<Vec<f64>> {
+        anyhow::bail!("this model takes frames of 0s and 1s")
+    }
     fn reset(&mut self);
     fn steps(&self) -> usize;
     /// The probability that the last frame is off the task tree and its
@@ -37,6 +46,25 @@ pub trait Predictor {
 
 impl Predictor for labels::OnlinePredictor<'_> {
     fn update(&mut self, frame: &[u8]) -> anyhow::Result<Vec<f64>> {
+        Ok(labels::OnlinePredictor::update(self, frame)?)
+    }
+    fn reset(&mut self) {
+        labels::OnlinePredictor::reset(self);
+    }
+    fn steps(&self) -> usize {
+        labels::OnlinePredictor::steps(self)
+    }
+}
+
+impl Predictor for labels::OnlinePredictor<'_, hmm_core::Hmm> {
+    fn update(&mut self, frame: &[u8]) -> anyhow::Result<Vec<f64>> {
+        let v: Vec<f64> = frame.iter().map(|&b| f64::from(b)).collect();
+        self.update_values(&v)
+    }
+    fn real_values(&self) -> bool {
+        true
+    }
+    fn update_values(&mut self, frame: &[f64]) -> anyhow::Result<Vec<f64>> {
         Ok(labels::OnlinePredictor::update(self, frame)?)
     }
     fn reset(&mut self) {
@@ -141,12 +169,22 @@ pub fn run(
             if line_no == 1 && line.starts_with("sequence") {
                 return Ok(None); // a data-file header
             }
-            let (id, frame) = parse_frame(line, s.n_features, line_no)?;
-            if id.is_some() && id != current {
-                online.reset();
-                current.clone_from(&id);
-            }
-            let p = online.update(&frame).map_err(|e| input_error("stdin", Some(line_no), e.to_string()))?;
+            let located = |e: anyhow::Error| input_error("stdin", Some(line_no), e.to_string());
+            let p = if online.real_values() {
+                let (id, frame) = parse_values(line, s.n_features, line_no)?;
+                if id.is_some() && id != current {
+                    online.reset();
+                    current.clone_from(&id);
+                }
+                online.update_values(&frame).map_err(located)?
+            } else {
+                let (id, frame) = parse_frame(line, s.n_features, line_no)?;
+                if id.is_some() && id != current {
+                    online.reset();
+                    current.clone_from(&id);
+                }
+                online.update(&frame).map_err(located)?
+            };
             let offer: Vec<&str> =
                 rule.decide(&p).iter().zip(s.names).filter(|(o, _)| **o).map(|(_, b)| b.as_str()).collect();
             let probs: serde_json::Map<String, serde_json::Value> =
@@ -179,10 +217,10 @@ pub fn run(
     Ok(())
 }
 
-/// Parses one stdin line into (sequence id, frame).
+/// Parses one stdin line into (sequence id, frame of 0s and 1s).
 fn parse_frame(line: &str, f: usize, line_no: u64) -> anyhow::Result<(Option<String>, Vec<u8>)> {
     let bad = |m: String| input_error("stdin", Some(line_no), m);
-    let to_bits = |vals: &[&str]| -> anyhow::Result<Vec<u8>> {
+    parse_with(line, f, line_no, |vals| {
         vals.iter()
             .enumerate()
             .map(|(j, v)| match v.trim() {
@@ -191,7 +229,37 @@ fn parse_frame(line: &str, f: usize, line_no: u64) -> anyhow::Result<(Option<Str
                 o => Err(bad(format!("feature {j} is `{}`, not 0 or 1", shorten(o)))),
             })
             .collect()
-    };
+    })
+}
+
+/// Parses one stdin line into (sequence id, frame of real values): an
+/// empty CSV field or a JSON `null` is a missing value (NaN).
+fn parse_values(line: &str, f: usize, line_no: u64) -> anyhow::Result<(Option<String>, Vec<f64>)> {
+    let bad = |m: String| input_error("stdin", Some(line_no), m);
+    parse_with(line, f, line_no, |vals| {
+        vals.iter()
+            .enumerate()
+            .map(|(j, v)| match v.trim() {
+                "" | "null" => Ok(f64::NAN),
+                o => o
+                    .parse::<f64>()
+                    .ok()
+                    .filter(|x| x.is_finite())
+                    .ok_or_else(|| bad(format!("feature {j} is `{}`, not a finite number or empty", shorten(o)))),
+            })
+            .collect()
+    })
+}
+
+/// The line's sequence id and its feature fields, converted by `convert`.
+fn parse_with<T>(
+    line: &str,
+    f: usize,
+    line_no: u64,
+    convert: impl Fn(&[&str]) -> anyhow::Result<Vec<T>>,
+) -> anyhow::Result<(Option<String>, Vec<T>)> {
+    let bad = |m: String| input_error("stdin", Some(line_no), m);
+    let to_bits = convert;
     let t = line.trim();
     if t.starts_with('[') || t.starts_with('{') {
         let v: serde_json::Value = serde_json::from_str(t).map_err(|e| bad(format!("invalid JSON: {e}")))?;

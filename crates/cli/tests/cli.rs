@@ -712,3 +712,117 @@ fn adapt_refits_the_rates_to_another_person() {
     assert_eq!(refused.status.code(), Some(2), "{err}");
     assert!(err.contains("s.json") && err.contains("no deviation states"), "{err}");
 }
+
+/// `fit --emission gaussian:full` on real values with empty cells, then
+/// `label`, `score`, `decode` and `predict` (empty fields and JSON nulls
+/// as missing values), each equal to the library on the model file written.
+#[test]
+fn a_gaussian_model_with_missing_values_runs_the_pipeline() {
+    use hmm_core::emission::{Emission, Gaussian};
+    use hmm_core::{Hmm, Mat, Par, Recording};
+    use rand::SeedableRng;
+    let dir = tmp("gaussian");
+    let means = Mat::from_fn(2, 2, |j, f| [[0.0, 1.0], [3.0, -2.0]][j][f]);
+    let truth = Hmm::new(
+        vec![0.5, 0.5],
+        Mat::from_fn(2, 2, |i, j| if i == j { 0.85 } else { 0.15 }),
+        Emission::Gaussian(Gaussian::diag(means, &Mat::from_fn(2, 2, |_, _| 0.5)).unwrap()),
+    )
+    .unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+    let mut text = String::from("sequence,step,f0,f1,first\n");
+    let mut recs = Vec::new();
+    for s in 0..30 {
+        let (states, rec) = truth.sample(12, &mut rng);
+        let mut values = Vec::new();
+        for (t, &state) in states.iter().enumerate() {
+            let f: Vec<String> = rec
+                .frame(t)
+                .iter()
+                .enumerate()
+                .map(|(j, v)| if (s + t + j) % 7 == 0 { String::new() } else { format!("{v}") })
+                .collect();
+            values.extend(f.iter().map(|v| if v.is_empty() { f64::NAN } else { v.parse().unwrap() }));
+            text += &format!("{s},{t},{},{}\n", f.join(","), u8::from(state == 0));
+        }
+        recs.push(Recording::new(2, values).unwrap());
+    }
+    let data = dir.join("real.csv");
+    std::fs::write(&data, &text).unwrap();
+    let (model, beh) = (dir.join("g.json"), dir.join("b.json"));
+    ok(bin()
+        .arg("fit")
+        .arg(&data)
+        .args(["--states", "2", "--emission", "gaussian:full", "--restarts", "2", "-o"])
+        .arg(&model)
+        .output()
+        .unwrap());
+    let m = Hmm::from_json(&std::fs::read_to_string(&model).unwrap()).unwrap();
+    assert!(text.lines().filter(|l| l.split(',').any(str::is_empty)).count() > 30, "cells left empty");
+    ok(bin().arg("label").arg(&model).arg(&data).arg("-o").arg(&beh).output().unwrap());
+    let bm = labels::BehaviourModel::from_json(&std::fs::read_to_string(&beh).unwrap()).unwrap();
+    let scores = ok(bin().arg("score").arg(&model).arg(&data).output().unwrap());
+    let want = m.log_likelihoods(&recs, Par::Seq).unwrap();
+    for (line, w) in scores.lines().skip(1).zip(&want) {
+        assert_eq!(line.split(',').nth(1).unwrap().parse::<f64>().unwrap(), *w);
+    }
+    let decoded = ok(bin().arg("decode").arg(&model).arg(&data).output().unwrap());
+    let v = &m.viterbi_paths(&recs[..1], Par::Seq).unwrap()[0];
+    let states: Vec<String> = v.states.iter().map(usize::to_string).collect();
+    assert_eq!(decoded.lines().nth(1).unwrap(), format!("0,{},{}", v.log_probability, states.join(" ")));
+    // Streaming: sequence 0's frames as CSV (empty fields) and JSON (null).
+    let input: String = (0..12)
+        .map(|t| {
+            let f: Vec<f64> = recs[0].frame(t).to_vec();
+            if t % 2 == 0 {
+                let cells: Vec<String> =
+                    f.iter().map(|v| if v.is_nan() { String::new() } else { format!("{v}") }).collect();
+                cells.join(",") + "\n"
+            } else {
+                let cells: Vec<String> =
+                    f.iter().map(|v| if v.is_nan() { "null".into() } else { format!("{v}") }).collect();
+                format!("[{}]\n", cells.join(", "))
+            }
+        })
+        .collect();
+    let mut child =
+        bin().arg("predict").arg(&model).arg(&beh).stdin(Stdio::piped()).stdout(Stdio::piped()).spawn().unwrap();
+    child.stdin.take().unwrap().write_all(input.as_bytes()).unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let offline = bm.predict(&m, &recs[0], 1).unwrap();
+    let answers: Vec<serde_json::Value> =
+        String::from_utf8(out.stdout).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(answers.len(), 12);
+    for (t, row) in offline.iter().enumerate() {
+        assert_eq!(answers[t]["probabilities"]["first"].as_f64().unwrap(), row[0], "step {t}");
+    }
+    // Bad input, located.
+    let bad_data = dir.join("bad.csv");
+    std::fs::write(&bad_data, "sequence,step,f0,f1\na,0,1.5,abc\n").unwrap();
+    bad(
+        bin().arg("fit").arg(&bad_data).args(["--states", "2", "--emission", "gaussian", "-o"]).arg(dir.join("x")),
+        "bad.csv:2: value `abc` in column `f1`",
+    );
+    bad(
+        bin().arg("fit").arg(&data).args(["--states", "2", "--emission", "gamma", "-o"]).arg(dir.join("x")),
+        "`gamma` is not",
+    );
+    bad(bin().arg("fit").arg(&data).args(["--states", "2", "-o"]).arg(dir.join("x")), "is not 0 or 1");
+    bad(bin().arg("score").arg(&model).arg(&bad_data), "bad.csv:2");
+    let mut child = bin()
+        .arg("predict")
+        .arg(&model)
+        .arg(&beh)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child.stdin.take().unwrap().write_all(b"1.0,x\n").unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("stdin:1: feature 1 is `x`, not a finite number or empty"));
+    assert!(!dir.join("x").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}

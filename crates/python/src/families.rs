@@ -311,25 +311,16 @@ impl FamilyModel {
             .with_dirichlet_priors(get("startprob_prior", 1.0)?, get("transmat_prior", 1.0)?)
             .with_learn(learn)
             .with_parallelism(parallelism(n_jobs));
-        let run = X.py().detach(|| {
-            let mut model = self.hmm.clone();
-            let mut history: Vec<f64> = Vec::with_capacity(n_iter);
-            let mut converged = false;
-            for _ in 0..n_iter {
-                let step = model.em_step(&recs, &cfg)?;
-                history.push(step.log_likelihood);
-                model = step.model;
-                if let [.., a, b] = history[..]
-                    && b - a < tol
-                {
-                    converged = true;
-                    break;
-                }
-            }
-            let done = converged || history.len() == n_iter;
-            Ok::<_, hmm_core::HmmError>((Self { hmm: model }, history, done))
-        });
-        run.map_err(err)
+        let (hmm, history, converged) = X
+            .py()
+            .detach(|| {
+                crate::hmm::hmmlearn_loop(self.hmm.clone(), n_iter, tol, |m| {
+                    let step = m.em_step(&recs, &cfg)?;
+                    Ok::<_, hmm_core::HmmError>((step.model, step.log_likelihood))
+                })
+            })
+            .map_err(err)?;
+        Ok((Self { hmm }, history, converged))
     }
 
     /// The model file (hmm-core's versioned JSON).

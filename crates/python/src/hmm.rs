@@ -176,22 +176,24 @@ impl BernoulliHMM {
     }
 }
 
-/// hmmlearn's EM loop: E-step, M-step, stop when the gain of the
-/// log-likelihood falls below `tol`.
-fn em(
-    init: BernoulliHmm,
-    seqs: &[Sequence],
-    cfg: &FitConfig,
+/// hmmlearn's EM loop from `init`: `step` (E-step, M-step) returns the
+/// next model and the log-likelihood of the one it was given; stop after
+/// the step whose log-likelihood gained less than `tol` on the one before,
+/// or after `n_iter`. Returns the model, every step's log-likelihood, and
+/// whether it converged (or ran `n_iter` steps, as hmmlearn counts it).
+pub(crate) fn hmmlearn_loop<M, E>(
+    init: M,
     n_iter: usize,
     tol: f64,
-) -> Result<(BernoulliHmm, Monitor), hmm_core::HmmError> {
+    mut step: impl FnMut(&M) -> Result<(M, f64), E>,
+) -> Result<(M, Vec<f64>, bool), E> {
     let mut model = init;
     let mut history: Vec<f64> = Vec::with_capacity(n_iter);
     let mut converged = false;
     for _ in 0..n_iter {
-        let step = em_step(&model, seqs, cfg)?;
-        history.push(step.log_likelihood);
-        model = step.model;
+        let (next, ll) = step(&model)?;
+        history.push(ll);
+        model = next;
         if let [.., a, b] = history[..]
             && b - a < tol
         {
@@ -199,8 +201,23 @@ fn em(
             break;
         }
     }
-    let iter = history.len();
-    Ok((model, Monitor { iter, converged: converged || iter == n_iter, history, tol, n_iter }))
+    let done = converged || history.len() == n_iter;
+    Ok((model, history, done))
+}
+
+/// [`hmmlearn_loop`] of `BernoulliHmm`'s EM steps.
+fn em(
+    init: BernoulliHmm,
+    seqs: &[Sequence],
+    cfg: &FitConfig,
+    n_iter: usize,
+    tol: f64,
+) -> Result<(BernoulliHmm, Monitor), hmm_core::HmmError> {
+    let (model, history, converged) = hmmlearn_loop(init, n_iter, tol, |m| {
+        let step = em_step(m, seqs, cfg)?;
+        Ok((step.model, step.log_likelihood))
+    })?;
+    Ok((model, Monitor { iter: history.len(), converged, history, tol, n_iter }))
 }
 
 #[pymethods]
