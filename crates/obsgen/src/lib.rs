@@ -37,8 +37,10 @@ use rand::Rng;
 
 pub mod deviation;
 pub mod seed;
+pub mod sensor;
 
 pub use deviation::{Deviations, FOREIGN_PROBABILITY, FrameKind, IDLE_PROBABILITY, Kind as DeviationKind};
+pub use sensor::{Dropout, Features};
 
 /// Everything that can go wrong in `obsgen`.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -79,6 +81,12 @@ pub enum ObsError {
     /// A deviation rate is out of range.
     #[error("deviations: {0}")]
     BadDeviation(String),
+    /// A feature family setting is out of range.
+    #[error("features: {0}")]
+    BadFeatures(String),
+    /// A dropout setting is out of range.
+    #[error("dropout: {0}")]
+    BadDropout(String),
     /// Two tasks of a run give a leaf different kinds of part.
     #[error("leaf `{leaf}` is of kind `{}` in one task and `{}` in another", kinds.0, kinds.1)]
     KindConflict {
@@ -339,13 +347,46 @@ pub struct ObsConfig {
     /// How the person deviates from the task, per step (default none, as in
     /// the paper; module `deviation`, [`Deviations`]).
     pub deviations: Deviations,
+    /// The features' family (default binary, as in the paper; module
+    /// [`sensor`]).
+    pub features: Features,
+    /// Features the sensors lose (default none; module [`sensor`]).
+    pub dropout: Dropout,
 }
 
 impl ObsConfig {
     /// The paper's settings for `n_features` features.
     #[must_use]
     pub fn new(n_features: usize) -> Self {
-        Self { n_features, start_row: true, duration: Duration::Fixed(1), deviations: Deviations::NONE }
+        Self {
+            n_features,
+            start_row: true,
+            duration: Duration::Fixed(1),
+            deviations: Deviations::NONE,
+            features: Features::Binary,
+            dropout: Dropout::NONE,
+        }
+    }
+
+    /// Sets [`ObsConfig::features`].
+    #[must_use]
+    pub fn with_features(mut self, f: Features) -> Self {
+        self.features = f;
+        self
+    }
+
+    /// Sets [`ObsConfig::dropout`].
+    #[must_use]
+    pub fn with_dropout(mut self, d: Dropout) -> Self {
+        self.dropout = d;
+        self
+    }
+
+    /// Whether frames are 0/1 with nothing lost ([`Trajectory::frames`]
+    /// only; otherwise [`Trajectory::values`]).
+    #[must_use]
+    pub fn is_binary(&self) -> bool {
+        self.features.is_binary() && self.dropout.is_none()
     }
 
     /// Sets [`ObsConfig::start_row`].
@@ -371,7 +412,7 @@ impl ObsConfig {
 }
 
 /// One observed execution of a task.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Trajectory {
     /// The task's trajectory as the tree drew it (ids of the task that produced it).
     pub leaves: Vec<LeafId>,
@@ -389,8 +430,13 @@ pub struct Trajectory {
     /// first frame after the skipped step (the trajectory's length if none
     /// follows) and `step` its index in [`Trajectory::executed`].
     pub skipped: Vec<(usize, usize)>,
-    /// Frames, row-major, `n_frames x n_features`, values 0 or 1.
+    /// Frames, row-major, `n_frames x n_features`, values 0 or 1: binary
+    /// features as drawn (before any dropout); empty for other families.
     pub frames: Vec<u8>,
+    /// Frames as the sensors give them, row-major, `NaN` where a feature is
+    /// lost: real values, or binary ones with dropouts; empty for binary
+    /// features with nothing lost ([`ObsConfig::is_binary`]).
+    pub values: Vec<f64>,
     /// Features per frame.
     pub n_features: usize,
 }
@@ -402,10 +448,24 @@ impl Trajectory {
         self.frame_leaf.len()
     }
 
-    /// Frame `t`.
+    /// Frame `t` of binary features (before any dropout).
+    ///
+    /// # Panics
+    /// For features of another family (see [`Trajectory::value_frame`]).
     #[must_use]
     pub fn frame(&self, t: usize) -> &[u8] {
         &self.frames[t * self.n_features..(t + 1) * self.n_features]
+    }
+
+    /// Frame `t` as the sensors give it (`NaN` for a lost feature), for
+    /// every family.
+    #[must_use]
+    pub fn value_frame(&self, t: usize) -> Vec<f64> {
+        if self.values.is_empty() {
+            self.frame(t).iter().map(|&b| f64::from(b)).collect()
+        } else {
+            self.values[t * self.n_features..(t + 1) * self.n_features].to_vec()
+        }
     }
 
     /// The behaviour labels of every frame: `labels[t][u]` is whether
@@ -453,6 +513,8 @@ fn check<'s>(task: &Task, sigs: &'s Signatures, cfg: &ObsConfig) -> Result<Vec<&
     }
     cfg.duration.validate()?;
     cfg.deviations.validate()?;
+    cfg.features.validate()?;
+    cfg.dropout.validate()?;
     let per_leaf = sigs.for_leaves(task)?;
     if sigs.n_features() != cfg.n_features {
         return Err(ObsError::SignatureLength {
@@ -474,11 +536,42 @@ fn simulate_checked<R: Rng + ?Sized>(task: &Task, per_leaf: &[&[f64]], cfg: &Obs
         frame_step: Vec::new(),
         skipped: Vec::new(),
         frames: Vec::new(),
+        values: Vec::new(),
         n_features: f,
         leaves,
     };
+    let mut lost = vec![false; f];
+    // One frame of signature `probs` (module `sensor`): binary draws as the
+    // paper's (no other draw for binary features with nothing lost), then
+    // the sensors' losses.
+    let frame = |t: &mut Trajectory, probs: &[f64], lost: &mut [bool], rng: &mut R| {
+        let at = t.frames.len();
+        match cfg.features {
+            Features::Gaussian { sd } => t.values.extend(probs.iter().map(|&p| p + sd * sensor::normal(rng))),
+            _ => {
+                t.frames.extend(probs.iter().map(|&p| u8::from(unit(rng) < p)));
+                if !cfg.dropout.is_none() {
+                    let drawn: Vec<f64> = t.frames[at..].iter().map(|&b| f64::from(b)).collect();
+                    t.values.extend(drawn);
+                }
+            }
+        }
+        if !cfg.dropout.is_none() {
+            cfg.dropout.step(lost, t.frame_leaf.is_empty(), rng);
+            let row = t.values.len() - f;
+            for (v, &l) in t.values[row..].iter_mut().zip(lost.iter()) {
+                if l {
+                    *v = f64::NAN;
+                }
+            }
+        }
+    };
     if cfg.start_row {
-        t.frames.extend(std::iter::repeat_n(0u8, f));
+        if cfg.is_binary() {
+            t.frames.extend(std::iter::repeat_n(0u8, f));
+        } else {
+            frame(&mut t, &vec![0.0; f], &mut lost, rng);
+        }
         t.frame_leaf.push(None);
         t.frame_kind.push(FrameKind::Start);
         t.frame_step.push(None);
@@ -486,9 +579,9 @@ fn simulate_checked<R: Rng + ?Sized>(task: &Task, per_leaf: &[&[f64]], cfg: &Obs
     let idle = vec![IDLE_PROBABILITY; f];
     let noise = vec![FOREIGN_PROBABILITY; f];
     // One action: a duration's frames of `probs`.
-    let emit = |t: &mut Trajectory, probs: &[f64], leaf, kind, step, rng: &mut R| {
+    let emit = |t: &mut Trajectory, probs: &[f64], leaf, kind, step, lost: &mut Vec<bool>, rng: &mut R| {
         for _ in 0..cfg.duration.draw(rng) {
-            t.frames.extend(probs.iter().map(|&p| u8::from(unit(rng) < p)));
+            frame(t, probs, lost, rng);
             t.frame_leaf.push(leaf);
             t.frame_kind.push(kind);
             t.frame_step.push(step);
@@ -510,19 +603,21 @@ fn simulate_checked<R: Rng + ?Sized>(task: &Task, per_leaf: &[&[f64]], cfg: &Obs
             Some(DeviationKind::Swap) if i + 1 < t.leaves.len() => {
                 let next = t.leaves[i + 1];
                 t.executed.extend([next, l]);
-                emit(&mut t, per_leaf[next], Some(next), FrameKind::Swapped, Some(step), rng);
-                emit(&mut t, per_leaf[l], Some(l), FrameKind::Swapped, Some(step + 1), rng);
+                emit(&mut t, per_leaf[next], Some(next), FrameKind::Swapped, Some(step), &mut lost, rng);
+                emit(&mut t, per_leaf[l], Some(l), FrameKind::Swapped, Some(step + 1), &mut lost, rng);
                 i += 1;
             }
             _ => {
                 t.executed.push(l);
-                emit(&mut t, per_leaf[l], Some(l), FrameKind::Step, Some(step), rng);
+                emit(&mut t, per_leaf[l], Some(l), FrameKind::Step, Some(step), &mut lost, rng);
                 match kind {
-                    Some(DeviationKind::Pause) => emit(&mut t, &idle, None, FrameKind::Pause, None, rng),
+                    Some(DeviationKind::Pause) => emit(&mut t, &idle, None, FrameKind::Pause, None, &mut lost, rng),
                     Some(DeviationKind::Repeat) => {
-                        emit(&mut t, per_leaf[l], Some(l), FrameKind::Repeat, Some(step), rng)
+                        emit(&mut t, per_leaf[l], Some(l), FrameKind::Repeat, Some(step), &mut lost, rng)
                     }
-                    Some(DeviationKind::Foreign) => emit(&mut t, &noise, None, FrameKind::Foreign, None, rng),
+                    Some(DeviationKind::Foreign) => {
+                        emit(&mut t, &noise, None, FrameKind::Foreign, None, &mut lost, rng)
+                    }
                     _ => {}
                 }
             }

@@ -1,0 +1,180 @@
+//! What the sensors make of a frame: the features' family ([`Features`])
+//! and features they lose ([`Dropout`]).
+//!
+//! A frame of an action whose signature is `p` (a leaf's, the idle row
+//! [`crate::IDLE_PROBABILITY`] of a pause, the noise row
+//! [`crate::FOREIGN_PROBABILITY`] of a foreign action, and `0` for the start
+//! row) shows:
+//!
+//! | [`Features`] | feature `j` |
+//! |---|---|
+//! | `Binary` (the paper's) | 1 with probability `p_j`, else 0 |
+//! | `Gaussian { sd }` | `p_j + sd z`, `z` standard normal (Box-Muller from two uniforms) |
+//!
+//! so one signature describes a leaf in both families: the Gaussian's means
+//! are the binary probabilities, and `sd` sets how far single frames
+//! overlap.
+//!
+//! With a [`Dropout`], each feature of each frame is lost (`NaN` in
+//! [`crate::Trajectory::values`]) by a two-state chain per feature: lost at
+//! frame 0 with probability `rate`; after a seen frame with probability
+//! `e = rate (1 - persistence) / (1 - rate)`, after a lost one with
+//! probability `persistence`; so every frame is lost with probability `rate`,
+//! and a run of lost frames lasts `1 / (1 - persistence)` frames on average.
+//! `persistence = rate` makes the frames independent. The draws of a frame
+//! come after its features'; without dropouts none is made.
+
+use rand::Rng;
+
+use crate::{ObsError, unit};
+
+/// The family of every feature of a frame.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[non_exhaustive]
+pub enum Features {
+    /// 0/1 features (the paper's).
+    #[default]
+    Binary,
+    /// Real values: the signature entry plus normal noise of this standard
+    /// deviation.
+    Gaussian {
+        /// Standard deviation of the noise (> 0).
+        sd: f64,
+    },
+}
+
+impl Features {
+    /// # Errors
+    /// [`ObsError::BadFeatures`] for a standard deviation that is not a
+    /// positive finite number.
+    pub fn validate(&self) -> Result<(), ObsError> {
+        match *self {
+            Self::Gaussian { sd } if !(sd.is_finite() && sd > 0.0) => {
+                Err(ObsError::BadFeatures(format!("gaussian sd = {sd} must be a positive number")))
+            }
+            _ => Ok(()),
+        }
+    }
+
+    /// Whether frames are 0/1.
+    #[must_use]
+    pub fn is_binary(&self) -> bool {
+        matches!(self, Self::Binary)
+    }
+}
+
+/// `binary` or `gaussian:SD`.
+impl std::str::FromStr for Features {
+    type Err = ObsError;
+    fn from_str(s: &str) -> Result<Self, ObsError> {
+        let s = s.trim();
+        let f = match s.split_once(':') {
+            None if s == "binary" => Self::Binary,
+            Some(("gaussian", sd)) => Self::Gaussian {
+                sd: sd.trim().parse().map_err(|_| ObsError::BadFeatures(format!("`{sd}` is not a number")))?,
+            },
+            _ => return Err(ObsError::BadFeatures(format!("`{s}` is not `binary` or `gaussian:SD`"))),
+        };
+        f.validate()?;
+        Ok(f)
+    }
+}
+
+/// Features lost by the sensors (module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[non_exhaustive]
+pub struct Dropout {
+    /// Probability that a feature of a frame is lost, `[0, 1)`.
+    pub rate: f64,
+    /// Probability that a lost feature stays lost at the next frame, `[0,
+    /// 1)`; `rate` for independent frames.
+    pub persistence: f64,
+}
+
+impl Dropout {
+    /// No feature is ever lost.
+    pub const NONE: Self = Self { rate: 0.0, persistence: 0.0 };
+
+    /// Each feature of each frame lost with probability `rate`, independently.
+    #[must_use]
+    pub fn independent(rate: f64) -> Self {
+        Self { rate, persistence: rate }
+    }
+
+    /// Lost with probability `rate`, in runs of `1 / (1 - persistence)`
+    /// frames on average.
+    #[must_use]
+    pub fn bursts(rate: f64, persistence: f64) -> Self {
+        Self { rate, persistence }
+    }
+
+    /// Whether nothing is lost.
+    #[must_use]
+    pub fn is_none(&self) -> bool {
+        self.rate == 0.0
+    }
+
+    /// The probability of losing a feature after a seen frame.
+    fn entry(&self) -> f64 {
+        self.rate * (1.0 - self.persistence) / (1.0 - self.rate)
+    }
+
+    /// # Errors
+    /// [`ObsError::BadDropout`] for a rate or persistence outside `[0, 1)`,
+    /// or a pair no chain has (`entry > 1`: runs too short for the rate).
+    pub fn validate(&self) -> Result<(), ObsError> {
+        let bad = |m: String| Err(ObsError::BadDropout(m));
+        if !(0.0..1.0).contains(&self.rate) {
+            return bad(format!("rate = {} must be in [0, 1)", self.rate));
+        }
+        if !(0.0..1.0).contains(&self.persistence) {
+            return bad(format!("persistence = {} must be in [0, 1)", self.persistence));
+        }
+        if self.entry() > 1.0 {
+            return bad(format!(
+                "rate = {} with persistence = {}: runs this short cannot lose that much (persistence >= {} needed)",
+                self.rate,
+                self.persistence,
+                (2.0 * self.rate - 1.0) / self.rate
+            ));
+        }
+        Ok(())
+    }
+
+    /// Marks the features of the next frame lost (`lost`, one per feature,
+    /// the previous frame's on entry; `first`: the frame is the first).
+    pub(crate) fn step<R: Rng + ?Sized>(&self, lost: &mut [bool], first: bool, rng: &mut R) {
+        let e = self.entry();
+        for l in lost.iter_mut() {
+            let p = if first {
+                self.rate
+            } else if *l {
+                self.persistence
+            } else {
+                e
+            };
+            *l = unit(rng) < p;
+        }
+    }
+}
+
+/// `R` (independent) or `R:P` (persistence `P`).
+impl std::str::FromStr for Dropout {
+    type Err = ObsError;
+    fn from_str(s: &str) -> Result<Self, ObsError> {
+        let num = |v: &str| v.trim().parse::<f64>().map_err(|_| ObsError::BadDropout(format!("`{v}` is not a number")));
+        let d = match s.split_once(':') {
+            None => Self::independent(num(s)?),
+            Some((r, p)) => Self::bursts(num(r)?, num(p)?),
+        };
+        d.validate()?;
+        Ok(d)
+    }
+}
+
+/// A standard normal draw from two uniforms (Box-Muller, portable).
+pub(crate) fn normal<R: Rng + ?Sized>(rng: &mut R) -> f64 {
+    let u1 = 1.0 - unit(rng);
+    let u2 = unit(rng);
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}

@@ -1,0 +1,123 @@
+//! Real-valued features and dropouts (module `sensor`): the documented
+//! laws, checked on large fixed-seed samples against the parameters they
+//! were drawn with, and the settings' text forms and checks.
+
+use obsgen::{Dropout, Features, ObsConfig, Signatures, seed, simulate_many};
+
+fn chair() -> htm::Task {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/tasks");
+    let text = std::fs::read_to_string(dir.join("chair.toml")).unwrap();
+    htm::load(&text, "chair.toml", |inc, _| Ok((std::fs::read_to_string(dir.join(inc)).unwrap(), inc.to_owned())))
+        .unwrap()
+}
+
+#[test]
+fn gaussian_frames_have_the_signature_as_mean_and_the_set_spread() {
+    let task = chair();
+    let sigs = Signatures::for_task(&task, 3, &mut seed::rng(seed::derive(1, &[0]))).unwrap();
+    let cfg = ObsConfig::new(3).with_features(Features::Gaussian { sd: 0.4 });
+    let data = simulate_many(&task, &sigs, &cfg, 3000, 9).unwrap();
+    let names: Vec<&str> = task.leaves().iter().map(|l| l.name.as_str()).collect();
+    // Per (leaf or start row, feature): count, sum, sum of squares.
+    let mut acc = vec![[(0usize, 0.0f64, 0.0f64); 3]; names.len() + 1];
+    for t in &data {
+        assert!(t.frames.is_empty() && t.values.len() == 3 * t.n_frames());
+        for k in 0..t.n_frames() {
+            let row = t.frame_leaf[k].map_or(names.len(), |l| l);
+            for (j, v) in t.value_frame(k).into_iter().enumerate() {
+                let a = &mut acc[row][j];
+                *a = (a.0 + 1, a.1 + v, a.2 + v * v);
+            }
+        }
+    }
+    for (row, per) in acc.iter().enumerate() {
+        for (j, &(n, s, q)) in per.iter().enumerate() {
+            let want = if row == names.len() { 0.0 } else { sigs.get(names[row]).unwrap()[j] };
+            let mean = s / n as f64;
+            let sd = (q / n as f64 - mean * mean).sqrt();
+            // 5 standard errors of the mean, 3 % of the spread.
+            assert!((mean - want).abs() < 5.0 * 0.4 / (n as f64).sqrt(), "row {row} feature {j}: {mean} vs {want}");
+            assert!((sd - 0.4).abs() < 0.012, "row {row} feature {j}: sd {sd}");
+        }
+    }
+}
+
+/// The fraction lost, and the chance of staying lost, of every feature.
+fn loss_law(d: Dropout) -> (f64, f64, f64) {
+    let task = chair();
+    let sigs = Signatures::for_task(&task, 4, &mut seed::rng(seed::derive(2, &[0]))).unwrap();
+    let cfg = ObsConfig::new(4).with_dropout(d);
+    let data = simulate_many(&task, &sigs, &cfg, 4000, 11).unwrap();
+    let (mut lost, mut total, mut stay, mut was_lost, mut enter, mut was_seen) = (0, 0, 0, 0, 0, 0);
+    for t in &data {
+        for k in 0..t.n_frames() {
+            let now = t.value_frame(k);
+            for j in 0..4 {
+                total += 1;
+                let l = now[j].is_nan();
+                lost += usize::from(l);
+                if !l {
+                    // What is seen is what was drawn.
+                    assert_eq!(now[j], f64::from(t.frame(k)[j]));
+                }
+                if k > 0 {
+                    let before = t.value_frame(k - 1)[j].is_nan();
+                    if before {
+                        was_lost += 1;
+                        stay += usize::from(l);
+                    } else {
+                        was_seen += 1;
+                        enter += usize::from(l);
+                    }
+                }
+            }
+        }
+    }
+    (lost as f64 / total as f64, stay as f64 / was_lost as f64, enter as f64 / was_seen as f64)
+}
+
+#[test]
+fn dropouts_lose_the_rate_in_runs_of_the_set_persistence() {
+    let (rate, stay, enter) = loss_law(Dropout::independent(0.3));
+    assert!(
+        (rate - 0.3).abs() < 0.01 && (stay - 0.3).abs() < 0.015 && (enter - 0.3).abs() < 0.01,
+        "{rate} {stay} {enter}"
+    );
+    let (rate, stay, enter) = loss_law(Dropout::bursts(0.2, 0.8));
+    // e = 0.2 (1 - 0.8) / 0.8 = 0.05.
+    assert!(
+        (rate - 0.2).abs() < 0.01 && (stay - 0.8).abs() < 0.015 && (enter - 0.05).abs() < 0.005,
+        "{rate} {stay} {enter}"
+    );
+}
+
+#[test]
+fn binary_data_without_dropouts_are_the_paper_s() {
+    let task = chair();
+    let sigs = Signatures::for_task(&task, 5, &mut seed::rng(seed::derive(3, &[0]))).unwrap();
+    let plain = simulate_many(&task, &sigs, &ObsConfig::new(5), 20, 4).unwrap();
+    let set = ObsConfig::new(5).with_features(Features::Binary).with_dropout(Dropout::NONE);
+    assert_eq!(simulate_many(&task, &sigs, &set, 20, 4).unwrap(), plain);
+    assert!(plain.iter().all(|t| t.values.is_empty()));
+}
+
+#[test]
+fn settings_parse_and_bad_ones_are_refused() {
+    assert_eq!("binary".parse::<Features>().unwrap(), Features::Binary);
+    assert_eq!("gaussian:0.3".parse::<Features>().unwrap(), Features::Gaussian { sd: 0.3 });
+    for bad in ["gaussian:0", "gaussian:-1", "gaussian:x", "poisson", "gaussian"] {
+        assert!(bad.parse::<Features>().is_err(), "{bad}");
+    }
+    assert_eq!("0.1".parse::<Dropout>().unwrap(), Dropout::independent(0.1));
+    assert_eq!("0.3:0.8".parse::<Dropout>().unwrap(), Dropout::bursts(0.3, 0.8));
+    // rate 0.6 needs persistence >= 1/3: runs of one frame cannot lose 60 %.
+    let e = "0.6:0.1".parse::<Dropout>().unwrap_err().to_string();
+    assert!(e.contains("persistence >= 0.33"), "{e}");
+    for bad in ["1", "-0.1", "0.2:1", "x", "0.2:y"] {
+        assert!(bad.parse::<Dropout>().is_err(), "{bad}");
+    }
+    let task = chair();
+    let sigs = Signatures::for_task(&task, 2, &mut seed::rng(1)).unwrap();
+    let cfg = ObsConfig::new(2).with_dropout(Dropout::bursts(0.6, 0.1));
+    assert!(matches!(simulate_many(&task, &sigs, &cfg, 1, 1), Err(obsgen::ObsError::BadDropout(_))));
+}
