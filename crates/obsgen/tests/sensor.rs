@@ -52,13 +52,13 @@ fn loss_law(d: Dropout) -> (f64, f64, f64) {
     for t in &data {
         for k in 0..t.n_frames() {
             let now = t.value_frame(k);
-            for j in 0..4 {
+            for (j, &v) in now.iter().enumerate() {
                 total += 1;
-                let l = now[j].is_nan();
+                let l = v.is_nan();
                 lost += usize::from(l);
                 if !l {
                     // What is seen is what was drawn.
-                    assert_eq!(now[j], f64::from(t.frame(k)[j]));
+                    assert_eq!(v, f64::from(t.frame(k)[j]));
                 }
                 if k > 0 {
                     let before = t.value_frame(k - 1)[j].is_nan();
