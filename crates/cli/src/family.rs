@@ -15,8 +15,10 @@ use crate::{display, open_data, write_atomic};
 /// `--emission`: the family of every feature.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Family {
-    /// 0/1 features (`BernoulliHmm`, the paper's model).
+    /// 0/1 features (`BernoulliHmm`, the paper's model; no missing values).
     Bernoulli,
+    /// 0/1 features with missing ones (`Hmm` with Bernoulli emissions).
+    Binary,
     /// Real values, a normal per state with this covariance.
     Gaussian(Covariance),
     /// Counts.
@@ -30,6 +32,7 @@ impl std::str::FromStr for Family {
     fn from_str(s: &str) -> Result<Self, String> {
         Ok(match s.trim() {
             "bernoulli" => Self::Bernoulli,
+            "binary" => Self::Binary,
             "gaussian" | "gaussian:diag" => Self::Gaussian(Covariance::Diag),
             "gaussian:spherical" => Self::Gaussian(Covariance::Spherical),
             "gaussian:full" => Self::Gaussian(Covariance::Full),
@@ -38,7 +41,7 @@ impl std::str::FromStr for Family {
             "categorical" => Self::Categorical,
             other => {
                 return Err(format!(
-                    "`{other}` is not bernoulli, gaussian[:diag|:spherical|:full|:tied], poisson or categorical"
+                    "`{other}` is not bernoulli, binary, gaussian[:diag|:spherical|:full|:tied], poisson or categorical"
                 ));
             }
         })
@@ -80,6 +83,7 @@ pub fn fit(o: &FitFamily<'_>) -> anyhow::Result<()> {
     let kind = match o.family {
         Family::Gaussian(covariance) => Kind::Gaussian { covariance, features: f, min_covar: o.min_covar },
         Family::Poisson => Kind::Poisson { features: f },
+        Family::Binary => Kind::Bernoulli { features: f },
         Family::Categorical => {
             let mut top = vec![0usize; f];
             for r in &recs {

@@ -63,6 +63,16 @@ enum Command {
         /// (kinds left out are 0; docs/FORMATS.md).
         #[arg(long, default_value = "0")]
         deviations: String,
+        /// What the features are: `binary` (the paper's 0/1), or
+        /// `gaussian:SD` (each leaf's signature plus normal noise of
+        /// standard deviation SD; real values).
+        #[arg(long, default_value = "binary")]
+        observation: String,
+        /// Features the sensors lose (empty cells): a rate `R` per feature
+        /// and frame, independently, or `R:P` (a lost feature stays lost with
+        /// probability P: runs of 1 / (1 - P) frames).
+        #[arg(long, default_value = "0")]
+        dropout: String,
         /// Also write what each frame shows (step, pause, repeat, foreign,
         /// swap; the leaf; the steps skipped before it) to this CSV.
         #[arg(long)]
@@ -114,7 +124,8 @@ enum Command {
         /// Emission probabilities are kept in [floor, 1 - floor].
         #[arg(long, default_value_t = 1e-3)]
         emission_floor: f64,
-        /// The features' family (an unstructured HMM): `bernoulli` (0/1),
+        /// The features' family (an unstructured HMM): `bernoulli` (0/1,
+        /// the paper's model), `binary` (0/1 with missing values),
         /// `gaussian[:diag|:spherical|:full|:tied]` (real values),
         /// `poisson` (counts) or `categorical` (symbols 0, 1, ...); an empty
         /// cell is a missing value for all but `bernoulli`.
@@ -336,8 +347,27 @@ fn model_and_data(model_path: &Path, data_path: &Path) -> anyhow::Result<(Bernou
 
 fn run(cmd: Command) -> anyhow::Result<()> {
     match cmd {
-        Command::Simulate { task, sequences, seed, features, frames, no_start_row, deviations, truth, output } => {
-            let how = Observation { features, frames: &frames, start_row: !no_start_row, deviations: &deviations };
+        Command::Simulate {
+            task,
+            sequences,
+            seed,
+            features,
+            frames,
+            no_start_row,
+            deviations,
+            observation,
+            dropout,
+            truth,
+            output,
+        } => {
+            let how = Observation {
+                features,
+                frames: &frames,
+                start_row: !no_start_row,
+                deviations: &deviations,
+                family: &observation,
+                dropout: &dropout,
+            };
             simulate(&task, sequences, seed, &how, truth.as_deref(), &output)
         }
         Command::Fit {
@@ -515,6 +545,8 @@ struct Observation<'a> {
     frames: &'a str,
     start_row: bool,
     deviations: &'a str,
+    family: &'a str,
+    dropout: &'a str,
 }
 
 fn simulate(
@@ -525,7 +557,7 @@ fn simulate(
     truth: Option<&Path>,
     output: &Path,
 ) -> anyhow::Result<()> {
-    let Observation { features, frames, start_row, deviations } = *how;
+    let Observation { features, frames, start_row, deviations, family, dropout } = *how;
     let task = task::load_task(task_path)?;
     let origin = display(task_path);
     let duration = match frames.split_once('-') {
@@ -540,8 +572,16 @@ fn simulate(
         deviations.parse().map_err(|e: obsgen::ObsError| input_error("--deviations", None, e.to_string()))?;
     let sigs = obsgen::Signatures::for_task(&task, features, &mut obsgen::seed::rng(obsgen::seed::derive(seed, &[0])))
         .map_err(|e| input_error(&origin, None, e.to_string()))?;
-    let cfg =
-        obsgen::ObsConfig::new(features).with_duration(duration).with_start_row(start_row).with_deviations(deviations);
+    let family: obsgen::Features =
+        family.parse().map_err(|e: obsgen::ObsError| input_error("--observation", None, e.to_string()))?;
+    let dropout: obsgen::Dropout =
+        dropout.parse().map_err(|e: obsgen::ObsError| input_error("--dropout", None, e.to_string()))?;
+    let cfg = obsgen::ObsConfig::new(features)
+        .with_duration(duration)
+        .with_start_row(start_row)
+        .with_deviations(deviations)
+        .with_features(family)
+        .with_dropout(dropout);
     let data = obsgen::simulate_many(&task, &sigs, &cfg, n, obsgen::seed::derive(seed, &[1]))
         .map_err(|e| input_error(&origin, None, e.to_string()))?;
     let behaviours = task.behaviours();
@@ -554,7 +594,14 @@ fn simulate(
             let labels = t.labels(&task, &behaviours);
             for (step, step_labels) in labels.iter().enumerate() {
                 let mut row = vec![i.to_string(), step.to_string()];
-                row.extend(t.frame(step).iter().map(u8::to_string));
+                if cfg.is_binary() {
+                    row.extend(t.frame(step).iter().map(u8::to_string));
+                } else {
+                    // Shortest round-trip decimals; a lost feature is an empty cell.
+                    row.extend(
+                        t.value_frame(step).iter().map(|v| if v.is_nan() { String::new() } else { v.to_string() }),
+                    );
+                }
                 row.extend(step_labels.iter().map(|&b| u8::from(b).to_string()));
                 writeln!(w, "{}", row.join(","))?;
             }

@@ -175,9 +175,13 @@ fn draw_signatures(task: &Task, features: usize, seed: u64) -> PyResult<Signatur
 /// `"repeat"`, `"pause"`, `"foreign"`). With `steps`, one more: the leaf
 /// step whose labels each frame carries (its index in the trajectory's
 /// executed steps; -1 for the start row, pauses and foreign actions), for
-/// errors counted per leaf step (`per_step_weights`).
+/// errors counted per leaf step (`per_step_weights`). `observation`:
+/// `"binary"` (the paper's), or `"gaussian:SD"` (each leaf's signature plus
+/// normal noise); `dropout`: features lost, a rate or a `(rate,
+/// persistence)` pair (obsgen's `sensor` module). With either, `X` is
+/// float64 with NaN for the lost values.
 #[pyfunction]
-#[pyo3(signature = (task, n, features=5, seed=0, frames=None, start_row=true, signatures=None, deviations=None, truth=false, steps=false))]
+#[pyo3(signature = (task, n, features=5, seed=0, frames=None, start_row=true, signatures=None, deviations=None, truth=false, steps=false, observation="binary", dropout=None))]
 #[allow(clippy::type_complexity, clippy::too_many_arguments)]
 pub fn simulate<'py>(
     py: Python<'py>,
@@ -191,9 +195,25 @@ pub fn simulate<'py>(
     deviations: Option<&Bound<'py, PyAny>>,
     truth: bool,
     steps: bool,
+    observation: &str,
+    dropout: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, pyo3::types::PyTuple>> {
     let d = frames.map_or(Ok(Duration::Fixed(1)), duration)?;
     let dev = self::deviations(deviations)?;
+    let family: obsgen::Features = observation.parse().map_err(err)?;
+    let lost = match dropout.filter(|v| !v.is_none()) {
+        None => obsgen::Dropout::NONE,
+        Some(v) => {
+            let text = if let Ok((r, p)) = v.extract::<(f64, f64)>() {
+                format!("{r}:{p}")
+            } else if let Ok(r) = v.extract::<f64>() {
+                r.to_string()
+            } else {
+                return Err(value_error("dropout must be a rate or a (rate, persistence) pair"));
+            };
+            text.parse().map_err(err)?
+        }
+    };
     let sigs = match signatures {
         None => draw_signatures(task, features, seed)?,
         Some(given) => {
@@ -208,27 +228,39 @@ pub fn simulate<'py>(
             s
         }
     };
-    let cfg = ObsConfig::new(features).with_duration(d).with_start_row(start_row).with_deviations(dev);
+    let cfg = ObsConfig::new(features)
+        .with_duration(d)
+        .with_start_row(start_row)
+        .with_deviations(dev)
+        .with_features(family)
+        .with_dropout(lost);
     let t = task.inner.clone();
     let data =
         py.detach(|| obsgen::simulate_many(&t, &sigs, &cfg, n, obsgen::seed::derive(seed, &[1]))).map_err(err)?;
     let names = task.inner.behaviours();
-    let (mut x, mut y, mut lens) = (Vec::new(), Vec::new(), Vec::with_capacity(n));
+    let (mut x, mut xv, mut y, mut lens) = (Vec::new(), Vec::new(), Vec::new(), Vec::with_capacity(n));
     for tr in &data {
-        x.extend_from_slice(&tr.frames);
+        if cfg.is_binary() {
+            x.extend_from_slice(&tr.frames);
+        } else {
+            xv.extend_from_slice(&tr.values);
+        }
         for row in tr.labels(&task.inner, &names) {
             y.extend(row.iter().map(|&b| u8::from(b)));
         }
         lens.push(tr.n_frames() as i64);
     }
     let rows: usize = data.iter().map(obsgen::Trajectory::n_frames).sum();
-    let x = numpy::ndarray::Array2::from_shape_vec((rows, features), x).expect("rows x features");
+    let x = if cfg.is_binary() {
+        let x = numpy::ndarray::Array2::from_shape_vec((rows, features), x).expect("rows x features");
+        numpy::IntoPyArray::into_pyarray(x, py).into_any()
+    } else {
+        let x = numpy::ndarray::Array2::from_shape_vec((rows, features), xv).expect("rows x features");
+        numpy::IntoPyArray::into_pyarray(x, py).into_any()
+    };
     let y = numpy::ndarray::Array2::from_shape_vec((rows, names.len()), y).expect("rows x behaviours");
-    let mut items: Vec<Bound<'py, PyAny>> = vec![
-        numpy::IntoPyArray::into_pyarray(x, py).into_any(),
-        PyArray1::from_vec(py, lens).into_any(),
-        numpy::IntoPyArray::into_pyarray(y, py).into_any(),
-    ];
+    let mut items: Vec<Bound<'py, PyAny>> =
+        vec![x, PyArray1::from_vec(py, lens).into_any(), numpy::IntoPyArray::into_pyarray(y, py).into_any()];
     if truth {
         let kinds: Vec<&str> = data.iter().flat_map(|t| t.frame_kind.iter().map(|k| k.name())).collect();
         items.push(py.import("numpy")?.call_method1("array", (kinds,))?);

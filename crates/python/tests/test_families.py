@@ -368,3 +368,47 @@ def test_model_files_round_trip(tmp_path):
         sp.GaussianHMM.load(tmp_path / "bad.json")
     with pytest.raises(FileNotFoundError):
         sp.GaussianHMM.load(tmp_path / "missing.json")
+
+
+def test_simulated_sensor_data_run_the_paper_s_method(tmp_path):
+    """`simulate(observation="gaussian:SD", dropout=(rate, persistence))` is
+    `supportive simulate --observation --dropout` to the digit (NaN for an
+    empty cell), loses about the rate, and the paper's method runs on it
+    (GaussianHMM, then BehaviourModel) well ahead of offering nothing."""
+    import csv
+    import os
+    import pathlib
+    import subprocess
+
+    root = pathlib.Path(__file__).resolve().parents[3]
+    chair = root / "configs" / "tasks" / "chair.toml"
+    task = sp.Task.load(chair)
+    exe = os.environ.get("SUPPORTIVE_BIN", str(root / "target" / "debug" / "supportive"))
+    subprocess.run([exe, "simulate", "--task", str(chair), "--sequences", "5", "--seed", "2", "--observation",
+                    "gaussian:0.25", "--dropout", "0.2:0.5", "-o", str(tmp_path / "g.csv")], capture_output=True, check=True)
+    X, lengths, Y = sp.simulate(task, 5, seed=2, observation="gaussian:0.25", dropout=(0.2, 0.5))
+    rows = list(csv.reader(open(tmp_path / "g.csv")))[1:]
+    body = np.array([[float(v) if v else np.nan for v in r[2:7]] for r in rows])
+    np.testing.assert_array_equal(body, X)
+    assert X.dtype == np.float64
+    X, lengths, Y = sp.simulate(task, 300, seed=3, observation="gaussian:0.25", dropout=0.2)
+    assert abs(np.isnan(X).mean() - 0.2) < 0.02
+    hmm = sp.GaussianHMM(16, random_state=0, n_iter=30).fit(X, lengths)
+    ends = np.cumsum(lengths)
+    demo = slice(0, ends[9])
+    bm = sp.BehaviourModel.fit(hmm, X[demo], lengths[:10], Y[demo], task.behaviours)
+    same = sp.signatures(task, 5, 3)  # fresh trajectories of the same leaves
+    Xt, lt, Yt = sp.simulate(task, 50, seed=4, signatures=same, observation="gaussian:0.25", dropout=0.2)
+    P = bm.predict_proba(Xt, lt)
+    keep = ~np.isnan(P[:, 0])
+    errors = sp.count_errors(sp.decide(P[keep]), Yt[keep]) / len(lt)
+    nothing = Yt[keep].sum() / len(lt)
+    assert errors < 0.6 * nothing, (errors, nothing)
+    # Binary features with dropouts: floats, NaN lost, 0/1 otherwise.
+    Xb, _, _ = sp.simulate(task, 20, seed=5, dropout=0.3)
+    seen = Xb[~np.isnan(Xb)]
+    assert Xb.dtype == np.float64 and set(np.unique(seen)) <= {0.0, 1.0}
+    with pytest.raises(ValueError, match="dropout"):
+        sp.simulate(task, 2, dropout=1.5)
+    with pytest.raises(ValueError, match="features"):
+        sp.simulate(task, 2, observation="gaussian:-1")

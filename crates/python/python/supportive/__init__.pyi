@@ -319,9 +319,15 @@ def simulate(
     deviations: Deviations = None,
     truth: bool = False,
     steps: bool = False,
+    observation: str = "binary",
+    dropout: Union[float, tuple[float, float], None] = None,
 ) -> tuple[np.ndarray, ...]:
     """``(X, lengths, Y)``: ``n`` trajectories as ``supportive simulate``
-    writes them; ``Y`` has one column per ``task.behaviours``. ``frames``: a
+    writes them; ``Y`` has one column per ``task.behaviours``.
+    ``observation="gaussian:SD"``: real features, each leaf's signature plus
+    normal noise of standard deviation SD; ``dropout``: features lost, a rate
+    or ``(rate, persistence)``; with either, ``X`` is float64 with NaN for
+    lost values. ``frames``: a
     number of frames per leaf, or ``(min, max)``. ``signatures``: use these
     instead of the ones ``seed`` draws (fresh data of the same leaves).
     ``deviations``: people who deviate, a rate per step shared by the five
