@@ -1,8 +1,9 @@
 //! The Bayes floor: the exact predictor that knows the task, the signatures,
 //! the durations and how the person deviates.
 
-use hmm_core::Sequence;
+use hmm_core::{Recording, Sequence};
 use htm::Task;
+use obsgen::Features;
 use obsgen::{Duration, FOREIGN_PROBABILITY, IDLE_PROBABILITY, ObsConfig};
 
 use crate::{Horizon, LabelError};
@@ -63,6 +64,10 @@ pub struct BayesFloor {
     /// and the foreign rows) and feature.
     log_p: Vec<Vec<f64>>,
     log_q: Vec<Vec<f64>>,
+    /// The signature of each emission row (the Gaussian means).
+    means: Vec<Vec<f64>>,
+    /// What the frames are (obsgen's `sensor`): binary or Gaussian.
+    features: Features,
     /// The label rows of the states, one flag per behaviour.
     label_rows: Vec<Vec<bool>>,
     /// What each emitting state is due: `Some(row)` of `label_rows`, or
@@ -176,6 +181,8 @@ impl BayesFloor {
             rows_p.push(&idle);
             rows_p.push(&noise);
         }
+        obs.features.validate().map_err(|e| LabelError::Floor(e.to_string()))?;
+        let means = rows_p.iter().map(|s| s.to_vec()).collect();
         let log_p = rows_p.iter().map(|s| s.iter().map(|p| p.ln()).collect()).collect();
         let log_q = rows_p.iter().map(|s| s.iter().map(|p| (-p).ln_1p()).collect()).collect();
         let mut lay = Layout { rows: vec![Vec::new()], emits: vec![None], labels: vec![None] };
@@ -294,6 +301,8 @@ impl BayesFloor {
             emits: lay.emits,
             log_p,
             log_q,
+            means,
+            features: obs.features,
             label_rows,
             labels: lay.labels,
             n_behaviours: behaviours.len(),
@@ -322,23 +331,131 @@ impl BayesFloor {
     /// [`LabelError::Floor`] when the frames have another feature count than
     /// the signatures.
     pub fn predict(&self, seq: &Sequence, delay: usize) -> Result<Vec<Vec<f64>>, LabelError> {
-        self.rows(seq, seq.len().saturating_sub(delay), |b| self.behaviours_ahead(b, delay))
+        self.binary_frames()?;
+        self.rows(
+            seq.n_features(),
+            seq.len(),
+            seq.len().saturating_sub(delay),
+            |b| self.behaviours_ahead(b, delay),
+            |t, like| {
+                self.binary_likelihoods(seq.frame(t), like);
+            },
+        )
+    }
+
+    /// [`BayesFloor::predict`] on frames as the sensors give them (obsgen's
+    /// `Trajectory::values`: binary or Gaussian features, `NaN` where one is
+    /// lost, marginalised exactly: losses do not depend on the task).
+    ///
+    /// # Errors
+    /// As [`BayesFloor::predict`].
+    pub fn predict_recording(&self, rec: &Recording, delay: usize) -> Result<Vec<Vec<f64>>, LabelError> {
+        self.check_values(rec)?;
+        let n = rec.len().saturating_sub(delay);
+        self.rows(
+            rec.n_features(),
+            rec.len(),
+            n,
+            |b| self.behaviours_ahead(b, delay),
+            |t, like| {
+                self.value_likelihoods(rec.frame(t), like);
+            },
+        )
+    }
+
+    /// [`BayesFloor::predict_within`] on frames as the sensors give them.
+    ///
+    /// # Errors
+    /// As [`BayesFloor::predict`].
+    pub fn predict_within_recording(&self, rec: &Recording, horizon: &Horizon) -> Result<Vec<Vec<f64>>, LabelError> {
+        self.check_values(rec)?;
+        self.rows(
+            rec.n_features(),
+            rec.len(),
+            rec.len().saturating_sub(1),
+            |b| horizon.probabilities(b),
+            |t, like| {
+                self.value_likelihoods(rec.frame(t), like);
+            },
+        )
+    }
+
+    /// Binary features take 0, 1 or `NaN` only.
+    fn check_values(&self, rec: &Recording) -> Result<(), LabelError> {
+        if !self.features.is_binary() {
+            return Ok(());
+        }
+        for t in 0..rec.len() {
+            if let Some((j, v)) =
+                rec.frame(t).iter().enumerate().find(|(_, v)| !(v.is_nan() || **v == 0.0 || **v == 1.0))
+            {
+                return Err(LabelError::Floor(format!(
+                    "frame {t}, feature {j} = {v}; binary features are 0, 1 or NaN"
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    fn binary_frames(&self) -> Result<(), LabelError> {
+        if self.features.is_binary() {
+            Ok(())
+        } else {
+            Err(LabelError::Floor("the floor's features are not binary: use predict_recording".into()))
+        }
+    }
+
+    /// `ln P(frame | row)` of every emission row, for 0/1 frames.
+    fn binary_likelihoods(&self, frame: &[u8], like: &mut [f64]) {
+        for (l, lk) in like.iter_mut().enumerate() {
+            *lk =
+                frame.iter().enumerate().map(|(j, &y)| if y == 1 { self.log_p[l][j] } else { self.log_q[l][j] }).sum();
+        }
+    }
+
+    /// `ln P(observed features | row)` of every emission row, up to a term
+    /// every row shares, the lost (`NaN`) features left out.
+    fn value_likelihoods(&self, frame: &[f64], like: &mut [f64]) {
+        for (l, lk) in like.iter_mut().enumerate() {
+            *lk = frame
+                .iter()
+                .enumerate()
+                .filter(|(_, y)| !y.is_nan())
+                .map(|(j, &y)| match self.features {
+                    Features::Gaussian { sd } => {
+                        let z = (y - self.means[l][j]) / sd;
+                        -0.5 * z * z
+                    }
+                    _ if y == 1.0 => self.log_p[l][j],
+                    _ => self.log_q[l][j],
+                })
+                .sum();
+        }
     }
 
     /// `row(belief after frame t)` for `t = 0 .. n`, the exact filter run
-    /// over every frame of `seq`.
-    fn rows(&self, seq: &Sequence, n: usize, row: impl Fn(&[f64]) -> Vec<f64>) -> Result<Vec<Vec<f64>>, LabelError> {
+    /// over `len` frames, `frame(t, like)` giving each frame's
+    /// log-likelihood per emission row.
+    fn rows(
+        &self,
+        n_features: usize,
+        len: usize,
+        n: usize,
+        row: impl Fn(&[f64]) -> Vec<f64>,
+        frame: impl Fn(usize, &mut [f64]),
+    ) -> Result<Vec<Vec<f64>>, LabelError> {
         let f = self.log_p[0].len();
-        if seq.n_features() != f {
-            return Err(LabelError::Floor(format!("frames have {} features, signatures {f}", seq.n_features())));
+        if n_features != f {
+            return Err(LabelError::Floor(format!("frames have {n_features} features, signatures {f}")));
         }
         let mut belief = vec![0.0; self.n_emitting];
         belief[0] = 1.0;
         let mut out = Vec::with_capacity(n);
         let mut like = vec![0.0; self.log_p.len()];
-        for t in 0..seq.len() {
+        for t in 0..len {
             if !(self.start_row && t == 0) {
-                self.observe(&mut belief, seq.frame(t), &mut like);
+                frame(t, &mut like);
+                self.observe(&mut belief, &mut like);
             }
             if t < n {
                 out.push(row(&belief));
@@ -362,7 +479,16 @@ impl BayesFloor {
     /// # Errors
     /// As [`BayesFloor::predict`].
     pub fn predict_within(&self, seq: &Sequence, horizon: &Horizon) -> Result<Vec<Vec<f64>>, LabelError> {
-        self.rows(seq, seq.len().saturating_sub(1), |b| horizon.probabilities(b))
+        self.binary_frames()?;
+        self.rows(
+            seq.n_features(),
+            seq.len(),
+            seq.len().saturating_sub(1),
+            |b| horizon.probabilities(b),
+            |t, like| {
+                self.binary_likelihoods(seq.frame(t), like);
+            },
+        )
     }
 
     /// `E[v(x_t+1) | x_t = i]` for every emitting state (the silent states
@@ -384,12 +510,9 @@ impl BayesFloor {
         (0..self.n_emitting).map(|s| pull(&val, s)).collect()
     }
 
-    /// One filter step: transition, then the evidence of `frame`.
-    fn observe(&self, belief: &mut Vec<f64>, frame: &[u8], like: &mut [f64]) {
-        for (l, lk) in like.iter_mut().enumerate() {
-            *lk =
-                frame.iter().enumerate().map(|(j, &y)| if y == 1 { self.log_p[l][j] } else { self.log_q[l][j] }).sum();
-        }
+    /// One filter step: transition, then the evidence `like` (the frame's
+    /// log-likelihood per emission row).
+    fn observe(&self, belief: &mut Vec<f64>, like: &mut [f64]) {
         let m = like.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         like.iter_mut().for_each(|v| *v = (*v - m).exp());
         let prior = self.step(belief);

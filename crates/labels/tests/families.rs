@@ -91,3 +91,45 @@ fn bernoulli_emissions_give_the_bernoulli_model_s_numbers() {
     let short: Vec<(&Recording, &[Vec<bool>])> = vec![(&recs[0], &labels[1][..])];
     assert!(BehaviourModel::estimate(&family, vec!["hold".into()], &short, Fallback::Marginal).is_err());
 }
+
+/// The floor on Gaussian frames with lost features, against Bayes' rule by
+/// hand: two leaves in parallel (two trajectories, weights 0.5), one frame
+/// each after the start row; after the first leaf's frame,
+/// P(next behaviour is b's) = P(a first | y_1), the Gaussian densities of
+/// the observed features only.
+#[test]
+fn the_floor_on_gaussian_frames_with_lost_features_is_bayes_rule() {
+    use obsgen::{Features, ObsConfig};
+    let task = htm::Task::from_toml(
+        "root = \"s\"\n[leaves.a]\nbehaviours = [\"A\"]\n[leaves.b]\nbehaviours = [\"B\"]\n[nodes.s]\nparallel = [\"a\", \"b\"]\n",
+        "two.toml",
+    )
+    .unwrap();
+    let (sa, sb) = ([0.2, 0.9, 0.4], [0.7, 0.3, 0.5]);
+    let sd = 0.35;
+    let obs = ObsConfig::new(3).with_features(Features::Gaussian { sd });
+    let floor = labels::BayesFloor::new(&task, &[&sa, &sb], &["A".into(), "B".into()], &obs).unwrap();
+    let density = |x: &[f64], m: &[f64]| -> f64 {
+        x.iter().zip(m).filter(|(v, _)| !v.is_nan()).map(|(v, mu)| (-0.5 * ((v - mu) / sd).powi(2)).exp()).product()
+    };
+    for y1 in [[0.3, NAN, 0.45], [NAN, NAN, NAN], [0.65, 0.2, NAN]] {
+        let rec = Recording::new(3, [[0.0, 0.0, 0.0], y1, [0.5, 0.5, 0.5]].concat()).unwrap();
+        let rows = floor.predict_recording(&rec, 1).unwrap();
+        let (pa, pb) = (density(&y1, &sa), density(&y1, &sb));
+        let a_first = pa / (pa + pb);
+        // Row 1: after frame 1, the behaviours of frame 2 (the other leaf).
+        assert!((rows[1][1] - a_first).abs() < 1e-12, "{y1:?}: {} vs {a_first}", rows[1][1]);
+        assert!((rows[1][0] - (1.0 - a_first)).abs() < 1e-12);
+        // Row 0: from the start, either leaf first with probability 1/2.
+        assert!((rows[0][0] - 0.5).abs() < 1e-12);
+    }
+    // Binary frames with a lost feature: the observed ones' Bernoulli terms.
+    let bin = labels::BayesFloor::new(&task, &[&sa, &sb], &["A".into(), "B".into()], &ObsConfig::new(3)).unwrap();
+    let rec = Recording::new(3, vec![0.0, 0.0, 0.0, 1.0, NAN, 0.0, 1.0, 1.0, 1.0]).unwrap();
+    let rows = bin.predict_recording(&rec, 1).unwrap();
+    let (pa, pb) = (sa[0] * (1.0 - sa[2]), sb[0] * (1.0 - sb[2]));
+    assert!((rows[1][1] - pa / (pa + pb)).abs() < 1e-12);
+    assert!(bin.predict_recording(&Recording::new(3, vec![0.0, 0.0, 0.0, 0.5, 1.0, 0.0]).unwrap(), 1).is_err());
+    let seq = Sequence::new(3, vec![0, 0, 0, 1, 0, 0]).unwrap();
+    assert!(floor.predict(&seq, 1).is_err(), "a Gaussian floor refuses 0/1 sequences");
+}
