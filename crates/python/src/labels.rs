@@ -40,7 +40,7 @@ pub fn aligned_rows<'py, E: std::fmt::Display + Send>(
 }
 
 /// [`aligned_rows`] over recordings already converted.
-fn rows_of<'py, D: Sync, E: std::fmt::Display + Send>(
+pub(crate) fn rows_of<'py, D: Sync, E: std::fmt::Display + Send>(
     py: Python<'py>,
     data: &[D],
     len: impl Fn(&D) -> usize + Sync,

@@ -279,6 +279,31 @@ pub fn simulate<'py>(
 pub struct BayesFloor {
     inner: Arc<Floor>,
     n_behaviours: usize,
+    /// 0/1 features (the paper's); otherwise every `X` is read as real values.
+    binary: bool,
+}
+
+impl BayesFloor {
+    /// The rows of `predict(s)` (0/1 sequences) or `predict_rec(r)` (real
+    /// values, NaN lost: for Gaussian features, or binary ones with NaN).
+    #[allow(non_snake_case)]
+    fn aligned<'py>(
+        &self,
+        X: &Bound<'py, PyAny>,
+        lengths: Option<&Bound<'py, PyAny>>,
+        shift: usize,
+        predict: impl Fn(&hmm_core::Sequence) -> Result<Vec<Vec<f64>>, labels::LabelError> + Sync,
+        predict_rec: impl Fn(&hmm_core::Recording) -> Result<Vec<Vec<f64>>, labels::LabelError> + Sync,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let np = X.py().import("numpy")?;
+        let lost: bool =
+            np.call_method1("isnan", (np.call_method1("asarray", (X, "float64"))?,))?.call_method0("any")?.extract()?;
+        if self.binary && !lost {
+            return aligned_rows(X, lengths, self.n_behaviours, shift, predict);
+        }
+        let recs = crate::families::recordings(X, lengths)?;
+        crate::labels::rows_of(X.py(), &recs, hmm_core::Recording::len, self.n_behaviours, shift, predict_rec)
+    }
 }
 
 #[pymethods]
@@ -286,9 +311,11 @@ impl BayesFloor {
     /// The floor of `task` with `signatures` (`{leaf: probabilities}`, as
     /// `supportive.signatures` gives), predicting `behaviours` (default:
     /// the task's), for data observed with `frames` per leaf and a start row,
-    /// of people who deviate at the true `deviations` (as `simulate` takes them).
+    /// of people who deviate at the true `deviations`, features seen as
+    /// `observation` (all as `simulate` takes them). NaN in `X` (lost
+    /// features) is marginalised.
     #[new]
-    #[pyo3(signature = (task, signatures, behaviours=None, frames=None, start_row=true, deviations=None))]
+    #[pyo3(signature = (task, signatures, behaviours=None, frames=None, start_row=true, deviations=None, observation="binary"))]
     fn new(
         task: &Task,
         signatures: &Bound<'_, PyDict>,
@@ -296,7 +323,9 @@ impl BayesFloor {
         frames: Option<&Bound<'_, PyAny>>,
         start_row: bool,
         deviations: Option<&Bound<'_, PyAny>>,
+        observation: &str,
     ) -> PyResult<Self> {
+        let family: obsgen::Features = observation.parse().map_err(err)?;
         let mut per_leaf = Vec::new();
         for l in task.inner.leaves() {
             let s = signatures
@@ -308,10 +337,13 @@ impl BayesFloor {
         let d = frames.map_or(Ok(Duration::Fixed(1)), duration)?;
         let names = behaviours.unwrap_or_else(|| task.inner.behaviours());
         let refs: Vec<&[f64]> = per_leaf.iter().map(Vec::as_slice).collect();
-        let obs =
-            ObsConfig::new(f).with_duration(d).with_start_row(start_row).with_deviations(self::deviations(deviations)?);
+        let obs = ObsConfig::new(f)
+            .with_duration(d)
+            .with_start_row(start_row)
+            .with_deviations(self::deviations(deviations)?)
+            .with_features(family);
         let inner = Floor::new(&task.inner, &refs, &names, &obs).map_err(err)?;
-        Ok(Self { inner: Arc::new(inner), n_behaviours: names.len() })
+        Ok(Self { inner: Arc::new(inner), n_behaviours: names.len(), binary: family.is_binary() })
     }
 
     /// `P(behaviour due at one of frames t + 1 ..= t + horizon | frames up
@@ -326,7 +358,7 @@ impl BayesFloor {
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let fl = &self.inner;
         let h = fl.horizon(horizon);
-        aligned_rows(X, lengths, self.n_behaviours, 0, |s| fl.predict_within(s, &h))
+        self.aligned(X, lengths, 0, |s| fl.predict_within(s, &h), |r| fl.predict_within_recording(r, &h))
     }
 
     /// `P(behaviour at frame t | frames up to t - delay)`, aligned with `X`
@@ -340,7 +372,7 @@ impl BayesFloor {
         delay: usize,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let fl = &self.inner;
-        aligned_rows(X, lengths, self.n_behaviours, delay, |s| fl.predict(s, delay))
+        self.aligned(X, lengths, delay, |s| fl.predict(s, delay), |r| fl.predict_recording(r, delay))
     }
 }
 

@@ -404,10 +404,21 @@ def test_simulated_sensor_data_run_the_paper_s_method(tmp_path):
     errors = sp.count_errors(sp.decide(P[keep]), Yt[keep]) / len(lt)
     nothing = Yt[keep].sum() / len(lt)
     assert errors < 0.6 * nothing, (errors, nothing)
+    # The floor knows the signatures and the spread; lost values are
+    # marginalised. It is no worse than the learned model here.
+    floor = sp.BayesFloor(task, same, observation="gaussian:0.25")
+    F = floor.predict_proba(Xt, lt)
+    np.testing.assert_array_equal(np.isnan(F[:, 0]), ~keep)
+    floor_errors = sp.count_errors(sp.decide(F[keep]), Yt[keep]) / len(lt)
+    assert floor_errors <= errors + 1e-9, (floor_errors, errors)
     # Binary features with dropouts: floats, NaN lost, 0/1 otherwise.
-    Xb, _, _ = sp.simulate(task, 20, seed=5, dropout=0.3)
+    Xb, lb, _ = sp.simulate(task, 20, seed=5, dropout=0.3)
     seen = Xb[~np.isnan(Xb)]
     assert Xb.dtype == np.float64 and set(np.unique(seen)) <= {0.0, 1.0}
+    # The binary floor reads them too, the lost values marginalised.
+    Pb = sp.BayesFloor(task, sp.signatures(task, 5, 5)).predict_proba(Xb, lb)
+    first = np.isnan(Pb).any(axis=1)
+    assert first.sum() == len(lb) and np.isfinite(Pb[~first]).all()
     with pytest.raises(ValueError, match="dropout"):
         sp.simulate(task, 2, dropout=1.5)
     with pytest.raises(ValueError, match="features"):

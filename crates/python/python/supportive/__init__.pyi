@@ -339,7 +339,9 @@ def simulate(
     for errors per leaf step (``per_step_weights``)."""
 
 class BayesFloor:
-    """The exact predictor that knows the task, the signatures and the durations."""
+    """The exact predictor that knows the task, the signatures and the durations
+    (and, with ``observation="gaussian:SD"``, the features' spread); NaN in
+    ``X`` (lost features) is marginalised."""
 
     def __init__(
         self,
@@ -349,6 +351,7 @@ class BayesFloor:
         frames: Frames = None,
         start_row: bool = True,
         deviations: Deviations = None,
+        observation: str = "binary",
     ) -> None: ...
     def predict_proba(self, X: ArrayLike, lengths: Optional[ArrayLike] = None, delay: int = 1) -> np.ndarray: ...
     def predict_within(self, X: ArrayLike, lengths: Optional[ArrayLike] = None, horizon: int = 1) -> np.ndarray:
