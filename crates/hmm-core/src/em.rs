@@ -651,26 +651,13 @@ pub fn segmental_model(
         return Err(HmmError::NoStates);
     }
     let (k, f) = (n_states, first.n_features());
-    let longest = sequences.iter().map(Sequence::len).max().unwrap_or(1).max(1);
-    let segments = k.min(longest);
-    // States of segment b: first_state[b] .. first_state[b + 1].
-    let segment_of_state = |j: usize| j * segments / k;
-    let first_state: Vec<usize> = (0..=segments).map(|b| (b * k).div_ceil(segments)).collect();
-    let mut rng = ChaCha8Rng::from_seed(chacha_key(seed ^ 0xbb67_ae85_84ca_a73b));
-    rng.set_stream(restart);
+    let lens: Vec<usize> = sequences.iter().map(Sequence::len).collect();
+    let mut layout = Segments::new(k, &lens, seed, restart);
     let mut sums = Mat::<f64>::zeros(k, f);
     let mut counts = vec![0.0; k];
     for s in sequences {
-        let t_len = s.len();
-        // Which state of each segment takes this sequence's frames.
-        let owner: Vec<usize> = (0..segments)
-            .map(|b| {
-                let m = first_state[b + 1] - first_state[b];
-                first_state[b] + below(&mut rng, m)
-            })
-            .collect();
-        for t in 0..t_len {
-            let j = owner[t * segments / t_len];
+        let owners = layout.owners(s.len());
+        for (t, &j) in owners.iter().enumerate() {
             counts[j] += 1.0;
             for (ff, &y) in s.frame(t).iter().enumerate() {
                 sums[(j, ff)] += f64::from(y);
@@ -678,32 +665,77 @@ pub fn segmental_model(
         }
     }
     let emission = Mat::from_fn(k, f, |j, ff| ((sums[(j, ff)] + 0.5) / (counts[j] + 1.0)).clamp(floor, 1.0 - floor));
-    let mean_len = sequences.iter().map(Sequence::len).sum::<usize>() as f64 / sequences.len() as f64;
-    let p_next = (segments as f64 / mean_len).min(1.0);
-    let mut start: Vec<f64> = (0..k).map(|j| if segment_of_state(j) == 0 { 1.0 } else { SEGMENT_LEAK }).collect();
-    renormalise(&mut start);
-    let mut trans = Mat::zeros(k, k);
-    for i in 0..k {
-        let b = segment_of_state(i);
-        let (stay, next) = if b + 1 == segments { (1.0, 0.0) } else { (1.0 - p_next, p_next) };
-        let mut row = vec![SEGMENT_LEAK; k];
-        for (target, mass) in [(b, stay), (b + 1, next)] {
-            if target >= segments || mass == 0.0 {
-                continue;
-            }
-            let members = first_state[target]..first_state[target + 1];
-            let w: Vec<f64> = members.clone().map(|_| 0.5 + unit_open(&mut rng)).collect();
-            let total: f64 = w.iter().sum();
-            for (j, wj) in members.zip(w) {
-                row[j] = mass * wj / total;
-            }
-        }
-        renormalise(&mut row);
-        for (j, v) in row.into_iter().enumerate() {
-            trans[(i, j)] = v;
-        }
-    }
+    let (start, trans) = layout.chain();
     BernoulliHmm::new(start, trans, emission)
+}
+
+/// The flat start's layout ([`Init::Segmental`]): `min(K, longest)` time
+/// segments, each owned by a block of states; every sequence cut into
+/// equal segments, each segment's frames given to one state of its block
+/// drawn at random; a left-to-right chain over the blocks.
+pub(crate) struct Segments {
+    k: usize,
+    segments: usize,
+    /// States of segment `b`: `first_state[b] .. first_state[b + 1]`.
+    first_state: Vec<usize>,
+    mean_len: f64,
+    rng: ChaCha8Rng,
+}
+
+impl Segments {
+    pub(crate) fn new(k: usize, lens: &[usize], seed: u64, restart: u64) -> Self {
+        let longest = lens.iter().copied().max().unwrap_or(1).max(1);
+        let segments = k.min(longest);
+        let first_state: Vec<usize> = (0..=segments).map(|b| (b * k).div_ceil(segments)).collect();
+        let mut rng = ChaCha8Rng::from_seed(chacha_key(seed ^ 0xbb67_ae85_84ca_a73b));
+        rng.set_stream(restart);
+        let mean_len = lens.iter().sum::<usize>() as f64 / lens.len().max(1) as f64;
+        Self { k, segments, first_state, mean_len, rng }
+    }
+
+    /// The state that takes each frame of the next sequence, of `t_len` frames.
+    pub(crate) fn owners(&mut self, t_len: usize) -> Vec<usize> {
+        let owner: Vec<usize> = (0..self.segments)
+            .map(|b| {
+                let m = self.first_state[b + 1] - self.first_state[b];
+                self.first_state[b] + below(&mut self.rng, m)
+            })
+            .collect();
+        (0..t_len).map(|t| owner[t * self.segments / t_len]).collect()
+    }
+
+    /// Start and transitions: the first block starts, each block stays or
+    /// moves to the next at the rate the mean length implies, every other
+    /// entry [`SEGMENT_LEAK`] (renormalised).
+    pub(crate) fn chain(mut self) -> (Vec<f64>, Mat<f64>) {
+        let (k, segments) = (self.k, self.segments);
+        let segment_of_state = |j: usize| j * segments / k;
+        let p_next = (segments as f64 / self.mean_len).min(1.0);
+        let mut start: Vec<f64> = (0..k).map(|j| if segment_of_state(j) == 0 { 1.0 } else { SEGMENT_LEAK }).collect();
+        renormalise(&mut start);
+        let mut trans = Mat::zeros(k, k);
+        for i in 0..k {
+            let b = segment_of_state(i);
+            let (stay, next) = if b + 1 == segments { (1.0, 0.0) } else { (1.0 - p_next, p_next) };
+            let mut row = vec![SEGMENT_LEAK; k];
+            for (target, mass) in [(b, stay), (b + 1, next)] {
+                if target >= segments || mass == 0.0 {
+                    continue;
+                }
+                let members = self.first_state[target]..self.first_state[target + 1];
+                let w: Vec<f64> = members.clone().map(|_| 0.5 + unit_open(&mut self.rng)).collect();
+                let total: f64 = w.iter().sum();
+                for (j, wj) in members.zip(w) {
+                    row[j] = mass * wj / total;
+                }
+            }
+            renormalise(&mut row);
+            for (j, v) in row.into_iter().enumerate() {
+                trans[(i, j)] = v;
+            }
+        }
+        (start, trans)
+    }
 }
 
 struct Run {

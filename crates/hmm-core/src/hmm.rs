@@ -296,6 +296,37 @@ impl Hmm {
         Hmm::new(vec![u; k], Mat::from_fn(k, k, |_, _| u), emission)
     }
 
+    /// The flat start ([`crate::Init::Segmental`], for sequences aligned
+    /// in time) of `k` states for a family: the same segments, owners and
+    /// left-to-right chain as [`crate::segmental_model`] (seeded by `seed`
+    /// and `restart`), the emissions the M-step of `priors` from those hard
+    /// assignments (a state no frame went to keeps [`Kind::initial`]'s
+    /// parameters, drawn from stream `restart` of `seed`).
+    ///
+    /// # Errors
+    /// As [`Hmm::initial`]; an M-step's [`HmmError::BadParameter`].
+    pub fn segmental(
+        kind: &Kind,
+        k: usize,
+        recs: &[Recording],
+        seed: u64,
+        restart: u64,
+        priors: &Priors,
+    ) -> Result<Self, HmmError> {
+        let base = Self::initial(kind, k, recs, seed ^ restart.wrapping_mul(0x9e37_79b9_7f4a_7c15))?;
+        let lens: Vec<usize> = recs.iter().map(Recording::len).collect();
+        let mut layout = crate::em::Segments::new(k, &lens, seed, restart);
+        let mut stats = base.emission.new_stats();
+        for r in recs {
+            let owners = layout.owners(r.len());
+            let gamma = Mat::from_fn(r.len(), k, |t, j| if owners[t] == j { 1.0 } else { 0.0 });
+            base.emission.accumulate(&mut stats, r.frames(), gamma.as_ref());
+        }
+        let emission = base.emission.m_step(&stats, priors)?;
+        let (start, transitions) = layout.chain();
+        Hmm::new(start, transitions, emission)
+    }
+
     /// Start probabilities.
     #[must_use]
     pub fn start(&self) -> &[f64] {

@@ -427,3 +427,28 @@ fn model_files_round_trip_and_bad_ones_are_refused() {
         })
         .unwrap();
 }
+
+/// The flat start of a family, by hand: two states, so each half of every
+/// recording goes to its own state; the means and variances are those of
+/// the halves' observed values; start and transitions are the Bernoulli
+/// flat start's for the same lengths and seed.
+#[test]
+fn the_segmental_start_of_a_family_averages_the_segments() {
+    let recs = vec![
+        Recording::new(1, vec![1.0, 2.0, 10.0, 12.0]).unwrap(),
+        Recording::new(1, vec![3.0, NAN, 14.0, 16.0]).unwrap(),
+    ];
+    let kind = hmm_core::emission::Kind::Gaussian { covariance: Covariance::Diag, features: 1, min_covar: 1e-3 };
+    let mut priors = Priors::default();
+    priors.gaussian = hmm_core::emission::GaussianPriors::none();
+    let m = Hmm::segmental(&kind, 2, &recs, 5, 0, &priors).unwrap();
+    let Emission::Gaussian(g) = m.emission() else { unreachable!() };
+    // State 1 takes 10, 12, 14, 16 (state 0's lost value counts as its
+    // initial mean's expectation, so only state 1 is pinned here).
+    assert_eq!(g.means()[(1, 0)], 13.0);
+    assert!((g.covars()[1][(0, 0)] - 5.0).abs() < 1e-12); // (9 + 1 + 1 + 9) / 4
+    let seqs: Vec<Sequence> = [4, 4].iter().map(|&n| Sequence::new(1, vec![0; n]).unwrap()).collect();
+    let b = hmm_core::segmental_model(&seqs, 2, 5, 0, 1e-3).unwrap();
+    assert_eq!(m.start(), b.start());
+    assert_eq!(m.transitions(), b.transitions());
+}

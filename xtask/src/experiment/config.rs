@@ -71,6 +71,8 @@ struct RawPaper {
 struct RawObservation {
     start_row: Option<bool>,
     duration: Option<Spanned<RawDuration>>,
+    features: Option<Spanned<String>>,
+    dropout: Option<Spanned<toml::Value>>,
 }
 
 #[derive(Deserialize)]
@@ -158,6 +160,18 @@ pub(crate) struct ObservationSettings {
     pub start_row: bool,
     /// Frames per leaf execution: `fixed`, `uniform` or `geometric`.
     pub duration: DurationSetting,
+    /// What the features are (obsgen's `Features` text: `binary`,
+    /// `gaussian:SD`); absent from the fingerprint when binary.
+    #[serde(skip_serializing_if = "is_binary")]
+    pub features: String,
+    /// Features the sensors lose (obsgen's `Dropout` text: `R` or `R:P`);
+    /// absent from the fingerprint when none.
+    #[serde(skip_serializing_if = "String::is_empty")]
+    pub dropout: String,
+}
+
+fn is_binary(f: &str) -> bool {
+    f == "binary"
 }
 
 /// `obsgen::Duration` as written in a config.
@@ -412,6 +426,43 @@ impl Config {
         if let Some(s) = &raw.adapt.max_iterations {
             check!(*s.get_ref() >= 1, s, "`adapt.max_iterations` must be at least 1");
         }
+        let family = match &raw.observation.features {
+            None => "binary".to_owned(),
+            Some(f) => {
+                if let Err(e) = f.get_ref().parse::<obsgen::Features>() {
+                    bail!("{}: `observation.features`: {e}", at(f.span()));
+                }
+                f.get_ref().clone()
+            }
+        };
+        let dropout = match &raw.observation.dropout {
+            None => String::new(),
+            Some(d) => {
+                let text = match d.get_ref() {
+                    toml::Value::String(v) => v.clone(),
+                    toml::Value::Float(v) => v.to_string(),
+                    toml::Value::Integer(v) => v.to_string(),
+                    _ => bail!("{}: `observation.dropout` must be a rate or \"R:P\"", at(d.span())),
+                };
+                match text.parse::<obsgen::Dropout>() {
+                    Err(e) => bail!("{}: `observation.dropout`: {e}", at(d.span())),
+                    Ok(x) if x.is_none() => String::new(),
+                    Ok(_) => text,
+                }
+            }
+        };
+        if (family != "binary" || !dropout.is_empty()) && raw.adapt.trajectories.unwrap_or(0) > 0 {
+            bail!("`adapt.trajectories` adapts the paper's Bernoulli HMM: not with other observations than 0/1");
+        }
+        if (family != "binary" || !dropout.is_empty()) && raw.task_hmm.enabled.unwrap_or(true) {
+            let where_ = raw.observation.features.as_ref().map_or_else(
+                || raw.observation.dropout.as_ref().map_or_else(String::new, |d| at(d.span()).to_string()),
+                |f| at(f.span()).to_string(),
+            );
+            bail!(
+                "{where_}: the task-structured model reads 0/1 features with nothing lost: set `task_hmm.enabled = false`"
+            );
+        }
         let duration = match &raw.observation.duration {
             None => DurationSetting::Fixed { frames: 1 },
             Some(d) => {
@@ -610,7 +661,12 @@ impl Config {
                 trajectories: raw.adapt.trajectories.unwrap_or(0),
                 max_iterations: adapt_iterations,
             },
-            observation: ObservationSettings { start_row: raw.observation.start_row.unwrap_or(true), duration },
+            observation: ObservationSettings {
+                start_row: raw.observation.start_row.unwrap_or(true),
+                duration,
+                features: family,
+                dropout,
+            },
             task_hmm,
             deviations,
             paper: PaperSettings {
@@ -625,10 +681,18 @@ impl Config {
     /// How trajectories of people deviating at total rate `rate` are
     /// observed, for obsgen and the floor.
     pub(crate) fn obs(&self, rate: f64) -> obsgen::ObsConfig {
+        let dropout = if self.observation.dropout.is_empty() { "0" } else { &self.observation.dropout };
         obsgen::ObsConfig::new(self.features)
             .with_start_row(self.observation.start_row)
             .with_duration(self.observation.duration.to_obsgen())
             .with_deviations(self.deviations.at(rate))
+            .with_features(self.observation.features.parse().expect("checked when the config was read"))
+            .with_dropout(dropout.parse().expect("checked when the config was read"))
+    }
+
+    /// Whether frames are 0/1 with nothing lost (the paper's observations).
+    pub(crate) fn binary_frames(&self) -> bool {
+        self.obs(0.0).is_binary()
     }
 
     /// What a score counts, for tables and figures.

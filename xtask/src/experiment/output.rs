@@ -29,6 +29,7 @@ fn runs_csv(cells: &[CellResult]) -> String {
         for s in &c.scores {
             let states = if is_hmm(&s.predictor) { c.states } else { None };
             let fitted = s.predictor == "hmm" || s.predictor.starts_with("task_hmm");
+            // (`hmm_binarised` shares its cell's row of EM numbers with `hmm`: left out.)
             let extra = match (c.log_likelihood, c.em_iterations, &c.em_stop) {
                 (Some(ll), Some(it), Some(stop)) if fitted => format!("{ll},{it},{stop}"),
                 _ => ",,".to_owned(),
@@ -87,7 +88,11 @@ fn table(p: &Prepared, s: &[Summary]) -> String {
     states.sort_unstable();
     for task in &p.tests {
         let name = task.name();
-        for (pred, what) in [("hmm", ""), ("hmm_adapted", ", HMM adapted to the task")] {
+        for (pred, what) in [
+            ("hmm", ""),
+            ("hmm_adapted", ", HMM adapted to the task"),
+            ("hmm_binarised", ", the paper's HMM on the features binarised at 0.5"),
+        ] {
             if pred != "hmm" && !s.iter().any(|x| x.test_task == name && x.predictor == pred) {
                 continue;
             }

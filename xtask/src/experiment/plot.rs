@@ -287,6 +287,17 @@ pub(crate) fn per_task(p: &Prepared, task: &str, s: &[Summary]) -> anyhow::Resul
             wide: false,
         });
     }
+    let (points, runs) = hmm_line(s, task, "hmm_binarised", d);
+    if !points.is_empty() {
+        lines.push(Line {
+            label: format!("HMM on features binarised at 0.5, {d} demos"),
+            points,
+            runs,
+            colour: RGBColor(127, 127, 127),
+            style: Style::Solid,
+            wide: false,
+        });
+    }
     lines.extend(task_hmm_line(s, task, d, km, format!("task_hmm, {d} demos")));
     if let Some(l) = flat(s, task, "task_hmm_robust", Some(d), km) {
         let label = format!("task_hmm, robust, {d} demos");

@@ -4,7 +4,8 @@
 use std::time::Instant;
 
 use anyhow::Context as _;
-use hmm_core::{BernoulliHmm, FitConfig, Learn, Par, Sequence, StopReason, fit};
+use hmm_core::emission::{Covariance, Kind};
+use hmm_core::{BernoulliHmm, FitConfig, Hmm, HmmFitConfig, Learn, Par, Recording, Sequence, StopReason, fit};
 use htm::Task;
 use labels::{
     BayesFloor, BehaviourModel, Decision, Fallback, count_errors, count_errors_weighted, due_within, per_step_weights,
@@ -72,7 +73,12 @@ pub(crate) struct CellResult {
 /// The test trajectories of one task at one rate: sequences, label rows,
 /// and each frame's step (`None`: the start row, pauses, foreign actions).
 struct TestSet {
+    /// 0/1 frames: the paper's, or real ones binarised at 0.5 (Gaussian
+    /// features with nothing lost); empty for frames with lost values.
     seqs: Vec<Sequence>,
+    /// The frames as the sensors give them, for other than the paper's
+    /// observations (`Config::binary_frames`); empty otherwise.
+    recs: Vec<Recording>,
     labels: Vec<Vec<Vec<bool>>>,
     steps: Vec<Vec<Option<usize>>>,
 }
@@ -95,6 +101,8 @@ struct RunData {
     signatures: Signatures,
     train: Vec<Trajectory>,
     train_seqs: Vec<Sequence>,
+    /// As [`TestSet::recs`].
+    train_recs: Vec<Recording>,
     /// Per test task, per test deviation rate: sequences and label rows.
     tests: Vec<Vec<TestSet>>,
     /// Per test task: unlabeled adaptation sequences, for the test tasks
@@ -108,6 +116,29 @@ pub(crate) fn run_seed(p: &Prepared, run: usize) -> u64 {
 
 fn to_sequence(t: &Trajectory) -> anyhow::Result<Sequence> {
     Ok(Sequence::new(t.n_features, t.frames.clone())?)
+}
+
+/// The 0/1 sequences of trajectories: the paper's frames; real ones
+/// binarised at 0.5 (the paper's reduction, when nothing is lost); none
+/// for frames with lost values.
+fn sequences(p: &Prepared, traj: &[Trajectory]) -> anyhow::Result<Vec<Sequence>> {
+    if p.cfg.binary_frames() {
+        return traj.iter().map(to_sequence).collect();
+    }
+    if !p.cfg.observation.dropout.is_empty() {
+        return Ok(Vec::new());
+    }
+    traj.iter()
+        .map(|t| Ok(Sequence::new(t.n_features, t.values.iter().map(|&v| u8::from(v > 0.5)).collect())?))
+        .collect()
+}
+
+/// The frames as the sensors give them (other than the paper's).
+fn recordings(p: &Prepared, traj: &[Trajectory]) -> anyhow::Result<Vec<Recording>> {
+    if p.cfg.binary_frames() {
+        return Ok(Vec::new());
+    }
+    traj.iter().map(|t| Ok(Recording::new(t.n_features, t.values.clone())?)).collect()
 }
 
 /// `task_hmm_adapted`: for each test rate above 0, the robust model's rates
@@ -209,7 +240,8 @@ fn run_data(p: &Prepared, run: usize, train: usize, with_adapt: bool) -> anyhow:
     let tasks: Vec<&Task> = std::iter::once(&p.train).chain(&p.tests).collect();
     let signatures = Signatures::for_tasks(&tasks, p.cfg.features, &mut seed::rng(seed::derive(rs, &[0])))?;
     let train = simulate_many(&p.train, &signatures, &obs, p.cfg.train_size, seed::derive(rs, &[1]))?;
-    let train_seqs = train.iter().map(to_sequence).collect::<anyhow::Result<Vec<_>>>()?;
+    let train_seqs = sequences(p, &train)?;
+    let train_recs = recordings(p, &train)?;
     let mut tests = Vec::new();
     let mut adapt = Vec::new();
     for (j, task) in p.tests.iter().enumerate() {
@@ -224,14 +256,15 @@ fn run_data(p: &Prepared, run: usize, train: usize, with_adapt: bool) -> anyhow:
         for &rate in &p.cfg.deviations.test {
             let seed = seed::derive(rs, &[2, j as u64]);
             let traj = simulate_many(task, &signatures, &p.cfg.obs(rate), p.cfg.test_trajectories, seed)?;
-            let seqs = traj.iter().map(to_sequence).collect::<anyhow::Result<Vec<_>>>()?;
+            let seqs = sequences(p, &traj)?;
+            let recs = recordings(p, &traj)?;
             let labels = traj.iter().map(|t| t.labels(task, &p.behaviours)).collect();
             let steps = traj.iter().map(|t| t.frame_step.clone()).collect();
-            at_rates.push(TestSet { seqs, labels, steps });
+            at_rates.push(TestSet { seqs, recs, labels, steps });
         }
         tests.push(at_rates);
     }
-    Ok(RunData { signatures, train, train_seqs, tests, adapt })
+    Ok(RunData { signatures, train, train_seqs, train_recs, tests, adapt })
 }
 
 fn decision(cfg: &Config) -> Decision {
@@ -302,6 +335,112 @@ fn demos<'a>(
 pub(crate) fn compute_cell(p: &Prepared, run: usize, states: usize, train: usize) -> anyhow::Result<CellResult> {
     let t0 = Instant::now();
     let data = run_data(p, run, train, true)?;
+    if p.cfg.binary_frames() {
+        return bernoulli_cell(p, run, states, train, &data, "hmm", t0);
+    }
+    // Other observations: the HMM of their family (`hmm`), and the paper's
+    // Bernoulli HMM on the frames binarised at 0.5 where nothing is lost
+    // (`hmm_binarised`).
+    let mut cell = family_cell(p, run, states, train, &data)?;
+    if !data.train_seqs.is_empty() {
+        cell.scores.extend(bernoulli_cell(p, run, states, train, &data, "hmm_binarised", t0)?.scores);
+    }
+    cell.seconds = t0.elapsed().as_secs_f64();
+    Ok(cell)
+}
+
+/// The HMM of the observations' family (hmm-core's `Hmm`: diagonal
+/// Gaussians for Gaussian features, Bernoulli emissions for binary ones
+/// with lost values) fitted from the flat start of that family
+/// (`em.init = "segmental"`: `Hmm::segmental`) or its data-driven start
+/// (`Hmm::initial`), `em.restarts` restarts seeded from path `[4, K]`, the
+/// best final log-likelihood kept, with the paper's behaviour estimate
+/// over it.
+fn family_cell(p: &Prepared, run: usize, states: usize, train: usize, data: &RunData) -> anyhow::Result<CellResult> {
+    let rs = run_seed(p, run);
+    let em = &p.cfg.em;
+    let f = p.cfg.features;
+    let kind = if p.cfg.observation.features == "binary" {
+        Kind::Bernoulli { features: f }
+    } else {
+        Kind::Gaussian { covariance: Covariance::Diag, features: f, min_covar: 1e-3 }
+    };
+    let mut priors = hmm_core::emission::Priors::default();
+    priors.bernoulli_floor = em.emission_floor;
+    let cfg =
+        HmmFitConfig::new().with_max_iterations(em.max_iterations).with_tolerance(em.tolerance).with_priors(priors);
+    let mut best: Option<hmm_core::HmmFit> = None;
+    for r in 0..em.restarts.max(1) as u64 {
+        let seed = seed::derive(rs, &[4, states as u64]);
+        let init = if em.init == "segmental" {
+            Hmm::segmental(&kind, states, &data.train_recs, seed, r, &priors)
+        } else {
+            Hmm::initial(&kind, states, &data.train_recs, seed::derive(seed, &[r]))
+        }
+        .with_context(|| format!("run {run}, K = {states}: the start"))?;
+        let fit = init.fit(&data.train_recs, &cfg).with_context(|| format!("run {run}, K = {states}: EM failed"))?;
+        let ll = *fit.trace.last().expect("a trace");
+        if best.as_ref().is_none_or(|b| ll > *b.trace.last().expect("a trace")) {
+            best = Some(fit);
+        }
+    }
+    let fitted = best.expect("at least one restart");
+    let model = &fitted.model;
+    let train_labels = train_labels(p, data);
+    let rule = decision(&p.cfg);
+    let mut scores = Vec::new();
+    for &d in &p.cfg.demos {
+        let picks = draw_with_replacement(data.train.len(), d, &mut seed::rng(DatasetSeeds::demos(rs, d)));
+        let demos: Vec<(&Recording, &[Vec<bool>])> =
+            picks.iter().map(|&i| (&data.train_recs[i], train_labels[i].as_slice())).collect();
+        let bm = BehaviourModel::estimate(model, p.behaviours.clone(), &demos, fallback(&p.cfg))?;
+        let horizon = match target(&p.cfg) {
+            Target::Horizon(h) => Some(bm.horizon(model, h)?),
+            Target::Delay(_) => None,
+        };
+        for (task, sets) in p.tests.iter().zip(&data.tests) {
+            for (set, &rate) in sets.iter().zip(&p.cfg.deviations.test) {
+                let preds = set.recs.iter().map(|r| match &horizon {
+                    Some(h) => Ok(bm.predict_within(model, r, h)?),
+                    None => Ok(bm.predict(model, r, p.cfg.delay)?),
+                });
+                scores.push(Score {
+                    test_task: task.name().to_owned(),
+                    predictor: "hmm".into(),
+                    demos: Some(d),
+                    test_deviation: rate,
+                    errors: mean_errors(preds, set, target(&p.cfg), rule)?,
+                });
+            }
+        }
+    }
+    Ok(CellResult {
+        fingerprint: p.fingerprint,
+        run,
+        states: Some(states),
+        task_hmm: false,
+        robust: false,
+        train_deviation: Some(p.cfg.deviations.train[train]),
+        log_likelihood: fitted.trace.last().copied(),
+        em_iterations: Some(fitted.trace.len() - 1),
+        em_stop: Some(stop_name(fitted.stop).into()),
+        log_space_sequences: None,
+        seconds: 0.0,
+        scores,
+    })
+}
+
+/// The paper's Bernoulli HMM of `(run, states)` on `data`'s 0/1 sequences,
+/// scored as `name` (and `{name}_adapted` where adaptation is on).
+fn bernoulli_cell(
+    p: &Prepared,
+    run: usize,
+    states: usize,
+    train: usize,
+    data: &RunData,
+    name: &str,
+    t0: Instant,
+) -> anyhow::Result<CellResult> {
     let rs = run_seed(p, run);
     let em = &p.cfg.em;
     let init_seed = seed::derive(rs, &[4, states as u64]);
@@ -341,15 +480,16 @@ pub(crate) fn compute_cell(p: &Prepared, run: usize, states: usize, train: usize
                 .transpose()
         })
         .collect::<anyhow::Result<_>>()?;
-    let train_labels = train_labels(p, &data);
+    let train_labels = train_labels(p, data);
     let rule = decision(&p.cfg);
     let mut scores = Vec::new();
     for &d in &p.cfg.demos {
-        let demos = demos(&data, &train_labels, rs, d);
+        let demos = demos(data, &train_labels, rs, d);
         let bm = BehaviourModel::estimate(model, p.behaviours.clone(), &demos, fallback(&p.cfg))?;
         for ((task, sets), adapted) in p.tests.iter().zip(&data.tests).zip(&adapted) {
             // The trained HMM, and its adapted form where there is one.
-            let predictors = std::iter::once(("hmm", model)).chain(adapted.as_ref().map(|m| ("hmm_adapted", m)));
+            let adapted_name = format!("{name}_adapted");
+            let predictors = std::iter::once((name, model)).chain(adapted.as_ref().map(|m| (adapted_name.as_str(), m)));
             for (predictor, m) in predictors {
                 let horizon = match target(&p.cfg) {
                     Target::Horizon(h) => Some(bm.horizon(m, h)?),
@@ -472,16 +612,25 @@ pub(crate) fn compute_baselines(p: &Prepared, run: usize) -> anyhow::Result<Cell
                     Target::Horizon(h) => Some(floor.horizon(h)),
                     Target::Delay(_) => None,
                 };
-                let preds = set.seqs.iter().map(|s| match &horizon {
-                    Some(h) => Ok(floor.predict_within(s, h)?),
-                    None => Ok(floor.predict(s, p.cfg.delay)?),
-                });
+                let errors = if p.cfg.binary_frames() {
+                    let preds = set.seqs.iter().map(|s| match &horizon {
+                        Some(h) => Ok(floor.predict_within(s, h)?),
+                        None => Ok(floor.predict(s, p.cfg.delay)?),
+                    });
+                    mean_errors(preds, set, target(&p.cfg), rule)?
+                } else {
+                    let preds = set.recs.iter().map(|r| match &horizon {
+                        Some(h) => Ok(floor.predict_within_recording(r, h)?),
+                        None => Ok(floor.predict_recording(r, p.cfg.delay)?),
+                    });
+                    mean_errors(preds, set, target(&p.cfg), rule)?
+                };
                 scores.push(Score {
                     test_task: task.name().to_owned(),
                     predictor: name.into(),
                     demos: None,
                     test_deviation: rate,
-                    errors: mean_errors(preds, set, target(&p.cfg), rule)?,
+                    errors,
                 });
             }
             scores.push(Score {

@@ -35,9 +35,10 @@ impl Summary {
     }
 }
 
-/// Predictors that belong to a (run, K) cell: the HMM and its adapted form.
+/// Predictors that belong to a (run, K) cell: the HMM and its adapted
+/// form, and the HMM on binarised features.
 pub(crate) fn is_hmm(predictor: &str) -> bool {
-    predictor == "hmm" || predictor == "hmm_adapted"
+    matches!(predictor, "hmm" | "hmm_adapted" | "hmm_binarised" | "hmm_binarised_adapted")
 }
 
 /// Groups per-run scores into summaries, in a fixed order (rates ordered as
