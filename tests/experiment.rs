@@ -241,3 +241,45 @@ fn a_one_frame_horizon_scores_as_delay_one() {
     assert!(e.contains("either `delay`"), "{e}");
     let _ = std::fs::remove_dir_all(&base);
 }
+
+/// A sensor-data experiment: Gaussian features, then lost values. The
+/// family's HMM, the binarised paper's HMM (Gaussian, nothing lost), the
+/// floor and no information are scored; the same seed gives the same CSVs
+/// for any thread count; at K = 1 the HMM offers what no information
+/// offers; the task-structured model is refused with a located error.
+#[test]
+fn sensor_data_experiments_score_the_family_hmm_and_the_floor() {
+    let base = std::env::temp_dir().join(format!("supportive-sensor-{}", std::process::id()));
+    std::fs::create_dir_all(&base).unwrap();
+    let tasks = workspace().join("configs/tasks");
+    for (name, obs, binarised) in
+        [("gauss", "features = \"gaussian:0.4\"", true), ("lost", "dropout = \"0.3:0.5\"", false)]
+    {
+        let cfg = base.join(format!("{name}.toml"));
+        let text = format!(
+            "results = \"{out}\"\nname = \"{name}\"\ntrain_task = \"{t}/chair.toml\"\ntest_tasks = [\"{t}/chair.toml\"]\n\
+             features = 5\ntrain_size = 60\ndemos = [5]\nstates = [1, 8]\nruns = 2\ntest_trajectories = 5\n\
+             seed = 3\ncompare_demos = 5\n[observation]\n{obs}\n[em]\nmax_iterations = 20\ninit = \"segmental\"\n\
+             [task_hmm]\nenabled = false\n",
+            out = base.join(name).display(),
+            t = tasks.display()
+        );
+        std::fs::write(&cfg, &text).unwrap();
+        run(&cfg, "1");
+        let sum = std::fs::read_to_string(base.join(name).join("summary.csv")).unwrap();
+        run(&cfg, "2");
+        assert_eq!(sum, std::fs::read_to_string(base.join(name).join("summary.csv")).unwrap());
+        for p in ["\nchair,hmm,8,5,", "\nchair,bayes_floor,", "\nchair,no_information,"] {
+            assert!(sum.contains(p), "{name}: {p} missing in {sum}");
+        }
+        assert_eq!(sum.contains("\nchair,hmm_binarised,8,5,"), binarised, "{name}");
+        let k1 = sum.lines().find(|l| l.starts_with("chair,hmm,1,")).unwrap();
+        assert_eq!(k1.split(',').nth(5).unwrap(), "8.0000", "{k1}");
+        // The task-structured model is refused, naming the setting.
+        std::fs::write(&cfg, text.replace("[task_hmm]\nenabled = false\n", "")).unwrap();
+        let args: Vec<String> = [cfg.to_str().unwrap(), "--fresh"].iter().map(|s| s.to_string()).collect();
+        let e = format!("{:#}", xtask::experiment::main(&args).unwrap_err());
+        assert!(e.contains("task_hmm.enabled = false"), "{e}");
+    }
+    let _ = std::fs::remove_dir_all(&base);
+}
