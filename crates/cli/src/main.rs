@@ -209,6 +209,22 @@ enum Command {
         #[arg(long)]
         task: Option<PathBuf>,
     },
+    /// Induce a task file from trajectories of leaf names (`htm::induce`:
+    /// Sequential, Parallel and Alternative nodes, alternative weights from
+    /// counts; exact when the trajectories show every order the tree allows
+    /// between siblings).
+    Induce {
+        /// Trajectories, one per line: leaf names separated by commas or
+        /// spaces (blank lines and lines starting with `#` are skipped).
+        #[arg(long)]
+        sequences: PathBuf,
+        /// The task's name.
+        #[arg(long, default_value = "induced")]
+        name: String,
+        /// Output task file (TOML).
+        #[arg(short, long)]
+        output: PathBuf,
+    },
     /// Streaming prediction: one frame per line on stdin, one JSON line per frame on stdout.
     ///
     /// A line is a frame as CSV (`f0,...` or `sequence,f0,...` or `sequence,step,f0,...`) or as
@@ -531,6 +547,25 @@ fn run(cmd: Command) -> anyhow::Result<()> {
                 }
             }
             Ok(out.flush()?)
+        }
+        Command::Induce { sequences, name, output } => {
+            let origin = display(&sequences);
+            let text = std::fs::read_to_string(&sequences)
+                .map_err(|e| input_error(&origin, None, format!("cannot read: {e}")))?;
+            let trajectories: Vec<Vec<&str>> = text
+                .lines()
+                .map(str::trim)
+                .filter(|l| !l.is_empty() && !l.starts_with('#'))
+                .map(|l| l.split(|c: char| c == ',' || c.is_whitespace()).filter(|w| !w.is_empty()).collect())
+                .collect();
+            let got = htm::induce(&name, &trajectories).map_err(|e| input_error(&origin, None, e.to_string()))?;
+            eprintln!(
+                "induced `{name}` from {} trajectories: {} leaves, {} trajectories allowed",
+                trajectories.len(),
+                got.task.n_leaves(),
+                got.task.trajectory_count()
+            );
+            write_atomic(&output, |w| Ok(w.write_all(got.toml.as_bytes())?))
         }
         Command::Predict { model, behaviours, task, pooling, delay, horizon, threshold, on_error } => {
             let ahead = horizon.map_or(Ahead::Delay(delay), Ahead::Within);

@@ -826,3 +826,46 @@ fn a_gaussian_model_with_missing_values_runs_the_pipeline() {
     assert!(!dir.join("x").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `induce`: a task file from leaf sequences (the bookshelf's every
+/// trajectory, as often as its probability says), which `simulate` then
+/// reads; bad input named.
+#[test]
+fn induce_writes_a_task_file_the_other_commands_read() {
+    let dir = tmp("induce");
+    let text = std::fs::read_to_string(tasks().join("bookshelf.toml")).unwrap();
+    let truth = htm::load(&text, "bookshelf.toml", |inc, _| {
+        Ok((std::fs::read_to_string(tasks().join(inc)).unwrap(), inc.to_owned()))
+    })
+    .unwrap();
+    let mut lines = String::from("# every trajectory of the bookshelf\n");
+    for (t, p) in truth.enumerate(10_000).unwrap() {
+        let names: Vec<&str> = t.iter().map(|&l| truth.leaves()[l].name.as_str()).collect();
+        for _ in 0..(p * 96.0).round() as usize {
+            lines += &format!("{}\n", names.join(if lines.len() % 2 == 0 { "," } else { " " }));
+        }
+    }
+    let seqs = dir.join("seqs.txt");
+    std::fs::write(&seqs, lines).unwrap();
+    let out = dir.join("induced.toml");
+    ok(bin().arg("induce").arg("--sequences").arg(&seqs).args(["--name", "shelf", "-o"]).arg(&out).output().unwrap());
+    let induced = htm::Task::from_toml(&std::fs::read_to_string(&out).unwrap(), "induced.toml").unwrap();
+    assert_eq!(induced.name(), "shelf");
+    for (t, p) in truth.enumerate(10_000).unwrap() {
+        let names: Vec<&str> = t.iter().map(|&l| truth.leaves()[l].name.as_str()).collect();
+        assert!((induced.probability_of_names(&names).unwrap() - p).abs() < 1e-12);
+    }
+    ok(bin()
+        .args(["simulate", "--task"])
+        .arg(&out)
+        .args(["--sequences", "3", "-o"])
+        .arg(dir.join("s.csv"))
+        .output()
+        .unwrap());
+    std::fs::write(&seqs, "a,b\n\n").unwrap();
+    ok(bin().arg("induce").arg("--sequences").arg(&seqs).arg("-o").arg(&out).output().unwrap());
+    std::fs::write(&seqs, "a,b\nc d=e\n").unwrap();
+    bad(bin().arg("induce").arg("--sequences").arg(&seqs).arg("-o").arg(dir.join("no.toml")), "not a bare TOML key");
+    assert!(!dir.join("no.toml").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}

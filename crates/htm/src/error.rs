@@ -39,6 +39,10 @@ impl fmt::Display for Loc {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum HtmError {
+    /// Trajectories [`crate::induce`] cannot read (none, an empty one, a
+    /// leaf name that is not a bare TOML key).
+    #[error("inducing a task: {0}")]
+    Induce(String),
     /// The text is not valid TOML, or not of the task-file schema.
     #[error("{loc}: {message}")]
     Parse {

@@ -8,6 +8,8 @@
 //!   ([`Task::trajectory_count`], arbitrary precision), the probability of a
 //!   leaf sequence ([`Task::probability`], by parsing it against the tree),
 //!   enumeration when small, sampling from a caller's RNG.
+//! * [`induce`]: a task tree induced from trajectories of leaf names
+//!   (Sequential, Parallel and Alternative cuts, weights from counts).
 //! * [`ExecState`] and [`Task::next_leaves`]: the exact next-leaf
 //!   distribution, what a perfect observer of the task could predict;
 //!   [`Task::execution_chain`] lays it out as a Markov chain, the basis of
@@ -37,12 +39,14 @@
 mod error;
 mod exec;
 mod file;
+mod induce;
 mod symmetry;
 mod task;
 
 pub use error::{HtmError, Loc};
 pub use exec::{Edge, ExecChain, ExecState};
 pub use file::{Combination, KindDef, LeafDef, NodeDef, RuleDef, TaskFile};
+pub use induce::{Induced, induce};
 pub use num_bigint::BigUint;
 pub use task::{Leaf, LeafId, Rule, Task};
 

@@ -50,6 +50,24 @@ impl Task {
         Ok(Self { inner: Arc::new(htm::Task::from_toml(text, origin).map_err(err)?) })
     }
 
+    /// A task induced from trajectories of leaf names (`htm::induce`:
+    /// Sequential, Parallel and Alternative cuts, alternative weights from
+    /// counts; exact when the trajectories show every order the tree allows
+    /// between siblings). With `path`, its task file is also written there.
+    #[staticmethod]
+    #[pyo3(signature = (trajectories, name="induced", path=None))]
+    fn induce_sequences(
+        trajectories: Vec<Vec<String>>,
+        name: &str,
+        path: Option<std::path::PathBuf>,
+    ) -> PyResult<Self> {
+        let got = htm::induce(name, &trajectories).map_err(err)?;
+        if let Some(p) = path {
+            convert::write_file(&p.to_string_lossy(), &got.toml)?;
+        }
+        Ok(Self { inner: Arc::new(got.task) })
+    }
+
     /// The task's name.
     #[getter]
     fn name(&self) -> String {

@@ -423,3 +423,23 @@ def test_simulated_sensor_data_run_the_paper_s_method(tmp_path):
         sp.simulate(task, 2, dropout=1.5)
     with pytest.raises(ValueError, match="features"):
         sp.simulate(task, 2, observation="gaussian:-1")
+
+
+def test_a_task_induced_from_leaf_sequences_is_the_chair(tmp_path):
+    """Every trajectory of the chair as often as its probability says: the
+    induced task gives each the same probability, and its file loads back."""
+    import pathlib
+
+    chair = sp.Task.load(pathlib.Path(__file__).resolve().parents[3] / "configs" / "tasks" / "chair.toml")
+    trajs = [chair.sample(random_state=s) for s in range(20000)]
+    distinct = sorted(set(map(tuple, trajs)))
+    assert len(distinct) == chair.trajectory_count
+    log = [list(t) for t in distinct for _ in range(round(chair.probability(list(t)) * 576))]
+    got = sp.Task.induce_sequences(log, name="chair_induced", path=tmp_path / "chair.toml")
+    assert got.trajectory_count == chair.trajectory_count
+    for t in distinct:
+        assert got.probability(list(t)) == pytest.approx(chair.probability(list(t)), rel=1e-12)
+    again = sp.Task.load(tmp_path / "chair.toml")
+    assert again.name == "chair_induced" and again.trajectory_count == chair.trajectory_count
+    with pytest.raises(ValueError, match="empty"):
+        sp.Task.induce_sequences([["a"], []])

@@ -302,6 +302,13 @@ class Task:
         """Loads a task file and its includes; errors name file, line and column."""
     @staticmethod
     def from_toml(text: str, origin: str = "<string>") -> "Task": ...
+    @staticmethod
+    def induce_sequences(
+        trajectories: Sequence[Sequence[str]], name: str = "induced", path: Optional[Path] = None
+    ) -> "Task":
+        """A task induced from trajectories of leaf names (exact when they
+        show every order the tree allows between siblings); with ``path``, its
+        task file is written there."""
     def probability(self, leaves: Sequence[str]) -> float: ...
     def sample(self, random_state: Optional[int] = None) -> list[str]: ...
 
