@@ -221,6 +221,11 @@ enum Command {
         /// The task's name.
         #[arg(long, default_value = "induced")]
         name: String,
+        /// The fraction of trajectories taken to be deviations (a step
+        /// skipped, repeated or swapped): what fewer show is left out
+        /// (`htm::induce_with`; 0: every trajectory counts).
+        #[arg(long, default_value_t = 0.0)]
+        noise: f64,
         /// Output task file (TOML).
         #[arg(short, long)]
         output: PathBuf,
@@ -548,7 +553,7 @@ fn run(cmd: Command) -> anyhow::Result<()> {
             }
             Ok(out.flush()?)
         }
-        Command::Induce { sequences, name, output } => {
+        Command::Induce { sequences, name, noise, output } => {
             let origin = display(&sequences);
             let text = std::fs::read_to_string(&sequences)
                 .map_err(|e| input_error(&origin, None, format!("cannot read: {e}")))?;
@@ -558,7 +563,8 @@ fn run(cmd: Command) -> anyhow::Result<()> {
                 .filter(|l| !l.is_empty() && !l.starts_with('#'))
                 .map(|l| l.split(|c: char| c == ',' || c.is_whitespace()).filter(|w| !w.is_empty()).collect())
                 .collect();
-            let got = htm::induce(&name, &trajectories).map_err(|e| input_error(&origin, None, e.to_string()))?;
+            let got =
+                htm::induce_with(&name, &trajectories, noise).map_err(|e| input_error(&origin, None, e.to_string()))?;
             eprintln!(
                 "induced `{name}` from {} trajectories: {} leaves, {} trajectories allowed",
                 trajectories.len(),

@@ -30,6 +30,17 @@
 //! stays one child. Leaves repeated in a trajectory count at their first
 //! occurrence.
 //!
+//! # Deviating trajectories
+//! [`induce_with`] takes a fraction `noise` (for example 0.05) of the
+//! trajectories to be deviations (a step skipped, repeated or swapped):
+//! a pair counts as co-occurring, or as seen in an order, only in more than
+//! that fraction of the trajectories that could show it; a cut holds if all
+//! but that fraction of the trajectories follow it (the Sequential cut in
+//! its most common order of the groups), and the trajectories that do not
+//! are left out of the subtrees below it; a group joins a block when more
+//! than that fraction of the trajectories put it inside. Nothing else is
+//! dropped: with `noise = 0` every trajectory counts.
+//!
 //! The result is a task file ([`Induced::toml`]) that [`crate::Task`] reads
 //! back: leaves by name, nodes `n1`, `n2`, ... in the order they were
 //! built.
@@ -60,6 +71,19 @@ enum Tree {
 /// [`HtmError::Induce`] for no trajectories, an empty one, or a leaf name
 /// that is not a bare TOML key (letters, digits, `_` and `-`).
 pub fn induce<S: AsRef<str>>(name: &str, trajectories: &[Vec<S>]) -> Result<Induced, HtmError> {
+    induce_with(name, trajectories, 0.0)
+}
+
+/// [`induce`] that takes what fewer than a fraction `noise` of the
+/// trajectories show for deviations (module docs, "Deviating
+/// trajectories"); `noise = 0` is [`induce`].
+///
+/// # Errors
+/// As [`induce`]; [`HtmError::Induce`] for `noise` outside `[0, 0.5)`.
+pub fn induce_with<S: AsRef<str>>(name: &str, trajectories: &[Vec<S>], noise: f64) -> Result<Induced, HtmError> {
+    if !(0.0..0.5).contains(&noise) {
+        return Err(HtmError::Induce(format!("noise = {noise} must be in [0, 0.5)")));
+    }
     let bad = HtmError::Induce;
     if trajectories.is_empty() {
         return Err(bad("no trajectories to induce a task from".into()));
@@ -89,7 +113,7 @@ pub fn induce<S: AsRef<str>>(name: &str, trajectories: &[Vec<S>]) -> Result<Indu
         log.push(ids);
     }
     let all: BTreeSet<usize> = (0..names.len()).collect();
-    let tree = split(&log, &all);
+    let tree = split(&log, &all, noise);
     let mut text = format!("name = {name:?}\n");
     let mut nodes = String::new();
     let mut counter = 0;
@@ -161,77 +185,88 @@ fn components(leaves: &BTreeSet<usize>, linked: impl Fn(usize, usize) -> bool) -
     groups.into_values().collect()
 }
 
-/// Pairwise facts of a log: whether a pair co-occurs, which orders are
-/// seen.
+/// Pairwise counts of a log: trajectories holding each leaf, each pair,
+/// and each order of a pair.
 struct Pairs {
     index: BTreeMap<usize, usize>,
     n: usize,
-    both: Vec<bool>,
-    before: Vec<bool>,
-    after: Vec<bool>,
+    single: Vec<usize>,
+    both: Vec<usize>,
+    before: Vec<usize>,
+    noise: f64,
 }
 
 impl Pairs {
-    fn new(log: &[Vec<usize>], leaves: &BTreeSet<usize>) -> Self {
+    fn new(log: &[Vec<usize>], leaves: &BTreeSet<usize>, noise: f64) -> Self {
         let index: BTreeMap<usize, usize> = leaves.iter().enumerate().map(|(i, &l)| (l, i)).collect();
         let n = leaves.len();
-        let mut p = Self { index, n, both: vec![false; n * n], before: vec![false; n * n], after: vec![false; n * n] };
+        let mut p = Self { index, n, single: vec![0; n], both: vec![0; n * n], before: vec![0; n * n], noise };
         for t in log {
             for (i, &x) in t.iter().enumerate() {
+                let a = p.index[&x];
+                p.single[a] += 1;
                 for &y in &t[i + 1..] {
-                    let (a, b) = (p.index[&x], p.index[&y]);
-                    for (u, v, forward) in [(a, b, true), (b, a, false)] {
-                        let k = u * n + v;
-                        p.both[k] = true;
-                        if forward {
-                            p.before[k] = true;
-                        } else {
-                            p.after[k] = true;
-                        }
-                    }
+                    let b = p.index[&y];
+                    p.both[a * n + b] += 1;
+                    p.both[b * n + a] += 1;
+                    p.before[a * n + b] += 1;
                 }
             }
         }
         p
     }
 
-    fn k(&self, x: usize, y: usize) -> usize {
-        self.index[&x] * self.n + self.index[&y]
-    }
+    /// More than `noise` of the rarer leaf's trajectories hold both.
     fn co_occur(&self, x: usize, y: usize) -> bool {
-        self.both[self.k(x, y)]
+        let (a, b) = (self.index[&x], self.index[&y]);
+        let both = self.both[a * self.n + b] as f64;
+        both > 0.0 && both > self.noise * self.single[a].min(self.single[b]) as f64
     }
+
+    /// Each order in more than `noise` of the trajectories holding both.
     fn both_orders(&self, x: usize, y: usize) -> bool {
-        let k = self.k(x, y);
-        self.before[k] && self.after[k]
+        let (a, b) = (self.index[&x], self.index[&y]);
+        let both = self.both[a * self.n + b] as f64;
+        let (ab, ba) = (self.before[a * self.n + b] as f64, self.before[b * self.n + a] as f64);
+        ab > 0.0 && ba > 0.0 && ab.min(ba) > self.noise * both
     }
 }
 
-fn split(log: &[Vec<usize>], leaves: &BTreeSet<usize>) -> Tree {
+fn split(log: &[Vec<usize>], leaves: &BTreeSet<usize>, noise: f64) -> Tree {
     if leaves.len() == 1 {
         return Tree::Leaf(*leaves.iter().next().expect("one leaf"));
     }
-    let pairs = Pairs::new(log, leaves);
-    // 1. Alternative.
+    let pairs = Pairs::new(log, leaves, noise);
+    let group_of = |groups: &[BTreeSet<usize>], l: usize| groups.iter().position(|g| g.contains(&l)).expect("a group");
+    // 1. Alternative: trajectories that mix groups are deviations.
     let groups = components(leaves, |x, y| pairs.co_occur(x, y));
     if groups.len() > 1 {
-        let weights = groups.iter().map(|g| log.iter().filter(|t| g.contains(&t[0])).count() as f64).collect();
-        let children = groups.iter().map(|g| split(&project(log, g), g)).collect();
-        return Tree::Node { kind: "alternative", children, weights: Some(weights) };
+        let pure: Vec<Vec<usize>> = log
+            .iter()
+            .filter(|t| t.iter().all(|&l| group_of(&groups, l) == group_of(&groups, t[0])))
+            .cloned()
+            .collect();
+        if pure.len() as f64 >= (1.0 - noise) * log.len() as f64 {
+            let weights = groups.iter().map(|g| pure.iter().filter(|t| g.contains(&t[0])).count() as f64).collect();
+            let children = groups.iter().map(|g| split(&project(&pure, g), g, noise)).collect();
+            return Tree::Node { kind: "alternative", children, weights: Some(weights) };
+        }
     }
-    // 2. Sequential.
+    // 2. Sequential: the trajectories in the most common order of the
+    // groups, each the concatenation of its parts.
     let groups = components(leaves, |x, y| !pairs.co_occur(x, y) || pairs.both_orders(x, y));
     if groups.len() > 1
-        && let Some(order) = sequence_order(log, &groups)
+        && let Some((order, kept)) = sequence_order(log, &groups, noise)
     {
-        let children = order.iter().map(|&g| split(&project(log, &groups[g]), &groups[g])).collect();
+        let children = order.iter().map(|&g| split(&project(&kept, &groups[g]), &groups[g], noise)).collect();
         return Tree::Node { kind: "sequential", children, weights: None };
     }
     // 3. Parallel, children as blocks.
     let groups = components(leaves, |x, y| !pairs.co_occur(x, y) || !pairs.both_orders(x, y));
-    let groups = merge_blocks(log, groups, leaves.len());
-    if groups.len() > 1 && log.iter().all(|t| groups.iter().all(|g| contiguous(t, g))) {
-        let children = groups.iter().map(|g| split(&project(log, g), g)).collect();
+    let groups = merge_blocks(log, groups, leaves.len(), noise);
+    let kept: Vec<Vec<usize>> = log.iter().filter(|t| groups.iter().all(|g| contiguous(t, g))).cloned().collect();
+    if groups.len() > 1 && kept.len() as f64 >= (1.0 - noise) * log.len() as f64 && !kept.is_empty() {
+        let children = groups.iter().map(|g| split(&project(&kept, g), g, noise)).collect();
         return Tree::Node { kind: "parallel", children, weights: None };
     }
     // 4. No tree of these nodes: the leaves by mean position.
@@ -252,52 +287,64 @@ fn split(log: &[Vec<usize>], leaves: &BTreeSet<usize>) -> Tree {
     Tree::Node { kind: "sequential", children: pos.into_iter().map(|(_, l)| Tree::Leaf(l)).collect(), weights: None }
 }
 
-/// The order of `groups` in which every trajectory is the concatenation of
-/// its parts (each part non-empty), if there is one.
-fn sequence_order(log: &[Vec<usize>], groups: &[BTreeSet<usize>]) -> Option<Vec<usize>> {
+/// The most common order of `groups` over the trajectories that are the
+/// concatenation of their parts (each part non-empty), and those
+/// trajectories, if they are all but at most a fraction `noise`.
+fn sequence_order(log: &[Vec<usize>], groups: &[BTreeSet<usize>], noise: f64) -> Option<(Vec<usize>, Vec<Vec<usize>>)> {
     let group_of = |l: usize| groups.iter().position(|g| g.contains(&l)).expect("a group");
-    let mut order: Option<Vec<usize>> = None;
+    let mut orders: BTreeMap<Vec<usize>, Vec<&Vec<usize>>> = BTreeMap::new();
     for t in log {
         let mut seen: Vec<usize> = Vec::new();
+        let mut ok = true;
         for &l in t {
             let g = group_of(l);
             match seen.last() {
                 Some(&last) if last == g => {}
-                _ if seen.contains(&g) => return None,
+                _ if seen.contains(&g) => ok = false,
                 _ => seen.push(g),
             }
         }
-        if seen.len() != groups.len() {
-            return None;
-        }
-        match &order {
-            None => order = Some(seen),
-            Some(o) if *o != seen => return None,
-            _ => {}
+        if ok && seen.len() == groups.len() {
+            orders.entry(seen).or_default().push(t);
         }
     }
-    order
+    let (order, kept) = orders.into_iter().max_by(|a, b| a.1.len().cmp(&b.1.len()).then(b.0.cmp(&a.0)))?;
+    if (kept.len() as f64) < (1.0 - noise) * log.len() as f64 {
+        return None;
+    }
+    Some((order, kept.into_iter().cloned().collect()))
 }
 
 /// Merges groups that lie in one block of every trajectory: for each pair,
 /// the smallest union of groups that holds both and is contiguous in every
 /// trajectory (grown by the groups found between its members); if that is
 /// not every leaf, its groups are one child.
-fn merge_blocks(log: &[Vec<usize>], mut groups: Vec<BTreeSet<usize>>, all: usize) -> Vec<BTreeSet<usize>> {
+fn merge_blocks(log: &[Vec<usize>], mut groups: Vec<BTreeSet<usize>>, all: usize, noise: f64) -> Vec<BTreeSet<usize>> {
     'again: loop {
         for i in 0..groups.len() {
             for j in i + 1..groups.len() {
                 let mut members: BTreeSet<usize> = (i..=i).chain(j..=j).collect();
                 loop {
                     let union: BTreeSet<usize> = members.iter().flat_map(|&g| groups[g].iter().copied()).collect();
-                    let mut grown = members.clone();
+                    // How many trajectories put each group inside the span.
+                    let mut inside = vec![0usize; groups.len()];
                     for t in log {
                         let at: Vec<usize> =
                             t.iter().enumerate().filter(|(_, l)| union.contains(l)).map(|(p, _)| p).collect();
                         if let (Some(&lo), Some(&hi)) = (at.first(), at.last()) {
+                            let mut here: BTreeSet<usize> = BTreeSet::new();
                             for l in &t[lo..=hi] {
-                                grown.insert(groups.iter().position(|g| g.contains(l)).expect("a group"));
+                                here.insert(groups.iter().position(|g| g.contains(l)).expect("a group"));
                             }
+                            for g in here {
+                                inside[g] += 1;
+                            }
+                        }
+                    }
+                    let mut grown = members.clone();
+                    for (g, &c) in inside.iter().enumerate() {
+                        if c as f64 > noise * log.len() as f64 {
+                            grown.insert(g);
                         }
                     }
                     if grown == members {

@@ -46,7 +46,7 @@ mod task;
 pub use error::{HtmError, Loc};
 pub use exec::{Edge, ExecChain, ExecState};
 pub use file::{Combination, KindDef, LeafDef, NodeDef, RuleDef, TaskFile};
-pub use induce::{Induced, induce};
+pub use induce::{Induced, induce, induce_with};
 pub use num_bigint::BigUint;
 pub use task::{Leaf, LeafId, Rule, Task};
 

@@ -184,3 +184,41 @@ fn bad_logs_are_refused_and_deviating_ones_still_give_a_task() {
     assert_eq!(odd.task.trajectory_count(), 1u32.into());
     assert_eq!(odd.task.probability_of_names(&["a", "b", "c"]).unwrap(), 1.0);
 }
+
+/// With 5 % of the chair's trajectories deviating (a step skipped, repeated
+/// or swapped with its neighbour, in turn), `induce` no longer finds the
+/// chair but `induce_with(noise = 0.1)` does; a noise outside [0, 0.5) is
+/// refused.
+#[test]
+fn deviating_trajectories_are_taken_for_noise() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/tasks");
+    let text = std::fs::read_to_string(dir.join("chair.toml")).unwrap();
+    let truth =
+        htm::load(&text, "chair.toml", |inc, _| Ok((std::fs::read_to_string(dir.join(inc)).unwrap(), inc.to_owned())))
+            .unwrap();
+    let mut log = log(&truth, 576.0 * 2.0);
+    let n = log.len();
+    for (k, t) in log.iter_mut().enumerate().filter(|(i, _)| i % 20 == 7) {
+        let i = k % (t.len() - 1);
+        match k % 3 {
+            0 => {
+                t.remove(i);
+            }
+            1 => {
+                let l = t[i].clone();
+                t.insert(i + 1, l);
+            }
+            _ => t.swap(i, i + 1),
+        }
+    }
+    assert_eq!(n, 1152);
+    let plain = induce("chair", &log).unwrap();
+    assert!(law(&plain.task).len() != law(&truth).len() || plain.task.trajectory_count() != truth.trajectory_count());
+    let robust = htm::induce_with("chair", &log, 0.1).unwrap();
+    let (a, b) = (law(&truth), law(&robust.task));
+    assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+    for (t, p) in &a {
+        assert!((p - b[t]).abs() < 0.2 * p, "{t:?}: {p} vs {}", b[t]);
+    }
+    assert!(htm::induce_with("x", &[vec!["a"]], 0.5).is_err());
+}

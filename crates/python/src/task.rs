@@ -54,14 +54,17 @@ impl Task {
     /// Sequential, Parallel and Alternative cuts, alternative weights from
     /// counts; exact when the trajectories show every order the tree allows
     /// between siblings). With `path`, its task file is also written there.
+    /// `noise`: the fraction of trajectories taken to be deviations (what
+    /// fewer show is left out; `htm::induce_with`).
     #[staticmethod]
-    #[pyo3(signature = (trajectories, name="induced", path=None))]
+    #[pyo3(signature = (trajectories, name="induced", path=None, noise=0.0))]
     fn induce_sequences(
         trajectories: Vec<Vec<String>>,
         name: &str,
         path: Option<std::path::PathBuf>,
+        noise: f64,
     ) -> PyResult<Self> {
-        let got = htm::induce(name, &trajectories).map_err(err)?;
+        let got = htm::induce_with(name, &trajectories, noise).map_err(err)?;
         if let Some(p) = path {
             convert::write_file(&p.to_string_lossy(), &got.toml)?;
         }

@@ -304,7 +304,7 @@ class Task:
     def from_toml(text: str, origin: str = "<string>") -> "Task": ...
     @staticmethod
     def induce_sequences(
-        trajectories: Sequence[Sequence[str]], name: str = "induced", path: Optional[Path] = None
+        trajectories: Sequence[Sequence[str]], name: str = "induced", path: Optional[Path] = None, noise: float = 0.0
     ) -> "Task":
         """A task induced from trajectories of leaf names (exact when they
         show every order the tree allows between siblings); with ``path``, its
