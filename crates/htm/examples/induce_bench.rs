@@ -5,8 +5,12 @@
 //! deviating (one of: a step skipped, a step repeated, two neighbours
 //! swapped, uniformly). Also the mean induction time.
 //!
-//! `cargo run --release -p htm --example induce_bench -- [TREES] [N] [DEVIATING] [NOISE]`
-//! (defaults 1000 trees, 2000 trajectories, 0 deviating, noise 0).
+//! `cargo run --release -p htm --example induce_bench -- [TREES] [N] [DEVIATING] [NOISE] [--dump FILE]`
+//! (defaults 1000 trees, 2000 trajectories, 0 deviating, noise 0). With
+//! `--dump`, every tree's log and true trajectories are written to FILE as
+//! JSON lines (`{"log": [[leaf, ...], ...], "truth": [[leaf, ...], ...]}`),
+//! for `docs/bench/induce_pm4py.py` to run pm4py's Inductive Miner on the
+//! same logs.
 //!
 //! Random trees: nodes of 2 or 3 children, depth at most 3, at most 8
 //! leaves, Sequential, Parallel and Alternative alike (Alternative weights
@@ -74,7 +78,13 @@ fn deviate<R: Rng>(t: &mut Vec<usize>, rng: &mut R) {
 }
 
 fn main() {
-    let args: Vec<String> = std::env::args().skip(1).collect();
+    let mut args: Vec<String> = std::env::args().skip(1).collect();
+    let dump = args.iter().position(|a| a == "--dump").map(|i| {
+        let path = args.get(i + 1).expect("--dump FILE").clone();
+        args.drain(i..i + 2);
+        std::io::BufWriter::new(std::fs::File::create(path).expect("the dump file"))
+    });
+    let mut dump = dump;
     let get = |i: usize, d: f64| args.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(d);
     let (trees, n, deviating, noise) = (get(0, 1000.0) as usize, get(1, 2000.0) as usize, get(2, 0.0), get(3, 0.0));
     let (mut exact, mut same_set, mut secs, mut done) = (0, 0, 0.0, 0);
@@ -98,6 +108,13 @@ fn main() {
                 t.iter().map(|&l| truth.leaves()[l].name.clone()).collect()
             })
             .collect();
+        if let Some(w) = dump.as_mut() {
+            use std::io::Write as _;
+            let truth_names: Vec<Vec<&str>> =
+                law.iter().map(|(t, _)| t.iter().map(|&l| truth.leaves()[l].name.as_str()).collect()).collect();
+            let line = format!("{{\"log\": {:?}, \"truth\": {:?}}}", log, truth_names);
+            writeln!(w, "{line}").expect("writing the dump");
+        }
         let t0 = Instant::now();
         let got = htm::induce_with("induced", &log, noise).expect("a task");
         secs += t0.elapsed().as_secs_f64();
