@@ -134,6 +134,23 @@ def test_em_stops_where_hmmlearn_does():
     assert ours.monitor_.converged and theirs.monitor_.converged
 
 
+def agree_with_hmmlearn(ours, theirs, X, lengths, **params):
+    """Sets `params` on both models, then checks scores, posteriors, Viterbi
+    paths, the EM history and the fitted parameters agree to 1e-9."""
+    for m in (ours, theirs):
+        for name, value in params.items():
+            setattr(m, name, np.array(value, copy=True))
+    assert ours.score(X, lengths) == pytest.approx(theirs.score(X, lengths), rel=1e-9)
+    np.testing.assert_allclose(ours.predict_proba(X, lengths), theirs.predict_proba(X, lengths), atol=1e-9)
+    np.testing.assert_array_equal(ours.predict(X, lengths), theirs.predict(X, lengths))
+    ours.fit(X, lengths)
+    theirs.fit(X, lengths)
+    np.testing.assert_allclose(ours.monitor_.history, list(theirs.monitor_.history), rtol=1e-9)
+    for name in params:
+        np.testing.assert_allclose(getattr(ours, name), getattr(theirs, name), atol=1e-9)
+    return ours
+
+
 def test_categorical_agrees_with_hmmlearn():
     rng = np.random.default_rng(6)
     k, s = 3, 4
@@ -141,17 +158,9 @@ def test_categorical_agrees_with_hmmlearn():
     emission = rng.dirichlet(np.ones(s), size=k)
     lengths = rng.integers(5, 15, 6)
     X = rng.integers(0, s, (lengths.sum(), 1))
-    ours = sp.CategoricalHMM(k, init_params="", n_iter=6, tol=-np.inf, emissionprob_prior=1.3)
-    theirs = hl.CategoricalHMM(k, init_params="", n_iter=6, tol=-np.inf, emissionprob_prior=1.3)
-    for m in (ours, theirs):
-        m.startprob_, m.transmat_, m.emissionprob_ = start.copy(), trans.copy(), emission.copy()
-    assert ours.score(X, lengths) == pytest.approx(theirs.score(X, lengths), rel=1e-9)
-    np.testing.assert_allclose(ours.predict_proba(X, lengths), theirs.predict_proba(X, lengths), atol=1e-9)
-    np.testing.assert_array_equal(ours.predict(X, lengths), theirs.predict(X, lengths))
-    ours.fit(X, lengths)
-    theirs.fit(X, lengths)
-    np.testing.assert_allclose(ours.monitor_.history, list(theirs.monitor_.history), rtol=1e-9)
-    np.testing.assert_allclose(ours.emissionprob_, theirs.emissionprob_, atol=1e-9)
+    kw = dict(init_params="", n_iter=6, tol=-np.inf, emissionprob_prior=1.3)
+    ours = agree_with_hmmlearn(sp.CategoricalHMM(k, **kw), hl.CategoricalHMM(k, **kw), X, lengths,
+                               startprob_=start, transmat_=trans, emissionprob_=emission)
     assert ours.n_features == s
 
 
@@ -186,16 +195,8 @@ def test_poisson_agrees_with_hmmlearn():
     lengths = rng.integers(5, 15, 6)
     X = rng.poisson(3.0, (lengths.sum(), f))
     kw = dict(init_params="", n_iter=6, tol=-np.inf, lambdas_prior=0.7, lambdas_weight=2.0)
-    ours, theirs = sp.PoissonHMM(k, **kw), hl.PoissonHMM(k, **kw)
-    for m in (ours, theirs):
-        m.startprob_, m.transmat_, m.lambdas_ = start.copy(), trans.copy(), lambdas.copy()
-    assert ours.score(X, lengths) == pytest.approx(theirs.score(X, lengths), rel=1e-9)
-    np.testing.assert_allclose(ours.predict_proba(X, lengths), theirs.predict_proba(X, lengths), atol=1e-9)
-    np.testing.assert_array_equal(ours.predict(X, lengths), theirs.predict(X, lengths))
-    ours.fit(X, lengths)
-    theirs.fit(X, lengths)
-    np.testing.assert_allclose(ours.monitor_.history, list(theirs.monitor_.history), rtol=1e-9)
-    np.testing.assert_allclose(ours.lambdas_, theirs.lambdas_, atol=1e-9)
+    agree_with_hmmlearn(sp.PoissonHMM(k, **kw), hl.PoissonHMM(k, **kw), X, lengths,
+                        startprob_=start, transmat_=trans, lambdas_=lambdas)
 
 
 def forward_score(start, trans, log_b, lengths):

@@ -387,31 +387,14 @@ fn family_cell(p: &Prepared, run: usize, states: usize, train: usize, data: &Run
     let fitted = best.expect("at least one restart");
     let model = &fitted.model;
     let train_labels = train_labels(p, data);
-    let rule = decision(&p.cfg);
     let mut scores = Vec::new();
     for &d in &p.cfg.demos {
         let picks = draw_with_replacement(data.train.len(), d, &mut seed::rng(DatasetSeeds::demos(rs, d)));
         let demos: Vec<(&Recording, &[Vec<bool>])> =
             picks.iter().map(|&i| (&data.train_recs[i], train_labels[i].as_slice())).collect();
         let bm = BehaviourModel::estimate(model, p.behaviours.clone(), &demos, fallback(&p.cfg))?;
-        let horizon = match target(&p.cfg) {
-            Target::Horizon(h) => Some(bm.horizon(model, h)?),
-            Target::Delay(_) => None,
-        };
         for (task, sets) in p.tests.iter().zip(&data.tests) {
-            for (set, &rate) in sets.iter().zip(&p.cfg.deviations.test) {
-                let preds = set.recs.iter().map(|r| match &horizon {
-                    Some(h) => Ok(bm.predict_within(model, r, h)?),
-                    None => Ok(bm.predict(model, r, p.cfg.delay)?),
-                });
-                scores.push(Score {
-                    test_task: task.name().to_owned(),
-                    predictor: "hmm".into(),
-                    demos: Some(d),
-                    test_deviation: rate,
-                    errors: mean_errors(preds, set, target(&p.cfg), rule)?,
-                });
-            }
+            scores.extend(hmm_scores(p, &bm, model, task, sets, |set| &set.recs, "hmm", d)?);
         }
     }
     Ok(CellResult {
@@ -428,6 +411,41 @@ fn family_cell(p: &Prepared, run: usize, states: usize, train: usize, data: &Run
         seconds: 0.0,
         scores,
     })
+}
+
+/// The scores of `model` with the behaviour model `bm` (from `demos`
+/// demos) as `predictor` on one test task's sets (one per test rate), its
+/// recordings those `data_of` picks, for the config's target.
+#[allow(clippy::too_many_arguments)]
+fn hmm_scores<M: labels::StateModel>(
+    p: &Prepared,
+    bm: &BehaviourModel,
+    model: &M,
+    task: &Task,
+    sets: &[TestSet],
+    data_of: impl Fn(&TestSet) -> &[M::Data],
+    predictor: &str,
+    demos: usize,
+) -> anyhow::Result<Vec<Score>> {
+    let horizon = match target(&p.cfg) {
+        Target::Horizon(h) => Some(bm.horizon(model, h)?),
+        Target::Delay(_) => None,
+    };
+    let mut scores = Vec::new();
+    for (set, &rate) in sets.iter().zip(&p.cfg.deviations.test) {
+        let preds = data_of(set).iter().map(|s| match &horizon {
+            Some(h) => Ok(bm.predict_within(model, s, h)?),
+            None => Ok(bm.predict(model, s, p.cfg.delay)?),
+        });
+        scores.push(Score {
+            test_task: task.name().to_owned(),
+            predictor: predictor.into(),
+            demos: Some(demos),
+            test_deviation: rate,
+            errors: mean_errors(preds, set, target(&p.cfg), decision(&p.cfg))?,
+        });
+    }
+    Ok(scores)
 }
 
 /// The paper's Bernoulli HMM of `(run, states)` on `data`'s 0/1 sequences,
@@ -481,7 +499,6 @@ fn bernoulli_cell(
         })
         .collect::<anyhow::Result<_>>()?;
     let train_labels = train_labels(p, data);
-    let rule = decision(&p.cfg);
     let mut scores = Vec::new();
     for &d in &p.cfg.demos {
         let demos = demos(data, &train_labels, rs, d);
@@ -491,23 +508,7 @@ fn bernoulli_cell(
             let adapted_name = format!("{name}_adapted");
             let predictors = std::iter::once((name, model)).chain(adapted.as_ref().map(|m| (adapted_name.as_str(), m)));
             for (predictor, m) in predictors {
-                let horizon = match target(&p.cfg) {
-                    Target::Horizon(h) => Some(bm.horizon(m, h)?),
-                    Target::Delay(_) => None,
-                };
-                for (set, &rate) in sets.iter().zip(&p.cfg.deviations.test) {
-                    let preds = set.seqs.iter().map(|s| match &horizon {
-                        Some(h) => Ok(bm.predict_within(m, s, h)?),
-                        None => Ok(bm.predict(m, s, p.cfg.delay)?),
-                    });
-                    scores.push(Score {
-                        test_task: task.name().to_owned(),
-                        predictor: predictor.into(),
-                        demos: Some(d),
-                        test_deviation: rate,
-                        errors: mean_errors(preds, set, target(&p.cfg), rule)?,
-                    });
-                }
+                scores.extend(hmm_scores(p, &bm, m, task, sets, |set| &set.seqs, predictor, d)?);
             }
         }
     }
