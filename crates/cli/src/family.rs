@@ -48,6 +48,89 @@ impl std::str::FromStr for Family {
     }
 }
 
+/// `--emission`: a family for every feature, or consecutive blocks of
+/// columns of different families (`gaussian:full*3,categorical,binary*2`:
+/// `*N` columns each; at most one block without a count takes the columns
+/// left).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Spec(pub Vec<(Family, Option<usize>)>);
+
+impl std::str::FromStr for Spec {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let blocks = s
+            .split(',')
+            .map(|b| {
+                let (name, count) = match b.split_once('*') {
+                    None => (b, None),
+                    Some((name, n)) => {
+                        let n: usize = n.trim().parse().map_err(|_| format!("`{n}` in `{b}` is not a column count"))?;
+                        if n == 0 {
+                            return Err(format!("`{b}`: a block needs at least one column"));
+                        }
+                        (name, Some(n))
+                    }
+                };
+                Ok((name.parse::<Family>()?, count))
+            })
+            .collect::<Result<Vec<_>, String>>()?;
+        if blocks.iter().filter(|(_, n)| n.is_none()).count() > 1 {
+            return Err(format!("`{s}`: at most one block may leave out its column count"));
+        }
+        if blocks.len() > 1 && blocks.iter().any(|(f, _)| *f == Family::Bernoulli) {
+            return Err("`bernoulli` is the paper's model of 0/1 features alone: use `binary` in blocks".into());
+        }
+        Ok(Self(blocks))
+    }
+}
+
+impl Spec {
+    /// The paper's model alone.
+    pub fn is_bernoulli(&self) -> bool {
+        self.0.len() == 1 && self.0[0].0 == Family::Bernoulli
+    }
+
+    /// The emission kind for `f` columns of `recs` (categorical symbols
+    /// from the data), or an error naming the flag.
+    fn kind(&self, f: usize, recs: &[Recording], min_covar: f64) -> anyhow::Result<Kind> {
+        let fixed: usize = self.0.iter().filter_map(|(_, n)| *n).sum();
+        let open = self.0.iter().any(|(_, n)| n.is_none());
+        if fixed > f || (!open && fixed != f) || (open && fixed == f) {
+            return Err(input_error(
+                "--emission",
+                None,
+                format!("the blocks take {fixed} columns{}, the data have {f}", if open { " and more" } else { "" }),
+            ));
+        }
+        let mut at = 0;
+        let mut kinds = Vec::with_capacity(self.0.len());
+        for &(family, n) in &self.0 {
+            let n = n.unwrap_or(f - fixed);
+            kinds.push(match family {
+                Family::Gaussian(covariance) => Kind::Gaussian { covariance, features: n, min_covar },
+                Family::Poisson => Kind::Poisson { features: n },
+                Family::Binary => Kind::Bernoulli { features: n },
+                Family::Categorical => {
+                    let mut top = vec![0usize; n];
+                    for r in recs {
+                        for t in 0..r.len() {
+                            for (j, &v) in r.frame(t)[at..at + n].iter().enumerate() {
+                                if v >= 0.0 && v.fract() == 0.0 {
+                                    top[j] = top[j].max(v as usize + 1);
+                                }
+                            }
+                        }
+                    }
+                    Kind::Categorical { symbols: top.iter().map(|&s| s.max(1)).collect() }
+                }
+                Family::Bernoulli => unreachable!("refused when parsed"),
+            });
+            at += n;
+        }
+        Ok(if kinds.len() == 1 { kinds.pop().expect("one block") } else { Kind::Independent(kinds) })
+    }
+}
+
 /// Every sequence of a data file as real values (with its labels).
 pub fn read_all(path: &Path) -> anyhow::Result<(Vec<RealRecord>, Vec<String>)> {
     let mut rdr = open_data(path)?;
@@ -61,7 +144,7 @@ pub fn read_all(path: &Path) -> anyhow::Result<(Vec<RealRecord>, Vec<String>)> {
 /// What `fit --emission` (not Bernoulli) runs.
 pub struct FitFamily<'a> {
     pub data: &'a Path,
-    pub family: Family,
+    pub spec: Spec,
     pub states: usize,
     pub max_iterations: usize,
     pub tolerance: f64,
@@ -78,26 +161,18 @@ pub struct FitFamily<'a> {
 pub fn fit(o: &FitFamily<'_>) -> anyhow::Result<()> {
     let origin = display(o.data);
     let (records, _) = read_all(o.data)?;
+    let ids: Vec<String> = records.iter().map(|r| r.id.clone()).collect();
     let recs: Vec<Recording> = records.into_iter().map(|r| r.rec).collect();
     let f = recs[0].n_features();
-    let kind = match o.family {
-        Family::Gaussian(covariance) => Kind::Gaussian { covariance, features: f, min_covar: o.min_covar },
-        Family::Poisson => Kind::Poisson { features: f },
-        Family::Binary => Kind::Bernoulli { features: f },
-        Family::Categorical => {
-            let mut top = vec![0usize; f];
-            for r in &recs {
-                for t in 0..r.len() {
-                    for (j, &v) in r.frame(t).iter().enumerate() {
-                        if v >= 0.0 && v.fract() == 0.0 {
-                            top[j] = top[j].max(v as usize + 1);
-                        }
-                    }
-                }
-            }
-            Kind::Categorical { symbols: top.iter().map(|&s| s.max(1)).collect() }
-        }
-        Family::Bernoulli => unreachable!("the Bernoulli model is BernoulliHmm's fit"),
+    let kind = o.spec.kind(f, &recs, o.min_covar)?;
+    // A value of the wrong kind, named by sequence, step and column.
+    let located = |e: hmm_core::HmmError| match e {
+        hmm_core::HmmError::BadValue { sequence, frame, feature, value, expected } => input_error(
+            &origin,
+            None,
+            format!("sequence `{}`, step {frame}, column `f{feature}`: {value} ({expected})", ids[sequence]),
+        ),
+        other => input_error(&origin, None, other.to_string()),
     };
     let par = if o.threads == 1 { Par::Seq } else { Par::rayon(o.threads) };
     let cfg =
@@ -105,15 +180,14 @@ pub fn fit(o: &FitFamily<'_>) -> anyhow::Result<()> {
     eprintln!(
         "fitting {} states ({:?}) to {} sequences ({} frames)",
         o.states,
-        o.family,
+        kind,
         recs.len(),
         recs.iter().map(Recording::len).sum::<usize>()
     );
     let mut best: Option<hmm_core::HmmFit> = None;
     for r in 0..o.restarts.max(1) as u64 {
-        let init = Hmm::initial(&kind, o.states, &recs, o.seed.wrapping_add(r))
-            .map_err(|e| input_error(&origin, None, e.to_string()))?;
-        let run = init.fit(&recs, &cfg).map_err(|e| input_error(&origin, None, e.to_string()))?;
+        let init = Hmm::initial(&kind, o.states, &recs, o.seed.wrapping_add(r)).map_err(located)?;
+        let run = init.fit(&recs, &cfg).map_err(located)?;
         let ll = run.trace.last().copied().unwrap_or(f64::NEG_INFINITY);
         eprintln!("restart {r}: {} iterations, log-likelihood {ll:.6} ({:?})", run.trace.len() - 1, run.stop);
         if best.as_ref().is_none_or(|b| ll > b.trace.last().copied().unwrap_or(f64::NEG_INFINITY)) {

@@ -128,7 +128,10 @@ enum Command {
         /// the paper's model), `binary` (0/1 with missing values),
         /// `gaussian[:diag|:spherical|:full|:tied]` (real values),
         /// `poisson` (counts) or `categorical` (symbols 0, 1, ...); an empty
-        /// cell is a missing value for all but `bernoulli`.
+        /// cell is a missing value for all but `bernoulli`. Columns of
+        /// different families: consecutive blocks, `FAMILY*N` each
+        /// (`gaussian:full*3,categorical,binary*2`; one block may leave out
+        /// its count and take the columns left).
         #[arg(long, default_value = "bernoulli", conflicts_with = "task")]
         emission: String,
         /// Gaussian emissions: added to the data's variance of the start.
@@ -440,14 +443,14 @@ fn run(cmd: Command) -> anyhow::Result<()> {
         } => {
             let states = states.unwrap_or(1);
             let restarts = restarts.unwrap_or(1);
-            let family: family::Family = emission.parse().map_err(|e: String| input_error("--emission", None, e))?;
-            if family != family::Family::Bernoulli {
+            let spec: family::Spec = emission.parse().map_err(|e: String| input_error("--emission", None, e))?;
+            if !spec.is_bernoulli() {
                 if init == InitKind::Segmental {
                     return Err(input_error("--init", None, "segmental starts are for --emission bernoulli"));
                 }
                 return family::fit(&family::FitFamily {
                     data: &data,
-                    family,
+                    spec,
                     states,
                     max_iterations,
                     tolerance,

@@ -869,3 +869,68 @@ fn induce_writes_a_task_file_the_other_commands_read() {
     assert!(!dir.join("no.toml").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `fit --emission` with blocks of columns of different families: the
+/// model file holds them in order, `score` is the library's, and a value
+/// of the wrong kind or a block count that does not fit is named.
+#[test]
+fn columns_of_different_families_fit_as_blocks() {
+    use hmm_core::emission::Emission;
+    use hmm_core::{Hmm, Par, Recording};
+    let dir = tmp("blocks");
+    let mut text = String::from("sequence,step,f0,f1,f2,f3\n");
+    let mut recs = Vec::new();
+    for s in 0..20usize {
+        let mut values = Vec::new();
+        for t in 0..8usize {
+            let phase = usize::from(t >= 4);
+            let g0 =
+                if (s + t) % 5 == 0 { f64::NAN } else { phase as f64 * 2.0 + ((s * 7 + t * 3) % 10) as f64 / 10.0 };
+            let g1 = -(phase as f64) + ((s * 3 + t) % 7) as f64 / 7.0;
+            let cat = ((phase * 2 + (s + t) % 2) % 3) as f64;
+            let bin = if (s * t) % 6 == 1 { f64::NAN } else { phase as f64 };
+            let cell = |v: f64| if v.is_nan() { String::new() } else { format!("{v}") };
+            text += &format!("{s},{t},{},{},{},{}\n", cell(g0), cell(g1), cell(cat), cell(bin));
+            values.extend([g0, g1, cat, bin]);
+        }
+        recs.push(Recording::new(4, values).unwrap());
+    }
+    let data = dir.join("mixed.csv");
+    std::fs::write(&data, &text).unwrap();
+    let model = dir.join("m.json");
+    ok(bin()
+        .arg("fit")
+        .arg(&data)
+        .args(["--states", "2", "--emission", "gaussian:full*2,categorical,binary*1", "-o"])
+        .arg(&model)
+        .output()
+        .unwrap());
+    let m = Hmm::from_json(&std::fs::read_to_string(&model).unwrap()).unwrap();
+    let Emission::Independent(blocks) = m.emission() else { panic!("blocks") };
+    assert!(matches!(blocks.as_slice(), [Emission::Gaussian(_), Emission::Categorical(_), Emission::Bernoulli(_)]));
+    let Emission::Categorical(c) = &blocks[1] else { unreachable!() };
+    assert_eq!(c.n_symbols(), [3]);
+    let scores = ok(bin().arg("score").arg(&model).arg(&data).output().unwrap());
+    let want = m.log_likelihoods(&recs, Par::Seq).unwrap();
+    for (line, w) in scores.lines().skip(1).zip(&want) {
+        assert_eq!(line.split(',').nth(1).unwrap().parse::<f64>().unwrap(), *w);
+    }
+    let x = dir.join("x.json");
+    let run = |spec: &str, csv: &std::path::Path| {
+        let mut c = bin();
+        c.arg("fit").arg(csv).args(["--states", "2", "--emission", spec, "-o"]).arg(&x);
+        c
+    };
+    bad(&mut run("gaussian*2,categorical*1", &data), "the blocks take 3 columns, the data have 4");
+    bad(&mut run("gaussian*2,categorical*1,binary*1,poisson", &data), "the blocks take 4 columns and more");
+    bad(&mut run("gaussian,binary", &data), "at most one block may leave out its column count");
+    bad(&mut run("bernoulli*2,binary", &data), "use `binary` in blocks");
+    let wrong = text.lines().take(2).map(|l| l.to_owned() + "\n").collect::<String>().replace(",0\n", ",0.5\n");
+    std::fs::write(dir.join("bad.csv"), wrong).unwrap();
+    bad(
+        &mut run("gaussian*2,categorical*1,binary", &dir.join("bad.csv")),
+        "sequence `0`, step 0, column `f3`: 0.5 is not",
+    );
+    assert!(!x.exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
