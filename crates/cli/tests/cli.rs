@@ -929,7 +929,7 @@ fn columns_of_different_families_fit_as_blocks() {
     std::fs::write(dir.join("bad.csv"), wrong).unwrap();
     bad(
         &mut run("gaussian*2,categorical*1,binary", &dir.join("bad.csv")),
-        "sequence `0`, step 0, column `f3`: 0.5 is not",
+        "sequence `0`, step 0, column `f3`: 0.5 (a Bernoulli feature is 0 or 1)",
     );
     assert!(!x.exists());
     let _ = std::fs::remove_dir_all(&dir);
