@@ -169,7 +169,13 @@ fn random_trees_are_recovered_from_complete_logs() {
 fn bad_logs_are_refused_and_deviating_ones_still_give_a_task() {
     assert!(induce::<&str>("x", &[]).is_err());
     assert!(induce("x", &[Vec::<&str>::new()]).is_err());
-    assert!(induce("x", &[vec!["a b"]]).is_err());
+    for bad in ["a b", "", "a.b"] {
+        let e = induce("x", &[vec![bad, "c"]]).unwrap_err();
+        assert!(matches!(&e, htm::HtmError::Induce(m) if m.contains("not a bare TOML key")), "{bad:?}: {e}");
+    }
+    // Letters, digits, `_` and `-` are bare keys.
+    let ok = induce("x", &[vec!["leg-1", "seat_2"], vec!["leg-1", "seat_2"]]).unwrap();
+    assert_eq!(ok.task.probability_of_names(&["leg-1", "seat_2"]).unwrap(), 1.0);
     // A repeated step counts once; a swapped pair against the log's order
     // makes the pair parallel; the task still loads.
     let got = induce("x", &[vec!["a", "b", "c"], vec!["a", "b", "b", "c"], vec!["b", "a", "c"]]).unwrap();
@@ -180,7 +186,9 @@ fn bad_logs_are_refused_and_deviating_ones_still_give_a_task() {
     assert_eq!(turns.task.trajectory_count(), 6u32.into());
     // No tree of these nodes gives exactly these (a always before c, b
     // between them or not): the leaves by mean position, a, b, c.
-    let odd = induce("x", &[vec!["a", "b", "c"], vec!["b", "a", "c"], vec!["a", "c", "b"]]).unwrap();
+    // (The first trajectory is not in that order, so the leaves' order of
+    // first appearance is not the answer.)
+    let odd = induce("x", &[vec!["b", "a", "c"], vec!["a", "b", "c"], vec!["a", "c", "b"]]).unwrap();
     assert_eq!(odd.task.trajectory_count(), 1u32.into());
     assert_eq!(odd.task.probability_of_names(&["a", "b", "c"]).unwrap(), 1.0);
 }
@@ -221,4 +229,53 @@ fn deviating_trajectories_are_taken_for_noise() {
         assert!((p - b[t]).abs() < 0.2 * p, "{t:?}: {p} vs {}", b[t]);
     }
     assert!(htm::induce_with("x", &[vec!["a"]], 0.5).is_err());
+}
+
+/// Each kind of deviation in a small log, against `noise`: a trajectory
+/// that mixes two alternatives, a pair swapped across a sequence, a skipped
+/// step, and a repeated step with a swap (a repeat alone counts once) are
+/// each taken for noise at 0.1; and the
+/// thresholds are strict ("more than the fraction"): a pair seen reversed in
+/// exactly a quarter of its trajectories, or together in exactly a quarter,
+/// is noise at 0.25.
+#[test]
+fn each_kind_of_deviation_is_noise_and_thresholds_are_strict() {
+    let truth = Task::from_toml(
+        "root = \"s\"\n[leaves.a]\n[leaves.b]\n[leaves.c]\n[leaves.d]\n[leaves.e]\n[nodes.s]\n\
+         sequential = [\"x\", \"p\", \"e\"]\n[nodes.x]\nalternative = [\"a\", \"b\"]\n[nodes.p]\nparallel = [\"c\", \"d\"]\n",
+        "small.toml",
+    )
+    .unwrap();
+    let clean = log(&truth, 80.0);
+    // (A skipped step inside a parallel block leaves the block's law as it
+    // was, so it alone does not show without the noise setting.)
+    for (noisy, shows) in [
+        (["a", "b", "c", "d", "e"], true),
+        (["c", "a", "d", "e", "e"], true),
+        (["a", "c", "e", "e", "e"], false),
+        (["a", "c", "c", "e", "d"], true),
+    ] {
+        let mut l = clean.clone();
+        let t: Vec<String> = noisy.iter().map(|s| (*s).to_owned()).collect();
+        l.extend(std::iter::repeat_n(t, 3));
+        let got = htm::induce_with("x", &l, 0.1).unwrap();
+        let (a, b) = (law(&truth), law(&got.task));
+        assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>(), "{noisy:?}\n{}", got.toml);
+        // Without the noise setting, the deviation shows in the tree.
+        let plain = induce("x", &l).unwrap();
+        assert_eq!(law(&plain.task).keys().ne(a.keys()), shows, "{noisy:?}\n{}", plain.toml);
+    }
+    // Reversed in exactly a quarter: a fixed order at 0.25, both at 0.2.
+    let l = vec![vec!["x", "y"], vec!["x", "y"], vec!["x", "y"], vec!["y", "x"]];
+    assert_eq!(htm::induce_with("x", &l, 0.25).unwrap().task.trajectory_count(), 1u32.into());
+    assert_eq!(htm::induce_with("x", &l, 0.2).unwrap().task.trajectory_count(), 2u32.into());
+    // Together in exactly a quarter of the trajectories of each: apart
+    // (an alternative) at 0.25, together at 0.2.
+    let l = vec![vec!["x"], vec!["x"], vec!["x"], vec!["x", "y"], vec!["y"], vec!["y"], vec!["y"]];
+    let at = |noise: f64| {
+        let t = htm::induce_with("x", &l, noise).unwrap().task;
+        (t.probability_of_names(&["x"]).unwrap(), t.trajectory_count())
+    };
+    assert_eq!(at(0.25), (0.5, 2u32.into()));
+    assert_ne!(at(0.2).0, 0.5);
 }
