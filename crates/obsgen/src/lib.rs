@@ -8,6 +8,9 @@
 //!   the paper's all-zero start row, optional multi-frame leaf durations and
 //!   people who deviate from the task ([`Deviations`]: pauses, repeats,
 //!   skipped steps, foreign actions, swapped steps; module [`deviation`]).
+//! * [`Features`], [`Dropout`] (module [`sensor`]): Gaussian features (the
+//!   signature as the mean) instead of binary ones, and features the
+//!   sensors lose (`NaN` in [`Trajectory::values`]).
 //! * [`Dataset`]: an unlabeled training set, a fresh test set, and labeled
 //!   demonstrations drawn with replacement from the training set.
 //! * [`seed`]: named, portable seeds. Every random draw comes from a
