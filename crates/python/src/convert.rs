@@ -187,6 +187,29 @@ pub fn float_frame(obj: &Bound<'_, PyAny>, n_features: usize) -> PyResult<Vec<f6
     Ok(v)
 }
 
+/// `n_jobs` as hmm-core's parallelism: 1 or 0 one thread, a negative
+/// number every core, `n` that many threads.
+pub fn parallelism(n_jobs: i64) -> hmm_core::Par {
+    match n_jobs {
+        1 | 0 => hmm_core::Par::Seq,
+        n if n < 0 => hmm_core::Par::rayon(0),
+        n => hmm_core::Par::rayon(n as usize),
+    }
+}
+
+/// The smoothed marginals of every sequence, row-major, one row per frame
+/// (`rows x k`), and the total log-likelihood.
+pub fn smoothed_rows(posts: &[hmm_core::Posterior], k: usize) -> (f64, Vec<f64>, usize) {
+    let rows: usize = posts.iter().map(|p| p.smoothed.nrows()).sum();
+    let mut out = Vec::with_capacity(rows * k);
+    for p in posts {
+        for t in 0..p.smoothed.nrows() {
+            out.extend((0..k).map(|j| p.smoothed[(t, j)]));
+        }
+    }
+    (posts.iter().map(|p| p.log_likelihood).sum(), out, rows)
+}
+
 /// A seed from `random_state` (an int), or from the operating system when `None`.
 pub fn seed(py: Python<'_>, random_state: Option<u64>) -> PyResult<u64> {
     match random_state {

@@ -7,7 +7,7 @@
 use hmm_core::emission::{
     Categorical, Covariance, Emission, EmissionLearn, Gaussian, GaussianPriors, Kind, Poisson, Priors,
 };
-use hmm_core::{Hmm, HmmFitConfig, HmmLearn, Mat, Par, Recording};
+use hmm_core::{Hmm, HmmFitConfig, HmmLearn, Mat, Recording};
 use numpy::ndarray::{Array2, Array3};
 use numpy::{IntoPyArray, PyArray1, PyArray2};
 use pyo3::prelude::*;
@@ -20,14 +20,6 @@ use crate::convert::{self, err, value_error};
 #[derive(Debug, Clone)]
 pub struct FamilyModel {
     hmm: Hmm,
-}
-
-fn parallelism(n_jobs: i64) -> Par {
-    match n_jobs {
-        1 | 0 => Par::Seq,
-        n if n < 0 => Par::rayon(0),
-        n => Par::rayon(n as usize),
-    }
 }
 
 fn covariance(name: &str) -> PyResult<Covariance> {
@@ -204,7 +196,7 @@ impl FamilyModel {
     #[allow(non_snake_case)]
     fn score(&self, X: &Bound<'_, PyAny>, lengths: Option<&Bound<'_, PyAny>>, n_jobs: i64) -> PyResult<f64> {
         let recs = recordings(X, lengths)?;
-        let ll = X.py().detach(|| self.hmm.log_likelihoods(&recs, parallelism(n_jobs))).map_err(err)?;
+        let ll = X.py().detach(|| self.hmm.log_likelihoods(&recs, convert::parallelism(n_jobs))).map_err(err)?;
         Ok(ll.iter().sum())
     }
 
@@ -218,16 +210,10 @@ impl FamilyModel {
         n_jobs: i64,
     ) -> PyResult<(f64, Bound<'py, PyArray2<f64>>)> {
         let recs = recordings(X, lengths)?;
-        let posts = X.py().detach(|| self.hmm.posteriors(&recs, parallelism(n_jobs))).map_err(err)?;
+        let posts = X.py().detach(|| self.hmm.posteriors(&recs, convert::parallelism(n_jobs))).map_err(err)?;
         let k = self.hmm.n_states();
-        let rows: usize = recs.iter().map(Recording::len).sum();
-        let mut out = Vec::with_capacity(rows * k);
-        for p in &posts {
-            for t in 0..p.smoothed.nrows() {
-                out.extend((0..k).map(|j| p.smoothed[(t, j)]));
-            }
-        }
-        Ok((posts.iter().map(|p| p.log_likelihood).sum(), convert::matrix(X.py(), rows, k, out)))
+        let (ll, out, rows) = convert::smoothed_rows(&posts, k);
+        Ok((ll, convert::matrix(X.py(), rows, k, out)))
     }
 
     /// `(log-probability, states)` of the Viterbi paths.
@@ -240,7 +226,7 @@ impl FamilyModel {
         n_jobs: i64,
     ) -> PyResult<(f64, Bound<'py, PyArray1<i64>>)> {
         let recs = recordings(X, lengths)?;
-        let paths = X.py().detach(|| self.hmm.viterbi_paths(&recs, parallelism(n_jobs))).map_err(err)?;
+        let paths = X.py().detach(|| self.hmm.viterbi_paths(&recs, convert::parallelism(n_jobs))).map_err(err)?;
         let lp = paths.iter().map(|p| p.log_probability).sum();
         let states: Vec<i64> = paths.iter().flat_map(|p| p.states.iter().map(|&s| s as i64)).collect();
         Ok((lp, PyArray1::from_vec(X.py(), states)))
@@ -310,7 +296,7 @@ impl FamilyModel {
             .with_priors(pr)
             .with_dirichlet_priors(get("startprob_prior", 1.0)?, get("transmat_prior", 1.0)?)
             .with_learn(learn)
-            .with_parallelism(parallelism(n_jobs));
+            .with_parallelism(convert::parallelism(n_jobs));
         let (hmm, history, converged) = X
             .py()
             .detach(|| {

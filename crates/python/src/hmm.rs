@@ -73,11 +73,7 @@ pub struct BernoulliHMM {
 
 impl BernoulliHMM {
     fn parallelism(&self) -> Par {
-        match self.n_jobs {
-            1 | 0 => Par::Seq,
-            n if n < 0 => Par::rayon(0),
-            n => Par::rayon(n as usize),
-        }
+        convert::parallelism(self.n_jobs)
     }
 
     /// The model from the parameters set (validated by hmm-core).
@@ -519,14 +515,6 @@ impl BernoulliHMM {
         let (seqs, _) = convert::sequences(X, lengths)?;
         let par = self.parallelism();
         let posts = X.py().detach(|| m.posteriors(&seqs, par)).map_err(err)?;
-        let k = m.n_states();
-        let rows: usize = seqs.iter().map(Sequence::len).sum();
-        let mut out = Vec::with_capacity(rows * k);
-        for p in &posts {
-            for t in 0..p.smoothed.nrows() {
-                out.extend((0..k).map(|j| p.smoothed[(t, j)]));
-            }
-        }
-        Ok((posts.iter().map(|p| p.log_likelihood).sum(), out, rows))
+        Ok(convert::smoothed_rows(&posts, m.n_states()))
     }
 }

@@ -109,29 +109,36 @@ fn predicted<'py>(
     delay: usize,
     horizon: Option<usize>,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let (inner, u_n, py) = (&bm.inner, bm.inner.behaviours().len(), X.py());
+    let (inner, py) = (&bm.inner, X.py());
     match &bm.hmm {
         AnyHmm::Bernoulli(m) => {
-            let m: &BernoulliHmm = m;
-            match horizon {
-                Some(h) => {
-                    let h = inner.horizon(m, h).map_err(err)?;
-                    aligned_rows(X, lengths, u_n, 0, |s| inner.predict_within(m, s, &h))
-                }
-                None => aligned_rows(X, lengths, u_n, delay, |s| inner.predict(m, s, delay)),
-            }
+            let (seqs, _) = convert::sequences(X, lengths)?;
+            predicted_rows(py, inner, &**m, &seqs, delay, horizon)
         }
-        AnyHmm::Family(m) => {
-            let m: &Hmm = m;
-            let recs = recordings(X, lengths)?;
-            match horizon {
-                Some(h) => {
-                    let h = inner.horizon(m, h).map_err(err)?;
-                    rows_of(py, &recs, Recording::len, u_n, 0, |s| inner.predict_within(m, s, &h))
-                }
-                None => rows_of(py, &recs, Recording::len, u_n, delay, |s| inner.predict(m, s, delay)),
-            }
+        AnyHmm::Family(m) => predicted_rows(py, inner, &**m, &recordings(X, lengths)?, delay, horizon),
+    }
+}
+
+/// [`predicted`] over one kind of model, on its recordings.
+fn predicted_rows<'py, M>(
+    py: Python<'py>,
+    inner: &Inner,
+    m: &M,
+    data: &[M::Data],
+    delay: usize,
+    horizon: Option<usize>,
+) -> PyResult<Bound<'py, PyArray2<f64>>>
+where
+    M: labels::StateModel + Sync,
+    M::Data: Sync,
+{
+    let u_n = inner.behaviours().len();
+    match horizon {
+        Some(h) => {
+            let h = inner.horizon(m, h).map_err(err)?;
+            rows_of(py, data, M::frames, u_n, 0, |s| inner.predict_within(m, s, &h))
         }
+        None => rows_of(py, data, M::frames, u_n, delay, |s| inner.predict(m, s, delay)),
     }
 }
 
