@@ -169,22 +169,22 @@ pub fn run(
             if line_no == 1 && line.starts_with("sequence") {
                 return Ok(None); // a data-file header
             }
-            let located = |e: anyhow::Error| input_error("stdin", Some(line_no), e.to_string());
-            let p = if online.real_values() {
-                let (id, frame) = parse_values(line, s.n_features, line_no)?;
-                if id.is_some() && id != current {
-                    online.reset();
-                    current.clone_from(&id);
-                }
-                online.update_values(&frame).map_err(located)?
+            let (id, frame) = if online.real_values() {
+                let (id, v) = parse_values(line, s.n_features, line_no)?;
+                (id, Frame::Values(v))
             } else {
-                let (id, frame) = parse_frame(line, s.n_features, line_no)?;
-                if id.is_some() && id != current {
-                    online.reset();
-                    current.clone_from(&id);
-                }
-                online.update(&frame).map_err(located)?
+                let (id, b) = parse_frame(line, s.n_features, line_no)?;
+                (id, Frame::Bits(b))
             };
+            if id.is_some() && id != current {
+                online.reset();
+                current.clone_from(&id);
+            }
+            let p = match frame {
+                Frame::Bits(bits) => online.update(&bits),
+                Frame::Values(values) => online.update_values(&values),
+            }
+            .map_err(|e| input_error("stdin", Some(line_no), e.to_string()))?;
             let offer: Vec<&str> =
                 rule.decide(&p).iter().zip(s.names).filter(|(o, _)| **o).map(|(_, b)| b.as_str()).collect();
             let probs: serde_json::Map<String, serde_json::Value> =
@@ -215,6 +215,13 @@ pub fn run(
         out.flush()?;
     }
     Ok(())
+}
+
+/// A parsed frame: 0/1 features, or real values (NaN missing) for models
+/// of [`Predictor::real_values`].
+enum Frame {
+    Bits(Vec<u8>),
+    Values(Vec<f64>),
 }
 
 /// Parses one stdin line into (sequence id, frame of 0s and 1s).

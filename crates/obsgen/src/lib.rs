@@ -554,8 +554,7 @@ fn simulate_checked<R: Rng + ?Sized>(task: &Task, per_leaf: &[&[f64]], cfg: &Obs
             _ => {
                 t.frames.extend(probs.iter().map(|&p| u8::from(unit(rng) < p)));
                 if !cfg.dropout.is_none() {
-                    let drawn: Vec<f64> = t.frames[at..].iter().map(|&b| f64::from(b)).collect();
-                    t.values.extend(drawn);
+                    t.values.extend(t.frames[at..].iter().map(|&b| f64::from(b)));
                 }
             }
         }
