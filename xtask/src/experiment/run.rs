@@ -370,8 +370,8 @@ fn family_cell(p: &Prepared, run: usize, states: usize, train: usize, data: &Run
     let cfg =
         HmmFitConfig::new().with_max_iterations(em.max_iterations).with_tolerance(em.tolerance).with_priors(priors);
     let mut best: Option<hmm_core::HmmFit> = None;
+    let seed = seed::derive(rs, &[4, states as u64]);
     for r in 0..em.restarts.max(1) as u64 {
-        let seed = seed::derive(rs, &[4, states as u64]);
         let init = if em.init == "segmental" {
             Hmm::segmental(&kind, states, &data.train_recs, seed, r, &priors)
         } else {
