@@ -100,13 +100,13 @@
 //! ```
 
 mod em;
-#[cfg(feature = "serde")]
 pub mod emission;
 mod engine;
 mod error;
 mod exec;
 mod hmm;
 mod inference;
+#[cfg(feature = "serde")]
 pub mod io;
 mod model;
 mod online;
