@@ -86,8 +86,8 @@
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatMut, MatRef, Par};
 
+use crate::BernoulliHmm;
 use crate::scratch::Buf;
-use crate::{BernoulliHmm, Sequence};
 
 /// What the engine needs of a model with dense transitions: its sizes, its
 /// start and transition probabilities, and each frame's shifted emission
@@ -150,21 +150,7 @@ impl Dense for BernoulliHmm {
     }
 }
 
-/// Sequences of frames the engine reads: one value per frame and feature.
-pub(crate) trait Frames {
-    fn len(&self) -> usize;
-    fn value(&self, t: usize, f: usize) -> f64;
-}
-
-impl Frames for Sequence {
-    fn len(&self) -> usize {
-        Sequence::len(self)
-    }
-    #[inline(always)]
-    fn value(&self, t: usize, f: usize) -> f64 {
-        f64::from(self.frame(t)[f])
-    }
-}
+pub(crate) use crate::frames::Frames;
 
 /// Normalised forward entries below this (subnormal numbers) have begun to
 /// lose precision, and the sequence is recomputed in log space.
@@ -1028,6 +1014,7 @@ pub(crate) fn sum(x: &[f64]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::Sequence;
     use faer::Mat;
 
     /// Two states, state 1 unreachable from state 0; `f` features at 0.9

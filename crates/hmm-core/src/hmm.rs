@@ -7,7 +7,7 @@ use rand::Rng;
 
 use crate::em::{StopReason, iterate};
 use crate::emission::{Emission, EmissionLearn, Kind, Priors, Stats};
-use crate::engine::{self, Dense, Frames, Terms};
+use crate::engine::{self, Dense, Terms};
 use crate::exec::{Executor, plan_lengths};
 use crate::inference::{filter_batch, posterior_batch, run_batches};
 use crate::simd::vectorised;
@@ -67,16 +67,6 @@ impl Recording {
     #[must_use]
     pub fn frames(&self) -> MatRef<'_, f64> {
         MatRef::from_row_major_slice(&self.values, self.len(), self.n_features)
-    }
-}
-
-impl Frames for Recording {
-    fn len(&self) -> usize {
-        Recording::len(self)
-    }
-    #[inline(always)]
-    fn value(&self, t: usize, f: usize) -> f64 {
-        self.values[t * self.n_features + f]
     }
 }
 

@@ -104,6 +104,7 @@ pub mod emission;
 mod engine;
 mod error;
 mod exec;
+mod frames;
 mod hmm;
 mod inference;
 #[cfg(feature = "serde")]
@@ -124,6 +125,7 @@ pub use em::{
 };
 pub use error::HmmError;
 pub use faer::{Mat, MatRef, Par};
+pub use frames::Frames;
 pub use hmm::{Hmm, HmmFit, HmmFitConfig, HmmLearn, HmmStep, Recording};
 pub use inference::{Filtered, Posterior, ViterbiPath};
 pub use model::BernoulliHmm;

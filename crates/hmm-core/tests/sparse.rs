@@ -252,8 +252,8 @@ proptest! {
         prop_assert!((ll - want_ll).abs() < 1e-9 * want_ll.abs().max(1.0));
         for g in 0..g_n {
             for ff in 0..f {
-                let want = if occ[g] > 0.0 { ones[g][ff] / occ[g] } else { m.emission()[(g, ff)] };
-                prop_assert!((next.emission()[(g, ff)] - want).abs() < 1e-9, "group {} feature {}", g, ff);
+                let want = if occ[g] > 0.0 { ones[g][ff] / occ[g] } else { m.probabilities().unwrap()[(g, ff)] };
+                prop_assert!((next.probabilities().unwrap()[(g, ff)] - want).abs() < 1e-9, "group {} feature {}", g, ff);
             }
         }
         for j in 0..k {
@@ -386,7 +386,7 @@ fn em_recovers_tied_parameters() {
     }
     for g in 0..4 {
         for ff in 0..6 {
-            let (got, want) = (r.model.emission()[(g, ff)], truth.emission()[(g, ff)]);
+            let (got, want) = (r.model.probabilities().unwrap()[(g, ff)], truth.probabilities().unwrap()[(g, ff)]);
             assert!((got - want).abs() < 0.05, "group {g} feature {ff}: {got} vs {want}");
         }
     }
@@ -560,7 +560,7 @@ fn em_step_of_the_certain_model_by_hand() {
     let m = certain(full_rows());
     let seqs = certain_data();
     let rows = |n: &SparseHmm| (0..2).map(|i| n.edges(i).map(|(_, p)| p).collect::<Vec<_>>()).collect::<Vec<_>>();
-    let e_of = |n: &SparseHmm| vec![n.emission()[(0, 0)], n.emission()[(1, 0)]];
+    let e_of = |n: &SparseHmm| vec![n.probabilities().unwrap()[(0, 0)], n.probabilities().unwrap()[(1, 0)]];
 
     let (objective, n) = m.em_step(&seqs, &learn(true, TransitionLearning::Free, true)).unwrap();
     assert!((objective - certain_ll()).abs() < 1e-12, "{objective} vs {}", certain_ll());
@@ -657,8 +657,8 @@ fn rows_and_groups_without_mass_are_kept() {
     let stay = TransitionLearning::TiedStay { groups: vec![None, Some(0)] };
     let r = m.fit(&seqs, &learn(true, stay, true).with_max_iterations(1)).unwrap();
     assert_eq!(r.empty_groups, vec![1]);
-    assert_eq!(r.model.emission()[(1, 0)], 0.25);
-    assert!((r.model.emission()[(0, 0)] - 0.8).abs() < 1e-12, "4 ones in 5 frames");
+    assert_eq!(r.model.probabilities().unwrap()[(1, 0)], 0.25);
+    assert!((r.model.probabilities().unwrap()[(0, 0)] - 0.8).abs() < 1e-12, "4 ones in 5 frames");
     assert_eq!(r.model.edges(1).map(|(_, p)| p).collect::<Vec<_>>(), vec![0.3, 0.7]);
     assert_eq!(r.model.start(), &[1.0, 0.0]);
     let every = learn(true, TransitionLearning::Free, true).with_max_iterations(1);
@@ -703,10 +703,10 @@ fn the_sparse_m_step_flushes_probabilities_below_1e_300_to_zero() {
     let m = SparseHmm::from_dense(&d);
     let seqs = vec![Sequence::from_rows(&[[0u8, 1]]).unwrap(), Sequence::from_rows(&[[0u8, 0]]).unwrap()];
     let n = m.em_step(&seqs, &cfg).unwrap().1;
-    assert_eq!(n.emission()[(0, 1)], 0.0);
+    assert_eq!(n.probabilities().unwrap()[(0, 1)], 0.0);
     // State 1 explains the first sequence alone, half of the second.
     let w = 0.25 / (0.25 + 0.5);
-    assert!((n.emission()[(1, 1)] - 1.0 / (1.0 + w)).abs() < 1e-12, "{}", n.emission()[(1, 1)]);
+    assert!((n.probabilities().unwrap()[(1, 1)] - 1.0 / (1.0 + w)).abs() < 1e-12, "{}", n.probabilities().unwrap()[(1, 1)]);
 }
 
 /// A sequence of the E-step that goes to exact log space is pooled like
@@ -785,7 +785,7 @@ fn check_pooled(m: &SparseHmm, seqs: &[Sequence]) {
         assert!(n.edges(i).zip(&want).all(|((_, p), w)| (p - w).abs() < 1e-9), "row {i}: {want:?}");
         for ff in 0..f {
             let want = ones[i][ff] / occ[i];
-            assert!((n.emission()[(i, ff)] - want).abs() < 1e-9, "emission {i} {ff}: {want}");
+            assert!((n.probabilities().unwrap()[(i, ff)] - want).abs() < 1e-9, "emission {i} {ff}: {want}");
         }
     }
 }
@@ -879,8 +879,8 @@ fn sparse_fit_options_are_checked() {
     let random = base.clone().with_init(EmissionInit::Random { seed: 1 }).with_restarts(2).with_max_iterations(1);
     assert_eq!(m.fit(&seqs, &random).unwrap().restart_objectives.len(), 2);
     // No data, and data of the wrong width.
-    assert_eq!(m.fit(&[], &base).unwrap_err(), HmmError::NoSequences);
-    assert_eq!(m.em_step(&[], &base).unwrap_err(), HmmError::NoSequences);
+    assert_eq!(m.fit::<Sequence>(&[], &base).unwrap_err(), HmmError::NoSequences);
+    assert_eq!(m.em_step::<Sequence>(&[], &base).unwrap_err(), HmmError::NoSequences);
     let wide = vec![seqs[0].clone(), Sequence::from_rows(&[[1u8, 0]]).unwrap()];
     let mismatch = HmmError::FeatureMismatch { sequence: 1, expected: 1, found: 2 };
     assert_eq!(m.fit(&wide, &base).unwrap_err(), mismatch);
@@ -910,7 +910,7 @@ fn the_sparse_fit_counts_its_steps_by_hand() {
     assert!((r.trace[0] - half).abs() < 1e-12, "{:?}", r.trace);
     assert!(r.trace[1..].iter().all(|&o| o == r.trace[1]) && (r.trace[1] - best).abs() < 1e-12, "{:?}", r.trace);
     assert_eq!(r.log_likelihood, r.trace[5]);
-    let e = r.model.emission();
+    let e = r.model.probabilities().unwrap();
     assert!((e[(0, 0)] - 0.75).abs() < 1e-12 && (e[(0, 1)] - 0.75).abs() < 1e-12);
     assert_eq!(r.restart_objectives, vec![r.trace[5]]);
     assert_eq!(r.log_space_sequences, 0);
@@ -1016,7 +1016,7 @@ fn sparse_initial_emissions_by_hand() {
     for floor in [0.0, 0.3, 0.45] {
         let e = init(&m, &seqs, EmissionInit::Random { seed: 9 }, floor);
         let all: Vec<f64> =
-            (0..2).flat_map(|g| (0..50).map(move |f| (g, f))).map(|(g, f)| e.emission()[(g, f)]).collect();
+            (0..2).flat_map(|g| (0..50).map(move |f| (g, f))).map(|(g, f)| e.probabilities().unwrap()[(g, f)]).collect();
         assert!(all.iter().all(|&v| v >= floor && v <= 1.0 - floor), "floor {floor}");
         assert!(all.iter().any(|&v| v != all[0]));
         if floor == 0.45 {
@@ -1035,10 +1035,10 @@ fn sparse_initial_emissions_by_hand() {
     let same = seqs_of2(&[&[[1, 0]], &[[1, 0], [1, 0], [1, 0]]]);
     let data = |seed, frames| EmissionInit::FromData { seed, frames };
     let e = init(&one, &same, data(5, 4), 0.0);
-    assert_eq!(e.emission()[(0, 0)], 0.75);
-    assert_eq!(e.emission()[(1, 1)], 0.25);
-    assert_eq!(init(&one, &same, data(5, 4), 0.3).emission()[(0, 1)], 0.3, "the floor");
-    assert_eq!(init(&one, &same, data(5, 4), 0.4).emission()[(0, 0)], 0.6, "the floor from above");
+    assert_eq!(e.probabilities().unwrap()[(0, 0)], 0.75);
+    assert_eq!(e.probabilities().unwrap()[(1, 1)], 0.25);
+    assert_eq!(init(&one, &same, data(5, 4), 0.3).probabilities().unwrap()[(0, 1)], 0.3, "the floor");
+    assert_eq!(init(&one, &same, data(5, 4), 0.4).probabilities().unwrap()[(0, 0)], 0.6, "the floor from above");
     // Frames [1] and [0, 0, 0]: the 1 is drawn a quarter of the time; with
     // `frames` 2, means 0, 1/2, 1 (p = .25, .5, .75). 0 frames means 1.
     let k = 400;
@@ -1051,7 +1051,7 @@ fn sparse_initial_emissions_by_hand() {
     let quarter = seqs_of(&[&[1], &[0, 0, 0]]);
     let values = |frames| {
         let e = init(&many, &quarter, data(7, frames), 0.0);
-        (0..k).map(|g| e.emission()[(g, 0)]).collect::<Vec<f64>>()
+        (0..k).map(|g| e.probabilities().unwrap()[(g, 0)]).collect::<Vec<f64>>()
     };
     let v = values(1);
     let high = v.iter().filter(|&&p| p == 0.75).count();
@@ -1088,7 +1088,7 @@ fn a_chain_longer_than_one_word_of_marks_by_hand() {
     let mut want = 0.0;
     for (t, y) in frames.iter().enumerate() {
         for ff in 0..3 {
-            let p = m.emission()[(m.group(t), ff)];
+            let p = m.probabilities().unwrap()[(m.group(t), ff)];
             want += if y[ff] == 1 { p.ln() } else { (1.0 - p).ln() };
         }
     }
@@ -1108,12 +1108,12 @@ fn a_chain_longer_than_one_word_of_marks_by_hand() {
 #[test]
 fn squarem_reaches_plain_em_in_fewer_e_steps() {
     let sharp = chain(6, 0.97, 4);
-    let truth = sharp.with_emission(Mat::from_fn(3, 4, |g, f| 0.5 + 0.4 * (sharp.emission()[(g, f)] - 0.5))).unwrap();
+    let truth = sharp.with_emission(Mat::from_fn(3, 4, |g, f| 0.5 + 0.4 * (sharp.probabilities().unwrap()[(g, f)] - 0.5))).unwrap();
     let dense = truth.to_dense().unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     let seqs: Vec<Sequence> = (0..8).map(|_| dense.sample(200, &mut rng).observations).collect();
     // Start from stays of 0.6, emissions blurred towards 1/2.
-    let e = Mat::from_fn(3, 4, |g, f| 0.5 + 0.5 * (truth.emission()[(g, f)] - 0.5));
+    let e = Mat::from_fn(3, 4, |g, f| 0.5 + 0.5 * (truth.probabilities().unwrap()[(g, f)] - 0.5));
     let rows = (0..6).map(|i| if i + 1 < 6 { vec![(i, 0.6), (i + 1, 0.4)] } else { vec![(i, 1.0)] }).collect();
     let mut start = vec![0.0; 6];
     start[0] = 1.0;

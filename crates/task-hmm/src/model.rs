@@ -1077,7 +1077,7 @@ pub fn fit(task: &Task, sequences: &[Sequence], cfg: &TaskFitConfig) -> Result<T
         r.e_steps += w.e_steps;
     }
     let n_leaves = task.n_leaves();
-    let e = r.model.emission();
+    let e = bernoulli(&r.model)?;
     let row = |g: usize| -> Vec<f64> { (0..f).map(|j| e[(g, j)]).collect() };
     let (rates, stays) = match &init.robust {
         Some((_, pause, _)) => {
@@ -1197,7 +1197,7 @@ impl TaskHmm {
         // Emission group `l` is the model's leaf `l`.
         let names = self.states.leaf_names();
         let (f, d) = (self.leaves.n_features, self.leaves.duration_states);
-        let e = r.model.emission();
+        let e = bernoulli(&r.model)?;
         let pause_row: Vec<f64> = (0..f).map(|j| e[(*pause, j)]).collect();
         let (rates, stays) =
             deviations::read_back(&r.parameters, names.len(), (d, self.leaves.duration_kind), pause_row);
@@ -1276,4 +1276,15 @@ fn segmental_signatures(states: &TaskStates, sequences: &[Sequence], f: usize) -
         acc.iter().map(|&a| if c > 0.0 { 0.05 + 0.9 * a / c } else { 0.5 }).collect()
     };
     ((0..n).map(|l| mean(&sum[l], count[l])).collect(), mean(&start, start_n))
+}
+
+/// The emission probabilities of a fitted task-structured model (always
+/// Bernoulli: it is built from probabilities).
+fn bernoulli(model: &SparseHmm) -> Result<hmm_core::MatRef<'_, f64>, TaskHmmError> {
+    model.probabilities().ok_or_else(|| {
+        TaskHmmError::Hmm(HmmError::InvalidOption {
+            option: "emission",
+            reason: "the task-structured model has Bernoulli emissions".into(),
+        })
+    })
 }

@@ -431,7 +431,7 @@ fn transfer_reuses_exactly_the_learned_parameters() {
             Some(l) => &leaves.get(l).unwrap().signature,
             None => leaves.start_row().unwrap(),
         };
-        let row: Vec<f64> = (0..5).map(|f| hmm.emission()[(hmm.group(k), f)]).collect();
+        let row: Vec<f64> = (0..5).map(|f| hmm.probabilities().unwrap()[(hmm.group(k), f)]).collect();
         assert_eq!(row, want);
         let mut edges: Vec<(usize, f64)> = hmm.edges(k).collect();
         let mut tree: Vec<(usize, f64)> = if states.is_final(k) { vec![(k, 1.0)] } else { states.next(k).to_vec() };

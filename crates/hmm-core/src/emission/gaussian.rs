@@ -132,6 +132,13 @@ impl Gaussian {
         Self::build(Covariance::Tied, means, covars)
     }
 
+    /// The states `states` (each below `n_states`), as [`super::Emission::select`].
+    pub(super) fn select(&self, states: &[usize]) -> Self {
+        let means = Mat::from_fn(states.len(), self.means.ncols(), |i, f| self.means[(states[i], f)]);
+        let covars = states.iter().map(|&j| self.covars[j].clone()).collect();
+        Self::build(self.covariance, means, covars).expect("the parameters of valid states are valid")
+    }
+
     fn build(covariance: Covariance, means: Mat<f64>, covars: Vec<Mat<f64>>) -> Result<Self, HmmError> {
         let (k, f) = (means.nrows(), means.ncols());
         if k == 0 {

@@ -137,6 +137,37 @@ pub enum Stats {
 }
 
 impl Stats {
+    /// Removes the statistics of the states `states`, so that an M-step
+    /// keeps their parameters (a state without occupancy keeps its own).
+    pub fn clear_states(&mut self, states: &[usize]) {
+        for &j in states {
+            match self {
+                Stats::Moments { occupancy, first, second } => {
+                    occupancy[j] = 0.0;
+                    for f in 0..first.ncols() {
+                        first[(j, f)] = 0.0;
+                        second[(j, f)] = 0.0;
+                    }
+                }
+                Stats::Outer { occupancy, first, second } => {
+                    occupancy[j] = 0.0;
+                    for f in 0..first.ncols() {
+                        first[(j, f)] = 0.0;
+                    }
+                    second[j].fill(0.0);
+                }
+                Stats::Counts(counts) => {
+                    for c in counts.iter_mut() {
+                        for s in 0..c.ncols() {
+                            c[(j, s)] = 0.0;
+                        }
+                    }
+                }
+                Stats::Blocks(parts) => parts.iter_mut().for_each(|p| p.clear_states(&[j])),
+            }
+        }
+    }
+
     /// Adds `other` (statistics of the same family) to these.
     ///
     /// # Panics
@@ -398,6 +429,38 @@ impl Emission {
             ),
             _ => panic!("statistics of another family"),
         })
+    }
+
+    /// The emissions of the states `states` (in that order, repeats
+    /// allowed): state `i` of the result has the parameters of state
+    /// `states[i]` of this one. A tied Gaussian stays tied.
+    ///
+    /// # Errors
+    /// [`HmmError::InvalidOption`] (`states`) for no state or an index out
+    /// of range.
+    pub fn select(&self, states: &[usize]) -> Result<Self, HmmError> {
+        let k = self.n_states();
+        if states.is_empty() || states.iter().any(|&j| j >= k) {
+            return Err(HmmError::InvalidOption {
+                option: "states",
+                reason: format!("{} states picked, every one must be below {k}", states.len()),
+            });
+        }
+        Ok(self.select_unchecked(states))
+    }
+
+    fn select_unchecked(&self, states: &[usize]) -> Self {
+        let rows = |m: MatRef<'_, f64>| Mat::from_fn(states.len(), m.ncols(), |i, f| m[(states[i], f)]);
+        let rebuilt = "the parameters of valid states are valid";
+        match self {
+            Self::Bernoulli(e) => Self::Bernoulli(Bernoulli::new(rows(e.probabilities())).expect(rebuilt)),
+            Self::Categorical(e) => Self::Categorical(
+                Categorical::new(e.probabilities().iter().map(|m| rows(m.as_ref())).collect()).expect(rebuilt),
+            ),
+            Self::Gaussian(e) => Self::Gaussian(e.select(states)),
+            Self::Poisson(e) => Self::Poisson(Poisson::new(rows(e.rates())).expect(rebuilt)),
+            Self::Independent(blocks) => Self::Independent(blocks.iter().map(|b| b.select_unchecked(states)).collect()),
+        }
     }
 
     /// A frame drawn from state `state`'s distribution.

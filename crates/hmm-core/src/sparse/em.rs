@@ -3,14 +3,15 @@
 
 use std::sync::Arc;
 
-use faer::{Mat, Par};
+use faer::{Mat, MatRef, Par};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::em::{Acceleration, EMPTY, FLUSH, StopReason, below, chacha_key, iterate, iterate_squarem, unit_open};
 use crate::exec::Executor;
+use crate::emission::{self, Priors};
 use crate::sparse::{SparseHmm, engine, reference};
-use crate::{HmmError, Sequence};
+use crate::{Frames, HmmError};
 
 /// How the transitions are learned.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -186,8 +187,15 @@ pub struct SparseFitConfig {
     pub model_start_groups: Vec<usize>,
     /// Parallelism of the E-step (default all threads of the global pool).
     pub parallelism: Par,
-    /// How EM moves between iterations (default plain EM).
+    /// How EM moves between iterations (default plain EM). Emissions of
+    /// another family than Bernoulli are fitted by plain EM whatever this
+    /// says.
     pub acceleration: Acceleration,
+    /// The M-step's priors for emissions of another family than Bernoulli
+    /// (hmmlearn's, [`Priors`]; default none beyond hmmlearn's defaults).
+    /// Bernoulli emissions use [`SparseFitConfig::emission_floor`] and
+    /// [`SparseFitConfig::emission_pseudocount`].
+    pub priors: Priors,
 }
 
 impl Default for SparseFitConfig {
@@ -212,7 +220,14 @@ impl SparseFitConfig {
             model_start_groups: Vec::new(),
             parallelism: Par::rayon(0),
             acceleration: Acceleration::None,
+            priors: Priors::default(),
         }
+    }
+    /// Sets [`SparseFitConfig::priors`].
+    #[must_use]
+    pub fn with_priors(mut self, v: Priors) -> Self {
+        self.priors = v;
+        self
     }
     /// Sets [`SparseFitConfig::acceleration`].
     #[must_use]
@@ -304,6 +319,9 @@ impl SparseFitConfig {
         if let Some(&g) = self.model_start_groups.iter().find(|&&g| g >= model.n_groups()) {
             return bad("model_start_groups", format!("group {g} does not exist (there are {})", model.n_groups()));
         }
+        if !model.cache.bernoulli && self.init != EmissionInit::Model {
+            return bad("init", "emissions of another family than Bernoulli start from the model's".into());
+        }
         tied_edges(model, &self.learn.transitions)?;
         if let TransitionLearning::Parametric(p) = &self.learn.transitions {
             parametric_plan(model, p)?;
@@ -352,8 +370,10 @@ struct Stats {
     xi: Vec<f64>,
     /// Occupancy of every group.
     occ: Vec<f64>,
-    /// Expected ones, feature-major `F x G`.
+    /// Expected ones, feature-major `F x G` (Bernoulli emissions).
     emit: Vec<f64>,
+    /// Expected sufficient statistics of another family, per group.
+    family: Option<emission::Stats>,
     log_space: usize,
 }
 
@@ -365,6 +385,7 @@ impl Stats {
             xi: vec![0.0; m.n_edges()],
             occ: vec![0.0; m.n_groups()],
             emit: vec![0.0; m.n_groups() * m.n_features()],
+            family: (!m.cache.bernoulli).then(|| m.emission().new_stats()),
             log_space: 0,
         }
     }
@@ -377,6 +398,34 @@ impl Stats {
         {
             for (x, y) in a.iter_mut().zip(b) {
                 *x += y;
+            }
+        }
+        if let (Some(a), Some(b)) = (&mut self.family, &o.family) {
+            a.add(b);
+        }
+    }
+
+    /// Adds one sequence's statistics from its frames (`T x F`) and its
+    /// groups' posterior weights (`T x G`), missing values filled in by
+    /// their conditional expectations ([`emission`] module docs).
+    fn add_family(&mut self, model: &SparseHmm, frames: MatRef<'_, f64>, gg: MatRef<'_, f64>) {
+        let g_n = model.n_groups();
+        for g in 0..g_n {
+            self.occ[g] += (0..gg.nrows()).map(|t| gg[(t, g)]).sum::<f64>();
+        }
+        match &mut self.family {
+            Some(st) => model.emission().accumulate(st, frames, gg),
+            None => {
+                // Bernoulli: the expected ones are the first moments.
+                let mut st = model.emission().new_stats();
+                model.emission().accumulate(&mut st, frames, gg);
+                if let emission::Stats::Moments { first, .. } = st {
+                    for g in 0..g_n {
+                        for ff in 0..first.ncols() {
+                            self.emit[ff * g_n + g] += first[(g, ff)];
+                        }
+                    }
+                }
             }
         }
     }
@@ -393,7 +442,7 @@ impl Stats {
     }
 }
 
-fn batch_stats(model: &SparseHmm, seqs: &[Sequence], idx: &[usize]) -> Result<Stats, HmmError> {
+fn batch_stats<S: Frames>(model: &SparseHmm, seqs: &[S], idx: &[usize]) -> Result<Stats, HmmError> {
     crate::simd::vectorised(
         #[inline(always)]
         || batch_stats_inner(model, seqs, idx),
@@ -401,14 +450,14 @@ fn batch_stats(model: &SparseHmm, seqs: &[Sequence], idx: &[usize]) -> Result<St
 }
 
 #[inline(always)]
-fn batch_stats_inner(model: &SparseHmm, seqs: &[Sequence], idx: &[usize]) -> Result<Stats, HmmError> {
+fn batch_stats_inner<S: Frames>(model: &SparseHmm, seqs: &[S], idx: &[usize]) -> Result<Stats, HmmError> {
     let (k, g_n) = (model.n_states(), model.n_groups());
     let group = &model.structure.group;
     let mut st = Stats::zeros(model);
     let mut members: Vec<usize> = idx.to_vec();
     let mut slow: Vec<usize> = Vec::new();
     while !members.is_empty() {
-        let refs: Vec<&Sequence> = members.iter().map(|&i| &seqs[i]).collect();
+        let refs: Vec<&S> = members.iter().map(|&i| &seqs[i]).collect();
         let em = engine::emissions(model, &refs);
         // Only the support is read below.
         let fw = engine::forward_on_support(model, &em);
@@ -426,6 +475,26 @@ fn batch_stats_inner(model: &SparseHmm, seqs: &[Sequence], idx: &[usize]) -> Res
         for &j in &fw.support[0] {
             let j = j as usize;
             st.start[j] += crate::engine::sum(&bw.gamma[j * n..(j + 1) * n]);
+        }
+        let xi = engine::edge_counts(model, &fw, &bw, n, t_len);
+        for (x, lanes) in st.xi.iter_mut().zip(xi.chunks_exact(n)) {
+            *x += crate::engine::sum(lanes);
+        }
+        if !(model.cache.bernoulli && refs.iter().all(|s| s.binary().is_some())) {
+            // Any family, or frames with missing values: each lane's group
+            // weights, then its statistics.
+            for (i, s) in refs.iter().enumerate() {
+                let mut gg = Mat::zeros(s.len(), g_n);
+                for t in 0..s.len() {
+                    let block = &bw.gamma[t * k * n..(t + 1) * k * n];
+                    for &j in &fw.support[t] {
+                        let j = j as usize;
+                        gg[(t, group[j] as usize)] += block[j * n + i];
+                    }
+                }
+                st.add_family(model, s.values().as_ref(), gg.as_ref());
+            }
+            break;
         }
         // Group occupancies of each lane at each frame (`[g * n + i]`), then
         // the emission counts as dot products over the lanes.
@@ -445,8 +514,8 @@ fn batch_stats_inner(model: &SparseHmm, seqs: &[Sequence], idx: &[usize]) -> Res
             for (i, s) in refs.iter().enumerate() {
                 // Past a sequence's end its occupancies are 0 anyway.
                 if t < s.len() {
-                    for (ff, &v) in s.frame(t).iter().enumerate() {
-                        y[ff * n + i] = f64::from(v);
+                    for (ff, v) in y.chunks_exact_mut(n).enumerate() {
+                        v[i] = s.value(t, ff);
                     }
                 }
             }
@@ -456,10 +525,6 @@ fn batch_stats_inner(model: &SparseHmm, seqs: &[Sequence], idx: &[usize]) -> Res
                     st.emit[ff * g_n + g] += engine::dot(col, yc);
                 }
             }
-        }
-        let xi = engine::edge_counts(model, &fw, &bw, n, t_len);
-        for (x, lanes) in st.xi.iter_mut().zip(xi.chunks_exact(n)) {
-            *x += crate::engine::sum(lanes);
         }
         break;
     }
@@ -474,20 +539,29 @@ fn batch_stats_inner(model: &SparseHmm, seqs: &[Sequence], idx: &[usize]) -> Res
         for (a, b) in st.xi.iter_mut().zip(&xi) {
             *a += b;
         }
-        for t in 0..s.len() {
-            for j in 0..model.n_emitting() {
-                let g = gamma[(t, j)];
-                if t == 0 {
-                    st.start[j] += g;
+        for j in 0..model.n_emitting() {
+            st.start[j] += gamma[(0, j)];
+        }
+        match s.binary().filter(|_| model.cache.bernoulli) {
+            Some(seq) => {
+                for t in 0..s.len() {
+                    for j in 0..model.n_emitting() {
+                        st.add_frame(group[j] as usize, g_n, seq.frame(t), gamma[(t, j)]);
+                    }
                 }
-                st.add_frame(group[j] as usize, g_n, s.frame(t), g);
+            }
+            None => {
+                let gg = Mat::from_fn(s.len(), g_n, |t, g| {
+                    (0..model.n_emitting()).filter(|&j| group[j] as usize == g).map(|j| gamma[(t, j)]).sum()
+                });
+                st.add_family(model, s.values().as_ref(), gg.as_ref());
             }
         }
     }
     Ok(st)
 }
 
-fn e_step(model: &SparseHmm, seqs: &[Sequence], batches: &[Vec<usize>], exec: &Executor) -> Result<Stats, HmmError> {
+fn e_step<S: Frames>(model: &SparseHmm, seqs: &[S], batches: &[Vec<usize>], exec: &Executor) -> Result<Stats, HmmError> {
     let parts = exec.map(batches, |idx| batch_stats(model, seqs, idx));
     let mut total = Stats::zeros(model);
     for p in parts {
@@ -498,10 +572,9 @@ fn e_step(model: &SparseHmm, seqs: &[Sequence], batches: &[Vec<usize>], exec: &E
 
 fn log_prior(model: &SparseHmm, cfg: &SparseFitConfig) -> f64 {
     let a = cfg.emission_pseudocount;
-    if a <= 0.0 {
+    let Some(e) = model.probabilities().filter(|_| a > 0.0) else {
         return 0.0;
-    }
-    let e = model.emission();
+    };
     let xlogy = |p: f64| if p == 0.0 { f64::NEG_INFINITY } else { a * p.ln() };
     let mut lp = 0.0;
     for g in 0..e.nrows() {
@@ -794,7 +867,16 @@ fn m_step(
             }
         }
     }
-    let mut emission = model.emission().to_owned();
+    if let Some(fam) = st.family.as_ref().filter(|_| cfg.learn.emission) {
+        let mut fam = fam.clone();
+        fam.clear_states(&cfg.fixed_groups);
+        let emission = model.emission().m_step(&fam, &cfg.priors)?;
+        return Ok((SparseHmm::with_structure(Arc::clone(&model.structure), start, prob, emission)?, new_values));
+    }
+    let Some(probabilities) = model.probabilities() else {
+        return Ok((SparseHmm::with_structure(Arc::clone(s), start, prob, model.emission().clone())?, new_values));
+    };
+    let mut emission = probabilities.to_owned();
     if cfg.learn.emission {
         let (a, lo) = (cfg.emission_pseudocount, cfg.emission_floor);
         for g in 0..g_n {
@@ -811,13 +893,14 @@ fn m_step(
             }
         }
     }
+    let emission = crate::sparse::bernoulli_emission(emission)?;
     Ok((SparseHmm::with_structure(Arc::clone(&model.structure), start, prob, emission)?, new_values))
 }
 
 /// A model's parameters as one vector, for [`Acceleration::Squarem`]:
 /// start, edge probabilities, emission rows, parametric values.
 fn flat((m, values): &(SparseHmm, Vec<f64>)) -> Vec<f64> {
-    let e = m.emission();
+    let e = m.probabilities().expect("SQUAREM runs on Bernoulli emissions only");
     let mut out = Vec::with_capacity(m.n_states() + m.prob.len() + e.nrows() * e.ncols() + values.len());
     out.extend_from_slice(m.start());
     out.extend_from_slice(&m.prob);
@@ -840,19 +923,23 @@ fn unflat(m0: &SparseHmm, x: &[f64], ps: [&[f64]; 3], plan: &Plan, floor: f64) -
     let (start, rest) = x.split_at(k);
     let (prob, rest) = rest.split_at(n_e);
     let (em, values) = rest.split_at(g_n * f);
-    let emission = Mat::from_fn(g_n, f, |g, j| em[g * f + j]);
+    let emission = crate::sparse::bernoulli_emission(Mat::from_fn(g_n, f, |g, j| em[g * f + j])).ok()?;
     let model = SparseHmm::with_structure(Arc::clone(&m0.structure), start.to_vec(), prob.to_vec(), emission).ok()?;
     Some((plan.at(model, values).ok()?, values.to_vec()))
 }
 
 /// The initial emissions of restart `restart`.
-fn initial_emission(
+fn initial_emission<S: Frames>(
     model: &SparseHmm,
-    seqs: &[Sequence],
+    seqs: &[S],
     cfg: &SparseFitConfig,
     restart: u64,
 ) -> Result<SparseHmm, HmmError> {
     let (g_n, f, floor) = (model.n_groups(), model.n_features(), cfg.emission_floor);
+    let Some(probabilities) = model.probabilities() else {
+        // Checked by `validate`: another family starts from the model.
+        return Ok(model.clone());
+    };
     let mut emission = match cfg.init {
         EmissionInit::Model => return Ok(model.clone()),
         EmissionInit::Random { seed } => {
@@ -864,7 +951,7 @@ fn initial_emission(
             let frames = frames.max(1);
             let mut rng = ChaCha8Rng::from_seed(chacha_key(seed ^ 0x3c6e_f372_fe94_f82b));
             rng.set_stream(restart);
-            let total: usize = seqs.iter().map(Sequence::len).sum();
+            let total: usize = seqs.iter().map(Frames::len).sum();
             let mut e = Mat::zeros(g_n, f);
             for g in 0..g_n {
                 let mut mean = vec![0.0; f];
@@ -878,8 +965,11 @@ fn initial_emission(
                             false
                         }
                     });
-                    for (m, &y) in mean.iter_mut().zip(s.expect("pick < total").frame(pick)) {
-                        *m += f64::from(y) / frames as f64;
+                    let s = s.expect("pick < total");
+                    for (ff, m) in mean.iter_mut().enumerate() {
+                        // A missing value counts as 1/2.
+                        let y = s.value(pick, ff);
+                        *m += if y.is_nan() { 0.5 } else { y } / frames as f64;
                     }
                 }
                 for (ff, m) in mean.into_iter().enumerate() {
@@ -891,7 +981,7 @@ fn initial_emission(
     };
     for &g in cfg.fixed_groups.iter().chain(&cfg.model_start_groups) {
         for ff in 0..f {
-            emission[(g, ff)] = model.emission()[(g, ff)];
+            emission[(g, ff)] = probabilities[(g, ff)];
         }
     }
     model.with_emission(emission)
@@ -911,7 +1001,7 @@ impl SparseHmm {
     /// [`HmmError::InvalidOption`], or [`HmmError::ImpossibleSequence`] when
     /// a model of the run cannot produce a sequence (with fixed structural
     /// zeros, a sequence that the structure rules out).
-    pub fn fit(&self, sequences: &[Sequence], config: &SparseFitConfig) -> Result<SparseFitResult, HmmError> {
+    pub fn fit<S: Frames>(&self, sequences: &[S], config: &SparseFitConfig) -> Result<SparseFitResult, HmmError> {
         if sequences.is_empty() {
             return Err(HmmError::NoSequences);
         }
@@ -934,7 +1024,7 @@ impl SparseHmm {
             let m = |(m, v): &(SparseHmm, Vec<f64>), st: &Stats| m_step(m, st, config, sequences.len(), &plan, v);
             let (init, tol, max) = ((init, values.clone()), config.tolerance, config.max_iterations);
             let (model, stats, trace, stop, e_steps) = match config.acceleration {
-                Acceleration::Squarem => iterate_squarem(
+                Acceleration::Squarem if self.cache.bernoulli => iterate_squarem(
                     init,
                     max,
                     tol,
@@ -984,7 +1074,7 @@ impl SparseHmm {
     ///
     /// # Errors
     /// As [`SparseHmm::fit`].
-    pub fn em_step(&self, sequences: &[Sequence], config: &SparseFitConfig) -> Result<(f64, SparseHmm), HmmError> {
+    pub fn em_step<S: Frames>(&self, sequences: &[S], config: &SparseFitConfig) -> Result<(f64, SparseHmm), HmmError> {
         if sequences.is_empty() {
             return Err(HmmError::NoSequences);
         }

@@ -51,10 +51,12 @@
 //! mass and that emission terms are at most 1, never the density of the
 //! transition matrix. Flagged rows are recomputed by the caller in log space.
 
+use faer::Mat;
+
 use crate::engine::{SAFE_GROWTH, SAFE_SPREAD, TINY};
 use crate::scratch::Buf;
 use crate::sparse::{SparseHmm, shift_and_scale};
-use crate::{Sequence, sparse};
+use crate::{Frames, sparse};
 
 /// `e^-SAFE_GROWTH`.
 const Z_SAFE: f64 = 2.66e-261;
@@ -93,7 +95,7 @@ pub(crate) struct Emissions {
 }
 
 #[inline(always)]
-pub(crate) fn emissions(model: &SparseHmm, seqs: &[&Sequence]) -> Emissions {
+pub(crate) fn emissions<S: Frames>(model: &SparseHmm, seqs: &[&S]) -> Emissions {
     let n = seqs.len();
     let lens: Vec<usize> = seqs.iter().map(|s| s.len()).collect();
     let t_len = lens.iter().copied().max().unwrap_or(0);
@@ -104,24 +106,43 @@ pub(crate) fn emissions(model: &SparseHmm, seqs: &[&Sequence]) -> Emissions {
     let mut bad = vec![false; n];
     let mut total = vec![0.0f64; n];
     let mut row = vec![0.0; g_n];
+    let mut log_probs = Mat::zeros(0, 0);
     for (i, s) in seqs.iter().enumerate() {
-        for (t, frame) in s.frames().enumerate() {
-            let (m, spread, b) = match &c.table {
-                Some(table) => {
-                    let code = frame.iter().enumerate().fold(0usize, |a, (ff, &y)| a | usize::from(y) << ff);
-                    row.copy_from_slice(&table.b[code * g_n..(code + 1) * g_n]);
-                    (table.shift[code], table.spread[code], table.bad[code])
-                }
-                None => {
-                    sparse::group_log_emissions(&c.log_p, &c.log_q, f, frame, &mut row);
-                    shift_and_scale(&mut row)
-                }
-            };
+        let mut put = |t: usize, (m, spread, b): (f64, f64, bool), row: &[f64]| {
             shift[t * n + i] = m;
             total[i] += spread;
             bad[i] |= b;
             for (g, &v) in row.iter().enumerate() {
                 bg[(t * g_n + g) * n + i] = v;
+            }
+        };
+        match s.binary().filter(|_| c.bernoulli) {
+            Some(seq) => {
+                for (t, frame) in seq.frames().enumerate() {
+                    let terms = match &c.table {
+                        Some(table) => {
+                            let code = frame.iter().enumerate().fold(0usize, |a, (ff, &y)| a | usize::from(y) << ff);
+                            row.copy_from_slice(&table.b[code * g_n..(code + 1) * g_n]);
+                            (table.shift[code], table.spread[code], table.bad[code])
+                        }
+                        None => {
+                            sparse::group_log_emissions(&c.log_p, &c.log_q, f, frame, &mut row);
+                            shift_and_scale(&mut row)
+                        }
+                    };
+                    put(t, terms, &row);
+                }
+            }
+            None => {
+                // Any family, missing values marginalised.
+                model.emission.log_probs(s.values().as_ref(), &mut log_probs);
+                for t in 0..s.len() {
+                    for (g, r) in row.iter_mut().enumerate() {
+                        *r = log_probs[(t, g)];
+                    }
+                    let terms = shift_and_scale(&mut row);
+                    put(t, terms, &row);
+                }
             }
         }
         // Past the end: no evidence.
@@ -960,6 +981,7 @@ pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::Sequence;
     use faer::Mat;
 
     fn frame(f: usize, ones: usize) -> Vec<u8> {

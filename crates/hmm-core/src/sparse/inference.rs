@@ -2,11 +2,11 @@
 
 use faer::{Mat, Par};
 
-use crate::exec::plan_padded;
+use crate::exec::plan_lengths;
 use crate::inference::{possible, run_batches};
 use crate::simd::vectorised;
 use crate::sparse::{SparseHmm, engine, reference};
-use crate::{Filtered, HmmError, Sequence, ViterbiPath};
+use crate::{Filtered, Frames, HmmError, ViterbiPath};
 
 /// Smoothed marginals of one sequence under a [`SparseHmm`].
 #[derive(Debug, Clone, PartialEq)]
@@ -21,7 +21,7 @@ pub struct SparsePosterior {
 }
 
 impl SparseHmm {
-    pub(crate) fn check_sequence(&self, seq: &Sequence, index: usize) -> Result<(), HmmError> {
+    pub(crate) fn check_sequence<S: Frames>(&self, seq: &S, index: usize) -> Result<(), HmmError> {
         if seq.n_features() != self.n_features() {
             return Err(HmmError::FeatureMismatch {
                 sequence: index,
@@ -29,24 +29,33 @@ impl SparseHmm {
                 found: seq.n_features(),
             });
         }
-        Ok(())
+        if seq.binary().is_some() && self.cache.bernoulli {
+            // 0/1 frames, validated when the sequence was built.
+            return Ok(());
+        }
+        self.emission().check_frames(seq.values().as_ref()).map_err(|e| match e {
+            HmmError::BadValue { frame, feature, value, expected, .. } => {
+                HmmError::BadValue { sequence: index, frame, feature, value, expected }
+            }
+            other => other,
+        })
     }
 
-    pub(crate) fn check_all(&self, seqs: &[Sequence]) -> Result<(), HmmError> {
+    pub(crate) fn check_all<S: Frames>(&self, seqs: &[S]) -> Result<(), HmmError> {
         seqs.iter().enumerate().try_for_each(|(i, s)| self.check_sequence(s, i))
     }
 
     /// The fixed batching plan of this model for `seqs`: batches of
     /// similar lengths (the engine pads the shorter ones exactly).
-    pub(crate) fn plan(&self, seqs: &[Sequence]) -> Vec<Vec<usize>> {
-        plan_padded(seqs, |len| engine::batch_size(self, len))
+    pub(crate) fn plan<S: Frames>(&self, seqs: &[S]) -> Vec<Vec<usize>> {
+        plan_lengths(&seqs.iter().map(Frames::len).collect::<Vec<_>>(), |len| engine::batch_size(self, len))
     }
 
     /// `ln P(y)`; `-inf` when the model cannot produce the sequence.
     ///
     /// # Errors
     /// [`HmmError::FeatureMismatch`].
-    pub fn log_likelihood(&self, seq: &Sequence) -> Result<f64, HmmError> {
+    pub fn log_likelihood<S: Frames>(&self, seq: &S) -> Result<f64, HmmError> {
         self.check_sequence(seq, 0)?;
         Ok(self.log_likelihood_batch(&[seq])[0])
     }
@@ -55,12 +64,12 @@ impl SparseHmm {
     ///
     /// # Errors
     /// [`HmmError::FeatureMismatch`] naming the first bad sequence.
-    pub fn log_likelihoods(&self, seqs: &[Sequence], par: Par) -> Result<Vec<f64>, HmmError> {
+    pub fn log_likelihoods<S: Frames>(&self, seqs: &[S], par: Par) -> Result<Vec<f64>, HmmError> {
         self.check_all(seqs)?;
         Ok(run_batches(seqs, &self.plan(seqs), par, |b| self.log_likelihood_batch(b)))
     }
 
-    fn log_likelihood_batch(&self, seqs: &[&Sequence]) -> Vec<f64> {
+    fn log_likelihood_batch<S: Frames>(&self, seqs: &[&S]) -> Vec<f64> {
         let fw = vectorised(
             #[inline(always)]
             || engine::forward(self, &engine::emissions(self, seqs)),
@@ -75,7 +84,7 @@ impl SparseHmm {
     /// # Errors
     /// [`HmmError::FeatureMismatch`], or [`HmmError::ImpossibleSequence`]
     /// when the model gives the sequence probability zero.
-    pub fn filter(&self, seq: &Sequence) -> Result<Filtered, HmmError> {
+    pub fn filter<S: Frames>(&self, seq: &S) -> Result<Filtered, HmmError> {
         self.check_sequence(seq, 0)?;
         self.filter_batch(&[seq]).pop().flatten().ok_or(HmmError::ImpossibleSequence { sequence: 0 })
     }
@@ -86,12 +95,12 @@ impl SparseHmm {
     /// # Errors
     /// [`HmmError::FeatureMismatch`] or [`HmmError::ImpossibleSequence`]
     /// naming the first bad sequence.
-    pub fn filters(&self, seqs: &[Sequence], par: Par) -> Result<Vec<Filtered>, HmmError> {
+    pub fn filters<S: Frames>(&self, seqs: &[S], par: Par) -> Result<Vec<Filtered>, HmmError> {
         self.check_all(seqs)?;
         possible(run_batches(seqs, &self.plan(seqs), par, |b| self.filter_batch(b)))
     }
 
-    fn filter_batch(&self, seqs: &[&Sequence]) -> Vec<Option<Filtered>> {
+    fn filter_batch<S: Frames>(&self, seqs: &[&S]) -> Vec<Option<Filtered>> {
         let (n, k) = (seqs.len(), self.n_states());
         let fw = vectorised(
             #[inline(always)]
@@ -114,7 +123,7 @@ impl SparseHmm {
     ///
     /// # Errors
     /// [`HmmError::FeatureMismatch`] or [`HmmError::ImpossibleSequence`].
-    pub fn posterior(&self, seq: &Sequence) -> Result<SparsePosterior, HmmError> {
+    pub fn posterior<S: Frames>(&self, seq: &S) -> Result<SparsePosterior, HmmError> {
         self.check_sequence(seq, 0)?;
         self.posterior_batch(&[seq]).pop().flatten().ok_or(HmmError::ImpossibleSequence { sequence: 0 })
     }
@@ -125,12 +134,12 @@ impl SparseHmm {
     /// # Errors
     /// [`HmmError::FeatureMismatch`] or [`HmmError::ImpossibleSequence`]
     /// naming the first bad sequence.
-    pub fn posteriors(&self, seqs: &[Sequence], par: Par) -> Result<Vec<SparsePosterior>, HmmError> {
+    pub fn posteriors<S: Frames>(&self, seqs: &[S], par: Par) -> Result<Vec<SparsePosterior>, HmmError> {
         self.check_all(seqs)?;
         possible(run_batches(seqs, &self.plan(seqs), par, |b| self.posterior_batch(b)))
     }
 
-    fn posterior_batch(&self, seqs: &[&Sequence]) -> Vec<Option<SparsePosterior>> {
+    fn posterior_batch<S: Frames>(&self, seqs: &[&S]) -> Vec<Option<SparsePosterior>> {
         vectorised(
             #[inline(always)]
             || self.posterior_batch_inner(seqs),
@@ -138,7 +147,7 @@ impl SparseHmm {
     }
 
     #[inline(always)]
-    fn posterior_batch_inner(&self, seqs: &[&Sequence]) -> Vec<Option<SparsePosterior>> {
+    fn posterior_batch_inner<S: Frames>(&self, seqs: &[&S]) -> Vec<Option<SparsePosterior>> {
         let (n, k) = (seqs.len(), self.n_states());
         let em = engine::emissions(self, seqs);
         let t_len = em.t_len;
@@ -148,7 +157,7 @@ impl SparseHmm {
         let mut out = Vec::with_capacity(n);
         for (i, seq) in seqs.iter().enumerate() {
             if bw.bad[i] {
-                let (smoothed, expected_transitions, log_likelihood) = reference::posterior(self, seq);
+                let (smoothed, expected_transitions, log_likelihood) = reference::posterior(self, *seq);
                 out.push((log_likelihood > f64::NEG_INFINITY).then_some(SparsePosterior {
                     smoothed,
                     expected_transitions,
@@ -171,7 +180,7 @@ impl SparseHmm {
     ///
     /// # Errors
     /// [`HmmError::FeatureMismatch`] or [`HmmError::ImpossibleSequence`].
-    pub fn viterbi(&self, seq: &Sequence) -> Result<ViterbiPath, HmmError> {
+    pub fn viterbi<S: Frames>(&self, seq: &S) -> Result<ViterbiPath, HmmError> {
         self.check_sequence(seq, 0)?;
         viterbi_path(self, seq).ok_or(HmmError::ImpossibleSequence { sequence: 0 })
     }
@@ -181,9 +190,9 @@ impl SparseHmm {
     /// # Errors
     /// [`HmmError::FeatureMismatch`] or [`HmmError::ImpossibleSequence`]
     /// naming the first bad sequence.
-    pub fn viterbi_paths(&self, seqs: &[Sequence], par: Par) -> Result<Vec<ViterbiPath>, HmmError> {
+    pub fn viterbi_paths<S: Frames>(&self, seqs: &[S], par: Par) -> Result<Vec<ViterbiPath>, HmmError> {
         self.check_all(seqs)?;
-        possible(run_batches(seqs, &self.plan(seqs), par, |b| b.iter().map(|s| viterbi_path(self, s)).collect()))
+        possible(run_batches(seqs, &self.plan(seqs), par, |b| b.iter().map(|s| viterbi_path(self, *s)).collect()))
     }
 
     /// At each frame the state of largest smoothed probability (ties to the
@@ -191,13 +200,13 @@ impl SparseHmm {
     ///
     /// # Errors
     /// As [`SparseHmm::posterior`].
-    pub fn posterior_decode(&self, seq: &Sequence) -> Result<Vec<usize>, HmmError> {
+    pub fn posterior_decode<S: Frames>(&self, seq: &S) -> Result<Vec<usize>, HmmError> {
         let p = self.posterior(seq)?;
         Ok(crate::inference::decode(&p.smoothed))
     }
 }
 
-fn viterbi_path(model: &SparseHmm, seq: &Sequence) -> Option<ViterbiPath> {
+fn viterbi_path<S: Frames>(model: &SparseHmm, seq: &S) -> Option<ViterbiPath> {
     let (states, log_probability) = reference::viterbi(model, seq);
     (log_probability > f64::NEG_INFINITY).then_some(ViterbiPath { states, log_probability })
 }

@@ -59,8 +59,10 @@ use std::sync::Arc;
 
 use faer::Mat;
 
+use crate::emission::{Bernoulli, Emission};
+
 use crate::model::STOCHASTIC_TOL;
-use crate::{BernoulliHmm, HmmError};
+use crate::{BernoulliHmm, Hmm, HmmError};
 
 pub use em::{
     EdgeTerm, EmissionInit, ParametricEdges, SparseFitConfig, SparseFitResult, SparseLearn, TiedEdge,
@@ -102,12 +104,20 @@ impl Structure {
     }
 }
 
-/// A hidden Markov model with sparse transitions and tied Bernoulli emissions.
+/// A hidden Markov model with sparse transitions and tied emissions of any
+/// family.
 ///
 /// * `start[k]` = P(H_0 = k)
 /// * for each allowed edge `i -> j`, its probability P(H_t+1 = j | H_t = i);
 ///   every other transition is a structural zero;
-/// * `emission[(g, f)]` = P(y_t,f = 1 | H_t = k) for every state `k` of group `g`.
+/// * the emissions of `G` groups, an [`Emission`] of `G` states: every state
+///   `k` of group `g` emits as its state `g`. Built by [`SparseHmm::new`]
+///   from Bernoulli probabilities (`emission[(g, f)]` = P(y_t,f = 1 | H_t =
+///   k)), by [`SparseHmm::with_family`] from any family.
+///
+/// Its methods take frames of either kind ([`Frames`](crate::Frames)): [`Sequence`](crate::Sequence)s of
+/// 0/1 features, or [`Recording`](crate::Recording)s of `f64` values with
+/// `NaN` where a value is missing (marginalised, as [`crate::Hmm`] does).
 ///
 /// Built by a validating constructor (shapes, edge indices, probabilities in
 /// [0, 1], rows and start summing to 1 within 1e-6, rescaled when off by
@@ -118,8 +128,8 @@ pub struct SparseHmm {
     start: Vec<f64>,
     /// Probability of each edge, CSR order.
     pub(crate) prob: Vec<f64>,
-    /// `G x F`.
-    emission: Mat<f64>,
+    /// `G` states.
+    emission: Emission,
     pub(crate) cache: SparseCache,
 }
 
@@ -135,11 +145,14 @@ pub(crate) struct SparseCache {
     pub(crate) in_log_prob: Vec<f64>,
     /// Source of each incoming entry.
     pub(crate) in_src: Vec<u32>,
-    /// `ln p` and `ln (1 - p)`, row-major `G x F`.
+    /// A Bernoulli model's `ln p` and `ln (1 - p)`, row-major `G x F`
+    /// (empty for other families).
     pub(crate) log_p: Vec<f64>,
     pub(crate) log_q: Vec<f64>,
-    /// For few features: every frame pattern's group log-emissions.
+    /// For few Bernoulli features: every frame pattern's group log-emissions.
     pub(crate) table: Option<GroupTable>,
+    /// The emissions are Bernoulli (the fast paths over 0/1 frames apply).
+    pub(crate) bernoulli: bool,
 }
 
 /// The emission terms of every frame pattern (code `sum_f y_f 2^f`) for
@@ -221,6 +234,17 @@ impl PartialEq for SparseHmm {
     }
 }
 
+/// Bernoulli emissions from their probabilities, each checked as the
+/// constructors always have (`NotAProbability` naming "emission").
+pub(crate) fn bernoulli_emission(emission: Mat<f64>) -> Result<Emission, HmmError> {
+    for g in 0..emission.nrows() {
+        for f in 0..emission.ncols() {
+            check_probability("emission", g, f, emission[(g, f)])?;
+        }
+    }
+    Ok(Emission::Bernoulli(Bernoulli::new(emission)?))
+}
+
 fn check_probability(what: &'static str, row: usize, col: usize, value: f64) -> Result<(), HmmError> {
     if (0.0..=1.0).contains(&value) { Ok(()) } else { Err(HmmError::NotAProbability { what, row, col, value }) }
 }
@@ -295,14 +319,64 @@ impl SparseHmm {
         groups: Vec<Option<usize>>,
         emission: Mat<f64>,
     ) -> Result<Self, HmmError> {
+        let (g_n, f) = (emission.nrows(), emission.ncols());
+        Self::assemble(start, transitions, groups, (g_n, f), || bernoulli_emission(emission))
+    }
+
+    /// Builds a model whose groups emit with `emission`, an [`Emission`] of
+    /// any family with one state per group (state `g` is group `g`'s
+    /// emission); `groups[k] = None` makes state `k` silent. Otherwise as
+    /// [`SparseHmm::with_silent_states`].
+    ///
+    /// ```
+    /// use hmm_core::emission::{Emission, Gaussian};
+    /// use hmm_core::{Mat, Recording, SparseHmm};
+    /// // Two steps in turn, each lasting a geometric number of frames; the
+    /// // first emits near 0, the second near 3 (one feature, variance 1).
+    /// let emission = Emission::Gaussian(Gaussian::diag(
+    ///     Mat::from_fn(2, 1, |g, _| 3.0 * g as f64),
+    ///     &Mat::from_fn(2, 1, |_, _| 1.0),
+    /// )?);
+    /// let model = SparseHmm::with_family(
+    ///     vec![1.0, 0.0],
+    ///     vec![vec![(0, 0.8), (1, 0.2)], vec![(1, 1.0)]],
+    ///     vec![Some(0), Some(1)],
+    ///     emission,
+    /// )?;
+    /// // The second value is missing: it is marginalised.
+    /// let r = Recording::new(1, vec![0.1, f64::NAN, 2.9, 3.2])?;
+    /// let p = model.posterior(&r)?;
+    /// assert!(p.smoothed[(3, 1)] > 0.99);
+    /// # Ok::<(), hmm_core::HmmError>(())
+    /// ```
+    ///
+    /// # Errors
+    /// As [`SparseHmm::with_silent_states`] (a group index must be below
+    /// the emission's number of states).
+    pub fn with_family(
+        start: Vec<f64>,
+        transitions: Vec<Vec<(usize, f64)>>,
+        groups: Vec<Option<usize>>,
+        emission: Emission,
+    ) -> Result<Self, HmmError> {
+        let (g_n, f) = (emission.n_states(), emission.n_features());
+        Self::assemble(start, transitions, groups, (g_n, f), || Ok(emission))
+    }
+
+    fn assemble(
+        start: Vec<f64>,
+        transitions: Vec<Vec<(usize, f64)>>,
+        groups: Vec<Option<usize>>,
+        (g_n, n_features): (usize, usize),
+        emission: impl FnOnce() -> Result<Emission, HmmError>,
+    ) -> Result<Self, HmmError> {
         let k = start.len();
         if k == 0 {
             return Err(HmmError::NoStates);
         }
-        if emission.ncols() == 0 {
+        if n_features == 0 {
             return Err(HmmError::NoFeatures);
         }
-        let g_n = emission.nrows();
         let shape = |what, rows, cols, found_rows, found_cols| HmmError::Shape {
             what,
             expected_rows: rows,
@@ -317,7 +391,7 @@ impl SparseHmm {
             return Err(shape("groups", k, 1, groups.len(), 1));
         }
         if g_n == 0 {
-            return Err(shape("emission", 1, emission.ncols(), 0, emission.ncols()));
+            return Err(shape("emission", 1, n_features, 0, n_features));
         }
         if let Some((state, group)) =
             groups.iter().enumerate().find_map(|(k, g)| g.filter(|&g| g >= g_n).map(|g| (k, g)))
@@ -378,7 +452,7 @@ impl SparseHmm {
         }
         let group = groups.into_iter().map(|g| g.map_or(u32::MAX, |g| g as u32)).collect();
         let structure = Structure::new(k, n_emitting, g_n, row_ptr, dest, group);
-        Self::with_structure(Arc::new(structure), start, prob, emission)
+        Self::with_structure(Arc::new(structure), start, prob, emission()?)
     }
 
     /// A model with one emission row per state (no tying).
@@ -396,7 +470,7 @@ impl SparseHmm {
         structure: Arc<Structure>,
         start: Vec<f64>,
         prob: Vec<f64>,
-        emission: Mat<f64>,
+        emission: Emission,
     ) -> Result<Self, HmmError> {
         let k = structure.n_states;
         if start.len() != k {
@@ -408,13 +482,13 @@ impl SparseHmm {
                 found_cols: start.len(),
             });
         }
-        if emission.nrows() != structure.n_groups || emission.ncols() == 0 {
+        if emission.n_states() != structure.n_groups || emission.n_features() == 0 {
             return Err(HmmError::Shape {
                 what: "emission",
                 expected_rows: structure.n_groups,
-                expected_cols: emission.ncols().max(1),
-                found_rows: emission.nrows(),
-                found_cols: emission.ncols(),
+                expected_cols: emission.n_features().max(1),
+                found_rows: emission.n_states(),
+                found_cols: emission.n_features(),
             });
         }
         let mut start = start;
@@ -429,11 +503,6 @@ impl SparseHmm {
                 check_probability("transitions", i, structure.dest[e] as usize, prob[e])?;
             }
             normalise("transitions", i, &mut prob[r])?;
-        }
-        for g in 0..emission.nrows() {
-            for f in 0..emission.ncols() {
-                check_probability("emission", g, f, emission[(g, f)])?;
-            }
         }
         let cache = SparseCache::new(&structure, &start, &prob, &emission);
         Ok(Self { structure, start, prob, emission, cache })
@@ -467,8 +536,33 @@ impl SparseHmm {
                 a[(i, j)] = p;
             }
         }
-        let e = Mat::from_fn(k, f, |s, ff| self.emission[(self.group(s), ff)]);
+        let Some(p) = self.probabilities() else {
+            return Err(HmmError::InvalidOption {
+                option: "emission",
+                reason: "a BernoulliHmm needs Bernoulli emissions: use to_hmm".into(),
+            });
+        };
+        let e = Mat::from_fn(k, f, |s, ff| p[(self.group(s), ff)]);
         BernoulliHmm::new(self.start[..k].to_vec(), a, e)
+    }
+
+    /// The same model as a dense [`Hmm`] of its emission family: dense
+    /// transitions as [`SparseHmm::to_dense`] (silent states eliminated),
+    /// each emitting state its group's emission.
+    ///
+    /// # Errors
+    /// None for a valid model in practice; the dense constructor's errors are passed on.
+    pub fn to_hmm(&self) -> Result<Hmm, HmmError> {
+        let k = self.n_emitting();
+        let mut a = Mat::zeros(k, k);
+        for i in 0..k {
+            let row = self.propagate_unit(i);
+            for (j, &p) in row.iter().enumerate().take(k) {
+                a[(i, j)] = p;
+            }
+        }
+        let groups: Vec<usize> = (0..k).map(|s| self.group(s)).collect();
+        Hmm::new(self.start[..k].to_vec(), a, self.emission.select(&groups)?)
     }
 
     /// The distribution one frame after emitting state `i` (silent states
@@ -501,7 +595,7 @@ impl SparseHmm {
     /// Number of features `F`.
     #[must_use]
     pub fn n_features(&self) -> usize {
-        self.emission.ncols()
+        self.emission.n_features()
     }
 
     /// Number of emission groups `G`.
@@ -582,17 +676,46 @@ impl SparseHmm {
         (g != u32::MAX).then_some(g as usize)
     }
 
-    /// Emission probabilities P(feature = 1 | group), `G x F`.
+    /// The groups' emissions (an [`Emission`] of `G` states).
     #[must_use]
-    pub fn emission(&self) -> faer::MatRef<'_, f64> {
-        self.emission.as_ref()
+    pub fn emission(&self) -> &Emission {
+        &self.emission
     }
 
-    /// The same structure and transitions with other emissions (`G x F`).
+    /// A Bernoulli model's emission probabilities P(feature = 1 | group),
+    /// `G x F`; `None` for another family.
+    #[must_use]
+    pub fn probabilities(&self) -> Option<faer::MatRef<'_, f64>> {
+        match &self.emission {
+            Emission::Bernoulli(b) => Some(b.probabilities()),
+            _ => None,
+        }
+    }
+
+    /// The same structure and transitions with other Bernoulli emissions
+    /// (`G x F`).
     ///
     /// # Errors
     /// [`HmmError::Shape`], [`HmmError::NotAProbability`].
     pub fn with_emission(&self, emission: Mat<f64>) -> Result<Self, HmmError> {
+        if emission.nrows() != self.n_groups() || emission.ncols() == 0 {
+            return Err(HmmError::Shape {
+                what: "emission",
+                expected_rows: self.n_groups(),
+                expected_cols: emission.ncols().max(1),
+                found_rows: emission.nrows(),
+                found_cols: emission.ncols(),
+            });
+        }
+        self.replace_emission(bernoulli_emission(emission)?)
+    }
+
+    /// The same structure and transitions with other emissions, of any
+    /// family (`G` states).
+    ///
+    /// # Errors
+    /// [`HmmError::Shape`].
+    pub fn replace_emission(&self, emission: Emission) -> Result<Self, HmmError> {
         Self::with_structure(Arc::clone(&self.structure), self.start.clone(), self.prob.clone(), emission)
     }
 
@@ -687,6 +810,20 @@ impl SparseHmm {
     pub(crate) fn log_emission_states(&self, frame: &[u8], out: &mut [f64]) {
         let mut per_group = vec![0.0; self.n_groups()];
         group_log_emissions(&self.cache.log_p, &self.cache.log_q, self.n_features(), frame, &mut per_group);
+        self.spread_to_states(&per_group, out);
+    }
+
+    /// `ln P(frame | state)` of every state of a frame of values (`NaN`
+    /// missing; checked by [`Emission::check_frames`]), as
+    /// [`SparseHmm::log_emission_states`].
+    pub(crate) fn log_emission_values(&self, frame: &[f64], out: &mut [f64]) {
+        let mut per_group = Mat::zeros(1, self.n_groups());
+        self.emission.log_probs(faer::MatRef::from_row_major_slice(frame, 1, frame.len()), &mut per_group);
+        let row: Vec<f64> = (0..self.n_groups()).map(|g| per_group[(0, g)]).collect();
+        self.spread_to_states(&row, out);
+    }
+
+    fn spread_to_states(&self, per_group: &[f64], out: &mut [f64]) {
         for (o, &g) in out.iter_mut().zip(&self.structure.group) {
             *o = if g == u32::MAX { f64::NEG_INFINITY } else { per_group[g as usize] };
         }
@@ -729,14 +866,21 @@ impl Structure {
 }
 
 impl SparseCache {
-    fn new(s: &Structure, start: &[f64], prob: &[f64], emission: &Mat<f64>) -> Self {
-        let (g_n, f) = (emission.nrows(), emission.ncols());
-        let log_p: Vec<f64> = (0..g_n * f).map(|x| emission[(x / f, x % f)].ln()).collect();
-        let log_q: Vec<f64> = (0..g_n * f).map(|x| (-emission[(x / f, x % f)]).ln_1p()).collect();
+    fn new(s: &Structure, start: &[f64], prob: &[f64], emission: &Emission) -> Self {
+        let (log_p, log_q, table) = match emission {
+            Emission::Bernoulli(b) => {
+                let e = b.probabilities();
+                let (g_n, f) = (e.nrows(), e.ncols());
+                let log_p: Vec<f64> = (0..g_n * f).map(|x| e[(x / f, x % f)].ln()).collect();
+                let log_q: Vec<f64> = (0..g_n * f).map(|x| (-e[(x / f, x % f)]).ln_1p()).collect();
+                let table = GroupTable::new(&log_p, &log_q, g_n, f);
+                (log_p, log_q, table)
+            }
+            _ => (Vec::new(), Vec::new(), None),
+        };
         let log_prob: Vec<f64> = prob.iter().map(|p| p.ln()).collect();
         let in_log_prob = s.in_edge.iter().map(|&e| log_prob[e as usize]).collect();
         let in_src = s.in_edge.iter().map(|&e| s.src[e as usize]).collect();
-        let table = GroupTable::new(&log_p, &log_q, g_n, f);
         Self {
             log_start: start.iter().map(|p| p.ln()).collect(),
             start_support: (0..start.len() as u32).filter(|&j| start[j as usize] > 0.0).collect(),
@@ -746,6 +890,7 @@ impl SparseCache {
             log_p,
             log_q,
             table,
+            bernoulli: matches!(emission, Emission::Bernoulli(_)),
         }
     }
 }

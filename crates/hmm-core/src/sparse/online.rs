@@ -107,8 +107,12 @@ impl<'m> SparseOnlineFilter<'m> {
     pub fn update(&mut self, frame: &[u8]) -> Result<&[f64], HmmError> {
         let model = self.model;
         check_frame(frame, model.n_features())?;
+        if !model.cache.bernoulli {
+            let values: Vec<f64> = frame.iter().map(|&y| f64::from(y)).collect();
+            return self.update_values(&values);
+        }
         let c = &model.cache;
-        let (shift, _, mut frame_bad) = match &c.table {
+        let (shift, _, frame_bad) = match &c.table {
             Some(t) => {
                 let code = frame.iter().enumerate().fold(0usize, |a, (ff, &y)| a | usize::from(y) << ff);
                 let g_n = model.n_groups();
@@ -120,6 +124,39 @@ impl<'m> SparseOnlineFilter<'m> {
                 shift_and_scale(&mut self.b)
             }
         };
+        self.advance(shift, frame_bad, |lb| model.log_emission_states(frame, lb))
+    }
+
+    /// Consumes one frame of values (`NaN` where a value is missing:
+    /// marginalised) and returns the new belief; for a model of any
+    /// emission family.
+    ///
+    /// # Errors
+    /// [`HmmError::FrameLength`], [`HmmError::BadValue`] for a value the
+    /// family cannot emit; [`HmmError::ImpossibleSequence`] as
+    /// [`SparseOnlineFilter::update`].
+    pub fn update_values(&mut self, frame: &[f64]) -> Result<&[f64], HmmError> {
+        let model = self.model;
+        if frame.len() != model.n_features() {
+            return Err(HmmError::FrameLength { expected: model.n_features(), found: frame.len() });
+        }
+        let view = faer::MatRef::from_row_major_slice(frame, 1, frame.len());
+        model.emission().check_frames(view)?;
+        let mut per_group = faer::Mat::zeros(0, 0);
+        model.emission().log_probs(view, &mut per_group);
+        for (g, b) in self.b.iter_mut().enumerate() {
+            *b = per_group[(0, g)];
+        }
+        let (shift, _, frame_bad) = shift_and_scale(&mut self.b);
+        self.advance(shift, frame_bad, |lb| model.log_emission_values(frame, lb))
+    }
+
+    /// One step from the groups' shifted emission terms in `self.b`;
+    /// `exact` writes every state's log-emission for the log-space step.
+    fn advance(&mut self, shift: f64, frame_bad: bool, exact: impl Fn(&mut [f64])) -> Result<&[f64], HmmError> {
+        let model = self.model;
+        let c = &model.cache;
+        let mut frame_bad = frame_bad;
         let prev = (self.steps > 0).then_some(self.belief.as_slice());
         let (mut norm, mut bad, mut lost) = ([0.0], [frame_bad], [false]);
         self.next.fill(0.0);
@@ -150,7 +187,7 @@ impl<'m> SparseOnlineFilter<'m> {
             let s = &model.structure;
             let e_n = s.n_emitting;
             let mut lb = vec![0.0; k];
-            model.log_emission_states(frame, &mut lb);
+            exact(&mut lb);
             let mut terms = Vec::new();
             let mut la = vec![f64::NEG_INFINITY; k];
             let log_prev: Option<Vec<f64>> =

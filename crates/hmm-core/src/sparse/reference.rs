@@ -9,18 +9,29 @@
 use faer::Mat;
 
 use crate::reference::log_sum_exp;
-use crate::{Sequence, sparse::SparseHmm};
+use crate::{Frames, sparse::SparseHmm};
 
-/// Log-emission of every frame in every state, `T x K`.
+/// Log-emission of every frame in every state, `T x K` (`-inf` for the
+/// silent states; a frame's missing values marginalised).
 #[must_use]
-pub fn log_emissions(model: &SparseHmm, seq: &Sequence) -> Mat<f64> {
+pub fn log_emissions<S: Frames>(model: &SparseHmm, seq: &S) -> Mat<f64> {
     let k = model.n_states();
     let mut out = Mat::zeros(seq.len(), k);
     let mut row = vec![0.0; k];
-    for (t, frame) in seq.frames().enumerate() {
-        model.log_emission_states(frame, &mut row);
-        for (j, &v) in row.iter().enumerate() {
-            out[(t, j)] = v;
+    if let Some(seq) = seq.binary().filter(|_| model.cache.bernoulli) {
+        for (t, frame) in seq.frames().enumerate() {
+            model.log_emission_states(frame, &mut row);
+            for (j, &v) in row.iter().enumerate() {
+                out[(t, j)] = v;
+            }
+        }
+        return out;
+    }
+    let mut per_group = Mat::zeros(0, 0);
+    model.emission().log_probs(seq.values().as_ref(), &mut per_group);
+    for t in 0..seq.len() {
+        for j in 0..k {
+            out[(t, j)] = model.emission_group(j).map_or(f64::NEG_INFINITY, |g| per_group[(t, g)]);
         }
     }
     out
@@ -31,7 +42,7 @@ pub fn log_emissions(model: &SparseHmm, seq: &Sequence) -> Mat<f64> {
 /// mass passing through it between frames `t - 1` and `t` (`-inf` at
 /// `t = 0`): `ln P(y_0..t-1, s visited before frame t)`.
 #[must_use]
-pub fn log_forward(model: &SparseHmm, seq: &Sequence) -> (Mat<f64>, f64) {
+pub fn log_forward<S: Frames>(model: &SparseHmm, seq: &S) -> (Mat<f64>, f64) {
     let (t_len, k) = (seq.len(), model.n_states());
     let s = &model.structure;
     let c = &model.cache;
@@ -65,7 +76,7 @@ pub fn log_forward(model: &SparseHmm, seq: &Sequence) -> (Mat<f64>, f64) {
 /// silent state `s`, entry `(t, s)` is `ln P(y_t..T-1 | s visited before
 /// frame t)` (`-inf` at `t = 0`).
 #[must_use]
-pub fn log_backward(model: &SparseHmm, seq: &Sequence) -> Mat<f64> {
+pub fn log_backward<S: Frames>(model: &SparseHmm, seq: &S) -> Mat<f64> {
     let (t_len, k) = (seq.len(), model.n_states());
     let s = &model.structure;
     let e_n = s.n_emitting;
@@ -99,7 +110,7 @@ pub fn log_backward(model: &SparseHmm, seq: &Sequence) -> Mat<f64> {
 /// Filtered marginals `P(H_t | y_0..t)`, `T x K` (0 on silent states), and
 /// the log-likelihood. Rows of an impossible sequence are NaN.
 #[must_use]
-pub fn filtered(model: &SparseHmm, seq: &Sequence) -> (Mat<f64>, f64) {
+pub fn filtered<S: Frames>(model: &SparseHmm, seq: &S) -> (Mat<f64>, f64) {
     let (mut la, ll) = log_forward(model, seq);
     for t in 0..la.nrows() {
         for j in model.n_emitting()..la.ncols() {
@@ -113,7 +124,7 @@ pub fn filtered(model: &SparseHmm, seq: &Sequence) -> (Mat<f64>, f64) {
 /// edge (edge-index order, summed over time and over every passage between
 /// two frames) and the log-likelihood. NaN for an impossible sequence.
 #[must_use]
-pub fn posterior(model: &SparseHmm, seq: &Sequence) -> (Mat<f64>, Vec<f64>, f64) {
+pub fn posterior<S: Frames>(model: &SparseHmm, seq: &S) -> (Mat<f64>, Vec<f64>, f64) {
     let (t_len, k) = (seq.len(), model.n_states());
     let s = &model.structure;
     let e_n = s.n_emitting;
@@ -140,13 +151,24 @@ pub fn posterior(model: &SparseHmm, seq: &Sequence) -> (Mat<f64>, Vec<f64>, f64)
 /// every step, the lowest predecessor; at the end, the lowest final
 /// state), as in [`crate::reference::viterbi`] on the same model made dense.
 #[must_use]
-pub fn viterbi(model: &SparseHmm, seq: &Sequence) -> (Vec<usize>, f64) {
+pub fn viterbi<S: Frames>(model: &SparseHmm, seq: &S) -> (Vec<usize>, f64) {
     let (t_len, k) = (seq.len(), model.n_states());
     let s = &model.structure;
     let c = &model.cache;
     let e_n = s.n_emitting;
     let mut lb = vec![0.0; k];
-    model.log_emission_states(seq.frame(0), &mut lb);
+    let binary = seq.binary().filter(|_| model.cache.bernoulli);
+    let mut frame = vec![0.0; seq.n_features()];
+    let mut emit = |t: usize, lb: &mut [f64]| match binary {
+        Some(b) => model.log_emission_states(b.frame(t), lb),
+        None => {
+            for (f, v) in frame.iter_mut().enumerate() {
+                *v = seq.value(t, f);
+            }
+            model.log_emission_values(&frame, lb);
+        }
+    };
+    emit(0, &mut lb);
     let mut delta: Vec<f64> =
         (0..k).map(|j| if j < e_n { c.log_start[j] + lb[j] } else { f64::NEG_INFINITY }).collect();
     let mut back = vec![0u32; t_len * k];
@@ -155,7 +177,7 @@ pub fn viterbi(model: &SparseHmm, seq: &Sequence) -> (Vec<usize>, f64) {
     // reaching it, and the emitting state of the frame before it on that path.
     let mut via = vec![0u32; k];
     for t in 1..t_len {
-        model.log_emission_states(seq.frame(t), &mut lb);
+        emit(t, &mut lb);
         for j in (e_n..k).chain(0..e_n) {
             let (mut best, mut arg) = (f64::NEG_INFINITY, 0u32);
             for e in s.in_ptr[j]..s.in_ptr[j + 1] {
