@@ -92,7 +92,11 @@ fn enumerate(m: &SparseHmm, s: &Sequence) -> Enumerated {
         s.frame(t)
             .iter()
             .enumerate()
-            .map(|(f, &y)| if y == 1 { m.probabilities().unwrap()[(g, f)] } else { 1.0 - m.probabilities().unwrap()[(g, f)] })
+            .map(
+                |(f, &y)| {
+                    if y == 1 { m.probabilities().unwrap()[(g, f)] } else { 1.0 - m.probabilities().unwrap()[(g, f)] }
+                },
+            )
             .product()
     };
     let prob = m.transition_values();

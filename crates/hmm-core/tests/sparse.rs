@@ -706,7 +706,11 @@ fn the_sparse_m_step_flushes_probabilities_below_1e_300_to_zero() {
     assert_eq!(n.probabilities().unwrap()[(0, 1)], 0.0);
     // State 1 explains the first sequence alone, half of the second.
     let w = 0.25 / (0.25 + 0.5);
-    assert!((n.probabilities().unwrap()[(1, 1)] - 1.0 / (1.0 + w)).abs() < 1e-12, "{}", n.probabilities().unwrap()[(1, 1)]);
+    assert!(
+        (n.probabilities().unwrap()[(1, 1)] - 1.0 / (1.0 + w)).abs() < 1e-12,
+        "{}",
+        n.probabilities().unwrap()[(1, 1)]
+    );
 }
 
 /// A sequence of the E-step that goes to exact log space is pooled like
@@ -1015,8 +1019,10 @@ fn sparse_initial_emissions_by_hand() {
     };
     for floor in [0.0, 0.3, 0.45] {
         let e = init(&m, &seqs, EmissionInit::Random { seed: 9 }, floor);
-        let all: Vec<f64> =
-            (0..2).flat_map(|g| (0..50).map(move |f| (g, f))).map(|(g, f)| e.probabilities().unwrap()[(g, f)]).collect();
+        let all: Vec<f64> = (0..2)
+            .flat_map(|g| (0..50).map(move |f| (g, f)))
+            .map(|(g, f)| e.probabilities().unwrap()[(g, f)])
+            .collect();
         assert!(all.iter().all(|&v| v >= floor && v <= 1.0 - floor), "floor {floor}");
         assert!(all.iter().any(|&v| v != all[0]));
         if floor == 0.45 {
@@ -1108,7 +1114,9 @@ fn a_chain_longer_than_one_word_of_marks_by_hand() {
 #[test]
 fn squarem_reaches_plain_em_in_fewer_e_steps() {
     let sharp = chain(6, 0.97, 4);
-    let truth = sharp.with_emission(Mat::from_fn(3, 4, |g, f| 0.5 + 0.4 * (sharp.probabilities().unwrap()[(g, f)] - 0.5))).unwrap();
+    let truth = sharp
+        .with_emission(Mat::from_fn(3, 4, |g, f| 0.5 + 0.4 * (sharp.probabilities().unwrap()[(g, f)] - 0.5)))
+        .unwrap();
     let dense = truth.to_dense().unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     let seqs: Vec<Sequence> = (0..8).map(|_| dense.sample(200, &mut rng).observations).collect();

@@ -22,10 +22,10 @@
 //! is EM's on the observed data: the observed-data likelihood never
 //! decreases.
 //!
-//! # Status
-//! [`crate::Hmm`] runs these families on the dense engine (inference and
-//! Baum-Welch); the sparse engine and the task-structured model know
-//! [`crate::BernoulliHmm`]'s emissions only.
+//! # Where they run
+//! [`crate::Hmm`] runs these families on the dense engine, and
+//! [`crate::SparseHmm::with_family`] on the sparse one (tied groups: each
+//! group is one state of the `Emission`), inference and Baum-Welch alike.
 
 mod discrete;
 mod gaussian;

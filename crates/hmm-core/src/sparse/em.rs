@@ -8,8 +8,8 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::em::{Acceleration, EMPTY, FLUSH, StopReason, below, chacha_key, iterate, iterate_squarem, unit_open};
-use crate::exec::Executor;
 use crate::emission::{self, Priors};
+use crate::exec::Executor;
 use crate::sparse::{SparseHmm, engine, reference};
 use crate::{Frames, HmmError};
 
@@ -561,7 +561,12 @@ fn batch_stats_inner<S: Frames>(model: &SparseHmm, seqs: &[S], idx: &[usize]) ->
     Ok(st)
 }
 
-fn e_step<S: Frames>(model: &SparseHmm, seqs: &[S], batches: &[Vec<usize>], exec: &Executor) -> Result<Stats, HmmError> {
+fn e_step<S: Frames>(
+    model: &SparseHmm,
+    seqs: &[S],
+    batches: &[Vec<usize>],
+    exec: &Executor,
+) -> Result<Stats, HmmError> {
     let parts = exec.map(batches, |idx| batch_stats(model, seqs, idx));
     let mut total = Stats::zeros(model);
     for p in parts {

@@ -3,7 +3,13 @@
 //! [`SparseHmm`] has `K` states whose transitions are a list of allowed
 //! edges per state (every other entry is a structural zero), and whose
 //! emissions come from `G <= K` emission *groups*: state `k` emits with the
-//! Bernoulli row of group `group(k)`, and every state of a group shares it.
+//! parameters of group `group(k)`, and every state of a group shares them.
+//! Groups emit independent Bernoulli features ([`SparseHmm::new`]) or any
+//! family of [`crate::emission`] ([`SparseHmm::with_family`]: categorical,
+//! Gaussian, Poisson, independent blocks), and every method takes frames
+//! of either kind ([`crate::Frames`]: 0/1 [`crate::Sequence`]s, or
+//! [`crate::Recording`]s of values with `NaN` where one is missing,
+//! marginalised as by the dense [`crate::Hmm`]).
 //! Forward, backward and expected transitions cost `O(T E)` for `E` edges
 //! instead of `O(T K^2)`, and emissions `O(T G F)`: execution chains of real
 //! tasks have thousands of states and a few edges each.
@@ -14,7 +20,10 @@
 //!   many sequences, batched and in parallel; [`SparseOnlineFilter`];
 //!   [`SparseHmm::propagate`];
 //! * Baum-Welch from a given structure ([`SparseHmm::fit`]): tied emission
-//!   rows pool the statistics of their states; start and transitions may be
+//!   groups pool the statistics of their states (for another family than
+//!   Bernoulli, the family's M-step with hmmlearn's priors,
+//!   [`SparseFitConfig::priors`], lost values filled in by their
+//!   conditional expectations); start and transitions may be
 //!   fixed (EM leaves them alone), learned on the allowed edges, or learned
 //!   as one **tied self-transition** per group of states
 //!   ([`TransitionLearning`]);
