@@ -20,6 +20,16 @@ pub trait Frames: Sync + sealed::Read {
     fn is_empty(&self) -> bool {
         self.len() == 0
     }
+    /// Writes frame `t`'s values into `out` (length `n_features`): a
+    /// sequence's as 0 and 1, a recording's as they are (`NaN` missing).
+    ///
+    /// # Panics
+    /// If `t` is not below `len` or `out` is shorter than `n_features`.
+    fn frame_values(&self, t: usize, out: &mut [f64]) {
+        for (f, o) in out[..self.n_features()].iter_mut().enumerate() {
+            *o = self.value(t, f);
+        }
+    }
 }
 
 pub(crate) mod sealed {

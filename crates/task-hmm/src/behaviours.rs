@@ -4,7 +4,7 @@
 use std::collections::BTreeMap;
 
 use hmm_core::sparse::SparseOnlineFilter;
-use hmm_core::{Par, Sequence};
+use hmm_core::{Frames, Par};
 use labels::{BehaviourModel, Fallback, LabelError};
 
 use crate::deviations::Hidden;
@@ -113,10 +113,10 @@ impl Behaviours {
     /// [`LabelError::LabelWidth`], [`LabelError::NotAProbability`] for a bad
     /// fallback or a negative state prior), [`TaskHmmError::Impossible`]
     /// for a demo the task cannot produce.
-    pub fn estimate(
+    pub fn estimate<S: Frames + Clone>(
         model: &TaskHmm,
         names: Vec<String>,
-        demos: &[(&Sequence, &[Vec<bool>])],
+        demos: &[(&S, &[Vec<bool>])],
         fallback: Fallback,
         state_prior: StatePrior,
     ) -> Result<Self, TaskHmmError> {
@@ -145,7 +145,7 @@ impl Behaviours {
                 return Err(LabelError::LabelWidth { demo: i, frame, expected: u_n, found: row.len() }.into());
             }
         }
-        let seqs: Vec<Sequence> = demos.iter().map(|(s, _)| (*s).clone()).collect();
+        let seqs: Vec<S> = demos.iter().map(|(s, _)| (*s).clone()).collect();
         let posts = model.hmm().posteriors(&seqs, Par::Seq).map_err(|e| model.explain_error(e, &seqs))?;
         let states = model.states();
         let hmm = model.hmm();
@@ -454,7 +454,7 @@ impl Predictor {
     /// # Errors
     /// [`TaskHmmError::Impossible`] for a sequence the task cannot produce,
     /// [`TaskHmmError::Hmm`] for a feature mismatch.
-    pub fn predict(&self, seq: &Sequence, delay: usize) -> Result<Vec<Vec<f64>>, TaskHmmError> {
+    pub fn predict<S: Frames>(&self, seq: &S, delay: usize) -> Result<Vec<Vec<f64>>, TaskHmmError> {
         let hmm = self.model.hmm();
         let filtered = hmm.filter(seq).map_err(|e| self.model.explain_error(e, std::slice::from_ref(seq)))?.filtered;
         let k = hmm.n_states();
@@ -489,7 +489,7 @@ impl Predictor {
     ///
     /// # Errors
     /// As [`Predictor::predict`].
-    pub fn predict_within(&self, seq: &Sequence, horizon: &labels::Horizon) -> Result<Vec<Vec<f64>>, TaskHmmError> {
+    pub fn predict_within<S: Frames>(&self, seq: &S, horizon: &labels::Horizon) -> Result<Vec<Vec<f64>>, TaskHmmError> {
         let hmm = self.model.hmm();
         let filtered = hmm.filter(seq).map_err(|e| self.model.explain_error(e, std::slice::from_ref(seq)))?.filtered;
         let k = hmm.n_states();
@@ -540,10 +540,25 @@ impl OnlinePredictor<'_> {
     /// are impossible under the task (the predictor is then left as it was).
     pub fn update(&mut self, frame: &[u8]) -> Result<Vec<f64>, TaskHmmError> {
         self.filter.update(frame)?;
-        Ok(match &self.horizon {
+        Ok(self.answer())
+    }
+
+    /// [`OnlinePredictor::update`] with a frame of values (`NaN` where a
+    /// value is missing), for models of any signature family.
+    ///
+    /// # Errors
+    /// As [`OnlinePredictor::update`]; [`TaskHmmError::Hmm`] for a value
+    /// the signatures cannot emit.
+    pub fn update_values(&mut self, frame: &[f64]) -> Result<Vec<f64>, TaskHmmError> {
+        self.filter.update_values(frame)?;
+        Ok(self.answer())
+    }
+
+    fn answer(&self) -> Vec<f64> {
+        match &self.horizon {
             Some(h) => h.probabilities(self.filter.belief()),
             None => self.table.behaviour_probabilities(&self.filter.predict(self.delay)),
-        })
+        }
     }
 
     /// Starts a new sequence.

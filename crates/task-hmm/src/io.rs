@@ -5,13 +5,14 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use crate::{Behaviours, DurationKind, LeafParams, Leaves, PerState, StateKey, TaskHmmError, TrainedOn};
+use crate::{Behaviours, DurationKind, LeafParams, Leaves, PerState, StateKey, TaskHmmError, TrainedOn, Variances};
 
 /// The `format` field of a learned-leaves file.
 pub const FORMAT: &str = "task-hmm/leaves";
 /// The current `version` of the file (versions 1, without deviation rates,
-/// and 2, without `duration_kind`, are read too).
-pub const VERSION: u32 = 3;
+/// 2, without `duration_kind`, and 3, without Gaussian signatures, are read
+/// too).
+pub const VERSION: u32 = 4;
 
 /// What a learned-leaves file holds: the leaves, and their behaviours once
 /// labeled demos have been seen.
@@ -38,6 +39,12 @@ struct File {
     #[serde(default)]
     duration_kind: Option<String>,
     leaves: BTreeMap<String, FileLeaf>,
+    /// The start row's variances, with Gaussian signatures (version 4).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    start_row_variance: Option<Vec<f64>>,
+    /// `bernoulli` or `gaussian` (version 4; absent: `bernoulli`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    signatures: Option<String>,
     /// The robust model's deviation rates (version 2; absent: the strict model).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     deviations: Option<crate::deviations::DeviationRates>,
@@ -56,6 +63,9 @@ struct FileTrainedOn {
 #[serde(deny_unknown_fields)]
 struct FileLeaf {
     signature: Vec<f64>,
+    /// A Gaussian signature's variances (version 4).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    variance: Option<Vec<f64>>,
     stay: Vec<f64>,
 }
 
@@ -107,8 +117,13 @@ impl LeafModel {
             leaves: l
                 .leaves()
                 .iter()
-                .map(|(n, p)| (n.clone(), FileLeaf { signature: p.signature.clone(), stay: p.stay.clone() }))
+                .map(|(n, p)| {
+                    let variance = l.variances().and_then(|v| v.leaves.get(n).cloned());
+                    (n.clone(), FileLeaf { signature: p.signature.clone(), variance, stay: p.stay.clone() })
+                })
                 .collect(),
+            start_row_variance: l.variances().and_then(|v| v.start_row.clone()),
+            signatures: Some(l.signature_kind().name().to_owned()),
             deviations: l.deviations().cloned(),
             behaviours: self.behaviours.as_ref().map(|b| FileBehaviours {
                 names: b.names().to_vec(),
@@ -148,6 +163,7 @@ impl LeafModel {
         if !(1..=VERSION).contains(&f.version)
             || (f.version == 1 && f.deviations.is_some())
             || (f.version < 3 && f.duration_kind.is_some())
+            || (f.version < 4 && f.signatures.is_some())
         {
             return Err(fmt(format!("`version` {} is not supported (this build reads 1 to {VERSION})", f.version)));
         }
@@ -161,11 +177,38 @@ impl LeafModel {
             canonical: f.trained_on.canonical,
             symmetries: f.trained_on.symmetries,
         };
-        let leaves =
-            f.leaves.into_iter().map(|(n, l)| (n, LeafParams { signature: l.signature, stay: l.stay })).collect();
-        let leaves = Leaves::new(f.n_features, f.start_row, f.duration_states, leaves, trained_on)?
-            .with_duration_kind(kind)?
-            .with_deviations(f.deviations)?;
+        let gaussian = match f.signatures.as_deref() {
+            None | Some("bernoulli") => false,
+            Some("gaussian") => true,
+            Some(other) => {
+                return Err(fmt(format!("`signatures` is {other:?}, expected \"bernoulli\" or \"gaussian\"")));
+            }
+        };
+        let mut variances = BTreeMap::new();
+        let mut leaves = BTreeMap::new();
+        for (n, l) in f.leaves {
+            match (gaussian, l.variance) {
+                (true, Some(v)) => {
+                    variances.insert(n.clone(), v);
+                }
+                (false, None) => {}
+                (true, None) => return Err(fmt(format!("leaf `{n}` of Gaussian signatures has no `variance`"))),
+                (false, Some(_)) => {
+                    return Err(fmt(format!("leaf `{n}` has a `variance` but the signatures are Bernoulli")));
+                }
+            }
+            leaves.insert(n, LeafParams { signature: l.signature, stay: l.stay });
+        }
+        let leaves = if gaussian {
+            let v = Variances { leaves: variances, start_row: f.start_row_variance };
+            Leaves::gaussian(f.n_features, f.start_row, f.duration_states, leaves, v, trained_on)?
+        } else {
+            if f.start_row_variance.is_some() {
+                return Err(fmt("`start_row_variance` is given but the signatures are Bernoulli".into()));
+            }
+            Leaves::new(f.n_features, f.start_row, f.duration_states, leaves, trained_on)?
+        };
+        let leaves = leaves.with_duration_kind(kind)?.with_deviations(f.deviations)?;
         let behaviours = match f.behaviours {
             None => None,
             Some(b) => {

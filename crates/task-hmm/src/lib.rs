@@ -69,7 +69,7 @@ pub use behaviours::{Behaviours, OnlinePredictor, PerState, Pooling, Predictor, 
 pub use io::{FORMAT, LeafModel, VERSION};
 pub use model::{
     AUTO_COUNTS_UP_TO, AUTO_MAX_PHASES, DecodedFrame, DurationKind, Durations, LeafParams, Leaves, SignatureInit,
-    SymmetryWarning, TaskFit, TaskFitConfig, TaskHmm, TrainedOn, fit, symmetry_warnings,
+    SignatureKind, SymmetryWarning, TaskFit, TaskFitConfig, TaskHmm, TrainedOn, Variances, fit, symmetry_warnings,
 };
 pub use states::{MAX_STATES, StateKey, TaskStates};
 

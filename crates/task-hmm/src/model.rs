@@ -4,8 +4,9 @@
 use std::collections::BTreeMap;
 use std::fmt;
 
+use hmm_core::emission::{Emission, Gaussian};
 use hmm_core::sparse::{EmissionInit, SparseFitConfig, SparseLearn, TiedEdge, TransitionLearning};
-use hmm_core::{Acceleration, HmmError, Mat, Par, Sequence, SparseHmm, StopReason};
+use hmm_core::{Acceleration, Frames, HmmError, Mat, Par, SparseHmm, StopReason};
 use htm::Task;
 
 use crate::deviations::{self, DeviationRates, Hidden};
@@ -107,12 +108,72 @@ pub struct TrainedOn {
 pub struct Leaves {
     n_features: usize,
     start_row: Option<Vec<f64>>,
+    /// Gaussian signatures' variances; `None`: Bernoulli signatures.
+    variances: Option<Variances>,
     duration_states: usize,
     duration_kind: DurationKind,
     leaves: BTreeMap<String, LeafParams>,
     trained_on: TrainedOn,
     /// The person's deviations from the task, when the model has states for them.
     deviations: Option<DeviationRates>,
+}
+
+/// The per-feature variances of Gaussian signatures (the signatures are
+/// then the means): what a leaf looks like when its features are
+/// continuous, each feature normal about its mean, independent given the
+/// leaf.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Variances {
+    /// Per leaf name, one variance per feature.
+    pub leaves: BTreeMap<String, Vec<f64>>,
+    /// The start row's, when the data have one.
+    pub start_row: Option<Vec<f64>>,
+}
+
+/// The family of the leaves' signatures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[non_exhaustive]
+pub enum SignatureKind {
+    /// Independent 0/1 features: a signature is P(feature = 1) (the paper's).
+    #[default]
+    Bernoulli,
+    /// Independent normal features: a signature is each feature's mean,
+    /// with a variance per leaf and feature ([`Variances`]).
+    Gaussian,
+}
+
+impl SignatureKind {
+    /// Its name in files and settings: `bernoulli` or `gaussian`.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            SignatureKind::Bernoulli => "bernoulli",
+            SignatureKind::Gaussian => "gaussian",
+        }
+    }
+}
+
+impl std::str::FromStr for SignatureKind {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.trim() {
+            "bernoulli" | "binary" => Ok(SignatureKind::Bernoulli),
+            "gaussian" => Ok(SignatureKind::Gaussian),
+            other => Err(format!("signatures `{other}`: expected `bernoulli` or `gaussian`")),
+        }
+    }
+}
+
+fn check_finite(what: &str, v: &[f64], n: usize, positive: bool) -> Result<(), TaskHmmError> {
+    if v.len() != n {
+        return Err(TaskHmmError::BadLeaves { message: format!("{what}: {} values, expected {n}", v.len()) });
+    }
+    if let Some((i, x)) = v.iter().enumerate().find(|(_, x)| !x.is_finite() || (positive && **x <= 0.0)) {
+        let need = if positive { "a positive number" } else { "a finite number" };
+        return Err(TaskHmmError::BadLeaves { message: format!("{what}: value {i} = {x} is not {need}") });
+    }
+    Ok(())
 }
 
 fn check_probabilities(what: &str, v: &[f64], n: usize) -> Result<(), TaskHmmError> {
@@ -149,11 +210,71 @@ impl Leaves {
         if leaves.is_empty() {
             return Err(TaskHmmError::BadLeaves { message: "no leaves".into() });
         }
+        Self::checked(n_features, start_row, duration_states, leaves, None, trained_on)
+    }
+
+    /// Learned leaves with Gaussian signatures: each [`LeafParams::signature`]
+    /// is the features' means (any finite values), `variances` their
+    /// variances (one per leaf and feature, and the start row's when there
+    /// is one). Otherwise as [`Leaves::new`].
+    ///
+    /// # Errors
+    /// As [`Leaves::new`], with means that are finite numbers; a missing or
+    /// non-positive variance.
+    pub fn gaussian(
+        n_features: usize,
+        start_row: Option<Vec<f64>>,
+        duration_states: usize,
+        leaves: BTreeMap<String, LeafParams>,
+        variances: Variances,
+        trained_on: TrainedOn,
+    ) -> Result<Self, TaskHmmError> {
+        Self::checked(n_features, start_row, duration_states, leaves, Some(variances), trained_on)
+    }
+
+    fn checked(
+        n_features: usize,
+        start_row: Option<Vec<f64>>,
+        duration_states: usize,
+        leaves: BTreeMap<String, LeafParams>,
+        variances: Option<Variances>,
+        trained_on: TrainedOn,
+    ) -> Result<Self, TaskHmmError> {
+        if n_features == 0 {
+            return Err(TaskHmmError::BadLeaves { message: "no features".into() });
+        }
+        if leaves.is_empty() {
+            return Err(TaskHmmError::BadLeaves { message: "no leaves".into() });
+        }
+        let signature = |what: &str, v: &[f64]| match &variances {
+            None => check_probabilities(what, v, n_features),
+            Some(_) => check_finite(what, v, n_features, false),
+        };
         if let Some(s) = &start_row {
-            check_probabilities("start row signature", s, n_features)?;
+            signature("start row signature", s)?;
+        }
+        if let Some(v) = &variances {
+            match (&start_row, &v.start_row) {
+                (Some(_), Some(sv)) => check_finite("start row variance", sv, n_features, true)?,
+                (None, None) => {}
+                _ => {
+                    return Err(TaskHmmError::BadLeaves {
+                        message: "a start row variance is given exactly when there is a start row".into(),
+                    });
+                }
+            }
+            for name in leaves.keys() {
+                let Some(var) = v.leaves.get(name) else {
+                    return Err(TaskHmmError::BadLeaves { message: format!("leaf `{name}` has no variance") });
+                };
+                check_finite(&format!("leaf `{name}` variance"), var, n_features, true)?;
+            }
+            if let Some(extra) = v.leaves.keys().find(|n| !leaves.contains_key(*n)) {
+                return Err(TaskHmmError::BadLeaves { message: format!("variance of unknown leaf `{extra}`") });
+            }
         }
         for (name, p) in &leaves {
-            check_probabilities(&format!("leaf `{name}` signature"), &p.signature, n_features)?;
+            signature(&format!("leaf `{name}` signature"), &p.signature)?;
             check_probabilities(&format!("leaf `{name}` stay"), &p.stay, duration_states)?;
             if p.stay.last().is_some_and(|&x| x >= 1.0) {
                 return Err(TaskHmmError::BadLeaves {
@@ -166,6 +287,7 @@ impl Leaves {
         Ok(Self {
             n_features,
             start_row,
+            variances,
             duration_states,
             duration_kind: DurationKind::Counts,
             leaves,
@@ -211,6 +333,11 @@ impl Leaves {
     /// ([`DeviationRates::validate`]).
     pub fn with_deviations(mut self, rates: Option<DeviationRates>) -> Result<Self, TaskHmmError> {
         if let Some(r) = &rates {
+            if self.variances.is_some() {
+                return Err(TaskHmmError::BadLeaves {
+                    message: "deviation states are built for Bernoulli signatures only".into(),
+                });
+            }
             r.validate(self.n_features)?;
         }
         self.deviations = rates;
@@ -227,6 +354,18 @@ impl Leaves {
     #[must_use]
     pub fn n_features(&self) -> usize {
         self.n_features
+    }
+
+    /// The family of the signatures.
+    #[must_use]
+    pub fn signature_kind(&self) -> SignatureKind {
+        if self.variances.is_some() { SignatureKind::Gaussian } else { SignatureKind::Bernoulli }
+    }
+
+    /// The variances of Gaussian signatures (`None`: Bernoulli ones).
+    #[must_use]
+    pub fn variances(&self) -> Option<&Variances> {
+        self.variances.as_ref()
     }
 
     /// The start row's signature, when the data have one.
@@ -457,7 +596,18 @@ impl TaskHmm {
         let emission = Mat::from_fn(n_groups, f, |g, j| {
             if g < n_leaves { params[g].signature[j] } else { leaves.start_row.as_ref().map_or(0.5, |s| s[j]) }
         });
-        let hmm = SparseHmm::new(start, rows, groups, emission)?;
+        let hmm = match &leaves.variances {
+            None => SparseHmm::new(start, rows, groups, emission)?,
+            Some(v) => {
+                let names = states.leaf_names();
+                let var = Mat::from_fn(n_groups, f, |g, j| {
+                    let row = if g < n_leaves { v.leaves.get(&names[g]) } else { v.start_row.as_ref() };
+                    row.map_or(1.0, |r| r[j])
+                });
+                let emission = Emission::Gaussian(Gaussian::diag(emission, &var)?);
+                SparseHmm::with_family(start, rows, groups.into_iter().map(Some).collect(), emission)?
+            }
+        };
         let hidden = pair
             .iter()
             .enumerate()
@@ -520,10 +670,10 @@ impl TaskHmm {
 
     /// Checks that `seqs` can come from this model and names the first
     /// that cannot.
-    pub(crate) fn explain_error(&self, e: HmmError, seqs: &[Sequence]) -> TaskHmmError {
+    pub(crate) fn explain_error<S: Frames>(&self, e: HmmError, seqs: &[S]) -> TaskHmmError {
         match e {
             HmmError::ImpossibleSequence { sequence } => {
-                let frames = seqs.get(sequence).map_or(0, Sequence::len);
+                let frames = seqs.get(sequence).map_or(0, Frames::len);
                 let hint = "no order of the task's leaves can produce its frames (a learned probability of \
                             exactly 0 or 1 rules one of them out)"
                     .to_owned();
@@ -537,7 +687,7 @@ impl TaskHmm {
     ///
     /// # Errors
     /// [`TaskHmmError::Hmm`] for a feature mismatch.
-    pub fn log_likelihoods(&self, seqs: &[Sequence], par: Par) -> Result<Vec<f64>, TaskHmmError> {
+    pub fn log_likelihoods<S: Frames>(&self, seqs: &[S], par: Par) -> Result<Vec<f64>, TaskHmmError> {
         Ok(self.hmm.log_likelihoods(seqs, par)?)
     }
 
@@ -547,7 +697,7 @@ impl TaskHmm {
     ///
     /// # Errors
     /// As [`TaskHmm::viterbi_paths`].
-    pub fn decode(&self, seqs: &[Sequence], par: Par) -> Result<Vec<Vec<DecodedFrame>>, TaskHmmError> {
+    pub fn decode<S: Frames>(&self, seqs: &[S], par: Par) -> Result<Vec<Vec<DecodedFrame>>, TaskHmmError> {
         let paths = self.viterbi_paths(seqs, par)?;
         Ok(paths.iter().map(|p| self.read_path(&p.states)).collect())
     }
@@ -613,7 +763,7 @@ impl TaskHmm {
     /// # Errors
     /// [`TaskHmmError::Impossible`] naming the first sequence that the task
     /// cannot produce.
-    pub fn viterbi_paths(&self, seqs: &[Sequence], par: Par) -> Result<Vec<hmm_core::ViterbiPath>, TaskHmmError> {
+    pub fn viterbi_paths<S: Frames>(&self, seqs: &[S], par: Par) -> Result<Vec<hmm_core::ViterbiPath>, TaskHmmError> {
         self.hmm.viterbi_paths(seqs, par).map_err(|e| self.explain_error(e, seqs))
     }
 }
@@ -796,6 +946,12 @@ pub struct TaskFitConfig {
     /// States for people who deviate from the task, their rates learned by
     /// EM (module `deviations`; default false: the strict model).
     pub deviations: bool,
+    /// The family of the signatures (default Bernoulli, the paper's binary
+    /// features). [`SignatureKind::Gaussian`] fits a mean and a variance
+    /// per leaf and feature (hmmlearn's default priors on the variances),
+    /// from [`SignatureInit::Segmental`] whatever [`TaskFitConfig::init`]
+    /// says; the strict model only (no deviation states yet).
+    pub signatures: SignatureKind,
     /// How EM moves between iterations (default `None`: plain EM for the
     /// strict model with one frame per leaf or per-count durations;
     /// [`hmm_core::Acceleration::Squarem`] for the robust model and for
@@ -826,7 +982,14 @@ impl TaskFitConfig {
             parallelism: Par::Seq,
             deviations: false,
             acceleration: None,
+            signatures: SignatureKind::Bernoulli,
         }
+    }
+    /// Sets [`TaskFitConfig::signatures`].
+    #[must_use]
+    pub fn with_signatures(mut self, v: SignatureKind) -> Self {
+        self.signatures = v;
+        self
     }
     /// Sets [`TaskFitConfig::acceleration`].
     #[must_use]
@@ -936,14 +1099,20 @@ pub struct TaskFit {
 /// mismatch, bad options), [`TaskHmmError::Impossible`] naming a sequence
 /// the task cannot produce (with one frame per leaf: a sequence longer
 /// than the task, say).
-pub fn fit(task: &Task, sequences: &[Sequence], cfg: &TaskFitConfig) -> Result<TaskFit, TaskHmmError> {
+pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Result<TaskFit, TaskHmmError> {
     let Some(first) = sequences.first() else {
         return Err(TaskHmmError::NoSequences);
     };
     let f = first.n_features();
+    let gaussian = cfg.signatures == SignatureKind::Gaussian;
+    if gaussian && cfg.deviations {
+        return Err(TaskHmmError::BadLeaves {
+            message: "deviation states are built for Bernoulli signatures only".into(),
+        });
+    }
     let states = TaskStates::new(task, cfg.start_row)?;
     let offset = usize::from(cfg.start_row);
-    let lens: Vec<usize> = sequences.iter().map(Sequence::len).collect();
+    let lens: Vec<usize> = sequences.iter().map(Frames::len).collect();
     let mean_len = lens.iter().sum::<usize>() as f64 / lens.len() as f64;
     let per_leaf = (mean_len - offset as f64) / task.expected_length();
     let durations = match cfg.durations {
@@ -977,10 +1146,9 @@ pub fn fit(task: &Task, sequences: &[Sequence], cfg: &TaskFitConfig) -> Result<T
     // the phases start from its signatures and mean durations.
     let warm = (kind == DurationKind::Phases && d > 1 && !cfg.deviations)
         .then(|| {
-            let geometric = cfg
-                .clone()
-                .with_durations(Durations::Learn { states: 1 })
-                .with_init(if cfg.init == SignatureInit::Random { SignatureInit::Segmental } else { cfg.init });
+            let geometric = cfg.clone().with_durations(Durations::Learn { states: 1 }).with_init(
+                if cfg.init == SignatureInit::Random || gaussian { SignatureInit::Segmental } else { cfg.init },
+            );
             fit(task, sequences, &geometric)
         })
         .transpose()?;
@@ -998,18 +1166,31 @@ pub fn fit(task: &Task, sequences: &[Sequence], cfg: &TaskFitConfig) -> Result<T
     let start_sig = cfg.start_row.then(|| {
         warm.as_ref().and_then(|w| w.model.leaves().start_row().map(<[f64]>::to_vec)).unwrap_or_else(|| vec![0.5; f])
     });
-    let segmental = warm.is_none() && cfg.init == SignatureInit::Segmental;
+    let segmental = warm.is_none() && (cfg.init == SignatureInit::Segmental || gaussian);
+    let mut variances = warm.as_ref().and_then(|w| w.model.leaves().variances().cloned());
     let (params, start_sig) = if segmental {
-        let (sigs, start) = segmental_signatures(&states, sequences, f);
-        let params = params.into_iter().zip(sigs).map(|(p, signature)| LeafParams { signature, ..p }).collect();
-        (params, start_sig.map(|_| start))
+        let seg = segmental_signatures(&states, sequences, f, gaussian);
+        let params = params.into_iter().zip(seg.means).map(|(p, signature)| LeafParams { signature, ..p }).collect();
+        if gaussian {
+            let names = states.leaf_names();
+            variances = Some(Variances {
+                leaves: names.iter().cloned().zip(seg.variances).collect(),
+                start_row: cfg.start_row.then(|| seg.start_variance.clone()),
+            });
+        }
+        (params, start_sig.map(|_| seg.start))
     } else {
         (params, start_sig)
     };
-    let named = task.leaves().iter().map(|l| l.name.clone()).zip(params.iter().cloned()).collect();
+    let named: BTreeMap<String, LeafParams> =
+        task.leaves().iter().map(|l| l.name.clone()).zip(params.iter().cloned()).collect();
     let restarts = if warm.is_some() || segmental { 1 } else { cfg.restarts };
     let rates0 = cfg.deviations.then(|| DeviationRates::initial(f, if d > 0 { per_leaf } else { 1.0 }));
-    let leaves = Leaves::new(f, start_sig, d, named, trained_on)?.with_duration_kind(kind)?.with_deviations(rates0)?;
+    let leaves = match variances {
+        Some(v) => Leaves::gaussian(f, start_sig, d, named, v, trained_on)?,
+        None => Leaves::new(f, start_sig, d, named, trained_on)?,
+    };
+    let leaves = leaves.with_duration_kind(kind)?.with_deviations(rates0)?;
     let init = TaskHmm::build(states, leaves, &params)?;
     // The robust model's foreign row stays at its background value; its
     // pause row starts from "a pause shows little" (then is learned).
@@ -1077,7 +1258,7 @@ pub fn fit(task: &Task, sequences: &[Sequence], cfg: &TaskFitConfig) -> Result<T
         r.e_steps += w.e_steps;
     }
     let n_leaves = task.n_leaves();
-    let e = bernoulli(&r.model)?;
+    let (e, var) = signatures(&r.model)?;
     let row = |g: usize| -> Vec<f64> { (0..f).map(|j| e[(g, j)]).collect() };
     let (rates, stays) = match &init.robust {
         Some((_, pause, _)) => {
@@ -1093,9 +1274,19 @@ pub fn fit(task: &Task, sequences: &[Sequence], cfg: &TaskFitConfig) -> Result<T
     let start_sig = cfg.start_row.then(|| row(n_leaves));
     let unseen_leaves =
         r.empty_groups.iter().filter(|&&g| g < n_leaves).map(|&g| task.leaves()[g].name.clone()).collect();
-    let leaves = Leaves::new(f, start_sig, d, learned, init.leaves.trained_on.clone())?
-        .with_duration_kind(kind)?
-        .with_deviations(rates)?;
+    let trained_on = init.leaves.trained_on.clone();
+    let leaves = match var {
+        Some(var) => {
+            let vrow = |g: usize| -> Vec<f64> { (0..f).map(|j| var[(g, j)]).collect() };
+            let v = Variances {
+                leaves: task.leaves().iter().enumerate().map(|(l, leaf)| (leaf.name.clone(), vrow(l))).collect(),
+                start_row: cfg.start_row.then(|| vrow(n_leaves)),
+            };
+            Leaves::gaussian(f, start_sig, d, learned, v, trained_on)?
+        }
+        None => Leaves::new(f, start_sig, d, learned, trained_on)?,
+    };
+    let leaves = leaves.with_duration_kind(kind)?.with_deviations(rates)?;
     Ok(TaskFit::of_run(TaskHmm::new(task, &leaves)?, r, unseen_leaves))
 }
 
@@ -1155,10 +1346,10 @@ impl TaskHmm {
     /// # Ok(())
     /// # }
     /// ```
-    pub fn adapt_deviations(
+    pub fn adapt_deviations<S: Frames>(
         &self,
         task: &Task,
-        sequences: &[Sequence],
+        sequences: &[S],
         cfg: &TaskFitConfig,
     ) -> Result<TaskFit, TaskHmmError> {
         let Some((spec, pause, _)) = &self.robust else {
@@ -1243,9 +1434,24 @@ fn strict_stays(
         .collect()
 }
 
+/// The starting signatures of [`SignatureInit::Segmental`].
+struct Segmental {
+    /// By leaf id.
+    means: Vec<Vec<f64>>,
+    /// By leaf id (Gaussian signatures).
+    variances: Vec<Vec<f64>>,
+    start: Vec<f64>,
+    start_variance: Vec<f64>,
+}
+
+/// Smallest starting variance of a Gaussian signature (hmmlearn's
+/// `min_covar`).
+const MIN_VARIANCE: f64 = 1e-3;
+
 /// The signatures of [`SignatureInit::Segmental`] (by leaf id) and of the
-/// start row.
-fn segmental_signatures(states: &TaskStates, sequences: &[Sequence], f: usize) -> (Vec<Vec<f64>>, Vec<f64>) {
+/// start row: each segment's mean (Bernoulli: shrunk a tenth towards 0.5)
+/// and, for Gaussian signatures, its variance; lost values left out.
+fn segmental_signatures<S: Frames>(states: &TaskStates, sequences: &[S], f: usize, gaussian: bool) -> Segmental {
     // The most probable trajectory, greedily.
     let mut order = Vec::new();
     let mut next = states.first();
@@ -1254,28 +1460,56 @@ fn segmental_signatures(states: &TaskStates, sequences: &[Sequence], f: usize) -
         next = states.next(k);
     }
     let n = states.leaf_names().len();
-    let (mut sum, mut count) = (vec![vec![0.0; f]; n], vec![0.0; n]);
-    let (mut start, mut start_n) = (vec![0.0; f], 0.0);
+    // Per segment (leaf ids, then the start row at `n`): per feature the
+    // count of observed values, their sum and sum of squares.
+    let mut acc = vec![vec![(0.0, 0.0, 0.0); f]; n + 1];
     let offset = usize::from(states.start_row());
+    let mut frame = vec![0.0; f];
     for s in sequences {
         let body = s.len().saturating_sub(offset);
         for t in 0..s.len() {
-            let (acc, c) = if t < offset {
-                (&mut start, &mut start_n)
-            } else {
-                let l = order[((t - offset) * order.len() / body.max(1)).min(order.len() - 1)];
-                (&mut sum[l], &mut count[l])
-            };
-            for (a, &y) in acc.iter_mut().zip(s.frame(t)) {
-                *a += f64::from(y);
+            let l = if t < offset { n } else { order[((t - offset) * order.len() / body.max(1)).min(order.len() - 1)] };
+            s.frame_values(t, &mut frame);
+            for (a, &y) in acc[l].iter_mut().zip(&frame) {
+                if !y.is_nan() {
+                    *a = (a.0 + 1.0, a.1 + y, a.2 + y * y);
+                }
             }
-            *c += 1.0;
         }
     }
-    let mean = |acc: &[f64], c: f64| -> Vec<f64> {
-        acc.iter().map(|&a| if c > 0.0 { 0.05 + 0.9 * a / c } else { 0.5 }).collect()
+    let mean = |a: &[(f64, f64, f64)]| -> Vec<f64> {
+        a.iter()
+            .map(|&(c, s1, _)| match (c > 0.0, gaussian) {
+                (false, true) => 0.0,
+                (false, false) => 0.5,
+                (true, true) => s1 / c,
+                (true, false) => 0.05 + 0.9 * s1 / c,
+            })
+            .collect()
     };
-    ((0..n).map(|l| mean(&sum[l], count[l])).collect(), mean(&start, start_n))
+    let var = |a: &[(f64, f64, f64)]| -> Vec<f64> {
+        a.iter().map(|&(c, s1, s2)| if c > 0.0 { (s2 / c - (s1 / c).powi(2)).max(MIN_VARIANCE) } else { 1.0 }).collect()
+    };
+    Segmental {
+        means: acc[..n].iter().map(|a| mean(a)).collect(),
+        variances: acc[..n].iter().map(|a| var(a)).collect(),
+        start: mean(&acc[n]),
+        start_variance: var(&acc[n]),
+    }
+}
+
+/// The signatures of a fitted task-structured model, by group: Bernoulli
+/// probabilities, or Gaussian means with their variances.
+fn signatures(model: &SparseHmm) -> Result<(Mat<f64>, Option<Mat<f64>>), TaskHmmError> {
+    match model.emission() {
+        Emission::Bernoulli(b) => Ok((b.probabilities().to_owned(), None)),
+        Emission::Gaussian(g) => {
+            let c = g.covars();
+            let var = Mat::from_fn(c.len(), g.means().ncols(), |k, j| c[k][(j, j)]);
+            Ok((g.means().to_owned(), Some(var)))
+        }
+        _ => Err(TaskHmmError::BadLeaves { message: "signatures are Bernoulli or Gaussian".into() }),
+    }
 }
 
 /// The emission probabilities of a fitted task-structured model (always

@@ -5,13 +5,13 @@
 
 use std::collections::BTreeMap;
 
-use hmm_core::{Par, Sequence};
+use hmm_core::{Par, Recording, Sequence};
 use htm::Task;
 use labels::{BayesFloor, Fallback};
-use obsgen::{Duration, ObsConfig, Signatures, Trajectory, seed, simulate_many};
+use obsgen::{Dropout, Duration, Features, ObsConfig, Signatures, Trajectory, seed, simulate_many};
 use task_hmm::{
-    Behaviours, DurationKind, Durations, LeafModel, LeafParams, Leaves, Pooling, Predictor, StatePrior, TaskFitConfig,
-    TaskHmm, TaskHmmError, TrainedOn, fit,
+    Behaviours, DurationKind, Durations, LeafModel, LeafParams, Leaves, Pooling, Predictor, SignatureKind, StatePrior,
+    TaskFitConfig, TaskHmm, TaskHmmError, TrainedOn, Variances, fit,
 };
 
 fn load(name: &str) -> Task {
@@ -531,7 +531,7 @@ fn degenerate_cases() {
         Err(TaskHmmError::Impossible { sequence: 0, frames: 2, .. }) => {}
         other => panic!("expected an impossible sequence, got {other:?}"),
     }
-    assert!(matches!(fit(&one, &[], &TaskFitConfig::new()), Err(TaskHmmError::NoSequences)));
+    assert!(matches!(fit::<hmm_core::Sequence>(&one, &[], &TaskFitConfig::new()), Err(TaskHmmError::NoSequences)));
 }
 
 /// Several frames per leaf (uniform 1 to 5, mean 3). With one duration
@@ -865,4 +865,107 @@ fn rules_per_state_equal_the_floor() {
             }
         }
     }
+}
+
+/// Leaves with Gaussian signatures: the true means (the simulator's
+/// signatures), variance `sd^2` everywhere, the start row's mean 0.
+fn true_gaussian_leaves(task: &Task, sigs: &Signatures, stay: &[f64], sd: f64) -> Leaves {
+    let f = sigs.n_features();
+    let leaves = task
+        .leaves()
+        .iter()
+        .map(|l| (l.name.clone(), LeafParams { signature: sigs.get(&l.name).unwrap().to_vec(), stay: stay.to_vec() }))
+        .collect();
+    let variances = Variances {
+        leaves: task.leaves().iter().map(|l| (l.name.clone(), vec![sd * sd; f])).collect(),
+        start_row: Some(vec![sd * sd; f]),
+    };
+    Leaves::gaussian(f, Some(vec![0.0; f]), stay.len(), leaves, variances, trained_on(task)).unwrap()
+}
+
+fn recordings(ts: &[Trajectory]) -> Vec<Recording> {
+    ts.iter().map(|t| Recording::new(t.n_features, t.values.clone()).unwrap()).collect()
+}
+
+/// Gaussian features, some lost: with the true means and variances the
+/// model's predictions are the floor's (which marginalises lost values
+/// its own way), offline and online.
+#[test]
+fn with_true_gaussian_signatures_it_is_the_bayes_floor() {
+    for (file, duration, n, dropout) in [
+        ("chair.toml", Duration::Fixed(1), 0, None),
+        ("chair.toml", Duration::Geometric { mean: 2.5 }, 1, Some("0.3:0.6")),
+        ("bookshelf.toml", Duration::Fixed(2), 2, Some("0.2")),
+    ] {
+        let task = load(file);
+        let sigs = Signatures::for_task(&task, 5, &mut seed::rng(3)).unwrap();
+        let sd = 0.6;
+        let mut obs = ObsConfig::new(5).with_duration(duration).with_features(Features::Gaussian { sd });
+        if let Some(d) = dropout {
+            obs = obs.with_dropout(d.parse::<Dropout>().unwrap());
+        }
+        let model = TaskHmm::new(&task, &true_gaussian_leaves(&task, &sigs, &stays(&duration, n), sd)).unwrap();
+        assert_eq!(model.leaves().signature_kind(), SignatureKind::Gaussian);
+        let pred = Predictor::new(model, &true_behaviours(&task), Pooling::PerLeaf).unwrap();
+        let floor = BayesFloor::new(&task, &sigs.for_leaves(&task).unwrap(), &task.behaviours(), &obs).unwrap();
+        let before_final = task.n_leaves();
+        let recs = recordings(&simulate_many(&task, &sigs, &obs, 20, 5).unwrap());
+        assert!(dropout.is_none() || recs.iter().any(|r| (0..r.len()).any(|t| r.frame(t).iter().any(|x| x.is_nan()))));
+        for r in &recs {
+            for delay in [0, 1] {
+                let (a, b) = (pred.predict(r, delay).unwrap(), floor.predict_recording(r, delay).unwrap());
+                assert_eq!(a.len(), b.len());
+                let rows = if n > 0 { before_final.saturating_sub(delay).min(a.len()) } else { a.len() };
+                for (ra, rb) in a.iter().zip(&b).take(rows) {
+                    for (x, y) in ra.iter().zip(rb) {
+                        assert!((x - y).abs() < 1e-9, "{file} {duration:?} delay {delay}: {x} vs {y}");
+                    }
+                }
+                let mut online = pred.online(delay);
+                for (t, row) in a.iter().enumerate() {
+                    for (x, y) in online.update_values(r.frame(t)).unwrap().iter().zip(row) {
+                        assert!((x - y).abs() < 1e-12);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// EM recovers Gaussian signatures (means and variances per leaf and
+/// feature) from unlabeled recordings with lost values; the learned leaves
+/// survive the model file.
+#[test]
+fn fit_recovers_gaussian_signatures() {
+    let task = Task::from_toml(
+        "root = \"r\"\n[leaves.a]\nsignature = [0.9, 0.1, 0.5, 0.2]\n[leaves.b]\nsignature = [0.2, 0.8, 0.7, 0.1]\n\
+         [leaves.c]\nsignature = [0.6, 0.6, 0.1, 0.9]\n[leaves.d]\nsignature = [0.1, 0.3, 0.9, 0.5]\n\
+         [nodes.r]\nsequential = [\"p\", \"d\"]\n[nodes.p]\nparallel = [\"a\", \"bc\"]\n[nodes.bc]\nsequential = [\"b\", \"c\"]\n",
+        "fixed.toml",
+    )
+    .unwrap();
+    let sigs = Signatures::for_task(&task, 4, &mut seed::rng(1)).unwrap();
+    let sd = 0.3;
+    let obs = ObsConfig::new(4).with_features(Features::Gaussian { sd }).with_dropout("0.1".parse().unwrap());
+    let data = recordings(&simulate_many(&task, &sigs, &obs, 800, 2).unwrap());
+    let cfg = TaskFitConfig::new().with_signatures(SignatureKind::Gaussian);
+    let r = fit(&task, &data, &cfg).unwrap();
+    assert!(r.trace.windows(2).all(|w| w[1] >= w[0] - 1e-9 * w[0].abs()), "{:?}", r.trace);
+    let leaves = r.model.leaves();
+    assert_eq!(leaves.signature_kind(), SignatureKind::Gaussian);
+    let v = leaves.variances().unwrap();
+    for l in task.leaves() {
+        let got = &leaves.get(&l.name).unwrap().signature;
+        for (g, w) in got.iter().zip(l.signature.as_ref().unwrap()) {
+            assert!((g - w).abs() < 0.05, "leaf {}: {got:?} vs {:?}", l.name, l.signature);
+        }
+        for &x in &v.leaves[&l.name] {
+            assert!((x - sd * sd).abs() < 0.03, "leaf {} variance {x}", l.name);
+        }
+    }
+    assert!(leaves.start_row().unwrap().iter().all(|m| m.abs() < 0.05));
+    let file = LeafModel { leaves: leaves.clone(), behaviours: None };
+    assert_eq!(&LeafModel::from_json(&file.to_json()).unwrap().leaves, leaves);
+    // Deviation states are Bernoulli only, for now.
+    assert!(matches!(fit(&task, &data, &cfg.with_deviations(true)), Err(TaskHmmError::BadLeaves { .. })));
 }
