@@ -246,7 +246,9 @@ fn a_one_frame_horizon_scores_as_delay_one() {
 /// family's HMM, the binarised paper's HMM (Gaussian, nothing lost), the
 /// floor and no information are scored; the same seed gives the same CSVs
 /// for any thread count; at K = 1 the HMM offers what no information
-/// offers; the task-structured model is refused with a located error.
+/// offers; the task-structured model (Gaussian signatures, or Bernoulli
+/// ones over lost values) is scored too; its robust form is refused for
+/// continuous features with a located error.
 #[test]
 fn sensor_data_experiments_score_the_family_hmm_and_the_floor() {
     let base = std::env::temp_dir().join(format!("supportive-sensor-{}", std::process::id()));
@@ -260,7 +262,7 @@ fn sensor_data_experiments_score_the_family_hmm_and_the_floor() {
             "results = \"{out}\"\nname = \"{name}\"\ntrain_task = \"{t}/chair.toml\"\ntest_tasks = [\"{t}/chair.toml\"]\n\
              features = 5\ntrain_size = 60\ndemos = [5]\nstates = [1, 8]\nruns = 2\ntest_trajectories = 5\n\
              seed = 3\ncompare_demos = 5\n[observation]\n{obs}\n[em]\nmax_iterations = 20\ninit = \"segmental\"\n\
-             [task_hmm]\nenabled = false\n",
+             [task_hmm]\nmax_iterations = 30\n",
             out = base.join(name).display(),
             t = tasks.display()
         );
@@ -269,17 +271,26 @@ fn sensor_data_experiments_score_the_family_hmm_and_the_floor() {
         let sum = std::fs::read_to_string(base.join(name).join("summary.csv")).unwrap();
         run(&cfg, "2");
         assert_eq!(sum, std::fs::read_to_string(base.join(name).join("summary.csv")).unwrap());
-        for p in ["\nchair,hmm,8,5,", "\nchair,bayes_floor,", "\nchair,no_information,"] {
+        for p in ["\nchair,hmm,8,5,", "\nchair,task_hmm,", "\nchair,bayes_floor,", "\nchair,no_information,"] {
             assert!(sum.contains(p), "{name}: {p} missing in {sum}");
         }
         assert_eq!(sum.contains("\nchair,hmm_binarised,8,5,"), binarised, "{name}");
         let k1 = sum.lines().find(|l| l.starts_with("chair,hmm,1,")).unwrap();
         assert_eq!(k1.split(',').nth(5).unwrap(), "8.0000", "{k1}");
-        // The task-structured model is refused, naming the setting.
-        std::fs::write(&cfg, text.replace("[task_hmm]\nenabled = false\n", "")).unwrap();
-        let args: Vec<String> = [cfg.to_str().unwrap(), "--fresh"].iter().map(|s| s.to_string()).collect();
-        let e = format!("{:#}", xtask::experiment::main(&args).unwrap_err());
-        assert!(e.contains("task_hmm.enabled = false"), "{e}");
+        // The task-structured model stays within reach of the floor.
+        let errors = |p: &str| -> f64 {
+            let l = sum.lines().find(|l| l.starts_with(p)).unwrap();
+            l.split(',').nth(5).unwrap().parse().unwrap()
+        };
+        let (task, floor) = (errors("chair,task_hmm,"), errors("chair,bayes_floor,"));
+        assert!(task < floor + 1.5, "{name}: task_hmm {task}, floor {floor}");
+        // Its robust form reads Bernoulli signatures only.
+        if binarised {
+            std::fs::write(&cfg, text.replace("[task_hmm]\n", "[task_hmm]\ndeviations = true\n")).unwrap();
+            let args: Vec<String> = [cfg.to_str().unwrap(), "--fresh"].iter().map(|s| s.to_string()).collect();
+            let e = format!("{:#}", xtask::experiment::main(&args).unwrap_err());
+            assert!(e.contains("task_hmm.deviations = false"), "{e}");
+        }
     }
     let _ = std::fs::remove_dir_all(&base);
 }

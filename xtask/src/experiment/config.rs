@@ -454,13 +454,12 @@ impl Config {
         if (family != "binary" || !dropout.is_empty()) && raw.adapt.trajectories.unwrap_or(0) > 0 {
             bail!("`adapt.trajectories` adapts the paper's Bernoulli HMM: not with other observations than 0/1");
         }
-        if (family != "binary" || !dropout.is_empty()) && raw.task_hmm.enabled.unwrap_or(true) {
-            let where_ = raw.observation.features.as_ref().map_or_else(
-                || raw.observation.dropout.as_ref().map_or_else(String::new, |d| at(d.span()).to_string()),
-                |f| at(f.span()).to_string(),
-            );
+        let robust_asked = raw.task_hmm.deviations.as_ref().is_some_and(|v| v.get_ref() != &toml::Value::Boolean(false));
+        if family != "binary" && raw.task_hmm.enabled.unwrap_or(true) && robust_asked {
+            let where_ = raw.observation.features.as_ref().map_or_else(String::new, |f| at(f.span()).to_string());
             bail!(
-                "{where_}: the task-structured model reads 0/1 features with nothing lost: set `task_hmm.enabled = false`"
+                "{where_}: the robust task-structured model has Bernoulli signatures only: with continuous features set \
+                 `task_hmm.deviations = false`"
             );
         }
         let duration = match &raw.observation.duration {

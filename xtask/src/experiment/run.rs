@@ -12,7 +12,9 @@ use labels::{
 };
 use obsgen::{DatasetSeeds, Signatures, Trajectory, draw_with_replacement, seed, simulate_many};
 use serde::{Deserialize, Serialize};
-use task_hmm::{Behaviours, Durations, Pooling, Predictor, SignatureInit, StatePrior, TaskFitConfig, TaskHmm};
+use task_hmm::{
+    Behaviours, Durations, Pooling, Predictor, SignatureInit, SignatureKind, StatePrior, TaskFitConfig, TaskHmm,
+};
 
 use super::config::Config;
 
@@ -162,10 +164,13 @@ fn adapted_scores(
         let obs = p.cfg.obs(rate);
         let traj =
             simulate_many(&p.train, &data.signatures, &obs, p.cfg.deviations.adapt, seed::derive(rs, &[7, ri as u64]))?;
-        let seqs = traj.iter().map(to_sequence).collect::<anyhow::Result<Vec<_>>>()?;
-        let adapted = fitted
-            .adapt_deviations(&p.train, &seqs, cfg)
-            .with_context(|| format!("run {run}: adapting the rates to test rate {rate}"))?;
+        let adapted = if p.cfg.binary_frames() {
+            let seqs = traj.iter().map(to_sequence).collect::<anyhow::Result<Vec<_>>>()?;
+            fitted.adapt_deviations(&p.train, &seqs, cfg)
+        } else {
+            fitted.adapt_deviations(&p.train, &recordings(p, &traj)?, cfg)
+        }
+        .with_context(|| format!("run {run}: adapting the rates to test rate {rate}"))?;
         scores.extend(task_hmm_scores(p, run, data, &adapted.model, "task_hmm_adapted", Some(ri), how)?);
     }
     Ok(scores)
@@ -181,7 +186,8 @@ struct TaskHmmScoring<'a> {
 /// The scores of `fitted` (the training task's model) as `name`: its
 /// leaves laid out on every test task (transfer where it differs), its
 /// behaviours estimated from each demo count's demos, scored at every test
-/// rate, or at test rate index `only` alone.
+/// rate, or at test rate index `only` alone; on the paper's 0/1 frames, or
+/// on the frames as the sensors give them.
 fn task_hmm_scores(
     p: &Prepared,
     run: usize,
@@ -191,6 +197,31 @@ fn task_hmm_scores(
     only: Option<usize>,
     how: &TaskHmmScoring<'_>,
 ) -> anyhow::Result<Vec<Score>> {
+    let at = Scored { p, run, data, name, only };
+    if p.cfg.binary_frames() {
+        task_hmm_scores_of(&at, fitted, how, &data.train_seqs, |set| &set.seqs)
+    } else {
+        task_hmm_scores_of(&at, fitted, how, &data.train_recs, |set| &set.recs)
+    }
+}
+
+/// What [`task_hmm_scores`] scores, and as what.
+struct Scored<'a> {
+    p: &'a Prepared,
+    run: usize,
+    data: &'a RunData,
+    name: &'a str,
+    only: Option<usize>,
+}
+
+fn task_hmm_scores_of<S: hmm_core::Frames + Clone>(
+    at: &Scored<'_>,
+    fitted: &TaskHmm,
+    how: &TaskHmmScoring<'_>,
+    train: &[S],
+    test_of: impl Fn(&TestSet) -> &[S],
+) -> anyhow::Result<Vec<Score>> {
+    let Scored { p, run, data, name, only } = *at;
     let rs = run_seed(p, run);
     let models: Vec<TaskHmm> = p
         .tests
@@ -200,7 +231,7 @@ fn task_hmm_scores(
     let rule = decision(&p.cfg);
     let mut scores = Vec::new();
     for &d in &p.cfg.demos {
-        let demos = demos(data, how.train_labels, rs, d);
+        let demos = demos(train, how.train_labels, rs, d);
         let b = Behaviours::estimate(fitted, p.behaviours.clone(), &demos, fallback(&p.cfg), how.state_prior)?;
         for ((task, sets), model) in p.tests.iter().zip(&data.tests).zip(&models) {
             let predictor = Predictor::new(model.clone(), &b, how.pooling)
@@ -213,7 +244,7 @@ fn task_hmm_scores(
                 if only.is_some_and(|o| o != ri) {
                     continue;
                 }
-                let preds = set.seqs.iter().map(|s| match &horizon {
+                let preds = test_of(set).iter().map(|s| match &horizon {
                     Some(h) => Ok(predictor.predict_within(s, h)?),
                     None => Ok(predictor.predict(s, p.cfg.delay)?),
                 });
@@ -319,15 +350,11 @@ fn train_labels(p: &Prepared, data: &RunData) -> Vec<Vec<Vec<bool>>> {
 }
 
 /// The `d` labeled demos of a run (drawn with replacement from the training
-/// set, seed path `[3, d]`): the same for every predictor.
-fn demos<'a>(
-    data: &'a RunData,
-    labels: &'a [Vec<Vec<bool>>],
-    run_seed: u64,
-    d: usize,
-) -> Vec<(&'a Sequence, &'a [Vec<bool>])> {
-    let picks = draw_with_replacement(data.train.len(), d, &mut seed::rng(DatasetSeeds::demos(run_seed, d)));
-    picks.iter().map(|&i| (&data.train_seqs[i], labels[i].as_slice())).collect()
+/// set, seed path `[3, d]`), with their frames from `train` (the paper's 0/1
+/// sequences or the recordings): the same for every predictor.
+fn demos<'a, S>(train: &'a [S], labels: &'a [Vec<Vec<bool>>], run_seed: u64, d: usize) -> Vec<(&'a S, &'a [Vec<bool>])> {
+    let picks = draw_with_replacement(train.len(), d, &mut seed::rng(DatasetSeeds::demos(run_seed, d)));
+    picks.iter().map(|&i| (&train[i], labels[i].as_slice())).collect()
 }
 
 /// Fits the HMM of `(run, states)` on the training data of training rate
@@ -389,9 +416,7 @@ fn family_cell(p: &Prepared, run: usize, states: usize, train: usize, data: &Run
     let train_labels = train_labels(p, data);
     let mut scores = Vec::new();
     for &d in &p.cfg.demos {
-        let picks = draw_with_replacement(data.train.len(), d, &mut seed::rng(DatasetSeeds::demos(rs, d)));
-        let demos: Vec<(&Recording, &[Vec<bool>])> =
-            picks.iter().map(|&i| (&data.train_recs[i], train_labels[i].as_slice())).collect();
+        let demos = demos(&data.train_recs, &train_labels, rs, d);
         let bm = BehaviourModel::estimate(model, p.behaviours.clone(), &demos, fallback(&p.cfg))?;
         for (task, sets) in p.tests.iter().zip(&data.tests) {
             scores.extend(hmm_scores(p, &bm, model, task, sets, |set| &set.recs, "hmm", d)?);
@@ -501,7 +526,7 @@ fn bernoulli_cell(
     let train_labels = train_labels(p, data);
     let mut scores = Vec::new();
     for &d in &p.cfg.demos {
-        let demos = demos(data, &train_labels, rs, d);
+        let demos = demos(&data.train_seqs, &train_labels, rs, d);
         let bm = BehaviourModel::estimate(model, p.behaviours.clone(), &demos, fallback(&p.cfg))?;
         for ((task, sets), adapted) in p.tests.iter().zip(&data.tests).zip(&adapted) {
             // The trained HMM, and its adapted form where there is one.
@@ -552,10 +577,19 @@ pub(crate) fn compute_task_hmm(p: &Prepared, run: usize, train: usize, robust: b
         .with_seed(seed::derive(rs, &[6]))
         .with_init(if s.init == "data" { SignatureInit::Data { frames: s.init_frames } } else { SignatureInit::Random })
         .with_deviations(robust)
-        .with_parallelism(Par::Seq);
+        .with_parallelism(Par::Seq)
+        .with_signatures(if p.cfg.observation.features == "binary" {
+            SignatureKind::Bernoulli
+        } else {
+            SignatureKind::Gaussian
+        });
     let name = if robust && s.deviations == "compare" { "task_hmm_robust" } else { "task_hmm" };
-    let fitted = task_hmm::fit(&p.train, &data.train_seqs, &cfg)
-        .with_context(|| format!("run {run}: fitting the task-structured HMM"))?;
+    let fitted = if p.cfg.binary_frames() {
+        task_hmm::fit(&p.train, &data.train_seqs, &cfg)
+    } else {
+        task_hmm::fit(&p.train, &data.train_recs, &cfg)
+    }
+    .with_context(|| format!("run {run}: fitting the task-structured HMM"))?;
     let state_prior = s.state_prior.parse::<f64>().map_or(StatePrior::Estimated, StatePrior::Visits);
     let pooling = match s.pooling.as_str() {
         "per_leaf" => Pooling::PerLeaf,
