@@ -3,14 +3,16 @@
 use std::ffi::CString;
 use std::sync::Arc;
 
-use hmm_core::{Par, Sequence};
+use hmm_core::{Par, Recording, Sequence};
 use labels::{BayesFloor as Floor, Fallback};
 use numpy::{PyArray1, PyArray2};
 use obsgen::{Duration, ObsConfig, Signatures};
 use pyo3::exceptions::PyUserWarning;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use task_hmm::{Behaviours, Durations, LeafModel, Pooling, Predictor, StatePrior, TaskFitConfig, TaskHmm as Inner};
+use task_hmm::{
+    Behaviours, Durations, LeafModel, Pooling, Predictor, SignatureKind, StatePrior, TaskFitConfig, TaskHmm as Inner,
+};
 
 use crate::convert::{self, err, value_error};
 use crate::labels::aligned_rows;
@@ -293,6 +295,97 @@ pub fn simulate<'py>(
     pyo3::types::PyTuple::new(py, items)
 }
 
+/// Whether `X` holds a NaN (a lost value).
+#[allow(non_snake_case)]
+fn has_nan(X: &Bound<'_, PyAny>) -> PyResult<bool> {
+    let np = X.py().import("numpy")?;
+    np.call_method1("isnan", (np.call_method1("asarray", (X, "float64"))?,))?.call_method0("any")?.extract()
+}
+
+/// The frames a task-structured model reads: the 0/1 sequences of Bernoulli
+/// signatures with nothing lost (the paper's, validated as 0/1), or
+/// recordings of values with NaN lost (Gaussian signatures, or lost values).
+enum TaskFrames {
+    Binary(Vec<Sequence>),
+    Values(Vec<Recording>),
+}
+
+impl TaskFrames {
+    #[allow(non_snake_case)]
+    fn of(X: &Bound<'_, PyAny>, lengths: Option<&Bound<'_, PyAny>>, gaussian: bool) -> PyResult<Self> {
+        if gaussian || has_nan(X)? {
+            Ok(Self::Values(crate::families::recordings(X, lengths)?))
+        } else {
+            Ok(Self::Binary(convert::sequences(X, lengths)?.0))
+        }
+    }
+
+    fn lengths(&self) -> Vec<usize> {
+        match self {
+            Self::Binary(s) => s.iter().map(Sequence::len).collect(),
+            Self::Values(r) => r.iter().map(Recording::len).collect(),
+        }
+    }
+}
+
+/// `$body` with `$x` bound to the frames of either kind (a slice of
+/// `Sequence`s or of `Recording`s), the GIL released.
+macro_rules! with_frames {
+    ($py:expr, $frames:expr, |$x:ident| $body:expr) => {
+        match $frames {
+            TaskFrames::Binary($x) => $py.detach(|| $body),
+            TaskFrames::Values($x) => $py.detach(|| $body),
+        }
+    };
+}
+
+/// Prediction rows aligned with `X` (`rows_of`), from frames of either kind.
+#[allow(non_snake_case)]
+fn task_rows<'py, E: std::fmt::Display + Send>(
+    py: Python<'py>,
+    frames: &TaskFrames,
+    u_n: usize,
+    shift: usize,
+    rows: impl Fn(&dyn FramesRef) -> Result<Vec<Vec<f64>>, E> + Sync,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    match frames {
+        TaskFrames::Binary(s) => crate::labels::rows_of(py, s, Sequence::len, u_n, shift, |x| rows(&Ref::Seq(x))),
+        TaskFrames::Values(r) => crate::labels::rows_of(py, r, Recording::len, u_n, shift, |x| rows(&Ref::Rec(x))),
+    }
+}
+
+/// One sequence of either kind, for [`task_rows`].
+enum Ref<'a> {
+    Seq(&'a Sequence),
+    Rec(&'a Recording),
+}
+
+/// What [`task_rows`] hands its closure.
+trait FramesRef {
+    fn predict(&self, p: &Predictor, delay: usize) -> Result<Vec<Vec<f64>>, task_hmm::TaskHmmError>;
+    fn predict_within(&self, p: &Predictor, h: &labels::Horizon) -> Result<Vec<Vec<f64>>, task_hmm::TaskHmmError>;
+}
+
+impl FramesRef for Ref<'_> {
+    fn predict(&self, p: &Predictor, delay: usize) -> Result<Vec<Vec<f64>>, task_hmm::TaskHmmError> {
+        match self {
+            Ref::Seq(s) => p.predict(*s, delay),
+            Ref::Rec(r) => p.predict(*r, delay),
+        }
+    }
+    fn predict_within(&self, p: &Predictor, h: &labels::Horizon) -> Result<Vec<Vec<f64>>, task_hmm::TaskHmmError> {
+        match self {
+            Ref::Seq(s) => p.predict_within(*s, h),
+            Ref::Rec(r) => p.predict_within(*r, h),
+        }
+    }
+}
+
+/// `emission` of [`TaskHMM::fit`].
+fn signature_kind(emission: &str) -> PyResult<SignatureKind> {
+    emission.parse().map_err(|e: String| value_error(format!("emission: {e}")))
+}
+
 /// The Bayes floor: the exact predictor that knows the task and the true
 /// signatures (and durations).
 #[pyclass(module = "supportive", name = "BayesFloor", frozen)]
@@ -316,10 +409,7 @@ impl BayesFloor {
         predict: impl Fn(&hmm_core::Sequence) -> Result<Vec<Vec<f64>>, labels::LabelError> + Sync,
         predict_rec: impl Fn(&hmm_core::Recording) -> Result<Vec<Vec<f64>>, labels::LabelError> + Sync,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let np = X.py().import("numpy")?;
-        let lost: bool =
-            np.call_method1("isnan", (np.call_method1("asarray", (X, "float64"))?,))?.call_method0("any")?.extract()?;
-        if self.binary && !lost {
+        if self.binary && !has_nan(X)? {
             return aligned_rows(X, lengths, self.n_behaviours, shift, predict);
         }
         let recs = crate::families::recordings(X, lengths)?;
@@ -427,7 +517,7 @@ impl TaskHMM {
     /// Fits the model of `task` to unlabeled frames by EM (transitions from
     /// the tree; signatures, and durations with `duration_states`, learned).
     #[staticmethod]
-    #[pyo3(signature = (task, X, lengths=None, start_row=true, duration_states=None, n_restarts=4, random_state=0, n_iter=200, tol=1e-7, emission_floor=1e-3, n_jobs=1, deviations=false))]
+    #[pyo3(signature = (task, X, lengths=None, start_row=true, duration_states=None, n_restarts=4, random_state=0, n_iter=200, tol=1e-7, emission_floor=1e-3, n_jobs=1, deviations=false, emission="bernoulli"))]
     #[allow(non_snake_case, clippy::too_many_arguments)]
     fn fit(
         task: &Task,
@@ -442,12 +532,15 @@ impl TaskHMM {
         emission_floor: f64,
         n_jobs: i64,
         deviations: bool,
+        emission: &str,
     ) -> PyResult<Self> {
         if !(0.0..0.5).contains(&emission_floor) {
             return Err(value_error(format!("emission_floor = {emission_floor} must be in [0, 0.5)")));
         }
-        let (seqs, _) = convert::sequences(X, lengths)?;
+        let kind = signature_kind(emission)?;
+        let frames = TaskFrames::of(X, lengths, kind == SignatureKind::Gaussian)?;
         let cfg = TaskFitConfig::new()
+            .with_signatures(kind)
             .with_start_row(start_row)
             .with_durations(match duration_states {
                 None => Durations::Auto,
@@ -464,7 +557,7 @@ impl TaskHMM {
             .with_deviations(deviations)
             .with_parallelism(if n_jobs == 1 { Par::Seq } else { Par::rayon(n_jobs.max(0) as usize) });
         let t = task.inner.clone();
-        let r = X.py().detach(|| task_hmm::fit(&t, &seqs, &cfg)).map_err(err)?;
+        let r = with_frames!(X.py(), &frames, |x| task_hmm::fit(&t, x, &cfg)).map_err(err)?;
         Ok(Self { model: Arc::new(r.model), behaviours: None })
     }
 
@@ -489,14 +582,14 @@ impl TaskHMM {
         if !(0.0..0.5).contains(&emission_floor) {
             return Err(value_error(format!("emission_floor = {emission_floor} must be in [0, 0.5)")));
         }
-        let (seqs, _) = convert::sequences(X, lengths)?;
+        let frames = self.frames(X, lengths)?;
         let cfg = TaskFitConfig::new()
             .with_max_iterations(n_iter)
             .with_tolerance(tol)
             .with_emission_floor(emission_floor)
             .with_parallelism(if n_jobs == 1 { Par::Seq } else { Par::rayon(n_jobs.max(0) as usize) });
         let (t, m) = (task.inner.clone(), self.model.clone());
-        let r = X.py().detach(|| m.adapt_deviations(&t, &seqs, &cfg)).map_err(err)?;
+        let r = with_frames!(X.py(), &frames, |x| m.adapt_deviations(&t, x, &cfg)).map_err(err)?;
         Ok(Self { model: Arc::new(r.model), behaviours: self.behaviours.clone() })
     }
 
@@ -513,11 +606,15 @@ impl TaskHMM {
         behaviours: Vec<String>,
         state_prior: Option<f64>,
     ) -> PyResult<Self> {
-        let (seqs, _) = convert::sequences(X, lengths)?;
-        let labels = convert::label_rows(Y, &seqs, behaviours.len())?;
-        let demos: Vec<(&Sequence, &[Vec<bool>])> = seqs.iter().zip(&labels).map(|(s, l)| (s, l.as_slice())).collect();
+        let frames = self.frames(X, lengths)?;
+        let labels = convert::label_rows_by_length(Y, &frames.lengths(), behaviours.len())?;
         let prior = state_prior.map_or(StatePrior::Estimated, StatePrior::Visits);
-        let b = Behaviours::estimate(&self.model, behaviours, &demos, Fallback::Marginal, prior).map_err(err)?;
+        let m = &self.model;
+        let b = with_frames!(X.py(), &frames, |x| {
+            let demos: Vec<_> = x.iter().zip(&labels).map(|(s, l)| (s, l.as_slice())).collect();
+            Behaviours::estimate(m, behaviours, &demos, Fallback::Marginal, prior)
+        })
+        .map_err(err)?;
         Ok(Self { model: self.model.clone(), behaviours: Some(Arc::new(b)) })
     }
 
@@ -552,6 +649,24 @@ impl TaskHMM {
             out.set_item(n, PyArray1::from_vec(py, p.signature.clone()))?;
         }
         Ok(out)
+    }
+
+    /// What the signatures are: `"bernoulli"` (P(feature = 1)) or
+    /// `"gaussian"` (the features' means, with `variances`).
+    #[getter]
+    fn emission(&self) -> &'static str {
+        self.model.leaves().signature_kind().name()
+    }
+
+    /// `{leaf: variances}` of Gaussian signatures (`None` for Bernoulli ones).
+    #[getter]
+    fn variances<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let Some(v) = self.model.leaves().variances() else { return Ok(None) };
+        let out = PyDict::new(py);
+        for (n, x) in &v.leaves {
+            out.set_item(n, PyArray1::from_vec(py, x.clone()))?;
+        }
+        Ok(Some(out))
     }
 
     /// `{leaf: stay}`: the probability of another frame after each frame
@@ -606,9 +721,9 @@ impl TaskHMM {
     #[pyo3(signature = (X, lengths=None))]
     #[allow(non_snake_case)]
     fn score(&self, X: &Bound<'_, PyAny>, lengths: Option<&Bound<'_, PyAny>>) -> PyResult<f64> {
-        let (seqs, _) = convert::sequences(X, lengths)?;
+        let frames = self.frames(X, lengths)?;
         let m = self.model.clone();
-        Ok(X.py().detach(|| m.log_likelihoods(&seqs, Par::Seq)).map_err(err)?.iter().sum())
+        Ok(with_frames!(X.py(), &frames, |x| m.log_likelihoods(x, Par::Seq)).map_err(err)?.iter().sum())
     }
 
     /// The most probable leaf of every frame (`None` for the start row, a
@@ -624,9 +739,9 @@ impl TaskHMM {
         lengths: Option<&Bound<'py, PyAny>>,
         kinds: bool,
     ) -> PyResult<Bound<'py, pyo3::types::PyList>> {
-        let (seqs, _) = convert::sequences(X, lengths)?;
+        let data = self.frames(X, lengths)?;
         let m = self.model.clone();
-        let frames = X.py().detach(|| m.decode(&seqs, Par::Seq)).map_err(err)?;
+        let frames = with_frames!(X.py(), &data, |x| m.decode(x, Par::Seq)).map_err(err)?;
         let py = X.py();
         let items: Vec<Bound<'py, PyAny>> = frames
             .into_iter()
@@ -656,7 +771,8 @@ impl TaskHMM {
         pooling: &str,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let p = self.predictor(pooling)?;
-        aligned_rows(X, lengths, p.table().behaviours().len(), delay, |s| p.predict(s, delay))
+        let frames = self.frames(X, lengths)?;
+        task_rows(X.py(), &frames, p.table().behaviours().len(), delay, |x| x.predict(&p, delay))
     }
 
     /// `P(behaviour due at one of frames t + 1 ..= t + horizon | frames up
@@ -673,7 +789,8 @@ impl TaskHMM {
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let p = self.predictor(pooling)?;
         let h = p.horizon(horizon);
-        aligned_rows(X, lengths, p.table().behaviours().len(), 0, |s| p.predict_within(s, &h))
+        let frames = self.frames(X, lengths)?;
+        task_rows(X.py(), &frames, p.table().behaviours().len(), 0, |x| x.predict_within(&p, &h))
     }
 
     /// Which behaviours to offer at every frame: `predict_proba` above
@@ -730,6 +847,12 @@ impl TaskHMM {
 }
 
 impl TaskHMM {
+    /// `X` as this model reads it ([`TaskFrames`]).
+    #[allow(non_snake_case)]
+    fn frames(&self, X: &Bound<'_, PyAny>, lengths: Option<&Bound<'_, PyAny>>) -> PyResult<TaskFrames> {
+        TaskFrames::of(X, lengths, self.model.leaves().signature_kind() == SignatureKind::Gaussian)
+    }
+
     fn predictor(&self, pooling: &str) -> PyResult<Predictor> {
         let b = self
             .behaviours
@@ -769,11 +892,19 @@ pub struct TaskOnlinePredictor {
 
 #[pymethods]
 impl TaskOnlinePredictor {
-    /// Consumes one frame; returns `{behaviour: probability}`.
+    /// Consumes one frame (values; NaN where one is lost); returns
+    /// `{behaviour: probability}`.
     fn update<'py>(&mut self, py: Python<'py>, frame: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyDict>> {
-        let n_features = self.cell.borrow_owner().model().leaves().n_features();
-        let f = convert::frame(frame, n_features)?;
-        let p = self.cell.with_dependent_mut(|_, d| d.update(&f)).map_err(err)?;
+        let leaves = self.cell.borrow_owner().model().leaves();
+        let n_features = leaves.n_features();
+        let p = if leaves.signature_kind() == SignatureKind::Bernoulli && !has_nan(frame)? {
+            let f = convert::frame(frame, n_features)?;
+            self.cell.with_dependent_mut(|_, d| d.update(&f))
+        } else {
+            let f = convert::float_frame(frame, n_features)?;
+            self.cell.with_dependent_mut(|_, d| d.update_values(&f))
+        }
+        .map_err(err)?;
         let names = self.cell.borrow_owner().table().behaviours().to_vec();
         convert::behaviour_dict(py, &names, &p)
     }

@@ -444,3 +444,53 @@ def test_a_task_induced_from_leaf_sequences_is_the_chair(tmp_path):
     assert again.name == "chair_induced" and again.trajectory_count == chair.trajectory_count
     with pytest.raises(ValueError, match="empty"):
         sp.Task.induce_sequences([["a"], []])
+
+
+def test_task_hmm_on_sensor_data_is_near_the_floor(tmp_path):
+    """`TaskHMM.fit(..., emission="gaussian")` on continuous features with
+    lost values, transferred to the other chair order: near the floor that
+    knows the signatures and the spread; online answers equal the offline
+    rows; the learned leaves survive save/load. Binary features with lost
+    values fit Bernoulli signatures over the same NaN."""
+    import pathlib
+
+    root = pathlib.Path(__file__).resolve().parents[3] / "configs" / "tasks"
+    chair, other = sp.Task.load(root / "chair.toml"), sp.Task.load(root / "chair_transfer.toml")
+    sigs = sp.signatures(chair, 5, 7)
+    obs = dict(observation="gaussian:0.5", dropout=0.2)
+    X, lengths, Y = sp.simulate(chair, 300, seed=1, signatures=sigs, **obs)
+    model = sp.TaskHMM.fit(chair, X, lengths, emission="gaussian", n_iter=60)
+    assert model.emission == "gaussian"
+    assert all(np.all(v > 0) for v in model.variances.values())
+    ends = np.cumsum(lengths)
+    model = model.label(X[: ends[9]], lengths[:10], Y[: ends[9]], chair.behaviours)
+    for task in (chair, other):
+        m = model if task is chair else model.on(task)
+        Xt, lt, Yt = sp.simulate(task, 60, seed=2, signatures=sigs, **obs)
+        P = m.predict_proba(Xt, lt, pooling="per_leaf")
+        F = sp.BayesFloor(task, sigs, observation="gaussian:0.5").predict_proba(Xt, lt)
+        keep = ~np.isnan(P[:, 0])
+        np.testing.assert_array_equal(np.isnan(F[:, 0]), ~keep)
+        errors = sp.count_errors(sp.decide(P[keep]), Yt[keep]) / len(lt)
+        floor = sp.count_errors(sp.decide(F[keep]), Yt[keep]) / len(lt)
+        assert errors <= floor + 0.5, (task.name, errors, floor)
+    # Online, frame by frame (NaN included), the offline rows.
+    online = model.online(delay=1, pooling="per_leaf")
+    P = model.predict_proba(Xt[: lt[0]], lt[:1], pooling="per_leaf")
+    for t in range(lt[0] - 1):
+        row = online.update(Xt[t])
+        np.testing.assert_allclose([row[b] for b in model.behaviours], P[t + 1], atol=1e-12)
+    model.save(tmp_path / "g.json")
+    back = sp.TaskHMM.load(tmp_path / "g.json", chair)
+    np.testing.assert_array_equal(back.predict_proba(X[:50], [50], pooling="per_leaf"),
+                                  model.predict_proba(X[:50], [50], pooling="per_leaf"))
+    with pytest.raises(ValueError, match="Bernoulli"):
+        sp.TaskHMM.fit(chair, X, lengths, emission="gaussian", deviations=True)
+    with pytest.raises(ValueError, match="emission"):
+        sp.TaskHMM.fit(chair, X, lengths, emission="poisson")
+    # Binary features, some lost: Bernoulli signatures over the NaN.
+    Xb, lb, Yb = sp.simulate(chair, 200, seed=3, signatures=sigs, dropout=0.3)
+    mb = sp.TaskHMM.fit(chair, Xb, lb, n_iter=40, n_restarts=1)
+    assert mb.emission == "bernoulli" and mb.variances is None
+    assert np.isfinite(mb.score(Xb, lb))
+    assert len(mb.decode(Xb[: lb[0]], lb[:1])) == lb[0]

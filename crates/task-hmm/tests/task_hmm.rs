@@ -697,22 +697,35 @@ fn leaf_model_file_round_trips_and_rejects_bad_files() {
         let text = m.to_json();
         assert_eq!(LeafModel::from_json(&text).unwrap(), m);
         // Damaged copies are errors that say what is wrong.
-        let bad = text.replacen("\"version\": 3", "\"version\": 7", 1);
+        let bad = text.replacen("\"version\": 4", "\"version\": 7", 1);
         assert!(
             matches!(LeafModel::from_json(&bad), Err(TaskHmmError::Format { message }) if message.contains("version"))
         );
-        // Files of version 1 (before deviation rates) and 2 (before
-        // `duration_kind`) read the same.
-        let old = text.replacen("\n  \"duration_kind\": \"counts\",", "", 1);
-        assert_ne!(old, text);
+        // Files of version 1 (before deviation rates), 2 (before
+        // `duration_kind`) and 3 (before `signatures`) read the same.
+        let v3 = text.replacen("\n  \"signatures\": \"bernoulli\",", "", 1);
+        assert_ne!(v3, text);
+        assert_eq!(LeafModel::from_json(&v3.replacen("\"version\": 4", "\"version\": 3", 1)).unwrap(), m);
+        let old = v3.replacen("\n  \"duration_kind\": \"counts\",", "", 1);
+        assert_ne!(old, v3);
         for v in [1, 2] {
             assert_eq!(
-                LeafModel::from_json(&old.replacen("\"version\": 3", &format!("\"version\": {v}"), 1)).unwrap(),
+                LeafModel::from_json(&old.replacen("\"version\": 4", &format!("\"version\": {v}"), 1)).unwrap(),
                 m
             );
         }
         // ... but not with a field they did not have.
-        assert!(LeafModel::from_json(&text.replacen("\"version\": 3", "\"version\": 2", 1)).is_err());
+        assert!(LeafModel::from_json(&v3.replacen("\"version\": 4", "\"version\": 2", 1)).is_err());
+        assert!(LeafModel::from_json(&text.replacen("\"version\": 4", "\"version\": 3", 1)).is_err());
+        let bad = text.replacen("\"signatures\": \"bernoulli\"", "\"signatures\": \"poisson\"", 1);
+        assert!(
+            matches!(LeafModel::from_json(&bad), Err(TaskHmmError::Format { message }) if message.contains("signatures"))
+        );
+        // Gaussian signatures need their variances.
+        let bad = text.replacen("\"signatures\": \"bernoulli\"", "\"signatures\": \"gaussian\"", 1);
+        assert!(
+            matches!(LeafModel::from_json(&bad), Err(TaskHmmError::Format { message }) if message.contains("variance"))
+        );
         let bad = text.replacen("\"duration_kind\": \"counts\"", "\"duration_kind\": \"weeks\"", 1);
         assert!(
             matches!(LeafModel::from_json(&bad), Err(TaskHmmError::Format { message }) if message.contains("duration_kind"))

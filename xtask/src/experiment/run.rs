@@ -352,7 +352,12 @@ fn train_labels(p: &Prepared, data: &RunData) -> Vec<Vec<Vec<bool>>> {
 /// The `d` labeled demos of a run (drawn with replacement from the training
 /// set, seed path `[3, d]`), with their frames from `train` (the paper's 0/1
 /// sequences or the recordings): the same for every predictor.
-fn demos<'a, S>(train: &'a [S], labels: &'a [Vec<Vec<bool>>], run_seed: u64, d: usize) -> Vec<(&'a S, &'a [Vec<bool>])> {
+fn demos<'a, S>(
+    train: &'a [S],
+    labels: &'a [Vec<Vec<bool>>],
+    run_seed: u64,
+    d: usize,
+) -> Vec<(&'a S, &'a [Vec<bool>])> {
     let picks = draw_with_replacement(train.len(), d, &mut seed::rng(DatasetSeeds::demos(run_seed, d)));
     picks.iter().map(|&i| (&train[i], labels[i].as_slice())).collect()
 }

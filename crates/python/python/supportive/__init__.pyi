@@ -387,7 +387,15 @@ class TaskHMM:
     @property
     def n_states(self) -> int: ...
     @property
-    def signatures(self) -> dict[str, np.ndarray]: ...
+    def signatures(self) -> dict[str, np.ndarray]:
+        """``{leaf: signature}``: P(feature = 1) (``emission == "bernoulli"``)
+        or each feature's mean (``"gaussian"``)."""
+    @property
+    def emission(self) -> str:
+        """``"bernoulli"`` or ``"gaussian"``."""
+    @property
+    def variances(self) -> Optional[dict[str, np.ndarray]]:
+        """``{leaf: variances}`` of Gaussian signatures (``None``: Bernoulli)."""
     @property
     def durations(self) -> dict[str, np.ndarray]:
         """``{leaf: stay}``: P(another frame after the c-th), per frame count
@@ -415,12 +423,16 @@ class TaskHMM:
         emission_floor: float = 1e-3,
         n_jobs: int = 1,
         deviations: bool = False,
+        emission: str = "bernoulli",
     ) -> "TaskHMM":
         """EM on unlabeled frames (``duration_states=None`` or ``"auto"``: chosen
         from the data; a number of duration states per leaf, 0 for one frame
         per leaf; ``"phases:P"``: P phases per leaf, for long leaves).
         ``deviations=True``: the robust model, with states for pauses, repeats,
-        foreign actions, skipped and swapped steps, their rates learned by EM."""
+        foreign actions, skipped and swapped steps, their rates learned by EM.
+        ``emission="gaussian"``: continuous features, a mean and a variance per
+        leaf and feature (strict model only). NaN in ``X`` is a lost value,
+        marginalised by every method."""
     @property
     def deviations(self) -> Optional[dict[str, float]]:
         """The learned rates per step (``None`` for the strict model)."""
