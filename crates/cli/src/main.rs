@@ -131,8 +131,11 @@ enum Command {
         /// cell is a missing value for all but `bernoulli`. Columns of
         /// different families: consecutive blocks, `FAMILY*N` each
         /// (`gaussian:full*3,categorical,binary*2`; one block may leave out
-        /// its count and take the columns left).
-        #[arg(long, default_value = "bernoulli", conflicts_with = "task")]
+        /// its count and take the columns left). With `--task`, the
+        /// signatures' family: `bernoulli`, `binary` (Bernoulli signatures,
+        /// empty cells lost) or `gaussian` (a mean and a variance per leaf
+        /// and feature, empty cells lost).
+        #[arg(long, default_value = "bernoulli")]
         emission: String,
         /// Gaussian emissions: added to the data's variance of the start.
         #[arg(long, default_value_t = 1e-3)]
@@ -408,10 +411,12 @@ fn run(cmd: Command) -> anyhow::Result<()> {
             emission_floor,
             threads,
             output,
+            emission,
             ..
         } => {
             debug_assert!(states.is_none());
             task::fit(&task::FitTask {
+                emission: &emission,
                 data: &data,
                 task: &task_path,
                 output: &output,

@@ -6,9 +6,11 @@ use std::fs::File;
 use std::io::{BufReader, BufWriter, Write};
 use std::path::Path;
 
-use hmm_core::{Par, Sequence};
+use hmm_core::{Par, Recording, Sequence};
 use labels::Fallback;
-use task_hmm::{Behaviours, Durations, LeafModel, Pooling, Predictor, StatePrior, TaskFitConfig, TaskHmm};
+use task_hmm::{
+    Behaviours, Durations, LeafModel, Pooling, Predictor, SignatureKind, StatePrior, TaskFitConfig, TaskHmm,
+};
 
 use crate::data::{DataReader, input_error};
 use crate::{display, open_data, write_atomic};
@@ -60,18 +62,104 @@ fn check_features(
     Ok(())
 }
 
-/// Every sequence of a data file, with its labels.
-fn read_all(rdr: &mut DataReader<BufReader<File>>) -> anyhow::Result<Vec<crate::data::Record>> {
-    let mut out = Vec::new();
-    while let Some(r) = rdr.next_sequence()? {
-        out.push(r);
+/// The frames of a data file as a task model reads them: the paper's 0/1
+/// sequences, or recordings of values (empty cells lost).
+enum Data {
+    Binary(Vec<Sequence>),
+    Values(Vec<Recording>),
+}
+
+impl Data {
+    fn len(&self) -> usize {
+        match self {
+            Data::Binary(s) => s.len(),
+            Data::Values(r) => r.len(),
+        }
     }
-    Ok(out)
+    fn frames(&self) -> usize {
+        match self {
+            Data::Binary(s) => s.iter().map(Sequence::len).sum(),
+            Data::Values(r) => r.iter().map(Recording::len).sum(),
+        }
+    }
+}
+
+/// `$body` with `$x` bound to the frames of either kind.
+macro_rules! with_data {
+    ($data:expr, |$x:ident| $body:expr) => {
+        match $data {
+            Data::Binary($x) => $body,
+            Data::Values($x) => $body,
+        }
+    };
+}
+
+/// One sequence of a data file: 0/1 frames with nothing lost become a
+/// `Sequence` (the paper's path) unless `values` asks for a recording.
+enum One {
+    Binary(Sequence),
+    Values(Recording),
+}
+
+/// The next sequence of a data file and its labels: strict 0/1 for
+/// `Bernoulli` signatures read `strict`; otherwise real values with empty
+/// cells lost, a sequence of 0s and 1s only becoming a `Sequence` unless
+/// the signatures are Gaussian.
+fn next_one(
+    rdr: &mut DataReader<BufReader<File>>,
+    kind: SignatureKind,
+    strict: bool,
+) -> anyhow::Result<Option<(String, One, Vec<Vec<bool>>)>> {
+    if strict && kind == SignatureKind::Bernoulli {
+        return Ok(rdr.next_sequence()?.map(|r| (r.id, One::Binary(r.seq), r.labels)));
+    }
+    let Some(r) = rdr.next_recording()? else { return Ok(None) };
+    let f = r.rec.n_features();
+    let binary = (0..r.rec.len()).all(|t| r.rec.frame(t).iter().all(|&v| v == 0.0 || v == 1.0));
+    let one = if binary && kind == SignatureKind::Bernoulli {
+        let bits = (0..r.rec.len()).flat_map(|t| r.rec.frame(t).iter().map(|&v| u8::from(v == 1.0))).collect();
+        One::Binary(Sequence::new(f, bits)?)
+    } else {
+        One::Values(r.rec)
+    };
+    Ok(Some((r.id, one, r.labels)))
+}
+
+/// Every sequence of a data file, with its labels, as one kind of frames
+/// ([`next_one`]; recordings for all when any sequence needs one).
+fn read_all(
+    rdr: &mut DataReader<BufReader<File>>,
+    kind: SignatureKind,
+    strict: bool,
+) -> anyhow::Result<(Data, Vec<Vec<Vec<bool>>>)> {
+    let mut ones = Vec::new();
+    let mut labels = Vec::new();
+    while let Some((_, one, l)) = next_one(rdr, kind, strict)? {
+        ones.push(one);
+        labels.push(l);
+    }
+    if ones.iter().all(|o| matches!(o, One::Binary(_))) {
+        let seqs = ones.into_iter().filter_map(|o| if let One::Binary(s) = o { Some(s) } else { None }).collect();
+        return Ok((Data::Binary(seqs), labels));
+    }
+    let recs = ones
+        .into_iter()
+        .map(|o| match o {
+            One::Values(r) => r,
+            One::Binary(s) => {
+                let v = s.frames().flat_map(|fr| fr.iter().map(|&b| f64::from(b))).collect();
+                Recording::new(s.n_features(), v).expect("a sequence's frames make a recording")
+            }
+        })
+        .collect();
+    Ok((Data::Values(recs), labels))
 }
 
 /// Settings of `fit --task`.
 pub struct FitTask<'a> {
     pub data: &'a Path,
+    /// `bernoulli`, `binary` or `gaussian`.
+    pub emission: &'a str,
     pub task: &'a Path,
     pub output: &'a Path,
     pub duration_states: &'a str,
@@ -92,10 +180,23 @@ pub fn fit(a: &FitTask<'_>) -> anyhow::Result<()> {
     if !(0.0..0.5).contains(&a.emission_floor) {
         return Err(input_error("--emission-floor", None, format!("{} is not in [0, 0.5)", a.emission_floor)));
     }
+    let (kind, strict) = match a.emission {
+        "bernoulli" => (SignatureKind::Bernoulli, true),
+        "binary" => (SignatureKind::Bernoulli, false),
+        "gaussian" => (SignatureKind::Gaussian, false),
+        other => {
+            return Err(input_error(
+                "--emission",
+                None,
+                format!("`{other}`: the task-structured model's signatures are bernoulli, binary or gaussian"),
+            ));
+        }
+    };
     let mut rdr = open_data(a.data)?;
-    let seqs: Vec<Sequence> = read_all(&mut rdr)?.into_iter().map(|r| r.seq).collect();
+    let (data, _) = read_all(&mut rdr, kind, strict)?;
     let par = if a.threads == 1 { Par::Seq } else { Par::rayon(a.threads) };
     let cfg = TaskFitConfig::new()
+        .with_signatures(kind)
         .with_start_row(a.start_row)
         .with_durations(durations)
         .with_restarts(a.restarts.max(1))
@@ -105,13 +206,9 @@ pub fn fit(a: &FitTask<'_>) -> anyhow::Result<()> {
         .with_emission_floor(a.emission_floor)
         .with_deviations(a.deviations)
         .with_parallelism(par);
-    eprintln!(
-        "fitting the structure of task `{}` to {} sequences ({} frames)",
-        task.name(),
-        seqs.len(),
-        seqs.iter().map(Sequence::len).sum::<usize>()
-    );
-    let r = task_hmm::fit(&task, &seqs, &cfg).map_err(|e| input_error(&display(a.data), None, e.to_string()))?;
+    eprintln!("fitting the structure of task `{}` to {} sequences ({} frames)", task.name(), data.len(), data.frames());
+    let r = with_data!(&data, |x| task_hmm::fit(&task, x, &cfg))
+        .map_err(|e| input_error(&display(a.data), None, e.to_string()))?;
     for (i, ll) in r.trace.iter().enumerate() {
         eprintln!("iteration {i:4}: log-likelihood {ll:.6}");
     }
@@ -162,13 +259,13 @@ pub fn adapt(a: &AdaptTask<'_>) -> anyhow::Result<()> {
         return Err(input_error("--emission-floor", None, format!("{} is not in [0, 0.5)", a.emission_floor)));
     }
     let (leaves, task, m, mut rdr) = loaded(a.model, a.data, a.task)?;
-    let seqs: Vec<Sequence> = read_all(&mut rdr)?.into_iter().map(|r| r.seq).collect();
+    let (data, _) = read_all(&mut rdr, leaves.leaves.signature_kind(), false)?;
     let cfg = TaskFitConfig::new()
         .with_max_iterations(a.max_iterations)
         .with_tolerance(a.tolerance)
         .with_emission_floor(a.emission_floor)
         .with_parallelism(if a.threads == 1 { Par::Seq } else { Par::rayon(a.threads) });
-    let r = m.adapt_deviations(&task, &seqs, &cfg).map_err(|e| match e {
+    let r = with_data!(&data, |x| m.adapt_deviations(&task, x, &cfg)).map_err(|e| match e {
         task_hmm::TaskHmmError::NotRobust { .. } => input_error(&display(a.model), None, e.to_string()),
         _ => input_error(&display(a.data), None, e.to_string()),
     })?;
@@ -194,10 +291,13 @@ pub fn label(model: &Path, demos: &Path, task_path: &Path, state_prior: &str, ou
             _ => return Err(input_error("--state-prior", None, format!("`{v}` is not `auto` or a number >= 0"))),
         },
     };
-    let records = read_all(&mut rdr)?;
-    let pairs: Vec<(&Sequence, &[Vec<bool>])> = records.iter().map(|r| (&r.seq, r.labels.as_slice())).collect();
-    let b = Behaviours::estimate(&m, rdr.label_names.clone(), &pairs, Fallback::Marginal, prior)
-        .map_err(|e| input_error(&display(demos), None, e.to_string()))?;
+    let (data, labels) = read_all(&mut rdr, leaves.leaves.signature_kind(), false)?;
+    let names = rdr.label_names.clone();
+    let b = with_data!(&data, |x| {
+        let pairs: Vec<_> = x.iter().zip(&labels).map(|(s, l)| (s, l.as_slice())).collect();
+        Behaviours::estimate(&m, names, &pairs, Fallback::Marginal, prior)
+    })
+    .map_err(|e| input_error(&display(demos), None, e.to_string()))?;
     if !b.unvisited().is_empty() {
         eprintln!("leaves no demo visited (they take each behaviour's frequency): {}", b.unvisited().join(", "));
     }
@@ -232,10 +332,16 @@ fn loaded(
 
 pub fn score(model: &Path, data: &Path, task_path: &Path) -> anyhow::Result<()> {
     let (m, mut rdr) = model_and_data(model, data, task_path)?;
+    let kind = m.leaves().signature_kind();
     let mut out = BufWriter::new(std::io::stdout().lock());
     writeln!(out, "sequence,loglik")?;
-    while let Some(r) = rdr.next_sequence()? {
-        writeln!(out, "{},{}", r.id, m.hmm().log_likelihood(&r.seq)?)?;
+    while let Some((id, one, _)) = next_one(&mut rdr, kind, false)? {
+        let ll = match &one {
+            One::Binary(s) => m.hmm().log_likelihood(s),
+            One::Values(r) => m.hmm().log_likelihood(r),
+        }
+        .map_err(|e| input_error(&display(data), None, format!("sequence `{id}`: {e}")))?;
+        writeln!(out, "{id},{ll}")?;
     }
     Ok(out.flush()?)
 }
@@ -244,9 +350,22 @@ pub fn decode(model: &Path, data: &Path, task_path: &Path) -> anyhow::Result<()>
     let (m, mut rdr) = model_and_data(model, data, task_path)?;
     let mut out = BufWriter::new(std::io::stdout().lock());
     writeln!(out, "sequence,log_probability,leaves,kinds,skipped")?;
-    while let Some(r) = rdr.next_sequence()? {
-        let one = std::slice::from_ref(&r.seq);
-        match (m.viterbi_paths(one, Par::Seq), m.decode(one, Par::Seq)) {
+    let kind = m.leaves().signature_kind();
+    while let Some((id, one, _)) = next_one(&mut rdr, kind, false)? {
+        let paths = match &one {
+            One::Binary(s) => {
+                let one = std::slice::from_ref(s);
+                (m.viterbi_paths(one, Par::Seq), m.decode(one, Par::Seq))
+            }
+            One::Values(r) => {
+                let one = std::slice::from_ref(r);
+                (m.viterbi_paths(one, Par::Seq), m.decode(one, Par::Seq))
+            }
+        };
+        if let (Err(task_hmm::TaskHmmError::Hmm(e)), _) = &paths {
+            return Err(input_error(&display(data), None, format!("sequence `{id}`: {e}")));
+        }
+        match paths {
             (Ok(v), Ok(d)) => {
                 let frames = &d[0];
                 let leaves: Vec<&str> = frames.iter().map(|f| f.leaf.as_deref().unwrap_or("-")).collect();
@@ -258,14 +377,14 @@ pub fn decode(model: &Path, data: &Path, task_path: &Path) -> anyhow::Result<()>
                 writeln!(
                     out,
                     "{},{},{},{},{}",
-                    r.id,
+                    id,
                     v[0].log_probability,
                     leaves.join(" "),
                     kinds.join(" "),
                     skipped.join(" ")
                 )?;
             }
-            _ => writeln!(out, "{},-inf,,,", r.id)?,
+            _ => writeln!(out, "{id},-inf,,,")?,
         }
     }
     Ok(out.flush()?)

@@ -934,3 +934,106 @@ fn columns_of_different_families_fit_as_blocks() {
     assert!(!x.exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The task-structured model on sensor data: Gaussian signatures fitted on
+/// continuous features with empty (lost) cells, labeled, scored, decoded and
+/// streamed (empty fields lost), each answer equal to the library's; binary
+/// features with lost cells fit Bernoulli signatures (`--emission binary`).
+#[test]
+fn task_model_on_sensor_data() {
+    let dir = tmp("task-sensor");
+    let (train, leaves, labeled) = (dir.join("train.csv"), dir.join("leaves.json"), dir.join("labeled.json"));
+    let chair = tasks().join("chair.toml");
+    ok(bin()
+        .args(["simulate", "--task"])
+        .arg(&chair)
+        .args(["--sequences", "150", "--seed", "4", "--observation", "gaussian:0.4", "--dropout", "0.2", "-o"])
+        .arg(&train)
+        .output()
+        .unwrap());
+    let fit = |emission: &str, data: &Path, out: &Path| {
+        ok(bin()
+            .arg("fit")
+            .arg(data)
+            .arg("--task")
+            .arg(&chair)
+            .args(["--emission", emission, "--restarts", "1", "--max-iterations", "40", "-o"])
+            .arg(out)
+            .output()
+            .unwrap())
+    };
+    fit("gaussian", &train, &leaves);
+    let file = task_hmm::LeafModel::from_json(&std::fs::read_to_string(&leaves).unwrap()).unwrap();
+    assert_eq!(file.leaves.signature_kind(), task_hmm::SignatureKind::Gaussian);
+    ok(bin().arg("label").arg(&leaves).arg(&train).arg("--task").arg(&chair).arg("-o").arg(&labeled).output().unwrap());
+    let scores = ok(bin().arg("score").arg(&labeled).arg(&train).arg("--task").arg(&chair).output().unwrap());
+    assert_eq!(scores.lines().count(), 151);
+    assert!(scores.lines().skip(1).all(|l| l.split(',').nth(1).unwrap().parse::<f64>().unwrap().is_finite()));
+    let decoded = ok(bin().arg("decode").arg(&labeled).arg(&train).arg("--task").arg(&chair).output().unwrap());
+    assert!(decoded.lines().nth(1).unwrap().contains("step"), "{decoded}");
+    // Streamed: the first sequence's frames, lost values as empty fields,
+    // each answer the library's online predictor's.
+    let text = std::fs::read_to_string(&train).unwrap();
+    let rows: Vec<&str> = text.lines().skip(1).take_while(|l| l.starts_with("0,")).collect();
+    let stdin: String = rows.iter().map(|r| r.split(',').take(7).collect::<Vec<_>>().join(",") + "\n").collect();
+    let mut child = bin()
+        .arg("predict")
+        .arg(&labeled)
+        .arg("--task")
+        .arg(&chair)
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::io::Write::write_all(&mut child.stdin.take().unwrap(), stdin.as_bytes()).unwrap();
+    let out = ok(child.wait_with_output().unwrap());
+    let lab = task_hmm::LeafModel::from_json(&std::fs::read_to_string(&labeled).unwrap()).unwrap();
+    let task = htm::load(&std::fs::read_to_string(&chair).unwrap(), "chair.toml", |inc, _| {
+        Ok((std::fs::read_to_string(tasks().join(inc)).unwrap(), inc.to_owned()))
+    })
+    .unwrap();
+    let model = task_hmm::TaskHmm::new(&task, &lab.leaves).unwrap();
+    let p = task_hmm::Predictor::new(model, lab.behaviours.as_ref().unwrap(), task_hmm::Pooling::Auto).unwrap();
+    let mut online = p.online(1);
+    assert_eq!(out.lines().count(), rows.len());
+    for (line, row) in out.lines().zip(&rows) {
+        let v: Vec<f64> =
+            row.split(',').skip(2).take(5).map(|x| if x.is_empty() { f64::NAN } else { x.parse().unwrap() }).collect();
+        let want = online.update_values(&v).unwrap();
+        let got: serde_json::Value = serde_json::from_str(line).unwrap();
+        for (b, w) in p.table().behaviours().iter().zip(&want) {
+            let g = got["probabilities"][b].as_f64().unwrap();
+            assert!((g - w).abs() < 1e-12, "{b}: {g} vs {w}");
+        }
+    }
+    // Binary features with lost cells: Bernoulli signatures.
+    let lost = dir.join("lost.csv");
+    ok(bin()
+        .args(["simulate", "--task"])
+        .arg(&chair)
+        .args(["--sequences", "60", "--seed", "5", "--dropout", "0.3", "-o"])
+        .arg(&lost)
+        .output()
+        .unwrap());
+    let binary = dir.join("binary.json");
+    fit("binary", &lost, &binary);
+    let file = task_hmm::LeafModel::from_json(&std::fs::read_to_string(&binary).unwrap()).unwrap();
+    assert_eq!(file.leaves.signature_kind(), task_hmm::SignatureKind::Bernoulli);
+    let scores = ok(bin().arg("score").arg(&binary).arg(&lost).arg("--task").arg(&chair).output().unwrap());
+    assert_eq!(scores.lines().count(), 61);
+    // The strict default refuses empty cells; other families are refused.
+    bad(bin().arg("fit").arg(&lost).arg("--task").arg(&chair).arg("-o").arg(dir.join("x.json")), "lost.csv");
+    bad(
+        bin()
+            .arg("fit")
+            .arg(&lost)
+            .arg("--task")
+            .arg(&chair)
+            .args(["--emission", "poisson", "-o"])
+            .arg(dir.join("x.json")),
+        "bernoulli, binary or gaussian",
+    );
+    assert!(!dir.join("x.json").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -566,6 +566,12 @@ impl OnlinePredictor<'_> {
         self.filter.reset();
     }
 
+    /// The task-structured model it filters with.
+    #[must_use]
+    pub fn model(&self) -> &TaskHmm {
+        self.model
+    }
+
     /// Frames seen in the current sequence.
     #[must_use]
     pub fn steps(&self) -> usize {

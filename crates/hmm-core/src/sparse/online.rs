@@ -140,6 +140,11 @@ impl<'m> SparseOnlineFilter<'m> {
         if frame.len() != model.n_features() {
             return Err(HmmError::FrameLength { expected: model.n_features(), found: frame.len() });
         }
+        if model.cache.bernoulli && frame.iter().all(|&v| v == 0.0 || v == 1.0) {
+            // Nothing lost: the 0/1 path, the same bits as `update`.
+            let bits: Vec<u8> = frame.iter().map(|&v| u8::from(v == 1.0)).collect();
+            return self.update(&bits);
+        }
         let view = faer::MatRef::from_row_major_slice(frame, 1, frame.len());
         model.emission().check_frames(view)?;
         let mut per_group = faer::Mat::zeros(0, 0);
