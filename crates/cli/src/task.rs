@@ -101,6 +101,9 @@ enum One {
     Values(Recording),
 }
 
+/// A sequence's id, frames and label rows.
+type Labeled = (String, One, Vec<Vec<bool>>);
+
 /// The next sequence of a data file and its labels: strict 0/1 for
 /// `Bernoulli` signatures read `strict`; otherwise real values with empty
 /// cells lost, a sequence of 0s and 1s only becoming a `Sequence` unless
@@ -109,7 +112,7 @@ fn next_one(
     rdr: &mut DataReader<BufReader<File>>,
     kind: SignatureKind,
     strict: bool,
-) -> anyhow::Result<Option<(String, One, Vec<Vec<bool>>)>> {
+) -> anyhow::Result<Option<Labeled>> {
     if strict && kind == SignatureKind::Bernoulli {
         return Ok(rdr.next_sequence()?.map(|r| (r.id, One::Binary(r.seq), r.labels)));
     }
