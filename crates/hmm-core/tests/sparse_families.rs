@@ -15,7 +15,13 @@ const NAN: f64 = f64::NAN;
 /// Three emitting states and one silent one: 0 -> {0, 1, silent}, 1 ->
 /// {1, 2}, 2 -> {2, silent}, silent -> {0, 2}; states 0 and 2 share group 0.
 fn tiny(emission: Emission) -> SparseHmm {
-    SparseHmm::with_family(
+    let (start, rows, groups) = tiny_structure();
+    SparseHmm::with_family(start, rows, groups, emission).unwrap()
+}
+
+/// The start, edges and groups of [`tiny`].
+fn tiny_structure() -> (Vec<f64>, Vec<Vec<(usize, f64)>>, Vec<Option<usize>>) {
+    (
         vec![0.7, 0.3, 0.0, 0.0],
         vec![
             vec![(0, 0.5), (1, 0.3), (3, 0.2)],
@@ -24,9 +30,7 @@ fn tiny(emission: Emission) -> SparseHmm {
             vec![(0, 0.25), (2, 0.75)],
         ],
         vec![Some(0), Some(1), Some(0), None],
-        emission,
     )
-    .unwrap()
 }
 
 /// The transitions between emitting states, the silent state eliminated by hand.
@@ -145,18 +149,8 @@ fn a_tied_gaussian_model_with_a_silent_state_and_missing_values_matches_enumerat
 #[test]
 fn a_bernoulli_model_reads_sequences_and_recordings_with_lost_values_alike() {
     let e = Mat::from_fn(2, 3, |g, f| [[0.9, 0.2, 0.6], [0.1, 0.7, 0.3]][g][f]);
-    let m = SparseHmm::with_silent_states(
-        vec![0.7, 0.3, 0.0, 0.0],
-        vec![
-            vec![(0, 0.5), (1, 0.3), (3, 0.2)],
-            vec![(1, 0.6), (2, 0.4)],
-            vec![(2, 0.9), (3, 0.1)],
-            vec![(0, 0.25), (2, 0.75)],
-        ],
-        vec![Some(0), Some(1), Some(0), None],
-        e.clone(),
-    )
-    .unwrap();
+    let (start, rows, groups) = tiny_structure();
+    let m = SparseHmm::with_silent_states(start, rows, groups, e.clone()).unwrap();
     let bits = [1u8, 0, 1, 0, 1, 0, 1, 1, 0, 0, 0, 1];
     let seq = Sequence::new(3, bits.to_vec()).unwrap();
     let rec = Recording::new(3, bits.iter().map(|&b| f64::from(b)).collect()).unwrap();

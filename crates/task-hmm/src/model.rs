@@ -204,12 +204,6 @@ impl Leaves {
         leaves: BTreeMap<String, LeafParams>,
         trained_on: TrainedOn,
     ) -> Result<Self, TaskHmmError> {
-        if n_features == 0 {
-            return Err(TaskHmmError::BadLeaves { message: "no features".into() });
-        }
-        if leaves.is_empty() {
-            return Err(TaskHmmError::BadLeaves { message: "no leaves".into() });
-        }
         Self::checked(n_features, start_row, duration_states, leaves, None, trained_on)
     }
 

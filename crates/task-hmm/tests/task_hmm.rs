@@ -28,6 +28,17 @@ fn trained_on(task: &Task) -> TrainedOn {
     TrainedOn { task: task.name().to_owned(), canonical: task.canonical_form(), symmetries: Vec::new() }
 }
 
+/// A task of four leaves with fixed signatures and no symmetries.
+fn four_leaves() -> Task {
+    Task::from_toml(
+        "root = \"r\"\n[leaves.a]\nsignature = [0.9, 0.1, 0.5, 0.2]\n[leaves.b]\nsignature = [0.2, 0.8, 0.7, 0.1]\n\
+         [leaves.c]\nsignature = [0.6, 0.6, 0.1, 0.9]\n[leaves.d]\nsignature = [0.1, 0.3, 0.9, 0.5]\n\
+         [nodes.r]\nsequential = [\"p\", \"d\"]\n[nodes.p]\nparallel = [\"a\", \"bc\"]\n[nodes.bc]\nsequential = [\"b\", \"c\"]\n",
+        "fixed.toml",
+    )
+    .unwrap()
+}
+
 /// Leaves with the true signatures and durations `stay`.
 fn true_leaves(task: &Task, sigs: &Signatures, stay: &[f64], start_row: bool) -> Leaves {
     let f = sigs.n_features();
@@ -232,13 +243,7 @@ fn phases_equal_the_per_count_model_of_their_law() {
 /// each leaf: a standard error of at most 0.013).
 #[test]
 fn fit_recovers_the_signatures() {
-    let task = Task::from_toml(
-        "root = \"r\"\n[leaves.a]\nsignature = [0.9, 0.1, 0.5, 0.2]\n[leaves.b]\nsignature = [0.2, 0.8, 0.7, 0.1]\n\
-         [leaves.c]\nsignature = [0.6, 0.6, 0.1, 0.9]\n[leaves.d]\nsignature = [0.1, 0.3, 0.9, 0.5]\n\
-         [nodes.r]\nsequential = [\"p\", \"d\"]\n[nodes.p]\nparallel = [\"a\", \"bc\"]\n[nodes.bc]\nsequential = [\"b\", \"c\"]\n",
-        "fixed.toml",
-    )
-    .unwrap();
+    let task = four_leaves();
     assert!(task.symmetries().is_empty());
     let sigs = Signatures::for_task(&task, 4, &mut seed::rng(1)).unwrap();
     let data = seqs(&simulate_many(&task, &sigs, &ObsConfig::new(4), 1500, 2).unwrap());
@@ -950,13 +955,7 @@ fn with_true_gaussian_signatures_it_is_the_bayes_floor() {
 /// survive the model file.
 #[test]
 fn fit_recovers_gaussian_signatures() {
-    let task = Task::from_toml(
-        "root = \"r\"\n[leaves.a]\nsignature = [0.9, 0.1, 0.5, 0.2]\n[leaves.b]\nsignature = [0.2, 0.8, 0.7, 0.1]\n\
-         [leaves.c]\nsignature = [0.6, 0.6, 0.1, 0.9]\n[leaves.d]\nsignature = [0.1, 0.3, 0.9, 0.5]\n\
-         [nodes.r]\nsequential = [\"p\", \"d\"]\n[nodes.p]\nparallel = [\"a\", \"bc\"]\n[nodes.bc]\nsequential = [\"b\", \"c\"]\n",
-        "fixed.toml",
-    )
-    .unwrap();
+    let task = four_leaves();
     let sigs = Signatures::for_task(&task, 4, &mut seed::rng(1)).unwrap();
     let sd = 0.3;
     let obs = ObsConfig::new(4).with_features(Features::Gaussian { sd }).with_dropout("0.1".parse().unwrap());
