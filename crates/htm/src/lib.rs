@@ -40,6 +40,7 @@ mod error;
 mod exec;
 mod file;
 mod induce;
+mod rearrange;
 mod symmetry;
 mod task;
 
@@ -48,6 +49,7 @@ pub use exec::{Edge, ExecChain, ExecState};
 pub use file::{Combination, KindDef, LeafDef, NodeDef, RuleDef, TaskFile};
 pub use induce::{Induced, induce, induce_with};
 pub use num_bigint::BigUint;
+pub use rearrange::{ALL_ORDERS_UP_TO, Rearrangement};
 pub use task::{Leaf, LeafId, Rule, Task};
 
 /// Most nested `include` levels followed by [`load`].

@@ -212,6 +212,12 @@ impl Task {
         Self::from_file(&file)
     }
 
+    /// The same task under another name.
+    #[must_use]
+    pub fn renamed(&self, name: &str) -> Task {
+        Task { name: name.to_owned(), ..self.clone() }
+    }
+
     /// The task's name.
     #[must_use]
     pub fn name(&self) -> &str {

@@ -57,6 +57,7 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+mod arrangement;
 mod behaviours;
 pub mod deviations;
 #[cfg(feature = "serde")]
@@ -64,6 +65,7 @@ mod io;
 mod model;
 mod states;
 
+pub use arrangement::{Arrangement, MIN_GAIN, rearrange};
 pub use behaviours::{Behaviours, OnlinePredictor, PerState, Pooling, Predictor, StatePrior};
 #[cfg(feature = "serde")]
 pub use io::{FORMAT, LeafModel, VERSION};

@@ -981,3 +981,41 @@ fn fit_recovers_gaussian_signatures() {
     // Deviation states are Bernoulli only, for now.
     assert!(matches!(fit(&task, &data, &cfg.with_deviations(true)), Err(TaskHmmError::BadLeaves { .. })));
 }
+
+/// Transfer without the new task file: leaves learned on the chair (legs
+/// first); 30 unlabeled recordings of the other order move the chair's tree
+/// to the other order's (the same trajectories with the same
+/// probabilities), and the predictions on it are those of the true file.
+/// Recordings of the chair itself leave the tree where it is.
+#[test]
+fn rearranging_the_training_tree_finds_the_new_arrangement() {
+    let (chair, other) = (load("chair.toml"), load("chair_transfer.toml"));
+    let sigs = Signatures::for_tasks(&[&chair, &other], 5, &mut seed::rng(3)).unwrap();
+    let obs = ObsConfig::new(5);
+    let train = seqs(&simulate_many(&chair, &sigs, &obs, 500, 1).unwrap());
+    let fitted = fit(&chair, &train, &TaskFitConfig::new().with_seed(2)).unwrap();
+    let leaves = fitted.model.leaves();
+    let unlabeled = seqs(&simulate_many(&other, &sigs, &obs, 30, 2).unwrap());
+    let a = task_hmm::rearrange(leaves, &chair, "found", &unlabeled, 10).unwrap();
+    assert_eq!(a.task.canonical_form(), other.canonical_form(), "{:?}", a.moves);
+    assert_eq!(a.task.name(), "found");
+    assert!(a.log_likelihoods.windows(2).all(|w| w[1] > w[0]), "{:?}", a.log_likelihoods);
+    assert_eq!(a.moves.len() + 1, a.log_likelihoods.len());
+    // Its predictions are the true file's.
+    let names = chair.behaviours();
+    let labels: Vec<Vec<Vec<bool>>> =
+        simulate_many(&chair, &sigs, &obs, 500, 1).unwrap().iter().map(|t| t.labels(&chair, &names)).collect();
+    let demos: Vec<(&Sequence, &[Vec<bool>])> =
+        train.iter().zip(&labels).take(10).map(|(s, l)| (s, l.as_slice())).collect();
+    let b = Behaviours::estimate(&fitted.model, names, &demos, Fallback::Marginal, StatePrior::default()).unwrap();
+    let found = Predictor::new(TaskHmm::new(&a.task, leaves).unwrap(), &b, Pooling::PerLeaf).unwrap();
+    let truth = Predictor::new(TaskHmm::new(&other, leaves).unwrap(), &b, Pooling::PerLeaf).unwrap();
+    for s in &unlabeled[..5] {
+        assert_eq!(found.predict(s, 1).unwrap(), truth.predict(s, 1).unwrap());
+    }
+    // The chair's own recordings: no move.
+    let same = task_hmm::rearrange(leaves, &chair, "same", &train[..30], 10).unwrap();
+    assert!(same.moves.is_empty(), "{:?}", same.moves);
+    assert_eq!(same.task.canonical_form(), chair.canonical_form());
+    assert!(matches!(task_hmm::rearrange::<Sequence>(leaves, &chair, "x", &[], 10), Err(TaskHmmError::NoSequences)));
+}
