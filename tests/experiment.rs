@@ -259,10 +259,11 @@ fn sensor_data_experiments_score_the_family_hmm_and_the_floor() {
     {
         let cfg = base.join(format!("{name}.toml"));
         let text = format!(
-            "results = \"{out}\"\nname = \"{name}\"\ntrain_task = \"{t}/chair.toml\"\ntest_tasks = [\"{t}/chair.toml\"]\n\
+            "results = \"{out}\"\nname = \"{name}\"\ntrain_task = \"{t}/chair.toml\"\n\
+             test_tasks = [\"{t}/chair.toml\", \"{t}/chair_transfer.toml\"]\n\
              features = 5\ntrain_size = 60\ndemos = [5]\nstates = [1, 8]\nruns = 2\ntest_trajectories = 5\n\
              seed = 3\ncompare_demos = 5\n[observation]\n{obs}\n[em]\nmax_iterations = 20\ninit = \"segmental\"\n\
-             [task_hmm]\nmax_iterations = 30\n",
+             [task_hmm]\nmax_iterations = 30\nrearrange = 10\n",
             out = base.join(name).display(),
             t = tasks.display()
         );
@@ -271,7 +272,13 @@ fn sensor_data_experiments_score_the_family_hmm_and_the_floor() {
         let sum = std::fs::read_to_string(base.join(name).join("summary.csv")).unwrap();
         run(&cfg, "2");
         assert_eq!(sum, std::fs::read_to_string(base.join(name).join("summary.csv")).unwrap());
-        for p in ["\nchair,hmm,8,5,", "\nchair,task_hmm,", "\nchair,bayes_floor,", "\nchair,no_information,"] {
+        for p in [
+            "\nchair,hmm,8,5,",
+            "\nchair,task_hmm,",
+            "\nchair,bayes_floor,",
+            "\nchair,no_information,",
+            "\nchair_transfer,task_hmm_rearranged,",
+        ] {
             assert!(sum.contains(p), "{name}: {p} missing in {sum}");
         }
         assert_eq!(sum.contains("\nchair,hmm_binarised,8,5,"), binarised, "{name}");

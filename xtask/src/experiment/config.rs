@@ -99,6 +99,7 @@ struct RawTaskHmm {
     state_prior: Option<Spanned<toml::Value>>,
     pooling: Option<Spanned<String>>,
     deviations: Option<Spanned<toml::Value>>,
+    rearrange: Option<usize>,
 }
 
 #[derive(Deserialize, Default)]
@@ -214,6 +215,12 @@ pub(crate) struct TaskHmmSettings {
     /// states for people who deviate (`task_hmm`); `compare`: both
     /// (`task_hmm` and `task_hmm_robust`).
     pub deviations: String,
+    /// Unlabeled trajectories of each test task other than the training
+    /// task from which its tree is searched for among rearrangements of the
+    /// training task's (`task_hmm_rearranged`: transfer without the test
+    /// task's file); 0: none. Left out of the fingerprint when 0.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub rearrange: usize,
 }
 
 /// People who deviate from the task (`[deviations]`): the total rates per
@@ -556,6 +563,7 @@ impl Config {
                     _ => bail!("{}: `task_hmm.deviations` must be true, false or \"compare\"", at(v.span())),
                 },
             },
+            rearrange: th.rearrange.unwrap_or(0),
         };
         let rd = &raw.deviations;
         let rates = |v: &Option<Spanned<Vec<f64>>>, what: &str| -> anyhow::Result<Vec<f64>> {

@@ -197,11 +197,56 @@ fn task_hmm_scores(
     only: Option<usize>,
     how: &TaskHmmScoring<'_>,
 ) -> anyhow::Result<Vec<Score>> {
+    let models: Vec<TaskHmm> = p
+        .tests
+        .iter()
+        .map(|t| TaskHmm::new(t, fitted.leaves()).with_context(|| format!("task_hmm on `{}`", t.name())))
+        .collect::<anyhow::Result<_>>()?;
     let at = Scored { p, run, data, name, only };
+    let all: Vec<Option<TaskHmm>> = models.into_iter().map(Some).collect();
     if p.cfg.binary_frames() {
-        task_hmm_scores_of(&at, fitted, how, &data.train_seqs, |set| &set.seqs)
+        task_hmm_scores_of(&at, fitted, &all, how, &data.train_seqs, |set| &set.seqs)
     } else {
-        task_hmm_scores_of(&at, fitted, how, &data.train_recs, |set| &set.recs)
+        task_hmm_scores_of(&at, fitted, &all, how, &data.train_recs, |set| &set.recs)
+    }
+}
+
+/// `task_hmm_rearranged`: for each test task other than the training task,
+/// its tree searched for among rearrangements of the training task's
+/// (`task_hmm::rearrange`) from `task_hmm.rearrange` unlabeled
+/// trajectories of it (seed path `[8, j]`), the learned leaves laid out on
+/// the tree found, scored as `task_hmm` is.
+fn rearranged_scores(
+    p: &Prepared,
+    run: usize,
+    data: &RunData,
+    fitted: &TaskHmm,
+    how: &TaskHmmScoring<'_>,
+) -> anyhow::Result<Vec<Score>> {
+    let rs = run_seed(p, run);
+    let obs = p.cfg.obs(0.0);
+    let mut models = Vec::new();
+    for (j, task) in p.tests.iter().enumerate() {
+        if task.name() == p.train.name() {
+            models.push(None);
+            continue;
+        }
+        let n = p.cfg.task_hmm.rearrange;
+        let traj = simulate_many(task, &data.signatures, &obs, n, seed::derive(rs, &[8, j as u64]))?;
+        let found = if p.cfg.binary_frames() {
+            let seqs = traj.iter().map(to_sequence).collect::<anyhow::Result<Vec<_>>>()?;
+            task_hmm::rearrange(fitted.leaves(), &p.train, task.name(), &seqs, 20)
+        } else {
+            task_hmm::rearrange(fitted.leaves(), &p.train, task.name(), &recordings(p, &traj)?, 20)
+        }
+        .with_context(|| format!("run {run}: the arrangement of `{}`", task.name()))?;
+        models.push(Some(TaskHmm::new(&found.task, fitted.leaves())?));
+    }
+    let at = Scored { p, run, data, name: "task_hmm_rearranged", only: None };
+    if p.cfg.binary_frames() {
+        task_hmm_scores_of(&at, fitted, &models, how, &data.train_seqs, |set| &set.seqs)
+    } else {
+        task_hmm_scores_of(&at, fitted, &models, how, &data.train_recs, |set| &set.recs)
     }
 }
 
@@ -214,26 +259,25 @@ struct Scored<'a> {
     only: Option<usize>,
 }
 
+/// The scores of `fitted`'s behaviours on the models `models` (one per
+/// test task, `None`: not scored).
 fn task_hmm_scores_of<S: hmm_core::Frames + Clone>(
     at: &Scored<'_>,
     fitted: &TaskHmm,
+    models: &[Option<TaskHmm>],
     how: &TaskHmmScoring<'_>,
     train: &[S],
     test_of: impl Fn(&TestSet) -> &[S],
 ) -> anyhow::Result<Vec<Score>> {
     let Scored { p, run, data, name, only } = *at;
     let rs = run_seed(p, run);
-    let models: Vec<TaskHmm> = p
-        .tests
-        .iter()
-        .map(|t| TaskHmm::new(t, fitted.leaves()).with_context(|| format!("task_hmm on `{}`", t.name())))
-        .collect::<anyhow::Result<_>>()?;
     let rule = decision(&p.cfg);
     let mut scores = Vec::new();
     for &d in &p.cfg.demos {
         let demos = demos(train, how.train_labels, rs, d);
         let b = Behaviours::estimate(fitted, p.behaviours.clone(), &demos, fallback(&p.cfg), how.state_prior)?;
-        for ((task, sets), model) in p.tests.iter().zip(&data.tests).zip(&models) {
+        for ((task, sets), model) in p.tests.iter().zip(&data.tests).zip(models) {
+            let Some(model) = model else { continue };
             let predictor = Predictor::new(model.clone(), &b, how.pooling)
                 .with_context(|| format!("task_hmm behaviours on `{}`", task.name()))?;
             let horizon = match target(&p.cfg) {
@@ -606,6 +650,9 @@ pub(crate) fn compute_task_hmm(p: &Prepared, run: usize, train: usize, robust: b
     let mut scores = task_hmm_scores(p, run, &data, &fitted.model, name, None, &how)?;
     if robust && p.cfg.deviations.adapt > 0 {
         scores.extend(adapted_scores(p, run, &data, &fitted.model, &cfg, &how)?);
+    }
+    if !robust && s.rearrange > 0 {
+        scores.extend(rearranged_scores(p, run, &data, &fitted.model, &how)?);
     }
     Ok(CellResult {
         fingerprint: p.fingerprint,
