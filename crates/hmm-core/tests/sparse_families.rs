@@ -19,8 +19,11 @@ fn tiny(emission: Emission) -> SparseHmm {
     SparseHmm::with_family(start, rows, groups, emission).unwrap()
 }
 
+/// A sparse model's start, edges (per state) and emission groups.
+type Structure = (Vec<f64>, Vec<Vec<(usize, f64)>>, Vec<Option<usize>>);
+
 /// The start, edges and groups of [`tiny`].
-fn tiny_structure() -> (Vec<f64>, Vec<Vec<(usize, f64)>>, Vec<Option<usize>>) {
+fn tiny_structure() -> Structure {
     (
         vec![0.7, 0.3, 0.0, 0.0],
         vec![
