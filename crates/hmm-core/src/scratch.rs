@@ -63,12 +63,14 @@ impl Buf {
 
 impl Deref for Buf {
     type Target = [f64];
+    #[inline]
     fn deref(&self) -> &[f64] {
         &self.vec[..self.len]
     }
 }
 
 impl DerefMut for Buf {
+    #[inline]
     fn deref_mut(&mut self) -> &mut [f64] {
         &mut self.vec[..self.len]
     }

@@ -513,9 +513,9 @@ fn batch_stats_inner<S: Frames>(model: &SparseHmm, seqs: &[S], idx: &[usize]) ->
             }
             for (i, s) in refs.iter().enumerate() {
                 // Past a sequence's end its occupancies are 0 anyway.
-                if t < s.len() {
-                    for (ff, v) in y.chunks_exact_mut(n).enumerate() {
-                        v[i] = s.value(t, ff);
+                if let Some(seq) = s.binary().filter(|_| t < s.len()) {
+                    for (ff, &v) in seq.frame(t).iter().enumerate() {
+                        y[ff * n + i] = f64::from(v);
                     }
                 }
             }

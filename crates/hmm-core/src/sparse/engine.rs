@@ -108,18 +108,10 @@ pub(crate) fn emissions<S: Frames>(model: &SparseHmm, seqs: &[&S]) -> Emissions 
     let mut row = vec![0.0; g_n];
     let mut log_probs = Mat::zeros(0, 0);
     for (i, s) in seqs.iter().enumerate() {
-        let mut put = |t: usize, (m, spread, b): (f64, f64, bool), row: &[f64]| {
-            shift[t * n + i] = m;
-            total[i] += spread;
-            bad[i] |= b;
-            for (g, &v) in row.iter().enumerate() {
-                bg[(t * g_n + g) * n + i] = v;
-            }
-        };
         match s.binary().filter(|_| c.bernoulli) {
             Some(seq) => {
                 for (t, frame) in seq.frames().enumerate() {
-                    let terms = match &c.table {
+                    let (m, spread, b) = match &c.table {
                         Some(table) => {
                             let code = frame.iter().enumerate().fold(0usize, |a, (ff, &y)| a | usize::from(y) << ff);
                             row.copy_from_slice(&table.b[code * g_n..(code + 1) * g_n]);
@@ -130,7 +122,12 @@ pub(crate) fn emissions<S: Frames>(model: &SparseHmm, seqs: &[&S]) -> Emissions 
                             shift_and_scale(&mut row)
                         }
                     };
-                    put(t, terms, &row);
+                    shift[t * n + i] = m;
+                    total[i] += spread;
+                    bad[i] |= b;
+                    for (g, &v) in row.iter().enumerate() {
+                        bg[(t * g_n + g) * n + i] = v;
+                    }
                 }
             }
             None => {
@@ -140,8 +137,13 @@ pub(crate) fn emissions<S: Frames>(model: &SparseHmm, seqs: &[&S]) -> Emissions 
                     for (g, r) in row.iter_mut().enumerate() {
                         *r = log_probs[(t, g)];
                     }
-                    let terms = shift_and_scale(&mut row);
-                    put(t, terms, &row);
+                    let (m, spread, b) = shift_and_scale(&mut row);
+                    shift[t * n + i] = m;
+                    total[i] += spread;
+                    bad[i] |= b;
+                    for (g, &v) in row.iter().enumerate() {
+                        bg[(t * g_n + g) * n + i] = v;
+                    }
                 }
             }
         }
