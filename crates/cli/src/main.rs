@@ -236,6 +236,29 @@ enum Command {
         #[arg(short, long)]
         output: PathBuf,
     },
+    /// The task file of a new arrangement of learned leaves, from unlabeled
+    /// data of people doing it (transfer without its task file): the tree of
+    /// `--task` rearranged one move at a time (a Sequential node's children
+    /// reordered or made Parallel, a Parallel node made Sequential) while
+    /// the data grow more probable under the leaves (`task_hmm::rearrange`).
+    Rearrange {
+        /// Leaves file (from `fit --task`, labeled or not).
+        model: PathBuf,
+        /// Data CSV of the new arrangement (label columns are ignored).
+        data: PathBuf,
+        /// The tree to start from (the leaves' training task, say).
+        #[arg(long)]
+        task: PathBuf,
+        /// The new task's name.
+        #[arg(long, default_value = "rearranged")]
+        name: String,
+        /// Most moves.
+        #[arg(long, default_value_t = 20)]
+        max_moves: usize,
+        /// Output task file (TOML).
+        #[arg(short, long)]
+        output: PathBuf,
+    },
     /// Streaming prediction: one frame per line on stdin, one JSON line per frame on stdout.
     ///
     /// A line is a frame as CSV (`f0,...` or `sequence,f0,...` or `sequence,step,f0,...`) or as
@@ -580,6 +603,9 @@ fn run(cmd: Command) -> anyhow::Result<()> {
                 got.task.trajectory_count()
             );
             write_atomic(&output, |w| Ok(w.write_all(got.toml.as_bytes())?))
+        }
+        Command::Rearrange { model, data, task, name, max_moves, output } => {
+            task::rearrange(&model, &data, &task, &name, max_moves, &output)
         }
         Command::Predict { model, behaviours, task, pooling, delay, horizon, threshold, on_error } => {
             let ahead = horizon.map_or(Ahead::Delay(delay), Ahead::Within);

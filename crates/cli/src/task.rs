@@ -393,6 +393,37 @@ pub fn decode(model: &Path, data: &Path, task_path: &Path) -> anyhow::Result<()>
     Ok(out.flush()?)
 }
 
+/// `rearrange`: the task file of the arrangement the data follow, searched
+/// from the tree of `task_path` (`task_hmm::rearrange`).
+pub fn rearrange(
+    model: &Path,
+    data: &Path,
+    task_path: &Path,
+    name: &str,
+    max_moves: usize,
+    output: &Path,
+) -> anyhow::Result<()> {
+    if !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') || name.is_empty() {
+        return Err(input_error("--name", None, format!("`{name}` is not a bare name (letters, digits, `_`, `-`)")));
+    }
+    let (leaves, task, _, mut rdr) = loaded(model, data, task_path)?;
+    let (frames, _) = read_all(&mut rdr, leaves.leaves.signature_kind(), false)?;
+    let found = with_data!(&frames, |x| task_hmm::rearrange(&leaves.leaves, &task, name, x, max_moves))
+        .map_err(|e| input_error(&display(data), None, e.to_string()))?;
+    eprintln!("log-likelihood of the data under `{}`: {:.6}", task.name(), found.log_likelihoods[0]);
+    for (m, ll) in found.moves.iter().zip(&found.log_likelihoods[1..]) {
+        eprintln!("move {m}: log-likelihood {ll:.6}");
+    }
+    eprintln!(
+        "{} moves, {} trees scored; `{name}` allows {} trajectories",
+        found.moves.len(),
+        found.evaluated,
+        found.task.trajectory_count()
+    );
+    let text = found.task.to_toml();
+    write_atomic(output, |w| Ok(w.write_all(text.as_bytes())?))
+}
+
 /// The predictor of the leaves file on `task`.
 pub fn predictor(model: &Path, task_path: &Path, pooling: &str) -> anyhow::Result<Predictor> {
     let leaves = load_leaves(model)?;

@@ -1037,3 +1037,71 @@ fn task_model_on_sensor_data() {
     assert!(!dir.join("x.json").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `supportive rearrange`: leaves fitted on the chair (legs first) and 30
+/// unlabeled trajectories of the other order give the other order's tree,
+/// written as a task file that the other commands take.
+#[test]
+fn rearrange_finds_the_new_arrangement() {
+    let dir = tmp("rearrange");
+    let chair = tasks().join("chair.toml");
+    let other = tasks().join("chair_transfer.toml");
+    let (train, leaves, data, found) =
+        (dir.join("train.csv"), dir.join("leaves.json"), dir.join("other.csv"), dir.join("found.toml"));
+    let sim = |task: &Path, n: &str, out: &Path| {
+        ok(bin()
+            .args(["simulate", "--task"])
+            .arg(task)
+            .args(["--sequences", n, "--seed", "4", "-o"])
+            .arg(out)
+            .output()
+            .unwrap())
+    };
+    sim(&chair, "300", &train);
+    sim(&other, "30", &data);
+    ok(bin()
+        .arg("fit")
+        .arg(&train)
+        .arg("--task")
+        .arg(&chair)
+        .args(["--restarts", "2", "-o"])
+        .arg(&leaves)
+        .output()
+        .unwrap());
+    let o = bin()
+        .arg("rearrange")
+        .arg(&leaves)
+        .arg(&data)
+        .arg("--task")
+        .arg(&chair)
+        .args(["--name", "found", "-o"])
+        .arg(&found)
+        .output()
+        .unwrap();
+    let log = String::from_utf8_lossy(&o.stderr).into_owned();
+    ok(o);
+    assert!(log.contains("move chair: sequential [assemble_top, mount_legs]"), "{log}");
+    let load = |p: &Path| {
+        htm::load(&std::fs::read_to_string(p).unwrap(), &p.display().to_string(), |inc, _| {
+            Ok((std::fs::read_to_string(tasks().join(inc)).unwrap(), inc.to_owned()))
+        })
+        .unwrap()
+    };
+    let (got, want) = (load(&found), load(&other));
+    assert_eq!((got.name(), got.canonical_form()), ("found", want.canonical_form()));
+    let scores = ok(bin().arg("score").arg(&leaves).arg(&data).arg("--task").arg(&found).output().unwrap());
+    assert_eq!(scores, ok(bin().arg("score").arg(&leaves).arg(&data).arg("--task").arg(&other).output().unwrap()));
+    bad(
+        bin()
+            .arg("rearrange")
+            .arg(&leaves)
+            .arg(&data)
+            .arg("--task")
+            .arg(&chair)
+            .args(["--name", "a b", "-o"])
+            .arg(dir.join("x.toml")),
+        "--name",
+    );
+    assert!(!dir.join("x.toml").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}

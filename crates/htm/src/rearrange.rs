@@ -80,7 +80,7 @@ impl Task {
         moves
             .into_iter()
             .map(|m| {
-                let text = self.write_with(name, &m);
+                let text = self.write_with(name, Some(&m));
                 let kids: Vec<&str> =
                     m.order.iter().map(|&i| self.nodes[self.nodes[m.node].children[i]].name.as_str()).collect();
                 let description = format!("{}: {} [{}]", self.nodes[m.node].name, m.kind, kids.join(", "));
@@ -89,8 +89,17 @@ impl Task {
             .collect()
     }
 
+    /// This task's tree as a task file (module docs: leaves with their
+    /// behaviours, the nodes by name; no rules and no kinds of parts), which
+    /// [`Task::from_toml`] reads back to the same trajectories with the same
+    /// probabilities.
+    #[must_use]
+    pub fn to_toml(&self) -> String {
+        self.write_with(self.name(), None)
+    }
+
     /// The task file of this task named `name` with move `m` applied.
-    fn write_with(&self, name: &str, m: &Move) -> String {
+    fn write_with(&self, name: &str, m: Option<&Move>) -> String {
         let mut text = format!("name = {name:?}\nroot = {:?}\n", self.nodes[self.root].name);
         for l in self.leaves() {
             let _ = writeln!(text, "\n[leaves.{}]", l.name);
@@ -101,12 +110,13 @@ impl Task {
         }
         for (n, node) in self.nodes.iter().enumerate() {
             let name_of = |i: usize| format!("{:?}", self.nodes[node.children[i]].name);
-            let (kind, order): (&str, Vec<usize>) = match &node.kind {
-                Kind::Leaf(_) => continue,
-                _ if n == m.node => (m.kind, m.order.clone()),
-                Kind::Sequential => ("sequential", (0..node.children.len()).collect()),
-                Kind::Parallel => ("parallel", (0..node.children.len()).collect()),
-                Kind::Alternative(_) => ("alternative", (0..node.children.len()).collect()),
+            let moved = m.filter(|m| m.node == n);
+            let (kind, order): (&str, Vec<usize>) = match (&node.kind, moved) {
+                (Kind::Leaf(_), _) => continue,
+                (_, Some(m)) => (m.kind, m.order.clone()),
+                (Kind::Sequential, None) => ("sequential", (0..node.children.len()).collect()),
+                (Kind::Parallel, None) => ("parallel", (0..node.children.len()).collect()),
+                (Kind::Alternative(_), None) => ("alternative", (0..node.children.len()).collect()),
             };
             let kids: Vec<String> = order.into_iter().map(name_of).collect();
             let _ = write!(text, "\n[nodes.{}]\n{kind} = [{}]\n", node.name, kids.join(", "));
@@ -168,6 +178,8 @@ mod tests {
             let a = m.task.leaf_id("a").unwrap();
             assert_eq!((m.task.name(), m.task.leaves()[a].behaviours.as_slice()), ("moved", &["x".to_owned()][..]));
         }
+        let back = Task::from_toml(&t.to_toml(), "back.toml").unwrap();
+        assert_eq!((back.canonical_form(), back.name()), (t.canonical_form(), t.name()));
         assert_eq!(permutations(3).len(), 6);
         assert_eq!(permutations(3)[0], vec![0, 1, 2]);
     }

@@ -618,6 +618,29 @@ impl TaskHMM {
         Ok(Self { model: self.model.clone(), behaviours: Some(Arc::new(b)) })
     }
 
+    /// The task a new arrangement of these leaves follows, from unlabeled
+    /// frames of people doing it (transfer without its task file): the tree
+    /// of `start` rearranged one move at a time (a Sequential node's
+    /// children reordered or made Parallel, a Parallel node made
+    /// Sequential) while the frames grow more probable; `on(task)` then
+    /// lays the leaves out on it. Returns `(task, moves)`.
+    #[pyo3(signature = (start, X, lengths=None, name="rearranged", max_moves=20))]
+    #[allow(non_snake_case)]
+    fn rearrange(
+        &self,
+        start: &Task,
+        X: &Bound<'_, PyAny>,
+        lengths: Option<&Bound<'_, PyAny>>,
+        name: &str,
+        max_moves: usize,
+    ) -> PyResult<(Task, Vec<String>)> {
+        let frames = self.frames(X, lengths)?;
+        let (leaves, t) = (self.model.leaves(), start.inner.clone());
+        let found =
+            with_frames!(X.py(), &frames, |x| task_hmm::rearrange(leaves, &t, name, x, max_moves)).map_err(err)?;
+        Ok((Task { inner: Arc::new(found.task) }, found.moves))
+    }
+
     /// The same learned leaves (and behaviours) on another task built from
     /// them: transfer, no data used. Warns when the task tells apart leaves
     /// that the training task made interchangeable.

@@ -266,6 +266,13 @@ def test_task_hmm_transfers():
         if t < 12:
             np.testing.assert_array_equal([p[b] for b in chair.behaviours], P[t + 1])
     assert moved.decode(Xt[:13])[0] is None
+    # Without the other order's file: its tree found from 30 of its
+    # unlabeled trajectories, the same predictions.
+    Xu, lu, _ = sp.simulate(other, 30, seed=5)
+    found, moves = th.rearrange(chair, Xu, lu, name="found")
+    assert found.name == "found" and moves == ["chair: sequential [assemble_top, mount_legs]"], moves
+    assert int(found.trajectory_count) == int(other.trajectory_count)
+    np.testing.assert_array_equal(th.on(found).predict_proba(Xt, lt), P)
     # A tree that tells leg 1 apart from the other legs: a warning names them.
     parts = (TASKS / "chair_parts.toml").read_text()
     broken = sp.Task.from_toml("root = \"c\"\n" + parts + "[nodes.c]\nsequential = [\"mount_leg_1\", \"rest\"]\n"

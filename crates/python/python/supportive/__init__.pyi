@@ -447,6 +447,19 @@ class TaskHMM:
         """A copy with behaviours estimated from labeled demos of this task."""
     def on(self, task: Task) -> "TaskHMM":
         """The same leaves on another task (transfer); warns on broken symmetries."""
+    def rearrange(
+        self,
+        start: Task,
+        X: ArrayLike,
+        lengths: Optional[ArrayLike] = None,
+        name: str = "rearranged",
+        max_moves: int = 20,
+    ) -> tuple[Task, list[str]]:
+        """The task a new arrangement of these leaves follows, from unlabeled
+        frames of it (transfer without its task file): ``start``'s tree
+        rearranged one move at a time while the frames grow more probable.
+        Returns the task and the moves taken; ``on(task)`` lays the leaves
+        out on it."""
     def adapt(
         self,
         task: Task,
