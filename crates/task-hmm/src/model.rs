@@ -1146,17 +1146,30 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
             fit(task, sequences, &geometric)
         })
         .transpose()?;
+    // The robust model (random init): its restarts cost 40 times the
+    // strict model's. The strict model with the same durations, fitted with
+    // its restarts, gives the signatures and durations to start from; the
+    // robust model then runs once from there.
+    let strict_warm = (cfg.deviations && cfg.init == SignatureInit::Random && warm.is_none())
+        .then(|| fit(task, sequences, &cfg.clone().with_deviations(false).with_durations(durations)))
+        .transpose()?;
     let params: Vec<LeafParams> = task
         .leaves()
         .iter()
-        .map(|l| match warm.as_ref().and_then(|w| w.model.leaves().get(&l.name)) {
-            Some(p) => {
-                let mean = p.mean_frames(DurationKind::Counts).max(d as f64 + 1.0);
-                LeafParams { signature: p.signature.clone(), stay: vec![(1.0 - d as f64 / mean).clamp(0.05, 0.999); d] }
-            }
-            None => LeafParams { signature: vec![0.5; f], stay: vec![rho0; d] },
+        .map(|l| match (warm.as_ref(), strict_warm.as_ref().and_then(|w| w.model.leaves().get(&l.name))) {
+            (_, Some(p)) => p.clone(),
+            (Some(w), None) => match w.model.leaves().get(&l.name) {
+                Some(p) => {
+                    let mean = p.mean_frames(DurationKind::Counts).max(d as f64 + 1.0);
+                    let stay = vec![(1.0 - d as f64 / mean).clamp(0.05, 0.999); d];
+                    LeafParams { signature: p.signature.clone(), stay }
+                }
+                None => LeafParams { signature: vec![0.5; f], stay: vec![rho0; d] },
+            },
+            (None, None) => LeafParams { signature: vec![0.5; f], stay: vec![rho0; d] },
         })
         .collect();
+    let warm = warm.or(strict_warm);
     let start_sig = cfg.start_row.then(|| {
         warm.as_ref().and_then(|w| w.model.leaves().start_row().map(<[f64]>::to_vec)).unwrap_or_else(|| vec![0.5; f])
     });
