@@ -1,7 +1,9 @@
 //! Hidden Markov models: exact, batched, parallel inference and Baum-Welch
 //! learning on [`faer`], for independent Bernoulli features
-//! ([`BernoulliHmm`], [`SparseHmm`]) and for any emission family of module
-//! [`emission`] with missing values ([`Hmm`]).
+//! ([`BernoulliHmm`]) and for any emission family of module [`emission`]
+//! with missing values, with dense transitions ([`Hmm`]) or sparse ones and
+//! tied emissions ([`SparseHmm`], whose methods take either kind of frames,
+//! [`Frames`]).
 //!
 //! A [`BernoulliHmm`] has `K` hidden states and `F` binary features per
 //! frame; given the state, features are independent Bernoulli variables.
@@ -23,7 +25,8 @@
 //!   edges per state and emission rows tied over groups of states, with the
 //!   same inference API, cost growing with the edges and the states each
 //!   frame can reach, and Baum-Welch that keeps the structure (tied
-//!   emissions, transitions fixed, free on the edges, or tied per group);
+//!   emissions of any family, transitions fixed, free on the edges, or tied
+//!   per group);
 //! * with the `serde` feature, a versioned JSON model file (module `io`).
 //! * module [`emission`]: Bernoulli, categorical, Gaussian (four covariance
 //!   types), Poisson and mixed emission families for frames of real values
