@@ -42,12 +42,16 @@ fn four_leaves() -> Task {
 /// Leaves with the true signatures and durations `stay`.
 fn true_leaves(task: &Task, sigs: &Signatures, stay: &[f64], start_row: bool) -> Leaves {
     let f = sigs.n_features();
-    let leaves = task
-        .leaves()
+    Leaves::new(f, start_row.then(|| vec![0.0; f]), stay.len(), true_params(task, sigs, stay), trained_on(task))
+        .unwrap()
+}
+
+/// Each leaf's true signature with durations `stay`, by name.
+fn true_params(task: &Task, sigs: &Signatures, stay: &[f64]) -> BTreeMap<String, LeafParams> {
+    task.leaves()
         .iter()
         .map(|l| (l.name.clone(), LeafParams { signature: sigs.get(&l.name).unwrap().to_vec(), stay: stay.to_vec() }))
-        .collect();
-    Leaves::new(f, start_row.then(|| vec![0.0; f]), stay.len(), leaves, trained_on(task)).unwrap()
+        .collect()
 }
 
 /// `P(another frame after the c-th)` of a duration, for `c = 1 ..= d`.
@@ -889,11 +893,7 @@ fn rules_per_state_equal_the_floor() {
 /// signatures), variance `sd^2` everywhere, the start row's mean 0.
 fn true_gaussian_leaves(task: &Task, sigs: &Signatures, stay: &[f64], sd: f64) -> Leaves {
     let f = sigs.n_features();
-    let leaves = task
-        .leaves()
-        .iter()
-        .map(|l| (l.name.clone(), LeafParams { signature: sigs.get(&l.name).unwrap().to_vec(), stay: stay.to_vec() }))
-        .collect();
+    let leaves = true_params(task, sigs, stay);
     let variances = Variances {
         leaves: task.leaves().iter().map(|l| (l.name.clone(), vec![sd * sd; f])).collect(),
         start_row: Some(vec![sd * sd; f]),
