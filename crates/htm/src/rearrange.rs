@@ -178,6 +178,25 @@ mod tests {
             let a = m.task.leaf_id("a").unwrap();
             assert_eq!((m.task.name(), m.task.leaves()[a].behaviours.as_slice()), ("moved", &["x".to_owned()][..]));
         }
+        // Five children: each exchange of two neighbours, and the node made
+        // parallel; a node of one child has no move.
+        let five = Task::from_toml(
+            "root = \"r\"\n[leaves.a]\n[leaves.b]\n[leaves.c]\n[leaves.d]\n[leaves.e]\n[nodes.r]\n\
+             sequential = [\"a\", \"b\", \"c\", \"d\", \"one\"]\n[nodes.one]\nparallel = [\"e\"]\n",
+            "five.toml",
+        )
+        .unwrap();
+        let moves: Vec<String> = five.rearrangements("x").unwrap().into_iter().map(|m| m.description).collect();
+        assert_eq!(
+            moves,
+            [
+                "r: sequential [b, a, c, d, one]",
+                "r: sequential [a, c, b, d, one]",
+                "r: sequential [a, b, d, c, one]",
+                "r: sequential [a, b, c, one, d]",
+                "r: parallel [a, b, c, d, one]"
+            ]
+        );
         let back = Task::from_toml(&t.to_toml(), "back.toml").unwrap();
         assert_eq!((back.canonical_form(), back.name()), (t.canonical_form(), t.name()));
         assert_eq!(permutations(3).len(), 6);

@@ -1013,9 +1013,28 @@ fn rearranging_the_training_tree_finds_the_new_arrangement() {
     for s in &unlabeled[..5] {
         assert_eq!(found.predict(s, 1).unwrap(), truth.predict(s, 1).unwrap());
     }
-    // The chair's own recordings: no move.
+    // The chair's own recordings: no move, every neighbour scored once.
     let same = task_hmm::rearrange(leaves, &chair, "same", &train[..30], 10).unwrap();
     assert!(same.moves.is_empty(), "{:?}", same.moves);
     assert_eq!(same.task.canonical_form(), chair.canonical_form());
+    assert_eq!(same.evaluated, 1 + chair.rearrangements("same").unwrap().len());
+    // From a tree whose legs go in one fixed order: the move that frees
+    // them (not the first one tried) leads back to the chair.
+    let text = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/tasks/chair_parts.toml"),
+    )
+    .unwrap();
+    let fixed = Task::from_toml(
+        &format!(
+            "root = \"c\"\n{}\n[nodes.c]\nsequential = [\"legs\", \"assemble_top\"]\n[nodes.legs]\n\
+             sequential = [\"mount_leg_1\", \"mount_leg_2\", \"mount_leg_3\", \"mount_leg_4\"]\n",
+            text
+        ),
+        "fixed.toml",
+    )
+    .unwrap();
+    let freed = task_hmm::rearrange(leaves, &fixed, "freed", &train[..30], 10).unwrap();
+    assert_eq!(freed.task.canonical_form(), chair.canonical_form(), "{:?}", freed.moves);
+    assert_eq!(freed.moves, ["legs: parallel [mount_leg_1, mount_leg_2, mount_leg_3, mount_leg_4]"]);
     assert!(matches!(task_hmm::rearrange::<Sequence>(leaves, &chair, "x", &[], 10), Err(TaskHmmError::NoSequences)));
 }
