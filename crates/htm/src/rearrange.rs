@@ -179,10 +179,11 @@ mod tests {
             assert_eq!((m.task.name(), m.task.leaves()[a].behaviours.as_slice()), ("moved", &["x".to_owned()][..]));
         }
         // Five children: each exchange of two neighbours, and the node made
-        // parallel; a node of one child has no move.
+        // parallel; a node of one child (either kind) has no move.
         let five = Task::from_toml(
             "root = \"r\"\n[leaves.a]\n[leaves.b]\n[leaves.c]\n[leaves.d]\n[leaves.e]\n[nodes.r]\n\
-             sequential = [\"a\", \"b\", \"c\", \"d\", \"one\"]\n[nodes.one]\nparallel = [\"e\"]\n",
+             sequential = [\"a\", \"b\", \"c\", \"d\", \"one\"]\n[nodes.one]\nparallel = [\"solo\"]\n\
+             [nodes.solo]\nsequential = [\"e\"]\n",
             "five.toml",
         )
         .unwrap();
