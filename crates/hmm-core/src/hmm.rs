@@ -348,22 +348,7 @@ impl Hmm {
     }
 
     fn check_all(&self, recs: &[Recording]) -> Result<(), HmmError> {
-        for (i, r) in recs.iter().enumerate() {
-            if r.n_features() != self.n_features() {
-                return Err(HmmError::FeatureMismatch {
-                    sequence: i,
-                    expected: self.n_features(),
-                    found: r.n_features(),
-                });
-            }
-            self.emission.check_frames(r.frames()).map_err(|e| match e {
-                HmmError::BadValue { frame, feature, value, expected, .. } => {
-                    HmmError::BadValue { sequence: i, frame, feature, value, expected }
-                }
-                other => other,
-            })?;
-        }
-        Ok(())
+        recs.iter().enumerate().try_for_each(|(i, r)| self.emission.check_sequence(r.frames(), i))
     }
 
     fn plan(&self, recs: &[Recording]) -> Vec<Vec<usize>> {

@@ -256,6 +256,21 @@ impl Emission {
         self.check_from(frames, 0)
     }
 
+    /// [`Emission::check_frames`] of sequence `sequence`'s frames, the
+    /// errors naming it ([`HmmError::FeatureMismatch`] for the wrong number
+    /// of features).
+    pub(crate) fn check_sequence(&self, frames: MatRef<'_, f64>, sequence: usize) -> Result<(), HmmError> {
+        if frames.ncols() != self.n_features() {
+            return Err(HmmError::FeatureMismatch { sequence, expected: self.n_features(), found: frames.ncols() });
+        }
+        self.check_from(frames, 0).map_err(|e| match e {
+            HmmError::BadValue { frame, feature, value, expected, .. } => {
+                HmmError::BadValue { sequence, frame, feature, value, expected }
+            }
+            other => other,
+        })
+    }
+
     fn check_from(&self, frames: MatRef<'_, f64>, offset: usize) -> Result<(), HmmError> {
         let check = |ok: &dyn Fn(usize, f64) -> bool, expected: &'static str, width: usize| {
             for t in 0..frames.nrows() {

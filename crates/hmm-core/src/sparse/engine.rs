@@ -108,43 +108,36 @@ pub(crate) fn emissions<S: Frames>(model: &SparseHmm, seqs: &[&S]) -> Emissions 
     let mut row = vec![0.0; g_n];
     let mut log_probs = Mat::zeros(0, 0);
     for (i, s) in seqs.iter().enumerate() {
-        match s.binary().filter(|_| c.bernoulli) {
-            Some(seq) => {
-                for (t, frame) in seq.frames().enumerate() {
-                    let (m, spread, b) = match &c.table {
-                        Some(table) => {
-                            let code = frame.iter().enumerate().fold(0usize, |a, (ff, &y)| a | usize::from(y) << ff);
-                            row.copy_from_slice(&table.b[code * g_n..(code + 1) * g_n]);
-                            (table.shift[code], table.spread[code], table.bad[code])
-                        }
-                        None => {
-                            sparse::group_log_emissions(&c.log_p, &c.log_q, f, frame, &mut row);
-                            shift_and_scale(&mut row)
-                        }
-                    };
-                    shift[t * n + i] = m;
-                    total[i] += spread;
-                    bad[i] |= b;
-                    for (g, &v) in row.iter().enumerate() {
-                        bg[(t * g_n + g) * n + i] = v;
-                    }
+        // 0/1 frames of Bernoulli emissions: the pattern table or the sums
+        // of logarithms; any other family (missing values marginalised):
+        // its log-likelihoods, all frames at once.
+        let binary = s.binary().filter(|_| c.bernoulli);
+        if binary.is_none() {
+            model.emission.log_probs(s.values().as_ref(), &mut log_probs);
+        }
+        for t in 0..s.len() {
+            let (m, spread, b) = match (binary, &c.table) {
+                (Some(seq), Some(table)) => {
+                    let code = seq.frame(t).iter().enumerate().fold(0usize, |a, (ff, &y)| a | usize::from(y) << ff);
+                    row.copy_from_slice(&table.b[code * g_n..(code + 1) * g_n]);
+                    (table.shift[code], table.spread[code], table.bad[code])
                 }
-            }
-            None => {
-                // Any family, missing values marginalised.
-                model.emission.log_probs(s.values().as_ref(), &mut log_probs);
-                for t in 0..s.len() {
+                (Some(seq), None) => {
+                    sparse::group_log_emissions(&c.log_p, &c.log_q, f, seq.frame(t), &mut row);
+                    shift_and_scale(&mut row)
+                }
+                (None, _) => {
                     for (g, r) in row.iter_mut().enumerate() {
                         *r = log_probs[(t, g)];
                     }
-                    let (m, spread, b) = shift_and_scale(&mut row);
-                    shift[t * n + i] = m;
-                    total[i] += spread;
-                    bad[i] |= b;
-                    for (g, &v) in row.iter().enumerate() {
-                        bg[(t * g_n + g) * n + i] = v;
-                    }
+                    shift_and_scale(&mut row)
                 }
+            };
+            shift[t * n + i] = m;
+            total[i] += spread;
+            bad[i] |= b;
+            for (g, &v) in row.iter().enumerate() {
+                bg[(t * g_n + g) * n + i] = v;
             }
         }
         // Past the end: no evidence.

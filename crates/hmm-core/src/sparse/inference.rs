@@ -33,12 +33,7 @@ impl SparseHmm {
             // 0/1 frames, validated when the sequence was built.
             return Ok(());
         }
-        self.emission().check_frames(seq.values().as_ref()).map_err(|e| match e {
-            HmmError::BadValue { frame, feature, value, expected, .. } => {
-                HmmError::BadValue { sequence: index, frame, feature, value, expected }
-            }
-            other => other,
-        })
+        self.emission().check_sequence(seq.values().as_ref(), index)
     }
 
     pub(crate) fn check_all<S: Frames>(&self, seqs: &[S]) -> Result<(), HmmError> {

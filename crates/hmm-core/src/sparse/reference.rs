@@ -162,9 +162,7 @@ pub fn viterbi<S: Frames>(model: &SparseHmm, seq: &S) -> (Vec<usize>, f64) {
     let mut emit = |t: usize, lb: &mut [f64]| match binary {
         Some(b) => model.log_emission_states(b.frame(t), lb),
         None => {
-            for (f, v) in frame.iter_mut().enumerate() {
-                *v = seq.value(t, f);
-            }
+            seq.frame_values(t, &mut frame);
             model.log_emission_values(&frame, lb);
         }
     };
