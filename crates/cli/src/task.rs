@@ -95,7 +95,7 @@ macro_rules! with_data {
 }
 
 /// One sequence of a data file: 0/1 frames with nothing lost become a
-/// `Sequence` (the paper's path) unless `values` asks for a recording.
+/// `Sequence` (the paper's path) for Bernoulli signatures.
 enum One {
     Binary(Sequence),
     Values(Recording),
@@ -103,6 +103,13 @@ enum One {
 
 /// A sequence's id, frames and label rows.
 type Labeled = (String, One, Vec<Vec<bool>>);
+
+/// A recording of 0s and 1s with nothing lost, as a `Sequence`.
+fn as_sequence(rec: &Recording) -> Option<Sequence> {
+    let values = (0..rec.len()).flat_map(|t| rec.frame(t).iter().copied());
+    let bits: Option<Vec<u8>> = values.map(|v| (v == 0.0 || v == 1.0).then_some(u8::from(v == 1.0))).collect();
+    Sequence::new(rec.n_features(), bits?).ok()
+}
 
 /// The next sequence of a data file and its labels: strict 0/1 for
 /// `Bernoulli` signatures read `strict`; otherwise real values with empty
@@ -117,44 +124,39 @@ fn next_one(
         return Ok(rdr.next_sequence()?.map(|r| (r.id, One::Binary(r.seq), r.labels)));
     }
     let Some(r) = rdr.next_recording()? else { return Ok(None) };
-    let f = r.rec.n_features();
-    let binary = (0..r.rec.len()).all(|t| r.rec.frame(t).iter().all(|&v| v == 0.0 || v == 1.0));
-    let one = if binary && kind == SignatureKind::Bernoulli {
-        let bits = (0..r.rec.len()).flat_map(|t| r.rec.frame(t).iter().map(|&v| u8::from(v == 1.0))).collect();
-        One::Binary(Sequence::new(f, bits)?)
-    } else {
-        One::Values(r.rec)
+    let one = match as_sequence(&r.rec).filter(|_| kind == SignatureKind::Bernoulli) {
+        Some(seq) => One::Binary(seq),
+        None => One::Values(r.rec),
     };
     Ok(Some((r.id, one, r.labels)))
 }
 
 /// Every sequence of a data file, with its labels, as one kind of frames
-/// ([`next_one`]; recordings for all when any sequence needs one).
+/// (as [`next_one`]; recordings for all when any sequence needs one).
 fn read_all(
     rdr: &mut DataReader<BufReader<File>>,
     kind: SignatureKind,
     strict: bool,
 ) -> anyhow::Result<(Data, Vec<Vec<Vec<bool>>>)> {
-    let mut ones = Vec::new();
     let mut labels = Vec::new();
-    while let Some((_, one, l)) = next_one(rdr, kind, strict)? {
-        ones.push(one);
-        labels.push(l);
-    }
-    if ones.iter().all(|o| matches!(o, One::Binary(_))) {
-        let seqs = ones.into_iter().filter_map(|o| if let One::Binary(s) = o { Some(s) } else { None }).collect();
+    if strict && kind == SignatureKind::Bernoulli {
+        let mut seqs = Vec::new();
+        while let Some(r) = rdr.next_sequence()? {
+            seqs.push(r.seq);
+            labels.push(r.labels);
+        }
         return Ok((Data::Binary(seqs), labels));
     }
-    let recs = ones
-        .into_iter()
-        .map(|o| match o {
-            One::Values(r) => r,
-            One::Binary(s) => {
-                let v = s.frames().flat_map(|fr| fr.iter().map(|&b| f64::from(b))).collect();
-                Recording::new(s.n_features(), v).expect("a sequence's frames make a recording")
-            }
-        })
-        .collect();
+    let mut recs = Vec::new();
+    while let Some(r) = rdr.next_recording()? {
+        recs.push(r.rec);
+        labels.push(r.labels);
+    }
+    if kind == SignatureKind::Bernoulli
+        && let Some(seqs) = recs.iter().map(as_sequence).collect::<Option<Vec<_>>>()
+    {
+        return Ok((Data::Binary(seqs), labels));
+    }
     Ok((Data::Values(recs), labels))
 }
 

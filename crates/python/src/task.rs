@@ -339,45 +339,19 @@ macro_rules! with_frames {
     };
 }
 
-/// Prediction rows aligned with `X` (`rows_of`), from frames of either kind.
-#[allow(non_snake_case)]
+/// Prediction rows aligned with `X` (`rows_of`): `predict` on 0/1
+/// sequences, `predict_rec` on recordings, as the frames are.
 fn task_rows<'py, E: std::fmt::Display + Send>(
     py: Python<'py>,
     frames: &TaskFrames,
     u_n: usize,
     shift: usize,
-    rows: impl Fn(&dyn FramesRef) -> Result<Vec<Vec<f64>>, E> + Sync,
+    predict: impl Fn(&Sequence) -> Result<Vec<Vec<f64>>, E> + Sync,
+    predict_rec: impl Fn(&Recording) -> Result<Vec<Vec<f64>>, E> + Sync,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     match frames {
-        TaskFrames::Binary(s) => crate::labels::rows_of(py, s, Sequence::len, u_n, shift, |x| rows(&Ref::Seq(x))),
-        TaskFrames::Values(r) => crate::labels::rows_of(py, r, Recording::len, u_n, shift, |x| rows(&Ref::Rec(x))),
-    }
-}
-
-/// One sequence of either kind, for [`task_rows`].
-enum Ref<'a> {
-    Seq(&'a Sequence),
-    Rec(&'a Recording),
-}
-
-/// What [`task_rows`] hands its closure.
-trait FramesRef {
-    fn predict(&self, p: &Predictor, delay: usize) -> Result<Vec<Vec<f64>>, task_hmm::TaskHmmError>;
-    fn predict_within(&self, p: &Predictor, h: &labels::Horizon) -> Result<Vec<Vec<f64>>, task_hmm::TaskHmmError>;
-}
-
-impl FramesRef for Ref<'_> {
-    fn predict(&self, p: &Predictor, delay: usize) -> Result<Vec<Vec<f64>>, task_hmm::TaskHmmError> {
-        match self {
-            Ref::Seq(s) => p.predict(*s, delay),
-            Ref::Rec(r) => p.predict(*r, delay),
-        }
-    }
-    fn predict_within(&self, p: &Predictor, h: &labels::Horizon) -> Result<Vec<Vec<f64>>, task_hmm::TaskHmmError> {
-        match self {
-            Ref::Seq(s) => p.predict_within(*s, h),
-            Ref::Rec(r) => p.predict_within(*r, h),
-        }
+        TaskFrames::Binary(s) => crate::labels::rows_of(py, s, Sequence::len, u_n, shift, predict),
+        TaskFrames::Values(r) => crate::labels::rows_of(py, r, Recording::len, u_n, shift, predict_rec),
     }
 }
 
@@ -795,7 +769,14 @@ impl TaskHMM {
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let p = self.predictor(pooling)?;
         let frames = self.frames(X, lengths)?;
-        task_rows(X.py(), &frames, p.table().behaviours().len(), delay, |x| x.predict(&p, delay))
+        task_rows(
+            X.py(),
+            &frames,
+            p.table().behaviours().len(),
+            delay,
+            |s| p.predict(s, delay),
+            |r| p.predict(r, delay),
+        )
     }
 
     /// `P(behaviour due at one of frames t + 1 ..= t + horizon | frames up
@@ -813,7 +794,8 @@ impl TaskHMM {
         let p = self.predictor(pooling)?;
         let h = p.horizon(horizon);
         let frames = self.frames(X, lengths)?;
-        task_rows(X.py(), &frames, p.table().behaviours().len(), 0, |x| x.predict_within(&p, &h))
+        let u_n = p.table().behaviours().len();
+        task_rows(X.py(), &frames, u_n, 0, |s| p.predict_within(s, &h), |r| p.predict_within(r, &h))
     }
 
     /// Which behaviours to offer at every frame: `predict_proba` above
