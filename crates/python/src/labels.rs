@@ -24,22 +24,10 @@ pub fn aligned(rows: &[Vec<f64>], len: usize, delay: usize, u_n: usize, out: &mu
     }
 }
 
-/// The probability rows `rows(s)` of every sequence of `X`, computed
-/// without the GIL, as one `n_frames x u_n` matrix aligned with `X`: row
-/// `r` of a sequence at its frame `r + shift`, NaN where there is none.
-#[allow(non_snake_case)]
-pub fn aligned_rows<'py, E: std::fmt::Display + Send>(
-    X: &Bound<'py, PyAny>,
-    lengths: Option<&Bound<'py, PyAny>>,
-    u_n: usize,
-    shift: usize,
-    rows: impl Fn(&Sequence) -> Result<Vec<Vec<f64>>, E> + Sync,
-) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let (seqs, _) = convert::sequences(X, lengths)?;
-    rows_of(X.py(), &seqs, Sequence::len, u_n, shift, rows)
-}
-
-/// [`aligned_rows`] over recordings already converted.
+/// The probability rows `rows(s)` of every sequence of `data` (sequences or
+/// recordings already converted), computed without the GIL, as one
+/// `n_frames x u_n` matrix aligned with `X`: row `r` of a sequence at its
+/// frame `r + shift`, NaN where there is none.
 pub(crate) fn rows_of<'py, D: Sync, E: std::fmt::Display + Send>(
     py: Python<'py>,
     data: &[D],

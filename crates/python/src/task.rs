@@ -15,7 +15,6 @@ use task_hmm::{
 };
 
 use crate::convert::{self, err, value_error};
-use crate::labels::aligned_rows;
 
 /// A hierarchical task model (`docs/FORMATS.md`).
 #[pyclass(module = "supportive", name = "Task", frozen)]
@@ -302,9 +301,10 @@ fn has_nan(X: &Bound<'_, PyAny>) -> PyResult<bool> {
     np.call_method1("isnan", (np.call_method1("asarray", (X, "float64"))?,))?.call_method0("any")?.extract()
 }
 
-/// The frames a task-structured model reads: the 0/1 sequences of Bernoulli
-/// signatures with nothing lost (the paper's, validated as 0/1), or
-/// recordings of values with NaN lost (Gaussian signatures, or lost values).
+/// The frames a task-structured model or the floor reads: the 0/1
+/// sequences of binary features with nothing lost (the paper's, validated
+/// as 0/1), or recordings of values with NaN lost (`real`: Gaussian
+/// features, or lost values).
 enum TaskFrames {
     Binary(Vec<Sequence>),
     Values(Vec<Recording>),
@@ -312,8 +312,8 @@ enum TaskFrames {
 
 impl TaskFrames {
     #[allow(non_snake_case)]
-    fn of(X: &Bound<'_, PyAny>, lengths: Option<&Bound<'_, PyAny>>, gaussian: bool) -> PyResult<Self> {
-        if gaussian || has_nan(X)? {
+    fn of(X: &Bound<'_, PyAny>, lengths: Option<&Bound<'_, PyAny>>, real: bool) -> PyResult<Self> {
+        if real || has_nan(X)? {
             Ok(Self::Values(crate::families::recordings(X, lengths)?))
         } else {
             Ok(Self::Binary(convert::sequences(X, lengths)?.0))
@@ -383,11 +383,8 @@ impl BayesFloor {
         predict: impl Fn(&hmm_core::Sequence) -> Result<Vec<Vec<f64>>, labels::LabelError> + Sync,
         predict_rec: impl Fn(&hmm_core::Recording) -> Result<Vec<Vec<f64>>, labels::LabelError> + Sync,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        if self.binary && !has_nan(X)? {
-            return aligned_rows(X, lengths, self.n_behaviours, shift, predict);
-        }
-        let recs = crate::families::recordings(X, lengths)?;
-        crate::labels::rows_of(X.py(), &recs, hmm_core::Recording::len, self.n_behaviours, shift, predict_rec)
+        let frames = TaskFrames::of(X, lengths, !self.binary)?;
+        task_rows(X.py(), &frames, self.n_behaviours, shift, predict, predict_rec)
     }
 }
 
