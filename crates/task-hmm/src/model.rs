@@ -328,9 +328,7 @@ impl Leaves {
     pub fn with_deviations(mut self, rates: Option<DeviationRates>) -> Result<Self, TaskHmmError> {
         if let Some(r) = &rates {
             if self.variances.is_some() {
-                return Err(TaskHmmError::BadLeaves {
-                    message: "deviation states are built for Bernoulli signatures only".into(),
-                });
+                return Err(robust_needs_bernoulli());
             }
             r.validate(self.n_features)?;
         }
@@ -1100,9 +1098,8 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
     let f = first.n_features();
     let gaussian = cfg.signatures == SignatureKind::Gaussian;
     if gaussian && cfg.deviations {
-        return Err(TaskHmmError::BadLeaves {
-            message: "deviation states are built for Bernoulli signatures only".into(),
-        });
+        // Before any warm start is fitted.
+        return Err(robust_needs_bernoulli());
     }
     let states = TaskStates::new(task, cfg.start_row)?;
     let offset = usize::from(cfg.start_row);
@@ -1156,17 +1153,17 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
     let params: Vec<LeafParams> = task
         .leaves()
         .iter()
-        .map(|l| match (warm.as_ref(), strict_warm.as_ref().and_then(|w| w.model.leaves().get(&l.name))) {
-            (_, Some(p)) => p.clone(),
-            (Some(w), None) => match w.model.leaves().get(&l.name) {
+        .map(|l| {
+            let of = |w: &Option<TaskFit>| w.as_ref().and_then(|w| w.model.leaves().get(&l.name).cloned());
+            // The strict model's leaf as it is; the geometric fit's signature
+            // with its mean duration shared by the phases.
+            of(&strict_warm).unwrap_or_else(|| match of(&warm) {
                 Some(p) => {
                     let mean = p.mean_frames(DurationKind::Counts).max(d as f64 + 1.0);
-                    let stay = vec![(1.0 - d as f64 / mean).clamp(0.05, 0.999); d];
-                    LeafParams { signature: p.signature.clone(), stay }
+                    LeafParams { signature: p.signature, stay: vec![(1.0 - d as f64 / mean).clamp(0.05, 0.999); d] }
                 }
                 None => LeafParams { signature: vec![0.5; f], stay: vec![rho0; d] },
-            },
-            (None, None) => LeafParams { signature: vec![0.5; f], stay: vec![rho0; d] },
+            })
         })
         .collect();
     let warm = warm.or(strict_warm);
@@ -1503,6 +1500,11 @@ fn segmental_signatures<S: Frames>(states: &TaskStates, sequences: &[S], f: usiz
         start: mean(&acc[n]),
         start_variance: var(&acc[n]),
     }
+}
+
+/// Deviation states are built for Bernoulli signatures only.
+fn robust_needs_bernoulli() -> TaskHmmError {
+    TaskHmmError::BadLeaves { message: "deviation states are built for Bernoulli signatures only".into() }
 }
 
 /// The signatures of a fitted task-structured model, by group: Bernoulli
