@@ -197,17 +197,28 @@ fn task_hmm_scores(
     only: Option<usize>,
     how: &TaskHmmScoring<'_>,
 ) -> anyhow::Result<Vec<Score>> {
-    let models: Vec<TaskHmm> = p
+    let models = p
         .tests
         .iter()
-        .map(|t| TaskHmm::new(t, fitted.leaves()).with_context(|| format!("task_hmm on `{}`", t.name())))
-        .collect::<anyhow::Result<_>>()?;
-    let at = Scored { p, run, data, name, only };
-    let all: Vec<Option<TaskHmm>> = models.into_iter().map(Some).collect();
-    if p.cfg.binary_frames() {
-        task_hmm_scores_of(&at, fitted, &all, how, &data.train_seqs, |set| &set.seqs)
+        .map(|t| Ok(Some(TaskHmm::new(t, fitted.leaves()).with_context(|| format!("task_hmm on `{}`", t.name()))?)))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    scores_on(&Scored { p, run, data, name, only }, fitted, &models, how)
+}
+
+/// The scores of `fitted`'s behaviours on `models` (one per test task,
+/// `None`: not scored), on the paper's 0/1 frames or on the frames as the
+/// sensors give them.
+fn scores_on(
+    at: &Scored<'_>,
+    fitted: &TaskHmm,
+    models: &[Option<TaskHmm>],
+    how: &TaskHmmScoring<'_>,
+) -> anyhow::Result<Vec<Score>> {
+    let data = at.data;
+    if at.p.cfg.binary_frames() {
+        task_hmm_scores_of(at, fitted, models, how, &data.train_seqs, |set| &set.seqs)
     } else {
-        task_hmm_scores_of(&at, fitted, &all, how, &data.train_recs, |set| &set.recs)
+        task_hmm_scores_of(at, fitted, models, how, &data.train_recs, |set| &set.recs)
     }
 }
 
@@ -242,12 +253,7 @@ fn rearranged_scores(
         .with_context(|| format!("run {run}: the arrangement of `{}`", task.name()))?;
         models.push(Some(TaskHmm::new(&found.task, fitted.leaves())?));
     }
-    let at = Scored { p, run, data, name: "task_hmm_rearranged", only: None };
-    if p.cfg.binary_frames() {
-        task_hmm_scores_of(&at, fitted, &models, how, &data.train_seqs, |set| &set.seqs)
-    } else {
-        task_hmm_scores_of(&at, fitted, &models, how, &data.train_recs, |set| &set.recs)
-    }
+    scores_on(&Scored { p, run, data, name: "task_hmm_rearranged", only: None }, fitted, &models, how)
 }
 
 /// What [`task_hmm_scores`] scores, and as what.
