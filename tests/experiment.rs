@@ -247,10 +247,14 @@ fn a_one_frame_horizon_scores_as_delay_one() {
 /// floor and no information are scored; the same seed gives the same CSVs
 /// for any thread count; at K = 1 the HMM offers what no information
 /// offers; the task-structured model (Gaussian signatures, or Bernoulli
-/// ones over lost values) is scored too; its robust form is refused for
-/// continuous features with a located error.
+/// ones over lost values) is scored too, and its robust form on Gaussian
+/// features.
 #[test]
 fn sensor_data_experiments_score_the_family_hmm_and_the_floor() {
+    let errors_in = |sum: &str, p: &str| -> f64 {
+        let l = sum.lines().find(|l| l.starts_with(p)).unwrap_or_else(|| panic!("{p} missing in {sum}"));
+        l.split(',').nth(5).unwrap().parse().unwrap()
+    };
     let base = std::env::temp_dir().join(format!("supportive-sensor-{}", std::process::id()));
     std::fs::create_dir_all(&base).unwrap();
     let tasks = workspace().join("configs/tasks");
@@ -285,18 +289,15 @@ fn sensor_data_experiments_score_the_family_hmm_and_the_floor() {
         let k1 = sum.lines().find(|l| l.starts_with("chair,hmm,1,")).unwrap();
         assert_eq!(k1.split(',').nth(5).unwrap(), "8.0000", "{k1}");
         // The task-structured model stays within reach of the floor.
-        let errors = |p: &str| -> f64 {
-            let l = sum.lines().find(|l| l.starts_with(p)).unwrap();
-            l.split(',').nth(5).unwrap().parse().unwrap()
-        };
-        let (task, floor) = (errors("chair,task_hmm,"), errors("chair,bayes_floor,"));
+        let (task, floor) = (errors_in(&sum, "chair,task_hmm,"), errors_in(&sum, "chair,bayes_floor,"));
         assert!(task < floor + 1.5, "{name}: task_hmm {task}, floor {floor}");
-        // Its robust form reads Bernoulli signatures only.
+        // Its robust form reads Gaussian features too.
         if binarised {
-            std::fs::write(&cfg, text.replace("[task_hmm]\n", "[task_hmm]\ndeviations = true\n")).unwrap();
-            let args: Vec<String> = [cfg.to_str().unwrap(), "--fresh"].iter().map(|s| s.to_string()).collect();
-            let e = format!("{:#}", xtask::experiment::main(&args).unwrap_err());
-            assert!(e.contains("task_hmm.deviations = false"), "{e}");
+            std::fs::write(&cfg, text.replace("[task_hmm]\n", "[task_hmm]\ndeviations = \"compare\"\n")).unwrap();
+            run(&cfg, "2");
+            let sum = std::fs::read_to_string(base.join(name).join("summary.csv")).unwrap();
+            let (robust, floor) = (errors_in(&sum, "chair,task_hmm_robust,"), errors_in(&sum, "chair,bayes_floor,"));
+            assert!(robust < floor + 1.5, "{name}: task_hmm_robust {robust}, floor {floor}");
         }
     }
     let _ = std::fs::remove_dir_all(&base);

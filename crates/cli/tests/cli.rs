@@ -1007,6 +1007,61 @@ fn task_model_on_sensor_data() {
             assert!((g - w).abs() < 1e-12, "{b}: {g} vs {w}");
         }
     }
+    // People who deviate, seen by the same sensors: the robust model with
+    // Gaussian signatures; streamed answers say how likely a frame is off
+    // the tree.
+    let deviating = dir.join("deviating.csv");
+    ok(bin()
+        .args(["simulate", "--task"])
+        .arg(&chair)
+        .args(["--sequences", "120", "--seed", "6", "--observation", "gaussian:0.4", "--dropout", "0.2"])
+        .args(["--deviations", "0.1", "-o"])
+        .arg(&deviating)
+        .output()
+        .unwrap());
+    let robust = dir.join("robust.json");
+    ok(bin()
+        .arg("fit")
+        .arg(&deviating)
+        .arg("--task")
+        .arg(&chair)
+        .args(["--emission", "gaussian", "--deviations", "--restarts", "1", "--max-iterations", "30", "-o"])
+        .arg(&robust)
+        .output()
+        .unwrap());
+    let file = task_hmm::LeafModel::from_json(&std::fs::read_to_string(&robust).unwrap()).unwrap();
+    assert_eq!(file.leaves.signature_kind(), task_hmm::SignatureKind::Gaussian);
+    assert!(file.leaves.deviations().unwrap().gaussian.is_some());
+    let robust_labeled = dir.join("robust_labeled.json");
+    ok(bin()
+        .arg("label")
+        .arg(&robust)
+        .arg(&deviating)
+        .arg("--task")
+        .arg(&chair)
+        .arg("-o")
+        .arg(&robust_labeled)
+        .output()
+        .unwrap());
+    let mut child = bin()
+        .arg("predict")
+        .arg(&robust_labeled)
+        .arg("--task")
+        .arg(&chair)
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::io::Write::write_all(&mut child.stdin.take().unwrap(), stdin.as_bytes()).unwrap();
+    let out = ok(child.wait_with_output().unwrap());
+    assert_eq!(out.lines().count(), rows.len());
+    for line in out.lines() {
+        let got: serde_json::Value = serde_json::from_str(line).unwrap();
+        let p = got["off_tree"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&p), "{line}");
+        assert!(got["kind"].is_string(), "{line}");
+    }
     // Binary features with lost cells: Bernoulli signatures.
     let lost = dir.join("lost.csv");
     ok(bin()

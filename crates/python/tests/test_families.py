@@ -484,8 +484,19 @@ def test_task_hmm_on_sensor_data_is_near_the_floor(tmp_path):
     back = sp.TaskHMM.load(tmp_path / "g.json", chair)
     np.testing.assert_array_equal(back.predict_proba(X[:50], [50], pooling="per_leaf"),
                                   model.predict_proba(X[:50], [50], pooling="per_leaf"))
-    with pytest.raises(ValueError, match="Bernoulli"):
-        sp.TaskHMM.fit(chair, X, lengths, emission="gaussian", deviations=True)
+    # People who deviate, seen by the same sensors: the robust model with
+    # Gaussian signatures learns rates near the truth, and saves and loads.
+    dev = dict(pause=0.03, repeat=0.03, skip=0.03, foreign=0.03, swap=0.03)
+    Xd, ld, Yd = sp.simulate(chair, 300, seed=4, signatures=sigs, deviations=dev, **obs)
+    robust = sp.TaskHMM.fit(chair, Xd, ld, emission="gaussian", deviations=True, n_iter=60, n_restarts=1)
+    assert robust.emission == "gaussian"
+    assert sum(robust.deviations.values()) == pytest.approx(0.15, abs=0.06), robust.deviations
+    kinds = {k for k, _, _ in robust.decode(Xd[: ld[0]], ld[:1], kinds=True)}
+    assert kinds <= {"start", "step", "repeat", "pause", "foreign", "swap", "end"}
+    robust.save(tmp_path / "r.json")
+    back = sp.TaskHMM.load(tmp_path / "r.json", chair)
+    assert back.deviations == robust.deviations
+    np.testing.assert_array_equal(back.score(Xd, ld), robust.score(Xd, ld))
     with pytest.raises(ValueError, match="emission"):
         sp.TaskHMM.fit(chair, X, lengths, emission="poisson")
     # Binary features, some lost: Bernoulli signatures over the NaN.

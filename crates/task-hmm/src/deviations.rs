@@ -28,8 +28,12 @@
 //! leaf's continuation at each frame count (with durations). A swap drawn
 //! where no step follows is a step done. The pause row (also the end
 //! state's) is learned; the foreign row is fixed at 1/2 per feature, a
-//! background model that explains any frame a little.
+//! background model that explains any frame a little. With Gaussian
+//! signatures the pause row has a mean and a variance per feature (both
+//! learned) and the foreign row is the training data's marginal, each
+//! feature's mean and variance over all its values ([`GaussianRows`]).
 
+use hmm_core::emission::{Emission, Gaussian};
 use hmm_core::sparse::{EdgeTerm, ParametricEdges};
 use hmm_core::{Mat, SparseHmm};
 
@@ -147,8 +151,60 @@ pub struct DeviationRates {
     /// Per frame of a pause, a repeat, a foreign action, a swapped step:
     /// the probability that it goes on (a geometric length).
     pub stay: [f64; 4],
-    /// The pause row: P(feature = 1) while the person pauses (and after the task).
+    /// The pause row: P(feature = 1) while the person pauses (and after the
+    /// task); with Gaussian signatures, each feature's mean.
     pub pause_signature: Vec<f64>,
+    /// With Gaussian signatures: the pause row's variances and the foreign
+    /// row ([`GaussianRows`]); `None` with Bernoulli ones.
+    #[cfg_attr(feature = "serde", serde(default, skip_serializing_if = "Option::is_none"))]
+    pub gaussian: Option<GaussianRows>,
+}
+
+/// The rows of a robust model with Gaussian signatures that Bernoulli ones
+/// do not need: the pause row's variances (learned, as its means are) and
+/// the foreign row, the background that explains any frame a little. It is
+/// fixed, like the Bernoulli background of 1/2 per feature: each feature's
+/// mean and variance over every value of the training data (the data's
+/// marginal, a filler model).
+#[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(deny_unknown_fields))]
+pub struct GaussianRows {
+    /// The pause row's variance per feature.
+    pub pause_variance: Vec<f64>,
+    /// The foreign row's mean per feature.
+    pub foreign_mean: Vec<f64>,
+    /// The foreign row's variance per feature.
+    pub foreign_variance: Vec<f64>,
+}
+
+impl GaussianRows {
+    /// The foreign row of `sequences`: each feature's mean and variance over
+    /// its observed values (lost ones left out; a feature never observed,
+    /// or of variance below `min_variance`, gets 0 and 1, or `min_variance`);
+    /// the pause row's variances start at `pause_variance`.
+    #[must_use]
+    pub fn background<S: hmm_core::Frames>(sequences: &[S], pause_variance: Vec<f64>, min_variance: f64) -> Self {
+        let f = pause_variance.len();
+        let mut acc = vec![(0.0f64, 0.0f64, 0.0f64); f];
+        let mut frame = vec![0.0; f];
+        for s in sequences {
+            for t in 0..s.len() {
+                s.frame_values(t, &mut frame);
+                for (a, &y) in acc.iter_mut().zip(&frame) {
+                    if !y.is_nan() {
+                        *a = (a.0 + 1.0, a.1 + y, a.2 + y * y);
+                    }
+                }
+            }
+        }
+        let mean: Vec<f64> = acc.iter().map(|&(c, s1, _)| if c > 0.0 { s1 / c } else { 0.0 }).collect();
+        let variance = acc
+            .iter()
+            .zip(&mean)
+            .map(|(&(c, _, s2), &m)| if c > 0.0 { (s2 / c - m * m).max(min_variance) } else { 1.0 })
+            .collect();
+        Self { pause_variance, foreign_mean: mean, foreign_variance: variance }
+    }
 }
 
 impl DeviationRates {
@@ -164,6 +220,7 @@ impl DeviationRates {
             foreign: 0.02,
             stay: [stay; 4],
             pause_signature: vec![0.02; n_features],
+            gaussian: None,
         }
     }
 
@@ -195,8 +252,24 @@ impl DeviationRates {
         if self.stay.iter().any(|&x| x >= 1.0) {
             return bad("a stay of 1 never ends".into());
         }
-        if self.pause_signature.len() != n_features || self.pause_signature.iter().any(|x| !(0.0..=1.0).contains(x)) {
-            return bad(format!("the pause signature must be {n_features} probabilities"));
+        let Some(g) = &self.gaussian else {
+            if self.pause_signature.len() != n_features || self.pause_signature.iter().any(|x| !(0.0..=1.0).contains(x))
+            {
+                return bad(format!("the pause signature must be {n_features} probabilities"));
+            }
+            return Ok(());
+        };
+        let rows = [
+            ("the pause signature", &self.pause_signature, false),
+            ("the pause variance", &g.pause_variance, true),
+            ("the foreign mean", &g.foreign_mean, false),
+            ("the foreign variance", &g.foreign_variance, true),
+        ];
+        for (what, v, positive) in rows {
+            if v.len() != n_features || v.iter().any(|x| !x.is_finite() || (positive && *x <= 0.0)) {
+                let need = if positive { "positive numbers" } else { "finite numbers" };
+                return bad(format!("{what} must be {n_features} {need}"));
+            }
         }
         Ok(())
     }
@@ -230,14 +303,21 @@ fn t(coefficient: f64, factors: &[usize]) -> EdgeTerm {
     EdgeTerm { coefficient, factors: factors.to_vec() }
 }
 
+/// The variances of Gaussian signatures as [`layout`] takes them: by leaf
+/// id, and the start row's.
+pub(crate) type LeafVariances<'a> = (&'a [Vec<f64>], Option<&'a [f64]>);
+
 /// Lays out the robust model of `states` with leaf parameters `params` (by
 /// leaf id), `d` duration states per leaf (0: one frame per leaf) of a
-/// kind, the start row's signature and the deviation rates.
+/// kind, the start row's signature and the deviation rates; with
+/// `variances`, Gaussian signatures (the rates then carry
+/// [`GaussianRows`]).
 pub(crate) fn layout(
     states: &TaskStates,
     params: &[LeafParams],
     (d, kind): (usize, DurationKind),
     start_sig: Option<&[f64]>,
+    variances: Option<LeafVariances<'_>>,
     dev: &DeviationRates,
 ) -> Result<Layout, TaskHmmError> {
     let n_leaves = params.len();
@@ -422,11 +502,20 @@ pub(crate) fn layout(
             Hidden::Begin { .. } => None,
         })
         .collect();
-    let emission = Mat::from_fn(foreign_group + 1, f, |g, j| {
+    let gaussian = match (variances, &dev.gaussian) {
+        (None, None) => None,
+        (Some(v), Some(rows)) => Some((v, rows)),
+        _ => {
+            return Err(TaskHmmError::BadLeaves {
+                message: "Gaussian signatures and the deviation rates' Gaussian rows come together".into(),
+            });
+        }
+    };
+    let means = Mat::from_fn(foreign_group + 1, f, |g, j| {
         if g < n_leaves {
             params[g].signature[j]
         } else if g == foreign_group {
-            FOREIGN_PROBABILITY
+            gaussian.map_or(FOREIGN_PROBABILITY, |(_, rows)| rows.foreign_mean[j])
         } else if g == pause_group {
             dev.pause_signature[j]
         } else {
@@ -449,18 +538,37 @@ pub(crate) fn layout(
             }
         }
     }
-    let hmm = SparseHmm::with_silent_states(start, transitions, groups, emission).map_err(TaskHmmError::from)?;
+    let hmm = match gaussian {
+        None => SparseHmm::with_silent_states(start, transitions, groups, means)?,
+        Some(((leaf_var, start_var), rows)) => {
+            let var = Mat::from_fn(foreign_group + 1, f, |g, j| {
+                if g < n_leaves {
+                    leaf_var[g][j]
+                } else if g == foreign_group {
+                    rows.foreign_variance[j]
+                } else if g == pause_group {
+                    rows.pause_variance[j]
+                } else {
+                    start_var.map_or(1.0, |v| v[j])
+                }
+            });
+            let emission = Emission::Gaussian(Gaussian::diag(means, &var)?);
+            SparseHmm::with_family(start, transitions, groups, emission)?
+        }
+    };
     Ok(Layout { hmm, hidden, parameters: ParametricEdges { categoricals, values, edges }, pause_group, foreign_group })
 }
 
 /// The rates and each leaf's duration (`stay` per frame count or phase) at
 /// parameter values `values` of a layout with `n_leaves` leaves and `d`
-/// duration states of `kind`; the pause signature is `pause_signature`.
+/// duration states of `kind`; the pause signature is `pause_signature`
+/// (with Gaussian signatures, the rows `gaussian`).
 pub(crate) fn read_back(
     values: &[f64],
     n_leaves: usize,
     (d, kind): (usize, DurationKind),
     pause_signature: Vec<f64>,
+    gaussian: Option<GaussianRows>,
 ) -> (DeviationRates, Vec<Vec<f64>>) {
     let mut stay = [0.0; 4];
     for (i, s) in stay.iter_mut().enumerate() {
@@ -475,6 +583,7 @@ pub(crate) fn read_back(
         foreign: values[FOREIGN],
         stay,
         pause_signature,
+        gaussian,
     };
     let durations = (0..n_leaves)
         .map(|l| {

@@ -10,9 +10,9 @@ use crate::{Behaviours, DurationKind, LeafParams, Leaves, PerState, StateKey, Ta
 /// The `format` field of a learned-leaves file.
 pub const FORMAT: &str = "task-hmm/leaves";
 /// The current `version` of the file (versions 1, without deviation rates,
-/// 2, without `duration_kind`, and 3, without Gaussian signatures, are read
-/// too).
-pub const VERSION: u32 = 4;
+/// 2, without `duration_kind`, 3, without Gaussian signatures, and 4,
+/// without deviation rates of Gaussian signatures, are read too).
+pub const VERSION: u32 = 5;
 
 /// What a learned-leaves file holds: the leaves, and their behaviours once
 /// labeled demos have been seen.
@@ -164,6 +164,7 @@ impl LeafModel {
             || (f.version == 1 && f.deviations.is_some())
             || (f.version < 3 && f.duration_kind.is_some())
             || (f.version < 4 && f.signatures.is_some())
+            || (f.version < 5 && f.deviations.as_ref().is_some_and(|d| d.gaussian.is_some()))
         {
             return Err(fmt(format!("`version` {} is not supported (this build reads 1 to {VERSION})", f.version)));
         }

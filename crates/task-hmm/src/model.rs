@@ -9,7 +9,7 @@ use hmm_core::sparse::{EmissionInit, SparseFitConfig, SparseLearn, TiedEdge, Tra
 use hmm_core::{Acceleration, Frames, HmmError, Mat, Par, SparseHmm, StopReason};
 use htm::Task;
 
-use crate::deviations::{self, DeviationRates, Hidden};
+use crate::deviations::{self, DeviationRates, GaussianRows, Hidden};
 use crate::{TaskHmmError, TaskStates};
 
 /// What was learned about one leaf.
@@ -327,8 +327,14 @@ impl Leaves {
     /// ([`DeviationRates::validate`]).
     pub fn with_deviations(mut self, rates: Option<DeviationRates>) -> Result<Self, TaskHmmError> {
         if let Some(r) = &rates {
-            if self.variances.is_some() {
-                return Err(robust_needs_bernoulli());
+            if self.variances.is_some() != r.gaussian.is_some() {
+                return Err(TaskHmmError::BadLeaves {
+                    message: if r.gaussian.is_some() {
+                        "deviation rates with Gaussian rows for Bernoulli signatures".into()
+                    } else {
+                        "deviation rates of Gaussian signatures need the pause variances and the foreign row".into()
+                    },
+                });
             }
             r.validate(self.n_features)?;
         }
@@ -510,11 +516,19 @@ impl TaskHmm {
     /// `deviations`), the task's own states otherwise.
     fn build(states: TaskStates, leaves: Leaves, params: &[LeafParams]) -> Result<Self, TaskHmmError> {
         if let Some(dev) = &leaves.deviations {
+            let names = states.leaf_names();
+            let leaf_var: Option<Vec<Vec<f64>>> = leaves
+                .variances
+                .as_ref()
+                .map(|v| names.iter().map(|n| v.leaves.get(n).cloned().unwrap_or_default()).collect());
+            let variances =
+                leaf_var.as_deref().zip(leaves.variances.as_ref()).map(|(l, v)| (l, v.start_row.as_deref()));
             let lay = deviations::layout(
                 &states,
                 params,
                 (leaves.duration_states, leaves.duration_kind),
                 leaves.start_row.as_deref(),
+                variances,
                 dev,
             )?;
             let robust = Some((lay.parameters, lay.pause_group, lay.foreign_group));
@@ -1097,10 +1111,6 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
     };
     let f = first.n_features();
     let gaussian = cfg.signatures == SignatureKind::Gaussian;
-    if gaussian && cfg.deviations {
-        // Before any warm start is fitted.
-        return Err(robust_needs_bernoulli());
-    }
     let states = TaskStates::new(task, cfg.start_row)?;
     let offset = usize::from(cfg.start_row);
     let lens: Vec<usize> = sequences.iter().map(Frames::len).collect();
@@ -1189,7 +1199,20 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
     let named: BTreeMap<String, LeafParams> =
         task.leaves().iter().map(|l| l.name.clone()).zip(params.iter().cloned()).collect();
     let restarts = if warm.is_some() || segmental { 1 } else { cfg.restarts };
-    let rates0 = cfg.deviations.then(|| DeviationRates::initial(f, if d > 0 { per_leaf } else { 1.0 }));
+    let rates0 = cfg.deviations.then(|| {
+        let mut r = DeviationRates::initial(f, if d > 0 { per_leaf } else { 1.0 });
+        if let Some(v) = &variances {
+            // Gaussian rows: a pause starts where the leaves' means are
+            // lowest ("a pause shows little"), with their mean variance; the
+            // foreign row is the data's marginal.
+            let n = params.len() as f64;
+            r.pause_signature =
+                (0..f).map(|j| params.iter().map(|p| p.signature[j]).fold(f64::INFINITY, f64::min)).collect();
+            let pause_variance = (0..f).map(|j| v.leaves.values().map(|var| var[j]).sum::<f64>() / n).collect();
+            r.gaussian = Some(GaussianRows::background(sequences, pause_variance, MIN_VARIANCE));
+        }
+        r
+    });
     let leaves = match variances {
         Some(v) => Leaves::gaussian(f, start_sig, d, named, v, trained_on)?,
         None => Leaves::new(f, start_sig, d, named, trained_on)?,
@@ -1266,7 +1289,8 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
     let row = |g: usize| -> Vec<f64> { (0..f).map(|j| e[(g, j)]).collect() };
     let (rates, stays) = match &init.robust {
         Some((_, pause, _)) => {
-            let (rates, stays) = deviations::read_back(&r.parameters, n_leaves, (d, kind), row(*pause));
+            let rows = pause_rows(init.leaves.deviations.as_ref(), var.as_ref(), *pause);
+            let (rates, stays) = deviations::read_back(&r.parameters, n_leaves, (d, kind), row(*pause), rows);
             (Some(rates), stays)
         }
         None => (None, strict_stays(&init, &r.model, n_leaves, d, rho0, kind)),
@@ -1392,19 +1416,27 @@ impl TaskHmm {
         // Emission group `l` is the model's leaf `l`.
         let names = self.states.leaf_names();
         let (f, d) = (self.leaves.n_features, self.leaves.duration_states);
-        let e = bernoulli(&r.model)?;
+        let (e, var) = signatures(&r.model)?;
         let pause_row: Vec<f64> = (0..f).map(|j| e[(*pause, j)]).collect();
+        let rows = pause_rows(self.leaves.deviations.as_ref(), var.as_ref(), *pause);
         let (rates, stays) =
-            deviations::read_back(&r.parameters, names.len(), (d, self.leaves.duration_kind), pause_row);
+            deviations::read_back(&r.parameters, names.len(), (d, self.leaves.duration_kind), pause_row, rows);
         let mut learned = self.leaves.leaves.clone();
         for (name, stay) in names.iter().zip(stays) {
             if let Some(p) = learned.get_mut(name) {
                 p.stay = stay;
             }
         }
-        let leaves = Leaves::new(f, self.leaves.start_row.clone(), d, learned, self.leaves.trained_on.clone())?
-            .with_duration_kind(self.leaves.duration_kind)?
-            .with_deviations(Some(rates))?;
+        let leaves = Leaves::checked(
+            f,
+            self.leaves.start_row.clone(),
+            d,
+            learned,
+            self.leaves.variances.clone(),
+            self.leaves.trained_on.clone(),
+        )?
+        .with_duration_kind(self.leaves.duration_kind)?
+        .with_deviations(Some(rates))?;
         Ok(TaskFit::of_run(TaskHmm::new(task, &leaves)?, r, Vec::new()))
     }
 }
@@ -1502,9 +1534,12 @@ fn segmental_signatures<S: Frames>(states: &TaskStates, sequences: &[S], f: usiz
     }
 }
 
-/// Deviation states are built for Bernoulli signatures only.
-fn robust_needs_bernoulli() -> TaskHmmError {
-    TaskHmmError::BadLeaves { message: "deviation states are built for Bernoulli signatures only".into() }
+/// The Gaussian rows of a fitted robust model's rates: the pause group's
+/// variances from the fit, the foreign row kept from the rates it started
+/// from (`None` for Bernoulli signatures).
+fn pause_rows(start: Option<&DeviationRates>, var: Option<&Mat<f64>>, pause: usize) -> Option<GaussianRows> {
+    let (kept, var) = (start?.gaussian.as_ref()?, var?);
+    Some(GaussianRows { pause_variance: (0..var.ncols()).map(|j| var[(pause, j)]).collect(), ..kept.clone() })
 }
 
 /// The signatures of a fitted task-structured model, by group: Bernoulli
@@ -1519,15 +1554,4 @@ fn signatures(model: &SparseHmm) -> Result<(Mat<f64>, Option<Mat<f64>>), TaskHmm
         }
         _ => Err(TaskHmmError::BadLeaves { message: "signatures are Bernoulli or Gaussian".into() }),
     }
-}
-
-/// The emission probabilities of a fitted task-structured model (always
-/// Bernoulli: it is built from probabilities).
-fn bernoulli(model: &SparseHmm) -> Result<hmm_core::MatRef<'_, f64>, TaskHmmError> {
-    model.probabilities().ok_or_else(|| {
-        TaskHmmError::Hmm(HmmError::InvalidOption {
-            option: "emission",
-            reason: "the task-structured model has Bernoulli emissions".into(),
-        })
-    })
 }

@@ -3,13 +3,15 @@
 //! rates; it never calls a sequence impossible; it decodes deviations;
 //! its rates travel with the leaves.
 
+use hmm_core::Recording;
 use hmm_core::{Par, Sequence};
 use htm::Task;
 use labels::BayesFloor;
-use obsgen::{Deviations, ObsConfig, Signatures, seed, simulate_many};
-use task_hmm::deviations::DeviationRates;
+use obsgen::{Deviations, Dropout, Features, ObsConfig, Signatures, seed, simulate_many};
+use task_hmm::deviations::{DeviationRates, GaussianRows};
 use task_hmm::{
-    Behaviours, LeafModel, LeafParams, Leaves, Pooling, Predictor, TaskFitConfig, TaskHmm, TaskHmmError, TrainedOn, fit,
+    Behaviours, LeafModel, LeafParams, Leaves, Pooling, Predictor, SignatureKind, TaskFitConfig, TaskHmm, TaskHmmError,
+    TrainedOn, Variances, fit,
 };
 
 fn load(name: &str) -> Task {
@@ -34,6 +36,7 @@ fn true_rates(d: &Deviations, f: usize) -> DeviationRates {
         foreign: d.foreign / done,
         stay: [0.0; 4],
         pause_signature: vec![obsgen::IDLE_PROBABILITY; f],
+        gaussian: None,
     }
 }
 
@@ -241,4 +244,139 @@ fn rates_adapt_to_a_person_who_deviates() {
     assert!(e.to_string().contains("no deviation states"), "{e}");
     let other = load("chair_transfer.toml");
     assert!(clean.model.adapt_deviations(&other, &deviating, &cfg).is_err());
+}
+
+/// The true leaves of Gaussian features of spread `sd` with deviation
+/// states: the simulator's means, `sd^2` everywhere, the pause row at the
+/// idle signature, the foreign row at the noise row.
+fn true_gaussian_leaves(task: &Task, sigs: &Signatures, dev: &Deviations, sd: f64) -> Leaves {
+    let f = sigs.n_features();
+    let named = task
+        .leaves()
+        .iter()
+        .map(|l| (l.name.clone(), LeafParams { signature: sigs.get(&l.name).unwrap().to_vec(), stay: vec![] }))
+        .collect();
+    let variances = Variances {
+        leaves: task.leaves().iter().map(|l| (l.name.clone(), vec![sd * sd; f])).collect(),
+        start_row: Some(vec![sd * sd; f]),
+    };
+    let on = TrainedOn { task: task.name().to_owned(), canonical: task.canonical_form(), symmetries: Vec::new() };
+    let rates = DeviationRates {
+        gaussian: Some(GaussianRows {
+            pause_variance: vec![sd * sd; f],
+            foreign_mean: vec![obsgen::FOREIGN_PROBABILITY; f],
+            foreign_variance: vec![sd * sd; f],
+        }),
+        ..true_rates(dev, f)
+    };
+    Leaves::gaussian(f, Some(vec![0.0; f]), 0, named, variances, on).unwrap().with_deviations(Some(rates)).unwrap()
+}
+
+fn recordings(task: &Task, sigs: &Signatures, obs: &ObsConfig, n: usize, s: u64) -> Vec<Recording> {
+    simulate_many(task, sigs, obs, n, s)
+        .unwrap()
+        .iter()
+        .map(|t| Recording::new(t.n_features, t.values.clone()).unwrap())
+        .collect()
+}
+
+/// Gaussian features, some lost, people who deviate: with the true means,
+/// variances and rates the robust model predicts as the deviation-aware
+/// floor, offline and online, on the chair's two orders.
+#[test]
+fn with_true_gaussian_parameters_it_is_the_deviation_aware_floor() {
+    let dev = Deviations { pause: 0.04, repeat: 0.03, skip: 0.0, foreign: 0.04, swap: 0.04 };
+    let sd = 0.5;
+    for (file, dropout) in [("chair.toml", None), ("chair_transfer.toml", Some("0.2:0.5"))] {
+        let task = load(file);
+        let sigs = Signatures::for_task(&task, 5, &mut seed::rng(3)).unwrap();
+        let model = TaskHmm::new(&task, &true_gaussian_leaves(&task, &sigs, &dev, sd)).unwrap();
+        assert!(model.is_robust());
+        assert_eq!(model.leaves().signature_kind(), SignatureKind::Gaussian);
+        let pred = Predictor::new(model, &file_behaviours(&task), Pooling::PerLeaf).unwrap();
+        let mut obs = ObsConfig::new(5).with_deviations(dev).with_features(Features::Gaussian { sd });
+        if let Some(d) = dropout {
+            obs = obs.with_dropout(d.parse::<Dropout>().unwrap());
+        }
+        let floor = BayesFloor::new(&task, &sigs.for_leaves(&task).unwrap(), &task.behaviours(), &obs).unwrap();
+        let n = task.n_leaves();
+        let recs = recordings(&task, &sigs, &obs, 30, 5);
+        for r in &recs {
+            for delay in [0, 1] {
+                let (a, b) = (pred.predict(r, delay).unwrap(), floor.predict_recording(r, delay).unwrap());
+                assert_eq!(a.len(), b.len());
+                for (row, (ra, rb)) in a.iter().zip(&b).enumerate().take((n + 1).saturating_sub(delay)) {
+                    for (x, y) in ra.iter().zip(rb) {
+                        assert!((x - y).abs() < 1e-9, "{file} delay {delay} row {row}: {x} vs {y}");
+                    }
+                }
+                let mut online = pred.online(delay);
+                for (t, row) in a.iter().enumerate() {
+                    for (x, y) in online.update_values(r.frame(t)).unwrap().iter().zip(row) {
+                        assert!((x - y).abs() < 1e-9, "{file} online, delay {delay}, frame {t}: {x} vs {y}");
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// EM fits the robust model on Gaussian features of people who deviate:
+/// the trace rises, the rates come near the truth, the pause row near the
+/// idle signature, the foreign row is the data's marginal; the leaves
+/// survive the file; mismatched rows are refused.
+#[test]
+fn em_fits_the_robust_model_on_gaussian_features() {
+    let task = load("chair.toml");
+    let sigs = Signatures::for_task(&task, 5, &mut seed::rng(11)).unwrap();
+    let sd = 0.3;
+    let obs = ObsConfig::new(5).with_deviations(Deviations::uniform(0.15)).with_features(Features::Gaussian { sd });
+    let data = recordings(&task, &sigs, &obs, 400, 12);
+    let cfg = TaskFitConfig::new()
+        .with_deviations(true)
+        .with_signatures(SignatureKind::Gaussian)
+        .with_restarts(2)
+        .with_max_iterations(80);
+    let r = fit(&task, &data, &cfg).unwrap();
+    assert!(r.trace.windows(2).all(|w| w[1] >= w[0] - 1e-9 * w[0].abs()), "{:?}", r.trace);
+    let leaves = r.model.leaves();
+    assert_eq!(leaves.signature_kind(), SignatureKind::Gaussian);
+    let rates = leaves.deviations().unwrap();
+    let per_step = rates.per_step();
+    assert!((per_step.iter().sum::<f64>() - 0.15).abs() < 0.04, "{per_step:?}");
+    for (k, &x) in per_step.iter().enumerate() {
+        assert!((x - 0.03).abs() < 0.02, "kind {k}: {per_step:?}");
+    }
+    assert!(rates.pause_signature.iter().all(|m| (m - obsgen::IDLE_PROBABILITY).abs() < 0.1), "{rates:?}");
+    let g = rates.gaussian.as_ref().unwrap();
+    assert!(g.pause_variance.iter().all(|v| (v - sd * sd).abs() < 0.05), "{g:?}");
+    // The foreign row: every value's mean and variance, by hand.
+    for j in 0..5 {
+        let vals: Vec<f64> = data.iter().flat_map(|s| (0..s.len()).map(move |t| s.frame(t)[j])).collect();
+        let m = vals.iter().sum::<f64>() / vals.len() as f64;
+        let v = vals.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / vals.len() as f64;
+        assert!((g.foreign_mean[j] - m).abs() < 1e-9 && (g.foreign_variance[j] - v).abs() < 1e-9, "feature {j}");
+    }
+    // Each leaf near a true signature (interchangeable legs may trade
+    // places).
+    for l in task.leaves() {
+        let got = &leaves.get(&l.name).unwrap().signature;
+        let near = |other: &htm::Leaf| got.iter().zip(sigs.get(&other.name).unwrap()).all(|(a, b)| (a - b).abs() < 0.1);
+        assert!(task.leaves().iter().any(near), "leaf {}: {got:?}", l.name);
+    }
+    let file = LeafModel { leaves: leaves.clone(), behaviours: None };
+    let text = file.to_json();
+    assert_eq!(&LeafModel::from_json(&text).unwrap().leaves, leaves);
+    // Version 4 files have no Gaussian rows.
+    let old = text.replacen("\"version\": 5", "\"version\": 4", 1);
+    assert_ne!(old, text);
+    assert!(matches!(LeafModel::from_json(&old), Err(TaskHmmError::Format { .. })));
+    // Adapting the rates keeps the leaves' Gaussian signatures.
+    let adapted = r.model.adapt_deviations(&task, &data[..50], &cfg).unwrap();
+    assert_eq!(adapted.model.leaves().variances(), leaves.variances());
+    assert_eq!(adapted.model.leaves().deviations().unwrap().gaussian.as_ref().unwrap().foreign_mean, g.foreign_mean);
+    // Rows of the other family are refused.
+    let strict = leaves.clone().with_deviations(None).unwrap();
+    let bernoulli_rates = DeviationRates { gaussian: None, ..rates.clone() };
+    assert!(matches!(strict.with_deviations(Some(bernoulli_rates)), Err(TaskHmmError::BadLeaves { .. })));
 }

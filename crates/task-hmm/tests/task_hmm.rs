@@ -706,26 +706,28 @@ fn leaf_model_file_round_trips_and_rejects_bad_files() {
         let text = m.to_json();
         assert_eq!(LeafModel::from_json(&text).unwrap(), m);
         // Damaged copies are errors that say what is wrong.
-        let bad = text.replacen("\"version\": 4", "\"version\": 7", 1);
+        let bad = text.replacen("\"version\": 5", "\"version\": 7", 1);
         assert!(
             matches!(LeafModel::from_json(&bad), Err(TaskHmmError::Format { message }) if message.contains("version"))
         );
         // Files of version 1 (before deviation rates), 2 (before
-        // `duration_kind`) and 3 (before `signatures`) read the same.
+        // `duration_kind`), 3 (before `signatures`) and 4 (before the
+        // rates of Gaussian signatures) read the same.
+        assert_eq!(LeafModel::from_json(&text.replacen("\"version\": 5", "\"version\": 4", 1)).unwrap(), m);
         let v3 = text.replacen("\n  \"signatures\": \"bernoulli\",", "", 1);
         assert_ne!(v3, text);
-        assert_eq!(LeafModel::from_json(&v3.replacen("\"version\": 4", "\"version\": 3", 1)).unwrap(), m);
+        assert_eq!(LeafModel::from_json(&v3.replacen("\"version\": 5", "\"version\": 3", 1)).unwrap(), m);
         let old = v3.replacen("\n  \"duration_kind\": \"counts\",", "", 1);
         assert_ne!(old, v3);
         for v in [1, 2] {
             assert_eq!(
-                LeafModel::from_json(&old.replacen("\"version\": 4", &format!("\"version\": {v}"), 1)).unwrap(),
+                LeafModel::from_json(&old.replacen("\"version\": 5", &format!("\"version\": {v}"), 1)).unwrap(),
                 m
             );
         }
         // ... but not with a field they did not have.
-        assert!(LeafModel::from_json(&v3.replacen("\"version\": 4", "\"version\": 2", 1)).is_err());
-        assert!(LeafModel::from_json(&text.replacen("\"version\": 4", "\"version\": 3", 1)).is_err());
+        assert!(LeafModel::from_json(&v3.replacen("\"version\": 5", "\"version\": 2", 1)).is_err());
+        assert!(LeafModel::from_json(&text.replacen("\"version\": 5", "\"version\": 3", 1)).is_err());
         let bad = text.replacen("\"signatures\": \"bernoulli\"", "\"signatures\": \"poisson\"", 1);
         assert!(
             matches!(LeafModel::from_json(&bad), Err(TaskHmmError::Format { message }) if message.contains("signatures"))
@@ -978,8 +980,6 @@ fn fit_recovers_gaussian_signatures() {
     assert!(leaves.start_row().unwrap().iter().all(|m| m.abs() < 0.05));
     let file = LeafModel { leaves: leaves.clone(), behaviours: None };
     assert_eq!(&LeafModel::from_json(&file.to_json()).unwrap().leaves, leaves);
-    // Deviation states are Bernoulli only, for now.
-    assert!(matches!(fit(&task, &data, &cfg.with_deviations(true)), Err(TaskHmmError::BadLeaves { .. })));
 }
 
 /// Transfer without the new task file: leaves learned on the chair (legs
