@@ -907,13 +907,23 @@ pub(crate) fn iterate_squarem<M, S, E>(
 /// `[floor, 1 - floor]`.
 pub(crate) fn snap_extrapolation(
     x: &[f64],
-    [p0, p1, p2]: [&[f64]; 3],
+    ps: [&[f64]; 3],
     floored: std::ops::Range<usize>,
     floor: f64,
 ) -> Option<Vec<f64>> {
+    snap_within(x, ps, |i| if floored.contains(&i) { (floor, 1.0 - floor) } else { (0.0, 1.0) })
+}
+
+/// [`snap_extrapolation`] with the bounds of entry `i` given by `bounds(i)`
+/// (closed; a value that is not a number is outside every bound).
+pub(crate) fn snap_within(
+    x: &[f64],
+    [p0, p1, p2]: [&[f64]; 3],
+    bounds: impl Fn(usize) -> (f64, f64),
+) -> Option<Vec<f64>> {
     let mut out = Vec::with_capacity(x.len());
     for (i, &xi) in x.iter().enumerate() {
-        let (lo, hi) = if floored.contains(&i) { (floor, 1.0 - floor) } else { (0.0, 1.0) };
+        let (lo, hi) = bounds(i);
         if p0[i] == p1[i] && p1[i] == p2[i] {
             out.push(p0[i]);
         } else if (lo..=hi).contains(&xi) {

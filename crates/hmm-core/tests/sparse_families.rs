@@ -332,6 +332,74 @@ fn a_gaussian_fit_with_tied_stays_never_lowers_its_objective() {
     assert!((g.means()[(1, 0)] - 2.0).abs() < 0.5, "{:?}", g.means());
 }
 
+/// SQUAREM on a diagonal Gaussian model (lost values, free transitions,
+/// group 1 fixed): the fit plain EM reaches, in fewer E-steps; the fixed
+/// group keeps its means and variances bit for bit; a full-covariance
+/// model runs plain EM whatever the setting says.
+#[test]
+fn squarem_extrapolates_diagonal_gaussians_to_plain_em_fit() {
+    let truth = tiny(gaussian());
+    let dense = truth.to_hmm().unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
+    let mut recs: Vec<Recording> = (0..60).map(|i| dense.sample(6 + i % 11, &mut rng).1).collect();
+    // Every seventh value lost.
+    for (i, r) in recs.iter_mut().enumerate() {
+        let mut v: Vec<f64> = (0..r.len()).flat_map(|t| r.frame(t).to_vec()).collect();
+        for (j, x) in v.iter_mut().enumerate() {
+            if (i + j) % 7 == 0 {
+                *x = NAN;
+            }
+        }
+        *r = Recording::new(2, v).unwrap();
+    }
+    let start = truth
+        .replace_emission(Emission::Gaussian(
+            Gaussian::diag(
+                Mat::from_fn(2, 2, |g, f| MEANS[g][f] + if g == 0 { 0.8 } else { 0.0 }),
+                &Mat::from_fn(2, 2, |g, f| if g == 0 { 3.0 } else { VARS[g][f] }),
+            )
+            .unwrap(),
+        ))
+        .unwrap();
+    let cfg = SparseFitConfig::new()
+        .with_max_iterations(5000)
+        .with_tolerance(1e-12)
+        .with_parallelism(Par::Seq)
+        .with_fixed_groups(vec![1])
+        .with_learn(SparseLearn { transitions: TransitionLearning::Free, ..SparseLearn::default() });
+    let plain = start.fit(&recs, &cfg).unwrap();
+    let fast = start.fit(&recs, &cfg.clone().with_acceleration(hmm_core::Acceleration::Squarem)).unwrap();
+    assert!(matches!(plain.stop, hmm_core::StopReason::Converged { .. }), "{:?}", plain.stop);
+    assert!(matches!(fast.stop, hmm_core::StopReason::Converged { .. }), "{:?}", fast.stop);
+    assert_eq!(plain.e_steps, plain.iterations);
+    assert!(2 * fast.e_steps < plain.e_steps, "{} vs {}", fast.e_steps, plain.e_steps);
+    // (The variances' prior makes the objective EM raises differ from the
+    // likelihood by a hair.)
+    assert!(fast.trace.windows(2).all(|w| w[1] >= w[0] - 1e-9 * w[0].abs()), "{:?}", fast.trace);
+    let (a, b) = (plain.log_likelihood, fast.log_likelihood);
+    assert!((a - b).abs() < 1e-7 * a.abs(), "{a} vs {b}");
+    let (Emission::Gaussian(gp), Emission::Gaussian(gf)) = (plain.model.emission(), fast.model.emission()) else {
+        panic!("the family is kept")
+    };
+    for j in 0..2 {
+        assert!((gp.means()[(0, j)] - gf.means()[(0, j)]).abs() < 1e-4, "{:?} vs {:?}", gp.means(), gf.means());
+        assert!((gp.covars()[0][(j, j)] - gf.covars()[0][(j, j)]).abs() < 1e-4);
+        assert_eq!(gf.means()[(1, j)], MEANS[1][j]);
+        assert_eq!(gf.covars()[1][(j, j)], VARS[1][j]);
+    }
+    // Full covariances: plain EM (one E-step per iteration).
+    let full = start
+        .replace_emission(Emission::Gaussian(
+            Gaussian::full(Mat::from_fn(2, 2, |g, f| MEANS[g][f]), vec![Mat::identity(2, 2), Mat::identity(2, 2)])
+                .unwrap(),
+        ))
+        .unwrap();
+    let r = full
+        .fit(&recs, &cfg.clone().with_max_iterations(20).with_acceleration(hmm_core::Acceleration::Squarem))
+        .unwrap();
+    assert_eq!(r.e_steps, r.iterations);
+}
+
 #[test]
 fn values_a_family_cannot_emit_are_named_by_sequence_frame_and_feature() {
     let m = tiny(Emission::Poisson(Poisson::new(Mat::from_fn(2, 2, |_, _| 1.0)).unwrap()));

@@ -187,9 +187,10 @@ pub struct SparseFitConfig {
     pub model_start_groups: Vec<usize>,
     /// Parallelism of the E-step (default all threads of the global pool).
     pub parallelism: Par,
-    /// How EM moves between iterations (default plain EM). Emissions of
-    /// another family than Bernoulli are fitted by plain EM whatever this
-    /// says.
+    /// How EM moves between iterations (default plain EM). SQUAREM
+    /// extrapolates Bernoulli emissions and diagonal Gaussian ones (means,
+    /// and variances in log space); emissions of any other family are
+    /// fitted by plain EM whatever this says.
     pub acceleration: Acceleration,
     /// The M-step's priors for emissions of another family than Bernoulli
     /// (hmmlearn's, [`Priors`]; default none beyond hmmlearn's defaults).
@@ -902,15 +903,43 @@ fn m_step(
     Ok((SparseHmm::with_structure(Arc::clone(&model.structure), start, prob, emission)?, new_values))
 }
 
+/// Whether [`Acceleration::Squarem`] extrapolates `model`'s emissions:
+/// Bernoulli probabilities, or diagonal Gaussians (their means, and their
+/// variances in log space, so that every extrapolation keeps them
+/// positive). Other families run plain EM.
+fn extrapolates(model: &SparseHmm) -> bool {
+    match model.emission() {
+        emission::Emission::Bernoulli(_) => true,
+        emission::Emission::Gaussian(g) => g.covariance() == emission::Covariance::Diag,
+        _ => false,
+    }
+}
+
 /// A model's parameters as one vector, for [`Acceleration::Squarem`]:
-/// start, edge probabilities, emission rows, parametric values.
+/// start, edge probabilities, emission parameters (Bernoulli rows, or a
+/// diagonal Gaussian's means then log variances, row by row), parametric
+/// values.
 fn flat((m, values): &(SparseHmm, Vec<f64>)) -> Vec<f64> {
-    let e = m.probabilities().expect("SQUAREM runs on Bernoulli emissions only");
-    let mut out = Vec::with_capacity(m.n_states() + m.prob.len() + e.nrows() * e.ncols() + values.len());
+    let (g_n, f) = (m.n_groups(), m.n_features());
+    let mut out = Vec::with_capacity(m.n_states() + m.prob.len() + 2 * g_n * f + values.len());
     out.extend_from_slice(m.start());
     out.extend_from_slice(&m.prob);
-    for g in 0..e.nrows() {
-        out.extend((0..e.ncols()).map(|f| e[(g, f)]));
+    match m.emission() {
+        emission::Emission::Gaussian(g) => {
+            let (means, covars) = (g.means(), g.covars());
+            for k in 0..g_n {
+                out.extend((0..f).map(|j| means[(k, j)]));
+            }
+            for c in covars {
+                out.extend((0..f).map(|j| c[(j, j)].ln()));
+            }
+        }
+        _ => {
+            let e = m.probabilities().expect("SQUAREM extrapolates Bernoulli and diagonal Gaussian emissions only");
+            for g in 0..g_n {
+                out.extend((0..f).map(|j| e[(g, j)]));
+            }
+        }
     }
     out.extend_from_slice(values);
     out
@@ -918,17 +947,36 @@ fn flat((m, values): &(SparseHmm, Vec<f64>)) -> Vec<f64> {
 
 /// The model of [`flat`] parameters `x` (an extrapolation of the vectors
 /// `ps`), or `None` when it leaves a bound: a probability outside `[0, 1]`,
-/// a learned emission outside `[floor, 1 - floor]`. Parametric edges are
+/// a learned Bernoulli emission outside `[floor, 1 - floor]`, a Gaussian
+/// mean or log variance that is not finite. Parametric edges are
 /// recomputed from their values.
 fn unflat(m0: &SparseHmm, x: &[f64], ps: [&[f64]; 3], plan: &Plan, floor: f64) -> Option<(SparseHmm, Vec<f64>)> {
     let (k, n_e) = (m0.n_states(), m0.prob.len());
     let (g_n, f) = (m0.n_groups(), m0.n_features());
     let at = k + n_e;
-    let x = crate::em::snap_extrapolation(x, ps, at..at + g_n * f, floor)?;
+    let gaussian = matches!(m0.emission(), emission::Emission::Gaussian(_));
+    let n_em = if gaussian { 2 * g_n * f } else { g_n * f };
+    let x = crate::em::snap_within(x, ps, |i| match (at..at + n_em).contains(&i) {
+        true if gaussian => (f64::MIN, f64::MAX),
+        true => (floor, 1.0 - floor),
+        false => (0.0, 1.0),
+    })?;
     let (start, rest) = x.split_at(k);
     let (prob, rest) = rest.split_at(n_e);
-    let (em, values) = rest.split_at(g_n * f);
-    let emission = crate::sparse::bernoulli_emission(Mat::from_fn(g_n, f, |g, j| em[g * f + j])).ok()?;
+    let (em, values) = rest.split_at(n_em);
+    let emission = if let emission::Emission::Gaussian(g0) = m0.emission() {
+        let means = Mat::from_fn(g_n, f, |g, j| em[g * f + j]);
+        // A variance the three agree on is `m0`'s, bit for bit (not its
+        // logarithm's exponential).
+        let i = |g: usize, j: usize| at + g_n * f + g * f + j;
+        let same = |i: usize| ps[0][i] == ps[1][i] && ps[1][i] == ps[2][i];
+        let covars = g0.covars();
+        let vars =
+            Mat::from_fn(g_n, f, |g, j| if same(i(g, j)) { covars[g][(j, j)] } else { em[g_n * f + g * f + j].exp() });
+        emission::Emission::Gaussian(emission::Gaussian::diag(means, &vars).ok()?)
+    } else {
+        crate::sparse::bernoulli_emission(Mat::from_fn(g_n, f, |g, j| em[g * f + j])).ok()?
+    };
     let model = SparseHmm::with_structure(Arc::clone(&m0.structure), start.to_vec(), prob.to_vec(), emission).ok()?;
     Some((plan.at(model, values).ok()?, values.to_vec()))
 }
@@ -1029,7 +1077,7 @@ impl SparseHmm {
             let m = |(m, v): &(SparseHmm, Vec<f64>), st: &Stats| m_step(m, st, config, sequences.len(), &plan, v);
             let (init, tol, max) = ((init, values.clone()), config.tolerance, config.max_iterations);
             let (model, stats, trace, stop, e_steps) = match config.acceleration {
-                Acceleration::Squarem if self.cache.bernoulli => iterate_squarem(
+                Acceleration::Squarem if extrapolates(self) => iterate_squarem(
                     init,
                     max,
                     tol,
