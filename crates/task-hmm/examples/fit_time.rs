@@ -2,10 +2,12 @@
 //! chair, 5 features, one frame per leaf (or `--frames MIN MAX` frames per
 //! leaf, uniformly), one thread.
 //!
-//! `cargo run --release -p task-hmm --example fit_time [-- --frames 1 5] [--restarts R] [--runs N] [--robust] [--plain] [--segmental]`
+//! `cargo run --release -p task-hmm --example fit_time [-- --frames 1 5] [--restarts R] [--runs N] [--robust] [--plain] [--segmental] [--gaussian SD]`
 //!
 //! `--robust`: the model with deviation states, on data deviating at 0.1
-//! per step; `--plain`: EM without acceleration (the robust model's
+//! per step; `--gaussian SD`: Gaussian features (each leaf's signature
+//! plus normal noise of sd `SD`) and Gaussian signatures; `--plain`: EM
+//! without acceleration (the robust model's
 //! default is SQUAREM); `--segmental`: signatures from equal segments of
 //! the task's most probable trajectory (`SignatureInit::Segmental`, one
 //! restart) instead of random restarts.
@@ -13,9 +15,9 @@
 
 use std::time::Instant;
 
-use hmm_core::Sequence;
-use obsgen::{Duration, ObsConfig, Signatures, seed, simulate_many};
-use task_hmm::{TaskFitConfig, fit};
+use hmm_core::{Recording, Sequence};
+use obsgen::{Duration, Features, ObsConfig, Signatures, seed, simulate_many};
+use task_hmm::{SignatureKind, TaskFit, TaskFitConfig, fit};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -36,7 +38,12 @@ fn main() {
     if robust {
         obs = obs.with_deviations(obsgen::Deviations::uniform(0.1));
     }
+    let sd = args.iter().position(|a| a == "--gaussian").and_then(|p| args.get(p + 1)).and_then(|v| v.parse().ok());
     let mut cfg = TaskFitConfig::new().with_restarts(restarts).with_deviations(robust);
+    if let Some(sd) = sd {
+        obs = obs.with_features(Features::Gaussian { sd });
+        cfg = cfg.with_signatures(SignatureKind::Gaussian);
+    }
     if args.iter().any(|a| a == "--plain") {
         cfg = cfg.with_acceleration(hmm_core::Acceleration::None);
     }
@@ -46,10 +53,21 @@ fn main() {
     for run in 0..runs as u64 {
         let sigs = Signatures::for_task(&task, 5, &mut seed::rng(seed::derive(run, &[0]))).expect("signatures");
         let data = simulate_many(&task, &sigs, &obs, 500, seed::derive(run, &[1])).expect("data");
-        let seqs: Vec<Sequence> = data.iter().map(|t| Sequence::new(5, t.frames.clone()).expect("binary")).collect();
-        let t0 = Instant::now();
-        let r = fit(&task, &seqs, &cfg.clone().with_seed(run)).expect("fits");
-        let s = t0.elapsed().as_secs_f64();
+        let cfg = cfg.clone().with_seed(run);
+        let timed = |fitting: &dyn Fn() -> TaskFit| {
+            let t0 = Instant::now();
+            let r = fitting();
+            (r, t0.elapsed().as_secs_f64())
+        };
+        let (r, s) = if sd.is_some() {
+            let recs: Vec<Recording> =
+                data.iter().map(|t| Recording::new(5, t.values.clone()).expect("values")).collect();
+            timed(&|| fit(&task, &recs, &cfg).expect("fits"))
+        } else {
+            let seqs: Vec<Sequence> =
+                data.iter().map(|t| Sequence::new(5, t.frames.clone()).expect("binary")).collect();
+            timed(&|| fit(&task, &seqs, &cfg).expect("fits"))
+        };
         println!(
             "run {run}: {:.3} s, {} hidden states, {} edges, {} iterations ({} E-steps, best restart), log-likelihood {:.3}, {:.2} ms per iteration",
             s,
