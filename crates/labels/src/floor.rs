@@ -380,18 +380,20 @@ impl BayesFloor {
         )
     }
 
-    /// Binary features take 0, 1 or `NaN` only.
+    /// Binary features take 0, 1 or `NaN` only; categorical ones a symbol
+    /// `0, 1, ..` below their count, or `NaN`.
     fn check_values(&self, rec: &Recording) -> Result<(), LabelError> {
-        if !self.features.is_binary() {
-            return Ok(());
-        }
+        let (top, what) = match self.features {
+            Features::Binary => (2, "binary features are 0, 1 or NaN".to_owned()),
+            Features::Categorical { symbols, .. } => {
+                (symbols, format!("categorical features are symbols 0 to {} or NaN", symbols - 1))
+            }
+            _ => return Ok(()),
+        };
+        let ok = |v: f64| v.is_nan() || (v >= 0.0 && v.fract() == 0.0 && v < top as f64);
         for t in 0..rec.len() {
-            if let Some((j, v)) =
-                rec.frame(t).iter().enumerate().find(|(_, v)| !(v.is_nan() || **v == 0.0 || **v == 1.0))
-            {
-                return Err(LabelError::Floor(format!(
-                    "frame {t}, feature {j} = {v}; binary features are 0, 1 or NaN"
-                )));
+            if let Some((j, v)) = rec.frame(t).iter().enumerate().find(|(_, v)| !ok(**v)) {
+                return Err(LabelError::Floor(format!("frame {t}, feature {j} = {v}; {what}")));
             }
         }
         Ok(())
@@ -426,6 +428,7 @@ impl BayesFloor {
                         let z = (y - self.means[l][j]) / sd;
                         -0.5 * z * z
                     }
+                    Features::Categorical { .. } => self.features.categorical_probability(self.means[l][j], y).ln(),
                     _ if y == 1.0 => self.log_p[l][j],
                     _ => self.log_q[l][j],
                 })

@@ -132,4 +132,25 @@ fn the_floor_on_gaussian_frames_with_lost_features_is_bayes_rule() {
     assert!(bin.predict_recording(&Recording::new(3, vec![0.0, 0.0, 0.0, 0.5, 1.0, 0.0]).unwrap(), 1).is_err());
     let seq = Sequence::new(3, vec![0, 0, 0, 1, 0, 0]).unwrap();
     assert!(floor.predict(&seq, 1).is_err(), "a Gaussian floor refuses 0/1 sequences");
+    // Categorical frames (4 symbols, accuracy 0.6): the true symbols of a
+    // and b are (0, 3, 1) and (2, 1, 2); a seen symbol has probability 0.6
+    // if it is the row's, else 0.4 / 3, the lost ones left out.
+    let obs = ObsConfig::new(3).with_features(Features::Categorical { symbols: 4, accuracy: 0.6 });
+    let cat = labels::BayesFloor::new(&task, &[&sa, &sb], &["A".into(), "B".into()], &obs).unwrap();
+    let p = |y: f64, truth: f64| if y == truth { 0.6 } else { 0.4 / 3.0 };
+    for y1 in [[0.0, 1.0, NAN], [2.0, NAN, 1.0], [NAN, NAN, NAN], [3.0, 3.0, 3.0]] {
+        let rec = Recording::new(3, [[0.0, 0.0, 0.0], y1, [1.0, 1.0, 1.0]].concat()).unwrap();
+        let rows = cat.predict_recording(&rec, 1).unwrap();
+        let like = |truth: [f64; 3]| -> f64 {
+            y1.iter().zip(truth).filter(|(y, _)| !y.is_nan()).map(|(&y, t)| p(y, t)).product()
+        };
+        let (pa, pb) = (like([0.0, 3.0, 1.0]), like([2.0, 1.0, 2.0]));
+        assert!((rows[1][1] - pa / (pa + pb)).abs() < 1e-12, "{y1:?}");
+    }
+    for bad in
+        [vec![0.0, 0.0, 0.0, 4.0, 0.0, 0.0], vec![0.0, 0.0, 0.0, 1.5, 0.0, 0.0], vec![0.0, 0.0, 0.0, -1.0, 0.0, 0.0]]
+    {
+        let e = cat.predict_recording(&Recording::new(3, bad).unwrap(), 1).unwrap_err().to_string();
+        assert!(e.contains("frame 1, feature 0") && e.contains("symbols 0 to 3"), "{e}");
+    }
 }

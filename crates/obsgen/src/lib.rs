@@ -9,8 +9,9 @@
 //!   people who deviate from the task ([`Deviations`]: pauses, repeats,
 //!   skipped steps, foreign actions, swapped steps; module [`deviation`]).
 //! * [`Features`], [`Dropout`] (module [`sensor`]): Gaussian features (the
-//!   signature as the mean) instead of binary ones, and features the
-//!   sensors lose (`NaN` in [`Trajectory::values`]).
+//!   signature as the mean) or categorical ones (the signature's symbol,
+//!   seen at an accuracy) instead of binary ones, and features the sensors
+//!   lose (`NaN` in [`Trajectory::values`]).
 //! * [`Dataset`]: an unlabeled training set, a fresh test set, and labeled
 //!   demonstrations drawn with replacement from the training set.
 //! * [`seed`]: named, portable seeds. Every random draw comes from a
@@ -550,13 +551,13 @@ fn simulate_checked<R: Rng + ?Sized>(task: &Task, per_leaf: &[&[f64]], cfg: &Obs
     let frame = |t: &mut Trajectory, probs: &[f64], lost: &mut [bool], rng: &mut R| {
         let at = t.frames.len();
         match cfg.features {
-            Features::Gaussian { sd } => t.values.extend(probs.iter().map(|&p| p + sd * sensor::normal(rng))),
-            _ => {
+            Features::Binary => {
                 t.frames.extend(probs.iter().map(|&p| u8::from(unit(rng) < p)));
                 if !cfg.dropout.is_none() {
                     t.values.extend(t.frames[at..].iter().map(|&b| f64::from(b)));
                 }
             }
+            other => t.values.extend(probs.iter().map(|&p| other.draw(p, rng))),
         }
         if !cfg.dropout.is_none() {
             cfg.dropout.step(lost, t.frame_leaf.is_empty(), rng);

@@ -10,10 +10,14 @@
 //! |---|---|
 //! | `Binary` (the paper's) | 1 with probability `p_j`, else 0 |
 //! | `Gaussian { sd }` | `p_j + sd z`, `z` standard normal (Box-Muller from two uniforms) |
+//! | `Categorical { symbols: S, accuracy: a }` | the symbol `s_j = min(floor(S p_j), S - 1)` with probability `a`, else one of the other `S - 1` symbols uniformly (a detector that names the tool in the hand, right with probability `a`) |
 //!
-//! so one signature describes a leaf in both families: the Gaussian's means
+//! so one signature describes a leaf in every family: the Gaussian's means
 //! are the binary probabilities, and `sd` sets how far single frames
-//! overlap.
+//! overlap; a uniform signature gives each categorical feature a uniform
+//! true symbol. A categorical value is the symbol as a number (`0.0`,
+//! `1.0`, ...). Draws per feature: one uniform for a binary feature, two
+//! for a Gaussian or a categorical one.
 //!
 //! With a [`Dropout`], each feature of each frame is lost (`NaN` in
 //! [`crate::Trajectory::values`]) by a two-state chain per feature: lost at
@@ -41,6 +45,14 @@ pub enum Features {
         /// Standard deviation of the noise (> 0).
         sd: f64,
     },
+    /// Symbols `0 .. symbols`: the signature entry's symbol, named
+    /// correctly with probability `accuracy` (module docs).
+    Categorical {
+        /// Symbols per feature (2 to 1000).
+        symbols: usize,
+        /// Probability that the true symbol is seen, `(0, 1]`.
+        accuracy: f64,
+    },
 }
 
 impl Features {
@@ -52,7 +64,49 @@ impl Features {
             Self::Gaussian { sd } if !(sd.is_finite() && sd > 0.0) => {
                 Err(ObsError::BadFeatures(format!("gaussian sd = {sd} must be a positive number")))
             }
+            Self::Categorical { symbols, .. } if !(2..=1000).contains(&symbols) => {
+                Err(ObsError::BadFeatures(format!("categorical symbols = {symbols} must be 2 to 1000")))
+            }
+            Self::Categorical { accuracy, .. } if !(accuracy > 0.0 && accuracy <= 1.0) => {
+                Err(ObsError::BadFeatures(format!("categorical accuracy = {accuracy} must be in (0, 1]")))
+            }
             _ => Ok(()),
+        }
+    }
+
+    /// The true symbol of a categorical feature whose signature entry is `p`.
+    #[must_use]
+    pub fn symbol(symbols: usize, p: f64) -> usize {
+        ((p * symbols as f64).floor().max(0.0) as usize).min(symbols - 1)
+    }
+
+    /// `P(value | signature entry p)` of a categorical feature: `accuracy`
+    /// for the true symbol, the rest shared by the others (0 for a value
+    /// that is not a symbol; 1 for features of another family).
+    #[must_use]
+    pub fn categorical_probability(&self, p: f64, value: f64) -> f64 {
+        let Self::Categorical { symbols, accuracy } = *self else { return 1.0 };
+        if !(value >= 0.0 && value < symbols as f64 && value.fract() == 0.0) {
+            return 0.0;
+        }
+        if value as usize == Self::symbol(symbols, p) { accuracy } else { (1.0 - accuracy) / (symbols - 1) as f64 }
+    }
+
+    /// One feature's value for signature entry `p` (module docs).
+    pub(crate) fn draw<R: Rng + ?Sized>(&self, p: f64, rng: &mut R) -> f64 {
+        match *self {
+            Self::Gaussian { sd } => p + sd * normal(rng),
+            Self::Categorical { symbols, accuracy } => {
+                let truth = Self::symbol(symbols, p);
+                let (hit, other) = (unit(rng) < accuracy, unit(rng));
+                if hit {
+                    truth as f64
+                } else {
+                    let k = ((other * (symbols - 1) as f64) as usize).min(symbols - 2);
+                    (if k >= truth { k + 1 } else { k }) as f64
+                }
+            }
+            Self::Binary => f64::from(u8::from(unit(rng) < p)),
         }
     }
 
@@ -63,17 +117,29 @@ impl Features {
     }
 }
 
-/// `binary` or `gaussian:SD`.
+/// `binary`, `gaussian:SD` or `categorical:S:ACCURACY`.
 impl std::str::FromStr for Features {
     type Err = ObsError;
     fn from_str(s: &str) -> Result<Self, ObsError> {
         let s = s.trim();
+        let num =
+            |v: &str| v.trim().parse::<f64>().map_err(|_| ObsError::BadFeatures(format!("`{v}` is not a number")));
         let f = match s.split_once(':') {
             None if s == "binary" => Self::Binary,
-            Some(("gaussian", sd)) => Self::Gaussian {
-                sd: sd.trim().parse().map_err(|_| ObsError::BadFeatures(format!("`{sd}` is not a number")))?,
-            },
-            _ => return Err(ObsError::BadFeatures(format!("`{s}` is not `binary` or `gaussian:SD`"))),
+            Some(("gaussian", sd)) => Self::Gaussian { sd: num(sd)? },
+            Some(("categorical", rest)) => {
+                let (n, a) = rest.split_once(':').ok_or_else(|| {
+                    ObsError::BadFeatures(format!("`{s}`: categorical features are `categorical:SYMBOLS:ACCURACY`"))
+                })?;
+                let symbols =
+                    n.trim().parse().map_err(|_| ObsError::BadFeatures(format!("`{n}` is not a number of symbols")))?;
+                Self::Categorical { symbols, accuracy: num(a)? }
+            }
+            _ => {
+                return Err(ObsError::BadFeatures(format!(
+                    "`{s}` is not `binary`, `gaussian:SD` or `categorical:SYMBOLS:ACCURACY`"
+                )));
+            }
         };
         f.validate()?;
         Ok(f)

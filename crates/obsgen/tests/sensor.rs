@@ -42,6 +42,58 @@ fn gaussian_frames_have_the_signature_as_mean_and_the_set_spread() {
     }
 }
 
+/// Categorical frames: each row's true symbol (`floor(S p)`, symbol 0 for
+/// the start row) seen at the set accuracy, every other symbol equally
+/// often; the documented probability of each value.
+#[test]
+fn categorical_frames_show_the_true_symbol_at_the_set_accuracy() {
+    let task = chair();
+    let sigs = Signatures::for_task(&task, 3, &mut seed::rng(seed::derive(1, &[0]))).unwrap();
+    let (symbols, accuracy) = (4usize, 0.7);
+    let features = Features::Categorical { symbols, accuracy };
+    let cfg = ObsConfig::new(3).with_features(features);
+    let data = simulate_many(&task, &sigs, &cfg, 3000, 9).unwrap();
+    let names: Vec<&str> = task.leaves().iter().map(|l| l.name.as_str()).collect();
+    // Per (leaf or start row, feature): how often each symbol is seen.
+    let mut counts = vec![[[0usize; 4]; 3]; names.len() + 1];
+    for t in &data {
+        assert!(t.frames.is_empty() && t.values.len() == 3 * t.n_frames());
+        for k in 0..t.n_frames() {
+            let row = t.frame_leaf[k].map_or(names.len(), |l| l);
+            for (j, v) in t.value_frame(k).into_iter().enumerate() {
+                assert!(v.fract() == 0.0 && (0.0..4.0).contains(&v), "{v}");
+                counts[row][j][v as usize] += 1;
+            }
+        }
+    }
+    for (row, per) in counts.iter().enumerate() {
+        for (j, c) in per.iter().enumerate() {
+            let p = if row == names.len() { 0.0 } else { sigs.get(names[row]).unwrap()[j] };
+            // The true symbol by hand: the quarter of [0, 1] that p falls in.
+            let truth = if p < 0.25 {
+                0
+            } else if p < 0.5 {
+                1
+            } else if p < 0.75 {
+                2
+            } else {
+                3
+            };
+            assert_eq!(Features::symbol(symbols, p), truth);
+            let n: usize = c.iter().sum();
+            for (s, &k) in c.iter().enumerate() {
+                let want = if s == truth { accuracy } else { 0.1 };
+                assert!((features.categorical_probability(p, s as f64) - want).abs() < 1e-15);
+                let got = k as f64 / n as f64;
+                let se = (want * (1.0 - want) / n as f64).sqrt();
+                assert!((got - want).abs() < 5.0 * se, "row {row} feature {j} symbol {s}: {got} vs {want}");
+            }
+        }
+    }
+    assert_eq!(features.categorical_probability(0.1, 4.0), 0.0);
+    assert_eq!(features.categorical_probability(0.1, 0.5), 0.0);
+}
+
 /// The fraction lost, and the chance of staying lost, of every feature.
 fn loss_law(d: Dropout) -> (f64, f64, f64) {
     let task = chair();
@@ -105,7 +157,19 @@ fn binary_data_without_dropouts_are_the_paper_s() {
 fn settings_parse_and_bad_ones_are_refused() {
     assert_eq!("binary".parse::<Features>().unwrap(), Features::Binary);
     assert_eq!("gaussian:0.3".parse::<Features>().unwrap(), Features::Gaussian { sd: 0.3 });
-    for bad in ["gaussian:0", "gaussian:-1", "gaussian:x", "poisson", "gaussian"] {
+    assert_eq!("categorical:5:0.8".parse::<Features>().unwrap(), Features::Categorical { symbols: 5, accuracy: 0.8 });
+    for bad in [
+        "gaussian:0",
+        "gaussian:-1",
+        "gaussian:x",
+        "poisson",
+        "gaussian",
+        "categorical:4",
+        "categorical:1:0.9",
+        "categorical:4:0",
+        "categorical:4:1.5",
+        "categorical:x:0.5",
+    ] {
         assert!(bad.parse::<Features>().is_err(), "{bad}");
     }
     assert_eq!("0.1".parse::<Dropout>().unwrap(), Dropout::independent(0.1));
