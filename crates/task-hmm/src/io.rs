@@ -42,9 +42,13 @@ struct File {
     /// The start row's variances, with Gaussian signatures (version 4).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     start_row_variance: Option<Vec<f64>>,
-    /// `bernoulli` or `gaussian` (version 4; absent: `bernoulli`).
+    /// `bernoulli` or `gaussian` (version 4; absent: `bernoulli`), or
+    /// `categorical` (version 5).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     signatures: Option<String>,
+    /// Each feature's symbols, with categorical signatures (version 5).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    symbols: Option<Vec<usize>>,
     /// The robust model's deviation rates (version 2; absent: the strict model).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     deviations: Option<crate::deviations::DeviationRates>,
@@ -124,6 +128,7 @@ impl LeafModel {
                 .collect(),
             start_row_variance: l.variances().and_then(|v| v.start_row.clone()),
             signatures: Some(l.signature_kind().name().to_owned()),
+            symbols: l.symbols().map(<[usize]>::to_vec),
             deviations: l.deviations().cloned(),
             behaviours: self.behaviours.as_ref().map(|b| FileBehaviours {
                 names: b.names().to_vec(),
@@ -165,6 +170,7 @@ impl LeafModel {
             || (f.version < 3 && f.duration_kind.is_some())
             || (f.version < 4 && f.signatures.is_some())
             || (f.version < 5 && f.deviations.as_ref().is_some_and(|d| d.gaussian.is_some()))
+            || (f.version < 5 && f.symbols.is_some())
         {
             return Err(fmt(format!("`version` {} is not supported (this build reads 1 to {VERSION})", f.version)));
         }
@@ -178,13 +184,19 @@ impl LeafModel {
             canonical: f.trained_on.canonical,
             symmetries: f.trained_on.symmetries,
         };
-        let gaussian = match f.signatures.as_deref() {
-            None | Some("bernoulli") => false,
-            Some("gaussian") => true,
+        let (gaussian, categorical) = match f.signatures.as_deref() {
+            None | Some("bernoulli") => (false, false),
+            Some("gaussian") => (true, false),
+            Some("categorical") if f.version >= 5 => (false, true),
             Some(other) => {
-                return Err(fmt(format!("`signatures` is {other:?}, expected \"bernoulli\" or \"gaussian\"")));
+                return Err(fmt(format!(
+                    "`signatures` is {other:?}, expected \"bernoulli\", \"gaussian\" or \"categorical\" (version 5)"
+                )));
             }
         };
+        if categorical != f.symbols.is_some() {
+            return Err(fmt("`symbols` is given exactly when the signatures are categorical".into()));
+        }
         let mut variances = BTreeMap::new();
         let mut leaves = BTreeMap::new();
         for (n, l) in f.leaves {
@@ -195,7 +207,7 @@ impl LeafModel {
                 (false, None) => {}
                 (true, None) => return Err(fmt(format!("leaf `{n}` of Gaussian signatures has no `variance`"))),
                 (false, Some(_)) => {
-                    return Err(fmt(format!("leaf `{n}` has a `variance` but the signatures are Bernoulli")));
+                    return Err(fmt(format!("leaf `{n}` has a `variance` but the signatures are not Gaussian")));
                 }
             }
             leaves.insert(n, LeafParams { signature: l.signature, stay: l.stay });
@@ -205,9 +217,14 @@ impl LeafModel {
             Leaves::gaussian(f.n_features, f.start_row, f.duration_states, leaves, v, trained_on)?
         } else {
             if f.start_row_variance.is_some() {
-                return Err(fmt("`start_row_variance` is given but the signatures are Bernoulli".into()));
+                return Err(fmt("`start_row_variance` is given but the signatures are not Gaussian".into()));
             }
-            Leaves::new(f.n_features, f.start_row, f.duration_states, leaves, trained_on)?
+            match f.symbols {
+                Some(sym) => {
+                    Leaves::categorical(f.n_features, f.start_row, f.duration_states, leaves, sym, trained_on)?
+                }
+                None => Leaves::new(f.n_features, f.start_row, f.duration_states, leaves, trained_on)?,
+            }
         };
         let leaves = leaves.with_duration_kind(kind)?.with_deviations(f.deviations)?;
         let behaviours = match f.behaviours {

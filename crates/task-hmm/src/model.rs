@@ -108,8 +108,10 @@ pub struct TrainedOn {
 pub struct Leaves {
     n_features: usize,
     start_row: Option<Vec<f64>>,
-    /// Gaussian signatures' variances; `None`: Bernoulli signatures.
+    /// Gaussian signatures' variances; `None`: Bernoulli or categorical signatures.
     variances: Option<Variances>,
+    /// Categorical signatures' symbols per feature; `None`: Bernoulli or Gaussian ones.
+    symbols: Option<Vec<usize>>,
     duration_states: usize,
     duration_kind: DurationKind,
     leaves: BTreeMap<String, LeafParams>,
@@ -140,15 +142,20 @@ pub enum SignatureKind {
     /// Independent normal features: a signature is each feature's mean,
     /// with a variance per leaf and feature ([`Variances`]).
     Gaussian,
+    /// Independent categorical features, feature `j` with `S_j` symbols: a
+    /// signature is every feature's distribution over its symbols, one
+    /// after the other (`sum_j S_j` probabilities; [`Leaves::symbols`]).
+    Categorical,
 }
 
 impl SignatureKind {
-    /// Its name in files and settings: `bernoulli` or `gaussian`.
+    /// Its name in files and settings: `bernoulli`, `gaussian` or `categorical`.
     #[must_use]
     pub fn name(self) -> &'static str {
         match self {
             SignatureKind::Bernoulli => "bernoulli",
             SignatureKind::Gaussian => "gaussian",
+            SignatureKind::Categorical => "categorical",
         }
     }
 }
@@ -160,7 +167,8 @@ impl std::str::FromStr for SignatureKind {
         match s.trim() {
             "bernoulli" | "binary" => Ok(SignatureKind::Bernoulli),
             "gaussian" => Ok(SignatureKind::Gaussian),
-            other => Err(format!("signatures `{other}`: expected `bernoulli` or `gaussian`")),
+            "categorical" => Ok(SignatureKind::Categorical),
+            other => Err(format!("signatures `{other}`: expected `bernoulli`, `gaussian` or `categorical`")),
         }
     }
 }
@@ -172,6 +180,23 @@ fn check_finite(what: &str, v: &[f64], n: usize, positive: bool) -> Result<(), T
     if let Some((i, x)) = v.iter().enumerate().find(|(_, x)| !x.is_finite() || (positive && **x <= 0.0)) {
         let need = if positive { "a positive number" } else { "a finite number" };
         return Err(TaskHmmError::BadLeaves { message: format!("{what}: value {i} = {x} is not {need}") });
+    }
+    Ok(())
+}
+
+/// `v` is one distribution per feature over its `symbols[j]` symbols, one
+/// after the other.
+fn check_distributions(what: &str, v: &[f64], symbols: &[usize]) -> Result<(), TaskHmmError> {
+    check_probabilities(what, v, symbols.iter().sum())?;
+    let mut at = 0;
+    for (j, &n) in symbols.iter().enumerate() {
+        let sum: f64 = v[at..at + n].iter().sum();
+        if (sum - 1.0).abs() > 1e-6 {
+            return Err(TaskHmmError::BadLeaves {
+                message: format!("{what}: feature {j}'s probabilities sum to {sum}, not 1"),
+            });
+        }
+        at += n;
     }
     Ok(())
 }
@@ -204,7 +229,33 @@ impl Leaves {
         leaves: BTreeMap<String, LeafParams>,
         trained_on: TrainedOn,
     ) -> Result<Self, TaskHmmError> {
-        Self::checked(n_features, start_row, duration_states, leaves, None, trained_on)
+        Self::checked(n_features, start_row, duration_states, leaves, (None, None), trained_on)
+    }
+
+    /// Learned leaves with categorical signatures: feature `j` takes the
+    /// symbols `0 .. symbols[j]`, and each [`LeafParams::signature`] (and
+    /// the start row's) is every feature's distribution over its symbols,
+    /// one after the other (`sum_j symbols[j]` probabilities). Otherwise as
+    /// [`Leaves::new`].
+    ///
+    /// # Errors
+    /// As [`Leaves::new`], with a signature of another length, or a
+    /// feature's probabilities that do not sum to 1; fewer than 2 symbols,
+    /// or not one count per feature.
+    pub fn categorical(
+        n_features: usize,
+        start_row: Option<Vec<f64>>,
+        duration_states: usize,
+        leaves: BTreeMap<String, LeafParams>,
+        symbols: Vec<usize>,
+        trained_on: TrainedOn,
+    ) -> Result<Self, TaskHmmError> {
+        if symbols.len() != n_features || symbols.iter().any(|&s| s < 2) {
+            return Err(TaskHmmError::BadLeaves {
+                message: format!("categorical signatures need at least 2 symbols for each of {n_features} features"),
+            });
+        }
+        Self::checked(n_features, start_row, duration_states, leaves, (None, Some(symbols)), trained_on)
     }
 
     /// Learned leaves with Gaussian signatures: each [`LeafParams::signature`]
@@ -223,7 +274,7 @@ impl Leaves {
         variances: Variances,
         trained_on: TrainedOn,
     ) -> Result<Self, TaskHmmError> {
-        Self::checked(n_features, start_row, duration_states, leaves, Some(variances), trained_on)
+        Self::checked(n_features, start_row, duration_states, leaves, (Some(variances), None), trained_on)
     }
 
     fn checked(
@@ -231,7 +282,7 @@ impl Leaves {
         start_row: Option<Vec<f64>>,
         duration_states: usize,
         leaves: BTreeMap<String, LeafParams>,
-        variances: Option<Variances>,
+        (variances, symbols): (Option<Variances>, Option<Vec<usize>>),
         trained_on: TrainedOn,
     ) -> Result<Self, TaskHmmError> {
         if n_features == 0 {
@@ -240,9 +291,10 @@ impl Leaves {
         if leaves.is_empty() {
             return Err(TaskHmmError::BadLeaves { message: "no leaves".into() });
         }
-        let signature = |what: &str, v: &[f64]| match &variances {
-            None => check_probabilities(what, v, n_features),
-            Some(_) => check_finite(what, v, n_features, false),
+        let signature = |what: &str, v: &[f64]| match (&variances, &symbols) {
+            (Some(_), _) => check_finite(what, v, n_features, false),
+            (None, Some(sym)) => check_distributions(what, v, sym),
+            (None, None) => check_probabilities(what, v, n_features),
         };
         if let Some(s) = &start_row {
             signature("start row signature", s)?;
@@ -282,6 +334,7 @@ impl Leaves {
             n_features,
             start_row,
             variances,
+            symbols,
             duration_states,
             duration_kind: DurationKind::Counts,
             leaves,
@@ -327,6 +380,9 @@ impl Leaves {
     /// ([`DeviationRates::validate`]).
     pub fn with_deviations(mut self, rates: Option<DeviationRates>) -> Result<Self, TaskHmmError> {
         if let Some(r) = &rates {
+            if self.symbols.is_some() {
+                return Err(robust_needs_bernoulli_or_gaussian());
+            }
             if self.variances.is_some() != r.gaussian.is_some() {
                 return Err(TaskHmmError::BadLeaves {
                     message: if r.gaussian.is_some() {
@@ -357,7 +413,18 @@ impl Leaves {
     /// The family of the signatures.
     #[must_use]
     pub fn signature_kind(&self) -> SignatureKind {
-        if self.variances.is_some() { SignatureKind::Gaussian } else { SignatureKind::Bernoulli }
+        match (&self.variances, &self.symbols) {
+            (Some(_), _) => SignatureKind::Gaussian,
+            (None, Some(_)) => SignatureKind::Categorical,
+            (None, None) => SignatureKind::Bernoulli,
+        }
+    }
+
+    /// The symbols of each feature of categorical signatures (`None`:
+    /// Bernoulli or Gaussian ones).
+    #[must_use]
+    pub fn symbols(&self) -> Option<&[usize]> {
+        self.symbols.as_deref()
     }
 
     /// The variances of Gaussian signatures (`None`: Bernoulli ones).
@@ -602,9 +669,15 @@ impl TaskHmm {
         let emission = Mat::from_fn(n_groups, f, |g, j| {
             if g < n_leaves { params[g].signature[j] } else { leaves.start_row.as_ref().map_or(0.5, |s| s[j]) }
         });
-        let hmm = match &leaves.variances {
-            None => SparseHmm::new(start, rows, groups, emission)?,
-            Some(v) => {
+        let hmm = match (&leaves.variances, &leaves.symbols) {
+            (None, Some(symbols)) => {
+                let mut sigs: Vec<&[f64]> = params.iter().map(|p| p.signature.as_slice()).collect();
+                sigs.extend(leaves.start_row.as_deref());
+                let emission = categorical_emission(&sigs, symbols)?;
+                SparseHmm::with_family(start, rows, groups.into_iter().map(Some).collect(), emission)?
+            }
+            (None, None) => SparseHmm::new(start, rows, groups, emission)?,
+            (Some(v), _) => {
                 let names = states.leaf_names();
                 let var = Mat::from_fn(n_groups, f, |g, j| {
                     let row = if g < n_leaves { v.leaves.get(&names[g]) } else { v.start_row.as_ref() };
@@ -1111,6 +1184,18 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
     };
     let f = first.n_features();
     let gaussian = cfg.signatures == SignatureKind::Gaussian;
+    let categorical = cfg.signatures == SignatureKind::Categorical;
+    if categorical && cfg.deviations {
+        return Err(robust_needs_bernoulli_or_gaussian());
+    }
+    // Categorical signatures: each feature's symbols, from the data.
+    let symbols = categorical.then(|| data_symbols(sequences, f)).transpose()?;
+    // A signature nothing is known about: 1/2 per feature, or uniform
+    // over each feature's symbols.
+    let blank: Vec<f64> = match &symbols {
+        Some(sym) => sym.iter().flat_map(|&n| std::iter::repeat_n(1.0 / n as f64, n)).collect(),
+        None => vec![0.5; f],
+    };
     let states = TaskStates::new(task, cfg.start_row)?;
     let offset = usize::from(cfg.start_row);
     let lens: Vec<usize> = sequences.iter().map(Frames::len).collect();
@@ -1148,7 +1233,11 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
     let warm = (kind == DurationKind::Phases && d > 1 && !cfg.deviations)
         .then(|| {
             let geometric = cfg.clone().with_durations(Durations::Learn { states: 1 }).with_init(
-                if cfg.init == SignatureInit::Random || gaussian { SignatureInit::Segmental } else { cfg.init },
+                if cfg.init == SignatureInit::Random || gaussian || categorical {
+                    SignatureInit::Segmental
+                } else {
+                    cfg.init
+                },
             );
             fit(task, sequences, &geometric)
         })
@@ -1172,18 +1261,18 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
                     let mean = p.mean_frames(DurationKind::Counts).max(d as f64 + 1.0);
                     LeafParams { signature: p.signature, stay: vec![(1.0 - d as f64 / mean).clamp(0.05, 0.999); d] }
                 }
-                None => LeafParams { signature: vec![0.5; f], stay: vec![rho0; d] },
+                None => LeafParams { signature: blank.clone(), stay: vec![rho0; d] },
             })
         })
         .collect();
     let warm = warm.or(strict_warm);
     let start_sig = cfg.start_row.then(|| {
-        warm.as_ref().and_then(|w| w.model.leaves().start_row().map(<[f64]>::to_vec)).unwrap_or_else(|| vec![0.5; f])
+        warm.as_ref().and_then(|w| w.model.leaves().start_row().map(<[f64]>::to_vec)).unwrap_or_else(|| blank.clone())
     });
-    let segmental = warm.is_none() && (cfg.init == SignatureInit::Segmental || gaussian);
+    let segmental = warm.is_none() && (cfg.init == SignatureInit::Segmental || gaussian || categorical);
     let mut variances = warm.as_ref().and_then(|w| w.model.leaves().variances().cloned());
     let (params, start_sig) = if segmental {
-        let seg = segmental_signatures(&states, sequences, f, gaussian);
+        let seg = segmental_signatures(&states, sequences, f, (gaussian, symbols.as_deref()));
         let params = params.into_iter().zip(seg.means).map(|(p, signature)| LeafParams { signature, ..p }).collect();
         if gaussian {
             let names = states.leaf_names();
@@ -1213,9 +1302,10 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
         }
         r
     });
-    let leaves = match variances {
-        Some(v) => Leaves::gaussian(f, start_sig, d, named, v, trained_on)?,
-        None => Leaves::new(f, start_sig, d, named, trained_on)?,
+    let leaves = match (variances, &symbols) {
+        (Some(v), _) => Leaves::gaussian(f, start_sig, d, named, v, trained_on)?,
+        (None, Some(sym)) => Leaves::categorical(f, start_sig, d, named, sym.clone(), trained_on)?,
+        (None, None) => Leaves::new(f, start_sig, d, named, trained_on)?,
     };
     let leaves = leaves.with_duration_kind(kind)?.with_deviations(rates0)?;
     let init = TaskHmm::build(states, leaves, &params)?;
@@ -1226,7 +1316,12 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
         None if d > 0 => (TransitionLearning::TiedEdges { edges: init.tied.clone() }, vec![], vec![]),
         None => (TransitionLearning::Fixed, vec![], vec![]),
     };
+    // Categorical rows: a Dirichlet prior of `1 + emission_floor`, so that
+    // no symbol becomes impossible (the Bernoulli floor's counterpart).
+    let mut priors = hmm_core::emission::Priors::default();
+    priors.categorical = 1.0 + cfg.emission_floor;
     let sparse_cfg = SparseFitConfig::new()
+        .with_priors(priors)
         .with_max_iterations(cfg.max_iterations)
         .with_tolerance(cfg.tolerance)
         .with_restarts(restarts)
@@ -1286,7 +1381,7 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
     }
     let n_leaves = task.n_leaves();
     let (e, var) = signatures(&r.model)?;
-    let row = |g: usize| -> Vec<f64> { (0..f).map(|j| e[(g, j)]).collect() };
+    let row = |g: usize| -> Vec<f64> { (0..e.ncols()).map(|j| e[(g, j)]).collect() };
     let (rates, stays) = match &init.robust {
         Some((_, pause, _)) => {
             let rows = pause_rows(init.leaves.deviations.as_ref(), var.as_ref(), *pause);
@@ -1312,7 +1407,10 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
             };
             Leaves::gaussian(f, start_sig, d, learned, v, trained_on)?
         }
-        None => Leaves::new(f, start_sig, d, learned, trained_on)?,
+        None => match &symbols {
+            Some(sym) => Leaves::categorical(f, start_sig, d, learned, sym.clone(), trained_on)?,
+            None => Leaves::new(f, start_sig, d, learned, trained_on)?,
+        },
     };
     let leaves = leaves.with_duration_kind(kind)?.with_deviations(rates)?;
     Ok(TaskFit::of_run(TaskHmm::new(task, &leaves)?, r, unseen_leaves))
@@ -1432,7 +1530,7 @@ impl TaskHmm {
             self.leaves.start_row.clone(),
             d,
             learned,
-            self.leaves.variances.clone(),
+            (self.leaves.variances.clone(), self.leaves.symbols.clone()),
             self.leaves.trained_on.clone(),
         )?
         .with_duration_kind(self.leaves.duration_kind)?
@@ -1487,7 +1585,12 @@ const MIN_VARIANCE: f64 = 1e-3;
 /// The signatures of [`SignatureInit::Segmental`] (by leaf id) and of the
 /// start row: each segment's mean (Bernoulli: shrunk a tenth towards 0.5)
 /// and, for Gaussian signatures, its variance; lost values left out.
-fn segmental_signatures<S: Frames>(states: &TaskStates, sequences: &[S], f: usize, gaussian: bool) -> Segmental {
+fn segmental_signatures<S: Frames>(
+    states: &TaskStates,
+    sequences: &[S],
+    f: usize,
+    (gaussian, symbols): (bool, Option<&[usize]>),
+) -> Segmental {
     // The most probable trajectory, greedily.
     let mut order = Vec::new();
     let mut next = states.first();
@@ -1513,6 +1616,40 @@ fn segmental_signatures<S: Frames>(states: &TaskStates, sequences: &[S], f: usiz
             }
         }
     }
+    if let Some(sym) = symbols {
+        // Categorical: each segment's symbol frequencies per feature, plus
+        // one of each symbol.
+        let mut counts = vec![vec![0.0f64; sym.iter().sum()]; n + 1];
+        let starts: Vec<usize> = sym.iter().scan(0, |at, &k| Some(std::mem::replace(at, *at + k))).collect();
+        for s in sequences {
+            let body = s.len().saturating_sub(offset);
+            for t in 0..s.len() {
+                let l =
+                    if t < offset { n } else { order[((t - offset) * order.len() / body.max(1)).min(order.len() - 1)] };
+                s.frame_values(t, &mut frame);
+                for (j, &y) in frame.iter().enumerate() {
+                    if !y.is_nan() {
+                        counts[l][starts[j] + y as usize] += 1.0;
+                    }
+                }
+            }
+        }
+        let freq = |c: &[f64]| -> Vec<f64> {
+            sym.iter()
+                .zip(&starts)
+                .flat_map(|(&k, &at)| {
+                    let total: f64 = c[at..at + k].iter().sum::<f64>() + k as f64;
+                    c[at..at + k].iter().map(move |x| (x + 1.0) / total)
+                })
+                .collect()
+        };
+        return Segmental {
+            means: counts[..n].iter().map(|c| freq(c)).collect(),
+            variances: Vec::new(),
+            start: freq(&counts[n]),
+            start_variance: Vec::new(),
+        };
+    }
     let mean = |a: &[(f64, f64, f64)]| -> Vec<f64> {
         a.iter()
             .map(|&(c, s1, _)| match (c > 0.0, gaussian) {
@@ -1534,6 +1671,57 @@ fn segmental_signatures<S: Frames>(states: &TaskStates, sequences: &[S], f: usiz
     }
 }
 
+/// The categorical emission of `rows` (one per group: every feature's
+/// distribution over its `symbols[j]` symbols, one after the other).
+fn categorical_emission(rows: &[&[f64]], symbols: &[usize]) -> Result<Emission, TaskHmmError> {
+    let mut at = 0;
+    let mut probs = Vec::with_capacity(symbols.len());
+    for &n in symbols {
+        probs.push(Mat::from_fn(rows.len(), n, |g, s| rows[g][at + s]));
+        at += n;
+    }
+    Ok(Emission::Categorical(hmm_core::emission::Categorical::new(probs)?))
+}
+
+/// Deviation states are built for Bernoulli and Gaussian signatures.
+fn robust_needs_bernoulli_or_gaussian() -> TaskHmmError {
+    TaskHmmError::BadLeaves {
+        message: "deviation states are built for Bernoulli and Gaussian signatures, not categorical ones yet".into(),
+    }
+}
+
+/// The symbols of each feature of `sequences` for categorical signatures:
+/// its largest value plus one (at least 2).
+///
+/// # Errors
+/// [`HmmError::BadValue`] (as [`TaskHmmError::Hmm`]) for a value that is
+/// not a symbol `0, 1, ..` (lost values, `NaN`, are allowed).
+fn data_symbols<S: Frames>(sequences: &[S], f: usize) -> Result<Vec<usize>, TaskHmmError> {
+    let mut top = vec![1usize; f];
+    let mut frame = vec![0.0; f];
+    for (i, s) in sequences.iter().enumerate() {
+        for t in 0..s.len() {
+            s.frame_values(t, &mut frame);
+            for (j, &y) in frame.iter().enumerate() {
+                if y.is_nan() {
+                    continue;
+                }
+                if !(y >= 0.0 && y.fract() == 0.0 && y < 1e6) {
+                    return Err(TaskHmmError::Hmm(HmmError::BadValue {
+                        sequence: i,
+                        frame: t,
+                        feature: j,
+                        value: y,
+                        expected: "a symbol 0, 1, 2, ... (or NaN, lost)",
+                    }));
+                }
+                top[j] = top[j].max(y as usize + 1);
+            }
+        }
+    }
+    Ok(top)
+}
+
 /// The Gaussian rows of a fitted robust model's rates: the pause group's
 /// variances from the fit, the foreign row kept from the rates it started
 /// from (`None` for Bernoulli signatures).
@@ -1543,7 +1731,8 @@ fn pause_rows(start: Option<&DeviationRates>, var: Option<&Mat<f64>>, pause: usi
 }
 
 /// The signatures of a fitted task-structured model, by group: Bernoulli
-/// probabilities, or Gaussian means with their variances.
+/// probabilities, Gaussian means with their variances, or every feature's
+/// categorical distribution one after the other.
 fn signatures(model: &SparseHmm) -> Result<(Mat<f64>, Option<Mat<f64>>), TaskHmmError> {
     match model.emission() {
         Emission::Bernoulli(b) => Ok((b.probabilities().to_owned(), None)),
@@ -1552,6 +1741,21 @@ fn signatures(model: &SparseHmm) -> Result<(Mat<f64>, Option<Mat<f64>>), TaskHmm
             let var = Mat::from_fn(c.len(), g.means().ncols(), |k, j| c[k][(j, j)]);
             Ok((g.means().to_owned(), Some(var)))
         }
-        _ => Err(TaskHmmError::BadLeaves { message: "signatures are Bernoulli or Gaussian".into() }),
+        Emission::Categorical(c) => {
+            let probs = c.probabilities();
+            let width: usize = c.n_symbols().iter().sum();
+            let mut out = Mat::zeros(probs[0].nrows(), width);
+            let mut at = 0;
+            for p in probs {
+                for g in 0..p.nrows() {
+                    for sym in 0..p.ncols() {
+                        out[(g, at + sym)] = p[(g, sym)];
+                    }
+                }
+                at += p.ncols();
+            }
+            Ok((out, None))
+        }
+        _ => Err(TaskHmmError::BadLeaves { message: "signatures are Bernoulli, Gaussian or categorical".into() }),
     }
 }

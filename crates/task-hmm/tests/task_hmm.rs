@@ -982,6 +982,114 @@ fn fit_recovers_gaussian_signatures() {
     assert_eq!(&LeafModel::from_json(&file.to_json()).unwrap().leaves, leaves);
 }
 
+/// A categorical signature of signature entries `p` as obsgen draws
+/// frames from them: per feature, `accuracy` on the true symbol
+/// `floor(S p)`, the rest shared by the others.
+fn categorical_signature(p: &[f64], symbols: usize, accuracy: f64) -> Vec<f64> {
+    let other = (1.0 - accuracy) / (symbols - 1) as f64;
+    p.iter()
+        .flat_map(|&x| {
+            let truth = Features::symbol(symbols, x);
+            (0..symbols).map(move |s| if s == truth { accuracy } else { other })
+        })
+        .collect()
+}
+
+/// Categorical features (which tool is in the hand), some lost: with the
+/// true distributions the model's predictions are the floor's, offline
+/// and online, with one frame per leaf and with durations.
+#[test]
+fn with_true_categorical_signatures_it_is_the_bayes_floor() {
+    let (symbols, accuracy) = (4, 0.6);
+    for (file, duration, n, dropout) in
+        [("chair.toml", Duration::Fixed(1), 0, Some("0.2")), ("bookshelf.toml", Duration::Fixed(2), 2, None)]
+    {
+        let task = load(file);
+        let sigs = Signatures::for_task(&task, 3, &mut seed::rng(4)).unwrap();
+        let mut obs =
+            ObsConfig::new(3).with_duration(duration).with_features(Features::Categorical { symbols, accuracy });
+        if let Some(d) = dropout {
+            obs = obs.with_dropout(d.parse::<Dropout>().unwrap());
+        }
+        let stay = stays(&duration, n);
+        let leaves = task
+            .leaves()
+            .iter()
+            .map(|l| {
+                let signature = categorical_signature(sigs.get(&l.name).unwrap(), symbols, accuracy);
+                (l.name.clone(), LeafParams { signature, stay: stay.clone() })
+            })
+            .collect();
+        let start = categorical_signature(&[0.0; 3], symbols, accuracy);
+        let leaves =
+            Leaves::categorical(3, Some(start), stay.len(), leaves, vec![symbols; 3], trained_on(&task)).unwrap();
+        assert_eq!(leaves.signature_kind(), SignatureKind::Categorical);
+        let model = TaskHmm::new(&task, &leaves).unwrap();
+        let pred = Predictor::new(model, &true_behaviours(&task), Pooling::PerLeaf).unwrap();
+        let floor = BayesFloor::new(&task, &sigs.for_leaves(&task).unwrap(), &task.behaviours(), &obs).unwrap();
+        let before_final = task.n_leaves();
+        for r in &recordings(&simulate_many(&task, &sigs, &obs, 20, 5).unwrap()) {
+            for delay in [0, 1] {
+                let (a, b) = (pred.predict(r, delay).unwrap(), floor.predict_recording(r, delay).unwrap());
+                assert_eq!(a.len(), b.len());
+                let rows = if n > 0 { before_final.saturating_sub(delay).min(a.len()) } else { a.len() };
+                for (ra, rb) in a.iter().zip(&b).take(rows) {
+                    for (x, y) in ra.iter().zip(rb) {
+                        assert!((x - y).abs() < 1e-9, "{file} delay {delay}: {x} vs {y}");
+                    }
+                }
+                let mut online = pred.online(delay);
+                for (t, row) in a.iter().enumerate() {
+                    for (x, y) in online.update_values(r.frame(t)).unwrap().iter().zip(row) {
+                        assert!((x - y).abs() < 1e-12);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// EM recovers categorical signatures (each leaf's distribution over each
+/// feature's symbols, the symbols counted from the data) from unlabeled
+/// recordings with lost values; the leaves survive the file; a value that
+/// is not a symbol is named; deviation states are refused.
+#[test]
+fn fit_recovers_categorical_signatures() {
+    let task = four_leaves();
+    let sigs = Signatures::for_task(&task, 4, &mut seed::rng(1)).unwrap();
+    let (symbols, accuracy) = (3, 0.7);
+    let obs = ObsConfig::new(4)
+        .with_features(Features::Categorical { symbols, accuracy })
+        .with_dropout("0.1".parse().unwrap());
+    let data = recordings(&simulate_many(&task, &sigs, &obs, 800, 2).unwrap());
+    let cfg = TaskFitConfig::new().with_signatures(SignatureKind::Categorical);
+    let r = fit(&task, &data, &cfg).unwrap();
+    assert!(r.trace.windows(2).all(|w| w[1] >= w[0] - 1e-9 * w[0].abs()), "{:?}", r.trace);
+    let leaves = r.model.leaves();
+    assert_eq!(leaves.signature_kind(), SignatureKind::Categorical);
+    assert_eq!(leaves.symbols(), Some(&[3usize, 3, 3, 3][..]));
+    for l in task.leaves() {
+        let got = &leaves.get(&l.name).unwrap().signature;
+        let want = categorical_signature(l.signature.as_ref().unwrap(), symbols, accuracy);
+        for (g, w) in got.iter().zip(&want) {
+            assert!((g - w).abs() < 0.06, "leaf {}: {got:?} vs {want:?}", l.name);
+        }
+    }
+    let file = LeafModel { leaves: leaves.clone(), behaviours: None };
+    let text = file.to_json();
+    assert!(text.contains("\"signatures\": \"categorical\""), "{text}");
+    assert_eq!(&LeafModel::from_json(&text).unwrap().leaves, leaves);
+    assert!(LeafModel::from_json(&text.replacen("\"version\": 5", "\"version\": 4", 1)).is_err());
+    // A value that is not a symbol, named by sequence, frame and feature.
+    let mut bad = data[..3].to_vec();
+    let mut v: Vec<f64> = (0..bad[2].len()).flat_map(|t| bad[2].frame(t).to_vec()).collect();
+    v[4 + 2] = 1.5; // frame 1, feature 2
+    bad[2] = Recording::new(4, v).unwrap();
+    let e = fit(&task, &bad, &cfg).unwrap_err().to_string();
+    assert!(e.contains("sequence 2, frame 1, feature 2 = 1.5"), "{e}");
+    assert!(matches!(fit(&task, &data, &cfg.with_deviations(true)), Err(TaskHmmError::BadLeaves { .. })));
+}
+
 /// Transfer without the new task file: leaves learned on the chair (legs
 /// first); 30 unlabeled recordings of the other order move the chair's tree
 /// to the other order's (the same trajectories with the same
