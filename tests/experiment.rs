@@ -242,13 +242,14 @@ fn a_one_frame_horizon_scores_as_delay_one() {
     let _ = std::fs::remove_dir_all(&base);
 }
 
-/// A sensor-data experiment: Gaussian features, then lost values. The
+/// A sensor-data experiment: Gaussian features, lost values, categorical
+/// features with lost values. The
 /// family's HMM, the binarised paper's HMM (Gaussian, nothing lost), the
 /// floor and no information are scored; the same seed gives the same CSVs
 /// for any thread count; at K = 1 the HMM offers what no information
-/// offers; the task-structured model (Gaussian signatures, or Bernoulli
-/// ones over lost values) is scored too, and its robust form on Gaussian
-/// features.
+/// offers; the task-structured model (Gaussian or categorical signatures,
+/// or Bernoulli ones over lost values) is scored too, and its robust form
+/// on Gaussian features (refused, located, on categorical ones).
 #[test]
 fn sensor_data_experiments_score_the_family_hmm_and_the_floor() {
     let errors_in = |sum: &str, p: &str| -> f64 {
@@ -258,9 +259,11 @@ fn sensor_data_experiments_score_the_family_hmm_and_the_floor() {
     let base = std::env::temp_dir().join(format!("supportive-sensor-{}", std::process::id()));
     std::fs::create_dir_all(&base).unwrap();
     let tasks = workspace().join("configs/tasks");
-    for (name, obs, binarised) in
-        [("gauss", "features = \"gaussian:0.4\"", true), ("lost", "dropout = \"0.3:0.5\"", false)]
-    {
+    for (name, obs, binarised) in [
+        ("gauss", "features = \"gaussian:0.4\"", true),
+        ("lost", "dropout = \"0.3:0.5\"", false),
+        ("symbols", "features = \"categorical:4:0.7\"\ndropout = 0.1", false),
+    ] {
         let cfg = base.join(format!("{name}.toml"));
         let text = format!(
             "results = \"{out}\"\nname = \"{name}\"\ntrain_task = \"{t}/chair.toml\"\n\
@@ -298,6 +301,13 @@ fn sensor_data_experiments_score_the_family_hmm_and_the_floor() {
             let sum = std::fs::read_to_string(base.join(name).join("summary.csv")).unwrap();
             let (robust, floor) = (errors_in(&sum, "chair,task_hmm_robust,"), errors_in(&sum, "chair,bayes_floor,"));
             assert!(robust < floor + 1.5, "{name}: task_hmm_robust {robust}, floor {floor}");
+        }
+        // With categorical features the robust form is refused, located.
+        if name == "symbols" {
+            std::fs::write(&cfg, text.replace("[task_hmm]\n", "[task_hmm]\ndeviations = true\n")).unwrap();
+            let args: Vec<String> = [cfg.to_str().unwrap(), "--fresh"].iter().map(|s| s.to_string()).collect();
+            let e = format!("{:#}", xtask::experiment::main(&args).unwrap_err());
+            assert!(e.contains("task_hmm.deviations = false") && e.contains("categorical"), "{e}");
         }
     }
     let _ = std::fs::remove_dir_all(&base);

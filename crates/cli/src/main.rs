@@ -63,9 +63,11 @@ enum Command {
         /// (kinds left out are 0; docs/FORMATS.md).
         #[arg(long, default_value = "0")]
         deviations: String,
-        /// What the features are: `binary` (the paper's 0/1), or
+        /// What the features are: `binary` (the paper's 0/1),
         /// `gaussian:SD` (each leaf's signature plus normal noise of
-        /// standard deviation SD; real values).
+        /// standard deviation SD; real values) or `categorical:S:A` (the
+        /// symbol of each leaf's signature, 0 to S - 1, seen with
+        /// probability A).
         #[arg(long, default_value = "binary")]
         observation: String,
         /// Features the sensors lose (empty cells): a rate `R` per feature
@@ -133,8 +135,10 @@ enum Command {
         /// (`gaussian:full*3,categorical,binary*2`; one block may leave out
         /// its count and take the columns left). With `--task`, the
         /// signatures' family: `bernoulli`, `binary` (Bernoulli signatures,
-        /// empty cells lost) or `gaussian` (a mean and a variance per leaf
-        /// and feature, empty cells lost).
+        /// empty cells lost), `gaussian` (a mean and a variance per leaf
+        /// and feature, empty cells lost) or `categorical` (each leaf's
+        /// distribution over each feature's symbols, counted from the data;
+        /// empty cells lost).
         #[arg(long, default_value = "bernoulli")]
         emission: String,
         /// Gaussian emissions: added to the data's variance of the start.

@@ -79,9 +79,10 @@ impl Predictor for task_hmm::OnlinePredictor<'_> {
     fn update(&mut self, frame: &[u8]) -> anyhow::Result<Vec<f64>> {
         Ok(task_hmm::OnlinePredictor::update(self, frame)?)
     }
-    /// Gaussian signatures read real values (empty or `null` lost).
+    /// Gaussian and categorical signatures read values (real numbers or
+    /// symbols; empty or `null` lost).
     fn real_values(&self) -> bool {
-        self.model().leaves().signature_kind() == task_hmm::SignatureKind::Gaussian
+        self.model().leaves().signature_kind() != task_hmm::SignatureKind::Bernoulli
     }
     fn update_values(&mut self, frame: &[f64]) -> anyhow::Result<Vec<f64>> {
         Ok(task_hmm::OnlinePredictor::update_values(self, frame)?)

@@ -189,11 +189,14 @@ pub fn fit(a: &FitTask<'_>) -> anyhow::Result<()> {
         "bernoulli" => (SignatureKind::Bernoulli, true),
         "binary" => (SignatureKind::Bernoulli, false),
         "gaussian" => (SignatureKind::Gaussian, false),
+        "categorical" => (SignatureKind::Categorical, false),
         other => {
             return Err(input_error(
                 "--emission",
                 None,
-                format!("`{other}`: the task-structured model's signatures are bernoulli, binary or gaussian"),
+                format!(
+                    "`{other}`: the task-structured model's signatures are bernoulli, binary, gaussian or categorical"
+                ),
             ));
         }
     };

@@ -1160,3 +1160,88 @@ fn rearrange_finds_the_new_arrangement() {
     assert!(!dir.join("x.toml").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Categorical detectors (`--observation categorical:S:A`), some cells
+/// lost: `fit --task --emission categorical` learns each leaf's
+/// distribution over each feature's symbols; streamed answers are the
+/// library's online predictor's; a value that is not a symbol is named.
+#[test]
+fn task_model_on_categorical_data() {
+    let dir = tmp("task-categorical");
+    let (train, leaves, labeled) = (dir.join("train.csv"), dir.join("leaves.json"), dir.join("labeled.json"));
+    let chair = tasks().join("chair.toml");
+    ok(bin()
+        .args(["simulate", "--task"])
+        .arg(&chair)
+        .args(["--sequences", "150", "--seed", "4", "--observation", "categorical:4:0.7", "--dropout", "0.1", "-o"])
+        .arg(&train)
+        .output()
+        .unwrap());
+    let fit = |data: &Path, out: &Path| {
+        bin()
+            .arg("fit")
+            .arg(data)
+            .arg("--task")
+            .arg(&chair)
+            .args(["--emission", "categorical", "--restarts", "1", "--max-iterations", "40", "-o"])
+            .arg(out)
+            .output()
+            .unwrap()
+    };
+    ok(fit(&train, &leaves));
+    let file = task_hmm::LeafModel::from_json(&std::fs::read_to_string(&leaves).unwrap()).unwrap();
+    assert_eq!(file.leaves.signature_kind(), task_hmm::SignatureKind::Categorical);
+    assert_eq!(file.leaves.symbols(), Some(&[4usize; 5][..]));
+    ok(bin().arg("label").arg(&leaves).arg(&train).arg("--task").arg(&chair).arg("-o").arg(&labeled).output().unwrap());
+    let scores = ok(bin().arg("score").arg(&labeled).arg(&train).arg("--task").arg(&chair).output().unwrap());
+    assert!(scores.lines().skip(1).all(|l| l.split(',').nth(1).unwrap().parse::<f64>().unwrap().is_finite()));
+    let text = std::fs::read_to_string(&train).unwrap();
+    let rows: Vec<&str> = text.lines().skip(1).take_while(|l| l.starts_with("0,")).collect();
+    let stdin: String = rows.iter().map(|r| r.split(',').take(7).collect::<Vec<_>>().join(",") + "\n").collect();
+    let mut child = bin()
+        .arg("predict")
+        .arg(&labeled)
+        .arg("--task")
+        .arg(&chair)
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::io::Write::write_all(&mut child.stdin.take().unwrap(), stdin.as_bytes()).unwrap();
+    let out = ok(child.wait_with_output().unwrap());
+    let lab = task_hmm::LeafModel::from_json(&std::fs::read_to_string(&labeled).unwrap()).unwrap();
+    let task = htm::load(&std::fs::read_to_string(&chair).unwrap(), "chair.toml", |inc, _| {
+        Ok((std::fs::read_to_string(tasks().join(inc)).unwrap(), inc.to_owned()))
+    })
+    .unwrap();
+    let p = task_hmm::Predictor::new(
+        task_hmm::TaskHmm::new(&task, &lab.leaves).unwrap(),
+        lab.behaviours.as_ref().unwrap(),
+        task_hmm::Pooling::Auto,
+    )
+    .unwrap();
+    let mut online = p.online(1);
+    assert_eq!(out.lines().count(), rows.len());
+    for (line, row) in out.lines().zip(&rows) {
+        let v: Vec<f64> =
+            row.split(',').skip(2).take(5).map(|x| if x.is_empty() { f64::NAN } else { x.parse().unwrap() }).collect();
+        let want = online.update_values(&v).unwrap();
+        let got: serde_json::Value = serde_json::from_str(line).unwrap();
+        for (b, w) in p.table().behaviours().iter().zip(&want) {
+            assert!((got["probabilities"][b].as_f64().unwrap() - w).abs() < 1e-12, "{b}");
+        }
+    }
+    // A value that is not a symbol: named by sequence, frame and feature.
+    let broken = dir.join("broken.csv");
+    let mut lines: Vec<String> = text.lines().map(str::to_owned).collect();
+    let mut cells: Vec<String> = lines[2].split(',').map(str::to_owned).collect();
+    cells[3] = "1.5".into();
+    lines[2] = cells.join(",");
+    std::fs::write(&broken, lines.join("\n") + "\n").unwrap();
+    let o = fit(&broken, &dir.join("never.json"));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("frame 1, feature 1 = 1.5"), "{err}");
+    assert!(!dir.join("never.json").exists());
+}

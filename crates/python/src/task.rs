@@ -509,7 +509,7 @@ impl TaskHMM {
             return Err(value_error(format!("emission_floor = {emission_floor} must be in [0, 0.5)")));
         }
         let kind = signature_kind(emission)?;
-        let frames = TaskFrames::of(X, lengths, kind == SignatureKind::Gaussian)?;
+        let frames = TaskFrames::of(X, lengths, kind != SignatureKind::Bernoulli)?;
         let cfg = TaskFitConfig::new()
             .with_signatures(kind)
             .with_start_row(start_row)
@@ -645,14 +645,23 @@ impl TaskHMM {
         Ok(out)
     }
 
-    /// What the signatures are: `"bernoulli"` (P(feature = 1)) or
-    /// `"gaussian"` (the features' means, with `variances`).
+    /// What the signatures are: `"bernoulli"` (P(feature = 1)),
+    /// `"gaussian"` (the features' means, with `variances`) or
+    /// `"categorical"` (each feature's distribution over its symbols, one
+    /// after the other, with `symbols`).
     #[getter]
     fn emission(&self) -> &'static str {
         self.model.leaves().signature_kind().name()
     }
 
-    /// `{leaf: variances}` of Gaussian signatures (`None` for Bernoulli ones).
+    /// Each feature's number of symbols, for categorical signatures
+    /// (`None` for the others).
+    #[getter]
+    fn symbols(&self) -> Option<Vec<usize>> {
+        self.model.leaves().symbols().map(<[usize]>::to_vec)
+    }
+
+    /// `{leaf: variances}` of Gaussian signatures (`None` for the others).
     #[getter]
     fn variances<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
         let Some(v) = self.model.leaves().variances() else { return Ok(None) };
@@ -852,7 +861,7 @@ impl TaskHMM {
     /// `X` as this model reads it ([`TaskFrames`]).
     #[allow(non_snake_case)]
     fn frames(&self, X: &Bound<'_, PyAny>, lengths: Option<&Bound<'_, PyAny>>) -> PyResult<TaskFrames> {
-        TaskFrames::of(X, lengths, self.model.leaves().signature_kind() == SignatureKind::Gaussian)
+        TaskFrames::of(X, lengths, self.model.leaves().signature_kind() != SignatureKind::Bernoulli)
     }
 
     fn predictor(&self, pooling: &str) -> PyResult<Predictor> {

@@ -505,3 +505,41 @@ def test_task_hmm_on_sensor_data_is_near_the_floor(tmp_path):
     assert mb.emission == "bernoulli" and mb.variances is None
     assert np.isfinite(mb.score(Xb, lb))
     assert len(mb.decode(Xb[: lb[0]], lb[:1])) == lb[0]
+
+
+def test_task_hmm_on_categorical_detectors_is_near_the_floor(tmp_path):
+    """`TaskHMM.fit(..., emission="categorical")` on symbols with lost
+    values: each feature's symbols counted from the data; near the floor
+    that knows the accuracy on both chair orders; the leaves survive
+    save/load; the robust form is refused."""
+    import pathlib
+
+    root = pathlib.Path(__file__).resolve().parents[3] / "configs" / "tasks"
+    chair, other = sp.Task.load(root / "chair.toml"), sp.Task.load(root / "chair_transfer.toml")
+    sigs = sp.signatures(chair, 5, 7)
+    obs = dict(observation="categorical:4:0.6", dropout=0.1)
+    X, lengths, Y = sp.simulate(chair, 300, seed=1, signatures=sigs, **obs)
+    assert np.all(np.isnan(X) | np.isin(X, [0.0, 1.0, 2.0, 3.0]))
+    model = sp.TaskHMM.fit(chair, X, lengths, emission="categorical", n_iter=60)
+    assert model.emission == "categorical" and model.symbols == [4] * 5
+    for name, s in model.signatures.items():
+        assert s.shape == (20,)
+        np.testing.assert_allclose(s.reshape(5, 4).sum(axis=1), 1.0, atol=1e-9, err_msg=name)
+    ends = np.cumsum(lengths)
+    model = model.label(X[: ends[9]], lengths[:10], Y[: ends[9]], chair.behaviours)
+    for task in (chair, other):
+        m = model if task is chair else model.on(task)
+        Xt, lt, Yt = sp.simulate(task, 60, seed=2, signatures=sigs, **obs)
+        P = m.predict_proba(Xt, lt, pooling="per_leaf")
+        F = sp.BayesFloor(task, sigs, observation="categorical:4:0.6").predict_proba(Xt, lt)
+        keep = ~np.isnan(P[:, 0])
+        errors = sp.count_errors(sp.decide(P[keep]), Yt[keep]) / len(lt)
+        floor = sp.count_errors(sp.decide(F[keep]), Yt[keep]) / len(lt)
+        assert errors <= floor + 0.5, (task.name, errors, floor)
+    model.save(tmp_path / "c.json")
+    back = sp.TaskHMM.load(tmp_path / "c.json", chair)
+    assert back.symbols == [4] * 5
+    np.testing.assert_array_equal(back.predict_proba(X[:50], [50], pooling="per_leaf"),
+                                  model.predict_proba(X[:50], [50], pooling="per_leaf"))
+    with pytest.raises(ValueError, match="categorical"):
+        sp.TaskHMM.fit(chair, X, lengths, emission="categorical", deviations=True)

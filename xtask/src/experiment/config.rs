@@ -458,6 +458,15 @@ impl Config {
                 }
             }
         };
+        let robust_asked =
+            raw.task_hmm.deviations.as_ref().is_some_and(|v| v.get_ref() != &toml::Value::Boolean(false));
+        if family.starts_with("categorical") && raw.task_hmm.enabled.unwrap_or(true) && robust_asked {
+            let where_ = raw.observation.features.as_ref().map_or_else(String::new, |f| at(f.span()).to_string());
+            bail!(
+                "{where_}: the robust task-structured model has Bernoulli or Gaussian signatures: with categorical \
+                 features set `task_hmm.deviations = false`"
+            );
+        }
         if (family != "binary" || !dropout.is_empty()) && raw.adapt.trajectories.unwrap_or(0) > 0 {
             bail!("`adapt.trajectories` adapts the paper's Bernoulli HMM: not with other observations than 0/1");
         }
@@ -687,6 +696,11 @@ impl Config {
             .with_deviations(self.deviations.at(rate))
             .with_features(self.observation.features.parse().expect("checked when the config was read"))
             .with_dropout(dropout.parse().expect("checked when the config was read"))
+    }
+
+    /// The features' family.
+    pub(crate) fn family(&self) -> obsgen::Features {
+        self.observation.features.parse().expect("checked when the config was read")
     }
 
     /// Whether frames are 0/1 with nothing lost (the paper's observations).

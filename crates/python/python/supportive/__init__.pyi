@@ -332,7 +332,9 @@ def simulate(
     """``(X, lengths, Y)``: ``n`` trajectories as ``supportive simulate``
     writes them; ``Y`` has one column per ``task.behaviours``.
     ``observation="gaussian:SD"``: real features, each leaf's signature plus
-    normal noise of standard deviation SD; ``dropout``: features lost, a rate
+    normal noise of standard deviation SD; ``observation="categorical:S:A"``:
+    symbols 0 to S - 1, each leaf's (the symbol of its signature entry) seen
+    with probability A; ``dropout``: features lost, a rate
     or ``(rate, persistence)``; with either, ``X`` is float64 with NaN for
     lost values. ``frames``: a
     number of frames per leaf, or ``(min, max)``. ``signatures``: use these
@@ -347,7 +349,8 @@ def simulate(
 
 class BayesFloor:
     """The exact predictor that knows the task, the signatures and the durations
-    (and, with ``observation="gaussian:SD"``, the features' spread); NaN in
+    (and the features' spread or accuracy, ``observation="gaussian:SD"`` or
+    ``"categorical:S:A"``); NaN in
     ``X`` (lost features) is marginalised."""
 
     def __init__(
@@ -392,10 +395,13 @@ class TaskHMM:
         or each feature's mean (``"gaussian"``)."""
     @property
     def emission(self) -> str:
-        """``"bernoulli"`` or ``"gaussian"``."""
+        """``"bernoulli"``, ``"gaussian"`` or ``"categorical"``."""
+    @property
+    def symbols(self) -> Optional[list[int]]:
+        """Each feature's number of symbols (categorical signatures only)."""
     @property
     def variances(self) -> Optional[dict[str, np.ndarray]]:
-        """``{leaf: variances}`` of Gaussian signatures (``None``: Bernoulli)."""
+        """``{leaf: variances}`` of Gaussian signatures (``None`` for the others)."""
     @property
     def durations(self) -> dict[str, np.ndarray]:
         """``{leaf: stay}``: P(another frame after the c-th), per frame count
@@ -431,8 +437,11 @@ class TaskHMM:
         ``deviations=True``: the robust model, with states for pauses, repeats,
         foreign actions, skipped and swapped steps, their rates learned by EM.
         ``emission="gaussian"``: continuous features, a mean and a variance per
-        leaf and feature (strict model only). NaN in ``X`` is a lost value,
-        marginalised by every method."""
+        leaf and feature (the robust model too: a Gaussian pause row, the
+        data's marginal as the foreign row). ``emission="categorical"``:
+        symbols ``0, 1, ...`` (each feature's count from the data), each
+        leaf's distribution over each feature's symbols (strict model
+        only). NaN in ``X`` is a lost value, marginalised by every method."""
     @property
     def deviations(self) -> Optional[dict[str, float]]:
         """The learned rates per step (``None`` for the strict model)."""
