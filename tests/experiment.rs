@@ -249,7 +249,7 @@ fn a_one_frame_horizon_scores_as_delay_one() {
 /// for any thread count; at K = 1 the HMM offers what no information
 /// offers; the task-structured model (Gaussian or categorical signatures,
 /// or Bernoulli ones over lost values) is scored too, and its robust form
-/// on Gaussian features (refused, located, on categorical ones).
+/// on Gaussian and categorical features.
 #[test]
 fn sensor_data_experiments_score_the_family_hmm_and_the_floor() {
     let errors_in = |sum: &str, p: &str| -> f64 {
@@ -294,20 +294,13 @@ fn sensor_data_experiments_score_the_family_hmm_and_the_floor() {
         // The task-structured model stays within reach of the floor.
         let (task, floor) = (errors_in(&sum, "chair,task_hmm,"), errors_in(&sum, "chair,bayes_floor,"));
         assert!(task < floor + 1.5, "{name}: task_hmm {task}, floor {floor}");
-        // Its robust form reads Gaussian features too.
-        if binarised {
+        // Its robust form reads Gaussian and categorical features too.
+        if name != "lost" {
             std::fs::write(&cfg, text.replace("[task_hmm]\n", "[task_hmm]\ndeviations = \"compare\"\n")).unwrap();
             run(&cfg, "2");
             let sum = std::fs::read_to_string(base.join(name).join("summary.csv")).unwrap();
             let (robust, floor) = (errors_in(&sum, "chair,task_hmm_robust,"), errors_in(&sum, "chair,bayes_floor,"));
             assert!(robust < floor + 1.5, "{name}: task_hmm_robust {robust}, floor {floor}");
-        }
-        // With categorical features the robust form is refused, located.
-        if name == "symbols" {
-            std::fs::write(&cfg, text.replace("[task_hmm]\n", "[task_hmm]\ndeviations = true\n")).unwrap();
-            let args: Vec<String> = [cfg.to_str().unwrap(), "--fresh"].iter().map(|s| s.to_string()).collect();
-            let e = format!("{:#}", xtask::experiment::main(&args).unwrap_err());
-            assert!(e.contains("task_hmm.deviations = false") && e.contains("categorical"), "{e}");
         }
     }
     let _ = std::fs::remove_dir_all(&base);

@@ -4,7 +4,7 @@
 use hmm_core::{Recording, Sequence};
 use htm::Task;
 use obsgen::Features;
-use obsgen::{Duration, FOREIGN_PROBABILITY, IDLE_PROBABILITY, ObsConfig};
+use obsgen::{Duration, IDLE_PROBABILITY, ObsConfig};
 
 use crate::{Horizon, LabelError};
 
@@ -174,7 +174,7 @@ impl BayesFloor {
         let n_leaves = task.n_leaves();
         let mut rows_p: Vec<&[f64]> = signatures.to_vec();
         let idle = vec![IDLE_PROBABILITY; f];
-        let noise = vec![FOREIGN_PROBABILITY; f];
+        let noise = obs.features.foreign_row(f);
         if !obs.deviations.is_none() {
             // Pauses and foreign actions (so that a strict floor computes
             // exactly what it always has).

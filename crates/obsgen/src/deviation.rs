@@ -12,7 +12,7 @@
 //! | `pause` | the step, then a pause: frames of the idle signature (every feature 1 with probability [`IDLE_PROBABILITY`]) | the step's; none on the pause |
 //! | `repeat` | the step, then the same leaf again (its signature, a fresh duration) | the step's on both |
 //! | `skip` | none: the step happens unseen (a missed detection), the task moves on as if it were done | none (the step has no frame) |
-//! | `foreign` | the step, then an action the task does not know: uniform noise, every feature 1 with probability [`FOREIGN_PROBABILITY`] | the step's; none on the foreign frames |
+//! | `foreign` | the step, then an action the task does not know: uniform noise, every feature 1 with probability [`FOREIGN_PROBABILITY`] (categorical features: uniform over the symbols, [`crate::Features::foreign_row`]) | the step's; none on the foreign frames |
 //! | `swap` | this step and the next one in the opposite order (even where the tree forbids it), each with its own frames | each step's own, as of the order done |
 //!
 //! A swap uses up the next step (neither draws another deviation); a swap

@@ -580,7 +580,7 @@ fn simulate_checked<R: Rng + ?Sized>(task: &Task, per_leaf: &[&[f64]], cfg: &Obs
         t.frame_step.push(None);
     }
     let idle = vec![IDLE_PROBABILITY; f];
-    let noise = vec![FOREIGN_PROBABILITY; f];
+    let noise = cfg.features.foreign_row(f);
     // One action: a duration's frames of `probs`.
     let emit = |t: &mut Trajectory, probs: &[f64], leaf, kind, step, lost: &mut Vec<bool>, rng: &mut R| {
         for _ in 0..cfg.duration.draw(rng) {

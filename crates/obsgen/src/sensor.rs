@@ -10,14 +10,14 @@
 //! |---|---|
 //! | `Binary` (the paper's) | 1 with probability `p_j`, else 0 |
 //! | `Gaussian { sd }` | `p_j + sd z`, `z` standard normal (Box-Muller from two uniforms) |
-//! | `Categorical { symbols: S, accuracy: a }` | the symbol `s_j = min(floor(S p_j), S - 1)` with probability `a`, else one of the other `S - 1` symbols uniformly (a detector that names the tool in the hand, right with probability `a`) |
+//! | `Categorical { symbols: S, accuracy: a }` | the symbol `s_j = min(floor(S p_j), S - 1)` with probability `a`, else one of the other `S - 1` symbols uniformly (a detector that names the tool in the hand, right with probability `a`); a foreign action's frames uniform over the `S` symbols ([`Features::foreign_row`]) |
 //!
 //! so one signature describes a leaf in every family: the Gaussian's means
 //! are the binary probabilities, and `sd` sets how far single frames
 //! overlap; a uniform signature gives each categorical feature a uniform
 //! true symbol. A categorical value is the symbol as a number (`0.0`,
-//! `1.0`, ...). Draws per feature: one uniform for a binary feature, two
-//! for a Gaussian or a categorical one.
+//! `1.0`, ...). Draws per feature: one uniform for a binary feature and a
+//! foreign categorical one, two for a Gaussian or another categorical one.
 //!
 //! With a [`Dropout`], each feature of each frame is lost (`NaN` in
 //! [`crate::Trajectory::values`]) by a two-state chain per feature: lost at
@@ -80,14 +80,29 @@ impl Features {
         ((p * symbols as f64).floor().max(0.0) as usize).min(symbols - 1)
     }
 
+    /// The row of a foreign action's frames (an action the task does not
+    /// know: uniform noise): [`crate::FOREIGN_PROBABILITY`] per feature for
+    /// binary and Gaussian features; for categorical ones `NaN` per
+    /// feature, which [`Features::categorical_probability`] and the draws
+    /// read as uniform over the symbols.
+    #[must_use]
+    pub fn foreign_row(&self, n_features: usize) -> Vec<f64> {
+        let p = if matches!(self, Self::Categorical { .. }) { f64::NAN } else { crate::FOREIGN_PROBABILITY };
+        vec![p; n_features]
+    }
+
     /// `P(value | signature entry p)` of a categorical feature: `accuracy`
-    /// for the true symbol, the rest shared by the others (0 for a value
-    /// that is not a symbol; 1 for features of another family).
+    /// for the true symbol, the rest shared by the others; `1 / symbols`
+    /// for the foreign row's `NaN` ([`Features::foreign_row`]); 0 for a
+    /// value that is not a symbol; 1 for features of another family.
     #[must_use]
     pub fn categorical_probability(&self, p: f64, value: f64) -> f64 {
         let Self::Categorical { symbols, accuracy } = *self else { return 1.0 };
         if !(value >= 0.0 && value < symbols as f64 && value.fract() == 0.0) {
             return 0.0;
+        }
+        if p.is_nan() {
+            return 1.0 / symbols as f64;
         }
         if value as usize == Self::symbol(symbols, p) { accuracy } else { (1.0 - accuracy) / (symbols - 1) as f64 }
     }
@@ -96,6 +111,9 @@ impl Features {
     pub(crate) fn draw<R: Rng + ?Sized>(&self, p: f64, rng: &mut R) -> f64 {
         match *self {
             Self::Gaussian { sd } => p + sd * normal(rng),
+            Self::Categorical { symbols, .. } if p.is_nan() => {
+                ((unit(rng) * symbols as f64) as usize).min(symbols - 1) as f64
+            }
             Self::Categorical { symbols, accuracy } => {
                 let truth = Self::symbol(symbols, p);
                 let (hit, other) = (unit(rng) < accuracy, unit(rng));

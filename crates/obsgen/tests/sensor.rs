@@ -92,6 +92,26 @@ fn categorical_frames_show_the_true_symbol_at_the_set_accuracy() {
     }
     assert_eq!(features.categorical_probability(0.1, 4.0), 0.0);
     assert_eq!(features.categorical_probability(0.1, 0.5), 0.0);
+    // A foreign action's frames: uniform over the symbols.
+    let dev = obsgen::Deviations { foreign: 0.3, ..obsgen::Deviations::NONE };
+    let data = simulate_many(&task, &sigs, &cfg.with_deviations(dev), 1000, 10).unwrap();
+    let mut seen = [0usize; 4];
+    for t in &data {
+        for k in (0..t.n_frames()).filter(|&k| t.frame_kind[k] == obsgen::FrameKind::Foreign) {
+            for v in t.value_frame(k) {
+                seen[v as usize] += 1;
+            }
+        }
+    }
+    let n: usize = seen.iter().sum();
+    assert!(n > 5000, "{n}");
+    for (s, &k) in seen.iter().enumerate() {
+        let got = k as f64 / n as f64;
+        assert!((got - 0.25).abs() < 5.0 * (0.25 * 0.75 / n as f64).sqrt(), "symbol {s}: {got}");
+        assert!((features.categorical_probability(f64::NAN, s as f64) - 0.25).abs() < 1e-15);
+    }
+    assert!(features.foreign_row(2).iter().all(|p| p.is_nan()));
+    assert_eq!(Features::Binary.foreign_row(2), vec![obsgen::FOREIGN_PROBABILITY; 2]);
 }
 
 /// The fraction lost, and the chance of staying lost, of every feature.

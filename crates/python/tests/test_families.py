@@ -511,7 +511,7 @@ def test_task_hmm_on_categorical_detectors_is_near_the_floor(tmp_path):
     """`TaskHMM.fit(..., emission="categorical")` on symbols with lost
     values: each feature's symbols counted from the data; near the floor
     that knows the accuracy on both chair orders; the leaves survive
-    save/load; the robust form is refused."""
+    save/load; the robust form learns deviation rates on such data."""
     import pathlib
 
     root = pathlib.Path(__file__).resolve().parents[3] / "configs" / "tasks"
@@ -541,5 +541,9 @@ def test_task_hmm_on_categorical_detectors_is_near_the_floor(tmp_path):
     assert back.symbols == [4] * 5
     np.testing.assert_array_equal(back.predict_proba(X[:50], [50], pooling="per_leaf"),
                                   model.predict_proba(X[:50], [50], pooling="per_leaf"))
-    with pytest.raises(ValueError, match="categorical"):
-        sp.TaskHMM.fit(chair, X, lengths, emission="categorical", deviations=True)
+    # People who deviate, seen by the same detectors: the robust model.
+    dev = dict(pause=0.03, repeat=0.03, skip=0.03, foreign=0.03, swap=0.03)
+    Xd, ld, _ = sp.simulate(chair, 300, seed=4, signatures=sigs, deviations=dev, **obs)
+    robust = sp.TaskHMM.fit(chair, Xd, ld, emission="categorical", deviations=True, n_iter=60, n_restarts=1)
+    assert robust.emission == "categorical" and robust.symbols == [4] * 5
+    assert sum(robust.deviations.values()) == pytest.approx(0.15, abs=0.06), robust.deviations

@@ -31,7 +31,10 @@
 //! background model that explains any frame a little. With Gaussian
 //! signatures the pause row has a mean and a variance per feature (both
 //! learned) and the foreign row is the training data's marginal, each
-//! feature's mean and variance over all its values ([`GaussianRows`]).
+//! feature's mean and variance over all its values ([`GaussianRows`]);
+//! with categorical signatures the pause row is a distribution over each
+//! feature's symbols (learned) and the foreign row is uniform over them
+//! (as the Bernoulli background's 1/2 is over 0 and 1).
 
 use hmm_core::emission::{Emission, Gaussian};
 use hmm_core::sparse::{EdgeTerm, ParametricEdges};
@@ -232,12 +235,21 @@ impl DeviationRates {
         [done * self.pause, done * self.repeat, self.skip, done * self.foreign, self.swap]
     }
 
-    /// Checks the values.
+    /// Checks the values, with a pause signature of Bernoulli or Gaussian
+    /// signatures of `n_features` features (categorical ones are checked
+    /// by [`crate::Leaves::with_deviations`], which knows the symbols).
     ///
     /// # Errors
     /// [`TaskHmmError::BadLeaves`] for a value that is not a probability,
     /// step or insertion rates above 1 together, or a stay of 1.
     pub fn validate(&self, n_features: usize) -> Result<(), TaskHmmError> {
+        self.validate_rates()?;
+        self.validate_rows(n_features)
+    }
+
+    /// The rates alone: probabilities, step and insertion rates within 1
+    /// together, no stay of 1.
+    pub(crate) fn validate_rates(&self) -> Result<(), TaskHmmError> {
         let bad = |m: String| Err(TaskHmmError::BadLeaves { message: format!("deviation rates: {m}") });
         let all = [self.skip, self.swap, self.pause, self.repeat, self.foreign];
         if all.iter().chain(&self.stay).any(|x| !(0.0..=1.0).contains(x)) {
@@ -252,6 +264,12 @@ impl DeviationRates {
         if self.stay.iter().any(|&x| x >= 1.0) {
             return bad("a stay of 1 never ends".into());
         }
+        Ok(())
+    }
+
+    /// The pause row (and the Gaussian rows) of `n_features` features.
+    fn validate_rows(&self, n_features: usize) -> Result<(), TaskHmmError> {
+        let bad = |m: String| Err(TaskHmmError::BadLeaves { message: format!("deviation rates: {m}") });
         let Some(g) = &self.gaussian else {
             if self.pause_signature.len() != n_features || self.pause_signature.iter().any(|x| !(0.0..=1.0).contains(x))
             {
@@ -311,13 +329,16 @@ pub(crate) type LeafVariances<'a> = (&'a [Vec<f64>], Option<&'a [f64]>);
 /// leaf id), `d` duration states per leaf (0: one frame per leaf) of a
 /// kind, the start row's signature and the deviation rates; with
 /// `variances`, Gaussian signatures (the rates then carry
-/// [`GaussianRows`]).
+/// [`GaussianRows`]); with `symbols`, categorical ones (the foreign row
+/// uniform over each feature's symbols).
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn layout(
     states: &TaskStates,
     params: &[LeafParams],
     (d, kind): (usize, DurationKind),
     start_sig: Option<&[f64]>,
     variances: Option<LeafVariances<'_>>,
+    symbols: Option<&[usize]>,
     dev: &DeviationRates,
 ) -> Result<Layout, TaskHmmError> {
     let n_leaves = params.len();
@@ -538,9 +559,20 @@ pub(crate) fn layout(
             }
         }
     }
-    let hmm = match gaussian {
-        None => SparseHmm::with_silent_states(start, transitions, groups, means)?,
-        Some(((leaf_var, start_var), rows)) => {
+    let hmm = match (gaussian, symbols) {
+        (None, Some(sym)) => {
+            let uniform: Vec<f64> = sym.iter().flat_map(|&n| std::iter::repeat_n(1.0 / n as f64, n)).collect();
+            let mut rows: Vec<&[f64]> = params.iter().map(|p| p.signature.as_slice()).collect();
+            if start_row {
+                rows.push(start_sig.unwrap_or(&uniform));
+            }
+            rows.push(&dev.pause_signature);
+            rows.push(&uniform);
+            let emission = crate::model::categorical_emission(&rows, sym)?;
+            SparseHmm::with_family(start, transitions, groups, emission)?
+        }
+        (None, None) => SparseHmm::with_silent_states(start, transitions, groups, means)?,
+        (Some(((leaf_var, start_var), rows)), _) => {
             let var = Mat::from_fn(foreign_group + 1, f, |g, j| {
                 if g < n_leaves {
                     leaf_var[g][j]

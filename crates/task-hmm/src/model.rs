@@ -379,10 +379,18 @@ impl Leaves {
     /// [`TaskHmmError::BadLeaves`] for rates that are not valid
     /// ([`DeviationRates::validate`]).
     pub fn with_deviations(mut self, rates: Option<DeviationRates>) -> Result<Self, TaskHmmError> {
-        if let Some(r) = &rates {
-            if self.symbols.is_some() {
-                return Err(robust_needs_bernoulli_or_gaussian());
+        if let (Some(r), Some(sym)) = (&rates, &self.symbols) {
+            if r.gaussian.is_some() {
+                return Err(TaskHmmError::BadLeaves {
+                    message: "deviation rates with Gaussian rows for categorical signatures".into(),
+                });
             }
+            r.validate_rates()?;
+            check_distributions("deviation rates: the pause signature", &r.pause_signature, sym)?;
+            self.deviations = rates;
+            return Ok(self);
+        }
+        if let Some(r) = &rates {
             if self.variances.is_some() != r.gaussian.is_some() {
                 return Err(TaskHmmError::BadLeaves {
                     message: if r.gaussian.is_some() {
@@ -596,6 +604,7 @@ impl TaskHmm {
                 (leaves.duration_states, leaves.duration_kind),
                 leaves.start_row.as_deref(),
                 variances,
+                leaves.symbols.as_deref(),
                 dev,
             )?;
             let robust = Some((lay.parameters, lay.pause_group, lay.foreign_group));
@@ -1185,9 +1194,6 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
     let f = first.n_features();
     let gaussian = cfg.signatures == SignatureKind::Gaussian;
     let categorical = cfg.signatures == SignatureKind::Categorical;
-    if categorical && cfg.deviations {
-        return Err(robust_needs_bernoulli_or_gaussian());
-    }
     // Categorical signatures: each feature's symbols, from the data.
     let symbols = categorical.then(|| data_symbols(sequences, f)).transpose()?;
     // A signature nothing is known about: 1/2 per feature, or uniform
@@ -1299,6 +1305,11 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
                 (0..f).map(|j| params.iter().map(|p| p.signature[j]).fold(f64::INFINITY, f64::min)).collect();
             let pause_variance = (0..f).map(|j| v.leaves.values().map(|var| var[j]).sum::<f64>() / n).collect();
             r.gaussian = Some(GaussianRows::background(sequences, pause_variance, MIN_VARIANCE));
+        }
+        if symbols.is_some() {
+            // Categorical rows: a pause starts as the start row looks (the
+            // person before the task), or uniform without one.
+            r.pause_signature = start_sig.clone().unwrap_or_else(|| blank.clone());
         }
         r
     });
@@ -1673,7 +1684,7 @@ fn segmental_signatures<S: Frames>(
 
 /// The categorical emission of `rows` (one per group: every feature's
 /// distribution over its `symbols[j]` symbols, one after the other).
-fn categorical_emission(rows: &[&[f64]], symbols: &[usize]) -> Result<Emission, TaskHmmError> {
+pub(crate) fn categorical_emission(rows: &[&[f64]], symbols: &[usize]) -> Result<Emission, TaskHmmError> {
     let mut at = 0;
     let mut probs = Vec::with_capacity(symbols.len());
     for &n in symbols {
@@ -1681,13 +1692,6 @@ fn categorical_emission(rows: &[&[f64]], symbols: &[usize]) -> Result<Emission, 
         at += n;
     }
     Ok(Emission::Categorical(hmm_core::emission::Categorical::new(probs)?))
-}
-
-/// Deviation states are built for Bernoulli and Gaussian signatures.
-fn robust_needs_bernoulli_or_gaussian() -> TaskHmmError {
-    TaskHmmError::BadLeaves {
-        message: "deviation states are built for Bernoulli and Gaussian signatures, not categorical ones yet".into(),
-    }
 }
 
 /// The symbols of each feature of `sequences` for categorical signatures:

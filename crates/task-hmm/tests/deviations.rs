@@ -380,3 +380,58 @@ fn em_fits_the_robust_model_on_gaussian_features() {
     let bernoulli_rates = DeviationRates { gaussian: None, ..rates.clone() };
     assert!(matches!(strict.with_deviations(Some(bernoulli_rates)), Err(TaskHmmError::BadLeaves { .. })));
 }
+
+/// Categorical detectors and people who deviate: with the true
+/// distributions and rates (the pause row the idle signature's, the
+/// foreign row uniform) the robust model predicts as the deviation-aware
+/// floor; EM on such data learns rates near the truth.
+#[test]
+fn categorical_signatures_with_deviation_states() {
+    let (symbols, accuracy) = (4usize, 0.7);
+    let features = Features::Categorical { symbols, accuracy };
+    let sig = |p: &[f64]| -> Vec<f64> {
+        p.iter().flat_map(|&x| (0..symbols).map(move |s| features.categorical_probability(x, s as f64))).collect()
+    };
+    let dev = Deviations { pause: 0.04, repeat: 0.03, skip: 0.0, foreign: 0.05, swap: 0.04 };
+    let task = load("chair.toml");
+    let sigs = Signatures::for_task(&task, 4, &mut seed::rng(3)).unwrap();
+    let named = task
+        .leaves()
+        .iter()
+        .map(|l| (l.name.clone(), LeafParams { signature: sig(sigs.get(&l.name).unwrap()), stay: vec![] }))
+        .collect();
+    let on = TrainedOn { task: task.name().to_owned(), canonical: task.canonical_form(), symmetries: Vec::new() };
+    let rates = DeviationRates { pause_signature: sig(&[obsgen::IDLE_PROBABILITY; 4]), ..true_rates(&dev, 4) };
+    let leaves = Leaves::categorical(4, Some(sig(&[0.0; 4])), 0, named, vec![symbols; 4], on).unwrap();
+    // A pause row that is not a distribution is refused.
+    let bad = DeviationRates { pause_signature: vec![0.5; 16], ..rates.clone() };
+    assert!(matches!(leaves.clone().with_deviations(Some(bad)), Err(TaskHmmError::BadLeaves { .. })));
+    let model = TaskHmm::new(&task, &leaves.with_deviations(Some(rates)).unwrap()).unwrap();
+    assert!(model.is_robust());
+    let pred = Predictor::new(model, &file_behaviours(&task), Pooling::PerLeaf).unwrap();
+    let obs = ObsConfig::new(4).with_deviations(dev).with_features(features).with_dropout("0.1".parse().unwrap());
+    let floor = BayesFloor::new(&task, &sigs.for_leaves(&task).unwrap(), &task.behaviours(), &obs).unwrap();
+    let n = task.n_leaves();
+    for r in &recordings(&task, &sigs, &obs, 30, 5) {
+        let (a, b) = (pred.predict(r, 1).unwrap(), floor.predict_recording(r, 1).unwrap());
+        for (row, (ra, rb)) in a.iter().zip(&b).enumerate().take(n) {
+            for (x, y) in ra.iter().zip(rb) {
+                assert!((x - y).abs() < 1e-9, "row {row}: {x} vs {y}");
+            }
+        }
+    }
+    // EM from the data alone.
+    let train = ObsConfig::new(4).with_deviations(Deviations::uniform(0.15)).with_features(features);
+    let data = recordings(&task, &sigs, &train, 400, 12);
+    let cfg = TaskFitConfig::new()
+        .with_deviations(true)
+        .with_signatures(SignatureKind::Categorical)
+        .with_restarts(2)
+        .with_max_iterations(80);
+    let r = fit(&task, &data, &cfg).unwrap();
+    assert!(r.trace.windows(2).all(|w| w[1] >= w[0] - 1e-9 * w[0].abs()), "{:?}", r.trace);
+    let per_step = r.model.leaves().deviations().unwrap().per_step();
+    assert!((per_step.iter().sum::<f64>() - 0.15).abs() < 0.05, "{per_step:?}");
+    let file = LeafModel { leaves: r.model.leaves().clone(), behaviours: None };
+    assert_eq!(&LeafModel::from_json(&file.to_json()).unwrap().leaves, r.model.leaves());
+}

@@ -1052,7 +1052,7 @@ fn with_true_categorical_signatures_it_is_the_bayes_floor() {
 /// EM recovers categorical signatures (each leaf's distribution over each
 /// feature's symbols, the symbols counted from the data) from unlabeled
 /// recordings with lost values; the leaves survive the file; a value that
-/// is not a symbol is named; deviation states are refused.
+/// is not a symbol is named.
 #[test]
 fn fit_recovers_categorical_signatures() {
     let task = four_leaves();
@@ -1087,7 +1087,6 @@ fn fit_recovers_categorical_signatures() {
     bad[2] = Recording::new(4, v).unwrap();
     let e = fit(&task, &bad, &cfg).unwrap_err().to_string();
     assert!(e.contains("sequence 2, frame 1, feature 2 = 1.5"), "{e}");
-    assert!(matches!(fit(&task, &data, &cfg.with_deviations(true)), Err(TaskHmmError::BadLeaves { .. })));
 }
 
 /// Transfer without the new task file: leaves learned on the chair (legs

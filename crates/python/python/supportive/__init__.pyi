@@ -440,8 +440,9 @@ class TaskHMM:
         leaf and feature (the robust model too: a Gaussian pause row, the
         data's marginal as the foreign row). ``emission="categorical"``:
         symbols ``0, 1, ...`` (each feature's count from the data), each
-        leaf's distribution over each feature's symbols (strict model
-        only). NaN in ``X`` is a lost value, marginalised by every method."""
+        leaf's distribution over each feature's symbols (the robust model
+        too: a categorical pause row, a uniform foreign row). NaN in ``X`` is
+        a lost value, marginalised by every method."""
     @property
     def deviations(self) -> Optional[dict[str, float]]:
         """The learned rates per step (``None`` for the strict model)."""
