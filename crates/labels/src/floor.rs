@@ -381,13 +381,14 @@ impl BayesFloor {
     }
 
     /// Binary features take 0, 1 or `NaN` only; categorical ones a symbol
-    /// `0, 1, ..` below their count, or `NaN`.
+    /// `0, 1, ..` below their count, Poisson ones a count, or `NaN`.
     fn check_values(&self, rec: &Recording) -> Result<(), LabelError> {
         let (top, what) = match self.features {
             Features::Binary => (2, "binary features are 0, 1 or NaN".to_owned()),
             Features::Categorical { symbols, .. } => {
                 (symbols, format!("categorical features are symbols 0 to {} or NaN", symbols - 1))
             }
+            Features::Poisson { .. } => (usize::MAX, "Poisson features are counts 0, 1, 2, ... or NaN".to_owned()),
             _ => return Ok(()),
         };
         let ok = |v: f64| v.is_nan() || (v >= 0.0 && v.fract() == 0.0 && v < top as f64);
@@ -424,13 +425,9 @@ impl BayesFloor {
                 .enumerate()
                 .filter(|(_, y)| !y.is_nan())
                 .map(|(j, &y)| match self.features {
-                    Features::Gaussian { sd } => {
-                        let z = (y - self.means[l][j]) / sd;
-                        -0.5 * z * z
-                    }
-                    Features::Categorical { .. } => self.features.categorical_probability(self.means[l][j], y).ln(),
-                    _ if y == 1.0 => self.log_p[l][j],
-                    _ => self.log_q[l][j],
+                    Features::Binary if y == 1.0 => self.log_p[l][j],
+                    Features::Binary => self.log_q[l][j],
+                    other => other.log_likelihood(self.means[l][j], y),
                 })
                 .sum();
         }

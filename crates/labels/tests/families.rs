@@ -147,6 +147,20 @@ fn the_floor_on_gaussian_frames_with_lost_features_is_bayes_rule() {
         let (pa, pb) = (like([0.0, 3.0, 1.0]), like([2.0, 1.0, 2.0]));
         assert!((rows[1][1] - pa / (pa + pb)).abs() < 1e-12, "{y1:?}");
     }
+    // Poisson frames (scale 5): the rates are 5 sa and 5 sb; the lost ones
+    // left out, ln y! shared.
+    let obs = ObsConfig::new(3).with_features(Features::Poisson { scale: 5.0 });
+    let poi = labels::BayesFloor::new(&task, &[&sa, &sb], &["A".into(), "B".into()], &obs).unwrap();
+    for y1 in [[0.0, 7.0, NAN], [3.0, NAN, 2.0], [NAN, NAN, NAN]] {
+        let rec = Recording::new(3, [[0.0, 0.0, 0.0], y1, [1.0, 1.0, 1.0]].concat()).unwrap();
+        let rows = poi.predict_recording(&rec, 1).unwrap();
+        let like = |s: &[f64; 3]| -> f64 {
+            y1.iter().zip(s).filter(|(y, _)| !y.is_nan()).map(|(&y, &p)| (5.0 * p).powf(y) * (-5.0 * p).exp()).product()
+        };
+        let (pa, pb) = (like(&sa), like(&sb));
+        assert!((rows[1][1] - pa / (pa + pb)).abs() < 1e-12, "{y1:?}");
+    }
+    assert!(poi.predict_recording(&Recording::new(3, vec![0.0, 0.0, 0.0, 0.5, 1.0, 0.0]).unwrap(), 1).is_err());
     for bad in
         [vec![0.0, 0.0, 0.0, 4.0, 0.0, 0.0], vec![0.0, 0.0, 0.0, 1.5, 0.0, 0.0], vec![0.0, 0.0, 0.0, -1.0, 0.0, 0.0]]
     {

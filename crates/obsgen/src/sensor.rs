@@ -10,14 +10,16 @@
 //! |---|---|
 //! | `Binary` (the paper's) | 1 with probability `p_j`, else 0 |
 //! | `Gaussian { sd }` | `p_j + sd z`, `z` standard normal (Box-Muller from two uniforms) |
+//! | `Poisson { scale: c }` | a count, Poisson with mean `c p_j` (events per window; Knuth's product of uniforms) |
 //! | `Categorical { symbols: S, accuracy: a }` | the symbol `s_j = min(floor(S p_j), S - 1)` with probability `a`, else one of the other `S - 1` symbols uniformly (a detector that names the tool in the hand, right with probability `a`); a foreign action's frames uniform over the `S` symbols ([`Features::foreign_row`]) |
 //!
 //! so one signature describes a leaf in every family: the Gaussian's means
 //! are the binary probabilities, and `sd` sets how far single frames
 //! overlap; a uniform signature gives each categorical feature a uniform
 //! true symbol. A categorical value is the symbol as a number (`0.0`,
-//! `1.0`, ...). Draws per feature: one uniform for a binary feature and a
-//! foreign categorical one, two for a Gaussian or another categorical one.
+//! `1.0`, ...), and so is a count. Draws per feature: one uniform for a
+//! binary feature and a foreign categorical one, two for a Gaussian or
+//! another categorical one, the count plus one for a Poisson one.
 //!
 //! With a [`Dropout`], each feature of each frame is lost (`NaN` in
 //! [`crate::Trajectory::values`]) by a two-state chain per feature: lost at
@@ -45,6 +47,11 @@ pub enum Features {
         /// Standard deviation of the noise (> 0).
         sd: f64,
     },
+    /// Counts: Poisson with mean `scale` times the signature entry.
+    Poisson {
+        /// Mean count of a signature entry of 1 (> 0, at most 100).
+        scale: f64,
+    },
     /// Symbols `0 .. symbols`: the signature entry's symbol, named
     /// correctly with probability `accuracy` (module docs).
     Categorical {
@@ -63,6 +70,9 @@ impl Features {
         match *self {
             Self::Gaussian { sd } if !(sd.is_finite() && sd > 0.0) => {
                 Err(ObsError::BadFeatures(format!("gaussian sd = {sd} must be a positive number")))
+            }
+            Self::Poisson { scale } if !(scale.is_finite() && scale > 0.0 && scale <= 100.0) => {
+                Err(ObsError::BadFeatures(format!("poisson scale = {scale} must be in (0, 100]")))
             }
             Self::Categorical { symbols, .. } if !(2..=1000).contains(&symbols) => {
                 Err(ObsError::BadFeatures(format!("categorical symbols = {symbols} must be 2 to 1000")))
@@ -107,10 +117,45 @@ impl Features {
         if value as usize == Self::symbol(symbols, p) { accuracy } else { (1.0 - accuracy) / (symbols - 1) as f64 }
     }
 
+    /// `ln P(value | signature entry p)` of one feature, up to a term that
+    /// does not depend on `p` (Gaussian: `ln(sd sqrt(2 pi))`; Poisson:
+    /// `ln value!`): what an exact filter needs. `-inf` for a value the
+    /// entry cannot show (a count above 0 at rate 0, a value that is not a
+    /// symbol or a count).
+    #[must_use]
+    pub fn log_likelihood(&self, p: f64, value: f64) -> f64 {
+        match *self {
+            Self::Binary if value == 1.0 => p.ln(),
+            Self::Binary if value == 0.0 => (-p).ln_1p(),
+            Self::Binary => f64::NEG_INFINITY,
+            Self::Gaussian { sd } => {
+                let z = (value - p) / sd;
+                -0.5 * z * z
+            }
+            Self::Poisson { scale } if value >= 0.0 && value.fract() == 0.0 => {
+                let rate = scale * p;
+                // value ln(rate) with 0 ln 0 = 0.
+                if value == 0.0 { -rate } else { value * rate.ln() - rate }
+            }
+            Self::Poisson { .. } => f64::NEG_INFINITY,
+            Self::Categorical { .. } => self.categorical_probability(p, value).ln(),
+        }
+    }
+
     /// One feature's value for signature entry `p` (module docs).
     pub(crate) fn draw<R: Rng + ?Sized>(&self, p: f64, rng: &mut R) -> f64 {
         match *self {
             Self::Gaussian { sd } => p + sd * normal(rng),
+            Self::Poisson { scale } => {
+                // Knuth: the number of uniforms whose product stays above e^-mean.
+                let floor = (-scale * p).exp();
+                let (mut k, mut prod) = (0u32, unit(rng));
+                while prod > floor {
+                    k += 1;
+                    prod *= unit(rng);
+                }
+                f64::from(k)
+            }
             Self::Categorical { symbols, .. } if p.is_nan() => {
                 ((unit(rng) * symbols as f64) as usize).min(symbols - 1) as f64
             }
@@ -135,7 +180,7 @@ impl Features {
     }
 }
 
-/// `binary`, `gaussian:SD` or `categorical:S:ACCURACY`.
+/// `binary`, `gaussian:SD`, `poisson:SCALE` or `categorical:S:ACCURACY`.
 impl std::str::FromStr for Features {
     type Err = ObsError;
     fn from_str(s: &str) -> Result<Self, ObsError> {
@@ -145,6 +190,7 @@ impl std::str::FromStr for Features {
         let f = match s.split_once(':') {
             None if s == "binary" => Self::Binary,
             Some(("gaussian", sd)) => Self::Gaussian { sd: num(sd)? },
+            Some(("poisson", c)) => Self::Poisson { scale: num(c)? },
             Some(("categorical", rest)) => {
                 let (n, a) = rest.split_once(':').ok_or_else(|| {
                     ObsError::BadFeatures(format!("`{s}`: categorical features are `categorical:SYMBOLS:ACCURACY`"))
@@ -155,7 +201,7 @@ impl std::str::FromStr for Features {
             }
             _ => {
                 return Err(ObsError::BadFeatures(format!(
-                    "`{s}` is not `binary`, `gaussian:SD` or `categorical:SYMBOLS:ACCURACY`"
+                    "`{s}` is not `binary`, `gaussian:SD`, `poisson:SCALE` or `categorical:SYMBOLS:ACCURACY`"
                 )));
             }
         };

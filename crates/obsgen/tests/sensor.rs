@@ -114,6 +114,48 @@ fn categorical_frames_show_the_true_symbol_at_the_set_accuracy() {
     assert_eq!(Features::Binary.foreign_row(2), vec![obsgen::FOREIGN_PROBABILITY; 2]);
 }
 
+/// Poisson frames: counts whose mean and variance are `scale` times each
+/// row's signature entry (0 for the start row).
+#[test]
+fn poisson_frames_count_at_the_signature_times_the_scale() {
+    let task = chair();
+    let sigs = Signatures::for_task(&task, 3, &mut seed::rng(seed::derive(1, &[0]))).unwrap();
+    let scale = 6.0;
+    let cfg = ObsConfig::new(3).with_features(Features::Poisson { scale });
+    let data = simulate_many(&task, &sigs, &cfg, 3000, 9).unwrap();
+    let names: Vec<&str> = task.leaves().iter().map(|l| l.name.as_str()).collect();
+    let mut acc = vec![[(0usize, 0.0f64, 0.0f64); 3]; names.len() + 1];
+    for t in &data {
+        for k in 0..t.n_frames() {
+            let row = t.frame_leaf[k].map_or(names.len(), |l| l);
+            for (j, v) in t.value_frame(k).into_iter().enumerate() {
+                assert!(v >= 0.0 && v.fract() == 0.0, "{v}");
+                let a = &mut acc[row][j];
+                *a = (a.0 + 1, a.1 + v, a.2 + v * v);
+            }
+        }
+    }
+    for (row, per) in acc.iter().enumerate() {
+        for (j, &(n, s, q)) in per.iter().enumerate() {
+            let want = scale * if row == names.len() { 0.0 } else { sigs.get(names[row]).unwrap()[j] };
+            let (mean, var) = (s / n as f64, q / n as f64 - (s / n as f64).powi(2));
+            assert!(
+                (mean - want).abs() < 5.0 * (want / n as f64).sqrt() + 1e-12,
+                "row {row} feature {j}: {mean} vs {want}"
+            );
+            // 5 standard errors of a Poisson sample's variance, (m + 2 m^2) / n.
+            let se = ((want + 2.0 * want * want) / n as f64).sqrt();
+            assert!((var - want).abs() < 5.0 * se + 1e-12, "row {row} feature {j}: variance {var} vs {want}");
+        }
+    }
+    let f = Features::Poisson { scale };
+    // ln P(y | p) up to ln y!: y ln(c p) - c p.
+    assert!((f.log_likelihood(0.5, 2.0) - (2.0 * 3.0f64.ln() - 3.0)).abs() < 1e-12);
+    assert_eq!(f.log_likelihood(0.0, 0.0), 0.0);
+    assert_eq!(f.log_likelihood(0.0, 1.0), f64::NEG_INFINITY);
+    assert_eq!(f.log_likelihood(0.5, 1.5), f64::NEG_INFINITY);
+}
+
 /// The fraction lost, and the chance of staying lost, of every feature.
 fn loss_law(d: Dropout) -> (f64, f64, f64) {
     let task = chair();
@@ -178,6 +220,7 @@ fn settings_parse_and_bad_ones_are_refused() {
     assert_eq!("binary".parse::<Features>().unwrap(), Features::Binary);
     assert_eq!("gaussian:0.3".parse::<Features>().unwrap(), Features::Gaussian { sd: 0.3 });
     assert_eq!("categorical:5:0.8".parse::<Features>().unwrap(), Features::Categorical { symbols: 5, accuracy: 0.8 });
+    assert_eq!("poisson:4".parse::<Features>().unwrap(), Features::Poisson { scale: 4.0 });
     for bad in [
         "gaussian:0",
         "gaussian:-1",
@@ -189,6 +232,8 @@ fn settings_parse_and_bad_ones_are_refused() {
         "categorical:4:0",
         "categorical:4:1.5",
         "categorical:x:0.5",
+        "poisson:0",
+        "poisson:1000",
     ] {
         assert!(bad.parse::<Features>().is_err(), "{bad}");
     }
