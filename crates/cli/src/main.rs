@@ -65,7 +65,8 @@ enum Command {
         deviations: String,
         /// What the features are: `binary` (the paper's 0/1),
         /// `gaussian:SD` (each leaf's signature plus normal noise of
-        /// standard deviation SD; real values) or `categorical:S:A` (the
+        /// standard deviation SD; real values), `poisson:C` (counts with
+        /// mean C times each leaf's signature) or `categorical:S:A` (the
         /// symbol of each leaf's signature, 0 to S - 1, seen with
         /// probability A).
         #[arg(long, default_value = "binary")]
@@ -138,7 +139,8 @@ enum Command {
         /// empty cells lost), `gaussian` (a mean and a variance per leaf
         /// and feature, empty cells lost) or `categorical` (each leaf's
         /// distribution over each feature's symbols, counted from the data;
-        /// empty cells lost).
+        /// empty cells lost) or `poisson` (a rate per leaf and feature;
+        /// counts, empty cells lost).
         #[arg(long, default_value = "bernoulli")]
         emission: String,
         /// Gaussian emissions: added to the data's variance of the start.

@@ -190,12 +190,13 @@ pub fn fit(a: &FitTask<'_>) -> anyhow::Result<()> {
         "binary" => (SignatureKind::Bernoulli, false),
         "gaussian" => (SignatureKind::Gaussian, false),
         "categorical" => (SignatureKind::Categorical, false),
+        "poisson" => (SignatureKind::Poisson, false),
         other => {
             return Err(input_error(
                 "--emission",
                 None,
                 format!(
-                    "`{other}`: the task-structured model's signatures are bernoulli, binary, gaussian or categorical"
+                    "`{other}`: the task-structured model's signatures are bernoulli, binary, gaussian, categorical or poisson"
                 ),
             ));
         }

@@ -1085,9 +1085,9 @@ fn task_model_on_sensor_data() {
             .arg(&lost)
             .arg("--task")
             .arg(&chair)
-            .args(["--emission", "poisson", "-o"])
+            .args(["--emission", "gamma", "-o"])
             .arg(dir.join("x.json")),
-        "bernoulli, binary or gaussian",
+        "bernoulli, binary, gaussian, categorical or poisson",
     );
     assert!(!dir.join("x.json").exists());
     let _ = std::fs::remove_dir_all(&dir);
@@ -1165,6 +1165,7 @@ fn rearrange_finds_the_new_arrangement() {
 /// lost: `fit --task --emission categorical` learns each leaf's
 /// distribution over each feature's symbols; streamed answers are the
 /// library's online predictor's; a value that is not a symbol is named.
+/// Counts fit Poisson signatures (`--emission poisson`).
 #[test]
 fn task_model_on_categorical_data() {
     let dir = tmp("task-categorical");
@@ -1244,4 +1245,27 @@ fn task_model_on_categorical_data() {
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.contains("frame 1, feature 1 = 1.5"), "{err}");
     assert!(!dir.join("never.json").exists());
+    // Counts (`--observation poisson:C`): Poisson signatures.
+    let counts = dir.join("counts.csv");
+    ok(bin()
+        .args(["simulate", "--task"])
+        .arg(&chair)
+        .args(["--sequences", "100", "--seed", "5", "--observation", "poisson:3", "-o"])
+        .arg(&counts)
+        .output()
+        .unwrap());
+    let rates = dir.join("rates.json");
+    ok(bin()
+        .arg("fit")
+        .arg(&counts)
+        .arg("--task")
+        .arg(&chair)
+        .args(["--emission", "poisson", "--restarts", "1", "--max-iterations", "30", "-o"])
+        .arg(&rates)
+        .output()
+        .unwrap());
+    let file = task_hmm::LeafModel::from_json(&std::fs::read_to_string(&rates).unwrap()).unwrap();
+    assert_eq!(file.leaves.signature_kind(), task_hmm::SignatureKind::Poisson);
+    let decoded = ok(bin().arg("decode").arg(&rates).arg(&counts).arg("--task").arg(&chair).output().unwrap());
+    assert_eq!(decoded.lines().count(), 101);
 }

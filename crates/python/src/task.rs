@@ -646,9 +646,10 @@ impl TaskHMM {
     }
 
     /// What the signatures are: `"bernoulli"` (P(feature = 1)),
-    /// `"gaussian"` (the features' means, with `variances`) or
+    /// `"gaussian"` (the features' means, with `variances`),
     /// `"categorical"` (each feature's distribution over its symbols, one
-    /// after the other, with `symbols`).
+    /// after the other, with `symbols`) or `"poisson"` (each feature's
+    /// rate).
     #[getter]
     fn emission(&self) -> &'static str {
         self.model.leaves().signature_kind().name()

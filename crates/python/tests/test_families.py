@@ -498,7 +498,7 @@ def test_task_hmm_on_sensor_data_is_near_the_floor(tmp_path):
     assert back.deviations == robust.deviations
     np.testing.assert_array_equal(back.score(Xd, ld), robust.score(Xd, ld))
     with pytest.raises(ValueError, match="emission"):
-        sp.TaskHMM.fit(chair, X, lengths, emission="poisson")
+        sp.TaskHMM.fit(chair, X, lengths, emission="gamma")
     # Binary features, some lost: Bernoulli signatures over the NaN.
     Xb, lb, Yb = sp.simulate(chair, 200, seed=3, signatures=sigs, dropout=0.3)
     mb = sp.TaskHMM.fit(chair, Xb, lb, n_iter=40, n_restarts=1)
@@ -547,3 +547,28 @@ def test_task_hmm_on_categorical_detectors_is_near_the_floor(tmp_path):
     robust = sp.TaskHMM.fit(chair, Xd, ld, emission="categorical", deviations=True, n_iter=60, n_restarts=1)
     assert robust.emission == "categorical" and robust.symbols == [4] * 5
     assert sum(robust.deviations.values()) == pytest.approx(0.15, abs=0.06), robust.deviations
+
+
+def test_task_hmm_on_counts_is_near_the_floor():
+    """`TaskHMM.fit(..., emission="poisson")` on event counts: a rate per
+    leaf and feature, near the floor that knows the rates."""
+    import pathlib
+
+    root = pathlib.Path(__file__).resolve().parents[3] / "configs" / "tasks"
+    chair = sp.Task.load(root / "chair.toml")
+    sigs = sp.signatures(chair, 5, 7)
+    X, lengths, Y = sp.simulate(chair, 300, seed=1, signatures=sigs, observation="poisson:2")
+    assert np.all(X == np.round(X)) and X.min() >= 0
+    model = sp.TaskHMM.fit(chair, X, lengths, emission="poisson", n_iter=60)
+    assert model.emission == "poisson"
+    ends = np.cumsum(lengths)
+    model = model.label(X[: ends[9]], lengths[:10], Y[: ends[9]], chair.behaviours)
+    Xt, lt, Yt = sp.simulate(chair, 60, seed=2, signatures=sigs, observation="poisson:2")
+    P = model.predict_proba(Xt, lt, pooling="per_leaf")
+    F = sp.BayesFloor(chair, sigs, observation="poisson:2").predict_proba(Xt, lt)
+    keep = ~np.isnan(P[:, 0])
+    errors = sp.count_errors(sp.decide(P[keep]), Yt[keep]) / len(lt)
+    floor = sp.count_errors(sp.decide(F[keep]), Yt[keep]) / len(lt)
+    assert errors <= floor + 0.5, (errors, floor)
+    with pytest.raises(ValueError, match="Poisson"):
+        sp.TaskHMM.fit(chair, X, lengths, emission="poisson", deviations=True)

@@ -43,7 +43,7 @@ struct File {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     start_row_variance: Option<Vec<f64>>,
     /// `bernoulli` or `gaussian` (version 4; absent: `bernoulli`), or
-    /// `categorical` (version 5).
+    /// `categorical` or `poisson` (version 5).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     signatures: Option<String>,
     /// Each feature's symbols, with categorical signatures (version 5).
@@ -184,13 +184,14 @@ impl LeafModel {
             canonical: f.trained_on.canonical,
             symmetries: f.trained_on.symmetries,
         };
-        let (gaussian, categorical) = match f.signatures.as_deref() {
-            None | Some("bernoulli") => (false, false),
-            Some("gaussian") => (true, false),
-            Some("categorical") if f.version >= 5 => (false, true),
+        let (gaussian, categorical, poisson) = match f.signatures.as_deref() {
+            None | Some("bernoulli") => (false, false, false),
+            Some("gaussian") => (true, false, false),
+            Some("categorical") if f.version >= 5 => (false, true, false),
+            Some("poisson") if f.version >= 5 => (false, false, true),
             Some(other) => {
                 return Err(fmt(format!(
-                    "`signatures` is {other:?}, expected \"bernoulli\", \"gaussian\" or \"categorical\" (version 5)"
+                    "`signatures` is {other:?}, expected \"bernoulli\", \"gaussian\", or (version 5) \"categorical\" or \"poisson\""
                 )));
             }
         };
@@ -223,6 +224,7 @@ impl LeafModel {
                 Some(sym) => {
                     Leaves::categorical(f.n_features, f.start_row, f.duration_states, leaves, sym, trained_on)?
                 }
+                None if poisson => Leaves::poisson(f.n_features, f.start_row, f.duration_states, leaves, trained_on)?,
                 None => Leaves::new(f.n_features, f.start_row, f.duration_states, leaves, trained_on)?,
             }
         };

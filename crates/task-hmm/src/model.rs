@@ -110,14 +110,24 @@ pub struct Leaves {
     start_row: Option<Vec<f64>>,
     /// Gaussian signatures' variances; `None`: Bernoulli or categorical signatures.
     variances: Option<Variances>,
-    /// Categorical signatures' symbols per feature; `None`: Bernoulli or Gaussian ones.
+    /// Categorical signatures' symbols per feature; `None`: the other families.
     symbols: Option<Vec<usize>>,
+    /// Poisson signatures (each feature's rate); false: the other families.
+    poisson: bool,
     duration_states: usize,
     duration_kind: DurationKind,
     leaves: BTreeMap<String, LeafParams>,
     trained_on: TrainedOn,
     /// The person's deviations from the task, when the model has states for them.
     deviations: Option<DeviationRates>,
+}
+
+/// The family of [`Leaves`] with its parameters beyond the signatures.
+enum Family {
+    Bernoulli,
+    Gaussian(Variances),
+    Categorical(Vec<usize>),
+    Poisson,
 }
 
 /// The per-feature variances of Gaussian signatures (the signatures are
@@ -146,6 +156,9 @@ pub enum SignatureKind {
     /// signature is every feature's distribution over its symbols, one
     /// after the other (`sum_j S_j` probabilities; [`Leaves::symbols`]).
     Categorical,
+    /// Independent counts: a signature is each feature's Poisson rate
+    /// (events per frame).
+    Poisson,
 }
 
 impl SignatureKind {
@@ -156,6 +169,7 @@ impl SignatureKind {
             SignatureKind::Bernoulli => "bernoulli",
             SignatureKind::Gaussian => "gaussian",
             SignatureKind::Categorical => "categorical",
+            SignatureKind::Poisson => "poisson",
         }
     }
 }
@@ -168,7 +182,8 @@ impl std::str::FromStr for SignatureKind {
             "bernoulli" | "binary" => Ok(SignatureKind::Bernoulli),
             "gaussian" => Ok(SignatureKind::Gaussian),
             "categorical" => Ok(SignatureKind::Categorical),
-            other => Err(format!("signatures `{other}`: expected `bernoulli`, `gaussian` or `categorical`")),
+            "poisson" => Ok(SignatureKind::Poisson),
+            other => Err(format!("signatures `{other}`: expected `bernoulli`, `gaussian`, `categorical` or `poisson`")),
         }
     }
 }
@@ -201,6 +216,15 @@ fn check_distributions(what: &str, v: &[f64], symbols: &[usize]) -> Result<(), T
     Ok(())
 }
 
+/// `v` is `n` rates: finite and not negative.
+fn check_rates(what: &str, v: &[f64], n: usize) -> Result<(), TaskHmmError> {
+    check_finite(what, v, n, false)?;
+    if let Some((i, x)) = v.iter().enumerate().find(|(_, x)| **x < 0.0) {
+        return Err(TaskHmmError::BadLeaves { message: format!("{what}: value {i} = {x} is not a rate >= 0") });
+    }
+    Ok(())
+}
+
 fn check_probabilities(what: &str, v: &[f64], n: usize) -> Result<(), TaskHmmError> {
     if v.len() != n {
         return Err(TaskHmmError::BadLeaves { message: format!("{what}: {} values, expected {n}", v.len()) });
@@ -229,7 +253,23 @@ impl Leaves {
         leaves: BTreeMap<String, LeafParams>,
         trained_on: TrainedOn,
     ) -> Result<Self, TaskHmmError> {
-        Self::checked(n_features, start_row, duration_states, leaves, (None, None), trained_on)
+        Self::checked(n_features, start_row, duration_states, leaves, Family::Bernoulli, trained_on)
+    }
+
+    /// Learned leaves with Poisson signatures: each [`LeafParams::signature`]
+    /// (and the start row's) is every feature's rate, a count's mean per
+    /// frame. Otherwise as [`Leaves::new`].
+    ///
+    /// # Errors
+    /// As [`Leaves::new`], with rates that are negative or not finite.
+    pub fn poisson(
+        n_features: usize,
+        start_row: Option<Vec<f64>>,
+        duration_states: usize,
+        leaves: BTreeMap<String, LeafParams>,
+        trained_on: TrainedOn,
+    ) -> Result<Self, TaskHmmError> {
+        Self::checked(n_features, start_row, duration_states, leaves, Family::Poisson, trained_on)
     }
 
     /// Learned leaves with categorical signatures: feature `j` takes the
@@ -255,7 +295,7 @@ impl Leaves {
                 message: format!("categorical signatures need at least 2 symbols for each of {n_features} features"),
             });
         }
-        Self::checked(n_features, start_row, duration_states, leaves, (None, Some(symbols)), trained_on)
+        Self::checked(n_features, start_row, duration_states, leaves, Family::Categorical(symbols), trained_on)
     }
 
     /// Learned leaves with Gaussian signatures: each [`LeafParams::signature`]
@@ -274,7 +314,7 @@ impl Leaves {
         variances: Variances,
         trained_on: TrainedOn,
     ) -> Result<Self, TaskHmmError> {
-        Self::checked(n_features, start_row, duration_states, leaves, (Some(variances), None), trained_on)
+        Self::checked(n_features, start_row, duration_states, leaves, Family::Gaussian(variances), trained_on)
     }
 
     fn checked(
@@ -282,9 +322,15 @@ impl Leaves {
         start_row: Option<Vec<f64>>,
         duration_states: usize,
         leaves: BTreeMap<String, LeafParams>,
-        (variances, symbols): (Option<Variances>, Option<Vec<usize>>),
+        family: Family,
         trained_on: TrainedOn,
     ) -> Result<Self, TaskHmmError> {
+        let poisson = matches!(family, Family::Poisson);
+        let (variances, symbols) = match family {
+            Family::Gaussian(v) => (Some(v), None),
+            Family::Categorical(s) => (None, Some(s)),
+            Family::Bernoulli | Family::Poisson => (None, None),
+        };
         if n_features == 0 {
             return Err(TaskHmmError::BadLeaves { message: "no features".into() });
         }
@@ -294,6 +340,7 @@ impl Leaves {
         let signature = |what: &str, v: &[f64]| match (&variances, &symbols) {
             (Some(_), _) => check_finite(what, v, n_features, false),
             (None, Some(sym)) => check_distributions(what, v, sym),
+            (None, None) if poisson => check_rates(what, v, n_features),
             (None, None) => check_probabilities(what, v, n_features),
         };
         if let Some(s) = &start_row {
@@ -335,6 +382,7 @@ impl Leaves {
             start_row,
             variances,
             symbols,
+            poisson,
             duration_states,
             duration_kind: DurationKind::Counts,
             leaves,
@@ -379,6 +427,9 @@ impl Leaves {
     /// [`TaskHmmError::BadLeaves`] for rates that are not valid
     /// ([`DeviationRates::validate`]).
     pub fn with_deviations(mut self, rates: Option<DeviationRates>) -> Result<Self, TaskHmmError> {
+        if rates.is_some() && self.poisson {
+            return Err(robust_not_poisson());
+        }
         if let (Some(r), Some(sym)) = (&rates, &self.symbols) {
             if r.gaussian.is_some() {
                 return Err(TaskHmmError::BadLeaves {
@@ -424,7 +475,18 @@ impl Leaves {
         match (&self.variances, &self.symbols) {
             (Some(_), _) => SignatureKind::Gaussian,
             (None, Some(_)) => SignatureKind::Categorical,
+            (None, None) if self.poisson => SignatureKind::Poisson,
             (None, None) => SignatureKind::Bernoulli,
+        }
+    }
+
+    /// The family with its parameters, as [`Leaves::checked`] takes it.
+    fn family(&self) -> Family {
+        match (&self.variances, &self.symbols) {
+            (Some(v), _) => Family::Gaussian(v.clone()),
+            (None, Some(s)) => Family::Categorical(s.clone()),
+            (None, None) if self.poisson => Family::Poisson,
+            (None, None) => Family::Bernoulli,
         }
     }
 
@@ -683,6 +745,10 @@ impl TaskHmm {
                 let mut sigs: Vec<&[f64]> = params.iter().map(|p| p.signature.as_slice()).collect();
                 sigs.extend(leaves.start_row.as_deref());
                 let emission = categorical_emission(&sigs, symbols)?;
+                SparseHmm::with_family(start, rows, groups.into_iter().map(Some).collect(), emission)?
+            }
+            (None, None) if leaves.poisson => {
+                let emission = Emission::Poisson(hmm_core::emission::Poisson::new(emission)?);
                 SparseHmm::with_family(start, rows, groups.into_iter().map(Some).collect(), emission)?
             }
             (None, None) => SparseHmm::new(start, rows, groups, emission)?,
@@ -1194,6 +1260,11 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
     let f = first.n_features();
     let gaussian = cfg.signatures == SignatureKind::Gaussian;
     let categorical = cfg.signatures == SignatureKind::Categorical;
+    let poisson = cfg.signatures == SignatureKind::Poisson;
+    if poisson && cfg.deviations {
+        // Before any warm start is fitted.
+        return Err(robust_not_poisson());
+    }
     // Categorical signatures: each feature's symbols, from the data.
     let symbols = categorical.then(|| data_symbols(sequences, f)).transpose()?;
     // A signature nothing is known about: 1/2 per feature, or uniform
@@ -1239,7 +1310,7 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
     let warm = (kind == DurationKind::Phases && d > 1 && !cfg.deviations)
         .then(|| {
             let geometric = cfg.clone().with_durations(Durations::Learn { states: 1 }).with_init(
-                if cfg.init == SignatureInit::Random || gaussian || categorical {
+                if cfg.init == SignatureInit::Random || gaussian || categorical || poisson {
                     SignatureInit::Segmental
                 } else {
                     cfg.init
@@ -1275,10 +1346,12 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
     let start_sig = cfg.start_row.then(|| {
         warm.as_ref().and_then(|w| w.model.leaves().start_row().map(<[f64]>::to_vec)).unwrap_or_else(|| blank.clone())
     });
-    let segmental = warm.is_none() && (cfg.init == SignatureInit::Segmental || gaussian || categorical);
+    let segmental = warm.is_none() && (cfg.init == SignatureInit::Segmental || gaussian || categorical || poisson);
     let mut variances = warm.as_ref().and_then(|w| w.model.leaves().variances().cloned());
     let (params, start_sig) = if segmental {
-        let seg = segmental_signatures(&states, sequences, f, (gaussian, symbols.as_deref()));
+        let seg = segmental_signatures(&states, sequences, f, (gaussian || poisson, symbols.as_deref()));
+        // Poisson rates start above 0, so that no count is impossible.
+        let seg = if poisson { seg.with_means_at_least(MIN_VARIANCE) } else { seg };
         let params = params.into_iter().zip(seg.means).map(|(p, signature)| LeafParams { signature, ..p }).collect();
         if gaussian {
             let names = states.leaf_names();
@@ -1316,6 +1389,7 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
     let leaves = match (variances, &symbols) {
         (Some(v), _) => Leaves::gaussian(f, start_sig, d, named, v, trained_on)?,
         (None, Some(sym)) => Leaves::categorical(f, start_sig, d, named, sym.clone(), trained_on)?,
+        (None, None) if poisson => Leaves::poisson(f, start_sig, d, named, trained_on)?,
         (None, None) => Leaves::new(f, start_sig, d, named, trained_on)?,
     };
     let leaves = leaves.with_duration_kind(kind)?.with_deviations(rates0)?;
@@ -1331,6 +1405,9 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
     // no symbol becomes impossible (the Bernoulli floor's counterpart).
     let mut priors = hmm_core::emission::Priors::default();
     priors.categorical = 1.0 + cfg.emission_floor;
+    // Poisson rates: `(floor + N y_j) / N`, never 0 (hmmlearn's
+    // `lambdas_prior`, with `lambdas_weight` 0).
+    priors.poisson = (cfg.emission_floor, 0.0);
     let sparse_cfg = SparseFitConfig::new()
         .with_priors(priors)
         .with_max_iterations(cfg.max_iterations)
@@ -1420,6 +1497,7 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
         }
         None => match &symbols {
             Some(sym) => Leaves::categorical(f, start_sig, d, learned, sym.clone(), trained_on)?,
+            None if poisson => Leaves::poisson(f, start_sig, d, learned, trained_on)?,
             None => Leaves::new(f, start_sig, d, learned, trained_on)?,
         },
     };
@@ -1541,7 +1619,7 @@ impl TaskHmm {
             self.leaves.start_row.clone(),
             d,
             learned,
-            (self.leaves.variances.clone(), self.leaves.symbols.clone()),
+            self.leaves.family(),
             self.leaves.trained_on.clone(),
         )?
         .with_duration_kind(self.leaves.duration_kind)?
@@ -1589,8 +1667,18 @@ struct Segmental {
     start_variance: Vec<f64>,
 }
 
+impl Segmental {
+    /// The same with every mean (the start row's too) at least `min`.
+    fn with_means_at_least(mut self, min: f64) -> Self {
+        for m in self.means.iter_mut().chain(std::iter::once(&mut self.start)) {
+            m.iter_mut().for_each(|x| *x = x.max(min));
+        }
+        self
+    }
+}
+
 /// Smallest starting variance of a Gaussian signature (hmmlearn's
-/// `min_covar`).
+/// `min_covar`; also the smallest starting Poisson rate).
 const MIN_VARIANCE: f64 = 1e-3;
 
 /// The signatures of [`SignatureInit::Segmental`] (by leaf id) and of the
@@ -1694,6 +1782,15 @@ pub(crate) fn categorical_emission(rows: &[&[f64]], symbols: &[usize]) -> Result
     Ok(Emission::Categorical(hmm_core::emission::Categorical::new(probs)?))
 }
 
+/// Deviation states are built for Bernoulli, Gaussian and categorical
+/// signatures (a Poisson model's foreign row is not laid out yet).
+fn robust_not_poisson() -> TaskHmmError {
+    TaskHmmError::BadLeaves {
+        message: "deviation states are built for Bernoulli, Gaussian and categorical signatures, not Poisson ones yet"
+            .into(),
+    }
+}
+
 /// The symbols of each feature of `sequences` for categorical signatures:
 /// its largest value plus one (at least 2).
 ///
@@ -1745,6 +1842,7 @@ fn signatures(model: &SparseHmm) -> Result<(Mat<f64>, Option<Mat<f64>>), TaskHmm
             let var = Mat::from_fn(c.len(), g.means().ncols(), |k, j| c[k][(j, j)]);
             Ok((g.means().to_owned(), Some(var)))
         }
+        Emission::Poisson(p) => Ok((p.rates().to_owned(), None)),
         Emission::Categorical(c) => {
             let probs = c.probabilities();
             let width: usize = c.n_symbols().iter().sum();

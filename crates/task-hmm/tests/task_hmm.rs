@@ -728,7 +728,7 @@ fn leaf_model_file_round_trips_and_rejects_bad_files() {
         // ... but not with a field they did not have.
         assert!(LeafModel::from_json(&v3.replacen("\"version\": 5", "\"version\": 2", 1)).is_err());
         assert!(LeafModel::from_json(&text.replacen("\"version\": 5", "\"version\": 3", 1)).is_err());
-        let bad = text.replacen("\"signatures\": \"bernoulli\"", "\"signatures\": \"poisson\"", 1);
+        let bad = text.replacen("\"signatures\": \"bernoulli\"", "\"signatures\": \"gamma\"", 1);
         assert!(
             matches!(LeafModel::from_json(&bad), Err(TaskHmmError::Format { message }) if message.contains("signatures"))
         );
@@ -1087,6 +1087,59 @@ fn fit_recovers_categorical_signatures() {
     bad[2] = Recording::new(4, v).unwrap();
     let e = fit(&task, &bad, &cfg).unwrap_err().to_string();
     assert!(e.contains("sequence 2, frame 1, feature 2 = 1.5"), "{e}");
+}
+
+/// Poisson features (events per window), some lost: with the true rates
+/// the model's predictions are the floor's; EM recovers the rates from
+/// unlabeled recordings; the leaves survive the file; a value that is not
+/// a count is named; deviation states are refused.
+#[test]
+fn poisson_signatures_are_the_bayes_floor_and_are_learned() {
+    let scale = 5.0;
+    let task = load("chair.toml");
+    let sigs = Signatures::for_task(&task, 3, &mut seed::rng(4)).unwrap();
+    let obs = ObsConfig::new(3).with_features(Features::Poisson { scale }).with_dropout("0.2".parse().unwrap());
+    let rates = |p: &[f64]| -> Vec<f64> { p.iter().map(|x| scale * x).collect() };
+    let leaves = task
+        .leaves()
+        .iter()
+        .map(|l| (l.name.clone(), LeafParams { signature: rates(sigs.get(&l.name).unwrap()), stay: vec![] }))
+        .collect();
+    let leaves = Leaves::poisson(3, Some(vec![0.0; 3]), 0, leaves, trained_on(&task)).unwrap();
+    assert_eq!(leaves.signature_kind(), SignatureKind::Poisson);
+    let pred =
+        Predictor::new(TaskHmm::new(&task, &leaves).unwrap(), &true_behaviours(&task), Pooling::PerLeaf).unwrap();
+    let floor = BayesFloor::new(&task, &sigs.for_leaves(&task).unwrap(), &task.behaviours(), &obs).unwrap();
+    for r in &recordings(&simulate_many(&task, &sigs, &obs, 20, 5).unwrap()) {
+        let (a, b) = (pred.predict(r, 1).unwrap(), floor.predict_recording(r, 1).unwrap());
+        for (ra, rb) in a.iter().zip(&b) {
+            for (x, y) in ra.iter().zip(rb) {
+                assert!((x - y).abs() < 1e-9, "{x} vs {y}");
+            }
+        }
+    }
+    let small = four_leaves();
+    let sigs = Signatures::for_task(&small, 4, &mut seed::rng(1)).unwrap();
+    let obs = ObsConfig::new(4).with_features(Features::Poisson { scale }).with_dropout("0.2".parse().unwrap());
+    let data = recordings(&simulate_many(&small, &sigs, &obs, 800, 2).unwrap());
+    let cfg = TaskFitConfig::new().with_signatures(SignatureKind::Poisson);
+    let r = fit(&small, &data, &cfg).unwrap();
+    assert!(r.trace.windows(2).all(|w| w[1] >= w[0] - 1e-9 * w[0].abs()), "{:?}", r.trace);
+    for l in small.leaves() {
+        let got = &r.model.leaves().get(&l.name).unwrap().signature;
+        for (g, w) in got.iter().zip(rates(l.signature.as_ref().unwrap())) {
+            assert!((g - w).abs() < 0.1 * w.max(1.0), "leaf {}: {got:?}", l.name);
+        }
+    }
+    let file = LeafModel { leaves: r.model.leaves().clone(), behaviours: None };
+    assert_eq!(&LeafModel::from_json(&file.to_json()).unwrap().leaves, r.model.leaves());
+    let mut bad = data[..2].to_vec();
+    let mut v: Vec<f64> = (0..bad[1].len()).flat_map(|t| bad[1].frame(t).to_vec()).collect();
+    v[4] = 2.5; // frame 1, feature 0
+    bad[1] = Recording::new(4, v).unwrap();
+    let e = fit(&small, &bad, &cfg).unwrap_err().to_string();
+    assert!(e.contains("sequence 1, frame 1, feature 0 = 2.5"), "{e}");
+    assert!(matches!(fit(&small, &data, &cfg.with_deviations(true)), Err(TaskHmmError::BadLeaves { .. })));
 }
 
 /// Transfer without the new task file: leaves learned on the chair (legs

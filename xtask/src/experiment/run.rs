@@ -127,7 +127,8 @@ fn sequences(p: &Prepared, traj: &[Trajectory]) -> anyhow::Result<Vec<Sequence>>
     if p.cfg.binary_frames() {
         return traj.iter().map(to_sequence).collect();
     }
-    if !p.cfg.observation.dropout.is_empty() || matches!(p.cfg.family(), obsgen::Features::Categorical { .. }) {
+    let counts = matches!(p.cfg.family(), obsgen::Features::Categorical { .. } | obsgen::Features::Poisson { .. });
+    if !p.cfg.observation.dropout.is_empty() || counts {
         return Ok(Vec::new());
     }
     traj.iter()
@@ -433,8 +434,10 @@ pub(crate) fn compute_cell(p: &Prepared, run: usize, states: usize, train: usize
 
 /// The HMM of the observations' family (hmm-core's `Hmm`: diagonal
 /// Gaussians for Gaussian features, categorical emissions with a Dirichlet
-/// prior of `1 + em.emission_floor` for categorical ones, Bernoulli
-/// emissions for binary ones with lost values) fitted from the flat start of that family
+/// prior of `1 + em.emission_floor` for categorical ones, Poisson rates
+/// with hmmlearn's `lambdas_prior` at `em.emission_floor` for counts,
+/// Bernoulli emissions for binary ones with lost values) fitted from the
+/// flat start of that family
 /// (`em.init = "segmental"`: `Hmm::segmental`) or its data-driven start
 /// (`Hmm::initial`), `em.restarts` restarts seeded from path `[4, K]`, the
 /// best final log-likelihood kept, with the paper's behaviour estimate
@@ -445,13 +448,16 @@ fn family_cell(p: &Prepared, run: usize, states: usize, train: usize, data: &Run
     let f = p.cfg.features;
     let kind = match p.cfg.family() {
         obsgen::Features::Categorical { symbols, .. } => Kind::Categorical { symbols: vec![symbols; f] },
+        obsgen::Features::Poisson { .. } => Kind::Poisson { features: f },
         obsgen::Features::Binary => Kind::Bernoulli { features: f },
         _ => Kind::Gaussian { covariance: Covariance::Diag, features: f, min_covar: 1e-3 },
     };
     let mut priors = hmm_core::emission::Priors::default();
     priors.bernoulli_floor = em.emission_floor;
-    // Categorical rows: no symbol impossible (the floor's counterpart).
+    // Categorical rows and Poisson rates: no symbol or count impossible
+    // (the floor's counterpart).
     priors.categorical = 1.0 + em.emission_floor;
+    priors.poisson = (em.emission_floor, 0.0);
     let cfg =
         HmmFitConfig::new().with_max_iterations(em.max_iterations).with_tolerance(em.tolerance).with_priors(priors);
     let mut best: Option<hmm_core::HmmFit> = None;
@@ -639,6 +645,7 @@ pub(crate) fn compute_task_hmm(p: &Prepared, run: usize, train: usize, robust: b
         .with_signatures(match p.cfg.family() {
             obsgen::Features::Binary => SignatureKind::Bernoulli,
             obsgen::Features::Categorical { .. } => SignatureKind::Categorical,
+            obsgen::Features::Poisson { .. } => SignatureKind::Poisson,
             _ => SignatureKind::Gaussian,
         });
     let name = if robust && s.deviations == "compare" { "task_hmm_robust" } else { "task_hmm" };

@@ -332,7 +332,8 @@ def simulate(
     """``(X, lengths, Y)``: ``n`` trajectories as ``supportive simulate``
     writes them; ``Y`` has one column per ``task.behaviours``.
     ``observation="gaussian:SD"``: real features, each leaf's signature plus
-    normal noise of standard deviation SD; ``observation="categorical:S:A"``:
+    normal noise of standard deviation SD; ``observation="poisson:C"``: counts
+    with mean C times each leaf's signature; ``observation="categorical:S:A"``:
     symbols 0 to S - 1, each leaf's (the symbol of its signature entry) seen
     with probability A; ``dropout``: features lost, a rate
     or ``(rate, persistence)``; with either, ``X`` is float64 with NaN for
@@ -395,7 +396,7 @@ class TaskHMM:
         or each feature's mean (``"gaussian"``)."""
     @property
     def emission(self) -> str:
-        """``"bernoulli"``, ``"gaussian"`` or ``"categorical"``."""
+        """``"bernoulli"``, ``"gaussian"``, ``"categorical"`` or ``"poisson"``."""
     @property
     def symbols(self) -> Optional[list[int]]:
         """Each feature's number of symbols (categorical signatures only)."""
@@ -441,8 +442,10 @@ class TaskHMM:
         data's marginal as the foreign row). ``emission="categorical"``:
         symbols ``0, 1, ...`` (each feature's count from the data), each
         leaf's distribution over each feature's symbols (the robust model
-        too: a categorical pause row, a uniform foreign row). NaN in ``X`` is
-        a lost value, marginalised by every method."""
+        too: a categorical pause row, a uniform foreign row).
+        ``emission="poisson"``: counts, a rate per leaf and feature (strict
+        model only). NaN in ``X`` is a lost value, marginalised by every
+        method."""
     @property
     def deviations(self) -> Optional[dict[str, float]]:
         """The learned rates per step (``None`` for the strict model)."""
