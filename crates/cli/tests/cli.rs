@@ -974,39 +974,8 @@ fn task_model_on_sensor_data() {
     // Streamed: the first sequence's frames, lost values as empty fields,
     // each answer the library's online predictor's.
     let text = std::fs::read_to_string(&train).unwrap();
-    let rows: Vec<&str> = text.lines().skip(1).take_while(|l| l.starts_with("0,")).collect();
-    let stdin: String = rows.iter().map(|r| r.split(',').take(7).collect::<Vec<_>>().join(",") + "\n").collect();
-    let mut child = bin()
-        .arg("predict")
-        .arg(&labeled)
-        .arg("--task")
-        .arg(&chair)
-        .stdin(std::process::Stdio::piped())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    std::io::Write::write_all(&mut child.stdin.take().unwrap(), stdin.as_bytes()).unwrap();
-    let out = ok(child.wait_with_output().unwrap());
-    let lab = task_hmm::LeafModel::from_json(&std::fs::read_to_string(&labeled).unwrap()).unwrap();
-    let task = htm::load(&std::fs::read_to_string(&chair).unwrap(), "chair.toml", |inc, _| {
-        Ok((std::fs::read_to_string(tasks().join(inc)).unwrap(), inc.to_owned()))
-    })
-    .unwrap();
-    let model = task_hmm::TaskHmm::new(&task, &lab.leaves).unwrap();
-    let p = task_hmm::Predictor::new(model, lab.behaviours.as_ref().unwrap(), task_hmm::Pooling::Auto).unwrap();
-    let mut online = p.online(1);
-    assert_eq!(out.lines().count(), rows.len());
-    for (line, row) in out.lines().zip(&rows) {
-        let v: Vec<f64> =
-            row.split(',').skip(2).take(5).map(|x| if x.is_empty() { f64::NAN } else { x.parse().unwrap() }).collect();
-        let want = online.update_values(&v).unwrap();
-        let got: serde_json::Value = serde_json::from_str(line).unwrap();
-        for (b, w) in p.table().behaviours().iter().zip(&want) {
-            let g = got["probabilities"][b].as_f64().unwrap();
-            assert!((g - w).abs() < 1e-12, "{b}: {g} vs {w}");
-        }
-    }
+    let (out, rows) = stream_first_sequence(&labeled, &chair, &text);
+    assert_streamed_as_the_library(&labeled, &chair, &out, &rows);
     // People who deviate, seen by the same sensors: the robust model with
     // Gaussian signatures; streamed answers say how likely a frame is off
     // the tree.
@@ -1043,18 +1012,7 @@ fn task_model_on_sensor_data() {
         .arg(&robust_labeled)
         .output()
         .unwrap());
-    let mut child = bin()
-        .arg("predict")
-        .arg(&robust_labeled)
-        .arg("--task")
-        .arg(&chair)
-        .stdin(std::process::Stdio::piped())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    std::io::Write::write_all(&mut child.stdin.take().unwrap(), stdin.as_bytes()).unwrap();
-    let out = ok(child.wait_with_output().unwrap());
+    let (out, _) = stream_first_sequence(&robust_labeled, &chair, &text);
     assert_eq!(out.lines().count(), rows.len());
     for line in out.lines() {
         let got: serde_json::Value = serde_json::from_str(line).unwrap();
@@ -1197,42 +1155,8 @@ fn task_model_on_categorical_data() {
     let scores = ok(bin().arg("score").arg(&labeled).arg(&train).arg("--task").arg(&chair).output().unwrap());
     assert!(scores.lines().skip(1).all(|l| l.split(',').nth(1).unwrap().parse::<f64>().unwrap().is_finite()));
     let text = std::fs::read_to_string(&train).unwrap();
-    let rows: Vec<&str> = text.lines().skip(1).take_while(|l| l.starts_with("0,")).collect();
-    let stdin: String = rows.iter().map(|r| r.split(',').take(7).collect::<Vec<_>>().join(",") + "\n").collect();
-    let mut child = bin()
-        .arg("predict")
-        .arg(&labeled)
-        .arg("--task")
-        .arg(&chair)
-        .stdin(std::process::Stdio::piped())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    std::io::Write::write_all(&mut child.stdin.take().unwrap(), stdin.as_bytes()).unwrap();
-    let out = ok(child.wait_with_output().unwrap());
-    let lab = task_hmm::LeafModel::from_json(&std::fs::read_to_string(&labeled).unwrap()).unwrap();
-    let task = htm::load(&std::fs::read_to_string(&chair).unwrap(), "chair.toml", |inc, _| {
-        Ok((std::fs::read_to_string(tasks().join(inc)).unwrap(), inc.to_owned()))
-    })
-    .unwrap();
-    let p = task_hmm::Predictor::new(
-        task_hmm::TaskHmm::new(&task, &lab.leaves).unwrap(),
-        lab.behaviours.as_ref().unwrap(),
-        task_hmm::Pooling::Auto,
-    )
-    .unwrap();
-    let mut online = p.online(1);
-    assert_eq!(out.lines().count(), rows.len());
-    for (line, row) in out.lines().zip(&rows) {
-        let v: Vec<f64> =
-            row.split(',').skip(2).take(5).map(|x| if x.is_empty() { f64::NAN } else { x.parse().unwrap() }).collect();
-        let want = online.update_values(&v).unwrap();
-        let got: serde_json::Value = serde_json::from_str(line).unwrap();
-        for (b, w) in p.table().behaviours().iter().zip(&want) {
-            assert!((got["probabilities"][b].as_f64().unwrap() - w).abs() < 1e-12, "{b}");
-        }
-    }
+    let (out, rows) = stream_first_sequence(&labeled, &chair, &text);
+    assert_streamed_as_the_library(&labeled, &chair, &out, &rows);
     // A value that is not a symbol: named by sequence, frame and feature.
     let broken = dir.join("broken.csv");
     let mut lines: Vec<String> = text.lines().map(str::to_owned).collect();
@@ -1268,4 +1192,48 @@ fn task_model_on_categorical_data() {
     assert_eq!(file.leaves.signature_kind(), task_hmm::SignatureKind::Poisson);
     let decoded = ok(bin().arg("decode").arg(&rates).arg(&counts).arg("--task").arg(&chair).output().unwrap());
     assert_eq!(decoded.lines().count(), 101);
+}
+
+/// `predict MODEL --task TASK` fed the first sequence of a data file's
+/// text (5 features; lost values as empty fields): its output, and the
+/// data rows streamed.
+fn stream_first_sequence(model: &Path, task: &Path, text: &str) -> (String, Vec<String>) {
+    let rows: Vec<String> = text.lines().skip(1).take_while(|l| l.starts_with("0,")).map(str::to_owned).collect();
+    let stdin: String = rows.iter().map(|r| r.split(',').take(7).collect::<Vec<_>>().join(",") + "\n").collect();
+    let mut child = bin()
+        .arg("predict")
+        .arg(model)
+        .arg("--task")
+        .arg(task)
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::io::Write::write_all(&mut child.stdin.take().unwrap(), stdin.as_bytes()).unwrap();
+    (ok(child.wait_with_output().unwrap()), rows)
+}
+
+/// Each streamed answer `out` to the data `rows` is the library's online
+/// predictor's (delay 1) on the same frames.
+fn assert_streamed_as_the_library(model: &Path, task_file: &Path, out: &str, rows: &[String]) {
+    let lab = task_hmm::LeafModel::from_json(&std::fs::read_to_string(model).unwrap()).unwrap();
+    let task = htm::load(&std::fs::read_to_string(task_file).unwrap(), "chair.toml", |inc, _| {
+        Ok((std::fs::read_to_string(tasks().join(inc)).unwrap(), inc.to_owned()))
+    })
+    .unwrap();
+    let model = task_hmm::TaskHmm::new(&task, &lab.leaves).unwrap();
+    let p = task_hmm::Predictor::new(model, lab.behaviours.as_ref().unwrap(), task_hmm::Pooling::Auto).unwrap();
+    let mut online = p.online(1);
+    assert_eq!(out.lines().count(), rows.len());
+    for (line, row) in out.lines().zip(rows) {
+        let v: Vec<f64> =
+            row.split(',').skip(2).take(5).map(|x| if x.is_empty() { f64::NAN } else { x.parse().unwrap() }).collect();
+        let want = online.update_values(&v).unwrap();
+        let got: serde_json::Value = serde_json::from_str(line).unwrap();
+        for (b, w) in p.table().behaviours().iter().zip(&want) {
+            let g = got["probabilities"][b].as_f64().unwrap();
+            assert!((g - w).abs() < 1e-12, "{b}: {g} vs {w}");
+        }
+    }
 }

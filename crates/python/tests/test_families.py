@@ -446,6 +446,21 @@ def test_a_task_induced_from_leaf_sequences_is_the_chair(tmp_path):
         sp.Task.induce_sequences([["a"], []])
 
 
+def _near_the_floor(model, task, sigs, obs):
+    """On 60 fresh trajectories of `task` observed as `obs` says, the
+    labeled `model` makes at most 0.5 errors per trajectory more than the
+    floor that knows the signatures and the sensors; both leave out the
+    same rows (the last frame of each trajectory)."""
+    Xt, lt, Yt = sp.simulate(task, 60, seed=2, signatures=sigs, **obs)
+    P = model.predict_proba(Xt, lt, pooling="per_leaf")
+    F = sp.BayesFloor(task, sigs, observation=obs.get("observation", "binary")).predict_proba(Xt, lt)
+    keep = ~np.isnan(P[:, 0])
+    np.testing.assert_array_equal(np.isnan(F[:, 0]), ~keep)
+    errors = sp.count_errors(sp.decide(P[keep]), Yt[keep]) / len(lt)
+    floor = sp.count_errors(sp.decide(F[keep]), Yt[keep]) / len(lt)
+    assert errors <= floor + 0.5, (task.name, errors, floor)
+
+
 def test_task_hmm_on_sensor_data_is_near_the_floor(tmp_path):
     """`TaskHMM.fit(..., emission="gaussian")` on continuous features with
     lost values, transferred to the other chair order: near the floor that
@@ -465,16 +480,9 @@ def test_task_hmm_on_sensor_data_is_near_the_floor(tmp_path):
     ends = np.cumsum(lengths)
     model = model.label(X[: ends[9]], lengths[:10], Y[: ends[9]], chair.behaviours)
     for task in (chair, other):
-        m = model if task is chair else model.on(task)
-        Xt, lt, Yt = sp.simulate(task, 60, seed=2, signatures=sigs, **obs)
-        P = m.predict_proba(Xt, lt, pooling="per_leaf")
-        F = sp.BayesFloor(task, sigs, observation="gaussian:0.5").predict_proba(Xt, lt)
-        keep = ~np.isnan(P[:, 0])
-        np.testing.assert_array_equal(np.isnan(F[:, 0]), ~keep)
-        errors = sp.count_errors(sp.decide(P[keep]), Yt[keep]) / len(lt)
-        floor = sp.count_errors(sp.decide(F[keep]), Yt[keep]) / len(lt)
-        assert errors <= floor + 0.5, (task.name, errors, floor)
+        _near_the_floor(model if task is chair else model.on(task), task, sigs, obs)
     # Online, frame by frame (NaN included), the offline rows.
+    Xt, lt, _ = sp.simulate(other, 60, seed=2, signatures=sigs, **obs)
     online = model.online(delay=1, pooling="per_leaf")
     P = model.predict_proba(Xt[: lt[0]], lt[:1], pooling="per_leaf")
     for t in range(lt[0] - 1):
@@ -528,14 +536,7 @@ def test_task_hmm_on_categorical_detectors_is_near_the_floor(tmp_path):
     ends = np.cumsum(lengths)
     model = model.label(X[: ends[9]], lengths[:10], Y[: ends[9]], chair.behaviours)
     for task in (chair, other):
-        m = model if task is chair else model.on(task)
-        Xt, lt, Yt = sp.simulate(task, 60, seed=2, signatures=sigs, **obs)
-        P = m.predict_proba(Xt, lt, pooling="per_leaf")
-        F = sp.BayesFloor(task, sigs, observation="categorical:4:0.6").predict_proba(Xt, lt)
-        keep = ~np.isnan(P[:, 0])
-        errors = sp.count_errors(sp.decide(P[keep]), Yt[keep]) / len(lt)
-        floor = sp.count_errors(sp.decide(F[keep]), Yt[keep]) / len(lt)
-        assert errors <= floor + 0.5, (task.name, errors, floor)
+        _near_the_floor(model if task is chair else model.on(task), task, sigs, obs)
     model.save(tmp_path / "c.json")
     back = sp.TaskHMM.load(tmp_path / "c.json", chair)
     assert back.symbols == [4] * 5
@@ -563,12 +564,6 @@ def test_task_hmm_on_counts_is_near_the_floor():
     assert model.emission == "poisson"
     ends = np.cumsum(lengths)
     model = model.label(X[: ends[9]], lengths[:10], Y[: ends[9]], chair.behaviours)
-    Xt, lt, Yt = sp.simulate(chair, 60, seed=2, signatures=sigs, observation="poisson:2")
-    P = model.predict_proba(Xt, lt, pooling="per_leaf")
-    F = sp.BayesFloor(chair, sigs, observation="poisson:2").predict_proba(Xt, lt)
-    keep = ~np.isnan(P[:, 0])
-    errors = sp.count_errors(sp.decide(P[keep]), Yt[keep]) / len(lt)
-    floor = sp.count_errors(sp.decide(F[keep]), Yt[keep]) / len(lt)
-    assert errors <= floor + 0.5, (errors, floor)
+    _near_the_floor(model, chair, sigs, dict(observation="poisson:2"))
     with pytest.raises(ValueError, match="Poisson"):
         sp.TaskHMM.fit(chair, X, lengths, emission="poisson", deviations=True)

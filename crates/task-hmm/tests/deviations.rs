@@ -280,6 +280,23 @@ fn recordings(task: &Task, sigs: &Signatures, obs: &ObsConfig, n: usize, s: u64)
         .collect()
 }
 
+/// The robust model of `kind` fitted on 400 trajectories of people who
+/// deviate at 0.15 per step seen as `features` (2 restarts, 80
+/// iterations), its trace checked to rise; the data and the settings.
+fn robust_fit(
+    task: &Task,
+    sigs: &Signatures,
+    features: Features,
+    kind: SignatureKind,
+) -> (task_hmm::TaskFit, Vec<Recording>, TaskFitConfig) {
+    let obs = ObsConfig::new(sigs.n_features()).with_deviations(Deviations::uniform(0.15)).with_features(features);
+    let data = recordings(task, sigs, &obs, 400, 12);
+    let cfg = TaskFitConfig::new().with_deviations(true).with_signatures(kind).with_restarts(2).with_max_iterations(80);
+    let r = fit(task, &data, &cfg).unwrap();
+    assert!(r.trace.windows(2).all(|w| w[1] >= w[0] - 1e-9 * w[0].abs()), "{:?}", r.trace);
+    (r, data, cfg)
+}
+
 /// Gaussian features, some lost, people who deviate: with the true means,
 /// variances and rates the robust model predicts as the deviation-aware
 /// floor, offline and online, on the chair's two orders.
@@ -330,15 +347,7 @@ fn em_fits_the_robust_model_on_gaussian_features() {
     let task = load("chair.toml");
     let sigs = Signatures::for_task(&task, 5, &mut seed::rng(11)).unwrap();
     let sd = 0.3;
-    let obs = ObsConfig::new(5).with_deviations(Deviations::uniform(0.15)).with_features(Features::Gaussian { sd });
-    let data = recordings(&task, &sigs, &obs, 400, 12);
-    let cfg = TaskFitConfig::new()
-        .with_deviations(true)
-        .with_signatures(SignatureKind::Gaussian)
-        .with_restarts(2)
-        .with_max_iterations(80);
-    let r = fit(&task, &data, &cfg).unwrap();
-    assert!(r.trace.windows(2).all(|w| w[1] >= w[0] - 1e-9 * w[0].abs()), "{:?}", r.trace);
+    let (r, data, cfg) = robust_fit(&task, &sigs, Features::Gaussian { sd }, SignatureKind::Gaussian);
     let leaves = r.model.leaves();
     assert_eq!(leaves.signature_kind(), SignatureKind::Gaussian);
     let rates = leaves.deviations().unwrap();
@@ -421,15 +430,7 @@ fn categorical_signatures_with_deviation_states() {
         }
     }
     // EM from the data alone.
-    let train = ObsConfig::new(4).with_deviations(Deviations::uniform(0.15)).with_features(features);
-    let data = recordings(&task, &sigs, &train, 400, 12);
-    let cfg = TaskFitConfig::new()
-        .with_deviations(true)
-        .with_signatures(SignatureKind::Categorical)
-        .with_restarts(2)
-        .with_max_iterations(80);
-    let r = fit(&task, &data, &cfg).unwrap();
-    assert!(r.trace.windows(2).all(|w| w[1] >= w[0] - 1e-9 * w[0].abs()), "{:?}", r.trace);
+    let (r, _, _) = robust_fit(&task, &sigs, features, SignatureKind::Categorical);
     let per_step = r.model.leaves().deviations().unwrap().per_step();
     assert!((per_step.iter().sum::<f64>() - 0.15).abs() < 0.05, "{per_step:?}");
     let file = LeafModel { leaves: r.model.leaves().clone(), behaviours: None };

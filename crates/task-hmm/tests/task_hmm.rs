@@ -891,6 +891,36 @@ fn rules_per_state_equal_the_floor() {
     }
 }
 
+/// At delays 0 and 1 the predictions on `recs` are the floor's (with
+/// durations, `until`: the frames before the task may be complete, after
+/// which the floor knows the trajectory ends), and online the offline rows.
+fn assert_predicts_as_the_floor(
+    pred: &Predictor,
+    floor: &BayesFloor,
+    recs: &[Recording],
+    until: Option<usize>,
+    what: &str,
+) {
+    for r in recs {
+        for delay in [0, 1] {
+            let (a, b) = (pred.predict(r, delay).unwrap(), floor.predict_recording(r, delay).unwrap());
+            assert_eq!(a.len(), b.len());
+            let rows = until.map_or(a.len(), |u| u.saturating_sub(delay).min(a.len()));
+            for (ra, rb) in a.iter().zip(&b).take(rows) {
+                for (x, y) in ra.iter().zip(rb) {
+                    assert!((x - y).abs() < 1e-9, "{what} delay {delay}: {x} vs {y}");
+                }
+            }
+            let mut online = pred.online(delay);
+            for (t, row) in a.iter().enumerate() {
+                for (x, y) in online.update_values(r.frame(t)).unwrap().iter().zip(row) {
+                    assert!((x - y).abs() < 1e-12);
+                }
+            }
+        }
+    }
+}
+
 /// Leaves with Gaussian signatures: the true means (the simulator's
 /// signatures), variance `sd^2` everywhere, the start row's mean 0.
 fn true_gaussian_leaves(task: &Task, sigs: &Signatures, stay: &[f64], sd: f64) -> Leaves {
@@ -931,24 +961,7 @@ fn with_true_gaussian_signatures_it_is_the_bayes_floor() {
         let before_final = task.n_leaves();
         let recs = recordings(&simulate_many(&task, &sigs, &obs, 20, 5).unwrap());
         assert!(dropout.is_none() || recs.iter().any(|r| (0..r.len()).any(|t| r.frame(t).iter().any(|x| x.is_nan()))));
-        for r in &recs {
-            for delay in [0, 1] {
-                let (a, b) = (pred.predict(r, delay).unwrap(), floor.predict_recording(r, delay).unwrap());
-                assert_eq!(a.len(), b.len());
-                let rows = if n > 0 { before_final.saturating_sub(delay).min(a.len()) } else { a.len() };
-                for (ra, rb) in a.iter().zip(&b).take(rows) {
-                    for (x, y) in ra.iter().zip(rb) {
-                        assert!((x - y).abs() < 1e-9, "{file} {duration:?} delay {delay}: {x} vs {y}");
-                    }
-                }
-                let mut online = pred.online(delay);
-                for (t, row) in a.iter().enumerate() {
-                    for (x, y) in online.update_values(r.frame(t)).unwrap().iter().zip(row) {
-                        assert!((x - y).abs() < 1e-12);
-                    }
-                }
-            }
-        }
+        assert_predicts_as_the_floor(&pred, &floor, &recs, (n > 0).then_some(before_final), file);
     }
 }
 
@@ -1028,24 +1041,8 @@ fn with_true_categorical_signatures_it_is_the_bayes_floor() {
         let pred = Predictor::new(model, &true_behaviours(&task), Pooling::PerLeaf).unwrap();
         let floor = BayesFloor::new(&task, &sigs.for_leaves(&task).unwrap(), &task.behaviours(), &obs).unwrap();
         let before_final = task.n_leaves();
-        for r in &recordings(&simulate_many(&task, &sigs, &obs, 20, 5).unwrap()) {
-            for delay in [0, 1] {
-                let (a, b) = (pred.predict(r, delay).unwrap(), floor.predict_recording(r, delay).unwrap());
-                assert_eq!(a.len(), b.len());
-                let rows = if n > 0 { before_final.saturating_sub(delay).min(a.len()) } else { a.len() };
-                for (ra, rb) in a.iter().zip(&b).take(rows) {
-                    for (x, y) in ra.iter().zip(rb) {
-                        assert!((x - y).abs() < 1e-9, "{file} delay {delay}: {x} vs {y}");
-                    }
-                }
-                let mut online = pred.online(delay);
-                for (t, row) in a.iter().enumerate() {
-                    for (x, y) in online.update_values(r.frame(t)).unwrap().iter().zip(row) {
-                        assert!((x - y).abs() < 1e-12);
-                    }
-                }
-            }
-        }
+        let recs = recordings(&simulate_many(&task, &sigs, &obs, 20, 5).unwrap());
+        assert_predicts_as_the_floor(&pred, &floor, &recs, (n > 0).then_some(before_final), file);
     }
 }
 
