@@ -243,13 +243,13 @@ fn a_one_frame_horizon_scores_as_delay_one() {
 }
 
 /// A sensor-data experiment: Gaussian features, lost values, categorical
-/// features with lost values. The
+/// features with lost values, counts. The
 /// family's HMM, the binarised paper's HMM (Gaussian, nothing lost), the
 /// floor and no information are scored; the same seed gives the same CSVs
 /// for any thread count; at K = 1 the HMM offers what no information
-/// offers; the task-structured model (Gaussian or categorical signatures,
-/// or Bernoulli ones over lost values) is scored too, and its robust form
-/// on Gaussian and categorical features.
+/// offers; the task-structured model (Gaussian, categorical or Poisson
+/// signatures, or Bernoulli ones over lost values) is scored too, and its
+/// robust form on Gaussian, categorical and count features.
 #[test]
 fn sensor_data_experiments_score_the_family_hmm_and_the_floor() {
     let errors_in = |sum: &str, p: &str| -> f64 {
@@ -263,6 +263,7 @@ fn sensor_data_experiments_score_the_family_hmm_and_the_floor() {
         ("gauss", "features = \"gaussian:0.4\"", true),
         ("lost", "dropout = \"0.3:0.5\"", false),
         ("symbols", "features = \"categorical:4:0.7\"\ndropout = 0.1", false),
+        ("counts", "features = \"poisson:3\"", false),
     ] {
         let cfg = base.join(format!("{name}.toml"));
         let text = format!(
@@ -294,7 +295,7 @@ fn sensor_data_experiments_score_the_family_hmm_and_the_floor() {
         // The task-structured model stays within reach of the floor.
         let (task, floor) = (errors_in(&sum, "chair,task_hmm,"), errors_in(&sum, "chair,bayes_floor,"));
         assert!(task < floor + 1.5, "{name}: task_hmm {task}, floor {floor}");
-        // Its robust form reads Gaussian and categorical features too.
+        // Its robust form reads Gaussian, categorical and count features too.
         if name != "lost" {
             std::fs::write(&cfg, text.replace("[task_hmm]\n", "[task_hmm]\ndeviations = \"compare\"\n")).unwrap();
             run(&cfg, "2");

@@ -552,7 +552,8 @@ def test_task_hmm_on_categorical_detectors_is_near_the_floor(tmp_path):
 
 def test_task_hmm_on_counts_is_near_the_floor():
     """`TaskHMM.fit(..., emission="poisson")` on event counts: a rate per
-    leaf and feature, near the floor that knows the rates."""
+    leaf and feature, near the floor that knows the rates; the robust form
+    learns deviation rates on such counts."""
     import pathlib
 
     root = pathlib.Path(__file__).resolve().parents[3] / "configs" / "tasks"
@@ -565,5 +566,9 @@ def test_task_hmm_on_counts_is_near_the_floor():
     ends = np.cumsum(lengths)
     model = model.label(X[: ends[9]], lengths[:10], Y[: ends[9]], chair.behaviours)
     _near_the_floor(model, chair, sigs, dict(observation="poisson:2"))
-    with pytest.raises(ValueError, match="Poisson"):
-        sp.TaskHMM.fit(chair, X, lengths, emission="poisson", deviations=True)
+    # People who deviate, counted by the same sensors: the robust model.
+    dev = dict(pause=0.03, repeat=0.03, skip=0.03, foreign=0.03, swap=0.03)
+    Xd, ld, _ = sp.simulate(chair, 300, seed=4, signatures=sigs, deviations=dev, observation="poisson:2")
+    robust = sp.TaskHMM.fit(chair, Xd, ld, emission="poisson", deviations=True, n_iter=60, n_restarts=1)
+    assert robust.emission == "poisson"
+    assert sum(robust.deviations.values()) == pytest.approx(0.15, abs=0.06), robust.deviations

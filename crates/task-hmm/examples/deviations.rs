@@ -160,6 +160,7 @@ fn main() {
                 stay: [1e-6; 4],
                 pause_signature: vec![obsgen::IDLE_PROBABILITY; 5],
                 gaussian: None,
+                foreign_rates: None,
             };
             task_hmm::Leaves::new(5, Some(vec![1e-3; 5]), 0, named, fitted.model.leaves().trained_on().clone())
                 .expect("leaves")

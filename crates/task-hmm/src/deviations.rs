@@ -34,7 +34,9 @@
 //! feature's mean and variance over all its values ([`GaussianRows`]);
 //! with categorical signatures the pause row is a distribution over each
 //! feature's symbols (learned) and the foreign row is uniform over them
-//! (as the Bernoulli background's 1/2 is over 0 and 1).
+//! (as the Bernoulli background's 1/2 is over 0 and 1); with Poisson ones
+//! the pause row is a rate per feature (learned) and the foreign row the
+//! training data's mean count per feature (`foreign_rates`, fixed).
 
 use hmm_core::emission::{Emission, Gaussian};
 use hmm_core::sparse::{EdgeTerm, ParametricEdges};
@@ -161,6 +163,11 @@ pub struct DeviationRates {
     /// row ([`GaussianRows`]); `None` with Bernoulli ones.
     #[cfg_attr(feature = "serde", serde(default, skip_serializing_if = "Option::is_none"))]
     pub gaussian: Option<GaussianRows>,
+    /// With Poisson signatures: the foreign row's rates, fixed at fit time
+    /// to each feature's mean count over the training data (the data's
+    /// marginal, a background); `None` with the other families.
+    #[cfg_attr(feature = "serde", serde(default, skip_serializing_if = "Option::is_none"))]
+    pub foreign_rates: Option<Vec<f64>>,
 }
 
 /// The rows of a robust model with Gaussian signatures that Bernoulli ones
@@ -224,6 +231,7 @@ impl DeviationRates {
             stay: [stay; 4],
             pause_signature: vec![0.02; n_features],
             gaussian: None,
+            foreign_rates: None,
         }
     }
 
@@ -560,6 +568,13 @@ pub(crate) fn layout(
         }
     }
     let hmm = match (gaussian, symbols) {
+        (None, None) if dev.foreign_rates.is_some() => {
+            let foreign = dev.foreign_rates.as_deref().unwrap_or_default();
+            let rates =
+                Mat::from_fn(foreign_group + 1, f, |g, j| if g == foreign_group { foreign[j] } else { means[(g, j)] });
+            let emission = Emission::Poisson(hmm_core::emission::Poisson::new(rates)?);
+            SparseHmm::with_family(start, transitions, groups, emission)?
+        }
         (None, Some(sym)) => {
             let uniform: Vec<f64> = sym.iter().flat_map(|&n| std::iter::repeat_n(1.0 / n as f64, n)).collect();
             let mut rows: Vec<&[f64]> = params.iter().map(|p| p.signature.as_slice()).collect();
@@ -616,6 +631,7 @@ pub(crate) fn read_back(
         stay,
         pause_signature,
         gaussian,
+        foreign_rates: None,
     };
     let durations = (0..n_leaves)
         .map(|l| {

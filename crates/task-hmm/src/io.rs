@@ -169,7 +169,8 @@ impl LeafModel {
             || (f.version == 1 && f.deviations.is_some())
             || (f.version < 3 && f.duration_kind.is_some())
             || (f.version < 4 && f.signatures.is_some())
-            || (f.version < 5 && f.deviations.as_ref().is_some_and(|d| d.gaussian.is_some()))
+            || (f.version < 5
+                && f.deviations.as_ref().is_some_and(|d| d.gaussian.is_some() || d.foreign_rates.is_some()))
             || (f.version < 5 && f.symbols.is_some())
         {
             return Err(fmt(format!("`version` {} is not supported (this build reads 1 to {VERSION})", f.version)));

@@ -427,8 +427,25 @@ impl Leaves {
     /// [`TaskHmmError::BadLeaves`] for rates that are not valid
     /// ([`DeviationRates::validate`]).
     pub fn with_deviations(mut self, rates: Option<DeviationRates>) -> Result<Self, TaskHmmError> {
-        if rates.is_some() && self.poisson {
-            return Err(robust_not_poisson());
+        if let Some(r) = rates.as_ref().filter(|_| self.poisson) {
+            r.validate_rates()?;
+            let foreign = r.foreign_rates.as_deref().ok_or_else(|| TaskHmmError::BadLeaves {
+                message: "deviation rates of Poisson signatures need the foreign row's rates (`foreign_rates`)".into(),
+            })?;
+            if r.gaussian.is_some() {
+                return Err(TaskHmmError::BadLeaves {
+                    message: "deviation rates with Gaussian rows for Poisson signatures".into(),
+                });
+            }
+            check_rates("deviation rates: the pause signature", &r.pause_signature, self.n_features)?;
+            check_rates("deviation rates: the foreign rates", foreign, self.n_features)?;
+            self.deviations = rates;
+            return Ok(self);
+        }
+        if rates.as_ref().is_some_and(|r| r.foreign_rates.is_some()) {
+            return Err(TaskHmmError::BadLeaves {
+                message: "`foreign_rates` belong to deviation rates of Poisson signatures".into(),
+            });
         }
         if let (Some(r), Some(sym)) = (&rates, &self.symbols) {
             if r.gaussian.is_some() {
@@ -1261,10 +1278,6 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
     let gaussian = cfg.signatures == SignatureKind::Gaussian;
     let categorical = cfg.signatures == SignatureKind::Categorical;
     let poisson = cfg.signatures == SignatureKind::Poisson;
-    if poisson && cfg.deviations {
-        // Before any warm start is fitted.
-        return Err(robust_not_poisson());
-    }
     // Categorical signatures: each feature's symbols, from the data.
     let symbols = categorical.then(|| data_symbols(sequences, f)).transpose()?;
     // A signature nothing is known about: 1/2 per feature, or uniform
@@ -1384,6 +1397,15 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
             // person before the task), or uniform without one.
             r.pause_signature = start_sig.clone().unwrap_or_else(|| blank.clone());
         }
+        if poisson {
+            // Poisson rows: a pause starts at the leaves' lowest rates ("a
+            // pause shows little"); the foreign row is the data's mean count.
+            r.pause_signature = (0..f)
+                .map(|j| params.iter().map(|p| p.signature[j]).fold(f64::INFINITY, f64::min).max(MIN_VARIANCE))
+                .collect();
+            let background = GaussianRows::background(sequences, vec![1.0; f], MIN_VARIANCE);
+            r.foreign_rates = Some(background.foreign_mean.iter().map(|m| m.max(MIN_VARIANCE)).collect());
+        }
         r
     });
     let leaves = match (variances, &symbols) {
@@ -1473,7 +1495,8 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
     let (rates, stays) = match &init.robust {
         Some((_, pause, _)) => {
             let rows = pause_rows(init.leaves.deviations.as_ref(), var.as_ref(), *pause);
-            let (rates, stays) = deviations::read_back(&r.parameters, n_leaves, (d, kind), row(*pause), rows);
+            let (mut rates, stays) = deviations::read_back(&r.parameters, n_leaves, (d, kind), row(*pause), rows);
+            rates.foreign_rates = init.leaves.deviations.as_ref().and_then(|d| d.foreign_rates.clone());
             (Some(rates), stays)
         }
         None => (None, strict_stays(&init, &r.model, n_leaves, d, rho0, kind)),
@@ -1606,8 +1629,9 @@ impl TaskHmm {
         let (e, var) = signatures(&r.model)?;
         let pause_row: Vec<f64> = (0..f).map(|j| e[(*pause, j)]).collect();
         let rows = pause_rows(self.leaves.deviations.as_ref(), var.as_ref(), *pause);
-        let (rates, stays) =
+        let (mut rates, stays) =
             deviations::read_back(&r.parameters, names.len(), (d, self.leaves.duration_kind), pause_row, rows);
+        rates.foreign_rates = self.leaves.deviations.as_ref().and_then(|d| d.foreign_rates.clone());
         let mut learned = self.leaves.leaves.clone();
         for (name, stay) in names.iter().zip(stays) {
             if let Some(p) = learned.get_mut(name) {
@@ -1780,15 +1804,6 @@ pub(crate) fn categorical_emission(rows: &[&[f64]], symbols: &[usize]) -> Result
         at += n;
     }
     Ok(Emission::Categorical(hmm_core::emission::Categorical::new(probs)?))
-}
-
-/// Deviation states are built for Bernoulli, Gaussian and categorical
-/// signatures (a Poisson model's foreign row is not laid out yet).
-fn robust_not_poisson() -> TaskHmmError {
-    TaskHmmError::BadLeaves {
-        message: "deviation states are built for Bernoulli, Gaussian and categorical signatures, not Poisson ones yet"
-            .into(),
-    }
 }
 
 /// The symbols of each feature of `sequences` for categorical signatures:

@@ -37,6 +37,7 @@ fn true_rates(d: &Deviations, f: usize) -> DeviationRates {
         stay: [0.0; 4],
         pause_signature: vec![obsgen::IDLE_PROBABILITY; f],
         gaussian: None,
+        foreign_rates: None,
     }
 }
 
@@ -433,6 +434,62 @@ fn categorical_signatures_with_deviation_states() {
     let (r, _, _) = robust_fit(&task, &sigs, features, SignatureKind::Categorical);
     let per_step = r.model.leaves().deviations().unwrap().per_step();
     assert!((per_step.iter().sum::<f64>() - 0.15).abs() < 0.05, "{per_step:?}");
+    let file = LeafModel { leaves: r.model.leaves().clone(), behaviours: None };
+    assert_eq!(&LeafModel::from_json(&file.to_json()).unwrap().leaves, r.model.leaves());
+}
+
+/// Counts and people who deviate: with the true rates (the pause row at the
+/// idle signature's rates, the foreign row at the noise row's) the robust
+/// Poisson model predicts as the deviation-aware floor; EM on such data
+/// learns rates near the truth, the foreign row the data's mean count.
+#[test]
+fn poisson_signatures_with_deviation_states() {
+    let scale = 4.0;
+    let features = Features::Poisson { scale };
+    let rates_of = |p: &[f64]| -> Vec<f64> { p.iter().map(|x| scale * x).collect() };
+    let dev = Deviations { pause: 0.04, repeat: 0.03, skip: 0.0, foreign: 0.05, swap: 0.04 };
+    let task = load("chair.toml");
+    let sigs = Signatures::for_task(&task, 4, &mut seed::rng(3)).unwrap();
+    let named = task
+        .leaves()
+        .iter()
+        .map(|l| (l.name.clone(), LeafParams { signature: rates_of(sigs.get(&l.name).unwrap()), stay: vec![] }))
+        .collect();
+    let on = TrainedOn { task: task.name().to_owned(), canonical: task.canonical_form(), symmetries: Vec::new() };
+    let rates = DeviationRates {
+        pause_signature: rates_of(&[obsgen::IDLE_PROBABILITY; 4]),
+        foreign_rates: Some(rates_of(&[obsgen::FOREIGN_PROBABILITY; 4])),
+        ..true_rates(&dev, 4)
+    };
+    let leaves = Leaves::poisson(4, Some(vec![0.0; 4]), 0, named, on).unwrap();
+    // Without the foreign row's rates, or with a negative rate: refused.
+    let without = DeviationRates { foreign_rates: None, ..rates.clone() };
+    assert!(matches!(leaves.clone().with_deviations(Some(without)), Err(TaskHmmError::BadLeaves { .. })));
+    let negative = DeviationRates { pause_signature: vec![-1.0; 4], ..rates.clone() };
+    assert!(matches!(leaves.clone().with_deviations(Some(negative)), Err(TaskHmmError::BadLeaves { .. })));
+    let model = TaskHmm::new(&task, &leaves.with_deviations(Some(rates)).unwrap()).unwrap();
+    let pred = Predictor::new(model, &file_behaviours(&task), Pooling::PerLeaf).unwrap();
+    let obs = ObsConfig::new(4).with_deviations(dev).with_features(features).with_dropout("0.1".parse().unwrap());
+    let floor = BayesFloor::new(&task, &sigs.for_leaves(&task).unwrap(), &task.behaviours(), &obs).unwrap();
+    let n = task.n_leaves();
+    for r in &recordings(&task, &sigs, &obs, 30, 5) {
+        let (a, b) = (pred.predict(r, 1).unwrap(), floor.predict_recording(r, 1).unwrap());
+        for (row, (ra, rb)) in a.iter().zip(&b).enumerate().take(n) {
+            for (x, y) in ra.iter().zip(rb) {
+                assert!((x - y).abs() < 1e-9, "row {row}: {x} vs {y}");
+            }
+        }
+    }
+    let (r, data, _) = robust_fit(&task, &sigs, features, SignatureKind::Poisson);
+    let learned = r.model.leaves().deviations().unwrap();
+    let per_step = learned.per_step();
+    assert!((per_step.iter().sum::<f64>() - 0.15).abs() < 0.05, "{per_step:?}");
+    // The foreign row: every count's mean, by hand.
+    for j in 0..4 {
+        let vals: Vec<f64> = data.iter().flat_map(|s| (0..s.len()).map(move |t| s.frame(t)[j])).collect();
+        let m = vals.iter().sum::<f64>() / vals.len() as f64;
+        assert!((learned.foreign_rates.as_ref().unwrap()[j] - m).abs() < 1e-9, "feature {j}");
+    }
     let file = LeafModel { leaves: r.model.leaves().clone(), behaviours: None };
     assert_eq!(&LeafModel::from_json(&file.to_json()).unwrap().leaves, r.model.leaves());
 }

@@ -1089,7 +1089,7 @@ fn fit_recovers_categorical_signatures() {
 /// Poisson features (events per window), some lost: with the true rates
 /// the model's predictions are the floor's; EM recovers the rates from
 /// unlabeled recordings; the leaves survive the file; a value that is not
-/// a count is named; deviation states are refused.
+/// a count is named.
 #[test]
 fn poisson_signatures_are_the_bayes_floor_and_are_learned() {
     let scale = 5.0;
@@ -1136,7 +1136,6 @@ fn poisson_signatures_are_the_bayes_floor_and_are_learned() {
     bad[1] = Recording::new(4, v).unwrap();
     let e = fit(&small, &bad, &cfg).unwrap_err().to_string();
     assert!(e.contains("sequence 1, frame 1, feature 0 = 2.5"), "{e}");
-    assert!(matches!(fit(&small, &data, &cfg.with_deviations(true)), Err(TaskHmmError::BadLeaves { .. })));
 }
 
 /// Transfer without the new task file: leaves learned on the chair (legs

@@ -458,15 +458,6 @@ impl Config {
                 }
             }
         };
-        let robust_asked =
-            raw.task_hmm.deviations.as_ref().is_some_and(|v| v.get_ref() != &toml::Value::Boolean(false));
-        if family.starts_with("poisson") && raw.task_hmm.enabled.unwrap_or(true) && robust_asked {
-            let where_ = raw.observation.features.as_ref().map_or_else(String::new, |f| at(f.span()).to_string());
-            bail!(
-                "{where_}: the robust task-structured model is not built for Poisson signatures yet: with Poisson \
-                 features set `task_hmm.deviations = false`"
-            );
-        }
         if (family != "binary" || !dropout.is_empty()) && raw.adapt.trajectories.unwrap_or(0) > 0 {
             bail!("`adapt.trajectories` adapts the paper's Bernoulli HMM: not with other observations than 0/1");
         }

@@ -443,8 +443,9 @@ class TaskHMM:
         symbols ``0, 1, ...`` (each feature's count from the data), each
         leaf's distribution over each feature's symbols (the robust model
         too: a categorical pause row, a uniform foreign row).
-        ``emission="poisson"``: counts, a rate per leaf and feature (strict
-        model only). NaN in ``X`` is a lost value, marginalised by every
+        ``emission="poisson"``: counts, a rate per leaf and feature (the
+        robust model too: a Poisson pause row, the data's mean count as the
+        foreign row). NaN in ``X`` is a lost value, marginalised by every
         method."""
     @property
     def deviations(self) -> Optional[dict[str, float]]:
