@@ -244,8 +244,9 @@ impl DeviationRates {
     }
 
     /// Checks the values, with a pause signature of Bernoulli or Gaussian
-    /// signatures of `n_features` features (categorical ones are checked
-    /// by [`crate::Leaves::with_deviations`], which knows the symbols).
+    /// signatures of `n_features` features (categorical and Poisson ones
+    /// are checked by [`crate::Leaves::with_deviations`], which knows the
+    /// family).
     ///
     /// # Errors
     /// [`TaskHmmError::BadLeaves`] for a value that is not a probability,

@@ -507,8 +507,8 @@ impl Leaves {
         }
     }
 
-    /// The symbols of each feature of categorical signatures (`None`:
-    /// Bernoulli or Gaussian ones).
+    /// The symbols of each feature of categorical signatures (`None` for
+    /// the other families).
     #[must_use]
     pub fn symbols(&self) -> Option<&[usize]> {
         self.symbols.as_deref()
@@ -1120,8 +1120,12 @@ pub struct TaskFitConfig {
     /// The family of the signatures (default Bernoulli, the paper's binary
     /// features). [`SignatureKind::Gaussian`] fits a mean and a variance
     /// per leaf and feature (hmmlearn's default priors on the variances),
-    /// from [`SignatureInit::Segmental`] whatever [`TaskFitConfig::init`]
-    /// says; the strict model only (no deviation states yet).
+    /// [`SignatureKind::Categorical`] each leaf's distribution over each
+    /// feature's symbols (their counts from the data, a Dirichlet prior of
+    /// `1 + emission_floor`), [`SignatureKind::Poisson`] a rate per leaf and
+    /// feature (hmmlearn's rate prior at `emission_floor`); all three from
+    /// [`SignatureInit::Segmental`] whatever [`TaskFitConfig::init`] says.
+    /// Deviation states work with every family (module `deviations`).
     pub signatures: SignatureKind,
     /// How EM moves between iterations (default `None`: plain EM for the
     /// strict model with one frame per leaf or per-count durations;
