@@ -308,3 +308,24 @@ pub(crate) fn normal<R: Rng + ?Sized>(rng: &mut R) -> f64 {
     let u2 = unit(rng);
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The draws at the ends: a binary feature at 0 and 1, a categorical one
+    /// at accuracy 1 (always the true symbol), a Poisson one at rate 0.
+    #[test]
+    fn draws_at_the_ends() {
+        let mut rng = crate::seed::rng(7);
+        for _ in 0..200 {
+            assert_eq!(Features::Binary.draw(0.0, &mut rng), 0.0);
+            assert_eq!(Features::Binary.draw(1.0, &mut rng), 1.0);
+            let sure = Features::Categorical { symbols: 4, accuracy: 1.0 };
+            assert_eq!(sure.draw(0.6, &mut rng), 2.0);
+            let never = Features::Categorical { symbols: 2, accuracy: 1e-12 };
+            assert_eq!(never.draw(0.9, &mut rng), 0.0);
+            assert_eq!(Features::Poisson { scale: 3.0 }.draw(0.0, &mut rng), 0.0);
+        }
+    }
+}

@@ -114,6 +114,29 @@ fn categorical_frames_show_the_true_symbol_at_the_set_accuracy() {
     assert_eq!(Features::Binary.foreign_row(2), vec![obsgen::FOREIGN_PROBABILITY; 2]);
 }
 
+/// `Features::log_likelihood` of every family against values by hand, and
+/// the true symbol at the ends of the signature range.
+#[test]
+fn log_likelihoods_and_symbols_by_hand() {
+    let b = Features::Binary;
+    assert!((b.log_likelihood(0.2, 1.0) - 0.2f64.ln()).abs() < 1e-15);
+    assert!((b.log_likelihood(0.2, 0.0) - 0.8f64.ln()).abs() < 1e-15);
+    assert_eq!(b.log_likelihood(0.2, 0.5), f64::NEG_INFINITY);
+    let g = Features::Gaussian { sd: 0.5 };
+    // z = (0.9 - 0.4) / 0.5 = 1: -1/2.
+    assert!((g.log_likelihood(0.4, 0.9) + 0.5).abs() < 1e-15);
+    assert!((g.log_likelihood(0.4, -0.6) + 2.0).abs() < 1e-15);
+    let c = Features::Categorical { symbols: 5, accuracy: 0.6 };
+    // p = 0.5: symbol 2; the others 0.1 each.
+    assert!((c.log_likelihood(0.5, 2.0) - 0.6f64.ln()).abs() < 1e-15);
+    assert!((c.log_likelihood(0.5, 4.0) - 0.1f64.ln()).abs() < 1e-15);
+    assert_eq!(c.log_likelihood(0.5, 5.0), f64::NEG_INFINITY);
+    for (p, s) in [(0.0, 0), (0.199, 0), (0.2, 1), (0.999, 4), (1.0, 4), (1.5, 4), (-0.5, 0)] {
+        assert_eq!(Features::symbol(5, p), s, "p = {p}");
+    }
+    assert!(b.is_binary() && !g.is_binary() && !c.is_binary());
+}
+
 /// Poisson frames: counts whose mean and variance are `scale` times each
 /// row's signature entry (0 for the start row).
 #[test]
