@@ -1495,7 +1495,7 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
     }
     let n_leaves = task.n_leaves();
     let (e, var) = signatures(&r.model)?;
-    let row = |g: usize| -> Vec<f64> { (0..e.ncols()).map(|j| e[(g, j)]).collect() };
+    let row = |g: usize| group_row(&e, g);
     let (rates, stays) = match &init.robust {
         Some((_, pause, _)) => {
             let rows = pause_rows(init.leaves.deviations.as_ref(), var.as_ref(), *pause);
@@ -1631,7 +1631,7 @@ impl TaskHmm {
         let names = self.states.leaf_names();
         let (f, d) = (self.leaves.n_features, self.leaves.duration_states);
         let (e, var) = signatures(&r.model)?;
-        let pause_row: Vec<f64> = (0..f).map(|j| e[(*pause, j)]).collect();
+        let pause_row = group_row(&e, *pause);
         let rows = pause_rows(self.leaves.deviations.as_ref(), var.as_ref(), *pause);
         let (mut rates, stays) =
             deviations::read_back(&r.parameters, names.len(), (d, self.leaves.duration_kind), pause_row, rows);
@@ -1848,6 +1848,12 @@ fn data_symbols<S: Frames>(sequences: &[S], f: usize) -> Result<Vec<usize>, Task
 fn pause_rows(start: Option<&DeviationRates>, var: Option<&Mat<f64>>, pause: usize) -> Option<GaussianRows> {
     let (kept, var) = (start?.gaussian.as_ref()?, var?);
     Some(GaussianRows { pause_variance: (0..var.ncols()).map(|j| var[(pause, j)]).collect(), ..kept.clone() })
+}
+
+/// Group `g`'s row of [`signatures`] (its whole signature: for
+/// categorical ones every feature's distribution, wider than the features).
+fn group_row(e: &Mat<f64>, g: usize) -> Vec<f64> {
+    (0..e.ncols()).map(|j| e[(g, j)]).collect()
 }
 
 /// The signatures of a fitted task-structured model, by group: Bernoulli

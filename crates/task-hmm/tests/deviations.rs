@@ -431,9 +431,14 @@ fn categorical_signatures_with_deviation_states() {
         }
     }
     // EM from the data alone.
-    let (r, _, _) = robust_fit(&task, &sigs, features, SignatureKind::Categorical);
+    let (r, data, cfg) = robust_fit(&task, &sigs, features, SignatureKind::Categorical);
     let per_step = r.model.leaves().deviations().unwrap().per_step();
     assert!((per_step.iter().sum::<f64>() - 0.15).abs() < 0.05, "{per_step:?}");
+    // Adapting the rates keeps the categorical signatures and learns a
+    // pause row that is a distribution over every feature's symbols.
+    let adapted = r.model.adapt_deviations(&task, &data[..50], &cfg).unwrap();
+    assert_eq!(adapted.model.leaves().symbols(), r.model.leaves().symbols());
+    assert_eq!(adapted.model.leaves().deviations().unwrap().pause_signature.len(), 16);
     let file = LeafModel { leaves: r.model.leaves().clone(), behaviours: None };
     assert_eq!(&LeafModel::from_json(&file.to_json()).unwrap().leaves, r.model.leaves());
 }
