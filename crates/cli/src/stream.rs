@@ -79,8 +79,8 @@ impl Predictor for task_hmm::OnlinePredictor<'_> {
     fn update(&mut self, frame: &[u8]) -> anyhow::Result<Vec<f64>> {
         Ok(task_hmm::OnlinePredictor::update(self, frame)?)
     }
-    /// Gaussian and categorical signatures read values (real numbers or
-    /// symbols; empty or `null` lost).
+    /// Gaussian, categorical and Poisson signatures read values (real
+    /// numbers, symbols or counts; empty or `null` lost).
     fn real_values(&self) -> bool {
         self.model().leaves().signature_kind() != task_hmm::SignatureKind::Bernoulli
     }

@@ -9,9 +9,10 @@
 //!   people who deviate from the task ([`Deviations`]: pauses, repeats,
 //!   skipped steps, foreign actions, swapped steps; module [`deviation`]).
 //! * [`Features`], [`Dropout`] (module [`sensor`]): Gaussian features (the
-//!   signature as the mean) or categorical ones (the signature's symbol,
-//!   seen at an accuracy) instead of binary ones, and features the sensors
-//!   lose (`NaN` in [`Trajectory::values`]).
+//!   signature as the mean), categorical ones (the signature's symbol, seen
+//!   at an accuracy) or counts (Poisson, the signature times a scale)
+//!   instead of binary ones, and features the sensors lose (`NaN` in
+//!   [`Trajectory::values`]).
 //! * [`Dataset`]: an unlabeled training set, a fresh test set, and labeled
 //!   demonstrations drawn with replacement from the training set.
 //! * [`seed`]: named, portable seeds. Every random draw comes from a

@@ -194,27 +194,34 @@ impl GaussianRows {
     /// the pause row's variances start at `pause_variance`.
     #[must_use]
     pub fn background<S: hmm_core::Frames>(sequences: &[S], pause_variance: Vec<f64>, min_variance: f64) -> Self {
-        let f = pause_variance.len();
-        let mut acc = vec![(0.0f64, 0.0f64, 0.0f64); f];
-        let mut frame = vec![0.0; f];
-        for s in sequences {
-            for t in 0..s.len() {
-                s.frame_values(t, &mut frame);
-                for (a, &y) in acc.iter_mut().zip(&frame) {
-                    if !y.is_nan() {
-                        *a = (a.0 + 1.0, a.1 + y, a.2 + y * y);
-                    }
+        let (foreign_mean, foreign_variance) = marginal(sequences, pause_variance.len(), min_variance);
+        Self { pause_variance, foreign_mean, foreign_variance }
+    }
+}
+
+/// Each of `f` features' mean and variance over its observed values in
+/// `sequences` (lost ones left out; a feature never observed gets 0 and 1,
+/// a variance below `min_variance` becomes `min_variance`).
+pub(crate) fn marginal<S: hmm_core::Frames>(sequences: &[S], f: usize, min_variance: f64) -> (Vec<f64>, Vec<f64>) {
+    let mut acc = vec![(0.0f64, 0.0f64, 0.0f64); f];
+    let mut frame = vec![0.0; f];
+    for s in sequences {
+        for t in 0..s.len() {
+            s.frame_values(t, &mut frame);
+            for (a, &y) in acc.iter_mut().zip(&frame) {
+                if !y.is_nan() {
+                    *a = (a.0 + 1.0, a.1 + y, a.2 + y * y);
                 }
             }
         }
-        let mean: Vec<f64> = acc.iter().map(|&(c, s1, _)| if c > 0.0 { s1 / c } else { 0.0 }).collect();
-        let variance = acc
-            .iter()
-            .zip(&mean)
-            .map(|(&(c, _, s2), &m)| if c > 0.0 { (s2 / c - m * m).max(min_variance) } else { 1.0 })
-            .collect();
-        Self { pause_variance, foreign_mean: mean, foreign_variance: variance }
     }
+    let mean: Vec<f64> = acc.iter().map(|&(c, s1, _)| if c > 0.0 { s1 / c } else { 0.0 }).collect();
+    let variance = acc
+        .iter()
+        .zip(&mean)
+        .map(|(&(c, _, s2), &m)| if c > 0.0 { (s2 / c - m * m).max(min_variance) } else { 1.0 })
+        .collect();
+    (mean, variance)
 }
 
 impl DeviationRates {
@@ -545,7 +552,11 @@ pub(crate) fn layout(
         if g < n_leaves {
             params[g].signature[j]
         } else if g == foreign_group {
-            gaussian.map_or(FOREIGN_PROBABILITY, |(_, rows)| rows.foreign_mean[j])
+            match (gaussian, &dev.foreign_rates) {
+                (Some((_, rows)), _) => rows.foreign_mean[j],
+                (None, Some(rates)) => rates[j],
+                (None, None) => FOREIGN_PROBABILITY,
+            }
         } else if g == pause_group {
             dev.pause_signature[j]
         } else {
@@ -570,10 +581,7 @@ pub(crate) fn layout(
     }
     let hmm = match (gaussian, symbols) {
         (None, None) if dev.foreign_rates.is_some() => {
-            let foreign = dev.foreign_rates.as_deref().unwrap_or_default();
-            let rates =
-                Mat::from_fn(foreign_group + 1, f, |g, j| if g == foreign_group { foreign[j] } else { means[(g, j)] });
-            let emission = Emission::Poisson(hmm_core::emission::Poisson::new(rates)?);
+            let emission = Emission::Poisson(hmm_core::emission::Poisson::new(means)?);
             SparseHmm::with_family(start, transitions, groups, emission)?
         }
         (None, Some(sym)) => {

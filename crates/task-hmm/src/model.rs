@@ -108,12 +108,8 @@ pub struct TrainedOn {
 pub struct Leaves {
     n_features: usize,
     start_row: Option<Vec<f64>>,
-    /// Gaussian signatures' variances; `None`: Bernoulli or categorical signatures.
-    variances: Option<Variances>,
-    /// Categorical signatures' symbols per feature; `None`: the other families.
-    symbols: Option<Vec<usize>>,
-    /// Poisson signatures (each feature's rate); false: the other families.
-    poisson: bool,
+    /// The signatures' family, with what it needs beside them.
+    family: Family,
     duration_states: usize,
     duration_kind: DurationKind,
     leaves: BTreeMap<String, LeafParams>,
@@ -123,6 +119,7 @@ pub struct Leaves {
 }
 
 /// The family of [`Leaves`] with its parameters beyond the signatures.
+#[derive(Debug, Clone, PartialEq)]
 enum Family {
     Bernoulli,
     Gaussian(Variances),
@@ -162,7 +159,8 @@ pub enum SignatureKind {
 }
 
 impl SignatureKind {
-    /// Its name in files and settings: `bernoulli`, `gaussian` or `categorical`.
+    /// Its name in files and settings: `bernoulli`, `gaussian`, `categorical`
+    /// or `poisson`.
     #[must_use]
     pub fn name(self) -> &'static str {
         match self {
@@ -290,11 +288,6 @@ impl Leaves {
         symbols: Vec<usize>,
         trained_on: TrainedOn,
     ) -> Result<Self, TaskHmmError> {
-        if symbols.len() != n_features || symbols.iter().any(|&s| s < 2) {
-            return Err(TaskHmmError::BadLeaves {
-                message: format!("categorical signatures need at least 2 symbols for each of {n_features} features"),
-            });
-        }
         Self::checked(n_features, start_row, duration_states, leaves, Family::Categorical(symbols), trained_on)
     }
 
@@ -325,28 +318,29 @@ impl Leaves {
         family: Family,
         trained_on: TrainedOn,
     ) -> Result<Self, TaskHmmError> {
-        let poisson = matches!(family, Family::Poisson);
-        let (variances, symbols) = match family {
-            Family::Gaussian(v) => (Some(v), None),
-            Family::Categorical(s) => (None, Some(s)),
-            Family::Bernoulli | Family::Poisson => (None, None),
-        };
         if n_features == 0 {
             return Err(TaskHmmError::BadLeaves { message: "no features".into() });
         }
         if leaves.is_empty() {
             return Err(TaskHmmError::BadLeaves { message: "no leaves".into() });
         }
-        let signature = |what: &str, v: &[f64]| match (&variances, &symbols) {
-            (Some(_), _) => check_finite(what, v, n_features, false),
-            (None, Some(sym)) => check_distributions(what, v, sym),
-            (None, None) if poisson => check_rates(what, v, n_features),
-            (None, None) => check_probabilities(what, v, n_features),
+        if let Family::Categorical(symbols) = &family
+            && (symbols.len() != n_features || symbols.iter().any(|&s| s < 2))
+        {
+            return Err(TaskHmmError::BadLeaves {
+                message: format!("categorical signatures need at least 2 symbols for each of {n_features} features"),
+            });
+        }
+        let signature = |what: &str, v: &[f64]| match &family {
+            Family::Gaussian(_) => check_finite(what, v, n_features, false),
+            Family::Categorical(sym) => check_distributions(what, v, sym),
+            Family::Poisson => check_rates(what, v, n_features),
+            Family::Bernoulli => check_probabilities(what, v, n_features),
         };
         if let Some(s) = &start_row {
             signature("start row signature", s)?;
         }
-        if let Some(v) = &variances {
+        if let Family::Gaussian(v) = &family {
             match (&start_row, &v.start_row) {
                 (Some(_), Some(sv)) => check_finite("start row variance", sv, n_features, true)?,
                 (None, None) => {}
@@ -380,9 +374,7 @@ impl Leaves {
         Ok(Self {
             n_features,
             start_row,
-            variances,
-            symbols,
-            poisson,
+            family,
             duration_states,
             duration_kind: DurationKind::Counts,
             leaves,
@@ -427,7 +419,7 @@ impl Leaves {
     /// [`TaskHmmError::BadLeaves`] for rates that are not valid
     /// ([`DeviationRates::validate`]).
     pub fn with_deviations(mut self, rates: Option<DeviationRates>) -> Result<Self, TaskHmmError> {
-        if let Some(r) = rates.as_ref().filter(|_| self.poisson) {
+        if let Some(r) = rates.as_ref().filter(|_| self.family == Family::Poisson) {
             r.validate_rates()?;
             let foreign = r.foreign_rates.as_deref().ok_or_else(|| TaskHmmError::BadLeaves {
                 message: "deviation rates of Poisson signatures need the foreign row's rates (`foreign_rates`)".into(),
@@ -447,7 +439,7 @@ impl Leaves {
                 message: "`foreign_rates` belong to deviation rates of Poisson signatures".into(),
             });
         }
-        if let (Some(r), Some(sym)) = (&rates, &self.symbols) {
+        if let (Some(r), Family::Categorical(sym)) = (&rates, &self.family) {
             if r.gaussian.is_some() {
                 return Err(TaskHmmError::BadLeaves {
                     message: "deviation rates with Gaussian rows for categorical signatures".into(),
@@ -459,7 +451,7 @@ impl Leaves {
             return Ok(self);
         }
         if let Some(r) = &rates {
-            if self.variances.is_some() != r.gaussian.is_some() {
+            if self.variances().is_some() != r.gaussian.is_some() {
                 return Err(TaskHmmError::BadLeaves {
                     message: if r.gaussian.is_some() {
                         "deviation rates with Gaussian rows for Bernoulli signatures".into()
@@ -489,21 +481,11 @@ impl Leaves {
     /// The family of the signatures.
     #[must_use]
     pub fn signature_kind(&self) -> SignatureKind {
-        match (&self.variances, &self.symbols) {
-            (Some(_), _) => SignatureKind::Gaussian,
-            (None, Some(_)) => SignatureKind::Categorical,
-            (None, None) if self.poisson => SignatureKind::Poisson,
-            (None, None) => SignatureKind::Bernoulli,
-        }
-    }
-
-    /// The family with its parameters, as [`Leaves::checked`] takes it.
-    fn family(&self) -> Family {
-        match (&self.variances, &self.symbols) {
-            (Some(v), _) => Family::Gaussian(v.clone()),
-            (None, Some(s)) => Family::Categorical(s.clone()),
-            (None, None) if self.poisson => Family::Poisson,
-            (None, None) => Family::Bernoulli,
+        match self.family {
+            Family::Bernoulli => SignatureKind::Bernoulli,
+            Family::Gaussian(_) => SignatureKind::Gaussian,
+            Family::Categorical(_) => SignatureKind::Categorical,
+            Family::Poisson => SignatureKind::Poisson,
         }
     }
 
@@ -511,13 +493,13 @@ impl Leaves {
     /// the other families).
     #[must_use]
     pub fn symbols(&self) -> Option<&[usize]> {
-        self.symbols.as_deref()
+        if let Family::Categorical(s) = &self.family { Some(s) } else { None }
     }
 
-    /// The variances of Gaussian signatures (`None`: Bernoulli ones).
+    /// The variances of Gaussian signatures (`None` for the other families).
     #[must_use]
     pub fn variances(&self) -> Option<&Variances> {
-        self.variances.as_ref()
+        if let Family::Gaussian(v) = &self.family { Some(v) } else { None }
     }
 
     /// The start row's signature, when the data have one.
@@ -672,18 +654,16 @@ impl TaskHmm {
         if let Some(dev) = &leaves.deviations {
             let names = states.leaf_names();
             let leaf_var: Option<Vec<Vec<f64>>> = leaves
-                .variances
-                .as_ref()
+                .variances()
                 .map(|v| names.iter().map(|n| v.leaves.get(n).cloned().unwrap_or_default()).collect());
-            let variances =
-                leaf_var.as_deref().zip(leaves.variances.as_ref()).map(|(l, v)| (l, v.start_row.as_deref()));
+            let variances = leaf_var.as_deref().zip(leaves.variances()).map(|(l, v)| (l, v.start_row.as_deref()));
             let lay = deviations::layout(
                 &states,
                 params,
                 (leaves.duration_states, leaves.duration_kind),
                 leaves.start_row.as_deref(),
                 variances,
-                leaves.symbols.as_deref(),
+                leaves.symbols(),
                 dev,
             )?;
             let robust = Some((lay.parameters, lay.pause_group, lay.foreign_group));
@@ -757,19 +737,19 @@ impl TaskHmm {
         let emission = Mat::from_fn(n_groups, f, |g, j| {
             if g < n_leaves { params[g].signature[j] } else { leaves.start_row.as_ref().map_or(0.5, |s| s[j]) }
         });
-        let hmm = match (&leaves.variances, &leaves.symbols) {
-            (None, Some(symbols)) => {
+        let hmm = match &leaves.family {
+            Family::Categorical(symbols) => {
                 let mut sigs: Vec<&[f64]> = params.iter().map(|p| p.signature.as_slice()).collect();
                 sigs.extend(leaves.start_row.as_deref());
                 let emission = categorical_emission(&sigs, symbols)?;
                 SparseHmm::with_family(start, rows, groups.into_iter().map(Some).collect(), emission)?
             }
-            (None, None) if leaves.poisson => {
+            Family::Poisson => {
                 let emission = Emission::Poisson(hmm_core::emission::Poisson::new(emission)?);
                 SparseHmm::with_family(start, rows, groups.into_iter().map(Some).collect(), emission)?
             }
-            (None, None) => SparseHmm::new(start, rows, groups, emission)?,
-            (Some(v), _) => {
+            Family::Bernoulli => SparseHmm::new(start, rows, groups, emission)?,
+            Family::Gaussian(v) => {
                 let names = states.leaf_names();
                 let var = Mat::from_fn(n_groups, f, |g, j| {
                     let row = if g < n_leaves { v.leaves.get(&names[g]) } else { v.start_row.as_ref() };
@@ -1386,13 +1366,14 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
     let restarts = if warm.is_some() || segmental { 1 } else { cfg.restarts };
     let rates0 = cfg.deviations.then(|| {
         let mut r = DeviationRates::initial(f, if d > 0 { per_leaf } else { 1.0 });
+        // Gaussian and Poisson rows: a pause starts where the leaves' means
+        // are lowest ("a pause shows little").
+        let lowest = || (0..f).map(|j| params.iter().map(|p| p.signature[j]).fold(f64::INFINITY, f64::min));
         if let Some(v) = &variances {
-            // Gaussian rows: a pause starts where the leaves' means are
-            // lowest ("a pause shows little"), with their mean variance; the
+            // Gaussian rows: the pause with the leaves' mean variance; the
             // foreign row is the data's marginal.
             let n = params.len() as f64;
-            r.pause_signature =
-                (0..f).map(|j| params.iter().map(|p| p.signature[j]).fold(f64::INFINITY, f64::min)).collect();
+            r.pause_signature = lowest().collect();
             let pause_variance = (0..f).map(|j| v.leaves.values().map(|var| var[j]).sum::<f64>() / n).collect();
             r.gaussian = Some(GaussianRows::background(sequences, pause_variance, MIN_VARIANCE));
         }
@@ -1402,22 +1383,21 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
             r.pause_signature = start_sig.clone().unwrap_or_else(|| blank.clone());
         }
         if poisson {
-            // Poisson rows: a pause starts at the leaves' lowest rates ("a
-            // pause shows little"); the foreign row is the data's mean count.
-            r.pause_signature = (0..f)
-                .map(|j| params.iter().map(|p| p.signature[j]).fold(f64::INFINITY, f64::min).max(MIN_VARIANCE))
-                .collect();
-            let background = GaussianRows::background(sequences, vec![1.0; f], MIN_VARIANCE);
-            r.foreign_rates = Some(background.foreign_mean.iter().map(|m| m.max(MIN_VARIANCE)).collect());
+            // Poisson rows (rates above 0): the foreign row is the data's
+            // mean count.
+            r.pause_signature = lowest().map(|x| x.max(MIN_VARIANCE)).collect();
+            let (mean, _) = deviations::marginal(sequences, f, MIN_VARIANCE);
+            r.foreign_rates = Some(mean.into_iter().map(|m| m.max(MIN_VARIANCE)).collect());
         }
         r
     });
-    let leaves = match (variances, &symbols) {
-        (Some(v), _) => Leaves::gaussian(f, start_sig, d, named, v, trained_on)?,
-        (None, Some(sym)) => Leaves::categorical(f, start_sig, d, named, sym.clone(), trained_on)?,
-        (None, None) if poisson => Leaves::poisson(f, start_sig, d, named, trained_on)?,
-        (None, None) => Leaves::new(f, start_sig, d, named, trained_on)?,
+    let family = match (variances, &symbols) {
+        (Some(v), _) => Family::Gaussian(v),
+        (None, Some(sym)) => Family::Categorical(sym.clone()),
+        (None, None) if poisson => Family::Poisson,
+        (None, None) => Family::Bernoulli,
     };
+    let leaves = Leaves::checked(f, start_sig, d, named, family, trained_on)?;
     let leaves = leaves.with_duration_kind(kind)?.with_deviations(rates0)?;
     let init = TaskHmm::build(states, leaves, &params)?;
     // The robust model's foreign row stays at its background value; its
@@ -1513,21 +1493,18 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
     let unseen_leaves =
         r.empty_groups.iter().filter(|&&g| g < n_leaves).map(|&g| task.leaves()[g].name.clone()).collect();
     let trained_on = init.leaves.trained_on.clone();
-    let leaves = match var {
+    // The family of the leaves fitted from: the Gaussian variances learned.
+    let family = match var {
         Some(var) => {
-            let vrow = |g: usize| -> Vec<f64> { (0..f).map(|j| var[(g, j)]).collect() };
-            let v = Variances {
+            let vrow = |g: usize| group_row(&var, g);
+            Family::Gaussian(Variances {
                 leaves: task.leaves().iter().enumerate().map(|(l, leaf)| (leaf.name.clone(), vrow(l))).collect(),
                 start_row: cfg.start_row.then(|| vrow(n_leaves)),
-            };
-            Leaves::gaussian(f, start_sig, d, learned, v, trained_on)?
+            })
         }
-        None => match &symbols {
-            Some(sym) => Leaves::categorical(f, start_sig, d, learned, sym.clone(), trained_on)?,
-            None if poisson => Leaves::poisson(f, start_sig, d, learned, trained_on)?,
-            None => Leaves::new(f, start_sig, d, learned, trained_on)?,
-        },
+        None => init.leaves.family.clone(),
     };
+    let leaves = Leaves::checked(f, start_sig, d, learned, family, trained_on)?;
     let leaves = leaves.with_duration_kind(kind)?.with_deviations(rates)?;
     Ok(TaskFit::of_run(TaskHmm::new(task, &leaves)?, r, unseen_leaves))
 }
@@ -1647,7 +1624,7 @@ impl TaskHmm {
             self.leaves.start_row.clone(),
             d,
             learned,
-            self.leaves.family(),
+            self.leaves.family.clone(),
             self.leaves.trained_on.clone(),
         )?
         .with_duration_kind(self.leaves.duration_kind)?
@@ -1726,41 +1703,33 @@ fn segmental_signatures<S: Frames>(
         next = states.next(k);
     }
     let n = states.leaf_names().len();
-    // Per segment (leaf ids, then the start row at `n`): per feature the
-    // count of observed values, their sum and sum of squares.
-    let mut acc = vec![vec![(0.0, 0.0, 0.0); f]; n + 1];
     let offset = usize::from(states.start_row());
-    let mut frame = vec![0.0; f];
-    for s in sequences {
-        let body = s.len().saturating_sub(offset);
-        for t in 0..s.len() {
-            let l = if t < offset { n } else { order[((t - offset) * order.len() / body.max(1)).min(order.len() - 1)] };
-            s.frame_values(t, &mut frame);
-            for (a, &y) in acc[l].iter_mut().zip(&frame) {
-                if !y.is_nan() {
-                    *a = (a.0 + 1.0, a.1 + y, a.2 + y * y);
-                }
-            }
-        }
-    }
-    if let Some(sym) = symbols {
-        // Categorical: each segment's symbol frequencies per feature, plus
-        // one of each symbol.
-        let mut counts = vec![vec![0.0f64; sym.iter().sum()]; n + 1];
-        let starts: Vec<usize> = sym.iter().scan(0, |at, &k| Some(std::mem::replace(at, *at + k))).collect();
+    // `visit(segment, frame)` for every frame: the segments are leaf ids
+    // along `order`, the start row `n`.
+    let each_frame = |visit: &mut dyn FnMut(usize, &[f64])| {
+        let mut frame = vec![0.0; f];
         for s in sequences {
             let body = s.len().saturating_sub(offset);
             for t in 0..s.len() {
                 let l =
                     if t < offset { n } else { order[((t - offset) * order.len() / body.max(1)).min(order.len() - 1)] };
                 s.frame_values(t, &mut frame);
-                for (j, &y) in frame.iter().enumerate() {
-                    if !y.is_nan() {
-                        counts[l][starts[j] + y as usize] += 1.0;
-                    }
-                }
+                visit(l, &frame);
             }
         }
+    };
+    if let Some(sym) = symbols {
+        // Categorical: each segment's symbol frequencies per feature, plus
+        // one of each symbol.
+        let mut counts = vec![vec![0.0f64; sym.iter().sum()]; n + 1];
+        let starts: Vec<usize> = sym.iter().scan(0, |at, &k| Some(std::mem::replace(at, *at + k))).collect();
+        each_frame(&mut |l, frame| {
+            for (j, &y) in frame.iter().enumerate() {
+                if !y.is_nan() {
+                    counts[l][starts[j] + y as usize] += 1.0;
+                }
+            }
+        });
         let freq = |c: &[f64]| -> Vec<f64> {
             sym.iter()
                 .zip(&starts)
@@ -1777,6 +1746,16 @@ fn segmental_signatures<S: Frames>(
             start_variance: Vec::new(),
         };
     }
+    // Per segment: per feature the count of observed values, their sum and
+    // sum of squares.
+    let mut acc = vec![vec![(0.0, 0.0, 0.0); f]; n + 1];
+    each_frame(&mut |l, frame| {
+        for (a, &y) in acc[l].iter_mut().zip(frame) {
+            if !y.is_nan() {
+                *a = (a.0 + 1.0, a.1 + y, a.2 + y * y);
+            }
+        }
+    });
     let mean = |a: &[(f64, f64, f64)]| -> Vec<f64> {
         a.iter()
             .map(|&(c, s1, _)| match (c > 0.0, gaussian) {
