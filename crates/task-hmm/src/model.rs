@@ -1796,7 +1796,7 @@ pub(crate) fn categorical_emission(rows: &[&[f64]], symbols: &[usize]) -> Result
 /// [`HmmError::BadValue`] (as [`TaskHmmError::Hmm`]) for a value that is
 /// not a symbol `0, 1, ..` (lost values, `NaN`, are allowed).
 fn data_symbols<S: Frames>(sequences: &[S], f: usize) -> Result<Vec<usize>, TaskHmmError> {
-    let mut top = vec![1usize; f];
+    let mut top = vec![2usize; f];
     let mut frame = vec![0.0; f];
     for (i, s) in sequences.iter().enumerate() {
         for t in 0..s.len() {

@@ -1077,6 +1077,17 @@ fn fit_recovers_categorical_signatures() {
     assert!(text.contains("\"signatures\": \"categorical\""), "{text}");
     assert_eq!(&LeafModel::from_json(&text).unwrap().leaves, leaves);
     assert!(LeafModel::from_json(&text.replacen("\"version\": 5", "\"version\": 4", 1)).is_err());
+    // A feature that always shows symbol 0 still has 2 symbols.
+    let constant: Vec<Recording> = data[..200]
+        .iter()
+        .map(|r| {
+            let v =
+                (0..r.len()).flat_map(|t| r.frame(t).iter().enumerate().map(|(j, &x)| if j == 0 { 0.0 } else { x }));
+            Recording::new(4, v.collect()).unwrap()
+        })
+        .collect();
+    let c = fit(&task, &constant, &cfg.clone().with_max_iterations(5)).unwrap();
+    assert_eq!(c.model.leaves().symbols(), Some(&[2usize, 3, 3, 3][..]));
     // A value that is not a symbol, named by sequence, frame and feature.
     let mut bad = data[..3].to_vec();
     let mut v: Vec<f64> = (0..bad[2].len()).flat_map(|t| bad[2].frame(t).to_vec()).collect();
