@@ -68,7 +68,10 @@ enum Command {
         /// standard deviation SD; real values), `poisson:C` (counts with
         /// mean C times each leaf's signature) or `categorical:S:A` (the
         /// symbol of each leaf's signature, 0 to S - 1, seen with
-        /// probability A).
+        /// probability A); or blocks of consecutive features of these
+        /// families, `COUNT*FAMILY` joined by `+` (`2*binary+3*gaussian:0.5`:
+        /// two binary detectors, then three real values; the counts add up
+        /// to `--features`).
         #[arg(long, default_value = "binary")]
         observation: String,
         /// Features the sensors lose (empty cells): a rate `R` per feature

@@ -181,7 +181,7 @@ impl BayesFloor {
             rows_p.push(&idle);
             rows_p.push(&noise);
         }
-        obs.features.validate().map_err(|e| LabelError::Floor(e.to_string()))?;
+        obs.features.validate_for(f).map_err(|e| LabelError::Floor(e.to_string()))?;
         let means = rows_p.iter().map(|s| s.to_vec()).collect();
         let log_p = rows_p.iter().map(|s| s.iter().map(|p| p.ln()).collect()).collect();
         let log_q = rows_p.iter().map(|s| s.iter().map(|p| (-p).ln_1p()).collect()).collect();
@@ -302,7 +302,7 @@ impl BayesFloor {
             log_p,
             log_q,
             means,
-            features: obs.features,
+            features: obs.features.clone(),
             label_rows,
             labels: lay.labels,
             n_behaviours: behaviours.len(),
@@ -383,18 +383,26 @@ impl BayesFloor {
     /// Binary features take 0, 1 or `NaN` only; categorical ones a symbol
     /// `0, 1, ..` below their count, Poisson ones a count, or `NaN`.
     fn check_values(&self, rec: &Recording) -> Result<(), LabelError> {
-        let (top, what) = match self.features {
-            Features::Binary => (2, "binary features are 0, 1 or NaN".to_owned()),
+        // Feature `j`'s values: below `top`, and what they must be.
+        let kind = |j: usize| match *self.features.family(j) {
+            Features::Binary => Some((2, "binary features are 0, 1 or NaN".to_owned())),
             Features::Categorical { symbols, .. } => {
-                (symbols, format!("categorical features are symbols 0 to {} or NaN", symbols - 1))
+                Some((symbols, format!("categorical features are symbols 0 to {} or NaN", symbols - 1)))
             }
-            Features::Poisson { .. } => (usize::MAX, "Poisson features are counts 0, 1, 2, ... or NaN".to_owned()),
-            _ => return Ok(()),
+            Features::Poisson { .. } => {
+                Some((usize::MAX, "Poisson features are counts 0, 1, 2, ... or NaN".to_owned()))
+            }
+            _ => None,
         };
-        let ok = |v: f64| v.is_nan() || (v >= 0.0 && v.fract() == 0.0 && v < top as f64);
+        let kinds: Vec<_> = (0..rec.n_features()).map(kind).collect();
+        let ok = |v: f64, top: usize| v.is_nan() || (v >= 0.0 && v.fract() == 0.0 && v < top as f64);
         for t in 0..rec.len() {
-            if let Some((j, v)) = rec.frame(t).iter().enumerate().find(|(_, v)| !ok(**v)) {
-                return Err(LabelError::Floor(format!("frame {t}, feature {j} = {v}; {what}")));
+            for (j, &v) in rec.frame(t).iter().enumerate() {
+                if let Some((top, what)) = &kinds[j]
+                    && !ok(v, *top)
+                {
+                    return Err(LabelError::Floor(format!("frame {t}, feature {j} = {v}; {what}")));
+                }
             }
         }
         Ok(())
@@ -424,10 +432,10 @@ impl BayesFloor {
                 .iter()
                 .enumerate()
                 .filter(|(_, y)| !y.is_nan())
-                .map(|(j, &y)| match self.features {
+                .map(|(j, &y)| match self.features.family(j) {
                     Features::Binary if y == 1.0 => self.log_p[l][j],
                     Features::Binary => self.log_q[l][j],
-                    other => other.log_likelihood(self.means[l][j], y),
+                    other => other.log_likelihood(j, self.means[l][j], y),
                 })
                 .sum();
         }

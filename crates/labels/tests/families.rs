@@ -161,6 +161,34 @@ fn the_floor_on_gaussian_frames_with_lost_features_is_bayes_rule() {
         assert!((rows[1][1] - pa / (pa + pb)).abs() < 1e-12, "{y1:?}");
     }
     assert!(poi.predict_recording(&Recording::new(3, vec![0.0, 0.0, 0.0, 0.5, 1.0, 0.0]).unwrap(), 1).is_err());
+    // Mixed blocks: feature 0 binary, 1 Gaussian (sd 0.35), 2 categorical
+    // (4 symbols, accuracy 0.6; true symbols 1 for a, 2 for b): each
+    // observed feature's term by its block's family.
+    let obs = ObsConfig::new(3).with_features("1*binary+1*gaussian:0.35+1*categorical:4:0.6".parse().unwrap());
+    let mix = labels::BayesFloor::new(&task, &[&sa, &sb], &["A".into(), "B".into()], &obs).unwrap();
+    for y1 in [[1.0, 0.5, 2.0], [0.0, NAN, 1.0], [NAN, 0.1, NAN], [NAN, NAN, 3.0]] {
+        let rec = Recording::new(3, [[0.0, 0.0, 0.0], y1, [1.0, 0.5, 0.0]].concat()).unwrap();
+        let rows = mix.predict_recording(&rec, 1).unwrap();
+        let like = |s: &[f64; 3], truth: f64| -> f64 {
+            let b = if y1[0].is_nan() {
+                1.0
+            } else if y1[0] == 1.0 {
+                s[0]
+            } else {
+                1.0 - s[0]
+            };
+            let g = if y1[1].is_nan() { 1.0 } else { (-0.5 * ((y1[1] - s[1]) / 0.35f64).powi(2)).exp() };
+            b * g * if y1[2].is_nan() { 1.0 } else { p(y1[2], truth) }
+        };
+        let (pa, pb) = (like(&sa, 1.0), like(&sb, 2.0));
+        assert!((rows[1][1] - pa / (pa + pb)).abs() < 1e-12, "{y1:?}");
+    }
+    let e = mix.predict_recording(&Recording::new(3, vec![0.0, 0.0, 0.0, 0.5, 0.5, 0.0]).unwrap(), 1).unwrap_err();
+    assert!(e.to_string().contains("frame 1, feature 0"), "{e}");
+    let e = mix.predict_recording(&Recording::new(3, vec![0.0, 0.0, 0.0, 1.0, 0.5, 4.0]).unwrap(), 1).unwrap_err();
+    assert!(e.to_string().contains("frame 1, feature 2"), "{e}");
+    let short = ObsConfig::new(3).with_features("1*binary+1*gaussian:0.35".parse().unwrap());
+    assert!(labels::BayesFloor::new(&task, &[&sa, &sb], &["A".into(), "B".into()], &short).is_err());
     for bad in
         [vec![0.0, 0.0, 0.0, 4.0, 0.0, 0.0], vec![0.0, 0.0, 0.0, 1.5, 0.0, 0.0], vec![0.0, 0.0, 0.0, -1.0, 0.0, 0.0]]
     {

@@ -518,7 +518,7 @@ fn check<'s>(task: &Task, sigs: &'s Signatures, cfg: &ObsConfig) -> Result<Vec<&
     }
     cfg.duration.validate()?;
     cfg.deviations.validate()?;
-    cfg.features.validate()?;
+    cfg.features.validate_for(cfg.n_features)?;
     cfg.dropout.validate()?;
     let per_leaf = sigs.for_leaves(task)?;
     if sigs.n_features() != cfg.n_features {
@@ -551,14 +551,13 @@ fn simulate_checked<R: Rng + ?Sized>(task: &Task, per_leaf: &[&[f64]], cfg: &Obs
     // the sensors' losses.
     let frame = |t: &mut Trajectory, probs: &[f64], lost: &mut [bool], rng: &mut R| {
         let at = t.frames.len();
-        match cfg.features {
-            Features::Binary => {
-                t.frames.extend(probs.iter().map(|&p| u8::from(unit(rng) < p)));
-                if !cfg.dropout.is_none() {
-                    t.values.extend(t.frames[at..].iter().map(|&b| f64::from(b)));
-                }
+        if cfg.features.is_binary() {
+            t.frames.extend(probs.iter().map(|&p| u8::from(unit(rng) < p)));
+            if !cfg.dropout.is_none() {
+                t.values.extend(t.frames[at..].iter().map(|&b| f64::from(b)));
             }
-            other => t.values.extend(probs.iter().map(|&p| other.draw(p, rng))),
+        } else {
+            t.values.extend(probs.iter().enumerate().map(|(j, &p)| cfg.features.draw(j, p, rng)));
         }
         if !cfg.dropout.is_none() {
             cfg.dropout.step(lost, t.frame_leaf.is_empty(), rng);

@@ -12,6 +12,7 @@
 //! | `Gaussian { sd }` | `p_j + sd z`, `z` standard normal (Box-Muller from two uniforms) |
 //! | `Poisson { scale: c }` | a count, Poisson with mean `c p_j` (events per window; Knuth's product of uniforms) |
 //! | `Categorical { symbols: S, accuracy: a }` | the symbol `s_j = min(floor(S p_j), S - 1)` with probability `a`, else one of the other `S - 1` symbols uniformly (a detector that names the tool in the hand, right with probability `a`); a foreign action's frames uniform over the `S` symbols ([`Features::foreign_row`]) |
+//! | `Mixed(blocks)` | as its block's family: blocks of consecutive features, each of one of the families above (binary detectors beside continuous positions: `2*binary+3*gaussian:0.5`) |
 //!
 //! so one signature describes a leaf in every family: the Gaussian's means
 //! are the binary probabilities, and `sd` sets how far single frames
@@ -34,8 +35,9 @@ use rand::Rng;
 
 use crate::{ObsError, unit};
 
-/// The family of every feature of a frame.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+/// The family of every feature of a frame, or of each block of features
+/// ([`Features::Mixed`]).
+#[derive(Debug, Clone, PartialEq, Default)]
 #[non_exhaustive]
 pub enum Features {
     /// 0/1 features (the paper's).
@@ -60,13 +62,36 @@ pub enum Features {
         /// Probability that the true symbol is seen, `(0, 1]`.
         accuracy: f64,
     },
+    /// Blocks of consecutive features, `(count, family)` in feature order,
+    /// each family one of the others (not `Mixed`), each count at least 1.
+    Mixed(Vec<(usize, Features)>),
 }
 
 impl Features {
     /// # Errors
     /// [`ObsError::BadFeatures`] for a standard deviation that is not a
-    /// positive finite number.
+    /// positive finite number, a scale, a number of symbols or an accuracy
+    /// out of its range, a `Mixed` set with no block, an empty block or a
+    /// block that is itself mixed.
     pub fn validate(&self) -> Result<(), ObsError> {
+        if let Self::Mixed(blocks) = self {
+            if blocks.is_empty() {
+                return Err(ObsError::BadFeatures("mixed features need at least one block".into()));
+            }
+            for (i, (count, family)) in blocks.iter().enumerate() {
+                if *count == 0 {
+                    return Err(ObsError::BadFeatures(format!("block {i} of the mixed features has no feature")));
+                }
+                if matches!(family, Self::Mixed(_)) {
+                    return Err(ObsError::BadFeatures(format!("block {i} of the mixed features is itself mixed")));
+                }
+                family.validate().map_err(|e| match e {
+                    ObsError::BadFeatures(m) => ObsError::BadFeatures(format!("block {i}: {m}")),
+                    other => other,
+                })?;
+            }
+            return Ok(());
+        }
         match *self {
             Self::Gaussian { sd } if !(sd.is_finite() && sd > 0.0) => {
                 Err(ObsError::BadFeatures(format!("gaussian sd = {sd} must be a positive number")))
@@ -84,6 +109,46 @@ impl Features {
         }
     }
 
+    /// The family of feature `j`: its block's for [`Features::Mixed`] (the
+    /// last block's past the blocks' features), `self` otherwise. Never
+    /// `Mixed`.
+    #[must_use]
+    pub fn family(&self, j: usize) -> &Self {
+        let Self::Mixed(blocks) = self else { return self };
+        let mut end = 0;
+        for (count, family) in blocks {
+            end += count;
+            if j < end {
+                return family;
+            }
+        }
+        blocks.last().map_or(self, |(_, f)| f)
+    }
+
+    /// How many features the blocks of a [`Features::Mixed`] set describe
+    /// (`None` for one family, which describes any number).
+    #[must_use]
+    pub fn n_features(&self) -> Option<usize> {
+        match self {
+            Self::Mixed(blocks) => Some(blocks.iter().map(|(c, _)| c).sum()),
+            _ => None,
+        }
+    }
+
+    /// # Errors
+    /// [`ObsError::BadFeatures`] when this is a `Mixed` set whose blocks do
+    /// not describe `n_features` features, or it is not valid
+    /// ([`Features::validate`]).
+    pub fn validate_for(&self, n_features: usize) -> Result<(), ObsError> {
+        self.validate()?;
+        match self.n_features() {
+            Some(n) if n != n_features => Err(ObsError::BadFeatures(format!(
+                "the mixed features' blocks describe {n} features, the frames have {n_features}"
+            ))),
+            _ => Ok(()),
+        }
+    }
+
     /// The true symbol of a categorical feature whose signature entry is `p`.
     #[must_use]
     pub fn symbol(symbols: usize, p: f64) -> usize {
@@ -97,17 +162,26 @@ impl Features {
     /// read as uniform over the symbols.
     #[must_use]
     pub fn foreign_row(&self, n_features: usize) -> Vec<f64> {
-        let p = if matches!(self, Self::Categorical { .. }) { f64::NAN } else { crate::FOREIGN_PROBABILITY };
-        vec![p; n_features]
+        (0..n_features)
+            .map(
+                |j| {
+                    if matches!(self.family(j), Self::Categorical { .. }) {
+                        f64::NAN
+                    } else {
+                        crate::FOREIGN_PROBABILITY
+                    }
+                },
+            )
+            .collect()
     }
 
-    /// `P(value | signature entry p)` of a categorical feature: `accuracy`
-    /// for the true symbol, the rest shared by the others; `1 / symbols`
-    /// for the foreign row's `NaN` ([`Features::foreign_row`]); 0 for a
-    /// value that is not a symbol; 1 for features of another family.
+    /// `P(value | signature entry p)` of feature `j` if it is categorical:
+    /// `accuracy` for the true symbol, the rest shared by the others;
+    /// `1 / symbols` for the foreign row's `NaN` ([`Features::foreign_row`]);
+    /// 0 for a value that is not a symbol; 1 for features of another family.
     #[must_use]
-    pub fn categorical_probability(&self, p: f64, value: f64) -> f64 {
-        let Self::Categorical { symbols, accuracy } = *self else { return 1.0 };
+    pub fn categorical_probability(&self, j: usize, p: f64, value: f64) -> f64 {
+        let Self::Categorical { symbols, accuracy } = *self.family(j) else { return 1.0 };
         if !(value >= 0.0 && value < symbols as f64 && value.fract() == 0.0) {
             return 0.0;
         }
@@ -117,14 +191,14 @@ impl Features {
         if value as usize == Self::symbol(symbols, p) { accuracy } else { (1.0 - accuracy) / (symbols - 1) as f64 }
     }
 
-    /// `ln P(value | signature entry p)` of one feature, up to a term that
+    /// `ln P(value | signature entry p)` of feature `j`, up to a term that
     /// does not depend on `p` (Gaussian: `ln(sd sqrt(2 pi))`; Poisson:
     /// `ln value!`): what an exact filter needs. `-inf` for a value the
     /// entry cannot show (a count above 0 at rate 0, a value that is not a
     /// symbol or a count).
     #[must_use]
-    pub fn log_likelihood(&self, p: f64, value: f64) -> f64 {
-        match *self {
+    pub fn log_likelihood(&self, j: usize, p: f64, value: f64) -> f64 {
+        match *self.family(j) {
             Self::Binary if value == 1.0 => p.ln(),
             Self::Binary if value == 0.0 => (-p).ln_1p(),
             Self::Binary => f64::NEG_INFINITY,
@@ -138,13 +212,14 @@ impl Features {
                 if value == 0.0 { -rate } else { value * rate.ln() - rate }
             }
             Self::Poisson { .. } => f64::NEG_INFINITY,
-            Self::Categorical { .. } => self.categorical_probability(p, value).ln(),
+            Self::Categorical { .. } => self.categorical_probability(j, p, value).ln(),
+            Self::Mixed(_) => unreachable!("`family` is never mixed"),
         }
     }
 
-    /// One feature's value for signature entry `p` (module docs).
-    pub(crate) fn draw<R: Rng + ?Sized>(&self, p: f64, rng: &mut R) -> f64 {
-        match *self {
+    /// Feature `j`'s value for signature entry `p` (module docs).
+    pub(crate) fn draw<R: Rng + ?Sized>(&self, j: usize, p: f64, rng: &mut R) -> f64 {
+        match *self.family(j) {
             Self::Gaussian { sd } => p + sd * normal(rng),
             Self::Poisson { scale } => {
                 // Knuth: the number of uniforms whose product stays above e^-mean.
@@ -170,44 +245,73 @@ impl Features {
                 }
             }
             Self::Binary => f64::from(u8::from(unit(rng) < p)),
+            Self::Mixed(_) => unreachable!("`family` is never mixed"),
         }
     }
 
-    /// Whether frames are 0/1.
+    /// Whether frames are 0/1 (every block binary, for a `Mixed` set).
     #[must_use]
     pub fn is_binary(&self) -> bool {
-        matches!(self, Self::Binary)
+        match self {
+            Self::Binary => true,
+            Self::Mixed(blocks) => blocks.iter().all(|(_, f)| f.is_binary()),
+            _ => false,
+        }
     }
 }
 
-/// `binary`, `gaussian:SD`, `poisson:SCALE` or `categorical:S:ACCURACY`.
+/// `binary`, `gaussian:SD`, `poisson:SCALE` or `categorical:S:ACCURACY`; or
+/// blocks of them joined by `+`, each `COUNT*FAMILY`
+/// (`2*binary+3*gaussian:0.5`: [`Features::Mixed`]).
 impl std::str::FromStr for Features {
     type Err = ObsError;
     fn from_str(s: &str) -> Result<Self, ObsError> {
         let s = s.trim();
-        let num =
-            |v: &str| v.trim().parse::<f64>().map_err(|_| ObsError::BadFeatures(format!("`{v}` is not a number")));
-        let f = match s.split_once(':') {
-            None if s == "binary" => Self::Binary,
-            Some(("gaussian", sd)) => Self::Gaussian { sd: num(sd)? },
-            Some(("poisson", c)) => Self::Poisson { scale: num(c)? },
-            Some(("categorical", rest)) => {
-                let (n, a) = rest.split_once(':').ok_or_else(|| {
-                    ObsError::BadFeatures(format!("`{s}`: categorical features are `categorical:SYMBOLS:ACCURACY`"))
-                })?;
-                let symbols =
-                    n.trim().parse().map_err(|_| ObsError::BadFeatures(format!("`{n}` is not a number of symbols")))?;
-                Self::Categorical { symbols, accuracy: num(a)? }
-            }
-            _ => {
-                return Err(ObsError::BadFeatures(format!(
-                    "`{s}` is not `binary`, `gaussian:SD`, `poisson:SCALE` or `categorical:SYMBOLS:ACCURACY`"
-                )));
-            }
-        };
-        f.validate()?;
-        Ok(f)
+        if s.contains('+') || s.contains('*') {
+            let blocks = s
+                .split('+')
+                .map(|b| {
+                    let (n, family) = b.split_once('*').ok_or_else(|| {
+                        ObsError::BadFeatures(format!("`{}`: a block of mixed features is `COUNT*FAMILY`", b.trim()))
+                    })?;
+                    let n = n
+                        .trim()
+                        .parse()
+                        .map_err(|_| ObsError::BadFeatures(format!("`{}` is not a number of features", n.trim())))?;
+                    Ok((n, single(family.trim())?))
+                })
+                .collect::<Result<Vec<_>, ObsError>>()?;
+            let f = Self::Mixed(blocks);
+            f.validate()?;
+            return Ok(f);
+        }
+        single(s)
     }
+}
+
+/// One family's text.
+fn single(s: &str) -> Result<Features, ObsError> {
+    let num = |v: &str| v.trim().parse::<f64>().map_err(|_| ObsError::BadFeatures(format!("`{v}` is not a number")));
+    let f = match s.split_once(':') {
+        None if s == "binary" => Features::Binary,
+        Some(("gaussian", sd)) => Features::Gaussian { sd: num(sd)? },
+        Some(("poisson", c)) => Features::Poisson { scale: num(c)? },
+        Some(("categorical", rest)) => {
+            let (n, a) = rest.split_once(':').ok_or_else(|| {
+                ObsError::BadFeatures(format!("`{s}`: categorical features are `categorical:SYMBOLS:ACCURACY`"))
+            })?;
+            let symbols =
+                n.trim().parse().map_err(|_| ObsError::BadFeatures(format!("`{n}` is not a number of symbols")))?;
+            Features::Categorical { symbols, accuracy: num(a)? }
+        }
+        _ => {
+            return Err(ObsError::BadFeatures(format!(
+                "`{s}` is not `binary`, `gaussian:SD`, `poisson:SCALE`, `categorical:SYMBOLS:ACCURACY` or blocks `COUNT*FAMILY+...`"
+            )));
+        }
+    };
+    f.validate()?;
+    Ok(f)
 }
 
 /// Features lost by the sensors (module docs).
@@ -319,13 +423,13 @@ mod tests {
     fn draws_at_the_ends() {
         let mut rng = crate::seed::rng(7);
         for _ in 0..200 {
-            assert_eq!(Features::Binary.draw(0.0, &mut rng), 0.0);
-            assert_eq!(Features::Binary.draw(1.0, &mut rng), 1.0);
+            assert_eq!(Features::Binary.draw(0, 0.0, &mut rng), 0.0);
+            assert_eq!(Features::Binary.draw(0, 1.0, &mut rng), 1.0);
             let sure = Features::Categorical { symbols: 4, accuracy: 1.0 };
-            assert_eq!(sure.draw(0.6, &mut rng), 2.0);
+            assert_eq!(sure.draw(0, 0.6, &mut rng), 2.0);
             let never = Features::Categorical { symbols: 2, accuracy: 1e-12 };
-            assert_eq!(never.draw(0.9, &mut rng), 0.0);
-            assert_eq!(Features::Poisson { scale: 3.0 }.draw(0.0, &mut rng), 0.0);
+            assert_eq!(never.draw(0, 0.9, &mut rng), 0.0);
+            assert_eq!(Features::Poisson { scale: 3.0 }.draw(0, 0.0, &mut rng), 0.0);
         }
     }
 }

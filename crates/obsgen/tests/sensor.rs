@@ -51,7 +51,7 @@ fn categorical_frames_show_the_true_symbol_at_the_set_accuracy() {
     let sigs = Signatures::for_task(&task, 3, &mut seed::rng(seed::derive(1, &[0]))).unwrap();
     let (symbols, accuracy) = (4usize, 0.7);
     let features = Features::Categorical { symbols, accuracy };
-    let cfg = ObsConfig::new(3).with_features(features);
+    let cfg = ObsConfig::new(3).with_features(features.clone());
     let data = simulate_many(&task, &sigs, &cfg, 3000, 9).unwrap();
     let names: Vec<&str> = task.leaves().iter().map(|l| l.name.as_str()).collect();
     // Per (leaf or start row, feature): how often each symbol is seen.
@@ -83,15 +83,15 @@ fn categorical_frames_show_the_true_symbol_at_the_set_accuracy() {
             let n: usize = c.iter().sum();
             for (s, &k) in c.iter().enumerate() {
                 let want = if s == truth { accuracy } else { 0.1 };
-                assert!((features.categorical_probability(p, s as f64) - want).abs() < 1e-15);
+                assert!((features.categorical_probability(0, p, s as f64) - want).abs() < 1e-15);
                 let got = k as f64 / n as f64;
                 let se = (want * (1.0 - want) / n as f64).sqrt();
                 assert!((got - want).abs() < 5.0 * se, "row {row} feature {j} symbol {s}: {got} vs {want}");
             }
         }
     }
-    assert_eq!(features.categorical_probability(0.1, 4.0), 0.0);
-    assert_eq!(features.categorical_probability(0.1, 0.5), 0.0);
+    assert_eq!(features.categorical_probability(0, 0.1, 4.0), 0.0);
+    assert_eq!(features.categorical_probability(0, 0.1, 0.5), 0.0);
     // A foreign action's frames: uniform over the symbols.
     let dev = obsgen::Deviations { foreign: 0.3, ..obsgen::Deviations::NONE };
     let data = simulate_many(&task, &sigs, &cfg.with_deviations(dev), 1000, 10).unwrap();
@@ -108,7 +108,7 @@ fn categorical_frames_show_the_true_symbol_at_the_set_accuracy() {
     for (s, &k) in seen.iter().enumerate() {
         let got = k as f64 / n as f64;
         assert!((got - 0.25).abs() < 5.0 * (0.25 * 0.75 / n as f64).sqrt(), "symbol {s}: {got}");
-        assert!((features.categorical_probability(f64::NAN, s as f64) - 0.25).abs() < 1e-15);
+        assert!((features.categorical_probability(0, f64::NAN, s as f64) - 0.25).abs() < 1e-15);
     }
     assert!(features.foreign_row(2).iter().all(|p| p.is_nan()));
     assert_eq!(Features::Binary.foreign_row(2), vec![obsgen::FOREIGN_PROBABILITY; 2]);
@@ -119,18 +119,18 @@ fn categorical_frames_show_the_true_symbol_at_the_set_accuracy() {
 #[test]
 fn log_likelihoods_and_symbols_by_hand() {
     let b = Features::Binary;
-    assert!((b.log_likelihood(0.2, 1.0) - 0.2f64.ln()).abs() < 1e-15);
-    assert!((b.log_likelihood(0.2, 0.0) - 0.8f64.ln()).abs() < 1e-15);
-    assert_eq!(b.log_likelihood(0.2, 0.5), f64::NEG_INFINITY);
+    assert!((b.log_likelihood(0, 0.2, 1.0) - 0.2f64.ln()).abs() < 1e-15);
+    assert!((b.log_likelihood(0, 0.2, 0.0) - 0.8f64.ln()).abs() < 1e-15);
+    assert_eq!(b.log_likelihood(0, 0.2, 0.5), f64::NEG_INFINITY);
     let g = Features::Gaussian { sd: 0.5 };
     // z = (0.9 - 0.4) / 0.5 = 1: -1/2.
-    assert!((g.log_likelihood(0.4, 0.9) + 0.5).abs() < 1e-15);
-    assert!((g.log_likelihood(0.4, -0.6) + 2.0).abs() < 1e-15);
+    assert!((g.log_likelihood(0, 0.4, 0.9) + 0.5).abs() < 1e-15);
+    assert!((g.log_likelihood(0, 0.4, -0.6) + 2.0).abs() < 1e-15);
     let c = Features::Categorical { symbols: 5, accuracy: 0.6 };
     // p = 0.5: symbol 2; the others 0.1 each.
-    assert!((c.log_likelihood(0.5, 2.0) - 0.6f64.ln()).abs() < 1e-15);
-    assert!((c.log_likelihood(0.5, 4.0) - 0.1f64.ln()).abs() < 1e-15);
-    assert_eq!(c.log_likelihood(0.5, 5.0), f64::NEG_INFINITY);
+    assert!((c.log_likelihood(0, 0.5, 2.0) - 0.6f64.ln()).abs() < 1e-15);
+    assert!((c.log_likelihood(0, 0.5, 4.0) - 0.1f64.ln()).abs() < 1e-15);
+    assert_eq!(c.log_likelihood(0, 0.5, 5.0), f64::NEG_INFINITY);
     for (p, s) in [(0.0, 0), (0.199, 0), (0.2, 1), (0.999, 4), (1.0, 4), (1.5, 4), (-0.5, 0)] {
         assert_eq!(Features::symbol(5, p), s, "p = {p}");
     }
@@ -173,10 +173,10 @@ fn poisson_frames_count_at_the_signature_times_the_scale() {
     }
     let f = Features::Poisson { scale };
     // ln P(y | p) up to ln y!: y ln(c p) - c p.
-    assert!((f.log_likelihood(0.5, 2.0) - (2.0 * 3.0f64.ln() - 3.0)).abs() < 1e-12);
-    assert_eq!(f.log_likelihood(0.0, 0.0), 0.0);
-    assert_eq!(f.log_likelihood(0.0, 1.0), f64::NEG_INFINITY);
-    assert_eq!(f.log_likelihood(0.5, 1.5), f64::NEG_INFINITY);
+    assert!((f.log_likelihood(0, 0.5, 2.0) - (2.0 * 3.0f64.ln() - 3.0)).abs() < 1e-12);
+    assert_eq!(f.log_likelihood(0, 0.0, 0.0), 0.0);
+    assert_eq!(f.log_likelihood(0, 0.0, 1.0), f64::NEG_INFINITY);
+    assert_eq!(f.log_likelihood(0, 0.5, 1.5), f64::NEG_INFINITY);
 }
 
 /// The fraction lost, and the chance of staying lost, of every feature.
@@ -272,4 +272,75 @@ fn settings_parse_and_bad_ones_are_refused() {
     let sigs = Signatures::for_task(&task, 2, &mut seed::rng(1)).unwrap();
     let cfg = ObsConfig::new(2).with_dropout(Dropout::bursts(0.6, 0.1));
     assert!(matches!(simulate_many(&task, &sigs, &cfg, 1, 1), Err(obsgen::ObsError::BadDropout(_))));
+}
+
+/// Mixed blocks: each feature follows its block's law (binary 0/1 at the
+/// signature's probability, Gaussian around it at the block's spread, a
+/// categorical symbol), the text form names the blocks, and blocks that
+/// do not describe the frames are refused.
+#[test]
+fn mixed_blocks_draw_each_feature_by_its_block_s_law() {
+    let task = chair();
+    let sigs = Signatures::for_task(&task, 4, &mut seed::rng(seed::derive(1, &[0]))).unwrap();
+    let features: Features = "2*binary + 1*gaussian:0.3 + 1*categorical:3:1".parse().unwrap();
+    assert_eq!(
+        features,
+        Features::Mixed(vec![
+            (2, Features::Binary),
+            (1, Features::Gaussian { sd: 0.3 }),
+            (1, Features::Categorical { symbols: 3, accuracy: 1.0 })
+        ])
+    );
+    assert_eq!(features.n_features(), Some(4));
+    assert_eq!(features.family(1), &Features::Binary);
+    assert_eq!(features.family(2), &Features::Gaussian { sd: 0.3 });
+    assert!(!features.is_binary() && "1*binary+2*binary".parse::<Features>().unwrap().is_binary());
+    // The foreign row: uniform (NaN) for the categorical feature only.
+    let noise = features.foreign_row(4);
+    assert!(noise[..3].iter().all(|&p| p == obsgen::FOREIGN_PROBABILITY) && noise[3].is_nan());
+    // ln P by the block's family.
+    assert!((features.log_likelihood(0, 0.2, 1.0) - 0.2f64.ln()).abs() < 1e-15);
+    assert!((features.log_likelihood(2, 0.2, 0.5) + 0.5).abs() < 1e-15);
+    assert_eq!(features.log_likelihood(3, 0.5, 1.0), 0.0);
+    assert_eq!(features.log_likelihood(3, 0.5, 2.0), f64::NEG_INFINITY);
+    let cfg = ObsConfig::new(4).with_features(features);
+    let data = simulate_many(&task, &sigs, &cfg, 3000, 9).unwrap();
+    let names: Vec<&str> = task.leaves().iter().map(|l| l.name.as_str()).collect();
+    let mut acc = vec![[(0usize, 0.0f64, 0.0f64); 4]; names.len() + 1];
+    for t in &data {
+        assert!(t.frames.is_empty() && t.values.len() == 4 * t.n_frames());
+        for k in 0..t.n_frames() {
+            let row = t.frame_leaf[k].map_or(names.len(), |l| l);
+            let want = if row == names.len() { vec![0.0; 4] } else { sigs.get(names[row]).unwrap().to_vec() };
+            let v = t.value_frame(k);
+            assert!(v[..2].iter().all(|&b| b == 0.0 || b == 1.0), "{v:?}");
+            assert_eq!(v[3], Features::symbol(3, want[3]) as f64, "accuracy 1: the true symbol");
+            for (j, &x) in v.iter().enumerate() {
+                let a = &mut acc[row][j];
+                *a = (a.0 + 1, a.1 + x, a.2 + x * x);
+            }
+        }
+    }
+    for (row, per) in acc.iter().enumerate() {
+        let want = if row == names.len() { vec![0.0; 4] } else { sigs.get(names[row]).unwrap().to_vec() };
+        for (j, &(n, s, q)) in per.iter().enumerate().take(3) {
+            let (mean, n) = (s / n as f64, n as f64);
+            // Binary: 5 standard errors of a proportion; Gaussian: of the mean, and its spread.
+            let se = if j < 2 { (want[j] * (1.0 - want[j]) / n).sqrt() } else { 0.3 / n.sqrt() };
+            assert!((mean - want[j]).abs() < 5.0 * se + 1e-12, "row {row} feature {j}: {mean} vs {}", want[j]);
+            if j == 2 {
+                assert!(((q / n - mean * mean).sqrt() - 0.3).abs() < 0.01, "row {row}: spread");
+            }
+        }
+    }
+    for bad in ["2*binary+", "binary+gaussian:0.5", "0*binary+2*binary", "x*binary", "2*binary+1*gaussian:0"] {
+        assert!(bad.parse::<Features>().is_err(), "{bad}");
+    }
+    let nested = Features::Mixed(vec![(1, Features::Mixed(vec![(1, Features::Binary)]))]);
+    assert!(nested.validate().unwrap_err().to_string().contains("itself mixed"));
+    assert!(Features::Mixed(vec![]).validate().is_err());
+    // Blocks of 3 features for frames of 4.
+    let cfg = ObsConfig::new(4).with_features("1*binary+2*gaussian:0.5".parse().unwrap());
+    let e = simulate_many(&task, &sigs, &cfg, 1, 1).unwrap_err().to_string();
+    assert!(e.contains("describe 3 features") && e.contains("have 4"), "{e}");
 }

@@ -198,10 +198,12 @@ fn draw_signatures(task: &Task, features: usize, seed: u64) -> PyResult<Signatur
 /// step whose labels each frame carries (its index in the trajectory's
 /// executed steps; -1 for the start row, pauses and foreign actions), for
 /// errors counted per leaf step (`per_step_weights`). `observation`:
-/// `"binary"` (the paper's), or `"gaussian:SD"` (each leaf's signature plus
-/// normal noise); `dropout`: features lost, a rate or a `(rate,
-/// persistence)` pair (obsgen's `sensor` module). With either, `X` is
-/// float64 with NaN for the lost values.
+/// `"binary"` (the paper's), `"gaussian:SD"` (each leaf's signature plus
+/// normal noise), `"poisson:C"`, `"categorical:S:A"`, or blocks of
+/// consecutive features of these families (`"2*binary+3*gaussian:0.5"`, the
+/// counts adding up to `features`); `dropout`: features lost, a rate or a
+/// `(rate, persistence)` pair (obsgen's `sensor` module). With either, `X`
+/// is float64 with NaN for the lost values.
 #[pyfunction]
 #[pyo3(signature = (task, n, features=5, seed=0, frames=None, start_row=true, signatures=None, deviations=None, truth=false, steps=false, observation="binary", dropout=None))]
 #[allow(clippy::type_complexity, clippy::too_many_arguments)]
@@ -425,7 +427,7 @@ impl BayesFloor {
             .with_deviations(self::deviations(deviations)?)
             .with_features(family);
         let inner = Floor::new(&task.inner, &refs, &names, &obs).map_err(err)?;
-        Ok(Self { inner: Arc::new(inner), n_behaviours: names.len(), binary: family.is_binary() })
+        Ok(Self { inner: Arc::new(inner), n_behaviours: names.len(), binary: obs.features.is_binary() })
     }
 
     /// `P(behaviour due at one of frames t + 1 ..= t + horizon | frames up

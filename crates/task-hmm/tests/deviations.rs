@@ -400,7 +400,8 @@ fn categorical_signatures_with_deviation_states() {
     let (symbols, accuracy) = (4usize, 0.7);
     let features = Features::Categorical { symbols, accuracy };
     let sig = |p: &[f64]| -> Vec<f64> {
-        p.iter().flat_map(|&x| (0..symbols).map(move |s| features.categorical_probability(x, s as f64))).collect()
+        let features = &features;
+        p.iter().flat_map(|&x| (0..symbols).map(move |s| features.categorical_probability(0, x, s as f64))).collect()
     };
     let dev = Deviations { pause: 0.04, repeat: 0.03, skip: 0.0, foreign: 0.05, swap: 0.04 };
     let task = load("chair.toml");
@@ -419,7 +420,8 @@ fn categorical_signatures_with_deviation_states() {
     let model = TaskHmm::new(&task, &leaves.with_deviations(Some(rates)).unwrap()).unwrap();
     assert!(model.is_robust());
     let pred = Predictor::new(model, &file_behaviours(&task), Pooling::PerLeaf).unwrap();
-    let obs = ObsConfig::new(4).with_deviations(dev).with_features(features).with_dropout("0.1".parse().unwrap());
+    let obs =
+        ObsConfig::new(4).with_deviations(dev).with_features(features.clone()).with_dropout("0.1".parse().unwrap());
     let floor = BayesFloor::new(&task, &sigs.for_leaves(&task).unwrap(), &task.behaviours(), &obs).unwrap();
     let n = task.n_leaves();
     for r in &recordings(&task, &sigs, &obs, 30, 5) {
@@ -474,7 +476,8 @@ fn poisson_signatures_with_deviation_states() {
     assert!(matches!(leaves.clone().with_deviations(Some(negative)), Err(TaskHmmError::BadLeaves { .. })));
     let model = TaskHmm::new(&task, &leaves.with_deviations(Some(rates)).unwrap()).unwrap();
     let pred = Predictor::new(model, &file_behaviours(&task), Pooling::PerLeaf).unwrap();
-    let obs = ObsConfig::new(4).with_deviations(dev).with_features(features).with_dropout("0.1".parse().unwrap());
+    let obs =
+        ObsConfig::new(4).with_deviations(dev).with_features(features.clone()).with_dropout("0.1".parse().unwrap());
     let floor = BayesFloor::new(&task, &sigs.for_leaves(&task).unwrap(), &task.behaviours(), &obs).unwrap();
     let n = task.n_leaves();
     for r in &recordings(&task, &sigs, &obs, 30, 5) {

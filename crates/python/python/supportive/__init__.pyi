@@ -335,7 +335,9 @@ def simulate(
     normal noise of standard deviation SD; ``observation="poisson:C"``: counts
     with mean C times each leaf's signature; ``observation="categorical:S:A"``:
     symbols 0 to S - 1, each leaf's (the symbol of its signature entry) seen
-    with probability A; ``dropout``: features lost, a rate
+    with probability A; blocks of consecutive features of these families,
+    ``"COUNT*FAMILY"`` joined by ``+`` (``"2*binary+3*gaussian:0.5"``, the
+    counts adding up to ``features``); ``dropout``: features lost, a rate
     or ``(rate, persistence)``; with either, ``X`` is float64 with NaN for
     lost values. ``frames``: a
     number of frames per leaf, or ``(min, max)``. ``signatures``: use these
