@@ -69,7 +69,7 @@ enum Command {
         /// mean C times each leaf's signature) or `categorical:S:A` (the
         /// symbol of each leaf's signature, 0 to S - 1, seen with
         /// probability A); or blocks of consecutive features of these
-        /// families, `COUNT*FAMILY` joined by `+` (`2*binary+3*gaussian:0.5`:
+        /// families, `FAMILY*COUNT` joined by `,` (`binary*2,gaussian:0.5*3`:
         /// two binary detectors, then three real values; the counts add up
         /// to `--features`).
         #[arg(long, default_value = "binary")]

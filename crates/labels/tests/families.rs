@@ -164,7 +164,7 @@ fn the_floor_on_gaussian_frames_with_lost_features_is_bayes_rule() {
     // Mixed blocks: feature 0 binary, 1 Gaussian (sd 0.35), 2 categorical
     // (4 symbols, accuracy 0.6; true symbols 1 for a, 2 for b): each
     // observed feature's term by its block's family.
-    let obs = ObsConfig::new(3).with_features("1*binary+1*gaussian:0.35+1*categorical:4:0.6".parse().unwrap());
+    let obs = ObsConfig::new(3).with_features("binary*1,gaussian:0.35*1,categorical:4:0.6*1".parse().unwrap());
     let mix = labels::BayesFloor::new(&task, &[&sa, &sb], &["A".into(), "B".into()], &obs).unwrap();
     for y1 in [[1.0, 0.5, 2.0], [0.0, NAN, 1.0], [NAN, 0.1, NAN], [NAN, NAN, 3.0]] {
         let rec = Recording::new(3, [[0.0, 0.0, 0.0], y1, [1.0, 0.5, 0.0]].concat()).unwrap();
@@ -187,7 +187,7 @@ fn the_floor_on_gaussian_frames_with_lost_features_is_bayes_rule() {
     assert!(e.to_string().contains("frame 1, feature 0"), "{e}");
     let e = mix.predict_recording(&Recording::new(3, vec![0.0, 0.0, 0.0, 1.0, 0.5, 4.0]).unwrap(), 1).unwrap_err();
     assert!(e.to_string().contains("frame 1, feature 2"), "{e}");
-    let short = ObsConfig::new(3).with_features("1*binary+1*gaussian:0.35".parse().unwrap());
+    let short = ObsConfig::new(3).with_features("binary*1,gaussian:0.35*1".parse().unwrap());
     assert!(labels::BayesFloor::new(&task, &[&sa, &sb], &["A".into(), "B".into()], &short).is_err());
     for bad in
         [vec![0.0, 0.0, 0.0, 4.0, 0.0, 0.0], vec![0.0, 0.0, 0.0, 1.5, 0.0, 0.0], vec![0.0, 0.0, 0.0, -1.0, 0.0, 0.0]]

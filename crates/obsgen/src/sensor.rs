@@ -12,7 +12,7 @@
 //! | `Gaussian { sd }` | `p_j + sd z`, `z` standard normal (Box-Muller from two uniforms) |
 //! | `Poisson { scale: c }` | a count, Poisson with mean `c p_j` (events per window; Knuth's product of uniforms) |
 //! | `Categorical { symbols: S, accuracy: a }` | the symbol `s_j = min(floor(S p_j), S - 1)` with probability `a`, else one of the other `S - 1` symbols uniformly (a detector that names the tool in the hand, right with probability `a`); a foreign action's frames uniform over the `S` symbols ([`Features::foreign_row`]) |
-//! | `Mixed(blocks)` | as its block's family: blocks of consecutive features, each of one of the families above (binary detectors beside continuous positions: `2*binary+3*gaussian:0.5`) |
+//! | `Mixed(blocks)` | as its block's family: blocks of consecutive features, each of one of the families above (binary detectors beside continuous positions: `binary*2,gaussian:0.5*3`) |
 //!
 //! so one signature describes a leaf in every family: the Gaussian's means
 //! are the binary probabilities, and `sd` sets how far single frames
@@ -261,18 +261,19 @@ impl Features {
 }
 
 /// `binary`, `gaussian:SD`, `poisson:SCALE` or `categorical:S:ACCURACY`; or
-/// blocks of them joined by `+`, each `COUNT*FAMILY`
-/// (`2*binary+3*gaussian:0.5`: [`Features::Mixed`]).
+/// blocks of them joined by `,`, each `FAMILY*COUNT`
+/// (`binary*2,gaussian:0.5*3`: [`Features::Mixed`]; the `supportive`
+/// command's `--emission` spells its blocks the same way).
 impl std::str::FromStr for Features {
     type Err = ObsError;
     fn from_str(s: &str) -> Result<Self, ObsError> {
         let s = s.trim();
-        if s.contains('+') || s.contains('*') {
+        if s.contains(',') || s.contains('*') {
             let blocks = s
-                .split('+')
+                .split(',')
                 .map(|b| {
-                    let (n, family) = b.split_once('*').ok_or_else(|| {
-                        ObsError::BadFeatures(format!("`{}`: a block of mixed features is `COUNT*FAMILY`", b.trim()))
+                    let (family, n) = b.trim().rsplit_once('*').ok_or_else(|| {
+                        ObsError::BadFeatures(format!("`{}`: a block of mixed features is `FAMILY*COUNT`", b.trim()))
                     })?;
                     let n = n
                         .trim()
@@ -306,7 +307,7 @@ fn single(s: &str) -> Result<Features, ObsError> {
         }
         _ => {
             return Err(ObsError::BadFeatures(format!(
-                "`{s}` is not `binary`, `gaussian:SD`, `poisson:SCALE`, `categorical:SYMBOLS:ACCURACY` or blocks `COUNT*FAMILY+...`"
+                "`{s}` is not `binary`, `gaussian:SD`, `poisson:SCALE`, `categorical:SYMBOLS:ACCURACY` or blocks `FAMILY*COUNT,...`"
             )));
         }
     };

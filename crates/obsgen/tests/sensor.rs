@@ -282,7 +282,7 @@ fn settings_parse_and_bad_ones_are_refused() {
 fn mixed_blocks_draw_each_feature_by_its_block_s_law() {
     let task = chair();
     let sigs = Signatures::for_task(&task, 4, &mut seed::rng(seed::derive(1, &[0]))).unwrap();
-    let features: Features = "2*binary + 1*gaussian:0.3 + 1*categorical:3:1".parse().unwrap();
+    let features: Features = "binary*2, gaussian:0.3*1, categorical:3:1*1".parse().unwrap();
     assert_eq!(
         features,
         Features::Mixed(vec![
@@ -294,7 +294,7 @@ fn mixed_blocks_draw_each_feature_by_its_block_s_law() {
     assert_eq!(features.n_features(), Some(4));
     assert_eq!(features.family(1), &Features::Binary);
     assert_eq!(features.family(2), &Features::Gaussian { sd: 0.3 });
-    assert!(!features.is_binary() && "1*binary+2*binary".parse::<Features>().unwrap().is_binary());
+    assert!(!features.is_binary() && "binary*1,binary*2".parse::<Features>().unwrap().is_binary());
     // The foreign row: uniform (NaN) for the categorical feature only.
     let noise = features.foreign_row(4);
     assert!(noise[..3].iter().all(|&p| p == obsgen::FOREIGN_PROBABILITY) && noise[3].is_nan());
@@ -333,14 +333,14 @@ fn mixed_blocks_draw_each_feature_by_its_block_s_law() {
             }
         }
     }
-    for bad in ["2*binary+", "binary+gaussian:0.5", "0*binary+2*binary", "x*binary", "2*binary+1*gaussian:0"] {
+    for bad in ["binary*2,", "binary,gaussian:0.5*1", "binary*0,binary*2", "binary*x", "binary*2,gaussian:0*1"] {
         assert!(bad.parse::<Features>().is_err(), "{bad}");
     }
     let nested = Features::Mixed(vec![(1, Features::Mixed(vec![(1, Features::Binary)]))]);
     assert!(nested.validate().unwrap_err().to_string().contains("itself mixed"));
     assert!(Features::Mixed(vec![]).validate().is_err());
     // Blocks of 3 features for frames of 4.
-    let cfg = ObsConfig::new(4).with_features("1*binary+2*gaussian:0.5".parse().unwrap());
+    let cfg = ObsConfig::new(4).with_features("binary*1,gaussian:0.5*2".parse().unwrap());
     let e = simulate_many(&task, &sigs, &cfg, 1, 1).unwrap_err().to_string();
     assert!(e.contains("describe 3 features") && e.contains("have 4"), "{e}");
 }

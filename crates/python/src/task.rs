@@ -200,7 +200,7 @@ fn draw_signatures(task: &Task, features: usize, seed: u64) -> PyResult<Signatur
 /// errors counted per leaf step (`per_step_weights`). `observation`:
 /// `"binary"` (the paper's), `"gaussian:SD"` (each leaf's signature plus
 /// normal noise), `"poisson:C"`, `"categorical:S:A"`, or blocks of
-/// consecutive features of these families (`"2*binary+3*gaussian:0.5"`, the
+/// consecutive features of these families (`"binary*2,gaussian:0.5*3"`, the
 /// counts adding up to `features`); `dropout`: features lost, a rate or a
 /// `(rate, persistence)` pair (obsgen's `sensor` module). With either, `X`
 /// is float64 with NaN for the lost values.

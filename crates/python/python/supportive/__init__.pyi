@@ -336,7 +336,7 @@ def simulate(
     with mean C times each leaf's signature; ``observation="categorical:S:A"``:
     symbols 0 to S - 1, each leaf's (the symbol of its signature entry) seen
     with probability A; blocks of consecutive features of these families,
-    ``"COUNT*FAMILY"`` joined by ``+`` (``"2*binary+3*gaussian:0.5"``, the
+    ``"FAMILY*COUNT"`` joined by ``,`` (``"binary*2,gaussian:0.5*3"``, the
     counts adding up to ``features``); ``dropout``: features lost, a rate
     or ``(rate, persistence)``; with either, ``X`` is float64 with NaN for
     lost values. ``frames``: a
