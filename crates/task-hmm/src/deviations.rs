@@ -38,10 +38,10 @@
 //! the pause row is a rate per feature (learned) and the foreign row the
 //! training data's mean count per feature (`foreign_rates`, fixed).
 
-use hmm_core::emission::{Emission, Gaussian};
 use hmm_core::sparse::{EdgeTerm, ParametricEdges};
 use hmm_core::{Mat, SparseHmm};
 
+use crate::family::{self, Feature};
 use crate::{DurationKind, LeafParams, TaskHmmError, TaskStates};
 
 /// The probability of each feature in a foreign frame (the background row).
@@ -343,10 +343,11 @@ pub(crate) type LeafVariances<'a> = (&'a [Vec<f64>], Option<&'a [f64]>);
 
 /// Lays out the robust model of `states` with leaf parameters `params` (by
 /// leaf id), `d` duration states per leaf (0: one frame per leaf) of a
-/// kind, the start row's signature and the deviation rates; with
-/// `variances`, Gaussian signatures (the rates then carry
-/// [`GaussianRows`]); with `symbols`, categorical ones (the foreign row
-/// uniform over each feature's symbols).
+/// kind, the start row's signature and the deviation rates, the
+/// signatures laid out over `features` (module `family`); with Gaussian
+/// features, their `variances` (the rates then carry [`GaussianRows`]);
+/// the foreign row uniform over each categorical feature's symbols, the
+/// rates' foreign rates for Poisson features.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn layout(
     states: &TaskStates,
@@ -354,11 +355,11 @@ pub(crate) fn layout(
     (d, kind): (usize, DurationKind),
     start_sig: Option<&[f64]>,
     variances: Option<LeafVariances<'_>>,
-    symbols: Option<&[usize]>,
+    features: &[Feature],
     dev: &DeviationRates,
 ) -> Result<Layout, TaskHmmError> {
     let n_leaves = params.len();
-    let f = dev.pause_signature.len();
+    let f = features.len();
     let dd = d.max(1);
     let n_exec = states.n_exec_states();
     // Indices.
@@ -540,29 +541,14 @@ pub(crate) fn layout(
         })
         .collect();
     let gaussian = match (variances, &dev.gaussian) {
-        (None, None) => None,
-        (Some(v), Some(rows)) => Some((v, rows)),
+        (None, None) if family::n_gaussian(features) == 0 => None,
+        (Some(v), Some(rows)) if family::n_gaussian(features) > 0 => Some((v, rows)),
         _ => {
             return Err(TaskHmmError::BadLeaves {
                 message: "Gaussian signatures and the deviation rates' Gaussian rows come together".into(),
             });
         }
     };
-    let means = Mat::from_fn(foreign_group + 1, f, |g, j| {
-        if g < n_leaves {
-            params[g].signature[j]
-        } else if g == foreign_group {
-            match (gaussian, &dev.foreign_rates) {
-                (Some((_, rows)), _) => rows.foreign_mean[j],
-                (None, Some(rates)) => rates[j],
-                (None, None) => FOREIGN_PROBABILITY,
-            }
-        } else if g == pause_group {
-            dev.pause_signature[j]
-        } else {
-            start_sig.map_or(0.5, |s| s[j])
-        }
-    });
     let mut start = vec![0.0; k];
     if start_row {
         start[0] = 1.0;
@@ -579,39 +565,75 @@ pub(crate) fn layout(
             }
         }
     }
-    let hmm = match (gaussian, symbols) {
-        (None, None) if dev.foreign_rates.is_some() => {
-            let emission = Emission::Poisson(hmm_core::emission::Poisson::new(means)?);
-            SparseHmm::with_family(start, transitions, groups, emission)?
-        }
-        (None, Some(sym)) => {
-            let uniform: Vec<f64> = sym.iter().flat_map(|&n| std::iter::repeat_n(1.0 / n as f64, n)).collect();
-            let mut rows: Vec<&[f64]> = params.iter().map(|p| p.signature.as_slice()).collect();
-            if start_row {
-                rows.push(start_sig.unwrap_or(&uniform));
+    if features.iter().all(|&x| x == Feature::Bernoulli) {
+        let means = Mat::from_fn(foreign_group + 1, f, |g, j| {
+            if g < n_leaves {
+                params[g].signature[j]
+            } else if g == foreign_group {
+                FOREIGN_PROBABILITY
+            } else if g == pause_group {
+                dev.pause_signature[j]
+            } else {
+                start_sig.map_or(0.5, |s| s[j])
             }
-            rows.push(&dev.pause_signature);
-            rows.push(&uniform);
-            let emission = crate::model::categorical_emission(&rows, sym)?;
-            SparseHmm::with_family(start, transitions, groups, emission)?
+        });
+        let hmm = SparseHmm::with_silent_states(start, transitions, groups, means)?;
+        return Ok(Layout {
+            hmm,
+            hidden,
+            parameters: ParametricEdges { categoricals, values, edges },
+            pause_group,
+            foreign_group,
+        });
+    }
+    // The foreign row feature by feature: 1/2 (Bernoulli), the data's
+    // marginal (Gaussian), the data's mean count (Poisson), uniform
+    // (categorical); the blank start row 1/2 or uniform.
+    let (mut foreign, mut blank) = (Vec::new(), Vec::new());
+    let (mut gi, mut pi) = (0, 0);
+    for &x in features {
+        match x {
+            Feature::Bernoulli => foreign.push(FOREIGN_PROBABILITY),
+            Feature::Gaussian => {
+                foreign.push(gaussian.map_or(0.0, |(_, rows)| rows.foreign_mean[gi]));
+                gi += 1;
+            }
+            Feature::Poisson => {
+                let rates = dev.foreign_rates.as_ref().ok_or_else(|| TaskHmmError::BadLeaves {
+                    message: "deviation rates of Poisson features need the foreign row's rates (`foreign_rates`)"
+                        .into(),
+                })?;
+                foreign.push(rates[pi]);
+                pi += 1;
+            }
+            Feature::Categorical(n) => foreign.extend(std::iter::repeat_n(1.0 / n as f64, n)),
         }
-        (None, None) => SparseHmm::with_silent_states(start, transitions, groups, means)?,
-        (Some(((leaf_var, start_var), rows)), _) => {
-            let var = Mat::from_fn(foreign_group + 1, f, |g, j| {
-                if g < n_leaves {
-                    leaf_var[g][j]
-                } else if g == foreign_group {
-                    rows.foreign_variance[j]
-                } else if g == pause_group {
-                    rows.pause_variance[j]
-                } else {
-                    start_var.map_or(1.0, |v| v[j])
-                }
-            });
-            let emission = Emission::Gaussian(Gaussian::diag(means, &var)?);
-            SparseHmm::with_family(start, transitions, groups, emission)?
+        match x {
+            Feature::Categorical(n) => blank.extend(std::iter::repeat_n(1.0 / n as f64, n)),
+            _ => blank.push(0.5),
+        }
+    }
+    let mut rows: Vec<&[f64]> = params.iter().map(|p| p.signature.as_slice()).collect();
+    if start_row {
+        rows.push(start_sig.unwrap_or(&blank));
+    }
+    rows.push(&dev.pause_signature);
+    rows.push(&foreign);
+    let ones = vec![1.0; family::n_gaussian(features)];
+    let var: Vec<&[f64]> = match gaussian {
+        None => vec![&[]; rows.len()],
+        Some(((leaf_var, start_var), g)) => {
+            let mut var: Vec<&[f64]> = leaf_var.iter().map(Vec::as_slice).collect();
+            if start_row {
+                var.push(start_var.unwrap_or(&ones));
+            }
+            var.push(&g.pause_variance);
+            var.push(&g.foreign_variance);
+            var
         }
     };
+    let emission = family::emission_of(features, &rows, &var)?;
+    let hmm = SparseHmm::with_family(start, transitions, groups, emission)?;
     Ok(Layout { hmm, hidden, parameters: ParametricEdges { categoricals, values, edges }, pause_group, foreign_group })
 }
 

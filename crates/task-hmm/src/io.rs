@@ -5,14 +5,18 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use crate::{Behaviours, DurationKind, LeafParams, Leaves, PerState, StateKey, TaskHmmError, TrainedOn, Variances};
+use crate::{
+    Behaviours, DurationKind, LeafParams, Leaves, MixedSignatures, PerState, SignatureKind, StateKey, TaskHmmError,
+    TrainedOn, Variances,
+};
 
 /// The `format` field of a learned-leaves file.
 pub const FORMAT: &str = "task-hmm/leaves";
 /// The current `version` of the file (versions 1, without deviation rates,
-/// 2, without `duration_kind`, 3, without Gaussian signatures, and 4,
-/// without deviation rates of Gaussian signatures, are read too).
-pub const VERSION: u32 = 5;
+/// 2, without `duration_kind`, 3, without Gaussian signatures, 4, without
+/// deviation rates of Gaussian signatures, and 5, without mixed ones, are
+/// read too).
+pub const VERSION: u32 = 6;
 
 /// What a learned-leaves file holds: the leaves, and their behaviours once
 /// labeled demos have been seen.
@@ -46,9 +50,14 @@ struct File {
     /// `categorical` or `poisson` (version 5).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     signatures: Option<String>,
-    /// Each feature's symbols, with categorical signatures (version 5).
+    /// Each feature's symbols, with categorical signatures (version 5);
+    /// each categorical feature's, with mixed ones (version 6).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     symbols: Option<Vec<usize>>,
+    /// The blocks of mixed signatures, `[kind, features]` in feature order
+    /// (version 6).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    blocks: Option<Vec<(String, usize)>>,
     /// The robust model's deviation rates (version 2; absent: the strict model).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     deviations: Option<crate::deviations::DeviationRates>,
@@ -129,6 +138,7 @@ impl LeafModel {
             start_row_variance: l.variances().and_then(|v| v.start_row.clone()),
             signatures: Some(l.signature_kind().name().to_owned()),
             symbols: l.symbols().map(<[usize]>::to_vec),
+            blocks: l.blocks().map(|b| b.iter().map(|&(k, n)| (k.name().to_owned(), n)).collect()),
             deviations: l.deviations().cloned(),
             behaviours: self.behaviours.as_ref().map(|b| FileBehaviours {
                 names: b.names().to_vec(),
@@ -172,6 +182,7 @@ impl LeafModel {
             || (f.version < 5
                 && f.deviations.as_ref().is_some_and(|d| d.gaussian.is_some() || d.foreign_rates.is_some()))
             || (f.version < 5 && f.symbols.is_some())
+            || (f.version < 6 && f.blocks.is_some())
         {
             return Err(fmt(format!("`version` {} is not supported (this build reads 1 to {VERSION})", f.version)));
         }
@@ -185,19 +196,35 @@ impl LeafModel {
             canonical: f.trained_on.canonical,
             symmetries: f.trained_on.symmetries,
         };
+        let mixed = f.signatures.as_deref() == Some("mixed") && f.version >= 6;
+        let blocks = match (mixed, f.blocks) {
+            (true, Some(b)) => b
+                .into_iter()
+                .map(|(k, n)| match k.parse::<SignatureKind>() {
+                    Ok(kind) => Ok((kind, n)),
+                    Err(e) => Err(fmt(format!("`blocks`: {e}"))),
+                })
+                .collect::<Result<Vec<_>, _>>()?,
+            (false, None) => Vec::new(),
+            _ => return Err(fmt("`blocks` is given exactly when the signatures are mixed".into())),
+        };
+        let has = |k: SignatureKind| blocks.iter().any(|b| b.0 == k);
         let (gaussian, categorical, poisson) = match f.signatures.as_deref() {
             None | Some("bernoulli") => (false, false, false),
             Some("gaussian") => (true, false, false),
             Some("categorical") if f.version >= 5 => (false, true, false),
             Some("poisson") if f.version >= 5 => (false, false, true),
+            Some("mixed") if mixed => (has(SignatureKind::Gaussian), has(SignatureKind::Categorical), false),
             Some(other) => {
                 return Err(fmt(format!(
-                    "`signatures` is {other:?}, expected \"bernoulli\", \"gaussian\", or (version 5) \"categorical\" or \"poisson\""
+                    "`signatures` is {other:?}, expected \"bernoulli\", \"gaussian\", (version 5) \"categorical\" or \"poisson\", or (version 6) \"mixed\""
                 )));
             }
         };
         if categorical != f.symbols.is_some() {
-            return Err(fmt("`symbols` is given exactly when the signatures are categorical".into()));
+            return Err(fmt(
+                "`symbols` is given exactly when the signatures are categorical or have categorical blocks".into(),
+            ));
         }
         let mut variances = BTreeMap::new();
         let mut leaves = BTreeMap::new();
@@ -207,20 +234,23 @@ impl LeafModel {
                     variances.insert(n.clone(), v);
                 }
                 (false, None) => {}
-                (true, None) => return Err(fmt(format!("leaf `{n}` of Gaussian signatures has no `variance`"))),
+                (true, None) => return Err(fmt(format!("leaf `{n}` of Gaussian features has no `variance`"))),
                 (false, Some(_)) => {
-                    return Err(fmt(format!("leaf `{n}` has a `variance` but the signatures are not Gaussian")));
+                    return Err(fmt(format!("leaf `{n}` has a `variance` but no feature is Gaussian")));
                 }
             }
             leaves.insert(n, LeafParams { signature: l.signature, stay: l.stay });
         }
-        let leaves = if gaussian {
-            let v = Variances { leaves: variances, start_row: f.start_row_variance };
+        if !gaussian && f.start_row_variance.is_some() {
+            return Err(fmt("`start_row_variance` is given but no feature is Gaussian".into()));
+        }
+        let v = gaussian.then_some(Variances { leaves: variances, start_row: f.start_row_variance });
+        let leaves = if mixed {
+            let m = MixedSignatures { blocks, symbols: f.symbols.unwrap_or_default(), variances: v };
+            Leaves::mixed(f.n_features, f.start_row, f.duration_states, leaves, m, trained_on)?
+        } else if let Some(v) = v {
             Leaves::gaussian(f.n_features, f.start_row, f.duration_states, leaves, v, trained_on)?
         } else {
-            if f.start_row_variance.is_some() {
-                return Err(fmt("`start_row_variance` is given but the signatures are not Gaussian".into()));
-            }
             match f.symbols {
                 Some(sym) => {
                     Leaves::categorical(f.n_features, f.start_row, f.duration_states, leaves, sym, trained_on)?

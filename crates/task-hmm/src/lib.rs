@@ -60,6 +60,7 @@
 mod arrangement;
 mod behaviours;
 pub mod deviations;
+mod family;
 #[cfg(feature = "serde")]
 mod io;
 mod model;
@@ -67,6 +68,7 @@ mod states;
 
 pub use arrangement::{Arrangement, MIN_GAIN, rearrange};
 pub use behaviours::{Behaviours, OnlinePredictor, PerState, Pooling, Predictor, StatePrior};
+pub use family::MixedSignatures;
 #[cfg(feature = "serde")]
 pub use io::{FORMAT, LeafModel, VERSION};
 pub use model::{

@@ -4,12 +4,12 @@
 use std::collections::BTreeMap;
 use std::fmt;
 
-use hmm_core::emission::{Emission, Gaussian};
 use hmm_core::sparse::{EmissionInit, SparseFitConfig, SparseLearn, TiedEdge, TransitionLearning};
 use hmm_core::{Acceleration, Frames, HmmError, Mat, Par, SparseHmm, StopReason};
 use htm::Task;
 
 use crate::deviations::{self, DeviationRates, GaussianRows, Hidden};
+use crate::family::{self, Family, Feature, MixedSignatures};
 use crate::{TaskHmmError, TaskStates};
 
 /// What was learned about one leaf.
@@ -118,15 +118,6 @@ pub struct Leaves {
     deviations: Option<DeviationRates>,
 }
 
-/// The family of [`Leaves`] with its parameters beyond the signatures.
-#[derive(Debug, Clone, PartialEq)]
-enum Family {
-    Bernoulli,
-    Gaussian(Variances),
-    Categorical(Vec<usize>),
-    Poisson,
-}
-
 /// The per-feature variances of Gaussian signatures (the signatures are
 /// then the means): what a leaf looks like when its features are
 /// continuous, each feature normal about its mean, independent given the
@@ -156,6 +147,11 @@ pub enum SignatureKind {
     /// Independent counts: a signature is each feature's Poisson rate
     /// (events per frame).
     Poisson,
+    /// Blocks of consecutive features of the other kinds, independent
+    /// given the leaf ([`MixedSignatures`]; [`Leaves::mixed`],
+    /// [`TaskFitConfig::with_signature_blocks`]): a signature is every
+    /// feature's entries (as its kind lays them out) one after the other.
+    Mixed,
 }
 
 impl SignatureKind {
@@ -168,6 +164,7 @@ impl SignatureKind {
             SignatureKind::Gaussian => "gaussian",
             SignatureKind::Categorical => "categorical",
             SignatureKind::Poisson => "poisson",
+            SignatureKind::Mixed => "mixed",
         }
     }
 }
@@ -181,7 +178,9 @@ impl std::str::FromStr for SignatureKind {
             "gaussian" => Ok(SignatureKind::Gaussian),
             "categorical" => Ok(SignatureKind::Categorical),
             "poisson" => Ok(SignatureKind::Poisson),
-            other => Err(format!("signatures `{other}`: expected `bernoulli`, `gaussian`, `categorical` or `poisson`")),
+            other => Err(format!(
+                "signatures `{other}`: expected `bernoulli`, `gaussian`, `categorical` or `poisson` (or blocks of them)"
+            )),
         }
     }
 }
@@ -310,7 +309,32 @@ impl Leaves {
         Self::checked(n_features, start_row, duration_states, leaves, Family::Gaussian(variances), trained_on)
     }
 
-    fn checked(
+    /// Learned leaves with mixed signatures: blocks of consecutive features
+    /// of different families ([`MixedSignatures`]); each
+    /// [`LeafParams::signature`] (and the start row's) holds every
+    /// feature's entries one after the other: P(1) of a Bernoulli feature,
+    /// the mean of a Gaussian one, the rate of a Poisson one, the
+    /// distribution over its symbols of a categorical one. Otherwise as
+    /// [`Leaves::new`].
+    ///
+    /// # Errors
+    /// As [`Leaves::new`], with blocks that do not add up to `n_features`,
+    /// an empty or mixed block, not one symbol count (at least 2) per
+    /// categorical feature, variances given when no feature is Gaussian or
+    /// missing when one is, and a signature entry that its feature's
+    /// family does not allow (named by feature).
+    pub fn mixed(
+        n_features: usize,
+        start_row: Option<Vec<f64>>,
+        duration_states: usize,
+        leaves: BTreeMap<String, LeafParams>,
+        signatures: MixedSignatures,
+        trained_on: TrainedOn,
+    ) -> Result<Self, TaskHmmError> {
+        Self::checked(n_features, start_row, duration_states, leaves, Family::Mixed(signatures), trained_on)
+    }
+
+    pub(crate) fn checked(
         n_features: usize,
         start_row: Option<Vec<f64>>,
         duration_states: usize,
@@ -331,18 +355,22 @@ impl Leaves {
                 message: format!("categorical signatures need at least 2 symbols for each of {n_features} features"),
             });
         }
+        family.check_blocks(n_features)?;
+        let features = family.features(n_features);
+        let n_var = family::n_gaussian(&features);
         let signature = |what: &str, v: &[f64]| match &family {
             Family::Gaussian(_) => check_finite(what, v, n_features, false),
             Family::Categorical(sym) => check_distributions(what, v, sym),
             Family::Poisson => check_rates(what, v, n_features),
             Family::Bernoulli => check_probabilities(what, v, n_features),
+            Family::Mixed(_) => family::check_row(what, v, &features),
         };
         if let Some(s) = &start_row {
             signature("start row signature", s)?;
         }
-        if let Family::Gaussian(v) = &family {
+        if let Some(v) = family.variances() {
             match (&start_row, &v.start_row) {
-                (Some(_), Some(sv)) => check_finite("start row variance", sv, n_features, true)?,
+                (Some(_), Some(sv)) => check_finite("start row variance", sv, n_var, true)?,
                 (None, None) => {}
                 _ => {
                     return Err(TaskHmmError::BadLeaves {
@@ -354,7 +382,7 @@ impl Leaves {
                 let Some(var) = v.leaves.get(name) else {
                     return Err(TaskHmmError::BadLeaves { message: format!("leaf `{name}` has no variance") });
                 };
-                check_finite(&format!("leaf `{name}` variance"), var, n_features, true)?;
+                check_finite(&format!("leaf `{name}` variance"), var, n_var, true)?;
             }
             if let Some(extra) = v.leaves.keys().find(|n| !leaves.contains_key(*n)) {
                 return Err(TaskHmmError::BadLeaves { message: format!("variance of unknown leaf `{extra}`") });
@@ -419,6 +447,11 @@ impl Leaves {
     /// [`TaskHmmError::BadLeaves`] for rates that are not valid
     /// ([`DeviationRates::validate`]).
     pub fn with_deviations(mut self, rates: Option<DeviationRates>) -> Result<Self, TaskHmmError> {
+        if let (Some(r), Family::Mixed(_)) = (&rates, &self.family) {
+            self.check_mixed_rows(r)?;
+            self.deviations = rates;
+            return Ok(self);
+        }
         if let Some(r) = rates.as_ref().filter(|_| self.family == Family::Poisson) {
             r.validate_rates()?;
             let foreign = r.foreign_rates.as_deref().ok_or_else(|| TaskHmmError::BadLeaves {
@@ -466,6 +499,41 @@ impl Leaves {
         Ok(self)
     }
 
+    /// The rows of deviation rates of mixed signatures: the pause
+    /// signature laid out as the leaves', Gaussian rows over the Gaussian
+    /// features exactly when there are some, foreign rates over the Poisson
+    /// features exactly when there are some.
+    fn check_mixed_rows(&self, r: &DeviationRates) -> Result<(), TaskHmmError> {
+        r.validate_rates()?;
+        let features = self.family.features(self.n_features);
+        family::check_row("deviation rates: the pause signature", &r.pause_signature, &features)?;
+        let n_gauss = family::n_gaussian(&features);
+        let n_pois = features.iter().filter(|&&x| x == Feature::Poisson).count();
+        match (&r.gaussian, n_gauss) {
+            (None, 0) => {}
+            (Some(g), n) if n > 0 => {
+                check_finite("deviation rates: the pause variance", &g.pause_variance, n, true)?;
+                check_finite("deviation rates: the foreign mean", &g.foreign_mean, n, false)?;
+                check_finite("deviation rates: the foreign variance", &g.foreign_variance, n, true)?;
+            }
+            _ => {
+                return Err(TaskHmmError::BadLeaves {
+                    message:
+                        "deviation rates of mixed signatures have Gaussian rows exactly when a feature is Gaussian"
+                            .into(),
+                });
+            }
+        }
+        match (&r.foreign_rates, n_pois) {
+            (None, 0) => Ok(()),
+            (Some(rates), n) if n > 0 => check_rates("deviation rates: the foreign rates", rates, n),
+            _ => Err(TaskHmmError::BadLeaves {
+                message: "deviation rates of mixed signatures have foreign rates exactly when a feature is Poisson"
+                    .into(),
+            }),
+        }
+    }
+
     /// The deviation rates, when the model has deviation states.
     #[must_use]
     pub fn deviations(&self) -> Option<&DeviationRates> {
@@ -486,20 +554,30 @@ impl Leaves {
             Family::Gaussian(_) => SignatureKind::Gaussian,
             Family::Categorical(_) => SignatureKind::Categorical,
             Family::Poisson => SignatureKind::Poisson,
+            Family::Mixed(_) => SignatureKind::Mixed,
         }
     }
 
-    /// The symbols of each feature of categorical signatures (`None` for
-    /// the other families).
+    /// The blocks of mixed signatures (`None` for one family).
     #[must_use]
-    pub fn symbols(&self) -> Option<&[usize]> {
-        if let Family::Categorical(s) = &self.family { Some(s) } else { None }
+    pub fn blocks(&self) -> Option<&[(SignatureKind, usize)]> {
+        if let Family::Mixed(m) = &self.family { Some(&m.blocks) } else { None }
     }
 
-    /// The variances of Gaussian signatures (`None` for the other families).
+    /// The symbols of each categorical feature: every feature's with
+    /// categorical signatures, the categorical features' with mixed ones
+    /// (`None` without categorical features).
+    #[must_use]
+    pub fn symbols(&self) -> Option<&[usize]> {
+        self.family.symbols()
+    }
+
+    /// The variances of the Gaussian features: every feature's with
+    /// Gaussian signatures, the Gaussian features' (in feature order) with
+    /// mixed ones (`None` without Gaussian features).
     #[must_use]
     pub fn variances(&self) -> Option<&Variances> {
-        if let Family::Gaussian(v) = &self.family { Some(v) } else { None }
+        self.family.variances()
     }
 
     /// The start row's signature, when the data have one.
@@ -663,7 +741,7 @@ impl TaskHmm {
                 (leaves.duration_states, leaves.duration_kind),
                 leaves.start_row.as_deref(),
                 variances,
-                leaves.symbols(),
+                &leaves.family.features(leaves.n_features),
                 dev,
             )?;
             let robust = Some((lay.parameters, lay.pause_group, lay.foreign_group));
@@ -734,30 +812,29 @@ impl TaskHmm {
             }
         }
         let n_groups = n_leaves + usize::from(states.start_row());
-        let emission = Mat::from_fn(n_groups, f, |g, j| {
-            if g < n_leaves { params[g].signature[j] } else { leaves.start_row.as_ref().map_or(0.5, |s| s[j]) }
-        });
-        let hmm = match &leaves.family {
-            Family::Categorical(symbols) => {
-                let mut sigs: Vec<&[f64]> = params.iter().map(|p| p.signature.as_slice()).collect();
-                sigs.extend(leaves.start_row.as_deref());
-                let emission = categorical_emission(&sigs, symbols)?;
-                SparseHmm::with_family(start, rows, groups.into_iter().map(Some).collect(), emission)?
-            }
-            Family::Poisson => {
-                let emission = Emission::Poisson(hmm_core::emission::Poisson::new(emission)?);
-                SparseHmm::with_family(start, rows, groups.into_iter().map(Some).collect(), emission)?
-            }
-            Family::Bernoulli => SparseHmm::new(start, rows, groups, emission)?,
-            Family::Gaussian(v) => {
-                let names = states.leaf_names();
-                let var = Mat::from_fn(n_groups, f, |g, j| {
-                    let row = if g < n_leaves { v.leaves.get(&names[g]) } else { v.start_row.as_ref() };
-                    row.map_or(1.0, |r| r[j])
-                });
-                let emission = Emission::Gaussian(Gaussian::diag(emission, &var)?);
-                SparseHmm::with_family(start, rows, groups.into_iter().map(Some).collect(), emission)?
-            }
+        let hmm = if leaves.family == Family::Bernoulli {
+            let emission = Mat::from_fn(n_groups, f, |g, j| {
+                if g < n_leaves { params[g].signature[j] } else { leaves.start_row.as_ref().map_or(0.5, |s| s[j]) }
+            });
+            SparseHmm::new(start, rows, groups, emission)?
+        } else {
+            let mut sigs: Vec<&[f64]> = params.iter().map(|p| p.signature.as_slice()).collect();
+            sigs.extend(leaves.start_row.as_deref());
+            let names = states.leaf_names();
+            let none = Vec::new();
+            let var: Vec<&[f64]> = (0..n_groups)
+                .map(|g| {
+                    let v = leaves.variances();
+                    let row = if g < n_leaves {
+                        v.and_then(|v| v.leaves.get(&names[g]))
+                    } else {
+                        v.and_then(|v| v.start_row.as_ref())
+                    };
+                    row.unwrap_or(&none).as_slice()
+                })
+                .collect();
+            let emission = family::emission_of(&leaves.family.features(f), &sigs, &var)?;
+            SparseHmm::with_family(start, rows, groups.into_iter().map(Some).collect(), emission)?
         };
         let hidden = pair
             .iter()
@@ -1107,6 +1184,10 @@ pub struct TaskFitConfig {
     /// [`SignatureInit::Segmental`] whatever [`TaskFitConfig::init`] says.
     /// Deviation states work with every family (module `deviations`).
     pub signatures: SignatureKind,
+    /// The blocks of [`SignatureKind::Mixed`] signatures, `(kind,
+    /// features)` in feature order (empty for one family): each block's
+    /// family fitted as above, the blocks independent given the leaf.
+    pub blocks: Vec<(SignatureKind, usize)>,
     /// How EM moves between iterations (default `None`: plain EM for the
     /// strict model with one frame per leaf or per-count durations;
     /// [`hmm_core::Acceleration::Squarem`] for the robust model and for
@@ -1138,13 +1219,65 @@ impl TaskFitConfig {
             deviations: false,
             acceleration: None,
             signatures: SignatureKind::Bernoulli,
+            blocks: Vec::new(),
         }
     }
-    /// Sets [`TaskFitConfig::signatures`].
+    /// Sets [`TaskFitConfig::signatures`] (one family for every feature;
+    /// [`TaskFitConfig::with_signature_blocks`] for mixed ones).
     #[must_use]
     pub fn with_signatures(mut self, v: SignatureKind) -> Self {
         self.signatures = v;
+        self.blocks.clear();
         self
+    }
+    /// Mixed signatures: blocks of consecutive features of different
+    /// families, `(kind, features)` in feature order
+    /// ([`TaskFitConfig::blocks`]); neighbouring blocks of one kind are
+    /// merged, and one block is that family alone.
+    #[must_use]
+    pub fn with_signature_blocks(mut self, blocks: Vec<(SignatureKind, usize)>) -> Self {
+        let mut merged: Vec<(SignatureKind, usize)> = Vec::with_capacity(blocks.len());
+        for (kind, n) in blocks {
+            match merged.last_mut() {
+                Some(last) if last.0 == kind && kind != SignatureKind::Mixed => last.1 += n,
+                _ => merged.push((kind, n)),
+            }
+        }
+        let blocks = merged;
+        if let [(kind, _)] = blocks.as_slice() {
+            return self.with_signatures(*kind);
+        }
+        self.signatures = SignatureKind::Mixed;
+        self.blocks = blocks;
+        self
+    }
+
+    /// The family of the signatures a fit of `sequences` (of `f` features)
+    /// learns, before any variance is known: each categorical feature's
+    /// symbols from the data.
+    fn family_of<S: Frames>(&self, sequences: &[S], f: usize) -> Result<Family, TaskHmmError> {
+        let placeholder = || Variances { leaves: BTreeMap::new(), start_row: None };
+        Ok(match self.signatures {
+            SignatureKind::Bernoulli => Family::Bernoulli,
+            SignatureKind::Gaussian => Family::Gaussian(placeholder()),
+            SignatureKind::Categorical => Family::Categorical(data_symbols(sequences, f)?),
+            SignatureKind::Poisson => Family::Poisson,
+            SignatureKind::Mixed => {
+                let mut m = MixedSignatures { blocks: self.blocks.clone(), symbols: Vec::new(), variances: None };
+                family::check_shapes(&m.blocks, f)?;
+                let mut at = 0;
+                for &(kind, count) in &self.blocks {
+                    if kind == SignatureKind::Categorical {
+                        m.symbols.extend(data_symbols_of(sequences, f, at..at + count)?);
+                    }
+                    at += count;
+                }
+                if self.blocks.iter().any(|b| b.0 == SignatureKind::Gaussian) {
+                    m.variances = Some(placeholder());
+                }
+                Family::Mixed(m)
+            }
+        })
     }
     /// Sets [`TaskFitConfig::acceleration`].
     #[must_use]
@@ -1259,17 +1392,20 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
         return Err(TaskHmmError::NoSequences);
     };
     let f = first.n_features();
-    let gaussian = cfg.signatures == SignatureKind::Gaussian;
-    let categorical = cfg.signatures == SignatureKind::Categorical;
-    let poisson = cfg.signatures == SignatureKind::Poisson;
-    // Categorical signatures: each feature's symbols, from the data.
-    let symbols = categorical.then(|| data_symbols(sequences, f)).transpose()?;
+    // The family, its categorical features' symbols from the data (the
+    // Gaussian variances come from the start and then from EM).
+    let base = cfg.family_of(sequences, f)?;
+    let features = base.features(f);
+    let non_bernoulli = base != Family::Bernoulli;
     // A signature nothing is known about: 1/2 per feature, or uniform
-    // over each feature's symbols.
-    let blank: Vec<f64> = match &symbols {
-        Some(sym) => sym.iter().flat_map(|&n| std::iter::repeat_n(1.0 / n as f64, n)).collect(),
-        None => vec![0.5; f],
-    };
+    // over each categorical feature's symbols.
+    let blank: Vec<f64> = features
+        .iter()
+        .flat_map(|&x| match x {
+            Feature::Categorical(n) => vec![1.0 / n as f64; n],
+            _ => vec![0.5],
+        })
+        .collect();
     let states = TaskStates::new(task, cfg.start_row)?;
     let offset = usize::from(cfg.start_row);
     let lens: Vec<usize> = sequences.iter().map(Frames::len).collect();
@@ -1307,11 +1443,7 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
     let warm = (kind == DurationKind::Phases && d > 1 && !cfg.deviations)
         .then(|| {
             let geometric = cfg.clone().with_durations(Durations::Learn { states: 1 }).with_init(
-                if cfg.init == SignatureInit::Random || gaussian || categorical || poisson {
-                    SignatureInit::Segmental
-                } else {
-                    cfg.init
-                },
+                if cfg.init == SignatureInit::Random || non_bernoulli { SignatureInit::Segmental } else { cfg.init },
             );
             fit(task, sequences, &geometric)
         })
@@ -1343,14 +1475,12 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
     let start_sig = cfg.start_row.then(|| {
         warm.as_ref().and_then(|w| w.model.leaves().start_row().map(<[f64]>::to_vec)).unwrap_or_else(|| blank.clone())
     });
-    let segmental = warm.is_none() && (cfg.init == SignatureInit::Segmental || gaussian || categorical || poisson);
+    let segmental = warm.is_none() && (cfg.init == SignatureInit::Segmental || non_bernoulli);
     let mut variances = warm.as_ref().and_then(|w| w.model.leaves().variances().cloned());
     let (params, start_sig) = if segmental {
-        let seg = segmental_signatures(&states, sequences, f, (gaussian || poisson, symbols.as_deref()));
-        // Poisson rates start above 0, so that no count is impossible.
-        let seg = if poisson { seg.with_means_at_least(MIN_VARIANCE) } else { seg };
+        let seg = segmental_signatures(&states, sequences, &features);
         let params = params.into_iter().zip(seg.means).map(|(p, signature)| LeafParams { signature, ..p }).collect();
-        if gaussian {
+        if family::n_gaussian(&features) > 0 {
             let names = states.leaf_names();
             variances = Some(Variances {
                 leaves: names.iter().cloned().zip(seg.variances).collect(),
@@ -1365,37 +1495,18 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
         task.leaves().iter().map(|l| l.name.clone()).zip(params.iter().cloned()).collect();
     let restarts = if warm.is_some() || segmental { 1 } else { cfg.restarts };
     let rates0 = cfg.deviations.then(|| {
-        let mut r = DeviationRates::initial(f, if d > 0 { per_leaf } else { 1.0 });
-        // Gaussian and Poisson rows: a pause starts where the leaves' means
-        // are lowest ("a pause shows little").
-        let lowest = || (0..f).map(|j| params.iter().map(|p| p.signature[j]).fold(f64::INFINITY, f64::min));
-        if let Some(v) = &variances {
-            // Gaussian rows: the pause with the leaves' mean variance; the
-            // foreign row is the data's marginal.
-            let n = params.len() as f64;
-            r.pause_signature = lowest().collect();
-            let pause_variance = (0..f).map(|j| v.leaves.values().map(|var| var[j]).sum::<f64>() / n).collect();
-            r.gaussian = Some(GaussianRows::background(sequences, pause_variance, MIN_VARIANCE));
-        }
-        if symbols.is_some() {
-            // Categorical rows: a pause starts as the start row looks (the
-            // person before the task), or uniform without one.
-            r.pause_signature = start_sig.clone().unwrap_or_else(|| blank.clone());
-        }
-        if poisson {
-            // Poisson rows (rates above 0): the foreign row is the data's
-            // mean count.
-            r.pause_signature = lowest().map(|x| x.max(MIN_VARIANCE)).collect();
-            let (mean, _) = deviations::marginal(sequences, f, MIN_VARIANCE);
-            r.foreign_rates = Some(mean.into_iter().map(|m| m.max(MIN_VARIANCE)).collect());
-        }
-        r
+        initial_rates(
+            DeviationRates::initial(f, if d > 0 { per_leaf } else { 1.0 }),
+            &features,
+            &params,
+            start_sig.as_deref().unwrap_or(&blank),
+            variances.as_ref(),
+            sequences,
+        )
     });
-    let family = match (variances, &symbols) {
-        (Some(v), _) => Family::Gaussian(v),
-        (None, Some(sym)) => Family::Categorical(sym.clone()),
-        (None, None) if poisson => Family::Poisson,
-        (None, None) => Family::Bernoulli,
+    let family = match variances {
+        Some(v) => base.with_variances(v),
+        None => base,
     };
     let leaves = Leaves::checked(f, start_sig, d, named, family, trained_on)?;
     let leaves = leaves.with_duration_kind(kind)?.with_deviations(rates0)?;
@@ -1414,6 +1525,8 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
     // Poisson rates: `(floor + N y_j) / N`, never 0 (hmmlearn's
     // `lambdas_prior`, with `lambdas_weight` 0).
     priors.poisson = (cfg.emission_floor, 0.0);
+    // Bernoulli blocks of mixed signatures: kept in `[floor, 1 - floor]`.
+    priors.bernoulli_floor = cfg.emission_floor;
     let sparse_cfg = SparseFitConfig::new()
         .with_priors(priors)
         .with_max_iterations(cfg.max_iterations)
@@ -1474,7 +1587,7 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
         r.e_steps += w.e_steps;
     }
     let n_leaves = task.n_leaves();
-    let (e, var) = signatures(&r.model)?;
+    let (e, var) = family::rows_of(r.model.emission())?;
     let row = |g: usize| group_row(&e, g);
     let (rates, stays) = match &init.robust {
         Some((_, pause, _)) => {
@@ -1497,7 +1610,7 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
     let family = match var {
         Some(var) => {
             let vrow = |g: usize| group_row(&var, g);
-            Family::Gaussian(Variances {
+            init.leaves.family.with_variances(Variances {
                 leaves: task.leaves().iter().enumerate().map(|(l, leaf)| (leaf.name.clone(), vrow(l))).collect(),
                 start_row: cfg.start_row.then(|| vrow(n_leaves)),
             })
@@ -1607,7 +1720,7 @@ impl TaskHmm {
         // Emission group `l` is the model's leaf `l`.
         let names = self.states.leaf_names();
         let (f, d) = (self.leaves.n_features, self.leaves.duration_states);
-        let (e, var) = signatures(&r.model)?;
+        let (e, var) = family::rows_of(r.model.emission())?;
         let pause_row = group_row(&e, *pause);
         let rows = pause_rows(self.leaves.deviations.as_ref(), var.as_ref(), *pause);
         let (mut rates, stays) =
@@ -1666,20 +1779,10 @@ fn strict_stays(
 struct Segmental {
     /// By leaf id.
     means: Vec<Vec<f64>>,
-    /// By leaf id (Gaussian signatures).
+    /// By leaf id, the Gaussian features' variances.
     variances: Vec<Vec<f64>>,
     start: Vec<f64>,
     start_variance: Vec<f64>,
-}
-
-impl Segmental {
-    /// The same with every mean (the start row's too) at least `min`.
-    fn with_means_at_least(mut self, min: f64) -> Self {
-        for m in self.means.iter_mut().chain(std::iter::once(&mut self.start)) {
-            m.iter_mut().for_each(|x| *x = x.max(min));
-        }
-        self
-    }
 }
 
 /// Smallest starting variance of a Gaussian signature (hmmlearn's
@@ -1687,14 +1790,13 @@ impl Segmental {
 const MIN_VARIANCE: f64 = 1e-3;
 
 /// The signatures of [`SignatureInit::Segmental`] (by leaf id) and of the
-/// start row: each segment's mean (Bernoulli: shrunk a tenth towards 0.5)
-/// and, for Gaussian signatures, its variance; lost values left out.
-fn segmental_signatures<S: Frames>(
-    states: &TaskStates,
-    sequences: &[S],
-    f: usize,
-    (gaussian, symbols): (bool, Option<&[usize]>),
-) -> Segmental {
+/// start row, each feature as its kind wants: a Bernoulli one the
+/// segment's mean shrunk a tenth towards 0.5, a Gaussian one its mean (and
+/// variance), a Poisson one its mean (at least [`MIN_VARIANCE`], so that
+/// no count is impossible), a categorical one its symbol frequencies plus
+/// one of each symbol; lost values left out.
+fn segmental_signatures<S: Frames>(states: &TaskStates, sequences: &[S], features: &[Feature]) -> Segmental {
+    let f = features.len();
     // The most probable trajectory, greedily.
     let mut order = Vec::new();
     let mut next = states.first();
@@ -1704,89 +1806,116 @@ fn segmental_signatures<S: Frames>(
     }
     let n = states.leaf_names().len();
     let offset = usize::from(states.start_row());
-    // `visit(segment, frame)` for every frame: the segments are leaf ids
-    // along `order`, the start row `n`.
-    let each_frame = |visit: &mut dyn FnMut(usize, &[f64])| {
-        let mut frame = vec![0.0; f];
-        for s in sequences {
-            let body = s.len().saturating_sub(offset);
-            for t in 0..s.len() {
-                let l =
-                    if t < offset { n } else { order[((t - offset) * order.len() / body.max(1)).min(order.len() - 1)] };
-                s.frame_values(t, &mut frame);
-                visit(l, &frame);
-            }
-        }
-    };
-    if let Some(sym) = symbols {
-        // Categorical: each segment's symbol frequencies per feature, plus
-        // one of each symbol.
-        let mut counts = vec![vec![0.0f64; sym.iter().sum()]; n + 1];
-        let starts: Vec<usize> = sym.iter().scan(0, |at, &k| Some(std::mem::replace(at, *at + k))).collect();
-        each_frame(&mut |l, frame| {
+    // Where each feature's entries begin in a signature.
+    let at: Vec<usize> = features.iter().scan(0, |a, x| Some(std::mem::replace(a, *a + x.width()))).collect();
+    let width: usize = features.iter().map(|x| x.width()).sum();
+    // Per segment (the leaf ids along `order`, the start row `n`): per
+    // feature the count of observed values, their sum and sum of squares;
+    // per categorical symbol its count.
+    let mut acc = vec![vec![(0.0f64, 0.0f64, 0.0f64); f]; n + 1];
+    let mut counts = vec![vec![0.0f64; width]; n + 1];
+    let mut frame = vec![0.0; f];
+    for s in sequences {
+        let body = s.len().saturating_sub(offset);
+        for t in 0..s.len() {
+            let l = if t < offset { n } else { order[((t - offset) * order.len() / body.max(1)).min(order.len() - 1)] };
+            s.frame_values(t, &mut frame);
             for (j, &y) in frame.iter().enumerate() {
-                if !y.is_nan() {
-                    counts[l][starts[j] + y as usize] += 1.0;
+                if y.is_nan() {
+                    continue;
+                }
+                if let Feature::Categorical(_) = features[j] {
+                    counts[l][at[j] + y as usize] += 1.0;
+                } else {
+                    let a = &mut acc[l][j];
+                    *a = (a.0 + 1.0, a.1 + y, a.2 + y * y);
                 }
             }
-        });
-        let freq = |c: &[f64]| -> Vec<f64> {
-            sym.iter()
-                .zip(&starts)
-                .flat_map(|(&k, &at)| {
-                    let total: f64 = c[at..at + k].iter().sum::<f64>() + k as f64;
-                    c[at..at + k].iter().map(move |x| (x + 1.0) / total)
-                })
-                .collect()
-        };
-        return Segmental {
-            means: counts[..n].iter().map(|c| freq(c)).collect(),
-            variances: Vec::new(),
-            start: freq(&counts[n]),
-            start_variance: Vec::new(),
-        };
+        }
     }
-    // Per segment: per feature the count of observed values, their sum and
-    // sum of squares.
-    let mut acc = vec![vec![(0.0, 0.0, 0.0); f]; n + 1];
-    each_frame(&mut |l, frame| {
-        for (a, &y) in acc[l].iter_mut().zip(frame) {
-            if !y.is_nan() {
-                *a = (a.0 + 1.0, a.1 + y, a.2 + y * y);
+    let row = |l: usize| -> Vec<f64> {
+        let mut out = Vec::with_capacity(width);
+        for (j, &x) in features.iter().enumerate() {
+            let (c, s1, _) = acc[l][j];
+            match x {
+                Feature::Bernoulli => out.push(if c > 0.0 { 0.05 + 0.9 * s1 / c } else { 0.5 }),
+                Feature::Gaussian => out.push(if c > 0.0 { s1 / c } else { 0.0 }),
+                Feature::Poisson => out.push((if c > 0.0 { s1 / c } else { 0.0 }).max(MIN_VARIANCE)),
+                Feature::Categorical(k) => {
+                    let c = &counts[l][at[j]..at[j] + k];
+                    let total: f64 = c.iter().sum::<f64>() + k as f64;
+                    out.extend(c.iter().map(|x| (x + 1.0) / total));
+                }
             }
         }
-    });
-    let mean = |a: &[(f64, f64, f64)]| -> Vec<f64> {
-        a.iter()
-            .map(|&(c, s1, _)| match (c > 0.0, gaussian) {
-                (false, true) => 0.0,
-                (false, false) => 0.5,
-                (true, true) => s1 / c,
-                (true, false) => 0.05 + 0.9 * s1 / c,
-            })
+        out
+    };
+    let var = |l: usize| -> Vec<f64> {
+        features
+            .iter()
+            .zip(&acc[l])
+            .filter(|(x, _)| **x == Feature::Gaussian)
+            .map(|(_, &(c, s1, s2))| if c > 0.0 { (s2 / c - (s1 / c).powi(2)).max(MIN_VARIANCE) } else { 1.0 })
             .collect()
     };
-    let var = |a: &[(f64, f64, f64)]| -> Vec<f64> {
-        a.iter().map(|&(c, s1, s2)| if c > 0.0 { (s2 / c - (s1 / c).powi(2)).max(MIN_VARIANCE) } else { 1.0 }).collect()
-    };
     Segmental {
-        means: acc[..n].iter().map(|a| mean(a)).collect(),
-        variances: acc[..n].iter().map(|a| var(a)).collect(),
-        start: mean(&acc[n]),
-        start_variance: var(&acc[n]),
+        means: (0..n).map(row).collect(),
+        variances: (0..n).map(var).collect(),
+        start: row(n),
+        start_variance: var(n),
     }
 }
 
-/// The categorical emission of `rows` (one per group: every feature's
-/// distribution over its `symbols[j]` symbols, one after the other).
-pub(crate) fn categorical_emission(rows: &[&[f64]], symbols: &[usize]) -> Result<Emission, TaskHmmError> {
-    let mut at = 0;
-    let mut probs = Vec::with_capacity(symbols.len());
-    for &n in symbols {
-        probs.push(Mat::from_fn(rows.len(), n, |g, s| rows[g][at + s]));
-        at += n;
+/// The deviation rates EM starts from: `r`'s rates and, feature by
+/// feature, the pause row where the leaves' means are lowest ("a pause
+/// shows little"; Bernoulli features keep `r`'s, categorical ones start as
+/// `start` looks: the person before the task), the Gaussian features'
+/// pause variance the leaves' mean variance, and the foreign row, fixed,
+/// the data's marginal (the Gaussian features' mean and variance, the
+/// Poisson features' mean count).
+fn initial_rates<S: Frames>(
+    mut r: DeviationRates,
+    features: &[Feature],
+    params: &[LeafParams],
+    start: &[f64],
+    variances: Option<&Variances>,
+    sequences: &[S],
+) -> DeviationRates {
+    if features.iter().all(|&x| x == Feature::Bernoulli) {
+        return r;
     }
-    Ok(Emission::Categorical(hmm_core::emission::Categorical::new(probs)?))
+    let (mean, var) = deviations::marginal(sequences, features.len(), MIN_VARIANCE);
+    let lowest = |at: usize| params.iter().map(|p| p.signature[at]).fold(f64::INFINITY, f64::min);
+    let (mut pause, mut gaussian, mut poisson) = (Vec::new(), Vec::new(), Vec::new());
+    let mut at = 0;
+    for (j, &x) in features.iter().enumerate() {
+        match x {
+            Feature::Bernoulli => pause.push(r.pause_signature[j]),
+            Feature::Gaussian => {
+                pause.push(lowest(at));
+                gaussian.push(j);
+            }
+            Feature::Poisson => {
+                pause.push(lowest(at).max(MIN_VARIANCE));
+                poisson.push(j);
+            }
+            Feature::Categorical(k) => pause.extend_from_slice(&start[at..at + k]),
+        }
+        at += x.width();
+    }
+    r.pause_signature = pause;
+    if let Some(v) = variances.filter(|_| !gaussian.is_empty()) {
+        let n = params.len() as f64;
+        r.gaussian = Some(GaussianRows {
+            pause_variance: (0..gaussian.len()).map(|i| v.leaves.values().map(|var| var[i]).sum::<f64>() / n).collect(),
+            foreign_mean: gaussian.iter().map(|&j| mean[j]).collect(),
+            foreign_variance: gaussian.iter().map(|&j| var[j]).collect(),
+        });
+    }
+    if !poisson.is_empty() {
+        r.foreign_rates = Some(poisson.iter().map(|&j| mean[j].max(MIN_VARIANCE)).collect());
+    }
+    r
 }
 
 /// The symbols of each feature of `sequences` for categorical signatures:
@@ -1796,12 +1925,21 @@ pub(crate) fn categorical_emission(rows: &[&[f64]], symbols: &[usize]) -> Result
 /// [`HmmError::BadValue`] (as [`TaskHmmError::Hmm`]) for a value that is
 /// not a symbol `0, 1, ..` (lost values, `NaN`, are allowed).
 fn data_symbols<S: Frames>(sequences: &[S], f: usize) -> Result<Vec<usize>, TaskHmmError> {
-    let mut top = vec![2usize; f];
+    data_symbols_of(sequences, f, 0..f)
+}
+
+/// [`data_symbols`] of the features `columns` of frames of `f` features.
+fn data_symbols_of<S: Frames>(
+    sequences: &[S],
+    f: usize,
+    columns: std::ops::Range<usize>,
+) -> Result<Vec<usize>, TaskHmmError> {
+    let mut top = vec![2usize; columns.len()];
     let mut frame = vec![0.0; f];
     for (i, s) in sequences.iter().enumerate() {
         for t in 0..s.len() {
             s.frame_values(t, &mut frame);
-            for (j, &y) in frame.iter().enumerate() {
+            for (j, &y) in frame.iter().enumerate().skip(columns.start).take(columns.len()) {
                 if y.is_nan() {
                     continue;
                 }
@@ -1814,7 +1952,7 @@ fn data_symbols<S: Frames>(sequences: &[S], f: usize) -> Result<Vec<usize>, Task
                         expected: "a symbol 0, 1, 2, ... (or NaN, lost)",
                     }));
                 }
-                top[j] = top[j].max(y as usize + 1);
+                top[j - columns.start] = top[j - columns.start].max(y as usize + 1);
             }
         }
     }
@@ -1833,35 +1971,4 @@ fn pause_rows(start: Option<&DeviationRates>, var: Option<&Mat<f64>>, pause: usi
 /// categorical ones every feature's distribution, wider than the features).
 fn group_row(e: &Mat<f64>, g: usize) -> Vec<f64> {
     (0..e.ncols()).map(|j| e[(g, j)]).collect()
-}
-
-/// The signatures of a fitted task-structured model, by group: Bernoulli
-/// probabilities, Gaussian means with their variances, or every feature's
-/// categorical distribution one after the other.
-fn signatures(model: &SparseHmm) -> Result<(Mat<f64>, Option<Mat<f64>>), TaskHmmError> {
-    match model.emission() {
-        Emission::Bernoulli(b) => Ok((b.probabilities().to_owned(), None)),
-        Emission::Gaussian(g) => {
-            let c = g.covars();
-            let var = Mat::from_fn(c.len(), g.means().ncols(), |k, j| c[k][(j, j)]);
-            Ok((g.means().to_owned(), Some(var)))
-        }
-        Emission::Poisson(p) => Ok((p.rates().to_owned(), None)),
-        Emission::Categorical(c) => {
-            let probs = c.probabilities();
-            let width: usize = c.n_symbols().iter().sum();
-            let mut out = Mat::zeros(probs[0].nrows(), width);
-            let mut at = 0;
-            for p in probs {
-                for g in 0..p.nrows() {
-                    for sym in 0..p.ncols() {
-                        out[(g, at + sym)] = p[(g, sym)];
-                    }
-                }
-                at += p.ncols();
-            }
-            Ok((out, None))
-        }
-        _ => Err(TaskHmmError::BadLeaves { message: "signatures are Bernoulli, Gaussian or categorical".into() }),
-    }
 }

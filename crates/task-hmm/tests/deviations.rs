@@ -378,7 +378,7 @@ fn em_fits_the_robust_model_on_gaussian_features() {
     let text = file.to_json();
     assert_eq!(&LeafModel::from_json(&text).unwrap().leaves, leaves);
     // Version 4 files have no Gaussian rows.
-    let old = text.replacen("\"version\": 5", "\"version\": 4", 1);
+    let old = text.replacen("\"version\": 6", "\"version\": 4", 1);
     assert_ne!(old, text);
     assert!(matches!(LeafModel::from_json(&old), Err(TaskHmmError::Format { .. })));
     // Adapting the rates keeps the leaves' Gaussian signatures.

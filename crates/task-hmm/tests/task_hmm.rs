@@ -706,28 +706,30 @@ fn leaf_model_file_round_trips_and_rejects_bad_files() {
         let text = m.to_json();
         assert_eq!(LeafModel::from_json(&text).unwrap(), m);
         // Damaged copies are errors that say what is wrong.
-        let bad = text.replacen("\"version\": 5", "\"version\": 7", 1);
+        let bad = text.replacen("\"version\": 6", "\"version\": 7", 1);
         assert!(
             matches!(LeafModel::from_json(&bad), Err(TaskHmmError::Format { message }) if message.contains("version"))
         );
         // Files of version 1 (before deviation rates), 2 (before
         // `duration_kind`), 3 (before `signatures`) and 4 (before the
-        // rates of Gaussian signatures) read the same.
-        assert_eq!(LeafModel::from_json(&text.replacen("\"version\": 5", "\"version\": 4", 1)).unwrap(), m);
+        // rates of Gaussian signatures) and 5 (before mixed signatures)
+        // read the same.
+        assert_eq!(LeafModel::from_json(&text.replacen("\"version\": 6", "\"version\": 5", 1)).unwrap(), m);
+        assert_eq!(LeafModel::from_json(&text.replacen("\"version\": 6", "\"version\": 4", 1)).unwrap(), m);
         let v3 = text.replacen("\n  \"signatures\": \"bernoulli\",", "", 1);
         assert_ne!(v3, text);
-        assert_eq!(LeafModel::from_json(&v3.replacen("\"version\": 5", "\"version\": 3", 1)).unwrap(), m);
+        assert_eq!(LeafModel::from_json(&v3.replacen("\"version\": 6", "\"version\": 3", 1)).unwrap(), m);
         let old = v3.replacen("\n  \"duration_kind\": \"counts\",", "", 1);
         assert_ne!(old, v3);
         for v in [1, 2] {
             assert_eq!(
-                LeafModel::from_json(&old.replacen("\"version\": 5", &format!("\"version\": {v}"), 1)).unwrap(),
+                LeafModel::from_json(&old.replacen("\"version\": 6", &format!("\"version\": {v}"), 1)).unwrap(),
                 m
             );
         }
         // ... but not with a field they did not have.
-        assert!(LeafModel::from_json(&v3.replacen("\"version\": 5", "\"version\": 2", 1)).is_err());
-        assert!(LeafModel::from_json(&text.replacen("\"version\": 5", "\"version\": 3", 1)).is_err());
+        assert!(LeafModel::from_json(&v3.replacen("\"version\": 6", "\"version\": 2", 1)).is_err());
+        assert!(LeafModel::from_json(&text.replacen("\"version\": 6", "\"version\": 3", 1)).is_err());
         let bad = text.replacen("\"signatures\": \"bernoulli\"", "\"signatures\": \"gamma\"", 1);
         assert!(
             matches!(LeafModel::from_json(&bad), Err(TaskHmmError::Format { message }) if message.contains("signatures"))
@@ -1076,7 +1078,7 @@ fn fit_recovers_categorical_signatures() {
     let text = file.to_json();
     assert!(text.contains("\"signatures\": \"categorical\""), "{text}");
     assert_eq!(&LeafModel::from_json(&text).unwrap().leaves, leaves);
-    assert!(LeafModel::from_json(&text.replacen("\"version\": 5", "\"version\": 4", 1)).is_err());
+    assert!(LeafModel::from_json(&text.replacen("\"version\": 6", "\"version\": 4", 1)).is_err());
     // A feature that always shows symbol 0 still has 2 symbols.
     let constant: Vec<Recording> = data[..200]
         .iter()

@@ -436,7 +436,7 @@ impl Config {
         let family = match &raw.observation.features {
             None => "binary".to_owned(),
             Some(f) => {
-                if let Err(e) = f.get_ref().parse::<obsgen::Features>() {
+                if let Err(e) = f.get_ref().parse::<obsgen::Features>().and_then(|x| x.validate_for(features)) {
                     bail!("{}: `observation.features`: {e}", at(f.span()));
                 }
                 f.get_ref().clone()

@@ -120,6 +120,21 @@ fn to_sequence(t: &Trajectory) -> anyhow::Result<Sequence> {
     Ok(Sequence::new(t.n_features, t.frames.clone())?)
 }
 
+/// The task-structured model's signatures of features of `family`: one
+/// block per block of mixed features.
+fn signature_blocks(family: &obsgen::Features, f: usize) -> Vec<(SignatureKind, usize)> {
+    let kind = |family: &obsgen::Features| match family {
+        obsgen::Features::Binary => SignatureKind::Bernoulli,
+        obsgen::Features::Categorical { .. } => SignatureKind::Categorical,
+        obsgen::Features::Poisson { .. } => SignatureKind::Poisson,
+        _ => SignatureKind::Gaussian,
+    };
+    match family {
+        obsgen::Features::Mixed(blocks) => blocks.iter().map(|(n, b)| (kind(b), *n)).collect(),
+        one => vec![(kind(one), f)],
+    }
+}
+
 /// The 0/1 sequences of trajectories: the paper's frames; real ones
 /// binarised at 0.5 (the paper's reduction, when nothing is lost); none
 /// for frames with lost values.
@@ -127,7 +142,9 @@ fn sequences(p: &Prepared, traj: &[Trajectory]) -> anyhow::Result<Vec<Sequence>>
     if p.cfg.binary_frames() {
         return traj.iter().map(to_sequence).collect();
     }
-    let counts = matches!(p.cfg.family(), obsgen::Features::Categorical { .. } | obsgen::Features::Poisson { .. });
+    let family = p.cfg.family();
+    let counts = (0..p.cfg.features)
+        .any(|j| matches!(family.family(j), obsgen::Features::Categorical { .. } | obsgen::Features::Poisson { .. }));
     if !p.cfg.observation.dropout.is_empty() || counts {
         return Ok(Vec::new());
     }
@@ -446,11 +463,15 @@ fn family_cell(p: &Prepared, run: usize, states: usize, train: usize, data: &Run
     let rs = run_seed(p, run);
     let em = &p.cfg.em;
     let f = p.cfg.features;
-    let kind = match p.cfg.family() {
+    let kind_of = |family: &obsgen::Features, f: usize| match *family {
         obsgen::Features::Categorical { symbols, .. } => Kind::Categorical { symbols: vec![symbols; f] },
         obsgen::Features::Poisson { .. } => Kind::Poisson { features: f },
         obsgen::Features::Binary => Kind::Bernoulli { features: f },
         _ => Kind::Gaussian { covariance: Covariance::Diag, features: f, min_covar: 1e-3 },
+    };
+    let kind = match p.cfg.family() {
+        obsgen::Features::Mixed(blocks) => Kind::Independent(blocks.iter().map(|(n, b)| kind_of(b, *n)).collect()),
+        one => kind_of(&one, f),
     };
     let mut priors = hmm_core::emission::Priors::default();
     priors.bernoulli_floor = em.emission_floor;
@@ -642,12 +663,7 @@ pub(crate) fn compute_task_hmm(p: &Prepared, run: usize, train: usize, robust: b
         .with_init(if s.init == "data" { SignatureInit::Data { frames: s.init_frames } } else { SignatureInit::Random })
         .with_deviations(robust)
         .with_parallelism(Par::Seq)
-        .with_signatures(match p.cfg.family() {
-            obsgen::Features::Binary => SignatureKind::Bernoulli,
-            obsgen::Features::Categorical { .. } => SignatureKind::Categorical,
-            obsgen::Features::Poisson { .. } => SignatureKind::Poisson,
-            _ => SignatureKind::Gaussian,
-        });
+        .with_signature_blocks(signature_blocks(&p.cfg.family(), p.cfg.features));
     let name = if robust && s.deviations == "compare" { "task_hmm_robust" } else { "task_hmm" };
     let fitted = if p.cfg.binary_frames() {
         task_hmm::fit(&p.train, &data.train_seqs, &cfg)
