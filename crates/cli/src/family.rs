@@ -85,14 +85,9 @@ impl std::str::FromStr for Spec {
 }
 
 impl Spec {
-    /// The paper's model alone.
-    pub fn is_bernoulli(&self) -> bool {
-        self.0.len() == 1 && self.0[0].0 == Family::Bernoulli
-    }
-
-    /// The emission kind for `f` columns of `recs` (categorical symbols
-    /// from the data), or an error naming the flag.
-    fn kind(&self, f: usize, recs: &[Recording], min_covar: f64) -> anyhow::Result<Kind> {
+    /// Every block with its column count for `f` columns (the block
+    /// without a count takes the columns left), or an error naming the flag.
+    pub fn counts(&self, f: usize) -> anyhow::Result<Vec<(Family, usize)>> {
         let fixed: usize = self.0.iter().filter_map(|(_, n)| *n).sum();
         let open = self.0.iter().any(|(_, n)| n.is_none());
         if fixed > f || (!open && fixed != f) || (open && fixed == f) {
@@ -102,10 +97,20 @@ impl Spec {
                 format!("the blocks take {fixed} columns{}, the data have {f}", if open { " and more" } else { "" }),
             ));
         }
+        Ok(self.0.iter().map(|&(family, n)| (family, n.unwrap_or(f - fixed))).collect())
+    }
+
+    /// The paper's model alone.
+    pub fn is_bernoulli(&self) -> bool {
+        self.0.len() == 1 && self.0[0].0 == Family::Bernoulli
+    }
+
+    /// The emission kind for `f` columns of `recs` (categorical symbols
+    /// from the data), or an error naming the flag.
+    fn kind(&self, f: usize, recs: &[Recording], min_covar: f64) -> anyhow::Result<Kind> {
         let mut at = 0;
         let mut kinds = Vec::with_capacity(self.0.len());
-        for &(family, n) in &self.0 {
-            let n = n.unwrap_or(f - fixed);
+        for (family, n) in self.counts(f)? {
             kinds.push(match family {
                 Family::Gaussian(covariance) => Kind::Gaussian { covariance, features: n, min_covar },
                 Family::Poisson => Kind::Poisson { features: n },

@@ -82,6 +82,13 @@ impl Data {
             Data::Values(r) => r.iter().map(Recording::len).sum(),
         }
     }
+    /// Features per frame (`None` for no sequence).
+    fn n_features(&self) -> Option<usize> {
+        match self {
+            Data::Binary(s) => s.first().map(Sequence::n_features),
+            Data::Values(r) => r.first().map(Recording::n_features),
+        }
+    }
 }
 
 /// `$body` with `$x` bound to the frames of either kind.
@@ -185,7 +192,15 @@ pub fn fit(a: &FitTask<'_>) -> anyhow::Result<()> {
     if !(0.0..0.5).contains(&a.emission_floor) {
         return Err(input_error("--emission-floor", None, format!("{} is not in [0, 0.5)", a.emission_floor)));
     }
+    // Blocks of columns of different families (`binary*2,gaussian*3`): the
+    // counts are resolved once the data's columns are known.
+    let blocks = if a.emission.contains(',') || a.emission.contains('*') {
+        Some(a.emission.parse::<crate::family::Spec>().map_err(|e| input_error("--emission", None, e))?)
+    } else {
+        None
+    };
     let (kind, strict) = match a.emission {
+        _ if blocks.is_some() => (SignatureKind::Mixed, false),
         "bernoulli" => (SignatureKind::Bernoulli, true),
         "binary" => (SignatureKind::Bernoulli, false),
         "gaussian" => (SignatureKind::Gaussian, false),
@@ -196,7 +211,7 @@ pub fn fit(a: &FitTask<'_>) -> anyhow::Result<()> {
                 "--emission",
                 None,
                 format!(
-                    "`{other}`: the task-structured model's signatures are bernoulli, binary, gaussian, categorical or poisson"
+                    "`{other}`: the task-structured model's signatures are bernoulli, binary, gaussian, categorical or poisson, or blocks of them (`binary*2,gaussian*3`)"
                 ),
             ));
         }
@@ -204,8 +219,30 @@ pub fn fit(a: &FitTask<'_>) -> anyhow::Result<()> {
     let mut rdr = open_data(a.data)?;
     let (data, _) = read_all(&mut rdr, kind, strict)?;
     let par = if a.threads == 1 { Par::Seq } else { Par::rayon(a.threads) };
-    let cfg = TaskFitConfig::new()
-        .with_signatures(kind)
+    let cfg = match &blocks {
+        Some(spec) => {
+            use crate::family::Family;
+            let f = data.n_features().unwrap_or(0);
+            let blocks = spec
+                .counts(f)?
+                .into_iter()
+                .map(|(family, n)| match family {
+                    Family::Binary => Ok((SignatureKind::Bernoulli, n)),
+                    Family::Gaussian(hmm_core::emission::Covariance::Diag) => Ok((SignatureKind::Gaussian, n)),
+                    Family::Categorical => Ok((SignatureKind::Categorical, n)),
+                    Family::Poisson => Ok((SignatureKind::Poisson, n)),
+                    _ => Err(input_error(
+                        "--emission",
+                        None,
+                        "the task-structured model's blocks are binary, gaussian (a variance per feature), categorical or poisson",
+                    )),
+                })
+                .collect::<anyhow::Result<Vec<_>>>()?;
+            TaskFitConfig::new().with_signature_blocks(blocks)
+        }
+        None => TaskFitConfig::new().with_signatures(kind),
+    };
+    let cfg = cfg
         .with_start_row(a.start_row)
         .with_durations(durations)
         .with_restarts(a.restarts.max(1))

@@ -1194,6 +1194,65 @@ fn task_model_on_categorical_data() {
     assert_eq!(decoded.lines().count(), 101);
 }
 
+/// Mixed sensors (`--observation binary*2,gaussian:0.5*2,categorical:3:0.7*1`,
+/// 10 % lost): `fit --task --emission binary*2,gaussian*2,categorical`
+/// learns mixed signatures, streamed predictions equal the library's, and
+/// a value of the wrong kind for its block or blocks that do not cover the
+/// columns are named, with no file left.
+#[test]
+fn task_model_on_mixed_data() {
+    let dir = tmp("task-mixed");
+    let (train, leaves, labeled) = (dir.join("train.csv"), dir.join("leaves.json"), dir.join("labeled.json"));
+    let chair = tasks().join("chair.toml");
+    ok(bin()
+        .args(["simulate", "--task"])
+        .arg(&chair)
+        .args(["--sequences", "150", "--seed", "4", "--dropout", "0.1"])
+        .args(["--observation", "binary*2,gaussian:0.5*2,categorical:3:0.7*1", "-o"])
+        .arg(&train)
+        .output()
+        .unwrap());
+    let fit = |data: &Path, emission: &str, out: &Path| {
+        bin()
+            .arg("fit")
+            .arg(data)
+            .arg("--task")
+            .arg(&chair)
+            .args(["--emission", emission, "--restarts", "1", "--max-iterations", "40", "-o"])
+            .arg(out)
+            .output()
+            .unwrap()
+    };
+    ok(fit(&train, "binary*2,gaussian*2,categorical", &leaves));
+    let file = task_hmm::LeafModel::from_json(&std::fs::read_to_string(&leaves).unwrap()).unwrap();
+    use task_hmm::SignatureKind as K;
+    assert_eq!(file.leaves.signature_kind(), K::Mixed);
+    assert_eq!(file.leaves.blocks(), Some(&[(K::Bernoulli, 2), (K::Gaussian, 2), (K::Categorical, 1)][..]));
+    assert_eq!(file.leaves.symbols(), Some(&[3usize][..]));
+    ok(bin().arg("label").arg(&leaves).arg(&train).arg("--task").arg(&chair).arg("-o").arg(&labeled).output().unwrap());
+    let text = std::fs::read_to_string(&train).unwrap();
+    let (out, rows) = stream_first_sequence(&labeled, &chair, &text);
+    assert_streamed_as_the_library(&labeled, &chair, &out, &rows);
+    // A 0.5 in a binary column: named by sequence, frame and feature.
+    let broken = dir.join("broken.csv");
+    let mut lines: Vec<String> = text.lines().map(str::to_owned).collect();
+    let mut cells: Vec<String> = lines[2].split(',').map(str::to_owned).collect();
+    cells[3] = "0.5".into();
+    lines[2] = cells.join(",");
+    std::fs::write(&broken, lines.join("\n") + "\n").unwrap();
+    for (data, emission, says) in [
+        (&broken, "binary*2,gaussian*2,categorical", "feature 1 = 0.5"),
+        (&train, "binary*2,gaussian*2", "the blocks take 4 columns, the data have 5"),
+        (&train, "binary*2,gaussian:full*2,categorical", "gaussian (a variance per feature)"),
+    ] {
+        let o = fit(data, emission, &dir.join("never.json"));
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert!(err.contains(says), "{emission}: {err}");
+        assert!(!dir.join("never.json").exists());
+    }
+}
+
 /// `predict MODEL --task TASK` fed the first sequence of a data file's
 /// text (5 features; lost values as empty fields): its output, and the
 /// data rows streamed.

@@ -328,6 +328,14 @@ impl TaskFrames {
             Self::Values(r) => r.iter().map(Recording::len).collect(),
         }
     }
+
+    /// Features per frame (0 without frames).
+    fn n_features(&self) -> usize {
+        match self {
+            Self::Binary(s) => s.first().map_or(0, Sequence::n_features),
+            Self::Values(r) => r.first().map_or(0, Recording::n_features),
+        }
+    }
 }
 
 /// `$body` with `$x` bound to the frames of either kind (a slice of
@@ -357,9 +365,47 @@ fn task_rows<'py, E: std::fmt::Display + Send>(
     }
 }
 
-/// `emission` of [`TaskHMM::fit`].
+/// `emission` of [`TaskHMM::fit`]: one family, or [`SignatureKind::Mixed`]
+/// for blocks (`FAMILY*N` joined by commas).
 fn signature_kind(emission: &str) -> PyResult<SignatureKind> {
+    if emission.contains(',') || emission.contains('*') {
+        return Ok(SignatureKind::Mixed);
+    }
     emission.parse().map_err(|e: String| value_error(format!("emission: {e}")))
+}
+
+/// The blocks of `emission` for frames of `f` features: `[(kind, f)]` for
+/// one family; blocks `FAMILY*N` joined by commas, one of which may leave
+/// out its count and take the features left.
+fn signature_blocks(emission: &str, f: usize) -> PyResult<Vec<(SignatureKind, usize)>> {
+    let kind = signature_kind(emission)?;
+    if kind != SignatureKind::Mixed {
+        return Ok(vec![(kind, f)]);
+    }
+    let mut blocks = Vec::new();
+    for b in emission.split(',') {
+        let (name, n) = match b.trim().rsplit_once('*') {
+            Some((name, n)) => {
+                let n = n.trim().parse::<usize>().ok().filter(|&n| n > 0);
+                (
+                    name,
+                    Some(n.ok_or_else(|| value_error(format!("emission: `{b}`: a count of features is 1 or more")))?),
+                )
+            }
+            None => (b, None),
+        };
+        let kind: SignatureKind = name.parse().map_err(|e: String| value_error(format!("emission: {e}")))?;
+        blocks.push((kind, n));
+    }
+    let fixed: usize = blocks.iter().filter_map(|b| b.1).sum();
+    let open = blocks.iter().filter(|b| b.1.is_none()).count();
+    if open > 1 || fixed > f || (open == 0 && fixed != f) || (open == 1 && fixed == f) {
+        return Err(value_error(format!(
+            "emission: the blocks `{emission}` take {fixed} features{}, X has {f} (at most one block may leave out its count)",
+            if open > 0 { " and more" } else { "" }
+        )));
+    }
+    Ok(blocks.into_iter().map(|(k, n)| (k, n.unwrap_or(f - fixed))).collect())
 }
 
 /// The Bayes floor: the exact predictor that knows the task and the true
@@ -513,7 +559,7 @@ impl TaskHMM {
         let kind = signature_kind(emission)?;
         let frames = TaskFrames::of(X, lengths, kind != SignatureKind::Bernoulli)?;
         let cfg = TaskFitConfig::new()
-            .with_signatures(kind)
+            .with_signature_blocks(signature_blocks(emission, frames.n_features())?)
             .with_start_row(start_row)
             .with_durations(match duration_states {
                 None => Durations::Auto,
@@ -650,21 +696,29 @@ impl TaskHMM {
     /// What the signatures are: `"bernoulli"` (P(feature = 1)),
     /// `"gaussian"` (the features' means, with `variances`),
     /// `"categorical"` (each feature's distribution over its symbols, one
-    /// after the other, with `symbols`) or `"poisson"` (each feature's
-    /// rate).
+    /// after the other, with `symbols`), `"poisson"` (each feature's
+    /// rate) or `"mixed"` (blocks of these, `blocks`: every feature's
+    /// entries one after the other).
     #[getter]
     fn emission(&self) -> &'static str {
         self.model.leaves().signature_kind().name()
     }
 
-    /// Each feature's number of symbols, for categorical signatures
-    /// (`None` for the others).
+    /// Each categorical feature's number of symbols (`None` without
+    /// categorical features).
     #[getter]
     fn symbols(&self) -> Option<Vec<usize>> {
         self.model.leaves().symbols().map(<[usize]>::to_vec)
     }
 
-    /// `{leaf: variances}` of Gaussian signatures (`None` for the others).
+    /// `[(family, features)]` of mixed signatures, in feature order
+    /// (`None` for one family).
+    #[getter]
+    fn blocks(&self) -> Option<Vec<(&'static str, usize)>> {
+        self.model.leaves().blocks().map(|b| b.iter().map(|&(k, n)| (k.name(), n)).collect())
+    }
+
+    /// `{leaf: variances}` of the Gaussian features (`None` without any).
     #[getter]
     fn variances<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
         let Some(v) = self.model.leaves().variances() else { return Ok(None) };

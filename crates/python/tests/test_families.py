@@ -550,6 +550,39 @@ def test_task_hmm_on_categorical_detectors_is_near_the_floor(tmp_path):
     assert sum(robust.deviations.values()) == pytest.approx(0.15, abs=0.06), robust.deviations
 
 
+def test_task_hmm_on_mixed_sensors_is_near_the_floor(tmp_path):
+    """`TaskHMM.fit(..., emission="binary*2,gaussian*2,categorical")` on two
+    binary detectors, two continuous positions and a tool detector, values
+    lost: near the floor that knows the sensors on both chair orders; the
+    blocks survive save/load; blocks that do not cover X are named."""
+    import pathlib
+
+    root = pathlib.Path(__file__).resolve().parents[3] / "configs" / "tasks"
+    chair, other = sp.Task.load(root / "chair.toml"), sp.Task.load(root / "chair_transfer.toml")
+    sigs = sp.signatures(chair, 5, 7)
+    obs = dict(observation="binary*2,gaussian:0.5*2,categorical:3:0.7*1", dropout=0.1)
+    X, lengths, Y = sp.simulate(chair, 300, seed=1, signatures=sigs, **obs)
+    seen = X[~np.isnan(X[:, 0])]
+    assert np.all(np.isin(seen[:, 0], [0.0, 1.0]))
+    model = sp.TaskHMM.fit(chair, X, lengths, emission="binary*2,gaussian*2,categorical", n_iter=60)
+    assert model.emission == "mixed"
+    assert model.blocks == [("bernoulli", 2), ("gaussian", 2), ("categorical", 1)]
+    assert model.symbols == [3]
+    assert all(s.shape == (7,) for s in model.signatures.values())
+    assert all(v.shape == (2,) and np.all(v > 0) for v in model.variances.values())
+    ends = np.cumsum(lengths)
+    model = model.label(X[: ends[9]], lengths[:10], Y[: ends[9]], chair.behaviours)
+    for task in (chair, other):
+        _near_the_floor(model if task is chair else model.on(task), task, sigs, obs)
+    model.save(tmp_path / "m.json")
+    back = sp.TaskHMM.load(tmp_path / "m.json", chair)
+    assert back.blocks == model.blocks
+    np.testing.assert_array_equal(back.predict_proba(X[:50], [50], pooling="per_leaf"),
+                                  model.predict_proba(X[:50], [50], pooling="per_leaf"))
+    with pytest.raises(ValueError, match="take 4 features, X has 5"):
+        sp.TaskHMM.fit(chair, X, lengths, emission="binary*2,gaussian*2")
+
+
 def test_task_hmm_on_counts_is_near_the_floor():
     """`TaskHMM.fit(..., emission="poisson")` on event counts: a rate per
     leaf and feature, near the floor that knows the rates; the robust form

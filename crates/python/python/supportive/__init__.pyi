@@ -398,13 +398,17 @@ class TaskHMM:
         or each feature's mean (``"gaussian"``)."""
     @property
     def emission(self) -> str:
-        """``"bernoulli"``, ``"gaussian"``, ``"categorical"`` or ``"poisson"``."""
+        """``"bernoulli"``, ``"gaussian"``, ``"categorical"``, ``"poisson"`` or
+        ``"mixed"`` (``blocks``)."""
     @property
     def symbols(self) -> Optional[list[int]]:
-        """Each feature's number of symbols (categorical signatures only)."""
+        """Each categorical feature's number of symbols (``None`` without any)."""
+    @property
+    def blocks(self) -> Optional[list[tuple[str, int]]]:
+        """``[(family, features)]`` of mixed signatures (``None`` for one family)."""
     @property
     def variances(self) -> Optional[dict[str, np.ndarray]]:
-        """``{leaf: variances}`` of Gaussian signatures (``None`` for the others)."""
+        """``{leaf: variances}`` of the Gaussian features (``None`` without any)."""
     @property
     def durations(self) -> dict[str, np.ndarray]:
         """``{leaf: stay}``: P(another frame after the c-th), per frame count
@@ -447,8 +451,11 @@ class TaskHMM:
         too: a categorical pause row, a uniform foreign row).
         ``emission="poisson"``: counts, a rate per leaf and feature (the
         robust model too: a Poisson pause row, the data's mean count as the
-        foreign row). NaN in ``X`` is a lost value, marginalised by every
-        method."""
+        foreign row). Blocks of consecutive features of these families,
+        ``"FAMILY*N"`` joined by commas (``emission="binary*2,gaussian*3"``;
+        one block may leave out its count and take the features left):
+        mixed signatures, each block as its family alone (the robust model
+        too). NaN in ``X`` is a lost value, marginalised by every method."""
     @property
     def deviations(self) -> Optional[dict[str, float]]:
         """The learned rates per step (``None`` for the strict model)."""
