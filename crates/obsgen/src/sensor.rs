@@ -109,6 +109,29 @@ impl Features {
         }
     }
 
+    /// `n_features` Gaussian features whose standard deviations are drawn
+    /// one per feature, in feature order, uniformly from `[min, max]` with
+    /// `rng` (one uniform each): a `Mixed` set of one-feature Gaussian
+    /// blocks, sensors of different precision.
+    ///
+    /// # Errors
+    /// [`ObsError::BadFeatures`] unless `0 < min <= max`, both finite, and
+    /// `n_features >= 1`.
+    pub fn gaussian_spreads<R: Rng + ?Sized>(
+        n_features: usize,
+        min: f64,
+        max: f64,
+        rng: &mut R,
+    ) -> Result<Self, ObsError> {
+        if !(min.is_finite() && max.is_finite() && min > 0.0 && min <= max) || n_features == 0 {
+            return Err(ObsError::BadFeatures(format!(
+                "gaussian spreads {min}..{max} for {n_features} features: need 0 < min <= max and a feature"
+            )));
+        }
+        let blocks = (0..n_features).map(|_| (1, Self::Gaussian { sd: min + (max - min) * unit(rng) })).collect();
+        Ok(Self::Mixed(blocks))
+    }
+
     /// The family of feature `j`: its block's for [`Features::Mixed`] (the
     /// last block's past the blocks' features), `self` otherwise. Never
     /// `Mixed`.

@@ -344,3 +344,31 @@ fn mixed_blocks_draw_each_feature_by_its_block_s_law() {
     let e = simulate_many(&task, &sigs, &cfg, 1, 1).unwrap_err().to_string();
     assert!(e.contains("describe 3 features") && e.contains("have 4"), "{e}");
 }
+
+/// Gaussian spreads drawn per feature: within the range, the same for the
+/// same seed, different across features; a bad range refused.
+#[test]
+fn gaussian_spreads_are_drawn_per_feature_within_the_range() {
+    let sds = |seed: u64| -> Vec<f64> {
+        match Features::gaussian_spreads(6, 0.3, 0.8, &mut seed::rng(seed)).unwrap() {
+            Features::Mixed(blocks) => blocks
+                .iter()
+                .map(|b| match b {
+                    (1, Features::Gaussian { sd }) => *sd,
+                    other => panic!("{other:?}"),
+                })
+                .collect(),
+            other => panic!("{other:?}"),
+        }
+    };
+    let a = sds(4);
+    assert_eq!(a, sds(4));
+    assert_ne!(a, sds(5));
+    assert!(a.iter().all(|&sd| (0.3..=0.8).contains(&sd)), "{a:?}");
+    assert!(a.windows(2).any(|w| w[0] != w[1]));
+    let same = Features::gaussian_spreads(2, 0.5, 0.5, &mut seed::rng(1)).unwrap();
+    assert_eq!(same, Features::Mixed(vec![(1, Features::Gaussian { sd: 0.5 }); 2]));
+    for (min, max, n) in [(0.0, 1.0, 3), (0.5, 0.4, 3), (0.2, f64::INFINITY, 3), (0.2, 0.4, 0)] {
+        assert!(Features::gaussian_spreads(n, min, max, &mut seed::rng(1)).is_err(), "{min} {max} {n}");
+    }
+}

@@ -92,6 +92,25 @@ impl Family {
         }
     }
 
+    /// The entries of a signature of `n` features, without expanding
+    /// them (a file may claim any `n`: checked against the signatures it
+    /// shows before [`Family::features`] allocates).
+    pub(crate) fn width(&self, n: usize) -> usize {
+        match self {
+            Self::Categorical(sym) => sym.iter().fold(0usize, |a, &s| a.saturating_add(s)),
+            Self::Mixed(m) => {
+                let symbols = m.symbols.iter().fold(0usize, |a, &s| a.saturating_add(s));
+                let others = m
+                    .blocks
+                    .iter()
+                    .filter(|b| b.0 != SignatureKind::Categorical)
+                    .fold(0usize, |a, b| a.saturating_add(b.1));
+                symbols.saturating_add(others)
+            }
+            _ => n,
+        }
+    }
+
     /// The variances of the Gaussian features, when there are any.
     pub(crate) fn variances(&self) -> Option<&Variances> {
         match self {

@@ -356,6 +356,20 @@ impl Leaves {
             });
         }
         family.check_blocks(n_features)?;
+        // Every signature's length before the features are expanded (a
+        // file may claim any number of them).
+        let width = family.width(n_features);
+        for (what, v) in start_row
+            .iter()
+            .map(|s| ("start row signature".to_owned(), s))
+            .chain(leaves.iter().map(|(name, p)| (format!("leaf `{name}` signature"), &p.signature)))
+        {
+            if v.len() != width {
+                return Err(TaskHmmError::BadLeaves {
+                    message: format!("{what}: {} values, expected {width}", v.len()),
+                });
+            }
+        }
         let features = family.features(n_features);
         let n_var = family::n_gaussian(&features);
         let signature = |what: &str, v: &[f64]| match &family {

@@ -242,6 +242,17 @@ fn bad_blocks_and_values_are_named() {
     bad.values_mut().next().unwrap().signature[4] = 0.9;
     let e = refused(mixed(blocks(), vec![SYMBOLS], var), bad);
     assert!(e.contains("feature 4") && e.contains("categorical"), "{e}");
+    // A file that claims a trillion features in a block: an error, not an
+    // allocation of that size.
+    let text = LeafModel { leaves: good.clone(), behaviours: None }.to_json();
+    let claimed = text.replacen("\"n_features\": 6", "\"n_features\": 1000000000004", 1).replacen(
+        "\"bernoulli\",\n      2",
+        "\"bernoulli\",\n      1000000000000",
+        1,
+    );
+    assert!(claimed.contains("1000000000000,") || claimed.contains("1000000000000\n"), "{claimed}");
+    let e = LeafModel::from_json(&claimed).unwrap_err().to_string();
+    assert!(e.contains("8 values, expected 1000000000006"), "{e}");
     // Fitting blocks that do not cover the data's features.
     let obs = ObsConfig::new(6).with_features(features());
     let data = recordings(&task, &sigs, &obs, 5, 1);

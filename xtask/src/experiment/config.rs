@@ -175,6 +175,18 @@ fn is_binary(f: &str) -> bool {
     f == "binary"
 }
 
+/// `gaussian:MIN..MAX` (Gaussian features whose spreads each run draws
+/// per feature, uniformly in the range): the range; `None` for any other
+/// text.
+fn spread_range(f: &str) -> Option<Result<(f64, f64), String>> {
+    let range = f.trim().strip_prefix("gaussian:")?;
+    let (a, b) = range.split_once("..")?;
+    Some(match (a.trim().parse::<f64>(), b.trim().parse::<f64>()) {
+        (Ok(a), Ok(b)) => Ok((a, b)),
+        _ => Err(format!("`{f}`: a range of spreads is `gaussian:MIN..MAX`")),
+    })
+}
+
 /// `obsgen::Duration` as written in a config.
 #[derive(Debug, Clone, Copy, Serialize, PartialEq)]
 #[serde(tag = "kind", rename_all = "lowercase")]
@@ -436,7 +448,12 @@ impl Config {
         let family = match &raw.observation.features {
             None => "binary".to_owned(),
             Some(f) => {
-                if let Err(e) = f.get_ref().parse::<obsgen::Features>().and_then(|x| x.validate_for(features)) {
+                let checked = match spread_range(f.get_ref()) {
+                    Some(Ok((a, b))) => obsgen::Features::gaussian_spreads(features, a, b, &mut obsgen::seed::rng(0)),
+                    Some(Err(e)) => Err(obsgen::ObsError::BadFeatures(e)),
+                    None => f.get_ref().parse::<obsgen::Features>(),
+                };
+                if let Err(e) = checked.and_then(|x| x.validate_for(features)) {
                     bail!("{}: `observation.features`: {e}", at(f.span()));
                 }
                 f.get_ref().clone()
@@ -677,26 +694,41 @@ impl Config {
         })
     }
 
-    /// How trajectories of people deviating at total rate `rate` are
-    /// observed, for obsgen and the floor.
-    pub(crate) fn obs(&self, rate: f64) -> obsgen::ObsConfig {
+    /// How trajectories of run `run` of people deviating at total rate
+    /// `rate` are observed, for obsgen and the floor.
+    pub(crate) fn obs(&self, run: usize, rate: f64) -> obsgen::ObsConfig {
         let dropout = if self.observation.dropout.is_empty() { "0" } else { &self.observation.dropout };
         obsgen::ObsConfig::new(self.features)
             .with_start_row(self.observation.start_row)
             .with_duration(self.observation.duration.to_obsgen())
             .with_deviations(self.deviations.at(rate))
-            .with_features(self.observation.features.parse().expect("checked when the config was read"))
+            .with_features(self.family(run))
             .with_dropout(dropout.parse().expect("checked when the config was read"))
     }
 
-    /// The features' family.
-    pub(crate) fn family(&self) -> obsgen::Features {
-        self.observation.features.parse().expect("checked when the config was read")
+    /// The features' family in run `run`: as written, or with
+    /// `gaussian:MIN..MAX` Gaussian features whose spreads the run draws,
+    /// one per feature (`obsgen::Features::gaussian_spreads`, from the run's
+    /// seed path `[8]`).
+    pub(crate) fn family(&self, run: usize) -> obsgen::Features {
+        match spread_range(&self.observation.features) {
+            Some(Ok((a, b))) => {
+                let rs = obsgen::seed::derive(self.seed, &[run as u64]);
+                obsgen::Features::gaussian_spreads(
+                    self.features,
+                    a,
+                    b,
+                    &mut obsgen::seed::rng(obsgen::seed::derive(rs, &[8])),
+                )
+                .expect("checked when the config was read")
+            }
+            _ => self.observation.features.parse().expect("checked when the config was read"),
+        }
     }
 
     /// Whether frames are 0/1 with nothing lost (the paper's observations).
     pub(crate) fn binary_frames(&self) -> bool {
-        self.obs(0.0).is_binary()
+        self.obs(0, 0.0).is_binary()
     }
 
     /// What a score counts, for tables and figures.

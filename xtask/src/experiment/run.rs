@@ -135,6 +135,30 @@ fn signature_blocks(family: &obsgen::Features, f: usize) -> Vec<(SignatureKind, 
     }
 }
 
+/// The emission kind of the HMM of features of `family` (`f` of them): one
+/// family, or one block per run of features of one family (neighbouring
+/// blocks of one family merged: Gaussian features of different spreads are
+/// one diagonal Gaussian).
+fn emission_kind(family: &obsgen::Features, f: usize) -> Kind {
+    let mut kinds: Vec<Kind> = Vec::new();
+    for j in 0..f {
+        let one = match *family.family(j) {
+            obsgen::Features::Categorical { symbols, .. } => Kind::Categorical { symbols: vec![symbols] },
+            obsgen::Features::Poisson { .. } => Kind::Poisson { features: 1 },
+            obsgen::Features::Binary => Kind::Bernoulli { features: 1 },
+            _ => Kind::Gaussian { covariance: Covariance::Diag, features: 1, min_covar: 1e-3 },
+        };
+        match (kinds.last_mut(), one) {
+            (Some(Kind::Categorical { symbols }), Kind::Categorical { symbols: s }) => symbols.extend(s),
+            (Some(Kind::Poisson { features }), Kind::Poisson { .. })
+            | (Some(Kind::Bernoulli { features }), Kind::Bernoulli { .. })
+            | (Some(Kind::Gaussian { features, .. }), Kind::Gaussian { .. }) => *features += 1,
+            (_, one) => kinds.push(one),
+        }
+    }
+    if kinds.len() == 1 { kinds.pop().expect("one block") } else { Kind::Independent(kinds) }
+}
+
 /// The 0/1 sequences of trajectories: the paper's frames; real ones
 /// binarised at 0.5 (the paper's reduction, when nothing is lost); none
 /// for frames with lost values.
@@ -142,7 +166,8 @@ fn sequences(p: &Prepared, traj: &[Trajectory]) -> anyhow::Result<Vec<Sequence>>
     if p.cfg.binary_frames() {
         return traj.iter().map(to_sequence).collect();
     }
-    let family = p.cfg.family();
+    // Which families the features are does not depend on the run.
+    let family = p.cfg.family(0);
     let counts = (0..p.cfg.features)
         .any(|j| matches!(family.family(j), obsgen::Features::Categorical { .. } | obsgen::Features::Poisson { .. }));
     if !p.cfg.observation.dropout.is_empty() || counts {
@@ -179,7 +204,7 @@ fn adapted_scores(
         if rate == 0.0 {
             continue;
         }
-        let obs = p.cfg.obs(rate);
+        let obs = p.cfg.obs(run, rate);
         let traj =
             simulate_many(&p.train, &data.signatures, &obs, p.cfg.deviations.adapt, seed::derive(rs, &[7, ri as u64]))?;
         let adapted = if p.cfg.binary_frames() {
@@ -253,7 +278,7 @@ fn rearranged_scores(
     how: &TaskHmmScoring<'_>,
 ) -> anyhow::Result<Vec<Score>> {
     let rs = run_seed(p, run);
-    let obs = p.cfg.obs(0.0);
+    let obs = p.cfg.obs(run, 0.0);
     let mut models = Vec::new();
     for (j, task) in p.tests.iter().enumerate() {
         if task.name() == p.train.name() {
@@ -335,7 +360,7 @@ fn task_hmm_scores_of<S: hmm_core::Frames + Clone>(
 /// `with_adapt` (the baselines do not use them).
 fn run_data(p: &Prepared, run: usize, train: usize, with_adapt: bool) -> anyhow::Result<RunData> {
     let rs = run_seed(p, run);
-    let obs = p.cfg.obs(p.cfg.deviations.train[train]);
+    let obs = p.cfg.obs(run, p.cfg.deviations.train[train]);
     let tasks: Vec<&Task> = std::iter::once(&p.train).chain(&p.tests).collect();
     let signatures = Signatures::for_tasks(&tasks, p.cfg.features, &mut seed::rng(seed::derive(rs, &[0])))?;
     let train = simulate_many(&p.train, &signatures, &obs, p.cfg.train_size, seed::derive(rs, &[1]))?;
@@ -354,7 +379,7 @@ fn run_data(p: &Prepared, run: usize, train: usize, with_adapt: bool) -> anyhow:
         let mut at_rates = Vec::new();
         for &rate in &p.cfg.deviations.test {
             let seed = seed::derive(rs, &[2, j as u64]);
-            let traj = simulate_many(task, &signatures, &p.cfg.obs(rate), p.cfg.test_trajectories, seed)?;
+            let traj = simulate_many(task, &signatures, &p.cfg.obs(run, rate), p.cfg.test_trajectories, seed)?;
             let seqs = sequences(p, &traj)?;
             let recs = recordings(p, &traj)?;
             let labels = traj.iter().map(|t| t.labels(task, &p.behaviours)).collect();
@@ -463,16 +488,7 @@ fn family_cell(p: &Prepared, run: usize, states: usize, train: usize, data: &Run
     let rs = run_seed(p, run);
     let em = &p.cfg.em;
     let f = p.cfg.features;
-    let kind_of = |family: &obsgen::Features, f: usize| match *family {
-        obsgen::Features::Categorical { symbols, .. } => Kind::Categorical { symbols: vec![symbols; f] },
-        obsgen::Features::Poisson { .. } => Kind::Poisson { features: f },
-        obsgen::Features::Binary => Kind::Bernoulli { features: f },
-        _ => Kind::Gaussian { covariance: Covariance::Diag, features: f, min_covar: 1e-3 },
-    };
-    let kind = match p.cfg.family() {
-        obsgen::Features::Mixed(blocks) => Kind::Independent(blocks.iter().map(|(n, b)| kind_of(b, *n)).collect()),
-        one => kind_of(&one, f),
-    };
+    let kind = emission_kind(&p.cfg.family(run), f);
     let mut priors = hmm_core::emission::Priors::default();
     priors.bernoulli_floor = em.emission_floor;
     // Categorical rows and Poisson rates: no symbol or count impossible
@@ -663,7 +679,7 @@ pub(crate) fn compute_task_hmm(p: &Prepared, run: usize, train: usize, robust: b
         .with_init(if s.init == "data" { SignatureInit::Data { frames: s.init_frames } } else { SignatureInit::Random })
         .with_deviations(robust)
         .with_parallelism(Par::Seq)
-        .with_signature_blocks(signature_blocks(&p.cfg.family(), p.cfg.features));
+        .with_signature_blocks(signature_blocks(&p.cfg.family(run), p.cfg.features));
     let name = if robust && s.deviations == "compare" { "task_hmm_robust" } else { "task_hmm" };
     let fitted = if p.cfg.binary_frames() {
         task_hmm::fit(&p.train, &data.train_seqs, &cfg)
@@ -721,9 +737,9 @@ pub(crate) fn compute_baselines(p: &Prepared, run: usize) -> anyhow::Result<Cell
     for (task, sets) in p.tests.iter().zip(&data.tests) {
         let per_leaf = data.signatures.for_leaves(task)?;
         for (set, &rate) in sets.iter().zip(&p.cfg.deviations.test) {
-            let mut floors = vec![("bayes_floor", p.cfg.obs(rate))];
+            let mut floors = vec![("bayes_floor", p.cfg.obs(run, rate))];
             if p.cfg.deviations.any() {
-                floors.push(("bayes_floor_strict", p.cfg.obs(0.0)));
+                floors.push(("bayes_floor_strict", p.cfg.obs(run, 0.0)));
             }
             for (name, obs) in floors {
                 let floor = BayesFloor::new(task, &per_leaf, &p.behaviours, &obs)?;
