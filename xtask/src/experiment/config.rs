@@ -169,6 +169,12 @@ pub(crate) struct ObservationSettings {
     /// absent from the fingerprint when none.
     #[serde(skip_serializing_if = "String::is_empty")]
     pub dropout: String,
+    /// With a list of dropouts (`dropout = [0, "0.1:0.5", ...]`): each one
+    /// (empty: none), the experiment run once per entry
+    /// (`Config::sweep`); `dropout` is then empty. Not in the fingerprint:
+    /// each run of the sweep is fingerprinted with its own `dropout`.
+    #[serde(skip)]
+    pub dropout_sweep: Vec<String>,
 }
 
 fn is_binary(f: &str) -> bool {
@@ -459,23 +465,43 @@ impl Config {
                 f.get_ref().clone()
             }
         };
-        let dropout = match &raw.observation.dropout {
-            None => String::new(),
+        // One dropout's text (empty: none lost).
+        let one_dropout = |v: &toml::Value| -> anyhow::Result<String> {
+            let text = match v {
+                toml::Value::String(v) => v.clone(),
+                toml::Value::Float(v) => v.to_string(),
+                toml::Value::Integer(v) => v.to_string(),
+                _ => anyhow::bail!("must be a rate or \"R:P\", or a list of them"),
+            };
+            match text.parse::<obsgen::Dropout>() {
+                Err(e) => Err(e.into()),
+                Ok(x) if x.is_none() => Ok(String::new()),
+                Ok(_) => Ok(text),
+            }
+        };
+        let (dropout, dropout_sweep) = match &raw.observation.dropout {
+            None => (String::new(), Vec::new()),
             Some(d) => {
-                let text = match d.get_ref() {
-                    toml::Value::String(v) => v.clone(),
-                    toml::Value::Float(v) => v.to_string(),
-                    toml::Value::Integer(v) => v.to_string(),
-                    _ => bail!("{}: `observation.dropout` must be a rate or \"R:P\"", at(d.span())),
-                };
-                match text.parse::<obsgen::Dropout>() {
-                    Err(e) => bail!("{}: `observation.dropout`: {e}", at(d.span())),
-                    Ok(x) if x.is_none() => String::new(),
-                    Ok(_) => text,
+                let located = |e: anyhow::Error| anyhow::anyhow!("{}: `observation.dropout`: {e}", at(d.span()));
+                match d.get_ref() {
+                    toml::Value::Array(list) => {
+                        let sweep = list.iter().map(&one_dropout).collect::<anyhow::Result<Vec<_>>>().map_err(located)?;
+                        let mut seen = sweep.clone();
+                        seen.sort();
+                        seen.dedup();
+                        check!(
+                            !sweep.is_empty() && seen.len() == sweep.len(),
+                            d,
+                            "`observation.dropout` must list at least one dropout, each once"
+                        );
+                        (String::new(), sweep)
+                    }
+                    v => (one_dropout(v).map_err(located)?, Vec::new()),
                 }
             }
         };
-        if (family != "binary" || !dropout.is_empty()) && raw.adapt.trajectories.unwrap_or(0) > 0 {
+        let any_lost = !dropout.is_empty() || dropout_sweep.iter().any(|d| !d.is_empty());
+        if (family != "binary" || any_lost) && raw.adapt.trajectories.unwrap_or(0) > 0 {
             bail!("`adapt.trajectories` adapts the paper's Bernoulli HMM: not with other observations than 0/1");
         }
         let duration = match &raw.observation.duration {
@@ -682,6 +708,7 @@ impl Config {
                 duration,
                 features: family,
                 dropout,
+                dropout_sweep,
             },
             task_hmm,
             deviations,
@@ -692,6 +719,26 @@ impl Config {
             },
             horizon,
         })
+    }
+
+    /// The experiments of a sweep (`observation.dropout` a list): this
+    /// config once per dropout, named `NAME/LABEL` with results in
+    /// `RESULTS/LABEL` (`LABEL`: the dropout text, `:` as `_`; `0` for
+    /// none); empty without a sweep.
+    pub(crate) fn sweep(&self) -> Vec<(String, Config)> {
+        self.observation
+            .dropout_sweep
+            .iter()
+            .map(|d| {
+                let label = if d.is_empty() { "0".to_owned() } else { d.replace(':', "_") };
+                let mut c = self.clone();
+                c.observation.dropout = d.clone();
+                c.observation.dropout_sweep = Vec::new();
+                c.name = format!("{}/{label}", self.name);
+                c.results = self.results.join(&label);
+                (label, c)
+            })
+            .collect()
     }
 
     /// How trajectories of run `run` of people deviating at total rate

@@ -95,8 +95,36 @@ pub fn main(args: &[String]) -> anyhow::Result<()> {
         anyhow::bail!("experiment: give exactly one config file");
     };
     let threads: Option<usize> = a.value("--threads")?;
-    let started = Instant::now();
     let cfg = Config::load(Path::new(file))?;
+    let sweep = cfg.sweep();
+    if sweep.is_empty() {
+        return run_config(cfg, a.has("--fresh"), threads);
+    }
+    // A sweep: each experiment in turn, then their summaries side by side.
+    let mut table = String::new();
+    for (label, sub) in sweep {
+        let dir = sub.results.clone();
+        run_config(sub, a.has("--fresh"), threads)?;
+        let summary = std::fs::read_to_string(dir.join("summary.csv"))
+            .with_context(|| format!("cannot read {}", dir.join("summary.csv").display()))?;
+        for (i, line) in summary.lines().enumerate() {
+            if i == 0 && table.is_empty() {
+                table.push_str(&format!("dropout,{line}\n"));
+            } else if i > 0 {
+                table.push_str(&format!("{label},{line}\n"));
+            }
+        }
+    }
+    let path = cfg.results.join("sweep.csv");
+    crate::files::write_atomic(&path, table.as_bytes())?;
+    eprintln!("wrote {} (every summary.csv of the sweep, a `dropout` column first)", path.display());
+    Ok(())
+}
+
+/// One experiment (a config without a sweep): its cells, computed or
+/// reused, and its outputs.
+fn run_config(cfg: Config, fresh: bool, threads: Option<usize>) -> anyhow::Result<()> {
+    let started = Instant::now();
     let named = |t: &Path| format!("{}: loading the task file {}", cfg.config_file.display(), t.display());
     let train = load_task(&cfg.train_task).with_context(|| named(&cfg.train_task))?;
     let tests =
@@ -170,7 +198,7 @@ pub fn main(args: &[String]) -> anyhow::Result<()> {
     let mut done: Vec<Option<CellResult>> = cells
         .iter()
         .map(|c| {
-            if a.has("--fresh") {
+            if fresh {
                 return None;
             }
             let path = c.file(&cells_dir);
