@@ -485,7 +485,8 @@ impl Config {
                 let located = |e: anyhow::Error| anyhow::anyhow!("{}: `observation.dropout`: {e}", at(d.span()));
                 match d.get_ref() {
                     toml::Value::Array(list) => {
-                        let sweep = list.iter().map(&one_dropout).collect::<anyhow::Result<Vec<_>>>().map_err(located)?;
+                        let sweep =
+                            list.iter().map(&one_dropout).collect::<anyhow::Result<Vec<_>>>().map_err(located)?;
                         let mut seen = sweep.clone();
                         seen.sort();
                         seen.dedup();
