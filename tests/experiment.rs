@@ -264,6 +264,8 @@ fn sensor_data_experiments_score_the_family_hmm_and_the_floor() {
         ("lost", "dropout = \"0.3:0.5\"", false),
         ("symbols", "features = \"categorical:4:0.7\"\ndropout = 0.1", false),
         ("counts", "features = \"poisson:3\"", false),
+        ("mixed", "features = \"binary*2,gaussian:0.4*2,categorical:3:0.7*1\"\ndropout = 0.1", false),
+        ("spread", "features = \"gaussian:0.3..0.6\"", true),
     ] {
         let cfg = base.join(format!("{name}.toml"));
         let text = format!(
@@ -303,6 +305,37 @@ fn sensor_data_experiments_score_the_family_hmm_and_the_floor() {
             let (robust, floor) = (errors_in(&sum, "chair,task_hmm_robust,"), errors_in(&sum, "chair,bayes_floor,"));
             assert!(robust < floor + 1.5, "{name}: task_hmm_robust {robust}, floor {floor}");
         }
+    }
+    // A list of dropouts is a sweep: one experiment per entry, each the
+    // experiment of that dropout alone, their summaries side by side.
+    let single = |name: &str, dropout: &str| -> PathBuf {
+        let cfg = base.join(format!("{name}.toml"));
+        let text = format!(
+            "results = \"{out}\"\nname = \"{name}\"\ntrain_task = \"{t}/chair.toml\"\n\
+             test_tasks = [\"{t}/chair.toml\"]\nfeatures = 5\ntrain_size = 40\ndemos = [5]\nstates = [4]\nruns = 2\n\
+             test_trajectories = 5\nseed = 3\ncompare_demos = 5\n[observation]\ndropout = {dropout}\n\
+             [em]\nmax_iterations = 10\n[task_hmm]\nmax_iterations = 10\n",
+            out = base.join(name).display(),
+            t = tasks.display()
+        );
+        std::fs::write(&cfg, text).unwrap();
+        cfg
+    };
+    run(&single("sweep", "[0, \"0.2:0.5\"]"), "2");
+    run(&single("alone", "\"0.2:0.5\""), "2");
+    let sweep = std::fs::read_to_string(base.join("sweep").join("sweep.csv")).unwrap();
+    let alone = std::fs::read_to_string(base.join("alone").join("summary.csv")).unwrap();
+    let part = std::fs::read_to_string(base.join("sweep").join("0.2_0.5").join("summary.csv")).unwrap();
+    assert_eq!(part, alone);
+    assert!(sweep.starts_with("dropout,test_task,predictor,"), "{sweep}");
+    let rows: Vec<&str> = sweep.lines().filter(|l| l.starts_with("0.2_0.5,")).collect();
+    let want: Vec<String> = alone.lines().skip(1).map(|l| format!("0.2_0.5,{l}")).collect();
+    assert_eq!(rows, want);
+    assert!(sweep.lines().any(|l| l.starts_with("0,chair,bayes_floor,")), "{sweep}");
+    for bad in ["[0.1, 0.1]", "[]", "[\"x\"]"] {
+        let text = std::fs::read_to_string(single("bad", bad)).unwrap();
+        let e = xtask::experiment::check_config(&text, &base.join("bad.toml")).unwrap_err().to_string();
+        assert!(e.contains("bad.toml:") && e.contains("observation.dropout"), "{bad}: {e}");
     }
     let _ = std::fs::remove_dir_all(&base);
 }
