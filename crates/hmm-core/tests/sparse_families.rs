@@ -336,6 +336,75 @@ fn a_gaussian_fit_with_tied_stays_never_lowers_its_objective() {
 /// group 1 fixed): the fit plain EM reaches, in fewer E-steps; the fixed
 /// group keeps its means and variances bit for bit; a full-covariance
 /// model runs plain EM whatever the setting says.
+/// SQUAREM on independent blocks of a diagonal Gaussian, a Bernoulli, a
+/// Poisson and a categorical feature (Poisson rates in log space,
+/// categorical rows linearly, which keeps their sums), group 1 fixed, a
+/// value in seven lost: the fit plain EM reaches in fewer E-steps, the
+/// fixed group bit for bit.
+#[test]
+fn squarem_extrapolates_independent_blocks_to_plain_em_fit() {
+    let blocks = |shift: f64| {
+        Emission::independent(vec![
+            Emission::Gaussian(
+                Gaussian::diag(
+                    Mat::from_fn(2, 1, |g, _| MEANS[g][0] + if g == 0 { shift } else { 0.0 }),
+                    &Mat::from_fn(2, 1, |g, _| VARS[g][0]),
+                )
+                .unwrap(),
+            ),
+            Emission::Bernoulli(Bernoulli::new(Mat::from_fn(2, 1, |g, _| [0.8 - shift / 4.0, 0.3][g])).unwrap()),
+            Emission::Poisson(Poisson::new(Mat::from_fn(2, 1, |g, _| [2.0 + shift, 0.5][g])).unwrap()),
+            Emission::Categorical(
+                Categorical::new(vec![Mat::from_fn(2, 3, |g, s| {
+                    [[0.6 - shift / 4.0, 0.3, 0.1 + shift / 4.0], [0.1, 0.2, 0.7]][g][s]
+                })])
+                .unwrap(),
+            ),
+        ])
+        .unwrap()
+    };
+    let truth = tiny(blocks(0.0));
+    let dense = truth.to_hmm().unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
+    let mut recs: Vec<Recording> = (0..80).map(|i| dense.sample(6 + i % 11, &mut rng).1).collect();
+    for (i, r) in recs.iter_mut().enumerate() {
+        let mut v: Vec<f64> = (0..r.len()).flat_map(|t| r.frame(t).to_vec()).collect();
+        for (j, x) in v.iter_mut().enumerate() {
+            if (i + j) % 7 == 0 {
+                *x = NAN;
+            }
+        }
+        *r = Recording::new(4, v).unwrap();
+    }
+    let start = truth.replace_emission(blocks(0.8)).unwrap();
+    let cfg = SparseFitConfig::new()
+        .with_max_iterations(5000)
+        .with_tolerance(1e-12)
+        .with_parallelism(Par::Seq)
+        .with_fixed_groups(vec![1])
+        .with_learn(SparseLearn { transitions: TransitionLearning::Free, ..SparseLearn::default() });
+    let plain = start.fit(&recs, &cfg).unwrap();
+    let fast = start.fit(&recs, &cfg.clone().with_acceleration(hmm_core::Acceleration::Squarem)).unwrap();
+    assert!(matches!(plain.stop, hmm_core::StopReason::Converged { .. }), "{:?}", plain.stop);
+    assert!(matches!(fast.stop, hmm_core::StopReason::Converged { .. }), "{:?}", fast.stop);
+    assert!(2 * fast.e_steps < plain.e_steps, "{} vs {}", fast.e_steps, plain.e_steps);
+    assert!(fast.trace.windows(2).all(|w| w[1] >= w[0] - 1e-9 * w[0].abs()), "{:?}", fast.trace);
+    let (a, b) = (plain.log_likelihood, fast.log_likelihood);
+    assert!((a - b).abs() < 1e-7 * a.abs(), "{a} vs {b}");
+    let (Emission::Independent(p), Emission::Independent(q)) = (plain.model.emission(), fast.model.emission()) else {
+        panic!("the family is kept")
+    };
+    let (Emission::Poisson(pp), Emission::Poisson(qp)) = (&p[2], &q[2]) else { panic!("blocks kept") };
+    assert!((pp.rates()[(0, 0)] - qp.rates()[(0, 0)]).abs() < 1e-4, "{:?} vs {:?}", pp.rates(), qp.rates());
+    assert_eq!(qp.rates()[(1, 0)], 0.5, "the fixed group, bit for bit");
+    let (Emission::Categorical(pc), Emission::Categorical(qc)) = (&p[3], &q[3]) else { panic!("blocks kept") };
+    for s in 0..3 {
+        assert!((pc.probabilities()[0][(0, s)] - qc.probabilities()[0][(0, s)]).abs() < 1e-4);
+    }
+    let (Emission::Bernoulli(pb), Emission::Bernoulli(qb)) = (&p[1], &q[1]) else { panic!("blocks kept") };
+    assert!((pb.probabilities()[(0, 0)] - qb.probabilities()[(0, 0)]).abs() < 1e-4);
+}
+
 #[test]
 fn squarem_extrapolates_diagonal_gaussians_to_plain_em_fit() {
     let truth = tiny(gaussian());

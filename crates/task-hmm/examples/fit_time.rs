@@ -2,11 +2,13 @@
 //! chair, 5 features, one frame per leaf (or `--frames MIN MAX` frames per
 //! leaf, uniformly), one thread.
 //!
-//! `cargo run --release -p task-hmm --example fit_time [-- --frames 1 5] [--restarts R] [--runs N] [--robust] [--plain] [--segmental] [--gaussian SD]`
+//! `cargo run --release -p task-hmm --example fit_time [-- --frames 1 5] [--restarts R] [--runs N] [--robust] [--plain] [--segmental] [--gaussian SD] [--observation TEXT]`
 //!
 //! `--robust`: the model with deviation states, on data deviating at 0.1
 //! per step; `--gaussian SD`: Gaussian features (each leaf's signature
-//! plus normal noise of sd `SD`) and Gaussian signatures; `--plain`: EM
+//! plus normal noise of sd `SD`) and Gaussian signatures; `--observation
+//! TEXT`: features as obsgen reads `TEXT` (`categorical:4:0.5`, `poisson:1.5`,
+//! blocks `binary*2,gaussian:0.5*3`) and signatures of their family; `--plain`: EM
 //! without acceleration (the robust model's
 //! default is SQUAREM); `--segmental`: signatures from equal segments of
 //! the task's most probable trajectory (`SignatureInit::Segmental`, one
@@ -17,6 +19,18 @@ use std::time::Instant;
 
 use hmm_core::{Recording, Sequence};
 use obsgen::{Duration, Features, ObsConfig, Signatures, seed, simulate_many};
+
+/// Signatures of each block of `features` (5 of them).
+fn blocks(features: &Features) -> Vec<(SignatureKind, usize)> {
+    (0..5)
+        .map(|j| match features.family(j) {
+            Features::Binary => (SignatureKind::Bernoulli, 1),
+            Features::Categorical { .. } => (SignatureKind::Categorical, 1),
+            Features::Poisson { .. } => (SignatureKind::Poisson, 1),
+            _ => (SignatureKind::Gaussian, 1),
+        })
+        .collect()
+}
 use task_hmm::{SignatureKind, TaskFit, TaskFitConfig, fit};
 
 fn main() {
@@ -44,6 +58,15 @@ fn main() {
         obs = obs.with_features(Features::Gaussian { sd });
         cfg = cfg.with_signatures(SignatureKind::Gaussian);
     }
+    let observation: Option<Features> = args
+        .iter()
+        .position(|a| a == "--observation")
+        .and_then(|p| args.get(p + 1))
+        .map(|v| v.parse().expect("features obsgen reads"));
+    if let Some(f) = &observation {
+        obs = obs.with_features(f.clone());
+        cfg = cfg.with_signature_blocks(blocks(f));
+    }
     if args.iter().any(|a| a == "--plain") {
         cfg = cfg.with_acceleration(hmm_core::Acceleration::None);
     }
@@ -59,7 +82,7 @@ fn main() {
             let r = fitting();
             (r, t0.elapsed().as_secs_f64())
         };
-        let (r, s) = if sd.is_some() {
+        let (r, s) = if sd.is_some() || observation.is_some() {
             let recs: Vec<Recording> =
                 data.iter().map(|t| Recording::new(5, t.values.clone()).expect("values")).collect();
             timed(&|| fit(&task, &recs, &cfg).expect("fits"))
