@@ -188,9 +188,11 @@ pub struct SparseFitConfig {
     /// Parallelism of the E-step (default all threads of the global pool).
     pub parallelism: Par,
     /// How EM moves between iterations (default plain EM). SQUAREM
-    /// extrapolates Bernoulli emissions and diagonal Gaussian ones (means,
-    /// and variances in log space); emissions of any other family are
-    /// fitted by plain EM whatever this says.
+    /// extrapolates Bernoulli emissions, diagonal Gaussian ones (means, and
+    /// variances in log space), Poisson ones (rates in log space),
+    /// categorical ones (their rows linearly) and independent blocks of
+    /// these; full, spherical and tied Gaussians are fitted by plain EM
+    /// whatever this says.
     pub acceleration: Acceleration,
     /// The M-step's priors for emissions of another family than Bernoulli
     /// (hmmlearn's, [`Priors`]; default none beyond hmmlearn's defaults).
