@@ -1159,11 +1159,7 @@ fn task_model_on_categorical_data() {
     assert_streamed_as_the_library(&labeled, &chair, &out, &rows);
     // A value that is not a symbol: named by sequence, frame and feature.
     let broken = dir.join("broken.csv");
-    let mut lines: Vec<String> = text.lines().map(str::to_owned).collect();
-    let mut cells: Vec<String> = lines[2].split(',').map(str::to_owned).collect();
-    cells[3] = "1.5".into();
-    lines[2] = cells.join(",");
-    std::fs::write(&broken, lines.join("\n") + "\n").unwrap();
+    std::fs::write(&broken, with_cell(&text, 2, 3, "1.5")).unwrap();
     let o = fit(&broken, &dir.join("never.json"));
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
@@ -1235,11 +1231,7 @@ fn task_model_on_mixed_data() {
     assert_streamed_as_the_library(&labeled, &chair, &out, &rows);
     // A 0.5 in a binary column: named by sequence, frame and feature.
     let broken = dir.join("broken.csv");
-    let mut lines: Vec<String> = text.lines().map(str::to_owned).collect();
-    let mut cells: Vec<String> = lines[2].split(',').map(str::to_owned).collect();
-    cells[3] = "0.5".into();
-    lines[2] = cells.join(",");
-    std::fs::write(&broken, lines.join("\n") + "\n").unwrap();
+    std::fs::write(&broken, with_cell(&text, 2, 3, "0.5")).unwrap();
     for (data, emission, says) in [
         (&broken, "binary*2,gaussian*2,categorical", "feature 1 = 0.5"),
         (&train, "binary*2,gaussian*2", "the blocks take 4 columns, the data have 5"),
@@ -1251,6 +1243,16 @@ fn task_model_on_mixed_data() {
         assert!(err.contains(says), "{emission}: {err}");
         assert!(!dir.join("never.json").exists());
     }
+}
+
+/// A data file's `text` with the cell at `line` (0: the header) and
+/// `column` replaced by `value`.
+fn with_cell(text: &str, line: usize, column: usize, value: &str) -> String {
+    let mut lines: Vec<String> = text.lines().map(str::to_owned).collect();
+    let mut cells: Vec<String> = lines[line].split(',').map(str::to_owned).collect();
+    cells[column] = value.to_owned();
+    lines[line] = cells.join(",");
+    lines.join("\n") + "\n"
 }
 
 /// `predict MODEL --task TASK` fed the first sequence of a data file's

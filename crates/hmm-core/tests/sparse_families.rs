@@ -6,7 +6,7 @@
 #![allow(clippy::needless_range_loop)] // indices mirror the formulas
 
 use hmm_core::emission::{Bernoulli, Categorical, Emission, Gaussian, Poisson};
-use hmm_core::sparse::{SparseFitConfig, SparseLearn, TransitionLearning};
+use hmm_core::sparse::{SparseFitConfig, SparseFitResult, SparseLearn, TransitionLearning};
 use hmm_core::{HmmError, Mat, Par, Recording, Sequence, SparseHmm};
 use rand::SeedableRng;
 
@@ -336,6 +336,51 @@ fn a_gaussian_fit_with_tied_stays_never_lowers_its_objective() {
 /// group 1 fixed): the fit plain EM reaches, in fewer E-steps; the fixed
 /// group keeps its means and variances bit for bit; a full-covariance
 /// model runs plain EM whatever the setting says.
+/// `recs` with every seventh value lost (counting along each recording,
+/// offset by its index).
+fn every_seventh_lost(recs: Vec<Recording>) -> Vec<Recording> {
+    recs.into_iter()
+        .enumerate()
+        .map(|(i, r)| {
+            let mut v: Vec<f64> = (0..r.len()).flat_map(|t| r.frame(t).to_vec()).collect();
+            for (j, x) in v.iter_mut().enumerate() {
+                if (i + j) % 7 == 0 {
+                    *x = NAN;
+                }
+            }
+            Recording::new(r.n_features(), v).unwrap()
+        })
+        .collect()
+}
+
+/// EM to a relative change of 1e-12, transitions free, group 1 fixed.
+fn fit_config() -> SparseFitConfig {
+    SparseFitConfig::new()
+        .with_max_iterations(5000)
+        .with_tolerance(1e-12)
+        .with_parallelism(Par::Seq)
+        .with_fixed_groups(vec![1])
+        .with_learn(SparseLearn { transitions: TransitionLearning::Free, ..SparseLearn::default() })
+}
+
+/// Plain EM and SQUAREM from `start` ([`fit_config`]): both converge,
+/// SQUAREM in under half the E-steps with a trace that never falls (the
+/// Gaussian variances' prior makes the objective EM raises differ from the
+/// likelihood by a hair), to the same log-likelihood within 1e-7.
+fn plain_and_squarem(start: &SparseHmm, recs: &[Recording]) -> (SparseFitResult, SparseFitResult) {
+    let cfg = fit_config();
+    let plain = start.fit(recs, &cfg).unwrap();
+    let fast = start.fit(recs, &cfg.clone().with_acceleration(hmm_core::Acceleration::Squarem)).unwrap();
+    assert!(matches!(plain.stop, hmm_core::StopReason::Converged { .. }), "{:?}", plain.stop);
+    assert!(matches!(fast.stop, hmm_core::StopReason::Converged { .. }), "{:?}", fast.stop);
+    assert_eq!(plain.e_steps, plain.iterations);
+    assert!(2 * fast.e_steps < plain.e_steps, "{} vs {}", fast.e_steps, plain.e_steps);
+    assert!(fast.trace.windows(2).all(|w| w[1] >= w[0] - 1e-9 * w[0].abs()), "{:?}", fast.trace);
+    let (a, b) = (plain.log_likelihood, fast.log_likelihood);
+    assert!((a - b).abs() < 1e-7 * a.abs(), "{a} vs {b}");
+    (plain, fast)
+}
+
 /// SQUAREM on independent blocks of a diagonal Gaussian, a Bernoulli, a
 /// Poisson and a categorical feature (Poisson rates in log space,
 /// categorical rows linearly, which keeps their sums), group 1 fixed, a
@@ -366,31 +411,9 @@ fn squarem_extrapolates_independent_blocks_to_plain_em_fit() {
     let truth = tiny(blocks(0.0));
     let dense = truth.to_hmm().unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
-    let mut recs: Vec<Recording> = (0..80).map(|i| dense.sample(6 + i % 11, &mut rng).1).collect();
-    for (i, r) in recs.iter_mut().enumerate() {
-        let mut v: Vec<f64> = (0..r.len()).flat_map(|t| r.frame(t).to_vec()).collect();
-        for (j, x) in v.iter_mut().enumerate() {
-            if (i + j) % 7 == 0 {
-                *x = NAN;
-            }
-        }
-        *r = Recording::new(4, v).unwrap();
-    }
+    let recs = every_seventh_lost((0..80).map(|i| dense.sample(6 + i % 11, &mut rng).1).collect());
     let start = truth.replace_emission(blocks(0.8)).unwrap();
-    let cfg = SparseFitConfig::new()
-        .with_max_iterations(5000)
-        .with_tolerance(1e-12)
-        .with_parallelism(Par::Seq)
-        .with_fixed_groups(vec![1])
-        .with_learn(SparseLearn { transitions: TransitionLearning::Free, ..SparseLearn::default() });
-    let plain = start.fit(&recs, &cfg).unwrap();
-    let fast = start.fit(&recs, &cfg.clone().with_acceleration(hmm_core::Acceleration::Squarem)).unwrap();
-    assert!(matches!(plain.stop, hmm_core::StopReason::Converged { .. }), "{:?}", plain.stop);
-    assert!(matches!(fast.stop, hmm_core::StopReason::Converged { .. }), "{:?}", fast.stop);
-    assert!(2 * fast.e_steps < plain.e_steps, "{} vs {}", fast.e_steps, plain.e_steps);
-    assert!(fast.trace.windows(2).all(|w| w[1] >= w[0] - 1e-9 * w[0].abs()), "{:?}", fast.trace);
-    let (a, b) = (plain.log_likelihood, fast.log_likelihood);
-    assert!((a - b).abs() < 1e-7 * a.abs(), "{a} vs {b}");
+    let (plain, fast) = plain_and_squarem(&start, &recs);
     let (Emission::Independent(p), Emission::Independent(q)) = (plain.model.emission(), fast.model.emission()) else {
         panic!("the family is kept")
     };
@@ -410,17 +433,7 @@ fn squarem_extrapolates_diagonal_gaussians_to_plain_em_fit() {
     let truth = tiny(gaussian());
     let dense = truth.to_hmm().unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
-    let mut recs: Vec<Recording> = (0..60).map(|i| dense.sample(6 + i % 11, &mut rng).1).collect();
-    // Every seventh value lost.
-    for (i, r) in recs.iter_mut().enumerate() {
-        let mut v: Vec<f64> = (0..r.len()).flat_map(|t| r.frame(t).to_vec()).collect();
-        for (j, x) in v.iter_mut().enumerate() {
-            if (i + j) % 7 == 0 {
-                *x = NAN;
-            }
-        }
-        *r = Recording::new(2, v).unwrap();
-    }
+    let recs = every_seventh_lost((0..60).map(|i| dense.sample(6 + i % 11, &mut rng).1).collect());
     let start = truth
         .replace_emission(Emission::Gaussian(
             Gaussian::diag(
@@ -430,23 +443,8 @@ fn squarem_extrapolates_diagonal_gaussians_to_plain_em_fit() {
             .unwrap(),
         ))
         .unwrap();
-    let cfg = SparseFitConfig::new()
-        .with_max_iterations(5000)
-        .with_tolerance(1e-12)
-        .with_parallelism(Par::Seq)
-        .with_fixed_groups(vec![1])
-        .with_learn(SparseLearn { transitions: TransitionLearning::Free, ..SparseLearn::default() });
-    let plain = start.fit(&recs, &cfg).unwrap();
-    let fast = start.fit(&recs, &cfg.clone().with_acceleration(hmm_core::Acceleration::Squarem)).unwrap();
-    assert!(matches!(plain.stop, hmm_core::StopReason::Converged { .. }), "{:?}", plain.stop);
-    assert!(matches!(fast.stop, hmm_core::StopReason::Converged { .. }), "{:?}", fast.stop);
-    assert_eq!(plain.e_steps, plain.iterations);
-    assert!(2 * fast.e_steps < plain.e_steps, "{} vs {}", fast.e_steps, plain.e_steps);
-    // (The variances' prior makes the objective EM raises differ from the
-    // likelihood by a hair.)
-    assert!(fast.trace.windows(2).all(|w| w[1] >= w[0] - 1e-9 * w[0].abs()), "{:?}", fast.trace);
-    let (a, b) = (plain.log_likelihood, fast.log_likelihood);
-    assert!((a - b).abs() < 1e-7 * a.abs(), "{a} vs {b}");
+    let (plain, fast) = plain_and_squarem(&start, &recs);
+    let cfg = fit_config();
     let (Emission::Gaussian(gp), Emission::Gaussian(gf)) = (plain.model.emission(), fast.model.emission()) else {
         panic!("the family is kept")
     };
