@@ -143,9 +143,13 @@ enum Command {
         /// and feature, empty cells lost) or `categorical` (each leaf's
         /// distribution over each feature's symbols, counted from the data;
         /// empty cells lost) or `poisson` (a rate per leaf and feature;
-        /// counts, empty cells lost).
-        #[arg(long, default_value = "bernoulli")]
-        emission: String,
+        /// counts, empty cells lost), or blocks of these; or `auto` (the
+        /// default with `--task`): each column's family from its values (0
+        /// and 1: binary; any other number: gaussian; whole numbers above 1
+        /// only: refused, as counts and symbols look alike). Default without
+        /// `--task`: `bernoulli`.
+        #[arg(long)]
+        emission: Option<String>,
         /// Gaussian emissions: added to the data's variance of the start.
         #[arg(long, default_value_t = 1e-3)]
         min_covar: f64,
@@ -448,7 +452,7 @@ fn run(cmd: Command) -> anyhow::Result<()> {
         } => {
             debug_assert!(states.is_none());
             task::fit(&task::FitTask {
-                emission: &emission,
+                emission: emission.as_deref().unwrap_or("auto"),
                 data: &data,
                 task: &task_path,
                 output: &output,
@@ -480,7 +484,11 @@ fn run(cmd: Command) -> anyhow::Result<()> {
         } => {
             let states = states.unwrap_or(1);
             let restarts = restarts.unwrap_or(1);
-            let spec: family::Spec = emission.parse().map_err(|e: String| input_error("--emission", None, e))?;
+            let spec: family::Spec = emission
+                .as_deref()
+                .unwrap_or("bernoulli")
+                .parse()
+                .map_err(|e: String| input_error("--emission", None, e))?;
             if !spec.is_bernoulli() {
                 if init == InitKind::Segmental {
                     return Err(input_error("--init", None, "segmental starts are for --emission bernoulli"));

@@ -167,6 +167,60 @@ fn read_all(
     Ok((Data::Values(recs), labels))
 }
 
+/// Each column's family of `recs` (of the data file `origin`), as
+/// consecutive blocks: a column of 0s and 1s is binary, one with any other
+/// number gaussian; one of whole numbers `>= 0` with some above 1 could be
+/// counts or symbols, and one with no value says nothing: both refused,
+/// named, with what to give instead.
+fn infer_blocks(recs: &[Recording], origin: &str) -> anyhow::Result<Vec<(SignatureKind, usize)>> {
+    let f = recs.first().map_or(0, Recording::n_features);
+    // Per column: seen a value, seen one other than 0 and 1, seen one that
+    // is not a whole number >= 0; its largest value.
+    let mut seen = vec![(false, false, false, 0.0f64); f];
+    for r in recs {
+        for t in 0..r.len() {
+            for (c, &v) in seen.iter_mut().zip(r.frame(t)) {
+                if v.is_nan() {
+                    continue;
+                }
+                c.0 = true;
+                c.1 |= v != 0.0 && v != 1.0;
+                c.2 |= !(v >= 0.0 && v.fract() == 0.0);
+                c.3 = c.3.max(v);
+            }
+        }
+    }
+    let mut blocks: Vec<(SignatureKind, usize)> = Vec::new();
+    for (j, &(any, other, real, top)) in seen.iter().enumerate() {
+        let kind = match (any, other, real) {
+            (false, _, _) => {
+                return Err(input_error(
+                    origin,
+                    None,
+                    format!("column `f{j}` has no value: its family cannot be told (give `--emission`)"),
+                ));
+            }
+            (true, false, _) => SignatureKind::Bernoulli,
+            (true, true, true) => SignatureKind::Gaussian,
+            (true, true, false) => {
+                return Err(input_error(
+                    origin,
+                    None,
+                    format!(
+                        "column `f{j}` holds whole numbers 0 to {top}: counts and symbols look alike, give `--emission` \
+                         with `poisson` or `categorical` for it (blocks `FAMILY*N,...`)"
+                    ),
+                ));
+            }
+        };
+        match blocks.last_mut() {
+            Some(last) if last.0 == kind => last.1 += 1,
+            _ => blocks.push((kind, 1)),
+        }
+    }
+    Ok(blocks)
+}
+
 /// Settings of `fit --task`.
 pub struct FitTask<'a> {
     pub data: &'a Path,
@@ -199,8 +253,9 @@ pub fn fit(a: &FitTask<'_>) -> anyhow::Result<()> {
     } else {
         None
     };
+    let auto = a.emission == "auto";
     let (kind, strict) = match a.emission {
-        _ if blocks.is_some() => (SignatureKind::Mixed, false),
+        _ if blocks.is_some() || auto => (SignatureKind::Mixed, false),
         "bernoulli" => (SignatureKind::Bernoulli, true),
         "binary" => (SignatureKind::Bernoulli, false),
         "gaussian" => (SignatureKind::Gaussian, false),
@@ -218,8 +273,26 @@ pub fn fit(a: &FitTask<'_>) -> anyhow::Result<()> {
     };
     let mut rdr = open_data(a.data)?;
     let (data, _) = read_all(&mut rdr, kind, strict)?;
+    // `auto`: each column's family from its values; 0/1 columns alone are
+    // Bernoulli signatures (the paper's path when nothing is lost).
+    let (data, inferred) = match data {
+        Data::Values(recs) if auto => {
+            let blocks = infer_blocks(&recs, &display(a.data))?;
+            eprintln!(
+                "signatures from the data's columns: {}",
+                blocks.iter().map(|(k, n)| format!("{}*{n}", k.name())).collect::<Vec<_>>().join(",")
+            );
+            let all_binary = blocks.iter().all(|b| b.0 == SignatureKind::Bernoulli);
+            match recs.iter().map(as_sequence).collect::<Option<Vec<_>>>().filter(|_| all_binary) {
+                Some(seqs) => (Data::Binary(seqs), Some(blocks)),
+                None => (Data::Values(recs), Some(blocks)),
+            }
+        }
+        other => (other, None),
+    };
     let par = if a.threads == 1 { Par::Seq } else { Par::rayon(a.threads) };
     let cfg = match &blocks {
+        _ if inferred.is_some() => TaskFitConfig::new().with_signature_blocks(inferred.unwrap_or_default()),
         Some(spec) => {
             use crate::family::Family;
             let f = data.n_features().unwrap_or(0);

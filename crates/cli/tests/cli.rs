@@ -1035,8 +1035,36 @@ fn task_model_on_sensor_data() {
     assert_eq!(file.leaves.signature_kind(), task_hmm::SignatureKind::Bernoulli);
     let scores = ok(bin().arg("score").arg(&binary).arg(&lost).arg("--task").arg(&chair).output().unwrap());
     assert_eq!(scores.lines().count(), 61);
-    // The strict default refuses empty cells; other families are refused.
-    bad(bin().arg("fit").arg(&lost).arg("--task").arg(&chair).arg("-o").arg(dir.join("x.json")), "lost.csv");
+    // The default (`auto`) reads 0/1 columns with empty cells as `binary`
+    // does, to the byte; the strict `bernoulli` refuses empty cells; other
+    // families are refused.
+    let auto = dir.join("auto.json");
+    let same = ["--restarts", "1", "--max-iterations", "40", "-o"];
+    ok(bin().arg("fit").arg(&lost).arg("--task").arg(&chair).args(same).arg(&auto).output().unwrap());
+    assert_eq!(std::fs::read(&auto).unwrap(), std::fs::read(&binary).unwrap());
+    // On the paper's 0/1 data with nothing lost it is `bernoulli`, to the byte.
+    let clean = dir.join("clean.csv");
+    ok(bin()
+        .args(["simulate", "--task"])
+        .arg(&chair)
+        .args(["--sequences", "60", "--seed", "5", "-o"])
+        .arg(&clean)
+        .output()
+        .unwrap());
+    let (strict, found) = (dir.join("strict.json"), dir.join("found.json"));
+    fit("bernoulli", &clean, &strict);
+    ok(bin().arg("fit").arg(&clean).arg("--task").arg(&chair).args(same).arg(&found).output().unwrap());
+    assert_eq!(std::fs::read(&found).unwrap(), std::fs::read(&strict).unwrap());
+    bad(
+        bin()
+            .arg("fit")
+            .arg(&lost)
+            .arg("--task")
+            .arg(&chair)
+            .args(["--emission", "bernoulli", "-o"])
+            .arg(dir.join("x.json")),
+        "lost.csv",
+    );
     bad(
         bin()
             .arg("fit")
@@ -1232,6 +1260,36 @@ fn task_model_on_mixed_data() {
     // A 0.5 in a binary column: named by sequence, frame and feature.
     let broken = dir.join("broken.csv");
     std::fs::write(&broken, with_cell(&text, 2, 3, "0.5")).unwrap();
+    // `auto` (the default) cannot tell the symbols from counts: it says so,
+    // naming the column; on binary and real columns alone it finds the
+    // blocks.
+    let o =
+        bin().arg("fit").arg(&train).arg("--task").arg(&chair).arg("-o").arg(dir.join("never.json")).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("column `f4` holds whole numbers 0 to 2"), "{err}");
+    let no_symbols = dir.join("no_symbols.csv");
+    let cut: String = text
+        .lines()
+        .map(|l| {
+            let mut c: Vec<&str> = l.split(',').collect();
+            c[6] = if c[6] == "f4" { "f4" } else { "0.5" };
+            c.join(",") + "\n"
+        })
+        .collect();
+    std::fs::write(&no_symbols, cut).unwrap();
+    let found = dir.join("found.json");
+    ok(bin()
+        .arg("fit")
+        .arg(&no_symbols)
+        .arg("--task")
+        .arg(&chair)
+        .args(["--max-iterations", "5", "-o"])
+        .arg(&found)
+        .output()
+        .unwrap());
+    let file = task_hmm::LeafModel::from_json(&std::fs::read_to_string(&found).unwrap()).unwrap();
+    assert_eq!(file.leaves.blocks(), Some(&[(K::Bernoulli, 2), (K::Gaussian, 3)][..]));
     for (data, emission, says) in [
         (&broken, "binary*2,gaussian*2,categorical", "feature 1 = 0.5"),
         (&train, "binary*2,gaussian*2", "the blocks take 4 columns, the data have 5"),
