@@ -5,7 +5,7 @@
 use faer::{Mat, MatRef, Par};
 use rand::Rng;
 
-use crate::em::{StopReason, iterate};
+use crate::em::{Acceleration, StopReason, iterate, iterate_squarem};
 use crate::emission::{Emission, EmissionLearn, Kind, Priors, Stats};
 use crate::engine::{self, Dense, Terms};
 use crate::exec::{Executor, plan_lengths};
@@ -129,6 +129,12 @@ pub struct HmmFitConfig {
     pub learn: HmmLearn,
     /// Parallelism over batches (`Par::Seq`).
     pub parallelism: Par,
+    /// How EM moves between iterations (default plain EM, as hmmlearn's).
+    /// [`Acceleration::Squarem`] extrapolates start, transitions and the
+    /// emissions of every family but full, spherical and tied Gaussians
+    /// (those run plain EM whatever this says): the same fit in fewer
+    /// E-steps where EM converges slowly.
+    pub acceleration: Acceleration,
 }
 
 /// Which parameters of an [`Hmm`] EM updates; the others keep their
@@ -169,6 +175,7 @@ impl Default for HmmFitConfig {
             transition_prior: 1.0,
             learn: HmmLearn::default(),
             parallelism: Par::Seq,
+            acceleration: Acceleration::None,
         }
     }
 }
@@ -184,6 +191,13 @@ impl HmmFitConfig {
     #[must_use]
     pub fn with_max_iterations(mut self, v: usize) -> Self {
         self.max_iterations = v;
+        self
+    }
+
+    /// Sets [`HmmFitConfig::acceleration`].
+    #[must_use]
+    pub fn with_acceleration(mut self, v: Acceleration) -> Self {
+        self.acceleration = v;
         self
     }
 
@@ -236,6 +250,9 @@ pub struct HmmFit {
     pub trace: Vec<f64>,
     /// Why EM stopped.
     pub stop: StopReason,
+    /// E-steps run (the iterations, plus the extrapolations SQUAREM
+    /// rejected).
+    pub e_steps: usize,
 }
 
 /// EM's statistics over many recordings.
@@ -499,8 +516,52 @@ impl Hmm {
             Ok((t, ll))
         };
         let m_step = |m: &Hmm, st: &Totals| m.m_step(st, cfg);
-        let (model, _, trace, stop) = iterate(self.clone(), cfg.max_iterations, cfg.tolerance, e_step, m_step)?;
-        Ok(HmmFit { model, trace, stop })
+        let (max, tol) = (cfg.max_iterations, cfg.tolerance);
+        if cfg.acceleration == Acceleration::Squarem && crate::emission::flat::extrapolates(&self.emission) {
+            let (model, _, trace, stop, e_steps) = iterate_squarem(
+                self.clone(),
+                max,
+                tol,
+                e_step,
+                m_step,
+                Hmm::flat,
+                |m0, x, ps| m0.unflat(x, ps, cfg.priors.bernoulli_floor),
+                |e| matches!(e, HmmError::ImpossibleSequence { .. }),
+            )?;
+            return Ok(HmmFit { model, trace, stop, e_steps });
+        }
+        let (model, _, trace, stop) = iterate(self.clone(), max, tol, e_step, m_step)?;
+        let e_steps = trace.len() - 1;
+        Ok(HmmFit { model, trace, stop, e_steps })
+    }
+
+    /// The parameters as one vector, for SQUAREM: start, transitions row
+    /// by row, the emission's (`emission::flat::push`).
+    fn flat(&self) -> Vec<f64> {
+        let k = self.n_states();
+        let mut out = self.start.clone();
+        for i in 0..k {
+            out.extend((0..k).map(|j| self.transitions[(i, j)]));
+        }
+        crate::emission::flat::push(&self.emission, &mut out, &mut Vec::new());
+        out
+    }
+
+    /// The model of [`Hmm::flat`] parameters `x` (an extrapolation of the
+    /// vectors `ps`), or `None` when it leaves a bound: a probability
+    /// outside `[0, 1]` (a Bernoulli one outside `[floor, 1 - floor]`), a
+    /// mean or logarithm that is not finite, rows that are not
+    /// distributions.
+    fn unflat(&self, x: &[f64], ps: [&[f64]; 3], floor: f64) -> Option<Hmm> {
+        let k = self.n_states();
+        let at = k + k * k;
+        let mut bounds = Vec::new();
+        crate::emission::flat::push(&self.emission, &mut Vec::new(), &mut bounds);
+        let x = crate::em::snap_within(x, ps, |i| if i < at { (0.0, 1.0) } else { bounds[i - at].range(floor) })?;
+        let same = |i: usize| ps[0][at + i] == ps[1][at + i] && ps[1][at + i] == ps[2][at + i];
+        let emission = crate::emission::flat::rebuild(&self.emission, &x[at..], &mut 0, &same)?;
+        let transitions = Mat::from_fn(k, k, |i, j| x[k + i * k + j]);
+        Hmm::new(x[..k].to_vec(), transitions, emission).ok()
     }
 
     /// One iteration of Baum-Welch: the E-step on `recs`, then the M-step

@@ -248,6 +248,72 @@ fn em_with_missing_values_climbs_and_recovers_means() {
     }
 }
 
+/// SQUAREM on the dense engine (`HmmFitConfig::with_acceleration`): on
+/// sticky states with weak emissions, where plain EM crawls, a diagonal
+/// Gaussian and independent categorical, Poisson and Bernoulli blocks (a
+/// value in five lost) reach plain EM's fit in under half the E-steps, the
+/// trace never falling; a full covariance runs plain EM.
+#[test]
+fn squarem_reaches_plain_em_in_fewer_e_steps() {
+    let start = vec![0.5, 0.5];
+    let a = Mat::from_fn(2, 2, |i, j| if i == j { 0.97 } else { 0.03 });
+    let weak_gauss = Emission::Gaussian(
+        Gaussian::diag(Mat::from_fn(2, 2, |j, f| [[0.0, 0.2], [0.4, -0.1]][j][f]), &Mat::from_fn(2, 2, |_, _| 1.0))
+            .unwrap(),
+    );
+    let blocks = Emission::independent(vec![
+        Emission::Categorical(
+            Categorical::new(vec![Mat::from_fn(2, 3, |j, s| [[0.4, 0.35, 0.25], [0.3, 0.35, 0.35]][j][s])]).unwrap(),
+        ),
+        Emission::Poisson(Poisson::new(Mat::from_fn(2, 1, |j, _| [1.0, 1.4][j])).unwrap()),
+        Emission::Bernoulli(Bernoulli::new(Mat::from_fn(2, 1, |j, _| [0.45, 0.6][j])).unwrap()),
+    ])
+    .unwrap();
+    for (c, e) in [weak_gauss, blocks].into_iter().enumerate() {
+        let truth = Hmm::new(start.clone(), a.clone(), e).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(30 + c as u64);
+        let recs: Vec<Recording> = (0..60)
+            .map(|i| {
+                let r = truth.sample(40 + i % 9, &mut rng).1;
+                let f = r.n_features();
+                let v =
+                    (0..r.len() * f).map(|x| if (x * 7 + i) % 5 == 0 { NAN } else { r.frame(x / f)[x % f] }).collect();
+                Recording::new(f, v).unwrap()
+            })
+            .collect();
+        let from = Hmm::new(
+            vec![0.6, 0.4],
+            Mat::from_fn(2, 2, |i, j| if i == j { 0.8 } else { 0.2 }),
+            truth.emission().clone(),
+        )
+        .unwrap();
+        let cfg = HmmFitConfig::new().with_max_iterations(5000).with_tolerance(1e-11);
+        let plain = from.fit(&recs, &cfg).unwrap();
+        let fast = from.fit(&recs, &cfg.clone().with_acceleration(hmm_core::Acceleration::Squarem)).unwrap();
+        assert!(matches!(plain.stop, hmm_core::StopReason::Converged { .. }), "case {c}: {:?}", plain.stop);
+        assert!(matches!(fast.stop, hmm_core::StopReason::Converged { .. }), "case {c}: {:?}", fast.stop);
+        assert_eq!(plain.e_steps, plain.trace.len() - 1);
+        // (150 against 432, and 62 against 204, when written.)
+        assert!(2 * fast.e_steps < plain.e_steps, "case {c}: {} vs {}", fast.e_steps, plain.e_steps);
+        assert!(fast.trace.windows(2).all(|w| w[1] >= w[0] - 1e-9 * w[0].abs()), "case {c}: {:?}", fast.trace);
+        let (p, q) = (plain.trace.last().unwrap(), fast.trace.last().unwrap());
+        assert!((p - q).abs() < 1e-7 * p.abs(), "case {c}: {p} vs {q}");
+        for i in 0..2 {
+            for j in 0..2 {
+                let (x, y) = (plain.model.transitions()[(i, j)], fast.model.transitions()[(i, j)]);
+                assert!((x - y).abs() < 1e-3, "case {c}: transition ({i}, {j}) {x} vs {y}");
+            }
+        }
+    }
+    let full = Hmm::new(start, a, gaussian(Covariance::Full)).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let recs: Vec<Recording> = (0..20).map(|_| full.sample(30, &mut rng).1).collect();
+    let r = full
+        .fit(&recs, &HmmFitConfig::new().with_max_iterations(15).with_acceleration(hmm_core::Acceleration::Squarem))
+        .unwrap();
+    assert_eq!(r.e_steps, r.trace.len() - 1, "plain EM: one E-step per iteration");
+}
+
 /// From `Hmm::initial` (k-means means, the data's covariance), Baum-Welch
 /// finds two well separated Gaussian states of 200 recordings.
 #[test]

@@ -28,6 +28,7 @@
 //! group is one state of the `Emission`), inference and Baum-Welch alike.
 
 mod discrete;
+pub(crate) mod flat;
 mod gaussian;
 mod init;
 

@@ -905,151 +905,20 @@ fn m_step(
     Ok((SparseHmm::with_structure(Arc::clone(&model.structure), start, prob, emission)?, new_values))
 }
 
-/// Whether [`Acceleration::Squarem`] extrapolates `model`'s emissions:
-/// Bernoulli probabilities, diagonal Gaussians (their means, and their
-/// variances in log space, so that every extrapolation keeps them
-/// positive), Poisson rates (in log space), categorical probabilities (a
-/// linear extrapolation keeps every row's sum), and independent blocks of
-/// these. Other families (full, spherical and tied Gaussians) run plain EM.
+/// Whether [`Acceleration::Squarem`] extrapolates `model`'s emissions
+/// (`emission::flat::extrapolates`).
 fn extrapolates(model: &SparseHmm) -> bool {
-    fn family(e: &emission::Emission) -> bool {
-        match e {
-            emission::Emission::Gaussian(g) => g.covariance() == emission::Covariance::Diag,
-            emission::Emission::Independent(blocks) => blocks.iter().all(family),
-            _ => true,
-        }
-    }
-    family(model.emission())
-}
-
-/// How one emission parameter of [`flat`] is bounded: a probability of a
-/// Bernoulli row (within the M-step's floor), of a categorical row (within
-/// `[0, 1]`), or a mean or logarithm (any finite number).
-#[derive(Clone, Copy)]
-enum Bound {
-    Floored,
-    Probability,
-    Free,
-}
-
-/// Appends emission `e`'s parameters to `out` (as [`flat`] lays them out)
-/// and their bounds to `bounds`.
-fn push_emission(e: &emission::Emission, out: &mut Vec<f64>, bounds: &mut Vec<Bound>) {
-    match e {
-        emission::Emission::Bernoulli(b) => {
-            let p = b.probabilities();
-            for g in 0..p.nrows() {
-                out.extend((0..p.ncols()).map(|j| p[(g, j)]));
-            }
-            bounds.resize(out.len(), Bound::Floored);
-        }
-        emission::Emission::Gaussian(g) => {
-            let (means, covars) = (g.means(), g.covars());
-            let f = means.ncols();
-            for k in 0..means.nrows() {
-                out.extend((0..f).map(|j| means[(k, j)]));
-            }
-            for c in covars {
-                out.extend((0..f).map(|j| c[(j, j)].ln()));
-            }
-            bounds.resize(out.len(), Bound::Free);
-        }
-        emission::Emission::Poisson(p) => {
-            let r = p.rates();
-            for g in 0..r.nrows() {
-                out.extend((0..r.ncols()).map(|j| r[(g, j)].ln()));
-            }
-            bounds.resize(out.len(), Bound::Free);
-        }
-        emission::Emission::Categorical(c) => {
-            for p in c.probabilities() {
-                for g in 0..p.nrows() {
-                    out.extend((0..p.ncols()).map(|s| p[(g, s)]));
-                }
-            }
-            bounds.resize(out.len(), Bound::Probability);
-        }
-        emission::Emission::Independent(blocks) => {
-            for b in blocks {
-                push_emission(b, out, bounds);
-            }
-        }
-    }
-}
-
-/// The emission of `e0`'s family and shape from the parameters `em` that
-/// [`push_emission`] laid out (`same(i)`: entry `i` is the same in the
-/// three iterates, so that a logarithm's value is `e0`'s bit for bit, not
-/// its exponential); `at` moves past them. `None` for an emission its
-/// family refuses.
-fn rebuild_emission(
-    e0: &emission::Emission,
-    em: &[f64],
-    at: &mut usize,
-    same: &dyn Fn(usize) -> bool,
-    top: bool,
-) -> Option<emission::Emission> {
-    let mut take = |n: usize| {
-        let r = *at..*at + n;
-        *at += n;
-        r
-    };
-    Some(match e0 {
-        emission::Emission::Bernoulli(b) => {
-            let (g_n, f) = (b.probabilities().nrows(), b.probabilities().ncols());
-            let r = take(g_n * f);
-            let p = Mat::from_fn(g_n, f, |g, j| em[r.start + g * f + j]);
-            if top {
-                crate::sparse::bernoulli_emission(p).ok()?
-            } else {
-                emission::Emission::Bernoulli(emission::Bernoulli::new(p).ok()?)
-            }
-        }
-        emission::Emission::Gaussian(g0) => {
-            let (g_n, f) = (g0.means().nrows(), g0.means().ncols());
-            let (rm, rv) = (take(g_n * f), take(g_n * f));
-            let means = Mat::from_fn(g_n, f, |g, j| em[rm.start + g * f + j]);
-            let covars = g0.covars();
-            let vars = Mat::from_fn(g_n, f, |g, j| {
-                let i = rv.start + g * f + j;
-                if same(i) { covars[g][(j, j)] } else { em[i].exp() }
-            });
-            emission::Emission::Gaussian(emission::Gaussian::diag(means, &vars).ok()?)
-        }
-        emission::Emission::Poisson(p0) => {
-            let r0 = p0.rates();
-            let (g_n, f) = (r0.nrows(), r0.ncols());
-            let r = take(g_n * f);
-            let rates = Mat::from_fn(g_n, f, |g, j| {
-                let i = r.start + g * f + j;
-                if same(i) { r0[(g, j)] } else { em[i].exp() }
-            });
-            emission::Emission::Poisson(emission::Poisson::new(rates).ok()?)
-        }
-        emission::Emission::Categorical(c0) => {
-            let mut probs = Vec::with_capacity(c0.probabilities().len());
-            for p0 in c0.probabilities() {
-                let (g_n, s_n) = (p0.nrows(), p0.ncols());
-                let r = take(g_n * s_n);
-                probs.push(Mat::from_fn(g_n, s_n, |g, s| em[r.start + g * s_n + s]));
-            }
-            emission::Emission::Categorical(emission::Categorical::new(probs).ok()?)
-        }
-        emission::Emission::Independent(blocks) => {
-            let parts = blocks.iter().map(|b| rebuild_emission(b, em, at, same, false)).collect::<Option<Vec<_>>>()?;
-            emission::Emission::independent(parts).ok()?
-        }
-    })
+    emission::flat::extrapolates(model.emission())
 }
 
 /// A model's parameters as one vector, for [`Acceleration::Squarem`]:
-/// start, edge probabilities, emission parameters ([`push_emission`]),
-/// parametric values.
+/// start, edge probabilities, emission parameters
+/// (`emission::flat::push`), parametric values.
 fn flat((m, values): &(SparseHmm, Vec<f64>)) -> Vec<f64> {
     let mut out = Vec::with_capacity(m.n_states() + m.prob.len() + 2 * m.n_groups() * m.n_features() + values.len());
     out.extend_from_slice(m.start());
     out.extend_from_slice(&m.prob);
-    push_emission(m.emission(), &mut out, &mut Vec::new());
+    emission::flat::push(m.emission(), &mut out, &mut Vec::new());
     out.extend_from_slice(values);
     out
 }
@@ -1071,19 +940,18 @@ fn unflat(
     let (k, n_e) = (m0.n_states(), m0.prob.len());
     let at = k + n_e;
     let mut bounds = Vec::new();
-    push_emission(m0.emission(), &mut Vec::new(), &mut bounds);
+    emission::flat::push(m0.emission(), &mut Vec::new(), &mut bounds);
     let n_em = bounds.len();
     let top_floor = if matches!(m0.emission(), emission::Emission::Bernoulli(_)) { floor } else { block_floor };
-    let x = crate::em::snap_within(x, ps, |i| match (at..at + n_em).contains(&i).then(|| bounds[i - at]) {
-        Some(Bound::Floored) => (top_floor, 1.0 - top_floor),
-        Some(Bound::Free) => (f64::MIN, f64::MAX),
-        Some(Bound::Probability) | None => (0.0, 1.0),
+    let x = crate::em::snap_within(x, ps, |i| match (at..at + n_em).contains(&i) {
+        true => bounds[i - at].range(top_floor),
+        false => (0.0, 1.0),
     })?;
     let (start, rest) = x.split_at(k);
     let (prob, rest) = rest.split_at(n_e);
     let (em, values) = rest.split_at(n_em);
     let same = |i: usize| ps[0][at + i] == ps[1][at + i] && ps[1][at + i] == ps[2][at + i];
-    let emission = rebuild_emission(m0.emission(), em, &mut 0, &same, true)?;
+    let emission = emission::flat::rebuild(m0.emission(), em, &mut 0, &same)?;
     let model = SparseHmm::with_structure(Arc::clone(&m0.structure), start.to_vec(), prob.to_vec(), emission).ok()?;
     Some((plan.at(model, values).ok()?, values.to_vec()))
 }
