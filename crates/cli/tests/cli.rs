@@ -1055,26 +1055,18 @@ fn task_model_on_sensor_data() {
     fit("bernoulli", &clean, &strict);
     ok(bin().arg("fit").arg(&clean).arg("--task").arg(&chair).args(same).arg(&found).output().unwrap());
     assert_eq!(std::fs::read(&found).unwrap(), std::fs::read(&strict).unwrap());
-    bad(
-        bin()
-            .arg("fit")
+    for (emission, says) in
+        [("bernoulli", "lost.csv"), ("gamma", "bernoulli, binary, gaussian, categorical or poisson")]
+    {
+        let mut cmd = bin();
+        cmd.arg("fit")
             .arg(&lost)
             .arg("--task")
             .arg(&chair)
-            .args(["--emission", "bernoulli", "-o"])
-            .arg(dir.join("x.json")),
-        "lost.csv",
-    );
-    bad(
-        bin()
-            .arg("fit")
-            .arg(&lost)
-            .arg("--task")
-            .arg(&chair)
-            .args(["--emission", "gamma", "-o"])
-            .arg(dir.join("x.json")),
-        "bernoulli, binary, gaussian, categorical or poisson",
-    );
+            .args(["--emission", emission, "-o"])
+            .arg(dir.join("x.json"));
+        bad(&mut cmd, says);
+    }
     assert!(!dir.join("x.json").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
