@@ -291,9 +291,9 @@ pub fn fit(a: &FitTask<'_>) -> anyhow::Result<()> {
         other => (other, None),
     };
     let par = if a.threads == 1 { Par::Seq } else { Par::rayon(a.threads) };
-    let cfg = match &blocks {
-        _ if inferred.is_some() => TaskFitConfig::new().with_signature_blocks(inferred.unwrap_or_default()),
-        Some(spec) => {
+    let cfg = match (inferred, &blocks) {
+        (Some(found), _) => TaskFitConfig::new().with_signature_blocks(found),
+        (None, Some(spec)) => {
             use crate::family::Family;
             let f = data.n_features().unwrap_or(0);
             let blocks = spec
@@ -313,7 +313,7 @@ pub fn fit(a: &FitTask<'_>) -> anyhow::Result<()> {
                 .collect::<anyhow::Result<Vec<_>>>()?;
             TaskFitConfig::new().with_signature_blocks(blocks)
         }
-        None => TaskFitConfig::new().with_signatures(kind),
+        (None, None) => TaskFitConfig::new().with_signatures(kind),
     };
     let cfg = cfg
         .with_start_row(a.start_row)

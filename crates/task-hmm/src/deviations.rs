@@ -339,7 +339,7 @@ fn t(coefficient: f64, factors: &[usize]) -> EdgeTerm {
 
 /// The variances of Gaussian signatures as [`layout`] takes them: by leaf
 /// id, and the start row's.
-pub(crate) type LeafVariances<'a> = (&'a [Vec<f64>], Option<&'a [f64]>);
+pub(crate) type LeafVariances<'a> = (&'a [&'a [f64]], Option<&'a [f64]>);
 
 /// Lays out the robust model of `states` with leaf parameters `params` (by
 /// leaf id), `d` duration states per leaf (0: one frame per leaf) of a
@@ -588,8 +588,8 @@ pub(crate) fn layout(
     }
     // The foreign row feature by feature: 1/2 (Bernoulli), the data's
     // marginal (Gaussian), the data's mean count (Poisson), uniform
-    // (categorical); the blank start row 1/2 or uniform.
-    let (mut foreign, mut blank) = (Vec::new(), Vec::new());
+    // (categorical).
+    let mut foreign = Vec::new();
     let (mut gi, mut pi) = (0, 0);
     for &x in features {
         match x {
@@ -608,11 +608,8 @@ pub(crate) fn layout(
             }
             Feature::Categorical(n) => foreign.extend(std::iter::repeat_n(1.0 / n as f64, n)),
         }
-        match x {
-            Feature::Categorical(n) => blank.extend(std::iter::repeat_n(1.0 / n as f64, n)),
-            _ => blank.push(0.5),
-        }
     }
+    let blank = family::blank(features);
     let mut rows: Vec<&[f64]> = params.iter().map(|p| p.signature.as_slice()).collect();
     if start_row {
         rows.push(start_sig.unwrap_or(&blank));
@@ -623,7 +620,7 @@ pub(crate) fn layout(
     let var: Vec<&[f64]> = match gaussian {
         None => vec![&[]; rows.len()],
         Some(((leaf_var, start_var), g)) => {
-            let mut var: Vec<&[f64]> = leaf_var.iter().map(Vec::as_slice).collect();
+            let mut var: Vec<&[f64]> = leaf_var.to_vec();
             if start_row {
                 var.push(start_var.unwrap_or(&ones));
             }

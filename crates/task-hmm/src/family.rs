@@ -183,6 +183,18 @@ pub(crate) fn check_shapes(blocks: &[(SignatureKind, usize)], n: usize) -> Resul
     Ok(())
 }
 
+/// A signature nothing is known about, laid out over `features`: 1/2 per
+/// feature, uniform over each categorical feature's symbols.
+pub(crate) fn blank(features: &[Feature]) -> Vec<f64> {
+    features
+        .iter()
+        .flat_map(|&x| match x {
+            Feature::Categorical(n) => vec![1.0 / n as f64; n],
+            _ => vec![0.5],
+        })
+        .collect()
+}
+
 /// How many of `features` are Gaussian.
 pub(crate) fn n_gaussian(features: &[Feature]) -> usize {
     features.iter().filter(|&&x| x == Feature::Gaussian).count()

@@ -743,18 +743,19 @@ impl TaskHmm {
     /// the robust layout when `leaves` has deviation rates (module
     /// `deviations`), the task's own states otherwise.
     fn build(states: TaskStates, leaves: Leaves, params: &[LeafParams]) -> Result<Self, TaskHmmError> {
+        // The Gaussian features' variances by leaf id, and the start row's.
+        let leaf_var = leaves.variances().map(|v| {
+            let by_id: Vec<&[f64]> =
+                states.leaf_names().iter().map(|n| v.leaves.get(n).map_or(&[][..], Vec::as_slice)).collect();
+            (by_id, v.start_row.as_deref())
+        });
         if let Some(dev) = &leaves.deviations {
-            let names = states.leaf_names();
-            let leaf_var: Option<Vec<Vec<f64>>> = leaves
-                .variances()
-                .map(|v| names.iter().map(|n| v.leaves.get(n).cloned().unwrap_or_default()).collect());
-            let variances = leaf_var.as_deref().zip(leaves.variances()).map(|(l, v)| (l, v.start_row.as_deref()));
             let lay = deviations::layout(
                 &states,
                 params,
                 (leaves.duration_states, leaves.duration_kind),
                 leaves.start_row.as_deref(),
-                variances,
+                leaf_var.as_ref().map(|(l, s)| (l.as_slice(), *s)),
                 &leaves.family.features(leaves.n_features),
                 dev,
             )?;
@@ -834,19 +835,12 @@ impl TaskHmm {
         } else {
             let mut sigs: Vec<&[f64]> = params.iter().map(|p| p.signature.as_slice()).collect();
             sigs.extend(leaves.start_row.as_deref());
-            let names = states.leaf_names();
-            let none = Vec::new();
-            let var: Vec<&[f64]> = (0..n_groups)
-                .map(|g| {
-                    let v = leaves.variances();
-                    let row = if g < n_leaves {
-                        v.and_then(|v| v.leaves.get(&names[g]))
-                    } else {
-                        v.and_then(|v| v.start_row.as_ref())
-                    };
-                    row.unwrap_or(&none).as_slice()
-                })
-                .collect();
+            let var: Vec<&[f64]> = match &leaf_var {
+                Some((by_id, start)) => {
+                    by_id.iter().copied().chain((n_groups > n_leaves).then(|| start.unwrap_or(&[]))).collect()
+                }
+                None => vec![&[]; n_groups],
+            };
             let emission = family::emission_of(&leaves.family.features(f), &sigs, &var)?;
             SparseHmm::with_family(start, rows, groups.into_iter().map(Some).collect(), emission)?
         };
@@ -1413,13 +1407,7 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
     let non_bernoulli = base != Family::Bernoulli;
     // A signature nothing is known about: 1/2 per feature, or uniform
     // over each categorical feature's symbols.
-    let blank: Vec<f64> = features
-        .iter()
-        .flat_map(|&x| match x {
-            Feature::Categorical(n) => vec![1.0 / n as f64; n],
-            _ => vec![0.5],
-        })
-        .collect();
+    let blank = family::blank(&features);
     let states = TaskStates::new(task, cfg.start_row)?;
     let offset = usize::from(cfg.start_row);
     let lens: Vec<usize> = sequences.iter().map(Frames::len).collect();
