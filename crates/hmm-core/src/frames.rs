@@ -7,7 +7,8 @@ use sealed::Values;
 
 /// A sequence of frames that a model scores: a [`Sequence`] of 0/1
 /// features, or a [`Recording`] of `f64` values (`NaN` missing). Methods
-/// generic over `Frames` (those of [`crate::SparseHmm`]) take either;
+/// generic over `Frames` (those of [`crate::HiddenMarkov`], every model
+/// type's, and of [`crate::SparseHmm`]) take either;
 /// a `Sequence` is read as the values 0 and 1.
 ///
 /// Sealed: implemented by these two types only.
@@ -62,6 +63,14 @@ pub(crate) mod sealed {
         fn binary(&self) -> Option<&Sequence>;
         /// Every value, `len x F`.
         fn values(&self) -> Values<'_>;
+        /// `seqs` themselves if they are [`Sequence`]s.
+        fn as_sequences(seqs: &[Self]) -> Option<&[Sequence]>
+        where
+            Self: Sized;
+        /// `seqs` themselves if they are [`crate::Recording`]s.
+        fn as_recordings(seqs: &[Self]) -> Option<&[crate::Recording]>
+        where
+            Self: Sized;
     }
 }
 
@@ -85,6 +94,12 @@ impl sealed::Read for Sequence {
     fn values(&self) -> Values<'_> {
         Values::Owned(Mat::from_fn(self.len(), self.n_features(), |t, f| f64::from(self.frame(t)[f])))
     }
+    fn as_sequences(seqs: &[Self]) -> Option<&[Sequence]> {
+        Some(seqs)
+    }
+    fn as_recordings(_: &[Self]) -> Option<&[Recording]> {
+        None
+    }
 }
 
 impl Frames for Recording {
@@ -106,5 +121,11 @@ impl sealed::Read for Recording {
     }
     fn values(&self) -> Values<'_> {
         Values::View(self.frames())
+    }
+    fn as_sequences(_: &[Self]) -> Option<&[Sequence]> {
+        None
+    }
+    fn as_recordings(seqs: &[Self]) -> Option<&[Recording]> {
+        Some(seqs)
     }
 }

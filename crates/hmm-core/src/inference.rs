@@ -188,7 +188,7 @@ impl BernoulliHmm {
     pub fn posterior_decode(&self, seq: &Sequence) -> Result<Vec<usize>, HmmError> {
         self.check_sequence(seq, 0)?;
         let p = self.posterior_batch(&[seq], false).pop().flatten();
-        p.map(|p| decode(&p.smoothed)).ok_or(HmmError::ImpossibleSequence { sequence: 0 })
+        p.map(|p| decode(p.smoothed.as_ref())).ok_or(HmmError::ImpossibleSequence { sequence: 0 })
     }
 
     /// [`BernoulliHmm::posterior_decode`] of every sequence, batched and
@@ -200,7 +200,7 @@ impl BernoulliHmm {
     pub fn posterior_decodes(&self, seqs: &[Sequence], par: Par) -> Result<Vec<Vec<usize>>, HmmError> {
         self.check_all(seqs)?;
         let ps = batched(self, seqs, par, |b| {
-            self.posterior_batch(b, false).into_iter().map(|p| p.map(|p| decode(&p.smoothed))).collect()
+            self.posterior_batch(b, false).into_iter().map(|p| p.map(|p| decode(p.smoothed.as_ref()))).collect()
         });
         possible(ps)
     }
@@ -215,7 +215,7 @@ fn viterbi_path(model: &BernoulliHmm, seq: &Sequence) -> Option<ViterbiPath> {
 
 /// At each frame, the state of largest probability (ties to the lowest
 /// index).
-pub(crate) fn decode(smoothed: &Mat<f64>) -> Vec<usize> {
+pub(crate) fn decode(smoothed: faer::MatRef<'_, f64>) -> Vec<usize> {
     (0..smoothed.nrows())
         .map(|t| {
             let mut best = 0;

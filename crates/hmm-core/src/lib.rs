@@ -1,39 +1,41 @@
 //! Hidden Markov models: exact, batched, parallel inference and Baum-Welch
-//! learning on [`faer`], for independent Bernoulli features
-//! ([`BernoulliHmm`]) and for any emission family of module [`emission`]
-//! with missing values, with dense transitions ([`Hmm`]) or sparse ones and
-//! tied emissions ([`SparseHmm`], whose methods take either kind of frames,
-//! [`Frames`]).
+//! learning on [`faer`], for any emission family with missing values.
 //!
-//! A [`BernoulliHmm`] has `K` hidden states and `F` binary features per
-//! frame; given the state, features are independent Bernoulli variables.
-//! The crate offers
+//! # One shape
+//! A model is two independent choices:
 //!
-//! * [`BernoulliHmm`], built by a validating constructor;
-//! * inference on one sequence: [`BernoulliHmm::log_likelihood`],
-//!   [`BernoulliHmm::filter`], [`BernoulliHmm::posterior`] (smoothed
-//!   marginals and expected transitions), [`BernoulliHmm::viterbi`],
-//!   [`BernoulliHmm::posterior_decode`], [`BernoulliHmm::sample`];
-//! * the same on many sequences of any lengths, batched and in parallel:
-//!   [`BernoulliHmm::log_likelihoods`], [`BernoulliHmm::filters`],
-//!   [`BernoulliHmm::posteriors`], [`BernoulliHmm::viterbi_paths`],
-//!   [`BernoulliHmm::posterior_decodes`];
-//! * [`OnlineFilter`], fed one frame at a time, with `d`-step-ahead prediction;
-//! * [`fit`], Baum-Welch over many sequences of any lengths, with restarts,
-//!   an emission floor, pseudocounts, a trace and a stop reason;
-//! * [`SparseHmm`] (module [`sparse`]): transitions as a list of allowed
-//!   edges per state and emission rows tied over groups of states, with the
-//!   same inference API, cost growing with the edges and the states each
-//!   frame can reach, and Baum-Welch that keeps the structure (tied
-//!   emissions of any family, transitions fixed, free on the edges, or tied
-//!   per group);
-//! * with the `serde` feature, a versioned JSON model file (module `io`).
-//! * module [`emission`]: Bernoulli, categorical, Gaussian (four covariance
-//!   types), Poisson and mixed emission families for frames of real values
-//!   with missing values (`NaN`): likelihoods, EM statistics and M-steps,
-//!   sampling; [`Hmm`] runs them on [`Recording`]s with the dense engine
-//!   (log-likelihoods, filtered and smoothed marginals, Viterbi, sampling,
-//!   Baum-Welch from a data-driven start, [`HmmOnlineFilter`]).
+//! * its **transition structure**: dense ([`Hmm`], a `K x K` matrix) or
+//!   sparse ([`SparseHmm`], module [`sparse`]: a list of allowed edges per
+//!   state, emission rows tied over groups of states, silent states; cost
+//!   growing with the edges and the states each frame can reach, and
+//!   Baum-Welch that keeps the structure: transitions fixed, free on the
+//!   edges, tied per group, or parametric);
+//! * its **emission family** (module [`emission`]): Bernoulli, categorical,
+//!   Gaussian (four covariance types), Poisson, and independent blocks of
+//!   these, each with its likelihood (missing values, `NaN`, marginalised),
+//!   EM statistics, M-step with hmmlearn's priors, and sampling.
+//!
+//! Every model type has one inference API, the trait [`HiddenMarkov`]
+//! (log-likelihoods, filtered and smoothed marginals, Viterbi, posterior
+//! decoding, pushes of a belief through the transitions, an [`Online`]
+//! filter fed a frame at a time with `d`-step-ahead prediction), and one
+//! fitting API, the trait [`BaumWelch`] (EM from the model, its report
+//! [`Fitted`]: trace, stop reason, E-steps), both on either kind of
+//! [`Frames`]: a [`Sequence`] of 0/1 features or a [`Recording`] of values.
+//! Code written against the traits runs on any model type.
+//!
+//! [`BernoulliHmm`] is the dense structure with the Bernoulli family, a type
+//! of its own for the paper's workload: binary frames, no missing values,
+//! table-driven emission terms, and [`fit`] from scratch (random, data-driven
+//! or segmental starts, restarts, an emission floor, pseudocounts). Its
+//! results are those of an [`Hmm`] with a Bernoulli emission and of the
+//! [`SparseHmm`] with every edge (tested against brute force through the
+//! traits, `tests/markov.rs`).
+//!
+//! Each type also keeps its own methods under the same names (taking its
+//! own kind of frames), and what only its structure has (a sparse model's
+//! edges and groups, [`SparseHmm::to_dense`], [`SparseHmm::from_dense`]).
+//! With the `serde` feature, a versioned JSON model file (module `io`).
 //!
 //! # Numerics
 //! Results equal the log-space recursions (module [`reference`](mod@reference)) up to
@@ -65,7 +67,44 @@
 //! summed in a fixed order, so results are bit-identical for any number of
 //! threads.
 //!
-//! # Example
+//! # Example: the two choices, one API
+//! ```
+//! use hmm_core::emission::{Emission, Gaussian};
+//! use hmm_core::sparse::SparseFitConfig;
+//! use hmm_core::{BaumWelch, Fitted, HiddenMarkov, Hmm, HmmFitConfig, Mat, Par, Recording, SparseHmm};
+//!
+//! // Two steps of one Gaussian feature (means 0 and 3, variance 1), first
+//! // with dense transitions, then as a left-to-right chain.
+//! let emission = || Gaussian::diag(Mat::from_fn(2, 1, |g, _| 3.0 * g as f64), &Mat::from_fn(2, 1, |_, _| 1.0));
+//! let dense = Hmm::new(
+//!     vec![0.9, 0.1],
+//!     Mat::from_fn(2, 2, |i, j| if i == j { 0.8 } else { 0.2 }),
+//!     Emission::Gaussian(emission()?),
+//! )?;
+//! let chain = SparseHmm::with_family(
+//!     vec![1.0, 0.0],
+//!     vec![vec![(0, 0.8), (1, 0.2)], vec![(1, 1.0)]],
+//!     vec![Some(0), Some(1)],
+//!     Emission::Gaussian(emission()?),
+//! )?;
+//! // A recording with a missing value (marginalised).
+//! let data = vec![Recording::new(1, vec![0.1, f64::NAN, 2.9, 3.2])?; 20];
+//!
+//! // The same generic code scores and fits either.
+//! fn gain<M: BaumWelch>(m: &M, data: &[Recording], cfg: &M::Config) -> f64 {
+//!     let before: f64 = m.log_likelihoods(data, Par::Seq).expect("scores").iter().sum();
+//!     let fit = m.baum_welch(data, cfg).expect("fits");
+//!     *fit.trace().last().expect("a trace") - before
+//! }
+//! assert!(gain(&dense, &data, &HmmFitConfig::new()) > 0.0);
+//! assert!(gain(&chain, &data, &SparseFitConfig::new()) > 0.0);
+//! // The missing frame is most probably in the second step already: moving
+//! // on before it (0.2, then 1) beats moving on after it (0.8 x 0.2).
+//! assert_eq!(chain.viterbi(&data[0])?.states, vec![0, 1, 1, 1]);
+//! # Ok::<(), hmm_core::HmmError>(())
+//! ```
+//!
+//! # Example: the paper's binary workload
 //! ```
 //! use hmm_core::{fit, BernoulliHmm, FitConfig, Par};
 //! use rand::SeedableRng;
@@ -112,6 +151,7 @@ mod hmm;
 mod inference;
 #[cfg(feature = "serde")]
 pub mod io;
+mod markov;
 mod model;
 mod online;
 pub mod reference;
@@ -131,6 +171,7 @@ pub use faer::{Mat, MatRef, Par};
 pub use frames::Frames;
 pub use hmm::{Hmm, HmmFit, HmmFitConfig, HmmLearn, HmmStep, Recording};
 pub use inference::{Filtered, Posterior, ViterbiPath};
+pub use markov::{BaumWelch, Fitted, HiddenMarkov, Marginals, Online};
 pub use model::BernoulliHmm;
 pub use online::{HmmOnlineFilter, OnlineFilter};
 pub use sample::Sample;

@@ -222,6 +222,11 @@ impl<'m> OnlineFilter<'m> {
 
     shared_methods!();
 
+    /// Features per frame.
+    pub(crate) fn n_features(&self) -> usize {
+        self.core.model.n_features()
+    }
+
     /// Consumes one frame and returns the new belief.
     ///
     /// # Errors

@@ -197,7 +197,7 @@ impl SparseHmm {
     /// As [`SparseHmm::posterior`].
     pub fn posterior_decode<S: Frames>(&self, seq: &S) -> Result<Vec<usize>, HmmError> {
         let p = self.posterior(seq)?;
-        Ok(crate::inference::decode(&p.smoothed))
+        Ok(crate::inference::decode(p.smoothed.as_ref()))
     }
 }
 
