@@ -118,13 +118,15 @@ pub struct HmmFitConfig {
     pub tolerance: f64,
     /// The emission M-step's priors (hmmlearn's defaults).
     pub priors: Priors,
-    /// Dirichlet parameter of the start distribution (hmmlearn's
-    /// `startprob_prior`, 1: none): `max(prior - 1 + expected count, 0)`,
-    /// normalised; a probability that is 0 stays 0.
-    pub start_prior: f64,
-    /// Dirichlet parameter of every transition row (`transmat_prior`, 1),
-    /// as `start_prior`.
-    pub transition_prior: f64,
+    /// Dirichlet parameters of the start distribution (hmmlearn's
+    /// `startprob_prior`, 1: none): `max(prior_j - 1 + expected count_j,
+    /// 0)`, normalised; a probability that is 0 stays 0. One for every
+    /// state, or one per state (a `1 x K` matrix).
+    pub start_prior: Dirichlet,
+    /// Dirichlet parameters of the transition rows (`transmat_prior`, 1),
+    /// as `start_prior`: one for every entry, or one per entry (`K x K`,
+    /// for example a heavier diagonal for states that stay).
+    pub transition_prior: Dirichlet,
     /// Which parameters EM updates (all).
     pub learn: HmmLearn,
     /// Parallelism over batches (`Par::Seq`).
@@ -135,6 +137,58 @@ pub struct HmmFitConfig {
     /// (those run plain EM whatever this says): the same fit in fewer
     /// E-steps where EM converges slowly.
     pub acceleration: Acceleration,
+}
+
+/// Dirichlet parameters of a distribution or of the rows of a matrix of
+/// them ([`HmmFitConfig::start_prior`], [`HmmFitConfig::transition_prior`]).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Dirichlet {
+    /// The same parameter for every entry (1: no prior).
+    All(f64),
+    /// One parameter per entry, in the shape of what it is the prior of
+    /// (`1 x K` for the start, `K x K` for the transitions).
+    Entries(Mat<f64>),
+}
+
+impl Dirichlet {
+    /// Entry `(i, j)`.
+    fn at(&self, i: usize, j: usize) -> f64 {
+        match self {
+            Dirichlet::All(v) => *v,
+            Dirichlet::Entries(m) => m[(i, j)],
+        }
+    }
+
+    /// Checks the shape (`rows x cols` where per entry) and that every
+    /// parameter is finite.
+    fn check(&self, what: &'static str, rows: usize, cols: usize) -> Result<(), HmmError> {
+        let bad = |value: f64, state: usize| HmmError::BadParameter {
+            what,
+            state,
+            reason: format!("Dirichlet parameter {value} is not finite"),
+        };
+        match self {
+            Dirichlet::All(v) if !v.is_finite() => Err(bad(*v, 0)),
+            Dirichlet::All(_) => Ok(()),
+            Dirichlet::Entries(m) if (m.nrows(), m.ncols()) != (rows, cols) => Err(HmmError::Shape {
+                what,
+                expected_rows: rows,
+                expected_cols: cols,
+                found_rows: m.nrows(),
+                found_cols: m.ncols(),
+            }),
+            Dirichlet::Entries(m) => {
+                for i in 0..rows {
+                    for j in 0..cols {
+                        if !m[(i, j)].is_finite() {
+                            return Err(bad(m[(i, j)], i));
+                        }
+                    }
+                }
+                Ok(())
+            }
+        }
+    }
 }
 
 /// Which parameters of an [`Hmm`] EM updates; the others keep their
@@ -171,8 +225,8 @@ impl Default for HmmFitConfig {
             max_iterations: 100,
             tolerance: 1e-6,
             priors: Priors::default(),
-            start_prior: 1.0,
-            transition_prior: 1.0,
+            start_prior: Dirichlet::All(1.0),
+            transition_prior: Dirichlet::All(1.0),
             learn: HmmLearn::default(),
             parallelism: Par::Seq,
             acceleration: Acceleration::None,
@@ -226,6 +280,16 @@ impl HmmFitConfig {
     /// [`HmmFitConfig::transition_prior`].
     #[must_use]
     pub fn with_dirichlet_priors(mut self, start: f64, transitions: f64) -> Self {
+        self.start_prior = Dirichlet::All(start);
+        self.transition_prior = Dirichlet::All(transitions);
+        self
+    }
+
+    /// Sets [`HmmFitConfig::start_prior`] and
+    /// [`HmmFitConfig::transition_prior`] entry by entry (either may be
+    /// [`Dirichlet::All`]).
+    #[must_use]
+    pub fn with_dirichlet_entries(mut self, start: Dirichlet, transitions: Dirichlet) -> Self {
         self.start_prior = start;
         self.transition_prior = transitions;
         self
@@ -508,6 +572,7 @@ impl Hmm {
             return Err(HmmError::NoSequences);
         }
         self.check_all(recs)?;
+        self.check_priors(cfg)?;
         let batches = self.plan(recs);
         let exec = Executor::new(cfg.parallelism);
         let e_step = |m: &Hmm| {
@@ -575,8 +640,16 @@ impl Hmm {
             return Err(HmmError::NoSequences);
         }
         self.check_all(recs)?;
+        self.check_priors(cfg)?;
         let st = self.totals(recs, &self.plan(recs), &Executor::new(cfg.parallelism))?;
         Ok(HmmStep { model: self.m_step(&st, cfg)?, log_likelihood: st.loglik })
+    }
+
+    /// The Dirichlet priors' shapes and values, before any E-step.
+    fn check_priors(&self, cfg: &HmmFitConfig) -> Result<(), HmmError> {
+        let k = self.n_states();
+        cfg.start_prior.check("start prior", 1, k)?;
+        cfg.transition_prior.check("transition prior", k, k)
     }
 
     /// EM's statistics summed over every batch.
@@ -595,22 +668,27 @@ impl Hmm {
     fn m_step(&self, st: &Totals, cfg: &HmmFitConfig) -> Result<Hmm, HmmError> {
         let emission = self.emission.m_step_with(&st.emission, &cfg.priors, cfg.learn.emission)?;
         let k = self.n_states();
-        let row = |old: &[f64], counts: &[f64], prior: f64| -> Vec<f64> {
+        let row = |old: &[f64], counts: &[f64], prior: &dyn Fn(usize) -> f64| -> Vec<f64> {
             let v: Vec<f64> = old
                 .iter()
                 .zip(counts)
-                .map(|(&o, &c)| if o == 0.0 { 0.0 } else { (prior - 1.0 + c).max(0.0) })
+                .enumerate()
+                .map(|(j, (&o, &c))| if o == 0.0 { 0.0 } else { (prior(j) - 1.0 + c).max(0.0) })
                 .collect();
             let total: f64 = v.iter().sum();
             if total > 0.0 { v.iter().map(|x| x / total).collect() } else { old.to_vec() }
         };
-        let start = if cfg.learn.start { row(&self.start, &st.start, cfg.start_prior) } else { self.start.clone() };
+        let start = if cfg.learn.start {
+            row(&self.start, &st.start, &|j| cfg.start_prior.at(0, j))
+        } else {
+            self.start.clone()
+        };
         let transitions = if cfg.learn.transitions {
             let rows: Vec<Vec<f64>> = (0..k)
                 .map(|i| {
                     let old: Vec<f64> = (0..k).map(|j| self.transitions[(i, j)]).collect();
                     let counts: Vec<f64> = (0..k).map(|j| st.trans[(i, j)]).collect();
-                    row(&old, &counts, cfg.transition_prior)
+                    row(&old, &counts, &|j| cfg.transition_prior.at(i, j))
                 })
                 .collect();
             Mat::from_fn(k, k, |i, j| rows[i][j])

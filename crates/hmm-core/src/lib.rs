@@ -169,7 +169,7 @@ pub use em::{
 pub use error::HmmError;
 pub use faer::{Mat, MatRef, Par};
 pub use frames::Frames;
-pub use hmm::{Hmm, HmmFit, HmmFitConfig, HmmLearn, HmmStep, Recording};
+pub use hmm::{Dirichlet, Hmm, HmmFit, HmmFitConfig, HmmLearn, HmmStep, Recording};
 pub use inference::{Filtered, Posterior, ViterbiPath};
 pub use markov::{BaumWelch, Fitted, HiddenMarkov, Marginals, Online};
 pub use model::BernoulliHmm;

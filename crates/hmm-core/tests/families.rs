@@ -2,7 +2,7 @@
 //! against `BernoulliHmm`, and EM's guarantee.
 
 use hmm_core::emission::{Bernoulli, Categorical, Covariance, Emission, Gaussian, Poisson, Priors};
-use hmm_core::{BernoulliHmm, Hmm, HmmError, HmmFitConfig, Mat, Par, Recording, Sequence};
+use hmm_core::{BernoulliHmm, Dirichlet, Hmm, HmmError, HmmFitConfig, Mat, Par, Recording, Sequence};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -427,6 +427,39 @@ fn em_step_priors_and_partial_updates_follow_the_counts() {
             assert!((new.covars()[j][(ff, ff)] - sq[(j, ff)] / occ[j]).abs() < 1e-12, "state {j} feature {ff}");
         }
     }
+    // A parameter per entry (hmmlearn's array priors): start [3, 0.2], so
+    // that state 1's count minus 0.8 may be cut at 0; transitions with a
+    // heavy 0 -> 1 entry.
+    let entries = cfg.clone().with_dirichlet_entries(
+        Dirichlet::Entries(Mat::from_fn(1, 2, |_, j| [3.0, 0.2][j])),
+        Dirichlet::Entries(Mat::from_fn(2, 2, |i, j| [[0.5, 4.0], [1.0, 1.0]][i][j])),
+    );
+    let step = m.em_step(&recs, &entries).unwrap();
+    let s = [s0[0] + 2.0, (s0[1] - 0.8).max(0.0)];
+    for j in 0..k {
+        assert!((step.model.start()[j] - s[j] / (s[0] + s[1])).abs() < 1e-12);
+    }
+    let r0 = [(xi[(0, 0)] - 0.5).max(0.0), xi[(0, 1)] + 3.0];
+    for j in 0..k {
+        assert!((step.model.transitions()[(0, j)] - r0[j] / (r0[0] + r0[1])).abs() < 1e-12);
+    }
+    assert_eq!(step.model.transitions()[(1, 0)], 0.0);
+    // Shapes and values are checked before any E-step.
+    let wrong = cfg.clone().with_dirichlet_entries(Dirichlet::Entries(Mat::zeros(2, 1)), Dirichlet::All(1.0));
+    let e = m.em_step(&recs, &wrong).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            HmmError::Shape { what: "start prior", expected_rows: 1, expected_cols: 2, found_rows: 2, found_cols: 1 }
+        ),
+        "{e}"
+    );
+    let nan = Mat::from_fn(2, 2, |i, j| if (i, j) == (1, 0) { f64::NAN } else { 1.0 });
+    let e =
+        m.fit(&recs, &cfg.clone().with_dirichlet_entries(Dirichlet::All(1.0), Dirichlet::Entries(nan))).unwrap_err();
+    assert!(matches!(e, HmmError::BadParameter { what: "transition prior", state: 1, .. }), "{e}");
+    let e = m.fit(&recs, &cfg.clone().with_dirichlet_priors(f64::INFINITY, 1.0)).unwrap_err();
+    assert!(matches!(e, HmmError::BadParameter { what: "start prior", .. }), "{e}");
     // Nothing to learn: the same model.
     let none =
         hmm_core::HmmLearn { start: false, transitions: false, emission: hmm_core::emission::EmissionLearn::NONE };

@@ -7,7 +7,7 @@
 use hmm_core::emission::{
     Categorical, Covariance, Emission, EmissionLearn, Gaussian, GaussianPriors, Kind, Poisson, Priors,
 };
-use hmm_core::{Hmm, HmmFitConfig, HmmLearn, Mat, Recording};
+use hmm_core::{Dirichlet, Hmm, HmmFitConfig, HmmLearn, Mat, Recording};
 use numpy::ndarray::{Array2, Array3};
 use numpy::{IntoPyArray, PyArray1, PyArray2};
 use pyo3::prelude::*;
@@ -255,8 +255,10 @@ impl FamilyModel {
     /// hmmlearn's EM loop from this model: E-step, M-step of the
     /// parameters `params` names (`s`, `t`, and `m` `c` / `e` / `l`), stop
     /// after the M-step whose log-likelihood gained less than `tol` on the
-    /// one before. Returns `(model, history, converged)`.
-    #[pyo3(signature = (X, lengths, n_iter, tol, params, priors, n_jobs))]
+    /// one before. `start_prior` and `transmat_prior`: a Dirichlet
+    /// parameter per start and per transition entry (row-major). Returns
+    /// `(model, history, converged)`.
+    #[pyo3(signature = (X, lengths, n_iter, tol, params, priors, start_prior, transmat_prior, n_jobs))]
     #[allow(non_snake_case, clippy::too_many_arguments)]
     fn fit(
         &self,
@@ -266,9 +268,18 @@ impl FamilyModel {
         tol: f64,
         params: &str,
         priors: std::collections::HashMap<String, f64>,
+        start_prior: Vec<f64>,
+        transmat_prior: Vec<f64>,
         n_jobs: i64,
     ) -> PyResult<(Self, Vec<f64>, bool)> {
         let recs = recordings(X, lengths)?;
+        let k = self.hmm.n_states();
+        let entries = |name: &str, v: &[f64], rows: usize, cols: usize| -> PyResult<Mat<f64>> {
+            if v.len() != rows * cols {
+                return Err(value_error(format!("{name} has {} values, expected {}", v.len(), rows * cols)));
+            }
+            Ok(Mat::from_fn(rows, cols, |i, j| v[i * cols + j]))
+        };
         let get = |name: &str, default: f64| -> PyResult<f64> {
             let v = priors.get(name).copied().unwrap_or(default);
             if v.is_finite() { Ok(v) } else { Err(value_error(format!("{name} = {v} must be finite"))) }
@@ -294,7 +305,10 @@ impl FamilyModel {
         };
         let cfg = HmmFitConfig::new()
             .with_priors(pr)
-            .with_dirichlet_priors(get("startprob_prior", 1.0)?, get("transmat_prior", 1.0)?)
+            .with_dirichlet_entries(
+                Dirichlet::Entries(entries("startprob_prior", &start_prior, 1, k)?),
+                Dirichlet::Entries(entries("transmat_prior", &transmat_prior, k, k)?),
+            )
             .with_learn(learn)
             .with_parallelism(convert::parallelism(n_jobs));
         let (hmm, history, converged) = X

@@ -82,7 +82,12 @@ def test_gaussian_inference_agrees_with_hmmlearn(ct, seed):
 
 @pytest.mark.parametrize("ct", COVARIANCE_TYPES)
 @pytest.mark.parametrize("priors", [{}, {"means_prior": 0.5, "means_weight": 2.0, "covars_prior": 0.3,
-                                          "covars_weight": 4.0, "startprob_prior": 2.0, "transmat_prior": 1.5}])
+                                          "covars_weight": 4.0, "startprob_prior": 2.0, "transmat_prior": 1.5},
+                                     # Array priors as hmmlearn broadcasts them: one per state, a sticky
+                                     # matrix, a row that every transition row shares.
+                                     {"startprob_prior": np.array([3.0, 1.0, 0.5]),
+                                      "transmat_prior": np.eye(3) * 6.0 + 1.0},
+                                     {"transmat_prior": np.array([2.0, 0.5, 1.0])}])
 def test_gaussian_em_iterations_agree_with_hmmlearn(ct, priors):
     rng = np.random.default_rng(3)
     k, f = 3, 2
@@ -314,6 +319,10 @@ def test_same_seed_same_fit_and_bad_input_named():
         sp.GaussianHMM(2).score(X)
     with pytest.raises(ValueError, match="one number"):
         sp.GaussianHMM(2, means_prior=np.zeros(2), random_state=0).fit(X)
+    with pytest.raises(ValueError, match=r"transmat_prior has shape \(3,\)"):
+        sp.GaussianHMM(2, transmat_prior=np.ones(3), random_state=0).fit(X)
+    with pytest.raises(ValueError, match="startprob_prior must be finite"):
+        sp.PoissonHMM(2, startprob_prior=[1.0, np.nan], random_state=0).fit(np.ones((5, 1)))
 
 
 def test_behaviour_model_over_a_gaussian_hmm_with_missing_values():

@@ -33,6 +33,19 @@ def _seed(random_state):
     raise ValueError(f"random_state = {random_state!r}; expected None, an int, a RandomState or a Generator")
 
 
+def _dirichlet(name, value, shape):
+    """hmmlearn's Dirichlet prior: one number, or an array that broadcasts to
+    ``shape`` (as numpy broadcasts it in hmmlearn's M-step), flattened."""
+    a = np.asarray(value, dtype=float)
+    try:
+        b = np.broadcast_to(a, shape)
+    except ValueError:
+        raise ValueError(f"{name} has shape {a.shape}; it must be one number or broadcast to {shape}") from None
+    if not np.all(np.isfinite(b)):
+        raise ValueError(f"{name} must be finite")
+    return [float(x) for x in b.ravel()]
+
+
 def _scalar(name, value):
     """A prior given as one number (array priors per state are not supported)."""
     a = np.asarray(value, dtype=float)
@@ -84,9 +97,10 @@ class _FamilyHMM:
         if self.implementation not in ("log", "scaling"):
             raise ValueError(f"implementation = {self.implementation!r}; expected 'log' or 'scaling'")
 
-    def _priors(self):
-        return {"startprob_prior": _scalar("startprob_prior", self.startprob_prior),
-                "transmat_prior": _scalar("transmat_prior", self.transmat_prior)}
+    def _dirichlet_priors(self):
+        k = self.n_components
+        return (_dirichlet("startprob_prior", self.startprob_prior, (k,)),
+                _dirichlet("transmat_prior", self.transmat_prior, (k, k)))
 
     def _model(self):
         for name in ("startprob_", "transmat_") + self._emission_attributes:
@@ -125,10 +139,10 @@ class _FamilyHMM:
         ``self``."""
         self._check_options()
         self._initial(X, lengths, _seed(self.random_state))
-        priors = self._priors()
-        priors.update(self._emission_priors())
+        start_prior, transmat_prior = self._dirichlet_priors()
         model, history, converged = self._model().fit(
-            X, lengths, int(self.n_iter), float(self.tol), self.params, priors, int(self.n_jobs))
+            X, lengths, int(self.n_iter), float(self.tol), self.params, self._emission_priors(),
+            start_prior, transmat_prior, int(self.n_jobs))
         self._set_model(model)
         self.monitor_ = ConvergenceMonitor(history, converged, float(self.tol), int(self.n_iter))
         return self
