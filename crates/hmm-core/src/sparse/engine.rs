@@ -316,14 +316,17 @@ pub(crate) fn forward_step(
         list.clear();
     }
     let mut support = Vec::with_capacity(targets.len());
+    // Whether a lane keeps a positive mass (or loses one) is or-ed as a
+    // byte: an `f64::max` reduction would be kept in order, one lane at a
+    // time, and not vectorise.
     for &j in &targets {
         let ju = j as usize;
         let r = ju * n..(ju + 1) * n;
-        let mut any = 0.0f64;
+        let mut any = 0u8;
         if any_strict {
             let g = s.group[ju] as usize;
             let b = &bg[g * n..(g + 1) * n];
-            let mut lost_any = 0.0f64;
+            let mut lost_any = 0u8;
             for (((((v, &pv), &bv), &m), l), h) in cur[r.clone()]
                 .iter_mut()
                 .zip(&pred[r.clone()])
@@ -334,14 +337,15 @@ pub(crate) fn forward_step(
             {
                 let x = *v * m;
                 let small = x < TINY;
-                *h = if small && pv > 0.0 && bv > 0.0 { 1.0 } else { 0.0 };
+                let lost = small && pv > 0.0 && bv > 0.0;
+                *h = if lost { 1.0 } else { 0.0 };
                 *l = l.max(*h);
-                lost_any = lost_any.max(*h);
+                lost_any |= u8::from(lost);
                 *v = if small { 0.0 } else { x };
-                any = any.max(*v);
+                any |= u8::from(*v > 0.0);
             }
             if let Some((mask, list)) = dropped.as_mut()
-                && lost_any > 0.0
+                && lost_any > 0
             {
                 for ((mk, &h), &st) in mask[r].iter_mut().zip(here.iter()).zip(strict) {
                     *mk = if st { h } else { 0.0 };
@@ -352,10 +356,10 @@ pub(crate) fn forward_step(
             for (v, &m) in cur[r].iter_mut().zip(inv.iter()) {
                 let x = *v * m;
                 *v = if x < TINY { 0.0 } else { x };
-                any = any.max(*v);
+                any |= u8::from(*v > 0.0);
             }
         }
-        if any > 0.0 {
+        if any > 0 {
             support.push(j);
         }
     }
@@ -719,8 +723,9 @@ pub(crate) fn backward(model: &SparseHmm, em: &Emissions, fw: &Forward) -> Backw
 }
 
 /// The backward pass whose smoothed marginals are defined on the support
-/// only (as [`forward_on_support`]); the edge terms `h` stay 0 off it,
-/// since [`edge_counts`] reads them at every successor of the support.
+/// only (as [`forward_on_support`]). The edge terms `h` are defined, in
+/// either pass, on the rows of each step's support and silent states
+/// passed through, which are the rows [`edge_counts`] reads.
 #[inline(always)]
 pub(crate) fn backward_on_support(model: &SparseHmm, em: &Emissions, fw: &Forward) -> Backward {
     backward_inner(model, em, fw, false)
@@ -733,7 +738,9 @@ fn backward_inner(model: &SparseHmm, em: &Emissions, fw: &Forward, dense: bool) 
     let (e_n, s_n) = (s.n_emitting, s.n_states - s.n_emitting);
     let step = k * n;
     let mut gamma = if dense { Buf::filled(t_len * step, 0.0) } else { Buf::overwritten(t_len * step) };
-    let mut h = Buf::filled(t_len * step, 0.0);
+    // Defined at step `t` on the rows `support[t]` and `silent_support[t]`
+    // only, which are all that `edge_counts` reads of it.
+    let mut h = Buf::overwritten(t_len * step);
     let mut beta = Buf::filled(step, 1.0);
     // G_t = b_t .* beta_t on the support of step t, 0 elsewhere.
     let mut big_g = Buf::filled(step, 0.0);
@@ -834,9 +841,16 @@ fn backward_inner(model: &SparseHmm, em: &Emissions, fw: &Forward, dense: bool) 
                 }
                 u[i] = acc;
             } else {
+                // The first edge's term is stored, the others added (every
+                // row has an edge; `0 + x` is `x` for these non-negative
+                // terms, so the bits are those of a sum from 0).
                 let ui = &mut u[i * n..(i + 1) * n];
-                ui.fill(0.0);
-                for (&j, &p) in s.dest[r.clone()].iter().zip(&model.prob[r]) {
+                let (dest, prob) = (&s.dest[r.clone()], &model.prob[r]);
+                let j0 = dest[0] as usize;
+                for (a, &v) in ui.iter_mut().zip(&big_g[j0 * n..(j0 + 1) * n]) {
+                    *a = prob[0] * v;
+                }
+                for (&j, &p) in dest[1..].iter().zip(&prob[1..]) {
                     let j = j as usize;
                     for (a, &v) in ui.iter_mut().zip(&big_g[j * n..(j + 1) * n]) {
                         *a += p * v;
@@ -919,15 +933,25 @@ pub(crate) fn edge_counts(model: &SparseHmm, fw: &Forward, bw: &Backward, n: usi
     let step = s.n_states * n;
     let (e_n, s_n) = (s.n_emitting, s.n_states - s.n_emitting);
     let mut xi = Buf::filled(s.n_edges() * n, 0.0);
+    // `h` at step t is defined on the rows the backward pass wrote (the
+    // support and the silent states passed through); elsewhere it is 0 by
+    // definition, and such a term adds exactly 0, so it is skipped.
+    let mut written = vec![usize::MAX; s.n_states];
     for t in 1..t_len {
         let a = &fw.alpha[(t - 1) * step..t * step];
         let h = &bw.h[t * step..(t + 1) * step];
+        for &j in fw.support[t].iter().chain(&fw.silent_support[t]) {
+            written[j as usize] = t;
+        }
         // Out of the silent states passed through before frame t.
         for &i in &fw.silent_support[t] {
             let i = i as usize;
             let sg = &fw.sigma[(t * s_n + i - e_n) * n..(t * s_n + i - e_n + 1) * n];
             for e in s.row_ptr[i]..s.row_ptr[i + 1] {
                 let j = s.dest[e] as usize;
+                if written[j] != t {
+                    continue;
+                }
                 for ((xv, &p), &q) in xi[e * n..(e + 1) * n].iter_mut().zip(sg).zip(&h[j * n..(j + 1) * n]) {
                     *xv += p * q;
                 }
@@ -937,6 +961,9 @@ pub(crate) fn edge_counts(model: &SparseHmm, fw: &Forward, bw: &Backward, n: usi
             let i = i as usize;
             for e in s.row_ptr[i]..s.row_ptr[i + 1] {
                 let j = s.dest[e] as usize;
+                if written[j] != t {
+                    continue;
+                }
                 if n == 1 {
                     xi[e] += a[i] * h[j];
                 } else {
