@@ -113,9 +113,7 @@ type Labeled = (String, One, Vec<Vec<bool>>);
 
 /// A recording of 0s and 1s with nothing lost, as a `Sequence`.
 fn as_sequence(rec: &Recording) -> Option<Sequence> {
-    let values = (0..rec.len()).flat_map(|t| rec.frame(t).iter().copied());
-    let bits: Option<Vec<u8>> = values.map(|v| (v == 0.0 || v == 1.0).then_some(u8::from(v == 1.0))).collect();
-    Sequence::new(rec.n_features(), bits?).ok()
+    Sequence::from_values(rec.frames()).ok()
 }
 
 /// The next sequence of a data file and its labels: strict 0/1 for

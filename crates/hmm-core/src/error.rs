@@ -169,3 +169,16 @@ pub enum HmmError {
         message: String,
     },
 }
+
+impl HmmError {
+    /// The same error, a bad value located in sequence `sequence` (an
+    /// error found on one sequence alone says 0).
+    pub(crate) fn in_sequence(self, sequence: usize) -> Self {
+        match self {
+            HmmError::BadValue { frame, feature, value, expected, .. } => {
+                HmmError::BadValue { sequence, frame, feature, value, expected }
+            }
+            other => other,
+        }
+    }
+}

@@ -297,36 +297,16 @@ fn one<T>(mut v: Vec<T>) -> Result<T, HmmError> {
     v.pop().ok_or(HmmError::NoSequences)
 }
 
-/// The 0/1 frames of a [`Frames`] for a [`BernoulliHmm`]: a sequence as it
-/// is, a recording's values if each is 0 or 1.
-fn binary_frames(values: MatRef<'_, f64>, sequence: usize) -> Result<Sequence, HmmError> {
-    let (t_len, f) = (values.nrows(), values.ncols());
-    let mut frames = Vec::with_capacity(t_len * f);
-    for t in 0..t_len {
-        for j in 0..f {
-            let value = values[(t, j)];
-            if value != 0.0 && value != 1.0 {
-                return Err(HmmError::BadValue {
-                    sequence,
-                    frame: t,
-                    feature: j,
-                    value,
-                    expected: "0 or 1 (a BernoulliHmm takes no missing values; an Hmm with a Bernoulli emission does)",
-                });
-            }
-            frames.push(u8::from(value == 1.0));
-        }
-    }
-    Sequence::new(f, frames)
-}
-
 /// `seqs` as [`Sequence`]s, borrowed where they are.
 pub(crate) fn as_sequences<S: Frames>(seqs: &[S]) -> Result<Cow<'_, [Sequence]>, HmmError> {
     if let Some(s) = S::as_sequences(seqs) {
         return Ok(Cow::Borrowed(s));
     }
-    let owned: Result<Vec<Sequence>, HmmError> =
-        seqs.iter().enumerate().map(|(i, s)| binary_frames(s.values().as_ref(), i)).collect();
+    let owned: Result<Vec<Sequence>, HmmError> = seqs
+        .iter()
+        .enumerate()
+        .map(|(i, s)| Sequence::from_values(s.values().as_ref()).map_err(|e| e.in_sequence(i)))
+        .collect();
     owned.map(Cow::Owned)
 }
 
@@ -478,7 +458,7 @@ impl Online for OnlineFilter<'_> {
         if frame.len() != expected {
             return Err(HmmError::FrameLength { expected, found: frame.len() });
         }
-        let bits = binary_frames(MatRef::from_row_major_slice(frame, 1, frame.len()), 0)?;
+        let bits = Sequence::from_values(MatRef::from_row_major_slice(frame, 1, frame.len()))?;
         self.update(bits.frame(0))
     }
 }

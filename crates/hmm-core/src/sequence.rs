@@ -55,6 +55,36 @@ impl Sequence {
         Self::new(n_features, frames)
     }
 
+    /// The frames of `values` (`len x F`, a [`crate::Recording`]'s
+    /// [`frames`](crate::Recording::frames) for one) if every value is 0 or
+    /// 1.
+    ///
+    /// # Errors
+    /// [`HmmError::BadValue`] naming the first other value's frame and
+    /// feature (a missing value, `NaN`, included; `sequence` 0), and
+    /// [`Sequence::new`]'s errors.
+    pub fn from_values(values: faer::MatRef<'_, f64>) -> Result<Self, HmmError> {
+        let (t_len, f) = (values.nrows(), values.ncols());
+        let mut frames = Vec::with_capacity(t_len * f);
+        for t in 0..t_len {
+            for j in 0..f {
+                let value = values[(t, j)];
+                if value != 0.0 && value != 1.0 {
+                    return Err(HmmError::BadValue {
+                        sequence: 0,
+                        frame: t,
+                        feature: j,
+                        value,
+                        expected: "0 or 1 (a Sequence, and a BernoulliHmm, take no missing values; an Hmm with a \
+                                   Bernoulli emission does)",
+                    });
+                }
+                frames.push(u8::from(value == 1.0));
+            }
+        }
+        Self::new(f, frames)
+    }
+
     /// Number of frames (time steps); never zero.
     #[must_use]
     pub fn len(&self) -> usize {
@@ -113,6 +143,15 @@ mod tests {
         assert_eq!(Sequence::new(2, vec![]), Err(HmmError::EmptySequence { sequence: 0 }));
         assert_eq!(Sequence::new(2, vec![0, 1, 1, 2]), Err(HmmError::NotBinary { frame: 1, feature: 1, value: 2 }));
         assert_eq!(Sequence::from_rows(&[vec![0u8, 1], vec![1]]), Err(HmmError::FrameLength { expected: 2, found: 1 }));
+        let values = faer::Mat::from_fn(2, 2, |t, j| [[0.0, 1.0], [1.0, 0.0]][t][j]);
+        assert_eq!(Sequence::from_values(values.as_ref()), Sequence::new(2, vec![0, 1, 1, 0]));
+        for bad in [0.5, f64::NAN, 2.0] {
+            let values = faer::Mat::from_fn(2, 2, |t, j| if (t, j) == (1, 0) { bad } else { 0.0 });
+            assert!(matches!(
+                Sequence::from_values(values.as_ref()),
+                Err(HmmError::BadValue { sequence: 0, frame: 1, feature: 0, .. })
+            ));
+        }
     }
 
     #[test]

@@ -197,6 +197,21 @@ fn the_bernoulli_family_is_bernoulli_hmm() {
 /// Baum-Welch with a fifth of the values missing: the observed-data
 /// log-likelihood never decreases, for every family, and a diagonal
 /// Gaussian's means come back from 400 recordings.
+/// `n` recordings sampled from `truth` (recording `i` of `len(i)` frames,
+/// ChaCha8 from `seed`), a value in five lost: value `x` of recording `i`
+/// where `(7 x + i) % 5 == 0`.
+fn sampled_with_values_lost(truth: &Hmm, n: usize, len: impl Fn(usize) -> usize, seed: u64) -> Vec<Recording> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..n)
+        .map(|i| {
+            let r = truth.sample(len(i), &mut rng).1;
+            let f = r.n_features();
+            let v = (0..r.len() * f).map(|x| if (x * 7 + i) % 5 == 0 { NAN } else { r.frame(x / f)[x % f] }).collect();
+            Recording::new(f, v).unwrap()
+        })
+        .collect()
+}
+
 #[test]
 fn em_with_missing_values_climbs_and_recovers_means() {
     let (start, a) = chain(2);
@@ -205,16 +220,7 @@ fn em_with_missing_values_climbs_and_recovers_means() {
         .enumerate()
     {
         let truth = Hmm::new(start.clone(), a.clone(), e.clone()).unwrap();
-        let mut rng = ChaCha8Rng::seed_from_u64(10 + c as u64);
-        let recs: Vec<Recording> = (0..400)
-            .map(|i| {
-                let r = truth.sample(20 + i % 7, &mut rng).1;
-                let f = r.n_features();
-                let v =
-                    (0..r.len() * f).map(|x| if (x * 7 + i) % 5 == 0 { NAN } else { r.frame(x / f)[x % f] }).collect();
-                Recording::new(f, v).unwrap()
-            })
-            .collect();
+        let recs = sampled_with_values_lost(&truth, 400, |i| 20 + i % 7, 10 + c as u64);
         // Start from the truth with the states' emissions moved: one
         // M-step on the statistics of skewed weights.
         let skewed = Hmm::new(vec![0.5, 0.5], Mat::from_fn(2, 2, |_, _| 0.5), e).unwrap();
@@ -271,16 +277,7 @@ fn squarem_reaches_plain_em_in_fewer_e_steps() {
     .unwrap();
     for (c, e) in [weak_gauss, blocks].into_iter().enumerate() {
         let truth = Hmm::new(start.clone(), a.clone(), e).unwrap();
-        let mut rng = ChaCha8Rng::seed_from_u64(30 + c as u64);
-        let recs: Vec<Recording> = (0..60)
-            .map(|i| {
-                let r = truth.sample(40 + i % 9, &mut rng).1;
-                let f = r.n_features();
-                let v =
-                    (0..r.len() * f).map(|x| if (x * 7 + i) % 5 == 0 { NAN } else { r.frame(x / f)[x % f] }).collect();
-                Recording::new(f, v).unwrap()
-            })
-            .collect();
+        let recs = sampled_with_values_lost(&truth, 60, |i| 40 + i % 9, 30 + c as u64);
         let from = Hmm::new(
             vec![0.6, 0.4],
             Mat::from_fn(2, 2, |i, j| if i == j { 0.8 } else { 0.2 }),

@@ -264,12 +264,7 @@ impl Emission {
         if frames.ncols() != self.n_features() {
             return Err(HmmError::FeatureMismatch { sequence, expected: self.n_features(), found: frames.ncols() });
         }
-        self.check_from(frames, 0).map_err(|e| match e {
-            HmmError::BadValue { frame, feature, value, expected, .. } => {
-                HmmError::BadValue { sequence, frame, feature, value, expected }
-            }
-            other => other,
-        })
+        self.check_from(frames, 0).map_err(|e| e.in_sequence(sequence))
     }
 
     fn check_from(&self, frames: MatRef<'_, f64>, offset: usize) -> Result<(), HmmError> {
