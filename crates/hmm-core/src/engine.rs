@@ -14,11 +14,20 @@
 //! few hundred kilobytes however long the sequences: with one
 //! `nT x K` matrix, a step of a long batch read `K` blocks a whole array
 //! apart, and the cost per frame grew with the length. A batch whose arrays
-//! hold at most [`ONE_TILE_VALUES`] values each (the paper's) is a single
+//! hold at most [`TILE_VALUES`] values each (the paper's) is a single
 //! tile. Arrays with one value per frame (normalisers, shifts) are indexed
 //! `t * n + i` either way.
 //!
-//! # Batches of several tiles
+//! # Batches stored whole
+//! A batch whose `K`-column arrays hold at most [`ONE_TILE_VALUES`] values
+//! each ([`Stack::whole`]) keeps its emission terms and forward variables
+//! whole, tile after tile, and the backward pass reads them tile by tile;
+//! its smoothed marginals and transition terms are made, and summed, one
+//! tile at a time, so that what a step touches stays in cache. (As one
+//! tile, every array of a batch of 200 frames went to the last-level cache
+//! and cost a fifth more per frame.)
+//!
+//! # Batches of several tiles, not stored whole
 //! Their `K`-column arrays are never stored whole. The forward pass keeps
 //! the normalisers and, per tile, the forward variables of its last step
 //! (a checkpoint); the backward pass takes the tiles last to first, and
@@ -187,11 +196,12 @@ pub(crate) fn em_batch_size(k: usize, f: usize, t_len: usize) -> usize {
 /// Fewest steps of a tile (module docs): batches this short are one tile.
 pub(crate) const TILE_MIN_STEPS: usize = 16;
 
-/// Values of a `K`-column tile, beyond [`TILE_MIN_STEPS`] steps (256 KiB).
+/// Values of a `K`-column tile, beyond [`TILE_MIN_STEPS`] steps (256 KiB);
+/// a batch whose arrays hold at most this many is one tile.
 pub(crate) const TILE_VALUES: usize = 1 << 15;
 
-/// Most values of a `K`-column array of a batch stored whole, as one tile
-/// (4 MiB: the four such arrays of a batch stay within the caches).
+/// Most values of a `K`-column array of a batch stored whole (4 MiB: the
+/// emission terms and forward variables; module docs).
 pub(crate) const ONE_TILE_VALUES: usize = 1 << 19;
 
 /// Where each step of a batch lies in its stacked arrays (module docs).
@@ -210,12 +220,18 @@ impl Stack {
     /// a model of `k` states: fixed by these sizes alone.
     pub(crate) fn new(n: usize, t_len: usize, k: usize) -> Self {
         let step_values = (n * k).max(1);
-        let tile_steps = if t_len * step_values <= ONE_TILE_VALUES {
+        let tile_steps = if t_len * step_values <= TILE_VALUES {
             t_len.max(1)
         } else {
             (TILE_VALUES / step_values).max(TILE_MIN_STEPS).min(t_len.max(1))
         };
         Self { n, t_len, tile_steps }
+    }
+
+    /// Whether the batch's `K`-column arrays (`k` columns) are stored
+    /// whole: at most [`ONE_TILE_VALUES`] values each (module docs).
+    pub(crate) fn whole(&self, k: usize) -> bool {
+        self.n * self.t_len * k <= ONE_TILE_VALUES
     }
 
     /// Tiles of the batch.
@@ -273,8 +289,8 @@ pub(crate) struct Emissions {
     pub(crate) stack: Stack,
     /// Observations as f64, stacked `nT x F`.
     pub(crate) y: Buf,
-    /// Shifted emission probabilities, stacked `nT x K`, of a batch of
-    /// one tile; empty otherwise, where each tile's are computed again as
+    /// Shifted emission probabilities, stacked `nT x K`, of a batch stored
+    /// whole; empty otherwise, where each tile's are computed again as
     /// needed ([`Emissions::tile_b`]), in cache, instead of being kept.
     pub(crate) b: Buf,
     /// Shifts `m_t`, index `t * n + i`.
@@ -324,7 +340,7 @@ pub(crate) fn emissions<M: Dense, S: Frames>(model: &M, seqs: &[&S]) -> Emission
             }
         }
     }
-    let one_tile = stack.n_tiles() == 1;
+    let one_tile = stack.whole(k);
     let mut b = Buf::overwritten(if one_tile { rows * k } else { stack.tile_steps * n * k });
     let mut shift = Buf::overwritten(rows);
     let mut bad_rows = vec![false; rows];
@@ -332,8 +348,9 @@ pub(crate) fn emissions<M: Dense, S: Frames>(model: &M, seqs: &[&S]) -> Emission
     for tile in 0..stack.n_tiles() {
         let (r0, tr) = stack.tile(tile, 1);
         let r = r0..r0 + tr;
+        let b0 = if one_tile { stack.tile(tile, k).0 } else { 0 };
         let out = Terms {
-            b: &mut b[..tr * k],
+            b: &mut b[b0..b0 + tr * k],
             shift: &mut shift[r.clone()],
             spread: &mut spread[r.clone()],
             bad: &mut bad_rows[r],
@@ -378,12 +395,13 @@ fn tile_emissions<M: Dense>(model: &M, y: &[f64], stack: Stack, lens: &[usize], 
 
 impl Emissions {
     /// Tile `tile`'s emission terms, `rows x K`: the stored ones of a
-    /// batch of one tile, else computed into `scratch` (the same bits).
+    /// batch stored whole, else computed into `scratch` (the same bits).
     #[inline(always)]
     pub(crate) fn tile_b<'a, M: Dense>(&'a self, model: &M, tile: usize, scratch: &'a mut Buf) -> &'a [f64] {
         let (k, tr) = (model.n_states(), self.stack.tile_rows(tile));
         if !self.b.is_empty() {
-            return &self.b[..tr * k];
+            let b0 = self.stack.tile(tile, k).0;
+            return &self.b[b0..b0 + tr * k];
         }
         let mut m = Buf::overwritten(3 * tr);
         let (shift, spread) = m.split_at_mut(tr);
@@ -481,7 +499,7 @@ pub(crate) fn shift_and_exp(out: Terms<'_>, rows: usize) {
 #[derive(Debug)]
 pub(crate) struct Forward {
     /// Normalised forward variables = filtered marginals, stacked `nT x K`:
-    /// kept when asked or when the batch is one tile; otherwise empty, and
+    /// kept when asked or when the batch is stored whole; otherwise empty, and
     /// each tile's are computed again from the checkpoint before it.
     pub(crate) alpha: Buf,
     /// The forward variables of each tile's last step, `n x K` (contiguous)
@@ -692,12 +710,12 @@ impl Recursion {
 }
 
 /// The forward pass of a batch; `keep_all` keeps every step's forward
-/// variables (else only a batch of one tile does).
+/// variables (else only a batch stored whole does).
 #[inline(always)]
 pub(crate) fn forward<M: Dense>(model: &M, em: &Emissions, keep_all: bool) -> Forward {
     let (n, t_len, k, stack) = (em.n, em.t_len, model.n_states(), em.stack);
     let rows = n * t_len;
-    let keep = keep_all || stack.n_tiles() == 1;
+    let keep = keep_all || stack.whole(k);
     let mut alpha = Buf::overwritten(if keep { rows * k } else { 0 });
     let mut b_scratch = Buf::overwritten(if em.b.is_empty() { stack.tile_steps * n * k } else { 0 });
     let mut checkpoints = Buf::overwritten(stack.n_tiles() * n * k);
@@ -1033,7 +1051,8 @@ mod tests {
     }
 
     /// Batches spanning several tiles, with a last tile of one step (which
-    /// pairs with no later step) and of a full tile, padded rows included:
+    /// pairs with no later step) and of a full tile, padded rows included,
+    /// both kinds (stored whole, and computed again from checkpoints):
     /// every posterior equals the log-space one, and EM's statistics equal
     /// the sums of the sequences' own posteriors.
     #[test]
@@ -1044,16 +1063,20 @@ mod tests {
         assert_eq!((Stack::new(64, 65, k).tile_steps, Stack::new(64, 65, k).n_tiles()), (16, 5));
         assert_eq!(Stack::new(64, 65, k).tile_rows(4), 64);
         assert_eq!(Stack::new(64, 80, k).n_tiles(), 5);
-        // Up to ONE_TILE_VALUES per array, a batch is one tile.
-        assert_eq!(Stack::new(64, 64, k).n_tiles(), 1);
-        assert_eq!(Stack::new(64, 128, 64).n_tiles(), 1);
+        assert!(!Stack::new(64, 65, k).whole(k));
+        // Up to TILE_VALUES per array, a batch is one tile; up to
+        // ONE_TILE_VALUES it is stored whole.
+        assert_eq!(Stack::new(16, 16, k).n_tiles(), 1);
         assert_eq!(Stack::new(64, 13, 32).n_tiles(), 1);
+        assert_eq!(Stack::new(64, 64, k).n_tiles(), 4);
+        assert!(Stack::new(64, 64, k).whole(k));
+        assert_eq!((Stack::new(64, 34, k).n_tiles(), Stack::new(64, 34, k).tile_rows(2)), (3, 64 * 2));
+        assert!(Stack::new(64, 34, k).whole(k));
         let truth = random_model(k, f, 4, 0, 1e-3).unwrap();
         let m = random_model(k, f, 9, 0, 1e-3).unwrap();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
-        let seqs: Vec<Sequence> = (0..128)
-            .map(|i| truth.sample(if i < 64 { 61 + i % 5 } else { 76 + i % 5 }, &mut rng).observations)
-            .collect();
+        let seqs: Vec<Sequence> =
+            (0..192).map(|i| truth.sample([30, 61, 76][i / 64] + i % 5, &mut rng).observations).collect();
         assert_eq!(batch_size(k, 80), BATCH);
         let posts = m.posteriors(&seqs, Par::Seq).unwrap();
         let filters = m.filters(&seqs, Par::Seq).unwrap();
@@ -1088,8 +1111,19 @@ mod tests {
             total += ll;
         }
         assert!((step.log_likelihood - total).abs() < 1e-12 * total.abs());
+        // Every sequence takes the scaled engine (none is flagged and
+        // recomputed in log space, which would hide a wrong tile), in three
+        // batches of several tiles, the first stored whole.
+        for (b, batch) in seqs.chunks(64).enumerate() {
+            let refs: Vec<&Sequence> = batch.iter().collect();
+            let em = emissions(&m, &refs);
+            assert_eq!((em.stack.n_tiles() > 1, em.stack.whole(k)), (true, b == 0));
+            let fw = forward(&m, &em, false);
+            assert!(!fw.bad.iter().any(|&x| x));
+            assert!(!backward(&m, &em, &fw, |_| ()).bad.iter().any(|&x| x));
+        }
         for j in 0..k {
-            assert!((step.model.start()[j] - start[j] / 128.0).abs() < 1e-12);
+            assert!((step.model.start()[j] - start[j] / 192.0).abs() < 1e-12);
             let out: f64 = (0..k).map(|jj| trans[(j, jj)]).sum();
             for jj in 0..k {
                 assert!((step.model.transitions()[(j, jj)] - trans[(j, jj)] / out).abs() < 1e-10);
