@@ -39,6 +39,7 @@
 mod error;
 mod exec;
 mod file;
+mod group;
 mod induce;
 mod rearrange;
 mod symmetry;

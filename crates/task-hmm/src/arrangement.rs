@@ -1,6 +1,7 @@
 //! Transfer without the new arrangement's task file: its tree searched for
-//! among rearrangements of a known tree, scored by the likelihood of a few
-//! unlabeled recordings.
+//! among rearrangements of a known tree ([`rearrange`]), or built up over
+//! the learned leaves from no tree at all ([`induce_tree`]), scored by the
+//! likelihood of a few unlabeled recordings.
 //!
 //! From a task the leaves were learned on (or any tree over the same
 //! leaves), [`rearrange`] climbs: at each step it lays the learned leaves
@@ -15,6 +16,24 @@
 //! the new arrangement must be one of the leaves learned; the trees reached
 //! are those a chain of such moves leads to (a new arrangement of the
 //! known subtrees, as the paper's transfer task is).
+//!
+//! [`induce_tree`] needs no tree: it starts from every order of the learned
+//! leaves ([`htm::Task::any_order`]) and climbs the same way over moves that
+//! each allow fewer orders, in two tiers: first two children of a Parallel
+//! node done as one block ([`htm::Task::groupings`]: Sequential in either
+//! order, or Parallel), and only when no such move gains, the orders
+//! between blocks ([`htm::Task::splits`]: one child first or last; and the
+//! rearrangements), and last two leaves exchanged ([`htm::Task::exchanges`]:
+//! a block built from the wrong one of two look-alike leaves). Blocks
+//! first, because a move that fixes an order early
+//! (a leaf first, the others after) can gain on a few recordings whose
+//! frames are ambiguous and lead the climb away, where a block is seen in
+//! every recording. The trees it reaches have Sequential and Parallel
+//! nodes, never Alternative ones; a split puts one block before or after
+//! the others, so a Parallel node whose children must be split into two
+//! groups of two or more is not reached. Each tree scored costs one forward
+//! pass over the recordings; every order of `n` leaves is about
+//! `n 2^(n-1)` states (24,577 for the chair's 12).
 
 use hmm_core::{Frames, Par};
 
@@ -57,31 +76,78 @@ pub fn rearrange<S: Frames>(
     if recordings.is_empty() {
         return Err(TaskHmmError::NoSequences);
     }
+    climb(leaves, start.renamed(name), recordings, max_moves, |t| Ok(vec![t.rearrangements(name)?]))
+}
+
+/// The tree of Sequential and Parallel nodes over `leaves` (all of them,
+/// each done once) that `recordings` (unlabeled) follow, named `name`,
+/// built up from [`htm::Task::any_order`] (every order of the leaves) by at
+/// most `max_moves` moves, each a grouping ([`htm::Task::groupings`]: two
+/// children of a Parallel node done as one block, in an order or in
+/// either) or a rearrangement ([`htm::Task::rearrangements`]), the one
+/// under which the recordings are most probable, while that beats the
+/// current tree by more than [`MIN_GAIN`] nats (module docs). Every move
+/// allows fewer orders, so the likelihood rises only where the recordings
+/// follow the narrower tree; Alternative nodes are never made.
+///
+/// # Errors
+/// [`TaskHmmError::NoSequences`]; [`TaskHmmError::Task`] for leaf names
+/// that no task can have; [`TaskHmmError::Hmm`] for recordings of another
+/// feature count.
+pub fn induce_tree<S: Frames>(
+    leaves: &Leaves,
+    name: &str,
+    recordings: &[S],
+    max_moves: usize,
+) -> Result<Arrangement, TaskHmmError> {
+    if recordings.is_empty() {
+        return Err(TaskHmmError::NoSequences);
+    }
+    let names: Vec<&str> = leaves.leaves().keys().map(String::as_str).collect();
+    let start = htm::Task::any_order(name, &names)?;
+    climb(leaves, start, recordings, max_moves, |t| {
+        let mut orders = t.splits(name)?;
+        orders.extend(t.rearrangements(name)?);
+        Ok(vec![t.groupings(name)?, orders, t.exchanges(name)?])
+    })
+}
+
+/// The hill climb of [`rearrange`] and [`induce_tree`] from `start`, over
+/// the moves `tiers` gives of a task: the best move of the first tier that
+/// has one gaining more than [`MIN_GAIN`].
+fn climb<S: Frames>(
+    leaves: &Leaves,
+    start: htm::Task,
+    recordings: &[S],
+    max_moves: usize,
+    tiers: impl Fn(&htm::Task) -> Result<Vec<Vec<htm::Rearrangement>>, TaskHmmError>,
+) -> Result<Arrangement, TaskHmmError> {
     let score = |t: &htm::Task| -> Result<f64, TaskHmmError> {
         let m = TaskHmm::new(t, leaves)?;
         Ok(m.log_likelihoods(recordings, Par::Seq)?.iter().sum::<f64>())
     };
-    let mut current = start.renamed(name);
+    let mut current = start;
     let mut ll = score(&current)?;
     let mut out = Arrangement { task: current.clone(), moves: Vec::new(), log_likelihoods: vec![ll], evaluated: 1 };
-    for _ in 0..max_moves {
-        let mut best: Option<(f64, htm::Rearrangement)> = None;
-        for r in current.rearrangements(name)? {
-            let s = score(&r.task)?;
-            out.evaluated += 1;
-            if best.as_ref().is_none_or(|b| s > b.0) {
-                best = Some((s, r));
+    'moves: for _ in 0..max_moves {
+        for tier in tiers(&current)? {
+            let mut best: Option<(f64, htm::Rearrangement)> = None;
+            for r in tier {
+                let s = score(&r.task)?;
+                out.evaluated += 1;
+                if best.as_ref().is_none_or(|b| s > b.0) {
+                    best = Some((s, r));
+                }
             }
-        }
-        match best {
-            Some((s, r)) if s > ll + MIN_GAIN => {
+            if let Some((s, r)) = best.filter(|b| b.0 > ll + MIN_GAIN) {
                 ll = s;
                 current = r.task;
                 out.moves.push(r.description);
                 out.log_likelihoods.push(s);
+                continue 'moves;
             }
-            _ => break,
         }
+        break;
     }
     out.task = current;
     Ok(out)

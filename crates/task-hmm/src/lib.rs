@@ -66,7 +66,7 @@ mod io;
 mod model;
 mod states;
 
-pub use arrangement::{Arrangement, MIN_GAIN, rearrange};
+pub use arrangement::{Arrangement, MIN_GAIN, induce_tree, rearrange};
 pub use behaviours::{Behaviours, OnlinePredictor, PerState, Pooling, Predictor, StatePrior};
 pub use family::MixedSignatures;
 #[cfg(feature = "serde")]

@@ -1207,3 +1207,49 @@ fn rearranging_the_training_tree_finds_the_new_arrangement() {
     assert_eq!(freed.moves, ["legs: parallel [mount_leg_1, mount_leg_2, mount_leg_3, mount_leg_4]"]);
     assert!(matches!(task_hmm::rearrange::<Sequence>(leaves, &chair, "x", &[], 10), Err(TaskHmmError::NoSequences)));
 }
+
+/// The trajectories of `t` (leaf names) with their probabilities.
+fn distribution(t: &Task) -> BTreeMap<Vec<String>, f64> {
+    let name = |l: htm::LeafId| t.leaves()[l].name.clone();
+    t.enumerate(100_000).unwrap().into_iter().map(|(ls, p)| (ls.into_iter().map(name).collect(), p)).collect()
+}
+
+/// Transfer without any tree: leaves learned on one arrangement; 40
+/// unlabeled recordings of another, whose tree nests Sequential in Parallel
+/// in Sequential, give that tree (the same trajectories with the same
+/// probabilities), built up from every order of the leaves; every move
+/// raises the likelihood.
+#[test]
+fn a_tree_is_induced_over_learned_leaves() {
+    let parts = "[leaves.a]\n[leaves.b]\n[leaves.c]\n[leaves.d]\n[leaves.e]\n[leaves.f]\n\
+                 [nodes.ab]\nsequential = [\"a\", \"b\"]\n[nodes.cd]\nsequential = [\"c\", \"d\"]\n\
+                 [nodes.abcd]\nparallel = [\"ab\", \"cd\"]\n[nodes.ef]\nparallel = [\"e\", \"f\"]\n";
+    let train = Task::from_toml(
+        &format!("name = \"t\"\nroot = \"r\"\n{parts}[nodes.r]\nsequential = [\"abcd\", \"ef\"]\n"),
+        "t",
+    )
+    .unwrap();
+    let other = Task::from_toml(
+        &format!("name = \"o\"\nroot = \"r\"\n{parts}[nodes.r]\nsequential = [\"ef\", \"abcd\"]\n"),
+        "o",
+    )
+    .unwrap();
+    let sigs = Signatures::for_tasks(&[&train, &other], 6, &mut seed::rng(5)).unwrap();
+    let obs = ObsConfig::new(6);
+    let data = seqs(&simulate_many(&train, &sigs, &obs, 300, 1).unwrap());
+    let fitted = fit(&train, &data, &TaskFitConfig::new().with_seed(2)).unwrap();
+    let unlabeled = seqs(&simulate_many(&other, &sigs, &obs, 40, 2).unwrap());
+    let found = task_hmm::induce_tree(fitted.model.leaves(), "found", &unlabeled, 20).unwrap();
+    assert_eq!(distribution(&found.task), distribution(&other), "{:?}\n{}", found.moves, found.task.to_toml());
+    assert_eq!(found.task.name(), "found");
+    assert!(found.log_likelihoods.windows(2).all(|w| w[1] > w[0]), "{:?}", found.log_likelihoods);
+    assert_eq!(found.moves.len() + 1, found.log_likelihoods.len());
+    // From every order: the two Sequential pairs grouped, then the two
+    // Parallel blocks, then the order of the blocks.
+    assert_eq!(found.moves.len(), 5, "{:?}", found.moves);
+    assert_eq!(found.moves[4], "all: sequential [g4, g3]", "{:?}", found.moves);
+    assert!(matches!(
+        task_hmm::induce_tree::<Sequence>(fitted.model.leaves(), "x", &[], 10),
+        Err(TaskHmmError::NoSequences)
+    ));
+}
