@@ -100,6 +100,7 @@ struct RawTaskHmm {
     pooling: Option<Spanned<String>>,
     deviations: Option<Spanned<toml::Value>>,
     rearrange: Option<usize>,
+    induce_tree: Option<usize>,
 }
 
 #[derive(Deserialize, Default)]
@@ -239,6 +240,13 @@ pub(crate) struct TaskHmmSettings {
     /// task's file); 0: none. Left out of the fingerprint when 0.
     #[serde(skip_serializing_if = "is_zero")]
     pub rearrange: usize,
+    /// Unlabeled trajectories of each test task other than the training
+    /// task from which its tree is built up over the learned leaves from
+    /// every order of them (`task_hmm::induce_tree`; `task_hmm_induced_tree`:
+    /// transfer without any tree); 0: none. Left out of the fingerprint
+    /// when 0.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub induce_tree: usize,
 }
 
 /// People who deviate from the task (`[deviations]`): the total rates per
@@ -599,6 +607,7 @@ impl Config {
                 },
             },
             rearrange: th.rearrange.unwrap_or(0),
+            induce_tree: th.induce_tree.unwrap_or(0),
         };
         let rd = &raw.deviations;
         let rates = |v: &Option<Spanned<Vec<f64>>>, what: &str| -> anyhow::Result<Vec<f64>> {

@@ -113,9 +113,12 @@ fn table(p: &Prepared, s: &[Summary]) -> String {
                 out.push('\n');
             }
         }
-        for (pred, label) in
-            [("task_hmm", "task_hmm"), ("task_hmm_robust", "  robust"), ("task_hmm_rearranged", "  found")]
-        {
+        for (pred, label) in [
+            ("task_hmm", "task_hmm"),
+            ("task_hmm_robust", "  robust"),
+            ("task_hmm_rearranged", "  found"),
+            ("task_hmm_induced_tree", " induced"),
+        ] {
             let task_rows: Vec<&Summary> = s.iter().filter(|x| x.test_task == name && x.predictor == pred).collect();
             if !task_rows.is_empty() {
                 let _ = write!(out, "{label:>8}");

@@ -307,6 +307,10 @@ pub(crate) fn per_task(p: &Prepared, task: &str, s: &[Summary]) -> anyhow::Resul
         let label = format!("task_hmm on the tree found from unlabeled data, {d} demos");
         lines.push(Line { label, colour: RGBColor(188, 189, 34), style: Style::Solid, wide: true, ..l });
     }
+    if let Some(l) = flat(s, task, "task_hmm_induced_tree", Some(d), km) {
+        let label = format!("task_hmm on the tree built over the learned leaves, {d} demos");
+        lines.push(Line { label, colour: RGBColor(148, 103, 189), style: Style::Solid, wide: true, ..l });
+    }
     // The paper's Figure 1 at `compare_demos`, where `[paper]` names this task.
     if p.cfg.paper.figure1.as_deref() == Some(task)
         && let Some(j) = paper::FIGURE1_DEMOS.iter().position(|&x| x == d)

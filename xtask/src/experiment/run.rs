@@ -265,38 +265,70 @@ fn scores_on(
     }
 }
 
-/// `task_hmm_rearranged`: for each test task other than the training task,
-/// its tree searched for among rearrangements of the training task's
-/// (`task_hmm::rearrange`) from `task_hmm.rearrange` unlabeled
-/// trajectories of it (seed path `[8, j]`), the learned leaves laid out on
-/// the tree found, scored as `task_hmm` is.
-fn rearranged_scores(
+/// How the tree of a test task is found from its unlabeled trajectories.
+#[derive(Clone, Copy)]
+enum TreeSearch {
+    /// `task_hmm_rearranged`: among rearrangements of the training task's
+    /// (`task_hmm::rearrange`), from `task_hmm.rearrange` trajectories
+    /// (seed path `[8, j]`).
+    Rearranged,
+    /// `task_hmm_induced_tree`: built up over the learned leaves from every
+    /// order of them (`task_hmm::induce_tree`), from `task_hmm.induce_tree`
+    /// trajectories (seed path `[9, j]`).
+    Induced,
+}
+
+impl TreeSearch {
+    /// The tree named `name` that `recordings` follow, over `fitted`'s
+    /// leaves (from `train`'s tree when rearranging).
+    fn run<S: hmm_core::Frames>(
+        self,
+        fitted: &TaskHmm,
+        train: &htm::Task,
+        name: &str,
+        recordings: &[S],
+    ) -> Result<task_hmm::Arrangement, task_hmm::TaskHmmError> {
+        match self {
+            TreeSearch::Rearranged => task_hmm::rearrange(fitted.leaves(), train, name, recordings, 20),
+            TreeSearch::Induced => task_hmm::induce_tree(fitted.leaves(), name, recordings, 40),
+        }
+    }
+}
+
+/// For each test task other than the training task, its tree found from
+/// unlabeled trajectories of it as `search` says, the learned leaves laid
+/// out on the tree found, scored as `task_hmm` is.
+fn found_tree_scores(
     p: &Prepared,
     run: usize,
     data: &RunData,
     fitted: &TaskHmm,
     how: &TaskHmmScoring<'_>,
+    search: TreeSearch,
 ) -> anyhow::Result<Vec<Score>> {
     let rs = run_seed(p, run);
     let obs = p.cfg.obs(run, 0.0);
+    let (n, path, name) = match search {
+        TreeSearch::Rearranged => (p.cfg.task_hmm.rearrange, 8, "task_hmm_rearranged"),
+        TreeSearch::Induced => (p.cfg.task_hmm.induce_tree, 9, "task_hmm_induced_tree"),
+    };
     let mut models = Vec::new();
     for (j, task) in p.tests.iter().enumerate() {
         if task.name() == p.train.name() {
             models.push(None);
             continue;
         }
-        let n = p.cfg.task_hmm.rearrange;
-        let traj = simulate_many(task, &data.signatures, &obs, n, seed::derive(rs, &[8, j as u64]))?;
+        let traj = simulate_many(task, &data.signatures, &obs, n, seed::derive(rs, &[path, j as u64]))?;
         let found = if p.cfg.binary_frames() {
             let seqs = traj.iter().map(to_sequence).collect::<anyhow::Result<Vec<_>>>()?;
-            task_hmm::rearrange(fitted.leaves(), &p.train, task.name(), &seqs, 20)
+            search.run(fitted, &p.train, task.name(), &seqs)
         } else {
-            task_hmm::rearrange(fitted.leaves(), &p.train, task.name(), &recordings(p, &traj)?, 20)
+            search.run(fitted, &p.train, task.name(), &recordings(p, &traj)?)
         }
-        .with_context(|| format!("run {run}: the arrangement of `{}`", task.name()))?;
+        .with_context(|| format!("run {run}: the tree of `{}` ({name})", task.name()))?;
         models.push(Some(TaskHmm::new(&found.task, fitted.leaves())?));
     }
-    scores_on(&Scored { p, run, data, name: "task_hmm_rearranged", only: None }, fitted, &models, how)
+    scores_on(&Scored { p, run, data, name, only: None }, fitted, &models, how)
 }
 
 /// What [`task_hmm_scores`] scores, and as what.
@@ -700,7 +732,10 @@ pub(crate) fn compute_task_hmm(p: &Prepared, run: usize, train: usize, robust: b
         scores.extend(adapted_scores(p, run, &data, &fitted.model, &cfg, &how)?);
     }
     if !robust && s.rearrange > 0 {
-        scores.extend(rearranged_scores(p, run, &data, &fitted.model, &how)?);
+        scores.extend(found_tree_scores(p, run, &data, &fitted.model, &how, TreeSearch::Rearranged)?);
+    }
+    if !robust && s.induce_tree > 0 {
+        scores.extend(found_tree_scores(p, run, &data, &fitted.model, &how, TreeSearch::Induced)?);
     }
     Ok(CellResult {
         fingerprint: p.fingerprint,
