@@ -228,15 +228,28 @@ enum Command {
         #[arg(long)]
         task: Option<PathBuf>,
     },
-    /// Induce a task file from trajectories of leaf names (`htm::induce`:
-    /// Sequential, Parallel and Alternative nodes, alternative weights from
-    /// counts; exact when the trajectories show every order the tree allows
-    /// between siblings).
+    /// Induce a task file from trajectories of leaf names (`--sequences`;
+    /// `htm::induce`: Sequential, Parallel and Alternative nodes, alternative
+    /// weights from counts; exact when the trajectories show every order the
+    /// tree allows between siblings), or from unlabeled data of learned
+    /// leaves (`DATA --leaves`; `task_hmm::induce_tree`: the tree built up
+    /// from every order of the leaves, Sequential and Parallel nodes, while
+    /// the data grow more probable).
     Induce {
+        /// Data CSV of people doing the task (label columns are ignored);
+        /// with `--leaves`.
+        data: Option<PathBuf>,
         /// Trajectories, one per line: leaf names separated by commas or
         /// spaces (blank lines and lines starting with `#` are skipped).
-        #[arg(long)]
-        sequences: PathBuf,
+        #[arg(long, conflicts_with_all = ["data", "leaves"], required_unless_present = "data")]
+        sequences: Option<PathBuf>,
+        /// Leaves file (from `fit --task`, labeled or not) whose leaves the
+        /// data show.
+        #[arg(long, requires = "data")]
+        leaves: Option<PathBuf>,
+        /// Most moves (with `--leaves`).
+        #[arg(long, default_value_t = 40)]
+        max_moves: usize,
         /// The task's name.
         #[arg(long, default_value = "induced")]
         name: String,
@@ -601,7 +614,18 @@ fn run(cmd: Command) -> anyhow::Result<()> {
             }
             Ok(out.flush()?)
         }
-        Command::Induce { sequences, name, noise, output } => {
+        Command::Induce { data: Some(data), leaves, name, max_moves, output, .. } => {
+            let Some(leaves) = leaves else {
+                return Err(input_error(
+                    &display(&data),
+                    None,
+                    "inducing a task from frames needs the leaves they show (`--leaves`, from `fit --task`); \
+                     learning the leaves and the tree together from frames alone is not built",
+                ));
+            };
+            task::induce_tree(&leaves, &data, &name, max_moves, &output)
+        }
+        Command::Induce { sequences: Some(sequences), name, noise, output, .. } => {
             let origin = display(&sequences);
             let text = std::fs::read_to_string(&sequences)
                 .map_err(|e| input_error(&origin, None, format!("cannot read: {e}")))?;
@@ -621,6 +645,7 @@ fn run(cmd: Command) -> anyhow::Result<()> {
             );
             write_atomic(&output, |w| Ok(w.write_all(got.toml.as_bytes())?))
         }
+        Command::Induce { .. } => unreachable!("clap requires DATA or --sequences"),
         Command::Rearrange { model, data, task, name, max_moves, output } => {
             task::rearrange(&model, &data, &task, &name, max_moves, &output)
         }

@@ -517,14 +517,42 @@ pub fn rearrange(
     max_moves: usize,
     output: &Path,
 ) -> anyhow::Result<()> {
-    if !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') || name.is_empty() {
-        return Err(input_error("--name", None, format!("`{name}` is not a bare name (letters, digits, `_`, `-`)")));
-    }
+    check_name(name)?;
     let (leaves, task, _, mut rdr) = loaded(model, data, task_path)?;
     let (frames, _) = read_all(&mut rdr, leaves.leaves.signature_kind(), false)?;
     let found = with_data!(&frames, |x| task_hmm::rearrange(&leaves.leaves, &task, name, x, max_moves))
         .map_err(|e| input_error(&display(data), None, e.to_string()))?;
-    eprintln!("log-likelihood of the data under `{}`: {:.6}", task.name(), found.log_likelihoods[0]);
+    report_moves(&found, &format!("`{}`", task.name()), name);
+    let text = found.task.to_toml();
+    write_atomic(output, |w| Ok(w.write_all(text.as_bytes())?))
+}
+
+/// `induce DATA --leaves`: the task file of the tree the data follow, built
+/// up over the leaves from every order of them (`task_hmm::induce_tree`).
+pub fn induce_tree(model: &Path, data: &Path, name: &str, max_moves: usize, output: &Path) -> anyhow::Result<()> {
+    check_name(name)?;
+    let leaves = load_leaves(model)?;
+    let mut rdr = open_data(data)?;
+    check_features(&rdr, data, leaves.leaves.n_features(), model)?;
+    let (frames, _) = read_all(&mut rdr, leaves.leaves.signature_kind(), false)?;
+    let found = with_data!(&frames, |x| task_hmm::induce_tree(&leaves.leaves, name, x, max_moves))
+        .map_err(|e| input_error(&display(data), None, e.to_string()))?;
+    report_moves(&found, "every order of the leaves", name);
+    let text = found.task.to_toml();
+    write_atomic(output, |w| Ok(w.write_all(text.as_bytes())?))
+}
+
+/// A bare task name (letters, digits, `_`, `-`), or a located error.
+fn check_name(name: &str) -> anyhow::Result<()> {
+    if !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') || name.is_empty() {
+        return Err(input_error("--name", None, format!("`{name}` is not a bare name (letters, digits, `_`, `-`)")));
+    }
+    Ok(())
+}
+
+/// The search's moves and scores, on stderr.
+fn report_moves(found: &task_hmm::Arrangement, from: &str, name: &str) {
+    eprintln!("log-likelihood of the data under {from}: {:.6}", found.log_likelihoods[0]);
     for (m, ll) in found.moves.iter().zip(&found.log_likelihoods[1..]) {
         eprintln!("move {m}: log-likelihood {ll:.6}");
     }
@@ -534,8 +562,6 @@ pub fn rearrange(
         found.evaluated,
         found.task.trajectory_count()
     );
-    let text = found.task.to_toml();
-    write_atomic(output, |w| Ok(w.write_all(text.as_bytes())?))
 }
 
 /// The predictor of the leaves file on `task`.

@@ -1071,6 +1071,66 @@ fn task_model_on_sensor_data() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// `supportive induce DATA --leaves`: leaves fitted on one arrangement of
+/// six leaves, 40 unlabeled recordings of another: the task file written
+/// has that arrangement's trajectories (its scores are the true file's);
+/// frames without leaves, and a bad name, are refused by name.
+#[test]
+fn induce_builds_a_tree_over_learned_leaves() {
+    let dir = tmp("induce_tree");
+    let parts = "[leaves.a]\n[leaves.b]\n[leaves.c]\n[leaves.d]\n[leaves.e]\n[leaves.f]\n\
+                 [nodes.ab]\nsequential = [\"a\", \"b\"]\n[nodes.cd]\nsequential = [\"c\", \"d\"]\n\
+                 [nodes.abcd]\nparallel = [\"ab\", \"cd\"]\n[nodes.ef]\nparallel = [\"e\", \"f\"]\n";
+    let (t, o) = (dir.join("t.toml"), dir.join("o.toml"));
+    std::fs::write(&t, format!("name = \"t\"\nroot = \"r\"\n{parts}[nodes.r]\nsequential = [\"abcd\", \"ef\"]\n"))
+        .unwrap();
+    std::fs::write(&o, format!("name = \"o\"\nroot = \"r\"\n{parts}[nodes.r]\nsequential = [\"ef\", \"abcd\"]\n"))
+        .unwrap();
+    let (train, leaves, data, found) =
+        (dir.join("train.csv"), dir.join("leaves.json"), dir.join("other.csv"), dir.join("found.toml"));
+    let sim = |task: &Path, n: &str, out: &Path| {
+        ok(bin()
+            .args(["simulate", "--task"])
+            .arg(task)
+            .args(["--sequences", n, "--features", "6", "--seed", "5", "-o"])
+            .arg(out)
+            .output()
+            .unwrap())
+    };
+    sim(&t, "300", &train);
+    sim(&o, "40", &data);
+    ok(bin().arg("fit").arg(&train).arg("--task").arg(&t).arg("-o").arg(&leaves).output().unwrap());
+    let out = bin()
+        .arg("induce")
+        .arg(&data)
+        .arg("--leaves")
+        .arg(&leaves)
+        .args(["--name", "found", "-o"])
+        .arg(&found)
+        .output()
+        .unwrap();
+    let log = String::from_utf8_lossy(&out.stderr).into_owned();
+    ok(out);
+    assert!(log.contains("log-likelihood of the data under every order of the leaves"), "{log}");
+    assert!(log.contains("`found` allows 4 trajectories"), "{log}");
+    let got = htm::Task::from_toml(&std::fs::read_to_string(&found).unwrap(), "found.toml").unwrap();
+    assert_eq!(got.name(), "found");
+    let scores = ok(bin().arg("score").arg(&leaves).arg(&data).arg("--task").arg(&found).output().unwrap());
+    assert_eq!(scores, ok(bin().arg("score").arg(&leaves).arg(&data).arg("--task").arg(&o).output().unwrap()));
+    bad(bin().arg("induce").arg(&data).args(["-o"]).arg(dir.join("x.toml")), "--leaves");
+    bad(
+        bin()
+            .arg("induce")
+            .arg(&data)
+            .arg("--leaves")
+            .arg(&leaves)
+            .args(["--name", "a b", "-o"])
+            .arg(dir.join("x.toml")),
+        "--name",
+    );
+    assert!(!dir.join("x.toml").exists());
+}
+
 /// `supportive rearrange`: leaves fitted on the chair (legs first) and 30
 /// unlabeled trajectories of the other order give the other order's tree,
 /// written as a task file that the other commands take.

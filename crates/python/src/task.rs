@@ -660,6 +660,29 @@ impl TaskHMM {
         Ok((Task { inner: Arc::new(found.task) }, found.moves))
     }
 
+    /// The task a new arrangement of these leaves follows, from unlabeled
+    /// frames of people doing it, with no tree to start from: built up from
+    /// every order of the leaves, two children of a Parallel node made one
+    /// block at a time, then the order of the blocks, while the frames grow
+    /// more probable (`task_hmm::induce_tree`; Sequential and Parallel
+    /// nodes); `on(task)` then lays the leaves out on it. Returns
+    /// `(task, moves)`.
+    #[pyo3(signature = (X, lengths=None, name="induced", max_moves=40))]
+    #[allow(non_snake_case)]
+    fn induce_tree(
+        &self,
+        X: &Bound<'_, PyAny>,
+        lengths: Option<&Bound<'_, PyAny>>,
+        name: &str,
+        max_moves: usize,
+    ) -> PyResult<(Task, Vec<String>)> {
+        let frames = self.frames(X, lengths)?;
+        let leaves = self.model.leaves();
+        let found =
+            with_frames!(X.py(), &frames, |x| task_hmm::induce_tree(leaves, name, x, max_moves)).map_err(err)?;
+        Ok((Task { inner: Arc::new(found.task) }, found.moves))
+    }
+
     /// The same learned leaves (and behaviours) on another task built from
     /// them: transfer, no data used. Warns when the task tells apart leaves
     /// that the training task made interchangeable.

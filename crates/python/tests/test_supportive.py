@@ -273,6 +273,13 @@ def test_task_hmm_transfers():
     assert found.name == "found" and moves == ["chair: sequential [assemble_top, mount_legs]"], moves
     assert int(found.trajectory_count) == int(other.trajectory_count)
     np.testing.assert_array_equal(th.on(found).predict_proba(Xt, lt), P)
+    # With no tree at all: built up over the leaves from every order of
+    # them, from 50 unlabeled trajectories; the same predictions.
+    Xi, li, _ = sp.simulate(other, 50, seed=5)
+    built, steps = th.induce_tree(Xi, li, name="built")
+    assert built.name == "built" and len(steps) >= 8, steps
+    assert int(built.trajectory_count) == int(other.trajectory_count)
+    np.testing.assert_array_equal(th.on(built).predict_proba(Xt, lt), P)
     # A tree that tells leg 1 apart from the other legs: a warning names them.
     parts = (TASKS / "chair_parts.toml").read_text()
     broken = sp.Task.from_toml("root = \"c\"\n" + parts + "[nodes.c]\nsequential = [\"mount_leg_1\", \"rest\"]\n"

@@ -483,6 +483,18 @@ class TaskHMM:
         rearranged one move at a time while the frames grow more probable.
         Returns the task and the moves taken; ``on(task)`` lays the leaves
         out on it."""
+    def induce_tree(
+        self,
+        X: ArrayLike,
+        lengths: Optional[ArrayLike] = None,
+        name: str = "induced",
+        max_moves: int = 40,
+    ) -> tuple[Task, list[str]]:
+        """The task a new arrangement of these leaves follows, from unlabeled
+        frames of it, with no tree to start from: built up from every order of
+        the leaves (blocks first, then their order) while the frames grow more
+        probable; Sequential and Parallel nodes. Returns the task and the
+        moves taken; ``on(task)`` lays the leaves out on it."""
     def adapt(
         self,
         task: Task,
