@@ -73,9 +73,6 @@ pub fn rearrange<S: Frames>(
     recordings: &[S],
     max_moves: usize,
 ) -> Result<Arrangement, TaskHmmError> {
-    if recordings.is_empty() {
-        return Err(TaskHmmError::NoSequences);
-    }
     climb(leaves, start.renamed(name), recordings, max_moves, |t| Ok(vec![t.rearrangements(name)?]))
 }
 
@@ -100,9 +97,6 @@ pub fn induce_tree<S: Frames>(
     recordings: &[S],
     max_moves: usize,
 ) -> Result<Arrangement, TaskHmmError> {
-    if recordings.is_empty() {
-        return Err(TaskHmmError::NoSequences);
-    }
     let names: Vec<&str> = leaves.leaves().keys().map(String::as_str).collect();
     let start = htm::Task::any_order(name, &names)?;
     climb(leaves, start, recordings, max_moves, |t| {
@@ -122,6 +116,9 @@ fn climb<S: Frames>(
     max_moves: usize,
     tiers: impl Fn(&htm::Task) -> Result<Vec<Vec<htm::Rearrangement>>, TaskHmmError>,
 ) -> Result<Arrangement, TaskHmmError> {
+    if recordings.is_empty() {
+        return Err(TaskHmmError::NoSequences);
+    }
     let score = |t: &htm::Task| -> Result<f64, TaskHmmError> {
         let m = TaskHmm::new(t, leaves)?;
         Ok(m.log_likelihoods(recordings, Par::Seq)?.iter().sum::<f64>())
