@@ -61,6 +61,7 @@ mod arrangement;
 mod behaviours;
 pub mod deviations;
 mod family;
+mod induce;
 #[cfg(feature = "serde")]
 mod io;
 mod model;
@@ -69,6 +70,7 @@ mod states;
 pub use arrangement::{Arrangement, MIN_GAIN, induce_tree, rearrange};
 pub use behaviours::{Behaviours, OnlinePredictor, PerState, Pooling, Predictor, StatePrior};
 pub use family::MixedSignatures;
+pub use induce::{InduceRound, InducedTask, MIN_ROUND_GAIN, induce_task};
 #[cfg(feature = "serde")]
 pub use io::{FORMAT, LeafModel, VERSION};
 pub use model::{

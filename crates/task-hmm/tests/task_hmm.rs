@@ -1253,3 +1253,44 @@ fn a_tree_is_induced_over_learned_leaves() {
         Err(TaskHmmError::NoSequences)
     ));
 }
+
+/// The task itself from unlabeled frames: six leaves, their tree nesting
+/// Sequential in Parallel in Sequential, 300 recordings. The leaves learned
+/// (`leaf_1` ... `leaf_6`), each named after the true leaf whose signature
+/// is nearest, give the true trajectories with their probabilities; the
+/// model fitted on the tree found is as probable as the true tree's fit;
+/// the rounds stop once one gains nothing.
+#[test]
+fn a_task_is_induced_from_frames_alone() {
+    let parts = "[leaves.a]\n[leaves.b]\n[leaves.c]\n[leaves.d]\n[leaves.e]\n[leaves.f]\n\
+                 [nodes.ab]\nsequential = [\"a\", \"b\"]\n[nodes.cd]\nsequential = [\"c\", \"d\"]\n\
+                 [nodes.abcd]\nparallel = [\"ab\", \"cd\"]\n[nodes.ef]\nparallel = [\"e\", \"f\"]\n";
+    let truth = Task::from_toml(
+        &format!("name = \"t\"\nroot = \"r\"\n{parts}[nodes.r]\nsequential = [\"abcd\", \"ef\"]\n"),
+        "t",
+    )
+    .unwrap();
+    let sigs = Signatures::for_task(&truth, 6, &mut seed::rng(5)).unwrap();
+    let data = seqs(&simulate_many(&truth, &sigs, &ObsConfig::new(6), 300, 1).unwrap());
+    let cfg = TaskFitConfig::new().with_seed(2);
+    let got = task_hmm::induce_task(6, "found", &data, &cfg, 5).unwrap();
+    // Each learned leaf is named after the nearest true signature.
+    let mut text = got.task.to_toml();
+    for (learned, p) in got.fit.model.leaves().leaves() {
+        let dist = |l: &htm::Leaf| -> f64 {
+            sigs.get(&l.name).unwrap().iter().zip(&p.signature).map(|(x, y)| (x - y).powi(2)).sum()
+        };
+        let near = truth.leaves().iter().min_by(|x, y| dist(x).total_cmp(&dist(y))).unwrap();
+        text = text.replace(&format!("{learned:?}"), &format!("{:?}", near.name));
+        text = text.replace(&format!("[leaves.{learned}]"), &format!("[leaves.{}]", near.name));
+    }
+    let named = Task::from_toml(&text, "named").unwrap();
+    assert_eq!(distribution(&named), distribution(&truth), "{text}");
+    let true_fit = fit(&truth, &data, &cfg).unwrap();
+    assert!((got.fit.log_likelihood - true_fit.log_likelihood).abs() < 1e-6 * true_fit.log_likelihood.abs());
+    assert!(got.any_order_log_likelihood < got.fit.log_likelihood);
+    let last = got.rounds.last().unwrap();
+    assert!(last.log_likelihood <= got.fit.log_likelihood + task_hmm::MIN_ROUND_GAIN * 300.0);
+    assert!(got.rounds.len() >= 2 && got.rounds.len() <= 5, "{} rounds", got.rounds.len());
+    assert!(matches!(task_hmm::induce_task::<Sequence>(6, "x", &[], &cfg, 5), Err(TaskHmmError::NoSequences)));
+}

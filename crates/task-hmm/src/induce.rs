@@ -1,0 +1,94 @@
+//! The task itself from unlabeled frames: leaves and tree learned together,
+//! with no task file ([`induce_task`]).
+//!
+//! The leaves are not known, so neither is the tree over them. Given how
+//! many leaves a trajectory has, [`induce_task`] alternates two steps that
+//! each raise the likelihood of the frames:
+//! 1. fit the task-structured model ([`fit`]) on the current tree, which
+//!    learns one signature (and duration) per leaf: first on the tree that
+//!    allows every order of `n` leaves named `leaf_1`, `leaf_2`, ...
+//!    ([`htm::Task::any_order`]; each leaf done once per trajectory, which
+//!    alone tells the leaves apart better than single frames do);
+//! 2. build the tree up over the leaves just learned ([`induce_tree`]).
+//!
+//! and stops at the first round whose refitted model is not more probable
+//! than the best so far by [`MIN_ROUND_GAIN`] nats per trajectory, keeping
+//! the best (a round that finds the same tree refits it to the same
+//! likelihood). Each round costs one fit of the tree found; the first fit,
+//! on every order of `n` leaves (about `n 2^(n-1)` states), costs most.
+//! The leaves of a Parallel node whose children are interchangeable cannot
+//! be told apart by any observer, so the names the task gets are one
+//! labelling of them; which leaf is which of the person's actions is for
+//! the user to say (the report of which frames each leaf explains is
+//! [`crate::TaskHmm::decode`] of the fitted model).
+
+use hmm_core::Frames;
+
+use crate::{Arrangement, TaskFit, TaskFitConfig, TaskHmmError, fit, induce_tree};
+
+/// A round of [`induce_task`] goes on only if its refitted model beats the
+/// best so far by more than this many nats per trajectory.
+pub const MIN_ROUND_GAIN: f64 = 1e-3;
+
+/// One round of [`induce_task`]: the tree built over the last fit's leaves
+/// and the fit on it.
+#[derive(Debug, Clone)]
+pub struct InduceRound {
+    /// The tree search over the previous fit's leaves.
+    pub search: Arrangement,
+    /// `ln P(data)` of the model fitted on the tree found.
+    pub log_likelihood: f64,
+}
+
+/// What [`induce_task`] found.
+#[derive(Debug, Clone)]
+pub struct InducedTask {
+    /// The task found: the best tree.
+    pub task: htm::Task,
+    /// The fit (leaves and model) on it.
+    pub fit: TaskFit,
+    /// `ln P(data)` of the fit on every order of the leaves.
+    pub any_order_log_likelihood: f64,
+    /// Every round, in order (the best one's tree is `fit`'s).
+    pub rounds: Vec<InduceRound>,
+}
+
+/// The task of `n_leaves` leaves (`leaf_1`, ...) that `recordings` of
+/// people follow, learned from the frames alone (module docs), named
+/// `name`; each fit as `cfg` says; at most `max_rounds` rounds.
+///
+/// # Errors
+/// [`TaskHmmError::NoSequences`]; [`TaskHmmError::Task`] for no leaves or
+/// a name that is not a bare TOML key; whatever [`fit`] returns (a
+/// recording longer than `n_leaves` frames with one frame per leaf, say:
+/// [`TaskHmmError::Impossible`]).
+pub fn induce_task<S: Frames>(
+    n_leaves: usize,
+    name: &str,
+    recordings: &[S],
+    cfg: &TaskFitConfig,
+    max_rounds: usize,
+) -> Result<InducedTask, TaskHmmError> {
+    if recordings.is_empty() {
+        return Err(TaskHmmError::NoSequences);
+    }
+    let names: Vec<String> = (1..=n_leaves).map(|i| format!("leaf_{i}")).collect();
+    let start = htm::Task::any_order(name, &names)?;
+    let first = fit(&start, recordings, cfg)?;
+    let any_order_log_likelihood = first.log_likelihood;
+    let min_gain = MIN_ROUND_GAIN * recordings.len() as f64;
+    let (mut task, mut best) = (start, first);
+    let mut rounds = Vec::new();
+    for _ in 0..max_rounds {
+        let search = induce_tree(best.model.leaves(), name, recordings, 4 * n_leaves)?;
+        let next = fit(&search.task, recordings, cfg)?;
+        let gain = next.log_likelihood - best.log_likelihood;
+        let found = search.task.clone();
+        rounds.push(InduceRound { search, log_likelihood: next.log_likelihood });
+        if gain <= min_gain {
+            break;
+        }
+        (task, best) = (found, next);
+    }
+    Ok(InducedTask { task, fit: best, any_order_log_likelihood, rounds })
+}
