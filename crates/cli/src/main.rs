@@ -620,7 +620,8 @@ fn run(cmd: Command) -> anyhow::Result<()> {
                     &display(&data),
                     None,
                     "inducing a task from frames needs the leaves they show (`--leaves`, from `fit --task`); \
-                     learning the leaves and the tree together from frames alone is not built",
+                     learning the leaves and the tree together from frames alone is not in the command yet \
+                     (Python: `Task.induce`)",
                 ));
             };
             task::induce_tree(&leaves, &data, &name, max_moves, &output)

@@ -16,6 +16,17 @@ use task_hmm::{
 
 use crate::convert::{self, err, value_error};
 
+/// `$body` with `$x` bound to the frames of either kind (a slice of
+/// `Sequence`s or of `Recording`s), the GIL released.
+macro_rules! with_frames {
+    ($py:expr, $frames:expr, |$x:ident| $body:expr) => {
+        match $frames {
+            TaskFrames::Binary($x) => $py.detach(|| $body),
+            TaskFrames::Values($x) => $py.detach(|| $body),
+        }
+    };
+}
+
 /// A hierarchical task model (`docs/FORMATS.md`).
 #[pyclass(module = "supportive", name = "Task", frozen)]
 #[derive(Debug, Clone)]
@@ -70,6 +81,42 @@ impl Task {
             convert::write_file(&p.to_string_lossy(), &got.toml)?;
         }
         Ok(Self { inner: Arc::new(got.task) })
+    }
+
+    /// The task (leaves and tree) learned from unlabeled frames alone, given
+    /// how many leaves a trajectory has (`task_hmm::induce_task`): a fit on
+    /// every order of `leaf_1` ... `leaf_n`, then rounds of the tree built
+    /// up over the leaves just learned and a fit on it, while the
+    /// likelihood rises. Returns `(task, model)`: the tree found (Sequential
+    /// and Parallel nodes) and the `TaskHMM` fitted on it (no behaviours:
+    /// `label` them from demos). `random_state`, `n_restarts`, `n_iter` and
+    /// `emission` as for `TaskHMM.fit`.
+    #[staticmethod]
+    #[pyo3(signature = (X, lengths=None, *, n_leaves, name="induced", n_restarts=4, random_state=0, n_iter=200, emission="bernoulli", max_rounds=6, n_jobs=1))]
+    #[allow(non_snake_case, clippy::too_many_arguments)]
+    fn induce(
+        X: &Bound<'_, PyAny>,
+        lengths: Option<&Bound<'_, PyAny>>,
+        n_leaves: usize,
+        name: &str,
+        n_restarts: usize,
+        random_state: u64,
+        n_iter: usize,
+        emission: &str,
+        max_rounds: usize,
+        n_jobs: i64,
+    ) -> PyResult<(Self, TaskHMM)> {
+        let kind = signature_kind(emission)?;
+        let frames = TaskFrames::of(X, lengths, kind != SignatureKind::Bernoulli)?;
+        let cfg = TaskFitConfig::new()
+            .with_signature_blocks(signature_blocks(emission, frames.n_features())?)
+            .with_restarts(n_restarts.max(1))
+            .with_seed(random_state)
+            .with_max_iterations(n_iter)
+            .with_parallelism(if n_jobs == 1 { Par::Seq } else { Par::rayon(n_jobs.max(0) as usize) });
+        let got = with_frames!(X.py(), &frames, |x| task_hmm::induce_task(n_leaves, name, x, &cfg, max_rounds))
+            .map_err(err)?;
+        Ok((Self { inner: Arc::new(got.task) }, TaskHMM { model: Arc::new(got.fit.model), behaviours: None }))
     }
 
     /// The task's name.
@@ -336,17 +383,6 @@ impl TaskFrames {
             Self::Values(r) => r.first().map_or(0, Recording::n_features),
         }
     }
-}
-
-/// `$body` with `$x` bound to the frames of either kind (a slice of
-/// `Sequence`s or of `Recording`s), the GIL released.
-macro_rules! with_frames {
-    ($py:expr, $frames:expr, |$x:ident| $body:expr) => {
-        match $frames {
-            TaskFrames::Binary($x) => $py.detach(|| $body),
-            TaskFrames::Values($x) => $py.detach(|| $body),
-        }
-    };
 }
 
 /// Prediction rows aligned with `X` (`rows_of`): `predict` on 0/1

@@ -291,6 +291,22 @@ def test_task_hmm_transfers():
         th.on(unknown)
 
 
+def test_task_induced_from_frames_alone():
+    parts = ("[leaves.a]\n[leaves.b]\n[leaves.c]\n[leaves.d]\n[leaves.e]\n[leaves.f]\n"
+             "[nodes.ab]\nsequential = [\"a\", \"b\"]\n[nodes.cd]\nsequential = [\"c\", \"d\"]\n"
+             "[nodes.abcd]\nparallel = [\"ab\", \"cd\"]\n[nodes.ef]\nparallel = [\"e\", \"f\"]\n")
+    truth = sp.Task.from_toml("name = \"t\"\nroot = \"r\"\n" + parts + "[nodes.r]\nsequential = [\"abcd\", \"ef\"]\n")
+    X, lengths, _ = sp.simulate(truth, 300, features=6, seed=5)
+    task, model = sp.Task.induce(X, lengths, n_leaves=6, name="found", random_state=2)
+    assert task.name == "found" and sorted(task.leaves) == [f"leaf_{i}" for i in range(1, 7)]
+    assert int(task.trajectory_count) == int(truth.trajectory_count)
+    # As probable as the true tree's own fit.
+    fitted = sp.TaskHMM.fit(truth, X, lengths, random_state=2)
+    assert abs(model.score(X, lengths) - fitted.score(X, lengths)) < 1e-6 * abs(fitted.score(X, lengths))
+    with pytest.raises(ValueError, match="no leaves"):
+        sp.Task.induce(X, lengths, n_leaves=0)
+
+
 def test_task_hmm_phase_durations():
     chair = sp.Task.load(str(TASKS / "chair.toml"))
     X, lengths, _ = sp.simulate(chair, 30, seed=6, frames=(20, 40))

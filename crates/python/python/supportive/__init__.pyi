@@ -309,6 +309,25 @@ class Task:
         """A task induced from trajectories of leaf names (exact when they
         show every order the tree allows between siblings); with ``path``, its
         task file is written there."""
+    @staticmethod
+    def induce(
+        X: ArrayLike,
+        lengths: Optional[ArrayLike] = None,
+        *,
+        n_leaves: int,
+        name: str = "induced",
+        n_restarts: int = 4,
+        random_state: int = 0,
+        n_iter: int = 200,
+        emission: str = "bernoulli",
+        max_rounds: int = 6,
+        n_jobs: int = 1,
+    ) -> tuple["Task", "TaskHMM"]:
+        """The task (leaves ``leaf_1`` ... and tree) learned from unlabeled
+        frames alone, given how many leaves a trajectory has: a fit on every
+        order of the leaves, then rounds of the tree built over the leaves
+        learned and a fit on it while the likelihood rises. Returns the task
+        and the model fitted on it (no behaviours yet)."""
     def probability(self, leaves: Sequence[str]) -> float: ...
     def sample(self, random_state: Optional[int] = None) -> list[str]: ...
 
