@@ -8,10 +8,13 @@
 //! Sequential node `[a, b]` or `[b, a]` (a Sequential `a` or `b` spliced
 //! into it, so that `[[x, y], b]` is written `[x, y, b]`: the same
 //! trajectories), or a Parallel node of the two (a Parallel `a` or `b`
-//! spliced into it likewise). Every move allows a subset of the orders the
-//! task allowed; with [`Task::rearrangements`] (a two-child Parallel node
-//! made Sequential, say) a chain of moves from [`Task::any_order`] reaches
-//! every tree of Sequential and Parallel nodes over the leaves. The new
+//! spliced into it likewise). A split ([`Task::splits`]) makes a Parallel
+//! node of at least three children Sequential over one of them and a new
+//! Parallel node of the others, the one first or last. Every move allows a
+//! subset of the orders the task allowed; with [`Task::rearrangements`] (a
+//! two-child Parallel node made Sequential, say) a chain of moves from
+//! [`Task::any_order`] reaches a tree with the trajectories of any tree of
+//! Sequential and Parallel nodes over the leaves. The new
 //! node is named `g1`, `g2`, ... (the first name not taken); the moved task
 //! keeps the other node names and the leaves' behaviours, and has no rules
 //! and no kinds of parts. [`Task::exchanges`] lists the trees with two

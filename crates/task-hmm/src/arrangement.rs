@@ -29,9 +29,9 @@
 //! (a leaf first, the others after) can gain on a few recordings whose
 //! frames are ambiguous and lead the climb away, where a block is seen in
 //! every recording. The trees it reaches have Sequential and Parallel
-//! nodes, never Alternative ones; a split puts one block before or after
-//! the others, so a Parallel node whose children must be split into two
-//! groups of two or more is not reached. Each tree scored costs one forward
+//! nodes, never Alternative ones (every such tree is a chain of moves away
+//! from every order; the climb takes the chain along which the likelihood
+//! rises at each move, which it need not do). Each tree scored costs one forward
 //! pass over the recordings; every order of `n` leaves is about
 //! `n 2^(n-1)` states (24,577 for the chair's 12).
 
