@@ -7,31 +7,14 @@
 //! `cargo run --release -p task-hmm --example induce_task -- [RUNS] [N]` (3 and 200 by default)
 #![allow(clippy::print_stdout)]
 
-use std::collections::BTreeMap;
+mod common;
+
 use std::time::Instant;
 
+use common::{distribution, load, same_law};
 use hmm_core::Sequence;
 use obsgen::{ObsConfig, Signatures, seed, simulate_many};
 use task_hmm::{TaskFitConfig, fit};
-
-fn load(name: &str) -> htm::Task {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/tasks");
-    let text = std::fs::read_to_string(dir.join(name)).expect("task file");
-    htm::load(&text, name, |inc, _| {
-        Ok((std::fs::read_to_string(dir.join(inc)).expect("included file"), inc.to_owned()))
-    })
-    .expect("a valid task")
-}
-
-/// The trajectories of `t` (leaf names) with their probabilities.
-fn distribution(t: &htm::Task) -> BTreeMap<Vec<String>, f64> {
-    let name = |l: htm::LeafId| t.leaves()[l].name.clone();
-    t.enumerate(1_000_000)
-        .expect("enumerable")
-        .into_iter()
-        .map(|(ls, p)| (ls.into_iter().map(name).collect(), p))
-        .collect()
-}
 
 fn main() {
     let args: Vec<usize> = std::env::args().skip(1).map(|a| a.parse().expect("a number")).collect();
@@ -63,10 +46,7 @@ fn main() {
             text = text.replace(&format!("\"{name}\""), &format!("\"{}\"", near.name));
             text = text.replace(&format!("[leaves.{name}]"), &format!("[leaves.{}]", near.name));
         }
-        let same = htm::Task::from_toml(&text, "named").is_ok_and(|t| {
-            let got = distribution(&t);
-            got.len() == truth.len() && got.iter().all(|(k, p)| truth.get(k).is_some_and(|q| (p - q).abs() < 1e-9))
-        });
+        let same = htm::Task::from_toml(&text, "named").is_ok_and(|t| same_law(&distribution(&t), &truth));
         exact += usize::from(same);
         let true_fit = fit(&chair, &data, &cfg).expect("fits");
         let rounds: Vec<String> = got

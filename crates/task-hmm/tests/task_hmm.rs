@@ -1208,6 +1208,17 @@ fn rearranging_the_training_tree_finds_the_new_arrangement() {
     assert!(matches!(task_hmm::rearrange::<Sequence>(leaves, &chair, "x", &[], 10), Err(TaskHmmError::NoSequences)));
 }
 
+/// Six leaves: `S(P(S(a, b), S(c, d)), P(e, f))`, or with the two blocks
+/// the other way round.
+fn six_leaves(name: &str, ef_first: bool) -> Task {
+    let parts = "[leaves.a]\n[leaves.b]\n[leaves.c]\n[leaves.d]\n[leaves.e]\n[leaves.f]\n\
+                 [nodes.ab]\nsequential = [\"a\", \"b\"]\n[nodes.cd]\nsequential = [\"c\", \"d\"]\n\
+                 [nodes.abcd]\nparallel = [\"ab\", \"cd\"]\n[nodes.ef]\nparallel = [\"e\", \"f\"]\n";
+    let order = if ef_first { "\"ef\", \"abcd\"" } else { "\"abcd\", \"ef\"" };
+    Task::from_toml(&format!("name = {name:?}\nroot = \"r\"\n{parts}[nodes.r]\nsequential = [{order}]\n"), name)
+        .unwrap()
+}
+
 /// The trajectories of `t` (leaf names) with their probabilities.
 fn distribution(t: &Task) -> BTreeMap<Vec<String>, f64> {
     let name = |l: htm::LeafId| t.leaves()[l].name.clone();
@@ -1221,19 +1232,7 @@ fn distribution(t: &Task) -> BTreeMap<Vec<String>, f64> {
 /// raises the likelihood.
 #[test]
 fn a_tree_is_induced_over_learned_leaves() {
-    let parts = "[leaves.a]\n[leaves.b]\n[leaves.c]\n[leaves.d]\n[leaves.e]\n[leaves.f]\n\
-                 [nodes.ab]\nsequential = [\"a\", \"b\"]\n[nodes.cd]\nsequential = [\"c\", \"d\"]\n\
-                 [nodes.abcd]\nparallel = [\"ab\", \"cd\"]\n[nodes.ef]\nparallel = [\"e\", \"f\"]\n";
-    let train = Task::from_toml(
-        &format!("name = \"t\"\nroot = \"r\"\n{parts}[nodes.r]\nsequential = [\"abcd\", \"ef\"]\n"),
-        "t",
-    )
-    .unwrap();
-    let other = Task::from_toml(
-        &format!("name = \"o\"\nroot = \"r\"\n{parts}[nodes.r]\nsequential = [\"ef\", \"abcd\"]\n"),
-        "o",
-    )
-    .unwrap();
+    let (train, other) = (six_leaves("t", false), six_leaves("o", true));
     let sigs = Signatures::for_tasks(&[&train, &other], 6, &mut seed::rng(5)).unwrap();
     let obs = ObsConfig::new(6);
     let data = seqs(&simulate_many(&train, &sigs, &obs, 300, 1).unwrap());
@@ -1262,14 +1261,7 @@ fn a_tree_is_induced_over_learned_leaves() {
 /// the rounds stop once one gains nothing.
 #[test]
 fn a_task_is_induced_from_frames_alone() {
-    let parts = "[leaves.a]\n[leaves.b]\n[leaves.c]\n[leaves.d]\n[leaves.e]\n[leaves.f]\n\
-                 [nodes.ab]\nsequential = [\"a\", \"b\"]\n[nodes.cd]\nsequential = [\"c\", \"d\"]\n\
-                 [nodes.abcd]\nparallel = [\"ab\", \"cd\"]\n[nodes.ef]\nparallel = [\"e\", \"f\"]\n";
-    let truth = Task::from_toml(
-        &format!("name = \"t\"\nroot = \"r\"\n{parts}[nodes.r]\nsequential = [\"abcd\", \"ef\"]\n"),
-        "t",
-    )
-    .unwrap();
+    let truth = six_leaves("t", false);
     let sigs = Signatures::for_task(&truth, 6, &mut seed::rng(5)).unwrap();
     let data = seqs(&simulate_many(&truth, &sigs, &ObsConfig::new(6), 300, 1).unwrap());
     let cfg = TaskFitConfig::new().with_seed(2);
