@@ -340,15 +340,15 @@ pub(crate) fn emissions<M: Dense, S: Frames>(model: &M, seqs: &[&S]) -> Emission
             }
         }
     }
-    let one_tile = stack.whole(k);
-    let mut b = Buf::overwritten(if one_tile { rows * k } else { stack.tile_steps * n * k });
+    let whole = stack.whole(k);
+    let mut b = Buf::overwritten(if whole { rows * k } else { stack.tile_steps * n * k });
     let mut shift = Buf::overwritten(rows);
     let mut bad_rows = vec![false; rows];
     let mut spread = Buf::overwritten(rows);
     for tile in 0..stack.n_tiles() {
         let (r0, tr) = stack.tile(tile, 1);
         let r = r0..r0 + tr;
-        let b0 = if one_tile { stack.tile(tile, k).0 } else { 0 };
+        let b0 = if whole { stack.tile(tile, k).0 } else { 0 };
         let out = Terms {
             b: &mut b[b0..b0 + tr * k],
             shift: &mut shift[r.clone()],
@@ -357,7 +357,7 @@ pub(crate) fn emissions<M: Dense, S: Frames>(model: &M, seqs: &[&S]) -> Emission
         };
         tile_emissions(model, &y, stack, &lens, tile, out);
     }
-    if !one_tile {
+    if !whole {
         b = Buf::overwritten(0);
     }
     let mut bad = vec![false; n];

@@ -30,11 +30,11 @@ use crate::{HtmError, Task};
 
 /// A node of a tree being written: its kind and its children (node names).
 #[derive(Clone)]
-struct Owned {
-    name: String,
-    kind: &'static str,
-    children: Vec<String>,
-    weights: Option<Vec<f64>>,
+pub(crate) struct Owned {
+    pub(crate) name: String,
+    pub(crate) kind: &'static str,
+    pub(crate) children: Vec<String>,
+    pub(crate) weights: Option<Vec<f64>>,
 }
 
 impl Task {
@@ -53,7 +53,7 @@ impl Task {
         let mut seen = BTreeSet::new();
         for l in leaves {
             let l = l.as_ref();
-            if l.is_empty() || l == "all" || !l.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
+            if l == "all" || !crate::induce::is_bare_key(l) {
                 return Err(bad(format!("leaf name {l:?} is not a bare TOML key other than `all`")));
             }
             if !seen.insert(l) {
@@ -122,7 +122,7 @@ impl Task {
     }
 
     /// The nodes as names, and the first node name `g1`, `g2`, ... not taken.
-    fn owned(&self) -> (Vec<Owned>, String) {
+    pub(crate) fn owned(&self) -> (Vec<Owned>, String) {
         let owned: Vec<Owned> = self
             .nodes
             .iter()
@@ -261,7 +261,7 @@ impl Task {
 
     /// The task file of this task's leaves named `name`, with `nodes` (the
     /// root's name kept).
-    fn write_nodes(&self, name: &str, nodes: &[Owned]) -> String {
+    pub(crate) fn write_nodes(&self, name: &str, nodes: &[Owned]) -> String {
         let root = &self.nodes[self.root].name;
         let mut text = format!("name = {name:?}\nroot = {root:?}\n");
         for l in self.leaves() {

@@ -99,7 +99,7 @@ pub fn induce_with<S: AsRef<str>>(name: &str, trajectories: &[Vec<S>], noise: f6
         let mut ids = Vec::with_capacity(t.len());
         for l in t {
             let l = l.as_ref();
-            if l.is_empty() || !l.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
+            if !is_bare_key(l) {
                 return Err(bad(format!("trajectory {i}: leaf name {l:?} is not a bare TOML key")));
             }
             let id = *index.entry(l.to_owned()).or_insert_with(|| {
@@ -127,6 +127,12 @@ pub fn induce_with<S: AsRef<str>>(name: &str, trajectories: &[Vec<S>], noise: f6
     text.push_str(&nodes);
     let task = Task::from_toml(&text, &format!("induced `{name}`"))?;
     Ok(Induced { toml: text, task })
+}
+
+/// Whether `s` can be a bare TOML key (letters, digits, `_`, `-`; not
+/// empty), as leaf names written into task files must be.
+pub(crate) fn is_bare_key(s: &str) -> bool {
+    !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
 }
 
 /// Writes the nodes of `tree` (children first) and returns its name.

@@ -11,8 +11,6 @@
 //! node names and the leaves' behaviours; it has no rules and no kinds of
 //! parts (their behaviours and signatures are not the tree's).
 
-use std::fmt::Write as _;
-
 use crate::task::Kind;
 use crate::{HtmError, Task};
 
@@ -100,32 +98,14 @@ impl Task {
 
     /// The task file of this task named `name` with move `m` applied.
     fn write_with(&self, name: &str, m: Option<&Move>) -> String {
-        let mut text = format!("name = {name:?}\nroot = {:?}\n", self.nodes[self.root].name);
-        for l in self.leaves() {
-            let _ = writeln!(text, "\n[leaves.{}]", l.name);
-            if !l.behaviours.is_empty() {
-                let b: Vec<String> = l.behaviours.iter().map(|x| format!("{x:?}")).collect();
-                let _ = writeln!(text, "behaviours = [{}]", b.join(", "));
-            }
+        let (mut owned, _) = self.owned();
+        if let Some(m) = m {
+            let node = &mut owned[m.node];
+            node.children = m.order.iter().map(|&i| self.nodes[self.nodes[m.node].children[i]].name.clone()).collect();
+            node.kind = m.kind;
         }
-        for (n, node) in self.nodes.iter().enumerate() {
-            let name_of = |i: usize| format!("{:?}", self.nodes[node.children[i]].name);
-            let moved = m.filter(|m| m.node == n);
-            let (kind, order): (&str, Vec<usize>) = match (&node.kind, moved) {
-                (Kind::Leaf(_), _) => continue,
-                (_, Some(m)) => (m.kind, m.order.clone()),
-                (Kind::Sequential, None) => ("sequential", (0..node.children.len()).collect()),
-                (Kind::Parallel, None) => ("parallel", (0..node.children.len()).collect()),
-                (Kind::Alternative(_), None) => ("alternative", (0..node.children.len()).collect()),
-            };
-            let kids: Vec<String> = order.into_iter().map(name_of).collect();
-            let _ = write!(text, "\n[nodes.{}]\n{kind} = [{}]\n", node.name, kids.join(", "));
-            if let Kind::Alternative(w) = &node.kind {
-                let w: Vec<String> = w.iter().map(|x| format!("{x:?}")).collect();
-                let _ = writeln!(text, "weights = [{}]", w.join(", "));
-            }
-        }
-        text
+        owned.retain(|n| n.kind != "leaf");
+        self.write_nodes(name, &owned)
     }
 }
 
