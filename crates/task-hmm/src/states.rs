@@ -1,7 +1,9 @@
 //! The hidden states of a task: execution states paired with the leaf
 //! being executed, plus the start row.
 
-use htm::{LeafId, Task};
+use std::sync::OnceLock;
+
+use htm::{ExecState, LeafId, Task};
 
 use crate::TaskHmmError;
 
@@ -35,11 +37,11 @@ pub struct TaskStates {
     start_row: bool,
     /// The leaf of each state (`None`: the start row).
     leaf: Vec<Option<LeafId>>,
-    /// Leaves done (after the state's leaf), as a sorted list of names.
-    keys: Vec<StateKey>,
-    /// The states that can follow each state, with the tree's next-leaf
-    /// probabilities (empty for final states).
-    next: Vec<Vec<(usize, f64)>>,
+    /// The execution states, by [`htm::ExecChain`] index.
+    exec: Vec<ExecState>,
+    /// Each state's key, made when first asked for (most uses, scoring a
+    /// tree among many, never ask: a key is a few names per state).
+    keys: OnceLock<Vec<StateKey>>,
     /// The states a trajectory can begin with, and their probabilities.
     first: Vec<(usize, f64)>,
     leaf_names: Vec<String>,
@@ -67,28 +69,17 @@ impl TaskStates {
         if k > MAX_STATES {
             return Err(TaskHmmError::TooManyStates { task: task.name().to_owned(), states: k, limit: MAX_STATES });
         }
-        let key_of = |s: usize, leaf: Option<LeafId>| {
-            let mut done: Vec<String> = chain.states[s].done().map(|l| names[l].clone()).collect();
-            done.sort();
-            StateKey { done, leaf: leaf.map(|l| names[l].clone()) }
-        };
         let mut leaf = Vec::with_capacity(k);
-        let mut keys = Vec::with_capacity(k);
-        let mut next = Vec::with_capacity(k);
         let after = |s: usize| (first_pair[s]..first_pair[s + 1]).map(|q| (offset + q, pairs[q].probability)).collect();
         let first: Vec<(usize, f64)> = after(0);
         let chain_out: Vec<Vec<(usize, f64)>> = (0..chain.len()).map(after).collect();
         let mut to = Vec::with_capacity(k);
         if start_row {
             leaf.push(None);
-            keys.push(key_of(0, None));
-            next.push(first.clone());
             to.push(0);
         }
         for e in &pairs {
             leaf.push(Some(e.leaf));
-            keys.push(key_of(e.to, Some(e.leaf)));
-            next.push(after(e.to));
             to.push(e.to);
         }
         let first = if start_row { vec![(0, 1.0)] } else { first };
@@ -97,8 +88,8 @@ impl TaskStates {
             canonical: task.canonical_form(),
             start_row,
             leaf,
-            keys,
-            next,
+            exec: chain.states,
+            keys: OnceLock::new(),
             first,
             leaf_names: names,
             to,
@@ -177,19 +168,29 @@ impl TaskStates {
     /// The key of state `k`.
     #[must_use]
     pub fn key(&self, k: usize) -> &StateKey {
-        &self.keys[k]
+        &self.keys.get_or_init(|| {
+            (0..self.len())
+                .map(|k| {
+                    let mut done: Vec<String> =
+                        self.exec[self.to[k]].done().map(|l| self.leaf_names[l].clone()).collect();
+                    done.sort();
+                    StateKey { done, leaf: self.leaf_name(k).map(str::to_owned) }
+                })
+                .collect()
+        })[k]
     }
 
-    /// The states that can follow state `k`, with their probabilities.
+    /// The states that can follow state `k`, with their probabilities
+    /// (those of the execution state it leads to).
     #[must_use]
     pub fn next(&self, k: usize) -> &[(usize, f64)] {
-        &self.next[k]
+        &self.chain_out[self.to[k]]
     }
 
     /// Whether the task is complete after state `k`.
     #[must_use]
     pub fn is_final(&self, k: usize) -> bool {
-        self.next[k].is_empty()
+        self.next(k).is_empty()
     }
 
     /// The states a sequence can begin in, with their probabilities.
@@ -201,7 +202,7 @@ impl TaskStates {
     /// The most frames a sequence can have when every leaf emits one frame.
     #[must_use]
     pub fn longest_one_frame_sequence(&self) -> usize {
-        let leaves = self.keys.iter().map(|k| k.done.len()).max().unwrap_or(0);
+        let leaves = self.exec.iter().map(ExecState::n_done).max().unwrap_or(0);
         leaves + usize::from(self.start_row)
     }
 }

@@ -65,9 +65,12 @@ impl SparseHmm {
     }
 
     fn log_likelihood_batch<S: Frames>(&self, seqs: &[&S]) -> Vec<f64> {
+        // Only the normalisers are read: the forward variables off the
+        // support are never set (zeroing `T x K` values per lane cost more
+        // than the pass itself on large models).
         let fw = vectorised(
             #[inline(always)]
-            || engine::forward(self, &engine::emissions(self, seqs)),
+            || engine::forward_on_support(self, &engine::emissions(self, seqs)),
         );
         (0..seqs.len())
             .map(|i| if fw.bad[i] { reference::log_forward(self, seqs[i]).1 } else { fw.loglik[i] })
