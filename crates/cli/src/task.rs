@@ -520,7 +520,7 @@ pub fn rearrange(
     check_name(name)?;
     let (leaves, task, _, mut rdr) = loaded(model, data, task_path)?;
     let (frames, _) = read_all(&mut rdr, leaves.leaves.signature_kind(), false)?;
-    let found = with_data!(&frames, |x| task_hmm::rearrange(&leaves.leaves, &task, name, x, max_moves))
+    let found = with_data!(&frames, |x| task_hmm::rearrange(&leaves.leaves, &task, name, x, max_moves, Par::Seq))
         .map_err(|e| input_error(&display(data), None, e.to_string()))?;
     report_moves(&found, &format!("`{}`", task.name()), name);
     let text = found.task.to_toml();
@@ -535,7 +535,7 @@ pub fn induce_tree(model: &Path, data: &Path, name: &str, max_moves: usize, outp
     let mut rdr = open_data(data)?;
     check_features(&rdr, data, leaves.leaves.n_features(), model)?;
     let (frames, _) = read_all(&mut rdr, leaves.leaves.signature_kind(), false)?;
-    let found = with_data!(&frames, |x| task_hmm::induce_tree(&leaves.leaves, name, x, max_moves))
+    let found = with_data!(&frames, |x| task_hmm::induce_tree(&leaves.leaves, name, x, max_moves, Par::Seq))
         .map_err(|e| input_error(&display(data), None, e.to_string()))?;
     report_moves(&found, "every order of the leaves", name);
     let text = found.task.to_toml();

@@ -691,8 +691,8 @@ impl TaskHMM {
     ) -> PyResult<(Task, Vec<String>)> {
         let frames = self.frames(X, lengths)?;
         let (leaves, t) = (self.model.leaves(), start.inner.clone());
-        let found =
-            with_frames!(X.py(), &frames, |x| task_hmm::rearrange(leaves, &t, name, x, max_moves)).map_err(err)?;
+        let found = with_frames!(X.py(), &frames, |x| task_hmm::rearrange(leaves, &t, name, x, max_moves, Par::Seq))
+            .map_err(err)?;
         Ok((Task { inner: Arc::new(found.task) }, found.moves))
     }
 
@@ -714,8 +714,8 @@ impl TaskHMM {
     ) -> PyResult<(Task, Vec<String>)> {
         let frames = self.frames(X, lengths)?;
         let leaves = self.model.leaves();
-        let found =
-            with_frames!(X.py(), &frames, |x| task_hmm::induce_tree(leaves, name, x, max_moves)).map_err(err)?;
+        let found = with_frames!(X.py(), &frames, |x| task_hmm::induce_tree(leaves, name, x, max_moves, Par::Seq))
+            .map_err(err)?;
         Ok((Task { inner: Arc::new(found.task) }, found.moves))
     }
 

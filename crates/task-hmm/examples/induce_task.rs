@@ -4,7 +4,7 @@
 //! its leaves named after the nearest true signatures, has exactly the
 //! chair's trajectories with their probabilities.
 //!
-//! `cargo run --release -p task-hmm --example induce_task -- [RUNS] [N]` (3 and 200 by default)
+//! `cargo run --release -p task-hmm --example induce_task -- [RUNS] [N] [THREADS]` (3, 200 and 1 by default)
 #![allow(clippy::print_stdout)]
 
 mod common;
@@ -19,6 +19,8 @@ use task_hmm::{TaskFitConfig, fit};
 fn main() {
     let args: Vec<usize> = std::env::args().skip(1).map(|a| a.parse().expect("a number")).collect();
     let (runs, n) = (args.first().copied().unwrap_or(3), args.get(1).copied().unwrap_or(200));
+    let threads = args.get(2).copied().unwrap_or(1);
+    let par = if threads > 1 { hmm_core::Par::rayon(threads) } else { hmm_core::Par::Seq };
     let chair = load("chair.toml");
     let truth = distribution(&chair);
     let mut exact = 0;
@@ -29,7 +31,7 @@ fn main() {
             .iter()
             .map(|t| Sequence::new(5, t.frames.clone()).expect("binary"))
             .collect();
-        let cfg = TaskFitConfig::new().with_seed(run);
+        let cfg = TaskFitConfig::new().with_seed(run).with_parallelism(par);
         let t0 = Instant::now();
         let got = task_hmm::induce_task(12, "induced", &data, &cfg, 6).expect("induces");
         let secs = t0.elapsed().as_secs_f64();

@@ -31,7 +31,8 @@ fn main() {
         let fitted = fit(&train, &data, &TaskFitConfig::new().with_seed(run)).expect("fits");
         let new = seqs(&simulate_many(&test, &sigs, &ObsConfig::new(5), n, seed::derive(run, &[2])).expect("data"));
         let t0 = Instant::now();
-        let found = task_hmm::induce_tree(fitted.model.leaves(), "induced", &new, 40).expect("induces");
+        let found =
+            task_hmm::induce_tree(fitted.model.leaves(), "induced", &new, 40, hmm_core::Par::Seq).expect("induces");
         let secs = t0.elapsed().as_secs_f64();
         let same = same_law(&distribution(&found.task), &truth);
         exact += usize::from(same);

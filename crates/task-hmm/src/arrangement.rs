@@ -33,9 +33,13 @@
 //! from every order; the climb takes the chain along which the likelihood
 //! rises at each move, which it need not do). Each tree scored costs one forward
 //! pass over the recordings; every order of `n` leaves is about
-//! `n 2^(n-1)` states (24,577 for the chair's 12).
+//! `n 2^(n-1)` states (24,577 for the chair's 12). The trees one move away
+//! are scored in parallel as `par` says; the move taken never depends on
+//! the thread count (every score is computed alone, the best picked in the
+//! moves' order).
 
 use hmm_core::{Frames, Par};
+use rayon::prelude::*;
 
 use crate::{Leaves, TaskHmm, TaskHmmError};
 
@@ -59,7 +63,8 @@ pub struct Arrangement {
 
 /// The arrangement of `leaves` that `recordings` (unlabeled, of people
 /// doing the new task) follow, searched from `start` (module docs), named
-/// `name`; at most `max_moves` moves.
+/// `name`; at most `max_moves` moves, the trees scored with parallelism
+/// `par`.
 ///
 /// # Errors
 /// [`TaskHmmError::NoSequences`]; [`TaskHmmError::UnknownLeaf`] for a leaf
@@ -72,8 +77,9 @@ pub fn rearrange<S: Frames>(
     name: &str,
     recordings: &[S],
     max_moves: usize,
+    par: Par,
 ) -> Result<Arrangement, TaskHmmError> {
-    climb(leaves, start.renamed(name), recordings, max_moves, |t| Ok(vec![t.rearrangements(name)?]))
+    climb(leaves, start.renamed(name), recordings, max_moves, par, |t| Ok(vec![t.rearrangements(name)?]))
 }
 
 /// The tree of Sequential and Parallel nodes over `leaves` (all of them,
@@ -85,7 +91,8 @@ pub fn rearrange<S: Frames>(
 /// under which the recordings are most probable, while that beats the
 /// current tree by more than [`MIN_GAIN`] nats (module docs). Every move
 /// allows fewer orders, so the likelihood rises only where the recordings
-/// follow the narrower tree; Alternative nodes are never made.
+/// follow the narrower tree; Alternative nodes are never made. The trees
+/// are scored with parallelism `par`.
 ///
 /// # Errors
 /// [`TaskHmmError::NoSequences`]; [`TaskHmmError::Task`] for leaf names
@@ -96,10 +103,11 @@ pub fn induce_tree<S: Frames>(
     name: &str,
     recordings: &[S],
     max_moves: usize,
+    par: Par,
 ) -> Result<Arrangement, TaskHmmError> {
     let names: Vec<&str> = leaves.leaves().keys().map(String::as_str).collect();
     let start = htm::Task::any_order(name, &names)?;
-    climb(leaves, start, recordings, max_moves, |t| {
+    climb(leaves, start, recordings, max_moves, par, |t| {
         let mut orders = t.splits(name)?;
         orders.extend(t.rearrangements(name)?);
         Ok(vec![t.groupings(name)?, orders, t.exchanges(name)?])
@@ -114,6 +122,7 @@ fn climb<S: Frames>(
     start: htm::Task,
     recordings: &[S],
     max_moves: usize,
+    par: Par,
     tiers: impl Fn(&htm::Task) -> Result<Vec<Vec<htm::Rearrangement>>, TaskHmmError>,
 ) -> Result<Arrangement, TaskHmmError> {
     if recordings.is_empty() {
@@ -123,14 +132,28 @@ fn climb<S: Frames>(
         let m = TaskHmm::new(t, leaves)?;
         Ok(m.log_likelihoods(recordings, Par::Seq)?.iter().sum::<f64>())
     };
+    // The trees of a tier scored on a private pool (none for one thread);
+    // each score alone, in the tier's order, whatever the thread count.
+    let threads = match par {
+        Par::Seq => 1,
+        Par::Rayon(n) => n.get(),
+    };
+    let pool = (threads > 1).then(|| rayon::ThreadPoolBuilder::new().num_threads(threads).build().ok()).flatten();
+    let score_all = |tier: &[htm::Rearrangement]| -> Vec<Result<f64, TaskHmmError>> {
+        match &pool {
+            Some(pool) => pool.install(|| tier.par_iter().with_max_len(1).map(|r| score(&r.task)).collect()),
+            None => tier.iter().map(|r| score(&r.task)).collect(),
+        }
+    };
     let mut current = start;
     let mut ll = score(&current)?;
     let mut out = Arrangement { task: current.clone(), moves: Vec::new(), log_likelihoods: vec![ll], evaluated: 1 };
     'moves: for _ in 0..max_moves {
         for tier in tiers(&current)? {
             let mut best: Option<(f64, htm::Rearrangement)> = None;
-            for r in tier {
-                let s = score(&r.task)?;
+            let scores = score_all(&tier);
+            for (r, s) in tier.into_iter().zip(scores) {
+                let s = s?;
                 out.evaluated += 1;
                 if best.as_ref().is_none_or(|b| s > b.0) {
                     best = Some((s, r));

@@ -8,14 +8,16 @@
 //!    learns one signature (and duration) per leaf: first on the tree that
 //!    allows every order of `n` leaves named `leaf_1`, `leaf_2`, ...
 //!    ([`htm::Task::any_order`]; each leaf done once per trajectory, which
-//!    alone tells the leaves apart better than single frames do);
+//!    alone tells the leaves apart better than single frames do), briefly
+//!    ([`FIRST_FIT_ITERATIONS`], one restart: the rounds refit);
 //! 2. build the tree up over the leaves just learned ([`induce_tree`]).
 //!
 //! and stops at the first round whose refitted model is not more probable
 //! than the best so far by [`MIN_ROUND_GAIN`] nats per trajectory, keeping
 //! the best (a round that finds the same tree refits it to the same
-//! likelihood). Each round costs one fit of the tree found; the first fit,
-//! on every order of `n` leaves (about `n 2^(n-1)` states), costs most.
+//! likelihood). Each round costs one tree search (most of the time: the
+//! first trees it scores have thousands of states) and one fit of the tree
+//! found; the searches score their trees with the parallelism of `cfg`.
 //! The leaves of a Parallel node whose children are interchangeable cannot
 //! be told apart by any observer, so the names the task gets are one
 //! labelling of them; which leaf is which of the person's actions is for
@@ -29,6 +31,12 @@ use crate::{Arrangement, TaskFit, TaskFitConfig, TaskHmmError, fit, induce_tree}
 /// A round of [`induce_task`] goes on only if its refitted model beats the
 /// best so far by more than this many nats per trajectory.
 pub const MIN_ROUND_GAIN: f64 = 1e-3;
+
+/// The fit on every order of the leaves is one restart of at most this many
+/// EM iterations: it only places the leaves for the first tree search, on
+/// a model of about `n 2^(n-1)` states, where every later fit is on a tree
+/// found (a few hundred states) with the caller's restarts and iterations.
+pub const FIRST_FIT_ITERATIONS: usize = 20;
 
 /// One round of [`induce_task`]: the tree built over the last fit's leaves
 /// and the fit on it.
@@ -74,13 +82,14 @@ pub fn induce_task<S: Frames>(
     }
     let names: Vec<String> = (1..=n_leaves).map(|i| format!("leaf_{i}")).collect();
     let start = htm::Task::any_order(name, &names)?;
-    let first = fit(&start, recordings, cfg)?;
+    let first_cfg = cfg.clone().with_restarts(1).with_max_iterations(cfg.max_iterations.min(FIRST_FIT_ITERATIONS));
+    let first = fit(&start, recordings, &first_cfg)?;
     let any_order_log_likelihood = first.log_likelihood;
     let min_gain = MIN_ROUND_GAIN * recordings.len() as f64;
     let (mut task, mut best) = (start, first);
     let mut rounds = Vec::new();
     for _ in 0..max_rounds {
-        let search = induce_tree(best.model.leaves(), name, recordings, 4 * n_leaves)?;
+        let search = induce_tree(best.model.leaves(), name, recordings, 4 * n_leaves, cfg.parallelism)?;
         let next = fit(&search.task, recordings, cfg)?;
         let gain = next.log_likelihood - best.log_likelihood;
         let found = search.task.clone();

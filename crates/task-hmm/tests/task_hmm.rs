@@ -1165,7 +1165,7 @@ fn rearranging_the_training_tree_finds_the_new_arrangement() {
     let fitted = fit(&chair, &train, &TaskFitConfig::new().with_seed(2)).unwrap();
     let leaves = fitted.model.leaves();
     let unlabeled = seqs(&simulate_many(&other, &sigs, &obs, 30, 2).unwrap());
-    let a = task_hmm::rearrange(leaves, &chair, "found", &unlabeled, 10).unwrap();
+    let a = task_hmm::rearrange(leaves, &chair, "found", &unlabeled, 10, Par::Seq).unwrap();
     assert_eq!(a.task.canonical_form(), other.canonical_form(), "{:?}", a.moves);
     assert_eq!(a.task.name(), "found");
     assert!(a.log_likelihoods.windows(2).all(|w| w[1] > w[0]), "{:?}", a.log_likelihoods);
@@ -1183,7 +1183,7 @@ fn rearranging_the_training_tree_finds_the_new_arrangement() {
         assert_eq!(found.predict(s, 1).unwrap(), truth.predict(s, 1).unwrap());
     }
     // The chair's own recordings: no move, every neighbour scored once.
-    let same = task_hmm::rearrange(leaves, &chair, "same", &train[..30], 10).unwrap();
+    let same = task_hmm::rearrange(leaves, &chair, "same", &train[..30], 10, Par::Seq).unwrap();
     assert!(same.moves.is_empty(), "{:?}", same.moves);
     assert_eq!(same.task.canonical_form(), chair.canonical_form());
     assert_eq!(same.evaluated, 1 + chair.rearrangements("same").unwrap().len());
@@ -1202,10 +1202,13 @@ fn rearranging_the_training_tree_finds_the_new_arrangement() {
         "fixed.toml",
     )
     .unwrap();
-    let freed = task_hmm::rearrange(leaves, &fixed, "freed", &train[..30], 10).unwrap();
+    let freed = task_hmm::rearrange(leaves, &fixed, "freed", &train[..30], 10, Par::rayon(2)).unwrap();
     assert_eq!(freed.task.canonical_form(), chair.canonical_form(), "{:?}", freed.moves);
     assert_eq!(freed.moves, ["legs: parallel [mount_leg_1, mount_leg_2, mount_leg_3, mount_leg_4]"]);
-    assert!(matches!(task_hmm::rearrange::<Sequence>(leaves, &chair, "x", &[], 10), Err(TaskHmmError::NoSequences)));
+    assert!(matches!(
+        task_hmm::rearrange::<Sequence>(leaves, &chair, "x", &[], 10, Par::Seq),
+        Err(TaskHmmError::NoSequences)
+    ));
 }
 
 /// Six leaves: `S(P(S(a, b), S(c, d)), P(e, f))`, or with the two blocks
@@ -1238,7 +1241,7 @@ fn a_tree_is_induced_over_learned_leaves() {
     let data = seqs(&simulate_many(&train, &sigs, &obs, 300, 1).unwrap());
     let fitted = fit(&train, &data, &TaskFitConfig::new().with_seed(2)).unwrap();
     let unlabeled = seqs(&simulate_many(&other, &sigs, &obs, 40, 2).unwrap());
-    let found = task_hmm::induce_tree(fitted.model.leaves(), "found", &unlabeled, 20).unwrap();
+    let found = task_hmm::induce_tree(fitted.model.leaves(), "found", &unlabeled, 20, Par::rayon(2)).unwrap();
     assert_eq!(distribution(&found.task), distribution(&other), "{:?}\n{}", found.moves, found.task.to_toml());
     assert_eq!(found.task.name(), "found");
     assert!(found.log_likelihoods.windows(2).all(|w| w[1] > w[0]), "{:?}", found.log_likelihoods);
@@ -1248,7 +1251,7 @@ fn a_tree_is_induced_over_learned_leaves() {
     assert_eq!(found.moves.len(), 5, "{:?}", found.moves);
     assert_eq!(found.moves[4], "all: sequential [g4, g3]", "{:?}", found.moves);
     assert!(matches!(
-        task_hmm::induce_tree::<Sequence>(fitted.model.leaves(), "x", &[], 10),
+        task_hmm::induce_tree::<Sequence>(fitted.model.leaves(), "x", &[], 10, Par::Seq),
         Err(TaskHmmError::NoSequences)
     ));
 }
