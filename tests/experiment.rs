@@ -130,6 +130,10 @@ fn bad_configs_name_file_line_and_problem() {
     check(&format!("{ok}states = [4]\n[task_hmm]\nrestarts = 0\n"), "bad.toml:6:12: `task_hmm.restarts`");
     check(&format!("{ok}states = [4]\n[task_hmm]\npooling = \"mixed\"\n"), "`task_hmm.pooling` must be one of");
     check(
+        &format!("{ok}states = [4]\n[task_hmm]\ntree = \"learned\"\n"),
+        "bad.toml:6:8: `task_hmm.tree` must be one of",
+    );
+    check(
         &format!("{ok}states = [4]\n[paper]\nfigure2_transfer = \"a\"\n"),
         "bad.toml:6:20: Figure 2 is compared as a pair",
     );
@@ -146,6 +150,56 @@ fn bad_configs_name_file_line_and_problem() {
         &format!("{real}[paper]\nfigure1 = \"chiar\"\n"),
         "`paper.figure1` is `chiar`, which is not a test task (chair)",
     );
+    let _ = std::fs::remove_dir_all(&base);
+}
+
+/// `task_hmm.tree = "compare"`: beside `task_hmm` on the task file, the
+/// task learned from the training frames alone (six leaves, Sequential in
+/// Parallel in Sequential) is scored on the training task and, with
+/// `induce_tree`, on another arrangement whose tree is built up over the
+/// learned leaves: on these data the task learned is the true one, so its
+/// fit is as probable as the task file's (the same log-likelihood in
+/// runs.csv, to rounding). `tree = "induced"` alone drops `task_hmm`.
+#[test]
+fn the_task_learned_from_the_frames_is_scored_beside_the_given_one() {
+    let base = std::env::temp_dir().join(format!("supportive-induced-{}", std::process::id()));
+    std::fs::create_dir_all(&base).unwrap();
+    let parts = "[leaves.a]\n[leaves.b]\nbehaviours = [\"hold\"]\n[leaves.c]\n[leaves.d]\nbehaviours = [\"hold\"]\n\
+                 [leaves.e]\nbehaviours = [\"bring\"]\n[leaves.f]\n[nodes.ab]\nsequential = [\"a\", \"b\"]\n[nodes.cd]\nsequential = [\"c\", \"d\"]\n\
+                 [nodes.abcd]\nparallel = [\"ab\", \"cd\"]\n[nodes.ef]\nparallel = [\"e\", \"f\"]\n";
+    let task = |name: &str, order: &str| {
+        let path = base.join(format!("{name}.toml"));
+        let text = format!("name = {name:?}\nroot = \"r\"\n{parts}[nodes.r]\nsequential = [{order}]\n");
+        std::fs::write(&path, text).unwrap();
+        path
+    };
+    let (t, o) = (task("six", "\"abcd\", \"ef\""), task("six_other", "\"ef\", \"abcd\""));
+    let body = |out: &str, tree: &str| {
+        format!(
+            "results = {:?}\ntrain_task = {t:?}\ntest_tasks = [{t:?}, {o:?}]\nfeatures = 6\ntrain_size = 200\n\
+             demos = [5]\nstates = [1]\nruns = 1\ntest_trajectories = 10\n[task_hmm]\ntree = {tree:?}\ninduce_tree = 40\n",
+            base.join(out)
+        )
+    };
+    let cfg = base.join("compare.toml");
+    std::fs::write(&cfg, body("compare", "compare")).unwrap();
+    run(&cfg, "2");
+    let runs = std::fs::read_to_string(base.join("compare/runs.csv")).unwrap();
+    let ll = |task: &str, pred: &str| -> f64 {
+        let l = runs.lines().find(|l| l.starts_with(&format!("{task},{pred},"))).unwrap_or_else(|| panic!("{runs}"));
+        l.split(',').nth(6).unwrap().parse().unwrap()
+    };
+    let (given, induced) = (ll("six", "task_hmm"), ll("six", "task_hmm_induced"));
+    assert!((given - induced).abs() < 1e-6 * given.abs(), "{given} vs {induced}");
+    assert!(runs.contains("\nsix_other,task_hmm_induced,,5,0,"), "{runs}");
+    assert!(runs.contains("\nsix_other,task_hmm_induced_tree,,5,0,"), "{runs}");
+    assert!(base.join("compare/cells/run000_task_hmm_induced.json").exists());
+    let cfg = base.join("induced.toml");
+    std::fs::write(&cfg, body("induced", "induced").replace("induce_tree = 40\n", "")).unwrap();
+    run(&cfg, "1");
+    let runs = std::fs::read_to_string(base.join("induced/runs.csv")).unwrap();
+    assert!(runs.contains("\nsix,task_hmm_induced,,5,0,") && !runs.contains(",task_hmm,"), "{runs}");
+    assert!(!runs.contains("\nsix_other,task_hmm_induced,"), "{runs}");
     let _ = std::fs::remove_dir_all(&base);
 }
 

@@ -101,6 +101,7 @@ struct RawTaskHmm {
     deviations: Option<Spanned<toml::Value>>,
     rearrange: Option<usize>,
     induce_tree: Option<usize>,
+    tree: Option<Spanned<String>>,
 }
 
 #[derive(Deserialize, Default)]
@@ -247,6 +248,29 @@ pub(crate) struct TaskHmmSettings {
     /// when 0.
     #[serde(skip_serializing_if = "is_zero")]
     pub induce_tree: usize,
+    /// `given`: the strict and robust models fitted on the training task's
+    /// tree; `induced`: the strict model's task itself learned from the
+    /// unlabeled training frames, leaves and tree (`task_hmm::induce_task`;
+    /// `task_hmm_induced`), with no task file at all; `compare`: both. Left
+    /// out of the fingerprint when `given`.
+    #[serde(skip_serializing_if = "is_given")]
+    pub tree: String,
+}
+
+impl TaskHmmSettings {
+    /// Whether the task-structured models on the given tree are fitted.
+    pub(crate) fn given_tree(&self) -> bool {
+        self.tree != "induced"
+    }
+
+    /// Whether the task is also learned from the frames (`task_hmm_induced`).
+    pub(crate) fn induced_tree(&self) -> bool {
+        self.tree != "given"
+    }
+}
+
+fn is_given(v: &str) -> bool {
+    v == "given"
 }
 
 /// People who deviate from the task (`[deviations]`): the total rates per
@@ -608,6 +632,7 @@ impl Config {
             },
             rearrange: th.rearrange.unwrap_or(0),
             induce_tree: th.induce_tree.unwrap_or(0),
+            tree: choice(&th.tree, &["given", "induced", "compare"], "tree")?,
         };
         let rd = &raw.deviations;
         let rates = |v: &Option<Spanned<Vec<f64>>>, what: &str| -> anyhow::Result<Vec<f64>> {

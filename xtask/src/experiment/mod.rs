@@ -18,7 +18,7 @@ use rayon::prelude::*;
 use crate::Args;
 use crate::files::{load_task, remove_leftover_temporaries};
 use config::Config;
-use run::{CellResult, Prepared, compute_baselines, compute_cell, compute_task_hmm};
+use run::{CellResult, Prepared, compute_baselines, compute_cell, compute_induced_task, compute_task_hmm};
 
 /// What a cell computes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -27,6 +27,8 @@ enum Kind {
     Hmm(usize),
     /// The task-structured HMM, strict or robust (states for people who deviate).
     TaskHmm { robust: bool },
+    /// The task learned from the training frames (`task_hmm_induced`).
+    InducedTask,
     /// The Bayes floors and the no-information count.
     Baselines,
 }
@@ -48,22 +50,25 @@ impl Cell {
             Kind::Baselines => dir.join(format!("run{:03}_baselines.json", self.run)),
             Kind::TaskHmm { robust: false } => dir.join(format!("run{:03}_task_hmm{t}.json", self.run)),
             Kind::TaskHmm { robust: true } => dir.join(format!("run{:03}_task_hmm_robust{t}.json", self.run)),
+            Kind::InducedTask => dir.join(format!("run{:03}_task_hmm_induced{t}.json", self.run)),
             Kind::Hmm(k) => dir.join(format!("run{:03}_K{k:04}{t}.json", self.run)),
         }
     }
 
     /// Whether a saved result is this cell's.
     fn matches(&self, r: &CellResult, cfg: &Config) -> bool {
-        let (states, task_hmm, robust) = match self.kind {
-            Kind::Hmm(k) => (Some(k), false, false),
-            Kind::TaskHmm { robust } => (None, true, robust),
-            Kind::Baselines => (None, false, false),
+        let (states, task_hmm, robust, induced) = match self.kind {
+            Kind::Hmm(k) => (Some(k), false, false, false),
+            Kind::TaskHmm { robust } => (None, true, robust, false),
+            Kind::InducedTask => (None, true, false, true),
+            Kind::Baselines => (None, false, false, false),
         };
         let train = (self.kind != Kind::Baselines).then(|| cfg.deviations.train[self.train]);
         r.run == self.run
             && r.states == states
             && r.task_hmm == task_hmm
             && r.robust == robust
+            && r.induced == induced
             && r.train_deviation == train
     }
 }
@@ -179,7 +184,8 @@ fn run_config(cfg: Config, fresh: bool, threads: Option<usize>) -> anyhow::Resul
     let mut states = cfg.states.clone();
     states.sort_unstable_by(|a, b| b.cmp(a));
     let mut cells: Vec<Cell> = Vec::new();
-    let task_hmms: &[bool] = match (cfg.task_hmm.enabled, cfg.task_hmm.deviations.as_str()) {
+    let task_hmms: &[bool] = match (cfg.task_hmm.enabled && cfg.task_hmm.given_tree(), cfg.task_hmm.deviations.as_str())
+    {
         (false, _) => &[],
         (true, "compare") => &[true, false],
         (true, "true") => &[true],
@@ -188,6 +194,9 @@ fn run_config(cfg: Config, fresh: bool, threads: Option<usize>) -> anyhow::Resul
     for train in 0..cfg.deviations.train.len() {
         for &robust in task_hmms {
             cells.extend((0..cfg.runs).map(|run| Cell { run, kind: Kind::TaskHmm { robust }, train }));
+        }
+        if cfg.task_hmm.enabled && cfg.task_hmm.induced_tree() {
+            cells.extend((0..cfg.runs).map(|run| Cell { run, kind: Kind::InducedTask, train }));
         }
         for &k in &states {
             cells.extend((0..cfg.runs).map(|run| Cell { run, kind: Kind::Hmm(k), train }));
@@ -240,6 +249,7 @@ fn run_config(cfg: Config, fresh: bool, threads: Option<usize>) -> anyhow::Resul
                 let r = match c.kind {
                     Kind::Hmm(k) => compute_cell(&prepared, c.run, k, c.train),
                     Kind::TaskHmm { robust } => compute_task_hmm(&prepared, c.run, c.train, robust),
+                    Kind::InducedTask => compute_induced_task(&prepared, c.run, c.train),
                     Kind::Baselines => compute_baselines(&prepared, c.run),
                 }
                 .and_then(|r| {

@@ -118,6 +118,7 @@ fn table(p: &Prepared, s: &[Summary]) -> String {
             ("task_hmm_robust", "  robust"),
             ("task_hmm_rearranged", "  found"),
             ("task_hmm_induced_tree", " induced"),
+            ("task_hmm_induced", " no file"),
         ] {
             let task_rows: Vec<&Summary> = s.iter().filter(|x| x.test_task == name && x.predictor == pred).collect();
             if !task_rows.is_empty() {
@@ -148,7 +149,7 @@ fn deviation_table(p: &Prepared, s: &[Summary]) -> String {
     states.sort_unstable();
     let mut rows: Vec<(String, &str, Option<usize>, Option<usize>)> =
         states.iter().map(|&k| (format!("hmm K={k}"), "hmm", Some(k), Some(demos))).collect();
-    for pred in ["task_hmm", "task_hmm_robust", "task_hmm_adapted"] {
+    for pred in ["task_hmm", "task_hmm_robust", "task_hmm_adapted", "task_hmm_induced"] {
         rows.push((pred.to_owned(), pred, None, Some(demos)));
     }
     for pred in ["bayes_floor", "bayes_floor_strict", "no_information"] {

@@ -311,6 +311,10 @@ pub(crate) fn per_task(p: &Prepared, task: &str, s: &[Summary]) -> anyhow::Resul
         let label = format!("task_hmm on the tree built over the learned leaves, {d} demos");
         lines.push(Line { label, colour: RGBColor(148, 103, 189), style: Style::Solid, wide: true, ..l });
     }
+    if let Some(l) = flat(s, task, "task_hmm_induced", Some(d), km) {
+        let label = format!("task_hmm on the task learned from the frames, {d} demos");
+        lines.push(Line { label, colour: RGBColor(140, 86, 75), style: Style::Solid, wide: true, ..l });
+    }
     // The paper's Figure 1 at `compare_demos`, where `[paper]` names this task.
     if p.cfg.paper.figure1.as_deref() == Some(task)
         && let Some(j) = paper::FIGURE1_DEMOS.iter().position(|&x| x == d)
@@ -425,6 +429,7 @@ pub(crate) fn deviations(p: &Prepared, task: &str, train: f64, s: &[Summary]) ->
         ("task_hmm", "task_hmm", TASK_HMM),
         ("task_hmm_robust", "task_hmm, robust", RGBColor(23, 190, 207)),
         ("task_hmm_adapted", "task_hmm, robust, rates adapted", RGBColor(148, 103, 189)),
+        ("task_hmm_induced", "task_hmm, task learned from the frames", RGBColor(140, 86, 75)),
     ] {
         let l = line(pred, None, Some(demos), label.to_owned(), colour, Style::Solid, true);
         if !l.points.is_empty() {

@@ -57,6 +57,9 @@ pub(crate) struct CellResult {
     /// With `task_hmm`: the robust model (states for people who deviate).
     #[serde(default)]
     pub robust: bool,
+    /// With `task_hmm`: the task learned from the frames (`task_hmm_induced`).
+    #[serde(default)]
+    pub induced: bool,
     /// The total deviation rate per step of the training trajectories
     /// (`None`: the baselines, which use none).
     #[serde(default)]
@@ -279,6 +282,14 @@ enum TreeSearch {
 }
 
 impl TreeSearch {
+    /// The predictor row of the trees it finds.
+    fn predictor(self) -> &'static str {
+        match self {
+            TreeSearch::Rearranged => "task_hmm_rearranged",
+            TreeSearch::Induced => "task_hmm_induced_tree",
+        }
+    }
+
     /// The tree named `name` that `recordings` follow, over `fitted`'s
     /// leaves (from `train`'s tree when rearranging).
     fn run<S: hmm_core::Frames>(
@@ -289,8 +300,8 @@ impl TreeSearch {
         recordings: &[S],
     ) -> Result<task_hmm::Arrangement, task_hmm::TaskHmmError> {
         match self {
-            TreeSearch::Rearranged => task_hmm::rearrange(fitted.leaves(), train, name, recordings, 20),
-            TreeSearch::Induced => task_hmm::induce_tree(fitted.leaves(), name, recordings, 40),
+            TreeSearch::Rearranged => task_hmm::rearrange(fitted.leaves(), train, name, recordings, 20, Par::Seq),
+            TreeSearch::Induced => task_hmm::induce_tree(fitted.leaves(), name, recordings, 40, Par::Seq),
         }
     }
 }
@@ -306,11 +317,26 @@ fn found_tree_scores(
     how: &TaskHmmScoring<'_>,
     search: TreeSearch,
 ) -> anyhow::Result<Vec<Score>> {
+    let models = found_trees(p, run, data, fitted, search)?;
+    scores_on(&Scored { p, run, data, name: search.predictor(), only: None }, fitted, &models, how)
+}
+
+/// The model of each test task other than the training task (`None`
+/// there): `fitted`'s leaves on the tree found from unlabeled trajectories
+/// of it as `search` says.
+fn found_trees(
+    p: &Prepared,
+    run: usize,
+    data: &RunData,
+    fitted: &TaskHmm,
+    search: TreeSearch,
+) -> anyhow::Result<Vec<Option<TaskHmm>>> {
     let rs = run_seed(p, run);
     let obs = p.cfg.obs(run, 0.0);
-    let (n, path, name) = match search {
-        TreeSearch::Rearranged => (p.cfg.task_hmm.rearrange, 8, "task_hmm_rearranged"),
-        TreeSearch::Induced => (p.cfg.task_hmm.induce_tree, 9, "task_hmm_induced_tree"),
+    let name = search.predictor();
+    let (n, path) = match search {
+        TreeSearch::Rearranged => (p.cfg.task_hmm.rearrange, 8),
+        TreeSearch::Induced => (p.cfg.task_hmm.induce_tree, 9),
     };
     let mut models = Vec::new();
     for (j, task) in p.tests.iter().enumerate() {
@@ -328,7 +354,7 @@ fn found_tree_scores(
         .with_context(|| format!("run {run}: the tree of `{}` ({name})", task.name()))?;
         models.push(Some(TaskHmm::new(&found.task, fitted.leaves())?));
     }
-    scores_on(&Scored { p, run, data, name, only: None }, fitted, &models, how)
+    Ok(models)
 }
 
 /// What [`task_hmm_scores`] scores, and as what.
@@ -561,6 +587,7 @@ fn family_cell(p: &Prepared, run: usize, states: usize, train: usize, data: &Run
         states: Some(states),
         task_hmm: false,
         robust: false,
+        induced: false,
         train_deviation: Some(p.cfg.deviations.train[train]),
         log_likelihood: fitted.trace.last().copied(),
         em_iterations: Some(fitted.trace.len() - 1),
@@ -677,6 +704,7 @@ fn bernoulli_cell(
         states: Some(states),
         task_hmm: false,
         robust: false,
+        induced: false,
         train_deviation: Some(p.cfg.deviations.train[train]),
         log_likelihood: Some(fitted.log_likelihood),
         em_iterations: Some(fitted.iterations),
@@ -698,20 +726,8 @@ fn bernoulli_cell(
 pub(crate) fn compute_task_hmm(p: &Prepared, run: usize, train: usize, robust: bool) -> anyhow::Result<CellResult> {
     let t0 = Instant::now();
     let data = run_data(p, run, train, false)?;
-    let rs = run_seed(p, run);
     let s = &p.cfg.task_hmm;
-    let cfg = TaskFitConfig::new()
-        .with_start_row(p.cfg.observation.start_row)
-        .with_durations(s.duration_states.parse::<Durations>().unwrap_or_default())
-        .with_restarts(s.restarts)
-        .with_max_iterations(s.max_iterations)
-        .with_tolerance(s.tolerance)
-        .with_emission_floor(s.emission_floor)
-        .with_seed(seed::derive(rs, &[6]))
-        .with_init(if s.init == "data" { SignatureInit::Data { frames: s.init_frames } } else { SignatureInit::Random })
-        .with_deviations(robust)
-        .with_parallelism(Par::Seq)
-        .with_signature_blocks(signature_blocks(&p.cfg.family(run), p.cfg.features));
+    let cfg = task_fit_config(p, run, robust);
     let name = if robust && s.deviations == "compare" { "task_hmm_robust" } else { "task_hmm" };
     let fitted = if p.cfg.binary_frames() {
         task_hmm::fit(&p.train, &data.train_seqs, &cfg)
@@ -719,14 +735,8 @@ pub(crate) fn compute_task_hmm(p: &Prepared, run: usize, train: usize, robust: b
         task_hmm::fit(&p.train, &data.train_recs, &cfg)
     }
     .with_context(|| format!("run {run}: fitting the task-structured HMM"))?;
-    let state_prior = s.state_prior.parse::<f64>().map_or(StatePrior::Estimated, StatePrior::Visits);
-    let pooling = match s.pooling.as_str() {
-        "per_leaf" => Pooling::PerLeaf,
-        "per_state" => Pooling::PerState,
-        _ => Pooling::Auto,
-    };
     let train_labels = train_labels(p, &data);
-    let how = TaskHmmScoring { train_labels: &train_labels, state_prior, pooling };
+    let how = task_hmm_scoring(p, &train_labels);
     let mut scores = task_hmm_scores(p, run, &data, &fitted.model, name, None, &how)?;
     if robust && p.cfg.deviations.adapt > 0 {
         scores.extend(adapted_scores(p, run, &data, &fitted.model, &cfg, &how)?);
@@ -743,6 +753,7 @@ pub(crate) fn compute_task_hmm(p: &Prepared, run: usize, train: usize, robust: b
         states: None,
         task_hmm: true,
         robust,
+        induced: false,
         train_deviation: Some(p.cfg.deviations.train[train]),
         log_likelihood: Some(fitted.log_likelihood),
         em_iterations: Some(fitted.iterations),
@@ -751,6 +762,90 @@ pub(crate) fn compute_task_hmm(p: &Prepared, run: usize, train: usize, robust: b
         seconds: t0.elapsed().as_secs_f64(),
         scores,
     })
+}
+
+/// Rounds of [`task_hmm::induce_task`] at most.
+const INDUCE_ROUNDS: usize = 6;
+
+/// The task of run `run` learned from its unlabeled training frames alone
+/// (`task_hmm::induce_task`, as many leaves as the training task has: the
+/// number is the one thing told), the strict model fitted on it scored as
+/// `task_hmm_induced` on the training task's test sets; on every other test
+/// task with `task_hmm.induce_tree`, the tree of that task built up over the
+/// learned leaves as `task_hmm_induced_tree` builds it. No task file is
+/// read by the model.
+pub(crate) fn compute_induced_task(p: &Prepared, run: usize, train: usize) -> anyhow::Result<CellResult> {
+    let t0 = Instant::now();
+    let data = run_data(p, run, train, false)?;
+    let cfg = task_fit_config(p, run, false);
+    let (n, name) = (p.train.n_leaves(), p.train.name());
+    let got = if p.cfg.binary_frames() {
+        task_hmm::induce_task(n, name, &data.train_seqs, &cfg, INDUCE_ROUNDS)
+    } else {
+        task_hmm::induce_task(n, name, &data.train_recs, &cfg, INDUCE_ROUNDS)
+    }
+    .with_context(|| format!("run {run}: learning the task from the training frames"))?;
+    let fitted = &got.fit.model;
+    let mut models = if p.cfg.task_hmm.induce_tree > 0 {
+        found_trees(p, run, &data, fitted, TreeSearch::Induced)?
+    } else {
+        vec![None; p.tests.len()]
+    };
+    for (m, task) in models.iter_mut().zip(&p.tests) {
+        if task.name() == p.train.name() {
+            *m = Some(fitted.clone());
+        }
+    }
+    let train_labels = train_labels(p, &data);
+    let how = task_hmm_scoring(p, &train_labels);
+    let scores =
+        scores_on(&Scored { p, run, data: &data, name: "task_hmm_induced", only: None }, fitted, &models, &how)?;
+    Ok(CellResult {
+        fingerprint: p.fingerprint,
+        run,
+        states: None,
+        task_hmm: true,
+        robust: false,
+        induced: true,
+        train_deviation: Some(p.cfg.deviations.train[train]),
+        log_likelihood: Some(got.fit.log_likelihood),
+        em_iterations: Some(got.fit.iterations),
+        em_stop: Some(stop_name(got.fit.stop).into()),
+        log_space_sequences: None,
+        seconds: t0.elapsed().as_secs_f64(),
+        scores,
+    })
+}
+
+/// How the task-structured models of `p` estimate and pool behaviours.
+fn task_hmm_scoring<'a>(p: &Prepared, train_labels: &'a [Vec<Vec<bool>>]) -> TaskHmmScoring<'a> {
+    let s = &p.cfg.task_hmm;
+    let state_prior = s.state_prior.parse::<f64>().map_or(StatePrior::Estimated, StatePrior::Visits);
+    let pooling = match s.pooling.as_str() {
+        "per_leaf" => Pooling::PerLeaf,
+        "per_state" => Pooling::PerState,
+        _ => Pooling::Auto,
+    };
+    TaskHmmScoring { train_labels, state_prior, pooling }
+}
+
+/// The fit settings of the task-structured model of run `run` (`robust`:
+/// with states for people who deviate).
+fn task_fit_config(p: &Prepared, run: usize, robust: bool) -> TaskFitConfig {
+    let rs = run_seed(p, run);
+    let s = &p.cfg.task_hmm;
+    TaskFitConfig::new()
+        .with_start_row(p.cfg.observation.start_row)
+        .with_durations(s.duration_states.parse::<Durations>().unwrap_or_default())
+        .with_restarts(s.restarts)
+        .with_max_iterations(s.max_iterations)
+        .with_tolerance(s.tolerance)
+        .with_emission_floor(s.emission_floor)
+        .with_seed(seed::derive(rs, &[6]))
+        .with_init(if s.init == "data" { SignatureInit::Data { frames: s.init_frames } } else { SignatureInit::Random })
+        .with_deviations(robust)
+        .with_parallelism(Par::Seq)
+        .with_signature_blocks(signature_blocks(&p.cfg.family(run), p.cfg.features))
 }
 
 fn stop_name(stop: StopReason) -> &'static str {
@@ -818,6 +913,7 @@ pub(crate) fn compute_baselines(p: &Prepared, run: usize) -> anyhow::Result<Cell
         states: None,
         task_hmm: false,
         robust: false,
+        induced: false,
         train_deviation: None,
         log_likelihood: None,
         em_iterations: None,
