@@ -231,13 +231,15 @@ enum Command {
     /// Induce a task file from trajectories of leaf names (`--sequences`;
     /// `htm::induce`: Sequential, Parallel and Alternative nodes, alternative
     /// weights from counts; exact when the trajectories show every order the
-    /// tree allows between siblings), or from unlabeled data of learned
+    /// tree allows between siblings), from unlabeled data of learned
     /// leaves (`DATA --leaves`; `task_hmm::induce_tree`: the tree built up
     /// from every order of the leaves, Sequential and Parallel nodes, while
-    /// the data grow more probable).
+    /// the data grow more probable), or from unlabeled data alone (`DATA
+    /// --n-leaves N`; `task_hmm::induce_task`: N leaves `leaf_1` ... and
+    /// their tree learned together).
     Induce {
         /// Data CSV of people doing the task (label columns are ignored);
-        /// with `--leaves`.
+        /// with `--leaves` or `--n-leaves`.
         data: Option<PathBuf>,
         /// Trajectories, one per line: leaf names separated by commas or
         /// spaces (blank lines and lines starting with `#` are skipped).
@@ -247,6 +249,31 @@ enum Command {
         /// data show.
         #[arg(long, requires = "data")]
         leaves: Option<PathBuf>,
+        /// The number of leaves to learn from the data alone, with their
+        /// tree (the frames each leaf explains on stderr).
+        #[arg(long, requires = "data", conflicts_with = "leaves")]
+        n_leaves: Option<usize>,
+        /// With `--n-leaves`: the leaves file of the model fitted on the
+        /// task found (to `label` and `predict` with it).
+        #[arg(long, requires = "n_leaves")]
+        leaves_output: Option<PathBuf>,
+        /// With `--n-leaves`: the signatures' family, as `fit --task`'s
+        /// `--emission` (default `auto`).
+        #[arg(long, requires = "n_leaves")]
+        emission: Option<String>,
+        /// With `--n-leaves`: most rounds of tree search and refit.
+        #[arg(long, default_value_t = 6)]
+        rounds: usize,
+        /// With `--n-leaves`: restarts of each fit on a tree found.
+        #[arg(long, default_value_t = 4)]
+        restarts: usize,
+        /// With `--n-leaves`: seed of the fits' initial signatures.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// With `--n-leaves`: threads for the fits and the tree searches
+        /// (0: all).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
         /// Most moves (with `--leaves`).
         #[arg(long, default_value_t = 40)]
         max_moves: usize,
@@ -614,14 +641,43 @@ fn run(cmd: Command) -> anyhow::Result<()> {
             }
             Ok(out.flush()?)
         }
+        Command::Induce {
+            data: Some(data),
+            n_leaves: Some(n_leaves),
+            name,
+            leaves_output,
+            emission,
+            rounds,
+            restarts,
+            seed,
+            threads,
+            output,
+            ..
+        } => {
+            let fit = task::FitTask {
+                emission: emission.as_deref().unwrap_or("auto"),
+                data: &data,
+                task: &data,
+                output: &output,
+                duration_states: "auto",
+                start_row: true,
+                deviations: false,
+                restarts,
+                seed,
+                max_iterations: 200,
+                tolerance: 1e-7,
+                emission_floor: 1e-3,
+                threads,
+            };
+            task::induce_task(&fit, n_leaves, &name, rounds, leaves_output.as_deref())
+        }
         Command::Induce { data: Some(data), leaves, name, max_moves, output, .. } => {
             let Some(leaves) = leaves else {
                 return Err(input_error(
                     &display(&data),
                     None,
-                    "inducing a task from frames needs the leaves they show (`--leaves`, from `fit --task`); \
-                     learning the leaves and the tree together from frames alone is not in the command yet \
-                     (Python: `Task.induce`)",
+                    "inducing a task from frames needs the leaves they show (`--leaves`, from `fit --task`) \
+                     or how many leaves to learn with the tree (`--n-leaves N`)",
                 ));
             };
             task::induce_tree(&leaves, &data, &name, max_moves, &output)

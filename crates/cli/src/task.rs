@@ -224,6 +224,7 @@ pub struct FitTask<'a> {
     pub data: &'a Path,
     /// `bernoulli`, `binary` or `gaussian`.
     pub emission: &'a str,
+    /// The task file (`fit`; unread by `induce`).
     pub task: &'a Path,
     pub output: &'a Path,
     pub duration_states: &'a str,
@@ -239,6 +240,92 @@ pub struct FitTask<'a> {
 
 pub fn fit(a: &FitTask<'_>) -> anyhow::Result<()> {
     let task = load_task(a.task)?;
+    let (data, cfg) = fit_setup(a)?;
+    eprintln!("fitting the structure of task `{}` to {} sequences ({} frames)", task.name(), data.len(), data.frames());
+    let r = with_data!(&data, |x| task_hmm::fit(&task, x, &cfg))
+        .map_err(|e| input_error(&display(a.data), None, e.to_string()))?;
+    report_fit(&r);
+    let file = LeafModel { leaves: r.model.leaves().clone(), behaviours: None };
+    write_atomic(a.output, |w| Ok(w.write_all(file.to_json().as_bytes())?))
+}
+
+/// `induce DATA --n-leaves N`: the task of `n_leaves` leaves learned from
+/// the frames alone (`task_hmm::induce_task`, at most `rounds` rounds), its
+/// task file written to `a.output` and, to `leaves_output`, the leaves file
+/// of the fit on it; each round and the frames each leaf explains on stderr.
+pub fn induce_task(
+    a: &FitTask<'_>,
+    n_leaves: usize,
+    name: &str,
+    rounds: usize,
+    leaves_output: Option<&Path>,
+) -> anyhow::Result<()> {
+    check_name(name)?;
+    if n_leaves == 0 {
+        return Err(input_error("--n-leaves", None, "a task has at least one leaf"));
+    }
+    let (data, cfg) = fit_setup(a)?;
+    eprintln!("learning a task of {n_leaves} leaves from {} sequences ({} frames)", data.len(), data.frames());
+    let got = with_data!(&data, |x| task_hmm::induce_task(n_leaves, name, x, &cfg, rounds))
+        .map_err(|e| input_error(&display(a.data), None, e.to_string()))?;
+    eprintln!("log-likelihood on every order of the leaves: {:.6}", got.any_order_log_likelihood);
+    for (i, r) in got.rounds.iter().enumerate() {
+        eprintln!(
+            "round {}: {} moves, {} trees scored; the tree found allows {} trajectories; refitted log-likelihood {:.6}",
+            i + 1,
+            r.search.moves.len(),
+            r.search.evaluated,
+            r.search.task.trajectory_count(),
+            r.log_likelihood
+        );
+    }
+    let m = &got.fit.model;
+    // The frames each leaf explains: the most probable state of each frame.
+    let decoded =
+        with_data!(&data, |x| m.decode(x, Par::Seq)).map_err(|e| input_error(&display(a.data), None, e.to_string()))?;
+    let mut frames: std::collections::BTreeMap<&str, usize> =
+        m.leaves().leaves().keys().map(|k| (k.as_str(), 0)).collect();
+    for l in decoded.iter().flatten().filter_map(|d| d.leaf.as_deref()) {
+        if let Some(n) = frames.get_mut(l) {
+            *n += 1;
+        }
+    }
+    eprintln!(
+        "`{name}`: {} leaves, {} trajectories allowed, log-likelihood {:.6}; frames per leaf (most probable leaf of each frame): {}",
+        got.task.n_leaves(),
+        got.task.trajectory_count(),
+        got.fit.log_likelihood,
+        frames.iter().map(|(l, n)| format!("{l} {n}")).collect::<Vec<_>>().join(", ")
+    );
+    let text = got.task.to_toml();
+    let leaves = LeafModel { leaves: m.leaves().clone(), behaviours: None }.to_json();
+    if let Some(path) = leaves_output {
+        write_atomic(path, |w| Ok(w.write_all(leaves.as_bytes())?))?;
+    }
+    write_atomic(a.output, |w| Ok(w.write_all(text.as_bytes())?))
+}
+
+/// The fit's trace and outcome, on stderr.
+fn report_fit(r: &task_hmm::TaskFit) {
+    for (i, ll) in r.trace.iter().enumerate() {
+        eprintln!("iteration {i:4}: log-likelihood {ll:.6}");
+    }
+    eprintln!(
+        "stopped after {} iterations: {:?}; {} hidden states, {} duration states per leaf ({})",
+        r.iterations,
+        r.stop,
+        r.model.hmm().n_states(),
+        r.model.leaves().duration_states(),
+        r.model.leaves().duration_kind().name()
+    );
+    if !r.unseen_leaves.is_empty() {
+        eprintln!("leaves no frame was attributed to (signatures not learned): {}", r.unseen_leaves.join(", "));
+    }
+    print_rates(&r.model);
+}
+
+/// The data of `a` read in its signatures' family, and the fit settings.
+fn fit_setup(a: &FitTask<'_>) -> anyhow::Result<(Data, TaskFitConfig)> {
     let durations: Durations =
         a.duration_states.parse().map_err(|e: String| input_error("--duration-states", None, e))?;
     if !(0.0..0.5).contains(&a.emission_floor) {
@@ -323,26 +410,7 @@ pub fn fit(a: &FitTask<'_>) -> anyhow::Result<()> {
         .with_emission_floor(a.emission_floor)
         .with_deviations(a.deviations)
         .with_parallelism(par);
-    eprintln!("fitting the structure of task `{}` to {} sequences ({} frames)", task.name(), data.len(), data.frames());
-    let r = with_data!(&data, |x| task_hmm::fit(&task, x, &cfg))
-        .map_err(|e| input_error(&display(a.data), None, e.to_string()))?;
-    for (i, ll) in r.trace.iter().enumerate() {
-        eprintln!("iteration {i:4}: log-likelihood {ll:.6}");
-    }
-    eprintln!(
-        "stopped after {} iterations: {:?}; {} hidden states, {} duration states per leaf ({})",
-        r.iterations,
-        r.stop,
-        r.model.hmm().n_states(),
-        r.model.leaves().duration_states(),
-        r.model.leaves().duration_kind().name()
-    );
-    if !r.unseen_leaves.is_empty() {
-        eprintln!("leaves no frame was attributed to (signatures not learned): {}", r.unseen_leaves.join(", "));
-    }
-    print_rates(&r.model);
-    let file = LeafModel { leaves: r.model.leaves().clone(), behaviours: None };
-    write_atomic(a.output, |w| Ok(w.write_all(file.to_json().as_bytes())?))
+    Ok((data, cfg))
 }
 
 /// A robust model's deviation rates per step, on stderr.

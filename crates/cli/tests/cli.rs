@@ -1073,8 +1073,11 @@ fn task_model_on_sensor_data() {
 
 /// `supportive induce DATA --leaves`: leaves fitted on one arrangement of
 /// six leaves, 40 unlabeled recordings of another: the task file written
-/// has that arrangement's trajectories (its scores are the true file's);
-/// frames without leaves, and a bad name, are refused by name.
+/// has that arrangement's trajectories (its scores are the true file's).
+/// `induce DATA --n-leaves 6`: from the 300 training recordings alone, a
+/// task of 6 leaves with the training task's 4 trajectories, and a leaves
+/// file that scores the data on it as the true task's fit does. Frames
+/// with neither, no leaves, and a bad name are refused by name.
 #[test]
 fn induce_builds_a_tree_over_learned_leaves() {
     let dir = tmp("induce_tree");
@@ -1117,7 +1120,30 @@ fn induce_builds_a_tree_over_learned_leaves() {
     assert_eq!(got.name(), "found");
     let scores = ok(bin().arg("score").arg(&leaves).arg(&data).arg("--task").arg(&found).output().unwrap());
     assert_eq!(scores, ok(bin().arg("score").arg(&leaves).arg(&data).arg("--task").arg(&o).output().unwrap()));
-    bad(bin().arg("induce").arg(&data).args(["-o"]).arg(dir.join("x.toml")), "--leaves");
+    let (learned, task) = (dir.join("learned.json"), dir.join("learned.toml"));
+    let out = bin()
+        .arg("induce")
+        .arg(&train)
+        .args(["--n-leaves", "6", "--name", "learned", "--threads", "2", "--leaves-output"])
+        .arg(&learned)
+        .arg("-o")
+        .arg(&task)
+        .output()
+        .unwrap();
+    let log = String::from_utf8_lossy(&out.stderr).into_owned();
+    ok(out);
+    assert!(log.contains("`learned`: 6 leaves, 4 trajectories allowed"), "{log}");
+    assert!(log.contains("frames per leaf (most probable leaf of each frame): leaf_1 300, "), "{log}");
+    let got = htm::Task::from_toml(&std::fs::read_to_string(&task).unwrap(), "learned.toml").unwrap();
+    assert_eq!((got.name(), got.n_leaves(), got.trajectory_count()), ("learned", 6, 4u32.into()));
+    let score = |leaves: &Path, task: &Path| -> f64 {
+        let out = ok(bin().arg("score").arg(leaves).arg(&train).arg("--task").arg(task).output().unwrap());
+        out.lines().filter_map(|l| l.split(',').next_back()?.trim().parse::<f64>().ok()).sum()
+    };
+    let (given, induced) = (score(&leaves, &t), score(&learned, &task));
+    assert!((given - induced).abs() < 1e-6 * given.abs(), "{given} vs {induced}");
+    bad(bin().arg("induce").arg(&data).args(["-o"]).arg(dir.join("x.toml")), "--n-leaves");
+    bad(bin().arg("induce").arg(&data).args(["--n-leaves", "0", "-o"]).arg(dir.join("x.toml")), "--n-leaves");
     bad(
         bin()
             .arg("induce")
