@@ -250,9 +250,11 @@ enum Command {
         #[arg(long, requires = "data")]
         leaves: Option<PathBuf>,
         /// The number of leaves to learn from the data alone, with their
-        /// tree (the frames each leaf explains on stderr).
-        #[arg(long, requires = "data", conflicts_with = "leaves")]
-        n_leaves: Option<usize>,
+        /// tree (the frames each leaf explains on stderr): `N`, or `LO-HI`
+        /// to choose among by the Bayesian information criterion (from LO
+        /// up, stopping once two counts in a row score below the best).
+        #[arg(long, requires = "data", conflicts_with = "leaves", value_parser = leaf_counts)]
+        n_leaves: Option<(usize, usize)>,
         /// With `--n-leaves`: the leaves file of the model fitted on the
         /// task found (to `label` and `predict` with it).
         #[arg(long, requires = "n_leaves")]
@@ -669,7 +671,7 @@ fn run(cmd: Command) -> anyhow::Result<()> {
                 emission_floor: 1e-3,
                 threads,
             };
-            task::induce_task(&fit, n_leaves, &name, rounds, leaves_output.as_deref())
+            task::induce_task(&fit, n_leaves.0..=n_leaves.1, &name, rounds, leaves_output.as_deref())
         }
         Command::Induce { data: Some(data), leaves, name, max_moves, output, .. } => {
             let Some(leaves) = leaves else {
@@ -861,4 +863,14 @@ fn predict(
     let mut online = online.map_err(|e| input_error(&display(beh_path), None, e.to_string()))?;
     let settings = stream::Settings { names: bm.behaviours(), n_features: m.n_features(), threshold, on_error };
     stream::run(std::io::stdin().lock(), std::io::stdout().lock(), &mut online, &settings)
+}
+
+/// `--n-leaves`: `N` or `LO-HI`.
+fn leaf_counts(v: &str) -> Result<(usize, usize), String> {
+    let bad = || format!("`{v}` is not a count of leaves (`12`) or a range of counts (`10-14`)");
+    let count = |x: &str| x.trim().parse::<usize>().map_err(|_| bad());
+    match v.split_once('-') {
+        Some((lo, hi)) => Ok((count(lo)?, count(hi)?)),
+        None => count(v).map(|n| (n, n)),
+    }
 }

@@ -249,25 +249,55 @@ pub fn fit(a: &FitTask<'_>) -> anyhow::Result<()> {
     write_atomic(a.output, |w| Ok(w.write_all(file.to_json().as_bytes())?))
 }
 
-/// `induce DATA --n-leaves N`: the task of `n_leaves` leaves learned from
-/// the frames alone (`task_hmm::induce_task`, at most `rounds` rounds), its
-/// task file written to `a.output` and, to `leaves_output`, the leaves file
-/// of the fit on it; each round and the frames each leaf explains on stderr.
+/// `induce DATA --n-leaves N`: the task of `n_leaves` leaves (a count, or a
+/// range to choose from by BIC) learned from the frames alone
+/// (`task_hmm::induce_task`, at most `rounds` rounds), its task file written
+/// to `a.output` and, to `leaves_output`, the leaves file of the fit on it;
+/// each count tried, each round and the frames each leaf explains on stderr.
 pub fn induce_task(
     a: &FitTask<'_>,
-    n_leaves: usize,
+    n_leaves: std::ops::RangeInclusive<usize>,
     name: &str,
     rounds: usize,
     leaves_output: Option<&Path>,
 ) -> anyhow::Result<()> {
     check_name(name)?;
-    if n_leaves == 0 {
-        return Err(input_error("--n-leaves", None, "a task has at least one leaf"));
+    if n_leaves.is_empty() || *n_leaves.start() == 0 {
+        return Err(input_error(
+            "--n-leaves",
+            None,
+            format!(
+                "{}-{}: a task has at least one leaf, and a range its lower count first",
+                n_leaves.start(),
+                n_leaves.end()
+            ),
+        ));
     }
     let (data, cfg) = fit_setup(a)?;
-    eprintln!("learning a task of {n_leaves} leaves from {} sequences ({} frames)", data.len(), data.frames());
-    let got = with_data!(&data, |x| task_hmm::induce_task(n_leaves, name, x, &cfg, rounds))
-        .map_err(|e| input_error(&display(a.data), None, e.to_string()))?;
+    eprintln!(
+        "learning a task of {}{} leaves from {} sequences ({} frames)",
+        n_leaves.start(),
+        if n_leaves.start() == n_leaves.end() { String::new() } else { format!(" to {}", n_leaves.end()) },
+        data.len(),
+        data.frames()
+    );
+    let got = if n_leaves.start() == n_leaves.end() {
+        with_data!(&data, |x| task_hmm::induce_task(*n_leaves.start(), name, x, &cfg, rounds))
+    } else {
+        with_data!(&data, |x| task_hmm::induce_leaf_count(n_leaves.clone(), name, x, &cfg, rounds)).map(|c| {
+            for s in &c.scores {
+                match s.log_likelihood {
+                    Some(ll) => eprintln!(
+                        "{} leaves: log-likelihood {ll:.6}, {} parameters, BIC {:.6}",
+                        s.n_leaves, s.parameters, s.bic
+                    ),
+                    None => eprintln!("{} leaves: cannot produce every sequence", s.n_leaves),
+                }
+            }
+            c.chosen
+        })
+    }
+    .map_err(|e| input_error(&display(a.data), None, e.to_string()))?;
     eprintln!("log-likelihood on every order of the leaves: {:.6}", got.any_order_log_likelihood);
     for (i, r) in got.rounds.iter().enumerate() {
         eprintln!(

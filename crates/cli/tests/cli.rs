@@ -1144,6 +1144,19 @@ fn induce_builds_a_tree_over_learned_leaves() {
     assert!((given - induced).abs() < 1e-6 * given.abs(), "{given} vs {induced}");
     bad(bin().arg("induce").arg(&data).args(["-o"]).arg(dir.join("x.toml")), "--n-leaves");
     bad(bin().arg("induce").arg(&data).args(["--n-leaves", "0", "-o"]).arg(dir.join("x.toml")), "--n-leaves");
+    bad(bin().arg("induce").arg(&data).args(["--n-leaves", "7-5", "-o"]).arg(dir.join("x.toml")), "--n-leaves");
+    bad(bin().arg("induce").arg(&data).args(["--n-leaves", "six", "-o"]).arg(dir.join("x.toml")), "not a count");
+    // A range: the counts tried, the six of the highest BIC kept.
+    let out = bin()
+        .arg("induce")
+        .arg(&data)
+        .args(["--n-leaves", "5-7", "--name", "counted", "-o"])
+        .arg(dir.join("counted.toml"))
+        .output()
+        .unwrap();
+    let log = String::from_utf8_lossy(&out.stderr).into_owned();
+    ok(out);
+    assert!(log.contains("5 leaves: ") && log.contains("7 leaves: ") && log.contains("`counted`: 6 leaves"), "{log}");
     bad(
         bin()
             .arg("induce")

@@ -7,7 +7,7 @@ use hmm_core::{Par, Recording, Sequence};
 use labels::{BayesFloor as Floor, Fallback};
 use numpy::{PyArray1, PyArray2};
 use obsgen::{Duration, ObsConfig, Signatures};
-use pyo3::exceptions::PyUserWarning;
+use pyo3::exceptions::{PyUserWarning, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use task_hmm::{
@@ -89,15 +89,18 @@ impl Task {
     /// up over the leaves just learned and a fit on it, while the
     /// likelihood rises. Returns `(task, model)`: the tree found (Sequential
     /// and Parallel nodes) and the `TaskHMM` fitted on it (no behaviours:
-    /// `label` them from demos). `random_state`, `n_restarts`, `n_iter` and
-    /// `emission` as for `TaskHMM.fit`.
+    /// `label` them from demos). `n_leaves`: a count, or a pair `(lo, hi)`
+    /// of counts to choose from by the Bayesian information criterion
+    /// (`task_hmm::induce_leaf_count`: from `lo` up, stopping once two
+    /// counts in a row score below the best). `random_state`, `n_restarts`,
+    /// `n_iter` and `emission` as for `TaskHMM.fit`.
     #[staticmethod]
     #[pyo3(signature = (X, lengths=None, *, n_leaves, name="induced", n_restarts=4, random_state=0, n_iter=200, emission="bernoulli", max_rounds=6, n_jobs=1))]
     #[allow(non_snake_case, clippy::too_many_arguments)]
     fn induce(
         X: &Bound<'_, PyAny>,
         lengths: Option<&Bound<'_, PyAny>>,
-        n_leaves: usize,
+        n_leaves: &Bound<'_, PyAny>,
         name: &str,
         n_restarts: usize,
         random_state: u64,
@@ -114,8 +117,19 @@ impl Task {
             .with_seed(random_state)
             .with_max_iterations(n_iter)
             .with_parallelism(if n_jobs == 1 { Par::Seq } else { Par::rayon(n_jobs.max(0) as usize) });
-        let got = with_frames!(X.py(), &frames, |x| task_hmm::induce_task(n_leaves, name, x, &cfg, max_rounds))
-            .map_err(err)?;
+        let (lo, hi) = match n_leaves.extract::<usize>() {
+            Ok(n) => (n, n),
+            Err(_) => n_leaves.extract::<(usize, usize)>().map_err(|_| {
+                PyValueError::new_err("n_leaves must be a count of leaves or a pair (lo, hi) of counts")
+            })?,
+        };
+        let got = if lo == hi {
+            with_frames!(X.py(), &frames, |x| task_hmm::induce_task(lo, name, x, &cfg, max_rounds))
+        } else {
+            with_frames!(X.py(), &frames, |x| task_hmm::induce_leaf_count(lo..=hi, name, x, &cfg, max_rounds)
+                .map(|c| c.chosen))
+        }
+        .map_err(err)?;
         Ok((Self { inner: Arc::new(got.task) }, TaskHMM { model: Arc::new(got.fit.model), behaviours: None }))
     }
 

@@ -305,6 +305,13 @@ def test_task_induced_from_frames_alone():
     assert abs(model.score(X, lengths) - fitted.score(X, lengths)) < 1e-6 * abs(fitted.score(X, lengths))
     with pytest.raises(ValueError, match="no leaves"):
         sp.Task.induce(X, lengths, n_leaves=0)
+    # How many leaves, chosen by BIC among 5 to 7: the true six.
+    chosen, _ = sp.Task.induce(X[: int(sum(lengths[:60]))], lengths[:60], n_leaves=(5, 7), random_state=2)
+    assert len(chosen.leaves) == 6
+    with pytest.raises(ValueError, match="a pair"):
+        sp.Task.induce(X, lengths, n_leaves="six")
+    with pytest.raises(ValueError, match="leaf counts 7..=5"):
+        sp.Task.induce(X, lengths, n_leaves=(7, 5))
 
 
 def test_task_hmm_phase_durations():

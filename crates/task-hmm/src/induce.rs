@@ -23,6 +23,19 @@
 //! labelling of them; which leaf is which of the person's actions is for
 //! the user to say (the report of which frames each leaf explains is
 //! [`crate::TaskHmm::decode`] of the fitted model).
+//!
+//! How many leaves: [`induce_leaf_count`] induces the task for each count
+//! of a range, from the smallest up, and keeps the one of the highest
+//! Bayesian information criterion, `ln P(data) - (p / 2) ln T` with `p`
+//! the free parameters of the leaves (each one's signature, variances and
+//! duration entries) and `T` the frames. The likelihood alone would prefer
+//! more leaves: a model may leave its last leaves undone when a recording
+//! ends (recordings may be prefixes, as they are online), and every leaf
+//! more is a signature more to fit. A count whose model cannot produce the
+//! recordings (with one frame per leaf, every count but the frames per
+//! trajectory) is passed over; the scan stops once
+//! [`LEAF_COUNT_PATIENCE`] counts in a row score below the best (each
+//! leaf more about doubles the first fit's states).
 
 use hmm_core::Frames;
 
@@ -37,6 +50,10 @@ pub const MIN_ROUND_GAIN: f64 = 1e-3;
 /// a model of about `n 2^(n-1)` states, where every later fit is on a tree
 /// found (a few hundred states) with the caller's restarts and iterations.
 pub const FIRST_FIT_ITERATIONS: usize = 20;
+
+/// [`induce_leaf_count`] stops once this many counts in a row score below
+/// the best.
+pub const LEAF_COUNT_PATIENCE: usize = 2;
 
 /// One round of [`induce_task`]: the tree built over the last fit's leaves
 /// and the fit on it.
@@ -100,4 +117,102 @@ pub fn induce_task<S: Frames>(
         (task, best) = (found, next);
     }
     Ok(InducedTask { task, fit: best, any_order_log_likelihood, rounds })
+}
+
+/// One leaf count tried by [`induce_leaf_count`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct LeafCountScore {
+    /// The number of leaves.
+    pub n_leaves: usize,
+    /// `ln P(data)` of the task induced with that many leaves (`None`: its
+    /// model cannot produce every recording).
+    pub log_likelihood: Option<f64>,
+    /// Free parameters of its leaves (signatures, variances, durations).
+    pub parameters: usize,
+    /// `ln P(data) - (parameters / 2) ln(frames)`; `-inf` when impossible.
+    pub bic: f64,
+}
+
+/// What [`induce_leaf_count`] found.
+#[derive(Debug, Clone)]
+pub struct LeafCountChoice {
+    /// The task induced with the count chosen.
+    pub chosen: InducedTask,
+    /// Every count tried, in order.
+    pub scores: Vec<LeafCountScore>,
+}
+
+/// The task that `recordings` follow, its number of leaves chosen from
+/// `n_leaves` (a range, smallest first) by the Bayesian information
+/// criterion (module docs), each count's task by [`induce_task`].
+///
+/// # Errors
+/// [`TaskHmmError::NoSequences`]; [`TaskHmmError::LeafCounts`] for an
+/// empty range or one from 0; [`TaskHmmError::Impossible`] (of the largest count) when
+/// no count of the range can produce the recordings; whatever
+/// [`induce_task`] returns otherwise.
+pub fn induce_leaf_count<S: Frames>(
+    n_leaves: std::ops::RangeInclusive<usize>,
+    name: &str,
+    recordings: &[S],
+    cfg: &TaskFitConfig,
+    max_rounds: usize,
+) -> Result<LeafCountChoice, TaskHmmError> {
+    if recordings.is_empty() {
+        return Err(TaskHmmError::NoSequences);
+    }
+    if n_leaves.is_empty() || *n_leaves.start() == 0 {
+        return Err(TaskHmmError::LeafCounts { start: *n_leaves.start(), end: *n_leaves.end() });
+    }
+    let frames: usize = recordings.iter().map(Frames::len).sum();
+    let penalty = 0.5 * (frames.max(2) as f64).ln();
+    let mut best: Option<(f64, InducedTask)> = None;
+    let mut scores = Vec::new();
+    let mut last_error = None;
+    let mut behind = 0;
+    for n in n_leaves {
+        match induce_task(n, name, recordings, cfg, max_rounds) {
+            Ok(got) => {
+                let parameters = free_parameters(got.fit.model.leaves());
+                let bic = got.fit.log_likelihood - penalty * parameters as f64;
+                scores.push(LeafCountScore {
+                    n_leaves: n,
+                    log_likelihood: Some(got.fit.log_likelihood),
+                    parameters,
+                    bic,
+                });
+                if best.as_ref().is_none_or(|b| bic > b.0) {
+                    best = Some((bic, got));
+                    behind = 0;
+                } else {
+                    behind += 1;
+                }
+            }
+            Err(e @ TaskHmmError::Impossible { .. }) => {
+                scores.push(LeafCountScore {
+                    n_leaves: n,
+                    log_likelihood: None,
+                    parameters: 0,
+                    bic: f64::NEG_INFINITY,
+                });
+                last_error = Some(e);
+                behind += usize::from(best.is_some());
+            }
+            Err(e) => return Err(e),
+        }
+        if behind >= LEAF_COUNT_PATIENCE {
+            break;
+        }
+    }
+    match best {
+        Some((_, chosen)) => Ok(LeafCountChoice { chosen, scores }),
+        None => Err(last_error.unwrap_or(TaskHmmError::NoSequences)),
+    }
+}
+
+/// Free parameters of learned leaves: per leaf, its signature's entries,
+/// its variances (Gaussian features) and its duration entries.
+fn free_parameters(leaves: &crate::Leaves) -> usize {
+    let variances = leaves.variances().map_or(0, |v| v.leaves.values().map(Vec::len).sum());
+    leaves.leaves().values().map(|l| l.signature.len() + l.stay.len()).sum::<usize>() + variances
 }

@@ -70,7 +70,10 @@ mod states;
 pub use arrangement::{Arrangement, MIN_GAIN, induce_tree, rearrange};
 pub use behaviours::{Behaviours, OnlinePredictor, PerState, Pooling, Predictor, StatePrior};
 pub use family::MixedSignatures;
-pub use induce::{InduceRound, InducedTask, MIN_ROUND_GAIN, induce_task};
+pub use induce::{
+    FIRST_FIT_ITERATIONS, InduceRound, InducedTask, LEAF_COUNT_PATIENCE, LeafCountChoice, LeafCountScore,
+    MIN_ROUND_GAIN, induce_leaf_count, induce_task,
+};
 #[cfg(feature = "serde")]
 pub use io::{FORMAT, LeafModel, VERSION};
 pub use model::{
@@ -152,6 +155,14 @@ pub enum TaskHmmError {
     Format {
         /// What is wrong, with line and column where the parser knows them.
         message: String,
+    },
+    /// A range of leaf counts to choose from that has none, or starts at 0.
+    #[error("leaf counts {start}..={end}: give a range of at least one count, each at least 1")]
+    LeafCounts {
+        /// First count.
+        start: usize,
+        /// Last count.
+        end: usize,
     },
     /// Deviation rates were to be adapted on a model without deviation
     /// states.

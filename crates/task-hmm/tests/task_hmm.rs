@@ -1256,6 +1256,42 @@ fn a_tree_is_induced_over_learned_leaves() {
     ));
 }
 
+/// How many leaves, from the data: with one frame per leaf and with
+/// durations of 1 to 3 frames, the count of the highest BIC is the true
+/// six, its task the true one up to names (as probable as the true tree's
+/// fit); the counts above score below it, larger likelihood or not.
+#[test]
+fn the_number_of_leaves_is_chosen_by_bic() {
+    let truth = six_leaves("t", false);
+    let sigs = Signatures::for_task(&truth, 6, &mut seed::rng(5)).unwrap();
+    let cfg = TaskFitConfig::new().with_seed(2);
+    for (obs, n, range) in [
+        (ObsConfig::new(6), 200, 4..=8),
+        (ObsConfig::new(6).with_duration(Duration::Uniform { min: 1, max: 3 }), 80, 5..=7),
+    ] {
+        let data = seqs(&simulate_many(&truth, &sigs, &obs, n, 1).unwrap());
+        let got = task_hmm::induce_leaf_count(range.clone(), "found", &data, &cfg, 5).unwrap();
+        let counts: Vec<usize> = got.scores.iter().map(|s| s.n_leaves).collect();
+        assert_eq!(got.chosen.task.n_leaves(), 6, "{:?}", got.scores);
+        assert_eq!(counts, range.collect::<Vec<_>>(), "{:?}", got.scores);
+        let true_fit = fit(&truth, &data, &cfg).unwrap();
+        let ll = got.chosen.fit.log_likelihood;
+        assert!((ll - true_fit.log_likelihood).abs() < 1e-6 * ll.abs(), "{ll} vs {}", true_fit.log_likelihood);
+        let six = got.scores.iter().find(|s| s.n_leaves == 6).unwrap();
+        let frames: usize = data.iter().map(hmm_core::Frames::len).sum();
+        assert!((six.bic - (ll - 0.5 * six.parameters as f64 * (frames as f64).ln())).abs() < 1e-9);
+        assert!(got.scores.iter().filter(|s| s.n_leaves != 6).all(|s| s.bic < six.bic), "{:?}", got.scores);
+    }
+    let data = seqs(&simulate_many(&truth, &sigs, &ObsConfig::new(6), 20, 1).unwrap());
+    #[allow(clippy::reversed_empty_ranges)]
+    let empty = 5..=4;
+    assert!(matches!(
+        task_hmm::induce_leaf_count(empty, "x", &data, &cfg, 5),
+        Err(TaskHmmError::LeafCounts { start: 5, end: 4 })
+    ));
+    assert!(matches!(task_hmm::induce_leaf_count(0..=3, "x", &data, &cfg, 5), Err(TaskHmmError::LeafCounts { .. })));
+}
+
 /// The task itself from unlabeled frames: six leaves, their tree nesting
 /// Sequential in Parallel in Sequential, 300 recordings. The leaves learned
 /// (`leaf_1` ... `leaf_6`), each named after the true leaf whose signature

@@ -314,7 +314,7 @@ class Task:
         X: ArrayLike,
         lengths: Optional[ArrayLike] = None,
         *,
-        n_leaves: int,
+        n_leaves: Union[int, tuple[int, int]],
         name: str = "induced",
         n_restarts: int = 4,
         random_state: int = 0,
@@ -326,8 +326,10 @@ class Task:
         """The task (leaves ``leaf_1`` ... and tree) learned from unlabeled
         frames alone, given how many leaves a trajectory has: a fit on every
         order of the leaves, then rounds of the tree built over the leaves
-        learned and a fit on it while the likelihood rises. Returns the task
-        and the model fitted on it (no behaviours yet)."""
+        learned and a fit on it while the likelihood rises. ``n_leaves`` a
+        pair ``(lo, hi)``: the count of the highest Bayesian information
+        criterion among them. Returns the task and the model fitted on it
+        (no behaviours yet)."""
     def probability(self, leaves: Sequence[str]) -> float: ...
     def sample(self, random_state: Optional[int] = None) -> list[str]: ...
 
