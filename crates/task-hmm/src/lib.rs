@@ -27,7 +27,12 @@
 //!   transfer without any data of the new task. A leaf the training task
 //!   never had is an error naming it; leaves that the training task made
 //!   interchangeable but the new one does not are reported by
-//!   [`Leaves::transfer_warnings`].
+//!   [`Leaves::transfer_warnings`];
+//! * without the task file: [`rearrange`] and [`induce_tree`] find a new
+//!   arrangement's tree from a few unlabeled recordings of it (from a known
+//!   tree, or from none), [`induce_task`] learns leaves and tree together
+//!   from unlabeled frames alone, and [`induce_leaf_count`] chooses how many
+//!   leaves too (by BIC).
 //!
 //! ```
 //! use task_hmm::{Behaviours, Pooling, Predictor, TaskFitConfig, TaskHmm, fit};
