@@ -1,9 +1,12 @@
 //! `cargo xtask test [--rust | --python]`: every test of the project, in
 //! one command (the one the README gives and `.ci/run` calls).
 //!
-//! 1. The Rust workspace: `cargo test --release --workspace`. The release
-//!    profile is the main job's (`cargo xtask experiment` builds it), so the
-//!    two share their dependencies' builds instead of compiling them twice.
+//! 1. The Rust workspace: `cargo test --release --workspace --lib --bins
+//!    --tests`, then its doc tests (`--doc`). The release profile is the
+//!    main job's (`cargo xtask experiment` builds it), so the two share
+//!    their dependencies' builds instead of compiling them twice. Examples
+//!    are not built here (linking each one is most of what they would add
+//!    to the time; CI's `cargo clippy --all-targets` compiles them).
 //! 2. The Python package: a fresh virtual environment in
 //!    `target/python-venv` (`VENV` overrides where), `pip install
 //!    ./crates/python[test]` (pip fetches maturin, which builds the extension
@@ -42,8 +45,12 @@ fn run(what: &str, cmd: &mut Command) -> anyhow::Result<()> {
 
 fn rust(root: &Path) -> anyhow::Result<()> {
     run(
-        "the Rust tests (cargo test --release --workspace)",
-        cargo().current_dir(root).args(["test", "--release", "--workspace"]),
+        "the Rust tests (cargo test --release --workspace --lib --bins --tests)",
+        cargo().current_dir(root).args(["test", "--release", "--workspace", "--lib", "--bins", "--tests"]),
+    )?;
+    run(
+        "the doc tests (cargo test --release --workspace --doc)",
+        cargo().current_dir(root).args(["test", "--release", "--workspace", "--doc"]),
     )
 }
 
