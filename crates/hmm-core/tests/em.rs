@@ -1,7 +1,7 @@
 //! Baum-Welch properties.
 #![allow(clippy::needless_range_loop)]
 
-mod common;
+use crate::common;
 
 use common::*;
 use hmm_core::{

@@ -1,8 +1,6 @@
 //! Fixed-value tests and numerical edge cases.
 #![allow(clippy::needless_range_loop)]
 
-mod common;
-
 use hmm_core::sparse::SparseFitConfig;
 use hmm_core::{BernoulliHmm, HmmError, Mat, Par, Sequence, SparseHmm, reference};
 use rand::SeedableRng;

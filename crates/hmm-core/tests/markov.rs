@@ -6,7 +6,7 @@
 //! values are refused by name.
 #![allow(clippy::needless_range_loop)]
 
-mod common;
+use crate::common;
 
 use common::*;
 use hmm_core::emission::{Bernoulli, Emission};

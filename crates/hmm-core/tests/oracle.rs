@@ -1,7 +1,7 @@
 //! Properties against exact enumeration and between the engines.
 #![allow(clippy::needless_range_loop)]
 
-mod common;
+use crate::common;
 
 use common::*;
 use hmm_core::{BernoulliHmm, HmmError, Mat, Par, Sequence, reference};

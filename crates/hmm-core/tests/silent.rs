@@ -6,7 +6,7 @@
 //! online filter against the offline one.
 #![allow(clippy::needless_range_loop)]
 
-mod common;
+use crate::common;
 
 use common::*;
 use hmm_core::sparse::{SparseFitConfig, SparseLearn, TransitionLearning};
