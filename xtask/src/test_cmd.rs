@@ -1,12 +1,14 @@
 //! `cargo xtask test [--rust | --python]`: every test of the project, in
 //! one command (the one the README gives and `.ci/run` calls).
 //!
-//! 1. The Rust workspace: `cargo test --release --workspace --lib --bins
-//!    --tests`, then its doc tests (`--doc`). The release profile is the
-//!    main job's (`cargo xtask experiment` builds it), so the two share
-//!    their dependencies' builds instead of compiling them twice. Examples
-//!    are not built here (linking each one is most of what they would add
-//!    to the time; CI's `cargo clippy --all-targets` compiles them).
+//! 1. The Rust workspace but the Python extension: `cargo test --release
+//!    --workspace --exclude supportive-python --lib --bins --tests`, then
+//!    its doc tests (`--doc`). The release profile is the main job's
+//!    (`cargo xtask experiment` builds it), so the two share their
+//!    dependencies' builds instead of compiling them twice. Examples are not
+//!    built here (CI's `cargo clippy --all-targets` compiles them), nor the
+//!    extension, which has no Rust tests (`cargo build --timings`: 84 s of
+//!    the test build went to it and pyo3; pip builds it in step 2).
 //! 2. The Python package: a fresh virtual environment in
 //!    `target/python-venv` (`VENV` overrides where), `pip install
 //!    ./crates/python[test]` (pip fetches maturin, which builds the extension
@@ -44,14 +46,12 @@ fn run(what: &str, cmd: &mut Command) -> anyhow::Result<()> {
 }
 
 fn rust(root: &Path) -> anyhow::Result<()> {
+    let workspace = ["test", "--release", "--workspace", "--exclude", "supportive-python"];
     run(
-        "the Rust tests (cargo test --release --workspace --lib --bins --tests)",
-        cargo().current_dir(root).args(["test", "--release", "--workspace", "--lib", "--bins", "--tests"]),
+        "the Rust tests (cargo test --release --workspace --exclude supportive-python --lib --bins --tests)",
+        cargo().current_dir(root).args(workspace).args(["--lib", "--bins", "--tests"]),
     )?;
-    run(
-        "the doc tests (cargo test --release --workspace --doc)",
-        cargo().current_dir(root).args(["test", "--release", "--workspace", "--doc"]),
-    )
+    run("the doc tests (the same with --doc)", cargo().current_dir(root).args(workspace).arg("--doc"))
 }
 
 fn python(root: &Path) -> anyhow::Result<()> {
