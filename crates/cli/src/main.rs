@@ -493,21 +493,23 @@ fn run(cmd: Command) -> anyhow::Result<()> {
             ..
         } => {
             debug_assert!(states.is_none());
-            task::fit(&task::FitTask {
-                emission: emission.as_deref().unwrap_or("auto"),
-                data: &data,
-                task: &task_path,
-                output: &output,
-                duration_states: &duration_states,
-                start_row: !no_start_row,
-                deviations,
-                restarts: restarts.unwrap_or(4),
-                seed,
-                max_iterations,
-                tolerance,
-                emission_floor,
-                threads,
-            })
+            task::fit(
+                &task::FitTask {
+                    emission: emission.as_deref().unwrap_or("auto"),
+                    data: &data,
+                    output: &output,
+                    duration_states: &duration_states,
+                    start_row: !no_start_row,
+                    deviations,
+                    restarts: restarts.unwrap_or(4),
+                    seed,
+                    max_iterations,
+                    tolerance,
+                    emission_floor,
+                    threads,
+                },
+                &task_path,
+            )
         }
         Command::Fit {
             data,
@@ -659,7 +661,6 @@ fn run(cmd: Command) -> anyhow::Result<()> {
             let fit = task::FitTask {
                 emission: emission.as_deref().unwrap_or("auto"),
                 data: &data,
-                task: &data,
                 output: &output,
                 duration_states: "auto",
                 start_row: true,

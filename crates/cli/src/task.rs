@@ -219,13 +219,12 @@ fn infer_blocks(recs: &[Recording], origin: &str) -> anyhow::Result<Vec<(Signatu
     Ok(blocks)
 }
 
-/// Settings of `fit --task`.
+/// Settings of `fit --task` and `induce --n-leaves`: the data, the
+/// signatures' family and the fit's settings.
 pub struct FitTask<'a> {
     pub data: &'a Path,
     /// `bernoulli`, `binary` or `gaussian`.
     pub emission: &'a str,
-    /// The task file (`fit`; unread by `induce`).
-    pub task: &'a Path,
     pub output: &'a Path,
     pub duration_states: &'a str,
     pub start_row: bool,
@@ -238,8 +237,10 @@ pub struct FitTask<'a> {
     pub threads: usize,
 }
 
-pub fn fit(a: &FitTask<'_>) -> anyhow::Result<()> {
-    let task = load_task(a.task)?;
+/// `fit DATA --task TASK`: the leaves file of `task_path`'s model fitted to
+/// the data.
+pub fn fit(a: &FitTask<'_>, task_path: &Path) -> anyhow::Result<()> {
+    let task = load_task(task_path)?;
     let (data, cfg) = fit_setup(a)?;
     eprintln!("fitting the structure of task `{}` to {} sequences ({} frames)", task.name(), data.len(), data.frames());
     let r = with_data!(&data, |x| task_hmm::fit(&task, x, &cfg))
