@@ -114,6 +114,20 @@ pub(crate) trait Dense: Sync {
     /// The shifted emission terms of `rows` frames `y` (column-major
     /// `rows x F`) as [`emission_block`] writes them.
     fn emission_block(&self, y: &[f64], rows: usize, out: Terms<'_>);
+    /// The shifts, spreads and flags of `rows` frames `y` as
+    /// [`Dense::emission_block`] writes them, without the terms, if the
+    /// model has them for less (else `false`, and the caller computes the
+    /// terms).
+    fn emission_summary(
+        &self,
+        _y: &[f64],
+        _rows: usize,
+        _shift: &mut [f64],
+        _spread: &mut [f64],
+        _bad: &mut [bool],
+    ) -> bool {
+        false
+    }
 }
 
 /// Where a block's shifted emission terms go: `b` (`rows x K`), and per
@@ -157,6 +171,35 @@ impl Dense for BernoulliHmm {
     fn emission_block(&self, y: &[f64], rows: usize, out: Terms<'_>) {
         emission_block(self, y, rows, out);
     }
+    fn emission_summary(
+        &self,
+        y: &[f64],
+        rows: usize,
+        shift: &mut [f64],
+        spread: &mut [f64],
+        bad: &mut [bool],
+    ) -> bool {
+        let Some(table) = &self.cache.table else { return false };
+        for (i, code) in pattern_codes(y, rows).into_iter().enumerate() {
+            shift[i] = table.shift[code];
+            spread[i] = table.spread[code];
+            bad[i] |= table.bad[code];
+        }
+        true
+    }
+}
+
+/// The pattern of each of `rows` 0/1 frames `y` (column-major `rows x F`):
+/// bit `f` set where feature `f` is 1.
+#[inline(always)]
+fn pattern_codes(y: &[f64], rows: usize) -> Vec<usize> {
+    let mut codes = vec![0usize; rows];
+    for (ff, col) in y.chunks_exact(rows).enumerate() {
+        for (code, &v) in codes.iter_mut().zip(col) {
+            *code |= usize::from(v == 1.0) << ff;
+        }
+    }
+    codes
 }
 
 pub(crate) use crate::frames::Frames;
@@ -348,6 +391,22 @@ pub(crate) fn emissions<M: Dense, S: Frames>(model: &M, seqs: &[&S]) -> Emission
     for tile in 0..stack.n_tiles() {
         let (r0, tr) = stack.tile(tile, 1);
         let r = r0..r0 + tr;
+        // A batch not stored whole computes its terms again where it
+        // needs them; here only the shifts, spreads and flags are kept.
+        if !whole
+            && tile_summary(
+                model,
+                &y,
+                stack,
+                &lens,
+                tile,
+                &mut shift[r.clone()],
+                &mut spread[r.clone()],
+                &mut bad_rows[r.clone()],
+            )
+        {
+            continue;
+        }
         let b0 = if whole { stack.tile(tile, k).0 } else { 0 };
         let out = Terms {
             b: &mut b[b0..b0 + tr * k],
@@ -393,6 +452,34 @@ fn tile_emissions<M: Dense>(model: &M, y: &[f64], stack: Stack, lens: &[usize], 
     }
 }
 
+/// [`tile_emissions`] without the terms, if the model has them for less
+/// ([`Dense::emission_summary`]); `false` (nothing written) otherwise.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn tile_summary<M: Dense>(
+    model: &M,
+    y: &[f64],
+    stack: Stack,
+    lens: &[usize],
+    tile: usize,
+    shift: &mut [f64],
+    spread: &mut [f64],
+    bad: &mut [bool],
+) -> bool {
+    let (f, n) = (model.n_features(), stack.n);
+    let (y0, tr) = stack.tile(tile, f);
+    if !model.emission_summary(&y[y0..y0 + tr * f], tr, shift, spread, bad) {
+        return false;
+    }
+    let first = tile * stack.tile_steps;
+    for (i, &len) in lens.iter().enumerate() {
+        for r in (len.max(first) - first..tr / n).map(|s| s * n + i) {
+            (spread[r], bad[r]) = (0.0, false);
+        }
+    }
+    true
+}
+
 impl Emissions {
     /// Tile `tile`'s emission terms, `rows x K`: the stored ones of a
     /// batch stored whole, else computed into `scratch` (the same bits).
@@ -427,20 +514,17 @@ pub(crate) fn emission_block(model: &BernoulliHmm, y: &[f64], rows: usize, out: 
     let (k, f) = (model.n_states(), model.n_features());
     let c = &model.cache;
     if let Some(table) = &c.table {
-        let mut codes = vec![0usize; rows];
-        for (ff, col) in y.chunks_exact(rows).enumerate() {
-            for (code, &v) in codes.iter_mut().zip(col) {
-                *code |= usize::from(v == 1.0) << ff;
-            }
-        }
+        let codes = pattern_codes(y, rows);
         for (i, &code) in codes.iter().enumerate() {
             m[i] = table.shift[code];
             spread[i] = table.spread[code];
             bad[i] |= table.bad[code];
         }
-        for (j, col) in b.chunks_exact_mut(rows).enumerate() {
+        // Codes are below 2^F, the length of each state's slice of `bt`.
+        let mask = (1usize << f) - 1;
+        for (col, terms) in b.chunks_exact_mut(rows).zip(table.bt.chunks_exact(mask + 1)) {
             for (v, &code) in col.iter_mut().zip(&codes) {
-                *v = table.b[code * k + j];
+                *v = terms[code & mask];
             }
         }
         return;

@@ -55,8 +55,9 @@ pub(crate) struct Cache {
 /// `sum_f y_f 2^f`), so that a frame's emission terms are a lookup.
 #[derive(Debug, Clone)]
 pub(crate) struct PatternTable {
-    /// `exp(l_pj - m_p)`, row-major: `b[p * K + j]`.
-    pub(crate) b: Vec<f64>,
+    /// `exp(l_pj - m_p)`, column-major: `bt[j * 2^F + p]` (a state's
+    /// terms for every pattern side by side, as the engine reads them).
+    pub(crate) bt: Vec<f64>,
     /// `m_p = max_j l_pj`.
     pub(crate) shift: Vec<f64>,
     /// Pattern `p` would be flagged by the engine (impossible or underflow).
@@ -96,7 +97,13 @@ impl PatternTable {
                 *v = d.exp();
             }
         }
-        Some(Self { b, shift, bad, spread })
+        let mut bt = vec![0.0; n_patterns * k];
+        for (p, row) in b.chunks_exact(k).enumerate() {
+            for (j, &v) in row.iter().enumerate() {
+                bt[j * n_patterns + p] = v;
+            }
+        }
+        Some(Self { bt, shift, bad, spread })
     }
 }
 

@@ -25,14 +25,30 @@ pub(crate) struct Buf {
     len: usize,
 }
 
+/// Values up to which a request may take a pooled vector this many times
+/// its size (beyond it, a request takes at most [`WASTE`] times its size).
+const SMALL: usize = 1 << 12;
+
+/// How many times its size a request may take from the pool.
+const WASTE: usize = 4;
+
 /// The pooled vector best suited to `len` values: the shortest that is long
-/// enough, else the longest (grown by the caller).
+/// enough but not more than [`WASTE`] times (or [`SMALL`] values) longer;
+/// else, if none is long enough, the longest (grown by the caller); else a
+/// new one. A small request never takes a large vector, which a large
+/// request would then have to allocate, and page-fault in, again.
 fn take(len: usize) -> Vec<f64> {
     POOL.with(|p| {
         let mut p = p.borrow_mut();
-        let fit = p.iter().enumerate().filter(|(_, v)| v.len() >= len).min_by_key(|(_, v)| v.len()).map(|(i, _)| i);
-        let pick = fit.or_else(|| p.iter().enumerate().max_by_key(|(_, v)| v.len()).map(|(i, _)| i));
-        pick.map(|i| p.swap_remove(i)).unwrap_or_default()
+        let most = (WASTE * len).max(SMALL);
+        let fit = p
+            .iter()
+            .enumerate()
+            .filter(|(_, v)| v.len() >= len && v.len() <= most)
+            .min_by_key(|(_, v)| v.len())
+            .map(|(i, _)| i);
+        let longest = p.iter().enumerate().max_by_key(|(_, v)| v.len()).filter(|(_, v)| v.len() < len).map(|(i, _)| i);
+        fit.or(longest).map(|i| p.swap_remove(i)).unwrap_or_default()
     })
 }
 
@@ -80,10 +96,15 @@ impl Drop for Buf {
     fn drop(&mut self) {
         let v = std::mem::take(&mut self.vec);
         // During thread teardown the pool may be gone; then just free.
+        // A full pool keeps its largest vectors (the costly ones to make).
         let _ = POOL.try_with(|p| {
             let mut p = p.borrow_mut();
             if p.len() < KEEP {
                 p.push(v);
+            } else if let Some((i, _)) =
+                p.iter().enumerate().min_by_key(|(_, w)| w.len()).filter(|(_, w)| w.len() < v.len())
+            {
+                p[i] = v;
             }
         });
     }
@@ -124,6 +145,28 @@ mod tests {
         let many: Vec<Buf> = (0..KEEP + 4).map(|i| Buf::zeros(i + 1)).collect();
         drop(many);
         assert_eq!(pooled().len(), KEEP);
+        POOL.with(|p| p.borrow_mut().clear());
+    }
+
+    /// A small request leaves a large pooled vector for a large one (it
+    /// gets a new vector, or a pooled one at most `WASTE` times its size);
+    /// a full pool keeps its largest vectors.
+    #[test]
+    fn small_requests_leave_large_vectors_and_a_full_pool_keeps_them() {
+        POOL.with(|p| p.borrow_mut().clear());
+        let big = Buf::zeros(1 << 20);
+        drop(big);
+        let small = Buf::overwritten(10);
+        assert_eq!(pooled(), vec![1 << 20]);
+        let medium = Buf::overwritten(1 << 18);
+        assert!(pooled().is_empty(), "within WASTE times: taken");
+        drop(medium);
+        drop(small);
+        let held: Vec<Buf> = (0..KEEP).map(|i| Buf::zeros(100 + i)).collect();
+        drop(held);
+        assert_eq!(pooled().len(), KEEP);
+        assert!(pooled().contains(&(1 << 20)), "{:?}", pooled());
+        assert!(!pooled().contains(&10) && !pooled().contains(&100), "{:?}", pooled());
         POOL.with(|p| p.borrow_mut().clear());
     }
 }
