@@ -28,7 +28,10 @@
 //! and cost a fifth more per frame.)
 //!
 //! # Batches of several tiles, not stored whole
-//! Their `K`-column arrays are never stored whole. The forward pass keeps
+//! Their `K`-column arrays are never stored whole. The first pass over the
+//! frames keeps each frame's shift, spread and flag only (looked up
+//! without the terms where the model has a pattern table:
+//! [`Dense::emission_summary`]). The forward pass keeps
 //! the normalisers and, per tile, the forward variables of its last step
 //! (a checkpoint); the backward pass takes the tiles last to first, and
 //! for each computes its emission terms and forward variables again from

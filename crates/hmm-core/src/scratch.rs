@@ -4,7 +4,10 @@
 //! for every batch of every EM iteration made the allocator hand large
 //! blocks back to the kernel and page-fault them in again (seen in `perf`).
 //! Buffers are instead taken from, and given back to, a small per-thread
-//! free list.
+//! free list. A request takes a pooled buffer of at most a few times its
+//! size, and a full list keeps its largest buffers: when the many small
+//! buffers of a step took the large ones, the next batch had to allocate,
+//! and fault in, its large arrays again.
 
 use std::cell::RefCell;
 use std::ops::{Deref, DerefMut};
