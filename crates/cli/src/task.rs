@@ -643,7 +643,7 @@ pub fn induce_tree(model: &Path, data: &Path, name: &str, max_moves: usize, outp
 
 /// A bare task name (letters, digits, `_`, `-`), or a located error.
 fn check_name(name: &str) -> anyhow::Result<()> {
-    if !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') || name.is_empty() {
+    if !htm::is_bare_key(name) {
         return Err(input_error("--name", None, format!("`{name}` is not a bare name (letters, digits, `_`, `-`)")));
     }
     Ok(())

@@ -130,8 +130,15 @@ pub fn induce_with<S: AsRef<str>>(name: &str, trajectories: &[Vec<S>], noise: f6
 }
 
 /// Whether `s` can be a bare TOML key (letters, digits, `_`, `-`; not
-/// empty), as leaf names written into task files must be.
-pub(crate) fn is_bare_key(s: &str) -> bool {
+/// empty), as the names of tasks, nodes and leaves written into task files
+/// must be.
+///
+/// ```
+/// assert!(htm::is_bare_key("leaf_1"));
+/// assert!(!htm::is_bare_key("a leaf") && !htm::is_bare_key(""));
+/// ```
+#[must_use]
+pub fn is_bare_key(s: &str) -> bool {
     !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
 }
 

@@ -48,7 +48,7 @@ mod task;
 pub use error::{HtmError, Loc};
 pub use exec::{Edge, ExecChain, ExecState};
 pub use file::{Combination, KindDef, LeafDef, NodeDef, RuleDef, TaskFile};
-pub use induce::{Induced, induce, induce_with};
+pub use induce::{Induced, induce, induce_with, is_bare_key};
 pub use num_bigint::BigUint;
 pub use rearrange::{ALL_ORDERS_UP_TO, Rearrangement};
 pub use task::{Leaf, LeafId, Rule, Task};
