@@ -328,6 +328,14 @@ pub fn induce_task(
         got.fit.log_likelihood,
         frames.iter().map(|(l, n)| format!("{l} {n}")).collect::<Vec<_>>().join(", ")
     );
+    if got.unfinished > 0 {
+        eprintln!(
+            "warning: {} of {} recordings end before `{name}` does (the most probable path leaves steps undone): \
+             if people choose between steps (an Alternative node), induction from frames does not learn it",
+            got.unfinished,
+            decoded.len()
+        );
+    }
     let text = got.task.to_toml();
     let leaves = LeafModel { leaves: m.leaves().clone(), behaviours: None }.to_json();
     if let Some(path) = leaves_output {

@@ -1134,6 +1134,13 @@ fn induce_builds_a_tree_over_learned_leaves() {
     ok(out);
     assert!(log.contains("`learned`: 6 leaves, 4 trajectories allowed"), "{log}");
     assert!(log.contains("frames per leaf (most probable leaf of each frame): leaf_1 300, "), "{log}");
+    assert!(!log.contains("warning"), "{log}");
+    // Seven leaves for six-frame recordings: each leaves a step undone.
+    let out =
+        bin().arg("induce").arg(&train).args(["--n-leaves", "7", "-o"]).arg(dir.join("seven.toml")).output().unwrap();
+    let log = String::from_utf8_lossy(&out.stderr).into_owned();
+    ok(out);
+    assert!(log.contains("warning: 300 of 300 recordings end before `induced` does"), "{log}");
     let got = htm::Task::from_toml(&std::fs::read_to_string(&task).unwrap(), "learned.toml").unwrap();
     assert_eq!((got.name(), got.n_leaves(), got.trajectory_count()), ("learned", 6, 4u32.into()));
     let score = |leaves: &Path, task: &Path| -> f64 {

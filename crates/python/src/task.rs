@@ -890,6 +890,17 @@ impl TaskHMM {
         pyo3::types::PyList::new(py, items)
     }
 
+    /// Whether each sequence's most probable path ends with the task done
+    /// (`task_hmm::TaskHmm::finished`): `False` for a recording the model
+    /// explains only as unfinished.
+    #[pyo3(signature = (X, lengths=None))]
+    #[allow(non_snake_case)]
+    fn finished<'py>(&self, X: &Bound<'py, PyAny>, lengths: Option<&Bound<'py, PyAny>>) -> PyResult<Vec<bool>> {
+        let data = self.frames(X, lengths)?;
+        let m = self.model.clone();
+        with_frames!(X.py(), &data, |x| m.finished(x, Par::Seq)).map_err(err)
+    }
+
     /// `P(behaviour at frame t | frames up to t - delay)`, aligned with `X`
     /// (NaN in the first `delay` rows of each sequence). `pooling`:
     /// "auto" (per state on the demos' task, per leaf elsewhere),

@@ -312,6 +312,10 @@ def test_task_induced_from_frames_alone():
         sp.Task.induce(X, lengths, n_leaves="six")
     with pytest.raises(ValueError, match="leaf counts 7..=5"):
         sp.Task.induce(X, lengths, n_leaves=(7, 5))
+    # Every recording ends with the task done; none cut after three frames.
+    assert all(model.finished(X, lengths))
+    cut = np.concatenate([X[int(s): int(s) + 3] for s in np.cumsum(np.r_[0, lengths[:-1]])])
+    assert not any(model.finished(cut, [3] * len(lengths)))
 
 
 def test_task_hmm_phase_durations():

@@ -24,6 +24,14 @@
 //! the user to say (the report of which frames each leaf explains is
 //! [`crate::TaskHmm::decode`] of the fitted model).
 //!
+//! Every tree it builds has Sequential and Parallel nodes only, so every
+//! trajectory holds every leaf. Recordings of people who choose between
+//! steps (an Alternative node) it can explain only as unfinished, ending
+//! before the task does (recordings may be prefixes); [`InducedTask`]
+//! counts the recordings whose most probable path does so
+//! ([`InducedTask::unfinished`], [`crate::TaskHmm::finished`]), so that such
+//! data do not pass for a task learned.
+//!
 //! How many leaves: [`induce_leaf_count`] induces the task for each count
 //! of a range, from the smallest up, and keeps the one of the highest
 //! Bayesian information criterion, `ln P(data) - (p / 2) ln T` with `p`
@@ -76,6 +84,11 @@ pub struct InducedTask {
     pub any_order_log_likelihood: f64,
     /// Every round, in order (the best one's tree is `fit`'s).
     pub rounds: Vec<InduceRound>,
+    /// Recordings whose most probable path under `fit` ends before the
+    /// task does ([`crate::TaskHmm::finished`]): a task whose trajectories
+    /// differ in which leaves they hold (Alternative nodes, which the
+    /// induction never makes) shows here.
+    pub unfinished: usize,
 }
 
 /// The task of `n_leaves` leaves (`leaf_1`, ...) that `recordings` of
@@ -116,7 +129,8 @@ pub fn induce_task<S: Frames>(
         }
         (task, best) = (found, next);
     }
-    Ok(InducedTask { task, fit: best, any_order_log_likelihood, rounds })
+    let unfinished = best.model.finished(recordings, cfg.parallelism)?.iter().filter(|&&f| !f).count();
+    Ok(InducedTask { task, fit: best, any_order_log_likelihood, rounds, unfinished })
 }
 
 /// One leaf count tried by [`induce_leaf_count`].

@@ -993,6 +993,34 @@ impl TaskHmm {
         out
     }
 
+    /// Whether the most probable path of each sequence ends with the task
+    /// complete: its last frame a step (or a deviation after a step) from
+    /// which no step remains, or after the task. A recording the model
+    /// explains only as unfinished ends before the task does; recordings
+    /// are read as possible prefixes (online, a task is under way), so
+    /// nothing else says so.
+    ///
+    /// # Errors
+    /// As [`TaskHmm::viterbi_paths`].
+    pub fn finished<S: Frames>(&self, seqs: &[S], par: Par) -> Result<Vec<bool>, TaskHmmError> {
+        let paths = self.viterbi_paths(seqs, par)?;
+        Ok(paths
+            .iter()
+            .map(|p| match p.states.last().map(|&h| self.hidden[h]) {
+                Some(Hidden::End) => true,
+                Some(
+                    Hidden::Start { pair }
+                    | Hidden::Step { pair, .. }
+                    | Hidden::Repeat { pair }
+                    | Hidden::Pause { pair }
+                    | Hidden::Foreign { pair }
+                    | Hidden::SwapSecond { next: pair, .. },
+                ) => self.states.is_final(pair),
+                _ => false,
+            })
+            .collect())
+    }
+
     /// The most probable state path of each sequence, as state indices
     /// (see [`TaskStates`]), with its log-probability.
     ///

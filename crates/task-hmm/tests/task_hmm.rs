@@ -1325,3 +1325,36 @@ fn a_task_is_induced_from_frames_alone() {
     assert!(got.rounds.len() >= 2 && got.rounds.len() <= 5, "{} rounds", got.rounds.len());
     assert!(matches!(task_hmm::induce_task::<Sequence>(6, "x", &[], &cfg, 5), Err(TaskHmmError::NoSequences)));
 }
+
+/// A recording is finished where its most probable path ends with the task
+/// done: every whole recording of the six-leaf task, none cut after three
+/// of its six frames. A task whose trajectories differ in which leaves
+/// they hold (`d` instead of `a`, `b`, `c`; `e` or `f`), induced from
+/// frames as a tree without choices over all six leaves, explains every
+/// recording only as unfinished, and `InducedTask::unfinished` says so;
+/// the six-leaf task's own induction leaves none.
+#[test]
+fn recordings_that_end_before_the_task_are_told() {
+    let truth = six_leaves("t", false);
+    let sigs = Signatures::for_task(&truth, 6, &mut seed::rng(5)).unwrap();
+    let sim = simulate_many(&truth, &sigs, &ObsConfig::new(6), 100, 1).unwrap();
+    let data = seqs(&sim);
+    let cfg = TaskFitConfig::new().with_seed(2);
+    let fitted = fit(&truth, &data, &cfg).unwrap();
+    assert!(fitted.model.finished(&data, Par::Seq).unwrap().iter().all(|&f| f));
+    let cut: Vec<Sequence> = sim.iter().map(|t| Sequence::new(6, t.frames[..3 * 6].to_vec()).unwrap()).collect();
+    assert!(fitted.model.finished(&cut, Par::Seq).unwrap().iter().all(|&f| !f));
+    assert_eq!(task_hmm::induce_task(6, "learned", &data, &cfg, 3).unwrap().unfinished, 0);
+    let choices = Task::from_toml(
+        "name = \"c\"\nroot = \"r\"\n[leaves.a]\n[leaves.b]\n[leaves.c]\n[leaves.d]\n[leaves.e]\n[leaves.f]\n\
+         [nodes.ab]\nparallel = [\"a\", \"b\"]\n[nodes.abc]\nsequential = [\"ab\", \"c\"]\n\
+         [nodes.first]\nalternative = [\"abc\", \"d\"]\nweights = [3.0, 1.0]\n\
+         [nodes.last]\nalternative = [\"e\", \"f\"]\n[nodes.r]\nsequential = [\"first\", \"last\"]\n",
+        "choices.toml",
+    )
+    .unwrap();
+    let sigs = Signatures::for_task(&choices, 6, &mut seed::rng(5)).unwrap();
+    let data = seqs(&simulate_many(&choices, &sigs, &ObsConfig::new(6), 100, 1).unwrap());
+    let got = task_hmm::induce_task(6, "learned", &data, &cfg, 3).unwrap();
+    assert_eq!(got.unfinished, data.len(), "{}", got.task.to_toml());
+}

@@ -535,6 +535,10 @@ class TaskHMM:
         action, after the task); with ``kinds=True``, ``(kind, leaf, skipped)``
         per frame: ``"start"``, ``"step"``, ``"repeat"``, ``"pause"``,
         ``"foreign"``, ``"swap"`` or ``"end"``, the leaf, the leaves skipped just before."""
+    def finished(self, X: ArrayLike, lengths: Optional[ArrayLike] = None) -> list:
+        """Whether each sequence's most probable path ends with the task done
+        (``False``: explained only as unfinished; a task induced from frames
+        shows so where people choose between steps)."""
     def predict_proba(
         self, X: ArrayLike, lengths: Optional[ArrayLike] = None, delay: int = 1, pooling: str = "auto"
     ) -> np.ndarray: ...
