@@ -1344,6 +1344,34 @@ fn recordings_that_end_before_the_task_are_told() {
     assert!(fitted.model.finished(&data, Par::Seq).unwrap().iter().all(|&f| f));
     let cut: Vec<Sequence> = sim.iter().map(|t| Sequence::new(6, t.frames[..3 * 6].to_vec()).unwrap()).collect();
     assert!(fitted.model.finished(&cut, Par::Seq).unwrap().iter().all(|&f| !f));
+    // With deviation states: idle frames after the task's last step end a
+    // finished recording (after the task), after its third an unfinished
+    // one (a pause).
+    let rates = task_hmm::deviations::DeviationRates {
+        skip: 0.01,
+        swap: 0.01,
+        pause: 0.05,
+        repeat: 0.01,
+        foreign: 0.01,
+        stay: [0.5; 4],
+        pause_signature: vec![0.01; 6],
+        gaussian: None,
+        foreign_rates: None,
+    };
+    let robust = TaskHmm::new(&truth, &fitted.model.leaves().clone().with_deviations(Some(rates)).unwrap()).unwrap();
+    let idle = |t: &Trajectory, frames: usize| {
+        let mut v = t.frames[..frames * 6].to_vec();
+        v.extend([0; 18]);
+        Sequence::new(6, v).unwrap()
+    };
+    let (whole, part): (Vec<Sequence>, Vec<Sequence>) =
+        sim.iter().map(|t| (idle(t, t.frames.len() / 6), idle(t, 4))).unzip();
+    // (A few end in steps whose frames look idle, read as a pause.)
+    let fin = robust.finished(&whole, Par::Seq).unwrap();
+    assert!(fin.iter().filter(|&&f| f).count() >= 90, "{fin:?}");
+    assert!(robust.finished(&part, Par::Seq).unwrap().iter().all(|&f| !f));
+    let kinds = robust.decode(&part[..1], Par::Seq).unwrap();
+    assert_eq!(kinds[0].last().map(|f| f.kind), Some("pause"), "{:?}", kinds[0]);
     assert_eq!(task_hmm::induce_task(6, "learned", &data, &cfg, 3).unwrap().unfinished, 0);
     let choices = Task::from_toml(
         "name = \"c\"\nroot = \"r\"\n[leaves.a]\n[leaves.b]\n[leaves.c]\n[leaves.d]\n[leaves.e]\n[leaves.f]\n\
