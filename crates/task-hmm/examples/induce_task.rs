@@ -57,11 +57,12 @@ fn main() {
             .map(|r| format!("{:.1} ({} trajectories)", r.log_likelihood, r.search.task.trajectory_count()))
             .collect();
         println!(
-            "run {run}: {secs:.1} s; every order {:.1}, rounds {}; found {:.1} ({} trajectories), the chair's fit {:.1}; exact up to names: {same}",
+            "run {run}: {secs:.1} s; every order {:.1}, rounds {}; found {:.1} ({} trajectories, {} recordings unfinished), the chair's fit {:.1}; exact up to names: {same}",
             got.any_order_log_likelihood,
             rounds.join(", "),
             got.fit.log_likelihood,
             got.task.trajectory_count(),
+            got.unfinished,
             true_fit.log_likelihood
         );
     }
