@@ -9,7 +9,8 @@
 //!    allows every order of `n` leaves named `leaf_1`, `leaf_2`, ...
 //!    ([`htm::Task::any_order`]; each leaf done once per trajectory, which
 //!    alone tells the leaves apart better than single frames do), briefly
-//!    ([`FIRST_FIT_ITERATIONS`], one restart: the rounds refit);
+//!    ([`FIRST_FIT_ITERATIONS`] from each of [`FIRST_FIT_STARTS`] random
+//!    starts, the most probable kept: the rounds refit);
 //! 2. build the tree up over the leaves just learned ([`induce_tree`]).
 //!
 //! and stops at the first round whose refitted model is not more probable
@@ -53,11 +54,19 @@ use crate::{Arrangement, TaskFit, TaskFitConfig, TaskHmmError, fit, induce_tree}
 /// best so far by more than this many nats per trajectory.
 pub const MIN_ROUND_GAIN: f64 = 1e-3;
 
-/// The fit on every order of the leaves is one restart of at most this many
-/// EM iterations: it only places the leaves for the first tree search, on
-/// a model of about `n 2^(n-1)` states, where every later fit is on a tree
-/// found (a few hundred states) with the caller's restarts and iterations.
+/// The fit on every order of the leaves runs at most this many EM
+/// iterations from each start: it only places the leaves for the first
+/// tree search, on a model of about `n 2^(n-1)` states, where every later
+/// fit is on a tree found (a few hundred states) with the caller's
+/// restarts and iterations.
 pub const FIRST_FIT_ITERATIONS: usize = 20;
+
+/// The fit on every order of the leaves runs from this many random starts
+/// (each [`FIRST_FIT_ITERATIONS`] iterations) and keeps the most probable:
+/// from one, leaves whose true signatures are close could be learned as
+/// blends of them, which no later round undoes (one run of ten of
+/// `configs/figure1_induced.toml`, docs/RESULTS.md).
+pub const FIRST_FIT_STARTS: usize = 2;
 
 /// [`induce_leaf_count`] stops once this many counts in a row score below
 /// the best.
@@ -112,7 +121,8 @@ pub fn induce_task<S: Frames>(
     }
     let names: Vec<String> = (1..=n_leaves).map(|i| format!("leaf_{i}")).collect();
     let start = htm::Task::any_order(name, &names)?;
-    let first_cfg = cfg.clone().with_restarts(1).with_max_iterations(cfg.max_iterations.min(FIRST_FIT_ITERATIONS));
+    let first_cfg =
+        cfg.clone().with_restarts(FIRST_FIT_STARTS).with_max_iterations(cfg.max_iterations.min(FIRST_FIT_ITERATIONS));
     let first = fit(&start, recordings, &first_cfg)?;
     let any_order_log_likelihood = first.log_likelihood;
     let min_gain = MIN_ROUND_GAIN * recordings.len() as f64;

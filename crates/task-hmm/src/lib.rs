@@ -76,8 +76,8 @@ pub use arrangement::{Arrangement, MIN_GAIN, induce_tree, rearrange};
 pub use behaviours::{Behaviours, OnlinePredictor, PerState, Pooling, Predictor, StatePrior};
 pub use family::MixedSignatures;
 pub use induce::{
-    FIRST_FIT_ITERATIONS, InduceRound, InducedTask, LEAF_COUNT_PATIENCE, LeafCountChoice, LeafCountScore,
-    MIN_ROUND_GAIN, induce_leaf_count, induce_task,
+    FIRST_FIT_ITERATIONS, FIRST_FIT_STARTS, InduceRound, InducedTask, LEAF_COUNT_PATIENCE, LeafCountChoice,
+    LeafCountScore, MIN_ROUND_GAIN, induce_leaf_count, induce_task,
 };
 #[cfg(feature = "serde")]
 pub use io::{FORMAT, LeafModel, VERSION};
