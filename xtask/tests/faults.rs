@@ -104,6 +104,22 @@ fn killed_and_resumed_runs_end_with_the_same_outputs() {
     assert!(err.contains("not a whole cell file") && err.contains("checksum does not match"), "{err}");
     assert!(err.contains("2 cells") || err.matches("computing the cell again").count() == 2, "{err}");
     assert_eq!(outputs(&killed), want, "outputs after damaged cells");
+    // Another build (here the same executable with a byte more) computes
+    // every cell again, and says so.
+    let other = base.join("xtask-other");
+    let mut bytes = std::fs::read(env!("CARGO_BIN_EXE_xtask")).unwrap();
+    bytes.push(0);
+    std::fs::write(&other, bytes).unwrap();
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&other, std::fs::Permissions::from_mode(0o755)).unwrap();
+    }
+    let o = Command::new(&other).arg("experiment").arg(&cfg).args(["--threads", "2"]).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("were computed by another build of xtask") && err.contains("(0 reused)"), "{err}");
+    assert_eq!(outputs(&killed), want, "outputs of another build");
     let _ = std::fs::remove_dir_all(&base);
     assert!(whole < Duration::from_secs(60));
 }

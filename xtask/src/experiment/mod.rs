@@ -171,7 +171,8 @@ fn run_config(cfg: Config, fresh: bool, threads: Option<usize>) -> anyhow::Resul
     for w in &warnings {
         eprintln!("warning: {w}");
     }
-    let prepared = Prepared { cfg, fingerprint, train, tests, behaviours, warnings };
+    let build = build_id();
+    let prepared = Prepared { cfg, fingerprint, build, train, tests, behaviours, warnings };
     let cfg = &prepared.cfg;
     let cells_dir = cfg.results.join("cells");
     std::fs::create_dir_all(&cells_dir).with_context(|| format!("cannot create {}", cells_dir.display()))?;
@@ -204,6 +205,7 @@ fn run_config(cfg: Config, fresh: bool, threads: Option<usize>) -> anyhow::Resul
     }
     cells.extend((0..cfg.runs).map(|run| Cell { run, kind: Kind::Baselines, train: 0 }));
 
+    let mut other_build = 0;
     let mut done: Vec<Option<CellResult>> = cells
         .iter()
         .map(|c| {
@@ -212,7 +214,15 @@ fn run_config(cfg: Config, fresh: bool, threads: Option<usize>) -> anyhow::Resul
             }
             let path = c.file(&cells_dir);
             match cells::load(&path) {
-                cells::Loaded::Cell(r) => (r.fingerprint == fingerprint && c.matches(&r, cfg)).then_some(r),
+                cells::Loaded::Cell(r) if r.fingerprint == fingerprint && c.matches(&r, cfg) => {
+                    if !prepared.build.is_empty() && r.build == prepared.build {
+                        Some(r)
+                    } else {
+                        other_build += 1;
+                        None
+                    }
+                }
+                cells::Loaded::Cell(_) => None,
                 cells::Loaded::Missing => None,
                 cells::Loaded::Corrupt(why) => {
                     eprintln!("warning: {}: {why}; computing the cell again", path.display());
@@ -222,6 +232,12 @@ fn run_config(cfg: Config, fresh: bool, threads: Option<usize>) -> anyhow::Resul
         })
         .collect();
     let reused = done.iter().filter(|d| d.is_some()).count();
+    if other_build > 0 {
+        eprintln!(
+            "{other_build} cells in {} were computed by another build of xtask: computing them again",
+            cells_dir.display()
+        );
+    }
     let todo: Vec<usize> = (0..cells.len()).filter(|&i| done[i].is_none()).collect();
 
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads.unwrap_or(0)).build()?;
@@ -269,4 +285,13 @@ fn run_config(cfg: Config, fresh: bool, threads: Option<usize>) -> anyhow::Resul
     let all: Vec<CellResult> = done.into_iter().map(|d| d.expect("every cell is done")).collect();
     output::write_all(&prepared, &all, n_threads, reused, compute_seconds, started)?;
     Ok(())
+}
+
+/// The build of the running executable: FNV-1a (64 bit, hex) of its bytes,
+/// or empty where it cannot be read (then no cell is reused).
+fn build_id() -> String {
+    std::env::current_exe()
+        .and_then(std::fs::read)
+        .map(|bytes| format!("{:016x}", crate::files::fnv1a(&bytes)))
+        .unwrap_or_default()
 }

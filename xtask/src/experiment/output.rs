@@ -257,6 +257,7 @@ pub(crate) fn write_all(
     let manifest = json!({
         "config": p.cfg,
         "fingerprint": format!("{:016x}", p.fingerprint),
+        "build": p.build,
         "seeds": {
             "master": p.cfg.seed,
             "derivation": "run seed = obsgen::seed::derive(master, [run]); under it: [0] signatures, [1] training set, [2, j] test set of test task j (at every test deviation rate), [3, d] demos of size d, [4, K] EM initialisation, [5, j] adaptation set of test task j, [6] task_hmm initial signatures",

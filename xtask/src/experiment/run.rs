@@ -22,6 +22,8 @@ use super::config::Config;
 pub(crate) struct Prepared {
     pub cfg: Config,
     pub fingerprint: u64,
+    /// The build of the running executable (`mod.rs`, `build_id`).
+    pub build: String,
     pub train: Task,
     pub tests: Vec<Task>,
     pub behaviours: Vec<String>,
@@ -47,6 +49,10 @@ pub(crate) struct Score {
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub(crate) struct CellResult {
     pub fingerprint: u64,
+    /// The build of xtask that computed it (a hash of the executable): a
+    /// later call of another build computes the cell again.
+    #[serde(default)]
+    pub build: String,
     pub run: usize,
     /// `None` for the per-run baselines (Bayes floor, no information) and
     /// for the task-structured HMM.
@@ -583,6 +589,7 @@ fn family_cell(p: &Prepared, run: usize, states: usize, train: usize, data: &Run
     }
     Ok(CellResult {
         fingerprint: p.fingerprint,
+        build: p.build.clone(),
         run,
         states: Some(states),
         task_hmm: false,
@@ -700,6 +707,7 @@ fn bernoulli_cell(
     let stop = stop_name(fitted.stop);
     Ok(CellResult {
         fingerprint: p.fingerprint,
+        build: p.build.clone(),
         run,
         states: Some(states),
         task_hmm: false,
@@ -749,6 +757,7 @@ pub(crate) fn compute_task_hmm(p: &Prepared, run: usize, train: usize, robust: b
     }
     Ok(CellResult {
         fingerprint: p.fingerprint,
+        build: p.build.clone(),
         run,
         states: None,
         task_hmm: true,
@@ -802,6 +811,7 @@ pub(crate) fn compute_induced_task(p: &Prepared, run: usize, train: usize) -> an
         scores_on(&Scored { p, run, data: &data, name: "task_hmm_induced", only: None }, fitted, &models, &how)?;
     Ok(CellResult {
         fingerprint: p.fingerprint,
+        build: p.build.clone(),
         run,
         states: None,
         task_hmm: true,
@@ -909,6 +919,7 @@ pub(crate) fn compute_baselines(p: &Prepared, run: usize) -> anyhow::Result<Cell
     }
     Ok(CellResult {
         fingerprint: p.fingerprint,
+        build: p.build.clone(),
         run,
         states: None,
         task_hmm: false,
