@@ -328,14 +328,7 @@ pub fn induce_task(
         got.fit.log_likelihood,
         frames.iter().map(|(l, n)| format!("{l} {n}")).collect::<Vec<_>>().join(", ")
     );
-    if got.unfinished > 0 {
-        eprintln!(
-            "warning: {} of {} recordings end before `{name}` does (the most probable path leaves steps undone): \
-             if people choose between steps (an Alternative node), induction from frames does not learn it",
-            got.unfinished,
-            decoded.len()
-        );
-    }
+    warn_unfinished(got.unfinished, decoded.len(), name);
     let text = got.task.to_toml();
     let leaves = LeafModel { leaves: m.leaves().clone(), behaviours: None }.to_json();
     if let Some(path) = leaves_output {
@@ -645,8 +638,22 @@ pub fn induce_tree(model: &Path, data: &Path, name: &str, max_moves: usize, outp
     let found = with_data!(&frames, |x| task_hmm::induce_tree(&leaves.leaves, name, x, max_moves, Par::Seq))
         .map_err(|e| input_error(&display(data), None, e.to_string()))?;
     report_moves(&found, "every order of the leaves", name);
+    let m = TaskHmm::new(&found.task, &leaves.leaves).map_err(|e| input_error(&display(model), None, e.to_string()))?;
+    let finished = with_data!(&frames, |x| m.finished(x, Par::Seq))
+        .map_err(|e| input_error(&display(data), None, e.to_string()))?;
+    warn_unfinished(finished.iter().filter(|&&f| !f).count(), finished.len(), name);
     let text = found.task.to_toml();
     write_atomic(output, |w| Ok(w.write_all(text.as_bytes())?))
+}
+
+/// The warning of `induce` when recordings end before the task found does.
+fn warn_unfinished(unfinished: usize, recordings: usize, name: &str) {
+    if unfinished > 0 {
+        eprintln!(
+            "warning: {unfinished} of {recordings} recordings end before `{name}` does (the most probable path leaves \
+             steps undone): if people choose between steps (an Alternative node), induction from frames does not learn it"
+        );
+    }
 }
 
 /// A bare task name (letters, digits, `_`, `-`), or a located error.

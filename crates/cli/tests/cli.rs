@@ -1116,6 +1116,22 @@ fn induce_builds_a_tree_over_learned_leaves() {
     ok(out);
     assert!(log.contains("log-likelihood of the data under every order of the leaves"), "{log}");
     assert!(log.contains("`found` allows 4 trajectories"), "{log}");
+    assert!(!log.contains("warning"), "{log}");
+    // Recordings cut after three steps end before any tree of the six leaves does.
+    let text = std::fs::read_to_string(&data).unwrap();
+    let cut: Vec<&str> = text
+        .lines()
+        .enumerate()
+        .filter(|(i, l)| *i == 0 || l.split(',').nth(1).and_then(|s| s.parse::<usize>().ok()).is_some_and(|s| s <= 3))
+        .map(|(_, l)| l)
+        .collect();
+    let cut_path = dir.join("cut.csv");
+    std::fs::write(&cut_path, cut.join("\n") + "\n").unwrap();
+    let out =
+        bin().arg("induce").arg(&cut_path).arg("--leaves").arg(&leaves).arg("-o").arg(dir.join("cut.toml")).output();
+    let log = String::from_utf8_lossy(&out.as_ref().unwrap().stderr).into_owned();
+    ok(out.unwrap());
+    assert!(log.contains("warning: 40 of 40 recordings end before `induced` does"), "{log}");
     let got = htm::Task::from_toml(&std::fs::read_to_string(&found).unwrap(), "found.toml").unwrap();
     assert_eq!(got.name(), "found");
     let scores = ok(bin().arg("score").arg(&leaves).arg(&data).arg("--task").arg(&found).output().unwrap());
