@@ -183,12 +183,24 @@ impl Dense for BernoulliHmm {
         bad: &mut [bool],
     ) -> bool {
         let Some(table) = &self.cache.table else { return false };
-        for (i, code) in pattern_codes(y, rows).into_iter().enumerate() {
-            shift[i] = table.shift[code];
-            spread[i] = table.spread[code];
-            bad[i] |= table.bad[code];
-        }
+        table_summary(table, &pattern_codes(y, rows), shift, spread, bad);
         true
+    }
+}
+
+/// Each frame's shift, spread and flag from the pattern table, by its code.
+#[inline(always)]
+fn table_summary(
+    table: &crate::model::PatternTable,
+    codes: &[usize],
+    shift: &mut [f64],
+    spread: &mut [f64],
+    bad: &mut [bool],
+) {
+    for (i, &code) in codes.iter().enumerate() {
+        shift[i] = table.shift[code];
+        spread[i] = table.spread[code];
+        bad[i] |= table.bad[code];
     }
 }
 
@@ -440,19 +452,24 @@ pub(crate) fn emissions<M: Dense, S: Frames>(model: &M, seqs: &[&S]) -> Emission
 /// flagged).
 #[inline(always)]
 fn tile_emissions<M: Dense>(model: &M, y: &[f64], stack: Stack, lens: &[usize], tile: usize, mut out: Terms<'_>) {
-    let (k, f, n) = (model.n_states(), model.n_features(), stack.n);
+    let (k, f) = (model.n_states(), model.n_features());
     let (y0, tr) = stack.tile(tile, f);
     model.emission_block(&y[y0..y0 + tr * f], tr, out.reborrow());
     let Terms { b, spread, bad, .. } = out;
-    let first = tile * stack.tile_steps;
-    for (i, &len) in lens.iter().enumerate() {
-        for r in (len.max(first) - first..tr / n).map(|s| s * n + i) {
-            (spread[r], bad[r]) = (0.0, false);
-            for j in 0..k {
-                b[j * tr + r] = 1.0;
-            }
+    for r in padded_rows(stack, lens, tile) {
+        (spread[r], bad[r]) = (0.0, false);
+        for j in 0..k {
+            b[j * tr + r] = 1.0;
         }
     }
+}
+
+/// The rows of tile `tile` past their sequence's end (padding).
+#[inline(always)]
+fn padded_rows(stack: Stack, lens: &[usize], tile: usize) -> impl Iterator<Item = usize> + '_ {
+    let (n, first) = (stack.n, tile * stack.tile_steps);
+    let steps = stack.tile_rows(tile) / n;
+    lens.iter().enumerate().flat_map(move |(i, &len)| (len.max(first) - first..steps).map(move |s| s * n + i))
 }
 
 /// [`tile_emissions`] without the terms, if the model has them for less
@@ -469,16 +486,13 @@ fn tile_summary<M: Dense>(
     spread: &mut [f64],
     bad: &mut [bool],
 ) -> bool {
-    let (f, n) = (model.n_features(), stack.n);
+    let f = model.n_features();
     let (y0, tr) = stack.tile(tile, f);
     if !model.emission_summary(&y[y0..y0 + tr * f], tr, shift, spread, bad) {
         return false;
     }
-    let first = tile * stack.tile_steps;
-    for (i, &len) in lens.iter().enumerate() {
-        for r in (len.max(first) - first..tr / n).map(|s| s * n + i) {
-            (spread[r], bad[r]) = (0.0, false);
-        }
+    for r in padded_rows(stack, lens, tile) {
+        (spread[r], bad[r]) = (0.0, false);
     }
     true
 }
@@ -518,11 +532,7 @@ pub(crate) fn emission_block(model: &BernoulliHmm, y: &[f64], rows: usize, out: 
     let c = &model.cache;
     if let Some(table) = &c.table {
         let codes = pattern_codes(y, rows);
-        for (i, &code) in codes.iter().enumerate() {
-            m[i] = table.shift[code];
-            spread[i] = table.spread[code];
-            bad[i] |= table.bad[code];
-        }
+        table_summary(table, &codes, m, spread, bad);
         // Codes are below 2^F, the length of each state's slice of `bt`.
         let mask = (1usize << f) - 1;
         for (col, terms) in b.chunks_exact_mut(rows).zip(table.bt.chunks_exact(mask + 1)) {

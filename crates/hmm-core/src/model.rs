@@ -78,12 +78,12 @@ impl PatternTable {
             return None;
         }
         let n_patterns = 1usize << f;
-        let mut b = vec![0.0; n_patterns * k];
+        let mut bt = vec![0.0; n_patterns * k];
         let mut shift = vec![0.0; n_patterns];
         let mut bad = vec![false; n_patterns];
         let mut spread = vec![0.0; n_patterns];
+        let mut row = vec![0.0; k];
         for p in 0..n_patterns {
-            let row = &mut b[p * k..(p + 1) * k];
             for (j, v) in row.iter_mut().enumerate() {
                 *v = (0..f).map(|ff| if p >> ff & 1 == 1 { log_p[(j, ff)] } else { log_q[(j, ff)] }).sum();
             }
@@ -91,16 +91,10 @@ impl PatternTable {
             spread[p] = m - row.iter().copied().fold(f64::INFINITY, f64::min);
             shift[p] = m;
             bad[p] = m == f64::NEG_INFINITY;
-            for v in row.iter_mut() {
-                let d = *v - m;
-                bad[p] |= d < crate::engine::EXP_FLOOR && v.is_finite();
-                *v = d.exp();
-            }
-        }
-        let mut bt = vec![0.0; n_patterns * k];
-        for (p, row) in b.chunks_exact(k).enumerate() {
             for (j, &v) in row.iter().enumerate() {
-                bt[j * n_patterns + p] = v;
+                let d = v - m;
+                bad[p] |= d < crate::engine::EXP_FLOOR && v.is_finite();
+                bt[j * n_patterns + p] = d.exp();
             }
         }
         Some(Self { bt, shift, bad, spread })
