@@ -112,6 +112,23 @@ impl Hidden {
         }
     }
 
+    /// The pair (of [`crate::TaskStates`]) whose execution state holds once
+    /// this state's action ends: its step's, or the step's before a pause
+    /// or a foreign action, or the later of a swapped pair; `None` for the
+    /// first of a swapped pair, after the task and the silent states.
+    #[must_use]
+    pub fn pair_after(self) -> Option<usize> {
+        match self {
+            Hidden::Start { pair }
+            | Hidden::Step { pair, .. }
+            | Hidden::Repeat { pair }
+            | Hidden::Pause { pair }
+            | Hidden::Foreign { pair }
+            | Hidden::SwapSecond { next: pair, .. } => Some(pair),
+            Hidden::SwapFirst { .. } | Hidden::End | Hidden::Begin { .. } => None,
+        }
+    }
+
     /// Whether a frame of this state is off the task tree (a deviation).
     #[must_use]
     pub fn is_deviation(self) -> bool {

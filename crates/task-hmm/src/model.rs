@@ -943,17 +943,7 @@ impl TaskHmm {
         let st = &self.states;
         let name = |k: usize| st.leaf_name(k).map(str::to_owned);
         // The leaves done once a state's action ends, and before a new step.
-        let after = |h: Hidden| -> Option<&[String]> {
-            match h {
-                Hidden::Start { pair }
-                | Hidden::Step { pair, .. }
-                | Hidden::Repeat { pair }
-                | Hidden::Pause { pair }
-                | Hidden::Foreign { pair }
-                | Hidden::SwapSecond { next: pair, .. } => Some(&st.key(pair).done),
-                _ => None,
-            }
-        };
+        let after = |h: Hidden| -> Option<&[String]> { h.pair_after().map(|pair| st.key(pair).done.as_slice()) };
         let mut out = Vec::with_capacity(path.len());
         for (t, &h) in path.iter().enumerate() {
             let hid = self.hidden[h];
@@ -1008,15 +998,8 @@ impl TaskHmm {
             .iter()
             .map(|p| match p.states.last().map(|&h| self.hidden[h]) {
                 Some(Hidden::End) => true,
-                Some(
-                    Hidden::Start { pair }
-                    | Hidden::Step { pair, .. }
-                    | Hidden::Repeat { pair }
-                    | Hidden::Pause { pair }
-                    | Hidden::Foreign { pair }
-                    | Hidden::SwapSecond { next: pair, .. },
-                ) => self.states.is_final(pair),
-                _ => false,
+                Some(h) => h.pair_after().is_some_and(|pair| self.states.is_final(pair)),
+                None => false,
             })
             .collect())
     }
