@@ -171,7 +171,7 @@ fn run_config(cfg: Config, fresh: bool, threads: Option<usize>) -> anyhow::Resul
     for w in &warnings {
         eprintln!("warning: {w}");
     }
-    let build = build_id();
+    let build = build_id().to_owned();
     let prepared = Prepared { cfg, fingerprint, build, train, tests, behaviours, warnings };
     let cfg = &prepared.cfg;
     let cells_dir = cfg.results.join("cells");
@@ -288,10 +288,14 @@ fn run_config(cfg: Config, fresh: bool, threads: Option<usize>) -> anyhow::Resul
 }
 
 /// The build of the running executable: FNV-1a (64 bit, hex) of its bytes,
-/// or empty where it cannot be read (then no cell is reused).
-fn build_id() -> String {
-    std::env::current_exe()
-        .and_then(std::fs::read)
-        .map(|bytes| format!("{:016x}", crate::files::fnv1a(&bytes)))
-        .unwrap_or_default()
+/// or empty where it cannot be read (then no cell is reused). Read once per
+/// process: every experiment of a sweep shares it.
+fn build_id() -> &'static str {
+    static BUILD: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    BUILD.get_or_init(|| {
+        std::env::current_exe()
+            .and_then(std::fs::read)
+            .map(|bytes| format!("{:016x}", crate::files::fnv1a(&bytes)))
+            .unwrap_or_default()
+    })
 }
