@@ -36,6 +36,15 @@ enum InitKind {
     Segmental,
 }
 
+/// How `predict` reads a recording to end (`task_hmm::Ending`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum EndingArg {
+    /// The recording ends when the task does: a frame predicted is one of the task.
+    Task,
+    /// The recording may go on after the task (idle frames, due nothing).
+    Open,
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Simulate a data set (observations and behaviour labels) from a task file.
@@ -331,6 +340,12 @@ enum Command {
         /// on another), `per-leaf` or `per-state`.
         #[arg(long, default_value = "auto")]
         pooling: String,
+        /// For a leaves file with deviation states: whether a recording
+        /// ends with the task (`task`: each frame predicted is one of the
+        /// task, as simulated recordings and the Bayes floor read them) or
+        /// may go on after it (`open`: frames after the task, due nothing).
+        #[arg(long, value_enum, default_value = "task")]
+        ending: EndingArg,
         /// Predict the behaviours this many steps ahead.
         #[arg(long, default_value_t = 1)]
         delay: usize,
@@ -709,9 +724,14 @@ fn run(cmd: Command) -> anyhow::Result<()> {
         Command::Rearrange { model, data, task, name, max_moves, output } => {
             task::rearrange(&model, &data, &task, &name, max_moves, &output)
         }
-        Command::Predict { model, behaviours, task, pooling, delay, horizon, threshold, on_error } => {
+        Command::Predict { model, behaviours, task, pooling, ending, delay, horizon, threshold, on_error } => {
             let ahead = horizon.map_or(Ahead::Delay(delay), Ahead::Within);
-            predict(&model, behaviours.as_deref(), task.as_deref(), &pooling, ahead, threshold, on_error)
+            let ending = match ending {
+                EndingArg::Task => task_hmm::Ending::WithTask,
+                EndingArg::Open => task_hmm::Ending::Open,
+            };
+            let how = PredictHow { pooling: &pooling, ending, ahead, threshold, on_error };
+            predict(&model, behaviours.as_deref(), task.as_deref(), &how)
         }
     }
 }
@@ -812,15 +832,22 @@ enum Ahead {
     Within(usize),
 }
 
+/// The settings of `predict`.
+struct PredictHow<'a> {
+    pooling: &'a str,
+    ending: task_hmm::Ending,
+    ahead: Ahead,
+    threshold: f64,
+    on_error: stream::OnError,
+}
+
 fn predict(
     model_path: &Path,
     beh_path: Option<&Path>,
     task_path: Option<&Path>,
-    pooling: &str,
-    ahead: Ahead,
-    threshold: f64,
-    on_error: stream::OnError,
+    how: &PredictHow<'_>,
 ) -> anyhow::Result<()> {
+    let &PredictHow { pooling, ending, ahead, threshold, on_error } = how;
     if !(0.0..=1.0).contains(&threshold) {
         return Err(input_error("--threshold", None, format!("{threshold} is not in [0, 1]")));
     }
@@ -828,7 +855,7 @@ fn predict(
         if beh_path.is_some() {
             return Err(input_error("predict", None, "a leaves file holds its behaviours: give no behaviours file"));
         }
-        let p = task::predictor(model_path, task_path, pooling)?;
+        let p = task::predictor(model_path, task_path, pooling)?.with_ending(ending);
         let names = p.table().behaviours().to_vec();
         let n_features = p.model().leaves().n_features();
         let settings = stream::Settings { names: &names, n_features, threshold, on_error };

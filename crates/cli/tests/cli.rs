@@ -632,6 +632,14 @@ fn deviations_from_simulate_to_predict() {
         assert!(v["kind"].is_string(), "{line}");
     }
     assert_eq!(out.lines().count(), 40);
+    // Read as ending with the task (the default) or as going on after it:
+    // each the library's, and they differ where the task may be over.
+    let (task_out, rows) = stream_first_sequence(&labeled, &chair, &text, &["--ending", "task"]);
+    assert_streamed_as_the_library(&labeled, &chair, &task_out, &rows, task_hmm::Ending::WithTask);
+    let (open_out, rows) = stream_first_sequence(&labeled, &chair, &text, &["--ending", "open"]);
+    assert_streamed_as_the_library(&labeled, &chair, &open_out, &rows, task_hmm::Ending::Open);
+    assert_ne!(task_out, open_out);
+    bad(bin().arg("predict").arg(&labeled).arg("--task").arg(&chair).args(["--ending", "later"]), "later");
 }
 
 /// `adapt`: a robust leaves file fitted on clean data, adapted to a person
@@ -974,8 +982,8 @@ fn task_model_on_sensor_data() {
     // Streamed: the first sequence's frames, lost values as empty fields,
     // each answer the library's online predictor's.
     let text = std::fs::read_to_string(&train).unwrap();
-    let (out, rows) = stream_first_sequence(&labeled, &chair, &text);
-    assert_streamed_as_the_library(&labeled, &chair, &out, &rows);
+    let (out, rows) = stream_first_sequence(&labeled, &chair, &text, &[]);
+    assert_streamed_as_the_library(&labeled, &chair, &out, &rows, task_hmm::Ending::WithTask);
     // People who deviate, seen by the same sensors: the robust model with
     // Gaussian signatures; streamed answers say how likely a frame is off
     // the tree.
@@ -1012,7 +1020,7 @@ fn task_model_on_sensor_data() {
         .arg(&robust_labeled)
         .output()
         .unwrap());
-    let (out, _) = stream_first_sequence(&robust_labeled, &chair, &text);
+    let (out, _) = stream_first_sequence(&robust_labeled, &chair, &text, &[]);
     assert_eq!(out.lines().count(), rows.len());
     for line in out.lines() {
         let got: serde_json::Value = serde_json::from_str(line).unwrap();
@@ -1297,8 +1305,8 @@ fn task_model_on_categorical_data() {
     let scores = ok(bin().arg("score").arg(&labeled).arg(&train).arg("--task").arg(&chair).output().unwrap());
     assert!(scores.lines().skip(1).all(|l| l.split(',').nth(1).unwrap().parse::<f64>().unwrap().is_finite()));
     let text = std::fs::read_to_string(&train).unwrap();
-    let (out, rows) = stream_first_sequence(&labeled, &chair, &text);
-    assert_streamed_as_the_library(&labeled, &chair, &out, &rows);
+    let (out, rows) = stream_first_sequence(&labeled, &chair, &text, &[]);
+    assert_streamed_as_the_library(&labeled, &chair, &out, &rows, task_hmm::Ending::WithTask);
     // A value that is not a symbol: named by sequence, frame and feature.
     let broken = dir.join("broken.csv");
     std::fs::write(&broken, with_cell(&text, 2, 3, "1.5")).unwrap();
@@ -1369,8 +1377,8 @@ fn task_model_on_mixed_data() {
     assert_eq!(file.leaves.symbols(), Some(&[3usize][..]));
     ok(bin().arg("label").arg(&leaves).arg(&train).arg("--task").arg(&chair).arg("-o").arg(&labeled).output().unwrap());
     let text = std::fs::read_to_string(&train).unwrap();
-    let (out, rows) = stream_first_sequence(&labeled, &chair, &text);
-    assert_streamed_as_the_library(&labeled, &chair, &out, &rows);
+    let (out, rows) = stream_first_sequence(&labeled, &chair, &text, &[]);
+    assert_streamed_as_the_library(&labeled, &chair, &out, &rows, task_hmm::Ending::WithTask);
     // A 0.5 in a binary column: named by sequence, frame and feature.
     let broken = dir.join("broken.csv");
     std::fs::write(&broken, with_cell(&text, 2, 3, "0.5")).unwrap();
@@ -1430,7 +1438,7 @@ fn with_cell(text: &str, line: usize, column: usize, value: &str) -> String {
 /// `predict MODEL --task TASK` fed the first sequence of a data file's
 /// text (5 features; lost values as empty fields): its output, and the
 /// data rows streamed.
-fn stream_first_sequence(model: &Path, task: &Path, text: &str) -> (String, Vec<String>) {
+fn stream_first_sequence(model: &Path, task: &Path, text: &str, args: &[&str]) -> (String, Vec<String>) {
     let rows: Vec<String> = text.lines().skip(1).take_while(|l| l.starts_with("0,")).map(str::to_owned).collect();
     let stdin: String = rows.iter().map(|r| r.split(',').take(7).collect::<Vec<_>>().join(",") + "\n").collect();
     let mut child = bin()
@@ -1438,6 +1446,7 @@ fn stream_first_sequence(model: &Path, task: &Path, text: &str) -> (String, Vec<
         .arg(model)
         .arg("--task")
         .arg(task)
+        .args(args)
         .stdin(std::process::Stdio::piped())
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
@@ -1448,15 +1457,24 @@ fn stream_first_sequence(model: &Path, task: &Path, text: &str) -> (String, Vec<
 }
 
 /// Each streamed answer `out` to the data `rows` is the library's online
-/// predictor's (delay 1) on the same frames.
-fn assert_streamed_as_the_library(model: &Path, task_file: &Path, out: &str, rows: &[String]) {
+/// predictor's (delay 1, recordings read to end as `ending` says) on the
+/// same frames.
+fn assert_streamed_as_the_library(
+    model: &Path,
+    task_file: &Path,
+    out: &str,
+    rows: &[String],
+    ending: task_hmm::Ending,
+) {
     let lab = task_hmm::LeafModel::from_json(&std::fs::read_to_string(model).unwrap()).unwrap();
     let task = htm::load(&std::fs::read_to_string(task_file).unwrap(), "chair.toml", |inc, _| {
         Ok((std::fs::read_to_string(tasks().join(inc)).unwrap(), inc.to_owned()))
     })
     .unwrap();
     let model = task_hmm::TaskHmm::new(&task, &lab.leaves).unwrap();
-    let p = task_hmm::Predictor::new(model, lab.behaviours.as_ref().unwrap(), task_hmm::Pooling::Auto).unwrap();
+    let p = task_hmm::Predictor::new(model, lab.behaviours.as_ref().unwrap(), task_hmm::Pooling::Auto)
+        .unwrap()
+        .with_ending(ending);
     let mut online = p.online(1);
     assert_eq!(out.lines().count(), rows.len());
     for (line, row) in out.lines().zip(rows) {

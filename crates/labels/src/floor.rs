@@ -478,7 +478,13 @@ impl BayesFloor {
     #[must_use]
     pub fn horizon(&self, frames: usize) -> Horizon {
         let due = |i: usize, u: usize| self.labels[i].map_or(0.0, |r| f64::from(u8::from(self.label_rows[r][u])));
-        Horizon::new(frames, self.n_emitting, self.n_behaviours, due, |v| self.expect_next(v))
+        // A trajectory that ends leaves the floor's states (its mass goes
+        // nowhere); what would have come after it is due nothing, so each
+        // state's chance of ending next counts as "none due" from then on.
+        let goes_on = self.expect_next(&vec![1.0; self.n_emitting]);
+        Horizon::new(frames, self.n_emitting, self.n_behaviours, due, |v| {
+            self.expect_next(v).iter().zip(&goes_on).map(|(x, g)| x + (1.0 - g).max(0.0)).collect()
+        })
     }
 
     /// Row `t` is `P(u due at one of frames t + 1 ..= t + h | y_0..t)`, for

@@ -43,3 +43,28 @@ fn horizon_probabilities_equal_enumeration() {
         }
     }
 }
+
+/// The floor's horizon counts the frames after a trajectory as due nothing
+/// (they are not frames of it), by hand: a sequence of two leaves, `a` due
+/// `x` and `b` due `y`, one frame each after the start row. After the
+/// start row both are due within two frames; after `a`'s frame only `y`
+/// (`b`'s frame, then the trajectory is over).
+#[test]
+fn the_floors_horizon_ends_with_the_trajectory() {
+    let task = htm::Task::from_toml(
+        "root = \"r\"\n[leaves.a]\nbehaviours = [\"x\"]\n[leaves.b]\nbehaviours = [\"y\"]\n\
+         [nodes.r]\nsequential = [\"a\", \"b\"]\n",
+        "two.toml",
+    )
+    .unwrap();
+    let (sa, sb) = ([0.9, 0.1], [0.2, 0.8]);
+    let floor = labels::BayesFloor::new(&task, &[&sa, &sb], &task.behaviours(), &obsgen::ObsConfig::new(2)).unwrap();
+    let seq = Sequence::from_rows(&[[0u8, 0], [1, 0], [0, 1]]).unwrap();
+    let rows = floor.predict_within(&seq, &floor.horizon(2)).unwrap();
+    assert_eq!(rows.len(), 2);
+    for (row, want) in rows.iter().zip([[1.0, 1.0], [0.0, 1.0]]) {
+        for (x, w) in row.iter().zip(want) {
+            assert!((x - w).abs() < 1e-12, "{rows:?}");
+        }
+    }
+}

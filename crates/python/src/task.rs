@@ -904,8 +904,11 @@ impl TaskHMM {
     /// `P(behaviour at frame t | frames up to t - delay)`, aligned with `X`
     /// (NaN in the first `delay` rows of each sequence). `pooling`:
     /// "auto" (per state on the demos' task, per leaf elsewhere),
-    /// "per_leaf" or "per_state".
-    #[pyo3(signature = (X, lengths=None, delay=1, pooling="auto"))]
+    /// "per_leaf" or "per_state". `ending` (a model with deviation states):
+    /// "task" (a recording ends when the task does, so each frame predicted
+    /// is one of the task, as simulated recordings and the Bayes floor read
+    /// them) or "open" (it may go on after the task, frames due nothing).
+    #[pyo3(signature = (X, lengths=None, delay=1, pooling="auto", ending="task"))]
     #[allow(non_snake_case)]
     fn predict_proba<'py>(
         &self,
@@ -913,8 +916,9 @@ impl TaskHMM {
         lengths: Option<&Bound<'py, PyAny>>,
         delay: usize,
         pooling: &str,
+        ending: &str,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let p = self.predictor(pooling)?;
+        let p = self.predictor(pooling, ending)?;
         let frames = self.frames(X, lengths)?;
         task_rows(
             X.py(),
@@ -928,8 +932,8 @@ impl TaskHMM {
 
     /// `P(behaviour due at one of frames t + 1 ..= t + horizon | frames up
     /// to t)`, aligned with `X` (NaN in the last row of each sequence);
-    /// `pooling` as for `predict_proba`.
-    #[pyo3(signature = (X, lengths=None, horizon=1, pooling="auto"))]
+    /// `pooling` and `ending` as for `predict_proba`.
+    #[pyo3(signature = (X, lengths=None, horizon=1, pooling="auto", ending="task"))]
     #[allow(non_snake_case)]
     fn predict_within<'py>(
         &self,
@@ -937,8 +941,9 @@ impl TaskHMM {
         lengths: Option<&Bound<'py, PyAny>>,
         horizon: usize,
         pooling: &str,
+        ending: &str,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let p = self.predictor(pooling)?;
+        let p = self.predictor(pooling, ending)?;
         let h = p.horizon(horizon);
         let frames = self.frames(X, lengths)?;
         let u_n = p.table().behaviours().len();
@@ -947,8 +952,9 @@ impl TaskHMM {
 
     /// Which behaviours to offer at every frame: `predict_proba` above
     /// `threshold` (`False` where nothing is predicted).
-    #[pyo3(signature = (X, lengths=None, delay=1, threshold=0.5, pooling="auto"))]
+    #[pyo3(signature = (X, lengths=None, delay=1, threshold=0.5, pooling="auto", ending="task"))]
     #[allow(non_snake_case)]
+    #[allow(clippy::too_many_arguments)]
     fn decide<'py>(
         &self,
         X: &Bound<'py, PyAny>,
@@ -956,14 +962,16 @@ impl TaskHMM {
         delay: usize,
         threshold: f64,
         pooling: &str,
+        ending: &str,
     ) -> PyResult<Bound<'py, PyAny>> {
-        crate::labels::decide(self.predict_proba(X, lengths, delay, pooling)?.as_any(), threshold)
+        crate::labels::decide(self.predict_proba(X, lengths, delay, pooling, ending)?.as_any(), threshold)
     }
 
-    /// A streaming predictor: `update(frame)` returns `{behaviour: probability}`.
-    #[pyo3(signature = (delay=1, pooling="auto"))]
-    fn online(&self, delay: usize, pooling: &str) -> PyResult<TaskOnlinePredictor> {
-        let p = Arc::new(self.predictor(pooling)?);
+    /// A streaming predictor: `update(frame)` returns `{behaviour: probability}`;
+    /// `pooling` and `ending` as for `predict_proba`.
+    #[pyo3(signature = (delay=1, pooling="auto", ending="task"))]
+    fn online(&self, delay: usize, pooling: &str, ending: &str) -> PyResult<TaskOnlinePredictor> {
+        let p = Arc::new(self.predictor(pooling, ending)?);
         Ok(TaskOnlinePredictor { cell: TaskCell::new(p, |p| p.online(delay)) })
     }
 
@@ -1005,7 +1013,7 @@ impl TaskHMM {
         TaskFrames::of(X, lengths, self.model.leaves().signature_kind() != SignatureKind::Bernoulli)
     }
 
-    fn predictor(&self, pooling: &str) -> PyResult<Predictor> {
+    fn predictor(&self, pooling: &str, ending: &str) -> PyResult<Predictor> {
         let b = self
             .behaviours
             .as_ref()
@@ -1020,7 +1028,12 @@ impl TaskHMM {
                 )));
             }
         };
-        Predictor::new((*self.model).clone(), b, pooling).map_err(err)
+        let ending = match ending {
+            "task" => task_hmm::Ending::WithTask,
+            "open" => task_hmm::Ending::Open,
+            other => return Err(value_error(format!("ending = {other:?}; expected \"task\" or \"open\""))),
+        };
+        Ok(Predictor::new((*self.model).clone(), b, pooling).map_err(err)?.with_ending(ending))
     }
 }
 

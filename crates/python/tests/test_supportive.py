@@ -514,6 +514,17 @@ def test_the_robust_task_model_learns_rates_and_decodes_deviations():
     P = labeled.predict_proba(Xt, Lt)
     keep = ~np.isnan(P[:, 0])
     assert sp.count_errors(sp.decide(P)[keep], Yt[keep]) / len(Lt) < 7.0
+    # Recordings read as going on after the task: the same where the task
+    # cannot be over yet (the first frames), other rows where it may be.
+    P_open = labeled.predict_proba(Xt, Lt, ending="open")
+    np.testing.assert_allclose(P_open[1:4], P[1:4], rtol=0, atol=1e-6)
+    assert np.nanmax(np.abs(P_open - P)) > 1e-3
+    stream = labeled.online(ending="open")
+    for t, frame in enumerate(Xt[: Lt[0] - 1]):
+        got = stream.update(frame)
+        np.testing.assert_allclose([got[b] for b in task.behaviours], P_open[t + 1], rtol=0, atol=1e-9)
+    with pytest.raises(ValueError, match="ending"):
+        labeled.predict_proba(Xt, Lt, ending="later")
     online = labeled.online()
     assert online.deviation() is None
     for frame in Xt[: Lt[0]]:

@@ -30,6 +30,28 @@ pub enum Pooling {
     PerState,
 }
 
+/// How a recording ends: what a prediction may assume of the frame it
+/// predicts. It matters only for a robust model (one with deviation
+/// states), whose end state stands for frames after the task.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[non_exhaustive]
+pub enum Ending {
+    /// A recording ends when the task does, as `obsgen` draws trajectories
+    /// and the Bayes floor reads them: a frame predicted is one of the
+    /// task, so the prediction leaves out the mass of the end state (the
+    /// task over by then) and renormalises; the belief a horizon starts
+    /// from leaves it out too. When every path has ended, the end state's
+    /// row (nothing due) is the answer. The end state is absorbing, so
+    /// this is exactly the model conditioned on the task going on at the
+    /// frame predicted.
+    #[default]
+    WithTask,
+    /// A recording may go on after the task (a person idle in front of
+    /// the sensors): the end state counts as any other, its frames due
+    /// nothing.
+    Open,
+}
+
 /// How strongly per-state behaviour estimates lean on their leaf's.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 #[non_exhaustive]
@@ -417,6 +439,21 @@ pub struct Predictor {
     model: TaskHmm,
     table: BehaviourModel,
     pooling: Pooling,
+    /// The end state left out of predictions ([`Ending::WithTask`] on a
+    /// robust model), `None` otherwise.
+    end: Option<usize>,
+    ending: Ending,
+}
+
+/// `belief` without the mass of state `end` (if any), renormalised; as it
+/// was if nothing else has mass.
+fn condition(end: Option<usize>, belief: &mut [f64]) {
+    let Some(e) = end else { return };
+    let rest: f64 = belief.iter().enumerate().filter(|&(i, _)| i != e).map(|(_, &v)| v).sum();
+    if rest > 0.0 && belief[e] > 0.0 {
+        belief[e] = 0.0;
+        belief.iter_mut().for_each(|v| *v /= rest);
+    }
 }
 
 impl Predictor {
@@ -425,9 +462,28 @@ impl Predictor {
     ///
     /// # Errors
     /// As [`Behaviours::table`].
+    /// Predictions read recordings as ending with the task
+    /// ([`Ending::WithTask`]; [`Predictor::with_ending`]).
     pub fn new(model: TaskHmm, behaviours: &Behaviours, pooling: Pooling) -> Result<Self, TaskHmmError> {
         let (table, pooling) = behaviours.table(&model, pooling)?;
-        Ok(Self { model, table, pooling })
+        Ok(Self { model, table, pooling, end: None, ending: Ending::Open }.with_ending(Ending::WithTask))
+    }
+
+    /// The predictor with recordings read as `ending` says.
+    #[must_use]
+    pub fn with_ending(mut self, ending: Ending) -> Self {
+        self.end = match ending {
+            Ending::WithTask => (0..self.model.hmm().n_states()).find(|&h| self.model.hidden(h) == Hidden::End),
+            Ending::Open => None,
+        };
+        self.ending = ending;
+        self
+    }
+
+    /// How recordings are read to end.
+    #[must_use]
+    pub fn ending(&self) -> Ending {
+        self.ending
     }
 
     /// The model.
@@ -462,7 +518,9 @@ impl Predictor {
         Ok((0..steps)
             .map(|t| {
                 let belief: Vec<f64> = (0..k).map(|j| filtered[(t, j)]).collect();
-                self.table.behaviour_probabilities(&hmm.propagate(&belief, delay))
+                let mut ahead = hmm.propagate(&belief, delay);
+                condition(self.end, &mut ahead);
+                self.table.behaviour_probabilities(&ahead)
             })
             .collect())
     }
@@ -494,7 +552,11 @@ impl Predictor {
         let filtered = hmm.filter(seq).map_err(|e| self.model.explain_error(e, std::slice::from_ref(seq)))?.filtered;
         let k = hmm.n_states();
         Ok((0..seq.len().saturating_sub(1))
-            .map(|t| horizon.probabilities(&(0..k).map(|j| filtered[(t, j)]).collect::<Vec<f64>>()))
+            .map(|t| {
+                let mut belief: Vec<f64> = (0..k).map(|j| filtered[(t, j)]).collect();
+                condition(self.end, &mut belief);
+                horizon.probabilities(&belief)
+            })
             .collect())
     }
 
@@ -507,6 +569,7 @@ impl Predictor {
             delay,
             model: &self.model,
             horizon: None,
+            end: self.end,
         }
     }
 
@@ -516,7 +579,14 @@ impl Predictor {
     #[must_use]
     pub fn online_within(&self, frames: usize) -> OnlinePredictor<'_> {
         let horizon = Some(self.horizon(frames));
-        OnlinePredictor { filter: self.model.hmm().online(), table: &self.table, delay: 0, model: &self.model, horizon }
+        OnlinePredictor {
+            filter: self.model.hmm().online(),
+            table: &self.table,
+            delay: 0,
+            model: &self.model,
+            horizon,
+            end: self.end,
+        }
     }
 }
 
@@ -529,6 +599,7 @@ pub struct OnlinePredictor<'m> {
     delay: usize,
     model: &'m TaskHmm,
     horizon: Option<labels::Horizon>,
+    end: Option<usize>,
 }
 
 impl OnlinePredictor<'_> {
@@ -556,8 +627,16 @@ impl OnlinePredictor<'_> {
 
     fn answer(&self) -> Vec<f64> {
         match &self.horizon {
-            Some(h) => h.probabilities(self.filter.belief()),
-            None => self.table.behaviour_probabilities(&self.filter.predict(self.delay)),
+            Some(h) => {
+                let mut belief = self.filter.belief().to_vec();
+                condition(self.end, &mut belief);
+                h.probabilities(&belief)
+            }
+            None => {
+                let mut ahead = self.filter.predict(self.delay);
+                condition(self.end, &mut ahead);
+                self.table.behaviour_probabilities(&ahead)
+            }
         }
     }
 

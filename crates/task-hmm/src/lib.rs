@@ -73,7 +73,7 @@ mod model;
 mod states;
 
 pub use arrangement::{Arrangement, MIN_GAIN, induce_tree, rearrange};
-pub use behaviours::{Behaviours, OnlinePredictor, PerState, Pooling, Predictor, StatePrior};
+pub use behaviours::{Behaviours, Ending, OnlinePredictor, PerState, Pooling, Predictor, StatePrior};
 pub use family::MixedSignatures;
 pub use induce::{
     FIRST_FIT_ITERATIONS, FIRST_FIT_STARTS, InduceRound, InducedTask, LEAF_COUNT_PATIENCE, LeafCountChoice,

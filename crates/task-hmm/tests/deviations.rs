@@ -10,8 +10,8 @@ use labels::BayesFloor;
 use obsgen::{Deviations, Dropout, Features, ObsConfig, Signatures, seed, simulate_many};
 use task_hmm::deviations::{DeviationRates, GaussianRows};
 use task_hmm::{
-    Behaviours, LeafModel, LeafParams, Leaves, Pooling, Predictor, SignatureKind, TaskFitConfig, TaskHmm, TaskHmmError,
-    TrainedOn, Variances, fit,
+    Behaviours, Ending, LeafModel, LeafParams, Leaves, Pooling, Predictor, SignatureKind, TaskFitConfig, TaskHmm,
+    TaskHmmError, TrainedOn, Variances, fit,
 };
 
 fn load(name: &str) -> Task {
@@ -62,37 +62,69 @@ fn file_behaviours(task: &Task) -> Behaviours {
     Behaviours::from_parts(names.clone(), vec![0.0; names.len()], per_leaf, Vec::new(), None).unwrap()
 }
 
-/// With the true signatures and rates (and no skips, so that the task
-/// cannot be complete before its last leaf's frame), the robust model
-/// predicts as the deviation-aware floor, to rounding, on the chair's two
-/// orders: until the frame after which the task may be complete (the floor
-/// then knows the trajectory ends; the model has an end state).
+/// With the true signatures and rates, the robust model predicts as the
+/// deviation-aware floor, to rounding, on the chair's two orders (delays 0
+/// to 2, a horizon of 3 frames, online) at every frame, those after which
+/// the task may be over included: the floor knows that a trajectory ends
+/// with the task, and so does the predictor ([`Ending::WithTask`]). Read as
+/// recordings that may go on after the task ([`Ending::Open`]), the same
+/// model differs from the floor where the task may be over (every later
+/// step skipped), as its end state takes mass.
+///
+/// With swaps, the model ties the insertions after a step done in order
+/// across the task, while a swap drawn at the last step is a step done with
+/// no insertion: the insertions after the last step are a little more
+/// likely in the model (by `1 / (1 - swap)`), so with swaps the two agree
+/// until the task may be complete.
 #[test]
 fn with_the_true_parameters_it_is_the_deviation_aware_floor() {
-    let dev = Deviations { pause: 0.03, repeat: 0.04, skip: 0.0, foreign: 0.02, swap: 0.05 };
-    for file in ["chair.toml", "chair_transfer.toml"] {
+    let skips = Deviations { pause: 0.03, repeat: 0.04, skip: 0.06, foreign: 0.02, swap: 0.0 };
+    let swaps = Deviations { pause: 0.03, repeat: 0.04, skip: 0.0, foreign: 0.02, swap: 0.05 };
+    let mut open_differs = 0;
+    for (dev, file) in [(skips, "chair.toml"), (skips, "chair_transfer.toml"), (swaps, "chair.toml")] {
         let task = load(file);
         let sigs = Signatures::for_task(&task, 5, &mut seed::rng(3)).unwrap();
         let model = TaskHmm::new(&task, &true_leaves(&task, &sigs, Some(true_rates(&dev, 5)))).unwrap();
         assert!(model.is_robust());
         let pred = Predictor::new(model, &file_behaviours(&task), Pooling::PerLeaf).unwrap();
+        assert_eq!(pred.ending(), Ending::WithTask);
+        let open = pred.clone().with_ending(Ending::Open);
         let obs = ObsConfig::new(5).with_deviations(dev);
         let floor = BayesFloor::new(&task, &sigs.for_leaves(&task).unwrap(), &task.behaviours(), &obs).unwrap();
-        let n = task.n_leaves();
-        for t in &simulate_many(&task, &sigs, &obs, 30, 5).unwrap() {
+        let horizon = (pred.horizon(3), floor.horizon(3));
+        for t in &simulate_many(&task, &sigs, &obs, 40, 5).unwrap() {
             let s = seq(&t.frames, 5);
-            for delay in [0, 1, 2] {
-                let (a, b) = (pred.predict(&s, delay).unwrap(), floor.predict(&s, delay).unwrap());
+            // Row r of the frame predicted r + delay: with swaps, up to the
+            // last leaf's frame (after the start row).
+            let rows =
+                |delay: usize| if dev.swap > 0.0 { (task.n_leaves() + 1).saturating_sub(delay) } else { s.len() };
+            let close = |a: &[Vec<f64>], b: &[Vec<f64>], what: &str, delay: usize| {
                 assert_eq!(a.len(), b.len());
-                // Row r predicts frame r + delay; the task can be complete after frame n.
-                for (r, (ra, rb)) in a.iter().zip(&b).enumerate().take((n + 1).saturating_sub(delay)) {
+                for (r, (ra, rb)) in a.iter().zip(b).enumerate().take(rows(delay)) {
                     for (x, y) in ra.iter().zip(rb) {
-                        assert!((x - y).abs() < 1e-9, "{file} delay {delay} row {r}: {x} vs {y}");
+                        assert!((x - y).abs() < 1e-9, "{file} {what} row {r}: {x} vs {y}");
                     }
                 }
+            };
+            for delay in [0, 1, 2] {
+                let b = floor.predict(&s, delay).unwrap();
+                close(&pred.predict(&s, delay).unwrap(), &b, &format!("delay {delay}"), delay);
+                let o = open.predict(&s, delay).unwrap();
+                open_differs +=
+                    o.iter().zip(&b).filter(|(ro, rb)| ro.iter().zip(*rb).any(|(x, y)| (x - y).abs() > 1e-3)).count();
             }
+            close(
+                &pred.predict_within(&s, &horizon.0).unwrap(),
+                &floor.predict_within(&s, &horizon.1).unwrap(),
+                "horizon of 3",
+                3,
+            );
+            let mut online = pred.online(1);
+            let online_rows: Vec<Vec<f64>> = (0..s.len()).map(|i| online.update(s.frame(i)).unwrap()).collect();
+            close(&online_rows[..s.len() - 1], &floor.predict(&s, 1).unwrap(), "online", 1);
         }
     }
+    assert!(open_differs > 20, "{open_differs}");
 }
 
 /// EM on deviating data learns rates near the truth where the frames tell

@@ -540,10 +540,25 @@ class TaskHMM:
         (``False``: explained only as unfinished; a task induced from frames
         shows so where people choose between steps)."""
     def predict_proba(
-        self, X: ArrayLike, lengths: Optional[ArrayLike] = None, delay: int = 1, pooling: str = "auto"
-    ) -> np.ndarray: ...
+        self,
+        X: ArrayLike,
+        lengths: Optional[ArrayLike] = None,
+        delay: int = 1,
+        pooling: str = "auto",
+        ending: str = "task",
+    ) -> np.ndarray:
+        """``P(behaviour at frame t | frames up to t - delay)``. ``ending``
+        (models with deviation states): ``"task"``, a recording ends when the
+        task does (each frame predicted is one of the task, as simulated
+        recordings and the Bayes floor read them); ``"open"``, it may go on
+        after the task (frames due nothing)."""
     def predict_within(
-        self, X: ArrayLike, lengths: Optional[ArrayLike] = None, horizon: int = 1, pooling: str = "auto"
+        self,
+        X: ArrayLike,
+        lengths: Optional[ArrayLike] = None,
+        horizon: int = 1,
+        pooling: str = "auto",
+        ending: str = "task",
     ) -> np.ndarray:
         """``P(behaviour due at one of frames t + 1 ..= t + horizon | frames
         up to t)``, aligned with ``X`` (NaN in the last row of each sequence)."""
@@ -554,8 +569,9 @@ class TaskHMM:
         delay: int = 1,
         threshold: float = 0.5,
         pooling: str = "auto",
+        ending: str = "task",
     ) -> np.ndarray: ...
-    def online(self, delay: int = 1, pooling: str = "auto") -> TaskOnlinePredictor: ...
+    def online(self, delay: int = 1, pooling: str = "auto", ending: str = "task") -> TaskOnlinePredictor: ...
     def save(self, path: Path) -> None:
         """Writes the learned-leaves file of the ``supportive`` command."""
     @staticmethod
