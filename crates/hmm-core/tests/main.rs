@@ -8,6 +8,7 @@ mod fixed;
 mod hmmlearn;
 mod markov;
 mod oracle;
+mod end_states;
 mod silent;
 mod sparse;
 mod sparse_families;

@@ -17,7 +17,7 @@ use proptest::prelude::*;
 /// random non-empty set of edges (silent rows only to emitting states or to
 /// higher silent ones), weights 1 to 4, `g` emission groups, start on the
 /// emitting states.
-fn silent_model(e: usize, s: usize, f: usize) -> impl Strategy<Value = SparseHmm> {
+pub(crate) fn silent_model(e: usize, s: usize, f: usize) -> impl Strategy<Value = SparseHmm> {
     let k = e + s;
     let row = move |i: usize| {
         prop::collection::vec((any::<bool>(), 1u8..=4), k).prop_map(move |v| {
@@ -59,7 +59,7 @@ fn tiny_silent() -> impl Strategy<Value = (SparseHmm, Sequence)> {
 /// Every silent path from emitting state `i` to emitting state `j`: the
 /// edge indices along it (several silent states at most once each, in
 /// increasing order).
-fn paths(m: &SparseHmm, i: usize, j: usize) -> Vec<Vec<usize>> {
+pub(crate) fn paths(m: &SparseHmm, i: usize, j: usize) -> Vec<Vec<usize>> {
     let mut out = Vec::new();
     let mut stack: Vec<(usize, Vec<usize>)> = vec![(i, vec![])];
     while let Some((at, edges)) = stack.pop() {

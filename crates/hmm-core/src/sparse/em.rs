@@ -504,11 +504,17 @@ fn batch_stats_inner<S: Frames>(model: &SparseHmm, seqs: &[S], idx: &[usize]) ->
         let f = model.n_features();
         let mut gg = vec![0.0; g_n * n];
         let mut y = vec![0.0; f * n];
+        // (With end states, the step after each lane's frames holds the end
+        // states only: they emit no frame and get no statistics.)
+        let end = model.structure.end_group;
         for t in 0..t_len {
             gg.fill(0.0);
             let block = &bw.gamma[t * k * n..(t + 1) * k * n];
             for &j in &fw.support[t] {
                 let j = j as usize;
+                if Some(group[j]) == end {
+                    continue;
+                }
                 let g = group[j] as usize;
                 for (a, &v) in gg[g * n..(g + 1) * n].iter_mut().zip(&block[j * n..(j + 1) * n]) {
                     *a += v;
@@ -1076,7 +1082,10 @@ impl SparseHmm {
             }
         }
         let ((model, parameters), stats, trace, stop, e_steps) = best.expect("at least one restart");
-        let empty_groups = (0..model.n_groups()).filter(|&g| stats.occ[g] <= EMPTY).collect();
+        // (The end states' group emits no frame: never empty.)
+        let empty_groups = (0..model.n_groups())
+            .filter(|&g| stats.occ[g] <= EMPTY && model.end_group() != Some(g))
+            .collect();
         Ok(SparseFitResult {
             log_likelihood: stats.loglik,
             iterations: trace.len() - 1,

@@ -94,10 +94,16 @@ pub(crate) struct Emissions {
     pub(crate) strict: Vec<bool>,
 }
 
+/// With end states ([`SparseHmm::with_end_group`]) each lane has one step
+/// more than its frames: on every frame the end group's term is 0 (it
+/// emits no frame), and on the step after the last frame it is the only
+/// group's, 1 (the sequence ends by entering an end state). Every
+/// recursion then runs unchanged over `len + 1` steps.
 #[inline(always)]
 pub(crate) fn emissions<S: Frames>(model: &SparseHmm, seqs: &[&S]) -> Emissions {
     let n = seqs.len();
-    let lens: Vec<usize> = seqs.iter().map(|s| s.len()).collect();
+    let end = model.structure.end_group.map(|g| g as usize);
+    let lens: Vec<usize> = seqs.iter().map(|s| s.len() + usize::from(end.is_some())).collect();
     let t_len = lens.iter().copied().max().unwrap_or(0);
     let (g_n, f) = (model.n_groups(), model.n_features());
     let c = &model.cache;
@@ -136,12 +142,24 @@ pub(crate) fn emissions<S: Frames>(model: &SparseHmm, seqs: &[&S]) -> Emissions 
             shift[t * n + i] = m;
             total[i] += spread;
             bad[i] |= b;
+            if let Some(e) = end {
+                row[e] = 0.0;
+            }
             for (g, &v) in row.iter().enumerate() {
                 bg[(t * g_n + g) * n + i] = v;
             }
         }
+        let mut past = s.len();
+        if let Some(e) = end {
+            // The step after the last frame: only an end state takes it.
+            shift[past * n + i] = 0.0;
+            for g in 0..g_n {
+                bg[(past * g_n + g) * n + i] = f64::from(u8::from(g == e));
+            }
+            past += 1;
+        }
         // Past the end: no evidence.
-        for t in s.len()..t_len {
+        for t in past..t_len {
             shift[t * n + i] = 0.0;
             for g in 0..g_n {
                 bg[(t * g_n + g) * n + i] = 1.0;

@@ -82,7 +82,7 @@ pub use online::SparseOnlineFilter;
 
 /// The structure of a model: which edges exist and which group each state
 /// emits with. Shared (behind an `Arc`) by every model of one EM run.
-#[derive(Debug, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub(crate) struct Structure {
     pub(crate) n_states: usize,
     /// States `0 .. n_emitting` emit a frame; the others are silent.
@@ -100,6 +100,8 @@ pub(crate) struct Structure {
     pub(crate) in_edge: Vec<u32>,
     /// Emission group of each state (`u32::MAX` for a silent state).
     pub(crate) group: Vec<u32>,
+    /// The group of the end states ([`SparseHmm::with_end_group`]).
+    pub(crate) end_group: Option<u32>,
 }
 
 impl Structure {
@@ -537,6 +539,7 @@ impl SparseHmm {
     /// # Errors
     /// None for a valid model in practice; the dense constructor's errors are passed on.
     pub fn to_dense(&self) -> Result<BernoulliHmm, HmmError> {
+        self.no_end_states()?;
         let (k, f) = (self.n_emitting(), self.n_features());
         let mut a = Mat::zeros(k, k);
         for i in 0..k {
@@ -562,6 +565,7 @@ impl SparseHmm {
     /// # Errors
     /// None for a valid model in practice; the dense constructor's errors are passed on.
     pub fn to_hmm(&self) -> Result<Hmm, HmmError> {
+        self.no_end_states()?;
         let k = self.n_emitting();
         let mut a = Mat::zeros(k, k);
         for i in 0..k {
@@ -572,6 +576,54 @@ impl SparseHmm {
         }
         let groups: Vec<usize> = (0..k).map(|s| self.group(s)).collect();
         Hmm::new(self.start[..k].to_vec(), a, self.emission.select(&groups)?)
+    }
+
+    /// A dense model has no end states: [`HmmError::InvalidOption`] naming
+    /// them if this one has.
+    fn no_end_states(&self) -> Result<(), HmmError> {
+        match self.end_group() {
+            Some(g) => Err(HmmError::InvalidOption {
+                option: "end_group",
+                reason: format!("a dense model has no end states (group {g} of this one): leave them out first"),
+            }),
+            None => Ok(()),
+        }
+    }
+
+    /// The model with **end states**: the states of emission group `g`
+    /// emit no frame; a sequence of `T` frames is a path of emitting states
+    /// for its frames that enters an end state right after the last one
+    /// (through silent states, as between two frames). Every likelihood,
+    /// posterior, Viterbi path and EM fit then reads each sequence as
+    /// complete: `P(y) = sum over paths of P(path, y, an end state entered
+    /// after frame T - 1)`, and EM counts the transitions into the end
+    /// states (one passage per sequence: the expected transitions of a
+    /// posterior sum to `T`, not `T - 1`). Group `g`'s emission row is never
+    /// used and never learned. Filters ([`SparseHmm::filter`], the online
+    /// one) read the frames seen so far: an end state takes no mass there
+    /// (it emits no frame), and the end is not known yet.
+    ///
+    /// # Errors
+    /// [`HmmError::InvalidOption`] (`end_group`) for a group that does not
+    /// exist or that no state emits with.
+    pub fn with_end_group(mut self, g: usize) -> Result<Self, HmmError> {
+        let s = &self.structure;
+        if g >= s.n_groups || !s.group.contains(&(g as u32)) {
+            return Err(HmmError::InvalidOption {
+                option: "end_group",
+                reason: format!("group {g} is not one of the {} groups that states emit with", s.n_groups),
+            });
+        }
+        let mut s = (**s).clone();
+        s.end_group = Some(g as u32);
+        self.structure = Arc::new(s);
+        Ok(self)
+    }
+
+    /// The group of the end states ([`SparseHmm::with_end_group`]), if any.
+    #[must_use]
+    pub fn end_group(&self) -> Option<usize> {
+        self.structure.end_group.map(|g| g as usize)
     }
 
     /// The distribution one frame after emitting state `i` (silent states
@@ -832,9 +884,12 @@ impl SparseHmm {
         self.spread_to_states(&row, out);
     }
 
+    /// Per-state log-emissions of a frame from its groups' (`-inf` for the
+    /// silent states and the end states, which emit no frame).
     fn spread_to_states(&self, per_group: &[f64], out: &mut [f64]) {
+        let end = self.structure.end_group;
         for (o, &g) in out.iter_mut().zip(&self.structure.group) {
-            *o = if g == u32::MAX { f64::NEG_INFINITY } else { per_group[g as usize] };
+            *o = if g == u32::MAX || Some(g) == end { f64::NEG_INFINITY } else { per_group[g as usize] };
         }
     }
 }
@@ -870,7 +925,7 @@ impl Structure {
             in_edge[*slot] = e as u32;
             *slot += 1;
         }
-        Self { n_states, n_emitting, n_groups, row_ptr, dest, src, in_ptr, in_edge, group }
+        Self { n_states, n_emitting, n_groups, row_ptr, dest, src, in_ptr, in_edge, group, end_group: None }
     }
 }
 

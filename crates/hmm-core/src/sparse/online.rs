@@ -161,6 +161,10 @@ impl<'m> SparseOnlineFilter<'m> {
     fn advance(&mut self, shift: f64, frame_bad: bool, exact: impl Fn(&mut [f64])) -> Result<&[f64], HmmError> {
         let model = self.model;
         let c = &model.cache;
+        if let Some(e) = model.structure.end_group {
+            // An end state emits no frame.
+            self.b[e as usize] = 0.0;
+        }
         let mut frame_bad = frame_bad;
         let prev = (self.steps > 0).then_some(self.belief.as_slice());
         let (mut norm, mut bad, mut lost) = ([0.0], [frame_bad], [false]);

@@ -12,11 +12,15 @@ use crate::reference::log_sum_exp;
 use crate::{Frames, sparse::SparseHmm};
 
 /// Log-emission of every frame in every state, `T x K` (`-inf` for the
-/// silent states; a frame's missing values marginalised).
+/// silent states; a frame's missing values marginalised). With end states
+/// ([`SparseHmm::with_end_group`]) `T + 1` rows: the end states `-inf` on
+/// every frame, and a last row in which they are 0 and every other state
+/// `-inf` (the sequence ends by entering one).
 #[must_use]
 pub fn log_emissions<S: Frames>(model: &SparseHmm, seq: &S) -> Mat<f64> {
     let k = model.n_states();
-    let mut out = Mat::zeros(seq.len(), k);
+    let end = model.end_group();
+    let mut out = Mat::zeros(seq.len() + usize::from(end.is_some()), k);
     let mut row = vec![0.0; k];
     if let Some(seq) = seq.binary().filter(|_| model.cache.bernoulli) {
         for (t, frame) in seq.frames().enumerate() {
@@ -25,13 +29,22 @@ pub fn log_emissions<S: Frames>(model: &SparseHmm, seq: &S) -> Mat<f64> {
                 out[(t, j)] = v;
             }
         }
-        return out;
+    } else {
+        let mut per_group = Mat::zeros(0, 0);
+        model.emission().log_probs(seq.values().as_ref(), &mut per_group);
+        for t in 0..seq.len() {
+            for j in 0..k {
+                out[(t, j)] = match model.emission_group(j) {
+                    Some(g) if Some(g) != end => per_group[(t, g)],
+                    _ => f64::NEG_INFINITY,
+                };
+            }
+        }
     }
-    let mut per_group = Mat::zeros(0, 0);
-    model.emission().log_probs(seq.values().as_ref(), &mut per_group);
-    for t in 0..seq.len() {
+    if end.is_some() {
+        let t = seq.len();
         for j in 0..k {
-            out[(t, j)] = model.emission_group(j).map_or(f64::NEG_INFINITY, |g| per_group[(t, g)]);
+            out[(t, j)] = if model.emission_group(j) == end { 0.0 } else { f64::NEG_INFINITY };
         }
     }
     out
@@ -43,11 +56,11 @@ pub fn log_emissions<S: Frames>(model: &SparseHmm, seq: &S) -> Mat<f64> {
 /// `t = 0`): `ln P(y_0..t-1, s visited before frame t)`.
 #[must_use]
 pub fn log_forward<S: Frames>(model: &SparseHmm, seq: &S) -> (Mat<f64>, f64) {
-    let (t_len, k) = (seq.len(), model.n_states());
+    let lb = log_emissions(model, seq);
+    let (t_len, k) = (lb.nrows(), model.n_states());
     let s = &model.structure;
     let c = &model.cache;
     let e_n = s.n_emitting;
-    let lb = log_emissions(model, seq);
     let mut la = Mat::from_fn(t_len, k, |_, _| f64::NEG_INFINITY);
     for j in 0..e_n {
         la[(0, j)] = c.log_start[j] + lb[(0, j)];
@@ -77,10 +90,10 @@ pub fn log_forward<S: Frames>(model: &SparseHmm, seq: &S) -> (Mat<f64>, f64) {
 /// frame t)` (`-inf` at `t = 0`).
 #[must_use]
 pub fn log_backward<S: Frames>(model: &SparseHmm, seq: &S) -> Mat<f64> {
-    let (t_len, k) = (seq.len(), model.n_states());
+    let lb = log_emissions(model, seq);
+    let (t_len, k) = (lb.nrows(), model.n_states());
     let s = &model.structure;
     let e_n = s.n_emitting;
-    let lb = log_emissions(model, seq);
     let mut lbeta = Mat::from_fn(t_len, k, |t, j| if j < e_n && t + 1 == t_len { 0.0 } else { f64::NEG_INFINITY });
     let mut terms = Vec::new();
     // `ln` of what the frame at `t` and after give state `j`, reached before it.
@@ -111,12 +124,9 @@ pub fn log_backward<S: Frames>(model: &SparseHmm, seq: &S) -> Mat<f64> {
 /// the log-likelihood. Rows of an impossible sequence are NaN.
 #[must_use]
 pub fn filtered<S: Frames>(model: &SparseHmm, seq: &S) -> (Mat<f64>, f64) {
-    let (mut la, ll) = log_forward(model, seq);
-    for t in 0..la.nrows() {
-        for j in model.n_emitting()..la.ncols() {
-            la[(t, j)] = f64::NEG_INFINITY;
-        }
-    }
+    let (la, ll) = log_forward(model, seq);
+    // The frames' rows only (with end states, not the step after them).
+    let la = Mat::from_fn(seq.len(), la.ncols(), |t, j| if j < model.n_emitting() { la[(t, j)] } else { f64::NEG_INFINITY });
     (crate::reference::normalised_rows(&la), ll)
 }
 
@@ -125,13 +135,17 @@ pub fn filtered<S: Frames>(model: &SparseHmm, seq: &S) -> (Mat<f64>, f64) {
 /// two frames) and the log-likelihood. NaN for an impossible sequence.
 #[must_use]
 pub fn posterior<S: Frames>(model: &SparseHmm, seq: &S) -> (Mat<f64>, Vec<f64>, f64) {
-    let (t_len, k) = (seq.len(), model.n_states());
+    let k = model.n_states();
     let s = &model.structure;
     let e_n = s.n_emitting;
     let (la, ll) = log_forward(model, seq);
     let lbeta = log_backward(model, seq);
     let lb = log_emissions(model, seq);
-    let gamma = Mat::from_fn(t_len, k, |t, j| if j < e_n { (la[(t, j)] + lbeta[(t, j)] - ll).exp() } else { 0.0 });
+    // With end states, one step after the frames (its transitions counted,
+    // its row not a frame's).
+    let t_len = lb.nrows();
+    let gamma =
+        Mat::from_fn(seq.len(), k, |t, j| if j < e_n { (la[(t, j)] + lbeta[(t, j)] - ll).exp() } else { 0.0 });
     let mut xi = vec![0.0; model.n_edges()];
     for t in 0..t_len.saturating_sub(1) {
         for (e, x) in xi.iter_mut().enumerate() {
@@ -152,7 +166,8 @@ pub fn posterior<S: Frames>(model: &SparseHmm, seq: &S) -> (Mat<f64>, Vec<f64>, 
 /// state), as in [`crate::reference::viterbi`] on the same model made dense.
 #[must_use]
 pub fn viterbi<S: Frames>(model: &SparseHmm, seq: &S) -> (Vec<usize>, f64) {
-    let (t_len, k) = (seq.len(), model.n_states());
+    let end = model.end_group();
+    let (t_len, k) = (seq.len() + usize::from(end.is_some()), model.n_states());
     let s = &model.structure;
     let c = &model.cache;
     let e_n = s.n_emitting;
@@ -160,6 +175,12 @@ pub fn viterbi<S: Frames>(model: &SparseHmm, seq: &S) -> (Vec<usize>, f64) {
     let binary = seq.binary().filter(|_| model.cache.bernoulli);
     let mut frame = vec![0.0; seq.n_features()];
     let mut emit = |t: usize, lb: &mut [f64]| match binary {
+        // With end states, the step after the last frame: an end state.
+        _ if t == seq.len() => {
+            for (j, v) in lb.iter_mut().enumerate() {
+                *v = if model.emission_group(j) == end { 0.0 } else { f64::NEG_INFINITY };
+            }
+        }
         Some(b) => model.log_emission_states(b.frame(t), lb),
         None => {
             seq.frame_values(t, &mut frame);
@@ -209,5 +230,7 @@ pub fn viterbi<S: Frames>(model: &SparseHmm, seq: &S) -> (Vec<usize>, f64) {
     for t in (1..t_len).rev() {
         path[t - 1] = back[t * k + path[t]] as usize;
     }
+    // The frames' states (not the end state entered after them).
+    path.truncate(seq.len());
     (path, best)
 }
