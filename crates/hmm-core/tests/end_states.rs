@@ -97,7 +97,8 @@ fn enumerate(m: &SparseHmm, s: &Sequence) -> Enumerated {
             }
             let mut p = m.start()[path[0]] * emit(path[0], 0);
             for u in 1..=t {
-                let q: f64 = links[path[u - 1]][path[u]].iter().map(|r| r.iter().map(|&e| prob[e]).product::<f64>()).sum();
+                let q: f64 =
+                    links[path[u - 1]][path[u]].iter().map(|r| r.iter().map(|&e| prob[e]).product::<f64>()).sum();
                 p *= q * emit(path[u], u);
             }
             prefix[t][path[t]] += p;
@@ -188,9 +189,11 @@ fn end_states_by_hand() {
     assert!((p.expected_transitions[0] - 1.0).abs() < 1e-14 && (p.expected_transitions[1] - 1.0).abs() < 1e-14);
     assert_eq!(ended.viterbi(&two).unwrap().states, vec![0, 0]);
     let three = Sequence::from_rows(&[[1u8], [0], [1]]).unwrap();
-    let cfg = SparseFitConfig::new()
-        .with_max_iterations(1)
-        .with_learn(SparseLearn { start: false, transitions: TransitionLearning::Free, emission: false });
+    let cfg = SparseFitConfig::new().with_max_iterations(1).with_learn(SparseLearn {
+        start: false,
+        transitions: TransitionLearning::Free,
+        emission: false,
+    });
     let fit = ended.fit(&[three], &cfg).unwrap();
     assert!((fit.model.transition(0, 0) - 2.0 / 3.0).abs() < 1e-12, "{}", fit.model.transition(0, 0));
     assert!(fit.empty_groups.is_empty());

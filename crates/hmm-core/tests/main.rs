@@ -3,12 +3,12 @@
 
 mod common;
 mod em;
+mod end_states;
 mod families;
 mod fixed;
 mod hmmlearn;
 mod markov;
 mod oracle;
-mod end_states;
 mod silent;
 mod sparse;
 mod sparse_families;

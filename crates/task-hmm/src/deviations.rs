@@ -364,7 +364,10 @@ pub(crate) type LeafVariances<'a> = (&'a [&'a [f64]], Option<&'a [f64]>);
 /// signatures laid out over `features` (module `family`); with Gaussian
 /// features, their `variances` (the rates then carry [`GaussianRows`]);
 /// the foreign row uniform over each categorical feature's symbols, the
-/// rates' foreign rates for Poisson features.
+/// rates' foreign rates for Poisson features. With `complete`, the end
+/// state emits with a group of its own that hmm-core's engine reads as its
+/// end states ([`hmm_core::SparseHmm::with_end_group`]: recordings end with
+/// the task); otherwise with the pause row (frames after the task).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn layout(
     states: &TaskStates,
@@ -374,6 +377,7 @@ pub(crate) fn layout(
     variances: Option<LeafVariances<'_>>,
     features: &[Feature],
     dev: &DeviationRates,
+    complete: bool,
 ) -> Result<Layout, TaskHmmError> {
     let n_leaves = params.len();
     let f = features.len();
@@ -542,17 +546,22 @@ pub(crate) fn layout(
             edges.extend(row.iter().map(|(j, terms)| (i, *j, terms.clone())));
         }
     }
-    // Emission groups: the leaves, the start row, the pause row, the foreign row.
+    // Emission groups: the leaves, the start row, the pause row, the foreign
+    // row; read as complete recordings, the end state's (its row never used:
+    // the foreign row's values).
     let start_group = n_leaves;
     let pause_group = n_leaves + usize::from(start_row);
     let foreign_group = pause_group + 1;
+    let end_group = if complete { foreign_group + 1 } else { pause_group };
+    let n_groups = foreign_group + 1 + usize::from(complete);
     let groups: Vec<Option<usize>> = hidden
         .iter()
         .map(|h| match *h {
             Hidden::Start { .. } => Some(start_group),
             Hidden::Step { pair, .. } | Hidden::Repeat { pair } | Hidden::SwapSecond { pair, .. } => states.leaf(pair),
             Hidden::SwapFirst { next, .. } => states.leaf(next),
-            Hidden::Pause { .. } | Hidden::End => Some(pause_group),
+            Hidden::Pause { .. } => Some(pause_group),
+            Hidden::End => Some(end_group),
             Hidden::Foreign { .. } => Some(foreign_group),
             Hidden::Begin { .. } => None,
         })
@@ -583,10 +592,10 @@ pub(crate) fn layout(
         }
     }
     if features.iter().all(|&x| x == Feature::Bernoulli) {
-        let means = Mat::from_fn(foreign_group + 1, f, |g, j| {
+        let means = Mat::from_fn(n_groups, f, |g, j| {
             if g < n_leaves {
                 params[g].signature[j]
-            } else if g == foreign_group {
+            } else if g >= foreign_group {
                 FOREIGN_PROBABILITY
             } else if g == pause_group {
                 dev.pause_signature[j]
@@ -594,7 +603,10 @@ pub(crate) fn layout(
                 start_sig.map_or(0.5, |s| s[j])
             }
         });
-        let hmm = SparseHmm::with_silent_states(start, transitions, groups, means)?;
+        let mut hmm = SparseHmm::with_silent_states(start, transitions, groups, means)?;
+        if complete {
+            hmm = hmm.with_end_group(end_group)?;
+        }
         return Ok(Layout {
             hmm,
             hidden,
@@ -633,6 +645,9 @@ pub(crate) fn layout(
     }
     rows.push(&dev.pause_signature);
     rows.push(&foreign);
+    if complete {
+        rows.push(&foreign);
+    }
     let ones = vec![1.0; family::n_gaussian(features)];
     let var: Vec<&[f64]> = match gaussian {
         None => vec![&[]; rows.len()],
@@ -643,11 +658,17 @@ pub(crate) fn layout(
             }
             var.push(&g.pause_variance);
             var.push(&g.foreign_variance);
+            if complete {
+                var.push(&g.foreign_variance);
+            }
             var
         }
     };
     let emission = family::emission_of(features, &rows, &var)?;
-    let hmm = SparseHmm::with_family(start, transitions, groups, emission)?;
+    let mut hmm = SparseHmm::with_family(start, transitions, groups, emission)?;
+    if complete {
+        hmm = hmm.with_end_group(end_group)?;
+    }
     Ok(Layout { hmm, hidden, parameters: ParametricEdges { categoricals, values, edges }, pause_group, foreign_group })
 }
 

@@ -10,7 +10,7 @@ use htm::Task;
 
 use crate::deviations::{self, DeviationRates, GaussianRows, Hidden};
 use crate::family::{self, Family, Feature, MixedSignatures};
-use crate::{TaskHmmError, TaskStates};
+use crate::{Ending, TaskHmmError, TaskStates};
 
 /// What was learned about one leaf.
 #[derive(Debug, Clone, PartialEq)]
@@ -714,6 +714,8 @@ pub struct TaskHmm {
     tied: Vec<Option<TiedEdge>>,
     /// The parameters of the robust model, with its pause and foreign groups.
     robust: Option<(hmm_core::sparse::ParametricEdges, usize, usize)>,
+    /// How its likelihood reads a recording ([`TaskHmm::with_ending`]).
+    ending: Ending,
 }
 
 impl TaskHmm {
@@ -736,13 +738,47 @@ impl TaskHmm {
             })
             .collect::<Result<Vec<_>, _>>()?;
         let states = TaskStates::new(task, leaves.start_row.is_some())?;
-        Self::build(states, leaves.clone(), &params)
+        Self::build(states, leaves.clone(), &params, Ending::Open)
+    }
+
+    /// The model with its likelihood reading recordings as `ending` says,
+    /// for a robust model (the strict one has no state after the task, and
+    /// is returned as it is). [`Ending::Open`] (what [`TaskHmm::new`]
+    /// builds): a recording may stop before the task is over or go on after
+    /// it (the end state emits the pause row). [`Ending::WithTask`]: every
+    /// recording ends with the task; its end state emits no frame, and
+    /// every path ends by entering it after the last frame
+    /// (hmm-core's end states), in the likelihood, EM and decoding: a
+    /// recording cut before the task is over is then explained only by
+    /// skipping the steps left. On recordings that each hold one whole
+    /// task, EM learns each kind's rate near the truth, where the open
+    /// reading lets the pause row take other kinds' frames.
+    ///
+    /// # Errors
+    /// As [`TaskHmm::new`].
+    pub fn with_ending(self, ending: Ending) -> Result<Self, TaskHmmError> {
+        if self.robust.is_none() || ending == self.ending {
+            return Ok(Self { ending, ..self });
+        }
+        let params: Vec<LeafParams> = self
+            .states
+            .leaf_names()
+            .iter()
+            .map(|n| self.leaves.get(n).cloned().expect("the model's own leaves"))
+            .collect();
+        Self::build(self.states, self.leaves, &params, ending)
+    }
+
+    /// How the likelihood reads a recording ([`TaskHmm::with_ending`]).
+    #[must_use]
+    pub fn ending(&self) -> Ending {
+        self.ending
     }
 
     /// The sparse HMM of `states` with the per-leaf `params` (by leaf id):
     /// the robust layout when `leaves` has deviation rates (module
     /// `deviations`), the task's own states otherwise.
-    fn build(states: TaskStates, leaves: Leaves, params: &[LeafParams]) -> Result<Self, TaskHmmError> {
+    fn build(states: TaskStates, leaves: Leaves, params: &[LeafParams], ending: Ending) -> Result<Self, TaskHmmError> {
         // The Gaussian features' variances by leaf id, and the start row's.
         let leaf_var = leaves.variances().map(|v| {
             let by_id: Vec<&[f64]> =
@@ -758,9 +794,10 @@ impl TaskHmm {
                 leaf_var.as_ref().map(|(l, s)| (l.as_slice(), *s)),
                 &leaves.family.features(leaves.n_features),
                 dev,
+                ending == Ending::WithTask,
             )?;
             let robust = Some((lay.parameters, lay.pause_group, lay.foreign_group));
-            return Ok(Self { states, leaves, hmm: lay.hmm, hidden: lay.hidden, tied: Vec::new(), robust });
+            return Ok(Self { states, leaves, hmm: lay.hmm, hidden: lay.hidden, tied: Vec::new(), robust, ending });
         }
         let n_leaves = params.len();
         let (f, d) = (leaves.n_features, leaves.duration_states);
@@ -855,7 +892,7 @@ impl TaskHmm {
                 }
             })
             .collect();
-        Ok(Self { states, leaves, hmm, hidden, tied, robust: None })
+        Ok(Self { states, leaves, hmm, hidden, tied, robust: None, ending })
     }
 
     /// The [`TaskStates`] index of hidden state `k` of [`TaskHmm::hmm`]
@@ -1193,6 +1230,11 @@ pub struct TaskFitConfig {
     /// States for people who deviate from the task, their rates learned by
     /// EM (module `deviations`; default false: the strict model).
     pub deviations: bool,
+    /// How the robust model's likelihood reads the recordings
+    /// ([`TaskHmm::with_ending`]; default [`Ending::Open`]).
+    /// [`Ending::WithTask`] when every recording holds one whole task, as
+    /// simulated ones do: EM then fits the recordings as they were drawn.
+    pub ending: Ending,
     /// The family of the signatures (default Bernoulli, the paper's binary
     /// features). [`SignatureKind::Gaussian`] fits a mean and a variance
     /// per leaf and feature (hmmlearn's default priors on the variances),
@@ -1236,6 +1278,7 @@ impl TaskFitConfig {
             emission_floor: 1e-3,
             parallelism: Par::Seq,
             deviations: false,
+            ending: Ending::Open,
             acceleration: None,
             signatures: SignatureKind::Bernoulli,
             blocks: Vec::new(),
@@ -1334,6 +1377,13 @@ impl TaskFitConfig {
         self.max_iterations = v;
         self
     }
+    /// Sets [`TaskFitConfig::ending`].
+    #[must_use]
+    pub fn with_ending(mut self, v: Ending) -> Self {
+        self.ending = v;
+        self
+    }
+
     /// Sets [`TaskFitConfig::tolerance`].
     #[must_use]
     pub fn with_tolerance(mut self, v: f64) -> Self {
@@ -1523,7 +1573,7 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
     };
     let leaves = Leaves::checked(f, start_sig, d, named, family, trained_on)?;
     let leaves = leaves.with_duration_kind(kind)?.with_deviations(rates0)?;
-    let init = TaskHmm::build(states, leaves, &params)?;
+    let init = TaskHmm::build(states, leaves, &params, cfg.ending)?;
     // The robust model's foreign row stays at its background value; its
     // pause row starts from "a pause shows little" (then is learned).
     let (transitions, fixed, from_model) = match &init.robust {
@@ -1632,7 +1682,7 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
     };
     let leaves = Leaves::checked(f, start_sig, d, learned, family, trained_on)?;
     let leaves = leaves.with_duration_kind(kind)?.with_deviations(rates)?;
-    Ok(TaskFit::of_run(TaskHmm::new(task, &leaves)?, r, unseen_leaves))
+    Ok(TaskFit::of_run(TaskHmm::new(task, &leaves)?.with_ending(cfg.ending)?, r, unseen_leaves))
 }
 
 impl TaskFit {
@@ -1755,7 +1805,7 @@ impl TaskHmm {
         )?
         .with_duration_kind(self.leaves.duration_kind)?
         .with_deviations(Some(rates))?;
-        Ok(TaskFit::of_run(TaskHmm::new(task, &leaves)?, r, Vec::new()))
+        Ok(TaskFit::of_run(TaskHmm::new(task, &leaves)?.with_ending(self.ending)?, r, Vec::new()))
     }
 }
 

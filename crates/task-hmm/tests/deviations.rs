@@ -8,7 +8,7 @@ use hmm_core::{Par, Sequence};
 use htm::Task;
 use labels::BayesFloor;
 use obsgen::{Deviations, Dropout, Features, ObsConfig, Signatures, seed, simulate_many};
-use task_hmm::deviations::{DeviationRates, GaussianRows};
+use task_hmm::deviations::{DeviationRates, GaussianRows, Hidden};
 use task_hmm::{
     Behaviours, Ending, LeafModel, LeafParams, Leaves, Pooling, Predictor, SignatureKind, TaskFitConfig, TaskHmm,
     TaskHmmError, TrainedOn, Variances, fit,
@@ -532,4 +532,66 @@ fn poisson_signatures_with_deviation_states() {
     }
     let file = LeafModel { leaves: r.model.leaves().clone(), behaviours: None };
     assert_eq!(&LeafModel::from_json(&file.to_json()).unwrap().leaves, r.model.leaves());
+}
+
+/// Read as complete recordings ([`Ending::WithTask`]), the robust model's
+/// likelihood of a recording is the open model's times the probability
+/// that the task ends right after its last frame (the filter at the last
+/// frame, one step into the end state, less what was there already); its
+/// filter puts no mass on the end state and its Viterbi path never uses
+/// it.
+#[test]
+fn complete_recordings_end_with_the_task() {
+    let task = load("chair.toml");
+    let sigs = Signatures::for_task(&task, 5, &mut seed::rng(21)).unwrap();
+    let dev = Deviations::uniform(0.2);
+    let open = TaskHmm::new(&task, &true_leaves(&task, &sigs, Some(true_rates(&dev, 5)))).unwrap();
+    assert_eq!(open.ending(), Ending::Open);
+    let complete = open.clone().with_ending(Ending::WithTask).unwrap();
+    assert_eq!(complete.ending(), Ending::WithTask);
+    let h = open.hmm();
+    let end = (0..h.n_states()).find(|&k| open.hidden(k) == Hidden::End).unwrap();
+    let data: Vec<Sequence> = simulate_many(&task, &sigs, &ObsConfig::new(5).with_deviations(dev), 30, 22)
+        .unwrap()
+        .iter()
+        .map(|t| seq(&t.frames, 5))
+        .collect();
+    let (lo, lc) = (open.log_likelihoods(&data, Par::Seq).unwrap(), complete.log_likelihoods(&data, Par::Seq).unwrap());
+    for (s, (o, c)) in data.iter().zip(lo.iter().zip(&lc)) {
+        let f = h.filter(s).unwrap().filtered;
+        let last: Vec<f64> = (0..h.n_states()).map(|j| f[(s.len() - 1, j)]).collect();
+        let ends = h.propagate(&last, 1)[end] - last[end];
+        assert!((c - (o + ends.ln())).abs() < 1e-8 * c.abs(), "{c} vs {} + ln {ends}", o);
+        let fc = complete.hmm().filter(s).unwrap().filtered;
+        assert!((0..s.len()).all(|t| fc[(t, end)] == 0.0));
+        let d = &complete.decode(std::slice::from_ref(s), Par::Seq).unwrap()[0];
+        assert!(d.iter().all(|x| x.kind != "end"));
+    }
+}
+
+/// EM on complete recordings learns each rate near the truth (within
+/// 0.012), where the open reading mixes the kinds up (its pause row takes
+/// foreign frames and skips: here the pause rate 0.057, foreign 0.025,
+/// skip 0.026): chair recordings deviating at 0.2 per step, 0.04 for each
+/// kind.
+#[test]
+fn complete_recordings_teach_the_rates() {
+    let task = load("chair.toml");
+    let sigs = Signatures::for_task(&task, 5, &mut seed::rng(0)).unwrap();
+    let data: Vec<Sequence> =
+        simulate_many(&task, &sigs, &ObsConfig::new(5).with_deviations(Deviations::uniform(0.2)), 500, 1)
+            .unwrap()
+            .iter()
+            .map(|t| seq(&t.frames, 5))
+            .collect();
+    let cfg = TaskFitConfig::new().with_deviations(true).with_restarts(2);
+    let rates = |ending| {
+        let r = fit(&task, &data, &cfg.clone().with_ending(ending)).unwrap();
+        assert_eq!(r.model.ending(), ending);
+        r.model.leaves().deviations().unwrap().per_step()
+    };
+    let off = |r: &[f64; 5]| r.iter().map(|x| (x - 0.04).abs()).fold(0.0, f64::max);
+    let (complete, open) = (rates(Ending::WithTask), rates(Ending::Open));
+    assert!(off(&complete) < 0.012, "{complete:?}");
+    assert!(off(&open) > 0.015 && open[0] > 0.05, "{open:?}");
 }

@@ -1083,9 +1083,8 @@ impl SparseHmm {
         }
         let ((model, parameters), stats, trace, stop, e_steps) = best.expect("at least one restart");
         // (The end states' group emits no frame: never empty.)
-        let empty_groups = (0..model.n_groups())
-            .filter(|&g| stats.occ[g] <= EMPTY && model.end_group() != Some(g))
-            .collect();
+        let empty_groups =
+            (0..model.n_groups()).filter(|&g| stats.occ[g] <= EMPTY && model.end_group() != Some(g)).collect();
         Ok(SparseFitResult {
             log_likelihood: stats.loglik,
             iterations: trace.len() - 1,

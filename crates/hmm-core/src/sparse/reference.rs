@@ -126,7 +126,8 @@ pub fn log_backward<S: Frames>(model: &SparseHmm, seq: &S) -> Mat<f64> {
 pub fn filtered<S: Frames>(model: &SparseHmm, seq: &S) -> (Mat<f64>, f64) {
     let (la, ll) = log_forward(model, seq);
     // The frames' rows only (with end states, not the step after them).
-    let la = Mat::from_fn(seq.len(), la.ncols(), |t, j| if j < model.n_emitting() { la[(t, j)] } else { f64::NEG_INFINITY });
+    let la =
+        Mat::from_fn(seq.len(), la.ncols(), |t, j| if j < model.n_emitting() { la[(t, j)] } else { f64::NEG_INFINITY });
     (crate::reference::normalised_rows(&la), ll)
 }
 
@@ -144,8 +145,7 @@ pub fn posterior<S: Frames>(model: &SparseHmm, seq: &S) -> (Mat<f64>, Vec<f64>, 
     // With end states, one step after the frames (its transitions counted,
     // its row not a frame's).
     let t_len = lb.nrows();
-    let gamma =
-        Mat::from_fn(seq.len(), k, |t, j| if j < e_n { (la[(t, j)] + lbeta[(t, j)] - ll).exp() } else { 0.0 });
+    let gamma = Mat::from_fn(seq.len(), k, |t, j| if j < e_n { (la[(t, j)] + lbeta[(t, j)] - ll).exp() } else { 0.0 });
     let mut xi = vec![0.0; model.n_edges()];
     for t in 0..t_len.saturating_sub(1) {
         for (e, x) in xi.iter_mut().enumerate() {
