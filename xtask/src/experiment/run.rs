@@ -13,7 +13,7 @@ use labels::{
 use obsgen::{DatasetSeeds, Signatures, Trajectory, draw_with_replacement, seed, simulate_many};
 use serde::{Deserialize, Serialize};
 use task_hmm::{
-    Behaviours, Durations, Pooling, Predictor, SignatureInit, SignatureKind, StatePrior, TaskFitConfig, TaskHmm,
+    Behaviours, Durations, Ending, Pooling, Predictor, SignatureInit, SignatureKind, StatePrior, TaskFitConfig, TaskHmm,
 };
 
 use super::config::Config;
@@ -840,7 +840,8 @@ fn task_hmm_scoring<'a>(p: &Prepared, train_labels: &'a [Vec<Vec<bool>>]) -> Tas
 }
 
 /// The fit settings of the task-structured model of run `run` (`robust`:
-/// with states for people who deviate).
+/// with states for people who deviate, whose likelihood reads each
+/// recording as one whole task, as every simulated one is).
 fn task_fit_config(p: &Prepared, run: usize, robust: bool) -> TaskFitConfig {
     let rs = run_seed(p, run);
     let s = &p.cfg.task_hmm;
@@ -854,6 +855,7 @@ fn task_fit_config(p: &Prepared, run: usize, robust: bool) -> TaskFitConfig {
         .with_seed(seed::derive(rs, &[6]))
         .with_init(if s.init == "data" { SignatureInit::Data { frames: s.init_frames } } else { SignatureInit::Random })
         .with_deviations(robust)
+        .with_ending(Ending::WithTask)
         .with_parallelism(Par::Seq)
         .with_signature_blocks(signature_blocks(&p.cfg.family(run), p.cfg.features))
 }
