@@ -39,10 +39,19 @@ enum InitKind {
 /// How `predict` reads a recording to end (`task_hmm::Ending`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 enum EndingArg {
-    /// The recording ends when the task does: a frame predicted is one of the task.
+    /// A recording ends when the task does (it holds one whole task).
     Task,
-    /// The recording may go on after the task (idle frames, due nothing).
+    /// A recording may stop before the task is over or go on after it.
     Open,
+}
+
+impl From<EndingArg> for task_hmm::Ending {
+    fn from(e: EndingArg) -> Self {
+        match e {
+            EndingArg::Task => task_hmm::Ending::WithTask,
+            EndingArg::Open => task_hmm::Ending::Open,
+        }
+    }
 }
 
 #[derive(Subcommand)]
@@ -120,6 +129,12 @@ enum Command {
         /// and swapped steps), their rates learned by EM.
         #[arg(long, requires = "task")]
         deviations: bool,
+        /// With `--deviations`: `task` if every recording holds one whole
+        /// task (EM then fits them as such, and learns each kind's rate
+        /// near the truth), `open` if a recording may stop before the task
+        /// is over or go on after it.
+        #[arg(long, value_enum, default_value = "open", requires = "deviations")]
+        ending: EndingArg,
         /// Most EM iterations.
         #[arg(long, default_value_t = 200)]
         max_iterations: usize,
@@ -497,6 +512,7 @@ fn run(cmd: Command) -> anyhow::Result<()> {
             duration_states,
             no_start_row,
             deviations,
+            ending,
             max_iterations,
             tolerance,
             restarts,
@@ -516,6 +532,7 @@ fn run(cmd: Command) -> anyhow::Result<()> {
                     duration_states: &duration_states,
                     start_row: !no_start_row,
                     deviations,
+                    ending: ending.into(),
                     restarts: restarts.unwrap_or(4),
                     seed,
                     max_iterations,
@@ -680,6 +697,7 @@ fn run(cmd: Command) -> anyhow::Result<()> {
                 duration_states: "auto",
                 start_row: true,
                 deviations: false,
+                ending: task_hmm::Ending::Open,
                 restarts,
                 seed,
                 max_iterations: 200,
@@ -726,11 +744,7 @@ fn run(cmd: Command) -> anyhow::Result<()> {
         }
         Command::Predict { model, behaviours, task, pooling, ending, delay, horizon, threshold, on_error } => {
             let ahead = horizon.map_or(Ahead::Delay(delay), Ahead::Within);
-            let ending = match ending {
-                EndingArg::Task => task_hmm::Ending::WithTask,
-                EndingArg::Open => task_hmm::Ending::Open,
-            };
-            let how = PredictHow { pooling: &pooling, ending, ahead, threshold, on_error };
+            let how = PredictHow { pooling: &pooling, ending: ending.into(), ahead, threshold, on_error };
             predict(&model, behaviours.as_deref(), task.as_deref(), &how)
         }
     }

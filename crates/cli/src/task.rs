@@ -229,6 +229,8 @@ pub struct FitTask<'a> {
     pub duration_states: &'a str,
     pub start_row: bool,
     pub deviations: bool,
+    /// How the robust model reads the recordings.
+    pub ending: task_hmm::Ending,
     pub restarts: usize,
     pub seed: u64,
     pub max_iterations: usize,
@@ -441,6 +443,7 @@ fn fit_setup(a: &FitTask<'_>) -> anyhow::Result<(Data, TaskFitConfig)> {
         .with_tolerance(a.tolerance)
         .with_emission_floor(a.emission_floor)
         .with_deviations(a.deviations)
+        .with_ending(a.ending)
         .with_parallelism(par);
     Ok((data, cfg))
 }

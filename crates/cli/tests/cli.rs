@@ -603,6 +603,57 @@ fn deviations_from_simulate_to_predict() {
         .unwrap();
     let log = String::from_utf8_lossy(&fitted.stderr).into_owned();
     assert!(fitted.status.success() && log.contains("deviations per step: pause"), "{log}");
+    // Read as recordings that each hold one whole task: the library's fit
+    // with `Ending::WithTask` (to EM's tolerance), not the open one's;
+    // `--ending` needs `--deviations`.
+    let whole = dir.join("whole.json");
+    let run = bin()
+        .arg("fit")
+        .arg(&data)
+        .arg("--task")
+        .arg(&chair)
+        .args(["--deviations", "--ending", "task", "--restarts", "2", "--max-iterations", "30", "-o"])
+        .arg(&whole)
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let task = htm::load(&std::fs::read_to_string(&chair).unwrap(), "chair.toml", |inc, _| {
+        Ok((std::fs::read_to_string(tasks().join(inc)).unwrap(), inc.to_owned()))
+    })
+    .unwrap();
+    let seqs: Vec<hmm_core::Sequence> = std::fs::read_to_string(&data)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .fold(Vec::<(String, Vec<u8>)>::new(), |mut acc, l| {
+            let cols: Vec<&str> = l.split(',').collect();
+            let frame = cols[2..7].iter().map(|x| x.parse::<u8>().unwrap());
+            match acc.last_mut() {
+                Some((id, v)) if id == cols[0] => v.extend(frame),
+                _ => acc.push((cols[0].to_owned(), frame.collect())),
+            }
+            acc
+        })
+        .into_iter()
+        .map(|(_, v)| hmm_core::Sequence::new(5, v).unwrap())
+        .collect();
+    let cfg = task_hmm::TaskFitConfig::new()
+        .with_deviations(true)
+        .with_ending(task_hmm::Ending::WithTask)
+        .with_restarts(2)
+        .with_max_iterations(30);
+    let lib = task_hmm::fit(&task, &seqs, &cfg).unwrap();
+    let file = task_hmm::LeafModel::from_json(&std::fs::read_to_string(&whole).unwrap()).unwrap();
+    let (a, b) = (file.leaves.deviations().unwrap().per_step(), lib.model.leaves().deviations().unwrap().per_step());
+    assert!(a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-3), "{a:?} vs {b:?}");
+    assert_ne!(
+        file.leaves.deviations(),
+        task_hmm::LeafModel::from_json(&std::fs::read_to_string(&leaves).unwrap()).unwrap().leaves.deviations()
+    );
+    bad(
+        bin().arg("fit").arg(&data).arg("--task").arg(&chair).args(["--ending", "task", "-o"]).arg(&whole),
+        "--deviations",
+    );
     ok(bin().arg("label").arg(&leaves).arg(&data).arg("--task").arg(&chair).arg("-o").arg(&labeled).output().unwrap());
     let decoded = ok(bin().arg("decode").arg(&labeled).arg(&data).arg("--task").arg(&chair).output().unwrap());
     let frames: usize = decoded.lines().skip(1).map(|l| l.split(',').nth(3).unwrap().split(' ').count()).sum();

@@ -585,8 +585,12 @@ fn warn(py: Python<'_>, msg: &str) -> PyResult<()> {
 impl TaskHMM {
     /// Fits the model of `task` to unlabeled frames by EM (transitions from
     /// the tree; signatures, and durations with `duration_states`, learned).
+    /// `ending` (with `deviations=True`): "open" (a recording may stop
+    /// before the task is over or go on after it) or "task" (every
+    /// recording holds one whole task, as simulated ones do: EM fits them as
+    /// such and learns each kind's rate near the truth).
     #[staticmethod]
-    #[pyo3(signature = (task, X, lengths=None, start_row=true, duration_states=None, n_restarts=4, random_state=0, n_iter=200, tol=1e-7, emission_floor=1e-3, n_jobs=1, deviations=false, emission="bernoulli"))]
+    #[pyo3(signature = (task, X, lengths=None, start_row=true, duration_states=None, n_restarts=4, random_state=0, n_iter=200, tol=1e-7, emission_floor=1e-3, n_jobs=1, deviations=false, emission="bernoulli", ending="open"))]
     #[allow(non_snake_case, clippy::too_many_arguments)]
     fn fit(
         task: &Task,
@@ -602,7 +606,9 @@ impl TaskHMM {
         n_jobs: i64,
         deviations: bool,
         emission: &str,
+        ending: &str,
     ) -> PyResult<Self> {
+        let ending = ending_of(ending)?;
         if !(0.0..0.5).contains(&emission_floor) {
             return Err(value_error(format!("emission_floor = {emission_floor} must be in [0, 0.5)")));
         }
@@ -624,6 +630,7 @@ impl TaskHMM {
             .with_tolerance(tol)
             .with_emission_floor(emission_floor)
             .with_deviations(deviations)
+            .with_ending(ending)
             .with_parallelism(if n_jobs == 1 { Par::Seq } else { Par::rayon(n_jobs.max(0) as usize) });
         let t = task.inner.clone();
         let r = with_frames!(X.py(), &frames, |x| task_hmm::fit(&t, x, &cfg)).map_err(err)?;
@@ -1028,12 +1035,16 @@ impl TaskHMM {
                 )));
             }
         };
-        let ending = match ending {
-            "task" => task_hmm::Ending::WithTask,
-            "open" => task_hmm::Ending::Open,
-            other => return Err(value_error(format!("ending = {other:?}; expected \"task\" or \"open\""))),
-        };
-        Ok(Predictor::new((*self.model).clone(), b, pooling).map_err(err)?.with_ending(ending))
+        Ok(Predictor::new((*self.model).clone(), b, pooling).map_err(err)?.with_ending(ending_of(ending)?))
+    }
+}
+
+/// `"task"` or `"open"` as a [`task_hmm::Ending`].
+fn ending_of(ending: &str) -> PyResult<task_hmm::Ending> {
+    match ending {
+        "task" => Ok(task_hmm::Ending::WithTask),
+        "open" => Ok(task_hmm::Ending::Open),
+        other => Err(value_error(format!("ending = {other:?}; expected \"task\" or \"open\""))),
     }
 }
 

@@ -525,6 +525,12 @@ def test_the_robust_task_model_learns_rates_and_decodes_deviations():
         np.testing.assert_allclose([got[b] for b in task.behaviours], P_open[t + 1], rtol=0, atol=1e-9)
     with pytest.raises(ValueError, match="ending"):
         labeled.predict_proba(Xt, Lt, ending="later")
+    # Fitted as recordings that each hold one whole task: other rates, still a rate per kind.
+    whole = sp.TaskHMM.fit(task, X, lengths, deviations=True, n_restarts=2, n_iter=40, ending="task")
+    assert set(whole.deviations) == set(rates) and whole.deviations != rates
+    assert 0.05 < sum(whole.deviations.values()) < 0.3, whole.deviations
+    with pytest.raises(ValueError, match="ending"):
+        sp.TaskHMM.fit(task, X, lengths, deviations=True, ending="later")
     online = labeled.online()
     assert online.deviation() is None
     for frame in Xt[: Lt[0]]:

@@ -458,12 +458,16 @@ class TaskHMM:
         n_jobs: int = 1,
         deviations: bool = False,
         emission: str = "bernoulli",
+        ending: str = "open",
     ) -> "TaskHMM":
         """EM on unlabeled frames (``duration_states=None`` or ``"auto"``: chosen
         from the data; a number of duration states per leaf, 0 for one frame
         per leaf; ``"phases:P"``: P phases per leaf, for long leaves).
         ``deviations=True``: the robust model, with states for pauses, repeats,
-        foreign actions, skipped and swapped steps, their rates learned by EM.
+        foreign actions, skipped and swapped steps, their rates learned by EM;
+        with ``ending="task"`` every recording is read as one whole task (as
+        simulated ones are: each kind's rate is then learned near the truth),
+        with ``"open"`` it may stop before the task is over or go on after it.
         ``emission="gaussian"``: continuous features, a mean and a variance per
         leaf and feature (the robust model too: a Gaussian pause row, the
         data's marginal as the foreign row). ``emission="categorical"``:
