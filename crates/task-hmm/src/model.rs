@@ -1701,6 +1701,10 @@ impl TaskFit {
     }
 }
 
+/// The least value each deviation rate and stay starts from when a robust
+/// model is adapted to another person ([`TaskHmm::adapt_deviations`]).
+const ADAPT_FLOOR: f64 = 1e-3;
+
 impl TaskHmm {
     /// Re-fits a robust model's deviation rates to unlabeled `sequences` of
     /// another person doing the same task (`task`, the model's own): the
@@ -1747,7 +1751,7 @@ impl TaskHmm {
         sequences: &[S],
         cfg: &TaskFitConfig,
     ) -> Result<TaskFit, TaskHmmError> {
-        let Some((spec, pause, _)) = &self.robust else {
+        let Some(dev) = self.leaves.deviations.as_ref().filter(|_| self.robust.is_some()) else {
             return Err(TaskHmmError::NotRobust { task: self.task().to_owned() });
         };
         if sequences.is_empty() {
@@ -1764,7 +1768,23 @@ impl TaskHmm {
                 ),
             });
         }
-        let fixed: Vec<usize> = (0..self.hmm.n_groups()).filter(|g| g != pause).collect();
+        // A rate EM drove to 0 on the training data (skips, on clean
+        // recordings read as complete) would stay 0 under EM, and a frame
+        // that needs it would be impossible: the adaptation starts every rate
+        // and every stay at least at `ADAPT_FLOOR`.
+        let mut floored = dev.clone();
+        for r in [&mut floored.skip, &mut floored.swap, &mut floored.pause, &mut floored.repeat, &mut floored.foreign] {
+            *r = r.max(ADAPT_FLOOR);
+        }
+        for s in &mut floored.stay {
+            *s = s.clamp(ADAPT_FLOOR, 1.0 - ADAPT_FLOOR);
+        }
+        let start =
+            TaskHmm::new(task, &self.leaves.clone().with_deviations(Some(floored))?)?.with_ending(self.ending)?;
+        let Some((spec, pause, _)) = &start.robust else {
+            return Err(TaskHmmError::NotRobust { task: self.task().to_owned() });
+        };
+        let fixed: Vec<usize> = (0..start.hmm.n_groups()).filter(|g| g != pause).collect();
         let sparse_cfg = SparseFitConfig::new()
             .with_max_iterations(cfg.max_iterations)
             .with_tolerance(cfg.tolerance)
@@ -1779,7 +1799,7 @@ impl TaskHmm {
             .with_fixed_groups(fixed)
             .with_parallelism(cfg.parallelism)
             .with_acceleration(cfg.acceleration.unwrap_or(Acceleration::Squarem));
-        let r = self.hmm.fit(sequences, &sparse_cfg).map_err(|e| self.explain_error(e, sequences))?;
+        let r = start.hmm.fit(sequences, &sparse_cfg).map_err(|e| start.explain_error(e, sequences))?;
         // Emission group `l` is the model's leaf `l`.
         let names = self.states.leaf_names();
         let (f, d) = (self.leaves.n_features, self.leaves.duration_states);

@@ -595,3 +595,29 @@ fn complete_recordings_teach_the_rates() {
     assert!(off(&complete) < 0.012, "{complete:?}");
     assert!(off(&open) > 0.015 && open[0] > 0.05, "{open:?}");
 }
+
+/// Fitted on clean recordings read as complete, a robust model learns
+/// almost no skips (EM with acceleration can land on exactly 0, as here by
+/// hand); adapted to a person who skips steps, it starts every rate above 0
+/// (EM could not move a rate of 0, and a recording with a step missing
+/// would be impossible) and learns them.
+#[test]
+fn a_complete_model_adapts_to_a_person_who_skips() {
+    let task = load("chair.toml");
+    let sigs = Signatures::for_task(&task, 5, &mut seed::rng(31)).unwrap();
+    let to_seqs = |obs: &ObsConfig, n, s| -> Vec<Sequence> {
+        simulate_many(&task, &sigs, obs, n, s).unwrap().iter().map(|t| seq(&t.frames, 5)).collect()
+    };
+    let cfg = TaskFitConfig::new().with_deviations(true).with_ending(Ending::WithTask).with_restarts(1);
+    let clean = fit(&task, &to_seqs(&ObsConfig::new(5), 200, 32), &cfg.clone().with_max_iterations(60)).unwrap();
+    let mut rates = clean.model.leaves().deviations().unwrap().clone();
+    assert!(rates.skip < 1e-3);
+    rates.skip = 0.0;
+    let leaves = clean.model.leaves().clone().with_deviations(Some(rates)).unwrap();
+    let none = TaskHmm::new(&task, &leaves).unwrap().with_ending(Ending::WithTask).unwrap();
+    let skipper = ObsConfig::new(5).with_deviations(Deviations { skip: 0.2, ..Deviations::NONE });
+    let adapted = none.adapt_deviations(&task, &to_seqs(&skipper, 50, 33), &cfg).unwrap();
+    assert_eq!(adapted.model.ending(), Ending::WithTask);
+    let skip = adapted.model.leaves().deviations().unwrap().skip;
+    assert!((skip - 0.2).abs() < 0.06, "{skip}");
+}
