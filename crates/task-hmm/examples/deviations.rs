@@ -3,8 +3,10 @@
 //! step (shared by the five kinds) in the test trajectories and
 //! `--train-rate` in the training ones: errors per test trajectory on both
 //! orders, 10 demos, and how well the robust model detects inserted frames.
+//! `--complete`: the robust model fitted on the training recordings read as
+//! complete (`Ending::WithTask`; otherwise open).
 //!
-//! `cargo run --release -p task-hmm --example deviations -- [--rate 0.1] [--train-rate 0.1] [--runs 3] [--test 100]`
+//! `cargo run --release -p task-hmm --example deviations -- [--rate 0.1] [--train-rate 0.1] [--runs 3] [--test 100] [--complete]`
 #![allow(clippy::print_stdout)]
 
 use std::time::Instant;
@@ -74,7 +76,10 @@ fn main() {
         let mut k = 0;
         for robust in [false, true] {
             let t0 = Instant::now();
-            let cfg = TaskFitConfig::new().with_seed(run).with_deviations(robust);
+            let mut cfg = TaskFitConfig::new().with_seed(run).with_deviations(robust);
+            if args.iter().any(|a| a == "--complete") {
+                cfg = cfg.with_ending(task_hmm::Ending::WithTask);
+            }
             let fitted = fit(&train, &seqs, &cfg).expect("fits");
             let secs = t0.elapsed().as_secs_f64();
             let b = Behaviours::estimate(&fitted.model, names.clone(), &demos, Default::default(), Default::default())
