@@ -6,7 +6,8 @@
 //!
 //! * its **transition structure**: dense ([`Hmm`], a `K x K` matrix) or
 //!   sparse ([`SparseHmm`], module [`sparse`]: a list of allowed edges per
-//!   state, emission rows tied over groups of states, silent states; cost
+//!   state, emission rows tied over groups of states, silent states, end
+//!   states for sequences read as complete; cost
 //!   growing with the edges and the states each frame can reach, and
 //!   Baum-Welch that keeps the structure: transitions fixed, free on the
 //!   edges, tied per group, or parametric);

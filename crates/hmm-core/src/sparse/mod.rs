@@ -27,6 +27,9 @@
 //!   fixed (EM leaves them alone), learned on the allowed edges, or learned
 //!   as one **tied self-transition** per group of states
 //!   ([`TransitionLearning`]);
+//! * **end states** ([`SparseHmm::with_end_group`]): sequences read as
+//!   complete, each path ending by entering one after the last frame, in
+//!   every likelihood, posterior, Viterbi path and EM fit;
 //! * [`SparseHmm::to_dense`] and [`SparseHmm::from_dense`], exact conversions.
 //!
 //! Numerics are those of the dense engine: scaled recursions with per-step
