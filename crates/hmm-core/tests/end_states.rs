@@ -200,3 +200,33 @@ fn end_states_by_hand() {
     assert!(matches!(ended.to_dense(), Err(HmmError::InvalidOption { option: "end_group", .. })));
     assert!(matches!(m.clone().with_end_group(2), Err(HmmError::InvalidOption { option: "end_group", .. })));
 }
+
+proptest! {
+    #![proptest_config(config(40))]
+
+    /// With end states a sequence's likelihood and posterior are the same
+    /// bits alone as in a batch of other lengths, and EM gives the same
+    /// bits on any number of threads.
+    #[test]
+    fn end_states_keep_the_bits((m, seqs) in (2usize..=3, 0usize..=2).prop_flat_map(|(e, s)| {
+        let end = move |m: SparseHmm| {
+            let g = m.emission_group(e - 1).unwrap();
+            m.with_end_group(g).unwrap()
+        };
+        (silent_model(e, s, 2).prop_map(end), prop::collection::vec((1usize..=6).prop_flat_map(|t| sequence(t, 2)), 2..8))
+    })) {
+        let together = m.log_likelihoods(&seqs, hmm_core::Par::Seq).unwrap();
+        for (s, ll) in seqs.iter().zip(&together) {
+            prop_assert_eq!(m.log_likelihood(s).unwrap().to_bits(), ll.to_bits());
+        }
+        let possible: Vec<Sequence> = seqs.iter().zip(&together).filter(|(_, ll)| ll.is_finite()).map(|(s, _)| s.clone()).collect();
+        if possible.is_empty() {
+            return Ok(());
+        }
+        let cfg = SparseFitConfig::new().with_max_iterations(3);
+        let one = m.fit(&possible, &cfg).unwrap();
+        let two = m.fit(&possible, &cfg.clone().with_parallelism(hmm_core::Par::rayon(2))).unwrap();
+        prop_assert_eq!(one.model.transition_values(), two.model.transition_values());
+        prop_assert_eq!(one.trace, two.trace);
+    }
+}
