@@ -9,14 +9,11 @@
 //! `cargo run --release -p task-hmm --example complete_reading -- [RATE]`
 #![allow(clippy::print_stdout)]
 
+mod common;
+
 use hmm_core::{Par, Sequence};
 use obsgen::{Deviations, ObsConfig, Signatures, seed, simulate_many};
 use task_hmm::{TaskFitConfig, TaskHmm, deviations::Hidden, fit};
-fn load(name: &str) -> htm::Task {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/tasks");
-    let text = std::fs::read_to_string(dir.join(name)).unwrap();
-    htm::load(&text, name, |inc, _| Ok((std::fs::read_to_string(dir.join(inc)).unwrap(), inc.to_owned()))).unwrap()
-}
 /// The summed open and complete log-likelihoods of `seqs` under `m`.
 fn complete(m: &TaskHmm, seqs: &[Sequence]) -> (f64, f64) {
     let h = m.hmm();
@@ -36,37 +33,14 @@ fn complete(m: &TaskHmm, seqs: &[Sequence]) -> (f64, f64) {
 }
 fn main() {
     let rate: f64 = std::env::args().nth(1).and_then(|v| v.parse().ok()).unwrap_or(0.2);
-    let task = load("chair.toml");
+    let task = common::load("chair.toml");
     let obs = ObsConfig::new(5).with_deviations(Deviations::uniform(rate));
     for run in 0..3u64 {
         let sigs = Signatures::for_tasks(&[&task], 5, &mut seed::rng(seed::derive(run, &[0]))).unwrap();
         let data = simulate_many(&task, &sigs, &obs, 500, seed::derive(run, &[1])).unwrap();
         let seqs: Vec<Sequence> = data.iter().map(|t| Sequence::new(5, t.frames.clone()).unwrap()).collect();
         let fitted = fit(&task, &seqs, &TaskFitConfig::new().with_seed(run).with_deviations(true)).unwrap();
-        let named = task
-            .leaves()
-            .iter()
-            .map(|l| {
-                (l.name.clone(), task_hmm::LeafParams { signature: sigs.get(&l.name).unwrap().to_vec(), stay: vec![] })
-            })
-            .collect();
-        let d = obs.deviations;
-        let done = 1.0 - d.skip - d.swap;
-        let rates = task_hmm::deviations::DeviationRates {
-            skip: d.skip,
-            swap: d.swap,
-            pause: d.pause / done,
-            repeat: d.repeat / done,
-            foreign: d.foreign / done,
-            stay: [1e-6; 4],
-            pause_signature: vec![obsgen::IDLE_PROBABILITY; 5],
-            gaussian: None,
-            foreign_rates: None,
-        };
-        let truth = task_hmm::Leaves::new(5, Some(vec![1e-3; 5]), 0, named, fitted.model.leaves().trained_on().clone())
-            .unwrap()
-            .with_deviations(Some(rates))
-            .unwrap();
+        let truth = common::true_leaves(&task, &sigs, &obs.deviations, fitted.model.leaves().trained_on().clone());
         let oracle = TaskHmm::new(&task, &truth).unwrap();
         let (lo, lc) = complete(&oracle, &seqs);
         let (fo, fc) = complete(&fitted.model, &seqs);

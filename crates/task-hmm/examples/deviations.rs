@@ -9,21 +9,14 @@
 //! `cargo run --release -p task-hmm --example deviations -- [--rate 0.1] [--train-rate 0.1] [--runs 3] [--test 100] [--complete]`
 #![allow(clippy::print_stdout)]
 
+mod common;
+
 use std::time::Instant;
 
 use hmm_core::{Par, Sequence};
 use labels::{BayesFloor, Decision, count_errors};
 use obsgen::{Deviations, ObsConfig, Signatures, seed, simulate_many};
 use task_hmm::{Behaviours, Pooling, Predictor, TaskFitConfig, TaskHmm, fit};
-
-fn load(name: &str) -> htm::Task {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/tasks");
-    let text = std::fs::read_to_string(dir.join(name)).expect("task file");
-    htm::load(&text, name, |inc, _| {
-        Ok((std::fs::read_to_string(dir.join(inc)).expect("included file"), inc.to_owned()))
-    })
-    .expect("a valid task")
-}
 
 fn errors(pred: &[Vec<f64>], labels: &[Vec<bool>], delay: usize) -> usize {
     let offers: Vec<Vec<bool>> = pred.iter().map(|p| Decision::Threshold(0.5).decide(p)).collect();
@@ -41,8 +34,8 @@ fn main() {
     };
     let (rate, train_rate) = (value("--rate", 0.1), value("--train-rate", 0.1));
     let (runs, n_test) = (value("--runs", 3.0) as u64, value("--test", 100.0) as usize);
-    let train = load("chair.toml");
-    let other = load("chair_transfer.toml");
+    let train = common::load("chair.toml");
+    let other = common::load("chair_transfer.toml");
     let names = train.behaviours();
     let test_obs = ObsConfig::new(5).with_deviations(Deviations::uniform(rate));
     let train_obs = ObsConfig::new(5).with_deviations(Deviations::uniform(train_rate));
@@ -142,35 +135,9 @@ fn main() {
         // Detection by the robust model with the true parameters: what the
         // frames allow at best, nearly.
         let truth_leaves = {
-            let named = train
-                .leaves()
-                .iter()
-                .map(|l| {
-                    (
-                        l.name.clone(),
-                        task_hmm::LeafParams { signature: sigs.get(&l.name).expect("sig").to_vec(), stay: vec![] },
-                    )
-                })
-                .collect();
             let fitted =
                 fit(&train, &seqs, &TaskFitConfig::new().with_deviations(true).with_max_iterations(0)).expect("fits");
-            let d = test_obs.deviations;
-            let done = 1.0 - d.skip - d.swap;
-            let rates = task_hmm::deviations::DeviationRates {
-                skip: d.skip,
-                swap: d.swap,
-                pause: d.pause / done,
-                repeat: d.repeat / done,
-                foreign: d.foreign / done,
-                stay: [1e-6; 4],
-                pause_signature: vec![obsgen::IDLE_PROBABILITY; 5],
-                gaussian: None,
-                foreign_rates: None,
-            };
-            task_hmm::Leaves::new(5, Some(vec![1e-3; 5]), 0, named, fitted.model.leaves().trained_on().clone())
-                .expect("leaves")
-                .with_deviations(Some(rates))
-                .expect("rates")
+            common::true_leaves(&train, &sigs, &test_obs.deviations, fitted.model.leaves().trained_on().clone())
         };
         let oracle = TaskHmm::new(&train, &truth_leaves).expect("model");
         let test = simulate_many(&train, &sigs, &test_obs, n_test, seed::derive(run, &[2, 1])).expect("test");

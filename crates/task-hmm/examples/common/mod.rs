@@ -1,4 +1,5 @@
-//! What the tree-learning examples share.
+//! What the examples share (each uses a part of it).
+#![allow(dead_code)]
 
 use std::collections::BTreeMap;
 
@@ -26,4 +27,41 @@ pub fn distribution(t: &htm::Task) -> BTreeMap<Vec<String>, f64> {
 /// probability (to 1e-9).
 pub fn same_law(got: &BTreeMap<Vec<String>, f64>, truth: &BTreeMap<Vec<String>, f64>) -> bool {
     got.len() == truth.len() && got.iter().all(|(k, p)| truth.get(k).is_some_and(|q| (p - q).abs() < 1e-9))
+}
+
+/// The robust model's leaves with the true parameters of `task`: the
+/// signatures `sigs`, one frame per leaf, the start row, and the rates of
+/// obsgen's `dev` (insertions given a step done in order, one frame each),
+/// the idle row as the pause row.
+pub fn true_leaves(
+    task: &htm::Task,
+    sigs: &obsgen::Signatures,
+    dev: &obsgen::Deviations,
+    trained_on: task_hmm::TrainedOn,
+) -> task_hmm::Leaves {
+    let f = sigs.n_features();
+    let named = task
+        .leaves()
+        .iter()
+        .map(|l| {
+            let signature = sigs.get(&l.name).expect("a signature per leaf").to_vec();
+            (l.name.clone(), task_hmm::LeafParams { signature, stay: vec![] })
+        })
+        .collect();
+    let done = 1.0 - dev.skip - dev.swap;
+    let rates = task_hmm::deviations::DeviationRates {
+        skip: dev.skip,
+        swap: dev.swap,
+        pause: dev.pause / done,
+        repeat: dev.repeat / done,
+        foreign: dev.foreign / done,
+        stay: [1e-6; 4],
+        pause_signature: vec![obsgen::IDLE_PROBABILITY; f],
+        gaussian: None,
+        foreign_rates: None,
+    };
+    task_hmm::Leaves::new(f, Some(vec![1e-3; f]), 0, named, trained_on)
+        .expect("leaves")
+        .with_deviations(Some(rates))
+        .expect("rates")
 }
