@@ -12,8 +12,8 @@
 mod common;
 
 use hmm_core::{Par, Sequence};
-use obsgen::{Deviations, ObsConfig, Signatures, seed, simulate_many};
-use task_hmm::{TaskFitConfig, TaskHmm, deviations::Hidden, fit};
+use obsgen::{Deviations, ObsConfig};
+use task_hmm::{TaskHmm, deviations::Hidden};
 /// The summed open and complete log-likelihoods of `seqs` under `m`.
 fn complete(m: &TaskHmm, seqs: &[Sequence]) -> (f64, f64) {
     let h = m.hmm();
@@ -36,12 +36,7 @@ fn main() {
     let task = common::load("chair.toml");
     let obs = ObsConfig::new(5).with_deviations(Deviations::uniform(rate));
     for run in 0..3u64 {
-        let sigs = Signatures::for_tasks(&[&task], 5, &mut seed::rng(seed::derive(run, &[0]))).unwrap();
-        let data = simulate_many(&task, &sigs, &obs, 500, seed::derive(run, &[1])).unwrap();
-        let seqs: Vec<Sequence> = data.iter().map(|t| Sequence::new(5, t.frames.clone()).unwrap()).collect();
-        let fitted = fit(&task, &seqs, &TaskFitConfig::new().with_seed(run).with_deviations(true)).unwrap();
-        let truth = common::true_leaves(&task, &sigs, &obs.deviations, fitted.model.leaves().trained_on().clone());
-        let oracle = TaskHmm::new(&task, &truth).unwrap();
+        let (_, seqs, fitted, oracle) = common::robust_run(&task, &obs, run);
         let (lo, lc) = complete(&oracle, &seqs);
         let (fo, fc) = complete(&fitted.model, &seqs);
         println!(

@@ -11,8 +11,7 @@
 mod common;
 
 use hmm_core::{Par, Sequence};
-use obsgen::{Deviations, ObsConfig, Signatures, seed, simulate_many};
-use task_hmm::{TaskFitConfig, TaskHmm, fit};
+use obsgen::{Deviations, ObsConfig, seed, simulate_many};
 fn main() {
     let rate = 0.1;
     let task = common::load("chair.toml");
@@ -21,12 +20,7 @@ fn main() {
     let mut scored: [Vec<(f64, bool)>; 2] = [Vec::new(), Vec::new()];
     let mut vit = [[0usize; 3]; 2];
     for run in 0..3u64 {
-        let sigs = Signatures::for_tasks(&[&task], 5, &mut seed::rng(seed::derive(run, &[0]))).unwrap();
-        let data = simulate_many(&task, &sigs, &obs, 500, seed::derive(run, &[1])).unwrap();
-        let seqs: Vec<Sequence> = data.iter().map(|t| Sequence::new(5, t.frames.clone()).unwrap()).collect();
-        let fitted = fit(&task, &seqs, &TaskFitConfig::new().with_seed(run).with_deviations(true)).unwrap();
-        let truth = common::true_leaves(&task, &sigs, &obs.deviations, fitted.model.leaves().trained_on().clone());
-        let oracle = TaskHmm::new(&task, &truth).unwrap();
+        let (sigs, _, fitted, oracle) = common::robust_run(&task, &obs, run);
         let test = simulate_many(&task, &sigs, &obs, 200, seed::derive(run, &[2, 1])).unwrap();
         for (mi, m) in [&fitted.model, &oracle].into_iter().enumerate() {
             let ins: Vec<bool> =
