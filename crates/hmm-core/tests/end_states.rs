@@ -7,7 +7,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use crate::common::*;
-use crate::silent::{paths, silent_model};
+use crate::silent::{paths, posterior_and_viterbi_as, silent_model};
 use hmm_core::sparse::{SparseFitConfig, SparseLearn, TransitionLearning};
 use hmm_core::{HmmError, Mat, Sequence, SparseHmm, sparse};
 use proptest::prelude::*;
@@ -130,24 +130,9 @@ proptest! {
             prop_assert!(impossible);
             return Ok(());
         }
-        let p = m.posterior(&s).unwrap();
-        let (g_ref, xi_ref, _) = sparse::reference::posterior(&m, &s);
-        prop_assert_eq!(p.smoothed.nrows(), s.len());
-        for t in 0..s.len() {
-            for j in 0..m.n_states() {
-                let want = if j < e_n { b.gamma[t][j] } else { 0.0 };
-                prop_assert!((p.smoothed[(t, j)] - want).abs() < 1e-10, "gamma {t} {j}");
-                prop_assert!((g_ref[(t, j)] - want).abs() < 1e-10, "reference gamma {t} {j}");
-            }
-        }
-        for e in 0..m.n_edges() {
-            prop_assert!((p.expected_transitions[e] - b.xi[e]).abs() < 1e-10, "edge {e}: {} vs {}", p.expected_transitions[e], b.xi[e]);
-            prop_assert!((xi_ref[e] - b.xi[e]).abs() < 1e-10, "reference edge {e}");
-        }
+        posterior_and_viterbi_as(&m, &s, &b.gamma, &b.xi, b.best)?;
         let v = m.viterbi(&s).unwrap();
-        prop_assert!((v.log_probability - b.best).abs() < 1e-10, "{} vs {}", v.log_probability, b.best);
-        prop_assert_eq!(v.states.len(), s.len());
-        prop_assert!(v.states.iter().all(|&j| j < e_n && m.emission_group(j) != m.end_group()));
+        prop_assert!(v.states.iter().all(|&j| m.emission_group(j) != m.end_group()));
         let f = m.filter(&s).unwrap().filtered;
         let mut online = m.online();
         for t in 0..s.len() {

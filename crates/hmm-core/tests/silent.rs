@@ -151,6 +151,45 @@ fn enumerate(m: &SparseHmm, s: &Sequence) -> Enumerated {
     Enumerated { loglik: total.ln(), gamma, xi, best: best.ln() }
 }
 
+/// The posterior (smoothed marginals and expected edge counts, by the
+/// engine and by the log-space reference) and the Viterbi path's
+/// log-probability of `s` under `m` against brute force: `gamma[t][j]` of
+/// the emitting states (0 on the silent ones), `xi` per edge, `best`; the
+/// path is one emitting state per frame.
+pub(crate) fn posterior_and_viterbi_as(
+    m: &SparseHmm,
+    s: &Sequence,
+    gamma: &[Vec<f64>],
+    xi: &[f64],
+    best: f64,
+) -> Result<(), TestCaseError> {
+    let e_n = m.n_emitting();
+    let p = m.posterior(s).unwrap();
+    let (g_ref, xi_ref, _) = sparse::reference::posterior(m, s);
+    prop_assert_eq!(p.smoothed.nrows(), s.len());
+    for t in 0..s.len() {
+        for j in 0..m.n_states() {
+            let want = if j < e_n { gamma[t][j] } else { 0.0 };
+            prop_assert!((p.smoothed[(t, j)] - want).abs() < 1e-10, "gamma {t} {j}");
+            prop_assert!((g_ref[(t, j)] - want).abs() < 1e-10, "reference gamma {t} {j}");
+        }
+    }
+    for e in 0..m.n_edges() {
+        prop_assert!(
+            (p.expected_transitions[e] - xi[e]).abs() < 1e-10,
+            "edge {e}: {} vs {}",
+            p.expected_transitions[e],
+            xi[e]
+        );
+        prop_assert!((xi_ref[e] - xi[e]).abs() < 1e-10, "reference edge {e}");
+    }
+    let v = m.viterbi(s).unwrap();
+    prop_assert!((v.log_probability - best).abs() < 1e-10, "{} vs {best}", v.log_probability);
+    prop_assert_eq!(v.states.len(), s.len());
+    prop_assert!(v.states.iter().all(|&j| j < e_n));
+    Ok(())
+}
+
 proptest! {
     #![proptest_config(config(300))]
 
@@ -165,22 +204,7 @@ proptest! {
         let ll = m.log_likelihood(&s).unwrap();
         prop_assert!((ll - b.loglik).abs() < 1e-10, "{ll} vs {}", b.loglik);
         prop_assert!((sparse::reference::log_forward(&m, &s).1 - b.loglik).abs() < 1e-10);
-        let p = m.posterior(&s).unwrap();
-        let (g_ref, xi_ref, _) = sparse::reference::posterior(&m, &s);
-        for t in 0..s.len() {
-            for j in 0..m.n_states() {
-                let want = if j < e_n { b.gamma[t][j] } else { 0.0 };
-                prop_assert!((p.smoothed[(t, j)] - want).abs() < 1e-10, "gamma {t} {j}");
-                prop_assert!((g_ref[(t, j)] - want).abs() < 1e-10, "reference gamma {t} {j}");
-            }
-        }
-        for e in 0..m.n_edges() {
-            prop_assert!((p.expected_transitions[e] - b.xi[e]).abs() < 1e-10, "edge {e}: {} vs {}", p.expected_transitions[e], b.xi[e]);
-            prop_assert!((xi_ref[e] - b.xi[e]).abs() < 1e-10, "reference edge {e}");
-        }
-        let v = m.viterbi(&s).unwrap();
-        prop_assert!((v.log_probability - b.best).abs() < 1e-10, "{} vs {}", v.log_probability, b.best);
-        prop_assert!(v.states.iter().all(|&j| j < e_n));
+        posterior_and_viterbi_as(&m, &s, &b.gamma, &b.xi, b.best)?;
         let dense = m.to_dense().unwrap();
         prop_assert_eq!(dense.n_states(), e_n);
         prop_assert!((dense.log_likelihood(&s).unwrap() - b.loglik).abs() < 1e-10);
