@@ -726,19 +726,15 @@ impl TaskHmm {
     /// [`TaskHmmError::UnknownLeaf`] for a leaf of `task` that `leaves` has
     /// no parameters for; [`TaskHmmError::TooManyStates`].
     pub fn new(task: &Task, leaves: &Leaves) -> Result<Self, TaskHmmError> {
-        let params = task
-            .leaves()
-            .iter()
-            .map(|l| {
-                leaves.get(&l.name).cloned().ok_or_else(|| TaskHmmError::UnknownLeaf {
-                    task: task.name().to_owned(),
-                    leaf: l.name.clone(),
-                    trained_on: leaves.trained_on.task.clone(),
-                })
-            })
-            .collect::<Result<Vec<_>, _>>()?;
+        Self::reading(task, leaves, Ending::Open)
+    }
+
+    /// [`TaskHmm::new`] with its likelihood reading recordings as `ending`
+    /// says ([`TaskHmm::with_ending`]), built once.
+    fn reading(task: &Task, leaves: &Leaves, ending: Ending) -> Result<Self, TaskHmmError> {
+        let params = leaf_params(task.name(), task.leaves().iter().map(|l| &l.name), leaves)?;
         let states = TaskStates::new(task, leaves.start_row.is_some())?;
-        Self::build(states, leaves.clone(), &params, Ending::Open)
+        Self::build(states, leaves.clone(), &params, ending)
     }
 
     /// The model with its likelihood reading recordings as `ending` says,
@@ -760,12 +756,7 @@ impl TaskHmm {
         if self.robust.is_none() || ending == self.ending {
             return Ok(Self { ending, ..self });
         }
-        let params: Vec<LeafParams> = self
-            .states
-            .leaf_names()
-            .iter()
-            .map(|n| self.leaves.get(n).cloned().expect("the model's own leaves"))
-            .collect();
+        let params = leaf_params(self.states.task(), self.states.leaf_names(), &self.leaves)?;
         Self::build(self.states, self.leaves, &params, ending)
     }
 
@@ -1682,7 +1673,7 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
     };
     let leaves = Leaves::checked(f, start_sig, d, learned, family, trained_on)?;
     let leaves = leaves.with_duration_kind(kind)?.with_deviations(rates)?;
-    Ok(TaskFit::of_run(TaskHmm::new(task, &leaves)?.with_ending(cfg.ending)?, r, unseen_leaves))
+    Ok(TaskFit::of_run(TaskHmm::reading(task, &leaves, cfg.ending)?, r, unseen_leaves))
 }
 
 impl TaskFit {
@@ -1699,6 +1690,28 @@ impl TaskFit {
             unseen_leaves,
         }
     }
+}
+
+/// The parameters in `leaves` of the leaves `names` of task `task` (by
+/// leaf id).
+///
+/// # Errors
+/// [`TaskHmmError::UnknownLeaf`] for a leaf `leaves` has none for.
+fn leaf_params<'a>(
+    task: &str,
+    names: impl IntoIterator<Item = &'a String>,
+    leaves: &Leaves,
+) -> Result<Vec<LeafParams>, TaskHmmError> {
+    names
+        .into_iter()
+        .map(|name| {
+            leaves.get(name).cloned().ok_or_else(|| TaskHmmError::UnknownLeaf {
+                task: task.to_owned(),
+                leaf: name.clone(),
+                trained_on: leaves.trained_on.task.clone(),
+            })
+        })
+        .collect()
 }
 
 /// The least value each deviation rate and stay starts from when a robust
@@ -1779,8 +1792,7 @@ impl TaskHmm {
         for s in &mut floored.stay {
             *s = s.clamp(ADAPT_FLOOR, 1.0 - ADAPT_FLOOR);
         }
-        let start =
-            TaskHmm::new(task, &self.leaves.clone().with_deviations(Some(floored))?)?.with_ending(self.ending)?;
+        let start = TaskHmm::reading(task, &self.leaves.clone().with_deviations(Some(floored))?, self.ending)?;
         let Some((spec, pause, _)) = &start.robust else {
             return Err(TaskHmmError::NotRobust { task: self.task().to_owned() });
         };
@@ -1825,7 +1837,7 @@ impl TaskHmm {
         )?
         .with_duration_kind(self.leaves.duration_kind)?
         .with_deviations(Some(rates))?;
-        Ok(TaskFit::of_run(TaskHmm::new(task, &leaves)?.with_ending(self.ending)?, r, Vec::new()))
+        Ok(TaskFit::of_run(TaskHmm::reading(task, &leaves, self.ending)?, r, Vec::new()))
     }
 }
 
