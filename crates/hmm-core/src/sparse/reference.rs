@@ -42,12 +42,22 @@ pub fn log_emissions<S: Frames>(model: &SparseHmm, seq: &S) -> Mat<f64> {
         }
     }
     if end.is_some() {
-        let t = seq.len();
-        for j in 0..k {
-            out[(t, j)] = if model.emission_group(j) == end { 0.0 } else { f64::NEG_INFINITY };
+        let mut last = vec![0.0; k];
+        end_step(model, &mut last);
+        for (j, &v) in last.iter().enumerate() {
+            out[(seq.len(), j)] = v;
         }
     }
     out
+}
+
+/// The log-emissions of the step after the last frame of a model with end
+/// states: 0 for the end states, `-inf` for every other state.
+fn end_step(model: &SparseHmm, out: &mut [f64]) {
+    let end = model.end_group();
+    for (j, v) in out.iter_mut().enumerate() {
+        *v = if model.emission_group(j) == end { 0.0 } else { f64::NEG_INFINITY };
+    }
 }
 
 /// Log forward variables `ln P(y_0..t, H_t = k)`, `T x K`, and the
@@ -176,11 +186,7 @@ pub fn viterbi<S: Frames>(model: &SparseHmm, seq: &S) -> (Vec<usize>, f64) {
     let mut frame = vec![0.0; seq.n_features()];
     let mut emit = |t: usize, lb: &mut [f64]| match binary {
         // With end states, the step after the last frame: an end state.
-        _ if t == seq.len() => {
-            for (j, v) in lb.iter_mut().enumerate() {
-                *v = if model.emission_group(j) == end { 0.0 } else { f64::NEG_INFINITY };
-            }
-        }
+        _ if t == seq.len() => end_step(model, lb),
         Some(b) => model.log_emission_states(b.frame(t), lb),
         None => {
             seq.frame_values(t, &mut frame);
