@@ -460,10 +460,11 @@ impl Predictor {
     /// The predictor of `model` (of any task built from the learned leaves)
     /// with `behaviours`, pooled as `pooling` says.
     ///
-    /// # Errors
-    /// As [`Behaviours::table`].
     /// Predictions read recordings as ending with the task
     /// ([`Ending::WithTask`]; [`Predictor::with_ending`]).
+    ///
+    /// # Errors
+    /// As [`Behaviours::table`].
     pub fn new(model: TaskHmm, behaviours: &Behaviours, pooling: Pooling) -> Result<Self, TaskHmmError> {
         let (table, pooling) = behaviours.table(&model, pooling)?;
         Ok(Self { model, table, pooling, end: None, ending: Ending::Open }.with_ending(Ending::WithTask))
