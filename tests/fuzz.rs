@@ -169,7 +169,11 @@ fn models() -> &'static (String, String, String) {
             task_hmm::StatePrior::Estimated,
         )
         .unwrap();
-        let leaves = task_hmm::LeafModel { leaves: fitted.model.leaves().clone(), behaviours: Some(b) };
+        let leaves = task_hmm::LeafModel {
+            leaves: fitted.model.leaves().clone(),
+            behaviours: Some(b),
+            ending: fitted.model.ending(),
+        };
         (hmm.to_json(), bm.to_json(), leaves.to_json())
     })
 }

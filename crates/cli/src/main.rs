@@ -124,16 +124,21 @@ enum Command {
         /// With `--task`: the data have no all-zero start row.
         #[arg(long, requires = "task")]
         no_start_row: bool,
-        /// With `--task`: the robust model, with states for people who
-        /// deviate from the task (pauses, repeats, foreign actions, skipped
-        /// and swapped steps), their rates learned by EM.
+        /// With `--task`: the strict model, whose paths are exactly the
+        /// trajectories the task allows. Without it, the robust model: states
+        /// for people who deviate from the task (pauses, repeats, foreign
+        /// actions, skipped and swapped steps), their rates learned by EM.
         #[arg(long, requires = "task")]
+        strict: bool,
+        /// The robust model (the default with `--task`; kept for scripts).
+        #[arg(long, hide = true, requires = "task", conflicts_with = "strict")]
         deviations: bool,
-        /// With `--deviations`: `task` if every recording holds one whole
-        /// task (EM then fits them as such, and learns each kind's rate
-        /// near the truth), `open` if a recording may stop before the task
-        /// is over or go on after it.
-        #[arg(long, value_enum, default_value = "open", requires = "deviations")]
+        /// With `--task`, the robust model: `task` (the default, as `predict`
+        /// reads recordings) if every recording holds one whole task (EM then
+        /// fits them as such, and learns each kind's rate near the truth),
+        /// `open` if a recording may stop before the task is over or go on
+        /// after it.
+        #[arg(long, value_enum, default_value = "task", requires = "task", conflicts_with = "strict")]
         ending: EndingArg,
         /// Most EM iterations.
         #[arg(long, default_value_t = 200)]
@@ -511,7 +516,7 @@ fn run(cmd: Command) -> anyhow::Result<()> {
             task: Some(task_path),
             duration_states,
             no_start_row,
-            deviations,
+            strict,
             ending,
             max_iterations,
             tolerance,
@@ -531,7 +536,7 @@ fn run(cmd: Command) -> anyhow::Result<()> {
                     output: &output,
                     duration_states: &duration_states,
                     start_row: !no_start_row,
-                    deviations,
+                    deviations: !strict,
                     ending: ending.into(),
                     restarts: restarts.unwrap_or(4),
                     seed,

@@ -41,7 +41,8 @@ fn model_on(leaves: &LeafModel, task: &htm::Task, model_path: &Path, task_path: 
     for w in leaves.leaves.transfer_warnings(task) {
         eprintln!("warning: {w}");
     }
-    let m = TaskHmm::new(task, &leaves.leaves)
+    let m = leaves
+        .laid_out_on(task)
         .map_err(|e| input_error(&display(task_path), None, format!("{e} (leaves from {})", display(model_path))))?;
     Ok(m)
 }
@@ -248,7 +249,7 @@ pub fn fit(a: &FitTask<'_>, task_path: &Path) -> anyhow::Result<()> {
     let r = with_data!(&data, |x| task_hmm::fit(&task, x, &cfg))
         .map_err(|e| input_error(&display(a.data), None, e.to_string()))?;
     report_fit(&r);
-    let file = LeafModel { leaves: r.model.leaves().clone(), behaviours: None };
+    let file = LeafModel { leaves: r.model.leaves().clone(), behaviours: None, ending: r.model.ending() };
     write_atomic(a.output, |w| Ok(w.write_all(file.to_json().as_bytes())?))
 }
 
@@ -332,7 +333,7 @@ pub fn induce_task(
     );
     warn_unfinished(got.unfinished, decoded.len(), name);
     let text = got.task.to_toml();
-    let leaves = LeafModel { leaves: m.leaves().clone(), behaviours: None }.to_json();
+    let leaves = LeafModel { leaves: m.leaves().clone(), behaviours: None, ending: m.ending() }.to_json();
     if let Some(path) = leaves_output {
         write_atomic(path, |w| Ok(w.write_all(leaves.as_bytes())?))?;
     }
@@ -491,7 +492,7 @@ pub fn adapt(a: &AdaptTask<'_>) -> anyhow::Result<()> {
     })?;
     eprintln!("adapted in {} iterations: {:?}", r.iterations, r.stop);
     print_rates(&r.model);
-    let file = LeafModel { leaves: r.model.leaves().clone(), behaviours: leaves.behaviours };
+    let file = LeafModel { leaves: r.model.leaves().clone(), behaviours: leaves.behaviours, ending: r.model.ending() };
     write_atomic(a.output, |w| Ok(w.write_all(file.to_json().as_bytes())?))
 }
 
@@ -521,7 +522,7 @@ pub fn label(model: &Path, demos: &Path, task_path: &Path, state_prior: &str, ou
     if !b.unvisited().is_empty() {
         eprintln!("leaves no demo visited (they take each behaviour's frequency): {}", b.unvisited().join(", "));
     }
-    let file = LeafModel { leaves: leaves.leaves, behaviours: Some(b) };
+    let file = LeafModel { leaves: leaves.leaves, behaviours: Some(b), ending: leaves.ending };
     write_atomic(output, |w| Ok(w.write_all(file.to_json().as_bytes())?))
 }
 

@@ -397,8 +397,15 @@ fn task_model_fits_labels_and_transfers() {
         let v: serde_json::Value = serde_json::from_str(line).unwrap();
         assert_eq!(v["step"], t, "answer {i}: {v}");
         if t < offline.len() {
+            // The robust model (the default fit): the online filter's
+            // rounding, not the batch's.
             for (u, name) in names.iter().enumerate() {
-                assert_eq!(v["probabilities"][name].as_f64().unwrap(), offline[t][u], "answer {i} {name}");
+                let got = v["probabilities"][name].as_f64().unwrap();
+                assert!(
+                    (got - offline[t][u]).abs() <= 1e-12 * offline[t][u],
+                    "answer {i} {name}: {got} {}",
+                    offline[t][u]
+                );
             }
         }
     }
@@ -438,7 +445,9 @@ fn task_model_with_phase_durations() {
         Ok((std::fs::read_to_string(tasks().join(inc)).unwrap(), inc.to_owned()))
     })
     .unwrap();
-    let model = task_hmm::TaskHmm::new(&task, &file.leaves).unwrap();
+    // The robust model by default, read as the file says (complete recordings).
+    assert_eq!(file.ending, task_hmm::Ending::WithTask);
+    let model = file.laid_out_on(&task).unwrap();
     let text = std::fs::read_to_string(&data).unwrap();
     let mut frames: Vec<Vec<u8>> = vec![Vec::new(); 6];
     for line in text.lines().skip(1) {
@@ -597,22 +606,23 @@ fn deviations_from_simulate_to_predict() {
         .arg(&data)
         .arg("--task")
         .arg(&chair)
-        .args(["--deviations", "--restarts", "2", "--max-iterations", "30", "-o"])
+        .args(["--ending", "open", "--restarts", "2", "--max-iterations", "30", "-o"])
         .arg(&leaves)
         .output()
         .unwrap();
     let log = String::from_utf8_lossy(&fitted.stderr).into_owned();
     assert!(fitted.status.success() && log.contains("deviations per step: pause"), "{log}");
-    // Read as recordings that each hold one whole task: the library's fit
-    // with `Ending::WithTask` (to EM's tolerance), not the open one's;
-    // `--ending` needs `--deviations`.
+    // Read as recordings that each hold one whole task (the default): the
+    // library's fit with `Ending::WithTask` (to EM's tolerance), not the
+    // open one's; `--ending` is the robust model's (it conflicts with
+    // `--strict`).
     let whole = dir.join("whole.json");
     let run = bin()
         .arg("fit")
         .arg(&data)
         .arg("--task")
         .arg(&chair)
-        .args(["--deviations", "--ending", "task", "--restarts", "2", "--max-iterations", "30", "-o"])
+        .args(["--restarts", "2", "--max-iterations", "30", "-o"])
         .arg(&whole)
         .output()
         .unwrap();
@@ -637,11 +647,7 @@ fn deviations_from_simulate_to_predict() {
         .into_iter()
         .map(|(_, v)| hmm_core::Sequence::new(5, v).unwrap())
         .collect();
-    let cfg = task_hmm::TaskFitConfig::new()
-        .with_deviations(true)
-        .with_ending(task_hmm::Ending::WithTask)
-        .with_restarts(2)
-        .with_max_iterations(30);
+    let cfg = task_hmm::TaskFitConfig::new().with_restarts(2).with_max_iterations(30);
     let lib = task_hmm::fit(&task, &seqs, &cfg).unwrap();
     let file = task_hmm::LeafModel::from_json(&std::fs::read_to_string(&whole).unwrap()).unwrap();
     let (a, b) = (file.leaves.deviations().unwrap().per_step(), lib.model.leaves().deviations().unwrap().per_step());
@@ -651,8 +657,12 @@ fn deviations_from_simulate_to_predict() {
         task_hmm::LeafModel::from_json(&std::fs::read_to_string(&leaves).unwrap()).unwrap().leaves.deviations()
     );
     bad(
-        bin().arg("fit").arg(&data).arg("--task").arg(&chair).args(["--ending", "task", "-o"]).arg(&whole),
-        "--deviations",
+        bin().arg("fit").arg(&data).arg("--task").arg(&chair).args(["--strict", "--ending", "task", "-o"]).arg(&whole),
+        "--strict",
+    );
+    bad(
+        bin().arg("fit").arg(&data).arg("--task").arg(&chair).args(["--strict", "--deviations", "-o"]).arg(&whole),
+        "--strict",
     );
     ok(bin().arg("label").arg(&leaves).arg(&data).arg("--task").arg(&chair).arg("-o").arg(&labeled).output().unwrap());
     let decoded = ok(bin().arg("decode").arg(&labeled).arg(&data).arg("--task").arg(&chair).output().unwrap());
@@ -726,8 +736,8 @@ fn adapt_refits_the_rates_to_another_person() {
     let fit = |out: &std::path::Path, robust: bool| -> String {
         let mut c = bin();
         c.arg("fit").arg(&clean).arg("--task").arg(&chair).args(["--restarts", "1", "--max-iterations", "30"]);
-        if robust {
-            c.arg("--deviations");
+        if !robust {
+            c.arg("--strict");
         }
         let o = c.arg("-o").arg(out).output().unwrap();
         assert!(o.status.success());
@@ -1161,7 +1171,8 @@ fn induce_builds_a_tree_over_learned_leaves() {
     };
     sim(&t, "300", &train);
     sim(&o, "40", &data);
-    ok(bin().arg("fit").arg(&train).arg("--task").arg(&t).arg("-o").arg(&leaves).output().unwrap());
+    // The strict model, as `induce --n-leaves` fits (scored against it below).
+    ok(bin().arg("fit").arg(&train).arg("--task").arg(&t).arg("--strict").arg("-o").arg(&leaves).output().unwrap());
     let out = bin()
         .arg("induce")
         .arg(&data)

@@ -88,7 +88,7 @@ impl Task {
     /// every order of `leaf_1` ... `leaf_n`, then rounds of the tree built
     /// up over the leaves just learned and a fit on it, while the
     /// likelihood rises. Returns `(task, model)`: the tree found (Sequential
-    /// and Parallel nodes) and the `TaskHMM` fitted on it (no behaviours:
+    /// and Parallel nodes) and the strict `TaskHMM` fitted on it (no behaviours:
     /// `label` them from demos). `n_leaves`: a count, or a pair `(lo, hi)`
     /// of counts to choose from by the Bayesian information criterion
     /// (`task_hmm::induce_leaf_count`: from `lo` up, stopping once two
@@ -111,7 +111,7 @@ impl Task {
     ) -> PyResult<(Self, TaskHMM)> {
         let kind = signature_kind(emission)?;
         let frames = TaskFrames::of(X, lengths, kind != SignatureKind::Bernoulli)?;
-        let cfg = TaskFitConfig::new()
+        let cfg = TaskFitConfig::strict()
             .with_signature_blocks(signature_blocks(emission, frames.n_features())?)
             .with_restarts(n_restarts.max(1))
             .with_seed(random_state)
@@ -585,12 +585,14 @@ fn warn(py: Python<'_>, msg: &str) -> PyResult<()> {
 impl TaskHMM {
     /// Fits the model of `task` to unlabeled frames by EM (transitions from
     /// the tree; signatures, and durations with `duration_states`, learned).
-    /// `ending` (with `deviations=True`): "open" (a recording may stop
-    /// before the task is over or go on after it) or "task" (every
-    /// recording holds one whole task, as simulated ones do: EM fits them as
-    /// such and learns each kind's rate near the truth).
+    /// `deviations` (default true): the robust model, with deviation
+    /// states; false: the strict one. `ending` (with `deviations=True`):
+    /// "task" (the default: every recording holds one whole task, as
+    /// simulated ones do; EM fits them as such and learns each kind's rate
+    /// near the truth) or "open" (a recording may stop before the task is
+    /// over or go on after it).
     #[staticmethod]
-    #[pyo3(signature = (task, X, lengths=None, start_row=true, duration_states=None, n_restarts=4, random_state=0, n_iter=200, tol=1e-7, emission_floor=1e-3, n_jobs=1, deviations=false, emission="bernoulli", ending="open"))]
+    #[pyo3(signature = (task, X, lengths=None, start_row=true, duration_states=None, n_restarts=4, random_state=0, n_iter=200, tol=1e-7, emission_floor=1e-3, n_jobs=1, deviations=true, emission="bernoulli", ending="task"))]
     #[allow(non_snake_case, clippy::too_many_arguments)]
     fn fit(
         task: &Task,
@@ -747,7 +749,9 @@ impl TaskHMM {
         for w in self.model.leaves().transfer_warnings(&task.inner) {
             warn(py, &w.to_string())?;
         }
-        let m = Inner::new(&task.inner, self.model.leaves()).map_err(err)?;
+        let m = Inner::new(&task.inner, self.model.leaves())
+            .and_then(|m| m.with_ending(self.model.ending()))
+            .map_err(err)?;
         Ok(Self { model: Arc::new(m), behaviours: self.behaviours.clone() })
     }
 
@@ -985,7 +989,11 @@ impl TaskHMM {
     /// Saves the learned-leaves file of the `supportive` command.
     fn save(&self, path: std::path::PathBuf) -> PyResult<()> {
         let path = &*path.to_string_lossy();
-        let f = LeafModel { leaves: self.model.leaves().clone(), behaviours: self.behaviours.as_deref().cloned() };
+        let f = LeafModel {
+            leaves: self.model.leaves().clone(),
+            behaviours: self.behaviours.as_deref().cloned(),
+            ending: self.model.ending(),
+        };
         convert::write_file(path, &f.to_json())
     }
 
@@ -999,7 +1007,7 @@ impl TaskHMM {
         for w in f.leaves.transfer_warnings(&task.inner) {
             warn(py, &w.to_string())?;
         }
-        let m = Inner::new(&task.inner, &f.leaves).map_err(err)?;
+        let m = f.laid_out_on(&task.inner).map_err(err)?;
         Ok(Self { model: Arc::new(m), behaviours: f.behaviours.map(Arc::new) })
     }
 

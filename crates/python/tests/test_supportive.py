@@ -166,7 +166,8 @@ def test_model_files_round_trip_with_the_command(tmp_path):
     subprocess.run([supportive_bin(), "fit", str(tmp_path / "data.csv"), "--task", str(TASKS / "chair.toml"),
                     "--restarts", "1", "-o", str(tmp_path / "leaves.json")], capture_output=True, check=True)
     th = sp.TaskHMM.load(str(tmp_path / "leaves.json"), task)
-    assert th.n_states == 73 and th.behaviours is None
+    # The robust model by default (deviation states: 533 states, 73 strict).
+    assert th.n_states == 533 and th.deviations is not None and th.behaviours is None
     th.label(X[:39], [13, 13, 13], Y[:39], task.behaviours).save(str(tmp_path / "labeled.json"))
     out = subprocess.run([supportive_bin(), "score", str(tmp_path / "labeled.json"), str(tmp_path / "data.csv"),
                           "--task", str(TASKS / "chair_transfer.toml")], capture_output=True, text=True, check=True)
@@ -250,7 +251,7 @@ def test_task_hmm_transfers():
     other = sp.Task.load(str(TASKS / "chair_transfer.toml"))
     X, lengths, Y = sp.simulate(chair, 300, seed=5)
     th = sp.TaskHMM.fit(chair, X, lengths).label(X[:39], [13, 13, 13], Y[:39], chair.behaviours)
-    assert th.n_states == 73 and set(th.signatures) == set(chair.leaves)
+    assert th.n_states == 533 and set(th.signatures) == set(chair.leaves)
     moved = th.on(other)
     Xt, lt, Yt = sp.simulate(other, 40, seed=5)
     P = moved.predict_proba(Xt, lt)
@@ -264,7 +265,7 @@ def test_task_hmm_transfers():
     for t in range(13):
         p = online.update(Xt[t])
         if t < 12:
-            np.testing.assert_array_equal([p[b] for b in chair.behaviours], P[t + 1])
+            np.testing.assert_allclose([p[b] for b in chair.behaviours], P[t + 1], rtol=1e-12)
     assert moved.decode(Xt[:13])[0] is None
     # Without the other order's file: its tree found from 30 of its
     # unlabeled trajectories, the same predictions.
@@ -272,14 +273,14 @@ def test_task_hmm_transfers():
     found, moves = th.rearrange(chair, Xu, lu, name="found")
     assert found.name == "found" and moves == ["chair: sequential [assemble_top, mount_legs]"], moves
     assert int(found.trajectory_count) == int(other.trajectory_count)
-    np.testing.assert_array_equal(th.on(found).predict_proba(Xt, lt), P)
+    np.testing.assert_allclose(th.on(found).predict_proba(Xt, lt), P, rtol=1e-12)
     # With no tree at all: built up over the leaves from every order of
     # them, from 50 unlabeled trajectories; the same predictions.
     Xi, li, _ = sp.simulate(other, 50, seed=5)
     built, steps = th.induce_tree(Xi, li, name="built")
     assert built.name == "built" and len(steps) >= 8, steps
     assert int(built.trajectory_count) == int(other.trajectory_count)
-    np.testing.assert_array_equal(th.on(built).predict_proba(Xt, lt), P)
+    np.testing.assert_allclose(th.on(built).predict_proba(Xt, lt), P, rtol=1e-12)
     # A tree that tells leg 1 apart from the other legs: a warning names them.
     parts = (TASKS / "chair_parts.toml").read_text()
     broken = sp.Task.from_toml("root = \"c\"\n" + parts + "[nodes.c]\nsequential = [\"mount_leg_1\", \"rest\"]\n"
@@ -300,8 +301,8 @@ def test_task_induced_from_frames_alone():
     task, model = sp.Task.induce(X, lengths, n_leaves=6, name="found", random_state=2)
     assert task.name == "found" and sorted(task.leaves) == [f"leaf_{i}" for i in range(1, 7)]
     assert int(task.trajectory_count) == int(truth.trajectory_count)
-    # As probable as the true tree's own fit.
-    fitted = sp.TaskHMM.fit(truth, X, lengths, random_state=2)
+    # As probable as the true tree's own fit (the strict model, as induced).
+    fitted = sp.TaskHMM.fit(truth, X, lengths, random_state=2, deviations=False)
     assert abs(model.score(X, lengths) - fitted.score(X, lengths)) < 1e-6 * abs(fitted.score(X, lengths))
     with pytest.raises(ValueError, match="no leaves"):
         sp.Task.induce(X, lengths, n_leaves=0)
@@ -343,12 +344,26 @@ def test_horizons():
     for model in (th, floor):
         P1 = model.predict_within(X, lengths, horizon=1)
         D1 = model.predict_proba(X, lengths, delay=1)
-        # A horizon of one frame is the prediction of delay 1, one row earlier.
+        # A sequence's last frame has no horizon.
         ends = np.cumsum(lengths) - 1
         assert np.isnan(P1[ends]).all()
         keep = np.setdiff1d(np.arange(len(X)), ends)
         if model is th:
-            np.testing.assert_allclose(P1[keep], D1[keep + 1], atol=1e-12)
+            # Read as going on after the task, a horizon of one frame is the
+            # prediction of delay 1, one row earlier. Read as ending with it
+            # (the default), the horizon conditions on the task going on now
+            # and counts its ending at the next frame as nothing due, the
+            # delay on its going on then: one factor per row, at most 1.
+            open1 = model.predict_within(X, lengths, horizon=1, ending="open")
+            np.testing.assert_allclose(open1[keep], model.predict_proba(X, lengths, delay=1, ending="open")[keep + 1],
+                                       atol=1e-12)
+            # The factor, from each row's largest probability.
+            D = D1[keep + 1]
+            top = np.argmax(D, axis=1)
+            rows = np.arange(len(D))
+            factor = P1[keep][rows, top] / D[rows, top]
+            assert (factor <= 1 + 1e-12).all() and factor.min() < 0.99
+            np.testing.assert_allclose(P1[keep], D * factor[:, None], rtol=0, atol=1e-12)
         P5 = model.predict_within(X, lengths, horizon=5)
         # Due within five frames is at least as likely as within one.
         assert (P5[keep] >= P1[keep] - 1e-12).all()
@@ -498,8 +513,9 @@ def test_the_robust_task_model_learns_rates_and_decodes_deviations():
     task = sp.Task.load(TASKS / "chair.toml")
     sigs = sp.signatures(task, 5, seed=6)
     X, lengths, Y = sp.simulate(task, 200, seed=6, signatures=sigs, deviations=0.15)
-    robust = sp.TaskHMM.fit(task, X, lengths, deviations=True, n_restarts=2, n_iter=40)
-    assert sp.TaskHMM.fit(task, X[:130], [13] * 10).deviations is None
+    robust = sp.TaskHMM.fit(task, X, lengths, n_restarts=2, n_iter=40, ending="open")
+    assert sp.TaskHMM.fit(task, X[:130], [13] * 10, deviations=False).deviations is None
+    assert sp.TaskHMM.fit(task, X[:130], [13] * 10, n_restarts=1, n_iter=5).deviations is not None
     rates = robust.deviations
     assert set(rates) == {"pause", "repeat", "skip", "foreign", "swap"}
     assert 0.05 < sum(rates.values()) < 0.3, rates
@@ -525,8 +541,9 @@ def test_the_robust_task_model_learns_rates_and_decodes_deviations():
         np.testing.assert_allclose([got[b] for b in task.behaviours], P_open[t + 1], rtol=0, atol=1e-9)
     with pytest.raises(ValueError, match="ending"):
         labeled.predict_proba(Xt, Lt, ending="later")
-    # Fitted as recordings that each hold one whole task: other rates, still a rate per kind.
-    whole = sp.TaskHMM.fit(task, X, lengths, deviations=True, n_restarts=2, n_iter=40, ending="task")
+    # Fitted as recordings that each hold one whole task (the default):
+    # other rates, still a rate per kind.
+    whole = sp.TaskHMM.fit(task, X, lengths, n_restarts=2, n_iter=40)
     assert set(whole.deviations) == set(rates) and whole.deviations != rates
     assert 0.05 < sum(whole.deviations.values()) < 0.3, whole.deviations
     with pytest.raises(ValueError, match="ending"):
@@ -537,7 +554,7 @@ def test_the_robust_task_model_learns_rates_and_decodes_deviations():
         online.update(frame)
         p, kind = online.deviation()
         assert 0.0 <= p <= 1.0 and kind in {"step", "repeat", "pause", "foreign", "swap"}
-    strict = sp.TaskHMM.fit(task, X[:130], [13] * 10).label(X[:130], [13] * 10, Y[:130], task.behaviours).online()
+    strict = sp.TaskHMM.fit(task, X[:130], [13] * 10, deviations=False).label(X[:130], [13] * 10, Y[:130], task.behaviours).online()
     strict.update(X[0])
     assert strict.deviation() is None
 
@@ -557,4 +574,4 @@ def test_a_robust_model_adapts_to_another_person():
         np.testing.assert_array_equal(sig, adapted.signatures[leaf])
     assert adapted.behaviours == labeled.behaviours
     with pytest.raises(ValueError, match="no deviation states"):
-        sp.TaskHMM.fit(task, X[:130], [13] * 10).adapt(task, Xd, Ld)
+        sp.TaskHMM.fit(task, X[:130], [13] * 10, deviations=False).adapt(task, Xd, Ld)

@@ -37,7 +37,7 @@ fn bench(c: &mut Criterion) {
     let chair = load("chair.toml");
     let seqs = data(&chair, 500);
     let mut g = c.benchmark_group("task_hmm");
-    g.bench_function("fit/chair-500", |b| b.iter(|| fit(&chair, &seqs, &TaskFitConfig::new()).expect("fits")));
+    g.bench_function("fit/chair-500", |b| b.iter(|| fit(&chair, &seqs, &TaskFitConfig::strict()).expect("fits")));
     let cfg = SparseFitConfig::new()
         .with_learn(SparseLearn { start: false, transitions: TransitionLearning::Fixed, emission: true })
         .with_parallelism(Par::Seq);

@@ -3,10 +3,10 @@
 //! step (shared by the five kinds) in the test trajectories and
 //! `--train-rate` in the training ones: errors per test trajectory on both
 //! orders, 10 demos, and how well the robust model detects inserted frames.
-//! `--complete`: the robust model fitted on the training recordings read as
-//! complete (`Ending::WithTask`; otherwise open).
+//! `--open`: the robust model fitted on the training recordings read as
+//! open (`Ending::Open`; otherwise complete, the default).
 //!
-//! `cargo run --release -p task-hmm --example deviations -- [--rate 0.1] [--train-rate 0.1] [--runs 3] [--test 100] [--complete]`
+//! `cargo run --release -p task-hmm --example deviations -- [--rate 0.1] [--train-rate 0.1] [--runs 3] [--test 100] [--open]`
 #![allow(clippy::print_stdout)]
 
 mod common;
@@ -70,8 +70,8 @@ fn main() {
         for robust in [false, true] {
             let t0 = Instant::now();
             let mut cfg = TaskFitConfig::new().with_seed(run).with_deviations(robust);
-            if args.iter().any(|a| a == "--complete") {
-                cfg = cfg.with_ending(task_hmm::Ending::WithTask);
+            if args.iter().any(|a| a == "--open") {
+                cfg = cfg.with_ending(task_hmm::Ending::Open);
             }
             let fitted = fit(&train, &seqs, &cfg).expect("fits");
             let secs = t0.elapsed().as_secs_f64();
@@ -135,8 +135,7 @@ fn main() {
         // Detection by the robust model with the true parameters: what the
         // frames allow at best, nearly.
         let truth_leaves = {
-            let fitted =
-                fit(&train, &seqs, &TaskFitConfig::new().with_deviations(true).with_max_iterations(0)).expect("fits");
+            let fitted = fit(&train, &seqs, &TaskFitConfig::new().with_max_iterations(0)).expect("fits");
             common::true_leaves(&train, &sigs, &test_obs.deviations, fitted.model.leaves().trained_on().clone())
         };
         let oracle = TaskHmm::new(&train, &truth_leaves).expect("model");

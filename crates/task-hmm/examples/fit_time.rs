@@ -2,10 +2,11 @@
 //! chair, 5 features, one frame per leaf (or `--frames MIN MAX` frames per
 //! leaf, uniformly), one thread.
 //!
-//! `cargo run --release -p task-hmm --example fit_time [-- --frames 1 5] [--restarts R] [--runs N] [--robust] [--complete] [--plain] [--segmental] [--gaussian SD] [--observation TEXT]`
+//! `cargo run --release -p task-hmm --example fit_time [-- --frames 1 5] [--restarts R] [--runs N] [--robust] [--open] [--plain] [--segmental] [--gaussian SD] [--observation TEXT]`
 //!
 //! `--robust`: the model with deviation states, on data deviating at 0.1
-//! per step (`--complete`: the recordings read as complete); `--gaussian SD`: Gaussian features (each leaf's signature
+//! per step (`--open`: the recordings read as open, `Ending::Open`, rather
+//! than as complete, the default); `--gaussian SD`: Gaussian features (each leaf's signature
 //! plus normal noise of sd `SD`) and Gaussian signatures; `--observation
 //! TEXT`: features as obsgen reads `TEXT` (`categorical:4:0.5`, `poisson:1.5`,
 //! blocks `binary*2,gaussian:0.5*3`) and signatures of their family; `--plain`: EM
@@ -54,8 +55,8 @@ fn main() {
     }
     let sd = args.iter().position(|a| a == "--gaussian").and_then(|p| args.get(p + 1)).and_then(|v| v.parse().ok());
     let mut cfg = TaskFitConfig::new().with_restarts(restarts).with_deviations(robust);
-    if args.iter().any(|a| a == "--complete") {
-        cfg = cfg.with_ending(task_hmm::Ending::WithTask);
+    if args.iter().any(|a| a == "--open") {
+        cfg = cfg.with_ending(task_hmm::Ending::Open);
     }
     if let Some(sd) = sd {
         obs = obs.with_features(Features::Gaussian { sd });

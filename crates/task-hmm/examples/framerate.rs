@@ -35,7 +35,7 @@ fn main() {
     let seqs: Vec<Sequence> = data.iter().map(|t| Sequence::new(5, t.frames.clone()).expect("binary")).collect();
     let frames: usize = seqs.iter().map(Sequence::len).sum();
     // One EM iteration builds the model; then time the sparse engine alone.
-    let cfg = TaskFitConfig::new()
+    let cfg = TaskFitConfig::strict()
         .with_durations(Durations::Learn { states: d })
         .with_restarts(1)
         .with_max_iterations(1)

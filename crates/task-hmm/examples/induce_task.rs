@@ -31,7 +31,7 @@ fn main() {
             .iter()
             .map(|t| Sequence::new(5, t.frames.clone()).expect("binary"))
             .collect();
-        let cfg = TaskFitConfig::new().with_seed(run).with_parallelism(par);
+        let cfg = TaskFitConfig::strict().with_seed(run).with_parallelism(par);
         let t0 = Instant::now();
         let got = task_hmm::induce_task(12, "induced", &data, &cfg, 6).expect("induces");
         let secs = t0.elapsed().as_secs_f64();

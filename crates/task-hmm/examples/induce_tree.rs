@@ -28,7 +28,7 @@ fn main() {
     for run in 0..runs as u64 {
         let sigs = Signatures::for_task(&train, 5, &mut seed::rng(seed::derive(run, &[0]))).expect("signatures");
         let data = seqs(&simulate_many(&train, &sigs, &ObsConfig::new(5), 500, seed::derive(run, &[1])).expect("data"));
-        let fitted = fit(&train, &data, &TaskFitConfig::new().with_seed(run)).expect("fits");
+        let fitted = fit(&train, &data, &TaskFitConfig::strict().with_seed(run)).expect("fits");
         let new = seqs(&simulate_many(&test, &sigs, &ObsConfig::new(5), n, seed::derive(run, &[2])).expect("data"));
         let t0 = Instant::now();
         let found =

@@ -22,8 +22,7 @@ fn main() {
     let sigs = Signatures::for_task(&task, 5, &mut seed::rng(1)).expect("signatures");
     let data = simulate_many(&task, &sigs, &obs, 500, 2).expect("data");
     let seqs: Vec<Sequence> = data.iter().map(|t| Sequence::new(5, t.frames.clone()).expect("binary")).collect();
-    let cfg =
-        TaskFitConfig::new().with_deviations(true).with_restarts(1).with_max_iterations(iterations).with_tolerance(0.0);
+    let cfg = TaskFitConfig::new().with_restarts(1).with_max_iterations(iterations).with_tolerance(0.0);
     let t0 = Instant::now();
     let r = fit(&task, &seqs, &cfg).expect("fits");
     let s = t0.elapsed().as_secs_f64();

@@ -7,7 +7,9 @@
 //! EM iterations of every restart, the seconds the fit took, and the
 //! learned mean frames per leaf against the true mean. With `TRACE` set in
 //! the environment, the objective after each iteration and its relative
-//! change; with `PLAIN`, EM without acceleration.
+//! change; with `PLAIN`, EM without acceleration; with `STRICT`, the strict
+//! model (no deviation states); with `COMPLETE`, the recordings read as
+//! holding one whole task each.
 #![allow(clippy::print_stdout)]
 
 use std::time::Instant;
@@ -37,6 +39,12 @@ fn main() {
     let mut cfg = TaskFitConfig::new().with_restarts(restarts);
     if std::env::var_os("PLAIN").is_some() {
         cfg = cfg.with_acceleration(hmm_core::Acceleration::None);
+    }
+    if std::env::var_os("STRICT").is_some() {
+        cfg = cfg.with_deviations(false);
+    }
+    if std::env::var_os("COMPLETE").is_some() {
+        cfg = cfg.with_ending(task_hmm::Ending::WithTask);
     }
     let r = fit(&task, &seqs, &cfg).expect("fits");
     let seconds = t0.elapsed().as_secs_f64();

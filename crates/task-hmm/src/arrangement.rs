@@ -33,7 +33,12 @@
 //! from every order; the climb takes the chain along which the likelihood
 //! rises at each move, which it need not do). Each tree scored costs one forward
 //! pass over the recordings; every order of `n` leaves is about
-//! `n 2^(n-1)` states (24,577 for the chair's 12). The trees one move away
+//! `n 2^(n-1)` states (24,577 for the chair's 12). [`induce_tree`] scores
+//! with the strict model over the leaves even when they carry deviation
+//! rates: laid out over every order, the robust model's skip edges reach
+//! every later step of every subset (the chair's search took over 300 s
+//! against about 1 s strict); the tree found is then used with the robust
+//! leaves as they are. [`rearrange`] scores with the leaves as given. The trees one move away
 //! are scored in parallel as `par` says; the move taken never depends on
 //! the thread count (every score is computed alone, the best picked in the
 //! moves' order).
@@ -92,7 +97,10 @@ pub fn rearrange<S: Frames>(
 /// current tree by more than [`MIN_GAIN`] nats (module docs). Every move
 /// allows fewer orders, so the likelihood rises only where the recordings
 /// follow the narrower tree; Alternative nodes are never made. The trees
-/// are scored with parallelism `par`.
+/// are scored with parallelism `par`, by the strict model over the leaves
+/// (their deviation rates, if any, left out: module docs), so a recording
+/// with more frames than one-frame leaves allow is impossible under every
+/// tree ([`TaskHmmError::Impossible`]).
 ///
 /// # Errors
 /// [`TaskHmmError::NoSequences`]; [`TaskHmmError::Task`] for leaf names
@@ -107,7 +115,8 @@ pub fn induce_tree<S: Frames>(
 ) -> Result<Arrangement, TaskHmmError> {
     let names: Vec<&str> = leaves.leaves().keys().map(String::as_str).collect();
     let start = htm::Task::any_order(name, &names)?;
-    climb(leaves, start, recordings, max_moves, par, |t| {
+    let strict = leaves.clone().with_deviations(None)?;
+    climb(&strict, start, recordings, max_moves, par, |t| {
         let mut orders = t.splits(name)?;
         orders.extend(t.rearrangements(name)?);
         Ok(vec![t.groupings(name)?, orders, t.exchanges(name)?])

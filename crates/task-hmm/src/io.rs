@@ -6,17 +6,17 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 
 use crate::{
-    Behaviours, DurationKind, LeafParams, Leaves, MixedSignatures, PerState, SignatureKind, StateKey, TaskHmmError,
-    TrainedOn, Variances,
+    Behaviours, DurationKind, Ending, LeafParams, Leaves, MixedSignatures, PerState, SignatureKind, StateKey,
+    TaskHmmError, TrainedOn, Variances,
 };
 
 /// The `format` field of a learned-leaves file.
 pub const FORMAT: &str = "task-hmm/leaves";
 /// The current `version` of the file (versions 1, without deviation rates,
 /// 2, without `duration_kind`, 3, without Gaussian signatures, 4, without
-/// deviation rates of Gaussian signatures, and 5, without mixed ones, are
-/// read too).
-pub const VERSION: u32 = 6;
+/// deviation rates of Gaussian signatures, 5, without mixed ones, and 6,
+/// without the robust model's `ending`, are read too).
+pub const VERSION: u32 = 7;
 
 /// What a learned-leaves file holds: the leaves, and their behaviours once
 /// labeled demos have been seen.
@@ -26,6 +26,11 @@ pub struct LeafModel {
     pub leaves: Leaves,
     /// Behaviours (after labeling).
     pub behaviours: Option<Behaviours>,
+    /// How the robust model reads recordings ([`crate::TaskHmm::with_ending`]:
+    /// the fit's, so that a model loaded back and laid out with it is the
+    /// one fitted). [`Ending::Open`] for the strict model (it has no end
+    /// state) and for files before version 7.
+    pub ending: Ending,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -61,6 +66,10 @@ struct File {
     /// The robust model's deviation rates (version 2; absent: the strict model).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     deviations: Option<crate::deviations::DeviationRates>,
+    /// How the robust model reads recordings, `task` or `open` (version 7;
+    /// absent: `open`; only with `deviations`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    ending: Option<String>,
     behaviours: Option<FileBehaviours>,
 }
 
@@ -109,6 +118,15 @@ struct FileState {
 }
 
 impl LeafModel {
+    /// The leaves laid out on `task` (the training task or another built
+    /// from the same leaves), reading recordings as the file says.
+    ///
+    /// # Errors
+    /// As [`crate::TaskHmm::new`].
+    pub fn laid_out_on(&self, task: &htm::Task) -> Result<crate::TaskHmm, TaskHmmError> {
+        crate::TaskHmm::new(task, &self.leaves)?.with_ending(self.ending)
+    }
+
     /// The file as pretty-printed JSON; numbers in shortest round-trip
     /// form, so a saved model loads back identical.
     #[must_use]
@@ -140,6 +158,13 @@ impl LeafModel {
             symbols: l.symbols().map(<[usize]>::to_vec),
             blocks: l.blocks().map(|b| b.iter().map(|&(k, n)| (k.name().to_owned(), n)).collect()),
             deviations: l.deviations().cloned(),
+            ending: l.deviations().map(|_| {
+                match self.ending {
+                    Ending::WithTask => "task",
+                    Ending::Open => "open",
+                }
+                .to_owned()
+            }),
             behaviours: self.behaviours.as_ref().map(|b| FileBehaviours {
                 names: b.names().to_vec(),
                 start_row: b.start().to_vec(),
@@ -183,9 +208,18 @@ impl LeafModel {
                 && f.deviations.as_ref().is_some_and(|d| d.gaussian.is_some() || d.foreign_rates.is_some()))
             || (f.version < 5 && f.symbols.is_some())
             || (f.version < 6 && f.blocks.is_some())
+            || (f.version < 7 && f.ending.is_some())
         {
             return Err(fmt(format!("`version` {} is not supported (this build reads 1 to {VERSION})", f.version)));
         }
+        let ending = match (f.ending.as_deref(), f.deviations.is_some()) {
+            (None | Some("open"), _) => Ending::Open,
+            (Some("task"), true) => Ending::WithTask,
+            (Some("task"), false) => {
+                return Err(fmt("`ending` is the robust model's: the file has no `deviations`".into()));
+            }
+            (Some(other), _) => return Err(fmt(format!("`ending` is {other:?}, expected \"task\" or \"open\""))),
+        };
         let kind = match f.duration_kind.as_deref() {
             None | Some("counts") => DurationKind::Counts,
             Some("phases") => DurationKind::Phases,
@@ -278,6 +312,6 @@ impl LeafModel {
                 Some(Behaviours::from_parts(b.names, b.start_row, b.leaves, b.unvisited, per_state)?)
             }
         };
-        Ok(Self { leaves, behaviours })
+        Ok(Self { leaves, behaviours, ending })
     }
 }

@@ -739,7 +739,7 @@ impl TaskHmm {
 
     /// The model with its likelihood reading recordings as `ending` says,
     /// for a robust model (the strict one has no state after the task, and
-    /// is returned as it is). [`Ending::Open`] (what [`TaskHmm::new`]
+    /// is returned as it is: its [`TaskHmm::ending`] stays [`Ending::Open`]). [`Ending::Open`] (what [`TaskHmm::new`]
     /// builds): a recording may stop before the task is over or go on after
     /// it (the end state emits the pause row). [`Ending::WithTask`]: every
     /// recording ends with the task; its end state emits no frame, and
@@ -754,7 +754,7 @@ impl TaskHmm {
     /// As [`TaskHmm::new`].
     pub fn with_ending(self, ending: Ending) -> Result<Self, TaskHmmError> {
         if self.robust.is_none() || ending == self.ending {
-            return Ok(Self { ending, ..self });
+            return Ok(self);
         }
         let params = leaf_params(self.states.task(), self.states.leaf_names(), &self.leaves)?;
         Self::build(self.states, self.leaves, &params, ending)
@@ -883,7 +883,7 @@ impl TaskHmm {
                 }
             })
             .collect();
-        Ok(Self { states, leaves, hmm, hidden, tied, robust: None, ending })
+        Ok(Self { states, leaves, hmm, hidden, tied, robust: None, ending: Ending::Open })
     }
 
     /// The [`TaskStates`] index of hidden state `k` of [`TaskHmm::hmm`]
@@ -1219,12 +1219,18 @@ pub struct TaskFitConfig {
     /// Parallelism of the E-step (default one thread).
     pub parallelism: Par,
     /// States for people who deviate from the task, their rates learned by
-    /// EM (module `deviations`; default false: the strict model).
+    /// EM (module `deviations`; default true: the robust model, which on
+    /// clean recordings learns rates near 0 and predicts as the strict one;
+    /// false, or [`TaskFitConfig::strict`]: the strict model, one path per
+    /// trajectory the tree allows).
     pub deviations: bool,
     /// How the robust model's likelihood reads the recordings
-    /// ([`TaskHmm::with_ending`]; default [`Ending::Open`]).
-    /// [`Ending::WithTask`] when every recording holds one whole task, as
-    /// simulated ones do: EM then fits the recordings as they were drawn.
+    /// ([`TaskHmm::with_ending`]; default [`Ending::WithTask`], as
+    /// predictions read them): every recording holds one whole task, as
+    /// simulated ones do, and EM fits them as they were drawn (each kind's
+    /// rate near the truth, and in fewer iterations than the open reading).
+    /// [`Ending::Open`] for recordings that may stop before the task is over
+    /// or go on after it.
     pub ending: Ending,
     /// The family of the signatures (default Bernoulli, the paper's binary
     /// features). [`SignatureKind::Gaussian`] fits a mean and a variance
@@ -1255,7 +1261,8 @@ impl Default for TaskFitConfig {
 }
 
 impl TaskFitConfig {
-    /// The defaults.
+    /// The defaults: the robust model (deviation states), Bernoulli
+    /// signatures, durations chosen by the data, 4 restarts.
     #[must_use]
     pub fn new() -> Self {
         Self {
@@ -1268,12 +1275,19 @@ impl TaskFitConfig {
             init: SignatureInit::Random,
             emission_floor: 1e-3,
             parallelism: Par::Seq,
-            deviations: false,
-            ending: Ending::Open,
+            deviations: true,
+            ending: Ending::WithTask,
             acceleration: None,
             signatures: SignatureKind::Bernoulli,
             blocks: Vec::new(),
         }
+    }
+    /// The defaults without deviation states: the strict model, whose
+    /// paths are exactly the trajectories the tree allows (a fortieth of
+    /// the robust model's cost per EM iteration).
+    #[must_use]
+    pub fn strict() -> Self {
+        Self { deviations: false, ..Self::new() }
     }
     /// Sets [`TaskFitConfig::signatures`] (one family for every feature;
     /// [`TaskFitConfig::with_signature_blocks`] for mixed ones).
@@ -1749,7 +1763,7 @@ impl TaskHmm {
     ///     let data = simulate_many(&task, &sigs, obs, n, s).unwrap();
     ///     data.iter().map(|t| Sequence::new(4, t.frames.clone()).unwrap()).collect()
     /// };
-    /// let cfg = TaskFitConfig::new().with_deviations(true).with_restarts(1).with_max_iterations(30);
+    /// let cfg = TaskFitConfig::new().with_restarts(1).with_max_iterations(30);
     /// let clean = fit(&task, &to_seqs(&ObsConfig::new(4), 200, 2), &cfg)?;
     /// let pauser = ObsConfig::new(4).with_deviations("pause=0.3".parse()?);
     /// let adapted = clean.model.adapt_deviations(&task, &to_seqs(&pauser, 50, 3), &cfg)?;

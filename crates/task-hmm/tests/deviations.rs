@@ -140,7 +140,7 @@ fn em_learns_the_rates() {
         .iter()
         .map(|t| seq(&t.frames, 5))
         .collect();
-    let cfg = TaskFitConfig::new().with_deviations(true).with_restarts(2).with_max_iterations(60);
+    let cfg = TaskFitConfig::new().with_restarts(2).with_max_iterations(60);
     let r = fit(&task, &data, &cfg).unwrap();
     assert!(r.trace.windows(2).all(|w| w[1] >= w[0] - 1e-9 * w[0].abs()), "{:?}", r.trace);
     let learned = r.model.leaves().deviations().unwrap().per_step();
@@ -150,7 +150,7 @@ fn em_learns_the_rates() {
     let clean: Vec<Sequence> =
         simulate_many(&task, &sigs, &ObsConfig::new(5), 300, 13).unwrap().iter().map(|t| seq(&t.frames, 5)).collect();
     let robust = fit(&task, &clean, &cfg).unwrap();
-    let strict = fit(&task, &clean, &TaskFitConfig::new().with_restarts(2).with_max_iterations(60)).unwrap();
+    let strict = fit(&task, &clean, &TaskFitConfig::strict().with_restarts(2).with_max_iterations(60)).unwrap();
     let rates = robust.model.leaves().deviations().unwrap().per_step();
     assert!(rates.iter().sum::<f64>() < 0.02, "{rates:?}");
     assert_eq!(robust.model.leaves().duration_states(), 0);
@@ -235,11 +235,11 @@ fn rates_travel_with_the_leaves() {
     let moved = TaskHmm::new(&other, &leaves).unwrap();
     assert!(moved.is_robust());
     assert_eq!(moved.leaves().deviations(), Some(&rates));
-    let file = LeafModel { leaves: leaves.clone(), behaviours: None };
+    let file = LeafModel { leaves: leaves.clone(), behaviours: None, ending: Ending::Open };
     let back = LeafModel::from_json(&file.to_json()).unwrap();
     assert_eq!(back.leaves, leaves);
     // A file without rates (the strict model) still loads, without them.
-    let strict = LeafModel { leaves: true_leaves(&train, &sigs, None), behaviours: None };
+    let strict = LeafModel { leaves: true_leaves(&train, &sigs, None), behaviours: None, ending: Ending::Open };
     assert_eq!(LeafModel::from_json(&strict.to_json()).unwrap().leaves.deviations(), None);
     // Bad rates are named.
     let mut bad = rates;
@@ -259,7 +259,7 @@ fn rates_adapt_to_a_person_who_deviates() {
     let sim = |obs: &ObsConfig, n, s| -> Vec<Sequence> {
         simulate_many(&task, &sigs, obs, n, s).unwrap().iter().map(|t| seq(&t.frames, 5)).collect()
     };
-    let cfg = TaskFitConfig::new().with_deviations(true).with_restarts(1).with_max_iterations(40);
+    let cfg = TaskFitConfig::new().with_restarts(1).with_max_iterations(40);
     let clean = fit(&task, &sim(&ObsConfig::new(5), 300, 22), &cfg).unwrap();
     let before = clean.model.leaves().deviations().unwrap().per_step().iter().sum::<f64>();
     assert!(before < 0.03, "{before}");
@@ -272,7 +272,7 @@ fn rates_adapt_to_a_person_who_deviates() {
     for (name, p) in clean.model.leaves().leaves() {
         assert_eq!(p.signature, adapted.model.leaves().get(name).unwrap().signature, "leaf {name}");
     }
-    let strict = fit(&task, &sim(&ObsConfig::new(5), 50, 24), &TaskFitConfig::new().with_restarts(1)).unwrap();
+    let strict = fit(&task, &sim(&ObsConfig::new(5), 50, 24), &TaskFitConfig::strict().with_restarts(1)).unwrap();
     let e = strict.model.adapt_deviations(&task, &deviating, &cfg).unwrap_err();
     assert!(e.to_string().contains("no deviation states"), "{e}");
     let other = load("chair_transfer.toml");
@@ -324,7 +324,7 @@ fn robust_fit(
 ) -> (task_hmm::TaskFit, Vec<Recording>, TaskFitConfig) {
     let obs = ObsConfig::new(sigs.n_features()).with_deviations(Deviations::uniform(0.15)).with_features(features);
     let data = recordings(task, sigs, &obs, 400, 12);
-    let cfg = TaskFitConfig::new().with_deviations(true).with_signatures(kind).with_restarts(2).with_max_iterations(80);
+    let cfg = TaskFitConfig::new().with_signatures(kind).with_restarts(2).with_max_iterations(80);
     let r = fit(task, &data, &cfg).unwrap();
     assert!(r.trace.windows(2).all(|w| w[1] >= w[0] - 1e-9 * w[0].abs()), "{:?}", r.trace);
     (r, data, cfg)
@@ -406,11 +406,11 @@ fn em_fits_the_robust_model_on_gaussian_features() {
         let near = |other: &htm::Leaf| got.iter().zip(sigs.get(&other.name).unwrap()).all(|(a, b)| (a - b).abs() < 0.1);
         assert!(task.leaves().iter().any(near), "leaf {}: {got:?}", l.name);
     }
-    let file = LeafModel { leaves: leaves.clone(), behaviours: None };
+    let file = LeafModel { leaves: leaves.clone(), behaviours: None, ending: Ending::Open };
     let text = file.to_json();
     assert_eq!(&LeafModel::from_json(&text).unwrap().leaves, leaves);
     // Version 4 files have no Gaussian rows.
-    let old = text.replacen("\"version\": 6", "\"version\": 4", 1);
+    let old = text.replacen("\"version\": 7", "\"version\": 4", 1);
     assert_ne!(old, text);
     assert!(matches!(LeafModel::from_json(&old), Err(TaskHmmError::Format { .. })));
     // Adapting the rates keeps the leaves' Gaussian signatures.
@@ -473,7 +473,7 @@ fn categorical_signatures_with_deviation_states() {
     let adapted = r.model.adapt_deviations(&task, &data[..50], &cfg).unwrap();
     assert_eq!(adapted.model.leaves().symbols(), r.model.leaves().symbols());
     assert_eq!(adapted.model.leaves().deviations().unwrap().pause_signature.len(), 16);
-    let file = LeafModel { leaves: r.model.leaves().clone(), behaviours: None };
+    let file = LeafModel { leaves: r.model.leaves().clone(), behaviours: None, ending: r.model.ending() };
     assert_eq!(&LeafModel::from_json(&file.to_json()).unwrap().leaves, r.model.leaves());
 }
 
@@ -530,7 +530,7 @@ fn poisson_signatures_with_deviation_states() {
         let m = vals.iter().sum::<f64>() / vals.len() as f64;
         assert!((learned.foreign_rates.as_ref().unwrap()[j] - m).abs() < 1e-9, "feature {j}");
     }
-    let file = LeafModel { leaves: r.model.leaves().clone(), behaviours: None };
+    let file = LeafModel { leaves: r.model.leaves().clone(), behaviours: None, ending: r.model.ending() };
     assert_eq!(&LeafModel::from_json(&file.to_json()).unwrap().leaves, r.model.leaves());
 }
 
@@ -584,7 +584,7 @@ fn complete_recordings_teach_the_rates() {
             .iter()
             .map(|t| seq(&t.frames, 5))
             .collect();
-    let cfg = TaskFitConfig::new().with_deviations(true).with_restarts(2);
+    let cfg = TaskFitConfig::new().with_restarts(2);
     let rates = |ending| {
         let r = fit(&task, &data, &cfg.clone().with_ending(ending)).unwrap();
         assert_eq!(r.model.ending(), ending);
@@ -608,7 +608,7 @@ fn a_complete_model_adapts_to_a_person_who_skips() {
     let to_seqs = |obs: &ObsConfig, n, s| -> Vec<Sequence> {
         simulate_many(&task, &sigs, obs, n, s).unwrap().iter().map(|t| seq(&t.frames, 5)).collect()
     };
-    let cfg = TaskFitConfig::new().with_deviations(true).with_ending(Ending::WithTask).with_restarts(1);
+    let cfg = TaskFitConfig::new().with_ending(Ending::WithTask).with_restarts(1);
     let clean = fit(&task, &to_seqs(&ObsConfig::new(5), 200, 32), &cfg.clone().with_max_iterations(60)).unwrap();
     let mut rates = clean.model.leaves().deviations().unwrap().clone();
     assert!(rates.skip < 1e-3);
@@ -620,4 +620,54 @@ fn a_complete_model_adapts_to_a_person_who_skips() {
     assert_eq!(adapted.model.ending(), Ending::WithTask);
     let skip = adapted.model.leaves().deviations().unwrap().skip;
     assert!((skip - 0.2).abs() < 0.06, "{skip}");
+}
+
+/// The leaves file keeps how a robust model reads recordings: a model
+/// fitted as complete recordings (the default) and laid out from its file
+/// is the one fitted (the same likelihoods, to the bit), on its task and
+/// on another; an open one stays open; the strict model's file has no
+/// `ending`; a file that says `task` without deviation rates, a version 6
+/// file with an `ending` and an unknown reading are refused.
+#[test]
+fn the_leaves_file_keeps_the_reading() {
+    let task = load("chair.toml");
+    let other = load("chair_transfer.toml");
+    let sigs = Signatures::for_tasks(&[&task, &other], 5, &mut seed::rng(41)).unwrap();
+    let data: Vec<Sequence> =
+        simulate_many(&task, &sigs, &ObsConfig::new(5).with_deviations(Deviations::uniform(0.1)), 40, 42)
+            .unwrap()
+            .iter()
+            .map(|t| seq(&t.frames, 5))
+            .collect();
+    let cfg = TaskFitConfig::new().with_restarts(1).with_max_iterations(5);
+    for ending in [Ending::WithTask, Ending::Open] {
+        let r = fit(&task, &data, &cfg.clone().with_ending(ending)).unwrap();
+        assert_eq!(r.model.ending(), ending);
+        let text = LeafModel { leaves: r.model.leaves().clone(), behaviours: None, ending }.to_json();
+        let back = LeafModel::from_json(&text).unwrap();
+        assert_eq!(back.ending, ending);
+        let same = back.laid_out_on(&task).unwrap();
+        assert_eq!(same.ending(), ending);
+        assert_eq!(same.log_likelihoods(&data, Par::Seq).unwrap(), r.model.log_likelihoods(&data, Par::Seq).unwrap());
+        let moved = TaskHmm::new(&other, r.model.leaves()).unwrap().with_ending(ending).unwrap();
+        assert_eq!(
+            back.laid_out_on(&other).unwrap().log_likelihoods(&data, Par::Seq).unwrap(),
+            moved.log_likelihoods(&data, Par::Seq).unwrap()
+        );
+        let said = if ending == Ending::WithTask { "\"ending\": \"task\"" } else { "\"ending\": \"open\"" };
+        assert!(text.contains(said), "{text}");
+        if ending == Ending::WithTask {
+            let bad = |t: String, what: &str| {
+                let e = LeafModel::from_json(&t).unwrap_err().to_string();
+                assert!(e.contains(what), "{e}");
+            };
+            bad(text.replace("\"ending\": \"task\"", "\"ending\": \"later\""), "later");
+            bad(text.replace("\"version\": 7", "\"version\": 6"), "version");
+            let strict = LeafModel { leaves: true_leaves(&task, &sigs, None), behaviours: None, ending };
+            let s = strict.to_json();
+            assert!(!s.contains("\"ending\""), "{s}");
+            let with = s.replacen("\"behaviours\"", "\"ending\": \"task\",\n  \"behaviours\"", 1);
+            bad(with, "no `deviations`");
+        }
+    }
 }

@@ -147,7 +147,7 @@ fn em_learns_mixed_signatures() {
     let sigs = Signatures::for_task(&task, 6, &mut seed::rng(11)).unwrap();
     let obs = ObsConfig::new(6).with_features(features()).with_dropout("0.1".parse().unwrap());
     let data = recordings(&task, &sigs, &obs, 400, 12);
-    let cfg = TaskFitConfig::new().with_signature_blocks(blocks()).with_restarts(1).with_max_iterations(100);
+    let cfg = TaskFitConfig::strict().with_signature_blocks(blocks()).with_restarts(1).with_max_iterations(100);
     let r = fit(&task, &data, &cfg).unwrap();
     assert!(r.trace.windows(2).all(|w| w[1] >= w[0] - 1e-9 * w[0].abs()), "{:?}", r.trace);
     let leaves = r.model.leaves();
@@ -166,12 +166,12 @@ fn em_learns_mixed_signatures() {
         let var = &leaves.variances().unwrap().leaves[&l.name];
         assert!(var.iter().all(|v| (v - SD * SD).abs() < 0.05), "leaf {}: variances {var:?}", l.name);
     }
-    let file = LeafModel { leaves: leaves.clone(), behaviours: None };
+    let file = LeafModel { leaves: leaves.clone(), behaviours: None, ending: task_hmm::Ending::Open };
     let text = file.to_json();
     assert!(text.contains("\"mixed\"") && text.contains("\"blocks\""));
     assert_eq!(&LeafModel::from_json(&text).unwrap().leaves, leaves);
     // Version 5 files have no mixed signatures.
-    let old = text.replacen("\"version\": 6", "\"version\": 5", 1);
+    let old = text.replacen("\"version\": 7", "\"version\": 5", 1);
     assert!(matches!(LeafModel::from_json(&old), Err(TaskHmmError::Format { .. })));
 
     // The robust model on people who deviate at 0.15 per step.
@@ -197,7 +197,7 @@ fn em_learns_mixed_signatures() {
     let counts = observed(5);
     let m = counts.iter().sum::<f64>() / counts.len() as f64;
     assert!((rates.foreign_rates.as_ref().unwrap()[0] - m).abs() < 1e-9);
-    let file = LeafModel { leaves: r.model.leaves().clone(), behaviours: None };
+    let file = LeafModel { leaves: r.model.leaves().clone(), behaviours: None, ending: r.model.ending() };
     assert_eq!(&LeafModel::from_json(&file.to_json()).unwrap().leaves, r.model.leaves());
     // Adapting the rates keeps every block's signatures.
     let adapted = r.model.adapt_deviations(&task, &data[..50], &cfg).unwrap();
@@ -244,7 +244,7 @@ fn bad_blocks_and_values_are_named() {
     assert!(e.contains("feature 4") && e.contains("categorical"), "{e}");
     // A file that claims a trillion features in a block: an error, not an
     // allocation of that size.
-    let text = LeafModel { leaves: good.clone(), behaviours: None }.to_json();
+    let text = LeafModel { leaves: good.clone(), behaviours: None, ending: task_hmm::Ending::Open }.to_json();
     let claimed = text.replacen("\"n_features\": 6", "\"n_features\": 1000000000004", 1).replacen(
         "\"bernoulli\",\n      2",
         "\"bernoulli\",\n      1000000000000",
@@ -256,8 +256,8 @@ fn bad_blocks_and_values_are_named() {
     // Fitting blocks that do not cover the data's features.
     let obs = ObsConfig::new(6).with_features(features());
     let data = recordings(&task, &sigs, &obs, 5, 1);
-    let cfg =
-        TaskFitConfig::new().with_signature_blocks(vec![(SignatureKind::Bernoulli, 2), (SignatureKind::Gaussian, 3)]);
+    let cfg = TaskFitConfig::strict()
+        .with_signature_blocks(vec![(SignatureKind::Bernoulli, 2), (SignatureKind::Gaussian, 3)]);
     let e = fit(&task, &data, &cfg).unwrap_err().to_string();
     assert!(e.contains("5 features") && e.contains("6"), "{e}");
     // A count of 0.5 in the Poisson column: named by sequence, frame and feature.

@@ -251,7 +251,7 @@ fn fit_recovers_the_signatures() {
     assert!(task.symmetries().is_empty());
     let sigs = Signatures::for_task(&task, 4, &mut seed::rng(1)).unwrap();
     let data = seqs(&simulate_many(&task, &sigs, &ObsConfig::new(4), 1500, 2).unwrap());
-    let r = fit(&task, &data, &TaskFitConfig::new().with_seed(7)).unwrap();
+    let r = fit(&task, &data, &TaskFitConfig::strict().with_seed(7)).unwrap();
     assert!(r.trace.windows(2).all(|w| w[1] >= w[0] - 1e-9 * w[0].abs()));
     assert!(r.unseen_leaves.is_empty());
     assert_eq!(r.model.leaves().duration_states(), 0);
@@ -272,7 +272,7 @@ fn fit_recovers_the_chair_up_to_its_symmetries() {
     let task = load("chair.toml");
     let sigs = Signatures::for_task(&task, 5, &mut seed::rng(11)).unwrap();
     let data = seqs(&simulate_many(&task, &sigs, &ObsConfig::new(5), 1500, 12).unwrap());
-    let r = fit(&task, &data, &TaskFitConfig::new().with_seed(1)).unwrap();
+    let r = fit(&task, &data, &TaskFitConfig::strict().with_seed(1)).unwrap();
     let dist = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
     let learned = r.model.leaves();
     // Each block (a leg, the seat, the back): its two leaves together match
@@ -363,7 +363,7 @@ fn per_state_keeps_position_labels_per_leaf_transfers() {
     let sigs = Signatures::for_task(&task, 3, &mut seed::rng(2)).unwrap();
     let data = simulate_many(&task, &sigs, &ObsConfig::new(3), 300, 3).unwrap();
     let ss = seqs(&data);
-    let r = fit(&task, &ss, &TaskFitConfig::new()).unwrap();
+    let r = fit(&task, &ss, &TaskFitConfig::strict()).unwrap();
     let names = vec!["first".to_owned()];
     let labels: Vec<Vec<Vec<bool>>> = ss.iter().map(|s| (0..s.len()).map(|t| vec![t == 1]).collect()).collect();
     let demos: Vec<(&Sequence, &[Vec<bool>])> =
@@ -392,7 +392,7 @@ fn estimated_state_prior_pools_leaf_labels() {
     let sigs = Signatures::for_task(&task, 5, &mut seed::rng(6)).unwrap();
     let data = simulate_many(&task, &sigs, &ObsConfig::new(5), 300, 7).unwrap();
     let ss = seqs(&data);
-    let r = fit(&task, &ss, &TaskFitConfig::new().with_restarts(2)).unwrap();
+    let r = fit(&task, &ss, &TaskFitConfig::strict().with_restarts(2)).unwrap();
     let names = task.behaviours();
     let labels: Vec<Vec<Vec<bool>>> = data.iter().map(|t| t.labels(&task, &names)).collect();
     let demos: Vec<(&Sequence, &[Vec<bool>])> =
@@ -424,7 +424,7 @@ fn transfer_reuses_exactly_the_learned_parameters() {
     let sigs = Signatures::for_tasks(&[&train, &other], 5, &mut seed::rng(4)).unwrap();
     let data = simulate_many(&train, &sigs, &ObsConfig::new(5), 200, 5).unwrap();
     let ss = seqs(&data);
-    let r = fit(&train, &ss, &TaskFitConfig::new().with_restarts(1)).unwrap();
+    let r = fit(&train, &ss, &TaskFitConfig::strict().with_restarts(1)).unwrap();
     let names = train.behaviours();
     let labels: Vec<Vec<Vec<bool>>> = data.iter().map(|t| t.labels(&train, &names)).collect();
     let demos: Vec<(&Sequence, &[Vec<bool>])> =
@@ -477,7 +477,7 @@ fn unknown_leaves_and_broken_symmetries_are_reported() {
     let chair = load("chair.toml");
     let sigs = Signatures::for_task(&chair, 5, &mut seed::rng(4)).unwrap();
     let data = seqs(&simulate_many(&chair, &sigs, &ObsConfig::new(5), 50, 5).unwrap());
-    let r = fit(&chair, &data, &TaskFitConfig::new().with_restarts(1).with_max_iterations(5)).unwrap();
+    let r = fit(&chair, &data, &TaskFitConfig::strict().with_restarts(1).with_max_iterations(5)).unwrap();
     let leaves = r.model.leaves();
     let extra = Task::from_toml(
         "root = \"r\"\n[leaves.gather_seat]\n[leaves.paint]\n[nodes.r]\nsequential = [\"gather_seat\", \"paint\"]\n",
@@ -511,7 +511,7 @@ fn degenerate_cases() {
     let sigs = Signatures::for_task(&one, 3, &mut seed::rng(1)).unwrap();
     let data = simulate_many(&one, &sigs, &ObsConfig::new(3), 20, 2).unwrap();
     let ss = seqs(&data);
-    let r = fit(&one, &ss, &TaskFitConfig::new()).unwrap();
+    let r = fit(&one, &ss, &TaskFitConfig::strict()).unwrap();
     assert_eq!(r.model.states().len(), 2);
     let names = one.behaviours();
     let labels: Vec<Vec<Vec<bool>>> = data.iter().map(|t| t.labels(&one, &names)).collect();
@@ -523,7 +523,7 @@ fn degenerate_cases() {
     assert!(pred[0][0] > 0.99);
     // A sequence longer than the task makes the default learn durations.
     let long = Sequence::new(3, vec![0, 0, 0, 1, 1, 1, 1, 0, 1]).unwrap();
-    let r = fit(&one, &[ss[0].clone(), long], &TaskFitConfig::new()).unwrap();
+    let r = fit(&one, &[ss[0].clone(), long], &TaskFitConfig::strict()).unwrap();
     assert!(r.model.leaves().duration_states() > 0);
     // A frame that learned probabilities of exactly 0 and 1 rule out is named.
     let leaves = Leaves::new(
@@ -540,7 +540,7 @@ fn degenerate_cases() {
         Err(TaskHmmError::Impossible { sequence: 0, frames: 2, .. }) => {}
         other => panic!("expected an impossible sequence, got {other:?}"),
     }
-    assert!(matches!(fit::<hmm_core::Sequence>(&one, &[], &TaskFitConfig::new()), Err(TaskHmmError::NoSequences)));
+    assert!(matches!(fit::<hmm_core::Sequence>(&one, &[], &TaskFitConfig::strict()), Err(TaskHmmError::NoSequences)));
 }
 
 /// Several frames per leaf (uniform 1 to 5, mean 3). With one duration
@@ -562,10 +562,11 @@ fn learns_durations_on_multi_frame_data() {
         v[v.len() / 2]
     };
     let geometric =
-        fit(&task, &ss, &TaskFitConfig::new().with_restarts(2).with_durations(Durations::Learn { states: 1 })).unwrap();
+        fit(&task, &ss, &TaskFitConfig::strict().with_restarts(2).with_durations(Durations::Learn { states: 1 }))
+            .unwrap();
     assert_eq!(geometric.model.leaves().duration_states(), 1);
     assert!((median(geometric.model.leaves(), 0) - 2.0 / 3.0).abs() < 0.03);
-    let r = fit(&task, &ss, &TaskFitConfig::new().with_restarts(2)).unwrap();
+    let r = fit(&task, &ss, &TaskFitConfig::strict().with_restarts(2)).unwrap();
     let leaves = r.model.leaves();
     assert_eq!(leaves.duration_states(), 7);
     // The two leaves that can come last (assemble seat / back) are rarely
@@ -630,7 +631,7 @@ fn segmental_start_by_hand() {
         frames([[0, 0], [1, 0], [1, 1], [0, 1], [0, 1], [1, 1], [0, 0]]),
         frames([[0, 1], [1, 0], [1, 0], [0, 0], [0, 1], [1, 1], [1, 1]]),
     ];
-    let cfg = TaskFitConfig::new()
+    let cfg = TaskFitConfig::strict()
         .with_init(task_hmm::SignatureInit::Segmental)
         .with_max_iterations(0)
         .with_durations(Durations::Learn { states: 2 });
@@ -657,7 +658,7 @@ fn learns_phase_type_durations_of_long_leaves() {
     let sigs = Signatures::for_task(&task, 5, &mut seed::rng(8)).unwrap();
     let obs = ObsConfig::new(5).with_duration(Duration::Uniform { min: 20, max: 40 });
     let ss = seqs(&simulate_many(&task, &sigs, &obs, 40, 9).unwrap());
-    let cfg = TaskFitConfig::new()
+    let cfg = TaskFitConfig::strict()
         .with_restarts(1)
         .with_max_iterations(60)
         .with_init(task_hmm::SignatureInit::Data { frames: 3 });
@@ -693,20 +694,20 @@ fn leaf_model_file_round_trips_and_rejects_bad_files() {
     let sigs = Signatures::for_task(&task, 4, &mut seed::rng(2)).unwrap();
     let data = simulate_many(&task, &sigs, &ObsConfig::new(4), 100, 3).unwrap();
     let ss = seqs(&data);
-    let r = fit(&task, &ss, &TaskFitConfig::new().with_restarts(1)).unwrap();
+    let r = fit(&task, &ss, &TaskFitConfig::strict().with_restarts(1)).unwrap();
     let names = task.behaviours();
     let labels: Vec<Vec<Vec<bool>>> = data.iter().map(|t| t.labels(&task, &names)).collect();
     let demos: Vec<(&Sequence, &[Vec<bool>])> =
         ss.iter().zip(&labels).take(5).map(|(s, l)| (s, l.as_slice())).collect();
     let b = Behaviours::estimate(&r.model, names, &demos, Fallback::Marginal, StatePrior::default()).unwrap();
     for m in [
-        LeafModel { leaves: r.model.leaves().clone(), behaviours: None },
-        LeafModel { leaves: r.model.leaves().clone(), behaviours: Some(b) },
+        LeafModel { leaves: r.model.leaves().clone(), behaviours: None, ending: r.model.ending() },
+        LeafModel { leaves: r.model.leaves().clone(), behaviours: Some(b), ending: r.model.ending() },
     ] {
         let text = m.to_json();
         assert_eq!(LeafModel::from_json(&text).unwrap(), m);
         // Damaged copies are errors that say what is wrong.
-        let bad = text.replacen("\"version\": 6", "\"version\": 7", 1);
+        let bad = text.replacen("\"version\": 7", "\"version\": 8", 1);
         assert!(
             matches!(LeafModel::from_json(&bad), Err(TaskHmmError::Format { message }) if message.contains("version"))
         );
@@ -714,22 +715,22 @@ fn leaf_model_file_round_trips_and_rejects_bad_files() {
         // `duration_kind`), 3 (before `signatures`) and 4 (before the
         // rates of Gaussian signatures) and 5 (before mixed signatures)
         // read the same.
-        assert_eq!(LeafModel::from_json(&text.replacen("\"version\": 6", "\"version\": 5", 1)).unwrap(), m);
-        assert_eq!(LeafModel::from_json(&text.replacen("\"version\": 6", "\"version\": 4", 1)).unwrap(), m);
+        assert_eq!(LeafModel::from_json(&text.replacen("\"version\": 7", "\"version\": 5", 1)).unwrap(), m);
+        assert_eq!(LeafModel::from_json(&text.replacen("\"version\": 7", "\"version\": 4", 1)).unwrap(), m);
         let v3 = text.replacen("\n  \"signatures\": \"bernoulli\",", "", 1);
         assert_ne!(v3, text);
-        assert_eq!(LeafModel::from_json(&v3.replacen("\"version\": 6", "\"version\": 3", 1)).unwrap(), m);
+        assert_eq!(LeafModel::from_json(&v3.replacen("\"version\": 7", "\"version\": 3", 1)).unwrap(), m);
         let old = v3.replacen("\n  \"duration_kind\": \"counts\",", "", 1);
         assert_ne!(old, v3);
         for v in [1, 2] {
             assert_eq!(
-                LeafModel::from_json(&old.replacen("\"version\": 6", &format!("\"version\": {v}"), 1)).unwrap(),
+                LeafModel::from_json(&old.replacen("\"version\": 7", &format!("\"version\": {v}"), 1)).unwrap(),
                 m
             );
         }
         // ... but not with a field they did not have.
-        assert!(LeafModel::from_json(&v3.replacen("\"version\": 6", "\"version\": 2", 1)).is_err());
-        assert!(LeafModel::from_json(&text.replacen("\"version\": 6", "\"version\": 3", 1)).is_err());
+        assert!(LeafModel::from_json(&v3.replacen("\"version\": 7", "\"version\": 2", 1)).is_err());
+        assert!(LeafModel::from_json(&text.replacen("\"version\": 7", "\"version\": 3", 1)).is_err());
         let bad = text.replacen("\"signatures\": \"bernoulli\"", "\"signatures\": \"gamma\"", 1);
         assert!(
             matches!(LeafModel::from_json(&bad), Err(TaskHmmError::Format { message }) if message.contains("signatures"))
@@ -977,7 +978,7 @@ fn fit_recovers_gaussian_signatures() {
     let sd = 0.3;
     let obs = ObsConfig::new(4).with_features(Features::Gaussian { sd }).with_dropout("0.1".parse().unwrap());
     let data = recordings(&simulate_many(&task, &sigs, &obs, 800, 2).unwrap());
-    let cfg = TaskFitConfig::new().with_signatures(SignatureKind::Gaussian);
+    let cfg = TaskFitConfig::strict().with_signatures(SignatureKind::Gaussian);
     let r = fit(&task, &data, &cfg).unwrap();
     assert!(r.trace.windows(2).all(|w| w[1] >= w[0] - 1e-9 * w[0].abs()), "{:?}", r.trace);
     let leaves = r.model.leaves();
@@ -993,7 +994,7 @@ fn fit_recovers_gaussian_signatures() {
         }
     }
     assert!(leaves.start_row().unwrap().iter().all(|m| m.abs() < 0.05));
-    let file = LeafModel { leaves: leaves.clone(), behaviours: None };
+    let file = LeafModel { leaves: leaves.clone(), behaviours: None, ending: task_hmm::Ending::Open };
     assert_eq!(&LeafModel::from_json(&file.to_json()).unwrap().leaves, leaves);
 }
 
@@ -1061,7 +1062,7 @@ fn fit_recovers_categorical_signatures() {
         .with_features(Features::Categorical { symbols, accuracy })
         .with_dropout("0.1".parse().unwrap());
     let data = recordings(&simulate_many(&task, &sigs, &obs, 800, 2).unwrap());
-    let cfg = TaskFitConfig::new().with_signatures(SignatureKind::Categorical);
+    let cfg = TaskFitConfig::strict().with_signatures(SignatureKind::Categorical);
     let r = fit(&task, &data, &cfg).unwrap();
     assert!(r.trace.windows(2).all(|w| w[1] >= w[0] - 1e-9 * w[0].abs()), "{:?}", r.trace);
     let leaves = r.model.leaves();
@@ -1074,11 +1075,11 @@ fn fit_recovers_categorical_signatures() {
             assert!((g - w).abs() < 0.06, "leaf {}: {got:?} vs {want:?}", l.name);
         }
     }
-    let file = LeafModel { leaves: leaves.clone(), behaviours: None };
+    let file = LeafModel { leaves: leaves.clone(), behaviours: None, ending: task_hmm::Ending::Open };
     let text = file.to_json();
     assert!(text.contains("\"signatures\": \"categorical\""), "{text}");
     assert_eq!(&LeafModel::from_json(&text).unwrap().leaves, leaves);
-    assert!(LeafModel::from_json(&text.replacen("\"version\": 6", "\"version\": 4", 1)).is_err());
+    assert!(LeafModel::from_json(&text.replacen("\"version\": 7", "\"version\": 4", 1)).is_err());
     // A feature that always shows symbol 0 still has 2 symbols.
     let constant: Vec<Recording> = data[..200]
         .iter()
@@ -1132,7 +1133,7 @@ fn poisson_signatures_are_the_bayes_floor_and_are_learned() {
     let sigs = Signatures::for_task(&small, 4, &mut seed::rng(1)).unwrap();
     let obs = ObsConfig::new(4).with_features(Features::Poisson { scale }).with_dropout("0.2".parse().unwrap());
     let data = recordings(&simulate_many(&small, &sigs, &obs, 800, 2).unwrap());
-    let cfg = TaskFitConfig::new().with_signatures(SignatureKind::Poisson);
+    let cfg = TaskFitConfig::strict().with_signatures(SignatureKind::Poisson);
     let r = fit(&small, &data, &cfg).unwrap();
     assert!(r.trace.windows(2).all(|w| w[1] >= w[0] - 1e-9 * w[0].abs()), "{:?}", r.trace);
     for l in small.leaves() {
@@ -1141,7 +1142,7 @@ fn poisson_signatures_are_the_bayes_floor_and_are_learned() {
             assert!((g - w).abs() < 0.1 * w.max(1.0), "leaf {}: {got:?}", l.name);
         }
     }
-    let file = LeafModel { leaves: r.model.leaves().clone(), behaviours: None };
+    let file = LeafModel { leaves: r.model.leaves().clone(), behaviours: None, ending: r.model.ending() };
     assert_eq!(&LeafModel::from_json(&file.to_json()).unwrap().leaves, r.model.leaves());
     let mut bad = data[..2].to_vec();
     let mut v: Vec<f64> = (0..bad[1].len()).flat_map(|t| bad[1].frame(t).to_vec()).collect();
@@ -1162,7 +1163,7 @@ fn rearranging_the_training_tree_finds_the_new_arrangement() {
     let sigs = Signatures::for_tasks(&[&chair, &other], 5, &mut seed::rng(3)).unwrap();
     let obs = ObsConfig::new(5);
     let train = seqs(&simulate_many(&chair, &sigs, &obs, 500, 1).unwrap());
-    let fitted = fit(&chair, &train, &TaskFitConfig::new().with_seed(2)).unwrap();
+    let fitted = fit(&chair, &train, &TaskFitConfig::strict().with_seed(2)).unwrap();
     let leaves = fitted.model.leaves();
     let unlabeled = seqs(&simulate_many(&other, &sigs, &obs, 30, 2).unwrap());
     let a = task_hmm::rearrange(leaves, &chair, "found", &unlabeled, 10, Par::Seq).unwrap();
@@ -1239,7 +1240,7 @@ fn a_tree_is_induced_over_learned_leaves() {
     let sigs = Signatures::for_tasks(&[&train, &other], 6, &mut seed::rng(5)).unwrap();
     let obs = ObsConfig::new(6);
     let data = seqs(&simulate_many(&train, &sigs, &obs, 300, 1).unwrap());
-    let fitted = fit(&train, &data, &TaskFitConfig::new().with_seed(2)).unwrap();
+    let fitted = fit(&train, &data, &TaskFitConfig::strict().with_seed(2)).unwrap();
     let unlabeled = seqs(&simulate_many(&other, &sigs, &obs, 40, 2).unwrap());
     let found = task_hmm::induce_tree(fitted.model.leaves(), "found", &unlabeled, 20, Par::rayon(2)).unwrap();
     assert_eq!(distribution(&found.task), distribution(&other), "{:?}\n{}", found.moves, found.task.to_toml());
@@ -1254,6 +1255,17 @@ fn a_tree_is_induced_over_learned_leaves() {
         task_hmm::induce_tree::<Sequence>(fitted.model.leaves(), "x", &[], 10, Par::Seq),
         Err(TaskHmmError::NoSequences)
     ));
+    // The default fit is the robust model; its leaves are searched with
+    // their strict form (the same climb, to the nat), and that finds the tree.
+    let robust = fit(&train, &data, &TaskFitConfig::new().with_seed(2).with_restarts(1)).unwrap();
+    let leaves = robust.model.leaves();
+    assert!(leaves.deviations().is_some() && TaskFitConfig::strict() == TaskFitConfig::new().with_deviations(false));
+    let found = task_hmm::induce_tree(leaves, "found", &unlabeled, 20, Par::Seq).unwrap();
+    let strict =
+        task_hmm::induce_tree(&leaves.clone().with_deviations(None).unwrap(), "found", &unlabeled, 20, Par::Seq);
+    let strict = strict.unwrap();
+    assert_eq!((&found.moves, &found.log_likelihoods), (&strict.moves, &strict.log_likelihoods));
+    assert_eq!(distribution(&found.task), distribution(&other));
 }
 
 /// How many leaves, from the data: with one frame per leaf and with
@@ -1264,7 +1276,7 @@ fn a_tree_is_induced_over_learned_leaves() {
 fn the_number_of_leaves_is_chosen_by_bic() {
     let truth = six_leaves("t", false);
     let sigs = Signatures::for_task(&truth, 6, &mut seed::rng(5)).unwrap();
-    let cfg = TaskFitConfig::new().with_seed(2);
+    let cfg = TaskFitConfig::strict().with_seed(2);
     for (obs, n, range) in [
         (ObsConfig::new(6), 200, 4..=8),
         (ObsConfig::new(6).with_duration(Duration::Uniform { min: 1, max: 3 }), 80, 5..=7),
@@ -1303,7 +1315,7 @@ fn a_task_is_induced_from_frames_alone() {
     let truth = six_leaves("t", false);
     let sigs = Signatures::for_task(&truth, 6, &mut seed::rng(5)).unwrap();
     let data = seqs(&simulate_many(&truth, &sigs, &ObsConfig::new(6), 300, 1).unwrap());
-    let cfg = TaskFitConfig::new().with_seed(2);
+    let cfg = TaskFitConfig::strict().with_seed(2);
     let got = task_hmm::induce_task(6, "found", &data, &cfg, 5).unwrap();
     // Each learned leaf is named after the nearest true signature.
     let mut text = got.task.to_toml();
@@ -1339,7 +1351,7 @@ fn recordings_that_end_before_the_task_are_told() {
     let sigs = Signatures::for_task(&truth, 6, &mut seed::rng(5)).unwrap();
     let sim = simulate_many(&truth, &sigs, &ObsConfig::new(6), 100, 1).unwrap();
     let data = seqs(&sim);
-    let cfg = TaskFitConfig::new().with_seed(2);
+    let cfg = TaskFitConfig::strict().with_seed(2);
     let fitted = fit(&truth, &data, &cfg).unwrap();
     assert!(fitted.model.finished(&data, Par::Seq).unwrap().iter().all(|&f| f));
     let cut: Vec<Sequence> = sim.iter().map(|t| Sequence::new(6, t.frames[..3 * 6].to_vec()).unwrap()).collect();

@@ -328,8 +328,9 @@ class Task:
         order of the leaves, then rounds of the tree built over the leaves
         learned and a fit on it while the likelihood rises. ``n_leaves`` a
         pair ``(lo, hi)``: the count of the highest Bayesian information
-        criterion among them. Returns the task and the model fitted on it
-        (no behaviours yet)."""
+        criterion among them. Returns the task and the strict model fitted on
+        it (no behaviours yet; ``TaskHMM.fit(task, X, lengths)`` fits the
+        robust one on the task found)."""
     def probability(self, leaves: Sequence[str]) -> float: ...
     def sample(self, random_state: Optional[int] = None) -> list[str]: ...
 
@@ -456,16 +457,20 @@ class TaskHMM:
         tol: float = 1e-7,
         emission_floor: float = 1e-3,
         n_jobs: int = 1,
-        deviations: bool = False,
+        deviations: bool = True,
         emission: str = "bernoulli",
-        ending: str = "open",
+        ending: str = "task",
     ) -> "TaskHMM":
         """EM on unlabeled frames (``duration_states=None`` or ``"auto"``: chosen
         from the data; a number of duration states per leaf, 0 for one frame
         per leaf; ``"phases:P"``: P phases per leaf, for long leaves).
-        ``deviations=True``: the robust model, with states for pauses, repeats,
-        foreign actions, skipped and swapped steps, their rates learned by EM;
-        with ``ending="task"`` every recording is read as one whole task (as
+        ``deviations=True`` (the default): the robust model, with states for
+        pauses, repeats, foreign actions, skipped and swapped steps, their
+        rates learned by EM (near 0 on clean recordings, where it predicts as
+        the strict model); ``deviations=False``: the strict model, whose paths
+        are exactly the trajectories the task allows (a fortieth of the cost
+        per EM iteration). With ``ending="task"`` (the default, as predictions
+        read recordings) every recording is read as one whole task (as
         simulated ones are: each kind's rate is then learned near the truth),
         with ``"open"`` it may stop before the task is over or go on after it.
         ``emission="gaussian"``: continuous features, a mean and a variance per

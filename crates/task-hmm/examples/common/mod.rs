@@ -68,7 +68,7 @@ pub fn true_leaves(
 
 /// Data set `run` of the deviation examples: signatures of `task`'s leaves,
 /// 500 training recordings observed as `obs`, the robust model fitted on
-/// them (read as open, the library's default) and the same model with the
+/// them (read as open, `Ending::Open`) and the same model with the
 /// true parameters.
 pub fn robust_run(
     task: &htm::Task,
@@ -80,7 +80,7 @@ pub fn robust_run(
     let data = obsgen::simulate_many(task, &sigs, obs, 500, seed::derive(run, &[1])).expect("data");
     let seqs: Vec<hmm_core::Sequence> =
         data.iter().map(|t| hmm_core::Sequence::new(5, t.frames.clone()).expect("binary")).collect();
-    let cfg = task_hmm::TaskFitConfig::new().with_seed(run).with_deviations(true);
+    let cfg = task_hmm::TaskFitConfig::new().with_seed(run).with_ending(task_hmm::Ending::Open);
     let fitted = task_hmm::fit(task, &seqs, &cfg).expect("fits");
     let truth = true_leaves(task, &sigs, &obs.deviations, fitted.model.leaves().trained_on().clone());
     let oracle = task_hmm::TaskHmm::new(task, &truth).expect("the true model");
