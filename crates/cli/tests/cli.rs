@@ -338,7 +338,7 @@ fn task_model_fits_labels_and_transfers() {
         })
         .unwrap()
     };
-    let model = task_hmm::TaskHmm::new(&other_task, &file.leaves).unwrap();
+    let model = file.laid_out_on(&other_task).unwrap();
     let predictor =
         task_hmm::Predictor::new(model.clone(), file.behaviours.as_ref().unwrap(), task_hmm::Pooling::Auto).unwrap();
     assert_eq!(predictor.pooling(), task_hmm::Pooling::PerLeaf);
@@ -1533,7 +1533,7 @@ fn assert_streamed_as_the_library(
         Ok((std::fs::read_to_string(tasks().join(inc)).unwrap(), inc.to_owned()))
     })
     .unwrap();
-    let model = task_hmm::TaskHmm::new(&task, &lab.leaves).unwrap();
+    let model = lab.laid_out_on(&task).unwrap();
     let p = task_hmm::Predictor::new(model, lab.behaviours.as_ref().unwrap(), task_hmm::Pooling::Auto)
         .unwrap()
         .with_ending(ending);

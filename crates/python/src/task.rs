@@ -749,9 +749,7 @@ impl TaskHMM {
         for w in self.model.leaves().transfer_warnings(&task.inner) {
             warn(py, &w.to_string())?;
         }
-        let m = Inner::new(&task.inner, self.model.leaves())
-            .and_then(|m| m.with_ending(self.model.ending()))
-            .map_err(err)?;
+        let m = self.model.on(&task.inner).map_err(err)?;
         Ok(Self { model: Arc::new(m), behaviours: self.behaviours.clone() })
     }
 

@@ -242,6 +242,15 @@ pub(crate) fn marginal<S: hmm_core::Frames>(sequences: &[S], f: usize, min_varia
 }
 
 impl DeviationRates {
+    /// Every rate per step (skip, swap, pause, repeat, foreign) at least
+    /// `floor`.
+    pub(crate) fn with_rates_at_least(mut self, floor: f64) -> Self {
+        for r in [&mut self.skip, &mut self.swap, &mut self.pause, &mut self.repeat, &mut self.foreign] {
+            *r = r.max(floor);
+        }
+        self
+    }
+
     /// Where EM starts: 2 % for each kind, insertions of `mean` frames.
     #[must_use]
     pub fn initial(n_features: usize, mean: f64) -> Self {

@@ -22,7 +22,7 @@
 //! * [`Behaviours::estimate`]: the paper's estimator from a few labeled
 //!   demos, per leaf (pooled over the leaf's states) and per state of the
 //!   training task ([`Pooling`]);
-//! * [`TaskHmm::new`] on **another task** built from the same leaves, and
+//! * [`TaskHmm::on`] **another task** built from the same leaves, and
 //!   [`Predictor`] (delayed prediction, online or on whole sequences):
 //!   transfer without any data of the new task. A leaf the training task
 //!   never had is an error naming it; leaves that the training task made
@@ -35,7 +35,7 @@
 //!   leaves too (by BIC).
 //!
 //! ```
-//! use task_hmm::{Behaviours, Pooling, Predictor, TaskFitConfig, TaskHmm, fit};
+//! use task_hmm::{Behaviours, Pooling, Predictor, TaskFitConfig, fit};
 //! use obsgen::{ObsConfig, Signatures, seed, simulate_many};
 //!
 //! let parts = "[leaves.a]\nbehaviours = [\"hold\"]\n[leaves.b]\n[leaves.c]\nbehaviours = [\"clean\"]\n\
@@ -53,7 +53,7 @@
 //! let demos: Vec<_> = (0..3).map(|i| (&seqs[i], labels[i].as_slice())).collect();
 //! let behaviours = Behaviours::estimate(&fitted.model, names, &demos, Default::default(), Default::default())?;
 //! // Transfer: the other order of the blocks, no data of it.
-//! let moved = TaskHmm::new(&other, fitted.model.leaves())?;
+//! let moved = fitted.model.on(&other)?;
 //! let predictor = Predictor::new(moved, &behaviours, Pooling::Auto)?;
 //! assert_eq!(predictor.pooling(), Pooling::PerLeaf);
 //! let test = simulate_many(&other, &sigs, &ObsConfig::new(6), 1, 3)?;
@@ -82,8 +82,9 @@ pub use induce::{
 #[cfg(feature = "serde")]
 pub use io::{FORMAT, LeafModel, VERSION};
 pub use model::{
-    AUTO_COUNTS_UP_TO, AUTO_MAX_PHASES, DecodedFrame, DurationKind, Durations, LeafParams, Leaves, SignatureInit,
-    SignatureKind, SymmetryWarning, TaskFit, TaskFitConfig, TaskHmm, TrainedOn, Variances, fit, symmetry_warnings,
+    AUTO_COUNTS_UP_TO, AUTO_MAX_PHASES, DecodedFrame, DurationKind, Durations, LeafParams, Leaves, RATE_FLOOR,
+    SignatureInit, SignatureKind, SymmetryWarning, TaskFit, TaskFitConfig, TaskHmm, TrainedOn, Variances, fit,
+    symmetry_warnings,
 };
 pub use states::{MAX_STATES, StateKey, TaskStates};
 

@@ -729,6 +729,17 @@ impl TaskHmm {
         Self::reading(task, leaves, Ending::Open)
     }
 
+    /// The same leaves laid out on `task` (the training task or another
+    /// built from the same leaves: transfer), reading recordings as this
+    /// model does ([`TaskHmm::ending`]); [`TaskHmm::new`] reads them as
+    /// open.
+    ///
+    /// # Errors
+    /// As [`TaskHmm::new`].
+    pub fn on(&self, task: &Task) -> Result<Self, TaskHmmError> {
+        Self::reading(task, &self.leaves, self.ending)
+    }
+
     /// [`TaskHmm::new`] with its likelihood reading recordings as `ending`
     /// says ([`TaskHmm::with_ending`]), built once.
     fn reading(task: &Task, leaves: &Leaves, ending: Ending) -> Result<Self, TaskHmmError> {
@@ -1662,7 +1673,7 @@ pub fn fit<S: Frames>(task: &Task, sequences: &[S], cfg: &TaskFitConfig) -> Resu
             let rows = pause_rows(init.leaves.deviations.as_ref(), var.as_ref(), *pause);
             let (mut rates, stays) = deviations::read_back(&r.parameters, n_leaves, (d, kind), row(*pause), rows);
             rates.foreign_rates = init.leaves.deviations.as_ref().and_then(|d| d.foreign_rates.clone());
-            (Some(rates), stays)
+            (Some(rates.with_rates_at_least(RATE_FLOOR)), stays)
         }
         None => (None, strict_stays(&init, &r.model, n_leaves, d, rho0, kind)),
     };
@@ -1732,6 +1743,15 @@ fn leaf_params<'a>(
 /// model is adapted to another person ([`TaskHmm::adapt_deviations`]).
 const ADAPT_FLOOR: f64 = 1e-3;
 
+/// The least value of each deviation rate per step that a fit or an
+/// adaptation returns. EM (with acceleration) can land on exactly 0 for a
+/// kind the training recordings never show (skips, on clean recordings read
+/// as complete), and a recording that needs one, say a test recording with
+/// a step missing, would then be impossible: the robust model is there to
+/// explain every recording. At 1e-6 a rate costs a recording that does not
+/// need it about 1e-6 nats per step.
+pub const RATE_FLOOR: f64 = 1e-6;
+
 impl TaskHmm {
     /// Re-fits a robust model's deviation rates to unlabeled `sequences` of
     /// another person doing the same task (`task`, the model's own): the
@@ -1799,10 +1819,7 @@ impl TaskHmm {
         // recordings read as complete) would stay 0 under EM, and a frame
         // that needs it would be impossible: the adaptation starts every rate
         // and every stay at least at `ADAPT_FLOOR`.
-        let mut floored = dev.clone();
-        for r in [&mut floored.skip, &mut floored.swap, &mut floored.pause, &mut floored.repeat, &mut floored.foreign] {
-            *r = r.max(ADAPT_FLOOR);
-        }
+        let mut floored = dev.clone().with_rates_at_least(ADAPT_FLOOR);
         for s in &mut floored.stay {
             *s = s.clamp(ADAPT_FLOOR, 1.0 - ADAPT_FLOOR);
         }
@@ -1835,6 +1852,7 @@ impl TaskHmm {
         let (mut rates, stays) =
             deviations::read_back(&r.parameters, names.len(), (d, self.leaves.duration_kind), pause_row, rows);
         rates.foreign_rates = self.leaves.deviations.as_ref().and_then(|d| d.foreign_rates.clone());
+        let rates = rates.with_rates_at_least(RATE_FLOOR);
         let mut learned = self.leaves.leaves.clone();
         for (name, stay) in names.iter().zip(stays) {
             if let Some(p) = learned.get_mut(name) {

@@ -671,3 +671,41 @@ fn the_leaves_file_keeps_the_reading() {
         }
     }
 }
+
+/// Fitted on clean recordings read as complete (the default), EM finds no
+/// skips; the fit keeps every rate at least at `RATE_FLOOR`, so that a
+/// recording with a step missing stays possible, on the training task and
+/// on another laid out with `TaskHmm::on` (which keeps the reading); with a
+/// skip rate of exactly 0 it is impossible.
+#[test]
+fn a_fitted_robust_model_explains_every_recording() {
+    let task = load("chair.toml");
+    let other = load("chair_transfer.toml");
+    let sigs = Signatures::for_tasks(&[&task, &other], 5, &mut seed::rng(51)).unwrap();
+    let sim = |t: &Task, obs: &ObsConfig, n, s| -> Vec<Sequence> {
+        simulate_many(t, &sigs, obs, n, s).unwrap().iter().map(|t| seq(&t.frames, 5)).collect()
+    };
+    let r = fit(&task, &sim(&task, &ObsConfig::new(5), 200, 52), &TaskFitConfig::new().with_restarts(1)).unwrap();
+    assert_eq!(r.model.ending(), Ending::WithTask);
+    let rates = r.model.leaves().deviations().unwrap().clone();
+    let raw = [rates.skip, rates.swap, rates.pause, rates.repeat, rates.foreign];
+    assert!(raw.iter().all(|&x| x >= task_hmm::RATE_FLOOR), "{raw:?}");
+    assert!(rates.skip < 1e-3, "{}", rates.skip);
+    let skipper = ObsConfig::new(5).with_deviations(Deviations { skip: 0.3, ..Deviations::NONE });
+    let moved = r.model.on(&other).unwrap();
+    assert_eq!(moved.ending(), Ending::WithTask);
+    for (m, t) in [(&r.model, &task), (&moved, &other)] {
+        let test = sim(t, &skipper, 20, 53);
+        assert!(test.iter().any(|s| s.len() < 13), "some recording misses a step");
+        assert!(m.log_likelihoods(&test, Par::Seq).unwrap().iter().all(|l| l.is_finite()));
+        let none = TaskHmm::new(
+            t,
+            &m.leaves().clone().with_deviations(Some(DeviationRates { skip: 0.0, ..rates.clone() })).unwrap(),
+        )
+        .unwrap()
+        .with_ending(Ending::WithTask)
+        .unwrap();
+        let got = none.log_likelihoods(&test, Par::Seq).unwrap();
+        assert!(got.iter().zip(&test).all(|(l, s)| s.len() >= 13 || *l == f64::NEG_INFINITY), "{got:?}");
+    }
+}

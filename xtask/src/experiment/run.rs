@@ -252,10 +252,7 @@ fn task_hmm_scores(
     let models = p
         .tests
         .iter()
-        .map(|t| {
-            let m = TaskHmm::new(t, fitted.leaves()).and_then(|m| m.with_ending(fitted.ending()));
-            Ok(Some(m.with_context(|| format!("task_hmm on `{}`", t.name()))?))
-        })
+        .map(|t| Ok(Some(fitted.on(t).with_context(|| format!("task_hmm on `{}`", t.name()))?)))
         .collect::<anyhow::Result<Vec<_>>>()?;
     scores_on(&Scored { p, run, data, name, only }, fitted, &models, how)
 }
@@ -361,7 +358,7 @@ fn found_trees(
             search.run(fitted, &p.train, task.name(), &recordings(p, &traj)?)
         }
         .with_context(|| format!("run {run}: the tree of `{}` ({name})", task.name()))?;
-        models.push(Some(TaskHmm::new(&found.task, fitted.leaves())?.with_ending(fitted.ending())?));
+        models.push(Some(fitted.on(&found.task)?));
     }
     Ok(models)
 }
