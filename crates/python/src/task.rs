@@ -1047,11 +1047,7 @@ impl TaskHMM {
 
 /// `"task"` or `"open"` as a [`task_hmm::Ending`].
 fn ending_of(ending: &str) -> PyResult<task_hmm::Ending> {
-    match ending {
-        "task" => Ok(task_hmm::Ending::WithTask),
-        "open" => Ok(task_hmm::Ending::Open),
-        other => Err(value_error(format!("ending = {other:?}; expected \"task\" or \"open\""))),
-    }
+    ending.parse().map_err(|e: String| value_error(format!("ending = {e}")))
 }
 
 type TaskOnline<'a> = task_hmm::OnlinePredictor<'a>;

@@ -52,6 +52,29 @@ pub enum Ending {
     Open,
 }
 
+impl Ending {
+    /// Its name in files and settings: `task` or `open`.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Ending::WithTask => "task",
+            Ending::Open => "open",
+        }
+    }
+}
+
+impl std::str::FromStr for Ending {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "task" => Ok(Ending::WithTask),
+            "open" => Ok(Ending::Open),
+            other => Err(format!("{other:?}, expected \"task\" or \"open\"")),
+        }
+    }
+}
+
 /// How strongly per-state behaviour estimates lean on their leaf's.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 #[non_exhaustive]

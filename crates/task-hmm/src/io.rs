@@ -124,7 +124,7 @@ impl LeafModel {
     /// # Errors
     /// As [`crate::TaskHmm::new`].
     pub fn laid_out_on(&self, task: &htm::Task) -> Result<crate::TaskHmm, TaskHmmError> {
-        crate::TaskHmm::new(task, &self.leaves)?.with_ending(self.ending)
+        crate::TaskHmm::reading(task, &self.leaves, self.ending)
     }
 
     /// The file as pretty-printed JSON; numbers in shortest round-trip
@@ -158,13 +158,7 @@ impl LeafModel {
             symbols: l.symbols().map(<[usize]>::to_vec),
             blocks: l.blocks().map(|b| b.iter().map(|&(k, n)| (k.name().to_owned(), n)).collect()),
             deviations: l.deviations().cloned(),
-            ending: l.deviations().map(|_| {
-                match self.ending {
-                    Ending::WithTask => "task",
-                    Ending::Open => "open",
-                }
-                .to_owned()
-            }),
+            ending: l.deviations().map(|_| self.ending.name().to_owned()),
             behaviours: self.behaviours.as_ref().map(|b| FileBehaviours {
                 names: b.names().to_vec(),
                 start_row: b.start().to_vec(),
@@ -212,13 +206,12 @@ impl LeafModel {
         {
             return Err(fmt(format!("`version` {} is not supported (this build reads 1 to {VERSION})", f.version)));
         }
-        let ending = match (f.ending.as_deref(), f.deviations.is_some()) {
-            (None | Some("open"), _) => Ending::Open,
-            (Some("task"), true) => Ending::WithTask,
-            (Some("task"), false) => {
+        let ending = match f.ending.as_deref().map(str::parse::<Ending>).transpose() {
+            Err(e) => return Err(fmt(format!("`ending` is {e}"))),
+            Ok(Some(Ending::WithTask)) if f.deviations.is_none() => {
                 return Err(fmt("`ending` is the robust model's: the file has no `deviations`".into()));
             }
-            (Some(other), _) => return Err(fmt(format!("`ending` is {other:?}, expected \"task\" or \"open\""))),
+            Ok(e) => e.unwrap_or(Ending::Open),
         };
         let kind = match f.duration_kind.as_deref() {
             None | Some("counts") => DurationKind::Counts,

@@ -742,7 +742,7 @@ impl TaskHmm {
 
     /// [`TaskHmm::new`] with its likelihood reading recordings as `ending`
     /// says ([`TaskHmm::with_ending`]), built once.
-    fn reading(task: &Task, leaves: &Leaves, ending: Ending) -> Result<Self, TaskHmmError> {
+    pub(crate) fn reading(task: &Task, leaves: &Leaves, ending: Ending) -> Result<Self, TaskHmmError> {
         let params = leaf_params(task.name(), task.leaves().iter().map(|l| &l.name), leaves)?;
         let states = TaskStates::new(task, leaves.start_row.is_some())?;
         Self::build(states, leaves.clone(), &params, ending)
@@ -750,8 +750,9 @@ impl TaskHmm {
 
     /// The model with its likelihood reading recordings as `ending` says,
     /// for a robust model (the strict one has no state after the task, and
-    /// is returned as it is: its [`TaskHmm::ending`] stays [`Ending::Open`]). [`Ending::Open`] (what [`TaskHmm::new`]
-    /// builds): a recording may stop before the task is over or go on after
+    /// is returned as it is: its [`TaskHmm::ending`] stays
+    /// [`Ending::Open`]). [`Ending::Open`] (what [`TaskHmm::new`] builds): a
+    /// recording may stop before the task is over or go on after
     /// it (the end state emits the pause row). [`Ending::WithTask`]: every
     /// recording ends with the task; its end state emits no frame, and
     /// every path ends by entering it after the last frame
