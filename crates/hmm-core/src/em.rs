@@ -1019,7 +1019,7 @@ pub fn em_step(model: &BernoulliHmm, sequences: &[Sequence], config: &FitConfig)
         ..config.clone()
     };
     cfg.validate(model.n_features())?;
-    let batches = model.plan(sequences);
+    let batches = plan_padded(sequences, |len| engine::em_batch_size(model.n_states(), model.n_features(), len));
     let exec = Executor::new(config.parallelism);
     let stats = e_step(model, sequences, &batches, &exec)?;
     let objective = stats.loglik + log_prior(model, &cfg);

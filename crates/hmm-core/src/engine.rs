@@ -281,7 +281,10 @@ impl Stack {
         let tile_steps = if t_len * step_values <= TILE_VALUES {
             t_len.max(1)
         } else {
-            (TILE_VALUES / step_values).max(TILE_MIN_STEPS).min(t_len.max(1))
+            // An odd number of steps: with `n` lanes a multiple of 16,
+            // an even one made a step's `K` columns lie a multiple of 8 KiB
+            // apart, all in the same few sets of the first-level cache.
+            ((TILE_VALUES / step_values).max(TILE_MIN_STEPS) | 1).min(t_len.max(1))
         };
         Self { n, t_len, tile_steps }
     }
@@ -629,11 +632,56 @@ pub(crate) fn forward_step<M: Dense>(
     lost: &mut [f64],
     bad: &mut [bool],
 ) {
-    let (n, k) = (c.len(), model.n_states());
+    let mut scratch = StepScratch::new(c.len(), model.n_states());
+    let norm = Normalisers::Find { c, strict, lost, bad };
+    forward_step_in(model, prev, b, b_stride, cur, norm, &mut scratch);
+}
+
+/// The working buffers of one forward step of `n` rows.
+pub(crate) struct StepScratch {
+    /// Predicted masses, `n x K`.
+    pred: Buf,
+    /// Inverse normalisers, `n`.
+    inv: Buf,
+    /// Rows that lost a mass at this step, `n`.
+    seen: Buf,
+}
+
+impl StepScratch {
+    pub(crate) fn new(n: usize, k: usize) -> Self {
+        Self { pred: Buf::overwritten(n * k), inv: Buf::overwritten(n), seen: Buf::overwritten(n) }
+    }
+}
+
+/// Where a forward step's normalisers come from.
+pub(crate) enum Normalisers<'a> {
+    /// Summed from the step's masses into `c`, strict rows watched for
+    /// rounded-away masses (`lost`), unusable sums flagged (`bad`), as in
+    /// [`forward_step`].
+    Find { c: &'a mut [f64], strict: &'a [bool], lost: &'a mut [f64], bad: &'a mut [bool] },
+    /// Known from a pass over the same inputs (a tile computed again, no row
+    /// watched): the same inverses, so the same bits, without the sums.
+    Known(&'a [f64]),
+}
+
+/// [`forward_step`] with the caller's scratch and normalisers.
+#[inline(always)]
+pub(crate) fn forward_step_in<M: Dense>(
+    model: &M,
+    prev: Option<MatRef<'_, f64>>,
+    b: &[f64],
+    b_stride: usize,
+    cur: &mut [f64],
+    norm: Normalisers<'_>,
+    scratch: &mut StepScratch,
+) {
+    let k = model.n_states();
+    let n = cur.len() / k.max(1);
     // The predicted masses, kept to tell evidence-driven underflow (which
     // later evidence could reverse) from states the transitions make
     // negligible.
-    let mut pred = Buf::overwritten(n * k);
+    let StepScratch { pred, inv, seen } = scratch;
+    let (pred, inv, seen) = (&mut pred[..n * k], &mut inv[..n], &mut seen[..n]);
     match prev {
         None => {
             for (j, col) in pred.chunks_exact_mut(n).enumerate() {
@@ -641,23 +689,49 @@ pub(crate) fn forward_step<M: Dense>(
             }
         }
         Some(prev) => {
-            matmul(view_mut(&mut pred, n, k, n), Accum::Replace, prev, model.transitions(), 1.0, Par::Seq);
+            matmul(view_mut(pred, n, k, n), Accum::Replace, prev, model.transitions(), 1.0, Par::Seq);
         }
     }
+    let (c, strict, lost, bad) = match norm {
+        Normalisers::Known(c) => {
+            // `x = (p b) / c` as the first pass computes it: the product
+            // first, then times the inverse of the same sum.
+            inv.copy_from_slice(c);
+            let mut unused = vec![false; n];
+            invert_or_flag(inv, &mut unused);
+            for (j, (col, pcol)) in cur.chunks_exact_mut(n).zip(pred.chunks_exact(n)).enumerate() {
+                let bcol = &b[j * b_stride..j * b_stride + n];
+                for (((v, &pv), &bv), &r) in col.iter_mut().zip(pcol.iter()).zip(bcol).zip(inv.iter()) {
+                    let x = (pv * bv) * r;
+                    *v = if x < TINY { 0.0 } else { x };
+                }
+            }
+            return;
+        }
+        Normalisers::Find { c, strict, lost, bad } => (c, strict, lost, bad),
+    };
+    // The products and their row sums in one pass.
+    c.fill(0.0);
     for (j, (col, pcol)) in cur.chunks_exact_mut(n).zip(pred.chunks_exact(n)).enumerate() {
-        for ((v, &pv), &bv) in col.iter_mut().zip(pcol).zip(&b[j * b_stride..j * b_stride + n]) {
-            *v = pv * bv;
+        let bcol = &b[j * b_stride..j * b_stride + n];
+        for (((v, &pv), &bv), sm) in col.iter_mut().zip(pcol.iter()).zip(bcol).zip(c.iter_mut()) {
+            let x = pv * bv;
+            *v = x;
+            *sm += x;
         }
     }
-    let inv = row_inverses(cur, n, c, bad);
+    inv.copy_from_slice(c);
+    invert_or_flag(inv, bad);
     // Masses below the normal range are rounded to zero (subnormal
     // arithmetic is ~100x slower). That is harmless unless the row is
     // strict (see the module docs); there, the caller is told.
     if strict.iter().any(|&st| st) {
-        let mut seen = Buf::filled(n, 0.0);
+        seen.fill(0.0);
         for (j, (col, pcol)) in cur.chunks_exact_mut(n).zip(pred.chunks_exact(n)).enumerate() {
             let bcol = &b[j * b_stride..j * b_stride + n];
-            for ((((v, &r), &pv), &bv), l) in col.iter_mut().zip(inv.iter()).zip(pcol).zip(bcol).zip(seen.iter_mut()) {
+            for ((((v, &r), &pv), &bv), l) in
+                col.iter_mut().zip(inv.iter()).zip(pcol.iter()).zip(bcol).zip(seen.iter_mut())
+            {
                 let x = *v * r;
                 let small = x < TINY;
                 *l = l.max(if small && pv > 0.0 && bv > 0.0 { 1.0 } else { 0.0 });
@@ -671,7 +745,7 @@ pub(crate) fn forward_step<M: Dense>(
         }
     } else {
         for col in cur.chunks_exact_mut(n) {
-            scale_flush(col, &inv);
+            scale_flush(col, inv);
         }
     }
 }
@@ -696,23 +770,6 @@ fn scale_flush_watch(col: &mut [f64], s: &[f64], lost: &mut [f64]) {
         *l = l.max(if small && x > 0.0 { 1.0 } else { 0.0 });
         *v = if small { 0.0 } else { x };
     }
-}
-
-/// Row sums of a contiguous `n x K` block go to `sums`; returns their
-/// inverses (0, and the row flagged, where a sum is not a positive normal
-/// number).
-#[inline(always)]
-fn row_inverses(block: &[f64], n: usize, sums: &mut [f64], bad: &mut [bool]) -> Buf {
-    sums.fill(0.0);
-    for col in block.chunks_exact(n) {
-        for (s, &v) in sums.iter_mut().zip(col) {
-            *s += v;
-        }
-    }
-    let mut inv = Buf::overwritten(n);
-    inv.copy_from_slice(sums);
-    invert_or_flag(&mut inv, bad);
-    inv
 }
 
 /// Replaces every value by its inverse; a value that is not a positive
@@ -743,6 +800,14 @@ struct Recursion {
     /// the forward pass, none when a tile is computed again (which gives
     /// the same forward variables either way).
     watched: Vec<bool>,
+    scratch: StepScratch,
+}
+
+/// A tile's normalisers (`rows`): to be found, or known from the forward
+/// pass when the tile is computed again.
+enum TileNormalisers<'a> {
+    Find(&'a mut [f64]),
+    Known(&'a [f64]),
 }
 
 impl Recursion {
@@ -755,13 +820,14 @@ impl Recursion {
             lost: Buf::filled(n, 0.0),
             first_loss: vec![em.t_len; n],
             bad: em.bad.clone(),
+            scratch: StepScratch::new(n, k),
         }
     }
 
     /// The forward recursion over tile `tile` (emission terms `b`), from
     /// `self.prev` (the step before the tile; unused for tile 0): the
     /// tile's forward variables go to `alpha` (`rows x K`) if given, its
-    /// normalisers to `c` (`rows`).
+    /// normalisers to `c` (`rows`) unless known.
     #[inline(always)]
     fn tile<M: Dense>(
         &mut self,
@@ -770,7 +836,7 @@ impl Recursion {
         tile: usize,
         b: &[f64],
         mut alpha: Option<&mut [f64]>,
-        c: &mut [f64],
+        mut c: TileNormalisers<'_>,
     ) {
         let (n, k, stack) = (em.n, model.n_states(), em.stack);
         let tr = stack.tile_rows(tile);
@@ -778,18 +844,16 @@ impl Recursion {
         for s in 0..tr / n {
             let t = first + s;
             let prev_view = (t > 0).then(|| view(&self.prev, n, k, n));
-            let c_step = &mut c[s * n..(s + 1) * n];
-            forward_step(
-                model,
-                prev_view,
-                &b[s * n..],
-                tr,
-                &mut self.cur,
-                c_step,
-                &self.watched,
-                &mut self.lost,
-                &mut self.bad,
-            );
+            let norm = match &mut c {
+                TileNormalisers::Find(c) => Normalisers::Find {
+                    c: &mut c[s * n..(s + 1) * n],
+                    strict: &self.watched,
+                    lost: &mut self.lost,
+                    bad: &mut self.bad,
+                },
+                TileNormalisers::Known(c) => Normalisers::Known(&c[s * n..(s + 1) * n]),
+            };
+            forward_step_in(model, prev_view, &b[s * n..], tr, &mut self.cur, norm, &mut self.scratch);
             for ((fl, l), &len) in self.first_loss.iter_mut().zip(self.lost.iter_mut()).zip(&em.lens) {
                 if *l > 0.0 && *fl == em.t_len && t < len {
                     *fl = t;
@@ -823,7 +887,7 @@ pub(crate) fn forward<M: Dense>(model: &M, em: &Emissions, keep_all: bool) -> Fo
         let (r0, _) = stack.tile(tile, 1);
         let b = em.tile_b(model, tile, &mut b_scratch);
         let dst = keep.then(|| &mut alpha[a0..a0 + tr * k]);
-        rec.tile(model, em, tile, b, dst, &mut c[r0..r0 + tr]);
+        rec.tile(model, em, tile, b, dst, TileNormalisers::Find(&mut c[r0..r0 + tr]));
         checkpoint.copy_from_slice(&rec.prev);
     }
     let (first_loss, mut bad) = (rec.first_loss, rec.bad);
@@ -935,7 +999,6 @@ pub(crate) fn backward<M: Dense>(
     let again = fw.alpha.is_empty();
     let mut b_scratch = Buf::overwritten(if em.b.is_empty() { tile_values } else { 0 });
     let mut a_scratch = Buf::overwritten(if again { tile_values } else { 0 });
-    let mut c_scratch = Buf::overwritten(if again { n * stack.tile_steps } else { 0 });
     let mut rec = again.then(|| Recursion::new(em, k, false));
     let mut beta = Buf::filled(n * k, 1.0);
     let mut bad = fw.bad.clone();
@@ -957,7 +1020,9 @@ pub(crate) fn backward<M: Dense>(
                 if tile > 0 {
                     rec.prev.copy_from_slice(&fw.checkpoints[(tile - 1) * n * k..tile * n * k]);
                 }
-                rec.tile(model, em, tile, b_tile, Some(&mut a_scratch[..rows * k]), &mut c_scratch[..rows]);
+                let (r0, _) = stack.tile(tile, 1);
+                let known = TileNormalisers::Known(&fw.c[r0..r0 + rows]);
+                rec.tile(model, em, tile, b_tile, Some(&mut a_scratch[..rows * k]), known);
                 &a_scratch[..rows * k]
             }
         };
@@ -1157,24 +1222,27 @@ mod tests {
         use crate::{FitConfig, Par, em_step, random_model, reference};
         use rand::SeedableRng;
         let (k, f) = (128, 5);
-        assert_eq!((Stack::new(64, 65, k).tile_steps, Stack::new(64, 65, k).n_tiles()), (16, 5));
-        assert_eq!(Stack::new(64, 65, k).tile_rows(4), 64);
-        assert_eq!(Stack::new(64, 80, k).n_tiles(), 5);
-        assert!(!Stack::new(64, 65, k).whole(k));
+        // Tiles of an odd number of steps (16 would put a step's columns
+        // 8 KiB apart with 64 lanes): 17 here, as for 64 lanes of 32 states.
+        assert_eq!((Stack::new(64, 69, k).tile_steps, Stack::new(64, 69, k).n_tiles()), (17, 5));
+        assert_eq!(Stack::new(64, 1000, 32).tile_steps, 17);
+        assert_eq!(Stack::new(64, 69, k).tile_rows(4), 64);
+        assert_eq!(Stack::new(64, 85, k).n_tiles(), 5);
+        assert!(!Stack::new(64, 69, k).whole(k));
         // Up to TILE_VALUES per array, a batch is one tile; up to
         // ONE_TILE_VALUES it is stored whole.
         assert_eq!(Stack::new(16, 16, k).n_tiles(), 1);
         assert_eq!(Stack::new(64, 13, 32).n_tiles(), 1);
         assert_eq!(Stack::new(64, 64, k).n_tiles(), 4);
         assert!(Stack::new(64, 64, k).whole(k));
-        assert_eq!((Stack::new(64, 34, k).n_tiles(), Stack::new(64, 34, k).tile_rows(2)), (3, 64 * 2));
-        assert!(Stack::new(64, 34, k).whole(k));
+        assert_eq!((Stack::new(64, 36, k).n_tiles(), Stack::new(64, 36, k).tile_rows(2)), (3, 64 * 2));
+        assert!(Stack::new(64, 36, k).whole(k));
         let truth = random_model(k, f, 4, 0, 1e-3).unwrap();
         let m = random_model(k, f, 9, 0, 1e-3).unwrap();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
         let seqs: Vec<Sequence> =
-            (0..192).map(|i| truth.sample([30, 61, 76][i / 64] + i % 5, &mut rng).observations).collect();
-        assert_eq!(batch_size(k, 80), BATCH);
+            (0..192).map(|i| truth.sample([32, 65, 81][i / 64] + i % 5, &mut rng).observations).collect();
+        assert_eq!(batch_size(k, 85), BATCH);
         let posts = m.posteriors(&seqs, Par::Seq).unwrap();
         let filters = m.filters(&seqs, Par::Seq).unwrap();
         let cfg = FitConfig::new(k).with_emission_floor(0.0).with_pseudocounts(0.0, 0.0, 0.0);

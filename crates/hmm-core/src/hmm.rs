@@ -437,6 +437,13 @@ impl Hmm {
         plan_lengths(&lens, |len| engine::batch_size(self.n_states(), len))
     }
 
+    /// Batches of EM's E-step, which keeps no long batch's forward
+    /// variables whole and so takes more lanes than [`Hmm::plan`].
+    fn plan_em(&self, recs: &[Recording]) -> Vec<Vec<usize>> {
+        let lens: Vec<usize> = recs.iter().map(Recording::len).collect();
+        plan_lengths(&lens, |len| engine::em_batch_size(self.n_states(), self.n_features(), len))
+    }
+
     /// The exact log-space recursions on one recording: smoothed
     /// marginals, expected transitions and the log-likelihood (`-inf`, and
     /// empty marginals, if it is impossible).
@@ -573,7 +580,7 @@ impl Hmm {
         }
         self.check_all(recs)?;
         self.check_priors(cfg)?;
-        let batches = self.plan(recs);
+        let batches = self.plan_em(recs);
         let exec = Executor::new(cfg.parallelism);
         let e_step = |m: &Hmm| {
             let t = m.totals(recs, &batches, &exec)?;
@@ -641,7 +648,7 @@ impl Hmm {
         }
         self.check_all(recs)?;
         self.check_priors(cfg)?;
-        let st = self.totals(recs, &self.plan(recs), &Executor::new(cfg.parallelism))?;
+        let st = self.totals(recs, &self.plan_em(recs), &Executor::new(cfg.parallelism))?;
         Ok(HmmStep { model: self.m_step(&st, cfg)?, log_likelihood: st.loglik })
     }
 
