@@ -760,18 +760,6 @@ fn scale_flush(col: &mut [f64], s: &[f64]) {
     }
 }
 
-/// As [`scale_flush`], and `lost[i]` becomes 1 where a positive entry was
-/// rounded away.
-#[inline(always)]
-fn scale_flush_watch(col: &mut [f64], s: &[f64], lost: &mut [f64]) {
-    for ((v, &m), l) in col.iter_mut().zip(s).zip(lost.iter_mut()) {
-        let x = *v * m;
-        let small = x < TINY;
-        *l = l.max(if small && x > 0.0 { 1.0 } else { 0.0 });
-        *v = if small { 0.0 } else { x };
-    }
-}
-
 /// Replaces every value by its inverse; a value that is not a positive
 /// normal number becomes 0 and flags its row.
 #[inline(always)]
@@ -1004,7 +992,10 @@ pub(crate) fn backward<M: Dense>(
     let mut bad = fw.bad.clone();
     let mut z = Buf::overwritten(n);
     let mut iv = Buf::overwritten(n);
-    let mut scale = Buf::overwritten(n);
+    // A batch with strict rows rescales each step's backward variables to a
+    // row maximum of 1; the factors found after a step's product are
+    // applied in the next step's first pass (1: none pending).
+    let mut scale = Buf::filled(n, 1.0);
     let any_strict = em.strict.iter().any(|&st| st);
     let mut lost = Buf::filled(n, 0.0);
     let padded = em.lens.iter().any(|&l| l < t_len);
@@ -1038,16 +1029,28 @@ pub(crate) fn backward<M: Dense>(
                         for be in beta.chunks_exact_mut(n) {
                             be[i] = 1.0;
                         }
-                        lost[i] = 0.0;
+                        scale[i] = 1.0;
                     }
                 }
             }
             z.fill(0.0);
+            if any_strict {
+                lost.fill(0.0);
+            }
             for (j, be) in beta.chunks_exact_mut(n).enumerate() {
                 let al = &alpha[block(j)];
                 if any_strict {
-                    for ((zi, &av), &bv) in z.iter_mut().zip(al).zip(be.iter()) {
-                        *zi += av * bv;
+                    // The pending rescaling; a positive mass rounded away
+                    // is marked lost.
+                    for ((((zi, &av), bv), &m), l) in
+                        z.iter_mut().zip(al).zip(be.iter_mut()).zip(scale.iter()).zip(lost.iter_mut())
+                    {
+                        let x = *bv * m;
+                        let small = x < TINY;
+                        *l = if small && x > 0.0 { 1.0 } else { *l };
+                        let x = if small { 0.0 } else { x };
+                        *bv = x;
+                        *zi += av * x;
                     }
                 } else {
                     // Flushing here is harmless: such a mass carries at most
@@ -1061,6 +1064,11 @@ pub(crate) fn backward<M: Dense>(
                 }
             }
             if any_strict {
+                for (l, &st) in lost.iter_mut().zip(&em.strict) {
+                    if !st {
+                        *l = 0.0;
+                    }
+                }
                 // A backward mass below TINY (row maximum 1) rounded away at
                 // this step carries at most TINY / z_t of the posterior.
                 for ((bd, &l), &zi) in bad.iter_mut().zip(lost.iter()).zip(z.iter()) {
@@ -1125,22 +1133,15 @@ pub(crate) fn backward<M: Dense>(
                 }
             }
             if any_strict {
+                // Row maxima (`f64::max`'s rule: a NaN is passed over; it
+                // reaches z_t and flags its row there).
                 scale.fill(0.0);
                 for col in beta.chunks_exact(n) {
                     for (m, &v) in scale.iter_mut().zip(col) {
-                        *m = m.max(v);
+                        *m = if v > *m { v } else { *m };
                     }
                 }
                 invert_or_flag(&mut scale, &mut bad);
-                lost.fill(0.0);
-                for col in beta.chunks_exact_mut(n) {
-                    scale_flush_watch(col, &scale, &mut lost);
-                }
-                for (l, &st) in lost.iter_mut().zip(&em.strict) {
-                    if !st {
-                        *l = 0.0;
-                    }
-                }
             }
         }
         // The tile is complete: its transition terms alpha_t-1^T G_t within
