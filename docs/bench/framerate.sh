@@ -7,7 +7,9 @@
 #   - task_hmm::fit with its defaults on 50 trajectories at 30 to 300
 #     frames per leaf (phase-type durations; crates/task-hmm/examples/sensor_fit.rs);
 #   - BernoulliHMM(32) (dense engine) on 2,800,000 frames in sequences of
-#     mixed lengths within a quarter of L (crates/hmm-core/examples/lengths.rs).
+#     mixed lengths within a quarter of L, the lengths in turn in one process
+#     so that the ratios are measured side by side
+#     (crates/hmm-core/examples/lengths.rs).
 #
 #   bash docs/bench/framerate.sh
 set -euo pipefail
@@ -22,7 +24,5 @@ for range in "1 5" "5 15" "10 30" "20 60" "50 150" "30 300"; do
 done
 echo "## sparse: task_hmm::fit with its defaults (phase-type durations), 50 trajectories"
 "$bin"/sensor_fit 30 300 50 4
-echo "## dense: BernoulliHMM(32), 2,800,000 frames, 4 EM iterations (the first fills the buffer pool)"
-for len in 13 120 1247 10000; do
-    "$bin"/lengths 32 "$len" 2800000 4
-done
+echo "## dense: BernoulliHMM(32), 2,800,000 frames per length, 5 rounds of 3 EM iterations at each length in turn"
+"$bin"/lengths 32 13,120,1247,10000 2800000 3 5
