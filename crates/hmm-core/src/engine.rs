@@ -10,7 +10,9 @@
 //! `s*n .. (s+1)*n` of its tile (a strided view), and sums over all frames
 //! (expected transitions, emission counts) are matrix products tile by
 //! tile. A tile holds at least [`TILE_MIN_STEPS`] steps and otherwise
-//! about [`TILE_VALUES`] values, so that a step's `K` columns lie within a
+//! about [`TILE_VALUES`] values, an odd number of steps (with 64 lanes, 16
+//! steps put a step's `K` columns 8 KiB apart, in the same few sets of the
+//! first-level cache), so that a step's `K` columns lie within a
 //! few hundred kilobytes however long the sequences: with one
 //! `nT x K` matrix, a step of a long batch read `K` blocks a whole array
 //! apart, and the cost per frame grew with the length. A batch whose arrays
