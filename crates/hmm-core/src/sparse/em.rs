@@ -10,6 +10,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::em::{Acceleration, EMPTY, FLUSH, StopReason, below, chacha_key, iterate, iterate_squarem, unit_open};
 use crate::emission::{self, Priors};
 use crate::exec::Executor;
+use crate::frames::sealed::Values;
 use crate::sparse::{SparseHmm, engine, reference};
 use crate::{Frames, HmmError};
 
@@ -454,7 +455,7 @@ fn batch_stats<S: Frames>(model: &SparseHmm, seqs: &[S], idx: &[usize]) -> Resul
 
 #[inline(always)]
 fn batch_stats_inner<S: Frames>(model: &SparseHmm, seqs: &[S], idx: &[usize]) -> Result<Stats, HmmError> {
-    let (k, g_n) = (model.n_states(), model.n_groups());
+    let g_n = model.n_groups();
     let group = &model.structure.group;
     let mut st = Stats::zeros(model);
     let mut members: Vec<usize> = idx.to_vec();
@@ -462,6 +463,20 @@ fn batch_stats_inner<S: Frames>(model: &SparseHmm, seqs: &[S], idx: &[usize]) ->
     while !members.is_empty() {
         let refs: Vec<&S> = members.iter().map(|&i| &seqs[i]).collect();
         let em = engine::emissions(model, &refs);
+        if let Some(steps) = engine::em_tile_steps(model, em.n, em.t_len) {
+            match tiled_batch_stats(model, &refs, &em, steps) {
+                Ok(part) => {
+                    st.add(&part);
+                    break;
+                }
+                Err(bad) => {
+                    let (keep, drop): (Vec<_>, Vec<_>) = members.iter().zip(&bad).partition(|(_, b)| !**b);
+                    slow.extend(drop.into_iter().map(|(&i, _)| i));
+                    members = keep.into_iter().map(|(&i, _)| i).collect();
+                    continue;
+                }
+            }
+        }
         // Only the support is read below.
         let fw = engine::forward_on_support(model, &em);
         let bw = if fw.bad.iter().any(|&b| b) { None } else { Some(engine::backward_on_support(model, &em, &fw)) };
@@ -483,58 +498,8 @@ fn batch_stats_inner<S: Frames>(model: &SparseHmm, seqs: &[S], idx: &[usize]) ->
         for (x, lanes) in st.xi.iter_mut().zip(xi.chunks_exact(n)) {
             *x += crate::engine::sum(lanes);
         }
-        if !(model.cache.bernoulli && refs.iter().all(|s| s.binary().is_some())) {
-            // Any family, or frames with missing values: each lane's group
-            // weights, then its statistics.
-            for (i, s) in refs.iter().enumerate() {
-                let mut gg = Mat::zeros(s.len(), g_n);
-                for t in 0..s.len() {
-                    let block = &bw.gamma[t * k * n..(t + 1) * k * n];
-                    for &j in &fw.support[t] {
-                        let j = j as usize;
-                        gg[(t, group[j] as usize)] += block[j * n + i];
-                    }
-                }
-                st.add_family(model, s.values().as_ref(), gg.as_ref());
-            }
-            break;
-        }
-        // Group occupancies of each lane at each frame (`[g * n + i]`), then
-        // the emission counts as dot products over the lanes.
-        let f = model.n_features();
-        let mut gg = vec![0.0; g_n * n];
-        let mut y = vec![0.0; f * n];
-        // (With end states, the step after each lane's frames holds the end
-        // states only: they emit no frame and get no statistics.)
-        let end = model.structure.end_group;
-        for t in 0..t_len {
-            gg.fill(0.0);
-            let block = &bw.gamma[t * k * n..(t + 1) * k * n];
-            for &j in &fw.support[t] {
-                let j = j as usize;
-                if Some(group[j]) == end {
-                    continue;
-                }
-                let g = group[j] as usize;
-                for (a, &v) in gg[g * n..(g + 1) * n].iter_mut().zip(&block[j * n..(j + 1) * n]) {
-                    *a += v;
-                }
-            }
-            for (i, s) in refs.iter().enumerate() {
-                // Past a sequence's end its occupancies are 0 anyway.
-                if let Some(seq) = s.binary().filter(|_| t < s.len()) {
-                    for (ff, &v) in seq.frame(t).iter().enumerate() {
-                        y[ff * n + i] = f64::from(v);
-                    }
-                }
-            }
-            for (g, col) in gg.chunks_exact(n).enumerate() {
-                st.occ[g] += crate::engine::sum(col);
-                for (ff, yc) in y.chunks_exact(n).enumerate() {
-                    st.emit[ff * g_n + g] += engine::dot(col, yc);
-                }
-            }
-        }
+        let values = family_values(model, &refs);
+        add_emission_stats(model, &refs, values.as_deref(), &mut st, (0, t_len), &bw.gamma, &fw.support);
         break;
     }
     for &i in &slow {
@@ -568,6 +533,127 @@ fn batch_stats_inner<S: Frames>(model: &SparseHmm, seqs: &[S], idx: &[usize]) ->
         }
     }
     Ok(st)
+}
+
+/// Each lane's values, where the emission statistics go through the
+/// family's ([`add_emission_stats`]): any family but Bernoulli, or frames
+/// with missing values; `None` for 0/1 frames of Bernoulli emissions.
+fn family_values<'a, S: Frames>(model: &SparseHmm, refs: &[&'a S]) -> Option<Vec<Values<'a>>> {
+    (!(model.cache.bernoulli && refs.iter().all(|s| s.binary().is_some())))
+        .then(|| refs.iter().map(|s| s.values()).collect())
+}
+
+/// Adds the emission statistics of the steps `t0..t1` of a batch: `gamma`
+/// holds each step's `K x n` smoothed marginals from `t0` on, defined on
+/// its support (`supports`, from `t0`); `values` as [`family_values`].
+#[inline(always)]
+fn add_emission_stats<S: Frames>(
+    model: &SparseHmm,
+    refs: &[&S],
+    values: Option<&[Values<'_>]>,
+    st: &mut Stats,
+    (t0, t1): (usize, usize),
+    gamma: &[f64],
+    supports: &[Vec<u32>],
+) {
+    let (k, g_n, n) = (model.n_states(), model.n_groups(), refs.len());
+    let group = &model.structure.group;
+    if let Some(values) = values {
+        // Any family, or frames with missing values: each lane's group
+        // weights, then its statistics.
+        for (i, (s, v)) in refs.iter().zip(values).enumerate() {
+            let end = s.len().min(t1);
+            if end <= t0 {
+                continue;
+            }
+            let mut gg = Mat::zeros(end - t0, g_n);
+            for t in t0..end {
+                let block = &gamma[(t - t0) * k * n..(t - t0 + 1) * k * n];
+                for &j in &supports[t - t0] {
+                    let j = j as usize;
+                    gg[(t - t0, group[j] as usize)] += block[j * n + i];
+                }
+            }
+            st.add_family(model, v.as_ref().subrows(t0, end - t0), gg.as_ref());
+        }
+        return;
+    }
+    // Group occupancies of each lane at each frame (`[g * n + i]`), then
+    // the emission counts as dot products over the lanes.
+    let f = model.n_features();
+    let mut gg = vec![0.0; g_n * n];
+    let mut y = vec![0.0; f * n];
+    // (With end states, the step after each lane's frames holds the end
+    // states only: they emit no frame and get no statistics.)
+    let end = model.structure.end_group;
+    for t in t0..t1 {
+        gg.fill(0.0);
+        let block = &gamma[(t - t0) * k * n..(t - t0 + 1) * k * n];
+        for &j in &supports[t - t0] {
+            let j = j as usize;
+            if Some(group[j]) == end {
+                continue;
+            }
+            let g = group[j] as usize;
+            for (a, &v) in gg[g * n..(g + 1) * n].iter_mut().zip(&block[j * n..(j + 1) * n]) {
+                *a += v;
+            }
+        }
+        for (i, s) in refs.iter().enumerate() {
+            // Past a sequence's end its occupancies are 0 anyway.
+            if let Some(seq) = s.binary().filter(|_| t < s.len()) {
+                for (ff, &v) in seq.frame(t).iter().enumerate() {
+                    y[ff * n + i] = f64::from(v);
+                }
+            }
+        }
+        for (g, col) in gg.chunks_exact(n).enumerate() {
+            st.occ[g] += crate::engine::sum(col);
+            for (ff, yc) in y.chunks_exact(n).enumerate() {
+                st.emit[ff * g_n + g] += engine::dot(col, yc);
+            }
+        }
+    }
+}
+
+/// The statistics of a batch too long to keep whole, tile by tile
+/// ([`engine::backward_tiles`]); `Err` with the flags when a lane is
+/// flagged (the caller recomputes it in log space).
+#[inline(always)]
+fn tiled_batch_stats<S: Frames>(
+    model: &SparseHmm,
+    refs: &[&S],
+    em: &engine::Emissions,
+    steps: usize,
+) -> Result<Stats, Vec<bool>> {
+    let fw = engine::forward_checkpoints(model, em, steps);
+    if fw.bad.iter().any(|&b| b) {
+        return Err(fw.bad);
+    }
+    let n = em.n;
+    let mut part = Stats::zeros(model);
+    part.loglik = fw.loglik.iter().sum::<f64>();
+    let values = family_values(model, refs);
+    let mut xi = crate::scratch::Buf::filled(model.n_edges() * n, 0.0);
+    let bad = engine::backward_tiles(model, em, &fw, |tile| {
+        let span = &tile.span;
+        if span.t0 == 0 {
+            for &j in span.support(0) {
+                let j = j as usize;
+                part.start[j] += crate::engine::sum(&tile.gamma[j * n..(j + 1) * n]);
+            }
+        }
+        engine::add_edge_terms(model, span, tile.h, n, &mut xi);
+        add_emission_stats(model, refs, values.as_deref(), &mut part, (span.t0, span.t1), tile.gamma, span.supports());
+    });
+    if bad.iter().any(|&b| b) {
+        return Err(bad);
+    }
+    engine::times_edge_probabilities(model, &mut xi, n);
+    for (x, lanes) in part.xi.iter_mut().zip(xi.chunks_exact(n)) {
+        *x += crate::engine::sum(lanes);
+    }
+    Ok(part)
 }
 
 fn e_step<S: Frames>(
@@ -1041,7 +1127,7 @@ impl SparseHmm {
         }
         self.check_all(sequences)?;
         config.validate(self)?;
-        let batches = self.plan(sequences);
+        let batches = self.plan_em(sequences);
         let exec = Executor::new(config.parallelism);
         let plan = Plan::new(self, &config.learn.transitions)?;
         type Run = ((SparseHmm, Vec<f64>), Stats, Vec<f64>, StopReason, usize);
@@ -1122,8 +1208,119 @@ impl SparseHmm {
         let plan = Plan::new(self, &cfg.learn.transitions)?;
         let values = plan.initial_parameters();
         let model = plan.at(self.clone(), &values)?;
-        let st = e_step(&model, sequences, &model.plan(sequences), &Executor::new(cfg.parallelism))?;
+        let st = e_step(&model, sequences, &model.plan_em(sequences), &Executor::new(cfg.parallelism))?;
         let objective = st.loglik + log_prior(&model, &cfg);
         Ok((objective, m_step(&model, &st, &cfg, sequences.len(), &plan, &values)?.0))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Recording, Sequence};
+
+    /// Five emitting states (state 4 alone in group 3, the end group when
+    /// one is asked for) and two silent ones (5 and 6), three features.
+    fn model(ended: bool) -> SparseHmm {
+        let edges = vec![
+            vec![(0, 0.6), (1, 0.2), (5, 0.2)],
+            vec![(1, 0.5), (2, 0.3), (6, 0.2)],
+            vec![(2, 0.7), (0, 0.1), (4, 0.2)],
+            vec![(3, 0.6), (2, 0.2), (4, 0.2)],
+            vec![(4, 1.0)],
+            vec![(2, 0.5), (6, 0.5)],
+            vec![(3, 0.7), (0, 0.3)],
+        ];
+        let groups = vec![Some(0), Some(1), Some(2), Some(1), Some(3), None, None];
+        let p = [[0.99, 0.01, 0.5], [0.01, 0.99, 0.1], [0.3, 0.2, 0.99], [0.5, 0.5, 0.5]];
+        let emission = Mat::from_fn(4, 3, |g, f| p[g][f]);
+        let m = SparseHmm::with_silent_states(vec![0.5, 0.3, 0.2, 0.0, 0.0, 0.0, 0.0], edges, groups, emission)
+            .expect("a valid model");
+        if ended { m.with_end_group(3).expect("group 3 exists") } else { m }
+    }
+
+    /// Frames drawn by a fixed rule (no model needed: every frame is
+    /// possible), of mixed lengths, the longest strict (spread over 600).
+    fn frames(lens: &[usize]) -> Vec<Vec<u8>> {
+        let mut x: u64 = 7;
+        lens.iter()
+            .map(|&len| {
+                (0..len * 3)
+                    .map(|_| {
+                        x = x.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                        u8::from((x >> 33).is_multiple_of(3))
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    fn close(a: &[f64], b: &[f64]) -> bool {
+        a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-11 * x.abs().max(y.abs()).max(1.0))
+    }
+
+    fn same_stats(a: &Stats, b: &Stats) -> bool {
+        let family = match (&a.family, &b.family) {
+            (None, None) => true,
+            (
+                Some(emission::Stats::Moments { occupancy: o1, first: f1, second: s1 }),
+                Some(emission::Stats::Moments { occupancy: o2, first: f2, second: s2 }),
+            ) => {
+                let flat = |m: &Mat<f64>| {
+                    (0..m.ncols()).flat_map(|j| (0..m.nrows()).map(move |i| m[(i, j)])).collect::<Vec<_>>()
+                };
+                close(o1, o2) && close(&flat(f1), &flat(f2)) && close(&flat(s1), &flat(s2))
+            }
+            _ => false,
+        };
+        family
+            && close(&[a.loglik], &[b.loglik])
+            && close(&a.start, &b.start)
+            && close(&a.xi, &b.xi)
+            && close(&a.occ, &b.occ)
+            && close(&a.emit, &b.emit)
+            && a.log_space == 0
+            && b.log_space == 0
+    }
+
+    /// A batch too long to keep whole gets, tile by tile (every tile size
+    /// from one step to the whole batch, a last tile of one step among
+    /// them), the statistics of the batch kept whole: with silent states,
+    /// with and without end states, padded lanes, a strict lane, 0/1
+    /// frames and frames with missing values (the family's statistics).
+    #[test]
+    fn tiled_batches_give_the_statistics_of_whole_ones() {
+        let lens = [300, 97, 129, 64, 1, 118];
+        for ended in [false, true] {
+            let m = model(ended);
+            let seqs: Vec<Sequence> = frames(&lens).into_iter().map(|v| Sequence::new(3, v).unwrap()).collect();
+            let recs: Vec<Recording> = seqs
+                .iter()
+                .enumerate()
+                .map(|(i, s)| {
+                    let v = (0..s.len() * 3)
+                        .map(|u| if (u + i) % 7 == 0 { f64::NAN } else { f64::from(s.frame(u / 3)[u % 3]) })
+                        .collect();
+                    Recording::new(3, v).unwrap()
+                })
+                .collect();
+            let idx: Vec<usize> = (0..lens.len()).collect();
+            let check = |name: &str, whole: Stats, tiled: &dyn Fn(usize) -> Result<Stats, Vec<bool>>| {
+                let t_len = lens.iter().max().unwrap() + usize::from(ended);
+                for steps in [1, 2, 3, 7, 16, t_len - 1, t_len] {
+                    let part = tiled(steps).unwrap_or_else(|_| panic!("{name}: no lane flagged"));
+                    assert!(same_stats(&whole, &part), "{name}, ended {ended}, {steps} steps a tile");
+                }
+            };
+            let whole = batch_stats_inner(&m, &seqs, &idx).unwrap();
+            let refs: Vec<&Sequence> = seqs.iter().collect();
+            let em = engine::emissions(&m, &refs);
+            assert!(em.strict.iter().any(|&s| s) && em.strict.iter().any(|&s| !s));
+            check("0/1 frames", whole, &|steps| tiled_batch_stats(&m, &refs, &em, steps));
+            let whole = batch_stats_inner(&m, &recs, &idx).unwrap();
+            let refs: Vec<&Recording> = recs.iter().collect();
+            let em = engine::emissions(&m, &refs);
+            check("missing values", whole, &|steps| tiled_batch_stats(&m, &refs, &em, steps));
+        }
     }
 }

@@ -7,6 +7,20 @@
 //! vectorises; a whole pass stacks `T` of them (`[(t * K + j) * n + i]`).
 //! Emission terms are kept per group (`[(t * G + g) * n + i]`).
 //!
+//! # Long batches of the E-step
+//! A batch whose stacked arrays would hold more than [`BATCH_VALUES`]
+//! values ([`em_tile_steps`]; only EM's E-step takes such batches, with the
+//! lanes [`em_batch_size`] allows) is not kept whole: its forward pass
+//! ([`forward_checkpoints`]) keeps the normalisers, the flags and, per tile
+//! of steps, the forward variables and support of the tile's last step (a
+//! checkpoint); [`backward_tiles`] takes the tiles last to first, computes
+//! each one's forward variables, supports and silent masses again from the
+//! checkpoint before it (the same operations on the same inputs, so the
+//! same bits), runs the backward recursion over it and hands its smoothed
+//! marginals and edge terms to the caller, who sums EM's statistics from
+//! them. So a long batch keeps as many lanes as a short one, its per-step
+//! arrays stay within a tile, and the cost is a second forward recursion.
+//!
 //! # Silent states
 //! Between the frames `t - 1` and `t`, mass passes through the silent
 //! states (numbered after the emitting ones, edges between them going to
@@ -76,6 +90,45 @@ const BATCH_MAX: usize = 64;
 /// the thread count.
 pub(crate) fn batch_size(model: &SparseHmm, t_len: usize) -> usize {
     (BATCH_VALUES / (t_len.max(1) * model.n_states().max(model.n_groups()))).clamp(1, BATCH_MAX)
+}
+
+/// Values of one `steps x K x n` array of a tile of an E-step batch not
+/// kept whole (8 MiB; only the rows of each step's support are touched).
+const TILE_VALUES: usize = 1 << 20;
+
+/// Fewest steps of such a tile.
+const TILE_MIN_STEPS: usize = 8;
+
+/// Fewest lanes of an E-step batch kept whole: with fewer, the batch is
+/// made of tiles instead (a second forward recursion, but more lanes).
+/// At 1,177 frames and 1,123 states, 12 lanes kept whole cost a third less
+/// per frame than 20 in tiles; at 1,958 frames, 7 lanes kept whole cost
+/// more than 20 in tiles (docs/PERFORMANCE.md).
+const EM_WHOLE_LANES: usize = 8;
+
+/// Sequences per batch of EM's E-step whose longest has `t_len` frames:
+/// [`batch_size`]'s, kept whole, when that is at least [`EM_WHOLE_LANES`];
+/// otherwise a batch of tiles ([`em_tile_steps`]) that keeps its emission
+/// terms (`T x G x n`) and normalisers whole but its forward variables at
+/// checkpoints only, its lanes bounded by the emission terms and by tiles
+/// of at least [`TILE_MIN_STEPS`] steps. Fixed by the sizes alone.
+pub(crate) fn em_batch_size(model: &SparseHmm, t_len: usize) -> usize {
+    let whole = batch_size(model, t_len);
+    if whole >= EM_WHOLE_LANES {
+        return whole;
+    }
+    let (t, g, k) = (t_len.max(1), model.n_groups().max(1), model.n_states().max(model.n_groups()).max(1));
+    let frames = BATCH_VALUES / (t * g);
+    let tiles = BATCH_VALUES / (TILE_MIN_STEPS * k);
+    frames.min(tiles).max(whole).clamp(1, BATCH_MAX)
+}
+
+/// Steps per tile of an E-step batch of `n` lanes whose longest sequence
+/// has `t_len` steps: `None` when the batch is kept whole (at most
+/// [`BATCH_VALUES`] values per stacked array, as with [`batch_size`]).
+pub(crate) fn em_tile_steps(model: &SparseHmm, n: usize, t_len: usize) -> Option<usize> {
+    let step = model.n_states().max(model.n_groups()).max(1) * n.max(1);
+    (t_len * step > BATCH_VALUES).then(|| (TILE_VALUES / step).max(TILE_MIN_STEPS))
 }
 
 /// Emission terms of a batch.
@@ -188,6 +241,12 @@ pub(crate) struct Forward {
     pub(crate) silent_support: Vec<Vec<u32>>,
     pub(crate) loglik: Vec<f64>,
     pub(crate) bad: Vec<bool>,
+    /// Steps per tile: `t_len` for a pass that keeps every step (one tile).
+    pub(crate) tile_steps: usize,
+    /// Of a pass that keeps checkpoints only ([`forward_checkpoints`]; the
+    /// arrays above are then empty): each tile's last forward variables
+    /// (`K x n`, defined on its support) and support, in tile order.
+    pub(crate) checkpoints: Vec<(Buf, Vec<u32>)>,
 }
 
 /// Replaces every value by its inverse; a value that is not a positive
@@ -625,7 +684,7 @@ impl Shadow {
 /// outputs read every state).
 #[inline(always)]
 pub(crate) fn forward(model: &SparseHmm, em: &Emissions) -> Forward {
-    forward_inner(model, em, true)
+    forward_inner(model, em, true, None)
 }
 
 /// The forward pass whose variables are defined on the support only (the
@@ -633,49 +692,85 @@ pub(crate) fn forward(model: &SparseHmm, em: &Emissions) -> Forward {
 /// the E-step, which reads nothing else.
 #[inline(always)]
 pub(crate) fn forward_on_support(model: &SparseHmm, em: &Emissions) -> Forward {
-    forward_inner(model, em, false)
+    forward_inner(model, em, false, None)
+}
+
+/// The forward pass of a batch of [`em_tile_steps`]-step tiles that keeps
+/// each tile's last step only (a checkpoint), the normalisers, the
+/// likelihoods and the flags: [`backward_tiles`] computes each tile's
+/// forward variables again from the checkpoint before it.
+#[inline(always)]
+pub(crate) fn forward_checkpoints(model: &SparseHmm, em: &Emissions, tile_steps: usize) -> Forward {
+    forward_inner(model, em, false, Some(tile_steps.max(1)))
 }
 
 #[inline(always)]
-fn forward_inner(model: &SparseHmm, em: &Emissions, dense: bool) -> Forward {
+fn forward_inner(model: &SparseHmm, em: &Emissions, dense: bool, tiles: Option<usize>) -> Forward {
     let (n, t_len, k, g_n) = (em.n, em.t_len, model.n_states(), model.n_groups());
     let step = k * n;
-    let mut alpha = if dense { Buf::filled(t_len * step, 0.0) } else { Buf::overwritten(t_len * step) };
+    // With checkpoints, two steps in turn (`t % 2`) and one step's silent
+    // masses; the supports of the step before and of each tile's last.
+    let kept = if tiles.is_some() { 2.min(t_len) } else { t_len };
+    let mut alpha = if dense { Buf::filled(kept * step, 0.0) } else { Buf::overwritten(kept * step) };
+    let mut checkpoints: Vec<(Buf, Vec<u32>)> = Vec::new();
     let mut c = Buf::overwritten(t_len * n);
     let mut bad = em.bad.clone();
     let mut pred = Buf::overwritten(step);
     let mut lost = vec![false; n];
     let mut first_loss = vec![t_len; n];
     let mut marks = Marks::new(k);
-    let mut support: Vec<Vec<u32>> = Vec::with_capacity(t_len);
+    let mut support: Vec<Vec<u32>> = Vec::with_capacity(kept);
     let s_n = k - model.structure.n_emitting;
-    let mut sigma = Buf::overwritten(t_len * s_n * n);
-    let mut silent_support: Vec<Vec<u32>> = Vec::with_capacity(t_len);
+    let mut sigma = Buf::overwritten(if tiles.is_some() { s_n * n } else { t_len * s_n * n });
+    let mut silent_support: Vec<Vec<u32>> = Vec::with_capacity(kept);
     let any_strict = em.strict.iter().any(|&st| st);
     let mut shadow = any_strict.then(|| Shadow::new(model, n));
     let mut mask = Buf::overwritten(if any_strict { step } else { 0 });
     let mut dropped: Vec<u32> = Vec::new();
     let mut shadow_end = vec![f64::NEG_INFINITY; n];
     for t in 0..t_len {
-        let (done, rest) = alpha.split_at_mut(t * step);
-        let prev = (t > 0).then(|| (&done[(t - 1) * step..], support[t - 1].as_slice()));
+        // Where step `t` goes in the kept arrays.
+        let at = if tiles.is_some() { t % 2 } else { t };
+        let sig = if tiles.is_some() { 0 } else { t };
+        let (prev, cur) = if at == 0 {
+            let (cur, rest) = alpha.split_at_mut(step);
+            (rest.get(..step).filter(|_| t > 0), cur)
+        } else {
+            let (done, rest) = alpha.split_at_mut(at * step);
+            (Some(&done[(at - 1) * step..]), &mut rest[..step])
+        };
+        let prev_support = if tiles.is_some() { support.last() } else { t.checked_sub(1).map(|u| &support[u]) };
+        let prev = prev.filter(|_| t > 0).map(|p| (p, prev_support.expect("a step before").as_slice()));
         let mut reached = Vec::new();
         let st = forward_step(
             model,
             prev,
             &em.bg[t * g_n * n..(t + 1) * g_n * n],
             &mut pred,
-            &mut rest[..step],
+            cur,
             &mut c[t * n..(t + 1) * n],
             &em.strict,
             &mut lost,
             &mut bad,
             &mut marks,
-            Some((&mut sigma[t * s_n * n..(t + 1) * s_n * n], &mut reached)),
+            Some((&mut sigma[sig * s_n * n..(sig + 1) * s_n * n], &mut reached)),
             shadow.is_some().then_some((&mut mask[..], &mut dropped)),
         );
-        support.push(st);
-        silent_support.push(reached);
+        match tiles {
+            Some(steps) => {
+                if (t + 1) % steps == 0 || t + 1 == t_len {
+                    let mut kept = Buf::overwritten(step);
+                    kept.copy_from_slice(&alpha[at * step..(at + 1) * step]);
+                    checkpoints.push((kept, st.clone()));
+                }
+                support.clear();
+                support.push(st);
+            }
+            None => {
+                support.push(st);
+                silent_support.push(reached);
+            }
+        }
         if let Some(sh) = shadow.as_mut() {
             sh.step(model, &em.bg[t * g_n * n..(t + 1) * g_n * n], &c[t * n..(t + 1) * n], &dropped, &mask, &mut marks);
             if em.lens.iter().any(|&len| len == t + 1) && !sh.support.is_empty() {
@@ -712,7 +807,11 @@ fn forward_inner(model: &SparseHmm, em: &Emissions, dense: bool) -> Forward {
             bad[i] = crude && !cleared;
         }
     }
-    Forward { alpha, support, sigma, silent_support, loglik, bad }
+    if tiles.is_some() {
+        (alpha, sigma, support) = (Buf::overwritten(0), Buf::overwritten(0), Vec::new());
+    }
+    let tile_steps = tiles.unwrap_or(t_len).max(1);
+    Forward { alpha, support, sigma, silent_support, loglik, bad, tile_steps, checkpoints }
 }
 
 /// Backward pass of a batch.
@@ -751,30 +850,135 @@ pub(crate) fn backward_on_support(model: &SparseHmm, em: &Emissions, fw: &Forwar
 
 #[inline(always)]
 fn backward_inner(model: &SparseHmm, em: &Emissions, fw: &Forward, dense: bool) -> Backward {
-    let s = &model.structure;
-    let (n, t_len, k, g_n) = (em.n, em.t_len, s.n_states, s.n_groups);
-    let (e_n, s_n) = (s.n_emitting, s.n_states - s.n_emitting);
-    let step = k * n;
+    let (n, t_len, step) = (em.n, em.t_len, model.n_states() * em.n);
     let mut gamma = if dense { Buf::filled(t_len * step, 0.0) } else { Buf::overwritten(t_len * step) };
     // Defined at step `t` on the rows `support[t]` and `silent_support[t]`
     // only, which are all that `edge_counts` reads of it.
     let mut h = Buf::overwritten(t_len * step);
-    let mut beta = Buf::filled(step, 1.0);
-    // G_t = b_t .* beta_t on the support of step t, 0 elsewhere.
-    let mut big_g = Buf::filled(step, 0.0);
-    let mut u = Buf::overwritten(step);
-    let mut bad = fw.bad.clone();
-    let mut z = Buf::overwritten(n);
-    let mut zp = Buf::overwritten(n);
-    let mut scale = Buf::overwritten(n);
+    let mut state = BackState::new(model, fw, n);
+    backward_span(model, em, &Span::whole(fw, t_len), &mut state, &mut gamma, &mut h);
+    Backward { gamma, h, bad: state.bad }
+}
+
+/// The forward pass's values over the steps `t0..t1` of a batch (arrays
+/// indexed from `t0`), and the forward variables and support of step
+/// `t0 - 1` (for `t0 > 0`).
+pub(crate) struct Span<'a> {
+    pub(crate) t0: usize,
+    pub(crate) t1: usize,
+    alpha: &'a [f64],
+    support: &'a [Vec<u32>],
+    sigma: &'a [f64],
+    silent_support: &'a [Vec<u32>],
+    before: Option<(&'a [f64], &'a [u32])>,
+}
+
+impl<'a> Span<'a> {
+    /// Every step of a pass that kept them all.
+    fn whole(fw: &'a Forward, t_len: usize) -> Self {
+        Span {
+            t0: 0,
+            t1: t_len,
+            alpha: &fw.alpha,
+            support: &fw.support,
+            sigma: &fw.sigma,
+            silent_support: &fw.silent_support,
+            before: None,
+        }
+    }
+
+    #[inline(always)]
+    fn alpha(&self, t: usize, step: usize) -> &'a [f64] {
+        match (t + 1 == self.t0, self.before) {
+            (true, Some((a, _))) => a,
+            _ => &self.alpha[(t - self.t0) * step..(t - self.t0 + 1) * step],
+        }
+    }
+
+    #[inline(always)]
+    pub(crate) fn support(&self, t: usize) -> &'a [u32] {
+        match (t + 1 == self.t0, self.before) {
+            (true, Some((_, sup))) => sup,
+            _ => &self.support[t - self.t0],
+        }
+    }
+
+    /// The silent masses of step `t`, `[(s - E) * n + i]`.
+    #[inline(always)]
+    fn sigma(&self, t: usize, s_n: usize, n: usize) -> &'a [f64] {
+        &self.sigma[(t - self.t0) * s_n * n..(t - self.t0 + 1) * s_n * n]
+    }
+
+    #[inline(always)]
+    fn silent_support(&self, t: usize) -> &'a [u32] {
+        &self.silent_support[t - self.t0]
+    }
+
+    /// The supports of the span's steps, from `t0`.
+    pub(crate) fn supports(&self) -> &'a [Vec<u32>] {
+        self.support
+    }
+}
+
+/// The backward recursion's state between spans of steps: the backward
+/// variables of the first step done, its scratch and the flags.
+pub(crate) struct BackState {
+    beta: Buf,
+    /// G_t = b_t .* beta_t on the support of step t, 0 elsewhere.
+    big_g: Buf,
+    u: Buf,
+    z: Buf,
+    zp: Buf,
+    scale: Buf,
+    lost: Vec<bool>,
+    seen: Buf,
+    acc: Buf,
+    pub(crate) bad: Vec<bool>,
+}
+
+impl BackState {
+    pub(crate) fn new(model: &SparseHmm, fw: &Forward, n: usize) -> Self {
+        let s = &model.structure;
+        let step = s.n_states * n;
+        let s_n = s.n_states - s.n_emitting;
+        Self {
+            beta: Buf::filled(step, 1.0),
+            big_g: Buf::filled(step, 0.0),
+            u: Buf::overwritten(step),
+            z: Buf::overwritten(n),
+            zp: Buf::overwritten(n),
+            scale: Buf::overwritten(n),
+            lost: vec![false; n],
+            seen: Buf::overwritten(n),
+            acc: Buf::overwritten(if s_n > 0 { n } else { 0 }),
+            bad: fw.bad.clone(),
+        }
+    }
+}
+
+/// The backward recursion over the steps of `span`, the last first, from
+/// `state` (the step after the span's last, or the batch's end): smoothed
+/// marginals and edge terms `h` of each step go to `gamma` and `h`
+/// (indexed from the span's first step).
+#[inline(always)]
+fn backward_span(
+    model: &SparseHmm,
+    em: &Emissions,
+    span: &Span<'_>,
+    st: &mut BackState,
+    gamma: &mut [f64],
+    h: &mut [f64],
+) {
+    let s = &model.structure;
+    let (n, t_len, k, g_n) = (em.n, em.t_len, s.n_states, s.n_groups);
+    let (e_n, s_n) = (s.n_emitting, s.n_states - s.n_emitting);
+    let step = k * n;
+    let BackState { beta, big_g, u, z, zp, scale, lost, seen, acc, bad } = st;
     let any_strict = em.strict.iter().any(|&st| st);
-    let mut lost = vec![false; n];
-    let mut seen = Buf::overwritten(n);
     let padded = em.lens.iter().any(|&l| l < t_len);
-    let mut acc = Buf::overwritten(if s_n > 0 { n } else { 0 });
-    for t in (0..t_len).rev() {
-        let alpha_t = &fw.alpha[t * step..(t + 1) * step];
-        let sup = &fw.support[t];
+    for t in (span.t0..span.t1).rev() {
+        let alpha_t = span.alpha(t, step);
+        let sup = span.support(t);
         if padded {
             // A lane that ends at `t` (or has ended) starts from exactly 1.
             for (i, &len) in em.lens.iter().enumerate() {
@@ -794,12 +998,13 @@ fn backward_inner(model: &SparseHmm, em: &Emissions, fw: &Forward, dense: bool) 
             }
         }
         if any_strict {
-            for ((bd, &l), &zi) in bad.iter_mut().zip(&lost).zip(z.iter()) {
+            for ((bd, &l), &zi) in bad.iter_mut().zip(lost.iter()).zip(z.iter()) {
                 *bd |= l && (zi.is_nan() || zi < Z_SAFE);
             }
         }
-        invert_or_flag(&mut z, &mut bad);
-        let gamma_t = &mut gamma[t * step..(t + 1) * step];
+        invert_or_flag(z, bad);
+        let local = t - span.t0;
+        let gamma_t = &mut gamma[local * step..(local + 1) * step];
         for &j in sup {
             let r = j as usize * n..(j as usize + 1) * n;
             for (((gv, &av), &bv), &zi) in
@@ -831,10 +1036,11 @@ fn backward_inner(model: &SparseHmm, em: &Emissions, fw: &Forward, dense: bool) 
         // G_t of the silent states passed through before frame t, from the
         // highest index down (their successors come first), masked by the
         // lane's own mass through them.
-        let silent_sup = &fw.silent_support[t];
+        let silent_sup = span.silent_support(t);
+        let sigma_t = span.sigma(t, s_n, n);
         for &j in silent_sup.iter().rev() {
             let j = j as usize;
-            let sg = &fw.sigma[(t * s_n + j - e_n) * n..(t * s_n + j - e_n + 1) * n];
+            let sg = &sigma_t[(j - e_n) * n..(j - e_n + 1) * n];
             let r = s.row_ptr[j]..s.row_ptr[j + 1];
             acc.fill(0.0);
             for (&d, &p) in s.dest[r.clone()].iter().zip(&model.prob[r]) {
@@ -848,7 +1054,7 @@ fn backward_inner(model: &SparseHmm, em: &Emissions, fw: &Forward, dense: bool) 
             }
         }
         // u = A G_t (the unscaled beta_t-1) on the support of t - 1.
-        let prev_sup = &fw.support[t - 1];
+        let prev_sup = span.support(t - 1);
         for &i in prev_sup {
             let i = i as usize;
             let r = s.row_ptr[i]..s.row_ptr[i + 1];
@@ -877,7 +1083,7 @@ fn backward_inner(model: &SparseHmm, em: &Emissions, fw: &Forward, dense: bool) 
             }
         }
         // z' = alpha_t-1 . u; h_t = G_t / z'. (u masked as G is.)
-        let alpha_prev = &fw.alpha[(t - 1) * step..t * step];
+        let alpha_prev = span.alpha(t - 1, step);
         zp.fill(0.0);
         for &i in prev_sup {
             let r = i as usize * n..(i as usize + 1) * n;
@@ -886,8 +1092,8 @@ fn backward_inner(model: &SparseHmm, em: &Emissions, fw: &Forward, dense: bool) 
                 *zi += av * *uv;
             }
         }
-        invert_or_flag(&mut zp, &mut bad);
-        let ht = &mut h[t * step..(t + 1) * step];
+        invert_or_flag(zp, bad);
+        let ht = &mut h[local * step..(local + 1) * step];
         for &j in sup.iter().chain(silent_sup) {
             let r = j as usize * n..(j as usize + 1) * n;
             for ((hv, &gv), &m) in ht[r.clone()].iter_mut().zip(&big_g[r.clone()]).zip(zp.iter()) {
@@ -908,7 +1114,7 @@ fn backward_inner(model: &SparseHmm, em: &Emissions, fw: &Forward, dense: bool) 
                 *m = m.max(v);
             }
         }
-        invert_or_flag(&mut scale, &mut bad);
+        invert_or_flag(scale, bad);
         // Branch-free, so that it vectorises: `seen[i]` becomes 1 where a
         // positive mass is rounded away.
         seen.fill(0.0);
@@ -925,7 +1131,81 @@ fn backward_inner(model: &SparseHmm, em: &Emissions, fw: &Forward, dense: bool) 
             *l = st && sn > 0.0;
         }
     }
-    Backward { gamma, h, bad }
+}
+
+/// One tile of a batch whose forward pass kept checkpoints only
+/// ([`forward_checkpoints`]), handed to the caller of [`backward_tiles`]
+/// (the last tile first): its forward values, smoothed marginals and edge
+/// terms, indexed from its first step.
+pub(crate) struct TileSpan<'a> {
+    pub(crate) span: Span<'a>,
+    /// `[((t - t0) * K + j) * n + i]`, defined on the support.
+    pub(crate) gamma: &'a [f64],
+    /// As [`Backward::h`], from `t0`.
+    pub(crate) h: &'a [f64],
+}
+
+/// The backward pass of a batch whose forward pass kept checkpoints only:
+/// the tiles last to first, each one's forward variables computed again
+/// from the checkpoint before it (the same operations on the same inputs,
+/// so the same bits), then its backward recursion, then `sink`. Returns the
+/// flags (rows flagged may have handed meaningless values to `sink`).
+#[inline(always)]
+pub(crate) fn backward_tiles(
+    model: &SparseHmm,
+    em: &Emissions,
+    fw: &Forward,
+    mut sink: impl FnMut(&TileSpan<'_>),
+) -> Vec<bool> {
+    let (n, t_len, k, g_n) = (em.n, em.t_len, model.n_states(), model.n_groups());
+    let step = k * n;
+    let s_n = k - model.structure.n_emitting;
+    let steps = fw.tile_steps;
+    let mut alpha = Buf::overwritten(steps * step);
+    let mut sigma = Buf::overwritten(steps * s_n * n);
+    let mut gamma = Buf::overwritten(steps * step);
+    let mut h = Buf::overwritten(steps * step);
+    let mut pred = Buf::overwritten(step);
+    let mut c = Buf::overwritten(n);
+    let (no_strict, mut lost, mut flags) = (vec![false; n], vec![false; n], vec![false; n]);
+    let mut marks = Marks::new(k);
+    let mut state = BackState::new(model, fw, n);
+    for tile in (0..t_len.div_ceil(steps)).rev() {
+        let (t0, t1) = (tile * steps, ((tile + 1) * steps).min(t_len));
+        let before = tile.checked_sub(1).map(|b| (&fw.checkpoints[b].0[..], fw.checkpoints[b].1.as_slice()));
+        let mut support: Vec<Vec<u32>> = Vec::with_capacity(t1 - t0);
+        let mut silent_support: Vec<Vec<u32>> = Vec::with_capacity(t1 - t0);
+        for t in t0..t1 {
+            let local = t - t0;
+            let (done, rest) = alpha.split_at_mut(local * step);
+            let prev = match local {
+                0 => before,
+                _ => Some((&done[(local - 1) * step..], support[local - 1].as_slice())),
+            };
+            let mut reached = Vec::new();
+            let st = forward_step(
+                model,
+                prev,
+                &em.bg[t * g_n * n..(t + 1) * g_n * n],
+                &mut pred,
+                &mut rest[..step],
+                &mut c,
+                &no_strict,
+                &mut lost,
+                &mut flags,
+                &mut marks,
+                Some((&mut sigma[local * s_n * n..(local + 1) * s_n * n], &mut reached)),
+                None,
+            );
+            support.push(st);
+            silent_support.push(reached);
+        }
+        let span =
+            Span { t0, t1, alpha: &alpha, support: &support, sigma: &sigma, silent_support: &silent_support, before };
+        backward_span(model, em, &span, &mut state, &mut gamma, &mut h);
+        sink(&TileSpan { span, gamma: &gamma, h: &h });
+    }
+    state.bad
 }
 
 /// Zeroes the lanes of a `K x n` step block (on the states `sup`) that have
@@ -947,24 +1227,36 @@ fn zero_past_end(block: &mut [f64], n: usize, t: usize, lens: &[usize], sup: &[u
 /// so that it vectorises and every lane gets the bits it would get alone.
 #[inline(always)]
 pub(crate) fn edge_counts(model: &SparseHmm, fw: &Forward, bw: &Backward, n: usize, t_len: usize) -> Buf {
+    let mut xi = Buf::filled(model.structure.n_edges() * n, 0.0);
+    add_edge_terms(model, &Span::whole(fw, t_len), &bw.h, n, &mut xi);
+    times_edge_probabilities(model, &mut xi, n);
+    xi
+}
+
+/// `xi[e * n + lane] += sum_t alpha_t-1,i h_t,j` over the steps `t >= 1`
+/// of `span` (`h` indexed from its first step): [`edge_counts`] before its
+/// edge probabilities.
+#[inline(always)]
+pub(crate) fn add_edge_terms(model: &SparseHmm, span: &Span<'_>, h_span: &[f64], n: usize, xi: &mut [f64]) {
     let s = &model.structure;
     let step = s.n_states * n;
     let (e_n, s_n) = (s.n_emitting, s.n_states - s.n_emitting);
-    let mut xi = Buf::filled(s.n_edges() * n, 0.0);
     // `h` at step t is defined on the rows the backward pass wrote (the
     // support and the silent states passed through); elsewhere it is 0 by
     // definition, and such a term adds exactly 0, so it is skipped.
     let mut written = vec![usize::MAX; s.n_states];
-    for t in 1..t_len {
-        let a = &fw.alpha[(t - 1) * step..t * step];
-        let h = &bw.h[t * step..(t + 1) * step];
-        for &j in fw.support[t].iter().chain(&fw.silent_support[t]) {
+    for t in span.t0.max(1)..span.t1 {
+        let a = span.alpha(t - 1, step);
+        let local = t - span.t0;
+        let h = &h_span[local * step..(local + 1) * step];
+        for &j in span.support(t).iter().chain(span.silent_support(t)) {
             written[j as usize] = t;
         }
         // Out of the silent states passed through before frame t.
-        for &i in &fw.silent_support[t] {
+        let sigma_t = span.sigma(t, s_n, n);
+        for &i in span.silent_support(t) {
             let i = i as usize;
-            let sg = &fw.sigma[(t * s_n + i - e_n) * n..(t * s_n + i - e_n + 1) * n];
+            let sg = &sigma_t[(i - e_n) * n..(i - e_n + 1) * n];
             for e in s.row_ptr[i]..s.row_ptr[i + 1] {
                 let j = s.dest[e] as usize;
                 if written[j] != t {
@@ -975,7 +1267,7 @@ pub(crate) fn edge_counts(model: &SparseHmm, fw: &Forward, bw: &Backward, n: usi
                 }
             }
         }
-        for &i in &fw.support[t - 1] {
+        for &i in span.support(t - 1) {
             let i = i as usize;
             for e in s.row_ptr[i]..s.row_ptr[i + 1] {
                 let j = s.dest[e] as usize;
@@ -994,10 +1286,15 @@ pub(crate) fn edge_counts(model: &SparseHmm, fw: &Forward, bw: &Backward, n: usi
             }
         }
     }
+}
+
+/// `xi[e * n + lane] *= p_e`: sums of [`add_edge_terms`] become expected
+/// edge counts.
+#[inline(always)]
+pub(crate) fn times_edge_probabilities(model: &SparseHmm, xi: &mut [f64], n: usize) {
     for (x, &p) in xi.chunks_exact_mut(n).zip(&model.prob) {
         x.iter_mut().for_each(|v| *v *= p);
     }
-    xi
 }
 
 /// `sum_i a_i b_i` in eight interleaved partial sums (a fixed order, so

@@ -46,6 +46,12 @@ impl SparseHmm {
         plan_lengths(&seqs.iter().map(Frames::len).collect::<Vec<_>>(), |len| engine::batch_size(self, len))
     }
 
+    /// The plan of EM's E-step, whose long batches keep their forward
+    /// variables at checkpoints only and so take more lanes.
+    pub(crate) fn plan_em<S: Frames>(&self, seqs: &[S]) -> Vec<Vec<usize>> {
+        plan_lengths(&seqs.iter().map(Frames::len).collect::<Vec<_>>(), |len| engine::em_batch_size(self, len))
+    }
+
     /// `ln P(y)`; `-inf` when the model cannot produce the sequence.
     ///
     /// # Errors
