@@ -647,11 +647,14 @@ pub(crate) struct StepScratch {
     inv: Buf,
     /// Rows that lost a mass at this step, `n`.
     seen: Buf,
+    /// Flags of known normalisers, which nobody reads, `n`.
+    unused: Vec<bool>,
 }
 
 impl StepScratch {
     pub(crate) fn new(n: usize, k: usize) -> Self {
-        Self { pred: Buf::overwritten(n * k), inv: Buf::overwritten(n), seen: Buf::overwritten(n) }
+        let (pred, inv, seen) = (Buf::overwritten(n * k), Buf::overwritten(n), Buf::overwritten(n));
+        Self { pred, inv, seen, unused: vec![false; n] }
     }
 }
 
@@ -682,7 +685,7 @@ pub(crate) fn forward_step_in<M: Dense>(
     // The predicted masses, kept to tell evidence-driven underflow (which
     // later evidence could reverse) from states the transitions make
     // negligible.
-    let StepScratch { pred, inv, seen } = scratch;
+    let StepScratch { pred, inv, seen, unused } = scratch;
     let (pred, inv, seen) = (&mut pred[..n * k], &mut inv[..n], &mut seen[..n]);
     match prev {
         None => {
@@ -699,8 +702,7 @@ pub(crate) fn forward_step_in<M: Dense>(
             // `x = (p b) / c` as the first pass computes it: the product
             // first, then times the inverse of the same sum.
             inv.copy_from_slice(c);
-            let mut unused = vec![false; n];
-            invert_or_flag(inv, &mut unused);
+            invert_or_flag(inv, &mut unused[..n]);
             for (j, (col, pcol)) in cur.chunks_exact_mut(n).zip(pred.chunks_exact(n)).enumerate() {
                 let bcol = &b[j * b_stride..j * b_stride + n];
                 for (((v, &pv), &bv), &r) in col.iter_mut().zip(pcol.iter()).zip(bcol).zip(inv.iter()) {
