@@ -463,44 +463,21 @@ fn batch_stats_inner<S: Frames>(model: &SparseHmm, seqs: &[S], idx: &[usize]) ->
     while !members.is_empty() {
         let refs: Vec<&S> = members.iter().map(|&i| &seqs[i]).collect();
         let em = engine::emissions(model, &refs);
-        if let Some(steps) = engine::em_tile_steps(model, em.n, em.t_len) {
-            match tiled_batch_stats(model, &refs, &em, steps) {
-                Ok(part) => {
-                    st.add(&part);
-                    break;
-                }
-                Err(bad) => {
-                    let (keep, drop): (Vec<_>, Vec<_>) = members.iter().zip(&bad).partition(|(_, b)| !**b);
-                    slow.extend(drop.into_iter().map(|(&i, _)| i));
-                    members = keep.into_iter().map(|(&i, _)| i).collect();
-                    continue;
-                }
+        let part = match engine::em_tile_steps(model, em.n, em.t_len) {
+            Some(steps) => tiled_batch_stats(model, &refs, &em, steps),
+            None => whole_batch_stats(model, &refs, &em),
+        };
+        match part {
+            Ok(part) => {
+                st.add(&part);
+                break;
+            }
+            Err(bad) => {
+                let (keep, drop): (Vec<_>, Vec<_>) = members.iter().zip(&bad).partition(|(_, b)| !**b);
+                slow.extend(drop.into_iter().map(|(&i, _)| i));
+                members = keep.into_iter().map(|(&i, _)| i).collect();
             }
         }
-        // Only the support is read below.
-        let fw = engine::forward_on_support(model, &em);
-        let bw = if fw.bad.iter().any(|&b| b) { None } else { Some(engine::backward_on_support(model, &em, &fw)) };
-        let bad = bw.as_ref().map_or(&fw.bad, |b| &b.bad);
-        if bad.iter().any(|&b| b) {
-            let (keep, drop): (Vec<_>, Vec<_>) = members.iter().zip(bad).partition(|(_, b)| !**b);
-            slow.extend(drop.into_iter().map(|(&i, _)| i));
-            members = keep.into_iter().map(|(&i, _)| i).collect();
-            continue;
-        }
-        let bw = bw.expect("backward ran");
-        let (n, t_len) = (em.n, em.t_len);
-        st.loglik += fw.loglik.iter().sum::<f64>();
-        for &j in &fw.support[0] {
-            let j = j as usize;
-            st.start[j] += crate::engine::sum(&bw.gamma[j * n..(j + 1) * n]);
-        }
-        let xi = engine::edge_counts(model, &fw, &bw, n, t_len);
-        for (x, lanes) in st.xi.iter_mut().zip(xi.chunks_exact(n)) {
-            *x += crate::engine::sum(lanes);
-        }
-        let values = family_values(model, &refs);
-        add_emission_stats(model, &refs, values.as_deref(), &mut st, (0, t_len), &bw.gamma, &fw.support);
-        break;
     }
     for &i in &slow {
         let s = &seqs[i];
@@ -614,6 +591,35 @@ fn add_emission_stats<S: Frames>(
             }
         }
     }
+}
+
+/// The statistics of a batch kept whole; `Err` with the flags when a lane
+/// is flagged (the caller recomputes it in log space).
+#[inline(always)]
+fn whole_batch_stats<S: Frames>(model: &SparseHmm, refs: &[&S], em: &engine::Emissions) -> Result<Stats, Vec<bool>> {
+    // Only the support is read below.
+    let fw = engine::forward_on_support(model, em);
+    if fw.bad.iter().any(|&b| b) {
+        return Err(fw.bad);
+    }
+    let bw = engine::backward_on_support(model, em, &fw);
+    if bw.bad.iter().any(|&b| b) {
+        return Err(bw.bad);
+    }
+    let (n, t_len) = (em.n, em.t_len);
+    let mut part = Stats::zeros(model);
+    part.loglik = fw.loglik.iter().sum::<f64>();
+    for &j in &fw.support[0] {
+        let j = j as usize;
+        part.start[j] += crate::engine::sum(&bw.gamma[j * n..(j + 1) * n]);
+    }
+    let xi = engine::edge_counts(model, &fw, &bw, n, t_len);
+    for (x, lanes) in part.xi.iter_mut().zip(xi.chunks_exact(n)) {
+        *x += crate::engine::sum(lanes);
+    }
+    let values = family_values(model, refs);
+    add_emission_stats(model, refs, values.as_deref(), &mut part, (0, t_len), &bw.gamma, &fw.support);
+    Ok(part)
 }
 
 /// The statistics of a batch too long to keep whole, tile by tile
