@@ -740,7 +740,7 @@ fn forward_inner(model: &SparseHmm, em: &Emissions, dense: bool, tiles: Option<u
             (Some(&done[(at - 1) * step..]), &mut rest[..step])
         };
         let prev_support = if tiles.is_some() { support.last() } else { t.checked_sub(1).map(|u| &support[u]) };
-        let prev = prev.filter(|_| t > 0).map(|p| (p, prev_support.expect("a step before").as_slice()));
+        let prev = prev.map(|p| (p, prev_support.expect("a step before").as_slice()));
         let mut reached = Vec::new();
         let st = forward_step(
             model,
