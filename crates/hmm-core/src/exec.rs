@@ -91,10 +91,8 @@ pub(crate) fn plan_lengths(lens: &[usize], size: impl Fn(usize) -> usize) -> Vec
             even.push(at..next);
             at = next;
         }
-        let fits = |r: &std::ops::Range<usize>| {
-            let (first, last) = (lens[order[r.start]], lens[order[r.end - 1]]);
-            r.len() <= size(last).max(1) && last <= first + (first / 4).max(4)
-        };
+        // A batch meets both rules if its last member could join the rest.
+        let fits = |r: &std::ops::Range<usize>| joins(lens[order[r.start]], r.len() - 1, lens[order[r.end - 1]]);
         if count > 1 && even.iter().all(fits) {
             out.extend(even);
         } else {
