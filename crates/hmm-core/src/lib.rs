@@ -54,7 +54,10 @@
 //! the sparse engine also carries, from the first loss on, an upper bound
 //! on the forward mass of every path through a rounded-away mass (its
 //! "shadow"), which clears long sequences where those paths stay
-//! negligible, so that they are not recomputed in log space. Not detected: a mass lost inside a single product of
+//! negligible, so that they are not recomputed. The sparse model recomputes
+//! a flagged sequence with the same recursions in numbers of wide range (an
+//! `f64` mantissa and an exponent of its own per state and step: no
+//! exponential per edge), the dense one in log space. Not detected: a mass lost inside a single product of
 //! two numbers that are both below 1e-154. Nothing underflows, whatever the
 //! sequence length (tested at 1,000,000 frames) or the number of features
 //! (tested at 2,000).
@@ -162,6 +165,7 @@ mod sequence;
 mod simd;
 pub mod sparse;
 mod viterbi;
+mod wide;
 
 pub use em::{
     Acceleration, EmStep, FitConfig, FitResult, Init, Learn, SEGMENT_LEAK, StopReason, em_step, fit, random_model,

@@ -2,7 +2,10 @@
 //! the frames per leaf (the chair, durations uniform on `MIN..=MAX` frames
 //! per leaf), for profiling and for docs/bench/framerate.py:
 //!
-//! `cargo run --release -p task-hmm --example framerate -- MIN MAX [TRAJECTORIES] [ITERATIONS] [D]`
+//! `cargo run --release -p task-hmm --example framerate -- MIN MAX [TRAJECTORIES] [ITERATIONS] [DURATIONS]`
+//!
+//! `DURATIONS` as the CLI's `--durations`: a number of duration states per
+//! leaf (16 unless given) or `phases:P`.
 //!
 //! Prints the frames per trajectory, the model's states, the milliseconds
 //! per EM iteration, the microseconds per frame and iteration, and how
@@ -17,12 +20,14 @@ use obsgen::{Duration, ObsConfig, Signatures, seed, simulate_many};
 use task_hmm::{Durations, TaskFitConfig, fit};
 
 fn main() {
-    let mut args = std::env::args().skip(1).map(|a| a.parse::<usize>().expect("a number"));
-    let min = args.next().unwrap_or(1);
-    let max = args.next().unwrap_or(5);
-    let count = args.next().unwrap_or(20);
-    let iterations = args.next().unwrap_or(3);
-    let d = args.next().unwrap_or(16);
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let number = |i: usize, default: usize| args.get(i).map_or(default, |a| a.parse::<usize>().expect("a number"));
+    let min = number(0, 1);
+    let max = number(1, 5);
+    let count = number(2, 20);
+    let iterations = number(3, 3);
+    let durations: Durations =
+        args.get(4).map_or(Ok(Durations::Learn { states: 16 }), |a| a.parse()).expect("durations");
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/tasks");
     let text = std::fs::read_to_string(dir.join("chair.toml")).expect("chair.toml");
     let task = htm::load(&text, "chair.toml", |inc, _| {
@@ -35,11 +40,8 @@ fn main() {
     let seqs: Vec<Sequence> = data.iter().map(|t| Sequence::new(5, t.frames.clone()).expect("binary")).collect();
     let frames: usize = seqs.iter().map(Sequence::len).sum();
     // One EM iteration builds the model; then time the sparse engine alone.
-    let cfg = TaskFitConfig::strict()
-        .with_durations(Durations::Learn { states: d })
-        .with_restarts(1)
-        .with_max_iterations(1)
-        .with_tolerance(0.0);
+    let cfg =
+        TaskFitConfig::strict().with_durations(durations).with_restarts(1).with_max_iterations(1).with_tolerance(0.0);
     let r = fit(&task, &seqs, &cfg).expect("fits");
     let hmm = r.model.hmm();
     let sc = SparseFitConfig::new()

@@ -11,7 +11,7 @@ use crate::em::{Acceleration, EMPTY, FLUSH, StopReason, below, chacha_key, itera
 use crate::emission::{self, Priors};
 use crate::exec::Executor;
 use crate::frames::sealed::Values;
-use crate::sparse::{SparseHmm, engine, reference};
+use crate::sparse::{SparseHmm, engine, exact};
 use crate::{Frames, HmmError};
 
 /// How the transitions are learned.
@@ -358,7 +358,9 @@ pub struct SparseFitResult {
     pub empty_groups: Vec<usize>,
     /// Final objective of every restart, in order.
     pub restart_objectives: Vec<f64>,
-    /// Sequences that the last E-step computed in exact log space.
+    /// Sequences that the last E-step flagged and computed exactly outside
+    /// the scaled engine (the log-space recursions in numbers of wide
+    /// range; the name is the field's from when that was log space).
     pub log_space_sequences: usize,
     /// The fitted parameters of [`TransitionLearning::Parametric`] (empty
     /// for the other kinds of learning).
@@ -481,7 +483,7 @@ fn batch_stats_inner<S: Frames>(model: &SparseHmm, seqs: &[S], idx: &[usize]) ->
     }
     for &i in &slow {
         let s = &seqs[i];
-        let (gamma, xi, ll) = reference::posterior(model, s);
+        let (gamma, xi, ll) = exact::posterior(model, s);
         if ll == f64::NEG_INFINITY {
             return Err(HmmError::ImpossibleSequence { sequence: i });
         }

@@ -63,7 +63,8 @@
 //! falls below `e^-600`. The proof that kept masses stay below 1e-47 of the
 //! posterior is the dense engine's: it uses only that transitions preserve
 //! mass and that emission terms are at most 1, never the density of the
-//! transition matrix. Flagged rows are recomputed by the caller in log space.
+//! transition matrix. Flagged rows are recomputed by the caller, exactly
+//! (`sparse::exact`: the log-space recursions in numbers of wide range).
 
 use faer::Mat;
 
@@ -1495,9 +1496,11 @@ mod tests {
         assert!(g[(18, 2)] > 0.99);
         let post = m.posterior(&s).unwrap();
         assert!((post.log_likelihood - ll).abs() < 1e-12 * ll.abs());
+        // The log-space reference rounds each marginal to about `eps |ll|`
+        // (1.5e-12 here); the flagged row's exact recomputation does not.
         for t in 0..19 {
             for j in 0..3 {
-                assert!((post.smoothed[(t, j)] - g[(t, j)]).abs() < 1e-12, "t {t} state {j}");
+                assert!((post.smoothed[(t, j)] - g[(t, j)]).abs() < 1e-10, "t {t} state {j}");
             }
         }
     }

@@ -5,7 +5,7 @@ use faer::{Mat, Par};
 use crate::exec::plan_lengths;
 use crate::inference::{possible, run_batches};
 use crate::simd::vectorised;
-use crate::sparse::{SparseHmm, engine, reference};
+use crate::sparse::{SparseHmm, engine, exact, reference};
 use crate::{Filtered, Frames, HmmError, ViterbiPath};
 
 /// Smoothed marginals of one sequence under a [`SparseHmm`].
@@ -78,9 +78,7 @@ impl SparseHmm {
             #[inline(always)]
             || engine::forward_on_support(self, &engine::emissions(self, seqs)),
         );
-        (0..seqs.len())
-            .map(|i| if fw.bad[i] { reference::log_forward(self, seqs[i]).1 } else { fw.loglik[i] })
-            .collect()
+        (0..seqs.len()).map(|i| if fw.bad[i] { exact::log_likelihood(self, seqs[i]) } else { fw.loglik[i] }).collect()
     }
 
     /// Filtered marginals `P(H_t | y_0..t)` (the forward pass).
@@ -113,7 +111,7 @@ impl SparseHmm {
         (0..n)
             .map(|i| {
                 let (filtered, log_likelihood) = if fw.bad[i] {
-                    reference::filtered(self, seqs[i])
+                    exact::filtered(self, seqs[i])
                 } else {
                     (Mat::from_fn(seqs[i].len(), k, |t, j| fw.alpha[(t * k + j) * n + i]), fw.loglik[i])
                 };
@@ -161,7 +159,7 @@ impl SparseHmm {
         let mut out = Vec::with_capacity(n);
         for (i, seq) in seqs.iter().enumerate() {
             if bw.bad[i] {
-                let (smoothed, expected_transitions, log_likelihood) = reference::posterior(self, *seq);
+                let (smoothed, expected_transitions, log_likelihood) = exact::posterior(self, *seq);
                 out.push((log_likelihood > f64::NEG_INFINITY).then_some(SparsePosterior {
                     smoothed,
                     expected_transitions,

@@ -35,8 +35,10 @@
 //! Numerics are those of the dense engine: scaled recursions with per-step
 //! normalisation, masses below 2.2e-308 rounded to zero with the same
 //! proof obligations (module docs of the dense engine), and an exact
-//! log-space recomputation ([`reference`](mod@reference)) of any sequence where the
-//! proof fails.
+//! recomputation of any sequence where the proof fails: the recursions of
+//! the log-space reference ([`reference`](mod@reference)), term for term, in numbers
+//! of wide range (an `f64` mantissa and an exponent per state and step), a
+//! product and a sum per edge where the reference takes an exponential.
 //!
 //! ```
 //! use hmm_core::{Mat, Sequence, sparse::SparseHmm};
@@ -63,6 +65,7 @@
 
 mod em;
 mod engine;
+mod exact;
 mod inference;
 mod online;
 pub mod reference;

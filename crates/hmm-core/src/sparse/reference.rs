@@ -1,7 +1,8 @@
 //! Exact log-space recursions of the sparse model, one sequence at a time,
-//! in `O(T E)` log-sum-exps: the fallback for sequences that the scaled
-//! engine flags, and an oracle for the tests. Viterbi is computed here
-//! only (it is a max-sum, exact in log space and as fast).
+//! in `O(T E)` log-sum-exps: the oracle of the tests, and the definition
+//! that the fallback for sequences the scaled engine flags (the same
+//! recursions in numbers of wide range) follows term for term. Viterbi is
+//! computed here only (it is a max-sum, exact in log space and as fast).
 //!
 //! These functions assume the sequence's feature count matches the model
 //! (the public [`SparseHmm`] methods check it first).

@@ -1,0 +1,353 @@
+//! The exact posterior of one sequence for the sequences that the scaled
+//! engine flags: the recursions of [`super::reference`], term for term,
+//! in numbers of wide range ([`crate::wide`]) instead of logarithms, so
+//! that an edge of a step costs a product and a sum, not an exponential.
+//! Forward variables are kept for every step (`T x K`); the backward
+//! variables of two steps only, the smoothed marginals and edge counts
+//! summed as the backward recursion goes.
+
+use faer::Mat;
+
+use crate::Frames;
+use crate::sparse::{self, SparseHmm};
+use crate::wide::Wide;
+
+/// Each group's emission term of every step, `[t * G + g]`: with end
+/// states ([`SparseHmm::with_end_group`]) one step more than the frames,
+/// as in [`super::reference::log_emissions`].
+fn group_emissions<S: Frames>(model: &SparseHmm, seq: &S) -> Vec<Wide> {
+    let g_n = model.n_groups();
+    let end = model.end_group();
+    let t_len = seq.len() + usize::from(end.is_some());
+    let mut out = Vec::with_capacity(t_len * g_n);
+    let mut row = vec![0.0; g_n];
+    let binary = seq.binary().filter(|_| model.cache.bernoulli);
+    let mut per_group = Mat::zeros(0, 0);
+    if binary.is_none() {
+        model.emission().log_probs(seq.values().as_ref(), &mut per_group);
+    }
+    for t in 0..seq.len() {
+        match binary {
+            Some(b) => sparse::group_log_emissions(
+                &model.cache.log_p,
+                &model.cache.log_q,
+                model.n_features(),
+                b.frame(t),
+                &mut row,
+            ),
+            None => {
+                for (g, r) in row.iter_mut().enumerate() {
+                    *r = per_group[(t, g)];
+                }
+            }
+        }
+        if let Some(e) = end {
+            row[e] = f64::NEG_INFINITY;
+        }
+        out.extend(row.iter().map(|&l| Wide::from_ln(l)));
+    }
+    if let Some(e) = end {
+        out.extend((0..g_n).map(|g| if g == e { Wide::ONE } else { Wide::ZERO }));
+    }
+    out
+}
+
+/// The forward variables of every step (`T x K`, silent states' entries
+/// the mass passing through them before the frame, as
+/// [`super::reference::log_forward`]'s), or of the last two only
+/// (`rows = 2`, the step `t` at row `t % 2`), and the likelihood.
+fn forward(model: &SparseHmm, b: &[Wide], t_len: usize, all: bool) -> (Vec<Wide>, Wide) {
+    let (k, g_n) = (model.n_states(), model.n_groups());
+    let s = &model.structure;
+    let e_n = s.n_emitting;
+    let rows = if all { t_len } else { 2.min(t_len) };
+    let mut alpha = vec![Wide::ZERO; rows * k];
+    for j in 0..e_n {
+        alpha[j] = Wide::from_f64(model.start()[j]).mul(b[s.group[j] as usize]);
+    }
+    // Each incoming entry's probability, in the order `in_src` lists them.
+    let in_prob: Vec<Wide> = s.in_edge.iter().map(|&e| Wide::from_f64(model.prob[e as usize])).collect();
+    for t in 1..t_len {
+        let (at, before) = if all { (t, t - 1) } else { (t % 2, (t - 1) % 2) };
+        let (prev, cur) = if at > before {
+            let (done, rest) = alpha.split_at_mut(at * k);
+            (&done[before * k..], &mut rest[..k])
+        } else {
+            let (cur, rest) = alpha.split_at_mut(k);
+            (&rest[..k], cur)
+        };
+        let bt = &b[t * g_n..(t + 1) * g_n];
+        // The silent states first (each one's silent sources before it),
+        // then the emitting ones.
+        for j in (e_n..k).chain(0..e_n) {
+            let mut acc = Wide::ZERO;
+            let r = s.in_ptr[j]..s.in_ptr[j + 1];
+            for (&i, &p) in model.cache.in_src[r.clone()].iter().zip(&in_prob[r]) {
+                let i = i as usize;
+                let from = if i < e_n { prev[i] } else { cur[i] };
+                acc = acc.add(from.mul(p));
+            }
+            cur[j] = if j < e_n { acc.mul(bt[s.group[j] as usize]) } else { acc };
+        }
+    }
+    let last = ((t_len - 1) % rows) * k;
+    let total = alpha[last..last + e_n].iter().fold(Wide::ZERO, |a, &v| a.add(v));
+    (alpha, total)
+}
+
+/// `ln P(y)`, as [`super::reference::log_forward`]'s.
+#[must_use]
+pub(crate) fn log_likelihood<S: Frames>(model: &SparseHmm, seq: &S) -> f64 {
+    let b = group_emissions(model, seq);
+    let t_len = b.len() / model.n_groups().max(1);
+    if t_len == 0 {
+        return 0.0;
+    }
+    forward(model, &b, t_len, false).1.ln()
+}
+
+/// Filtered marginals `T x K` (0 on silent states) and the
+/// log-likelihood, as [`super::reference::filtered`]'s (NaN rows for an
+/// impossible sequence).
+#[must_use]
+pub(crate) fn filtered<S: Frames>(model: &SparseHmm, seq: &S) -> (Mat<f64>, f64) {
+    let k = model.n_states();
+    let e_n = model.n_emitting();
+    let b = group_emissions(model, seq);
+    let t_len = b.len() / model.n_groups().max(1);
+    if t_len == 0 {
+        return (Mat::zeros(0, k), 0.0);
+    }
+    let (alpha, total) = forward(model, &b, t_len, true);
+    let mut out = Mat::zeros(seq.len(), k);
+    for t in 0..seq.len() {
+        let row = &alpha[t * k..t * k + e_n];
+        let inv = row.iter().fold(Wide::ZERO, |a, &v| a.add(v)).recip();
+        for (j, &v) in row.iter().enumerate() {
+            out[(t, j)] = if total.is_zero() { f64::NAN } else { v.mul(inv).to_f64() };
+        }
+    }
+    (out, total.ln())
+}
+
+/// Smoothed marginals `T x K` (0 on silent states), expected count of every
+/// edge (edge-index order) and the log-likelihood: what
+/// [`super::reference::posterior`] gives, to rounding. NaN rows and counts
+/// and a log-likelihood of `-inf` for an impossible sequence.
+#[must_use]
+pub(crate) fn posterior<S: Frames>(model: &SparseHmm, seq: &S) -> (Mat<f64>, Vec<f64>, f64) {
+    let (k, g_n) = (model.n_states(), model.n_groups());
+    let s = &model.structure;
+    let e_n = s.n_emitting;
+    let b = group_emissions(model, seq);
+    let t_len = b.len() / g_n.max(1);
+    if t_len == 0 {
+        return (Mat::zeros(0, k), vec![0.0; model.n_edges()], 0.0);
+    }
+    let emit = |t: usize, j: usize| b[t * g_n + s.group[j] as usize];
+    let prob: Vec<Wide> = model.prob.iter().map(|&p| Wide::from_f64(p)).collect();
+    let (alpha, total) = forward(model, &b, t_len, true);
+    let ll = total.ln();
+    let n_frames = seq.len();
+    if total.is_zero() {
+        return (Mat::from_fn(n_frames, k, |_, _| f64::NAN), vec![f64::NAN; model.n_edges()], ll);
+    }
+    let inv = total.recip();
+    let mut gamma = Mat::zeros(n_frames, k);
+    let mut xi = vec![0.0; model.n_edges()];
+    let smooth = |gamma: &mut Mat<f64>, t: usize, beta: &[Wide]| {
+        if t < n_frames {
+            for j in 0..e_n {
+                gamma[(t, j)] = alpha[t * k + j].mul(beta[j]).mul(inv).to_f64();
+            }
+        }
+    };
+    // Backward, as `reference::log_backward`; `into[j]`: what the frame at
+    // `t + 1` and after give state `j` reached before it.
+    let mut beta: Vec<Wide> = (0..k).map(|j| if j < e_n { Wide::ONE } else { Wide::ZERO }).collect();
+    let mut into = vec![Wide::ZERO; k];
+    smooth(&mut gamma, t_len - 1, &beta);
+    for t in (0..t_len - 1).rev() {
+        for j in 0..e_n {
+            into[j] = emit(t + 1, j).mul(beta[j]);
+        }
+        // Each edge's term `p into[j]` serves its source's backward sum and
+        // its count, `alpha inv p into[j]`: an emitting source at frame
+        // `t`, a silent one between `t` and `t + 1`. The silent states
+        // first, from the highest down (their destinations come after them).
+        let (now, next) = (&alpha[t * k..(t + 1) * k], &alpha[(t + 1) * k..(t + 2) * k]);
+        for i in (e_n..k).rev().chain(0..e_n) {
+            let from = if i < e_n { now[i] } else { next[i] }.mul(inv);
+            let mut acc = Wide::ZERO;
+            for e in s.row_ptr[i]..s.row_ptr[i + 1] {
+                let q = prob[e].mul(into[s.dest[e] as usize]);
+                acc = acc.add(q);
+                xi[e] += from.mul(q).to_f64();
+            }
+            if i < e_n {
+                beta[i] = acc;
+            } else {
+                into[i] = acc;
+            }
+        }
+        smooth(&mut gamma, t, &beta);
+    }
+    (gamma, xi, ll)
+}
+
+#[cfg(test)]
+mod tests {
+    use faer::Mat;
+    use proptest::prelude::*;
+
+    use crate::sparse::{SparseHmm, reference};
+    use crate::{Frames, Recording, Sequence};
+
+    fn close(a: f64, b: f64, tol: f64) -> bool {
+        (a - b).abs() <= tol * a.abs().max(b.abs()).max(1.0)
+    }
+
+    fn agree<S: Frames>(m: &SparseHmm, s: &S) -> Result<(), TestCaseError> {
+        let (g, x, ll) = super::posterior(m, s);
+        let (rg, rx, rll) = reference::posterior(m, s);
+        if rll == f64::NEG_INFINITY {
+            // An impossible sequence (no end state reachable): NaN marginals.
+            prop_assert_eq!(ll, rll);
+            prop_assert!(g.nrows() == 0 || g[(0, 0)].is_nan());
+            prop_assert_eq!(super::log_likelihood(m, s), rll);
+            let (f, fll) = super::filtered(m, s);
+            prop_assert!(fll == rll && (f.nrows() == 0 || f[(0, 0)].is_nan()));
+            return Ok(());
+        }
+        prop_assert!(close(ll, rll, 1e-12), "{} against {}", ll, rll);
+        prop_assert_eq!((g.nrows(), g.ncols()), (rg.nrows(), rg.ncols()));
+        for t in 0..g.nrows() {
+            for j in 0..g.ncols() {
+                prop_assert!(
+                    close(g[(t, j)], rg[(t, j)], 1e-9),
+                    "gamma({}, {}) {} against {}",
+                    t,
+                    j,
+                    g[(t, j)],
+                    rg[(t, j)]
+                );
+            }
+        }
+        for (e, (a, b)) in x.iter().zip(&rx).enumerate() {
+            prop_assert!(close(*a, *b, 1e-9), "edge {}: {} against {}", e, a, b);
+        }
+        let (f, fll) = super::filtered(m, s);
+        let (rf, _) = reference::filtered(m, s);
+        prop_assert!(close(fll, rll, 1e-12) && close(super::log_likelihood(m, s), rll, 1e-12));
+        for t in 0..f.nrows() {
+            for j in 0..f.ncols() {
+                prop_assert!(
+                    close(f[(t, j)], rf[(t, j)], 1e-9),
+                    "filtered({}, {}) {} against {}",
+                    t,
+                    j,
+                    f[(t, j)],
+                    rf[(t, j)]
+                );
+            }
+        }
+        Ok(())
+    }
+
+    /// A model of `k` emitting states and `silent` silent ones, each state
+    /// with edges to a few others drawn from `seed`, groups and Bernoulli
+    /// emissions of three features drawn too; group `g_n - 1` the end
+    /// group when `ended`.
+    fn random_model(k: usize, silent: usize, ended: bool, seed: u64) -> SparseHmm {
+        let mut x = seed | 1;
+        let mut next = move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let n = k + silent;
+        let g_n = 3;
+        let mut edges = Vec::with_capacity(n);
+        for i in 0..n {
+            // Emitting states reach any state; silent ones a higher silent
+            // state or an emitting one (no cycle among them).
+            let mut row: Vec<(usize, f64)> = Vec::new();
+            for j in (0..n).filter(|&j| i < k || j < k || j > i) {
+                if next() < 0.5 {
+                    row.push((j, 0.05 + next()));
+                }
+            }
+            if row.is_empty() {
+                row.push((if i < k { i } else { 0 }, 1.0));
+            }
+            let total: f64 = row.iter().map(|e| e.1).sum();
+            edges.push(row.into_iter().map(|(j, p)| (j, p / total)).collect());
+        }
+        // Every group is some state's; the end group (2) only state k - 1's.
+        let groups: Vec<Option<usize>> = (0..n)
+            .map(|i| match i {
+                _ if i >= k => None,
+                _ if i == k - 1 => Some(2),
+                _ if i < 2 => Some(i),
+                _ => Some(usize::from(next() < 0.5)),
+            })
+            .collect();
+        let mut start: Vec<f64> = (0..n).map(|i| if i < k { 0.1 + next() } else { 0.0 }).collect();
+        let total: f64 = start.iter().sum();
+        start.iter_mut().for_each(|p| *p /= total);
+        let emission = Mat::from_fn(g_n, 3, |_, _| 0.02 + 0.96 * next());
+        let m = SparseHmm::with_silent_states(start, edges, groups, emission).expect("a valid model");
+        if ended { m.with_end_group(2).expect("group 2 is state k - 1's") } else { m }
+    }
+
+    /// A chain with a silent state and self-loops whose features are so
+    /// informative that the likelihood leaves `f64`'s range within a few
+    /// hundred frames: every quantity as the log-space reference's.
+    #[test]
+    fn a_long_sequence_beyond_f64_matches_the_log_space_recursions() {
+        let edges = vec![
+            vec![(0, 0.6), (1, 0.3), (3, 0.1)],
+            vec![(1, 0.7), (2, 0.3)],
+            vec![(2, 0.5), (0, 0.5)],
+            vec![(2, 1.0)],
+        ];
+        let emission = Mat::from_fn(3, 6, |g, f| if (f + g) % 3 == 0 { 0.999 } else { 1e-3 });
+        let m = SparseHmm::with_silent_states(
+            vec![1.0, 0.0, 0.0, 0.0],
+            edges,
+            vec![Some(0), Some(1), Some(2), None],
+            emission,
+        )
+        .expect("valid");
+        let frames: Vec<u8> = (0..1500 * 6).map(|x| u8::from(((x / 6) * 7 + x % 6) % 5 < 2)).collect();
+        let s = Sequence::new(6, frames).expect("binary");
+        let (_, _, ll) = super::posterior(&m, &s);
+        assert!(ll < -1500.0, "{ll}");
+        agree(&m, &s).unwrap();
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 96, rng_seed: proptest::test_runner::RngSeed::Fixed(27), ..ProptestConfig::default() })]
+
+        /// Random sparse models with and without silent and end states, on
+        /// 0/1 frames and on frames with missing values (the family's
+        /// log-likelihoods): the posterior of the log-space reference.
+        #[test]
+        fn random_models_match_the_log_space_recursions(
+            k in 3usize..7,
+            silent in 0usize..3,
+            ended in any::<bool>(),
+            len in 1usize..30,
+            seed in any::<u64>(),
+        ) {
+            let m = random_model(k, silent, ended, seed);
+            let mut x = seed ^ 0x9e37_79b9_7f4a_7c15;
+            let frames: Vec<u8> = (0..len * 3).map(|_| { x = x.wrapping_mul(6364136223846793005).wrapping_add(1); u8::from(x >> 62 == 0) }).collect();
+            let s = Sequence::new(3, frames.clone()).expect("binary");
+            agree(&m, &s)?;
+            let values = frames.iter().enumerate().map(|(u, &y)| if u % 5 == 2 { f64::NAN } else { f64::from(y) }).collect();
+            agree(&m, &Recording::new(3, values).expect("values"))?;
+        }
+    }
+}
