@@ -483,7 +483,18 @@ fn batch_stats_inner<S: Frames>(model: &SparseHmm, seqs: &[S], idx: &[usize]) ->
     }
     for &i in &slow {
         let s = &seqs[i];
-        let (gamma, xi, ll) = exact::posterior(model, s);
+        // Each frame's marginals summed per group; the first frame's kept
+        // per state (the start counts).
+        let mut per_group = vec![0.0; s.len() * g_n];
+        let mut first = vec![0.0; model.n_emitting()];
+        let (xi, ll) = exact::posterior_rows(model, s, |t, row| {
+            for (&g, &v) in group.iter().zip(row) {
+                per_group[t * g_n + g as usize] += v;
+            }
+            if t == 0 {
+                first.copy_from_slice(row);
+            }
+        });
         if ll == f64::NEG_INFINITY {
             return Err(HmmError::ImpossibleSequence { sequence: i });
         }
@@ -492,21 +503,19 @@ fn batch_stats_inner<S: Frames>(model: &SparseHmm, seqs: &[S], idx: &[usize]) ->
         for (a, b) in st.xi.iter_mut().zip(&xi) {
             *a += b;
         }
-        for j in 0..model.n_emitting() {
-            st.start[j] += gamma[(0, j)];
+        for (a, b) in st.start.iter_mut().zip(&first) {
+            *a += b;
         }
         match s.binary().filter(|_| model.cache.bernoulli) {
             Some(seq) => {
                 for t in 0..s.len() {
-                    for j in 0..model.n_emitting() {
-                        st.add_frame(group[j] as usize, g_n, seq.frame(t), gamma[(t, j)]);
+                    for (g, &w) in per_group[t * g_n..(t + 1) * g_n].iter().enumerate() {
+                        st.add_frame(g, g_n, seq.frame(t), w);
                     }
                 }
             }
             None => {
-                let gg = Mat::from_fn(s.len(), g_n, |t, g| {
-                    (0..model.n_emitting()).filter(|&j| group[j] as usize == g).map(|j| gamma[(t, j)]).sum()
-                });
+                let gg = Mat::from_fn(s.len(), g_n, |t, g| per_group[t * g_n + g]);
                 st.add_family(model, s.values().as_ref(), gg.as_ref());
             }
         }

@@ -136,13 +136,36 @@ pub(crate) fn filtered<S: Frames>(model: &SparseHmm, seq: &S) -> (Mat<f64>, f64)
 /// and a log-likelihood of `-inf` for an impossible sequence.
 #[must_use]
 pub(crate) fn posterior<S: Frames>(model: &SparseHmm, seq: &S) -> (Mat<f64>, Vec<f64>, f64) {
+    let k = model.n_states();
+    // Row-major as the rows come, then column-major.
+    let mut rows = vec![0.0; seq.len() * model.n_emitting()];
+    let (xi, ll) = posterior_rows(model, seq, |t, row| rows[t * row.len()..(t + 1) * row.len()].copy_from_slice(row));
+    let e_n = model.n_emitting();
+    let nan = ll == f64::NEG_INFINITY;
+    let gamma = Mat::from_fn(seq.len(), k, |t, j| match () {
+        () if nan => f64::NAN,
+        () if j < e_n => rows[t * e_n + j],
+        () => 0.0,
+    });
+    (gamma, xi, ll)
+}
+
+/// The smoothed marginals of the emitting states, handed to `row` a frame
+/// at a time from the last to the first (`row(t, gamma_t)`), and the
+/// expected count of every edge and the log-likelihood, as [`posterior`]'s
+/// (for an impossible sequence: no row, NaN counts, `-inf`).
+pub(crate) fn posterior_rows<S: Frames>(
+    model: &SparseHmm,
+    seq: &S,
+    mut row: impl FnMut(usize, &[f64]),
+) -> (Vec<f64>, f64) {
     let (k, g_n) = (model.n_states(), model.n_groups());
     let s = &model.structure;
     let e_n = s.n_emitting;
     let b = group_emissions(model, seq);
     let t_len = b.len() / g_n.max(1);
     if t_len == 0 {
-        return (Mat::zeros(0, k), vec![0.0; model.n_edges()], 0.0);
+        return (vec![0.0; model.n_edges()], 0.0);
     }
     let emit = |t: usize, j: usize| b[t * g_n + s.group[j] as usize];
     let prob: Vec<Wide> = model.prob.iter().map(|&p| Wide::from_f64(p)).collect();
@@ -150,23 +173,24 @@ pub(crate) fn posterior<S: Frames>(model: &SparseHmm, seq: &S) -> (Mat<f64>, Vec
     let ll = total.ln();
     let n_frames = seq.len();
     if total.is_zero() {
-        return (Mat::from_fn(n_frames, k, |_, _| f64::NAN), vec![f64::NAN; model.n_edges()], ll);
+        return (vec![f64::NAN; model.n_edges()], ll);
     }
     let inv = total.recip();
-    let mut gamma = Mat::zeros(n_frames, k);
     let mut xi = vec![0.0; model.n_edges()];
-    let smooth = |gamma: &mut Mat<f64>, t: usize, beta: &[Wide]| {
+    let mut gamma = vec![0.0; e_n];
+    let mut smooth = |t: usize, beta: &[Wide]| {
         if t < n_frames {
-            for j in 0..e_n {
-                gamma[(t, j)] = alpha[t * k + j].mul(beta[j]).mul(inv).to_f64();
+            for ((g, &a), &bt) in gamma.iter_mut().zip(&alpha[t * k..t * k + e_n]).zip(beta) {
+                *g = a.mul(bt).mul(inv).to_f64();
             }
+            row(t, &gamma);
         }
     };
     // Backward, as `reference::log_backward`; `into[j]`: what the frame at
     // `t + 1` and after give state `j` reached before it.
     let mut beta: Vec<Wide> = (0..k).map(|j| if j < e_n { Wide::ONE } else { Wide::ZERO }).collect();
     let mut into = vec![Wide::ZERO; k];
-    smooth(&mut gamma, t_len - 1, &beta);
+    smooth(t_len - 1, &beta);
     for t in (0..t_len - 1).rev() {
         for j in 0..e_n {
             into[j] = emit(t + 1, j).mul(beta[j]);
@@ -190,9 +214,9 @@ pub(crate) fn posterior<S: Frames>(model: &SparseHmm, seq: &S) -> (Mat<f64>, Vec
                 into[i] = acc;
             }
         }
-        smooth(&mut gamma, t, &beta);
+        smooth(t, &beta);
     }
-    (gamma, xi, ll)
+    (xi, ll)
 }
 
 #[cfg(test)]
