@@ -115,6 +115,22 @@ impl Wide {
         }
     }
 
+    /// `(self o)` as the nearest `f64` (as `self.mul(o).to_f64()`, without
+    /// the product's rescaling).
+    #[inline(always)]
+    pub(crate) fn mul_to_f64(self, o: Self) -> f64 {
+        // The product of two mantissas lies in `[2^-600, 2^600)`.
+        let m = self.m * o.m;
+        match self.e + o.e {
+            0 => m,
+            -1 => m * DOWN,
+            -2 => m * DOWN * DOWN,
+            1 => m * UP,
+            e if e < 0 => 0.0,
+            _ => f64::INFINITY,
+        }
+    }
+
     #[inline(always)]
     pub(crate) fn add(self, o: Self) -> Self {
         let (a, b) = if self.e >= o.e { (self, o) } else { (o, self) };
@@ -163,6 +179,15 @@ mod tests {
         let x = Wide::from_ln(-3000.0);
         assert!((x.mul(x.recip()).to_f64() - 1.0).abs() < 1e-15);
         assert!((Wide::from_ln(-700.0).to_f64().ln() + 700.0).abs() < 1e-12);
+        // Products straight to f64: e^-300 e^-400, e^200 e^-900, e^-500 e^-500
+        // (below f64's range), 2^-600 2^-600 2^-600 (subnormal), 0.5 0.25.
+        for (a, b) in [(-300.0, -400.0), (200.0, -900.0), (-500.0, -500.0), (-1.0, 0.5)] {
+            let (x, y) = (Wide::from_ln(a), Wide::from_ln(b));
+            assert_eq!(x.mul_to_f64(y), x.mul(y).to_f64(), "{a} {b}");
+        }
+        assert!((Wide::from_ln(-700.0).mul_to_f64(Wide::from_ln(-10.0)).ln() + 710.0).abs() < 1e-9);
+        assert_eq!(Wide::from_ln(-500.0).mul_to_f64(Wide::from_ln(-500.0)), 0.0);
+        assert_eq!(Wide::from_f64(0.5).mul_to_f64(Wide::from_f64(0.25)), 0.125);
     }
 
     /// Every number built is in its normal form (the mantissa in its band),

@@ -181,7 +181,7 @@ pub(crate) fn posterior_rows<S: Frames>(
     let mut smooth = |t: usize, beta: &[Wide]| {
         if t < n_frames {
             for ((g, &a), &bt) in gamma.iter_mut().zip(&alpha[t * k..t * k + e_n]).zip(beta) {
-                *g = a.mul(bt).mul(inv).to_f64();
+                *g = a.mul(bt).mul_to_f64(inv);
             }
             row(t, &gamma);
         }
@@ -206,7 +206,7 @@ pub(crate) fn posterior_rows<S: Frames>(
             for e in s.row_ptr[i]..s.row_ptr[i + 1] {
                 let q = prob[e].mul(into[s.dest[e] as usize]);
                 acc = acc.add(q);
-                xi[e] += from.mul(q).to_f64();
+                xi[e] += from.mul_to_f64(q);
             }
             if i < e_n {
                 beta[i] = acc;
