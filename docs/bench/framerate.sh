@@ -17,10 +17,15 @@ cd "$(dirname "$0")/../.."
 bin="${CARGO_TARGET_DIR:-target}/release/examples"
 cargo build --release -q -p task-hmm --example framerate --example sensor_fit
 cargo build --release -q -p hmm-core --example lengths
-echo "## sparse: task_hmm on the chair, 20 trajectories, 2 EM iterations"
-for range in "1 5" "5 15" "10 30" "20 60" "50 150" "30 300"; do
+echo "## sparse: task_hmm on the chair, 20 trajectories, 3 EM iterations"
+for range in "1 5" "5 15" "10 30" "20 60" "50 150" "30 300" "150 1500"; do
     # shellcheck disable=SC2086
-    "$bin"/framerate $range 20 2
+    "$bin"/framerate $range 20 3
+done
+echo "## sparse: the same with 4 phases per leaf (283 states)"
+for range in "4 12" "150 1500"; do
+    # shellcheck disable=SC2086
+    "$bin"/framerate $range 20 3 phases:4
 done
 echo "## sparse: task_hmm::fit with its defaults (phase-type durations), 50 trajectories"
 "$bin"/sensor_fit 30 300 50 4

@@ -9,7 +9,8 @@
 //!
 //! Prints the frames per trajectory, the model's states, the milliseconds
 //! per EM iteration, the microseconds per frame and iteration, and how
-//! many sequences the last E-step computed in log space.
+//! many sequences the last E-step recomputed exactly (flagged by the scaled
+//! engine).
 #![allow(clippy::print_stdout)]
 
 use std::time::Instant;
@@ -54,7 +55,7 @@ fn main() {
     let f = hmm.fit(&seqs, &sc).expect("fits");
     let s = t0.elapsed().as_secs_f64() / f.iterations.max(1) as f64;
     println!(
-        "frames/leaf {min}-{max}: {:.0} frames/trajectory, {} states, {:.1} ms/iteration, {:.2} us/frame, {} in log space",
+        "frames/leaf {min}-{max}: {:.0} frames/trajectory, {} states, {:.1} ms/iteration, {:.2} us/frame, {} recomputed exactly",
         frames as f64 / count as f64,
         hmm.n_states(),
         1e3 * s,
