@@ -114,9 +114,27 @@ pub fn induce_tree<S: Frames>(
     par: Par,
 ) -> Result<Arrangement, TaskHmmError> {
     let names: Vec<&str> = leaves.leaves().keys().map(String::as_str).collect();
-    let start = htm::Task::any_order(name, &names)?;
+    induce_tree_from(leaves, &htm::Task::any_order(name, &names)?, name, recordings, max_moves, par)
+}
+
+/// [`induce_tree`]'s search from the tree `start` (over the leaves of
+/// `leaves`, renamed `name`) instead of from every order of the leaves:
+/// for a tree found under other leaves, as [`crate::induce_task`]'s rounds
+/// after the first do.
+///
+/// # Errors
+/// As [`induce_tree`]; [`TaskHmmError::Task`] or [`TaskHmmError::Leaves`]
+/// when `start`'s leaves are not those of `leaves`.
+pub fn induce_tree_from<S: Frames>(
+    leaves: &Leaves,
+    start: &htm::Task,
+    name: &str,
+    recordings: &[S],
+    max_moves: usize,
+    par: Par,
+) -> Result<Arrangement, TaskHmmError> {
     let strict = leaves.clone().with_deviations(None)?;
-    climb(&strict, start, recordings, max_moves, par, |t| {
+    climb(&strict, start.renamed(name), recordings, max_moves, par, |t| {
         let mut orders = t.splits(name)?;
         orders.extend(t.rearrangements(name)?);
         Ok(vec![t.groupings(name)?, orders, t.exchanges(name)?])

@@ -11,14 +11,19 @@
 //!    alone tells the leaves apart better than single frames do), briefly
 //!    ([`FIRST_FIT_ITERATIONS`] from each of [`FIRST_FIT_STARTS`] random
 //!    starts, the most probable kept: the rounds refit);
-//! 2. build the tree up over the leaves just learned ([`induce_tree`]).
+//! 2. search the tree over the leaves just learned, from the best tree so
+//!    far ([`induce_tree_from`]; the first round's from every order of the
+//!    leaves, as [`induce_tree`]'s), with the moves of [`induce_tree`].
 //!
-//! and stops at the first round whose refitted model is not more probable
-//! than the best so far by [`MIN_ROUND_GAIN`] nats per trajectory, keeping
-//! the best (a round that finds the same tree refits it to the same
-//! likelihood). Each round costs one tree search (most of the time: the
-//! first trees it scores have thousands of states) and one fit of the tree
-//! found; the searches score their trees with the parallelism of `cfg`.
+//! and stops at the first round whose search leaves the tree as it was
+//! (its refit would be the best fit again) or whose refitted model is not
+//! more probable than the best so far by [`MIN_ROUND_GAIN`] nats per
+//! trajectory, keeping the best. The first round's search costs most (the
+//! first trees it scores have thousands of states); a later one starts
+//! from a tree of a few hundred states and mends what the new leaves tell
+//! (on the chair, a round-one tree of 192 to 725,760 trajectories went to
+//! the chair's 48 in one to five moves). The searches score their trees
+//! with the parallelism of `cfg`.
 //! The leaves of a Parallel node whose children are interchangeable cannot
 //! be told apart by any observer, so the names the task gets are one
 //! labelling of them; which leaf is which of the person's actions is for
@@ -48,7 +53,7 @@
 
 use hmm_core::Frames;
 
-use crate::{Arrangement, TaskFit, TaskFitConfig, TaskHmmError, fit, induce_tree};
+use crate::{Arrangement, TaskFit, TaskFitConfig, TaskHmmError, fit, induce_tree_from};
 
 /// A round of [`induce_task`] goes on only if its refitted model beats the
 /// best so far by more than this many nats per trajectory.
@@ -78,7 +83,8 @@ pub const LEAF_COUNT_PATIENCE: usize = 2;
 pub struct InduceRound {
     /// The tree search over the previous fit's leaves.
     pub search: Arrangement,
-    /// `ln P(data)` of the model fitted on the tree found.
+    /// `ln P(data)` of the model fitted on the tree found (a search that
+    /// leaves the tree as it was: the best fit's, which is that tree's).
     pub log_likelihood: f64,
 }
 
@@ -129,7 +135,14 @@ pub fn induce_task<S: Frames>(
     let (mut task, mut best) = (start, first);
     let mut rounds = Vec::new();
     for _ in 0..max_rounds {
-        let search = induce_tree(best.model.leaves(), name, recordings, 4 * n_leaves, cfg.parallelism)?;
+        let search = induce_tree_from(best.model.leaves(), &task, name, recordings, 4 * n_leaves, cfg.parallelism)?;
+        if search.moves.is_empty() && !rounds.is_empty() {
+            // The tree stays, and `best` is its fit with `cfg`: a refit
+            // would be `best` again. (The first round's `best` is the brief
+            // fit on every order, which the round refits.)
+            rounds.push(InduceRound { search, log_likelihood: best.log_likelihood });
+            break;
+        }
         let next = fit(&search.task, recordings, cfg)?;
         let gain = next.log_likelihood - best.log_likelihood;
         let found = search.task.clone();

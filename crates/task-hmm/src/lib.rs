@@ -72,7 +72,7 @@ mod io;
 mod model;
 mod states;
 
-pub use arrangement::{Arrangement, MIN_GAIN, induce_tree, rearrange};
+pub use arrangement::{Arrangement, MIN_GAIN, induce_tree, induce_tree_from, rearrange};
 pub use behaviours::{Behaviours, Ending, OnlinePredictor, PerState, Pooling, Predictor, StatePrior};
 pub use family::MixedSignatures;
 pub use induce::{
