@@ -123,8 +123,8 @@ pub fn induce_tree<S: Frames>(
 /// after the first do.
 ///
 /// # Errors
-/// As [`induce_tree`]; [`TaskHmmError::Task`] or [`TaskHmmError::Leaves`]
-/// when `start`'s leaves are not those of `leaves`.
+/// As [`induce_tree`]; [`TaskHmmError::UnknownLeaf`] for a leaf of `start`
+/// that `leaves` has no parameters for.
 pub fn induce_tree_from<S: Frames>(
     leaves: &Leaves,
     start: &htm::Task,

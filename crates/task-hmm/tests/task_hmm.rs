@@ -1251,6 +1251,13 @@ fn a_tree_is_induced_over_learned_leaves() {
     // Parallel blocks, then the order of the blocks.
     assert_eq!(found.moves.len(), 5, "{:?}", found.moves);
     assert_eq!(found.moves[4], "all: sequential [g4, g3]", "{:?}", found.moves);
+    // From the tree found, the search makes no move (where `induce_task`'s
+    // later rounds start, and stop when their leaves agree), having scored
+    // the moves around it.
+    let again =
+        task_hmm::induce_tree_from(fitted.model.leaves(), &found.task, "again", &unlabeled, 20, Par::Seq).unwrap();
+    assert!(again.moves.is_empty() && again.evaluated > 1, "{:?}", again.moves);
+    assert_eq!((again.task.name(), distribution(&again.task)), ("again", distribution(&other)));
     assert!(matches!(
         task_hmm::induce_tree::<Sequence>(fitted.model.leaves(), "x", &[], 10, Par::Seq),
         Err(TaskHmmError::NoSequences)
