@@ -13,17 +13,21 @@
 //!    starts, the most probable kept: the rounds refit);
 //! 2. search the tree over the leaves just learned, from the best tree so
 //!    far ([`induce_tree_from`]; the first round's from every order of the
-//!    leaves, as [`induce_tree`]'s), with the moves of [`induce_tree`].
+//!    leaves, as [`induce_tree`]'s), with the moves of [`induce_tree`];
+//!    where that search makes no move, from every order too ([`induce_tree`]:
+//!    every move allows fewer orders, so no search widens the tree it
+//!    starts from, and new leaves may want a wider one), the better tree
+//!    kept;
 //!
-//! and stops at the first round whose search leaves the tree as it was
+//! and stops at the first round whose searches leave the tree as it was
 //! (its refit would be the best fit again) or whose refitted model is not
 //! more probable than the best so far by [`MIN_ROUND_GAIN`] nats per
-//! trajectory, keeping the best. The first round's search costs most (the
-//! first trees it scores have thousands of states); a later one starts
-//! from a tree of a few hundred states and mends what the new leaves tell
-//! (on the chair, a round-one tree of 192 to 725,760 trajectories went to
-//! the chair's 48 in one to five moves). The searches score their trees
-//! with the parallelism of `cfg`.
+//! trajectory, keeping the best. The searches from every order cost most
+//! (the first trees they score have thousands of states); one from the
+//! tree found starts from a few hundred states and mends what the new
+//! leaves tell (on the chair, a round-one tree of 192 to 725,760
+//! trajectories went to the chair's 48 in one to five moves). The searches
+//! score their trees with the parallelism of `cfg`.
 //! The leaves of a Parallel node whose children are interchangeable cannot
 //! be told apart by any observer, so the names the task gets are one
 //! labelling of them; which leaf is which of the person's actions is for
@@ -53,7 +57,7 @@
 
 use hmm_core::Frames;
 
-use crate::{Arrangement, TaskFit, TaskFitConfig, TaskHmmError, fit, induce_tree_from};
+use crate::{Arrangement, TaskFit, TaskFitConfig, TaskHmmError, fit, induce_tree, induce_tree_from};
 
 /// A round of [`induce_task`] goes on only if its refitted model beats the
 /// best so far by more than this many nats per trajectory.
@@ -135,13 +139,21 @@ pub fn induce_task<S: Frames>(
     let (mut task, mut best) = (start, first);
     let mut rounds = Vec::new();
     for _ in 0..max_rounds {
-        let search = induce_tree_from(best.model.leaves(), &task, name, recordings, 4 * n_leaves, cfg.parallelism)?;
+        let leaves = best.model.leaves();
+        let mut search = induce_tree_from(leaves, &task, name, recordings, 4 * n_leaves, cfg.parallelism)?;
         if search.moves.is_empty() && !rounds.is_empty() {
-            // The tree stays, and `best` is its fit with `cfg`: a refit
-            // would be `best` again. (The first round's `best` is the brief
-            // fit on every order, which the round refits.)
-            rounds.push(InduceRound { search, log_likelihood: best.log_likelihood });
-            break;
+            // No move from the tree found (a search never widens a tree):
+            // the search from every order, under these leaves, too.
+            let wide = induce_tree(leaves, name, recordings, 4 * n_leaves, cfg.parallelism)?;
+            let here = search.log_likelihoods[0];
+            if wide.log_likelihoods.last().is_none_or(|&w| w <= here + crate::MIN_GAIN) {
+                // The tree stays, and `best` is its fit with `cfg`: a refit
+                // would be `best` again. (The first round's `best` is the
+                // brief fit on every order, which the round refits.)
+                rounds.push(InduceRound { search, log_likelihood: best.log_likelihood });
+                break;
+            }
+            search = wide;
         }
         let next = fit(&search.task, recordings, cfg)?;
         let gain = next.log_likelihood - best.log_likelihood;
