@@ -1,5 +1,6 @@
-//! The exact posterior of one sequence for the sequences that the scaled
-//! engine flags: the recursions of [`super::reference`], term for term,
+//! Exact likelihood, filter and posterior of one sequence, for the
+//! sequences that the scaled engine flags: the recursions of
+//! [`super::reference`], term for term,
 //! in numbers of wide range ([`crate::wide`]) instead of logarithms, so
 //! that an edge of a step costs a product and a sum, not an exponential.
 //! Forward variables are kept for every step (`T x K`); the backward
