@@ -605,7 +605,7 @@ fn add_emission_stats<S: Frames>(
 }
 
 /// The statistics of a batch kept whole; `Err` with the flags when a lane
-/// is flagged (the caller recomputes it in log space).
+/// is flagged (the caller recomputes it exactly, [`exact`]).
 #[inline(always)]
 fn whole_batch_stats<S: Frames>(model: &SparseHmm, refs: &[&S], em: &engine::Emissions) -> Result<Stats, Vec<bool>> {
     // Only the support is read below.
@@ -635,7 +635,7 @@ fn whole_batch_stats<S: Frames>(model: &SparseHmm, refs: &[&S], em: &engine::Emi
 
 /// The statistics of a batch too long to keep whole, tile by tile
 /// ([`engine::backward_tiles`]); `Err` with the flags when a lane is
-/// flagged (the caller recomputes it in log space).
+/// flagged (the caller recomputes it exactly, [`exact`]).
 #[inline(always)]
 fn tiled_batch_stats<S: Frames>(
     model: &SparseHmm,

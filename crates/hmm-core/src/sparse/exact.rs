@@ -13,10 +13,11 @@ use crate::Frames;
 use crate::sparse::{self, SparseHmm};
 use crate::wide::Wide;
 
-/// Each group's emission term of every step, `[t * G + g]`: with end
-/// states ([`SparseHmm::with_end_group`]) one step more than the frames,
-/// as in [`super::reference::log_emissions`].
-fn group_emissions<S: Frames>(model: &SparseHmm, seq: &S) -> Vec<Wide> {
+/// Each group's emission term of every step, `[t * G + g]`, and the
+/// number of steps: with end states ([`SparseHmm::with_end_group`]) one
+/// more than the frames, as in [`super::reference::log_emissions`]
+/// (a sequence has at least one frame, so at least one step).
+fn group_emissions<S: Frames>(model: &SparseHmm, seq: &S) -> (Vec<Wide>, usize) {
     let g_n = model.n_groups();
     let end = model.end_group();
     let t_len = seq.len() + usize::from(end.is_some());
@@ -50,7 +51,7 @@ fn group_emissions<S: Frames>(model: &SparseHmm, seq: &S) -> Vec<Wide> {
     if let Some(e) = end {
         out.extend((0..g_n).map(|g| if g == e { Wide::ONE } else { Wide::ZERO }));
     }
-    out
+    (out, t_len)
 }
 
 /// The forward variables of every step (`T x K`, silent states' entries
@@ -99,11 +100,7 @@ fn forward(model: &SparseHmm, b: &[Wide], t_len: usize, all: bool) -> (Vec<Wide>
 /// `ln P(y)`, as [`super::reference::log_forward`]'s.
 #[must_use]
 pub(crate) fn log_likelihood<S: Frames>(model: &SparseHmm, seq: &S) -> f64 {
-    let b = group_emissions(model, seq);
-    let t_len = b.len() / model.n_groups().max(1);
-    if t_len == 0 {
-        return 0.0;
-    }
+    let (b, t_len) = group_emissions(model, seq);
     forward(model, &b, t_len, false).1.ln()
 }
 
@@ -114,18 +111,17 @@ pub(crate) fn log_likelihood<S: Frames>(model: &SparseHmm, seq: &S) -> f64 {
 pub(crate) fn filtered<S: Frames>(model: &SparseHmm, seq: &S) -> (Mat<f64>, f64) {
     let k = model.n_states();
     let e_n = model.n_emitting();
-    let b = group_emissions(model, seq);
-    let t_len = b.len() / model.n_groups().max(1);
-    if t_len == 0 {
-        return (Mat::zeros(0, k), 0.0);
-    }
+    let (b, t_len) = group_emissions(model, seq);
     let (alpha, total) = forward(model, &b, t_len, true);
+    if total.is_zero() {
+        return (Mat::from_fn(seq.len(), k, |_, _| f64::NAN), total.ln());
+    }
     let mut out = Mat::zeros(seq.len(), k);
     for t in 0..seq.len() {
         let row = &alpha[t * k..t * k + e_n];
         let inv = row.iter().fold(Wide::ZERO, |a, &v| a.add(v)).recip();
         for (j, &v) in row.iter().enumerate() {
-            out[(t, j)] = if total.is_zero() { f64::NAN } else { v.mul(inv).to_f64() };
+            out[(t, j)] = v.mul(inv).to_f64();
         }
     }
     (out, total.ln())
@@ -163,11 +159,7 @@ pub(crate) fn posterior_rows<S: Frames>(
     let (k, g_n) = (model.n_states(), model.n_groups());
     let s = &model.structure;
     let e_n = s.n_emitting;
-    let b = group_emissions(model, seq);
-    let t_len = b.len() / g_n.max(1);
-    if t_len == 0 {
-        return (vec![0.0; model.n_edges()], 0.0);
-    }
+    let (b, t_len) = group_emissions(model, seq);
     let emit = |t: usize, j: usize| b[t * g_n + s.group[j] as usize];
     let prob: Vec<Wide> = model.prob.iter().map(|&p| Wide::from_f64(p)).collect();
     let (alpha, total) = forward(model, &b, t_len, true);
