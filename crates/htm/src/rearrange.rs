@@ -150,8 +150,9 @@ mod tests {
             vec![
                 ("r: sequential [p, a]", "S(P(\"b\",\"c\"),\"a\")".to_owned()),
                 ("r: parallel [a, p]", "P(\"a\",P(\"b\",\"c\"))".to_owned()),
-                ("p: sequential [b, c]", "S(\"a\",S(\"b\",\"c\"))".to_owned()),
-                ("p: sequential [c, b]", "S(\"a\",S(\"c\",\"b\"))".to_owned()),
+                // The nested Sequential spliced: the same trajectories.
+                ("p: sequential [b, c]", "S(\"a\",\"b\",\"c\")".to_owned()),
+                ("p: sequential [c, b]", "S(\"a\",\"c\",\"b\")".to_owned()),
             ]
         );
         for m in &r {

@@ -18,19 +18,29 @@ impl Task {
     /// trajectories with the same probabilities over leaves of the same
     /// names: the tree with Parallel children, and Alternative children with
     /// their weights, in a canonical order (node names, behaviours and
-    /// signatures are left out).
+    /// signatures are left out), a node of one child written as that child
+    /// and a Sequential node's Sequential children spliced into it. Tasks
+    /// that differ only in how they nest Alternative nodes
+    /// (`A(A(a, b), c)` against `A(a, b, c)` with the product weights) may
+    /// still be told apart.
     #[must_use]
     pub fn canonical_form(&self) -> String {
         self.canon(self.root, &|l| Some(self.leaves()[l].name.clone()))
     }
 
     /// The shape of node `n`: leaves named by `name` (`None`: anonymous).
+    /// A node of one child is that child; a Sequential child of a
+    /// Sequential node is spliced into it (the same trajectories).
     fn canon(&self, n: usize, name: &dyn Fn(LeafId) -> Option<String>) -> String {
-        let node = &self.nodes[n];
+        let node = &self.nodes[self.through_single(n)];
         let kids = || node.children.iter().map(|&c| self.canon(c, name));
         match &node.kind {
             Kind::Leaf(l) => name(*l).map_or_else(|| "L".to_owned(), |s| format!("{s:?}")),
-            Kind::Sequential => format!("S({})", kids().collect::<Vec<_>>().join(",")),
+            Kind::Sequential => {
+                let mut parts = Vec::new();
+                self.sequence_parts(node.children.as_slice(), name, &mut parts);
+                format!("S({})", parts.join(","))
+            }
             Kind::Parallel => {
                 let mut v: Vec<String> = kids().collect();
                 v.sort();
@@ -40,6 +50,26 @@ impl Task {
                 let mut v: Vec<String> = kids().zip(w).map(|(c, x)| format!("{:016x}:{c}", x.to_bits())).collect();
                 v.sort();
                 format!("A({})", v.join(","))
+            }
+        }
+    }
+
+    /// `n`, or the node below it that a chain of one-child nodes leads to.
+    fn through_single(&self, mut n: usize) -> usize {
+        while self.nodes[n].children.len() == 1 {
+            n = self.nodes[n].children[0];
+        }
+        n
+    }
+
+    /// The shapes of a Sequential node's `children`, each Sequential one's
+    /// own children in its place.
+    fn sequence_parts(&self, children: &[usize], name: &dyn Fn(LeafId) -> Option<String>, out: &mut Vec<String>) {
+        for &c in children {
+            let c = self.through_single(c);
+            match self.nodes[c].kind {
+                Kind::Sequential => self.sequence_parts(&self.nodes[c].children, name, out),
+                _ => out.push(self.canon(c, name)),
             }
         }
     }

@@ -408,6 +408,66 @@ fn canonical_form_ignores_the_order_of_parallel_children() {
     assert_eq!(shelf.expected_length(), 10.0);
 }
 
+/// Nested Sequential nodes and nodes of one child written as the flat tree
+/// they equal: the same canonical form, as their trajectory laws are equal
+/// (enumerated); a Parallel block inside a Parallel node is not spliced
+/// (its children stay together) and keeps its own form.
+#[test]
+fn canonical_form_splices_nested_sequences_and_single_children() {
+    let task = |nodes: &str| {
+        Task::from_toml(&format!("root = \"r\"\n[leaves.a]\n[leaves.b]\n[leaves.c]\n[leaves.d]\n{nodes}"), "t.toml")
+            .unwrap()
+    };
+    let law = |t: &Task| {
+        let mut v: Vec<(Vec<String>, u64)> = t
+            .enumerate(100)
+            .unwrap()
+            .into_iter()
+            .map(|(ls, p)| (ls.iter().map(|&l| t.leaves()[l].name.clone()).collect(), p.to_bits()))
+            .collect();
+        v.sort();
+        v
+    };
+    let flat = task(
+        "[nodes.r]\nsequential = [\"a\", \"p\"]\n[nodes.p]\nparallel = [\"s\", \"d\"]\n[nodes.s]\nsequential = [\"b\", \"c\"]\n",
+    );
+    let same = [
+        // a, then [b, c] and d in either order, written with a nested Sequential
+        task(
+            "[nodes.r]\nsequential = [\"x\", \"p\"]\n[nodes.x]\nsequential = [\"a\"]\n[nodes.p]\nparallel = [\"s\", \"d\"]\n\
+              [nodes.s]\nsequential = [\"b\", \"y\"]\n[nodes.y]\nsequential = [\"c\"]\n",
+        ),
+        // a root of one child, and a one-child Alternative and Parallel
+        task(
+            "[nodes.r]\nalternative = [\"q\"]\n[nodes.q]\nsequential = [\"a\", \"p\"]\n[nodes.p]\nparallel = [\"d\", \"s\"]\n\
+              [nodes.s]\nsequential = [\"u\", \"c\"]\n[nodes.u]\nparallel = [\"b\"]\n",
+        ),
+    ];
+    for t in &same {
+        assert_eq!(law(t), law(&flat));
+        assert_eq!(t.canonical_form(), flat.canonical_form(), "{}", t.to_toml());
+        assert_eq!(t.symmetries().len(), flat.symmetries().len());
+    }
+    assert_eq!(flat.canonical_form(), "S(\"a\",P(\"d\",S(\"b\",\"c\")))");
+    // S(a, S(b, c), d) is S(a, b, c, d); P(P(a, b), c, d) is not P(a, b, c, d).
+    let nested = task("[nodes.r]\nsequential = [\"a\", \"s\", \"d\"]\n[nodes.s]\nsequential = [\"b\", \"c\"]\n");
+    assert_eq!(nested.canonical_form(), "S(\"a\",\"b\",\"c\",\"d\")");
+    let blocks = task("[nodes.r]\nparallel = [\"p\", \"c\", \"d\"]\n[nodes.p]\nparallel = [\"a\", \"b\"]\n");
+    let wide = task("[nodes.r]\nparallel = [\"a\", \"b\", \"c\", \"d\"]\n");
+    assert_ne!(law(&blocks), law(&wide));
+    assert_ne!(blocks.canonical_form(), wide.canonical_form());
+    // Two Sequential blocks of the same flattened shape are still
+    // interchangeable, leaf by leaf.
+    let twins = task(
+        "[nodes.r]\nparallel = [\"s\", \"t\"]\n[nodes.s]\nsequential = [\"x\", \"c\"]\n[nodes.x]\nsequential = [\"a\", \"b\"]\n\
+                      [nodes.t]\nsequential = [\"d\", \"y\"]\n[nodes.y]\nsequential = [\"e\", \"f\"]\n[leaves.e]\n[leaves.f]\n",
+    );
+    let id = |n: &str| twins.leaf_id(n).unwrap();
+    assert_eq!(twins.symmetries(), vec![vec![(id("a"), id("d")), (id("b"), id("e")), (id("c"), id("f"))]]);
+    assert!(twins.is_invariant_under(&[("a", "d"), ("b", "e"), ("c", "f")]));
+    assert!(!twins.is_invariant_under(&[("a", "d")]));
+}
+
 /// Rules by hand on the authors' chair: the screwdriver on the first leg
 /// assembled (whichever), clean-up on the last leaf; 18 labels in every
 /// trajectory.
