@@ -574,21 +574,15 @@ pub fn decode(model: &Path, data: &Path, task_path: &Path) -> anyhow::Result<()>
     let kind = m.leaves().signature_kind();
     while let Some((id, one, _)) = next_one(&mut rdr, kind, false)? {
         let paths = match &one {
-            One::Binary(s) => {
-                let one = std::slice::from_ref(s);
-                (m.viterbi_paths(one, Par::Seq), m.decode(one, Par::Seq))
-            }
-            One::Values(r) => {
-                let one = std::slice::from_ref(r);
-                (m.viterbi_paths(one, Par::Seq), m.decode(one, Par::Seq))
-            }
+            One::Binary(s) => m.decode_paths(std::slice::from_ref(s), Par::Seq),
+            One::Values(r) => m.decode_paths(std::slice::from_ref(r), Par::Seq),
         };
-        if let (Err(task_hmm::TaskHmmError::Hmm(e)), _) = &paths {
+        if let Err(task_hmm::TaskHmmError::Hmm(e)) = &paths {
             return Err(input_error(&display(data), None, format!("sequence `{id}`: {e}")));
         }
         match paths {
-            (Ok(v), Ok(d)) => {
-                let frames = &d[0];
+            Ok(v) => {
+                let (path, frames) = &v[0];
                 let leaves: Vec<&str> = frames.iter().map(|f| f.leaf.as_deref().unwrap_or("-")).collect();
                 let kinds: Vec<&str> = frames.iter().map(|f| f.kind).collect();
                 let skipped: Vec<String> = frames
@@ -599,7 +593,7 @@ pub fn decode(model: &Path, data: &Path, task_path: &Path) -> anyhow::Result<()>
                     out,
                     "{},{},{},{},{}",
                     id,
-                    v[0].log_probability,
+                    path.log_probability,
                     leaves.join(" "),
                     kinds.join(" "),
                     skipped.join(" ")

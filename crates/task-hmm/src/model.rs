@@ -978,6 +978,27 @@ impl TaskHmm {
         Ok(paths.iter().map(|p| self.read_path(&p.states)).collect())
     }
 
+    /// [`TaskHmm::viterbi_paths`] and [`TaskHmm::decode`] of the same paths
+    /// together, from one Viterbi pass: each sequence's most probable path
+    /// (states and log-probability) and what each of its frames is.
+    ///
+    /// # Errors
+    /// As [`TaskHmm::viterbi_paths`].
+    pub fn decode_paths<S: Frames>(
+        &self,
+        seqs: &[S],
+        par: Par,
+    ) -> Result<Vec<(hmm_core::ViterbiPath, Vec<DecodedFrame>)>, TaskHmmError> {
+        let paths = self.viterbi_paths(seqs, par)?;
+        Ok(paths
+            .into_iter()
+            .map(|p| {
+                let frames = self.read_path(&p.states);
+                (p, frames)
+            })
+            .collect())
+    }
+
     /// [`TaskHmm::decode`] of one path of hidden states.
     fn read_path(&self, path: &[usize]) -> Vec<DecodedFrame> {
         let st = &self.states;

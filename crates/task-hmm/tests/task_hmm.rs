@@ -1391,6 +1391,15 @@ fn recordings_that_end_before_the_task_are_told() {
     assert!(robust.finished(&part, Par::Seq).unwrap().iter().all(|&f| !f));
     let kinds = robust.decode(&part[..1], Par::Seq).unwrap();
     assert_eq!(kinds[0].last().map(|f| f.kind), Some("pause"), "{:?}", kinds[0]);
+    // The paths and their reading from one pass: those of the two calls.
+    let both = robust.decode_paths(&whole[..5], Par::Seq).unwrap();
+    let paths = robust.viterbi_paths(&whole[..5], Par::Seq).unwrap();
+    let read = robust.decode(&whole[..5], Par::Seq).unwrap();
+    assert_eq!(both.len(), 5);
+    for ((p, r), (bp, br)) in paths.iter().zip(&read).zip(&both) {
+        assert_eq!((&p.states, p.log_probability.to_bits()), (&bp.states, bp.log_probability.to_bits()));
+        assert_eq!(r, br);
+    }
     assert_eq!(task_hmm::induce_task(6, "learned", &data, &cfg, 3).unwrap().unfinished, 0);
     let choices = Task::from_toml(
         "name = \"c\"\nroot = \"r\"\n[leaves.a]\n[leaves.b]\n[leaves.c]\n[leaves.d]\n[leaves.e]\n[leaves.f]\n\
