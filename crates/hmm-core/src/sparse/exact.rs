@@ -3,9 +3,13 @@
 //! [`super::reference`], term for term,
 //! in numbers of wide range ([`crate::wide`]) instead of logarithms, so
 //! that an edge of a step costs a product and a sum, not an exponential.
-//! Forward variables are kept for every step (`T x K`); the backward
-//! variables of two steps only, the smoothed marginals and edge counts
-//! summed as the backward recursion goes.
+//! The posterior keeps the forward variables of every step (`T x K`) up
+//! to [`EXACT_VALUES`] values, else those of every `ceil(sqrt(T))`-th step,
+//! each tile of steps computed again in the backward recursion (the same
+//! operations in the same order: the same bits); the backward variables of
+//! two steps only, the smoothed marginals and edge counts summed as the
+//! backward recursion goes. The likelihood and the filter keep the forward
+//! variables of two steps.
 
 use faer::Mat;
 
@@ -54,54 +58,69 @@ fn group_emissions<S: Frames>(model: &SparseHmm, seq: &S) -> (Vec<Wide>, usize) 
     (out, t_len)
 }
 
-/// The forward variables of every step (`T x K`, silent states' entries
-/// the mass passing through them before the frame, as
-/// [`super::reference::log_forward`]'s), or of the last two only
-/// (`rows = 2`, the step `t` at row `t % 2`), and the likelihood.
-fn forward(model: &SparseHmm, b: &[Wide], t_len: usize, all: bool) -> (Vec<Wide>, Wide) {
-    let (k, g_n) = (model.n_states(), model.n_groups());
+/// An exact pass keeps the forward variables of every step while they
+/// are at most this many values (256 MiB); a longer sequence keeps those
+/// of every `ceil(sqrt(T))`-th step and computes each tile of steps again
+/// in the backward recursion, from its first step's (memory
+/// `O(sqrt(T) K)`, a second forward recursion's work).
+pub(crate) const EXACT_VALUES: usize = 1 << 24;
+
+/// Each incoming entry's probability, in the order `in_src` lists them.
+fn in_probs(model: &SparseHmm) -> Vec<Wide> {
+    model.structure.in_edge.iter().map(|&e| Wide::from_f64(model.prob[e as usize])).collect()
+}
+
+/// The forward variables of the first step.
+fn first_row(model: &SparseHmm, b: &[Wide]) -> Vec<Wide> {
     let s = &model.structure;
-    let e_n = s.n_emitting;
-    let rows = if all { t_len } else { 2.min(t_len) };
-    let mut alpha = vec![Wide::ZERO; rows * k];
-    for j in 0..e_n {
-        alpha[j] = Wide::from_f64(model.start()[j]).mul(b[s.group[j] as usize]);
+    let mut row = vec![Wide::ZERO; model.n_states()];
+    for (j, a) in row.iter_mut().enumerate().take(s.n_emitting) {
+        *a = Wide::from_f64(model.start()[j]).mul(b[s.group[j] as usize]);
     }
-    // Each incoming entry's probability, in the order `in_src` lists them.
-    let in_prob: Vec<Wide> = s.in_edge.iter().map(|&e| Wide::from_f64(model.prob[e as usize])).collect();
-    for t in 1..t_len {
-        let (at, before) = if all { (t, t - 1) } else { (t % 2, (t - 1) % 2) };
-        let (prev, cur) = if at > before {
-            let (done, rest) = alpha.split_at_mut(at * k);
-            (&done[before * k..], &mut rest[..k])
-        } else {
-            let (cur, rest) = alpha.split_at_mut(k);
-            (&rest[..k], cur)
-        };
-        let bt = &b[t * g_n..(t + 1) * g_n];
-        // The silent states first (each one's silent sources before it),
-        // then the emitting ones.
-        for j in (e_n..k).chain(0..e_n) {
-            let mut acc = Wide::ZERO;
-            let r = s.in_ptr[j]..s.in_ptr[j + 1];
-            for (&i, &p) in model.cache.in_src[r.clone()].iter().zip(&in_prob[r]) {
-                let i = i as usize;
-                let from = if i < e_n { prev[i] } else { cur[i] };
-                acc = acc.add(from.mul(p));
-            }
-            cur[j] = if j < e_n { acc.mul(bt[s.group[j] as usize]) } else { acc };
+    row
+}
+
+/// One forward step: `cur` from the step before's `prev` and this step's
+/// group emission terms `bt` (silent states' entries the mass passing
+/// through them before the frame, as [`super::reference::log_forward`]'s).
+fn step(model: &SparseHmm, in_prob: &[Wide], prev: &[Wide], cur: &mut [Wide], bt: &[Wide]) {
+    let s = &model.structure;
+    let (k, e_n) = (model.n_states(), s.n_emitting);
+    // The silent states first (each one's silent sources before it), then
+    // the emitting ones.
+    for j in (e_n..k).chain(0..e_n) {
+        let mut acc = Wide::ZERO;
+        let r = s.in_ptr[j]..s.in_ptr[j + 1];
+        for (&i, &p) in model.cache.in_src[r.clone()].iter().zip(&in_prob[r]) {
+            let i = i as usize;
+            let from = if i < e_n { prev[i] } else { cur[i] };
+            acc = acc.add(from.mul(p));
         }
+        cur[j] = if j < e_n { acc.mul(bt[s.group[j] as usize]) } else { acc };
     }
-    let last = ((t_len - 1) % rows) * k;
-    let total = alpha[last..last + e_n].iter().fold(Wide::ZERO, |a, &v| a.add(v));
-    (alpha, total)
+}
+
+/// The forward recursion, each step's variables handed to `each(t, row)`
+/// in order, and the likelihood.
+fn forward(model: &SparseHmm, b: &[Wide], t_len: usize, mut each: impl FnMut(usize, &[Wide])) -> Wide {
+    let g_n = model.n_groups();
+    let in_prob = in_probs(model);
+    let mut prev = first_row(model, b);
+    let mut cur = prev.clone();
+    each(0, &prev);
+    for t in 1..t_len {
+        step(model, &in_prob, &prev, &mut cur, &b[t * g_n..(t + 1) * g_n]);
+        each(t, &cur);
+        std::mem::swap(&mut prev, &mut cur);
+    }
+    prev[..model.n_emitting()].iter().fold(Wide::ZERO, |a, &v| a.add(v))
 }
 
 /// `ln P(y)`, as [`super::reference::log_forward`]'s.
 #[must_use]
 pub(crate) fn log_likelihood<S: Frames>(model: &SparseHmm, seq: &S) -> f64 {
     let (b, t_len) = group_emissions(model, seq);
-    forward(model, &b, t_len, false).1.ln()
+    forward(model, &b, t_len, |_, _| {}).ln()
 }
 
 /// Filtered marginals `T x K` (0 on silent states) and the
@@ -112,17 +131,18 @@ pub(crate) fn filtered<S: Frames>(model: &SparseHmm, seq: &S) -> (Mat<f64>, f64)
     let k = model.n_states();
     let e_n = model.n_emitting();
     let (b, t_len) = group_emissions(model, seq);
-    let (alpha, total) = forward(model, &b, t_len, true);
+    let mut out = Mat::zeros(seq.len(), k);
+    let total = forward(model, &b, t_len, |t, row| {
+        if t < seq.len() {
+            let row = &row[..e_n];
+            let inv = row.iter().fold(Wide::ZERO, |a, &v| a.add(v)).recip();
+            for (j, &v) in row.iter().enumerate() {
+                out[(t, j)] = v.mul(inv).to_f64();
+            }
+        }
+    });
     if total.is_zero() {
         return (Mat::from_fn(seq.len(), k, |_, _| f64::NAN), total.ln());
-    }
-    let mut out = Mat::zeros(seq.len(), k);
-    for t in 0..seq.len() {
-        let row = &alpha[t * k..t * k + e_n];
-        let inv = row.iter().fold(Wide::ZERO, |a, &v| a.add(v)).recip();
-        for (j, &v) in row.iter().enumerate() {
-            out[(t, j)] = v.mul(inv).to_f64();
-        }
     }
     (out, total.ln())
 }
@@ -151,29 +171,46 @@ pub(crate) fn posterior<S: Frames>(model: &SparseHmm, seq: &S) -> (Mat<f64>, Vec
 /// at a time from the last to the first (`row(t, gamma_t)`), and the
 /// expected count of every edge and the log-likelihood, as [`posterior`]'s
 /// (for an impossible sequence: no row, NaN counts, `-inf`).
-pub(crate) fn posterior_rows<S: Frames>(
+pub(crate) fn posterior_rows<S: Frames>(model: &SparseHmm, seq: &S, row: impl FnMut(usize, &[f64])) -> (Vec<f64>, f64) {
+    let (b, t_len) = group_emissions(model, seq);
+    posterior_rows_in(model, &b, t_len, seq.len(), EXACT_VALUES, row)
+}
+
+/// [`posterior_rows`] of the emission terms `b` of `t_len` steps (`frames`
+/// of them frames), the forward variables kept whole if they are at most
+/// `max_values` values, else in tiles ([`EXACT_VALUES`]).
+fn posterior_rows_in(
     model: &SparseHmm,
-    seq: &S,
+    b: &[Wide],
+    t_len: usize,
+    frames: usize,
+    max_values: usize,
     mut row: impl FnMut(usize, &[f64]),
 ) -> (Vec<f64>, f64) {
     let (k, g_n) = (model.n_states(), model.n_groups());
     let s = &model.structure;
     let e_n = s.n_emitting;
-    let (b, t_len) = group_emissions(model, seq);
     let emit = |t: usize, j: usize| b[t * g_n + s.group[j] as usize];
     let prob: Vec<Wide> = model.prob.iter().map(|&p| Wide::from_f64(p)).collect();
-    let (alpha, total) = forward(model, &b, t_len, true);
+    let whole = t_len.saturating_mul(k) <= max_values;
+    // Every step's forward variables, or those of each tile's first step.
+    let steps = if whole { t_len } else { (t_len as f64).sqrt().ceil() as usize };
+    let mut kept: Vec<Wide> = Vec::with_capacity(if whole { t_len * k } else { t_len.div_ceil(steps) * k });
+    let total = forward(model, b, t_len, |t, r| {
+        if whole || t % steps == 0 {
+            kept.extend_from_slice(r);
+        }
+    });
     let ll = total.ln();
-    let n_frames = seq.len();
     if total.is_zero() {
         return (vec![f64::NAN; model.n_edges()], ll);
     }
     let inv = total.recip();
     let mut xi = vec![0.0; model.n_edges()];
     let mut gamma = vec![0.0; e_n];
-    let mut smooth = |t: usize, beta: &[Wide]| {
-        if t < n_frames {
-            for ((g, &a), &bt) in gamma.iter_mut().zip(&alpha[t * k..t * k + e_n]).zip(beta) {
+    let mut smooth = |t: usize, alpha: &[Wide], beta: &[Wide]| {
+        if t < frames {
+            for ((g, &a), &bt) in gamma.iter_mut().zip(&alpha[..e_n]).zip(beta) {
                 *g = a.mul(bt).mul_to_f64(inv);
             }
             row(t, &gamma);
@@ -183,31 +220,53 @@ pub(crate) fn posterior_rows<S: Frames>(
     // `t + 1` and after give state `j` reached before it.
     let mut beta: Vec<Wide> = (0..k).map(|j| if j < e_n { Wide::ONE } else { Wide::ZERO }).collect();
     let mut into = vec![Wide::ZERO; k];
-    smooth(t_len - 1, &beta);
-    for t in (0..t_len - 1).rev() {
-        for j in 0..e_n {
-            into[j] = emit(t + 1, j).mul(beta[j]);
-        }
-        // Each edge's term `p into[j]` serves its source's backward sum and
-        // its count, `alpha inv p into[j]`: an emitting source at frame
-        // `t`, a silent one between `t` and `t + 1`. The silent states
-        // first, from the highest down (their destinations come after them).
-        let (now, next) = (&alpha[t * k..(t + 1) * k], &alpha[(t + 1) * k..(t + 2) * k]);
-        for i in (e_n..k).rev().chain(0..e_n) {
-            let from = if i < e_n { now[i] } else { next[i] }.mul(inv);
-            let mut acc = Wide::ZERO;
-            for e in s.row_ptr[i]..s.row_ptr[i + 1] {
-                let q = prob[e].mul(into[s.dest[e] as usize]);
-                acc = acc.add(q);
-                xi[e] += from.mul_to_f64(q);
+    let in_prob = in_probs(model);
+    let mut tile: Vec<Wide> = Vec::new();
+    let mut cur = vec![Wide::ZERO; k];
+    for n in (0..t_len.div_ceil(steps)).rev() {
+        let (t0, t1) = (n * steps, ((n + 1) * steps).min(t_len));
+        // The forward variables of steps `t0..t1`, and of `t1` (the next
+        // tile's first step) where there is one.
+        let (rows, after): (&[Wide], Option<&[Wide]>) = if whole {
+            (&kept, None)
+        } else {
+            tile.clear();
+            tile.extend_from_slice(&kept[n * k..(n + 1) * k]);
+            for t in t0 + 1..t1 {
+                step(model, &in_prob, &tile[(t - 1 - t0) * k..], &mut cur, &b[t * g_n..(t + 1) * g_n]);
+                tile.extend_from_slice(&cur);
             }
-            if i < e_n {
-                beta[i] = acc;
-            } else {
-                into[i] = acc;
+            (&tile, (t1 < t_len).then(|| &kept[(n + 1) * k..(n + 2) * k]))
+        };
+        let alpha = |t: usize| if t < t1 { &rows[(t - t0) * k..(t - t0 + 1) * k] } else { after.expect("a next tile") };
+        for t in (t0..t1).rev() {
+            if t + 1 < t_len {
+                for j in 0..e_n {
+                    into[j] = emit(t + 1, j).mul(beta[j]);
+                }
+                // Each edge's term `p into[j]` serves its source's backward
+                // sum and its count, `alpha inv p into[j]`: an emitting
+                // source at frame `t`, a silent one between `t` and
+                // `t + 1`. The silent states first, from the highest down
+                // (their destinations come after them).
+                let (now, next) = (alpha(t), alpha(t + 1));
+                for i in (e_n..k).rev().chain(0..e_n) {
+                    let from = if i < e_n { now[i] } else { next[i] }.mul(inv);
+                    let mut acc = Wide::ZERO;
+                    for e in s.row_ptr[i]..s.row_ptr[i + 1] {
+                        let q = prob[e].mul(into[s.dest[e] as usize]);
+                        acc = acc.add(q);
+                        xi[e] += from.mul_to_f64(q);
+                    }
+                    if i < e_n {
+                        beta[i] = acc;
+                    } else {
+                        into[i] = acc;
+                    }
+                }
             }
+            smooth(t, alpha(t), &beta);
         }
-        smooth(t, &beta);
     }
     (xi, ll)
 }
@@ -224,7 +283,24 @@ mod tests {
         (a - b).abs() <= tol * a.abs().max(b.abs()).max(1.0)
     }
 
+    /// [`super::posterior_rows`] with the forward variables in tiles: the
+    /// rows, counts and likelihood of the whole pass, bit for bit.
+    fn tiles_agree<S: Frames>(m: &SparseHmm, s: &S) -> Result<(), TestCaseError> {
+        let (b, t_len) = super::group_emissions(m, s);
+        let [tiled, whole] = [0, super::EXACT_VALUES].map(|max| {
+            let mut rows: Vec<(usize, Vec<u64>)> = Vec::new();
+            let (xi, ll) = super::posterior_rows_in(m, &b, t_len, s.len(), max, |t, r| {
+                rows.push((t, r.iter().map(|v| v.to_bits()).collect()));
+            });
+            (rows, xi.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), ll.to_bits())
+        });
+        prop_assert!(tiled == whole, "tiles and whole differ over {} steps", t_len);
+        prop_assert!(whole.0.iter().map(|r| r.0).eq((0..s.len()).rev()) || whole.2 == f64::NEG_INFINITY.to_bits());
+        Ok(())
+    }
+
     fn agree<S: Frames>(m: &SparseHmm, s: &S) -> Result<(), TestCaseError> {
+        tiles_agree(m, s)?;
         let (g, x, ll) = super::posterior(m, s);
         let (rg, rx, rll) = reference::posterior(m, s);
         if rll == f64::NEG_INFINITY {
