@@ -410,6 +410,23 @@ fn rounded_away_masses_fall_back_only_where_they_could_grow() {
     }
     assert_eq!(log_space_sequences(&m, &batch), 3);
     assert_eq!(sparse_log_space_sequences(&SparseHmm::from_dense(&m), &batch), 3);
+    // The sparse E-step's three exact passes on one thread or several: the
+    // same fitted model, bit for bit.
+    let fit_with = |par: Par| {
+        let cfg = SparseFitConfig::new().with_max_iterations(2).with_tolerance(0.0).with_parallelism(par);
+        let r = SparseHmm::from_dense(&m).fit(&batch, &cfg).unwrap();
+        let edges: Vec<u64> = (0..r.model.n_states())
+            .flat_map(|i| r.model.edges(i).map(|(_, p)| p.to_bits()).collect::<Vec<_>>())
+            .collect();
+        let e = r.model.probabilities().unwrap();
+        let emission: Vec<u64> =
+            (0..e.nrows()).flat_map(|g| (0..e.ncols()).map(move |f| e[(g, f)].to_bits())).collect();
+        (r.log_space_sequences, r.trace.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), edges, emission)
+    };
+    let one = fit_with(Par::Seq);
+    assert_eq!(one.0, 3);
+    assert_eq!(one, fit_with(Par::rayon(2)));
+    assert_eq!(one, fit_with(Par::rayon(3)));
 }
 
 /// The online filter on the umbrella world: Wikipedia's forward values frame

@@ -2,10 +2,11 @@
 //! the frames per leaf (the chair, durations uniform on `MIN..=MAX` frames
 //! per leaf), for profiling and for docs/bench/framerate.py:
 //!
-//! `cargo run --release -p task-hmm --example framerate -- MIN MAX [TRAJECTORIES] [ITERATIONS] [DURATIONS]`
+//! `cargo run --release -p task-hmm --example framerate -- MIN MAX [TRAJECTORIES] [ITERATIONS] [DURATIONS] [THREADS]`
 //!
 //! `DURATIONS` as the CLI's `--durations`: a number of duration states per
-//! leaf (16 unless given) or `phases:P`.
+//! leaf (16 unless given) or `phases:P`; `THREADS` for the E-step (1 unless
+//! given).
 //!
 //! Prints the frames per trajectory, the model's states, the milliseconds
 //! per EM iteration, the microseconds per frame and iteration, and how
@@ -29,6 +30,8 @@ fn main() {
     let iterations = number(3, 3);
     let durations: Durations =
         args.get(4).map_or(Ok(Durations::Learn { states: 16 }), |a| a.parse()).expect("durations");
+    let threads = number(5, 1);
+    let par = if threads > 1 { hmm_core::Par::rayon(threads) } else { hmm_core::Par::Seq };
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/tasks");
     let text = std::fs::read_to_string(dir.join("chair.toml")).expect("chair.toml");
     let task = htm::load(&text, "chair.toml", |inc, _| {
@@ -49,6 +52,7 @@ fn main() {
         .with_max_iterations(iterations)
         .with_tolerance(0.0)
         .with_restarts(1)
+        .with_parallelism(par)
         .with_init(hmm_core::sparse::EmissionInit::Model)
         .with_learn(SparseLearn { start: false, transitions: TransitionLearning::Free, emission: true });
     let t0 = Instant::now();

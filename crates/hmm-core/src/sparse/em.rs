@@ -6,6 +6,7 @@ use std::sync::Arc;
 use faer::{Mat, MatRef, Par};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 
 use crate::em::{Acceleration, EMPTY, FLUSH, StopReason, below, chacha_key, iterate, iterate_squarem, unit_open};
 use crate::emission::{self, Priors};
@@ -448,17 +449,22 @@ impl Stats {
     }
 }
 
-fn batch_stats<S: Frames>(model: &SparseHmm, seqs: &[S], idx: &[usize]) -> Result<Stats, HmmError> {
+/// The statistics of the batch `idx`; its flagged sequences' exact passes
+/// on the current rayon pool's threads when `parallel`.
+fn batch_stats<S: Frames>(model: &SparseHmm, seqs: &[S], idx: &[usize], parallel: bool) -> Result<Stats, HmmError> {
     crate::simd::vectorised(
         #[inline(always)]
-        || batch_stats_inner(model, seqs, idx),
+        || batch_stats_inner(model, seqs, idx, parallel),
     )
 }
 
 #[inline(always)]
-fn batch_stats_inner<S: Frames>(model: &SparseHmm, seqs: &[S], idx: &[usize]) -> Result<Stats, HmmError> {
-    let g_n = model.n_groups();
-    let group = &model.structure.group;
+fn batch_stats_inner<S: Frames>(
+    model: &SparseHmm,
+    seqs: &[S],
+    idx: &[usize],
+    parallel: bool,
+) -> Result<Stats, HmmError> {
     let mut st = Stats::zeros(model);
     let mut members: Vec<usize> = idx.to_vec();
     let mut slow: Vec<usize> = Vec::new();
@@ -481,43 +487,54 @@ fn batch_stats_inner<S: Frames>(model: &SparseHmm, seqs: &[S], idx: &[usize]) ->
             }
         }
     }
-    for &i in &slow {
-        let s = &seqs[i];
-        // Each frame's marginals summed per group; the first frame's kept
-        // per state (the start counts).
-        let mut per_group = vec![0.0; s.len() * g_n];
-        let mut first = vec![0.0; model.n_emitting()];
-        let (xi, ll) = exact::posterior_rows(model, s, |t, row| {
-            for (&g, &v) in group.iter().zip(row) {
-                per_group[t * g_n + g as usize] += v;
-            }
-            if t == 0 {
-                first.copy_from_slice(row);
-            }
-        });
-        if ll == f64::NEG_INFINITY {
-            return Err(HmmError::ImpossibleSequence { sequence: i });
+    // Each flagged sequence's exact statistics alone, then added in their
+    // order: the same bits whether they ran in turn or on several threads.
+    let parts: Vec<Result<Stats, HmmError>> = if parallel && slow.len() > 1 {
+        slow.par_iter().map(|&i| exact_stats(model, seqs, i)).collect()
+    } else {
+        slow.iter().map(|&i| exact_stats(model, seqs, i)).collect()
+    };
+    for p in parts {
+        st.add(&p?);
+    }
+    Ok(st)
+}
+
+/// The statistics of sequence `i` from its exact posterior
+/// ([`exact::posterior_rows`]): a sequence the scaled pass flagged.
+fn exact_stats<S: Frames>(model: &SparseHmm, seqs: &[S], i: usize) -> Result<Stats, HmmError> {
+    let g_n = model.n_groups();
+    let group = &model.structure.group;
+    let s = &seqs[i];
+    let mut st = Stats::zeros(model);
+    // Each frame's marginals summed per group; the first frame's kept per
+    // state (the start counts).
+    let mut per_group = vec![0.0; s.len() * g_n];
+    let (xi, ll) = exact::posterior_rows(model, s, |t, row| {
+        for (&g, &v) in group.iter().zip(row) {
+            per_group[t * g_n + g as usize] += v;
         }
-        st.log_space += 1;
-        st.loglik += ll;
-        for (a, b) in st.xi.iter_mut().zip(&xi) {
-            *a += b;
+        if t == 0 {
+            st.start[..row.len()].copy_from_slice(row);
         }
-        for (a, b) in st.start.iter_mut().zip(&first) {
-            *a += b;
-        }
-        match s.binary().filter(|_| model.cache.bernoulli) {
-            Some(seq) => {
-                for t in 0..s.len() {
-                    for (g, &w) in per_group[t * g_n..(t + 1) * g_n].iter().enumerate() {
-                        st.add_frame(g, g_n, seq.frame(t), w);
-                    }
+    });
+    if ll == f64::NEG_INFINITY {
+        return Err(HmmError::ImpossibleSequence { sequence: i });
+    }
+    st.log_space = 1;
+    st.loglik = ll;
+    st.xi = xi;
+    match s.binary().filter(|_| model.cache.bernoulli) {
+        Some(seq) => {
+            for t in 0..s.len() {
+                for (g, &w) in per_group[t * g_n..(t + 1) * g_n].iter().enumerate() {
+                    st.add_frame(g, g_n, seq.frame(t), w);
                 }
             }
-            None => {
-                let gg = Mat::from_fn(s.len(), g_n, |t, g| per_group[t * g_n + g]);
-                st.add_family(model, s.values().as_ref(), gg.as_ref());
-            }
+        }
+        None => {
+            let gg = Mat::from_fn(s.len(), g_n, |t, g| per_group[t * g_n + g]);
+            st.add_family(model, s.values().as_ref(), gg.as_ref());
         }
     }
     Ok(st)
@@ -679,7 +696,8 @@ fn e_step<S: Frames>(
     batches: &[Vec<usize>],
     exec: &Executor,
 ) -> Result<Stats, HmmError> {
-    let parts = exec.map(batches, |idx| batch_stats(model, seqs, idx));
+    let parallel = !matches!(exec, Executor::Sequential);
+    let parts = exec.map(batches, |idx| batch_stats(model, seqs, idx, parallel));
     let mut total = Stats::zeros(model);
     for p in parts {
         total.add(&p?);
@@ -1329,12 +1347,12 @@ mod tests {
                     assert!(same_stats(&whole, &part), "{name}, ended {ended}, {steps} steps a tile");
                 }
             };
-            let whole = batch_stats_inner(&m, &seqs, &idx).unwrap();
+            let whole = batch_stats_inner(&m, &seqs, &idx, false).unwrap();
             let refs: Vec<&Sequence> = seqs.iter().collect();
             let em = engine::emissions(&m, &refs);
             assert!(em.strict.iter().any(|&s| s) && em.strict.iter().any(|&s| !s));
             check("0/1 frames", whole, &|steps| tiled_batch_stats(&m, &refs, &em, steps));
-            let whole = batch_stats_inner(&m, &recs, &idx).unwrap();
+            let whole = batch_stats_inner(&m, &recs, &idx, false).unwrap();
             let refs: Vec<&Recording> = recs.iter().collect();
             let em = engine::emissions(&m, &refs);
             check("missing values", whole, &|steps| tiled_batch_stats(&m, &refs, &em, steps));
