@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # EM cost per frame against the frames per sequence, both engines, one
-# thread, for docs/PERFORMANCE.md ("Long sequences"):
+# thread, for docs/PERFORMANCE.md ("Long sequences"; its sparse table was
+# measured on two threads: add `16 2` to the framerate lines):
 #   - the task-structured model on the chair (sparse engine, 1,123 states:
 #     16 duration states per leaf), 20 trajectories with durations uniform
 #     on MIN..MAX frames per leaf (crates/task-hmm/examples/framerate.rs);
