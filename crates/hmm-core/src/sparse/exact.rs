@@ -100,16 +100,22 @@ fn step(model: &SparseHmm, in_prob: &[Wide], prev: &[Wide], cur: &mut [Wide], bt
     }
 }
 
-/// The forward recursion, each step's variables handed to `each(t, row)`
+/// The forward recursion over the incoming probabilities `in_prob` (as
+/// [`in_probs`] gives them), each step's variables handed to `each(t, row)`
 /// in order, and the likelihood.
-fn forward(model: &SparseHmm, b: &[Wide], t_len: usize, mut each: impl FnMut(usize, &[Wide])) -> Wide {
+fn forward(
+    model: &SparseHmm,
+    in_prob: &[Wide],
+    b: &[Wide],
+    t_len: usize,
+    mut each: impl FnMut(usize, &[Wide]),
+) -> Wide {
     let g_n = model.n_groups();
-    let in_prob = in_probs(model);
     let mut prev = first_row(model, b);
     let mut cur = prev.clone();
     each(0, &prev);
     for t in 1..t_len {
-        step(model, &in_prob, &prev, &mut cur, &b[t * g_n..(t + 1) * g_n]);
+        step(model, in_prob, &prev, &mut cur, &b[t * g_n..(t + 1) * g_n]);
         each(t, &cur);
         std::mem::swap(&mut prev, &mut cur);
     }
@@ -120,7 +126,7 @@ fn forward(model: &SparseHmm, b: &[Wide], t_len: usize, mut each: impl FnMut(usi
 #[must_use]
 pub(crate) fn log_likelihood<S: Frames>(model: &SparseHmm, seq: &S) -> f64 {
     let (b, t_len) = group_emissions(model, seq);
-    forward(model, &b, t_len, |_, _| {}).ln()
+    forward(model, &in_probs(model), &b, t_len, |_, _| {}).ln()
 }
 
 /// Filtered marginals `T x K` (0 on silent states) and the
@@ -132,7 +138,7 @@ pub(crate) fn filtered<S: Frames>(model: &SparseHmm, seq: &S) -> (Mat<f64>, f64)
     let e_n = model.n_emitting();
     let (b, t_len) = group_emissions(model, seq);
     let mut out = Mat::zeros(seq.len(), k);
-    let total = forward(model, &b, t_len, |t, row| {
+    let total = forward(model, &in_probs(model), &b, t_len, |t, row| {
         if t < seq.len() {
             let row = &row[..e_n];
             let inv = row.iter().fold(Wide::ZERO, |a, &v| a.add(v)).recip();
@@ -192,11 +198,13 @@ fn posterior_rows_in(
     let e_n = s.n_emitting;
     let emit = |t: usize, j: usize| b[t * g_n + s.group[j] as usize];
     let prob: Vec<Wide> = model.prob.iter().map(|&p| Wide::from_f64(p)).collect();
+    // The same probabilities in incoming order, for the forward steps.
+    let in_prob: Vec<Wide> = s.in_edge.iter().map(|&e| prob[e as usize]).collect();
     let whole = t_len.saturating_mul(k) <= max_values;
     // Every step's forward variables, or those of each tile's first step.
     let steps = if whole { t_len } else { (t_len as f64).sqrt().ceil() as usize };
     let mut kept: Vec<Wide> = Vec::with_capacity(if whole { t_len * k } else { t_len.div_ceil(steps) * k });
-    let total = forward(model, b, t_len, |t, r| {
+    let total = forward(model, &in_prob, b, t_len, |t, r| {
         if whole || t % steps == 0 {
             kept.extend_from_slice(r);
         }
@@ -220,7 +228,6 @@ fn posterior_rows_in(
     // `t + 1` and after give state `j` reached before it.
     let mut beta: Vec<Wide> = (0..k).map(|j| if j < e_n { Wide::ONE } else { Wide::ZERO }).collect();
     let mut into = vec![Wide::ZERO; k];
-    let in_prob = in_probs(model);
     let mut tile: Vec<Wide> = Vec::new();
     let mut cur = vec![Wide::ZERO; k];
     for n in (0..t_len.div_ceil(steps)).rev() {
