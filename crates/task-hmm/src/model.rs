@@ -974,8 +974,7 @@ impl TaskHmm {
     /// # Errors
     /// As [`TaskHmm::viterbi_paths`].
     pub fn decode<S: Frames>(&self, seqs: &[S], par: Par) -> Result<Vec<Vec<DecodedFrame>>, TaskHmmError> {
-        let paths = self.viterbi_paths(seqs, par)?;
-        Ok(paths.iter().map(|p| self.read_path(&p.states)).collect())
+        Ok(self.decode_paths(seqs, par)?.into_iter().map(|(_, frames)| frames).collect())
     }
 
     /// [`TaskHmm::viterbi_paths`] and [`TaskHmm::decode`] of the same paths
