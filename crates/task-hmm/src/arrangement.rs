@@ -19,7 +19,8 @@
 //!
 //! [`induce_tree`] needs no tree: it starts from every order of the learned
 //! leaves ([`htm::Task::any_order`]) and climbs the same way over moves that
-//! each allow fewer orders, in two tiers: first two children of a Parallel
+//! each allow fewer orders (but a rearrangement that makes a Sequential
+//! node Parallel; none dissolves a block), in tiers: first two children of a Parallel
 //! node done as one block ([`htm::Task::groupings`]: Sequential in either
 //! order, or Parallel), and only when no such move gains, the orders
 //! between blocks ([`htm::Task::splits`]: one child first or last; and the
@@ -95,8 +96,9 @@ pub fn rearrange<S: Frames>(
 /// either) or a rearrangement ([`htm::Task::rearrangements`]), the one
 /// under which the recordings are most probable, while that beats the
 /// current tree by more than [`MIN_GAIN`] nats (module docs). Every move
-/// allows fewer orders, so the likelihood rises only where the recordings
-/// follow the narrower tree; Alternative nodes are never made. The trees
+/// but a Sequential node made Parallel allows fewer orders, so the
+/// likelihood mostly rises where the recordings follow the narrower tree;
+/// Alternative nodes are never made. The trees
 /// are scored with parallelism `par`, by the strict model over the leaves
 /// (their deviation rates, if any, left out: module docs), so a recording
 /// with more frames than one-frame leaves allow is impossible under every

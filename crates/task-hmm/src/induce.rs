@@ -15,9 +15,9 @@
 //!    far ([`induce_tree_from`]; the first round's from every order of the
 //!    leaves, as [`induce_tree`]'s), with the moves of [`induce_tree`];
 //!    where that search makes no move, from every order too ([`induce_tree`]:
-//!    every move allows fewer orders, so no search widens the tree it
-//!    starts from, and new leaves may want a wider one), the better tree
-//!    kept;
+//!    no move dissolves a block, so a search keeps every block of the tree
+//!    it starts from, and new leaves may want other blocks), the better
+//!    tree kept;
 //!
 //! and stops at the first round whose searches leave the tree as it was
 //! (its refit would be the best fit again) or whose refitted model is not
@@ -142,7 +142,7 @@ pub fn induce_task<S: Frames>(
         let leaves = best.model.leaves();
         let mut search = induce_tree_from(leaves, &task, name, recordings, 4 * n_leaves, cfg.parallelism)?;
         if search.moves.is_empty() && !rounds.is_empty() {
-            // No move from the tree found (a search never widens a tree):
+            // No move from the tree found (no move dissolves a block):
             // the search from every order, under these leaves, too.
             let wide = induce_tree(leaves, name, recordings, 4 * n_leaves, cfg.parallelism)?;
             let here = search.log_likelihoods[0];
