@@ -207,4 +207,37 @@ mod tests {
             }
         }
     }
+
+    /// Conversions to `f64` in every band of the exponent, products
+    /// straight to `f64` of each exponent, and reciprocals at the band's
+    /// edges: powers of two whose results are worked by hand (`2^a 2^b =
+    /// 2^(a+b)`, 0 below `f64`'s range, infinity above it), every number
+    /// built in its normal form.
+    #[test]
+    fn conversions_products_and_reciprocals_in_every_band() {
+        let p = |k: i32| 2f64.powi(k);
+        let ok = |w: Wide| w.m == 0.0 || (LOW..HIGH).contains(&w.m);
+        for k in [-1000, -700, -400, -301, -300, -299, 0, 299, 300, 301, 400, 700, 1000] {
+            let w = Wide::from_f64(p(k));
+            assert!(ok(w), "2^{k}: {w:?}");
+            assert_eq!(w.to_f64(), p(k), "2^{k}");
+            let r = w.recip();
+            assert!(ok(r), "1 / 2^{k}: {r:?}");
+            assert_eq!(r.to_f64(), p(-k), "1 / 2^{k}");
+        }
+        assert_eq!(Wide::from_ln(-3000.0).to_f64(), 0.0);
+        assert_eq!(Wide::from_ln(3000.0).to_f64(), f64::INFINITY);
+        // Exponents of the product -3 to 2 (700 + 700 is beyond `f64`).
+        let pairs =
+            [(-1000, -700), (-700, -700), (-350, -350), (-400, 100), (-200, -100), (100, 100), (400, 0), (400, 200)];
+        for (a, b) in pairs.into_iter().chain([(700, 700)]) {
+            let (x, y) = (Wide::from_f64(p(a)), Wide::from_f64(p(b)));
+            assert_eq!(x.mul_to_f64(y), p(a + b), "2^{a} 2^{b}");
+            assert!(ok(x.mul(y)), "2^{a} 2^{b}");
+        }
+        assert_eq!(Wide::from_ln(3000.0).mul_to_f64(Wide::ONE), f64::INFINITY);
+        // A product exactly at the band's lower edge stays there.
+        let e = Wide::from_f64(p(-150));
+        assert!(ok(e.mul(e)) && e.mul(e).to_f64() == p(-300));
+    }
 }
