@@ -1,6 +1,6 @@
 //! Cost of an EM iteration per frame of the task-structured model against
 //! the frames per leaf (the chair, durations uniform on `MIN..=MAX` frames
-//! per leaf), for profiling and for docs/bench/framerate.py:
+//! per leaf), for profiling and for docs/bench/framerate.sh:
 //!
 //! `cargo run --release -p task-hmm --example framerate -- MIN MAX [TRAJECTORIES] [ITERATIONS] [DURATIONS] [THREADS]`
 //!
